@@ -1,0 +1,1 @@
+"""Command modules of the ``fleetform`` CLI, one per stage; each exposes ``register(app)``."""

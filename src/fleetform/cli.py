@@ -1,0 +1,86 @@
+"""The ``fleetform`` command: a thin front door.
+
+Each stage's commands live in ``fleetform._cli.<stage>`` and are registered here. Commands parse
+arguments, call the library and write files; no algorithm lives in them. Every error fleetform raises
+on purpose (``FleetformError``), and every malformed input file (pydantic ``ValidationError``), becomes
+one line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+import typer
+
+from fleetform import __version__
+from fleetform.errors import FleetformError
+
+app = typer.Typer(
+    name="fleetform",
+    help="Build formations with a fleet of identical robots that see each other with cameras.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"fleetform {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Build formations with a fleet of identical robots that see each other with cameras."""
+
+
+def _register() -> None:
+    # One module per stage; each exposes register(app). Heavy imports stay inside the commands.
+    from fleetform._cli import demo, plan
+
+    for module in (plan, demo):
+        module.register(app)
+
+
+_register()
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``fleetform`` console script."""
+    from pydantic import ValidationError
+
+    try:
+        rv = app(args=argv, standalone_mode=False, prog_name="fleetform")
+    except FleetformError as exc:
+        print(f"fleetform: error: {_one_line(exc)}", file=sys.stderr)
+        sys.exit(2)
+    except ValidationError as exc:
+        errs = exc.errors()
+        where = ".".join(str(p) for p in errs[0]["loc"]) if errs else ""
+        msg = errs[0]["msg"] if errs else str(exc)
+        print(f"fleetform: error: invalid input at '{where}': {msg}", file=sys.stderr)
+        sys.exit(2)
+    except click.exceptions.Abort:
+        print("fleetform: aborted", file=sys.stderr)
+        sys.exit(130)
+    except click.exceptions.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    sys.exit(rv if isinstance(rv, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,30 @@
+"""Exceptions a user can act on. The CLI turns every ``FleetformError`` into one line and exit 2."""
+
+__all__ = ["DisconnectedFleetError", "FleetformError", "InputError"]
+
+
+class FleetformError(Exception):
+    """Base of every error fleetform raises on purpose."""
+
+
+class InputError(FleetformError, ValueError):
+    """Input that cannot be used: wrong shape, NaN, overlapping robots, a malformed file."""
+
+
+class DisconnectedFleetError(FleetformError):
+    """The robots' pair graph is in several pieces, or some robot saw nobody.
+
+    Attributes
+    ----------
+    components : list of list of int
+        Robot ids of each connected piece of the pair graph, largest first.
+    must_search : list of int
+        Robots that must search for neighbours again (the paper's step (2), Section 4.1.3).
+    """
+
+    def __init__(
+        self, message: str, components: list[list[int]], must_search: list[int] | None = None
+    ) -> None:
+        super().__init__(message)
+        self.components = components
+        self.must_search = must_search or []
