@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import sys
 
-import click
 import typer
 
 from fleetform import __version__
@@ -61,7 +60,8 @@ def main(argv: list[str] | None = None) -> None:
     from pydantic import ValidationError
 
     try:
-        rv = app(args=argv, standalone_mode=False, prog_name="fleetform")
+        # Standalone mode: usage errors print click's message and exit 2 by themselves.
+        app(args=argv, prog_name="fleetform")
     except FleetformError as exc:
         print(f"fleetform: error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(2)
@@ -71,16 +71,6 @@ def main(argv: list[str] | None = None) -> None:
         msg = errs[0]["msg"] if errs else str(exc)
         print(f"fleetform: error: invalid input at '{where}': {msg}", file=sys.stderr)
         sys.exit(2)
-    except click.exceptions.Abort:
-        print("fleetform: aborted", file=sys.stderr)
-        sys.exit(130)
-    except click.exceptions.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    sys.exit(rv if isinstance(rv, int) else 0)
-
 
 if __name__ == "__main__":
     main()
