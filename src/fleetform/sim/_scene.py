@@ -1,0 +1,153 @@
+"""Scene files: a world fixed to the millimetre, as JSON (parsed once, by pydantic).
+
+Format (positions in metres in the world frame, x east, y north, origin at the room's centre;
+``theta_deg`` counter-clockwise from north, so 0 faces +y and 90 faces west; ``head_yaw_deg``
+positive to the robot's left)::
+
+    {"robots": [{"x": 0.0, "y": 0.0, "theta_deg": 0.0, "head_yaw_deg": 0.0}, ...],
+     "distractors": [{"x": 1.0, "y": 2.0, "size": 0.2}],
+     "light": 1.0, "noise": 0.0, "blur": 0.0, "resolution": "320x240",
+     "room_size": 10.0, "walk_errors": true, "seed": 7}
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from fleetform._io import read_json, write_json_atomic
+from fleetform.errors import InputError
+from fleetform.robot import HEAD_YAW_LIMIT_DEG, RESOLUTIONS
+
+__all__ = ["DistractorSpec", "RobotSpec", "Scene", "load_scene", "random_scene", "save_scene"]
+
+
+class RobotSpec(BaseModel):
+    """One NAO: position (metres, world frame), orientation and head yaw (degrees)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    theta_deg: float = Field(0.0, allow_inf_nan=False)
+    head_yaw_deg: float = Field(0.0, allow_inf_nan=False)
+
+    @field_validator("head_yaw_deg")
+    @classmethod
+    def _yaw_in_range(cls, v: float) -> float:
+        if abs(v) > HEAD_YAW_LIMIT_DEG:
+            raise ValueError(
+                f"head yaw {v:g} deg is outside [-{HEAD_YAW_LIMIT_DEG}, {HEAD_YAW_LIMIT_DEG}]"
+            )
+        return v
+
+
+class DistractorSpec(BaseModel):
+    """An orange cube on the floor: centre (metres, world frame) and edge length (metres)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    size: float = Field(0.2, ge=0.01, le=1.0)
+
+
+class Scene(BaseModel):
+    """Everything that fixes a world: robots, distractors, light, camera, and the noise seed."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    robots: list[RobotSpec] = Field(default_factory=list)
+    distractors: list[DistractorSpec] = Field(default_factory=list)
+    light: float = Field(1.0, ge=0.05, le=3.0)
+    noise: float = Field(0.0, ge=0.0, le=100.0)
+    blur: float = Field(0.0, ge=0.0, le=20.0)
+    resolution: str = "320x240"
+    room_size: float = Field(10.0, ge=2.0, le=50.0)
+    walk_errors: bool = True
+    seed: int | None = None
+
+    @field_validator("resolution")
+    @classmethod
+    def _known_resolution(cls, v: str) -> str:
+        if v not in RESOLUTIONS:
+            raise ValueError(f"unknown resolution {v!r}; use one of {', '.join(RESOLUTIONS)}")
+        return v
+
+    def to_json(self) -> dict[str, Any]:
+        """The scene as a JSON-ready dict (the file format above)."""
+        return self.model_dump(mode="json")
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and check a scene file. Raises InputError for an unreadable file, pydantic's
+    ValidationError (naming the field) for a bad value."""
+    data = read_json(Path(path))
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: a scene file holds a JSON object, not {type(data).__name__}")
+    return Scene.model_validate(data)
+
+
+def save_scene(scene: Scene, path: str | Path) -> None:
+    """Write ``scene`` to ``path`` as JSON, atomically."""
+    write_json_atomic(Path(path), scene.to_json())
+
+
+def random_scene(
+    n_robots: int,
+    *,
+    seed: int | None = None,
+    min_distance: float = 0.6,
+    max_distance: float = 1.2,
+    room_size: float = 10.0,
+    n_distractors: int = 0,
+    **world: Any,
+) -> Scene:
+    """A fleet as the paper starts it: ``n_robots`` NAOs near the room's centre, all facing north.
+
+    Robots are placed one by one, each between ``min_distance`` and ``max_distance`` metres from
+    some robot already placed and at least ``min_distance`` from all (Section 5.3: initial distances
+    within [0.6, 1.2] m). Distractors (orange cubes 0.1-0.3 m) go anywhere at least 0.5 m from every
+    robot. ``world`` passes light, noise, blur, resolution, walk_errors to the scene.
+    """
+    if n_robots < 0 or n_robots > 60:
+        raise InputError(f"number of robots {n_robots} is not in [0, 60]")
+    if not (0.3 <= min_distance <= max_distance):
+        raise InputError(
+            f"need 0.3 <= min_distance ({min_distance}) <= max_distance ({max_distance})"
+        )
+    rng = np.random.default_rng(seed)
+    half = room_size / 2.0 - 0.5
+    pts: list[tuple[float, float]] = []
+    for _ in range(n_robots):
+        for _attempt in range(10_000):
+            if not pts:
+                p = (float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)))
+            else:
+                ax, ay = pts[int(rng.integers(len(pts)))]
+                r = rng.uniform(min_distance, max_distance)
+                a = rng.uniform(0, 2 * math.pi)
+                p = (float(ax + r * math.cos(a)), float(ay + r * math.sin(a)))
+            if abs(p[0]) > half or abs(p[1]) > half:
+                continue
+            if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= min_distance for q in pts):
+                pts.append(p)
+                break
+        else:
+            raise InputError(f"cannot place {n_robots} robots in a {room_size:g} m room")
+    distractors: list[DistractorSpec] = []
+    for _ in range(n_distractors):
+        for _attempt in range(10_000):
+            p = (float(rng.uniform(-half, half)), float(rng.uniform(-half, half)))
+            if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= 0.5 for q in pts):
+                size = float(rng.uniform(0.1, 0.3))
+                distractors.append(
+                    DistractorSpec(x=round(p[0], 4), y=round(p[1], 4), size=round(size, 3))
+                )
+                break
+    robots = [RobotSpec(x=round(x, 4), y=round(y, 4)) for x, y in pts]
+    return Scene(robots=robots, distractors=distractors, room_size=room_size, seed=seed, **world)
