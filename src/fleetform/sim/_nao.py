@@ -155,6 +155,13 @@ _FACES = (
 )
 
 
+def _inside(points: list[tuple[float, float, float]], box: Box, eps: float = 1e-9) -> bool:
+    """True if every point lies in the closed box (then a flat face through them is hidden)."""
+    return all(
+        all(abs(p[k] - box.center[k]) <= box.half[k] + eps for k in range(3)) for p in points
+    )
+
+
 def boxes_to_obj(boxes: list[Box], *, skip_bottom: bool = True) -> str:
     """A Wavefront OBJ text for ``boxes``, flat normals, texture coordinates into the palette.
 
@@ -170,13 +177,18 @@ def boxes_to_obj(boxes: list[Box], *, skip_bottom: bool = True) -> str:
         lines.append(f"vn {nx:g} {ny:g} {nz:g}")
     for k in range(len(names)):
         lines.append(f"vt {(k + 0.5) / len(names):.6f} 0.5")
-    for b in boxes:
+    # Small parts first: TinyRenderer tests depth before shading, so the big shells behind the
+    # plates, caps and band are then mostly rejected cheaply instead of shaded and overdrawn.
+    for b in sorted(boxes, key=lambda q: q.half[0] * q.half[1] * q.half[2]):
         ti = names.index(b.color) + 1
         cx, cy, cz = b.center
         hx, hy, hz = b.half
         for ni, (_normal, corners) in enumerate(_FACES, start=1):
             if skip_bottom and ni == 6:
                 continue
+            pts = [(cx + sx * hx, cy + sy * hy, cz + sz * hz) for sx, sy, sz in corners]
+            if any(_inside(pts, other) for other in boxes if other is not b):
+                continue  # buried in another box: never visible
             for sx, sy, sz in corners:
                 lines.append(f"v {cx + sx * hx:.5f} {cy + sy * hy:.5f} {cz + sz * hz:.5f}")
             a, b2, c, d = nv + 1, nv + 2, nv + 3, nv + 4

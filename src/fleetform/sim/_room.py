@@ -301,8 +301,6 @@ class RoomRenderer:
         h, w = out.shape[:2]
         K = np.array([[focal_px, 0.0, w / 2.0 - 0.5], [0.0, focal_px, h / 2.0 - 0.5], [0, 0, 1.0]])
         R_cam_from_world = R_world_from_cam.T
-        mask = np.empty((h, w), np.uint8)
-        scratch = np.empty_like(out)
         for face, pyramid in zip(self._faces, self._levels, strict=True):
             corners = np.array(
                 [
@@ -324,31 +322,45 @@ class RoomRenderer:
                 or img_pts[:, 1].min() > h
             ):
                 continue
-            # pick the mip level from the texel footprint at the face point nearest the centre
-            centre_depth = float(np.clip(np.median(poly[:, 2]), near, None))
+            x0 = max(0, int(math.floor(img_pts[:, 0].min())))
+            x1 = min(w, int(math.ceil(img_pts[:, 0].max())))
+            y0 = max(0, int(math.floor(img_pts[:, 1].min())))
+            y1 = min(h, int(math.ceil(img_pts[:, 1].max())))
+            if x1 <= x0 or y1 <= y0:
+                continue
+            # mip level from the footprint of a pixel where the face's middle pixel meets it
+            u, v = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            ray = R_world_from_cam @ np.array(
+                [(u - w / 2.0) / focal_px, (v - h / 2.0) / focal_px, 1]
+            )
+            denom = float(ray @ face.normal)
+            depth = float((face.origin - eye) @ face.normal) / denom if denom < -1e-9 else near
             tex0 = pyramid[0]
-            texel_m = np.linalg.norm(face.u_axis) / tex0.shape[1]
-            footprint = (centre_depth / focal_px) / texel_m
+            texel_m = float(np.linalg.norm(face.u_axis)) / tex0.shape[1]
+            footprint = (max(depth, near) / focal_px) / texel_m
             level = int(np.clip(math.floor(math.log2(max(footprint, 1e-6))), 0, len(pyramid) - 1))
             tex = pyramid[level]
             th, tw = tex.shape[:2]
-            # texel centre (a + 0.5, b + 0.5) / size -> world point -> image
+            # texel centre (a + 0.5, b + 0.5) / size -> world point -> image, shifted to the bbox
             A = face.u_axis / tw
             B = face.v_axis / th
             P0 = face.origin + 0.5 * A + 0.5 * B - eye
-            H_img_from_tex = K @ R_cam_from_world @ np.stack([A, B, P0], axis=1)
-            cv2.warpPerspective(
+            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+            H_img_from_tex = shift @ K @ R_cam_from_world @ np.stack([A, B, P0], axis=1)
+            patch = cv2.warpPerspective(
                 tex,
                 H_img_from_tex,
-                (w, h),
-                dst=scratch,
+                (x1 - x0, y1 - y0),
                 flags=cv2.INTER_LINEAR,
                 borderMode=cv2.BORDER_REPLICATE,
             )
-            mask[:] = 0
-            pts = np.round(img_pts * 16).astype(np.int32)
+            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            pts = np.round((img_pts - np.array([x0, y0])) * 16).astype(np.int32)
             cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_8, 4)
-            cv2.copyTo(scratch, mask, out)
+            # copy through the mask on a contiguous block (OpenCV cannot write into a view)
+            block = np.ascontiguousarray(out[y0:y1, x0:x1])
+            cv2.copyTo(patch, mask, block)
+            out[y0:y1, x0:x1] = block
 
 
 def _clip_near(poly: NDArray[np.float64], near: float) -> NDArray[np.float64]:

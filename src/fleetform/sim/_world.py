@@ -584,9 +584,9 @@ class World:
             pb.changeVisualShape(own, 0, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
         out = np.empty((h, w, 3), np.uint8)
         self._room.render(out, eye, R, f, near=_NEAR_M)
-        rgba = np.asarray(rgba, np.uint8).reshape(h, w, 4)
-        drawn = np.asarray(depth, np.float32).reshape(h, w) < _EMPTY_DEPTH
-        out[drawn] = rgba[drawn][:, 2::-1]
+        bgr = cv2.cvtColor(np.asarray(rgba, np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2BGR)
+        drawn = (np.asarray(depth, np.float32).reshape(h, w) < _EMPTY_DEPTH).view(np.uint8)
+        cv2.copyTo(bgr, drawn, out)
         return out
 
     def _capture(self, index: int, rng: np.random.Generator) -> NDArray[np.uint8]:
