@@ -1,0 +1,32 @@
+"""Planned trajectories to motion commands: what each robot does on its own (paper Section 4.2).
+
+A robot executes a trajectory (eta_i, d_i) by rotating to face its goal (rotation control with
+the visual compass, Section 5.2.2) and walking the distance (open-loop distance control). This
+stage turns plan values into :class:`MotionCommand` values; the robot (real, PyBullet, or the 2D
+disc world of ``fleetform.experiments``) carries them out with its own errors.
+
+Beyond the paper: :func:`correction_command`, the closed-loop correction a follower makes after it
+arrived, from a fresh measurement of its parent.
+
+Frames and units: headings and orientations are radians measured counter-clockwise from +y (north),
+so a robot at orientation theta faces (-sin theta, cos theta); positions are metres in the common
+frame, which is parallel to every fixed frame.
+"""
+
+from fleetform.control._commands import (
+    MotionCommand,
+    correction_command,
+    displacement,
+    go_to,
+    heading_of,
+    trajectory_command,
+)
+
+__all__ = [
+    "MotionCommand",
+    "correction_command",
+    "displacement",
+    "go_to",
+    "heading_of",
+    "trajectory_command",
+]

@@ -1,0 +1,36 @@
+"""Many missions at once: the paper's Monte-Carlo study of Section 5.1 and its figures.
+
+A 2D world of disc robots runs the whole method without cameras (observations with noise, reports,
+localization, planning, noisy execution under the plan's schedule, the static-obstacle procedure,
+optionally a closed-loop correction), checks every contact during the motion and measures the
+paper's formation errors r_d and r_phi.
+"""
+
+from fleetform.experiments._config import FleetSpec, MissionConfig, NoiseModel, ObstacleProcedure
+from fleetform.experiments._execute import WalkNoise, noisy_walk
+from fleetform.experiments._formation import FormationErrors, formation_errors
+from fleetform.experiments._mission import MissionResult, random_distribution, simulate_mission
+from fleetform.experiments._obstacles import ObstacleOutcome, classify_areas, shortest_path
+from fleetform.experiments._world import Contact, FleetPath, Move, closest_approach, contact_report
+
+__all__ = [
+    "Contact",
+    "FleetPath",
+    "FleetSpec",
+    "FormationErrors",
+    "MissionConfig",
+    "MissionResult",
+    "Move",
+    "NoiseModel",
+    "ObstacleOutcome",
+    "ObstacleProcedure",
+    "WalkNoise",
+    "classify_areas",
+    "closest_approach",
+    "contact_report",
+    "formation_errors",
+    "noisy_walk",
+    "random_distribution",
+    "shortest_path",
+    "simulate_mission",
+]

@@ -1,0 +1,202 @@
+"""Parameters of a simulated mission and of the Monte-Carlo study, with the paper's defaults."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from fleetform.errors import InputError
+
+__all__ = ["FleetSpec", "MissionConfig", "NoiseModel", "ObstacleProcedure"]
+
+#: Robots plus obstacles one simulated mission may hold.
+MAX_MEMBERS = 1000
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseModel:
+    """How every noise of Section 5.1 is drawn. Levels are fractions of d_e or theta_e.
+
+    Attributes
+    ----------
+    distance : float
+        delta_d_ij: relative position error of every observation, drawn uniformly in a disc of
+        radius ``distance * d_e`` (footnote 2: relative angle errors unlimited, so the relative
+        distance bound +-0.1 d_e becomes a disc of radius 0.1 d_e). Default 0.1.
+    trajectory : float
+        delta_d_i: error of the walked distance, uniform in +-``trajectory * d_e`` metres, one draw
+        per planned walk. Default 0.1 (the paper's setting 2; setting 1 has 0).
+    heading : float
+        delta_eta_i: error of the heading a robot walks at, uniform in +-``heading * theta_e``
+        radians, one draw per straight walk. Default 0.05 = 0.5 x 0.1 (setting 2; setting 1: 0).
+    theta_e : float
+        The paper's reference angle theta_e, radians. The paper never defines it; fleetform reads
+        it as 1 rad (so +-0.05 theta_e = +-2.9 degrees). Change it here to try other readings.
+    translation_distance, translation_heading : float
+        delta_d_ti, delta_eta_ti of the obstacle procedure's translation walks (Section 5.1.2
+        Remarks): uniform +-0.05 d_e and +-0.05 theta_e by default.
+    orientation_deg : float
+        Compass error of each observing robot, uniform in +-degrees (one draw per robot and
+        observation round). The paper's simulation folds angle errors into the disc: 0.
+    """
+
+    distance: float = 0.1
+    trajectory: float = 0.1
+    heading: float = 0.05
+    theta_e: float = 1.0
+    translation_distance: float = 0.05
+    translation_heading: float = 0.05
+    orientation_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, limit in (
+            ("distance", 0.5),
+            ("trajectory", 0.5),
+            ("heading", 1.0),
+            ("translation_distance", 0.5),
+            ("translation_heading", 1.0),
+        ):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0 or value > limit:
+                raise InputError(
+                    f"noise {name.replace('_', '-')}: must be within [0, {limit}] "
+                    f"(a fraction of d_e or theta_e), got {value}"
+                )
+        if not math.isfinite(self.theta_e) or not 0.0 < self.theta_e <= 2.0 * math.pi:
+            raise InputError(f"theta_e: must be within (0, 2 pi] radians, got {self.theta_e}")
+        if not math.isfinite(self.orientation_deg) or not 0.0 <= self.orientation_deg <= 30.0:
+            raise InputError(
+                f"noise orientation: must be within [0, 30] degrees, got {self.orientation_deg}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class FleetSpec:
+    """Random initial distributions "in a limited range" (Section 5.1).
+
+    Robots (and obstacles, which are drawn the same way) are placed uniformly in a square of side
+    ``side_factor * d_e * sqrt(N + K)`` metres centred on the origin, every pair at least
+    ``min_separation`` metres apart (rejection sampling), all facing north.
+    """
+
+    side_factor: float = 1.0
+    min_separation: float = 1.0
+
+    def side(self, members: int, spacing: float) -> float:
+        return self.side_factor * spacing * math.sqrt(max(members, 1))
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleProcedure:
+    """Knobs of the static-obstacle procedure (Section 5.1.2), metres.
+
+    Attributes
+    ----------
+    obstacle_margin : float
+        Extra clearance beyond 2 r the translation paths keep from every (estimated) obstacle.
+    robot_margin : float
+        Extra clearance beyond 2 r a translating robot keeps from the robots standing still.
+    area_margin : float
+        Extra clearance beyond 2 r between every slot of the moved pattern and every obstacle: the
+        new area is "without obstacles" in this sense.
+    guard : bool
+        Model the NAO's sonar/bumpers (Section 5.3): a walk stops short when the robot is about to
+        touch an obstacle, ``guard_gap`` metres before contact. Stops are counted in every result.
+    guard_gap : float
+    """
+
+    obstacle_margin: float = 0.5
+    robot_margin: float = 0.3
+    area_margin: float = 0.8
+    guard: bool = True
+    guard_gap: float = 0.02
+
+
+@dataclass(frozen=True, slots=True)
+class MissionConfig:
+    """Everything one simulated mission needs besides its random initial distribution.
+
+    Attributes
+    ----------
+    robots : int
+        Fleet size N.
+    obstacles : int
+        Number K of static obstacles (discs of the robots' radius).
+    spacing, angle_deg, radius : float
+        d_e (m), phi_e (degrees), disc radius r (m). Paper: 2.0, 30, 0.2.
+    noise : NoiseModel
+    method : str
+        Localization method, ``"lsq"`` (fleetform's default) or ``"chain"`` (the paper's).
+    strategy, schedule : str
+        Passed to ``fleetform.plan.plan_formation``.
+    max_speed : float
+        Walking speed, m/s (only the order of events depends on it).
+    closed_loop : bool
+        Beyond the paper: after arriving, each follower measures its parent again and corrects.
+    correction_rounds : int
+        How many measure-and-correct rounds (layer by layer, front to back, in each round).
+    correction_samples : int
+        Measurements of the parent averaged before each correction.
+    fleet : FleetSpec
+    procedure : ObstacleProcedure
+    success_threshold : float
+        A run succeeds when every |r_d| and |r_phi| is at most this (paper: 30 %) and nothing
+        collided.
+    """
+
+    robots: int = 10
+    obstacles: int = 0
+    spacing: float = 2.0
+    angle_deg: float = 30.0
+    radius: float = 0.2
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    method: str = "lsq"
+    strategy: str = "auto"
+    schedule: str = "synchronized"
+    max_speed: float = 0.1
+    closed_loop: bool = False
+    correction_rounds: int = 2
+    correction_samples: int = 1
+    fleet: FleetSpec = field(default_factory=FleetSpec)
+    procedure: ObstacleProcedure = field(default_factory=ObstacleProcedure)
+    success_threshold: float = 0.30
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.robots <= MAX_MEMBERS:
+            raise InputError(f"robots: must be within 1..{MAX_MEMBERS}, got {self.robots}")
+        if not 0 <= self.obstacles <= MAX_MEMBERS - self.robots:
+            raise InputError(
+                f"obstacles: must be within 0..{MAX_MEMBERS - self.robots} with {self.robots} "
+                f"robots (the simulated area holds at most {MAX_MEMBERS} members), "
+                f"got {self.obstacles}"
+            )
+        if not (math.isfinite(self.spacing) and self.spacing > 0):
+            raise InputError(f"spacing: must be positive, got {self.spacing}")
+        if not (math.isfinite(self.angle_deg) and 0.0 < self.angle_deg < 90.0):
+            raise InputError(f"angle: must be within (0, 90) degrees, got {self.angle_deg}")
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise InputError(f"radius: must be positive, got {self.radius}")
+        if self.method not in ("lsq", "chain"):
+            raise InputError(f"method: must be 'lsq' or 'chain', got {self.method!r}")
+        if self.correction_rounds < 1 or self.correction_samples < 1:
+            raise InputError("correction rounds and samples: must be >= 1")
+        if not (math.isfinite(self.max_speed) and self.max_speed > 0):
+            raise InputError(f"max speed: must be positive, got {self.max_speed}")
+        members = self.robots + self.obstacles
+        side = self.fleet.side(members, self.spacing)
+        # Dart throwing fills a square up to roughly 55 % of its hexagonal packing density; ask no
+        # more than a third of it so a distribution is found in a few thousand throws.
+        capacity = side * side / (math.sqrt(3) / 2 * self.fleet.min_separation**2)
+        if members > capacity / 3.0:
+            raise InputError(
+                f"{self.robots} robots and {self.obstacles} obstacles do not fit a {side:.1f} m "
+                f"square at least {self.fleet.min_separation} m apart (at most "
+                f"{int(capacity / 3.0)} members)"
+            )
+        if self.fleet.min_separation < 2.0 * self.radius:
+            raise InputError("min separation: must be at least 2 x radius")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain, JSON-ready parameters (recorded in every summary)."""
+        return asdict(self)

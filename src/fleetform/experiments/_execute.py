@@ -1,0 +1,95 @@
+"""Noisy execution of motion commands by disc robots (the walking errors of Section 5.1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleetform.control import displacement
+
+__all__ = ["WalkNoise", "guard_distance", "noisy_walk"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class WalkNoise:
+    """Bounds of the uniform walking errors of one kind of walk.
+
+    Attributes
+    ----------
+    distance : float
+        Half-width of the walked-distance error, metres (absolute) or, when ``relative``, a
+        fraction of the commanded distance.
+    heading : float
+        Half-width of the heading error, radians.
+    relative : bool
+    """
+
+    distance: float
+    heading: float
+    relative: bool = False
+
+
+def guard_distance(
+    start: FloatArray, heading: float, walk: float, obstacles: FloatArray, clearance: float
+) -> float:
+    """How far (metres, <= walk) a robot can walk before its centre comes within ``clearance``.
+
+    A robot already inside ``clearance`` of an obstacle may only walk away from it.
+    """
+    if walk <= 0.0 or obstacles.size == 0:
+        return max(walk, 0.0)
+    u = np.array([-np.sin(heading), np.cos(heading)])
+    w = np.asarray(start, dtype=np.float64)[None, :] - obstacles
+    uw = w @ u
+    ww = (w * w).sum(axis=1)
+    allowed = walk
+    inside = ww <= clearance * clearance
+    if (inside & (uw < 0.0)).any():
+        return 0.0
+    disc = uw * uw - ww + clearance * clearance
+    hit = (~inside) & (disc >= 0.0)
+    if hit.any():
+        s = -uw[hit] - np.sqrt(disc[hit])
+        s = s[s >= 0.0]
+        if s.size:
+            allowed = min(allowed, float(s.min()))
+    return max(allowed, 0.0)
+
+
+def noisy_walk(
+    start: FloatArray,
+    heading: float,
+    walk: float,
+    noise: WalkNoise,
+    rng: np.random.Generator,
+    *,
+    obstacles: FloatArray | None = None,
+    guard_clearance: float | None = None,
+) -> tuple[FloatArray, float, bool]:
+    """Rotate to ``heading`` (radians) and walk ``walk`` metres from ``start``, with errors.
+
+    The heading error is uniform in +-``noise.heading`` radians and the distance error uniform in
+    +-``noise.distance`` metres (times ``walk`` when relative), each drawn once per walk; a walk of
+    zero length is not made (no error). With ``obstacles`` (K, 2) and ``guard_clearance`` the walk
+    stops where the robot's centre would come within that distance of an obstacle.
+
+    Returns
+    -------
+    end : (2,) array, metres; walked : float, metres; stopped : bool (the guard cut the walk).
+    """
+    start = np.asarray(start, dtype=np.float64)
+    if walk <= 0.0:
+        return start.copy(), 0.0, False
+    h = heading + rng.uniform(-noise.heading, noise.heading)
+    bound = noise.distance * walk if noise.relative else noise.distance
+    d = max(walk + rng.uniform(-bound, bound), 0.0)
+    stopped = False
+    if obstacles is not None and guard_clearance is not None and obstacles.size:
+        allowed = guard_distance(start, h, d, obstacles, guard_clearance)
+        if allowed < d:
+            d, stopped = allowed, True
+    return start + displacement(h, d), d, stopped

@@ -1,0 +1,650 @@
+"""The static-obstacle procedure of Section 5.1.2 (Fig. 17), after the basic pyramid is built.
+
+(3) The pattern and its surroundings are split into four areas, internal, left, right and bottom
+    (pyramid frame: forward is +y, left is -x; "bottom" is behind the last layer, what is neither
+    internal nor bottom is left or right by the side of the leader's axis it lies on). The fleet
+    chooses the side (left or right) whose area holds fewer obstacles (ties: the shorter way) and
+    translates the whole pattern along the pyramid's x axis, just far enough that every slot of the
+    moved pattern is ``2 r + area_margin`` from every obstacle. Each robot walks there on its own
+    obstacle-avoiding path (straight when it can, else around obstacles and the robots standing
+    still, shortest path on a visibility graph), one robot at a time, the ones furthest along the
+    direction first; if no path exists the other side is tried.
+(4) From the back, followers move into the slots that obstacles held, layer by layer: every hole of
+    the final N-robot pattern is filled along a chain of neighbouring slots leading backwards to a
+    robot that is not needed where it stands, each robot moving one slot forward (a walk of one
+    d_e between neighbouring slots, which passes no other slot).
+
+All decisions use what the robots know: the estimated obstacle positions and the slots they
+believe they hold (open loop); the walks are executed from the true positions with noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleetform.control import go_to
+from fleetform.experiments._config import MissionConfig, ObstacleProcedure
+from fleetform.experiments._execute import WalkNoise, noisy_walk
+from fleetform.experiments._world import FleetPath, Move
+
+if TYPE_CHECKING:
+    from fleetform.plan import Plan
+
+__all__ = ["ObstacleOutcome", "classify_areas", "obstacle_procedure", "shortest_path"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class ObstacleOutcome:
+    """What the obstacle procedure decided and did (common frame unless stated).
+
+    Attributes
+    ----------
+    areas : dict area name -> list of obstacle indices ("internal", "left", "right", "bottom").
+    direction : "left", "right" or "none" (no obstacle near the basic pattern).
+    shift : (2,) translation of the pattern, metres, common frame.
+    basic_slots_common : (N + K, 2) the basic pattern's slots.
+    slots_common : (S, 2) the final N-robot pattern's slots (moved).
+    slots_pyramid : (S, 2) the same in the pyramid frame (before the move).
+    parent_slot : (S,) int; slot_of_robot : (N,) int, final slot of every robot.
+    translation_paths : list of (M_i, 2) believed waypoint lists, one per robot (start included).
+    refill_moves : list of (robot, from basic slot, to basic slot), in order.
+    guard_stops : int; failure : "" or why the procedure stopped.
+    """
+
+    areas: dict[str, list[int]]
+    direction: str
+    shift: FloatArray
+    basic_slots_common: FloatArray
+    slots_common: FloatArray
+    slots_pyramid: FloatArray
+    parent_slot: IntArray
+    slot_of_robot: IntArray
+    translation_paths: list[FloatArray] = field(default_factory=list)
+    refill_moves: list[tuple[int, int, int]] = field(default_factory=list)
+    guard_stops: int = 0
+    failure: str = ""
+
+
+def classify_areas(
+    obstacles_pyramid: FloatArray, slots_pyramid: FloatArray, angle: float, clearance: float
+) -> dict[str, list[int]]:
+    """Sort obstacles (K, 2, pyramid frame) into the four areas of the pattern (slots (S, 2)).
+
+    Internal: within ``clearance`` of the pattern's triangle (apex at the leader's slot, sides at
+    +-``angle`` from the backward axis, base at the last layer). Bottom: behind the last layer by
+    more than ``clearance``. Left / right: the rest, by the sign of x relative to the leader.
+    """
+    apex = slots_pyramid[0]
+    y_last = float(slots_pyramid[:, 1].min())
+    areas: dict[str, list[int]] = {"internal": [], "left": [], "right": [], "bottom": []}
+    tan_a = math.tan(angle)
+    for idx, (x, y) in enumerate(np.asarray(obstacles_pyramid)):
+        depth = apex[1] - y
+        half = max(depth, 0.0) * tan_a
+        inside_band = (y_last - clearance) <= y <= (apex[1] + clearance)
+        lateral = abs(x - apex[0]) - half
+        if inside_band and lateral * math.cos(angle) <= clearance:
+            areas["internal"].append(idx)
+        elif y < y_last - clearance:
+            areas["bottom"].append(idx)
+        elif x < apex[0]:
+            areas["left"].append(idx)
+        else:
+            areas["right"].append(idx)
+    return areas
+
+
+def _segment_point_distance(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    """Distances (P, M) from segments a[p]-b[p] (P, 2) to points c (M, 2)."""
+    ab = b - a
+    ll = (ab * ab).sum(axis=1)
+    ac = c[None, :, :] - a[:, None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(
+            ll[:, None] > 0,
+            (ac * ab[:, None, :]).sum(axis=2) / np.where(ll > 0, ll, 1)[:, None],
+            0.0,
+        )
+    t = np.clip(t, 0.0, 1.0)
+    closest = a[:, None, :] + t[..., None] * ab[:, None, :]
+    diff = closest - c[None, :, :]
+    return np.hypot(diff[..., 0], diff[..., 1])
+
+
+def shortest_path(
+    start: FloatArray,
+    goal: FloatArray,
+    centres: FloatArray,
+    clearance: FloatArray,
+    *,
+    ring: int = 10,
+) -> FloatArray | None:
+    """Shortest polyline from ``start`` to ``goal`` (2,) keeping ``clearance`` (M,) off ``centres``.
+
+    Visibility graph over points around every disc. A disc that already holds the start or the
+    goal closer than its clearance is only required not to be approached further. Returns the
+    (W, 2) waypoints including start and goal, or None when no path exists.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    start = np.asarray(start, dtype=np.float64)
+    goal = np.asarray(goal, dtype=np.float64)
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    if centres.shape[0] == 0:
+        return np.vstack([start, goal])
+    d_s = np.hypot(*(centres - start).T)
+    d_g = np.hypot(*(centres - goal).T)
+    eff = np.minimum(np.asarray(clearance, dtype=np.float64), np.minimum(d_s, d_g) * 0.999)
+    if (_segment_point_distance(start[None], goal[None], centres)[0] >= eff).all():
+        return np.vstack([start, goal])
+    angles = np.linspace(0.0, 2.0 * math.pi, ring, endpoint=False)
+    unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    rings = centres[:, None, :] + (eff / math.cos(math.pi / ring) * 1.03)[:, None, None] * unit
+    pts = rings.reshape(-1, 2)
+    inside = (np.hypot(*(pts[:, None, :] - centres[None, :, :]).transpose(2, 0, 1)) < eff).any(
+        axis=1
+    )
+    nodes = np.vstack([start, goal, pts[~inside]])
+    m = nodes.shape[0]
+    ii, jj = np.triu_indices(m, k=1)
+    dist = _segment_point_distance(nodes[ii], nodes[jj], centres)
+    ok = (dist >= eff[None, :]).all(axis=1)
+    lengths = np.hypot(*(nodes[ii] - nodes[jj]).T)
+    ii, jj, w = ii[ok], jj[ok], lengths[ok]
+    graph = csr_matrix(
+        (np.concatenate([w, w]), (np.concatenate([ii, jj]), np.concatenate([jj, ii]))), shape=(m, m)
+    )
+    dist_to, pred = dijkstra(graph, indices=0, return_predecessors=True)
+    if not np.isfinite(dist_to[1]):
+        return None
+    chain = [1]
+    while chain[-1] != 0:
+        chain.append(int(pred[chain[-1]]))
+    return nodes[chain[::-1]]
+
+
+def _required_shift(
+    slots: FloatArray, obstacles: FloatArray, direction: FloatArray, clearance: float, step: float
+) -> float:
+    limit = 20.0 * float(np.ptp(slots, axis=0).max() + clearance) + 20.0
+    s = 0.0
+    while s <= limit:
+        moved = slots + s * direction
+        d = np.hypot(*(moved[:, None, :] - obstacles[None, :, :]).transpose(2, 0, 1))
+        if d.min() >= clearance:
+            return s
+        s += step
+    return math.inf
+
+
+def obstacle_procedure(
+    config: MissionConfig,
+    plan: Plan,
+    path: FleetPath,
+    obstacles_est: FloatArray,
+    obstacles_true: FloatArray,
+    common_to_world: FloatArray,
+    rng: np.random.Generator,
+    believed_basic: FloatArray | None = None,
+) -> ObstacleOutcome:
+    """Steps (3) and (4) of Section 5.1.2 after the basic pyramid (step (2)) was walked.
+
+    Parameters
+    ----------
+    plan : the basic plan (robots and obstacles matched to N + K slots), common frame.
+    path : the fleet's recorded paths, extended here with "translation" and "refill" phases.
+    obstacles_est : (K, 2) estimated obstacle positions, common frame.
+    obstacles_true : (K, 2) true obstacle positions, world frame (for the walks and the guard).
+    common_to_world : (2,) translation from the common frame to the world.
+    """
+    from fleetform.plan import pyramid_pattern
+
+    proc = config.procedure
+    radius = config.radius
+    n = config.robots
+    spec = plan.spec
+    angle = math.radians(config.angle_deg)
+    basic = np.asarray(plan.slots, dtype=np.float64)
+    basic_pyr = np.asarray(plan.slots_pyramid, dtype=np.float64)
+    assignment = np.asarray(plan.assignment, dtype=np.int64)
+
+    # The final pattern: the N-robot pyramid with the leader where the basic one has it.
+    final_pat = pyramid_pattern(n, spec)
+    full_pat = pyramid_pattern(basic.shape[0], spec)
+    offset = basic_pyr[0] - np.asarray(full_pat.slots, dtype=np.float64)[0]
+    final_pyr = np.asarray(final_pat.slots, dtype=np.float64) + offset
+    gap = np.hypot(*(final_pyr[:, None, :] - basic_pyr[None, :, :]).transpose(2, 0, 1))
+    final_to_basic = gap.argmin(axis=1)
+    if gap[np.arange(n), final_to_basic].max() > 1e-6 * spec.spacing:
+        raise RuntimeError("the N-robot pyramid is not a subset of the basic pattern's slots")
+    final_parent = np.asarray(final_pat.parent, dtype=np.int64)
+    basic_to_final = np.full(basic.shape[0], -1, dtype=np.int64)
+    basic_to_final[final_to_basic] = np.arange(n)
+
+    obst_pyr = plan.frame.from_common(obstacles_est)
+    areas = classify_areas(obst_pyr, basic_pyr, angle, 2.0 * radius + proc.obstacle_margin)
+    x_axis = (
+        plan.frame.to_common(np.array([[1.0, 0.0]]))[0] - plan.frame.to_common(np.zeros((1, 2)))[0]
+    )
+    area_clear = 2.0 * radius + proc.area_margin
+    guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
+    stops = 0
+
+    def outcome(
+        direction: str, shift: FloatArray, slot_of_robot: IntArray, **kw: object
+    ) -> ObstacleOutcome:
+        return ObstacleOutcome(
+            areas=areas,
+            direction=direction,
+            shift=shift,
+            basic_slots_common=basic,
+            slots_common=basic[final_to_basic] + shift,
+            slots_pyramid=final_pyr,
+            parent_slot=final_parent,
+            slot_of_robot=slot_of_robot,
+            guard_stops=stops,
+            **kw,  # type: ignore[arg-type]
+        )
+
+    # Step (3): translation out of the obstacles' area, if any obstacle is near the pattern.
+    # Where each robot thinks it stands, common frame.
+    believed = basic[assignment].copy() if believed_basic is None else believed_basic.copy()
+    shift = np.zeros(2)
+    direction = "none"
+    paths: list[FloatArray] = []
+    near = np.hypot(*(basic[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1))
+    if near.min() < area_clear:
+        found = None
+        for scale in (1.0, 0.6, 0.3):
+            options = []
+            for name, sign in (("left", -1.0), ("right", 1.0)):
+                for tilt_deg in (0.0, -15.0, 15.0, -30.0, 30.0, -45.0, 45.0):
+                    t = math.radians(tilt_deg)
+                    c_, s_ = math.cos(t), math.sin(t)
+                    u = sign * np.array(
+                        [c_ * x_axis[0] - s_ * x_axis[1], s_ * x_axis[0] + c_ * x_axis[1]]
+                    )
+                    dist = _required_shift(basic, obstacles_est, u, area_clear, 0.1)
+                    options.append((len(areas[name]), dist, abs(tilt_deg), name, u))
+            options.sort(key=lambda o: (o[0], o[1], o[2]))
+            for _count, dist, _tilt, name, u in options:
+                if not math.isfinite(dist):
+                    continue
+                planned = _translation_paths(
+                    believed, basic[assignment] + dist * u, obstacles_est, radius, proc, scale
+                )
+                if planned is not None:
+                    found = (name, dist * u, planned)
+                    break
+            if found is not None:
+                break
+        if found is None:
+            return outcome(
+                "none",
+                shift,
+                basic_to_final[assignment].clip(0),
+                failure="no obstacle-free translation path to either side",
+            )
+        direction, shift, (order, waypoints) = found
+        tn = WalkNoise(
+            config.noise.translation_distance * config.spacing,
+            config.noise.translation_heading * config.noise.theta_e,
+        )
+        current = path.final
+        moves: list[Move] = []
+        t = 0.0
+        for i in order:
+            wp = waypoints[i]
+            for a, b in zip(wp[:-1], wp[1:], strict=True):
+                cmd = go_to(a, b)
+                end, walked, stopped = noisy_walk(
+                    current[i],
+                    cmd.heading,
+                    cmd.walk,
+                    tn,
+                    rng,
+                    obstacles=obstacles_true,
+                    guard_clearance=guard_clear,
+                )
+                stops += int(stopped)
+                if walked > 0.0:
+                    t1 = t + walked / config.max_speed
+                    moves.append(Move(int(i), current[i].copy(), end, t, t1))
+                    t = t1
+                    current[i] = end
+            paths.append(wp)
+        path.add_phase("translation", moves)
+        believed = basic[assignment] + shift
+
+    # Step (4): refill the slots obstacles held, from the back, layer by layer.
+    holder = np.full(basic.shape[0], -1, dtype=np.int64)
+    holder[assignment] = np.arange(n)
+    neighbours = _slot_neighbours(basic_pyr, spec.spacing)
+    refill: list[tuple[int, int, int]] = []
+    layer = np.asarray(plan.layer, dtype=np.int64)
+    holes = sorted(
+        (int(s) for s in final_to_basic if holder[s] < 0),
+        key=lambda s: (layer[s], abs(basic_pyr[s, 0])),
+    )
+    for hole in holes:
+        chain = _chain_to_spare(hole, holder, basic_to_final, neighbours, layer)
+        if chain is None:
+            return outcome(
+                direction,
+                shift,
+                basic_to_final[assignment].clip(0),
+                translation_paths=paths,
+                failure="refill: no robot can reach a free slot",
+            )
+        # Every robot on the chain moves forward to the next vacancy, through empty slots only.
+        vacancy = 0
+        for pos in range(1, len(chain)):
+            if holder[chain[pos]] < 0:
+                continue
+            robot = int(holder[chain[pos]])
+            for q in range(pos, vacancy, -1):
+                refill.append((robot, int(chain[q]), int(chain[q - 1])))
+            holder[chain[vacancy]], holder[chain[pos]] = robot, -1
+            vacancy = pos
+    rn = WalkNoise(
+        config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
+    )
+    # Consecutive legs of one robot become one straight walk when that keeps clear of the robots
+    # standing (believed positions), fewer walks meaning fewer walking errors.
+    slot_now = assignment.copy()
+    current = path.final
+    moves = []
+    t = 0.0
+    k = 0
+    robot_clear = 2.0 * radius + proc.robot_margin
+    obstacle_clear = 2.0 * radius + proc.obstacle_margin
+    while k < len(refill):
+        robot = refill[k][0]
+        slots_walked = [refill[k][1], refill[k][2]]
+        k += 1
+        while k < len(refill) and refill[k][0] == robot:
+            slots_walked.append(refill[k][2])
+            k += 1
+        others = np.delete(basic[slot_now] + shift, robot, axis=0)
+        a, b = basic[slots_walked[0]] + shift, basic[slots_walked[-1]] + shift
+        seg = _segment_point_distance(a[None], b[None], others)[0]
+        seg_o = _segment_point_distance(a[None], b[None], obstacles_est)[0]
+        if (seg >= robot_clear).all() and (seg_o >= obstacle_clear).all():
+            legs = [(slots_walked[0], slots_walked[-1])]
+        else:
+            legs = list(zip(slots_walked[:-1], slots_walked[1:], strict=True))
+        for sa, sb in legs:
+            cmd = go_to(basic[sa], basic[sb])
+            end, walked, stopped = noisy_walk(
+                current[robot],
+                cmd.heading,
+                cmd.walk,
+                rn,
+                rng,
+                obstacles=obstacles_true,
+                guard_clearance=guard_clear,
+            )
+            stops += int(stopped)
+            if walked > 0.0:
+                t1 = t + walked / config.max_speed
+                moves.append(Move(robot, current[robot].copy(), end, t, t1))
+                t = t1
+                current[robot] = end
+        slot_now[robot] = slots_walked[-1]
+    path.add_phase("refill", moves)
+    slot_of_robot = np.full(n, -1, dtype=np.int64)
+    for s in range(basic.shape[0]):
+        if holder[s] >= 0:
+            slot_of_robot[holder[s]] = basic_to_final[s]
+    return outcome(direction, shift, slot_of_robot, translation_paths=paths, refill_moves=refill)
+
+
+def _translation_paths(
+    believed: FloatArray,
+    targets: FloatArray,
+    obstacles_est: FloatArray,
+    radius: float,
+    proc: ObstacleProcedure,
+    scale: float = 1.0,
+) -> tuple[list[int], dict[int, FloatArray]] | None:
+    obstacle_clear = 2.0 * radius + scale * proc.obstacle_margin
+    robot_clear = 2.0 * radius + scale * proc.robot_margin
+    n = believed.shape[0]
+    shift = (targets - believed).mean(axis=0)
+    order = [int(i) for i in np.argsort(-(believed @ shift), kind="stable")]
+    where = believed.copy()
+    waypoints: dict[int, FloatArray] = {}
+    for i in order:
+        others = np.delete(where, i, axis=0)
+        centres = np.vstack([obstacles_est, others])
+        clear = np.concatenate(
+            [np.full(obstacles_est.shape[0], obstacle_clear), np.full(n - 1, robot_clear)]
+        )
+        wp = shortest_path(where[i], targets[i], centres, clear)
+        if wp is None:
+            return None
+        waypoints[i] = wp
+        where[i] = targets[i]
+    return order, waypoints
+
+
+def _slot_neighbours(slots_pyramid: FloatArray, spacing: float) -> list[list[int]]:
+    # Neighbouring slots of the lattice: one d_e apart (parent/child, and same-layer neighbours
+    # when phi_e = 30 degrees), or the same-layer neighbours 2 d_e sin(phi_e) apart otherwise.
+    d = np.hypot(*(slots_pyramid[:, None, :] - slots_pyramid[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    same_layer = np.abs(slots_pyramid[:, None, 1] - slots_pyramid[None, :, 1]) < 1e-6 * spacing
+    row_gap = np.where(same_layer, d, np.inf).min(initial=np.inf)
+    out = []
+    for s in range(slots_pyramid.shape[0]):
+        near = np.flatnonzero(
+            (np.abs(d[s] - spacing) < 1e-6 * spacing)
+            | (same_layer[s] & (np.abs(d[s] - row_gap) < 1e-6 * spacing))
+        )
+        out.append([int(x) for x in near])
+    return out
+
+
+def _chain_to_spare(
+    hole: int,
+    holder: IntArray,
+    basic_to_final: IntArray,
+    neighbours: list[list[int]],
+    layer: IntArray,
+) -> list[int] | None:
+    """Slots hole, s1, s2, ..., spare along neighbouring slots (empty or not), the last one held
+    by a robot the final pattern does not need. Breadth-first, preferring slots further back."""
+    prev = {hole: -1}
+    queue = deque([hole])
+    while queue:
+        s = queue.popleft()
+        for nb in sorted(neighbours[s], key=lambda x: (-layer[x], x)):
+            if nb in prev:
+                continue
+            prev[nb] = s
+            if holder[nb] >= 0 and basic_to_final[nb] < 0:
+                chain = [nb]
+                while prev[chain[-1]] != -1:
+                    chain.append(prev[chain[-1]])
+                return chain[::-1]
+            queue.append(nb)
+    return None
+
+
+def choose_basic_plan(plans: list[Plan], obstacles_est: FloatArray) -> Plan:
+    """Among basic plans (robots and obstacles matched), the one whose straight trajectories keep
+    furthest from the (estimated) obstacles; robot-robot safety first, then shorter total length."""
+
+    def score(plan: Plan) -> tuple[bool, float, float]:
+        starts = np.array([t.start for t in plan.trajectories], dtype=np.float64)
+        goals = np.array([t.goal for t in plan.trajectories], dtype=np.float64)
+        clear = float(_segment_point_distance(starts, goals, obstacles_est).min())
+        return bool(plan.stats.safe), clear, -float(plan.stats.total_distance)
+
+    return max(plans, key=score)
+
+
+def walk_basic_pyramid(
+    config: MissionConfig,
+    plan: Plan,
+    path: FleetPath,
+    initial: FloatArray,
+    obstacles_est: FloatArray,
+    obstacles_true: FloatArray,
+    rng: np.random.Generator,
+) -> tuple[int, list[int], FloatArray]:
+    """Step (2) of Section 5.1.2: robots walk to their slots of the basic pyramid.
+
+    A slot closer than ``2 r + obstacle_margin`` to an (estimated) obstacle is not walked to: the
+    robot stops at the nearest point that keeps that clearance, and knows it (its believed position,
+    where the translation starts from).
+
+    A robot whose straight trajectory would pass within ``2 r + obstacle_margin`` of an
+    (estimated) obstacle waits, and so does any robot whose trajectory would pass a waiting one;
+    the others walk the plan's schedule. The waiting robots then walk one at a time on the
+    shortest path around the obstacles and the robots standing.
+
+    Returns (guard stops, waiting robots, believed positions (N, 2) common frame, robot order).
+    """
+    from fleetform.experiments._world import closest_approach
+
+    proc = config.procedure
+    radius = config.radius
+    n = config.robots
+    starts = np.array([t.start for t in plan.trajectories], dtype=np.float64)
+    goals = np.array([t.goal for t in plan.trajectories], dtype=np.float64)
+    t0 = np.array([t.start_time for t in plan.trajectories], dtype=np.float64)
+    dur = np.array([t.duration for t in plan.trajectories], dtype=np.float64)
+    robots = np.array([t.robot for t in plan.trajectories], dtype=np.int64)
+    obstacle_clear = 2.0 * radius + proc.obstacle_margin
+    robot_clear = 2.0 * radius + proc.robot_margin
+    goals = _free_goals(goals, obstacles_est, obstacle_clear, robot_clear)
+    moving = np.ones(n, dtype=bool)
+    if obstacles_est.size:
+        moving &= (
+            _segment_point_distance(starts, goals, obstacles_est).min(axis=1) >= obstacle_clear
+        )
+    times = np.unique(np.concatenate([[0.0], t0, t0 + dur]))
+    for _ in range(n):
+        # Believed positions at the key times, waiting robots standing at their starts.
+        s = np.clip((times[:, None] - t0[None, :]) / np.where(dur > 0, dur, 1.0)[None, :], 0.0, 1.0)
+        s = np.where(moving[None, :], s, 0.0)
+        pos = starts[None, :, :] + s[..., None] * (goals - starts)[None, :, :]
+        waiting = np.flatnonzero(~moving)
+        if waiting.size == 0:
+            break
+        mov = np.flatnonzero(moving)
+        ii, jj = np.meshgrid(mov, waiting, indexing="ij")
+        ii, jj = ii.ravel(), jj.ravel()
+        if ii.size == 0:
+            break
+        d = closest_approach(times, pos[:, ii], pos[:, jj])
+        bad = np.unique(ii[d < robot_clear])
+        if bad.size == 0:
+            break
+        moving[bad] = False
+    guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
+    walk_noise = WalkNoise(
+        config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
+    )
+    stops = 0
+    moves: list[Move] = []
+    current = initial.copy()
+    for k in np.flatnonzero(moving):
+        i = int(robots[k])
+        traj = plan.trajectories[k]
+        cmd = go_to(starts[k], goals[k])
+        end, walked, stopped = noisy_walk(
+            initial[i],
+            cmd.heading,
+            cmd.walk,
+            walk_noise,
+            rng,
+            obstacles=obstacles_true,
+            guard_clearance=guard_clear,
+        )
+        stops += int(stopped)
+        if walked > 0.0:
+            speed = (
+                float(traj.distance) / float(traj.duration)
+                if traj.duration > 0
+                else (config.max_speed)
+            )
+            moves.append(Move(i, initial[i].copy(), end, t0[k], t0[k] + walked / speed))
+            current[i] = end
+    t = float(max((m.t1 for m in moves), default=0.0))
+    believed = np.where(moving[:, None], goals, starts)
+    waiting_robots = [int(robots[k]) for k in np.flatnonzero(~moving)]
+    for k in np.flatnonzero(~moving):
+        i = int(robots[k])
+        others = np.delete(believed, k, axis=0)
+        centres = np.vstack([obstacles_est, others])
+        clear = np.concatenate(
+            [np.full(obstacles_est.shape[0], obstacle_clear), np.full(n - 1, robot_clear)]
+        )
+        wp = shortest_path(starts[k], goals[k], centres, clear)
+        if wp is None:
+            wp = np.vstack([starts[k], goals[k]])
+        for a, b in zip(wp[:-1], wp[1:], strict=True):
+            cmd = go_to(a, b)
+            end, walked, stopped = noisy_walk(
+                current[i],
+                cmd.heading,
+                cmd.walk,
+                walk_noise,
+                rng,
+                obstacles=obstacles_true,
+                guard_clearance=guard_clear,
+            )
+            stops += int(stopped)
+            if walked > 0.0:
+                t1 = t + walked / config.max_speed
+                moves.append(Move(i, current[i].copy(), end, t, t1))
+                t = t1
+                current[i] = end
+        believed[k] = goals[k]
+    path.add_phase("formation", moves)
+    out = np.zeros((n, 2))
+    out[robots] = believed
+    return stops, waiting_robots, out
+
+
+def _free_goals(
+    goals: FloatArray, obstacles_est: FloatArray, obstacle_clear: float, robot_clear: float
+) -> FloatArray:
+    """Goals moved, where an obstacle holds them, to the nearest point clear of every obstacle and
+    of the other goals (searched on rings of 0.05 m steps)."""
+    goals = goals.copy()
+    if obstacles_est.size == 0:
+        return goals
+    angles = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+    unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    for i in range(goals.shape[0]):
+        if np.hypot(*(obstacles_est - goals[i]).T).min() >= obstacle_clear:
+            continue
+        others = np.delete(goals, i, axis=0)
+        for r in np.arange(0.05, 4.0, 0.05):
+            cand = goals[i] + r * unit
+            d_o = np.hypot(*(cand[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1)).min(
+                axis=1
+            )
+            d_r = (
+                np.hypot(*(cand[:, None, :] - others[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+                if others.size
+                else np.full(cand.shape[0], np.inf)
+            )
+            ok = (d_o >= obstacle_clear) & (d_r >= robot_clear)
+            if ok.any():
+                goals[i] = cand[int(np.flatnonzero(ok)[0])]
+                break
+    return goals

@@ -1,0 +1,234 @@
+"""The 2D disc world: robots as discs moving along straight segments, and exact contact checks.
+
+Every robot's path is piecewise linear in time. :class:`FleetPath` stores all paths on one common
+list of key times (between two key times every robot moves at constant velocity), so the closest
+approach of two discs is found exactly on each interval, not only at the sampled instants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Contact", "FleetPath", "Move", "closest_approach", "contact_report"]
+
+FloatArray = NDArray[np.float64]
+
+#: Numerical slack when deciding that two discs overlap (metres).
+CONTACT_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class Move:
+    """One straight walk of one robot: from ``start`` to ``end`` during [t0, t1] seconds.
+
+    ``start`` and ``end`` are (2,) true world positions, metres.
+    """
+
+    robot: int
+    start: FloatArray
+    end: FloatArray
+    t0: float
+    t1: float
+
+
+class FleetPath:
+    """The true paths of N robots, piecewise linear in time.
+
+    Attributes
+    ----------
+    times : (T,) array, seconds, increasing
+    positions : (T, N, 2) array, metres, world frame: every robot's position at each key time.
+    phases : list of (name, t_start, t_end)
+        The mission's phases (``"formation"``, ``"translation"``, ``"refill"``, ``"correction"``).
+    """
+
+    def __init__(self, initial: FloatArray) -> None:
+        initial = np.asarray(initial, dtype=np.float64)
+        self.times = np.zeros(1)
+        self.positions = initial[None, :, :].copy()
+        self.phases: list[tuple[str, float, float]] = []
+
+    @property
+    def n(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def end_time(self) -> float:
+        return float(self.times[-1])
+
+    @property
+    def final(self) -> FloatArray:
+        """(N, 2) positions at the end, metres."""
+        return self.positions[-1].copy()
+
+    def add_phase(self, name: str, moves: list[Move]) -> None:
+        """Append a phase in which each listed move happens; times are relative to the phase start.
+
+        Robots not listed stand still. A robot's moves inside a phase must not overlap in time.
+        """
+        t_base = self.end_time
+        if not moves:
+            self.phases.append((name, t_base, t_base))
+            return
+        t_end = t_base + max(m.t1 for m in moves)
+        new_times = {t_base + m.t0 for m in moves} | {t_base + m.t1 for m in moves} | {t_end}
+        grid = np.array(sorted(t for t in new_times if t > t_base))
+        start = self.positions[-1]
+        pos = np.repeat(start[None, :, :], grid.size, axis=0)
+        by_robot: dict[int, list[Move]] = {}
+        for m in moves:
+            by_robot.setdefault(m.robot, []).append(m)
+        for robot, rmoves in by_robot.items():
+            rmoves.sort(key=lambda m: m.t0)
+            kt = [t_base]
+            kp = [start[robot]]
+            for m in rmoves:
+                kt += [t_base + m.t0, t_base + m.t1]
+                kp += [np.asarray(m.start, dtype=np.float64), np.asarray(m.end, dtype=np.float64)]
+            kt_arr = np.array(kt)
+            kp_arr = np.array(kp)
+            # np.interp needs increasing abscissae: zero-length moves add duplicate times.
+            for axis in range(2):
+                pos[:, robot, axis] = _interp_last(grid, kt_arr, kp_arr[:, axis])
+        self.times = np.concatenate([self.times, grid])
+        self.positions = np.concatenate([self.positions, pos], axis=0)
+        self.phases.append((name, t_base, t_end))
+
+    def at(self, t: float) -> FloatArray:
+        """(N, 2) positions at time ``t`` seconds (clamped to the recorded span)."""
+        t = min(max(t, float(self.times[0])), self.end_time)
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        k = min(max(k, 0), self.times.size - 1)
+        if k == self.times.size - 1:
+            return self.positions[-1].copy()
+        t0, t1 = self.times[k], self.times[k + 1]
+        s = 0.0 if t1 == t0 else (t - t0) / (t1 - t0)
+        return (1.0 - s) * self.positions[k] + s * self.positions[k + 1]
+
+    def phase_positions(self, name: str, which: str = "end") -> FloatArray:
+        """(N, 2) positions at the start or end of the last phase called ``name``."""
+        for pname, t0, t1 in reversed(self.phases):
+            if pname == name:
+                return self.at(t0 if which == "start" else t1)
+        raise KeyError(name)
+
+
+def _interp_last(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
+    # Piecewise-linear interpolation where xp may repeat (an instantaneous jump never happens here,
+    # repeated times carry equal values); the last value wins, beyond the end the value is held.
+    out = np.empty_like(x)
+    for i, t in enumerate(x):
+        k = int(np.searchsorted(xp, t, side="right")) - 1
+        if k >= xp.size - 1:
+            out[i] = fp[-1]
+            continue
+        t0, t1 = xp[k], xp[k + 1]
+        s = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+        out[i] = fp[k] + s * (fp[k + 1] - fp[k])
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """The closest approach found by :func:`contact_report`.
+
+    Attributes
+    ----------
+    min_robot_robot : float
+        Smallest centre-to-centre distance between two robots over the whole motion, metres
+        (inf with fewer than two robots).
+    robot_pair : (int, int)
+        The two robots that came closest (-1, -1 if none).
+    min_robot_obstacle : float
+        Smallest centre-to-centre distance between a robot and an obstacle, metres (inf if none).
+    obstacle_pair : (int, int)
+        (robot, obstacle) that came closest.
+    robot_collisions : list of (int, int)
+        Every pair of robots whose discs overlapped at some time (distance < 2 * radius).
+    obstacle_collisions : list of (int, int)
+        Every (robot, obstacle) whose discs overlapped.
+    """
+
+    min_robot_robot: float
+    robot_pair: tuple[int, int]
+    min_robot_obstacle: float
+    obstacle_pair: tuple[int, int]
+    robot_collisions: list[tuple[int, int]]
+    obstacle_collisions: list[tuple[int, int]]
+
+    @property
+    def collided(self) -> bool:
+        return bool(self.robot_collisions or self.obstacle_collisions)
+
+
+def closest_approach(times: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Exact minimum distance between paths, pair by pair, for piecewise-linear motion.
+
+    Parameters
+    ----------
+    times : (T,) array, seconds (only their order matters)
+    a, b : (T, P, 2) arrays, metres: positions of the two members of P pairs at each key time.
+
+    Returns
+    -------
+    (P,) array: the smallest distance of each pair over [times[0], times[-1]].
+    """
+    rel = np.asarray(a) - np.asarray(b)
+    d_end = np.hypot(rel[..., 0], rel[..., 1]).min(axis=0)
+    if rel.shape[0] < 2:
+        return d_end
+    r0 = rel[:-1]
+    dr = rel[1:] - rel[:-1]
+    dd = (dr * dr).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(dd > 0.0, -(r0 * dr).sum(axis=-1) / np.where(dd > 0.0, dd, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    closest = r0 + s[..., None] * dr
+    d_in = np.hypot(closest[..., 0], closest[..., 1]).min(axis=0)
+    return np.minimum(d_end, d_in)
+
+
+def contact_report(path: FleetPath, radius: float, obstacles: FloatArray | None = None) -> Contact:
+    """Check every robot pair and every robot-obstacle pair over the whole recorded motion.
+
+    Discs of radius ``radius`` overlap when their centres are closer than ``2 * radius``
+    (touching, exactly ``2 * radius``, is not an overlap). Obstacles are static (K, 2) discs of
+    the same radius.
+    """
+    n = path.n
+    limit = 2.0 * radius - CONTACT_TOLERANCE
+    robot_collisions: list[tuple[int, int]] = []
+    obstacle_collisions: list[tuple[int, int]] = []
+    min_rr, pair_rr = np.inf, (-1, -1)
+    if n >= 2:
+        ii, jj = np.triu_indices(n, k=1)
+        d = closest_approach(path.times, path.positions[:, ii], path.positions[:, jj])
+        k = int(np.argmin(d))
+        min_rr, pair_rr = float(d[k]), (int(ii[k]), int(jj[k]))
+        robot_collisions = [
+            (int(i), int(j)) for i, j, dk in zip(ii, jj, d, strict=True) if dk < limit
+        ]
+    min_ro, pair_ro = np.inf, (-1, -1)
+    if obstacles is not None and len(obstacles) > 0:
+        obst = np.asarray(obstacles, dtype=np.float64)
+        kk = obst.shape[0]
+        ri, oi = np.meshgrid(np.arange(n), np.arange(kk), indexing="ij")
+        ri, oi = ri.ravel(), oi.ravel()
+        b = np.broadcast_to(obst[oi][None, :, :], (path.times.size, ri.size, 2))
+        d = closest_approach(path.times, path.positions[:, ri], b)
+        k = int(np.argmin(d))
+        min_ro, pair_ro = float(d[k]), (int(ri[k]), int(oi[k]))
+        obstacle_collisions = [
+            (int(r), int(o)) for r, o, dk in zip(ri, oi, d, strict=True) if dk < limit
+        ]
+    return Contact(
+        min_robot_robot=float(min_rr),
+        robot_pair=pair_rr,
+        min_robot_obstacle=float(min_ro),
+        obstacle_pair=pair_ro,
+        robot_collisions=robot_collisions,
+        obstacle_collisions=obstacle_collisions,
+    )
