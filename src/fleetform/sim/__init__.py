@@ -11,6 +11,7 @@ counter-clockwise from north (theta = 0 faces +y); head yaw positive to the robo
 
 from fleetform.sim._motion import MotionErrorModel
 from fleetform.sim._nao import HEIGHT_M, NECK_Z_M, ROBOT_RADIUS_M
+from fleetform.sim._plot import plot_scene
 from fleetform.sim._room import WALL_HEIGHT_M
 from fleetform.sim._scene import (
     DistractorSpec,
@@ -35,6 +36,7 @@ __all__ = [
     "World",
     "WorldConfig",
     "load_scene",
+    "plot_scene",
     "random_scene",
     "save_scene",
 ]

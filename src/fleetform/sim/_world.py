@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,6 +271,32 @@ class SimRobot:
         return f"SimRobot(index={self._index}, closed={self._closed})"
 
 
+def _import_pybullet() -> Any:
+    """Import pybullet without its build-time banner (it would spoil the CLI's output)."""
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = (os.dup(1), os.dup(2))
+    except (OSError, ValueError):  # no real file descriptors (some IDEs)
+        import pybullet
+
+        return pybullet
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
+            import pybullet
+    finally:
+        for fd, old in zip((1, 2), saved, strict=True):
+            os.dup2(old, fd)
+            os.close(old)
+    return pybullet
+
+
 def _check_head_yaw(deg: float, *, strict: bool) -> float:
     try:
         yaw = float(deg)
@@ -304,8 +331,7 @@ class World:
     def __init__(
         self, config: WorldConfig | None = None, *, rng: np.random.Generator | int | None = None
     ) -> None:
-        import pybullet as pb
-
+        pb = _import_pybullet()
         self.config = config if config is not None else WorldConfig()
         self.config.check()
         self._rng = np.random.default_rng(rng)
@@ -512,8 +538,11 @@ class World:
             if not self._alive[k]:
                 continue
             x, y, th = self.true_pose(k)
+            yaw = math.degrees(self._head[k])
             robots.append(
-                RobotSpec(x=x, y=y, theta_deg=th, head_yaw_deg=math.degrees(self._head[k]))
+                RobotSpec(
+                    x=round(x, 6), y=round(y, 6), theta_deg=round(th, 6), head_yaw_deg=round(yaw, 6)
+                )
             )
         cfg = self.config
         return Scene(
@@ -561,9 +590,12 @@ class World:
             physicsClientId=cid,
         )
         proj = pb.computeProjectionMatrixFOV(vfov, w / h, _NEAR_M, _FAR_M, physicsClientId=cid)
-        # the robot's own head is around the camera: hide it
+        # The camera is inside the robot's own head, and in StandZero its hands reach into the
+        # corners of the view at large head yaws: a robot never sees itself (so its own parts can
+        # never look like a feature that turns with it to a visual compass).
         own = self._bodies[index]
-        pb.changeVisualShape(own, 0, rgbaColor=[1, 1, 1, 0], physicsClientId=cid)
+        for link in (-1, 0):
+            pb.changeVisualShape(own, link, rgbaColor=[1, 1, 1, 0], physicsClientId=cid)
         try:
             _, _, rgba, depth, _ = pb.getCameraImage(
                 w,
@@ -581,7 +613,8 @@ class World:
                 physicsClientId=cid,
             )
         finally:
-            pb.changeVisualShape(own, 0, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+            for link in (-1, 0):
+                pb.changeVisualShape(own, link, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
         out = np.empty((h, w, 3), np.uint8)
         self._room.render(out, eye, R, f, near=_NEAR_M)
         bgr = cv2.cvtColor(np.asarray(rgba, np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2BGR)

@@ -1,0 +1,151 @@
+"""``fleetform sim ...``: look into the simulated world.
+
+``sim_app`` is the Typer group; other stages may add commands to it (``@sim_app.command(...)``)
+before ``register`` is called.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from fleetform.errors import InputError
+
+if TYPE_CHECKING:
+    from fleetform.sim import Scene
+
+sim_app = typer.Typer(
+    help="The simulated NAO world: what a robot's camera sees, the scene from above.",
+    no_args_is_help=True,
+)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``sim`` group to ``app``."""
+    app.add_typer(sim_app, name="sim")
+
+
+SceneOpt = Annotated[
+    Path | None, typer.Option("--scene", help="Scene JSON file (robots, distractors, light).")
+]
+RobotsOpt = Annotated[
+    int | None, typer.Option("--robots", help="Make a random fleet of this many NAOs instead.")
+]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random fleet and the noise.")]
+DistractorsOpt = Annotated[
+    int, typer.Option("--distractors", help="Orange distractors in a random fleet's room.")
+]
+LightOpt = Annotated[
+    float | None, typer.Option("--light", help="Light intensity (1.0 default lab light).")
+]
+NoiseOpt = Annotated[
+    float | None, typer.Option("--noise", help="Camera pixel noise, grey levels (std dev).")
+]
+ResolutionOpt = Annotated[
+    str | None, typer.Option("--resolution", help="Camera resolution: 320x240 or 640x480.")
+]
+SaveSceneOpt = Annotated[
+    Path | None, typer.Option("--save-scene", help="Also write the scene used as JSON.")
+]
+
+
+def _scene(
+    scene: Path | None,
+    robots: int | None,
+    seed: int,
+    distractors: int,
+    light: float | None,
+    noise: float | None,
+    resolution: str | None,
+) -> Scene:
+    from fleetform.sim import load_scene, random_scene
+
+    if (scene is None) == (robots is None):
+        raise InputError("give exactly one of --scene FILE or --robots N")
+    if scene is not None:
+        sc = load_scene(scene)
+    else:
+        assert robots is not None
+        sc = random_scene(robots, seed=seed, n_distractors=distractors)
+    changes = {
+        k: v
+        for k, v in (("light", light), ("noise", noise), ("resolution", resolution))
+        if v is not None
+    }
+    if changes:
+        sc = type(sc).model_validate({**sc.to_json(), **changes})
+    return sc
+
+
+def _save_scene(sc: Scene, path: Path | None) -> None:
+    if path is not None:
+        from fleetform.sim import save_scene
+
+        save_scene(sc, path)
+
+
+@sim_app.command("view")
+def view_cmd(
+    out: Annotated[Path, typer.Option("-o", "--output", help="PNG file to write.")],
+    scene: SceneOpt = None,
+    robots: RobotsOpt = None,
+    seed: SeedOpt = 0,
+    robot: Annotated[int, typer.Option("--robot", help="Whose camera to look through.")] = 0,
+    yaw: Annotated[
+        float | None, typer.Option("--yaw", help="Head yaw, degrees, left positive.")
+    ] = None,
+    distractors: DistractorsOpt = 0,
+    light: LightOpt = None,
+    noise: NoiseOpt = None,
+    resolution: ResolutionOpt = None,
+    save_scene: SaveSceneOpt = None,
+) -> None:
+    """Save what one robot's forehead camera sees."""
+    import cv2
+
+    from fleetform._io import check_writable, write_bytes_atomic
+    from fleetform.sim import World
+
+    sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
+    if not 0 <= robot < len(sc.robots):
+        raise InputError(f"--robot {robot}: the scene has robots 0..{len(sc.robots) - 1}")
+    check_writable(out)
+    with World.from_scene(sc) as world:
+        if yaw is not None:
+            world.robots[robot].set_head_yaw(yaw, strict=True)
+        img = world.robots[robot].capture()
+        sc = world.to_scene().model_copy(update={"seed": sc.seed})
+    ok, png = cv2.imencode(".png", img)
+    if not ok:  # pragma: no cover
+        raise InputError(f"{out}: cannot encode the image")
+    write_bytes_atomic(out, png.tobytes())
+    _save_scene(sc, save_scene)
+    typer.echo(f"wrote {out} ({img.shape[1]}x{img.shape[0]}, robot {robot})")
+
+
+@sim_app.command("scene")
+def scene_cmd(
+    out: Annotated[Path, typer.Option("-o", "--output", help="PNG file to write.")],
+    scene: SceneOpt = None,
+    robots: RobotsOpt = None,
+    seed: SeedOpt = 0,
+    distractors: DistractorsOpt = 0,
+    full_room: Annotated[bool, typer.Option("--full-room", help="Show the whole room.")] = False,
+    save_scene: SaveSceneOpt = None,
+) -> None:
+    """Draw the room and the robots from above."""
+    import io
+
+    from fleetform._io import check_writable, write_bytes_atomic
+    from fleetform.sim import plot_scene
+
+    sc = _scene(scene, robots, seed, distractors, None, None, None)
+    check_writable(out)
+    fig = plot_scene(sc, full_room=full_room)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    write_bytes_atomic(out, buf.getvalue())
+    _save_scene(sc, save_scene)
+    typer.echo(f"wrote {out} ({len(sc.robots)} robots)")

@@ -1,0 +1,105 @@
+"""Top view of a scene: the room, its floor, the robots with heading and camera field of view."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from fleetform.robot import camera_spec
+from fleetform.sim._nao import ROBOT_RADIUS_M
+from fleetform.sim._room import room_textures
+from fleetform.sim._scene import Scene
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["plot_scene"]
+
+_VIEW_RANGE_M = 1.45  # the recognisable range of the paper (Section 3.1.2: [0.5, 1.45] m)
+
+
+def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) -> Figure:
+    """Draw ``scene`` from above; returns a matplotlib Figure (the caller saves it).
+
+    World frame: x east to the right, y north up, metres. Each robot is a white disc of radius
+    ROBOT_RADIUS_M with its index, an arrow along its heading (theta counter-clockwise from north)
+    and a wedge for its forehead camera's horizontal field of view, turned by the head yaw, out to
+    1.45 m. Distractors are orange squares. Unless ``full_room``, the view is cropped to the robots
+    and distractors with a 1.5 m margin.
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle, Rectangle, Wedge
+
+    half = scene.room_size / 2.0
+    fig = Figure(figsize=(6.4, 6.4), dpi=100)
+    ax = fig.add_subplot(1, 1, 1)
+    floor = next(
+        f for f in room_textures(float(scene.room_size), texture_seed) if f.name == "floor"
+    )
+    small = cv2.resize(floor.texture, (512, 512), interpolation=cv2.INTER_AREA)
+    ax.imshow(
+        small[..., ::-1], extent=(-half, half, -half, half), origin="upper", alpha=0.55, zorder=0
+    )
+    ax.add_patch(
+        Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=3, ec="0.25", zorder=1)
+    )
+    hfov = camera_spec(scene.resolution).hfov_deg
+    for k, r in enumerate(scene.robots):
+        look = 90.0 + r.theta_deg + r.head_yaw_deg  # matplotlib angles are from +x
+        ax.add_patch(
+            Wedge(
+                (r.x, r.y),
+                _VIEW_RANGE_M,
+                look - hfov / 2,
+                look + hfov / 2,
+                fc=(0.2, 0.5, 1.0, 0.18),
+                ec=(0.2, 0.4, 0.9, 0.6),
+                lw=0.8,
+                zorder=2,
+            )
+        )
+        ax.add_patch(Circle((r.x, r.y), ROBOT_RADIUS_M, fc="white", ec="0.2", lw=1.2, zorder=3))
+        th = math.radians(r.theta_deg)
+        hx, hy = -math.sin(th), math.cos(th)
+        ax.annotate(
+            "",
+            xy=(r.x + 0.32 * hx, r.y + 0.32 * hy),
+            xytext=(r.x, r.y),
+            arrowprops={"arrowstyle": "-|>", "color": (1.0, 0.35, 0.0), "lw": 2.0},
+            zorder=4,
+        )
+        ax.text(r.x, r.y, str(k), ha="center", va="center", fontsize=8, zorder=5)
+    for d in scene.distractors:
+        ax.add_patch(
+            Rectangle(
+                (d.x - d.size / 2, d.y - d.size / 2),
+                d.size,
+                d.size,
+                fc=(1.0, 0.35, 0.0),
+                ec="0.2",
+                zorder=3,
+            )
+        )
+    pts = [(r.x, r.y) for r in scene.robots] + [(d.x, d.y) for d in scene.distractors]
+    if full_room or not pts:
+        lo_x, hi_x, lo_y, hi_y = -half, half, -half, half
+    else:
+        arr = np.array(pts)
+        lo_x, lo_y = np.maximum(arr.min(axis=0) - 1.5, -half - 0.2)
+        hi_x, hi_y = np.minimum(arr.max(axis=0) + 1.5, half + 0.2)
+        span = max(hi_x - lo_x, hi_y - lo_y)
+        cx, cy = (lo_x + hi_x) / 2, (lo_y + hi_y) / 2
+        lo_x, hi_x, lo_y, hi_y = cx - span / 2, cx + span / 2, cy - span / 2, cy + span / 2
+    ax.set_xlim(lo_x, hi_x)
+    ax.set_ylim(lo_y, hi_y)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
+    n = len(scene.robots)
+    ax.set_title(f"{n} NAO{'s' if n != 1 else ''} in a {scene.room_size:g} m room (top view)")
+    ax.grid(True, alpha=0.3, zorder=1)
+    fig.tight_layout()
+    return fig
