@@ -41,9 +41,9 @@ def _root(
 
 def _register() -> None:
     # One module per stage; each exposes register(app). Heavy imports stay inside the commands.
-    from fleetform._cli import demo, plan
+    from fleetform._cli import demo, plan, sim
 
-    for module in (plan, demo):
+    for module in (plan, demo, sim):
         module.register(app)
 
 
