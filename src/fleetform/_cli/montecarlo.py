@@ -1,0 +1,331 @@
+"""``fleetform montecarlo`` and ``fleetform obstacles``: the simulation study of Section 5.1."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from fleetform.errors import InputError
+
+#: The paper's two noise settings (Section 5.1.1) and its own method (chain localization,
+#: the Section 4.2 assignment, open loop).
+PAPER_SETTINGS = {
+    "setting1": {"distance": 0.1, "trajectory": 0.0, "heading": 0.0},
+    "setting2": {"distance": 0.1, "trajectory": 0.1, "heading": 0.05},
+}
+PAPER_METHOD = {"method": "chain", "strategy": "paper", "schedule": "synchronized"}
+FLEETFORM_METHOD = {"method": "lsq", "strategy": "auto", "schedule": "synchronized"}
+
+
+def _check_out(out: Path) -> None:
+    from fleetform._io import check_writable
+
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    check_writable(out)
+
+
+def _config(**kw: Any) -> Any:
+    from fleetform.experiments import MissionConfig, NoiseModel
+
+    noise = NoiseModel(
+        distance=kw.pop("noise_distance"),
+        trajectory=kw.pop("noise_trajectory"),
+        heading=kw.pop("noise_heading"),
+        theta_e=kw.pop("theta_e"),
+    )
+    return MissionConfig(noise=noise, **kw)
+
+
+def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: str) -> Any:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from fleetform.experiments._study import run_study
+
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        transient=True,
+    ) as bar:
+        task = bar.add_task(label, total=runs)
+        return run_study(
+            config, runs, seed, workers=workers, progress=lambda k: bar.update(task, completed=k)
+        )
+
+
+def _write_study(folder: Path, study: Any, envelope: dict[str, float] | None, title: str) -> None:
+    from fleetform._io import write_bytes_atomic, write_json_atomic
+    from fleetform.experiments._figures import plot_errors
+
+    folder.mkdir(parents=True, exist_ok=True)
+    summary = study.summary()
+    if envelope is not None:
+        summary["paper_envelope"] = envelope
+    write_json_atomic(folder / "summary.json", summary)
+    write_bytes_atomic(folder / "runs.csv", study.csv_text().encode())
+    plot_errors(study, envelope, title).savefig(folder / "errors.png", dpi=110)
+
+
+def _write_examples(path: Path, config: Any, seed: int) -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from fleetform.experiments import simulate_mission
+    from fleetform.experiments._figures import plot_examples
+
+    results = []
+    for n, child in zip((6, 10, 15), np.random.SeedSequence([seed, 16]).spawn(3), strict=True):
+        cfg = dataclasses.replace(config, robots=n)
+        results.append(simulate_mission(cfg, np.random.default_rng(child)))
+    plot_examples(results).savefig(path, dpi=110)
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.1f} %"
+
+
+def paper_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table of the --paper studies beside the paper's envelopes."""
+    lines = [
+        "| setting | method | runs | p90 abs r_d | p95 abs r_d | paper r_d | p90 abs r_phi "
+        "| p95 abs r_phi | paper r_phi | success | collision runs |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        s = r["summary"]
+        env = r["envelope"]
+        lines.append(
+            f"| {r['setting']} | {r['method']} | {s['runs']} | {_pct(s['r_d_abs_p90'])} | "
+            f"{_pct(s['r_d_abs_p95'])} | +-{100 * env['r_d']:.0f} % | {_pct(s['r_phi_abs_p90'])} | "
+            f"{_pct(s['r_phi_abs_p95'])} | +-{100 * env['r_phi']:.0f} % | "
+            f"{100 * s['success_rate']:.1f} % | {s['collision_runs']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``montecarlo`` and ``obstacles`` to ``app``."""
+
+    @app.command("montecarlo")
+    def montecarlo(
+        out: Annotated[
+            Path, typer.Option("--out", "-o", help="Output folder (replaced at the end).")
+        ] = ...,
+        robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 10,
+        runs: Annotated[
+            int, typer.Option("--runs", help="Random initial distributions per study.")
+        ] = 100,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the whole study.")] = 0,
+        noise_distance: Annotated[
+            float,
+            typer.Option(
+                "--noise-distance", help="delta_d_ij: relative position error, disc radius / d_e."
+            ),
+        ] = 0.1,
+        noise_trajectory: Annotated[
+            float,
+            typer.Option(
+                "--noise-trajectory", help="delta_d_i: walked distance error, +- fraction of d_e."
+            ),
+        ] = 0.1,
+        noise_heading: Annotated[
+            float,
+            typer.Option(
+                "--noise-heading", help="delta_eta_i: heading error, +- fraction of theta_e."
+            ),
+        ] = 0.05,
+        theta_e: Annotated[
+            float, typer.Option("--theta-e", help="theta_e, radians (read as 1 rad).")
+        ] = 1.0,
+        obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 0,
+        closed_loop: Annotated[
+            bool,
+            typer.Option("--closed-loop", help="Followers re-measure their parent and correct."),
+        ] = False,
+        method: Annotated[
+            str, typer.Option("--method", help="Localization: lsq or chain.")
+        ] = "lsq",
+        strategy: Annotated[
+            str, typer.Option("--strategy", help="Planner assignment strategy.")
+        ] = "auto",
+        schedule: Annotated[
+            str, typer.Option("--schedule", help="Planner schedule.")
+        ] = "synchronized",
+        workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 1,
+        paper: Annotated[
+            bool,
+            typer.Option(
+                "--paper", help="Both paper settings, paper method and fleetform's, + table."
+            ),
+        ] = False,
+    ) -> None:
+        """Monte-Carlo study of the whole method on random fleets (paper Section 5.1, Figs. 15-16).
+
+        Writes summary.json, runs.csv, errors.png and examples.png to OUT.
+        """
+        import dataclasses
+        import time
+
+        from fleetform._io import atomic_dir, write_bytes_atomic, write_json_atomic
+        from fleetform.experiments._study import PAPER_ENVELOPES
+
+        if runs < 1:
+            raise InputError(f"--runs: must be at least 1, got {runs}")
+        if runs > 1_000_000:
+            raise InputError(f"--runs: at most 1000000, got {runs}")
+        if not 1 <= workers <= 256:
+            raise InputError(f"--workers: must be within 1..256, got {workers}")
+        if not 0 <= seed < 2**63:
+            raise InputError(f"--seed: must be within 0..2**63-1, got {seed}")
+        for name, value in (
+            ("--noise-distance", noise_distance),
+            ("--noise-trajectory", noise_trajectory),
+            ("--noise-heading", noise_heading),
+            ("--theta-e", theta_e),
+        ):
+            if not math.isfinite(value):
+                raise InputError(f"{name}: must be a finite number, got {value}")
+        base = _config(
+            robots=robots,
+            obstacles=obstacles,
+            noise_distance=noise_distance,
+            noise_trajectory=noise_trajectory,
+            noise_heading=noise_heading,
+            theta_e=theta_e,
+            closed_loop=closed_loop,
+            method=method,
+            strategy=strategy,
+            schedule=schedule,
+        )
+        _check_out(out)
+        started = time.perf_counter()
+        if not paper:
+            with atomic_dir(out) as tmp:
+                study = _run_with_progress(base, runs, seed, workers, "montecarlo")
+                _write_study(tmp, study, None, f"{robots} robots, {runs} runs, seed {seed}")
+                _write_examples(tmp / "examples.png", base, seed)
+            s = study.summary()
+            typer.echo(
+                f"{runs} runs of {robots} robots in {time.perf_counter() - started:.1f} s: "
+                f"success {100 * s['success_rate']:.1f} %, collision runs {s['collision_runs']}, "
+                f"|r_d| p50/p95 {_pct(s['r_d_abs_p50'])}/{_pct(s['r_d_abs_p95'])}, "
+                f"|r_phi| p50/p95 {_pct(s['r_phi_abs_p50'])}/{_pct(s['r_phi_abs_p95'])} -> {out}"
+            )
+            return
+        rows = []
+        with atomic_dir(out) as tmp:
+            for setting, levels in PAPER_SETTINGS.items():
+                noise = dataclasses.replace(base.noise, **levels)
+                for label, how in (("paper", PAPER_METHOD), ("fleetform", FLEETFORM_METHOD)):
+                    cfg = dataclasses.replace(base, noise=noise, closed_loop=False, **how)
+                    study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
+                    env = PAPER_ENVELOPES[setting]
+                    _write_study(tmp / f"{setting}-{label}", study, env, f"{setting}, {label}")
+                    rows.append(
+                        {
+                            "setting": setting,
+                            "method": f"{label} ({how['method']}, {how['strategy']})",
+                            "envelope": env,
+                            "summary": study.summary(),
+                        }
+                    )
+            table = paper_table(rows)
+            write_bytes_atomic(tmp / "paper_table.md", table.encode())
+            write_json_atomic(tmp / "paper.json", rows)
+            _write_examples(
+                tmp / "examples.png",
+                dataclasses.replace(
+                    base, noise=dataclasses.replace(base.noise, **PAPER_SETTINGS["setting2"])
+                ),
+                seed,
+            )
+        typer.echo(table, nl=False)
+        typer.echo(f"({time.perf_counter() - started:.1f} s) -> {out}")
+
+    @app.command("obstacles")
+    def obstacles_cmd(
+        out: Annotated[
+            Path, typer.Option("--out", "-o", help="Output folder (replaced at the end).")
+        ] = ...,
+        robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 8,
+        obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the mission.")] = 0,
+        noise_distance: Annotated[float, typer.Option("--noise-distance")] = 0.1,
+        noise_trajectory: Annotated[float, typer.Option("--noise-trajectory")] = 0.1,
+        noise_heading: Annotated[float, typer.Option("--noise-heading")] = 0.05,
+        theta_e: Annotated[float, typer.Option("--theta-e")] = 1.0,
+        closed_loop: Annotated[bool, typer.Option("--closed-loop")] = False,
+        method: Annotated[str, typer.Option("--method")] = "lsq",
+    ) -> None:
+        """One mission among static obstacles, drawn as Fig. 17's six panels (Section 5.1.2).
+
+        Writes obstacles.png and run.json to OUT.
+        """
+        import numpy as np
+
+        from fleetform._io import atomic_dir, write_json_atomic
+        from fleetform.experiments import simulate_mission
+        from fleetform.experiments._figures import plot_obstacle_run
+
+        if obstacles < 1:
+            raise InputError(f"--obstacles: must be at least 1, got {obstacles}")
+        if not 0 <= seed < 2**63:
+            raise InputError(f"--seed: must be within 0..2**63-1, got {seed}")
+        config = _config(
+            robots=robots,
+            obstacles=obstacles,
+            noise_distance=noise_distance,
+            noise_trajectory=noise_trajectory,
+            noise_heading=noise_heading,
+            theta_e=theta_e,
+            closed_loop=closed_loop,
+            method=method,
+        )
+        _check_out(out)
+        result = simulate_mission(config, np.random.default_rng(seed))
+        o = result.obstacle
+        md, mp = result.errors.max_abs()
+        record = {
+            "seed": seed,
+            "success": result.success,
+            "failure": result.failure,
+            "direction": o.direction if o else "none",
+            "shift": [float(v) for v in o.shift] if o else [0.0, 0.0],
+            "areas": o.areas if o else {},
+            "refill_moves": [list(m) for m in o.refill_moves] if o else [],
+            "r_d": [float(v) for v in result.errors.r_d],
+            "r_phi": [float(v) for v in result.errors.r_phi],
+            "r_d_abs_max": md,
+            "r_phi_abs_max": mp,
+            "min_robot_robot": result.contact.min_robot_robot,
+            "min_robot_obstacle": result.contact.min_robot_obstacle,
+            "collided": result.contact.collided,
+            "guard_stops": result.guard_stops,
+            "parameters": config.to_dict(),
+        }
+        with atomic_dir(out) as tmp:
+            write_json_atomic(tmp / "run.json", json.loads(json.dumps(record, default=_plain)))
+            plot_obstacle_run(result).savefig(tmp / "obstacles.png", dpi=110)
+        typer.echo(
+            f"{robots} robots, {obstacles} obstacles, seed {seed}: "
+            f"{'success' if result.success else 'failed'}; direction {record['direction']}, "
+            f"max |r_d| {100 * md:.1f} %, max |r_phi| {100 * mp:.1f} %, closest robot-obstacle "
+            f"{result.contact.min_robot_obstacle:.2f} m -> {out}"
+        )
+
+
+def _plain(x: Any) -> Any:
+    import numpy as np
+
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
