@@ -9,11 +9,12 @@ import cv2
 import numpy as np
 
 from fleetform.robot import camera_spec
-from fleetform.sim._nao import ROBOT_RADIUS_M
+from fleetform.sim._nao import NECK_Z_M, PALETTE_RGB, ROBOT_RADIUS_M, body_boxes, head_boxes
 from fleetform.sim._room import room_textures
 from fleetform.sim._scene import Scene
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 __all__ = ["plot_scene"]
@@ -21,14 +22,34 @@ __all__ = ["plot_scene"]
 _VIEW_RANGE_M = 1.45  # the recognisable range of the paper (Section 3.1.2: [0.5, 1.45] m)
 
 
+def _draw_nao(ax: Axes, x: float, y: float, theta: float, head_yaw: float) -> None:
+    """A NAO seen from above: its boxes in their colours, the lower ones first."""
+    from matplotlib.patches import Polygon
+
+    parts = [(b, theta, 0.0) for b in body_boxes()]
+    parts += [(b, theta + head_yaw, NECK_Z_M) for b in head_boxes()]
+    parts.sort(key=lambda p: p[2] + p[0].center[2] + p[0].half[2])
+    for z, (b, ang, _dz) in enumerate(parts):
+        right = np.array([math.cos(ang), math.sin(ang)])
+        fwd = np.array([-math.sin(ang), math.cos(ang)])
+        corners = [
+            np.array([x, y])
+            + (b.center[0] + sx * b.half[0]) * right
+            + (b.center[1] + sy * b.half[1]) * fwd
+            for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+        ]
+        rgb = tuple(c / 255 for c in PALETTE_RGB[b.color])
+        ax.add_patch(Polygon(corners, closed=True, fc=rgb, ec="0.35", lw=0.3, zorder=4 + z * 0.01))
+
+
 def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) -> Figure:
     """Draw ``scene`` from above; returns a matplotlib Figure (the caller saves it).
 
-    World frame: x east to the right, y north up, metres. Each robot is a white disc of radius
-    ROBOT_RADIUS_M with its index, an arrow along its heading (theta counter-clockwise from north)
-    and a wedge for its forehead camera's horizontal field of view, turned by the head yaw, out to
-    1.45 m. Distractors are orange squares. Unless ``full_room``, the view is cropped to the robots
-    and distractors with a 1.5 m margin.
+    World frame: x east to the right, y north up, metres. Each robot is drawn from above (feet,
+    arms stretched forward along its heading, orange shoulder caps and head band) in a dashed disc
+    of radius ROBOT_RADIUS_M, its index behind it, and a wedge for its forehead camera's horizontal
+    field of view, turned by the head yaw, out to 1.45 m. Distractors are orange squares. Unless
+    ``full_room``, the view is cropped to the robots and distractors with a 1.5 m margin.
     """
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Rectangle, Wedge
@@ -61,17 +82,22 @@ def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) 
                 zorder=2,
             )
         )
-        ax.add_patch(Circle((r.x, r.y), ROBOT_RADIUS_M, fc="white", ec="0.2", lw=1.2, zorder=3))
+        ax.add_patch(
+            Circle((r.x, r.y), ROBOT_RADIUS_M, fill=False, ec="0.2", lw=0.8, ls="--", zorder=3)
+        )
+        _draw_nao(ax, r.x, r.y, math.radians(r.theta_deg), math.radians(r.head_yaw_deg))
         th = math.radians(r.theta_deg)
         hx, hy = -math.sin(th), math.cos(th)
-        ax.annotate(
-            "",
-            xy=(r.x + 0.32 * hx, r.y + 0.32 * hy),
-            xytext=(r.x, r.y),
-            arrowprops={"arrowstyle": "-|>", "color": (1.0, 0.35, 0.0), "lw": 2.0},
-            zorder=4,
+        ax.text(
+            r.x - 0.26 * hx,
+            r.y - 0.26 * hy,
+            str(k),
+            ha="center",
+            va="center",
+            fontsize=9,
+            zorder=30,
+            bbox={"boxstyle": "circle,pad=0.15", "fc": "white", "ec": "0.3", "lw": 0.6},
         )
-        ax.text(r.x, r.y, str(k), ha="center", va="center", fontsize=8, zorder=5)
     for d in scene.distractors:
         ax.add_patch(
             Rectangle(
