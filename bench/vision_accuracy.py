@@ -1,0 +1,208 @@
+"""Vision accuracy and speed on rendered scenes (issue 6).
+
+Scenes from the simulated world with this script's own seeds: one observer NAO, a target NAO at
+0.5-1.45 m with any orientation and a bearing inside the centre part, sometimes a second NAO in
+front partly hiding it, orange distractor cubes, varied light and sensor noise. Prints recall,
+precision, distance error (median, 95th percentile), orientation error, and milliseconds per frame
+for the fast and the paper methods (the paper method on every ``--paper-every``-th frame only: it
+is slow), the speed ratio on cluttered frames (8 or more tuples), and whether fast, paper and the
+unpruned tuple groups make the same decisions.
+
+    python bench/vision_accuracy.py [--worlds 6] [--per-world 40] [--paper-every 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import cv2
+import numpy as np
+
+from fleetform.errors import InputError
+from fleetform.sim import World, WorldConfig
+from fleetform.vision import (
+    Recognizer,
+    default_dbase,
+    neighbour_polar,
+    segment,
+)
+
+SEED = 20261213
+CENTRE_BEARING_DEG = 10.0  # well inside the centre part (+-16.4 deg at 320 x 240)
+MATCH_BEARING_DEG = 4.0
+
+
+def _wrap(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def _direction(angle_deg: float) -> np.ndarray:
+    t = math.radians(angle_deg)
+    return np.array([-math.sin(t), math.cos(t)])
+
+
+def _place_scene(world: World, rng: np.random.Generator, occlude: bool) -> list[dict]:
+    """Move the observer (robot 0), the target (1) and the occluder (2); return the ground truth."""
+    for _ in range(200):
+        obs_xy = rng.uniform(-2.5, 2.5, 2)
+        obs_t = float(rng.uniform(0, 360))
+        d = float(rng.uniform(0.5, 1.45))
+        b = float(rng.uniform(-CENTRE_BEARING_DEG, CENTRE_BEARING_DEG))
+        tgt_xy = obs_xy + d * _direction(obs_t + b)
+        tgt_t = float(rng.uniform(0, 360))
+        truth = [dict(d=d, bearing=b, rel=_wrap(tgt_t - (obs_t + b)) % 360.0, required=True)]
+        occ_xy = np.array([4.3, -4.3])  # parked in a corner, out of view
+        occ_t = 0.0
+        if occlude and d > 0.9:
+            d2 = float(rng.uniform(0.5, d - 0.35))
+            b2 = b + float(rng.choice([-1, 1]) * rng.uniform(7.0, 13.0))
+            occ_xy = obs_xy + d2 * _direction(obs_t + b2)
+            occ_t = float(rng.uniform(0, 360))
+            # Required only well inside the centre part; a detection of it counts as true anyway.
+            truth.append(
+                dict(
+                    d=d2,
+                    bearing=b2,
+                    rel=_wrap(occ_t - (obs_t + b2)) % 360,
+                    required=abs(b2) <= CENTRE_BEARING_DEG + 2,
+                )
+            )
+        try:
+            world.set_pose(2, 4.3, 4.3, 0.0)
+            world.set_pose(1, -4.3, 4.3, 0.0)
+            world.set_pose(0, float(obs_xy[0]), float(obs_xy[1]), obs_t)
+            world.set_pose(1, float(tgt_xy[0]), float(tgt_xy[1]), tgt_t)
+            world.set_pose(2, float(occ_xy[0]), float(occ_xy[1]), occ_t)
+        except InputError:
+            continue
+        return truth
+    raise RuntimeError("could not place a scene")
+
+
+def _decision(dets: list) -> list[tuple]:
+    return [(d.mask_index, d.members, d.scale, d.box) for d in dets]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--worlds", type=int, default=6)
+    ap.add_argument("--per-world", type=int, default=40)
+    ap.add_argument("--paper-every", type=int, default=4)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    rng = np.random.default_rng(SEED)
+    rec = Recognizer(dbase=default_dbase())
+    rec.warm()
+    db = default_dbase()
+    rows = []
+    for w in range(args.worlds):
+        light = float(rng.uniform(0.6, 1.3))
+        noise = float(rng.choice([0.0, 2.0, 4.0]))
+        cfg = WorldConfig(light=light, noise=noise, walk_errors=False, texture_seed=w)
+        with World(cfg, rng=SEED + w) as world:
+            world.add_robot(0.0, -4.0, 0.0)
+            world.add_robot(-4.3, 4.3, 0.0)
+            world.add_robot(4.3, 4.3, 0.0)
+            for _ in range(int(rng.integers(3, 7))):
+                try:
+                    world.add_distractor(
+                        float(rng.uniform(-3, 3)),
+                        float(rng.uniform(-3, 3)),
+                        float(rng.uniform(0.05, 0.4)),
+                    )
+                except InputError:
+                    pass
+            cam = world.robots[0].camera
+            for s in range(args.per_world):
+                truth = _place_scene(world, rng, occlude=bool(rng.random() < 0.35))
+                img = world.robots[0].capture()
+                t0 = time.perf_counter()
+                dets = rec.recognize(img, "fast")
+                t_fast = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                seg = segment(img)
+                t_seg = time.perf_counter() - t0
+                row = dict(truth=truth, dets=dets, t_fast=t_fast, t_seg=t_seg, tuples=seg.count)
+                row["unpruned"] = _decision(rec.recognize(img, "fast", prune=False)) == _decision(
+                    dets
+                )
+                if s % args.paper_every == 0:
+                    t0 = time.perf_counter()
+                    pdets = rec.recognize(img, "paper")
+                    row["t_paper"] = time.perf_counter() - t0
+                    row["agree"] = _decision(pdets) == _decision(dets)
+                rows.append(row)
+    # -- scoring
+    n_truth = n_hit = n_det = n_true_det = 0
+    d_err, o_err = [], []
+    for row in rows:
+        used = set()
+        for det in row["dets"]:
+            n_det += 1
+            dist = db.distance(det.orientation_deg, det.scale, det.side)
+            dist, bearing = neighbour_polar(dist, det.centre[0], 0.0, 320, cam.focal_px)
+            best = None
+            for j, t in enumerate(row["truth"]):
+                if j not in used and abs(t["bearing"] - bearing) < MATCH_BEARING_DEG:
+                    if best is None or abs(t["bearing"] - bearing) < abs(
+                        row["truth"][best]["bearing"] - bearing
+                    ):
+                        best = j
+            if best is None:
+                continue
+            used.add(best)
+            n_true_det += 1
+            t = row["truth"][best]
+            d_err.append(abs(dist - t["d"]))
+            o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
+        n_truth += sum(t["required"] for t in row["truth"])
+        n_hit += sum(row["truth"][j]["required"] for j in used)
+    d_err_a, o_err_a = np.array(d_err), np.array(o_err)
+    t_fast = np.array([r["t_fast"] for r in rows]) * 1e3
+    t_seg = np.array([r["t_seg"] for r in rows]) * 1e3
+    paper = [r for r in rows if "t_paper" in r]
+    t_paper = np.array([r["t_paper"] for r in paper]) * 1e3
+    clutter = [r for r in paper if r["tuples"] >= 8]
+    print(
+        f"frames {len(rows)} (paper method on {len(paper)}), ground-truth NAOs {n_truth}, "
+        f"detections {n_det}"
+    )
+    print()
+    print("| metric | measured | target |")
+    print("|---|---:|---:|")
+    print(f"| recall | {100 * n_hit / n_truth:.1f} % | >= 98 % |")
+    print(f"| precision | {100 * n_true_det / max(n_det, 1):.1f} % | >= 99 % |")
+    print(f"| distance error median | {np.median(d_err_a):.3f} m | |")
+    print(f"| distance error p95 | {np.percentile(d_err_a, 95):.3f} m | <= 0.05 m |")
+    print(f"| orientation error median | {np.median(o_err_a):.1f} deg | |")
+    print(f"| orientation within 10 deg | {100 * np.mean(o_err_a <= 10):.1f} % | >= 90 % |")
+    print(
+        f"| orientation within 10 deg or 180 +- 10 | "
+        f"{100 * np.mean((o_err_a <= 10) | (o_err_a >= 170)):.1f} % | |"
+    )
+    print(
+        f"| fast: ms per frame (median / p95), incl. segmentation | {np.median(t_fast):.2f} / "
+        f"{np.percentile(t_fast, 95):.2f} | |"
+    )
+    print(f"| fast: frames per second (median frame) | {1e3 / np.median(t_fast):.0f} | >= 200 |")
+    print(f"| segmentation alone: ms per frame (median) | {np.median(t_seg):.2f} | |")
+    print(
+        f"| paper: ms per frame (median / p95) | {np.median(t_paper):.1f} / "
+        f"{np.percentile(t_paper, 95):.1f} | |"
+    )
+    if clutter:
+        ratio = np.median([r["t_paper"] / r["t_fast"] for r in clutter])
+        print(
+            f"| cluttered frames (>= 8 tuples): paper / fast time, median over {len(clutter)} | "
+            f"{ratio:.1f}x | >= 10x |"
+        )
+    agree = sum(r["agree"] for r in paper)
+    print(f"| fast and paper make the same decisions | {agree} / {len(paper)} frames | all |")
+    unpr = sum(r["unpruned"] for r in rows)
+    print(f"| tuple-group pruning changes no decision | {unpr} / {len(rows)} frames | all |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,202 @@
+"""``fleetform vision ...``: recognise NAOs in an image, the compass between two images, and the
+generation of the M-base and D-base in the simulated world."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from fleetform.errors import InputError
+
+vision_app = typer.Typer(
+    help="Recognise NAOs in images, measure turns between images, build the M-base and D-base.",
+    no_args_is_help=True,
+)
+
+#: The part of the paper's Table 1 it prints (a, b, theta).
+PAPER_TABLE1 = [
+    (0.5044, 0.1095, 0),
+    (0.5167, 0.09141, 5),
+    (0.5146, 0.09774, 10),
+    (0.5068, 0.1037, 15),
+    (0.5032, 0.1053, 20),
+    (0.4908, 0.1258, 25),
+]
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``vision`` group to ``app``."""
+    app.add_typer(vision_app, name="vision")
+
+
+@vision_app.command("recognize")
+def recognize_cmd(
+    image: Annotated[Path, typer.Argument(help="Image file (PNG, JPEG, ...).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the detections as JSON.")] = False,
+    annotate: Annotated[
+        Path | None,
+        typer.Option("--annotate", help="Write the image with boxes, orientation and distance."),
+    ] = None,
+    method: Annotated[str, typer.Option(help="Recogniser: 'fast' (default) or 'paper'.")] = "fast",
+    mbase: Annotated[Path | None, typer.Option(help="M-base file (default: shipped).")] = None,
+    dbase: Annotated[Path | None, typer.Option(help="D-base file (default: shipped).")] = None,
+) -> None:
+    """Find the NAOs in one image: orientation, scale r_g, confidence, box and distance."""
+    from fleetform.vision import (
+        Recognizer,
+        default_dbase,
+        default_mbase,
+        load_dbase,
+        load_mbase,
+        read_image,
+    )
+
+    if method not in ("fast", "paper"):
+        raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
+    mb = load_mbase(mbase) if mbase else default_mbase()
+    db = load_dbase(dbase) if dbase else default_dbase()
+    img = read_image(image)
+    rec = Recognizer(mb, dbase=db)
+    dets = rec.recognize(img, "paper" if method == "paper" else "fast")
+    if annotate is not None:
+        _annotate(img, dets, annotate)
+    if as_json:
+        typer.echo(json.dumps({"image": str(image), "detections": [d.to_json() for d in dets]}))
+        return
+    if not dets:
+        typer.echo(f"{image}: no NAO")
+        return
+    typer.echo(f"{image}: {len(dets)} NAO(s)")
+    for i, d in enumerate(dets):
+        dist = "?" if d.distance_m is None else f"{d.distance_m:.3f} m"
+        typer.echo(
+            f"  [{i}] orientation {d.orientation_deg:5.1f} deg{' (side)' if d.side else ''}, "
+            f"distance {dist}, scale {d.scale:.2f}, confidence {d.confidence:.3f}, "
+            f"box {d.box}, centre ({d.centre[0]:.1f}, {d.centre[1]:.1f})"
+        )
+
+
+def _annotate(img: object, dets: list, out: Path) -> None:  # type: ignore[type-arg]
+    import cv2
+    import numpy as np
+
+    from fleetform._io import write_bytes_atomic
+
+    canvas = np.array(img, copy=True)
+    for d in dets:
+        x, y, w, h = d.box
+        cv2.rectangle(canvas, (x, y), (x + w, y + h), (0, 255, 0), 1)
+        u = int(round(d.centre[0]))
+        cv2.line(canvas, (u, y), (u, y + h), (255, 255, 0), 1)
+        dist = "" if d.distance_m is None else f" {d.distance_m:.2f}m"
+        label = f"{d.orientation_deg:.0f}deg{dist}"
+        cv2.putText(
+            canvas, label, (x, max(10, y - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 0), 1
+        )
+    ok, buf = cv2.imencode(".png", canvas)
+    if not ok:
+        raise InputError(f"{out}: could not encode the annotated image")
+    write_bytes_atomic(out, buf.tobytes())
+
+
+@vision_app.command("compass")
+def compass_cmd(
+    image_a: Annotated[Path, typer.Argument(help="The earlier image.")],
+    image_b: Annotated[Path, typer.Argument(help="The later image (same head yaw).")],
+    hfov: Annotated[float, typer.Option(help="Horizontal field of view, degrees.")] = 60.9,
+    gyro: Annotated[
+        float | None, typer.Option(help="The gyro's reading of the same turn, degrees.")
+    ] = None,
+    method: Annotated[str, typer.Option(help="'bearing' (default) or 'affine'.")] = "bearing",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the reading as JSON.")] = False,
+) -> None:
+    """The robot's turn between two images (positive = to the left), with its quality."""
+    import math
+
+    from fleetform.vision import CompassParams, estimate_rotation, read_image
+
+    if not 1.0 < hfov < 179.0:
+        raise InputError(f"--hfov: must be between 1 and 179 degrees, got {hfov}")
+    a = read_image(image_a)
+    b = read_image(image_b)
+    focal = (a.shape[1] / 2.0) / math.tan(math.radians(hfov) / 2.0)
+    r = estimate_rotation(a, b, focal, gyro_deg=gyro, params=CompassParams(method=method))
+    if as_json:
+        typer.echo(json.dumps(r.to_json()))
+        return
+    vis = "none" if r.visual_deg is None else f"{r.visual_deg:+.2f} deg"
+    state = "accepted" if r.accepted else "REFUSED (" + ", ".join(r.flags) + ")"
+    used = "n/a" if math.isnan(r.delta_deg) else f"{r.delta_deg:+.2f} deg"
+    typer.echo(
+        f"turn {used} (visual {vis}, {state}); keypoints {r.keypoints}, matches {r.matches}, "
+        f"inliers {r.inliers}, matched {100 * r.matched_fraction:.0f} %"
+    )
+
+
+@vision_app.command("mbase")
+def mbase_cmd(
+    output: Annotated[Path, typer.Option("-o", "--output", help="M-base file to write (.npz).")],
+    resolution: Annotated[str, typer.Option(help="Camera resolution of the masks.")] = "320x240",
+) -> None:
+    """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks)."""
+    from rich.progress import Progress
+
+    from fleetform._io import check_writable
+    from fleetform.vision import save_mbase
+    from fleetform.vision._calibrate import build_mbase
+
+    check_writable(output)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("M-base", total=74)
+        mb = build_mbase(resolution=resolution, progress=lambda i, n: bar.update(task, completed=i))
+    save_mbase(mb, output)
+    typer.echo(f"{output}: {mb.count} masks ({int(mb.side.sum())} side), {mb.image_size} px")
+
+
+@vision_app.command("dbase")
+def dbase_cmd(
+    output: Annotated[Path, typer.Option("-o", "--output", help="D-base file to write (.json).")],
+    mbase: Annotated[Path | None, typer.Option(help="M-base file (default: shipped).")] = None,
+) -> None:
+    """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
+    from rich.progress import Progress
+
+    from fleetform._io import check_writable
+    from fleetform.vision import default_mbase, load_mbase, save_dbase
+    from fleetform.vision._calibrate import build_dbase
+
+    check_writable(output)
+    mb = load_mbase(mbase) if mbase else default_mbase()
+    with Progress(transient=True) as bar:
+        task = bar.add_task("D-base", total=mb.count)
+        db = build_dbase(mb, progress=lambda i, n: bar.update(task, completed=i))
+    save_dbase(db, output)
+    typer.echo(f"{output}: {len(db.a)} coefficient pairs")
+    typer.echo(table1(db))
+
+
+def table1(db: object) -> str:
+    """Our D-base's first rows beside the paper's Table 1 (a, b, theta)."""
+    from fleetform.vision import DistanceModel
+
+    assert isinstance(db, DistanceModel)
+    lines = [
+        "| theta | paper a | paper b | ours a | ours b | ours rmse (m) | n |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for a, b, t in PAPER_TABLE1:
+        k = db.entry(float(t))
+        lines.append(
+            f"| {t} | {a:.4f} | {b:.4g} | {db.a[k]:.4f} | {db.b[k]:.4f} | {db.rmse_m[k]:.4f} |"
+            f" {db.n[k]} |"
+        )
+    main = ~db.side
+    lines.append(
+        f"| all 72 | | | {db.a[main].mean():.4f} +- {db.a[main].std():.4f} |"
+        f" {db.b[main].mean():.4f} +- {db.b[main].std():.4f} | {db.rmse_m[main].max():.4f} (max)"
+        f" | {int(db.n[main].min())} (min) |"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,94 @@
+"""Parameters of the vision stage, with the paper's defaults (Section 3 and 5.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from fleetform.errors import InputError
+
+__all__ = ["VisionParams"]
+
+
+@dataclass(frozen=True, slots=True)
+class VisionParams:
+    """Everything the recogniser needs to know besides the M-base.
+
+    Attributes
+    ----------
+    hsv_low, hsv_high : (3,) int
+        Orange range in OpenCV's HSV scale (H 0-180, S and V 0-255), Section 3.1.1.
+    blur_ksize : int
+        Side of the Gaussian filter applied to the binary segmentation (odd, pixels at 320 x 240,
+        scaled with the image width).
+    morph_ksize : int
+        Side of the elliptic structuring element of the closing and the opening (pixels at 320 x
+        240).
+    min_tuple_fraction : float
+        Tiny-blob rule: a tuple (connected component) covering less than this fraction of the image
+        is dropped (0.0003 is 23 px at 320 x 240, while the smallest NAO part at 1.45 m, a shoulder
+        cap, covers about 150 px).
+    max_tuples : int
+        Pruning rule: only the ``max_tuples`` largest tuples of the centre part form tuple groups.
+    aspect_slack : float
+        Pruning rule: a tuple group's box aspect ratio (width / height) must lie within the M-base's
+        range of mask aspect ratios widened by this factor either way.
+    lambda_threshold : float
+        Confidence threshold lambda_th (0.6 in the paper).
+    two_sided : bool
+        Beyond the paper: also require that the placed mask explains the group's own pixels,
+        ``kappa = sqrt(a / (g * g)) >= lambda_threshold``, and rank by ``sqrt(lambda * kappa)``.
+        The paper's lambda alone (``False``) accepts any solid orange blob.
+    side_width_ratio : float or None
+        Side rule r_w = w_f / w_i of Section 5.2.2(i): with a value (the paper's is 0.225) a 2-tuple
+        group is a "side" candidate only when narrower than this fraction of the image width. Off
+        (None) by default: the width of a NAO grows as it comes closer, and at 0.5-0.6 m NAOs at
+        orientations 60-75 and 270-285 degrees show two tuples (the far shoulder hidden) while being
+        wider than 0.225 of the image, so the fixed rule loses them.
+    centre_fraction : float
+        The "centre part" of the image: groups are valid only when the centre of their box lies in
+        the middle ``centre_fraction`` of the width (Section 3.1.3, remarks).
+    scale_min, scale_max, scale_step : float
+        The scale search of Algorithm 1: r_g in [0.01, 1.5] by 0.01.
+    """
+
+    hsv_low: tuple[int, int, int] = (2, 170, 50)
+    hsv_high: tuple[int, int, int] = (10, 255, 255)
+    blur_ksize: int = 3
+    morph_ksize: int = 3
+    min_tuple_fraction: float = 0.0003
+    max_tuples: int = 10
+    aspect_slack: float = 1.3
+    lambda_threshold: float = 0.6
+    two_sided: bool = True
+    side_width_ratio: float | None = None
+    centre_fraction: float = 0.5
+    scale_min: float = 0.01
+    scale_max: float = 1.5
+    scale_step: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("hsv_low", "hsv_high"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(0 <= int(c) <= 255 for c in v):
+                raise InputError(f"VisionParams.{name}: expected 3 values in 0..255, got {v}")
+        if self.blur_ksize < 1 or self.morph_ksize < 1:
+            raise InputError("VisionParams: blur_ksize and morph_ksize must be at least 1")
+        if not 0.0 < self.lambda_threshold <= 1.0:
+            raise InputError(
+                f"VisionParams.lambda_threshold: must be in (0, 1], got {self.lambda_threshold}"
+            )
+        if not 0.0 < self.centre_fraction <= 1.0:
+            raise InputError(
+                f"VisionParams.centre_fraction: must be in (0, 1], got {self.centre_fraction}"
+            )
+        if not 0.0 < self.scale_min < self.scale_max or self.scale_step <= 0.0:
+            raise InputError("VisionParams: need 0 < scale_min < scale_max and scale_step > 0")
+        if self.max_tuples < 2:
+            raise InputError(f"VisionParams.max_tuples: must be at least 2, got {self.max_tuples}")
+        if self.aspect_slack < 1.0:
+            raise InputError(f"VisionParams.aspect_slack: must be >= 1, got {self.aspect_slack}")
+
+    def scales(self) -> list[float]:
+        """The scale grid of Algorithm 1, [scale_min, scale_max] by scale_step."""
+        n = int(round((self.scale_max - self.scale_min) / self.scale_step)) + 1
+        return [round(self.scale_min + i * self.scale_step, 10) for i in range(n)]

@@ -1,0 +1,505 @@
+"""Recognition of NAOs: Algorithm 1 of Section 3.1.3, as written and fast.
+
+Both methods take the same tuple groups, the same masks, the same scale for each (group, mask) pair
+and the same confidence, and so make the same decisions:
+
+* scale: the last scale of the grid [0.01, 1.5] by 0.01 at which the resized mask still fits inside
+  the group's box (Algorithm 1's break; its text says "smaller", which would stop at the first
+  scale, so we read it as "no longer fits");
+* a = max over placements of the cross-correlation of Eq. (1) between the resized mask f and the
+  group g, b = (f * f) (the mask's pixel count), the paper's confidence lambda = sqrt(a / b);
+* beyond the paper (``VisionParams.two_sided``, on by default): kappa = sqrt(a / c) with c the
+  group's pixel count must pass the threshold too, and pairs are ranked by lambda * kappa; the
+  one-sided lambda alone calls any solid orange blob a NAO.
+
+``method="paper"`` runs the loops literally (every group, every mask, the scale loop with its break,
+the correlation summed placement by placement). ``method="fast"`` reads the scale off a table
+precomputed per mask, caches resized masks, correlates with ``cv2.matchTemplate`` and skips a mask
+when the pixel counts alone bound its rank below the group's best so far or below the threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleetform.errors import InputError
+from fleetform.vision._image import check_image
+from fleetform.vision._mbase import MBase, default_mbase
+from fleetform.vision._params import VisionParams
+from fleetform.vision._segment import Segmentation, TupleGroup, group_image, segment, tuple_groups
+
+if TYPE_CHECKING:
+    from fleetform.vision._distance import DistanceModel
+
+__all__ = ["Detection", "Recognizer", "recognize"]
+
+#: Side of the grid of samples of the fast method's coarse stage.
+COARSE_GRID = 12
+#: Side of the small copy of each mask the coarse stage samples.
+COARSE_STORE = 24
+#: Masks the fast method checks exactly on each group: the best by the coarse stage.
+FINE_MASKS = 4
+#: Groups whose best coarse rank is below this are not checked (a detection needs 0.36).
+COARSE_FLOOR = 0.25
+#: How far below an exact rank an unchecked group's coarse rank may be and still be checked.
+COARSE_MARGIN = 0.1
+
+Method = Literal["fast", "paper"]
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """One recognised NAO in one image.
+
+    Attributes
+    ----------
+    orientation_deg : float
+        Orientation theta of the seen NAO relative to the observer's line of sight (the matched
+        mask's), degrees: 0 when it faces away from the observer, counter-clockwise.
+    scale : float
+        r_g, the scale of the matched mask (1 at the M-base distance 0.6 m).
+    confidence : float
+        The paper's lambda = sqrt(a / b), in [0, 1].
+    score : float
+        The rank used to choose (lambda * kappa with ``two_sided``, else lambda).
+    box : (x, y, w, h) int
+        The placed mask in image pixels.
+    centre : (u, v) float
+        Pixel column of the NAO's body axis and row of the box centre.
+    side : bool
+        Matched one of the supplementary side masks.
+    mask_index : int
+        Index of the matched mask in the M-base.
+    members : tuple of int
+        Tuples of the group (indices into the segmentation, largest tuple first).
+    distance_m : float or None
+        Distance from the D-base (Eq. 6), metres, when a distance model was given.
+    """
+
+    orientation_deg: float
+    scale: float
+    confidence: float
+    score: float
+    box: tuple[int, int, int, int]
+    centre: tuple[float, float]
+    side: bool
+    mask_index: int
+    members: tuple[int, ...]
+    distance_m: float | None = None
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "orientation_deg": self.orientation_deg,
+            "scale": self.scale,
+            "confidence": round(self.confidence, 4),
+            "score": round(self.score, 4),
+            "box": list(self.box),
+            "centre": [round(self.centre[0], 2), round(self.centre[1], 2)],
+            "side": self.side,
+            "distance_m": None if self.distance_m is None else round(self.distance_m, 4),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class _Match:
+    score: float
+    confidence: float
+    mask: int
+    scale: float
+    a: float
+    offset: tuple[int, int]
+    dims: tuple[int, int]
+    ok: bool
+
+
+def _dim(length: int, s: float) -> int:
+    return int(math.floor(length * s + 0.5))
+
+
+def _resize(mask: NDArray[np.uint8], w: int, h: int) -> NDArray[np.float32]:
+    import cv2
+
+    if (h, w) == mask.shape:
+        return mask.astype(np.float32)
+    small = cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    return (small >= 0.5).astype(np.float32)
+
+
+class Recognizer:
+    """A recogniser bound to one M-base and one set of parameters (holds a resized-mask cache).
+
+    Parameters
+    ----------
+    mbase : MBase, optional
+        Defaults to the shipped M-base.
+    params : VisionParams, optional
+    dbase : DistanceModel, optional
+        When given, detections carry ``distance_m`` from Eq. (6).
+    """
+
+    def __init__(
+        self,
+        mbase: MBase | None = None,
+        params: VisionParams | None = None,
+        dbase: DistanceModel | None = None,
+    ) -> None:
+        self.mbase = mbase if mbase is not None else default_mbase()
+        self.params = params or VisionParams()
+        self.dbase = dbase
+        self._scales = np.array(self.params.scales())
+        shapes = np.array([m.shape for m in self.mbase.masks], dtype=np.float64)
+        # Resized widths/heights of every mask at every scale: (K, S), same rounding as the loop.
+        self._wtab = np.floor(shapes[:, 1:2] * self._scales[None, :] + 0.5).astype(np.int64)
+        self._htab = np.floor(shapes[:, 0:1] * self._scales[None, :] + 0.5).astype(np.int64)
+        self._cache: dict[tuple[int, int], tuple[NDArray[np.uint8], int]] = {}
+        self._cache_size = 12000
+        self._aspect = self.mbase.aspect_range()
+        import cv2
+
+        # Each mask on a small fixed grid for the fast method's coarse stage.
+        r = COARSE_STORE
+        small = [
+            cv2.resize(m.astype(np.float32), (r, r), interpolation=cv2.INTER_AREA)
+            for m in self.mbase.masks
+        ]
+        self._mflat = np.stack(small).astype(np.float32).ravel()
+
+    # -- shared steps ------------------------------------------------------------------------
+    def prepare(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
+        """Bring an image to the M-base's resolution; returns it and the factor back."""
+        import cv2
+
+        img = check_image(image)
+        h, w = img.shape[:2]
+        mw, mh = self.mbase.image_size
+        if (w, h) == (mw, mh):
+            return img, 1.0
+        if abs(w / h - mw / mh) > 0.02:
+            raise InputError(
+                f"image: {w} x {h} pixels does not have the M-base's aspect ratio ({mw} x {mh})"
+            )
+        small = np.asarray(cv2.resize(img, (mw, mh), interpolation=cv2.INTER_AREA), np.uint8)
+        return small, w / mw
+
+    def groups(self, seg: Segmentation, *, prune: bool = True) -> list[TupleGroup]:
+        return tuple_groups(
+            seg, self.mbase.image_size[0], self.params, aspect_range=self._aspect, prune=prune
+        )
+
+    def _rank(self, a: float, b: float, c: float) -> tuple[float, float, bool]:
+        th = self.params.lambda_threshold
+        lam = math.sqrt(a / b) if b > 0 else 0.0
+        if not self.params.two_sided:
+            return lam, lam, lam >= th
+        kap = math.sqrt(a / c) if c > 0 else 0.0
+        return lam * kap, lam, lam >= th and kap >= th
+
+    # -- Algorithm 1, literally --------------------------------------------------------------
+    def _match_paper(
+        self, g: NDArray[np.float32], masks: tuple[int, ...] | None = None
+    ) -> _Match | None:
+        # A group's evaluation is its best mask among those passing the threshold.
+        gh, gw = g.shape
+        c = float(g.sum())
+        best: _Match | None = None
+        for k in masks if masks is not None else range(self.mbase.count):
+            mask = self.mbase.masks[k]
+            mh, mw = mask.shape
+            r = None
+            for s in self._scales.tolist():
+                dw, dh = _dim(mw, s), _dim(mh, s)
+                if dw > gw or dh > gh:
+                    break
+                r = s
+            if r is None:
+                continue
+            dw, dh = _dim(mw, r), _dim(mh, r)
+            if dw < 1 or dh < 1:
+                continue
+            f = _resize(mask, dw, dh)
+            b = float((f * f).sum())
+            a, off = -1.0, (0, 0)
+            for y in range(gh - dh + 1):
+                for x in range(gw - dw + 1):
+                    v = float((f * g[y : y + dh, x : x + dw]).sum())  # Eq. (1)
+                    if v > a:
+                        a, off = v, (x, y)
+            score, lam, ok = self._rank(a, b, c)
+            if ok and (best is None or score > best.score):
+                best = _Match(score, lam, k, r, a, off, (dw, dh), ok)
+        return best
+
+    # -- the fast method ---------------------------------------------------------------------
+    def _resized(self, k: int, n: int) -> tuple[NDArray[np.uint8], int]:
+        """Mask ``k`` at the ``n``-th scale of the grid (0/1 uint8) and its pixel count, cached."""
+        key = (k, n)
+        hit = self._cache.get(key)
+        if hit is None:
+            w, h = int(self._wtab[k, n]), int(self._htab[k, n])
+            f = (_resize(self.mbase.masks[k], w, h) > 0).astype(np.uint8)
+            hit = (f, int(np.count_nonzero(f)))
+            if len(self._cache) >= self._cache_size:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit
+
+    def warm(self, scale_lo: float = 0.3, scale_hi: float = 1.5) -> None:
+        """Resize every mask to every grid scale in [scale_lo, scale_hi] ahead of time."""
+        for n, s in enumerate(self._scales.tolist()):
+            if scale_lo <= s <= scale_hi:
+                for k in range(self.mbase.count):
+                    if self._wtab[k, n] >= 1 and self._htab[k, n] >= 1:
+                        self._resized(k, n)
+
+    def _coarse(self, g8: NDArray[np.uint8]) -> NDArray[np.float64]:
+        """Approximate rank of every mask on a group, from a coarse grid of samples (vectorised).
+
+        Each mask, fitted to the group's box by the scale rule, is sampled with the group at
+        ``COARSE_GRID`` x ``COARSE_GRID`` points, at three placements along its free direction;
+        the rank is the binary cosine a / sqrt(b c) on the samples. -1 where the mask cannot fit.
+        """
+        gh, gw = g8.shape
+        n = self._nfit(gh, gw)
+        ok = n > 0
+        idx = np.maximum(n - 1, 0)
+        kk = np.arange(self.mbase.count)
+        dw = self._wtab[kk, idx]
+        dh = self._htab[kk, idx]
+        ok &= (dw >= 1) & (dh >= 1)
+        dw = np.maximum(dw, 1)
+        dh = np.maximum(dh, 1)
+        grid = (np.arange(COARSE_GRID) + 0.5) / COARSE_GRID
+        xs = grid * gw
+        ys = grid * gh
+        gs = g8[ys.astype(np.int64)][:, xs.astype(np.int64)].astype(np.float32).ravel()
+        c = max(float(gs.sum()), 1.0)
+        frac = np.array([0.0, 0.5, 1.0])
+        r = COARSE_STORE
+        # Sample positions in the mask's own [0, 1) coordinates, for 3 placements: (K, 3, G).
+        ux = (xs[None, None, :] - np.floor(frac[None, :] * (gw - dw)[:, None])[:, :, None]) / dw[
+            :, None, None
+        ]
+        uy = (ys[None, None, :] - np.floor(frac[None, :] * (gh - dh)[:, None])[:, :, None]) / dh[
+            :, None, None
+        ]
+        vx = (ux >= 0) & (ux < 1)
+        vy = (uy >= 0) & (uy < 1)
+        ix = np.clip((ux * r).astype(np.int64), 0, r - 1)
+        iy = np.clip((uy * r).astype(np.int64), 0, r - 1)
+        base = (kk * r * r)[:, None, None]
+        flat_idx = (base + iy * r)[:, :, :, None] + ix[:, :, None, :]
+        samp = np.take(self._mflat, flat_idx) * (vy[:, :, :, None] & vx[:, :, None, :])
+        samp = samp.reshape(self.mbase.count * 3, -1)
+        a = samp @ gs
+        b = samp.sum(axis=1)
+        score = np.where(b > 0, a / np.sqrt(np.maximum(b, 1e-9) * c), 0.0)
+        out = score.reshape(self.mbase.count, 3).max(axis=1)
+        out[~ok] = -1.0
+        return np.asarray(out, dtype=np.float64)
+
+    def _nfit(self, gh: int, gw: int) -> NDArray[np.int64]:
+        fits = (self._wtab <= gw) & (self._htab <= gh)
+        return np.asarray(fits.sum(axis=1), dtype=np.int64)
+
+    def _match_fast(
+        self, g: NDArray[np.float32], masks: tuple[int, ...] | None = None
+    ) -> _Match | None:
+        """The best mask among ``masks`` (default all), exactly as the loop would find it."""
+        import cv2
+
+        gh, gw = g.shape
+        g8 = g.astype(np.uint8)
+        c = float(np.count_nonzero(g8))
+        th2 = self.params.lambda_threshold**2
+        fits = (self._wtab <= gw) & (self._htab <= gh)
+        n_fit = fits.sum(axis=1)
+        # The pixel counts bound the rank (a <= min(b, c)); masks are tried from the highest bound
+        # down and the search stops once no bound can beat the best so far: exactly the decision of
+        # the exhaustive loop (ties go to the lowest mask index, as there).
+        cands: list[tuple[float, int, int, int]] = []
+        for k in masks if masks is not None else range(self.mbase.count):
+            n = int(n_fit[k])
+            if n == 0 or self._wtab[k, n - 1] < 1 or self._htab[k, n - 1] < 1:
+                continue
+            b = self._resized(k, n - 1)[1]
+            lo, hi = min(b, c), max(b, c)
+            if self.params.two_sided:
+                if lo < th2 * hi:
+                    continue  # lambda or kappa cannot reach the threshold
+                bound = lo / math.sqrt(b * c)
+            else:
+                bound = math.sqrt(lo / b)
+                if bound < self.params.lambda_threshold:
+                    continue
+            cands.append((-bound, k, n, b))
+        cands.sort()
+        best: _Match | None = None
+        for neg_bound, k, n, b in cands:
+            if best is not None:
+                if -neg_bound < best.score:
+                    break
+                if -neg_bound == best.score and k > best.mask:
+                    continue
+            f, _ = self._resized(k, n - 1)
+            dh, dw = f.shape
+            ny, nx = gh - dh + 1, gw - dw + 1
+            if ny * nx <= 6:
+                a_i, loc = -1, (0, 0)
+                for y in range(ny):
+                    for x in range(nx):
+                        v = int(np.count_nonzero(f & g8[y : y + dh, x : x + dw]))
+                        if v > a_i:
+                            a_i, loc = v, (x, y)
+                a = float(a_i)
+            else:
+                res = cv2.matchTemplate(g8, f, cv2.TM_CCORR)
+                _, vmax, _, _ = cv2.minMaxLoc(res)
+                a = float(round(vmax))
+                ys, xs = np.nonzero(np.rint(res) == a)  # the first maximum, as the loop finds it
+                loc = (int(xs[0]), int(ys[0]))
+            score, lam, ok = self._rank(a, b, c)
+            if ok and (
+                best is None or score > best.score or (score == best.score and k < best.mask)
+            ):
+                best = _Match(score, lam, k, float(self._scales[n - 1]), a, loc, (dw, dh), ok)
+        return best
+
+    # -- the whole image ---------------------------------------------------------------------
+    def recognize(
+        self, image: NDArray[np.uint8], method: Method = "fast", *, prune: bool = True
+    ) -> list[Detection]:
+        """Find the NAOs in one BGR image.
+
+        Every valid tuple group is matched against every mask (its best mask kept); groups are then
+        taken greedily by rank, skipping any that shares a tuple with one already taken, while their
+        confidence passes ``lambda_threshold``. Algorithm 1 stops after the first (one NAO per
+        image); the greedy continuation finds several.
+
+        Parameters
+        ----------
+        image : (H, W, 3) uint8, BGR, any resolution with the M-base's aspect ratio
+        method : "fast" (default) or "paper"
+        prune : apply the tuple-group pruning rule (see ``tuple_groups``)
+
+        Returns
+        -------
+        list of Detection, best first, in the input image's pixel coordinates.
+        """
+        if method not in ("fast", "paper"):
+            raise InputError(f"method: expected 'fast' or 'paper', got {method!r}")
+        img, back = self.prepare(image)
+        seg = segment(img, self.params)
+        return self.recognize_segmented(seg, method, prune=prune, back=back)
+
+    def recognize_segmented(
+        self,
+        seg: Segmentation,
+        method: Method = "fast",
+        *,
+        prune: bool = True,
+        back: float = 1.0,
+        masks: tuple[int, ...] | None = None,
+    ) -> list[Detection]:
+        """``recognize`` on an image already segmented at the M-base's resolution.
+
+        ``masks`` restricts the M-base to some of its masks (the D-base calibration uses this to
+        take the scale of the true orientation's mask).
+        """
+        groups = self.groups(seg, prune=prune)
+        if method == "fast" and masks is None:
+            return self._lazy_greedy(seg, groups, back)
+        match = self._match_fast if method == "fast" else self._match_paper
+        cands: list[tuple[float, int, TupleGroup, _Match]] = []
+        for gi, grp in enumerate(groups):
+            m = match(group_image(seg, grp), masks)
+            if m is not None and m.ok:
+                cands.append((m.score, gi, grp, m))
+        cands.sort(key=lambda t: (-t[0], t[1]))
+        used: set[int] = set()
+        out: list[Detection] = []
+        for _, _, grp, m in cands:
+            if used.intersection(grp.members):
+                continue
+            used.update(grp.members)
+            out.append(self._detection(grp, m, back))
+        return out
+
+    def _lazy_greedy(
+        self, seg: Segmentation, groups: list[TupleGroup], back: float
+    ) -> list[Detection]:
+        """The fast method's selection: coarse ranks for every (group, mask), exact checks only
+        where they can change the outcome.
+
+        Groups are checked exactly (their ``FINE_MASKS`` best masks by the coarse rank) in the order
+        of their coarse rank; a checked group is taken once no unchecked, non-conflicting group's
+        coarse rank comes within ``COARSE_MARGIN`` of its exact rank.
+        """
+        imgs = [group_image(seg, grp) for grp in groups]
+        coarse = [self._coarse(g.astype(np.uint8)) for g in imgs]
+        prio = [float(c.max()) if c.size else -1.0 for c in coarse]
+        order = sorted(range(len(groups)), key=lambda i: (-prio[i], i))
+        exact: dict[int, _Match | None] = {}
+        used: set[int] = set()
+        out: list[Detection] = []
+        while True:
+            free = [i for i in order if not used.intersection(groups[i].members)]
+            pending = [i for i in free if i not in exact and prio[i] >= COARSE_FLOOR]
+            done = [(m.score, -i, i) for i in free if (m := exact.get(i)) is not None and m.ok]
+            best = max(done) if done else None
+            if pending and (best is None or prio[pending[0]] + COARSE_MARGIN >= best[0]):
+                i = pending[0]
+                short = tuple(int(k) for k in np.argsort(-coarse[i], kind="stable")[:FINE_MASKS])
+                short = tuple(k for k in short if coarse[i][k] >= 0)
+                exact[i] = self._match_fast(imgs[i], tuple(sorted(short))) if short else None
+                continue
+            if best is None:
+                return out
+            i = best[2]
+            m_best = exact[i]
+            assert m_best is not None
+            used.update(groups[i].members)
+            out.append(self._detection(groups[i], m_best, back))
+
+    def _detection(self, grp: TupleGroup, m: _Match, back: float) -> Detection:
+        gx, gy = grp.box[0], grp.box[1]
+        x, y = gx + m.offset[0], gy + m.offset[1]
+        w, h = m.dims
+        k = m.mask
+        u = x + float(self.mbase.axis_frac[k]) * w
+        v = y + h / 2.0
+        det = Detection(
+            orientation_deg=float(self.mbase.orientations_deg[k]),
+            scale=m.scale,
+            confidence=m.confidence,
+            score=m.score,
+            box=(
+                int(round(x * back)),
+                int(round(y * back)),
+                int(round(w * back)),
+                int(round(h * back)),
+            ),
+            centre=(u * back, v * back),
+            side=bool(self.mbase.side[k]),
+            mask_index=k,
+            members=grp.members,
+        )
+        if self.dbase is not None:
+            det = replace(det, distance_m=self.dbase.distance(det.orientation_deg, det.scale))
+        return det
+
+
+def recognize(
+    image: NDArray[np.uint8],
+    mbase: MBase | None = None,
+    params: VisionParams | None = None,
+    *,
+    method: Method = "fast",
+    dbase: DistanceModel | None = None,
+) -> list[Detection]:
+    """Find the NAOs in one BGR image (see ``Recognizer.recognize``)."""
+    return Recognizer(mbase, params, dbase).recognize(image, method)

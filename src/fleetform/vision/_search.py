@@ -1,0 +1,219 @@
+"""Neighbour search (Section 5.2.2(iii), steps 1-2): scan, turn 180 degrees with the compass, scan.
+
+Uses only the ``fleetform.robot.Robot`` protocol, so the same code runs on simulated and real NAOs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fleetform.errors import InputError
+from fleetform.types import Observation
+from fleetform.vision._angle import BearingMode, neighbour_polar, pixel_bearing_deg
+from fleetform.vision._compass import CompassParams, CompassReading, VisualCompass
+from fleetform.vision._distance import DistanceModel, default_dbase
+from fleetform.vision._recognize import Method, Recognizer
+
+if TYPE_CHECKING:
+    from fleetform.robot import Robot
+
+__all__ = ["SearchParams", "SearchResult", "Sighting", "merge_sightings", "search_neighbors"]
+
+
+@dataclass(frozen=True, slots=True)
+class SearchParams:
+    """How a robot searches for its neighbours.
+
+    Attributes
+    ----------
+    yaw_limit_deg : head yaw range scanned, [-limit, limit] (NAO: 119.5).
+    yaw_step_deg : largest step between head yaws; smaller than the centre part's width (about 33
+        degrees at 320 x 240) so that every bearing falls in some frame's centre part.
+    turn_deg : the turn between the two scans (180).
+    turn_step_deg : rotation control step, min(15, remaining) as in Section 5.2.2(iii).
+    turn_tol_deg : the turn stops when the compass is this close to ``turn_deg``.
+    max_turn_steps : give up turning after this many steps.
+    merge_radius_m : sightings whose fixed-frame positions lie closer than this are one neighbour.
+    bearing_mode : "pixel" (head yaw plus the pixel offset) or "paper" (Eq. 3, head yaw alone).
+    method : recogniser method.
+    """
+
+    yaw_limit_deg: float = 119.5
+    yaw_step_deg: float = 24.0
+    turn_deg: float = 180.0
+    turn_step_deg: float = 15.0
+    turn_tol_deg: float = 0.5
+    max_turn_steps: int = 30
+    merge_radius_m: float = 0.2
+    bearing_mode: BearingMode = "pixel"
+    method: Method = "fast"
+
+    def yaws(self) -> list[float]:
+        if self.yaw_step_deg <= 0 or self.yaw_limit_deg < 0:
+            raise InputError("SearchParams: yaw_step_deg must be positive, yaw_limit_deg >= 0")
+        n = max(2, math.ceil(2 * self.yaw_limit_deg / self.yaw_step_deg) + 1)
+        return [float(v) for v in np.linspace(-self.yaw_limit_deg, self.yaw_limit_deg, n)]
+
+
+@dataclass(frozen=True, slots=True)
+class Sighting:
+    """One detection in one frame of the search.
+
+    Attributes
+    ----------
+    distance_m, bearing_deg : from the observer's centre, bearing in its robot frame (left positive)
+    orientation_deg : the observer's orientation (compass) when the frame was taken
+    head_yaw_deg : the head yaw of the frame
+    offset_deg : bearing of the detection from the optical axis (smaller = more central)
+    confidence : the recogniser's lambda
+    neighbour_orientation_deg : the seen NAO's orientation relative to the line of sight
+    """
+
+    distance_m: float
+    bearing_deg: float
+    orientation_deg: float
+    head_yaw_deg: float
+    offset_deg: float
+    confidence: float
+    neighbour_orientation_deg: float
+
+    def p_fixed(self) -> tuple[float, float]:
+        """Position relative to the observer in its fixed frame, metres (Eqs. 3, 7, 8)."""
+        ang = math.radians(self.orientation_deg + self.bearing_deg)
+        return -self.distance_m * math.sin(ang), self.distance_m * math.cos(ang)
+
+    def observation(self) -> Observation:
+        return Observation(
+            distance_m=self.distance_m,
+            head_yaw_deg=self.bearing_deg,
+            orientation_deg=self.orientation_deg,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class SearchResult:
+    """What one robot's search found.
+
+    Attributes
+    ----------
+    observations : one per neighbour, for the localization stage
+    sightings : every detection of every frame
+    groups : for each observation, the indices of the sightings merged into it
+    orientation_deg : the compass orientation after the turn (about 180)
+    turn : the compass readings of the turn
+    frames : number of images recognised
+    """
+
+    observations: tuple[Observation, ...]
+    sightings: tuple[Sighting, ...]
+    groups: tuple[tuple[int, ...], ...]
+    orientation_deg: float
+    turn: tuple[CompassReading, ...] = field(default_factory=tuple)
+    frames: int = 0
+
+
+def merge_sightings(
+    sightings: list[Sighting], radius_m: float
+) -> tuple[list[Observation], list[tuple[int, ...]]]:
+    """Merge sightings of the same neighbour: the most central sighting of each cluster of
+    fixed-frame positions closer than ``radius_m`` stands for it."""
+    order = sorted(range(len(sightings)), key=lambda i: (abs(sightings[i].offset_deg), i))
+    reps: list[int] = []
+    members: list[list[int]] = []
+    for i in order:
+        px, py = sightings[i].p_fixed()
+        for k, r in enumerate(reps):
+            qx, qy = sightings[r].p_fixed()
+            if math.hypot(px - qx, py - qy) < radius_m:
+                members[k].append(i)
+                break
+        else:
+            reps.append(i)
+            members.append([i])
+    return [sightings[r].observation() for r in reps], [tuple(sorted(m)) for m in members]
+
+
+def _scan(
+    robot: Robot,
+    recognizer: Recognizer,
+    dbase: DistanceModel,
+    orientation_deg: float,
+    p: SearchParams,
+    out: list[Sighting],
+) -> int:
+    cam = robot.camera
+    frames = 0
+    for yaw in p.yaws():
+        robot.set_head_yaw(yaw)
+        img = robot.capture()
+        frames += 1
+        for det in recognizer.recognize(img, p.method):
+            d_model = dbase.distance(det.orientation_deg, det.scale, det.side)
+            u = det.centre[0]
+            dist, bearing = neighbour_polar(
+                d_model, u, robot.head_yaw, img.shape[1], cam.focal_px, mode=p.bearing_mode
+            )
+            out.append(
+                Sighting(
+                    distance_m=dist,
+                    bearing_deg=bearing,
+                    orientation_deg=orientation_deg,
+                    head_yaw_deg=robot.head_yaw,
+                    offset_deg=pixel_bearing_deg(u, img.shape[1], cam.focal_px),
+                    confidence=det.confidence,
+                    neighbour_orientation_deg=det.orientation_deg,
+                )
+            )
+    return frames
+
+
+def search_neighbors(
+    robot: Robot,
+    *,
+    recognizer: Recognizer | None = None,
+    dbase: DistanceModel | None = None,
+    params: SearchParams | None = None,
+    compass_params: CompassParams | None = None,
+) -> SearchResult:
+    """Search a robot's neighbours: scan the head over [-119.5, 119.5] degrees at orientation 0,
+    turn 180 degrees under the visual compass (steps of min(15, remaining) degrees), scan again.
+
+    The robot's orientation when called is taken as 0 (its fixed frame's north, Section 4.1.1).
+
+    Returns
+    -------
+    SearchResult whose ``observations`` hold one ``Observation`` per neighbour (distance from the
+    robot centre in metres, bearing in the robot frame as ``head_yaw_deg``, compass orientation).
+    """
+    p = params or SearchParams()
+    rec = recognizer or Recognizer()
+    db = dbase or rec.dbase or default_dbase()
+    sightings: list[Sighting] = []
+    frames = _scan(robot, rec, db, 0.0, p, sightings)
+    robot.set_head_yaw(0.0)
+    compass = VisualCompass(
+        focal_px=robot.camera.focal_px, params=compass_params or CompassParams()
+    )
+    compass.reset(robot.capture(), robot.imu_yaw(), 0.0)
+    for _ in range(p.max_turn_steps):
+        remaining = p.turn_deg - compass.orientation_deg
+        if abs(remaining) <= p.turn_tol_deg:
+            break
+        step = max(-p.turn_step_deg, min(p.turn_step_deg, remaining))
+        robot.rotate(step)
+        compass.update(robot.capture(), robot.imu_yaw())
+    frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings)
+    robot.set_head_yaw(0.0)
+    obs, groups = merge_sightings(sightings, p.merge_radius_m)
+    return SearchResult(
+        observations=tuple(obs),
+        sightings=tuple(sightings),
+        groups=tuple(groups),
+        orientation_deg=compass.orientation_deg,
+        turn=tuple(compass.history),
+        frames=frames,
+    )
