@@ -41,9 +41,9 @@ def _root(
 
 def _register() -> None:
     # One module per stage; each exposes register(app). Heavy imports stay inside the commands.
-    from fleetform._cli import demo, plan, sim
+    from fleetform._cli import demo, montecarlo, plan, sim, vision
 
-    for module in (plan, demo, sim):
+    for module in (plan, demo, vision, sim, montecarlo):
         module.register(app)
 
 
