@@ -17,8 +17,13 @@ PAPER_SETTINGS = {
     "setting1": {"distance": 0.1, "trajectory": 0.0, "heading": 0.0},
     "setting2": {"distance": 0.1, "trajectory": 0.1, "heading": 0.05},
 }
-PAPER_METHOD = {"method": "chain", "strategy": "paper", "schedule": "synchronized"}
-FLEETFORM_METHOD = {"method": "lsq", "strategy": "auto", "schedule": "synchronized"}
+#: The methods --paper compares: the paper's chain localization with the Section 4.2 assignment,
+#: the chain with the planner's proven-safe default assignment, and fleetform's defaults.
+PAPER_METHODS = {
+    "paper": {"method": "chain", "strategy": "paper", "schedule": "synchronized"},
+    "chain-auto": {"method": "chain", "strategy": "auto", "schedule": "synchronized"},
+    "fleetform": {"method": "lsq", "strategy": "auto", "schedule": "synchronized"},
+}
 
 
 def _check_out(out: Path) -> None:
@@ -223,7 +228,7 @@ def register(app: typer.Typer) -> None:
         with atomic_dir(out) as tmp:
             for setting, levels in PAPER_SETTINGS.items():
                 noise = dataclasses.replace(base.noise, **levels)
-                for label, how in (("paper", PAPER_METHOD), ("fleetform", FLEETFORM_METHOD)):
+                for label, how in PAPER_METHODS.items():
                     cfg = dataclasses.replace(base, noise=noise, closed_loop=False, **how)
                     study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
                     env = PAPER_ENVELOPES[setting]

@@ -185,14 +185,14 @@ class MissionConfig:
             raise InputError(f"max speed: must be positive, got {self.max_speed}")
         members = self.robots + self.obstacles
         side = self.fleet.side(members, self.spacing)
-        # Dart throwing fills a square up to roughly 55 % of its hexagonal packing density; ask no
-        # more than a third of it so a distribution is found in a few thousand throws.
-        capacity = side * side / (math.sqrt(3) / 2 * self.fleet.min_separation**2)
-        if members > capacity / 3.0:
+        # Random sequential adsorption jams at about 55 % of the area covered by the discs of
+        # radius min_separation / 2; ask for at most 45 % so dart throwing finds a distribution.
+        disc = math.pi * (self.fleet.min_separation / 2.0) ** 2
+        capacity = int(0.45 * side * side / disc)
+        if members > capacity:
             raise InputError(
                 f"{self.robots} robots and {self.obstacles} obstacles do not fit a {side:.1f} m "
-                f"square at least {self.fleet.min_separation} m apart (at most "
-                f"{int(capacity / 3.0)} members)"
+                f"square at least {self.fleet.min_separation} m apart (at most {capacity})"
             )
         if self.fleet.min_separation < 2.0 * self.radius:
             raise InputError("min separation: must be at least 2 x radius")

@@ -7,7 +7,9 @@ formation errors and contact checks on the recorded paths.
 
 from __future__ import annotations
 
+import logging
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -138,7 +140,21 @@ def simulate_mission(
     obstacles : (K, 2) array, optional; drawn with the robots when None and ``config.obstacles``.
     """
     from fleetform.localize import localize, simulate_reports
-    from fleetform.plan import plan_formation
+    from fleetform.plan import plan_formation as _plan_formation
+
+    def plan_formation(*args: Any, **kwargs: Any) -> Plan:
+        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
+        from fleetform.plan import PlanSafetyWarning
+
+        plan_logger = logging.getLogger("fleetform.plan")
+        level = plan_logger.level
+        plan_logger.setLevel(logging.ERROR)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", PlanSafetyWarning)
+                return _plan_formation(*args, **kwargs)
+        finally:
+            plan_logger.setLevel(level)
 
     rng = np.random.default_rng(rng)
     n, k = config.robots, config.obstacles

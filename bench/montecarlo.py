@@ -1,0 +1,123 @@
+"""Benchmark of the Monte-Carlo study (issue 4): the paper's two settings beside its numbers,
+closed-loop correction, obstacle runs, and runs per second with 1 and 2 workers.
+
+    MPLBACKEND=Agg python bench/montecarlo.py [--runs 1000] [--obstacle-seeds 100] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import time
+
+from fleetform.experiments import MissionConfig, NoiseModel
+from fleetform.experiments._study import PAPER_ENVELOPES, run_study
+
+SETTINGS = {
+    "setting1": NoiseModel(distance=0.1, trajectory=0.0, heading=0.0),
+    "setting2": NoiseModel(distance=0.1, trajectory=0.1, heading=0.05),
+}
+METHODS = {
+    "paper: chain + Section 4.2 assignment": {"method": "chain", "strategy": "paper"},
+    "chain + auto (CAPT) assignment": {"method": "chain", "strategy": "auto"},
+    "fleetform: lsq + auto": {"method": "lsq", "strategy": "auto"},
+}
+
+
+def pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--obstacle-seeds", type=int, default=100)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=2019)
+    args = ap.parse_args()
+    print(
+        f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, "
+        f"python {platform.python_version()}, workers {args.workers}, seed {args.seed}"
+    )
+
+    print(f"\n## Paper settings, 10 robots, {args.runs} runs each, open loop\n")
+    print(
+        "| setting | method | p90 abs r_d | p95 abs r_d | paper r_d | p90 abs r_phi | "
+        "p95 abs r_phi | paper r_phi | success | collision runs | min clearance |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    open_p95 = {}
+    for sname, noise in SETTINGS.items():
+        for mname, how in METHODS.items():
+            cfg = MissionConfig(robots=10, noise=noise, **how)
+            s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
+            env = PAPER_ENVELOPES[sname]
+            open_p95[(sname, mname)] = (s["r_d_abs_p95"], s["r_phi_abs_p95"])
+            print(
+                f"| {sname} | {mname} | {pct(s['r_d_abs_p90'])} | {pct(s['r_d_abs_p95'])} | "
+                f"+-{100 * env['r_d']:.0f} % | {pct(s['r_phi_abs_p90'])} | "
+                f"{pct(s['r_phi_abs_p95'])} | +-{100 * env['r_phi']:.0f} % | "
+                f"{100 * s['success_rate']:.1f} % | {s['collision_runs']} | "
+                f"{s['min_clearance_robot_robot']:.3f} m |"
+            )
+
+    print(f"\n## Closed-loop correction, 10 robots, {args.runs} runs each\n")
+    print(
+        "| setting | method | p95 abs r_d open -> closed | ratio | p95 abs r_phi open -> closed "
+        "| ratio | success closed | collision runs |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for sname, noise in SETTINGS.items():
+        for mname, how in METHODS.items():
+            cfg = MissionConfig(robots=10, noise=noise, closed_loop=True, **how)
+            s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
+            od, op = open_p95[(sname, mname)]
+            print(
+                f"| {sname} | {mname} | {pct(od)} -> {pct(s['r_d_abs_p95'])} | "
+                f"{s['r_d_abs_p95'] / od:.2f} | {pct(op)} -> {pct(s['r_phi_abs_p95'])} | "
+                f"{s['r_phi_abs_p95'] / op:.2f} | {100 * s['success_rate']:.1f} % | "
+                f"{s['collision_runs']} |"
+            )
+
+    print(
+        f"\n## Static obstacles, 8 robots + 7 obstacles, paper noises, {args.obstacle_seeds} "
+        "seeds\n"
+    )
+    print(
+        "| variant | success | failed procedure | robot-obstacle overlap runs | robot-robot "
+        "collision runs | min robot-obstacle | guard-stop runs | p95 abs r_d | p95 abs r_phi |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    base = MissionConfig(robots=8, obstacles=7, noise=SETTINGS["setting2"])
+    variants = {
+        "open loop (paper), guard on": base,
+        "open loop (paper), guard off": dataclasses.replace(
+            base, procedure=dataclasses.replace(base.procedure, guard=False)
+        ),
+        "closed loop, guard on": dataclasses.replace(base, closed_loop=True),
+    }
+    for vname, cfg in variants.items():
+        s = run_study(cfg, args.obstacle_seeds, args.seed, workers=args.workers).summary()
+        print(
+            f"| {vname} | {100 * s['success_rate']:.0f} % | {s['failed_runs']} | "
+            f"{s['obstacle_collision_runs']} | {s['robot_collision_runs']} | "
+            f"{s['min_clearance_robot_obstacle']:.3f} m | {s['guard_stop_runs']} | "
+            f"{pct(s['r_d_abs_p95'])} | {pct(s['r_phi_abs_p95'])} |"
+        )
+
+    print("\n## Speed: 100 runs of 10 robots (setting 2, fleetform defaults)\n")
+    print("| workers | seconds | runs per second | same summary as 1 worker |")
+    print("|---:|---:|---:|---|")
+    cfg = MissionConfig(robots=10)
+    ref = None
+    for w in (1, 2):
+        t = time.perf_counter()
+        s = run_study(cfg, 100, args.seed, workers=w).summary()
+        dt = time.perf_counter() - t
+        ref = ref or s
+        print(f"| {w} | {dt:.2f} | {100 / dt:.1f} | {s == ref} |")
+
+
+if __name__ == "__main__":
+    main()
