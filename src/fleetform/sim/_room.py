@@ -49,7 +49,7 @@ def _safe_colors(rng: np.random.Generator, n: int, *, s_max: int = 150) -> NDArr
     s = rng.integers(0, s_max + 1, n)
     v = rng.integers(35, 236, n)
     hsv = np.stack([h, s, v], axis=1).astype(np.uint8).reshape(1, n, 3)
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR).reshape(n, 3)
+    return np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), np.uint8).reshape(n, 3)
 
 
 def _value_noise(rng: np.random.Generator, h: int, w: int, octaves: int = 6) -> NDArray[np.float32]:
@@ -59,7 +59,8 @@ def _value_noise(rng: np.random.Generator, h: int, w: int, octaves: int = 6) -> 
     for k in range(octaves):
         cells = 4 * 2**k
         small = rng.random((max(2, cells * h // w), cells)).astype(np.float32)
-        acc += cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) / (1.5**k)
+        up = np.asarray(cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC), np.float32)
+        acc += up / np.float32(1.5**k)
         total += 1.0 / (1.5**k)
     acc /= total
     lo, hi = float(acc.min()), float(acc.max())
@@ -135,7 +136,7 @@ def _make_safe(img: Image) -> Image:
     bad = ((hue <= 14) | (hue >= 175)) & (sat >= 150)
     if np.any(bad):
         hsv[..., 1] = np.where(bad, 100, sat)
-        img = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+        img = np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), np.uint8)
     return img
 
 
@@ -179,7 +180,7 @@ def _texture_images(room_size: float, seed: int) -> dict[str, Image]:
         tex[-board:] = _safe_colors(rng, 1, s_max=40)[0]
         images[name] = tex
     buf = io.BytesIO()
-    np.savez(buf, **images)
+    np.savez(buf, **images)  # type: ignore[arg-type]
     try:
         write_bytes_atomic(cache, buf.getvalue())
     except (OSError, FleetformError):
@@ -282,7 +283,7 @@ class RoomRenderer:
             lit = np.clip(f.texture.astype(np.float32) * gain, 0, 255).astype(np.uint8)
             pyramid = [lit]
             while min(pyramid[-1].shape[:2]) > 64:
-                pyramid.append(cv2.pyrDown(pyramid[-1]))
+                pyramid.append(np.asarray(cv2.pyrDown(pyramid[-1]), np.uint8))
             self._levels.append(pyramid)
 
     def render(

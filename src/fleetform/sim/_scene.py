@@ -6,7 +6,8 @@ positive to the robot's left)::
 
     {"robots": [{"x": 0.0, "y": 0.0, "theta_deg": 0.0, "head_yaw_deg": 0.0}, ...],
      "distractors": [{"x": 1.0, "y": 2.0, "size": 0.2}],
-     "light": 1.0, "noise": 0.0, "blur": 0.0, "resolution": "320x240",
+     "light": 1.0, "light_azimuth_deg": 30.0, "light_elevation_deg": 55.0,
+     "light_tint": [1.0, 1.0, 1.0], "noise": 0.0, "blur": 0.0, "resolution": "320x240",
      "room_size": 10.0, "walk_errors": true, "seed": 7}
 """
 
@@ -33,8 +34,8 @@ class RobotSpec(BaseModel):
 
     x: float = Field(allow_inf_nan=False)
     y: float = Field(allow_inf_nan=False)
-    theta_deg: float = Field(0.0, allow_inf_nan=False)
-    head_yaw_deg: float = Field(0.0, allow_inf_nan=False)
+    theta_deg: float = Field(default=0.0, allow_inf_nan=False)
+    head_yaw_deg: float = Field(default=0.0, allow_inf_nan=False)
 
     @field_validator("head_yaw_deg")
     @classmethod
@@ -53,7 +54,7 @@ class DistractorSpec(BaseModel):
 
     x: float = Field(allow_inf_nan=False)
     y: float = Field(allow_inf_nan=False)
-    size: float = Field(0.2, ge=0.01, le=1.0)
+    size: float = Field(default=0.2, ge=0.01, le=1.0)
 
 
 class Scene(BaseModel):
@@ -63,11 +64,14 @@ class Scene(BaseModel):
 
     robots: list[RobotSpec] = Field(default_factory=list)
     distractors: list[DistractorSpec] = Field(default_factory=list)
-    light: float = Field(1.0, ge=0.05, le=3.0)
-    noise: float = Field(0.0, ge=0.0, le=100.0)
-    blur: float = Field(0.0, ge=0.0, le=20.0)
+    light: float = Field(default=1.0, ge=0.05, le=3.0)
+    light_azimuth_deg: float = Field(default=30.0, allow_inf_nan=False)
+    light_elevation_deg: float = Field(default=55.0, ge=-90.0, le=90.0)
+    light_tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    noise: float = Field(default=0.0, ge=0.0, le=100.0)
+    blur: float = Field(default=0.0, ge=0.0, le=20.0)
     resolution: str = "320x240"
-    room_size: float = Field(10.0, ge=2.0, le=50.0)
+    room_size: float = Field(default=10.0, ge=2.0, le=50.0)
     walk_errors: bool = True
     seed: int | None = None
 
@@ -76,6 +80,13 @@ class Scene(BaseModel):
     def _known_resolution(cls, v: str) -> str:
         if v not in RESOLUTIONS:
             raise ValueError(f"unknown resolution {v!r}; use one of {', '.join(RESOLUTIONS)}")
+        return v
+
+    @field_validator("light_tint")
+    @classmethod
+    def _tint_in_range(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(0.0 < c <= 2.0 for c in v):
+            raise ValueError(f"light tint {v} needs three values in (0, 2]")
         return v
 
     def to_json(self) -> dict[str, Any]:

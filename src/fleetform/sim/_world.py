@@ -40,6 +40,9 @@ _NEAR_M = 0.01
 _FAR_M = 40.0
 # TinyRenderer leaves 0.99999994 where it drew nothing; a point 40 m away has depth 0.99975
 _EMPTY_DEPTH = 0.99999
+# a NAO in StandZero fits in this sphere (0.574 m tall, hands 0.226 m ahead of the neck)
+_BODY_SPHERE_Z_M = 0.29
+_BODY_SPHERE_R_M = 0.40
 
 
 @dataclass(frozen=True, slots=True)
@@ -370,7 +373,7 @@ class World:
         self._alive = np.zeros(0, bool)
         self._distractors = np.zeros((0, 3))  # x, y, size
         self._distractor_bodies: list[int] = []
-        self._frame = np.empty((self.camera.height, self.camera.width, 3), np.uint8)
+        self._shown: dict[int, bool] = {}  # body id -> drawn (alpha 1) or hidden (alpha 0)
 
     # -- building -------------------------------------------------------------------------------
     @classmethod
@@ -379,6 +382,9 @@ class World:
         cfg = WorldConfig(
             room_size=scene.room_size,
             light=scene.light,
+            light_azimuth_deg=scene.light_azimuth_deg,
+            light_elevation_deg=scene.light_elevation_deg,
+            light_tint=scene.light_tint,
             noise=scene.noise,
             blur=scene.blur,
             resolution=scene.resolution,
@@ -549,6 +555,9 @@ class World:
             robots=robots,
             distractors=[DistractorSpec(x=d[0], y=d[1], size=d[2]) for d in self._distractors],
             light=cfg.light,
+            light_azimuth_deg=cfg.light_azimuth_deg,
+            light_elevation_deg=cfg.light_elevation_deg,
+            light_tint=cfg.light_tint,
             noise=cfg.noise,
             blur=cfg.blur,
             resolution=cfg.resolution,
@@ -590,31 +599,22 @@ class World:
             physicsClientId=cid,
         )
         proj = pb.computeProjectionMatrixFOV(vfov, w / h, _NEAR_M, _FAR_M, physicsClientId=cid)
-        # The camera is inside the robot's own head, and in StandZero its hands reach into the
-        # corners of the view at large head yaws: a robot never sees itself (so its own parts can
-        # never look like a feature that turns with it to a visual compass).
-        own = self._bodies[index]
-        for link in (-1, 0):
-            pb.changeVisualShape(own, link, rgbaColor=[1, 1, 1, 0], physicsClientId=cid)
-        try:
-            _, _, rgba, depth, _ = pb.getCameraImage(
-                w,
-                h,
-                view,
-                proj,
-                renderer=pb.ER_TINY_RENDERER,
-                shadow=0,
-                flags=pb.ER_NO_SEGMENTATION_MASK,
-                lightDirection=self._light_dir.tolist(),
-                lightColor=list(self.config.light_tint),
-                lightAmbientCoeff=self._ambient,
-                lightDiffuseCoeff=self._diffuse,
-                lightSpecularCoeff=0.0,
-                physicsClientId=cid,
-            )
-        finally:
-            for link in (-1, 0):
-                pb.changeVisualShape(own, link, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+        self._show_only_visible(index, eye, R, f)
+        _, _, rgba, depth, _ = pb.getCameraImage(
+            w,
+            h,
+            view,
+            proj,
+            renderer=pb.ER_TINY_RENDERER,
+            shadow=0,
+            flags=pb.ER_NO_SEGMENTATION_MASK,
+            lightDirection=self._light_dir.tolist(),
+            lightColor=list(self.config.light_tint),
+            lightAmbientCoeff=self._ambient,
+            lightDiffuseCoeff=self._diffuse,
+            lightSpecularCoeff=0.0,
+            physicsClientId=cid,
+        )
         out = np.empty((h, w, 3), np.uint8)
         self._room.render(out, eye, R, f, near=_NEAR_M)
         bgr = cv2.cvtColor(np.asarray(rgba, np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2BGR)
@@ -622,11 +622,60 @@ class World:
         cv2.copyTo(bgr, drawn, out)
         return out
 
+    def _show_only_visible(
+        self, index: int, eye: NDArray[np.float64], R: NDArray[np.float64], focal_px: float
+    ) -> None:
+        """Hide what robot ``index``'s camera cannot see; TinyRenderer then skips it entirely.
+
+        The camera is inside the robot's own head, and in StandZero its hands reach into the
+        corners of the view at large head yaws: a robot never sees itself (so none of its own parts
+        can look, to a visual compass, like a feature that turns with it). Other bodies are hidden
+        when their bounding sphere lies wholly outside the view frustum.
+        """
+        cam = self.camera
+        half_w = math.atan((cam.width / 2.0) / focal_px)
+        half_h = math.atan((cam.height / 2.0) / focal_px)
+        planes = np.array(
+            [
+                [-math.cos(half_w), 0.0, math.sin(half_w)],
+                [math.cos(half_w), 0.0, math.sin(half_w)],
+                [0.0, -math.cos(half_h), math.sin(half_h)],
+                [0.0, math.cos(half_h), math.sin(half_h)],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        n_r = len(self._bodies)
+        centres = np.zeros((n_r + len(self._distractor_bodies), 3))
+        radii = np.empty(len(centres))
+        centres[:n_r, :2] = self._pose[:, :2]
+        centres[:n_r, 2] = _BODY_SPHERE_Z_M
+        radii[:n_r] = _BODY_SPHERE_R_M
+        sizes = self._distractors[:, 2]
+        centres[n_r:, :2] = self._distractors[:, :2]
+        centres[n_r:, 2] = sizes / 2.0
+        radii[n_r:] = sizes * math.sqrt(3.0) / 2.0
+        dist = ((centres - eye) @ R) @ planes.T
+        visible = np.all(dist > -radii[:, None], axis=1)
+        visible[:n_r] &= self._alive
+        visible[index] = False
+        pb, cid = self._pb, self._client
+        for k, (body, show) in enumerate(
+            zip(self._bodies + self._distractor_bodies, visible.tolist(), strict=True)
+        ):
+            if self._shown.get(body, True) == show:
+                continue
+            self._shown[body] = show
+            if k < n_r and not self._alive[k]:
+                continue
+            alpha = 1.0 if show else 0.0
+            for link in (-1, 0) if k < n_r else (-1,):
+                pb.changeVisualShape(body, link, rgbaColor=[1, 1, 1, alpha], physicsClientId=cid)
+
     def _capture(self, index: int, rng: np.random.Generator) -> NDArray[np.uint8]:
         img = self.render(index)
         cfg = self.config
         if cfg.blur > 0:
-            img = cv2.GaussianBlur(img, (0, 0), cfg.blur)
+            img = np.asarray(cv2.GaussianBlur(img, (0, 0), cfg.blur), np.uint8)
         if cfg.noise > 0:
             noisy = img.astype(np.float32) + rng.normal(0.0, cfg.noise, img.shape).astype(
                 np.float32

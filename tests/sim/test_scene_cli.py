@@ -1,0 +1,98 @@
+"""Scene files and the ``fleetform sim`` commands."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import pytest
+from pydantic import ValidationError
+
+from fleetform.cli import main
+from fleetform.errors import InputError
+from fleetform.sim import Scene, World, load_scene, random_scene, save_scene
+
+pytestmark = pytest.mark.sim
+
+
+def run_cli(args: list[str]) -> int:
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    return int(exc.value.code or 0)
+
+
+def test_random_scene_is_a_fleet_as_the_paper_starts_it():
+    sc = random_scene(6, seed=3)
+    assert sc == random_scene(6, seed=3)
+    assert sc != random_scene(6, seed=4)
+    pts = [(r.x, r.y) for r in sc.robots]
+    assert len(pts) == 6
+    assert all(r.theta_deg == 0.0 and r.head_yaw_deg == 0.0 for r in sc.robots)
+    for i, p in enumerate(pts):
+        d = [math.dist(p, q) for j, q in enumerate(pts) if j != i]
+        assert min(d) >= 0.6 - 1e-9
+        assert min(d) <= 1.2 + 1e-9
+
+
+def test_scene_round_trips_through_json_and_world(tmp_path):
+    sc = random_scene(4, seed=5, n_distractors=2, light=0.8)
+    path = tmp_path / "scene.json"
+    save_scene(sc, path)
+    assert load_scene(path) == sc
+    with World.from_scene(sc) as world:
+        again = world.to_scene()
+    assert again.robots == sc.robots
+    assert again.distractors == sc.distractors
+    assert again.light == 0.8
+
+
+def test_bad_scene_files_name_the_field(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"robots": [{"x": 0, "y": 0, "head_yaw_deg": 150}]}))
+    with pytest.raises(ValidationError, match="150"):
+        load_scene(path)
+    path.write_text(json.dumps({"robots": [], "resolution": "1024x768"}))
+    with pytest.raises(ValidationError, match="1024x768"):
+        load_scene(path)
+    path.write_text("{not json")
+    with pytest.raises(InputError, match="malformed JSON"):
+        load_scene(path)
+    sc = Scene.model_validate({"robots": [{"x": 0, "y": 0}, {"x": 0.1, "y": 0.05}]})
+    with pytest.raises(InputError, match="overlaps robot 0"):
+        World.from_scene(sc)
+
+
+def test_cli_view_and_scene_write_pictures(tmp_path):
+    view, scene_json, top = tmp_path / "v.png", tmp_path / "s.json", tmp_path / "t.png"
+    args = ["sim", "view", "--robots", "3", "--seed", "2", "--yaw", "30", "-o", str(view)]
+    assert run_cli([*args, "--save-scene", str(scene_json)]) == 0
+    img = cv2.imread(str(view))
+    assert img.shape == (240, 320, 3)
+    saved = load_scene(scene_json)
+    assert len(saved.robots) == 3
+    assert saved.robots[0].head_yaw_deg == pytest.approx(30.0)
+    # the saved scene reproduces the picture exactly
+    view2 = tmp_path / "v2.png"
+    assert run_cli(["sim", "view", "--scene", str(scene_json), "-o", str(view2)]) == 0
+    assert (cv2.imread(str(view2)) == img).all()
+    assert run_cli(["sim", "scene", "--scene", str(scene_json), "-o", str(top)]) == 0
+    assert cv2.imread(str(top)).shape[2] == 3
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--robots", "3", "--robot", "7"], "--robot 7"),
+        (["--robots", "3", "--yaw", "200"], "200"),
+        (["--robots", "3", "--resolution", "100x100"], "100x100"),
+        ([], "exactly one of"),
+    ],
+)
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
+    out = tmp_path / "x.png"
+    assert run_cli(["sim", "view", *args, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
