@@ -2,8 +2,9 @@
 
 Usage: python bench/sim_fps.py [--frames 300] [--core 0]
 
-Times are the process's CPU time (time.process_time), so other jobs sharing the core do not
-count; the frame is rendered in this process (PyBullet DIRECT mode).
+fps is frames over the process's CPU time (time.process_time), so other jobs sharing the core do
+not count (the frame is rendered in this process: PyBullet DIRECT mode); fps (wall) is over
+wall-clock time, which other jobs on the same core lower.
 
 Scenes: "fleet" is a fleet as the paper starts it (``random_scene``: each NAO 0.6-1.2 m from
 another, all facing north), every frame taken by the next robot in turn with a random head yaw in
@@ -48,22 +49,23 @@ def mbase_scene(n: int) -> Scene:
     return Scene(robots=robots)
 
 
-def measure(scene: Scene, resolution: str, frames: int, mbase: bool) -> tuple[float, float]:
+def measure(scene: Scene, resolution: str, frames: int, mbase: bool) -> tuple[float, float, float]:
     scene = scene.model_copy(update={"resolution": resolution})
     rng = np.random.default_rng(0)
     with World.from_scene(scene, rng=0) as world:
         n = len(world.robots)
         world.robots[0].capture()  # warm up
         times = []
+        wall = 0.0
         for f in range(frames):
             i = 0 if mbase else f % n
             if not mbase:
                 world.robots[i].set_head_yaw(float(rng.uniform(-119.5, 119.5)))
-            t0 = time.process_time()
+            t0, w0 = time.process_time(), time.perf_counter()
             world.robots[i].capture()
             times.append(time.process_time() - t0)
-    total = sum(times)
-    return frames / total, 1000 * statistics.median(times)
+            wall += time.perf_counter() - w0
+    return frames / sum(times), 1000 * statistics.median(times), frames / wall
 
 
 def main() -> None:
@@ -77,8 +79,8 @@ def main() -> None:
         f"{args.frames} frames per row"
     )
     print()
-    print("| scene | robots | resolution | fps | median ms/frame |")
-    print("|---|---:|---|---:|---:|")
+    print("| scene | robots | resolution | fps (CPU time) | median CPU ms/frame | fps (wall) |")
+    print("|---|---:|---|---:|---:|---:|")
     for res in ("320x240", "640x480"):
         for n in (3, 15):
             for name in ("fleet", "spread", "M-base"):
@@ -88,8 +90,10 @@ def main() -> None:
                     sc = spread_scene(n, seed=1)
                 else:
                     sc = mbase_scene(n)
-                fps, ms = measure(sc, res, args.frames, mbase=name == "M-base")
-                print(f"| {name} | {n} | {res} | {fps:.0f} | {ms:.1f} |", flush=True)
+                fps, ms, fps_wall = measure(sc, res, args.frames, mbase=name == "M-base")
+                print(
+                    f"| {name} | {n} | {res} | {fps:.0f} | {ms:.1f} | {fps_wall:.0f} |", flush=True
+                )
 
 
 if __name__ == "__main__":
