@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -256,13 +257,51 @@ def obstacle_procedure(
             **kw,  # type: ignore[arg-type]
         )
 
+    neighbours = _slot_neighbours(basic_pyr, spec.spacing)
+    layer = np.asarray(plan.layer, dtype=np.int64)
+    leg_clear = 2.0 * radius + proc.obstacle_margin
+
+    def refill_plan(v: FloatArray) -> list[tuple[int, int, int]] | None:
+        """The refill walks (robot, from slot, to slot) in order, for the pattern moved by v."""
+        moved = basic + v
+
+        def leg_ok(a: int, b: int) -> bool:
+            # A walk between neighbouring slots of the moved pattern that keeps off obstacles.
+            d = _segment_point_distance(moved[a][None], moved[b][None], obstacles_est)
+            return bool((d >= leg_clear).all())
+
+        holder = np.full(basic.shape[0], -1, dtype=np.int64)
+        holder[assignment] = np.arange(n)
+        walks: list[tuple[int, int, int]] = []
+        holes = sorted(
+            (int(s) for s in final_to_basic if holder[s] < 0),
+            key=lambda s: (layer[s], abs(basic_pyr[s, 0])),
+        )
+        for hole in holes:
+            chain = _chain_to_spare(hole, holder, basic_to_final, neighbours, layer, leg_ok)
+            if chain is None:
+                return None
+            # Every robot on the chain moves forward to the next vacancy, through empty slots.
+            vacancy = 0
+            for pos in range(1, len(chain)):
+                if holder[chain[pos]] < 0:
+                    continue
+                robot = int(holder[chain[pos]])
+                for q in range(pos, vacancy, -1):
+                    walks.append((robot, int(chain[q]), int(chain[q - 1])))
+                holder[chain[vacancy]], holder[chain[pos]] = robot, -1
+                vacancy = pos
+        return walks
+
     # Step (3): translation out of the obstacles' area, if any obstacle is near the pattern.
     # Where each robot thinks it stands, common frame.
     believed = basic[assignment].copy() if believed_basic is None else believed_basic.copy()
     shift = np.zeros(2)
     direction = "none"
     paths: list[FloatArray] = []
-    near = np.hypot(*(basic[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1))
+    # The slots robots will stand on in the new area: those they hold and the final pattern's.
+    used = basic[np.union1d(assignment, final_to_basic)]
+    near = np.hypot(*(used[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1))
     if near.min() < area_clear:
         found = None
         for scale in (1.0, 0.6, 0.3):
@@ -274,17 +313,24 @@ def obstacle_procedure(
                     u = sign * np.array(
                         [c_ * x_axis[0] - s_ * x_axis[1], s_ * x_axis[0] + c_ * x_axis[1]]
                     )
-                    dist = _required_shift(basic, obstacles_est, u, area_clear, 0.1)
+                    dist = _required_shift(used, obstacles_est, u, area_clear, 0.1)
                     options.append((len(areas[name]), dist, abs(tilt_deg), name, u))
             options.sort(key=lambda o: (o[0], o[1], o[2]))
             for _count, dist, _tilt, name, u in options:
                 if not math.isfinite(dist):
                     continue
-                planned = _translation_paths(
-                    believed, basic[assignment] + dist * u, obstacles_est, radius, proc, scale
-                )
-                if planned is not None:
-                    found = (name, dist * u, planned)
+                # Further out if the refill needs walks the obstacles still block there.
+                for extra in np.arange(0.0, 6.01, 0.5):
+                    v = (dist + extra) * u
+                    if refill_plan(v) is None:
+                        continue
+                    planned = _translation_paths(
+                        believed, basic[assignment] + v, obstacles_est, radius, proc, scale
+                    )
+                    if planned is not None:
+                        found = (name, v, planned)
+                    break
+                if found is not None:
                     break
             if found is not None:
                 break
@@ -327,35 +373,20 @@ def obstacle_procedure(
         believed = basic[assignment] + shift
 
     # Step (4): refill the slots obstacles held, from the back, layer by layer.
+    refill = refill_plan(shift)
+    if refill is None:
+        return outcome(
+            direction,
+            shift,
+            basic_to_final[assignment].clip(0),
+            translation_paths=paths,
+            failure="refill: no robot can reach a free slot",
+        )
     holder = np.full(basic.shape[0], -1, dtype=np.int64)
     holder[assignment] = np.arange(n)
-    neighbours = _slot_neighbours(basic_pyr, spec.spacing)
-    refill: list[tuple[int, int, int]] = []
-    layer = np.asarray(plan.layer, dtype=np.int64)
-    holes = sorted(
-        (int(s) for s in final_to_basic if holder[s] < 0),
-        key=lambda s: (layer[s], abs(basic_pyr[s, 0])),
-    )
-    for hole in holes:
-        chain = _chain_to_spare(hole, holder, basic_to_final, neighbours, layer)
-        if chain is None:
-            return outcome(
-                direction,
-                shift,
-                basic_to_final[assignment].clip(0),
-                translation_paths=paths,
-                failure="refill: no robot can reach a free slot",
-            )
-        # Every robot on the chain moves forward to the next vacancy, through empty slots only.
-        vacancy = 0
-        for pos in range(1, len(chain)):
-            if holder[chain[pos]] < 0:
-                continue
-            robot = int(holder[chain[pos]])
-            for q in range(pos, vacancy, -1):
-                refill.append((robot, int(chain[q]), int(chain[q - 1])))
-            holder[chain[vacancy]], holder[chain[pos]] = robot, -1
-            vacancy = pos
+    for robot, _a, b in refill:
+        holder[holder == robot] = -1
+        holder[b] = robot
     rn = WalkNoise(
         config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
     )
@@ -461,15 +492,17 @@ def _chain_to_spare(
     basic_to_final: IntArray,
     neighbours: list[list[int]],
     layer: IntArray,
+    leg_ok: Callable[[int, int], bool],
 ) -> list[int] | None:
     """Slots hole, s1, s2, ..., spare along neighbouring slots (empty or not), the last one held
-    by a robot the final pattern does not need. Breadth-first, preferring slots further back."""
+    by a robot the final pattern does not need, every step a walk ``leg_ok`` allows.
+    Breadth-first, preferring slots further back."""
     prev = {hole: -1}
     queue = deque([hole])
     while queue:
         s = queue.popleft()
         for nb in sorted(neighbours[s], key=lambda x: (-layer[x], x)):
-            if nb in prev:
+            if nb in prev or not leg_ok(s, nb):
                 continue
             prev[nb] = s
             if holder[nb] >= 0 and basic_to_final[nb] < 0:
@@ -585,16 +618,20 @@ def walk_basic_pyramid(
     t = float(max((m.t1 for m in moves), default=0.0))
     believed = np.where(moving[:, None], goals, starts)
     waiting_robots = [int(robots[k]) for k in np.flatnonzero(~moving)]
-    for k in np.flatnonzero(~moving):
+    remaining = [int(k) for k in np.flatnonzero(~moving)]
+    parked: set[int] = set()
+
+    def walk_to(k: int, target: FloatArray) -> None:
+        nonlocal t, stops
         i = int(robots[k])
         others = np.delete(believed, k, axis=0)
         centres = np.vstack([obstacles_est, others])
         clear = np.concatenate(
             [np.full(obstacles_est.shape[0], obstacle_clear), np.full(n - 1, robot_clear)]
         )
-        wp = shortest_path(starts[k], goals[k], centres, clear)
+        wp = shortest_path(believed[k], target, centres, clear)
         if wp is None:
-            wp = np.vstack([starts[k], goals[k]])
+            wp = np.vstack([believed[k], target])
         for a, b in zip(wp[:-1], wp[1:], strict=True):
             cmd = go_to(a, b)
             end, walked, stopped = noisy_walk(
@@ -612,11 +649,61 @@ def walk_basic_pyramid(
                 moves.append(Move(i, current[i].copy(), end, t, t1))
                 t = t1
                 current[i] = end
-        believed[k] = goals[k]
+        believed[k] = target
+
+    budget = 3 * len(remaining) + 1
+    while remaining:
+        budget -= 1
+        # Next: a waiting robot whose slot no other waiting robot stands near (else it could not
+        # get there without touching it); when every one is blocked, one steps aside first.
+        free = [
+            k
+            for k in remaining
+            if all(np.hypot(*(goals[k] - believed[m])) >= robot_clear for m in remaining if m != k)
+        ]
+        if free:
+            k = free[0]
+            walk_to(k, goals[k])
+            remaining.remove(k)
+            continue
+        k = next((m for m in remaining if m not in parked), remaining[0])
+        parked.add(k)
+        spot = _parking_spot(k, believed, goals, obstacles_est, obstacle_clear, robot_clear)
+        if spot is None or budget <= 0:
+            for m in remaining:
+                walk_to(m, goals[m])
+            break
+        walk_to(k, spot)
     path.add_phase("formation", moves)
     out = np.zeros((n, 2))
     out[robots] = believed
     return stops, waiting_robots, out
+
+
+def _parking_spot(
+    k: int,
+    believed: FloatArray,
+    goals: FloatArray,
+    obstacles_est: FloatArray,
+    obstacle_clear: float,
+    robot_clear: float,
+) -> FloatArray | None:
+    """The nearest point to robot k clear of obstacles, of every robot and of every slot."""
+    others = np.vstack([np.delete(believed, k, axis=0), goals])
+    angles = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+    unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    for r in np.arange(0.25, 6.0, 0.25):
+        cand = believed[k] + r * unit
+        d_o = (
+            np.hypot(*(cand[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1)).min(1)
+            if obstacles_est.size
+            else np.full(cand.shape[0], np.inf)
+        )
+        d_r = np.hypot(*(cand[:, None, :] - others[None, :, :]).transpose(2, 0, 1)).min(1)
+        ok = (d_o >= obstacle_clear) & (d_r >= robot_clear)
+        if ok.any():
+            return cand[int(np.flatnonzero(ok)[0])]
+    return None
 
 
 def _free_goals(
