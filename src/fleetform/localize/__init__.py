@@ -1,0 +1,59 @@
+"""localize: from each robot's observations to one common frame (paper Section 4.1).
+
+* ``fixed_from_observations``: observation (distance, head yaw, orientation) to a relative position
+  in the observer's fixed frame, Eqs. (3), (7), (8).
+* ``Report`` / ``parse_reports``: the message each robot sends, ``{"id", "count", "neighbors"}``.
+* ``localize``: neighbour-check (Eq. 9, Algorithm 2) to find who is who, then the common frame
+  (Eq. 10) by the paper's breadth-first chain or by least squares.
+* ``simulate_observations`` / ``simulate_reports``: test data from ground truth with the paper's
+  noise model.
+"""
+
+from fleetform.localize._check import paper_check, paper_check_loops
+from fleetform.localize._localize import (
+    DEFAULT_EPSILON,
+    IDENTIFICATIONS,
+    METHODS,
+    Localization,
+    localize,
+    positions_to_json,
+)
+from fleetform.localize._observe import (
+    fixed_from_observation,
+    fixed_from_observations,
+    local_from_observations,
+)
+from fleetform.localize._report import (
+    DEFAULT_SENSING_RANGE,
+    NAO_SENSING_RANGE,
+    Report,
+    ReportModel,
+    parse_reports,
+    report_from_observations,
+    reports_to_json,
+)
+from fleetform.localize._simulate import random_fleet, simulate_observations, simulate_reports
+
+__all__ = [
+    "DEFAULT_EPSILON",
+    "DEFAULT_SENSING_RANGE",
+    "IDENTIFICATIONS",
+    "METHODS",
+    "NAO_SENSING_RANGE",
+    "Localization",
+    "Report",
+    "ReportModel",
+    "fixed_from_observation",
+    "fixed_from_observations",
+    "local_from_observations",
+    "localize",
+    "paper_check",
+    "paper_check_loops",
+    "parse_reports",
+    "positions_to_json",
+    "random_fleet",
+    "report_from_observations",
+    "reports_to_json",
+    "simulate_observations",
+    "simulate_reports",
+]

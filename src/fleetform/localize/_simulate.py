@@ -1,0 +1,181 @@
+"""Observations and reports made from ground truth, with the paper's noise model.
+
+Noise (Section 5.1 and footnote 2): a relative position is off by an error drawn uniformly in a disc
+of radius ``position_noise`` metres (the paper's r_delta = 0.1 d_e: relative distance errors within
++-0.1 d_e and unlimited relative angle errors); each robot's compass is off by one error drawn
+uniformly in +-``orientation_noise_deg`` (the same for all its observations), which turns all its
+observations by that angle (Eq. 8).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from fleetform.errors import InputError
+from fleetform.geometry import as_points
+from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
+from fleetform.types import Observation
+
+__all__ = ["random_fleet", "simulate_observations", "simulate_reports"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _check_params(
+    sensing_range: float, position_noise: float, orientation_noise_deg: float
+) -> None:
+    if not (np.isfinite(sensing_range) and sensing_range > 0):
+        raise InputError(f"sensing_range: must be a positive number, got {sensing_range}")
+    if not (np.isfinite(position_noise) and position_noise >= 0):
+        raise InputError(f"position_noise: must be >= 0, got {position_noise}")
+    if not (np.isfinite(orientation_noise_deg) and orientation_noise_deg >= 0):
+        raise InputError(f"orientation_noise_deg: must be >= 0, got {orientation_noise_deg}")
+
+
+def _draw(
+    positions: ArrayLike,
+    sensing_range: float,
+    position_noise: float,
+    orientation_noise_deg: float,
+    rng: np.random.Generator | int | None,
+) -> tuple[FloatArray, list[FloatArray], FloatArray]:
+    """Truth (N, 2), each robot's noisy fixed-frame relative positions, compass errors (deg)."""
+    _check_params(sensing_range, position_noise, orientation_noise_deg)
+    p_world = as_points(positions, "positions")
+    gen = np.random.default_rng(rng)
+    n = p_world.shape[0]
+    compass_err_deg: FloatArray = np.asarray(
+        gen.uniform(-orientation_noise_deg, orientation_noise_deg, n), dtype=np.float64
+    )
+    tree = cKDTree(p_world)
+    seen = tree.query_ball_point(p_world, sensing_range)
+    rel: list[FloatArray] = []
+    for i in range(n):
+        js = np.array(sorted(j for j in seen[i] if j != i), dtype=np.int64)
+        true_rel = p_world[js] - p_world[i]
+        # Disc error: radius r * sqrt(u) makes the density uniform over the disc.
+        radius = position_noise * np.sqrt(gen.uniform(0.0, 1.0, js.shape[0]))
+        angle = gen.uniform(0.0, 2.0 * np.pi, js.shape[0])
+        noisy = true_rel + np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+        t = np.deg2rad(compass_err_deg[i])
+        c, s = np.cos(t), np.sin(t)
+        # Eq. (8) with a wrong orientation turns every observation of robot i by the error.
+        turned = np.column_stack(
+            [c * noisy[:, 0] - s * noisy[:, 1], s * noisy[:, 0] + c * noisy[:, 1]]
+        )
+        rel.append(turned.reshape(-1, 2))
+    return p_world, rel, compass_err_deg
+
+
+def simulate_observations(
+    positions: ArrayLike,
+    *,
+    sensing_range: float = DEFAULT_SENSING_RANGE,
+    position_noise: float = 0.0,
+    orientation_noise_deg: float = 0.0,
+    rng: np.random.Generator | int | None = None,
+) -> dict[int, list[Observation]]:
+    """What every robot of a fleet would observe, as ``Observation`` values.
+
+    Parameters
+    ----------
+    positions : (N, 2) array-like, metres, world frame
+        Ground truth; all robots face north so their fixed frames are parallel to the world frame.
+        Robot ids are 0..N-1 in row order.
+    sensing_range : float, metres
+        Every robot sees every other robot within this distance (true distance).
+    position_noise : float, metres
+        Radius of the disc in which each relative position's error is drawn uniformly (footnote 2:
+        0.1 d_e).
+    orientation_noise_deg : float, degrees
+        Each robot's compass error, uniform in +- this value, the same for all its observations.
+    rng : numpy Generator, int seed or None
+
+    Returns
+    -------
+    dict robot id -> list of Observation (distance m, head yaw deg, the robot's compass reading
+    deg), neighbours in increasing id order. The head yaw of each observation is the bearing of the
+    noisy relative position seen from a robot that faces north, wrapped into (-180, 180].
+    """
+    _, rel, compass_err_deg = _draw(
+        positions, sensing_range, position_noise, orientation_noise_deg, rng
+    )
+    out: dict[int, list[Observation]] = {}
+    for i, r_fixed in enumerate(rel):
+        # The robot faces north (theta = 0) but its compass reads compass_err; it converts with
+        # Eq. (8) using the reading, so the head yaw is the bearing in the true local frame.
+        theta_read = float(compass_err_deg[i])
+        obs = []
+        for x, y in r_fixed:
+            d = float(np.hypot(x, y))
+            # p_fixed = d (-sin(phi + theta), cos(phi + theta)) -> phi = atan2(-x, y) - theta
+            phi = float(np.rad2deg(np.arctan2(-x, y))) - theta_read
+            phi = (phi + 180.0) % 360.0 - 180.0
+            obs.append(Observation(distance_m=d, head_yaw_deg=phi, orientation_deg=theta_read))
+        out[i] = obs
+    return out
+
+
+def simulate_reports(
+    positions: ArrayLike,
+    *,
+    sensing_range: float = DEFAULT_SENSING_RANGE,
+    position_noise: float = 0.0,
+    orientation_noise_deg: float = 0.0,
+    rng: np.random.Generator | int | None = None,
+) -> list[Report]:
+    """The fleet's reports (one per robot, ids 0..N-1) from ground truth; see
+    ``simulate_observations`` for the parameters and the noise model.
+
+    The fixed-frame relative positions are exactly those ``simulate_observations`` would give
+    after Eqs. (3), (7), (8) (same rng, same numbers).
+    """
+    _, rel, _ = _draw(positions, sensing_range, position_noise, orientation_noise_deg, rng)
+    return [Report(id=i, neighbors=r) for i, r in enumerate(rel)]
+
+
+def random_fleet(
+    n: int,
+    *,
+    min_separation: float = 1.5,
+    max_nearest: float = 3.0,
+    rng: np.random.Generator | int | None = None,
+) -> FloatArray:
+    """A random connected fleet with spaced robots, (n, 2) metres, centred on the origin.
+
+    Robots are added one at a time, each at a uniform direction and a distance uniform in
+    [``min_separation``, ``max_nearest``] from a robot already placed (chosen uniformly), and kept
+    when no other robot is closer than ``min_separation``. So every robot has a neighbour within
+    ``max_nearest``. The defaults are the paper's NAO experiments (initial distances 0.6-1.2 m for
+    d_e = 0.8 m, Section 5.3) scaled to the planner's d_e = 2.0 m.
+    """
+    if n < 1:
+        raise InputError(f"n: a fleet needs at least one robot, got {n}")
+    if not (0 < min_separation <= max_nearest):
+        raise InputError(
+            f"min_separation, max_nearest: need 0 < min_separation <= max_nearest, got "
+            f"{min_separation}, {max_nearest}"
+        )
+    gen = np.random.default_rng(rng)
+    pts = np.zeros((n, 2))
+    count = 1
+    cell = min_separation
+    grid: dict[tuple[int, int], list[int]] = {(0, 0): [0]}
+    while count < n:
+        base = pts[gen.integers(count)]
+        ang = gen.uniform(0.0, 2.0 * np.pi)
+        r = gen.uniform(min_separation, max_nearest)
+        p = base + r * np.array([np.cos(ang), np.sin(ang)])
+        cx, cy = int(np.floor(p[0] / cell)), int(np.floor(p[1] / cell))
+        near = [
+            j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for j in grid.get((cx + dx, cy + dy), [])
+        ]
+        if near and np.min(np.hypot(*(pts[near] - p).T)) < min_separation:
+            continue
+        pts[count] = p
+        grid.setdefault((cx, cy), []).append(count)
+        count += 1
+    out: FloatArray = pts - pts.mean(axis=0)
+    return out
