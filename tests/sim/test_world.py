@@ -130,6 +130,11 @@ def test_default_room_has_no_orange_and_robots_do(world):
         world.robots[0].set_head_yaw(yaw)
         counts.append(int(orange_mask(world.render(0)).sum()))
     world.robots[0].set_head_yaw(0)
+    for x, y in ((4.0, -4.0), (-4.2, 3.0)):  # near the walls and corners, all round
+        for theta in range(0, 360, 45):
+            world.set_pose(0, x, y, theta)
+            counts.append(int(orange_mask(world.render(0)).sum()))
+    world.set_pose(0, 0.0, 0.0, 0.0)
     assert counts == [0] * len(counts)
     # facing NAO-j at 0.6 m (the M-base distance): head band, both shoulder caps, chest plate
     j = world.add_robot(0.0, 0.6, 180.0)

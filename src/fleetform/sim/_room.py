@@ -284,6 +284,8 @@ class RoomRenderer:
             pyramid = [lit]
             while min(pyramid[-1].shape[:2]) > 64:
                 pyramid.append(np.asarray(cv2.pyrDown(pyramid[-1]), np.uint8))
+            for level in pyramid:
+                level.setflags(write=False)  # shared between worlds
             self._levels.append(pyramid)
 
     def render(

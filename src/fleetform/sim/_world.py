@@ -8,6 +8,7 @@ side; PyBullet is imported only in this subpackage.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import math
@@ -119,6 +120,25 @@ class WorldConfig:
             raise InputError(
                 f"world config: light_tint={self.light_tint!r} needs 3 values in (0, 2]"
             )
+
+
+@functools.lru_cache(maxsize=8)
+def _room_renderer(
+    room_size: float,
+    texture_seed: int,
+    ambient: float,
+    diffuse: float,
+    light_dir: tuple[float, ...],
+    tint: tuple[float, ...],
+) -> RoomRenderer:
+    """The lit room, shared by worlds with the same room and light (it is read-only)."""
+    return RoomRenderer(
+        room_textures(room_size, texture_seed),
+        ambient=ambient,
+        diffuse=diffuse,
+        light_dir=np.array(light_dir),
+        tint=(tint[0], tint[1], tint[2]),
+    )
 
 
 def _asset_dir() -> Path:
@@ -359,12 +379,13 @@ class World:
         )
         self._ambient = 0.6 * cfg.light
         self._diffuse = 0.4 * cfg.light
-        self._room = RoomRenderer(
-            room_textures(float(cfg.room_size), int(cfg.texture_seed)),
-            ambient=self._ambient,
-            diffuse=self._diffuse,
-            light_dir=self._light_dir,
-            tint=cfg.light_tint,
+        self._room = _room_renderer(
+            float(cfg.room_size),
+            int(cfg.texture_seed),
+            self._ambient,
+            self._diffuse,
+            tuple(float(v) for v in self._light_dir),
+            tuple(float(v) for v in cfg.light_tint),
         )
         self.robots: list[SimRobot] = []
         self._bodies: list[int] = []
