@@ -29,9 +29,10 @@ from fleetform.vision import (
     segment,
 )
 
-SEED = 20261213
+SEED = 7  # the reported runs; 20261213 was the tuning run of VisionParams.score_threshold
 CENTRE_BEARING_DEG = 10.0  # well inside the centre part (+-16.4 deg at 320 x 240)
 MATCH_BEARING_DEG = 4.0
+NAO_HALF_WIDTH_M = 0.14  # half the span of the shoulder caps
 
 
 def _wrap(a: float) -> float:
@@ -56,8 +57,13 @@ def _place_scene(world: World, rng: np.random.Generator, occlude: bool) -> list[
         occ_xy = np.array([4.3, -4.3])  # parked in a corner, out of view
         occ_t = 0.0
         if occlude and d > 0.9:
+            # A nearer NAO hiding 10-35 % of the target's width (partial occlusion).
             d2 = float(rng.uniform(0.5, d - 0.35))
-            b2 = b + float(rng.choice([-1, 1]) * rng.uniform(7.0, 13.0))
+            covered = float(rng.uniform(0.10, 0.35))
+            half_near = math.degrees(math.atan(NAO_HALF_WIDTH_M / d2))
+            half_far = math.degrees(math.atan(NAO_HALF_WIDTH_M / d))
+            sep = half_near + half_far * (1.0 - 2.0 * covered)
+            b2 = b + float(rng.choice([-1, 1])) * sep
             occ_xy = obs_xy + d2 * _direction(obs_t + b2)
             occ_t = float(rng.uniform(0, 360))
             # Required only well inside the centre part; a detection of it counts as true anyway.
@@ -87,12 +93,14 @@ def _decision(dets: list) -> list[tuple]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--seed", type=int, default=SEED)
     ap.add_argument("--worlds", type=int, default=6)
     ap.add_argument("--per-world", type=int, default=40)
     ap.add_argument("--paper-every", type=int, default=4)
+    ap.add_argument("--dump", default="", help="folder to save frames with errors into")
     args = ap.parse_args()
     cv2.setNumThreads(1)
-    rng = np.random.default_rng(SEED)
+    rng = np.random.default_rng(args.seed)
     rec = Recognizer(dbase=default_dbase())
     rec.warm()
     db = default_dbase()
@@ -101,7 +109,7 @@ def main() -> None:
         light = float(rng.uniform(0.6, 1.3))
         noise = float(rng.choice([0.0, 2.0, 4.0]))
         cfg = WorldConfig(light=light, noise=noise, walk_errors=False, texture_seed=w)
-        with World(cfg, rng=SEED + w) as world:
+        with World(cfg, rng=args.seed + w) as world:
             world.add_robot(0.0, -4.0, 0.0)
             world.add_robot(-4.3, 4.3, 0.0)
             world.add_robot(4.3, 4.3, 0.0)
@@ -125,14 +133,18 @@ def main() -> None:
                 seg = segment(img)
                 t_seg = time.perf_counter() - t0
                 row = dict(truth=truth, dets=dets, t_fast=t_fast, t_seg=t_seg, tuples=seg.count)
-                row["unpruned"] = _decision(rec.recognize(img, "fast", prune=False)) == _decision(
-                    dets
-                )
+                unpruned = rec.recognize(img, "fast", prune=False)
+                row["unpruned"] = _decision(unpruned) == _decision(dets)
+                if args.dump and not row["unpruned"]:
+                    print("PRUNE differs", _decision(dets), "unpruned", _decision(unpruned))
                 if s % args.paper_every == 0:
                     t0 = time.perf_counter()
                     pdets = rec.recognize(img, "paper")
                     row["t_paper"] = time.perf_counter() - t0
                     row["agree"] = _decision(pdets) == _decision(dets)
+                    if args.dump and not row["agree"]:
+                        print("DISAGREE fast", _decision(dets), "paper", _decision(pdets))
+                row["img"] = img if args.dump else None
                 rows.append(row)
     # -- scoring
     n_truth = n_hit = n_det = n_true_det = 0
@@ -151,12 +163,23 @@ def main() -> None:
                     ):
                         best = j
             if best is None:
+                if args.dump:
+                    print("FP", round(det.score, 3), round(det.confidence, 3), det.members)
+                    cv2.imwrite(f"{args.dump}/fp{id(row)}.png", row["img"])
                 continue
             used.add(best)
+            if args.dump:
+                print("TP", round(det.score, 3), round(det.confidence, 3))
             n_true_det += 1
             t = row["truth"][best]
             d_err.append(abs(dist - t["d"]))
             o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
+        if args.dump:
+            for j, t in enumerate(row["truth"]):
+                if t["required"] and j not in used:
+                    tag = f"miss{len(used)}_{id(row)}"
+                    print("MISS", tag, {k: round(v, 2) for k, v in t.items()}, row["tuples"])
+                    cv2.imwrite(f"{args.dump}/{tag}.png", row["img"])
         n_truth += sum(t["required"] for t in row["truth"])
         n_hit += sum(row["truth"][j]["required"] for j in used)
     d_err_a, o_err_a = np.array(d_err), np.array(o_err)

@@ -28,8 +28,114 @@ PAPER_TABLE1 = [
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``vision`` group to ``app``."""
+    """Add the ``vision`` group to ``app``, and ``search`` to the ``sim`` group."""
+    from fleetform._cli.sim import sim_app
+
     app.add_typer(vision_app, name="vision")
+    sim_app.command("search")(search_cmd)
+
+
+def search_cmd(
+    scene: Annotated[
+        Path | None, typer.Option("--scene", help="Scene JSON file (robots, distractors, light).")
+    ] = None,
+    robots: Annotated[
+        int | None, typer.Option("--robots", help="Make a random fleet of this many NAOs.")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random fleet.")] = 0,
+    robot: Annotated[
+        int | None, typer.Option("--robot", help="Only this robot searches (default: each).")
+    ] = None,
+    method: Annotated[str, typer.Option(help="Recogniser: 'fast' or 'paper'.")] = "fast",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+) -> None:
+    """Each robot searches its neighbours (scan, turn 180 degrees with the compass, scan) and
+    prints its observations beside the ground truth."""
+    import math
+
+    from fleetform._cli.sim import _scene
+    from fleetform.sim import World
+    from fleetform.vision import Recognizer, SearchParams, default_dbase, search_neighbors
+
+    if method not in ("fast", "paper"):
+        raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
+    sc = _scene(scene, robots, seed, 0, None, None, None)
+    n = len(sc.robots)
+    if robot is not None and not 0 <= robot < n:
+        raise InputError(f"--robot {robot}: the scene has robots 0..{n - 1}")
+    who = [robot] if robot is not None else list(range(n))
+    rec = Recognizer(dbase=default_dbase())
+    params = SearchParams(method="paper" if method == "paper" else "fast")
+    results = []
+    for i in who:
+        with World.from_scene(sc) as world:
+            poses = world.true_poses()
+            x0, y0, t0 = poses[i]
+            res = search_neighbors(world.robots[i], recognizer=rec, params=params)
+            turned = world.true_pose(i)[2]
+        # Ground truth in robot i's fixed frame (its start orientation is its north).
+        c, s_ = math.cos(-t0), math.sin(-t0)
+        truth = []
+        for j in range(n):
+            if j == i:
+                continue
+            dx, dy = poses[j, 0] - x0, poses[j, 1] - y0
+            truth.append((j, c * dx - s_ * dy, s_ * dx + c * dy))
+        obs = []
+        for o in res.observations:
+            ang = math.radians(o.orientation_deg + o.head_yaw_deg)
+            px, py = -o.distance_m * math.sin(ang), o.distance_m * math.cos(ang)
+            near = min(truth, key=lambda t: math.hypot(t[1] - px, t[2] - py), default=None)
+            err = math.hypot(near[1] - px, near[2] - py) if near else math.inf
+            obs.append(
+                {
+                    "distance_m": round(o.distance_m, 4),
+                    "head_yaw_deg": round(o.head_yaw_deg, 2),
+                    "orientation_deg": round(o.orientation_deg, 2),
+                    "p_fixed": [round(px, 4), round(py, 4)],
+                    "nearest_robot": near[0] if near and err < 0.3 else None,
+                    "error_m": round(err, 4) if near else None,
+                }
+            )
+        turn_err = (turned - math.degrees(t0) - res.orientation_deg + 180) % 360 - 180
+        results.append(
+            {
+                "robot": i,
+                "observations": obs,
+                "truth": [
+                    {
+                        "robot": j,
+                        "p_fixed": [round(px, 4), round(py, 4)],
+                        "distance_m": round(math.hypot(px, py), 4),
+                    }
+                    for j, px, py in truth
+                ],
+                "compass_deg": round(res.orientation_deg, 2),
+                "compass_error_deg": round(turn_err, 2),
+                "frames": res.frames,
+            }
+        )
+    if as_json:
+        typer.echo(json.dumps({"seed": seed, "results": results}))
+        return
+    for r in results:
+        typer.echo(
+            f"robot {r['robot']}: {len(r['observations'])} neighbour(s) found in {r['frames']}"
+            f" frames; compass after the turn {r['compass_deg']:.1f} deg"
+            f" (true turn differs by {r['compass_error_deg']:+.2f} deg)"
+        )
+        for o in r["observations"]:
+            who_ = "?" if o["nearest_robot"] is None else f"robot {o['nearest_robot']}"
+            typer.echo(
+                f"  seen: d {o['distance_m']:.3f} m, bearing {o['head_yaw_deg']:+7.2f} deg,"
+                f" orientation {o['orientation_deg']:6.1f} deg -> ({o['p_fixed'][0]:+.3f},"
+                f" {o['p_fixed'][1]:+.3f}) m = {who_} (error {o['error_m']:.3f} m)"
+            )
+        for t in r["truth"]:
+            typer.echo(
+                f"  true: robot {t['robot']} at ({t['p_fixed'][0]:+.3f}, {t['p_fixed'][1]:+.3f})"
+                f" m, {t['distance_m']:.3f} m away"
+            )
 
 
 @vision_app.command("recognize")

@@ -35,9 +35,13 @@ class VisionParams:
     lambda_threshold : float
         Confidence threshold lambda_th (0.6 in the paper).
     two_sided : bool
-        Beyond the paper: also require that the placed mask explains the group's own pixels,
-        ``kappa = sqrt(a / (g * g)) >= lambda_threshold``, and rank by ``sqrt(lambda * kappa)``.
-        The paper's lambda alone (``False``) accepts any solid orange blob.
+        Beyond the paper: rank by ``lambda * kappa`` where ``kappa = sqrt(a / (g * g))`` says how
+        much of the group's own pixels the placed mask explains, and require that rank to reach
+        ``score_threshold``. The paper's lambda alone (``False``) accepts any solid orange blob.
+    score_threshold : float
+        Threshold of the two-sided rank (0.62: chosen on a tuning run of the vision benchmark with
+        a seed other than the one reported; false groups of distractors and lower bodies stayed
+        below 0.61, NAOs mostly above 0.75).
     side_width_ratio : float or None
         Side rule r_w = w_f / w_i of Section 5.2.2(i): with a value (the paper's is 0.225) a 2-tuple
         group is a "side" candidate only when narrower than this fraction of the image width. Off
@@ -60,6 +64,7 @@ class VisionParams:
     aspect_slack: float = 1.3
     lambda_threshold: float = 0.6
     two_sided: bool = True
+    score_threshold: float = 0.62
     side_width_ratio: float | None = None
     centre_fraction: float = 0.5
     scale_min: float = 0.01

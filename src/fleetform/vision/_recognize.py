@@ -9,8 +9,8 @@ and the same confidence, and so make the same decisions:
 * a = max over placements of the cross-correlation of Eq. (1) between the resized mask f and the
   group g, b = (f * f) (the mask's pixel count), the paper's confidence lambda = sqrt(a / b);
 * beyond the paper (``VisionParams.two_sided``, on by default): kappa = sqrt(a / c) with c the
-  group's pixel count must pass the threshold too, and pairs are ranked by lambda * kappa; the
-  one-sided lambda alone calls any solid orange blob a NAO.
+  group's pixel count enters the rank lambda * kappa (the binary cosine a / sqrt(b c)), which must
+  reach ``score_threshold``; the one-sided lambda alone calls any solid orange blob a NAO.
 
 ``method="paper"`` runs the loops literally (every group, every mask, the scale loop with its break,
 the correlation summed placement by placement). ``method="fast"`` reads the scale off a table
@@ -197,7 +197,8 @@ class Recognizer:
         if not self.params.two_sided:
             return lam, lam, lam >= th
         kap = math.sqrt(a / c) if c > 0 else 0.0
-        return lam * kap, lam, lam >= th and kap >= th
+        score = lam * kap
+        return score, lam, lam >= th and score >= self.params.score_threshold
 
     # -- Algorithm 1, literally --------------------------------------------------------------
     def _match_paper(
@@ -327,11 +328,11 @@ class Recognizer:
             if n == 0 or self._wtab[k, n - 1] < 1 or self._htab[k, n - 1] < 1:
                 continue
             b = self._resized(k, n - 1)[1]
-            lo, hi = min(b, c), max(b, c)
+            lo = min(b, c)
             if self.params.two_sided:
-                if lo < th2 * hi:
-                    continue  # lambda or kappa cannot reach the threshold
                 bound = lo / math.sqrt(b * c)
+                if lo < th2 * b or bound < self.params.score_threshold:
+                    continue  # lambda or the rank cannot reach its threshold
             else:
                 bound = math.sqrt(lo / b)
                 if bound < self.params.lambda_threshold:
@@ -376,8 +377,9 @@ class Recognizer:
         """Find the NAOs in one BGR image.
 
         Every valid tuple group is matched against every mask (its best mask kept); groups are then
-        taken greedily by rank, skipping any that shares a tuple with one already taken, while their
-        confidence passes ``lambda_threshold``. Algorithm 1 stops after the first (one NAO per
+        taken greedily by rank, skipping any that shares a tuple with one already taken or lies
+        under it or above it (the lower body of a NAO is orange too), while their confidence passes
+        ``lambda_threshold``. Algorithm 1 stops after the first (one NAO per
         image); the greedy continuation finds several.
 
         Parameters
@@ -420,12 +422,12 @@ class Recognizer:
             if m is not None and m.ok:
                 cands.append((m.score, gi, grp, m))
         cands.sort(key=lambda t: (-t[0], t[1]))
-        used: set[int] = set()
+        taken: list[TupleGroup] = []
         out: list[Detection] = []
         for _, _, grp, m in cands:
-            if used.intersection(grp.members):
+            if _conflicts(grp, taken):
                 continue
-            used.update(grp.members)
+            taken.append(grp)
             out.append(self._detection(grp, m, back))
         return out
 
@@ -444,10 +446,10 @@ class Recognizer:
         prio = [float(c.max()) if c.size else -1.0 for c in coarse]
         order = sorted(range(len(groups)), key=lambda i: (-prio[i], i))
         exact: dict[int, _Match | None] = {}
-        used: set[int] = set()
+        taken: list[TupleGroup] = []
         out: list[Detection] = []
         while True:
-            free = [i for i in order if not used.intersection(groups[i].members)]
+            free = [i for i in order if not _conflicts(groups[i], taken)]
             pending = [i for i in free if i not in exact and prio[i] >= COARSE_FLOOR]
             done = [(m.score, -i, i) for i in free if (m := exact.get(i)) is not None and m.ok]
             best = max(done) if done else None
@@ -462,7 +464,7 @@ class Recognizer:
             i = best[2]
             m_best = exact[i]
             assert m_best is not None
-            used.update(groups[i].members)
+            taken.append(groups[i])
             out.append(self._detection(groups[i], m_best, back))
 
     def _detection(self, grp: TupleGroup, m: _Match, back: float) -> Detection:
@@ -491,6 +493,28 @@ class Recognizer:
         if self.dbase is not None:
             det = replace(det, distance_m=self.dbase.distance(det.orientation_deg, det.scale))
         return det
+
+
+#: A NAO's body below its head and shoulders reaches about this many mask heights further down.
+BODY_BELOW = 3.0
+
+
+def _below(inner: tuple[int, int, int, int], outer: tuple[int, int, int, int]) -> bool:
+    """``inner``'s centre lies under ``outer``, where the rest of that NAO's body is."""
+    cx, cy = inner[0] + inner[2] / 2.0, inner[1] + inner[3] / 2.0
+    x, y, w, h = outer
+    return x <= cx <= x + w and y + h <= cy <= y + h + BODY_BELOW * h
+
+
+def _conflicts(grp: TupleGroup, taken: list[TupleGroup]) -> bool:
+    """A group conflicts with a NAO already taken when it shares a tuple with it, or when one of
+    the two lies under the other (the chest plate, shins and toes of a NAO are orange too)."""
+    for t in taken:
+        if set(grp.members).intersection(t.members):
+            return True
+        if _below(grp.box, t.box) or _below(t.box, grp.box):
+            return True
+    return False
 
 
 def recognize(
