@@ -355,3 +355,18 @@ def test_distractors_are_orange_and_block():
         assert w.true_pose(0)[1] == pytest.approx(
             1.5 - 0.2 / math.sqrt(2) - ROBOT_RADIUS_M, abs=1e-3
         )
+
+
+def test_robot_added_after_a_close_renders_like_a_fresh_world():
+    """PyBullet reuses a removed body's id; the new robot must still not see itself."""
+    with World(rng=13) as w, World(rng=13) as fresh:
+        w.add_robot(0.0, 0.0)
+        w.add_robot(0.0, 1.0, 180.0)
+        w.render(0)
+        w.render(1)
+        w.robots[1].close()
+        w.add_robot(0.0, 1.0, 180.0)
+        fresh.add_robot(0.0, 0.0)
+        fresh.add_robot(0.0, 1.0, 180.0)
+        assert np.array_equal(w.render(2), fresh.render(1))
+        assert np.array_equal(w.render(0), fresh.render(0))

@@ -141,8 +141,12 @@ def _room_renderer(
     )
 
 
+@functools.cache
 def _asset_dir() -> Path:
-    """Folder with the NAO meshes and palette texture, written once per version of the geometry."""
+    """Folder with the NAO meshes and palette texture, written once per version of the geometry.
+
+    The folder's name carries a hash of the files (PyBullet caches meshes by file name).
+    """
     body = _nao.boxes_to_obj(_nao.body_boxes())
     head = _nao.boxes_to_obj(_nao.head_boxes())
     cube = _nao.boxes_to_obj(
@@ -472,6 +476,7 @@ class World:
             )
         pb.resetJointState(body, 0, yaw, physicsClientId=cid)
         self._bodies.append(body)
+        self._shown[body] = True  # PyBullet may reuse a removed body's id
         self._pose = np.vstack([self._pose, [x, y, theta]])
         self._head = np.append(self._head, yaw)
         self._alive = np.append(self._alive, True)
@@ -515,6 +520,7 @@ class World:
             physicsClientId=cid,
         )
         self._distractor_bodies.append(body)
+        self._shown[body] = True
         self._distractors = np.vstack([self._distractors, [x, y, size]])
         return len(self._distractor_bodies) - 1
 
@@ -683,11 +689,11 @@ class World:
         for k, (body, show) in enumerate(
             zip(self._bodies + self._distractor_bodies, visible.tolist(), strict=True)
         ):
+            if k < n_r and not self._alive[k]:
+                continue  # removed (its id may now belong to another body)
             if self._shown.get(body, True) == show:
                 continue
             self._shown[body] = show
-            if k < n_r and not self._alive[k]:
-                continue
             alpha = 1.0 if show else 0.0
             for link in (-1, 0) if k < n_r else (-1,):
                 pb.changeVisualShape(body, link, rgbaColor=[1, 1, 1, alpha], physicsClientId=cid)
