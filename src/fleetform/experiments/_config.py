@@ -128,6 +128,9 @@ class MissionConfig:
     noise : NoiseModel
     method : str
         Localization method, ``"lsq"`` (fleetform's default) or ``"chain"`` (the paper's).
+    identification : str
+        Neighbour identification, ``"consistent"`` (fleetform's default) or ``"paper"``
+        (Algorithm 2 and its re-check pass).
     strategy, schedule : str
         Passed to ``fleetform.plan.plan_formation``.
     max_speed : float
@@ -152,6 +155,7 @@ class MissionConfig:
     radius: float = 0.2
     noise: NoiseModel = field(default_factory=NoiseModel)
     method: str = "lsq"
+    identification: str = "consistent"
     strategy: str = "auto"
     schedule: str = "synchronized"
     max_speed: float = 0.1
@@ -179,6 +183,10 @@ class MissionConfig:
             raise InputError(f"radius: must be positive, got {self.radius}")
         if self.method not in ("lsq", "chain"):
             raise InputError(f"method: must be 'lsq' or 'chain', got {self.method!r}")
+        if self.identification not in ("consistent", "paper"):
+            raise InputError(
+                f"identification: must be 'consistent' or 'paper', got {self.identification!r}"
+            )
         if self.correction_rounds < 1 or self.correction_samples < 1:
             raise InputError("correction rounds and samples: must be >= 1")
         if not (math.isfinite(self.max_speed) and self.max_speed > 0):

@@ -178,9 +178,10 @@ def simulate_mission(
 
     # Observations and reports: obstacles are regarded as robots (Section 5.1.2 step (1)).
     position_noise = noise.distance * spacing
+    sensing_range = reach + 2.0 * position_noise
     reports = simulate_reports(
         everyone,
-        sensing_range=reach + 2.0 * position_noise,
+        sensing_range=sensing_range,
         position_noise=position_noise,
         orientation_noise_deg=noise.orientation_deg,
         rng=rng,
@@ -191,6 +192,8 @@ def simulate_mission(
             reports,
             epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
             method=config.method,
+            identification=config.identification,
+            sensing_range=sensing_range,
         )
         p_common = np.zeros_like(everyone)
         p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
@@ -212,19 +215,24 @@ def simulate_mission(
     guard_stops = 0
     waiting: list[int] = []
     believed_basic = None
+    try:
+        plan = plan_formation(p_common[:n], strategy=config.strategy, **plan_kwargs)
+    except FleetformError as exc:
+        # E.g. a wrong identification put two robots on top of each other.
+        return _failed(config, initial, obstacles, path, f"planning: {exc}")
     if k:
         from fleetform.experiments._obstacles import choose_basic_plan, walk_basic_pyramid
 
-        strategies = dict.fromkeys([config.strategy, "min-squared", "min-length", "paper"])
+        strategies = dict.fromkeys(["min-squared", "min-length", "paper"])
+        strategies.pop(config.strategy, None)
         plan = choose_basic_plan(
-            [plan_formation(p_common[:n], strategy=s, **plan_kwargs) for s in strategies],
+            [plan] + [plan_formation(p_common[:n], strategy=s, **plan_kwargs) for s in strategies],
             p_common[n:],
         )
         guard_stops, waiting, believed_basic = walk_basic_pyramid(
             config, plan, path, initial, p_common[n:], obstacles, rng
         )
     else:
-        plan = plan_formation(p_common[:n], strategy=config.strategy, **plan_kwargs)
         walk_noise = WalkNoise(noise.trajectory * spacing, noise.heading * noise.theta_e)
         moves: list[Move] = []
         for traj in plan.trajectories:

@@ -1,0 +1,102 @@
+import csv
+import json
+
+import pytest
+
+from fleetform.cli import main
+
+
+def _run(args, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def test_montecarlo_writes_every_file(tmp_path, capsys):
+    out = tmp_path / "mc"
+    code, stdout, _ = _run(
+        ["montecarlo", "--robots", "5", "--runs", "3", "--seed", "1", "--out", str(out)], capsys
+    )
+    assert code in (0, None)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "errors.png",
+        "examples.png",
+        "runs.csv",
+        "summary.json",
+    ]
+    s = json.loads((out / "summary.json").read_text())
+    for key in (
+        "runs",
+        "success_rate",
+        "collision_runs",
+        "r_d_abs_p50",
+        "r_d_abs_p95",
+        "r_phi_abs_p50",
+        "r_phi_abs_p95",
+        "parameters",
+        "seed",
+    ):
+        assert key in s
+    assert s["runs"] == 3 and s["seed"] == 1 and s["parameters"]["robots"] == 5
+    rows = list(csv.DictReader((out / "runs.csv").open()))
+    assert [r["run"] for r in rows] == ["0", "1", "2"]
+    assert "success" in stdout
+
+
+def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys):
+    out = tmp_path / "paper"
+    code, stdout, _ = _run(["montecarlo", "--paper", "--runs", "2", "--out", str(out)], capsys)
+    assert code in (0, None)
+    for setting in ("setting1", "setting2"):
+        for method in ("paper", "fleetform"):
+            folder = out / f"{setting}-{method}"
+            assert (folder / "summary.json").exists() and (folder / "errors.png").exists()
+    table = (out / "paper_table.md").read_text()
+    assert "+-13 %" in table and "+-30 %" in table
+    assert (out / "examples.png").exists() and (out / "paper.json").exists()
+    assert "setting2" in stdout
+
+
+def test_obstacles_draws_fig17(tmp_path, capsys):
+    out = tmp_path / "obst"
+    code, _, _ = _run(
+        ["obstacles", "--robots", "5", "--obstacles", "3", "--seed", "2", "--out", str(out)],
+        capsys,
+    )
+    assert code in (0, None)
+    assert sorted(p.name for p in out.iterdir()) == ["obstacles.png", "run.json"]
+    run = json.loads((out / "run.json").read_text())
+    assert run["collided"] is False or run["min_robot_obstacle"] >= 0.4
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--runs", "0"], "--runs"),
+        (["--noise-distance", "-0.1"], "noise distance"),
+        (["--noise-heading", "5"], "noise heading"),
+        (["--noise-trajectory", "nan"], "--noise-trajectory"),
+        (["--obstacles", "5000"], "obstacles"),
+        (["--robots", "0"], "robots"),
+        (["--workers", "0"], "--workers"),
+        (["--method", "magic"], "method"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys, args, words):
+    out = tmp_path / "never"
+    code, _, err = _run(["montecarlo", *args, "--out", str(out)], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and words in err
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_output_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = _run(["montecarlo", "--runs", "1", "--out", str(blocker / "sub")], capsys)
+    assert code == 2 and err.count("\n") == 1
+    code, _, err = _run(["obstacles", "--obstacles", "0", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "--obstacles" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]

@@ -1,0 +1,102 @@
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fleetform.experiments import MissionConfig, NoiseModel, simulate_mission
+from fleetform.experiments._study import run_study
+
+NOISELESS = NoiseModel(distance=0.0, trajectory=0.0, heading=0.0)
+
+
+@pytest.mark.parametrize("n", range(3, 16))
+def test_noiseless_run_reaches_the_exact_pyramid(n):
+    r = simulate_mission(MissionConfig(robots=n, noise=NOISELESS), n)
+    assert r.success and not r.contact.collided
+    assert r.errors.r_d.size == n - 1
+    np.testing.assert_allclose(r.errors.r_d, 0.0, atol=1e-9)
+    np.testing.assert_allclose(r.errors.r_phi, 0.0, atol=1e-9)
+    np.testing.assert_allclose(r.path.final, r.targets, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["lsq", "chain"])
+def test_recorded_errors_equal_what_the_geometry_gives(method):
+    cfg = MissionConfig(robots=10, method=method)
+    r = simulate_mission(cfg, 11)
+    q = r.path.final
+    back = -np.array([math.cos(r.beta), math.sin(r.beta)])
+    phi_e = math.radians(cfg.angle_deg)
+    assert r.errors.r_d.size == 9
+    for k, (i, j) in enumerate(zip(r.errors.follower, r.errors.parent, strict=True)):
+        v = q[i] - q[j]
+        d = float(np.hypot(*v))
+        assert r.errors.r_d[k] == pytest.approx((d - cfg.spacing) / cfg.spacing, abs=1e-12)
+        unsigned = math.acos(np.clip(np.dot(v, back) / d, -1, 1))
+        assert abs(phi_e * (1 + r.errors.r_phi[k])) == pytest.approx(unsigned, abs=1e-9)
+        # The parent is the robot in the parent slot of the follower's slot.
+        assert r.parent_slot[r.slot_of_robot[i]] == r.slot_of_robot[j]
+    # With noise the robots do not end exactly on their targets, but near them.
+    miss = np.hypot(*(q - r.targets).T)
+    assert miss.max() > 1e-3 and miss.max() < 1.5
+
+
+def test_walking_noise_moves_robots_only_within_its_bounds():
+    # Exact localization, walking errors only: every robot ends within the walking bounds.
+    noise = NoiseModel(distance=0.0, trajectory=0.1, heading=0.05)
+    cfg = MissionConfig(robots=10, noise=noise)
+    r = simulate_mission(cfg, 5)
+    dist = np.array([t.distance for t in r.plan.trajectories])
+    miss = np.hypot(*(r.path.final - r.targets).T)
+    bound = 0.1 * cfg.spacing + dist * math.sin(0.05) + 1e-9
+    assert (miss <= bound).all()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_obstacle_runs_never_let_a_robot_overlap_an_obstacle(seed):
+    cfg = MissionConfig(robots=8, obstacles=7)
+    r = simulate_mission(cfg, seed)
+    assert r.contact.obstacle_collisions == []
+    assert r.contact.min_robot_obstacle >= 2 * cfg.radius - 1e-9
+    assert r.obstacle is not None
+    if not r.failure:
+        # The final pyramid holds N robots in the N-robot pattern, every slot once.
+        assert sorted(r.slot_of_robot.tolist()) == list(range(8))
+
+
+def test_noiseless_obstacle_run_builds_the_exact_pyramid_away_from_obstacles():
+    cfg = MissionConfig(
+        robots=8,
+        obstacles=7,
+        noise=dataclasses.replace(NOISELESS, translation_distance=0.0, translation_heading=0.0),
+    )
+    done = 0
+    for seed in range(4):
+        r = simulate_mission(cfg, seed)
+        if r.failure:
+            continue
+        done += 1
+        np.testing.assert_allclose(r.errors.r_d, 0.0, atol=1e-9)
+        np.testing.assert_allclose(r.errors.r_phi, 0.0, atol=1e-9)
+        gap = np.hypot(*(r.targets[:, None, :] - r.obstacles[None, :, :]).transpose(2, 0, 1))
+        assert gap.min() >= 2 * cfg.radius
+    assert done >= 3
+
+
+def test_closed_loop_correction_shrinks_the_errors():
+    cfg = MissionConfig(robots=10)
+    open_ = run_study(cfg, 20, 3).summary()
+    closed = run_study(dataclasses.replace(cfg, closed_loop=True), 20, 3).summary()
+    assert closed["r_d_abs_p95"] < 0.8 * open_["r_d_abs_p95"]
+    assert closed["r_phi_abs_p95"] < 0.8 * open_["r_phi_abs_p95"]
+    assert closed["collision_runs"] == 0
+
+
+def test_same_seed_same_summary_whatever_the_workers():
+    cfg = MissionConfig(robots=6)
+    one = run_study(cfg, 6, 42, workers=1)
+    two = run_study(cfg, 6, 42, workers=2)
+    assert one.summary() == two.summary()
+    assert one.csv_text() == two.csv_text()
+    other = run_study(cfg, 6, 43, workers=1)
+    assert other.summary() != one.summary()
