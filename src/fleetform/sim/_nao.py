@@ -17,14 +17,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 __all__ = [
     "CAMERA_FORWARD_M",
     "CAMERA_TILT_RAD",
     "CAMERA_UP_M",
     "HEIGHT_M",
     "NECK_Z_M",
+    "COLOR_ORDER",
     "PALETTE_RGB",
     "ROBOT_RADIUS_M",
     "Box",
@@ -57,7 +56,7 @@ PALETTE_RGB: dict[str, tuple[int, int, int]] = {
 
 @dataclass(frozen=True, slots=True)
 class Box:
-    """An axis-aligned box in a part's frame: centre, half extents (metres), palette colour."""
+    """An axis-aligned box in a part's frame: centre, half extents (metres), colour name."""
 
     center: tuple[float, float, float]
     half: tuple[float, float, float]
@@ -135,14 +134,10 @@ def head_boxes() -> list[Box]:
     return _mirror(right) + centre
 
 
-def palette_image(block: int = 8) -> np.ndarray:
-    """The palette texture, (block, block * K, 3) uint8 BGR, one solid block per colour."""
-    names = list(PALETTE_RGB)
-    img = np.zeros((block, block * len(names), 3), np.uint8)
-    for k, name in enumerate(names):
-        r, g, b = PALETTE_RGB[name]
-        img[:, k * block : (k + 1) * block] = (b, g, r)
-    return img
+#: Drawing order of the colour parts: the plates, caps and band lie on the shells, and
+#: TinyRenderer tests depth before shading, so drawing them first lets it reject the shells
+#: behind them cheaply.
+COLOR_ORDER = ("orange", "dark", "black", "grey", "white")
 
 
 _FACES = (
@@ -162,37 +157,31 @@ def _inside(points: list[tuple[float, float, float]], box: Box, eps: float = 1e-
     )
 
 
-def boxes_to_obj(boxes: list[Box], *, skip_bottom: bool = True) -> str:
-    """A Wavefront OBJ text for ``boxes``, flat normals, texture coordinates into the palette.
+def boxes_to_obj(
+    boxes: list[Box], *, occluders: list[Box] | None = None, skip_bottom: bool = True
+) -> str:
+    """A Wavefront OBJ text for ``boxes``, flat normals, one colour per file.
 
-    Each box samples the centre of its colour's block in :func:`palette_image`, so the mesh needs
-    one texture and one draw call. Bottom faces (never seen from a camera above the floor) are left
-    out when ``skip_bottom``.
+    Faces buried in another box of ``occluders`` (default: ``boxes``) are left out, and so are
+    bottom faces (never seen from a camera above the floor) when ``skip_bottom``.
     """
-    names = list(PALETTE_RGB)
-    lines: list[str] = []
+    others = boxes if occluders is None else occluders
+    lines = [f"vn {nx:g} {ny:g} {nz:g}" for nx, ny, nz in (f[0] for f in _FACES)]
     faces: list[str] = []
     nv = 0
-    for nx, ny, nz in (f[0] for f in _FACES):
-        lines.append(f"vn {nx:g} {ny:g} {nz:g}")
-    for k in range(len(names)):
-        lines.append(f"vt {(k + 0.5) / len(names):.6f} 0.5")
-    # Small parts first: TinyRenderer tests depth before shading, so the big shells behind the
-    # plates, caps and band are then mostly rejected cheaply instead of shaded and overdrawn.
+    # small parts first (see COLOR_ORDER)
     for b in sorted(boxes, key=lambda q: q.half[0] * q.half[1] * q.half[2]):
-        ti = names.index(b.color) + 1
         cx, cy, cz = b.center
         hx, hy, hz = b.half
         for ni, (_normal, corners) in enumerate(_FACES, start=1):
             if skip_bottom and ni == 6:
                 continue
             pts = [(cx + sx * hx, cy + sy * hy, cz + sz * hz) for sx, sy, sz in corners]
-            if any(_inside(pts, other) for other in boxes if other is not b):
+            if any(_inside(pts, other) for other in others if other is not b):
                 continue  # buried in another box: never visible
-            for sx, sy, sz in corners:
-                lines.append(f"v {cx + sx * hx:.5f} {cy + sy * hy:.5f} {cz + sz * hz:.5f}")
+            lines.extend(f"v {px:.5f} {py:.5f} {pz:.5f}" for px, py, pz in pts)
             a, b2, c, d = nv + 1, nv + 2, nv + 3, nv + 4
             nv += 4
-            faces.append(f"f {a}/{ti}/{ni} {b2}/{ti}/{ni} {c}/{ti}/{ni}")
-            faces.append(f"f {a}/{ti}/{ni} {c}/{ti}/{ni} {d}/{ti}/{ni}")
+            faces.append(f"f {a}//{ni} {b2}//{ni} {c}//{ni}")
+            faces.append(f"f {a}//{ni} {c}//{ni} {d}//{ni}")
     return "\n".join(lines + faces) + "\n"

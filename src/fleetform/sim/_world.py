@@ -141,29 +141,48 @@ def _room_renderer(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class _Assets:
+    """Mesh files of the NAO parts, one per colour in drawing order: (colour, path) pairs."""
+
+    body: tuple[tuple[str, str], ...]
+    head: tuple[tuple[str, str], ...]
+    cube: str
+
+
 @functools.cache
-def _asset_dir() -> Path:
-    """Folder with the NAO meshes and palette texture, written once per version of the geometry.
+def _assets() -> _Assets:
+    """Write the NAO meshes once per process and version of the geometry.
 
     The folder's name carries a hash of the files (PyBullet caches meshes by file name).
     """
-    body = _nao.boxes_to_obj(_nao.body_boxes())
-    head = _nao.boxes_to_obj(_nao.head_boxes())
-    cube = _nao.boxes_to_obj(
-        [_nao.Box((0.0, 0.0, 0.5), (0.5, 0.5, 0.5), "orange")], skip_bottom=True
-    )
-    ok, png = cv2.imencode(".png", _nao.palette_image())
-    if not ok:  # pragma: no cover - OpenCV always encodes a small uint8 image
-        raise FleetformError("cannot encode the palette texture")
-    files = {"body.obj": body.encode(), "head.obj": head.encode(), "cube.obj": cube.encode()}
-    files["palette.png"] = png.tobytes()
-    digest = hashlib.sha1(b"".join(files[k] for k in sorted(files))).hexdigest()[:12]
-    folder = Path(tempfile.gettempdir()) / f"fleetform-sim-{digest}"
+    files: dict[str, bytes] = {}
+    parts: dict[str, list[tuple[str, str]]] = {"body": [], "head": []}
+    for part, boxes in (("body", _nao.body_boxes()), ("head", _nao.head_boxes())):
+        for color in _nao.COLOR_ORDER:
+            mine = [b for b in boxes if b.color == color]
+            if mine:
+                name = f"{part}_{color}.obj"
+                files[name] = _nao.boxes_to_obj(mine, occluders=boxes).encode()
+                parts[part].append((color, name))
+    cube = [_nao.Box((0.0, 0.0, 0.5), (0.5, 0.5, 0.5), "orange")]
+    files["cube.obj"] = _nao.boxes_to_obj(cube).encode()
+    digest = hashlib.sha1(b"".join(k.encode() + files[k] for k in sorted(files))).hexdigest()
+    folder = Path(tempfile.gettempdir()) / f"fleetform-sim-{digest[:12]}"
     for name, data in files.items():
         path = folder / name
         if not path.exists() or path.stat().st_size != len(data):
             write_bytes_atomic(path, data)
-    return folder
+    return _Assets(
+        body=tuple((c, str(folder / n)) for c, n in parts["body"]),
+        head=tuple((c, str(folder / n)) for c, n in parts["head"]),
+        cube=str(folder / "cube.obj"),
+    )
+
+
+def _rgba(color: str, alpha: float = 1.0) -> list[float]:
+    r, g, b = _nao.PALETTE_RGB[color]
+    return [r / 255.0, g / 255.0, b / 255.0, alpha]
 
 
 class SimRobot:
@@ -374,9 +393,8 @@ class World:
             raise
 
     def _setup(self) -> None:
-        pb, cid, cfg = self._pb, self._client, self.config
-        self._assets = _asset_dir()
-        self._palette = pb.loadTexture(str(self._assets / "palette.png"), physicsClientId=cid)
+        cfg = self.config
+        self._assets = _assets()
         az, el = math.radians(cfg.light_azimuth_deg), math.radians(cfg.light_elevation_deg)
         self._light_dir = np.array(
             [-math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)]
@@ -399,6 +417,7 @@ class World:
         self._distractors = np.zeros((0, 3))  # x, y, size
         self._distractor_bodies: list[int] = []
         self._shown: dict[int, bool] = {}  # body id -> drawn (alpha 1) or hidden (alpha 0)
+        self._shapes: dict[int, list[tuple[int, int, str]]] = {}  # body -> (link, shape, colour)
 
     # -- building -------------------------------------------------------------------------------
     @classmethod
@@ -442,11 +461,14 @@ class World:
         x, y, theta = self._check_pose(index, x, y, theta_deg, what=f"robot {index}")
         yaw = math.radians(_check_head_yaw(head_yaw_deg, strict=True))
         pb, cid = self._pb, self._client
-        body_vs = pb.createVisualShape(
-            pb.GEOM_MESH, fileName=str(self._assets / "body.obj"), physicsClientId=cid
-        )
-        head_vs = pb.createVisualShape(
-            pb.GEOM_MESH, fileName=str(self._assets / "head.obj"), physicsClientId=cid
+        assets = self._assets
+        body_vs, head_vs = (
+            pb.createVisualShapeArray(
+                shapeTypes=[pb.GEOM_MESH] * len(files),
+                fileNames=[path for _c, path in files],
+                physicsClientId=cid,
+            )
+            for files in (assets.body, assets.head)
         )
         body = pb.createMultiBody(
             baseMass=0,
@@ -465,15 +487,10 @@ class World:
             linkJointAxis=[[0, 0, 1]],
             physicsClientId=cid,
         )
-        for link in (-1, 0):
-            pb.changeVisualShape(
-                body,
-                link,
-                textureUniqueId=self._palette,
-                rgbaColor=[1, 1, 1, 1],
-                specularColor=[0, 0, 0],
-                physicsClientId=cid,
-            )
+        shapes = [(-1, k, c) for k, (c, _p) in enumerate(assets.body)]
+        shapes += [(0, k, c) for k, (c, _p) in enumerate(assets.head)]
+        self._shapes[body] = shapes
+        self._set_alpha(body, 1.0)
         pb.resetJointState(body, 0, yaw, physicsClientId=cid)
         self._bodies.append(body)
         self._shown[body] = True  # PyBullet may reuse a removed body's id
@@ -504,21 +521,15 @@ class World:
         pb, cid = self._pb, self._client
         vs = pb.createVisualShape(
             pb.GEOM_MESH,
-            fileName=str(self._assets / "cube.obj"),
+            fileName=self._assets.cube,
             meshScale=[size, size, size],
             physicsClientId=cid,
         )
         body = pb.createMultiBody(
             baseMass=0, baseVisualShapeIndex=vs, basePosition=[x, y, 0.0], physicsClientId=cid
         )
-        pb.changeVisualShape(
-            body,
-            -1,
-            textureUniqueId=self._palette,
-            rgbaColor=[1, 1, 1, 1],
-            specularColor=[0, 0, 0],
-            physicsClientId=cid,
-        )
+        self._shapes[body] = [(-1, -1, "orange")]
+        self._set_alpha(body, 1.0)
         self._distractor_bodies.append(body)
         self._shown[body] = True
         self._distractors = np.vstack([self._distractors, [x, y, size]])
@@ -685,7 +696,6 @@ class World:
         visible = np.all(dist > -radii[:, None], axis=1)
         visible[:n_r] &= self._alive
         visible[index] = False
-        pb, cid = self._pb, self._client
         for k, (body, show) in enumerate(
             zip(self._bodies + self._distractor_bodies, visible.tolist(), strict=True)
         ):
@@ -694,9 +704,19 @@ class World:
             if self._shown.get(body, True) == show:
                 continue
             self._shown[body] = show
-            alpha = 1.0 if show else 0.0
-            for link in (-1, 0) if k < n_r else (-1,):
-                pb.changeVisualShape(body, link, rgbaColor=[1, 1, 1, alpha], physicsClientId=cid)
+            self._set_alpha(body, 1.0 if show else 0.0)
+
+    def _set_alpha(self, body: int, alpha: float) -> None:
+        """Show (1) or hide (0) a body; TinyRenderer skips shapes with alpha 0."""
+        for link, shape, color in self._shapes[body]:
+            self._pb.changeVisualShape(
+                body,
+                link,
+                shapeIndex=shape,
+                rgbaColor=_rgba(color, alpha),
+                specularColor=[0, 0, 0],
+                physicsClientId=self._client,
+            )
 
     def _capture(self, index: int, rng: np.random.Generator) -> NDArray[np.uint8]:
         img = self.render(index)
