@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "as_points",
+    "random_fleet",
     "rot2",
     "wrap_angle",
 ]
@@ -54,3 +55,32 @@ def as_points(values: ArrayLike, name: str, *, allow_empty: bool = False) -> Flo
         i = int(np.flatnonzero(bad)[0])
         raise InputError(f"{name}[{i}]: coordinates must be finite, got {arr[i].tolist()}")
     return arr
+
+
+def random_fleet(
+    n: int,
+    *,
+    cell: float = 1.5,
+    min_separation: float = 1.0,
+    fill: float = 1.3,
+    rng: np.random.Generator | int | None = None,
+) -> FloatArray:
+    """A random fleet of ``n`` robots, (n, 2) metres, pairwise at least ``min_separation`` apart.
+
+    Robots take ``n`` distinct random cells of a square grid of ``cell``-metre cells with about
+    ``fill * n`` cells, each jittered inside its cell by up to ``(cell - min_separation) / 2``, so
+    neighbours never come closer than ``min_separation``. The fleet is centred on the origin.
+    """
+    from fleetform.errors import InputError
+
+    if n < 1:
+        raise InputError(f"a fleet needs at least one robot, got {n}")
+    if not 0 <= min_separation <= cell:
+        raise InputError(f"min_separation {min_separation} must lie in [0, cell = {cell}]")
+    gen = np.random.default_rng(rng)
+    side = int(np.ceil(np.sqrt(max(fill, 1.0) * n)))
+    picks = gen.choice(side * side, size=n, replace=False)
+    ij = np.column_stack([picks // side, picks % side]).astype(np.float64)
+    jitter = (cell - min_separation) / 2.0
+    pts = (ij + 0.5) * cell + gen.uniform(-jitter, jitter, size=(n, 2))
+    return pts - pts.mean(axis=0)

@@ -1,7 +1,134 @@
-"""CLI commands (being built)."""
+"""``fleetform plan``: plan a pyramid formation from INPUT.json or a random fleet."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import warnings
+from pathlib import Path
 
 import typer
 
+from fleetform.errors import InputError
+
+
+def summary_lines(plan: object) -> list[str]:
+    """Human summary of a plan (one line per fact)."""
+    from fleetform.plan import Plan
+
+    assert isinstance(plan, Plan)
+    s = plan.stats
+    n = len(plan.starts)
+    k = len(plan.obstacle_slots)
+    lines = [
+        f"robots: {n}" + (f", obstacles: {k}" if k else ""),
+        f"strategy: {plan.strategy}, schedule: {plan.schedule}",
+        f"leader: robot {plan.leader}" if plan.leader >= 0 else "leader: slot held by an obstacle",
+        f"pyramid frame: origin ({plan.frame.origin[0]:.3f}, {plan.frame.origin[1]:.3f}) m, "
+        f"beta {math.degrees(plan.frame.beta):.2f} deg",
+        f"total distance: {s.total_distance:.3f} m, longest: {s.max_distance:.3f} m",
+        f"crossings: {s.crossings}",
+        f"min clearance: {s.min_clearance:.3f} m (centre to centre; discs touch at "
+        f"{2 * plan.radius:.3f} m) -> {'SAFE' if s.safe else 'NOT SAFE'}",
+        f"planned in {s.plan_seconds * 1e3:.2f} ms",
+    ]
+    return lines
+
+
+def save_figure(fig: object, path: Path) -> None:
+    """Save a matplotlib Figure as PNG atomically."""
+    from fleetform._io import write_bytes_atomic
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")  # type: ignore[attr-defined]
+    write_bytes_atomic(path, buf.getvalue())
+
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``plan`` to ``app``."""
+
+    @app.command("plan")
+    def plan_cmd(
+        input_path: Path | None = typer.Argument(
+            None, metavar="INPUT.json", help="Positions (and options) in the common frame."
+        ),
+        output: Path | None = typer.Option(None, "-o", "--output", help="Write PLAN.json here."),
+        random: int | None = typer.Option(
+            None, "--random", min=1, help="Plan a random fleet of this many robots instead."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed for --random."),
+        strategy: str = typer.Option(
+            "auto", "--strategy", help="auto, paper, min-length, min-squared or fast."
+        ),
+        schedule: str = typer.Option(
+            "synchronized", "--schedule", help="synchronized or leader-first."
+        ),
+        spacing: float | None = typer.Option(
+            None, "--spacing", help="d_e in metres (default 2.0)."
+        ),
+        angle: float | None = typer.Option(None, "--angle", help="phi_e in degrees (default 30)."),
+        radius: float | None = typer.Option(None, "--radius", help="Disc radius, metres (0.2)."),
+        max_speed: float = typer.Option(0.1, "--max-speed", help="Metres per second."),
+        plot: Path | None = typer.Option(None, "--plot", help="Write a Fig. 16-style PNG here."),
+        as_json: bool = typer.Option(False, "--json", help="Print PLAN.json to stdout."),
+    ) -> None:
+        """Plan a pyramid formation and straight, checked trajectories."""
+        from fleetform._io import check_writable, read_json, write_json_atomic
+        from fleetform.geometry import random_fleet
+        from fleetform.plan import PlanSafetyWarning, parse_plan_input, plan_formation, plan_to_json
+
+        if (input_path is None) == (random is None):
+            raise InputError("give either INPUT.json or --random N")
+        if random is not None:
+            positions = random_fleet(random, rng=seed)
+            obstacles = None
+            opts = {"spacing": 2.0, "angle_deg": 30.0, "radius": 0.2}
+        else:
+            assert input_path is not None
+            doc = parse_plan_input(read_json(input_path), str(input_path))
+            positions = doc.positions_array()
+            obstacles = doc.obstacles_array() if doc.obstacles else None
+            opts = {"spacing": doc.spacing, "angle_deg": doc.angle_deg, "radius": doc.radius}
+        if spacing is not None:
+            opts["spacing"] = spacing
+        if angle is not None:
+            opts["angle_deg"] = angle
+        if radius is not None:
+            opts["radius"] = radius
+        for path in (output, plot):
+            if path is not None:
+                check_writable(path)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below, loudly
+            plan = plan_formation(
+                positions,
+                obstacles=obstacles,
+                strategy=strategy,
+                schedule=schedule,
+                max_speed=max_speed,
+                **opts,
+            )
+        doc_out = plan_to_json(plan)
+        if output is not None:
+            write_json_atomic(output, doc_out)
+        if plot is not None:
+            from fleetform.plan import plot_plan
+
+            save_figure(plot_plan(plan, obstacles), plot)
+        if as_json:
+            typer.echo(json.dumps(doc_out))
+        else:
+            for line in summary_lines(plan):
+                typer.echo(line)
+            if output is not None:
+                typer.echo(f"wrote {output}")
+            if plot is not None:
+                typer.echo(f"wrote {plot}")
+        if not plan.stats.safe:
+            a, b = plan.stats.closest_pair
+            typer.echo(
+                f"fleetform: warning: plan is NOT safe: members {a} and {b} come within "
+                f"{plan.stats.min_clearance:.3f} m < 2 x radius",
+                err=True,
+            )

@@ -1,0 +1,66 @@
+"""Formation planning (Sections 2 and 4.2): pyramid pattern, pyramid frame, assignment, trajectories.
+
+Needs numpy and scipy only::
+
+    from fleetform.plan import plan_formation
+    plan = plan_formation(positions)          # (N, 2) metres, common frame
+    plan.goals, plan.trajectories, plan.stats.safe
+"""
+
+from fleetform.plan._assign import (
+    assign_fast,
+    assign_min_length,
+    assign_min_squared,
+    assign_paper,
+    lemma1_pair,
+    uncross,
+)
+from fleetform.plan._frame import PyramidFrame, pyramid_frame
+from fleetform.plan._input import PlanInput, parse_plan_input
+from fleetform.plan._plan import (
+    AUTO_EXACT_MAX,
+    SCHEDULES,
+    STRATEGIES,
+    Plan,
+    PlanSafetyWarning,
+    PlanStats,
+    Trajectory,
+    plan_formation,
+    plan_to_json,
+    positions_at,
+)
+from fleetform.plan._plot import draw_plan, plot_plan
+from fleetform.plan._pyramid import Pattern, PyramidSpec, pyramid_pattern
+from fleetform.plan._verify import crossing_pairs, min_clearance, pair_min_distance, verify_motion
+
+__all__ = [
+    "AUTO_EXACT_MAX",
+    "SCHEDULES",
+    "STRATEGIES",
+    "Pattern",
+    "Plan",
+    "PlanInput",
+    "PlanSafetyWarning",
+    "PlanStats",
+    "PyramidFrame",
+    "PyramidSpec",
+    "Trajectory",
+    "assign_fast",
+    "assign_min_length",
+    "assign_min_squared",
+    "assign_paper",
+    "crossing_pairs",
+    "draw_plan",
+    "lemma1_pair",
+    "min_clearance",
+    "pair_min_distance",
+    "parse_plan_input",
+    "plan_formation",
+    "plan_to_json",
+    "plot_plan",
+    "positions_at",
+    "pyramid_frame",
+    "pyramid_pattern",
+    "uncross",
+    "verify_motion",
+]

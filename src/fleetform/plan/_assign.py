@@ -1,0 +1,244 @@
+"""Assignment strategies: which slot each member (robot or obstacle) takes.
+
+Every function takes ``starts`` (M, 2) and ``slots`` (M, 2) in one frame (metres) and returns an (M,)
+int array ``a`` with ``a[i]`` the slot of member i, a permutation of range(M).
+
+* ``assign_min_length``: the exact minimum of the total distance, Eq. (11). By Lemma 1 no two of its
+  segments properly cross (a crossing pair could be swapped for a strictly shorter total).
+* ``assign_min_squared``: the exact minimum of the sum of squared distances. Executed as synchronised
+  straight-line motion, robots starting at least Delta apart and going to slots at least Delta apart
+  stay at least Delta / sqrt(2) apart (Turpin, Michael and Kumar, CAPT, IJRR 2014).
+* ``assign_paper``: Section 4.2's strategy as written (left/right groups by the principal axis,
+  sorted top to bottom and left to right, combined sub-groups of one or two, Lemma 1 inside each).
+* ``assign_fast``: near-minimum total distance for large fleets in O(M log M)-like time: a multilevel
+  scheme (equal-size clusters of starts and of slots, clusters matched recursively on their centroids,
+  exact solves inside matched clusters), exact re-solves on windows of neighbouring robots, and an
+  uncrossing pass that swaps any properly crossing pair until none is left.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial.distance import cdist
+
+from fleetform.plan._verify import SegmentIndex
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "assign_fast",
+    "assign_min_length",
+    "assign_min_squared",
+    "assign_paper",
+    "lemma1_pair",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+# Exact solves below this size in `assign_fast` (a dense M x M problem stays small).
+_FAST_EXACT_MAX = 700
+# Members per cluster at each level of `assign_fast`.
+_FAST_CLUSTER = 8
+# Members per window in the exact re-solve passes of `assign_fast`.
+_FAST_WINDOW = 100
+
+
+def _solve(cost: FloatArray) -> IntArray:
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty(cost.shape[0], dtype=np.intp)
+    out[rows] = cols
+    return out
+
+
+def assign_min_length(starts: FloatArray, slots: FloatArray) -> IntArray:
+    """Exact minimum total distance, Eq. (11) (scipy's linear_sum_assignment)."""
+    return _solve(cdist(starts, slots))
+
+
+def assign_min_squared(starts: FloatArray, slots: FloatArray) -> IntArray:
+    """Exact minimum of the sum of squared distances (the CAPT assignment)."""
+    return _solve(cdist(starts, slots, "sqeuclidean"))
+
+
+def lemma1_pair(p: FloatArray, q: FloatArray, f: FloatArray, g: FloatArray) -> bool:
+    """Lemma 1 on two members p, q and two slots f, g: True to keep (p->f, q->g), False to swap.
+
+    The pairing with the smaller total length wins; on equal totals (aligned points, Fig. 12(b)) the
+    one with the smaller longest edge.
+    """
+    d_keep = (float(np.hypot(*(p - f))), float(np.hypot(*(q - g))))
+    d_swap = (float(np.hypot(*(p - g))), float(np.hypot(*(q - f))))
+    s_keep, s_swap = sum(d_keep), sum(d_swap)
+    if not np.isclose(s_keep, s_swap, rtol=1e-12, atol=1e-12):
+        return s_keep < s_swap
+    return max(d_keep) <= max(d_swap)
+
+
+def _left_right(x: FloatArray, n_left: int) -> tuple[IntArray, IntArray]:
+    # The n_left members nearest the left (smallest x); ties broken by index for determinism.
+    order = np.lexsort((np.arange(x.size), x))
+    return order[:n_left], order[n_left:]
+
+
+def _top_bottom_left_right(p: FloatArray, idx: IntArray) -> IntArray:
+    # Ranking criterion (ii): top to bottom (y descending), then left to right (x ascending).
+    return idx[np.lexsort((p[idx, 0], -p[idx, 1]))]
+
+
+def assign_paper(starts_pyramid: FloatArray, slots_pyramid: FloatArray) -> IntArray:
+    """Section 4.2's strategy as written. Both arrays in the PYRAMID frame (y the principal axis).
+
+    1. The leader: the member nearest to slot 0 (Fig. 14's caption) takes slot 0.
+    2. Ranking criterion (i): the other members and slots are split by the principal axis (x = 0) into
+       left and right groups with |N_L - N_R| <= 1 and equal counts on both sides; members and slots
+       nearest the axis are moved across when the counts do not match.
+    3. Ranking criterion (ii): each group sorted top to bottom, then left to right.
+    4. Consecutive sub-groups of one or two; sub-groups of the same rank form a combined sub-group,
+       matched inside by Lemma 1.
+    """
+    m = len(starts_pyramid)
+    out = np.empty(m, dtype=np.intp)
+    leader = int(np.argmin(np.hypot(*(starts_pyramid - slots_pyramid[0]).T)))
+    out[leader] = 0
+    members = np.delete(np.arange(m), leader)
+    targets = np.arange(1, m)
+    rest = m - 1
+    if rest == 0:
+        return out
+    n_left_natural = int(np.count_nonzero(starts_pyramid[members, 0] < 0.0))
+    n_left = int(np.clip(n_left_natural, rest // 2, rest - rest // 2))
+    mem_l, mem_r = _left_right(starts_pyramid[members, 0], n_left)
+    slot_l, slot_r = _left_right(slots_pyramid[targets, 0], n_left)
+    for mem_side, slot_side in (
+        (members[mem_l], targets[slot_l]),
+        (members[mem_r], targets[slot_r]),
+    ):
+        ranked_m = _top_bottom_left_right(starts_pyramid, mem_side)
+        ranked_s = _top_bottom_left_right(slots_pyramid, slot_side)
+        for k in range(0, ranked_m.size, 2):
+            pm, ps = ranked_m[k : k + 2], ranked_s[k : k + 2]
+            if pm.size == 1:
+                out[pm[0]] = ps[0]
+                continue
+            keep = lemma1_pair(
+                starts_pyramid[pm[0]],
+                starts_pyramid[pm[1]],
+                slots_pyramid[ps[0]],
+                slots_pyramid[ps[1]],
+            )
+            out[pm[0]], out[pm[1]] = (ps[0], ps[1]) if keep else (ps[1], ps[0])
+    return out
+
+
+def _bisect(points: FloatArray, idx: IntArray, size: int, out: list[IntArray]) -> None:
+    """Split ``idx`` recursively along principal axes into leaves of ``size`` (the last leaf of a
+    node takes the remainder), appending leaves in tree order."""
+    q = idx.size // size
+    if q <= 1:
+        out.append(idx)
+        return
+    p = points[idx]
+    c = p - p.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    along = p @ vecs[:, 1]
+    k = (q // 2) * size
+    part = np.argpartition(along, k - 1)
+    _bisect(points, idx[part[:k]], size, out)
+    _bisect(points, idx[part[k:]], size, out)
+
+
+def _clusters(points: FloatArray, size: int) -> list[IntArray]:
+    out: list[IntArray] = []
+    _bisect(points, np.arange(len(points)), size, out)
+    return out
+
+
+def _multilevel(starts: FloatArray, slots: FloatArray) -> IntArray:
+    m = len(starts)
+    if m <= _FAST_EXACT_MAX:
+        return assign_min_length(starts, slots)
+    c_start = _clusters(starts, _FAST_CLUSTER)
+    c_slot = _clusters(slots, _FAST_CLUSTER)
+    # All leaves hold exactly _FAST_CLUSTER members except the last of each tree (the remainder);
+    # the two remainder leaves are matched to each other, the rest through their centroids.
+    cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
+    cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
+    pairing = _multilevel(cen_start, cen_slot)
+    out = np.empty(m, dtype=np.intp)
+    for i, j in enumerate(pairing):
+        a, b = c_start[i], c_slot[j]
+        out[a] = b[assign_min_length(starts[a], slots[b])]
+    a, b = c_start[-1], c_slot[-1]
+    out[a] = b[assign_min_length(starts[a], slots[b])]
+    return out
+
+
+def _resolve_windows(
+    starts: FloatArray, slots: FloatArray, assignment: IntArray, key: FloatArray
+) -> None:
+    # Exact re-solve of the members of each window among the slots they already hold: the total can
+    # only go down, and no two members of one window cross afterwards.
+    for idx in _clusters(key, _FAST_WINDOW):
+        held = assignment[idx]
+        assignment[idx] = held[assign_min_length(starts[idx], slots[held])]
+
+
+def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
+    """Remove every proper crossing, in place; returns the number of rounds it took.
+
+    Each round finds the crossing pairs, groups them into connected pieces and re-solves each piece
+    exactly among the slots it holds (a piece of two is Lemma 1's swap). A re-solve never raises the
+    total distance and a proper crossing can always be swapped for a strictly shorter total, so the
+    total falls strictly every round and the loop ends with no crossing left.
+    """
+    rounds = 0
+    m = len(starts)
+    if m < 2:
+        return 0
+    index = SegmentIndex(starts, slots[assignment])
+    pairs = index.crossings()
+    while pairs.size:
+        rounds += 1
+        log.debug("uncross round %d: %d crossing pairs", rounds, len(pairs))
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+        _, label = connected_components(graph, directed=False)
+        involved = np.unique(pairs)
+        lab = label[involved]
+        order = np.argsort(lab, kind="stable")
+        involved, lab = involved[order], lab[order]
+        cuts = np.flatnonzero(np.diff(lab)) + 1
+        for idx in np.split(involved, cuts):
+            if idx.size > _FAST_EXACT_MAX:
+                # Too large for one exact solve: Lemma 1 swaps on its pairs this round.
+                used = np.zeros(m, dtype=bool)
+                inside = np.isin(pairs[:, 0], idx)
+                for i, j in pairs[inside]:
+                    if not (used[i] or used[j]):
+                        assignment[i], assignment[j] = assignment[j], assignment[i]
+                        used[i] = used[j] = True
+                continue
+            held = assignment[idx]
+            assignment[idx] = held[assign_min_length(starts[idx], slots[held])]
+        index.update(involved, slots[assignment])
+        pairs = index.crossings(involved)
+    return rounds
+
+
+def assign_fast(starts: FloatArray, slots: FloatArray) -> IntArray:
+    """Near-minimum total distance in O(M log M)-like time; no two segments properly cross."""
+    assignment = _multilevel(starts, slots)
+    if len(starts) > _FAST_EXACT_MAX:
+        # Three partitions into windows (by goal, by start, by midpoint) so that every pair of
+        # neighbours shares a window in at least one pass.
+        _resolve_windows(starts, slots, assignment, slots[assignment])
+        _resolve_windows(starts, slots, assignment, starts)
+        _resolve_windows(starts, slots, assignment, 0.5 * (starts + slots[assignment]))
+    uncross(starts, slots, assignment)
+    return assignment

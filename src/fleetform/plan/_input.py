@@ -1,0 +1,66 @@
+"""INPUT.json, the planner's input file, parsed once at the edge (pydantic)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from fleetform.errors import InputError
+
+__all__ = ["PlanInput", "parse_plan_input"]
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class PlanInput(BaseModel):
+    """``{"positions": [[x, y], ...], "obstacles": [[x, y], ...], "spacing": 2.0, "angle_deg": 30.0,
+    "radius": 0.2}``: metres and degrees, common frame; all but ``positions`` optional."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    positions: list[tuple[Finite, Finite]] = Field(min_length=1)
+    obstacles: list[tuple[Finite, Finite]] = Field(default_factory=list)
+    spacing: Finite = 2.0
+    angle_deg: Finite = 30.0
+    radius: Finite = 0.2
+
+    @field_validator("spacing")
+    @classmethod
+    def _positive(cls, v: float) -> float:
+        if v <= 0:
+            raise ValueError("must be positive")
+        return v
+
+    @field_validator("angle_deg")
+    @classmethod
+    def _angle(cls, v: float) -> float:
+        if not 0 < v < 90:
+            raise ValueError("must lie strictly between 0 and 90 degrees")
+        return v
+
+    @field_validator("radius")
+    @classmethod
+    def _radius(cls, v: float) -> float:
+        if v < 0:
+            raise ValueError("must not be negative")
+        return v
+
+    def positions_array(self) -> np.ndarray:
+        return np.array(self.positions, dtype=np.float64).reshape(-1, 2)
+
+    def obstacles_array(self) -> np.ndarray:
+        return np.array(self.obstacles, dtype=np.float64).reshape(-1, 2)
+
+
+def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
+    """Validate a decoded INPUT.json document; InputError naming the field on failure."""
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a JSON object with a 'positions' list")
+    try:
+        return PlanInput.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"]) or "document"
+        raise InputError(f"{source}: field '{where}': {err['msg']}") from None

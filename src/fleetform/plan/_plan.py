@@ -1,0 +1,449 @@
+"""plan_formation: from positions in the common frame to slots, goals, trajectories and a check."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from fleetform.errors import InputError
+from fleetform.geometry import as_points
+from fleetform.plan._assign import (
+    assign_fast,
+    assign_min_length,
+    assign_min_squared,
+    assign_paper,
+)
+from fleetform.plan._frame import PyramidFrame, pyramid_frame
+from fleetform.plan._pyramid import PyramidSpec, pyramid_pattern
+from fleetform.plan._verify import crossing_pairs, min_clearance
+
+__all__ = [
+    "STRATEGIES",
+    "AUTO_EXACT_MAX",
+    "Plan",
+    "PlanStats",
+    "PlanSafetyWarning",
+    "Trajectory",
+    "plan_formation",
+    "plan_to_json",
+    "positions_at",
+]
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+Strategy = Literal["auto", "paper", "min-length", "min-squared", "fast"]
+Schedule = Literal["synchronized", "leader-first"]
+STRATEGIES: tuple[str, ...] = ("auto", "paper", "min-length", "min-squared", "fast")
+SCHEDULES: tuple[str, ...] = ("synchronized", "leader-first")
+
+#: Largest fleet (robots plus obstacles) for which ``auto`` solves the exact min-squared (CAPT)
+#: assignment; above it ``auto`` uses ``fast``. A dense exact solve at this size takes ~1 s here.
+AUTO_EXACT_MAX = 1500
+
+
+class PlanSafetyWarning(UserWarning):
+    """A plan's minimum clearance is below two radii: discs would touch or overlap."""
+
+
+@dataclass(frozen=True, slots=True)
+class Trajectory:
+    """One robot's straight trajectory (eta_i, d_i) and its place in the schedule.
+
+    Attributes
+    ----------
+    robot : int
+        Index of the robot in the input positions.
+    start, goal : (2,) arrays, metres, common frame
+    heading : float
+        Direction of travel, radians, common frame, measured like an orientation (counter-clockwise
+        from +y): a robot that turns to ``heading`` faces its goal. 0 for a robot that does not move.
+    heading_pyramid : float
+        eta_i: the same direction in the pyramid frame (counter-clockwise from the pyramid's +y).
+    distance : float
+        d_i, metres.
+    start_time, duration : float
+        Seconds; the robot moves at constant speed distance / duration in between and stands still
+        before and after.
+    """
+
+    robot: int
+    start: FloatArray
+    goal: FloatArray
+    heading: float
+    heading_pyramid: float
+    distance: float
+    start_time: float
+    duration: float
+
+
+@dataclass(frozen=True, slots=True)
+class PlanStats:
+    """Verification of a plan, computed for every plan.
+
+    Attributes
+    ----------
+    total_distance, max_distance : float
+        Sum and maximum of the robots' d_i, metres.
+    crossings : int
+        Pairs of robot trajectories that properly cross (collinear overlaps do not count).
+    min_clearance : float
+        Smallest centre-to-centre distance between two robots, or a robot and an obstacle, over the
+        whole schedule, metres (exact for the piecewise-linear motion); discs touch at 2 * radius.
+        ``inf`` for a single robot without obstacles.
+    closest_pair : tuple of int
+        The two members at ``min_clearance`` (indices >= N are obstacles N, N+1, ...).
+    safe : bool
+        ``min_clearance >= 2 * radius``.
+    plan_seconds : float
+        Wall-clock time to plan, verification included.
+    """
+
+    total_distance: float
+    max_distance: float
+    crossings: int
+    min_clearance: float
+    closest_pair: tuple[int, int]
+    safe: bool
+    plan_seconds: float
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """A formation plan. N robots, K obstacles; the pattern has N + K slots.
+
+    Attributes
+    ----------
+    slots : (N + K, 2) array, metres, common frame
+    slots_pyramid : (N + K, 2) array, metres, pyramid frame
+    parent : (N + K,) int array, parent slot of each slot, -1 for slot 0
+    layer : (N + K,) int array, layer of each slot (0 for the leader's)
+    assignment : (N,) int array, slot of each robot
+    obstacle_slots : (K,) int array, slot held by each obstacle
+    leader : int, robot in slot 0, or -1 when an obstacle holds it
+    frame : PyramidFrame
+    spec : PyramidSpec
+    radius : float, robots' (and obstacles') disc radius, metres
+    strategy : str, the strategy used (``auto`` resolved)
+    schedule : str, ``synchronized`` or ``leader-first``
+    max_speed : float, metres per second
+    starts : (N,  2) array, metres, common frame, the robots' start positions
+    headings, headings_pyramid : (N,) arrays, radians (see Trajectory)
+    distances : (N,) array, metres
+    start_times, durations : (N,) arrays, seconds
+    stats : PlanStats
+
+    ``trajectories`` gives the same per robot as Trajectory values.
+    """
+
+    slots: FloatArray
+    slots_pyramid: FloatArray
+    parent: IntArray
+    layer: IntArray
+    assignment: IntArray
+    obstacle_slots: IntArray
+    leader: int
+    frame: PyramidFrame
+    spec: PyramidSpec
+    radius: float
+    strategy: str
+    schedule: str
+    max_speed: float
+    starts: FloatArray
+    headings: FloatArray
+    headings_pyramid: FloatArray
+    distances: FloatArray
+    start_times: FloatArray
+    durations: FloatArray
+    stats: PlanStats
+
+    @property
+    def goals(self) -> FloatArray:
+        """(N, 2) goals, metres, common frame (``slots[assignment]``)."""
+        return self.slots[self.assignment]
+
+    @property
+    def trajectories(self) -> tuple[Trajectory, ...]:
+        """One Trajectory per robot, in robot order (built on access)."""
+        goals = self.goals
+        return tuple(
+            Trajectory(
+                robot=i,
+                start=self.starts[i].copy(),
+                goal=goals[i].copy(),
+                heading=float(self.headings[i]),
+                heading_pyramid=float(self.headings_pyramid[i]),
+                distance=float(self.distances[i]),
+                start_time=float(self.start_times[i]),
+                duration=float(self.durations[i]),
+            )
+            for i in range(len(self.starts))
+        )
+
+
+def _check_separation(points: FloatArray, min_dist: float, names: list[str]) -> None:
+    if len(points) < 2 or min_dist <= 0:
+        return
+    if len(points) <= 64:
+        diff = points[:, None, :] - points[None, :, :]
+        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        np.fill_diagonal(d, np.inf)
+        i, j = divmod(int(np.argmin(d)), len(points))
+        dist = float(d[i, j])
+    else:
+        dd, nn = cKDTree(points).query(points, k=2)
+        i = int(np.argmin(dd[:, 1]))
+        j = int(nn[i, 1])
+        dist = float(dd[i, 1])
+    if dist < min_dist:
+        a, b = sorted((i, j))
+        raise InputError(
+            f"{names[a]} and {names[b]} are {dist:.3f} m apart, closer than 2 x radius "
+            f"= {min_dist:.3f} m: the discs overlap"
+        )
+
+
+def _schedule(
+    distances: FloatArray, leader: int, max_speed: float, schedule: str
+) -> tuple[FloatArray, FloatArray]:
+    n = distances.size
+    starts = np.zeros(n)
+    if schedule == "synchronized":
+        # Everyone starts together and arrives together: the CAPT execution.
+        return starts, np.full(n, float(distances.max(initial=0.0)) / max_speed)
+    # leader-first (Section 5.2.2(iii) step (7)): the leader walks to its slot, then the followers
+    # start together and arrive together.
+    durations = np.zeros(n)
+    t_leader = 0.0
+    if leader >= 0:
+        t_leader = float(distances[leader]) / max_speed
+        durations[leader] = t_leader
+    followers = np.ones(n, dtype=bool)
+    if leader >= 0:
+        followers[leader] = False
+    if followers.any():
+        starts[followers] = t_leader
+        durations[followers] = float(distances[followers].max()) / max_speed
+    return starts, durations
+
+
+def _orientation_of(v: FloatArray) -> FloatArray:
+    # Direction (dx, dy) -> orientation counter-clockwise from +y (types.py conventions).
+    return np.arctan2(-v[:, 0], v[:, 1])
+
+
+def plan_formation(
+    positions: ArrayLike,
+    *,
+    spacing: float = 2.0,
+    angle_deg: float = 30.0,
+    radius: float = 0.2,
+    strategy: str = "auto",
+    obstacles: ArrayLike | None = None,
+    max_speed: float = 0.1,
+    schedule: str = "synchronized",
+) -> Plan:
+    """Plan a pyramid formation and straight trajectories for a fleet (Section 4.2).
+
+    Parameters
+    ----------
+    positions : (N, 2) array, metres, common frame
+        Robots' positions; N >= 1, finite, pairwise at least ``2 * radius`` apart.
+    spacing, angle_deg : float
+        The pattern's d_e (metres) and phi_e (degrees, in (0, 90)).
+    radius : float
+        Disc radius of robots and obstacles, metres (0.2 in the paper's simulations).
+    strategy : {"auto", "paper", "min-length", "min-squared", "fast"}
+        ``auto`` takes ``min-squared`` (CAPT: proven clearance under the synchronised schedule) up to
+        ``AUTO_EXACT_MAX`` members and ``fast`` above.
+    obstacles : (K, 2) array, metres, common frame, optional
+        Static obstacles, which take part in the matching as robots do (Section 5.1.2 step (1)): the
+        pattern gets N + K slots, the obstacles hold K of them and do not move.
+    max_speed : float
+        Metres per second; sets the schedule's times (NAOs walk at about 0.1 m/s).
+    schedule : {"synchronized", "leader-first"}
+        Everyone starts and arrives together, or the paper's leader first, then the followers.
+
+    Returns
+    -------
+    Plan
+        With ``stats.safe`` False (and a ``PlanSafetyWarning``) when the clearance is below
+        ``2 * radius``.
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        NaN/infinite coordinates, wrong shape, empty fleet, overlapping discs (naming the pair),
+        spacing that makes slots overlap, an angle outside (0, 90) degrees, unknown options.
+    """
+    t_start = time.perf_counter()
+    p = as_points(positions, "positions")
+    obs = (
+        np.zeros((0, 2))
+        if obstacles is None
+        else as_points(obstacles, "obstacles", allow_empty=True)
+    )
+    spec = PyramidSpec(spacing=float(spacing), angle_deg=float(angle_deg))
+    if not (math.isfinite(radius) and radius >= 0):
+        raise InputError(f"radius must be a non-negative number of metres, got {radius}")
+    if not (math.isfinite(max_speed) and max_speed > 0):
+        raise InputError(f"max_speed must be a positive number of m/s, got {max_speed}")
+    if strategy not in STRATEGIES:
+        raise InputError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
+    if schedule not in SCHEDULES:
+        raise InputError(f"unknown schedule {schedule!r}; choose one of {', '.join(SCHEDULES)}")
+    if spec.min_slot_distance < 2 * radius:
+        raise InputError(
+            f"spacing {spec.spacing} m at {spec.angle_deg} degrees puts slots "
+            f"{spec.min_slot_distance:.3f} m apart, closer than 2 x radius = {2 * radius:.3f} m"
+        )
+    n, k = len(p), len(obs)
+    members = np.concatenate([p, obs]) if k else p
+    names = [f"robot {i}" for i in range(n)] + [f"obstacle {i}" for i in range(k)]
+    _check_separation(members, 2 * radius, names)
+
+    frame = pyramid_frame(members)
+    pattern = pyramid_pattern(n + k, spec)
+    slots_pyramid = pattern.slots - pattern.slots.mean(axis=0)
+    slots_common = frame.to_common(slots_pyramid)
+
+    used = strategy
+    if strategy == "auto":
+        used = "min-squared" if n + k <= AUTO_EXACT_MAX else "fast"
+    if used == "paper":
+        assignment = assign_paper(frame.from_common(members), slots_pyramid)
+    elif used == "min-length":
+        assignment = assign_min_length(members, slots_common)
+    elif used == "min-squared":
+        assignment = assign_min_squared(members, slots_common)
+    else:
+        assignment = assign_fast(members, slots_common)
+
+    robot_slots = assignment[:n]
+    obstacle_slots = assignment[n:]
+    holders = np.flatnonzero(robot_slots == 0)
+    leader = int(holders[0]) if holders.size else -1
+
+    goals = slots_common[robot_slots]
+    delta = goals - p
+    distances = np.hypot(delta[:, 0], delta[:, 1])
+    moving = distances > 0
+    heading = np.where(moving, _orientation_of(delta), 0.0)
+    heading_pyr = np.where(moving, _orientation_of(delta @ frame.rotation), 0.0)
+    t0, dur = _schedule(distances, leader, float(max_speed), schedule)
+
+    # Verification (Section 4.2's claim, checked): crossings among robots, clearance with obstacles.
+    crossings = int(len(crossing_pairs(p, goals)))
+    all_s = np.concatenate([p, obs]) if k else p
+    all_g = np.concatenate([goals, obs]) if k else goals
+    all_t0 = np.concatenate([t0, np.zeros(k)]) if k else t0
+    all_t1 = np.concatenate([t0 + dur, np.zeros(k)]) if k else t0 + dur
+    clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
+    safe = bool(clearance >= 2 * radius * (1 - 1e-12))
+
+    stats = PlanStats(
+        total_distance=float(distances.sum()),
+        max_distance=float(distances.max(initial=0.0)),
+        crossings=crossings,
+        min_clearance=float(clearance),
+        closest_pair=closest,
+        safe=safe,
+        plan_seconds=time.perf_counter() - t_start,
+    )
+    if not safe:
+        a, b = closest
+        msg = (
+            f"plan is NOT safe: {names[a]} and {names[b]} come within {clearance:.3f} m, "
+            f"less than 2 x radius = {2 * radius:.3f} m (strategy {used}, schedule {schedule})"
+        )
+        warnings.warn(msg, PlanSafetyWarning, stacklevel=2)
+    return Plan(
+        slots=slots_common,
+        slots_pyramid=slots_pyramid,
+        parent=pattern.parent,
+        layer=pattern.layer,
+        assignment=robot_slots,
+        obstacle_slots=obstacle_slots,
+        leader=leader,
+        frame=frame,
+        spec=spec,
+        radius=float(radius),
+        strategy=used,
+        schedule=schedule,
+        max_speed=float(max_speed),
+        starts=p,
+        headings=heading,
+        headings_pyramid=heading_pyr,
+        distances=distances,
+        start_times=t0,
+        durations=dur,
+        stats=stats,
+    )
+
+
+def positions_at(plan: Plan, t: float) -> FloatArray:
+    """Robots' positions (N, 2), metres, common frame, at time ``t`` seconds of the schedule."""
+    s, g = plan.starts, plan.goals
+    t0, dur = plan.start_times, plan.durations
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dur > 0, (t - t0) / np.where(dur > 0, dur, 1.0), 1.0)
+    u = np.clip(u, 0.0, 1.0)
+    return s + u[:, None] * (g - s)
+
+
+def _r(x: float, nd: int = 6) -> float:
+    return round(float(x), nd)
+
+
+def plan_to_json(plan: Plan) -> dict[str, Any]:
+    """The PLAN.json document of a plan (the README's format); angles in degrees."""
+    clearance = plan.stats.min_clearance
+    return {
+        "leader": plan.leader,
+        "strategy": plan.strategy,
+        "schedule": plan.schedule,
+        "spacing": plan.spec.spacing,
+        "angle_deg": plan.spec.angle_deg,
+        "radius": plan.radius,
+        "max_speed": plan.max_speed,
+        "slots": [[_r(x), _r(y)] for x, y in plan.slots],
+        "parent": [int(v) for v in plan.parent],
+        "assignment": [int(v) for v in plan.assignment],
+        "obstacle_slots": [int(v) for v in plan.obstacle_slots],
+        "pyramid_frame": {
+            "origin": [_r(v) for v in plan.frame.origin],
+            "beta_deg": _r(math.degrees(plan.frame.beta)),
+        },
+        "trajectories": [
+            {
+                "robot": t.robot,
+                "start_position": [_r(v) for v in t.start],
+                "goal": [_r(v) for v in t.goal],
+                "heading_deg": _r(math.degrees(t.heading)),
+                "heading_pyramid_deg": _r(math.degrees(t.heading_pyramid)),
+                "distance": _r(t.distance),
+                "start": _r(t.start_time),
+                "duration": _r(t.duration),
+            }
+            for t in plan.trajectories
+        ],
+        "stats": {
+            "total_distance": _r(plan.stats.total_distance),
+            "max_distance": _r(plan.stats.max_distance),
+            "crossings": plan.stats.crossings,
+            "min_clearance": _r(clearance) if math.isfinite(clearance) else None,
+            "closest_pair": list(plan.stats.closest_pair),
+            "safe": plan.stats.safe,
+            "plan_seconds": _r(plan.stats.plan_seconds, 9),
+        },
+    }

@@ -1,0 +1,343 @@
+"""Verification of a motion plan: proper crossings and exact minimum clearance.
+
+Both scale with the fleet through spatial indexes instead of all pairs:
+
+* Crossings: every segment is rasterised onto a uniform grid (the exact set of cells it passes
+  through, from its crossings of the grid lines); two segments can only cross where they share a
+  cell, so only pairs sharing a cell are tested, exactly.
+* Clearance: motion is piecewise linear in time (each robot stands, moves straight at constant speed,
+  stands). The schedule is cut into time slices; at each slice centre a k-d tree returns the pairs
+  closer than the current bound plus what two robots can close in half a slice. The bound starts as
+  the closest pair at t = 0 (an upper bound of the minimum), so the pair that attains the minimum is
+  always among the candidates; on every candidate the minimum over time is solved in closed form on
+  each linear piece.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+__all__ = ["SegmentIndex", "crossing_pairs", "min_clearance", "pair_min_distance", "verify_motion"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+_SMALL = 64  # below this many segments or robots, all pairs are tested directly
+_MAX_SLICES = 4096
+
+
+@lru_cache(maxsize=128)
+def _all_pairs(n: int) -> tuple[IntArray, IntArray]:
+    i, j = np.triu_indices(n, 1)
+    i.flags.writeable = False
+    j.flags.writeable = False
+    return i, j
+
+
+def _cross(o: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    return (a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0])
+
+
+def _properly_cross(
+    a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray, tol: float
+) -> NDArray[np.bool_]:
+    """Pairwise test (rows) for proper crossings: the interiors meet at one point.
+
+    Collinear overlaps (Fig. 12(b)), touching endpoints and shared endpoints do not count. ``tol`` is
+    an area tolerance below which a point counts as on the other line.
+    """
+    d1 = _cross(b0, b1, a0)
+    d2 = _cross(b0, b1, a1)
+    d3 = _cross(a0, a1, b0)
+    d4 = _cross(a0, a1, b1)
+    return (((d1 > tol) & (d2 < -tol)) | ((d1 < -tol) & (d2 > tol))) & (
+        ((d3 > tol) & (d4 < -tol)) | ((d3 < -tol) & (d4 > tol))
+    )
+
+
+def _grid_cells(
+    a: FloatArray, b: FloatArray, cell: float, origin: FloatArray, width: int
+) -> tuple[IntArray, IntArray]:
+    """(segment index, cell key) for every grid cell each segment a[k]->b[k] passes through."""
+    n = len(a)
+    ga = (a - origin) / cell + 0.5  # shifted so no endpoint of a grid-aligned fleet sits on a line
+    gb = (b - origin) / cell + 0.5
+    ts: list[FloatArray] = [np.zeros(n), np.ones(n)]
+    segs: list[IntArray] = [np.arange(n), np.arange(n)]
+    for axis in (0, 1):
+        s, e = ga[:, axis], gb[:, axis]
+        first = np.floor(np.minimum(s, e)) + 1.0
+        count = np.maximum(np.floor(np.maximum(s, e)) - first + 1.0, 0.0).astype(np.intp)
+        if count.sum() == 0:
+            continue
+        seg = np.repeat(np.arange(n), count)
+        start = np.repeat(np.cumsum(count) - count, count)
+        line = first[seg] + (np.arange(seg.size) - start)
+        ts.append((line - s[seg]) / (e[seg] - s[seg]))
+        segs.append(seg)
+    t = np.concatenate(ts)
+    seg_all = np.concatenate(segs)
+    # Sort by segment, then by t in [0, 1] (one float key sorts faster than lexsort).
+    order = np.argsort(seg_all * 4.0 + t)
+    t, seg_all = t[order], seg_all[order]
+    # Pieces between consecutive grid-line crossings of one segment; a zero-length piece (a corner
+    # crossed exactly) adds no cell, so every (segment, cell) appears once.
+    same = (seg_all[1:] == seg_all[:-1]) & (t[1:] > t[:-1])
+    mid_t = 0.5 * (t[1:] + t[:-1])[same]
+    mid_seg = seg_all[1:][same]
+    pts = ga[mid_seg] + mid_t[:, None] * (gb[mid_seg] - ga[mid_seg])
+    ij = np.floor(pts).astype(np.int64)
+    key = ij[:, 0] * width + ij[:, 1]
+    return mid_seg.astype(np.intp), key.astype(np.intp)
+
+
+def _unique(x: NDArray[np.int64]) -> NDArray[np.int64]:
+    # Sort-based unique: faster than np.unique's hashing on these arrays.
+    x = np.sort(x)
+    return x[np.concatenate([[True], x[1:] != x[:-1]])] if x.size else x
+
+
+def _pairs_sharing_cells(seg: IntArray, key: IntArray, n: int) -> tuple[IntArray, IntArray]:
+    """Unique pairs (i < j) of segments that share a cell, from (segment, cell) entries."""
+    order = np.argsort(key.astype(np.int64) * n + seg)
+    seg, key = seg[order], key[order]
+    pi: list[IntArray] = []
+    pj: list[IntArray] = []
+    offset = 1
+    while offset < seg.size:
+        same = key[offset:] == key[:-offset]
+        if not same.any():
+            break  # cells are runs of equal keys: no pair at this offset, none further
+        pi.append(seg[:-offset][same])
+        pj.append(seg[offset:][same])
+        offset += 1
+    if not pi:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    i = np.concatenate(pi)
+    j = np.concatenate(pj)
+    packed = _unique(np.minimum(i, j).astype(np.int64) * n + np.maximum(i, j))
+    return (packed // n).astype(np.intp), (packed % n).astype(np.intp)
+
+
+class SegmentIndex:
+    """A uniform-grid index of straight segments for finding proper crossings, with updates.
+
+    ``crossings()`` returns every properly crossing pair; after ``update(changed, goals)`` moves
+    some segments' goals, ``crossings(changed)`` returns only the pairs involving a changed segment,
+    at a cost that grows with the changed segments, not the whole fleet.
+    """
+
+    def __init__(self, starts: FloatArray, goals: FloatArray, *, cell: float | None = None) -> None:
+        self.starts = np.asarray(starts, dtype=np.float64)
+        self.goals = np.array(goals, dtype=np.float64)
+        n = len(self.starts)
+        self.n = n
+        both = np.concatenate([self.starts, self.goals])
+        span = float(np.ptp(both, axis=0).max()) if n else 0.0
+        self.tol = 1e-12 * max(span, 1.0) ** 2
+        if cell is None and n >= 2:
+            d, _ = cKDTree(self.starts).query(self.starts, k=2)
+            cell = max(float(np.median(d[:, 1])) * 0.5, 1e-9 * max(span, 1.0))
+        self.cell = float(cell or 1.0)
+        # A fixed grid origin and size, wide enough for any goal among the current ones.
+        self.origin = both.min(axis=0) - self.cell if n else np.zeros(2)
+        self.width = (
+            int(np.ceil((both.max(axis=0)[1] - self.origin[1]) / self.cell)) + 3 if n else 1
+        )
+        self.seg, self.key = self._raster(np.arange(n))
+
+    def _raster(self, idx: IntArray) -> tuple[IntArray, IntArray]:
+        seg, key = _grid_cells(
+            self.starts[idx], self.goals[idx], self.cell, self.origin, self.width
+        )
+        return idx[seg], key
+
+    def update(self, changed: IntArray, goals: FloatArray) -> None:
+        """Give the segments ``changed`` new goals (rows of ``goals`` for all segments)."""
+        changed = np.asarray(changed, dtype=np.intp)
+        self.goals[changed] = goals[changed]
+        keep = ~np.isin(self.seg, changed)
+        seg, key = self._raster(changed)
+        self.seg = np.concatenate([self.seg[keep], seg])
+        self.key = np.concatenate([self.key[keep], key])
+
+    def crossings(self, changed: IntArray | None = None) -> IntArray:
+        """(P, 2) properly crossing pairs (i < j), sorted; only those with a member in ``changed``
+        when given."""
+        if self.n < 2:
+            return np.zeros((0, 2), dtype=np.intp)
+        seg, key = self.seg, self.key
+        if changed is not None:
+            changed = np.asarray(changed, dtype=np.intp)
+            hot = np.isin(key, key[np.isin(seg, changed)])
+            seg, key = seg[hot], key[hot]
+        i, j = _pairs_sharing_cells(seg, key, self.n)
+        if changed is not None and i.size:
+            mark = np.zeros(self.n, dtype=bool)
+            mark[changed] = True
+            sel = mark[i] | mark[j]
+            i, j = i[sel], j[sel]
+        a, b = self.starts, self.goals
+        hit = _properly_cross(a[i], b[i], a[j], b[j], self.tol)
+        return np.column_stack([i[hit], j[hit]]).astype(np.intp)
+
+
+def crossing_pairs(starts: FloatArray, goals: FloatArray, *, cell: float | None = None) -> IntArray:
+    """All pairs (i, j), i < j, whose straight segments starts[i]->goals[i] and starts[j]->goals[j]
+    properly cross. Returns a (P, 2) int array sorted by (i, j).
+
+    Collinear overlaps (Fig. 12(b)) and touching endpoints do not count; segments of zero length
+    (members that do not move) never cross.
+    """
+    a = np.asarray(starts, dtype=np.float64)
+    b = np.asarray(goals, dtype=np.float64)
+    n = len(a)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    if n <= _SMALL:
+        span = float(np.ptp(np.concatenate([a, b]), axis=0).max())
+        tol = 1e-12 * max(span, 1.0) ** 2
+        i, j = _all_pairs(n)
+        hit = _properly_cross(a[i], b[i], a[j], b[j], tol)
+        return np.column_stack([i[hit], j[hit]]).astype(np.intp)
+    return SegmentIndex(a, b, cell=cell).crossings()
+
+
+def _positions(
+    starts: FloatArray, goals: FloatArray, t0: FloatArray, t1: FloatArray, t: float | FloatArray
+) -> FloatArray:
+    dur = t1 - t0
+    moving = dur > 0
+    u = np.where(moving, (np.asarray(t) - t0) / np.where(moving, dur, 1.0), 1.0)
+    u = np.clip(u, 0.0, 1.0)
+    return starts + u[..., None] * (goals - starts)
+
+
+def _segment_origin_distance(ra: FloatArray, rb: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Distance from the origin to each segment ra[k]->rb[k], and the parameter u in [0, 1] there."""
+    dv = rb - ra
+    den = np.einsum("ij,ij->i", dv, dv)
+    num = -np.einsum("ij,ij->i", ra, dv)
+    safe = np.where(den > 0, den, 1.0)
+    u = np.clip(np.where(den > 0, num / safe, 0.0), 0.0, 1.0)
+    closest = ra + u[:, None] * dv
+    return np.hypot(closest[:, 0], closest[:, 1]), u
+
+
+def pair_min_distance(
+    starts: FloatArray,
+    goals: FloatArray,
+    t0: FloatArray,
+    t1: FloatArray,
+    i: IntArray,
+    j: IntArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Exact minimum over all time of the distance between members i[k] and j[k].
+
+    Returns (distance (P,), time of the minimum (P,)). Each member stands at its start before t0,
+    moves straight at constant speed to its goal until t1, and stands there after.
+    """
+    si, gi, t0i, t1i = starts[i], goals[i], t0[i], t1[i]
+    sj, gj, t0j, t1j = starts[j], goals[j], t0[j], t1[j]
+    bps = np.column_stack([t0i, t1i, t0j, t1j])
+    bps.sort(axis=1)
+    # Relative position at each breakpoint; between two consecutive ones the motion is linear.
+    # Before the first and after the last both stand still, so the pieces' ends cover them.
+    rel = [
+        _positions(si, gi, t0i, t1i, bps[:, k]) - _positions(sj, gj, t0j, t1j, bps[:, k])
+        for k in range(4)
+    ]
+    best = np.full(i.size, np.inf)
+    best_t = np.zeros(i.size)
+    for k in range(3):
+        d, u = _segment_origin_distance(rel[k], rel[k + 1])
+        better = d < best
+        best = np.where(better, d, best)
+        best_t = np.where(better, bps[:, k] + u * (bps[:, k + 1] - bps[:, k]), best_t)
+    return best, best_t
+
+
+def min_clearance(
+    starts: FloatArray, goals: FloatArray, t0: FloatArray, t1: FloatArray
+) -> tuple[float, tuple[int, int], float]:
+    """Exact minimum centre-to-centre distance between any two members over the whole schedule.
+
+    Returns (distance, (i, j), time). With fewer than two members, (inf, (-1, -1), 0.0).
+    """
+    n = len(starts)
+    if n < 2:
+        return math.inf, (-1, -1), 0.0
+    if n <= _SMALL:
+        i, j = _all_pairs(n)
+    else:
+        d0, _ = cKDTree(starts).query(starts, k=2)
+        bound = float(d0[:, 1].min())
+        t_end = float(t1.max(initial=0.0))
+        dur = t1 - t0
+        speed = np.where(dur > 0, np.hypot(*(goals - starts).T) / np.where(dur > 0, dur, 1.0), 0.0)
+        vmax = float(speed.max(initial=0.0))
+        if vmax == 0.0 or t_end <= 0.0:
+            slices = np.array([0.0])
+            reach = bound
+        else:
+            # Each slice lets two robots close at most 2 * vmax * (half a slice) = reach - bound.
+            k = int(min(max(math.ceil(vmax * t_end / max(bound, 1e-9)), 1), _MAX_SLICES))
+            slices = (np.arange(k) + 0.5) * (t_end / k)
+            reach = bound + vmax * t_end / k
+        keys: list[NDArray[np.int64]] = []
+        for t in slices:
+            pairs = cKDTree(_positions(starts, goals, t0, t1, t)).query_pairs(
+                reach * (1 + 1e-9), output_type="ndarray"
+            )
+            if pairs.size:
+                keys.append(pairs[:, 0].astype(np.int64) * n + pairs[:, 1])
+        if not keys:
+            # Nobody comes within the bound: the closest pair at t = 0 is the minimum.
+            i0 = int(np.argmin(d0[:, 1]))
+            _, nn = cKDTree(starts).query(starts[i0], k=2)
+            return bound, (min(i0, int(nn[1])), max(i0, int(nn[1]))), 0.0
+        packed = _unique(np.concatenate(keys))
+        i, j = (packed // n).astype(np.intp), (packed % n).astype(np.intp)
+    if np.all(t0 == t0[0]) and np.all(t1 == t1[0]):
+        # One schedule for all (synchronised): the relative motion is a single linear piece.
+        d, u = _segment_origin_distance(starts[i] - starts[j], goals[i] - goals[j])
+        tm = t0[0] + u * (t1[0] - t0[0])
+    else:
+        d, tm = pair_min_distance(starts, goals, t0, t1, i, j)
+    k = int(np.argmin(d))
+    return float(d[k]), (int(min(i[k], j[k])), int(max(i[k], j[k]))), float(tm[k])
+
+
+def verify_motion(
+    starts: FloatArray,
+    goals: FloatArray,
+    start_times: FloatArray,
+    durations: FloatArray,
+    *,
+    obstacles: FloatArray | None = None,
+) -> tuple[float, int]:
+    """(min centre-to-centre clearance over the schedule, number of properly crossing pairs).
+
+    Robots move straight from ``starts`` to ``goals`` ((N, 2), metres) between ``start_times`` and
+    ``start_times + durations`` (seconds); obstacles ((K, 2), metres) stand still. Crossings count
+    robot trajectories only.
+    """
+    s = np.asarray(starts, dtype=np.float64)
+    g = np.asarray(goals, dtype=np.float64)
+    t0 = np.asarray(start_times, dtype=np.float64)
+    t1 = t0 + np.asarray(durations, dtype=np.float64)
+    crossings = int(len(crossing_pairs(s, g)))
+    if obstacles is not None and len(obstacles):
+        o = np.asarray(obstacles, dtype=np.float64)
+        s = np.concatenate([s, o])
+        g = np.concatenate([g, o])
+        t0 = np.concatenate([t0, np.zeros(len(o))])
+        t1 = np.concatenate([t1, np.zeros(len(o))])
+    clearance, _, _ = min_clearance(s, g, t0, t1)
+    return clearance, crossings
