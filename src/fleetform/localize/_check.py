@@ -33,7 +33,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-__all__ = ["consistent_check", "eq9_errors", "paper_check", "paper_check_loops"]
+__all__ = [
+    "candidate_edges",
+    "consistent_check",
+    "eq9_errors",
+    "paper_check",
+    "paper_check_loops",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -227,6 +233,22 @@ def _neighbourhood_scores(
         )
         scores[lo : lo + chunk] = matched_k.sum(axis=1) - missed
     return scores
+
+
+def candidate_edges(X: FloatArray, owner: IntArray, epsilon: float) -> IntArray:
+    """Every Eq. (9) candidate pair of detections ``(a, b)``, ``a < b`` (K nearest each)."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
+    owner = np.asarray(owner, dtype=np.int64)
+    n_det = X.shape[0]
+    if n_det < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    cand, _ = _candidates(X, owner, epsilon)
+    rows, cols = np.nonzero(cand >= 0)
+    ea = rows.astype(np.int64)
+    eb = cand[rows, cols]
+    lo, hi = np.minimum(ea, eb), np.maximum(ea, eb)
+    key = np.unique(lo * n_det + hi)
+    return np.column_stack([key // n_det, key % n_det]).astype(np.int64).reshape(-1, 2)
 
 
 def consistent_check(

@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from fleetform.errors import DisconnectedFleetError, InputError
-from fleetform.localize._check import consistent_check, paper_check
+from fleetform.localize._check import candidate_edges, consistent_check, paper_check
 from fleetform.localize._frame import chain_positions, lsq_positions
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
 
@@ -42,6 +42,11 @@ IDENTIFICATIONS = ("consistent", "paper")
 BY_PAIR = "neighbor-check"
 BY_PREDICTION = "predicted"
 NOT_IDENTIFIED = "none"
+# Map check: pairs left out one by one before the rest that do not fit go at once.
+_MAX_SINGLE_DROPS = 50
+# Swap search: rounds, and worst-fitting pairs looked at per round.
+_MAX_SWAP_ROUNDS = 10
+_MAX_SWAP_PAIRS = 6
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,6 +228,9 @@ def localize(
         det_pairs = paper_check(X, owner, epsilon)
     else:
         det_pairs = consistent_check(X, owner, epsilon, sensing_range=sensing_range)
+        det_pairs = _refine(X, owner, n, det_pairs, epsilon)
+        edges = candidate_edges(X, owner, epsilon)
+        det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon)
 
     n_det = X.shape[0]
     ident = np.full(n_det, -1, dtype=np.int64)
@@ -332,6 +340,190 @@ def localize(
         epsilon=float(epsilon),
         _positions=pos_common,
     )
+
+
+def _pair_positions(
+    n: int, X: FloatArray, owner: IntArray, det_pairs: IntArray
+) -> tuple[FloatArray, IntArray, FloatArray]:
+    """Least-squares positions of every piece of the pair graph (each in its own frame).
+
+    Returns positions (n, 2), the piece label of each robot, and each pair's residual (metres, the
+    larger of its two measurements').
+    """
+    a, b = det_pairs[:, 0], det_pairs[:, 1]
+    ri, rk = owner[a], owner[b]
+    graph = coo_matrix((np.ones(a.shape[0]), (ri, rk)), shape=(n, n))
+    n_comp, label = connected_components(graph, directed=False)
+    src = np.concatenate([ri, rk])
+    dst = np.concatenate([rk, ri])
+    meas = np.concatenate([X[a], X[b]]).reshape(-1, 2)
+    pos = np.zeros((n, 2))
+    for c in range(n_comp):
+        m = np.flatnonzero(label == c)
+        if m.shape[0] > 1:
+            p, _ = lsq_positions(n, src, dst, meas, int(m[0]))
+            pos[m] = p[m]
+    r1 = np.hypot(*(pos[rk] - pos[ri] - X[a]).T)
+    r2 = np.hypot(*(pos[ri] - pos[rk] - X[b]).T)
+    return pos, np.asarray(label, dtype=np.int64), np.maximum(r1, r2)
+
+
+def _pairs_from_map(
+    X: FloatArray, owner: IntArray, pos: FloatArray, label: IntArray, epsilon: float
+) -> IntArray:
+    """Re-identify every detection as the only robot near its predicted position; mutual pairs."""
+    n = pos.shape[0]
+    n_det = X.shape[0]
+    if n < 2 or n_det == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    tree = cKDTree(pos)
+    kq = min(3, n)
+    dist, idx = tree.query(pos[owner] + X, k=kq)
+    dist = np.asarray(dist).reshape(n_det, kq)
+    idx = np.asarray(idx, dtype=np.int64).reshape(n_det, kq)
+    ok = (idx != owner[:, None]) & (label[idx] == label[owner][:, None])
+    dist = np.where(ok, dist, np.inf)
+    order = np.argsort(dist, axis=1, kind="stable")
+    dist = np.take_along_axis(dist, order, axis=1)
+    idx = np.take_along_axis(idx, order, axis=1)
+    unique = dist[:, 0] < epsilon
+    if kq > 1:
+        unique &= dist[:, 1] >= epsilon
+    ident = np.where(unique, idx[:, 0], -1)
+    # One detection per (observer, observed); duplicates are ambiguous.
+    key = owner * n + ident
+    valid = ident >= 0
+    _, inv, cnt = np.unique(key[valid], return_inverse=True, return_counts=True)
+    dup = np.zeros(n_det, dtype=bool)
+    dup[np.flatnonzero(valid)] = cnt[inv] > 1
+    ident[dup] = -1
+    lookup = {int(owner[d]) * n + int(ident[d]): int(d) for d in np.flatnonzero(ident >= 0)}
+    pairs = []
+    for d in np.flatnonzero(ident >= 0):
+        other = lookup.get(int(ident[d]) * n + int(owner[d]))
+        if other is not None and d < other:
+            pairs.append((int(d), other))
+    return np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
+
+
+def _refine(
+    X: FloatArray, owner: IntArray, n: int, det_pairs: IntArray, epsilon: float
+) -> IntArray:
+    """Map check of the identification (beyond the paper).
+
+    A wrong pair (two near-parallel robot pairs swapped) bends the least-squares map where the pair
+    graph has cycles. The pairs that do not fit the map within epsilon are left out, the map is
+    solved again, and every detection is identified anew as the only robot near its predicted
+    position. A new identification replaces the old one only if it pairs more detections, or as
+    many with a smaller sum of squared residuals.
+    """
+
+    def quality(pairs: IntArray) -> tuple[int, float]:
+        if pairs.shape[0] == 0:
+            return (0, 0.0)
+        _, _, res = _pair_positions(n, X, owner, pairs)
+        return (int(pairs.shape[0]), -float(np.sum(res**2)))
+
+    best = det_pairs
+    best_q = quality(best)
+    current = det_pairs
+    for _ in range(4):
+        if current.shape[0] == 0:
+            break
+        # Leave out the worst-fitting pair, one at a time, until every pair fits the map.
+        fitting = current
+        pos, label, res = _pair_positions(n, X, owner, fitting)
+        drops = 0
+        while fitting.shape[0] and res.max() > epsilon:
+            if drops < _MAX_SINGLE_DROPS:
+                keep = np.ones(fitting.shape[0], dtype=bool)
+                keep[int(np.argmax(res))] = False
+            else:
+                keep = res <= epsilon
+            fitting = fitting[keep]
+            drops += 1
+            pos, label, res = _pair_positions(n, X, owner, fitting)
+        new = _pairs_from_map(X, owner, pos, label, epsilon)
+        if new.shape == current.shape and np.array_equal(new, current):
+            break
+        q = quality(new)
+        if q > best_q:
+            best, best_q = new, q
+        current = new
+    return best
+
+
+def _ssr(n: int, X: FloatArray, owner: IntArray, pairs: IntArray) -> tuple[float, float]:
+    if pairs.shape[0] == 0:
+        return 0.0, 0.0
+    _, _, res = _pair_positions(n, X, owner, pairs)
+    return float(np.sum(res**2)), float(res.max())
+
+
+def _swap_search(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    det_pairs: IntArray,
+    edges: IntArray,
+    epsilon: float,
+) -> IntArray:
+    """Swap two pairs for the other two Eq. (9) candidates among their four detections.
+
+    Two near-parallel robot pairs (a parallelogram) can be matched crosswise: both matchings pair
+    the same four detections and meet Eq. (9). While some pair does not fit the least-squares map
+    within epsilon, try the swaps that involve the worst-fitting pairs and keep the one that lowers
+    the sum of squared residuals most (beyond the paper).
+    """
+    if det_pairs.shape[0] < 2 or edges.shape[0] == 0:
+        return det_pairs
+    cand = {(int(a), int(b)) for a, b in edges}
+
+    def is_cand(a: int, b: int) -> bool:
+        return (min(a, b), max(a, b)) in cand
+
+    current = det_pairs
+    ssr, worst = _ssr(n, X, owner, current)
+    for _ in range(_MAX_SWAP_ROUNDS):
+        if worst <= epsilon:
+            break
+        _, _, res = _pair_positions(n, X, owner, current)
+        mate = {}
+        for idx, (a, b) in enumerate(current):
+            mate[int(a)] = (int(b), idx)
+            mate[int(b)] = (int(a), idx)
+        by_edge: dict[int, list[int]] = {}
+        for a, b in cand:
+            by_edge.setdefault(a, []).append(b)
+            by_edge.setdefault(b, []).append(a)
+        best: tuple[float, IntArray] | None = None
+        tried = 0
+        for p in np.argsort(-res, kind="stable")[:_MAX_SWAP_PAIRS]:
+            if res[p] <= epsilon:
+                break
+            a, b = int(current[p, 0]), int(current[p, 1])
+            for x, y in ((a, b), (b, a)):
+                for c in by_edge.get(x, []):
+                    if c not in mate or mate[c][1] == p:
+                        continue
+                    d, q = mate[c]
+                    if not is_cand(y, d) or owner[y] == owner[d]:
+                        continue
+                    trial = current.copy()
+                    trial[p] = sorted((x, c))
+                    trial[q] = sorted((y, d))
+                    rp = np.sort(owner[trial], axis=1)
+                    if np.unique(rp, axis=0).shape[0] != rp.shape[0]:
+                        continue
+                    tried += 1
+                    t_ssr, _ = _ssr(n, X, owner, trial)
+                    if t_ssr < ssr and (best is None or t_ssr < best[0]):
+                        best = (t_ssr, trial)
+        if best is None:
+            break
+        current = best[1][np.lexsort((best[1][:, 1], best[1][:, 0]))]
+        ssr, worst = _ssr(n, X, owner, current)
+    return current
 
 
 def positions_to_json(
