@@ -370,3 +370,20 @@ def test_robot_added_after_a_close_renders_like_a_fresh_world():
         fresh.add_robot(0.0, 1.0, 180.0)
         assert np.array_equal(w.render(2), fresh.render(1))
         assert np.array_equal(w.render(0), fresh.render(0))
+
+
+def test_turning_errors_are_seeded_and_switchable():
+    def turn(seed, errors):
+        with World(WorldConfig(walk_errors=errors), rng=seed) as w:
+            r = w.add_robot(0.0, 0.0)
+            r.rotate(180.0)
+            r.walk(0.5)
+            return w.true_pose(0), r.imu_yaw()
+
+    assert turn(14, True) == turn(14, True)
+    (x, y, th), imu = turn(14, True)
+    assert (x, y, th) != turn(15, True)[0]
+    assert abs(abs(th) - 180.0) < 45.0 and th != 180.0
+    assert abs(((imu - th) + 180) % 360 - 180) < 3.0  # the gyro follows the true turn closely
+    (x, y, th), imu = turn(14, False)
+    assert (x, y, abs(th), abs(imu)) == pytest.approx((0.0, -0.5, 180.0, 180.0), abs=1e-9)
