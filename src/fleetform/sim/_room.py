@@ -156,6 +156,7 @@ class Face:
 
 
 _TEXTURE_VERSION = 1
+_FACE_NAMES = ("floor", "north", "east", "south", "west")
 
 
 def _texture_images(room_size: float, seed: int) -> dict[str, Image]:
@@ -165,7 +166,10 @@ def _texture_images(room_size: float, seed: int) -> dict[str, Image]:
     if cache.exists():
         try:
             with np.load(cache) as data:
-                return {k: data[k] for k in data.files}
+                images = {k: data[k] for k in data.files}
+            if set(images) == set(_FACE_NAMES):
+                return images
+            log.warning("ignoring incomplete texture cache %s", cache)
         except (OSError, ValueError, zipfile.BadZipFile):
             log.warning("ignoring unreadable texture cache %s", cache)
     rng = np.random.default_rng([seed, 20190517])

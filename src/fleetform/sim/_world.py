@@ -391,6 +391,7 @@ class World:
         except BaseException:
             self.close()
             raise
+        log.debug("world on PyBullet client %d: %s", self._client, self.config)
 
     def _setup(self) -> None:
         cfg = self.config
