@@ -184,7 +184,7 @@ def _texture_images(room_size: float, seed: int) -> dict[str, Image]:
         tex[-board:] = _safe_colors(rng, 1, s_max=40)[0]
         images[name] = tex
     buf = io.BytesIO()
-    np.savez(buf, **images)  # type: ignore[arg-type]
+    np.savez(buf, **images)
     try:
         write_bytes_atomic(cache, buf.getvalue())
     except (OSError, FleetformError):
