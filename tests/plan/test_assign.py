@@ -1,0 +1,178 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from fleetform.plan import (
+    assign_fast,
+    assign_min_length,
+    assign_min_squared,
+    assign_paper,
+    crossing_pairs,
+    lemma1_pair,
+    plan_formation,
+    pyramid_frame,
+    pyramid_pattern,
+)
+from fleetform.plan._assign import _left_right, _top_bottom_left_right
+
+STRATEGIES = ["paper", "min-length", "min-squared", "fast"]
+
+coord = st.floats(-20, 20, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def fleets(draw, min_n=1, max_n=15, sep=0.5):
+    n = draw(st.integers(min_n, max_n))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    pts: list[np.ndarray] = []
+    while len(pts) < n:
+        q = rng.uniform(-3 * math.sqrt(n), 3 * math.sqrt(n), 2)
+        if all(np.hypot(*(q - r)) >= sep for r in pts):
+            pts.append(q)
+    return np.array(pts)
+
+
+def _slots(p):
+    f = pyramid_frame(p)
+    pat = pyramid_pattern(len(p))
+    return f, f.to_common(pat.slots - pat.slots.mean(axis=0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(fleets(), st.sampled_from(STRATEGIES))
+def test_assignment_is_a_permutation(p, strategy):
+    plan = plan_formation(p, strategy=strategy, radius=0.0)
+    assert sorted(plan.assignment.tolist()) == list(range(len(p)))
+    assert plan.leader == int(np.flatnonzero(plan.assignment == 0)[0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(fleets(min_n=2, max_n=12), st.sampled_from(STRATEGIES), st.integers(0, 2**31))
+def test_relabelling_robots_relabels_the_plan(p, strategy, seed):
+    perm = np.random.default_rng(seed).permutation(len(p))
+    a = plan_formation(p, strategy=strategy, radius=0.0)
+    b = plan_formation(p[perm], strategy=strategy, radius=0.0)
+    assert_allclose(b.slots, a.slots, atol=1e-9)
+    assert_allclose(b.assignment, a.assignment[perm])
+    assert b.stats.total_distance == pytest.approx(a.stats.total_distance)
+
+
+def _well_posed(p):
+    # The pyramid frame is defined up to the documented degenerate cases (isotropic covariance,
+    # vanishing third moment); equivariance is a property of well-posed fleets.
+    q = p - p.mean(axis=0)
+    w, v = np.linalg.eigh(q.T @ q / len(p))
+    skew = np.mean((q @ v[:, 1]) ** 3)
+    return w[1] - w[0] > 1e-3 * w[1] and abs(skew) > 1e-3 * w[1] ** 1.5
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    fleets(min_n=3, max_n=12),
+    st.sampled_from(STRATEGIES),
+    st.floats(-math.pi, math.pi),
+    coord,
+    coord,
+)
+def test_rotating_and_translating_the_fleet_moves_the_plan(p, strategy, angle, tx, ty):
+    assume(_well_posed(p))
+    c, s = math.cos(angle), math.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    t = np.array([tx, ty])
+    a = plan_formation(p, strategy=strategy, radius=0.0)
+    b = plan_formation(p @ rot.T + t, strategy=strategy, radius=0.0)
+    assert_allclose(b.slots, a.slots @ rot.T + t, atol=1e-6)
+    assert_allclose(b.assignment, a.assignment)
+    assert_allclose(b.distances, a.distances, atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(fleets(min_n=1, max_n=7, sep=0.2))
+def test_min_length_equals_brute_force_and_never_crosses(p):
+    _, slots = _slots(p)
+    a = assign_min_length(p, slots)
+    got = np.hypot(*(p - slots[a]).T).sum()
+    best = min(
+        np.hypot(*(p - slots[list(perm)]).T).sum() for perm in itertools.permutations(range(len(p)))
+    )
+    assert got == pytest.approx(best, rel=1e-12, abs=1e-12)
+    assert len(crossing_pairs(p, slots[a])) == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(fleets(min_n=2, max_n=15, sep=2.0))
+def test_min_squared_meets_the_capt_bound(p):
+    # Starts at least Delta = 2 m apart, slots at least 2 m apart (spacing 2, 30 degrees): under the
+    # synchronised schedule robots stay at least Delta / sqrt(2) apart.
+    plan = plan_formation(p, strategy="min-squared", radius=0.0, schedule="synchronized")
+    assert plan.stats.min_clearance >= 2.0 / math.sqrt(2) - 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(fleets(min_n=2, max_n=15, sep=0.1))
+def test_paper_matches_each_combined_subgroup_by_lemma1(p):
+    f, slots = _slots(p)
+    sp = f.from_common(p)
+    qp = f.from_common(slots)
+    a = assign_paper(sp, qp)
+    leader = int(np.argmin(np.hypot(*(sp - qp[0]).T)))
+    assert a[leader] == 0
+    members = np.delete(np.arange(len(p)), leader)
+    rest = len(p) - 1
+    inv = np.argsort(a)
+    n_left = int(np.clip(np.count_nonzero(sp[members, 0] < 0), rest // 2, rest - rest // 2))
+    ml, mr = _left_right(sp[members, 0], n_left)
+    tl, tr = _left_right(qp[1:, 0], n_left)
+    for mem, tgt in ((members[ml], 1 + tl), (members[mr], 1 + tr)):
+        rm = _top_bottom_left_right(sp, mem)
+        rs = _top_bottom_left_right(qp, tgt)
+        for k in range(0, rm.size, 2):
+            pm, ps = rm[k : k + 2], rs[k : k + 2]
+            assert set(a[pm]) == set(ps)  # each combined sub-group matched inside itself
+            if pm.size == 2:
+                keep = lemma1_pair(sp[pm[0]], sp[pm[1]], qp[ps[0]], qp[ps[1]])
+                assert (a[pm[0]] == ps[0]) == keep
+    assert len(inv) == len(p)
+
+
+def test_lemma1_prefers_shorter_then_smaller_max():
+    p, q = np.array([0.0, 0.0]), np.array([1.0, 0.0])
+    f, g = np.array([0.0, 1.0]), np.array([1.0, 1.0])
+    assert lemma1_pair(p, q, f, g)
+    assert not lemma1_pair(p, q, g, f)
+    # aligned points (Fig. 12(b)): equal totals, the smaller longest edge wins
+    p, q, f, g = (np.array([x, 0.0]) for x in (0.0, 1.0, 2.0, 3.0))
+    assert lemma1_pair(p, q, f, g)  # edges 2 and 2 vs 3 and 1
+
+
+@pytest.mark.parametrize("n", [800, 3000])
+def test_fast_is_near_optimal_and_crossing_free(n):
+    rng = np.random.default_rng(n)
+    side = int(math.ceil(math.sqrt(n)))
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 1.5
+    p = g + rng.uniform(-0.3, 0.3, g.shape)
+    rng.shuffle(p)
+    _, slots = _slots(p)
+    a = assign_fast(p, slots)
+    assert sorted(a.tolist()) == list(range(n))
+    assert len(crossing_pairs(p, slots[a])) == 0
+    exact = assign_min_length(p, slots)
+    cost = np.hypot(*(p - slots[a]).T).sum()
+    best = np.hypot(*(p - slots[exact]).T).sum()
+    assert cost <= best * 1.01
+
+
+def test_min_squared_is_the_exact_squared_optimum():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 6, (6, 2))
+    _, slots = _slots(p)
+    a = assign_min_squared(p, slots)
+    got = ((p - slots[a]) ** 2).sum()
+    best = min(((p - slots[list(q)]) ** 2).sum() for q in itertools.permutations(range(6)))
+    assert got == pytest.approx(best)

@@ -1,0 +1,111 @@
+import json
+
+import pytest
+
+from fleetform.cli import main
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def test_plan_from_file_writes_plan_json_and_plot(tmp_path, capsys):
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [1.5, 0.2], [0.3, 1.7], [2.0, 2.0]]}))
+    out = tmp_path / "plan.json"
+    png = tmp_path / "plan.png"
+    code, text, _ = run(["plan", str(inp), "-o", str(out), "--plot", str(png)], capsys)
+    assert code == 0
+    doc = json.loads(out.read_text())
+    for key in (
+        "leader",
+        "slots",
+        "parent",
+        "assignment",
+        "schedule",
+        "pyramid_frame",
+        "trajectories",
+        "stats",
+    ):
+        assert key in doc
+    assert set(doc["trajectories"][0]) >= {
+        "robot",
+        "goal",
+        "heading_deg",
+        "distance",
+        "start",
+        "duration",
+    }
+    assert set(doc["stats"]) >= {
+        "total_distance",
+        "max_distance",
+        "crossings",
+        "min_clearance",
+        "safe",
+        "plan_seconds",
+    }
+    assert set(doc["pyramid_frame"]) == {"origin", "beta_deg"}
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "SAFE" in text
+
+
+def test_plan_random_json(capsys):
+    code, text, _ = run(["plan", "--random", "12", "--seed", "3", "--json"], capsys)
+    assert code == 0
+    assert len(json.loads(text)["assignment"]) == 12
+
+
+def test_demo_writes_its_files(tmp_path, capsys):
+    out = tmp_path / "demo"
+    code, text, _ = run(["demo", "--out", str(out)], capsys)
+    assert code == 0
+    assert (out / "plan.json").exists() and (out / "plan.png").exists()
+    assert len(json.loads((out / "plan.json").read_text())["assignment"]) == 15
+
+
+BAD = [
+    ('{"positions": [[0, 0], [NaN, 1]]}', "positions"),
+    ('{"positions": [[0, 0], [Infinity, 1]]}', "positions"),
+    ('{"positions": [[0, 0, 1]]}', "positions"),
+    ('{"positions": []}', "positions"),
+    ('{"positions": [[0, 0], [0.1, 0]]}', "robot 0 and robot 1"),
+    ('{"positions": [[0, 0], [3, 0]], "spacing": 0.2}', "spacing"),
+    ('{"positions": [[0, 0], [3, 0]], "angle_deg": 95}', "angle_deg"),
+    ('{"positions": [[0, 0], [3, 0]], "angle_deg": 0}', "angle_deg"),
+    ('{"positions": [[0, 0], [3, 0]', "malformed JSON"),
+    ("[1, 2, 3]", "JSON object"),
+    ('{"robots": []}', "positions"),
+]
+
+
+@pytest.mark.parametrize("text,match", BAD)
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, text, match):
+    inp = tmp_path / "in.json"
+    inp.write_text(text)
+    out = tmp_path / "plan.json"
+    code, _, err = run(["plan", str(inp), "-o", str(out)], capsys)
+    assert code == 2
+    assert match in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_missing_and_binary_input_files(tmp_path, capsys):
+    code, _, err = run(["plan", str(tmp_path / "nope.json")], capsys)
+    assert code == 2 and "cannot read" in err
+    binary = tmp_path / "b.json"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    code, _, err = run(["plan", str(binary)], capsys)
+    assert code == 2 and err.count("\n") == 1
+
+
+def test_bad_options_exit_2(tmp_path, capsys):
+    code, _, err = run(["plan", "--random", "5", "--strategy", "greedy"], capsys)
+    assert code == 2 and "strategy" in err
+    code, _, err = run(["plan", "--random", "5", "--angle", "90"], capsys)
+    assert code == 2 and "angle" in err
+    code, _, err = run(["plan"], capsys)
+    assert code == 2 and "INPUT.json" in err

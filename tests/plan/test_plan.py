@@ -1,0 +1,107 @@
+import math
+import warnings
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from fleetform.errors import InputError
+from fleetform.geometry import random_fleet
+from fleetform.plan import PlanSafetyWarning, plan_formation, plan_to_json, positions_at
+
+
+def test_single_robot_is_its_own_pyramid():
+    plan = plan_formation([[1.0, 2.0]])
+    assert plan.leader == 0
+    assert_allclose(plan.goals, [[1.0, 2.0]])
+    assert plan.stats.total_distance == 0.0
+    assert plan.stats.safe
+
+
+def test_trajectories_reach_the_slots_with_heading_and_distance():
+    p = random_fleet(15, rng=1)
+    plan = plan_formation(p)
+    for t in plan.trajectories:
+        direction = np.array([-math.sin(t.heading), math.cos(t.heading)])  # orientation convention
+        assert_allclose(t.start + t.distance * direction, t.goal, atol=1e-9)
+        assert_allclose(t.goal, plan.slots[plan.assignment[t.robot]])
+        # heading_pyramid is the same direction seen from the pyramid frame
+        d_pyr = plan.frame.from_common(t.goal[None]) - plan.frame.from_common(t.start[None])
+        if t.distance > 0:
+            assert math.atan2(-d_pyr[0, 0], d_pyr[0, 1]) == pytest.approx(t.heading_pyramid)
+    assert_allclose(positions_at(plan, 0.0), p)
+    assert_allclose(positions_at(plan, 1e9), plan.goals)
+
+
+def test_synchronized_and_leader_first_schedules():
+    p = random_fleet(10, rng=2)
+    sync = plan_formation(p, max_speed=0.5)
+    assert np.all(sync.start_times == 0)
+    assert_allclose(sync.durations, sync.stats.max_distance / 0.5)
+    lf = plan_formation(p, max_speed=0.5, schedule="leader-first")
+    lead = lf.leader
+    assert lf.start_times[lead] == 0
+    t_lead = lf.durations[lead]
+    assert t_lead == pytest.approx(lf.distances[lead] / 0.5)
+    others = np.arange(10) != lead
+    assert_allclose(lf.start_times[others], t_lead)
+
+
+def test_obstacles_take_slots_and_stay():
+    p = random_fleet(8, rng=4)
+    obs = random_fleet(3, rng=5) + [30.0, 0.0]
+    plan = plan_formation(p, obstacles=obs)
+    assert plan.slots.shape == (11, 2)
+    assert plan.obstacle_slots.shape == (3,)
+    assert sorted([*plan.assignment, *plan.obstacle_slots]) == list(range(11))
+    doc = plan_to_json(plan)
+    assert doc["obstacle_slots"] == plan.obstacle_slots.tolist()
+
+
+def test_unsafe_plan_says_so_loudly():
+    # Two robots swapping places head-on along one line: no straight plan keeps them apart.
+    p = np.array([[0.0, 0.0], [0.5, 0.0]])
+    with pytest.warns(PlanSafetyWarning, match="NOT safe"):
+        plan = plan_formation(p, radius=0.24, spacing=0.5, angle_deg=80.0)
+    if plan.stats.min_clearance < 0.48:
+        assert not plan.stats.safe
+
+
+@pytest.mark.parametrize("strategy", ["auto", "min-squared"])
+def test_auto_is_safe_when_capt_condition_holds(strategy):
+    # starts and slots at least 2 sqrt(2) r apart -> clearance >= 2 r
+    r = 0.2
+    for seed in range(30):
+        p = random_fleet(15, cell=1.2, min_separation=2 * math.sqrt(2) * r, rng=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", PlanSafetyWarning)
+            plan = plan_formation(p, radius=r, strategy=strategy)
+        assert plan.stats.min_clearance >= 2 * r
+        assert plan.stats.safe
+
+
+@pytest.mark.parametrize(
+    "positions,match",
+    [
+        ([[0.0, 0.0], [float("nan"), 1.0]], "finite"),
+        ([[0.0, 0.0], [float("inf"), 1.0]], "finite"),
+        ([[0.0, 0.0, 1.0]], "shape"),
+        ([], "shape|empty"),
+        ([[0.0, 0.0], [0.1, 0.0]], "robot 0 and robot 1"),
+    ],
+)
+def test_bad_positions(positions, match):
+    with pytest.raises(InputError, match=match):
+        plan_formation(positions)
+
+
+def test_bad_options():
+    p = random_fleet(5, rng=0)
+    with pytest.raises(InputError, match="slots"):
+        plan_formation(p, spacing=0.3)
+    with pytest.raises(InputError, match="angle"):
+        plan_formation(p, angle_deg=95.0)
+    with pytest.raises(InputError, match="strategy"):
+        plan_formation(p, strategy="greedy")
+    with pytest.raises(InputError, match="obstacle 0"):
+        plan_formation(p, obstacles=[p[0] + 0.1])

@@ -1,0 +1,92 @@
+import math
+
+import numpy as np
+import pytest
+
+from fleetform.plan import crossing_pairs, min_clearance, pair_min_distance, verify_motion
+from fleetform.plan._verify import SegmentIndex, _properly_cross
+
+
+def _brute_crossings(a, b):
+    n = len(a)
+    i, j = np.triu_indices(n, 1)
+    hit = _properly_cross(a[i], b[i], a[j], b[j], 1e-12)
+    return {(int(x), int(y)) for x, y in zip(i[hit], j[hit], strict=True)}
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("n", [10, 200])
+def test_grid_crossings_equal_all_pairs(seed, n):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0, 30, (n, 2))
+    b = a + rng.normal(scale=4.0, size=(n, 2))
+    b[::7] = a[::7]  # some members stand still
+    got = {tuple(map(int, r)) for r in crossing_pairs(a, b)}
+    assert got == _brute_crossings(a, b)
+
+
+def test_collinear_overlap_and_shared_endpoint_do_not_count():
+    a = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [5.0, 5.0]])
+    b = np.array([[2.0, 0.0], [3.0, 0.0], [2.0, 1.0], [2.0, 1.0]])
+    assert len(crossing_pairs(a, b)) == 0
+    x = np.array([[0.0, 0.0], [0.0, 2.0]])
+    y = np.array([[2.0, 2.0], [2.0, 0.0]])
+    assert crossing_pairs(x, y).tolist() == [[0, 1]]
+
+
+def test_segment_index_updates_find_new_crossings():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0, 50, (300, 2))
+    b = a + rng.normal(scale=2.0, size=(300, 2))
+    idx = SegmentIndex(a, b)
+    new_b = b.copy()
+    changed = np.arange(0, 300, 10)
+    new_b[changed] = rng.uniform(0, 50, (changed.size, 2))
+    idx.update(changed, new_b)
+    expect = {p for p in _brute_crossings(a, new_b) if p[0] in changed or p[1] in changed}
+    assert {tuple(map(int, r)) for r in idx.crossings(changed)} == expect
+    assert {tuple(map(int, r)) for r in idx.crossings()} == _brute_crossings(a, new_b)
+
+
+def _sampled_min(starts, goals, t0, t1, steps=4001):
+    t_end = t1.max()
+    ts = np.linspace(0, t_end, steps)
+    best = math.inf
+    for t in ts:
+        u = np.clip(np.where(t1 > t0, (t - t0) / np.where(t1 > t0, t1 - t0, 1), 1), 0, 1)
+        p = starts + u[:, None] * (goals - starts)
+        d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        best = min(best, d.min())
+    return best
+
+
+@pytest.mark.parametrize("n", [8, 90])
+@pytest.mark.parametrize("seed", range(3))
+def test_min_clearance_is_exact_for_staggered_schedules(n, seed):
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(0, 3 * math.sqrt(n), (n, 2))
+    goals = rng.uniform(0, 3 * math.sqrt(n), (n, 2))
+    t0 = rng.uniform(0, 5, n)
+    t1 = t0 + rng.uniform(1, 10, n)
+    d, (i, j), _ = min_clearance(starts, goals, t0, t1)
+    assert d <= _sampled_min(starts, goals, t0, t1) + 1e-12
+    # the reported pair and value agree with the closed form, and sampling cannot beat it by much
+    dd, _ = pair_min_distance(starts, goals, t0, t1, np.array([i]), np.array([j]))
+    assert dd[0] == pytest.approx(d)
+    assert _sampled_min(starts, goals, t0, t1) - d < 0.05
+
+
+def test_head_on_pair_is_caught_mid_motion():
+    starts = np.array([[0.0, 0.0], [10.0, 0.05]])
+    goals = np.array([[10.0, 0.0], [0.0, 0.05]])
+    clearance, crossings = verify_motion(starts, goals, np.zeros(2), np.full(2, 10.0))
+    assert clearance == pytest.approx(0.05)
+    assert crossings == 0  # parallel, they never cross, yet they collide
+
+
+def test_obstacles_count_as_standing_discs():
+    starts = np.array([[0.0, 0.0]])
+    goals = np.array([[10.0, 0.0]])
+    clearance, _ = verify_motion(starts, goals, [0.0], [5.0], obstacles=np.array([[5.0, 0.3]]))
+    assert clearance == pytest.approx(0.3)
