@@ -180,6 +180,11 @@ def _assets() -> _Assets:
     )
 
 
+def _yaw_quaternion(theta: float) -> list[float]:
+    """PyBullet's (x, y, z, w) quaternion of a turn by ``theta`` radians about +z."""
+    return [0.0, 0.0, math.sin(theta / 2.0), math.cos(theta / 2.0)]
+
+
 def _rgba(color: str, alpha: float = 1.0) -> list[float]:
     r, g, b = _nao.PALETTE_RGB[color]
     return [r / 255.0, g / 255.0, b / 255.0, alpha]
@@ -475,7 +480,7 @@ class World:
             baseMass=0,
             baseVisualShapeIndex=body_vs,
             basePosition=[x, y, 0.0],
-            baseOrientation=pb.getQuaternionFromEuler([0, 0, theta]),
+            baseOrientation=_yaw_quaternion(theta),
             linkMasses=[0],
             linkCollisionShapeIndices=[-1],
             linkVisualShapeIndices=[head_vs],
@@ -785,7 +790,7 @@ class World:
         pb.resetBasePositionAndOrientation(
             self._bodies[index],
             [x, y, 0.0],
-            pb.getQuaternionFromEuler([0, 0, theta]),
+            _yaw_quaternion(theta),
             physicsClientId=self._client,
         )
 
