@@ -39,11 +39,9 @@ if TYPE_CHECKING:
 __all__ = ["Detection", "Recognizer", "recognize"]
 
 #: Side of the grid of samples of the fast method's coarse stage.
-COARSE_GRID = 12
-#: Side of the small copy of each mask the coarse stage samples.
-COARSE_STORE = 24
+COARSE_GRID = 16
 #: Masks the fast method checks exactly on each group: the best by the coarse stage.
-FINE_MASKS = 4
+FINE_MASKS = 6
 #: Groups whose best coarse rank is below this are not checked (a detection needs 0.36).
 COARSE_FLOOR = 0.25
 #: How far below an exact rank an unchecked group's coarse rank may be and still be checked.
@@ -159,15 +157,18 @@ class Recognizer:
         self._cache: dict[tuple[int, int], tuple[NDArray[np.uint8], int]] = {}
         self._cache_size = 12000
         self._aspect = self.mbase.aspect_range()
-        import cv2
-
-        # Each mask on a small fixed grid for the fast method's coarse stage.
-        r = COARSE_STORE
-        small = [
-            cv2.resize(m.astype(np.float32), (r, r), interpolation=cv2.INTER_AREA)
-            for m in self.mbase.masks
-        ]
-        self._mflat = np.stack(small).astype(np.float32).ravel()
+        # Each mask sampled on the coarse grid of its own box, for the fast method's coarse stage.
+        self._kk = np.arange(self.mbase.count)
+        self._grid = (np.arange(COARSE_GRID) + 0.5) / COARSE_GRID
+        self._frac = np.array([0.0, 0.5, 1.0])
+        samples = []
+        for m in self.mbase.masks:
+            r_ = (self._grid * m.shape[0]).astype(np.int64)
+            c_ = (self._grid * m.shape[1]).astype(np.int64)
+            samples.append(m[r_][:, c_].astype(np.float32).ravel())
+        self._msamp = np.stack(samples)
+        self._mcount = self._msamp.sum(axis=1).astype(np.float64)
+        self._mfill = self._mcount / COARSE_GRID**2
 
     # -- shared steps ------------------------------------------------------------------------
     def prepare(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
@@ -257,51 +258,59 @@ class Recognizer:
                     if self._wtab[k, n] >= 1 and self._htab[k, n] >= 1:
                         self._resized(k, n)
 
-    def _coarse(self, g8: NDArray[np.uint8]) -> NDArray[np.float64]:
-        """Approximate rank of every mask on a group, from a coarse grid of samples (vectorised).
+    def _coarse(self, imgs: list[NDArray[np.float32]]) -> NDArray[np.float64]:
+        """Approximate rank of every mask on every group, from coarse samples (one vectorised pass).
 
-        Each mask, fitted to the group's box by the scale rule, is sampled with the group at
-        ``COARSE_GRID`` x ``COARSE_GRID`` points, at three placements along its free direction;
-        the rank is the binary cosine a / sqrt(b c) on the samples. -1 where the mask cannot fit.
+        Each mask, fitted to the group's box by the scale rule, is compared with the group on the
+        ``COARSE_GRID`` x ``COARSE_GRID`` points of the mask's own grid, at three placements along
+        its free range (start, middle, end); the rank is the binary cosine a / sqrt(b c) with each
+        count scaled to pixels. Returns (groups, masks), -1 where a mask cannot fit.
         """
-        gh, gw = g8.shape
-        n = self._nfit(gh, gw)
+        ng = len(imgs)
+        if ng == 0:
+            return np.zeros((0, self.mbase.count))
+        gh = np.array([g.shape[0] for g in imgs], dtype=np.int64)
+        gw = np.array([g.shape[1] for g in imgs], dtype=np.int64)
+        fits = (self._wtab[None] <= gw[:, None, None]) & (self._htab[None] <= gh[:, None, None])
+        n = fits.sum(axis=2)  # (G, K)
         ok = n > 0
         idx = np.maximum(n - 1, 0)
-        kk = np.arange(self.mbase.count)
-        dw = self._wtab[kk, idx]
-        dh = self._htab[kk, idx]
+        dw = np.take_along_axis(self._wtab[None].repeat(ng, 0), idx[:, :, None], 2)[:, :, 0]
+        dh = np.take_along_axis(self._htab[None].repeat(ng, 0), idx[:, :, None], 2)[:, :, 0]
         ok &= (dw >= 1) & (dh >= 1)
-        dw = np.maximum(dw, 1)
-        dh = np.maximum(dh, 1)
-        grid = (np.arange(COARSE_GRID) + 0.5) / COARSE_GRID
-        xs = grid * gw
-        ys = grid * gh
-        gs = g8[ys.astype(np.int64)][:, xs.astype(np.int64)].astype(np.float32).ravel()
-        c = max(float(gs.sum()), 1.0)
-        frac = np.array([0.0, 0.5, 1.0])
-        r = COARSE_STORE
-        # Sample positions in the mask's own [0, 1) coordinates, for 3 placements: (K, 3, G).
-        ux = (xs[None, None, :] - np.floor(frac[None, :] * (gw - dw)[:, None])[:, :, None]) / dw[
-            :, None, None
-        ]
-        uy = (ys[None, None, :] - np.floor(frac[None, :] * (gh - dh)[:, None])[:, :, None]) / dh[
-            :, None, None
-        ]
-        vx = (ux >= 0) & (ux < 1)
-        vy = (uy >= 0) & (uy < 1)
-        ix = np.clip((ux * r).astype(np.int64), 0, r - 1)
-        iy = np.clip((uy * r).astype(np.int64), 0, r - 1)
-        base = (kk * r * r)[:, None, None]
-        flat_idx = (base + iy * r)[:, :, :, None] + ix[:, :, None, :]
-        samp = np.take(self._mflat, flat_idx) * (vy[:, :, :, None] & vx[:, :, None, :])
-        samp = samp.reshape(self.mbase.count * 3, -1)
-        a = samp @ gs
-        b = samp.sum(axis=1)
-        score = np.where(b > 0, a / np.sqrt(np.maximum(b, 1e-9) * c), 0.0)
-        out = score.reshape(self.mbase.count, 3).max(axis=1)
-        out[~ok] = -1.0
-        return np.asarray(out, dtype=np.float64)
+        c = np.array([float(np.count_nonzero(g)) for g in imgs])
+        # The mask's pixel count at its scale, estimated from its coarse samples; pairs whose count
+        # alone keeps the rank well under the threshold (a <= min(b, c)) are not sampled.
+        b_est = self._mfill[None, :] * (dw * dh)
+        lo = np.minimum(b_est, c[:, None])
+        bound = lo / np.sqrt(np.maximum(b_est, 1e-9) * np.maximum(c, 1.0)[:, None])
+        ok &= bound >= COARSE_FLOOR
+        score = np.full((ng, self.mbase.count), -1.0)
+        gi, ki = np.nonzero(ok)
+        if gi.size == 0:
+            return score
+        pdw, pdh = dw[gi, ki].astype(np.int32), dh[gi, ki].astype(np.int32)
+        pgw, pgh = gw[gi].astype(np.int32), gh[gi].astype(np.int32)
+        frac = self._frac[None, :]
+        ox = ((pgw - pdw)[:, None] * frac).astype(np.int32)  # (M, P)
+        oy = ((pgh - pdh)[:, None] * frac).astype(np.int32)
+        grid = self._grid[None, None, :]
+        cols = np.minimum(
+            ox[..., None] + (grid * pdw[:, None, None]).astype(np.int32), (pgw - 1)[:, None, None]
+        )
+        rows = np.minimum(
+            oy[..., None] + (grid * pdh[:, None, None]).astype(np.int32), (pgh - 1)[:, None, None]
+        )
+        base = np.concatenate([[0], np.cumsum(gh * gw)[:-1]]).astype(np.int32)
+        flat = np.concatenate([g.ravel() for g in imgs])
+        lin = (base[gi][:, None, None] + rows * pgw[:, None, None])[..., None] + cols[..., None, :]
+        samp = np.take(flat, lin).reshape(gi.size, self._frac.size, -1)
+        area = (pdw * pdh).astype(np.float64)
+        a = np.einsum("mpj,mj->mp", samp, self._msamp[ki]).max(axis=1) * area
+        b = self._mcount[ki] * area
+        cc = np.maximum(c[gi], 1.0) * self._grid.size**2
+        score[gi, ki] = np.where(b > 0, a / np.sqrt(np.maximum(b, 1e-9) * cc), 0.0)
+        return np.asarray(score, dtype=np.float64)
 
     def _nfit(self, gh: int, gw: int) -> NDArray[np.int64]:
         fits = (self._wtab <= gw) & (self._htab <= gh)
@@ -442,8 +451,8 @@ class Recognizer:
         coarse rank comes within ``COARSE_MARGIN`` of its exact rank.
         """
         imgs = [group_image(seg, grp) for grp in groups]
-        coarse = [self._coarse(g.astype(np.uint8)) for g in imgs]
-        prio = [float(c.max()) if c.size else -1.0 for c in coarse]
+        coarse = self._coarse(imgs)
+        prio = [float(c.max()) for c in coarse]
         order = sorted(range(len(groups)), key=lambda i: (-prio[i], i))
         exact: dict[int, _Match | None] = {}
         taken: list[TupleGroup] = []
