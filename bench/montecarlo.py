@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import platform
 import time
 
@@ -96,6 +97,9 @@ def main() -> None:
             base, procedure=dataclasses.replace(base.procedure, guard=False)
         ),
         "closed loop, guard on": dataclasses.replace(base, closed_loop=True),
+        "open loop, theta_e read as phi_e = 30 deg": dataclasses.replace(
+            base, noise=dataclasses.replace(base.noise, theta_e=math.radians(30.0))
+        ),
     }
     for vname, cfg in variants.items():
         s = run_study(cfg, args.obstacle_seeds, args.seed, workers=args.workers).summary()

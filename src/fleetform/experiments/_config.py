@@ -140,7 +140,8 @@ class MissionConfig:
     correction_rounds : int
         How many measure-and-correct rounds (layer by layer, front to back, in each round).
     correction_samples : int
-        Measurements of the parent averaged before each correction.
+        Measurements of the parent averaged before each correction (independent draws of the
+        observation noise, e.g. several frames at different head angles).
     fleet : FleetSpec
     procedure : ObstacleProcedure
     success_threshold : float
@@ -160,8 +161,8 @@ class MissionConfig:
     schedule: str = "synchronized"
     max_speed: float = 0.1
     closed_loop: bool = False
-    correction_rounds: int = 2
-    correction_samples: int = 1
+    correction_rounds: int = 1
+    correction_samples: int = 5
     fleet: FleetSpec = field(default_factory=FleetSpec)
     procedure: ObstacleProcedure = field(default_factory=ObstacleProcedure)
     success_threshold: float = 0.30

@@ -93,3 +93,55 @@ def noisy_walk(
         if allowed < d:
             d, stopped = allowed, True
     return start + displacement(h, d), d, stopped
+
+
+def noisy_polyline(
+    start: FloatArray,
+    waypoints: FloatArray,
+    noise: WalkNoise,
+    rng: np.random.Generator,
+    *,
+    obstacles: FloatArray | None = None,
+    guard_clearance: float | None = None,
+) -> tuple[list[tuple[FloatArray, FloatArray]], int]:
+    """Walk a planned polyline (one trajectory of several straight legs) from the true ``start``.
+
+    ``waypoints`` (W, 2) are where the robot believes the corners are (W >= 2, the first is where
+    it believes it starts). The trajectory's errors are drawn once, as for a straight trajectory:
+    the heading error turns every leg by the same angle and the distance error (metres, or a
+    fraction when relative) is spread over the legs in proportion to their lengths.
+
+    Returns the true legs [(from, to), ...] walked and the number of guard stops (0 or 1; the
+    robot stays where the guard stopped it).
+    """
+    from fleetform.control import go_to
+
+    wp = np.asarray(waypoints, dtype=np.float64)
+    cmds = [go_to(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True)]
+    total = sum(c.walk for c in cmds)
+    legs: list[tuple[FloatArray, FloatArray]] = []
+    if total <= 0.0:
+        return legs, 0
+    dh = rng.uniform(-noise.heading, noise.heading)
+    bound = noise.distance * total if noise.relative else noise.distance
+    scale = max(total + rng.uniform(-bound, bound), 0.0) / total
+    here = np.asarray(start, dtype=np.float64).copy()
+    exact = WalkNoise(0.0, 0.0)
+    for c in cmds:
+        if c.walk <= 0.0:
+            continue
+        end, walked, stopped = noisy_walk(
+            here,
+            c.heading + dh,
+            c.walk * scale,
+            exact,
+            rng,
+            obstacles=obstacles,
+            guard_clearance=guard_clearance,
+        )
+        if walked > 0.0:
+            legs.append((here.copy(), end))
+            here = end
+        if stopped:
+            return legs, 1
+    return legs, 0

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from fleetform.control import go_to
 from fleetform.experiments._config import MissionConfig, ObstacleProcedure
-from fleetform.experiments._execute import WalkNoise, noisy_walk
+from fleetform.experiments._execute import WalkNoise, noisy_polyline, noisy_walk
 from fleetform.experiments._world import FleetPath, Move
 
 if TYPE_CHECKING:
@@ -351,23 +351,15 @@ def obstacle_procedure(
         t = 0.0
         for i in order:
             wp = waypoints[i]
-            for a, b in zip(wp[:-1], wp[1:], strict=True):
-                cmd = go_to(a, b)
-                end, walked, stopped = noisy_walk(
-                    current[i],
-                    cmd.heading,
-                    cmd.walk,
-                    tn,
-                    rng,
-                    obstacles=obstacles_true,
-                    guard_clearance=guard_clear,
-                )
-                stops += int(stopped)
-                if walked > 0.0:
-                    t1 = t + walked / config.max_speed
-                    moves.append(Move(int(i), current[i].copy(), end, t, t1))
-                    t = t1
-                    current[i] = end
+            legs, stopped = noisy_polyline(
+                current[i], wp, tn, rng, obstacles=obstacles_true, guard_clearance=guard_clear
+            )
+            stops += stopped
+            for a, b in legs:
+                t1 = t + float(np.hypot(*(b - a))) / config.max_speed
+                moves.append(Move(int(i), a, b, t, t1))
+                t = t1
+                current[i] = b
             paths.append(wp)
         path.add_phase("translation", moves)
         believed = basic[assignment] + shift
@@ -414,23 +406,21 @@ def obstacle_procedure(
             legs = [(slots_walked[0], slots_walked[-1])]
         else:
             legs = list(zip(slots_walked[:-1], slots_walked[1:], strict=True))
-        for sa, sb in legs:
-            cmd = go_to(basic[sa], basic[sb])
-            end, walked, stopped = noisy_walk(
-                current[robot],
-                cmd.heading,
-                cmd.walk,
-                rn,
-                rng,
-                obstacles=obstacles_true,
-                guard_clearance=guard_clear,
-            )
-            stops += int(stopped)
-            if walked > 0.0:
-                t1 = t + walked / config.max_speed
-                moves.append(Move(robot, current[robot].copy(), end, t, t1))
-                t = t1
-                current[robot] = end
+        corners = [legs[0][0]] + [b for _a, b in legs]
+        walked_legs, stopped = noisy_polyline(
+            current[robot],
+            basic[corners] + shift,
+            rn,
+            rng,
+            obstacles=obstacles_true,
+            guard_clearance=guard_clear,
+        )
+        stops += stopped
+        for a, b in walked_legs:
+            t1 = t + float(np.hypot(*(b - a))) / config.max_speed
+            moves.append(Move(robot, a, b, t, t1))
+            t = t1
+            current[robot] = b
         slot_now[robot] = slots_walked[-1]
     path.add_phase("refill", moves)
     slot_of_robot = np.full(n, -1, dtype=np.int64)
@@ -632,23 +622,15 @@ def walk_basic_pyramid(
         wp = shortest_path(believed[k], target, centres, clear)
         if wp is None:
             wp = np.vstack([believed[k], target])
-        for a, b in zip(wp[:-1], wp[1:], strict=True):
-            cmd = go_to(a, b)
-            end, walked, stopped = noisy_walk(
-                current[i],
-                cmd.heading,
-                cmd.walk,
-                walk_noise,
-                rng,
-                obstacles=obstacles_true,
-                guard_clearance=guard_clear,
-            )
-            stops += int(stopped)
-            if walked > 0.0:
-                t1 = t + walked / config.max_speed
-                moves.append(Move(i, current[i].copy(), end, t, t1))
-                t = t1
-                current[i] = end
+        legs, stopped = noisy_polyline(
+            current[i], wp, walk_noise, rng, obstacles=obstacles_true, guard_clearance=guard_clear
+        )
+        stops += stopped
+        for a, b in legs:
+            t1 = t + float(np.hypot(*(b - a))) / config.max_speed
+            moves.append(Move(i, a, b, t, t1))
+            t = t1
+            current[i] = b
         believed[k] = target
 
     budget = 3 * len(remaining) + 1

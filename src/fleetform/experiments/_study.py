@@ -222,8 +222,11 @@ def run_study(
                 progress(len(records))
     else:
         import multiprocessing
+        import sys
 
-        ctx = multiprocessing.get_context("spawn")
+        # fork where it is safe and cheap (Linux; scripts need no __main__ guard), else spawn.
+        method = "fork" if sys.platform == "linux" else "spawn"
+        ctx = multiprocessing.get_context(method)
         chunk = max(1, min(25, runs // (workers * 4)))
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             for rec in pool.map(_one_run, tasks, chunksize=chunk):
