@@ -39,7 +39,7 @@ def test_montecarlo_writes_every_file(tmp_path, capsys):
     ):
         assert key in s
     assert s["runs"] == 3 and s["seed"] == 1 and s["parameters"]["robots"] == 5
-    rows = list(csv.DictReader((out / "runs.csv").open()))
+    rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
     assert [r["run"] for r in rows] == ["0", "1", "2"]
     assert "success" in stdout
 
