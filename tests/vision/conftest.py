@@ -64,6 +64,11 @@ def synth_mbase() -> MBase:
 
 
 @pytest.fixture()
+def draw() -> DrawNao:
+    return draw_nao
+
+
+@pytest.fixture()
 def nao_image() -> DrawNao:
     def make(
         cx: float = 160,

@@ -1,0 +1,106 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from fleetform.cli import main
+
+
+def run_cli(args: list[str]) -> int:
+    try:
+        main(args)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+@pytest.mark.sim
+def test_recognize_cli_on_a_rendered_nao(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from fleetform.sim import World, WorldConfig
+
+    with World(WorldConfig(walk_errors=False), rng=0) as world:
+        world.add_robot(0.0, 0.0, 0.0)
+        world.add_robot(0.0, 0.9, 200.0)
+        img = world.robots[0].capture()
+    png = tmp_path / "view.png"
+    cv2.imwrite(str(png), img)
+    out = tmp_path / "annotated.png"
+    assert run_cli(["vision", "recognize", str(png), "--json", "--annotate", str(out)]) == 0
+    res = json.loads(capsys.readouterr().out)
+    (det,) = res["detections"]
+    assert det["distance_m"] == pytest.approx(0.9, abs=0.05)
+    assert abs((det["orientation_deg"] - 200 + 180) % 360 - 180) <= 10
+    annotated = cv2.imread(str(out))
+    assert annotated.shape == img.shape and (annotated != img).any()
+    assert run_cli(["vision", "recognize", str(png)]) == 0
+    assert "1 NAO(s)" in capsys.readouterr().out
+
+
+def test_recognize_cli_rejects_bad_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "notes.png"
+    bad.write_text("not an image")
+    assert run_cli(["vision", "recognize", str(bad)]) == 2
+    assert "not an image file" in capsys.readouterr().err
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    assert run_cli(["vision", "recognize", str(empty)]) == 2
+    assert "empty file" in capsys.readouterr().err
+    grey = tmp_path / "grey.png"
+    cv2.imwrite(str(grey), np.full((240, 320, 3), 128, np.uint8))
+    assert run_cli(["vision", "recognize", str(grey), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["detections"] == []
+    corrupt = tmp_path / "m.npz"
+    corrupt.write_bytes(b"PK garbage")
+    assert run_cli(["vision", "recognize", str(grey), "--mbase", str(corrupt)]) == 2
+    assert "M-base" in capsys.readouterr().err
+    assert run_cli(["vision", "recognize", str(grey), "--method", "slow"]) == 2
+
+
+def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rng = np.random.default_rng(0)
+    wide = cv2.GaussianBlur(rng.integers(0, 255, (240, 480, 3), dtype=np.uint8), (0, 0), 2)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    cv2.imwrite(str(a), wide[:, 100:420])
+    cv2.imwrite(str(b), wide[:, 90:410])  # the scene moved right: a small turn to the left
+    assert run_cli(["vision", "compass", str(a), str(b), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["visual_deg"] == pytest.approx(2.1, abs=0.3)
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((240, 320, 3), 90, np.uint8))
+    assert run_cli(["vision", "compass", str(blank), str(blank), "--gyro", "3"]) == 0
+    assert "REFUSED (few_features)" in capsys.readouterr().out
+    assert run_cli(["vision", "compass", str(a), str(tmp_path / "missing.png")]) == 2
+
+
+@pytest.mark.sim
+def test_mbase_cli_writes_a_loadable_mbase(tmp_path: Path) -> None:
+    from fleetform.vision import default_mbase, load_mbase
+
+    out = tmp_path / "m.npz"
+    assert run_cli(["vision", "mbase", "-o", str(out)]) == 0
+    mb = load_mbase(out)
+    shipped = default_mbase()
+    assert mb.count == shipped.count == 74
+    same = sum(
+        a.shape == b.shape and (a == b).all() for a, b in zip(mb.masks, shipped.masks, strict=True)
+    )
+    assert same >= 70  # the shipped M-base is this command's output
+
+
+@pytest.mark.sim
+def test_sim_search_cli(capsys: pytest.CaptureFixture[str]) -> None:
+    assert run_cli(["sim", "search", "--robots", "3", "--seed", "1", "--robot", "0", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)["results"][0]
+    assert res["robot"] == 0
+    assert len(res["observations"]) == 2
+    assert all(o["error_m"] < 0.1 for o in res["observations"])
+    assert {o["nearest_robot"] for o in res["observations"]} == {1, 2}
+    assert run_cli(["sim", "search", "--robots", "3", "--robot", "5"]) == 2

@@ -1,0 +1,142 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fleetform.errors import InputError
+from fleetform.vision import (
+    DistanceModel,
+    default_dbase,
+    default_mbase,
+    fit_distance,
+    load_dbase,
+    load_mbase,
+    local_angle_deg,
+    neighbour_polar,
+    pixel_bearing_deg,
+    save_dbase,
+    save_mbase,
+)
+
+
+def test_shipped_mbase_has_72_masks_in_5_degree_steps_and_two_side_masks() -> None:
+    mb = default_mbase()
+    main = ~mb.side
+    assert int(main.sum()) == 72 and int(mb.side.sum()) == 2
+    np.testing.assert_allclose(mb.orientations_deg[main], np.arange(0, 360, 5.0))
+    assert (mb.head_yaw_deg[main] == 0).all() and (mb.head_yaw_deg[mb.side] == 90).all()
+    assert (mb.orientations_deg[mb.side] == 270).all()
+    assert mb.distance_m == 0.6 and mb.image_size == (320, 240)
+    assert all(m.max() == 1 for m in mb.masks)
+
+
+def test_shipped_dbase_has_one_pair_per_mask_near_the_papers() -> None:
+    db = default_dbase()
+    mb = default_mbase()
+    assert len(db.a) == mb.count
+    assert (db.n == 20).all()
+    # Paper's Table 1: a near 0.5, b near 0.1.
+    assert 0.35 < float(np.median(db.a)) < 0.6 and 0.0 < float(np.median(db.b)) < 0.25
+    assert float(db.rmse_m.max()) < 0.03
+
+
+def test_mbase_round_trip(tmp_path: Path) -> None:
+    mb = default_mbase()
+    path = tmp_path / "m.npz"
+    save_mbase(mb, path)
+    back = load_mbase(path)
+    assert back.count == mb.count
+    assert all((a == b).all() for a, b in zip(back.masks, mb.masks, strict=True))
+    np.testing.assert_array_equal(back.orientations_deg, mb.orientations_deg)
+
+
+@pytest.mark.parametrize("content", [b"", b"not a zip at all", b"PK\x03\x04garbage"])
+def test_corrupt_mbase_files_are_rejected(tmp_path: Path, content: bytes) -> None:
+    path = tmp_path / "bad.npz"
+    path.write_bytes(content)
+    with pytest.raises(InputError, match="bad.npz"):
+        load_mbase(path)
+
+
+def test_mbase_with_inconsistent_arrays_is_rejected(tmp_path: Path) -> None:
+    path = tmp_path / "m.npz"
+    save_mbase(default_mbase(), path)
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    data["mask_data"] = data["mask_data"][:-10]
+    np.savez(tmp_path / "short.npz", **data)
+    with pytest.raises(InputError, match="corrupt M-base"):
+        load_mbase(tmp_path / "short.npz")
+    data = {k: v for k, v in data.items() if k != "axis_frac"}
+    np.savez(tmp_path / "missing.npz", **data)
+    with pytest.raises(InputError, match="missing axis_frac"):
+        load_mbase(tmp_path / "missing.npz")
+    with pytest.raises(InputError, match="cannot read"):
+        load_mbase(tmp_path / "nope.npz")
+
+
+def test_dbase_round_trip_and_corrupt_files(tmp_path: Path) -> None:
+    db = default_dbase()
+    path = tmp_path / "d.json"
+    save_dbase(db, path)
+    back = load_dbase(path)
+    np.testing.assert_allclose(back.a, db.a)
+    obj = json.loads(path.read_text())
+    obj["entries"][3]["a"] = -1.0
+    (tmp_path / "neg.json").write_text(json.dumps(obj))
+    with pytest.raises(InputError, match=r"entries\.3\.a"):
+        load_dbase(tmp_path / "neg.json")
+    (tmp_path / "trunc.json").write_text(path.read_text()[:200])
+    with pytest.raises(InputError, match="malformed JSON"):
+        load_dbase(tmp_path / "trunc.json")
+    (tmp_path / "fmt.json").write_text(json.dumps({"format": "x", "entries": []}))
+    with pytest.raises(InputError):
+        load_dbase(tmp_path / "fmt.json")
+
+
+def test_fit_distance_recovers_eq6_coefficients() -> None:
+    rng = np.random.default_rng(0)
+    d = np.round(0.5 + 0.05 * np.arange(20), 2)
+    r = 0.52 / (d - 0.09)  # d = 0.52 / r + 0.09
+    noisy = d + rng.normal(0, 0.002, d.size)
+    model = fit_distance([0.0, 5.0], [(noisy, r), (d, r)])
+    np.testing.assert_allclose(model.a, [0.52, 0.52], atol=0.01)
+    np.testing.assert_allclose(model.b, [0.09, 0.09], atol=0.01)
+    assert model.distance(4.0, 0.52 / 0.91) == pytest.approx(1.0, abs=0.01)
+    assert model.entry(358.0) == 0  # orientations wrap around
+    with pytest.raises(InputError):
+        model.distance(0.0, 0.0)
+    with pytest.raises(InputError):
+        fit_distance([0.0], [(np.array([1.0]), np.array([0.5]))])
+
+
+def test_distance_model_uses_the_matching_kind() -> None:
+    model = DistanceModel(
+        theta_deg=np.array([270.0, 270.0]),
+        side=np.array([False, True]),
+        a=np.array([0.5, 0.4]),
+        b=np.array([0.1, 0.2]),
+        rmse_m=np.zeros(2),
+        n=np.array([20, 20]),
+    )
+    assert model.distance(270.0, 1.0) == pytest.approx(0.6)
+    assert model.distance(270.0, 1.0, side=True) == pytest.approx(0.6)
+    assert model.distance(270.0, 0.5, side=True) == pytest.approx(1.0)
+
+
+def test_angle_model() -> None:
+    assert local_angle_deg(0.0) == 90.0  # Eq. (3): straight ahead is 90 deg in the local frame
+    assert local_angle_deg(-30.0) == 60.0
+    assert pixel_bearing_deg(160.0, 320, 272.0) == 0.0
+    assert pixel_bearing_deg(0.0, 320, 272.0) == pytest.approx(30.46, abs=0.05)
+    d, b = neighbour_polar(1.0, 160.0, 20.0, 320, 272.0, mode="paper")
+    assert (d, b) == (1.0, 20.0)
+    d, b = neighbour_polar(1.0, 160.0, 20.0, 320, 272.0)  # centred: the same in both modes
+    assert d == pytest.approx(1.0) and b == pytest.approx(20.0)
+    d, b = neighbour_polar(1.0, 60.0, 0.0, 320, 272.0)  # 100 px left of centre
+    assert 15.0 < b < 20.2 and d > 1.0
+    with pytest.raises(InputError):
+        neighbour_polar(1.0, 60.0, 0.0, 320, 272.0, mode="other")  # type: ignore[arg-type]

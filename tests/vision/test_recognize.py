@@ -1,0 +1,109 @@
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from fleetform.errors import InputError
+from fleetform.vision import MBase, Recognizer, VisionParams, default_mbase, recognize
+
+ORANGE = (0, 60, 230)
+
+
+@pytest.mark.parametrize("theta", [0.0, 20.0, 40.0, 60.0, 80.0])
+@pytest.mark.parametrize("scale", [0.5, 0.8, 1.1])
+def test_cartoon_nao_orientation_and_scale(synth_mbase: MBase, nao_image, theta, scale) -> None:  # type: ignore[no-untyped-def]
+    img = nao_image(cx=165, top=60, scale=scale, theta=theta)
+    dets = recognize(img, synth_mbase)
+    assert len(dets) == 1
+    det = dets[0]
+    assert abs(det.orientation_deg - theta) <= 10.0
+    assert det.scale == pytest.approx(scale, abs=0.04)
+    assert abs(det.centre[0] - 165) < 4
+    assert det.confidence >= 0.6
+
+
+def test_fast_and_paper_agree_on_a_fixed_set(synth_mbase: MBase, nao_image) -> None:  # type: ignore[no-untyped-def]
+    rec = Recognizer(synth_mbase)
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        img = nao_image(
+            cx=float(rng.uniform(130, 190)),
+            top=float(rng.uniform(40, 90)),
+            scale=float(rng.uniform(0.45, 1.2)),
+            theta=float(rng.uniform(0, 90)),
+        )
+        for _ in range(int(rng.integers(0, 4))):  # orange clutter
+            x, y = int(rng.integers(0, 320)), int(rng.integers(0, 240))
+            cv2.circle(img, (x, y), int(rng.integers(3, 12)), ORANGE, -1)
+        assert rec.recognize(img, "fast") == rec.recognize(img, "paper")
+
+
+def test_two_naos_are_both_found(synth_mbase: MBase, draw) -> None:  # type: ignore[no-untyped-def]
+    img = np.full((240, 320, 3), 90, np.uint8)
+    draw(img, 118, 80, 0.45, 10.0)
+    draw(img, 205, 70, 0.6, 50.0)
+    dets = Recognizer(synth_mbase).recognize(img)
+    assert sorted(round(d.centre[0] / 10) for d in dets) == [12, 20]
+
+
+def test_a_nao_outside_the_centre_part_is_ignored(synth_mbase: MBase, nao_image) -> None:  # type: ignore[no-untyped-def]
+    assert recognize(nao_image(cx=50, scale=0.5), synth_mbase) == []
+    wide = VisionParams(centre_fraction=1.0)
+    assert len(recognize(nao_image(cx=50, scale=0.5), synth_mbase, wide)) == 1
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda rng: np.full((240, 320, 3), 128, np.uint8),  # grey
+        lambda rng: np.zeros((240, 320, 3), np.uint8),  # black
+        lambda rng: np.full((240, 320, 3), ORANGE, np.uint8),  # all orange
+        lambda rng: rng.integers(0, 256, (240, 320, 3), dtype=np.uint8),  # noise
+        lambda rng: np.where(rng.random((240, 320, 1)) < 0.5, ORANGE, 0).astype(np.uint8),
+    ],
+)
+def test_garbage_gives_no_detection(make) -> None:  # type: ignore[no-untyped-def]
+    img = make(np.random.default_rng(0))
+    assert recognize(img) == []
+
+
+def test_garbage_gives_no_detection_with_the_paper_method() -> None:
+    for img in (np.full((240, 320, 3), ORANGE, np.uint8), np.full((240, 320, 3), 128, np.uint8)):
+        assert recognize(img, method="paper") == []
+
+
+def test_random_orange_blobs_give_no_detection() -> None:
+    rng = np.random.default_rng(1)
+    rec = Recognizer()
+    for _ in range(10):
+        img = np.full((240, 320, 3), 100, np.uint8)
+        for _ in range(int(rng.integers(1, 9))):
+            x, y = int(rng.integers(60, 260)), int(rng.integers(40, 200))
+            if rng.random() < 0.5:
+                cv2.circle(img, (x, y), int(rng.integers(4, 30)), ORANGE, -1)
+            else:
+                w, h = int(rng.integers(5, 60)), int(rng.integers(5, 60))
+                cv2.rectangle(img, (x, y), (x + w, y + h), ORANGE, -1)
+        assert rec.recognize(img) == []
+
+
+def test_images_of_other_sizes(synth_mbase: MBase, nao_image) -> None:  # type: ignore[no-untyped-def]
+    img = nao_image(cx=160, top=60, scale=0.8, theta=30)
+    big = cv2.resize(img, (640, 480), interpolation=cv2.INTER_NEAREST)
+    (d_small,) = recognize(img, synth_mbase)
+    (d_big,) = recognize(big, synth_mbase)
+    assert d_big.orientation_deg == d_small.orientation_deg
+    assert d_big.scale == pytest.approx(d_small.scale, abs=0.02)
+    assert d_big.centre[0] == pytest.approx(2 * d_small.centre[0], abs=3)
+    with pytest.raises(InputError, match="aspect ratio"):
+        recognize(np.zeros((240, 240, 3), np.uint8), synth_mbase)
+    with pytest.raises(InputError):
+        recognize(np.zeros((240, 320), np.float32), synth_mbase)
+
+
+def test_shipped_mbase_loads_into_a_recogniser() -> None:
+    rec = Recognizer(default_mbase())
+    assert rec.mbase.count == 74
+    with pytest.raises(InputError):
+        rec.recognize(np.zeros((240, 320, 3), np.uint8), "other")  # type: ignore[arg-type]
