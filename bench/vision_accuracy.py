@@ -15,7 +15,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: no BLAS threads either
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import cv2
 import numpy as np
@@ -53,7 +57,9 @@ def _place_scene(world: World, rng: np.random.Generator, occlude: bool) -> list[
         b = float(rng.uniform(-CENTRE_BEARING_DEG, CENTRE_BEARING_DEG))
         tgt_xy = obs_xy + d * _direction(obs_t + b)
         tgt_t = float(rng.uniform(0, 360))
-        truth = [dict(d=d, bearing=b, rel=_wrap(tgt_t - (obs_t + b)) % 360.0, required=True)]
+        truth = [
+            dict(d=d, bearing=b, rel=_wrap(tgt_t - (obs_t + b)) % 360.0, required=True, occ=False)
+        ]
         occ_xy = np.array([4.3, -4.3])  # parked in a corner, out of view
         occ_t = 0.0
         if occlude and d > 0.9:
@@ -64,6 +70,7 @@ def _place_scene(world: World, rng: np.random.Generator, occlude: bool) -> list[
             half_far = math.degrees(math.atan(NAO_HALF_WIDTH_M / d))
             sep = half_near + half_far * (1.0 - 2.0 * covered)
             b2 = b + float(rng.choice([-1, 1])) * sep
+            truth[0]["occ"] = True
             occ_xy = obs_xy + d2 * _direction(obs_t + b2)
             occ_t = float(rng.uniform(0, 360))
             # Required only well inside the centre part; a detection of it counts as true anyway.
@@ -73,6 +80,7 @@ def _place_scene(world: World, rng: np.random.Generator, occlude: bool) -> list[
                     bearing=b2,
                     rel=_wrap(occ_t - (obs_t + b2)) % 360,
                     required=abs(b2) <= CENTRE_BEARING_DEG + 2,
+                    occ=False,
                 )
             )
         try:
@@ -91,6 +99,57 @@ def _decision(dets: list) -> list[tuple]:
     return [(d.mask_index, d.members, d.scale, d.box) for d in dets]
 
 
+def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
+    """Match detections to the ground truth by bearing; count hits and errors."""
+    db = default_dbase()
+    n_truth = n_hit = n_det = n_true_det = 0
+    occ_truth = occ_hit = 0
+    d_err, o_err = [], []
+    for row in rows:
+        used = set()
+        for det in row[key]:
+            n_det += 1
+            dist = db.distance(det.orientation_deg, det.scale, det.side)
+            dist, bearing = neighbour_polar(dist, det.centre[0], 0.0, 320, focal_px)
+            best = None
+            for j, t in enumerate(row["truth"]):
+                if j not in used and abs(t["bearing"] - bearing) < MATCH_BEARING_DEG:
+                    if best is None or abs(t["bearing"] - bearing) < abs(
+                        row["truth"][best]["bearing"] - bearing
+                    ):
+                        best = j
+            if best is None:
+                if dump:
+                    print("FP", round(det.score, 3), round(det.confidence, 3), det.members)
+                    cv2.imwrite(f"{dump}/fp{id(row)}.png", row["img"])
+                continue
+            used.add(best)
+            n_true_det += 1
+            t = row["truth"][best]
+            d_err.append(abs(dist - t["d"]))
+            o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
+        if dump:
+            for j, t in enumerate(row["truth"]):
+                if t["required"] and j not in used:
+                    tag = f"miss{len(used)}_{id(row)}"
+                    print("MISS", tag, {k: round(v, 2) for k, v in t.items()}, row["tuples"])
+                    cv2.imwrite(f"{dump}/{tag}.png", row["img"])
+        occ_truth += sum(t["required"] and t["occ"] for t in row["truth"])
+        occ_hit += sum(row["truth"][j]["required"] and row["truth"][j]["occ"] for j in used)
+        n_truth += sum(t["required"] for t in row["truth"])
+        n_hit += sum(row["truth"][j]["required"] for j in used)
+    return dict(
+        n_truth=n_truth,
+        n_hit=n_hit,
+        n_det=n_det,
+        n_true_det=n_true_det,
+        occ_truth=occ_truth,
+        occ_hit=occ_hit,
+        d_err=np.array(d_err),
+        o_err=np.array(o_err),
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=SEED)
@@ -103,7 +162,6 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     rec = Recognizer(dbase=default_dbase())
     rec.warm()
-    db = default_dbase()
     rows = []
     for w in range(args.worlds):
         light = float(rng.uniform(0.6, 1.3))
@@ -126,67 +184,48 @@ def main() -> None:
             for s in range(args.per_world):
                 truth = _place_scene(world, rng, occlude=bool(rng.random() < 0.35))
                 img = world.robots[0].capture()
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 dets = rec.recognize(img, "fast")
                 t_fast = time.perf_counter() - t0
+                c_fast = time.process_time() - c0
                 t0 = time.perf_counter()
                 seg = segment(img)
                 t_seg = time.perf_counter() - t0
-                row = dict(truth=truth, dets=dets, t_fast=t_fast, t_seg=t_seg, tuples=seg.count)
+                row = dict(
+                    truth=truth,
+                    dets=dets,
+                    t_fast=t_fast,
+                    c_fast=c_fast,
+                    t_seg=t_seg,
+                    tuples=seg.count,
+                )
                 unpruned = rec.recognize(img, "fast", prune=False)
+                row["unpruned_dets"] = unpruned
                 row["unpruned"] = _decision(unpruned) == _decision(dets)
                 if args.dump and not row["unpruned"]:
                     print("PRUNE differs", _decision(dets), "unpruned", _decision(unpruned))
                 if s % args.paper_every == 0:
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     pdets = rec.recognize(img, "paper")
                     row["t_paper"] = time.perf_counter() - t0
+                    row["c_paper"] = time.process_time() - c0
                     row["agree"] = _decision(pdets) == _decision(dets)
+                    row["paper_dets"] = pdets
                     if args.dump and not row["agree"]:
                         print("DISAGREE fast", _decision(dets), "paper", _decision(pdets))
                 row["img"] = img if args.dump else None
                 rows.append(row)
-    # -- scoring
-    n_truth = n_hit = n_det = n_true_det = 0
-    d_err, o_err = [], []
-    for row in rows:
-        used = set()
-        for det in row["dets"]:
-            n_det += 1
-            dist = db.distance(det.orientation_deg, det.scale, det.side)
-            dist, bearing = neighbour_polar(dist, det.centre[0], 0.0, 320, cam.focal_px)
-            best = None
-            for j, t in enumerate(row["truth"]):
-                if j not in used and abs(t["bearing"] - bearing) < MATCH_BEARING_DEG:
-                    if best is None or abs(t["bearing"] - bearing) < abs(
-                        row["truth"][best]["bearing"] - bearing
-                    ):
-                        best = j
-            if best is None:
-                if args.dump:
-                    print("FP", round(det.score, 3), round(det.confidence, 3), det.members)
-                    cv2.imwrite(f"{args.dump}/fp{id(row)}.png", row["img"])
-                continue
-            used.add(best)
-            if args.dump:
-                print("TP", round(det.score, 3), round(det.confidence, 3))
-            n_true_det += 1
-            t = row["truth"][best]
-            d_err.append(abs(dist - t["d"]))
-            o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
-        if args.dump:
-            for j, t in enumerate(row["truth"]):
-                if t["required"] and j not in used:
-                    tag = f"miss{len(used)}_{id(row)}"
-                    print("MISS", tag, {k: round(v, 2) for k, v in t.items()}, row["tuples"])
-                    cv2.imwrite(f"{args.dump}/{tag}.png", row["img"])
-        n_truth += sum(t["required"] for t in row["truth"])
-        n_hit += sum(row["truth"][j]["required"] for j in used)
+    sc = _score(rows, "dets", cam.focal_px, args.dump)
+    n_truth, n_hit, n_det, n_true_det = sc["n_truth"], sc["n_hit"], sc["n_det"], sc["n_true_det"]
+    occ_truth, occ_hit = sc["occ_truth"], sc["occ_hit"]
+    d_err, o_err = sc["d_err"], sc["o_err"]
     d_err_a, o_err_a = np.array(d_err), np.array(o_err)
     t_fast = np.array([r["t_fast"] for r in rows]) * 1e3
+    c_fast = np.array([r["c_fast"] for r in rows]) * 1e3
     t_seg = np.array([r["t_seg"] for r in rows]) * 1e3
     paper = [r for r in rows if "t_paper" in r]
     t_paper = np.array([r["t_paper"] for r in paper]) * 1e3
+    c_paper = np.array([r["c_paper"] for r in paper]) * 1e3
     clutter = [r for r in paper if r["tuples"] >= 8]
     print(
         f"frames {len(rows)} (paper method on {len(paper)}), ground-truth NAOs {n_truth}, "
@@ -196,6 +235,10 @@ def main() -> None:
     print("| metric | measured | target |")
     print("|---|---:|---:|")
     print(f"| recall | {100 * n_hit / n_truth:.1f} % | >= 98 % |")
+    clear = n_truth - occ_truth
+    print(f"| recall, NAOs not hidden ({clear}) | {100 * (n_hit - occ_hit) / clear:.1f} % | |")
+    occ_pct = 100 * occ_hit / max(occ_truth, 1)
+    print(f"| recall, NAOs 10-35 % hidden ({occ_truth}) | {occ_pct:.1f} % | |")
     print(f"| precision | {100 * n_true_det / max(n_det, 1):.1f} % | >= 99 % |")
     print(f"| distance error median | {np.median(d_err_a):.3f} m | |")
     print(f"| distance error p95 | {np.percentile(d_err_a, 95):.3f} m | <= 0.05 m |")
@@ -209,20 +252,46 @@ def main() -> None:
         f"| fast: ms per frame (median / p95), incl. segmentation | {np.median(t_fast):.2f} / "
         f"{np.percentile(t_fast, 95):.2f} | |"
     )
-    print(f"| fast: frames per second (median frame) | {1e3 / np.median(t_fast):.0f} | >= 200 |")
+    print(
+        f"| fast: CPU ms per frame (median / p95) | {np.median(c_fast):.2f} / "
+        f"{np.percentile(c_fast, 95):.2f} | |"
+    )
+    print(
+        f"| fast: frames per second (median frame, CPU time) | {1e3 / np.median(c_fast):.0f} |"
+        f" >= 200 |"
+    )
+    print(
+        f"| fast: frames per second (mean over all frames, CPU time) |"
+        f" {1e3 / np.mean(c_fast):.0f} | |"
+    )
     print(f"| segmentation alone: ms per frame (median) | {np.median(t_seg):.2f} | |")
     print(
         f"| paper: ms per frame (median / p95) | {np.median(t_paper):.1f} / "
         f"{np.percentile(t_paper, 95):.1f} | |"
     )
+    print(
+        f"| paper: CPU ms per frame (median / p95) | {np.median(c_paper):.1f} / "
+        f"{np.percentile(c_paper, 95):.1f} | |"
+    )
     if clutter:
-        ratio = np.median([r["t_paper"] / r["t_fast"] for r in clutter])
+        ratio = np.median([r["c_paper"] / max(r["c_fast"], 1e-6) for r in clutter])
         print(
-            f"| cluttered frames (>= 8 tuples): paper / fast time, median over {len(clutter)} | "
-            f"{ratio:.1f}x | >= 10x |"
+            f"| cluttered frames (>= 8 tuples): paper / fast CPU time, median over {len(clutter)}"
+            f" | {ratio:.1f}x | >= 10x |"
         )
     agree = sum(r["agree"] for r in paper)
     print(f"| fast and paper make the same decisions | {agree} / {len(paper)} frames | all |")
+    for label, key, sub in (
+        ("paper method", "paper_dets", paper),
+        ("unpruned", "unpruned_dets", rows),
+    ):
+        o = _score(sub, key, cam.focal_px)
+        print(
+            f"| {label}: recall / precision / distance p95 on its {len(sub)} frames |"
+            f" {100 * o['n_hit'] / max(o['n_truth'], 1):.1f} % /"
+            f" {100 * o['n_true_det'] / max(o['n_det'], 1):.1f} % /"
+            f" {np.percentile(o['d_err'], 95) if o['d_err'].size else float('nan'):.3f} m | |"
+        )
     unpr = sum(r["unpruned"] for r in rows)
     print(f"| tuple-group pruning changes no decision | {unpr} / {len(rows)} frames | all |")
 

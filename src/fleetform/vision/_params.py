@@ -29,6 +29,10 @@ class VisionParams:
         cap, covers about 150 px).
     max_tuples : int
         Pruning rule: only the ``max_tuples`` largest tuples of the centre part form tuple groups.
+    link_gap : float
+        Pruning rule: the tuples of a group must be linked, two tuples being linked when the gap
+        between their boxes is at most this many times the taller one's height (a NAO's head band
+        and shoulder caps are about one cap height apart).
     aspect_slack : float
         Pruning rule: a tuple group's box aspect ratio (width / height) must lie within the M-base's
         range of mask aspect ratios widened by this factor either way.
@@ -62,6 +66,7 @@ class VisionParams:
     min_tuple_fraction: float = 0.0003
     max_tuples: int = 10
     aspect_slack: float = 1.3
+    link_gap: float = 1.5
     lambda_threshold: float = 0.6
     two_sided: bool = True
     score_threshold: float = 0.62

@@ -128,8 +128,10 @@ def tuple_groups(
     ``params.side_width_ratio`` set, only those with r_w = box width / image width below it).
 
     Groups whose box centre lies outside the centre part are invalid (Section 3.1.3, remarks).
-    With ``prune`` (the default) two more rules keep the count small when noise makes many tuples:
-    only the ``params.max_tuples`` largest tuples take part, and a group's box aspect ratio must lie
+    With ``prune`` (the default) three more rules keep the count small when noise makes many tuples:
+    only the ``params.max_tuples`` largest tuples take part; a group's tuples must be linked (each
+    close to another: the gap between two boxes at most ``params.link_gap`` times the taller one's
+    height, as a NAO's head band and shoulder caps are); and a group's box aspect ratio must lie
     within ``aspect_range`` (the M-base's range of mask aspect ratios) widened by
     ``params.aspect_slack``.
 
@@ -142,8 +144,11 @@ def tuple_groups(
     if prune and aspect_range is not None:
         lo, hi = aspect_range[0] / p.aspect_slack, aspect_range[1] * p.aspect_slack
     out: list[TupleGroup] = []
+    linked = _links(seg.stats[idx], p.link_gap) if prune else None
     for size in (3, 2):
         for members in itertools.combinations(idx, size):
+            if linked is not None and not _connected(members, linked):
+                continue
             box = _union_box(seg.stats, members)
             if not in_centre_part(box, width, p.centre_fraction):
                 continue
@@ -158,6 +163,25 @@ def tuple_groups(
                 continue
             out.append(TupleGroup(members=members, box=box))
     return out
+
+
+def _links(stats: NDArray[np.int64], gap: float) -> NDArray[np.bool_]:
+    """Pairs of tuples close enough to belong to one NAO: the gap between their boxes (the larger
+    of the horizontal and the vertical one) is at most ``gap`` times the taller one's height."""
+    x0, y0 = stats[:, 0].astype(np.float64), stats[:, 1].astype(np.float64)
+    x1, y1 = x0 + stats[:, 2], y0 + stats[:, 3]
+    gx = np.maximum(0.0, np.maximum(x0[:, None] - x1[None, :], x0[None, :] - x1[:, None]))
+    gy = np.maximum(0.0, np.maximum(y0[:, None] - y1[None, :], y0[None, :] - y1[:, None]))
+    tall = np.maximum(stats[:, 3][:, None], stats[:, 3][None, :]).astype(np.float64)
+    return np.asarray(np.maximum(gx, gy) <= gap * tall)
+
+
+def _connected(members: tuple[int, ...], linked: NDArray[np.bool_]) -> bool:
+    if len(members) == 2:
+        return bool(linked[members[0], members[1]])
+    a, b, c = members
+    n_links = int(linked[a, b]) + int(linked[a, c]) + int(linked[b, c])
+    return n_links >= 2
 
 
 def group_image(seg: Segmentation, group: TupleGroup) -> NDArray[np.float32]:
