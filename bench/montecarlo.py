@@ -20,7 +20,11 @@ SETTINGS = {
     "setting2": NoiseModel(distance=0.1, trajectory=0.1, heading=0.05),
 }
 METHODS = {
-    "paper: chain + Section 4.2 assignment": {"method": "chain", "strategy": "paper"},
+    "paper: Alg. 2 + chain + Sec. 4.2 assignment": {
+        "method": "chain",
+        "identification": "paper",
+        "strategy": "paper",
+    },
     "chain + auto (CAPT) assignment": {"method": "chain", "strategy": "auto"},
     "fleetform: lsq + auto": {"method": "lsq", "strategy": "auto"},
 }

@@ -20,7 +20,12 @@ PAPER_SETTINGS = {
 #: The methods --paper compares: the paper's chain localization with the Section 4.2 assignment,
 #: the chain with the planner's proven-safe default assignment, and fleetform's defaults.
 PAPER_METHODS = {
-    "paper": {"method": "chain", "strategy": "paper", "schedule": "synchronized"},
+    "paper": {
+        "method": "chain",
+        "identification": "paper",
+        "strategy": "paper",
+        "schedule": "synchronized",
+    },
     "chain-auto": {"method": "chain", "strategy": "auto", "schedule": "synchronized"},
     "fleetform": {"method": "lsq", "strategy": "auto", "schedule": "synchronized"},
 }

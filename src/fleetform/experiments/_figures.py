@@ -88,6 +88,9 @@ def plot_examples(results: list[MissionResult]) -> Figure:
         ax0, ax1 = axes[0, c], axes[1, c]
         for p in res.initial:
             _disc(ax0, p, r, color=ROBOT)
+        for ax in (ax0, ax1):
+            for p in res.obstacles:
+                _disc(ax, p, r, color=OBSTACLE)
         ax0.set_title(f"({chr(97 + 2 * c)}) {res.config.robots} robots: initial distribution")
         pos = res.path.positions
         for i in range(pos.shape[1]):

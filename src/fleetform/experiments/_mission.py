@@ -375,6 +375,9 @@ def _closed_loop(
     robot_in_slot = np.full(parent_slot.size, -1, dtype=np.int64)
     robot_in_slot[slot_of_robot] = np.arange(slot_of_robot.size)
     depth = _depth(parent_slot)
+    # Only sub-millimetre corrections are skipped: a larger deadband (tried: the averaged
+    # measurement's noise level) leaves more error in setting 2 than it saves in setting 1.
+    deadband = 1e-3
     stops = 0
     for _ in range(config.correction_rounds):
         current = path.final
@@ -395,7 +398,7 @@ def _closed_loop(
                 desired = (
                     slots_common[parent_slot[slot_of_robot[i]]] - slots_common[slot_of_robot[i]]
                 )
-                cmd = correction_command(measured, desired, deadband=1e-3)
+                cmd = correction_command(measured, desired, deadband=deadband)
                 if cmd is None:
                     continue
                 end, walked, stopped = noisy_walk(
