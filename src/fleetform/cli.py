@@ -41,9 +41,9 @@ def _root(
 
 def _register() -> None:
     # One module per stage; each exposes register(app). Heavy imports stay inside the commands.
-    from fleetform._cli import demo, montecarlo, plan, sim, vision
+    from fleetform._cli import demo, localize, montecarlo, plan, sim, vision
 
-    for module in (plan, demo, vision, sim, montecarlo):
+    for module in (plan, demo, vision, sim, montecarlo, localize):
         module.register(app)
 
 
@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> None:
         msg = errs[0]["msg"] if errs else str(exc)
         print(f"fleetform: error: invalid input at '{where}': {msg}", file=sys.stderr)
         sys.exit(2)
+
 
 if __name__ == "__main__":
     main()

@@ -163,7 +163,7 @@ def parse_reports(
             model = ReportModel.model_validate(item)
         except ValidationError as exc:
             where, msg = _pydantic_message(exc)
-            raise InputError(f"{who}: field '{where or 'report'}': {msg}") from None
+            raise InputError(f"{who}: field '{where or 'count'}': {msg}") from None
         if model.id in seen:
             raise InputError(
                 f"{who}: field 'id': robot id {model.id} appears twice "

@@ -1,0 +1,132 @@
+"""Benchmark of the localize stage (issue 3): identification accuracy, common-frame error, speed.
+
+Fleets: ``fleetform.localize.random_fleet`` at the planner's scale (d_e = 2.0 m): robots at least
+1.5 m apart, each within 3.0 m of another, seen up to 3.625 m -- the paper's NAO experiments
+(initial distances 0.6-1.2 m, recognition range up to 1.45 m, d_e = 0.8 m) scaled by 2.0 / 0.8.
+Noise: the paper's, relative positions off by an error uniform in a disc of radius 0.1 d_e = 0.2 m
+(footnote 2), compasses off by up to +-1 degree.
+
+Usage: python bench/localize_accuracy.py [--fleets 1000] [--sizes 3 10 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+
+from fleetform.localize import (
+    DEFAULT_EPSILON,
+    DEFAULT_SENSING_RANGE,
+    localize,
+    random_fleet,
+    simulate_reports,
+)
+
+NOISE = 0.2
+COMPASS_DEG = 1.0
+
+
+def truth_ids(p_world: np.ndarray, i: int) -> list[int]:
+    """The ids robot i sees, in report order (simulate_reports lists neighbours by id)."""
+    d = np.hypot(*(p_world - p_world[i]).T)
+    return [j for j in range(p_world.shape[0]) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+
+
+def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None:
+    print(f"\n## identification={identification!r}, epsilon={DEFAULT_EPSILON} m, {n_fleets} fleets")
+    print(
+        "| N | fleets all right | detections right | wrong | unidentified | not ready "
+        "| chain median / p95 (m) | lsq median / p95 (m) | lsq p95 vs chain |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        fleets_ok = dets = right = wrong = unident = not_ready = 0
+        errs: dict[str, list[float]] = {"chain": [], "lsq": []}
+        for seed in range(n_fleets):
+            p_world = random_fleet(n, rng=seed)
+            reps = simulate_reports(
+                p_world, position_noise=NOISE, orientation_noise_deg=COMPASS_DEG, rng=10_000 + seed
+            )
+            fleet_ok = True
+            for method in ("chain", "lsq"):
+                loc = localize(reps, method=method, identification=identification)
+                if method == "chain":
+                    for i, got in enumerate(loc.neighbor_ids):
+                        for k, t in zip(got, truth_ids(p_world, i), strict=True):
+                            dets += 1
+                            if k == t:
+                                right += 1
+                            elif k == -1:
+                                unident += 1
+                                fleet_ok = False
+                            else:
+                                wrong += 1
+                                fleet_ok = False
+                if not loc.ready:
+                    not_ready += method == "chain"
+                    fleet_ok = False
+                    continue
+                ref = p_world - p_world[loc.common_frame_robot]
+                errs[method].extend(np.hypot(*(loc.positions - ref).T).tolist())
+            fleets_ok += fleet_ok
+        c = np.array(errs["chain"])
+        q = np.array(errs["lsq"])
+        cp, qp = np.percentile(c, 95), np.percentile(q, 95)
+        print(
+            f"| {n} | {fleets_ok}/{n_fleets} ({100 * fleets_ok / n_fleets:.1f} %) "
+            f"| {right}/{dets} ({100 * right / dets:.3f} %) | {wrong} | {unident} | {not_ready} "
+            f"| {np.median(c):.3f} / {cp:.3f} | {np.median(q):.3f} / {qp:.3f} "
+            f"| {100 * (cp - qp) / cp:.0f} % lower |"
+        )
+
+
+def timing_table(sizes: list[int]) -> None:
+    print("\n## time to localize (best of 3 runs after one warm-up, default settings, lsq)")
+    print("| N | noise | detections | seconds | detections right | ready |")
+    print("|---|---|---|---|---|---|")
+    for n in sizes:
+        p_world = random_fleet(n, rng=1)
+        for noise, compass in ((0.0, 0.0), (NOISE, COMPASS_DEG)):
+            reps = simulate_reports(
+                p_world, position_noise=noise, orientation_noise_deg=compass, rng=2
+            )
+            localize(reps)
+            best = np.inf
+            loc = None
+            for _ in range(3):
+                t0 = time.perf_counter()
+                loc = localize(reps)
+                best = min(best, time.perf_counter() - t0)
+            assert loc is not None
+            dets = sum(r.count for r in reps)
+            right = sum(
+                k == t
+                for i, got in enumerate(loc.neighbor_ids)
+                for k, t in zip(got, truth_ids(p_world, i), strict=True)
+            )
+            label = "none" if noise == 0 else f"{noise} m disc, +-{compass} deg"
+            print(
+                f"| {n} | {label} | {dets} | {best:.3f} | {100 * right / dets:.2f} % "
+                f"| {loc.ready} |"
+            )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fleets", type=int, default=1000)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[3, 10, 15])
+    ap.add_argument("--timing-sizes", type=int, nargs="+", default=[100, 1000, 10000])
+    ap.add_argument("--paper", action="store_true", help="Also run identification='paper'.")
+    args = ap.parse_args()
+    print(f"# localize benchmark ({platform.machine()}, Python {platform.python_version()})")
+    accuracy_table(args.fleets, args.sizes, "consistent")
+    if args.paper:
+        accuracy_table(args.fleets, args.sizes, "paper")
+    timing_table(args.timing_sizes)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,200 @@
+"""``fleetform localize``: reports to positions in the common frame (and on to a plan)."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from fleetform.errors import InputError
+
+
+def summary_lines(loc: Any, n_reports: int) -> list[str]:
+    """Human summary of a Localization (one line per fact)."""
+    n_pred = len(loc.one_sided)
+    lines = [
+        f"robots: {n_reports}, neighbour pairs: {len(loc.pairs)}, "
+        f"one-sided identified: {n_pred}, unidentified: {len(loc.unidentified)}",
+        f"identification: {loc.identification}, epsilon {loc.epsilon:g} m; "
+        f"common frame: {loc.method}, fixed frame of robot {loc.common_frame_robot}",
+    ]
+    if loc.unidentified:
+        shown = ", ".join(f"robot {i} neighbour {j}" for i, j in loc.unidentified[:10])
+        more = " ..." if len(loc.unidentified) > 10 else ""
+        lines.append(f"left unidentified: {shown}{more}")
+    if not loc.ready:
+        lines.append(f"NOT READY: robots {', '.join(map(str, loc.must_search))} must search again")
+    return lines
+
+
+def _result_json(loc: Any) -> dict[str, Any]:
+    return {
+        "ready": loc.ready,
+        "common_frame_robot": int(loc.common_frame_robot),
+        "ids": [int(i) for i in loc.ids],
+        "pairs": [[int(i), int(k)] for i, k in loc.pairs],
+        "neighbor_ids": [list(v) for v in loc.neighbor_ids],
+        "identified_by": [list(v) for v in loc.identified_by],
+        "unidentified": [list(v) for v in loc.unidentified],
+        "must_search": list(loc.must_search),
+        "components": [list(c) for c in loc.components],
+    }
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``localize`` to ``app``."""
+
+    @app.command("localize")
+    def localize_cmd(
+        reports_path: Path | None = typer.Argument(
+            None,
+            metavar="REPORTS.json",
+            help="The fleet's reports: a list of {id, count, neighbors}.",
+        ),
+        output: Path | None = typer.Option(
+            None, "-o", "--output", help="Write POSITIONS.json (or, with --simulate, REPORTS.json)."
+        ),
+        plan_path: Path | None = typer.Option(
+            None, "--plan", help="Also plan the pyramid from the positions; write PLAN.json here."
+        ),
+        simulate: int | None = typer.Option(
+            None, "--simulate", min=1, help="Write reports of a random spaced fleet of N robots."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed for --simulate."),
+        noise: float = typer.Option(
+            0.1, "--noise", help="--simulate: position error disc radius as a fraction of d_e."
+        ),
+        orientation_noise: float = typer.Option(
+            1.0, "--orientation-noise", help="--simulate: compass error, +- degrees."
+        ),
+        truth: Path | None = typer.Option(
+            None, "--truth", help="--simulate: also write the true positions here (JSON)."
+        ),
+        epsilon: float | None = typer.Option(
+            None, "--epsilon", help="Eq. (9) threshold, metres (default 0.6 = 0.3 d_e)."
+        ),
+        method: str = typer.Option("lsq", "--method", help="Common frame: lsq or chain."),
+        identification: str = typer.Option(
+            "consistent", "--identification", help="Neighbour-check: consistent or paper."
+        ),
+        sensing_range: float | None = typer.Option(
+            None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."
+        ),
+        spacing: float = typer.Option(2.0, "--spacing", help="d_e in metres (POSITIONS.json)."),
+        angle: float = typer.Option(30.0, "--angle", help="phi_e in degrees (POSITIONS.json)."),
+        radius: float = typer.Option(0.2, "--radius", help="Disc radius, metres (POSITIONS.json)."),
+        as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    ) -> None:
+        """Identify who is who from the reports and put every robot in the common frame."""
+        from fleetform._io import check_writable, read_json, write_json_atomic
+        from fleetform.localize import (
+            DEFAULT_EPSILON,
+            DEFAULT_SENSING_RANGE,
+            localize,
+            parse_reports,
+            positions_to_json,
+            random_fleet,
+            reports_to_json,
+            simulate_reports,
+        )
+
+        rng_range = DEFAULT_SENSING_RANGE if sensing_range is None else sensing_range
+        if not (math.isfinite(rng_range) and rng_range > 0):
+            raise InputError(f"--sensing-range: must be a positive number, got {rng_range}")
+        if not (math.isfinite(spacing) and spacing > 0):
+            raise InputError(f"--spacing: must be a positive number, got {spacing}")
+        if simulate is not None:
+            if reports_path is not None or plan_path is not None:
+                raise InputError("--simulate writes reports: give no REPORTS.json and no --plan")
+            if not (math.isfinite(noise) and 0 <= noise):
+                raise InputError(f"--noise: must be >= 0, got {noise}")
+            for path in (output, truth):
+                if path is not None:
+                    check_writable(path)
+            p_world = random_fleet(
+                simulate,
+                min_separation=0.75 * spacing,
+                max_nearest=1.5 * spacing,
+                rng=seed,
+            )
+            reps = simulate_reports(
+                p_world,
+                sensing_range=rng_range,
+                position_noise=noise * spacing,
+                orientation_noise_deg=orientation_noise,
+                rng=seed + 1,
+            )
+            doc = reports_to_json(reps)
+            if output is not None:
+                write_json_atomic(output, doc)
+            if truth is not None:
+                write_json_atomic(
+                    truth,
+                    {"positions": [[float(x), float(y)] for x, y in p_world], "seed": seed},
+                )
+            if as_json or output is None:
+                typer.echo(json.dumps(doc))
+            else:
+                typer.echo(
+                    f"wrote {output}: reports of {simulate} robots (seed {seed}, noise disc "
+                    f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)"
+                )
+            return
+
+        if reports_path is None:
+            raise InputError("give REPORTS.json, or --simulate N")
+        for path in (output, plan_path):
+            if path is not None:
+                check_writable(path)
+        reps = parse_reports(read_json(reports_path), sensing_range=rng_range)
+        loc = localize(
+            reps,
+            epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
+            method=method,
+            identification=identification,
+            sensing_range=rng_range,
+        )
+        positions_doc = None
+        plan_doc = None
+        plan = None
+        if output is not None or plan_path is not None or as_json:
+            if output is not None or plan_path is not None or loc.ready:
+                # Raises DisconnectedFleetError (exit 2, nothing written) when not ready.
+                positions_doc = positions_to_json(
+                    loc, spacing=spacing, angle_deg=angle, radius=radius
+                )
+        if plan_path is not None:
+            from fleetform.plan import PlanSafetyWarning, plan_formation, plan_to_json
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", PlanSafetyWarning)
+                plan = plan_formation(
+                    loc.positions, spacing=spacing, angle_deg=angle, radius=radius
+                )
+            plan_doc = plan_to_json(plan)
+        if output is not None and positions_doc is not None:
+            write_json_atomic(output, positions_doc)
+        if plan_path is not None and plan_doc is not None:
+            write_json_atomic(plan_path, plan_doc)
+        if as_json:
+            out = _result_json(loc)
+            if positions_doc is not None:
+                out["positions"] = positions_doc["positions"]
+            typer.echo(json.dumps(out))
+        else:
+            for line in summary_lines(loc, len(reps)):
+                typer.echo(line)
+            if output is not None:
+                typer.echo(f"wrote {output}")
+            if plan_path is not None:
+                typer.echo(f"wrote {plan_path}")
+        if plan is not None and not plan.stats.safe:
+            typer.echo(
+                f"fleetform: warning: plan is NOT safe: min clearance "
+                f"{plan.stats.min_clearance:.3f} m < 2 x radius",
+                err=True,
+            )

@@ -1,0 +1,110 @@
+"""``fleetform localize`` command."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fleetform.cli import main
+
+
+def run(argv, capsys):
+    try:
+        main(argv)
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_simulate_localize_plan(tmp_path, capsys):
+    reports = tmp_path / "reports.json"
+    truth = tmp_path / "truth.json"
+    code, out, _ = run(
+        ["localize", "--simulate", "8", "--seed", "4", "-o", str(reports), "--truth", str(truth)],
+        capsys,
+    )
+    assert code == 0 and "wrote" in out
+    doc = json.loads(reports.read_text())
+    assert len(doc) == 8 and doc[0].keys() == {"id", "count", "neighbors"}
+    positions = tmp_path / "positions.json"
+    plan = tmp_path / "plan.json"
+    code, out, err = run(
+        ["localize", str(reports), "-o", str(positions), "--plan", str(plan)], capsys
+    )
+    assert code == 0, err
+    pos = json.loads(positions.read_text())
+    assert len(pos["positions"]) == 8
+    assert pos["ids"] == list(range(8))
+    assert pos["spacing"] == 2.0 and pos["angle_deg"] == 30.0 and pos["radius"] == 0.2
+    assert pos["positions"][pos["common_frame_robot"]] == [0.0, 0.0]
+    assert all(i < k for i, k in pos["pairs"])
+    p = json.loads(plan.read_text())
+    assert len(p["assignment"]) == 8 and len(p["trajectories"]) == 8
+    # POSITIONS.json is the planner's INPUT.json.
+    code, _, err = run(["plan", str(positions)], capsys)
+    assert code == 0, err
+
+
+def test_json_output(tmp_path, capsys):
+    reports = tmp_path / "r.json"
+    run(["localize", "--simulate", "5", "--seed", "1", "-o", str(reports)], capsys)
+    code, out, _ = run(["localize", str(reports), "--json", "--method", "chain"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["ready"] and len(doc["positions"]) == 5 and doc["must_search"] == []
+
+
+BAD = [
+    ([], "empty"),
+    ([{"id": 0, "count": 3, "neighbors": [[1.0, 0.0]]}], "robot 0"),
+    (
+        [{"id": 0, "count": 1, "neighbors": [[1.0, 0.0]]}, {"id": 0, "count": 0, "neighbors": []}],
+        "appears twice",
+    ),
+    (
+        [{"id": 0, "count": 0, "neighbors": []}, {"id": 1, "count": 0, "neighbors": []}],
+        "nobody saw anybody",
+    ),
+    ([{"id": 4, "count": 1, "neighbors": [[0.0, 50.0]]}], "beyond the sensing range"),
+    (
+        [
+            {"id": 0, "count": 1, "neighbors": [[2.0, 0.0]]},
+            {"id": 1, "count": 1, "neighbors": [[-2.0, 0.0]]},
+            {"id": 2, "count": 0, "neighbors": []},
+        ],
+        "must search again",
+    ),
+]
+
+
+@pytest.mark.parametrize(("data", "match"), BAD)
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, data, match):
+    src = tmp_path / "r.json"
+    src.write_text(json.dumps(data))
+    out = tmp_path / "pos.json"
+    plan = tmp_path / "plan.json"
+    code, _, err = run(["localize", str(src), "-o", str(out), "--plan", str(plan)], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and match in err
+    assert not out.exists() and not plan.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_bad_files_and_options(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    code, _, err = run(["localize", str(bad)], capsys)
+    assert code == 2 and "malformed JSON" in err
+    code, _, err = run(["localize", str(tmp_path / "missing.json")], capsys)
+    assert code == 2 and "cannot read" in err
+    code, _, err = run(["localize"], capsys)
+    assert code == 2 and "REPORTS.json" in err
+    good = tmp_path / "r.json"
+    run(["localize", "--simulate", "4", "-o", str(good)], capsys)
+    code, _, err = run(["localize", str(good), "--method", "bfs"], capsys)
+    assert code == 2 and "method" in err
+    code, _, err = run(["localize", str(good), "--epsilon", "0"], capsys)
+    assert code == 2 and "epsilon" in err

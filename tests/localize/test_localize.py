@@ -1,0 +1,276 @@
+"""localize: observations -> fixed frame, reports, neighbour-check, common frame (issue 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from fleetform.errors import DisconnectedFleetError, InputError
+from fleetform.localize import (
+    DEFAULT_SENSING_RANGE,
+    Report,
+    fixed_from_observation,
+    fixed_from_observations,
+    localize,
+    paper_check,
+    paper_check_loops,
+    parse_reports,
+    random_fleet,
+    report_from_observations,
+    reports_to_json,
+    simulate_observations,
+    simulate_reports,
+)
+from fleetform.types import Observation
+
+PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
+
+
+def truth_ids(p_world: np.ndarray, i: int) -> list[int]:
+    d = np.hypot(*(p_world - p_world[i]).T)
+    return [j for j in range(len(p_world)) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+
+
+def test_angle_model_and_rotation():
+    # Straight ahead of a north-facing robot is north; head yaw +90 (left) is west.
+    assert_allclose(fixed_from_observations([2.0], [0.0], [0.0]), [[0.0, 2.0]], atol=1e-12)
+    assert_allclose(fixed_from_observations([2.0], [90.0], [0.0]), [[-2.0, 0.0]], atol=1e-12)
+    # A robot turned 90 deg left (facing west) sees straight ahead to the west, Eq. (8).
+    assert_allclose(fixed_from_observations([1.0], [0.0], [90.0]), [[-1.0, 0.0]], atol=1e-12)
+    # Facing south (180), the robot's right (head yaw -90) is west.
+    assert_allclose(fixed_from_observations([1.0], [-90.0], [180.0]), [[-1.0, 0.0]], atol=1e-12)
+    p = fixed_from_observation(Observation(1.5, 30.0, 45.0))
+    assert_allclose(p, 1.5 * np.array([-np.sin(np.radians(75)), np.cos(np.radians(75))]))
+
+
+def test_observations_round_trip_to_reports():
+    p_world = random_fleet(8, rng=4)
+    obs = simulate_observations(p_world, rng=7, **PAPER_NOISE)
+    reps = simulate_reports(p_world, rng=7, **PAPER_NOISE)
+    for r in reps:
+        assert_allclose(report_from_observations(r.id, obs[r.id]).neighbors, r.neighbors, atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 10, 20, 50])
+@pytest.mark.parametrize("noisy", [False, True])
+@pytest.mark.parametrize("method", ["lsq", "chain"])
+def test_round_trip(n, noisy, method):
+    p_world = random_fleet(n, rng=n)
+    reps = simulate_reports(p_world, rng=100 + n, **(PAPER_NOISE if noisy else {}))
+    loc = localize(reps, method=method)
+    assert loc.ready and not loc.unidentified and not loc.must_search
+    for i, got in enumerate(loc.neighbor_ids):
+        assert list(got) == truth_ids(p_world, i)
+    ref = p_world - p_world[loc.common_frame_robot]
+    err = np.hypot(*(loc.positions - ref).T)
+    assert err.max() < (1e-9 if not noisy else 1.0)
+    if noisy:
+        assert np.median(err) < 0.3
+
+
+def test_identification_exact_at_paper_noise_over_seeds():
+    for seed in range(40):
+        n = 3 + seed % 13
+        p_world = random_fleet(n, rng=seed)
+        reps = simulate_reports(p_world, rng=seed + 1, **PAPER_NOISE)
+        loc = localize(reps)
+        for i, got in enumerate(loc.neighbor_ids):
+            assert list(got) == truth_ids(p_world, i), seed
+
+
+def test_common_frame_robot_most_neighbours_lowest_id():
+    # A line 0 - 1 - 2: robot 1 has two neighbours.
+    p_world = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0]])
+    loc = localize(simulate_reports(p_world, sensing_range=2.5))
+    assert loc.common_frame_robot == 1
+    assert_allclose(loc.positions, p_world - p_world[1], atol=1e-12)
+    # Two robots: tie, lowest id.
+    loc2 = localize(simulate_reports(p_world[:2], sensing_range=2.5))
+    assert loc2.common_frame_robot == 0
+
+
+def test_invariance_to_order_of_reports_and_neighbours():
+    p_world = random_fleet(15, rng=3)
+    reps = simulate_reports(p_world, rng=5, **PAPER_NOISE)
+    base = localize(reps)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        shuffled = []
+        perms = {}
+        for r in [reps[i] for i in rng.permutation(len(reps))]:
+            perm = rng.permutation(r.count)
+            perms[r.id] = perm
+            shuffled.append(Report(id=r.id, neighbors=r.neighbors[perm]))
+        loc = localize(shuffled)
+        assert loc.common_frame_robot == base.common_frame_robot
+        assert_allclose(loc.positions, base.positions, atol=1e-9)
+        assert np.array_equal(loc.pairs, base.pairs)
+        for i, rid in enumerate(loc.ids):
+            assert list(loc.neighbor_ids[i]) == [base.neighbor_ids[i][j] for j in perms[int(rid)]]
+
+
+def test_ids_need_not_be_contiguous():
+    p_world = random_fleet(6, rng=2)
+    reps = simulate_reports(p_world, rng=2, **PAPER_NOISE)
+    renamed = [Report(id=10 * r.id + 7, neighbors=r.neighbors) for r in reps]
+    loc = localize(renamed)
+    assert list(loc.ids) == [10 * i + 7 for i in range(6)]
+    for i, got in enumerate(loc.neighbor_ids):
+        assert list(got) == [10 * j + 7 for j in truth_ids(p_world, i)]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_paper_check_tree_equals_nested_loops(seed):
+    p_world = random_fleet(4 + seed, rng=seed)
+    reps = simulate_reports(p_world, rng=seed, **PAPER_NOISE)
+    owner = np.repeat(np.arange(len(reps)), [r.count for r in reps])
+    X = np.concatenate([r.neighbors for r in reps])
+    for eps in (0.3, 0.6, 1.0):
+        assert np.array_equal(paper_check(X, owner, eps), paper_check_loops(X, owner, eps))
+
+
+def test_lsq_never_worse_than_chain_on_average():
+    worse = 0
+    ratios = []
+    for seed in range(30):
+        p_world = random_fleet(12, rng=seed)
+        reps = simulate_reports(p_world, rng=seed + 50, **PAPER_NOISE)
+        errs = {}
+        for method in ("lsq", "chain"):
+            loc = localize(reps, method=method)
+            ref = p_world - p_world[loc.common_frame_robot]
+            errs[method] = float(np.mean(np.hypot(*(loc.positions - ref).T)))
+        ratios.append(errs["lsq"] / errs["chain"])
+        worse += errs["lsq"] > errs["chain"]
+    assert np.mean(ratios) < 0.8
+    assert worse <= 3
+
+
+def test_one_sided_detection_identified_from_prediction():
+    p_world = random_fleet(10, rng=8)
+    reps = simulate_reports(p_world, rng=9, **PAPER_NOISE)
+    # Robot 0 does not report its first neighbour j; j's detection of 0 becomes one-sided.
+    j = truth_ids(p_world, 0)[0]
+    cut = [Report(id=0, neighbors=reps[0].neighbors[1:])] + list(reps[1:])
+    loc = localize(cut)
+    k = truth_ids(p_world, j).index(0)
+    assert loc.neighbor_ids[j][k] == 0
+    assert loc.identified_by[j][k] == "predicted"
+    assert (j, k, 0) in loc.one_sided
+
+
+def test_spurious_detection_left_unidentified():
+    p_world = random_fleet(6, rng=1)
+    reps = simulate_reports(p_world, rng=1)
+    extra = np.vstack([reps[0].neighbors, [[0.05, -3.5]]])  # nobody is there
+    loc = localize([Report(id=0, neighbors=extra)] + list(reps[1:]))
+    assert (0, extra.shape[0] - 1) in loc.unidentified
+    assert loc.neighbor_ids[0][-1] == -1
+    assert loc.ready
+
+
+def test_not_ready_lonely_robot_and_pieces():
+    p_world = np.array([[0.0, 0.0], [2.0, 0.0], [20.0, 0.0], [30.0, 0.0], [32.0, 0.0]])
+    loc = localize(simulate_reports(p_world))
+    assert not loc.ready
+    assert loc.components == ((0, 1), (3, 4), (2,))
+    assert 2 in loc.must_search and set(loc.must_search) == {2, 3, 4}
+    with pytest.raises(DisconnectedFleetError, match=r"robot\(s\) 2 have no identified") as ei:
+        _ = loc.positions
+    assert ei.value.components == [[0, 1], [3, 4], [2]]
+    assert np.isnan(loc.partial_positions()[2]).all()
+
+
+def test_single_robot_is_its_own_frame():
+    loc = localize([Report(id=5, neighbors=np.zeros((0, 2)))])
+    assert loc.ready and loc.common_frame_robot == 5
+    assert_allclose(loc.positions, [[0.0, 0.0]])
+
+
+def test_json_round_trip():
+    reps = simulate_reports(random_fleet(5, rng=0), rng=0, **PAPER_NOISE)
+    doc = reports_to_json(reps)
+    assert doc[0].keys() == {"id", "count", "neighbors"}
+    back = parse_reports(doc)
+    for a, b in zip(reps, back, strict=True):
+        assert a.id == b.id and a.count == b.count
+        assert_allclose(a.neighbors, b.neighbors)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ([], "empty"),
+        ({"id": 0}, "expected a JSON list"),
+        ([{"id": 0, "count": 2, "neighbors": [[1.0, 0.0]]}], r"robot 0\): field 'count'"),
+        ([{"id": 1, "count": 1, "neighbors": [[float("nan"), 0.0]]}], "robot 1.*finite"),
+        ([{"id": 1, "count": 1, "neighbors": [[float("inf"), 0.0]]}], "robot 1.*neighbors.0"),
+        ([{"id": 2, "count": 1, "neighbors": [[9.0, 0.0]]}], "robot 2.*beyond the sensing"),
+        (
+            [
+                {"id": 3, "count": 0, "neighbors": []},
+                {"id": 3, "count": 0, "neighbors": []},
+            ],
+            "robot id 3 appears twice",
+        ),
+        ([{"id": -1, "count": 0, "neighbors": []}], "field 'id'"),
+        ([{"id": 0, "count": 1, "neighbors": [[1.0]]}], "robot 0.*neighbors"),
+        ([{"id": 0, "count": 0}], "field 'neighbors'"),
+        ([{"id": 0, "count": 0, "neighbors": [], "extra": 1}], "extra"),
+        (["nope"], r"reports\[0\]"),
+    ],
+)
+def test_bad_reports(data, match):
+    with pytest.raises(InputError, match=match):
+        parse_reports(data)
+
+
+def test_sensing_range_configurable():
+    data = [{"id": 0, "count": 1, "neighbors": [[1.4, 0.0]]}]
+    parse_reports(data, sensing_range=1.45)
+    with pytest.raises(InputError, match="beyond the sensing range 1.3"):
+        parse_reports(data, sensing_range=1.3)
+    parse_reports([{"id": 0, "count": 1, "neighbors": [[40.0, 0.0]]}], sensing_range=None)
+
+
+def test_bad_localize_input():
+    with pytest.raises(InputError, match="empty"):
+        localize([])
+    lonely = [Report(id=i, neighbors=np.zeros((0, 2))) for i in range(3)]
+    with pytest.raises(InputError, match="nobody saw anybody"):
+        localize(lonely)
+    twice = [Report(id=1, neighbors=np.zeros((0, 2)))] * 2
+    with pytest.raises(InputError, match="appears twice"):
+        localize(twice)
+    reps = simulate_reports(random_fleet(3, rng=0))
+    with pytest.raises(InputError, match="epsilon"):
+        localize(reps, epsilon=-1.0)
+    with pytest.raises(InputError, match="method"):
+        localize(reps, method="bfs")
+    with pytest.raises(InputError, match="identification"):
+        localize(reps, identification="magic")
+
+
+def test_simulation_noise_is_within_the_disc_and_seeded():
+    p_world = random_fleet(10, rng=0)
+    a = simulate_reports(p_world, position_noise=0.2, rng=3)
+    b = simulate_reports(p_world, position_noise=0.2, rng=3)
+    exact = simulate_reports(p_world)
+    for ra, rb, re in zip(a, b, exact, strict=True):
+        assert_allclose(ra.neighbors, rb.neighbors)
+        err = np.hypot(*(ra.neighbors - re.neighbors).T)
+        assert (err <= 0.2 + 1e-12).all()
+    all_err = np.concatenate(
+        [np.hypot(*(ra.neighbors - re.neighbors).T) for ra, re in zip(a, exact, strict=True)]
+    )
+    # Uniform in a disc: P(r < R/sqrt(2)) = 1/2.
+    assert 0.3 < np.mean(all_err < 0.2 / np.sqrt(2)) < 0.7
+
+
+def test_random_fleet_spacing():
+    p = random_fleet(40, rng=1)
+    d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= 1.5 - 1e-12
+    assert d.min(axis=1).max() <= 3.0 + 1e-12
