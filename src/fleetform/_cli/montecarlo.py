@@ -52,6 +52,7 @@ def _config(**kw: Any) -> Any:
 
 
 def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: str) -> Any:
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from fleetform.experiments._study import run_study
@@ -62,6 +63,7 @@ def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: s
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         transient=True,
+        console=Console(stderr=True),
     ) as bar:
         task = bar.add_task(label, total=runs)
         return run_study(
@@ -241,7 +243,10 @@ def register(app: typer.Typer) -> None:
                     rows.append(
                         {
                             "setting": setting,
-                            "method": f"{label} ({how['method']}, {how['strategy']})",
+                            "method": (
+                                f"{label} ({how.get('identification', 'consistent')} ids, "
+                                f"{how['method']}, {how['strategy']})"
+                            ),
                             "envelope": env,
                             "summary": study.summary(),
                         }
