@@ -104,7 +104,7 @@ def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
     db = default_dbase()
     n_truth = n_hit = n_det = n_true_det = 0
     occ_truth = occ_hit = 0
-    d_err, o_err = [], []
+    d_err, o_err, hidden = [], [], []
     for row in rows:
         used = set()
         for det in row[key]:
@@ -128,6 +128,7 @@ def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
             t = row["truth"][best]
             d_err.append(abs(dist - t["d"]))
             o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
+            hidden.append(bool(t.get("occ", False)))
         if dump:
             for j, t in enumerate(row["truth"]):
                 if t["required"] and j not in used:
@@ -242,6 +243,13 @@ def main() -> None:
     print(f"| precision | {100 * n_true_det / max(n_det, 1):.1f} % | >= 99 % |")
     print(f"| distance error median | {np.median(d_err_a):.3f} m | |")
     print(f"| distance error p95 | {np.percentile(d_err_a, 95):.3f} m | <= 0.05 m |")
+    vis = ~sc["hidden"]
+    print(f"| distance error p95, NAOs not hidden | {np.percentile(d_err_a[vis], 95):.3f} m | |")
+    print(
+        f"| distance error p95, NAOs 10-35 % hidden | {np.percentile(d_err_a[~vis], 95):.3f} m | |"
+    )
+    o_vis = 100 * np.mean(o_err_a[vis] <= 10)
+    print(f"| orientation within 10 deg, NAOs not hidden | {o_vis:.1f} % | |")
     print(f"| orientation error median | {np.median(o_err_a):.1f} deg | |")
     print(f"| orientation within 10 deg | {100 * np.mean(o_err_a <= 10):.1f} % | >= 90 % |")
     print(

@@ -53,6 +53,7 @@ class CompassParams:
     tilt_rad : camera pitch below the horizontal (NAO: 0.0209 rad).
     camera_height_m : optical centre above the floor (for the floor-plane depth of features).
     camera_forward_m : optical centre in front of the turning axis.
+    floor_max_m : features whose floor-plane depth is below this are corrected for parallax.
     """
 
     n_features: int = 1000
@@ -71,6 +72,7 @@ class CompassParams:
     tilt_rad: float = 0.0209
     camera_height_m: float = 0.523
     camera_forward_m: float = CAMERA_FORWARD_M
+    floor_max_m: float = 25.0
 
     def __post_init__(self) -> None:
         if self.method not in ("bearing", "affine"):
@@ -264,7 +266,9 @@ def _parallax_corrected(
     rays: NDArray[np.float64], raw: NDArray[np.float64], start: float, p: CompassParams
 ) -> tuple[float, float]:
     """Turn from inlier matches, correcting floor features for the camera's sideways motion."""
-    floor = rays[:, 1] > 0.02  # clearly below the horizon
+    # Features seen steeply enough below the horizon to lie on the floor nearer than
+    # ``floor_max_m``; further down-rays may hit the bottom of a wall before the floor.
+    floor = rays[:, 1] > p.camera_height_m / p.floor_max_m * rays[:, 2]
     if int(floor.sum()) < p.min_inliers:
         est = float(np.median(raw))
         return est, float(1.4826 * np.median(np.abs(raw - est)) / math.sqrt(raw.size)) + 0.02

@@ -500,7 +500,9 @@ class Recognizer:
             members=grp.members,
         )
         if self.dbase is not None:
-            det = replace(det, distance_m=self.dbase.distance(det.orientation_deg, det.scale))
+            det = replace(
+                det, distance_m=self.dbase.distance(det.orientation_deg, det.scale, det.side)
+            )
         return det
 
 
