@@ -129,7 +129,7 @@ def register(app: typer.Typer) -> None:
     def montecarlo(
         out: Annotated[
             Path, typer.Option("--out", "-o", help="Output folder (replaced at the end).")
-        ] = ...,
+        ],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 10,
         runs: Annotated[
             int, typer.Option("--runs", help="Random initial distributions per study.")
@@ -268,7 +268,7 @@ def register(app: typer.Typer) -> None:
     def obstacles_cmd(
         out: Annotated[
             Path, typer.Option("--out", "-o", help="Output folder (replaced at the end).")
-        ] = ...,
+        ],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 8,
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
         seed: Annotated[int, typer.Option("--seed", help="Seed of the mission.")] = 0,

@@ -61,7 +61,7 @@ def plot_errors(
 def _disc(ax: Axes, p: np.ndarray, r: float, **kw: object) -> None:
     from matplotlib.patches import Circle
 
-    ax.add_patch(Circle((float(p[0]), float(p[1])), r, **kw))  # type: ignore[arg-type]
+    ax.add_patch(Circle((float(p[0]), float(p[1])), r, **kw))
 
 
 def _frame(ax: Axes, pts: np.ndarray) -> None:

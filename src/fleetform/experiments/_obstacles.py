@@ -376,9 +376,9 @@ def obstacle_procedure(
         )
     holder = np.full(basic.shape[0], -1, dtype=np.int64)
     holder[assignment] = np.arange(n)
-    for robot, _a, b in refill:
+    for robot, _from, to_slot in refill:
         holder[holder == robot] = -1
-        holder[b] = robot
+        holder[to_slot] = robot
     rn = WalkNoise(
         config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
     )
@@ -399,14 +399,14 @@ def obstacle_procedure(
             slots_walked.append(refill[k][2])
             k += 1
         others = np.delete(basic[slot_now] + shift, robot, axis=0)
-        a, b = basic[slots_walked[0]] + shift, basic[slots_walked[-1]] + shift
-        seg = _segment_point_distance(a[None], b[None], others)[0]
-        seg_o = _segment_point_distance(a[None], b[None], obstacles_est)[0]
+        seg_a = basic[slots_walked[0]] + shift
+        seg_b = basic[slots_walked[-1]] + shift
+        seg = _segment_point_distance(seg_a[None], seg_b[None], others)[0]
+        seg_o = _segment_point_distance(seg_a[None], seg_b[None], obstacles_est)[0]
         if (seg >= robot_clear).all() and (seg_o >= obstacle_clear).all():
-            legs = [(slots_walked[0], slots_walked[-1])]
+            corners = [slots_walked[0], slots_walked[-1]]
         else:
-            legs = list(zip(slots_walked[:-1], slots_walked[1:], strict=True))
-        corners = [legs[0][0]] + [b for _a, b in legs]
+            corners = list(slots_walked)
         walked_legs, stopped = noisy_polyline(
             current[robot],
             basic[corners] + shift,
@@ -567,8 +567,8 @@ def walk_basic_pyramid(
         if waiting.size == 0:
             break
         mov = np.flatnonzero(moving)
-        ii, jj = np.meshgrid(mov, waiting, indexing="ij")
-        ii, jj = ii.ravel(), jj.ravel()
+        gi, gj = np.meshgrid(mov, waiting, indexing="ij")
+        ii, jj = gi.ravel(), gj.ravel()
         if ii.size == 0:
             break
         d = closest_approach(times, pos[:, ii], pos[:, jj])
@@ -639,23 +639,22 @@ def walk_basic_pyramid(
         # Next: a waiting robot whose slot no other waiting robot stands near (else it could not
         # get there without touching it); when every one is blocked, one steps aside first.
         free = [
-            k
-            for k in remaining
-            if all(np.hypot(*(goals[k] - believed[m])) >= robot_clear for m in remaining if m != k)
+            w
+            for w in remaining
+            if all(np.hypot(*(goals[w] - believed[m])) >= robot_clear for m in remaining if m != w)
         ]
         if free:
-            k = free[0]
-            walk_to(k, goals[k])
-            remaining.remove(k)
+            walk_to(free[0], goals[free[0]])
+            remaining.remove(free[0])
             continue
-        k = next((m for m in remaining if m not in parked), remaining[0])
-        parked.add(k)
-        spot = _parking_spot(k, believed, goals, obstacles_est, obstacle_clear, robot_clear)
+        aside = next((m for m in remaining if m not in parked), remaining[0])
+        parked.add(aside)
+        spot = _parking_spot(aside, believed, goals, obstacles_est, obstacle_clear, robot_clear)
         if spot is None or budget <= 0:
             for m in remaining:
                 walk_to(m, goals[m])
             break
-        walk_to(k, spot)
+        walk_to(aside, spot)
     path.add_phase("formation", moves)
     out = np.zeros((n, 2))
     out[robots] = believed

@@ -215,8 +215,8 @@ def contact_report(path: FleetPath, radius: float, obstacles: FloatArray | None 
     if obstacles is not None and len(obstacles) > 0:
         obst = np.asarray(obstacles, dtype=np.float64)
         kk = obst.shape[0]
-        ri, oi = np.meshgrid(np.arange(n), np.arange(kk), indexing="ij")
-        ri, oi = ri.ravel(), oi.ravel()
+        gr, go = np.meshgrid(np.arange(n), np.arange(kk), indexing="ij")
+        ri, oi = gr.ravel(), go.ravel()
         b = np.broadcast_to(obst[oi][None, :, :], (path.times.size, ri.size, 2))
         d = closest_approach(path.times, path.positions[:, ri], b)
         k = int(np.argmin(d))
