@@ -40,91 +40,100 @@ def main() -> None:
     ap.add_argument("--obstacle-seeds", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=2019)
+    ap.add_argument("--sections", default="paper,closed,obstacles,speed")
     args = ap.parse_args()
+    sections = set(args.sections.split(","))
     print(
         f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, "
         f"python {platform.python_version()}, workers {args.workers}, seed {args.seed}"
     )
 
-    print(f"\n## Paper settings, 10 robots, {args.runs} runs each, open loop\n")
-    print(
-        "| setting | method | p90 abs r_d | p95 abs r_d | paper r_d | p90 abs r_phi | "
-        "p95 abs r_phi | paper r_phi | success | collision runs | min clearance |"
-    )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    open_p95 = {}
-    for sname, noise in SETTINGS.items():
-        for mname, how in METHODS.items():
-            cfg = MissionConfig(robots=10, noise=noise, **how)
-            s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
-            env = PAPER_ENVELOPES[sname]
-            open_p95[(sname, mname)] = (s["r_d_abs_p95"], s["r_phi_abs_p95"])
-            print(
-                f"| {sname} | {mname} | {pct(s['r_d_abs_p90'])} | {pct(s['r_d_abs_p95'])} | "
-                f"+-{100 * env['r_d']:.0f} % | {pct(s['r_phi_abs_p90'])} | "
-                f"{pct(s['r_phi_abs_p95'])} | +-{100 * env['r_phi']:.0f} % | "
-                f"{100 * s['success_rate']:.1f} % | {s['collision_runs']} | "
-                f"{s['min_clearance_robot_robot']:.3f} m |"
-            )
-
-    print(f"\n## Closed-loop correction, 10 robots, {args.runs} runs each\n")
-    print(
-        "| setting | method | p95 abs r_d open -> closed | ratio | p95 abs r_phi open -> closed "
-        "| ratio | success closed | collision runs |"
-    )
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
-    for sname, noise in SETTINGS.items():
-        for mname, how in METHODS.items():
-            cfg = MissionConfig(robots=10, noise=noise, closed_loop=True, **how)
-            s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
-            od, op = open_p95[(sname, mname)]
-            print(
-                f"| {sname} | {mname} | {pct(od)} -> {pct(s['r_d_abs_p95'])} | "
-                f"{s['r_d_abs_p95'] / od:.2f} | {pct(op)} -> {pct(s['r_phi_abs_p95'])} | "
-                f"{s['r_phi_abs_p95'] / op:.2f} | {100 * s['success_rate']:.1f} % | "
-                f"{s['collision_runs']} |"
-            )
-
-    print(
-        f"\n## Static obstacles, 8 robots + 7 obstacles, paper noises, {args.obstacle_seeds} "
-        "seeds\n"
-    )
-    print(
-        "| variant | success | failed procedure | robot-obstacle overlap runs | robot-robot "
-        "collision runs | min robot-obstacle | guard-stop runs | p95 abs r_d | p95 abs r_phi |"
-    )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    base = MissionConfig(robots=8, obstacles=7, noise=SETTINGS["setting2"])
-    variants = {
-        "open loop (paper), guard on": base,
-        "open loop (paper), guard off": dataclasses.replace(
-            base, procedure=dataclasses.replace(base.procedure, guard=False)
-        ),
-        "closed loop, guard on": dataclasses.replace(base, closed_loop=True),
-        "open loop, theta_e read as phi_e = 30 deg": dataclasses.replace(
-            base, noise=dataclasses.replace(base.noise, theta_e=math.radians(30.0))
-        ),
-    }
-    for vname, cfg in variants.items():
-        s = run_study(cfg, args.obstacle_seeds, args.seed, workers=args.workers).summary()
+    if "paper" in sections or "closed" in sections:
+        print(f"\n## Paper settings, 10 robots, {args.runs} runs each, open loop\n")
         print(
-            f"| {vname} | {100 * s['success_rate']:.0f} % | {s['failed_runs']} | "
-            f"{s['obstacle_collision_runs']} | {s['robot_collision_runs']} | "
-            f"{s['min_clearance_robot_obstacle']:.3f} m | {s['guard_stop_runs']} | "
-            f"{pct(s['r_d_abs_p95'])} | {pct(s['r_phi_abs_p95'])} |"
+            "| setting | method | p90 abs r_d | p95 abs r_d | paper r_d | p90 abs r_phi | "
+            "p95 abs r_phi | paper r_phi | success | collision runs | min clearance |"
         )
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        open_p95 = {}
+        for sname, noise in SETTINGS.items():
+            for mname, how in METHODS.items():
+                cfg = MissionConfig(robots=10, noise=noise, **how)
+                s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
+                env = PAPER_ENVELOPES[sname]
+                open_p95[(sname, mname)] = (s["r_d_abs_p95"], s["r_phi_abs_p95"])
+                print(
+                    f"| {sname} | {mname} | {pct(s['r_d_abs_p90'])} | {pct(s['r_d_abs_p95'])} | "
+                    f"+-{100 * env['r_d']:.0f} % | {pct(s['r_phi_abs_p90'])} | "
+                    f"{pct(s['r_phi_abs_p95'])} | +-{100 * env['r_phi']:.0f} % | "
+                    f"{100 * s['success_rate']:.1f} % | {s['collision_runs']} | "
+                    f"{s['min_clearance_robot_robot']:.3f} m |"
+                )
 
-    print("\n## Speed: 100 runs of 10 robots (setting 2, fleetform defaults)\n")
-    print("| workers | seconds | runs per second | same summary as 1 worker |")
-    print("|---:|---:|---:|---|")
-    cfg = MissionConfig(robots=10)
-    ref = None
-    for w in (1, 2):
-        t = time.perf_counter()
-        s = run_study(cfg, 100, args.seed, workers=w).summary()
-        dt = time.perf_counter() - t
-        ref = ref or s
-        print(f"| {w} | {dt:.2f} | {100 / dt:.1f} | {s == ref} |")
+    if "closed" in sections:
+        print(f"\n## Closed-loop correction, 10 robots, {args.runs} runs each\n")
+        print(
+            "| setting | method | p95 abs r_d open -> closed | ratio | p95 abs r_phi open -> closed "
+            "| ratio | success closed | collision runs |"
+        )
+        print("|---|---|---:|---:|---:|---:|---:|---:|")
+        for sname, noise in SETTINGS.items():
+            for mname, how in METHODS.items():
+                cfg = MissionConfig(robots=10, noise=noise, closed_loop=True, **how)
+                s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
+                od, op = open_p95[(sname, mname)]
+                print(
+                    f"| {sname} | {mname} | {pct(od)} -> {pct(s['r_d_abs_p95'])} | "
+                    f"{s['r_d_abs_p95'] / od:.2f} | {pct(op)} -> {pct(s['r_phi_abs_p95'])} | "
+                    f"{s['r_phi_abs_p95'] / op:.2f} | {100 * s['success_rate']:.1f} % | "
+                    f"{s['collision_runs']} |"
+                )
+
+    if "obstacles" in sections:
+        print(
+            f"\n## Static obstacles, 8 robots + 7 obstacles, paper noises, {args.obstacle_seeds} "
+            "seeds\n"
+        )
+        print(
+            "| variant | success | failed procedure | robot-obstacle overlap runs | robot-robot "
+            "collision runs | min robot-obstacle | guard-stop runs | p95 abs r_d | p95 abs r_phi |"
+        )
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        base = MissionConfig(robots=8, obstacles=7, noise=SETTINGS["setting2"])
+        variants = {
+            "open loop (paper), guard on": base,
+            "open loop (paper), guard off": dataclasses.replace(
+                base, procedure=dataclasses.replace(base.procedure, guard=False)
+            ),
+            "closed loop, guard on": dataclasses.replace(base, closed_loop=True),
+            "open loop, theta_e read as phi_e = 30 deg": dataclasses.replace(
+                base, noise=dataclasses.replace(base.noise, theta_e=math.radians(30.0))
+            ),
+            "open loop, refill walks with the translation noise": dataclasses.replace(
+                base, procedure=dataclasses.replace(base.procedure, refill_noise="translation")
+            ),
+        }
+        for vname, cfg in variants.items():
+            s = run_study(cfg, args.obstacle_seeds, args.seed, workers=args.workers).summary()
+            print(
+                f"| {vname} | {100 * s['success_rate']:.0f} % | {s['failed_runs']} | "
+                f"{s['obstacle_collision_runs']} | {s['robot_collision_runs']} | "
+                f"{s['min_clearance_robot_obstacle']:.3f} m | {s['guard_stop_runs']} | "
+                f"{pct(s['r_d_abs_p95'])} | {pct(s['r_phi_abs_p95'])} |"
+            )
+
+    if "speed" in sections:
+        print("\n## Speed: 100 runs of 10 robots (setting 2, fleetform defaults)\n")
+        print("| workers | seconds | runs per second | same summary as 1 worker |")
+        print("|---:|---:|---:|---|")
+        cfg = MissionConfig(robots=10)
+        ref = None
+        for w in (1, 2):
+            t = time.perf_counter()
+            s = run_study(cfg, 100, args.seed, workers=w).summary()
+            dt = time.perf_counter() - t
+            ref = ref or s
+            print(f"| {w} | {dt:.2f} | {100 / dt:.1f} | {s == ref} |")
 
 
 if __name__ == "__main__":

@@ -104,6 +104,10 @@ class ObstacleProcedure:
         Model the NAO's sonar/bumpers (Section 5.3): a walk stops short when the robot is about to
         touch an obstacle, ``guard_gap`` metres before contact. Stops are counted in every result.
     guard_gap : float
+    refill_noise : str
+        Which walking errors the refill walks of step (4) get: ``"trajectory"`` (delta_d_i,
+        delta_eta_i, the default: they are planned trajectories) or ``"translation"``
+        (delta_d_ti, delta_eta_ti; the paper does not say).
     """
 
     obstacle_margin: float = 0.5
@@ -111,6 +115,13 @@ class ObstacleProcedure:
     area_margin: float = 0.8
     guard: bool = True
     guard_gap: float = 0.02
+    refill_noise: str = "trajectory"
+
+    def __post_init__(self) -> None:
+        if self.refill_noise not in ("trajectory", "translation"):
+            raise InputError(
+                f"refill noise: must be 'trajectory' or 'translation', got {self.refill_noise!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)

@@ -379,9 +379,15 @@ def obstacle_procedure(
     for robot, _from, to_slot in refill:
         holder[holder == robot] = -1
         holder[to_slot] = robot
-    rn = WalkNoise(
-        config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
-    )
+    if proc.refill_noise == "translation":
+        rn = WalkNoise(
+            config.noise.translation_distance * config.spacing,
+            config.noise.translation_heading * config.noise.theta_e,
+        )
+    else:
+        rn = WalkNoise(
+            config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
+        )
     # Consecutive legs of one robot become one straight walk when that keeps clear of the robots
     # standing (believed positions), fewer walks meaning fewer walking errors.
     slot_now = assignment.copy()
