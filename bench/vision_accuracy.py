@@ -129,6 +129,8 @@ def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
             d_err.append(abs(dist - t["d"]))
             o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
             hidden.append(bool(t.get("occ", False)))
+            if dump and abs(dist - t["d"]) > 0.05:
+                print("DIST", round(dist, 3), {k: round(float(v), 2) for k, v in t.items()}, det)
         if dump:
             for j, t in enumerate(row["truth"]):
                 if t["required"] and j not in used:
@@ -148,6 +150,7 @@ def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
         occ_hit=occ_hit,
         d_err=np.array(d_err),
         o_err=np.array(o_err),
+        hidden=np.array(hidden, dtype=bool),
     )
 
 
