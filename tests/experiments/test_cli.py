@@ -100,3 +100,28 @@ def test_unwritable_output_folder(tmp_path, capsys):
     code, _, err = _run(["obstacles", "--obstacles", "0", "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "--obstacles" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_summary_json_is_the_same_with_one_and_two_workers(tmp_path, capsys):
+    files = []
+    for w in ("1", "2"):
+        out = tmp_path / f"w{w}"
+        code, _, _ = _run(
+            [
+                "montecarlo",
+                "--robots",
+                "5",
+                "--runs",
+                "4",
+                "--seed",
+                "9",
+                "--workers",
+                w,
+                "--out",
+                str(out),
+            ],
+            capsys,
+        )
+        assert code in (0, None)
+        files.append(((out / "summary.json").read_bytes(), (out / "runs.csv").read_bytes()))
+    assert files[0] == files[1]
