@@ -81,6 +81,8 @@ def test_obstacles_draws_fig17(tmp_path, capsys):
         (["--robots", "0"], "robots"),
         (["--workers", "0"], "--workers"),
         (["--method", "magic"], "method"),
+        (["--strategy", "bogus"], "strategy"),
+        (["--schedule", "whenever"], "schedule"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys, args, words):

@@ -195,6 +195,16 @@ class MissionConfig:
             raise InputError(f"radius: must be positive, got {self.radius}")
         if self.method not in ("lsq", "chain"):
             raise InputError(f"method: must be 'lsq' or 'chain', got {self.method!r}")
+        from fleetform.plan import SCHEDULES, STRATEGIES
+
+        if self.strategy not in STRATEGIES:
+            raise InputError(
+                f"strategy: must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
+            )
+        if self.schedule not in SCHEDULES:
+            raise InputError(
+                f"schedule: must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}"
+            )
         if self.identification not in ("consistent", "paper"):
             raise InputError(
                 f"identification: must be 'consistent' or 'paper', got {self.identification!r}"

@@ -65,6 +65,9 @@ def _disc(ax: Axes, p: np.ndarray, r: float, **kw: object) -> None:
 
 
 def _frame(ax: Axes, pts: np.ndarray) -> None:
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.size == 0:
+        pts = np.zeros((1, 2))
     lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -99,11 +102,13 @@ def plot_examples(results: list[MissionResult]) -> Figure:
         for i, p in enumerate(res.path.final):
             _disc(ax1, p, r, facecolor=LEADER if i == leader else ROBOT, edgecolor="black")
         for t in res.targets:
-            _disc(ax1, t, r, fill=False, edgecolor="black", linestyle=":")
+            if np.isfinite(t).all():
+                _disc(ax1, t, r, fill=False, edgecolor="black", linestyle=":")
         md, mp = res.errors.max_abs()
         ax1.set_title(
             f"({chr(98 + 2 * c)}) trajectories and pyramid\nmax |r_d| {100 * md:.0f} %, "
             f"max |r_phi| {100 * mp:.0f} %"
+            + (f"\nfailed: {res.failure[:60]}" if res.failure else "")
         )
         allpts = np.vstack([pos.reshape(-1, 2), res.targets])
         _frame(ax0, allpts)
@@ -186,7 +191,8 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
     for i, p in enumerate(path.final):
         _disc(ax, p, r, facecolor=LEADER if i == leader else ROBOT, edgecolor="black")
     for t in result.targets:
-        _disc(ax, t, r, fill=False, edgecolor="black", linestyle=":")
+        if np.isfinite(t).all():
+            _disc(ax, t, r, fill=False, edgecolor="black", linestyle=":")
     md, mp = result.errors.max_abs()
     ax.set_title(
         f"(f) final pyramid: max |r_d| {100 * md:.0f} %, max |r_phi| {100 * mp:.0f} %"

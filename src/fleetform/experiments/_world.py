@@ -109,11 +109,12 @@ class FleetPath:
         return (1.0 - s) * self.positions[k] + s * self.positions[k + 1]
 
     def phase_positions(self, name: str, which: str = "end") -> FloatArray:
-        """(N, 2) positions at the start or end of the last phase called ``name``."""
+        """(N, 2) positions at the start or end of the last phase called ``name``; the final
+        positions when there is no such phase (a mission that stopped before it)."""
         for pname, t0, t1 in reversed(self.phases):
             if pname == name:
                 return self.at(t0 if which == "start" else t1)
-        raise KeyError(name)
+        return self.final
 
 
 def _interp_last(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
