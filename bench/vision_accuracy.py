@@ -129,6 +129,15 @@ def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
             d_err.append(abs(dist - t["d"]))
             o_err.append(abs(_wrap(det.orientation_deg - t["rel"])))
             hidden.append(bool(t.get("occ", False)))
+            if dump and abs(_wrap(det.orientation_deg - t["rel"])) > 10:
+                print(
+                    "ORI",
+                    round(t["rel"], 1),
+                    det.orientation_deg,
+                    det.side,
+                    round(t["d"], 2),
+                    t["occ"],
+                )
             if dump and abs(dist - t["d"]) > 0.05:
                 print("DIST", round(dist, 3), {k: round(float(v), 2) for k, v in t.items()}, det)
         if dump:
