@@ -8,9 +8,9 @@ the horizon are taken to lie on the floor, which gives their depth from the came
 their shift is corrected for the parallax; the estimate uses those when there are enough of them.
 
 The compass refuses, flagged, where the paper shows it fails (Fig. 22): few features, repeated
-patterns (two separate consensus shifts, or most matches failing the ratio test), and steps over 40
-degrees; it then falls back on the gyro. Accepted estimates are fused with the gyro by inverse
-variance.
+patterns (features with near twins in their own image, or two separate consensus shifts), and steps
+over 40 degrees; it then falls back on the gyro. Accepted estimates are fused with the gyro by
+inverse variance.
 """
 
 from __future__ import annotations
@@ -41,8 +41,6 @@ class CompassParams:
     max_step_deg : steps larger than this are refused ("large_step", Fig. 22(c) fails at 40 deg).
     ambiguity : a second consensus shift with at least this share of the first's support, further
         than 1 degree away, means repeated patterns ("repeated_pattern", Fig. 22(b)).
-    max_ratio_reject : if more than this share of the candidate matches fails the ratio test the
-        scene is taken to repeat itself ("repeated_pattern").
     repeat_hamming : if the median Hamming distance from a feature of the first image to its
         nearest twin in the same image is below this, the scene repeats itself ("repeated_pattern").
     method : "bearing" (robust consensus of per-feature bearing shifts, parallax-corrected) or
@@ -64,7 +62,6 @@ class CompassParams:
     inlier_tol_deg: float = 0.5
     max_step_deg: float = 40.0
     ambiguity: float = 0.5
-    max_ratio_reject: float = 0.9
     repeat_hamming: float = 24.0
     method: str = "bearing"
     gyro_sigma_deg: float = 0.5
@@ -213,12 +210,9 @@ def estimate_rotation(
         flags.append("repeated_pattern")
     pairs = matcher.knnMatch(da, db, k=2)
     good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < p.ratio * m[1].distance]
-    n_cand = sum(1 for m in pairs if len(m) == 2)
     if len(good) < p.min_matches:
-        reason = "few_features"
-        if n_cand and 1 - len(good) / n_cand > p.max_ratio_reject and n_kp >= 4 * p.min_matches:
-            reason = "repeated_pattern"
-        return refuse(None, n_kp, len(good), 0, [*flags, reason])
+        # No common features (or only ambiguous ones): a blank view or a step too large to overlap.
+        return refuse(None, n_kp, len(good), 0, [*flags, "few_features"])
     pa = np.array([kpa[m.queryIdx].pt for m in good], dtype=np.float64)
     pb = np.array([kpb[m.trainIdx].pt for m in good], dtype=np.float64)
     ra = _rays(pa, w, h, focal_px, p.tilt_rad)
