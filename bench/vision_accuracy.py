@@ -8,7 +8,7 @@ for the fast and the paper methods (the paper method on every ``--paper-every``-
 is slow), the speed ratio on cluttered frames (8 or more tuples), and whether fast, paper and the
 unpruned tuple groups make the same decisions.
 
-    python bench/vision_accuracy.py [--worlds 6] [--per-world 40] [--paper-every 4]
+    python bench/vision_accuracy.py [--seed 7] [--worlds 12] [--per-world 40] [--paper-every 8]
 """
 
 from __future__ import annotations
@@ -166,9 +166,9 @@ def _score(rows: list[dict], key: str, focal_px: float, dump: str = "") -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=SEED)
-    ap.add_argument("--worlds", type=int, default=6)
+    ap.add_argument("--worlds", type=int, default=12)
     ap.add_argument("--per-world", type=int, default=40)
-    ap.add_argument("--paper-every", type=int, default=4)
+    ap.add_argument("--paper-every", type=int, default=8)
     ap.add_argument("--dump", default="", help="folder to save frames with errors into")
     args = ap.parse_args()
     cv2.setNumThreads(1)

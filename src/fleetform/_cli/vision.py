@@ -49,8 +49,11 @@ def search_cmd(
     method: Annotated[str, typer.Option(help="Recogniser: 'fast' or 'paper'.")] = "fast",
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
-    """Each robot searches its neighbours (scan, turn 180 degrees with the compass, scan) and
-    prints its observations beside the ground truth."""
+    """Each robot searches its neighbours; prints what it saw beside the ground truth.
+
+    The search scans the head over [-119.5, 119.5] degrees, turns 180 degrees with the visual
+    compass and scans again (paper Section 5.2.2(iii)); each robot searches in a fresh world.
+    """
     import math
 
     from fleetform._cli.sim import _scene
