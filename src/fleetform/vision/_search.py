@@ -37,7 +37,8 @@ class SearchParams:
     turn_step_deg : rotation control step, min(15, remaining) as in Section 5.2.2(iii).
     turn_tol_deg : the turn stops when the compass is this close to ``turn_deg``.
     max_turn_steps : give up turning after this many steps.
-    merge_radius_m : sightings whose fixed-frame positions lie closer than this are one neighbour.
+    merge_radius_m : sightings whose fixed-frame positions lie closer than this are one neighbour
+        (0.3 m: two NAOs cannot stand closer than that, centre to centre).
     bearing_mode : "pixel" (head yaw plus the pixel offset) or "paper" (Eq. 3, head yaw alone).
     method : recogniser method.
     """
@@ -48,7 +49,7 @@ class SearchParams:
     turn_step_deg: float = 15.0
     turn_tol_deg: float = 0.5
     max_turn_steps: int = 30
-    merge_radius_m: float = 0.2
+    merge_radius_m: float = 0.3
     bearing_mode: BearingMode = "pixel"
     method: Method = "fast"
 
