@@ -4,9 +4,9 @@ Scenes from the simulated world with this script's own seeds: one observer NAO, 
 0.5-1.45 m with any orientation and a bearing inside the centre part, sometimes a second NAO in
 front partly hiding it, orange distractor cubes, varied light and sensor noise. Prints recall,
 precision, distance error (median, 95th percentile), orientation error, and milliseconds per frame
-for the fast and the paper methods (the paper method on every ``--paper-every``-th frame only: it
-is slow), the speed ratio on cluttered frames (8 or more tuples), and whether fast, paper and the
-unpruned tuple groups make the same decisions.
+for the fast and the paper methods (the paper method on every ``--paper-every``-th frame and on
+every cluttered frame only: it is slow), the speed ratio on cluttered frames (8 or more tuples),
+and whether fast, paper and the unpruned tuple groups make the same decisions.
 
     python bench/vision_accuracy.py [--seed 7] [--worlds 12] [--per-world 40] [--paper-every 8]
 """
@@ -217,7 +217,7 @@ def main() -> None:
                 row["unpruned"] = _decision(unpruned) == _decision(dets)
                 if args.dump and not row["unpruned"]:
                     print("PRUNE differs", _decision(dets), "unpruned", _decision(unpruned))
-                if s % args.paper_every == 0:
+                if s % args.paper_every == 0 or seg.count >= 8:  # all cluttered frames too
                     t0, c0 = time.perf_counter(), time.process_time()
                     pdets = rec.recognize(img, "paper")
                     row["t_paper"] = time.perf_counter() - t0
