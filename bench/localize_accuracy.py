@@ -39,12 +39,13 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
     print(f"\n## identification={identification!r}, epsilon={DEFAULT_EPSILON} m, {n_fleets} fleets")
     print(
         "| N | fleets all right | detections right | wrong | unidentified | not ready "
-        "| chain median / p95 (m) | lsq median / p95 (m) | lsq p95 vs chain |"
+        "| chain median / p95 (m) | lsq median / p95 (m) | lsq p95 vs chain | used |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         fleets_ok = dets = right = wrong = unident = not_ready = 0
         errs: dict[str, list[float]] = {"chain": [], "lsq": []}
+        used: dict[str, int] = {}
         for seed in range(n_fleets):
             p_world = random_fleet(n, rng=seed)
             reps = simulate_reports(
@@ -65,6 +66,7 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
                             else:
                                 wrong += 1
                                 fleet_ok = False
+                used[loc.identification] = used.get(loc.identification, 0) + 1
                 if not loc.ready:
                     not_ready += method == "chain"
                     fleet_ok = False
@@ -79,14 +81,15 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
             f"| {n} | {fleets_ok}/{n_fleets} ({100 * fleets_ok / n_fleets:.1f} %) "
             f"| {right}/{dets} ({100 * right / dets:.3f} %) | {wrong} | {unident} | {not_ready} "
             f"| {np.median(c):.3f} / {cp:.3f} | {np.median(q):.3f} / {qp:.3f} "
-            f"| {100 * (cp - qp) / cp:.0f} % lower |"
+            f"| {100 * (cp - qp) / cp:.0f} % lower "
+            f"| {', '.join(f'{k} {v // 2}' for k, v in sorted(used.items()))} |"
         )
 
 
 def timing_table(sizes: list[int]) -> None:
-    print("\n## time to localize (best of 3 runs after one warm-up, default settings, lsq)")
-    print("| N | noise | detections | seconds | detections right | ready |")
-    print("|---|---|---|---|---|---|")
+    print("\n## time to localize (best of 2 runs after one warm-up, default settings, lsq)")
+    print("| N | noise | detections | seconds | identification used | detections right | ready |")
+    print("|---|---|---|---|---|---|---|")
     for n in sizes:
         p_world = random_fleet(n, rng=1)
         for noise, compass in ((0.0, 0.0), (NOISE, COMPASS_DEG)):
@@ -96,7 +99,7 @@ def timing_table(sizes: list[int]) -> None:
             localize(reps)
             best = np.inf
             loc = None
-            for _ in range(3):
+            for _ in range(2):
                 t0 = time.perf_counter()
                 loc = localize(reps)
                 best = min(best, time.perf_counter() - t0)
@@ -109,8 +112,8 @@ def timing_table(sizes: list[int]) -> None:
             )
             label = "none" if noise == 0 else f"{noise} m disc, +-{compass} deg"
             print(
-                f"| {n} | {label} | {dets} | {best:.3f} | {100 * right / dets:.2f} % "
-                f"| {loc.ready} |"
+                f"| {n} | {label} | {dets} | {best:.3f} | {loc.identification} "
+                f"| {100 * right / dets:.2f} % | {loc.ready} |"
             )
 
 
@@ -122,7 +125,7 @@ def main() -> None:
     ap.add_argument("--paper", action="store_true", help="Also run identification='paper'.")
     args = ap.parse_args()
     print(f"# localize benchmark ({platform.machine()}, Python {platform.python_version()})")
-    accuracy_table(args.fleets, args.sizes, "consistent")
+    accuracy_table(args.fleets, args.sizes, "auto")
     if args.paper:
         accuracy_table(args.fleets, args.sizes, "paper")
     timing_table(args.timing_sizes)

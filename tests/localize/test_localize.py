@@ -171,7 +171,7 @@ def test_spurious_detection_left_unidentified():
 
 
 def test_not_ready_lonely_robot_and_pieces():
-    p_world = np.array([[0.0, 0.0], [2.0, 0.0], [20.0, 0.0], [30.0, 0.0], [32.0, 0.0]])
+    p_world = np.array([[0.0, 0.0], [2.0, 0.0], [20.0, 0.0], [30.0, 0.0], [31.0, 1.8]])
     loc = localize(simulate_reports(p_world))
     assert not loc.ready
     assert loc.components == ((0, 1), (3, 4), (2,))

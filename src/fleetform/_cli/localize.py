@@ -79,7 +79,7 @@ def register(app: typer.Typer) -> None:
         ),
         method: str = typer.Option("lsq", "--method", help="Common frame: lsq or chain."),
         identification: str = typer.Option(
-            "consistent", "--identification", help="Neighbour-check: consistent or paper."
+            "auto", "--identification", help="Neighbour-check: auto, consistent or paper."
         ),
         sensing_range: float | None = typer.Option(
             None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."

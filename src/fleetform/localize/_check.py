@@ -36,9 +36,12 @@ from scipy.spatial import cKDTree
 __all__ = [
     "candidate_edges",
     "consistent_check",
+    "edges_from",
+    "eq9_candidates",
     "eq9_errors",
     "paper_check",
     "paper_check_loops",
+    "paper_pairs",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -112,7 +115,7 @@ def paper_check_loops(X: FloatArray, owner: IntArray, epsilon: float) -> IntArra
     return _unique_robot_pairs(arr, np.asarray(owner, dtype=np.int64))
 
 
-def _candidates(X: FloatArray, owner: IntArray, epsilon: float) -> tuple[IntArray, FloatArray]:
+def eq9_candidates(X: FloatArray, owner: IntArray, epsilon: float) -> tuple[IntArray, FloatArray]:
     """Eq. (9) candidates of every detection among other robots' detections.
 
     Returns ``cand`` (D, K) detection indices (-1 where none) sorted by (error, index) and ``err``
@@ -171,7 +174,14 @@ def paper_check(X: FloatArray, owner: IntArray, epsilon: float) -> IntArray:
     owner = np.asarray(owner, dtype=np.int64)
     if X.shape[0] < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    cand, _ = _candidates(X, owner, epsilon)
+    cand, _ = eq9_candidates(X, owner, epsilon)
+    return paper_pairs(cand, owner)
+
+
+def paper_pairs(cand: IntArray, owner: IntArray) -> IntArray:
+    """Mutual minimum-error pairs from ``eq9_candidates``' output (see ``paper_check``)."""
+    if cand.shape[0] < 2:
+        return np.zeros((0, 2), dtype=np.int64)
     best = cand[:, 0]
     a = np.flatnonzero(best >= 0)
     b = best[a]
@@ -242,7 +252,13 @@ def candidate_edges(X: FloatArray, owner: IntArray, epsilon: float) -> IntArray:
     n_det = X.shape[0]
     if n_det < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    cand, _ = _candidates(X, owner, epsilon)
+    cand, _ = eq9_candidates(X, owner, epsilon)
+    return edges_from(cand)
+
+
+def edges_from(cand: IntArray) -> IntArray:
+    """Unique candidate pairs ``(a, b)``, ``a < b``, from ``eq9_candidates``' output."""
+    n_det = cand.shape[0]
     rows, cols = np.nonzero(cand >= 0)
     ea = rows.astype(np.int64)
     eb = cand[rows, cols]
@@ -257,6 +273,7 @@ def consistent_check(
     epsilon: float,
     *,
     sensing_range: float | None = None,
+    candidates: tuple[IntArray, FloatArray] | None = None,
 ) -> IntArray:
     """Neighbour-check made robust by neighbourhood consistency and one-to-one matching.
 
@@ -281,7 +298,7 @@ def consistent_check(
     n_det = X.shape[0]
     if n_det < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    cand, err = _candidates(X, owner, epsilon)
+    cand, err = eq9_candidates(X, owner, epsilon) if candidates is None else candidates
     rows, cols = np.nonzero(cand >= 0)
     ea = rows.astype(np.int64)
     eb = cand[rows, cols]
@@ -294,54 +311,62 @@ def consistent_check(
     ea, eb, ee = ea[first], eb[first], ee[first]
     if ea.shape[0] == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    score = _neighbourhood_scores(X, owner, ea, eb, epsilon, sensing_range)
+    # Only edges that compete with another need a score.
+    deg = np.bincount(ea, minlength=n_det) + np.bincount(eb, minlength=n_det)
+    contested = (deg[ea] > 1) | (deg[eb] > 1)
+    score = np.zeros(ea.shape[0], dtype=np.int64)
+    if contested.any():
+        score[contested] = _neighbourhood_scores(
+            X, owner, ea[contested], eb[contested], epsilon, sensing_range
+        )
     return _match(ea, eb, score, ee, owner, n_det)
 
 
 def _match(
     ea: IntArray, eb: IntArray, score: IntArray, ee: FloatArray, owner: IntArray, n_det: int
 ) -> IntArray:
-    """One-to-one matching of detections: greedy by (score, error), then augmenting swaps.
+    """One-to-one matching of detections: greedy by (score, error), then augmenting paths.
 
     Maximises first the number of matched detections (a true pair left out leaves two detections
-    unmatched, a false pair usually strands two others), then the total score, then the error.
+    unmatched, a false pair usually strands two others), then prefers high scores and low errors.
     """
     order = np.lexsort((eb, ea, ee, -score))
-    ea, eb, score, ee = ea[order], eb[order], score[order], ee[order]
-    n_edges = ea.shape[0]
-    mate = np.full(n_det, -1, dtype=np.int64)
-    mate_edge = np.full(n_det, -1, dtype=np.int64)
+    A = ea[order].tolist()
+    B = eb[order].tolist()
+    own = owner.tolist()
+    n_edges = len(A)
+    mate = [-1] * n_det
+    mate_edge = [-1] * n_det
     robot_pairs: set[tuple[int, int]] = set()
-
-    def rp(e: int) -> tuple[int, int]:
-        i, k = int(owner[ea[e]]), int(owner[eb[e]])
-        return (i, k) if i < k else (k, i)
+    rps = [
+        (own[a], own[b]) if own[a] < own[b] else (own[b], own[a]) for a, b in zip(A, B, strict=True)
+    ]
 
     def add(e: int) -> None:
-        a, b = int(ea[e]), int(eb[e])
+        a, b = A[e], B[e]
         mate[a], mate[b] = b, a
         mate_edge[a] = mate_edge[b] = e
-        robot_pairs.add(rp(e))
+        robot_pairs.add(rps[e])
 
     def remove(e: int) -> None:
-        a, b = int(ea[e]), int(eb[e])
+        a, b = A[e], B[e]
         mate[a] = mate[b] = -1
         mate_edge[a] = mate_edge[b] = -1
-        robot_pairs.discard(rp(e))
+        robot_pairs.discard(rps[e])
 
     for e in range(n_edges):
-        if mate[ea[e]] < 0 and mate[eb[e]] < 0 and rp(e) not in robot_pairs:
+        if mate[A[e]] < 0 and mate[B[e]] < 0 and rps[e] not in robot_pairs:
             add(e)
 
-    # Augmenting swaps: a free detection u whose candidate w is taken (by x) gets w when x can move
+    # Augmenting paths: a free detection u whose candidate w is taken (by x) gets w when x can move
     # to another free candidate y (a path u-w=x-y: one more pair).
     incident: list[list[int]] = [[] for _ in range(n_det)]
     for e in range(n_edges):
-        incident[int(ea[e])].append(e)
-        incident[int(eb[e])].append(e)
+        incident[A[e]].append(e)
+        incident[B[e]].append(e)
 
     def other(e: int, u: int) -> int:
-        return int(eb[e]) if int(ea[e]) == u else int(ea[e])
+        return B[e] if A[e] == u else A[e]
 
     improved = True
     rounds = 0
@@ -355,21 +380,21 @@ def _match(
             for e1 in incident[u]:
                 w = other(e1, u)
                 if mate[w] < 0:
-                    if rp(e1) not in robot_pairs:
+                    if rps[e1] not in robot_pairs:
                         add(e1)
                         done = True
                         break
                     continue
-                e_wx = int(mate_edge[w])
-                x = int(mate[w])
+                e_wx = mate_edge[w]
+                x = mate[w]
                 remove(e_wx)
-                if rp(e1) in robot_pairs:
+                if rps[e1] in robot_pairs:
                     add(e_wx)
                     continue
                 add(e1)
                 for e2 in incident[x]:
                     y = other(e2, x)
-                    if mate[y] < 0 and y != u and rp(e2) not in robot_pairs:
+                    if mate[y] < 0 and y != u and rps[e2] not in robot_pairs:
                         add(e2)
                         done = True
                         break
@@ -379,8 +404,10 @@ def _match(
                 add(e_wx)
             if done:
                 improved = True
-    sel = np.unique(mate_edge[mate_edge >= 0])
-    pairs = np.column_stack([ea[sel], eb[sel]]).astype(np.int64)
+    me = np.array(mate_edge, dtype=np.int64)
+    sel = np.unique(me[me >= 0])
+    pairs = np.column_stack([ea[order][sel], eb[order][sel]]).astype(np.int64).reshape(-1, 2)
+    pairs = np.sort(pairs, axis=1)
     if pairs.shape[0]:
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
     return pairs

@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from fleetform.errors import DisconnectedFleetError, InputError
-from fleetform.localize._check import candidate_edges, consistent_check, paper_check
+from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._frame import chain_positions, lsq_positions
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
 
@@ -36,7 +36,7 @@ IntArray = NDArray[np.int64]
 #: every true pair.
 DEFAULT_EPSILON = 0.6
 METHODS = ("lsq", "chain")
-IDENTIFICATIONS = ("consistent", "paper")
+IDENTIFICATIONS = ("auto", "consistent", "paper")
 
 #: How a detection was identified (``Localization.identified_by``).
 BY_PAIR = "neighbor-check"
@@ -44,9 +44,13 @@ BY_PREDICTION = "predicted"
 NOT_IDENTIFIED = "none"
 # Map check: pairs left out one by one before the rest that do not fit go at once.
 _MAX_SINGLE_DROPS = 50
+_MAX_SINGLE_MISFITS = 10
 # Swap search: rounds, and worst-fitting pairs looked at per round.
 _MAX_SWAP_ROUNDS = 10
 _MAX_SWAP_PAIRS = 6
+# Swap trials in all (each a least-squares solve over N robots): this work / N.
+_SWAP_WORK = 200_000
+_AMBIGUITY_WORK = 5_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,7 +166,7 @@ def localize(
     *,
     epsilon: float = DEFAULT_EPSILON,
     method: str = "lsq",
-    identification: str = "consistent",
+    identification: str = "auto",
     sensing_range: float | None = DEFAULT_SENSING_RANGE,
 ) -> Localization:
     """Identify every robot's neighbours and build the common frame (Section 4.1).
@@ -179,10 +183,15 @@ def localize(
     method : {"lsq", "chain"}
         ``"chain"``: the paper's breadth-first translation along neighbour pairs, Eq. (10).
         ``"lsq"``: linear least squares over every measurement of the pair graph.
-    identification : {"consistent", "paper"}
+    identification : {"auto", "consistent", "paper"}
         ``"paper"``: Algorithm 2 and its re-check pass (mutual minimum Eq. 9 error).
-        ``"consistent"``: Eq. (9) candidates checked against the two robots' neighbourhoods and
-        chosen by one-to-one matching (beyond the paper; far fewer wrong identities).
+        ``"consistent"``: Eq. (9) candidates checked against the two robots' neighbourhoods,
+        chosen by one-to-one matching, then checked against the least-squares map (beyond the
+        paper; far fewer wrong identities, slower).
+        ``"auto"``: the paper's result when it passes the map check (every detection paired, every
+        pair fits the least-squares map within epsilon, and every two robots the map puts within
+        ``sensing_range - epsilon`` of each other are a pair), else ``"consistent"``.
+        ``Localization.identification`` says which one gave the result.
     sensing_range : float or None, metres
         Range within which robots see each other; used by ``"consistent"`` as evidence (a robot
         should see what is within its range). None: not used.
@@ -224,13 +233,28 @@ def localize(
         orig[pos_in : pos_in + r.count] = order
         pos_in += r.count
 
-    if identification == "paper":
-        det_pairs = paper_check(X, owner, epsilon)
-    else:
-        det_pairs = consistent_check(X, owner, epsilon, sensing_range=sensing_range)
+    used = identification
+    cache: _MapCache = {}
+    eq9 = eq9_candidates(X, owner, epsilon) if X.shape[0] >= 2 else None
+    det_pairs = np.zeros((0, 2), dtype=np.int64)
+    if eq9 is not None and identification in ("paper", "auto"):
+        det_pairs = paper_pairs(eq9[0], owner)
+        if identification == "auto":
+            used = "paper"
+            if not _verified(X, owner, n, det_pairs, epsilon, sensing_range, cache):
+                used = "consistent"
+    if eq9 is not None and used == "consistent":
+        det_pairs = consistent_check(X, owner, epsilon, sensing_range=sensing_range, candidates=eq9)
         det_pairs = _refine(X, owner, n, det_pairs, epsilon)
-        edges = candidate_edges(X, owner, epsilon)
-        det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon)
+        edges = edges_from(eq9[0])
+        det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon, sensing_range)
+    # Never guess: pairs that could be swapped crosswise with an equally consistent map are left out.
+    ambiguous_det = np.zeros(X.shape[0], dtype=bool)
+    if used != "paper" or identification == "auto":
+        cand = eq9[0] if eq9 is not None else np.zeros((0, 1), dtype=np.int64)
+        amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache)
+        ambiguous_det[det_pairs[amb].ravel()] = True
+        det_pairs = det_pairs[~amb]
 
     n_det = X.shape[0]
     ident = np.full(n_det, -1, dtype=np.int64)
@@ -255,12 +279,18 @@ def localize(
     roots = [int(m[np.argmax(n_neigh[m])]) for m in members]
     root = int(np.argmax(n_neigh))
     pos = np.full((n, 2), np.nan)
-    for m, r0 in zip(members, roots, strict=True):
-        p, reached = solve(n, src, dst, meas, r0)
-        pos[m] = p[m] - p[r0]
+    if method == "lsq" and det_pairs.shape[0]:
+        # Same least squares as the map checks (already solved there), shifted to each root.
+        p_all, _, _ = _pair_positions(n, X, owner, det_pairs, cache)
+        for m, r0 in zip(members, roots, strict=True):
+            pos[m] = p_all[m] - p_all[r0]
+    else:
+        for m, r0 in zip(members, roots, strict=True):
+            p, _ = solve(n, src, dst, meas, r0)
+            pos[m] = p[m] - p[r0]
 
     # One-sided detections: identified as the only robot near the predicted position.
-    free = np.flatnonzero(how == 0)
+    free = np.flatnonzero((how == 0) & ~ambiguous_det)
     if free.shape[0] and n >= 2:
         tree = cKDTree(pos)
         q = pos[owner[free]] + X[free]
@@ -336,20 +366,35 @@ def localize(
         must_search=tuple(int(ids[i]) for i in np.flatnonzero(must)),
         components=components,
         method=method,
-        identification=identification,
+        identification=used,
         epsilon=float(epsilon),
         _positions=pos_common,
     )
 
 
+_MapCache = dict[bytes, tuple[FloatArray, IntArray, FloatArray]]
+
+
 def _pair_positions(
-    n: int, X: FloatArray, owner: IntArray, det_pairs: IntArray
+    n: int, X: FloatArray, owner: IntArray, det_pairs: IntArray, cache: _MapCache | None = None
 ) -> tuple[FloatArray, IntArray, FloatArray]:
     """Least-squares positions of every piece of the pair graph (each in its own frame).
 
     Returns positions (n, 2), the piece label of each robot, and each pair's residual (metres, the
-    larger of its two measurements').
+    larger of its two measurements'). ``cache`` remembers solved pair sets within one call.
     """
+    key = np.ascontiguousarray(det_pairs, dtype=np.int64).tobytes()
+    if cache is not None and key in cache:
+        return cache[key]
+    out = _solve_pairs(n, X, owner, det_pairs)
+    if cache is not None:
+        cache[key] = out
+    return out
+
+
+def _solve_pairs(
+    n: int, X: FloatArray, owner: IntArray, det_pairs: IntArray
+) -> tuple[FloatArray, IntArray, FloatArray]:
     a, b = det_pairs[:, 0], det_pairs[:, 1]
     ri, rk = owner[a], owner[b]
     graph = coo_matrix((np.ones(a.shape[0]), (ri, rk)), shape=(n, n))
@@ -397,13 +442,45 @@ def _pairs_from_map(
     dup = np.zeros(n_det, dtype=bool)
     dup[np.flatnonzero(valid)] = cnt[inv] > 1
     ident[dup] = -1
-    lookup = {int(owner[d]) * n + int(ident[d]): int(d) for d in np.flatnonzero(ident >= 0)}
-    pairs = []
-    for d in np.flatnonzero(ident >= 0):
-        other = lookup.get(int(ident[d]) * n + int(owner[d]))
-        if other is not None and d < other:
-            pairs.append((int(d), other))
-    return np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
+    dets = np.flatnonzero(ident >= 0)
+    keys = owner[dets] * n + ident[dets]
+    order = np.argsort(keys)
+    keys, dets = keys[order], dets[order]
+    back = ident[dets] * n + owner[dets]
+    j = np.minimum(np.searchsorted(keys, back), max(keys.shape[0] - 1, 0))
+    hit = keys[j] == back if keys.shape[0] else np.zeros(0, dtype=bool)
+    a, b = dets[hit], dets[j[hit]]
+    mine = a < b
+    pairs = np.column_stack([a[mine], b[mine]]).astype(np.int64).reshape(-1, 2)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))] if pairs.shape[0] else pairs
+
+
+def _verified(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    det_pairs: IntArray,
+    epsilon: float,
+    sensing_range: float | None,
+    cache: _MapCache | None = None,
+) -> bool:
+    """Whether an identification is fully consistent with its own least-squares map."""
+    if n < 2:
+        return True
+    if 2 * det_pairs.shape[0] != X.shape[0]:
+        return False
+    pos, label, res = _pair_positions(n, X, owner, det_pairs, cache)
+    if res.max() > epsilon or int(label.max()) != 0:
+        return False
+    if sensing_range is None:
+        return True
+    close = cKDTree(pos).query_pairs(max(sensing_range - epsilon, 0.0), output_type="ndarray")
+    if close.shape[0] == 0:
+        return True
+    paired = np.sort(owner[det_pairs], axis=1)
+    have = set((paired[:, 0] * n + paired[:, 1]).tolist())
+    want = np.sort(close, axis=1)
+    return all(k in have for k in (want[:, 0] * n + want[:, 1]).tolist())
 
 
 def _refine(
@@ -412,52 +489,77 @@ def _refine(
     """Map check of the identification (beyond the paper).
 
     A wrong pair (two near-parallel robot pairs swapped) bends the least-squares map where the pair
-    graph has cycles. The pairs that do not fit the map within epsilon are left out, the map is
-    solved again, and every detection is identified anew as the only robot near its predicted
-    position. A new identification replaces the old one only if it pairs more detections, or as
-    many with a smaller sum of squared residuals.
+    graph has cycles. The pairs that do not fit the map within epsilon are left out (the worst one
+    at a time), the map is solved again, and every detection is identified anew as the only robot
+    near its predicted position. A new identification replaces the old one only if it pairs more
+    detections, or as many with a smaller sum of squared residuals.
     """
-
-    def quality(pairs: IntArray) -> tuple[int, float]:
-        if pairs.shape[0] == 0:
-            return (0, 0.0)
-        _, _, res = _pair_positions(n, X, owner, pairs)
-        return (int(pairs.shape[0]), -float(np.sum(res**2)))
-
-    best = det_pairs
-    best_q = quality(best)
+    if det_pairs.shape[0] == 0:
+        return det_pairs
     current = det_pairs
+    pos, label, res = _pair_positions(n, X, owner, current)
+    best, best_q = current, (int(current.shape[0]), -float(np.sum(res**2)))
     for _ in range(4):
-        if current.shape[0] == 0:
-            break
-        # Leave out the worst-fitting pair, one at a time, until every pair fits the map.
         fitting = current
-        pos, label, res = _pair_positions(n, X, owner, fitting)
         drops = 0
         while fitting.shape[0] and res.max() > epsilon:
-            if drops < _MAX_SINGLE_DROPS:
+            misfit = res > epsilon
+            if drops < _MAX_SINGLE_DROPS and int(misfit.sum()) <= _MAX_SINGLE_MISFITS:
                 keep = np.ones(fitting.shape[0], dtype=bool)
                 keep[int(np.argmax(res))] = False
             else:
-                keep = res <= epsilon
+                keep = ~misfit
             fitting = fitting[keep]
             drops += 1
             pos, label, res = _pair_positions(n, X, owner, fitting)
         new = _pairs_from_map(X, owner, pos, label, epsilon)
         if new.shape == current.shape and np.array_equal(new, current):
             break
-        q = quality(new)
+        if new.shape[0] == 0:
+            break
+        pos, label, res = _pair_positions(n, X, owner, new)
+        q = (int(new.shape[0]), -float(np.sum(res**2)))
         if q > best_q:
             best, best_q = new, q
         current = new
     return best
 
 
-def _ssr(n: int, X: FloatArray, owner: IntArray, pairs: IntArray) -> tuple[float, float]:
+def _map_cost(
+    n: int,
+    X: FloatArray,
+    owner: IntArray,
+    pairs: IntArray,
+    epsilon: float,
+    sensing_range: float | None,
+    cache: _MapCache | None = None,
+) -> tuple[tuple[int, float], FloatArray]:
+    """How badly an identification disagrees with its own least-squares map.
+
+    Returns ``(bad, ssr)`` -- ``bad`` counts the pairs that do not fit the map within epsilon plus
+    the robot pairs the map puts within ``sensing_range - epsilon`` that are not a pair; ``ssr``
+    the sum of squared residuals -- and each pair's badness (residual, metres, plus ``sensing_range``
+    for each missing link of its robots) to rank the pairs worth swapping.
+    """
     if pairs.shape[0] == 0:
-        return 0.0, 0.0
-    _, _, res = _pair_positions(n, X, owner, pairs)
-    return float(np.sum(res**2)), float(res.max())
+        return (0, 0.0), np.zeros(0)
+    pos, label, res = _pair_positions(n, X, owner, pairs, cache)
+    bad = int((res > epsilon).sum())
+    rank = res.copy()
+    if sensing_range is not None:
+        close = cKDTree(pos).query_pairs(max(sensing_range - epsilon, 0.0), output_type="ndarray")
+        if close.shape[0]:
+            close = close[label[close[:, 0]] == label[close[:, 1]]]
+            rp = np.sort(owner[pairs], axis=1)
+            have = np.unique(rp[:, 0] * n + rp[:, 1])
+            want = np.sort(close, axis=1)
+            wk = want[:, 0] * n + want[:, 1]
+            missing = want[~np.isin(wk, have)]
+            bad += int(missing.shape[0])
+            if missing.shape[0]:
+                lonely = np.bincount(missing.ravel(), minlength=n)
+                rank = rank + sensing_range * (lonely[rp[:, 0]] + lonely[rp[:, 1]])
+    return (bad, float(np.sum(res**2))), rank
 
 
 def _swap_search(
@@ -467,47 +569,47 @@ def _swap_search(
     det_pairs: IntArray,
     edges: IntArray,
     epsilon: float,
+    sensing_range: float | None,
 ) -> IntArray:
     """Swap two pairs for the other two Eq. (9) candidates among their four detections.
 
     Two near-parallel robot pairs (a parallelogram) can be matched crosswise: both matchings pair
-    the same four detections and meet Eq. (9). While some pair does not fit the least-squares map
-    within epsilon, try the swaps that involve the worst-fitting pairs and keep the one that lowers
-    the sum of squared residuals most (beyond the paper).
+    the same four detections and meet Eq. (9). While the identification disagrees with its map
+    (``_map_cost``), try the swaps that involve the worst pairs and keep the one that lowers the
+    cost most (beyond the paper).
     """
     if det_pairs.shape[0] < 2 or edges.shape[0] == 0:
         return det_pairs
-    cand = {(int(a), int(b)) for a, b in edges}
-
-    def is_cand(a: int, b: int) -> bool:
-        return (min(a, b), max(a, b)) in cand
-
+    cost, rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range)
+    if cost[0] == 0:
+        return det_pairs
+    by_det: dict[int, list[int]] = {}
+    cand: set[tuple[int, int]] = set()
+    for a, b in edges.tolist():
+        cand.add((a, b))
+        by_det.setdefault(a, []).append(b)
+        by_det.setdefault(b, []).append(a)
+    budget = _SWAP_WORK // max(n, 1)
+    tried = 0
     current = det_pairs
-    ssr, worst = _ssr(n, X, owner, current)
     for _ in range(_MAX_SWAP_ROUNDS):
-        if worst <= epsilon:
+        if cost[0] == 0:
             break
-        _, _, res = _pair_positions(n, X, owner, current)
         mate = {}
-        for idx, (a, b) in enumerate(current):
-            mate[int(a)] = (int(b), idx)
-            mate[int(b)] = (int(a), idx)
-        by_edge: dict[int, list[int]] = {}
-        for a, b in cand:
-            by_edge.setdefault(a, []).append(b)
-            by_edge.setdefault(b, []).append(a)
-        best: tuple[float, IntArray] | None = None
-        tried = 0
-        for p in np.argsort(-res, kind="stable")[:_MAX_SWAP_PAIRS]:
-            if res[p] <= epsilon:
+        for idx, (a, b) in enumerate(current.tolist()):
+            mate[a] = (b, idx)
+            mate[b] = (a, idx)
+        best: tuple[tuple[int, float], IntArray, FloatArray] | None = None
+        for p in np.argsort(-rank, kind="stable")[:_MAX_SWAP_PAIRS].tolist():
+            if rank[p] <= epsilon:
                 break
             a, b = int(current[p, 0]), int(current[p, 1])
             for x, y in ((a, b), (b, a)):
-                for c in by_edge.get(x, []):
-                    if c not in mate or mate[c][1] == p:
+                for c in by_det.get(x, []):
+                    if c not in mate or mate[c][1] == p or tried >= budget:
                         continue
                     d, q = mate[c]
-                    if not is_cand(y, d) or owner[y] == owner[d]:
+                    if (min(y, d), max(y, d)) not in cand or owner[y] == owner[d]:
                         continue
                     trial = current.copy()
                     trial[p] = sorted((x, c))
@@ -516,14 +618,131 @@ def _swap_search(
                     if np.unique(rp, axis=0).shape[0] != rp.shape[0]:
                         continue
                     tried += 1
-                    t_ssr, _ = _ssr(n, X, owner, trial)
-                    if t_ssr < ssr and (best is None or t_ssr < best[0]):
-                        best = (t_ssr, trial)
+                    t_cost, t_rank = _map_cost(n, X, owner, trial, epsilon, sensing_range)
+                    if t_cost < cost and (best is None or t_cost < best[0]):
+                        best = (t_cost, trial, t_rank)
         if best is None:
             break
-        current = best[1][np.lexsort((best[1][:, 1], best[1][:, 0]))]
-        ssr, worst = _ssr(n, X, owner, current)
-    return current
+        cost, current, rank = best
+    return current[np.lexsort((current[:, 1], current[:, 0]))]
+
+
+def _bridges(n: int, ri: IntArray, rk: IntArray) -> NDArray[np.bool_]:
+    """Which edges (ri[e], rk[e]) of an undirected graph on n nodes are bridges (Tarjan)."""
+    m = ri.shape[0]
+    adj: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+    for e, (u, v) in enumerate(zip(ri.tolist(), rk.tolist(), strict=True)):
+        adj[u].append((v, e))
+        adj[v].append((u, e))
+    disc = [-1] * n
+    low = [0] * n
+    bridge = np.zeros(m, dtype=bool)
+    t = 0
+    for root in range(n):
+        if disc[root] >= 0:
+            continue
+        disc[root] = low[root] = t
+        t += 1
+        stack = [(root, -1, 0)]
+        while stack:
+            u, pe, i = stack[-1]
+            if i < len(adj[u]):
+                stack[-1] = (u, pe, i + 1)
+                v, e = adj[u][i]
+                if e == pe:
+                    continue
+                if disc[v] < 0:
+                    disc[v] = low[v] = t
+                    t += 1
+                    stack.append((v, e, 0))
+                else:
+                    low[u] = min(low[u], disc[v])
+            else:
+                stack.pop()
+                if stack:
+                    p = stack[-1][0]
+                    low[p] = min(low[p], low[u])
+                    if low[u] > disc[p]:
+                        bridge[pe] = True
+    return bridge
+
+
+def _ambiguous(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    det_pairs: IntArray,
+    cand: IntArray,
+    epsilon: float,
+    sensing_range: float | None,
+    cache: _MapCache | None = None,
+) -> NDArray[np.bool_]:
+    """Pairs (mask) that a crosswise swap turns into another identification just as consistent.
+
+    When two near-parallel robot pairs can be matched either way and both maps fit every
+    measurement with sums of squared residuals within (epsilon / 4)^2 of each other, the reports
+    cannot tell the two apart: both pairs are ambiguous. A swap can only fit when removing its two
+    pairs cuts the pair graph (else the rest of the graph holds the robots where they are, at least
+    the robots' separation away from where the new pairs would put them): swaps of two bridges are
+    all tried, the others within a budget of least-squares solves.
+    """
+    n_pairs = det_pairs.shape[0]
+    amb = np.zeros(n_pairs, dtype=bool)
+    n_det = X.shape[0]
+    if n_pairs < 2 or cand.shape[0] == 0:
+        return amb
+    cost, _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)
+    if cost[0] != 0:
+        return amb
+    rp = np.sort(owner[det_pairs], axis=1)
+    # A swap fits only if each new pair joins two pieces that removing p and q separates: p and q
+    # both bridges, or (neither a bridge) together a cut of the graph (tried within a budget). A
+    # bridge with a non-bridge cannot: the non-bridge lies inside one piece, so does a new pair.
+    bridge = _bridges(n, rp[:, 0], rp[:, 1])
+    budget = _AMBIGUITY_WORK // max(n, 1)
+    mate = np.full(n_det, -1, dtype=np.int64)
+    pidx = np.full(n_det, -1, dtype=np.int64)
+    mate[det_pairs[:, 0]], mate[det_pairs[:, 1]] = det_pairs[:, 1], det_pairs[:, 0]
+    pidx[det_pairs[:, 0]] = pidx[det_pairs[:, 1]] = np.arange(n_pairs)
+    active = np.ones(n_pairs, dtype=bool) if budget > 0 else bridge
+    # Every swap: pair p = (x, y), pair q = (c, d), candidates (x, c) and (y, d).
+    rows = det_pairs[active].ravel()
+    width = cand.shape[1]
+    x = np.repeat(rows, width)
+    c = cand[rows].ravel()
+    ok = c >= 0
+    x, c = x[ok], c[ok]
+    ok = mate[c] >= 0
+    x, c = x[ok], c[ok]
+    p, q = pidx[x], pidx[c]
+    ok = (p < q) & active[q] & (bridge[p] == bridge[q])
+    x, c, p, q = x[ok], c[ok], p[ok], q[ok]
+    y, d = mate[x], mate[c]
+    is_edge = (cand[y] == d[:, None]).any(axis=1) | (cand[d] == y[:, None]).any(axis=1)
+    ok = is_edge & (owner[y] != owner[d])
+    x, c, y, d, p, q = x[ok], c[ok], y[ok], d[ok], p[ok], q[ok]
+    if x.shape[0] == 0:
+        return amb
+    rkey = rp[:, 0] * n + rp[:, 1]
+    n1 = np.sort(np.column_stack([owner[x], owner[c]]), axis=1)
+    n2 = np.sort(np.column_stack([owner[y], owner[d]]), axis=1)
+    k1, k2 = n1[:, 0] * n + n1[:, 1], n2[:, 0] * n + n2[:, 1]
+    ok = ~np.isin(k1, rkey) & ~np.isin(k2, rkey) & (k1 != k2)
+    x, c, y, d, p, q = x[ok], c[ok], y[ok], d[ok], p[ok], q[ok]
+    if x.shape[0] == 0:
+        return amb
+    both = bridge[p] & bridge[q]
+    order = np.argsort(~both, kind="stable")
+    for j, s_idx in enumerate(order.tolist()):
+        if not both[s_idx] and j >= budget:
+            break
+        trial = det_pairs.copy()
+        trial[p[s_idx]] = sorted((int(x[s_idx]), int(c[s_idx])))
+        trial[q[s_idx]] = sorted((int(y[s_idx]), int(d[s_idx])))
+        t_cost, _ = _map_cost(n, X, owner, trial, epsilon, sensing_range)
+        if t_cost[0] == 0 and t_cost[1] < cost[1] + (epsilon / 4.0) ** 2:
+            amb[p[s_idx]] = amb[q[s_idx]] = True
+    return amb
 
 
 def positions_to_json(
