@@ -274,3 +274,40 @@ def test_random_fleet_spacing():
     np.fill_diagonal(d, np.inf)
     assert d.min() >= 1.5 - 1e-12
     assert d.min(axis=1).max() <= 3.0 + 1e-12
+
+
+def test_ambiguous_parallel_pairs_are_left_unidentified():
+    # Two far-apart pairs with the same relative position: 0-1 and 2-3 could be 0-3 and 2-1.
+    p_world = np.array([[0.0, 0.0], [2.0, 0.0], [30.0, 0.0], [32.0, 0.0]])
+    loc = localize(simulate_reports(p_world))
+    assert loc.pairs.shape[0] == 0
+    assert set(loc.unidentified) == {(0, 0), (1, 0), (2, 0), (3, 0)}
+    assert not loc.ready and set(loc.must_search) == {0, 1, 2, 3}
+
+
+@pytest.mark.parametrize("identification", ["auto", "paper", "consistent"])
+def test_every_identification_is_exact_without_noise(identification):
+    p_world = random_fleet(30, rng=6)
+    loc = localize(simulate_reports(p_world), identification=identification)
+    assert loc.identification in ("paper", "consistent")
+    for i, got in enumerate(loc.neighbor_ids):
+        assert list(got) == truth_ids(p_world, i)
+
+
+def test_auto_falls_back_to_consistent_when_the_paper_check_fails():
+    # Seeds where Algorithm 2 alone pairs wrongly at the paper's noise: auto must not keep it.
+    fell_back = 0
+    for seed in range(15):
+        p_world = random_fleet(15, rng=seed)
+        reps = simulate_reports(p_world, rng=seed + 1, **PAPER_NOISE)
+        paper = localize(reps, identification="paper")
+        wrong = any(
+            k not in (-1, t)
+            for i, got in enumerate(paper.neighbor_ids)
+            for k, t in zip(got, truth_ids(p_world, i), strict=True)
+        )
+        auto = localize(reps)
+        if wrong:
+            assert auto.identification == "consistent"
+            fell_back += 1
+    assert fell_back > 0
