@@ -46,6 +46,13 @@ class VisionParams:
         Threshold of the two-sided rank (0.62: chosen on a tuning run of the vision benchmark with
         a seed other than the one reported; false groups of distractors and lower bodies stayed
         below 0.61, NAOs mostly above 0.75).
+    explain_away : bool
+        Beyond the paper: after the NAOs of an image are found, the pixels their placed masks
+        explain are taken away and the rest is segmented and searched once more, so that a NAO
+        partly hidden behind a nearer one (their tuples merged in the image) can be found.
+    explain_threshold : float
+        The rank a detection of that second round must reach (stricter than ``score_threshold``:
+        what is left over is more often fragments).
     side_width_ratio : float or None
         Side rule r_w = w_f / w_i of Section 5.2.2(i): with a value (the paper's is 0.225) a 2-tuple
         group is a "side" candidate only when narrower than this fraction of the image width. Off
@@ -70,6 +77,8 @@ class VisionParams:
     lambda_threshold: float = 0.6
     two_sided: bool = True
     score_threshold: float = 0.62
+    explain_away: bool = True
+    explain_threshold: float = 0.7
     side_width_ratio: float | None = None
     centre_fraction: float = 0.5
     scale_min: float = 0.01

@@ -31,7 +31,14 @@ from fleetform.errors import InputError
 from fleetform.vision._image import check_image
 from fleetform.vision._mbase import MBase, default_mbase
 from fleetform.vision._params import VisionParams
-from fleetform.vision._segment import Segmentation, TupleGroup, group_image, segment, tuple_groups
+from fleetform.vision._segment import (
+    Segmentation,
+    TupleGroup,
+    group_image,
+    segment,
+    tuple_groups,
+    tuples_of,
+)
 
 if TYPE_CHECKING:
     from fleetform.vision._distance import DistanceModel
@@ -74,7 +81,8 @@ class Detection:
     mask_index : int
         Index of the matched mask in the M-base.
     members : tuple of int
-        Tuples of the group (indices into the segmentation, largest tuple first).
+        Tuples of the group (indices into the segmentation of the round that found it: the image's,
+        or for a NAO found after explaining away, the residual's).
     distance_m : float or None
         Distance from the D-base (Eq. 6), metres, when a distance model was given.
     """
@@ -421,28 +429,70 @@ class Recognizer:
         ``masks`` restricts the M-base to some of its masks (the D-base calibration uses this to
         take the scale of the true orientation's mask).
         """
+        found = self._pass(seg, method, prune, masks, [], 0.0)
+        if found and masks is None and self.params.explain_away:
+            # Beyond the paper: take away the pixels the NAOs found explain and look again, so a
+            # NAO partly hidden behind a nearer one (their tuples merged) can still be found.
+            residual = seg.binary.copy()
+            for grp, m in found:
+                x, y = grp.box[0] + m.offset[0], grp.box[1] + m.offset[1]
+                f = self._resized(m.mask, self._scale_index(m.scale))[0]
+                h, w = f.shape
+                region = residual[y : y + h, x : x + w]
+                region[f > 0] = 0
+            seg2 = tuples_of(residual, self.params)
+            # Groups of tuples the first round saw unchanged were judged there already.
+            old = {tuple(int(v) for v in row) for row in seg.stats}
+            new = {i for i, row in enumerate(seg2.stats) if tuple(int(v) for v in row) not in old}
+            if new:
+                found += self._pass(
+                    seg2, method, prune, None, list(found), self.params.explain_threshold, new
+                )
+        return [self._detection(grp, m, back) for grp, m in found]
+
+    def _scale_index(self, scale: float) -> int:
+        return int(np.argmin(np.abs(self._scales - scale)))
+
+    def _pass(
+        self,
+        seg: Segmentation,
+        method: Method,
+        prune: bool,
+        masks: tuple[int, ...] | None,
+        prior: list[tuple[TupleGroup, _Match]],
+        min_score: float,
+        new: set[int] | None = None,
+    ) -> list[tuple[TupleGroup, _Match]]:
+        """One round of Algorithm 1 and the greedy selection; ``prior`` NAOs block their area;
+        detections must also rank at least ``min_score``; with ``new``, only groups holding one of
+        those tuples take part."""
         groups = self.groups(seg, prune=prune)
+        if new is not None:
+            groups = [g for g in groups if new.intersection(g.members)]
+        if prior:
+            boxes = [_placed(g, m) for g, m in prior]
+            groups = [g for g in groups if not _blocked(g, boxes)]
         if method == "fast" and masks is None:
-            return self._lazy_greedy(seg, groups, back)
+            return self._lazy_greedy(seg, groups, min_score)
         match = self._match_fast if method == "fast" else self._match_paper
         cands: list[tuple[float, int, TupleGroup, _Match]] = []
         for gi, grp in enumerate(groups):
             m = match(group_image(seg, grp), masks)
-            if m is not None and m.ok:
+            if m is not None and m.ok and m.score >= min_score:
                 cands.append((m.score, gi, grp, m))
         cands.sort(key=lambda t: (-t[0], t[1]))
         taken: list[TupleGroup] = []
-        out: list[Detection] = []
+        out: list[tuple[TupleGroup, _Match]] = []
         for _, _, grp, m in cands:
             if _conflicts(grp, taken):
                 continue
             taken.append(grp)
-            out.append(self._detection(grp, m, back))
+            out.append((grp, m))
         return out
 
     def _lazy_greedy(
-        self, seg: Segmentation, groups: list[TupleGroup], back: float
-    ) -> list[Detection]:
+        self, seg: Segmentation, groups: list[TupleGroup], min_score: float = 0.0
+    ) -> list[tuple[TupleGroup, _Match]]:
         """The fast method's selection: coarse ranks for every (group, mask), exact checks only
         where they can change the outcome.
 
@@ -456,11 +506,15 @@ class Recognizer:
         order = sorted(range(len(groups)), key=lambda i: (-prio[i], i))
         exact: dict[int, _Match | None] = {}
         taken: list[TupleGroup] = []
-        out: list[Detection] = []
+        out: list[tuple[TupleGroup, _Match]] = []
         while True:
             free = [i for i in order if not _conflicts(groups[i], taken)]
             pending = [i for i in free if i not in exact and prio[i] >= COARSE_FLOOR]
-            done = [(m.score, -i, i) for i in free if (m := exact.get(i)) is not None and m.ok]
+            done = [
+                (m.score, -i, i)
+                for i in free
+                if (m := exact.get(i)) is not None and m.ok and m.score >= min_score
+            ]
             best = max(done) if done else None
             if pending and (best is None or prio[pending[0]] + COARSE_MARGIN >= best[0]):
                 i = pending[0]
@@ -474,7 +528,7 @@ class Recognizer:
             m_best = exact[i]
             assert m_best is not None
             taken.append(groups[i])
-            out.append(self._detection(groups[i], m_best, back))
+            out.append((groups[i], m_best))
 
     def _detection(self, grp: TupleGroup, m: _Match, back: float) -> Detection:
         gx, gy = grp.box[0], grp.box[1]
@@ -515,6 +569,20 @@ def _below(inner: tuple[int, int, int, int], outer: tuple[int, int, int, int]) -
     cx, cy = inner[0] + inner[2] / 2.0, inner[1] + inner[3] / 2.0
     x, y, w, h = outer
     return x <= cx <= x + w and y + h <= cy <= y + h + BODY_BELOW * h
+
+
+def _placed(grp: TupleGroup, m: _Match) -> tuple[int, int, int, int]:
+    return grp.box[0] + m.offset[0], grp.box[1] + m.offset[1], m.dims[0], m.dims[1]
+
+
+def _blocked(grp: TupleGroup, boxes: list[tuple[int, int, int, int]]) -> bool:
+    """A group of the second round is not a new NAO when its centre lies on a NAO already found
+    (what is left of its head and shoulders) or under it (its lower body)."""
+    cx, cy = grp.box[0] + grp.box[2] / 2.0, grp.box[1] + grp.box[3] / 2.0
+    for x, y, w, h in boxes:
+        if x <= cx <= x + w and y <= cy <= y + h + BODY_BELOW * h:
+            return True
+    return False
 
 
 def _conflicts(grp: TupleGroup, taken: list[TupleGroup]) -> bool:

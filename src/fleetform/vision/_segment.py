@@ -87,6 +87,15 @@ def segment(image: NDArray[np.uint8], params: VisionParams | None = None) -> Seg
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (km, km))
         binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
         binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)
+    return tuples_of(np.asarray(binary, dtype=np.uint8), p)
+
+
+def tuples_of(binary: NDArray[np.uint8], params: VisionParams | None = None) -> Segmentation:
+    """The tuples of a binary image (255 = orange): connected components, tiny blobs dropped."""
+    import cv2
+
+    p = params or VisionParams()
+    h, w = binary.shape[:2]
     n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
     stats = stats[1:].astype(np.int64)
     ids = np.arange(1, n, dtype=np.int64)
