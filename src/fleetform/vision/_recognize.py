@@ -441,13 +441,9 @@ class Recognizer:
                 region = residual[y : y + h, x : x + w]
                 region[f > 0] = 0
             seg2 = tuples_of(residual, self.params)
-            # Groups of tuples the first round saw unchanged were judged there already.
-            old = {tuple(int(v) for v in row) for row in seg.stats}
-            new = {i for i, row in enumerate(seg2.stats) if tuple(int(v) for v in row) not in old}
-            if new:
-                found += self._pass(
-                    seg2, method, prune, None, list(found), self.params.explain_threshold, new
-                )
+            found += self._pass(
+                seg2, method, prune, None, list(found), self.params.explain_threshold
+            )
         return [self._detection(grp, m, back) for grp, m in found]
 
     def _scale_index(self, scale: float) -> int:
