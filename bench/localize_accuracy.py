@@ -86,13 +86,15 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
         )
 
 
-def timing_table(sizes: list[int]) -> None:
+def timing_table(sizes: list[int], noisy_max: int) -> None:
     print("\n## time to localize (best of 2 runs after one warm-up, default settings, lsq)")
     print("| N | noise | detections | seconds | identification used | detections right | ready |")
     print("|---|---|---|---|---|---|---|")
     for n in sizes:
         p_world = random_fleet(n, rng=1)
         for noise, compass in ((0.0, 0.0), (NOISE, COMPASS_DEG)):
+            if noise and n > noisy_max:
+                continue
             reps = simulate_reports(
                 p_world, position_noise=noise, orientation_noise_deg=compass, rng=2
             )
@@ -123,12 +125,15 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[3, 10, 15])
     ap.add_argument("--timing-sizes", type=int, nargs="+", default=[100, 1000, 10000])
     ap.add_argument("--paper", action="store_true", help="Also run identification='paper'.")
+    ap.add_argument(
+        "--noisy-timing-max", type=int, default=1000, help="Largest fleet timed with noise."
+    )
     args = ap.parse_args()
     print(f"# localize benchmark ({platform.machine()}, Python {platform.python_version()})")
     accuracy_table(args.fleets, args.sizes, "auto")
     if args.paper:
         accuracy_table(args.fleets, args.sizes, "paper")
-    timing_table(args.timing_sizes)
+    timing_table(args.timing_sizes, args.noisy_timing_max)
 
 
 if __name__ == "__main__":
