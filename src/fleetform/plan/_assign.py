@@ -27,7 +27,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import cdist
 
-from fleetform.plan._verify import SegmentIndex
+from fleetform.plan._verify import SegmentIndex, _properly_cross
 
 log = logging.getLogger(__name__)
 
@@ -177,6 +177,12 @@ def _multilevel(starts: FloatArray, slots: FloatArray) -> IntArray:
         out[a] = b[assign_min_length(starts[a], slots[b])]
     a, b = c_start[-1], c_slot[-1]
     out[a] = b[assign_min_length(starts[a], slots[b])]
+    # Exact re-solves on windows of this level: they repair what matching whole clusters got
+    # wrong, at this level's scale, before the finer level inherits it. Three partitions (by goal,
+    # by start, by midpoint) so that neighbours share a window in at least one pass.
+    _resolve_windows(starts, slots, out, slots[out])
+    _resolve_windows(starts, slots, out, starts)
+    _resolve_windows(starts, slots, out, 0.5 * (starts + slots[out]))
     return out
 
 
@@ -216,10 +222,27 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
         cuts = np.flatnonzero(np.diff(lab)) + 1
         for idx in np.split(involved, cuts):
             if idx.size > _FAST_EXACT_MAX:
-                # Too large for one exact solve: Lemma 1 swaps on its pairs this round.
+                # Too large for one exact solve: exact solves on windows of it, by midpoint.
+                mid = 0.5 * (starts[idx] + slots[assignment[idx]])
+                for part in _clusters(mid, _FAST_WINDOW):
+                    sub = idx[part]
+                    held = assignment[sub]
+                    assignment[sub] = held[assign_min_length(starts[sub], slots[held])]
+                # Pairs split between two windows and still crossing: Lemma 1 swaps, disjoint,
+                # so the total falls this round even if no window could help.
+                inside = pairs[np.isin(pairs[:, 0], idx)]
+                g = slots[assignment]
+                still = inside[
+                    _properly_cross(
+                        starts[inside[:, 0]],
+                        g[inside[:, 0]],
+                        starts[inside[:, 1]],
+                        g[inside[:, 1]],
+                        0.0,
+                    )
+                ]
                 used = np.zeros(m, dtype=bool)
-                inside = np.isin(pairs[:, 0], idx)
-                for i, j in pairs[inside]:
+                for i, j in still.tolist():
                     if not (used[i] or used[j]):
                         assignment[i], assignment[j] = assignment[j], assignment[i]
                         used[i] = used[j] = True
@@ -234,11 +257,5 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
 def assign_fast(starts: FloatArray, slots: FloatArray) -> IntArray:
     """Near-minimum total distance in O(M log M)-like time; no two segments properly cross."""
     assignment = _multilevel(starts, slots)
-    if len(starts) > _FAST_EXACT_MAX:
-        # Three partitions into windows (by goal, by start, by midpoint) so that every pair of
-        # neighbours shares a window in at least one pass.
-        _resolve_windows(starts, slots, assignment, slots[assignment])
-        _resolve_windows(starts, slots, assignment, starts)
-        _resolve_windows(starts, slots, assignment, 0.5 * (starts + slots[assignment]))
     uncross(starts, slots, assignment)
     return assignment

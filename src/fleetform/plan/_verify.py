@@ -162,7 +162,9 @@ class SegmentIndex:
         """Give the segments ``changed`` new goals (rows of ``goals`` for all segments)."""
         changed = np.asarray(changed, dtype=np.intp)
         self.goals[changed] = goals[changed]
-        keep = ~np.isin(self.seg, changed)
+        mark = np.zeros(self.n, dtype=bool)
+        mark[changed] = True
+        keep = ~mark[self.seg]
         seg, key = self._raster(changed)
         self.seg = np.concatenate([self.seg[keep], seg])
         self.key = np.concatenate([self.key[keep], key])
@@ -175,7 +177,11 @@ class SegmentIndex:
         seg, key = self.seg, self.key
         if changed is not None:
             changed = np.asarray(changed, dtype=np.intp)
-            hot = np.isin(key, key[np.isin(seg, changed)])
+            mark = np.zeros(self.n, dtype=bool)
+            mark[changed] = True
+            hot_cells = np.zeros(int(key.max(initial=0)) + 1, dtype=bool)
+            hot_cells[key[mark[seg]]] = True
+            hot = hot_cells[key]
             seg, key = seg[hot], key[hot]
         i, j = _pairs_sharing_cells(seg, key, self.n)
         if changed is not None and i.size:
