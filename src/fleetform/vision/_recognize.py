@@ -440,10 +440,15 @@ class Recognizer:
                 h, w = f.shape
                 region = residual[y : y + h, x : x + w]
                 region[f > 0] = 0
+            residual = _open(residual, self.params.morph_ksize)
             seg2 = tuples_of(residual, self.params)
-            found += self._pass(
-                seg2, method, prune, None, list(found), self.params.explain_threshold
-            )
+            # A second round can only change anything where the residual has tuples the first round
+            # did not have (opening is idempotent: untouched tuples stay exactly as they were).
+            old = {tuple(int(v) for v in row) for row in seg.stats}
+            if any(tuple(int(v) for v in row) not in old for row in seg2.stats):
+                found += self._pass(
+                    seg2, method, prune, None, list(found), self.params.explain_threshold
+                )
         return [self._detection(grp, m, back) for grp, m in found]
 
     def _scale_index(self, scale: float) -> int:
@@ -565,6 +570,16 @@ def _below(inner: tuple[int, int, int, int], outer: tuple[int, int, int, int]) -
     cx, cy = inner[0] + inner[2] / 2.0, inner[1] + inner[3] / 2.0
     x, y, w, h = outer
     return x <= cx <= x + w and y + h <= cy <= y + h + BODY_BELOW * h
+
+
+def _open(binary: NDArray[np.uint8], ksize: int) -> NDArray[np.uint8]:
+    """The segmentation's opening, which also removes the thin slivers a placed mask leaves."""
+    import cv2
+
+    if ksize <= 1:
+        return binary
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (ksize, ksize))
+    return np.asarray(cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel), dtype=np.uint8)
 
 
 def _placed(grp: TupleGroup, m: _Match) -> tuple[int, int, int, int]:
