@@ -39,19 +39,22 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
     print(f"\n## identification={identification!r}, epsilon={DEFAULT_EPSILON} m, {n_fleets} fleets")
     print(
         "| N | fleets all right | detections right | wrong | unidentified | not ready "
-        "| chain median / p95 (m) | lsq median / p95 (m) | lsq p95 vs chain | used |"
+        "| chain median / p95 (m) | lsq median / p95 (m) | lsq p95 vs chain | used "
+        "| flagged (wrong) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         fleets_ok = dets = right = wrong = unident = not_ready = 0
         errs: dict[str, list[float]] = {"chain": [], "lsq": []}
         used: dict[str, int] = {}
+        flagged = flagged_wrong = 0
         for seed in range(n_fleets):
             p_world = random_fleet(n, rng=seed)
             reps = simulate_reports(
                 p_world, position_noise=NOISE, orientation_noise_deg=COMPASS_DEG, rng=10_000 + seed
             )
             fleet_ok = True
+            fleet_wrong = False
             for method in ("chain", "lsq"):
                 loc = localize(reps, method=method, identification=identification)
                 if method == "chain":
@@ -66,6 +69,10 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
                             else:
                                 wrong += 1
                                 fleet_ok = False
+                                fleet_wrong = True
+                    if loc.disagreements:
+                        flagged += 1
+                        flagged_wrong += fleet_wrong
                 used[loc.identification] = used.get(loc.identification, 0) + 1
                 if not loc.ready:
                     not_ready += method == "chain"
@@ -82,7 +89,8 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
             f"| {right}/{dets} ({100 * right / dets:.3f} %) | {wrong} | {unident} | {not_ready} "
             f"| {np.median(c):.3f} / {cp:.3f} | {np.median(q):.3f} / {qp:.3f} "
             f"| {100 * (cp - qp) / cp:.0f} % lower "
-            f"| {', '.join(f'{k} {v // 2}' for k, v in sorted(used.items()))} |"
+            f"| {', '.join(f'{k} {v // 2}' for k, v in sorted(used.items()))} "
+            f"| {flagged} ({flagged_wrong}) |"
         )
 
 

@@ -60,6 +60,7 @@ def test_round_trip(n, noisy, method):
     reps = simulate_reports(p_world, rng=100 + n, **(PAPER_NOISE if noisy else {}))
     loc = localize(reps, method=method)
     assert loc.ready and not loc.unidentified and not loc.must_search
+    assert loc.disagreements == 0
     for i, got in enumerate(loc.neighbor_ids):
         assert list(got) == truth_ids(p_world, i)
     ref = p_world - p_world[loc.common_frame_robot]

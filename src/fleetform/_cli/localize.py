@@ -26,6 +26,11 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
         shown = ", ".join(f"robot {i} neighbour {j}" for i, j in loc.unidentified[:10])
         more = " ..." if len(loc.unidentified) > 10 else ""
         lines.append(f"left unidentified: {shown}{more}")
+    if loc.disagreements:
+        lines.append(
+            f"WARNING: the identification disagrees with its map in {loc.disagreements} place(s); "
+            "some identities are likely wrong, search again"
+        )
     if not loc.ready:
         lines.append(f"NOT READY: robots {', '.join(map(str, loc.must_search))} must search again")
     return lines
@@ -42,6 +47,8 @@ def _result_json(loc: Any) -> dict[str, Any]:
         "unidentified": [list(v) for v in loc.unidentified],
         "must_search": list(loc.must_search),
         "components": [list(c) for c in loc.components],
+        "identification": loc.identification,
+        "disagreements": loc.disagreements,
     }
 
 

@@ -45,14 +45,11 @@ NOT_IDENTIFIED = "none"
 # Map check: pairs left out one by one before the rest that do not fit go at once.
 _MAX_SINGLE_DROPS = 50
 _MAX_SINGLE_MISFITS = 10
-_MAX_PRUNE_STEPS = 60
-# Map growth (a fallback when the matching and swaps leave the map inconsistent) up to this size.
-_MAX_GROWTH_ROBOTS = 60
 # Swap search: rounds, and worst-fitting pairs looked at per round.
 _MAX_SWAP_ROUNDS = 40
 _MAX_SWAP_PAIRS = 30
 # Swap trials in all (each a least-squares solve over N robots): this work / N.
-_SWAP_WORK = 200_000
+_SWAP_WORK = 100_000
 _AMBIGUITY_WORK = 5_000
 
 
@@ -87,6 +84,11 @@ class Localization:
         The common-frame method (``"lsq"`` or ``"chain"``) and neighbour-check used.
     epsilon : float
         Eq. (9) threshold used, metres.
+    disagreements : int
+        How far the identification is from agreeing with its own least-squares map: pairs that do
+        not fit within epsilon plus robots the map puts in each other's sight that did not see each
+        other. 0 normally; more means some identities are likely wrong (the searches could not make
+        the map agree) and the robots should search again.
     """
 
     ids: IntArray
@@ -100,6 +102,7 @@ class Localization:
     method: str
     identification: str
     epsilon: float
+    disagreements: int
     _positions: FloatArray = field(repr=False)
 
     @property
@@ -253,24 +256,13 @@ def localize(
         det_pairs = _refine(X, owner, n, det_pairs, epsilon)
         edges = edges_from(eq9[0])
         det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon, sensing_range)
-        if _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)[0][0] and (
-            n <= _MAX_GROWTH_ROBOTS
-        ):
-            grown = _grow(X, owner, n, edges, epsilon, sensing_range)
-            grown = _refine(X, owner, n, grown, epsilon)
-            grown = _swap_search(X, owner, n, grown, edges, epsilon, sensing_range)
-            c_old = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)[0]
-            c_new = _map_cost(n, X, owner, grown, epsilon, sensing_range, cache)[0]
-            if (c_new[0], -grown.shape[0], c_new[1]) < (c_old[0], -det_pairs.shape[0], c_old[1]):
-                det_pairs = grown
-    # Never guess: pairs that still disagree with the map are left out.
-    dropped = np.zeros(X.shape[0], dtype=bool)
-    if used == "consistent":
-        kept = _prune(X, owner, n, det_pairs, epsilon, sensing_range, cache)
-        dropped[det_pairs[~kept].ravel()] = True
-        det_pairs = det_pairs[kept]
+    disagreements = (
+        int(_map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)[0][0])
+        if det_pairs.shape[0]
+        else 0
+    )
     # Never guess: pairs that could be swapped crosswise with an equally consistent map are left out.
-    ambiguous_det = dropped
+    ambiguous_det = np.zeros(X.shape[0], dtype=bool)
     if used != "paper" or identification == "auto":
         cand = eq9[0] if eq9 is not None else np.zeros((0, 1), dtype=np.int64)
         amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache)
@@ -389,6 +381,7 @@ def localize(
         method=method,
         identification=used,
         epsilon=float(epsilon),
+        disagreements=disagreements,
         _positions=pos_common,
     )
 
@@ -653,103 +646,6 @@ def _swap_search(
             break
         cost, current, rank = best
     return current[np.lexsort((current[:, 1], current[:, 0]))]
-
-
-def _grow(
-    X: FloatArray,
-    owner: IntArray,
-    n: int,
-    edges: IntArray,
-    epsilon: float,
-    sensing_range: float | None,
-) -> IntArray:
-    """Build the map one robot at a time, each placed where it agrees best with everyone placed.
-
-    Start from the robot with the most detections. An Eq. (9) candidate between a placed robot i and
-    an unplaced robot k places k at p_i + (x_a - x_b) / 2; that placement scores +1 for every placed
-    robot m that k and m see each other as expected, -1 for each sighting that should be there (m
-    within ``sensing_range - epsilon``) and is not, and is refused when it lands on a placed robot.
-    The best placement is taken, ties to the smaller Eq. (9) error. Returns the pairs of the map
-    (``_pairs_from_map``). For small fleets (it looks at every candidate for every placement).
-    """
-    reach = np.inf if sensing_range is None else sensing_range - epsilon
-    counts = np.bincount(owner, minlength=n)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    pos = np.full((n, 2), np.nan)
-    placed = np.zeros(n, dtype=bool)
-    root = int(np.argmax(counts))
-    pos[root] = 0.0
-    placed[root] = True
-    ea = np.concatenate([edges[:, 0], edges[:, 1]])
-    eb = np.concatenate([edges[:, 1], edges[:, 0]])
-    err = np.hypot(*(X[ea] + X[eb]).T)
-
-    def sees(i: int, target: FloatArray) -> bool:
-        det = X[starts[i] : starts[i + 1]]
-        return bool(det.shape[0]) and float(np.min(np.hypot(*(det - target).T))) < epsilon
-
-    while not placed.all():
-        hyp = np.flatnonzero(placed[owner[ea]] & ~placed[owner[eb]])
-        if hyp.shape[0] == 0:
-            break
-        best: tuple[float, float, int] | None = None
-        for h in hyp.tolist():
-            i, k = int(owner[ea[h]]), int(owner[eb[h]])
-            q = pos[i] + 0.5 * (X[ea[h]] - X[eb[h]])
-            score = 0.0
-            for m in np.flatnonzero(placed).tolist():
-                gap = pos[m] - q
-                dist = float(np.hypot(gap[0], gap[1]))
-                if dist < epsilon:
-                    score = -np.inf
-                    break
-                if dist < reach:
-                    score += 1.0 if sees(k, gap) else -1.0
-                    score += 1.0 if sees(m, -gap) else -1.0
-            key = (score, -float(err[h]), -h)
-            if best is None or key > best:
-                best = key
-        assert best is not None
-        if best[0] == -np.inf:
-            break
-        h = -best[2]
-        k = int(owner[eb[h]])
-        pos[k] = pos[int(owner[ea[h]])] + 0.5 * (X[ea[h]] - X[eb[h]])
-        placed[k] = True
-    label = np.where(placed, 0, np.arange(n) + 1).astype(np.int64)
-    pos = np.where(placed[:, None], pos, 1e9 * (np.arange(n)[:, None] + 1))
-    return _pairs_from_map(X, owner, pos, label, epsilon)
-
-
-def _prune(
-    X: FloatArray,
-    owner: IntArray,
-    n: int,
-    det_pairs: IntArray,
-    epsilon: float,
-    sensing_range: float | None,
-    cache: _MapCache | None = None,
-) -> NDArray[np.bool_]:
-    """Mask of the pairs to keep: the worst pairs are left out until the rest agree with the map.
-
-    An identification the searches could not make consistent (a pair that does not fit, or robots
-    the map puts in each other's sight that did not see each other) is not trusted: its worst pairs
-    (``_map_cost``'s ranking) are dropped one at a time, or all at once beyond a few.
-    """
-    keep = np.ones(det_pairs.shape[0], dtype=bool)
-    for _ in range(_MAX_PRUNE_STEPS):
-        idx = np.flatnonzero(keep)
-        if idx.shape[0] == 0:
-            break
-        cost, rank = _map_cost(n, X, owner, det_pairs[idx], epsilon, sensing_range, cache)
-        if cost[0] == 0:
-            break
-        bad = rank > epsilon
-        if int(bad.sum()) > _MAX_SINGLE_MISFITS:
-            keep[idx[bad]] = False
-        else:
-            keep[idx[int(np.argmax(rank))]] = False
-    return keep
 
 
 def _bridges(n: int, ri: IntArray, rk: IntArray) -> NDArray[np.bool_]:
