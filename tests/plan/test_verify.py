@@ -70,11 +70,12 @@ def test_min_clearance_is_exact_for_staggered_schedules(n, seed):
     t0 = rng.uniform(0, 5, n)
     t1 = t0 + rng.uniform(1, 10, n)
     d, (i, j), _ = min_clearance(starts, goals, t0, t1)
-    assert d <= _sampled_min(starts, goals, t0, t1) + 1e-12
+    sampled = _sampled_min(starts, goals, t0, t1)
+    assert d <= sampled + 1e-12
     # the reported pair and value agree with the closed form, and sampling cannot beat it by much
     dd, _ = pair_min_distance(starts, goals, t0, t1, np.array([i]), np.array([j]))
     assert dd[0] == pytest.approx(d)
-    assert _sampled_min(starts, goals, t0, t1) - d < 0.05
+    assert sampled - d < 0.05
 
 
 def test_head_on_pair_is_caught_mid_motion():
