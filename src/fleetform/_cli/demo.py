@@ -34,4 +34,12 @@ def register(app: typer.Typer) -> None:
         for line in summary_lines(plan):
             typer.echo(f"  {line}")
         typer.echo(f"wrote {out / 'plan.json'} and {out / 'plan.png'}")
-        typer.echo("next: fleetform plan --help, fleetform --help for every stage")
+        typer.echo("where to go next:")
+        typer.echo(
+            "  fleetform montecarlo --paper --out mc        the paper's Monte-Carlo study (Fig. 15)"
+        )
+        typer.echo("  fleetform obstacles --robots 8 --obstacles 7 --out obs   Fig. 17")
+        typer.echo(
+            "  fleetform sim view --robots 3 --seed 1 --robot 0 -o frame.png   a NAO's camera"
+        )
+        typer.echo("  fleetform --help                             every stage")
