@@ -64,6 +64,16 @@ def timed(fn, repeat: int = 1):
     return best, out
 
 
+def print_row(n, what, t, rel, cr, cl) -> None:
+    rel_s = "" if rel is None or rel != rel else f"{rel:.5f}"
+    if "LSA time / fast" in what:
+        print(f"| {n} | {what} | **{t:.0f}x** | | | |", flush=True)
+        return
+    cr_s = "" if cr is None else str(cr)
+    cl_s = "" if cl is None else f"{cl:.3f}"
+    print(f"| {n} | {what} | {t:.6f} | {rel_s} | {cr_s} | {cl_s} |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -76,7 +86,10 @@ def main() -> None:
         f"# plan_scaling  {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  "
         f"{platform.machine()}, {platform.python_version()}, numpy {np.__version__}"
     )
-    rows = []
+    print("| N | what | seconds (best) | total / exact min | crossings | min clearance (m) |")
+    print("|---:|---|---:|---:|---:|---:|", flush=True)
+    rows: list[tuple] = []
+    printed = 0
     fast_times: dict[int, float] = {}
     for n in args.sizes:
         rng = np.random.default_rng(args.seed + n)
@@ -108,6 +121,8 @@ def main() -> None:
         for strategy in ("auto", "paper", "fast", "min-length", "min-squared"):
             if strategy in ("min-length", "min-squared") and n > EXACT_MAX:
                 continue
+            if strategy in ("paper", "fast") and n > 20000:
+                continue  # paper: millions of crossings to list; fast: the same as auto here
             if strategy == "auto" and n > EXACT_MAX:
                 strategy_label = "auto (-> fast)"
             else:
@@ -130,7 +145,9 @@ def main() -> None:
         z = np.zeros(n)
         t_ver, _ = timed(partial(_verify_only, p, slots[a], z))
         rows.append((n, "verification alone (fast plan)", t_ver, None, None, None))
-        print(f"  done N={n}", flush=True)
+        for row in rows[printed:]:
+            print_row(*row)
+        printed = len(rows)
 
     print()
     print("| N | what | seconds (best) | total / exact min | crossings | min clearance (m) |")
