@@ -67,7 +67,7 @@ def timed(fn, repeat: int = 1):
 def print_row(n, what, t, rel, cr, cl) -> None:
     rel_s = "" if rel is None or rel != rel else f"{rel:.5f}"
     if "LSA time / fast" in what:
-        print(f"| {n} | {what} | **{t:.0f}x** | | | |", flush=True)
+        print(f"| {n} | {what} | **{t:.3g}x** | | | |", flush=True)
         return
     cr_s = "" if cr is None else str(cr)
     cl_s = "" if cl is None else f"{cl:.3f}"
@@ -149,18 +149,6 @@ def main() -> None:
             print_row(*row)
         printed = len(rows)
 
-    print()
-    print("| N | what | seconds (best) | total / exact min | crossings | min clearance (m) |")
-    print("|---:|---|---:|---:|---:|---:|")
-    for n, what, t, rel, cr, cl in rows:
-        rel_s = "" if rel is None or rel != rel else f"{rel:.5f}"
-        if "LSA time / fast" in what:
-            print(f"| {n} | {what} | **{t:.0f}x** | | | |")
-            continue
-        print(
-            f"| {n} | {what} | {t:.6f} | {rel_s} | {'' if cr is None else cr} | "
-            f"{'' if cl is None else f'{cl:.3f}'} |"
-        )
     if 10000 in fast_times and 100000 in fast_times:
         print(
             f"\nfast(100,000) / fast(10,000) = {fast_times[100000] / fast_times[10000]:.2f} "
