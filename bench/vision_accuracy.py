@@ -319,6 +319,10 @@ def main() -> None:
         )
     unpr = sum(r["unpruned"] for r in rows)
     print(f"| tuple-group pruning changes no decision | {unpr} / {len(rows)} frames | all |")
+    print(
+        f"| most tuples in one frame (the pruning's safety cap: {rec.params.max_tuples}) |"
+        f" {max(r['tuples'] for r in rows)} | |"
+    )
 
 
 if __name__ == "__main__":

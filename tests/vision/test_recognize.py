@@ -107,3 +107,30 @@ def test_shipped_mbase_loads_into_a_recogniser() -> None:
     assert rec.mbase.count == 74
     with pytest.raises(InputError):
         rec.recognize(np.zeros((240, 320, 3), np.uint8), "other")  # type: ignore[arg-type]
+
+
+def test_pruning_drops_only_groups_no_mask_can_accept(synth_mbase: MBase, nao_image) -> None:  # type: ignore[no-untyped-def]
+    from fleetform.vision import segment
+    from fleetform.vision._segment import group_image
+
+    rec = Recognizer(synth_mbase)
+    rng = np.random.default_rng(5)
+    dropped = 0
+    for _ in range(6):
+        img = nao_image(
+            cx=float(rng.uniform(130, 190)),
+            top=float(rng.uniform(40, 90)),
+            scale=float(rng.uniform(0.45, 1.2)),
+            theta=float(rng.uniform(0, 90)),
+        )
+        for _ in range(int(rng.integers(2, 6))):  # orange clutter
+            x, y = int(rng.integers(60, 260)), int(rng.integers(0, 240))
+            cv2.circle(img, (x, y), int(rng.integers(3, 12)), ORANGE, -1)
+        seg = segment(img)
+        kept = {g.members for g in rec.groups(seg)}
+        for grp in rec.groups(seg, prune=False):
+            if grp.members not in kept:
+                dropped += 1
+                assert rec._match_paper(group_image(seg, grp)) is None
+        assert rec.recognize(img) == rec.recognize(img, prune=False)
+    assert dropped > 0

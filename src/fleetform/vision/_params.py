@@ -28,14 +28,15 @@ class VisionParams:
         is dropped (0.0003 is 23 px at 320 x 240, while the smallest NAO part at 1.45 m, a shoulder
         cap, covers about 150 px).
     max_tuples : int
-        Pruning rule: only the ``max_tuples`` largest tuples of the centre part form tuple groups.
-    link_gap : float
-        Pruning rule: the tuples of a group must be linked, two tuples being linked when the gap
-        between their boxes is at most this many times the taller one's height (a NAO's head band
-        and shoulder caps are about one cap height apart).
-    aspect_slack : float
-        Pruning rule: a tuple group's box aspect ratio (width / height) must lie within the M-base's
-        range of mask aspect ratios widened by this factor either way.
+        Safety cap of the pruning rule: only the ``max_tuples`` largest tuples of an image form
+        tuple groups (the work grows with the cube of the count). 40 never binds on the vision
+        benchmark; the rest of the pruning rule (see ``tuple_groups``) changes no decision.
+    link_gap : float or None
+        Optional lossy pruning (off by default): the tuples of a group must be linked, two
+        tuples being linked when the gap between their boxes is at most this many times the
+        taller one's height. Faster on cluttered frames, but it loses partly hidden NAOs.
+    aspect_limits : (float, float) or None
+        Optional lossy pruning (off by default): a group's box width / height must lie within.
     lambda_threshold : float
         Confidence threshold lambda_th (0.6 in the paper).
     two_sided : bool
@@ -71,9 +72,9 @@ class VisionParams:
     blur_ksize: int = 3
     morph_ksize: int = 3
     min_tuple_fraction: float = 0.0003
-    max_tuples: int = 10
-    aspect_slack: float = 1.3
-    link_gap: float = 1.5
+    max_tuples: int = 40
+    link_gap: float | None = None
+    aspect_limits: tuple[float, float] | None = None
     lambda_threshold: float = 0.6
     two_sided: bool = True
     score_threshold: float = 0.62
@@ -104,8 +105,6 @@ class VisionParams:
             raise InputError("VisionParams: need 0 < scale_min < scale_max and scale_step > 0")
         if self.max_tuples < 2:
             raise InputError(f"VisionParams.max_tuples: must be at least 2, got {self.max_tuples}")
-        if self.aspect_slack < 1.0:
-            raise InputError(f"VisionParams.aspect_slack: must be >= 1, got {self.aspect_slack}")
 
     def scales(self) -> list[float]:
         """The scale grid of Algorithm 1, [scale_min, scale_max] by scale_step."""

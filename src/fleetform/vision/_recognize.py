@@ -164,7 +164,13 @@ class Recognizer:
         self._htab = np.floor(shapes[:, 0:1] * self._scales[None, :] + 0.5).astype(np.int64)
         self._cache: dict[tuple[int, int], tuple[NDArray[np.uint8], int]] = {}
         self._cache_size = 12000
-        self._aspect = self.mbase.aspect_range()
+        # How many grid scales fit a box of each width / height, per mask (the scale rule's
+        # n_fit = min of the two, as the tables grow with the scale): (K, W + 1) and (K, H + 1).
+        iw, ih = self.mbase.image_size
+        self._nw = np.stack([np.searchsorted(r, np.arange(iw + 1), "right") for r in self._wtab])
+        self._nh = np.stack([np.searchsorted(r, np.arange(ih + 1), "right") for r in self._htab])
+        # Pixel counts of the resized masks, filled in as needed (-1: not yet known).
+        self._btab = np.full(self._wtab.shape, -1.0)
         # Each mask sampled on the coarse grid of its own box, for the fast method's coarse stage.
         self._kk = np.arange(self.mbase.count)
         self._grid = (np.arange(COARSE_GRID) + 0.5) / COARSE_GRID
@@ -195,10 +201,64 @@ class Recognizer:
         small = np.asarray(cv2.resize(img, (mw, mh), interpolation=cv2.INTER_AREA), np.uint8)
         return small, w / mw
 
-    def groups(self, seg: Segmentation, *, prune: bool = True) -> list[TupleGroup]:
+    def groups(
+        self, seg: Segmentation, *, prune: bool = True, min_score: float = 0.0
+    ) -> list[TupleGroup]:
+        """The tuple groups of ``seg``; with ``prune``, only those some mask could accept."""
         return tuple_groups(
-            seg, self.mbase.image_size[0], self.params, aspect_range=self._aspect, prune=prune
+            seg,
+            self.mbase.image_size[0],
+            self.params,
+            feasible=lambda boxes, counts: self.feasible(boxes, counts, min_score),
+            prune=prune,
         )
+
+    def feasible(
+        self, boxes: NDArray[np.int64], counts: NDArray[np.float64], min_score: float = 0.0
+    ) -> NDArray[np.bool_]:
+        """The pruning rule: True for the groups (boxes (G, 4), pixel counts (G,)) some mask
+        could accept (see ``pair_bound``)."""
+        return np.asarray(self.pair_bound(boxes, counts, min_score).any(axis=1))
+
+    def pair_bound(
+        self, boxes: NDArray[np.int64], counts: NDArray[np.float64], min_score: float = 0.0
+    ) -> NDArray[np.bool_]:
+        """Can mask k accept a group with this box and pixel count? (G, K) bool.
+
+        For every mask the scale rule fixes the resized mask f from the box alone, and the
+        correlation a of two 0/1 images is at most min(b, c) (b = f's pixel count, c = the group's).
+        A group is kept when for some mask that bound lets lambda = sqrt(a / b) reach
+        ``lambda_threshold`` and (``two_sided``) the rank a / sqrt(b c) reach ``score_threshold``
+        and ``min_score``; a dropped group could never be a detection, so dropping it changes no
+        decision of either method. The comparisons are those of ``_match_fast``'s skip test,
+        loosened by 1e-9 against rounding.
+        """
+        p = self.params
+        gw = np.clip(boxes[:, 2], 0, self._nw.shape[1] - 1)
+        gh = np.clip(boxes[:, 3], 0, self._nh.shape[1] - 1)
+        n = np.minimum(self._nw[:, gw], self._nh[:, gh]).T  # (G, K)
+        idx = np.maximum(n - 1, 0)
+        kk = self._kk[None, :]
+        ok = (n > 0) & (self._wtab[kk, idx] >= 1) & (self._htab[kk, idx] >= 1)
+        b = self._btab[kk, idx]
+        gi, ki = np.nonzero(ok & (b < 0))
+        if gi.size:
+            for k, i in {(int(k), int(i)) for k, i in zip(ki, idx[gi, ki], strict=True)}:
+                self._btab[k, i] = float(self._resized(k, i)[1])
+            b = self._btab[kk, idx]
+        c = counts.astype(np.float64)[:, None]
+        lo = np.minimum(b, c)
+        eps = 1e-9
+        th = p.lambda_threshold
+        ok &= b > 0
+        bs = np.where(ok, b, 1.0)
+        if p.two_sided:
+            rank = lo / np.sqrt(bs * np.maximum(c, 1e-300))
+            ok &= lo >= th * th * bs * (1.0 - eps)
+            ok &= rank >= max(p.score_threshold, min_score) - eps
+        else:
+            ok &= np.sqrt(lo / bs) >= max(th, min_score) - eps
+        return np.asarray(ok)
 
     def _rank(self, a: float, b: float, c: float) -> tuple[float, float, bool]:
         th = self.params.lambda_threshold
@@ -266,7 +326,9 @@ class Recognizer:
                     if self._wtab[k, n] >= 1 and self._htab[k, n] >= 1:
                         self._resized(k, n)
 
-    def _coarse(self, imgs: list[NDArray[np.float32]]) -> NDArray[np.float64]:
+    def _coarse(
+        self, imgs: list[NDArray[np.float32]], allowed: NDArray[np.bool_] | None = None
+    ) -> NDArray[np.float64]:
         """Approximate rank of every mask on every group, from coarse samples (one vectorised pass).
 
         Each mask, fitted to the group's box by the scale rule, is compared with the group on the
@@ -293,6 +355,8 @@ class Recognizer:
         lo = np.minimum(b_est, c[:, None])
         bound = lo / np.sqrt(np.maximum(b_est, 1e-9) * np.maximum(c, 1.0)[:, None])
         ok &= bound >= COARSE_FLOOR
+        if allowed is not None:
+            ok &= allowed  # the exact bound of ``pair_bound``: masks that cannot accept the group
         score = np.full((ng, self.mbase.count), -1.0)
         gi, ki = np.nonzero(ok)
         if gi.size == 0:
@@ -467,7 +531,7 @@ class Recognizer:
         """One round of Algorithm 1 and the greedy selection; ``prior`` NAOs block their area;
         detections must also rank at least ``min_score``; with ``new``, only groups holding one of
         those tuples take part."""
-        groups = self.groups(seg, prune=prune)
+        groups = self.groups(seg, prune=prune, min_score=min_score)
         if new is not None:
             groups = [g for g in groups if new.intersection(g.members)]
         if prior:
@@ -502,7 +566,12 @@ class Recognizer:
         coarse rank comes within ``COARSE_MARGIN`` of its exact rank.
         """
         imgs = [group_image(seg, grp) for grp in groups]
-        coarse = self._coarse(imgs)
+        allowed = None
+        if groups:
+            boxes = np.array([g.box for g in groups], dtype=np.int64)
+            counts = np.array([float(seg.stats[list(g.members), 4].sum()) for g in groups])
+            allowed = self.pair_bound(boxes, counts, min_score)
+        coarse = self._coarse(imgs, allowed)
         prio = [float(c.max()) for c in coarse]
         order = sorted(range(len(groups)), key=lambda i: (-prio[i], i))
         exact: dict[int, _Match | None] = {}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,19 +111,15 @@ def tuples_of(binary: NDArray[np.uint8], params: VisionParams | None = None) -> 
     )
 
 
-def _union_box(stats: NDArray[np.int64], members: tuple[int, ...]) -> tuple[int, int, int, int]:
-    s = stats[list(members)]
-    x0 = int(s[:, 0].min())
-    y0 = int(s[:, 1].min())
-    x1 = int((s[:, 0] + s[:, 2]).max())
-    y1 = int((s[:, 1] + s[:, 3]).max())
-    return x0, y0, x1 - x0, y1 - y0
-
-
 def in_centre_part(box: tuple[int, int, int, int], width: int, fraction: float) -> bool:
     """True when the centre of ``box`` lies in the middle ``fraction`` of an image's width."""
     cx = box[0] + box[2] / 2.0
     return abs(cx - width / 2.0) <= fraction * width / 2.0
+
+
+#: Decides which candidate groups can still be recognised: given their boxes (G, 4) and pixel
+#: counts (G,), returns a (G,) bool array (False only where no mask can reach the thresholds).
+Feasible = Callable[[NDArray[np.int64], NDArray[np.float64]], NDArray[np.bool_]]
 
 
 def tuple_groups(
@@ -130,47 +127,64 @@ def tuple_groups(
     width: int,
     params: VisionParams | None = None,
     *,
-    aspect_range: tuple[float, float] | None = None,
+    feasible: Feasible | None = None,
     prune: bool = True,
 ) -> list[TupleGroup]:
     """All candidate tuple groups of one image: every 3 tuples, and every 2 (a "side" posture; with
     ``params.side_width_ratio`` set, only those with r_w = box width / image width below it).
 
     Groups whose box centre lies outside the centre part are invalid (Section 3.1.3, remarks).
-    With ``prune`` (the default) three more rules keep the count small when noise makes many tuples:
-    only the ``params.max_tuples`` largest tuples take part; a group's tuples must be linked (each
-    close to another: the gap between two boxes at most ``params.link_gap`` times the taller one's
-    height, as a NAO's head band and shoulder caps are); and a group's box aspect ratio must lie
-    within ``aspect_range`` (the M-base's range of mask aspect ratios) widened by
-    ``params.aspect_slack``.
+    With ``prune`` (the default) the pruning rule drops groups that cannot change any decision:
+    those for which ``feasible`` (the recogniser's bound on the best rank any mask can reach on
+    the group, from the pixel counts alone) says no mask can reach the thresholds. A safety cap
+    bounds the work on pathological images: only the ``params.max_tuples`` largest tuples take
+    part (40 by default; the benchmark's frames have at most 20 tuples, so it never binds there).
 
     Returns the groups in a fixed order (by member indices, triples first).
     """
     p = params or VisionParams()
     n = seg.count
-    idx = list(range(min(n, p.max_tuples) if prune else n))
-    lo, hi = (0.0, np.inf)
-    if prune and aspect_range is not None:
-        lo, hi = aspect_range[0] / p.aspect_slack, aspect_range[1] * p.aspect_slack
+    m = min(n, p.max_tuples) if prune else n
     out: list[TupleGroup] = []
-    linked = _links(seg.stats[idx], p.link_gap) if prune else None
-    for size in (3, 2):
-        for members in itertools.combinations(idx, size):
-            if linked is not None and not _connected(members, linked):
-                continue
-            box = _union_box(seg.stats, members)
-            if not in_centre_part(box, width, p.centre_fraction):
-                continue
-            if (
-                size == 2
-                and p.side_width_ratio is not None
-                and box[2] / width >= p.side_width_ratio
-            ):
-                continue
-            aspect = box[2] / max(box[3], 1)
-            if not lo <= aspect <= hi:
-                continue
-            out.append(TupleGroup(members=members, box=box))
+    if m < 2:
+        return out
+    st = seg.stats
+    x0, y0 = st[:m, 0], st[:m, 1]
+    x1, y1 = x0 + st[:m, 2], y0 + st[:m, 3]
+    area = st[:m, 4].astype(np.float64)
+    combos = [
+        np.array(list(itertools.combinations(range(m), size)), dtype=np.int64).reshape(-1, size)
+        for size in (3, 2)
+    ]
+    mem = [c for c in combos if c.size]
+    for c in mem:
+        bx0, by0 = x0[c].min(axis=1), y0[c].min(axis=1)
+        bw, bh = x1[c].max(axis=1) - bx0, y1[c].max(axis=1) - by0
+        cx = bx0 + bw / 2.0
+        keep = np.abs(cx - width / 2.0) <= p.centre_fraction * width / 2.0
+        if c.shape[1] == 2 and p.side_width_ratio is not None:
+            keep &= bw / width < p.side_width_ratio
+        boxes = np.stack([bx0, by0, bw, bh], axis=1)
+        if prune and p.link_gap is not None:
+            linked = _links(st[:m], p.link_gap)
+            n_links = sum(
+                linked[c[:, i], c[:, j]].astype(np.int64)
+                for i, j in itertools.combinations(range(c.shape[1]), 2)
+            )
+            keep &= n_links >= c.shape[1] - 1
+        if prune and p.aspect_limits is not None:
+            aspect = bw / np.maximum(bh, 1)
+            keep &= (aspect >= p.aspect_limits[0]) & (aspect <= p.aspect_limits[1])
+        if prune and feasible is not None and keep.any():
+            sel = np.nonzero(keep)[0]
+            keep[sel] = feasible(boxes[sel], area[c[sel]].sum(axis=1))
+        for i in np.nonzero(keep)[0].tolist():
+            out.append(
+                TupleGroup(
+                    members=tuple(int(v) for v in c[i]),
+                    box=(int(boxes[i, 0]), int(boxes[i, 1]), int(boxes[i, 2]), int(boxes[i, 3])),
+                )
+            )
     return out
 
 
@@ -185,17 +199,11 @@ def _links(stats: NDArray[np.int64], gap: float) -> NDArray[np.bool_]:
     return np.asarray(np.maximum(gx, gy) <= gap * tall)
 
 
-def _connected(members: tuple[int, ...], linked: NDArray[np.bool_]) -> bool:
-    if len(members) == 2:
-        return bool(linked[members[0], members[1]])
-    a, b, c = members
-    n_links = int(linked[a, b]) + int(linked[a, c]) + int(linked[b, c])
-    return n_links >= 2
-
-
 def group_image(seg: Segmentation, group: TupleGroup) -> NDArray[np.float32]:
     """The tuple group g[x, y]: its box cut from the image, 1 on its member tuples, 0 elsewhere."""
     x, y, w, h = group.box
     lab = seg.labels[y : y + h, x : x + w]
-    ids = seg.label_ids[list(group.members)]
-    return np.isin(lab, ids).astype(np.float32)
+    hit = np.zeros(lab.shape, dtype=bool)
+    for i in group.members:
+        hit |= lab == seg.label_ids[i]
+    return hit.astype(np.float32)
