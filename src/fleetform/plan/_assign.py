@@ -47,7 +47,7 @@ _FAST_EXACT_MAX = 700
 # Members per cluster at each level of `assign_fast`.
 _FAST_CLUSTER = 8
 # Members per window in the exact re-solve passes of `assign_fast`.
-_FAST_WINDOW = 100
+_FAST_WINDOW = 64
 
 
 def _solve(cost: FloatArray) -> IntArray:
@@ -146,8 +146,9 @@ def _bisect(points: FloatArray, idx: IntArray, size: int, out: list[IntArray]) -
         return
     p = points[idx]
     c = p - p.mean(axis=0)
-    _, vecs = np.linalg.eigh(c.T @ c)
-    along = p @ vecs[:, 1]
+    sxx, syy, sxy = float(c[:, 0] @ c[:, 0]), float(c[:, 1] @ c[:, 1]), float(c[:, 0] @ c[:, 1])
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of a 2 x 2 covariance
+    along = p[:, 0] * np.cos(theta) + p[:, 1] * np.sin(theta)
     k = (q // 2) * size
     part = np.argpartition(along, k - 1)
     _bisect(points, idx[part[:k]], size, out)
