@@ -279,45 +279,48 @@ def min_clearance(
     n = len(starts)
     if n < 2:
         return math.inf, (-1, -1), 0.0
+    synchronised = bool(np.all(t0 == t0[0]) and np.all(t1 == t1[0]))
+
+    def exact(i: IntArray, j: IntArray) -> tuple[FloatArray, FloatArray]:
+        if synchronised:
+            # One schedule for all: the relative motion is a single linear piece.
+            d, u = _segment_origin_distance(starts[i] - starts[j], goals[i] - goals[j])
+            return d, t0[0] + u * (t1[0] - t0[0])
+        return pair_min_distance(starts, goals, t0, t1, i, j)
+
     if n <= _SMALL:
         i, j = _all_pairs(n)
-    else:
-        d0, _ = cKDTree(starts).query(starts, k=2)
-        bound = float(d0[:, 1].min())
-        t_end = float(t1.max(initial=0.0))
-        dur = t1 - t0
-        speed = np.where(dur > 0, np.hypot(*(goals - starts).T) / np.where(dur > 0, dur, 1.0), 0.0)
-        vmax = float(speed.max(initial=0.0))
-        if vmax == 0.0 or t_end <= 0.0:
-            slices = np.array([0.0])
-            reach = bound
-        else:
-            # Each slice lets two robots close at most 2 * vmax * (half a slice) = reach - bound.
-            k = int(min(max(math.ceil(vmax * t_end / max(bound, 1e-9)), 1), _MAX_SLICES))
-            slices = (np.arange(k) + 0.5) * (t_end / k)
-            reach = bound + vmax * t_end / k
-        keys: list[NDArray[np.int64]] = []
-        for t in slices:
-            pairs = cKDTree(_positions(starts, goals, t0, t1, t)).query_pairs(
-                reach * (1 + 1e-9), output_type="ndarray"
-            )
-            if pairs.size:
-                keys.append(pairs[:, 0].astype(np.int64) * n + pairs[:, 1])
-        if not keys:
-            # Nobody comes within the bound: the closest pair at t = 0 is the minimum.
-            i0 = int(np.argmin(d0[:, 1]))
-            _, nn = cKDTree(starts).query(starts[i0], k=2)
-            return bound, (min(i0, int(nn[1])), max(i0, int(nn[1]))), 0.0
-        packed = _unique(np.concatenate(keys))
-        i, j = (packed // n).astype(np.intp), (packed % n).astype(np.intp)
-    if np.all(t0 == t0[0]) and np.all(t1 == t1[0]):
-        # One schedule for all (synchronised): the relative motion is a single linear piece.
-        d, u = _segment_origin_distance(starts[i] - starts[j], goals[i] - goals[j])
-        tm = t0[0] + u * (t1[0] - t0[0])
-    else:
-        d, tm = pair_min_distance(starts, goals, t0, t1, i, j)
-    k = int(np.argmin(d))
-    return float(d[k]), (int(min(i[k], j[k])), int(max(i[k], j[k]))), float(tm[k])
+        d, tm = exact(i, j)
+        k = int(np.argmin(d))
+        return float(d[k]), (int(i[k]), int(j[k])), float(tm[k])
+
+    d0, nn0 = cKDTree(starts).query(starts, k=2)
+    i0 = int(np.argmin(d0[:, 1]))
+    best = float(d0[i0, 1])  # attained at t = 0: an upper bound of the minimum
+    best_pair = (min(i0, int(nn0[i0, 1])), max(i0, int(nn0[i0, 1])))
+    best_t = 0.0
+    t_end = float(t1.max(initial=0.0))
+    dur = t1 - t0
+    speed = np.where(dur > 0, np.hypot(*(goals - starts).T) / np.where(dur > 0, dur, 1.0), 0.0)
+    vmax = float(speed.max(initial=0.0))
+    if vmax == 0.0 or t_end <= 0.0:
+        return best, best_pair, best_t
+    # Each slice lets two robots close at most 2 * vmax * (half a slice) = vmax * slice length.
+    k = int(min(max(math.ceil(vmax * t_end / max(best, 1e-9)), 1), _MAX_SLICES))
+    closing = vmax * t_end / k
+    for t in (np.arange(k) + 0.5) * (t_end / k):
+        # Candidates: pairs that could come within the best distance found so far in this slice.
+        pairs = cKDTree(_positions(starts, goals, t0, t1, t)).query_pairs(
+            (best + closing) * (1 + 1e-9), output_type="ndarray"
+        )
+        if pairs.size == 0:
+            continue
+        d, tm = exact(pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp))
+        m = int(np.argmin(d))
+        if d[m] < best:
+            best, best_t = float(d[m]), float(tm[m])
+            best_pair = (int(min(pairs[m])), int(max(pairs[m])))
+    return best, best_pair, best_t
 
 
 def verify_motion(
