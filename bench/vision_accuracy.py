@@ -170,10 +170,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=SEED)
     ap.add_argument("--worlds", type=int, default=12)
     ap.add_argument("--per-world", type=int, default=40)
-    ap.add_argument("--paper-every", type=int, default=8)
+    ap.add_argument("--paper-every", type=int, default=8, help="0: no paper method (timing runs)")
+    ap.add_argument("--core", type=int, default=None, help="pin the process to this core")
     ap.add_argument("--dump", default="", help="folder to save frames with errors into")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.core is not None:
+        os.sched_setaffinity(0, {args.core})
     rng = np.random.default_rng(args.seed)
     rec = Recognizer(dbase=default_dbase())
     rec.warm()
@@ -222,7 +225,7 @@ def main() -> None:
                 row["unpruned"] = _decision(unpruned) == _decision(dets)
                 if args.dump and not row["unpruned"]:
                     print("PRUNE differs", _decision(dets), "unpruned", _decision(unpruned))
-                if s % args.paper_every == 0 or seg.count >= 8:  # all cluttered frames too
+                if args.paper_every > 0 and (s % args.paper_every == 0 or seg.count >= 8):
                     t0, c0 = time.perf_counter(), time.process_time()
                     pdets = rec.recognize(img, "paper")
                     row["t_paper"] = time.perf_counter() - t0
@@ -290,6 +293,9 @@ def main() -> None:
         f" {1e3 / np.mean(c_fast):.0f} | |"
     )
     print(f"| segmentation alone: ms per frame (median) | {np.median(t_seg):.2f} | |")
+    if not paper:
+        _prune_lines(rows, rec, cam.focal_px)
+        return
     print(
         f"| paper: ms per frame (median / p95) | {np.median(t_paper):.1f} / "
         f"{np.percentile(t_paper, 95):.1f} | |"
@@ -306,17 +312,22 @@ def main() -> None:
         )
     agree = sum(r["agree"] for r in paper)
     print(f"| fast and paper make the same decisions | {agree} / {len(paper)} frames | all |")
-    for label, key, sub in (
-        ("paper method", "paper_dets", paper),
-        ("unpruned", "unpruned_dets", rows),
-    ):
-        o = _score(sub, key, cam.focal_px)
-        print(
-            f"| {label}: recall / precision / distance p95 on its {len(sub)} frames |"
-            f" {100 * o['n_hit'] / max(o['n_truth'], 1):.1f} % /"
-            f" {100 * o['n_true_det'] / max(o['n_det'], 1):.1f} % /"
-            f" {np.percentile(o['d_err'], 95) if o['d_err'].size else float('nan'):.3f} m | |"
-        )
+    _subset_line("paper method", "paper_dets", paper, cam.focal_px)
+    _prune_lines(rows, rec, cam.focal_px)
+
+
+def _subset_line(label: str, key: str, sub: list[dict], focal_px: float) -> None:
+    o = _score(sub, key, focal_px)
+    print(
+        f"| {label}: recall / precision / distance p95 on its {len(sub)} frames |"
+        f" {100 * o['n_hit'] / max(o['n_truth'], 1):.1f} % /"
+        f" {100 * o['n_true_det'] / max(o['n_det'], 1):.1f} % /"
+        f" {np.percentile(o['d_err'], 95) if o['d_err'].size else float('nan'):.3f} m | |"
+    )
+
+
+def _prune_lines(rows: list[dict], rec: Recognizer, focal_px: float) -> None:
+    _subset_line("unpruned", "unpruned_dets", rows, focal_px)
     unpr = sum(r["unpruned"] for r in rows)
     print(f"| tuple-group pruning changes no decision | {unpr} / {len(rows)} frames | all |")
     print(
