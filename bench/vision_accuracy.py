@@ -29,6 +29,7 @@ from fleetform.errors import InputError
 from fleetform.sim import World, WorldConfig
 from fleetform.vision import (
     Recognizer,
+    VisionParams,
     default_dbase,
     neighbour_polar,
     segment,
@@ -172,13 +173,19 @@ def main() -> None:
     ap.add_argument("--per-world", type=int, default=40)
     ap.add_argument("--paper-every", type=int, default=8, help="0: no paper method (timing runs)")
     ap.add_argument("--core", type=int, default=None, help="pin the process to this core")
+    ap.add_argument(
+        "--lossy-prune", action="store_true", help="add the old lossy pruning rules (faster)"
+    )
     ap.add_argument("--dump", default="", help="folder to save frames with errors into")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if args.core is not None:
         os.sched_setaffinity(0, {args.core})
     rng = np.random.default_rng(args.seed)
-    rec = Recognizer(dbase=default_dbase())
+    params = VisionParams()
+    if args.lossy_prune:
+        params = VisionParams(link_gap=1.5, aspect_limits=(0.42, 2.58), max_tuples=10)
+    rec = Recognizer(params=params, dbase=default_dbase())
     rec.warm()
     rows = []
     for w in range(args.worlds):
