@@ -16,26 +16,47 @@ from fleetform.errors import InputError
 __all__ = ["atomic_dir", "check_writable", "read_json", "write_bytes_atomic", "write_json_atomic"]
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def check_writable(path: Path) -> None:
-    """Raise InputError unless ``path``'s folder exists (or can be made) and is writable."""
+    """Raise InputError unless a file can really be created beside ``path`` (its folder is made if
+    missing). A test file is created and removed: permission bits alone mislead (root, /proc)."""
+    path = Path(path)
     parent = path.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".probe")
+        os.close(fd)
+        os.unlink(probe)
     except OSError as exc:
-        raise InputError(f"{path}: cannot create folder {parent} ({exc.strerror})") from None
-    if not os.access(parent, os.W_OK):
-        raise InputError(f"{path}: folder {parent} is not writable")
+        raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, expected a file name")
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
     path = Path(path)
     check_writable(path)
-    fd, tmp = tempfile.mkstemp(dir=path.resolve().parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(
+            dir=path.resolve().parent, prefix=f".{path.name}.", suffix=".tmp"
+        )
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -69,8 +90,16 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     An existing ``out`` is replaced only once everything was written.
     """
     out = Path(out)
-    check_writable(out)
-    tmp = Path(tempfile.mkdtemp(dir=out.resolve().parent, prefix=f".{out.name}.", suffix=".tmp"))
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    check_writable(out.with_name(f".{out.name}.check"))
+    try:
+        tmp = Path(
+            tempfile.mkdtemp(dir=out.resolve().parent, prefix=f".{out.name}.", suffix=".tmp")
+        )
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give the usual folder mode
+    except OSError as exc:
+        raise InputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
     try:
         yield tmp
     except BaseException:

@@ -65,6 +65,11 @@ def main(argv: list[str] | None = None) -> None:
     except FleetformError as exc:
         print(f"fleetform: error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(2)
+    except OSError as exc:
+        # A file the commands did not foresee (a disk that fills up, a folder that vanished).
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"fleetform: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
     except ValidationError as exc:
         errs = exc.errors()
         where = ".".join(str(p) for p in errs[0]["loc"]) if errs else ""

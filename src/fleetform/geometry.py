@@ -9,13 +9,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "MAX_COORDINATE",
     "as_points",
+    "check_separation",
     "random_fleet",
     "rot2",
     "wrap_angle",
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: Largest coordinate accepted, metres (1,000 km): beyond it squares overflow and nothing is a fleet.
+MAX_COORDINATE = 1e6
 
 
 def rot2(angle: float) -> FloatArray:
@@ -54,6 +59,12 @@ def as_points(values: ArrayLike, name: str, *, allow_empty: bool = False) -> Flo
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise InputError(f"{name}[{i}]: coordinates must be finite, got {arr[i].tolist()}")
+    huge = (np.abs(arr) > MAX_COORDINATE).any(axis=1)
+    if huge.any():
+        i = int(np.flatnonzero(huge)[0])
+        raise InputError(
+            f"{name}[{i}]: coordinates beyond +-{MAX_COORDINATE:g} m, got {arr[i].tolist()}"
+        )
     return arr
 
 
@@ -84,3 +95,31 @@ def random_fleet(
     jitter = (cell - min_separation) / 2.0
     pts = (ij + 0.5) * cell + gen.uniform(-jitter, jitter, size=(n, 2))
     return pts - pts.mean(axis=0)
+
+
+def check_separation(points: FloatArray, min_dist: float, names: list[str]) -> None:
+    """Raise InputError naming the closest pair when two of ``points`` ((N, 2), metres) are
+    closer than ``min_dist`` (for discs of radius r, ``min_dist = 2 r``)."""
+    from scipy.spatial import cKDTree
+
+    from fleetform.errors import InputError
+
+    if len(points) < 2 or min_dist <= 0:
+        return
+    if len(points) <= 64:
+        diff = points[:, None, :] - points[None, :, :]
+        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        np.fill_diagonal(d, np.inf)
+        i, j = divmod(int(np.argmin(d)), len(points))
+        dist = float(d[i, j])
+    else:
+        dd, nn = cKDTree(points).query(points, k=2)
+        i = int(np.argmin(dd[:, 1]))
+        j = int(nn[i, 1])
+        dist = float(dd[i, 1])
+    if dist < min_dist:
+        a, b = sorted((i, j))
+        raise InputError(
+            f"{names[a]} and {names[b]} are {dist:.3f} m apart, closer than 2 x radius "
+            f"= {min_dist:.3f} m: the discs overlap"
+        )

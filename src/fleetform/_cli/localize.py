@@ -112,8 +112,13 @@ def register(app: typer.Typer) -> None:
         rng_range = DEFAULT_SENSING_RANGE if sensing_range is None else sensing_range
         if not (math.isfinite(rng_range) and rng_range > 0):
             raise InputError(f"--sensing-range: must be a positive number, got {rng_range}")
-        if not (math.isfinite(spacing) and spacing > 0):
-            raise InputError(f"--spacing: must be a positive number, got {spacing}")
+        from fleetform.plan import PyramidSpec
+
+        PyramidSpec(spacing=spacing, angle_deg=angle)  # the same checks as `fleetform plan`
+        if not (math.isfinite(radius) and radius >= 0):
+            raise InputError(f"--radius: must be a non-negative number of metres, got {radius}")
+        if simulate is not None and simulate > 100_000:
+            raise InputError(f"--simulate {simulate}: at most 100,000 robots")
         if simulate is not None:
             if reports_path is not None or plan_path is not None:
                 raise InputError("--simulate writes reports: give no REPORTS.json and no --plan")
@@ -173,6 +178,11 @@ def register(app: typer.Typer) -> None:
                 # Raises DisconnectedFleetError (exit 2, nothing written) when not ready.
                 positions_doc = positions_to_json(
                     loc, spacing=spacing, angle_deg=angle, radius=radius
+                )
+                from fleetform.geometry import check_separation
+
+                check_separation(
+                    loc.positions, 2 * radius, [f"robot {int(i)} (localized)" for i in loc.ids]
                 )
         if plan_path is not None:
             from fleetform.plan import PlanSafetyWarning, plan_formation, plan_to_json

@@ -31,11 +31,12 @@ SceneOpt = Annotated[
     Path | None, typer.Option("--scene", help="Scene JSON file (robots, distractors, light).")
 ]
 RobotsOpt = Annotated[
-    int | None, typer.Option("--robots", help="Make a random fleet of this many NAOs instead.")
+    int | None,
+    typer.Option("--robots", min=1, help="Make a random fleet of this many NAOs instead."),
 ]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random fleet and the noise.")]
 DistractorsOpt = Annotated[
-    int, typer.Option("--distractors", help="Orange distractors in a random fleet's room.")
+    int, typer.Option("--distractors", min=0, help="Orange distractors in a random fleet's room.")
 ]
 LightOpt = Annotated[
     float | None, typer.Option("--light", help="Light intensity (1.0 default lab light).")

@@ -11,10 +11,9 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from fleetform.errors import InputError
-from fleetform.geometry import as_points
+from fleetform.geometry import as_points, check_separation
 from fleetform.plan._assign import (
     assign_fast,
     assign_min_length,
@@ -191,28 +190,6 @@ class Plan:
         )
 
 
-def _check_separation(points: FloatArray, min_dist: float, names: list[str]) -> None:
-    if len(points) < 2 or min_dist <= 0:
-        return
-    if len(points) <= 64:
-        diff = points[:, None, :] - points[None, :, :]
-        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        np.fill_diagonal(d, np.inf)
-        i, j = divmod(int(np.argmin(d)), len(points))
-        dist = float(d[i, j])
-    else:
-        dd, nn = cKDTree(points).query(points, k=2)
-        i = int(np.argmin(dd[:, 1]))
-        j = int(nn[i, 1])
-        dist = float(dd[i, 1])
-    if dist < min_dist:
-        a, b = sorted((i, j))
-        raise InputError(
-            f"{names[a]} and {names[b]} are {dist:.3f} m apart, closer than 2 x radius "
-            f"= {min_dist:.3f} m: the discs overlap"
-        )
-
-
 def _schedule(
     distances: FloatArray, leader: int, max_speed: float, schedule: str
 ) -> tuple[FloatArray, FloatArray]:
@@ -310,7 +287,7 @@ def plan_formation(
     n, k = len(p), len(obs)
     members = np.concatenate([p, obs]) if k else p
     names = [f"robot {i}" for i in range(n)] + [f"obstacle {i}" for i in range(k)]
-    _check_separation(members, 2 * radius, names)
+    check_separation(members, 2 * radius, names)
 
     frame = pyramid_frame(members)
     pattern = pyramid_pattern(n + k, spec)
