@@ -109,3 +109,29 @@ def test_bad_options_exit_2(tmp_path, capsys):
     assert code == 2 and "angle" in err
     code, _, err = run(["plan"], capsys)
     assert code == 2 and "INPUT.json" in err
+
+
+def test_unwritable_outputs_are_one_line_and_leave_nothing(tmp_path, capsys):
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [1.5, 0.2], [0.3, 1.7]]}))
+    out = tmp_path / "plan.json"
+    code, _, err = run(["plan", str(inp), "-o", str(out), "--plot", "/proc/nope/x.png"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "cannot write" in err
+    assert not out.exists()
+    code, _, err = run(["plan", str(inp), "-o", "/proc/x.json"], capsys)
+    assert code == 2 and err.count("\n") == 1
+
+
+def test_demo_refuses_a_file_where_its_folder_goes(tmp_path, capsys):
+    f = tmp_path / "keep.json"
+    f.write_text("{}")
+    code, _, err = run(["demo", "--out", str(f)], capsys)
+    assert code == 2 and "not a folder" in err
+    assert f.read_text() == "{}"
+
+
+def test_absurd_coordinates_are_refused(tmp_path, capsys):
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [1e300, 1e300]]}))
+    code, _, err = run(["plan", str(inp)], capsys)
+    assert code == 2 and "beyond" in err and err.count("\n") == 1
