@@ -138,7 +138,7 @@ def tuple_groups(
     those for which ``feasible`` (the recogniser's bound on the best rank any mask can reach on
     the group, from the pixel counts alone) says no mask can reach the thresholds. A safety cap
     bounds the work on pathological images: only the ``params.max_tuples`` largest tuples take
-    part (40 by default; the benchmark's frames have at most 20 tuples, so it never binds there).
+    part (40 by default; the benchmark's frames have at most 12 tuples, so it never binds there).
 
     Returns the groups in a fixed order (by member indices, triples first).
     """
