@@ -22,7 +22,7 @@ from fleetform.plan._assign import (
 )
 from fleetform.plan._frame import PyramidFrame, pyramid_frame
 from fleetform.plan._pyramid import PyramidSpec, pyramid_pattern
-from fleetform.plan._verify import crossing_pairs, min_clearance
+from fleetform.plan._verify import _positions, crossing_pairs, min_clearance
 
 __all__ = [
     "STRATEGIES",
@@ -370,12 +370,8 @@ def plan_formation(
 
 def positions_at(plan: Plan, t: float) -> FloatArray:
     """Robots' positions (N, 2), metres, common frame, at time ``t`` seconds of the schedule."""
-    s, g = plan.starts, plan.goals
-    t0, dur = plan.start_times, plan.durations
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(dur > 0, (t - t0) / np.where(dur > 0, dur, 1.0), 1.0)
-    u = np.clip(u, 0.0, 1.0)
-    return s + u[:, None] * (g - s)
+    t0 = plan.start_times
+    return _positions(plan.starts, plan.goals, t0, t0 + plan.durations, t)
 
 
 def _r(x: float, nd: int = 6) -> float:
