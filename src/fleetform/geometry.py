@@ -12,6 +12,7 @@ __all__ = [
     "MAX_COORDINATE",
     "as_points",
     "check_separation",
+    "orientation_of",
     "random_fleet",
     "rot2",
     "wrap_angle",
@@ -27,6 +28,13 @@ def rot2(angle: float) -> FloatArray:
     """The 2 x 2 counter-clockwise rotation matrix by ``angle`` radians."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
+
+
+def orientation_of(v: ArrayLike) -> FloatArray:
+    """Orientation, radians counter-clockwise from +y (types.py), that faces along direction ``v``:
+    (2,) or (N, 2) -> () or (N,)."""
+    a = np.asarray(v, dtype=np.float64)
+    return np.arctan2(-a[..., 0], a[..., 1])
 
 
 def wrap_angle(angle: ArrayLike) -> FloatArray:

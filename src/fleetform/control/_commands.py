@@ -8,7 +8,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fleetform.geometry import wrap_angle
+from fleetform.geometry import orientation_of, wrap_angle
 
 __all__ = [
     "MotionCommand",
@@ -50,8 +50,7 @@ class MotionCommand:
 
 def heading_of(vector: ArrayLike) -> float:
     """The orientation (radians, counter-clockwise from +y) that faces along ``vector`` (2,)."""
-    v = np.asarray(vector, dtype=np.float64)
-    return float(np.arctan2(-v[0], v[1]))
+    return float(orientation_of(vector))
 
 
 def displacement(heading: float, distance: float) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fleetform.errors import InputError
-from fleetform.geometry import as_points, check_separation
+from fleetform.geometry import as_points, check_separation, orientation_of
 from fleetform.plan._assign import (
     assign_fast,
     assign_min_length,
@@ -214,11 +214,6 @@ def _schedule(
     return starts, durations
 
 
-def _orientation_of(v: FloatArray) -> FloatArray:
-    # Direction (dx, dy) -> orientation counter-clockwise from +y (types.py conventions).
-    return np.arctan2(-v[:, 0], v[:, 1])
-
-
 def plan_formation(
     positions: ArrayLike,
     *,
@@ -315,8 +310,8 @@ def plan_formation(
     delta = goals - p
     distances = np.hypot(delta[:, 0], delta[:, 1])
     moving = distances > 0
-    heading = np.where(moving, _orientation_of(delta), 0.0)
-    heading_pyr = np.where(moving, _orientation_of(delta @ frame.rotation), 0.0)
+    heading = np.where(moving, orientation_of(delta), 0.0)
+    heading_pyr = np.where(moving, orientation_of(delta @ frame.rotation), 0.0)
     t0, dur = _schedule(distances, leader, float(max_speed), schedule)
 
     # Verification (Section 4.2's claim, checked): crossings among robots, clearance with obstacles.
