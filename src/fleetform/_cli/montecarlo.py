@@ -47,6 +47,7 @@ def _config(**kw: Any) -> Any:
         trajectory=kw.pop("noise_trajectory"),
         heading=kw.pop("noise_heading"),
         theta_e=kw.pop("theta_e"),
+        distance_draw=kw.pop("distance_draw", "magnitude"),
     )
     return MissionConfig(noise=noise, **kw)
 
@@ -154,8 +155,18 @@ def register(app: typer.Typer) -> None:
             ),
         ] = 0.05,
         theta_e: Annotated[
-            float, typer.Option("--theta-e", help="theta_e, radians (read as 1 rad).")
-        ] = 1.0,
+            float | None,
+            typer.Option(
+                "--theta-e", help="theta_e, radians (default: read as phi_e = 30 degrees)."
+            ),
+        ] = None,
+        distance_draw: Annotated[
+            str,
+            typer.Option(
+                "--distance-draw",
+                help="delta_d_ij in its disc: magnitude (|error| uniform, default) or area.",
+            ),
+        ] = "magnitude",
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 0,
         closed_loop: Annotated[
             bool,
@@ -200,7 +211,7 @@ def register(app: typer.Typer) -> None:
             ("--noise-distance", noise_distance),
             ("--noise-trajectory", noise_trajectory),
             ("--noise-heading", noise_heading),
-            ("--theta-e", theta_e),
+            ("--theta-e", 1.0 if theta_e is None else theta_e),
         ):
             if not math.isfinite(value):
                 raise InputError(f"{name}: must be a finite number, got {value}")
@@ -211,6 +222,7 @@ def register(app: typer.Typer) -> None:
             noise_trajectory=noise_trajectory,
             noise_heading=noise_heading,
             theta_e=theta_e,
+            distance_draw=distance_draw,
             closed_loop=closed_loop,
             method=method,
             strategy=strategy,
@@ -275,7 +287,7 @@ def register(app: typer.Typer) -> None:
         noise_distance: Annotated[float, typer.Option("--noise-distance")] = 0.1,
         noise_trajectory: Annotated[float, typer.Option("--noise-trajectory")] = 0.1,
         noise_heading: Annotated[float, typer.Option("--noise-heading")] = 0.05,
-        theta_e: Annotated[float, typer.Option("--theta-e")] = 1.0,
+        theta_e: Annotated[float | None, typer.Option("--theta-e")] = None,
         closed_loop: Annotated[bool, typer.Option("--closed-loop")] = False,
         method: Annotated[str, typer.Option("--method")] = "lsq",
     ) -> None:

@@ -10,6 +10,9 @@ from fleetform.errors import InputError
 
 __all__ = ["FleetSpec", "MissionConfig", "NoiseModel", "ObstacleProcedure"]
 
+#: How a relative position error is drawn in its disc (see ``NoiseModel.distance_draw``).
+DISTANCE_DRAWS = ("magnitude", "area")
+
 #: Robots plus obstacles one simulated mission may hold.
 MAX_MEMBERS = 1000
 
@@ -21,18 +24,27 @@ class NoiseModel:
     Attributes
     ----------
     distance : float
-        delta_d_ij: relative position error of every observation, drawn uniformly in a disc of
-        radius ``distance * d_e`` (footnote 2: relative angle errors unlimited, so the relative
-        distance bound +-0.1 d_e becomes a disc of radius 0.1 d_e). Default 0.1.
+        delta_d_ij: relative position error of every observation, at most ``distance * d_e``
+        metres (footnote 2: relative angle errors unlimited, so the relative distance bound
+        +-0.1 d_e becomes a disc of radius 0.1 d_e). Default 0.1.
+    distance_draw : str
+        How the error is drawn in that disc. ``"magnitude"`` (default): the relative distance
+        error delta_d_ij is uniform in +-``distance * d_e`` (as the paper states every noise) and
+        its direction uniform (angle unlimited), so the error's length is uniform in [0, radius].
+        ``"area"``: uniform over the disc's area (more large errors: the mean squared length is
+        r^2 / 2 instead of r^2 / 3).
     trajectory : float
         delta_d_i: error of the walked distance, uniform in +-``trajectory * d_e`` metres, one draw
         per planned walk. Default 0.1 (the paper's setting 2; setting 1 has 0).
     heading : float
         delta_eta_i: error of the heading a robot walks at, uniform in +-``heading * theta_e``
         radians, one draw per straight walk. Default 0.05 = 0.5 x 0.1 (setting 2; setting 1: 0).
-    theta_e : float
-        The paper's reference angle theta_e, radians. The paper never defines it; fleetform reads
-        it as 1 rad (so +-0.05 theta_e = +-2.9 degrees). Change it here to try other readings.
+    theta_e : float or None
+        The paper's reference angle theta_e, radians. The paper never defines it; it states every
+        noise as a fraction of an expected value of the pattern (d_e for distances) and judges
+        angles against the expected angle phi_e (r_phi = e_phi / phi_e), so fleetform reads it
+        as **phi_e** (None, the default: 30 degrees, +-0.05 theta_e = +-1.5 degrees). Give a
+        number (e.g. 1.0 for one radian) to try another reading.
     translation_distance, translation_heading : float
         delta_d_ti, delta_eta_ti of the obstacle procedure's translation walks (Section 5.1.2
         Remarks): uniform +-0.05 d_e and +-0.05 theta_e by default.
@@ -44,10 +56,11 @@ class NoiseModel:
     distance: float = 0.1
     trajectory: float = 0.1
     heading: float = 0.05
-    theta_e: float = 1.0
+    theta_e: float | None = None
     translation_distance: float = 0.05
     translation_heading: float = 0.05
     orientation_deg: float = 0.0
+    distance_draw: str = "magnitude"
 
     def __post_init__(self) -> None:
         for name, limit in (
@@ -63,8 +76,15 @@ class NoiseModel:
                     f"noise {name.replace('_', '-')}: must be within [0, {limit}] "
                     f"(a fraction of d_e or theta_e), got {value}"
                 )
-        if not math.isfinite(self.theta_e) or not 0.0 < self.theta_e <= 2.0 * math.pi:
+        if self.theta_e is not None and (
+            not math.isfinite(self.theta_e) or not 0.0 < self.theta_e <= 2.0 * math.pi
+        ):
             raise InputError(f"theta_e: must be within (0, 2 pi] radians, got {self.theta_e}")
+        if self.distance_draw not in DISTANCE_DRAWS:
+            raise InputError(
+                f"distance draw: must be one of {', '.join(DISTANCE_DRAWS)}, "
+                f"got {self.distance_draw!r}"
+            )
         if not math.isfinite(self.orientation_deg) or not 0.0 <= self.orientation_deg <= 30.0:
             raise InputError(
                 f"noise orientation: must be within [0, 30] degrees, got {self.orientation_deg}"
@@ -227,6 +247,15 @@ class MissionConfig:
         if self.fleet.min_separation < 2.0 * self.radius:
             raise InputError("min separation: must be at least 2 x radius")
 
+    @property
+    def theta_e(self) -> float:
+        """The heading noises' reference angle, radians: ``noise.theta_e``, or phi_e when None."""
+        if self.noise.theta_e is None:
+            return math.radians(self.angle_deg)
+        return float(self.noise.theta_e)
+
     def to_dict(self) -> dict[str, Any]:
-        """Plain, JSON-ready parameters (recorded in every summary)."""
-        return asdict(self)
+        """Plain, JSON-ready parameters (recorded in every summary, theta_e resolved)."""
+        out = asdict(self)
+        out["theta_e_rad"] = self.theta_e
+        return out

@@ -27,7 +27,13 @@ if TYPE_CHECKING:
     from fleetform.experiments._obstacles import ObstacleOutcome
     from fleetform.plan import Plan
 
-__all__ = ["MissionResult", "random_distribution", "simulate_mission"]
+__all__ = [
+    "MissionResult",
+    "disc_error",
+    "noisy_reports",
+    "random_distribution",
+    "simulate_mission",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -139,7 +145,7 @@ def simulate_mission(
         Start positions (all robots face north); drawn by ``config.fleet`` when None.
     obstacles : (K, 2) array, optional; drawn with the robots when None and ``config.obstacles``.
     """
-    from fleetform.localize import localize, simulate_reports
+    from fleetform.localize import localize
     from fleetform.plan import plan_formation as _plan_formation
 
     def plan_formation(*args: Any, **kwargs: Any) -> Plan:
@@ -179,11 +185,12 @@ def simulate_mission(
     # Observations and reports: obstacles are regarded as robots (Section 5.1.2 step (1)).
     position_noise = noise.distance * spacing
     sensing_range = reach + 2.0 * position_noise
-    reports = simulate_reports(
+    reports = noisy_reports(
         everyone,
         sensing_range=sensing_range,
         position_noise=position_noise,
         orientation_noise_deg=noise.orientation_deg,
+        draw=noise.distance_draw,
         rng=rng,
     )
     path = FleetPath(initial)
@@ -233,7 +240,7 @@ def simulate_mission(
             config, plan, path, initial, p_common[n:], obstacles, rng
         )
     else:
-        walk_noise = WalkNoise(noise.trajectory * spacing, noise.heading * noise.theta_e)
+        walk_noise = WalkNoise(noise.trajectory * spacing, noise.heading * config.theta_e)
         moves: list[Move] = []
         for traj in plan.trajectories:
             i = int(traj.robot)
@@ -366,7 +373,7 @@ def _closed_loop(
     """
     noise = config.noise
     radius_noise = noise.distance * config.spacing
-    walk_noise = WalkNoise(noise.trajectory, noise.heading * noise.theta_e, relative=True)
+    walk_noise = WalkNoise(noise.trajectory, noise.heading * config.theta_e, relative=True)
     guard_clear = (
         2.0 * config.radius + config.procedure.guard_gap
         if (obstacles.size and config.procedure.guard)
@@ -390,7 +397,7 @@ def _closed_loop(
                 true_rel = current[j] - current[i]
                 samples = []
                 for _s in range(config.correction_samples):
-                    err = _disc(rng, radius_noise)
+                    err = disc_error(rng, radius_noise, noise.distance_draw)
                     theta = math.radians(rng.uniform(-1.0, 1.0) * noise.orientation_deg)
                     c, s = math.cos(theta), math.sin(theta)
                     samples.append(np.array([[c, -s], [s, c]]) @ true_rel + err)
@@ -421,11 +428,60 @@ def _closed_loop(
     return stops
 
 
-def _disc(rng: np.random.Generator, radius: float) -> FloatArray:
-    # Uniform in a disc: radius by the square root of a uniform draw.
-    r = radius * math.sqrt(rng.uniform())
+def disc_error(rng: np.random.Generator, radius: float, draw: str = "magnitude") -> FloatArray:
+    """One relative position error (2,), metres, within a disc of ``radius`` metres.
+
+    ``draw="magnitude"``: the length is uniform in [0, radius] (the relative distance error
+    delta_d_ij uniform in +-radius, its direction unlimited); ``"area"``: uniform over the disc
+    (length = radius * sqrt(u)). The direction is uniform either way.
+    """
+    u = rng.uniform()
+    r = radius * (u if draw == "magnitude" else math.sqrt(u))
     a = rng.uniform(0.0, 2.0 * math.pi)
     return np.array([r * math.cos(a), r * math.sin(a)])
+
+
+def noisy_reports(
+    everyone: FloatArray,
+    *,
+    sensing_range: float,
+    position_noise: float,
+    orientation_noise_deg: float,
+    draw: str,
+    rng: np.random.Generator,
+) -> list[Any]:
+    """Every member's report (``fleetform.localize.Report``, ids 0..M-1) from ground truth.
+
+    everyone : (M, 2) array, metres, world frame; every member sees every other one within
+    ``sensing_range`` (true distance). Each relative position gets an error within a disc of
+    radius ``position_noise`` (drawn as ``disc_error`` says), then the observer's compass error
+    (uniform +-``orientation_noise_deg``, one per observer) turns all its observations (Eq. 8).
+    With ``draw="area"`` this is exactly ``fleetform.localize.simulate_reports``.
+    """
+    from fleetform.localize import Report, simulate_reports
+
+    if draw == "area":
+        return simulate_reports(
+            everyone,
+            sensing_range=sensing_range,
+            position_noise=position_noise,
+            orientation_noise_deg=orientation_noise_deg,
+            rng=rng,
+        )
+    p = np.asarray(everyone, dtype=np.float64)
+    m = p.shape[0]
+    compass = np.deg2rad(rng.uniform(-orientation_noise_deg, orientation_noise_deg, m))
+    d = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))
+    reports = []
+    for i in range(m):
+        js = np.flatnonzero((d[i] <= sensing_range) & (np.arange(m) != i))
+        length = position_noise * rng.uniform(0.0, 1.0, js.size)  # |delta_d_ij| uniform
+        angle = rng.uniform(0.0, 2.0 * np.pi, js.size)
+        noisy = p[js] - p[i] + np.column_stack([length * np.cos(angle), length * np.sin(angle)])
+        c, s_ = math.cos(compass[i]), math.sin(compass[i])
+        turned = noisy @ np.array([[c, s_], [-s_, c]])  # rows rotated by +compass[i]
+        reports.append(Report(id=i, neighbors=turned.reshape(-1, 2)))
+    return reports
 
 
 def _depth(parent_slot: IntArray) -> IntArray:

@@ -344,7 +344,7 @@ def obstacle_procedure(
         direction, shift, (order, waypoints) = found
         tn = WalkNoise(
             config.noise.translation_distance * config.spacing,
-            config.noise.translation_heading * config.noise.theta_e,
+            config.noise.translation_heading * config.theta_e,
         )
         current = path.final
         moves: list[Move] = []
@@ -382,11 +382,11 @@ def obstacle_procedure(
     if proc.refill_noise == "translation":
         rn = WalkNoise(
             config.noise.translation_distance * config.spacing,
-            config.noise.translation_heading * config.noise.theta_e,
+            config.noise.translation_heading * config.theta_e,
         )
     else:
         rn = WalkNoise(
-            config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
+            config.noise.trajectory * config.spacing, config.noise.heading * config.theta_e
         )
     # Consecutive legs of one robot become one straight walk when that keeps clear of the robots
     # standing (believed positions), fewer walks meaning fewer walking errors.
@@ -584,7 +584,7 @@ def walk_basic_pyramid(
         moving[bad] = False
     guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
     walk_noise = WalkNoise(
-        config.noise.trajectory * config.spacing, config.noise.heading * config.noise.theta_e
+        config.noise.trajectory * config.spacing, config.noise.heading * config.theta_e
     )
     stops = 0
     moves: list[Move] = []
