@@ -286,11 +286,11 @@ def test_ambiguous_parallel_pairs_are_left_unidentified():
     assert not loc.ready and set(loc.must_search) == {0, 1, 2, 3}
 
 
-@pytest.mark.parametrize("identification", ["auto", "paper", "consistent"])
+@pytest.mark.parametrize("identification", ["auto", "search", "paper", "consistent"])
 def test_every_identification_is_exact_without_noise(identification):
     p_world = random_fleet(30, rng=6)
     loc = localize(simulate_reports(p_world), identification=identification)
-    assert loc.identification in ("paper", "consistent")
+    assert loc.identification == ("search" if identification == "auto" else identification)
     for i, got in enumerate(loc.neighbor_ids):
         assert list(got) == truth_ids(p_world, i)
 
@@ -309,6 +309,66 @@ def test_auto_falls_back_to_consistent_when_the_paper_check_fails():
         )
         auto = localize(reps)
         if wrong:
-            assert auto.identification == "consistent"
+            assert auto.identification != "paper"
             fell_back += 1
     assert fell_back > 0
+
+
+def _wrong_ids(loc, p_world):
+    return sum(
+        k not in (-1, t)
+        for i, got in enumerate(loc.neighbor_ids)
+        for k, t in zip(got, truth_ids(p_world, i), strict=True)
+    )
+
+
+def test_near_lattice_fleet_identified_exactly():
+    # 15-robot benchmark fleet 446: a near-lattice where many robot pairs have nearly the same
+    # relative position. The pairwise neighbourhood scores settle on 14 wrong identities whose map
+    # disagrees with the reports; the map search finds the only consistent identification.
+    p_world = random_fleet(15, rng=446)
+    reps = simulate_reports(p_world, rng=10_446, **PAPER_NOISE)
+    loc = localize(reps)
+    assert loc.identification == "search"
+    assert loc.ready and loc.disagreements == 0 and not loc.unidentified
+    for i, got in enumerate(loc.neighbor_ids):
+        assert list(got) == truth_ids(p_world, i)
+    # The older neighbour-check fails here; a map that disagrees is not ready.
+    old = localize(reps, identification="consistent")
+    assert old.disagreements > 0 and _wrong_ids(old, p_world) > 0
+    assert not old.ready and old.must_search
+    with pytest.raises(DisconnectedFleetError, match="disagrees with its map"):
+        _ = old.positions
+
+
+def test_two_leaves_with_the_same_view_are_ambiguous():
+    # Robots 2 and 3 each see only their hub (0 and 1), from the same offset: swapping them fits
+    # the reports exactly as well, so neither is identified and both must search again.
+    p_world = np.array([[0.0, 0.0], [6.0, 0.0], [0.0, 3.0], [6.0, 3.0], [3.0, 0.0]])
+    loc = localize(simulate_reports(p_world))
+    assert set(loc.ambiguous) == {(0, 0), (1, 0), (2, 0), (3, 0)}
+    assert set(loc.unidentified) == set(loc.ambiguous)
+    assert _wrong_ids(loc, p_world) == 0
+    assert not loc.ready and {2, 3} <= set(loc.must_search)
+
+
+def test_benchmark_fleet_with_swappable_leaves_is_reported_ambiguous():
+    # 10-robot benchmark fleet 709: leaves 5 (seen by 3) and 6 (seen by 2) sit at offsets 0.27 m
+    # apart; with the paper's noise both identifications fit every measurement.
+    p_world = random_fleet(10, rng=709)
+    loc = localize(simulate_reports(p_world, rng=10_709, **PAPER_NOISE))
+    assert _wrong_ids(loc, p_world) == 0
+    assert set(loc.ambiguous) == {(2, 3), (3, 1), (5, 0), (6, 0)}
+    assert not loc.ready and set(loc.must_search) == {5, 6}
+
+
+def test_never_a_wrong_identity_on_other_seeds():
+    # Seeds outside the benchmark's: identities are right or, if ambiguous, left out.
+    for seed in range(5000, 5026):
+        n = 3 + seed % 13
+        p_world = random_fleet(n, rng=seed)
+        loc = localize(simulate_reports(p_world, rng=20_000 + seed, **PAPER_NOISE))
+        assert _wrong_ids(loc, p_world) == 0, seed
+        assert loc.disagreements == 0, seed
+        ambiguous = set(loc.ambiguous)
+        assert all(d in ambiguous for d in loc.unidentified), seed

@@ -26,6 +26,11 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
         shown = ", ".join(f"robot {i} neighbour {j}" for i, j in loc.unidentified[:10])
         more = " ..." if len(loc.unidentified) > 10 else ""
         lines.append(f"left unidentified: {shown}{more}")
+    if loc.ambiguous:
+        lines.append(
+            f"ambiguous: {len(loc.ambiguous)} detection(s) fit two identifications and are left "
+            "unidentified (not guessed)"
+        )
     if loc.disagreements:
         lines.append(
             f"WARNING: the identification disagrees with its map in {loc.disagreements} place(s); "
@@ -49,6 +54,7 @@ def _result_json(loc: Any) -> dict[str, Any]:
         "components": [list(c) for c in loc.components],
         "identification": loc.identification,
         "disagreements": loc.disagreements,
+        "ambiguous": [list(v) for v in loc.ambiguous],
     }
 
 
@@ -86,7 +92,7 @@ def register(app: typer.Typer) -> None:
         ),
         method: str = typer.Option("lsq", "--method", help="Common frame: lsq or chain."),
         identification: str = typer.Option(
-            "auto", "--identification", help="Neighbour-check: auto, consistent or paper."
+            "auto", "--identification", help="Neighbour-check: auto, search, consistent or paper."
         ),
         sensing_range: float | None = typer.Option(
             None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."

@@ -17,6 +17,7 @@ from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._frame import chain_positions, lsq_positions
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
+from fleetform.localize._search import map_residual, search_maps
 
 __all__ = [
     "DEFAULT_EPSILON",
@@ -36,7 +37,7 @@ IntArray = NDArray[np.int64]
 #: every true pair.
 DEFAULT_EPSILON = 0.6
 METHODS = ("lsq", "chain")
-IDENTIFICATIONS = ("auto", "consistent", "paper")
+IDENTIFICATIONS = ("auto", "search", "consistent", "paper")
 
 #: How a detection was identified (``Localization.identified_by``).
 BY_PAIR = "neighbor-check"
@@ -51,6 +52,10 @@ _MAX_SWAP_PAIRS = 30
 # Swap trials in all (each a least-squares solve over N robots): this work / N.
 _SWAP_WORK = 100_000
 _AMBIGUITY_WORK = 5_000
+# Map search (``_search.search_maps``): placements tried, and the largest fleet "auto" searches.
+_SEARCH_BUDGET = 3_000
+_SEARCH_MAX_ROBOTS = 40
+_SEARCH_MAX_SOLUTIONS = 64
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,7 +93,10 @@ class Localization:
         How far the identification is from agreeing with its own least-squares map: pairs that do
         not fit within epsilon plus robots the map puts in each other's sight that did not see each
         other. 0 normally; more means some identities are likely wrong (the searches could not make
-        the map agree) and the robots should search again.
+        the map agree): the fleet is then not ``ready`` and the robots involved must search again.
+    ambiguous : tuple of (robot id, neighbour index)
+        Detections left unidentified because the reports fit two identifications that differ
+        about them (a subset of ``unidentified``).
     """
 
     ids: IntArray
@@ -103,12 +111,14 @@ class Localization:
     identification: str
     epsilon: float
     disagreements: int
+    ambiguous: tuple[tuple[int, int], ...]
     _positions: FloatArray = field(repr=False)
 
     @property
     def ready(self) -> bool:
-        """True when every robot has an identified neighbour and the pair graph is in one piece."""
-        return not self.must_search and len(self.components) == 1
+        """True when every robot has an identified neighbour, the pair graph is in one piece and
+        the identification agrees with its map (``disagreements == 0``)."""
+        return not self.must_search and len(self.components) == 1 and self.disagreements == 0
 
     @property
     def positions(self) -> FloatArray:
@@ -119,6 +129,14 @@ class Localization:
         fleetform.errors.DisconnectedFleetError
             If the fleet is not ready; it names the pieces and who must search again.
         """
+        if self.disagreements and len(self.components) == 1:
+            raise DisconnectedFleetError(
+                f"the identification disagrees with its map in {self.disagreements} place(s), "
+                "some identities are likely wrong: robots "
+                f"{', '.join(map(str, self.must_search))} must search again",
+                components=[list(c) for c in self.components],
+                must_search=list(self.must_search),
+            )
         if not self.ready:
             pieces = "; ".join("{" + ", ".join(str(i) for i in c) + "}" for c in self.components)
             lonely = [c[0] for c in self.components if len(c) == 1]
@@ -245,25 +263,40 @@ def localize(
     cache: _MapCache = {}
     eq9 = eq9_candidates(X, owner, epsilon) if X.shape[0] >= 2 else None
     det_pairs = np.zeros((0, 2), dtype=np.int64)
-    if eq9 is not None and identification in ("paper", "auto"):
+    ambiguous_det = np.zeros(X.shape[0], dtype=bool)
+    searched = False
+    if (
+        eq9 is not None
+        and identification in ("auto", "search")
+        and (identification == "search" or n <= _SEARCH_MAX_ROBOTS)
+    ):
+        found = _identify_by_search(X, owner, n, edges_from(eq9[0]), epsilon, sensing_range)
+        if found is not None:
+            det_pairs, ambiguous_det = found
+            used = "search"
+            searched = True
+    if not searched and eq9 is not None and identification in ("paper", "auto"):
         det_pairs = paper_pairs(eq9[0], owner)
         if identification == "auto":
             used = "paper"
             if not _verified(X, owner, n, det_pairs, epsilon, sensing_range, cache):
                 used = "consistent"
-    if eq9 is not None and used == "consistent":
+    if not searched and eq9 is not None and used in ("consistent", "search"):
+        used = "consistent"
         det_pairs = consistent_check(X, owner, epsilon, sensing_range=sensing_range, candidates=eq9)
         det_pairs = _refine(X, owner, n, det_pairs, epsilon)
         edges = edges_from(eq9[0])
         det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon, sensing_range)
-    disagreements = (
-        int(_map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)[0][0])
-        if det_pairs.shape[0]
-        else 0
-    )
-    # Never guess: pairs that could be swapped crosswise with an equally consistent map are left out.
-    ambiguous_det = np.zeros(X.shape[0], dtype=bool)
-    if used != "paper" or identification == "auto":
+    disagreements = 0
+    doubtful = np.zeros(n, dtype=bool)  # robots of pairs that disagree with the map
+    if det_pairs.shape[0]:
+        (bad, _), rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)
+        disagreements = int(bad)
+        if bad:
+            doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
+    # Never guess: pairs that could be swapped crosswise with an equally consistent map are left out
+    # (the search has already left out whatever differs between the identifications it found).
+    if not searched and (used != "paper" or identification == "auto"):
         cand = eq9[0] if eq9 is not None else np.zeros((0, 1), dtype=np.int64)
         amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache)
         ambiguous_det[det_pairs[amb].ravel()] = True
@@ -349,6 +382,7 @@ def localize(
     neighbor_ids: list[tuple[int, ...]] = []
     identified_by: list[tuple[str, ...]] = []
     unidentified: list[tuple[int, int]] = []
+    ambiguous: list[tuple[int, int]] = []
     labels = (NOT_IDENTIFIED, BY_PAIR, BY_PREDICTION)
     start = 0
     for r_idx, r in enumerate(items):
@@ -360,6 +394,9 @@ def localize(
         neighbor_ids.append(tuple(int(v) for v in nid))
         identified_by.append(tuple(labels[int(h)] for h in nhow))
         unidentified.extend((int(ids[r_idx]), int(j)) for j in np.flatnonzero(nhow == 0))
+        namb = np.zeros(r.count, dtype=bool)
+        namb[orig[seg]] = ambiguous_det[seg]
+        ambiguous.extend((int(ids[r_idx]), int(j)) for j in np.flatnonzero(namb & (nhow == 0)))
         start += r.count
 
     pair_ids = np.column_stack([ids[lo], ids[hi]]).astype(np.int64).reshape(-1, 2)
@@ -368,7 +405,7 @@ def localize(
     components = tuple(tuple(int(ids[i]) for i in m) for m in members)
     in_root = np.zeros(n, dtype=bool)
     in_root[root_piece] = True
-    must = (n_neigh == 0) | ~in_root if n >= 2 else np.zeros(n, dtype=bool)
+    must = (n_neigh == 0) | ~in_root | doubtful if n >= 2 else np.zeros(n, dtype=bool)
     return Localization(
         ids=ids,
         common_frame_robot=int(ids[root]),
@@ -382,11 +419,59 @@ def localize(
         identification=used,
         epsilon=float(epsilon),
         disagreements=disagreements,
+        ambiguous=tuple(ambiguous),
         _positions=pos_common,
     )
 
 
 _MapCache = dict[bytes, tuple[FloatArray, IntArray, FloatArray]]
+
+
+def _identify_by_search(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    edges: IntArray,
+    epsilon: float,
+    sensing_range: float | None,
+) -> tuple[IntArray, NDArray[np.bool_]] | None:
+    """Identification by map search (``search_maps``), never guessing between equals.
+
+    Returns the pairs every consistent identification agrees on and a mask of the detections left
+    out because the identifications found disagree about them; None when the search ran out of
+    budget or found nothing (the caller falls back to the other neighbour-checks).
+
+    An identification is consistent with the reports when some map puts every paired detection
+    within epsilon / 2 of the robot it is identified as (so every pair meets Eq. 9); this is
+    decided by ``map_residual`` when the search finds more than one. If none of them is, all of
+    them are compared.
+    """
+    found = search_maps(
+        X,
+        owner,
+        n,
+        edges,
+        epsilon,
+        sensing_range,
+        max_solutions=_SEARCH_MAX_SOLUTIONS,
+        budget=_SEARCH_BUDGET,
+    )
+    if not found.complete or not found.solutions:
+        return None
+    sols = found.solutions
+    if len(sols) > 1:
+        fits = [s for s in sols if map_residual(X, owner, n, s) <= 0.5 * epsilon]
+        sols = fits or sols
+    common = set(map(tuple, sols[0].tolist()))
+    for s in sols[1:]:
+        common &= set(map(tuple, s.tolist()))
+    ambiguous = np.zeros(X.shape[0], dtype=bool)
+    for s in sols:
+        for a, b in s.tolist():
+            if (a, b) not in common:
+                ambiguous[a] = ambiguous[b] = True
+    pairs = np.array(sorted(common), dtype=np.int64).reshape(-1, 2)
+    return pairs, ambiguous
 
 
 def _pair_positions(
