@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import platform
 import time
 
@@ -40,7 +39,7 @@ def main() -> None:
     ap.add_argument("--obstacle-seeds", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=2019)
-    ap.add_argument("--sections", default="paper,closed,obstacles,speed")
+    ap.add_argument("--sections", default="paper,closed,readings,obstacles,speed")
     args = ap.parse_args()
     sections = set(args.sections.split(","))
     print(
@@ -89,6 +88,35 @@ def main() -> None:
                     f"{s['collision_runs']} |"
                 )
 
+    if "readings" in sections:
+        print(f"\n## Readings of the paper's noise, 10 robots, {args.runs} runs each, open loop\n")
+        print(
+            "| setting | method | delta_d_ij draw | theta_e | p90 abs r_d | p95 abs r_d | "
+            "p90 abs r_phi | p95 abs r_phi | success |"
+        )
+        print("|---|---|---|---|---:|---:|---:|---:|---:|")
+        readings = {
+            "magnitude, phi_e (default)": {},
+            "area, phi_e": {"distance_draw": "area"},
+            "magnitude, 1 rad": {"theta_e": 1.0},
+            "area, 1 rad (before)": {"distance_draw": "area", "theta_e": 1.0},
+        }
+        for sname, noise in SETTINGS.items():
+            for mname in ("chain + auto (CAPT) assignment", "fleetform: lsq + auto"):
+                for rname, change in readings.items():
+                    if sname == "setting1" and "theta_e" in change:
+                        continue  # no heading noise in setting 1
+                    cfg = MissionConfig(
+                        robots=10, noise=dataclasses.replace(noise, **change), **METHODS[mname]
+                    )
+                    s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
+                    draw, theta = rname.split(", ", 1)
+                    print(
+                        f"| {sname} | {mname} | {draw} | {theta} | {pct(s['r_d_abs_p90'])} | "
+                        f"{pct(s['r_d_abs_p95'])} | {pct(s['r_phi_abs_p90'])} | "
+                        f"{pct(s['r_phi_abs_p95'])} | {100 * s['success_rate']:.1f} % |"
+                    )
+
     if "obstacles" in sections:
         print(
             f"\n## Static obstacles, 8 robots + 7 obstacles, paper noises, {args.obstacle_seeds} "
@@ -106,8 +134,13 @@ def main() -> None:
                 base, procedure=dataclasses.replace(base.procedure, guard=False)
             ),
             "closed loop, guard on": dataclasses.replace(base, closed_loop=True),
-            "open loop, theta_e read as phi_e = 30 deg": dataclasses.replace(
-                base, noise=dataclasses.replace(base.noise, theta_e=math.radians(30.0))
+            "open loop, theta_e read as 1 rad": dataclasses.replace(
+                base, noise=dataclasses.replace(base.noise, theta_e=1.0)
+            ),
+            "open loop, no trajectory noise on the walks (translation noise only)": (
+                dataclasses.replace(
+                    base, noise=dataclasses.replace(base.noise, trajectory=0.0, heading=0.0)
+                )
             ),
             "open loop, refill walks with the translation noise": dataclasses.replace(
                 base, procedure=dataclasses.replace(base.procedure, refill_noise="translation")

@@ -39,6 +39,9 @@ def test_montecarlo_writes_every_file(tmp_path, capsys):
     ):
         assert key in s
     assert s["runs"] == 3 and s["seed"] == 1 and s["parameters"]["robots"] == 5
+    # The readings of the paper's noise are recorded: theta_e = phi_e, delta_d_ij's draw.
+    assert s["parameters"]["theta_e_rad"] == pytest.approx(0.5235987755982988)
+    assert s["parameters"]["noise"]["distance_draw"] == "magnitude"
     rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
     assert [r["run"] for r in rows] == ["0", "1", "2"]
     assert "success" in stdout
@@ -83,6 +86,8 @@ def test_obstacles_draws_fig17(tmp_path, capsys):
         (["--method", "magic"], "method"),
         (["--strategy", "bogus"], "strategy"),
         (["--schedule", "whenever"], "schedule"),
+        (["--distance-draw", "gauss"], "distance draw"),
+        (["--theta-e", "-1"], "theta_e"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys, args, words):

@@ -100,3 +100,16 @@ def test_same_seed_same_summary_whatever_the_workers():
     assert one.csv_text() == two.csv_text()
     other = run_study(cfg, 6, 43, workers=1)
     assert other.summary() != one.summary()
+
+
+def test_run_success_needs_every_follower_within_the_threshold():
+    # success_rate counts runs whose every follower is within 30 % (and nothing collided);
+    # followers_within_threshold pools the followers, as the paper's "mainly within" does.
+    study = run_study(MissionConfig(robots=10), runs=12, seed=4)
+    s = study.summary()
+    for rec in study.records:
+        ok = bool((np.abs(rec.r_d) <= 0.3).all() and (np.abs(rec.r_phi) <= 0.3).all())
+        assert rec.success == (ok and not rec.collided and not rec.failure)
+    within = (np.abs(study.r_d) <= 0.3) & (np.abs(study.r_phi) <= 0.3)
+    assert s["followers_within_threshold"] == pytest.approx(within.mean())
+    assert s["followers_within_threshold"] >= s["success_rate"] - 1e-12

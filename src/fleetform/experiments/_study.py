@@ -164,6 +164,18 @@ class StudyResult:
             "failed_runs": sum(bool(r.failure) for r in self.records),
             "guard_stop_runs": sum(r.guard_stops > 0 for r in self.records),
             "followers": int(rd.size),
+            # The paper judges the pooled errors ("mainly within"); a run succeeds only when
+            # every one of its followers is within the threshold. Both, to compare.
+            "followers_within_threshold": (
+                float(
+                    np.mean(
+                        (rd <= self.config.success_threshold)
+                        & (rp <= self.config.success_threshold)
+                    )
+                )
+                if rd.size
+                else None
+            ),
             "r_d_abs_p50": pct(rd, 50),
             "r_d_abs_p90": pct(rd, 90),
             "r_d_abs_p95": pct(rd, 95),
