@@ -6,7 +6,12 @@ Fleets: ``fleetform.localize.random_fleet`` at the planner's scale (d_e = 2.0 m)
 Noise: the paper's, relative positions off by an error uniform in a disc of radius 0.1 d_e = 0.2 m
 (footnote 2), compasses off by up to +-1 degree.
 
-Usage: python bench/localize_accuracy.py [--fleets 1000] [--sizes 3 10 15]
+Usage: python bench/localize_accuracy.py [--fleets 1000] [--sizes 3 10 15] [--first-seed 0]
+
+Fleet seeds are first-seed .. first-seed + fleets - 1, noise seeds 10,000 + the fleet seed. A fleet
+counts as all right only when every detection of every robot has its true id; fleets whose reports
+fit two identifications (``Localization.ambiguous``, left unidentified) are not all right, and are
+also counted on their own.
 """
 
 from __future__ import annotations
@@ -35,20 +40,27 @@ def truth_ids(p_world: np.ndarray, i: int) -> list[int]:
     return [j for j in range(p_world.shape[0]) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
 
 
-def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None:
-    print(f"\n## identification={identification!r}, epsilon={DEFAULT_EPSILON} m, {n_fleets} fleets")
+def accuracy_table(
+    n_fleets: int, sizes: list[int], identification: str, first_seed: int, epsilon: float
+) -> None:
     print(
-        "| N | fleets all right | detections right | wrong | unidentified | not ready "
+        f"\n## identification={identification!r}, epsilon={epsilon} m, {n_fleets} fleets "
+        f"(seeds {first_seed}-{first_seed + n_fleets - 1})"
+    )
+    print(
+        "| N | fleets all right | fleets with a wrong id | fleets ambiguous | detections right "
+        "| wrong | unidentified | not ready "
         "| chain median / p95 (m) | lsq median / p95 (m) | lsq p95 vs chain | used "
         "| flagged (wrong) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         fleets_ok = dets = right = wrong = unident = not_ready = 0
+        fleets_wrong = fleets_ambiguous = 0
         errs: dict[str, list[float]] = {"chain": [], "lsq": []}
         used: dict[str, int] = {}
         flagged = flagged_wrong = 0
-        for seed in range(n_fleets):
+        for seed in range(first_seed, first_seed + n_fleets):
             p_world = random_fleet(n, rng=seed)
             reps = simulate_reports(
                 p_world, position_noise=NOISE, orientation_noise_deg=COMPASS_DEG, rng=10_000 + seed
@@ -56,7 +68,7 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
             fleet_ok = True
             fleet_wrong = False
             for method in ("chain", "lsq"):
-                loc = localize(reps, method=method, identification=identification)
+                loc = localize(reps, method=method, identification=identification, epsilon=epsilon)
                 if method == "chain":
                     for i, got in enumerate(loc.neighbor_ids):
                         for k, t in zip(got, truth_ids(p_world, i), strict=True):
@@ -73,6 +85,8 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
                     if loc.disagreements:
                         flagged += 1
                         flagged_wrong += fleet_wrong
+                    fleets_wrong += fleet_wrong
+                    fleets_ambiguous += bool(loc.ambiguous)
                 used[loc.identification] = used.get(loc.identification, 0) + 1
                 if not loc.ready:
                     not_ready += method == "chain"
@@ -86,6 +100,7 @@ def accuracy_table(n_fleets: int, sizes: list[int], identification: str) -> None
         cp, qp = np.percentile(c, 95), np.percentile(q, 95)
         print(
             f"| {n} | {fleets_ok}/{n_fleets} ({100 * fleets_ok / n_fleets:.1f} %) "
+            f"| {fleets_wrong} | {fleets_ambiguous} "
             f"| {right}/{dets} ({100 * right / dets:.3f} %) | {wrong} | {unident} | {not_ready} "
             f"| {np.median(c):.3f} / {cp:.3f} | {np.median(q):.3f} / {qp:.3f} "
             f"| {100 * (cp - qp) / cp:.0f} % lower "
@@ -131,17 +146,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fleets", type=int, default=1000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[3, 10, 15])
-    ap.add_argument("--timing-sizes", type=int, nargs="+", default=[100, 1000, 10000])
+    ap.add_argument("--timing-sizes", type=int, nargs="*", default=[100, 1000, 10000])
+    ap.add_argument("--first-seed", type=int, default=0, help="First fleet seed.")
+    ap.add_argument("--epsilon", type=float, default=DEFAULT_EPSILON, help="Eq. (9) threshold.")
     ap.add_argument("--paper", action="store_true", help="Also run identification='paper'.")
+    ap.add_argument(
+        "--consistent", action="store_true", help="Also run identification='consistent'."
+    )
     ap.add_argument(
         "--noisy-timing-max", type=int, default=1000, help="Largest fleet timed with noise."
     )
     args = ap.parse_args()
     print(f"# localize benchmark ({platform.machine()}, Python {platform.python_version()})")
-    accuracy_table(args.fleets, args.sizes, "auto")
-    if args.paper:
-        accuracy_table(args.fleets, args.sizes, "paper")
-    timing_table(args.timing_sizes, args.noisy_timing_max)
+    for ident in ["auto"] + ["consistent"] * args.consistent + ["paper"] * args.paper:
+        accuracy_table(args.fleets, args.sizes, ident, args.first_seed, args.epsilon)
+    if args.timing_sizes:
+        timing_table(args.timing_sizes, args.noisy_timing_max)
 
 
 if __name__ == "__main__":

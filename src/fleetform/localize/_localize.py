@@ -209,12 +209,17 @@ def localize(
     method : {"lsq", "chain"}
         ``"chain"``: the paper's breadth-first translation along neighbour pairs, Eq. (10).
         ``"lsq"``: linear least squares over every measurement of the pair graph.
-    identification : {"auto", "consistent", "paper"}
+    identification : {"auto", "search", "consistent", "paper"}
+        ``"search"``: the map grown robot by robot with backtracking (``_search.search_maps``);
+        every identification consistent with the reports is found, and what they disagree about is
+        left unidentified (``Localization.ambiguous``). Falls back to ``"consistent"`` when it
+        runs out of budget or finds nothing.
         ``"paper"``: Algorithm 2 and its re-check pass (mutual minimum Eq. 9 error).
         ``"consistent"``: Eq. (9) candidates checked against the two robots' neighbourhoods,
         chosen by one-to-one matching, then checked against the least-squares map (beyond the
         paper; far fewer wrong identities, slower).
-        ``"auto"``: the paper's result when it passes the map check (every detection paired, every
+        ``"auto"``: ``"search"`` for fleets of up to 40 robots; beyond (or when the search runs
+        out of budget), the paper's result when it passes the map check (every detection paired, every
         pair fits the least-squares map within epsilon, and every two robots the map puts within
         ``sensing_range - epsilon`` of each other are a pair), else ``"consistent"``.
         ``Localization.identification`` says which one gave the result.

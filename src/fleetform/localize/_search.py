@@ -63,6 +63,10 @@ class SearchResult:
     faults: int
 
 
+# Largest growing piece whose positions are re-solved by least squares after every placement.
+_MAX_SOLVED_PIECE = 200
+
+
 class _Budget(Exception):
     pass
 
@@ -359,8 +363,8 @@ class _Grower:
         estimates do not drift along the growth and every consistent placement is recognised."""
         piece = self.in_piece[-1]
         m = len(piece)
-        if m < 3:
-            return
+        if m < 3 or m > _MAX_SOLVED_PIECE:
+            return  # beyond, the pair means only (a dense solve per step would cost too much)
         local = {r: t for t, r in enumerate(piece)}
         pairs = self.piece_pairs[-1]
         i = np.array([local[self.owner[d]] for d, _ in pairs])
