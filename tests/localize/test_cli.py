@@ -108,3 +108,25 @@ def test_bad_files_and_options(tmp_path, capsys):
     assert code == 2 and "method" in err
     code, _, err = run(["localize", str(good), "--epsilon", "0"], capsys)
     assert code == 2 and "epsilon" in err
+
+
+def test_ambiguous_fleet_json_lists_them_and_no_positions_are_written(tmp_path, capsys):
+    # Robots 2 and 3 see only their hubs 0 and 1, from the same offset: they cannot be told apart.
+    reps = [
+        {"id": 0, "count": 2, "neighbors": [[0.0, 3.0], [3.0, 0.0]]},
+        {"id": 1, "count": 2, "neighbors": [[0.0, 3.0], [-3.0, 0.0]]},
+        {"id": 2, "count": 1, "neighbors": [[0.0, -3.0]]},
+        {"id": 3, "count": 1, "neighbors": [[0.0, -3.0]]},
+        {"id": 4, "count": 2, "neighbors": [[-3.0, 0.0], [3.0, 0.0]]},
+    ]
+    src = tmp_path / "r.json"
+    src.write_text(json.dumps(reps))
+    code, out, _ = run(["localize", str(src), "--json"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert not doc["ready"]
+    assert sorted(map(tuple, doc["ambiguous"])) == [(0, 0), (1, 0), (2, 0), (3, 0)]
+    assert {2, 3} <= set(doc["must_search"])
+    code, out, err = run(["localize", str(src), "-o", str(tmp_path / "pos.json")], capsys)
+    assert code == 2 and "must search again" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
