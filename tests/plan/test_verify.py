@@ -2,9 +2,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fleetform.plan import crossing_pairs, min_clearance, pair_min_distance, verify_motion
-from fleetform.plan._verify import SegmentIndex, _properly_cross
+from fleetform.plan._verify import SegmentIndex, _chord_crossings, _properly_cross
 
 
 def _brute_crossings(a, b):
@@ -23,6 +25,34 @@ def test_grid_crossings_equal_all_pairs(seed, n):
     b[::7] = a[::7]  # some members stand still
     got = {tuple(map(int, r)) for r in crossing_pairs(a, b)}
     assert got == _brute_crossings(a, b)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(2, 120),
+    kind=st.sampled_from(["uniform", "lattice", "bundle", "scale"]),
+    cell=st.one_of(st.none(), st.floats(0.05, 20.0)),
+)
+def test_chord_search_finds_exactly_the_crossings(seed, n, kind, cell):
+    # Lattice points put crossings on grid lines and corners, shared endpoints and collinear
+    # overlaps; bundles are near-parallel long paths (the planner's case); scale spans 1e-4..1e5.
+    rng = np.random.default_rng(seed)
+    if kind == "lattice":
+        a = rng.integers(0, 5, (n, 2)) * 0.5
+        b = rng.integers(0, 5, (n, 2)) * 0.5
+    elif kind == "bundle":
+        a = rng.uniform(0, 40, (n, 2))
+        b = a + np.array([30.0, 2.0]) + rng.normal(0, 0.4, (n, 2))
+    else:
+        s = 10 ** rng.uniform(-4, 5) if kind == "scale" else 10.0
+        a = rng.uniform(0, s, (n, 2))
+        b = rng.uniform(0, s, (n, 2))
+    span = float(np.ptp(np.concatenate([a, b]), axis=0).max())
+    i, j = np.triu_indices(n, 1)
+    hit = _properly_cross(a[i], b[i], a[j], b[j], 1e-12 * max(span, 1.0) ** 2)
+    expect = {(int(x), int(y)) for x, y in zip(i[hit], j[hit], strict=True)}
+    assert {tuple(map(int, r)) for r in _chord_crossings(a, b, cell)} == expect
 
 
 def test_collinear_overlap_and_shared_endpoint_do_not_count():

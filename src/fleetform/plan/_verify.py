@@ -2,9 +2,12 @@
 
 Both scale with the fleet through spatial indexes instead of all pairs:
 
-* Crossings: every segment is rasterised onto a uniform grid (the exact set of cells it passes
-  through, from its crossings of the grid lines); two segments can only cross where they share a
-  cell, so only pairs sharing a cell are tested, exactly.
+* Crossings: every segment is cut into chords of the uniform grid cells it passes through (from its
+  crossings of the grid lines); two segments can only cross inside a cell they share, and there
+  only if their chords' ends interleave around the cell's perimeter. `crossing_pairs` tests only
+  interleaving (or touching) chords, exactly, so dense bundles of near-parallel paths cost a sort.
+  `SegmentIndex` (for repeated searches after updates, as the planner's uncrossing does) keeps
+  small cells and tests every pair sharing one.
 * Clearance: motion is piecewise linear in time (each robot stands, moves straight at constant speed,
   stands). The schedule is cut into time slices; at each slice centre a k-d tree returns the pairs
   closer than the current bound plus what two robots can close in half a slice. The bound starts as
@@ -125,6 +128,193 @@ def _pairs_sharing_cells(seg: IntArray, key: IntArray, n: int) -> tuple[IntArray
     return (packed // n).astype(np.intp), (packed % n).astype(np.intp)
 
 
+# Grid offsets in cells: irrational-looking fractions, so that neither the members of a grid-aligned
+# fleet nor the crossings of their paths fall on grid lines or corners.
+_GRID_SHIFT = np.array([0.5 + 0.1180339887, 0.5 + 0.2360679775])
+# Chord ends closer than this along a cell's perimeter (in cell widths) are tested exactly.
+_TIE = 1e-7
+# At most this many cells along the fleet's span (keeps the packed keys below exact in float64).
+_MAX_CELLS_ACROSS = 4096
+
+
+def _perimeter(edge: IntArray, along: FloatArray) -> FloatArray:
+    """Position on a unit cell's perimeter, counter-clockwise from its lower-left corner, in [0, 4].
+
+    ``edge``: 0 bottom, 1 right, 2 top, 3 left; ``along``: the coordinate along that edge (x for
+    bottom and top, y for left and right) relative to the cell, in [0, 1].
+    """
+    along = np.clip(along, 0.0, 1.0)
+    return np.choose(edge, [along, 1.0 + along, 3.0 - along, 4.0 - along])
+
+
+def _exit(p: FloatArray, w: FloatArray, ij: NDArray[np.int64]) -> tuple[IntArray, FloatArray]:
+    """Where the rays p[k] + tau w[k] (tau >= 0, grid units) leave their cells ij[k]: (edge, along)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(w[:, 0] > 0, ij[:, 0] + 1 - p[:, 0], ij[:, 0] - p[:, 0]) / w[:, 0]
+        ty = np.where(w[:, 1] > 0, ij[:, 1] + 1 - p[:, 1], ij[:, 1] - p[:, 1]) / w[:, 1]
+    tx = np.where(w[:, 0] != 0, tx, np.inf)
+    ty = np.where(w[:, 1] != 0, ty, np.inf)
+    use_x = tx <= ty
+    tau = np.maximum(np.where(use_x, tx, ty), 0.0)
+    q = p + tau[:, None] * w
+    edge = np.where(use_x, np.where(w[:, 0] > 0, 1, 3), np.where(w[:, 1] > 0, 2, 0))
+    along = np.where(use_x, q[:, 1] - ij[:, 1], q[:, 0] - ij[:, 0])
+    return edge.astype(np.intp), along
+
+
+def _chords(
+    a: FloatArray, b: FloatArray, cell: float, origin: FloatArray, width: int
+) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+    """Every piece of every segment a[k]->b[k] inside one grid cell, as a chord of that cell.
+
+    Returns (segment, cell key, lo, hi): the chord's two ends as positions on the cell's perimeter
+    (``_perimeter``), lo <= hi. A piece that ends inside its cell (the segment starts or ends there)
+    is extended along its line to the cell's boundary: anything that crosses the piece crosses the
+    extension too. Two pieces in one cell properly cross only if their chords' ends interleave
+    around the perimeter (or touch). Segments of zero length have no chords.
+    """
+    ga = (a - origin) / cell
+    gb = (b - origin) / cell
+    moving = np.flatnonzero(np.any(ga != gb, axis=1))
+    ts: list[FloatArray] = [np.zeros(moving.size), np.ones(moving.size)]
+    segs: list[IntArray] = [moving, moving]
+    # Per event: which grid line it lies on (0: x = const, 1: y = const, -1: an endpoint).
+    axes: list[IntArray] = [np.full(moving.size, -1), np.full(moving.size, -1)]
+    for axis in (0, 1):
+        s, e = ga[moving, axis], gb[moving, axis]
+        first = np.floor(np.minimum(s, e)) + 1.0
+        count = np.maximum(np.floor(np.maximum(s, e)) - first + 1.0, 0.0).astype(np.intp)
+        if count.sum() == 0:
+            continue
+        rows = np.repeat(np.arange(moving.size), count)
+        start = np.repeat(np.cumsum(count) - count, count)
+        line = first[rows] + (np.arange(rows.size) - start)
+        ts.append((line - s[rows]) / (e[rows] - s[rows]))
+        segs.append(moving[rows])
+        axes.append(np.full(rows.size, axis))
+    t = np.concatenate(ts)
+    seg = np.concatenate(segs)
+    ax = np.concatenate(axes)
+    order = np.argsort(seg * 4.0 + t)  # by segment, then along it (t in [0, 1])
+    t, seg, ax = t[order], seg[order], ax[order]
+    piece = np.flatnonzero((seg[1:] == seg[:-1]) & (t[1:] > t[:-1]))
+    if piece.size == 0:
+        empty_i = np.zeros(0, dtype=np.intp)
+        empty_f = np.zeros(0)
+        return empty_i, empty_i, empty_f, empty_f
+    sg = seg[piece]
+    d = gb[sg] - ga[sg]
+    t0, t1 = t[piece], t[piece + 1]
+    ij = np.floor(ga[sg] + (0.5 * (t0 + t1))[:, None] * d).astype(np.int64)
+    ends = []
+    for tt, ev, sign in ((t0, ax[piece], -1.0), (t1, ax[piece + 1], 1.0)):
+        pt = ga[sg] + tt[:, None] * d
+        on_x = ev == 0  # on a line x = const: the left or the right edge
+        edge = np.where(on_x, np.where(np.rint(pt[:, 0]) > ij[:, 0], 1, 3), 0)
+        edge = np.where(ev == 1, np.where(np.rint(pt[:, 1]) > ij[:, 1], 2, 0), edge)
+        along = np.where(on_x, pt[:, 1] - ij[:, 1], pt[:, 0] - ij[:, 0])
+        inside = ev < 0
+        if inside.any():
+            e_in, a_in = _exit(pt[inside], sign * d[inside], ij[inside])
+            edge[inside] = e_in
+            along[inside] = a_in
+        ends.append(_perimeter(edge.astype(np.intp), along))
+    key = (ij[:, 0] * width + ij[:, 1]).astype(np.intp)
+    lo = np.minimum(ends[0], ends[1])
+    hi = np.maximum(ends[0], ends[1])
+    return sg.astype(np.intp), key, lo, hi
+
+
+def _pairs_sharing_keys(seg: IntArray, key: IntArray) -> tuple[IntArray, IntArray]:
+    """All pairs of entries with equal keys (as segment ids), from short runs of equal keys."""
+    order = np.argsort(key, kind="stable")
+    seg, key = seg[order], key[order]
+    pi: list[IntArray] = []
+    pj: list[IntArray] = []
+    offset = 1
+    while offset < seg.size:
+        same = key[offset:] == key[:-offset]
+        if not same.any():
+            break  # keys come in runs: no pair at this offset, none further
+        pi.append(seg[:-offset][same])
+        pj.append(seg[offset:][same])
+        offset += 1
+    if not pi:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    return np.concatenate(pi), np.concatenate(pj)
+
+
+def _interleaving(
+    seg: IntArray, key: IntArray, lo: FloatArray, hi: FloatArray, n: int
+) -> tuple[IntArray, IntArray]:
+    """Unique pairs (i < j) of segments with chords in one cell whose ends interleave or touch.
+
+    Chords sorted by (cell, lo): chord p interleaves with the later chords q of its cell that start
+    before p ends (lo_q < hi_p) and end after it (hi_q > hi_p). A range maximum of hi (a sparse
+    table) finds the chords with at least one such partner, and only those are expanded, so a
+    family of nested or disjoint chords (no crossing) costs a sort, not a pair per neighbour.
+    """
+    if seg.size < 2:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    # One float key per chord (cell, then lo): with keys below 2**25 (_MAX_CELLS_ACROSS) a float64
+    # keeps lo to ~1e-8, and ends that close are candidates through the touching test below.
+    packed = key.astype(np.float64) * 8.0 + lo
+    order = np.argsort(packed)
+    seg, key, lo, hi, packed = seg[order], key[order], lo[order], hi[order], packed[order]
+    m = seg.size
+    end = np.searchsorted(packed, key.astype(np.float64) * 8.0 + hi, side="left")
+    span = end - np.arange(m) - 1  # later chords of the cell that start before p ends
+    pi: list[IntArray] = []
+    pj: list[IntArray] = []
+    if span.max(initial=0) > 0:
+        levels = int(span.max()).bit_length()
+        table = np.full((levels, m), -np.inf)
+        table[0] = hi
+        for k in range(1, levels):
+            h = 1 << (k - 1)
+            table[k, : m - h] = np.maximum(table[k - 1, : m - h], table[k - 1, h:])
+        p = np.flatnonzero(span > 0)
+        first, length = p + 1, span[p]
+        k = (np.frexp(length)[1] - 1).astype(np.intp)  # floor(log2(length)), exactly
+        top = np.maximum(table[k, first], table[k, first + length - np.left_shift(1, k)])
+        p = p[top > hi[p]]
+        if p.size:
+            cnt = span[p]
+            rows = np.repeat(p, cnt)
+            q = rows + 1 + (np.arange(rows.size) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+            keep = hi[q] > hi[rows]
+            pi.append(seg[rows[keep]])
+            pj.append(seg[q[keep]])
+    # Touching ends (a crossing on a cell's boundary, or rounding): every pair of chord ends of one
+    # cell closer than _TIE along the perimeter (0 and 4 are one corner) is a candidate too.
+    ends = np.concatenate([lo, hi])
+    ends = np.where(ends > 4.0 - _TIE, ends - 4.0, ends)
+    eseg = np.concatenate([seg, seg])
+    ekey = np.concatenate([key, key])
+    o = np.argsort(ekey.astype(np.float64) * 8.0 + ends)
+    ends, eseg, ekey = ends[o], eseg[o], ekey[o]
+    new_run = np.concatenate([[True], (ekey[1:] != ekey[:-1]) | (np.diff(ends) > _TIE)])
+    run = np.cumsum(new_run)
+    tied = np.zeros(ends.size, dtype=bool)
+    tied[1:] |= ~new_run[1:]
+    tied[:-1] |= ~new_run[1:]
+    if tied.any():
+        ti, tj = _pairs_sharing_keys(eseg[tied], run[tied].astype(np.intp))
+        pi.append(ti)
+        pj.append(tj)
+    if not pi:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    i = np.concatenate(pi)
+    j = np.concatenate(pj)
+    distinct = i != j
+    i, j = i[distinct], j[distinct]
+    packed_pairs = _unique(np.minimum(i, j).astype(np.int64) * n + np.maximum(i, j))
+    return (packed_pairs // n).astype(np.intp), (packed_pairs % n).astype(np.intp)
+
+
 class SegmentIndex:
     """A uniform-grid index of straight segments for finding proper crossings, with updates.
 
@@ -212,7 +402,27 @@ def crossing_pairs(starts: FloatArray, goals: FloatArray, *, cell: float | None 
         i, j = _all_pairs(n)
         hit = _properly_cross(a[i], b[i], a[j], b[j], tol)
         return np.column_stack([i[hit], j[hit]]).astype(np.intp)
-    return SegmentIndex(a, b, cell=cell).crossings()
+    return _chord_crossings(a, b, cell)
+
+
+def _chord_crossings(a: FloatArray, b: FloatArray, cell: float | None) -> IntArray:
+    # A one-off search on a grid of chords (see `_chords` and `_interleaving`).
+    both = np.concatenate([a, b])
+    span = float(np.ptp(both, axis=0).max())
+    tol = 1e-12 * max(span, 1.0) ** 2
+    if cell is None:
+        # About half a typical path, or the fleet's spacing if paths are shorter: fewer, fuller
+        # cells cost less when near-parallel chords are not tested pair by pair, while a chord
+        # extended from an endpoint inside a much larger cell would meet many others.
+        d, _ = cKDTree(a).query(a, k=2)
+        cell = max(float(np.median(d[:, 1])), 0.5 * float(np.median(np.hypot(*(b - a).T))))
+    cell = max(cell, max(span, 1.0) / _MAX_CELLS_ACROSS, 1e-9)
+    origin = both.min(axis=0) - _GRID_SHIFT * cell
+    width = int(np.ceil((both.max(axis=0)[1] - origin[1]) / cell)) + 3
+    seg, key, lo, hi = _chords(a, b, cell, origin, width)
+    i, j = _interleaving(seg, key, lo, hi, len(a))
+    hit = _properly_cross(a[i], b[i], a[j], b[j], tol)
+    return np.column_stack([i[hit], j[hit]]).astype(np.intp)
 
 
 def _positions(
