@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fleetform.plan import crossing_pairs, min_clearance, pair_min_distance, verify_motion
-from fleetform.plan._verify import SegmentIndex, _chord_crossings, _properly_cross
+from fleetform.plan._verify import SegmentIndex, _properly_cross
 
 
 def _brute_crossings(a, b):
@@ -52,7 +52,7 @@ def test_chord_search_finds_exactly_the_crossings(seed, n, kind, cell):
     i, j = np.triu_indices(n, 1)
     hit = _properly_cross(a[i], b[i], a[j], b[j], 1e-12 * max(span, 1.0) ** 2)
     expect = {(int(x), int(y)) for x, y in zip(i[hit], j[hit], strict=True)}
-    assert {tuple(map(int, r)) for r in _chord_crossings(a, b, cell)} == expect
+    assert {tuple(map(int, r)) for r in SegmentIndex(a, b, cell=cell).crossings()} == expect
 
 
 def test_collinear_overlap_and_shared_endpoint_do_not_count():

@@ -4,10 +4,8 @@ Both scale with the fleet through spatial indexes instead of all pairs:
 
 * Crossings: every segment is cut into chords of the uniform grid cells it passes through (from its
   crossings of the grid lines); two segments can only cross inside a cell they share, and there
-  only if their chords' ends interleave around the cell's perimeter. `crossing_pairs` tests only
-  interleaving (or touching) chords, exactly, so dense bundles of near-parallel paths cost a sort.
-  `SegmentIndex` (for repeated searches after updates, as the planner's uncrossing does) keeps
-  small cells and tests every pair sharing one.
+  only if their chords' ends interleave around the cell's perimeter. Only interleaving (or
+  touching) chords are tested, exactly, so dense bundles of near-parallel paths cost a sort.
 * Clearance: motion is piecewise linear in time (each robot stands, moves straight at constant speed,
   stands). The schedule is cut into time slices; at each slice centre a k-d tree returns the pairs
   closer than the current bound plus what two robots can close in half a slice. The bound starts as
@@ -61,71 +59,6 @@ def _properly_cross(
     return (((d1 > tol) & (d2 < -tol)) | ((d1 < -tol) & (d2 > tol))) & (
         ((d3 > tol) & (d4 < -tol)) | ((d3 < -tol) & (d4 > tol))
     )
-
-
-def _grid_cells(
-    a: FloatArray, b: FloatArray, cell: float, origin: FloatArray, width: int
-) -> tuple[IntArray, IntArray]:
-    """(segment index, cell key) for every grid cell each segment a[k]->b[k] passes through."""
-    n = len(a)
-    ga = (a - origin) / cell + 0.5  # shifted so no endpoint of a grid-aligned fleet sits on a line
-    gb = (b - origin) / cell + 0.5
-    ts: list[FloatArray] = [np.zeros(n), np.ones(n)]
-    segs: list[IntArray] = [np.arange(n), np.arange(n)]
-    for axis in (0, 1):
-        s, e = ga[:, axis], gb[:, axis]
-        first = np.floor(np.minimum(s, e)) + 1.0
-        count = np.maximum(np.floor(np.maximum(s, e)) - first + 1.0, 0.0).astype(np.intp)
-        if count.sum() == 0:
-            continue
-        seg = np.repeat(np.arange(n), count)
-        start = np.repeat(np.cumsum(count) - count, count)
-        line = first[seg] + (np.arange(seg.size) - start)
-        ts.append((line - s[seg]) / (e[seg] - s[seg]))
-        segs.append(seg)
-    t = np.concatenate(ts)
-    seg_all = np.concatenate(segs)
-    # Sort by segment, then by t in [0, 1] (one float key sorts faster than lexsort).
-    order = np.argsort(seg_all * 4.0 + t)
-    t, seg_all = t[order], seg_all[order]
-    # Pieces between consecutive grid-line crossings of one segment; a zero-length piece (a corner
-    # crossed exactly) adds no cell, so every (segment, cell) appears once.
-    same = (seg_all[1:] == seg_all[:-1]) & (t[1:] > t[:-1])
-    mid_t = 0.5 * (t[1:] + t[:-1])[same]
-    mid_seg = seg_all[1:][same]
-    pts = ga[mid_seg] + mid_t[:, None] * (gb[mid_seg] - ga[mid_seg])
-    ij = np.floor(pts).astype(np.int64)
-    key = ij[:, 0] * width + ij[:, 1]
-    return mid_seg.astype(np.intp), key.astype(np.intp)
-
-
-def _unique(x: NDArray[np.int64]) -> NDArray[np.int64]:
-    # Sort-based unique: faster than np.unique's hashing on these arrays.
-    x = np.sort(x)
-    return x[np.concatenate([[True], x[1:] != x[:-1]])] if x.size else x
-
-
-def _pairs_sharing_cells(seg: IntArray, key: IntArray, n: int) -> tuple[IntArray, IntArray]:
-    """Unique pairs (i < j) of segments that share a cell, from (segment, cell) entries."""
-    order = np.argsort(key.astype(np.int64) * n + seg)
-    seg, key = seg[order], key[order]
-    pi: list[IntArray] = []
-    pj: list[IntArray] = []
-    offset = 1
-    while offset < seg.size:
-        same = key[offset:] == key[:-offset]
-        if not same.any():
-            break  # cells are runs of equal keys: no pair at this offset, none further
-        pi.append(seg[:-offset][same])
-        pj.append(seg[offset:][same])
-        offset += 1
-    if not pi:
-        empty = np.zeros(0, dtype=np.intp)
-        return empty, empty
-    i = np.concatenate(pi)
-    j = np.concatenate(pj)
-    packed = _unique(np.minimum(i, j).astype(np.int64) * n + np.maximum(i, j))
-    return (packed // n).astype(np.intp), (packed % n).astype(np.intp)
 
 
 # Grid offsets in cells: irrational-looking fractions, so that neither the members of a grid-aligned
@@ -225,6 +158,12 @@ def _chords(
     return sg.astype(np.intp), key, lo, hi
 
 
+def _unique(x: NDArray[np.int64]) -> NDArray[np.int64]:
+    # Sort-based unique: faster than np.unique's hashing on these arrays.
+    x = np.sort(x)
+    return x[np.concatenate([[True], x[1:] != x[:-1]])] if x.size else x
+
+
 def _pairs_sharing_keys(seg: IntArray, key: IntArray) -> tuple[IntArray, IntArray]:
     """All pairs of entries with equal keys (as segment ids), from short runs of equal keys."""
     order = np.argsort(key, kind="stable")
@@ -318,9 +257,11 @@ def _interleaving(
 class SegmentIndex:
     """A uniform-grid index of straight segments for finding proper crossings, with updates.
 
+    Each segment is cut into chords of the grid cells it passes through (`_chords`); only chords
+    whose ends interleave or touch around a cell's perimeter are tested exactly (`_interleaving`).
     ``crossings()`` returns every properly crossing pair; after ``update(changed, goals)`` moves
     some segments' goals, ``crossings(changed)`` returns only the pairs involving a changed segment,
-    at a cost that grows with the changed segments, not the whole fleet.
+    searching only the cells the changed segments pass through.
     """
 
     def __init__(self, starts: FloatArray, goals: FloatArray, *, cell: float | None = None) -> None:
@@ -331,22 +272,20 @@ class SegmentIndex:
         both = np.concatenate([self.starts, self.goals])
         span = float(np.ptp(both, axis=0).max()) if n else 0.0
         self.tol = 1e-12 * max(span, 1.0) ** 2
-        if cell is None and n >= 2:
-            d, _ = cKDTree(self.starts).query(self.starts, k=2)
-            cell = max(float(np.median(d[:, 1])) * 0.5, 1e-9 * max(span, 1.0))
-        self.cell = float(cell or 1.0)
-        # A fixed grid origin and size, wide enough for any goal among the current ones.
-        self.origin = both.min(axis=0) - self.cell if n else np.zeros(2)
+        if cell is None:
+            cell = _default_chord_cell(self.starts, self.goals)
+        self.cell = max(cell, max(span, 1.0) / _MAX_CELLS_ACROSS, 1e-9)
+        self.origin = (both.min(axis=0) if n else np.zeros(2)) - _GRID_SHIFT * self.cell
         self.width = (
             int(np.ceil((both.max(axis=0)[1] - self.origin[1]) / self.cell)) + 3 if n else 1
         )
-        self.seg, self.key = self._raster(np.arange(n))
+        self.seg, self.key, self.lo, self.hi = self._chords(np.arange(n))
 
-    def _raster(self, idx: IntArray) -> tuple[IntArray, IntArray]:
-        seg, key = _grid_cells(
+    def _chords(self, idx: IntArray) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+        seg, key, lo, hi = _chords(
             self.starts[idx], self.goals[idx], self.cell, self.origin, self.width
         )
-        return idx[seg], key
+        return idx[seg], key, lo, hi
 
     def update(self, changed: IntArray, goals: FloatArray) -> None:
         """Give the segments ``changed`` new goals (rows of ``goals`` for all segments)."""
@@ -355,33 +294,43 @@ class SegmentIndex:
         mark = np.zeros(self.n, dtype=bool)
         mark[changed] = True
         keep = ~mark[self.seg]
-        seg, key = self._raster(changed)
+        seg, key, lo, hi = self._chords(changed)
         self.seg = np.concatenate([self.seg[keep], seg])
         self.key = np.concatenate([self.key[keep], key])
+        self.lo = np.concatenate([self.lo[keep], lo])
+        self.hi = np.concatenate([self.hi[keep], hi])
 
     def crossings(self, changed: IntArray | None = None) -> IntArray:
-        """(P, 2) properly crossing pairs (i < j), sorted; only those with a member in ``changed``
-        when given."""
+        """(P, 2) properly crossing pairs (i < j); only those with a member in ``changed`` when
+        given."""
         if self.n < 2:
             return np.zeros((0, 2), dtype=np.intp)
-        seg, key = self.seg, self.key
+        seg, key, lo, hi = self.seg, self.key, self.lo, self.hi
+        mark = None
         if changed is not None:
-            changed = np.asarray(changed, dtype=np.intp)
             mark = np.zeros(self.n, dtype=bool)
-            mark[changed] = True
+            mark[np.asarray(changed, dtype=np.intp)] = True
             hot_cells = np.zeros(int(key.max(initial=0)) + 1, dtype=bool)
             hot_cells[key[mark[seg]]] = True
             hot = hot_cells[key]
-            seg, key = seg[hot], key[hot]
-        i, j = _pairs_sharing_cells(seg, key, self.n)
-        if changed is not None and i.size:
-            mark = np.zeros(self.n, dtype=bool)
-            mark[changed] = True
+            seg, key, lo, hi = seg[hot], key[hot], lo[hot], hi[hot]
+        i, j = _interleaving(seg, key, lo, hi, self.n)
+        if mark is not None and i.size:
             sel = mark[i] | mark[j]
             i, j = i[sel], j[sel]
         a, b = self.starts, self.goals
         hit = _properly_cross(a[i], b[i], a[j], b[j], self.tol)
         return np.column_stack([i[hit], j[hit]]).astype(np.intp)
+
+
+def _default_chord_cell(a: FloatArray, b: FloatArray) -> float:
+    # About half a typical path, or the fleet's spacing if paths are shorter: fewer, fuller cells
+    # cost less when near-parallel chords are not tested pair by pair, while a chord extended from
+    # an endpoint inside a much larger cell would meet many others.
+    if len(a) < 2:
+        return 1.0
+    d, _ = cKDTree(a).query(a, k=2)
+    return max(float(np.median(d[:, 1])), 0.5 * float(np.median(np.hypot(*(b - a).T))))
 
 
 def crossing_pairs(starts: FloatArray, goals: FloatArray, *, cell: float | None = None) -> IntArray:
@@ -402,27 +351,7 @@ def crossing_pairs(starts: FloatArray, goals: FloatArray, *, cell: float | None 
         i, j = _all_pairs(n)
         hit = _properly_cross(a[i], b[i], a[j], b[j], tol)
         return np.column_stack([i[hit], j[hit]]).astype(np.intp)
-    return _chord_crossings(a, b, cell)
-
-
-def _chord_crossings(a: FloatArray, b: FloatArray, cell: float | None) -> IntArray:
-    # A one-off search on a grid of chords (see `_chords` and `_interleaving`).
-    both = np.concatenate([a, b])
-    span = float(np.ptp(both, axis=0).max())
-    tol = 1e-12 * max(span, 1.0) ** 2
-    if cell is None:
-        # About half a typical path, or the fleet's spacing if paths are shorter: fewer, fuller
-        # cells cost less when near-parallel chords are not tested pair by pair, while a chord
-        # extended from an endpoint inside a much larger cell would meet many others.
-        d, _ = cKDTree(a).query(a, k=2)
-        cell = max(float(np.median(d[:, 1])), 0.5 * float(np.median(np.hypot(*(b - a).T))))
-    cell = max(cell, max(span, 1.0) / _MAX_CELLS_ACROSS, 1e-9)
-    origin = both.min(axis=0) - _GRID_SHIFT * cell
-    width = int(np.ceil((both.max(axis=0)[1] - origin[1]) / cell)) + 3
-    seg, key, lo, hi = _chords(a, b, cell, origin, width)
-    i, j = _interleaving(seg, key, lo, hi, len(a))
-    hit = _properly_cross(a[i], b[i], a[j], b[j], tol)
-    return np.column_stack([i[hit], j[hit]]).astype(np.intp)
+    return SegmentIndex(a, b, cell=cell).crossings()
 
 
 def _positions(
