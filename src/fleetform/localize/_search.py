@@ -63,6 +63,9 @@ class SearchResult:
     faults: int
 
 
+# How far (times epsilon) a detection may point from a placed robot's estimated position and still
+# be paired with it (the pair must meet Eq. 9 as well): the estimates err too.
+_LOOSE = 1.5
 # Largest growing piece whose positions are re-solved by least squares after every placement.
 _MAX_SOLVED_PIECE = 200
 
@@ -282,6 +285,8 @@ class _Grower:
         qx = pi[0] + 0.5 * (xs[a][0] - xs[b][0])
         qy = pi[1] + 0.5 * (xs[a][1] - xs[b][1])
         matches = [(a, b)]
+        used_k: set[int] = set()
+        loose = _LOOSE * eps
         one_sided: list[int] = []
         faults = 0
         kdets = [d for d in self.dets[k] if d != b]
@@ -300,18 +305,35 @@ class _Grower:
                     if _near(xs[d], -dx, -dy, eps):
                         return None
                 continue
-            # Detections of j that point at q, and of k that point at j.
-            jd = [d for d in self.dets[j] if _near(xs[d], dx, dy, eps)]
-            kd = [d for d in kdets if _near(xs[d], -dx, -dy, eps)]
-            if len(jd) > 1 or len(kd) > 1:
-                return None
-            if jd and (self.mate[jd[0]] >= 0 or self.skipped[jd[0]]):
+            # A pair of detections (j's of q, k's of j) that meets Eq. (9) and points roughly at
+            # the other robot (within ``loose``: the positions placed so far are estimates).
+            best: tuple[float, int, int] | None = None
+            taken = False
+            for d in self.dets[j]:
+                if not _near(xs[d], dx, dy, loose):
+                    continue
+                if self.mate[d] >= 0 or self.skipped[d]:
+                    taken = taken or _near(xs[d], dx, dy, eps)
+                    continue
+                for e in kdets:
+                    if e in used_k or not _near(xs[e], -dx, -dy, loose):
+                        continue
+                    err = _eq9(xs[d], xs[e])
+                    if err < eps and (best is None or (err, d, e) < best):
+                        best = (err, d, e)
+            if taken:
                 return None  # j already said who is there
-            if jd and kd:
-                if _eq9(xs[jd[0]], xs[kd[0]]) >= eps:
-                    return None
-                matches.append((jd[0], kd[0]))
+            jd = [d for d in self.dets[j] if _near(xs[d], dx, dy, eps) and self.mate[d] < 0]
+            kd = [e for e in kdets if e not in used_k and _near(xs[e], -dx, -dy, eps)]
+            if best is not None:
+                _, d, e = best
+                if any(x != d for x in jd) or any(x != e for x in kd):
+                    return None  # a second detection of the same robot
+                matches.append((d, e))
+                used_k.add(e)
             elif jd or kd:
+                if len(jd) + len(kd) > 1:
+                    return None
                 faults += 1  # seen from one side only
                 one_sided.append(jd[0] if jd else kd[0])
             elif self.must_see is not None and dist < self.must_see:
@@ -328,9 +350,9 @@ class _Grower:
             qx, qy = sx / len(matches), sy / len(matches)
             for d, e in matches:
                 pj = self.pos[self.owner[d]]
-                if not _near(xs[d], qx - pj[0], qy - pj[1], eps):
+                if not _near(xs[d], qx - pj[0], qy - pj[1], loose):
                     return None
-                if not _near(xs[e], pj[0] - qx, pj[1] - qy, eps):
+                if not _near(xs[e], pj[0] - qx, pj[1] - qy, loose):
                     return None
         return (qx, qy), matches, one_sided, faults
 
