@@ -3,6 +3,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fleetform.errors import InputError
 from fleetform.vision import MBase, Recognizer, VisionParams, default_mbase, recognize
@@ -134,3 +136,71 @@ def test_pruning_drops_only_groups_no_mask_can_accept(synth_mbase: MBase, nao_im
                 assert rec._match_paper(group_image(seg, grp)) is None
         assert rec.recognize(img) == rec.recognize(img, prune=False)
     assert dropped > 0
+
+
+def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBase) -> None:
+    """Both upper bounds of the best-first search are admissible: never below the exact a."""
+    from fleetform.vision._recognize import _profiles
+
+    rec = Recognizer(synth_mbase)
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(60):
+        gh, gw = int(rng.integers(8, 120)), int(rng.integers(8, 200))
+        g = np.zeros((gh, gw), np.uint8)
+        for _ in range(int(rng.integers(1, 5))):  # blobs, as tuples are
+            cx, cy = int(rng.integers(0, gw)), int(rng.integers(0, gh))
+            ax = (int(rng.integers(2, 40)), int(rng.integers(2, 30)))
+            cv2.ellipse(g, (cx, cy), ax, 0, 0, 360, 1, -1)
+        if rng.random() < 0.3:
+            g |= (rng.random(g.shape) < 0.3).astype(np.uint8)  # and ragged ones
+        n_fit = rec._nfit(gh, gw)
+        ks = [k for k in range(rec.mbase.count) if n_fit[k] > 0]
+        for k in ks:
+            n = int(n_fit[k]) - 1
+            if rec._wtab[k, n] < 1 or rec._htab[k, n] < 1:
+                continue
+            f = rec._resized(k, n)[0]
+            dh, dw = f.shape
+            exact = max(
+                int(np.count_nonzero(f & g[y : y + dh, x : x + dw]))
+                for y in range(gh - dh + 1)
+                for x in range(gw - dw + 1)
+            )
+            a, (x, y) = rec._correlate(g, f)
+            assert a == exact
+            assert np.count_nonzero(f & g[y : y + dh, x : x + dw]) == exact
+            cell = rec._cell_bound([g], np.array([0]), np.array([k]), np.array([n]))[0]
+            assert cell >= exact
+            assert rec._tight_bound(g, k, n, _profiles(g)) >= exact
+            checked += 1
+    assert checked > 100
+
+
+# ``draw`` holds no state, so sharing it between examples is safe.
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    naos=st.lists(
+        st.tuples(st.floats(120, 200), st.floats(30, 110), st.floats(0.4, 1.2), st.floats(0, 90)),
+        min_size=0,
+        max_size=2,
+    ),
+    blobs=st.lists(
+        st.tuples(st.integers(60, 260), st.integers(0, 239), st.integers(3, 20)),
+        max_size=4,
+    ),
+)
+def test_fast_makes_the_paper_methods_decisions_on_generated_frames(
+    synth_mbase: MBase, draw, naos, blobs
+) -> None:  # type: ignore[no-untyped-def]
+    """Property: on any frame of cartoon NAOs (overlapping ones too) and orange clutter, the
+    best-first search decides exactly as the exhaustive loop."""
+    img = np.full((240, 320, 3), 90, np.uint8)
+    for cx, top, scale, theta in naos:
+        draw(img, cx, top, scale, theta)
+    for x, y, r in blobs:
+        cv2.circle(img, (x, y), r, ORANGE, -1)
+    rec = Recognizer(synth_mbase)
+    assert rec.recognize(img, "fast") == rec.recognize(img, "paper")

@@ -20,11 +20,13 @@ when the pixel counts alone bound its rank below the group's best so far or belo
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from fleetform.errors import InputError
@@ -45,14 +47,10 @@ if TYPE_CHECKING:
 
 __all__ = ["Detection", "Recognizer", "recognize"]
 
-#: Side of the grid of samples of the fast method's coarse stage.
-COARSE_GRID = 16
-#: Masks the fast method checks exactly on each group: the best by the coarse stage.
-FINE_MASKS = 6
-#: Groups whose best coarse rank is below this are not checked (a detection needs 0.36).
-COARSE_FLOOR = 0.25
-#: How far below an exact rank an unchecked group's coarse rank may be and still be checked.
-COARSE_MARGIN = 0.1
+#: Cells per side of the grid the fast method's first bound splits each resized mask into.
+CELL_GRID = 4
+#: Slack added to every upper bound (against rounding; a looser bound only costs time).
+BOUND_SLACK = 1e-9
 
 Method = Literal["fast", "paper"]
 
@@ -162,7 +160,10 @@ class Recognizer:
         # Resized widths/heights of every mask at every scale: (K, S), same rounding as the loop.
         self._wtab = np.floor(shapes[:, 1:2] * self._scales[None, :] + 0.5).astype(np.int64)
         self._htab = np.floor(shapes[:, 0:1] * self._scales[None, :] + 0.5).astype(np.int64)
-        self._cache: dict[tuple[int, int], tuple[NDArray[np.uint8], int]] = {}
+        self._cache: dict[
+            tuple[int, int],
+            tuple[NDArray[np.uint8], int, NDArray[np.int64], NDArray[np.int64]],
+        ] = {}
         self._cache_size = 12000
         # How many grid scales fit a box of each width / height, per mask (the scale rule's
         # n_fit = min of the two, as the tables grow with the scale): (K, W + 1) and (K, H + 1).
@@ -171,18 +172,11 @@ class Recognizer:
         self._nh = np.stack([np.searchsorted(r, np.arange(ih + 1), "right") for r in self._htab])
         # Pixel counts of the resized masks, filled in as needed (-1: not yet known).
         self._btab = np.full(self._wtab.shape, -1.0)
-        # Each mask sampled on the coarse grid of its own box, for the fast method's coarse stage.
+        # Pixels of the resized masks in each cell of a CELL_GRID x CELL_GRID grid over their box
+        # (rows i * h // CELL_GRID, columns likewise), filled in with ``_btab``: (K, S, B, B).
+        self._ctab = np.zeros((*self._wtab.shape, CELL_GRID, CELL_GRID), dtype=np.int64)
         self._kk = np.arange(self.mbase.count)
-        self._grid = (np.arange(COARSE_GRID) + 0.5) / COARSE_GRID
-        self._frac = np.array([0.0, 0.5, 1.0])
-        samples = []
-        for m in self.mbase.masks:
-            r_ = (self._grid * m.shape[0]).astype(np.int64)
-            c_ = (self._grid * m.shape[1]).astype(np.int64)
-            samples.append(m[r_][:, c_].astype(np.float32).ravel())
-        self._msamp = np.stack(samples)
-        self._mcount = self._msamp.sum(axis=1).astype(np.float64)
-        self._mfill = self._mcount / COARSE_GRID**2
+        self._cells = np.arange(CELL_GRID + 1)
 
     # -- shared steps ------------------------------------------------------------------------
     def prepare(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
@@ -230,10 +224,14 @@ class Recognizer:
         A group is kept when for some mask that bound lets lambda = sqrt(a / b) reach
         ``lambda_threshold`` and (``two_sided``) the rank a / sqrt(b c) reach ``score_threshold``
         and ``min_score``; a dropped group could never be a detection, so dropping it changes no
-        decision of either method. The comparisons are those of ``_match_fast``'s skip test,
-        loosened by 1e-9 against rounding.
+        decision of either method. The comparisons are loosened by 1e-9 against rounding.
         """
-        p = self.params
+        return self._pair_table(boxes, counts, min_score)[0]
+
+    def _pair_table(
+        self, boxes: NDArray[np.int64], counts: NDArray[np.float64], min_score: float = 0.0
+    ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.float64]]:
+        """``pair_bound`` with, per (group, mask), the scale index of the scale rule and b."""
         gw = np.clip(boxes[:, 2], 0, self._nw.shape[1] - 1)
         gh = np.clip(boxes[:, 3], 0, self._nh.shape[1] - 1)
         n = np.minimum(self._nw[:, gw], self._nh[:, gh]).T  # (G, K)
@@ -244,21 +242,51 @@ class Recognizer:
         gi, ki = np.nonzero(ok & (b < 0))
         if gi.size:
             for k, i in {(int(k), int(i)) for k, i in zip(ki, idx[gi, ki], strict=True)}:
-                self._btab[k, i] = float(self._resized(k, i)[1])
+                self._resized_full(k, i)
             b = self._btab[kk, idx]
         c = counts.astype(np.float64)[:, None]
-        lo = np.minimum(b, c)
-        eps = 1e-9
-        th = p.lambda_threshold
         ok &= b > 0
-        bs = np.where(ok, b, 1.0)
+        ok &= self._rank_bound(np.minimum(b, c), b, c, min_score)[0]
+        return np.asarray(ok), idx, b
+
+    def _rank_bound(
+        self,
+        a_ub: NDArray[np.float64],
+        b: NDArray[np.float64],
+        c: NDArray[np.float64],
+        min_score: float,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """From an upper bound on the correlation a: can lambda and the rank still reach their
+        thresholds (and ``min_score``), and an upper bound on the rank (both loosened by
+        ``BOUND_SLACK`` against rounding)."""
+        p = self.params
+        eps = BOUND_SLACK
+        bs = np.maximum(b, 1e-300)
+        lam = np.sqrt(a_ub / bs)
         if p.two_sided:
-            rank = lo / np.sqrt(bs * np.maximum(c, 1e-300))
-            ok &= lo >= th * th * bs * (1.0 - eps)
-            ok &= rank >= max(p.score_threshold, min_score) - eps
+            rank = a_ub / np.sqrt(bs * np.maximum(c, 1e-300))
+            ok = (lam >= p.lambda_threshold - eps) & (
+                rank >= max(p.score_threshold, min_score) - eps
+            )
         else:
-            ok &= np.sqrt(lo / bs) >= max(th, min_score) - eps
-        return np.asarray(ok)
+            rank = lam
+            ok = rank >= max(p.lambda_threshold, min_score) - eps
+        return np.asarray(ok), np.asarray(rank + eps, dtype=np.float64)
+
+    def _rank_bound_one(self, a_ub: float, b: float, c: float, min_score: float) -> float | None:
+        """``_rank_bound`` for one pair: the rank's upper bound, or None when it cannot reach."""
+        p = self.params
+        eps = BOUND_SLACK
+        lam = math.sqrt(a_ub / b) if b > 0 else 0.0
+        if p.two_sided:
+            rank = a_ub / math.sqrt(b * c) if b > 0 and c > 0 else 0.0
+            if lam < p.lambda_threshold - eps or rank < max(p.score_threshold, min_score) - eps:
+                return None
+        else:
+            rank = lam
+            if rank < max(p.lambda_threshold, min_score) - eps:
+                return None
+        return rank + eps
 
     def _rank(self, a: float, b: float, c: float) -> tuple[float, float, bool]:
         th = self.params.lambda_threshold
@@ -307,15 +335,36 @@ class Recognizer:
     # -- the fast method ---------------------------------------------------------------------
     def _resized(self, k: int, n: int) -> tuple[NDArray[np.uint8], int]:
         """Mask ``k`` at the ``n``-th scale of the grid (0/1 uint8) and its pixel count, cached."""
+        hit = self._resized_full(k, n)
+        return hit[0], hit[1]
+
+    def _resized_full(
+        self, k: int, n: int
+    ) -> tuple[NDArray[np.uint8], int, NDArray[np.int64], NDArray[np.int64]]:
+        """``_resized`` with the mask's row and column pixel counts."""
+        import cv2
+
         key = (k, n)
         hit = self._cache.get(key)
         if hit is None:
             w, h = int(self._wtab[k, n]), int(self._htab[k, n])
             f = (_resize(self.mbase.masks[k], w, h) > 0).astype(np.uint8)
-            hit = (f, int(np.count_nonzero(f)))
+            hit = (
+                f,
+                int(np.count_nonzero(f)),
+                f.sum(axis=1, dtype=np.int64),
+                f.sum(axis=0, dtype=np.int64),
+            )
             if len(self._cache) >= self._cache_size:
                 self._cache.clear()
             self._cache[key] = hit
+            if self._btab[k, n] < 0:
+                ii = cv2.integral(f)
+                r = self._cells * h // CELL_GRID
+                c = self._cells * w // CELL_GRID
+                cum = ii[r][:, c].astype(np.int64)
+                self._ctab[k, n] = cum[1:, 1:] - cum[:-1, 1:] - cum[1:, :-1] + cum[:-1, :-1]
+                self._btab[k, n] = float(hit[1])
         return hit
 
     def warm(self, scale_lo: float = 0.3, scale_hi: float = 1.5) -> None:
@@ -326,63 +375,111 @@ class Recognizer:
                     if self._wtab[k, n] >= 1 and self._htab[k, n] >= 1:
                         self._resized(k, n)
 
-    def _coarse(
-        self, imgs: list[NDArray[np.float32]], allowed: NDArray[np.bool_] | None = None
+    def _cell_bound(
+        self,
+        imgs: list[NDArray[np.uint8]],
+        gi: NDArray[np.int64],
+        ki: NDArray[np.int64],
+        ni: NDArray[np.int64],
     ) -> NDArray[np.float64]:
-        """Approximate rank of every mask on every group, from coarse samples (one vectorised pass).
+        """First upper bound on the correlation a of each (group, mask) pair, all pairs at once.
 
-        Each mask, fitted to the group's box by the scale rule, is compared with the group on the
-        ``COARSE_GRID`` x ``COARSE_GRID`` points of the mask's own grid, at three placements along
-        its free range (start, middle, end); the rank is the binary cosine a / sqrt(b c) with each
-        count scaled to pixels. Returns (groups, masks), -1 where a mask cannot fit.
+        The resized mask f (``_htab``, ``_wtab`` at scale index ``ni``) is split into a
+        ``CELL_GRID`` x ``CELL_GRID`` grid of cells. Over every placement of f in the group's box
+        the pixels a cell can cover lie in the cell's rectangle stretched by the free range (the
+        box minus f, in each direction), so a <= sum over cells of min(f's pixels in the cell, the
+        group's pixels in the stretched rectangle); the latter are read off the group's integral
+        image. Returns (P,) floats.
         """
-        ng = len(imgs)
-        if ng == 0:
-            return np.zeros((0, self.mbase.count))
+        import cv2
+
         gh = np.array([g.shape[0] for g in imgs], dtype=np.int64)
         gw = np.array([g.shape[1] for g in imgs], dtype=np.int64)
-        fits = (self._wtab[None] <= gw[:, None, None]) & (self._htab[None] <= gh[:, None, None])
-        n = fits.sum(axis=2)  # (G, K)
-        ok = n > 0
-        idx = np.maximum(n - 1, 0)
-        dw = np.take_along_axis(self._wtab[None].repeat(ng, 0), idx[:, :, None], 2)[:, :, 0]
-        dh = np.take_along_axis(self._htab[None].repeat(ng, 0), idx[:, :, None], 2)[:, :, 0]
-        ok &= (dw >= 1) & (dh >= 1)
-        c = np.array([float(np.count_nonzero(g)) for g in imgs])
-        # The mask's pixel count at its scale, estimated from its coarse samples; pairs whose count
-        # alone keeps the rank well under the threshold (a <= min(b, c)) are not sampled.
-        b_est = self._mfill[None, :] * (dw * dh)
-        lo = np.minimum(b_est, c[:, None])
-        bound = lo / np.sqrt(np.maximum(b_est, 1e-9) * np.maximum(c, 1.0)[:, None])
-        ok &= bound >= COARSE_FLOOR
-        if allowed is not None:
-            ok &= allowed  # the exact bound of ``pair_bound``: masks that cannot accept the group
-        score = np.full((ng, self.mbase.count), -1.0)
-        gi, ki = np.nonzero(ok)
-        if gi.size == 0:
-            return score
-        pdw, pdh = dw[gi, ki].astype(np.int32), dh[gi, ki].astype(np.int32)
-        pgw, pgh = gw[gi].astype(np.int32), gh[gi].astype(np.int32)
-        frac = self._frac[None, :]
-        ox = ((pgw - pdw)[:, None] * frac).astype(np.int32)  # (M, P)
-        oy = ((pgh - pdh)[:, None] * frac).astype(np.int32)
-        grid = self._grid[None, None, :]
-        cols = np.minimum(
-            ox[..., None] + (grid * pdw[:, None, None]).astype(np.int32), (pgw - 1)[:, None, None]
-        )
-        rows = np.minimum(
-            oy[..., None] + (grid * pdh[:, None, None]).astype(np.int32), (pgh - 1)[:, None, None]
-        )
-        base = np.concatenate([[0], np.cumsum(gh * gw)[:-1]]).astype(np.int32)
-        flat = np.concatenate([g.ravel() for g in imgs])
-        lin = (base[gi][:, None, None] + rows * pgw[:, None, None])[..., None] + cols[..., None, :]
-        samp = np.take(flat, lin).reshape(gi.size, self._frac.size, -1)
-        area = (pdw * pdh).astype(np.float64)
-        a = np.einsum("mpj,mj->mp", samp, self._msamp[ki]).max(axis=1) * area
-        b = self._mcount[ki] * area
-        cc = np.maximum(c[gi], 1.0) * self._grid.size**2
-        score[gi, ki] = np.where(b > 0, a / np.sqrt(np.maximum(b, 1e-9) * cc), 0.0)
-        return np.asarray(score, dtype=np.float64)
+        iis = [cv2.integral(g).ravel() if g.size else g.ravel() for g in imgs]
+        base = np.concatenate([[0], np.cumsum([ii.size for ii in iis])[:-1]]).astype(np.int64)
+        flat = np.concatenate(iis).astype(np.int32)
+        dh, dw = self._htab[ki, ni], self._wtab[ki, ni]
+        ny, nx = gh[gi] - dh + 1, gw[gi] - dw + 1
+        r = self._cells[None, :] * dh[:, None] // CELL_GRID  # (P, B + 1) cell edges
+        c = self._cells[None, :] * dw[:, None] // CELL_GRID
+        # The corners of every stretched cell: rows r0 then r1, columns c0 then c1: (P, 2B).
+        rows = np.concatenate([r[:, :-1], r[:, 1:] + (ny - 1)[:, None]], axis=1)
+        cols = np.concatenate([c[:, :-1], c[:, 1:] + (nx - 1)[:, None]], axis=1)
+        at = (base[gi][:, None] + rows * (gw[gi] + 1)[:, None])[:, :, None] + cols[:, None, :]
+        v = flat[at]
+        nb = CELL_GRID
+        inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
+        cover = np.minimum(self._ctab[ki, ni], inside).sum(axis=(1, 2))
+        return np.asarray(cover, dtype=np.float64)
+
+    def _tight_bound(
+        self,
+        g8: NDArray[np.uint8],
+        k: int,
+        n: int,
+        profiles: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+    ) -> float:
+        """Second, tighter upper bound on the correlation a of mask ``k`` at scale index ``n``
+        placed in the group image ``g8`` (one pair).
+
+        The least of: the best over vertical placements of the row pixel counts (each row of f
+        covers at most min(its count, the group row's count)), the same for columns, and the
+        pixels of f on the group dilated by the free range (a pixel of f can only ever cover
+        group pixels inside that range).
+        """
+        import cv2
+
+        f, b, fr, fc = self._resized_full(k, n)
+        dh, dw = f.shape
+        gh, gw = g8.shape
+        ny, nx = gh - dh + 1, gw - dw + 1
+        gr, gc = profiles if profiles is not None else _profiles(g8)
+        if ny == 1:
+            rows = int(np.minimum(gr, fr).sum())
+        else:
+            rows = int(np.minimum(sliding_window_view(gr, dh), fr).sum(axis=1).max())
+        if nx == 1:
+            cols = int(np.minimum(gc, fc).sum())
+        else:
+            cols = int(np.minimum(sliding_window_view(gc, dw), fc).sum(axis=1).max())
+        bound = min(rows, cols)
+        if ny * nx > 1:
+            grown = np.asarray(
+                cv2.dilate(
+                    g8,
+                    np.ones((ny, nx), np.uint8),
+                    anchor=(0, 0),
+                    borderType=cv2.BORDER_CONSTANT,
+                    borderValue=0,
+                ),
+                dtype=np.uint8,
+            )
+            bound = min(bound, int(np.count_nonzero(f & grown[:dh, :dw])))
+        return float(bound)
+
+    def _correlate(
+        self, g8: NDArray[np.uint8], f: NDArray[np.uint8]
+    ) -> tuple[float, tuple[int, int]]:
+        """a = the maximum of the cross-correlation of Eq. (1) over the placements of f in g, and
+        the first placement (x, y) reaching it in the loop's order (rows, then columns)."""
+        import cv2
+
+        dh, dw = f.shape
+        gh, gw = g8.shape
+        ny, nx = gh - dh + 1, gw - dw + 1
+        if ny * nx <= 6:
+            a_i, loc = -1, (0, 0)
+            for y in range(ny):
+                for x in range(nx):
+                    v = int(np.count_nonzero(f & g8[y : y + dh, x : x + dw]))
+                    if v > a_i:
+                        a_i, loc = v, (x, y)
+            return float(a_i), loc
+        res = cv2.matchTemplate(g8, f, cv2.TM_CCORR)
+        _, vmax, _, _ = cv2.minMaxLoc(res)
+        a = float(round(vmax))
+        ys, xs = np.nonzero(np.rint(res) == a)  # the first maximum, as the loop finds it
+        return a, (int(xs[0]), int(ys[0]))
 
     def _nfit(self, gh: int, gw: int) -> NDArray[np.int64]:
         fits = (self._wtab <= gw) & (self._htab <= gh)
@@ -392,8 +489,6 @@ class Recognizer:
         self, g: NDArray[np.float32], masks: tuple[int, ...] | None = None
     ) -> _Match | None:
         """The best mask among ``masks`` (default all), exactly as the loop would find it."""
-        import cv2
-
         gh, gw = g.shape
         g8 = g.astype(np.uint8)
         c = float(np.count_nonzero(g8))
@@ -429,21 +524,7 @@ class Recognizer:
                     continue
             f, _ = self._resized(k, n - 1)
             dh, dw = f.shape
-            ny, nx = gh - dh + 1, gw - dw + 1
-            if ny * nx <= 6:
-                a_i, loc = -1, (0, 0)
-                for y in range(ny):
-                    for x in range(nx):
-                        v = int(np.count_nonzero(f & g8[y : y + dh, x : x + dw]))
-                        if v > a_i:
-                            a_i, loc = v, (x, y)
-                a = float(a_i)
-            else:
-                res = cv2.matchTemplate(g8, f, cv2.TM_CCORR)
-                _, vmax, _, _ = cv2.minMaxLoc(res)
-                a = float(round(vmax))
-                ys, xs = np.nonzero(np.rint(res) == a)  # the first maximum, as the loop finds it
-                loc = (int(xs[0]), int(ys[0]))
+            a, loc = self._correlate(g8, f)
             score, lam, ok = self._rank(a, b, c)
             if ok and (
                 best is None or score > best.score or (score == best.score and k < best.mask)
@@ -531,14 +612,20 @@ class Recognizer:
         """One round of Algorithm 1 and the greedy selection; ``prior`` NAOs block their area;
         detections must also rank at least ``min_score``; with ``new``, only groups holding one of
         those tuples take part."""
-        groups = self.groups(seg, prune=prune, min_score=min_score)
+        fast = method == "fast" and masks is None
+        if fast:
+            # The best-first search applies the pruning's bound to every (group, mask) pair
+            # itself (a group none of whose pairs pass never comes up), so it is not run twice.
+            groups = tuple_groups(seg, self.mbase.image_size[0], self.params, prune=prune)
+        else:
+            groups = self.groups(seg, prune=prune, min_score=min_score)
         if new is not None:
             groups = [g for g in groups if new.intersection(g.members)]
         if prior:
             boxes = [_placed(g, m) for g, m in prior]
             groups = [g for g in groups if not _blocked(g, boxes)]
-        if method == "fast" and masks is None:
-            return self._lazy_greedy(seg, groups, min_score)
+        if fast:
+            return self._best_first(seg, groups, min_score)
         match = self._match_fast if method == "fast" else self._match_paper
         cands: list[tuple[float, int, TupleGroup, _Match]] = []
         for gi, grp in enumerate(groups):
@@ -555,50 +642,88 @@ class Recognizer:
             out.append((grp, m))
         return out
 
-    def _lazy_greedy(
+    def _best_first(
         self, seg: Segmentation, groups: list[TupleGroup], min_score: float = 0.0
     ) -> list[tuple[TupleGroup, _Match]]:
-        """The fast method's selection: coarse ranks for every (group, mask), exact checks only
-        where they can change the outcome.
+        """The fast method's round: the decisions of the exhaustive loop and greedy selection,
+        found best-first (branch and bound) over the (group, mask) pairs.
 
-        Groups are checked exactly (their ``FINE_MASKS`` best masks by the coarse rank) in the order
-        of their coarse rank; a checked group is taken once no unchecked, non-conflicting group's
-        coarse rank comes within ``COARSE_MARGIN`` of its exact rank.
+        Every pair the pruning's bound allows enters a priority queue keyed by an upper bound on
+        its rank, first ``_cell_bound``'s; a popped pair gets the tighter ``_tight_bound``, then
+        its exact correlation, and goes back with the new key each time (a bound that cannot reach
+        the thresholds drops it). A popped exact pair is the best remaining pair of all: its group
+        is taken (its best mask, as the loop's) unless it conflicts with a NAO taken before, and
+        pairs of conflicting groups are dropped as they come up. Ties are broken as the loop does:
+        by group index, then mask index.
         """
-        imgs = [group_image(seg, grp) for grp in groups]
-        allowed = None
-        if groups:
-            boxes = np.array([g.box for g in groups], dtype=np.int64)
-            counts = np.array([float(seg.stats[list(g.members), 4].sum()) for g in groups])
-            allowed = self.pair_bound(boxes, counts, min_score)
-        coarse = self._coarse(imgs, allowed)
-        prio = [float(c.max()) for c in coarse]
-        order = sorted(range(len(groups)), key=lambda i: (-prio[i], i))
-        exact: dict[int, _Match | None] = {}
+        if not groups:
+            return []
+        boxes = np.array([g.box for g in groups], dtype=np.int64)
+        area = seg.stats[:, 4].astype(np.float64)
+        counts = np.array([area[list(g.members)].sum() for g in groups])
+        ok, idx, btab = self._pair_table(boxes, counts, min_score)
+        gi, ki = np.nonzero(ok)
+        if gi.size == 0:
+            return []
+        # Only groups with a pair left need their image (the others never come up).
+        lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
+        imgs: list[NDArray[np.uint8]] = [_EMPTY] * len(groups)
+        for g in np.unique(gi).tolist():
+            imgs[g] = _group_mask(seg, groups[g], lut)
+        ni = idx[gi, ki]
+        b = btab[gi, ki]
+        c = counts[gi]
+        a_ub = np.minimum(self._cell_bound(imgs, gi, ki, ni), np.minimum(b, c))
+        keep, key = self._rank_bound(a_ub, b, c, min_score)
+        # Each group's pairs by their first bound, best first (ties: lowest mask); only a group's
+        # best pair still at that stage sits in the heap, so a conflicting group leaves at once.
+        sel = np.nonzero(keep)[0]
+        sel = sel[np.lexsort((ki[sel], -key[sel], gi[sel]))]
+        queue: dict[int, list[tuple[float, int, int]]] = {}
+        for j in sel.tolist():
+            queue.setdefault(int(gi[j]), []).append((float(key[j]), int(ki[j]), int(ni[j])))
+        nxt = dict.fromkeys(queue, 1)
+        heap: list[tuple[float, int, int, int, int, _Match | None]] = [
+            (-q[0][0], g, q[0][1], 1, q[0][2], None) for g, q in queue.items()
+        ]
+        heapq.heapify(heap)
         taken: list[TupleGroup] = []
         out: list[tuple[TupleGroup, _Match]] = []
-        while True:
-            free = [i for i in order if not _conflicts(groups[i], taken)]
-            pending = [i for i in free if i not in exact and prio[i] >= COARSE_FLOOR]
-            done = [
-                (m.score, -i, i)
-                for i in free
-                if (m := exact.get(i)) is not None and m.ok and m.score >= min_score
-            ]
-            best = max(done) if done else None
-            if pending and (best is None or prio[pending[0]] + COARSE_MARGIN >= best[0]):
-                i = pending[0]
-                short = tuple(int(k) for k in np.argsort(-coarse[i], kind="stable")[:FINE_MASKS])
-                short = tuple(k for k in short if coarse[i][k] >= 0)
-                exact[i] = self._match_fast(imgs[i], tuple(sorted(short))) if short else None
-                continue
-            if best is None:
-                return out
-            i = best[2]
-            m_best = exact[i]
-            assert m_best is not None
-            taken.append(groups[i])
-            out.append((groups[i], m_best))
+        free: dict[int, int] = {}  # group -> len(taken) when last found free of conflicts
+        profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        while heap:
+            neg, g, k, level, n, m = heapq.heappop(heap)
+            if free.get(g) != len(taken):
+                if _conflicts(groups[g], taken):
+                    continue
+                free[g] = len(taken)
+            bb, cc = float(btab[g, k]), float(counts[g])
+            if level == 1:
+                q = queue[g]
+                if nxt[g] < len(q):
+                    key1, k1, n1 = q[nxt[g]]
+                    nxt[g] += 1
+                    heapq.heappush(heap, (-key1, g, k1, 1, n1, None))
+                prof = profiles.get(g)
+                if prof is None:
+                    prof = profiles[g] = _profiles(imgs[g])
+                a2 = self._tight_bound(imgs[g], k, n, prof)
+                key2 = self._rank_bound_one(a2, bb, cc, min_score)
+                if key2 is not None:
+                    heapq.heappush(heap, (-key2, g, k, 2, n, None))
+            elif level == 2:
+                f = self._resized(k, n)[0]
+                a, loc = self._correlate(imgs[g], f)
+                score, lam, accept = self._rank(a, bb, cc)
+                if accept and score >= min_score:
+                    dims = (int(f.shape[1]), int(f.shape[0]))
+                    m = _Match(score, lam, k, float(self._scales[n]), a, loc, dims, accept)
+                    heapq.heappush(heap, (-score, g, k, 3, n, m))
+            else:
+                assert m is not None
+                taken.append(groups[g])
+                out.append((groups[g], m))
+        return out
 
     def _detection(self, grp: TupleGroup, m: _Match, back: float) -> Detection:
         gx, gy = grp.box[0], grp.box[1]
@@ -628,6 +753,28 @@ class Recognizer:
                 det, distance_m=self.dbase.distance(det.orientation_deg, det.scale, det.side)
             )
         return det
+
+
+def _group_mask(
+    seg: Segmentation, grp: TupleGroup, lut: NDArray[np.uint8] | None = None
+) -> NDArray[np.uint8]:
+    """``group_image`` as 0/1 uint8 (``lut``: a zeroed scratch table, one entry per label)."""
+    if lut is None:
+        lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
+    x, y, w, h = grp.box
+    ids = seg.label_ids[list(grp.members)]
+    lut[ids] = 1
+    out = lut[seg.labels[y : y + h, x : x + w]]
+    lut[ids] = 0
+    return out
+
+
+_EMPTY = np.zeros((0, 0), dtype=np.uint8)
+
+
+def _profiles(g8: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Row and column pixel counts of a group image."""
+    return g8.sum(axis=1, dtype=np.int64), g8.sum(axis=0, dtype=np.int64)
 
 
 #: A NAO's body below its head and shoulders reaches about this many mask heights further down.
