@@ -155,6 +155,55 @@ def main() -> None:
                 f"{pct(s['r_d_abs_p95'])} | {pct(s['r_phi_abs_p95'])} |"
             )
 
+    if "causes" in sections:
+        # Why runs fail: switch the noises off one at a time (open loop, fleetform defaults).
+        runs = min(args.runs, 300)
+        print(
+            f"\n## What fails: one noise at a time ({runs} free runs, {args.obstacle_seeds} "
+            "obstacle runs)\n"
+        )
+        print(
+            "| case | noises on | success | runs failing on r_phi | on r_d | collision | "
+            "followers beyond 30 % | p95 abs r_phi |"
+        )
+        print("|---|---|---:|---:|---:|---:|---:|---:|")
+        s2 = SETTINGS["setting2"]
+        r = dataclasses.replace
+        free = {
+            "all (setting 2)": s2,
+            "walking only (delta_d_i, delta_eta_i)": r(s2, distance=0.0),
+            "walked distance only (delta_d_i)": r(s2, distance=0.0, heading=0.0),
+            "heading only (delta_eta_i)": r(s2, distance=0.0, trajectory=0.0),
+            "observations only (delta_d_ij)": r(s2, trajectory=0.0, heading=0.0),
+        }
+        off = {"translation_distance": 0.0, "translation_heading": 0.0}
+        obst = {
+            "all (paper's obstacle noises)": ({}, "trajectory"),
+            "basic-pyramid walks only": ({"distance": 0.0, **off}, "translation"),
+            "translation walks only": ({"distance": 0.0, "trajectory": 0.0, "heading": 0.0}, ""),
+            "basic + refill walks": ({"distance": 0.0, **off}, "trajectory"),
+        }
+        cases = [
+            (f"10 robots, {k}", MissionConfig(robots=10, noise=v), runs) for k, v in free.items()
+        ]
+        base = MissionConfig(robots=8, obstacles=7, noise=s2)
+        for k, (change, refill) in obst.items():
+            proc = r(base.procedure, refill_noise=refill or "trajectory")
+            cfg = r(base, noise=r(base.noise, **change), procedure=proc)
+            cases.append((f"8 robots + 7 obstacles, {k}", cfg, args.obstacle_seeds))
+        for name, cfg, n_runs in cases:
+            study = run_study(cfg, n_runs, args.seed, workers=args.workers)
+            recs = study.records
+            phi = sum(bool((abs(x.r_phi) > 0.3).any()) for x in recs)
+            dd = sum(bool((abs(x.r_d) > 0.3).any()) for x in recs)
+            su = study.summary()
+            beyond = 1.0 - su["followers_within_threshold"]
+            where, what = name.split(", ", 1)
+            print(
+                f"| {where} | {what} | {100 * su['success_rate']:.1f} % | {phi} | {dd} | "
+                f"{su['collision_runs']} | {100 * beyond:.2f} % | {pct(su['r_phi_abs_p95'])} |"
+            )
+
     if "speed" in sections:
         print("\n## Speed: 100 runs of 10 robots (setting 2, fleetform defaults)\n")
         print("| workers | seconds | runs per second | same summary as 1 worker |")
