@@ -140,25 +140,30 @@ def test_pruning_drops_only_groups_no_mask_can_accept(synth_mbase: MBase, nao_im
 
 def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBase) -> None:
     """Both upper bounds of the best-first search are admissible: never below the exact a."""
-    from fleetform.vision._recognize import _profiles
+    from fleetform.vision._recognize import _group_mask, _profiles
+    from fleetform.vision._segment import TupleGroup, tuples_of
 
     rec = Recognizer(synth_mbase)
     rng = np.random.default_rng(11)
     checked = 0
     for _ in range(60):
-        gh, gw = int(rng.integers(8, 120)), int(rng.integers(8, 200))
-        g = np.zeros((gh, gw), np.uint8)
-        for _ in range(int(rng.integers(1, 5))):  # blobs, as tuples are
-            cx, cy = int(rng.integers(0, gw)), int(rng.integers(0, gh))
-            ax = (int(rng.integers(2, 40)), int(rng.integers(2, 30)))
-            cv2.ellipse(g, (cx, cy), ax, 0, 0, 360, 1, -1)
-        if rng.random() < 0.3:
-            g |= (rng.random(g.shape) < 0.3).astype(np.uint8)  # and ragged ones
+        binary = np.zeros((240, 320), np.uint8)
+        for _ in range(int(rng.integers(1, 4))):  # blobs, as tuples are
+            cx, cy = int(rng.integers(40, 280)), int(rng.integers(30, 210))
+            ax = (int(rng.integers(2, 50)), int(rng.integers(2, 40)))
+            cv2.ellipse(binary, (cx, cy), ax, 0, 0, 360, 255, -1)
+        seg = tuples_of(binary, VisionParams(min_tuple_fraction=0.0))
+        members = tuple(range(min(3, seg.count)))
+        st_ = seg.stats[list(members)]
+        x0, y0 = int(st_[:, 0].min()), int(st_[:, 1].min())
+        x1, y1 = int((st_[:, 0] + st_[:, 2]).max()), int((st_[:, 1] + st_[:, 3]).max())
+        grp = TupleGroup(members=members, box=(x0, y0, x1 - x0, y1 - y0))
+        g = _group_mask(seg, grp)
+        gh, gw = g.shape
         n_fit = rec._nfit(gh, gw)
-        ks = [k for k in range(rec.mbase.count) if n_fit[k] > 0]
-        for k in ks:
+        for k in range(rec.mbase.count):
             n = int(n_fit[k]) - 1
-            if rec._wtab[k, n] < 1 or rec._htab[k, n] < 1:
+            if n < 0 or rec._wtab[k, n] < 1 or rec._htab[k, n] < 1:
                 continue
             f = rec._resized(k, n)[0]
             dh, dw = f.shape
@@ -170,7 +175,16 @@ def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBa
             a, (x, y) = rec._correlate(g, f)
             assert a == exact
             assert np.count_nonzero(f & g[y : y + dh, x : x + dw]) == exact
-            cell = rec._cell_bound([g], np.array([0]), np.array([k]), np.array([n]))[0]
+            mem = np.full((1, 3), -1, dtype=np.int64)
+            mem[0, : len(members)] = members
+            cell = rec._cell_bound(
+                seg,
+                mem,
+                np.array([[x0, y0]]),
+                np.array([[gw - dw, gh - dh]]),
+                np.array([k]),
+                np.array([n]),
+            )[0]
             assert cell >= exact
             assert rec._tight_bound(g, k, n, _profiles(g)) >= exact
             checked += 1

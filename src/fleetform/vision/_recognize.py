@@ -174,9 +174,19 @@ class Recognizer:
         self._btab = np.full(self._wtab.shape, -1.0)
         # Pixels of the resized masks in each cell of a CELL_GRID x CELL_GRID grid over their box
         # (rows i * h // CELL_GRID, columns likewise), filled in with ``_btab``: (K, S, B, B).
-        self._ctab = np.zeros((*self._wtab.shape, CELL_GRID, CELL_GRID), dtype=np.int64)
+        self._ctab = np.zeros((*self._wtab.shape, CELL_GRID, CELL_GRID), dtype=np.int32)
+        # The cell edges: rows then columns, each start edges then end edges: (K, S, 2, 2B).
+        cells = np.arange(CELL_GRID + 1)
+        redge = cells[None, None, :] * self._htab[:, :, None] // CELL_GRID
+        cedge = cells[None, None, :] * self._wtab[:, :, None] // CELL_GRID
+        self._edges = np.stack(
+            [
+                np.concatenate([redge[..., :-1], redge[..., 1:]], axis=-1),
+                np.concatenate([cedge[..., :-1], cedge[..., 1:]], axis=-1),
+            ],
+            axis=2,
+        ).astype(np.int32)
         self._kk = np.arange(self.mbase.count)
-        self._cells = np.arange(CELL_GRID + 1)
 
     # -- shared steps ------------------------------------------------------------------------
     def prepare(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
@@ -360,8 +370,8 @@ class Recognizer:
             self._cache[key] = hit
             if self._btab[k, n] < 0:
                 ii = cv2.integral(f)
-                r = self._cells * h // CELL_GRID
-                c = self._cells * w // CELL_GRID
+                r = np.arange(CELL_GRID + 1) * h // CELL_GRID
+                c = np.arange(CELL_GRID + 1) * w // CELL_GRID
                 cum = ii[r][:, c].astype(np.int64)
                 self._ctab[k, n] = cum[1:, 1:] - cum[:-1, 1:] - cum[1:, :-1] + cum[:-1, :-1]
                 self._btab[k, n] = float(hit[1])
@@ -377,39 +387,59 @@ class Recognizer:
 
     def _cell_bound(
         self,
-        imgs: list[NDArray[np.uint8]],
-        gi: NDArray[np.int64],
+        seg: Segmentation,
+        members: NDArray[np.int64],
+        origin: NDArray[np.int64],
+        free: NDArray[np.int64],
         ki: NDArray[np.int64],
         ni: NDArray[np.int64],
     ) -> NDArray[np.float64]:
         """First upper bound on the correlation a of each (group, mask) pair, all pairs at once.
 
-        The resized mask f (``_htab``, ``_wtab`` at scale index ``ni``) is split into a
-        ``CELL_GRID`` x ``CELL_GRID`` grid of cells. Over every placement of f in the group's box
-        the pixels a cell can cover lie in the cell's rectangle stretched by the free range (the
-        box minus f, in each direction), so a <= sum over cells of min(f's pixels in the cell, the
-        group's pixels in the stretched rectangle); the latter are read off the group's integral
-        image. Returns (P,) floats.
+        The resized mask f (mask ``ki`` at scale index ``ni``) is split into a ``CELL_GRID`` x
+        ``CELL_GRID`` grid of cells. Over every placement of f in the group's box the pixels a cell
+        can cover lie in the cell's rectangle stretched by the free range (the box minus f, in each
+        direction), so a <= sum over cells of min(f's pixels in the cell, the group's pixels in the
+        stretched rectangle); the latter are read off the member tuples' integral images.
+
+        Parameters
+        ----------
+        members : (P, 3) tuple indices of each pair's group, padded with -1
+        origin : (P, 2) the group box's top-left corner (x, y), pixels
+        free : (P, 2) the free range (box width - f's width, box height - f's height)
+
+        Returns (P,) floats.
         """
         import cv2
 
-        gh = np.array([g.shape[0] for g in imgs], dtype=np.int64)
-        gw = np.array([g.shape[1] for g in imgs], dtype=np.int64)
-        iis = [cv2.integral(g).ravel() if g.size else g.ravel() for g in imgs]
-        base = np.concatenate([[0], np.cumsum([ii.size for ii in iis])[:-1]]).astype(np.int64)
-        flat = np.concatenate(iis).astype(np.int32)
-        dh, dw = self._htab[ki, ni], self._wtab[ki, ni]
-        ny, nx = gh[gi] - dh + 1, gw[gi] - dw + 1
-        r = self._cells[None, :] * dh[:, None] // CELL_GRID  # (P, B + 1) cell edges
-        c = self._cells[None, :] * dw[:, None] // CELL_GRID
-        # The corners of every stretched cell: rows r0 then r1, columns c0 then c1: (P, 2B).
-        rows = np.concatenate([r[:, :-1], r[:, 1:] + (ny - 1)[:, None]], axis=1)
-        cols = np.concatenate([c[:, :-1], c[:, 1:] + (nx - 1)[:, None]], axis=1)
-        at = (base[gi][:, None] + rows * (gw[gi] + 1)[:, None])[:, :, None] + cols[:, None, :]
-        v = flat[at]
+        used = np.unique(members[members >= 0])
+        # The integral images cover the box around all tuples used (origins relative to it).
+        st = seg.stats[used]
+        x0, y0 = int(st[:, 0].min()), int(st[:, 1].min())
+        x1, y1 = int((st[:, 0] + st[:, 2]).max()), int((st[:, 1] + st[:, 3]).max())
+        h, w = y1 - y0, x1 - x0
+        lab = seg.labels[y0:y1, x0:x1]
+        size = (h + 1) * (w + 1)
+        flat = np.zeros((used.size + 1) * size, dtype=np.int32)  # the last one is empty
+        slot = np.full(int(used.max()) + 2, used.size, dtype=np.int64)
+        for j, t in enumerate(used.tolist()):
+            one = (lab == seg.label_ids[t]).view(np.uint8)
+            flat[j * size : (j + 1) * size] = cv2.integral(one).ravel()
+            slot[t] = j
+        origin = origin - np.array([x0, y0], dtype=np.int64)
+        edges = self._edges[ki, ni]  # (P, 2, 2B)
         nb = CELL_GRID
+        rows = edges[:, 0] + origin[:, 1:2].astype(np.int32)
+        cols = edges[:, 1] + origin[:, 0:1].astype(np.int32)
+        rows[:, nb:] += free[:, 1:2].astype(np.int32)
+        cols[:, nb:] += free[:, 0:1].astype(np.int32)
+        at = (rows * (w + 1))[:, :, None] + cols[:, None, :]  # (P, 2B, 2B)
+        start = slot[members] * size  # -1 -> the empty one
+        v = flat[at + start[:, 0, None, None]]
+        for j in range(1, members.shape[1]):
+            v += flat[at + start[:, j, None, None]]
         inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
-        cover = np.minimum(self._ctab[ki, ni], inside).sum(axis=(1, 2))
+        cover = np.minimum(self._ctab[ki, ni], inside).reshape(len(ki), -1).sum(axis=1)
         return np.asarray(cover, dtype=np.float64)
 
     def _tight_bound(
@@ -665,15 +695,19 @@ class Recognizer:
         gi, ki = np.nonzero(ok)
         if gi.size == 0:
             return []
-        # Only groups with a pair left need their image (the others never come up).
-        lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
-        imgs: list[NDArray[np.uint8]] = [_EMPTY] * len(groups)
-        for g in np.unique(gi).tolist():
-            imgs[g] = _group_mask(seg, groups[g], lut)
         ni = idx[gi, ki]
+        mem = np.full((len(groups), 3), -1, dtype=np.int64)
+        for j, grp in enumerate(groups):
+            mem[j, : len(grp.members)] = grp.members
+        dh, dw = self._htab[ki, ni], self._wtab[ki, ni]
+        spare = np.stack([boxes[gi, 2] - dw, boxes[gi, 3] - dh], axis=1)
+        cell = self._cell_bound(seg, mem[gi], boxes[gi, :2], spare, ki, ni)
         b = btab[gi, ki]
         c = counts[gi]
-        a_ub = np.minimum(self._cell_bound(imgs, gi, ki, ni), np.minimum(b, c))
+        a_ub = np.minimum(cell, np.minimum(b, c))
+        # Group images are made when a group's pair first needs its tighter bound.
+        lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
+        imgs: dict[int, NDArray[np.uint8]] = {}
         keep, key = self._rank_bound(a_ub, b, c, min_score)
         # Each group's pairs by their first bound, best first (ties: lowest mask); only a group's
         # best pair still at that stage sits in the heap, so a conflicting group leaves at once.
@@ -706,6 +740,7 @@ class Recognizer:
                     heapq.heappush(heap, (-key1, g, k1, 1, n1, None))
                 prof = profiles.get(g)
                 if prof is None:
+                    imgs[g] = _group_mask(seg, groups[g], lut)
                     prof = profiles[g] = _profiles(imgs[g])
                 a2 = self._tight_bound(imgs[g], k, n, prof)
                 key2 = self._rank_bound_one(a2, bb, cc, min_score)
@@ -767,9 +802,6 @@ def _group_mask(
     out = lut[seg.labels[y : y + h, x : x + w]]
     lut[ids] = 0
     return out
-
-
-_EMPTY = np.zeros((0, 0), dtype=np.uint8)
 
 
 def _profiles(g8: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

@@ -97,7 +97,12 @@ def tuples_of(binary: NDArray[np.uint8], params: VisionParams | None = None) -> 
 
     p = params or VisionParams()
     h, w = binary.shape[:2]
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    # 16-bit labels are about twice as fast; they suffice while an image cannot hold 65535
+    # components (8-connected ones need a free pixel between them in both directions).
+    ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        binary, 8, ltype, cv2.CCL_DEFAULT
+    )
     stats = stats[1:].astype(np.int64)
     ids = np.arange(1, n, dtype=np.int64)
     keep = stats[:, 4] >= p.min_tuple_fraction * h * w
