@@ -283,6 +283,17 @@ class Recognizer:
             ok = rank >= max(p.lambda_threshold, min_score) - eps
         return np.asarray(ok), np.asarray(rank + eps, dtype=np.float64)
 
+    def _needed(self, b: float, c: float, min_score: float) -> float:
+        """A correlation below this cannot reach the thresholds (loosened against rounding)."""
+        p = self.params
+        if p.two_sided:
+            need = max(
+                p.lambda_threshold**2 * b, max(p.score_threshold, min_score) * math.sqrt(b * c)
+            )
+        else:
+            need = max(p.lambda_threshold, min_score) ** 2 * b
+        return need * (1.0 - 1e-6) - 1e-6
+
     def _rank_bound_one(self, a_ub: float, b: float, c: float, min_score: float) -> float | None:
         """``_rank_bound`` for one pair: the rank's upper bound, or None when it cannot reach."""
         p = self.params
@@ -434,10 +445,11 @@ class Recognizer:
         rows[:, nb:] += free[:, 1:2].astype(np.int32)
         cols[:, nb:] += free[:, 0:1].astype(np.int32)
         at = (rows * (w + 1))[:, :, None] + cols[:, None, :]  # (P, 2B, 2B)
-        start = slot[members] * size  # -1 -> the empty one
-        v = flat[at + start[:, 0, None, None]]
+        start = (slot[members] * size).astype(np.int32)  # -1 -> the empty one
+        v = flat.take(at + start[:, 0, None, None])
+        tmp = np.empty_like(at)
         for j in range(1, members.shape[1]):
-            v += flat[at + start[:, j, None, None]]
+            v += flat.take(np.add(at, start[:, j, None, None], out=tmp))
         inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
         cover = np.minimum(self._ctab[ki, ni], inside).reshape(len(ki), -1).sum(axis=1)
         return np.asarray(cover, dtype=np.float64)
@@ -448,6 +460,7 @@ class Recognizer:
         k: int,
         n: int,
         profiles: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+        needed: float = 0.0,
     ) -> float:
         """Second, tighter upper bound on the correlation a of mask ``k`` at scale index ``n``
         placed in the group image ``g8`` (one pair).
@@ -473,7 +486,7 @@ class Recognizer:
         else:
             cols = int(np.minimum(sliding_window_view(gc, dw), fc).sum(axis=1).max())
         bound = min(rows, cols)
-        if ny * nx > 1:
+        if ny * nx > 1 and bound >= needed:  # (below ``needed`` the pair is dropped anyway)
             grown = np.asarray(
                 cv2.dilate(
                     g8,
@@ -689,16 +702,14 @@ class Recognizer:
         if not groups:
             return []
         boxes = np.array([g.box for g in groups], dtype=np.int64)
-        area = seg.stats[:, 4].astype(np.float64)
-        counts = np.array([area[list(g.members)].sum() for g in groups])
+        mem = np.array([g.members + (-1,) * (3 - len(g.members)) for g in groups], dtype=np.int64)
+        area = np.append(seg.stats[:, 4].astype(np.float64), 0.0)  # -1 -> no tuple
+        counts = area[mem].sum(axis=1)
         ok, idx, btab = self._pair_table(boxes, counts, min_score)
         gi, ki = np.nonzero(ok)
         if gi.size == 0:
             return []
         ni = idx[gi, ki]
-        mem = np.full((len(groups), 3), -1, dtype=np.int64)
-        for j, grp in enumerate(groups):
-            mem[j, : len(grp.members)] = grp.members
         dh, dw = self._htab[ki, ni], self._wtab[ki, ni]
         spare = np.stack([boxes[gi, 2] - dw, boxes[gi, 3] - dh], axis=1)
         cell = self._cell_bound(seg, mem[gi], boxes[gi, :2], spare, ki, ni)
@@ -712,14 +723,20 @@ class Recognizer:
         # Each group's pairs by their first bound, best first (ties: lowest mask); only a group's
         # best pair still at that stage sits in the heap, so a conflicting group leaves at once.
         sel = np.nonzero(keep)[0]
+        if sel.size == 0:
+            return []
         sel = sel[np.lexsort((ki[sel], -key[sel], gi[sel]))]
-        queue: dict[int, list[tuple[float, int, int]]] = {}
-        for j in sel.tolist():
-            queue.setdefault(int(gi[j]), []).append((float(key[j]), int(ki[j]), int(ni[j])))
-        nxt = dict.fromkeys(queue, 1)
-        heap: list[tuple[float, int, int, int, int, _Match | None]] = [
-            (-q[0][0], g, q[0][1], 1, q[0][2], None) for g, q in queue.items()
-        ]
+        q_key, q_k, q_n = key[sel].tolist(), ki[sel].tolist(), ni[sel].tolist()
+        q_g = gi[sel]
+        first = np.flatnonzero(np.r_[True, q_g[1:] != q_g[:-1]])
+        ends = np.r_[first[1:], q_g.size].tolist()
+        nxt: dict[int, int] = {}  # group -> its next pair in the queue lists, and where it ends
+        end: dict[int, int] = {}
+        heap: list[tuple[float, int, int, int, int, _Match | None]] = []
+        for j, e in zip(first.tolist(), ends, strict=True):
+            g = int(q_g[j])
+            nxt[g], end[g] = j + 1, e
+            heap.append((-q_key[j], g, q_k[j], 1, q_n[j], None))
         heapq.heapify(heap)
         taken: list[TupleGroup] = []
         out: list[tuple[TupleGroup, _Match]] = []
@@ -733,20 +750,24 @@ class Recognizer:
                 free[g] = len(taken)
             bb, cc = float(btab[g, k]), float(counts[g])
             if level == 1:
-                q = queue[g]
-                if nxt[g] < len(q):
-                    key1, k1, n1 = q[nxt[g]]
-                    nxt[g] += 1
-                    heapq.heappush(heap, (-key1, g, k1, 1, n1, None))
+                j = nxt[g]
+                if j < end[g]:
+                    nxt[g] = j + 1
+                    heapq.heappush(heap, (-q_key[j], g, q_k[j], 1, q_n[j], None))
                 prof = profiles.get(g)
                 if prof is None:
                     imgs[g] = _group_mask(seg, groups[g], lut)
                     prof = profiles[g] = _profiles(imgs[g])
-                a2 = self._tight_bound(imgs[g], k, n, prof)
-                key2 = self._rank_bound_one(a2, bb, cc, min_score)
-                if key2 is not None:
-                    heapq.heappush(heap, (-key2, g, k, 2, n, None))
-            elif level == 2:
+                spots = (len(prof[0]) - self._htab[k, n] + 1) * (
+                    len(prof[1]) - self._wtab[k, n] + 1
+                )
+                if spots > 2:  # else the exact correlation costs no more than the bound
+                    a2 = self._tight_bound(imgs[g], k, n, prof, self._needed(bb, cc, min_score))
+                    key2 = self._rank_bound_one(a2, bb, cc, min_score)
+                    if key2 is not None:
+                        heapq.heappush(heap, (-key2, g, k, 2, n, None))
+                    continue
+            if level <= 2:
                 f = self._resized(k, n)[0]
                 a, loc = self._correlate(imgs[g], f)
                 score, lam, accept = self._rank(a, bb, cc)

@@ -183,13 +183,11 @@ def tuple_groups(
         if prune and feasible is not None and keep.any():
             sel = np.nonzero(keep)[0]
             keep[sel] = feasible(boxes[sel], area[c[sel]].sum(axis=1))
-        for i in np.nonzero(keep)[0].tolist():
-            out.append(
-                TupleGroup(
-                    members=tuple(int(v) for v in c[i]),
-                    box=(int(boxes[i, 0]), int(boxes[i, 1]), int(boxes[i, 2]), int(boxes[i, 3])),
-                )
-            )
+        sel = np.nonzero(keep)[0]
+        out.extend(
+            TupleGroup(members=tuple(mm), box=tuple(bb))
+            for mm, bb in zip(c[sel].tolist(), boxes[sel].astype(np.int64).tolist(), strict=True)
+        )
     return out
 
 
