@@ -7,6 +7,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
+import fleetform.plan._assign as assign_module
 from fleetform.plan import (
     assign_fast,
     assign_min_length,
@@ -166,6 +167,36 @@ def test_fast_is_near_optimal_and_crossing_free(n):
     cost = np.hypot(*(p - slots[a]).T).sum()
     best = np.hypot(*(p - slots[exact]).T).sum()
     assert cost <= best * 1.01
+
+
+@pytest.mark.parametrize("kind", ["grid", "starts inside slots", "slots inside starts"])
+def test_fast_cut_into_parts_stays_crossing_free_and_near_optimal(kind, monkeypatch):
+    # Large fleets are cut into parts first; parts of 200 make a 1,200-robot fleet take that path
+    # (several levels of cuts), including the ham-sandwich cut when one set surrounds the other.
+    monkeypatch.setattr(assign_module, "_FAST_PART", 200)
+    rng = np.random.default_rng(7)
+    n = 1200
+    if kind == "grid":
+        side = int(math.ceil(math.sqrt(n)))
+        g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 1.5
+        p = g + rng.uniform(-0.3, 0.3, g.shape)
+        _, slots = _slots(p)
+    else:
+        r = np.sqrt(rng.uniform(0, 1, n)) * 20.0
+        th = rng.uniform(0, 2 * np.pi, n)
+        inner = np.column_stack([r * np.cos(th), r * np.sin(th)])
+        outer = np.column_stack([(r + 40.0) * np.cos(th + 1), (r + 40.0) * np.sin(th + 1)])
+        p, slots = (inner, outer) if kind == "starts inside slots" else (outer, inner)
+    parts: list = []
+    guide = assign_module._coarse_flow(p, slots)
+    assign_module._cut_into_parts(p, slots, guide, np.arange(n), np.arange(n), parts)
+    assert len(parts) >= 4
+    assert all(m.size == h.size for m, h in parts)
+    a = assign_fast(p, slots)
+    assert sorted(a.tolist()) == list(range(n))
+    assert len(crossing_pairs(p, slots[a])) == 0
+    best = np.hypot(*(p - slots[assign_min_length(p, slots)]).T).sum()
+    assert np.hypot(*(p - slots[a]).T).sum() <= best * 1.03
 
 
 def test_min_squared_is_the_exact_squared_optimum():

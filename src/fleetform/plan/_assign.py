@@ -10,7 +10,8 @@ int array ``a`` with ``a[i]`` the slot of member i, a permutation of range(M).
   stay at least Delta / sqrt(2) apart (Turpin, Michael and Kumar, CAPT, IJRR 2014).
 * ``assign_paper``: Section 4.2's strategy as written (left/right groups by the principal axis,
   sorted top to bottom and left to right, combined sub-groups of one or two, Lemma 1 inside each).
-* ``assign_fast``: near-minimum total distance for large fleets in O(M log M)-like time: a multilevel
+* ``assign_fast``: near-minimum total distance for large fleets in O(M log M)-like time: large fleets
+  are first cut into parts by lines that no path needs to cross; in each part a multilevel
   scheme (equal-size clusters of starts and of slots, clusters matched recursively on their centroids,
   exact solves inside matched clusters), exact re-solves on windows of neighbouring robots, and an
   uncrossing pass that swaps any properly crossing pair until none is left.
@@ -48,6 +49,12 @@ _FAST_EXACT_MAX = 700
 _FAST_CLUSTER = 8
 # Members per window in the exact re-solve passes of `assign_fast`.
 _FAST_WINDOW = 64
+# Crossing pieces up to this size are re-solved whole by `uncross`, larger ones by windows.
+_UNCROSS_EXACT_MAX = 200
+# Fleets above this size are first cut into parts of at most this size (`_cut_into_parts`).
+_FAST_PART = 5000
+# Directions tried for each cut.
+_CUT_DIRECTIONS = 16
 
 
 def _solve(cost: FloatArray) -> IntArray:
@@ -222,7 +229,7 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
         involved, lab = involved[order], lab[order]
         cuts = np.flatnonzero(np.diff(lab)) + 1
         for idx in np.split(involved, cuts):
-            if idx.size > _FAST_EXACT_MAX:
+            if idx.size > _UNCROSS_EXACT_MAX:
                 # Too large for one exact solve: exact solves on windows of it, by midpoint.
                 mid = 0.5 * (starts[idx] + slots[assignment[idx]])
                 for part in _clusters(mid, _FAST_WINDOW):
@@ -255,8 +262,139 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
     return rounds
 
 
+def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
+    """Where each member roughly goes: the centroid of the slot cluster its own cluster is matched
+    to by the multilevel scheme one level up (a guide for choosing cuts, not an assignment)."""
+    c_start = _clusters(starts, _FAST_CLUSTER)
+    c_slot = _clusters(slots, _FAST_CLUSTER)
+    cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
+    cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
+    pairing = _multilevel(cen_start, cen_slot)
+    guide = np.empty_like(starts)
+    for i, j in enumerate(pairing):
+        guide[c_start[i]] = cen_slot[j]
+    guide[c_start[-1]] = slots[c_slot[-1]].mean(axis=0)
+    return guide
+
+
+def _balanced_cuts(
+    starts: FloatArray, slots: FloatArray, u: FloatArray, balance: float
+) -> tuple[FloatArray, IntArray]:
+    """Offsets t along direction u that leave as many members as slots on each side, strictly
+    between two projections, with between ``balance`` and 1 - ``balance`` of the members on the
+    low side; and how many members are there."""
+    m = len(starts)
+    values = np.concatenate([starts @ u, slots @ u])
+    order = np.argsort(values, kind="stable")
+    v = values[order]
+    is_start = order < m
+    net = np.cumsum(np.where(is_start, 1, -1))
+    k = np.cumsum(is_start)
+    ok = (net == 0) & (k >= balance * m) & (k <= (1.0 - balance) * m)
+    ok[-1] = False
+    idx = np.flatnonzero(ok)
+    t = 0.5 * (v[idx] + v[np.minimum(idx + 1, v.size - 1)])
+    strict = (v[idx] < t) & (t < v[np.minimum(idx + 1, v.size - 1)])
+    return t[strict], k[idx][strict]
+
+
+def _cut(
+    starts: FloatArray, slots: FloatArray, guide: FloatArray
+) -> tuple[FloatArray, float] | None:
+    """A line (u, t) with as many members as slots on each side, crossed by as few guide paths
+    (start -> rough goal) as _CUT_DIRECTIONS directions allow: near the flow, not across it."""
+    m = len(starts)
+    best: tuple[float, FloatArray, float] | None = None
+    for balance in (0.3, 0.1):
+        for theta in np.arange(_CUT_DIRECTIONS) * (np.pi / _CUT_DIRECTIONS):
+            u = np.array([np.cos(theta), np.sin(theta)])
+            t, low_count = _balanced_cuts(starts, slots, u, balance)
+            if t.size == 0:
+                continue
+            a, b = starts @ u, guide @ u
+            low, high = np.sort(np.minimum(a, b)), np.sort(np.maximum(a, b))
+            crossed = np.searchsorted(low, t) - np.searchsorted(high, t)
+            score = (
+                crossed + np.abs(low_count - m / 2) / m
+            )  # fewest crossed; then the most even split
+            i = int(np.argmin(score))
+            if best is None or score[i] < best[0]:
+                best = (float(score[i]), u, float(t[i]))
+        if best is not None:
+            return best[1], best[2]
+    # Starts inside the slots (or the reverse) in every direction: only lines through the middle
+    # split both evenly. Find one by bisecting the direction (a ham-sandwich cut): the lower
+    # m // 2 members and slots along u, with the gaps after them at the same offset.
+    half = m // 2
+    if half == 0:
+        return None
+
+    def gap_mismatch(theta: float) -> tuple[float, FloatArray]:
+        u = np.array([np.cos(theta), np.sin(theta)])
+        p = np.partition(starts @ u, (half - 1, half))
+        q = np.partition(slots @ u, (half - 1, half))
+        return float(p[half - 1] + p[half] - q[half - 1] - q[half]), u
+
+    thetas = np.linspace(0.0, 2.0 * np.pi, 65)
+    values = [gap_mismatch(float(th))[0] for th in thetas]
+    for i in range(64):
+        if (values[i] > 0) == (values[i + 1] > 0):
+            continue
+        lo, hi, sign = float(thetas[i]), float(thetas[i + 1]), values[i] > 0
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            if (gap_mismatch(mid)[0] > 0) == sign:
+                lo = mid
+            else:
+                hi = mid
+        u = gap_mismatch(0.5 * (lo + hi))[1]
+        t, low_count = _balanced_cuts(starts, slots, u, 0.0)
+        t = t[low_count == half]
+        if t.size:
+            return u, float(t[0])
+    return None
+
+
+def _cut_into_parts(
+    starts: FloatArray,
+    slots: FloatArray,
+    guide: FloatArray,
+    members: IntArray,
+    held: IntArray,
+    out: list[tuple[IntArray, IntArray]],
+) -> None:
+    """Split (members, slots held) recursively by `_cut` lines into parts of at most _FAST_PART."""
+    line = _cut(starts[members], slots[held], guide[members]) if members.size > _FAST_PART else None
+    if line is None:
+        out.append((members, held))
+        return
+    u, t = line
+    low_m = starts[members] @ u < t
+    low_s = slots[held] @ u < t
+    _cut_into_parts(starts, slots, guide, members[low_m], held[low_s], out)
+    _cut_into_parts(starts, slots, guide, members[~low_m], held[~low_s], out)
+
+
 def assign_fast(starts: FloatArray, slots: FloatArray) -> IntArray:
-    """Near-minimum total distance in O(M log M)-like time; no two segments properly cross."""
-    assignment = _multilevel(starts, slots)
-    uncross(starts, slots, assignment)
+    """Near-minimum total distance in O(M log M)-like time; no two segments properly cross.
+
+    Above _FAST_PART members, the fleet is first cut by straight lines, each with as many members
+    as slots on either side and chosen along the rough flow (`_coarse_flow`) so that few paths of a
+    good assignment would cross it, into parts planned one by one. Every part lies in its own open
+    half-plane of each cut above it, so paths of different parts never meet; inside a part the
+    multilevel scheme and `uncross` leave no crossing either.
+    """
+    m = len(starts)
+    parts: list[tuple[IntArray, IntArray]] = []
+    if m > _FAST_PART:
+        guide = _coarse_flow(starts, slots)
+        _cut_into_parts(starts, slots, guide, np.arange(m), np.arange(m), parts)
+    else:
+        parts.append((np.arange(m), np.arange(m)))
+    assignment = np.empty(m, dtype=np.intp)
+    for members, held in parts:
+        p, q = starts[members], slots[held]
+        a = _multilevel(p, q)
+        uncross(p, q, a)
+        assignment[members] = held[a]
     return assignment
