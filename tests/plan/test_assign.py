@@ -169,10 +169,11 @@ def test_fast_is_near_optimal_and_crossing_free(n):
     assert cost <= best * 1.01
 
 
-@pytest.mark.parametrize("kind", ["grid", "starts inside slots", "slots inside starts"])
+@pytest.mark.parametrize("kind", ["grid", "starts inside slots", "translated"])
 def test_fast_cut_into_parts_stays_crossing_free_and_near_optimal(kind, monkeypatch):
     # Large fleets are cut into parts first; parts of 200 make a 1,200-robot fleet take that path
-    # (several levels of cuts), including the ham-sandwich cut when one set surrounds the other.
+    # (several levels of cuts), including the ham-sandwich cut when every line off the middle has
+    # more members than slots on one side (a translation the 16 directions do not line up with).
     monkeypatch.setattr(assign_module, "_FAST_PART", 200)
     rng = np.random.default_rng(7)
     n = 1200
@@ -181,12 +182,16 @@ def test_fast_cut_into_parts_stays_crossing_free_and_near_optimal(kind, monkeypa
         g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 1.5
         p = g + rng.uniform(-0.3, 0.3, g.shape)
         _, slots = _slots(p)
+    elif kind == "translated":
+        p = rng.uniform(0, 40, (n, 2))
+        shift = 25.0 * np.array([np.cos(np.radians(37)), np.sin(np.radians(37))])
+        slots = p + shift + rng.normal(0, 0.5, (n, 2))
     else:
         r = np.sqrt(rng.uniform(0, 1, n)) * 20.0
         th = rng.uniform(0, 2 * np.pi, n)
         inner = np.column_stack([r * np.cos(th), r * np.sin(th)])
         outer = np.column_stack([(r + 40.0) * np.cos(th + 1), (r + 40.0) * np.sin(th + 1)])
-        p, slots = (inner, outer) if kind == "starts inside slots" else (outer, inner)
+        p, slots = inner, outer
     parts: list = []
     guide = assign_module._coarse_flow(p, slots)
     assign_module._cut_into_parts(p, slots, guide, np.arange(n), np.arange(n), parts)
