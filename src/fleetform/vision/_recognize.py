@@ -14,8 +14,11 @@ and the same confidence, and so make the same decisions:
 
 ``method="paper"`` runs the loops literally (every group, every mask, the scale loop with its break,
 the correlation summed placement by placement). ``method="fast"`` reads the scale off a table
-precomputed per mask, caches resized masks, correlates with ``cv2.matchTemplate`` and skips a mask
-when the pixel counts alone bound its rank below the group's best so far or below the threshold.
+precomputed per mask, caches resized masks, and finds the same decisions by a best-first (branch
+and bound) search over the (group, mask) pairs: upper bounds on each pair's rank that can never be
+below the exact one (a cell-grid bound for all pairs at once, then a tighter one for the pairs that
+come up) decide which pairs need their exact correlation (``cv2.matchTemplate`` or a direct count),
+so a pair is skipped only when it provably cannot change a decision.
 """
 
 from __future__ import annotations
@@ -423,7 +426,9 @@ class Recognizer:
         """
         import cv2
 
-        used = np.unique(members[members >= 0])
+        mark = np.zeros(seg.count + 1, dtype=bool)
+        mark[members.ravel()] = True  # (-1 marks the last entry, not a tuple)
+        used = np.flatnonzero(mark[:-1])
         # The integral images cover the box around all tuples used (origins relative to it).
         st = seg.stats[used]
         x0, y0 = int(st[:, 0].min()), int(st[:, 1].min())
@@ -432,11 +437,11 @@ class Recognizer:
         lab = seg.labels[y0:y1, x0:x1]
         size = (h + 1) * (w + 1)
         flat = np.zeros((used.size + 1) * size, dtype=np.int32)  # the last one is empty
-        slot = np.full(int(used.max()) + 2, used.size, dtype=np.int64)
+        slot = np.full(seg.count + 1, used.size * size, dtype=np.int32)
         for j, t in enumerate(used.tolist()):
             one = (lab == seg.label_ids[t]).view(np.uint8)
             flat[j * size : (j + 1) * size] = cv2.integral(one).ravel()
-            slot[t] = j
+            slot[t] = j * size
         origin = origin - np.array([x0, y0], dtype=np.int64)
         edges = self._edges[ki, ni]  # (P, 2, 2B)
         nb = CELL_GRID
@@ -445,7 +450,7 @@ class Recognizer:
         rows[:, nb:] += free[:, 1:2].astype(np.int32)
         cols[:, nb:] += free[:, 0:1].astype(np.int32)
         at = (rows * (w + 1))[:, :, None] + cols[:, None, :]  # (P, 2B, 2B)
-        start = (slot[members] * size).astype(np.int32)  # -1 -> the empty one
+        start = slot[members]  # -1 -> the empty one
         v = flat.take(at + start[:, 0, None, None])
         tmp = np.empty_like(at)
         for j in range(1, members.shape[1]):
