@@ -68,6 +68,8 @@ _GRID_SHIFT = np.array([0.5 + 0.1180339887, 0.5 + 0.2360679775])
 _TIE = 1e-7
 # At most this many cells along the fleet's span (keeps the packed keys below exact in float64).
 _MAX_CELLS_ACROSS = 4096
+# Default cell: this fraction of the median path, or the fleet's spacing if larger.
+_CELL_PER_PATH = 0.5
 
 
 def _perimeter(edge: IntArray, along: FloatArray) -> FloatArray:
@@ -330,7 +332,7 @@ def _default_chord_cell(a: FloatArray, b: FloatArray) -> float:
     if len(a) < 2:
         return 1.0
     d, _ = cKDTree(a).query(a, k=2)
-    return max(float(np.median(d[:, 1])), 0.5 * float(np.median(np.hypot(*(b - a).T))))
+    return max(float(np.median(d[:, 1])), _CELL_PER_PATH * float(np.median(np.hypot(*(b - a).T))))
 
 
 def crossing_pairs(starts: FloatArray, goals: FloatArray, *, cell: float | None = None) -> IntArray:
@@ -449,9 +451,11 @@ def min_clearance(
     closing = vmax * t_end / k
     for t in (np.arange(k) + 0.5) * (t_end / k):
         # Candidates: pairs that could come within the best distance found so far in this slice.
-        pairs = cKDTree(_positions(starts, goals, t0, t1, t)).query_pairs(
-            (best + closing) * (1 + 1e-9), output_type="ndarray"
+        # Unbalanced, uncompacted trees build about twice as fast and query as fast here.
+        tree = cKDTree(
+            _positions(starts, goals, t0, t1, t), balanced_tree=False, compact_nodes=False
         )
+        pairs = tree.query_pairs((best + closing) * (1 + 1e-9), output_type="ndarray")
         if pairs.size == 0:
             continue
         d, tm = exact(pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp))
