@@ -192,9 +192,10 @@ def _interleaving(
     """Unique pairs (i < j) of segments with chords in one cell whose ends interleave or touch.
 
     Chords sorted by (cell, lo): chord p interleaves with the later chords q of its cell that start
-    before p ends (lo_q < hi_p) and end after it (hi_q > hi_p). A range maximum of hi (a sparse
-    table) finds the chords with at least one such partner, and only those are expanded, so a
-    family of nested or disjoint chords (no crossing) costs a sort, not a pair per neighbour.
+    before p ends (lo_q < hi_p) and end after it (hi_q > hi_p). Range maxima of hi (a sparse table)
+    find them: a range whose maximum is no partner holds none, one whose maximum is a partner is
+    split there, so a family of nested or disjoint chords (no crossing) costs a sort, and every
+    partner found costs a few range queries, not a pass over its neighbours.
     """
     if seg.size < 2:
         empty = np.zeros(0, dtype=np.intp)
@@ -210,24 +211,38 @@ def _interleaving(
     pi: list[IntArray] = []
     pj: list[IntArray] = []
     if span.max(initial=0) > 0:
+        # Sparse table of the position of the largest hi over [i, i + 2**k).
         levels = int(span.max()).bit_length()
-        table = np.full((levels, m), -np.inf)
-        table[0] = hi
+        arg = np.empty((levels, m), dtype=np.intp)
+        arg[0] = np.arange(m)
         for k in range(1, levels):
             h = 1 << (k - 1)
-            table[k, : m - h] = np.maximum(table[k - 1, : m - h], table[k - 1, h:])
+            a, b = arg[k - 1, : m - h], arg[k - 1, h:]
+            arg[k, : m - h] = np.where(hi[b] > hi[a], b, a)
+            arg[k, m - h :] = arg[k - 1, m - h :]
+
+        def range_argmax(first: IntArray, length: IntArray) -> IntArray:
+            k = (np.frexp(length)[1] - 1).astype(np.intp)  # floor(log2(length)), exactly
+            a, b = arg[k, first], arg[k, first + length - np.left_shift(1, k)]
+            return np.where(hi[b] > hi[a], b, a)
+
+        # Report every q in (p, end_p) with hi_q > hi_p: split each range at its maximum while
+        # that maximum is a partner, so the work follows the partners found, not the range.
         p = np.flatnonzero(span > 0)
         first, length = p + 1, span[p]
-        k = (np.frexp(length)[1] - 1).astype(np.intp)  # floor(log2(length)), exactly
-        top = np.maximum(table[k, first], table[k, first + length - np.left_shift(1, k)])
-        p = p[top > hi[p]]
-        if p.size:
-            cnt = span[p]
-            rows = np.repeat(p, cnt)
-            q = rows + 1 + (np.arange(rows.size) - np.repeat(np.cumsum(cnt) - cnt, cnt))
-            keep = hi[q] > hi[rows]
-            pi.append(seg[rows[keep]])
-            pj.append(seg[q[keep]])
+        while p.size:
+            top = range_argmax(first, length)
+            hit = hi[top] > hi[p]
+            p, first, length, top = p[hit], first[hit], length[hit], top[hit]
+            pi.append(seg[p])
+            pj.append(seg[top])
+            left = top - first
+            right = first + length - top - 1
+            p = np.concatenate([p[left > 0], p[right > 0]])
+            first, length = (
+                np.concatenate([first[left > 0], (top + 1)[right > 0]]),
+                np.concatenate([left[left > 0], right[right > 0]]),
+            )
     # Touching ends (a crossing on a cell's boundary, or rounding): every pair of chord ends of one
     # cell closer than _TIE along the perimeter (0 and 4 are one corner) is a candidate too.
     ends = np.concatenate([lo, hi])
