@@ -55,6 +55,8 @@ _UNCROSS_EXACT_MAX = 200
 _FAST_PART = 5000
 # Directions tried for each cut.
 _CUT_DIRECTIONS = 16
+# Members per cluster of the coarse flow that guides the cuts.
+_GUIDE_CLUSTER = 32
 
 
 def _solve(cost: FloatArray) -> IntArray:
@@ -263,10 +265,11 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
 
 
 def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
-    """Where each member roughly goes: the centroid of the slot cluster its own cluster is matched
-    to by the multilevel scheme one level up (a guide for choosing cuts, not an assignment)."""
-    c_start = _clusters(starts, _FAST_CLUSTER)
-    c_slot = _clusters(slots, _FAST_CLUSTER)
+    """Where each member roughly goes: the centroid of the slot cluster its own cluster (of
+    _GUIDE_CLUSTER members) is matched to by the multilevel scheme (a guide for choosing cuts,
+    not an assignment)."""
+    c_start = _clusters(starts, _GUIDE_CLUSTER)
+    c_slot = _clusters(slots, _GUIDE_CLUSTER)
     cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
     cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
     pairing = _multilevel(cen_start, cen_slot)
