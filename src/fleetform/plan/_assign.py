@@ -55,8 +55,9 @@ _UNCROSS_EXACT_MAX = 200
 _FAST_PART = 5000
 # Directions tried for each cut.
 _CUT_DIRECTIONS = 16
-# Members per cluster of the coarse flow that guides the cuts.
-_GUIDE_CLUSTER = 32
+# Guide clusters per part: the coarse flow that guides the cuts (`_coarse_flow`) resolves each
+# part into about this many clusters.
+_GUIDE_CLUSTERS_PER_PART = 150
 
 
 def _solve(cost: FloatArray) -> IntArray:
@@ -265,11 +266,11 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
 
 
 def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
-    """Where each member roughly goes: the centroid of the slot cluster its own cluster (of
-    _GUIDE_CLUSTER members) is matched to by the multilevel scheme (a guide for choosing cuts,
-    not an assignment)."""
-    c_start = _clusters(starts, _GUIDE_CLUSTER)
-    c_slot = _clusters(slots, _GUIDE_CLUSTER)
+    """Where each member roughly goes: the centroid of the slot cluster its own cluster is matched
+    to by the multilevel scheme (a guide for choosing cuts, not an assignment)."""
+    size = min(max(_FAST_PART // _GUIDE_CLUSTERS_PER_PART, 2), 32)
+    c_start = _clusters(starts, size)
+    c_slot = _clusters(slots, size)
     cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
     cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
     pairing = _multilevel(cen_start, cen_slot)
