@@ -29,7 +29,6 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from fleetform.errors import InputError
@@ -452,9 +451,15 @@ class Recognizer:
         at = (rows * (w + 1))[:, :, None] + cols[:, None, :]  # (P, 2B, 2B)
         start = slot[members]  # -1 -> the empty one
         v = flat.take(at + start[:, 0, None, None])
-        tmp = np.empty_like(at)
-        for j in range(1, members.shape[1]):
-            v += flat.take(np.add(at, start[:, j, None, None], out=tmp))
+        v += flat.take(at + start[:, 1, None, None])
+        # Pairs of 3-tuple groups usually come first (``tuple_groups`` lists triples first), so
+        # the third member is gathered for that prefix only.
+        third = members[:, 2] >= 0
+        n3 = int(third.sum())
+        if third[:n3].all():
+            v[:n3] += flat.take(at[:n3] + start[:n3, 2, None, None])
+        else:
+            v += flat.take(at + start[:, 2, None, None])
         inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
         cover = np.minimum(self._ctab[ki, ni], inside).reshape(len(ki), -1).sum(axis=1)
         return np.asarray(cover, dtype=np.float64)
@@ -482,15 +487,7 @@ class Recognizer:
         gh, gw = g8.shape
         ny, nx = gh - dh + 1, gw - dw + 1
         gr, gc = profiles if profiles is not None else _profiles(g8)
-        if ny == 1:
-            rows = int(np.minimum(gr, fr).sum())
-        else:
-            rows = int(np.minimum(sliding_window_view(gr, dh), fr).sum(axis=1).max())
-        if nx == 1:
-            cols = int(np.minimum(gc, fc).sum())
-        else:
-            cols = int(np.minimum(sliding_window_view(gc, dw), fc).sum(axis=1).max())
-        bound = min(rows, cols)
+        bound = min(_best_overlap(gr, fr), _best_overlap(gc, fc))
         if ny * nx > 1 and bound >= needed:  # (below ``needed`` the pair is dropped anyway)
             grown = np.asarray(
                 cv2.dilate(
@@ -733,8 +730,8 @@ class Recognizer:
         sel = sel[np.lexsort((ki[sel], -key[sel], gi[sel]))]
         q_key, q_k, q_n = key[sel].tolist(), ki[sel].tolist(), ni[sel].tolist()
         q_g = gi[sel]
-        first = np.flatnonzero(np.r_[True, q_g[1:] != q_g[:-1]])
-        ends = np.r_[first[1:], q_g.size].tolist()
+        first = np.flatnonzero(np.concatenate([[True], q_g[1:] != q_g[:-1]]))
+        ends = [*first[1:].tolist(), int(q_g.size)]
         nxt: dict[int, int] = {}  # group -> its next pair in the queue lists, and where it ends
         end: dict[int, int] = {}
         heap: list[tuple[float, int, int, int, int, _Match | None]] = []
@@ -828,6 +825,15 @@ def _group_mask(
     out = lut[seg.labels[y : y + h, x : x + w]]
     lut[ids] = 0
     return out
+
+
+def _best_overlap(g: NDArray[np.int64], f: NDArray[np.int64]) -> int:
+    """max over shifts y of sum_r min(f[r], g[r + y]): the pixel counts' bound in one direction."""
+    n = g.size - f.size + 1
+    if n <= 4:  # the usual case in the direction the scale rule fits tightly
+        return max(int(np.minimum(g[y : y + f.size], f).sum()) for y in range(n))
+    win = np.lib.stride_tricks.as_strided(g, (n, f.size), (g.strides[0], g.strides[0]))
+    return int(np.minimum(win, f).sum(axis=1).max())
 
 
 def _profiles(g8: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
