@@ -30,6 +30,9 @@ IntArray = NDArray[np.intp]
 
 _SMALL = 64  # below this many segments or robots, all pairs are tested directly
 _MAX_SLICES = 4096
+# Time slices are as long as lets two robots close this many times the first bound (fewer, wider
+# searches: a k-d tree per slice costs more than the extra candidate pairs).
+_SLICE_CLOSING = 2.0
 
 
 @lru_cache(maxsize=128)
@@ -462,7 +465,7 @@ def min_clearance(
     if vmax == 0.0 or t_end <= 0.0:
         return best, best_pair, best_t
     # Each slice lets two robots close at most 2 * vmax * (half a slice) = vmax * slice length.
-    k = int(min(max(math.ceil(vmax * t_end / max(best, 1e-9)), 1), _MAX_SLICES))
+    k = int(min(max(math.ceil(vmax * t_end / (_SLICE_CLOSING * max(best, 1e-9))), 1), _MAX_SLICES))
     closing = vmax * t_end / k
     for t in (np.arange(k) + 0.5) * (t_end / k):
         # Candidates: pairs that could come within the best distance found so far in this slice.
