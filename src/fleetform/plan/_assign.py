@@ -28,7 +28,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import cdist
 
-from fleetform.plan._verify import SegmentIndex, _properly_cross
+from fleetform.plan._verify import _SMALL, SegmentIndex, _properly_cross, crossing_pairs
 
 log = logging.getLogger(__name__)
 
@@ -219,8 +219,9 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
     m = len(starts)
     if m < 2:
         return 0
-    index = SegmentIndex(starts, slots[assignment])
-    pairs = index.crossings()
+    # A handful of members: all pairs are tested directly, an index would cost more.
+    index = SegmentIndex(starts, slots[assignment]) if m > _SMALL else None
+    pairs = index.crossings() if index else crossing_pairs(starts, slots[assignment])
     while pairs.size:
         rounds += 1
         log.debug("uncross round %d: %d crossing pairs", rounds, len(pairs))
@@ -260,8 +261,11 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
                 continue
             held = assignment[idx]
             assignment[idx] = held[assign_min_length(starts[idx], slots[held])]
-        index.update(involved, slots[assignment])
-        pairs = index.crossings(involved)
+        if index:
+            index.update(involved, slots[assignment])
+            pairs = index.crossings(involved)
+        else:
+            pairs = crossing_pairs(starts, slots[assignment])
     return rounds
 
 
