@@ -49,6 +49,8 @@ _FAST_EXACT_MAX = 700
 _FAST_CLUSTER = 8
 # Members per window in the exact re-solve passes of `assign_fast`.
 _FAST_WINDOW = 64
+# The coarsest level of the multilevel scheme is solved exactly up to this size, cut in two above.
+_EXACT_SPLIT = 350
 # Crossing pieces up to this size are re-solved whole by `uncross`, larger ones by windows.
 _UNCROSS_EXACT_MAX = 200
 # Fleets above this size are first cut into parts of at most this size (`_cut_into_parts`).
@@ -171,17 +173,19 @@ def _clusters(points: FloatArray, size: int) -> list[IntArray]:
     return out
 
 
-def _multilevel(starts: FloatArray, slots: FloatArray) -> IntArray:
+def _multilevel(
+    starts: FloatArray, slots: FloatArray, exact_max: int = _FAST_EXACT_MAX
+) -> IntArray:
     m = len(starts)
-    if m <= _FAST_EXACT_MAX:
-        return assign_min_length(starts, slots)
+    if m <= exact_max:
+        return _coarsest(starts, slots)
     c_start = _clusters(starts, _FAST_CLUSTER)
     c_slot = _clusters(slots, _FAST_CLUSTER)
     # All leaves hold exactly _FAST_CLUSTER members except the last of each tree (the remainder);
     # the two remainder leaves are matched to each other, the rest through their centroids.
     cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
     cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
-    pairing = _multilevel(cen_start, cen_slot)
+    pairing = _multilevel(cen_start, cen_slot, exact_max)
     out = np.empty(m, dtype=np.intp)
     for i, j in enumerate(pairing):
         a, b = c_start[i], c_slot[j]
@@ -194,6 +198,29 @@ def _multilevel(starts: FloatArray, slots: FloatArray) -> IntArray:
     _resolve_windows(starts, slots, out, slots[out])
     _resolve_windows(starts, slots, out, starts)
     _resolve_windows(starts, slots, out, 0.5 * (starts + slots[out]))
+    return out
+
+
+def _coarsest(starts: FloatArray, slots: FloatArray) -> IntArray:
+    """The multilevel scheme's coarsest level: exact up to _EXACT_SPLIT members; above, cut in two
+    by a `_cut` line (guided by a coarser multilevel solve) and each side solved the same way, since
+    one dense exact solve of 600-700 members costs more than all the other levels together."""
+    m = len(starts)
+    if m <= _EXACT_SPLIT:
+        return assign_min_length(starts, slots)
+    guide = slots[_multilevel(starts, slots, _EXACT_SPLIT // 4)]
+    line = _cut(starts, slots, guide)
+    if line is None:
+        return assign_min_length(starts, slots)
+    u, t = line
+    low_members = starts @ u < t
+    low_slots = slots @ u < t
+    out = np.empty(m, dtype=np.intp)
+    for members, held in (
+        (np.flatnonzero(low_members), np.flatnonzero(low_slots)),
+        (np.flatnonzero(~low_members), np.flatnonzero(~low_slots)),
+    ):
+        out[members] = held[_coarsest(starts[members], slots[held])]
     return out
 
 
