@@ -230,8 +230,9 @@ def test_bad_reports(data, match):
 def test_sensing_range_configurable():
     data = [{"id": 0, "count": 1, "neighbors": [[1.4, 0.0]]}]
     parse_reports(data, sensing_range=1.45)
-    with pytest.raises(InputError, match="beyond the sensing range 1.3"):
-        parse_reports(data, sensing_range=1.3)
+    parse_reports(data, sensing_range=1.3)  # within 10 %: a noisy measurement, not an absurd one
+    with pytest.raises(InputError, match="beyond the sensing range 1.2"):
+        parse_reports(data, sensing_range=1.2)
     parse_reports([{"id": 0, "count": 1, "neighbors": [[40.0, 0.0]]}], sensing_range=None)
 
 
@@ -372,3 +373,13 @@ def test_never_a_wrong_identity_on_other_seeds():
         assert loc.disagreements == 0, seed
         ambiguous = set(loc.ambiguous)
         assert all(d in ambiguous for d in loc.unidentified), seed
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_simulated_reports_always_parse(seed):
+    # Robots just inside the sensing range are reported with the position noise, so a measured
+    # distance can pass the range; reports made by the simulator must still load.
+    # (`fleetform localize --simulate 12 --seed 3` once wrote reports that it then refused.)
+    p_world = random_fleet(30, min_separation=1.5, max_nearest=3.0, rng=seed)
+    reports = simulate_reports(p_world, position_noise=0.2, rng=seed + 1)
+    assert len(parse_reports(reports_to_json(reports))) == 30

@@ -37,6 +37,10 @@ NAO_SENSING_RANGE = 1.45
 #: Default sensing range at the planner's scale, metres: the NAO range scaled from the NAO
 #: experiments' expected distance d_e = 0.8 m to the planner's d_e = 2.0 m (1.45 * 2.0 / 0.8).
 DEFAULT_SENSING_RANGE = NAO_SENSING_RANGE * 2.0 / 0.8
+#: A neighbour is measured up to this fraction beyond the sensing range before it counts as absurd:
+#: a robot just inside the range is seen with the distance error (the paper's +-0.1 d_e, +-0.1 m on
+#: real NAOs), so its measured distance can pass the range.
+RANGE_SLACK = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,8 +134,9 @@ def parse_reports(
     data : list of dict
         Each ``{"id": int, "count": int, "neighbors": [[x, y], ...]}``, metres, fixed frame.
     sensing_range : float or None, metres
-        Reject a neighbour farther than this (an absurd value for the camera); None turns the check
-        off. Defaults to ``DEFAULT_SENSING_RANGE`` (the NAO's 1.45 m scaled to the planner's 2 m
+        Reject a neighbour farther than this plus ``RANGE_SLACK`` (an absurd value for the camera;
+        the slack lets a robot just inside the range be measured just beyond it); None turns the
+        check off. Defaults to ``DEFAULT_SENSING_RANGE`` (the NAO's 1.45 m scaled to the planner's 2 m
         spacing); use ``NAO_SENSING_RANGE`` for reports from real NAOs.
 
     Returns
@@ -179,12 +184,12 @@ def parse_reports(
             )
         if sensing_range is not None and arr.shape[0]:
             dist = np.hypot(arr[:, 0], arr[:, 1])
-            far = dist > sensing_range
+            far = dist > sensing_range * (1.0 + RANGE_SLACK)
             if far.any():
                 j = int(np.flatnonzero(far)[0])
                 raise InputError(
                     f"{who}: field 'neighbors.{j}': neighbour at {dist[j]:.3g} m is beyond the "
-                    f"sensing range {sensing_range:g} m"
+                    f"sensing range {sensing_range:g} m (+{RANGE_SLACK:.0%} for measurement error)"
                 )
         reports.append(Report(id=model.id, neighbors=arr))
     return reports
