@@ -173,18 +173,22 @@ def _clusters(points: FloatArray, size: int) -> list[IntArray]:
     return out
 
 
+def _clusters_and_centroids(points: FloatArray, size: int) -> tuple[list[IntArray], FloatArray]:
+    """`_clusters` and the centroids of all of them but the last (the remainder leaf)."""
+    clusters = _clusters(points, size)
+    return clusters, np.array([points[c].mean(axis=0) for c in clusters[:-1]])
+
+
 def _multilevel(
     starts: FloatArray, slots: FloatArray, exact_max: int = _FAST_EXACT_MAX
 ) -> IntArray:
     m = len(starts)
     if m <= exact_max:
         return _coarsest(starts, slots)
-    c_start = _clusters(starts, _FAST_CLUSTER)
-    c_slot = _clusters(slots, _FAST_CLUSTER)
     # All leaves hold exactly _FAST_CLUSTER members except the last of each tree (the remainder);
     # the two remainder leaves are matched to each other, the rest through their centroids.
-    cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
-    cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
+    c_start, cen_start = _clusters_and_centroids(starts, _FAST_CLUSTER)
+    c_slot, cen_slot = _clusters_and_centroids(slots, _FAST_CLUSTER)
     pairing = _multilevel(cen_start, cen_slot, exact_max)
     out = np.empty(m, dtype=np.intp)
     for i, j in enumerate(pairing):
@@ -201,6 +205,19 @@ def _multilevel(
     return out
 
 
+def _sides(
+    starts: FloatArray, slots: FloatArray, line: tuple[FloatArray, float]
+) -> tuple[tuple[IntArray, IntArray], tuple[IntArray, IntArray]]:
+    """(members, slots) below a `_cut` line and (members, slots) above it, as indices."""
+    u, t = line
+    low_members = starts @ u < t
+    low_slots = slots @ u < t
+    return (np.flatnonzero(low_members), np.flatnonzero(low_slots)), (
+        np.flatnonzero(~low_members),
+        np.flatnonzero(~low_slots),
+    )
+
+
 def _coarsest(starts: FloatArray, slots: FloatArray) -> IntArray:
     """The multilevel scheme's coarsest level: exact up to _EXACT_SPLIT members; above, cut in two
     by a `_cut` line (guided by a coarser multilevel solve) and each side solved the same way, since
@@ -212,14 +229,8 @@ def _coarsest(starts: FloatArray, slots: FloatArray) -> IntArray:
     line = _cut(starts, slots, guide)
     if line is None:
         return assign_min_length(starts, slots)
-    u, t = line
-    low_members = starts @ u < t
-    low_slots = slots @ u < t
     out = np.empty(m, dtype=np.intp)
-    for members, held in (
-        (np.flatnonzero(low_members), np.flatnonzero(low_slots)),
-        (np.flatnonzero(~low_members), np.flatnonzero(~low_slots)),
-    ):
+    for members, held in _sides(starts, slots, line):
         out[members] = held[_coarsest(starts[members], slots[held])]
     return out
 
@@ -248,7 +259,7 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
         return 0
     # A handful of members: all pairs are tested directly, an index would cost more.
     index = SegmentIndex(starts, slots[assignment]) if m > _SMALL else None
-    pairs = index.crossings() if index else crossing_pairs(starts, slots[assignment])
+    pairs = index.crossings() if index is not None else crossing_pairs(starts, slots[assignment])
     while pairs.size:
         rounds += 1
         log.debug("uncross round %d: %d crossing pairs", rounds, len(pairs))
@@ -288,7 +299,7 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
                 continue
             held = assignment[idx]
             assignment[idx] = held[assign_min_length(starts[idx], slots[held])]
-        if index:
+        if index is not None:
             index.update(involved, slots[assignment])
             pairs = index.crossings(involved)
         else:
@@ -300,10 +311,8 @@ def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
     """Where each member roughly goes: the centroid of the slot cluster its own cluster is matched
     to by the multilevel scheme (a guide for choosing cuts, not an assignment)."""
     size = min(max(_FAST_PART // _GUIDE_CLUSTERS_PER_PART, 2), 32)
-    c_start = _clusters(starts, size)
-    c_slot = _clusters(slots, size)
-    cen_start = np.array([starts[c].mean(axis=0) for c in c_start[:-1]])
-    cen_slot = np.array([slots[c].mean(axis=0) for c in c_slot[:-1]])
+    c_start, cen_start = _clusters_and_centroids(starts, size)
+    c_slot, cen_slot = _clusters_and_centroids(slots, size)
     pairing = _multilevel(cen_start, cen_slot)
     guide = np.empty_like(starts)
     for i, j in enumerate(pairing):
@@ -312,14 +321,12 @@ def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
     return guide
 
 
-def _balanced_cuts(
-    starts: FloatArray, slots: FloatArray, u: FloatArray, balance: float
-) -> tuple[FloatArray, IntArray]:
-    """Offsets t along direction u that leave as many members as slots on each side, strictly
-    between two projections, with between ``balance`` and 1 - ``balance`` of the members on the
-    low side; and how many members are there."""
-    m = len(starts)
-    values = np.concatenate([starts @ u, slots @ u])
+def _balanced_cuts(a: FloatArray, b: FloatArray, balance: float) -> tuple[FloatArray, IntArray]:
+    """Offsets t along a direction, given members' projections ``a`` and slots' ``b`` on it, that
+    leave as many members as slots on each side, strictly between two projections, with between
+    ``balance`` and 1 - ``balance`` of the members on the low side; and how many members are there."""
+    m = len(a)
+    values = np.concatenate([a, b])
     order = np.argsort(values, kind="stable")
     v = values[order]
     is_start = order < m
@@ -328,8 +335,9 @@ def _balanced_cuts(
     ok = (net == 0) & (k >= balance * m) & (k <= (1.0 - balance) * m)
     ok[-1] = False
     idx = np.flatnonzero(ok)
-    t = 0.5 * (v[idx] + v[np.minimum(idx + 1, v.size - 1)])
-    strict = (v[idx] < t) & (t < v[np.minimum(idx + 1, v.size - 1)])
+    below, above = v[idx], v[idx + 1]  # idx < v.size - 1, as ok[-1] is False
+    t = 0.5 * (below + above)
+    strict = (below < t) & (t < above)
     return t[strict], k[idx][strict]
 
 
@@ -337,26 +345,32 @@ def _cut(
     starts: FloatArray, slots: FloatArray, guide: FloatArray
 ) -> tuple[FloatArray, float] | None:
     """A line (u, t) with as many members as slots on each side, crossed by as few guide paths
-    (start -> rough goal) as _CUT_DIRECTIONS directions allow: near the flow, not across it."""
+    (start -> rough goal) as _CUT_DIRECTIONS directions allow: near the flow, not across it.
+    Lines with 30-70 % of the members on either side come first, then 10-90 %."""
     m = len(starts)
-    best: tuple[float, FloatArray, float] | None = None
-    for balance in (0.3, 0.1):
-        for theta in np.arange(_CUT_DIRECTIONS) * (np.pi / _CUT_DIRECTIONS):
-            u = np.array([np.cos(theta), np.sin(theta)])
-            t, low_count = _balanced_cuts(starts, slots, u, balance)
-            if t.size == 0:
+    best: dict[bool, tuple[float, FloatArray, float]] = {}
+    for theta in np.arange(_CUT_DIRECTIONS) * (np.pi / _CUT_DIRECTIONS):
+        u = np.array([np.cos(theta), np.sin(theta)])
+        a, b = starts @ u, slots @ u
+        t, low_count = _balanced_cuts(a, b, 0.1)
+        if t.size == 0:
+            continue
+        g = guide @ u
+        low, high = np.sort(np.minimum(a, g)), np.sort(np.maximum(a, g))
+        crossed = np.searchsorted(low, t) - np.searchsorted(high, t)
+        # Fewest guide paths crossed; then the most even split.
+        score = crossed + np.abs(low_count - m / 2) / m
+        even = (low_count >= 0.3 * m) & (low_count <= 0.7 * m)
+        for band in (True, False):
+            cand = np.flatnonzero(even) if band else np.arange(t.size)
+            if cand.size == 0:
                 continue
-            a, b = starts @ u, guide @ u
-            low, high = np.sort(np.minimum(a, b)), np.sort(np.maximum(a, b))
-            crossed = np.searchsorted(low, t) - np.searchsorted(high, t)
-            score = (
-                crossed + np.abs(low_count - m / 2) / m
-            )  # fewest crossed; then the most even split
-            i = int(np.argmin(score))
-            if best is None or score[i] < best[0]:
-                best = (float(score[i]), u, float(t[i]))
-        if best is not None:
-            return best[1], best[2]
+            i = int(cand[np.argmin(score[cand])])
+            if band not in best or score[i] < best[band][0]:
+                best[band] = (float(score[i]), u, float(t[i]))
+    for band in (True, False):
+        if band in best:
+            return best[band][1], best[band][2]
     # Starts inside the slots (or the reverse) in every direction: only lines through the middle
     # split both evenly. Find one by bisecting the direction (a ham-sandwich cut): the lower
     # m // 2 members and slots along u, with the gaps after them at the same offset.
@@ -383,7 +397,7 @@ def _cut(
             else:
                 hi = mid
         u = gap_mismatch(0.5 * (lo + hi))[1]
-        t, low_count = _balanced_cuts(starts, slots, u, 0.0)
+        t, low_count = _balanced_cuts(starts @ u, slots @ u, 0.0)
         t = t[low_count == half]
         if t.size:
             return u, float(t[0])
@@ -403,11 +417,8 @@ def _cut_into_parts(
     if line is None:
         out.append((members, held))
         return
-    u, t = line
-    low_m = starts[members] @ u < t
-    low_s = slots[held] @ u < t
-    _cut_into_parts(starts, slots, guide, members[low_m], held[low_s], out)
-    _cut_into_parts(starts, slots, guide, members[~low_m], held[~low_s], out)
+    for side_members, side_held in _sides(starts[members], slots[held], line):
+        _cut_into_parts(starts, slots, guide, members[side_members], held[side_held], out)
 
 
 def assign_fast(starts: FloatArray, slots: FloatArray) -> IntArray:
