@@ -71,6 +71,20 @@ def test_obstacles_draws_fig17(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["obstacles.png", "run.json"]
     run = json.loads((out / "run.json").read_text())
     assert run["collided"] is False or run["min_robot_obstacle"] >= 0.4
+    assert run["parameters"]["procedure"]["relocalize"] is True
+
+
+def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):
+    out = tmp_path / "blind"
+    args = ["obstacles", "--robots", "8", "--obstacles", "7", "--seed", "1", "--out", str(out)]
+    code, _, _ = _run([*args, "--no-relocalize"], capsys)
+    assert code in (0, None)
+    run = json.loads((out / "run.json").read_text())
+    assert run["parameters"]["procedure"]["relocalize"] is False
+    assert run["relocalized"] == 0
+    code, _, _ = _run([*args[:-1], str(tmp_path / "seen")], capsys)
+    seen = json.loads((tmp_path / "seen" / "run.json").read_text())
+    assert seen["relocalized"] >= 1
 
 
 @pytest.mark.parametrize(

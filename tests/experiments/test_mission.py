@@ -113,3 +113,60 @@ def test_run_success_needs_every_follower_within_the_threshold():
     within = (np.abs(study.r_d) <= 0.3) & (np.abs(study.r_phi) <= 0.3)
     assert s["followers_within_threshold"] == pytest.approx(within.mean())
     assert s["followers_within_threshold"] >= s["success_rate"] - 1e-12
+
+
+def _no_later_walk_noise(relocalize):
+    # Noisy observations and noisy basic-pyramid walks; the translation and refill walks exact.
+    return MissionConfig(
+        robots=8,
+        obstacles=7,
+        noise=NoiseModel(
+            distance=0.1,
+            trajectory=0.1,
+            heading=0.05,
+            translation_distance=0.0,
+            translation_heading=0.0,
+        ),
+        procedure=dataclasses.replace(
+            MissionConfig().procedure, refill_noise="translation", relocalize=relocalize
+        ),
+    )
+
+
+def test_relocalized_obstacle_walks_start_from_where_robots_are_seen():
+    # Seen again before the translation, a robot walks from where it stands: the basic walks'
+    # errors do not reach the final pattern, only the new observations' (lsq, a few cm). Planned
+    # from dead reckoning (open loop) the same runs keep every basic walk's error.
+    seen_worst, blind_worst, rounds = [], [], []
+    for seed in range(3):
+        seen = simulate_mission(_no_later_walk_noise(True), seed)
+        blind = simulate_mission(_no_later_walk_noise(False), seed)
+        assert not seen.failure and not blind.failure
+        assert seen.obstacle.direction != "none"
+        rounds.append(seen.obstacle.relocalized)
+        assert blind.obstacle.relocalized == 0
+        seen_worst.append(max(seen.errors.max_abs()))
+        blind_worst.append(max(blind.errors.max_abs()))
+        assert seen.contact.obstacle_collisions == []
+    assert max(seen_worst) < 0.06
+    assert max(seen_worst) < 0.5 * max(blind_worst)
+    assert all(r >= 1 for r in rounds) and max(rounds) == 2
+
+
+def test_relocalization_registers_on_the_obstacles():
+    # The new common frame is another robot's fixed frame; the estimates come back in the first
+    # one, within the observation noise of the truth moved by the first frame's offset.
+    from fleetform.experiments._mission import observe_and_localize
+    from fleetform.experiments._obstacles import relocalize
+
+    cfg = MissionConfig(robots=8, obstacles=7)
+    rng = np.random.default_rng(9)
+    robots = rng.uniform(-4, 4, (8, 2)) + np.arange(8)[:, None] * [1.3, 0.0]
+    obstacles = rng.uniform(-4, 4, (7, 2)) + np.arange(7)[:, None] * [0.0, 1.4]
+    p_common, c = observe_and_localize(cfg, np.vstack([robots, obstacles]), rng)
+    to_common = p_common[c] - np.vstack([robots, obstacles])[c]
+    moved = robots + [0.7, -0.4]
+    seen = relocalize(cfg, moved, obstacles, p_common[8:], rng)
+    assert seen is not None
+    miss = np.hypot(*(seen - (moved + to_common)).T)
+    assert miss.max() < 0.2

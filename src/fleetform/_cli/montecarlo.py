@@ -40,8 +40,9 @@ def _check_out(out: Path) -> None:
 
 
 def _config(**kw: Any) -> Any:
-    from fleetform.experiments import MissionConfig, NoiseModel
+    from fleetform.experiments import MissionConfig, NoiseModel, ObstacleProcedure
 
+    procedure = ObstacleProcedure(relocalize=kw.pop("relocalize", True))
     noise = NoiseModel(
         distance=kw.pop("noise_distance"),
         trajectory=kw.pop("noise_trajectory"),
@@ -49,7 +50,7 @@ def _config(**kw: Any) -> Any:
         theta_e=kw.pop("theta_e"),
         distance_draw=kw.pop("distance_draw", "magnitude"),
     )
-    return MissionConfig(noise=noise, **kw)
+    return MissionConfig(noise=noise, procedure=procedure, **kw)
 
 
 def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: str) -> Any:
@@ -175,6 +176,14 @@ def register(app: typer.Typer) -> None:
         method: Annotated[
             str, typer.Option("--method", help="Localization: lsq or chain.")
         ] = "lsq",
+        relocalize: Annotated[
+            bool,
+            typer.Option(
+                "--relocalize/--no-relocalize",
+                help="Among obstacles: observe and localize again before the translation and the "
+                "refill (default) or plan them from dead reckoning.",
+            ),
+        ] = True,
         strategy: Annotated[
             str, typer.Option("--strategy", help="Planner assignment strategy.")
         ] = "auto",
@@ -225,6 +234,7 @@ def register(app: typer.Typer) -> None:
             distance_draw=distance_draw,
             closed_loop=closed_loop,
             method=method,
+            relocalize=relocalize,
             strategy=strategy,
             schedule=schedule,
         )
@@ -290,6 +300,14 @@ def register(app: typer.Typer) -> None:
         theta_e: Annotated[float | None, typer.Option("--theta-e")] = None,
         closed_loop: Annotated[bool, typer.Option("--closed-loop")] = False,
         method: Annotated[str, typer.Option("--method")] = "lsq",
+        relocalize: Annotated[
+            bool,
+            typer.Option(
+                "--relocalize/--no-relocalize",
+                help="Among obstacles: observe and localize again before the translation and the "
+                "refill (default) or plan them from dead reckoning.",
+            ),
+        ] = True,
     ) -> None:
         """One mission among static obstacles, drawn as Fig. 17's six panels (Section 5.1.2).
 
@@ -314,6 +332,7 @@ def register(app: typer.Typer) -> None:
             theta_e=theta_e,
             closed_loop=closed_loop,
             method=method,
+            relocalize=relocalize,
         )
         _check_out(out)
         result = simulate_mission(config, np.random.default_rng(seed))
@@ -327,6 +346,7 @@ def register(app: typer.Typer) -> None:
             "shift": [float(v) for v in o.shift] if o else [0.0, 0.0],
             "areas": o.areas if o else {},
             "refill_moves": [list(m) for m in o.refill_moves] if o else [],
+            "relocalized": o.relocalized if o else 0,
             "r_d": [float(v) for v in result.errors.r_d],
             "r_phi": [float(v) for v in result.errors.r_phi],
             "r_d_abs_max": md,

@@ -128,6 +128,14 @@ class ObstacleProcedure:
         Which walking errors the refill walks of step (4) get: ``"trajectory"`` (delta_d_i,
         delta_eta_i, the default: they are planned trajectories) or ``"translation"``
         (delta_d_ti, delta_eta_ti; the paper does not say).
+    relocalize : bool
+        Steps (3) and (4) plan new trajectories, and the method plans only from local positions
+        (Section 4: only "in obstacle-free environment" are trajectories not updated). With
+        ``True`` (fleetform's default) the fleet observes everyone again (same observation noise,
+        obstacles as robots) and localizes before it plans the translation and again before the
+        refill, so each of those walks starts from where the robot is seen to stand. ``False``:
+        the robots plan from where they believe they stand after their previous walks (dead
+        reckoning, no new observation), so every walk's error carries into the final pattern.
     """
 
     obstacle_margin: float = 0.5
@@ -136,6 +144,7 @@ class ObstacleProcedure:
     guard: bool = True
     guard_gap: float = 0.02
     refill_noise: str = "trajectory"
+    relocalize: bool = True
 
     def __post_init__(self) -> None:
         if self.refill_noise not in ("trajectory", "translation"):

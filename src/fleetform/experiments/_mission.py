@@ -128,6 +128,51 @@ def _epsilon(position_noise: float, orientation_deg: float, reach: float) -> flo
     return 2.0 * (position_noise + rot) * 1.05 + 1e-3
 
 
+def observe_and_localize(
+    config: MissionConfig, everyone: FloatArray, rng: np.random.Generator
+) -> tuple[FloatArray, int]:
+    """One round of observations, reports and localization of every member (robots first).
+
+    everyone : (M, 2) array, metres, world frame: where the members truly stand (all facing
+    north). Every member observes every other one with the configured noise
+    (``noisy_reports``), and ``config.method`` / ``config.identification`` localize them.
+
+    Returns
+    -------
+    p_common : (M, 2) array, metres, common frame (the fixed frame of the robot ``c``).
+    c : int, the member whose fixed frame is the common frame.
+
+    Raises
+    ------
+    FleetformError
+        When localization fails (e.g. the identification leaves a member out).
+    """
+    from fleetform.localize import localize
+
+    noise = config.noise
+    reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
+    position_noise = noise.distance * config.spacing
+    sensing_range = reach + 2.0 * position_noise
+    reports = noisy_reports(
+        everyone,
+        sensing_range=sensing_range,
+        position_noise=position_noise,
+        orientation_noise_deg=noise.orientation_deg,
+        draw=noise.distance_draw,
+        rng=rng,
+    )
+    loc = localize(
+        reports,
+        epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
+        method=config.method,
+        identification=config.identification,
+        sensing_range=sensing_range,
+    )
+    p_common = np.zeros_like(everyone)
+    p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
+    return p_common, int(loc.common_frame_robot)
+
+
 def simulate_mission(
     config: MissionConfig,
     rng: np.random.Generator | int | None = None,
@@ -145,7 +190,6 @@ def simulate_mission(
         Start positions (all robots face north); drawn by ``config.fleet`` when None.
     obstacles : (K, 2) array, optional; drawn with the robots when None and ``config.obstacles``.
     """
-    from fleetform.localize import localize
     from fleetform.plan import plan_formation as _plan_formation
 
     def plan_formation(*args: Any, **kwargs: Any) -> Plan:
@@ -180,33 +224,13 @@ def simulate_mission(
         raise InputError("initial/obstacles: do not match the configured robot/obstacle counts")
     k = obstacles.shape[0]
     everyone = np.vstack([initial, obstacles])
-    reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
 
     # Observations and reports: obstacles are regarded as robots (Section 5.1.2 step (1)).
-    position_noise = noise.distance * spacing
-    sensing_range = reach + 2.0 * position_noise
-    reports = noisy_reports(
-        everyone,
-        sensing_range=sensing_range,
-        position_noise=position_noise,
-        orientation_noise_deg=noise.orientation_deg,
-        draw=noise.distance_draw,
-        rng=rng,
-    )
     path = FleetPath(initial)
     try:
-        loc = localize(
-            reports,
-            epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
-            method=config.method,
-            identification=config.identification,
-            sensing_range=sensing_range,
-        )
-        p_common = np.zeros_like(everyone)
-        p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
+        p_common, c = observe_and_localize(config, everyone, rng)
     except FleetformError as exc:
         return _failed(config, initial, obstacles, path, f"localization: {exc}")
-    c = int(loc.common_frame_robot)
     common_to_world = everyone[c] - p_common[c]
     estimated = p_common + common_to_world
     loc_error = np.hypot(*(estimated - everyone).T)

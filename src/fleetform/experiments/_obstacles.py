@@ -14,8 +14,10 @@
     robot that is not needed where it stands, each robot moving one slot forward (a walk of one
     d_e between neighbouring slots, which passes no other slot).
 
-All decisions use what the robots know: the estimated obstacle positions and the slots they
-believe they hold (open loop); the walks are executed from the true positions with noise.
+All decisions use what the robots know: the estimated obstacle positions and where the robots
+stand, either seen again (``ObstacleProcedure.relocalize``, the default: a new round of
+observations and localization before the translation and before the refill) or believed from
+their previous walks (open loop); the walks are executed from the true positions with noise.
 """
 
 from __future__ import annotations
@@ -37,7 +39,13 @@ from fleetform.experiments._world import FleetPath, Move
 if TYPE_CHECKING:
     from fleetform.plan import Plan
 
-__all__ = ["ObstacleOutcome", "classify_areas", "obstacle_procedure", "shortest_path"]
+__all__ = [
+    "ObstacleOutcome",
+    "classify_areas",
+    "obstacle_procedure",
+    "relocalize",
+    "shortest_path",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -59,6 +67,8 @@ class ObstacleOutcome:
     translation_paths : list of (M_i, 2) believed waypoint lists, one per robot (start included).
     refill_moves : list of (robot, from basic slot, to basic slot), in order.
     guard_stops : int; failure : "" or why the procedure stopped.
+    relocalized : int, rounds of new observations the robots planned from (0, 1 or 2; a round
+        whose localization failed is not counted and the robots keep what they believed).
     """
 
     areas: dict[str, list[int]]
@@ -73,6 +83,7 @@ class ObstacleOutcome:
     refill_moves: list[tuple[int, int, int]] = field(default_factory=list)
     guard_stops: int = 0
     failure: str = ""
+    relocalized: int = 0
 
 
 def classify_areas(
@@ -240,6 +251,18 @@ def obstacle_procedure(
     area_clear = 2.0 * radius + proc.area_margin
     guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
     stops = 0
+    seen = 0
+
+    def look(believed: FloatArray) -> FloatArray:
+        """Where the robots stand, common frame: seen again when ``relocalize``, else believed."""
+        nonlocal seen
+        if not proc.relocalize:
+            return believed
+        fresh = relocalize(config, path.final, obstacles_true, obstacles_est, rng)
+        if fresh is None:
+            return believed
+        seen += 1
+        return fresh
 
     def outcome(
         direction: str, shift: FloatArray, slot_of_robot: IntArray, **kw: object
@@ -254,6 +277,7 @@ def obstacle_procedure(
             parent_slot=final_parent,
             slot_of_robot=slot_of_robot,
             guard_stops=stops,
+            relocalized=seen,
             **kw,  # type: ignore[arg-type]
         )
 
@@ -303,6 +327,7 @@ def obstacle_procedure(
     used = basic[np.union1d(assignment, final_to_basic)]
     near = np.hypot(*(used[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1))
     if near.min() < area_clear:
+        believed = look(believed)
         found = None
         for scale in (1.0, 0.6, 0.3):
             options = []
@@ -391,6 +416,10 @@ def obstacle_procedure(
     # Consecutive legs of one robot become one straight walk when that keeps clear of the robots
     # standing (believed positions), fewer walks meaning fewer walking errors.
     slot_now = assignment.copy()
+    # Where each robot starts its refill walk from: seen again, or (open loop) its slot.
+    start_at = basic[slot_now] + shift
+    if refill:
+        start_at = look(start_at)
     current = path.final
     moves = []
     t = 0.0
@@ -413,9 +442,11 @@ def obstacle_procedure(
             corners = [slots_walked[0], slots_walked[-1]]
         else:
             corners = list(slots_walked)
+        waypoints = basic[corners] + shift
+        waypoints[0] = start_at[robot]
         walked_legs, stopped = noisy_polyline(
             current[robot],
-            basic[corners] + shift,
+            waypoints,
             rn,
             rng,
             obstacles=obstacles_true,
@@ -428,12 +459,50 @@ def obstacle_procedure(
             t = t1
             current[robot] = b
         slot_now[robot] = slots_walked[-1]
+        start_at[robot] = basic[slots_walked[-1]] + shift
     path.add_phase("refill", moves)
     slot_of_robot = np.full(n, -1, dtype=np.int64)
     for s in range(basic.shape[0]):
         if holder[s] >= 0:
             slot_of_robot[holder[s]] = basic_to_final[s]
     return outcome(direction, shift, slot_of_robot, translation_paths=paths, refill_moves=refill)
+
+
+def relocalize(
+    config: MissionConfig,
+    robots_true: FloatArray,
+    obstacles_true: FloatArray,
+    obstacles_est: FloatArray,
+    rng: np.random.Generator,
+) -> FloatArray | None:
+    """A new round of observations and localization, registered on the static obstacles.
+
+    Every member (robots where they truly stand now, obstacles regarded as robots) observes every
+    other one with the configured noise and is localized as in step (1). The new common frame is
+    parallel to the first one (fixed frames stay parallel) and the obstacles have not moved, so the
+    translation between the two is the mean offset of the obstacles' two estimates.
+
+    Parameters
+    ----------
+    robots_true : (N, 2) array, metres, world frame: where the robots are.
+    obstacles_true : (K, 2) array, metres, world frame.
+    obstacles_est : (K, 2) array, metres, first common frame: the obstacles' first estimates.
+
+    Returns
+    -------
+    (N, 2) array, metres, first common frame: where the robots are seen to stand, or None when
+    the localization failed.
+    """
+    from fleetform.errors import FleetformError
+    from fleetform.experiments._mission import observe_and_localize
+
+    n = robots_true.shape[0]
+    try:
+        p_new, _ = observe_and_localize(config, np.vstack([robots_true, obstacles_true]), rng)
+    except FleetformError:
+        return None
+    offset = (obstacles_est - p_new[n:]).mean(axis=0)
+    return p_new[:n] + offset
 
 
 def _translation_paths(
