@@ -218,3 +218,27 @@ def test_fast_makes_the_paper_methods_decisions_on_generated_frames(
         cv2.circle(img, (x, y), r, ORANGE, -1)
     rec = Recognizer(synth_mbase)
     assert rec.recognize(img, "fast") == rec.recognize(img, "paper")
+
+
+@pytest.mark.parametrize(("theta", "scale"), [(0.0, 1.0), (20.0, 0.8), (40.0, 0.6), (60.0, 0.7)])
+def test_a_shoulder_merged_with_an_orange_object_is_found(
+    synth_mbase: MBase, draw, theta: float, scale: float
+) -> None:  # type: ignore[no-untyped-def]
+    """A shoulder cap joined in the image to an orange object beside it (one tuple for both): the
+    split stage gives the cap back as a tuple, so the NAO is found, by both methods alike."""
+    import math
+
+    img = np.full((240, 320, 3), 90, np.uint8)
+    draw(img, 150, 60, scale, theta)
+    cx = int(150 + 55 * scale * abs(math.cos(math.radians(theta))) + 8 * scale)
+    cy = int(60 + 55 * scale)
+    x = cx + int(18 * scale) + 8
+    cv2.rectangle(img, (x, cy - 30), (x + 40, cy + 35), ORANGE, -1)
+    cv2.line(img, (cx, cy), (x + 2, cy), ORANGE, 3)  # the bridge that merges them
+    assert recognize(img, synth_mbase, VisionParams(split_merged=False)) == []
+    rec = Recognizer(synth_mbase)
+    dets = rec.recognize(img)
+    assert len(dets) == 1
+    assert abs(dets[0].orientation_deg - theta) <= 10.0
+    assert dets[0].scale == pytest.approx(scale, abs=0.04)
+    assert dets[0] == rec.recognize(img, "paper")[0]

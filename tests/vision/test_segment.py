@@ -70,3 +70,54 @@ def test_pruning_keeps_only_the_largest_tuples() -> None:
     full = tuple_groups(seg, 320, p, prune=False)
     assert len(full) > len(pruned)
     assert all(max(g.members) < 6 for g in pruned)
+
+
+def test_split_stage_cuts_two_blobs_joined_by_a_bridge() -> None:
+    """A merged tuple (two blobs joined by a thin bridge) gets its pieces as tuples of their own;
+    the merged tuple stays, and no tuple group holds it together with one of its pieces."""
+    img = np.full((240, 320, 3), 80, np.uint8)
+    cv2.rectangle(img, (60, 80), (90, 110), ORANGE, -1)
+    cv2.rectangle(img, (130, 70), (180, 130), ORANGE, -1)
+    cv2.line(img, (90, 95), (130, 95), ORANGE, 3)
+    cv2.circle(img, (250, 60), 12, ORANGE, -1)
+    assert segment(img, VisionParams(split_merged=False)).count == 2
+    seg = segment(img)
+    assert seg.count == 4
+    areas = sorted(int(a) for a in seg.stats[:, 4])
+    merged = int(np.argmax(seg.stats[:, 4]))
+    pieces = [k for k in range(seg.count) if set(seg.labels_of(k)) < set(seg.labels_of(merged))]
+    assert len(pieces) == 2
+
+    # One piece is each square (the bridge cut somewhere along it), the merged tuple all of it.
+    def holds(k: int, u: int, v: int) -> bool:
+        x, y, w, h, _ = (int(c) for c in seg.stats[k])
+        return x <= u < x + w and y <= v < y + h
+
+    assert sorted((holds(k, 75, 95), holds(k, 155, 100)) for k in pieces) == [
+        (False, True),
+        (True, False),
+    ]
+    assert sum(int(seg.stats[k, 4]) for k in pieces) <= areas[-1]
+    whole = np.isin(seg.labels, seg.labels_of(merged))
+    assert np.count_nonzero(whole) == seg.stats[merged, 4]
+    overlap = seg.overlaps()
+    assert overlap is not None and overlap[merged, pieces].all()
+    groups = tuple_groups(seg, 320, VisionParams(centre_fraction=1.0))
+    assert groups
+    assert not any(merged in g.members and set(pieces) & set(g.members) for g in groups)
+
+
+@pytest.mark.parametrize(
+    "draw_blob",
+    [
+        lambda im: cv2.circle(im, (160, 120), 40, ORANGE, -1),
+        lambda im: cv2.rectangle(im, (100, 60), (220, 180), ORANGE, -1),
+        lambda im: cv2.ellipse(im, (160, 120), (70, 20), 30, 0, 360, ORANGE, -1),
+        lambda im: cv2.fillPoly(im, [np.array([[100, 60], [220, 90], [160, 200]])], ORANGE),
+    ],
+)
+def test_split_stage_leaves_convex_blobs_whole(draw_blob) -> None:  # type: ignore[no-untyped-def]
+    img = np.full((240, 320, 3), 80, np.uint8)
+    draw_blob(img)
+    seg = segment(img)
+    assert seg.count == 1 and seg.overlaps() is None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,7 +62,8 @@ def cut_mask(
     part of the image, cut to their bounding box. Returns the 0/1 mask and the column of the NAO's
     body axis (the image centre) as a fraction of the mask width.
     """
-    p = params or VisionParams()
+    # The mask is the NAO's tuples as segmented (the split stage would only add pieces of them).
+    p = replace(params or VisionParams(), split_merged=False)
     seg = segment(image, p)
     h, w = image.shape[:2]
     row = _cut_row(h, focal_px, depth_m)
@@ -76,7 +78,7 @@ def cut_mask(
     x0, y0 = int(s[:, 0].min()), int(s[:, 1].min())
     x1, y1 = int((s[:, 0] + s[:, 2]).max()), int((s[:, 1] + s[:, 3]).max())
     lab = seg.labels[y0:y1, x0:x1]
-    mask = np.isin(lab, seg.label_ids[keep]).astype(np.uint8)
+    mask = np.isin(lab, [lab_id for i in keep for lab_id in seg.labels_of(i)]).astype(np.uint8)
     axis = (w / 2.0 - x0) / (x1 - x0)
     return mask, float(min(max(axis, 0.0), 1.0))
 

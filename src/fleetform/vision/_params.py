@@ -54,6 +54,14 @@ class VisionParams:
     explain_threshold : float
         The rank a detection of that second round must reach (stricter than ``score_threshold``:
         what is left over is more often fragments).
+    split_merged : bool
+        Beyond the paper: the split stage of the segmentation (``split_merged`` in
+        ``fleetform.vision._segment``) adds the pieces of tuples that are two blobs merged (a
+        shoulder cap touching an orange object) as tuples of their own, keeping the merged tuple.
+    split_solidity : float
+        Only tuples less convex than this (area over the area of their convex hull) are split.
+    split_persistence : float
+        Pixels a core of the distance transform must rise above the level where it stands apart.
     side_width_ratio : float or None
         Side rule r_w = w_f / w_i of Section 5.2.2(i): with a value (the paper's is 0.225) a 2-tuple
         group is a "side" candidate only when narrower than this fraction of the image width. Off
@@ -80,6 +88,9 @@ class VisionParams:
     score_threshold: float = 0.62
     explain_away: bool = True
     explain_threshold: float = 0.7
+    split_merged: bool = True
+    split_solidity: float = 0.9
+    split_persistence: float = 1.5
     side_width_ratio: float | None = None
     centre_fraction: float = 0.5
     scale_min: float = 0.01

@@ -438,7 +438,8 @@ class Recognizer:
         flat = np.zeros((used.size + 1) * size, dtype=np.int32)  # the last one is empty
         slot = np.full(seg.count + 1, used.size * size, dtype=np.int32)
         for j, t in enumerate(used.tolist()):
-            one = (lab == seg.label_ids[t]).view(np.uint8)
+            own = seg.labels_of(t)
+            one = (lab == own[0] if len(own) == 1 else np.isin(lab, own)).view(np.uint8)
             flat[j * size : (j + 1) * size] = cv2.integral(one).ravel()
             slot[t] = j * size
         origin = origin - np.array([x0, y0], dtype=np.int64)
@@ -631,7 +632,7 @@ class Recognizer:
                 region = residual[y : y + h, x : x + w]
                 region[f > 0] = 0
             residual = _open(residual, self.params.morph_ksize)
-            seg2 = tuples_of(residual, self.params)
+            seg2 = tuples_of(residual, self.params, split_cache=seg.split_cache)
             # A second round can only change anything where the residual has tuples the first round
             # did not have (opening is idempotent: untouched tuples stay exactly as they were).
             old = {tuple(int(v) for v in row) for row in seg.stats}
@@ -820,7 +821,7 @@ def _group_mask(
     if lut is None:
         lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
     x, y, w, h = grp.box
-    ids = seg.label_ids[list(grp.members)]
+    ids = [lab for i in grp.members for lab in seg.labels_of(i)]
     lut[ids] = 1
     out = lut[seg.labels[y : y + h, x : x + w]]
     lut[ids] = 0
@@ -880,7 +881,10 @@ def _conflicts(grp: TupleGroup, taken: list[TupleGroup]) -> bool:
     """A group conflicts with a NAO already taken when it shares a tuple with it, or when one of
     the two lies under the other (the chest plate, shins and toes of a NAO are orange too)."""
     for t in taken:
-        if set(grp.members).intersection(t.members):
+        if grp.atoms and t.atoms:
+            if grp.atoms & t.atoms:
+                return True
+        elif set(grp.members).intersection(t.members):
             return True
         if _below(grp.box, t.box) or _below(t.box, grp.box):
             return True

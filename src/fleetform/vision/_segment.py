@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,6 +13,9 @@ from fleetform.vision._image import check_image
 from fleetform.vision._params import VisionParams
 
 __all__ = ["Segmentation", "TupleGroup", "segment", "tuple_groups"]
+
+#: Pieces of the tuples the split stage has looked at, by box and pixels (see ``split_merged``).
+SplitCache = dict[tuple[int, int, int, int, bytes], list[tuple[NDArray[np.bool_], int]]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -28,17 +31,47 @@ class Segmentation:
     stats : (n, 5) int
         One row per kept tuple: x, y, width, height, area (pixels), largest first.
     label_ids : (n,) int
-        Label of each kept tuple in ``labels``.
+        Label of each kept tuple in ``labels`` (for a tuple split by the split stage, the label of
+        its first piece; its pixels are those of all labels in ``parts``).
+    parts : tuple of tuple of int, optional
+        Labels whose pixels make up each tuple: one label for most tuples; for a merged tuple that
+        the split stage cut into pieces, the pieces' labels (each piece is a tuple of its own too).
+        Empty: each tuple is its ``label_ids`` entry alone. Two tuples overlap (a group may not
+        hold both, two NAOs may not share them) when their parts intersect.
+    split_cache : dict
+        The split stage's pieces of the tuples it looked at (reused when the same image is
+        segmented again with some tuples taken away).
     """
 
     binary: NDArray[np.uint8]
     labels: NDArray[np.int32]
     stats: NDArray[np.int64]
     label_ids: NDArray[np.int64]
+    parts: tuple[tuple[int, ...], ...] = ()
+    split_cache: SplitCache = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def count(self) -> int:
         return int(self.stats.shape[0])
+
+    def labels_of(self, k: int) -> tuple[int, ...]:
+        """The labels whose pixels make up tuple ``k``."""
+        return self.parts[k] if self.parts else (int(self.label_ids[k]),)
+
+    def overlaps(self) -> NDArray[np.bool_] | None:
+        """(n, n) bool: tuples sharing pixels (a merged tuple and its pieces), or None if none do."""
+        if not self.parts or all(len(q) == 1 for q in self.parts):
+            return None
+        owner: dict[int, list[int]] = {}
+        for k, q in enumerate(self.parts):
+            for lab in q:
+                owner.setdefault(lab, []).append(k)
+        out = np.zeros((self.count, self.count), dtype=bool)
+        for ks in owner.values():
+            if len(ks) > 1:
+                out[np.ix_(ks, ks)] = True
+        np.fill_diagonal(out, False)
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,10 +83,14 @@ class TupleGroup:
     members : tuple of int
         Indices into ``Segmentation.stats``.
     box : (x, y, w, h) pixels
+    atoms : frozenset of int
+        The labels of the group's pixels (``Segmentation.parts`` of its members); two groups share
+        pixels when their atoms intersect. Empty: compare ``members`` instead.
     """
 
     members: tuple[int, ...]
     box: tuple[int, int, int, int]
+    atoms: frozenset[int] = frozenset()
 
 
 def _odd(n: int) -> int:
@@ -91,8 +128,15 @@ def segment(image: NDArray[np.uint8], params: VisionParams | None = None) -> Seg
     return tuples_of(np.asarray(binary, dtype=np.uint8), p)
 
 
-def tuples_of(binary: NDArray[np.uint8], params: VisionParams | None = None) -> Segmentation:
-    """The tuples of a binary image (255 = orange): connected components, tiny blobs dropped."""
+def tuples_of(
+    binary: NDArray[np.uint8],
+    params: VisionParams | None = None,
+    *,
+    split_cache: SplitCache | None = None,
+) -> Segmentation:
+    """The tuples of a binary image (255 = orange): connected components, tiny blobs dropped, and
+    (``params.split_merged``) the pieces of merged tuples added (see ``split_merged``; pieces are
+    looked up in and added to ``split_cache``, by default the new segmentation's own)."""
     import cv2
 
     p = params or VisionParams()
@@ -105,15 +149,190 @@ def tuples_of(binary: NDArray[np.uint8], params: VisionParams | None = None) -> 
     )
     stats = stats[1:].astype(np.int64)
     ids = np.arange(1, n, dtype=np.int64)
-    keep = stats[:, 4] >= p.min_tuple_fraction * h * w
+    min_area = p.min_tuple_fraction * h * w
+    keep = stats[:, 4] >= min_area
     stats, ids = stats[keep], ids[keep]
+    labels32 = labels.astype(np.int32)
+    parts: tuple[tuple[int, ...], ...] = ()
+    cache: SplitCache = {} if split_cache is None else split_cache
+    if p.split_merged and stats.shape[0]:
+        stats, ids, parts = split_merged(labels32, stats, ids, n, min_area, p, cache)
     order = np.argsort(-stats[:, 4], kind="stable")
     return Segmentation(
         binary=np.asarray(binary, dtype=np.uint8),
-        labels=labels.astype(np.int32),
+        labels=labels32,
         stats=stats[order],
         label_ids=ids[order],
+        parts=tuple(parts[i] for i in order.tolist()) if parts else (),
+        split_cache=cache,
     )
+
+
+#: Levels of the distance transform (pixels) at which the split stage looks for separate cores.
+SPLIT_LEVELS = (1.0, 2.0, 3.0, 4.5, 6.5, 9.0, 13.0, 18.0, 25.0, 35.0, 50.0, 70.0)
+
+
+#: Tuples covering at least this fraction of their box are taken as convex (never split).
+SPLIT_EXTENT = 0.85
+
+
+def split_merged(
+    labels: NDArray[np.int32],
+    stats: NDArray[np.int64],
+    ids: NDArray[np.int64],
+    next_label: int,
+    min_area: float,
+    params: VisionParams,
+    cache: SplitCache | None = None,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], tuple[tuple[int, ...], ...]]:
+    """The split stage (beyond the paper): the pieces of tuples that are two blobs merged.
+
+    A shoulder cap in front of or beside an orange object, or a NAO's parts merged with each other,
+    make one connected component, so that no tuple group has the NAO's shape. Such a tuple is not
+    convex (its solidity, area over convex hull area, is below ``params.split_solidity``); its
+    distance transform then has separate cores: at some level t of ``SPLIT_LEVELS`` the pixels
+    farther than t from the background form two or more components that each reach
+    ``params.split_persistence`` pixels higher (thin bridges, or the neck where a cap meets a
+    cube). Each core is split further the same way; the watershed of the distance transform from
+    the final cores cuts the tuple at its necks. Every piece covering at least ``min_area`` pixels
+    becomes a tuple of its own, and the merged tuple stays too (``parts``: its pieces' labels, and
+    its own for the pixels on the watershed lines), so every group of the unsplit image is still
+    there. ``labels`` is modified in place (the pieces get labels from ``next_label`` on).
+    ``cache`` keeps the pieces of tuples seen before (the explain-away round segments an image
+    that mostly holds the same tuples again).
+
+    Returns the new stats and label ids (the kept tuples first, then the pieces) and each tuple's
+    parts.
+    """
+    import cv2
+
+    out_stats = [stats]
+    out_ids = [ids]
+    parts: list[tuple[int, ...]] = [(int(i),) for i in ids.tolist()]
+    nxt = next_label
+    for k in range(stats.shape[0]):
+        x, y, bw, bh, area = (int(v) for v in stats[k])
+        # Cheap tests first: a blob filling most of its box, or thin everywhere, cannot split.
+        if area < 2 * min_area or bw < 4 or bh < 4 or area >= SPLIT_EXTENT * bw * bh:
+            continue
+        pad = np.zeros((bh + 2, bw + 2), np.uint8)
+        pad[1:-1, 1:-1] = labels[y : y + bh, x : x + bw] == ids[k]
+        key = (x, y, bw, bh, pad.tobytes())
+        pieces = cache.get(key) if cache is not None else None
+        if pieces is None:
+            pieces = _pieces(pad, area, min_area, params)
+            if cache is not None:
+                cache[key] = pieces
+        if len(pieces) < 2:
+            continue
+        view = labels[y : y + bh, x : x + bw]
+        new_ids = []
+        for sel, n_px in pieces:
+            view[sel] = nxt
+            px, py, pw, ph = cv2.boundingRect(sel.view(np.uint8))
+            out_stats.append(np.array([[x + px, y + py, pw, ph, n_px]], dtype=np.int64))
+            out_ids.append(np.array([nxt], dtype=np.int64))
+            parts.append((nxt,))
+            new_ids.append(nxt)
+            nxt += 1
+        # Pixels on the watershed lines or in pieces too small to be tuples keep the old label.
+        rest = (int(ids[k]),) if np.any(view == ids[k]) else ()
+        parts[k] = tuple(new_ids) + rest
+    if len(out_stats) == 1:
+        return stats, ids, tuple(parts)
+    return np.concatenate(out_stats), np.concatenate(out_ids), tuple(parts)
+
+
+def _pieces(
+    pad: NDArray[np.uint8], area: int, min_area: float, params: VisionParams
+) -> list[tuple[NDArray[np.bool_], int]]:
+    """The pieces of one tuple (``pad``: its 0/1 pixels with a free border of one pixel): each
+    piece's pixels (without the border) and pixel count; fewer than two means no split."""
+    import cv2
+
+    contours, _ = cv2.findContours(pad, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hull = cv2.contourArea(cv2.convexHull(np.concatenate(contours)))
+    if hull <= 0 or area / hull >= params.split_solidity:
+        return []
+    dt = np.asarray(cv2.distanceTransform(pad, cv2.DIST_L2, 3), dtype=np.float32)
+    seeds = _cores(dt, params.split_persistence)
+    if len(seeds) < 2:
+        return []
+    markers = np.zeros(pad.shape, np.int32)
+    markers[pad == 0] = 1
+    for j, seed in enumerate(seeds):
+        markers[seed] = j + 2
+    relief = (254.0 - dt * (254.0 / float(dt.max()))).astype(np.uint8)
+    cv2.watershed(cv2.cvtColor(relief, cv2.COLOR_GRAY2BGR), markers)
+    inner = markers[1:-1, 1:-1]
+    mine = pad[1:-1, 1:-1] > 0
+    pieces = []
+    for j in range(len(seeds)):
+        sel = mine & (inner == j + 2)
+        n_px = int(np.count_nonzero(sel))
+        if n_px >= min_area:
+            pieces.append((sel, n_px))
+    return pieces if len(pieces) >= 2 else []
+
+
+def _cores(dt: NDArray[np.float32], persistence: float) -> list[NDArray[np.bool_]]:
+    """The separate cores of a distance transform: for each, the component of the first level
+    (``SPLIT_LEVELS``) at which it stands apart from the others while reaching ``persistence``
+    pixels above that level. One level at a time over the whole crop: a component whose parent
+    (the component of the level below that holds it) has two or more such children is born; the
+    cores are the components born last on each branch."""
+    import cv2
+
+    peak = float(dt.max())
+    levels = [t for t in SPLIT_LEVELS if t + persistence <= peak]
+    if not levels:
+        return []
+    flat = dt.ravel()
+    prev = np.ones(dt.shape, np.int32)  # level -1: the whole tuple, one component
+    seed_of = np.array(
+        [-1, 0], dtype=np.int64
+    )  # component of the level below -> its seed (-1: none)
+    seeds: list[tuple[int, int] | None] = [None]  # seed -> (level, component), None: the tuple
+    leaf = [True]
+    labs: dict[int, NDArray[np.int32]] = {}
+    for j, t in enumerate(levels):
+        n, lab_any = cv2.connectedComponents(
+            (dt > t).view(np.uint8), connectivity=8, ltype=cv2.CV_32S
+        )
+        lab = np.asarray(lab_any, dtype=np.int32)
+        if n <= 1:
+            break
+        idx = np.flatnonzero(flat >= t + persistence)
+        comp = lab.ravel()[idx]
+        live = np.zeros(n, dtype=bool)
+        live[comp] = True
+        live[0] = False
+        parent = np.zeros(n, dtype=np.int64)
+        parent[comp] = prev.ravel()[idx]
+        children: dict[int, list[int]] = {}
+        for c in np.flatnonzero(live).tolist():
+            sd = int(seed_of[parent[c]])
+            if sd >= 0:
+                children.setdefault(sd, []).append(c)
+        if not children:
+            break
+        new_seed = np.full(n, -1, dtype=np.int64)
+        for sd, cs in children.items():
+            if len(cs) == 1:
+                new_seed[cs[0]] = sd
+                continue
+            leaf[sd] = False
+            labs[j] = lab
+            for c in cs:
+                new_seed[c] = len(seeds)
+                seeds.append((j, c))
+                leaf.append(True)
+        prev, seed_of = lab, new_seed
+    out = []
+    for sd, where in enumerate(seeds):
+        if leaf[sd] and where is not None:
+            out.append(labs[where[0]] == where[1])
+    return out
 
 
 def in_centre_part(box: tuple[int, int, int, int], width: int, fraction: float) -> bool:
@@ -162,6 +381,18 @@ def tuple_groups(
         for size in (3, 2)
     ]
     mem = [c for c in combos if c.size]
+    overlap = seg.overlaps()
+    if overlap is not None:  # a merged tuple and its own pieces never share a group
+        ov = overlap[:m, :m]
+        mem = [
+            c[
+                ~np.any(
+                    [ov[c[:, i], c[:, j]] for i, j in itertools.combinations(range(c.shape[1]), 2)],
+                    axis=0,
+                )
+            ]
+            for c in mem
+        ]
     for c in mem:
         bx0, by0 = x0[c].min(axis=1), y0[c].min(axis=1)
         bw, bh = x1[c].max(axis=1) - bx0, y1[c].max(axis=1) - by0
@@ -184,10 +415,24 @@ def tuple_groups(
             sel = np.nonzero(keep)[0]
             keep[sel] = feasible(boxes[sel], area[c[sel]].sum(axis=1))
         sel = np.nonzero(keep)[0]
-        out.extend(
-            TupleGroup(members=tuple(mm), box=tuple(bb))
-            for mm, bb in zip(c[sel].tolist(), boxes[sel].astype(np.int64).tolist(), strict=True)
-        )
+        if seg.parts:
+            out.extend(
+                TupleGroup(
+                    members=tuple(mm),
+                    box=tuple(bb),
+                    atoms=frozenset(lab for i in mm for lab in seg.parts[i]),
+                )
+                for mm, bb in zip(
+                    c[sel].tolist(), boxes[sel].astype(np.int64).tolist(), strict=True
+                )
+            )
+        else:
+            out.extend(
+                TupleGroup(members=tuple(mm), box=tuple(bb))
+                for mm, bb in zip(
+                    c[sel].tolist(), boxes[sel].astype(np.int64).tolist(), strict=True
+                )
+            )
     return out
 
 
@@ -206,7 +451,5 @@ def group_image(seg: Segmentation, group: TupleGroup) -> NDArray[np.float32]:
     """The tuple group g[x, y]: its box cut from the image, 1 on its member tuples, 0 elsewhere."""
     x, y, w, h = group.box
     lab = seg.labels[y : y + h, x : x + w]
-    hit = np.zeros(lab.shape, dtype=bool)
-    for i in group.members:
-        hit |= lab == seg.label_ids[i]
-    return hit.astype(np.float32)
+    ids = [lab_id for i in group.members for lab_id in seg.labels_of(i)]
+    return np.isin(lab, ids).astype(np.float32)
