@@ -61,6 +61,13 @@ _CUT_DIRECTIONS = 16
 # part into about this many clusters.
 _GUIDE_CLUSTERS_PER_PART = 150
 
+# Axis turn (radians) that orders members tied along a principal axis by their place across it.
+_TIE_TURN = 1e-7
+
+# Below this many members the exact solve is so small that shifting its costs (`_assign_local`)
+# costs more than it saves.
+_LOCAL_SHIFT_MIN = 16
+
 
 def _solve(cost: FloatArray) -> IntArray:
     rows, cols = linear_sum_assignment(cost)
@@ -72,6 +79,28 @@ def _solve(cost: FloatArray) -> IntArray:
 def assign_min_length(starts: FloatArray, slots: FloatArray) -> IntArray:
     """Exact minimum total distance, Eq. (11) (scipy's linear_sum_assignment)."""
     return _solve(cdist(starts, slots))
+
+
+def _assign_local(starts: FloatArray, slots: FloatArray) -> IntArray:
+    """`assign_min_length` for a small group moving roughly together, as the fast scheme's
+    clusters and windows do.
+
+    Distances are shifted by a potential per row and per column, which changes no assignment's
+    rank (every assignment's total moves by the same constant): the first-order part e . (q - s)
+    of |q - s| along the group's mean direction e is removed. When all members travel far the
+    same way, the plain costs differ little relative to their size and the shortest augmenting
+    paths explore nearly every column; without their common linear part they do not.
+    """
+    cost = cdist(starts, slots)
+    if len(starts) < _LOCAL_SHIFT_MIN:
+        return _solve(cost)
+    d = slots.mean(axis=0) - starts.mean(axis=0)
+    norm = float(np.hypot(d[0], d[1]))
+    if norm > 0.0:
+        e = d / norm
+        cost -= (slots @ e)[None, :]
+        cost += (starts @ e)[:, None]
+    return _solve(cost)
 
 
 def assign_min_squared(starts: FloatArray, slots: FloatArray) -> IntArray:
@@ -149,34 +178,61 @@ def assign_paper(starts_pyramid: FloatArray, slots_pyramid: FloatArray) -> IntAr
     return out
 
 
-def _bisect(points: FloatArray, idx: IntArray, size: int, out: list[IntArray]) -> None:
-    """Split ``idx`` recursively along principal axes into leaves of ``size`` (the last leaf of a
-    node takes the remainder), appending leaves in tree order."""
-    q = idx.size // size
-    if q <= 1:
-        out.append(idx)
-        return
-    p = points[idx]
-    c = p - p.mean(axis=0)
-    sxx, syy, sxy = float(c[:, 0] @ c[:, 0]), float(c[:, 1] @ c[:, 1]), float(c[:, 0] @ c[:, 1])
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of a 2 x 2 covariance
-    along = p[:, 0] * np.cos(theta) + p[:, 1] * np.sin(theta)
-    k = (q // 2) * size
-    part = np.argpartition(along, k - 1)
-    _bisect(points, idx[part[:k]], size, out)
-    _bisect(points, idx[part[k:]], size, out)
+def _leaves(points: FloatArray, size: int) -> tuple[IntArray, IntArray]:
+    """Split all members recursively along principal axes into leaves of ``size`` (the last leaf
+    of a node takes the remainder). Returns (order, bounds): leaf k is order[bounds[k]:bounds[k+1]],
+    leaves in tree order (left before right), so the remainder leaf is the last.
+
+    A node of q * size + r members (q >= 2) splits at (q // 2) * size along its principal axis.
+    All nodes of one depth split together: per-node moments by segment sums, one sort by (node,
+    position along its axis), so the cost is a few array passes per depth, not a call per node.
+    """
+    n = len(points)
+    order = np.arange(n)
+    bounds = np.array([0, n], dtype=np.intp)
+    while True:
+        count = np.diff(bounds)
+        q = count // size
+        split = q >= 2
+        if not split.any():
+            return order, bounds
+        first = bounds[:-1]
+        node = np.repeat(np.arange(count.size), count)
+        p = points[order]
+        mean = np.add.reduceat(p, first, axis=0) / count[:, None]
+        c = p - mean[node]
+        sxx = np.add.reduceat(c[:, 0] * c[:, 0], first)
+        syy = np.add.reduceat(c[:, 1] * c[:, 1], first)
+        sxy = np.add.reduceat(c[:, 0] * c[:, 1], first)
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of a 2 x 2 covariance
+        # Turned by a hair, so that members tied along the axis (a row of lattice slots) are
+        # ordered across it and each side of a split stays in one piece.
+        theta += _TIE_TURN
+        along = p[:, 0] * np.cos(theta)[node] + p[:, 1] * np.sin(theta)[node]
+        # Sort by node, then along: one float key node + position in [0, 1) along its axis.
+        lo = np.minimum.reduceat(along, first)
+        span = np.maximum.reduceat(along, first) - lo
+        scale = 1.0 / np.where(span > 0, span * (1.0 + 1e-9), 1.0)
+        key = (along - lo[node]) * scale[node]
+        moving = np.flatnonzero(split[node])
+        order[moving] = order[moving][np.argsort(node[moving] + key[moving])]
+        cuts = first[split] + (q[split] // 2) * size
+        bounds = np.sort(np.concatenate([bounds, cuts]))
 
 
 def _clusters(points: FloatArray, size: int) -> list[IntArray]:
-    out: list[IntArray] = []
-    _bisect(points, np.arange(len(points)), size, out)
-    return out
+    order, bounds = _leaves(points, size)
+    return np.split(order, bounds[1:-1])
 
 
 def _clusters_and_centroids(points: FloatArray, size: int) -> tuple[list[IntArray], FloatArray]:
     """`_clusters` and the centroids of all of them but the last (the remainder leaf)."""
-    clusters = _clusters(points, size)
-    return clusters, np.array([points[c].mean(axis=0) for c in clusters[:-1]])
+    order, bounds = _leaves(points, size)
+    count = np.diff(bounds)[:-1]
+    if count.size == 0:
+        return [order], np.zeros((0, 2))
+    centroids = np.add.reduceat(points[order[: bounds[-2]]], bounds[:-2], axis=0) / count[:, None]
+    return np.split(order, bounds[1:-1]), centroids
 
 
 def _multilevel(
@@ -193,9 +249,9 @@ def _multilevel(
     out = np.empty(m, dtype=np.intp)
     for i, j in enumerate(pairing):
         a, b = c_start[i], c_slot[j]
-        out[a] = b[assign_min_length(starts[a], slots[b])]
+        out[a] = b[_assign_local(starts[a], slots[b])]
     a, b = c_start[-1], c_slot[-1]
-    out[a] = b[assign_min_length(starts[a], slots[b])]
+    out[a] = b[_assign_local(starts[a], slots[b])]
     # Exact re-solves on windows of this level: they repair what matching whole clusters got
     # wrong, at this level's scale, before the finer level inherits it. Three partitions (by goal,
     # by start, by midpoint) so that neighbours share a window in at least one pass.
@@ -242,7 +298,7 @@ def _resolve_windows(
     # only go down, and no two members of one window cross afterwards.
     for idx in _clusters(key, _FAST_WINDOW):
         held = assignment[idx]
-        assignment[idx] = held[assign_min_length(starts[idx], slots[held])]
+        assignment[idx] = held[_assign_local(starts[idx], slots[held])]
 
 
 def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
@@ -277,7 +333,7 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
                 for part in _clusters(mid, _FAST_WINDOW):
                     sub = idx[part]
                     held = assignment[sub]
-                    assignment[sub] = held[assign_min_length(starts[sub], slots[held])]
+                    assignment[sub] = held[_assign_local(starts[sub], slots[held])]
                 # Pairs split between two windows and still crossing: Lemma 1 swaps, disjoint,
                 # so the total falls this round even if no window could help.
                 inside = pairs[np.isin(pairs[:, 0], idx)]
@@ -298,7 +354,7 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
                         used[i] = used[j] = True
                 continue
             held = assignment[idx]
-            assignment[idx] = held[assign_min_length(starts[idx], slots[held])]
+            assignment[idx] = held[_assign_local(starts[idx], slots[held])]
         if index is not None:
             index.update(involved, slots[assignment])
             pairs = index.crossings(involved)
@@ -325,20 +381,16 @@ def _balanced_cuts(a: FloatArray, b: FloatArray, balance: float) -> tuple[FloatA
     """Offsets t along a direction, given members' projections ``a`` and slots' ``b`` on it, that
     leave as many members as slots on each side, strictly between two projections, with between
     ``balance`` and 1 - ``balance`` of the members on the low side; and how many members are there."""
+    # A line with k members and k slots below it lies strictly between the larger of the k-th
+    # smallest of each and the smaller of the (k+1)-th: two plain sorts, not a merged stable one.
     m = len(a)
-    values = np.concatenate([a, b])
-    order = np.argsort(values, kind="stable")
-    v = values[order]
-    is_start = order < m
-    net = np.cumsum(np.where(is_start, 1, -1))
-    k = np.cumsum(is_start)
-    ok = (net == 0) & (k >= balance * m) & (k <= (1.0 - balance) * m)
-    ok[-1] = False
-    idx = np.flatnonzero(ok)
-    below, above = v[idx], v[idx + 1]  # idx < v.size - 1, as ok[-1] is False
+    sa, sb = np.sort(a), np.sort(b)
+    below = np.maximum(sa[:-1], sb[:-1])
+    above = np.minimum(sa[1:], sb[1:])
+    k = np.arange(1, m)
     t = 0.5 * (below + above)
-    strict = (below < t) & (t < above)
-    return t[strict], k[idx][strict]
+    ok = (below < t) & (t < above) & (k >= balance * m) & (k <= (1.0 - balance) * m)
+    return t[ok], k[ok]
 
 
 def _cut(
