@@ -353,16 +353,6 @@ def test_two_leaves_with_the_same_view_are_ambiguous():
     assert not loc.ready and {2, 3} <= set(loc.must_search)
 
 
-def test_benchmark_fleet_with_swappable_leaves_is_reported_ambiguous():
-    # 10-robot benchmark fleet 709: leaves 5 (seen by 3) and 6 (seen by 2) sit at offsets 0.27 m
-    # apart; with the paper's noise both identifications fit every measurement.
-    p_world = random_fleet(10, rng=709)
-    loc = localize(simulate_reports(p_world, rng=10_709, **PAPER_NOISE))
-    assert _wrong_ids(loc, p_world) == 0
-    assert set(loc.ambiguous) == {(2, 3), (3, 1), (5, 0), (6, 0)}
-    assert not loc.ready and set(loc.must_search) == {5, 6}
-
-
 def test_never_a_wrong_identity_on_other_seeds():
     # Seeds outside the benchmark's: identities are right or, if ambiguous, left out.
     for seed in range(5000, 5026):

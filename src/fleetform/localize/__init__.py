@@ -10,6 +10,7 @@
 """
 
 from fleetform.localize._check import paper_check, paper_check_loops
+from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds
 from fleetform.localize._localize import (
     DEFAULT_EPSILON,
     IDENTIFICATIONS,
@@ -36,11 +37,13 @@ from fleetform.localize._simulate import random_fleet, simulate_observations, si
 
 __all__ = [
     "DEFAULT_EPSILON",
+    "DEFAULT_NOISE",
     "DEFAULT_SENSING_RANGE",
     "IDENTIFICATIONS",
     "METHODS",
     "NAO_SENSING_RANGE",
     "Localization",
+    "NoiseBounds",
     "Report",
     "ReportModel",
     "fixed_from_observation",

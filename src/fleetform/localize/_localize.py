@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
+from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds, possible
 from fleetform.localize._frame import chain_positions, lsq_positions
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
 from fleetform.localize._search import map_residual, search_maps
@@ -56,6 +57,9 @@ _AMBIGUITY_WORK = 5_000
 _SEARCH_BUDGET = 3_000
 _SEARCH_MAX_ROBOTS = 40
 _SEARCH_MAX_SOLUTIONS = 64
+# Identifications found by the search that are checked against the noise model (linear programmes,
+# ~0.1-1 s each for 15 robots); beyond, the looser epsilon rule alone.
+_MAX_FEASIBILITY_CHECKS = 16
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,6 +198,7 @@ def localize(
     method: str = "lsq",
     identification: str = "auto",
     sensing_range: float | None = DEFAULT_SENSING_RANGE,
+    noise: NoiseBounds | None = DEFAULT_NOISE,
 ) -> Localization:
     """Identify every robot's neighbours and build the common frame (Section 4.1).
 
@@ -224,8 +229,14 @@ def localize(
         ``sensing_range - epsilon`` of each other are a pair), else ``"consistent"``.
         ``Localization.identification`` says which one gave the result.
     sensing_range : float or None, metres
-        Range within which robots see each other; used by ``"consistent"`` as evidence (a robot
-        should see what is within its range). None: not used.
+        Range within which robots see each other; used as evidence (a robot should see what is
+        within its range). None: not used.
+    noise : NoiseBounds or None
+        Bounds of the measurement noise (default: the paper's, 0.2 m and 1 degree at the planner's
+        scale). When the search finds several identifications, those the noise model cannot
+        explain at all (``_feasible.possible``: no fleet and compass errors within the bounds
+        produce the reports) are ruled out before what the rest disagree about is left
+        unidentified. None: the older, looser rule (a map within epsilon / 2 of every detection).
 
     Returns
     -------
@@ -275,7 +286,7 @@ def localize(
         and identification in ("auto", "search")
         and (identification == "search" or n <= _SEARCH_MAX_ROBOTS)
     ):
-        found = _identify_by_search(X, owner, n, edges_from(eq9[0]), epsilon, sensing_range)
+        found = _identify_by_search(X, owner, n, edges_from(eq9[0]), epsilon, sensing_range, noise)
         if found is not None:
             det_pairs, ambiguous_det = found
             used = "search"
@@ -439,6 +450,7 @@ def _identify_by_search(
     edges: IntArray,
     epsilon: float,
     sensing_range: float | None,
+    noise: NoiseBounds | None = None,
 ) -> tuple[IntArray, NDArray[np.bool_]] | None:
     """Identification by map search (``search_maps``), never guessing between equals.
 
@@ -446,10 +458,13 @@ def _identify_by_search(
     out because the identifications found disagree about them; None when the search ran out of
     budget or found nothing (the caller falls back to the other neighbour-checks).
 
-    An identification is consistent with the reports when some map puts every paired detection
-    within epsilon / 2 of the robot it is identified as (so every pair meets Eq. 9); this is
-    decided by ``map_residual`` when the search finds more than one. If none of them is, all of
-    them are compared.
+    When the search finds more than one identification, those the noise model cannot explain are
+    ruled out (``possible``: a proof that no fleet and compass errors within ``noise`` give these
+    reports with that identification). Without ``noise``, or when the search needed faults (the
+    reports break the model), or when the model rules out every one of them, the older rule
+    applies: an identification is consistent when some map puts every paired detection within
+    epsilon / 2 of the robot it is identified as (``map_residual``), and if none is, all are
+    compared.
     """
     found = search_maps(
         X,
@@ -465,8 +480,12 @@ def _identify_by_search(
         return None
     sols = found.solutions
     if len(sols) > 1:
-        fits = [s for s in sols if map_residual(X, owner, n, s) <= 0.5 * epsilon]
-        sols = fits or sols
+        kept: list[IntArray] = []
+        if noise is not None and found.faults == 0 and len(sols) <= _MAX_FEASIBILITY_CHECKS:
+            kept = [s for s in sols if possible(X, owner, n, s, noise, sensing_range)]
+        if not kept:
+            kept = [s for s in sols if map_residual(X, owner, n, s) <= 0.5 * epsilon] or sols
+        sols = kept
     common = set(map(tuple, sols[0].tolist()))
     for s in sols[1:]:
         common &= set(map(tuple, s.tolist()))
