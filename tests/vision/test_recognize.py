@@ -242,3 +242,53 @@ def test_a_shoulder_merged_with_an_orange_object_is_found(
     assert abs(dets[0].orientation_deg - theta) <= 10.0
     assert dets[0].scale == pytest.approx(scale, abs=0.04)
     assert dets[0] == rec.recognize(img, "paper")[0]
+
+
+def test_the_horizon_rule_drops_groups_that_do_not_span_the_cameras_height(
+    synth_mbase: MBase, nao_image
+) -> None:  # type: ignore[no-untyped-def]
+    """With an M-base that knows its horizon row, a group must span it: the same cartoon NAO is
+    found where its head and shoulders span that row, and not when drawn wholly below it (where
+    only a NAO's lower body or things on the floor can be)."""
+    from dataclasses import replace
+
+    mb = replace(synth_mbase, horizon_row=100.0)
+    spanning = nao_image(cx=165, top=70, scale=0.8, theta=30)  # rows about 70-127
+    below = nao_image(cx=165, top=130, scale=0.8, theta=30)  # rows about 130-187
+    assert len(recognize(spanning, mb)) == 1
+    assert recognize(below, mb) == []
+    assert len(recognize(below, synth_mbase)) == 1  # no horizon row known: no such rule
+    assert len(recognize(below, mb, VisionParams(horizon_rule=False))) == 1
+    with pytest.raises(InputError):
+        replace(synth_mbase, horizon_row=-5.0)
+
+
+def test_detections_lie_in_the_centre_part_and_fast_still_decides_as_paper(
+    synth_mbase: MBase, draw
+) -> None:  # type: ignore[no-untyped-def]
+    """A group's box can have its centre in the centre part while its best mask sits outside
+    (a NAO near the border with a blob in the middle): such groups are no NAO, in both methods."""
+    from dataclasses import replace
+
+    mb = replace(synth_mbase, horizon_row=100.0)
+    rng = np.random.default_rng(5)
+    off = 0
+    rec, loose = Recognizer(mb), Recognizer(mb, VisionParams(central_detections=False))
+    for _ in range(10):
+        img = np.full((240, 320, 3), 90, np.uint8)
+        cx = float(rng.choice([60.0, 70.0, 250.0, 260.0]))
+        draw(
+            img,
+            cx,
+            float(rng.uniform(55, 80)),
+            float(rng.uniform(0.45, 0.7)),
+            float(rng.uniform(0, 90)),
+        )
+        for _ in range(int(rng.integers(1, 3))):
+            x, y = int(rng.integers(120, 200)), int(rng.integers(80, 130))
+            cv2.circle(img, (x, y), int(rng.integers(4, 10)), ORANGE, -1)
+        dets = rec.recognize(img)
+        assert all(abs(d.centre[0] - 160) <= 80 for d in dets)
+        assert dets == rec.recognize(img, "paper")
+        off += sum(abs(d.centre[0] - 160) > 80 for d in loose.recognize(img))
+    assert off > 0  # the frames do hold such groups

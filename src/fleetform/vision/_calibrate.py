@@ -109,12 +109,13 @@ def build_mbase(
     axes: list[float] = []
     hfov = 60.9
     size = (0, 0)
+    focal = 0.0
     cfg = WorldConfig(light=1.0, noise=0.0, blur=0.0, resolution=resolution, walk_errors=False)
     with World(cfg, rng=0) as world:
         obs = world.add_robot(0.0, 0.0, 0.0, 0.0)
         world.add_robot(0.0, M_BASE_DISTANCE_M, 0.0, 0.0)
         cam = obs.camera
-        hfov, size = cam.hfov_deg, (cam.width, cam.height)
+        hfov, size, focal = cam.hfov_deg, (cam.width, cam.height), cam.focal_px
         for i in range(n):
             theta = i * step_deg
             world.set_pose(1, 0.0, M_BASE_DISTANCE_M, theta)
@@ -150,6 +151,8 @@ def build_mbase(
         image_size=size,
         hfov_deg=hfov,
         distance_m=M_BASE_DISTANCE_M,
+        # Points at the camera's height lie on its horizon, f tan(tilt) below the centre.
+        horizon_row=size[1] / 2.0 + focal * math.tan(CAMERA_TILT_RAD),
     )
 
 

@@ -7,7 +7,8 @@ line of sight, Section 3.1.2: 0 = facing away from the observer, counter-clockwi
 ``head_yaw_deg`` (K,) float (the observed NAO's head yaw), ``side`` (K,) uint8 (1 for the
 supplementary side masks), ``axis_frac`` (K,) float (column of the observed NAO's body axis in the
 mask, as a fraction of the mask width), ``image_size`` (2,) int (width, height of the images the
-masks were cut from), ``hfov_deg`` () float, ``distance_m`` () float (0.6 m).
+masks were cut from), ``hfov_deg`` () float, ``distance_m`` () float (0.6 m); optional
+``horizon_row`` () float (the image row at the camera's own height, see ``MBase``).
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ class MBase:
     image_size : (width, height) pixels
     hfov_deg : float
     distance_m : float
+    horizon_row : float or None
+        Row (pixels, edges at integers) of the images where points at the camera's own height
+        project (the camera's horizon; below the centre by f tan(tilt) for a camera tilted down):
+        every NAO stands on the same floor with its camera at the same height, so the head and
+        shoulders of a NAO always span this row. None when unknown (no such rule).
     """
 
     masks: tuple[NDArray[np.uint8], ...]
@@ -52,6 +58,7 @@ class MBase:
     image_size: tuple[int, int]
     hfov_deg: float
     distance_m: float
+    horizon_row: float | None = None
 
     def __post_init__(self) -> None:
         k = len(self.masks)
@@ -76,6 +83,8 @@ class MBase:
             raise InputError(f"M-base: image_size {self.image_size} is too small")
         if not 1.0 < self.hfov_deg < 179.0 or not self.distance_m > 0.0:
             raise InputError("M-base: hfov_deg or distance_m out of range")
+        if self.horizon_row is not None and not 0.0 <= self.horizon_row <= h:
+            raise InputError(f"M-base: horizon_row {self.horizon_row} lies outside the image")
 
     @property
     def count(self) -> int:
@@ -92,8 +101,7 @@ def save_mbase(mbase: MBase, path: str | Path) -> None:
     from fleetform._io import write_bytes_atomic
 
     buf = io.BytesIO()
-    np.savez_compressed(
-        buf,
+    arrays: dict[str, NDArray[np.generic]] = dict(
         format=np.array(FORMAT),
         mask_data=np.concatenate([m.ravel() for m in mbase.masks]).astype(np.uint8),
         mask_shapes=np.array([m.shape for m in mbase.masks], dtype=np.int64),
@@ -105,6 +113,9 @@ def save_mbase(mbase: MBase, path: str | Path) -> None:
         hfov_deg=np.array(mbase.hfov_deg),
         distance_m=np.array(mbase.distance_m),
     )
+    if mbase.horizon_row is not None:
+        arrays["horizon_row"] = np.array(mbase.horizon_row)
+    np.savez_compressed(buf, allow_pickle=False, **arrays)
     write_bytes_atomic(Path(path), buf.getvalue())
 
 
@@ -152,6 +163,7 @@ def _parse(data: bytes, where: str) -> MBase:
             image_size=(int(size[0]), int(size[1])),
             hfov_deg=float(f["hfov_deg"]),
             distance_m=float(f["distance_m"]),
+            horizon_row=float(f["horizon_row"]) if "horizon_row" in f else None,
         )
     except InputError as exc:
         raise InputError(

@@ -54,6 +54,17 @@ class VisionParams:
     explain_threshold : float
         The rank a detection of that second round must reach (stricter than ``score_threshold``:
         what is left over is more often fragments).
+    central_detections : bool
+        The centre-part rule applied to the detection too: a group's best mask must place the NAO
+        (the column of its body axis) in the centre part, or the group is no NAO. A group's box
+        can have its centre inside while the mask sits outside: a NAO cut by the image border
+        (whose distance and bearing are then wrong), a side mask on a blob at the border.
+    horizon_rule : bool
+        Beyond the paper: a tuple group is valid only when its box spans the M-base's
+        ``horizon_row`` (the row where points at the camera's height project; all NAOs stand on
+        one floor with their cameras at one height and the head pitch at 0, so a NAO's head and
+        shoulders always span it, its lower body and objects on the floor never). No effect with
+        an M-base that does not know its horizon row.
     split_merged : bool
         Beyond the paper: the split stage of the segmentation (``split_merged`` in
         ``fleetform.vision._segment``) adds the pieces of tuples that are two blobs merged (a
@@ -88,6 +99,8 @@ class VisionParams:
     score_threshold: float = 0.62
     explain_away: bool = True
     explain_threshold: float = 0.7
+    central_detections: bool = True
+    horizon_rule: bool = True
     split_merged: bool = True
     split_solidity: float = 0.9
     split_persistence: float = 1.5

@@ -189,6 +189,7 @@ class Recognizer:
             axis=2,
         ).astype(np.int32)
         self._kk = np.arange(self.mbase.count)
+        self._horizon = self.mbase.horizon_row if self.params.horizon_rule else None
 
     # -- shared steps ------------------------------------------------------------------------
     def prepare(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
@@ -217,6 +218,7 @@ class Recognizer:
             self.params,
             feasible=lambda boxes, counts: self.feasible(boxes, counts, min_score),
             prune=prune,
+            horizon_row=self._horizon,
         )
 
     def feasible(
@@ -662,7 +664,9 @@ class Recognizer:
         if fast:
             # The best-first search applies the pruning's bound to every (group, mask) pair
             # itself (a group none of whose pairs pass never comes up), so it is not run twice.
-            groups = tuple_groups(seg, self.mbase.image_size[0], self.params, prune=prune)
+            groups = tuple_groups(
+                seg, self.mbase.image_size[0], self.params, prune=prune, horizon_row=self._horizon
+            )
         else:
             groups = self.groups(seg, prune=prune, min_score=min_score)
         if new is not None:
@@ -676,7 +680,7 @@ class Recognizer:
         cands: list[tuple[float, int, TupleGroup, _Match]] = []
         for gi, grp in enumerate(groups):
             m = match(group_image(seg, grp), masks)
-            if m is not None and m.ok and m.score >= min_score:
+            if m is not None and m.ok and m.score >= min_score and self._central(grp, m):
                 cands.append((m.score, gi, grp, m))
         cands.sort(key=lambda t: (-t[0], t[1]))
         taken: list[TupleGroup] = []
@@ -745,8 +749,11 @@ class Recognizer:
         out: list[tuple[TupleGroup, _Match]] = []
         free: dict[int, int] = {}  # group -> len(taken) when last found free of conflicts
         profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        off_centre: set[int] = set()
         while heap:
             neg, g, k, level, n, m = heapq.heappop(heap)
+            if g in off_centre:
+                continue
             if free.get(g) != len(taken):
                 if _conflicts(groups[g], taken):
                     continue
@@ -780,9 +787,22 @@ class Recognizer:
                     heapq.heappush(heap, (-score, g, k, 3, n, m))
             else:
                 assert m is not None
+                if not self._central(groups[g], m):  # the group's best mask lies off-centre
+                    off_centre.add(g)
+                    continue
                 taken.append(groups[g])
                 out.append((groups[g], m))
         return out
+
+    def _central(self, grp: TupleGroup, m: _Match) -> bool:
+        """Is the NAO a group's best mask places there in the centre part (the column of its body
+        axis)? Always True with ``VisionParams.central_detections`` off."""
+        p = self.params
+        if not p.central_detections:
+            return True
+        width = self.mbase.image_size[0]
+        u = grp.box[0] + m.offset[0] + float(self.mbase.axis_frac[m.mask]) * m.dims[0]
+        return abs(u - width / 2.0) <= p.centre_fraction * width / 2.0
 
     def _detection(self, grp: TupleGroup, m: _Match, back: float) -> Detection:
         gx, gy = grp.box[0], grp.box[1]

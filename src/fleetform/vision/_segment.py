@@ -353,11 +353,16 @@ def tuple_groups(
     *,
     feasible: Feasible | None = None,
     prune: bool = True,
+    horizon_row: float | None = None,
 ) -> list[TupleGroup]:
     """All candidate tuple groups of one image: every 3 tuples, and every 2 (a "side" posture; with
     ``params.side_width_ratio`` set, only those with r_w = box width / image width below it).
 
     Groups whose box centre lies outside the centre part are invalid (Section 3.1.3, remarks).
+    With ``horizon_row`` (the row where points at the camera's height project, see
+    ``MBase.horizon_row``), so are groups whose box does not span that row: a NAO's head and
+    shoulders always do (its head's top is above the camera's height, its shoulders below), its
+    lower body and orange objects on the floor do not.
     With ``prune`` (the default) the pruning rule drops groups that cannot change any decision:
     those for which ``feasible`` (the recogniser's bound on the best rank any mask can reach on
     the group, from the pixel counts alone) says no mask can reach the thresholds. A safety cap
@@ -398,6 +403,8 @@ def tuple_groups(
         bw, bh = x1[c].max(axis=1) - bx0, y1[c].max(axis=1) - by0
         cx = bx0 + bw / 2.0
         keep = np.abs(cx - width / 2.0) <= p.centre_fraction * width / 2.0
+        if horizon_row is not None:
+            keep &= (by0 <= horizon_row) & (by0 + bh >= horizon_row)
         if c.shape[1] == 2 and p.side_width_ratio is not None:
             keep &= bw / width < p.side_width_ratio
         boxes = np.stack([bx0, by0, bw, bh], axis=1)
