@@ -128,22 +128,23 @@ def main() -> None:
         )
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         base = MissionConfig(robots=8, obstacles=7, noise=SETTINGS["setting2"])
+        r = dataclasses.replace
+        blind = r(base, procedure=r(base.procedure, relocalize=False))
+        no_walk = {"trajectory": 0.0, "heading": 0.0}
         variants = {
-            "open loop (paper), guard on": base,
-            "open loop (paper), guard off": dataclasses.replace(
-                base, procedure=dataclasses.replace(base.procedure, guard=False)
+            "open loop, seen again before translation and refill (default), guard on": base,
+            "open loop, seen again, guard off": r(base, procedure=r(base.procedure, guard=False)),
+            "open loop, dead reckoning (--no-relocalize; before 2026-12-13)": blind,
+            "closed loop, seen again": r(base, closed_loop=True),
+            "open loop, seen again, theta_e read as 1 rad": r(
+                base, noise=r(base.noise, theta_e=1.0)
             ),
-            "closed loop, guard on": dataclasses.replace(base, closed_loop=True),
-            "open loop, theta_e read as 1 rad": dataclasses.replace(
-                base, noise=dataclasses.replace(base.noise, theta_e=1.0)
+            "open loop, seen again, refill walks with the translation noise": r(
+                base, procedure=r(base.procedure, refill_noise="translation")
             ),
-            "open loop, no trajectory noise on the walks (translation noise only)": (
-                dataclasses.replace(
-                    base, noise=dataclasses.replace(base.noise, trajectory=0.0, heading=0.0)
-                )
-            ),
-            "open loop, refill walks with the translation noise": dataclasses.replace(
-                base, procedure=dataclasses.replace(base.procedure, refill_noise="translation")
+            "open loop, dead reckoning, no walking noise at all (observations only)": r(
+                blind,
+                noise=r(base.noise, **no_walk, translation_distance=0.0, translation_heading=0.0),
             ),
         }
         for vname, cfg in variants.items():
@@ -171,7 +172,7 @@ def main() -> None:
         r = dataclasses.replace
         free = {
             "all (setting 2)": s2,
-            "walking only (delta_d_i, delta_eta_i)": r(s2, distance=0.0),
+            "walking only (delta_d_i, delta_eta_i; perfect localization)": r(s2, distance=0.0),
             "walked distance only (delta_d_i)": r(s2, distance=0.0, heading=0.0),
             "heading only (delta_eta_i)": r(s2, distance=0.0, trajectory=0.0),
             "observations only (delta_d_ij)": r(s2, trajectory=0.0, heading=0.0),
@@ -187,10 +188,11 @@ def main() -> None:
             (f"10 robots, {k}", MissionConfig(robots=10, noise=v), runs) for k, v in free.items()
         ]
         base = MissionConfig(robots=8, obstacles=7, noise=s2)
-        for k, (change, refill) in obst.items():
-            proc = r(base.procedure, refill_noise=refill or "trajectory")
-            cfg = r(base, noise=r(base.noise, **change), procedure=proc)
-            cases.append((f"8 robots + 7 obstacles, {k}", cfg, args.obstacle_seeds))
+        for seen, how in ((False, "dead reckoning"), (True, "seen again")):
+            for k, (change, refill) in obst.items():
+                proc = r(base.procedure, refill_noise=refill or "trajectory", relocalize=seen)
+                cfg = r(base, noise=r(base.noise, **change), procedure=proc)
+                cases.append((f"8 robots + 7 obstacles ({how}), {k}", cfg, args.obstacle_seeds))
         for name, cfg, n_runs in cases:
             study = run_study(cfg, n_runs, args.seed, workers=args.workers)
             recs = study.records

@@ -170,3 +170,25 @@ def test_relocalization_registers_on_the_obstacles():
     assert seen is not None
     miss = np.hypot(*(seen - (moved + to_common)).T)
     assert miss.max() < 0.2
+
+
+def test_basic_plan_choice_weighs_robot_and_obstacle_clearance_alike():
+    # A plan that keeps 1.0 m from the obstacle but lets two robots pass 0.43 m apart loses to
+    # one whose every clearance is 0.9 m; among equally wide plans the shorter one wins.
+    from types import SimpleNamespace as NS
+
+    from fleetform.experiments._obstacles import choose_basic_plan
+
+    def plan(paths, rr, length):
+        trajs = [NS(start=np.array(a, float), goal=np.array(b, float)) for a, b in paths]
+        return NS(
+            trajectories=trajs, stats=NS(safe=rr >= 0.4, min_clearance=rr, total_distance=length)
+        )
+
+    obstacle = np.array([[0.0, 0.0]])
+    far_but_tight = plan([((-1.0, 1.0), (1.0, 1.0))], 0.43, 10.0)
+    wide = plan([((-1.0, 0.9), (1.0, 0.9))], 0.9, 12.0)
+    wide_short = plan([((-1.0, 0.9), (1.0, 0.9))], 0.9, 11.0)
+    unsafe = plan([((-1.0, 3.0), (1.0, 3.0))], 0.3, 5.0)
+    assert choose_basic_plan([far_but_tight, wide, unsafe], obstacle) is wide
+    assert choose_basic_plan([far_but_tight, wide, wide_short], obstacle) is wide_short

@@ -580,14 +580,23 @@ def _chain_to_spare(
 
 
 def choose_basic_plan(plans: list[Plan], obstacles_est: FloatArray) -> Plan:
-    """Among basic plans (robots and obstacles matched), the one whose straight trajectories keep
-    furthest from the (estimated) obstacles; robot-robot safety first, then shorter total length."""
+    """Among basic plans (robots and obstacles matched), the one with the widest clearance: safe
+    plans first, then the largest of the smallest planned distance between two robots or between
+    a straight trajectory and an (estimated) obstacle, then the shorter total length.
+
+    Both clearances count: noisy walks drift from the planned lines (up to 0.2 m along a walk and
+    a few cm across), so a plan that keeps furthest from the obstacles but lets two robots pass
+    0.43 m apart (centre to centre, contact at 0.4 m) was a contact waiting to happen (seed 3,
+    run 49 of a 100-run study did touch).
+    """
 
     def score(plan: Plan) -> tuple[bool, float, float]:
         starts = np.array([t.start for t in plan.trajectories], dtype=np.float64)
         goals = np.array([t.goal for t in plan.trajectories], dtype=np.float64)
         clear = float(_segment_point_distance(starts, goals, obstacles_est).min())
-        return bool(plan.stats.safe), clear, -float(plan.stats.total_distance)
+        widest = min(clear, float(plan.stats.min_clearance))
+        # Rounded so that plans equal up to rounding compare by length.
+        return bool(plan.stats.safe), round(widest, 6), -float(plan.stats.total_distance)
 
     return max(plans, key=score)
 
