@@ -10,6 +10,7 @@ and whether fast, paper and the unpruned tuple groups make the same decisions. F
 are the best of 3 runs per frame (the paper method's a single run).
 
     python bench/vision_accuracy.py [--seed 7] [--worlds 12] [--per-world 40] [--paper-every 8]
+                                    [--set NAME=VALUE ...]   # VisionParams overrides (ablations)
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 import math
 import os
 import time
+from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: no BLAS threads either
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -96,6 +98,21 @@ def _place_scene(world: World, rng: np.random.Generator, occlude: bool) -> list[
             continue
         return truth
     raise RuntimeError("could not place a scene")
+
+
+def _override(params: VisionParams, item: str) -> tuple[str, object]:
+    """``NAME=VALUE`` -> (name, value typed like the field's default)."""
+    name, _, text = item.partition("=")
+    if not hasattr(params, name):
+        raise SystemExit(f"--set: VisionParams has no field {name!r}")
+    old = getattr(params, name)
+    if isinstance(old, bool):
+        return name, text.lower() in ("1", "true", "yes", "on")
+    if isinstance(old, int):
+        return name, int(text)
+    if isinstance(old, float):
+        return name, float(text)
+    return name, None if text.lower() == "none" else float(text)
 
 
 def _decision(dets: list) -> list[tuple]:
@@ -177,6 +194,13 @@ def main() -> None:
         "--lossy-prune", action="store_true", help="add the old lossy pruning rules (faster)"
     )
     ap.add_argument("--dump", default="", help="folder to save frames with errors into")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a VisionParams field, e.g. --set split_merged=false (repeatable)",
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if args.core is not None:
@@ -185,6 +209,9 @@ def main() -> None:
     params = VisionParams()
     if args.lossy_prune:
         params = VisionParams(link_gap=1.5, aspect_limits=(0.42, 2.58), max_tuples=10)
+    if args.set:
+        params = replace(params, **dict(_override(params, item) for item in args.set))
+        print("VisionParams overrides:", ", ".join(args.set))
     rec = Recognizer(params=params, dbase=default_dbase())
     rec.warm()
     rows = []

@@ -51,6 +51,29 @@ def test_mbase_round_trip(tmp_path: Path) -> None:
     assert back.count == mb.count
     assert all((a == b).all() for a, b in zip(back.masks, mb.masks, strict=True))
     np.testing.assert_array_equal(back.orientations_deg, mb.orientations_deg)
+    assert back.horizon_row == mb.horizon_row
+
+
+def test_shipped_mbase_knows_the_cameras_horizon_row_and_older_files_still_load(
+    tmp_path: Path,
+) -> None:
+    """The horizon row is where points at the camera's height project: f tan(tilt) below the
+    centre. A file without it (written before it existed) loads, with no horizon row."""
+    import math
+
+    mb = default_mbase()
+    f = mb.image_size[0] / 2 / math.tan(math.radians(mb.hfov_deg) / 2)
+    assert mb.horizon_row == pytest.approx(mb.image_size[1] / 2 + f * math.tan(0.0209))
+    path = tmp_path / "m.npz"
+    save_mbase(mb, path)
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files if k != "horizon_row"}
+    np.savez(tmp_path / "old.npz", **data)
+    assert load_mbase(tmp_path / "old.npz").horizon_row is None
+    data["horizon_row"] = np.array(1e6)
+    np.savez(tmp_path / "far.npz", **data)
+    with pytest.raises(InputError, match="horizon_row"):
+        load_mbase(tmp_path / "far.npz")
 
 
 @pytest.mark.parametrize("content", [b"", b"not a zip at all", b"PK\x03\x04garbage"])
