@@ -121,3 +121,10 @@ def test_split_stage_leaves_convex_blobs_whole(draw_blob) -> None:  # type: igno
     draw_blob(img)
     seg = segment(img)
     assert seg.count == 1 and seg.overlaps() is None
+
+
+def test_split_stage_leaves_texture_whole() -> None:
+    """Half the pixels orange at random: one huge tuple with countless cores is texture, not a
+    few blobs merged, so it is not split (the work stays bounded)."""
+    img = np.where(np.random.default_rng(0).random((240, 320, 1)) < 0.5, ORANGE, 0).astype(np.uint8)
+    assert segment(img).count == segment(img, VisionParams(split_merged=False)).count

@@ -174,6 +174,10 @@ SPLIT_LEVELS = (1.0, 2.0, 3.0, 4.5, 6.5, 9.0, 13.0, 18.0, 25.0, 35.0, 50.0, 70.0
 
 #: Tuples covering at least this fraction of their box are taken as convex (never split).
 SPLIT_EXTENT = 0.85
+#: A tuple with more cores than this is texture or noise, not a few blobs merged: not split (a
+#: half-orange noise image would otherwise give hundreds of pieces; the benchmark's merged tuples
+#: have 2 or 3).
+SPLIT_MAX_PIECES = 4
 
 
 def split_merged(
@@ -193,7 +197,8 @@ def split_merged(
     distance transform then has separate cores: at some level t of ``SPLIT_LEVELS`` the pixels
     farther than t from the background form two or more components that each reach
     ``params.split_persistence`` pixels higher (thin bridges, or the neck where a cap meets a
-    cube). Each core is split further the same way; the watershed of the distance transform from
+    cube). Each core is split further the same way (a tuple with more than ``SPLIT_MAX_PIECES``
+    cores is left whole: that is texture or noise); the watershed of the distance transform from
     the final cores cuts the tuple at its necks. Every piece covering at least ``min_area`` pixels
     becomes a tuple of its own, and the merged tuple stays too (``parts``: its pieces' labels, and
     its own for the pixels on the watershed lines), so every group of the unsplit image is still
@@ -256,7 +261,7 @@ def _pieces(
         return []
     dt = np.asarray(cv2.distanceTransform(pad, cv2.DIST_L2, 3), dtype=np.float32)
     seeds = _cores(dt, params.split_persistence)
-    if len(seeds) < 2:
+    if not 2 <= len(seeds) <= SPLIT_MAX_PIECES:
         return []
     markers = np.zeros(pad.shape, np.int32)
     markers[pad == 0] = 1
