@@ -109,10 +109,16 @@ def accuracy_table(
         )
 
 
-def timing_table(sizes: list[int], noisy_max: int) -> None:
-    print("\n## time to localize (best of 2 runs after one warm-up, default settings, lsq)")
-    print("| N | noise | detections | seconds | identification used | detections right | ready |")
-    print("|---|---|---|---|---|---|---|")
+def timing_table(sizes: list[int], noisy_max: int, runs: int) -> None:
+    print(
+        f"\n## time to localize (best of {runs} run(s) after one warm-up, default settings, lsq; "
+        "wall and CPU seconds of this process)"
+    )
+    print(
+        "| N | noise | detections | seconds (wall) | seconds (CPU) | identification used "
+        "| detections right | wrong | ready |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         p_world = random_fleet(n, rng=1)
         for noise, compass in ((0.0, 0.0), (NOISE, COMPASS_DEG)):
@@ -122,23 +128,24 @@ def timing_table(sizes: list[int], noisy_max: int) -> None:
                 p_world, position_noise=noise, orientation_noise_deg=compass, rng=2
             )
             localize(reps)
-            best = np.inf
+            best = best_cpu = np.inf
             loc = None
-            for _ in range(2):
-                t0 = time.perf_counter()
+            for _ in range(runs):
+                t0, c0 = time.perf_counter(), time.process_time()
                 loc = localize(reps)
                 best = min(best, time.perf_counter() - t0)
+                best_cpu = min(best_cpu, time.process_time() - c0)
             assert loc is not None
             dets = sum(r.count for r in reps)
-            right = sum(
-                k == t
-                for i, got in enumerate(loc.neighbor_ids)
-                for k, t in zip(got, truth_ids(p_world, i), strict=True)
-            )
+            right = wrong = 0
+            for i, got in enumerate(loc.neighbor_ids):
+                for k, t in zip(got, truth_ids(p_world, i), strict=True):
+                    right += k == t
+                    wrong += k not in (-1, t)
             label = "none" if noise == 0 else f"{noise} m disc, +-{compass} deg"
             print(
-                f"| {n} | {label} | {dets} | {best:.3f} | {loc.identification} "
-                f"| {100 * right / dets:.2f} % | {loc.ready} |"
+                f"| {n} | {label} | {dets} | {best:.3f} | {best_cpu:.3f} | {loc.identification} "
+                f"| {100 * right / dets:.2f} % | {100 * wrong / dets:.2f} % | {loc.ready} |"
             )
 
 
@@ -154,14 +161,15 @@ def main() -> None:
         "--consistent", action="store_true", help="Also run identification='consistent'."
     )
     ap.add_argument(
-        "--noisy-timing-max", type=int, default=1000, help="Largest fleet timed with noise."
+        "--noisy-timing-max", type=int, default=10000, help="Largest fleet timed with noise."
     )
+    ap.add_argument("--timing-runs", type=int, default=2, help="Timed runs after the warm-up.")
     args = ap.parse_args()
     print(f"# localize benchmark ({platform.machine()}, Python {platform.python_version()})")
     for ident in ["auto"] + ["consistent"] * args.consistent + ["paper"] * args.paper:
         accuracy_table(args.fleets, args.sizes, ident, args.first_seed, args.epsilon)
     if args.timing_sizes:
-        timing_table(args.timing_sizes, args.noisy_timing_max)
+        timing_table(args.timing_sizes, args.noisy_timing_max, args.timing_runs)
 
 
 if __name__ == "__main__":

@@ -16,12 +16,17 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.sparse.csgraph import breadth_first_order
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import cg, splu
 
-__all__ = ["chain_positions", "lsq_positions"]
+__all__ = ["chain_positions", "lsq_positions", "lsq_positions_pieces"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+# Conjugate gradients in ``lsq_positions_pieces``: relative tolerance and steps before it gives up
+# for a direct factorisation.
+_CG_RTOL = 1e-12
+_CG_MAXITER = 150
 
 
 def chain_positions(
@@ -102,9 +107,56 @@ def lsq_positions(
     L = (A.T @ A).tocsc()
     rhs = A.T @ m
     keep = np.flatnonzero(np.arange(n_c) != local[root])
-    sol = spsolve(L[keep][:, keep].tocsc(), rhs[keep])
-    sol = np.asarray(sol, dtype=np.float64).reshape(-1, 2)
+    # The grounded Laplacian is symmetric positive definite: a symmetric fill-reducing order
+    # (minimum degree on A^T + A) factorises it ~3x faster than spsolve's default for 10,000 robots.
+    lu = splu(L[keep][:, keep].tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    sol = np.asarray(lu.solve(np.asarray(rhs[keep], dtype=np.float64)), dtype=np.float64)
+    sol = sol.reshape(-1, 2)
     p = np.zeros((n_c, 2))
     p[keep] = sol
     pos[comp] = p
     return pos, reached
+
+
+def lsq_positions_pieces(
+    n: int, src: IntArray, dst: IntArray, meas: FloatArray, roots: IntArray
+) -> FloatArray:
+    """Least-squares positions of every piece of the measurement graph at once.
+
+    Same as ``lsq_positions`` for each piece, with ``roots`` (one robot of every piece, each at the
+    origin of its piece's frame), but one sparse factorisation for all the pieces together (the
+    Laplacian is block diagonal), so the cost does not grow with the number of pieces. Robots
+    without any measurement must be among the roots. Returns (n, 2) positions, metres.
+    """
+    pos = np.zeros((n, 2))
+    if src.shape[0] == 0:
+        return pos
+    n_e = src.shape[0]
+    rows = np.repeat(np.arange(n_e), 2)
+    cols = np.column_stack([dst, src]).ravel()
+    vals = np.tile([1.0, -1.0], n_e)
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(n_e, n))
+    L = (A.T @ A).tocsc()
+    rhs = np.asarray(A.T @ meas, dtype=np.float64)
+    grounded = np.zeros(n, dtype=bool)
+    grounded[roots] = True
+    keep = np.flatnonzero(~grounded)
+    if keep.shape[0] == 0:
+        return pos
+    Lk = L[keep][:, keep].tocsr()
+    b = rhs[keep]
+    # A wrong identification pairs far-apart robots: its graph is no longer planar, a direct
+    # factorisation fills in (0.7 s for 3,000 robots, more beyond) while conjugate gradients
+    # converge in tens of steps on such a well-mixed graph. A right one is a planar mesh: the
+    # factorisation is fast (0.09 s for 10,000) and CG slow. Try CG briefly, then factorise.
+    jacobi = sp.diags(1.0 / Lk.diagonal())
+    sol = np.zeros_like(b)
+    for j in range(2):
+        x, info = cg(Lk, b[:, j], rtol=_CG_RTOL, atol=0.0, M=jacobi, maxiter=_CG_MAXITER)
+        if info != 0:
+            lu = splu(Lk.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+            sol = np.asarray(lu.solve(b), dtype=np.float64)
+            break
+        sol[:, j] = x
+    pos[keep] = sol.reshape(-1, 2)
+    return pos

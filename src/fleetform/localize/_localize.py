@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds, possible
-from fleetform.localize._frame import chain_positions, lsq_positions
+from fleetform.localize._frame import chain_positions, lsq_positions_pieces
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
 from fleetform.localize._search import map_residual, search_maps
 
@@ -46,6 +46,9 @@ BY_PREDICTION = "predicted"
 NOT_IDENTIFIED = "none"
 # Map check: pairs left out one by one before the rest that do not fit go at once.
 _MAX_SINGLE_DROPS = 50
+# ... and at most this work / N such single drops in all (each a least-squares solve over N robots),
+# so that the map check stays linear in N: all 4 x 50 up to 1,000 robots, 20 for 10,000.
+_REFINE_WORK = 200_000
 _MAX_SINGLE_MISFITS = 10
 # Swap search: rounds, and worst-fitting pairs looked at per round.
 _MAX_SWAP_ROUNDS = 40
@@ -53,6 +56,8 @@ _MAX_SWAP_PAIRS = 30
 # Swap trials in all (each a least-squares solve over N robots): this work / N.
 _SWAP_WORK = 100_000
 _AMBIGUITY_WORK = 5_000
+# Swaps of two bridges tried in all (work / N); beyond, their pairs are left unidentified.
+_BRIDGE_WORK = 500_000
 # Map search (``_search.search_maps``): placements tried, and the largest fleet "auto" searches.
 _SEARCH_BUDGET = 3_000
 _SEARCH_MAX_ROBOTS = 40
@@ -330,10 +335,10 @@ def localize(
     n_neigh = np.bincount(np.concatenate([lo, hi]), minlength=n)
     graph = coo_matrix((np.ones(lo.shape[0]), (lo, hi)), shape=(n, n))
     n_comp, label = connected_components(graph, directed=False)
-    members = [np.flatnonzero(label == c) for c in range(n_comp)]
+    by_label = np.argsort(label, kind="stable")
+    members = np.split(by_label, np.searchsorted(label[by_label], np.arange(1, n_comp)))
     members.sort(key=lambda m: (-m.shape[0], int(m[0])))
 
-    solve = lsq_positions if method == "lsq" else chain_positions
     src = np.concatenate([ri, rk])
     dst = np.concatenate([rk, ri])
     meas = np.concatenate([X[a], X[b]]).reshape(-1, 2)
@@ -348,7 +353,10 @@ def localize(
             pos[m] = p_all[m] - p_all[r0]
     else:
         for m, r0 in zip(members, roots, strict=True):
-            p, _ = solve(n, src, dst, meas, r0)
+            if m.shape[0] == 1:
+                pos[m] = 0.0
+                continue
+            p, _ = chain_positions(n, src, dst, meas, r0)
             pos[m] = p[m] - p[r0]
 
     # One-sided detections: identified as the only robot near the predicted position.
@@ -386,9 +394,8 @@ def localize(
             src2 = np.concatenate([src, owner[extra]])
             dst2 = np.concatenate([dst, ident[extra]])
             meas2 = np.concatenate([meas, X[extra]]).reshape(-1, 2)
-            for m, r0 in zip(members, roots, strict=True):
-                p, _ = lsq_positions(n, src2, dst2, meas2, r0)
-                pos[m] = p[m] - p[r0]
+            # One-sided detections join robots of one piece only: the pieces stay the same.
+            pos = lsq_positions_pieces(n, src2, dst2, meas2, np.array(roots, dtype=np.int64))
 
     root_piece = members[[int(root) in set(m.tolist()) for m in members].index(True)]
     pos_common = np.full((n, 2), np.nan)
@@ -525,12 +532,9 @@ def _solve_pairs(
     src = np.concatenate([ri, rk])
     dst = np.concatenate([rk, ri])
     meas = np.concatenate([X[a], X[b]]).reshape(-1, 2)
-    pos = np.zeros((n, 2))
-    for c in range(n_comp):
-        m = np.flatnonzero(label == c)
-        if m.shape[0] > 1:
-            p, _ = lsq_positions(n, src, dst, meas, int(m[0]))
-            pos[m] = p[m]
+    # Every piece at once, its lowest-index robot at its origin (one factorisation for all pieces).
+    first = np.unique(label, return_index=True)[1]
+    pos = lsq_positions_pieces(n, src, dst, meas, np.asarray(first, dtype=np.int64))
     r1 = np.hypot(*(pos[rk] - pos[ri] - X[a]).T)
     r2 = np.hypot(*(pos[ri] - pos[rk] - X[b]).T)
     return pos, np.asarray(label, dtype=np.int64), np.maximum(r1, r2)
@@ -597,13 +601,39 @@ def _verified(
         return False
     if sensing_range is None:
         return True
-    close = cKDTree(pos).query_pairs(max(sensing_range - epsilon, 0.0), output_type="ndarray")
+    close = _close_pairs(pos, max(sensing_range - epsilon, 0.0), _most_detections(owner))
     if close.shape[0] == 0:
         return True
     paired = np.sort(owner[det_pairs], axis=1)
     have = set((paired[:, 0] * n + paired[:, 1]).tolist())
     want = np.sort(close, axis=1)
     return all(k in have for k in (want[:, 0] * n + want[:, 1]).tolist())
+
+
+def _most_detections(owner: IntArray) -> int:
+    return int(np.bincount(owner).max()) if owner.shape[0] else 0
+
+
+def _close_pairs(pos: FloatArray, reach: float, most: int) -> IntArray:
+    """Robot pairs (i < k) that ``pos`` puts within ``reach``, at most ``most + 8`` per robot.
+
+    A map that agrees with the reports has at most ``most`` (the largest detection count) robots
+    within reach of any robot, so nothing is cut off there; a map folded onto itself (a wrong
+    identification) would have O(N^2) such pairs, and listing them all would cost that much.
+    """
+    n = pos.shape[0]
+    k = min(n, most + 9)
+    if n < 2 or reach <= 0.0:
+        return np.zeros((0, 2), dtype=np.int64)
+    dist, idx = cKDTree(pos).query(pos, k=k, distance_upper_bound=reach * (1.0 + 1e-12) + 1e-12)
+    dist = np.asarray(dist).reshape(n, k)
+    idx = np.asarray(idx, dtype=np.int64).reshape(n, k)
+    i = np.repeat(np.arange(n, dtype=np.int64), k).reshape(n, k)
+    ok = np.isfinite(dist) & (idx != i) & (dist <= reach)  # as query_pairs(reach)
+    a, b = i[ok], idx[ok]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    key = np.unique(lo * n + hi)
+    return np.column_stack([key // n, key % n]).astype(np.int64).reshape(-1, 2)
 
 
 def _refine(
@@ -622,14 +652,20 @@ def _refine(
     current = det_pairs
     pos, label, res = _pair_positions(n, X, owner, current)
     best, best_q = current, (int(current.shape[0]), -float(np.sum(res**2)))
+    singles_left = _REFINE_WORK // max(n, 1)
     for _ in range(4):
         fitting = current
         drops = 0
         while fitting.shape[0] and res.max() > epsilon:
             misfit = res > epsilon
-            if drops < _MAX_SINGLE_DROPS and int(misfit.sum()) <= _MAX_SINGLE_MISFITS:
+            if (
+                drops < _MAX_SINGLE_DROPS
+                and singles_left > 0
+                and int(misfit.sum()) <= _MAX_SINGLE_MISFITS
+            ):
                 keep = np.ones(fitting.shape[0], dtype=bool)
                 keep[int(np.argmax(res))] = False
+                singles_left -= 1
             else:
                 keep = ~misfit
             fitting = fitting[keep]
@@ -671,7 +707,7 @@ def _map_cost(
     bad = int((res > epsilon).sum())
     rank = res.copy()
     if sensing_range is not None:
-        close = cKDTree(pos).query_pairs(max(sensing_range - epsilon, 0.0), output_type="ndarray")
+        close = _close_pairs(pos, max(sensing_range - epsilon, 0.0), _most_detections(owner))
         if close.shape[0]:
             close = close[label[close[:, 0]] == label[close[:, 1]]]
             rp = np.sort(owner[pairs], axis=1)
@@ -814,7 +850,9 @@ def _ambiguous(
     cannot tell the two apart: both pairs are ambiguous. A swap can only fit when removing its two
     pairs cuts the pair graph (else the rest of the graph holds the robots where they are, at least
     the robots' separation away from where the new pairs would put them): swaps of two bridges are
-    all tried, the others within a budget of least-squares solves.
+    tried up to ``_BRIDGE_WORK / N`` of them (all for fleets of up to a few thousand robots; the
+    pairs of those not tried are left out as ambiguous, never guessed), the others within a budget
+    of least-squares solves.
     """
     n_pairs = det_pairs.shape[0]
     amb = np.zeros(n_pairs, dtype=bool)
@@ -863,9 +901,14 @@ def _ambiguous(
         return amb
     both = bridge[p] & bridge[q]
     order = np.argsort(~both, kind="stable")
+    bridge_budget = max(_BRIDGE_WORK // max(n, 1), 1)
     for j, s_idx in enumerate(order.tolist()):
         if not both[s_idx] and j >= budget:
             break
+        if both[s_idx] and j >= bridge_budget:
+            # Not tried (the fleet is too large to try every one): never guess, leave both out.
+            amb[p[s_idx]] = amb[q[s_idx]] = True
+            continue
         trial = det_pairs.copy()
         trial[p[s_idx]] = sorted((int(x[s_idx]), int(c[s_idx])))
         trial[q[s_idx]] = sorted((int(y[s_idx]), int(d[s_idx])))
