@@ -169,12 +169,16 @@ def test_fast_is_near_optimal_and_crossing_free(n):
     assert cost <= best * 1.01
 
 
+@pytest.mark.parametrize("sampled", [False, True])
 @pytest.mark.parametrize("kind", ["grid", "starts inside slots", "translated"])
-def test_fast_cut_into_parts_stays_crossing_free_and_near_optimal(kind, monkeypatch):
+def test_fast_cut_into_parts_stays_crossing_free_and_near_optimal(kind, sampled, monkeypatch):
     # Large fleets are cut into parts first; parts of 200 make a 1,200-robot fleet take that path
     # (several levels of cuts), including the ham-sandwich cut when every line off the middle has
     # more members than slots on one side (a translation the 16 directions do not line up with).
+    # Sampled: directions are ranked on a sample, as for fleets above 2 * _CUT_SAMPLE.
     monkeypatch.setattr(assign_module, "_FAST_PART", 200)
+    if sampled:
+        monkeypatch.setattr(assign_module, "_CUT_SAMPLE", 100)
     rng = np.random.default_rng(7)
     n = 1200
     if kind == "grid":
@@ -212,3 +216,39 @@ def test_min_squared_is_the_exact_squared_optimum():
     got = ((p - slots[a]) ** 2).sum()
     best = min(((p - slots[list(q)]) ** 2).sum() for q in itertools.permutations(range(6)))
     assert got == pytest.approx(best)
+
+
+@given(
+    n=st.integers(0, 400),
+    size=st.sampled_from([1, 3, 8, 64]),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_clusters_partition_into_leaves_of_size_with_the_remainder_last(n, size, seed):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 2)) * rng.uniform(0.1, 10.0, 2)
+    leaves = assign_module._clusters(p, size)
+    assert sorted(np.concatenate(leaves).tolist()) == list(range(n))
+    assert all(leaf.size == size for leaf in leaves[:-1])
+    assert size <= leaves[-1].size < 2 * size or (n < size and leaves[-1].size == n)
+    _, centroids = assign_module._clusters_and_centroids(p, size)
+    expect = [p[leaf].mean(axis=0) for leaf in leaves[:-1]]
+    assert np.allclose(centroids.reshape(-1, 2), np.reshape(expect, (-1, 2)))
+
+
+@given(
+    nx=st.integers(5, 40),
+    ny=st.integers(2, 6),
+    size=st.integers(3, 8),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_clusters_split_tied_lattice_columns_in_one_piece(nx, ny, size, seed):
+    # Wide lattice: the principal axis is x and every column ties along it. Where a split falls
+    # inside a column, each side must take one run of it (in y), not a scattered subset.
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny)), -1).reshape(-1, 2) * [1.0, 0.1]
+    g = g[np.random.default_rng(seed).permutation(len(g))]
+    for leaf in assign_module._clusters(g, size):
+        for x in np.unique(g[leaf, 0]):
+            ys = np.sort(g[leaf][g[leaf, 0] == x, 1])
+            column = np.sort(g[g[:, 0] == x, 1])
+            first = int(np.searchsorted(column, ys[0]))
+            assert np.array_equal(column[first : first + ys.size], ys)

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import fleetform.plan._verify as verify_module
 from fleetform.plan import crossing_pairs, min_clearance, pair_min_distance, verify_motion
 from fleetform.plan._verify import SegmentIndex, _properly_cross
 
@@ -64,7 +65,11 @@ def test_collinear_overlap_and_shared_endpoint_do_not_count():
     assert crossing_pairs(x, y).tolist() == [[0, 1]]
 
 
-def test_segment_index_updates_find_new_crossings():
+@pytest.mark.parametrize("direct", [True, False])
+def test_segment_index_updates_find_new_crossings(direct, monkeypatch):
+    # A few changed segments are tested against all directly; forcing 0 takes the chord search.
+    if not direct:
+        monkeypatch.setattr(verify_module, "_DIRECT_PAIRS", 0)
     rng = np.random.default_rng(1)
     a = rng.uniform(0, 50, (300, 2))
     b = a + rng.normal(scale=2.0, size=(300, 2))

@@ -57,6 +57,8 @@ _UNCROSS_EXACT_MAX = 200
 _FAST_PART = 5000
 # Directions tried for each cut.
 _CUT_DIRECTIONS = 16
+# Above twice this many members, `_cut` ranks its directions on a sample of about this many.
+_CUT_SAMPLE = 10_000
 # Guide clusters per part: the coarse flow that guides the cuts (`_coarse_flow`) resolves each
 # part into about this many clusters.
 _GUIDE_CLUSTERS_PER_PART = 150
@@ -393,15 +395,14 @@ def _balanced_cuts(a: FloatArray, b: FloatArray, balance: float) -> tuple[FloatA
     return t[ok], k[ok]
 
 
-def _cut(
-    starts: FloatArray, slots: FloatArray, guide: FloatArray
-) -> tuple[FloatArray, float] | None:
-    """A line (u, t) with as many members as slots on each side, crossed by as few guide paths
-    (start -> rough goal) as _CUT_DIRECTIONS directions allow: near the flow, not across it.
-    Lines with 30-70 % of the members on either side come first, then 10-90 %."""
+def _best_line(
+    starts: FloatArray, slots: FloatArray, guide: FloatArray, thetas: FloatArray
+) -> tuple[FloatArray, float, FloatArray] | None:
+    """`_cut`'s choice among the directions ``thetas``: (u, t, [theta]) of the line crossed by the
+    fewest guide paths, lines with 30-70 % of the members on either side first, then 10-90 %."""
     m = len(starts)
-    best: dict[bool, tuple[float, FloatArray, float]] = {}
-    for theta in np.arange(_CUT_DIRECTIONS) * (np.pi / _CUT_DIRECTIONS):
+    best: dict[bool, tuple[float, FloatArray, float, float]] = {}
+    for theta in thetas:
         u = np.array([np.cos(theta), np.sin(theta)])
         a, b = starts @ u, slots @ u
         t, low_count = _balanced_cuts(a, b, 0.1)
@@ -419,10 +420,34 @@ def _cut(
                 continue
             i = int(cand[np.argmin(score[cand])])
             if band not in best or score[i] < best[band][0]:
-                best[band] = (float(score[i]), u, float(t[i]))
+                best[band] = (float(score[i]), u, float(t[i]), float(theta))
     for band in (True, False):
         if band in best:
-            return best[band][1], best[band][2]
+            _, u, t_best, theta_best = best[band]
+            return u, t_best, np.array([theta_best])
+    return None
+
+
+def _cut(
+    starts: FloatArray, slots: FloatArray, guide: FloatArray
+) -> tuple[FloatArray, float] | None:
+    """A line (u, t) with as many members as slots on each side, crossed by as few guide paths
+    (start -> rough goal) as _CUT_DIRECTIONS directions allow: near the flow, not across it.
+    Lines with 30-70 % of the members on either side come first, then 10-90 %."""
+    m = len(starts)
+    thetas: FloatArray = np.arange(_CUT_DIRECTIONS, dtype=np.float64) * (np.pi / _CUT_DIRECTIONS)
+    if m > 2 * _CUT_SAMPLE:
+        # Directions ranked on every k-th member and slot (the same count of each), then the
+        # line chosen exactly along the winner: one exact pass instead of _CUT_DIRECTIONS.
+        k = m // _CUT_SAMPLE
+        rough = _best_line(starts[::k], slots[::k], guide[::k], thetas)
+        if rough is not None:
+            line = _best_line(starts, slots, guide, rough[2])
+            if line is not None:
+                return line[0], line[1]
+    line = _best_line(starts, slots, guide, thetas)
+    if line is not None:
+        return line[0], line[1]
     # Starts inside the slots (or the reverse) in every direction: only lines through the middle
     # split both evenly. Find one by bisecting the direction (a ham-sandwich cut): the lower
     # m // 2 members and slots along u, with the gaps after them at the same offset.

@@ -73,6 +73,9 @@ _TIE = 1e-7
 _MAX_CELLS_ACROSS = 4096
 # Default cell: this fraction of the median path, or the fleet's spacing if larger.
 _CELL_PER_PATH = 0.5
+# A search for the crossings of k changed segments among n tests them directly when k * n is at
+# most this (a chord search costs milliseconds however few segments changed).
+_DIRECT_PAIRS = 150_000
 
 
 def _perimeter(edge: IntArray, along: FloatArray) -> FloatArray:
@@ -300,6 +303,7 @@ class SegmentIndex:
             int(np.ceil((both.max(axis=0)[1] - self.origin[1]) / self.cell)) + 3 if n else 1
         )
         self.seg, self.key, self.lo, self.hi = self._chords(np.arange(n))
+        self.stale = np.zeros(n, dtype=bool)
 
     def _chords(self, idx: IntArray) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
         seg, key, lo, hi = _chords(
@@ -308,12 +312,21 @@ class SegmentIndex:
         return idx[seg], key, lo, hi
 
     def update(self, changed: IntArray, goals: FloatArray) -> None:
-        """Give the segments ``changed`` new goals (rows of ``goals`` for all segments)."""
+        """Give the segments ``changed`` new goals (rows of ``goals`` for all segments).
+
+        Their chords are rebuilt when a chord search next needs them, not here: a few changed
+        segments are checked against all directly (`_crossings_of`), with no chords at all.
+        """
         changed = np.asarray(changed, dtype=np.intp)
         self.goals[changed] = goals[changed]
-        mark = np.zeros(self.n, dtype=bool)
-        mark[changed] = True
-        keep = ~mark[self.seg]
+        self.stale[changed] = True
+
+    def _refresh(self) -> None:
+        if not self.stale.any():
+            return
+        changed = np.flatnonzero(self.stale)
+        self.stale[:] = False
+        keep = ~np.isin(self.seg, changed)
         seg, key, lo, hi = self._chords(changed)
         self.seg = np.concatenate([self.seg[keep], seg])
         self.key = np.concatenate([self.key[keep], key])
@@ -325,6 +338,11 @@ class SegmentIndex:
         given."""
         if self.n < 2:
             return np.zeros((0, 2), dtype=np.intp)
+        if changed is not None:
+            changed = np.unique(np.asarray(changed, dtype=np.intp))
+            if changed.size * self.n <= _DIRECT_PAIRS:
+                return _crossings_of(self.starts, self.goals, changed, self.tol)
+        self._refresh()
         seg, key, lo, hi = self.seg, self.key, self.lo, self.hi
         mark = None
         if changed is not None:
@@ -341,6 +359,32 @@ class SegmentIndex:
         a, b = self.starts, self.goals
         hit = _properly_cross(a[i], b[i], a[j], b[j], self.tol)
         return np.column_stack([i[hit], j[hit]]).astype(np.intp)
+
+
+def _crossings_of(starts: FloatArray, goals: FloatArray, changed: IntArray, tol: float) -> IntArray:
+    """(P, 2) properly crossing pairs (i < j) with a member in ``changed``, each of those segments
+    tested against every segment at once (a few changed segments cost less this way than any
+    index). The same test as `_properly_cross`, broadcast over (changed, all)."""
+    a0, a1 = starts[changed], goals[changed]
+    a0x, a0y, a1x, a1y = a0[:, :1], a0[:, 1:], a1[:, :1], a1[:, 1:]
+    b0x, b0y, b1x, b1y = starts[:, 0], starts[:, 1], goals[:, 0], goals[:, 1]
+    bdx, bdy = b1x - b0x, b1y - b0y
+    adx, ady = a1x - a0x, a1y - a0y
+    d1 = bdx * (a0y - b0y) - bdy * (a0x - b0x)
+    d2 = bdx * (a1y - b0y) - bdy * (a1x - b0x)
+    d3 = adx * (b0y - a0y) - ady * (b0x - a0x)
+    d4 = adx * (b1y - a0y) - ady * (b1x - a0x)
+    hit = (((d1 > tol) & (d2 < -tol)) | ((d1 < -tol) & (d2 > tol))) & (
+        ((d3 > tol) & (d4 < -tol)) | ((d3 < -tol) & (d4 > tol))
+    )
+    r, j = np.nonzero(hit)
+    i = changed[r]
+    mark = np.zeros(len(starts), dtype=bool)
+    mark[changed] = True
+    once = ~mark[j] | (i < j)  # a pair of two changed segments is found from both sides
+    i, j = i[once], j[once]
+    out = np.column_stack([np.minimum(i, j), np.maximum(i, j)]).astype(np.intp)
+    return out[np.lexsort((out[:, 1], out[:, 0]))] if len(out) else out
 
 
 def _default_chord_cell(a: FloatArray, b: FloatArray) -> float:
