@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.spatial import cKDTree
 
+import fleetform.localize._frame as frame
 from fleetform.localize import random_fleet
 from fleetform.localize._frame import lsq_positions, lsq_positions_pieces
 from fleetform.localize._localize import _close_pairs
@@ -46,12 +48,17 @@ def test_all_pieces_at_once_equal_one_piece_at_a_time(n, n_edges, seed, mesh):
     dst = np.concatenate([dst, src[: src.shape[0] // 2]]).astype(np.int64)
     meas = rng.normal(0.0, 2.0, (src.shape[0], 2))
     label, first = _pieces(n, src, dst)
-    got = lsq_positions_pieces(n, src, dst, meas, np.asarray(first, dtype=np.int64))
+    roots = np.asarray(first, dtype=np.int64)
+    direct = lsq_positions_pieces(n, src, dst, meas, roots)  # small: the factorisation
+    with pytest.MonkeyPatch.context() as mp:  # conjugate gradients first, as for large fleets
+        mp.setattr(frame, "_CG_MIN_ROBOTS", 0)
+        iterative = lsq_positions_pieces(n, src, dst, meas, roots)
     for root in first.tolist():
         want, reached = lsq_positions(n, src, dst, meas, root)
         piece = label == label[root]
         assert reached[piece].all()
-        assert_allclose(got[piece], want[piece], atol=1e-8)
+        assert_allclose(direct[piece], want[piece], atol=1e-9)
+        assert_allclose(iterative[piece], want[piece], atol=1e-8)
 
 
 def test_close_pairs_are_the_kd_tree_pairs_for_a_spaced_map():
@@ -66,14 +73,13 @@ def test_close_pairs_are_the_kd_tree_pairs_for_a_spaced_map():
 
 
 def test_direct_factorisation_when_conjugate_gradients_give_up(monkeypatch):
-    import fleetform.localize._frame as frame
-
     p = random_fleet(80, rng=2)
     close = cKDTree(p).query_pairs(3.0, output_type="ndarray")
     src = np.concatenate([close[:, 0], close[:, 1]]).astype(np.int64)
     dst = np.concatenate([close[:, 1], close[:, 0]]).astype(np.int64)
     meas = p[dst] - p[src] + np.random.default_rng(1).normal(0.0, 0.1, (src.shape[0], 2))
     roots = np.array([0], dtype=np.int64)
+    monkeypatch.setattr(frame, "_CG_MIN_ROBOTS", 0)
     by_cg = lsq_positions_pieces(80, src, dst, meas, roots)
     monkeypatch.setattr(frame, "_CG_MAXITER", 1)
     by_lu = lsq_positions_pieces(80, src, dst, meas, roots)

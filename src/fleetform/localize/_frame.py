@@ -27,6 +27,7 @@ IntArray = NDArray[np.int64]
 # for a direct factorisation.
 _CG_RTOL = 1e-12
 _CG_MAXITER = 150
+_CG_MIN_ROBOTS = 500
 
 
 def chain_positions(
@@ -149,14 +150,20 @@ def lsq_positions_pieces(
     # factorisation fills in (0.7 s for 3,000 robots, more beyond) while conjugate gradients
     # converge in tens of steps on such a well-mixed graph. A right one is a planar mesh: the
     # factorisation is fast (0.09 s for 10,000) and CG slow. Try CG briefly, then factorise.
-    jacobi = sp.diags(1.0 / Lk.diagonal())
+    # (Below _CG_MIN_ROBOTS even a dense factorisation is quick, and CG's steps cost more.)
+    solved = False
     sol = np.zeros_like(b)
-    for j in range(2):
-        x, info = cg(Lk, b[:, j], rtol=_CG_RTOL, atol=0.0, M=jacobi, maxiter=_CG_MAXITER)
-        if info != 0:
-            lu = splu(Lk.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-            sol = np.asarray(lu.solve(b), dtype=np.float64)
-            break
-        sol[:, j] = x
+    if keep.shape[0] >= _CG_MIN_ROBOTS:
+        jacobi = sp.diags(1.0 / Lk.diagonal())
+        for j in range(2):
+            x, info = cg(Lk, b[:, j], rtol=_CG_RTOL, atol=0.0, M=jacobi, maxiter=_CG_MAXITER)
+            if info != 0:
+                break
+            sol[:, j] = x
+        else:
+            solved = True
+    if not solved:
+        lu = splu(Lk.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        sol = np.asarray(lu.solve(b), dtype=np.float64)
     pos[keep] = sol.reshape(-1, 2)
     return pos
