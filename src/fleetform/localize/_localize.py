@@ -282,6 +282,7 @@ def localize(
 
     used = identification
     cache: _MapCache = {}
+    memo: _CostMemo = {}
     eq9 = eq9_candidates(X, owner, epsilon) if X.shape[0] >= 2 else None
     det_pairs = np.zeros((0, 2), dtype=np.int64)
     ambiguous_det = np.zeros(X.shape[0], dtype=bool)
@@ -300,7 +301,7 @@ def localize(
         det_pairs = paper_pairs(eq9[0], owner)
         if identification == "auto":
             used = "paper"
-            if not _verified(X, owner, n, det_pairs, epsilon, sensing_range, cache):
+            if not _verified(X, owner, n, det_pairs, epsilon, sensing_range, cache, memo):
                 used = "consistent"
     if not searched and eq9 is not None and used in ("consistent", "search"):
         used = "consistent"
@@ -311,7 +312,7 @@ def localize(
     disagreements = 0
     doubtful = np.zeros(n, dtype=bool)  # robots of pairs that disagree with the map
     if det_pairs.shape[0]:
-        (bad, _), rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)
+        (bad, _), rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
         disagreements = int(bad)
         if bad:
             doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
@@ -319,7 +320,7 @@ def localize(
     # (the search has already left out whatever differs between the identifications it found).
     if not searched and (used != "paper" or identification == "auto"):
         cand = eq9[0] if eq9 is not None else np.zeros((0, 1), dtype=np.int64)
-        amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache)
+        amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache, memo)
         ambiguous_det[det_pairs[amb].ravel()] = True
         det_pairs = det_pairs[~amb]
 
@@ -448,6 +449,8 @@ def localize(
 
 
 _MapCache = dict[bytes, tuple[FloatArray, IntArray, FloatArray]]
+# ``_map_cost`` results of pair sets within one ``localize`` call (epsilon and range fixed there).
+_CostMemo = dict[bytes, tuple[tuple[int, float], FloatArray]]
 
 
 def _identify_by_search(
@@ -590,6 +593,7 @@ def _verified(
     epsilon: float,
     sensing_range: float | None,
     cache: _MapCache | None = None,
+    memo: _CostMemo | None = None,
 ) -> bool:
     """Whether an identification is fully consistent with its own least-squares map."""
     if n < 2:
@@ -599,15 +603,9 @@ def _verified(
     pos, label, res = _pair_positions(n, X, owner, det_pairs, cache)
     if res.max() > epsilon or int(label.max()) != 0:
         return False
-    if sensing_range is None:
-        return True
-    close = _close_pairs(pos, max(sensing_range - epsilon, 0.0), _most_detections(owner))
-    if close.shape[0] == 0:
-        return True
-    paired = np.sort(owner[det_pairs], axis=1)
-    have = set((paired[:, 0] * n + paired[:, 1]).tolist())
-    want = np.sort(close, axis=1)
-    return all(k in have for k in (want[:, 0] * n + want[:, 1]).tolist())
+    # Every detection is paired: no misfit and no missing link is exactly ``_map_cost``'s bad == 0.
+    (bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
+    return bad == 0
 
 
 def _most_detections(owner: IntArray) -> int:
@@ -692,6 +690,7 @@ def _map_cost(
     epsilon: float,
     sensing_range: float | None,
     cache: _MapCache | None = None,
+    memo: _CostMemo | None = None,
 ) -> tuple[tuple[int, float], FloatArray]:
     """How badly an identification disagrees with its own least-squares map.
 
@@ -703,6 +702,24 @@ def _map_cost(
     """
     if pairs.shape[0] == 0:
         return (0, 0.0), np.zeros(0)
+    key = np.ascontiguousarray(pairs, dtype=np.int64).tobytes()
+    if memo is not None and key in memo:
+        return memo[key]
+    out = _map_cost_of(n, X, owner, pairs, epsilon, sensing_range, cache)
+    if memo is not None:
+        memo[key] = out
+    return out
+
+
+def _map_cost_of(
+    n: int,
+    X: FloatArray,
+    owner: IntArray,
+    pairs: IntArray,
+    epsilon: float,
+    sensing_range: float | None,
+    cache: _MapCache | None,
+) -> tuple[tuple[int, float], FloatArray]:
     pos, label, res = _pair_positions(n, X, owner, pairs, cache)
     bad = int((res > epsilon).sum())
     rank = res.copy()
@@ -842,6 +859,7 @@ def _ambiguous(
     epsilon: float,
     sensing_range: float | None,
     cache: _MapCache | None = None,
+    memo: _CostMemo | None = None,
 ) -> NDArray[np.bool_]:
     """Pairs (mask) that a crosswise swap turns into another identification just as consistent.
 
@@ -859,7 +877,7 @@ def _ambiguous(
     n_det = X.shape[0]
     if n_pairs < 2 or cand.shape[0] == 0:
         return amb
-    cost, _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache)
+    cost, _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
     if cost[0] != 0:
         return amb
     rp = np.sort(owner[det_pairs], axis=1)
