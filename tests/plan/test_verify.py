@@ -113,6 +113,33 @@ def test_min_clearance_is_exact_for_staggered_schedules(n, seed):
     assert sampled - d < 0.05
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(65, 220),
+    seed=st.integers(0, 2**31 - 1),
+    staggered=st.booleans(),
+)
+def test_min_clearance_equals_all_pairs_with_speeds_over_many_octaves(n, seed, staggered):
+    # Past 64 members the search slices time per speed class; path lengths here span e^-6 to
+    # e^4 metres and a tenth of the members stand still, so every class and their nesting is used.
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(0, 3 * math.sqrt(n), (n, 2))
+    heading = rng.normal(size=(n, 2))
+    length = np.exp(rng.uniform(-6, 4, n)) * (rng.random(n) > 0.1)
+    goals = starts + heading / np.linalg.norm(heading, axis=1)[:, None] * length[:, None]
+    if staggered:
+        t0 = rng.uniform(0, 5, n)
+        t1 = t0 + rng.uniform(0.5, 10, n)
+    else:
+        t0, t1 = np.zeros(n), np.ones(n)
+    d, (i, j), _ = min_clearance(starts, goals, t0, t1)
+    a, b = np.triu_indices(n, 1)
+    every, _ = pair_min_distance(starts, goals, t0, t1, a, b)
+    assert d == pytest.approx(every.min(), rel=1e-12, abs=1e-12)
+    dd, _ = pair_min_distance(starts, goals, t0, t1, np.array([i]), np.array([j]))
+    assert dd[0] == pytest.approx(d, rel=1e-12, abs=1e-12)
+
+
 def test_head_on_pair_is_caught_mid_motion():
     starts = np.array([[0.0, 0.0], [10.0, 0.05]])
     goals = np.array([[10.0, 0.0], [0.0, 0.05]])

@@ -32,7 +32,9 @@ _SMALL = 64  # below this many segments or robots, all pairs are tested directly
 _MAX_SLICES = 4096
 # Time slices are as long as lets two robots close this many times the first bound (fewer, wider
 # searches: a k-d tree per slice costs more than the extra candidate pairs).
-_SLICE_CLOSING = 2.0
+_SLICE_CLOSING = 4.0
+# Speed classes of `min_clearance`, each twice as slow as the one before.
+_SPEED_CLASSES = 6
 
 
 @lru_cache(maxsize=128)
@@ -484,11 +486,19 @@ def min_clearance(
         return math.inf, (-1, -1), 0.0
     synchronised = bool(np.all(t0 == t0[0]) and np.all(t1 == t1[0]))
 
+    sx, sy = np.ascontiguousarray(starts[:, 0]), np.ascontiguousarray(starts[:, 1])
+    wx = np.ascontiguousarray(goals[:, 0]) - sx
+    wy = np.ascontiguousarray(goals[:, 1]) - sy
+
     def exact(i: IntArray, j: IntArray) -> tuple[FloatArray, FloatArray]:
         if synchronised:
-            # One schedule for all: the relative motion is a single linear piece.
-            d, u = _segment_origin_distance(starts[i] - starts[j], goals[i] - goals[j])
-            return d, t0[0] + u * (t1[0] - t0[0])
+            # One schedule for all: the relative motion is a single linear piece, s + u w with
+            # u in [0, 1]; its distance to the origin is least at u = -(s . w) / (w . w).
+            dsx, dsy, dwx, dwy = sx[i] - sx[j], sy[i] - sy[j], wx[i] - wx[j], wy[i] - wy[j]
+            den = dwx * dwx + dwy * dwy
+            num = -(dsx * dwx + dsy * dwy)
+            u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
+            return np.hypot(dsx + u * dwx, dsy + u * dwy), t0[0] + u * (t1[0] - t0[0])
         return pair_min_distance(starts, goals, t0, t1, i, j)
 
     if n <= _SMALL:
@@ -508,23 +518,59 @@ def min_clearance(
     vmax = float(speed.max(initial=0.0))
     if vmax == 0.0 or t_end <= 0.0:
         return best, best_pair, best_t
-    # Each slice lets two robots close at most 2 * vmax * (half a slice) = vmax * slice length.
-    k = int(min(max(math.ceil(vmax * t_end / (_SLICE_CLOSING * max(best, 1e-9))), 1), _MAX_SLICES))
-    closing = vmax * t_end / k
-    for t in (np.arange(k) + 0.5) * (t_end / k):
-        # Candidates: pairs that could come within the best distance found so far in this slice.
-        # Unbalanced, uncompacted trees build about twice as fast and query as fast here.
-        tree = cKDTree(
-            _positions(starts, goals, t0, t1, t), balanced_tree=False, compact_nodes=False
-        )
-        pairs = tree.query_pairs((best + closing) * (1 + 1e-9), output_type="ndarray")
-        if pairs.size == 0:
-            continue
-        d, tm = exact(pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp))
-        m = int(np.argmin(d))
-        if d[m] < best:
-            best, best_t = float(d[m]), float(tm[m])
-            best_pair = (int(min(pairs[m])), int(max(pairs[m])))
+    # Speed classes: class c holds members with speed in (vmax / 2^(c+1), vmax / 2^c] (the last
+    # class everything slower, standing members too) and cuts time into slices 2^c times longer
+    # than class 0's, so every member moves at most `closing` per slice of its own class and stays
+    # within closing / 2 of where it is at the slice's middle. Slices nest: a slice of a slower
+    # class holds whole slices of the faster ones. Two members within `best` at some time within
+    # a slice of the faster one's class are then within best + closing at those middles. A pair
+    # is looked for in the faster member's slices only, so slow members are indexed rarely:
+    # the work follows each member's own path length, not the fastest member's.
+    classes = _SPEED_CLASSES
+    span = vmax * t_end
+    k0 = min(max(math.ceil(span / (_SLICE_CLOSING * max(best, 1e-9))), 1), _MAX_SLICES)
+    step = 1 << (classes - 1)
+    k0 = -(-k0 // step) * step
+    closing = span / k0
+    with np.errstate(divide="ignore"):
+        level = np.floor(np.log2(vmax / speed))
+    level = np.minimum(np.nan_to_num(level, nan=classes - 1, posinf=classes - 1), classes - 1)
+    members = [np.flatnonzero(level == c) for c in range(classes)]
+    trees: list[cKDTree | None] = [None] * classes
+    for s0 in range(k0):
+        fresh = [c for c in range(classes) if s0 % (1 << c) == 0 and members[c].size]
+        for c in fresh:
+            slices = k0 >> c
+            t = ((s0 >> c) + 0.5) * (t_end / slices)
+            idx = members[c]
+            # Unbalanced, uncompacted trees build about twice as fast and query as fast here.
+            trees[c] = cKDTree(
+                _positions(starts[idx], goals[idx], t0[idx], t1[idx], t),
+                balanced_tree=False,
+                compact_nodes=False,
+            )
+        for c in fresh:
+            tree = trees[c]
+            assert tree is not None
+            reach = (best + closing) * (1 + 1e-9)
+            found = [tree.query_pairs(reach, output_type="ndarray")]
+            left = [members[c][found[0][:, 0]]]
+            right = [members[c][found[0][:, 1]]]
+            for slower in range(c + 1, classes):
+                other = trees[slower]
+                if other is None:
+                    continue
+                m = tree.sparse_distance_matrix(other, reach, output_type="ndarray")
+                left.append(members[c][m["i"]])
+                right.append(members[slower][m["j"]])
+            i, j = np.concatenate(left).astype(np.intp), np.concatenate(right).astype(np.intp)
+            if i.size == 0:
+                continue
+            d, tm = exact(i, j)
+            k = int(np.argmin(d))
+            if d[k] < best:
+                best, best_t = float(d[k]), float(tm[k])
+                best_pair = (int(min(i[k], j[k])), int(max(i[k], j[k])))
     return best, best_pair, best_t
 
 
