@@ -55,12 +55,17 @@ def _verify_only(p: np.ndarray, goals: np.ndarray, z: np.ndarray) -> None:
     min_clearance(p, goals, z, z + 1.0)
 
 
-def timed(fn, repeat: int = 1):
-    best, out = math.inf, None
+def timed(fn, repeat: int = 1, cpu: list | None = None):
+    """Best wall-clock seconds of ``repeat`` calls and the last result; the best process (CPU)
+    seconds are appended to ``cpu`` when given (less disturbed by other jobs on the machine)."""
+    best, best_cpu, out = math.inf, math.inf, None
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t)
+        best_cpu = min(best_cpu, time.process_time() - c)
+    if cpu is not None:
+        cpu.append(best_cpu)
     return best, out
 
 
@@ -91,6 +96,7 @@ def main() -> None:
     rows: list[tuple] = []
     printed = 0
     fast_times: dict[int, float] = {}
+    fast_cpu: dict[int, float] = {}
     for n in args.sizes:
         rng = np.random.default_rng(args.seed + n)
         p = grid_fleet(n, rng)
@@ -105,8 +111,10 @@ def main() -> None:
             rows.append((n, "scipy LSA (assign only)", t_lsa, 1.0, None, None))
         else:
             t_lsa = math.nan
-        t_fast, a = timed(partial(assign_fast, p, slots), 3 if n <= 20000 else 1)
+        cpu: list[float] = []
+        t_fast, a = timed(partial(assign_fast, p, slots), 3 if n <= 20000 else 1, cpu)
         fast_times[n] = t_fast
+        fast_cpu[n] = cpu[0]
         total = float(np.hypot(*(p - slots[a]).T).sum())
         rows.append(
             (
@@ -145,6 +153,8 @@ def main() -> None:
         z = np.zeros(n)
         t_ver, _ = timed(partial(_verify_only, p, slots[a], z))
         rows.append((n, "verification alone (fast plan)", t_ver, None, None, None))
+        t_cross, _ = timed(partial(crossing_pairs, p, slots[a]))
+        rows.append((n, "  of which crossings", t_cross, None, None, None))
         for row in rows[printed:]:
             print_row(*row)
         printed = len(rows)
@@ -152,6 +162,9 @@ def main() -> None:
     if 10000 in fast_times and 100000 in fast_times:
         print(
             f"\nfast(100,000) / fast(10,000) = {fast_times[100000] / fast_times[10000]:.2f} "
+            f"wall-clock ({fast_times[100000]:.2f} s / {fast_times[10000]:.3f} s), "
+            f"{fast_cpu[100000] / fast_cpu[10000]:.2f} process time "
+            f"({fast_cpu[100000]:.2f} s / {fast_cpu[10000]:.3f} s) "
             "(target <= 15; n log n gives ~12.5)"
         )
 
