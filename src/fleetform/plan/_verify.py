@@ -31,8 +31,10 @@ IntArray = NDArray[np.intp]
 _SMALL = 64  # below this many segments or robots, all pairs are tested directly
 _MAX_SLICES = 4096
 # Time slices are as long as lets two robots close this many times the first bound (fewer, wider
-# searches: a k-d tree per slice costs more than the extra candidate pairs).
-_SLICE_CLOSING = 4.0
+# searches: a k-d tree per slice costs more than the extra candidate pairs). Synchronized
+# schedules have the cheaper exact pair test (one linear piece), so they afford wider slices.
+_SLICE_CLOSING = 2.0
+_SLICE_CLOSING_SYNCHRONISED = 4.0
 # Speed classes of `min_clearance`, each twice as slow as the one before.
 _SPEED_CLASSES = 6
 
@@ -528,7 +530,8 @@ def min_clearance(
     # the work follows each member's own path length, not the fastest member's.
     classes = _SPEED_CLASSES
     span = vmax * t_end
-    k0 = min(max(math.ceil(span / (_SLICE_CLOSING * max(best, 1e-9))), 1), _MAX_SLICES)
+    factor = _SLICE_CLOSING_SYNCHRONISED if synchronised else _SLICE_CLOSING
+    k0 = min(max(math.ceil(span / (factor * max(best, 1e-9))), 1), _MAX_SLICES)
     step = 1 << (classes - 1)
     k0 = -(-k0 // step) * step
     closing = span / k0
