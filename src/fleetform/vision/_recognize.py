@@ -23,6 +23,7 @@ so a pair is skipped only when it provably cannot change a decision.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 from dataclasses import dataclass, replace
@@ -408,6 +409,7 @@ class Recognizer:
         free: NDArray[np.int64],
         ki: NDArray[np.int64],
         ni: NDArray[np.int64],
+        group: NDArray[np.int64] | None = None,
     ) -> NDArray[np.float64]:
         """First upper bound on the correlation a of each (group, mask) pair, all pairs at once.
 
@@ -422,10 +424,27 @@ class Recognizer:
         members : (P, 3) tuple indices of each pair's group, padded with -1
         origin : (P, 2) the group box's top-left corner (x, y), pixels
         free : (P, 2) the free range (box width - f's width, box height - f's height)
+        group : (P,) optional, each pair's group (pairs with the same members, origin and free
+            range): the group's pixels in the stretched cells depend on the group and f's
+            dimensions alone, so they are gathered once per distinct (group, width, height)
+            (masks of several orientations often share their dimensions at a scale).
 
         Returns (P,) floats.
         """
         import cv2
+
+        n_pairs = len(ki)
+        inv: NDArray[np.int64] | None = None
+        if group is not None and n_pairs > 1:
+            iw, ih = self.mbase.image_size
+            dims = self._htab[ki, ni] * (iw + 2) + self._wtab[ki, ni]
+            _, first, inv = np.unique(
+                group * ((ih + 2) * (iw + 2)) + dims, return_index=True, return_inverse=True
+            )
+            members, origin, free = members[first], origin[first], free[first]
+            ki_u, ni_u = ki[first], ni[first]
+        else:
+            ki_u, ni_u = ki, ni
 
         mark = np.zeros(seg.count + 1, dtype=bool)
         mark[members.ravel()] = True  # (-1 marks the last entry, not a tuple)
@@ -445,7 +464,7 @@ class Recognizer:
             flat[j * size : (j + 1) * size] = cv2.integral(one).ravel()
             slot[t] = j * size
         origin = origin - np.array([x0, y0], dtype=np.int64)
-        edges = self._edges[ki, ni]  # (P, 2, 2B)
+        edges = self._edges[ki_u, ni_u]  # (P, 2, 2B)
         nb = CELL_GRID
         rows = edges[:, 0] + origin[:, 1:2].astype(np.int32)
         cols = edges[:, 1] + origin[:, 0:1].astype(np.int32)
@@ -464,7 +483,9 @@ class Recognizer:
         else:
             v += flat.take(at + start[:, 2, None, None])
         inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
-        cover = np.minimum(self._ctab[ki, ni], inside).reshape(len(ki), -1).sum(axis=1)
+        if inv is not None:
+            inside = inside[inv.ravel()]
+        cover = np.minimum(self._ctab[ki, ni], inside).reshape(n_pairs, -1).sum(axis=1)
         return np.asarray(cover, dtype=np.float64)
 
     def _tight_bound(
@@ -719,7 +740,7 @@ class Recognizer:
         ni = idx[gi, ki]
         dh, dw = self._htab[ki, ni], self._wtab[ki, ni]
         spare = np.stack([boxes[gi, 2] - dw, boxes[gi, 3] - dh], axis=1)
-        cell = self._cell_bound(seg, mem[gi], boxes[gi, :2], spare, ki, ni)
+        cell = self._cell_bound(seg, mem[gi], boxes[gi, :2], spare, ki, ni, gi)
         b = btab[gi, ki]
         c = counts[gi]
         a_ub = np.minimum(cell, np.minimum(b, c))
@@ -851,10 +872,17 @@ def _group_mask(
 def _best_overlap(g: NDArray[np.int64], f: NDArray[np.int64]) -> int:
     """max over shifts y of sum_r min(f[r], g[r + y]): the pixel counts' bound in one direction."""
     n = g.size - f.size + 1
-    if n <= 4:  # the usual case in the direction the scale rule fits tightly
-        return max(int(np.minimum(g[y : y + f.size], f).sum()) for y in range(n))
-    win = np.lib.stride_tricks.as_strided(g, (n, f.size), (g.strides[0], g.strides[0]))
-    return int(np.minimum(win, f).sum(axis=1).max())
+    if n == 1:  # the usual case in the direction the scale rule fits tightly
+        return int(np.minimum(g, f).sum())
+    return int(np.minimum(g[_windows(n, f.size)], f).sum(axis=1).max())
+
+
+@functools.lru_cache(maxsize=4096)
+def _windows(n: int, m: int) -> NDArray[np.intp]:
+    """(n, m) indices of the n windows of length m of a vector (row y: y, y + 1, ..., y + m - 1)."""
+    out = np.arange(n, dtype=np.intp)[:, None] + np.arange(m, dtype=np.intp)[None, :]
+    out.flags.writeable = False
+    return out
 
 
 def _profiles(g8: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
