@@ -293,19 +293,18 @@ def _cores(dt: NDArray[np.float32], persistence: float) -> list[NDArray[np.bool_
     if not levels:
         return []
     flat = dt.ravel()
-    h, w = dt.shape
-    # 16-bit labels (about twice as fast) suffice below 65535 components, as in ``tuples_of``.
-    ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
-    prev: NDArray[np.integer] = np.ones(dt.shape, np.int32)  # level -1: the whole tuple
+    prev = np.ones(dt.shape, np.int32)  # level -1: the whole tuple, one component
     seed_of = np.array(
         [-1, 0], dtype=np.int64
     )  # component of the level below -> its seed (-1: none)
     seeds: list[tuple[int, int] | None] = [None]  # seed -> (level, component), None: the tuple
     leaf = [True]
-    labs: dict[int, NDArray[np.integer]] = {}
+    labs: dict[int, NDArray[np.int32]] = {}
     for j, t in enumerate(levels):
-        n, lab_any = cv2.connectedComponents((dt > t).view(np.uint8), connectivity=8, ltype=ltype)
-        lab = np.asarray(lab_any)
+        n, lab_any = cv2.connectedComponents(
+            (dt > t).view(np.uint8), connectivity=8, ltype=cv2.CV_32S
+        )
+        lab = np.asarray(lab_any, dtype=np.int32)
         if n <= 1:
             break
         idx = np.flatnonzero(flat >= t + persistence)
