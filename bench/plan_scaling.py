@@ -112,7 +112,7 @@ def main() -> None:
         else:
             t_lsa = math.nan
         cpu: list[float] = []
-        t_fast, a = timed(partial(assign_fast, p, slots), 3 if n <= 20000 else 1, cpu)
+        t_fast, a = timed(partial(assign_fast, p, slots), 3, cpu)
         fast_times[n] = t_fast
         fast_cpu[n] = cpu[0]
         total = float(np.hypot(*(p - slots[a]).T).sum())
