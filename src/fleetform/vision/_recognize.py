@@ -658,8 +658,8 @@ class Recognizer:
             seg2 = tuples_of(residual, self.params, split_cache=seg.split_cache)
             # A second round can only change anything where the residual has tuples the first round
             # did not have (opening is idempotent: untouched tuples stay exactly as they were).
-            old = {tuple(int(v) for v in row) for row in seg.stats}
-            if any(tuple(int(v) for v in row) not in old for row in seg2.stats):
+            old = set(map(tuple, seg.stats.tolist()))
+            if any(row not in old for row in map(tuple, seg2.stats.tolist())):
                 found += self._pass(
                     seg2, method, prune, None, list(found), self.params.explain_threshold
                 )

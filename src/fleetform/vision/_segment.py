@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -215,8 +216,7 @@ def split_merged(
     out_ids = [ids]
     parts: list[tuple[int, ...]] = [(int(i),) for i in ids.tolist()]
     nxt = next_label
-    for k in range(stats.shape[0]):
-        x, y, bw, bh, area = (int(v) for v in stats[k])
+    for k, (x, y, bw, bh, area) in enumerate(stats.tolist()):
         # Cheap tests first: a blob filling most of its box, or thin everywhere, cannot split.
         if area < 2 * min_area or bw < 4 or bh < 4 or area >= SPLIT_EXTENT * bw * bh:
             continue
@@ -386,11 +386,7 @@ def tuple_groups(
     x0, y0 = st[:m, 0], st[:m, 1]
     x1, y1 = x0 + st[:m, 2], y0 + st[:m, 3]
     area = st[:m, 4].astype(np.float64)
-    combos = [
-        np.array(list(itertools.combinations(range(m), size)), dtype=np.int64).reshape(-1, size)
-        for size in (3, 2)
-    ]
-    mem = [c for c in combos if c.size]
+    mem = [c for c in (_combinations(m, 3), _combinations(m, 2)) if c.size]
     overlap = seg.overlaps()
     if overlap is not None:  # a merged tuple and its own pieces never share a group
         ov = overlap[:m, :m]
@@ -445,6 +441,14 @@ def tuple_groups(
                     c[sel].tolist(), boxes[sel].astype(np.int64).tolist(), strict=True
                 )
             )
+    return out
+
+
+@functools.lru_cache(maxsize=256)
+def _combinations(m: int, size: int) -> NDArray[np.int64]:
+    """All ``size``-subsets of range(m) in itertools' order, as a read-only (C, size) array."""
+    out = np.array(list(itertools.combinations(range(m), size)), dtype=np.int64).reshape(-1, size)
+    out.flags.writeable = False
     return out
 
 
