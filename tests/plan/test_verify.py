@@ -140,6 +140,31 @@ def test_min_clearance_equals_all_pairs_with_speeds_over_many_octaves(n, seed, s
     assert dd[0] == pytest.approx(d, rel=1e-12, abs=1e-12)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(65, 200),
+    seed=st.integers(0, 2**31 - 1),
+    angle=st.floats(-3.0, 3.0),
+    scale=st.floats(0.3, 3.0),
+    wobble=st.floats(0.0, 1.0),
+)
+def test_min_clearance_equals_all_pairs_for_a_fleet_moving_as_one_flow(
+    n, seed, angle, scale, wobble
+):
+    # A rotated, scaled, shifted fleet plus small own motions: the search runs in coordinates
+    # that flow with it (when the flow stays far from singular), and must stay exact.
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(0, 1.5 * math.sqrt(n), (n, 2))
+    c, s = math.cos(angle), math.sin(angle)
+    goals = starts @ (scale * np.array([[c, s], [-s, c]])) + [30.0, -12.0]
+    goals += rng.normal(scale=wobble, size=(n, 2))
+    z = np.zeros(n)
+    d, _, _ = min_clearance(starts, goals, z, z + 7.0)
+    a, b = np.triu_indices(n, 1)
+    every, _ = pair_min_distance(starts, goals, z, z + 7.0, a, b)
+    assert d == pytest.approx(every.min(), rel=1e-12, abs=1e-12)
+
+
 def test_head_on_pair_is_caught_mid_motion():
     starts = np.array([[0.0, 0.0], [10.0, 0.05]])
     goals = np.array([[10.0, 0.0], [0.0, 0.05]])

@@ -37,6 +37,10 @@ _SLICE_CLOSING = 2.0
 _SLICE_CLOSING_SYNCHRONISED = 4.0
 # Speed classes of `min_clearance`, each twice as slow as the one before.
 _SPEED_CLASSES = 6
+# A flowing frame (`_comoving_frame`) is used only when its flow keeps singular values above this
+# and its residual paths (scaled by 1 / sigma^3) total less than this fraction of the paths.
+_FRAME_MIN_SIGMA = 0.25
+_FRAME_GAIN = 0.5
 
 
 @lru_cache(maxsize=128)
@@ -476,6 +480,35 @@ def pair_min_distance(
     return best, best_t
 
 
+def _comoving_frame(
+    starts: FloatArray, goals: FloatArray
+) -> tuple[FloatArray, FloatArray, float] | None:
+    """An affine flow for synchronized straight motion, when searching along it is cheaper.
+
+    Fits goals - starts = starts B^T + c + r by least squares. A member's position at progress
+    u in [0, 1] is M(u) s + u c + u r with M(u) = I + u B, so in coordinates y = M(u)^-1 (x - u c)
+    it sits at s + u M(u)^-1 r and moves at most |r| / sigma^2 per unit of u, where sigma bounds
+    the smallest singular value of M(u) from below on [0, 1] (from 65 values of u, less half a
+    step times |B|, as singular values move no faster than the matrix, Weyl); and two members
+    within D of each other in the plane are within D / sigma in y. Returns (B, r, sigma), or None
+    when M(u) comes near singular or the residual motion is not much less than the motion.
+    """
+    w = goals - starts
+    design = np.column_stack([starts, np.ones(len(starts))])
+    coef, *_ = np.linalg.lstsq(design, w, rcond=None)
+    flow = coef[:2].T
+    rest = w - design @ coef
+    u = np.linspace(0.0, 1.0, 65)
+    m = np.eye(2)[None] + u[:, None, None] * flow[None]
+    sigma = float(np.linalg.svd(m, compute_uv=False)[:, -1].min())
+    sigma -= 0.5 * (u[1] - u[0]) * float(np.linalg.norm(flow, 2))
+    if not sigma >= _FRAME_MIN_SIGMA:
+        return None
+    if np.hypot(*rest.T).sum() / sigma**3 >= _FRAME_GAIN * np.hypot(*w.T).sum():
+        return None
+    return np.asarray(flow, dtype=np.float64), np.asarray(rest, dtype=np.float64), sigma
+
+
 def min_clearance(
     starts: FloatArray, goals: FloatArray, t0: FloatArray, t1: FloatArray
 ) -> tuple[float, tuple[int, int], float]:
@@ -520,6 +553,23 @@ def min_clearance(
     vmax = float(speed.max(initial=0.0))
     if vmax == 0.0 or t_end <= 0.0:
         return best, best_pair, best_t
+    # A synchronized fleet that moves mostly as one affine flow (a rotation, a scaling, a
+    # translation) is searched in coordinates that flow with it (`_comoving_frame`): there the
+    # members move only by what the flow does not explain.
+    frame = _comoving_frame(starts, goals) if synchronised else None
+    sigma = 1.0
+    if frame is not None:
+        flow, rest, sigma = frame
+        speed = np.hypot(*rest.T) / (sigma * sigma * float(dur[0]))
+        vmax = float(speed.max(initial=0.0))
+
+    def where(idx: IntArray, t: float) -> FloatArray:
+        if frame is None:
+            return _positions(starts[idx], goals[idx], t0[idx], t1[idx], t)
+        u = min(max((t - float(t0[0])) / float(dur[0]), 0.0), 1.0)
+        back = np.linalg.inv(np.eye(2) + u * flow)
+        return starts[idx] + u * (rest[idx] @ back.T)
+
     # Speed classes: class c holds members with speed in (vmax / 2^(c+1), vmax / 2^c] (the last
     # class everything slower, standing members too) and cuts time into slices 2^c times longer
     # than class 0's, so every member moves at most `closing` per slice of its own class and stays
@@ -528,14 +578,14 @@ def min_clearance(
     # a slice of the faster one's class are then within best + closing at those middles. A pair
     # is looked for in the faster member's slices only, so slow members are indexed rarely:
     # the work follows each member's own path length, not the fastest member's.
-    classes = _SPEED_CLASSES
+    classes = _SPEED_CLASSES if vmax > 0.0 else 1
     span = vmax * t_end
     factor = _SLICE_CLOSING_SYNCHRONISED if synchronised else _SLICE_CLOSING
     k0 = min(max(math.ceil(span / (factor * max(best, 1e-9))), 1), _MAX_SLICES)
     step = 1 << (classes - 1)
     k0 = -(-k0 // step) * step
     closing = span / k0
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         level = np.floor(np.log2(vmax / speed))
     level = np.minimum(np.nan_to_num(level, nan=classes - 1, posinf=classes - 1), classes - 1)
     members = [np.flatnonzero(level == c) for c in range(classes)]
@@ -547,15 +597,12 @@ def min_clearance(
             t = ((s0 >> c) + 0.5) * (t_end / slices)
             idx = members[c]
             # Unbalanced, uncompacted trees build about twice as fast and query as fast here.
-            trees[c] = cKDTree(
-                _positions(starts[idx], goals[idx], t0[idx], t1[idx], t),
-                balanced_tree=False,
-                compact_nodes=False,
-            )
+            trees[c] = cKDTree(where(idx, t), balanced_tree=False, compact_nodes=False)
         for c in fresh:
             tree = trees[c]
             assert tree is not None
-            reach = (best + closing) * (1 + 1e-9)
+            # Within `best` in the plane is within best / sigma in a flowing frame.
+            reach = (best / sigma + closing) * (1 + 1e-9)
             found = [tree.query_pairs(reach, output_type="ndarray")]
             left = [members[c][found[0][:, 0]]]
             right = [members[c][found[0][:, 1]]]
