@@ -495,6 +495,7 @@ class Recognizer:
         n: int,
         profiles: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
         needed: float = 0.0,
+        grown_cache: dict[tuple[int, int], NDArray[np.uint8]] | None = None,
     ) -> float:
         """Second, tighter upper bound on the correlation a of mask ``k`` at scale index ``n``
         placed in the group image ``g8`` (one pair).
@@ -502,7 +503,8 @@ class Recognizer:
         The least of: the best over vertical placements of the row pixel counts (each row of f
         covers at most min(its count, the group row's count)), the same for columns, and the
         pixels of f on the group dilated by the free range (a pixel of f can only ever cover
-        group pixels inside that range).
+        group pixels inside that range). ``grown_cache`` keeps the group's dilations by free
+        range (masks of several orientations often share their dimensions at a scale).
         """
         import cv2
 
@@ -513,17 +515,21 @@ class Recognizer:
         gr, gc = profiles if profiles is not None else _profiles(g8)
         bound = min(_best_overlap(gr, fr), _best_overlap(gc, fc))
         if ny * nx > 1 and bound >= needed:  # (below ``needed`` the pair is dropped anyway)
-            grown = np.asarray(
-                cv2.dilate(
-                    g8,
-                    np.ones((ny, nx), np.uint8),
-                    anchor=(0, 0),
-                    borderType=cv2.BORDER_CONSTANT,
-                    borderValue=0,
-                ),
-                dtype=np.uint8,
-            )
-            bound = min(bound, int(np.count_nonzero(f & grown[:dh, :dw])))
+            grown = None if grown_cache is None else grown_cache.get((ny, nx))
+            if grown is None:
+                grown = np.asarray(
+                    cv2.dilate(
+                        g8,
+                        np.ones((ny, nx), np.uint8),
+                        anchor=(0, 0),
+                        borderType=cv2.BORDER_CONSTANT,
+                        borderValue=0,
+                    ),
+                    dtype=np.uint8,
+                )[:dh, :dw]
+                if grown_cache is not None:
+                    grown_cache[(ny, nx)] = grown
+            bound = min(bound, int(np.count_nonzero(f & grown)))
         return float(bound)
 
     def _correlate(
@@ -770,6 +776,7 @@ class Recognizer:
         out: list[tuple[TupleGroup, _Match]] = []
         free: dict[int, int] = {}  # group -> len(taken) when last found free of conflicts
         profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        dilated: dict[int, dict[tuple[int, int], NDArray[np.uint8]]] = {}
         off_centre: set[int] = set()
         while heap:
             neg, g, k, level, n, m = heapq.heappop(heap)
@@ -789,11 +796,14 @@ class Recognizer:
                 if prof is None:
                     imgs[g] = _group_mask(seg, groups[g], lut)
                     prof = profiles[g] = _profiles(imgs[g])
+                    dilated[g] = {}
                 spots = (len(prof[0]) - self._htab[k, n] + 1) * (
                     len(prof[1]) - self._wtab[k, n] + 1
                 )
                 if spots > 2:  # else the exact correlation costs no more than the bound
-                    a2 = self._tight_bound(imgs[g], k, n, prof, self._needed(bb, cc, min_score))
+                    a2 = self._tight_bound(
+                        imgs[g], k, n, prof, self._needed(bb, cc, min_score), dilated[g]
+                    )
                     key2 = self._rank_bound_one(a2, bb, cc, min_score)
                     if key2 is not None:
                         heapq.heappush(heap, (-key2, g, k, 2, n, None))
