@@ -247,8 +247,9 @@ class Recognizer:
         self, boxes: NDArray[np.int64], counts: NDArray[np.float64], min_score: float = 0.0
     ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.float64]]:
         """``pair_bound`` with, per (group, mask), the scale index of the scale rule and b."""
-        gw = np.clip(boxes[:, 2], 0, self._nw.shape[1] - 1)
-        gh = np.clip(boxes[:, 3], 0, self._nh.shape[1] - 1)
+        # (np.minimum / np.maximum: np.clip costs more on these small arrays)
+        gw = np.minimum(np.maximum(boxes[:, 2], 0), self._nw.shape[1] - 1)
+        gh = np.minimum(np.maximum(boxes[:, 3], 0), self._nh.shape[1] - 1)
         n = np.minimum(self._nw[:, gw], self._nh[:, gh]).T  # (G, K)
         idx = np.maximum(n - 1, 0)
         kk = self._kk[None, :]
