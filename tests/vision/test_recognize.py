@@ -292,3 +292,51 @@ def test_detections_lie_in_the_centre_part_and_fast_still_decides_as_paper(
         assert dets == rec.recognize(img, "paper")
         off += sum(abs(d.centre[0] - 160) > 80 for d in loose.recognize(img))
     assert off > 0  # the frames do hold such groups
+
+
+def test_shared_bound_work_gives_each_pairs_own_bound(synth_mbase: MBase) -> None:
+    """The fast method's shortcuts change no bound: the first bound gathered once per (group,
+    mask dimensions), each group's dilations kept by free range, and the window indices of the
+    profile bound give exactly the figures computed pair by pair."""
+    from fleetform.vision._recognize import _best_overlap, _group_mask, _profiles
+    from fleetform.vision._segment import tuple_groups, tuples_of
+
+    rec = Recognizer(synth_mbase)
+    rng = np.random.default_rng(5)
+    compared = 0
+    for _ in range(6):
+        binary = np.zeros((240, 320), np.uint8)
+        for _ in range(int(rng.integers(3, 6))):
+            cx, cy = int(rng.integers(100, 220)), int(rng.integers(60, 180))
+            ax = (int(rng.integers(4, 30)), int(rng.integers(4, 25)))
+            cv2.ellipse(binary, (cx, cy), ax, 0, 0, 360, 255, -1)
+        seg = tuples_of(binary, VisionParams(min_tuple_fraction=0.0))
+        groups = tuple_groups(seg, 320, VisionParams(), prune=False)
+        if not groups:
+            continue
+        boxes = np.array([g.box for g in groups], dtype=np.int64)
+        mem = np.array([g.members + (-1,) * (3 - len(g.members)) for g in groups], np.int64)
+        counts = np.append(seg.stats[:, 4], 0)[mem].sum(axis=1).astype(np.float64)
+        ok, idx, _ = rec._pair_table(boxes, counts, 0.0)
+        gi, ki = np.nonzero(ok | (idx >= 0))
+        ni = idx[gi, ki]
+        fits = (rec._wtab[ki, ni] >= 1) & (rec._htab[ki, ni] >= 1)
+        gi, ki, ni = gi[fits], ki[fits], ni[fits]
+        spare = np.stack([boxes[gi, 2] - rec._wtab[ki, ni], boxes[gi, 3] - rec._htab[ki, ni]], 1)
+        args = (seg, mem[gi], boxes[gi, :2], spare, ki, ni)
+        shared = rec._cell_bound(*args, gi)
+        assert np.array_equal(shared, rec._cell_bound(*args))
+        for g in range(len(groups)):
+            g8 = _group_mask(seg, groups[g])
+            prof = _profiles(g8)
+            cache: dict[tuple[int, int], np.ndarray] = {}
+            for k, n in zip(ki[gi == g].tolist(), ni[gi == g].tolist(), strict=True):
+                assert rec._tight_bound(g8, k, n, prof, 0.0, cache) == rec._tight_bound(g8, k, n)
+                f, _, fr, _ = rec._resized_full(k, n)
+                naive = max(
+                    int(np.minimum(prof[0][y : y + fr.size], fr).sum())
+                    for y in range(prof[0].size - fr.size + 1)
+                )
+                assert _best_overlap(prof[0], fr) == naive
+                compared += 1
+    assert compared > 200
