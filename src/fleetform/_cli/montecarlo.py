@@ -124,6 +124,17 @@ def paper_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# The same option on `montecarlo` and `obstacles`.
+_Relocalize = Annotated[
+    bool,
+    typer.Option(
+        "--relocalize/--no-relocalize",
+        help="Among obstacles: observe and localize again before the translation and the "
+        "refill (default) or plan them from dead reckoning.",
+    ),
+]
+
+
 def register(app: typer.Typer) -> None:
     """Add ``montecarlo`` and ``obstacles`` to ``app``."""
 
@@ -176,14 +187,7 @@ def register(app: typer.Typer) -> None:
         method: Annotated[
             str, typer.Option("--method", help="Localization: lsq or chain.")
         ] = "lsq",
-        relocalize: Annotated[
-            bool,
-            typer.Option(
-                "--relocalize/--no-relocalize",
-                help="Among obstacles: observe and localize again before the translation and the "
-                "refill (default) or plan them from dead reckoning.",
-            ),
-        ] = True,
+        relocalize: _Relocalize = True,
         strategy: Annotated[
             str, typer.Option("--strategy", help="Planner assignment strategy.")
         ] = "auto",
@@ -300,14 +304,7 @@ def register(app: typer.Typer) -> None:
         theta_e: Annotated[float | None, typer.Option("--theta-e")] = None,
         closed_loop: Annotated[bool, typer.Option("--closed-loop")] = False,
         method: Annotated[str, typer.Option("--method")] = "lsq",
-        relocalize: Annotated[
-            bool,
-            typer.Option(
-                "--relocalize/--no-relocalize",
-                help="Among obstacles: observe and localize again before the translation and the "
-                "refill (default) or plan them from dead reckoning.",
-            ),
-        ] = True,
+        relocalize: _Relocalize = True,
     ) -> None:
         """One mission among static obstacles, drawn as Fig. 17's six panels (Section 5.1.2).
 

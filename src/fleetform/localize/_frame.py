@@ -75,6 +75,19 @@ def chain_positions(
     return pos, reached
 
 
+def _normal_equations(
+    n: int, src: IntArray, dst: IntArray, meas: FloatArray
+) -> tuple[sp.csc_matrix, FloatArray]:
+    """(A^T A, A^T meas) for the incidence matrix A (E x n) whose row e is p_dst - p_src: the
+    normal equations of the least-squares map, not yet grounded."""
+    n_e = src.shape[0]
+    rows = np.repeat(np.arange(n_e), 2)
+    cols = np.column_stack([dst, src]).ravel()
+    vals = np.tile([1.0, -1.0], n_e)
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(n_e, n))
+    return (A.T @ A).tocsc(), np.asarray(A.T @ meas, dtype=np.float64)
+
+
 def lsq_positions(
     n: int, src: IntArray, dst: IntArray, meas: FloatArray, root: int
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -99,19 +112,12 @@ def lsq_positions(
     inside = reached[src] & reached[dst]
     s, d, m = local[src[inside]], local[dst[inside]], meas[inside]
     n_c = comp.shape[0]
-    n_e = s.shape[0]
-    # Incidence matrix A (E x n_c): row e is p_d - p_s; normal equations A^T A p = A^T m.
-    rows = np.repeat(np.arange(n_e), 2)
-    cols = np.column_stack([d, s]).ravel()
-    vals = np.tile([1.0, -1.0], n_e)
-    A = sp.csr_matrix((vals, (rows, cols)), shape=(n_e, n_c))
-    L = (A.T @ A).tocsc()
-    rhs = A.T @ m
+    L, rhs = _normal_equations(n_c, s, d, m)
     keep = np.flatnonzero(np.arange(n_c) != local[root])
     # The grounded Laplacian is symmetric positive definite: a symmetric fill-reducing order
     # (minimum degree on A^T + A) factorises it ~3x faster than spsolve's default for 10,000 robots.
     lu = splu(L[keep][:, keep].tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-    sol = np.asarray(lu.solve(np.asarray(rhs[keep], dtype=np.float64)), dtype=np.float64)
+    sol = np.asarray(lu.solve(rhs[keep]), dtype=np.float64)
     sol = sol.reshape(-1, 2)
     p = np.zeros((n_c, 2))
     p[keep] = sol
@@ -132,13 +138,7 @@ def lsq_positions_pieces(
     pos = np.zeros((n, 2))
     if src.shape[0] == 0:
         return pos
-    n_e = src.shape[0]
-    rows = np.repeat(np.arange(n_e), 2)
-    cols = np.column_stack([dst, src]).ravel()
-    vals = np.tile([1.0, -1.0], n_e)
-    A = sp.csr_matrix((vals, (rows, cols)), shape=(n_e, n))
-    L = (A.T @ A).tocsc()
-    rhs = np.asarray(A.T @ meas, dtype=np.float64)
+    L, rhs = _normal_equations(n, src, dst, meas)
     grounded = np.zeros(n, dtype=bool)
     grounded[roots] = True
     keep = np.flatnonzero(~grounded)
