@@ -331,11 +331,9 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
         for idx in np.split(involved, cuts):
             if idx.size > _UNCROSS_EXACT_MAX:
                 # Too large for one exact solve: exact solves on windows of it, by midpoint.
-                mid = 0.5 * (starts[idx] + slots[assignment[idx]])
-                for part in _clusters(mid, _FAST_WINDOW):
-                    sub = idx[part]
-                    held = assignment[sub]
-                    assignment[sub] = held[_assign_local(starts[sub], slots[held])]
+                held = assignment[idx]
+                _resolve_windows(starts[idx], slots, held, 0.5 * (starts[idx] + slots[held]))
+                assignment[idx] = held
                 # Pairs split between two windows and still crossing: Lemma 1 swaps, disjoint,
                 # so the total falls this round even if no window could help.
                 inside = pairs[np.isin(pairs[:, 0], idx)]

@@ -52,7 +52,10 @@ def _all_pairs(n: int) -> tuple[IntArray, IntArray]:
 
 
 def _cross(o: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    return (a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0])
+    # Points on the last axis, so that leading axes broadcast (see `_crossings_of`).
+    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+        b[..., 0] - o[..., 0]
+    )
 
 
 def _properly_cross(
@@ -372,18 +375,9 @@ class SegmentIndex:
 def _crossings_of(starts: FloatArray, goals: FloatArray, changed: IntArray, tol: float) -> IntArray:
     """(P, 2) properly crossing pairs (i < j) with a member in ``changed``, each of those segments
     tested against every segment at once (a few changed segments cost less this way than any
-    index). The same test as `_properly_cross`, broadcast over (changed, all)."""
-    a0, a1 = starts[changed], goals[changed]
-    a0x, a0y, a1x, a1y = a0[:, :1], a0[:, 1:], a1[:, :1], a1[:, 1:]
-    b0x, b0y, b1x, b1y = starts[:, 0], starts[:, 1], goals[:, 0], goals[:, 1]
-    bdx, bdy = b1x - b0x, b1y - b0y
-    adx, ady = a1x - a0x, a1y - a0y
-    d1 = bdx * (a0y - b0y) - bdy * (a0x - b0x)
-    d2 = bdx * (a1y - b0y) - bdy * (a1x - b0x)
-    d3 = adx * (b0y - a0y) - ady * (b0x - a0x)
-    d4 = adx * (b1y - a0y) - ady * (b1x - a0x)
-    hit = (((d1 > tol) & (d2 < -tol)) | ((d1 < -tol) & (d2 > tol))) & (
-        ((d3 > tol) & (d4 < -tol)) | ((d3 < -tol) & (d4 > tol))
+    index): `_properly_cross` broadcast over (changed, all)."""
+    hit = _properly_cross(
+        starts[changed][:, None], goals[changed][:, None], starts[None], goals[None], tol
     )
     r, j = np.nonzero(hit)
     i = changed[r]
