@@ -7,6 +7,12 @@ Noise: the paper's, relative positions off by an error uniform in a disc of radi
 (footnote 2), compasses off by up to +-1 degree.
 
 Usage: python bench/localize_accuracy.py [--fleets 1000] [--sizes 3 10 15] [--first-seed 0]
+       [--no-searches]
+
+The first tables use the first search only. The last one runs the whole procedure: while the
+reports leave an identification ambiguous, the robots involved search again from the same spot (up
+to 2 rounds), then one of them steps aside and the fleet searches again (up to 3 rounds); the fleet
+counts as all right when it ends ready with every detection of every robot identified correctly.
 
 Fleet seeds are first-seed .. first-seed + fleets - 1, noise seeds 10,000 + the fleet seed. A fleet
 counts as all right only when every detection of every robot has its true id; fleets whose reports
@@ -28,7 +34,9 @@ from fleetform.localize import (
     localize,
     random_fleet,
     simulate_reports,
+    simulate_searches,
 )
+from fleetform.localize._resolve import DEFAULT_STEP
 
 NOISE = 0.2
 COMPASS_DEG = 1.0
@@ -109,6 +117,59 @@ def accuracy_table(
         )
 
 
+def search_table(n_fleets: int, sizes: list[int], first_seed: int, epsilon: float) -> None:
+    """The same fleets and first search, then searching again while anything is ambiguous."""
+    print(
+        f"\n## searching again while ambiguous (simulate_searches: up to 2 rescans from the same "
+        f"spot, then up to 3 steps aside of {DEFAULT_STEP} m), epsilon={epsilon} m, {n_fleets} "
+        f"fleets (seeds {first_seed}-{first_seed + n_fleets - 1})"
+    )
+    print(
+        "| N | fleets all right | fleets with a wrong id | still ambiguous | not ready "
+        "| needed a rescan | rescans (robot searches) | needed a step aside | steps "
+        "| detections right | lsq median / p95 (m) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        ok = wrong_f = amb = not_ready = rescanned = rescans = stepped = steps = 0
+        dets = right = 0
+        errs: list[float] = []
+        for seed in range(first_seed, first_seed + n_fleets):
+            out = simulate_searches(
+                random_fleet(n, rng=seed),
+                position_noise=NOISE,
+                orientation_noise_deg=COMPASS_DEG,
+                epsilon=epsilon,
+                rng=10_000 + seed,
+            )
+            loc, p_world = out.localization, out.positions
+            fleet_ok, fleet_wrong = loc.ready, False
+            for i, got in enumerate(loc.neighbor_ids):
+                for k, t in zip(got, truth_ids(p_world, i), strict=True):
+                    dets += 1
+                    right += k == t
+                    fleet_ok &= k == t
+                    fleet_wrong |= k not in (-1, t)
+            ok += fleet_ok
+            wrong_f += fleet_wrong
+            amb += bool(loc.ambiguous)
+            not_ready += not loc.ready
+            rescanned += out.rescans > 0
+            rescans += out.rescans
+            stepped += bool(out.steps)
+            steps += len(out.steps)
+            if loc.ready:
+                ref = p_world - p_world[loc.common_frame_robot]
+                errs.extend(np.hypot(*(loc.positions - ref).T).tolist())
+        q = np.array(errs)
+        print(
+            f"| {n} | {ok}/{n_fleets} ({100 * ok / n_fleets:.1f} %) | {wrong_f} | {amb} "
+            f"| {not_ready} | {rescanned} | {rescans} | {stepped} | {steps} "
+            f"| {right}/{dets} ({100 * right / dets:.3f} %) "
+            f"| {np.median(q):.3f} / {np.percentile(q, 95):.3f} |"
+        )
+
+
 def timing_table(sizes: list[int], noisy_max: int, runs: int) -> None:
     print(
         f"\n## time to localize (best of {runs} run(s) after one warm-up, default settings, lsq; "
@@ -164,10 +225,13 @@ def main() -> None:
         "--noisy-timing-max", type=int, default=10000, help="Largest fleet timed with noise."
     )
     ap.add_argument("--timing-runs", type=int, default=2, help="Timed runs after the warm-up.")
+    ap.add_argument("--no-searches", action="store_true", help="Skip the table of searching again.")
     args = ap.parse_args()
     print(f"# localize benchmark ({platform.machine()}, Python {platform.python_version()})")
     for ident in ["auto"] + ["consistent"] * args.consistent + ["paper"] * args.paper:
         accuracy_table(args.fleets, args.sizes, ident, args.first_seed, args.epsilon)
+    if not args.no_searches:
+        search_table(args.fleets, args.sizes, args.first_seed, args.epsilon)
     if args.timing_sizes:
         timing_table(args.timing_sizes, args.noisy_timing_max, args.timing_runs)
 

@@ -106,7 +106,8 @@ def test_benchmark_fleet_resolved_by_what_robots_did_not_see():
     # Without the noise model, the older rule leaves the two leaves unidentified.
     old = localize(reps, noise=None)
     assert set(old.ambiguous) == {(2, 3), (3, 1), (5, 0), (6, 0)}
-    assert not old.ready and set(old.must_search) == {5, 6}
+    # The leaves and the robots that saw them must search again.
+    assert not old.ready and set(old.must_search) == {2, 3, 5, 6}
 
 
 def test_a_real_ambiguity_is_not_guessed():
@@ -118,7 +119,7 @@ def test_a_real_ambiguity_is_not_guessed():
     loc = localize(simulate_reports(p_world, rng=10_977, **PAPER_NOISE))
     assert set(loc.ambiguous) == {(2, 1), (5, 1), (6, 0), (7, 0)}
     assert set(loc.unidentified) == set(loc.ambiguous)
-    assert not loc.ready and set(loc.must_search) == {6, 7}
+    assert not loc.ready and set(loc.must_search) == {2, 5, 6, 7}
     for i, got in enumerate(loc.neighbor_ids):
         d = np.hypot(*(p_world - p_world[i]).T)
         truth = [j for j in range(8) if j != i and d[j] <= DEFAULT_SENSING_RANGE]

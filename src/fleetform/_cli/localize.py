@@ -31,6 +31,16 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             f"ambiguous: {len(loc.ambiguous)} detection(s) fit two identifications and are left "
             "unidentified (not guessed)"
         )
+    if loc.rescans_used or loc.rescans_unmatched:
+        lines.append(
+            f"searches made again: {loc.rescans_used} used"
+            + (
+                f", left out (could not be matched to the report): robots "
+                f"{', '.join(map(str, loc.rescans_unmatched))}"
+                if loc.rescans_unmatched
+                else ""
+            )
+        )
     if loc.disagreements:
         lines.append(
             f"WARNING: the identification disagrees with its map in {loc.disagreements} place(s); "
@@ -55,6 +65,8 @@ def _result_json(loc: Any) -> dict[str, Any]:
         "identification": loc.identification,
         "disagreements": loc.disagreements,
         "ambiguous": [list(v) for v in loc.ambiguous],
+        "rescans_used": loc.rescans_used,
+        "rescans_unmatched": list(loc.rescans_unmatched),
     }
 
 
@@ -73,6 +85,11 @@ def register(app: typer.Typer) -> None:
         ),
         plan_path: Path | None = typer.Option(
             None, "--plan", help="Also plan the pyramid from the positions; write PLAN.json here."
+        ),
+        rescans_path: Path | None = typer.Option(
+            None,
+            "--rescans",
+            help="Reports of searches made again from the same spot (a list; ids may repeat).",
         ),
         simulate: int | None = typer.Option(
             None, "--simulate", min=1, help="Write reports of a random spaced fleet of N robots."
@@ -126,8 +143,10 @@ def register(app: typer.Typer) -> None:
         if simulate is not None and simulate > 100_000:
             raise InputError(f"--simulate {simulate}: at most 100,000 robots")
         if simulate is not None:
-            if reports_path is not None or plan_path is not None:
-                raise InputError("--simulate writes reports: give no REPORTS.json and no --plan")
+            if reports_path is not None or plan_path is not None or rescans_path is not None:
+                raise InputError(
+                    "--simulate writes reports: give no REPORTS.json, no --plan, no --rescans"
+                )
             if not (math.isfinite(noise) and 0 <= noise):
                 raise InputError(f"--noise: must be >= 0, got {noise}")
             for path in (output, truth):
@@ -169,8 +188,17 @@ def register(app: typer.Typer) -> None:
             if path is not None:
                 check_writable(path)
         reps = parse_reports(read_json(reports_path), sensing_range=rng_range)
+        again: list[Any] = []
+        if rescans_path is not None:
+            raw = read_json(rescans_path)
+            if not isinstance(raw, list):
+                raise InputError(
+                    f"{rescans_path}: expected a JSON list of reports, got {type(raw).__name__}"
+                )
+            again = raw
         loc = localize(
             reps,
+            rescans=again,
             epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
             method=method,
             identification=identification,

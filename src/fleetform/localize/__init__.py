@@ -7,6 +7,8 @@
   (Eq. 10) by the paper's breadth-first chain or by least squares.
 * ``simulate_observations`` / ``simulate_reports``: test data from ground truth with the paper's
   noise model.
+* ``step_aside`` / ``simulate_searches``: settling ambiguous identifications by searching again
+  (from the same spot, then after one robot steps aside).
 """
 
 from fleetform.localize._check import paper_check, paper_check_loops
@@ -33,6 +35,7 @@ from fleetform.localize._report import (
     report_from_observations,
     reports_to_json,
 )
+from fleetform.localize._resolve import SearchOutcome, simulate_searches, step_aside
 from fleetform.localize._simulate import random_fleet, simulate_observations, simulate_reports
 
 __all__ = [
@@ -46,6 +49,7 @@ __all__ = [
     "NoiseBounds",
     "Report",
     "ReportModel",
+    "SearchOutcome",
     "fixed_from_observation",
     "fixed_from_observations",
     "local_from_observations",
@@ -59,4 +63,6 @@ __all__ = [
     "reports_to_json",
     "simulate_observations",
     "simulate_reports",
+    "simulate_searches",
+    "step_aside",
 ]

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["DEFAULT_NOISE", "NoiseBounds", "possible", "required_noise"]
+__all__ = ["DEFAULT_NOISE", "ExtraScans", "NoiseBounds", "possible", "required_noise"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -77,8 +77,35 @@ class NoiseBounds:
 DEFAULT_NOISE = NoiseBounds()
 
 
+@dataclass(frozen=True, slots=True)
+class ExtraScans:
+    """Further measurements of detections, from searches made again from the same spot.
+
+    Attributes
+    ----------
+    det : (E,) int array
+        The detection (row of X) each measurement is another measurement of.
+    Y : (E, 2) array, metres
+        The measurements, in their observer's fixed frame.
+    view : (E,) int array
+        The search each measurement comes from, 0..V-1: one compass error per search (a search
+        reads the compass again, so its error may differ from the first search's).
+    """
+
+    det: IntArray
+    Y: FloatArray
+    view: IntArray
+
+    @property
+    def n_views(self) -> int:
+        return int(self.view.max()) + 1 if self.view.shape[0] else 0
+
+
 class _Program:
-    """The linear constraints of one identification: variables p_0x, p_0y, ..., s_0, ..., [t]."""
+    """The linear constraints of one identification: variables p_0x, p_0y, ..., s_0, ..., [t].
+
+    One compass variable s per robot's first search, then one per further search (``extra``).
+    """
 
     def __init__(
         self,
@@ -88,23 +115,38 @@ class _Program:
         pairs: IntArray,
         orientation_noise_deg: float,
         sensing_range: float | None,
+        extra: ExtraScans | None = None,
     ) -> None:
         self.n = n
         a = np.concatenate([pairs[:, 0], pairs[:, 1]])
         b = np.concatenate([pairs[:, 1], pairs[:, 0]])
         src, dst = owner[a], owner[b]
         xa = X[a]
+        svar = src.copy()  # compass variable of each row, 0..n-1 first searches
+        n_views = 0
+        if extra is not None and extra.det.shape[0]:
+            n_views = extra.n_views
+            # A further measurement of a paired detection is one more row of that direction.
+            row_of = np.full(X.shape[0], -1, dtype=np.int64)
+            row_of[a] = np.arange(a.shape[0])
+            hit = row_of[extra.det]
+            keep = hit >= 0
+            rows_x = hit[keep]
+            src = np.concatenate([src, src[rows_x]])
+            dst = np.concatenate([dst, dst[rows_x]])
+            xa = np.concatenate([xa, extra.Y[keep]])
+            svar = np.concatenate([svar, n + extra.view[keep]])
         gamma = math.radians(orientation_noise_deg)
         m = _N_DIRECTIONS
         ang = 2.0 * np.pi * np.arange(m) / m
         self.u = np.column_stack([np.cos(ang), np.sin(ang)])
-        e = np.repeat(np.arange(a.shape[0]), m)
-        ux, uy = np.tile(self.u[:, 0], a.shape[0]), np.tile(self.u[:, 1], a.shape[0])
+        e = np.repeat(np.arange(xa.shape[0]), m)
+        ux, uy = np.tile(self.u[:, 0], xa.shape[0]), np.tile(self.u[:, 1], xa.shape[0])
         n_rows = e.shape[0]
         rows = np.arange(n_rows)
         # u . (X + s J X - p_dst + p_src) <= r + delta, with J X = (X_y, -X_x).
         ujx = ux * xa[e, 1] - uy * xa[e, 0]
-        cols = [2 * dst[e], 2 * dst[e] + 1, 2 * src[e], 2 * src[e] + 1, 2 * n + src[e]]
+        cols = [2 * dst[e], 2 * dst[e] + 1, 2 * src[e], 2 * src[e] + 1, 2 * n + svar[e]]
         vals = [-ux, -uy, ux, uy, ujx]
         r_list = [rows] * 5
         self.delta = (1.0 - math.cos(gamma)) * np.hypot(xa[e, 0], xa[e, 1]) + _TOL
@@ -123,7 +165,7 @@ class _Program:
         else:
             self.range_rhs = np.zeros(0)
         self.n_rows = n_rows + self.range_rhs.shape[0]
-        self.n_vars = 3 * n
+        self.n_vars = 3 * n + n_views
         self.A = sp.coo_matrix(
             (np.concatenate(vals), (np.concatenate(r_list), np.concatenate(cols))),
             shape=(self.n_rows, self.n_vars),
@@ -133,7 +175,7 @@ class _Program:
         s_max = math.sin(gamma)
         self.bounds: list[tuple[float | None, float | None]] = [(None, None)] * (2 * n) + [
             (-s_max, s_max)
-        ] * n
+        ] * (n + n_views)
         first = np.unique(self.label, return_index=True)[1]
         for robot in first.tolist():  # one robot of every piece at its origin
             self.bounds[2 * robot] = self.bounds[2 * robot + 1] = (0.0, 0.0)
@@ -227,6 +269,7 @@ def possible(
     pairs: IntArray,
     noise: NoiseBounds,
     sensing_range: float | None,
+    extra: ExtraScans | None = None,
 ) -> bool:
     """Whether the noise model might explain an identification; False is a proof that it cannot.
 
@@ -243,10 +286,13 @@ def possible(
     noise : NoiseBounds
     sensing_range : float or None, metres
         None: the range is not used.
+    extra : ExtraScans or None
+        Further measurements of the detections (searches made again); each must also be within
+        the noise bounds.
     """
     if pairs.shape[0] == 0:
         return True
-    prog = _Program(X, owner, n, pairs, noise.orientation_noise_deg, sensing_range)
+    prog = _Program(X, owner, n, pairs, noise.orientation_noise_deg, sensing_range, extra)
     r = float(noise.position_noise)
     status, sol = prog.central(r)
     if status == 2:

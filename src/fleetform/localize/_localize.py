@@ -9,13 +9,14 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
-from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds, possible
+from fleetform.localize._feasible import DEFAULT_NOISE, ExtraScans, NoiseBounds, possible
 from fleetform.localize._frame import chain_positions, lsq_positions_pieces
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
 from fleetform.localize._search import map_residual, search_maps
@@ -91,7 +92,10 @@ class Localization:
         Detections left unidentified (ambiguous or matching no robot); never guessed.
     must_search : tuple of int
         Robots that must search for neighbours again (the paper's step (2)): those without any
-        identified neighbour, and those outside the common frame robot's piece of the pair graph.
+        identified neighbour, those outside the common frame robot's piece of the pair graph, and
+        (beyond the paper) those with an ``ambiguous`` detection: a search made again from the same
+        spot, passed back as ``localize(..., rescans=...)``, measures the neighbours once more
+        with fresh noise, which rules the wrong identification out.
     components : tuple of tuples of int
         Robot ids of each connected piece of the pair graph, largest first.
     method, identification : str
@@ -106,6 +110,11 @@ class Localization:
     ambiguous : tuple of (robot id, neighbour index)
         Detections left unidentified because the reports fit two identifications that differ
         about them (a subset of ``unidentified``).
+    rescans_used : int
+        Searches made again (``rescans``) whose detections were matched to the robot's report.
+    rescans_unmatched : tuple of int
+        Robot ids of rescans left out: their detections could not be matched one to one, each
+        within epsilon, with the robot's report (a neighbour missed, or two too close to tell).
     """
 
     ids: IntArray
@@ -122,6 +131,8 @@ class Localization:
     disagreements: int
     ambiguous: tuple[tuple[int, int], ...]
     _positions: FloatArray = field(repr=False)
+    rescans_used: int = 0
+    rescans_unmatched: tuple[int, ...] = ()
 
     @property
     def ready(self) -> bool:
@@ -204,6 +215,7 @@ def localize(
     identification: str = "auto",
     sensing_range: float | None = DEFAULT_SENSING_RANGE,
     noise: NoiseBounds | None = DEFAULT_NOISE,
+    rescans: Sequence[Report] | Sequence[dict[str, Any]] = (),
 ) -> Localization:
     """Identify every robot's neighbours and build the common frame (Section 4.1).
 
@@ -242,6 +254,16 @@ def localize(
         explain at all (``_feasible.possible``: no fleet and compass errors within the bounds
         produce the reports) are ruled out before what the rest disagree about is left
         unidentified. None: the older, looser rule (a map within epsilon / 2 of every detection).
+    rescans : sequence of Report (or of the paper's JSON dicts)
+        Beyond the paper: reports of searches made again, from the same spots, by robots listed
+        in ``must_search`` (any robot, any number of times). Each is matched to its robot's report
+        detection by detection (one to one, within epsilon; otherwise it is left out and listed in
+        ``rescans_unmatched``). The neighbour-check and the common frame use every detection's
+        mean measurement; the noise-model check (``noise``) holds every measurement to the bounds,
+        with one compass error per search, so a wrong identification that one search could not
+        rule out is ruled out once the measurements disagree with it. This relies on the noise of
+        two searches being independent (true of the simulation; a camera whose error repeats
+        from the same spot gains little).
 
     Returns
     -------
@@ -250,8 +272,8 @@ def localize(
     Raises
     ------
     fleetform.errors.InputError
-        No reports, a robot id twice, a malformed report, bad parameters, or a fleet of two or more
-        robots where nobody saw anybody.
+        No reports, a robot id twice, a malformed report or rescan, a rescan of a robot without a
+        report, bad parameters, or a fleet of two or more robots where nobody saw anybody.
     """
     if not (isinstance(epsilon, int | float) and math.isfinite(epsilon) and epsilon > 0):
         raise InputError(f"epsilon: must be a positive number of metres, got {epsilon}")
@@ -279,6 +301,15 @@ def localize(
         X[pos_in : pos_in + r.count] = nb[order]
         orig[pos_in : pos_in + r.count] = order
         pos_in += r.count
+    X_first = X
+    more, rescans_used, rescans_unmatched = _match_rescans(
+        rescans, items, X, epsilon, sensing_range
+    )
+    if more is not None:
+        # The neighbour-check and the frame use each detection's mean over its searches.
+        total = X.copy()
+        np.add.at(total, more.det, more.Y)
+        X = total / (1.0 + np.bincount(more.det, minlength=X.shape[0]))[:, None]
 
     used = identification
     cache: _MapCache = {}
@@ -292,7 +323,9 @@ def localize(
         and identification in ("auto", "search")
         and (identification == "search" or n <= _SEARCH_MAX_ROBOTS)
     ):
-        found = _identify_by_search(X, owner, n, edges_from(eq9[0]), epsilon, sensing_range, noise)
+        found = _identify_by_search(
+            X, owner, n, edges_from(eq9[0]), epsilon, sensing_range, noise, X_first, more
+        )
         if found is not None:
             det_pairs, ambiguous_det = found
             used = "search"
@@ -429,7 +462,9 @@ def localize(
     components = tuple(tuple(int(ids[i]) for i in m) for m in members)
     in_root = np.zeros(n, dtype=bool)
     in_root[root_piece] = True
-    must = (n_neigh == 0) | ~in_root | doubtful if n >= 2 else np.zeros(n, dtype=bool)
+    unsure = np.zeros(n, dtype=bool)  # robots with a detection the reports could not settle
+    unsure[owner[ambiguous_det & (how == 0)]] = True
+    must = (n_neigh == 0) | ~in_root | doubtful | unsure if n >= 2 else np.zeros(n, dtype=bool)
     return Localization(
         ids=ids,
         common_frame_robot=int(ids[root]),
@@ -445,7 +480,78 @@ def localize(
         disagreements=disagreements,
         ambiguous=tuple(ambiguous),
         _positions=pos_common,
+        rescans_used=rescans_used,
+        rescans_unmatched=rescans_unmatched,
     )
+
+
+def _match_rescans(
+    rescans: Sequence[Report] | Sequence[dict[str, Any]],
+    items: list[Report],
+    X: FloatArray,
+    epsilon: float,
+    sensing_range: float | None,
+) -> tuple[ExtraScans | None, int, tuple[int, ...]]:
+    """Match every rescan's detections to its robot's canonical detections (rows of X).
+
+    Two measurements of one neighbour by one robot differ by at most what two of a pair do
+    (Eq. 9), so a detection is matched when it is the only one within epsilon of a rescan's
+    detection and the one-to-one matching pairs them; a rescan that cannot be matched so, or
+    with another number of detections, is left out.
+    """
+    items_r = list(rescans)
+    if not items_r:
+        return None, 0, ()
+    parsed: list[Report] = []
+    for index, item in enumerate(items_r):
+        if isinstance(item, Report):
+            if not np.isfinite(item.neighbors).all():
+                raise InputError(
+                    f"rescans[{index}] (robot {item.id}): field 'neighbors': not finite"
+                )
+            parsed.append(item)
+        else:
+            try:
+                parsed.extend(parse_reports([item], sensing_range=sensing_range))
+            except InputError as err:
+                raise InputError(f"rescans[{index}]: {err}") from None
+    index_of = {r.id: k for k, r in enumerate(items)}
+    start = np.concatenate([[0], np.cumsum([r.count for r in items])]).astype(np.int64)
+    dets: list[IntArray] = []
+    ys: list[FloatArray] = []
+    views: list[IntArray] = []
+    unmatched: list[int] = []
+    # Canonical order of rescans (by id, then content) so the result does not depend on it.
+    parsed.sort(key=lambda r: (r.id, r.neighbors.round(9).tobytes()))
+    for rep in parsed:
+        if rep.id not in index_of:
+            raise InputError(f"rescans: robot {rep.id} has no report")
+        k = index_of[rep.id]
+        c = items[k].count
+        if rep.count != c or c == 0:
+            unmatched.append(rep.id)
+            continue
+        mine = X[start[k] : start[k] + c]
+        d = np.hypot(
+            mine[:, None, 0] - rep.neighbors[None, :, 0],
+            mine[:, None, 1] - rep.neighbors[None, :, 1],
+        )
+        rows, cols = linear_sum_assignment(d)
+        close = d < epsilon
+        if (
+            not (d[rows, cols] < epsilon).all()
+            or (close.sum(axis=0) > 1).any()
+            or (close.sum(axis=1) > 1).any()
+        ):
+            unmatched.append(rep.id)
+            continue
+        dets.append(start[k] + rows.astype(np.int64))
+        ys.append(rep.neighbors[cols])
+        views.append(np.full(c, len(dets) - 1, dtype=np.int64))
+    if not dets:
+        return None, 0, tuple(sorted(unmatched))
+    extra = ExtraScans(det=np.concatenate(dets), Y=np.concatenate(ys), view=np.concatenate(views))
+    return extra, len(dets), tuple(sorted(unmatched))
 
 
 _MapCache = dict[bytes, tuple[FloatArray, IntArray, FloatArray]]
@@ -461,6 +567,8 @@ def _identify_by_search(
     epsilon: float,
     sensing_range: float | None,
     noise: NoiseBounds | None = None,
+    X_first: FloatArray | None = None,
+    extra: ExtraScans | None = None,
 ) -> tuple[IntArray, NDArray[np.bool_]] | None:
     """Identification by map search (``search_maps``), never guessing between equals.
 
@@ -474,7 +582,8 @@ def _identify_by_search(
     reports break the model), or when the model rules out every one of them, the older rule
     applies: an identification is consistent when some map puts every paired detection within
     epsilon / 2 of the robot it is identified as (``map_residual``), and if none is, all are
-    compared.
+    compared. With further searches (``extra``), X holds each detection's mean, ``X_first`` the
+    first search's measurements, and the noise model holds all of them to the bounds.
     """
     found = search_maps(
         X,
@@ -492,7 +601,8 @@ def _identify_by_search(
     if len(sols) > 1:
         kept: list[IntArray] = []
         if noise is not None and found.faults == 0 and len(sols) <= _MAX_FEASIBILITY_CHECKS:
-            kept = [s for s in sols if possible(X, owner, n, s, noise, sensing_range)]
+            Xm = X if X_first is None else X_first
+            kept = [s for s in sols if possible(Xm, owner, n, s, noise, sensing_range, extra)]
         if not kept:
             kept = [s for s in sols if map_residual(X, owner, n, s) <= 0.5 * epsilon] or sols
         sols = kept

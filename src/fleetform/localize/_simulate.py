@@ -9,6 +9,8 @@ observations by that angle (Eq. 8).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
@@ -125,15 +127,25 @@ def simulate_reports(
     position_noise: float = 0.0,
     orientation_noise_deg: float = 0.0,
     rng: np.random.Generator | int | None = None,
+    robots: Sequence[int] | None = None,
 ) -> list[Report]:
     """The fleet's reports (one per robot, ids 0..N-1) from ground truth; see
     ``simulate_observations`` for the parameters and the noise model.
 
     The fixed-frame relative positions are exactly those ``simulate_observations`` would give
-    after Eqs. (3), (7), (8) (same rng, same numbers).
+    after Eqs. (3), (7), (8) (same rng, same numbers). ``robots``: only these robots' reports
+    (a search made again by them, with its own noise draws: pass a fresh rng), in the order given;
+    the draws are those of the whole fleet, so a subset's numbers are the whole fleet's.
     """
     _, rel, _ = _draw(positions, sensing_range, position_noise, orientation_noise_deg, rng)
-    return [Report(id=i, neighbors=r) for i, r in enumerate(rel)]
+    if robots is None:
+        return [Report(id=i, neighbors=r) for i, r in enumerate(rel)]
+    out = []
+    for i in robots:
+        if not (isinstance(i, int | np.integer) and 0 <= int(i) < len(rel)):
+            raise InputError(f"robots: {i!r} is not a robot of this fleet (0..{len(rel) - 1})")
+        out.append(Report(id=int(i), neighbors=rel[int(i)]))
+    return out
 
 
 def random_fleet(

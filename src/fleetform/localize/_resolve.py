@@ -1,0 +1,193 @@
+"""Settling ambiguous identifications by searching again (beyond the paper's step (2)).
+
+Some fleets fit two identifications within the noise bounds: typically two robots j and k that each
+see only one neighbour, i and m, along nearly the same vector (``p_j - p_i ~ p_k - p_m``, a
+parallelogram). No neighbour-check can tell them apart from those reports; ``localize`` leaves
+them unidentified and lists the robots involved in ``must_search``. Two ways out, in this order:
+
+1. **Search again from the same spot** (``localize(..., rescans=...)``): every measurement is held
+   to the noise bounds, so the wrong identification is ruled out once the measurements disagree
+   with it. Enough when the two vectors differ by more than about 0.1 m at the paper's noise.
+2. **Step aside** (``step_aside``): one robot of the ambiguous ones walks ``step`` metres and the
+   fleet searches again. The two vectors then differ by at least ``step`` minus what they differed
+   by, more than Eq. (9) lets two measurements of one pair differ, so the old ambiguity cannot come
+   back; the new geometry is localized afresh.
+
+``simulate_searches`` runs that procedure on a simulated fleet.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fleetform.errors import InputError
+from fleetform.geometry import as_points
+from fleetform.localize._localize import DEFAULT_EPSILON, Localization, localize
+from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
+from fleetform.localize._simulate import simulate_reports
+
+__all__ = ["SearchOutcome", "simulate_searches", "step_aside"]
+
+FloatArray = NDArray[np.float64]
+
+#: Length of a step aside, metres: more than twice the default epsilon (0.6 m), so the stepping
+#: robot's vectors change by more than any two measurements of one pair differ.
+DEFAULT_STEP = 1.3
+# Directions tried for a step aside.
+_N_STEP_DIRECTIONS = 24
+
+
+def step_aside(
+    loc: Localization,
+    reports: Sequence[Report],
+    *,
+    step: float = DEFAULT_STEP,
+    clearance: float = 1.0,
+    sensing_range: float = DEFAULT_SENSING_RANGE,
+    margin: float = 0.5,
+) -> tuple[int, FloatArray] | None:
+    """Which robot steps aside, and by what vector (metres, its fixed frame), or None.
+
+    The robot is the one with an ambiguous detection that sees the fewest neighbours (ties to the
+    lowest id). It plans from its own detections only: the step keeps it ``clearance`` metres from
+    every robot it sees and within ``sensing_range - margin`` of as many of them as it can (at
+    least one), and of the directions that do so it takes the one farthest from them. Robots it
+    does not see are beyond the range, so at least ``sensing_range - step`` away after the step.
+    None when nothing is ambiguous or no direction keeps the robot in sight of a neighbour.
+    """
+    if not (math.isfinite(step) and step > 0):
+        raise InputError(f"step: must be a positive number of metres, got {step}")
+    if not loc.ambiguous:
+        return None
+    by_id = {r.id: r for r in reports}
+    owners = sorted({i for i, _ in loc.ambiguous}, key=lambda i: (by_id[i].count, i))
+    ang = 2.0 * np.pi * np.arange(_N_STEP_DIRECTIONS) / _N_STEP_DIRECTIONS
+    steps = step * np.column_stack([np.cos(ang), np.sin(ang)])
+    reach = sensing_range - margin
+    for robot in owners:
+        seen = by_id[robot].neighbors
+        # (directions, neighbours) distances from the robot's new spot to what it sees.
+        d = np.hypot(seen[None, :, 0] - steps[:, None, 0], seen[None, :, 1] - steps[:, None, 1])
+        clear = d.min(axis=1) >= clearance
+        kept = (d <= reach).sum(axis=1)
+        ok = clear & (kept >= 1)
+        if not ok.any():
+            continue
+        best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
+        return robot, steps[best].copy()
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class SearchOutcome:
+    """What ``simulate_searches`` ended with.
+
+    Attributes
+    ----------
+    localization : Localization
+        The last localization.
+    positions : (N, 2) array, metres, world frame
+        Where the robots stand at the end (a robot that stepped aside has moved).
+    reports : list of Report
+        The reports of the last full search.
+    rescans : int
+        Searches made again from the same spot (one per robot per round).
+    steps : tuple of (robot id, (2,) array)
+        Steps aside taken, in order.
+    """
+
+    localization: Localization
+    positions: FloatArray
+    reports: list[Report]
+    rescans: int
+    steps: tuple[tuple[int, FloatArray], ...]
+
+
+def simulate_searches(
+    positions: ArrayLike,
+    *,
+    position_noise: float = 0.0,
+    orientation_noise_deg: float = 0.0,
+    sensing_range: float = DEFAULT_SENSING_RANGE,
+    epsilon: float = DEFAULT_EPSILON,
+    method: str = "lsq",
+    rescan_rounds: int = 2,
+    step_rounds: int = 3,
+    step: float = DEFAULT_STEP,
+    rng: np.random.Generator | int | None = None,
+) -> SearchOutcome:
+    """Localize a simulated fleet, searching again while identifications are ambiguous.
+
+    First search: every robot reports (``simulate_reports``). While ``localize`` finds ambiguous
+    detections: up to ``rescan_rounds`` rounds in which the robots in ``must_search`` search again
+    from the same spot, then up to ``step_rounds`` rounds in which one robot steps aside
+    (``step_aside``, carried out exactly) and the whole fleet searches again. Every search draws
+    fresh noise: with an int seed S, the first search is ``simulate_reports(..., rng=S)`` and the
+    k-th (k >= 2) is seeded by [S, k]; a Generator is drawn from in turn. Robot ids are 0..N-1 in
+    row order.
+    """
+    if not (isinstance(rescan_rounds, int) and rescan_rounds >= 0):
+        raise InputError(f"rescan_rounds: must be a whole number >= 0, got {rescan_rounds}")
+    if not (isinstance(step_rounds, int) and step_rounds >= 0):
+        raise InputError(f"step_rounds: must be a whole number >= 0, got {step_rounds}")
+    p = as_points(positions, "positions").copy()
+    gen = rng if isinstance(rng, np.random.Generator) else None
+    fresh = np.random.default_rng() if rng is None else None
+    first_seed = int(rng) if isinstance(rng, int | np.integer) else 0
+    draws = 0
+
+    def search(robots: list[int] | None) -> list[Report]:
+        nonlocal draws
+        draws += 1
+        seed: np.random.Generator | int
+        if gen is not None:
+            seed = gen
+        elif fresh is not None:
+            seed = fresh
+        elif draws == 1:
+            seed = first_seed
+        else:
+            seed = np.random.default_rng([first_seed, draws])
+        return simulate_reports(
+            p,
+            sensing_range=sensing_range,
+            position_noise=position_noise,
+            orientation_noise_deg=orientation_noise_deg,
+            rng=seed,
+            robots=robots,
+        )
+
+    def run(reps: list[Report], again: list[Report]) -> Localization:
+        return localize(
+            reps, epsilon=epsilon, method=method, sensing_range=sensing_range, rescans=again
+        )
+
+    reports = search(None)
+    loc = run(reports, [])
+    rescans: list[Report] = []
+    for _ in range(rescan_rounds):
+        if not loc.ambiguous:
+            break
+        rescans += search(list(loc.must_search))
+        loc = run(reports, rescans)
+    steps: list[tuple[int, FloatArray]] = []
+    for _ in range(step_rounds):
+        if not loc.ambiguous:
+            break
+        move = step_aside(loc, reports, step=step, sensing_range=sensing_range)
+        if move is None:
+            break
+        robot, vec = move
+        # The fixed frames are parallel to the world frame (all robots faced north at the start).
+        p[robot] = p[robot] + vec
+        steps.append((robot, vec))
+        reports = search(None)
+        loc = run(reports, [])
+    return SearchOutcome(
+        localization=loc, positions=p, reports=reports, rescans=len(rescans), steps=tuple(steps)
+    )

@@ -1,0 +1,145 @@
+"""localize: settling ambiguous identifications by searching again (issue 3, beyond the paper)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fleetform.errors import InputError
+from fleetform.localize import (
+    DEFAULT_SENSING_RANGE,
+    Report,
+    localize,
+    random_fleet,
+    simulate_reports,
+    simulate_searches,
+    step_aside,
+)
+from fleetform.localize._feasible import ExtraScans, NoiseBounds, possible
+
+PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
+
+
+def _truth(p_world: np.ndarray) -> list[list[int]]:
+    n = p_world.shape[0]
+    out = []
+    for i in range(n):
+        d = np.hypot(*(p_world - p_world[i]).T)
+        out.append([j for j in range(n) if j != i and d[j] <= DEFAULT_SENSING_RANGE])
+    return out
+
+
+def _never_wrong(loc, p_world) -> bool:
+    return all(
+        k in (-1, t)
+        for got, truth in zip(loc.neighbor_ids, _truth(p_world), strict=True)
+        for k, t in zip(got, truth, strict=True)
+    )
+
+
+def _all_right(loc, p_world) -> bool:
+    return loc.ready and [list(g) for g in loc.neighbor_ids] == _truth(p_world)
+
+
+def test_further_measurements_rule_out_what_one_could_not():
+    # Robot 0 sees 1 at (2, 0) and robot 1 sees 0 at (-2.35, 0): the offset p_1 - p_0 = (x, 0)
+    # needs x in [2.15, 2.2] (0.2 m discs). Robot 1 searching again sees 0 at (-1.95, 0): x in
+    # [1.75, 2.15] as well, so x = 2.15 still fits. Robot 0 searching again sees 1 at (1.7, 0):
+    # x <= 1.9, so no offset fits every measurement any more.
+    X = np.array([[2.0, 0.0], [-2.35, 0.0]])
+    owner = np.array([0, 1])
+    pairs = np.array([[0, 1]])
+    bounds = NoiseBounds(0.2, 0.0)
+    assert possible(X, owner, 2, pairs, bounds, None)
+    two = ExtraScans(det=np.array([1]), Y=np.array([[-1.95, 0.0]]), view=np.array([0]))
+    assert possible(X, owner, 2, pairs, bounds, None, two)
+    three = ExtraScans(
+        det=np.array([1, 0]), Y=np.array([[-1.95, 0.0], [1.7, 0.0]]), view=np.array([0, 1])
+    )
+    assert not possible(X, owner, 2, pairs, bounds, None, three)
+    # A measurement of a detection that is in no pair adds nothing.
+    stray = ExtraScans(det=np.array([1]), Y=np.array([[-9.0, 0.0]]), view=np.array([0]))
+    assert possible(X, owner, 2, np.zeros((0, 2), dtype=np.int64), bounds, None, stray)
+
+
+@settings(max_examples=15, deadline=None)
+@given(n=st.integers(2, 10), seed=st.integers(0, 10_000), searches=st.integers(1, 3))
+def test_the_truth_stays_possible_with_further_searches(n, seed, searches):
+    # Searches drawn within the bounds (each with its own compass error) never rule the truth out,
+    # and searching again never makes an identity wrong.
+    p_world = random_fleet(n, rng=seed)
+    reps = simulate_reports(p_world, rng=seed + 1, **PAPER_NOISE)
+    again = []
+    for k in range(searches):
+        again += simulate_reports(p_world, rng=[seed, k], robots=list(range(n)), **PAPER_NOISE)
+    loc = localize(reps, rescans=again)
+    assert loc.rescans_used == n * searches - sum(r.count == 0 for r in again)
+    assert _never_wrong(loc, p_world)
+
+
+def test_searching_again_settles_a_benchmark_ambiguity():
+    # 15-robot benchmark fleet 252: leaves 9 and 13 fit both ways after the first search; the
+    # robots involved search again twice and the wrong identification is ruled out.
+    p_world = random_fleet(15, rng=252)
+    reps = simulate_reports(p_world, rng=10_252, **PAPER_NOISE)
+    first = localize(reps)
+    assert first.ambiguous and not first.ready
+    assert set(first.must_search) == {i for i, _ in first.ambiguous}
+    out = simulate_searches(p_world, rng=10_252, **PAPER_NOISE)
+    assert out.rescans > 0 and not out.steps
+    assert _all_right(out.localization, out.positions)
+
+
+def test_a_step_aside_settles_what_searches_from_the_same_spot_cannot():
+    # 15-robot benchmark fleet 29: leaves 9 (seen by 8) and 13 (seen by 10) sit at offsets only
+    # 0.09 m apart; searches from the same spot leave it ambiguous, so robot 9 steps aside.
+    p_world = random_fleet(15, rng=29)
+    out = simulate_searches(p_world, rng=10_029, **PAPER_NOISE)
+    assert [r for r, _ in out.steps] == [9]
+    assert np.isclose(np.hypot(*out.steps[0][1]), 1.3)
+    assert np.allclose(np.delete(out.positions, 9, axis=0), np.delete(p_world, 9, axis=0))
+    assert _all_right(out.localization, out.positions)
+    # The step keeps robot 9 clear of everyone and in sight of its neighbour.
+    d = np.hypot(*(out.positions - out.positions[9]).T)
+    assert np.delete(d, 9).min() >= 1.0 - 0.2
+    assert d[8] <= DEFAULT_SENSING_RANGE
+
+
+def test_step_aside_is_none_without_ambiguity_and_rescans_order_does_not_matter():
+    p_world = random_fleet(10, rng=3)
+    reps = simulate_reports(p_world, rng=4, **PAPER_NOISE)
+    loc = localize(reps)
+    assert step_aside(loc, reps) is None
+    again = simulate_reports(p_world, rng=5, robots=[3, 1, 7], **PAPER_NOISE)
+    a = localize(reps, rescans=again)
+    b = localize(reps[::-1], rescans=again[::-1])
+    assert a.neighbor_ids == b.neighbor_ids
+    assert np.allclose(a.positions, b.positions)
+    out = simulate_searches(p_world, rng=4, **PAPER_NOISE)
+    assert out.rescans == 0 and not out.steps
+    assert out.localization.neighbor_ids == loc.neighbor_ids
+
+
+def test_bad_rescans():
+    reps = [Report(id=0, neighbors=[[2.0, 0.0]]), Report(id=1, neighbors=[[-2.0, 0.0]])]
+    with pytest.raises(InputError, match="robot 5 has no report"):
+        localize(reps, rescans=[Report(id=5, neighbors=[[1.0, 0.0]])])
+    with pytest.raises(InputError, match="rescans\\[0\\].*not finite"):
+        localize(reps, rescans=[Report(id=0, neighbors=[[np.nan, 0.0]])])
+    with pytest.raises(InputError, match="rescans\\[1\\]"):
+        localize(reps, rescans=[{"id": 0, "count": 1, "neighbors": [[2, 0]]}, {"id": 1}])
+    # Another number of detections, or one too far from the report's: left out, and said so.
+    loc = localize(
+        reps,
+        rescans=[
+            Report(id=0, neighbors=[[2.0, 0.0], [0.0, 2.0]]),
+            Report(id=1, neighbors=[[-1.0, 0.0]]),
+            Report(id=1, neighbors=[[-2.1, 0.0]]),
+        ],
+    )
+    assert loc.rescans_used == 1 and loc.rescans_unmatched == (0, 1)
+    assert loc.ready
+    with pytest.raises(InputError, match="step"):
+        step_aside(loc, reps, step=0.0)
