@@ -57,7 +57,7 @@ def main() -> None:
         open_p95 = {}
         for sname, noise in SETTINGS.items():
             for mname, how in METHODS.items():
-                cfg = MissionConfig(robots=10, noise=noise, **how)
+                cfg = MissionConfig(robots=10, noise=noise, closed_loop=False, **how)
                 s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
                 env = PAPER_ENVELOPES[sname]
                 open_p95[(sname, mname)] = (s["r_d_abs_p95"], s["r_phi_abs_p95"])
@@ -70,7 +70,10 @@ def main() -> None:
                 )
 
     if "closed" in sections:
-        print(f"\n## Closed-loop correction, 10 robots, {args.runs} runs each\n")
+        print(
+            f"\n## Closed-loop correction, 10 robots, {args.runs} runs each (the row 'fleetform: "
+            "lsq + auto' is fleetform's defaults)\n"
+        )
         print(
             "| setting | method | p95 abs r_d open -> closed | ratio | p95 abs r_phi open -> closed "
             "| ratio | success closed | collision runs |"
@@ -107,7 +110,10 @@ def main() -> None:
                     if sname == "setting1" and "theta_e" in change:
                         continue  # no heading noise in setting 1
                     cfg = MissionConfig(
-                        robots=10, noise=dataclasses.replace(noise, **change), **METHODS[mname]
+                        robots=10,
+                        noise=dataclasses.replace(noise, **change),
+                        closed_loop=False,
+                        **METHODS[mname],
                     )
                     s = run_study(cfg, args.runs, args.seed, workers=args.workers).summary()
                     draw, theta = rname.split(", ", 1)
@@ -127,15 +133,17 @@ def main() -> None:
             "collision runs | min robot-obstacle | guard-stop runs | p95 abs r_d | p95 abs r_phi |"
         )
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-        base = MissionConfig(robots=8, obstacles=7, noise=SETTINGS["setting2"])
+        base = MissionConfig(robots=8, obstacles=7, noise=SETTINGS["setting2"], closed_loop=False)
         r = dataclasses.replace
         blind = r(base, procedure=r(base.procedure, relocalize=False))
         no_walk = {"trajectory": 0.0, "heading": 0.0}
         variants = {
-            "open loop, seen again before translation and refill (default), guard on": base,
+            "fleetform defaults: closed loop, seen again, guard on": MissionConfig(
+                robots=8, obstacles=7, noise=SETTINGS["setting2"]
+            ),
+            "open loop, seen again before translation and refill, guard on": base,
             "open loop, seen again, guard off": r(base, procedure=r(base.procedure, guard=False)),
             "open loop, dead reckoning (--no-relocalize; before 2026-12-13)": blind,
-            "closed loop, seen again": r(base, closed_loop=True),
             "open loop, seen again, theta_e read as 1 rad": r(
                 base, noise=r(base.noise, theta_e=1.0)
             ),
@@ -185,9 +193,10 @@ def main() -> None:
             "basic + refill walks": ({"distance": 0.0, **off}, "trajectory"),
         }
         cases = [
-            (f"10 robots, {k}", MissionConfig(robots=10, noise=v), runs) for k, v in free.items()
+            (f"10 robots, {k}", MissionConfig(robots=10, noise=v, closed_loop=False), runs)
+            for k, v in free.items()
         ]
-        base = MissionConfig(robots=8, obstacles=7, noise=s2)
+        base = MissionConfig(robots=8, obstacles=7, noise=s2, closed_loop=False)
         for seen, how in ((False, "dead reckoning"), (True, "seen again")):
             for k, (change, refill) in obst.items():
                 proc = r(base.procedure, refill_noise=refill or "trajectory", relocalize=seen)

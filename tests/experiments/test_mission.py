@@ -85,8 +85,9 @@ def test_noiseless_obstacle_run_builds_the_exact_pyramid_away_from_obstacles():
 
 def test_closed_loop_correction_shrinks_the_errors():
     cfg = MissionConfig(robots=10)
-    open_ = run_study(cfg, 20, 3).summary()
-    closed = run_study(dataclasses.replace(cfg, closed_loop=True), 20, 3).summary()
+    assert cfg.closed_loop  # fleetform's default; the paper's method is open loop
+    open_ = run_study(dataclasses.replace(cfg, closed_loop=False), 20, 3).summary()
+    closed = run_study(cfg, 20, 3).summary()
     assert closed["r_d_abs_p95"] < 0.8 * open_["r_d_abs_p95"]
     assert closed["r_phi_abs_p95"] < 0.8 * open_["r_phi_abs_p95"]
     assert closed["collision_runs"] == 0
@@ -130,6 +131,7 @@ def _no_later_walk_noise(relocalize):
         procedure=dataclasses.replace(
             MissionConfig().procedure, refill_noise="translation", relocalize=relocalize
         ),
+        closed_loop=False,
     )
 
 

@@ -102,7 +102,7 @@ def test_heading_error_is_bounded_by_the_fraction_of_theta_e():
     # One robot walks a long way with heading noise only: its lateral miss is at most
     # walk * tan(0.05 theta_e) with theta_e = phi_e.
     noise = NoiseModel(distance=0.0, trajectory=0.0, heading=0.05)
-    cfg = MissionConfig(robots=3, noise=noise)
+    cfg = MissionConfig(robots=3, noise=noise, closed_loop=False)
     start = np.array([[-20.0, 0.0], [-20.0, 3.0], [-23.0, 0.0]])
     bound = math.radians(1.5)
     for seed in range(10):

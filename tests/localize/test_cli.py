@@ -130,3 +130,40 @@ def test_ambiguous_fleet_json_lists_them_and_no_positions_are_written(tmp_path, 
     code, out, err = run(["localize", str(src), "-o", str(tmp_path / "pos.json")], capsys)
     assert code == 2 and "must search again" in err
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_rescans_settle_an_ambiguous_fleet(tmp_path, capsys):
+    # Benchmark fleet 252 (15 robots): ambiguous after the first search; the robots that must
+    # search again do so twice and the fleet is ready, every identity right.
+    from fleetform.localize import (
+        localize,
+        random_fleet,
+        reports_to_json,
+        simulate_reports,
+    )
+
+    noise = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
+    p_world = random_fleet(15, rng=252)
+    reps = simulate_reports(p_world, rng=10_252, **noise)
+    must = list(localize(reps).must_search)
+    again = []
+    for k in (1, 2):
+        again += simulate_reports(p_world, rng=[252, k], robots=must, **noise)
+    reports, rescans = tmp_path / "r.json", tmp_path / "again.json"
+    reports.write_text(json.dumps(reports_to_json(reps)))
+    rescans.write_text(json.dumps(reports_to_json(again)))
+    code, out, _ = run(["localize", str(reports)], capsys)
+    assert code == 0 and "NOT READY" in out and "ambiguous" in out
+    positions = tmp_path / "p.json"
+    code, out, err = run(
+        ["localize", str(reports), "--rescans", str(rescans), "-o", str(positions)], capsys
+    )
+    assert code == 0, err
+    assert f"searches made again: {2 * len(must)} used" in out and "NOT READY" not in out
+    assert len(json.loads(positions.read_text())["positions"]) == 15
+    code, out, _ = run(["localize", str(reports), "--rescans", str(reports), "--json"], capsys)
+    assert code == 0 and json.loads(out)["rescans_used"] == 15
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"id": 0}))
+    code, _, err = run(["localize", str(reports), "--rescans", str(bad)], capsys)
+    assert code == 2 and "expected a JSON list" in err

@@ -18,16 +18,34 @@ PAPER_SETTINGS = {
     "setting2": {"distance": 0.1, "trajectory": 0.1, "heading": 0.05},
 }
 #: The methods --paper compares: the paper's chain localization with the Section 4.2 assignment,
-#: the chain with the planner's proven-safe default assignment, and fleetform's defaults.
-PAPER_METHODS = {
+#: the chain with the planner's proven-safe default assignment (both open loop, as in the paper),
+#: fleetform's localization and planning open loop, and fleetform's defaults (closed loop).
+PAPER_METHODS: dict[str, dict[str, Any]] = {
     "paper": {
         "method": "chain",
         "identification": "paper",
         "strategy": "paper",
         "schedule": "synchronized",
+        "closed_loop": False,
     },
-    "chain-auto": {"method": "chain", "strategy": "auto", "schedule": "synchronized"},
-    "fleetform": {"method": "lsq", "strategy": "auto", "schedule": "synchronized"},
+    "chain-auto": {
+        "method": "chain",
+        "strategy": "auto",
+        "schedule": "synchronized",
+        "closed_loop": False,
+    },
+    "fleetform-open-loop": {
+        "method": "lsq",
+        "strategy": "auto",
+        "schedule": "synchronized",
+        "closed_loop": False,
+    },
+    "fleetform": {
+        "method": "lsq",
+        "strategy": "auto",
+        "schedule": "synchronized",
+        "closed_loop": True,
+    },
 }
 
 
@@ -135,6 +153,16 @@ _Relocalize = Annotated[
 ]
 
 
+_ClosedLoop = Annotated[
+    bool,
+    typer.Option(
+        "--closed-loop/--open-loop",
+        help="After arriving, followers measure their parent again and correct (default, beyond "
+        "the paper), or not (the paper's open loop).",
+    ),
+]
+
+
 def register(app: typer.Typer) -> None:
     """Add ``montecarlo`` and ``obstacles`` to ``app``."""
 
@@ -180,10 +208,7 @@ def register(app: typer.Typer) -> None:
             ),
         ] = "magnitude",
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 0,
-        closed_loop: Annotated[
-            bool,
-            typer.Option("--closed-loop", help="Followers re-measure their parent and correct."),
-        ] = False,
+        closed_loop: _ClosedLoop = True,
         method: Annotated[
             str, typer.Option("--method", help="Localization: lsq or chain.")
         ] = "lsq",
@@ -262,7 +287,7 @@ def register(app: typer.Typer) -> None:
             for setting, levels in PAPER_SETTINGS.items():
                 noise = dataclasses.replace(base.noise, **levels)
                 for label, how in PAPER_METHODS.items():
-                    cfg = dataclasses.replace(base, noise=noise, closed_loop=False, **how)
+                    cfg = dataclasses.replace(base, noise=noise, **how)
                     study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
                     env = PAPER_ENVELOPES[setting]
                     _write_study(tmp / f"{setting}-{label}", study, env, f"{setting}, {label}")
@@ -271,7 +296,8 @@ def register(app: typer.Typer) -> None:
                             "setting": setting,
                             "method": (
                                 f"{label} ({how.get('identification', 'consistent')} ids, "
-                                f"{how['method']}, {how['strategy']})"
+                                f"{how['method']}, {how['strategy']}, "
+                                f"{'closed' if how['closed_loop'] else 'open'} loop)"
                             ),
                             "envelope": env,
                             "summary": study.summary(),
@@ -302,7 +328,7 @@ def register(app: typer.Typer) -> None:
         noise_trajectory: Annotated[float, typer.Option("--noise-trajectory")] = 0.1,
         noise_heading: Annotated[float, typer.Option("--noise-heading")] = 0.05,
         theta_e: Annotated[float | None, typer.Option("--theta-e")] = None,
-        closed_loop: Annotated[bool, typer.Option("--closed-loop")] = False,
+        closed_loop: _ClosedLoop = True,
         method: Annotated[str, typer.Option("--method")] = "lsq",
         relocalize: _Relocalize = True,
     ) -> None:

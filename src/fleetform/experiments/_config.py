@@ -177,6 +177,8 @@ class MissionConfig:
         Walking speed, m/s (only the order of events depends on it).
     closed_loop : bool
         Beyond the paper: after arriving, each follower measures its parent again and corrects.
+        On by default (fleetform's method); off reproduces the paper's open-loop execution
+        (``fleetform montecarlo --paper`` turns it off for the paper's method).
     correction_rounds : int
         How many measure-and-correct rounds (layer by layer, front to back, in each round).
     correction_samples : int
@@ -200,7 +202,7 @@ class MissionConfig:
     strategy: str = "auto"
     schedule: str = "synchronized"
     max_speed: float = 0.1
-    closed_loop: bool = False
+    closed_loop: bool = True
     correction_rounds: int = 1
     correction_samples: int = 5
     fleet: FleetSpec = field(default_factory=FleetSpec)
