@@ -143,3 +143,16 @@ def test_bad_rescans():
     assert loc.ready
     with pytest.raises(InputError, match="step"):
         step_aside(loc, reps, step=0.0)
+
+
+def test_positions_of_a_connected_but_ambiguous_fleet_say_why():
+    import dataclasses
+
+    from fleetform.errors import DisconnectedFleetError
+
+    p_world = random_fleet(6, rng=3)
+    loc = localize(simulate_reports(p_world, rng=4, **PAPER_NOISE))
+    odd = dataclasses.replace(loc, ambiguous=((2, 0),), must_search=(2, 4))
+    assert len(odd.components) == 1 and not odd.ready
+    with pytest.raises(DisconnectedFleetError, match="fit two identifications.*robots 2, 4"):
+        _ = odd.positions

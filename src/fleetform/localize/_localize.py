@@ -157,6 +157,13 @@ class Localization:
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
+        if not self.ready and len(self.components) == 1 and self.ambiguous:
+            raise DisconnectedFleetError(
+                f"{len(self.ambiguous)} detection(s) fit two identifications and are left "
+                f"unidentified: robots {', '.join(map(str, self.must_search))} must search again",
+                components=[list(c) for c in self.components],
+                must_search=list(self.must_search),
+            )
         if not self.ready:
             pieces = "; ".join("{" + ", ".join(str(i) for i in c) + "}" for c in self.components)
             lonely = [c[0] for c in self.components if len(c) == 1]
