@@ -34,3 +34,19 @@ def test_correction_puts_the_parent_where_the_pattern_wants_it():
     moved = child + displacement(cmd.heading, cmd.walk)
     assert_allclose(parent - moved, desired, atol=1e-12)
     assert correction_command(desired + 1e-4, desired, deadband=1e-3) is None
+
+
+def test_correction_gain_walks_that_fraction_of_the_offset():
+    import pytest
+
+    from fleetform.errors import InputError
+
+    measured, desired = np.array([1.3, 2.0]), np.array([1.0, math.sqrt(3.0)])
+    full = correction_command(measured, desired)
+    part = correction_command(measured, desired, gain=0.25)
+    assert full is not None and part is not None
+    assert math.isclose(part.heading, full.heading) and math.isclose(part.walk, 0.25 * full.walk)
+    assert correction_command(measured, desired, gain=0.0) is None
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(InputError, match="gain"):
+            correction_command(measured, desired, gain=bad)

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from fleetform.errors import InputError
 from fleetform.experiments import MissionConfig, NoiseModel, simulate_mission
 from fleetform.experiments._study import run_study
 
@@ -91,6 +92,31 @@ def test_closed_loop_correction_shrinks_the_errors():
     assert closed["r_d_abs_p95"] < 0.8 * open_["r_d_abs_p95"]
     assert closed["r_phi_abs_p95"] < 0.8 * open_["r_phi_abs_p95"]
     assert closed["collision_runs"] == 0
+
+
+def test_default_correction_gain_weighs_the_measurement_against_the_walks():
+    # Kalman gain P / (P + R): near 0.9 with the paper's walking noise, a third without it (least
+    # squares, 10 robots), so the correction does not add the measurement's noise to a precise
+    # walk: closed loop is then better than open loop, and better than walking the whole offset.
+    quiet = NoiseModel(distance=0.1, trajectory=0.0, heading=0.0)
+    cfg = MissionConfig(robots=10, noise=quiet)
+    assert cfg.resolved_correction_gain() == pytest.approx(1 / 3)
+    assert 0.85 < MissionConfig(robots=10).resolved_correction_gain() < 0.95
+    assert MissionConfig(correction_gain=0.5).resolved_correction_gain() == 0.5
+    assert cfg.to_dict()["correction_gain_resolved"] == pytest.approx(1 / 3)
+    summaries = {
+        name: run_study(dataclasses.replace(cfg, **kw), 30, 5).summary()
+        for name, kw in (
+            ("open", {"closed_loop": False}),
+            ("whole", {"correction_gain": 1.0}),
+            ("kalman", {}),
+        )
+    }
+    for key in ("r_d_abs_p95", "r_phi_abs_p95"):
+        assert summaries["kalman"][key] < summaries["open"][key]
+        assert summaries["kalman"][key] < summaries["whole"][key]
+    with pytest.raises(InputError, match="correction gain"):
+        MissionConfig(correction_gain=1.5)
 
 
 def test_same_seed_same_summary_whatever_the_workers():

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fleetform.errors import InputError
 from fleetform.geometry import orientation_of, wrap_angle
 
 __all__ = [
@@ -89,6 +91,7 @@ def correction_command(
     orientation: float = 0.0,
     *,
     deadband: float = 0.0,
+    gain: float = 1.0,
 ) -> MotionCommand | None:
     """Closed-loop correction of a follower from a new measurement of its parent (beyond the paper).
 
@@ -103,14 +106,21 @@ def correction_command(
         The follower's orientation, radians.
     deadband : float
         Corrections shorter than this (metres) are not worth a walk: None is returned.
+    gain : float, in [0, 1]
+        Fraction of the measured offset walked: 1 trusts the measurement fully; less weighs it
+        against what the follower expects its offset to be (0, i.e. none), as a Kalman gain
+        ``P / (P + R)`` does with P the expected offset's variance and R the measurement's.
 
     Returns
     -------
     MotionCommand or None
-        Walking by ``measured_parent - desired_parent`` puts the parent where the pattern wants it.
+        Walking by ``gain * (measured_parent - desired_parent)``; with gain 1 that puts the parent
+        where the pattern wants it.
     """
-    delta = np.asarray(measured_parent, dtype=np.float64) - np.asarray(
-        desired_parent, dtype=np.float64
+    if not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
+        raise InputError(f"gain: must be within [0, 1], got {gain}")
+    delta = gain * (
+        np.asarray(measured_parent, dtype=np.float64) - np.asarray(desired_parent, dtype=np.float64)
     )
     if float(np.hypot(delta[0], delta[1])) <= deadband:
         return None

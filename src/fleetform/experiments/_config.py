@@ -184,6 +184,11 @@ class MissionConfig:
     correction_samples : int
         Measurements of the parent averaged before each correction (independent draws of the
         observation noise, e.g. several frames at different head angles).
+    correction_gain : float or None
+        Fraction of the measured offset a follower walks, in [0, 1]. None (default): the Kalman
+        gain ``P / (P + R)`` of the averaged measurement, from the noise model
+        (``resolved_correction_gain``), so that a precise walk is not spoilt by a noisier
+        measurement; 1.0 walks the whole measured offset.
     fleet : FleetSpec
     procedure : ObstacleProcedure
     success_threshold : float
@@ -205,6 +210,7 @@ class MissionConfig:
     closed_loop: bool = True
     correction_rounds: int = 1
     correction_samples: int = 5
+    correction_gain: float | None = None
     fleet: FleetSpec = field(default_factory=FleetSpec)
     procedure: ObstacleProcedure = field(default_factory=ObstacleProcedure)
     success_threshold: float = 0.30
@@ -240,6 +246,10 @@ class MissionConfig:
             raise InputError(
                 f"identification: must be 'consistent' or 'paper', got {self.identification!r}"
             )
+        if self.correction_gain is not None and not (
+            math.isfinite(self.correction_gain) and 0.0 <= self.correction_gain <= 1.0
+        ):
+            raise InputError(f"correction gain: must be within [0, 1], got {self.correction_gain}")
         if self.correction_rounds < 1 or self.correction_samples < 1:
             raise InputError("correction rounds and samples: must be >= 1")
         if not (math.isfinite(self.max_speed) and self.max_speed > 0):
@@ -265,8 +275,47 @@ class MissionConfig:
             return math.radians(self.angle_deg)
         return float(self.noise.theta_e)
 
+    def resolved_correction_gain(self) -> float:
+        """The closed-loop correction's gain in its first round: ``correction_gain``, or when None
+        the Kalman gain ``P / (P + R)`` of one averaged measurement (per axis, isotropic):
+
+        * R, the averaged measurement's variance: one observation error has the mean square
+          ``r^2 / 3`` (magnitude draw; ``r^2 / 2`` for the area draw) with r = distance noise x
+          d_e, half of it per axis, divided by ``correction_samples``; plus the compass error's
+          sideways share at d_e;
+        * P, what the follower expects its offset from its parent to be off by before correcting:
+          two walks' errors (distance uniform in +-trajectory x d_e, heading uniform in +-heading x
+          theta_e over a walk of d_e: mean square a^2 / 3 each, half per axis) plus the
+          localization's share of the pair's relative position (least squares over the complete
+          pair graph of M members: the per-axis observation variance / M; the chain: two
+          measurements, twice it).
+
+        Later rounds use ``P <- (1 - k) P``. The walks' real lengths and directions are not used:
+        with walking noise P is ten times R and the gain near 0.9; without it the gain falls to
+        about a third (least squares, 10 robots), which keeps the correction from adding the
+        measurement's noise to a walk that was already precise.
+        """
+        if self.correction_gain is not None:
+            return float(self.correction_gain)
+        noise = self.noise
+        d_e = self.spacing
+        r = noise.distance * d_e
+        mean_sq = r * r / (3.0 if noise.distance_draw == "magnitude" else 2.0)
+        compass = d_e * math.sin(math.radians(noise.orientation_deg))
+        per_axis = mean_sq / 2.0 + compass * compass / 6.0
+        R = per_axis / self.correction_samples
+        a = noise.trajectory * d_e
+        h = d_e * math.sin(noise.heading * self.theta_e)
+        walk = (a * a + h * h) / 3.0 / 2.0
+        members = self.robots + self.obstacles
+        loc = per_axis / members if self.method == "lsq" else 2.0 * per_axis
+        P = 2.0 * walk + loc
+        return P / (P + R) if P + R > 0.0 else 0.0
+
     def to_dict(self) -> dict[str, Any]:
-        """Plain, JSON-ready parameters (recorded in every summary, theta_e resolved)."""
+        """Plain, JSON-ready parameters (recorded in every summary, theta_e and the correction
+        gain resolved)."""
         out = asdict(self)
         out["theta_e_rad"] = self.theta_e
+        out["correction_gain_resolved"] = self.resolved_correction_gain()
         return out

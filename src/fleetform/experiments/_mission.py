@@ -410,6 +410,7 @@ def _closed_loop(
     # measurement's noise level) leaves more error in setting 2 than it saves in setting 1.
     deadband = 1e-3
     stops = 0
+    gain = config.resolved_correction_gain()
     for _ in range(config.correction_rounds):
         current = path.final
         moves: list[Move] = []
@@ -429,7 +430,7 @@ def _closed_loop(
                 desired = (
                     slots_common[parent_slot[slot_of_robot[i]]] - slots_common[slot_of_robot[i]]
                 )
-                cmd = correction_command(measured, desired, deadband=deadband)
+                cmd = correction_command(measured, desired, deadband=deadband, gain=gain)
                 if cmd is None:
                     continue
                 end, walked, stopped = noisy_walk(
@@ -449,6 +450,9 @@ def _closed_loop(
                     current[i] = end
             t = layer_end
         path.add_phase("correction", moves)
+        if config.correction_gain is None:
+            # The next round's prior: what this one left, P (1 - k), so k' = k / (1 + k).
+            gain = gain / (1.0 + gain)
     return stops
 
 
