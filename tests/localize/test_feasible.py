@@ -134,3 +134,43 @@ def test_noise_bounds_in_localize_do_not_change_clear_fleets():
     assert a.neighbor_ids == b.neighbor_ids and np.array_equal(a.pairs, b.pairs)
     single = localize([Report(id=0, neighbors=np.zeros((0, 2)))], noise=NoiseBounds())
     assert single.ready
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(2, 12), seed=st.integers(0, 10_000), searches=st.integers(1, 3))
+def test_the_truth_stays_possible_with_further_searches(n, seed, searches):
+    # Every robot searches again (each search with its own compass error): the true
+    # identification must stay possible with every measurement held to the bounds.
+    from fleetform.localize._feasible import ExtraScans
+
+    p_world = random_fleet(n, rng=seed)
+    reps = simulate_reports(p_world, rng=seed + 1, **PAPER_NOISE)
+    X, owner, pairs = _true_pairs(p_world, reps)
+    det, ys, views = [], [], []
+    for k in range(searches):
+        again = simulate_reports(p_world, rng=[seed, k], **PAPER_NOISE)
+        Y, _ = _stack(again)  # neighbours listed by id: the same rows as X
+        det.append(np.arange(X.shape[0]))
+        ys.append(Y)
+        views.append(k * n + owner)
+    extra = ExtraScans(det=np.concatenate(det), Y=np.concatenate(ys), view=np.concatenate(views))
+    assert possible(X, owner, n, pairs, NoiseBounds(0.2, 1.0), DEFAULT_SENSING_RANGE, extra)
+
+
+def test_every_search_has_its_own_compass_error():
+    # Robot 0 sees robot 1 turned by -0.9 degrees in its first search and by +0.9 in its second
+    # (no position error at all): possible within +-1 degree only with one compass error per
+    # search; with +-0.5 degrees it is not.
+    from fleetform.localize._feasible import ExtraScans
+
+    def turned(deg):
+        t = np.radians(deg)
+        return [2.0 * np.cos(t), 2.0 * np.sin(t)]
+
+    X = np.array([turned(-0.9), [-2.0, 0.0]])
+    owner = np.array([0, 1])
+    pairs = np.array([[0, 1]])
+    extra = ExtraScans(det=np.array([0]), Y=np.array([turned(0.9)]), view=np.array([0]))
+    assert possible(X, owner, 2, pairs, NoiseBounds(0.0, 1.0), None, extra)
+    assert not possible(X, owner, 2, pairs, NoiseBounds(0.0, 0.5), None, extra)
+    assert possible(X, owner, 2, pairs, NoiseBounds(0.0, 0.5), None)

@@ -66,9 +66,7 @@ def test_further_measurements_rule_out_what_one_could_not():
 
 @settings(max_examples=15, deadline=None)
 @given(n=st.integers(2, 10), seed=st.integers(0, 10_000), searches=st.integers(1, 3))
-def test_the_truth_stays_possible_with_further_searches(n, seed, searches):
-    # Searches drawn within the bounds (each with its own compass error) never rule the truth out,
-    # and searching again never makes an identity wrong.
+def test_searching_again_never_makes_an_identity_wrong(n, seed, searches):
     p_world = random_fleet(n, rng=seed)
     reps = simulate_reports(p_world, rng=seed + 1, **PAPER_NOISE)
     again = []
@@ -76,6 +74,7 @@ def test_the_truth_stays_possible_with_further_searches(n, seed, searches):
         again += simulate_reports(p_world, rng=[seed, k], robots=list(range(n)), **PAPER_NOISE)
     loc = localize(reps, rescans=again)
     assert loc.rescans_used == n * searches - sum(r.count == 0 for r in again)
+    assert loc.rescans_unmatched == ()
     assert _never_wrong(loc, p_world)
 
 
@@ -107,19 +106,41 @@ def test_a_step_aside_settles_what_searches_from_the_same_spot_cannot():
     assert d[8] <= DEFAULT_SENSING_RANGE
 
 
-def test_step_aside_is_none_without_ambiguity_and_rescans_order_does_not_matter():
+def test_step_aside_is_none_without_ambiguity():
     p_world = random_fleet(10, rng=3)
     reps = simulate_reports(p_world, rng=4, **PAPER_NOISE)
     loc = localize(reps)
     assert step_aside(loc, reps) is None
-    again = simulate_reports(p_world, rng=5, robots=[3, 1, 7], **PAPER_NOISE)
-    a = localize(reps, rescans=again)
-    b = localize(reps[::-1], rescans=again[::-1])
-    assert a.neighbor_ids == b.neighbor_ids
-    assert np.allclose(a.positions, b.positions)
     out = simulate_searches(p_world, rng=4, **PAPER_NOISE)
     assert out.rescans == 0 and not out.steps
     assert out.localization.neighbor_ids == loc.neighbor_ids
+    # A sequence of ints is a seed too: different seeds, different noise.
+    a = simulate_searches(p_world, rng=[1, 2], **PAPER_NOISE).reports[0].neighbors
+    b = simulate_searches(p_world, rng=[7, 9], **PAPER_NOISE).reports[0].neighbors
+    assert not np.allclose(a, b)
+
+
+def test_the_order_of_rescans_and_of_their_neighbours_does_not_matter():
+    # The ambiguous fleet 252 with two rescans by each robot that must search again: shuffled
+    # rescans, shuffled neighbours inside them and reversed reports give the same result.
+    p_world = random_fleet(15, rng=252)
+    reps = simulate_reports(p_world, rng=10_252, **PAPER_NOISE)
+    must = list(localize(reps).must_search)
+    again = []
+    for k in (1, 2):
+        again += simulate_reports(p_world, rng=[252, k], robots=must, **PAPER_NOISE)
+    a = localize(reps, rescans=again)
+    assert a.ready and a.rescans_used == len(again)
+    gen = np.random.default_rng(0)
+    shuffled = [
+        Report(id=r.id, neighbors=r.neighbors[gen.permutation(r.count)])
+        for r in (again[i] for i in gen.permutation(len(again)))
+    ]
+    b = localize(reps[::-1], rescans=shuffled)
+    assert b.ready and a.common_frame_robot == b.common_frame_robot
+    assert np.allclose(a.positions, b.positions, atol=1e-9)
+    # Rows follow the ids, neighbours each report's own order (the same reports).
+    assert a.neighbor_ids == b.neighbor_ids
 
 
 def test_bad_rescans():

@@ -285,7 +285,8 @@ class MissionConfig:
           sideways share at d_e;
         * P, what the follower expects its offset from its parent to be off by before correcting:
           two walks' errors (distance uniform in +-trajectory x d_e, heading uniform in +-heading x
-          theta_e over a walk of d_e: mean square a^2 / 3 each, half per axis) plus the
+          theta_e over a walk of d_e: mean square a^2 / 3 each, half per axis; among obstacles
+          the larger of that and the translation walks' noise) plus the
           localization's share of the pair's relative position (least squares over the complete
           pair graph of M members: the per-axis observation variance / M; the chain: two
           measurements, twice it).
@@ -307,6 +308,11 @@ class MissionConfig:
         a = noise.trajectory * d_e
         h = d_e * math.sin(noise.heading * self.theta_e)
         walk = (a * a + h * h) / 3.0 / 2.0
+        if self.obstacles:
+            # Among obstacles a robot's last walk may be its translation walk.
+            at = noise.translation_distance * d_e
+            ht = d_e * math.sin(noise.translation_heading * self.theta_e)
+            walk = max(walk, (at * at + ht * ht) / 3.0 / 2.0)
         members = self.robots + self.obstacles
         loc = per_axis / members if self.method == "lsq" else 2.0 * per_axis
         P = 2.0 * walk + loc

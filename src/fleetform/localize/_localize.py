@@ -222,7 +222,7 @@ def localize(
     identification: str = "auto",
     sensing_range: float | None = DEFAULT_SENSING_RANGE,
     noise: NoiseBounds | None = DEFAULT_NOISE,
-    rescans: Sequence[Report] | Sequence[dict[str, Any]] = (),
+    rescans: Sequence[Report] | Sequence[dict[str, Any]] | None = (),
 ) -> Localization:
     """Identify every robot's neighbours and build the common frame (Section 4.1).
 
@@ -266,9 +266,11 @@ def localize(
         in ``must_search`` (any robot, any number of times). Each is matched to its robot's report
         detection by detection (one to one, within epsilon; otherwise it is left out and listed in
         ``rescans_unmatched``). The neighbour-check and the common frame use every detection's
-        mean measurement; the noise-model check (``noise``) holds every measurement to the bounds,
-        with one compass error per search, so a wrong identification that one search could not
-        rule out is ruled out once the measurements disagree with it. This relies on the noise of
+        mean measurement; where the map search decides (identification ``"search"``, or
+        ``"auto"`` up to 40 robots), the noise-model check (``noise``) holds every measurement to
+        the bounds, with one compass error per search, so a wrong identification that one search
+        could not rule out is ruled out once the measurements disagree with it (the other
+        neighbour-checks only use the means). This relies on the noise of
         two searches being independent (true of the simulation; a camera whose error repeats
         from the same spot gains little).
 
@@ -493,7 +495,7 @@ def localize(
 
 
 def _match_rescans(
-    rescans: Sequence[Report] | Sequence[dict[str, Any]],
+    rescans: Sequence[Report] | Sequence[dict[str, Any]] | None,
     items: list[Report],
     X: FloatArray,
     epsilon: float,
@@ -506,6 +508,10 @@ def _match_rescans(
     detection and the one-to-one matching pairs them; a rescan that cannot be matched so, or
     with another number of detections, is left out.
     """
+    if rescans is None:
+        return None, 0, ()
+    if isinstance(rescans, Report | dict | str | bytes):
+        raise InputError("rescans: expected a list of reports, got a single one")
     items_r = list(rescans)
     if not items_r:
         return None, 0, ()
@@ -521,7 +527,13 @@ def _match_rescans(
             try:
                 parsed.extend(parse_reports([item], sensing_range=sensing_range))
             except InputError as err:
-                raise InputError(f"rescans[{index}]: {err}") from None
+                # parse_reports names the item "reports[0]": name it in the rescans list.
+                msg, head = str(err), "reports[0]"
+                raise InputError(
+                    f"rescans[{index}]{msg[len(head) :]}"
+                    if msg.startswith(head)
+                    else f"rescans[{index}]: {msg}"
+                ) from None
     index_of = {r.id: k for k, r in enumerate(items)}
     start = np.concatenate([[0], np.cumsum([r.count for r in items])]).astype(np.int64)
     dets: list[IntArray] = []
@@ -535,7 +547,9 @@ def _match_rescans(
             raise InputError(f"rescans: robot {rep.id} has no report")
         k = index_of[rep.id]
         c = items[k].count
-        if rep.count != c or c == 0:
+        if rep.count == c == 0:
+            continue  # saw nothing again: nothing to add
+        if rep.count != c:
             unmatched.append(rep.id)
             continue
         mine = X[start[k] : start[k] + c]

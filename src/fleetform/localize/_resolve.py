@@ -119,7 +119,7 @@ def simulate_searches(
     rescan_rounds: int = 2,
     step_rounds: int = 3,
     step: float = DEFAULT_STEP,
-    rng: np.random.Generator | int | None = None,
+    rng: np.random.Generator | int | Sequence[int] | None = None,
 ) -> SearchOutcome:
     """Localize a simulated fleet, searching again while identifications are ambiguous.
 
@@ -127,18 +127,28 @@ def simulate_searches(
     detections: up to ``rescan_rounds`` rounds in which the robots in ``must_search`` search again
     from the same spot, then up to ``step_rounds`` rounds in which one robot steps aside
     (``step_aside``, carried out exactly) and the whole fleet searches again. Every search draws
-    fresh noise: with an int seed S, the first search is ``simulate_reports(..., rng=S)`` and the
-    k-th (k >= 2) is seeded by [S, k]; a Generator is drawn from in turn. Robot ids are 0..N-1 in
-    row order.
+    fresh noise: with a seed S (an int or a sequence of ints), the first search is
+    ``simulate_reports(..., rng=S)`` and the k-th (k >= 2) is seeded by [*S, k]; a Generator is
+    drawn from in turn; None draws fresh entropy. Robot ids are 0..N-1 in row order.
     """
-    if not (isinstance(rescan_rounds, int) and rescan_rounds >= 0):
-        raise InputError(f"rescan_rounds: must be a whole number >= 0, got {rescan_rounds}")
-    if not (isinstance(step_rounds, int) and step_rounds >= 0):
-        raise InputError(f"step_rounds: must be a whole number >= 0, got {step_rounds}")
+    for name, value in (("rescan_rounds", rescan_rounds), ("step_rounds", step_rounds)):
+        if isinstance(value, bool) or not (isinstance(value, int) and value >= 0):
+            raise InputError(f"{name}: must be a whole number >= 0, got {value!r}")
     p = as_points(positions, "positions").copy()
     gen = rng if isinstance(rng, np.random.Generator) else None
     fresh = np.random.default_rng() if rng is None else None
-    first_seed = int(rng) if isinstance(rng, int | np.integer) else 0
+    base: list[int] = []
+    if isinstance(rng, bool):
+        raise InputError(f"rng: expected a Generator, an int or ints, got {rng!r}")
+    if isinstance(rng, int | np.integer):
+        base = [int(rng)]
+    elif rng is not None and not isinstance(rng, np.random.Generator):
+        try:
+            base = [int(v) for v in rng]
+        except (TypeError, ValueError):
+            raise InputError(f"rng: expected a Generator, an int or ints, got {rng!r}") from None
+        if not base:
+            raise InputError("rng: an empty sequence is not a seed")
     draws = 0
 
     def search(robots: list[int] | None) -> list[Report]:
@@ -150,9 +160,9 @@ def simulate_searches(
         elif fresh is not None:
             seed = fresh
         elif draws == 1:
-            seed = first_seed
+            seed = base[0] if len(base) == 1 else np.random.default_rng(base)
         else:
-            seed = np.random.default_rng([first_seed, draws])
+            seed = np.random.default_rng([*base, draws])
         return simulate_reports(
             p,
             sensing_range=sensing_range,

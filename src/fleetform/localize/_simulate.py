@@ -142,7 +142,7 @@ def simulate_reports(
         return [Report(id=i, neighbors=r) for i, r in enumerate(rel)]
     out = []
     for i in robots:
-        if not (isinstance(i, int | np.integer) and 0 <= int(i) < len(rel)):
+        if isinstance(i, bool) or not (isinstance(i, int | np.integer) and 0 <= int(i) < len(rel)):
             raise InputError(f"robots: {i!r} is not a robot of this fleet (0..{len(rel) - 1})")
         out.append(Report(id=int(i), neighbors=rel[int(i)]))
     return out
