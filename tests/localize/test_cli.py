@@ -69,6 +69,8 @@ BAD = [
         "nobody saw anybody",
     ),
     ([{"id": 4, "count": 1, "neighbors": [[0.0, 50.0]]}], "beyond the sensing range"),
+    ([{"id": True, "count": 1, "neighbors": [[1.0, 0.0]]}], "field 'id'"),
+    ([{"id": 0, "count": 1, "neighbors": [[1.0, False]]}], "field 'neighbors.0.1'"),
     (
         [
             {"id": 0, "count": 1, "neighbors": [[2.0, 0.0]]},

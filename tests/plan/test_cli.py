@@ -69,6 +69,8 @@ def test_demo_writes_its_files(tmp_path, capsys):
 BAD = [
     ('{"positions": [[0, 0], [NaN, 1]]}', "positions"),
     ('{"positions": [[0, 0], [Infinity, 1]]}', "positions"),
+    ('{"positions": [[true, 0], [3, 1]]}', "positions"),
+    ('{"positions": [[0, 0], ["3", 1]]}', "positions"),
     ('{"positions": [[0, 0, 1]]}', "positions"),
     ('{"positions": []}', "positions"),
     ('{"positions": [[0, 0], [0.1, 0]]}', "robot 0 and robot 1"),

@@ -87,6 +87,7 @@ def test_cli_view_and_scene_write_pictures(tmp_path):
         (["--robots", "3", "--yaw", "200"], "200"),
         (["--robots", "3", "--resolution", "100x100"], "100x100"),
         ([], "exactly one of"),
+        (["--robots", "3", "--light", "nan"], "finite number"),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):

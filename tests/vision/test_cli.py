@@ -78,6 +78,8 @@ def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert run_cli(["vision", "compass", str(blank), str(blank), "--gyro", "3"]) == 0
     assert "REFUSED (few_features)" in capsys.readouterr().out
     assert run_cli(["vision", "compass", str(a), str(tmp_path / "missing.png")]) == 2
+    assert run_cli(["vision", "compass", str(a), str(b), "--gyro", "nan"]) == 2
+    assert "--gyro" in capsys.readouterr().err
 
 
 @pytest.mark.sim

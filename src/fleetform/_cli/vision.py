@@ -229,6 +229,8 @@ def compass_cmd(
 
     if not 1.0 < hfov < 179.0:
         raise InputError(f"--hfov: must be between 1 and 179 degrees, got {hfov}")
+    if gyro is not None and not math.isfinite(gyro):
+        raise InputError(f"--gyro: must be a finite number of degrees, got {gyro}")
     a = read_image(image_a)
     b = read_image(image_b)
     focal = (a.shape[1] / 2.0) / math.tan(math.radians(hfov) / 2.0)

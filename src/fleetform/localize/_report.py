@@ -10,11 +10,18 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from fleetform.errors import InputError
 from fleetform.localize._observe import fixed_from_observations
@@ -85,14 +92,18 @@ class Report:
         return f"Report(id={self.id}, count={self.count})"
 
 
+_Coordinate = Annotated[float, Field(strict=True)]
+
+
 class ReportModel(BaseModel):
     """Pydantic model of one report as received (JSON), before the fleet-level checks."""
 
     model_config = ConfigDict(extra="forbid", strict=False)
 
-    id: int
-    count: int
-    neighbors: list[tuple[float, float]]
+    # Strict: a JSON true/false or "1.5" is neither an id nor a coordinate.
+    id: int = Field(strict=True)
+    count: int = Field(strict=True)
+    neighbors: list[tuple[_Coordinate, _Coordinate]]
 
     @field_validator("id")
     @classmethod
@@ -160,7 +171,7 @@ def parse_reports(
     seen: dict[int, int] = {}
     for index, item in enumerate(data):
         who = f"reports[{index}]"
-        if isinstance(item, dict) and isinstance(item.get("id"), int):
+        if isinstance(item, dict) and type(item.get("id")) is int:
             who = f"reports[{index}] (robot {item['id']})"
         if not isinstance(item, dict):
             raise InputError(f"{who}: expected an object with id, count, neighbors")

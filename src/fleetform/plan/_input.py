@@ -11,7 +11,8 @@ from fleetform.errors import InputError
 
 __all__ = ["PlanInput", "parse_plan_input"]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+# Strict: a JSON true/false or "1.5" is not a coordinate.
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 
 
 class PlanInput(BaseModel):

@@ -64,14 +64,14 @@ class Scene(BaseModel):
 
     robots: list[RobotSpec] = Field(default_factory=list)
     distractors: list[DistractorSpec] = Field(default_factory=list)
-    light: float = Field(default=1.0, ge=0.05, le=3.0)
+    light: float = Field(default=1.0, ge=0.05, le=3.0, allow_inf_nan=False)
     light_azimuth_deg: float = Field(default=30.0, allow_inf_nan=False)
-    light_elevation_deg: float = Field(default=55.0, ge=-90.0, le=90.0)
+    light_elevation_deg: float = Field(default=55.0, ge=-90.0, le=90.0, allow_inf_nan=False)
     light_tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    noise: float = Field(default=0.0, ge=0.0, le=100.0)
-    blur: float = Field(default=0.0, ge=0.0, le=20.0)
+    noise: float = Field(default=0.0, ge=0.0, le=100.0, allow_inf_nan=False)
+    blur: float = Field(default=0.0, ge=0.0, le=20.0, allow_inf_nan=False)
     resolution: str = "320x240"
-    room_size: float = Field(default=10.0, ge=2.0, le=50.0)
+    room_size: float = Field(default=10.0, ge=2.0, le=50.0, allow_inf_nan=False)
     walk_errors: bool = True
     seed: int | None = None
 
