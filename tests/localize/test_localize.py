@@ -220,11 +220,22 @@ def test_json_round_trip():
         ([{"id": 0, "count": 0}], "field 'neighbors'"),
         ([{"id": 0, "count": 0, "neighbors": [], "extra": 1}], "extra"),
         (["nope"], r"reports\[0\]"),
+        ([{"id": True, "count": 0, "neighbors": []}], "field 'id': must be a number, not bool"),
+        ([{"id": 0, "count": 1, "neighbors": [["1.5", 0.0]]}], "neighbors.0.0': must be a number"),
     ],
 )
 def test_bad_reports(data, match):
     with pytest.raises(InputError, match=match):
         parse_reports(data)
+
+
+def test_numpy_numbers_are_numbers():
+    data = [
+        {"id": np.int64(0), "count": np.int64(1), "neighbors": [[np.float32(1.5), np.int64(0)]]},
+        {"id": 1, "count": 1, "neighbors": [[-1.5, 0.0]]},
+    ]
+    reps = parse_reports(data)
+    assert reps[0].id == 0 and reps[0].neighbors.tolist() == [[1.5, 0.0]]
 
 
 def test_sensing_range_configurable():

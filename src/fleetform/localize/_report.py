@@ -10,19 +10,19 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import (
     BaseModel,
     ConfigDict,
-    Field,
     ValidationError,
     field_validator,
     model_validator,
 )
 
+from fleetform._fields import Number, WholeNumber
 from fleetform.errors import InputError
 from fleetform.localize._observe import fixed_from_observations
 from fleetform.types import Observation
@@ -92,18 +92,15 @@ class Report:
         return f"Report(id={self.id}, count={self.count})"
 
 
-_Coordinate = Annotated[float, Field(strict=True)]
-
-
 class ReportModel(BaseModel):
     """Pydantic model of one report as received (JSON), before the fleet-level checks."""
 
     model_config = ConfigDict(extra="forbid", strict=False)
 
-    # Strict: a JSON true/false or "1.5" is neither an id nor a coordinate.
-    id: int = Field(strict=True)
-    count: int = Field(strict=True)
-    neighbors: list[tuple[_Coordinate, _Coordinate]]
+    # A JSON true/false or "1.5" is neither an id nor a coordinate (``_fields``).
+    id: WholeNumber
+    count: WholeNumber
+    neighbors: list[tuple[Number, Number]]
 
     @field_validator("id")
     @classmethod

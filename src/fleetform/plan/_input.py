@@ -7,12 +7,13 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from fleetform._fields import Number
 from fleetform.errors import InputError
 
 __all__ = ["PlanInput", "parse_plan_input"]
 
-# Strict: a JSON true/false or "1.5" is not a coordinate.
-Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+# A JSON true/false or "1.5" is not a coordinate (``_fields.Number``).
+Finite = Annotated[Number, Field(allow_inf_nan=False)]
 
 
 class PlanInput(BaseModel):
@@ -64,4 +65,5 @@ def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"]) or "document"
-        raise InputError(f"{source}: field '{where}': {err['msg']}") from None
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        raise InputError(f"{source}: field '{where}': {msg}") from None
