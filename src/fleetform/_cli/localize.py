@@ -109,7 +109,9 @@ def register(app: typer.Typer) -> None:
         ),
         method: str = typer.Option("lsq", "--method", help="Common frame: lsq or chain."),
         identification: str = typer.Option(
-            "auto", "--identification", help="Neighbour-check: auto, search, consistent or paper."
+            "auto",
+            "--identification",
+            help="Neighbour-check: auto, search, grow, consistent or paper.",
         ),
         sensing_range: float | None = typer.Option(
             None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."
