@@ -25,9 +25,12 @@ def _truth(p_world: np.ndarray) -> list[list[int]]:
 
 def test_a_large_noisy_fleet_is_identified_by_growing_the_map():
     # 150 robots at the paper's noise: a detection has dozens of Eq. (9) candidates and the
-    # pairwise checks went wrong in places; the grown map gets every identity right.
+    # pairwise checks go wrong in places; the grown map (asked for: it is experimental) gets every
+    # identity right here, and "auto" does not use it.
     p_world = random_fleet(150, rng=1)
-    loc = localize(simulate_reports(p_world, rng=2, **PAPER_NOISE))
+    reps = simulate_reports(p_world, rng=2, **PAPER_NOISE)
+    assert localize(reps).identification != "grow"
+    loc = localize(reps, identification="grow")
     assert loc.identification == "grow"
     assert loc.ready and loc.disagreements == 0
     assert [list(g) for g in loc.neighbor_ids] == _truth(p_world)
@@ -37,8 +40,9 @@ def test_a_large_noisy_fleet_is_identified_by_growing_the_map():
 
 @settings(max_examples=6, deadline=None)
 @given(seed=st.integers(0, 10_000))
-def test_a_forced_move_is_never_wrong(seed):
-    # Every identity the grown map gives is right; robots it cannot force stay unplaced.
+def test_forced_moves_are_right_at_the_simulations_typical_noise(seed):
+    # With the simulation's noise every identity the grown map gives is right and robots it
+    # cannot force stay unplaced (not proven for noise at the edge of the bounds: see _grow).
     p_world = random_fleet(60, rng=seed)
     reps = simulate_reports(p_world, rng=seed + 1, **PAPER_NOISE)
     owner = np.repeat(np.arange(60), [r.count for r in reps])

@@ -14,11 +14,19 @@ The map is grown from one robot (placed at the origin of its fixed frame), one r
   both see each other or neither does; every point a placed robot predicts surely within range
   of Q is seen by k; and every other detection of k that points where a placed robot would surely
   have seen a robot is backed by a pending detection of that robot;
-* a pending detection is settled only when exactly one robot passes (a *forced* move): the true
-  robot always passes when the tolerances hold the noise, so a forced move is right as long as the
-  map so far is right. Pending detections are taken most constrained first (the most placed robots
-  around the predicted point); one with several candidates waits until more robots are placed
-  around it.
+* a pending detection is settled only when exactly one robot passes (a *forced* move), and
+  one robot passing with two of its detections is not forced. Pending detections are taken most
+  constrained first (the most placed robots around the predicted point); one with several
+  candidates waits until more robots are placed around it.
+
+A forced move is right when the true robot passes. The tolerances (multiples of epsilon) hold
+the simulation's typical noise (no wrong move in about 210 fleets of 100-1,000 robots), but not
+the whole noise model: errors at the edge of the bounds (|error| = 0.2 m and 1 degree exactly)
+and the drift of the placed positions can push the true robot out of the range band or the
+tolerances, and then a wrong robot can be forced (a review found 8 wrong identities in a 150-robot
+fleet with such noise, which the map check did not flag). The growth also fails to start in
+fleets of about 1,800 robots and more (every root's detections have several candidates). So it
+is experimental: ``localize`` uses it only when asked (``identification="grow"``).
 
 Robots that are never forced stay unplaced (unidentified, never guessed). If the growth stalls
 near its start, it is started again from the robot with the next most detections (up to
@@ -103,18 +111,16 @@ class _Growth:
                     continue  # Eq. (9) in x and y
                 res = self._view(k, int(b), a)
                 if res is not None:
-                    if found and found[0][0] != k:
-                        found.append((k, *res))
-                        break
                     found.append((k, *res))
-            robots = {f[0] for f in found}
-            if len(robots) == 1:
+                    if len(found) > 1:
+                        break  # two robots, or one robot with two detections: not forced
+            if len(found) == 1:
                 k, _, matches = found[0]
                 self._place(k, matches)
                 for c in self._near(self.grid_pend, self.q[k], R):
                     if self.ident[c] < 0:
                         self._push(c)
-            elif len(robots) > 1:
+            elif found:
                 waited[a] = c_now
         pairs = np.flatnonzero((self.partner >= 0) & (np.arange(n_det) < self.partner))
         out = np.column_stack([pairs, self.partner[pairs]]).astype(np.int64).reshape(-1, 2)

@@ -67,9 +67,6 @@ _SEARCH_MAX_SOLUTIONS = 64
 # Identifications found by the search that are checked against the noise model (linear programmes,
 # ~0.1-1 s each for 15 robots); beyond, the looser epsilon rule alone.
 _MAX_FEASIBILITY_CHECKS = 16
-# Largest fleet "auto" grows a map for (``_grow.grow_pairs``) when the paper's result does not pass
-# the map check: about 10 s for 1,000 noisy robots here, growing faster than linearly beyond.
-_GROW_MAX_ROBOTS = 2_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -242,14 +239,17 @@ def localize(
     method : {"lsq", "chain"}
         ``"chain"``: the paper's breadth-first translation along neighbour pairs, Eq. (10).
         ``"lsq"``: linear least squares over every measurement of the pair graph.
-    identification : {"auto", "search", "consistent", "paper"}
+    identification : {"auto", "search", "consistent", "paper", "grow"}
         ``"search"``: the map grown robot by robot with backtracking (``_search.search_maps``);
         every identification consistent with the reports is found, and what they disagree about is
         left unidentified (``Localization.ambiguous``). Falls back to ``"consistent"`` when it
         runs out of budget or finds nothing.
-        ``"grow"``: for large noisy fleets, the map grown robot by robot with forced moves only
-        (``_grow.grow_pairs``): a robot is placed only when it is the one robot whose whole view
-        agrees with the map; robots never forced stay unidentified. Needs ``sensing_range``.
+        ``"grow"`` (experimental, only when asked for): for large noisy fleets, the map grown
+        robot by robot (``_grow.grow_pairs``): a robot is placed only when it is the one robot
+        whose whole view agrees with the map within fixed tolerances; robots never forced stay
+        unidentified. Needs ``sensing_range``. Its tolerances do not cover the whole noise
+        model: with errors at the edge of the bounds it can force wrong identities that the map
+        check does not flag, so ``"auto"`` does not use it.
         ``"paper"``: Algorithm 2 and its re-check pass (mutual minimum Eq. 9 error).
         ``"consistent"``: Eq. (9) candidates checked against the two robots' neighbourhoods,
         chosen by one-to-one matching, then checked against the least-squares map (beyond the
@@ -257,10 +257,7 @@ def localize(
         ``"auto"``: ``"search"`` for fleets of up to 40 robots; beyond (or when the search runs
         out of budget), the paper's result when it passes the map check (every detection paired, every
         pair fits the least-squares map within epsilon, and every two robots the map puts within
-        ``sensing_range - epsilon`` of each other are a pair); else, above 40 and up to 2,000
-        robots, ``"grow"`` when it places every robot and its map agrees with its pairs; else
-        ``"consistent"``, unless that disagrees with its map and a grown map that left some
-        robots out does not (then ``"grow"``: never wrong, not ready).
+        ``sensing_range - epsilon`` of each other are a pair), else ``"consistent"``.
         ``Localization.identification`` says which one gave the result.
     sensing_range : float or None, metres
         Range within which robots see each other; used as evidence (a robot should see what is
@@ -356,40 +353,17 @@ def localize(
             if not _verified(X, owner, n, det_pairs, epsilon, sensing_range, cache, memo):
                 used = "consistent"
     grown = False
-    grown_partly: IntArray | None = None  # a grown map that left robots out, if it fits
-    if (
-        not searched
-        and eq9 is not None
-        and (
-            identification == "grow"
-            or (
-                identification == "auto"
-                and used == "consistent"
-                and _SEARCH_MAX_ROBOTS < n <= _GROW_MAX_ROBOTS
-                and sensing_range is not None
-            )
-        )
-    ):
+    if not searched and eq9 is not None and identification == "grow":
         if sensing_range is None:
             raise InputError("identification 'grow' needs a sensing range")
-        g_pairs, g_placed = grow_pairs(X, owner, n, epsilon, sensing_range)
-        (g_bad, _), _ = _map_cost(n, X, owner, g_pairs, epsilon, sensing_range, cache, memo)
-        if identification == "grow" or (g_bad == 0 and g_placed.all()):
-            det_pairs, used, grown = g_pairs, "grow", True
-        elif g_bad == 0:
-            grown_partly = g_pairs
+        det_pairs, _ = grow_pairs(X, owner, n, epsilon, sensing_range)
+        used, grown = "grow", True
     if not searched and not grown and eq9 is not None and used in ("consistent", "search"):
         used = "consistent"
         det_pairs = consistent_check(X, owner, epsilon, sensing_range=sensing_range, candidates=eq9)
         det_pairs = _refine(X, owner, n, det_pairs, epsilon)
         edges = edges_from(eq9[0])
         det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon, sensing_range)
-        if grown_partly is not None:
-            # The grown map placed fewer robots but agrees with itself: keep it unless the
-            # consistent pairs agree with their map too.
-            (c_bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
-            if c_bad:
-                det_pairs, used, grown = grown_partly, "grow", True
     disagreements = 0
     doubtful = np.zeros(n, dtype=bool)  # robots of pairs that disagree with the map
     if det_pairs.shape[0]:
@@ -399,7 +373,7 @@ def localize(
             doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
     # Never guess: pairs that could be swapped crosswise with an equally consistent map are left out
     # (the search has already left out whatever differs between the identifications it found).
-    if not searched and not grown and (used != "paper" or identification == "auto"):
+    if not searched and (used != "paper" or identification == "auto"):
         cand = eq9[0] if eq9 is not None else np.zeros((0, 1), dtype=np.int64)
         amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache, memo)
         ambiguous_det[det_pairs[amb].ravel()] = True
