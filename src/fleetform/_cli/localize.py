@@ -111,7 +111,7 @@ def register(app: typer.Typer) -> None:
         identification: str = typer.Option(
             "auto",
             "--identification",
-            help="Neighbour-check: auto, search, grow, consistent or paper.",
+            help="Neighbour-check: auto, search, consistent, paper or grow (experimental).",
         ),
         sensing_range: float | None = typer.Option(
             None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."
