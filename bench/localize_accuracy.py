@@ -32,6 +32,7 @@ from fleetform.localize import (
     DEFAULT_EPSILON,
     DEFAULT_SENSING_RANGE,
     localize,
+    neighbours_in_range,
     random_fleet,
     simulate_reports,
     simulate_searches,
@@ -44,8 +45,7 @@ COMPASS_DEG = 1.0
 
 def truth_ids(p_world: np.ndarray, i: int) -> list[int]:
     """The ids robot i sees, in report order (simulate_reports lists neighbours by id)."""
-    d = np.hypot(*(p_world - p_world[i]).T)
-    return [j for j in range(p_world.shape[0]) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+    return neighbours_in_range(p_world, DEFAULT_SENSING_RANGE)[i]
 
 
 def accuracy_table(

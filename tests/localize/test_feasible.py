@@ -11,6 +11,7 @@ from fleetform.localize import (
     NoiseBounds,
     Report,
     localize,
+    neighbours_in_range,
     random_fleet,
     simulate_reports,
 )
@@ -31,9 +32,7 @@ def _true_pairs(p_world, reports):
     X, owner = _stack(reports)
     det_id = np.zeros(X.shape[0], dtype=np.int64)
     starts = np.searchsorted(owner, np.arange(n + 1))
-    for i in range(n):
-        d = np.hypot(*(p_world - p_world[i]).T)
-        seen = [j for j in range(n) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+    for i, seen in enumerate(neighbours_in_range(p_world)):
         det_id[starts[i] : starts[i + 1]] = seen
     where = {(int(owner[a]), int(det_id[a])): a for a in range(X.shape[0])}
     pairs = sorted((a, where[(k, i)]) for (i, k), a in where.items() if where[(k, i)] > a)
@@ -100,9 +99,7 @@ def test_benchmark_fleet_resolved_by_what_robots_did_not_see():
     reps = simulate_reports(p_world, rng=10_709, **PAPER_NOISE)
     loc = localize(reps)
     assert loc.ready and not loc.ambiguous and not loc.unidentified
-    for i, got in enumerate(loc.neighbor_ids):
-        d = np.hypot(*(p_world - p_world[i]).T)
-        assert list(got) == [j for j in range(10) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+    assert [list(got) for got in loc.neighbor_ids] == neighbours_in_range(p_world)
     # Without the noise model, the older rule leaves the two leaves unidentified.
     old = localize(reps, noise=None)
     assert set(old.ambiguous) == {(2, 3), (3, 1), (5, 0), (6, 0)}
@@ -120,9 +117,7 @@ def test_a_real_ambiguity_is_not_guessed():
     assert set(loc.ambiguous) == {(2, 1), (5, 1), (6, 0), (7, 0)}
     assert set(loc.unidentified) == set(loc.ambiguous)
     assert not loc.ready and set(loc.must_search) == {2, 5, 6, 7}
-    for i, got in enumerate(loc.neighbor_ids):
-        d = np.hypot(*(p_world - p_world[i]).T)
-        truth = [j for j in range(8) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+    for got, truth in zip(loc.neighbor_ids, neighbours_in_range(p_world), strict=True):
         assert all(k in (-1, t) for k, t in zip(got, truth, strict=True))
 
 

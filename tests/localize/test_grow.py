@@ -8,19 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fleetform.errors import InputError
-from fleetform.localize import DEFAULT_SENSING_RANGE, localize, random_fleet, simulate_reports
+from fleetform.localize import (
+    DEFAULT_SENSING_RANGE,
+    localize,
+    neighbours_in_range,
+    random_fleet,
+    simulate_reports,
+)
 from fleetform.localize._grow import grow_pairs
 
 PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
-
-
-def _truth(p_world: np.ndarray) -> list[list[int]]:
-    n = p_world.shape[0]
-    out = []
-    for i in range(n):
-        d = np.hypot(*(p_world - p_world[i]).T)
-        out.append([j for j in range(n) if j != i and d[j] <= DEFAULT_SENSING_RANGE])
-    return out
 
 
 def test_a_large_noisy_fleet_is_identified_by_growing_the_map():
@@ -33,7 +30,7 @@ def test_a_large_noisy_fleet_is_identified_by_growing_the_map():
     loc = localize(reps, identification="grow")
     assert loc.identification == "grow"
     assert loc.ready and loc.disagreements == 0
-    assert [list(g) for g in loc.neighbor_ids] == _truth(p_world)
+    assert [list(g) for g in loc.neighbor_ids] == neighbours_in_range(p_world)
     ref = p_world - p_world[loc.common_frame_robot]
     assert np.hypot(*(loc.positions - ref).T).max() < 0.3
 
@@ -48,7 +45,7 @@ def test_forced_moves_are_right_at_the_simulations_typical_noise(seed):
     owner = np.repeat(np.arange(60), [r.count for r in reps])
     X = np.concatenate([r.neighbors for r in reps])
     pairs, placed = grow_pairs(X, owner, 60, 0.6, DEFAULT_SENSING_RANGE)
-    truth = np.concatenate([np.array(t, dtype=np.int64) for t in _truth(p_world)])
+    truth = np.concatenate([np.array(t, dtype=np.int64) for t in neighbours_in_range(p_world)])
     assert (truth[pairs[:, 0]] == owner[pairs[:, 1]]).all()
     assert (truth[pairs[:, 1]] == owner[pairs[:, 0]]).all()
     assert placed.sum() >= 50

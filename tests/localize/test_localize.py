@@ -13,6 +13,7 @@ from fleetform.localize import (
     fixed_from_observation,
     fixed_from_observations,
     localize,
+    neighbours_in_range,
     paper_check,
     paper_check_loops,
     parse_reports,
@@ -28,8 +29,7 @@ PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
 
 
 def truth_ids(p_world: np.ndarray, i: int) -> list[int]:
-    d = np.hypot(*(p_world - p_world[i]).T)
-    return [j for j in range(len(p_world)) if j != i and d[j] <= DEFAULT_SENSING_RANGE]
+    return neighbours_in_range(p_world, DEFAULT_SENSING_RANGE)[i]
 
 
 def test_angle_model_and_rotation():

@@ -12,6 +12,7 @@ from fleetform.localize import (
     DEFAULT_SENSING_RANGE,
     Report,
     localize,
+    neighbours_in_range,
     random_fleet,
     simulate_reports,
     simulate_searches,
@@ -22,25 +23,16 @@ from fleetform.localize._feasible import ExtraScans, NoiseBounds, possible
 PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
 
 
-def _truth(p_world: np.ndarray) -> list[list[int]]:
-    n = p_world.shape[0]
-    out = []
-    for i in range(n):
-        d = np.hypot(*(p_world - p_world[i]).T)
-        out.append([j for j in range(n) if j != i and d[j] <= DEFAULT_SENSING_RANGE])
-    return out
-
-
 def _never_wrong(loc, p_world) -> bool:
     return all(
         k in (-1, t)
-        for got, truth in zip(loc.neighbor_ids, _truth(p_world), strict=True)
+        for got, truth in zip(loc.neighbor_ids, neighbours_in_range(p_world), strict=True)
         for k, t in zip(got, truth, strict=True)
     )
 
 
 def _all_right(loc, p_world) -> bool:
-    return loc.ready and [list(g) for g in loc.neighbor_ids] == _truth(p_world)
+    return loc.ready and [list(g) for g in loc.neighbor_ids] == neighbours_in_range(p_world)
 
 
 def test_further_measurements_rule_out_what_one_could_not():

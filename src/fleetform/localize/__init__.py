@@ -36,7 +36,12 @@ from fleetform.localize._report import (
     reports_to_json,
 )
 from fleetform.localize._resolve import SearchOutcome, simulate_searches, step_aside
-from fleetform.localize._simulate import random_fleet, simulate_observations, simulate_reports
+from fleetform.localize._simulate import (
+    neighbours_in_range,
+    random_fleet,
+    simulate_observations,
+    simulate_reports,
+)
 
 __all__ = [
     "DEFAULT_EPSILON",
@@ -54,6 +59,7 @@ __all__ = [
     "fixed_from_observations",
     "local_from_observations",
     "localize",
+    "neighbours_in_range",
     "paper_check",
     "paper_check_loops",
     "parse_reports",

@@ -20,7 +20,7 @@ from fleetform.geometry import as_points
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
 from fleetform.types import Observation
 
-__all__ = ["random_fleet", "simulate_observations", "simulate_reports"]
+__all__ = ["neighbours_in_range", "random_fleet", "simulate_observations", "simulate_reports"]
 
 FloatArray = NDArray[np.float64]
 
@@ -51,11 +51,9 @@ def _draw(
     compass_err_deg: FloatArray = np.asarray(
         gen.uniform(-orientation_noise_deg, orientation_noise_deg, n), dtype=np.float64
     )
-    tree = cKDTree(p_world)
-    seen = tree.query_ball_point(p_world, sensing_range)
     rel: list[FloatArray] = []
-    for i in range(n):
-        js = np.array(sorted(j for j in seen[i] if j != i), dtype=np.int64)
+    for i, seen in enumerate(neighbours_in_range(p_world, sensing_range)):
+        js = np.array(seen, dtype=np.int64)
         true_rel = p_world[js] - p_world[i]
         # Disc error: radius r * sqrt(u) makes the density uniform over the disc.
         radius = position_noise * np.sqrt(gen.uniform(0.0, 1.0, js.shape[0]))
@@ -69,6 +67,17 @@ def _draw(
         )
         rel.append(turned.reshape(-1, 2))
     return p_world, rel, compass_err_deg
+
+
+def neighbours_in_range(
+    positions: ArrayLike, sensing_range: float = DEFAULT_SENSING_RANGE
+) -> list[list[int]]:
+    """Who sees whom in the simulation: for each robot (row order), the ids of every other robot
+    within ``sensing_range`` (true distance), increasing -- the order the simulated observations
+    and reports list their neighbours in, so also the true identity of each of them."""
+    p_world = as_points(positions, "positions")
+    seen = cKDTree(p_world).query_ball_point(p_world, sensing_range)
+    return [sorted(j for j in seen[i] if j != i) for i in range(p_world.shape[0])]
 
 
 def simulate_observations(
