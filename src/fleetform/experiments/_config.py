@@ -305,14 +305,18 @@ class MissionConfig:
         compass = d_e * math.sin(math.radians(noise.orientation_deg))
         per_axis = mean_sq / 2.0 + compass * compass / 6.0
         R = per_axis / self.correction_samples
-        a = noise.trajectory * d_e
-        h = d_e * math.sin(noise.heading * self.theta_e)
-        walk = (a * a + h * h) / 3.0 / 2.0
+
+        def walk_var(distance: float, heading: float) -> float:
+            # A walk of d_e: distance error uniform in +-distance x d_e, sideways error from a
+            # heading error uniform in +-heading x theta_e; mean square a^2 / 3, half per axis.
+            a = distance * d_e
+            h = d_e * math.sin(heading * self.theta_e)
+            return (a * a + h * h) / 6.0
+
+        walk = walk_var(noise.trajectory, noise.heading)
         if self.obstacles:
             # Among obstacles a robot's last walk may be its translation walk.
-            at = noise.translation_distance * d_e
-            ht = d_e * math.sin(noise.translation_heading * self.theta_e)
-            walk = max(walk, (at * at + ht * ht) / 3.0 / 2.0)
+            walk = max(walk, walk_var(noise.translation_distance, noise.translation_heading))
         members = self.robots + self.obstacles
         loc = per_axis / members if self.method == "lsq" else 2.0 * per_axis
         P = 2.0 * walk + loc

@@ -209,10 +209,15 @@ def _as_reports(
             if r.id in seen:
                 raise InputError(f"reports: robot id {r.id} appears twice")
             seen.add(r.id)
-            if not np.isfinite(r.neighbors).all():
-                raise InputError(f"report of robot {r.id}: field 'neighbors': not finite")
+            _check_finite(r, f"report of robot {r.id}")
         return out
     return parse_reports(items, sensing_range=sensing_range)
+
+
+def _check_finite(report: Report, who: str) -> None:
+    """A Report built in Python skips parse_reports' checks; its coordinates must be finite."""
+    if not np.isfinite(report.neighbors).all():
+        raise InputError(f"{who}: field 'neighbors': not finite")
 
 
 def localize(
@@ -531,10 +536,7 @@ def _match_rescans(
     parsed: list[Report] = []
     for index, item in enumerate(items_r):
         if isinstance(item, Report):
-            if not np.isfinite(item.neighbors).all():
-                raise InputError(
-                    f"rescans[{index}] (robot {item.id}): field 'neighbors': not finite"
-                )
+            _check_finite(item, f"rescans[{index}] (robot {item.id})")
             parsed.append(item)
         else:
             try:
