@@ -256,8 +256,8 @@ def mbase_cmd(
     from rich.progress import Progress
 
     from fleetform._io import check_writable
+    from fleetform.experiments._calibrate import build_mbase
     from fleetform.vision import save_mbase
-    from fleetform.vision._calibrate import build_mbase
 
     check_writable(output)
     with Progress(transient=True) as bar:
@@ -276,8 +276,8 @@ def dbase_cmd(
     from rich.progress import Progress
 
     from fleetform._io import check_writable
+    from fleetform.experiments._calibrate import build_dbase
     from fleetform.vision import default_mbase, load_mbase, save_dbase
-    from fleetform.vision._calibrate import build_dbase
 
     check_writable(output)
     mb = load_mbase(mbase) if mbase else default_mbase()

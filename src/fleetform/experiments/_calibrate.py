@@ -1,7 +1,10 @@
 """Generating the M-base and calibrating the D-base in the simulated world (Sections 3.1.2, 5.2.1).
 
-This is the only vision module that touches ``fleetform.sim`` (a stage to its left), and only
-through ``World``'s documented calls: ``add_robot``, ``set_pose`` and a robot's ``capture``.
+These are runs that need the simulated world, so they live in experiments/, not in vision/ (no
+stage imports the simulator). They touch ``fleetform.sim`` only inside the functions (importing
+``fleetform.experiments`` does not load PyBullet), and only through ``World``'s documented calls:
+``add_robot``, ``set_pose``, a robot's ``set_head_yaw`` and ``capture``. The results are vision's
+``MBase`` and ``DistanceModel``.
 """
 
 from __future__ import annotations
