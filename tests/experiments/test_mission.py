@@ -184,7 +184,7 @@ def test_relocalized_obstacle_walks_start_from_where_robots_are_seen():
 def test_relocalization_registers_on_the_obstacles():
     # The new common frame is another robot's fixed frame; the estimates come back in the first
     # one, within the observation noise of the truth moved by the first frame's offset.
-    from fleetform.experiments._mission import observe_and_localize
+    from fleetform.experiments._observe import observe_and_localize
     from fleetform.experiments._obstacles import relocalize
 
     cfg = MissionConfig(robots=8, obstacles=7)

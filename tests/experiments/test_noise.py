@@ -8,7 +8,7 @@ import pytest
 
 from fleetform.errors import InputError
 from fleetform.experiments import MissionConfig, NoiseModel, simulate_mission
-from fleetform.experiments._mission import disc_error, noisy_reports
+from fleetform.experiments._observe import disc_error, noisy_reports
 
 
 def _errors(draw: str, radius: float = 0.2) -> np.ndarray:

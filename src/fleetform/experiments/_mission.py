@@ -21,16 +21,20 @@ from fleetform.errors import FleetformError, InputError
 from fleetform.experiments._config import MissionConfig
 from fleetform.experiments._execute import WalkNoise, noisy_walk
 from fleetform.experiments._formation import FormationErrors, formation_errors
+from fleetform.experiments._observe import disc_error, observe_and_localize
+from fleetform.experiments._obstacles import (
+    ObstacleOutcome,
+    choose_basic_plan,
+    obstacle_procedure,
+    walk_basic_pyramid,
+)
 from fleetform.experiments._world import Contact, FleetPath, Move, contact_report
 
 if TYPE_CHECKING:
-    from fleetform.experiments._obstacles import ObstacleOutcome
     from fleetform.plan import Plan
 
 __all__ = [
     "MissionResult",
-    "disc_error",
-    "noisy_reports",
     "random_distribution",
     "simulate_mission",
 ]
@@ -121,58 +125,6 @@ class MissionResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _epsilon(position_noise: float, orientation_deg: float, reach: float) -> float:
-    # Eq. (9): the two opposite measurements of a pair each err by at most position_noise, and
-    # a compass error of theta turns a vector of length reach by at most 2 reach sin(theta / 2).
-    rot = 2.0 * reach * math.sin(math.radians(orientation_deg) / 2.0)
-    return 2.0 * (position_noise + rot) * 1.05 + 1e-3
-
-
-def observe_and_localize(
-    config: MissionConfig, everyone: FloatArray, rng: np.random.Generator
-) -> tuple[FloatArray, int]:
-    """One round of observations, reports and localization of every member (robots first).
-
-    everyone : (M, 2) array, metres, world frame: where the members truly stand (all facing
-    north). Every member observes every other one with the configured noise
-    (``noisy_reports``), and ``config.method`` / ``config.identification`` localize them.
-
-    Returns
-    -------
-    p_common : (M, 2) array, metres, common frame (the fixed frame of the robot ``c``).
-    c : int, the member whose fixed frame is the common frame.
-
-    Raises
-    ------
-    FleetformError
-        When localization fails (e.g. the identification leaves a member out).
-    """
-    from fleetform.localize import localize
-
-    noise = config.noise
-    reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
-    position_noise = noise.distance * config.spacing
-    sensing_range = reach + 2.0 * position_noise
-    reports = noisy_reports(
-        everyone,
-        sensing_range=sensing_range,
-        position_noise=position_noise,
-        orientation_noise_deg=noise.orientation_deg,
-        draw=noise.distance_draw,
-        rng=rng,
-    )
-    loc = localize(
-        reports,
-        epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
-        method=config.method,
-        identification=config.identification,
-        sensing_range=sensing_range,
-    )
-    p_common = np.zeros_like(everyone)
-    p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
-    return p_common, int(loc.common_frame_robot)
-
-
 def simulate_mission(
     config: MissionConfig,
     rng: np.random.Generator | int | None = None,
@@ -252,8 +204,6 @@ def simulate_mission(
         # E.g. a wrong identification put two robots on top of each other.
         return _failed(config, initial, obstacles, path, f"planning: {exc}")
     if k:
-        from fleetform.experiments._obstacles import choose_basic_plan, walk_basic_pyramid
-
         strategies = dict.fromkeys(["min-squared", "min-length", "paper"])
         strategies.pop(config.strategy, None)
         plan = choose_basic_plan(
@@ -289,8 +239,6 @@ def simulate_mission(
     outcome = None
     failure = ""
     if k:
-        from fleetform.experiments._obstacles import obstacle_procedure
-
         outcome = obstacle_procedure(
             config, plan, path, p_common[n:], obstacles, common_to_world, rng, believed_basic
         )
@@ -454,62 +402,6 @@ def _closed_loop(
             # The next round's prior: what this one left, P (1 - k), so k' = k / (1 + k).
             gain = gain / (1.0 + gain)
     return stops
-
-
-def disc_error(rng: np.random.Generator, radius: float, draw: str = "magnitude") -> FloatArray:
-    """One relative position error (2,), metres, within a disc of ``radius`` metres.
-
-    ``draw="magnitude"``: the length is uniform in [0, radius] (the relative distance error
-    delta_d_ij uniform in +-radius, its direction unlimited); ``"area"``: uniform over the disc
-    (length = radius * sqrt(u)). The direction is uniform either way.
-    """
-    u = rng.uniform()
-    r = radius * (u if draw == "magnitude" else math.sqrt(u))
-    a = rng.uniform(0.0, 2.0 * math.pi)
-    return np.array([r * math.cos(a), r * math.sin(a)])
-
-
-def noisy_reports(
-    everyone: FloatArray,
-    *,
-    sensing_range: float,
-    position_noise: float,
-    orientation_noise_deg: float,
-    draw: str,
-    rng: np.random.Generator,
-) -> list[Any]:
-    """Every member's report (``fleetform.localize.Report``, ids 0..M-1) from ground truth.
-
-    everyone : (M, 2) array, metres, world frame; every member sees every other one within
-    ``sensing_range`` (true distance). Each relative position gets an error within a disc of
-    radius ``position_noise`` (drawn as ``disc_error`` says), then the observer's compass error
-    (uniform +-``orientation_noise_deg``, one per observer) turns all its observations (Eq. 8).
-    With ``draw="area"`` this is exactly ``fleetform.localize.simulate_reports``.
-    """
-    from fleetform.localize import Report, simulate_reports
-
-    if draw == "area":
-        return simulate_reports(
-            everyone,
-            sensing_range=sensing_range,
-            position_noise=position_noise,
-            orientation_noise_deg=orientation_noise_deg,
-            rng=rng,
-        )
-    p = np.asarray(everyone, dtype=np.float64)
-    m = p.shape[0]
-    compass = np.deg2rad(rng.uniform(-orientation_noise_deg, orientation_noise_deg, m))
-    d = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))
-    reports = []
-    for i in range(m):
-        js = np.flatnonzero((d[i] <= sensing_range) & (np.arange(m) != i))
-        length = position_noise * rng.uniform(0.0, 1.0, js.size)  # |delta_d_ij| uniform
-        angle = rng.uniform(0.0, 2.0 * np.pi, js.size)
-        noisy = p[js] - p[i] + np.column_stack([length * np.cos(angle), length * np.sin(angle)])
-        c, s_ = math.cos(compass[i]), math.sin(compass[i])
-        turned = noisy @ np.array([[c, s_], [-s_, c]])  # rows rotated by +compass[i]
-        reports.append(Report(id=i, neighbors=turned.reshape(-1, 2)))
-    return reports
 
 
 def _depth(parent_slot: IntArray) -> IntArray:

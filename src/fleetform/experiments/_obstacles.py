@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from fleetform.control import go_to
 from fleetform.experiments._config import MissionConfig, ObstacleProcedure
 from fleetform.experiments._execute import WalkNoise, noisy_polyline, noisy_walk
+from fleetform.experiments._observe import observe_and_localize
 from fleetform.experiments._world import FleetPath, Move
 
 if TYPE_CHECKING:
@@ -494,7 +495,6 @@ def relocalize(
     the localization failed.
     """
     from fleetform.errors import FleetformError
-    from fleetform.experiments._mission import observe_and_localize
 
     n = robots_true.shape[0]
     try:
