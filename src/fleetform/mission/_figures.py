@@ -1,0 +1,769 @@
+"""Pictures of a mission record (the dict a mission writes as ``mission.json``).
+
+* ``plot_mission``: a Fig. 24-style top view (starts, paths walked, planned slots, the pattern,
+  final poses, each follower's error, contacts); returns a matplotlib Figure.
+* ``animate_mission``: the same top view over the simulated clock, as GIF bytes.
+* ``draw_detections``: a camera frame with the detector's boxes, distances and bearings drawn.
+
+Frames and units are the project's (``fleetform.types``): metres, x east, y north, theta degrees
+counter-clockwise from north, heading vector (-sin theta, cos theta). matplotlib, Pillow and cv2
+are imported inside the functions, so importing this module is cheap.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import textwrap
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from fleetform.errors import InputError
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+__all__ = ["animate_mission", "draw_detections", "plot_mission"]
+
+SLOT_RADIUS_M = 0.15  # a NAO's footprint radius (fleetform.sim._nao.ROBOT_RADIUS_M)
+TICK_M = 0.24  # length of a heading tick
+ERROR = "tab:red"
+LEADER = "tab:green"
+PATTERN = "0.6"
+_MAX_FRAMES = 1000
+
+Record = Mapping[str, Any]
+
+
+# --------------------------------------------------------------------------- record reading
+
+
+def _colours(n: int) -> list[tuple[float, float, float, float]]:
+    """One colour per robot; red (errors, contacts) and green (the leader's slot) left out."""
+    from matplotlib import colormaps
+
+    t10, t20 = colormaps["tab10"], colormaps["tab20"]
+    base = [t10(i) for i in range(10) if i not in (2, 3)]
+    base += [t20(i) for i in range(1, 20, 2) if i not in (5, 7)]
+    return [base[i % len(base)] for i in range(n)]
+
+
+def _robots(record: Record) -> int:
+    try:
+        n = int(record["robots"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError("mission record: 'robots' must be an integer") from None
+    if n < 0:
+        raise InputError(f"mission record: 'robots' must be >= 0, got {n}")
+    return n
+
+
+def _array(value: Any, what: str, cols: int) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"mission record: {what} is not a list of numbers") from None
+    if arr.size == 0:
+        arr = arr.reshape(0, cols)
+    if arr.ndim != 2 or arr.shape[1] != cols:
+        raise InputError(f"mission record: {what} must be rows of {cols} numbers, got {arr.shape}")
+    return arr
+
+
+class _Truth:
+    """The ground truth of a record, checked and as arrays (world frame)."""
+
+    def __init__(self, truth: Mapping[str, Any], n: int) -> None:
+        try:
+            self.start = _array(truth["start"], "truth.start", 3)
+            self.final = _array(truth["final"], "truth.final", 3)
+            raw_paths = truth["paths"]
+            off = truth.get("common_to_world")
+        except (KeyError, TypeError):
+            raise InputError("mission record: truth needs start, final and paths") from None
+        # None when the mission failed before the common frame was fixed
+        self.offset: np.ndarray | None = None
+        if off is not None:
+            try:
+                self.offset = np.asarray(off, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                self.offset = None
+            if self.offset is None or self.offset.shape != (2,):
+                raise InputError("mission record: truth.common_to_world must be [dx, dy] or null")
+        if len(self.start) != n or len(self.final) != n or len(raw_paths) != n:
+            raise InputError(
+                f"mission record: truth must have one start, final pose and path per robot ({n})"
+            )
+        self.paths = []
+        for i, p in enumerate(raw_paths):
+            arr = _array(p, f"truth.paths[{i}]", 4)
+            if len(arr) == 0:
+                arr = np.array([[0.0, *self.start[i]]])
+            if np.any(np.diff(arr[:, 0]) < 0):
+                raise InputError(f"mission record: truth.paths[{i}] is not in increasing t")
+            self.paths.append(arr)
+
+    def pose_at(self, i: int, t: float) -> tuple[float, float, float]:
+        """Robot ``i``'s pose at time ``t``, linear in t, the angle the short way round (deg)."""
+        p = self.paths[i]
+        ts = p[:, 0]
+        x = float(np.interp(t, ts, p[:, 1]))
+        y = float(np.interp(t, ts, p[:, 2]))
+        th = np.unwrap(np.radians(p[:, 3]))
+        return x, y, math.degrees(float(np.interp(t, ts, th)))
+
+    def trail_to(self, i: int, t: float) -> np.ndarray:
+        """The samples of robot ``i``'s path up to ``t`` and its interpolated position at ``t``."""
+        p = self.paths[i]
+        keep = p[p[:, 0] <= t, 1:3]
+        x, y, _ = self.pose_at(i, t)
+        return np.vstack([keep, [[x, y]]])
+
+
+class _Plan:
+    """The plan of a record, checked, slots in the common frame."""
+
+    def __init__(self, plan: Mapping[str, Any], n: int) -> None:
+        try:
+            self.slots = _array(plan["slots"], "plan.slots", 2)
+            self.assignment = [int(a) for a in plan["assignment"]]
+            self.parent = [int(p) for p in plan["parent"]]
+            self.leader = int(plan.get("leader", -1))
+        except (KeyError, TypeError, ValueError):
+            raise InputError(
+                "mission record: plan needs slots, assignment, parent and leader"
+            ) from None
+        s = len(self.slots)
+        if len(self.parent) != s:
+            raise InputError("mission record: plan.parent must have one entry per slot")
+        if len(self.assignment) != n:
+            raise InputError(f"mission record: plan.assignment must have one slot per robot ({n})")
+
+    def slot_of(self, robot: int) -> int:
+        """The slot of ``robot``, or -1 if it has none."""
+        if 0 <= robot < len(self.assignment):
+            a = self.assignment[robot]
+            if 0 <= a < len(self.slots):
+                return a
+        return -1
+
+
+def _read(record: Record) -> tuple[int, _Truth | None, _Plan | None]:
+    if not isinstance(record, Mapping):
+        raise InputError(f"mission record: expected a dict, got {type(record).__name__}")
+    n = _robots(record)
+    truth = record.get("truth")
+    plan = record.get("plan")
+    return (
+        n,
+        _Truth(truth, n) if truth is not None else None,
+        _Plan(plan, n) if plan is not None else None,
+    )
+
+
+def _cm(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return "n/a"
+    return f"{100 * v:.1f} cm" if math.isfinite(v) else "n/a"
+
+
+def _title(record: Record, n: int, truth: _Truth | None, note: str = "", width: int = 80) -> str:
+    profile = record.get("profile") or {}
+    name = profile.get("name") if isinstance(profile, Mapping) else None
+    who = f"{n} robot{'s' if n != 1 else ''}" + (f" ({name})" if name else "")
+    seed = record.get("seed")
+    who += f", seed {seed}" if seed is not None else ", no seed"
+    if record.get("success"):
+        outcome = "success"
+    else:
+        outcome = "FAILED: " + str(record.get("failure") or "no reason given")
+    lines = textwrap.wrap(f"{who}: {outcome}", width, max_lines=3, placeholder=" ...") or [""]
+    mx, md = record.get("max_error_m"), record.get("median_error_m")
+    if mx is None and md is None:
+        stats = "no formation errors measured"
+    else:
+        stats = f"error max {_cm(mx)}, median {_cm(md)}"
+    contacts = record.get("contacts")
+    if contacts is not None:
+        stats += f"; {contacts} contact{'s' if contacts != 1 else ''}"
+    lines.append(stats)
+    if truth is None:
+        lines.append("no ground truth (real robots): slots and pattern in the common frame")
+    if note:
+        lines.append(note)
+    return "\n".join(lines)
+
+
+def _heading(theta_deg: float) -> np.ndarray:
+    th = math.radians(theta_deg)
+    return np.array([-math.sin(th), math.cos(th)])
+
+
+def _limits(ax: Axes, pts: list[np.ndarray], margin: float = 0.45) -> None:
+    """Square limits around ``pts`` with ``margin`` metres, equal aspect."""
+    good = [p.reshape(-1, 2) for p in pts if p.size]
+    arr = np.vstack(good) if good else np.zeros((1, 2))
+    arr = arr[np.isfinite(arr).all(axis=1)]
+    if arr.size == 0:
+        arr = np.zeros((1, 2))
+    lo, hi = arr.min(axis=0) - margin, arr.max(axis=0) + margin
+    span = float(max(hi - lo))
+    c = (lo + hi) / 2
+    ax.set_xlim(c[0] - span / 2, c[0] + span / 2)
+    ax.set_ylim(c[1] - span / 2, c[1] + span / 2)
+    ax.set_aspect("equal")
+
+
+def _contacts(record: Record) -> np.ndarray:
+    """(K, 3) rows of [t, x, y] of the contact events that have a finite position."""
+    rows = []
+    for ev in record.get("contact_events") or []:
+        try:
+            row = [float(ev.get("t", 0.0)), float(ev["x"]), float(ev["y"])]
+        except (KeyError, TypeError, ValueError, AttributeError):
+            continue
+        if all(math.isfinite(v) for v in row):
+            rows.append(row)
+    return np.array(rows, dtype=float).reshape(-1, 3)
+
+
+def _draw_slots(ax: Axes, plan: _Plan, offset: np.ndarray, n: int) -> np.ndarray:
+    """Dashed slot circles, the leader's slot, the parent links; returns the slots drawn."""
+    from matplotlib.patches import Circle
+
+    slots = plan.slots + offset
+    for k in range(1, len(slots)):
+        p = plan.parent[k]
+        if 0 <= p < len(slots):
+            a, b = slots[k], slots[p]
+            ax.plot([a[0], b[0]], [a[1], b[1]], color=PATTERN, lw=0.7, zorder=1)
+    for k, q in enumerate(slots):
+        lead = k == 0
+        ax.add_patch(
+            Circle(
+                (float(q[0]), float(q[1])),
+                SLOT_RADIUS_M,
+                facecolor=(0.17, 0.63, 0.17, 0.18) if lead else "none",
+                edgecolor=LEADER if lead else "0.25",
+                lw=1.3 if lead else 0.9,
+                ls="--",
+                zorder=2,
+            )
+        )
+    return slots
+
+
+# --------------------------------------------------------------------------- the top view
+
+
+def plot_mission(record: Record) -> Figure:
+    """A Fig. 24-style top view of one mission record; returns a matplotlib Figure.
+
+    With ground truth (world frame): hollow start markers with the robot ids, the paths walked
+    (one colour per robot), the planned slots (plan slots + ``common_to_world``; dashed circles
+    of 0.15 m, the leader's slot green), thin grey lines from each slot to its parent slot, the
+    final poses (filled markers with a heading tick), each follower's error as a short red segment
+    from where it stands to where the pattern puts it relative to its parent (parent's final
+    position + slot_i - slot_parent) labelled in cm, and contact events as red crosses.
+
+    Without ground truth (``truth`` None, real robots) the slots and pattern are drawn in the
+    common frame, each slot labelled with its robot and that robot's error. Without a plan
+    (``plan`` None) only the starts, paths and contacts are drawn. The title gives the number of
+    robots, the seed, success or the failure reason, and the max / median error.
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    n, truth, plan = _read(record)
+    colours = _colours(n)
+    # a fixed layout: a square map on the left, the legend to its right (constrained layout
+    # and an equal-aspect axes clip the y label or shrink the limits)
+    fig = Figure(figsize=(8.4, 6.4), dpi=110)
+    ax = fig.add_axes((0.085, 0.08, 0.62, 0.8125))
+    handles: list[Any] = []
+    pts: list[np.ndarray] = []
+    offset = truth.offset if truth is not None else np.zeros(2)
+    note = ""
+    if plan is not None and offset is None:
+        note = "slots not drawn: the record has no common_to_world"
+
+    if plan is not None and offset is not None:
+        slots = _draw_slots(ax, plan, offset, n)
+        pts.append(slots)
+        handles.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="o",
+                ms=11,
+                mfc="none",
+                mec="0.25",
+                mew=0.9,
+                label=f"planned slot (r = {SLOT_RADIUS_M:g} m)",
+            )
+        )
+        leader_label = "leader's slot" + (f" (robot {plan.leader})" if plan.leader >= 0 else "")
+        handles.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="o",
+                ms=11,
+                mfc=(0.17, 0.63, 0.17, 0.18),
+                mec=LEADER,
+                mew=1.3,
+                label=leader_label,
+            )
+        )
+        if len(slots) > 1:
+            handles.append(Line2D([], [], color=PATTERN, lw=0.7, label="pattern (slot to parent)"))
+
+    if truth is not None:
+        for i in range(n):
+            path = truth.paths[i]
+            ax.plot(path[:, 1], path[:, 2], color=colours[i], lw=1.3, zorder=3)
+            pts.append(path[:, 1:3])
+            s = truth.start[i]
+            ax.plot(
+                [s[0]],
+                [s[1]],
+                ls="none",
+                marker="o",
+                ms=8,
+                mfc="white",
+                mec=colours[i],
+                mew=1.6,
+                zorder=4,
+            )
+            ax.annotate(
+                str(i),
+                (s[0], s[1]),
+                xytext=(6, 5),
+                textcoords="offset points",
+                fontsize=8,
+                color=colours[i],
+                fontweight="bold",
+                zorder=9,
+            )
+            f = truth.final[i]
+            tip = f[:2] + TICK_M * _heading(f[2])
+            ax.plot([f[0], tip[0]], [f[1], tip[1]], color="black", lw=1.4, zorder=5)
+            ax.plot(
+                [f[0]],
+                [f[1]],
+                ls="none",
+                marker="o",
+                ms=8,
+                mfc=colours[i],
+                mec="black",
+                mew=0.8,
+                zorder=6,
+            )
+        pts += [truth.start[:, :2], truth.final[:, :2]]
+        if n <= 8:
+            for i in range(n):
+                handles.append(Line2D([], [], color=colours[i], lw=1.3, label=f"robot {i}: path"))
+        else:
+            handles.append(Line2D([], [], color="0.3", lw=1.3, label="paths (colour per robot)"))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="o",
+                ms=8,
+                mfc="white",
+                mec="0.3",
+                mew=1.6,
+                label="start (robot id)",
+            )
+        )
+        handles.append(
+            Line2D(
+                [0, 1],
+                [0, 0],
+                color="black",
+                lw=1.4,
+                marker="o",
+                ms=8,
+                mfc="0.5",
+                mec="black",
+                markevery=[0],
+                label="final pose, heading",
+            )
+        )
+
+    # the followers' errors
+    drew_error = False
+    for e in record.get("errors") or []:
+        try:
+            i, j, err = int(e["robot"]), int(e["parent"]), e.get("error_m")
+        except (KeyError, TypeError, ValueError, AttributeError):
+            continue
+        if plan is None or not (0 <= i < n and 0 <= j < n):
+            continue
+        si, sj = plan.slot_of(i), plan.slot_of(j)
+        if si < 0 or sj < 0:
+            continue
+        text = _cm(err)
+        if truth is not None:
+            here = truth.final[i, :2]
+            want = truth.final[j, :2] + (plan.slots[si] - plan.slots[sj])
+            ax.plot([here[0], want[0]], [here[1], want[1]], color=ERROR, lw=1.8, zorder=7)
+            ax.plot([want[0]], [want[1]], ls="none", marker=".", ms=5, color=ERROR, zorder=7)
+            ax.annotate(
+                text,
+                (want[0], want[1]),
+                xytext=(7, -11),
+                textcoords="offset points",
+                fontsize=7,
+                color=ERROR,
+                zorder=9,
+            )
+            pts.append(want[None, :])
+        else:
+            q = plan.slots[si]
+            ax.annotate(
+                f"robot {i}: {text}",
+                (q[0], q[1]),
+                xytext=(0, -16),
+                textcoords="offset points",
+                fontsize=7,
+                color=ERROR,
+                ha="center",
+                zorder=9,
+            )
+        drew_error = True
+    if drew_error:
+        handles.append(Line2D([], [], color=ERROR, lw=1.8, label="error to the pattern (cm)"))
+    if plan is not None and truth is None:
+        for i in range(n):
+            si = plan.slot_of(i)
+            if si >= 0:
+                q = plan.slots[si]
+                ax.annotate(
+                    str(i),
+                    (q[0], q[1]),
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                    fontweight="bold",
+                    color="0.15",
+                    zorder=9,
+                    bbox={"boxstyle": "circle,pad=0.2", "fc": "white", "ec": "0.4", "lw": 0.6},
+                )
+
+    contacts = _contacts(record)
+    if truth is not None and len(contacts):
+        ax.plot(
+            contacts[:, 1],
+            contacts[:, 2],
+            ls="none",
+            marker="x",
+            ms=8,
+            mew=2.0,
+            color=ERROR,
+            zorder=8,
+        )
+        handles.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="x",
+                ms=8,
+                mew=2.0,
+                color=ERROR,
+                label=f"contact ({len(contacts)})",
+            )
+        )
+        pts.append(contacts[:, 1:3])
+
+    if truth is None and plan is None:
+        ax.text(
+            0.5,
+            0.5,
+            "no ground truth and no plan: nothing to draw",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+            fontsize=9,
+            color="0.3",
+        )
+    _limits(ax, pts)
+    ax.grid(True, linewidth=0.3, alpha=0.6, zorder=0)
+    ax.set_axisbelow(True)
+    frame = "" if truth is not None else ", common frame"
+    ax.set_xlabel(f"x (m, east{frame})")
+    ax.set_ylabel(f"y (m, north{frame})")
+    ax.set_title(_title(record, n, truth, note), fontsize=9)
+    if handles:
+        fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.725, 0.893), fontsize=8)
+    return fig
+
+
+# --------------------------------------------------------------------------- the animation
+
+
+def _phase_edges(record: Record) -> list[tuple[str, float, float]]:
+    """(name, start, end) of each phase on the simulated clock (phases are consecutive)."""
+    out = []
+    t = 0.0
+    for ph in record.get("phases") or []:
+        try:
+            dt = float(ph.get("sim_seconds") or 0.0)
+        except (TypeError, ValueError, AttributeError):
+            continue
+        if not math.isfinite(dt) or dt < 0:
+            continue
+        out.append((str(ph.get("name", "?")), t, t + dt))
+        t += dt
+    return out
+
+
+def _phase_at(edges: list[tuple[str, float, float]], t: float) -> str:
+    for name, a, b in edges:
+        if a <= t < b:
+            return name
+    live = [e for e in edges if e[2] > e[1]]
+    if live and t >= live[-1][2]:
+        return live[-1][0]
+    return ""
+
+
+def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> bytes:
+    """The top view animated over the simulated clock; returns the bytes of a GIF.
+
+    Each of ``frames`` frames (480 x 480 px, evenly spaced from t = 0 to the end of the clock,
+    which is the larger of the phases' summed ``sim_seconds`` and the last path sample) shows the
+    robots as discs of 0.15 m with a heading tick at their pose at t (paths interpolated linearly,
+    angles the short way round), their trails so far, the planned slots as dashed circles, the
+    contacts that happened so far, the clock ("t = 12.3 s (sim)") and the phase running at t.
+    A timeline along the bottom shows the phases and the progress. The GIF loops forever.
+
+    Raises InputError if the record has no ground truth, or for frames < 1 or fps <= 0.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle, Rectangle
+    from PIL import Image
+
+    n, truth, plan = _read(record)
+    if truth is None:
+        raise InputError("the record has no ground truth to animate")
+    if isinstance(frames, bool) or not isinstance(frames, int | np.integer):
+        raise InputError(f"frames must be an integer, got {frames!r}")
+    frames = int(frames)
+    if not 1 <= frames <= _MAX_FRAMES:
+        raise InputError(f"frames must be in 1..{_MAX_FRAMES}, got {frames}")
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
+        raise InputError(f"fps must be a positive number, got {fps!r}")
+
+    edges = _phase_edges(record)
+    t0 = min(0.0, min(float(p[0, 0]) for p in truth.paths) if n else 0.0)
+    t1 = max([edges[-1][2] if edges else 0.0] + [float(p[-1, 0]) for p in truth.paths])
+    t1 = max(t1, t0)
+    times = np.linspace(t0, t1, frames)
+    colours = _colours(n)
+    contacts = _contacts(record)
+
+    fig = Figure(figsize=(4.8, 4.8), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
+    pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
+    if plan is not None and truth.offset is not None:
+        pts.append(_draw_slots(ax, plan, truth.offset, n))
+    if len(contacts):
+        pts.append(contacts[:, 1:3])
+    _limits(ax, pts, margin=0.35)
+    ax.grid(True, linewidth=0.3, alpha=0.6)
+    ax.set_axisbelow(True)
+    ax.set_xlabel("x (m, east)", fontsize=8, labelpad=1)
+    ax.set_ylabel("y (m, north)", fontsize=8, labelpad=1)
+    ax.tick_params(labelsize=7)
+    seed = record.get("seed")
+    outcome = "success" if record.get("success") else "failed"
+    ax.set_title(
+        f"{n} robot{'s' if n != 1 else ''}"
+        + (f", seed {seed}" if seed is not None else "")
+        + f" ({outcome})",
+        fontsize=9,
+    )
+
+    trails, discs, ticks, ids = [], [], [], []
+    for i in range(n):
+        (line,) = ax.plot([], [], color=colours[i], lw=1.1, zorder=3)
+        trails.append(line)
+        disc = Circle((0.0, 0.0), SLOT_RADIUS_M, facecolor=colours[i], edgecolor="black", lw=0.6)
+        disc.set_zorder(5)
+        disc.set_alpha(0.85)
+        ax.add_patch(disc)
+        discs.append(disc)
+        (tick,) = ax.plot([], [], color="black", lw=1.4, zorder=6)
+        ticks.append(tick)
+        ids.append(
+            ax.text(0, 0, str(i), ha="center", va="center", fontsize=7, color="white", zorder=7)
+        )
+    (crosses,) = ax.plot([], [], ls="none", marker="x", ms=7, mew=1.8, color=ERROR, zorder=8)
+    clock = ax.text(
+        0.02,
+        0.98,
+        "",
+        transform=ax.transAxes,
+        ha="left",
+        va="top",
+        fontsize=8,
+        zorder=10,
+        bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.85},
+    )
+
+    # the timeline: one band per phase, the elapsed part darkened
+    tl = fig.add_axes((0.12, 0.035, 0.84, 0.03))
+    tl.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
+    tl.set_ylim(0, 1)
+    tl.set_xticks([])
+    tl.set_yticks([])
+    for k, (_name, a, b) in enumerate(edges):
+        tl.add_patch(Rectangle((a, 0), b - a, 1, fc="0.88" if k % 2 else "0.78", ec="none"))
+    done = Rectangle((t0, 0.25), 0.0, 0.5, fc="tab:blue", ec="none", zorder=3)
+    tl.add_patch(done)
+    counter = fig.text(0.96, 0.075, "", ha="right", va="bottom", fontsize=6, color="0.45")
+
+    def draw(t: float, k: int, every_contact: bool = False) -> np.ndarray:
+        for i in range(n):
+            x, y, th = truth.pose_at(i, t)
+            trail = truth.trail_to(i, t)
+            trails[i].set_data(trail[:, 0], trail[:, 1])
+            discs[i].set_center((x, y))
+            tip = np.array([x, y]) + TICK_M * _heading(th)
+            ticks[i].set_data([x, tip[0]], [y, tip[1]])
+            ids[i].set_position((x, y))
+        seen = contacts if every_contact else contacts[contacts[:, 0] <= t]
+        crosses.set_data(seen[:, 1], seen[:, 2])
+        phase = _phase_at(edges, t)
+        clock.set_text(f"t = {t:.1f} s (sim)" + (f"\nphase: {phase}" if phase else ""))
+        done.set_width(t - t0)
+        counter.set_text(f"frame {k + 1}/{frames}")  # also keeps every frame distinct
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    # one palette for every frame, from the last frame with every contact shown
+    last = Image.fromarray(draw(t1, frames - 1, every_contact=True))
+    palette = last.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+    images = [
+        Image.fromarray(draw(float(t), k)).quantize(palette=palette, dither=Image.Dither.NONE)
+        for k, t in enumerate(times)
+    ]
+    buf = io.BytesIO()
+    images[0].save(
+        buf,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=max(10, round(1000 / fps)),
+        loop=0,
+        optimize=False,
+    )
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------- camera frames
+
+
+_GREEN = (0, 255, 0)  # BGR
+_FONT_SCALE = 0.35
+
+
+def _check_frame(image: Any) -> np.ndarray:
+    if not isinstance(image, np.ndarray):
+        raise InputError(
+            f"draw_detections: expected an (H, W, 3) uint8 BGR array, got {type(image).__name__}"
+        )
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise InputError(
+            f"draw_detections: expected an (H, W, 3) BGR image, got shape {image.shape}"
+            + (" (a grey image; convert it to BGR first)" if image.ndim == 2 else "")
+        )
+    if image.dtype != np.uint8:
+        raise InputError(f"draw_detections: expected dtype uint8, got {image.dtype}")
+    if image.shape[0] < 1 or image.shape[1] < 1:
+        raise InputError(f"draw_detections: empty image of shape {image.shape}")
+    return image
+
+
+def _box(det: Any, k: int) -> tuple[int, int, int, int]:
+    try:
+        x, y, w, h = (float(v) for v in det["box"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"draw_detections: detection {k} needs a box [x, y, w, h]") from None
+    if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
+        raise InputError(f"draw_detections: detection {k} has a bad box {det['box']!r}")
+    return round(x), round(y), max(1, round(w)), max(1, round(h))
+
+
+def _darken(img: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> None:
+    """Darken img[y0:y1, x0:x1] (clipped to the image) in place, a backdrop for text."""
+    h, w = img.shape[:2]
+    x0, x1 = max(0, min(w, x0)), max(0, min(w, x1))
+    y0, y1 = max(0, min(h, y0)), max(0, min(h, y1))
+    region = img[y0:y1, x0:x1]
+    region[:] = (region.astype(np.uint16) * 3 // 10).astype(np.uint8)
+
+
+def _caption(det: Mapping[str, Any]) -> str:
+    parts = []
+    d = det.get("distance_m")
+    parts.append(f"{float(d):.2f} m" if d is not None and math.isfinite(float(d)) else "? m")
+    b = det.get("bearing_deg")
+    if b is not None and math.isfinite(float(b)):
+        parts.append(f"{float(b):+.1f} deg")
+    return " ".join(parts)
+
+
+def draw_detections(
+    image: np.ndarray, detections: Sequence[Mapping[str, Any]], *, label: str | None = None
+) -> np.ndarray:
+    """A copy of the BGR camera frame ``image`` with the detections drawn; the input is kept.
+
+    Each detection's box ([x, y, w, h] pixels) is a 1 px bright green rectangle, its distance
+    and bearing ("1.23 m +12.5 deg"; "? m" without a distance) written small above the box (below
+    its top edge if there is no room above). ``label`` (e.g. "robot 0, yaw +48, theta 0") is
+    written at the top-left on a darkened strip. Raises InputError for anything but an (H, W, 3)
+    uint8 image or a detection without a usable box.
+    """
+    import cv2
+
+    out = _check_frame(image).copy()
+    h_img, w_img = out.shape[:2]
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    strip = 0
+    if label:
+        (_tw, th), base = cv2.getTextSize(str(label), font, 0.4, 1)
+        strip = min(h_img, th + base + 6)
+        _darken(out, 0, 0, w_img, strip)
+        cv2.putText(out, str(label), (4, th + 3), font, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    boxes = [_box(det, k) for k, det in enumerate(detections)]
+    for x, y, w, h in boxes:
+        cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), _GREEN, 1)
+    for det, (x, y, _w, h) in zip(detections, boxes, strict=True):
+        text = _caption(det)
+        (tw, th), base = cv2.getTextSize(text, font, _FONT_SCALE, 1)
+        if y - 3 - th >= strip:  # above the box, clear of the label strip
+            ty = y - 3
+        elif y + h + 2 + th + base <= h_img:  # below the box
+            ty = y + h + 2 + th
+        else:  # inside, under its top edge
+            ty = max(y, strip) + th + 3
+        tx = min(max(x, 0), max(0, w_img - tw))
+        _darken(out, tx - 1, ty - th - 1, tx + tw, ty + base - 1)
+        cv2.putText(out, text, (tx, ty), font, _FONT_SCALE, _GREEN, 1, cv2.LINE_AA)
+    return out

@@ -1,0 +1,228 @@
+"""Tests of the mission pictures: the top view, the GIF and the annotated camera frame."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import matplotlib
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from PIL import Image
+
+from fleetform.errors import InputError
+from fleetform.mission._figures import animate_mission, draw_detections, plot_mission
+
+matplotlib.use("Agg")  # CI sets MPLBACKEND=Agg; the figures never touch pyplot anyway
+
+SLOTS = [[0.0, 0.0], [-0.35, -0.6], [0.35, -0.6]]  # a 3-robot pyramid, common frame
+OFFSET = [1.0, 2.0]  # common_to_world
+ASSIGNMENT = [1, 0, 2]  # robot 1 leads
+
+
+def _record(*, success: bool = True, truth: bool = True, plan: bool = True) -> dict:
+    """A hand-made mission record: 3 robots walk straight from their starts into the slots."""
+    starts = [[0.2, 0.1, 0.0], [1.6, 0.5, 30.0], [0.6, 1.3, -90.0]]
+    finals, paths = [], []
+    for i, s in enumerate(starts):
+        q = np.add(SLOTS[ASSIGNMENT[i]], OFFSET) + (0.03 * i, -0.02 * i)
+        f = [float(q[0]), float(q[1]), 350.0 if i == 2 else 0.0]  # 350 = -10: short way round
+        finals.append(f)
+        paths.append([[0.0, *s], [5.0, *s], [20.0, *f]])  # search in place, then walk
+    leader = ASSIGNMENT.index(0)
+    errors = []
+    for i in (0, 2):
+        want = np.add(finals[leader][:2], np.subtract(SLOTS[ASSIGNMENT[i]], SLOTS[0]))
+        e = float(np.hypot(*np.subtract(finals[i][:2], want)))
+        errors.append({"robot": i, "parent": leader, "error_m": e})
+    es = [e["error_m"] for e in errors]
+    return {
+        "robots": 3,
+        "success": success,
+        "failure": None if success else "robot 2 lost sight of its parent",
+        "seed": 11,
+        "profile": {"name": "nao"},
+        "truth": None
+        if not truth
+        else {"start": starts, "final": finals, "paths": paths, "common_to_world": OFFSET},
+        "plan": None
+        if not plan
+        else {"slots": SLOTS, "assignment": ASSIGNMENT, "parent": [-1, 0, 0], "leader": leader},
+        "errors": errors if plan else [],
+        "max_error_m": max(es) if plan else None,
+        "median_error_m": float(np.median(es)) if plan else None,
+        "contacts": 1,
+        "contact_events": [
+            {"robot": 0, "other": 1, "phase": "walk", "t": 12.0, "x": 0.7, "y": 1.2}
+        ],
+        "phases": [
+            {"name": "search", "sim_seconds": 5.0, "wall_seconds": 0.1, "summary": "", "failures": []},
+            {"name": "walk", "sim_seconds": 15.0, "wall_seconds": 0.1, "summary": "", "failures": []},
+        ],
+    }  # fmt: skip
+
+
+def _title(fig: Figure) -> str:
+    return fig.axes[0].get_title()
+
+
+def _legend_texts(fig: Figure) -> list[str]:
+    assert fig.legends, "no legend"
+    return [t.get_text() for t in fig.legends[0].get_texts()]
+
+
+def test_plot_mission_success() -> None:
+    fig = plot_mission(_record())
+    assert isinstance(fig, Figure)
+    texts = _legend_texts(fig)
+    assert any("leader" in t for t in texts)
+    assert any("contact" in t for t in texts)
+    title = _title(fig)
+    assert "3 robots" in title and "seed 11" in title and "success" in title
+    assert "cm" in title
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "x (m, east)" and ax.get_ylabel() == "y (m, north)"
+    assert ax.get_aspect() == 1.0
+    fig.savefig(io.BytesIO(), format="png")  # renders without warnings
+
+
+def test_plot_mission_failure_in_title() -> None:
+    fig = plot_mission(_record(success=False))
+    assert "FAILED" in _title(fig)
+    assert "lost sight of its parent" in _title(fig)
+    assert _legend_texts(fig)
+
+
+def test_plot_mission_error_annotations_in_cm() -> None:
+    rec = _record()
+    fig = plot_mission(rec)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    for e in rec["errors"]:
+        assert f"{100 * e['error_m']:.1f} cm" in texts
+
+
+def test_plot_mission_without_truth() -> None:
+    fig = plot_mission(_record(truth=False))
+    assert "no ground truth" in _title(fig)
+    assert "common frame" in fig.axes[0].get_xlabel()
+    assert any("slot" in t for t in _legend_texts(fig))
+    fig.savefig(io.BytesIO(), format="png")
+
+
+def test_plot_mission_without_plan() -> None:
+    fig = plot_mission(_record(success=False, plan=False))
+    assert "FAILED" in _title(fig)
+    texts = _legend_texts(fig)
+    assert any("path" in t for t in texts)
+    assert not any("slot" in t for t in texts)
+    fig.savefig(io.BytesIO(), format="png")
+
+
+def test_plot_mission_without_truth_or_plan() -> None:
+    fig = plot_mission(_record(success=False, truth=False, plan=False))
+    assert "no ground truth" in _title(fig)
+    fig.savefig(io.BytesIO(), format="png")
+
+
+def test_plot_mission_rejects_a_bad_record() -> None:
+    rec = _record()
+    rec["truth"]["final"] = rec["truth"]["final"][:2]
+    with pytest.raises(InputError, match="one start, final pose and path"):
+        plot_mission(rec)
+    with pytest.raises(InputError):
+        plot_mission({"robots": "three"})
+
+
+def test_animate_mission_gif() -> None:
+    data = animate_mission(_record(), frames=6, fps=5)
+    assert isinstance(data, bytes)
+    assert data.startswith(b"GIF8")
+    assert len(data) < 2_000_000
+    with Image.open(io.BytesIO(data)) as im:
+        assert im.n_frames == 6
+        assert im.size == (480, 480)
+        assert im.info.get("duration") == 200
+
+
+def test_animate_mission_keeps_still_frames() -> None:
+    rec = _record()
+    for p, s in zip(rec["truth"]["paths"], rec["truth"]["start"], strict=True):
+        p[:] = [[0.0, *s]]  # nobody moves, no clock: frames must not be merged
+    rec["phases"] = []
+    with Image.open(io.BytesIO(animate_mission(rec, frames=4))) as im:
+        assert im.n_frames == 4
+
+
+def test_animate_mission_needs_truth() -> None:
+    with pytest.raises(InputError, match="no ground truth to animate"):
+        animate_mission(_record(truth=False))
+
+
+def test_animate_mission_rejects_bad_frames() -> None:
+    with pytest.raises(InputError):
+        animate_mission(_record(), frames=0)
+    with pytest.raises(InputError):
+        animate_mission(_record(), fps=0)
+
+
+def test_pose_interpolation_takes_the_short_way_round() -> None:
+    from fleetform.mission._figures import _Truth
+
+    truth = _Truth(_record()["truth"], 3)
+    x0, y0, th0 = truth.pose_at(2, 5.0)
+    x1, y1, th1 = truth.pose_at(2, 20.0)
+    x, y, th = truth.pose_at(2, 12.5)
+    assert math.isclose(x, (x0 + x1) / 2) and math.isclose(y, (y0 + y1) / 2)
+    assert math.isclose(th, -50.0)  # from -90 to 350 = -10: +80 degrees, not -280
+
+
+DETECTIONS = [
+    {"box": [100, 80, 40, 60], "distance_m": 1.02, "bearing_deg": 12.5, "confidence": 0.9},
+    {"box": [10, 5, 30, 40], "distance_m": None, "bearing_deg": -30.0, "confidence": 0.4},
+]
+
+
+def test_draw_detections_draws_on_a_copy() -> None:
+    img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    before = img.copy()
+    out = draw_detections(img, DETECTIONS, label="robot 0, yaw +48, theta 0")
+    assert out.shape == img.shape and out.dtype == np.uint8
+    assert np.array_equal(img, before)  # the input is kept
+    x, y, w, h = DETECTIONS[0]["box"]
+    outline = np.concatenate(
+        [out[y, x : x + w], out[y + h - 1, x : x + w], out[y : y + h, x], out[y : y + h, x + w - 1]]
+    )
+    assert (outline == (0, 255, 0)).all()  # 1 px bright green
+    assert np.array_equal(out[y + h // 2, x + w // 2], img[y + h // 2, x + w // 2])  # inside kept
+    assert not np.array_equal(out[y - 12 : y - 1, x : x + w], img[y - 12 : y - 1, x : x + w])
+    assert (out[2:10, 150:300] < 90).any()  # the label's dark strip
+
+
+def test_draw_detections_without_detections_or_label() -> None:
+    img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    assert np.array_equal(draw_detections(img, []), img)
+
+
+def test_draw_detections_rejects_bad_images_and_boxes() -> None:
+    with pytest.raises(InputError, match=r"\(H, W, 3\)"):
+        draw_detections(np.zeros((240, 320), dtype=np.uint8), [])
+    with pytest.raises(InputError, match="uint8"):
+        draw_detections(np.zeros((240, 320, 3), dtype=np.float32), [])
+    with pytest.raises(InputError):
+        draw_detections([[0, 0, 0]], [])  # type: ignore[arg-type]
+    img = np.zeros((240, 320, 3), dtype=np.uint8)
+    with pytest.raises(InputError, match="box"):
+        draw_detections(img, [{"distance_m": 1.0, "bearing_deg": 0.0, "confidence": 1.0}])
+    with pytest.raises(InputError, match="box"):
+        draw_detections(img, [{"box": [0, 0, -5, 10], "distance_m": 1.0, "bearing_deg": 0.0}])
+
+
+def test_without_common_to_world() -> None:
+    rec = _record(success=False)
+    rec["truth"]["common_to_world"] = None  # failed before the common frame was fixed
+    fig = plot_mission(rec)
+    assert "no common_to_world" in _title(fig)
+    fig.savefig(io.BytesIO(), format="png")
+    with Image.open(io.BytesIO(animate_mission(rec, frames=2))) as im:
+        assert im.n_frames == 2
