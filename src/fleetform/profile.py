@@ -1,0 +1,211 @@
+"""One fleet configuration shared by every stage: the pattern, the sensing, the noise bounds.
+
+The paper works at two scales. Its simulations (Section 5.1) use d_e = 2 m with a relative position
+noise of 0.1 d_e; its real experiment (Section 5.2.2) uses three NAOs with d_e = 0.8 m whose forehead
+cameras recognise a neighbour between 0.5 and 1.45 m (the D-base's range). A stage that takes its
+defaults from one scale and is fed data from the other refuses good fleets (held-out NAO fleets
+localized with the paper-simulation defaults were refused in 101 of 120 cases). A
+:class:`FleetProfile` holds every number that the stages must agree on, so that vision, localize,
+plan and control read the same values:
+
+* ``"nao"``: NAOs as the paper's real experiment (d_e 0.8 m, phi_e 30 degrees), sensing range the
+  D-base's far end (1.45 m), position noise bound the paper's +-0.1 m on real NAOs (fleetform's
+  vision measures p95 0.044 m of distance error), compass bound 2 degrees (the visual compass ends
+  the search's 180 degree turn within about 1.5 degrees), disc radius 0.2 m (a NAO's 0.15 m body
+  plus 5 cm of walking error);
+* ``"paper-sim"``: the paper's simulation (d_e 2 m, 0.2 m and 1 degree, sensing range 3.625 m,
+  disc radius 0.2 m): today's defaults of ``fleetform.localize`` and ``fleetform.plan``.
+
+A profile file (JSON) names a base profile and overrides fields:
+``{"base": "nao", "spacing": 0.9, "sensing_range": 1.4}``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from fleetform._fields import Number
+from fleetform.errors import InputError
+
+__all__ = ["PROFILES", "FleetProfile", "get_profile", "load_profile"]
+
+
+@dataclass(frozen=True, slots=True)
+class FleetProfile:
+    """Every number the stages of one fleet must agree on.
+
+    Attributes
+    ----------
+    name : str
+    spacing : float, metres
+        d_e, the pattern's parent-to-child distance.
+    angle_deg : float, degrees
+        phi_e, the child's angle from its parent's backward axis.
+    radius : float, metres
+        Disc radius the planner keeps robots apart by (two discs touch at 2 x radius).
+    sensing_range : float, metres
+        Range within which a robot recognises its neighbours.
+    position_noise : float, metres
+        Bound of a relative position's error (the radius of its error disc).
+    orientation_noise_deg : float, degrees
+        Bound of a robot's compass error over one search.
+    sharp_range : bool
+        True when a robot sees every robot within the range and none beyond (the 2D simulation);
+        False for cameras, which miss occluded robots.
+    max_speed : float, m/s
+        Walking speed, for the plan's schedule (NAO: about 0.1 m/s).
+    start_min_m, start_max_m : float, metres
+        Random fleets: every robot within [start_min, start_max] of some robot and at least
+        start_min from all (Section 5.3: NAOs start 0.6-1.2 m apart).
+    """
+
+    name: str
+    spacing: float
+    angle_deg: float
+    radius: float
+    sensing_range: float
+    position_noise: float
+    orientation_noise_deg: float
+    sharp_range: bool
+    max_speed: float
+    start_min_m: float
+    start_max_m: float
+
+    def __post_init__(self) -> None:
+        positive = ("spacing", "sensing_range", "max_speed", "start_min_m", "start_max_m")
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise InputError(f"profile {self.name}: {name} must be positive, got {value}")
+        for name in ("radius", "position_noise", "orientation_noise_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise InputError(f"profile {self.name}: {name} must be >= 0, got {value}")
+        if not 0.0 < self.angle_deg < 90.0:
+            raise InputError(
+                f"profile {self.name}: angle_deg must be within (0, 90), got {self.angle_deg}"
+            )
+        if self.start_min_m > self.start_max_m:
+            raise InputError(
+                f"profile {self.name}: start_min_m {self.start_min_m} > start_max_m "
+                f"{self.start_max_m}"
+            )
+
+    @property
+    def epsilon(self) -> float:
+        """Eq. (9)'s threshold, metres, from the noise bounds.
+
+        The two opposite measurements of a pair each err by at most ``position_noise``, and a
+        compass error of theta turns a vector of length r by at most 2 r sin(theta / 2), r up to
+        the range plus its slack; 5 % over that keeps every true pair.
+        """
+        reach = self.sensing_range * 1.1
+        turn = 2.0 * reach * math.sin(math.radians(self.orientation_noise_deg) / 2.0)
+        return 2.0 * (self.position_noise + turn) * 1.05
+
+    def noise_bounds(self) -> Any:
+        """The bounds as ``fleetform.localize.NoiseBounds``."""
+        from fleetform.localize import NoiseBounds
+
+        return NoiseBounds(
+            position_noise=self.position_noise,
+            orientation_noise_deg=self.orientation_noise_deg,
+            sharp_range=self.sharp_range,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["epsilon"] = round(self.epsilon, 6)
+        return out
+
+
+#: The built-in profiles.
+PROFILES: dict[str, FleetProfile] = {
+    "nao": FleetProfile(
+        name="nao",
+        spacing=0.8,
+        angle_deg=30.0,
+        radius=0.2,
+        sensing_range=1.45,
+        position_noise=0.1,
+        orientation_noise_deg=2.0,
+        sharp_range=False,
+        max_speed=0.1,
+        start_min_m=0.6,
+        start_max_m=1.2,
+    ),
+    "paper-sim": FleetProfile(
+        name="paper-sim",
+        spacing=2.0,
+        angle_deg=30.0,
+        radius=0.2,
+        sensing_range=1.45 * 2.0 / 0.8,
+        position_noise=0.2,
+        orientation_noise_deg=1.0,
+        sharp_range=True,
+        max_speed=0.1,
+        start_min_m=1.0,
+        start_max_m=2.5,
+    ),
+}
+
+
+class _ProfileFile(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    base: str = "nao"
+    name: str | None = None
+    spacing: Number | None = Field(default=None, allow_inf_nan=False)
+    angle_deg: Number | None = Field(default=None, allow_inf_nan=False)
+    radius: Number | None = Field(default=None, allow_inf_nan=False)
+    sensing_range: Number | None = Field(default=None, allow_inf_nan=False)
+    position_noise: Number | None = Field(default=None, allow_inf_nan=False)
+    orientation_noise_deg: Number | None = Field(default=None, allow_inf_nan=False)
+    sharp_range: bool | None = None
+    max_speed: Number | None = Field(default=None, allow_inf_nan=False)
+    start_min_m: Number | None = Field(default=None, allow_inf_nan=False)
+    start_max_m: Number | None = Field(default=None, allow_inf_nan=False)
+
+
+def get_profile(name: str) -> FleetProfile:
+    """The built-in profile ``name`` ("nao" or "paper-sim")."""
+    if name not in PROFILES:
+        raise InputError(f"unknown profile {name!r}; use one of {', '.join(PROFILES)} or a file")
+    return PROFILES[name]
+
+
+def load_profile(name_or_path: str | Path) -> FleetProfile:
+    """A built-in profile by name, or a profile file (JSON: a base and the fields it changes).
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        Unknown name, unreadable or malformed file (naming the field), or values out of range.
+    """
+    text = str(name_or_path)
+    if text in PROFILES:
+        return PROFILES[text]
+    path = Path(text)
+    if not path.suffix and not path.exists():
+        return get_profile(text)
+    from fleetform._io import read_json
+
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: a profile file holds a JSON object")
+    try:
+        model = _ProfileFile.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        raise InputError(f"{path}: field '{where}': {err['msg']}") from None
+    base = get_profile(model.base)
+    changes = {
+        k: v for k, v in model.model_dump().items() if k not in ("base", "name") and v is not None
+    }
+    return replace(base, name=model.name or f"{base.name} ({path.name})", **changes)
