@@ -5,6 +5,11 @@ the visual compass, Section 5.2.2) and walking the distance (open-loop distance 
 stage turns plan values into :class:`MotionCommand` values; the robot (real, PyBullet, or the 2D
 disc world of ``fleetform.experiments``) carries them out with its own errors.
 
+The paper's kinematic control on the Robot protocol (:mod:`fleetform.control._kinematic`):
+:func:`rotate_to`, a PID on the visual compass in steps of at most 15 degrees, and :func:`walk_to`,
+walking in steps of at most 20 cm with a heading correction after each; both are generators that
+yield after every motion, so that a mission can interleave the robots that move together.
+
 Beyond the paper: :func:`correction_command`, the closed-loop correction a follower makes after it
 arrived, from a fresh measurement of its parent.
 
@@ -21,12 +26,30 @@ from fleetform.control._commands import (
     heading_of,
     trajectory_command,
 )
+from fleetform.control._kinematic import (
+    CompassRefusedError,
+    ControlParams,
+    Heading,
+    RotateOutcome,
+    WalkOutcome,
+    rotate_to,
+    run,
+    walk_to,
+)
 
 __all__ = [
+    "CompassRefusedError",
+    "ControlParams",
+    "Heading",
     "MotionCommand",
+    "RotateOutcome",
+    "WalkOutcome",
     "correction_command",
     "displacement",
     "go_to",
     "heading_of",
+    "rotate_to",
+    "run",
     "trajectory_command",
+    "walk_to",
 ]
