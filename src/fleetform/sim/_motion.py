@@ -43,10 +43,13 @@ class MotionErrorModel:
     turn_sd_rad: float = math.radians(1.0)
     turn_sway_prob: float = 0.1
     turn_sway_sd_rad: float = math.radians(8.0)
-    #: Walking speed and turning rate (NAO's defaults are about 0.1 m/s and 0.5 rad/s); they only
-    #: set the clock the inertial unit's drift runs on.
+    #: Walking speed and turning rate (NAO's defaults are about 0.1 m/s and 0.5 rad/s), head turn
+    #: rate and the time a picture takes (grab and transfer at kQVGA); they set the simulated
+    #: clock, which the inertial unit's drift runs on.
     speed_m_s: float = 0.1
     turn_rate_rad_s: float = 0.5
+    head_rate_rad_s: float = 2.0
+    frame_s: float = 0.1
 
     def walk_heading_error(
         self, distance_m: float, robot_curve: float, rng: np.random.Generator

@@ -228,9 +228,19 @@ class SimRobot:
         self._check_open()
         return math.degrees(self._world._head[self._index])
 
+    @property
+    def clock_s(self) -> float:
+        """Seconds this robot has spent moving and looking, on the simulated clock.
+
+        Turning and walking take their time at the motion model's rates, a head turn at
+        ``head_rate_rad_s``, a picture ``frame_s``; the inertial unit's drift runs on this clock.
+        """
+        return self._clock_s
+
     def capture(self) -> NDArray[np.uint8]:
         """One picture from the forehead camera: (H, W, 3) uint8 BGR, with noise and blur."""
         self._check_open()
+        self._advance_clock(self._world.config.motion.frame_s)
         return self._world._capture(self._index, self._rng)
 
     def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
@@ -243,6 +253,8 @@ class SimRobot:
         """
         self._check_open()
         yaw = _check_head_yaw(deg, strict=strict)
+        turn = abs(math.radians(yaw) - self._world._head[self._index])
+        self._advance_clock(turn / self._world.config.motion.head_rate_rad_s)
         self._world._set_head(self._index, math.radians(yaw))
 
     def rotate(self, deg: float) -> None:
