@@ -33,9 +33,11 @@ from fleetform.vision._mbase import MBase, default_mbase, load_mbase, save_mbase
 from fleetform.vision._params import VisionParams
 from fleetform.vision._recognize import Detection, Recognizer, recognize
 from fleetform.vision._search import (
+    FrameSink,
     SearchParams,
     SearchResult,
     Sighting,
+    look,
     merge_sightings,
     search_neighbors,
 )
@@ -47,6 +49,7 @@ __all__ = [
     "CompassReading",
     "Detection",
     "DistanceModel",
+    "FrameSink",
     "MBase",
     "Recognizer",
     "SearchParams",
@@ -64,6 +67,7 @@ __all__ = [
     "load_dbase",
     "load_mbase",
     "local_angle_deg",
+    "look",
     "merge_sightings",
     "neighbour_polar",
     "pixel_bearing_deg",

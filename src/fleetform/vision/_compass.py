@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -153,6 +154,32 @@ def _mode(values: NDArray[np.float64], tol: float) -> tuple[float, int, float, i
     return centre, int(support[i]), second_at, second
 
 
+@dataclass(frozen=True)
+class _Features:
+    """ORB keypoints and descriptors of one image, and its median twin distance (or None)."""
+
+    shape: tuple[int, ...]
+    keypoints: tuple[Any, ...]
+    descriptors: NDArray[np.uint8] | None
+    twin_median: float | None
+
+
+def _features(image: NDArray[np.uint8], p: CompassParams) -> _Features:
+    import cv2
+
+    orb = cv2.ORB_create(  # type: ignore[attr-defined]
+        nfeatures=p.n_features, fastThreshold=10
+    )
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    kp, desc = orb.detectAndCompute(gray, None)
+    twin: float | None = None
+    if desc is not None and len(kp) >= p.min_keypoints:
+        twins = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(desc, desc, k=2)
+        twin_d = [m[1].distance for m in twins if len(m) == 2]
+        twin = float(np.median(twin_d)) if twin_d else None
+    return _Features(image.shape, tuple(kp), desc, twin)
+
+
 def estimate_rotation(
     image_a: NDArray[np.uint8],
     image_b: NDArray[np.uint8],
@@ -169,8 +196,6 @@ def estimate_rotation(
     focal_px : camera focal length in pixels
     gyro_deg : the gyro's reading of the same turn, if any
     """
-    import cv2
-
     p = params or CompassParams()
     a = check_image(image_a, "image A")
     b = check_image(image_b, "image B")
@@ -178,7 +203,20 @@ def estimate_rotation(
         raise InputError(f"compass: images differ in size ({a.shape} and {b.shape})")
     if not focal_px > 0:
         raise InputError(f"compass: focal_px must be positive, got {focal_px}")
-    h, w = a.shape[:2]
+    return _estimate(_features(a, p), _features(b, p), focal_px, gyro_deg, p)
+
+
+def _estimate(
+    fa: _Features, fb: _Features, focal_px: float, gyro_deg: float | None, p: CompassParams
+) -> CompassReading:
+    """``estimate_rotation`` on the two images' features (each image's computed once)."""
+    import cv2
+
+    if fa.shape != fb.shape:
+        raise InputError(f"compass: images differ in size ({fa.shape} and {fb.shape})")
+    if not focal_px > 0:
+        raise InputError(f"compass: focal_px must be positive, got {focal_px}")
+    h, w = fa.shape[:2]
     flags: list[str] = []
 
     def refuse(
@@ -192,21 +230,14 @@ def estimate_rotation(
 
     if gyro_deg is not None and abs(gyro_deg) > p.max_step_deg:
         flags.append("large_step")
-    orb = cv2.ORB_create(  # type: ignore[attr-defined]
-        nfeatures=p.n_features, fastThreshold=10
-    )
-    ga = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY)
-    gb = cv2.cvtColor(b, cv2.COLOR_BGR2GRAY)
-    kpa, da = orb.detectAndCompute(ga, None)
-    kpb, db = orb.detectAndCompute(gb, None)
+    kpa, da = fa.keypoints, fa.descriptors
+    kpb, db = fb.keypoints, fb.descriptors
     n_kp = min(len(kpa), len(kpb))
     if n_kp < p.min_keypoints or da is None or db is None:
         return refuse(None, n_kp, 0, 0, [*flags, "few_features"])
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
     # Repeated patterns (Fig. 22(b)): most features have a near twin in their own image.
-    twins = matcher.knnMatch(da, da, k=2)
-    twin_d = [m[1].distance for m in twins if len(m) == 2]
-    if twin_d and float(np.median(twin_d)) < p.repeat_hamming:
+    if fa.twin_median is not None and fa.twin_median < p.repeat_hamming:
         flags.append("repeated_pattern")
     pairs = matcher.knnMatch(da, db, k=2)
     good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < p.ratio * m[1].distance]
@@ -306,6 +337,7 @@ class VisualCompass:
     history: list[CompassReading] = field(default_factory=list)
     _last: NDArray[np.uint8] | None = None
     _last_imu: float | None = None
+    _last_features: _Features | None = None
 
     def reset(
         self,
@@ -315,6 +347,7 @@ class VisualCompass:
     ) -> None:
         self._last = check_image(image)
         self._last_imu = imu_yaw_deg
+        self._last_features = None
         self.orientation_deg = orientation_deg
         self.history = []
 
@@ -324,12 +357,21 @@ class VisualCompass:
         gyro = None
         if imu_yaw_deg is not None and self._last_imu is not None:
             gyro = (imu_yaw_deg - self._last_imu + 180.0) % 360.0 - 180.0
-        reading = estimate_rotation(
-            self._last, image, self.focal_px, gyro_deg=gyro, params=self.params
-        )
+        image = check_image(image)
+        if self._last.shape != image.shape:
+            raise InputError(
+                f"compass: images differ in size ({self._last.shape} and {image.shape})"
+            )
+        if not self.focal_px > 0:
+            raise InputError(f"compass: focal_px must be positive, got {self.focal_px}")
+        # Each picture's features are computed once: this one serves the next update too.
+        last = self._last_features or _features(self._last, self.params)
+        new = _features(image, self.params)
+        reading = _estimate(last, new, self.focal_px, gyro, self.params)
         if not math.isnan(reading.delta_deg):
             self.orientation_deg += reading.delta_deg  # Eq. (2)
-        self._last = check_image(image)
+        self._last = image
+        self._last_features = new
         self._last_imu = imu_yaw_deg
         self.history.append(reading)
         return reading

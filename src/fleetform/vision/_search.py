@@ -6,22 +6,36 @@ Uses only the ``fleetform.robot.Robot`` protocol, so the same code runs on simul
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fleetform.errors import InputError
 from fleetform.types import Observation
 from fleetform.vision._angle import BearingMode, neighbour_polar, pixel_bearing_deg
 from fleetform.vision._compass import CompassParams, CompassReading, VisualCompass
 from fleetform.vision._distance import DistanceModel, default_dbase
-from fleetform.vision._recognize import Method, Recognizer
+from fleetform.vision._recognize import Detection, Method, Recognizer
 
 if TYPE_CHECKING:
     from fleetform.robot import Robot
 
-__all__ = ["SearchParams", "SearchResult", "Sighting", "merge_sightings", "search_neighbors"]
+__all__ = [
+    "FrameSink",
+    "SearchParams",
+    "SearchResult",
+    "Sighting",
+    "look",
+    "merge_sightings",
+    "search_neighbors",
+]
+
+#: Called with every picture of a search: (image, detections, sightings made of them, head yaw
+#: degrees, the observer's orientation degrees), e.g. to save the frames with the detections drawn.
+FrameSink = Callable[[NDArray[np.uint8], list[Detection], "list[Sighting]", float, float], None]
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,14 +159,18 @@ def _scan(
     orientation_deg: float,
     p: SearchParams,
     out: list[Sighting],
+    sink: FrameSink | None = None,
+    yaws: list[float] | None = None,
 ) -> int:
     cam = robot.camera
     frames = 0
-    for yaw in p.yaws():
+    for yaw in p.yaws() if yaws is None else yaws:
         robot.set_head_yaw(yaw)
         img = robot.capture()
         frames += 1
-        for det in recognizer.recognize(img, p.method):
+        first = len(out)
+        detections = recognizer.recognize(img, p.method)
+        for det in detections:
             d_model = dbase.distance(det.orientation_deg, det.scale, det.side)
             u = det.centre[0]
             dist, bearing = neighbour_polar(
@@ -169,7 +187,29 @@ def _scan(
                     neighbour_orientation_deg=det.orientation_deg,
                 )
             )
+        if sink is not None:
+            sink(img, list(detections), out[first:], robot.head_yaw, orientation_deg)
     return frames
+
+
+def look(
+    robot: Robot,
+    yaws: list[float],
+    orientation_deg: float,
+    *,
+    recognizer: Recognizer | None = None,
+    dbase: DistanceModel | None = None,
+    params: SearchParams | None = None,
+    frame_sink: FrameSink | None = None,
+) -> list[Sighting]:
+    """Every NAO the robot recognises with its head at each of ``yaws`` (degrees, left positive),
+    the robot facing ``orientation_deg`` (its compass estimate); the head stays at the last yaw."""
+    p = params or SearchParams()
+    rec = recognizer or Recognizer()
+    db = dbase or rec.dbase or default_dbase()
+    out: list[Sighting] = []
+    _scan(robot, rec, db, orientation_deg, p, out, frame_sink, yaws=list(yaws))
+    return out
 
 
 def search_neighbors(
@@ -179,11 +219,15 @@ def search_neighbors(
     dbase: DistanceModel | None = None,
     params: SearchParams | None = None,
     compass_params: CompassParams | None = None,
+    orientation_deg: float = 0.0,
+    frame_sink: FrameSink | None = None,
 ) -> SearchResult:
     """Search a robot's neighbours: scan the head over [-119.5, 119.5] degrees at orientation 0,
     turn 180 degrees under the visual compass (steps of min(15, remaining) degrees), scan again.
 
-    The robot's orientation when called is taken as 0 (its fixed frame's north, Section 4.1.1).
+    The robot's orientation when called is ``orientation_deg`` (0, its fixed frame's north, at the
+    start of a mission, Section 4.1.1; a search made again starts wherever the robot then faces).
+    ``frame_sink`` is called with every picture and what was recognised in it.
 
     Returns
     -------
@@ -194,20 +238,20 @@ def search_neighbors(
     rec = recognizer or Recognizer()
     db = dbase or rec.dbase or default_dbase()
     sightings: list[Sighting] = []
-    frames = _scan(robot, rec, db, 0.0, p, sightings)
+    frames = _scan(robot, rec, db, orientation_deg, p, sightings, frame_sink)
     robot.set_head_yaw(0.0)
     compass = VisualCompass(
         focal_px=robot.camera.focal_px, params=compass_params or CompassParams()
     )
-    compass.reset(robot.capture(), robot.imu_yaw(), 0.0)
+    compass.reset(robot.capture(), robot.imu_yaw(), orientation_deg)
     for _ in range(p.max_turn_steps):
-        remaining = p.turn_deg - compass.orientation_deg
+        remaining = orientation_deg + p.turn_deg - compass.orientation_deg
         if abs(remaining) <= p.turn_tol_deg:
             break
         step = max(-p.turn_step_deg, min(p.turn_step_deg, remaining))
         robot.rotate(step)
         compass.update(robot.capture(), robot.imu_yaw())
-    frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings)
+    frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings, frame_sink)
     robot.set_head_yaw(0.0)
     obs, groups = merge_sightings(sightings, p.merge_radius_m)
     return SearchResult(
