@@ -41,9 +41,9 @@ def _root(
 
 def _register() -> None:
     # One module per stage; each exposes register(app). Heavy imports stay inside the commands.
-    from fleetform._cli import demo, localize, montecarlo, plan, sim, vision
+    from fleetform._cli import localize, mission, montecarlo, plan, sim, vision
 
-    for module in (plan, demo, vision, sim, montecarlo, localize):
+    for module in (mission, plan, vision, sim, montecarlo, localize):
         module.register(app)
 
 

@@ -58,14 +58,6 @@ def test_plan_random_json(capsys):
     assert len(json.loads(text)["assignment"]) == 12
 
 
-def test_demo_writes_its_files(tmp_path, capsys):
-    out = tmp_path / "demo"
-    code, text, _ = run(["demo", "--out", str(out)], capsys)
-    assert code == 0
-    assert (out / "plan.json").exists() and (out / "plan.png").exists()
-    assert len(json.loads((out / "plan.json").read_text())["assignment"]) == 15
-
-
 BAD = [
     ('{"positions": [[0, 0], [NaN, 1]]}', "positions"),
     ('{"positions": [[0, 0], [Infinity, 1]]}', "positions"),
@@ -122,14 +114,6 @@ def test_unwritable_outputs_are_one_line_and_leave_nothing(tmp_path, capsys):
     assert not out.exists()
     code, _, err = run(["plan", str(inp), "-o", "/proc/x.json"], capsys)
     assert code == 2 and err.count("\n") == 1
-
-
-def test_demo_refuses_a_file_where_its_folder_goes(tmp_path, capsys):
-    f = tmp_path / "keep.json"
-    f.write_text("{}")
-    code, _, err = run(["demo", "--out", str(f)], capsys)
-    assert code == 2 and "not a folder" in err
-    assert f.read_text() == "{}"
 
 
 def test_absurd_coordinates_are_refused(tmp_path, capsys):

@@ -1,0 +1,289 @@
+"""``fleetform mission`` and ``fleetform demo``: the whole mission on simulated NAOs, with its outputs.
+
+Outputs (written to a temporary folder, renamed at the end): ``mission.json`` (the record),
+``mission.png`` (Fig. 24-style top view), ``mission.gif`` (the top view animated), ``scene.json``
+(the start, to run it again with ``--scene``) and ``frames/`` (pictures of the first search with the
+detections drawn).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from fleetform.errors import InputError
+
+if TYPE_CHECKING:
+    from fleetform.mission import MissionResult, Phase
+    from fleetform.sim import Scene
+
+RobotsOpt = Annotated[
+    int | None,
+    typer.Option("--robots", min=2, max=30, help="A random fleet of this many NAOs (2-30)."),
+]
+SceneOpt = Annotated[
+    Path | None,
+    typer.Option("--scene", help="Scene JSON file (robots all facing the same way)."),
+]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random fleet and every noise.")]
+ProfileOpt = Annotated[
+    str,
+    typer.Option(
+        "--profile", help="Fleet profile: nao, paper-sim, or a profile JSON file (README)."
+    ),
+]
+ScheduleOpt = Annotated[
+    str,
+    typer.Option("--schedule", help="synchronized (everyone together) or leader-first (paper)."),
+]
+OpenLoopOpt = Annotated[
+    bool,
+    typer.Option(
+        "--open-loop/--closed-loop",
+        help="Skip (or make, the default) the followers' camera correction after arriving.",
+    ),
+]
+GifOpt = Annotated[bool, typer.Option("--gif/--no-gif", help="Write mission.gif (a few seconds).")]
+FramesOpt = Annotated[
+    bool, typer.Option("--frames/--no-frames", help="Write the search's camera frames.")
+]
+
+
+class _Display:
+    """The phases as they run: a spinner on the phase under way, one line per phase done."""
+
+    def __init__(self, quiet: bool, title: str) -> None:
+        from rich.console import Console
+
+        self.console = Console(stderr=True, highlight=False, soft_wrap=True)
+        self.quiet = quiet
+        self.title = title
+        self.status: Any = None
+
+    def __call__(self, event: str, phase: Phase) -> None:
+        if self.quiet:
+            return
+        if self.title:  # once the world stands and the mission begins
+            self.console.print(self.title)
+            self.title = ""
+        if event == "begin":
+            text = f"[bold cyan]{phase.name}[/]: {phase.summary}"
+            if self.status is None:
+                self.status = self.console.status(text)
+                self.status.start()
+            else:
+                self.status.update(text)
+            return
+        notes = "; ".join(
+            (f"robot {f['robot']}: " if f["robot"] is not None else "") + str(f["what"])
+            for f in phase.failures
+        )
+        self.console.print(
+            f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {phase.summary}"
+            + (f"  [yellow]({notes})[/]" if notes else "")
+        )
+
+    def close(self) -> None:
+        if self.status is not None:
+            self.status.stop()
+            self.status = None
+
+
+def run_and_write(
+    *,
+    robots: int | None,
+    scene_path: Path | None,
+    seed: int,
+    profile: str,
+    schedule: str,
+    open_loop: bool,
+    out: Path,
+    as_json: bool,
+    gif: bool,
+    frames: bool,
+    title: str,
+) -> None:
+    """Run one simulated mission, write its outputs, print a summary; exit 1 if it failed."""
+    from fleetform._io import atomic_dir, check_writable
+    from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
+    from fleetform.mission import MissionParams
+    from fleetform.profile import load_profile
+    from fleetform.sim import load_scene
+
+    if (robots is None) == (scene_path is None):
+        raise InputError("give exactly one of --robots N or --scene FILE")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    prof = load_profile(profile)
+    params = MissionParams(
+        schedule=schedule, closed_loop=not open_loop, frames_per_robot=8 if frames else 0
+    )
+    scene: Scene = (
+        load_scene(scene_path)
+        if scene_path is not None
+        else mission_scene(int(robots or 0), seed=seed, profile=prof)
+    )
+    check_writable(out.with_name(f".{out.name}.check"))
+    display = _Display(
+        as_json,
+        f"[bold]{title}[/]: {len(scene.robots)} simulated NAOs, profile {prof.name}, "
+        f"{params.schedule}, {'closed' if params.closed_loop else 'open'} loop",
+    )
+    console = display.console
+    try:
+        result, scene = simulate_nao_mission(
+            scene=scene, seed=seed, profile=prof, params=params, progress=display
+        )
+    finally:
+        display.close()
+    record = result.to_json(seed=seed)
+    with atomic_dir(out) as tmp:
+        _write_outputs(tmp, result, record, scene, gif=gif)
+    if as_json:
+        typer.echo(json.dumps(_summary(record, out), indent=2))
+    else:
+        for line in _summary_lines(record, out):
+            console.print(line)
+    if not result.success:
+        raise typer.Exit(1)
+
+
+def _write_outputs(
+    tmp: Path, result: MissionResult, record: dict[str, Any], scene: Scene, *, gif: bool
+) -> None:
+    import cv2
+
+    from fleetform._cli.plan import save_figure
+    from fleetform._io import write_bytes_atomic, write_json_atomic
+    from fleetform.mission._figures import animate_mission, draw_detections, plot_mission
+    from fleetform.sim import save_scene
+
+    write_json_atomic(tmp / "mission.json", record)
+    save_scene(scene, tmp / "scene.json")
+    save_figure(plot_mission(record), tmp / "mission.png")
+    if gif and record.get("truth") is not None:
+        write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
+    if result.frames:
+        (tmp / "frames").mkdir()
+        for frame in result.frames:
+            label = (
+                f"robot {frame.robot}, theta {frame.orientation_deg:.0f}, "
+                f"yaw {frame.head_yaw_deg:+.0f}"
+            )
+            img = draw_detections(frame.image, frame.detections, label=label)
+            ok, png = cv2.imencode(".png", img)
+            if ok:
+                write_bytes_atomic(tmp / "frames" / f"{frame.name}.png", png.tobytes())
+
+
+def _summary(record: dict[str, Any], out: Path) -> dict[str, Any]:
+    keys = ("success", "failure", "robots", "max_error_m", "median_error_m", "contacts")
+    summary = {k: record[k] for k in keys}
+    summary.update(
+        sim_seconds=record["sim_seconds"],
+        wall_seconds=record["wall_seconds"],
+        phases=[
+            {k: p[k] for k in ("name", "sim_seconds", "summary", "failures")}
+            for p in record["phases"]
+        ],
+        out=str(out),
+    )
+    return summary
+
+
+def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
+    lines = []
+    if record["success"]:
+        lines.append(
+            f"[bold green]pyramid built[/]: {len(record['errors'])} followers, error max "
+            f"{record['max_error_m'] * 100:.1f} cm, median {record['median_error_m'] * 100:.1f} cm "
+            f"(tolerance {record['tolerance_m'] * 100:.0f} cm), {record['contacts']} contacts"
+        )
+    else:
+        why = record["failure"] or (
+            f"{record['contacts']} contact(s)"
+            if record["contacts"]
+            else f"a follower ended {(record['max_error_m'] or 0) * 100:.1f} cm off "
+            f"(tolerance {record['tolerance_m'] * 100:.0f} cm)"
+        )
+        lines.append(f"[bold red]mission failed[/]: {why}")
+    lines.append(
+        f"{record['sim_seconds']:.0f} s simulated in {record['wall_seconds']:.1f} s; "
+        f"{record['bus']['messages']} messages, {record['bus']['bytes']} bytes over the bus"
+    )
+    files = ["mission.json", "mission.png", "scene.json"]
+    if (out / "mission.gif").exists():
+        files.append("mission.gif")
+    if (out / "frames").exists():
+        files.append(f"frames/ ({len(list((out / 'frames').iterdir()))} pictures)")
+    lines.append(f"wrote {out}/: {', '.join(files)}")
+    return lines
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``mission`` and ``demo`` to ``app``."""
+
+    @app.command("mission")
+    def mission_cmd(
+        out: Annotated[Path, typer.Option("--out", help="Output folder (replaced at the end).")],
+        robots: RobotsOpt = None,
+        scene: SceneOpt = None,
+        seed: SeedOpt = 0,
+        profile: ProfileOpt = "nao",
+        schedule: ScheduleOpt = "synchronized",
+        open_loop: OpenLoopOpt = False,
+        as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+        gif: GifOpt = True,
+        frames: FramesOpt = True,
+    ) -> None:
+        """Run the whole mission on simulated NAOs: search, exchange, localize, plan, walk, correct.
+
+        Exit code 0 when the pyramid stands (every follower within d_e / 8 of its place, no
+        contact), 1 when the mission failed (mission.json says why), 2 for bad input.
+        """
+        run_and_write(
+            robots=robots,
+            scene_path=scene,
+            seed=seed,
+            profile=profile,
+            schedule=schedule,
+            open_loop=open_loop,
+            out=out,
+            as_json=as_json,
+            gif=gif,
+            frames=frames,
+            title="fleetform mission",
+        )
+
+    @app.command("demo")
+    def demo_cmd(
+        out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("fleetform-demo"),
+        robots: Annotated[
+            int, typer.Option("--robots", min=2, max=30, help="Fleet size (2-30).")
+        ] = 3,
+        seed: SeedOpt = 0,
+    ) -> None:
+        """The main job: 3 simulated NAOs find each other with their cameras and build a pyramid."""
+        run_and_write(
+            robots=robots,
+            scene_path=None,
+            seed=seed,
+            profile="nao",
+            schedule="synchronized",
+            open_loop=False,
+            out=out,
+            as_json=False,
+            gif=True,
+            frames=True,
+            title="fleetform demo",
+        )
+        sys.stderr.flush()
+        typer.echo("where to go next:")
+        typer.echo("  fleetform mission --robots 6 --seed 1 --out m6    a larger fleet")
+        typer.echo("  fleetform montecarlo --paper --out mc              the paper's Fig. 15 study")
+        typer.echo("  fleetform plan --random 15 --seed 0 -o plan.json   the planner alone")
+        typer.echo("  fleetform --help                                   every stage")

@@ -1,0 +1,79 @@
+"""The mission on simulated NAOs: a PyBullet world, its robots, its ground truth and its clock.
+
+The mission (``fleetform.mission``) never imports the simulator; this module hands it the world's
+robots and the two hooks a simulated world has and a real one has not: true poses (to record the
+paths and measure the errors) and the simulated clock.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from fleetform.errors import InputError
+from fleetform.profile import FleetProfile, get_profile
+
+if TYPE_CHECKING:
+    from fleetform.mission import MissionParams, MissionResult, Progress
+    from fleetform.sim import Scene
+
+__all__ = ["mission_scene", "simulate_nao_mission"]
+
+#: Largest simulated fleet (the world renders every robot for every picture).
+MAX_SIM_ROBOTS = 30
+
+
+def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao") -> Scene:
+    """A random start as the paper's (Section 5.3): all facing north, each robot within
+    [start_min_m, start_max_m] of another and at least start_min_m from all."""
+    from fleetform.sim import random_scene
+
+    prof = get_profile(profile) if isinstance(profile, str) else profile
+    if not 2 <= robots <= MAX_SIM_ROBOTS:
+        raise InputError(f"--robots {robots}: a simulated mission takes 2 to {MAX_SIM_ROBOTS}")
+    return random_scene(
+        robots, seed=seed, min_distance=prof.start_min_m, max_distance=prof.start_max_m
+    )
+
+
+def simulate_nao_mission(
+    robots: int | None = None,
+    *,
+    seed: int = 0,
+    scene: Scene | None = None,
+    profile: FleetProfile | str = "nao",
+    params: MissionParams | None = None,
+    progress: Progress | None = None,
+) -> tuple[MissionResult, Scene]:
+    """Run one mission on simulated NAOs, from ``scene`` or a random one of ``robots``.
+
+    Raises InputError for a scene that cannot be built (robots overlapping, outside the room,
+    facing different ways) before anything moves; a mission that fails returns its result.
+    """
+    from fleetform.mission import run_mission
+    from fleetform.sim import ROBOT_RADIUS_M, World
+
+    prof = get_profile(profile) if isinstance(profile, str) else profile
+    if scene is None:
+        if robots is None:
+            raise InputError("give a number of robots or a scene")
+        scene = mission_scene(robots, seed=seed, profile=prof)
+    if len(scene.robots) < 2:
+        raise InputError(f"the scene has {len(scene.robots)} robot(s); a mission needs 2 or more")
+    headings = {round(r.theta_deg, 6) % 360.0 for r in scene.robots}
+    if len(headings) != 1:
+        raise InputError(
+            "the scene's robots face different ways; the mission assumes one initial orientation "
+            "for all (Section 5.2.2 (iii) step 1)"
+        )
+    with World.from_scene(scene, rng=seed if scene.seed is None else scene.seed) as world:
+        bots = world.robots
+        result = run_mission(
+            bots,
+            profile=prof,
+            params=params,
+            truth=world.true_poses,
+            clock=lambda k: bots[k].clock_s,
+            progress=progress,
+            body_radius=ROBOT_RADIUS_M,
+        )
+    return result, scene

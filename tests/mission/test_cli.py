@@ -1,0 +1,119 @@
+"""``fleetform mission`` and ``fleetform demo``: outputs, exit codes, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from PIL import Image
+
+from fleetform.cli import main
+
+pytestmark = pytest.mark.sim
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def test_demo_runs_the_three_nao_mission_and_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "demo"
+    code, text, err = run(["demo", "--out", str(out)], capsys)
+    assert code == 0, err
+    record = json.loads((out / "mission.json").read_text())
+    assert record["success"] and record["robots"] == 3 and record["profile"]["name"] == "nao"
+    assert record["max_error_m"] <= 0.1 and record["contacts"] == 0
+    with Image.open(out / "mission.png") as png:
+        assert png.size[0] > 400
+    with Image.open(out / "mission.gif") as gif:
+        assert gif.n_frames > 10
+    frames = sorted((out / "frames").iterdir())
+    assert frames and all(f.suffix == ".png" for f in frames)
+    assert json.loads((out / "scene.json").read_text())["robots"]
+    assert "pyramid built" in err and "where to go next" in text
+
+
+def test_mission_json_summary_and_a_scene_run_again(tmp_path, capsys):
+    first = tmp_path / "first"
+    code, text, _ = run(
+        ["mission", "--robots", "3", "--seed", "0", "--out", str(first), "--json", "--no-gif"],
+        capsys,
+    )
+    assert code == 0
+    summary = json.loads(text)
+    assert summary["success"] and [p["name"] for p in summary["phases"]][0] == "search"
+    assert not (first / "mission.gif").exists()
+    again = tmp_path / "again"
+    code, text, _ = run(
+        [
+            "mission",
+            "--scene",
+            str(first / "scene.json"),
+            "--out",
+            str(again),
+            "--json",
+            "--no-gif",
+            "--no-frames",
+        ],
+        capsys,
+    )
+    assert code == 0
+    assert json.loads(text)["max_error_m"] == summary["max_error_m"]
+    assert not (again / "frames").exists()
+
+
+def test_a_failed_mission_exits_1_and_says_why(tmp_path, capsys):
+    scene = tmp_path / "scene.json"
+    robots = [{"x": 0.0, "y": 0.0}, {"x": 0.8, "y": 0.1}, {"x": -3.5, "y": 0.0}]
+    scene.write_text(json.dumps({"robots": robots, "seed": 1}))
+    out = tmp_path / "out"
+    code, _, err = run(["mission", "--scene", str(scene), "--out", str(out), "--no-gif"], capsys)
+    assert code == 1
+    record = json.loads((out / "mission.json").read_text())
+    assert not record["success"] and record["failure"].startswith("localize")
+    assert "mission failed" in err and "robot" in err
+
+
+BAD_SCENES = [
+    ({"robots": [{"x": 0, "y": 0}, {"x": 0.1, "y": 0}]}, "overlaps"),
+    ({"robots": [{"x": 0, "y": 0}, {"x": 9, "y": 0}]}, "outside the room"),
+    ({"robots": [{"x": 0, "y": 0}, {"x": 0.8, "y": 0, "theta_deg": 90}]}, "different ways"),
+    ({"robots": [{"x": 0, "y": 0}]}, "needs 2"),
+    ({"robots": [{"x": "NaN", "y": 0}, {"x": 1, "y": 0}]}, "robots.0.x"),
+]
+
+
+@pytest.mark.parametrize(("scene", "words"), BAD_SCENES)
+def test_bad_scenes_get_one_line_and_exit_2_and_nothing_written(tmp_path, capsys, scene, words):
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "out"
+    code, _, err = run(["mission", "--scene", str(path), "--out", str(out)], capsys)
+    assert code == 2 and words in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["mission", "--out", "X"], "exactly one of"),
+        (["mission", "--robots", "3", "--profile", "nope", "--out", "X"], "unknown profile"),
+        (["mission", "--robots", "3", "--schedule", "never", "--out", "X"], "schedule"),
+    ],
+)
+def test_bad_options_exit_2(tmp_path, capsys, argv, words):
+    argv = [str(tmp_path / a) if a == "X" else a for a in argv]
+    code, _, err = run(argv, capsys)
+    assert code == 2 and words in err, err
+    assert not (tmp_path / "X").exists()
+
+
+def test_demo_refuses_a_file_where_its_folder_goes(tmp_path, capsys):
+    f = tmp_path / "keep.json"
+    f.write_text("{}")
+    code, _, err = run(["demo", "--out", str(f)], capsys)
+    assert code == 2 and "not a folder" in err
+    assert f.read_text() == "{}"

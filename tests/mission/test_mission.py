@@ -1,0 +1,193 @@
+"""The whole mission on simulated NAOs: it builds the pyramid, and its faults are named and safe."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fleetform.errors import InputError
+from fleetform.experiments._sim_mission import simulate_nao_mission
+from fleetform.mission import InProcessBus, MissionParams, run_mission
+from fleetform.mission._bus import PLANS, REPORTS
+from fleetform.sim import RobotSpec, Scene, World
+
+pytestmark = pytest.mark.sim
+
+PHASES = ["search", "exchange", "localize", "plan", "walk", "turn", "correct"]
+
+
+@pytest.fixture(scope="module")
+def three() -> Any:
+    result, scene = simulate_nao_mission(3, seed=0)
+    return result, scene
+
+
+def test_three_naos_build_the_pyramid(three):
+    result, _scene = three
+    assert result.failure is None and result.success
+    assert [p.name for p in result.phases] == PHASES
+    assert len(result.errors) == 2  # two followers, each measured against its parent
+    assert all(e["error_m"] <= 0.1 for e in result.errors)
+    assert not result.contacts
+    # every robot walked: its recorded path leaves where it started
+    assert all(len(p) > 3 for p in result.paths)
+    assert result.sim_seconds > 0 and result.wall_seconds > 0
+    assert result.localization.ready and result.plan is not None
+
+
+def test_the_record_is_json_and_says_what_happened(three):
+    result, _scene = three
+    record = json.loads(json.dumps(result.to_json(seed=0)))
+    for key in (
+        "success",
+        "robots",
+        "profile",
+        "phases",
+        "reports",
+        "plan",
+        "errors",
+        "max_error_m",
+        "contacts",
+        "sim_seconds",
+        "wall_seconds",
+        "truth",
+    ):
+        assert key in record
+    assert record["profile"]["name"] == "nao" and record["profile"]["spacing"] == 0.8
+    assert record["max_error_m"] == max(e["error_m"] for e in record["errors"])
+    assert {"robot", "parent", "error_m"} <= set(record["errors"][0])
+    assert sum(p["sim_seconds"] for p in record["phases"]) == pytest.approx(
+        record["sim_seconds"], abs=0.01
+    )
+    assert len(record["reports"]) == 3 and record["reports"][0]["id"] == 0
+
+
+def test_the_followers_end_where_the_pattern_puts_them(three):
+    """The error is measured from the ground truth: follower minus parent against the slots."""
+    result, _scene = three
+    plan = result.plan
+    final = np.array([p[-1][1:3] for p in result.paths])
+    for e in result.errors:
+        i, j = e["robot"], e["parent"]
+        si, sj = plan.assignment[i], plan.assignment[j]
+        assert plan.parent[si] == sj
+        offset = (final[i] - final[j]) - (plan.slots[si] - plan.slots[sj])
+        assert np.hypot(*offset) == pytest.approx(e["error_m"], abs=1e-3)
+
+
+def test_the_same_seed_gives_the_same_mission(three):
+    result, _scene = three
+    again, _ = simulate_nao_mission(3, seed=0)
+    assert again.errors == result.errors
+    assert again.paths == result.paths
+
+
+class _Spy:
+    """A robot that remembers being told to stop."""
+
+    def __init__(self, robot: Any) -> None:
+        self._robot = robot
+        self.stops = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def stop(self) -> None:
+        self.stops += 1
+        self._robot.stop()
+
+
+def _scene(points: list[tuple[float, float]], **kw: Any) -> Scene:
+    return Scene(robots=[RobotSpec(x=x, y=y, **kw) for x, y in points], seed=3)
+
+
+def test_a_robot_that_sees_nobody_is_named_and_everyone_stops():
+    scene = _scene([(0.0, 0.0), (0.8, 0.1), (-3.5, 0.0)])
+    with World.from_scene(scene) as world:
+        spies = [_Spy(r) for r in world.robots]
+        result = run_mission(spies, truth=world.true_poses)
+    assert not result.success
+    assert result.failure.startswith("localize") and "2" in result.failure
+    assert all(s.stops >= 1 for s in spies)
+    notes = [f for p in result.phases for f in p.failures]
+    assert {"robot": 2, "what": "sees nobody"} in notes
+    # it searched again (the paper's step (2)) before giving up
+    assert [p.name for p in result.phases].count("search") == 3
+    assert result.plan is None
+
+
+class _TamperingBus(InProcessBus):
+    """Robot ``victim`` hears another plan digest (or no report) from robot 1."""
+
+    def __init__(self, victim: int, topic: str) -> None:
+        super().__init__()
+        self.victim, self.topic = victim, topic
+
+    def receive(self, topic: str, receiver: int) -> list[Any]:
+        msgs = super().receive(topic, receiver)
+        if topic != self.topic or receiver != self.victim:
+            return msgs
+        if topic == PLANS:
+            for m in msgs:
+                if m.sender == 1:
+                    m.payload["digest"] = "0" * 64
+            return msgs
+        return [m for m in msgs if m.sender != 1]
+
+
+@pytest.mark.parametrize(
+    ("topic", "phase", "words"),
+    [(PLANS, "plan", "plans differ"), (REPORTS, "exchange", "no report from robot(s) [1]")],
+)
+def test_disagreeing_robots_end_the_mission_before_anyone_walks(topic, phase, words):
+    scene = _scene([(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)])
+    with World.from_scene(scene) as world:
+        spies = [_Spy(r) for r in world.robots]
+        start = world.true_poses()
+        result = run_mission(spies, bus=_TamperingBus(2, topic), truth=world.true_poses)
+        moved = np.hypot(*(world.true_poses()[:, :2] - start[:, :2]).T)
+    assert not result.success
+    assert result.failure.startswith(phase) and words in result.failure
+    assert "robot 2" in result.failure
+    assert all(s.stops >= 1 for s in spies)
+    assert moved.max() < 1e-9  # a turn in place during the search, no step
+
+
+def test_leader_first_walks_the_leader_alone_first():
+    scene = _scene([(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)])
+    result, _ = simulate_nao_mission(
+        scene=scene, params=MissionParams(schedule="leader-first", closed_loop=False)
+    )
+    assert result.failure is None
+    assert "correct" not in [p.name for p in result.phases]
+    plan = result.plan
+    assert plan.schedule == "leader-first"
+
+    def moving(k: int) -> list[float]:
+        """Times at which robot k's recorded position changed."""
+        path = np.array(result.paths[k])
+        step = np.hypot(*np.diff(path[:, 1:3], axis=0).T)
+        return path[1:, 0][step > 1e-6].tolist()
+
+    leader = moving(plan.leader)
+    followers = [t for k in range(3) if k != plan.leader for t in moving(k)]
+    assert leader and followers
+    assert max(leader) <= min(followers) + 1e-6
+
+
+def test_scenes_the_mission_cannot_start_from_are_refused():
+    with pytest.raises(InputError, match="different ways"):
+        simulate_nao_mission(
+            scene=_scene([(0, 0), (0.8, 0)]).model_copy(
+                update={"robots": [RobotSpec(x=0, y=0), RobotSpec(x=0.8, y=0, theta_deg=90)]}
+            )
+        )
+    with pytest.raises(InputError, match="overlaps"):
+        simulate_nao_mission(scene=_scene([(0, 0), (0.1, 0)]))
+    with pytest.raises(InputError, match="outside the room"):
+        simulate_nao_mission(scene=_scene([(0, 0), (4.99, 0)]))
+    with pytest.raises(InputError, match="needs 2"):
+        simulate_nao_mission(scene=_scene([(0, 0)]))

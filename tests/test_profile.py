@@ -1,0 +1,63 @@
+"""Fleet profiles: one set of numbers for every stage."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from fleetform.errors import InputError
+from fleetform.localize import DEFAULT_EPSILON, DEFAULT_NOISE, DEFAULT_SENSING_RANGE
+from fleetform.profile import PROFILES, load_profile
+
+
+def test_the_nao_profile_is_the_papers_real_experiment():
+    nao = PROFILES["nao"]
+    assert (nao.spacing, nao.angle_deg, nao.sensing_range) == (0.8, 30.0, 1.45)
+    assert (nao.start_min_m, nao.start_max_m) == (0.6, 1.2)
+    # Eq. (9): two errors of 0.1 m plus a 2 degree compass turn at the range's far end, +5 %
+    assert nao.epsilon == pytest.approx(
+        2 * (0.1 + 2 * 1.45 * 1.1 * math.sin(math.radians(1.0))) * 1.05
+    )
+    assert nao.epsilon < DEFAULT_EPSILON
+
+
+def test_the_paper_sim_profile_is_the_stages_defaults():
+    sim = PROFILES["paper-sim"]
+    assert sim.spacing == 2.0 and sim.sensing_range == pytest.approx(DEFAULT_SENSING_RANGE)
+    assert sim.noise_bounds() == DEFAULT_NOISE
+    assert sim.epsilon <= DEFAULT_EPSILON
+
+
+def test_a_profile_file_changes_only_what_it_names(tmp_path):
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({"base": "nao", "spacing": 0.9, "sensing_range": 1.4}))
+    prof = load_profile(path)
+    assert prof.spacing == 0.9 and prof.sensing_range == 1.4
+    assert prof.angle_deg == PROFILES["nao"].angle_deg
+    assert "fleet.json" in prof.name
+    assert load_profile("paper-sim") is PROFILES["paper-sim"]
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        ({"base": "nao", "spacing": -1}, "spacing must be positive"),
+        ({"base": "nao", "spacing": True}, "spacing"),
+        ({"base": "nao", "angle_deg": 95}, "angle_deg"),
+        ({"base": "nao", "colour": "red"}, "colour"),
+        ({"base": "drone"}, "unknown profile"),
+        ([1, 2], "JSON object"),
+    ],
+)
+def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words):
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps(content))
+    with pytest.raises(InputError, match=words):
+        load_profile(path)
+
+
+def test_unknown_names_are_refused():
+    with pytest.raises(InputError, match="unknown profile"):
+        load_profile("drone")
