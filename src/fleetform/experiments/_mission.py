@@ -3,6 +3,10 @@
 ground truth -> noisy observations and reports -> localization (common frame) -> planning ->
 noisy execution under the plan's schedule [-> obstacle procedure] [-> closed-loop correction] ->
 formation errors and contact checks on the recorded paths.
+
+Without obstacles this is the mission of ``fleetform.mission`` (the same steps as on NAOs) carried
+out by the disc world (``_disc.DiscFleet``). Among obstacles the paper's Section 5.1.2 procedure
+(``_obstacles``) replaces the walk, and ends with the mission's correction step.
 """
 
 from __future__ import annotations
@@ -16,19 +20,20 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fleetform.control import correction_command
 from fleetform.errors import FleetformError, InputError
 from fleetform.experiments._config import MissionConfig
-from fleetform.experiments._execute import WalkNoise, noisy_walk
+from fleetform.experiments._disc import DiscFleet
 from fleetform.experiments._formation import FormationErrors, formation_errors
-from fleetform.experiments._observe import disc_error, observe_and_localize
+from fleetform.experiments._observe import observe_and_localize, study_localize_settings
 from fleetform.experiments._obstacles import (
     ObstacleOutcome,
     choose_basic_plan,
     obstacle_procedure,
     walk_basic_pyramid,
 )
-from fleetform.experiments._world import Contact, FleetPath, Move, contact_report
+from fleetform.experiments._world import Contact, FleetPath, contact_report
+from fleetform.mission import MissionParams, correct_followers, run_mission
+from fleetform.profile import FleetProfile
 
 if TYPE_CHECKING:
     from fleetform.plan import Plan
@@ -41,6 +46,8 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+log = logging.getLogger(__name__)
 
 
 def random_distribution(
@@ -161,7 +168,6 @@ def simulate_mission(
     rng = np.random.default_rng(rng)
     n, k = config.robots, config.obstacles
     spacing = config.spacing
-    noise = config.noise
     side = config.fleet.side(n + k, spacing)
     if initial is None:
         members = random_distribution(n + k, side, config.fleet.min_separation, rng)
@@ -177,8 +183,10 @@ def simulate_mission(
     k = obstacles.shape[0]
     everyone = np.vstack([initial, obstacles])
 
-    # Observations and reports: obstacles are regarded as robots (Section 5.1.2 step (1)).
     path = FleetPath(initial)
+    if not k:
+        return _obstacle_free(config, initial, path, rng)
+    # Observations and reports: obstacles are regarded as robots (Section 5.1.2 step (1)).
     try:
         p_common, c = observe_and_localize(config, everyone, rng)
     except FleetformError as exc:
@@ -203,57 +211,55 @@ def simulate_mission(
     except FleetformError as exc:
         # E.g. a wrong identification put two robots on top of each other.
         return _failed(config, initial, obstacles, path, f"planning: {exc}")
-    if k:
-        strategies = dict.fromkeys(["min-squared", "min-length", "paper"])
-        strategies.pop(config.strategy, None)
-        plan = choose_basic_plan(
-            [plan] + [plan_formation(p_common[:n], strategy=s, **plan_kwargs) for s in strategies],
-            p_common[n:],
-        )
-        guard_stops, waiting, believed_basic = walk_basic_pyramid(
-            config, plan, path, initial, p_common[n:], obstacles, rng
-        )
-    else:
-        walk_noise = WalkNoise(noise.trajectory * spacing, noise.heading * config.theta_e)
-        moves: list[Move] = []
-        for traj in plan.trajectories:
-            i = int(traj.robot)
-            end, walked, _ = noisy_walk(
-                initial[i], float(traj.heading), float(traj.distance), walk_noise, rng
-            )
-            if walked > 0.0:
-                speed = (
-                    float(traj.distance) / float(traj.duration)
-                    if traj.duration > 0
-                    else config.max_speed
-                )
-                t0 = float(traj.start_time)
-                moves.append(Move(i, initial[i].copy(), end, t0, t0 + walked / speed))
-        path.add_phase("formation", moves)
+    strategies = dict.fromkeys(["min-squared", "min-length", "paper"])
+    strategies.pop(config.strategy, None)
+    plan = choose_basic_plan(
+        [plan] + [plan_formation(p_common[:n], strategy=s, **plan_kwargs) for s in strategies],
+        p_common[n:],
+    )
+    guard_stops, waiting, believed_basic = walk_basic_pyramid(
+        config, plan, path, initial, p_common[n:], obstacles, rng
+    )
 
     targets_common = np.asarray(plan.slots, dtype=np.float64)[np.asarray(plan.assignment)]
     slot_of_robot = np.asarray(plan.assignment, dtype=np.int64)
     parent_slot = np.asarray(plan.parent, dtype=np.int64)
     slots_pyramid = np.asarray(plan.slots_pyramid, dtype=np.float64)
     all_slots_common = np.asarray(plan.slots, dtype=np.float64)
-    outcome = None
-    failure = ""
-    if k:
-        outcome = obstacle_procedure(
-            config, plan, path, p_common[n:], obstacles, common_to_world, rng, believed_basic
-        )
-        guard_stops += outcome.guard_stops
-        failure = outcome.failure
-        slot_of_robot = outcome.slot_of_robot
-        parent_slot = outcome.parent_slot
-        slots_pyramid = outcome.slots_pyramid
-        all_slots_common = outcome.slots_common
-        targets_common = all_slots_common[slot_of_robot]
+    outcome = obstacle_procedure(
+        config, plan, path, p_common[n:], obstacles, common_to_world, rng, believed_basic
+    )
+    guard_stops += outcome.guard_stops
+    failure = outcome.failure
+    slot_of_robot = outcome.slot_of_robot
+    parent_slot = outcome.parent_slot
+    slots_pyramid = outcome.slots_pyramid
+    all_slots_common = outcome.slots_common
+    targets_common = all_slots_common[slot_of_robot]
 
     if config.closed_loop and not failure:
-        guard_stops += _closed_loop(
-            config, path, all_slots_common, slot_of_robot, parent_slot, obstacles, rng
+        # The mission's correction step, in the disc world among the obstacles (guarded walks).
+        guard = config.procedure.guard_gap + 2.0 * config.radius
+        fleet = DiscFleet(
+            config,
+            path,
+            0.0,
+            rng,
+            obstacles=obstacles,
+            guard_clearance=guard if config.procedure.guard else None,
         )
+        correct_followers(
+            fleet,
+            _Quiet(),
+            all_slots_common,
+            slot_of_robot,
+            parent_slot,
+            _study_params(config),
+            gate=math.inf,
+            face_deg=None,
+            on_moved=lambda _moved: None,
+        )
+        guard_stops += fleet.guard_stops
 
     beta = float(plan.frame.beta)
     if failure:
@@ -270,7 +276,7 @@ def simulate_mission(
             spacing,
             math.radians(config.angle_deg),
         )
-    contact = contact_report(path, config.radius, obstacles if k else None)
+    contact = contact_report(path, config.radius, obstacles)
     success = (not failure) and (not contact.collided) and errors.within(config.success_threshold)
     return MissionResult(
         config=config,
@@ -326,90 +332,110 @@ def _failed(
     )
 
 
-def _closed_loop(
-    config: MissionConfig,
-    path: FleetPath,
-    slots_common: FloatArray,
-    slot_of_robot: IntArray,
-    parent_slot: IntArray,
-    obstacles: FloatArray,
-    rng: np.random.Generator,
-) -> int:
-    """Beyond the paper: every follower re-measures its parent and walks the difference.
+class _Quiet:
+    """The mission's context for a step run outside a mission (the obstacle procedure's)."""
 
-    Layer by layer from the front, so each parent has finished its own correction before its
-    children measure it. A measurement has the observation noise of the reports (uniform in a
-    disc of radius noise.distance * d_e, plus the compass error); the correction walk has the
-    heading error of any walk and a distance error of +-noise.trajectory times its length (the
-    paper's +-0.1 d_e is for walks of about d_e). Returns the guard stops.
-    """
-    noise = config.noise
-    radius_noise = noise.distance * config.spacing
-    walk_noise = WalkNoise(noise.trajectory, noise.heading * config.theta_e, relative=True)
-    guard_clear = (
-        2.0 * config.radius + config.procedure.guard_gap
-        if (obstacles.size and config.procedure.guard)
-        else None
+    def note(self, robot: int | None, what: str) -> None:
+        log.debug("robot %s: %s", robot, what)
+
+    def now(self, robot: int) -> float:
+        return 0.0
+
+
+def _study_params(config: MissionConfig) -> MissionParams:
+    """The mission's parameters for the 2D study: the paper's procedure, no searching again (the
+    study counts a fleet its first observation cannot localize as failed), and the correction of
+    ``MissionConfig`` (its rounds, samples and Kalman gain)."""
+    return MissionParams(
+        schedule=config.schedule,
+        closed_loop=config.closed_loop,
+        strategy=config.strategy,
+        rescan_rounds=0,
+        steps_aside=0,
+        replans=0,
+        correction_samples=config.correction_samples,
+        correction_gain=config.resolved_correction_gain(),
+        correction_rounds=config.correction_rounds,
+        correction_gain_decay=config.correction_gain is None,
+        # Only sub-millimetre corrections are skipped: a larger deadband (tried: the averaged
+        # measurement's noise level) leaves more error in setting 2 than it saves in setting 1.
+        correction_deadband_m=1e-3,
+        frames_per_robot=0,
     )
-    robot_in_slot = np.full(parent_slot.size, -1, dtype=np.int64)
-    robot_in_slot[slot_of_robot] = np.arange(slot_of_robot.size)
-    depth = _depth(parent_slot)
-    # Only sub-millimetre corrections are skipped: a larger deadband (tried: the averaged
-    # measurement's noise level) leaves more error in setting 2 than it saves in setting 1.
-    deadband = 1e-3
-    stops = 0
-    gain = config.resolved_correction_gain()
-    for _ in range(config.correction_rounds):
-        current = path.final
-        moves: list[Move] = []
-        t = 0.0
-        for layer in range(1, int(depth[slot_of_robot].max(initial=0)) + 1):
-            layer_end = t
-            for i in np.flatnonzero(depth[slot_of_robot] == layer):
-                j = robot_in_slot[parent_slot[slot_of_robot[i]]]
-                true_rel = current[j] - current[i]
-                samples = []
-                for _s in range(config.correction_samples):
-                    err = disc_error(rng, radius_noise, noise.distance_draw)
-                    theta = math.radians(rng.uniform(-1.0, 1.0) * noise.orientation_deg)
-                    c, s = math.cos(theta), math.sin(theta)
-                    samples.append(np.array([[c, -s], [s, c]]) @ true_rel + err)
-                measured = np.mean(samples, axis=0)
-                desired = (
-                    slots_common[parent_slot[slot_of_robot[i]]] - slots_common[slot_of_robot[i]]
-                )
-                cmd = correction_command(measured, desired, deadband=deadband, gain=gain)
-                if cmd is None:
-                    continue
-                end, walked, stopped = noisy_walk(
-                    current[i],
-                    cmd.heading,
-                    cmd.walk,
-                    walk_noise,
-                    rng,
-                    obstacles=obstacles,
-                    guard_clearance=guard_clear,
-                )
-                stops += int(stopped)
-                if walked > 0.0:
-                    t1 = t + walked / config.max_speed
-                    moves.append(Move(int(i), current[i].copy(), end, t, t1))
-                    layer_end = max(layer_end, t1)
-                    current[i] = end
-            t = layer_end
-        path.add_phase("correction", moves)
-        if config.correction_gain is None:
-            # The next round's prior: what this one left, P (1 - k), so k' = k / (1 + k).
-            gain = gain / (1.0 + gain)
-    return stops
 
 
-def _depth(parent_slot: IntArray) -> IntArray:
-    depth = np.zeros(parent_slot.size, dtype=np.int64)
-    for s in range(parent_slot.size):
-        d, p = 0, s
-        while parent_slot[p] >= 0:
-            p = int(parent_slot[p])
-            d += 1
-        depth[s] = d
-    return depth
+def _obstacle_free(
+    config: MissionConfig, initial: FloatArray, path: FleetPath, rng: np.random.Generator
+) -> MissionResult:
+    """The obstacle-free study: the mission (``fleetform.mission.run_mission``) in the disc world."""
+    settings = study_localize_settings(config, initial)
+    sensing_range = float(settings.sensing_range)
+    fleet = DiscFleet(config, path, sensing_range, rng)
+    noise = config.noise
+    profile = FleetProfile(
+        name="2d-study",
+        spacing=config.spacing,
+        angle_deg=config.angle_deg,
+        radius=config.radius,
+        sensing_range=sensing_range,
+        position_noise=noise.distance * config.spacing,
+        orientation_noise_deg=noise.orientation_deg,
+        sharp_range=True,
+        max_speed=config.max_speed,
+        start_min_m=config.fleet.min_separation,
+        start_max_m=max(config.fleet.min_separation, sensing_range),
+    )
+    with warnings.catch_warnings():
+        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
+        from fleetform.plan import PlanSafetyWarning
+
+        warnings.simplefilter("ignore", PlanSafetyWarning)
+        run = run_mission(fleet, profile=profile, params=_study_params(config), localize=settings)
+    obstacles = np.zeros((0, 2))
+    if run.failure is not None or run.plan is None or run.localization is None:
+        phase, _, why = (run.failure or "mission: failed").partition(": ")
+        what = {"localize": "localization", "plan": "planning"}.get(phase, phase)
+        return _failed(config, initial, obstacles, path, f"{what}: {why}")
+    loc, plan = run.localization, run.plan
+    p_common = np.zeros_like(initial)
+    p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
+    c = int(loc.common_frame_robot)
+    common_to_world = initial[c] - p_common[c]
+    estimated = p_common + common_to_world
+    slot_of_robot = np.asarray(plan.assignment, dtype=np.int64)
+    parent_slot = np.asarray(plan.parent, dtype=np.int64)
+    slots_pyramid = np.asarray(plan.slots_pyramid, dtype=np.float64)
+    beta = float(plan.frame.beta)
+    errors = formation_errors(
+        path.final,
+        slot_of_robot,
+        parent_slot,
+        slots_pyramid,
+        beta,
+        config.spacing,
+        math.radians(config.angle_deg),
+    )
+    contact = contact_report(path, config.radius, None)
+    success = (not contact.collided) and errors.within(config.success_threshold)
+    return MissionResult(
+        config=config,
+        initial=initial,
+        obstacles=obstacles,
+        estimated=estimated,
+        localization_error=np.hypot(*(estimated - initial).T),
+        plan=plan,
+        common_to_world=common_to_world,
+        path=path,
+        targets=np.asarray(plan.slots, dtype=np.float64)[slot_of_robot] + common_to_world,
+        slot_of_robot=slot_of_robot,
+        parent_slot=parent_slot,
+        slots_pyramid=slots_pyramid,
+        beta=beta,
+        errors=errors,
+        contact=contact,
+        guard_stops=fleet.guard_stops,
+        obstacle=None,
+        failure="",
+        success=bool(success),
+        extra={"waiting": []},
+    )

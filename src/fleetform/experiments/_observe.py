@@ -16,7 +16,13 @@ from numpy.typing import NDArray
 
 from fleetform.experiments._config import MissionConfig
 
-__all__ = ["disc_error", "noisy_reports", "observe_and_localize"]
+__all__ = [
+    "disc_error",
+    "noisy_reports",
+    "observe_and_localize",
+    "study_localize_settings",
+    "study_reports",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -49,28 +55,51 @@ def observe_and_localize(
     """
     from fleetform.localize import localize
 
-    noise = config.noise
-    reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
-    position_noise = noise.distance * config.spacing
-    sensing_range = reach + 2.0 * position_noise
-    reports = noisy_reports(
-        everyone,
-        sensing_range=sensing_range,
-        position_noise=position_noise,
-        orientation_noise_deg=noise.orientation_deg,
-        draw=noise.distance_draw,
-        rng=rng,
-    )
+    settings = study_localize_settings(config, everyone)
+    reports = study_reports(config, everyone, settings.sensing_range or 0.0, rng)
     loc = localize(
         reports,
-        epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
-        method=config.method,
-        identification=config.identification,
-        sensing_range=sensing_range,
+        epsilon=settings.epsilon,
+        method=settings.method,
+        identification=settings.identification,
+        sensing_range=settings.sensing_range,
     )
     p_common = np.zeros_like(everyone)
     p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
     return p_common, int(loc.common_frame_robot)
+
+
+def study_localize_settings(config: MissionConfig, everyone: FloatArray) -> Any:
+    """How the 2D study localizes (``fleetform.mission.LocalizeSettings``): every member sees
+    every other one (the sensing range covers the whole distribution), epsilon from the noise."""
+    from fleetform.localize import DEFAULT_NOISE
+    from fleetform.mission import LocalizeSettings
+
+    noise = config.noise
+    reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
+    position_noise = noise.distance * config.spacing
+    return LocalizeSettings(
+        epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
+        sensing_range=reach + 2.0 * position_noise,
+        noise=DEFAULT_NOISE,
+        method=config.method,
+        identification=config.identification,
+    )
+
+
+def study_reports(
+    config: MissionConfig, everyone: FloatArray, sensing_range: float, rng: np.random.Generator
+) -> list[Any]:
+    """Every member's report, with the configured observation noise (``noisy_reports``)."""
+    noise = config.noise
+    return noisy_reports(
+        everyone,
+        sensing_range=sensing_range,
+        position_noise=noise.distance * config.spacing,
+        orientation_noise_deg=noise.orientation_deg,
+        draw=noise.distance_draw,
+        rng=rng,
+    )
 
 
 def disc_error(rng: np.random.Generator, radius: float, draw: str = "magnitude") -> FloatArray:

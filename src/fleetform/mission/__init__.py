@@ -1,31 +1,44 @@
 """The whole mission, end to end: robots that see each other, agree on one map, plan and walk.
 
-``run_mission`` strings the stages together over the :class:`fleetform.robot.Robot` protocol and a
-message bus (:class:`Bus`; :class:`InProcessBus` keeps every robot in one process), written once for
-every world: the simulated NAOs of ``fleetform.sim`` today, real NAOs through NAOqi later. See
-``fleetform.mission._mission`` for the phases.
+``run_mission`` strings the stages together over a message bus (:class:`Bus`; :class:`InProcessBus`
+keeps every robot in one process), written once for every world: a :class:`Fleet` carries each
+step out, :class:`RobotFleet` with robots on the :class:`fleetform.robot.Robot` protocol (the
+simulated NAOs of ``fleetform.sim``, real NAOs), and the 2D disc world of the Monte-Carlo study
+(``fleetform.experiments``). See ``fleetform.mission._mission`` for the phases.
 """
 
 from fleetform.mission._bus import Bus, InProcessBus, Message
+from fleetform.mission._fleet import Context, Fleet, Moved, RobotFleet, SavedFrame
 from fleetform.mission._mission import (
+    LocalizeSettings,
     MissionFailed,
     MissionParams,
     MissionResult,
     Phase,
     Progress,
-    SavedFrame,
+    correct_followers,
+    layers,
+    pyramid_orientation_deg,
     run_mission,
 )
 
 __all__ = [
     "Bus",
+    "Context",
+    "Fleet",
     "InProcessBus",
+    "LocalizeSettings",
     "Message",
     "MissionFailed",
     "MissionParams",
     "MissionResult",
+    "Moved",
     "Phase",
     "Progress",
+    "RobotFleet",
     "SavedFrame",
+    "correct_followers",
+    "layers",
+    "pyramid_orientation_deg",
     "run_mission",
 ]

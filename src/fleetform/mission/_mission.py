@@ -19,15 +19,16 @@ Written once, on the :class:`fleetform.robot.Robot` protocol and a message bus, 
                 finds its parent with the camera where the pattern puts it, and walks once by the
                 measured offset (``fleetform.control.correction_command``)
 
-Robots that move at the same time move together: their controls are generators stepped in turn, one
-motion each (a turn of <= 15 degrees or a step of <= 20 cm), so the world sees them where they are
-at the same moment. A walk blocked at contact is counted, every robot is stopped, and the fleet
-observes again and replans once from where it stands. Any other failure ends the mission safely:
-every robot is told to stop and the result says which phase and which robot.
+The mission decides; a :class:`fleetform.mission.Fleet` carries each step out in its world: robots
+with cameras on the Robot protocol (:class:`RobotFleet`: simulated NAOs, real NAOs), or the 2D disc
+world of the Monte-Carlo study with the paper's noise. A walk blocked at contact is counted, every
+robot is stopped, and the fleet observes again and replans from where it stands. Any other failure
+ends the mission safely: every robot is told to stop and the result says which phase and which
+robot.
 
-Ground truth (``truth``) and the simulated clock (``clock``) are optional hooks from the world; the
-mission itself never uses them to decide anything, only to record the paths and measure the
-errors. Without them (real robots) the errors are not measured and time is wall time.
+Ground truth and the simulated clock are optional hooks of a world; the mission never uses them to
+decide anything, only to record the paths and measure the errors. Without them (real robots) the
+errors are not measured and time is wall time.
 """
 
 from __future__ import annotations
@@ -45,50 +46,35 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fleetform.control import (
-    ControlParams,
-    Heading,
-    correction_command,
-    heading_of,
-    rotate_to,
-    walk_to,
-)
+from fleetform.control import ControlParams, correction_command, heading_of
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus
+from fleetform.mission._fleet import Clock, Fleet, Moved, RobotFleet, SavedFrame, Truth
 from fleetform.profile import FleetProfile, get_profile
-from fleetform.robot import HEAD_YAW_LIMIT_DEG
 
 if TYPE_CHECKING:
-    from fleetform.control._kinematic import Motion
-    from fleetform.localize import Localization, Report
+    from fleetform.localize import Localization, NoiseBounds, Report
     from fleetform.plan import Plan
     from fleetform.robot import Robot
-    from fleetform.vision import Detection, Recognizer, SearchParams, Sighting
+    from fleetform.vision import SearchParams
 
 __all__ = [
+    "LocalizeSettings",
     "MissionFailed",
     "MissionParams",
     "MissionResult",
     "Phase",
-    "SavedFrame",
     "run_mission",
 ]
 
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-#: (N, 3) true poses: x, y metres (world frame), theta radians counter-clockwise from north.
-Truth = Callable[[], FloatArray]
-#: Seconds on robot k's clock.
-Clock = Callable[[int], float]
 #: Progress: ("begin", the phase with what it is about to do as its summary) as a phase begins,
 #: ("end", the phase as it happened) as it ends.
 Progress = Callable[[str, "Phase"], None]
 
 SCHEDULES = ("synchronized", "leader-first")
-# Events one interleaved group of controls may take in all (a bound, never reached in practice:
-# a rotation takes at most ControlParams.max_turn_steps turns).
-_MAX_EVENTS = 200_000
 
 
 class MissionFailed(FleetformError):
@@ -115,8 +101,12 @@ class MissionParams:
     steps_aside : times one robot steps aside and the whole fleet searches again, after those.
     step_aside_m : length of a step aside, metres (None: half of d_e).
     replans : times the fleet observes again and replans after a walk blocked at contact.
-    correction_samples : pictures a follower takes of its parent (head yaws a few degrees apart).
+    correction_samples : measurements a follower averages of its parent (with a camera: pictures
+        at head yaws a few degrees apart).
     correction_gain : fraction of the measured offset walked (1: all of it).
+    correction_rounds : rounds of corrections, each layer by layer from the front.
+    correction_gain_decay : after each round the gain becomes k / (1 + k) (the next round's
+        Kalman gain when this round's was the prior's, ``MissionConfig`` of the 2D study).
     correction_deadband_m : offsets shorter than this are not walked.
     parent_gate_m : a detection this close to where the parent should be is the parent (None:
         0.4 d_e).
@@ -136,6 +126,8 @@ class MissionParams:
     replans: int = 1
     correction_samples: int = 3
     correction_gain: float = 1.0
+    correction_rounds: int = 1
+    correction_gain_decay: bool = False
     correction_deadband_m: float = 0.02
     parent_gate_m: float | None = None
     tolerance_m: float | None = None
@@ -151,8 +143,8 @@ class MissionParams:
         for name in ("rescan_rounds", "steps_aside", "replans", "frames_per_robot"):
             if getattr(self, name) < 0:
                 raise InputError(f"mission: {name} must be >= 0")
-        if self.correction_samples < 1:
-            raise InputError("mission: correction_samples must be at least 1")
+        if self.correction_samples < 1 or self.correction_rounds < 1:
+            raise InputError("mission: correction_samples and correction_rounds must be >= 1")
         if not 0.0 <= self.correction_gain <= 1.0:
             raise InputError("mission: correction_gain must be within [0, 1]")
 
@@ -192,22 +184,23 @@ class Phase:
         }
 
 
-@dataclass(frozen=True)
-class SavedFrame:
-    """One picture of the first search: whose, at which head yaw and orientation, what was seen."""
+@dataclass(frozen=True, slots=True)
+class LocalizeSettings:
+    """How every robot localizes the fleet (``fleetform.localize.localize``'s parameters).
 
-    robot: int
-    head_yaw_deg: float
-    orientation_deg: float
-    image: NDArray[np.uint8]
-    detections: list[dict[str, Any]]
+    ``from_profile`` derives them from a fleet profile; a world whose robots see everyone (the 2D
+    study) gives its own.
+    """
 
-    @property
-    def name(self) -> str:
-        return (
-            f"robot{self.robot}_theta{round(self.orientation_deg) % 360:03d}"
-            f"_yaw{self.head_yaw_deg:+04.0f}"
-        )
+    epsilon: float
+    sensing_range: float | None
+    noise: NoiseBounds | None
+    method: str = "lsq"
+    identification: str = "auto"
+
+    @classmethod
+    def from_profile(cls, profile: FleetProfile) -> LocalizeSettings:
+        return cls(profile.epsilon, profile.sensing_range, profile.noise_bounds())
 
 
 @dataclass
@@ -246,6 +239,7 @@ class MissionResult:
     wall_seconds: float
     bus_bytes: int = 0
     bus_messages: int = 0
+    fleet: Any = None
 
     @property
     def max_error_m(self) -> float | None:
@@ -308,78 +302,56 @@ class _Mission:
 
     def __init__(
         self,
-        robots: Sequence[Robot],
+        fleet: Fleet,
         profile: FleetProfile,
         params: MissionParams,
         bus: Bus,
-        truth: Truth | None,
-        clock: Clock | None,
+        localize: LocalizeSettings,
         progress: Progress | None,
-        body_radius: float,
     ) -> None:
-        from fleetform.vision import Recognizer, SearchParams
-
-        self.robots = list(robots)
-        self.n = len(self.robots)
+        self.fleet = fleet
+        self.n = fleet.size
         self.profile = profile
         self.params = params
         self.bus = bus
-        self.truth = truth
-        self.clock = clock
+        self.settings = localize
         self.progress = progress
-        self.body_radius = body_radius
-        self.search_params = params.search or SearchParams()
-        self.recognizer: Recognizer = Recognizer()
-        self.headings = [Heading(r, 0.0) for r in self.robots]
         self.phases: list[Phase] = []
         self.contacts: list[dict[str, Any]] = []
-        self.frames: list[SavedFrame] = []
         self.reports: list[Report] = []
         self.rescans: list[Report] = []
         self.localization: Localization | None = None
         self.plan: Plan | None = None
         self.t_wall0 = time.perf_counter()
         self.t_mission = 0.0
-        self.paths: list[list[list[float]]] | None = None
-        if truth is not None:
-            poses = truth()
-            self.paths = [[[0.0, *self._pose_row(poses[i])]] for i in range(self.n)]
         self.poses_at_fix: FloatArray | None = None
         self._phase: Phase | None = None
         self._phase_clock0 = [0.0] * self.n
         self._waited = [0.0] * self.n
         self._phase_wall0 = 0.0
+        self._memo: dict[str, Any] = {}
 
-    # -- bookkeeping ----------------------------------------------------------------------------
-    @staticmethod
-    def _pose_row(pose: FloatArray) -> list[float]:
-        return [
-            round(float(pose[0]), 5),
-            round(float(pose[1]), 5),
-            round(math.degrees(math.atan2(math.sin(pose[2]), math.cos(pose[2]))), 3),
-        ]
-
-    def _robot_clock(self, i: int) -> float:
-        if self.clock is not None:
-            return self.clock(i)
-        return time.perf_counter() - self.t_wall0
-
-    def _now(self, i: int) -> float:
+    # -- bookkeeping (the Context a fleet is lent) -----------------------------------------------
+    def now(self, i: int) -> float:
         """Mission time of robot i: the phase's start, plus its own clock since then, plus what it
         waited for others (a leader walking first, a layer in front correcting)."""
-        return self.t_mission + self._robot_clock(i) - self._phase_clock0[i] + self._waited[i]
+        return self.t_mission + self.fleet.clock(i) - self._phase_clock0[i] + self._waited[i]
+
+    def note(self, robot: int | None, what: str) -> None:
+        assert self._phase is not None
+        self._phase.failures.append({"robot": robot, "what": what})
 
     def wait_for_everyone(self, who: Sequence[int]) -> None:
         """Robots ``who`` start what comes next when every robot has done what it was doing."""
-        t = max(self._now(k) for k in range(self.n))
+        t = max(self.now(k) for k in range(self.n))
         for i in who:
-            self._waited[i] += t - self._now(i)
+            self._waited[i] += t - self.now(i)
 
     def begin(self, name: str, what: str) -> Phase:
         self.end()
         phase = Phase(name)
         self._phase = phase
-        self._phase_clock0 = [self._robot_clock(i) for i in range(self.n)]
+        self._phase_clock0 = [self.fleet.clock(i) for i in range(self.n)]
         self._waited = [0.0] * self.n
         self._phase_wall0 = time.perf_counter()
         if self.progress is not None:
@@ -392,7 +364,7 @@ class _Mission:
         if phase is None:
             return
         deltas = [
-            self._robot_clock(i) - self._phase_clock0[i] + self._waited[i] for i in range(self.n)
+            self.fleet.clock(i) - self._phase_clock0[i] + self._waited[i] for i in range(self.n)
         ]
         phase.sim_seconds = max(deltas, default=0.0)
         phase.wall_seconds = time.perf_counter() - self._phase_wall0
@@ -402,131 +374,29 @@ class _Mission:
         if self.progress is not None:
             self.progress("end", phase)
 
-    def note(self, robot: int | None, what: str) -> None:
-        assert self._phase is not None
-        self._phase.failures.append({"robot": robot, "what": what})
+    def _count_contacts(self, moved: dict[int, Moved]) -> bool:
+        """Record every motion stopped at contact; True if there was one."""
+        blocked = False
+        for i, m in sorted(moved.items()):
+            if not m.converged:
+                self.note(i, "a heading correction did not converge")
+            if not m.blocked:
+                continue
+            blocked = True
+            event: dict[str, Any] = {
+                "robot": i,
+                "other": m.other,
+                "phase": self._phase.name if self._phase else "",
+                "t": round(self.now(i), 3),
+            }
+            if m.where is not None:
+                event["x"], event["y"] = m.where
+            self.contacts.append(event)
+            other = f" (contact with robot {m.other})" if m.other is not None else ""
+            self.note(i, f"walk blocked{other}")
+        return blocked
 
-    def sample(self, i: int) -> None:
-        if self.truth is None or self.paths is None:
-            return
-        pose = self.truth()[i]
-        self.paths[i].append([round(self._now(i), 3), *self._pose_row(pose)])
-
-    # -- running controls together --------------------------------------------------------------
-    def together(self, motions: dict[int, Motion[Any]]) -> dict[int, Any]:
-        """Step the controls in turn, one motion each; those that reach a walking step wait until
-        every one still moving has reached its own, then all take it together."""
-        active = dict(motions)
-        held: set[int] = set()
-        out: dict[int, Any] = {}
-        for _ in range(_MAX_EVENTS):
-            if not active:
-                return out
-            for i in list(active):
-                if i in held:
-                    continue
-                try:
-                    event = next(active[i])
-                except StopIteration as stop:
-                    out[i] = stop.value
-                    del active[i]
-                    continue
-                if event == "ready":
-                    held.add(i)
-                else:
-                    self.sample(i)
-            if held and held >= set(active):
-                held.clear()
-        raise MissionFailed(self._phase.name if self._phase else "?", "controls did not end")
-
-    def _blocked(self, i: int, outcome: Any) -> bool:
-        if not getattr(outcome, "blocked", False):
-            return False
-        event: dict[str, Any] = {
-            "robot": i,
-            "other": None,
-            "phase": self._phase.name if self._phase else "",
-            "t": round(self._now(i), 3),
-        }
-        if self.truth is not None:
-            poses = self.truth()
-            d = np.hypot(*(poses[:, :2] - poses[i, :2]).T)
-            d[i] = np.inf
-            j = int(np.argmin(d)) if self.n > 1 else -1
-            event["x"], event["y"] = round(float(poses[i, 0]), 4), round(float(poses[i, 1]), 4)
-            if j >= 0 and d[j] <= 2.0 * self.body_radius + 0.01:
-                event["other"] = j
-        self.contacts.append(event)
-        other = f" (contact with robot {event['other']})" if event["other"] is not None else ""
-        self.note(i, f"walk blocked{other}")
-        return True
-
-    def stop_all(self) -> None:
-        for robot in self.robots:
-            try:
-                robot.stop()
-            except Exception as exc:  # noqa: BLE001 - stopping must reach every robot
-                log.warning("could not stop a robot: %s", exc)
-
-    # -- the steps ------------------------------------------------------------------------------
-    def search(self, who: Sequence[int], *, first: bool) -> dict[int, list[Any]]:
-        """Each robot in ``who`` searches from where it stands; returns its observations."""
-        from fleetform.vision import search_neighbors
-
-        out: dict[int, list[Any]] = {}
-        far = self.profile.sensing_range * 1.1
-        for i in who:
-            sink = self._frame_sink(i) if first else None
-            result = search_neighbors(
-                self.robots[i],
-                recognizer=self.recognizer,
-                params=self.search_params,
-                orientation_deg=self.headings[i].orientation_deg,
-                frame_sink=sink,
-            )
-            self.headings[i].orientation_deg = result.orientation_deg
-            self.headings[i].forget_picture()
-            refused = sum(1 for r in result.turn if not r.accepted)
-            if refused:
-                flags = sorted({f for r in result.turn for f in r.flags})
-                self.note(
-                    i,
-                    f"compass refused {refused} of {len(result.turn)} turn steps "
-                    f"({', '.join(flags)}); the inertial unit stood in",
-                )
-            # Beyond the D-base's range the distance model extrapolates: not a measurement.
-            kept = [o for o in result.observations if o.distance_m <= far]
-            out[i] = kept
-            self.sample(i)
-            if not kept:
-                self.note(i, "sees nobody")
-        return out
-
-    def _frame_sink(self, i: int) -> Any:
-        cap = self.params.frames_per_robot
-
-        def sink(
-            image: NDArray[np.uint8],
-            detections: list[Detection],
-            sightings: list[Sighting],
-            yaw: float,
-            orientation: float,
-        ) -> None:
-            if not detections or sum(f.robot == i for f in self.frames) >= cap:
-                return
-            dets = [
-                {
-                    "box": [int(v) for v in d.box],
-                    "distance_m": round(s.distance_m, 3),
-                    "bearing_deg": round(s.bearing_deg, 2),
-                    "confidence": round(d.confidence, 3),
-                }
-                for d, s in zip(detections, sightings, strict=True)
-            ]
-            self.frames.append(SavedFrame(i, yaw, orientation, image.copy(), dets))
-
-        return sink
-
+    # -- messages -----------------------------------------------------------------------------------
     def exchange(self, topic: str, reports: dict[int, Report]) -> None:
         for i, report in sorted(reports.items()):
             self.bus.publish(topic, i, report.to_json())
@@ -546,14 +416,23 @@ class _Mission:
             latest[msg.sender] = msg.payload
         if not latest:
             return []
-        return parse_reports(
-            [latest[k] for k in sorted(latest)], sensing_range=self.profile.sensing_range * 1.2
-        )
+        reach = None if self.settings.sensing_range is None else self.settings.sensing_range * 1.2
+        return parse_reports([latest[k] for k in sorted(latest)], sensing_range=reach)
 
+    def _once(self, key: str, compute: Callable[[], Any]) -> Any:
+        """Robots that received the very same messages compute the same (localize and the planner
+        are deterministic): each distinct input is computed once, and robots whose inputs differ
+        compute their own and are compared."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
+
+    # -- the steps ------------------------------------------------------------------------------------
     def localize_all(self) -> Localization:
         """Every robot localizes the fleet from what it received; all must agree."""
         from fleetform.localize import localize
 
+        st = self.settings
         results: list[Localization] = []
         for i in range(self.n):
             reports = self.received(REPORTS, i)
@@ -562,36 +441,42 @@ class _Mission:
                 missing = sorted(set(range(self.n)) - set(got))
                 raise MissionFailed("exchange", f"no report from robot(s) {missing}", robot=i)
             rescans = self.received(RESCANS, i) if self.rescans else []
-            results.append(
-                localize(
+            key = "loc:" + _digest([r.to_json() for r in reports], [r.to_json() for r in rescans])
+
+            def compute(reports: list[Report] = reports, rescans: list[Report] = rescans) -> Any:
+                return localize(
                     reports,
-                    epsilon=self.profile.epsilon,
-                    sensing_range=self.profile.sensing_range,
-                    noise=self.profile.noise_bounds(),
+                    epsilon=st.epsilon,
+                    sensing_range=st.sensing_range,
+                    noise=st.noise,
+                    method=st.method,
+                    identification=st.identification,
                     rescans=rescans,
                 )
-            )
+
+            results.append(self._once(key, compute))
         first = results[0]
-        key = _localization_key(first)
+        key0 = _localization_key(first)
         for i, other in enumerate(results[1:], start=1):
-            if _localization_key(other) != key:
+            if _localization_key(other) != key0:
                 raise MissionFailed("localize", "its identification differs from robot 0's", i)
         return first
 
     def observe_until_ready(self, *, first: bool) -> Localization:
         """Search, exchange, localize; search again and step aside while the fleet is not ready."""
-        from fleetform.localize import report_from_observations, step_aside
+        from fleetform.localize import step_aside
 
-        phase = self.begin("search", f"{self.n} robots scan with their cameras")
-        observations = self.search(range(self.n), first=first)
+        phase = self.begin("search", f"{self.n} robots observe their neighbours")
+        self.reports = [
+            r for _i, r in sorted(self.fleet.search(range(self.n), first=first, ctx=self).items())
+        ]
         phase.summary = (
-            f"{sum(len(v) for v in observations.values())} detections "
-            f"({', '.join(f'{i}: {len(v)}' for i, v in sorted(observations.items()))})"
+            f"{sum(r.count for r in self.reports)} detections "
+            f"({', '.join(f'{r.id}: {r.count}' for r in self.reports)})"
         )
         phase = self.begin("exchange", "reports over the bus")
         self.bus.clear(REPORTS)
         self.bus.clear(RESCANS)
-        self.reports = [report_from_observations(i, observations[i]) for i in range(self.n)]
         self.rescans = []
         self.exchange(REPORTS, {r.id: r for r in self.reports})
         phase.summary = f"{self.n} reports, one message each"
@@ -600,8 +485,7 @@ class _Mission:
             phase = self.begin("localize", "neighbour-check and common frame on every robot")
             loc = self.localize_all()
             if loc.ready:
-                if self.truth is not None:
-                    self.poses_at_fix = self.truth()
+                self.poses_at_fix = self.fleet.truth()
                 phase.summary = (
                     f"ready: {len(loc.pairs)} neighbour pairs, common frame of robot "
                     f"{loc.common_frame_robot}"
@@ -616,18 +500,17 @@ class _Mission:
                 who = [int(r) for r in loc.must_search]
                 phase.summary = f"not ready ({why}): robots {who} search again"
                 self.begin("search", f"robots {who} search again from the same spot")
-                again = self.search(who, first=False)
+                again = self.fleet.search(who, first=False, ctx=self)
                 fresh: dict[int, Report] = {}
                 more: dict[int, Report] = {}
                 for i in who:
-                    report = report_from_observations(i, again[i])
                     if self.reports[i].count == 0:
                         # Nothing to match a rescan with: the new search is its first report.
-                        self.reports[i] = report
-                        fresh[i] = report
+                        self.reports[i] = again[i]
+                        fresh[i] = again[i]
                     else:
-                        self.rescans.append(report)
-                        more[i] = report
+                        self.rescans.append(again[i])
+                        more[i] = again[i]
                 self.begin("exchange", "reports of the searches made again")
                 self.exchange(REPORTS, fresh)
                 self.exchange(RESCANS, more)
@@ -646,17 +529,8 @@ class _Mission:
                     robot, vector = step
                     phase.summary = f"not ready ({why}): robot {robot} steps aside"
                     self.begin("step-aside", f"robot {robot} steps aside, everyone searches again")
-                    outcome = self.together(
-                        {
-                            robot: walk_to(
-                                self.headings[robot],
-                                math.degrees(heading_of(vector)),
-                                float(np.hypot(*vector)),
-                                self.params.control,
-                            )
-                        }
-                    )
-                    if self._blocked(robot, outcome[robot]):
+                    cmd = _go(vector)
+                    if self._count_contacts(self.fleet.correct({robot: cmd}, None, self)):
                         raise MissionFailed("step-aside", "walk blocked", robot)
                     return self.observe_until_ready(first=False)
             phase.summary = f"not ready: {why}"
@@ -672,28 +546,35 @@ class _Mission:
 
         phase = self.begin("plan", "every robot plans the pyramid")
         positions = loc.positions
+        prof = self.profile
+
+        def plan_it() -> tuple[Plan, str, bool]:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", PlanSafetyWarning)
+                plan = plan_formation(
+                    positions,
+                    spacing=prof.spacing,
+                    angle_deg=prof.angle_deg,
+                    radius=prof.radius,
+                    strategy=self.params.strategy,
+                    max_speed=prof.max_speed,
+                    schedule=self.params.schedule,
+                )
+            unsafe = any(issubclass(w.category, PlanSafetyWarning) for w in caught)
+            data = plan_to_json(plan)
+            data.get("stats", {}).pop("plan_seconds", None)
+            return plan, _digest(data), unsafe
+
         plans: list[Plan] = []
         unsafe = False
         self.bus.clear(PLANS)
+        key = "plan:" + _digest(np.round(positions, 9).tolist())
         for i in range(self.n):
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", PlanSafetyWarning)
-                try:
-                    plan = plan_formation(
-                        positions,
-                        spacing=self.profile.spacing,
-                        angle_deg=self.profile.angle_deg,
-                        radius=self.profile.radius,
-                        strategy=self.params.strategy,
-                        max_speed=self.profile.max_speed,
-                        schedule=self.params.schedule,
-                    )
-                except InputError as exc:
-                    raise MissionFailed("plan", str(exc), robot=i) from None
-            unsafe |= any(issubclass(w.category, PlanSafetyWarning) for w in caught)
-            data = plan_to_json(plan)
-            data.get("stats", {}).pop("plan_seconds", None)
-            digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+            try:
+                plan, digest, bad = self._once(key, plan_it)
+            except InputError as exc:
+                raise MissionFailed("plan", str(exc), robot=i) from None
+            unsafe |= bad
             self.bus.publish(PLANS, i, {"id": i, "digest": digest})
             plans.append(plan)
         for i in range(self.n):
@@ -713,121 +594,47 @@ class _Mission:
     def walk(self, plan: Plan) -> bool:
         """Every robot walks its trajectory under the plan's schedule; False if one was blocked."""
         phase = self.begin("walk", f"trajectories, {plan.schedule}")
-        trajectories = {int(t.robot): t for t in plan.trajectories}
-        groups: dict[float, list[int]] = {}
-        for i, t in trajectories.items():
-            groups.setdefault(round(float(t.start_time), 6), []).append(i)
-        step = self.params.control.walk_step_m
+        groups: dict[float, list[Any]] = {}
+        for t in plan.trajectories:
+            groups.setdefault(round(float(t.start_time), 6), []).append(t)
         blocked = False
         for start in sorted(groups):
             members = groups[start]
-            self.wait_for_everyone(members)
-            longest = max(float(trajectories[i].distance) for i in members)
-            k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
-            outcomes = self.together(
-                {
-                    i: walk_to(
-                        self.headings[i],
-                        math.degrees(float(trajectories[i].heading)),
-                        float(trajectories[i].distance),
-                        self.params.control,
-                        steps=k,
-                    )
-                    for i in members
-                }
-            )
-            for i, outcome in sorted(outcomes.items()):
-                blocked |= self._blocked(i, outcome)
-                if not outcome.converged:
-                    self.note(i, "a heading correction did not converge")
+            self.wait_for_everyone([int(t.robot) for t in members])
+            blocked |= self._count_contacts(self.fleet.walk(members, self))
             if blocked:
                 break
-        phase.summary = f"{len(trajectories)} robots walked" + (" (blocked)" if blocked else "")
+        phase.summary = f"{len(plan.trajectories)} robots walked" + (
+            " (blocked)" if blocked else ""
+        )
         return not blocked
 
     def turn(self, plan: Plan) -> None:
         phase = self.begin("turn", "every robot turns to the pyramid's orientation")
-        target = self.pyramid_deg(plan)
+        target = pyramid_orientation_deg(plan)
         phase.summary = f"to {target:.1f} deg (the pyramid's orientation)"
-        outcomes = self.together(
-            {i: rotate_to(self.headings[i], target, self.params.control) for i in range(self.n)}
-        )
-        for i, outcome in sorted(outcomes.items()):
-            if not outcome.converged:
-                self.note(i, f"turn ended {outcome.error_deg:+.1f} deg off")
-
-    @staticmethod
-    def pyramid_deg(plan: Plan) -> float:
-        beta = float(plan.frame.beta)
-        return math.degrees(heading_of(np.array([math.cos(beta), math.sin(beta)])))
+        self._count_contacts(self.fleet.face(range(self.n), target, self))
 
     def correct(self, plan: Plan) -> None:
-        """Layer by layer, each follower measures its parent and walks once by the offset."""
-        from fleetform.vision import look
-
         phase = self.begin("correct", "followers find their parents and correct once")
-        slots = np.asarray(plan.slots, dtype=np.float64)
-        assignment = np.asarray(plan.assignment, dtype=np.int64)
-        robot_in_slot = {int(s): i for i, s in enumerate(assignment)}
-        layer = np.asarray(plan.layer, dtype=np.int64)
-        gate = self.params.parent_gate_m or 0.4 * self.profile.spacing
-        target = self.pyramid_deg(plan)
-        walked = found = 0
-        half = self.params.correction_samples // 2
-        for depth in range(1, int(layer.max(initial=0)) + 1):
-            self.wait_for_everyone([i for i in range(self.n) if layer[int(assignment[i])] == depth])
-            motions: dict[int, Motion[Any]] = {}
-            for i in range(self.n):
-                s = int(assignment[i])
-                if layer[s] != depth:
-                    continue
-                parent = int(plan.parent[s])
-                j = robot_in_slot.get(parent)
-                if j is None:
-                    continue
-                desired = slots[parent] - slots[s]
-                orientation = self.headings[i].orientation_deg
-                yaw = _wrap_deg(math.degrees(heading_of(desired)) - orientation)
-                if abs(yaw) > HEAD_YAW_LIMIT_DEG - 10.0:
-                    self.note(i, f"its parent {j} is behind it ({yaw:+.0f} deg): not corrected")
-                    continue
-                yaws = [yaw + 6.0 * (k - half) for k in range(self.params.correction_samples)]
-                sightings = look(
-                    self.robots[i],
-                    yaws,
-                    orientation,
-                    recognizer=self.recognizer,
-                    params=self.search_params,
-                )
-                self.robots[i].set_head_yaw(0.0)
-                self.headings[i].forget_picture()
-                measured = _nearest(sightings, desired, gate, len(yaws))
-                if measured is None:
-                    self.note(i, f"cannot find its parent {j} with the camera: not corrected")
-                    continue
-                found += 1
-                cmd = correction_command(
-                    measured,
-                    desired,
-                    math.radians(orientation),
-                    deadband=self.params.correction_deadband_m,
-                    gain=self.params.correction_gain,
-                )
-                if cmd is None:
-                    continue
-                motions[i] = _walk_then_turn(
-                    self.headings[i], math.degrees(cmd.heading), cmd.walk, target, self.params
-                )
-            outcomes = self.together(motions)
-            for i, outcome in sorted(outcomes.items()):
-                walked += 1
-                self._blocked(i, outcome)
+        found, walked = correct_followers(
+            self.fleet,
+            self,
+            np.asarray(plan.slots, dtype=np.float64),
+            np.asarray(plan.assignment, dtype=np.int64),
+            np.asarray(plan.parent, dtype=np.int64),
+            self.params,
+            gate=self.params.parent_gate_m or 0.4 * self.profile.spacing,
+            face_deg=pyramid_orientation_deg(plan),
+            on_moved=self._count_contacts,
+        )
         phase.summary = f"{found} followers found their parents, {walked} corrected"
 
     def errors(self, plan: Plan) -> list[dict[str, Any]]:
-        if self.truth is None:
+        poses = self.fleet.truth()
+        if poses is None:
             return []
-        final = self.truth()[:, :2]
+        final = poses[:, :2]
         slots = np.asarray(plan.slots, dtype=np.float64)
         assignment = np.asarray(plan.assignment, dtype=np.int64)
         robot_in_slot = {int(s): i for i, s in enumerate(assignment)}
@@ -843,28 +650,95 @@ class _Mission:
         return out
 
 
-def _walk_then_turn(
-    heading: Heading, heading_deg: float, walk_m: float, target_deg: float, params: MissionParams
-) -> Motion[Any]:
-    outcome = yield from walk_to(heading, heading_deg, walk_m, params.control)
-    if not outcome.blocked:
-        yield from rotate_to(heading, target_deg, params.control)
-    return outcome
+def pyramid_orientation_deg(plan: Plan) -> float:
+    """The orientation facing the pyramid's +y (its narrow end), degrees from north."""
+    beta = float(plan.frame.beta)
+    return math.degrees(heading_of(np.array([math.cos(beta), math.sin(beta)])))
 
 
-def _nearest(
-    sightings: list[Sighting], desired: FloatArray, gate: float, frames: int
-) -> FloatArray | None:
-    """The mean of the sightings nearest to ``desired`` (fixed frame), one per picture at most."""
-    by_frame: dict[float, tuple[float, FloatArray]] = {}
-    for s in sightings:
-        p = np.array(s.p_fixed())
-        d = float(np.hypot(*(p - desired)))
-        if d <= gate and (s.head_yaw_deg not in by_frame or d < by_frame[s.head_yaw_deg][0]):
-            by_frame[s.head_yaw_deg] = (d, p)
-    if not by_frame:
-        return None
-    return np.mean([p for _d, p in by_frame.values()], axis=0)
+def layers(slot_of_robot: NDArray[np.int64], parent_slot: NDArray[np.int64]) -> list[list[int]]:
+    """Followers by depth in the pattern (robots in increasing order within a layer): the order
+    in which they correct, each after its parent."""
+    depth = np.zeros(parent_slot.size, dtype=np.int64)
+    for s in range(parent_slot.size):
+        d, p = 0, s
+        while parent_slot[p] >= 0:
+            p = int(parent_slot[p])
+            d += 1
+        depth[s] = d
+    mine = depth[slot_of_robot]
+    return [
+        [int(i) for i in np.flatnonzero(mine == layer)]
+        for layer in range(1, int(mine.max(initial=0)) + 1)
+    ]
+
+
+def correct_followers(
+    fleet: Fleet,
+    ctx: Any,
+    slots: FloatArray,
+    slot_of_robot: NDArray[np.int64],
+    parent_slot: NDArray[np.int64],
+    params: MissionParams,
+    *,
+    gate: float,
+    face_deg: float | None,
+    on_moved: Callable[[dict[int, Moved]], Any],
+) -> tuple[int, int]:
+    """Beyond the paper: every follower measures its parent where the pattern puts it and walks
+    once by the measured offset (``correction_command``), layer by layer from the front, so each
+    parent has finished its own correction before its children measure it; ``correction_rounds``
+    times. Returns (measurements that found the parent, corrections walked).
+
+    ``slots`` (S, 2) common frame, ``slot_of_robot`` (N,), ``parent_slot`` (S,) (-1 for the leader's).
+    """
+    robot_in_slot = {int(s): i for i, s in enumerate(slot_of_robot)}
+    gain = params.correction_gain
+    found = walked = 0
+    for _round in range(params.correction_rounds):
+        for layer in layers(slot_of_robot, parent_slot):
+            if hasattr(ctx, "wait_for_everyone"):
+                ctx.wait_for_everyone(layer)
+            commands = {}
+            for i in layer:
+                s = int(slot_of_robot[i])
+                parent = int(parent_slot[s])
+                j = robot_in_slot.get(parent)
+                if j is None:
+                    continue  # an obstacle holds the parent slot
+                desired = slots[parent] - slots[s]
+                measured = fleet.measure(
+                    i, desired, gate, params.correction_samples, ctx, neighbour=j
+                )
+                if measured is None:
+                    ctx.note(i, f"cannot find its parent {j}: not corrected")
+                    continue
+                found += 1
+                cmd = correction_command(
+                    measured,
+                    desired,
+                    math.radians(fleet.orientation_deg(i)),
+                    deadband=params.correction_deadband_m,
+                    gain=gain,
+                )
+                if cmd is not None:
+                    commands[i] = cmd
+            if commands:
+                walked += len(commands)
+                on_moved(fleet.correct(commands, face_deg, ctx))
+        if params.correction_gain_decay:
+            gain = gain / (1.0 + gain)
+    return found, walked
+
+
+def _go(vector: FloatArray) -> Any:
+    from fleetform.control import go_to
+
+    return go_to(np.zeros(2), vector)
+
+
+def _digest(*parts: Any) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
 def _localization_key(loc: Localization) -> tuple[Any, ...]:
@@ -892,27 +766,30 @@ def _not_ready(loc: Localization) -> str:
 
 
 def run_mission(
-    robots: Sequence[Robot],
+    fleet: Fleet | Sequence[Robot],
     *,
     profile: FleetProfile | str = "nao",
     params: MissionParams | None = None,
     bus: Bus | None = None,
+    localize: LocalizeSettings | None = None,
     truth: Truth | None = None,
     clock: Clock | None = None,
     progress: Progress | None = None,
     body_radius: float = 0.15,
 ) -> MissionResult:
-    """Run the whole mission with ``robots`` (robot k has id k), all facing the same way.
+    """Run the whole mission with a fleet (robot k has id k), all robots facing the same way.
 
     Parameters
     ----------
-    robots : sequence of Robot, at least two, standing where they start and facing north (their
-        common initial orientation, Section 5.2.2 (iii) step 1).
+    fleet : Fleet, or a sequence of Robot (at least two, standing where they start and facing
+        north, their common initial orientation, Section 5.2.2 (iii) step 1), which become a
+        ``RobotFleet`` with ``truth``, ``clock`` and ``body_radius``.
     profile : FleetProfile or a built-in profile's name.
     params : MissionParams (defaults: synchronized schedule, closed loop).
     bus : the message bus (default: a new in-process bus).
-    truth, clock : hooks of a simulated world: true poses, (N, 3) metres and radians, and robot
-        k's simulated clock in seconds. Only recorded, never used to decide.
+    localize : how the robots localize (default: from the profile).
+    truth, clock : hooks of a simulated world for a sequence of robots: true poses, (N, 3) metres
+        and radians, and robot k's simulated clock in seconds. Only recorded, never used to decide.
     progress : called with ("begin", phase) as each phase begins (its summary says what it is
         about to do) and ("end", phase) as it ends.
     body_radius : a robot's body radius, metres (to name the robot a blocked walk touched).
@@ -924,9 +801,29 @@ def run_mission(
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
     p = params or MissionParams()
-    if len(robots) < 2:
-        raise InputError(f"a mission needs at least 2 robots, got {len(robots)}")
-    m = _Mission(robots, prof, p, bus or InProcessBus(), truth, clock, progress, body_radius)
+    if not hasattr(fleet, "search"):
+        robots = list(fleet)
+        fleet = RobotFleet(
+            robots,
+            search_params=p.search,
+            control=p.control,
+            sensing_range=prof.sensing_range,
+            truth=truth,
+            clock=clock,
+            body_radius=body_radius,
+            frames_per_robot=p.frames_per_robot,
+        )
+    assert not isinstance(fleet, Sequence)
+    if fleet.size < 2:
+        raise InputError(f"a mission needs at least 2 robots, got {fleet.size}")
+    m = _Mission(
+        fleet,
+        prof,
+        p,
+        bus or InProcessBus(),
+        localize or LocalizeSettings.from_profile(prof),
+        progress,
+    )
     failure: str | None = None
     try:
         for attempt in range(p.replans + 1):
@@ -934,7 +831,7 @@ def run_mission(
             m.plan = m.plan_all(m.localization)
             if m.walk(m.plan):
                 break
-            m.stop_all()
+            fleet.stop()
             if attempt == p.replans:
                 raise MissionFailed("walk", "walks blocked at contact and no replan left")
         assert m.plan is not None
@@ -947,23 +844,24 @@ def run_mission(
         if m._phase is not None:
             m.note(exc.robot, exc.what)
         m.end()
-        m.stop_all()
+        fleet.stop()
     except FleetformError as exc:
         phase = m._phase.name if m._phase else "mission"
         failure = f"{phase}: {exc}"
         if m._phase is not None:
             m.note(None, str(exc))
         m.end()
-        m.stop_all()
+        fleet.stop()
     except BaseException:
-        m.stop_all()
+        fleet.stop()
         raise
     errors = m.errors(m.plan) if (m.plan is not None and failure is None) else []
     tol = p.tolerance(prof)
+    has_truth = m.poses_at_fix is not None or fleet.truth() is not None
     success = (
         failure is None
         and not m.contacts
-        and (m.truth is None or (bool(errors) and all(e["error_m"] <= tol for e in errors)))
+        and (not has_truth or (bool(errors) and all(e["error_m"] <= tol for e in errors)))
     )
     common_to_world = None
     if m.poses_at_fix is not None and m.localization is not None:
@@ -971,7 +869,6 @@ def run_mission(
         rows = [int(v) for v in m.localization.ids]
         at = m.poses_at_fix[c, :2] - m.localization.partial_positions()[rows.index(c)]
         common_to_world = [round(float(v), 5) for v in at]
-    bus_obj = m.bus
     return MissionResult(
         success=success,
         failure=failure,
@@ -985,11 +882,12 @@ def run_mission(
         plan=m.plan,
         errors=errors,
         contacts=m.contacts,
-        paths=m.paths,
+        paths=fleet.paths(),
         common_to_world=common_to_world,
-        frames=m.frames,
+        frames=list(getattr(fleet, "frames", [])),
         sim_seconds=m.t_mission,
         wall_seconds=time.perf_counter() - m.t_wall0,
-        bus_bytes=int(getattr(bus_obj, "sent_bytes", 0)),
-        bus_messages=int(getattr(bus_obj, "sent_messages", 0)),
+        bus_bytes=int(getattr(m.bus, "sent_bytes", 0)),
+        bus_messages=int(getattr(m.bus, "sent_messages", 0)),
+        fleet=fleet,
     )

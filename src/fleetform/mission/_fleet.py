@@ -1,0 +1,433 @@
+"""The world's side of the mission: a fleet that observes, moves and measures when told to.
+
+The mission (``_mission``) decides every step; a :class:`Fleet` carries them out in its world and
+says what happened. Two fleets exist: :class:`RobotFleet` here, robots on the
+:class:`fleetform.robot.Robot` protocol with their cameras and the kinematic control (simulated
+NAOs, real NAOs), and the 2D disc world of the Monte-Carlo study (``fleetform.experiments``), with
+the paper's noise instead of cameras.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleetform.control import ControlParams, Heading, heading_of, rotate_to, walk_to
+from fleetform.errors import FleetformError
+from fleetform.robot import HEAD_YAW_LIMIT_DEG
+
+if TYPE_CHECKING:
+    from fleetform.control import MotionCommand
+    from fleetform.control._kinematic import Motion
+    from fleetform.localize import Report
+    from fleetform.plan import Trajectory
+    from fleetform.robot import Robot
+    from fleetform.vision import Detection, SearchParams, Sighting
+
+__all__ = ["Context", "Fleet", "Moved", "RobotFleet", "SavedFrame"]
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+#: (N, 3) true poses: x, y metres (world frame), theta radians counter-clockwise from north.
+Truth = Callable[[], FloatArray]
+#: Seconds on robot k's clock.
+Clock = Callable[[int], float]
+# Events one interleaved group of controls may take in all (a bound, never reached in practice:
+# a rotation takes at most ControlParams.max_turn_steps turns).
+_MAX_EVENTS = 200_000
+
+
+class Context(Protocol):
+    """What the mission lends a fleet while it carries out a step."""
+
+    def note(self, robot: int | None, what: str) -> None:
+        """Something the phase recovered from or could not do, naming the robot."""
+
+    def now(self, robot: int) -> float:
+        """Robot ``robot``'s time in the mission, seconds."""
+
+
+@dataclass(frozen=True, slots=True)
+class Moved:
+    """How one robot's motion ended: stopped at contact (with whom, where), or converged."""
+
+    blocked: bool = False
+    converged: bool = True
+    other: int | None = None
+    where: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SavedFrame:
+    """One picture of the first search: whose, at which head yaw and orientation, what was seen."""
+
+    robot: int
+    head_yaw_deg: float
+    orientation_deg: float
+    image: NDArray[np.uint8]
+    detections: list[dict[str, Any]]
+
+    @property
+    def name(self) -> str:
+        return (
+            f"robot{self.robot}_theta{round(self.orientation_deg) % 360:03d}"
+            f"_yaw{self.head_yaw_deg:+04.0f}"
+        )
+
+
+class Fleet(Protocol):
+    """A world's robots as the mission drives them (robot k has id k).
+
+    Positions and orientations are each robot's own: fixed frame, metres, degrees from north.
+    """
+
+    @property
+    def size(self) -> int: ...
+
+    def search(self, who: Sequence[int], *, first: bool, ctx: Context) -> dict[int, Report]:
+        """Each robot in ``who`` observes its neighbours from where it stands; its report."""
+        ...
+
+    def walk(self, trajectories: Sequence[Trajectory], ctx: Context) -> dict[int, Moved]:
+        """The robots walk these trajectories together (everyone starts now, arrives together)."""
+        ...
+
+    def face(self, who: Sequence[int], orientation_deg: float, ctx: Context) -> dict[int, Moved]:
+        """The robots turn in place to ``orientation_deg``."""
+        ...
+
+    def orientation_deg(self, robot: int) -> float:
+        """The robot's own estimate of its orientation, degrees."""
+        ...
+
+    def measure(
+        self,
+        robot: int,
+        expected: FloatArray,
+        gate: float,
+        samples: int,
+        ctx: Context,
+        neighbour: int | None = None,
+    ) -> Any:
+        """The robot measures the neighbour it expects at ``expected`` (fixed frame, metres),
+        averaging ``samples`` measurements; the (2,) position, or None when nothing is seen
+        within ``gate`` of it. ``neighbour`` names the robot meant, for a world that can tell
+        (a camera cannot: it takes what it sees there)."""
+        ...
+
+    def correct(
+        self, commands: dict[int, MotionCommand], face_deg: float | None, ctx: Context
+    ) -> dict[int, Moved]:
+        """The robots carry out these commands together (then turn to ``face_deg``)."""
+        ...
+
+    def clock(self, robot: int) -> float:
+        """Seconds on the robot's clock (its own activity; simulated, or wall time)."""
+        ...
+
+    def truth(self) -> FloatArray | None:
+        """(N, 3) true poses (x, y metres world frame, theta radians), or None (real robots)."""
+        ...
+
+    def paths(self) -> list[list[list[float]]] | None:
+        """Per robot, [t, x, y, theta_deg] samples of its true path, or None."""
+        ...
+
+    def stop(self) -> None:
+        """Tell every robot to stop."""
+        ...
+
+
+class RobotFleet:
+    """Robots on the Robot protocol: cameras for searching and measuring, the paper's kinematic
+    control for moving (``fleetform.control``), every robot's heading kept by its visual compass.
+
+    Robots that move at the same time move together: their controls are generators stepped in
+    turn, one motion each (a turn of <= 15 degrees or a step of <= 20 cm), so the world sees them
+    where they are at the same moment; robots walking together take each step together.
+
+    Parameters
+    ----------
+    robots : the robots, all facing north (their common initial orientation, the fixed frames).
+    search_params, control : the search's and the kinematic control's parameters.
+    sensing_range : detections measured beyond 1.1 x this are dropped (the D-base's range ends
+        there; beyond, the distance model extrapolates).
+    truth, clock : hooks of a simulated world (true poses; robot k's simulated clock). Only
+        recorded, never used to decide. Without a clock, time is wall time.
+    body_radius : a robot's body radius, metres (to name the robot a blocked walk touched).
+    frames_per_robot : pictures of the first search kept (those with detections).
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        *,
+        search_params: SearchParams | None = None,
+        control: ControlParams | None = None,
+        sensing_range: float = 1.45,
+        truth: Truth | None = None,
+        clock: Clock | None = None,
+        body_radius: float = 0.15,
+        frames_per_robot: int = 8,
+    ) -> None:
+        from fleetform.vision import Recognizer, SearchParams
+
+        self.robots = list(robots)
+        self.search_params = search_params or SearchParams()
+        self.control = control or ControlParams()
+        self.sensing_range = sensing_range
+        self._truth = truth
+        self._clock = clock
+        self.body_radius = body_radius
+        self.frames_per_robot = frames_per_robot
+        self.recognizer = Recognizer()
+        self.headings = [Heading(r, 0.0) for r in self.robots]
+        self.frames: list[SavedFrame] = []
+        self._t_wall0 = time.perf_counter()
+        self._paths: list[list[list[float]]] | None = None
+        if truth is not None:
+            poses = truth()
+            self._paths = [[[0.0, *_pose_row(poses[i])]] for i in range(len(self.robots))]
+
+    @property
+    def size(self) -> int:
+        return len(self.robots)
+
+    # -- hooks ------------------------------------------------------------------------------------
+    def clock(self, robot: int) -> float:
+        if self._clock is not None:
+            return self._clock(robot)
+        return time.perf_counter() - self._t_wall0
+
+    def truth(self) -> FloatArray | None:
+        return None if self._truth is None else self._truth()
+
+    def paths(self) -> list[list[list[float]]] | None:
+        return self._paths
+
+    def orientation_deg(self, robot: int) -> float:
+        return self.headings[robot].orientation_deg
+
+    def stop(self) -> None:
+        for robot in self.robots:
+            try:
+                robot.stop()
+            except Exception as exc:  # noqa: BLE001 - stopping must reach every robot
+                log.warning("could not stop a robot: %s", exc)
+
+    def _sample(self, i: int, ctx: Context) -> None:
+        if self._truth is None or self._paths is None:
+            return
+        self._paths[i].append([round(ctx.now(i), 3), *_pose_row(self._truth()[i])])
+
+    # -- observing --------------------------------------------------------------------------------
+    def search(self, who: Sequence[int], *, first: bool, ctx: Context) -> dict[int, Report]:
+        """Scan at theta, turn 180 degrees under the compass, scan again (Section 5.2.2 (iii))."""
+        from fleetform.localize import report_from_observations
+        from fleetform.vision import search_neighbors
+
+        out: dict[int, Report] = {}
+        far = self.sensing_range * 1.1
+        for i in who:
+            result = search_neighbors(
+                self.robots[i],
+                recognizer=self.recognizer,
+                params=self.search_params,
+                orientation_deg=self.headings[i].orientation_deg,
+                frame_sink=self._frame_sink(i) if first else None,
+            )
+            self.headings[i].orientation_deg = result.orientation_deg
+            self.headings[i].forget_picture()
+            refused = sum(1 for r in result.turn if not r.accepted)
+            if refused:
+                flags = sorted({f for r in result.turn for f in r.flags})
+                ctx.note(
+                    i,
+                    f"compass refused {refused} of {len(result.turn)} turn steps "
+                    f"({', '.join(flags)}); the inertial unit stood in",
+                )
+            # Beyond the D-base's range the distance model extrapolates: not a measurement.
+            kept = [o for o in result.observations if o.distance_m <= far]
+            out[i] = report_from_observations(i, kept)
+            self._sample(i, ctx)
+            if not kept:
+                ctx.note(i, "sees nobody")
+        return out
+
+    def _frame_sink(self, i: int) -> Any:
+        def sink(
+            image: NDArray[np.uint8],
+            detections: list[Detection],
+            sightings: list[Sighting],
+            yaw: float,
+            orientation: float,
+        ) -> None:
+            if not detections or sum(f.robot == i for f in self.frames) >= self.frames_per_robot:
+                return
+            dets = [
+                {
+                    "box": [int(v) for v in d.box],
+                    "distance_m": round(s.distance_m, 3),
+                    "bearing_deg": round(s.bearing_deg, 2),
+                    "confidence": round(d.confidence, 3),
+                }
+                for d, s in zip(detections, sightings, strict=True)
+            ]
+            self.frames.append(SavedFrame(i, yaw, orientation, image.copy(), dets))
+
+        return sink
+
+    def measure(
+        self,
+        robot: int,
+        expected: FloatArray,
+        gate: float,
+        samples: int,
+        ctx: Context,
+        neighbour: int | None = None,
+    ) -> Any:
+        """``samples`` pictures 6 degrees apart with the head towards ``expected``; the mean of
+        the detections nearest to it (one per picture), or None."""
+        from fleetform.vision import look
+
+        orientation = self.headings[robot].orientation_deg
+        yaw = _wrap_deg(math.degrees(heading_of(expected)) - orientation)
+        if abs(yaw) > HEAD_YAW_LIMIT_DEG - 10.0:
+            ctx.note(robot, f"the neighbour it measures is behind it ({yaw:+.0f} deg)")
+            return None
+        yaws = [yaw + 6.0 * (k - samples // 2) for k in range(samples)]
+        sightings = look(
+            self.robots[robot],
+            yaws,
+            orientation,
+            recognizer=self.recognizer,
+            params=self.search_params,
+        )
+        self.robots[robot].set_head_yaw(0.0)
+        self.headings[robot].forget_picture()
+        return _nearest(sightings, np.asarray(expected, dtype=np.float64), gate)
+
+    # -- moving -----------------------------------------------------------------------------------
+    def walk(self, trajectories: Sequence[Trajectory], ctx: Context) -> dict[int, Moved]:
+        """Everyone turns to its heading, then all walk in the same number of steps (<= 20 cm)."""
+        step = self.control.walk_step_m
+        longest = max((float(t.distance) for t in trajectories), default=0.0)
+        k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
+        return self._together(
+            {
+                int(t.robot): walk_to(
+                    self.headings[int(t.robot)],
+                    math.degrees(float(t.heading)),
+                    float(t.distance),
+                    self.control,
+                    steps=k,
+                )
+                for t in trajectories
+            },
+            ctx,
+        )
+
+    def face(self, who: Sequence[int], orientation_deg: float, ctx: Context) -> dict[int, Moved]:
+        return self._together(
+            {i: rotate_to(self.headings[i], orientation_deg, self.control) for i in who}, ctx
+        )
+
+    def correct(
+        self, commands: dict[int, MotionCommand], face_deg: float | None, ctx: Context
+    ) -> dict[int, Moved]:
+        return self._together(
+            {
+                i: _walk_then_face(
+                    self.headings[i], math.degrees(c.heading), c.walk, face_deg, self.control
+                )
+                for i, c in commands.items()
+            },
+            ctx,
+        )
+
+    def _together(self, motions: dict[int, Motion[Any]], ctx: Context) -> dict[int, Moved]:
+        """Step the controls in turn, one motion each; those that reach a walking step wait until
+        every one still moving has reached its own, then all take it together."""
+        active = dict(motions)
+        held: set[int] = set()
+        out: dict[int, Moved] = {}
+        for _ in range(_MAX_EVENTS):
+            if not active:
+                return out
+            for i in list(active):
+                if i in held:
+                    continue
+                try:
+                    event = next(active[i])
+                except StopIteration as stop:
+                    out[i] = self._moved(i, stop.value)
+                    del active[i]
+                    continue
+                if event == "ready":
+                    held.add(i)
+                else:
+                    self._sample(i, ctx)
+            if held and held >= set(active):
+                held.clear()
+        raise FleetformError("the robots' controls did not end")
+
+    def _moved(self, i: int, outcome: Any) -> Moved:
+        converged = bool(getattr(outcome, "converged", True))
+        if not getattr(outcome, "blocked", False):
+            return Moved(converged=converged)
+        other = where = None
+        poses = self.truth()
+        if poses is not None:
+            d = np.hypot(*(poses[:, :2] - poses[i, :2]).T)
+            d[i] = np.inf
+            j = int(np.argmin(d)) if len(d) > 1 else -1
+            where = (round(float(poses[i, 0]), 4), round(float(poses[i, 1]), 4))
+            if j >= 0 and d[j] <= 2.0 * self.body_radius + 0.01:
+                other = j
+        return Moved(blocked=True, converged=converged, other=other, where=where)
+
+
+def _walk_then_face(
+    heading: Heading,
+    heading_deg: float,
+    walk_m: float,
+    face_deg: float | None,
+    control: ControlParams,
+) -> Motion[Any]:
+    outcome = yield from walk_to(heading, heading_deg, walk_m, control)
+    if not outcome.blocked and face_deg is not None:
+        yield from rotate_to(heading, face_deg, control)
+    return outcome
+
+
+def _nearest(sightings: list[Sighting], expected: FloatArray, gate: float) -> FloatArray | None:
+    """The mean of the sightings nearest to ``expected`` (fixed frame), one per picture at most."""
+    by_frame: dict[float, tuple[float, FloatArray]] = {}
+    for s in sightings:
+        p = np.array(s.p_fixed())
+        d = float(np.hypot(*(p - expected)))
+        if d <= gate and (s.head_yaw_deg not in by_frame or d < by_frame[s.head_yaw_deg][0]):
+            by_frame[s.head_yaw_deg] = (d, p)
+    if not by_frame:
+        return None
+    return np.mean([p for _d, p in by_frame.values()], axis=0)
+
+
+def _pose_row(pose: FloatArray) -> list[float]:
+    return [
+        round(float(pose[0]), 5),
+        round(float(pose[1]), 5),
+        round(math.degrees(math.atan2(math.sin(pose[2]), math.cos(pose[2]))), 3),
+    ]
+
+
+def _wrap_deg(deg: float) -> float:
+    return (deg + 180.0) % 360.0 - 180.0
