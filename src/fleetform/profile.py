@@ -17,7 +17,9 @@ plan and control read the same values:
   disc radius 0.2 m): today's defaults of ``fleetform.localize`` and ``fleetform.plan``.
 
 A profile file (JSON) names a base profile and overrides fields:
-``{"base": "nao", "spacing": 0.9, "sensing_range": 1.4}``.
+``{"base": "nao", "spacing": 0.9, "sensing_range": 1.4}``. In Python:
+``plan_formation(positions, **profile.plan_kwargs())``,
+``localize(reports, **profile.localize_kwargs())``; on the command line, ``--profile``.
 """
 
 from __future__ import annotations
@@ -117,6 +119,23 @@ class FleetProfile:
             orientation_noise_deg=self.orientation_noise_deg,
             sharp_range=self.sharp_range,
         )
+
+    def plan_kwargs(self) -> dict[str, float]:
+        """The planner's parameters: ``plan_formation(positions, **profile.plan_kwargs())``."""
+        return {
+            "spacing": self.spacing,
+            "angle_deg": self.angle_deg,
+            "radius": self.radius,
+            "max_speed": self.max_speed,
+        }
+
+    def localize_kwargs(self) -> dict[str, Any]:
+        """Localization's parameters: ``localize(reports, **profile.localize_kwargs())``."""
+        return {
+            "epsilon": self.epsilon,
+            "sensing_range": self.sensing_range,
+            "noise": self.noise_bounds(),
+        }
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)

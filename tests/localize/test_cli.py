@@ -169,3 +169,28 @@ def test_rescans_settle_an_ambiguous_fleet(tmp_path, capsys):
     bad.write_text(json.dumps({"id": 0}))
     code, _, err = run(["localize", str(reports), "--rescans", str(bad)], capsys)
     assert code == 2 and "expected a JSON list" in err
+
+
+def test_nao_scale_reports_localize_with_the_nao_profile(tmp_path, capsys):
+    reports = tmp_path / "r.json"
+    code, _, _ = run(
+        [
+            "localize",
+            "--simulate",
+            "6",
+            "--profile",
+            "nao",
+            "--noise",
+            "0.05",
+            "--seed",
+            "3",
+            "-o",
+            str(reports),
+        ],
+        capsys,
+    )
+    assert code == 0
+    code, text, _ = run(["localize", str(reports), "--profile", "nao", "--json"], capsys)
+    assert code == 0
+    out = json.loads(text)
+    assert out["ready"] and len(out["ids"]) == 6

@@ -121,3 +121,22 @@ def test_absurd_coordinates_are_refused(tmp_path, capsys):
     inp.write_text(json.dumps({"positions": [[0, 0], [1e300, 1e300]]}))
     code, _, err = run(["plan", str(inp)], capsys)
     assert code == 2 and "beyond" in err and err.count("\n") == 1
+
+
+def test_a_profile_sets_the_planners_numbers_and_options_still_win(tmp_path, capsys):
+    code, text, _ = run(
+        ["plan", "--random", "4", "--seed", "1", "--profile", "nao", "--json"], capsys
+    )
+    assert code == 0
+    doc = json.loads(text)
+    assert (doc["spacing"], doc["radius"]) == (0.8, 0.2)
+    code, text, _ = run(
+        ["plan", "--random", "4", "--profile", "nao", "--spacing", "1.5", "--json"], capsys
+    )
+    assert code == 0 and json.loads(text)["spacing"] == 1.5
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [1, 0]], "spacing": 1.2}))
+    code, text, _ = run(["plan", str(inp), "--profile", "nao", "--json"], capsys)
+    assert code == 0 and json.loads(text)["spacing"] == 1.2  # the file's field over the profile
+    code, _, err = run(["plan", "--random", "4", "--profile", "drone"], capsys)
+    assert code == 2 and "unknown profile" in err

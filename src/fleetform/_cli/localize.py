@@ -116,15 +116,27 @@ def register(app: typer.Typer) -> None:
         sensing_range: float | None = typer.Option(
             None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."
         ),
-        spacing: float = typer.Option(2.0, "--spacing", help="d_e in metres (POSITIONS.json)."),
-        angle: float = typer.Option(30.0, "--angle", help="phi_e in degrees (POSITIONS.json)."),
-        radius: float = typer.Option(0.2, "--radius", help="Disc radius, metres (POSITIONS.json)."),
+        spacing: float | None = typer.Option(
+            None, "--spacing", help="d_e in metres (POSITIONS.json; default 2.0)."
+        ),
+        angle: float | None = typer.Option(
+            None, "--angle", help="phi_e in degrees (POSITIONS.json; default 30)."
+        ),
+        radius: float | None = typer.Option(
+            None, "--radius", help="Disc radius, metres (POSITIONS.json; default 0.2)."
+        ),
+        profile: str | None = typer.Option(
+            None,
+            "--profile",
+            help="Fleet profile (nao, paper-sim or a file): epsilon, range, noise bounds, d_e.",
+        ),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
         from fleetform._io import check_writable, read_json, write_json_atomic
         from fleetform.localize import (
             DEFAULT_EPSILON,
+            DEFAULT_NOISE,
             DEFAULT_SENSING_RANGE,
             localize,
             parse_reports,
@@ -133,8 +145,16 @@ def register(app: typer.Typer) -> None:
             reports_to_json,
             simulate_reports,
         )
+        from fleetform.profile import load_profile
 
-        rng_range = DEFAULT_SENSING_RANGE if sensing_range is None else sensing_range
+        prof = load_profile(profile) if profile is not None else None
+        base_range = DEFAULT_SENSING_RANGE if prof is None else prof.sensing_range
+        spacing = spacing if spacing is not None else (2.0 if prof is None else prof.spacing)
+        angle = angle if angle is not None else (30.0 if prof is None else prof.angle_deg)
+        radius = radius if radius is not None else (0.2 if prof is None else prof.radius)
+        if epsilon is None:
+            epsilon = DEFAULT_EPSILON if prof is None else prof.epsilon
+        rng_range = base_range if sensing_range is None else sensing_range
         if not (math.isfinite(rng_range) and rng_range > 0):
             raise InputError(f"--sensing-range: must be a positive number, got {rng_range}")
         from fleetform.plan import PyramidSpec
@@ -201,10 +221,11 @@ def register(app: typer.Typer) -> None:
         loc = localize(
             reps,
             rescans=again,
-            epsilon=DEFAULT_EPSILON if epsilon is None else epsilon,
+            epsilon=epsilon,
             method=method,
             identification=identification,
             sensing_range=rng_range,
+            noise=DEFAULT_NOISE if prof is None else prof.noise_bounds(),
         )
         positions_doc = None
         plan_doc = None

@@ -69,7 +69,14 @@ def register(app: typer.Typer) -> None:
         ),
         angle: float | None = typer.Option(None, "--angle", help="phi_e in degrees (default 30)."),
         radius: float | None = typer.Option(None, "--radius", help="Disc radius, metres (0.2)."),
-        max_speed: float = typer.Option(0.1, "--max-speed", help="Metres per second."),
+        max_speed: float | None = typer.Option(
+            None, "--max-speed", help="Metres per second (0.1)."
+        ),
+        profile: str | None = typer.Option(
+            None,
+            "--profile",
+            help="Fleet profile (nao, paper-sim or a file) for spacing, angle, radius, speed.",
+        ),
         plot: Path | None = typer.Option(None, "--plot", help="Write a Fig. 16-style PNG here."),
         as_json: bool = typer.Option(False, "--json", help="Print PLAN.json to stdout."),
     ) -> None:
@@ -80,22 +87,29 @@ def register(app: typer.Typer) -> None:
 
         if (input_path is None) == (random is None):
             raise InputError("give either INPUT.json or --random N")
+        # Precedence: an option given, then INPUT.json's field, then the profile (paper-sim).
+        from fleetform.profile import load_profile
+
+        opts = load_profile(profile or "paper-sim").plan_kwargs()
         if random is not None:
             positions = random_fleet(random, rng=seed)
             obstacles = None
-            opts = {"spacing": 2.0, "angle_deg": 30.0, "radius": 0.2}
         else:
             assert input_path is not None
             doc = parse_plan_input(read_json(input_path), str(input_path))
             positions = doc.positions_array()
             obstacles = doc.obstacles_array() if doc.obstacles else None
-            opts = {"spacing": doc.spacing, "angle_deg": doc.angle_deg, "radius": doc.radius}
-        if spacing is not None:
-            opts["spacing"] = spacing
-        if angle is not None:
-            opts["angle_deg"] = angle
-        if radius is not None:
-            opts["radius"] = radius
+            for name in ("spacing", "angle_deg", "radius"):
+                if name in doc.model_fields_set:
+                    opts[name] = getattr(doc, name)
+        for name, value in (
+            ("spacing", spacing),
+            ("angle_deg", angle),
+            ("radius", radius),
+            ("max_speed", max_speed),
+        ):
+            if value is not None:
+                opts[name] = value
         for path in (output, plot):
             if path is not None:
                 check_writable(path)
@@ -106,7 +120,6 @@ def register(app: typer.Typer) -> None:
                 obstacles=obstacles,
                 strategy=strategy,
                 schedule=schedule,
-                max_speed=max_speed,
                 **opts,
             )
         doc_out = plan_to_json(plan)
