@@ -110,7 +110,8 @@ def test_a_robot_that_sees_nobody_is_named_and_everyone_stops():
         spies = [_Spy(r) for r in world.robots]
         result = run_mission(spies, truth=world.true_poses)
     assert not result.success
-    assert result.failure.startswith("localize") and "2" in result.failure
+    assert result.failure.startswith("localize")
+    assert "robot(s) 2 have no identified neighbour" in result.failure
     assert all(s.stops >= 1 for s in spies)
     notes = [f for p in result.phases for f in p.failures]
     assert {"robot": 2, "what": "sees nobody"} in notes
@@ -191,3 +192,80 @@ def test_scenes_the_mission_cannot_start_from_are_refused():
         simulate_nao_mission(scene=_scene([(0, 0), (4.99, 0)]))
     with pytest.raises(InputError, match="needs 2"):
         simulate_nao_mission(scene=_scene([(0, 0)]))
+
+
+class _Ctx:
+    def __init__(self) -> None:
+        self.notes: list[tuple[int | None, str]] = []
+        self.syncs: list[list[int]] = []
+
+    def note(self, robot, what):
+        self.notes.append((robot, what))
+
+    def now(self, robot):
+        return 0.0
+
+    def sync(self, robots):
+        self.syncs.append(list(robots))
+
+    def wait_for_everyone(self, robots):
+        return None
+
+
+class _Blind:
+    """A robot whose camera sees a blank wall (and, optionally, whose inertial unit is dead)."""
+
+    def __init__(self, robot: Any, *, imu: bool = True) -> None:
+        self._robot, self._imu = robot, imu
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def capture(self):
+        return np.full((240, 320, 3), 128, np.uint8)
+
+    def imu_yaw(self):
+        return self._robot.imu_yaw() if self._imu else float("nan")
+
+
+def test_a_compass_that_refuses_while_turning_is_noted_and_a_dead_one_named():
+    from fleetform.mission import RobotFailed, RobotFleet
+
+    with World(rng=2) as world:
+        a = world.add_robot(0.0, 0.0)
+        b = world.add_robot(0.8, 0.0)
+        ctx = _Ctx()
+        RobotFleet([_Blind(a), b]).face([0, 1], 60.0, ctx)
+        assert any(r == 0 and "compass refused" in w for r, w in ctx.notes)
+        assert not any(r == 1 and "compass refused" in w for r, w in ctx.notes)
+        with pytest.raises(RobotFailed) as caught:
+            RobotFleet([b, _Blind(a, imu=False)]).face([0, 1], 45.0, _Ctx())
+        assert caught.value.robot == 1 and "compass refused" in str(caught.value)
+
+
+def test_robots_walking_together_take_every_step_together():
+    from fleetform.mission import RobotFleet
+
+    scene = _scene([(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)])
+    with World.from_scene(scene) as world:
+        fleet = RobotFleet(world.robots, truth=world.true_poses)
+        plan = _plan_for(world)
+        ctx = _Ctx()
+        moved = fleet.walk(list(plan.trajectories), ctx)
+    assert not any(m.blocked for m in moved.values())
+    walkers = sorted(int(t.robot) for t in plan.trajectories if t.distance > 0)
+    steps = int(np.ceil(max(plan.distances) / 0.2 - 1e-9))
+    assert len(ctx.syncs) == steps and all(s == walkers for s in ctx.syncs)
+
+
+def _plan_for(world: World) -> Any:
+    from fleetform.plan import plan_formation
+    from fleetform.profile import PROFILES
+
+    p = world.true_poses()[:, :2]
+    return plan_formation(p - p[0], **PROFILES["nao"].plan_kwargs())
+
+
+def test_robots_must_start_facing_north():
+    with pytest.raises(InputError, match="facing north"):
+        simulate_nao_mission(scene=_scene([(0, 0), (0.8, 0)], theta_deg=90.0))

@@ -90,21 +90,22 @@ class DiscFleet:
 
     def walk(self, trajectories: Sequence[Trajectory], ctx: Context) -> dict[int, Moved]:
         """Straight walks with one distance and one heading error each (Section 5.1's delta_d_i,
-        delta_eta_i), everyone starting together at its planned speed."""
+        delta_eta_i), each starting at its planned time and walking at its planned speed."""
         from fleetform.mission import Moved
 
         cfg = self.config
         noise = WalkNoise(cfg.noise.trajectory * cfg.spacing, cfg.noise.heading * cfg.theta_e)
         here = self.path.final
         moves = []
-        for t in sorted(trajectories, key=lambda t: int(t.robot)):
+        for t in trajectories:
             i = int(t.robot)
             end, walked, _ = noisy_walk(
                 here[i], float(t.heading), float(t.distance), noise, self.rng
             )
             if walked > 0.0:
                 speed = float(t.distance) / float(t.duration) if t.duration > 0 else cfg.max_speed
-                moves.append(Move(i, here[i].copy(), end, 0.0, walked / speed))
+                t0 = float(t.start_time)
+                moves.append(Move(i, here[i].copy(), end, t0, t0 + walked / speed))
         self.path.add_phase("formation", moves)
         return {int(t.robot): Moved() for t in trajectories}
 

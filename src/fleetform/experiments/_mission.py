@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -341,6 +343,12 @@ class _Quiet:
     def now(self, robot: int) -> float:
         return 0.0
 
+    def sync(self, robots: Sequence[int]) -> None:
+        return None
+
+    def wait_for_everyone(self, robots: Sequence[int]) -> None:
+        return None
+
 
 def _study_params(config: MissionConfig) -> MissionParams:
     """The mission's parameters for the 2D study: the paper's procedure, no searching again (the
@@ -395,6 +403,7 @@ def _obstacle_free(
     if run.failure is not None or run.plan is None or run.localization is None:
         phase, _, why = (run.failure or "mission: failed").partition(": ")
         what = {"localize": "localization", "plan": "planning"}.get(phase, phase)
+        why = re.sub(r"^robot \d+: ", "", why)  # every robot plans alike: name none
         return _failed(config, initial, obstacles, path, f"{what}: {why}")
     loc, plan = run.localization, run.plan
     p_common = np.zeros_like(initial)

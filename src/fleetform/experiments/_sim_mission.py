@@ -59,11 +59,18 @@ def simulate_nao_mission(
         scene = mission_scene(robots, seed=seed, profile=prof)
     if len(scene.robots) < 2:
         raise InputError(f"the scene has {len(scene.robots)} robot(s); a mission needs 2 or more")
-    headings = {round(r.theta_deg, 6) % 360.0 for r in scene.robots}
+    headings = sorted({round(r.theta_deg, 6) % 360.0 for r in scene.robots})
     if len(headings) != 1:
         raise InputError(
             "the scene's robots face different ways; the mission assumes one initial orientation "
             "for all (Section 5.2.2 (iii) step 1)"
+        )
+    if headings[0] != 0.0:
+        # The fixed frames' north is the robots' initial orientation; the world's figures and
+        # errors are drawn in the world frame, so the two must be the same.
+        raise InputError(
+            f"the scene's robots all face {headings[0]:g} deg; a mission starts with every robot "
+            "facing north (theta_deg 0), its fixed frames' north"
         )
     with World.from_scene(scene, rng=seed if scene.seed is None else scene.seed) as world:
         bots = world.robots

@@ -8,7 +8,7 @@ simulated NAOs of ``fleetform.sim``, real NAOs), and the 2D disc world of the Mo
 """
 
 from fleetform.mission._bus import Bus, InProcessBus, Message
-from fleetform.mission._fleet import Context, Fleet, Moved, RobotFleet, SavedFrame
+from fleetform.mission._fleet import Context, Fleet, Moved, RobotFailed, RobotFleet, SavedFrame
 from fleetform.mission._mission import (
     LocalizeSettings,
     MissionFailed,
@@ -35,6 +35,7 @@ __all__ = [
     "Moved",
     "Phase",
     "Progress",
+    "RobotFailed",
     "RobotFleet",
     "SavedFrame",
     "correct_followers",

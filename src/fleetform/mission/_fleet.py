@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from fleetform.robot import Robot
     from fleetform.vision import Detection, SearchParams, Sighting
 
-__all__ = ["Context", "Fleet", "Moved", "RobotFleet", "SavedFrame"]
+__all__ = ["Context", "Fleet", "Moved", "RobotFailed", "RobotFleet", "SavedFrame"]
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +45,16 @@ Clock = Callable[[int], float]
 _MAX_EVENTS = 200_000
 
 
+class RobotFailed(FleetformError):
+    """One robot could not carry out a step (its compass and gyro both failed, its connection
+    was lost): names the robot."""
+
+    def __init__(self, robot: int, what: str) -> None:
+        super().__init__(f"robot {robot}: {what}")
+        self.robot = robot
+        self.what = what
+
+
 class Context(Protocol):
     """What the mission lends a fleet while it carries out a step."""
 
@@ -53,6 +63,12 @@ class Context(Protocol):
 
     def now(self, robot: int) -> float:
         """Robot ``robot``'s time in the mission, seconds."""
+
+    def sync(self, robots: Sequence[int]) -> None:
+        """Robots ``robots`` go on together: each waits until the last of them is there."""
+
+    def wait_for_everyone(self, robots: Sequence[int]) -> None:
+        """Robots ``robots`` start what comes next when every robot has done what it was doing."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,7 +113,8 @@ class Fleet(Protocol):
         ...
 
     def walk(self, trajectories: Sequence[Trajectory], ctx: Context) -> dict[int, Moved]:
-        """The robots walk these trajectories together (everyone starts now, arrives together)."""
+        """The robots walk these trajectories under their schedule (``start_time``: robots that
+        start together walk together and arrive together)."""
         ...
 
     def face(self, who: Sequence[int], orientation_deg: float, ctx: Context) -> dict[int, Moved]:
@@ -317,23 +334,37 @@ class RobotFleet:
 
     # -- moving -----------------------------------------------------------------------------------
     def walk(self, trajectories: Sequence[Trajectory], ctx: Context) -> dict[int, Moved]:
-        """Everyone turns to its heading, then all walk in the same number of steps (<= 20 cm)."""
+        """The plan's schedule: robots that start at the same time turn to their headings and
+        walk together, in the same number of steps (<= 20 cm), so they arrive together; those
+        that start later (leader-first: the followers) wait until everyone before has arrived.
+        A group with a walk stopped at contact ends the walking."""
+        groups: dict[float, list[Trajectory]] = {}
+        for t in trajectories:
+            groups.setdefault(round(float(t.start_time), 6), []).append(t)
+        out: dict[int, Moved] = {}
         step = self.control.walk_step_m
-        longest = max((float(t.distance) for t in trajectories), default=0.0)
-        k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
-        return self._together(
-            {
-                int(t.robot): walk_to(
-                    self.headings[int(t.robot)],
-                    math.degrees(float(t.heading)),
-                    float(t.distance),
-                    self.control,
-                    steps=k,
-                )
-                for t in trajectories
-            },
-            ctx,
-        )
+        for start in sorted(groups):
+            members = groups[start]
+            ctx.wait_for_everyone([int(t.robot) for t in members])
+            longest = max(float(t.distance) for t in members)
+            k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
+            moved = self._together(
+                {
+                    int(t.robot): walk_to(
+                        self.headings[int(t.robot)],
+                        math.degrees(float(t.heading)),
+                        float(t.distance),
+                        self.control,
+                        steps=k,
+                    )
+                    for t in members
+                },
+                ctx,
+            )
+            out.update(moved)
+            if any(m.blocked for m in moved.values()):
+                break
+        return out
 
     def face(self, who: Sequence[int], orientation_deg: float, ctx: Context) -> dict[int, Moved]:
         return self._together(
@@ -359,25 +390,35 @@ class RobotFleet:
         active = dict(motions)
         held: set[int] = set()
         out: dict[int, Moved] = {}
-        for _ in range(_MAX_EVENTS):
-            if not active:
-                return out
-            for i in list(active):
-                if i in held:
-                    continue
-                try:
-                    event = next(active[i])
-                except StopIteration as stop:
-                    out[i] = self._moved(i, stop.value)
-                    del active[i]
-                    continue
-                if event == "ready":
-                    held.add(i)
-                else:
-                    self._sample(i, ctx)
-            if held and held >= set(active):
-                held.clear()
-        raise FleetformError("the robots' controls did not end")
+        refused = {i: self.headings[i].refusals for i in motions}
+        try:
+            for _ in range(_MAX_EVENTS):
+                if not active:
+                    return out
+                for i in list(active):
+                    if i in held:
+                        continue
+                    try:
+                        event = next(active[i])
+                    except StopIteration as stop:
+                        out[i] = self._moved(i, stop.value)
+                        del active[i]
+                        continue
+                    except FleetformError as exc:
+                        raise RobotFailed(i, str(exc)) from exc
+                    if event == "ready":
+                        held.add(i)
+                    else:
+                        self._sample(i, ctx)
+                if held and held >= set(active):
+                    ctx.sync(sorted(held))  # they take the step at the same moment
+                    held.clear()
+            raise FleetformError("the robots' controls did not end")
+        finally:
+            for i, before in refused.items():
+                more = self.headings[i].refusals - before
+                if more:
+                    ctx.note(i, f"compass refused {more} step(s); the inertial unit stood in")
 
     def _moved(self, i: int, outcome: Any) -> Moved:
         converged = bool(getattr(outcome, "converged", True))

@@ -40,7 +40,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -49,7 +49,16 @@ from numpy.typing import NDArray
 from fleetform.control import ControlParams, correction_command, heading_of
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus
-from fleetform.mission._fleet import Clock, Fleet, Moved, RobotFleet, SavedFrame, Truth
+from fleetform.mission._fleet import (
+    Clock,
+    Context,
+    Fleet,
+    Moved,
+    RobotFailed,
+    RobotFleet,
+    SavedFrame,
+    Truth,
+)
 from fleetform.profile import FleetProfile, get_profile
 
 if TYPE_CHECKING:
@@ -161,6 +170,13 @@ class MissionParams:
             "replans": self.replans,
             "correction_samples": self.correction_samples,
             "correction_gain": self.correction_gain,
+            "correction_rounds": self.correction_rounds,
+            "correction_gain_decay": self.correction_gain_decay,
+            "correction_deadband_m": self.correction_deadband_m,
+            "parent_gate_m": self.parent_gate_m,
+            "step_aside_m": self.step_aside_m,
+            "tolerance_m": self.tolerance_m,
+            "control": asdict(self.control),
         }
 
 
@@ -212,7 +228,8 @@ class MissionResult:
     success : the mission ended with every follower within the tolerance, no contact, no failure.
     failure : None, or why it ended ("phase: robot k: what").
     phases : the phases in order.
-    reports, rescans : the last round's messages (``fleetform.localize.Report``).
+    reports : the last observation's reports (``fleetform.localize.Report``); rescans : every
+        search made again since (a robot may have several).
     localization, plan : what the robots agreed on (None if they never got there).
     errors : one per follower: robot, parent, error_m (metres; needs ground truth).
     contacts : walks stopped at contact: robot, other (or None), phase, t, x, y.
@@ -343,9 +360,16 @@ class _Mission:
 
     def wait_for_everyone(self, who: Sequence[int]) -> None:
         """Robots ``who`` start what comes next when every robot has done what it was doing."""
-        t = max(self.now(k) for k in range(self.n))
+        self._wait(who, max(self.now(k) for k in range(self.n)))
+
+    def sync(self, who: Sequence[int]) -> None:
+        """Robots ``who`` go on together: each waits until the last of them is there."""
+        if who:
+            self._wait(who, max(self.now(k) for k in who))
+
+    def _wait(self, who: Sequence[int], t: float) -> None:
         for i in who:
-            self._waited[i] += t - self.now(i)
+            self._waited[i] += max(0.0, t - self.now(i))
 
     def begin(self, name: str, what: str) -> Phase:
         self.end()
@@ -402,10 +426,13 @@ class _Mission:
             self.bus.publish(topic, i, report.to_json())
 
     def received(self, topic: str, receiver: int) -> list[Report]:
-        """What robot ``receiver`` got on ``topic``: the latest message of each sender, parsed."""
+        """What robot ``receiver`` got on ``topic``, parsed: on the reports' topic the latest
+        message of each sender (a robot that saw nobody sends a new first report), on the
+        rescans' topic every message (each search made again measures once more)."""
         from fleetform.localize import parse_reports
 
         latest: dict[int, dict[str, Any]] = {}
+        every: list[tuple[int, dict[str, Any]]] = []
         for msg in self.bus.receive(topic, receiver):
             if msg.payload.get("id") != msg.sender:
                 raise MissionFailed(
@@ -414,10 +441,15 @@ class _Mission:
                     robot=msg.sender,
                 )
             latest[msg.sender] = msg.payload
-        if not latest:
-            return []
+            every.append((msg.sender, msg.payload))
         reach = None if self.settings.sensing_range is None else self.settings.sensing_range * 1.2
-        return parse_reports([latest[k] for k in sorted(latest)], sensing_range=reach)
+        if topic == REPORTS:
+            if not latest:
+                return []
+            return parse_reports([latest[k] for k in sorted(latest)], sensing_range=reach)
+        # Rescans repeat their robots' ids: each is parsed on its own.
+        every.sort(key=lambda kp: kp[0])
+        return [parse_reports([p], sensing_range=reach)[0] for _k, p in every]
 
     def _once(self, key: str, compute: Callable[[], Any]) -> Any:
         """Robots that received the very same messages compute the same (localize and the planner
@@ -463,7 +495,25 @@ class _Mission:
         return first
 
     def observe_until_ready(self, *, first: bool) -> Localization:
-        """Search, exchange, localize; search again and step aside while the fleet is not ready."""
+        """Search, exchange, localize; search again and step aside while the fleet is not ready
+        (``rescan_rounds`` rounds per observation, ``steps_aside`` steps aside in all)."""
+        steps = 0
+        while True:
+            loc, step = self._observe_once(first=first, may_step=steps < self.params.steps_aside)
+            if step is None:
+                return loc
+            steps += 1
+            first = False
+            robot, vector = step
+            self.begin("step-aside", f"robot {robot} steps aside, everyone searches again")
+            if self._count_contacts(self.fleet.correct({robot: _go(vector)}, None, self)):
+                raise MissionFailed("step-aside", "walk blocked", robot)
+
+    def _observe_once(
+        self, *, first: bool, may_step: bool
+    ) -> tuple[Localization, tuple[int, FloatArray] | None]:
+        """One observation of the fleet with its searches made again; the localization when
+        ready, else the step aside to take (when ``may_step``), else MissionFailed."""
         from fleetform.localize import step_aside
 
         phase = self.begin("search", f"{self.n} robots observe their neighbours")
@@ -480,8 +530,7 @@ class _Mission:
         self.rescans = []
         self.exchange(REPORTS, {r.id: r for r in self.reports})
         phase.summary = f"{self.n} reports, one message each"
-        rounds = steps = 0
-        while True:
+        for rounds in range(self.params.rescan_rounds + 1):
             phase = self.begin("localize", "neighbour-check and common frame on every robot")
             loc = self.localize_all()
             if loc.ready:
@@ -491,54 +540,51 @@ class _Mission:
                     f"{loc.common_frame_robot}"
                     + (f", {len(self.rescans)} rescans" if self.rescans else "")
                 )
-                return loc
+                return loc, None
             why = _not_ready(loc)
             for r in loc.must_search:
                 self.note(int(r), f"must search again ({why})")
-            if rounds < self.params.rescan_rounds:
-                rounds += 1
-                who = [int(r) for r in loc.must_search]
-                phase.summary = f"not ready ({why}): robots {who} search again"
-                self.begin("search", f"robots {who} search again from the same spot")
-                again = self.fleet.search(who, first=False, ctx=self)
-                fresh: dict[int, Report] = {}
-                more: dict[int, Report] = {}
-                for i in who:
-                    if self.reports[i].count == 0:
-                        # Nothing to match a rescan with: the new search is its first report.
-                        self.reports[i] = again[i]
-                        fresh[i] = again[i]
-                    else:
-                        self.rescans.append(again[i])
-                        more[i] = again[i]
-                self.begin("exchange", "reports of the searches made again")
-                self.exchange(REPORTS, fresh)
-                self.exchange(RESCANS, more)
-                continue
-            if steps < self.params.steps_aside:
-                step = step_aside(
-                    loc,
-                    self.reports,
-                    step=self.params.step_aside_m or 0.5 * self.profile.spacing,
-                    clearance=2.0 * self.profile.radius + 0.1,
-                    sensing_range=self.profile.sensing_range,
-                    margin=0.2,
-                )
-                if step is not None:
-                    steps += 1
-                    robot, vector = step
-                    phase.summary = f"not ready ({why}): robot {robot} steps aside"
-                    self.begin("step-aside", f"robot {robot} steps aside, everyone searches again")
-                    cmd = _go(vector)
-                    if self._count_contacts(self.fleet.correct({robot: cmd}, None, self)):
-                        raise MissionFailed("step-aside", "walk blocked", robot)
-                    return self.observe_until_ready(first=False)
-            phase.summary = f"not ready: {why}"
-            try:
-                loc.positions  # noqa: B018 - raises the localization's own explanation
-            except FleetformError as exc:
-                raise MissionFailed("localize", str(exc)) from None
-            raise MissionFailed("localize", why)
+            if rounds == self.params.rescan_rounds:
+                break
+            who = [int(r) for r in loc.must_search]
+            phase.summary = f"not ready ({why}): robots {who} search again"
+            self.begin("search", f"robots {who} search again from the same spot")
+            again = self.fleet.search(who, first=False, ctx=self)
+            fresh: dict[int, Report] = {}
+            more: dict[int, Report] = {}
+            for i in who:
+                if self.reports[i].count == 0:
+                    # Nothing to match a rescan with: the new search is its first report.
+                    self.reports[i] = again[i]
+                    fresh[i] = again[i]
+                else:
+                    self.rescans.append(again[i])
+                    more[i] = again[i]
+            self.begin("exchange", "reports of the searches made again")
+            self.exchange(REPORTS, fresh)
+            self.exchange(RESCANS, more)
+        if may_step:
+            step = step_aside(
+                loc,
+                self.reports,
+                step=(
+                    0.5 * self.profile.spacing
+                    if self.params.step_aside_m is None
+                    else self.params.step_aside_m
+                ),
+                clearance=2.0 * self.profile.radius + 0.1,
+                sensing_range=self.profile.sensing_range,
+                margin=0.2,
+            )
+            if step is not None:
+                phase.summary = f"not ready ({why}): robot {step[0]} steps aside"
+                return loc, step
+        phase.summary = f"not ready: {why}"
+        try:
+            loc.positions  # noqa: B018 - raises the localization's own explanation
+        except FleetformError as exc:
+            raise MissionFailed("localize", str(exc)) from None
+        raise MissionFailed("localize", why)
 
     def plan_all(self, loc: Localization) -> Plan:
         """Every robot plans from the common frame; the digests they publish must agree."""
@@ -594,16 +640,7 @@ class _Mission:
     def walk(self, plan: Plan) -> bool:
         """Every robot walks its trajectory under the plan's schedule; False if one was blocked."""
         phase = self.begin("walk", f"trajectories, {plan.schedule}")
-        groups: dict[float, list[Any]] = {}
-        for t in plan.trajectories:
-            groups.setdefault(round(float(t.start_time), 6), []).append(t)
-        blocked = False
-        for start in sorted(groups):
-            members = groups[start]
-            self.wait_for_everyone([int(t.robot) for t in members])
-            blocked |= self._count_contacts(self.fleet.walk(members, self))
-            if blocked:
-                break
+        blocked = self._count_contacts(self.fleet.walk(list(plan.trajectories), self))
         phase.summary = f"{len(plan.trajectories)} robots walked" + (
             " (blocked)" if blocked else ""
         )
@@ -624,11 +661,18 @@ class _Mission:
             np.asarray(plan.assignment, dtype=np.int64),
             np.asarray(plan.parent, dtype=np.int64),
             self.params,
-            gate=self.params.parent_gate_m or 0.4 * self.profile.spacing,
+            gate=(
+                0.4 * self.profile.spacing
+                if self.params.parent_gate_m is None
+                else self.params.parent_gate_m
+            ),
             face_deg=pyramid_orientation_deg(plan),
             on_moved=self._count_contacts,
         )
-        phase.summary = f"{found} followers found their parents, {walked} corrected"
+        rounds = self.params.correction_rounds
+        phase.summary = f"{found} parents found, {walked} corrections walked" + (
+            f" ({rounds} rounds)" if rounds > 1 else ""
+        )
 
     def errors(self, plan: Plan) -> list[dict[str, Any]]:
         poses = self.fleet.truth()
@@ -675,7 +719,7 @@ def layers(slot_of_robot: NDArray[np.int64], parent_slot: NDArray[np.int64]) -> 
 
 def correct_followers(
     fleet: Fleet,
-    ctx: Any,
+    ctx: Context,
     slots: FloatArray,
     slot_of_robot: NDArray[np.int64],
     parent_slot: NDArray[np.int64],
@@ -697,8 +741,7 @@ def correct_followers(
     found = walked = 0
     for _round in range(params.correction_rounds):
         for layer in layers(slot_of_robot, parent_slot):
-            if hasattr(ctx, "wait_for_everyone"):
-                ctx.wait_for_everyone(layer)
+            ctx.wait_for_everyone(layer)
             commands = {}
             for i in layer:
                 s = int(slot_of_robot[i])
@@ -833,25 +876,30 @@ def run_mission(
                 break
             fleet.stop()
             if attempt == p.replans:
-                raise MissionFailed("walk", "walks blocked at contact and no replan left")
+                last = m.contacts[-1]
+                other = f" with robot {last['other']}" if last["other"] is not None else ""
+                raise MissionFailed(
+                    "walk",
+                    f"walk blocked at contact{other}, and no replan left",
+                    robot=last["robot"],
+                )
         assert m.plan is not None
         m.turn(m.plan)
         if p.closed_loop:
             m.correct(m.plan)
         m.end()
-    except MissionFailed as exc:
-        failure = str(exc)
-        if m._phase is not None:
-            m.note(exc.robot, exc.what)
-        m.end()
-        fleet.stop()
     except FleetformError as exc:
-        phase = m._phase.name if m._phase else "mission"
-        failure = f"{phase}: {exc}"
-        if m._phase is not None:
-            m.note(None, str(exc))
-        m.end()
         fleet.stop()
+        if isinstance(exc, MissionFailed):
+            failure, robot, what = str(exc), exc.robot, exc.what
+        else:
+            robot = exc.robot if isinstance(exc, RobotFailed) else None
+            what = exc.what if isinstance(exc, RobotFailed) else str(exc)
+            phase = m._phase.name if m._phase else "mission"
+            failure = f"{phase}: {exc}"
+        if m._phase is not None:
+            m.note(robot, what)
+        m.end()
     except BaseException:
         fleet.stop()
         raise

@@ -1,0 +1,177 @@
+"""The mission's decisions, on a scripted fleet (no simulator): bounds, failures, messages."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fleetform.control import displacement
+from fleetform.localize import Report
+from fleetform.mission import InProcessBus, MissionParams, Moved, run_mission
+from fleetform.mission import _mission as mission_module
+from fleetform.mission._bus import RESCANS
+
+
+class ScriptedFleet:
+    """Robots that see exactly, walk exactly and may be told to be blocked."""
+
+    def __init__(self, positions: Any, *, blocked: int | None = None) -> None:
+        self.p = np.asarray(positions, dtype=np.float64).copy()
+        self.blocked = blocked
+        self.stops = 0
+        self.steps_aside = 0
+        self.t = 0.0
+
+    @property
+    def size(self) -> int:
+        return len(self.p)
+
+    def search(self, who, *, first, ctx):
+        out = {}
+        for i in who:
+            rel = self.p - self.p[i]
+            near = [j for j in range(self.size) if j != i and np.hypot(*rel[j]) <= 1.45]
+            out[i] = Report(id=i, neighbors=rel[near])
+        self.t += 10.0
+        return out
+
+    def walk(self, trajectories, ctx):
+        out = {}
+        for t in trajectories:
+            i = int(t.robot)
+            if i == self.blocked:
+                out[i] = Moved(blocked=True, other=None)
+                continue
+            self.p[i] += displacement(float(t.heading), float(t.distance))
+            out[i] = Moved()
+        self.t += 10.0
+        return out
+
+    def face(self, who, orientation_deg, ctx):
+        return {}
+
+    def orientation_deg(self, robot):
+        return 0.0
+
+    def measure(self, robot, expected, gate, samples, ctx, neighbour=None):
+        return self.p[neighbour] - self.p[robot]
+
+    def correct(self, commands, face_deg, ctx):
+        for i, c in commands.items():
+            self.p[i] += displacement(c.heading, c.walk)
+        if face_deg is None:
+            self.steps_aside += 1
+        return {i: Moved() for i in commands}
+
+    def clock(self, robot):
+        return self.t
+
+    def truth(self):
+        return np.column_stack([self.p, np.zeros(self.size)])
+
+    def paths(self):
+        return None
+
+    def stop(self):
+        self.stops += 1
+
+
+TRIANGLE = [(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)]
+
+
+def test_a_scripted_fleet_builds_the_pyramid_exactly():
+    fleet = ScriptedFleet(TRIANGLE)
+    result = run_mission(fleet)
+    assert result.success and result.failure is None
+    assert result.max_error_m < 1e-6
+    assert result.bus_messages == 3 + 3  # one report and one plan digest per robot
+
+
+def test_a_walk_blocked_again_after_the_replan_ends_the_mission_naming_the_robot():
+    fleet = ScriptedFleet(TRIANGLE, blocked=1)
+    result = run_mission(fleet)
+    assert not result.success
+    assert result.failure.startswith("walk: robot 1: walk blocked at contact")
+    assert "no replan left" in result.failure
+    names = [p.name for p in result.phases]
+    assert names.count("walk") == 2 and names.count("search") == 2  # observed again, replanned
+    assert len(result.contacts) == 2 and fleet.stops >= 2
+
+
+class _AmbiguousForever:
+    ready = False
+    must_search = (0,)
+    ambiguous = ((0, 0),)
+    disagreements = 0
+    components = ((0, 1, 2),)
+    ids = np.arange(3)
+    neighbor_ids = ((1,), (0,), (0,))
+    common_frame_robot = 0
+    pairs = ()
+
+    def partial_positions(self):
+        return np.zeros((3, 2))
+
+    @property
+    def positions(self):
+        from fleetform.errors import DisconnectedFleetError
+
+        raise DisconnectedFleetError(
+            "1 detection(s) fit two identifications", components=[[0, 1, 2]], must_search=[0]
+        )
+
+
+def test_steps_aside_are_bounded_and_the_failure_says_why(monkeypatch):
+    import fleetform.localize as localize
+
+    monkeypatch.setattr(mission_module._Mission, "localize_all", lambda self: _AmbiguousForever())
+    monkeypatch.setattr(localize, "step_aside", lambda loc, reports, **kw: (0, np.array([0.1, 0])))
+    fleet = ScriptedFleet(TRIANGLE)
+    result = run_mission(fleet, params=MissionParams(steps_aside=2, rescan_rounds=1))
+    assert fleet.steps_aside == 2
+    names = [p.name for p in result.phases]
+    assert names.count("step-aside") == 2
+    # each observation searched again once from the same spot: 3 observations x (1 + 1)
+    assert names.count("search") == 6
+    assert result.failure.startswith("localize") and "fit two identifications" in result.failure
+    assert fleet.stops >= 1
+
+
+def test_every_search_made_again_reaches_the_others():
+    fleet = ScriptedFleet(TRIANGLE)
+    bus = InProcessBus()
+    m = mission_module._Mission(
+        fleet,
+        mission_module.get_profile("nao"),
+        MissionParams(),
+        bus,
+        mission_module.LocalizeSettings.from_profile(mission_module.get_profile("nao")),
+        None,
+    )
+    again = fleet.search([1], first=False, ctx=m)[1]
+    m.exchange(RESCANS, {1: again})
+    m.exchange(RESCANS, {1: again})
+    got = m.received(RESCANS, 0)
+    assert [r.id for r in got] == [1, 1]
+
+
+def test_robots_that_wait_for_each_other_wait_on_the_clock():
+    fleet = ScriptedFleet(TRIANGLE)
+    m = mission_module._Mission(
+        fleet,
+        mission_module.get_profile("nao"),
+        MissionParams(),
+        InProcessBus(),
+        mission_module.LocalizeSettings.from_profile(mission_module.get_profile("nao")),
+        None,
+    )
+    m.begin("walk", "test")
+    m._waited = [0.0, 2.0, 5.0]
+    m.sync([0, 1])
+    assert m.now(0) == pytest.approx(m.now(1))
+    m.wait_for_everyone([0, 1])
+    assert m.now(0) == pytest.approx(m.now(2)) == pytest.approx(m.now(1))
+    m.end()
+    assert m.phases[-1].sim_seconds == pytest.approx(5.0)
