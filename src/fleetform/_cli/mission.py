@@ -25,6 +25,13 @@ RobotsOpt = Annotated[
     int | None,
     typer.Option("--robots", min=2, max=30, help="A random fleet of this many NAOs (2-30)."),
 ]
+NaoqiOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--naoqi",
+        help="NAOs over NAOqi: comma-separated tcp://HOST:PORT or host names (port 9559).",
+    ),
+]
 SceneOpt = Annotated[
     Path | None,
     typer.Option("--scene", help="Scene JSON file (robots all facing the same way)."),
@@ -106,54 +113,114 @@ def run_and_write(
     gif: bool,
     frames: bool,
     title: str,
+    naoqi: str | None = None,
 ) -> None:
-    """Run one simulated mission, write its outputs, print a summary; exit 1 if it failed."""
+    """Run one mission (simulated NAOs, or NAOs over NAOqi), write its outputs, print a summary;
+    exit 1 if it failed."""
     from fleetform._io import atomic_dir, check_writable
-    from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
     from fleetform.mission import MissionParams
     from fleetform.profile import load_profile
-    from fleetform.sim import load_scene
 
-    if (robots is None) == (scene_path is None):
-        raise InputError("give exactly one of --robots N or --scene FILE")
+    if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
+        raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
     prof = load_profile(profile)
     params = MissionParams(
         schedule=schedule, closed_loop=not open_loop, frames_per_robot=8 if frames else 0
     )
-    scene: Scene = (
-        load_scene(scene_path)
-        if scene_path is not None
-        else mission_scene(int(robots or 0), seed=seed, profile=prof)
-    )
     check_writable(out.with_name(f".{out.name}.check"))
-    display = _Display(
-        as_json,
-        f"[bold]{title}[/]: {len(scene.robots)} simulated NAOs, profile {prof.name}, "
-        f"{params.schedule}, {'closed' if params.closed_loop else 'open'} loop",
-    )
-    console = display.console
-    try:
-        result, scene = simulate_nao_mission(
-            scene=scene, seed=seed, profile=prof, params=params, progress=display
+    loop = "closed" if params.closed_loop else "open"
+    scene: Scene | None = None
+    if naoqi is not None:
+        urls = _urls(naoqi)
+        display = _Display(
+            as_json,
+            f"[bold]{title}[/]: {len(urls)} NAOs over NAOqi, profile {prof.name}, "
+            f"{params.schedule}, {loop} loop",
         )
-    finally:
-        display.close()
-    record = result.to_json(seed=seed)
+        try:
+            result = _naoqi_mission(urls, prof, params, display)
+        finally:
+            display.close()
+    else:
+        from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
+        from fleetform.sim import load_scene
+
+        scene = (
+            load_scene(scene_path)
+            if scene_path is not None
+            else mission_scene(int(robots or 0), seed=seed, profile=prof)
+        )
+        display = _Display(
+            as_json,
+            f"[bold]{title}[/]: {len(scene.robots)} simulated NAOs, profile {prof.name}, "
+            f"{params.schedule}, {loop} loop",
+        )
+        try:
+            result, scene = simulate_nao_mission(
+                scene=scene, seed=seed, profile=prof, params=params, progress=display
+            )
+        finally:
+            display.close()
+    record = result.to_json(seed=None if naoqi is not None else seed)
     with atomic_dir(out) as tmp:
         _write_outputs(tmp, result, record, scene, gif=gif)
     if as_json:
         typer.echo(json.dumps(_summary(record, out), indent=2))
     else:
         for line in _summary_lines(record, out):
-            console.print(line)
+            display.console.print(line)
     if not result.success:
         raise typer.Exit(1)
 
 
+def _urls(text: str) -> list[str]:
+    from fleetform.naoqi import normalize_url
+
+    urls = [normalize_url(u) for u in text.split(",") if u.strip()]
+    if len(urls) < 2:
+        raise InputError(f"--naoqi: a mission needs 2 or more robots, got {len(urls)}")
+    if len(set(urls)) != len(urls):
+        raise InputError("--naoqi: a robot is listed twice")
+    return urls
+
+
+def _naoqi_mission(urls: list[str], prof: Any, params: Any, display: Any) -> MissionResult:
+    """Connect every NAO (robot k is the k-th URL), run the mission, release them all. A virtual
+    NAO's ground truth (``FleetformTruth``, which a real NAO has not) is used for the errors."""
+    import numpy as np
+
+    from fleetform.mission import run_mission
+    from fleetform.naoqi import NaoqiRobot
+
+    robots: list[NaoqiRobot] = []
+    try:
+        for k, url in enumerate(urls):
+            robots.append(NaoqiRobot(url, name=f"{k} ({url})"))
+        virtual = all(r.is_virtual() for r in robots)
+
+        def truth() -> Any:
+            return np.array([r.true_pose() for r in robots])
+
+        def clock(k: int) -> float:
+            return robots[k].sim_clock()
+
+        return run_mission(
+            robots,
+            profile=prof,
+            params=params,
+            truth=truth if virtual else None,
+            clock=clock if virtual else None,
+            progress=display,
+        )
+    finally:
+        for r in robots:
+            r.close()
+
+
 def _write_outputs(
-    tmp: Path, result: MissionResult, record: dict[str, Any], scene: Scene, *, gif: bool
+    tmp: Path, result: MissionResult, record: dict[str, Any], scene: Scene | None, *, gif: bool
 ) -> None:
     import cv2
 
@@ -163,7 +230,8 @@ def _write_outputs(
     from fleetform.sim import save_scene
 
     write_json_atomic(tmp / "mission.json", record)
-    save_scene(scene, tmp / "scene.json")
+    if scene is not None:
+        save_scene(scene, tmp / "scene.json")
     save_figure(plot_mission(record), tmp / "mission.png")
     if gif and record.get("truth") is not None:
         write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
@@ -215,7 +283,9 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
         f"{record['sim_seconds']:.0f} s simulated in {record['wall_seconds']:.1f} s; "
         f"{record['bus']['messages']} messages, {record['bus']['bytes']} bytes over the bus"
     )
-    files = ["mission.json", "mission.png", "scene.json"]
+    files = ["mission.json", "mission.png"] + (
+        ["scene.json"] if (out / "scene.json").exists() else []
+    )
     if (out / "mission.gif").exists():
         files.append("mission.gif")
     if (out / "frames").exists():
@@ -232,6 +302,7 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option("--out", help="Output folder (replaced at the end).")],
         robots: RobotsOpt = None,
         scene: SceneOpt = None,
+        naoqi: NaoqiOpt = None,
         seed: SeedOpt = 0,
         profile: ProfileOpt = "nao",
         schedule: ScheduleOpt = "synchronized",
@@ -240,12 +311,15 @@ def register(app: typer.Typer) -> None:
         gif: GifOpt = True,
         frames: FramesOpt = True,
     ) -> None:
-        """Run the whole mission on simulated NAOs: search, exchange, localize, plan, walk, correct.
+        """Run the whole mission: search, exchange, localize, plan, walk, turn, correct.
 
-        Exit code 0 when the pyramid stands (every follower within d_e / 8 of its place, no
-        contact), 1 when the mission failed (mission.json says why), 2 for bad input.
+        On simulated NAOs (--robots N or --scene FILE), or on NAOs over NAOqi (--naoqi URLS: real
+        NAOs on port 9559, or virtual ones from `fleetform sim serve`). Exit code 0 when the
+        pyramid stands (every follower within d_e / 8 of its place, no contact), 1 when the
+        mission failed (mission.json says why), 2 for bad input or a robot that cannot be reached.
         """
         run_and_write(
+            naoqi=naoqi,
             robots=robots,
             scene_path=scene,
             seed=seed,

@@ -6,6 +6,7 @@ before ``register`` is called.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -150,3 +151,63 @@ def scene_cmd(
     write_bytes_atomic(out, buf.getvalue())
     _save_scene(sc, save_scene)
     typer.echo(f"wrote {out} ({len(sc.robots)} robots)")
+
+
+@sim_app.command("serve")
+def serve_cmd(
+    scene: SceneOpt = None,
+    robots: RobotsOpt = None,
+    seed: SeedOpt = 0,
+    distractors: DistractorsOpt = 0,
+    host: Annotated[
+        str, typer.Option("--host", help="Address to listen on (loopback by default).")
+    ] = "127.0.0.1",
+    base_port: Annotated[
+        int,
+        typer.Option(
+            "--base-port",
+            min=0,
+            max=65535,
+            help="Robot k listens on base-port + k (0: free ports).",
+        ),
+    ] = 9559,
+    seconds: Annotated[
+        float | None,
+        typer.Option("--seconds", min=0.0, help="Stop by itself after this long (default: never)."),
+    ] = None,
+    save_scene: SaveSceneOpt = None,
+) -> None:
+    """Serve every simulated NAO as its own NAOqi endpoint (virtual NAOs), until Ctrl-C.
+
+    Robot k answers on tcp://HOST:BASE_PORT+k with ALMotion, ALVideoDevice, ALMemory,
+    ALRobotPosture, ALSystem and ALBattery, as a real NAO on port 9559 does; point
+    `fleetform mission --naoqi` or `fleetform nao check` at them.
+    """
+    import signal
+    import threading
+
+    from fleetform.sim import World
+    from fleetform.sim._serve import serve_world
+
+    sc = _scene(scene, robots, seed, distractors, None, None, None)
+    done = threading.Event()
+
+    def stop(_signum: int, _frame: object) -> None:
+        done.set()
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with (
+            World.from_scene(sc) as world,
+            serve_world(world, host=host, base_port=base_port) as srv,
+        ):
+            _save_scene(sc, save_scene)
+            for k, url in enumerate(srv.urls):
+                typer.echo(f"robot {k}: {url}")
+            typer.echo(f"serving {len(srv.urls)} virtual NAOs; Ctrl-C to stop", err=True)
+            sys.stdout.flush()
+            done.wait(timeout=seconds)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    typer.echo("stopped", err=True)

@@ -209,6 +209,7 @@ class RobotFleet:
         self.headings = [Heading(r, 0.0) for r in self.robots]
         self.frames: list[SavedFrame] = []
         self._t_wall0 = time.perf_counter()
+        self._last_clock: dict[int, float] = {}
         self._paths: list[list[list[float]]] | None = None
         if truth is not None:
             poses = truth()
@@ -220,12 +221,25 @@ class RobotFleet:
 
     # -- hooks ------------------------------------------------------------------------------------
     def clock(self, robot: int) -> float:
-        if self._clock is not None:
-            return self._clock(robot)
-        return time.perf_counter() - self._t_wall0
+        """The robot's clock; a clock that stops answering (a lost connection) keeps its last
+        reading, so that a failing mission can still be timed and reported."""
+        if self._clock is None:
+            return time.perf_counter() - self._t_wall0
+        try:
+            self._last_clock[robot] = float(self._clock(robot))
+        except FleetformError as exc:
+            log.debug("clock of robot %d: %s", robot, exc)
+        return self._last_clock.get(robot, 0.0)
 
     def truth(self) -> FloatArray | None:
-        return None if self._truth is None else self._truth()
+        """The world's true poses, or None (no world, or one that stopped answering)."""
+        if self._truth is None:
+            return None
+        try:
+            return self._truth()
+        except FleetformError as exc:
+            log.debug("ground truth: %s", exc)
+            return None
 
     def paths(self) -> list[list[list[float]]] | None:
         return self._paths
@@ -241,9 +255,11 @@ class RobotFleet:
                 log.warning("could not stop a robot: %s", exc)
 
     def _sample(self, i: int, ctx: Context) -> None:
-        if self._truth is None or self._paths is None:
+        if self._paths is None:
             return
-        self._paths[i].append([round(ctx.now(i), 3), *_pose_row(self._truth()[i])])
+        poses = self.truth()
+        if poses is not None:
+            self._paths[i].append([round(ctx.now(i), 3), *_pose_row(poses[i])])
 
     # -- observing --------------------------------------------------------------------------------
     def search(self, who: Sequence[int], *, first: bool, ctx: Context) -> dict[int, Report]:

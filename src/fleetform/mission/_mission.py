@@ -905,7 +905,7 @@ def run_mission(
         raise
     errors = m.errors(m.plan) if (m.plan is not None and failure is None) else []
     tol = p.tolerance(prof)
-    has_truth = m.poses_at_fix is not None or fleet.truth() is not None
+    has_truth = m.poses_at_fix is not None
     success = (
         failure is None
         and not m.contacts

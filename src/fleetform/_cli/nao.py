@@ -1,0 +1,85 @@
+"""``fleetform nao check URL``: first contact with a NAO (or a virtual one) before a mission."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+nao_app = typer.Typer(help="Real NAOs over NAOqi.", no_args_is_help=True)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``nao`` group to ``app``."""
+    app.add_typer(nao_app, name="nao")
+
+
+@nao_app.command("check")
+def check_cmd(
+    url: Annotated[str, typer.Argument(help="tcp://HOST:PORT or a host name (port 9559).")],
+    out: Annotated[
+        Path, typer.Option("-o", "--output", help="Where to save the picture (PNG).")
+    ] = Path("nao-check.png"),
+    timeout: Annotated[
+        float, typer.Option("--timeout", min=0.1, help="Seconds every call may take.")
+    ] = 5.0,
+) -> None:
+    """Connect, print the robot's name, NAOqi version and battery, take a picture and save it,
+    turn the head by +-10 degrees and back; say what failed. Exit 0 when all worked."""
+    import cv2
+
+    from fleetform._io import check_writable, write_bytes_atomic
+    from fleetform.errors import FleetformError
+    from fleetform.naoqi import NaoqiRobot, normalize_url
+
+    target = normalize_url(url)
+    check_writable(out)
+    failed: list[str] = []
+
+    def line(step: str, ok: bool, text: str) -> None:
+        mark = "ok" if ok else "FAILED"
+        typer.echo(f"{step:>10}: {mark:6} {text}")
+        if not ok:
+            failed.append(step)
+
+    try:
+        robot = NaoqiRobot(target, timeout_s=timeout, stand=False)
+    except FleetformError as exc:
+        line("connect", False, str(exc))
+        raise typer.Exit(1) from None
+    line("connect", True, target)
+    try:
+        for step, service, method in (
+            ("name", "ALSystem", "robotName"),
+            ("version", "ALSystem", "systemVersion"),
+            ("battery", "ALBattery", "getBatteryCharge"),
+        ):
+            try:
+                value: Any = robot._call(service, method)
+                line(step, True, f"{value}{' %' if step == 'battery' else ''}")
+            except FleetformError as exc:
+                line(step, False, f"{exc} (this NAOqi may not offer {service})")
+        try:
+            img = robot.capture()
+            ok, png = cv2.imencode(".png", img)
+            if not ok:  # pragma: no cover
+                raise FleetformError("cannot encode the picture")
+            write_bytes_atomic(out, png.tobytes())
+            line("picture", True, f"{img.shape[1]}x{img.shape[0]}, saved to {out}")
+        except FleetformError as exc:
+            line("picture", False, str(exc))
+        try:
+            robot._call("ALMotion", "setStiffnesses", "Head", 1.0)
+            start = robot.head_yaw
+            for target_yaw in (start + 10.0, start - 10.0, start):
+                robot.set_head_yaw(target_yaw)
+            line("head", True, f"turned to {start + 10:+.0f}, {start - 10:+.0f} and back")
+        except FleetformError as exc:
+            line("head", False, str(exc))
+    finally:
+        robot.close()
+    if failed:
+        typer.echo(f"failed: {', '.join(failed)}", err=True)
+        raise typer.Exit(1)
+    typer.echo("all checks passed: ready for `fleetform mission --naoqi ...`")

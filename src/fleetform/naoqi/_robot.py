@@ -1,0 +1,372 @@
+"""A NAO over NAOqi (libqi's Python 3 bindings, ``qi``): the :class:`fleetform.robot.Robot` protocol.
+
+The calls, as NAOqi 2.x documents them for NAO:
+
+* ALVideoDevice: ``subscribeCamera(name, 0 (top camera), resolution (kQVGA 1, kVGA 2), colour space
+  (kBGR 13), fps)``, ``getImageRemote(handle)`` (width, height, layers, colour space, seconds,
+  microseconds, the bytes, camera id, angles), ``releaseImage``, ``unsubscribe``;
+* ALMotion: ``wakeUp``, ``moveInit``, ``moveTo(x, y, theta)`` (turns and 20 cm steps),
+  ``setAngles("HeadYaw", radians, speed)``, ``getAngles("HeadYaw", True)``, ``getRobotPosition``
+  (odometry, for the distance a stopped walk covered), ``stopMove``, ``rest``;
+* ALRobotPosture: ``goToPosture("StandInit", speed)``;
+* ALMemory: ``getData("Device/SubDeviceList/InertialSensor/AngleZ/Sensor/Value")``, the inertial
+  yaw (radians).
+
+Every call has a timeout; a call that fails or does not return in time raises
+:class:`NaoqiError` naming the robot and the call. Every robot a process holds is told
+``stopMove`` when the process exits (``atexit``) and when the robot is closed.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import math
+import threading
+import time
+import weakref
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleetform.errors import FleetformError, InputError
+from fleetform.robot import HEAD_YAW_LIMIT_DEG, CameraSpec, WalkResult, camera_spec
+
+__all__ = ["DEFAULT_PORT", "NaoqiError", "NaoqiRobot", "normalize_url", "stop_all"]
+
+log = logging.getLogger(__name__)
+
+#: NAOqi's port on a real robot.
+DEFAULT_PORT = 9559
+#: ALVideoDevice constants.
+TOP_CAMERA = 0
+K_QVGA = 1
+K_VGA = 2
+K_BGR = 13
+_RESOLUTION_ID = {"320x240": K_QVGA, "640x480": K_VGA}
+IMU_YAW_KEY = "Device/SubDeviceList/InertialSensor/AngleZ/Sensor/Value"
+
+_OPEN: weakref.WeakSet[NaoqiRobot] = weakref.WeakSet()
+_OPEN_LOCK = threading.Lock()
+
+
+class NaoqiError(FleetformError):
+    """A NAOqi call failed: names the robot and the call (a refused connection, a missing
+    service, a call that timed out, a connection lost in the middle of a walk)."""
+
+    def __init__(self, robot: str, call: str, why: str) -> None:
+        super().__init__(f"robot {robot}: {call}: {why}")
+        self.robot = robot
+        self.call = call
+        self.why = why
+
+
+def normalize_url(url: str) -> str:
+    """``tcp://host:port`` from a URL or a plain host name (port 9559 by default).
+
+    Raises InputError for what is not a host or a tcp URL.
+    """
+    text = str(url).strip()
+    if not text:
+        raise InputError("robot URL: empty")
+    if "://" not in text:
+        text = f"tcp://{text}"
+    scheme, rest = text.split("://", 1)
+    if scheme not in ("tcp", "tcps") or not rest or "/" in rest:
+        raise InputError(f"robot URL {url!r}: expected tcp://HOST[:PORT] or a host name")
+    host, sep, port = rest.rpartition(":")
+    if not sep:
+        host, port = rest, str(DEFAULT_PORT)
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"robot URL {url!r}: expected tcp://HOST[:PORT] with a port in 1-65535")
+    return f"{scheme}://{host}:{int(port)}"
+
+
+def _quiet_qi() -> Any:
+    """``qi``, its own log turned down to errors (it logs every service registration)."""
+    try:
+        import qi
+    except ImportError:
+        raise InputError(
+            "the NAOqi backend needs qi, libqi's Python bindings: pip install 'fleetform[naoqi]' "
+            "(PyPI has qi wheels for Linux x86_64 only)"
+        ) from None
+
+    try:
+        qi.logging.setLevel(qi.logging.ERROR)
+    except Exception:  # noqa: BLE001 - only the log level; older bindings lack it
+        pass
+    return qi
+
+
+class NaoqiRobot:
+    """One NAO over NAOqi; implements :class:`fleetform.robot.Robot`.
+
+    Parameters
+    ----------
+    url : "tcp://HOST:PORT" or a host name (port 9559).
+    name : how messages name the robot (default: the URL).
+    timeout_s : every call's timeout, seconds (walks get ``walk_timeout_s`` per metre more).
+    resolution : "320x240" (kQVGA, the default) or "640x480" (kVGA).
+    head_speed : fraction of the head's maximum speed for ``setAngles``.
+    stand : wake the robot and stand it in StandInit, ready to walk (``moveInit``).
+
+    Raises
+    ------
+    NaoqiError
+        The connection is refused or times out, or a service is missing.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        name: str | None = None,
+        timeout_s: float = 5.0,
+        walk_timeout_s: float = 30.0,
+        resolution: str = "320x240",
+        head_speed: float = 0.3,
+        stand: bool = True,
+        fps: int = 5,
+    ) -> None:
+        self.url = normalize_url(url)
+        self.name = name or self.url
+        self.camera_spec = camera_spec(resolution)
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise InputError(f"timeout: must be positive seconds, got {timeout_s}")
+        self.timeout_s = float(timeout_s)
+        self.walk_timeout_s = float(walk_timeout_s)
+        self.head_speed = float(head_speed)
+        self._closed = False
+        self._handle: str | None = None
+        self._services: dict[str, Any] = {}
+        qi = _quiet_qi()
+        self._session = qi.Session()
+        self._wait(self._session.connect(self.url, _async=True), "connect", self.timeout_s)
+        try:
+            for service in ("ALMotion", "ALVideoDevice", "ALMemory", "ALRobotPosture"):
+                self._services[service] = self._wait(
+                    self._session.service(service, _async=True), f"service {service}"
+                )
+            if stand:
+                self._call("ALMotion", "wakeUp", timeout_s=30.0)
+                self._call("ALRobotPosture", "goToPosture", "StandInit", 0.5, timeout_s=30.0)
+                self._call("ALMotion", "moveInit", timeout_s=30.0)
+            self._handle = self._call(
+                "ALVideoDevice",
+                "subscribeCamera",
+                "fleetform",
+                TOP_CAMERA,
+                _RESOLUTION_ID[resolution],
+                K_BGR,
+                int(fps),
+            )
+        except BaseException:
+            self._disconnect()
+            raise
+        with _OPEN_LOCK:
+            _OPEN.add(self)
+
+    # -- calls ----------------------------------------------------------------------------------
+    def _wait(self, future: Any, call: str, timeout_s: float | None = None) -> Any:
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        try:
+            return future.value(int(timeout * 1000))
+        except RuntimeError as exc:
+            why = str(exc).strip() or "failed"
+            if "timeout" in why.lower():
+                why = f"no answer within {timeout:g} s"
+            raise NaoqiError(self.name, call, why) from None
+
+    def _call(self, service: str, method: str, *args: Any, timeout_s: float | None = None) -> Any:
+        """``service.method(*args)`` with the timeout; NaoqiError on any failure."""
+        if self._closed:
+            raise NaoqiError(self.name, f"{service}.{method}", "the robot was closed")
+        svc = self._services.get(service)
+        if svc is None:
+            svc = self._wait(self._session.service(service, _async=True), f"service {service}")
+            self._services[service] = svc
+        try:
+            future = getattr(svc, method)(*args, _async=True)
+        except (AttributeError, RuntimeError) as exc:
+            raise NaoqiError(self.name, f"{service}.{method}", str(exc) or "failed") from None
+        return self._wait(future, f"{service}.{method}", timeout_s)
+
+    # -- Robot protocol -------------------------------------------------------------------------
+    @property
+    def camera(self) -> CameraSpec:
+        return self.camera_spec
+
+    @property
+    def head_yaw(self) -> float:
+        """HeadYaw from the joint's sensor, degrees, positive to the left."""
+        angles = self._call("ALMotion", "getAngles", "HeadYaw", True)
+        return math.degrees(float(angles[0]))
+
+    def capture(self) -> NDArray[np.uint8]:
+        """One picture from the top camera: (H, W, 3) uint8 BGR (kBGR)."""
+        image = self._call("ALVideoDevice", "getImageRemote", self._handle)
+        self._call("ALVideoDevice", "releaseImage", self._handle)
+        return _image_from_naoqi(image, self.name, self.camera_spec)
+
+    def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
+        """Turn the head to ``deg`` (clamped to +-119.5 unless ``strict``) and wait until it is
+        there (``setAngles`` does not wait): within 1 degree, or the timeout."""
+        try:
+            yaw = float(deg)
+        except (TypeError, ValueError):
+            raise InputError(f"head yaw {deg!r} is not a number of degrees") from None
+        if not math.isfinite(yaw):
+            raise InputError(f"head yaw {deg!r} is not a finite number of degrees")
+        if abs(yaw) > HEAD_YAW_LIMIT_DEG:
+            if strict:
+                raise InputError(
+                    f"head yaw {yaw:g} deg is outside NAO's range "
+                    f"[-{HEAD_YAW_LIMIT_DEG}, {HEAD_YAW_LIMIT_DEG}]"
+                )
+            yaw = math.copysign(HEAD_YAW_LIMIT_DEG, yaw)
+        self._call("ALMotion", "setAngles", "HeadYaw", math.radians(yaw), self.head_speed)
+        deadline = time.monotonic() + self.timeout_s
+        while abs(self.head_yaw - yaw) > 1.0:
+            if time.monotonic() > deadline:
+                raise NaoqiError(
+                    self.name,
+                    "ALMotion.setAngles",
+                    f"the head did not reach {yaw:+.1f} deg within {self.timeout_s:g} s",
+                )
+            time.sleep(0.02)
+
+    def rotate(self, deg: float) -> None:
+        """Turn in place by ``deg`` (``moveTo(0, 0, theta)``, which returns when done)."""
+        if not math.isfinite(deg):
+            raise InputError(f"rotate: angle {deg!r} is not a finite number of degrees")
+        self._call("ALMotion", "moveTo", 0.0, 0.0, math.radians(deg), timeout_s=self.walk_timeout_s)
+
+    def walk(self, m: float) -> WalkResult:
+        """Walk ``m`` metres straight ahead (``moveTo(m, 0, 0)``). A move that NAOqi reports as
+        not done (False) was stopped: the odometry says how far it went."""
+        if not math.isfinite(m):
+            raise InputError(f"walk: distance {m!r} is not a finite number of metres")
+        if m == 0.0:
+            return WalkResult(commanded_m=0.0, walked_m=0.0, blocked=False)
+        before = self._call("ALMotion", "getRobotPosition", False)
+        done = self._call(
+            "ALMotion",
+            "moveTo",
+            float(m),
+            0.0,
+            0.0,
+            timeout_s=self.timeout_s + self.walk_timeout_s * abs(m),
+        )
+        if done is None or bool(done):
+            return WalkResult(commanded_m=float(m), walked_m=float(m), blocked=False)
+        after = self._call("ALMotion", "getRobotPosition", False)
+        walked = math.hypot(float(after[0]) - float(before[0]), float(after[1]) - float(before[1]))
+        return WalkResult(commanded_m=float(m), walked_m=math.copysign(walked, m), blocked=True)
+
+    def imu_yaw(self) -> float:
+        """The inertial unit's yaw (ALMemory AngleZ), degrees counter-clockwise."""
+        return math.degrees(float(self._call("ALMemory", "getData", IMU_YAW_KEY)))
+
+    def is_virtual(self) -> bool:
+        """True for a virtual NAO (it offers ``FleetformTruth``, which a real NAO has not)."""
+        try:
+            self._call("FleetformTruth", "clock")
+        except NaoqiError:
+            return False
+        return True
+
+    def true_pose(self) -> list[float]:
+        """A virtual NAO's true pose: x, y metres (world frame), theta radians. Tests and
+        figures only; NaoqiError on a real NAO."""
+        return [float(v) for v in self._call("FleetformTruth", "truePose")]
+
+    def sim_clock(self) -> float:
+        """A virtual NAO's simulated clock, seconds (NaoqiError on a real NAO)."""
+        return float(self._call("FleetformTruth", "clock"))
+
+    def stop(self) -> None:
+        """Stop walking (``stopMove``)."""
+        self._call("ALMotion", "stopMove")
+
+    def rest(self) -> None:
+        """Sit down and relax the motors (``rest``)."""
+        self._call("ALMotion", "rest", timeout_s=30.0)
+
+    def close(self) -> None:
+        """Stop walking, release the camera and the connection (idempotent; never raises)."""
+        if self._closed:
+            return
+        for service, method, args in (
+            ("ALMotion", "stopMove", ()),
+            ("ALVideoDevice", "unsubscribe", (self._handle,)),
+        ):
+            if method == "unsubscribe" and self._handle is None:
+                continue
+            try:
+                self._call(service, method, *args, timeout_s=min(self.timeout_s, 2.0))
+            except FleetformError as exc:
+                log.debug("%s", exc)  # a lost robot: the mission has said so already
+        self._disconnect()
+
+    def _disconnect(self) -> None:
+        self._closed = True
+        with _OPEN_LOCK:
+            _OPEN.discard(self)
+        try:
+            self._session.close()
+        except Exception:  # noqa: BLE001 - closing a dead connection
+            pass
+
+    def __enter__(self) -> NaoqiRobot:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"NaoqiRobot({self.url!r}, closed={self._closed})"
+
+
+def _image_from_naoqi(image: Any, robot: str, spec: CameraSpec) -> NDArray[np.uint8]:
+    """getImageRemote's list (width, height, layers, colour space, s, us, bytes, ...) as BGR."""
+    call = "ALVideoDevice.getImageRemote"
+    if not isinstance(image, list | tuple) or len(image) < 7:
+        raise NaoqiError(robot, call, "no image (the camera returned nothing)")
+    width, height, layers, space, data = image[0], image[1], image[2], image[3], image[6]
+    if isinstance(data, str):
+        raise NaoqiError(robot, call, "the image came as text, not bytes")
+    buf = bytes(data)
+    if (int(width), int(height)) != (spec.width, spec.height) or int(layers) != 3:
+        raise NaoqiError(
+            robot, call, f"{width}x{height}x{layers} image, expected {spec.width}x{spec.height}x3"
+        )
+    if int(space) != K_BGR:
+        raise NaoqiError(robot, call, f"colour space {space}, expected kBGR ({K_BGR})")
+    if len(buf) != spec.width * spec.height * 3:
+        raise NaoqiError(robot, call, f"{len(buf)} bytes for a {width}x{height}x3 image")
+    return np.frombuffer(buf, dtype=np.uint8).reshape(spec.height, spec.width, 3).copy()
+
+
+def stop_all() -> int:
+    """Tell every NAO this process holds to stop walking; returns how many were reached."""
+    with _OPEN_LOCK:
+        robots = list(_OPEN)
+    reached = 0
+    for robot in robots:
+        try:
+            robot._call("ALMotion", "stopMove", timeout_s=1.0)
+            reached += 1
+        except FleetformError as exc:
+            log.warning("%s", exc)
+    return reached
+
+
+atexit.register(stop_all)

@@ -1,0 +1,294 @@
+"""Virtual NAOs: one simulated world, each of its NAOs served as its own NAOqi endpoint (``qi``).
+
+Robot k listens on ``tcp://HOST:BASE_PORT + k`` (port 0: a free port each), like a fleet of real
+NAOs each on port 9559 at its own address, and offers the NAOqi services and signatures that
+``fleetform.naoqi.NaoqiRobot`` calls, backed by the simulated robot:
+
+* ALMotion: ``wakeUp``, ``rest``, ``moveInit``, ``moveTo(x, y, theta)`` (returns False when the walk
+  stopped at contact), ``setAngles``, ``getAngles``, ``getRobotPosition`` (odometry: what the robot
+  believes it did), ``stopMove``;
+* ALVideoDevice: ``subscribeCamera``, ``getImageRemote`` (width, height, 3, kBGR, seconds,
+  microseconds, the bytes, camera 0, angles), ``releaseImage``, ``unsubscribe``;
+* ALMemory: ``getData`` of the inertial yaw; ALRobotPosture: ``goToPosture``;
+* ALSystem: ``robotName``, ``systemVersion``; ALBattery: ``getBatteryCharge``;
+* ``FleetformTruth`` (not a NAO's): ``truePose`` (x, y metres, theta radians, world frame) and
+  ``clock`` (the robot's simulated seconds), for tests and figures only.
+
+Calls arrive on qi's threads; one lock serialises everything that touches the world.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from fleetform.errors import FleetformError, InputError
+
+if TYPE_CHECKING:
+    from fleetform.sim._world import SimRobot, World
+
+__all__ = ["VirtualNaos", "serve_world"]
+
+log = logging.getLogger(__name__)
+
+IMU_YAW_KEY = "Device/SubDeviceList/InertialSensor/AngleZ/Sensor/Value"
+K_BGR = 13
+_RESOLUTIONS = {1: (320, 240), 2: (640, 480)}
+VERSION = "2.8.6 (fleetform virtual NAO)"
+
+
+def _signature(text: str) -> Any:
+    from qi._type import _Signature
+
+    class Sig(_Signature):  # type: ignore[misc]
+        def __init__(self) -> None:
+            self.signature = text
+
+    return Sig()
+
+
+def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) -> dict[str, Any]:
+    """The service objects of one virtual NAO."""
+    import qi
+
+    state: dict[str, Any] = {"odo": [0.0, 0.0, 0.0], "handles": set(), "counter": 0}
+
+    def locked(fn: Any) -> Any:
+        def call(*args: Any) -> Any:
+            with lock:
+                try:
+                    return fn(*args)
+                except FleetformError as exc:
+                    raise RuntimeError(str(exc)) from None
+
+        return call
+
+    class ALMotion:
+        def wakeUp(self) -> None:  # noqa: N802 - NAOqi's names
+            return None
+
+        def rest(self) -> None:
+            return None
+
+        def moveInit(self) -> None:  # noqa: N802
+            return None
+
+        def stopMove(self) -> None:  # noqa: N802
+            return None
+
+        @qi.bind(qi.Void, (qi.Dynamic, qi.Float))
+        def setStiffnesses(self, names: Any, stiffness: float) -> None:  # noqa: N802
+            return None
+
+        @qi.bind(qi.Bool, (qi.Float, qi.Float, qi.Float))
+        def moveTo(self, x: float, y: float, theta: float) -> bool:  # noqa: N802
+            return bool(locked(_move_to)(x, y, theta))
+
+        @qi.bind(qi.Void, (qi.Dynamic, qi.Dynamic, qi.Float))
+        def setAngles(self, names: Any, angles: Any, speed: float) -> None:  # noqa: N802
+            locked(_set_angles)(names, angles)
+
+        @qi.bind(qi.List(qi.Float), (qi.Dynamic, qi.Bool))
+        def getAngles(self, names: Any, use_sensors: bool) -> list[float]:  # noqa: N802
+            return [math.radians(locked(lambda: robot.head_yaw)())]
+
+        @qi.bind(qi.List(qi.Float), (qi.Bool,))
+        def getRobotPosition(self, use_sensors: bool) -> list[float]:  # noqa: N802
+            return [float(v) for v in state["odo"]]
+
+    def _move_to(x: float, y: float, theta: float) -> bool:
+        done = True
+        if abs(y) > 1e-9:  # face the target, walk, then turn the rest of theta
+            heading = math.atan2(y, x)
+            _turn(heading)
+            done = _walk(math.hypot(x, y))
+            if done:
+                _turn(theta - heading)
+        else:
+            if abs(x) > 0.0:
+                done = _walk(x)
+            if abs(theta) > 0.0 and done:
+                _turn(theta)
+        return done
+
+    def _turn(angle: float) -> None:
+        robot.rotate(math.degrees(angle))
+        state["odo"][2] += angle
+
+    def _walk(m: float) -> bool:
+        result = robot.walk(m)
+        th = state["odo"][2]
+        # NAO's odometry frame: x forward at start; ours is counted the same way.
+        state["odo"][0] += result.walked_m * math.cos(th)
+        state["odo"][1] += result.walked_m * math.sin(th)
+        return not result.blocked
+
+    def _set_angles(names: Any, angles: Any) -> None:
+        joint = names[0] if isinstance(names, list | tuple) else names
+        value = angles[0] if isinstance(angles, list | tuple) else angles
+        if joint != "HeadYaw":
+            raise RuntimeError(f"virtual NAO: only HeadYaw moves, not {joint!r}")
+        robot.set_head_yaw(math.degrees(float(value)))
+
+    class ALVideoDevice:
+        @qi.bind(qi.String, (qi.String, qi.Int32, qi.Int32, qi.Int32, qi.Int32))
+        def subscribeCamera(  # noqa: N802
+            self, client: str, camera: int, resolution: int, space: int, fps: int
+        ) -> str:
+            if camera != 0:
+                raise RuntimeError("virtual NAO: only the top camera (0) is simulated")
+            size = _RESOLUTIONS.get(int(resolution))
+            if size is None or size != (robot.camera.width, robot.camera.height):
+                raise RuntimeError(
+                    f"virtual NAO: resolution {resolution} is not the world's "
+                    f"{robot.camera.width}x{robot.camera.height}"
+                )
+            if space != K_BGR:
+                raise RuntimeError("virtual NAO: only kBGR (13) is served")
+            state["counter"] += 1
+            handle = f"{client}_{state['counter']}"
+            state["handles"].add(handle)
+            return handle
+
+        @qi.bind(_signature("(iiiiiiriffff)"), (qi.String,))
+        def getImageRemote(self, handle: str) -> tuple[Any, ...]:  # noqa: N802
+            if handle not in state["handles"]:
+                raise RuntimeError(f"virtual NAO: no camera subscription {handle!r}")
+            image = locked(robot.capture)()
+            now = time.time()
+            h, w = image.shape[:2]
+            yaw = math.radians(locked(lambda: robot.head_yaw)())
+            return (
+                w,
+                h,
+                3,
+                K_BGR,
+                int(now),
+                int((now % 1.0) * 1e6),
+                image.tobytes(),
+                0,
+                yaw,
+                0.0,
+                0.0,
+                0.0,
+            )
+
+        @qi.bind(qi.Bool, (qi.String,))
+        def releaseImage(self, handle: str) -> bool:  # noqa: N802
+            return handle in state["handles"]
+
+        @qi.bind(qi.Bool, (qi.String,))
+        def unsubscribe(self, handle: str) -> bool:
+            had = handle in state["handles"]
+            state["handles"].discard(handle)
+            return had
+
+    class ALMemory:
+        @qi.bind(qi.Float, (qi.String,))
+        def getData(self, key: str) -> float:  # noqa: N802
+            if key != IMU_YAW_KEY:
+                raise RuntimeError(f"virtual NAO: no memory key {key!r}")
+            return math.radians(locked(robot.imu_yaw)())
+
+    class ALRobotPosture:
+        @qi.bind(qi.Bool, (qi.String, qi.Float))
+        def goToPosture(self, posture: str, speed: float) -> bool:  # noqa: N802
+            return posture in ("StandInit", "Stand", "StandZero")
+
+    class ALSystem:
+        @qi.bind(qi.String)
+        def robotName(self) -> str:  # noqa: N802
+            return name
+
+        @qi.bind(qi.String)
+        def systemVersion(self) -> str:  # noqa: N802
+            return VERSION
+
+    class ALBattery:
+        @qi.bind(qi.Int32)
+        def getBatteryCharge(self) -> int:  # noqa: N802
+            return 100
+
+    class FleetformTruth:
+        @qi.bind(qi.List(qi.Float))
+        def truePose(self) -> list[float]:  # noqa: N802
+            with lock:
+                pose = world.true_poses()[robot.index]
+            return [float(v) for v in pose]
+
+        @qi.bind(qi.Double)
+        def clock(self) -> float:
+            with lock:
+                return float(robot.clock_s)
+
+    return {
+        "ALMotion": ALMotion(),
+        "ALVideoDevice": ALVideoDevice(),
+        "ALMemory": ALMemory(),
+        "ALRobotPosture": ALRobotPosture(),
+        "ALSystem": ALSystem(),
+        "ALBattery": ALBattery(),
+        "FleetformTruth": FleetformTruth(),
+    }
+
+
+@dataclass
+class VirtualNaos:
+    """The running endpoints of a served world: ``urls[k]`` is robot k's. ``close()`` stops them."""
+
+    world: World
+    urls: list[str]
+    _sessions: list[Any] = field(default_factory=list, repr=False)
+
+    def close(self) -> None:
+        for session in self._sessions:
+            try:
+                session.close()
+            except Exception:  # noqa: BLE001 - closing what may already be gone
+                pass
+        self._sessions = []
+
+    def __enter__(self) -> VirtualNaos:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def serve_world(world: World, *, host: str = "127.0.0.1", base_port: int = 9559) -> VirtualNaos:
+    """Serve every NAO of ``world`` as its own NAOqi endpoint; robot k on ``base_port + k``
+    (``base_port`` 0: each on a free port). Returns the endpoints; close them when done.
+
+    Raises InputError for a port already in use or a host that cannot be listened on.
+    """
+    from fleetform.naoqi._robot import _quiet_qi
+
+    qi = _quiet_qi()
+    if not 0 <= base_port <= 65535 - len(world.robots):
+        raise InputError(f"--base-port {base_port}: the ports must fit in 1-65535")
+    lock = threading.Lock()
+    served = VirtualNaos(world, [])
+    try:
+        for k, robot in enumerate(world.robots):
+            session = qi.Session()
+            port = 0 if base_port == 0 else base_port + k
+            try:
+                session.listenStandalone(f"tcp://{host}:{port}")
+            except RuntimeError as exc:
+                raise InputError(f"cannot listen on {host}:{port} for robot {k}: {exc}") from None
+            served._sessions.append(session)
+            for service, obj in _services(robot, world, lock, f"nao-{k}").items():
+                session.registerService(service, obj)
+            url = next((u for u in session.endpoints() if u.startswith("tcp://")), None)
+            if url is None:  # pragma: no cover - listenStandalone on tcp gives a tcp endpoint
+                raise InputError(f"robot {k}: no tcp endpoint")
+            served.urls.append(url)
+    except BaseException:
+        served.close()
+        raise
+    log.info("virtual NAOs at %s", ", ".join(served.urls))
+    return served

@@ -1,0 +1,158 @@
+"""The mission through virtual NAOs over NAOqi, and a server that dies in the middle of it."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
+from fleetform.mission import run_mission
+from fleetform.naoqi import NaoqiRobot
+from fleetform.sim import World
+from fleetform.sim._serve import serve_world
+
+pytestmark = [pytest.mark.naoqi, pytest.mark.sim]
+
+
+def test_three_naos_over_naoqi_build_the_pyramid_like_in_process():
+    scene = mission_scene(3, seed=0)
+    reference, _ = simulate_nao_mission(scene=scene, seed=0)
+    with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
+        robots = [NaoqiRobot(u, name=str(k)) for k, u in enumerate(served.urls)]
+        try:
+            assert all(r.is_virtual() for r in robots)
+            result = run_mission(
+                robots,
+                truth=lambda: np.array([r.true_pose() for r in robots]),
+                clock=lambda k: robots[k].sim_clock(),
+            )
+        finally:
+            for r in robots:
+                r.close()
+    assert reference.success and result.success, result.failure
+    assert [p.name for p in result.phases] == [p.name for p in reference.phases]
+    assert result.max_error_m <= 0.1 and not result.contacts
+    assert result.plan.leader == reference.plan.leader
+
+
+def _free_port_block(n: int) -> int:
+    """A base port with n free ports after it (checked now; the server binds them next)."""
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + n >= 65535:
+            continue
+        ok = True
+        for k in range(n):
+            with socket.socket() as t:
+                try:
+                    t.bind(("127.0.0.1", base + k))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no block of free ports")
+
+
+def _start_server(tmp_path, robots: int, seed: int):
+    base = _free_port_block(robots)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleetform.cli",
+            "sim",
+            "serve",
+            "--robots",
+            str(robots),
+            "--seed",
+            str(seed),
+            "--base-port",
+            str(base),
+            "--seconds",
+            "120",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    urls = []
+    deadline = time.monotonic() + 60
+    while len(urls) < robots and time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
+        if m:
+            urls.append(m.group(2))
+    return proc, urls
+
+
+def test_the_cli_mission_through_a_served_world_and_a_killed_server(tmp_path):
+    proc, urls = _start_server(tmp_path, 3, 0)
+    mission = None
+    try:
+        assert len(urls) == 3, "the server did not come up"
+        out = tmp_path / "m"
+        mission = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "fleetform.cli",
+                "mission",
+                "--naoqi",
+                ",".join(urls),
+                "--out",
+                str(out),
+                "--no-gif",
+                "--json",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        time.sleep(4.0)  # the robots are searching
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        stdout, stderr = mission.communicate(timeout=60)
+        assert mission.returncode == 1, stderr
+        record = json.loads((out / "mission.json").read_text())
+        assert not record["success"]
+        # the lost robot is named, with the call that failed
+        assert re.search(r"robot \d+ \(tcp://127\.0\.0\.1:\d+\): AL\w+\.\w+", record["failure"])
+    finally:
+        for p in (proc, mission):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+        proc.stdout.close()
+
+
+def test_nao_check_passes_on_a_virtual_nao_and_fails_on_a_dead_one(tmp_path, capsys):
+    from fleetform.cli import main
+
+    with World.from_scene(mission_scene(2, seed=3)) as world, serve_world(world, base_port=0) as s:
+        with pytest.raises(SystemExit) as exc:
+            main(["nao", "check", s.urls[0], "-o", str(tmp_path / "c.png")])
+        text = capsys.readouterr().out
+        assert exc.value.code is None or exc.value.code == 0, text
+        assert "nao-0" in text and "all checks passed" in text
+        assert (tmp_path / "c.png").stat().st_size > 1000
+        dead = s.urls[1]
+    with pytest.raises(SystemExit) as exc:
+        main(["nao", "check", dead, "-o", str(tmp_path / "d.png"), "--timeout", "1"])
+    assert exc.value.code == 1
+    assert "connect: FAILED" in capsys.readouterr().out
+    assert not (tmp_path / "d.png").exists()

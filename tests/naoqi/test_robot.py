@@ -1,0 +1,140 @@
+"""NaoqiRobot against virtual NAOs: every protocol member, and every fault named."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from fleetform.errors import InputError
+from fleetform.naoqi import NaoqiError, NaoqiRobot, normalize_url
+from fleetform.robot import Robot
+
+pytestmark = [pytest.mark.naoqi, pytest.mark.sim]
+
+
+def test_it_is_a_robot_and_sees_what_the_simulated_robot_sees(virtual):
+    world, served = virtual
+    with NaoqiRobot(served.urls[0]) as nao:
+        assert isinstance(nao, Robot)
+        assert (nao.camera.width, nao.camera.height) == (320, 240)
+        nao.set_head_yaw(0.0)
+        img = nao.capture()
+        assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+        np.testing.assert_array_equal(img, world.render(0))  # kBGR, byte for byte
+
+
+def test_head_turn_walk_and_inertial_unit(virtual):
+    world, served = virtual
+    with NaoqiRobot(served.urls[1]) as nao:
+        nao.set_head_yaw(35.0)
+        assert nao.head_yaw == pytest.approx(35.0, abs=0.01)
+        assert world.robots[1].head_yaw == pytest.approx(35.0, abs=0.01)
+        nao.set_head_yaw(500.0)  # clamped, as the protocol says
+        assert nao.head_yaw == pytest.approx(119.5, abs=0.01)
+        with pytest.raises(InputError):
+            nao.set_head_yaw(500.0, strict=True)
+        nao.set_head_yaw(0.0)
+        before = world.true_pose(1)
+        imu0 = nao.imu_yaw()
+        nao.rotate(20.0)
+        turned = (world.true_pose(1)[2] - before[2] + 180) % 360 - 180
+        assert turned == pytest.approx(20.0, abs=6.0)  # NAO's turning errors
+        assert (nao.imu_yaw() - imu0) == pytest.approx(turned, abs=0.5)
+        x0, y0, _ = world.true_pose(1)
+        result = nao.walk(0.2)
+        assert result.commanded_m == 0.2 and not result.blocked
+        assert np.hypot(world.true_pose(1)[0] - x0, world.true_pose(1)[1] - y0) > 0.15
+        nao.stop()
+        nao.rotate(-20.0)
+        nao.walk(-0.2)
+
+
+def test_a_walk_stopped_at_contact_says_how_far_it_went(virtual):
+    world, served = virtual
+    poses = world.true_poses()
+    # robot 2 faces robot 0: turn it towards it and walk further than the gap
+    d = poses[0, :2] - poses[2, :2]
+    with NaoqiRobot(served.urls[2]) as nao:
+        face = np.degrees(np.arctan2(-d[0], d[1])) - np.degrees(poses[2, 2])
+        nao.rotate(float((face + 180) % 360 - 180))
+        gap = float(np.hypot(*d))
+        result = nao.walk(gap + 0.5)
+        assert result.blocked and 0.0 <= result.walked_m < gap
+
+
+def test_bad_urls_and_refused_connections_are_named():
+    with pytest.raises(InputError):
+        normalize_url("http://robot/")
+    assert normalize_url("nao.local") == "tcp://nao.local:9559"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(NaoqiError) as caught:
+        NaoqiRobot(f"tcp://127.0.0.1:{port}", name="lost", timeout_s=2.0)
+    assert "robot lost: connect" in str(caught.value)
+
+
+def _bare_session(**services):
+    from fleetform.naoqi._robot import _quiet_qi
+
+    qi = _quiet_qi()
+    session = qi.Session()
+    session.listenStandalone("tcp://127.0.0.1:0")
+    for name, obj in services.items():
+        session.registerService(name, obj)
+    return session
+
+
+def test_a_missing_service_is_named():
+    class Motion:
+        def wakeUp(self):
+            return None
+
+    session = _bare_session(ALMotion=Motion())
+    try:
+        with pytest.raises(NaoqiError, match="service ALVideoDevice"):
+            NaoqiRobot(session.endpoints()[0], name="half", timeout_s=2.0, stand=False)
+    finally:
+        session.close()
+
+
+def test_a_call_that_does_not_return_in_time_is_named(virtual):
+    world, served = virtual
+    release = threading.Event()
+
+    class Stuck:
+        def getAngles(self, names, use_sensors):
+            release.wait(5.0)
+            return [0.0]
+
+    # a session that answers everything but ALMotion.getAngles
+    from fleetform.sim._serve import _services
+
+    lock = threading.Lock()
+    services = _services(world.robots[0], world, lock, "slow")
+    services["ALMotion"] = Stuck()
+    session = _bare_session(**services)
+    try:
+        nao = NaoqiRobot(session.endpoints()[0], name="slow", timeout_s=0.5, stand=False)
+        t0 = time.monotonic()
+        with pytest.raises(NaoqiError, match=r"robot slow: ALMotion.getAngles: no answer within"):
+            _ = nao.head_yaw
+        assert time.monotonic() - t0 < 4.0
+        release.set()
+        nao.close()
+    finally:
+        release.set()
+        session.close()
+
+
+def test_a_closed_robot_refuses_calls(virtual):
+    _world, served = virtual
+    nao = NaoqiRobot(served.urls[0])
+    nao.close()
+    nao.close()  # idempotent
+    with pytest.raises(NaoqiError, match="closed"):
+        nao.capture()
