@@ -50,7 +50,9 @@ class RobotFailed(FleetformError):
     was lost): names the robot."""
 
     def __init__(self, robot: int, what: str) -> None:
-        super().__init__(f"robot {robot}: {what}")
+        # A backend's own error may name the robot already ("robot 2 (tcp://...): ...").
+        named = what.startswith(f"robot {robot} ") or what.startswith(f"robot {robot}:")
+        super().__init__(what if named else f"robot {robot}: {what}")
         self.robot = robot
         self.what = what
 

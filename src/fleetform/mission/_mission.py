@@ -894,7 +894,7 @@ def run_mission(
             failure, robot, what = str(exc), exc.robot, exc.what
         else:
             robot = exc.robot if isinstance(exc, RobotFailed) else None
-            what = exc.what if isinstance(exc, RobotFailed) else str(exc)
+            what = str(exc)
             phase = m._phase.name if m._phase else "mission"
             failure = f"{phase}: {exc}"
         if m._phase is not None:
