@@ -36,7 +36,7 @@ def overhead(frames: int, steps: int) -> None:
 
     scene = mission_scene(3, seed=1)
     with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
-        nao = NaoqiRobot(served.urls[0])
+        nao = NaoqiRobot(served.urls[0], settle_s=0.0)
         sim = world.robots[0]
         rows = []
         for name, robot in (("in-process SimRobot", sim), ("NaoqiRobot over qi", nao)):
@@ -76,7 +76,7 @@ def missions(seeds: int) -> None:
         ref, _ = simulate_nao_mission(scene=scene, seed=seed)
         t1 = time.perf_counter()
         with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
-            robots = [NaoqiRobot(u, name=str(k)) for k, u in enumerate(served.urls)]
+            robots = [NaoqiRobot(u, name=str(k), settle_s=0.0) for k, u in enumerate(served.urls)]
             try:
                 res = run_mission(
                     robots,
@@ -177,7 +177,7 @@ def kills(trials: int, seed0: int) -> None:
                 m = re.match(r"robot \d+: (tcp://\S+)", line.strip())
                 if m:
                     urls.append(m.group(1))
-            robots = [NaoqiRobot(u, name=f"{k} ({u})") for k, u in enumerate(urls)]
+            robots = [NaoqiRobot(u, name=f"{k} ({u})", settle_s=0.0) for k, u in enumerate(urls)]
             delay = float(rng.uniform(0.3, 4.0))  # a 3-NAO mission takes about 5 s here
             killed_at: list[float] = []
 

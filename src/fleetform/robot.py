@@ -28,6 +28,7 @@ __all__ = [
     "Robot",
     "WalkResult",
     "camera_spec",
+    "check_head_yaw",
 ]
 
 #: NAO's HeadYaw range is [-119.5, 119.5] degrees (Aldebaran documentation; Section 5.2.2).
@@ -86,6 +87,31 @@ def camera_spec(resolution: str = "320x240") -> CameraSpec:
         raise InputError(f"unknown camera resolution {resolution!r}; use one of {known}")
     width, height = RESOLUTIONS[resolution]
     return CameraSpec(width=width, height=height)
+
+
+def check_head_yaw(deg: float, *, strict: bool) -> float:
+    """``deg`` as a HeadYaw in degrees: a finite number, clamped to +-119.5 (or, ``strict``,
+    refused outside it).
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        Not a finite number, or outside the range with ``strict``.
+    """
+    try:
+        yaw = float(deg)
+    except (TypeError, ValueError):
+        raise InputError(f"head yaw {deg!r} is not a number of degrees") from None
+    if not math.isfinite(yaw):
+        raise InputError(f"head yaw {deg!r} is not a finite number of degrees")
+    if abs(yaw) > HEAD_YAW_LIMIT_DEG:
+        if strict:
+            raise InputError(
+                f"head yaw {yaw:g} deg is outside NAO's range "
+                f"[-{HEAD_YAW_LIMIT_DEG}, {HEAD_YAW_LIMIT_DEG}]"
+            )
+        yaw = math.copysign(HEAD_YAW_LIMIT_DEG, yaw)
+    return yaw
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import re
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -27,7 +29,7 @@ def test_three_naos_over_naoqi_build_the_pyramid_like_in_process():
     scene = mission_scene(3, seed=0)
     reference, _ = simulate_nao_mission(scene=scene, seed=0)
     with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
-        robots = [NaoqiRobot(u, name=str(k)) for k, u in enumerate(served.urls)]
+        robots = [NaoqiRobot(u, name=str(k), settle_s=0.0) for k, u in enumerate(served.urls)]
         try:
             assert all(r.is_virtual() for r in robots)
             result = run_mission(
@@ -65,8 +67,35 @@ def _free_port_block(n: int) -> int:
     raise RuntimeError("no block of free ports")
 
 
-def _start_server(tmp_path, robots: int, seed: int):
-    base = _free_port_block(robots)
+def _read_urls(proc: subprocess.Popen, robots: int, seconds: float = 60.0) -> list[str]:
+    """The server's "robot k: URL" lines, waiting at most ``seconds`` in all (a reader thread,
+    so that a server that hangs before printing cannot hang the test)."""
+    lines: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.put(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    urls: list[str] = []
+    deadline = time.monotonic() + seconds
+    while len(urls) < robots:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            line = lines.get(timeout=left)
+        except queue.Empty:
+            break
+        m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
+        if m:
+            urls.append(m.group(2))
+    return urls
+
+
+def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path):
+    """The server exits abruptly (as if killed) on the fleet's 60th moveTo: a turn or a walk."""
+    base = _free_port_block(3)
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -75,35 +104,24 @@ def _start_server(tmp_path, robots: int, seed: int):
             "sim",
             "serve",
             "--robots",
-            str(robots),
+            "3",
             "--seed",
-            str(seed),
+            "0",
             "--base-port",
             str(base),
             "--seconds",
             "120",
+            "--die-after-moves",
+            "60",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
-    urls = []
-    deadline = time.monotonic() + 60
-    while len(urls) < robots and time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
-        if m:
-            urls.append(m.group(2))
-    return proc, urls
-
-
-def test_the_cli_mission_through_a_served_world_and_a_killed_server(tmp_path):
-    proc, urls = _start_server(tmp_path, 3, 0)
     mission = None
     try:
+        urls = _read_urls(proc, 3)
         assert len(urls) == 3, "the server did not come up"
         out = tmp_path / "m"
         mission = subprocess.Popen(
@@ -123,10 +141,8 @@ def test_the_cli_mission_through_a_served_world_and_a_killed_server(tmp_path):
             stderr=subprocess.PIPE,
             text=True,
         )
-        time.sleep(4.0)  # the robots are searching
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-        stdout, stderr = mission.communicate(timeout=60)
+        _stdout, stderr = mission.communicate(timeout=120)
+        assert proc.wait(timeout=30) == 3  # it died on the 60th moveTo
         assert mission.returncode == 1, stderr
         record = json.loads((out / "mission.json").read_text())
         assert not record["success"]
@@ -138,6 +154,64 @@ def test_the_cli_mission_through_a_served_world_and_a_killed_server(tmp_path):
                 p.kill()
                 p.wait(timeout=10)
         proc.stdout.close()
+
+
+def test_sigterm_tells_every_robot_to_stop(tmp_path):
+    scene = mission_scene(3, seed=2)
+    with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
+        mission = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "fleetform.cli",
+                "mission",
+                "--naoqi",
+                ",".join(served.urls),
+                "--out",
+                str(tmp_path / "m"),
+                "--no-gif",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            deadline = time.monotonic() + 60
+            while served.counts["moveTo"] < 20 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert served.counts["stopMove"] == 0
+            mission.send_signal(signal.SIGTERM)
+            assert mission.wait(timeout=30) == 128 + signal.SIGTERM
+            assert served.counts["stopMove"] >= 3  # every robot, on the way out
+            assert not (tmp_path / "m").exists()  # nothing written half
+        finally:
+            if mission.poll() is None:
+                mission.kill()
+                mission.wait(timeout=10)
+
+
+def test_a_mission_without_ground_truth_succeeds_on_its_own_word(tmp_path, capsys):
+    from fleetform.cli import main
+
+    scene = mission_scene(3, seed=0)
+    with World.from_scene(scene) as world, serve_world(world, base_port=0, truth=False) as s:
+        with pytest.raises(SystemExit) as exc:
+            main(
+                [
+                    "mission",
+                    "--naoqi",
+                    ",".join(s.urls),
+                    "--out",
+                    str(tmp_path / "m"),
+                    "--no-gif",
+                    "--settle",
+                    "0",
+                ]
+            )
+    err = capsys.readouterr().err
+    assert exc.value.code in (None, 0), err
+    assert "no ground truth" in err
+    record = json.loads((tmp_path / "m" / "mission.json").read_text())
+    assert record["success"] and record["truth"] is None and record["errors"] == []
 
 
 def test_nao_check_passes_on_a_virtual_nao_and_fails_on_a_dead_one(tmp_path, capsys):

@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.naoqi, pytest.mark.sim]
 
 def test_it_is_a_robot_and_sees_what_the_simulated_robot_sees(virtual):
     world, served = virtual
-    with NaoqiRobot(served.urls[0]) as nao:
+    with NaoqiRobot(served.urls[0], settle_s=0.0) as nao:
         assert isinstance(nao, Robot)
         assert (nao.camera.width, nao.camera.height) == (320, 240)
         nao.set_head_yaw(0.0)
@@ -29,7 +29,7 @@ def test_it_is_a_robot_and_sees_what_the_simulated_robot_sees(virtual):
 
 def test_head_turn_walk_and_inertial_unit(virtual):
     world, served = virtual
-    with NaoqiRobot(served.urls[1]) as nao:
+    with NaoqiRobot(served.urls[1], settle_s=0.0) as nao:
         nao.set_head_yaw(35.0)
         assert nao.head_yaw == pytest.approx(35.0, abs=0.01)
         assert world.robots[1].head_yaw == pytest.approx(35.0, abs=0.01)
@@ -58,7 +58,7 @@ def test_a_walk_stopped_at_contact_says_how_far_it_went(virtual):
     poses = world.true_poses()
     # robot 2 faces robot 0: turn it towards it and walk further than the gap
     d = poses[0, :2] - poses[2, :2]
-    with NaoqiRobot(served.urls[2]) as nao:
+    with NaoqiRobot(served.urls[2], settle_s=0.0) as nao:
         face = np.degrees(np.arctan2(-d[0], d[1])) - np.degrees(poses[2, 2])
         nao.rotate(float((face + 180) % 360 - 180))
         gap = float(np.hypot(*d))
@@ -138,3 +138,49 @@ def test_a_closed_robot_refuses_calls(virtual):
     nao.close()  # idempotent
     with pytest.raises(NaoqiError, match="closed"):
         nao.capture()
+
+
+def test_a_walk_that_falls_short_without_saying_so_is_caught_by_the_odometry(virtual):
+    """NAOqi 2.1's moveTo returns nothing: a walk stopped half way is seen in the odometry."""
+    world, _served = virtual
+    from fleetform.sim._serve import _services
+
+    lock = threading.Lock()
+    services = _services(world.robots[0], world, lock, "old")
+    motion = services["ALMotion"]
+
+    class OldMotion:
+        def wakeUp(self):
+            return None
+
+        def moveInit(self):
+            return None
+
+        def stopMove(self):
+            return None
+
+        def getAngles(self, names, use_sensors):
+            return motion.getAngles(names, use_sensors)
+
+        def setAngles(self, names, angles, speed):
+            return motion.setAngles(names, angles, speed)
+
+        def getRobotPosition(self, use_sensors):
+            return motion.getRobotPosition(use_sensors)
+
+        def moveTo(self, x, y, theta):
+            motion.moveTo(x / 2.0, y, theta)  # stops half way, says nothing
+            return None
+
+    services["ALMotion"] = OldMotion()
+    session = _bare_session(**services)
+    nao = None
+    try:
+        nao = NaoqiRobot(session.endpoints()[0], name="old", stand=False, settle_s=0.0)
+        result = nao.walk(0.4)
+        assert result.blocked and result.walked_m == pytest.approx(0.2, abs=0.02)
+        assert not nao.walk(0.04).blocked  # within the tolerance: not a stop
+    finally:
+        if nao is not None:
+            nao.close()
+        session.close()

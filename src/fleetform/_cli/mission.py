@@ -8,8 +8,10 @@ detections drawn).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -114,6 +116,7 @@ def run_and_write(
     frames: bool,
     title: str,
     naoqi: str | None = None,
+    settle: float | None = None,
 ) -> None:
     """Run one mission (simulated NAOs, or NAOs over NAOqi), write its outputs, print a summary;
     exit 1 if it failed."""
@@ -140,7 +143,7 @@ def run_and_write(
             f"{params.schedule}, {loop} loop",
         )
         try:
-            result = _naoqi_mission(urls, prof, params, display)
+            result = _naoqi_mission(urls, prof, params, display, settle)
         finally:
             display.close()
     else:
@@ -186,37 +189,73 @@ def _urls(text: str) -> list[str]:
     return urls
 
 
-def _naoqi_mission(urls: list[str], prof: Any, params: Any, display: Any) -> MissionResult:
+def _naoqi_mission(
+    urls: list[str], prof: Any, params: Any, display: Any, settle: float | None = None
+) -> MissionResult:
     """Connect every NAO (robot k is the k-th URL), run the mission, release them all. A virtual
     NAO's ground truth (``FleetformTruth``, which a real NAO has not) is used for the errors."""
-    import numpy as np
 
-    from fleetform.mission import run_mission
     from fleetform.naoqi import NaoqiRobot
 
     robots: list[NaoqiRobot] = []
     try:
-        for k, url in enumerate(urls):
-            robots.append(NaoqiRobot(url, name=f"{k} ({url})"))
-        virtual = all(r.is_virtual() for r in robots)
-
-        def truth() -> Any:
-            return np.array([r.true_pose() for r in robots])
-
-        def clock(k: int) -> float:
-            return robots[k].sim_clock()
-
-        return run_mission(
-            robots,
-            profile=prof,
-            params=params,
-            truth=truth if virtual else None,
-            clock=clock if virtual else None,
-            progress=display,
-        )
+        with stop_on_signals():
+            for k, url in enumerate(urls):
+                robots.append(NaoqiRobot(url, name=f"{k} ({url})"))
+            virtual = all(r.is_virtual() for r in robots)
+            for r in robots:
+                if settle is not None:
+                    r.settle_s = settle
+                elif virtual:
+                    r.settle_s = 0.0  # a virtual camera renders on demand: no stale frames
+            return _run(robots, prof, params, display, virtual)
     finally:
         for r in robots:
             r.close()
+
+
+def _run(robots: list[Any], prof: Any, params: Any, display: Any, virtual: bool) -> MissionResult:
+    """The mission on connected NAOs; a virtual NAO's ground truth gives the errors."""
+    import numpy as np
+
+    from fleetform.mission import run_mission
+
+    def truth() -> Any:
+        return np.array([r.true_pose() for r in robots])
+
+    def clock(k: int) -> float:
+        return float(robots[k].sim_clock())
+
+    return run_mission(
+        robots,
+        profile=prof,
+        params=params,
+        truth=truth if virtual else None,
+        clock=clock if virtual else None,
+        progress=display,
+    )
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """SIGTERM and SIGHUP end the process as Ctrl-C does (SystemExit), so that every robot is told
+    to stop on the way out; the handlers before are put back after."""
+    import signal
+
+    def leave(signum: int, _frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            old[sig] = signal.signal(sig, leave)
+        except ValueError:  # not the main thread: leave the handlers alone
+            pass
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _write_outputs(
@@ -265,7 +304,13 @@ def _summary(record: dict[str, Any], out: Path) -> dict[str, Any]:
 
 def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
     lines = []
-    if record["success"]:
+    measured = record["max_error_m"] is not None
+    if record["success"] and not measured:
+        lines.append(
+            "[bold green]pyramid built[/]: every phase done, no walk stopped (no ground truth: "
+            "the errors are not measured)"
+        )
+    elif record["success"]:
         lines.append(
             f"[bold green]pyramid built[/]: {len(record['errors'])} followers, error max "
             f"{record['max_error_m'] * 100:.1f} cm, median {record['median_error_m'] * 100:.1f} cm "
@@ -279,8 +324,9 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
             f"(tolerance {record['tolerance_m'] * 100:.0f} cm)"
         )
         lines.append(f"[bold red]mission failed[/]: {why}")
+    clock = "simulated" if record["truth"] is not None else "of the robots' time"
     lines.append(
-        f"{record['sim_seconds']:.0f} s simulated in {record['wall_seconds']:.1f} s; "
+        f"{record['sim_seconds']:.0f} s {clock} in {record['wall_seconds']:.1f} s; "
         f"{record['bus']['messages']} messages, {record['bus']['bytes']} bytes over the bus"
     )
     files = ["mission.json", "mission.png"] + (
@@ -310,6 +356,15 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
         gif: GifOpt = True,
         frames: FramesOpt = True,
+        settle: Annotated[
+            float | None,
+            typer.Option(
+                "--settle",
+                min=0.0,
+                help="--naoqi: seconds a picture waits after a motion (a real camera streams; "
+                "default 1 / fps + 0.1 s, 0 for virtual NAOs).",
+            ),
+        ] = None,
     ) -> None:
         """Run the whole mission: search, exchange, localize, plan, walk, turn, correct.
 
@@ -320,6 +375,7 @@ def register(app: typer.Typer) -> None:
         """
         run_and_write(
             naoqi=naoqi,
+            settle=settle,
             robots=robots,
             scene_path=scene,
             seed=seed,

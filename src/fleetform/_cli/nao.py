@@ -25,13 +25,16 @@ def check_cmd(
         float, typer.Option("--timeout", min=0.1, help="Seconds every call may take.")
     ] = 5.0,
 ) -> None:
-    """Connect, print the robot's name, NAOqi version and battery, take a picture and save it,
-    turn the head by +-10 degrees and back; say what failed. Exit 0 when all worked."""
+    """Connect, print the robot's name, NAOqi version and battery, read its inertial yaw, take a
+    picture and save it, turn the head by +-10 degrees and back; say what failed. Exit 0 when all
+    worked (name, version and battery count only where the robot offers them)."""
     import cv2
 
     from fleetform._io import check_writable, write_bytes_atomic
     from fleetform.errors import FleetformError
     from fleetform.naoqi import NaoqiRobot, normalize_url
+    from fleetform.naoqi._robot import IMU_YAW_KEY
+    from fleetform.robot import check_head_yaw
 
     target = normalize_url(url)
     check_writable(out)
@@ -44,7 +47,9 @@ def check_cmd(
             failed.append(step)
 
     try:
-        robot = NaoqiRobot(target, timeout_s=timeout, stand=False)
+        robot = NaoqiRobot(
+            target, timeout_s=timeout, stand=False, services=("ALMotion", "ALVideoDevice")
+        )
     except FleetformError as exc:
         line("connect", False, str(exc))
         raise typer.Exit(1) from None
@@ -59,7 +64,15 @@ def check_cmd(
                 value: Any = robot._call(service, method)
                 line(step, True, f"{value}{' %' if step == 'battery' else ''}")
             except FleetformError as exc:
-                line(step, False, f"{exc} (this NAOqi may not offer {service})")
+                if "Cannot find service" in str(exc):
+                    typer.echo(f"{step:>10}: -      this NAOqi offers no {service}")
+                else:
+                    line(step, False, str(exc))
+        try:
+            yaw = robot._call("ALMemory", "getData", IMU_YAW_KEY)
+            line("inertial", True, f"yaw {float(yaw):+.3f} rad ({IMU_YAW_KEY})")
+        except (FleetformError, TypeError, ValueError) as exc:
+            line("inertial", False, f"{exc} (the mission needs the inertial yaw)")
         try:
             img = robot.capture()
             ok, png = cv2.imencode(".png", img)
@@ -72,11 +85,17 @@ def check_cmd(
         try:
             robot._call("ALMotion", "setStiffnesses", "Head", 1.0)
             start = robot.head_yaw
-            for target_yaw in (start + 10.0, start - 10.0, start):
+            up, down = (check_head_yaw(start + d, strict=False) for d in (10.0, -10.0))
+            for target_yaw in (up, down, start):
                 robot.set_head_yaw(target_yaw)
-            line("head", True, f"turned to {start + 10:+.0f}, {start - 10:+.0f} and back")
+            line("head", True, f"turned to {up:+.0f}, {down:+.0f} and back to {start:+.0f} deg")
         except FleetformError as exc:
             line("head", False, str(exc))
+        finally:
+            try:
+                robot._call("ALMotion", "setStiffnesses", "Head", 0.0)
+            except FleetformError:
+                pass
     finally:
         robot.close()
     if failed:

@@ -176,6 +176,14 @@ def serve_cmd(
         typer.Option("--seconds", min=0.0, help="Stop by itself after this long (default: never)."),
     ] = None,
     save_scene: SaveSceneOpt = None,
+    die_after_moves: Annotated[
+        int | None,
+        typer.Option(
+            "--die-after-moves",
+            min=1,
+            help="For tests: exit abruptly, as if killed, on the fleet's K-th moveTo.",
+        ),
+    ] = None,
 ) -> None:
     """Serve every simulated NAO as its own NAOqi endpoint (virtual NAOs), until Ctrl-C.
 
@@ -199,7 +207,9 @@ def serve_cmd(
     try:
         with (
             World.from_scene(sc) as world,
-            serve_world(world, host=host, base_port=base_port) as srv,
+            serve_world(
+                world, host=host, base_port=base_port, die_after_moves=die_after_moves
+            ) as srv,
         ):
             _save_scene(sc, save_scene)
             for k, url in enumerate(srv.urls):

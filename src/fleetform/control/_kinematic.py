@@ -120,7 +120,7 @@ class Heading:
         from fleetform.vision import VisualCompass
 
         robot = self.robot
-        if abs(robot.head_yaw) > 1e-6:
+        if abs(robot.head_yaw) > 0.5:  # a real joint sensor is never exactly 0
             robot.set_head_yaw(0.0)
             self._compass = None
         if self._compass is None:

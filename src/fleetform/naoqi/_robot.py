@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.errors import FleetformError, InputError
-from fleetform.robot import HEAD_YAW_LIMIT_DEG, CameraSpec, WalkResult, camera_spec
+from fleetform.robot import CameraSpec, WalkResult, camera_spec, check_head_yaw
 
 __all__ = ["DEFAULT_PORT", "NaoqiError", "NaoqiRobot", "normalize_url", "stop_all"]
 
@@ -74,11 +74,18 @@ def normalize_url(url: str) -> str:
     if "://" not in text:
         text = f"tcp://{text}"
     scheme, rest = text.split("://", 1)
-    if scheme not in ("tcp", "tcps") or not rest or "/" in rest:
+    if scheme != "tcp" or not rest or "/" in rest:
         raise InputError(f"robot URL {url!r}: expected tcp://HOST[:PORT] or a host name")
-    host, sep, port = rest.rpartition(":")
-    if not sep:
-        host, port = rest, str(DEFAULT_PORT)
+    if rest.startswith("["):  # [IPv6]:PORT
+        host, _, tail = rest[1:].partition("]")
+        port = tail[1:] if tail.startswith(":") else (str(DEFAULT_PORT) if not tail else "x")
+        host = f"[{host}]"
+    elif rest.count(":") > 1:  # a bare IPv6 address
+        host, port = f"[{rest}]", str(DEFAULT_PORT)
+    else:
+        host, sep, port = rest.rpartition(":")
+        if not sep:
+            host, port = rest, str(DEFAULT_PORT)
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise InputError(f"robot URL {url!r}: expected tcp://HOST[:PORT] with a port in 1-65535")
     return f"{scheme}://{host}:{int(port)}"
@@ -130,6 +137,8 @@ class NaoqiRobot:
         head_speed: float = 0.3,
         stand: bool = True,
         fps: int = 5,
+        settle_s: float | None = None,
+        services: tuple[str, ...] = ("ALMotion", "ALVideoDevice", "ALMemory", "ALRobotPosture"),
     ) -> None:
         self.url = normalize_url(url)
         self.name = name or self.url
@@ -139,20 +148,32 @@ class NaoqiRobot:
         self.timeout_s = float(timeout_s)
         self.walk_timeout_s = float(walk_timeout_s)
         self.head_speed = float(head_speed)
+        # A real camera streams at ``fps``: the frame served just after a motion may be older than
+        # the motion's end. Pictures wait this long after a motion (0 for a virtual NAO, whose
+        # camera renders on demand).
+        self.settle_s = 1.0 / max(int(fps), 1) + 0.1 if settle_s is None else float(settle_s)
+        self._moved_at = 0.0
         self._closed = False
         self._handle: str | None = None
         self._services: dict[str, Any] = {}
         qi = _quiet_qi()
+        self._qi = qi
         self._session = qi.Session()
-        self._wait(self._session.connect(self.url, _async=True), "connect", self.timeout_s)
         try:
-            for service in ("ALMotion", "ALVideoDevice", "ALMemory", "ALRobotPosture"):
+            self._wait(self._session.connect(self.url, _async=True), "connect", self.timeout_s)
+            for service in services:
                 self._services[service] = self._wait(
                     self._session.service(service, _async=True), f"service {service}"
                 )
             if stand:
                 self._call("ALMotion", "wakeUp", timeout_s=30.0)
-                self._call("ALRobotPosture", "goToPosture", "StandInit", 0.5, timeout_s=30.0)
+                stood = self._call(
+                    "ALRobotPosture", "goToPosture", "StandInit", 0.5, timeout_s=30.0
+                )
+                if stood is False:
+                    raise NaoqiError(
+                        self.name, "ALRobotPosture.goToPosture", "StandInit not reached"
+                    )
                 self._call("ALMotion", "moveInit", timeout_s=30.0)
             self._handle = self._call(
                 "ALVideoDevice",
@@ -171,14 +192,25 @@ class NaoqiRobot:
 
     # -- calls ----------------------------------------------------------------------------------
     def _wait(self, future: Any, call: str, timeout_s: float | None = None) -> Any:
+        """The future's value within the timeout, waited for in 0.1 s slices so that Ctrl-C
+        (and a signal turned into SystemExit) interrupts it; a call given up is cancelled."""
         timeout = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
+        running = self._qi.FutureState.Running
         try:
-            return future.value(int(timeout * 1000))
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    _cancel(future)
+                    raise NaoqiError(self.name, call, f"no answer within {timeout:g} s")
+                if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
+                    break
+            return future.value()
         except RuntimeError as exc:
-            why = str(exc).strip() or "failed"
-            if "timeout" in why.lower():
-                why = f"no answer within {timeout:g} s"
-            raise NaoqiError(self.name, call, why) from None
+            raise NaoqiError(self.name, call, str(exc).strip() or "failed") from None
+        except BaseException:
+            _cancel(future)
+            raise
 
     def _call(self, service: str, method: str, *args: Any, timeout_s: float | None = None) -> Any:
         """``service.method(*args)`` with the timeout; NaoqiError on any failure."""
@@ -207,26 +239,22 @@ class NaoqiRobot:
 
     def capture(self) -> NDArray[np.uint8]:
         """One picture from the top camera: (H, W, 3) uint8 BGR (kBGR)."""
-        image = self._call("ALVideoDevice", "getImageRemote", self._handle)
+        wait = self._moved_at + self.settle_s - time.monotonic()
+        if wait > 0.0:
+            time.sleep(wait)
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            image = self._call("ALVideoDevice", "getImageRemote", self._handle)
+            if image is not None or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)  # no frame yet (just after subscribing): ask again
         self._call("ALVideoDevice", "releaseImage", self._handle)
         return _image_from_naoqi(image, self.name, self.camera_spec)
 
     def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
         """Turn the head to ``deg`` (clamped to +-119.5 unless ``strict``) and wait until it is
         there (``setAngles`` does not wait): within 1 degree, or the timeout."""
-        try:
-            yaw = float(deg)
-        except (TypeError, ValueError):
-            raise InputError(f"head yaw {deg!r} is not a number of degrees") from None
-        if not math.isfinite(yaw):
-            raise InputError(f"head yaw {deg!r} is not a finite number of degrees")
-        if abs(yaw) > HEAD_YAW_LIMIT_DEG:
-            if strict:
-                raise InputError(
-                    f"head yaw {yaw:g} deg is outside NAO's range "
-                    f"[-{HEAD_YAW_LIMIT_DEG}, {HEAD_YAW_LIMIT_DEG}]"
-                )
-            yaw = math.copysign(HEAD_YAW_LIMIT_DEG, yaw)
+        yaw = check_head_yaw(deg, strict=strict)
         self._call("ALMotion", "setAngles", "HeadYaw", math.radians(yaw), self.head_speed)
         deadline = time.monotonic() + self.timeout_s
         while abs(self.head_yaw - yaw) > 1.0:
@@ -237,34 +265,49 @@ class NaoqiRobot:
                     f"the head did not reach {yaw:+.1f} deg within {self.timeout_s:g} s",
                 )
             time.sleep(0.02)
+        self._moved_at = time.monotonic()
 
     def rotate(self, deg: float) -> None:
         """Turn in place by ``deg`` (``moveTo(0, 0, theta)``, which returns when done)."""
         if not math.isfinite(deg):
             raise InputError(f"rotate: angle {deg!r} is not a finite number of degrees")
-        self._call("ALMotion", "moveTo", 0.0, 0.0, math.radians(deg), timeout_s=self.walk_timeout_s)
+        try:
+            self._call(
+                "ALMotion", "moveTo", 0.0, 0.0, math.radians(deg), timeout_s=self.walk_timeout_s
+            )
+        finally:
+            self._moved_at = time.monotonic()
 
     def walk(self, m: float) -> WalkResult:
-        """Walk ``m`` metres straight ahead (``moveTo(m, 0, 0)``). A move that NAOqi reports as
-        not done (False) was stopped: the odometry says how far it went."""
+        """Walk ``m`` metres straight ahead (``moveTo(m, 0, 0)``). The odometry
+        (``getRobotPosition(True)``) before and after says how far it went: a move NAOqi
+        reports as not done (False, NAOqi 2.5 and later), or one that fell short by more than
+        ``walk_tolerance`` (NAOqi 2.1's moveTo returns nothing), was stopped."""
         if not math.isfinite(m):
             raise InputError(f"walk: distance {m!r} is not a finite number of metres")
         if m == 0.0:
             return WalkResult(commanded_m=0.0, walked_m=0.0, blocked=False)
-        before = self._call("ALMotion", "getRobotPosition", False)
-        done = self._call(
-            "ALMotion",
-            "moveTo",
-            float(m),
-            0.0,
-            0.0,
-            timeout_s=self.timeout_s + self.walk_timeout_s * abs(m),
-        )
-        if done is None or bool(done):
-            return WalkResult(commanded_m=float(m), walked_m=float(m), blocked=False)
-        after = self._call("ALMotion", "getRobotPosition", False)
+        before = self._call("ALMotion", "getRobotPosition", True)
+        try:
+            done = self._call(
+                "ALMotion",
+                "moveTo",
+                float(m),
+                0.0,
+                0.0,
+                timeout_s=self.timeout_s + self.walk_timeout_s * abs(m),
+            )
+        finally:
+            self._moved_at = time.monotonic()
+        after = self._call("ALMotion", "getRobotPosition", True)
         walked = math.hypot(float(after[0]) - float(before[0]), float(after[1]) - float(before[1]))
-        return WalkResult(commanded_m=float(m), walked_m=math.copysign(walked, m), blocked=True)
+        short = walked < abs(m) - max(0.05, 0.25 * abs(m))
+        blocked = done is False or short
+        return WalkResult(
+            commanded_m=float(m),
+            walked_m=math.copysign(walked if blocked else abs(m), m),
+            blocked=blocked,
+        )
 
     def imu_yaw(self) -> float:
         """The inertial unit's yaw (ALMemory AngleZ), degrees counter-clockwise."""
@@ -333,6 +376,13 @@ class NaoqiRobot:
 
     def __repr__(self) -> str:
         return f"NaoqiRobot({self.url!r}, closed={self._closed})"
+
+
+def _cancel(future: Any) -> None:
+    try:
+        future.cancel()
+    except Exception:  # noqa: BLE001 - a future that cannot be cancelled any more
+        pass
 
 
 def _image_from_naoqi(image: Any, robot: str, spec: CameraSpec) -> NDArray[np.uint8]:

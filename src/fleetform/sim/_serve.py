@@ -51,11 +51,23 @@ def _signature(text: str) -> Any:
     return Sig()
 
 
-def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) -> dict[str, Any]:
-    """The service objects of one virtual NAO."""
+def _services(
+    robot: SimRobot,
+    world: World,
+    lock: threading.Lock,
+    name: str,
+    counts: dict[str, int] | None = None,
+    die_after_moves: int | None = None,
+) -> dict[str, Any]:
+    """The service objects of one virtual NAO. ``counts`` (shared by the fleet) counts the
+    ``moveTo`` and ``stopMove`` calls; with ``die_after_moves`` the process exits abruptly on
+    the fleet's that-many-th ``moveTo``, as a server killed in the middle of a walk (tests)."""
+    import os
+
     import qi
 
     state: dict[str, Any] = {"odo": [0.0, 0.0, 0.0], "handles": set(), "counter": 0}
+    counts = counts if counts is not None else {"moveTo": 0, "stopMove": 0}
 
     def locked(fn: Any) -> Any:
         def call(*args: Any) -> Any:
@@ -78,7 +90,8 @@ def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) ->
             return None
 
         def stopMove(self) -> None:  # noqa: N802
-            return None
+            with lock:
+                counts["stopMove"] += 1
 
         @qi.bind(qi.Void, (qi.Dynamic, qi.Float))
         def setStiffnesses(self, names: Any, stiffness: float) -> None:  # noqa: N802
@@ -86,6 +99,10 @@ def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) ->
 
         @qi.bind(qi.Bool, (qi.Float, qi.Float, qi.Float))
         def moveTo(self, x: float, y: float, theta: float) -> bool:  # noqa: N802
+            with lock:
+                counts["moveTo"] += 1
+                if die_after_moves is not None and counts["moveTo"] >= die_after_moves:
+                    os._exit(3)  # as if killed: no goodbye to anyone
             return bool(locked(_move_to)(x, y, theta))
 
         @qi.bind(qi.Void, (qi.Dynamic, qi.Dynamic, qi.Float))
@@ -214,6 +231,12 @@ def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) ->
             return 100
 
     class FleetformTruth:
+        @qi.bind(qi.Int32)
+        def stops(self) -> int:
+            """How many stopMove calls the fleet's virtual NAOs received."""
+            with lock:
+                return int(counts["stopMove"])
+
         @qi.bind(qi.List(qi.Float))
         def truePose(self) -> list[float]:  # noqa: N802
             with lock:
@@ -225,7 +248,7 @@ def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) ->
             with lock:
                 return float(robot.clock_s)
 
-    return {
+    services = {
         "ALMotion": ALMotion(),
         "ALVideoDevice": ALVideoDevice(),
         "ALMemory": ALMemory(),
@@ -234,6 +257,7 @@ def _services(robot: SimRobot, world: World, lock: threading.Lock, name: str) ->
         "ALBattery": ALBattery(),
         "FleetformTruth": FleetformTruth(),
     }
+    return services
 
 
 @dataclass
@@ -242,7 +266,9 @@ class VirtualNaos:
 
     world: World
     urls: list[str]
+    counts: dict[str, int] = field(default_factory=lambda: {"moveTo": 0, "stopMove": 0})
     _sessions: list[Any] = field(default_factory=list, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def close(self) -> None:
         for session in self._sessions:
@@ -251,6 +277,8 @@ class VirtualNaos:
             except Exception:  # noqa: BLE001 - closing what may already be gone
                 pass
         self._sessions = []
+        with self._lock:  # a call still in flight finishes before the world may close
+            pass
 
     def __enter__(self) -> VirtualNaos:
         return self
@@ -259,19 +287,29 @@ class VirtualNaos:
         self.close()
 
 
-def serve_world(world: World, *, host: str = "127.0.0.1", base_port: int = 9559) -> VirtualNaos:
+def serve_world(
+    world: World,
+    *,
+    host: str = "127.0.0.1",
+    base_port: int = 9559,
+    truth: bool = True,
+    die_after_moves: int | None = None,
+) -> VirtualNaos:
     """Serve every NAO of ``world`` as its own NAOqi endpoint; robot k on ``base_port + k``
     (``base_port`` 0: each on a free port). Returns the endpoints; close them when done.
+
+    ``truth=False`` leaves the ground-truth service out (the NAOs then look like real ones);
+    ``die_after_moves`` ends the process abruptly on the fleet's that-many-th ``moveTo`` (tests).
 
     Raises InputError for a port already in use or a host that cannot be listened on.
     """
     from fleetform.naoqi._robot import _quiet_qi
 
     qi = _quiet_qi()
-    if not 0 <= base_port <= 65535 - len(world.robots):
+    if not 0 <= base_port <= 65536 - len(world.robots):
         raise InputError(f"--base-port {base_port}: the ports must fit in 1-65535")
-    lock = threading.Lock()
     served = VirtualNaos(world, [])
+    lock = served._lock
     try:
         for k, robot in enumerate(world.robots):
             session = qi.Session()
@@ -279,9 +317,15 @@ def serve_world(world: World, *, host: str = "127.0.0.1", base_port: int = 9559)
             try:
                 session.listenStandalone(f"tcp://{host}:{port}")
             except RuntimeError as exc:
-                raise InputError(f"cannot listen on {host}:{port} for robot {k}: {exc}") from None
+                why = str(exc).split(" [")[0].strip()  # qi appends its source file
+                raise InputError(f"cannot listen on {host}:{port} for robot {k}: {why}") from None
             served._sessions.append(session)
-            for service, obj in _services(robot, world, lock, f"nao-{k}").items():
+            services = _services(
+                robot, world, lock, f"nao-{k}", served.counts, die_after_moves=die_after_moves
+            )
+            if not truth:
+                services.pop("FleetformTruth")
+            for service, obj in services.items():
                 session.registerService(service, obj)
             url = next((u for u in session.endpoints() if u.startswith("tcp://")), None)
             if url is None:  # pragma: no cover - listenStandalone on tcp gives a tcp endpoint

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from fleetform._io import write_bytes_atomic
 from fleetform.errors import FleetformError, InputError
-from fleetform.robot import HEAD_YAW_LIMIT_DEG, CameraSpec, WalkResult, camera_spec
+from fleetform.robot import CameraSpec, WalkResult, camera_spec, check_head_yaw
 from fleetform.sim import _nao
 from fleetform.sim._motion import MotionErrorModel, arc_path, first_contact
 from fleetform.sim._room import RoomRenderer, room_textures
@@ -361,20 +361,7 @@ def _import_pybullet() -> Any:
 
 
 def _check_head_yaw(deg: float, *, strict: bool) -> float:
-    try:
-        yaw = float(deg)
-    except (TypeError, ValueError):
-        raise InputError(f"head yaw {deg!r} is not a number of degrees") from None
-    if not math.isfinite(yaw):
-        raise InputError(f"head yaw {deg!r} is not a finite number of degrees")
-    if abs(yaw) > HEAD_YAW_LIMIT_DEG:
-        if strict:
-            raise InputError(
-                f"head yaw {yaw:g} deg is outside NAO's range "
-                f"[-{HEAD_YAW_LIMIT_DEG}, {HEAD_YAW_LIMIT_DEG}]"
-            )
-        yaw = math.copysign(HEAD_YAW_LIMIT_DEG, yaw)
-    return yaw
+    return check_head_yaw(deg, strict=strict)
 
 
 class World:
