@@ -154,14 +154,30 @@ def _mode(values: NDArray[np.float64], tol: float) -> tuple[float, int, float, i
     return centre, int(support[i]), second_at, second
 
 
-@dataclass(frozen=True)
+@dataclass
 class _Features:
-    """ORB keypoints and descriptors of one image, and its median twin distance (or None)."""
+    """ORB keypoints and descriptors of one image; its median twin distance on first use (only
+    the first image of a pair needs it: most pictures of a turn are never one)."""
 
     shape: tuple[int, ...]
     keypoints: tuple[Any, ...]
     descriptors: NDArray[np.uint8] | None
-    twin_median: float | None
+    _twin: tuple[float | None] | None = None
+
+    def twin_median(self) -> float | None:
+        """Median Hamming distance from each feature to its nearest twin in the same image."""
+        if self._twin is None:
+            import cv2
+
+            twin: float | None = None
+            if self.descriptors is not None:
+                twins = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(
+                    self.descriptors, self.descriptors, k=2
+                )
+                twin_d = [m[1].distance for m in twins if len(m) == 2]
+                twin = float(np.median(twin_d)) if twin_d else None
+            self._twin = (twin,)
+        return self._twin[0]
 
 
 def _features(image: NDArray[np.uint8], p: CompassParams) -> _Features:
@@ -172,12 +188,7 @@ def _features(image: NDArray[np.uint8], p: CompassParams) -> _Features:
     )
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     kp, desc = orb.detectAndCompute(gray, None)
-    twin: float | None = None
-    if desc is not None and len(kp) >= p.min_keypoints:
-        twins = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(desc, desc, k=2)
-        twin_d = [m[1].distance for m in twins if len(m) == 2]
-        twin = float(np.median(twin_d)) if twin_d else None
-    return _Features(image.shape, tuple(kp), desc, twin)
+    return _Features(image.shape, tuple(kp), desc)
 
 
 def estimate_rotation(
@@ -237,7 +248,8 @@ def _estimate(
         return refuse(None, n_kp, 0, 0, [*flags, "few_features"])
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
     # Repeated patterns (Fig. 22(b)): most features have a near twin in their own image.
-    if fa.twin_median is not None and fa.twin_median < p.repeat_hamming:
+    twin = fa.twin_median()
+    if twin is not None and twin < p.repeat_hamming:
         flags.append("repeated_pattern")
     pairs = matcher.knnMatch(da, db, k=2)
     good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < p.ratio * m[1].distance]
