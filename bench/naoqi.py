@@ -19,9 +19,7 @@ import os
 import platform
 import re
 import signal
-import socket
 import subprocess
-import sys
 import threading
 import time
 
@@ -109,27 +107,6 @@ def missions(seeds: int) -> None:
     )
 
 
-def _free_base(n: int) -> int:
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n < 65535:
-            try:
-                socks = []
-                for k in range(n):
-                    t = socket.socket()
-                    socks.append(t)
-                    t.bind(("127.0.0.1", base + k))
-                return base
-            except OSError:
-                continue
-            finally:
-                for t in socks:
-                    t.close()
-    raise RuntimeError("no free ports")
-
-
 def _kill_later(server: subprocess.Popen[str], delay: float, killed_at: list[float]) -> None:
     time.sleep(delay)
     server.send_signal(signal.SIGKILL)
@@ -139,6 +116,7 @@ def _kill_later(server: subprocess.Popen[str], delay: float, killed_at: list[flo
 def kills(trials: int, seed0: int) -> None:
     from fleetform.mission import run_mission
     from fleetform.naoqi import NaoqiRobot
+    from fleetform.sim._serve import spawn_server
 
     rng = np.random.default_rng(seed0)
     rows = []
@@ -146,37 +124,8 @@ def kills(trials: int, seed0: int) -> None:
     while sum(r[3] == r[3] for r in rows) < trials and attempts < 3 * trials:
         trial = attempts
         attempts += 1
-        base = _free_base(3)
-        server = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "fleetform.cli",
-                "sim",
-                "serve",
-                "--robots",
-                "3",
-                "--seed",
-                str(trial),
-                "--base-port",
-                str(base),
-                "--seconds",
-                "300",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
+        server, urls = spawn_server(3, trial)
         try:
-            urls: list[str] = []
-            while len(urls) < 3:
-                line = server.stdout.readline() if server.stdout else ""
-                if not line:
-                    break
-                m = re.match(r"robot \d+: (tcp://\S+)", line.strip())
-                if m:
-                    urls.append(m.group(1))
             robots = [NaoqiRobot(u, name=f"{k} ({u})", settle_s=0.0) for k, u in enumerate(urls)]
             delay = float(rng.uniform(0.3, 4.0))  # a 3-NAO mission takes about 5 s here
             killed_at: list[float] = []

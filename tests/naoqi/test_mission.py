@@ -3,14 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import queue
 import re
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -20,7 +16,7 @@ from fleetform.experiments._sim_mission import mission_scene, simulate_nao_missi
 from fleetform.mission import run_mission
 from fleetform.naoqi import NaoqiRobot
 from fleetform.sim import World
-from fleetform.sim._serve import serve_world
+from fleetform.sim._serve import serve_world, spawn_server
 
 pytestmark = [pytest.mark.naoqi, pytest.mark.sim]
 
@@ -46,83 +42,11 @@ def test_three_naos_over_naoqi_build_the_pyramid_like_in_process():
     assert result.plan.leader == reference.plan.leader
 
 
-def _free_port_block(n: int) -> int:
-    """A base port with n free ports after it (checked now; the server binds them next)."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n >= 65535:
-            continue
-        ok = True
-        for k in range(n):
-            with socket.socket() as t:
-                try:
-                    t.bind(("127.0.0.1", base + k))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError("no block of free ports")
-
-
-def _read_urls(proc: subprocess.Popen, robots: int, seconds: float = 60.0) -> list[str]:
-    """The server's "robot k: URL" lines, waiting at most ``seconds`` in all (a reader thread,
-    so that a server that hangs before printing cannot hang the test)."""
-    lines: queue.Queue[str] = queue.Queue()
-
-    def read() -> None:
-        for line in proc.stdout:
-            lines.put(line)
-
-    threading.Thread(target=read, daemon=True).start()
-    urls: list[str] = []
-    deadline = time.monotonic() + seconds
-    while len(urls) < robots:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            break
-        try:
-            line = lines.get(timeout=left)
-        except queue.Empty:
-            break
-        m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
-        if m:
-            urls.append(m.group(2))
-    return urls
-
-
 def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path):
     """The server exits abruptly (as if killed) on the fleet's 60th moveTo: a turn or a walk."""
-    base = _free_port_block(3)
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fleetform.cli",
-            "sim",
-            "serve",
-            "--robots",
-            "3",
-            "--seed",
-            "0",
-            "--base-port",
-            str(base),
-            "--seconds",
-            "120",
-            "--die-after-moves",
-            "60",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    proc, urls = spawn_server(3, 0, seconds=120, extra=("--die-after-moves", "60"))
     mission = None
     try:
-        urls = _read_urls(proc, 3)
-        assert len(urls) == 3, "the server did not come up"
         out = tmp_path / "m"
         mission = subprocess.Popen(
             [

@@ -31,7 +31,7 @@ from fleetform.errors import FleetformError, InputError
 if TYPE_CHECKING:
     from fleetform.sim._world import SimRobot, World
 
-__all__ = ["VirtualNaos", "serve_world"]
+__all__ = ["VirtualNaos", "free_port_block", "serve_world", "spawn_server"]
 
 log = logging.getLogger(__name__)
 
@@ -336,3 +336,106 @@ def serve_world(
         raise
     log.info("virtual NAOs at %s", ", ".join(served.urls))
     return served
+
+
+def free_port_block(n: int, host: str = "127.0.0.1", tries: int = 100) -> int:
+    """A base port with ``n`` free ports after it on ``host`` (free when checked; the server
+    binds them next).
+
+    Raises
+    ------
+    fleetform.errors.FleetformError
+        No such block was found in ``tries`` tries.
+    """
+    import socket
+
+    for _ in range(tries):
+        with socket.socket() as s:
+            s.bind((host, 0))
+            base = int(s.getsockname()[1])
+        if base + n > 65535:
+            continue
+        socks = []
+        try:
+            for k in range(n):
+                t = socket.socket()
+                socks.append(t)
+                t.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise FleetformError(f"no {n} free ports in a row on {host}")
+
+
+def spawn_server(
+    robots: int,
+    seed: int,
+    *,
+    host: str = "127.0.0.1",
+    seconds: float = 300.0,
+    extra: tuple[str, ...] = (),
+    timeout_s: float = 60.0,
+) -> tuple[Any, list[str]]:
+    """Start ``fleetform sim serve`` as its own process on free loopback ports; (the process, the
+    robots' URLs). The caller stops the process. A server that does not print its URLs within
+    ``timeout_s`` is killed and FleetformError raised."""
+    import os
+    import queue
+    import re
+    import subprocess
+    import sys
+
+    base = free_port_block(robots, host)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleetform.cli",
+            "sim",
+            "serve",
+            "--robots",
+            str(robots),
+            "--seed",
+            str(seed),
+            "--host",
+            host,
+            "--base-port",
+            str(base),
+            "--seconds",
+            str(seconds),
+            *extra,
+        ],  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    lines: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.put(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    urls: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while len(urls) < robots:
+        left = deadline - time.monotonic()
+        try:
+            line = lines.get(timeout=max(left, 0.0)) if left > 0 else None
+        except queue.Empty:
+            line = None
+        if line is None:
+            proc.kill()
+            proc.wait(timeout=10)
+            if proc.stdout is not None:
+                proc.stdout.close()
+            raise FleetformError(f"the virtual-NAO server did not start within {timeout_s:g} s")
+        m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
+        if m:
+            urls.append(m.group(2))
+    return proc, urls
