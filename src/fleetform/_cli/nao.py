@@ -25,9 +25,10 @@ def check_cmd(
         float, typer.Option("--timeout", min=0.1, help="Seconds every call may take.")
     ] = 5.0,
 ) -> None:
-    """Connect, print the robot's name, NAOqi version and battery, read its inertial yaw, take a
-    picture and save it, turn the head by +-10 degrees and back; say what failed. Exit 0 when all
-    worked (name, version and battery count only where the robot offers them)."""
+    """Connect, print the robot's name, NAOqi version and battery, read its inertial yaw, take a picture and save it, turn the head by +-10 degrees and back; say what failed.
+
+    Exit 0 when all worked (name, version and battery count only where the robot offers them), 1 otherwise.
+    """
     import cv2
 
     from fleetform._io import check_writable, write_bytes_atomic

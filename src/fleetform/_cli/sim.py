@@ -187,9 +187,7 @@ def serve_cmd(
 ) -> None:
     """Serve every simulated NAO as its own NAOqi endpoint (virtual NAOs), until Ctrl-C.
 
-    Robot k answers on tcp://HOST:BASE_PORT+k with ALMotion, ALVideoDevice, ALMemory,
-    ALRobotPosture, ALSystem and ALBattery, as a real NAO on port 9559 does; point
-    `fleetform mission --naoqi` or `fleetform nao check` at them.
+    Robot k answers on tcp://HOST:BASE_PORT+k with ALMotion, ALVideoDevice, ALMemory, ALRobotPosture, ALSystem and ALBattery, as a real NAO on port 9559 does; point `fleetform mission --naoqi` or `fleetform nao check` at them.
     """
     import signal
     import threading
