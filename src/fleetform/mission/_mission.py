@@ -310,10 +310,6 @@ def _round(value: float | None, digits: int = 4) -> float | None:
     return None if value is None else round(float(value), digits)
 
 
-def _wrap_deg(deg: float) -> float:
-    return (deg + 180.0) % 360.0 - 180.0
-
-
 class _Mission:
     """The mission's state while it runs; ``run_mission`` is its front door."""
 
