@@ -127,8 +127,8 @@ class _TamperingBus(InProcessBus):
         super().__init__()
         self.victim, self.topic = victim, topic
 
-    def receive(self, topic: str, receiver: int) -> list[Any]:
-        msgs = super().receive(topic, receiver)
+    def receive(self, topic: str, receiver: int, **kw: Any) -> list[Any]:
+        msgs = super().receive(topic, receiver, **kw)
         if topic != self.topic or receiver != self.victim:
             return msgs
         if topic == PLANS:

@@ -151,8 +151,8 @@ def test_every_search_made_again_reaches_the_others():
         None,
     )
     again = fleet.search([1], first=False, ctx=m)[1]
-    m.exchange(RESCANS, {1: again})
-    m.exchange(RESCANS, {1: again})
+    m.exchange(RESCANS, {1: again}, [1])
+    m.exchange(RESCANS, {1: again}, [1])
     got = m.received(RESCANS, 0)
     assert [r.id for r in got] == [1, 1]
 

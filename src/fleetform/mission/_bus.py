@@ -8,6 +8,7 @@ elsewhere. A message is a topic, its sender's id and a JSON object; it crosses t
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -31,11 +32,18 @@ class Message:
 
 
 class Bus(Protocol):
-    """Publish a JSON object on a topic; read everything published on a topic so far."""
+    """Publish a JSON object on a topic; read everything published on a topic so far.
+
+    ``receive``'s ``expect`` says how many messages each sender published on the topic since it
+    was last cleared (every copy of the mission knows): a bus between processes waits for them,
+    within its own deadline, and returns what it has then; the in-process bus has them already.
+    """
 
     def publish(self, topic: str, sender: int, payload: dict[str, Any]) -> None: ...
 
-    def receive(self, topic: str, receiver: int) -> list[Message]: ...
+    def receive(
+        self, topic: str, receiver: int, *, expect: Mapping[int, int] | None = None
+    ) -> list[Message]: ...
 
     def clear(self, topic: str) -> None: ...
 
@@ -64,7 +72,9 @@ class InProcessBus:
         self.sent_bytes += len(data)
         self.sent_messages += 1
 
-    def receive(self, topic: str, receiver: int) -> list[Message]:
+    def receive(
+        self, topic: str, receiver: int, *, expect: Mapping[int, int] | None = None
+    ) -> list[Message]:
         return [
             Message(topic, sender, json.loads(data)) for sender, data in self._topics.get(topic, [])
         ]

@@ -39,6 +39,7 @@ import logging
 import math
 import time
 import warnings
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -48,7 +49,7 @@ from numpy.typing import NDArray
 
 from fleetform.control import ControlParams, correction_command, heading_of
 from fleetform.errors import FleetformError, InputError
-from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus
+from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus, Message
 from fleetform.mission._fleet import (
     Clock,
     Context,
@@ -324,6 +325,10 @@ class _Mission:
     ) -> None:
         self.fleet = fleet
         self.n = fleet.size
+        # The robots this process drives: all of them in one process; an agent's own robot when
+        # every robot runs its own copy of the mission (``fleetform.mission.AgentFleet``).
+        self.here = _here(fleet)
+        self._expect: dict[str, Counter[int]] = {REPORTS: Counter(), RESCANS: Counter()}
         self.profile = profile
         self.params = params
         self.bus = bus
@@ -417,9 +422,23 @@ class _Mission:
         return blocked
 
     # -- messages -----------------------------------------------------------------------------------
-    def exchange(self, topic: str, reports: dict[int, Report]) -> None:
+    def exchange(self, topic: str, reports: dict[int, Report], who: Sequence[int]) -> None:
+        """Publish the reports of the robots driven here; every robot in ``who`` sends one
+        message on ``topic`` (each copy of the mission knows whose messages to wait for)."""
         for i, report in sorted(reports.items()):
-            self.bus.publish(topic, i, report.to_json())
+            if i in self.here:
+                self.bus.publish(topic, i, report.to_json())
+        self._expect.setdefault(topic, Counter()).update(int(i) for i in who)
+
+    def clear(self, *topics: str) -> None:
+        for topic in topics:
+            self.bus.clear(topic)
+            self._expect[topic] = Counter()
+
+    def messages(self, topic: str, receiver: int) -> list[Message]:
+        """Everything robot ``receiver`` got on ``topic``; a bus between processes waits for the
+        messages every copy of the mission knows were sent."""
+        return self.bus.receive(topic, receiver, expect=dict(self._expect.get(topic, {})))
 
     def received(self, topic: str, receiver: int) -> list[Report]:
         """What robot ``receiver`` got on ``topic``, parsed: on the reports' topic the latest
@@ -429,7 +448,7 @@ class _Mission:
 
         latest: dict[int, dict[str, Any]] = {}
         every: list[tuple[int, dict[str, Any]]] = []
-        for msg in self.bus.receive(topic, receiver):
+        for msg in self.messages(topic, receiver):
             if msg.payload.get("id") != msg.sender:
                 raise MissionFailed(
                     "exchange",
@@ -462,13 +481,13 @@ class _Mission:
 
         st = self.settings
         results: list[Localization] = []
-        for i in range(self.n):
+        for i in self.here:
             reports = self.received(REPORTS, i)
             if len(reports) != self.n:
                 got = sorted(r.id for r in reports)
                 missing = sorted(set(range(self.n)) - set(got))
                 raise MissionFailed("exchange", f"no report from robot(s) {missing}", robot=i)
-            rescans = self.received(RESCANS, i) if self.rescans else []
+            rescans = self.received(RESCANS, i) if self._expect[RESCANS] else []
             key = "loc:" + _digest([r.to_json() for r in reports], [r.to_json() for r in rescans])
 
             def compute(reports: list[Report] = reports, rescans: list[Report] = rescans) -> Any:
@@ -485,9 +504,11 @@ class _Mission:
             results.append(self._once(key, compute))
         first = results[0]
         key0 = _localization_key(first)
-        for i, other in enumerate(results[1:], start=1):
+        for i, other in zip(self.here[1:], results[1:], strict=True):
             if _localization_key(other) != key0:
-                raise MissionFailed("localize", "its identification differs from robot 0's", i)
+                raise MissionFailed(
+                    "localize", f"its identification differs from robot {self.here[0]}'s", i
+                )
         return first
 
     def observe_until_ready(self, *, first: bool) -> Localization:
@@ -512,19 +533,19 @@ class _Mission:
         ready, else the step aside to take (when ``may_step``), else MissionFailed."""
         from fleetform.localize import step_aside
 
+        everyone = list(range(self.n))
         phase = self.begin("search", f"{self.n} robots observe their neighbours")
-        self.reports = [
-            r for _i, r in sorted(self.fleet.search(range(self.n), first=first, ctx=self).items())
-        ]
+        mine = self.fleet.search(everyone, first=first, ctx=self)
+        seen = [mine[i] for i in sorted(mine)]
         phase.summary = (
-            f"{sum(r.count for r in self.reports)} detections "
-            f"({', '.join(f'{r.id}: {r.count}' for r in self.reports)})"
+            f"{sum(r.count for r in seen)} detections "
+            f"({', '.join(f'{r.id}: {r.count}' for r in seen)})"
         )
         phase = self.begin("exchange", "reports over the bus")
-        self.bus.clear(REPORTS)
-        self.bus.clear(RESCANS)
+        self.clear(REPORTS, RESCANS)
+        self.exchange(REPORTS, mine, everyone)
+        self.reports = self.received(REPORTS, self.here[0])
         self.rescans = []
-        self.exchange(REPORTS, {r.id: r for r in self.reports})
         phase.summary = f"{self.n} reports, one message each"
         for rounds in range(self.params.rescan_rounds + 1):
             phase = self.begin("localize", "neighbour-check and common frame on every robot")
@@ -546,19 +567,14 @@ class _Mission:
             phase.summary = f"not ready ({why}): robots {who} search again"
             self.begin("search", f"robots {who} search again from the same spot")
             again = self.fleet.search(who, first=False, ctx=self)
-            fresh: dict[int, Report] = {}
-            more: dict[int, Report] = {}
-            for i in who:
-                if self.reports[i].count == 0:
-                    # Nothing to match a rescan with: the new search is its first report.
-                    self.reports[i] = again[i]
-                    fresh[i] = again[i]
-                else:
-                    self.rescans.append(again[i])
-                    more[i] = again[i]
+            # Nothing to match a rescan with: a robot that saw nobody sends a new first report.
+            fresh = [i for i in who if self.reports[i].count == 0]
+            more = [i for i in who if self.reports[i].count != 0]
             self.begin("exchange", "reports of the searches made again")
-            self.exchange(REPORTS, fresh)
-            self.exchange(RESCANS, more)
+            self.exchange(REPORTS, {i: r for i, r in again.items() if i in fresh}, fresh)
+            self.exchange(RESCANS, {i: r for i, r in again.items() if i in more}, more)
+            self.reports = self.received(REPORTS, self.here[0])
+            self.rescans = self.received(RESCANS, self.here[0]) if self._expect[RESCANS] else []
         if may_step:
             step = step_aside(
                 loc,
@@ -610,8 +626,9 @@ class _Mission:
         plans: list[Plan] = []
         unsafe = False
         self.bus.clear(PLANS)
+        self._expect[PLANS] = Counter(range(self.n))
         key = "plan:" + _digest(np.round(positions, 9).tolist())
-        for i in range(self.n):
+        for i in self.here:
             try:
                 plan, digest, bad = self._once(key, plan_it)
             except InputError as exc:
@@ -619,8 +636,11 @@ class _Mission:
             unsafe |= bad
             self.bus.publish(PLANS, i, {"id": i, "digest": digest})
             plans.append(plan)
-        for i in range(self.n):
-            digests = {m.sender: m.payload["digest"] for m in self.bus.receive(PLANS, i)}
+        for i in self.here:
+            digests = {m.sender: m.payload["digest"] for m in self.messages(PLANS, i)}
+            missing = sorted(set(range(self.n)) - set(digests))
+            if missing:
+                raise MissionFailed("plan", f"no plan digest from robot(s) {missing}", robot=i)
             if len(set(digests.values())) != 1:
                 odd = sorted(k for k, v in digests.items() if v != digests.get(i))
                 raise MissionFailed("plan", f"plans differ: robots {odd} planned otherwise", i)
@@ -733,6 +753,9 @@ def correct_followers(
     ``slots`` (S, 2) common frame, ``slot_of_robot`` (N,), ``parent_slot`` (S,) (-1 for the leader's).
     """
     robot_in_slot = {int(s): i for i, s in enumerate(slot_of_robot)}
+    here = set(_here(fleet))
+    # Robots driven elsewhere correct in their own process; every process steps layer by layer.
+    elsewhere = len(here) < fleet.size
     gain = params.correction_gain
     found = walked = 0
     for _round in range(params.correction_rounds):
@@ -740,6 +763,8 @@ def correct_followers(
             ctx.wait_for_everyone(layer)
             commands = {}
             for i in layer:
+                if i not in here:
+                    continue
                 s = int(slot_of_robot[i])
                 parent = int(parent_slot[s])
                 j = robot_in_slot.get(parent)
@@ -762,7 +787,7 @@ def correct_followers(
                 )
                 if cmd is not None:
                     commands[i] = cmd
-            if commands:
+            if commands or elsewhere:
                 walked += len(commands)
                 on_moved(fleet.correct(commands, face_deg, ctx))
         if params.correction_gain_decay:
@@ -774,6 +799,12 @@ def _go(vector: FloatArray) -> Any:
     from fleetform.control import go_to
 
     return go_to(np.zeros(2), vector)
+
+
+def _here(fleet: Fleet) -> list[int]:
+    """The robots a fleet drives in this process (its optional ``here``; all by default)."""
+    here = getattr(fleet, "here", None)
+    return list(range(fleet.size)) if here is None else sorted(int(i) for i in here)
 
 
 def _digest(*parts: Any) -> str:
