@@ -41,9 +41,9 @@ def _root(
 
 def _register() -> None:
     # One module per stage; each exposes register(app). Heavy imports stay inside the commands.
-    from fleetform._cli import localize, mission, montecarlo, nao, plan, sim, vision
+    from fleetform._cli import agent, localize, mission, montecarlo, nao, plan, sim, vision
 
-    for module in (mission, plan, vision, sim, montecarlo, localize, nao):
+    for module in (mission, plan, vision, sim, montecarlo, localize, nao, agent):
         module.register(app)
 
 

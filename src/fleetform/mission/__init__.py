@@ -4,9 +4,12 @@
 keeps every robot in one process), written once for every world: a :class:`Fleet` carries each
 step out, :class:`RobotFleet` with robots on the :class:`fleetform.robot.Robot` protocol (the
 simulated NAOs of ``fleetform.sim``, real NAOs), and the 2D disc world of the Monte-Carlo study
-(``fleetform.experiments``). See ``fleetform.mission._mission`` for the phases.
+(``fleetform.experiments``). See ``fleetform.mission._mission`` for the phases. With one process
+per robot, every agent runs the same mission with an :class:`AgentFleet` (its own robot here, the
+others over the network: ``fleetform.agent``).
 """
 
+from fleetform.mission._agent import DEATH_POLICIES, AgentFleet, AgentGone, Peers
 from fleetform.mission._bus import Bus, InProcessBus, Message
 from fleetform.mission._fleet import Context, Fleet, Moved, RobotFailed, RobotFleet, SavedFrame
 from fleetform.mission._mission import (
@@ -23,6 +26,9 @@ from fleetform.mission._mission import (
 )
 
 __all__ = [
+    "DEATH_POLICIES",
+    "AgentFleet",
+    "AgentGone",
     "Bus",
     "Context",
     "Fleet",
@@ -33,6 +39,7 @@ __all__ = [
     "MissionParams",
     "MissionResult",
     "Moved",
+    "Peers",
     "Phase",
     "Progress",
     "RobotFailed",

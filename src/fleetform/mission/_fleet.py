@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -105,6 +105,9 @@ class Fleet(Protocol):
     """A world's robots as the mission drives them (robot k has id k).
 
     Positions and orientations are each robot's own: fixed frame, metres, degrees from north.
+    A fleet whose robots are driven by several processes (one agent per robot) also has
+    ``here``, the ids it drives; the mission then publishes only their messages and measures
+    only with them.
     """
 
     @property
@@ -175,7 +178,9 @@ class RobotFleet:
 
     Parameters
     ----------
-    robots : the robots, all facing north (their common initial orientation, the fixed frames).
+    robots : the robots, all facing north (their common initial orientation, the fixed frames):
+        robot k is the k-th, or a mapping from ids to robots (the robots of a fleet driven here,
+        when others are driven elsewhere).
     search_params, control : the search's and the kinematic control's parameters.
     sensing_range : detections measured beyond 1.1 x this are dropped (the D-base's range ends
         there; beyond, the distance model extrapolates).
@@ -187,7 +192,7 @@ class RobotFleet:
 
     def __init__(
         self,
-        robots: Sequence[Robot],
+        robots: Sequence[Robot] | Mapping[int, Robot],
         *,
         search_params: SearchParams | None = None,
         control: ControlParams | None = None,
@@ -199,7 +204,11 @@ class RobotFleet:
     ) -> None:
         from fleetform.vision import Recognizer, SearchParams
 
-        self.robots = list(robots)
+        self.robots: dict[int, Robot] = (
+            {int(k): r for k, r in robots.items()}
+            if isinstance(robots, Mapping)
+            else dict(enumerate(robots))
+        )
         self.search_params = search_params or SearchParams()
         self.control = control or ControlParams()
         self.sensing_range = sensing_range
@@ -208,18 +217,25 @@ class RobotFleet:
         self.body_radius = body_radius
         self.frames_per_robot = frames_per_robot
         self.recognizer = Recognizer()
-        self.headings = [Heading(r, 0.0) for r in self.robots]
+        self.headings = {i: Heading(r, 0.0) for i, r in self.robots.items()}
         self.frames: list[SavedFrame] = []
         self._t_wall0 = time.perf_counter()
         self._last_clock: dict[int, float] = {}
-        self._paths: list[list[list[float]]] | None = None
+        self._paths: dict[int, list[list[float]]] | None = None
+        self._world_size = max(self.robots, default=-1) + 1
         if truth is not None:
             poses = truth()
-            self._paths = [[[0.0, *_pose_row(poses[i])]] for i in range(len(self.robots))]
+            self._world_size = max(self._world_size, len(poses))
+            self._paths = {i: [[0.0, *_pose_row(poses[i])]] for i in self.robots}
 
     @property
     def size(self) -> int:
         return len(self.robots)
+
+    @property
+    def here(self) -> list[int]:
+        """The ids of the robots this fleet drives."""
+        return sorted(self.robots)
 
     # -- hooks ------------------------------------------------------------------------------------
     def clock(self, robot: int) -> float:
@@ -244,13 +260,16 @@ class RobotFleet:
             return None
 
     def paths(self) -> list[list[list[float]]] | None:
-        return self._paths
+        """Per robot id, its path samples (empty for a robot driven elsewhere)."""
+        if self._paths is None:
+            return None
+        return [self._paths.get(i, []) for i in range(self._world_size)]
 
     def orientation_deg(self, robot: int) -> float:
         return self.headings[robot].orientation_deg
 
     def stop(self) -> None:
-        for robot in self.robots:
+        for robot in self.robots.values():
             try:
                 robot.stop()
             except Exception as exc:  # noqa: BLE001 - stopping must reach every robot
@@ -402,9 +421,15 @@ class RobotFleet:
             ctx,
         )
 
-    def _together(self, motions: dict[int, Motion[Any]], ctx: Context) -> dict[int, Moved]:
+    def _together(
+        self,
+        motions: dict[int, Motion[Any]],
+        ctx: Context,
+        on_ready: Callable[[], None] | None = None,
+    ) -> dict[int, Moved]:
         """Step the controls in turn, one motion each; those that reach a walking step wait until
-        every one still moving has reached its own, then all take it together."""
+        every one still moving has reached its own, then all take it together (after
+        ``on_ready``: robots moving in other processes are waited for there)."""
         active = dict(motions)
         held: set[int] = set()
         out: dict[int, Moved] = {}
@@ -430,6 +455,8 @@ class RobotFleet:
                         self._sample(i, ctx)
                 if held and held >= set(active):
                     ctx.sync(sorted(held))  # they take the step at the same moment
+                    if on_ready is not None:
+                        on_ready()
                     held.clear()
             raise FleetformError("the robots' controls did not end")
         finally:

@@ -276,8 +276,9 @@ class MissionResult:
         truth = None
         if self.paths is not None:
             truth = {
-                "start": [p[0][1:] for p in self.paths],
-                "final": [p[-1][1:] for p in self.paths],
+                # A robot driven in another process has no path here.
+                "start": [p[0][1:] if p else None for p in self.paths],
+                "final": [p[-1][1:] if p else None for p in self.paths],
                 "paths": self.paths,
                 "common_to_world": self.common_to_world,
             }

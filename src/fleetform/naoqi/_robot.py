@@ -326,6 +326,12 @@ class NaoqiRobot:
         figures only; NaoqiError on a real NAO."""
         return [float(v) for v in self._call("FleetformTruth", "truePose")]
 
+    def fleet_true_poses(self) -> NDArray[np.float64]:
+        """A virtual NAO's world: every robot's true pose, (N, 3) x, y metres and theta radians
+        (robot k of the world in row k). Tests and figures only; NaoqiError on a real NAO."""
+        flat = np.asarray(self._call("FleetformTruth", "fleetPoses"), dtype=np.float64)
+        return flat.reshape(-1, 3)
+
     def sim_clock(self) -> float:
         """A virtual NAO's simulated clock, seconds (NaoqiError on a real NAO)."""
         return float(self._call("FleetformTruth", "clock"))

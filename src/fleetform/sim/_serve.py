@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING, Any
 from fleetform.errors import FleetformError, InputError
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from fleetform.sim._world import SimRobot, World
 
 __all__ = ["VirtualNaos", "free_port_block", "serve_world", "spawn_server"]
@@ -243,6 +245,13 @@ def _services(
                 pose = world.true_poses()[robot.index]
             return [float(v) for v in pose]
 
+        @qi.bind(qi.List(qi.Float))
+        def fleetPoses(self) -> list[float]:  # noqa: N802
+            """Every robot's true pose of the world, x, y, theta per robot, flattened."""
+            with lock:
+                poses = world.true_poses()
+            return [float(v) for v in poses.reshape(-1)]
+
         @qi.bind(qi.Double)
         def clock(self) -> float:
             with lock:
@@ -374,13 +383,15 @@ def spawn_server(
     robots: int,
     seed: int,
     *,
+    scene: Path | None = None,
     host: str = "127.0.0.1",
     seconds: float = 300.0,
     extra: tuple[str, ...] = (),
     timeout_s: float = 60.0,
 ) -> tuple[Any, list[str]]:
     """Start ``fleetform sim serve`` as its own process on free loopback ports; (the process, the
-    robots' URLs). The caller stops the process. A server that does not print its URLs within
+    robots' URLs). ``scene`` serves that scene file (of ``robots`` robots) instead of a random
+    fleet. The caller stops the process. A server that does not print its URLs within
     ``timeout_s`` is killed and FleetformError raised."""
     import os
     import queue
@@ -396,8 +407,7 @@ def spawn_server(
             "fleetform.cli",
             "sim",
             "serve",
-            "--robots",
-            str(robots),
+            *(("--scene", str(scene)) if scene is not None else ("--robots", str(robots))),
             "--seed",
             str(seed),
             "--host",

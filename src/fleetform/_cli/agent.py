@@ -1,0 +1,254 @@
+"""``fleetform agent`` (one robot's agent over Zenoh) and ``fleetform fleet up`` (a fleet of them)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from fleetform._cli.mission import OpenLoopOpt, ProfileOpt, ScheduleOpt, SeedOpt, stop_on_signals
+from fleetform.errors import InputError
+
+fleet_app = typer.Typer(
+    help="A fleet of agents, one process per robot, on this machine.", no_args_is_help=True
+)
+
+DropOpt = Annotated[
+    float,
+    typer.Option(
+        "--drop", min=0.0, max=0.99, help="Fault: lose this fraction of outgoing messages."
+    ),
+]
+DelayOpt = Annotated[
+    float,
+    typer.Option("--delay", min=0.0, help="Fault: delay each message by up to this many seconds."),
+]
+OnDeathOpt = Annotated[
+    str,
+    typer.Option(
+        "--on-death",
+        help="When an agent dies: stop (every robot stops, the mission ends naming it) or "
+        "continue (the others finish when its trajectory keeps clear of theirs).",
+    ),
+]
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``agent`` and the ``fleet`` group to ``app``."""
+    app.command("agent")(agent_cmd)
+    app.add_typer(fleet_app, name="fleet")
+
+
+def agent_cmd(
+    me: Annotated[int, typer.Option("--id", min=0, help="This robot's id (0..N-1).")],
+    fleet: Annotated[str, typer.Option("--fleet", help="The fleet's name (its Zenoh keys).")],
+    robot: Annotated[
+        str, typer.Option("--robot", help="The robot: tcp://HOST:PORT or a NAO's host name.")
+    ],
+    robots: Annotated[
+        int | None, typer.Option("--robots", min=2, help="The roster: ids 0..N-1.")
+    ] = None,
+    discover: Annotated[
+        float | None,
+        typer.Option("--discover", min=0.0, help="Instead: the agents seen in S seconds."),
+    ] = None,
+    zenoh: Annotated[
+        Path | None,
+        typer.Option("--zenoh", help="Zenoh configuration file (JSON5: TLS, access control)."),
+    ] = None,
+    listen: Annotated[
+        list[str] | None,
+        typer.Option("--listen", help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447."),
+    ] = None,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option("--connect", help="Zenoh endpoint of a peer or router (repeat)."),
+    ] = None,
+    seed: SeedOpt = 0,
+    profile: ProfileOpt = "nao",
+    schedule: ScheduleOpt = "synchronized",
+    open_loop: OpenLoopOpt = False,
+    on_death: OnDeathOpt = "stop",
+    drop: DropOpt = 0.0,
+    delay: DelayOpt = 0.0,
+    join_timeout: Annotated[
+        float, typer.Option("--join-timeout", min=0.0, help="Seconds to wait for the roster.")
+    ] = 60.0,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="Write this agent's record (JSON) here.")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="Print only the outcome.")] = False,
+) -> None:
+    """One robot's agent: drive the robot, run the mission with the others over Zenoh.
+
+    Every robot (or a computer beside it) runs one agent. The agents find each other through the listen and connect endpoints (or a Zenoh router), wait for the roster, and run the same mission: each searches with its own camera, publishes its report, localizes and plans from everyone's, walks when every live agent's plan digest agrees, and keeps in step with the others.
+
+    Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached.
+    """
+    from fleetform.agent import run_agent, zenoh_config
+    from fleetform.mission import MissionParams
+    from fleetform.profile import load_profile
+
+    prof = load_profile(profile)
+    params = MissionParams(schedule=schedule, closed_loop=not open_loop, frames_per_robot=0)
+    config = zenoh_config(zenoh, listen=listen or (), connect=connect or ())
+
+    def show(event: str, phase: Any) -> None:
+        if not quiet and event == "end":
+            typer.echo(f"robot {me}: {phase.name:>10} {phase.sim_seconds:6.1f} s  {phase.summary}")
+
+    with stop_on_signals():
+        data = run_agent(
+            me=me,
+            size=robots,
+            discover_s=discover,
+            robot_url=robot,
+            fleet=fleet,
+            profile=prof,
+            params=params,
+            config=config,
+            drop=drop,
+            delay_s=delay,
+            seed=seed,
+            on_death=on_death,
+            join_timeout_s=join_timeout,
+            record=record,
+            progress=show,
+        )
+    outcome = "pyramid built" if data["success"] else f"mission failed: {data['failure']}"
+    sent = data["agent"]["messages"]
+    typer.echo(
+        f"robot {me}: {outcome}; sent {sum(sent.values())} messages, "
+        f"{sum(data['agent']['bytes'].values())} bytes"
+    )
+    if not data["success"]:
+        raise typer.Exit(1)
+
+
+@fleet_app.command("up")
+def up_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Output folder (replaced at the end).")],
+    robots: Annotated[
+        int | None, typer.Option("--robots", min=2, max=12, help="A random fleet of N NAOs.")
+    ] = None,
+    scene: Annotated[
+        Path | None, typer.Option("--scene", help="Scene JSON file (robots facing north).")
+    ] = None,
+    seed: SeedOpt = 0,
+    profile: ProfileOpt = "nao",
+    schedule: ScheduleOpt = "synchronized",
+    open_loop: OpenLoopOpt = False,
+    drop: DropOpt = 0.0,
+    delay: DelayOpt = 0.0,
+    on_death: OnDeathOpt = "stop",
+    kill: Annotated[
+        str | None,
+        typer.Option(
+            "--kill",
+            help="Fault: kill agent ID when it reaches WHEN (walk: its first step; or a phase), "
+            "as ID@WHEN, e.g. 2@walk.",
+        ),
+    ] = None,
+    gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Write mission.gif.")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    timeout: Annotated[
+        float, typer.Option("--timeout", min=1.0, help="Give up after this many seconds.")
+    ] = 600.0,
+) -> None:
+    """Start virtual NAOs and one agent process per robot on loopback, and run the mission.
+
+    Shows the fleet's progress live, collects every agent's record into one mission.json and figure (as `fleetform mission` does, plus each agent's messages under "agents"), and stops everything it started on exit or Ctrl-C. The agents' own records and logs are kept in OUT/agents/.
+
+    Exit code 0 when the pyramid stands, 1 when the mission failed, 2 for bad input.
+    """
+    from rich.console import Console
+
+    from fleetform._cli.mission import _summary, _summary_lines
+    from fleetform._cli.plan import save_figure
+    from fleetform._io import atomic_dir, check_writable, write_bytes_atomic, write_json_atomic
+    from fleetform.agent import fleet_up
+    from fleetform.experiments._sim_mission import mission_scene
+    from fleetform.mission._figures import animate_mission, plot_mission
+    from fleetform.profile import load_profile
+    from fleetform.sim import load_scene
+
+    if (robots is None) == (scene is None):
+        raise InputError("give exactly one of --robots N or --scene FILE")
+    prof = load_profile(profile)
+    sc = (
+        load_scene(scene)
+        if scene is not None
+        else mission_scene(int(robots or 0), seed=seed, profile=prof)
+    )
+    if any(round(r.theta_deg, 6) % 360.0 != 0.0 for r in sc.robots):
+        raise InputError("a mission starts with every robot facing north (theta_deg 0)")
+    killing = None
+    if kill is not None:
+        who, _, when = kill.partition("@")
+        try:
+            killing = (int(who), when or "walk")
+        except ValueError:
+            raise InputError(f"--kill {kill!r}: ID@WHEN, e.g. 2@walk") from None
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    check_writable(out.with_name(f".{out.name}.check"))
+    console = Console(stderr=True, highlight=False, soft_wrap=True)
+    n = len(sc.robots)
+    if not as_json:
+        console.print(
+            f"[bold]fleetform fleet up[/]: {n} agents (one process each) and {n} virtual NAOs, "
+            f"Zenoh on loopback, profile {prof.name}, {schedule}"
+            + (f", {drop:.0%} of messages dropped" if drop else "")
+        )
+    last: dict[int, Any] = {}
+
+    def show(states: dict[int, dict[str, Any]]) -> None:
+        if as_json:
+            return
+        for i in sorted(states):
+            phase = states[i].get("phase")
+            if phase and last.get(i) != phase:
+                last[i] = phase
+                console.print(f"  robot {i}: [cyan]{phase}[/]")
+
+    with atomic_dir(out) as tmp, stop_on_signals():
+        run = fleet_up(
+            sc,
+            seed=seed,
+            folder=tmp / "agents",
+            profile=profile,
+            schedule=schedule,
+            closed_loop=not open_loop,
+            drop=drop,
+            delay_s=delay,
+            on_death=on_death,
+            kill=killing,
+            timeout_s=timeout,
+            on_state=show,
+        )
+        record = run.record
+        (tmp / "agents" / "scene.json").replace(tmp / "scene.json")
+        write_json_atomic(tmp / "mission.json", record)
+        save_figure(plot_mission(record), tmp / "mission.png")
+        if gif and record.get("truth") is not None:
+            write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
+    if as_json:
+        summary = _summary(record, out)
+        summary["agents"] = record["agents"]
+        typer.echo(json.dumps(summary, indent=2))
+    else:
+        for line in _summary_lines(record, out):
+            console.print(line)
+        for a in record["agents"]:
+            sent = a.get("messages", {})
+            console.print(
+                f"  robot {a['id']}: exit {a['exit_code']}, {sum(sent.values())} messages "
+                f"({', '.join(f'{k} {v}' for k, v in sorted(sent.items()))}), "
+                f"{a.get('dropped', 0)} dropped" + (f"; {a['failure']}" if a["failure"] else "")
+            )
+    sys.stderr.flush()
+    if not record["success"]:
+        raise typer.Exit(1)

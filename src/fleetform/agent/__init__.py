@@ -1,0 +1,14 @@
+"""One process per robot: each robot's agent runs the mission and talks to the others over Zenoh.
+
+``fleetform agent`` (:func:`run_agent`) drives one robot (a real NAO or a virtual one over NAOqi)
+and exchanges the mission's messages through a :class:`ZenohLink`; ``fleetform fleet up``
+(:func:`fleet_up`) starts a virtual-NAO server and one agent process per robot on loopback and
+collects their records into one ``mission.json``. Network code lives here, at the edge:
+``fleetform.mission`` only sees the Bus and Peers protocols.
+"""
+
+from fleetform.agent._run import run_agent
+from fleetform.agent._up import fleet_up
+from fleetform.agent._zenoh import ZenohLink, zenoh_config
+
+__all__ = ["ZenohLink", "fleet_up", "run_agent", "zenoh_config"]

@@ -1,0 +1,342 @@
+"""``fleetform fleet up``: a virtual-NAO server and one agent process per robot, on loopback.
+
+The supervisor starts everything, watches the agents' states over Zenoh (an observer that
+publishes nothing), injects the faults asked for (an agent killed mid-walk), waits for every
+agent to end, merges their records into one ``mission.json``, and stops whatever it started
+on the way out, also on Ctrl-C or a failure.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from fleetform.errors import FleetformError, InputError
+
+if TYPE_CHECKING:
+    from fleetform.sim import Scene
+
+__all__ = ["FleetRun", "fleet_up"]
+
+log = logging.getLogger(__name__)
+
+#: What ``--kill ID@WHEN`` may name: mid-walk (the agent's first walking step), or a phase.
+KILL_WHEN = ("walk", "search", "localize", "plan", "turn", "correct")
+
+
+@dataclass
+class FleetRun:
+    """What ``fleet_up`` gathered: the merged record, each agent's exit code, the fault's
+    timing (wall clock: the kill, and how the others stopped)."""
+
+    record: dict[str, Any]
+    exit_codes: dict[int, int | None]
+    killed: int | None = None
+    killed_at: float | None = None
+    moved_after_2s_m: dict[int, float] = field(default_factory=dict)
+    folder: Path | None = None
+
+
+def _truth_reader(url: str) -> Any:
+    """A session to one virtual NAO's ground truth: every robot's true pose, (N, 3)."""
+    from fleetform.naoqi._robot import _quiet_qi
+
+    qi = _quiet_qi()
+    session = qi.Session()
+    session.connect(url)
+    service = session.service("FleetformTruth")
+
+    def poses() -> np.ndarray:
+        return np.asarray(service.fleetPoses(), dtype=np.float64).reshape(-1, 3)
+
+    poses.session = session  # type: ignore[attr-defined]
+    return poses
+
+
+def fleet_up(
+    scene: Scene,
+    *,
+    seed: int,
+    folder: Path,
+    profile: str = "nao",
+    schedule: str = "synchronized",
+    closed_loop: bool = True,
+    drop: float = 0.0,
+    delay_s: float = 0.0,
+    on_death: str = "stop",
+    kill: tuple[int, str] | None = None,
+    fleet: str | None = None,
+    timeout_s: float = 600.0,
+    on_state: Callable[[dict[int, dict[str, Any]]], None] | None = None,
+) -> FleetRun:
+    """Run the mission of ``scene`` as one agent process per robot (writing their records and
+    logs into ``folder``); the merged record. Every process started is stopped before return.
+
+    ``kill`` (id, when) kills that agent (SIGKILL) as it reaches ``when``: "walk" (its first
+    walking step) or a phase's name. ``on_state`` is called with every agent's latest state as
+    they change (the live display).
+    """
+    from fleetform.agent._zenoh import ZenohLink, zenoh_config
+    from fleetform.sim import save_scene
+    from fleetform.sim._serve import free_port_block, spawn_server
+
+    n = len(scene.robots)
+    if n < 2:
+        raise InputError(f"the scene has {n} robot(s); a mission needs 2 or more")
+    if kill is not None and (not 0 <= kill[0] < n or kill[1] not in KILL_WHEN):
+        raise InputError(f"--kill: an id within 0..{n - 1} and one of {', '.join(KILL_WHEN)}")
+    name = fleet or f"up{os.getpid()}x{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    scene_path = folder / "scene.json"
+    save_scene(scene, scene_path)
+    t_wall0 = time.perf_counter()
+    server: Any = None
+    agents: dict[int, subprocess.Popen[bytes]] = {}
+    logs: list[Any] = []
+    observer: ZenohLink | None = None
+    truth: Any = None
+    run = FleetRun(record={}, exit_codes={})
+    try:
+        server, urls = spawn_server(n, seed, scene=scene_path, seconds=timeout_s + 120.0)
+        base = free_port_block(n)
+        endpoints = [f"tcp/127.0.0.1:{base + i}" for i in range(n)]
+        for i in range(n):
+            cmd = [
+                sys.executable, "-m", "fleetform.cli", "agent",
+                "--id", str(i), "--robots", str(n), "--fleet", name, "--robot", urls[i],
+                "--listen", endpoints[i],
+                *[a for j in range(n) if j != i for a in ("--connect", endpoints[j])],
+                "--seed", str(seed), "--drop", str(drop), "--delay", str(delay_s),
+                "--profile", profile, "--schedule", schedule,
+                "--closed-loop" if closed_loop else "--open-loop",
+                "--on-death", on_death, "--record", str(folder / f"agent-{i}.json"), "--quiet",
+            ]  # fmt: skip
+            log_file = open(folder / f"agent-{i}.log", "wb")  # noqa: SIM115 - closed below
+            logs.append(log_file)
+            agents[i] = subprocess.Popen(
+                cmd,
+                stdout=log_file,
+                stderr=subprocess.STDOUT,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        observer = ZenohLink(name, None, n, zenoh_config(connect=endpoints))
+        truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
+        deadline = time.monotonic() + timeout_s
+        shown: dict[int, tuple[Any, ...]] = {}
+        check_at: float | None = None
+        poses_at_2s: np.ndarray | None = None
+        while any(p.poll() is None for p in agents.values()):
+            if time.monotonic() > deadline:
+                raise FleetformError(f"the fleet did not end within {timeout_s:g} s")
+            states = observer.states()
+            now_key = {i: (s.get("phase"), s.get("what")) for i, s in states.items()}
+            if on_state is not None and now_key != shown:
+                on_state(states)
+                shown = now_key
+            if kill is not None and run.killed is None:
+                victim, when = kill
+                st = states.get(victim, {})
+                hit = (
+                    str(st.get("what", "")).startswith("walk") and "step" in str(st["what"])
+                    if when == "walk"
+                    else st.get("phase") == when
+                )
+                if hit and agents[victim].poll() is None:
+                    agents[victim].kill()
+                    run.killed, run.killed_at = victim, time.time()
+                    check_at = time.monotonic() + 2.0
+            if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
+                poses_at_2s = truth()
+            observer.wait(0.05)
+        if check_at is not None and poses_at_2s is None:
+            # Everyone ended within 2 s of the death: look where they stand 2 s after it.
+            time.sleep(max(0.0, check_at - time.monotonic()))
+            poses_at_2s = truth()
+        if check_at is not None:
+            time.sleep(max(0.0, check_at + 1.0 - time.monotonic()))
+        final = truth()
+        if poses_at_2s is not None:
+            for i in range(n):
+                if i != run.killed:
+                    run.moved_after_2s_m[i] = round(
+                        float(np.hypot(*(final[i, :2] - poses_at_2s[i, :2]))), 5
+                    )
+        run.exit_codes = {i: p.returncode for i, p in agents.items()}
+        run.record = merge_records(
+            folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed
+        )
+        run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
+        run.record["faults"] = {
+            "drop": drop,
+            "delay_s": delay_s,
+            "on_death": on_death,
+            "kill": None
+            if run.killed is None
+            else {
+                "robot": run.killed,
+                "when": kill[1] if kill else None,
+                "at": round(run.killed_at or 0.0, 3),
+                "others_moved_after_2s_m": {str(k): v for k, v in run.moved_after_2s_m.items()},
+            },
+        }
+        run.folder = folder
+        return run
+    finally:
+        for p in agents.values():
+            if p.poll() is None:
+                p.terminate()
+        for p in agents.values():
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+        for f in logs:
+            f.close()
+        if observer is not None:
+            observer.close()
+        if truth is not None:
+            truth.session.close()
+        if server is not None:
+            server.terminate()
+            try:
+                server.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                server.kill()
+                server.wait(timeout=10)
+            if server.stdout is not None:
+                server.stdout.close()
+
+
+def scene_poses(scene: Scene) -> np.ndarray:
+    return np.array([[r.x, r.y, np.radians(r.theta_deg)] for r in scene.robots])
+
+
+def merge_records(
+    folder: Path,
+    n: int,
+    exit_codes: dict[int, int | None],
+    final: np.ndarray,
+    start: np.ndarray,
+    killed: int | None,
+    seed: int,
+) -> dict[str, Any]:
+    """One mission record from the agents' own: the lowest id's view of what all agreed on
+    (reports, plan, errors), each robot's notes and path from its own agent, every agent's
+    messages and outcome under ``agents``."""
+    records: dict[int, dict[str, Any]] = {}
+    for i in range(n):
+        path = folder / f"agent-{i}.json"
+        if path.exists():
+            records[i] = json.loads(path.read_text())
+    agents: list[dict[str, Any]] = []
+    failure = None
+    for i in range(n):
+        rec = records.get(i)
+        info = dict(rec["agent"]) if rec else {"id": i}
+        info.update(
+            exit_code=exit_codes.get(i),
+            success=bool(rec and rec["success"]),
+            failure=rec["failure"] if rec else None,
+        )
+        if rec is None:
+            why = "killed" if i == killed else f"exit code {exit_codes.get(i)}"
+            info["failure"] = f"robot {i}'s agent ended without a record ({why})"
+        agents.append(info)
+        if failure is None and info["failure"]:
+            failure = info["failure"]
+    if not records:
+        raise FleetformError(f"no agent left a record (see {folder}/agent-*.log)")
+    base = dict(records[min(records)])
+    phases = base["phases"]
+    for p_index, phase in enumerate(phases):
+        notes = [f for f in phase["failures"] if f["robot"] in (None, min(records))]
+        for i, rec in sorted(records.items()):
+            if i == min(records) or p_index >= len(rec["phases"]):
+                continue
+            other = rec["phases"][p_index]
+            if other["name"] != phase["name"]:
+                continue
+            phase["sim_seconds"] = max(phase["sim_seconds"], other["sim_seconds"])
+            notes += [f for f in other["failures"] if f["robot"] == i]
+        phase["failures"] = notes
+        phase["summary"] = _merged_summary(
+            phase["summary"],
+            [
+                r["phases"][p_index]["summary"]
+                for i, r in sorted(records.items())
+                if i != min(records) and p_index < len(r["phases"])
+            ],
+        )
+    truth = base.get("truth")
+    if truth is not None:
+        paths = []
+        t_end = max(
+            (p[-1][0] for r in records.values() for p in r["truth"]["paths"] if p), default=0
+        )
+        for i in range(n):
+            own = records[i]["truth"]["paths"][i] if i in records else []
+            if not own:
+                s, f = start[i], final[i]
+                own = [
+                    [0.0, float(s[0]), float(s[1]), float(np.degrees(s[2]))],
+                    [t_end, float(f[0]), float(f[1]), float(np.degrees(f[2]))],
+                ]
+            paths.append(own)
+        truth["paths"] = paths
+        truth["start"] = [p[0][1:] for p in paths]
+        truth["final"] = [p[-1][1:] for p in paths]
+        truth["common_to_world"] = next(
+            (
+                r["truth"]["common_to_world"]
+                for r in records.values()
+                if r["truth"]["common_to_world"]
+            ),
+            truth.get("common_to_world"),
+        )
+    base["agents"] = agents
+    base["bus"] = {
+        "messages": sum(sum(a.get("messages", {}).values()) for a in agents),
+        "bytes": sum(sum(a.get("bytes", {}).values()) for a in agents),
+    }
+    base["success"] = (
+        len(records) == n
+        and all(r["success"] for r in records.values())
+        and all(c == 0 for c in exit_codes.values())
+    )
+    base["failure"] = None if base["success"] else (failure or base["failure"])
+    base["seed"] = seed
+    base["sim_seconds"] = max(r["sim_seconds"] for r in records.values())
+    return base
+
+
+_DETECTIONS = re.compile(r"^(\d+) detections \((.*)\)$")
+_CORRECTIONS = re.compile(r"^(\d+) parents found, (\d+) corrections walked(.*)$")
+
+
+def _merged_summary(mine: str, others: list[str]) -> str:
+    """A search's and a correction's summary counts what every agent did with its own robot."""
+    every = [mine, *others]
+    found = [_DETECTIONS.match(s) for s in every]
+    if all(found):
+        parts = [m.group(2) for m in found if m and m.group(2)]
+        total = sum(int(m.group(1)) for m in found if m)
+        return f"{total} detections ({', '.join(parts)})"
+    walked = [_CORRECTIONS.match(s) for s in every]
+    if all(walked):
+        a = sum(int(m.group(1)) for m in walked if m)
+        b = sum(int(m.group(2)) for m in walked if m)
+        rest = walked[0].group(3) if walked[0] else ""
+        return f"{a} parents found, {b} corrections walked{rest}"
+    return mine

@@ -1,0 +1,430 @@
+"""The fleet's messages over Zenoh: one agent's bus, its peers' states and their liveliness.
+
+Key expressions, under ``fleetform/<fleet>/``:
+
+    report/<id>, rescan/<id>, plan-digest/<id>   the mission's bus topics (``fleetform.mission``):
+                                    a robot's report, its searches made again, its plan's digest
+    state/<id>                      how far the agent has come (``fleetform.mission.AgentFleet``)
+    alive/<id>                      its liveliness token: present while the agent lives
+
+Every message is UTF-8 JSON: ``{"id", "kind", "epoch", "index", "payload"}`` for the bus (the
+``epoch`` counts the topic's clears, ``index`` the sender's messages since: duplicates and
+reordering are harmless), ``{"id", "kind": "state", "state"}`` for a state. Each agent answers
+queries on its own keys with what it published, so a message lost (or published before a late
+agent listened) is fetched again: a receiver that waits asks the missing senders every 0.25 s.
+A message from an id outside the roster, or whose ``id`` is not its key's, is refused and logged.
+
+Faults for tests and demos: ``drop`` loses that fraction of outgoing messages (puts and query
+replies), ``delay_s`` delays each put by up to that long (so they also arrive out of order).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Collection, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fleetform.errors import FleetformError, InputError
+from fleetform.mission import Message
+
+__all__ = ["ZenohLink", "zenoh_config"]
+
+log = logging.getLogger(__name__)
+
+_ASK_EVERY_S = 0.25
+
+
+def zenoh_config(
+    path: Path | None = None,
+    *,
+    listen: Collection[str] = (),
+    connect: Collection[str] = (),
+) -> Any:
+    """A Zenoh configuration: the file's (JSON5; TLS, access control, routers), else a peer with
+    multicast scouting off; ``listen`` and ``connect`` endpoints replace the file's when given.
+
+    Raises InputError for a file that cannot be read or is not a Zenoh configuration.
+    """
+    import zenoh
+
+    if path is not None:
+        try:
+            config = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError
+            raise InputError(f"{path}: not a Zenoh configuration: {exc}") from None
+    else:
+        config = zenoh.Config()
+        config.insert_json5("mode", '"peer"')
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("listen/endpoints", "[]")
+    try:
+        if listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect:
+            config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"zenoh endpoints: {exc}") from None
+    return config
+
+
+class ZenohLink:
+    """One agent's side of the fleet over a Zenoh session: a ``fleetform.mission.Bus`` and the
+    ``Peers`` of ``fleetform.mission.AgentFleet``.
+
+    Parameters
+    ----------
+    fleet : the fleet's name (a key expression chunk: letters, digits, '-', '_').
+    me : this agent's id; None for an observer (``fleetform fleet up``'s display), which
+        publishes nothing.
+    size : the roster: ids 0 .. size - 1.
+    config : a Zenoh configuration (``zenoh_config``).
+    drop, delay_s, seed : faults (module docstring); the seed makes the drops repeatable.
+    wait_s : how long ``receive`` waits for the messages it expects.
+
+    Attributes
+    ----------
+    sent_by_kind : Counter of messages sent per kind (what reached the network: drops
+        excluded); ``bytes_by_kind`` the same in bytes; ``sent_messages`` and ``sent_bytes`` their
+        totals; ``dropped`` messages lost on purpose; ``refused`` messages refused (outside the
+        roster, or a wrong id).
+    """
+
+    def __init__(
+        self,
+        fleet: str,
+        me: int | None,
+        size: int,
+        config: Any,
+        *,
+        drop: float = 0.0,
+        delay_s: float = 0.0,
+        seed: int = 0,
+        wait_s: float = 60.0,
+    ) -> None:
+        import zenoh
+
+        if not fleet or not all(c.isalnum() or c in "-_" for c in fleet):
+            raise InputError(f"--fleet {fleet!r}: letters, digits, '-' and '_' only")
+        if size < 1 or (me is not None and not 0 <= me < size):
+            raise InputError(f"agent id {me}: the roster is 0..{size - 1}")
+        if not 0.0 <= drop < 1.0 or delay_s < 0.0:
+            raise InputError("drop must be within [0, 1) and delay >= 0")
+        self.fleet = fleet
+        self.me = -1 if me is None else int(me)
+        self.size = int(size)
+        self.prefix = f"fleetform/{fleet}"
+        self.drop = float(drop)
+        self.delay_s = float(delay_s)
+        self.wait_s = float(wait_s)
+        self._rng = np.random.default_rng([seed, 0 if me is None else me + 1])
+        self._cond = threading.Condition()
+        # (kind, sender) -> {(epoch, index): payload}
+        self._inbox: dict[tuple[str, int], dict[tuple[int, int], dict[str, Any]]] = {}
+        self._epoch: Counter[str] = Counter()
+        self._mine: dict[str, list[tuple[int, int, bytes]]] = {}  # kind -> (epoch, index, data)
+        self._state: bytes | None = None
+        self._states: dict[int, dict[str, Any]] = {}
+        self._alive: set[int] = set()
+        self._death_callbacks: list[Callable[[int], None]] = []
+        self.sent_by_kind: Counter[str] = Counter()
+        self.bytes_by_kind: Counter[str] = Counter()
+        self.dropped = 0
+        self.refused = 0
+        self._timers: list[threading.Timer] = []
+        self._closed = False
+        try:
+            self.session = zenoh.open(config)
+        except Exception as exc:  # noqa: BLE001 - zenoh's ZError
+            raise FleetformError(f"zenoh: cannot open a session: {exc}") from None
+        try:
+            self._sub = self.session.declare_subscriber(f"{self.prefix}/**", self._on_sample)
+            self._live_sub = self.session.liveliness().declare_subscriber(
+                f"{self.prefix}/alive/*", self._on_liveliness, history=True
+            )
+            self._token = None
+            self._queryable = None
+            if me is not None:
+                self._queryable = self.session.declare_queryable(
+                    f"{self.prefix}/*/{self.me}", self._on_query
+                )
+                self._token = self.session.liveliness().declare_token(
+                    f"{self.prefix}/alive/{self.me}"
+                )
+                with self._cond:
+                    self._alive.add(self.me)
+        except BaseException:
+            self.session.close()
+            raise
+
+    @property
+    def sent_messages(self) -> int:
+        return sum(self.sent_by_kind.values())
+
+    @property
+    def sent_bytes(self) -> int:
+        return sum(self.bytes_by_kind.values())
+
+    # -- sending --------------------------------------------------------------------------------
+    def _send(self, kind: str, key: str, data: bytes) -> None:
+        if self.drop and self._rng.random() < self.drop:
+            self.dropped += 1
+            return
+        self.sent_by_kind[kind] += 1
+        self.bytes_by_kind[kind] += len(data)
+        if self.delay_s > 0.0:
+            timer = threading.Timer(
+                float(self._rng.uniform(0.0, self.delay_s)), self._put, (key, data)
+            )
+            timer.daemon = True
+            self._timers = [t for t in self._timers if t.is_alive()] + [timer]
+            timer.start()
+        else:
+            self._put(key, data)
+
+    def _put(self, key: str, data: bytes) -> None:
+        if self._closed:
+            return
+        try:
+            self.session.put(key, data)
+        except Exception as exc:  # noqa: BLE001 - a session closing under a delayed put
+            log.debug("put %s: %s", key, exc)
+
+    # -- the Bus --------------------------------------------------------------------------------
+    @staticmethod
+    def _kind(topic: str) -> str:
+        return topic.rsplit("/", 1)[-1]
+
+    def publish(self, topic: str, sender: int, payload: dict[str, Any]) -> None:
+        if sender != self.me:
+            raise InputError(f"bus: agent {self.me} cannot publish for robot {sender}")
+        kind = self._kind(topic)
+        epoch = self._epoch[kind]
+        with self._cond:
+            mine = self._mine.setdefault(kind, [])
+            index = sum(1 for e, _i, _d in mine if e == epoch)
+            try:
+                data = json.dumps(
+                    {
+                        "id": self.me,
+                        "kind": kind,
+                        "epoch": epoch,
+                        "index": index,
+                        "payload": payload,
+                    },
+                    separators=(",", ":"),
+                    allow_nan=False,
+                ).encode()
+            except (TypeError, ValueError) as exc:
+                raise InputError(
+                    f"bus: robot {sender}'s message on {topic} is not JSON: {exc}"
+                ) from None
+            mine.append((epoch, index, data))
+            # Older epochs are not asked for any more.
+            self._mine[kind] = [m for m in mine if m[0] >= epoch - 1]
+            self._inbox.setdefault((kind, self.me), {})[(epoch, index)] = payload
+            self._cond.notify_all()
+        self._send(kind, f"{self.prefix}/{kind}/{self.me}", data)
+
+    def receive(
+        self, topic: str, receiver: int, *, expect: Mapping[int, int] | None = None
+    ) -> list[Message]:
+        """Every message of the topic's current epoch, by sender then in order; with ``expect``,
+        waits (asking again every 0.25 s) until they are all in, their senders died, or
+        ``wait_s`` passed."""
+        kind = self._kind(topic)
+        epoch = self._epoch[kind]
+        deadline = time.monotonic() + self.wait_s
+        asked = 0.0
+        while True:
+            with self._cond:
+                missing = [
+                    s
+                    for s, n in (expect or {}).items()
+                    if s in self._alive or s == self.me
+                    if sum(1 for e, _i in self._inbox.get((kind, s), {}) if e == epoch) < n
+                ]
+                if not missing or time.monotonic() > deadline:
+                    out = []
+                    for (k, s), msgs in sorted(self._inbox.items()):
+                        if k != kind:
+                            continue
+                        for (e, _i), payload in sorted(msgs.items()):
+                            if e == epoch:
+                                out.append(Message(topic, s, payload))
+                    return out
+            now = time.monotonic()
+            if now - asked > _ASK_EVERY_S:
+                self._ask(kind, [s for s in missing if s != self.me])
+                asked = now
+            self.wait(0.05)
+
+    def clear(self, topic: str) -> None:
+        """Begin the topic's next epoch (the messages before are not the current ones)."""
+        self._epoch[self._kind(topic)] += 1
+
+    # -- Peers ----------------------------------------------------------------------------------
+    def set_state(self, state: dict[str, Any]) -> None:
+        data = json.dumps(
+            {"id": self.me, "kind": "state", "state": state}, separators=(",", ":")
+        ).encode()
+        with self._cond:
+            self._state = data
+        self._send("state", f"{self.prefix}/state/{self.me}", data)
+
+    def states(self) -> dict[int, dict[str, Any]]:
+        with self._cond:
+            return dict(self._states)
+
+    def alive(self) -> set[int]:
+        with self._cond:
+            return set(self._alive)
+
+    def ask(self, ids: Collection[int]) -> None:
+        self._ask("state", ids)
+
+    def wait(self, timeout_s: float) -> None:
+        with self._cond:
+            self._cond.wait(timeout_s)
+
+    def on_death(self, callback: Callable[[int], None]) -> None:
+        self._death_callbacks.append(callback)
+
+    def _ask(self, kind: str, ids: Collection[int]) -> None:
+        for j in ids:
+            try:
+                replies = self.session.get(f"{self.prefix}/{kind}/{j}", self._on_reply, timeout=1.0)
+            except Exception as exc:  # noqa: BLE001 - a session closing
+                log.debug("get %s/%s: %s", kind, j, exc)
+                continue
+            del replies
+            self.sent_by_kind["query"] += 1
+
+    # -- receiving (Zenoh's threads) --------------------------------------------------------------
+    def _on_reply(self, reply: Any) -> None:
+        ok = getattr(reply, "ok", None)
+        if ok is not None:
+            self._take(str(ok.key_expr), ok.payload.to_bytes())
+
+    def _on_sample(self, sample: Any) -> None:
+        self._take(str(sample.key_expr), sample.payload.to_bytes())
+
+    def _take(self, key: str, data: bytes) -> None:
+        parts = key.split("/")
+        if len(parts) != 4 or parts[2] == "alive":
+            return
+        kind, who = parts[2], parts[3]
+        try:
+            sender = int(who)
+            msg = json.loads(data)
+        except ValueError:
+            self._refuse(key, "not a robot id or not JSON")
+            return
+        if not 0 <= sender < self.size:
+            self._refuse(key, f"robot {sender} is not in the roster 0..{self.size - 1}")
+            return
+        if not isinstance(msg, dict) or msg.get("id") != sender or msg.get("kind") != kind:
+            self._refuse(key, "its id or kind is not its key's")
+            return
+        if sender == self.me:
+            return
+        with self._cond:
+            if kind == "state":
+                state = msg.get("state")
+                old = self._states.get(sender)
+                if isinstance(state, dict) and (
+                    old is None or int(state.get("seq", 0)) >= int(old.get("seq", 0))
+                ):
+                    self._states[sender] = state
+            else:
+                try:
+                    at = (int(msg["epoch"]), int(msg["index"]))
+                except (KeyError, TypeError, ValueError):
+                    self._refuse(key, "no epoch or index")
+                    return
+                self._inbox.setdefault((kind, sender), {})[at] = msg["payload"]
+            self._cond.notify_all()
+
+    def _refuse(self, key: str, why: str) -> None:
+        self.refused += 1
+        log.warning("refused a message on %s: %s", key, why)
+
+    def _on_query(self, query: Any) -> None:
+        kind = str(query.key_expr).split("/")[2]
+        with self._cond:
+            if kind == "state":
+                answers = [] if self._state is None else [self._state]
+            else:
+                epoch = self._epoch[kind]
+                answers = [d for e, _i, d in self._mine.get(kind, []) if e >= epoch]
+        key = f"{self.prefix}/{kind}/{self.me}"
+        for data in answers:
+            if self.drop and self._rng.random() < self.drop:
+                self.dropped += 1
+                continue
+            try:
+                query.reply(key, data)
+            except Exception as exc:  # noqa: BLE001 - the asker went away
+                log.debug("reply %s: %s", key, exc)
+                return
+            self.sent_by_kind["reply"] += 1
+            self.bytes_by_kind["reply"] += len(data)
+
+    def _on_liveliness(self, sample: Any) -> None:
+        import zenoh
+
+        try:
+            who = int(str(sample.key_expr).rsplit("/", 1)[-1])
+        except ValueError:
+            return
+        if not 0 <= who < self.size:
+            self._refuse(str(sample.key_expr), "a liveliness token outside the roster")
+            return
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(who)
+                dead = False
+            else:
+                dead = who in self._alive
+                self._alive.discard(who)
+            self._cond.notify_all()
+        if dead:
+            for callback in self._death_callbacks:
+                try:
+                    callback(who)
+                except Exception:  # noqa: BLE001 - a callback's fault is not the network's
+                    log.exception("death callback")
+
+    # -- membership -----------------------------------------------------------------------------
+    def wait_for(self, ids: Collection[int], timeout_s: float) -> set[int]:
+        """Wait until these agents are alive; the ones still missing after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            missing = set(ids) - self.alive()
+            if not missing or time.monotonic() > deadline:
+                return missing
+            self.wait(0.05)
+
+    def close(self) -> None:
+        """Undeclare the liveliness token (the others see this agent leave) and close."""
+        if self._closed:
+            return
+        for timer in self._timers:
+            timer.join(timeout=self.delay_s + 0.5)
+        self._closed = True
+        try:
+            self.session.close()
+        except Exception as exc:  # noqa: BLE001
+            log.debug("zenoh close: %s", exc)
+
+    def __enter__(self) -> ZenohLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

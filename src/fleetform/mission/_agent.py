@@ -1,0 +1,479 @@
+"""One robot's agent: the whole mission in every robot's own process (Section 4.1.2).
+
+Every agent runs the same mission (``run_mission``) with an :class:`AgentFleet`: its own robot
+here, the others through the network. Each copy decides the same, since localize and the planner
+are deterministic and every copy reads the same messages; the agents keep in step with one small
+state each (:class:`Peers`): how far it has come (a count of barriers passed, the same sequence in
+every copy), its clock, and how its last motions ended. An agent goes past a barrier only when
+every live agent has reached it:
+
+    search     one robot at a time, in id order (a robot turning in another's picture would
+               change what that one sees), as the in-process mission does
+    walk       together: every step of a group starts when every walker is ready for it
+               (synchronized: one start; leader-first: the followers start when the leader's
+               "arrived" is in)
+    turn, correct   each after everyone's previous motion, layer by layer
+
+A peer whose liveliness ends (its process died, its link broke) is a death. ``on_death="stop"``
+(the default) stops this robot at once and ends the mission naming it; ``"continue"`` lets the
+others finish when the plan allows: its whole trajectory keeps clear of every other robot's
+(it may stand anywhere on it), and it died after the plan was agreed. Otherwise the mission ends
+naming it too. No robot takes a step while a live peer has not confirmed the one before.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Collection, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleetform.control import ControlParams, walk_to
+from fleetform.errors import FleetformError, InputError
+from fleetform.mission._fleet import Clock, Context, Moved, RobotFailed, RobotFleet, Truth
+
+if TYPE_CHECKING:
+    from fleetform.control import MotionCommand
+    from fleetform.localize import Report
+    from fleetform.plan import Trajectory
+    from fleetform.robot import Robot
+    from fleetform.vision import SearchParams
+
+__all__ = ["DEATH_POLICIES", "AgentFleet", "AgentGone", "Peers"]
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+DEATH_POLICIES = ("stop", "continue")
+# How many of its last motions' outcomes an agent's state carries (a peer is at most one barrier
+# ahead of any other, so two would do).
+_HISTORY = 8
+
+
+class AgentGone(RobotFailed):
+    """A peer's agent died (its liveliness ended) or stopped answering: names its robot."""
+
+
+class Peers(Protocol):
+    """What an agent needs of the network beyond the bus: one latest state per agent, who is
+    alive, and a wake-up when something arrives."""
+
+    me: int
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Publish this agent's latest state (and answer queries for it)."""
+
+    def states(self) -> dict[int, dict[str, Any]]:
+        """The latest state received of every other agent."""
+
+    def alive(self) -> set[int]:
+        """The agents whose liveliness stands now (this one included)."""
+
+    def ask(self, ids: Collection[int]) -> None:
+        """Query these agents' states again (a message may have been lost)."""
+
+    def wait(self, timeout_s: float) -> None:
+        """Return when something arrived, or after ``timeout_s``."""
+
+    def on_death(self, callback: Callable[[int], None]) -> None:
+        """Call ``callback(id)`` (from the network's thread) when an agent's liveliness ends."""
+
+
+class AgentFleet:
+    """The fleet as one agent sees it: robot ``me`` driven here (a :class:`RobotFleet` of one),
+    the others through ``peers``. Implements :class:`fleetform.mission.Fleet`.
+
+    Parameters
+    ----------
+    me, size : this robot's id; the fleet's size (ids 0 .. size - 1).
+    robot : this agent's robot (facing north, the fleet's common initial orientation).
+    peers : the other agents' states and liveliness.
+    on_death : "stop" or "continue" (module docstring).
+    radius : a robot's disc radius, metres (whether the plan allows going on without a robot).
+    barrier_timeout_s : an agent that is alive but has not come to a barrier in this long is
+        taken as stuck: the mission ends naming it.
+    truth, clock, body_radius, search_params, control, sensing_range, frames_per_robot : as
+        :class:`RobotFleet`'s (``truth`` gives every robot's pose, for the record only).
+    """
+
+    def __init__(
+        self,
+        me: int,
+        size: int,
+        robot: Robot,
+        peers: Peers,
+        *,
+        on_death: str = "stop",
+        radius: float = 0.2,
+        barrier_timeout_s: float = 120.0,
+        search_params: SearchParams | None = None,
+        control: ControlParams | None = None,
+        sensing_range: float = 1.45,
+        truth: Truth | None = None,
+        clock: Clock | None = None,
+        body_radius: float = 0.15,
+        frames_per_robot: int = 8,
+    ) -> None:
+        if not 0 <= me < size:
+            raise InputError(f"agent id {me}: must be within 0..{size - 1}")
+        if on_death not in DEATH_POLICIES:
+            raise InputError(f"on_death: one of {', '.join(DEATH_POLICIES)}, got {on_death!r}")
+        self.me = me
+        self._size = size
+        self.peers = peers
+        self.on_death_policy = on_death
+        self.radius = radius
+        self.barrier_timeout_s = barrier_timeout_s
+        self.local = RobotFleet(
+            {me: robot},
+            search_params=search_params,
+            control=control,
+            sensing_range=sensing_range,
+            truth=truth,
+            clock=clock,
+            body_radius=body_radius,
+            frames_per_robot=frames_per_robot,
+        )
+        self.frames = self.local.frames
+        self.seq = 0
+        self.label = "start"
+        self.phase = ""
+        self.gone: set[int] = set()  # dead peers the fleet goes on without
+        self.deaths: dict[int, float] = {}  # peer -> wall time its death was seen
+        self.trajectories: dict[int, Trajectory] = {}
+        self._history: dict[int, dict[str, Any] | None] = {}
+        self._walking = False
+        self._stopped_for: int | None = None
+        self.stopped_at: float | None = None
+        self._lock = threading.Lock()
+        self._finished = False
+        self._failed: str | None = None
+        peers.on_death(self._died)
+
+    # -- the Fleet protocol -------------------------------------------------------------------
+    @property
+    def size(self) -> int:
+        return self._size
+
+    @property
+    def here(self) -> list[int]:
+        return [self.me]
+
+    def clock(self, robot: int) -> float:
+        if robot == self.me:
+            return self.local.clock(robot)
+        return float(self.peers.states().get(robot, {}).get("clock", 0.0))
+
+    def truth(self) -> FloatArray | None:
+        return self.local.truth()
+
+    def paths(self) -> list[list[list[float]]] | None:
+        return self.local.paths()
+
+    def orientation_deg(self, robot: int) -> float:
+        return self.local.orientation_deg(robot)
+
+    def stop(self) -> None:
+        self.local.stop()
+
+    def search(self, who: Sequence[int], *, first: bool, ctx: Context) -> dict[int, Report]:
+        """The robots in ``who`` search one at a time, in that order; this robot's report."""
+        out: dict[int, Report] = {}
+        for j in who:
+            if j == self.me:
+                out.update(self.local.search([j], first=first, ctx=ctx))
+            self.barrier(f"search {j}", needs_everyone=True)
+        return out
+
+    def measure(
+        self,
+        robot: int,
+        expected: FloatArray,
+        gate: float,
+        samples: int,
+        ctx: Context,
+        neighbour: int | None = None,
+    ) -> Any:
+        if robot != self.me:
+            return None  # measured in its own process
+        if neighbour is not None and neighbour in self.gone:
+            ctx.note(robot, f"its parent {neighbour}'s agent is gone: not corrected")
+            return None
+        return self.local.measure(robot, expected, gate, samples, ctx, neighbour)
+
+    def walk(self, trajectories: Sequence[Trajectory], ctx: Context) -> dict[int, Moved]:
+        """The plan's schedule, as :meth:`RobotFleet.walk`, every step of a group started
+        together over the network."""
+        self.trajectories = {int(t.robot): t for t in trajectories}
+        groups: dict[float, list[Trajectory]] = {}
+        for t in trajectories:
+            groups.setdefault(round(float(t.start_time), 6), []).append(t)
+        out: dict[int, Moved] = {}
+        step = self.local.control.walk_step_m
+        for g, start in enumerate(sorted(groups)):
+            members = groups[start]
+            longest = max(float(t.distance) for t in members)
+            k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
+            self.barrier(f"walk {g} start")
+            end = self.seq + k + 1
+            mine = next((t for t in members if int(t.robot) == self.me), None)
+            moved: Moved | None = None
+            if mine is not None:
+                done = [0]
+
+                def ready(g: int = g, done: list[int] = done, end: int = end) -> None:
+                    done[0] += 1
+                    if self.seq + 1 >= end:  # pragma: no cover - walk_to takes exactly k steps
+                        raise FleetformError("a walk took more steps than its group's")
+                    self.barrier(f"walk {g} step {done[0]}")
+
+                self._walking = True
+                try:
+                    moved = self.local._together(
+                        {
+                            self.me: walk_to(
+                                self.local.headings[self.me],
+                                math.degrees(float(mine.heading)),
+                                float(mine.distance),
+                                self.local.control,
+                                steps=k,
+                            )
+                        },
+                        ctx,
+                        on_ready=ready,
+                    )[self.me]
+                finally:
+                    self._walking = False
+            self.seq = end - 1  # a walk that ended early (blocked) goes straight to the end
+            outcomes = self.barrier(f"walk {g} end", moved=moved)
+            out.update(outcomes)
+            if any(m.blocked for m in outcomes.values()):
+                break
+        return out
+
+    def face(self, who: Sequence[int], orientation_deg: float, ctx: Context) -> dict[int, Moved]:
+        moved = None
+        if self.me in who:
+            moved = self.local.face([self.me], orientation_deg, ctx)[self.me]
+        return self.barrier("turn", moved=moved)
+
+    def correct(
+        self, commands: dict[int, MotionCommand], face_deg: float | None, ctx: Context
+    ) -> dict[int, Moved]:
+        moved = None
+        mine = {i: c for i, c in commands.items() if i == self.me}
+        if mine:
+            self._walking = True
+            try:
+                moved = self.local.correct(mine, face_deg, ctx)[self.me]
+            finally:
+                self._walking = False
+        return self.barrier("correct", moved=moved)
+
+    # -- keeping in step ------------------------------------------------------------------------
+    def set_phase(self, phase: str) -> None:
+        """The mission's phase as others see it (live display)."""
+        self.phase = phase
+        self._publish()
+
+    def finish(self, failure: str | None, timeout_s: float = 10.0) -> set[int]:
+        """The mission ended here: tell the others (with why, if it failed) and wait, within
+        ``timeout_s``, until every live agent has ended too, so that none is left asking for
+        this one's messages. Returns the peers that did not end in time or died meanwhile."""
+        self._failed = failure
+        self.phase = "ended"
+        self.seq += 1
+        self.label = "end"
+        s = self.seq
+        self._publish()
+        deadline = time.monotonic() + timeout_s
+        asked = 0.0
+        while True:
+            alive = self.peers.alive()
+            states = self.peers.states()
+            waiting = {
+                j
+                for j in range(self._size)
+                if j != self.me and j in alive and j not in self.gone
+                if not states.get(j, {}).get("failed") and int(states.get(j, {}).get("seq", 0)) < s
+            }
+            if not waiting or time.monotonic() > deadline:
+                self._finished = True
+                # Answer the others' last questions for a moment more.
+                self.peers.wait(0.3)
+                return waiting
+            now = time.monotonic()
+            if now - asked > 0.25:
+                self.peers.ask(sorted(waiting))
+                asked = now
+            self.peers.wait(0.05)
+
+    def _publish(self, extra: dict[str, Any] | None = None) -> None:
+        state: dict[str, Any] = {
+            "id": self.me,
+            "seq": self.seq,
+            "what": self.label,
+            "phase": self.phase,
+            "clock": round(self.local.clock(self.me), 4),
+            "moved": {str(s): m for s, m in self._history.items() if m is not None},
+        }
+        if self._failed is not None:
+            state["failed"] = self._failed
+        if extra:
+            state.update(extra)
+        self.peers.set_state(state)
+
+    def barrier(
+        self, label: str, *, moved: Moved | None = None, needs_everyone: bool = False
+    ) -> dict[int, Moved]:
+        """Come to the next barrier with how this robot's motion ended; return when every live
+        agent has come to it, with how theirs ended (those that moved).
+
+        Raises AgentGone naming a dead peer (unless the fleet may go on without it) or one that
+        did not come within ``barrier_timeout_s``; FleetformError when a peer's barrier of the
+        same count is another one (the copies of the mission disagree)."""
+        self.seq += 1
+        self.label = label
+        s = self.seq
+        self._history[s] = None if moved is None else _moved_json(moved)
+        for old in [k for k in self._history if k <= s - _HISTORY]:
+            del self._history[old]
+        self._publish()
+        t0 = time.monotonic()
+        asked = t0
+        while True:
+            self._check_deaths(needs_everyone)
+            states = self.peers.states()
+            behind = []
+            for j in range(self._size):
+                if j == self.me or j in self.gone:
+                    continue
+                st = states.get(j)
+                if st is not None and st.get("failed"):
+                    raise AgentGone(j, f"its mission ended: {st['failed']}")
+                if st is None or int(st.get("seq", 0)) < s:
+                    behind.append(j)
+                elif int(st["seq"]) == s and st.get("what") != label:
+                    raise FleetformError(
+                        f"robot {j}'s agent is at '{st.get('what')}' where this one is at "
+                        f"'{label}': the copies of the mission disagree"
+                    )
+            if not behind:
+                break
+            now = time.monotonic()
+            if now - t0 > self.barrier_timeout_s:
+                raise AgentGone(
+                    behind[0],
+                    f"its agent did not come to '{label}' within {self.barrier_timeout_s:g} s",
+                )
+            if now - asked > 0.25:
+                self.peers.ask(behind)  # its state may have been lost: ask again
+                asked = now
+            self.peers.wait(0.05)
+        out: dict[int, Moved] = {}
+        if moved is not None:
+            out[self.me] = moved
+        states = self.peers.states()
+        for j in range(self._size):
+            if j == self.me or j in self.gone:
+                continue
+            entry = states.get(j, {}).get("moved", {}).get(str(s))
+            if entry is not None:
+                out[j] = _moved_from_json(entry)
+        return out
+
+    def _died(self, j: int) -> None:
+        """The network's thread: peer j's liveliness ended. Under "stop" this robot is stopped
+        now, not at its next barrier."""
+        if j == self.me or j in self.deaths or self._finished:
+            return
+        self.deaths[j] = time.time()
+        log.warning("robot %d's agent is gone", j)
+        if self.on_death_policy == "stop" or not self._may_go_on(j):
+            with self._lock:
+                if self._stopped_for is None:
+                    self._stopped_for = j
+                    try:
+                        self.local.stop()
+                    except Exception as exc:  # noqa: BLE001 - the main thread stops it again
+                        log.warning("could not stop robot %d: %s", self.me, exc)
+                    self.stopped_at = time.time()
+
+    def _check_deaths(self, needs_everyone: bool) -> None:
+        alive = self.peers.alive()
+        for j in range(self._size):
+            if j == self.me or j in self.gone:
+                continue
+            if j not in alive and j not in self.deaths:
+                self._died(j)
+        for j in sorted(self.deaths):
+            if j in self.gone:
+                continue
+            if needs_everyone or self._stopped_for is not None or not self._may_go_on(j):
+                raise AgentGone(j, "its agent is gone (its liveliness ended)")
+            self.gone.add(j)
+            log.warning("going on without robot %d: its trajectory keeps clear", j)
+
+    def _may_go_on(self, j: int) -> bool:
+        """Under "continue": the plan is agreed and robot j, standing anywhere on its trajectory,
+        keeps 2 radii clear of every other robot's trajectory."""
+        if self.on_death_policy != "continue" or not self.trajectories:
+            return False
+        dead = self.trajectories.get(j)
+        if dead is None:
+            return False
+        a0, a1 = _segment(dead)
+        for i, t in self.trajectories.items():
+            if i == j or i in self.gone:
+                continue
+            b0, b1 = _segment(t)
+            if _segment_distance(a0, a1, b0, b1) < 2.0 * self.radius:
+                return False
+        return True
+
+
+def _segment(t: Trajectory) -> tuple[FloatArray, FloatArray]:
+    return np.asarray(t.start, dtype=np.float64), np.asarray(t.goal, dtype=np.float64)
+
+
+def _segment_distance(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray) -> float:
+    """The shortest distance between segments a0-a1 and b0-b1 (metres)."""
+
+    def point(p: FloatArray, q0: FloatArray, q1: FloatArray) -> float:
+        d = q1 - q0
+        L = float(d @ d)
+        u = 0.0 if L == 0.0 else min(1.0, max(0.0, float((p - q0) @ d) / L))
+        return float(np.hypot(*(q0 + u * d - p)))
+
+    def cross(o: FloatArray, p: FloatArray, q: FloatArray) -> float:
+        return float((p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0]))
+
+    d1, d2 = cross(b0, b1, a0), cross(b0, b1, a1)
+    d3, d4 = cross(a0, a1, b0), cross(a0, a1, b1)
+    if d1 * d2 < 0 and d3 * d4 < 0:
+        return 0.0
+    return min(point(a0, b0, b1), point(a1, b0, b1), point(b0, a0, a1), point(b1, a0, a1))
+
+
+def _moved_json(m: Moved) -> dict[str, Any]:
+    return {
+        "blocked": m.blocked,
+        "converged": m.converged,
+        "other": m.other,
+        "where": None if m.where is None else list(m.where),
+    }
+
+
+def _moved_from_json(d: dict[str, Any]) -> Moved:
+    where = d.get("where")
+    return Moved(
+        blocked=bool(d.get("blocked", False)),
+        converged=bool(d.get("converged", True)),
+        other=None if d.get("other") is None else int(d["other"]),
+        where=None if where is None else (float(where[0]), float(where[1])),
+    )

@@ -1,0 +1,68 @@
+"""One process per robot, end to end: ``fleetform fleet up`` with lost messages and a death."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("qi")
+
+pytestmark = [pytest.mark.agent, pytest.mark.slow, pytest.mark.naoqi, pytest.mark.sim]
+
+
+def _up(tmp_path, *args: str) -> tuple[int, dict]:
+    out = tmp_path / "up"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleetform.cli",
+            "fleet",
+            "up",
+            "--out",
+            str(out),
+            "--no-gif",
+            "--timeout",
+            "240",
+            *args,
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return proc.returncode, json.loads((out / "mission.json").read_text())
+
+
+def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(tmp_path):
+    from fleetform.experiments._sim_mission import simulate_nao_mission
+
+    code, record = _up(tmp_path, "--robots", "3", "--seed", "0", "--drop", "0.2")
+    assert code == 0, record["failure"]
+    assert record["success"] and record["contacts"] == 0
+    assert all(a["exit_code"] == 0 for a in record["agents"])
+    assert sum(a["dropped"] for a in record["agents"]) > 0
+    # Every agent planned what the in-process mission plans from the same start.
+    alone, _ = simulate_nao_mission(3, seed=0)
+    assert alone.plan is not None
+    assert record["plan"]["assignment"] == [int(v) for v in alone.plan.assignment]
+    assert record["common_frame_robot"] == int(alone.localization.common_frame_robot)
+    assert max(e["error_m"] for e in record["errors"]) <= record["tolerance_m"]
+
+
+def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
+    code, record = _up(tmp_path, "--robots", "3", "--seed", "0", "--kill", "1@walk")
+    assert code == 1
+    assert "robot 1" in record["failure"] and "gone" in record["failure"]
+    kill = record["faults"]["kill"]
+    assert kill["robot"] == 1
+    for a in record["agents"]:
+        if a["id"] == 1:
+            assert a["exit_code"] != 0
+            continue
+        assert a["deaths"]["1"] - kill["at"] < 2.0
+        assert a["stopped_at"] is not None and a["stopped_at"] - kill["at"] < 2.0
+        # Nobody walked on: where each stood 2 s after the death is where it stands at the end.
+        assert kill["others_moved_after_2s_m"][str(a["id"])] < 1e-3

@@ -1,0 +1,121 @@
+"""The fleet's messages over Zenoh: lost, late, duplicated, foreign and dead."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from fleetform.agent import ZenohLink, zenoh_config
+from fleetform.mission._bus import PLANS, REPORTS
+
+from .conftest import endpoint, envelope, raw_session
+
+pytestmark = pytest.mark.agent
+
+
+def _pair(
+    links: list[ZenohLink], size: int = 2, ep: str | None = None, **kw: object
+) -> tuple[ZenohLink, ZenohLink]:
+    ep = ep or endpoint()
+    a = ZenohLink("t", 0, size, zenoh_config(listen=[ep]), wait_s=10.0, **kw)  # type: ignore[arg-type]
+    links.append(a)
+    b = ZenohLink("t", 1, size, zenoh_config(connect=[ep]), wait_s=10.0, **kw)  # type: ignore[arg-type]
+    links.append(b)
+    assert not a.wait_for([0, 1], 10.0) and not b.wait_for([0, 1], 10.0)
+    return a, b
+
+
+def test_a_message_lost_or_sent_before_the_other_listened_is_fetched_again(links):
+    a, b = _pair(links, drop=0.5, seed=3)
+    for link in (a, b):
+        link.clear(REPORTS)
+    for k in range(3):
+        a.publish(REPORTS, 0, {"id": 0, "count": 0, "neighbors": [], "k": k})
+    got = b.receive(REPORTS, 1, expect={0: 3, 1: 0})
+    assert [m.payload["k"] for m in got] == [0, 1, 2]
+    # Asked again, received twice: still each message once.
+    assert len(b.receive(REPORTS, 1, expect={0: 3})) == 3
+
+
+def test_a_late_agent_fetches_what_was_published_before_it_came(links):
+    ep = endpoint()
+    a = ZenohLink("late", 0, 2, zenoh_config(listen=[ep]), wait_s=10.0)
+    links.append(a)
+    a.clear(PLANS)
+    a.publish(PLANS, 0, {"id": 0, "digest": "abc"})
+    time.sleep(0.2)
+    b = ZenohLink("late", 1, 2, zenoh_config(connect=[ep]), wait_s=10.0)
+    links.append(b)
+    b.clear(PLANS)
+    got = b.receive(PLANS, 1, expect={0: 1})
+    assert [(m.sender, m.payload["digest"]) for m in got] == [(0, "abc")]
+
+
+def test_messages_of_the_next_epoch_wait_for_it(links):
+    a, b = _pair(links)
+    a.clear(REPORTS)
+    a.clear(REPORTS)  # a is one observation ahead
+    a.publish(REPORTS, 0, {"id": 0, "n": 2})
+    b.clear(REPORTS)
+    b.wait(0.3)
+    assert b.receive(REPORTS, 1) == []  # not this observation's
+    b.clear(REPORTS)
+    assert [m.payload["n"] for m in b.receive(REPORTS, 1, expect={0: 1})] == [2]
+
+
+def test_a_report_from_outside_the_roster_or_under_another_id_is_refused(links):
+    ep = endpoint()
+    a, b = _pair(links, ep=ep)
+    a.clear(REPORTS)
+    with raw_session(zenoh_config(connect=[ep])) as s:
+        time.sleep(0.3)
+        s.put("fleetform/t/reports/7", envelope(7, "reports", {"id": 7}))  # type: ignore[attr-defined]
+        s.put("fleetform/t/reports/1", envelope(0, "reports", {"id": 0}))  # type: ignore[attr-defined]
+        deadline = time.monotonic() + 5.0
+        while a.refused < 2 and time.monotonic() < deadline:
+            a.wait(0.05)
+    assert a.refused >= 2
+    assert a.receive(REPORTS, 0) == []
+
+
+def test_a_dead_agent_is_seen_at_once(links):
+    a, b = _pair(links)
+    seen: list[tuple[int, float]] = []
+    a.on_death(lambda j: seen.append((j, time.monotonic())))
+    t0 = time.monotonic()
+    b.close()
+    deadline = t0 + 5.0
+    while not seen and time.monotonic() < deadline:
+        a.wait(0.05)
+    assert seen and seen[0][0] == 1
+    assert 1 not in a.alive()
+
+
+def test_an_agent_publishes_only_its_own_messages(links):
+    a, _b = _pair(links)
+    with pytest.raises(Exception, match="cannot publish for robot 1"):
+        a.publish(REPORTS, 1, {"id": 1})
+
+
+def test_the_fleet_goes_on_without_a_dead_robot_only_when_its_trajectory_keeps_clear():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from fleetform.mission._agent import AgentFleet, _segment_distance
+
+    assert _segment_distance(*map(np.array, ([0, 0], [1, 0], [0, 1], [1, 1]))) == 1.0
+    assert _segment_distance(*map(np.array, ([0, 0], [1, 1], [0, 1], [1, 0]))) == 0.0
+    fleet = AgentFleet.__new__(AgentFleet)
+    fleet.on_death_policy, fleet.radius, fleet.gone = "continue", 0.2, set()
+    fleet.trajectories = {
+        0: SimpleNamespace(start=(0.0, 0.0), goal=(0.0, 1.0)),
+        1: SimpleNamespace(start=(2.0, 0.0), goal=(2.0, 1.0)),
+        2: SimpleNamespace(start=(-1.0, 0.5), goal=(1.0, 0.5)),  # crosses robot 0's
+    }
+    assert not fleet._may_go_on(0)  # it may stand where robot 2 passes
+    assert fleet._may_go_on(1)  # 1 m from robot 2's path at the closest
+    assert not fleet._may_go_on(2)
+    fleet.on_death_policy = "stop"
+    assert not fleet._may_go_on(1)
