@@ -241,7 +241,6 @@ def merge_records(
         if path.exists():
             records[i] = json.loads(path.read_text())
     agents: list[dict[str, Any]] = []
-    failure = None
     for i in range(n):
         rec = records.get(i)
         info = dict(rec["agent"]) if rec else {"id": i}
@@ -254,8 +253,12 @@ def merge_records(
             why = "killed" if i == killed else f"exit code {exit_codes.get(i)}"
             info["failure"] = f"robot {i}'s agent ended without a record ({why})"
         agents.append(info)
-        if failure is None and info["failure"]:
-            failure = info["failure"]
+    # A survivor's failure says what happened (naming a robot that died); a missing record only
+    # that there is none.
+    failure = next(
+        (a["failure"] for a in agents if a["failure"] and a["id"] in records),
+        next((a["failure"] for a in agents if a["failure"]), None),
+    )
     if not records:
         raise FleetformError(f"no agent left a record (see {folder}/agent-*.log)")
     base = dict(records[min(records)])

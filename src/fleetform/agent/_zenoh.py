@@ -11,7 +11,8 @@ Every message is UTF-8 JSON: ``{"id", "kind", "epoch", "index", "payload"}`` for
 ``epoch`` counts the topic's clears, ``index`` the sender's messages since: duplicates and
 reordering are harmless), ``{"id", "kind": "state", "state"}`` for a state. Each agent answers
 queries on its own keys with what it published, so a message lost (or published before a late
-agent listened) is fetched again: a receiver that waits asks the missing senders every 0.25 s.
+agent listened) is fetched again: a receiver that waits asks the missing senders after 0.25 s,
+then every 0.5 s, then every 1 s.
 A message from an id outside the roster, or whose ``id`` is not its key's, is refused and logged.
 
 Faults for tests and demos: ``drop`` loses that fraction of outgoing messages (puts and query
@@ -241,7 +242,7 @@ class ZenohLink:
         kind = self._kind(topic)
         epoch = self._epoch[kind]
         deadline = time.monotonic() + self.wait_s
-        asked = 0.0
+        asked, every = time.monotonic(), _ASK_EVERY_S
         while True:
             with self._cond:
                 missing = [
@@ -260,9 +261,9 @@ class ZenohLink:
                                 out.append(Message(topic, s, payload))
                     return out
             now = time.monotonic()
-            if now - asked > _ASK_EVERY_S:
+            if now - asked > every:
                 self._ask(kind, [s for s in missing if s != self.me])
-                asked = now
+                asked, every = now, min(2.0 * every, 1.0)
             self.wait(0.05)
 
     def clear(self, topic: str) -> None:

@@ -53,6 +53,10 @@ DEATH_POLICIES = ("stop", "continue")
 # How many of its last motions' outcomes an agent's state carries (a peer is at most one barrier
 # ahead of any other, so two would do).
 _HISTORY = 8
+# A peer that has not come to a barrier is asked for its state after 0.25 s, then every 0.5 s,
+# then every 1 s (it may only be busy: a search takes seconds).
+_ASK_FIRST_S = 0.25
+_ASK_MAX_S = 1.0
 
 
 class AgentGone(RobotFailed):
@@ -345,7 +349,7 @@ class AgentFleet:
             del self._history[old]
         self._publish()
         t0 = time.monotonic()
-        asked = t0
+        asked, every = t0, _ASK_FIRST_S
         while True:
             self._check_deaths(needs_everyone)
             states = self.peers.states()
@@ -371,9 +375,10 @@ class AgentFleet:
                     behind[0],
                     f"its agent did not come to '{label}' within {self.barrier_timeout_s:g} s",
                 )
-            if now - asked > 0.25:
-                self.peers.ask(behind)  # its state may have been lost: ask again
-                asked = now
+            if now - asked > every:
+                # Its state may have been lost (or it is still busy): ask, less and less often.
+                self.peers.ask(behind)
+                asked, every = now, min(2.0 * every, _ASK_MAX_S)
             self.peers.wait(0.05)
         out: dict[int, Moved] = {}
         if moved is not None:
