@@ -66,3 +66,17 @@ def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
         assert a["stopped_at"] is not None and a["stopped_at"] - kill["at"] < 2.0
         # Nobody walked on: where each stood 2 s after the death is where it stands at the end.
         assert kill["others_moved_after_2s_m"][str(a["id"])] < 1e-3
+
+
+def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_path):
+    code, record = _up(
+        tmp_path, "--robots", "3", "--seed", "0", "--kill", "1@walk", "--restart", "1",
+        "--on-death", "rejoin",
+    )  # fmt: skip
+    assert code == 0, record["failure"]
+    assert record["success"]
+    by_id = {a["id"]: a for a in record["agents"]}
+    assert by_id[1]["restarted"] and by_id[1]["attempt"] == 1
+    for i in (0, 2):
+        assert by_id[i]["attempt"] == 1
+        assert "robot 1" in by_id[i]["earlier_attempts"][0]["failure"]

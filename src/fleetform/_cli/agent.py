@@ -30,8 +30,9 @@ OnDeathOpt = Annotated[
     str,
     typer.Option(
         "--on-death",
-        help="When an agent dies: stop (every robot stops, the mission ends naming it) or "
-        "continue (the others finish when its trajectory keeps clear of theirs).",
+        help="When an agent dies: stop (every robot stops, the mission ends naming it), "
+        "continue (the others finish when its trajectory keeps clear of theirs) or rejoin (they "
+        "stop, wait for it to come back and begin again from where they stand).",
     ),
 ]
 
@@ -80,6 +81,19 @@ def agent_cmd(
     record: Annotated[
         Path | None, typer.Option("--record", help="Write this agent's record (JSON) here.")
     ] = None,
+    state: Annotated[
+        Path | None,
+        typer.Option(
+            "--state",
+            help="Keep what a restart needs here (started again with it, the agent rejoins).",
+        ),
+    ] = None,
+    rejoin_timeout: Annotated[
+        float,
+        typer.Option(
+            "--rejoin-timeout", min=0.0, help="--on-death rejoin: seconds to wait for the dead."
+        ),
+    ] = 60.0,
     quiet: Annotated[bool, typer.Option("--quiet", help="Print only the outcome.")] = False,
 ) -> None:
     """One robot's agent: drive the robot, run the mission with the others over Zenoh.
@@ -116,6 +130,8 @@ def agent_cmd(
             on_death=on_death,
             join_timeout_s=join_timeout,
             record=record,
+            state_file=state,
+            rejoin_timeout_s=rejoin_timeout,
             progress=show,
         )
     outcome = "pyramid built" if data["success"] else f"mission failed: {data['failure']}"
@@ -144,6 +160,14 @@ def up_cmd(
     drop: DropOpt = 0.0,
     delay: DelayOpt = 0.0,
     on_death: OnDeathOpt = "stop",
+    restart: Annotated[
+        float | None,
+        typer.Option(
+            "--restart",
+            min=0.0,
+            help="Fault: start the killed agent again after S seconds (with --on-death rejoin).",
+        ),
+    ] = None,
     kill: Annotated[
         str | None,
         typer.Option(
@@ -226,6 +250,7 @@ def up_cmd(
             delay_s=delay,
             on_death=on_death,
             kill=killing,
+            restart_after_s=restart,
             timeout_s=timeout,
             on_state=show,
         )

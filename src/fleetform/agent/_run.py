@@ -33,6 +33,9 @@ def run_agent(
     on_death: str = "stop",
     join_timeout_s: float = 60.0,
     record: Path | None = None,
+    state_file: Path | None = None,
+    rejoin_timeout_s: float = 60.0,
+    max_attempts: int = 3,
     progress: Callable[[str, Phase], None] | None = None,
 ) -> dict[str, Any]:
     """Connect robot ``robot_url`` (NAOqi: a real NAO or a virtual one), join fleet ``fleet``
@@ -41,10 +44,16 @@ def run_agent(
     this agent's view, plus ``agent``: id, messages and bytes sent by kind, drops, refusals,
     deaths seen). The record is also written to ``record`` when given.
 
+    ``state_file`` keeps what a restarted agent needs (its robot's orientation estimate and the
+    inertial yaw then, the attempt): written at every barrier; an agent started again with it
+    rejoins. Under ``on_death="rejoin"`` the others stop, wait ``rejoin_timeout_s`` for it, turn
+    north and begin the mission again from where they stand (at most ``max_attempts`` in all).
+
     Raises FleetformError when the robot cannot be reached or the fleet does not gather.
     """
     from fleetform._io import write_json_atomic
     from fleetform.agent._zenoh import ZenohLink
+    from fleetform.control import rotate_to, run
     from fleetform.mission import AgentFleet, run_mission
     from fleetform.naoqi import NaoqiRobot
 
@@ -74,28 +83,54 @@ def run_agent(
                     f"robot(s) {sorted(missing)} did not join fleet {fleet!r} within "
                     f"{join_timeout_s:g} s"
                 )
-            agent = AgentFleet(
-                me,
-                size,
-                robot,
-                link,
-                on_death=on_death,
-                radius=profile.radius,
-                search_params=params.search,
-                control=params.control,
-                sensing_range=profile.sensing_range,
-                truth=robot.fleet_true_poses if virtual else None,
-                clock=(lambda _k: robot.sim_clock()) if virtual else None,
-                frames_per_robot=params.frames_per_robot,
-            )
+            others = [j for j in range(size) if j != me]
+            attempt = 0
+            restored = _read_state(state_file, fleet, me)
+            if restored is not None:
+                attempt = _rejoin(link, others, robot, restored, params, join_timeout_s)
+            earlier: list[dict[str, Any]] = []
+            while True:
+                link.new_attempt(attempt)
+                agent = AgentFleet(
+                    me,
+                    size,
+                    robot,
+                    link,
+                    on_death=on_death,
+                    radius=profile.radius,
+                    attempt=attempt,
+                    on_barrier=None if state_file is None else _saver(state_file, fleet, robot),
+                    search_params=params.search,
+                    control=params.control,
+                    sensing_range=profile.sensing_range,
+                    truth=robot.fleet_true_poses if virtual else None,
+                    clock=(lambda _k: robot.sim_clock()) if virtual else None,
+                    frames_per_robot=params.frames_per_robot,
+                )
 
-            def show(event: str, phase: Phase) -> None:
-                if event == "begin":
-                    agent.set_phase(phase.name)
-                if progress is not None:
-                    progress(event, phase)
+                def show(event: str, phase: Phase, agent: AgentFleet = agent) -> None:
+                    if event == "begin":
+                        agent.set_phase(phase.name)
+                    if progress is not None:
+                        progress(event, phase)
 
-            result = run_mission(agent, profile=profile, params=params, bus=link, progress=show)
+                agent.barrier("start", needs_everyone=True)  # everyone stands still
+                result = run_mission(agent, profile=profile, params=params, bus=link, progress=show)
+                if result.success or on_death != "rejoin" or attempt >= max_attempts - 1:
+                    break
+                link.wait(0.5)  # a death is seen by everyone within milliseconds
+                if not link.ever_died:
+                    break  # not a death: nothing to wait for
+                # Wait for the dead agent(s) to come back, then begin again from here.
+                agent.waiting(result.failure)
+                missing = link.wait_for(range(size), rejoin_timeout_s)
+                if missing:
+                    break
+                earlier.append({"attempt": attempt, "failure": result.failure})
+                log.warning("robot(s) rejoined: the fleet begins again (attempt %d)", attempt + 1)
+                run(rotate_to(agent.local.headings[me], 0.0, params.control))
+                link.ever_died.clear()
+                attempt += 1
             late = agent.finish(result.failure)
             data = result.to_json(seed=seed)
             data["agent"] = {
@@ -113,9 +148,83 @@ def run_agent(
                 "gone": sorted(agent.gone),
                 "drop": drop,
                 "not_ended": sorted(late),
+                "attempt": attempt,
+                "earlier_attempts": earlier,
+                "restarted": restored is not None,
             }
     finally:
         robot.close()
     if record is not None:
         write_json_atomic(record, data)
     return data
+
+
+def _read_state(path: Path | None, fleet: str, me: int) -> dict[str, Any] | None:
+    """A restarted agent's state: what it wrote before it died, if of this fleet and robot."""
+    import json
+
+    if path is None or not path.exists():
+        return None
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, ValueError):
+        log.warning("%s: unreadable; starting afresh", path)
+        return None
+    if state.get("fleet") != fleet or state.get("id") != me:
+        return None
+    return dict(state)
+
+
+def _saver(path: Path, fleet: str, robot: Any) -> Callable[[Any], None]:
+    from fleetform._io import write_json_atomic
+
+    def save(agent: Any) -> None:
+        write_json_atomic(
+            path,
+            {
+                "fleet": fleet,
+                "id": agent.me,
+                "attempt": agent.attempt,
+                "seq": agent.seq,
+                "orientation_deg": agent.local.headings[agent.me].orientation_deg,
+                "imu_deg": robot.imu_yaw(),
+            },
+        )
+
+    return save
+
+
+def _rejoin(
+    link: Any,
+    others: list[int],
+    robot: Any,
+    restored: dict[str, Any],
+    params: MissionParams,
+    timeout_s: float,
+) -> int:
+    """A restarted agent: learn from the others' states which attempt the fleet begins next,
+    and turn its robot north (its orientation: the estimate it saved, plus what the inertial
+    unit turned since). Returns the attempt to join."""
+    from fleetform.control import Heading, rotate_to, run
+
+    deadline = time.monotonic() + timeout_s
+    states: dict[int, dict[str, Any]] = {}
+    while time.monotonic() < deadline:
+        link.ask(others)
+        link.wait(0.25)
+        states = link.states()
+        if all(j in states for j in others):
+            break
+    attempt = int(restored.get("attempt", 0)) + 1
+    for st in states.values():
+        a = int(st.get("attempt", 0))
+        attempt = max(attempt, a + 1 if (st.get("failed") or st.get("waiting")) else a)
+    turned = robot.imu_yaw() - float(restored.get("imu_deg", 0.0))
+    orientation = float(restored.get("orientation_deg", 0.0)) + turned
+    log.warning(
+        "restarted: rejoining at attempt %d, orientation %.1f deg by the saved estimate",
+        attempt,
+        orientation,
+    )
+    run(rotate_to(Heading(robot, orientation), 0.0, params.control))
+    return attempt

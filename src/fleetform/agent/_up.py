@@ -44,6 +44,7 @@ class FleetRun:
     exit_codes: dict[int, int | None]
     killed: int | None = None
     killed_at: float | None = None
+    restarted: bool = False
     moved_after_2s_m: dict[int, float] = field(default_factory=dict)
     folder: Path | None = None
 
@@ -76,6 +77,7 @@ def fleet_up(
     delay_s: float = 0.0,
     on_death: str = "stop",
     kill: tuple[int, str] | None = None,
+    restart_after_s: float | None = None,
     fleet: str | None = None,
     timeout_s: float = 600.0,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None = None,
@@ -84,7 +86,8 @@ def fleet_up(
     logs into ``folder``); the merged record. Every process started is stopped before return.
 
     ``kill`` (id, when) kills that agent (SIGKILL) as it reaches ``when``: "walk" (its first
-    walking step) or a phase's name. ``on_state`` is called with every agent's latest state as
+    walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
+    rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every agent's latest state as
     they change (the live display).
     """
     from fleetform.agent._zenoh import ZenohLink, zenoh_config
@@ -103,6 +106,7 @@ def fleet_up(
     t_wall0 = time.perf_counter()
     server: Any = None
     agents: dict[int, subprocess.Popen[bytes]] = {}
+    commands: dict[int, list[str]] = {}
     logs: list[Any] = []
     observer: ZenohLink | None = None
     truth: Any = None
@@ -120,8 +124,10 @@ def fleet_up(
                 "--seed", str(seed), "--drop", str(drop), "--delay", str(delay_s),
                 "--profile", profile, "--schedule", schedule,
                 "--closed-loop" if closed_loop else "--open-loop",
-                "--on-death", on_death, "--record", str(folder / f"agent-{i}.json"), "--quiet",
+                "--on-death", on_death, "--record", str(folder / f"agent-{i}.json"),
+                "--state", str(folder / f"agent-{i}.state.json"), "--quiet",
             ]  # fmt: skip
+            commands[i] = cmd
             log_file = open(folder / f"agent-{i}.log", "wb")  # noqa: SIM115 - closed below
             logs.append(log_file)
             agents[i] = subprocess.Popen(
@@ -135,8 +141,9 @@ def fleet_up(
         deadline = time.monotonic() + timeout_s
         shown: dict[int, tuple[Any, ...]] = {}
         check_at: float | None = None
+        restart_at: float | None = None
         poses_at_2s: np.ndarray | None = None
-        while any(p.poll() is None for p in agents.values()):
+        while any(p.poll() is None for p in agents.values()) or restart_at is not None:
             if time.monotonic() > deadline:
                 raise FleetformError(f"the fleet did not end within {timeout_s:g} s")
             states = observer.states()
@@ -154,8 +161,22 @@ def fleet_up(
                 )
                 if hit and agents[victim].poll() is None:
                     agents[victim].kill()
+                    agents[victim].wait(timeout=10)
                     run.killed, run.killed_at = victim, time.time()
                     check_at = time.monotonic() + 2.0
+                    if restart_after_s is not None:
+                        restart_at = time.monotonic() + restart_after_s
+            if restart_at is not None and time.monotonic() >= restart_at and run.killed is not None:
+                restart_at = None
+                log_file = open(folder / f"agent-{run.killed}.restart.log", "wb")  # noqa: SIM115
+                logs.append(log_file)
+                agents[run.killed] = subprocess.Popen(
+                    commands[run.killed],
+                    stdout=log_file,
+                    stderr=subprocess.STDOUT,
+                    env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                )
+                run.restarted = True
             if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
                 poses_at_2s = truth()
             observer.wait(0.05)
@@ -185,6 +206,7 @@ def fleet_up(
             if run.killed is None
             else {
                 "robot": run.killed,
+                "restarted": run.restarted,
                 "when": kill[1] if kill else None,
                 "at": round(run.killed_at or 0.0, 3),
                 "others_moved_after_2s_m": {str(k): v for k, v in run.moved_after_2s_m.items()},
@@ -252,6 +274,8 @@ def merge_records(
         if rec is None:
             why = "killed" if i == killed else f"exit code {exit_codes.get(i)}"
             info["failure"] = f"robot {i}'s agent ended without a record ({why})"
+            if i == killed and any(r["failure"] is None for r in records.values()):
+                info["failure"] += "; the others finished without it"
         agents.append(info)
     # A survivor's failure says what happened (naming a robot that died); a missing record only
     # that there is none.

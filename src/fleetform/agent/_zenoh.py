@@ -8,7 +8,8 @@ Key expressions, under ``fleetform/<fleet>/``:
     alive/<id>                      its liveliness token: present while the agent lives
 
 Every message is UTF-8 JSON: ``{"id", "kind", "epoch", "index", "payload"}`` for the bus (the
-``epoch`` counts the topic's clears, ``index`` the sender's messages since: duplicates and
+``epoch`` counts the topic's clears, from ``attempt`` x 10,000 when the fleet begins its mission
+again after a robot rejoined, ``index`` the sender's messages since: duplicates and
 reordering are harmless), ``{"id", "kind": "state", "state"}`` for a state. Each agent answers
 queries on its own keys with what it published, so a message lost (or published before a late
 agent listened) is fetched again: a receiver that waits asks the missing senders after 0.25 s,
@@ -129,6 +130,9 @@ class ZenohLink:
         # (kind, sender) -> {(epoch, index): payload}
         self._inbox: dict[tuple[str, int], dict[tuple[int, int], dict[str, Any]]] = {}
         self._epoch: Counter[str] = Counter()
+        self._epoch_base = 0
+        self.attempt = 0
+        self.ever_died: set[int] = set()
         self._mine: dict[str, list[tuple[int, int, bytes]]] = {}  # kind -> (epoch, index, data)
         self._state: bytes | None = None
         self._states: dict[int, dict[str, Any]] = {}
@@ -206,7 +210,7 @@ class ZenohLink:
         if sender != self.me:
             raise InputError(f"bus: agent {self.me} cannot publish for robot {sender}")
         kind = self._kind(topic)
-        epoch = self._epoch[kind]
+        epoch = self._current(kind)
         with self._cond:
             mine = self._mine.setdefault(kind, [])
             index = sum(1 for e, _i, _d in mine if e == epoch)
@@ -240,7 +244,7 @@ class ZenohLink:
         waits (asking again every 0.25 s) until they are all in, their senders died, or
         ``wait_s`` passed."""
         kind = self._kind(topic)
-        epoch = self._epoch[kind]
+        epoch = self._current(kind)
         deadline = time.monotonic() + self.wait_s
         asked, every = time.monotonic(), _ASK_EVERY_S
         while True:
@@ -268,7 +272,20 @@ class ZenohLink:
 
     def clear(self, topic: str) -> None:
         """Begin the topic's next epoch (the messages before are not the current ones)."""
-        self._epoch[self._kind(topic)] += 1
+        with self._cond:
+            self._epoch[self._kind(topic)] += 1
+
+    def _current(self, kind: str) -> int:
+        with self._cond:
+            return self._epoch_base + self._epoch[kind]
+
+    def new_attempt(self, attempt: int) -> None:
+        """The fleet begins its mission again (a robot rejoined): every topic's epochs start
+        anew from ``attempt`` x 10,000, so that nothing of an earlier attempt counts."""
+        with self._cond:
+            self.attempt = int(attempt)
+            self._epoch_base = 10_000 * self.attempt
+            self._epoch = Counter()
 
     # -- Peers ----------------------------------------------------------------------------------
     def set_state(self, state: dict[str, Any]) -> None:
@@ -339,9 +356,7 @@ class ZenohLink:
             if kind == "state":
                 state = msg.get("state")
                 old = self._states.get(sender)
-                if isinstance(state, dict) and (
-                    old is None or int(state.get("seq", 0)) >= int(old.get("seq", 0))
-                ):
+                if isinstance(state, dict) and (old is None or _order(state) >= _order(old)):
                     self._states[sender] = state
             else:
                 try:
@@ -362,8 +377,8 @@ class ZenohLink:
             if kind == "state":
                 answers = [] if self._state is None else [self._state]
             else:
-                epoch = self._epoch[kind]
-                answers = [d for e, _i, d in self._mine.get(kind, []) if e >= epoch]
+                epoch = self._epoch_base + self._epoch[kind]
+                answers = [d for e, _i, d in self._mine.get(kind, []) if e >= epoch - 1]
         key = f"{self.prefix}/{kind}/{self.me}"
         for data in answers:
             if self.drop and self._rng.random() < self.drop:
@@ -394,6 +409,8 @@ class ZenohLink:
             else:
                 dead = who in self._alive
                 self._alive.discard(who)
+                if dead:
+                    self.ever_died.add(who)
             self._cond.notify_all()
         if dead:
             for callback in self._death_callbacks:
@@ -429,3 +446,8 @@ class ZenohLink:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _order(state: dict[str, Any]) -> tuple[int, int]:
+    """States compare by attempt, then by barriers passed."""
+    return int(state.get("attempt", 0)), int(state.get("seq", 0))

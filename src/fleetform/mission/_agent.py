@@ -18,7 +18,9 @@ A peer whose liveliness ends (its process died, its link broke) is a death. ``on
 (the default) stops this robot at once and ends the mission naming it; ``"continue"`` lets the
 others finish when the plan allows: its whole trajectory keeps clear of every other robot's
 (it may stand anywhere on it), and it died after the plan was agreed. Otherwise the mission ends
-naming it too. No robot takes a step while a live peer has not confirmed the one before.
+naming it too. ``"rejoin"`` stops and ends this attempt as "stop" does; the agent
+(``fleetform.agent.run_agent``) then waits for the dead one to come back and the fleet begins
+the mission again (``attempt`` + 1) from where it stands. No robot takes a step while a live peer has not confirmed the one before.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ __all__ = ["DEATH_POLICIES", "AgentFleet", "AgentGone", "Peers"]
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-DEATH_POLICIES = ("stop", "continue")
+DEATH_POLICIES = ("stop", "continue", "rejoin")
 # How many of its last motions' outcomes an agent's state carries (a peer is at most one barrier
 # ahead of any other, so two would do).
 _HISTORY = 8
@@ -115,6 +117,8 @@ class AgentFleet:
         on_death: str = "stop",
         radius: float = 0.2,
         barrier_timeout_s: float = 120.0,
+        attempt: int = 0,
+        on_barrier: Callable[[AgentFleet], None] | None = None,
         search_params: SearchParams | None = None,
         control: ControlParams | None = None,
         sensing_range: float = 1.45,
@@ -133,6 +137,8 @@ class AgentFleet:
         self.on_death_policy = on_death
         self.radius = radius
         self.barrier_timeout_s = barrier_timeout_s
+        self.attempt = int(attempt)
+        self.on_barrier = on_barrier
         self.local = RobotFleet(
             {me: robot},
             search_params=search_params,
@@ -304,7 +310,7 @@ class AgentFleet:
                 j
                 for j in range(self._size)
                 if j != self.me and j in alive and j not in self.gone
-                if not states.get(j, {}).get("failed") and int(states.get(j, {}).get("seq", 0)) < s
+                if not states.get(j, {}).get("failed") and _at(states.get(j)) < (self.attempt, s)
             }
             if not waiting or time.monotonic() > deadline:
                 self._finished = True
@@ -317,9 +323,16 @@ class AgentFleet:
                 asked = now
             self.peers.wait(0.05)
 
+    def waiting(self, failure: str | None) -> None:
+        """This attempt ended (a robot died) and the agent waits for it to come back."""
+        self._failed = failure
+        self.phase = "waiting"
+        self._publish({"waiting": True})
+
     def _publish(self, extra: dict[str, Any] | None = None) -> None:
         state: dict[str, Any] = {
             "id": self.me,
+            "attempt": self.attempt,
             "seq": self.seq,
             "what": self.label,
             "phase": self.phase,
@@ -348,6 +361,9 @@ class AgentFleet:
         for old in [k for k in self._history if k <= s - _HISTORY]:
             del self._history[old]
         self._publish()
+        if self.on_barrier is not None:
+            self.on_barrier(self)
+        here = (self.attempt, s)
         t0 = time.monotonic()
         asked, every = t0, _ASK_FIRST_S
         while True:
@@ -358,11 +374,12 @@ class AgentFleet:
                 if j == self.me or j in self.gone:
                     continue
                 st = states.get(j)
-                if st is not None and st.get("failed"):
+                at = _at(st)
+                if st is not None and st.get("failed") and at[0] == self.attempt:
                     raise AgentGone(j, f"its mission ended: {st['failed']}")
-                if st is None or int(st.get("seq", 0)) < s:
+                if at < here:
                     behind.append(j)
-                elif int(st["seq"]) == s and st.get("what") != label:
+                elif at == here and st is not None and st.get("what") != label:
                     raise FleetformError(
                         f"robot {j}'s agent is at '{st.get('what')}' where this one is at "
                         f"'{label}': the copies of the mission disagree"
@@ -387,7 +404,10 @@ class AgentFleet:
         for j in range(self._size):
             if j == self.me or j in self.gone:
                 continue
-            entry = states.get(j, {}).get("moved", {}).get(str(s))
+            st = states.get(j, {})
+            if _at(st)[0] != self.attempt:
+                continue
+            entry = st.get("moved", {}).get(str(s))
             if entry is not None:
                 out[j] = _moved_from_json(entry)
         return out
@@ -399,7 +419,7 @@ class AgentFleet:
             return
         self.deaths[j] = time.time()
         log.warning("robot %d's agent is gone", j)
-        if self.on_death_policy == "stop" or not self._may_go_on(j):
+        if self.on_death_policy != "continue" or not self._may_go_on(j):
             with self._lock:
                 if self._stopped_for is None:
                     self._stopped_for = j
@@ -440,6 +460,13 @@ class AgentFleet:
             if _segment_distance(a0, a1, b0, b1) < 2.0 * self.radius:
                 return False
         return True
+
+
+def _at(state: dict[str, Any] | None) -> tuple[int, int]:
+    """How far a peer has come: (attempt, barriers passed); (-1, 0) before its first state."""
+    if state is None:
+        return (-1, 0)
+    return int(state.get("attempt", 0)), int(state.get("seq", 0))
 
 
 def _segment(t: Trajectory) -> tuple[FloatArray, FloatArray]:
