@@ -265,7 +265,7 @@ def merge_records(
     agents: list[dict[str, Any]] = []
     for i in range(n):
         rec = records.get(i)
-        info = dict(rec["agent"]) if rec else {"id": i}
+        info: dict[str, Any] = dict(rec["agent"]) if rec else {"id": i}
         info.update(
             exit_code=exit_codes.get(i),
             success=bool(rec and rec["success"]),
@@ -273,9 +273,10 @@ def merge_records(
         )
         if rec is None:
             why = "killed" if i == killed else f"exit code {exit_codes.get(i)}"
-            info["failure"] = f"robot {i}'s agent ended without a record ({why})"
-            if i == killed and any(r["failure"] is None for r in records.values()):
-                info["failure"] += "; the others finished without it"
+            finished = i == killed and any(r["failure"] is None for r in records.values())
+            info["failure"] = f"robot {i}'s agent ended without a record ({why})" + (
+                "; the others finished without it" if finished else ""
+            )
         agents.append(info)
     # A survivor's failure says what happened (naming a robot that died); a missing record only
     # that there is none.
