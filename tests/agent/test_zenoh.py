@@ -7,7 +7,7 @@ import time
 import pytest
 
 from fleetform.agent import ZenohLink, zenoh_config
-from fleetform.mission._bus import PLANS, REPORTS
+from fleetform.mission._bus import REPORTS, RESCANS
 
 from .conftest import endpoint, envelope, raw_session
 
@@ -42,14 +42,15 @@ def test_a_late_agent_fetches_what_was_published_before_it_came(links):
     ep = endpoint()
     a = ZenohLink("late", 0, 2, zenoh_config(listen=[ep]), wait_s=10.0)
     links.append(a)
-    a.clear(PLANS)
-    a.publish(PLANS, 0, {"id": 0, "digest": "abc"})
+    a.clear(RESCANS)
+    for k in range(3):  # three searches made again: all three are fetched, not the last only
+        a.publish(RESCANS, 0, {"id": 0, "k": k})
     time.sleep(0.2)
     b = ZenohLink("late", 1, 2, zenoh_config(connect=[ep]), wait_s=10.0)
     links.append(b)
-    b.clear(PLANS)
-    got = b.receive(PLANS, 1, expect={0: 1})
-    assert [(m.sender, m.payload["digest"]) for m in got] == [(0, "abc")]
+    b.clear(RESCANS)
+    got = b.receive(RESCANS, 1, expect={0: 3})
+    assert [(m.sender, m.payload["k"]) for m in got] == [(0, 0), (0, 1), (0, 2)]
 
 
 def test_messages_of_the_next_epoch_wait_for_it(links):
@@ -109,6 +110,7 @@ def test_the_fleet_goes_on_without_a_dead_robot_only_when_its_trajectory_keeps_c
     assert _segment_distance(*map(np.array, ([0, 0], [1, 1], [0, 1], [1, 0]))) == 0.0
     fleet = AgentFleet.__new__(AgentFleet)
     fleet.on_death_policy, fleet.radius, fleet.gone = "continue", 0.2, set()
+    fleet._plan_active = True  # walking under the agreed plan
     fleet.trajectories = {
         0: SimpleNamespace(start=(0.0, 0.0), goal=(0.0, 1.0)),
         1: SimpleNamespace(start=(2.0, 0.0), goal=(2.0, 1.0)),
@@ -118,4 +120,6 @@ def test_the_fleet_goes_on_without_a_dead_robot_only_when_its_trajectory_keeps_c
     assert fleet._may_go_on(1)  # 1 m from robot 2's path at the closest
     assert not fleet._may_go_on(2)
     fleet.on_death_policy = "stop"
+    assert not fleet._may_go_on(1)
+    fleet.on_death_policy, fleet._plan_active = "continue", False  # a replan is under way
     assert not fleet._may_go_on(1)

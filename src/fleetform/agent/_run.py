@@ -53,7 +53,7 @@ def run_agent(
     """
     from fleetform._io import write_json_atomic
     from fleetform.agent._zenoh import ZenohLink
-    from fleetform.control import rotate_to, run
+    from fleetform.control import Heading, rotate_to, run
     from fleetform.mission import AgentFleet, run_mission
     from fleetform.naoqi import NaoqiRobot
 
@@ -128,7 +128,8 @@ def run_agent(
                     break
                 earlier.append({"attempt": attempt, "failure": result.failure})
                 log.warning("robot(s) rejoined: the fleet begins again (attempt %d)", attempt + 1)
-                run(rotate_to(agent.local.headings[me], 0.0, params.control))
+                # The stopped attempt's robot refuses to move: turn with the robot itself.
+                run(rotate_to(Heading(robot, agent.orientation_deg(me)), 0.0, params.control))
                 link.ever_died.clear()
                 attempt += 1
             late = agent.finish(result.failure)

@@ -160,9 +160,9 @@ def fleet_up(
                     else st.get("phase") == when
                 )
                 if hit and agents[victim].poll() is None:
+                    run.killed, run.killed_at = victim, time.time()
                     agents[victim].kill()
                     agents[victim].wait(timeout=10)
-                    run.killed, run.killed_at = victim, time.time()
                     check_at = time.monotonic() + 2.0
                     if restart_after_s is not None:
                         restart_at = time.monotonic() + restart_after_s

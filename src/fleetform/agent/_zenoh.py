@@ -125,7 +125,10 @@ class ZenohLink:
         self.drop = float(drop)
         self.delay_s = float(delay_s)
         self.wait_s = float(wait_s)
+        # Puts (the main thread) and replies (Zenoh's threads) draw from their own generators, so
+        # that a seed repeats the puts' drops whatever the threads' timing.
         self._rng = np.random.default_rng([seed, 0 if me is None else me + 1])
+        self._reply_rng = np.random.default_rng([seed, 0 if me is None else me + 1, 1])
         self._cond = threading.Condition()
         # (kind, sender) -> {(epoch, index): payload}
         self._inbox: dict[tuple[str, int], dict[tuple[int, int], dict[str, Any]]] = {}
@@ -177,12 +180,19 @@ class ZenohLink:
         return sum(self.bytes_by_kind.values())
 
     # -- sending --------------------------------------------------------------------------------
+    def _count(self, kind: str, size: int, *, dropped: bool = False) -> None:
+        with self._cond:
+            if dropped:
+                self.dropped += 1
+            else:
+                self.sent_by_kind[kind] += 1
+                self.bytes_by_kind[kind] += size
+
     def _send(self, kind: str, key: str, data: bytes) -> None:
         if self.drop and self._rng.random() < self.drop:
-            self.dropped += 1
+            self._count(kind, 0, dropped=True)
             return
-        self.sent_by_kind[kind] += 1
-        self.bytes_by_kind[kind] += len(data)
+        self._count(kind, len(data))
         if self.delay_s > 0.0:
             timer = threading.Timer(
                 float(self._rng.uniform(0.0, self.delay_s)), self._put, (key, data)
@@ -315,14 +325,22 @@ class ZenohLink:
         self._death_callbacks.append(callback)
 
     def _ask(self, kind: str, ids: Collection[int]) -> None:
+        import zenoh
+
         for j in ids:
             try:
-                replies = self.session.get(f"{self.prefix}/{kind}/{j}", self._on_reply, timeout=1.0)
+                # Every reply carries the same key: consolidation would keep only the last.
+                replies = self.session.get(
+                    f"{self.prefix}/{kind}/{j}",
+                    self._on_reply,
+                    timeout=1.0,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                )
             except Exception as exc:  # noqa: BLE001 - a session closing
                 log.debug("get %s/%s: %s", kind, j, exc)
                 continue
             del replies
-            self.sent_by_kind["query"] += 1
+            self._count("query", 0)
 
     # -- receiving (Zenoh's threads) --------------------------------------------------------------
     def _on_reply(self, reply: Any) -> None:
@@ -381,16 +399,15 @@ class ZenohLink:
                 answers = [d for e, _i, d in self._mine.get(kind, []) if e >= epoch - 1]
         key = f"{self.prefix}/{kind}/{self.me}"
         for data in answers:
-            if self.drop and self._rng.random() < self.drop:
-                self.dropped += 1
+            if self.drop and self._reply_rng.random() < self.drop:
+                self._count("reply", 0, dropped=True)
                 continue
             try:
                 query.reply(key, data)
             except Exception as exc:  # noqa: BLE001 - the asker went away
                 log.debug("reply %s: %s", key, exc)
                 return
-            self.sent_by_kind["reply"] += 1
-            self.bytes_by_kind["reply"] += len(data)
+            self._count("reply", len(data))
 
     def _on_liveliness(self, sample: Any) -> None:
         import zenoh

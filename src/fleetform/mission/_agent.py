@@ -90,6 +90,31 @@ class Peers(Protocol):
         """Call ``callback(id)`` (from the network's thread) when an agent's liveliness ends."""
 
 
+class _Guarded:
+    """This agent's robot, refusing every turn and walk once a peer's death stopped it (the
+    mission notices at its next barrier; the robot must not move meanwhile)."""
+
+    def __init__(self, robot: Robot, agent: AgentFleet) -> None:
+        self._robot = robot
+        self._agent = agent
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def _check(self) -> None:
+        dead = self._agent._stopped_for
+        if dead is not None:
+            raise AgentGone(dead, "its agent is gone (its liveliness ended)")
+
+    def rotate(self, deg: float) -> Any:
+        self._check()
+        return self._robot.rotate(deg)
+
+    def walk(self, m: float) -> Any:
+        self._check()
+        return self._robot.walk(m)
+
+
 class AgentFleet:
     """The fleet as one agent sees it: robot ``me`` driven here (a :class:`RobotFleet` of one),
     the others through ``peers``. Implements :class:`fleetform.mission.Fleet`.
@@ -140,7 +165,7 @@ class AgentFleet:
         self.attempt = int(attempt)
         self.on_barrier = on_barrier
         self.local = RobotFleet(
-            {me: robot},
+            {me: _Guarded(robot, self)},
             search_params=search_params,
             control=control,
             sensing_range=sensing_range,
@@ -158,6 +183,7 @@ class AgentFleet:
         self.trajectories: dict[int, Trajectory] = {}
         self._history: dict[int, dict[str, Any] | None] = {}
         self._walking = False
+        self._plan_active = False
         self._stopped_for: int | None = None
         self.stopped_at: float | None = None
         self._lock = threading.Lock()
@@ -220,6 +246,7 @@ class AgentFleet:
         """The plan's schedule, as :meth:`RobotFleet.walk`, every step of a group started
         together over the network."""
         self.trajectories = {int(t.robot): t for t in trajectories}
+        self._plan_active = True
         groups: dict[float, list[Trajectory]] = {}
         for t in trajectories:
             groups.setdefault(round(float(t.start_time), 6), []).append(t)
@@ -230,6 +257,7 @@ class AgentFleet:
             longest = max(float(t.distance) for t in members)
             k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
             self.barrier(f"walk {g} start")
+            ctx.wait_for_everyone([int(t.robot) for t in members])
             end = self.seq + k + 1
             mine = next((t for t in members if int(t.robot) == self.me), None)
             moved: Moved | None = None
@@ -263,6 +291,7 @@ class AgentFleet:
             outcomes = self.barrier(f"walk {g} end", moved=moved)
             out.update(outcomes)
             if any(m.blocked for m in outcomes.values()):
+                self._plan_active = False  # the fleet observes again and replans
                 break
         return out
 
@@ -314,8 +343,8 @@ class AgentFleet:
             }
             if not waiting or time.monotonic() > deadline:
                 self._finished = True
-                # Answer the others' last questions for a moment more.
-                self.peers.wait(0.3)
+                # Answer the others' last questions for a moment more (they ask every 0.25 s).
+                time.sleep(1.0)
                 return waiting
             now = time.monotonic()
             if now - asked > 0.25:
@@ -366,6 +395,7 @@ class AgentFleet:
         here = (self.attempt, s)
         t0 = time.monotonic()
         asked, every = t0, _ASK_FIRST_S
+        progress: dict[int, tuple[int, int]] = {}
         while True:
             self._check_deaths(needs_everyone)
             states = self.peers.states()
@@ -387,6 +417,9 @@ class AgentFleet:
             if not behind:
                 break
             now = time.monotonic()
+            seen = {j: _at(states.get(j)) for j in behind}
+            if seen != progress:  # a peer still moving on (a long walk) is not stuck
+                progress, t0 = seen, now
             if now - t0 > self.barrier_timeout_s:
                 raise AgentGone(
                     behind[0],
@@ -417,17 +450,24 @@ class AgentFleet:
         now, not at its next barrier."""
         if j == self.me or j in self.deaths or self._finished:
             return
+        last = self.peers.states().get(j, {})
+        if last.get("what") == "end" and _at(last)[0] == self.attempt:
+            return  # it ended its mission and left
         self.deaths[j] = time.time()
         log.warning("robot %d's agent is gone", j)
         if self.on_death_policy != "continue" or not self._may_go_on(j):
             with self._lock:
                 if self._stopped_for is None:
-                    self._stopped_for = j
-                    try:
-                        self.local.stop()
-                    except Exception as exc:  # noqa: BLE001 - the main thread stops it again
-                        log.warning("could not stop robot %d: %s", self.me, exc)
-                    self.stopped_at = time.time()
+                    self._stopped_for = j  # from now on the robot refuses to move
+                    # stopMove interrupts a walk under way; not on the network's thread.
+                    threading.Thread(target=self._stop_now, daemon=True).start()
+
+    def _stop_now(self) -> None:
+        try:
+            self.local.stop()
+        except Exception as exc:  # noqa: BLE001 - the main thread stops it again
+            log.warning("could not stop robot %d: %s", self.me, exc)
+        self.stopped_at = time.time()
 
     def _check_deaths(self, needs_everyone: bool) -> None:
         alive = self.peers.alive()
@@ -447,7 +487,7 @@ class AgentFleet:
     def _may_go_on(self, j: int) -> bool:
         """Under "continue": the plan is agreed and robot j, standing anywhere on its trajectory,
         keeps 2 radii clear of every other robot's trajectory."""
-        if self.on_death_policy != "continue" or not self.trajectories:
+        if self.on_death_policy != "continue" or not self._plan_active or not self.trajectories:
             return False
         dead = self.trajectories.get(j)
         if dead is None:

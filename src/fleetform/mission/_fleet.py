@@ -447,6 +447,8 @@ class RobotFleet:
                         out[i] = self._moved(i, stop.value)
                         del active[i]
                         continue
+                    except RobotFailed:
+                        raise  # names its robot already (a peer's, for an agent)
                     except FleetformError as exc:
                         raise RobotFailed(i, str(exc)) from exc
                     if event == "ready":

@@ -85,6 +85,7 @@ FloatArray = NDArray[np.float64]
 Progress = Callable[[str, "Phase"], None]
 
 SCHEDULES = ("synchronized", "leader-first")
+_WHAT = {REPORTS: "report", RESCANS: "search made again", PLANS: "plan digest"}
 
 
 class MissionFailed(FleetformError):
@@ -439,7 +440,16 @@ class _Mission:
     def messages(self, topic: str, receiver: int) -> list[Message]:
         """Everything robot ``receiver`` got on ``topic``; a bus between processes waits for the
         messages every copy of the mission knows were sent."""
-        return self.bus.receive(topic, receiver, expect=dict(self._expect.get(topic, {})))
+        expect = dict(self._expect.get(topic, {}))
+        got = self.bus.receive(topic, receiver, expect=expect)
+        count = Counter(m.sender for m in got)
+        short = sorted(s for s, k in expect.items() if count[s] < k)
+        if short:
+            # A bus between processes gave up waiting: deciding on less would split the fleet.
+            raise MissionFailed(
+                "exchange", f"no {_WHAT.get(topic, topic)} from robot(s) {short}", receiver
+            )
+        return got
 
     def received(self, topic: str, receiver: int) -> list[Report]:
         """What robot ``receiver`` got on ``topic``, parsed: on the reports' topic the latest
