@@ -9,6 +9,8 @@ parity  the same seeds without drops, against the in-process mission (``fleetfor
 kill    one agent killed (SIGKILL) at its first walking step: how soon every other agent saw it
         and stopped its robot, whether any robot moved 2 s after the death (target: all
         stopped within 2 s, none walks blind)
+rejoin  the killed agent started again 1 s later (``--on-death rejoin``): the fleet begins
+        again from where it stands (half the seeds)
 Messages and bytes each robot sent per mission are tabled from the parity runs (no drops) and
 the drop runs.
 """
@@ -91,6 +93,49 @@ def drops(n: int, seeds: list[int], drop: float) -> list[dict[str, Any]]:
     return records
 
 
+def _naoqi_in_process(n: int, seed: int) -> dict[str, Any]:
+    """The in-process mission (``fleetform mission --naoqi``) on the same virtual NAOs."""
+    import numpy as np
+
+    from fleetform.mission import MissionParams, run_mission
+    from fleetform.naoqi import NaoqiRobot
+    from fleetform.sim import save_scene
+    from fleetform.sim._serve import spawn_server
+
+    with tempfile.TemporaryDirectory() as tmp:
+        save_scene(mission_scene(n, seed=seed), Path(tmp) / "scene.json")
+        proc, urls = spawn_server(n, seed, scene=Path(tmp) / "scene.json")
+        robots: list[NaoqiRobot] = []
+        try:
+            robots = [NaoqiRobot(u, name=str(k)) for k, u in enumerate(urls)]
+            for r in robots:
+                r.settle_s = 0.0
+            result = run_mission(
+                robots,
+                profile="nao",
+                params=MissionParams(frames_per_robot=0),
+                truth=lambda: np.array([r.true_pose() for r in robots]),
+                clock=lambda k: robots[k].sim_clock(),
+            )
+            return result.to_json(seed=seed)
+        finally:
+            for r in robots:
+                r.close()
+            proc.terminate()
+            proc.wait(timeout=10)
+            if proc.stdout is not None:
+                proc.stdout.close()
+
+
+def _final_difference(a: dict[str, Any], b: dict[str, Any]) -> float | None:
+    if not (a.get("truth") and b.get("truth")):
+        return None
+    return max(
+        ((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2) ** 0.5
+        for p, q in zip(a["truth"]["final"], b["truth"]["final"], strict=True)
+    )
+
+
 def parity(n: int, seeds: list[int]) -> list[dict[str, Any]]:
     from fleetform.experiments._sim_mission import simulate_nao_mission
 
@@ -98,39 +143,53 @@ def parity(n: int, seeds: list[int]) -> list[dict[str, Any]]:
         f"\n## {n} agents without drops against the in-process mission, seeds {seeds[0]}..{seeds[-1]}"
     )
     print(
-        "| seed | agents: success | in-process: success | same plan | same common frame | max error cm (agents / in-process) | max |final position difference| cm | wall s (agents / in-process) |"
+        "The in-process mission on the same virtual NAOs over NAOqi (`mission --naoqi`), and on "
+        "the simulated NAOs directly (`mission --robots`, where joint angles are not rounded to "
+        "NAOqi's 32-bit floats)."
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print()
+    print(
+        "| seed | success: agents / --naoqi / --robots | plan identical to --naoqi (digest) | assignment and common frame as --robots | max error cm: agents / --naoqi / --robots | final positions vs --naoqi, max cm | wall s: agents / --naoqi |"
+    )
+    print("|---|---|---|---|---|---|---|")
     records = []
-    same_plan = same_outcome = 0
+    same_plan = same_assign = same_outcome = 0
     diffs = []
     for seed in seeds:
         rec, _own, wall = _run(n, seed)
         t0 = time.perf_counter()
+        qi_rec = _naoqi_in_process(n, seed)
+        wall_qi = time.perf_counter() - t0
         alone, _ = simulate_nao_mission(n, seed=seed)
-        wall_alone = time.perf_counter() - t0
         ref = alone.to_json(seed=seed)
-        plan_eq = _plan_digest(rec.get("plan")) == _plan_digest(ref.get("plan"))
-        frame_eq = rec.get("common_frame_robot") == ref.get("common_frame_robot")
-        same_plan += plan_eq and frame_eq
-        same_outcome += rec["success"] == ref["success"]
-        d = None
-        if rec.get("truth") and ref.get("truth"):
-            d = max(
-                ((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5
-                for a, b in zip(rec["truth"]["final"], ref["truth"]["final"], strict=True)
-            )
+        plan_eq = _plan_digest(rec.get("plan")) == _plan_digest(qi_rec.get("plan"))
+        assign_eq = (
+            rec.get("plan") is not None
+            and ref.get("plan") is not None
+            and rec["plan"]["assignment"] == ref["plan"]["assignment"]
+            and rec.get("common_frame_robot") == ref.get("common_frame_robot")
+        )
+        same_plan += plan_eq
+        same_assign += assign_eq
+        same_outcome += rec["success"] == qi_rec["success"] == ref["success"]
+        d = _final_difference(rec, qi_rec)
+        if d is not None:
             diffs.append(d)
-        e1, e2 = rec.get("max_error_m"), ref.get("max_error_m")
+
+        def cm(r: dict[str, Any]) -> str:
+            e = r.get("max_error_m")
+            return "-" if e is None else f"{e * 100:.1f}"
+
         print(
-            f"| {seed} | {rec['success']} | {ref['success']} | {plan_eq} | {frame_eq} | "
-            f"{'-' if e1 is None else f'{e1 * 100:.1f}'} / {'-' if e2 is None else f'{e2 * 100:.1f}'} | "
-            f"{'-' if d is None else f'{d * 100:.1f}'} | {wall:.1f} / {wall_alone:.1f} |"
+            f"| {seed} | {rec['success']} / {qi_rec['success']} / {ref['success']} | {plan_eq} | "
+            f"{assign_eq} | {cm(rec)} / {cm(qi_rec)} / {cm(ref)} | "
+            f"{'-' if d is None else f'{d * 100:.1f}'} | {wall:.1f} / {wall_qi:.1f} |"
         )
         records.append(rec)
     print(
-        f"\nsame identification and plan {same_plan}/{len(seeds)}, same outcome "
-        f"{same_outcome}/{len(seeds)}; final positions differ by median "
+        f"\nplan identical to the in-process mission on the same virtual NAOs {same_plan}/{len(seeds)}; "
+        f"assignment and common frame as on the simulated NAOs {same_assign}/{len(seeds)}; same "
+        f"outcome {same_outcome}/{len(seeds)}; final positions vs --naoqi: median "
         f"{statistics.median(diffs) * 100:.1f} cm, max {max(diffs) * 100:.1f} cm"
     )
     return records
@@ -172,6 +231,35 @@ def kill(n: int, seeds: list[int], on_death: str) -> None:
     print(f"\nsafe {safe}/{len(seeds)}")
 
 
+def rejoin(n: int, seeds: list[int]) -> None:
+    print(
+        f"\n## {n} agents, one killed at its first walking step and started again 1 s later (on-death rejoin), seeds {seeds[0]}..{seeds[-1]}"
+    )
+    print("| seed | killed | rejoined at attempt | success | max error cm | wall s |")
+    print("|---|---|---|---|---|---|")
+    ok = 0
+    for seed in seeds:
+        victim = seed % n
+        rec, _own, wall = _run(
+            n, seed, kill=(victim, "walk"), restart_after_s=1.0, on_death="rejoin"
+        )
+        k = rec["faults"]["kill"]
+        if k is None:
+            print(
+                f"| {seed} | {victim} | - | {rec['success']} | - | {wall:.1f} | not killed (no walking step) |"
+            )
+            continue
+        a = {x["id"]: x for x in rec["agents"]}
+        err = rec.get("max_error_m")
+        ok += bool(rec["success"])
+        print(
+            f"| {seed} | {victim} | {a[victim].get('attempt')} | {rec['success']} | "
+            f"{'-' if err is None else f'{err * 100:.1f}'} | {wall:.1f} |"
+            + ("" if rec["success"] else f" {rec['failure']}")
+        )
+    print(f"\nrejoined and built the pyramid {ok}/{len(seeds)}")
+
+
 def table_messages(title: str, records: list[dict[str, Any]]) -> None:
     m = _messages(records)
     print(f"\n## Messages per robot per mission: {title} ({len(records)} missions)")
@@ -208,6 +296,8 @@ def main() -> None:
         table_messages("no drops", parity(args.robots, seeds))
     if "kill" in sections:
         kill(args.robots, seeds, args.on_death)
+    if "rejoin" in sections:
+        rejoin(args.robots, seeds[: max(1, len(seeds) // 2)])
 
 
 if __name__ == "__main__":

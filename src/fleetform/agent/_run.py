@@ -99,7 +99,7 @@ def run_agent(
                     on_death=on_death,
                     radius=profile.radius,
                     attempt=attempt,
-                    on_barrier=None if state_file is None else _saver(state_file, fleet, robot),
+                    on_barrier=None if state_file is None else _saver(state_file, fleet),
                     search_params=params.search,
                     control=params.control,
                     sensing_range=profile.sensing_range,
@@ -176,7 +176,10 @@ def _read_state(path: Path | None, fleet: str, me: int) -> dict[str, Any] | None
     return dict(state)
 
 
-def _saver(path: Path, fleet: str, robot: Any) -> Callable[[Any], None]:
+def _saver(path: Path, fleet: str) -> Callable[[Any], None]:
+    """Write the state a restart needs at every barrier. The inertial yaw is the one the mission
+    last read (reading it again would also draw a simulated sensor's noise, and so change the
+    mission)."""
     from fleetform._io import write_json_atomic
 
     def save(agent: Any) -> None:
@@ -188,7 +191,7 @@ def _saver(path: Path, fleet: str, robot: Any) -> Callable[[Any], None]:
                 "attempt": agent.attempt,
                 "seq": agent.seq,
                 "orientation_deg": agent.local.headings[agent.me].orientation_deg,
-                "imu_deg": robot.imu_yaw(),
+                "imu_deg": agent.guarded.last_imu_deg,
             },
         )
 
@@ -220,7 +223,9 @@ def _rejoin(
     for st in states.values():
         a = int(st.get("attempt", 0))
         attempt = max(attempt, a + 1 if (st.get("failed") or st.get("waiting")) else a)
-    turned = robot.imu_yaw() - float(restored.get("imu_deg", 0.0))
+    saved_imu = restored.get("imu_deg")
+    # No inertial reading before its death: the robot had not moved since it was placed.
+    turned = 0.0 if saved_imu is None else robot.imu_yaw() - float(saved_imu)
     orientation = float(restored.get("orientation_deg", 0.0)) + turned
     log.warning(
         "restarted: rejoining at attempt %d, orientation %.1f deg by the saved estimate",

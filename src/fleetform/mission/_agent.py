@@ -97,6 +97,13 @@ class _Guarded:
     def __init__(self, robot: Robot, agent: AgentFleet) -> None:
         self._robot = robot
         self._agent = agent
+        #: The inertial yaw last read by the mission (degrees), taken with its orientation
+        #: estimate: what a restart needs, without reading the sensor once more.
+        self.last_imu_deg: float | None = None
+
+    def imu_yaw(self) -> float:
+        self.last_imu_deg = float(self._robot.imu_yaw())
+        return self.last_imu_deg
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._robot, name)
@@ -164,8 +171,9 @@ class AgentFleet:
         self.barrier_timeout_s = barrier_timeout_s
         self.attempt = int(attempt)
         self.on_barrier = on_barrier
+        self.guarded = _Guarded(robot, self)
         self.local = RobotFleet(
-            {me: _Guarded(robot, self)},
+            {me: self.guarded},
             search_params=search_params,
             control=control,
             sensing_range=sensing_range,
