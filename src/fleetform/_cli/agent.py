@@ -37,6 +37,13 @@ OnDeathOpt = Annotated[
 ]
 
 
+def _check_on_death(on_death: str) -> None:
+    from fleetform.mission import DEATH_POLICIES
+
+    if on_death not in DEATH_POLICIES:
+        raise InputError(f"--on-death: one of {', '.join(DEATH_POLICIES)}, got {on_death!r}")
+
+
 def register(app: typer.Typer) -> None:
     """Add ``agent`` and the ``fleet`` group to ``app``."""
     app.command("agent")(agent_cmd)
@@ -106,6 +113,7 @@ def agent_cmd(
     from fleetform.mission import MissionParams
     from fleetform.profile import load_profile
 
+    _check_on_death(on_death)
     prof = load_profile(profile)
     params = MissionParams(schedule=schedule, closed_loop=not open_loop, frames_per_robot=0)
     config = zenoh_config(zenoh, listen=listen or (), connect=connect or ())
@@ -195,12 +203,15 @@ def up_cmd(
     from fleetform._io import atomic_dir, check_writable, write_bytes_atomic, write_json_atomic
     from fleetform.agent import fleet_up
     from fleetform.experiments._sim_mission import mission_scene
+    from fleetform.mission import MissionParams
     from fleetform.mission._figures import animate_mission, plot_mission
     from fleetform.profile import load_profile
     from fleetform.sim import load_scene
 
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
+    _check_on_death(on_death)
+    MissionParams(schedule=schedule)  # the agents' own check, before anything starts
     prof = load_profile(profile)
     sc = (
         load_scene(scene)

@@ -59,6 +59,10 @@ def run_agent(
 
     if (size is None) == (discover_s is None):
         raise InputError("give the fleet's size (--robots N) or a discovery window (--discover S)")
+    if size is not None and not 0 <= me < size:
+        raise InputError(f"--id {me}: the roster is 0..{size - 1}")
+    if not fleet or not all(c.isalnum() or c in "-_" for c in fleet):
+        raise InputError(f"--fleet {fleet!r}: letters, digits, '-' and '_' only")
     t0 = time.time()
     robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})")
     try:

@@ -1,0 +1,53 @@
+"""``fleetform agent`` and ``fleetform fleet up``: bad input gets one line and exit code 2, before
+any process starts or any robot is contacted."""
+
+from __future__ import annotations
+
+import pytest
+
+from fleetform.cli import main
+
+pytestmark = pytest.mark.agent
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--on-death", "later"], "--on-death"),
+        (["--schedule", "sometimes"], "schedule"),
+        (["--kill", "x@walk"], "--kill"),
+        (["--kill", "7@walk"], "--kill"),
+        (["--kill", "1@lunch"], "--kill"),
+    ],
+)
+def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, argv, words):
+    out = tmp_path / "up"
+    code, _text, err = run(["fleet", "up", "--robots", "3", "--out", str(out), *argv], capsys)
+    assert code == 2
+    assert words in err and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--id", "5", "--robots", "2"], "roster is 0..1"),
+        (["--id", "0", "--robots", "2", "--fleet", "a/b"], "--fleet"),
+        (["--id", "0", "--robots", "2", "--on-death", "later"], "--on-death"),
+        (["--id", "0"], "--robots N"),
+    ],
+)
+def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):
+    base = ["agent", "--robot", "tcp://127.0.0.1:1"]
+    if "--fleet" not in argv:
+        base += ["--fleet", "lab"]
+    code, _text, err = run([*base, *argv], capsys)
+    assert code == 2
+    assert words in err and "Connection refused" not in err
