@@ -56,7 +56,7 @@ def _ca(name: str):  # type: ignore[no-untyped-def]
     return key, cert
 
 
-def _leaf(folder: Path, name: str, ca_key, ca_cert) -> dict[str, str]:  # type: ignore[no-untyped-def]
+def _leaf(folder: Path, file: str, ca_key, ca_cert, name: str = "fleet-robot") -> dict[str, str]:  # type: ignore[no-untyped-def]
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
@@ -65,7 +65,7 @@ def _leaf(folder: Path, name: str, ca_key, ca_cert) -> dict[str, str]:  # type: 
     now = dt.datetime.now(dt.UTC)
     cert = (
         x509.CertificateBuilder()
-        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "fleet-robot")]))
+        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
         .issuer_name(ca_cert.subject)
         .public_key(key.public_key())
         .serial_number(x509.random_serial_number())
@@ -86,15 +86,15 @@ def _leaf(folder: Path, name: str, ca_key, ca_cert) -> dict[str, str]:  # type: 
         )
         .sign(ca_key, hashes.SHA256())
     )
-    (folder / f"{name}_key.pem").write_bytes(
+    (folder / f"{file}_key.pem").write_bytes(
         key.private_bytes(
             serialization.Encoding.PEM,
             serialization.PrivateFormat.PKCS8,
             serialization.NoEncryption(),
         )
     )
-    (folder / f"{name}_cert.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    return {"cert": str(folder / f"{name}_cert.pem"), "key": str(folder / f"{name}_key.pem")}
+    (folder / f"{file}_cert.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    return {"cert": str(folder / f"{file}_cert.pem"), "key": str(folder / f"{file}_key.pem")}
 
 
 def _config_file(
@@ -170,3 +170,65 @@ def test_a_peer_without_the_fleets_certificate_cannot_inject_a_report(tmp_path, 
         a.wait(0.5)
     assert [m.payload["count"] for m in a.receive(REPORTS, 0)] == [0]
     assert a.alive() == {0, 1}
+
+
+def test_access_control_lets_only_the_fleets_robots_publish_reports(tmp_path):
+    """The README's access-control example: within the fleet's TLS, only certificates named
+    ``fleet-robot`` may put on the fleet's keys; another name of the same authority may not."""
+    import queue
+
+    from cryptography.hazmat.primitives import serialization
+
+    from fleetform.sim._serve import free_port_block
+
+    key, ca_cert = _ca("fleet-ca")
+    ca = tmp_path / "fleet_ca.pem"
+    ca.write_bytes(ca_cert.public_bytes(serialization.Encoding.PEM))
+    base = _leaf(tmp_path, "base", key, ca_cert, name="fleet-base")
+    robot = _leaf(tmp_path, "robot", key, ca_cert)  # named fleet-robot
+    guest = _leaf(tmp_path, "guest", key, ca_cert, name="fleet-guest")
+    ep = f"tls/127.0.0.1:{free_port_block(1)}"
+    listener = _config_file(tmp_path, "a", ca, base, listen=[ep])
+    config = json.loads(listener.read_text())
+    config["access_control"] = {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [
+            {
+                "id": "robots-put",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": ["fleetform/acl/**"],
+            },
+            {
+                "id": "announce",
+                "permission": "allow",
+                "flows": ["egress"],
+                "messages": ["declare_subscriber"],
+                "key_exprs": ["fleetform/acl/**"],
+            },
+        ],
+        "subjects": [{"id": "robots", "cert_common_names": ["fleet-robot"]}, {"id": "anyone"}],
+        "policies": [
+            {"rules": ["robots-put"], "subjects": ["robots"]},
+            {"rules": ["announce"], "subjects": ["anyone"]},
+        ],
+    }
+    listener.write_text(json.dumps(config))
+    got: queue.Queue[str] = queue.Queue()
+    with raw_session(zenoh_config(listener)) as a:
+        a.declare_subscriber(  # type: ignore[attr-defined]
+            "fleetform/acl/**", lambda s: got.put(s.payload.to_bytes().decode())
+        )
+        for name, leaf in (("guest", guest), ("robot", robot)):
+            with raw_session(
+                zenoh_config(_config_file(tmp_path, name, ca, leaf, connect=[ep]))
+            ) as s:
+                deadline = time.monotonic() + (2.0 if name == "guest" else 10.0)
+                while time.monotonic() < deadline and got.empty():
+                    s.put(f"fleetform/acl/reports/{name}", name)  # type: ignore[attr-defined]
+                    time.sleep(0.1)
+            if name == "guest":
+                assert got.empty(), "a certificate of the fleet under another name cannot put"
+        assert got.get(timeout=1.0) == "robot"
