@@ -51,3 +51,11 @@ def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, word
     code, _text, err = run([*base, *argv], capsys)
     assert code == 2
     assert words in err and "Connection refused" not in err
+
+
+def test_a_virtual_nao_server_that_ends_at_once_is_reported_as_such():
+    from fleetform.errors import FleetformError
+    from fleetform.sim._serve import spawn_server
+
+    with pytest.raises(FleetformError, match=r"ended \(exit code 2\) before it served"):
+        spawn_server(2, 0, extra=("--no-such-option",), timeout_s=60.0)

@@ -37,6 +37,15 @@ OnDeathOpt = Annotated[
 ]
 
 
+def _require_extras() -> None:
+    """The agents' extras (eclipse-zenoh, qi) are there, or one line saying how to get them."""
+    from fleetform.agent._zenoh import require_zenoh
+    from fleetform.naoqi._robot import _quiet_qi
+
+    require_zenoh()
+    _quiet_qi()
+
+
 def _check_on_death(on_death: str) -> None:
     from fleetform.mission import DEATH_POLICIES
 
@@ -114,6 +123,7 @@ def agent_cmd(
     from fleetform.profile import load_profile
 
     _check_on_death(on_death)
+    _require_extras()
     prof = load_profile(profile)
     params = MissionParams(schedule=schedule, closed_loop=not open_loop, frames_per_robot=0)
     config = zenoh_config(zenoh, listen=listen or (), connect=connect or ())
@@ -211,6 +221,7 @@ def up_cmd(
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
     _check_on_death(on_death)
+    _require_extras()
     MissionParams(schedule=schedule)  # the agents' own check, before anything starts
     prof = load_profile(profile)
     sc = (

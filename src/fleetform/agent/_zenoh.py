@@ -43,6 +43,17 @@ log = logging.getLogger(__name__)
 _ASK_EVERY_S = 0.25
 
 
+def require_zenoh() -> Any:
+    """``zenoh`` (eclipse-zenoh), or InputError saying how to install it."""
+    try:
+        import zenoh
+    except ImportError:
+        raise InputError(
+            "the agents need eclipse-zenoh (and qi for their robots): pip install 'fleetform[agent]'"
+        ) from None
+    return zenoh
+
+
 def zenoh_config(
     path: Path | None = None,
     *,
@@ -52,9 +63,10 @@ def zenoh_config(
     """A Zenoh configuration: the file's (JSON5; TLS, access control, routers), else a peer with
     multicast scouting off; ``listen`` and ``connect`` endpoints replace the file's when given.
 
-    Raises InputError for a file that cannot be read or is not a Zenoh configuration.
+    Raises InputError for a file that cannot be read or is not a Zenoh configuration, or when
+    eclipse-zenoh is not installed.
     """
-    import zenoh
+    zenoh = require_zenoh()
 
     if path is not None:
         try:

@@ -436,14 +436,21 @@ def spawn_server(
     while len(urls) < robots:
         left = deadline - time.monotonic()
         try:
-            line = lines.get(timeout=max(left, 0.0)) if left > 0 else None
+            line = lines.get(timeout=min(max(left, 0.0), 0.2)) if left > 0 else None
         except queue.Empty:
+            if proc.poll() is None and time.monotonic() < deadline:
+                continue  # still starting
             line = None
         if line is None:
+            ended = proc.poll()
             proc.kill()
             proc.wait(timeout=10)
             if proc.stdout is not None:
                 proc.stdout.close()
+            if ended is not None:
+                raise FleetformError(
+                    f"the virtual-NAO server ended (exit code {ended}) before it served its robots"
+                )
             raise FleetformError(f"the virtual-NAO server did not start within {timeout_s:g} s")
         m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
         if m:
