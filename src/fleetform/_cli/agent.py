@@ -46,13 +46,6 @@ def _require_extras() -> None:
     _quiet_qi()
 
 
-def _check_on_death(on_death: str) -> None:
-    from fleetform.mission import DEATH_POLICIES
-
-    if on_death not in DEATH_POLICIES:
-        raise InputError(f"--on-death: one of {', '.join(DEATH_POLICIES)}, got {on_death!r}")
-
-
 def register(app: typer.Typer) -> None:
     """Add ``agent`` and the ``fleet`` group to ``app``."""
     app.command("agent")(agent_cmd)
@@ -119,10 +112,10 @@ def agent_cmd(
     Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached.
     """
     from fleetform.agent import run_agent, zenoh_config
-    from fleetform.mission import MissionParams
+    from fleetform.mission import MissionParams, check_death_policy
     from fleetform.profile import load_profile
 
-    _check_on_death(on_death)
+    check_death_policy(on_death)
     _require_extras()
     prof = load_profile(profile)
     params = MissionParams(schedule=schedule, closed_loop=not open_loop, frames_per_robot=0)
@@ -213,14 +206,14 @@ def up_cmd(
     from fleetform._io import atomic_dir, check_writable, write_bytes_atomic, write_json_atomic
     from fleetform.agent import fleet_up
     from fleetform.experiments._sim_mission import mission_scene
-    from fleetform.mission import MissionParams
+    from fleetform.mission import MissionParams, check_death_policy
     from fleetform.mission._figures import animate_mission, plot_mission
     from fleetform.profile import load_profile
     from fleetform.sim import load_scene
 
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
-    _check_on_death(on_death)
+    check_death_policy(on_death)
     _require_extras()
     MissionParams(schedule=schedule)  # the agents' own check, before anything starts
     prof = load_profile(profile)

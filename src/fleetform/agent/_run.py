@@ -52,17 +52,14 @@ def run_agent(
     Raises FleetformError when the robot cannot be reached or the fleet does not gather.
     """
     from fleetform._io import write_json_atomic
-    from fleetform.agent._zenoh import ZenohLink
+    from fleetform.agent._zenoh import ZenohLink, check_member
     from fleetform.control import Heading, rotate_to, run
     from fleetform.mission import AgentFleet, run_mission
     from fleetform.naoqi import NaoqiRobot
 
     if (size is None) == (discover_s is None):
         raise InputError("give the fleet's size (--robots N) or a discovery window (--discover S)")
-    if size is not None and not 0 <= me < size:
-        raise InputError(f"--id {me}: the roster is 0..{size - 1}")
-    if not fleet or not all(c.isalnum() or c in "-_" for c in fleet):
-        raise InputError(f"--fleet {fleet!r}: letters, digits, '-' and '_' only")
+    check_member(fleet, me, size)  # before the robot is reached
     t0 = time.time()
     robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})")
     try:

@@ -36,7 +36,7 @@ import numpy as np
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import Message
 
-__all__ = ["ZenohLink", "zenoh_config"]
+__all__ = ["ZenohLink", "check_member", "zenoh_config"]
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,15 @@ def require_zenoh() -> Any:
             "the agents need eclipse-zenoh (and qi for their robots): pip install 'fleetform[agent]'"
         ) from None
     return zenoh
+
+
+def check_member(fleet: str, me: int | None, size: int | None) -> None:
+    """InputError for a fleet name that is not one key chunk (letters, digits, '-', '_') or an
+    id outside the roster 0 .. size - 1 (``size`` None: not known yet)."""
+    if not fleet or not all(c.isalnum() or c in "-_" for c in fleet):
+        raise InputError(f"--fleet {fleet!r}: letters, digits, '-' and '_' only")
+    if size is not None and (size < 1 or (me is not None and not 0 <= me < size)):
+        raise InputError(f"--id {me}: the roster is 0..{size - 1}")
 
 
 def zenoh_config(
@@ -124,10 +133,7 @@ class ZenohLink:
     ) -> None:
         import zenoh
 
-        if not fleet or not all(c.isalnum() or c in "-_" for c in fleet):
-            raise InputError(f"--fleet {fleet!r}: letters, digits, '-' and '_' only")
-        if size < 1 or (me is not None and not 0 <= me < size):
-            raise InputError(f"agent id {me}: the roster is 0..{size - 1}")
+        check_member(fleet, me, size)
         if not 0.0 <= drop < 1.0 or delay_s < 0.0:
             raise InputError("drop must be within [0, 1) and delay >= 0")
         self.fleet = fleet

@@ -9,7 +9,13 @@ per robot, every agent runs the same mission with an :class:`AgentFleet` (its ow
 others over the network: ``fleetform.agent``).
 """
 
-from fleetform.mission._agent import DEATH_POLICIES, AgentFleet, AgentGone, Peers
+from fleetform.mission._agent import (
+    DEATH_POLICIES,
+    AgentFleet,
+    AgentGone,
+    Peers,
+    check_death_policy,
+)
 from fleetform.mission._bus import Bus, InProcessBus, Message
 from fleetform.mission._fleet import Context, Fleet, Moved, RobotFailed, RobotFleet, SavedFrame
 from fleetform.mission._mission import (
@@ -48,5 +54,6 @@ __all__ = [
     "correct_followers",
     "layers",
     "pyramid_orientation_deg",
+    "check_death_policy",
     "run_mission",
 ]

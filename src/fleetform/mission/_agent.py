@@ -26,7 +26,6 @@ the mission again (``attempt`` + 1) from where it stands. No robot takes a step 
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable, Collection, Sequence
@@ -35,9 +34,17 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from fleetform.control import ControlParams, walk_to
+from fleetform.control import ControlParams
 from fleetform.errors import FleetformError, InputError
-from fleetform.mission._fleet import Clock, Context, Moved, RobotFailed, RobotFleet, Truth
+from fleetform.mission._fleet import (
+    Clock,
+    Context,
+    Moved,
+    RobotFailed,
+    RobotFleet,
+    Truth,
+    schedule_groups,
+)
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
@@ -46,7 +53,7 @@ if TYPE_CHECKING:
     from fleetform.robot import Robot
     from fleetform.vision import SearchParams
 
-__all__ = ["DEATH_POLICIES", "AgentFleet", "AgentGone", "Peers"]
+__all__ = ["DEATH_POLICIES", "AgentFleet", "AgentGone", "Peers", "check_death_policy"]
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +66,12 @@ _HISTORY = 8
 # then every 1 s (it may only be busy: a search takes seconds).
 _ASK_FIRST_S = 0.25
 _ASK_MAX_S = 1.0
+
+
+def check_death_policy(on_death: str) -> None:
+    """InputError unless ``on_death`` is one of DEATH_POLICIES."""
+    if on_death not in DEATH_POLICIES:
+        raise InputError(f"--on-death: one of {', '.join(DEATH_POLICIES)}, got {on_death!r}")
 
 
 class AgentGone(RobotFailed):
@@ -131,7 +144,9 @@ class AgentFleet:
     me, size : this robot's id; the fleet's size (ids 0 .. size - 1).
     robot : this agent's robot (facing north, the fleet's common initial orientation).
     peers : the other agents' states and liveliness.
-    on_death : "stop" or "continue" (module docstring).
+    on_death : "stop", "continue" or "rejoin" (module docstring).
+    attempt : which time the fleet begins the mission (0 first; more after a rejoin).
+    on_barrier : called with this fleet at every barrier (the agent saves its state there).
     radius : a robot's disc radius, metres (whether the plan allows going on without a robot).
     barrier_timeout_s : an agent that is alive but has not come to a barrier in this long is
         taken as stuck: the mission ends naming it.
@@ -161,8 +176,7 @@ class AgentFleet:
     ) -> None:
         if not 0 <= me < size:
             raise InputError(f"agent id {me}: must be within 0..{size - 1}")
-        if on_death not in DEATH_POLICIES:
-            raise InputError(f"on_death: one of {', '.join(DEATH_POLICIES)}, got {on_death!r}")
+        check_death_policy(on_death)
         self.me = me
         self._size = size
         self.peers = peers
@@ -190,7 +204,6 @@ class AgentFleet:
         self.deaths: dict[int, float] = {}  # peer -> wall time its death was seen
         self.trajectories: dict[int, Trajectory] = {}
         self._history: dict[int, dict[str, Any] | None] = {}
-        self._walking = False
         self._plan_active = False
         self._stopped_for: int | None = None
         self.stopped_at: float | None = None
@@ -255,21 +268,16 @@ class AgentFleet:
         together over the network."""
         self.trajectories = {int(t.robot): t for t in trajectories}
         self._plan_active = True
-        groups: dict[float, list[Trajectory]] = {}
-        for t in trajectories:
-            groups.setdefault(round(float(t.start_time), 6), []).append(t)
         out: dict[int, Moved] = {}
-        step = self.local.control.walk_step_m
-        for g, start in enumerate(sorted(groups)):
-            members = groups[start]
-            longest = max(float(t.distance) for t in members)
-            k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
+        for g, (members, k) in enumerate(
+            schedule_groups(trajectories, self.local.control.walk_step_m)
+        ):
             self.barrier(f"walk {g} start")
             ctx.wait_for_everyone([int(t.robot) for t in members])
             end = self.seq + k + 1
-            mine = next((t for t in members if int(t.robot) == self.me), None)
+            mine = [t for t in members if int(t.robot) == self.me]
             moved: Moved | None = None
-            if mine is not None:
+            if mine:
                 done = [0]
 
                 def ready(g: int = g, done: list[int] = done, end: int = end) -> None:
@@ -278,23 +286,7 @@ class AgentFleet:
                         raise FleetformError("a walk took more steps than its group's")
                     self.barrier(f"walk {g} step {done[0]}")
 
-                self._walking = True
-                try:
-                    moved = self.local._together(
-                        {
-                            self.me: walk_to(
-                                self.local.headings[self.me],
-                                math.degrees(float(mine.heading)),
-                                float(mine.distance),
-                                self.local.control,
-                                steps=k,
-                            )
-                        },
-                        ctx,
-                        on_ready=ready,
-                    )[self.me]
-                finally:
-                    self._walking = False
+                moved = self.local.walk_group(mine, k, ctx, on_ready=ready)[self.me]
             self.seq = end - 1  # a walk that ended early (blocked) goes straight to the end
             outcomes = self.barrier(f"walk {g} end", moved=moved)
             out.update(outcomes)
@@ -315,11 +307,7 @@ class AgentFleet:
         moved = None
         mine = {i: c for i, c in commands.items() if i == self.me}
         if mine:
-            self._walking = True
-            try:
-                moved = self.local.correct(mine, face_deg, ctx)[self.me]
-            finally:
-                self._walking = False
+            moved = self.local.correct(mine, face_deg, ctx)[self.me]
         return self.barrier("correct", moved=moved)
 
     # -- keeping in step ------------------------------------------------------------------------
@@ -351,7 +339,8 @@ class AgentFleet:
             }
             if not waiting or time.monotonic() > deadline:
                 self._finished = True
-                # Answer the others' last questions for a moment more (they ask every 0.25 s).
+                # Answer the others' last questions for a moment more (a peer still at a barrier
+                # asks at most 1 s apart, one finishing every 0.25 s).
                 time.sleep(1.0)
                 return waiting
             now = time.monotonic()

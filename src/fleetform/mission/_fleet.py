@@ -375,33 +375,38 @@ class RobotFleet:
         walk together, in the same number of steps (<= 20 cm), so they arrive together; those
         that start later (leader-first: the followers) wait until everyone before has arrived.
         A group with a walk stopped at contact ends the walking."""
-        groups: dict[float, list[Trajectory]] = {}
-        for t in trajectories:
-            groups.setdefault(round(float(t.start_time), 6), []).append(t)
         out: dict[int, Moved] = {}
-        step = self.control.walk_step_m
-        for start in sorted(groups):
-            members = groups[start]
+        for members, k in schedule_groups(trajectories, self.control.walk_step_m):
             ctx.wait_for_everyone([int(t.robot) for t in members])
-            longest = max(float(t.distance) for t in members)
-            k = math.ceil(longest / step - 1e-9) if longest > 0 else 0
-            moved = self._together(
-                {
-                    int(t.robot): walk_to(
-                        self.headings[int(t.robot)],
-                        math.degrees(float(t.heading)),
-                        float(t.distance),
-                        self.control,
-                        steps=k,
-                    )
-                    for t in members
-                },
-                ctx,
-            )
+            moved = self.walk_group(members, k, ctx)
             out.update(moved)
             if any(m.blocked for m in moved.values()):
                 break
         return out
+
+    def walk_group(
+        self,
+        members: Sequence[Trajectory],
+        steps: int,
+        ctx: Context,
+        on_ready: Callable[[], None] | None = None,
+    ) -> dict[int, Moved]:
+        """These robots turn to their headings and walk their trajectories together, each in
+        ``steps`` equal steps (``on_ready`` before each step: see ``_together``)."""
+        return self._together(
+            {
+                int(t.robot): walk_to(
+                    self.headings[int(t.robot)],
+                    math.degrees(float(t.heading)),
+                    float(t.distance),
+                    self.control,
+                    steps=steps,
+                )
+                for t in members
+            },
+            ctx,
+            on_ready=on_ready,
+        )
 
     def face(self, who: Sequence[int], orientation_deg: float, ctx: Context) -> dict[int, Moved]:
         return self._together(
@@ -481,6 +486,22 @@ class RobotFleet:
             if j >= 0 and d[j] <= 2.0 * self.body_radius + 0.01:
                 other = j
         return Moved(blocked=True, converged=converged, other=other, where=where)
+
+
+def schedule_groups(
+    trajectories: Sequence[Trajectory], step_m: float
+) -> list[tuple[list[Trajectory], int]]:
+    """The plan's schedule as groups in start order: the trajectories that start at the same time,
+    and the number of steps of <= ``step_m`` their longest needs (every member takes as many)."""
+    groups: dict[float, list[Trajectory]] = {}
+    for t in trajectories:
+        groups.setdefault(round(float(t.start_time), 6), []).append(t)
+    out = []
+    for start in sorted(groups):
+        members = groups[start]
+        longest = max(float(t.distance) for t in members)
+        out.append((members, math.ceil(longest / step_m - 1e-9) if longest > 0 else 0))
+    return out
 
 
 def _walk_then_face(
