@@ -548,7 +548,8 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     robots as discs of 0.15 m with a heading tick at their pose at t (paths interpolated linearly,
     angles the short way round), their trails so far, the planned slots as dashed circles, the
     contacts that happened so far, the clock ("t = 12.3 s (sim)") and the phase running at t.
-    A timeline along the bottom shows the phases and the progress. The GIF loops forever.
+    A legend names the marks; a timeline along the bottom shows the phases and the progress,
+    with a caption. The GIF loops forever.
 
     Raises InputError if the record has no ground truth, or for frames < 1 or fps <= 0.
     """
@@ -614,6 +615,7 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
             ax.text(0, 0, str(i), ha="center", va="center", fontsize=7, color="white", zorder=7)
         )
     (crosses,) = ax.plot([], [], ls="none", marker="x", ms=7, mew=1.8, color=ERROR, zorder=8)
+    _animation_legend(ax, plan is not None and truth.offset is not None, len(contacts) > 0)
     clock = ax.text(
         0.02,
         0.98,
@@ -637,6 +639,10 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     done = Rectangle((t0, 0.25), 0.0, 0.5, fc="tab:blue", ec="none", zorder=3)
     tl.add_patch(done)
     counter = fig.text(0.96, 0.075, "", ha="right", va="bottom", fontsize=6, color="0.45")
+    fig.text(
+        0.12, 0.075, "phases (grey bands), time elapsed (blue)", ha="left", va="bottom",
+        fontsize=6, color="0.45",
+    )  # fmt: skip
 
     def draw(t: float, k: int, every_contact: bool = False) -> np.ndarray:
         for i in range(n):
@@ -674,6 +680,40 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
         optimize=False,
     )
     return buf.getvalue()
+
+
+def _animation_legend(ax: Axes, slots: bool, contacts: bool) -> None:
+    """What the animation's marks are: robot (id, heading), trail, slots and parent links,
+    contacts."""
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], ls="none", marker="o", ms=7, mfc="0.55", mec="black", label="robot (id)"),
+        Line2D([], [], color="black", lw=1.4, label="heading"),
+        Line2D([], [], color="0.4", lw=1.1, label="path so far"),
+    ]
+    if slots:
+        handles += [
+            Line2D(
+                [], [], ls="none", marker="o", ms=7, mfc="none", mec="0.25", label="planned slot"
+            ),  # fmt: skip
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="o",
+                ms=7,
+                mfc=(0.17, 0.63, 0.17, 0.18),
+                mec=LEADER,
+                label="leader's slot",
+            ),  # fmt: skip
+            Line2D([], [], color=PATTERN, lw=0.7, label="slot to parent"),
+        ]
+    if contacts:
+        handles.append(
+            Line2D([], [], ls="none", marker="x", ms=6, mew=1.8, color=ERROR, label="contact")
+        )
+    ax.legend(handles=handles, loc="upper right", fontsize=5.5, framealpha=0.85, borderpad=0.4)
 
 
 # --------------------------------------------------------------------------- camera frames
