@@ -59,3 +59,27 @@ def test_a_virtual_nao_server_that_ends_at_once_is_reported_as_such():
 
     with pytest.raises(FleetformError, match=r"ended \(exit code 2\) before it served"):
         spawn_server(2, 0, extra=("--no-such-option",), timeout_s=60.0)
+
+
+def test_an_agent_given_a_file_that_is_not_a_zenoh_configuration_says_so(tmp_path, capsys):
+    bad = tmp_path / "zenoh.json5"
+    bad.write_text("not json")
+    code, _text, err = run(
+        [
+            "agent",
+            "--id",
+            "0",
+            "--robots",
+            "2",
+            "--fleet",
+            "lab",
+            "--robot",
+            "tcp://127.0.0.1:1",
+            "--zenoh",
+            str(bad),
+        ],  # fmt: skip
+        capsys,
+    )
+    assert code == 2
+    assert "not a Zenoh configuration" in err and ".rs:" not in err
+    assert len(err.strip().splitlines()) == 1

@@ -81,7 +81,9 @@ def zenoh_config(
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError
-            raise InputError(f"{path}: not a Zenoh configuration: {exc}") from None
+            # Zenoh appends where in its own sources the parser failed: not the user's concern.
+            why = " ".join(str(exc).split(" at /")[0].split())
+            raise InputError(f"{path}: not a Zenoh configuration: {why}") from None
     else:
         config = zenoh.Config()
         config.insert_json5("mode", '"peer"')
