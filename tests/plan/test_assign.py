@@ -8,20 +8,24 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 import fleetform.plan._assign as assign_module
+from fleetform.geometry import random_fleet
 from fleetform.plan import (
     assign_fast,
     assign_min_length,
     assign_min_squared,
     assign_paper,
+    assign_swap_stable,
+    capt_bound,
     crossing_pairs,
     lemma1_pair,
+    min_clearance,
     plan_formation,
     pyramid_frame,
     pyramid_pattern,
 )
 from fleetform.plan._assign import _left_right, _top_bottom_left_right
 
-STRATEGIES = ["paper", "min-length", "min-squared", "fast"]
+STRATEGIES = ["paper", "min-length", "min-squared", "swap-stable", "fast"]
 
 coord = st.floats(-20, 20, allow_nan=False, allow_infinity=False)
 
@@ -252,3 +256,81 @@ def test_clusters_split_tied_lattice_columns_in_one_piece(nx, ny, size, seed):
             column = np.sort(g[g[:, 0] == x, 1])
             first = int(np.searchsorted(column, ys[0]))
             assert np.array_equal(column[first : first + ys.size], ys)
+
+
+def _grid(n, rng):
+    side = int(math.ceil(math.sqrt(n)))
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 1.5
+    p = g + rng.uniform(-0.3, 0.3, g.shape)
+    rng.shuffle(p)
+    return p
+
+
+def _unstable_close_pairs(p, goals, reach):
+    # All pairs, brute force: closer than `reach` at some moment of the synchronized motion and
+    # able to lower the sum of squared distances by swapping goals.
+    i, j = np.triu_indices(len(p), 1)
+    ds, dw = p[i] - p[j], (goals[i] - p[i]) - (goals[j] - p[j])
+    den = np.einsum("ij,ij->i", dw, dw)
+    u = np.clip(-np.einsum("ij,ij->i", ds, dw) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    close = np.hypot(*(ds + u[:, None] * dw).T) < reach
+    gain = -np.einsum("ij,ij->i", p[i] - p[j], goals[i] - goals[j])
+    return int(np.count_nonzero(close & (gain > 0)))
+
+
+@pytest.mark.parametrize("start", ["multilevel", "min-length", "random"])
+def test_swap_stable_keeps_the_capt_bound_from_any_start(start, monkeypatch):
+    # Above _FAST_EXACT_MAX the strategy starts from the multilevel scheme; here that start is also
+    # replaced by a poor one (the min-length plan, whose robots pass within centimetres, or a
+    # random permutation) with the neighbour swaps off, so that the exhaustive certificate loop
+    # alone must leave no close pair that gains by a swap, and so CAPT's bound.
+    monkeypatch.setattr(assign_module, "_FAST_EXACT_MAX", 50)
+    rng = np.random.default_rng(3)
+    p = _grid(400, rng)
+    _, slots = _slots(p)
+    if start != "multilevel":
+        first = assign_min_length(p, slots) if start == "min-length" else rng.permutation(400)
+        monkeypatch.setattr(assign_module, "_multilevel", lambda *_a, **_k: first.copy())
+        monkeypatch.setattr(assign_module, "_neighbour_swaps", lambda *_a: None)
+    a = assign_swap_stable(p, slots)
+    assert sorted(a.tolist()) == list(range(400))
+    bound = capt_bound(p, slots)
+    assert bound > 0.6  # starts >= 0.9 m apart, slots 2 m
+    assert _unstable_close_pairs(p, slots[a], bound) == 0
+    z = np.zeros(400)
+    clearance, _, _ = min_clearance(p, slots[a], z, z + 1.0)
+    assert clearance >= bound
+    if start != "random":  # from a random start the swaps only repair, they do not optimise
+        exact = ((p - slots[assign_min_squared(p, slots)]) ** 2).sum()
+        assert ((p - slots[a]) ** 2).sum() <= exact * (1.02 if start == "multilevel" else 1.1)
+
+
+@pytest.mark.parametrize("n", [2000, pytest.param(3000, marks=pytest.mark.slow)])
+def test_swap_stable_is_near_the_squared_optimum_and_safe(n):
+    rng = np.random.default_rng(n)
+    p = _grid(n, rng)
+    _, slots = _slots(p)
+    a = assign_swap_stable(p, slots)
+    z = np.zeros(n)
+    clearance, _, _ = min_clearance(p, slots[a], z, z + 1.0)
+    assert clearance >= capt_bound(p, slots) > 0.4
+    exact = ((p - slots[assign_min_squared(p, slots)]) ** 2).sum()
+    assert ((p - slots[a]) ** 2).sum() <= exact * 1.01
+
+
+def test_auto_above_the_exact_size_is_swap_stable_and_safe():
+    p = random_fleet(1600, rng=4)
+    plan = plan_formation(p)
+    assert plan.strategy == "swap-stable"
+    assert plan.stats.safe
+    assert plan.stats.guaranteed_clearance is not None
+    assert plan.stats.min_clearance >= plan.stats.guaranteed_clearance >= 2 * plan.radius
+
+
+@pytest.mark.parametrize("n", [2, 40, 300])
+def test_auto_up_to_the_exact_size_is_the_exact_capt_plan(n):
+    p = random_fleet(n, rng=n)
+    auto = plan_formation(p)
+    assert auto.strategy == "min-squared"
+    _, slots = _slots(p)
+    assert auto.assignment.tolist() == assign_min_squared(p, auto.slots).tolist()

@@ -140,3 +140,27 @@ def test_a_profile_sets_the_planners_numbers_and_options_still_win(tmp_path, cap
     assert code == 0 and json.loads(text)["spacing"] == 1.2  # the file's field over the profile
     code, _, err = run(["plan", "--random", "4", "--profile", "drone"], capsys)
     assert code == 2 and "unknown profile" in err
+
+
+def test_starts_too_close_for_the_guarantee_are_said_before_the_plan(tmp_path, capsys):
+    # 0.45 m apart: CAPT's bound 0.318 m is less than 2 x 0.2 m. One note line, then the plan,
+    # verified exactly (safe here) and exit code 0.
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [0.45, 0], [3, 3]]}))
+    code, text, err = run(["plan", str(inp)], capsys)
+    assert code == 0
+    assert err.splitlines() == [
+        "fleetform: note: no clearance guarantee: robot 0 and robot 1 start 0.450 m apart, so "
+        "CAPT's bound Delta / sqrt(2) = 0.318 m is less than 2 x radius = 0.400 m (starts at "
+        "least 0.566 m apart would do); the plan is verified exactly"
+    ]
+    assert "guaranteed clearance: 0.318 m (CAPT's bound, proven by the strategy; less than" in text
+    assert "-> SAFE" in text
+
+
+def test_a_large_fleet_gets_the_swap_stable_guarantee(capsys):
+    code, text, err = run(["plan", "--random", "1700", "--json"], capsys)
+    assert code == 0 and err == ""
+    stats = json.loads(text)["stats"]
+    assert json.loads(text)["strategy"] == "swap-stable"
+    assert stats["safe"] and stats["min_clearance"] >= stats["guaranteed_clearance"] >= 0.4

@@ -7,7 +7,13 @@ from numpy.testing import assert_allclose
 
 from fleetform.errors import InputError
 from fleetform.geometry import random_fleet
-from fleetform.plan import PlanSafetyWarning, plan_formation, plan_to_json, positions_at
+from fleetform.plan import (
+    PlanGuaranteeWarning,
+    PlanSafetyWarning,
+    plan_formation,
+    plan_to_json,
+    positions_at,
+)
 
 
 def test_single_robot_is_its_own_pyramid():
@@ -60,11 +66,16 @@ def test_obstacles_take_slots_and_stay():
 
 def test_unsafe_plan_says_so_loudly():
     # Two robots swapping places head-on along one line: no straight plan keeps them apart.
+    # Starts 0.5 m apart are too close for CAPT's bound to reach 2 r = 0.48 m: said first.
     p = np.array([[0.0, 0.0], [0.5, 0.0]])
-    with pytest.warns(PlanSafetyWarning, match="NOT safe"):
+    with (
+        pytest.warns(PlanSafetyWarning, match="NOT safe"),
+        pytest.warns(PlanGuaranteeWarning, match="robot 0 and robot 1 start 0.500 m apart"),
+    ):
         plan = plan_formation(p, radius=0.24, spacing=0.5, angle_deg=80.0)
     if plan.stats.min_clearance < 0.48:
         assert not plan.stats.safe
+    assert plan.stats.guaranteed_clearance == pytest.approx(0.5 / math.sqrt(2))
 
 
 @pytest.mark.parametrize("strategy", ["auto", "min-squared"])

@@ -6,7 +6,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import fleetform.plan._verify as verify_module
-from fleetform.plan import crossing_pairs, min_clearance, pair_min_distance, verify_motion
+from fleetform.plan import (
+    close_pairs,
+    crossing_pairs,
+    min_clearance,
+    pair_min_distance,
+    verify_motion,
+)
 from fleetform.plan._verify import SegmentIndex, _properly_cross
 
 
@@ -178,3 +184,36 @@ def test_obstacles_count_as_standing_discs():
     goals = np.array([[10.0, 0.0]])
     clearance, _ = verify_motion(starts, goals, [0.0], [5.0], obstacles=np.array([[5.0, 0.3]]))
     assert clearance == pytest.approx(0.3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(2, 220),
+    seed=st.integers(0, 2**31 - 1),
+    reach=st.floats(0.05, 3.0),
+    flow=st.booleans(),
+)
+def test_close_pairs_are_exactly_the_pairs_closer_than_reach(n, seed, reach, flow):
+    # Synchronized motion, path lengths over many octaves, or one rotating, scaling flow with
+    # small own motions: every pair that comes closer than `reach` is listed, and no other.
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(0, 1.5 * math.sqrt(n), (n, 2))
+    if flow:
+        c, s = math.cos(1.1), math.sin(1.1)
+        goals = starts @ (1.7 * np.array([[c, s], [-s, c]])) + [30.0, -12.0]
+        goals += rng.normal(scale=0.3, size=(n, 2))
+    else:
+        heading = rng.normal(size=(n, 2))
+        length = np.exp(rng.uniform(-6, 4, n)) * (rng.random(n) > 0.1)
+        goals = starts + heading / np.linalg.norm(heading, axis=1)[:, None] * length[:, None]
+    found = close_pairs(starts, goals, reach)
+    a, b = np.triu_indices(n, 1)
+    z = np.zeros(n)
+    every, _ = pair_min_distance(starts, goals, z, z + 1.0, a, b)
+    expected = np.column_stack([a, b])[every < reach]
+    assert found.tolist() == expected.tolist()
+
+
+def test_close_pairs_of_a_fleet_standing_still_are_its_near_pairs():
+    starts = np.array([[0.0, 0.0], [0.3, 0.0], [5.0, 5.0]] + [[10.0 + i, 0.0] for i in range(70)])
+    assert close_pairs(starts, starts, 0.5).tolist() == [[0, 1]]

@@ -31,6 +31,14 @@ def summary_lines(plan: object) -> list[str]:
         f"crossings: {s.crossings}",
         f"min clearance: {s.min_clearance:.3f} m (centre to centre; discs touch at "
         f"{2 * plan.radius:.3f} m) -> {'SAFE' if s.safe else 'NOT SAFE'}",
+        "guaranteed clearance: "
+        + (
+            f"{s.guaranteed_clearance:.3f} m (CAPT's bound, proven by the strategy"
+            + ("" if s.guaranteed_clearance >= 2 * plan.radius else "; less than 2 x radius")
+            + ")"
+            if s.guaranteed_clearance is not None
+            else "none (this strategy, schedule or obstacles: verified only)"
+        ),
         f"planned in {s.plan_seconds * 1e3:.2f} ms",
     ]
     return lines
@@ -59,7 +67,7 @@ def register(app: typer.Typer) -> None:
         ),
         seed: int = typer.Option(0, "--seed", help="Seed for --random."),
         strategy: str = typer.Option(
-            "auto", "--strategy", help="auto, paper, min-length, min-squared or fast."
+            "auto", "--strategy", help="auto, paper, min-length, min-squared, swap-stable or fast."
         ),
         schedule: str = typer.Option(
             "synchronized", "--schedule", help="synchronized or leader-first."
@@ -83,7 +91,13 @@ def register(app: typer.Typer) -> None:
         """Plan a pyramid formation and straight, checked trajectories."""
         from fleetform._io import check_writable, read_json, write_json_atomic
         from fleetform.geometry import random_fleet
-        from fleetform.plan import PlanSafetyWarning, parse_plan_input, plan_formation, plan_to_json
+        from fleetform.plan import (
+            PlanGuaranteeWarning,
+            PlanSafetyWarning,
+            parse_plan_input,
+            plan_formation,
+            plan_to_json,
+        )
 
         if (input_path is None) == (random is None):
             raise InputError("give either INPUT.json or --random N")
@@ -113,8 +127,16 @@ def register(app: typer.Typer) -> None:
         for path in (output, plot):
             if path is not None:
                 check_writable(path)
+
+        def note(message: object, category: type[Warning], *_: object, **__: object) -> None:
+            # Said as soon as it is known, before a large fleet's assignment runs.
+            if issubclass(category, PlanGuaranteeWarning):
+                typer.echo(f"fleetform: note: {message}", err=True)
+
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below, loudly
+            warnings.simplefilter("always", PlanGuaranteeWarning)
+            warnings.showwarning = note
             plan = plan_formation(
                 positions,
                 obstacles=obstacles,

@@ -12,6 +12,9 @@ from fleetform.plan._assign import (
     assign_min_length,
     assign_min_squared,
     assign_paper,
+    assign_swap_stable,
+    capt_bound,
+    least_separation,
     lemma1_pair,
     uncross,
 )
@@ -22,6 +25,7 @@ from fleetform.plan._plan import (
     SCHEDULES,
     STRATEGIES,
     Plan,
+    PlanGuaranteeWarning,
     PlanSafetyWarning,
     PlanStats,
     Trajectory,
@@ -31,7 +35,13 @@ from fleetform.plan._plan import (
 )
 from fleetform.plan._plot import draw_plan, plot_plan
 from fleetform.plan._pyramid import Pattern, PyramidSpec, pyramid_pattern
-from fleetform.plan._verify import crossing_pairs, min_clearance, pair_min_distance, verify_motion
+from fleetform.plan._verify import (
+    close_pairs,
+    crossing_pairs,
+    min_clearance,
+    pair_min_distance,
+    verify_motion,
+)
 
 __all__ = [
     "AUTO_EXACT_MAX",
@@ -39,6 +49,7 @@ __all__ = [
     "STRATEGIES",
     "Pattern",
     "Plan",
+    "PlanGuaranteeWarning",
     "PlanInput",
     "PlanSafetyWarning",
     "PlanStats",
@@ -49,8 +60,12 @@ __all__ = [
     "assign_min_length",
     "assign_min_squared",
     "assign_paper",
+    "assign_swap_stable",
+    "capt_bound",
+    "close_pairs",
     "crossing_pairs",
     "draw_plan",
+    "least_separation",
     "lemma1_pair",
     "min_clearance",
     "pair_min_distance",

@@ -20,15 +20,23 @@ int array ``a`` with ``a[i]`` the slot of member i, a permutation of range(M).
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from fleetform.plan._verify import _SMALL, SegmentIndex, _properly_cross, crossing_pairs
+from fleetform.plan._verify import (
+    _SMALL,
+    SegmentIndex,
+    _properly_cross,
+    close_pairs,
+    crossing_pairs,
+)
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +45,10 @@ __all__ = [
     "assign_min_length",
     "assign_min_squared",
     "assign_paper",
+    "assign_swap_stable",
+    "capt_bound",
     "lemma1_pair",
+    "least_separation",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -66,6 +77,18 @@ _GUIDE_CLUSTERS_PER_PART = 150
 # Axis turn (radians) that orders members tied along a principal axis by their place across it.
 _TIE_TURN = 1e-7
 
+# `assign_swap_stable`: swap rounds among members within this many metres of each other at these
+# moments of the motion (fractions of it), at most this many rounds.
+_NEIGHBOUR_REACH = 2.0
+_NEIGHBOUR_TIMES = (0.0, 0.5, 1.0, 0.25, 0.75)
+_NEIGHBOUR_ROUNDS = 3
+# Its certificate loop: at most this many rounds; when more than this fraction of the fleet changed
+# in one round, the whole fleet is searched again instead of the changed members' pairs.
+_SWAP_ROUNDS_MAX = 10_000
+_RESEARCH_WHOLE = 0.05
+# Member pairs evaluated at once by `_pairs_of` (bounds its memory).
+_PAIRS_BLOCK = 2_000_000
+
 # Below this many members the exact solve is so small that shifting its costs (`_assign_local`)
 # costs more than it saves.
 _LOCAL_SHIFT_MIN = 16
@@ -83,7 +106,7 @@ def assign_min_length(starts: FloatArray, slots: FloatArray) -> IntArray:
     return _solve(cdist(starts, slots))
 
 
-def _assign_local(starts: FloatArray, slots: FloatArray) -> IntArray:
+def _assign_local(starts: FloatArray, slots: FloatArray, squared: bool = False) -> IntArray:
     """`assign_min_length` for a small group moving roughly together, as the fast scheme's
     clusters and windows do.
 
@@ -93,6 +116,10 @@ def _assign_local(starts: FloatArray, slots: FloatArray) -> IntArray:
     same way, the plain costs differ little relative to their size and the shortest augmenting
     paths explore nearly every column; without their common linear part they do not.
     """
+    if squared:
+        # |s + d - q|^2 = |s - q|^2 + 2 d . (s - q) + |d|^2: the same potentials as below, exactly.
+        d = slots.mean(axis=0) - starts.mean(axis=0)
+        return _solve(cdist(starts + d, slots, "sqeuclidean"))
     cost = cdist(starts, slots)
     if len(starts) < _LOCAL_SHIFT_MIN:
         return _solve(cost)
@@ -238,28 +265,28 @@ def _clusters_and_centroids(points: FloatArray, size: int) -> tuple[list[IntArra
 
 
 def _multilevel(
-    starts: FloatArray, slots: FloatArray, exact_max: int = _FAST_EXACT_MAX
+    starts: FloatArray, slots: FloatArray, exact_max: int = _FAST_EXACT_MAX, squared: bool = False
 ) -> IntArray:
     m = len(starts)
     if m <= exact_max:
-        return _coarsest(starts, slots)
+        return _coarsest(starts, slots, squared)
     # All leaves hold exactly _FAST_CLUSTER members except the last of each tree (the remainder);
     # the two remainder leaves are matched to each other, the rest through their centroids.
     c_start, cen_start = _clusters_and_centroids(starts, _FAST_CLUSTER)
     c_slot, cen_slot = _clusters_and_centroids(slots, _FAST_CLUSTER)
-    pairing = _multilevel(cen_start, cen_slot, exact_max)
+    pairing = _multilevel(cen_start, cen_slot, exact_max, squared)
     out = np.empty(m, dtype=np.intp)
     for i, j in enumerate(pairing):
         a, b = c_start[i], c_slot[j]
-        out[a] = b[_assign_local(starts[a], slots[b])]
+        out[a] = b[_assign_local(starts[a], slots[b], squared)]
     a, b = c_start[-1], c_slot[-1]
-    out[a] = b[_assign_local(starts[a], slots[b])]
+    out[a] = b[_assign_local(starts[a], slots[b], squared)]
     # Exact re-solves on windows of this level: they repair what matching whole clusters got
     # wrong, at this level's scale, before the finer level inherits it. Three partitions (by goal,
     # by start, by midpoint) so that neighbours share a window in at least one pass.
-    _resolve_windows(starts, slots, out, slots[out])
-    _resolve_windows(starts, slots, out, starts)
-    _resolve_windows(starts, slots, out, 0.5 * (starts + slots[out]))
+    _resolve_windows(starts, slots, out, slots[out], squared)
+    _resolve_windows(starts, slots, out, starts, squared)
+    _resolve_windows(starts, slots, out, 0.5 * (starts + slots[out]), squared)
     return out
 
 
@@ -276,11 +303,15 @@ def _sides(
     )
 
 
-def _coarsest(starts: FloatArray, slots: FloatArray) -> IntArray:
+def _coarsest(starts: FloatArray, slots: FloatArray, squared: bool = False) -> IntArray:
     """The multilevel scheme's coarsest level: exact up to _EXACT_SPLIT members; above, cut in two
     by a `_cut` line (guided by a coarser multilevel solve) and each side solved the same way, since
     one dense exact solve of 600-700 members costs more than all the other levels together."""
     m = len(starts)
+    if squared:
+        # Squared distances solve several times faster (a 700-member solve takes tens of
+        # milliseconds), and a cut would send pairs across it the wrong way: +2 % on a 5,000 grid.
+        return assign_min_squared(starts, slots)
     if m <= _EXACT_SPLIT:
         return assign_min_length(starts, slots)
     guide = slots[_multilevel(starts, slots, _EXACT_SPLIT // 4)]
@@ -294,13 +325,17 @@ def _coarsest(starts: FloatArray, slots: FloatArray) -> IntArray:
 
 
 def _resolve_windows(
-    starts: FloatArray, slots: FloatArray, assignment: IntArray, key: FloatArray
+    starts: FloatArray,
+    slots: FloatArray,
+    assignment: IntArray,
+    key: FloatArray,
+    squared: bool = False,
 ) -> None:
     # Exact re-solve of the members of each window among the slots they already hold: the total can
-    # only go down, and no two members of one window cross afterwards.
+    # only go down, and no two members of one window cross (or, squared, can gain by a swap) after.
     for idx in _clusters(key, _FAST_WINDOW):
         held = assignment[idx]
-        assignment[idx] = held[_assign_local(starts[idx], slots[held])]
+        assignment[idx] = held[_assign_local(starts[idx], slots[held], squared)]
 
 
 def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
@@ -363,13 +398,13 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
     return rounds
 
 
-def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
+def _coarse_flow(starts: FloatArray, slots: FloatArray, squared: bool = False) -> FloatArray:
     """Where each member roughly goes: the centroid of the slot cluster its own cluster is matched
     to by the multilevel scheme (a guide for choosing cuts, not an assignment)."""
     size = min(max(_FAST_PART // _GUIDE_CLUSTERS_PER_PART, 2), 32)
     c_start, cen_start = _clusters_and_centroids(starts, size)
     c_slot, cen_slot = _clusters_and_centroids(slots, size)
-    pairing = _multilevel(cen_start, cen_slot)
+    pairing = _multilevel(cen_start, cen_slot, squared=squared)
     guide = np.empty_like(starts)
     for i, j in enumerate(pairing):
         guide[c_start[i]] = cen_slot[j]
@@ -519,3 +554,137 @@ def assign_fast(starts: FloatArray, slots: FloatArray) -> IntArray:
         uncross(p, q, a)
         assignment[members] = held[a]
     return assignment
+
+
+def _swap_gain(starts: FloatArray, goals: FloatArray, i: IntArray, j: IntArray) -> FloatArray:
+    """Half what swapping the goals of i[k] and j[k] takes off the sum of squared distances:
+    -(p_i - p_j) . (g_i - g_j). Positive: the swap lowers the sum (the pair is not swap-stable)."""
+    return -np.einsum("ij,ij->i", starts[i] - starts[j], goals[i] - goals[j])
+
+
+def _swap_disjoint(assignment: IntArray, pairs: IntArray, gain: FloatArray) -> IntArray:
+    """Swap the goals of pairs with positive gain, largest gain first, each member at most once
+    (so every swap lowers the sum by its own gain). Returns the members that changed."""
+    order = np.argsort(-gain, kind="stable")
+    used = np.zeros(len(assignment), dtype=bool)
+    changed: list[int] = []
+    for i, j in pairs[order].tolist():
+        if used[i] or used[j]:
+            continue
+        used[i] = used[j] = True
+        assignment[i], assignment[j] = assignment[j], assignment[i]
+        changed += (i, j)
+    return np.asarray(changed, dtype=np.intp)
+
+
+def _pairs_of(starts: FloatArray, goals: FloatArray, idx: IntArray, reach: float) -> IntArray:
+    """Every pair (i, j), i in ``idx``, j any other member, that comes closer than ``reach`` under
+    synchronized motion; each pair once, as (min, max). All pairs of ``idx`` against the fleet,
+    in blocks of a bounded size (the index of `close_pairs` costs more for a few members)."""
+    m = len(starts)
+    w = goals - starts
+    found: list[IntArray] = []
+    block = max(1, _PAIRS_BLOCK // max(m, 1))
+    for k in range(0, idx.size, block):
+        rows = idx[k : k + block]
+        ds = starts[rows][:, None, :] - starts[None, :, :]
+        dw = w[rows][:, None, :] - w[None, :, :]
+        den = np.einsum("abk,abk->ab", dw, dw)
+        num = -np.einsum("abk,abk->ab", ds, dw)
+        u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
+        closest = ds + u[..., None] * dw
+        near = np.einsum("abk,abk->ab", closest, closest) < reach * reach
+        near[np.arange(rows.size), rows] = False
+        a, b = np.nonzero(near)
+        found.append(np.column_stack([rows[a], b]))
+    if not found:
+        return np.zeros((0, 2), dtype=np.intp)
+    pairs = np.sort(np.concatenate(found), axis=1)
+    return np.unique(pairs, axis=0) if len(pairs) else pairs
+
+
+def _neighbour_swaps(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> None:
+    """Swap rounds among members near each other at a few moments of the synchronized motion:
+    cheap, and they remove most pairs that could gain by a swap before the exhaustive search."""
+    for _ in range(_NEIGHBOUR_ROUNDS):
+        changed = 0
+        for u in _NEIGHBOUR_TIMES:
+            goals = slots[assignment]
+            where = starts + u * (goals - starts)
+            pairs = cKDTree(where).query_pairs(_NEIGHBOUR_REACH, output_type="ndarray")
+            gain = _swap_gain(starts, goals, pairs[:, 0], pairs[:, 1])
+            better = gain > 0
+            if better.any():
+                changed += _swap_disjoint(assignment, pairs[better], gain[better]).size
+        if changed == 0:
+            return
+
+
+def assign_swap_stable(
+    starts: FloatArray, slots: FloatArray, *, reach: float | None = None
+) -> IntArray:
+    """Near-minimum sum of squared distances, swap-stable for every pair that could come close.
+
+    No pair of members whose synchronized straight paths come closer than ``reach`` can lower the
+    sum of squared distances by swapping goals; the pairs are found exhaustively (`close_pairs`).
+    ``reach`` defaults to Delta / sqrt(2), Delta the smaller of the least start separation and the
+    least slot separation (`capt_bound`); `plan_formation` passes the larger of that and
+    2 x radius. A swap-stable pair has
+    (p_i - p_j) . (g_i - g_j) >= 0, so its distance at progress u, squared,
+    (1 - u)^2 |dp|^2 + u^2 |dg|^2 + 2 u (1 - u) dp . dg, stays at least Delta^2 / 2 (CAPT's
+    argument, pairwise): a pair closer than Delta / sqrt(2) cannot be swap-stable, so when none is
+    left unstable, none is that close, and the plan keeps CAPT's bound, min clearance >=
+    Delta / sqrt(2), without the exact solve.
+
+    1. The multilevel scheme on squared distances, on the whole fleet.
+    2. `_neighbour_swaps`.
+    3. `close_pairs` at ``reach``; the pairs that gain by a swap are swapped (disjoint, largest
+       gain first) and only the pairs of the members that changed are searched again, against
+       the whole fleet, until no close pair gains. Every swap lowers the sum, so this ends.
+    """
+    m = len(starts)
+    if m <= _FAST_EXACT_MAX:
+        assignment = assign_min_squared(starts, slots)
+    else:
+        assignment = _multilevel(starts, slots, squared=True)
+        _neighbour_swaps(starts, slots, assignment)
+    if reach is None:
+        reach = capt_bound(starts, slots)
+    if m <= _FAST_EXACT_MAX or not math.isfinite(reach):
+        return assignment
+    pairs = close_pairs(starts, slots[assignment], reach)
+    for rounds in range(_SWAP_ROUNDS_MAX):
+        goals = slots[assignment]
+        gain = _swap_gain(starts, goals, pairs[:, 0], pairs[:, 1])
+        better = gain > 0
+        if not better.any():
+            log.debug("swap-stable after %d rounds; %d close pairs left", rounds, len(pairs))
+            break
+        changed = _swap_disjoint(assignment, pairs[better], gain[better])
+        keep = ~np.isin(pairs, changed).any(axis=1)
+        goals = slots[assignment]
+        if changed.size > _RESEARCH_WHOLE * m:
+            pairs = close_pairs(starts, goals, reach)
+        else:
+            pairs = np.concatenate([pairs[keep], _pairs_of(starts, goals, changed, reach)])
+    else:
+        log.warning("swap-stable: stopped after %d rounds with pairs left", _SWAP_ROUNDS_MAX)
+    return assignment
+
+
+def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
+    """The smallest distance between two of ``points`` (metres) and that pair (i < j); inf and
+    (-1, -1) for fewer than two."""
+    if len(points) < 2:
+        return math.inf, (-1, -1)
+    d, nn = cKDTree(points).query(points, k=2)
+    i = int(np.argmin(d[:, 1]))
+    j = int(nn[i, 1])
+    return float(d[i, 1]), (min(i, j), max(i, j))
+
+
+def capt_bound(starts: FloatArray, slots: FloatArray) -> float:
+    """CAPT's clearance bound Delta / sqrt(2) (Delta: the smaller of the least start separation and
+    the least slot separation): what a swap-stable assignment keeps between any two members under
+    synchronized straight-line motion."""
+    return min(least_separation(starts)[0], least_separation(slots)[0]) / math.sqrt(2.0)

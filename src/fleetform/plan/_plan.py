@@ -19,6 +19,8 @@ from fleetform.plan._assign import (
     assign_min_length,
     assign_min_squared,
     assign_paper,
+    assign_swap_stable,
+    least_separation,
 )
 from fleetform.plan._frame import PyramidFrame, pyramid_frame
 from fleetform.plan._pyramid import PyramidSpec, pyramid_pattern
@@ -29,6 +31,7 @@ __all__ = [
     "AUTO_EXACT_MAX",
     "Plan",
     "PlanStats",
+    "PlanGuaranteeWarning",
     "PlanSafetyWarning",
     "Trajectory",
     "plan_formation",
@@ -41,18 +44,26 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
-Strategy = Literal["auto", "paper", "min-length", "min-squared", "fast"]
+Strategy = Literal["auto", "paper", "min-length", "min-squared", "swap-stable", "fast"]
 Schedule = Literal["synchronized", "leader-first"]
-STRATEGIES: tuple[str, ...] = ("auto", "paper", "min-length", "min-squared", "fast")
+STRATEGIES: tuple[str, ...] = ("auto", "paper", "min-length", "min-squared", "swap-stable", "fast")
+# Strategies that keep CAPT's clearance bound under the synchronized schedule.
+CAPT_STRATEGIES: tuple[str, ...] = ("min-squared", "swap-stable")
 SCHEDULES: tuple[str, ...] = ("synchronized", "leader-first")
 
 #: Largest fleet (robots plus obstacles) for which ``auto`` solves the exact min-squared (CAPT)
-#: assignment; above it ``auto`` uses ``fast``. A dense exact solve at this size takes ~1 s here.
+#: assignment; above it ``auto`` uses ``swap-stable``, which keeps the same clearance bound. A
+#: dense exact solve at this size takes ~1 s here.
 AUTO_EXACT_MAX = 1500
 
 
 class PlanSafetyWarning(UserWarning):
     """A plan's minimum clearance is below two radii: discs would touch or overlap."""
+
+
+class PlanGuaranteeWarning(UserWarning):
+    """Starts or slots are too close for CAPT's bound (Delta / sqrt(2)) to keep two radii: the
+    strategy proves less than the plan needs, and only the exact verification can tell."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +115,10 @@ class PlanStats:
         The two members at ``min_clearance`` (indices >= N are obstacles N, N+1, ...).
     safe : bool
         ``min_clearance >= 2 * radius``.
+    guaranteed_clearance : float or None
+        The clearance the strategy proves before any verification, metres: CAPT's Delta / sqrt(2)
+        (Delta: the smaller of the least start and the least slot separation) for ``min-squared``
+        and ``swap-stable`` under the synchronized schedule without obstacles; None otherwise.
     plan_seconds : float
         Wall-clock time to plan, verification included.
     """
@@ -114,6 +129,7 @@ class PlanStats:
     min_clearance: float
     closest_pair: tuple[int, int]
     safe: bool
+    guaranteed_clearance: float | None
     plan_seconds: float
 
 
@@ -235,9 +251,10 @@ def plan_formation(
         The pattern's d_e (metres) and phi_e (degrees, in (0, 90)).
     radius : float
         Disc radius of robots and obstacles, metres (0.2 in the paper's simulations).
-    strategy : {"auto", "paper", "min-length", "min-squared", "fast"}
+    strategy : {"auto", "paper", "min-length", "min-squared", "swap-stable", "fast"}
         ``auto`` takes ``min-squared`` (CAPT: proven clearance under the synchronised schedule) up to
-        ``AUTO_EXACT_MAX`` members and ``fast`` above.
+        ``AUTO_EXACT_MAX`` members and ``swap-stable`` (the same bound, near-minimum squared
+        distance) above. ``fast`` (near-minimum total distance) proves no clearance.
     obstacles : (K, 2) array, metres, common frame, optional
         Static obstacles, which take part in the matching as robots do (Section 5.1.2 step (1)): the
         pattern gets N + K slots, the obstacles hold K of them and do not move.
@@ -250,7 +267,9 @@ def plan_formation(
     -------
     Plan
         With ``stats.safe`` False (and a ``PlanSafetyWarning``) when the clearance is below
-        ``2 * radius``.
+        ``2 * radius``. A ``PlanGuaranteeWarning`` comes first, before the assignment, when the
+        strategy is ``min-squared`` or ``swap-stable`` (``auto`` resolved), the schedule
+        synchronized, and starts or slots are too close for CAPT's bound to reach ``2 * radius``.
 
     Raises
     ------
@@ -291,13 +310,36 @@ def plan_formation(
 
     used = strategy
     if strategy == "auto":
-        used = "min-squared" if n + k <= AUTO_EXACT_MAX else "fast"
+        used = "min-squared" if n + k <= AUTO_EXACT_MAX else "swap-stable"
+    guaranteed: float | None = None
+    reach = 2 * float(radius)
+    if used in CAPT_STRATEGIES and schedule == "synchronized":
+        gap, pair = least_separation(members)
+        slot_gap = least_separation(slots_common)[0]
+        bound = min(gap, slot_gap) / math.sqrt(2.0)
+        reach = max(reach, bound)
+        guaranteed = bound if k == 0 else None
+        if bound < 2 * radius * (1 - 1e-12):
+            where = (
+                f"{names[pair[0]]} and {names[pair[1]]} start {gap:.3f} m apart"
+                if gap <= slot_gap
+                else f"slots are {slot_gap:.3f} m apart"
+            )
+            warnings.warn(
+                f"no clearance guarantee: {where}, so CAPT's bound Delta / sqrt(2) = "
+                f"{bound:.3f} m is less than 2 x radius = {2 * radius:.3f} m (starts at least "
+                f"{2 * math.sqrt(2) * radius:.3f} m apart would do); the plan is verified exactly",
+                PlanGuaranteeWarning,
+                stacklevel=2,
+            )
     if used == "paper":
         assignment = assign_paper(frame.from_common(members), slots_pyramid)
     elif used == "min-length":
         assignment = assign_min_length(members, slots_common)
     elif used == "min-squared":
         assignment = assign_min_squared(members, slots_common)
+    elif used == "swap-stable":
+        assignment = assign_swap_stable(members, slots_common, reach=reach)
     else:
         assignment = assign_fast(members, slots_common)
 
@@ -330,6 +372,7 @@ def plan_formation(
         min_clearance=float(clearance),
         closest_pair=closest,
         safe=safe,
+        guaranteed_clearance=guaranteed,
         plan_seconds=time.perf_counter() - t_start,
     )
     if not safe:
@@ -412,6 +455,11 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
             "min_clearance": _r(clearance) if math.isfinite(clearance) else None,
             "closest_pair": list(plan.stats.closest_pair),
             "safe": plan.stats.safe,
+            "guaranteed_clearance": (
+                None
+                if plan.stats.guaranteed_clearance is None
+                else _r(plan.stats.guaranteed_clearance)
+            ),
             "plan_seconds": _r(plan.stats.plan_seconds, 9),
         },
     }

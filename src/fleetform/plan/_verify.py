@@ -17,13 +17,21 @@ Both scale with the fleet through spatial indexes instead of all pairs:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-__all__ = ["SegmentIndex", "crossing_pairs", "min_clearance", "pair_min_distance", "verify_motion"]
+__all__ = [
+    "SegmentIndex",
+    "close_pairs",
+    "crossing_pairs",
+    "min_clearance",
+    "pair_min_distance",
+    "verify_motion",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -503,6 +511,118 @@ def _comoving_frame(
     return np.asarray(flow, dtype=np.float64), np.asarray(rest, dtype=np.float64), sigma
 
 
+class _Slices:
+    """The time-slice search shared by `min_clearance` and `close_pairs`.
+
+    Yields batches of candidate pairs (i, j) such that every pair that comes within ``bound[0]``
+    of each other at some time is in some batch (pairs may repeat across batches). ``bound`` is a
+    one-element list the caller may lower between batches; the search widens no further than the
+    value it started with. Requires at least one moving member and t_end > 0.
+    """
+
+    def __init__(
+        self,
+        starts: FloatArray,
+        goals: FloatArray,
+        t0: FloatArray,
+        t1: FloatArray,
+        synchronised: bool,
+        bound: list[float],
+    ) -> None:
+        self.starts, self.goals, self.t0, self.t1 = starts, goals, t0, t1
+        self.bound = bound
+        self.t_end = float(t1.max(initial=0.0))
+        dur = t1 - t0
+        speed = np.where(dur > 0, np.hypot(*(goals - starts).T) / np.where(dur > 0, dur, 1.0), 0.0)
+        vmax = float(speed.max(initial=0.0))
+        # A synchronized fleet that moves mostly as one affine flow (a rotation, a scaling, a
+        # translation) is searched in coordinates that flow with it (`_comoving_frame`): there the
+        # members move only by what the flow does not explain.
+        self.frame = _comoving_frame(starts, goals) if synchronised and vmax > 0 else None
+        self.sigma = 1.0
+        if self.frame is not None:
+            _, rest, self.sigma = self.frame
+            speed = np.hypot(*rest.T) / (self.sigma * self.sigma * float(dur[0]))
+            vmax = float(speed.max(initial=0.0))
+        self.dur0 = float(dur[0])
+        # Speed classes: class c holds members with speed in (vmax / 2^(c+1), vmax / 2^c] (the
+        # last class everything slower, standing members too) and cuts time into slices 2^c times
+        # longer than class 0's, so every member moves at most `closing` per slice of its own
+        # class and stays within closing / 2 of where it is at the slice's middle. Slices nest: a
+        # slice of a slower class holds whole slices of the faster ones. Two members within
+        # `bound` at some time within a slice of the faster one's class are then within
+        # bound + closing at those middles. A pair is looked for in the faster member's slices
+        # only, so slow members are indexed rarely: the work follows each member's own path
+        # length, not the fastest member's.
+        classes = _SPEED_CLASSES if vmax > 0.0 else 1
+        span = vmax * self.t_end
+        factor = _SLICE_CLOSING_SYNCHRONISED if synchronised else _SLICE_CLOSING
+        k0 = min(max(math.ceil(span / (factor * max(bound[0], 1e-9))), 1), _MAX_SLICES)
+        step = 1 << (classes - 1)
+        self.k0 = -(-k0 // step) * step
+        self.closing = span / self.k0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            level = np.floor(np.log2(vmax / speed))
+        level = np.minimum(np.nan_to_num(level, nan=classes - 1, posinf=classes - 1), classes - 1)
+        self.members = [np.flatnonzero(level == c) for c in range(classes)]
+
+    def _where(self, idx: IntArray, t: float) -> FloatArray:
+        if self.frame is None:
+            return _positions(self.starts[idx], self.goals[idx], self.t0[idx], self.t1[idx], t)
+        flow, rest, _ = self.frame
+        u = min(max((t - float(self.t0[0])) / self.dur0, 0.0), 1.0)
+        back = np.linalg.inv(np.eye(2) + u * flow)
+        return self.starts[idx] + u * (rest[idx] @ back.T)
+
+    def __iter__(self) -> Iterator[tuple[IntArray, IntArray]]:
+        members = self.members
+        classes = len(members)
+        trees: list[cKDTree | None] = [None] * classes
+        for s0 in range(self.k0):
+            fresh = [c for c in range(classes) if s0 % (1 << c) == 0 and members[c].size]
+            for c in fresh:
+                slices = self.k0 >> c
+                t = ((s0 >> c) + 0.5) * (self.t_end / slices)
+                # Unbalanced, uncompacted trees build about twice as fast and query as fast here.
+                trees[c] = cKDTree(
+                    self._where(members[c], t), balanced_tree=False, compact_nodes=False
+                )
+            for c in fresh:
+                tree = trees[c]
+                assert tree is not None
+                # Within `bound` in the plane is within bound / sigma in a flowing frame.
+                reach = (self.bound[0] / self.sigma + self.closing) * (1 + 1e-9)
+                found = tree.query_pairs(reach, output_type="ndarray")
+                left = [members[c][found[:, 0]]]
+                right = [members[c][found[:, 1]]]
+                for slower in range(c + 1, classes):
+                    other = trees[slower]
+                    if other is None:
+                        continue
+                    m = tree.sparse_distance_matrix(other, reach, output_type="ndarray")
+                    left.append(members[c][m["i"]])
+                    right.append(members[slower][m["j"]])
+                i = np.concatenate(left).astype(np.intp)
+                j = np.concatenate(right).astype(np.intp)
+                if i.size:
+                    yield i, j
+
+
+def _synchronised_distance(
+    starts: FloatArray, goals: FloatArray, i: IntArray, j: IntArray
+) -> tuple[FloatArray, FloatArray]:
+    """Exact minimum distance of members i[k], j[k] moving together from starts to goals, and
+    the progress u in [0, 1] where it is reached: the relative motion is one linear piece
+    s + u w, least at u = -(s . w) / (w . w)."""
+    ds = starts[i] - starts[j]
+    dw = (goals[i] - starts[i]) - (goals[j] - starts[j])
+    den = np.einsum("ij,ij->i", dw, dw)
+    num = -np.einsum("ij,ij->i", ds, dw)
+    u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    closest = ds + u[:, None] * dw
+    return np.hypot(closest[:, 0], closest[:, 1]), u
+
+
 def min_clearance(
     starts: FloatArray, goals: FloatArray, t0: FloatArray, t1: FloatArray
 ) -> tuple[float, tuple[int, int], float]:
@@ -515,19 +635,10 @@ def min_clearance(
         return math.inf, (-1, -1), 0.0
     synchronised = bool(np.all(t0 == t0[0]) and np.all(t1 == t1[0]))
 
-    sx, sy = np.ascontiguousarray(starts[:, 0]), np.ascontiguousarray(starts[:, 1])
-    wx = np.ascontiguousarray(goals[:, 0]) - sx
-    wy = np.ascontiguousarray(goals[:, 1]) - sy
-
     def exact(i: IntArray, j: IntArray) -> tuple[FloatArray, FloatArray]:
         if synchronised:
-            # One schedule for all: the relative motion is a single linear piece, s + u w with
-            # u in [0, 1]; its distance to the origin is least at u = -(s . w) / (w . w).
-            dsx, dsy, dwx, dwy = sx[i] - sx[j], sy[i] - sy[j], wx[i] - wx[j], wy[i] - wy[j]
-            den = dwx * dwx + dwy * dwy
-            num = -(dsx * dwx + dsy * dwy)
-            u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
-            return np.hypot(dsx + u * dwx, dsy + u * dwy), t0[0] + u * (t1[0] - t0[0])
+            d, u = _synchronised_distance(starts, goals, i, j)
+            return d, t0[0] + u * (t1[0] - t0[0])
         return pair_min_distance(starts, goals, t0, t1, i, j)
 
     if n <= _SMALL:
@@ -541,81 +652,45 @@ def min_clearance(
     best = float(d0[i0, 1])  # attained at t = 0: an upper bound of the minimum
     best_pair = (min(i0, int(nn0[i0, 1])), max(i0, int(nn0[i0, 1])))
     best_t = 0.0
-    t_end = float(t1.max(initial=0.0))
-    dur = t1 - t0
-    speed = np.where(dur > 0, np.hypot(*(goals - starts).T) / np.where(dur > 0, dur, 1.0), 0.0)
-    vmax = float(speed.max(initial=0.0))
-    if vmax == 0.0 or t_end <= 0.0:
+    moving = bool(np.any((t1 > t0) & np.any(goals != starts, axis=1)))
+    if not moving or float(t1.max(initial=0.0)) <= 0.0:
         return best, best_pair, best_t
-    # A synchronized fleet that moves mostly as one affine flow (a rotation, a scaling, a
-    # translation) is searched in coordinates that flow with it (`_comoving_frame`): there the
-    # members move only by what the flow does not explain.
-    frame = _comoving_frame(starts, goals) if synchronised else None
-    sigma = 1.0
-    if frame is not None:
-        flow, rest, sigma = frame
-        speed = np.hypot(*rest.T) / (sigma * sigma * float(dur[0]))
-        vmax = float(speed.max(initial=0.0))
+    bound = [best]
+    for i, j in _Slices(starts, goals, t0, t1, synchronised, bound):
+        d, tm = exact(i, j)
+        k = int(np.argmin(d))
+        if d[k] < bound[0]:
+            bound[0], best_t = float(d[k]), float(tm[k])
+            best_pair = (int(min(i[k], j[k])), int(max(i[k], j[k])))
+    return bound[0], best_pair, best_t
 
-    def where(idx: IntArray, t: float) -> FloatArray:
-        if frame is None:
-            return _positions(starts[idx], goals[idx], t0[idx], t1[idx], t)
-        u = min(max((t - float(t0[0])) / float(dur[0]), 0.0), 1.0)
-        back = np.linalg.inv(np.eye(2) + u * flow)
-        return starts[idx] + u * (rest[idx] @ back.T)
 
-    # Speed classes: class c holds members with speed in (vmax / 2^(c+1), vmax / 2^c] (the last
-    # class everything slower, standing members too) and cuts time into slices 2^c times longer
-    # than class 0's, so every member moves at most `closing` per slice of its own class and stays
-    # within closing / 2 of where it is at the slice's middle. Slices nest: a slice of a slower
-    # class holds whole slices of the faster ones. Two members within `best` at some time within
-    # a slice of the faster one's class are then within best + closing at those middles. A pair
-    # is looked for in the faster member's slices only, so slow members are indexed rarely:
-    # the work follows each member's own path length, not the fastest member's.
-    classes = _SPEED_CLASSES if vmax > 0.0 else 1
-    span = vmax * t_end
-    factor = _SLICE_CLOSING_SYNCHRONISED if synchronised else _SLICE_CLOSING
-    k0 = min(max(math.ceil(span / (factor * max(best, 1e-9))), 1), _MAX_SLICES)
-    step = 1 << (classes - 1)
-    k0 = -(-k0 // step) * step
-    closing = span / k0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        level = np.floor(np.log2(vmax / speed))
-    level = np.minimum(np.nan_to_num(level, nan=classes - 1, posinf=classes - 1), classes - 1)
-    members = [np.flatnonzero(level == c) for c in range(classes)]
-    trees: list[cKDTree | None] = [None] * classes
-    for s0 in range(k0):
-        fresh = [c for c in range(classes) if s0 % (1 << c) == 0 and members[c].size]
-        for c in fresh:
-            slices = k0 >> c
-            t = ((s0 >> c) + 0.5) * (t_end / slices)
-            idx = members[c]
-            # Unbalanced, uncompacted trees build about twice as fast and query as fast here.
-            trees[c] = cKDTree(where(idx, t), balanced_tree=False, compact_nodes=False)
-        for c in fresh:
-            tree = trees[c]
-            assert tree is not None
-            # Within `best` in the plane is within best / sigma in a flowing frame.
-            reach = (best / sigma + closing) * (1 + 1e-9)
-            found = [tree.query_pairs(reach, output_type="ndarray")]
-            left = [members[c][found[0][:, 0]]]
-            right = [members[c][found[0][:, 1]]]
-            for slower in range(c + 1, classes):
-                other = trees[slower]
-                if other is None:
-                    continue
-                m = tree.sparse_distance_matrix(other, reach, output_type="ndarray")
-                left.append(members[c][m["i"]])
-                right.append(members[slower][m["j"]])
-            i, j = np.concatenate(left).astype(np.intp), np.concatenate(right).astype(np.intp)
-            if i.size == 0:
-                continue
-            d, tm = exact(i, j)
-            k = int(np.argmin(d))
-            if d[k] < best:
-                best, best_t = float(d[k]), float(tm[k])
-                best_pair = (int(min(i[k], j[k])), int(max(i[k], j[k])))
-    return best, best_pair, best_t
+def close_pairs(starts: FloatArray, goals: FloatArray, reach: float) -> IntArray:
+    """Every pair (i < j) that comes closer than ``reach`` while all members move together
+    (synchronized straight-line motion from ``starts`` to ``goals``), as a (P, 2) array sorted by
+    i, then j. Exhaustive: the same time-slice search as `min_clearance`, with a fixed bound."""
+    n = len(starts)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    if n <= _SMALL:
+        i, j = _all_pairs(n)
+    elif not np.any(goals != starts):
+        found = cKDTree(starts).query_pairs(reach, output_type="ndarray")
+        i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
+    else:
+        z = np.zeros(n)
+        batches = list(_Slices(starts, goals, z, z + 1.0, True, [float(reach)]))
+        if not batches:
+            return np.zeros((0, 2), dtype=np.intp)
+        i = np.concatenate([b[0] for b in batches])
+        j = np.concatenate([b[1] for b in batches])
+        lo, hi = np.minimum(i, j).astype(np.int64), np.maximum(i, j).astype(np.int64)
+        key = np.unique(lo * n + hi)
+        i, j = (key // n).astype(np.intp), (key % n).astype(np.intp)
+    d, _ = _synchronised_distance(starts, goals, i, j)
+    keep = d < reach
+    pairs = np.sort(np.column_stack([i[keep], j[keep]]), axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 
 def verify_motion(
