@@ -82,6 +82,9 @@ _TIE_TURN = 1e-7
 _NEIGHBOUR_REACH = 2.0
 _NEIGHBOUR_TIMES = (0.0, 0.5, 1.0, 0.25, 0.75)
 _NEIGHBOUR_ROUNDS = 3
+# Before them, exact re-solves on windows of this many members near each other at these moments.
+_SQUARED_WINDOW = 128
+_WINDOW_TIMES = (0.25, 0.75)
 # Its certificate loop: at most this many rounds; when more than this fraction of the fleet changed
 # in one round, the whole fleet is searched again instead of the changed members' pairs.
 _SWAP_ROUNDS_MAX = 10_000
@@ -330,10 +333,11 @@ def _resolve_windows(
     assignment: IntArray,
     key: FloatArray,
     squared: bool = False,
+    size: int = _FAST_WINDOW,
 ) -> None:
     # Exact re-solve of the members of each window among the slots they already hold: the total can
     # only go down, and no two members of one window cross (or, squared, can gain by a swap) after.
-    for idx in _clusters(key, _FAST_WINDOW):
+    for idx in _clusters(key, size):
         held = assignment[idx]
         assignment[idx] = held[_assign_local(starts[idx], slots[held], squared)]
 
@@ -636,7 +640,8 @@ def assign_swap_stable(
     left unstable, none is that close, and the plan keeps CAPT's bound, min clearance >=
     Delta / sqrt(2), without the exact solve.
 
-    1. The multilevel scheme on squared distances, on the whole fleet.
+    1. The multilevel scheme on squared distances, on the whole fleet; exact re-solves on windows
+       of members near each other at two moments of the motion.
     2. `_neighbour_swaps`.
     3. `close_pairs` at ``reach``; the pairs that gain by a swap are swapped (disjoint, largest
        gain first) and only the pairs of the members that changed are searched again, against
@@ -647,6 +652,12 @@ def assign_swap_stable(
         assignment = assign_min_squared(starts, slots)
     else:
         assignment = _multilevel(starts, slots, squared=True)
+        # Exact re-solves on windows of members near each other at a quarter and three quarters
+        # of the motion: what the multilevel scheme's clusters got wrong between them (uniform
+        # random starts, 2,000 robots: from +1.0 % to +0.5 % over the exact minimum).
+        for u in _WINDOW_TIMES:
+            key = starts + u * (slots[assignment] - starts)
+            _resolve_windows(starts, slots, assignment, key, squared=True, size=_SQUARED_WINDOW)
         _neighbour_swaps(starts, slots, assignment)
     if reach is None:
         reach = capt_bound(starts, slots)

@@ -6,6 +6,7 @@ import logging
 import math
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -55,6 +56,9 @@ SCHEDULES: tuple[str, ...] = ("synchronized", "leader-first")
 #: assignment; above it ``auto`` uses ``swap-stable``, which keeps the same clearance bound. A
 #: dense exact solve at this size takes ~1 s here.
 AUTO_EXACT_MAX = 1500
+
+# From this many members the two checks of a plan run side by side (`plan_formation`).
+_VERIFY_THREADS_MIN = 5000
 
 
 class PlanSafetyWarning(UserWarning):
@@ -357,12 +361,20 @@ def plan_formation(
     t0, dur = _schedule(distances, leader, float(max_speed), schedule)
 
     # Verification (Section 4.2's claim, checked): crossings among robots, clearance with obstacles.
-    crossings = int(len(crossing_pairs(p, goals)))
     all_s = np.concatenate([p, obs]) if k else p
     all_g = np.concatenate([goals, obs]) if k else goals
     all_t0 = np.concatenate([t0, np.zeros(k)]) if k else t0
     all_t1 = np.concatenate([t0 + dur, np.zeros(k)]) if k else t0 + dur
-    clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
+    if n + k >= _VERIFY_THREADS_MIN:
+        # The two checks are independent and spend their time in numpy and k-d trees, which let
+        # go of the interpreter: on two cores they take about the time of the longer one.
+        with ThreadPoolExecutor(1) as pool:
+            counting = pool.submit(crossing_pairs, p, goals)
+            clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
+            crossings = int(len(counting.result()))
+    else:
+        crossings = int(len(crossing_pairs(p, goals)))
+        clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
     safe = bool(clearance >= 2 * radius * (1 - 1e-12))
 
     stats = PlanStats(

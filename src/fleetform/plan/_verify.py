@@ -17,7 +17,7 @@ Both scale with the fleet through spatial indexes instead of all pairs:
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from functools import lru_cache
 
 import numpy as np
@@ -609,18 +609,24 @@ class _Slices:
 
 
 def _synchronised_distance(
-    starts: FloatArray, goals: FloatArray, i: IntArray, j: IntArray
-) -> tuple[FloatArray, FloatArray]:
-    """Exact minimum distance of members i[k], j[k] moving together from starts to goals, and
-    the progress u in [0, 1] where it is reached: the relative motion is one linear piece
-    s + u w, least at u = -(s . w) / (w . w)."""
-    ds = starts[i] - starts[j]
-    dw = (goals[i] - starts[i]) - (goals[j] - starts[j])
-    den = np.einsum("ij,ij->i", dw, dw)
-    num = -np.einsum("ij,ij->i", ds, dw)
-    u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
-    closest = ds + u[:, None] * dw
-    return np.hypot(closest[:, 0], closest[:, 1]), u
+    starts: FloatArray, goals: FloatArray
+) -> Callable[[IntArray, IntArray], tuple[FloatArray, FloatArray]]:
+    """A function of (i, j) giving the exact minimum distance of members i[k], j[k] moving
+    together from starts to goals, and the progress u in [0, 1] where it is reached: the relative
+    motion is one linear piece s + u w, least at u = -(s . w) / (w . w). (Coordinates apart and
+    contiguous: the candidate pairs are many, and this is most of the search's time.)"""
+    sx, sy = np.ascontiguousarray(starts[:, 0]), np.ascontiguousarray(starts[:, 1])
+    wx = np.ascontiguousarray(goals[:, 0]) - sx
+    wy = np.ascontiguousarray(goals[:, 1]) - sy
+
+    def distance(i: IntArray, j: IntArray) -> tuple[FloatArray, FloatArray]:
+        dsx, dsy, dwx, dwy = sx[i] - sx[j], sy[i] - sy[j], wx[i] - wx[j], wy[i] - wy[j]
+        den = dwx * dwx + dwy * dwy
+        num = -(dsx * dwx + dsy * dwy)
+        u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
+        return np.hypot(dsx + u * dwx, dsy + u * dwy), u
+
+    return distance
 
 
 def min_clearance(
@@ -635,9 +641,11 @@ def min_clearance(
         return math.inf, (-1, -1), 0.0
     synchronised = bool(np.all(t0 == t0[0]) and np.all(t1 == t1[0]))
 
+    together = _synchronised_distance(starts, goals)
+
     def exact(i: IntArray, j: IntArray) -> tuple[FloatArray, FloatArray]:
         if synchronised:
-            d, u = _synchronised_distance(starts, goals, i, j)
+            d, u = together(i, j)
             return d, t0[0] + u * (t1[0] - t0[0])
         return pair_min_distance(starts, goals, t0, t1, i, j)
 
@@ -678,16 +686,19 @@ def close_pairs(starts: FloatArray, goals: FloatArray, reach: float) -> IntArray
         found = cKDTree(starts).query_pairs(reach, output_type="ndarray")
         i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
     else:
+        # Candidates are many times the close pairs and repeat across slices: each batch is
+        # tested at once, and only the close ones are kept and made unique.
         z = np.zeros(n)
-        batches = list(_Slices(starts, goals, z, z + 1.0, True, [float(reach)]))
-        if not batches:
-            return np.zeros((0, 2), dtype=np.intp)
-        i = np.concatenate([b[0] for b in batches])
-        j = np.concatenate([b[1] for b in batches])
-        lo, hi = np.minimum(i, j).astype(np.int64), np.maximum(i, j).astype(np.int64)
-        key = np.unique(lo * n + hi)
-        i, j = (key // n).astype(np.intp), (key % n).astype(np.intp)
-    d, _ = _synchronised_distance(starts, goals, i, j)
+        kept: list[NDArray[np.int64]] = []
+        together = _synchronised_distance(starts, goals)
+        for i, j in _Slices(starts, goals, z, z + 1.0, True, [float(reach)]):
+            d, _ = together(i, j)
+            near = d < reach
+            lo, hi = np.minimum(i[near], j[near]), np.maximum(i[near], j[near])
+            kept.append(lo.astype(np.int64) * n + hi)
+        key = np.unique(np.concatenate(kept)) if kept else np.zeros(0, dtype=np.int64)
+        return np.column_stack([key // n, key % n]).astype(np.intp)
+    d, _ = _synchronised_distance(starts, goals)(i, j)
     keep = d < reach
     pairs = np.sort(np.column_stack([i[keep], j[keep]]), axis=1)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
