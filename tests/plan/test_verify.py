@@ -217,3 +217,21 @@ def test_close_pairs_are_exactly_the_pairs_closer_than_reach(n, seed, reach, flo
 def test_close_pairs_of_a_fleet_standing_still_are_its_near_pairs():
     starts = np.array([[0.0, 0.0], [0.3, 0.0], [5.0, 5.0]] + [[10.0 + i, 0.0] for i in range(70)])
     assert close_pairs(starts, starts, 0.5).tolist() == [[0, 1]]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_close_pairs_in_two_threads_find_the_same_pairs(seed, monkeypatch):
+    # Large fleets search the two halves of the time slices side by side; forced here on 300.
+    rng = np.random.default_rng(seed)
+    n = 300
+    starts = rng.uniform(0, 25, (n, 2))
+    heading = rng.normal(size=(n, 2))
+    length = np.exp(rng.uniform(-4, 3, n))
+    goals = starts + heading / np.linalg.norm(heading, axis=1)[:, None] * length[:, None]
+    alone = close_pairs(starts, goals, 0.8)
+    monkeypatch.setattr(verify_module, "_THREADS_MIN", 0)
+    assert close_pairs(starts, goals, 0.8).tolist() == alone.tolist()
+    a, b = np.triu_indices(n, 1)
+    z = np.zeros(n)
+    every, _ = pair_min_distance(starts, goals, z, z + 1.0, a, b)
+    assert alone.tolist() == np.column_stack([a, b])[every < 0.8].tolist()

@@ -33,6 +33,7 @@ from scipy.spatial.distance import cdist
 from fleetform.plan._verify import (
     _SMALL,
     SegmentIndex,
+    _all_pairs,
     _properly_cross,
     close_pairs,
     crossing_pairs,
@@ -686,8 +687,15 @@ def assign_swap_stable(
 def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
     """The smallest distance between two of ``points`` (metres) and that pair (i < j); inf and
     (-1, -1) for fewer than two."""
-    if len(points) < 2:
+    m = len(points)
+    if m < 2:
         return math.inf, (-1, -1)
+    if m <= _SMALL:
+        # A handful of points: all pairs directly (a k-d tree costs more than a small plan).
+        i_all, j_all = _all_pairs(m)
+        gap = np.hypot(*(points[i_all] - points[j_all]).T)
+        k = int(np.argmin(gap))
+        return float(gap[k]), (int(i_all[k]), int(j_all[k]))
     d, nn = cKDTree(points).query(points, k=2)
     i = int(np.argmin(d[:, 1]))
     j = int(nn[i, 1])

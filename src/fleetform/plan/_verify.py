@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import numpy as np
@@ -49,6 +50,8 @@ _SPEED_CLASSES = 6
 # and its residual paths (scaled by 1 / sigma^3) total less than this fraction of the paths.
 _FRAME_MIN_SIGMA = 0.25
 _FRAME_GAIN = 0.5
+# From this many members `close_pairs` searches in two threads.
+_THREADS_MIN = 5000
 
 
 @lru_cache(maxsize=128)
@@ -574,11 +577,23 @@ class _Slices:
         back = np.linalg.inv(np.eye(2) + u * flow)
         return self.starts[idx] + u * (rest[idx] @ back.T)
 
+    def halves(self) -> list[tuple[int, int]]:
+        """The slices cut in two ranges that share no tree (each starts where every class starts a
+        slice of its own), for two threads; one range when there is no such cut."""
+        step = 1 << (len(self.members) - 1)
+        cut = (self.k0 // step // 2) * step
+        return [(0, cut), (cut, self.k0)] if cut > 0 else [(0, self.k0)]
+
     def __iter__(self) -> Iterator[tuple[IntArray, IntArray]]:
+        return self.search(0, self.k0)
+
+    def search(self, first: int, end: int) -> Iterator[tuple[IntArray, IntArray]]:
+        """The batches of slices first .. end - 1 (``first`` a multiple of the slowest class's
+        slice, as `halves` gives)."""
         members = self.members
         classes = len(members)
         trees: list[cKDTree | None] = [None] * classes
-        for s0 in range(self.k0):
+        for s0 in range(first, end):
             fresh = [c for c in range(classes) if s0 % (1 << c) == 0 and members[c].size]
             for c in fresh:
                 slices = self.k0 >> c
@@ -687,15 +702,29 @@ def close_pairs(starts: FloatArray, goals: FloatArray, reach: float) -> IntArray
         i, j = found[:, 0].astype(np.intp), found[:, 1].astype(np.intp)
     else:
         # Candidates are many times the close pairs and repeat across slices: each batch is
-        # tested at once, and only the close ones are kept and made unique.
+        # tested at once, and only the close ones are kept and made unique. Large fleets search
+        # the two halves of the slices side by side (numpy and the k-d trees let go of the
+        # interpreter, so two cores share the work).
         z = np.zeros(n)
-        kept: list[NDArray[np.int64]] = []
         together = _synchronised_distance(starts, goals)
-        for i, j in _Slices(starts, goals, z, z + 1.0, True, [float(reach)]):
-            d, _ = together(i, j)
-            near = d < reach
-            lo, hi = np.minimum(i[near], j[near]), np.maximum(i[near], j[near])
-            kept.append(lo.astype(np.int64) * n + hi)
+        slices = _Slices(starts, goals, z, z + 1.0, True, [float(reach)])
+
+        def keys(first: int, end: int) -> list[NDArray[np.int64]]:
+            kept: list[NDArray[np.int64]] = []
+            for i, j in slices.search(first, end):
+                d, _ = together(i, j)
+                near = d < reach
+                lo, hi = np.minimum(i[near], j[near]), np.maximum(i[near], j[near])
+                kept.append(lo.astype(np.int64) * n + hi)
+            return kept
+
+        ranges = slices.halves() if n >= _THREADS_MIN else [(0, slices.k0)]
+        if len(ranges) == 2:
+            with ThreadPoolExecutor(1) as pool:
+                other = pool.submit(keys, *ranges[1])
+                kept = keys(*ranges[0]) + other.result()
+        else:
+            kept = keys(0, slices.k0)
         key = np.unique(np.concatenate(kept)) if kept else np.zeros(0, dtype=np.int64)
         return np.column_stack([key // n, key % n]).astype(np.intp)
     d, _ = _synchronised_distance(starts, goals)(i, j)
