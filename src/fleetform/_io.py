@@ -13,7 +13,14 @@ from typing import Any
 
 from fleetform.errors import InputError
 
-__all__ = ["atomic_dir", "check_writable", "read_json", "write_bytes_atomic", "write_json_atomic"]
+__all__ = [
+    "atomic_dir",
+    "check_out_dir",
+    "check_writable",
+    "read_json",
+    "write_bytes_atomic",
+    "write_json_atomic",
+]
 
 
 def _umask() -> int:
@@ -22,37 +29,79 @@ def _umask() -> int:
     return mask
 
 
-def check_writable(path: Path) -> None:
-    """Raise InputError unless a file can really be created beside ``path`` (its folder is made if
-    missing). A test file is created and removed: permission bits alone mislead (root, /proc)."""
-    path = Path(path)
-    parent = path.resolve().parent
+def _target(path: Path) -> Path:
+    """Where writing ``path`` lands: through symbolic links to their final target."""
+    return Path(os.path.realpath(path))
+
+
+def _special(path: Path) -> bool:
+    """An existing path that is not a regular file or a folder: a device (/dev/stdout, /dev/null),
+    a FIFO, a socket. Such a path is written into, never replaced."""
+    return path.exists() and not path.is_file() and not path.is_dir()
+
+
+def _probe(folder: Path, shown: Path) -> None:
+    """Raise InputError unless a file can really be created in ``folder`` (made if missing). A test
+    file is created and removed: permission bits alone mislead (root, /proc)."""
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".probe")
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".fleetform-", suffix=".probe")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
-    if path.is_dir():
+        raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
+
+
+def check_writable(path: Path) -> None:
+    """Raise InputError unless the file ``path`` can be written: a file can be created beside where
+    it lands (through symbolic links; its folder is made if missing), or it is a device or FIFO
+    that opens for writing."""
+    path = Path(path)
+    target = _target(path)
+    if target.is_dir():
         raise InputError(f"{path}: is a folder, expected a file name")
+    if _special(target):
+        if not os.access(target, os.W_OK):
+            raise InputError(f"{path}: cannot write there (permission denied)")
+        return
+    _probe(target.parent, path)
+
+
+def check_out_dir(out: Path) -> None:
+    """Raise InputError unless the output folder ``out`` can be (re)made: it is a folder or does
+    not exist yet, and a folder can be created beside it (an existing one is replaced at the end,
+    by `atomic_dir`)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    _probe(_target(out).parent, out)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    A symbolic link is followed: its target is replaced (atomically), the link stays. A device or
+    FIFO (/dev/stdout) is written into directly, never replaced."""
     path = Path(path)
     check_writable(path)
+    target = _target(path)
+    if _special(target):
+        try:
+            # Appending: a standard output redirected to a file keeps what is already there.
+            with open(target, "ab") as fh:
+                fh.write(data)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
+        return
     try:
-        fd, tmp = tempfile.mkstemp(
-            dir=path.resolve().parent, prefix=f".{path.name}.", suffix=".tmp"
-        )
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     except OSError as exc:
         raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, path)
+        os.replace(tmp, target)
     except OSError as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -89,17 +138,14 @@ def atomic_dir(out: Path) -> Iterator[Path]:
 
     An existing ``out`` is replaced only once everything was written.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-    check_writable(out.with_name(f".{out.name}.check"))
+    shown = Path(out)
+    check_out_dir(shown)
+    out = _target(shown)  # a symbolic link to a folder: the folder is replaced, the link stays
     try:
-        tmp = Path(
-            tempfile.mkdtemp(dir=out.resolve().parent, prefix=f".{out.name}.", suffix=".tmp")
-        )
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give the usual folder mode
     except OSError as exc:
-        raise InputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+        raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
         yield tmp
     except BaseException:

@@ -9,6 +9,7 @@ one line on stderr and exit code 2, never a traceback.
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import typer
 
@@ -55,13 +56,41 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+def _usage_line(exc: Any) -> str:
+    """One line for a usage error (an unknown option, a value out of range), like the commands' own
+    checks, instead of click's usage box."""
+    ctx = getattr(exc, "ctx", None)
+    where = ctx.command_path if ctx is not None else "fleetform"
+    return f"fleetform: error: {_one_line(exc.format_message())} (see '{where} --help')"
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fleetform`` console script."""
     from pydantic import ValidationError
 
     try:
-        # Standalone mode: usage errors print click's message and exit 2 by themselves.
-        app(args=argv, prog_name="fleetform")
+        from typer._click import exceptions as click_exceptions
+    except ImportError:  # typer before it carried its own click
+        from click import exceptions as click_exceptions  # type: ignore[no-redef]
+
+    try:
+        # Not standalone: usage errors come here as exceptions, and a command's exit code is
+        # returned, not raised.
+        code = app(args=argv, prog_name="fleetform", standalone_mode=False)
+        sys.exit(code if isinstance(code, int) else 0)
+    except click_exceptions.NoArgsIsHelpError as exc:
+        # `fleetform`, `fleetform sim`: the help, as before.
+        typer.echo(exc.ctx.get_help())
+        sys.exit(2)
+    except click_exceptions.UsageError as exc:
+        print(_usage_line(exc), file=sys.stderr)
+        sys.exit(2)
+    except click_exceptions.ClickException as exc:
+        print(f"fleetform: error: {_one_line(exc.format_message())}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        print("fleetform: aborted", file=sys.stderr)
+        sys.exit(1)
     except FleetformError as exc:
         print(f"fleetform: error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(2)

@@ -146,3 +146,26 @@ def test_summary_json_is_the_same_with_one_and_two_workers(tmp_path, capsys):
         assert code in (0, None)
         files.append(((out / "summary.json").read_bytes(), (out / "runs.csv").read_bytes()))
     assert files[0] == files[1]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["montecarlo", "--paper", "--runs", "1"],
+        ["montecarlo", "--robots", "4", "--runs", "1"],
+        ["obstacles", "--robots", "4", "--obstacles", "2"],
+    ],
+)
+def test_running_again_into_the_same_folder_replaces_it(tmp_path, capsys, args):
+    # The help says the folder is replaced at the end: a second run, and a run into an empty
+    # folder, do that (they were refused: "is a folder, expected a file name").
+    out = tmp_path / "out"
+    out.mkdir()
+    for _ in range(2):
+        code, _, err = _run([*args, "--out", str(out)], capsys)
+        assert code in (0, None), err
+        (out / "stale.txt").write_text("from before")
+    code, _, err = _run([*args, "--out", str(out)], capsys)
+    assert code in (0, None), err
+    assert not (out / "stale.txt").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name != "out"]  # no temporary left beside it

@@ -164,3 +164,42 @@ def test_a_large_fleet_gets_the_swap_stable_guarantee(capsys):
     stats = json.loads(text)["stats"]
     assert json.loads(text)["strategy"] == "swap-stable"
     assert stats["safe"] and stats["min_clearance"] >= stats["guaranteed_clearance"] >= 0.4
+
+
+def test_output_through_a_symbolic_link_writes_its_target(tmp_path, capsys):
+    target = tmp_path / "real" / "plan.json"
+    target.parent.mkdir()
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    code, _, err = run(["plan", "--random", "5", "-o", str(link)], capsys)
+    assert code == 0, err
+    assert link.is_symlink()
+    assert json.loads(target.read_text())["assignment"]
+
+
+def test_output_into_a_fifo_is_written_into_not_replaced(tmp_path, capsys):
+    import os
+    import stat
+    import threading
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+
+    def read() -> None:
+        with open(fifo, "rb") as fh:
+            got.append(fh.read())
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        code, _, err = run(["plan", "--random", "5", "-o", str(fifo)], capsys)
+    finally:
+        if reader.is_alive():  # nothing opened the FIFO for writing: unblock the reader
+            with open(fifo, "wb"):
+                pass
+        reader.join(timeout=10)
+    assert code == 0, err
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    assert json.loads(got[0])["assignment"]

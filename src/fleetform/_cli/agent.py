@@ -203,7 +203,7 @@ def up_cmd(
 
     from fleetform._cli.mission import _summary, _summary_lines
     from fleetform._cli.plan import save_figure
-    from fleetform._io import atomic_dir, check_writable, write_bytes_atomic, write_json_atomic
+    from fleetform._io import atomic_dir, check_out_dir, write_bytes_atomic, write_json_atomic
     from fleetform.agent import fleet_up
     from fleetform.experiments._sim_mission import mission_scene
     from fleetform.mission import MissionParams, check_death_policy
@@ -231,9 +231,7 @@ def up_cmd(
             killing = (int(who), when or "walk")
         except ValueError:
             raise InputError(f"--kill {kill!r}: ID@WHEN, e.g. 2@walk") from None
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-    check_writable(out.with_name(f".{out.name}.check"))
+    check_out_dir(out)
     console = Console(stderr=True, highlight=False, soft_wrap=True)
     n = len(sc.robots)
     if not as_json:

@@ -94,7 +94,7 @@ def register(app: typer.Typer) -> None:
         simulate: int | None = typer.Option(
             None, "--simulate", min=1, help="Write reports of a random spaced fleet of N robots."
         ),
-        seed: int = typer.Option(0, "--seed", help="Seed for --simulate."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed for --simulate."),
         noise: float = typer.Option(
             0.1, "--noise", help="--simulate: position error disc radius as a fraction of d_e."
         ),

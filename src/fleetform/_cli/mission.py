@@ -38,7 +38,9 @@ SceneOpt = Annotated[
     Path | None,
     typer.Option("--scene", help="Scene JSON file (robots all facing the same way)."),
 ]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random fleet and every noise.")]
+SeedOpt = Annotated[
+    int, typer.Option("--seed", min=0, help="Seed of the random fleet and every noise.")
+]
 ProfileOpt = Annotated[
     str,
     typer.Option(
@@ -120,19 +122,17 @@ def run_and_write(
 ) -> None:
     """Run one mission (simulated NAOs, or NAOs over NAOqi), write its outputs, print a summary;
     exit 1 if it failed."""
-    from fleetform._io import atomic_dir, check_writable
+    from fleetform._io import atomic_dir, check_out_dir
     from fleetform.mission import MissionParams
     from fleetform.profile import load_profile
 
     if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
         raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    check_out_dir(out)
     prof = load_profile(profile)
     params = MissionParams(
         schedule=schedule, closed_loop=not open_loop, frames_per_robot=8 if frames else 0
     )
-    check_writable(out.with_name(f".{out.name}.check"))
     loop = "closed" if params.closed_loop else "open"
     scene: Scene | None = None
     if naoqi is not None:

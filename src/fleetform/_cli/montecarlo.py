@@ -49,14 +49,6 @@ PAPER_METHODS: dict[str, dict[str, Any]] = {
 }
 
 
-def _check_out(out: Path) -> None:
-    from fleetform._io import check_writable
-
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-    check_writable(out)
-
-
 def _config(**kw: Any) -> Any:
     from fleetform.experiments import MissionConfig, NoiseModel, ObstacleProcedure
 
@@ -175,7 +167,7 @@ def register(app: typer.Typer) -> None:
         runs: Annotated[
             int, typer.Option("--runs", help="Random initial distributions per study.")
         ] = 100,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the whole study.")] = 0,
+        seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the whole study.")] = 0,
         noise_distance: Annotated[
             float,
             typer.Option(
@@ -234,7 +226,7 @@ def register(app: typer.Typer) -> None:
         import dataclasses
         import time
 
-        from fleetform._io import atomic_dir, write_bytes_atomic, write_json_atomic
+        from fleetform._io import atomic_dir, check_out_dir, write_bytes_atomic, write_json_atomic
         from fleetform.experiments._study import PAPER_ENVELOPES
 
         if runs < 1:
@@ -267,7 +259,7 @@ def register(app: typer.Typer) -> None:
             strategy=strategy,
             schedule=schedule,
         )
-        _check_out(out)
+        check_out_dir(out)
         started = time.perf_counter()
         if not paper:
             with atomic_dir(out) as tmp:
@@ -323,7 +315,7 @@ def register(app: typer.Typer) -> None:
         ],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 8,
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the mission.")] = 0,
+        seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the mission.")] = 0,
         noise_distance: Annotated[float, typer.Option("--noise-distance")] = 0.1,
         noise_trajectory: Annotated[float, typer.Option("--noise-trajectory")] = 0.1,
         noise_heading: Annotated[float, typer.Option("--noise-heading")] = 0.05,
@@ -338,7 +330,7 @@ def register(app: typer.Typer) -> None:
         """
         import numpy as np
 
-        from fleetform._io import atomic_dir, write_json_atomic
+        from fleetform._io import atomic_dir, check_out_dir, write_json_atomic
         from fleetform.experiments import simulate_mission
         from fleetform.experiments._figures import plot_obstacle_run
 
@@ -357,7 +349,7 @@ def register(app: typer.Typer) -> None:
             method=method,
             relocalize=relocalize,
         )
-        _check_out(out)
+        check_out_dir(out)
         result = simulate_mission(config, np.random.default_rng(seed))
         o = result.obstacle
         md, mp = result.errors.max_abs()
@@ -374,8 +366,9 @@ def register(app: typer.Typer) -> None:
             "r_phi": [float(v) for v in result.errors.r_phi],
             "r_d_abs_max": md,
             "r_phi_abs_max": mp,
-            "min_robot_robot": result.contact.min_robot_robot,
-            "min_robot_obstacle": result.contact.min_robot_obstacle,
+            # inf (no second robot, no obstacle) is not JSON: null, as summary.json says it.
+            "min_robot_robot": _finite_or_none(result.contact.min_robot_robot),
+            "min_robot_obstacle": _finite_or_none(result.contact.min_robot_obstacle),
             "collided": result.contact.collided,
             "guard_stops": result.guard_stops,
             "parameters": config.to_dict(),
@@ -389,6 +382,12 @@ def register(app: typer.Typer) -> None:
             f"max |r_d| {100 * md:.1f} %, max |r_phi| {100 * mp:.1f} %, closest robot-obstacle "
             f"{result.contact.min_robot_obstacle:.2f} m -> {out}"
         )
+
+
+def _finite_or_none(x: float) -> float | None:
+    import math
+
+    return float(x) if math.isfinite(x) else None
 
 
 def _plain(x: Any) -> Any:

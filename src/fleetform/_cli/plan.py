@@ -12,6 +12,9 @@ import typer
 
 from fleetform.errors import InputError
 
+# Largest --random fleet: planned in minutes and in a few GiB; 10^11 robots would need TiB.
+RANDOM_MAX = 1_000_000
+
 
 def summary_lines(plan: object) -> list[str]:
     """Human summary of a plan (one line per fact)."""
@@ -63,9 +66,13 @@ def register(app: typer.Typer) -> None:
         ),
         output: Path | None = typer.Option(None, "-o", "--output", help="Write PLAN.json here."),
         random: int | None = typer.Option(
-            None, "--random", min=1, help="Plan a random fleet of this many robots instead."
+            None,
+            "--random",
+            min=1,
+            max=RANDOM_MAX,
+            help=f"Plan a random fleet of this many robots instead (at most {RANDOM_MAX:,}).",
         ),
-        seed: int = typer.Option(0, "--seed", help="Seed for --random."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed for --random."),
         strategy: str = typer.Option(
             "auto", "--strategy", help="auto, paper, min-length, min-squared, swap-stable or fast."
         ),

@@ -35,7 +35,9 @@ RobotsOpt = Annotated[
     int | None,
     typer.Option("--robots", min=1, help="Make a random fleet of this many NAOs instead."),
 ]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random fleet and the noise.")]
+SeedOpt = Annotated[
+    int, typer.Option("--seed", min=0, help="Seed of the random fleet and the noise.")
+]
 DistractorsOpt = Annotated[
     int, typer.Option("--distractors", min=0, help="Orange distractors in a random fleet's room.")
 ]

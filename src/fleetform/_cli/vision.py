@@ -42,7 +42,7 @@ def search_cmd(
     robots: Annotated[
         int | None, typer.Option("--robots", help="Make a random fleet of this many NAOs.")
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random fleet.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the random fleet.")] = 0,
     robot: Annotated[
         int | None, typer.Option("--robot", help="Only this robot searches (default: each).")
     ] = None,

@@ -543,10 +543,12 @@ def _slot_neighbours(slots_pyramid: FloatArray, spacing: float) -> list[list[int
     row_gap = np.where(same_layer, d, np.inf).min(initial=np.inf)
     out = []
     for s in range(slots_pyramid.shape[0]):
-        near = np.flatnonzero(
-            (np.abs(d[s] - spacing) < 1e-6 * spacing)
-            | (same_layer[s] & (np.abs(d[s] - row_gap) < 1e-6 * spacing))
+        near_row = (
+            same_layer[s] & (np.abs(d[s] - row_gap) < 1e-6 * spacing)
+            if np.isfinite(row_gap)  # no two slots share a layer (two slots): inf - inf
+            else np.zeros(d.shape[0], dtype=bool)
         )
+        near = np.flatnonzero((np.abs(d[s] - spacing) < 1e-6 * spacing) | near_row)
         out.append([int(x) for x in near])
     return out
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from typing import Annotated, Any
 
 import numpy as np
@@ -16,11 +17,17 @@ __all__ = ["PlanInput", "parse_plan_input"]
 Finite = Annotated[Number, Field(allow_inf_nan=False)]
 
 
+# What POSITIONS.json (`fleetform localize -o`) carries besides the planner's fields: read, not used.
+_LOCALIZE_KEYS = ("common_frame_robot", "ids", "pairs", "method", "epsilon")
+
+
 class PlanInput(BaseModel):
     """``{"positions": [[x, y], ...], "obstacles": [[x, y], ...], "spacing": 2.0, "angle_deg": 30.0,
-    "radius": 0.2}``: metres and degrees, common frame; all but ``positions`` optional."""
+    "radius": 0.2}``: metres and degrees, common frame; all but ``positions`` optional. The keys
+    POSITIONS.json adds (``_LOCALIZE_KEYS``) are accepted and ignored; any other key is refused (a
+    misspelt ``"spacng"`` would otherwise plan silently with the default)."""
 
-    model_config = ConfigDict(extra="allow", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True)
 
     positions: list[tuple[Finite, Finite]] = Field(min_length=1)
     obstacles: list[tuple[Finite, Finite]] = Field(default_factory=list)
@@ -60,6 +67,16 @@ def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
     """Validate a decoded INPUT.json document; InputError naming the field on failure."""
     if not isinstance(data, dict):
         raise InputError(f"{source}: expected a JSON object with a 'positions' list")
+    known = set(PlanInput.model_fields)
+    for key in data:
+        if key not in known and key not in _LOCALIZE_KEYS:
+            close = difflib.get_close_matches(str(key), sorted(known), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise InputError(
+                f"{source}: unknown field '{key}'{hint}; INPUT.json holds "
+                + ", ".join(PlanInput.model_fields)
+            )
+    data = {k: v for k, v in data.items() if k not in _LOCALIZE_KEYS}
     try:
         return PlanInput.model_validate(data)
     except ValidationError as exc:

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fleetform.errors import InputError
-from fleetform.geometry import as_points, check_separation, orientation_of
+from fleetform.geometry import MAX_COORDINATE, as_points, check_separation, orientation_of
 from fleetform.plan._assign import (
     assign_fast,
     assign_min_length,
@@ -291,6 +291,10 @@ def plan_formation(
     spec = PyramidSpec(spacing=float(spacing), angle_deg=float(angle_deg))
     if not (math.isfinite(radius) and radius >= 0):
         raise InputError(f"radius must be a non-negative number of metres, got {radius}")
+    if radius > MAX_COORDINATE:
+        raise InputError(
+            f"radius must be at most {MAX_COORDINATE:g} m (coordinates' bound), got {radius:g}"
+        )
     if not (math.isfinite(max_speed) and max_speed > 0):
         raise InputError(f"max_speed must be a positive number of m/s, got {max_speed}")
     if strategy not in STRATEGIES:

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.errors import InputError
+from fleetform.geometry import MAX_COORDINATE
 
 __all__ = ["Pattern", "PyramidSpec", "pyramid_pattern"]
 
@@ -54,6 +55,12 @@ class PyramidSpec:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.spacing) and self.spacing > 0):
             raise InputError(f"spacing must be a positive number of metres, got {self.spacing}")
+        if self.spacing > MAX_COORDINATE:
+            # Squared distances of such a pattern overflow: the assignment would see only inf.
+            raise InputError(
+                f"spacing must be at most {MAX_COORDINATE:g} m (coordinates' bound), "
+                f"got {self.spacing:g}"
+            )
         if not (math.isfinite(self.angle_deg) and 0.0 < self.angle_deg < 90.0):
             raise InputError(
                 f"angle must lie strictly between 0 and 90 degrees, got {self.angle_deg}"

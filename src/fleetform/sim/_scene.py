@@ -73,7 +73,7 @@ class Scene(BaseModel):
     resolution: str = "320x240"
     room_size: float = Field(default=10.0, ge=2.0, le=50.0, allow_inf_nan=False)
     walk_errors: bool = True
-    seed: int | None = None
+    seed: int | None = Field(default=None, ge=0)
 
     @field_validator("resolution")
     @classmethod

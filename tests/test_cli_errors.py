@@ -1,0 +1,95 @@
+"""What a new user trips over (issue 16): every case gets one line on stderr and exit code 2, or
+does its job, and never a traceback."""
+
+import json
+
+import pytest
+
+from fleetform.cli import main
+
+
+def _run(args, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def _one_line_exit_2(args, capsys, *words):
+    code, _, err = _run(args, capsys)
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fleetform: error: "), err
+    for w in words:
+        assert w in lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["plan", "--random", "5", "--seed", "-3"],
+        ["demo", "--seed", "-3", "--out", "{tmp}/d"],
+        ["localize", "--simulate", "4", "--seed", "-3"],
+        ["sim", "view", "--robots", "3", "--seed", "-3", "-o", "{tmp}/v.png"],
+        ["sim", "scene", "--robots", "3", "--seed", "-3", "-o", "{tmp}/s.png"],
+        ["sim", "search", "--robots", "3", "--seed", "-3"],
+    ],
+)
+def test_a_negative_seed_is_one_line(args, tmp_path, capsys):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    _one_line_exit_2(args, capsys, "--seed")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_negative_seed_in_a_scene_file_is_one_line(tmp_path, capsys):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({"robots": [{"x": 0, "y": 0}, {"x": 1, "y": 0}], "seed": -3}))
+    _one_line_exit_2(["sim", "view", "--scene", str(scene), "-o", str(tmp_path / "v.png")], capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.json"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["plan", "--random", "100000000000"], ["--random", "1000000"]),
+        (["plan", "--random", "5", "--spacing", "1e300"], ["spacing", "1e+06"]),
+        (["plan", "--random", "5", "--radius", "1e300"], ["radius", "1e+300"]),
+        (["plan", "--random", "0"], ["--random", "see 'fleetform plan --help'"]),
+        (["demo", "--robots", "0"], ["--robots"]),
+        (["plan", "--no-such-option"], ["--no-such-option"]),
+    ],
+)
+def test_sizes_and_values_out_of_range_are_one_line(args, words, capsys):
+    line = _one_line_exit_2(args, capsys, *words)
+    assert len(line) < 200  # no 300-digit number, no usage box
+
+
+def test_a_misspelt_key_in_input_json_is_refused_naming_the_right_one(tmp_path, capsys):
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [3, 0], [0, 3]], "spacng": 5}))
+    _one_line_exit_2(["plan", str(inp)], capsys, "'spacng'", "did you mean 'spacing'")
+
+
+def test_positions_json_from_localize_still_plans(tmp_path, capsys):
+    # POSITIONS.json carries localize's own keys besides the planner's: still accepted.
+    reports, out = tmp_path / "reports.json", tmp_path / "positions.json"
+    code, _, err = _run(["localize", "--simulate", "4", "--seed", "1", "-o", str(reports)], capsys)
+    assert code in (0, None), err
+    code, _, err = _run(["localize", str(reports), "-o", str(out)], capsys)
+    assert code in (0, None), err
+    assert "ids" in json.loads(out.read_text())
+    code, text, err = _run(["plan", str(out)], capsys)
+    assert code in (0, None), err
+    assert "robots: 4" in text
+
+
+def test_one_robot_and_one_obstacle_write_json_with_nulls(tmp_path, capsys):
+    out = tmp_path / "o"
+    code, _, err = _run(
+        ["obstacles", "--robots", "1", "--obstacles", "1", "--out", str(out)], capsys
+    )
+    assert code in (0, None), err
+    assert err == ""
+    run = json.loads((out / "run.json").read_text())
+    assert run["min_robot_robot"] is None
