@@ -35,6 +35,7 @@ from fleetform.plan import (
     assign_fast,
     assign_min_squared,
     assign_swap_stable,
+    capt_bound,
     crossing_pairs,
     min_clearance,
     plan_formation,
@@ -169,8 +170,11 @@ def capt_section(sizes: list[int], seeds: list[int]) -> None:
                 p = grid_fleet(n, rng) if kind == "grid" else uniform_fleet(n, rng)
                 t_plan, plan = timed(partial(plan_formation, p, radius=r))
                 slots = plan.slots
-                assign = assign_min_squared if n <= AUTO_EXACT_MAX else assign_swap_stable
-                t_assign, a = timed(partial(assign, p, slots))
+                if n <= AUTO_EXACT_MAX:
+                    t_assign, a = timed(partial(assign_min_squared, p, slots))
+                else:  # the reach plan_formation gives it
+                    reach = max(2 * r, capt_bound(p, slots))
+                    t_assign, a = timed(partial(assign_swap_stable, p, slots, reach=reach))
                 assert np.array_equal(a, plan.assignment)  # the plan is what was timed
                 sq = float(((p - slots[a]) ** 2).sum())
                 exact_s = ratio_s = speed_s = ""

@@ -5,6 +5,8 @@ All angles are radians; all arrays are float64.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -12,6 +14,7 @@ __all__ = [
     "MAX_COORDINATE",
     "as_points",
     "check_separation",
+    "least_separation",
     "orientation_of",
     "random_fleet",
     "rot2",
@@ -105,28 +108,36 @@ def random_fleet(
     return pts - pts.mean(axis=0)
 
 
+def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
+    """The smallest distance between two of ``points`` ((N, 2), metres) and that pair (i < j);
+    inf and (-1, -1) for fewer than two points."""
+    from scipy.spatial import cKDTree
+
+    m = len(points)
+    if m < 2:
+        return math.inf, (-1, -1)
+    if m <= 64:
+        # A handful of points: all pairs directly (a k-d tree costs more than a small plan).
+        i_all, j_all = np.triu_indices(m, 1)
+        gap = np.hypot(*(points[i_all] - points[j_all]).T)
+        k = int(np.argmin(gap))
+        return float(gap[k]), (int(i_all[k]), int(j_all[k]))
+    d, nn = cKDTree(points).query(points, k=2)
+    i = int(np.argmin(d[:, 1]))
+    # Duplicates: the tree may list the other copy first and the point itself second.
+    j = int(nn[i, 1]) if int(nn[i, 1]) != i else int(nn[i, 0])
+    return float(d[i, 1]), (min(i, j), max(i, j))
+
+
 def check_separation(points: FloatArray, min_dist: float, names: list[str]) -> None:
     """Raise InputError naming the closest pair when two of ``points`` ((N, 2), metres) are
     closer than ``min_dist`` (for discs of radius r, ``min_dist = 2 r``)."""
-    from scipy.spatial import cKDTree
-
     from fleetform.errors import InputError
 
     if len(points) < 2 or min_dist <= 0:
         return
-    if len(points) <= 64:
-        diff = points[:, None, :] - points[None, :, :]
-        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        np.fill_diagonal(d, np.inf)
-        i, j = divmod(int(np.argmin(d)), len(points))
-        dist = float(d[i, j])
-    else:
-        dd, nn = cKDTree(points).query(points, k=2)
-        i = int(np.argmin(dd[:, 1]))
-        j = int(nn[i, 1])
-        dist = float(dd[i, 1])
+    dist, (a, b) = least_separation(points)
     if dist < min_dist:
-        a, b = sorted((i, j))
         raise InputError(
             f"{names[a]} and {names[b]} are {dist:.3f} m apart, closer than 2 x radius "
             f"= {min_dist:.3f} m: the discs overlap"

@@ -1,5 +1,6 @@
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from numpy.testing import assert_allclose
 import fleetform.plan._assign as assign_module
 from fleetform.geometry import random_fleet
 from fleetform.plan import (
+    PlanSafetyWarning,
     assign_fast,
     assign_min_length,
     assign_min_squared,
@@ -332,5 +334,48 @@ def test_auto_up_to_the_exact_size_is_the_exact_capt_plan(n):
     p = random_fleet(n, rng=n)
     auto = plan_formation(p)
     assert auto.strategy == "min-squared"
-    _, slots = _slots(p)
     assert auto.assignment.tolist() == assign_min_squared(p, auto.slots).tolist()
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"strategy": "fast"},
+        {"strategy": "paper"},
+        {"strategy": "min-length"},
+        {"schedule": "leader-first"},
+        {"obstacles": [[40.0, 40.0]]},
+    ],
+)
+def test_only_capt_plans_claim_a_guaranteed_clearance(kwargs):
+    p = random_fleet(12, rng=5)
+    assert plan_formation(p, **kwargs).stats.guaranteed_clearance is None
+    assert plan_formation(p).stats.guaranteed_clearance == pytest.approx(
+        capt_bound(p, _slots(p)[1])
+    )
+
+
+def test_a_lone_robot_claims_nothing_and_its_plan_is_json():
+    import json
+
+    from fleetform.plan import plan_to_json
+
+    plan = plan_formation([[1.0, 2.0]])
+    assert plan.stats.guaranteed_clearance is None
+    json.dumps(plan_to_json(plan), allow_nan=False)
+
+
+def test_a_certificate_cut_short_claims_no_guarantee(monkeypatch):
+    # The round bound stops the loop before the min-length start is repaired: no bound is claimed
+    # (whatever the exact check then finds).
+    monkeypatch.setattr(assign_module, "_FAST_EXACT_MAX", 50)
+    monkeypatch.setattr(assign_module, "_SWAP_ROUNDS_MAX", 0)
+    p = _grid(400, np.random.default_rng(3))
+    first = assign_min_length(p, _slots(p)[1])
+    monkeypatch.setattr(assign_module, "_multilevel", lambda *_a, **_k: first.copy())
+    monkeypatch.setattr(assign_module, "_neighbour_swaps", lambda *_a: None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlanSafetyWarning)
+        plan = plan_formation(p, strategy="swap-stable")
+    assert plan.stats.guaranteed_clearance is None
+    assert not assign_module.swap_stable(p, plan.slots)[1]

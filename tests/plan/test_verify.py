@@ -221,17 +221,20 @@ def test_close_pairs_of_a_fleet_standing_still_are_its_near_pairs():
 
 @pytest.mark.parametrize("seed", range(4))
 def test_close_pairs_in_two_threads_find_the_same_pairs(seed, monkeypatch):
-    # Large fleets search the two halves of the time slices side by side; forced here on 300.
+    # Large fleets search the two halves of the time slices side by side; forced here on 300
+    # members whose long paths need more than one slice of the slowest class.
     rng = np.random.default_rng(seed)
     n = 300
     starts = rng.uniform(0, 25, (n, 2))
     heading = rng.normal(size=(n, 2))
-    length = np.exp(rng.uniform(-4, 3, n))
+    length = np.exp(rng.uniform(-4, 5, n))
     goals = starts + heading / np.linalg.norm(heading, axis=1)[:, None] * length[:, None]
-    alone = close_pairs(starts, goals, 0.8)
-    monkeypatch.setattr(verify_module, "_THREADS_MIN", 0)
-    assert close_pairs(starts, goals, 0.8).tolist() == alone.tolist()
-    a, b = np.triu_indices(n, 1)
     z = np.zeros(n)
+    slices = verify_module._Slices(starts, goals, z, z + 1.0, True, [0.3])
+    assert len(slices.halves()) == 2
+    alone = close_pairs(starts, goals, 0.3)
+    monkeypatch.setattr(verify_module, "THREADS_MIN", 0)
+    assert close_pairs(starts, goals, 0.3).tolist() == alone.tolist()
+    a, b = np.triu_indices(n, 1)
     every, _ = pair_min_distance(starts, goals, z, z + 1.0, a, b)
-    assert alone.tolist() == np.column_stack([a, b])[every < 0.8].tolist()
+    assert alone.tolist() == np.column_stack([a, b])[every < 0.3].tolist()

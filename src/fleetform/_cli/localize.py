@@ -242,10 +242,16 @@ def register(app: typer.Typer) -> None:
                     loc.positions, 2 * radius, [f"robot {int(i)} (localized)" for i in loc.ids]
                 )
         if plan_path is not None:
-            from fleetform.plan import PlanSafetyWarning, plan_formation, plan_to_json
+            from fleetform.plan import (
+                PlanGuaranteeWarning,
+                PlanSafetyWarning,
+                plan_formation,
+                plan_to_json,
+            )
 
             with warnings.catch_warnings():
-                warnings.simplefilter("ignore", PlanSafetyWarning)
+                warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below
+                warnings.simplefilter("ignore", PlanGuaranteeWarning)  # the check decides
                 plan = plan_formation(
                     loc.positions, spacing=spacing, angle_deg=angle, radius=radius
                 )

@@ -7,6 +7,7 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -135,10 +136,14 @@ def register(app: typer.Typer) -> None:
             if path is not None:
                 check_writable(path)
 
-        def note(message: object, category: type[Warning], *_: object, **__: object) -> None:
+        shown = warnings.showwarning
+
+        def note(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
             # Said as soon as it is known, before a large fleet's assignment runs.
             if issubclass(category, PlanGuaranteeWarning):
                 typer.echo(f"fleetform: note: {message}", err=True)
+            else:
+                shown(message, category, *args, **kwargs)
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below, loudly

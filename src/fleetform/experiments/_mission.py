@@ -155,7 +155,7 @@ def simulate_mission(
 
     def plan_formation(*args: Any, **kwargs: Any) -> Plan:
         # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
-        from fleetform.plan import PlanSafetyWarning
+        from fleetform.plan import PlanGuaranteeWarning, PlanSafetyWarning
 
         plan_logger = logging.getLogger("fleetform.plan")
         level = plan_logger.level
@@ -163,6 +163,7 @@ def simulate_mission(
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", PlanSafetyWarning)
+                warnings.simplefilter("ignore", PlanGuaranteeWarning)
                 return _plan_formation(*args, **kwargs)
         finally:
             plan_logger.setLevel(level)
@@ -395,9 +396,10 @@ def _obstacle_free(
     )
     with warnings.catch_warnings():
         # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
-        from fleetform.plan import PlanSafetyWarning
+        from fleetform.plan import PlanGuaranteeWarning, PlanSafetyWarning
 
         warnings.simplefilter("ignore", PlanSafetyWarning)
+        warnings.simplefilter("ignore", PlanGuaranteeWarning)
         run = run_mission(fleet, profile=profile, params=_study_params(config), localize=settings)
     obstacles = np.zeros((0, 2))
     if run.failure is not None or run.plan is None or run.localization is None:

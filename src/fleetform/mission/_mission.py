@@ -611,7 +611,12 @@ class _Mission:
 
     def plan_all(self, loc: Localization) -> Plan:
         """Every robot plans from the common frame; the digests they publish must agree."""
-        from fleetform.plan import PlanSafetyWarning, plan_formation, plan_to_json
+        from fleetform.plan import (
+            PlanGuaranteeWarning,
+            PlanSafetyWarning,
+            plan_formation,
+            plan_to_json,
+        )
 
         phase = self.begin("plan", "every robot plans the pyramid")
         positions = loc.positions
@@ -620,6 +625,8 @@ class _Mission:
         def plan_it() -> tuple[Plan, str, bool]:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", PlanSafetyWarning)
+                # The plan's own check decides (its record says safe or not): no note needed.
+                warnings.simplefilter("ignore", PlanGuaranteeWarning)
                 plan = plan_formation(
                     positions,
                     spacing=prof.spacing,

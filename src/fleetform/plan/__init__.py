@@ -14,7 +14,6 @@ from fleetform.plan._assign import (
     assign_paper,
     assign_swap_stable,
     capt_bound,
-    least_separation,
     lemma1_pair,
     uncross,
 )
@@ -65,7 +64,6 @@ __all__ = [
     "close_pairs",
     "crossing_pairs",
     "draw_plan",
-    "least_separation",
     "lemma1_pair",
     "min_clearance",
     "pair_min_distance",

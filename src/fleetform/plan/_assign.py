@@ -30,11 +30,12 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
+from fleetform.geometry import least_separation
 from fleetform.plan._verify import (
     _SMALL,
     SegmentIndex,
-    _all_pairs,
     _properly_cross,
+    _synchronised_distance,
     close_pairs,
     crossing_pairs,
 )
@@ -49,7 +50,7 @@ __all__ = [
     "assign_swap_stable",
     "capt_bound",
     "lemma1_pair",
-    "least_separation",
+    "swap_stable",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -86,10 +87,10 @@ _NEIGHBOUR_ROUNDS = 3
 # Before them, exact re-solves on windows of this many members near each other at these moments.
 _SQUARED_WINDOW = 128
 _WINDOW_TIMES = (0.25, 0.75)
-# Its certificate loop: at most this many rounds; when more than this fraction of the fleet changed
-# in one round, the whole fleet is searched again instead of the changed members' pairs.
+# Its certificate loop: at most this many rounds; when more than this many times sqrt(M) members
+# changed in one round, the whole fleet is searched again instead of the changed members' pairs.
 _SWAP_ROUNDS_MAX = 10_000
-_RESEARCH_WHOLE = 0.05
+_RESEARCH_SQRT = 1.5
 # Member pairs evaluated at once by `_pairs_of` (bounds its memory).
 _PAIRS_BLOCK = 2_000_000
 
@@ -403,13 +404,13 @@ def uncross(starts: FloatArray, slots: FloatArray, assignment: IntArray) -> int:
     return rounds
 
 
-def _coarse_flow(starts: FloatArray, slots: FloatArray, squared: bool = False) -> FloatArray:
+def _coarse_flow(starts: FloatArray, slots: FloatArray) -> FloatArray:
     """Where each member roughly goes: the centroid of the slot cluster its own cluster is matched
     to by the multilevel scheme (a guide for choosing cuts, not an assignment)."""
     size = min(max(_FAST_PART // _GUIDE_CLUSTERS_PER_PART, 2), 32)
     c_start, cen_start = _clusters_and_centroids(starts, size)
     c_slot, cen_slot = _clusters_and_centroids(slots, size)
-    pairing = _multilevel(cen_start, cen_slot, squared=squared)
+    pairing = _multilevel(cen_start, cen_slot)
     guide = np.empty_like(starts)
     for i, j in enumerate(pairing):
         guide[c_start[i]] = cen_slot[j]
@@ -585,23 +586,19 @@ def _swap_disjoint(assignment: IntArray, pairs: IntArray, gain: FloatArray) -> I
 def _pairs_of(starts: FloatArray, goals: FloatArray, idx: IntArray, reach: float) -> IntArray:
     """Every pair (i, j), i in ``idx``, j any other member, that comes closer than ``reach`` under
     synchronized motion; each pair once, as (min, max). All pairs of ``idx`` against the fleet,
-    in blocks of a bounded size (the index of `close_pairs` costs more for a few members)."""
+    in blocks of a bounded size (the index of `close_pairs` costs more for a few members), with
+    `close_pairs`' own distance, so that both list the same pairs."""
     m = len(starts)
-    w = goals - starts
+    distance = _synchronised_distance(starts, goals)
     found: list[IntArray] = []
     block = max(1, _PAIRS_BLOCK // max(m, 1))
+    others = np.arange(m)
     for k in range(0, idx.size, block):
         rows = idx[k : k + block]
-        ds = starts[rows][:, None, :] - starts[None, :, :]
-        dw = w[rows][:, None, :] - w[None, :, :]
-        den = np.einsum("abk,abk->ab", dw, dw)
-        num = -np.einsum("abk,abk->ab", ds, dw)
-        u = np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0)
-        closest = ds + u[..., None] * dw
-        near = np.einsum("abk,abk->ab", closest, closest) < reach * reach
-        near[np.arange(rows.size), rows] = False
-        a, b = np.nonzero(near)
-        found.append(np.column_stack([rows[a], b]))
+        i, j = np.repeat(rows, m), np.tile(others, rows.size)
+        d, _ = distance(i, j)
+        near = (d < reach) & (i != j)
+        found.append(np.column_stack([i[near], j[near]]))
     if not found:
         return np.zeros((0, 2), dtype=np.intp)
     pairs = np.sort(np.concatenate(found), axis=1)
@@ -634,72 +631,66 @@ def assign_swap_stable(
     sum of squared distances by swapping goals; the pairs are found exhaustively (`close_pairs`).
     ``reach`` defaults to Delta / sqrt(2), Delta the smaller of the least start separation and the
     least slot separation (`capt_bound`); `plan_formation` passes the larger of that and
-    2 x radius. A swap-stable pair has
-    (p_i - p_j) . (g_i - g_j) >= 0, so its distance at progress u, squared,
-    (1 - u)^2 |dp|^2 + u^2 |dg|^2 + 2 u (1 - u) dp . dg, stays at least Delta^2 / 2 (CAPT's
-    argument, pairwise): a pair closer than Delta / sqrt(2) cannot be swap-stable, so when none is
-    left unstable, none is that close, and the plan keeps CAPT's bound, min clearance >=
-    Delta / sqrt(2), without the exact solve.
+    2 x radius. A swap-stable pair has (p_i - p_j) . (g_i - g_j) >= 0, so its distance at
+    progress u, squared, (1 - u)^2 |dp|^2 + u^2 |dg|^2 + 2 u (1 - u) dp . dg, stays at least
+    |dp|^2 |dg|^2 / (|dp|^2 + |dg|^2) >= Delta^2 / 2 (CAPT's argument, pairwise): a pair closer
+    than Delta / sqrt(2) cannot be swap-stable, so when none is left unstable, none is that close,
+    and the plan keeps CAPT's bound, min clearance >= Delta / sqrt(2), without the exact solve.
 
     1. The multilevel scheme on squared distances, on the whole fleet; exact re-solves on windows
        of members near each other at two moments of the motion.
     2. `_neighbour_swaps`.
     3. `close_pairs` at ``reach``; the pairs that gain by a swap are swapped (disjoint, largest
        gain first) and only the pairs of the members that changed are searched again, against
-       the whole fleet, until no close pair gains. Every swap lowers the sum, so this ends.
+       the whole fleet, until no close pair gains. Every swap lowers the sum, so this ends; a
+       bound on the rounds (never reached in the benchmarks) stops it regardless, and then the
+       plan claims no guarantee (`swap_stable`).
     """
+    return swap_stable(starts, slots, reach=reach)[0]
+
+
+def swap_stable(
+    starts: FloatArray, slots: FloatArray, *, reach: float | None = None
+) -> tuple[IntArray, bool]:
+    """`assign_swap_stable`'s assignment and whether it is proven swap-stable at ``reach``
+    (False only when the round bound stopped the certificate loop)."""
     m = len(starts)
     if m <= _FAST_EXACT_MAX:
-        assignment = assign_min_squared(starts, slots)
-    else:
-        assignment = _multilevel(starts, slots, squared=True)
-        # Exact re-solves on windows of members near each other at a quarter and three quarters
-        # of the motion: what the multilevel scheme's clusters got wrong between them (uniform
-        # random starts, 2,000 robots: from +1.0 % to +0.5 % over the exact minimum).
-        for u in _WINDOW_TIMES:
-            key = starts + u * (slots[assignment] - starts)
-            _resolve_windows(starts, slots, assignment, key, squared=True, size=_SQUARED_WINDOW)
-        _neighbour_swaps(starts, slots, assignment)
+        # The exact optimum: no pair at all can gain by a swap.
+        return assign_min_squared(starts, slots), True
+    assignment = _multilevel(starts, slots, _FAST_EXACT_MAX, squared=True)
+    # Exact re-solves on windows of members near each other at a quarter and three quarters of
+    # the motion: what the multilevel scheme's clusters got wrong between them (uniform random
+    # starts, 2,000 robots: from +1.0 % to +0.5 % over the exact minimum).
+    for u in _WINDOW_TIMES:
+        key = starts + u * (slots[assignment] - starts)
+        _resolve_windows(starts, slots, assignment, key, squared=True, size=_SQUARED_WINDOW)
+    _neighbour_swaps(starts, slots, assignment)
     if reach is None:
         reach = capt_bound(starts, slots)
-    if m <= _FAST_EXACT_MAX or not math.isfinite(reach):
-        return assignment
+    if not reach > 0.0:
+        return assignment, True  # a bound of 0 holds for any plan
     pairs = close_pairs(starts, slots[assignment], reach)
+    # Re-listing the changed members' pairs costs about |changed| x m, a whole new search about
+    # m^1.5 (its slices follow the paths' lengths): past about 1.5 sqrt(m) changed members
+    # (a few hundred at 100,000) the whole search is cheaper.
+    research = _RESEARCH_SQRT * math.sqrt(m)
     for rounds in range(_SWAP_ROUNDS_MAX):
         goals = slots[assignment]
         gain = _swap_gain(starts, goals, pairs[:, 0], pairs[:, 1])
         better = gain > 0
         if not better.any():
             log.debug("swap-stable after %d rounds; %d close pairs left", rounds, len(pairs))
-            break
+            return assignment, True
         changed = _swap_disjoint(assignment, pairs[better], gain[better])
-        keep = ~np.isin(pairs, changed).any(axis=1)
         goals = slots[assignment]
-        if changed.size > _RESEARCH_WHOLE * m:
+        if changed.size > research:
             pairs = close_pairs(starts, goals, reach)
         else:
+            keep = ~np.isin(pairs, changed).any(axis=1)
             pairs = np.concatenate([pairs[keep], _pairs_of(starts, goals, changed, reach)])
-    else:
-        log.warning("swap-stable: stopped after %d rounds with pairs left", _SWAP_ROUNDS_MAX)
-    return assignment
-
-
-def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
-    """The smallest distance between two of ``points`` (metres) and that pair (i < j); inf and
-    (-1, -1) for fewer than two."""
-    m = len(points)
-    if m < 2:
-        return math.inf, (-1, -1)
-    if m <= _SMALL:
-        # A handful of points: all pairs directly (a k-d tree costs more than a small plan).
-        i_all, j_all = _all_pairs(m)
-        gap = np.hypot(*(points[i_all] - points[j_all]).T)
-        k = int(np.argmin(gap))
-        return float(gap[k]), (int(i_all[k]), int(j_all[k]))
-    d, nn = cKDTree(points).query(points, k=2)
-    i = int(np.argmin(d[:, 1]))
-    j = int(nn[i, 1])
-    return float(d[i, 1]), (min(i, j), max(i, j))
+    log.warning("swap-stable: stopped after %d rounds with pairs left", _SWAP_ROUNDS_MAX)
+    return assignment, False
 
 
 def capt_bound(starts: FloatArray, slots: FloatArray) -> float:

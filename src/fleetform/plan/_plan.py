@@ -14,18 +14,23 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fleetform.errors import InputError
-from fleetform.geometry import MAX_COORDINATE, as_points, check_separation, orientation_of
+from fleetform.geometry import (
+    MAX_COORDINATE,
+    as_points,
+    check_separation,
+    least_separation,
+    orientation_of,
+)
 from fleetform.plan._assign import (
     assign_fast,
     assign_min_length,
     assign_min_squared,
     assign_paper,
-    assign_swap_stable,
-    least_separation,
+    swap_stable,
 )
 from fleetform.plan._frame import PyramidFrame, pyramid_frame
 from fleetform.plan._pyramid import PyramidSpec, pyramid_pattern
-from fleetform.plan._verify import _positions, crossing_pairs, min_clearance
+from fleetform.plan._verify import THREADS_MIN, _positions, crossing_pairs, min_clearance
 
 __all__ = [
     "STRATEGIES",
@@ -56,9 +61,6 @@ SCHEDULES: tuple[str, ...] = ("synchronized", "leader-first")
 #: assignment; above it ``auto`` uses ``swap-stable``, which keeps the same clearance bound. A
 #: dense exact solve at this size takes ~1 s here.
 AUTO_EXACT_MAX = 1500
-
-# From this many members the two checks of a plan run side by side (`plan_formation`).
-_VERIFY_THREADS_MIN = 5000
 
 
 class PlanSafetyWarning(UserWarning):
@@ -326,8 +328,9 @@ def plan_formation(
         slot_gap = least_separation(slots_common)[0]
         bound = min(gap, slot_gap) / math.sqrt(2.0)
         reach = max(reach, bound)
-        guaranteed = bound if k == 0 else None
-        if bound < 2 * radius * (1 - 1e-12):
+        # A lone robot needs no bound; obstacles stand still, which CAPT's argument leaves out.
+        guaranteed = bound if k == 0 and math.isfinite(bound) else None
+        if n + k >= 2 and bound < 2 * radius * (1 - 1e-12):
             where = (
                 f"{names[pair[0]]} and {names[pair[1]]} start {gap:.3f} m apart"
                 if gap <= slot_gap
@@ -347,7 +350,9 @@ def plan_formation(
     elif used == "min-squared":
         assignment = assign_min_squared(members, slots_common)
     elif used == "swap-stable":
-        assignment = assign_swap_stable(members, slots_common, reach=reach)
+        assignment, proven = swap_stable(members, slots_common, reach=reach)
+        if not proven:
+            guaranteed = None
     else:
         assignment = assign_fast(members, slots_common)
 
@@ -369,7 +374,7 @@ def plan_formation(
     all_g = np.concatenate([goals, obs]) if k else goals
     all_t0 = np.concatenate([t0, np.zeros(k)]) if k else t0
     all_t1 = np.concatenate([t0 + dur, np.zeros(k)]) if k else t0 + dur
-    if n + k >= _VERIFY_THREADS_MIN:
+    if n + k >= THREADS_MIN:
         # The two checks are independent and spend their time in numpy and k-d trees, which let
         # go of the interpreter: on two cores they take about the time of the longer one.
         with ThreadPoolExecutor(1) as pool:

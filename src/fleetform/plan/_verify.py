@@ -50,8 +50,9 @@ _SPEED_CLASSES = 6
 # and its residual paths (scaled by 1 / sigma^3) total less than this fraction of the paths.
 _FRAME_MIN_SIGMA = 0.25
 _FRAME_GAIN = 0.5
-# From this many members `close_pairs` searches in two threads.
-_THREADS_MIN = 5000
+#: From this many members `close_pairs` searches in two threads, and `plan_formation` runs its
+#: two checks side by side.
+THREADS_MIN = 5000
 
 
 @lru_cache(maxsize=128)
@@ -693,7 +694,7 @@ def close_pairs(starts: FloatArray, goals: FloatArray, reach: float) -> IntArray
     (synchronized straight-line motion from ``starts`` to ``goals``), as a (P, 2) array sorted by
     i, then j. Exhaustive: the same time-slice search as `min_clearance`, with a fixed bound."""
     n = len(starts)
-    if n < 2:
+    if n < 2 or not reach > 0.0:
         return np.zeros((0, 2), dtype=np.intp)
     if n <= _SMALL:
         i, j = _all_pairs(n)
@@ -718,7 +719,7 @@ def close_pairs(starts: FloatArray, goals: FloatArray, reach: float) -> IntArray
                 kept.append(lo.astype(np.int64) * n + hi)
             return kept
 
-        ranges = slices.halves() if n >= _THREADS_MIN else [(0, slices.k0)]
+        ranges = slices.halves() if n >= THREADS_MIN else [(0, slices.k0)]
         if len(ranges) == 2:
             with ThreadPoolExecutor(1) as pool:
                 other = pool.submit(keys, *ranges[1])
