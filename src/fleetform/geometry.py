@@ -6,6 +6,7 @@ All angles are radians; all arrays are float64.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -108,6 +109,14 @@ def random_fleet(
     return pts - pts.mean(axis=0)
 
 
+@lru_cache(maxsize=64)
+def _pairs(m: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    i, j = np.triu_indices(m, 1)
+    i.flags.writeable = False
+    j.flags.writeable = False
+    return i, j
+
+
 def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
     """The smallest distance between two of ``points`` ((N, 2), metres) and that pair (i < j);
     inf and (-1, -1) for fewer than two points."""
@@ -118,7 +127,7 @@ def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
         return math.inf, (-1, -1)
     if m <= 64:
         # A handful of points: all pairs directly (a k-d tree costs more than a small plan).
-        i_all, j_all = np.triu_indices(m, 1)
+        i_all, j_all = _pairs(m)
         gap = np.hypot(*(points[i_all] - points[j_all]).T)
         k = int(np.argmin(gap))
         return float(gap[k]), (int(i_all[k]), int(j_all[k]))
@@ -129,16 +138,18 @@ def least_separation(points: FloatArray) -> tuple[float, tuple[int, int]]:
     return float(d[i, 1]), (min(i, j), max(i, j))
 
 
-def check_separation(points: FloatArray, min_dist: float, names: list[str]) -> None:
+def check_separation(
+    points: FloatArray, min_dist: float, names: list[str]
+) -> tuple[float, tuple[int, int]]:
     """Raise InputError naming the closest pair when two of ``points`` ((N, 2), metres) are
-    closer than ``min_dist`` (for discs of radius r, ``min_dist = 2 r``)."""
+    closer than ``min_dist`` (for discs of radius r, ``min_dist = 2 r``); else return
+    `least_separation`'s (distance, pair)."""
     from fleetform.errors import InputError
 
-    if len(points) < 2 or min_dist <= 0:
-        return
     dist, (a, b) = least_separation(points)
     if dist < min_dist:
         raise InputError(
             f"{names[a]} and {names[b]} are {dist:.3f} m apart, closer than 2 x radius "
             f"= {min_dist:.3f} m: the discs overlap"
         )
+    return dist, (a, b)

@@ -311,7 +311,7 @@ def plan_formation(
     n, k = len(p), len(obs)
     members = np.concatenate([p, obs]) if k else p
     names = [f"robot {i}" for i in range(n)] + [f"obstacle {i}" for i in range(k)]
-    check_separation(members, 2 * radius, names)
+    gap, pair = check_separation(members, 2 * radius, names)
 
     frame = pyramid_frame(members)
     pattern = pyramid_pattern(n + k, spec)
@@ -324,7 +324,6 @@ def plan_formation(
     guaranteed: float | None = None
     reach = 2 * float(radius)
     if used in CAPT_STRATEGIES and schedule == "synchronized":
-        gap, pair = least_separation(members)
         slot_gap = least_separation(slots_common)[0]
         bound = min(gap, slot_gap) / math.sqrt(2.0)
         reach = max(reach, bound)
