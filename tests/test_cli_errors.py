@@ -93,3 +93,32 @@ def test_one_robot_and_one_obstacle_write_json_with_nulls(tmp_path, capsys):
     assert err == ""
     run = json.loads((out / "run.json").read_text())
     assert run["min_robot_robot"] is None
+
+
+def test_a_scene_without_robots_has_nobody_to_search_or_view(tmp_path, capsys):
+    scene = tmp_path / "empty.json"
+    scene.write_text(json.dumps({"robots": []}))
+    _one_line_exit_2(["sim", "search", "--scene", str(scene)], capsys, "no robots")
+    line = _one_line_exit_2(
+        ["sim", "view", "--scene", str(scene), "-o", str(tmp_path / "v.png")], capsys, "no robots"
+    )
+    assert "0..-1" not in line
+    _one_line_exit_2(["sim", "search", "--robots", "0"], capsys, "--robots")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.json"]
+
+
+def test_too_many_robots_for_the_room_says_the_range_it_takes(capsys):
+    line = _one_line_exit_2(["sim", "search", "--robots", "100000"], capsys, "--robots")
+    assert "[0, 60]" not in line
+
+
+@pytest.mark.parametrize("command", ["view", "scene"])
+def test_an_unwritable_save_scene_leaves_no_picture(command, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    png = tmp_path / "x.png"
+    _one_line_exit_2(
+        ["sim", command, "--robots", "3", "-o", str(png), "--save-scene", str(blocker / "s.json")],
+        capsys,
+    )
+    assert not png.exists()

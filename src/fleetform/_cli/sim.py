@@ -33,7 +33,9 @@ SceneOpt = Annotated[
 ]
 RobotsOpt = Annotated[
     int | None,
-    typer.Option("--robots", min=1, help="Make a random fleet of this many NAOs instead."),
+    typer.Option(
+        "--robots", min=1, max=60, help="Make a random fleet of this many NAOs instead (1-60)."
+    ),
 ]
 SeedOpt = Annotated[
     int, typer.Option("--seed", min=0, help="Seed of the random fleet and the noise.")
@@ -83,6 +85,14 @@ def _scene(
     return sc
 
 
+def check_robot(robot: int | None, n: int) -> None:
+    """InputError unless the scene has robots and ``robot`` (when given) is one of them."""
+    if n == 0:
+        raise InputError("the scene has no robots")
+    if robot is not None and not 0 <= robot < n:
+        raise InputError(f"--robot {robot}: the scene has robots 0..{n - 1}")
+
+
 def _save_scene(sc: Scene, path: Path | None) -> None:
     if path is not None:
         from fleetform.sim import save_scene
@@ -113,9 +123,10 @@ def view_cmd(
     from fleetform.sim import World
 
     sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
-    if not 0 <= robot < len(sc.robots):
-        raise InputError(f"--robot {robot}: the scene has robots 0..{len(sc.robots) - 1}")
+    check_robot(robot, len(sc.robots))
     check_writable(out)
+    if save_scene is not None:  # both outputs or neither
+        check_writable(save_scene)
     with World.from_scene(sc) as world:
         if yaw is not None:
             world.robots[robot].set_head_yaw(yaw, strict=True)
@@ -147,6 +158,8 @@ def scene_cmd(
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     check_writable(out)
+    if save_scene is not None:  # both outputs or neither
+        check_writable(save_scene)
     fig = plot_scene(sc, full_room=full_room)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

@@ -40,7 +40,8 @@ def search_cmd(
         Path | None, typer.Option("--scene", help="Scene JSON file (robots, distractors, light).")
     ] = None,
     robots: Annotated[
-        int | None, typer.Option("--robots", help="Make a random fleet of this many NAOs.")
+        int | None,
+        typer.Option("--robots", min=1, max=60, help="Make a random fleet of this many NAOs."),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the random fleet.")] = 0,
     robot: Annotated[
@@ -56,7 +57,7 @@ def search_cmd(
     """
     import math
 
-    from fleetform._cli.sim import _scene
+    from fleetform._cli.sim import _scene, check_robot
     from fleetform.sim import World
     from fleetform.vision import Recognizer, SearchParams, default_dbase, search_neighbors
 
@@ -64,8 +65,7 @@ def search_cmd(
         raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
     sc = _scene(scene, robots, seed, 0, None, None, None)
     n = len(sc.robots)
-    if robot is not None and not 0 <= robot < n:
-        raise InputError(f"--robot {robot}: the scene has robots 0..{n - 1}")
+    check_robot(robot, n)  # a scene without robots has nobody to search
     who = [robot] if robot is not None else list(range(n))
     rec = Recognizer(dbase=default_dbase())
     params = SearchParams(method="paper" if method == "paper" else "fast")
