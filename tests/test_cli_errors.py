@@ -122,3 +122,41 @@ def test_an_unwritable_save_scene_leaves_no_picture(command, tmp_path, capsys):
         capsys,
     )
     assert not png.exists()
+
+
+def test_a_picture_is_written_in_the_format_its_name_says(tmp_path, capsys):
+    jpg, png = tmp_path / "plan.jpg", tmp_path / "view.png"
+    code, _, err = _run(["plan", "--random", "4", "--plot", str(jpg)], capsys)
+    assert code in (0, None), err
+    assert jpg.read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG, not PNG bytes under a .jpg name
+    code, _, err = _run(["sim", "view", "--robots", "2", "-o", str(tmp_path / "v.jpg")], capsys)
+    assert code in (0, None), err
+    assert (tmp_path / "v.jpg").read_bytes()[:3] == b"\xff\xd8\xff"
+    _one_line_exit_2(["plan", "--random", "4", "--plot", str(tmp_path / "p.gif")], capsys, ".gif")
+    _one_line_exit_2(
+        ["sim", "view", "--robots", "2", "-o", str(tmp_path / "v.bmp")], capsys, ".bmp"
+    )
+    assert not png.exists() and not (tmp_path / "p.gif").exists()
+
+
+def test_the_same_file_for_two_outputs_is_refused(tmp_path, capsys):
+    same = tmp_path / "x.png"
+    _one_line_exit_2(
+        ["plan", "--random", "4", "-o", str(same), "--plot", str(same)], capsys, "same file"
+    )
+    _one_line_exit_2(
+        ["sim", "scene", "--robots", "2", "-o", str(same), "--save-scene", str(same)],
+        capsys,
+        "same file",
+    )
+    assert not same.exists()
+
+
+def test_no_negative_zero_in_a_plan(tmp_path, capsys):
+    # A centred fleet's pyramid frame sits at the origin, often at -0.000 before rounding.
+    out = tmp_path / "plan.json"
+    for seed in range(8):
+        code, text, _ = _run(["plan", "--random", "3", "--seed", str(seed), "-o", str(out)], capsys)
+        assert code in (0, None)
+        assert "-0.000" not in text
+        assert "-0.0," not in out.read_text() and "-0.0\n" not in out.read_text()

@@ -15,8 +15,11 @@ from fleetform.errors import InputError
 
 __all__ = [
     "atomic_dir",
+    "check_distinct",
     "check_out_dir",
     "check_writable",
+    "figure_format",
+    "picture_suffix",
     "read_json",
     "write_bytes_atomic",
     "write_json_atomic",
@@ -112,9 +115,57 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         raise
 
 
+# Pictures a user names (-o, --plot): the suffix says the format written (no suffix: PNG).
+_PICTURES = {".png": ".png", ".jpg": ".jpg", ".jpeg": ".jpg", "": ".png"}
+# Figures (matplotlib) can also be vector files.
+_FIGURES = {".png": "png", ".jpg": "jpg", ".jpeg": "jpg", ".pdf": "pdf", ".svg": "svg", "": "png"}
+
+
+def picture_suffix(path: Path) -> str:
+    """The image encoding (OpenCV's ``imencode`` suffix) for a camera picture written to
+    ``path``: PNG or JPEG as its suffix says; any other suffix is refused (InputError)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in _PICTURES:
+        raise InputError(f"{path}: a picture is written as .png or .jpg, not {suffix}")
+    return _PICTURES[suffix]
+
+
+def figure_format(path: Path) -> str:
+    """matplotlib's format for a figure written to ``path``: png, jpg, pdf or svg as its suffix
+    says; any other suffix is refused (InputError)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in _FIGURES:
+        raise InputError(f"{path}: a figure is written as .png, .jpg, .pdf or .svg, not {suffix}")
+    return _FIGURES[suffix]
+
+
+def check_distinct(*paths: Path | None) -> None:
+    """InputError when two of the outputs a command was given (None: not given) are one file:
+    the second would silently overwrite the first."""
+    seen: dict[Path, Path] = {}
+    for path in paths:
+        if path is None or str(path) == "-":
+            continue
+        target = _target(Path(path))
+        if target in seen:
+            raise InputError(f"{seen[target]} and {path} are the same file: give two names")
+        seen[target] = Path(path)
+
+
+def _no_negative_zero(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj + 0.0  # -0.0 -> 0.0
+    if isinstance(obj, dict):
+        return {k: _no_negative_zero(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_no_negative_zero(v) for v in obj]
+    return obj
+
+
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write ``obj`` as indented JSON to ``path`` atomically."""
-    write_bytes_atomic(path, (json.dumps(obj, indent=2, allow_nan=False) + "\n").encode())
+    """Write ``obj`` as indented JSON to ``path`` atomically (a -0.0 written as 0.0)."""
+    text = json.dumps(_no_negative_zero(obj), indent=2, allow_nan=False)
+    write_bytes_atomic(path, (text + "\n").encode())
 
 
 def read_json(path: Path) -> Any:

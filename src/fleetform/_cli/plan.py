@@ -17,6 +17,11 @@ from fleetform.errors import InputError
 RANDOM_MAX = 1_000_000
 
 
+def _f(x: float, nd: int) -> str:
+    """``x`` with ``nd`` decimals, never "-0.000"."""
+    return f"{round(float(x), nd) + 0.0:.{nd}f}"
+
+
 def summary_lines(plan: object) -> list[str]:
     """Human summary of a plan (one line per fact)."""
     from fleetform.plan import Plan
@@ -29,8 +34,8 @@ def summary_lines(plan: object) -> list[str]:
         f"robots: {n}" + (f", obstacles: {k}" if k else ""),
         f"strategy: {plan.strategy}, schedule: {plan.schedule}",
         f"leader: robot {plan.leader}" if plan.leader >= 0 else "leader: slot held by an obstacle",
-        f"pyramid frame: origin ({plan.frame.origin[0]:.3f}, {plan.frame.origin[1]:.3f}) m, "
-        f"beta {math.degrees(plan.frame.beta):.2f} deg",
+        f"pyramid frame: origin ({_f(plan.frame.origin[0], 3)}, {_f(plan.frame.origin[1], 3)}) m, "
+        f"beta {_f(math.degrees(plan.frame.beta), 2)} deg",
         f"total distance: {s.total_distance:.3f} m, longest: {s.max_distance:.3f} m",
         f"crossings: {s.crossings}",
         f"min clearance: {s.min_clearance:.3f} m (centre to centre; discs touch at "
@@ -49,11 +54,11 @@ def summary_lines(plan: object) -> list[str]:
 
 
 def save_figure(fig: object, path: Path) -> None:
-    """Save a matplotlib Figure as PNG atomically."""
-    from fleetform._io import write_bytes_atomic
+    """Save a matplotlib Figure atomically, in the format its suffix names (PNG without one)."""
+    from fleetform._io import figure_format, write_bytes_atomic
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")  # type: ignore[attr-defined]
+    fig.savefig(buf, format=figure_format(path))  # type: ignore[attr-defined]
     write_bytes_atomic(path, buf.getvalue())
 
 
@@ -93,11 +98,19 @@ def register(app: typer.Typer) -> None:
             "--profile",
             help="Fleet profile (nao, paper-sim or a file) for spacing, angle, radius, speed.",
         ),
-        plot: Path | None = typer.Option(None, "--plot", help="Write a Fig. 16-style PNG here."),
+        plot: Path | None = typer.Option(
+            None, "--plot", help="Write a Fig. 16-style figure here (.png, .jpg, .pdf, .svg)."
+        ),
         as_json: bool = typer.Option(False, "--json", help="Print PLAN.json to stdout."),
     ) -> None:
         """Plan a pyramid formation and straight, checked trajectories."""
-        from fleetform._io import check_writable, read_json, write_json_atomic
+        from fleetform._io import (
+            check_distinct,
+            check_writable,
+            figure_format,
+            read_json,
+            write_json_atomic,
+        )
         from fleetform.geometry import random_fleet
         from fleetform.plan import (
             PlanGuaranteeWarning,
@@ -132,6 +145,9 @@ def register(app: typer.Typer) -> None:
         ):
             if value is not None:
                 opts[name] = value
+        check_distinct(output, plot)
+        if plot is not None:
+            figure_format(plot)
         for path in (output, plot):
             if path is not None:
                 check_writable(path)

@@ -102,7 +102,7 @@ def _save_scene(sc: Scene, path: Path | None) -> None:
 
 @sim_app.command("view")
 def view_cmd(
-    out: Annotated[Path, typer.Option("-o", "--output", help="PNG file to write.")],
+    out: Annotated[Path, typer.Option("-o", "--output", help="Picture to write (.png or .jpg).")],
     scene: SceneOpt = None,
     robots: RobotsOpt = None,
     seed: SeedOpt = 0,
@@ -119,11 +119,13 @@ def view_cmd(
     """Save what one robot's forehead camera sees."""
     import cv2
 
-    from fleetform._io import check_writable, write_bytes_atomic
+    from fleetform._io import check_distinct, check_writable, picture_suffix, write_bytes_atomic
     from fleetform.sim import World
 
     sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
     check_robot(robot, len(sc.robots))
+    encoding = picture_suffix(out)
+    check_distinct(out, save_scene)
     check_writable(out)
     if save_scene is not None:  # both outputs or neither
         check_writable(save_scene)
@@ -132,7 +134,7 @@ def view_cmd(
             world.robots[robot].set_head_yaw(yaw, strict=True)
         img = world.robots[robot].capture()
         sc = world.to_scene().model_copy(update={"seed": sc.seed})
-    ok, png = cv2.imencode(".png", img)
+    ok, png = cv2.imencode(encoding, img)
     if not ok:  # pragma: no cover
         raise InputError(f"{out}: cannot encode the image")
     write_bytes_atomic(out, png.tobytes())
@@ -142,7 +144,9 @@ def view_cmd(
 
 @sim_app.command("scene")
 def scene_cmd(
-    out: Annotated[Path, typer.Option("-o", "--output", help="PNG file to write.")],
+    out: Annotated[
+        Path, typer.Option("-o", "--output", help="Figure to write (.png, .jpg, .pdf or .svg).")
+    ],
     scene: SceneOpt = None,
     robots: RobotsOpt = None,
     seed: SeedOpt = 0,
@@ -153,16 +157,18 @@ def scene_cmd(
     """Draw the room and the robots from above."""
     import io
 
-    from fleetform._io import check_writable, write_bytes_atomic
+    from fleetform._io import check_distinct, check_writable, figure_format, write_bytes_atomic
     from fleetform.sim import plot_scene
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
+    fmt = figure_format(out)
+    check_distinct(out, save_scene)
     check_writable(out)
     if save_scene is not None:  # both outputs or neither
         check_writable(save_scene)
     fig = plot_scene(sc, full_room=full_room)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format=fmt)
     write_bytes_atomic(out, buf.getvalue())
     _save_scene(sc, save_scene)
     typer.echo(f"wrote {out} ({len(sc.robots)} robots)")

@@ -165,6 +165,11 @@ def recognize_cmd(
 
     if method not in ("fast", "paper"):
         raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
+    if annotate is not None:
+        from fleetform._io import check_writable, picture_suffix
+
+        picture_suffix(annotate)
+        check_writable(annotate)
     mb = load_mbase(mbase) if mbase else default_mbase()
     db = load_dbase(dbase) if dbase else default_dbase()
     img = read_image(image)
@@ -192,7 +197,7 @@ def _annotate(img: object, dets: list, out: Path) -> None:  # type: ignore[type-
     import cv2
     import numpy as np
 
-    from fleetform._io import write_bytes_atomic
+    from fleetform._io import picture_suffix, write_bytes_atomic
 
     canvas = np.array(img, copy=True)
     for d in dets:
@@ -205,7 +210,7 @@ def _annotate(img: object, dets: list, out: Path) -> None:  # type: ignore[type-
         cv2.putText(
             canvas, label, (x, max(10, y - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 0), 1
         )
-    ok, buf = cv2.imencode(".png", canvas)
+    ok, buf = cv2.imencode(picture_suffix(out), canvas)
     if not ok:
         raise InputError(f"{out}: could not encode the annotated image")
     write_bytes_atomic(out, buf.tobytes())

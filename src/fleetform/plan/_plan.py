@@ -433,7 +433,8 @@ def positions_at(plan: Plan, t: float) -> FloatArray:
 
 
 def _r(x: float, nd: int = 6) -> float:
-    return round(float(x), nd)
+    # + 0.0 turns a rounded -0.0 into 0.0: "-0.0" in PLAN.json only puzzles a reader.
+    return round(float(x), nd) + 0.0
 
 
 def plan_to_json(plan: Plan) -> dict[str, Any]:
