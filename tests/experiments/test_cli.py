@@ -169,3 +169,15 @@ def test_running_again_into_the_same_folder_replaces_it(tmp_path, capsys, args):
     assert code in (0, None), err
     assert not (out / "stale.txt").exists()
     assert not [p for p in tmp_path.iterdir() if p.name != "out"]  # no temporary left beside it
+
+
+def test_a_study_leaves_stderr_empty_and_says_null_as_an_empty_cell(tmp_path, capsys):
+    # The progress bar shows only on a terminal (it left blank lines in a pipe); a distance that
+    # was not measured (no obstacle) is an empty cell in runs.csv, null in summary.json.
+    out = tmp_path / "mc"
+    code, _, err = _run(["montecarlo", "--robots", "4", "--runs", "2", "--out", str(out)], capsys)
+    assert code in (0, None)
+    assert err == ""
+    rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
+    assert rows and all(r["min_robot_obstacle"] == "" for r in rows)
+    assert "inf" not in (out / "runs.csv").read_text()

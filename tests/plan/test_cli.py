@@ -179,6 +179,7 @@ def test_output_through_a_symbolic_link_writes_its_target(tmp_path, capsys):
 
 
 def test_output_into_a_fifo_is_written_into_not_replaced(tmp_path, capsys):
+    import contextlib
     import os
     import stat
     import threading
@@ -196,10 +197,13 @@ def test_output_into_a_fifo_is_written_into_not_replaced(tmp_path, capsys):
     try:
         code, _, err = run(["plan", "--random", "5", "-o", str(fifo)], capsys)
     finally:
-        if reader.is_alive():  # nothing opened the FIFO for writing: unblock the reader
-            with open(fifo, "wb"):
-                pass
         reader.join(timeout=10)
+        if reader.is_alive():
+            # Nothing opened the FIFO for writing: unblock the reader. Non-blocking, so that
+            # this open can never wait for a reader that has gone.
+            with contextlib.suppress(OSError):
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            reader.join(timeout=10)
     assert code == 0, err
     assert stat.S_ISFIFO(fifo.stat().st_mode)
     assert json.loads(got[0])["assignment"]

@@ -64,18 +64,16 @@ def _config(**kw: Any) -> Any:
 
 
 def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: str) -> Any:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
+    from fleetform._cli import progress_bar
     from fleetform.experiments._study import run_study
 
-    with Progress(
+    with progress_bar(
         "[progress.description]{task.description}",
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
-        transient=True,
-        console=Console(stderr=True),
     ) as bar:
         task = bar.add_task(label, total=runs)
         return run_study(

@@ -258,14 +258,13 @@ def mbase_cmd(
     resolution: Annotated[str, typer.Option(help="Camera resolution of the masks.")] = "320x240",
 ) -> None:
     """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks)."""
-    from rich.progress import Progress
-
+    from fleetform._cli import progress_bar
     from fleetform._io import check_writable
     from fleetform.experiments._calibrate import build_mbase
     from fleetform.vision import save_mbase
 
     check_writable(output)
-    with Progress(transient=True) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("M-base", total=74)
         mb = build_mbase(resolution=resolution, progress=lambda i, n: bar.update(task, completed=i))
     save_mbase(mb, output)
@@ -278,15 +277,14 @@ def dbase_cmd(
     mbase: Annotated[Path | None, typer.Option(help="M-base file (default: shipped).")] = None,
 ) -> None:
     """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
-    from rich.progress import Progress
-
+    from fleetform._cli import progress_bar
     from fleetform._io import check_writable
     from fleetform.experiments._calibrate import build_dbase
     from fleetform.vision import default_mbase, load_mbase, save_dbase
 
     check_writable(output)
     mb = load_mbase(mbase) if mbase else default_mbase()
-    with Progress(transient=True) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("D-base", total=mb.count)
         db = build_dbase(mb, progress=lambda i, n: bar.update(task, completed=i))
     save_dbase(db, output)

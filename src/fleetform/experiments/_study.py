@@ -98,7 +98,8 @@ class RunRecord:
 
 
 def _fmt(x: float) -> str:
-    return "inf" if not math.isfinite(float(x)) else f"{float(x):.6g}"
+    # Not measured (no second robot, no obstacle): an empty cell, as summary.json says null.
+    return "" if not math.isfinite(float(x)) else f"{float(x):.6g}"
 
 
 def _one_run(task: tuple[MissionConfig, int, np.random.SeedSequence]) -> RunRecord:
