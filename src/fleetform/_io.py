@@ -44,15 +44,43 @@ def _special(path: Path) -> bool:
 
 
 def _probe(folder: Path, shown: Path) -> None:
-    """Raise InputError unless a file can really be created in ``folder`` (made if missing). A test
-    file is created and removed: permission bits alone mislead (root, /proc)."""
+    """Raise InputError unless a file can really be created in ``folder``, or, while it does not
+    exist yet, in the nearest folder above it that does (the folders are made when the output is
+    written, not by a check that may be followed by an error). A test file is created and removed:
+    permission bits alone mislead (root, /proc)."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=folder, prefix=".fleetform-", suffix=".probe")
+        if not existing.is_dir():
+            raise NotADirectoryError(20, "Not a directory")
+        fd, probe = tempfile.mkstemp(dir=existing, prefix=".fleetform-", suffix=".probe")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
+
+
+def _make_folder(folder: Path, shown: Path) -> list[Path]:
+    """Make ``folder`` and the folders above it that are missing; return those made, deepest
+    first (for `_unmake`)."""
+    made = []
+    missing = folder
+    while not missing.exists() and missing != missing.parent:
+        made.append(missing)
+        missing = missing.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
+    return made
+
+
+def _unmake(made: list[Path]) -> None:
+    # Folders made for an output that was never written go again (if still empty).
+    for folder in made:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def check_writable(path: Path) -> None:
@@ -96,6 +124,7 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         except OSError as exc:
             raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
         return
+    _make_folder(target.parent, path)
     try:
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     except OSError as exc:
@@ -192,15 +221,18 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     shown = Path(out)
     check_out_dir(shown)
     out = _target(shown)  # a symbolic link to a folder: the folder is replaced, the link stays
+    made = _make_folder(out.parent, shown)
     try:
         tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give the usual folder mode
     except OSError as exc:
+        _unmake(made)
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        _unmake(made)
         raise
     if out.exists():
         old = out.with_name(f".{out.name}.old")
