@@ -160,3 +160,13 @@ def test_no_negative_zero_in_a_plan(tmp_path, capsys):
         assert code in (0, None)
         assert "-0.000" not in text
         assert "-0.0," not in out.read_text() and "-0.0\n" not in out.read_text()
+
+
+def test_a_wrong_mbase_file_says_so_without_numpys_pickle_advice(tmp_path, capsys):
+    fake = tmp_path / "mbase.npz"
+    fake.write_text('{"not": "an archive"}')
+    image = tmp_path / "img.png"
+    code, _, err = _run(["sim", "view", "--robots", "2", "-o", str(image)], capsys)
+    assert code in (0, None), err
+    line = _one_line_exit_2(["vision", "recognize", str(image), "--mbase", str(fake)], capsys)
+    assert "not an M-base file" in line and "pickle" not in line

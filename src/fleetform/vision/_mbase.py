@@ -124,7 +124,9 @@ def _parse(data: bytes, where: str) -> MBase:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             f = {k: z[k] for k in z.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise InputError(f"{where}: not an M-base file ({exc})") from None
+        # numpy takes any non-archive for a pickle and advises allow_pickle: not ours to repeat.
+        why = "not a .npz archive" if "pickle" in str(exc) else str(exc)
+        raise InputError(f"{where}: not an M-base file ({why})") from None
     need = (
         "format mask_data mask_shapes orientations_deg head_yaw_deg side axis_frac image_size "
         "hfov_deg distance_m"
