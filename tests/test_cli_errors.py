@@ -170,3 +170,17 @@ def test_a_wrong_mbase_file_says_so_without_numpys_pickle_advice(tmp_path, capsy
     assert code in (0, None), err
     line = _one_line_exit_2(["vision", "recognize", str(image), "--mbase", str(fake)], capsys)
     assert "not an M-base file" in line and "pickle" not in line
+
+
+def test_a_dash_writes_the_document_to_standard_output_alone(tmp_path, capsys):
+    code, out, err = _run(["plan", "--random", "4", "-o", "-"], capsys)
+    assert code in (0, None), err
+    assert len(json.loads(out)["assignment"]) == 4  # stdout is PLAN.json, nothing else
+    assert "strategy:" in err and not (tmp_path / "-").exists()
+    code, out, err = _run(["localize", "--simulate", "4", "--seed", "1", "-o", "-"], capsys)
+    assert code in (0, None), err
+    reports = tmp_path / "reports.json"
+    reports.write_text(out)
+    code, out, err = _run(["localize", str(reports), "-o", "-"], capsys)
+    assert code in (0, None), err
+    assert len(json.loads(out)["positions"]) == 4

@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +20,7 @@ __all__ = [
     "check_out_dir",
     "check_writable",
     "figure_format",
+    "is_stdout",
     "picture_suffix",
     "read_json",
     "write_bytes_atomic",
@@ -83,10 +85,17 @@ def _unmake(made: list[Path]) -> None:
             folder.rmdir()
 
 
+def is_stdout(path: Path | None) -> bool:
+    """``-``: the output goes to standard output."""
+    return path is not None and str(path) == "-"
+
+
 def check_writable(path: Path) -> None:
     """Raise InputError unless the file ``path`` can be written: a file can be created beside where
     it lands (through symbolic links; its folder is made if missing), or it is a device or FIFO
-    that opens for writing."""
+    that opens for writing, or it is ``-`` (standard output)."""
+    if is_stdout(path):
+        return
     path = Path(path)
     target = _target(path)
     if target.is_dir():
@@ -112,7 +121,11 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
 
     A symbolic link is followed: its target is replaced (atomically), the link stays. A device or
-    FIFO (/dev/stdout) is written into directly, never replaced."""
+    FIFO (/dev/stdout) is written into directly, never replaced; ``-`` is standard output."""
+    if is_stdout(path):
+        sys.stdout.buffer.write(data)
+        sys.stdout.buffer.flush()
+        return
     path = Path(path)
     check_writable(path)
     target = _target(path)

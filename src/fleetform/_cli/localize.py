@@ -81,7 +81,10 @@ def register(app: typer.Typer) -> None:
             help="The fleet's reports: a list of {id, count, neighbors}.",
         ),
         output: Path | None = typer.Option(
-            None, "-o", "--output", help="Write POSITIONS.json (or, with --simulate, REPORTS.json)."
+            None,
+            "-o",
+            "--output",
+            help="Write POSITIONS.json (or, with --simulate, REPORTS.json); - for standard output.",
         ),
         plan_path: Path | None = typer.Option(
             None, "--plan", help="Also plan the pyramid from the positions; write PLAN.json here."
@@ -133,7 +136,13 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
-        from fleetform._io import check_writable, read_json, write_json_atomic
+        from fleetform._io import (
+            check_distinct,
+            check_writable,
+            is_stdout,
+            read_json,
+            write_json_atomic,
+        )
         from fleetform.localize import (
             DEFAULT_EPSILON,
             DEFAULT_NOISE,
@@ -171,6 +180,7 @@ def register(app: typer.Typer) -> None:
                 )
             if not (math.isfinite(noise) and 0 <= noise):
                 raise InputError(f"--noise: must be >= 0, got {noise}")
+            check_distinct(output, truth)
             for path in (output, truth):
                 if path is not None:
                     check_writable(path)
@@ -197,7 +207,7 @@ def register(app: typer.Typer) -> None:
                 )
             if as_json or output is None:
                 typer.echo(json.dumps(doc))
-            else:
+            elif not is_stdout(output):
                 typer.echo(
                     f"wrote {output}: reports of {simulate} robots (seed {seed}, noise disc "
                     f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)"
@@ -206,6 +216,9 @@ def register(app: typer.Typer) -> None:
 
         if reports_path is None:
             raise InputError("give REPORTS.json, or --simulate N")
+        check_distinct(output, plan_path)
+        if is_stdout(output) and is_stdout(plan_path):
+            raise InputError("-o - and --plan -: only one of them can go to standard output")
         for path in (output, plan_path):
             if path is not None:
                 check_writable(path)
@@ -266,12 +279,13 @@ def register(app: typer.Typer) -> None:
                 out["positions"] = positions_doc["positions"]
             typer.echo(json.dumps(out))
         else:
+            # With -o -, standard output holds POSITIONS.json alone and the summary goes to stderr.
+            to_stderr = is_stdout(output) or is_stdout(plan_path)
             for line in summary_lines(loc, len(reps)):
-                typer.echo(line)
-            if output is not None:
-                typer.echo(f"wrote {output}")
-            if plan_path is not None:
-                typer.echo(f"wrote {plan_path}")
+                typer.echo(line, err=to_stderr)
+            for path in (output, plan_path):
+                if path is not None and not is_stdout(path):
+                    typer.echo(f"wrote {path}", err=to_stderr)
         if plan is not None and not plan.stats.safe:
             typer.echo(
                 f"fleetform: warning: plan is NOT safe: min clearance "

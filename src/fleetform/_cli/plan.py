@@ -70,7 +70,9 @@ def register(app: typer.Typer) -> None:
         input_path: Path | None = typer.Argument(
             None, metavar="INPUT.json", help="Positions (and options) in the common frame."
         ),
-        output: Path | None = typer.Option(None, "-o", "--output", help="Write PLAN.json here."),
+        output: Path | None = typer.Option(
+            None, "-o", "--output", help="Write PLAN.json here (- for standard output)."
+        ),
         random: int | None = typer.Option(
             None,
             "--random",
@@ -108,6 +110,7 @@ def register(app: typer.Typer) -> None:
             check_distinct,
             check_writable,
             figure_format,
+            is_stdout,
             read_json,
             write_json_atomic,
         )
@@ -182,12 +185,14 @@ def register(app: typer.Typer) -> None:
         if as_json:
             typer.echo(json.dumps(doc_out))
         else:
+            # With -o -, standard output holds PLAN.json alone and the summary goes to stderr.
+            to_stderr = is_stdout(output)
             for line in summary_lines(plan):
-                typer.echo(line)
-            if output is not None:
+                typer.echo(line, err=to_stderr)
+            if output is not None and not to_stderr:
                 typer.echo(f"wrote {output}")
             if plot is not None:
-                typer.echo(f"wrote {plot}")
+                typer.echo(f"wrote {plot}", err=to_stderr)
         if not plan.stats.safe:
             a, b = plan.stats.closest_pair
             typer.echo(
