@@ -18,6 +18,7 @@ __all__ = [
     "atomic_dir",
     "check_distinct",
     "check_out_dir",
+    "check_outputs",
     "check_writable",
     "figure_format",
     "is_stdout",
@@ -45,14 +46,22 @@ def _special(path: Path) -> bool:
     return path.exists() and not path.is_file() and not path.is_dir()
 
 
+def _missing(folder: Path) -> list[Path]:
+    """``folder`` and the folders above it that do not exist yet, deepest first."""
+    missing = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing
+
+
 def _probe(folder: Path, shown: Path) -> None:
     """Raise InputError unless a file can really be created in ``folder``, or, while it does not
     exist yet, in the nearest folder above it that does (the folders are made when the output is
     written, not by a check that may be followed by an error). A test file is created and removed:
     permission bits alone mislead (root, /proc)."""
-    existing = folder
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
+    missing = _missing(folder)
+    existing = missing[-1].parent if missing else folder
     try:
         if not existing.is_dir():
             raise NotADirectoryError(20, "Not a directory")
@@ -66,11 +75,7 @@ def _probe(folder: Path, shown: Path) -> None:
 def _make_folder(folder: Path, shown: Path) -> list[Path]:
     """Make ``folder`` and the folders above it that are missing; return those made, deepest
     first (for `_unmake`)."""
-    made = []
-    missing = folder
-    while not missing.exists() and missing != missing.parent:
-        made.append(missing)
-        missing = missing.parent
+    made = _missing(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -91,9 +96,9 @@ def is_stdout(path: Path | None) -> bool:
 
 
 def check_writable(path: Path) -> None:
-    """Raise InputError unless the file ``path`` can be written: a file can be created beside where
-    it lands (through symbolic links; its folder is made if missing), or it is a device or FIFO
-    that opens for writing, or it is ``-`` (standard output)."""
+    """Raise InputError unless the file ``path`` can be written: a file can be created where it
+    lands (through symbolic links; in the nearest existing folder when its own is still to be
+    made), or it is a device or FIFO that opens for writing, or it is ``-`` (standard output)."""
     if is_stdout(path):
         return
     path = Path(path)
@@ -105,6 +110,15 @@ def check_writable(path: Path) -> None:
             raise InputError(f"{path}: cannot write there (permission denied)")
         return
     _probe(target.parent, path)
+
+
+def check_outputs(*paths: Path | None) -> None:
+    """`check_distinct` and `check_writable` for the output files a command was given (None: not
+    given), before any work, so that a command writes all of them or none."""
+    check_distinct(*paths)
+    for path in paths:
+        if path is not None:
+            check_writable(path)
 
 
 def check_out_dir(out: Path) -> None:

@@ -137,8 +137,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
         from fleetform._io import (
-            check_distinct,
-            check_writable,
+            check_outputs,
             is_stdout,
             read_json,
             write_json_atomic,
@@ -180,10 +179,7 @@ def register(app: typer.Typer) -> None:
                 )
             if not (math.isfinite(noise) and 0 <= noise):
                 raise InputError(f"--noise: must be >= 0, got {noise}")
-            check_distinct(output, truth)
-            for path in (output, truth):
-                if path is not None:
-                    check_writable(path)
+            check_outputs(output, truth)
             p_world = random_fleet(
                 simulate,
                 min_separation=0.75 * spacing,
@@ -216,12 +212,9 @@ def register(app: typer.Typer) -> None:
 
         if reports_path is None:
             raise InputError("give REPORTS.json, or --simulate N")
-        check_distinct(output, plan_path)
         if is_stdout(output) and is_stdout(plan_path):
             raise InputError("-o - and --plan -: only one of them can go to standard output")
-        for path in (output, plan_path):
-            if path is not None:
-                check_writable(path)
+        check_outputs(output, plan_path)
         reps = parse_reports(read_json(reports_path), sensing_range=rng_range)
         again: list[Any] = []
         if rescans_path is not None:

@@ -107,8 +107,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Plan a pyramid formation and straight, checked trajectories."""
         from fleetform._io import (
-            check_distinct,
-            check_writable,
+            check_outputs,
             figure_format,
             is_stdout,
             read_json,
@@ -148,12 +147,9 @@ def register(app: typer.Typer) -> None:
         ):
             if value is not None:
                 opts[name] = value
-        check_distinct(output, plot)
         if plot is not None:
             figure_format(plot)
-        for path in (output, plot):
-            if path is not None:
-                check_writable(path)
+        check_outputs(output, plot)
 
         shown = warnings.showwarning
 

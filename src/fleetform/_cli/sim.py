@@ -119,16 +119,13 @@ def view_cmd(
     """Save what one robot's forehead camera sees."""
     import cv2
 
-    from fleetform._io import check_distinct, check_writable, picture_suffix, write_bytes_atomic
+    from fleetform._io import check_outputs, picture_suffix, write_bytes_atomic
     from fleetform.sim import World
 
     sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
     check_robot(robot, len(sc.robots))
     encoding = picture_suffix(out)
-    check_distinct(out, save_scene)
-    check_writable(out)
-    if save_scene is not None:  # both outputs or neither
-        check_writable(save_scene)
+    check_outputs(out, save_scene)
     with World.from_scene(sc) as world:
         if yaw is not None:
             world.robots[robot].set_head_yaw(yaw, strict=True)
@@ -157,15 +154,12 @@ def scene_cmd(
     """Draw the room and the robots from above."""
     import io
 
-    from fleetform._io import check_distinct, check_writable, figure_format, write_bytes_atomic
+    from fleetform._io import check_outputs, figure_format, write_bytes_atomic
     from fleetform.sim import plot_scene
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     fmt = figure_format(out)
-    check_distinct(out, save_scene)
-    check_writable(out)
-    if save_scene is not None:  # both outputs or neither
-        check_writable(save_scene)
+    check_outputs(out, save_scene)
     fig = plot_scene(sc, full_room=full_room)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt)
