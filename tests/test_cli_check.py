@@ -115,6 +115,16 @@ def deadline() -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
+def _refused(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    """``args`` end in exit code 2 and one line on stderr."""
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    out = capsys.readouterr()
+    assert exc.value.code == 2, f"{args}: exit {exc.value.code}\n{out.err}"
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fleetform: error: "), f"{args}:\n{out.err}"
+
+
 def _check(
     args: list[str], tmp: Path, capsys: pytest.CaptureFixture[str], before: set[Path]
 ) -> None:
@@ -149,12 +159,7 @@ def test_every_command_refuses_every_bad_file_in_one_line(command, tmp_path, cap
 @pytest.mark.parametrize("command", VALUE_COMMANDS, ids=lambda c: " ".join(c))
 def test_every_bad_value_is_one_line(command, tmp_path, capsys, deadline):
     args = [a.replace("{o}", str(tmp_path / "out")) for a in command]
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    out = capsys.readouterr()
-    assert exc.value.code == 2, f"{args}: exit {exc.value.code}\n{out.err}"
-    lines = out.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fleetform: error: "), out.err
+    _refused(args, capsys)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -170,11 +175,6 @@ def test_an_output_that_cannot_be_written_is_one_line(command, kind, tmp_path, c
         bad = blocker  # a folder output given an existing file
     args = [a.replace("{bad}", str(bad)) for a in command]
     before = set(tmp_path.rglob("*"))
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    out = capsys.readouterr()
-    assert exc.value.code == 2, f"{args}: exit {exc.value.code}\n{out.err}"
-    lines = out.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fleetform: error: "), out.err
+    _refused(args, capsys)
     assert set(tmp_path.rglob("*")) == before
     assert json.dumps(args)  # the case itself is printable in a failure
