@@ -184,3 +184,22 @@ def test_a_dash_writes_the_document_to_standard_output_alone(tmp_path, capsys):
     code, out, err = _run(["localize", str(reports), "-o", "-"], capsys)
     assert code in (0, None), err
     assert len(json.loads(out)["positions"]) == 4
+
+
+@pytest.mark.parametrize(
+    "robots, words",
+    [
+        ([{"x": 0, "y": 0}, {"x": 0.11, "y": 0}], ["robot 1", "overlaps robot 0"]),
+        ([{"x": 0, "y": 0}, {"x": 7, "y": 0}], ["robot 1", "outside the room"]),
+    ],
+)
+@pytest.mark.parametrize("command", ["view", "scene", "search"])
+def test_every_sim_command_refuses_the_same_scenes(robots, words, command, tmp_path, capsys):
+    """`sim scene` used to draw scenes that `sim view` refused: one validation for all."""
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({"robots": robots}))
+    args = ["sim", command, "--scene", str(scene)]
+    if command != "search":
+        args += ["-o", str(tmp_path / "out.png")]
+    _one_line_exit_2(args, capsys, "scene.json", *words)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.json"]

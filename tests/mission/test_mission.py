@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from fleetform.errors import InputError
 from fleetform.experiments._sim_mission import simulate_nao_mission
@@ -186,10 +187,18 @@ def test_scenes_the_mission_cannot_start_from_are_refused():
                 update={"robots": [RobotSpec(x=0, y=0), RobotSpec(x=0.8, y=0, theta_deg=90)]}
             )
         )
-    with pytest.raises(InputError, match="overlaps"):
-        simulate_nao_mission(scene=_scene([(0, 0), (0.1, 0)]))
-    with pytest.raises(InputError, match="outside the room"):
-        simulate_nao_mission(scene=_scene([(0, 0), (4.99, 0)]))
+    for points, why in (
+        ([(0, 0), (0.1, 0)], "overlaps"),
+        ([(0, 0), (4.99, 0)], "outside the room"),
+    ):
+        with pytest.raises(ValidationError, match=why):  # such a scene cannot even be made
+            _scene(points)
+        # and one made without checks (model_copy) is refused by the world
+        unchecked = _scene([(0, 0), (1, 0)]).model_copy(
+            update={"robots": [RobotSpec(x=x, y=y) for x, y in points]}
+        )
+        with pytest.raises(InputError, match=why):
+            simulate_nao_mission(scene=unchecked)
     with pytest.raises(InputError, match="needs 2"):
         simulate_nao_mission(scene=_scene([(0, 0)]))
 

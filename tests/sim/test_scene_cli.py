@@ -50,17 +50,31 @@ def test_scene_round_trips_through_json_and_world(tmp_path):
 def test_bad_scene_files_name_the_field(tmp_path):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps({"robots": [{"x": 0, "y": 0, "head_yaw_deg": 150}]}))
-    with pytest.raises(ValidationError, match="150"):
+    with pytest.raises(InputError, match=r"field 'robots\.0\.head_yaw_deg'.*150"):
         load_scene(path)
     path.write_text(json.dumps({"robots": [], "resolution": "1024x768"}))
-    with pytest.raises(ValidationError, match="1024x768"):
+    with pytest.raises(InputError, match="1024x768"):
         load_scene(path)
     path.write_text("{not json")
     with pytest.raises(InputError, match="malformed JSON"):
         load_scene(path)
-    sc = Scene.model_validate({"robots": [{"x": 0, "y": 0}, {"x": 0.1, "y": 0.05}]})
-    with pytest.raises(InputError, match="overlaps robot 0"):
-        World.from_scene(sc)
+
+
+def test_a_scene_and_the_world_refuse_the_same_placements(tmp_path):
+    """One rule: what the world refuses, a scene refuses too (and names the robot)."""
+    for robots, why in (
+        ([{"x": 0, "y": 0}, {"x": 0.1, "y": 0.05}], "robot 1: .*overlaps robot 0"),
+        ([{"x": 4.9, "y": 0}], "robot 0: .*outside the room"),
+    ):
+        with pytest.raises(ValidationError, match=why):
+            Scene.model_validate({"robots": robots})
+        with World.from_scene(Scene()) as world, pytest.raises(InputError, match=why):
+            for r in robots:
+                world.add_robot(r["x"], r["y"])
+    # two NAOs just touching (a walk ends so) stay a valid scene, and the world takes them back
+    sc = Scene.model_validate({"robots": [{"x": 0, "y": 0}, {"x": 0.2999995, "y": 0}]})
+    with World.from_scene(sc) as world:
+        assert len(world.robots) == 2
 
 
 def test_cli_view_and_scene_write_pictures(tmp_path):

@@ -18,13 +18,67 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from fleetform._io import read_json, write_json_atomic
 from fleetform.errors import InputError
 from fleetform.robot import HEAD_YAW_LIMIT_DEG, RESOLUTIONS
+from fleetform.sim._nao import ROBOT_RADIUS_M
 
 __all__ = ["DistractorSpec", "RobotSpec", "Scene", "load_scene", "random_scene", "save_scene"]
+
+# Scene files keep six decimals, so two NAOs a walk left in contact may come back a micrometre
+# closer than 2 ROBOT_RADIUS_M: that much overlap is still "touching", not "overlapping".
+CONTACT_SLACK_M = 1e-5
+
+
+def robot_placement_problem(
+    x: float,
+    y: float,
+    room_size: float,
+    centres: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    names: list[str],
+) -> str | None:
+    """Why a NAO cannot stand at (x, y) metres, or None: one rule for scene files and the world.
+
+    Its disc (ROBOT_RADIUS_M) must lie inside the ``room_size`` room and clear of the discs
+    ``centres`` (n, 2) with ``radii`` (n,), named ``names`` in the message.
+    """
+    lim = room_size / 2.0 - ROBOT_RADIUS_M
+    if abs(x) > lim or abs(y) > lim:
+        return (
+            f"position ({x:g}, {y:g}) m is outside the room (a NAO's centre must stay within "
+            f"+-{lim:g} m of the centre of a {room_size:g} m room)"
+        )
+    if len(centres):
+        d = np.hypot(centres[:, 0] - x, centres[:, 1] - y)
+        bad = np.flatnonzero(d < radii + ROBOT_RADIUS_M - CONTACT_SLACK_M)
+        if len(bad):
+            k = int(bad[0])
+            return (
+                f"position ({x:g}, {y:g}) m overlaps {names[k]} ({d[k]:.3f} m apart, "
+                f"need {radii[k] + ROBOT_RADIUS_M:.3f} m)"
+            )
+    return None
+
+
+def distractor_placement_problem(
+    x: float, y: float, size: float, room_size: float, robots: NDArray[np.float64]
+) -> str | None:
+    """Why an orange cube of edge ``size`` cannot stand at (x, y) metres, or None: inside the
+    room, clear of every NAO at ``robots`` (n, 2)."""
+    half = room_size / 2.0
+    r = size / math.sqrt(2.0)
+    if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) > half - r:
+        return f"distractor at ({x:g}, {y:g}) m is outside the room [-{half:g}, {half:g}]"
+    if len(robots):
+        d = np.hypot(robots[:, 0] - x, robots[:, 1] - y)
+        bad = np.flatnonzero(d < r + ROBOT_RADIUS_M - CONTACT_SLACK_M)
+        if len(bad):
+            return f"distractor at ({x:g}, {y:g}) m overlaps robot {int(bad[0])}"
+    return None
 
 
 class RobotSpec(BaseModel):
@@ -89,18 +143,44 @@ class Scene(BaseModel):
             raise ValueError(f"light tint {v} needs three values in (0, 2]")
         return v
 
+    @model_validator(mode="after")
+    def _placeable(self) -> Scene:
+        """Every NAO and cube inside the room and clear of the others, as the world checks."""
+        robots = np.array([(r.x, r.y) for r in self.robots], dtype=float).reshape(-1, 2)
+        for k, d in enumerate(self.distractors):
+            why = distractor_placement_problem(d.x, d.y, d.size, self.room_size, robots)
+            if why:
+                raise ValueError(f"distractor {k}: {why}")
+        cubes = np.array([(d.x, d.y) for d in self.distractors], dtype=float).reshape(-1, 2)
+        cube_r = np.array([d.size for d in self.distractors], dtype=float) / math.sqrt(2.0)
+        names = [f"distractor {k}" for k in range(len(self.distractors))]
+        names += [f"robot {k}" for k in range(len(self.robots))]
+        for k, r in enumerate(self.robots):
+            centres = np.vstack([cubes, robots[:k]])
+            radii = np.concatenate([cube_r, np.full(k, ROBOT_RADIUS_M)])
+            why = robot_placement_problem(r.x, r.y, self.room_size, centres, radii, names)
+            if why:
+                raise ValueError(f"robot {k}: {why}")
+        return self
+
     def to_json(self) -> dict[str, Any]:
         """The scene as a JSON-ready dict (the file format above)."""
         return self.model_dump(mode="json")
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and check a scene file. Raises InputError for an unreadable file, pydantic's
-    ValidationError (naming the field) for a bad value."""
+    """Read and check a scene file. Raises InputError for an unreadable file or a bad value
+    (naming the field), a NAO outside the room or two things overlapping (naming them)."""
     data = read_json(Path(path))
     if not isinstance(data, dict):
         raise InputError(f"{path}: a scene file holds a JSON object, not {type(data).__name__}")
-    return Scene.model_validate(data)
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        raise InputError(f"{path}: " + (f"field '{where}': " if where else "") + msg) from None
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:

@@ -29,6 +29,7 @@ from fleetform.robot import CameraSpec, WalkResult, camera_spec, check_head_yaw
 from fleetform.sim import _nao
 from fleetform.sim._motion import MotionErrorModel, arc_path, first_contact
 from fleetform.sim._room import RoomRenderer, room_textures
+from fleetform.sim._scene import distractor_placement_problem, robot_placement_problem
 
 if TYPE_CHECKING:
     from fleetform.sim._scene import Scene
@@ -514,15 +515,10 @@ class World:
         self._check_open()
         if not (math.isfinite(size) and 0.01 <= size <= 1.0):
             raise InputError(f"distractor size {size!r} is not in [0.01, 1.0] metres")
-        half = self.config.room_size / 2.0
-        r = size / math.sqrt(2.0)
-        if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) > half - r:
-            raise InputError(
-                f"distractor at ({x:g}, {y:g}) m is outside the room [-{half:g}, {half:g}]"
-            )
-        for k, (rx, ry, _t) in enumerate(self._pose):
-            if self._alive[k] and math.hypot(rx - x, ry - y) < r + _nao.ROBOT_RADIUS_M:
-                raise InputError(f"distractor at ({x:g}, {y:g}) m overlaps robot {k}")
+        robots = np.where(self._alive[:, None], self._pose[:, :2], np.inf)
+        why = distractor_placement_problem(x, y, size, self.config.room_size, robots)
+        if why:
+            raise InputError(why)
         pb, cid = self._pb, self._client
         vs = pb.createVisualShape(
             pb.GEOM_MESH,
@@ -809,34 +805,13 @@ class World:
             raise InputError(f"{what}: pose ({x!r}, {y!r}, {theta_deg!r}) is not numbers") from None
         if not all(math.isfinite(v) for v in (x, y, theta_deg)):
             raise InputError(f"{what}: pose ({x}, {y}, {theta_deg}) is not finite")
-        half = self.config.room_size / 2.0
-        lim = half - _nao.ROBOT_RADIUS_M
-        if abs(x) > lim or abs(y) > lim:
-            raise InputError(
-                f"{what}: position ({x:g}, {y:g}) m is outside the room "
-                f"(a NAO's centre must stay within +-{lim:g} m of the centre of a "
-                f"{self.config.room_size:g} m room)"
-            )
         others, radii = self._obstacles(exclude=index)
-        n_robots = int(self._alive.sum()) - (
-            1 if index < len(self._alive) and self._alive[index] else 0
-        )
-        if len(others):
-            d = np.hypot(others[:, 0] - x, others[:, 1] - y)
-            bad = np.flatnonzero(d < radii + _nao.ROBOT_RADIUS_M - 1e-9)
-            if len(bad):
-                k = int(bad[0])
-                if k < n_robots:
-                    other_ids = [
-                        i for i in range(len(self._alive)) if self._alive[i] and i != index
-                    ]
-                    thing = f"robot {other_ids[k]}"
-                else:
-                    thing = f"distractor {k - n_robots}"
-                raise InputError(
-                    f"{what}: position ({x:g}, {y:g}) m overlaps {thing} ({d[k]:.3f} m apart, "
-                    f"need {radii[k] + _nao.ROBOT_RADIUS_M:.3f} m)"
-                )
+        alive = [i for i in range(len(self._alive)) if self._alive[i] and i != index]
+        names = [f"robot {i}" for i in alive]
+        names += [f"distractor {k}" for k in range(len(self._distractors))]
+        why = robot_placement_problem(x, y, self.config.room_size, others, radii, names)
+        if why:
+            raise InputError(f"{what}: {why}")
         return x, y, math.radians(theta_deg)
 
     def _check_index(self, index: int) -> None:
