@@ -183,25 +183,39 @@ DETECTIONS = [
 ]
 
 
-def test_draw_detections_draws_on_a_copy() -> None:
+def test_draw_detections_draws_on_a_copy_big_enough_to_read() -> None:
     img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    img[100:110, 200:210] = (10, 20, 30)
     before = img.copy()
-    out = draw_detections(img, DETECTIONS, label="robot 0, yaw +48, theta 0")
-    assert out.shape == img.shape and out.dtype == np.uint8
+    out = draw_detections(img, DETECTIONS)
     assert np.array_equal(img, before)  # the input is kept
-    x, y, w, h = DETECTIONS[0]["box"]
+    # enlarged pixel for pixel to 480 rows, a key strip below
+    assert out.shape[1] == 640 and out.shape[0] > 480 and out.dtype == np.uint8
+    assert (out[200:220, 400:420] == (10, 20, 30)).all()
+    x, y, w, h = (2 * v for v in DETECTIONS[0]["box"])
     outline = np.concatenate(
         [out[y, x : x + w], out[y + h - 1, x : x + w], out[y : y + h, x], out[y : y + h, x + w - 1]]
     )
-    assert (outline == (0, 255, 0)).all()  # 1 px bright green
-    assert np.array_equal(out[y + h // 2, x + w // 2], img[y + h // 2, x + w // 2])  # inside kept
-    assert not np.array_equal(out[y - 12 : y - 1, x : x + w], img[y - 12 : y - 1, x : x + w])
-    assert (out[2:10, 150:300] < 90).any()  # the label's dark strip
+    assert (outline == (0, 255, 0)).all()  # bright green
+    assert np.array_equal(out[y + h // 2, x + w // 2], (90, 90, 90))  # inside kept
+    assert not (out[y - 16 : y - 2, x : x + w] == 90).all()  # the caption above the box
+    assert (out[482:, :] == 0).mean() > 0.8 and (out[482:] == 255).any()  # the key: white on black
 
 
-def test_draw_detections_without_detections_or_label() -> None:
+def test_draw_detections_label_goes_above_the_frame() -> None:
     img = np.full((240, 320, 3), 90, dtype=np.uint8)
-    assert np.array_equal(draw_detections(img, []), img)
+    plain = draw_detections(img, DETECTIONS)
+    labelled = draw_detections(img, DETECTIONS, label="robot 0, yaw +48, theta 0")
+    top = labelled.shape[0] - plain.shape[0]
+    assert top > 10 and np.array_equal(labelled[top:], plain)
+    assert (labelled[:top] == 255).any()
+
+
+def test_draw_detections_without_detections_or_label_only_enlarges() -> None:
+    img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    assert np.array_equal(draw_detections(img, []), np.full((480, 640, 3), 90, dtype=np.uint8))
+    big = np.full((480, 640, 3), 90, dtype=np.uint8)
+    assert np.array_equal(draw_detections(big, []), big)
 
 
 def test_draw_detections_rejects_bad_images_and_boxes() -> None:

@@ -37,7 +37,10 @@ def test_recognize_cli_on_a_rendered_nao(
     assert det["distance_m"] == pytest.approx(0.9, abs=0.05)
     assert abs((det["orientation_deg"] - 200 + 180) % 360 - 180) <= 10
     annotated = cv2.imread(str(out))
-    assert annotated.shape == img.shape and (annotated != img).any()
+    # enlarged twice, pixel for pixel, between a label strip and a key strip
+    assert annotated.shape[1] == 2 * img.shape[1] and annotated.shape[0] > 2 * img.shape[0]
+    x, y, w, h = det["box"]
+    assert (annotated[:, 2 * x] == (0, 255, 0)).all(axis=1).sum() >= 2 * h - 2  # the box's side
     assert run_cli(["vision", "recognize", str(png)]) == 0
     assert "1 NAO(s)" in capsys.readouterr().out
 

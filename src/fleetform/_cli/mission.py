@@ -265,7 +265,7 @@ def _write_outputs(
 
     from fleetform._cli.plan import save_figure
     from fleetform._io import write_bytes_atomic, write_json_atomic
-    from fleetform.mission._figures import animate_mission, draw_detections, plot_mission
+    from fleetform.mission import animate_mission, draw_detections, plot_mission
     from fleetform.sim import save_scene
 
     write_json_atomic(tmp / "mission.json", record)

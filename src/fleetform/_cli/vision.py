@@ -176,7 +176,7 @@ def recognize_cmd(
     rec = Recognizer(mb, dbase=db)
     dets = rec.recognize(img, "paper" if method == "paper" else "fast")
     if annotate is not None:
-        _annotate(img, dets, annotate)
+        _annotate(img, dets, annotate, image)
     if as_json:
         typer.echo(json.dumps({"image": str(image), "detections": [d.to_json() for d in dets]}))
         return
@@ -193,23 +193,16 @@ def recognize_cmd(
         )
 
 
-def _annotate(img: object, dets: list, out: Path) -> None:  # type: ignore[type-arg]
+def _annotate(img: object, dets: list, out: Path, image: Path) -> None:  # type: ignore[type-arg]
+    """The picture with each NAO's box, distance and orientation, and a key (as mission frames)."""
     import cv2
-    import numpy as np
 
     from fleetform._io import picture_suffix, write_bytes_atomic
+    from fleetform.mission import draw_detections
 
-    canvas = np.array(img, copy=True)
-    for d in dets:
-        x, y, w, h = d.box
-        cv2.rectangle(canvas, (x, y), (x + w, y + h), (0, 255, 0), 1)
-        u = int(round(d.centre[0]))
-        cv2.line(canvas, (u, y), (u, y + h), (255, 255, 0), 1)
-        dist = "" if d.distance_m is None else f" {d.distance_m:.2f}m"
-        label = f"{d.orientation_deg:.0f}deg{dist}"
-        cv2.putText(
-            canvas, label, (x, max(10, y - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 0), 1
-        )
+    n = len(dets)
+    label = f"{image.name}: {n} NAO{'' if n == 1 else 's'} found"
+    canvas = draw_detections(img, [d.to_json() for d in dets], label=label)  # type: ignore[arg-type]
     ok, buf = cv2.imencode(picture_suffix(out), canvas)
     if not ok:
         raise InputError(f"{out}: could not encode the annotated image")

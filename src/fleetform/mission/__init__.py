@@ -6,7 +6,8 @@ step out, :class:`RobotFleet` with robots on the :class:`fleetform.robot.Robot` 
 simulated NAOs of ``fleetform.sim``, real NAOs), and the 2D disc world of the Monte-Carlo study
 (``fleetform.experiments``). See ``fleetform.mission._mission`` for the phases. With one process
 per robot, every agent runs the same mission with an :class:`AgentFleet` (its own robot here, the
-others over the network: ``fleetform.agent``).
+others over the network: ``fleetform.agent``). ``plot_mission``, ``animate_mission`` and
+``draw_detections`` draw a mission record and its camera frames.
 """
 
 from fleetform.mission._agent import (
@@ -17,6 +18,7 @@ from fleetform.mission._agent import (
     check_death_policy,
 )
 from fleetform.mission._bus import Bus, InProcessBus, Message
+from fleetform.mission._figures import animate_mission, draw_detections, plot_mission
 from fleetform.mission._fleet import Context, Fleet, Moved, RobotFailed, RobotFleet, SavedFrame
 from fleetform.mission._mission import (
     LocalizeSettings,
@@ -51,6 +53,9 @@ __all__ = [
     "RobotFailed",
     "RobotFleet",
     "SavedFrame",
+    "animate_mission",
+    "draw_detections",
+    "plot_mission",
     "correct_followers",
     "layers",
     "pyramid_orientation_deg",

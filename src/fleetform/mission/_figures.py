@@ -3,7 +3,8 @@
 * ``plot_mission``: a Fig. 24-style top view (starts, paths walked, planned slots, the pattern,
   final poses, each follower's error, contacts); returns a matplotlib Figure.
 * ``animate_mission``: the same top view over the simulated clock, as GIF bytes.
-* ``draw_detections``: a camera frame with the detector's boxes, distances and bearings drawn.
+* ``draw_detections``: a camera frame, enlarged to be read, with the detector's boxes,
+  distances and bearings drawn and a key to them.
 
 Frames and units are the project's (``fleetform.types``): metres, x east, y north, theta degrees
 counter-clockwise from north, heading vector (-sin theta, cos theta). matplotlib, Pillow and cv2
@@ -720,7 +721,8 @@ def _animation_legend(ax: Axes, slots: bool, contacts: bool) -> None:
 
 
 _GREEN = (0, 255, 0)  # BGR
-_FONT_SCALE = 0.35
+_FONT_SCALE = 0.5  # on the enlarged frame: readable on the textured room
+_READABLE_HEIGHT_PX = 480  # smaller frames are enlarged to at least this, pixel for pixel
 
 
 def _check_frame(image: Any) -> np.ndarray:
@@ -759,51 +761,94 @@ def _darken(img: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> None:
     region[:] = (region.astype(np.uint16) * 3 // 10).astype(np.uint8)
 
 
+def _finite(det: Mapping[str, Any], key: str) -> float | None:
+    v = det.get(key)
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
 def _caption(det: Mapping[str, Any]) -> str:
-    parts = []
-    d = det.get("distance_m")
-    parts.append(f"{float(d):.2f} m" if d is not None and math.isfinite(float(d)) else "? m")
-    b = det.get("bearing_deg")
-    if b is not None and math.isfinite(float(b)):
-        parts.append(f"{float(b):+.1f} deg")
-    return " ".join(parts)
+    d = _finite(det, "distance_m")
+    parts = [f"{d:.2f} m" if d is not None else "? m"]
+    b = _finite(det, "bearing_deg")
+    if b is not None:
+        parts.append(f"{b:+.1f} deg")
+    o = _finite(det, "orientation_deg")
+    if o is not None:
+        parts.append(f"facing {o:.0f}")
+    return ", ".join(parts)
+
+
+def _key(detections: Sequence[Mapping[str, Any]]) -> str:
+    """The frame's caption: what the green marks say."""
+    parts = ["green box: a NAO found", "distance (m)"]
+    if any(_finite(d, "bearing_deg") is not None for d in detections):
+        parts.append("bearing (deg, left +)")
+    if any(_finite(d, "orientation_deg") is not None for d in detections):
+        parts.append("its orientation (deg)")
+    return parts[0] + "; text: " + ", ".join(parts[1:])
+
+
+def _strip(width: int, text: str, scale: float) -> np.ndarray:
+    """A black strip ``width`` pixels wide with ``text`` in white."""
+    import cv2
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    (tw, _th), _base = cv2.getTextSize(text, font, scale, 1)
+    if tw > width - 10:  # shrink to fit rather than cut the text off
+        scale *= (width - 10) / tw
+    (_tw, th), base = cv2.getTextSize(text, font, scale, 1)
+    strip = np.zeros((th + base + 8, width, 3), dtype=np.uint8)
+    cv2.putText(strip, text, (5, th + 4), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    return strip
 
 
 def draw_detections(
     image: np.ndarray, detections: Sequence[Mapping[str, Any]], *, label: str | None = None
 ) -> np.ndarray:
-    """A copy of the BGR camera frame ``image`` with the detections drawn; the input is kept.
+    """The BGR camera frame ``image`` with the detections drawn, as a new image; the input is kept.
 
-    Each detection's box ([x, y, w, h] pixels) is a 1 px bright green rectangle, its distance
-    and bearing ("1.23 m +12.5 deg"; "? m" without a distance) written small above the box (below
-    its top edge if there is no room above). ``label`` (e.g. "robot 0, yaw +48, theta 0") is
-    written at the top-left on a darkened strip. Raises InputError for anything but an (H, W, 3)
-    uint8 image or a detection without a usable box.
+    A frame under 480 px tall is first enlarged by a whole factor, pixel for pixel (nearest
+    neighbour), so that the text is readable. Each detection's box ([x, y, w, h] pixels of the
+    original frame) is a bright green rectangle; its distance, bearing and orientation, as far as
+    the detection has them ("1.23 m, +12.5 deg"; "? m" without a distance), are written above
+    the box (below it, or inside, when there is no room) on a darkened patch. ``label`` (e.g.
+    "robot 0, yaw +48, theta 0") goes on a black strip above the frame and, when there are
+    detections, a key saying what the marks are on a strip below it. Raises InputError for
+    anything but an (H, W, 3) uint8 image or a detection without a usable box.
     """
     import cv2
 
-    out = _check_frame(image).copy()
+    frame = _check_frame(image)
+    boxes = [_box(det, k) for k, det in enumerate(detections)]
+    k = max(1, -(-_READABLE_HEIGHT_PX // frame.shape[0]))  # ceil
+    out = cv2.resize(frame, None, fx=k, fy=k, interpolation=cv2.INTER_NEAREST) if k > 1 else frame
+    out = out.copy()
     h_img, w_img = out.shape[:2]
     font = cv2.FONT_HERSHEY_SIMPLEX
-    strip = 0
-    if label:
-        (_tw, th), base = cv2.getTextSize(str(label), font, 0.4, 1)
-        strip = min(h_img, th + base + 6)
-        _darken(out, 0, 0, w_img, strip)
-        cv2.putText(out, str(label), (4, th + 3), font, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
-    boxes = [_box(det, k) for k, det in enumerate(detections)]
-    for x, y, w, h in boxes:
-        cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), _GREEN, 1)
-    for det, (x, y, _w, h) in zip(detections, boxes, strict=True):
+    thick = 2 if k > 1 else 1
+    scaled = [(x * k, y * k, w * k, h * k) for x, y, w, h in boxes]
+    for x, y, w, h in scaled:
+        cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), _GREEN, thick)
+    for det, (x, y, _w, h) in zip(detections, scaled, strict=True):
         text = _caption(det)
         (tw, th), base = cv2.getTextSize(text, font, _FONT_SCALE, 1)
-        if y - 3 - th >= strip:  # above the box, clear of the label strip
-            ty = y - 3
-        elif y + h + 2 + th + base <= h_img:  # below the box
-            ty = y + h + 2 + th
+        if y - 4 - th >= 0:  # above the box
+            ty = y - 4
+        elif y + h + 3 + th + base <= h_img:  # below the box
+            ty = y + h + 3 + th
         else:  # inside, under its top edge
-            ty = max(y, strip) + th + 3
+            ty = max(y, 0) + th + 4
         tx = min(max(x, 0), max(0, w_img - tw))
-        _darken(out, tx - 1, ty - th - 1, tx + tw, ty + base - 1)
+        _darken(out, tx - 2, ty - th - 2, tx + tw + 2, ty + base)
         cv2.putText(out, text, (tx, ty), font, _FONT_SCALE, _GREEN, 1, cv2.LINE_AA)
-    return out
+    rows = []
+    if label:
+        rows.append(_strip(w_img, str(label), _FONT_SCALE))
+    rows.append(out)
+    if detections:
+        rows.append(_strip(w_img, _key(detections), 0.42))
+    return np.vstack(rows) if len(rows) > 1 else out

@@ -32,7 +32,7 @@ from fleetform.plan._plan import (
     plan_to_json,
     positions_at,
 )
-from fleetform.plan._plot import draw_plan, plot_plan
+from fleetform.plan._plot import DRAW_EVERY_ROBOT_MAX, TRAJECTORY_SAMPLE, draw_plan, plot_plan
 from fleetform.plan._pyramid import Pattern, PyramidSpec, pyramid_pattern
 from fleetform.plan._verify import (
     close_pairs,
@@ -43,6 +43,8 @@ from fleetform.plan._verify import (
 )
 
 __all__ = [
+    "DRAW_EVERY_ROBOT_MAX",
+    "TRAJECTORY_SAMPLE",
     "AUTO_EXACT_MAX",
     "SCHEDULES",
     "STRATEGIES",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -12,64 +12,177 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["draw_plan", "plot_plan"]
+__all__ = ["DRAW_EVERY_ROBOT_MAX", "TRAJECTORY_SAMPLE", "draw_plan", "plot_plan"]
+
+# Above this many robots a plan is drawn as a density of starts, the pattern's slots as dots and
+# a random sample of trajectories: every disc and line of 5,000 robots is a solid mass.
+DRAW_EVERY_ROBOT_MAX = 1000
+TRAJECTORY_SAMPLE = 300
+
+ROBOT = "tab:red"
+OBSTACLE = "tab:blue"
+LEADER = "tab:green"
+LINK = "0.6"
 
 
-def draw_plan(
-    ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, title: str = ""
-) -> None:
-    """Draw initial positions, trajectories, the pyramid and the leader on ``ax`` (common frame)."""
-    from matplotlib.patches import Circle
+def _discs(ax: Axes, centres: np.ndarray, r: float, **kw: Any) -> None:
+    """Add one collection of discs of radius ``r`` metres (data units) at ``centres`` (n, 2)."""
+    from matplotlib.collections import EllipseCollection
+
+    d = 2.0 * r
+    n = len(centres)
+    ax.add_collection(
+        EllipseCollection(
+            np.full(n, d),
+            np.full(n, d),
+            np.zeros(n),
+            units="xy",
+            offsets=centres,
+            offset_transform=ax.transData,
+            **kw,
+        )
+    )
+
+
+def _segments(ax: Axes, a: np.ndarray, b: np.ndarray, **kw: Any) -> None:
+    """Add one collection of line segments from ``a`` (n, 2) to ``b`` (n, 2)."""
+    from matplotlib.collections import LineCollection
+
+    ax.add_collection(LineCollection(list(np.stack([a, b], axis=1)), **kw))
+
+
+def draw_plan(ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, title: str = "") -> str:
+    """Draw a plan on ``ax`` in the common frame, every mark named in the axes' legend.
+
+    Up to DRAW_EVERY_ROBOT_MAX robots: the starts (red dots), the straight trajectories (red
+    lines), the slots (black circles of the robot's radius; an obstacle's slot dotted), the
+    leader's slot (green), the obstacles (blue) and the pattern's parent links (grey). Above that:
+    the starts as a density, the slots as dots, and TRAJECTORY_SAMPLE trajectories chosen at random
+    (seed 0). Returns a caption for what is left out ("" when nothing is).
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     r = plan.radius if plan.radius > 0 else 0.1
-    starts, goals = plan.starts, plan.goals
-    for s, g in zip(starts, goals, strict=True):
-        ax.plot([s[0], g[0]], [s[1], g[1]], color="tab:red", lw=0.8, alpha=0.8, zorder=1)
-    obstacle_slot = np.zeros(len(plan.slots), dtype=bool)
-    obstacle_slot[plan.obstacle_slots] = True
-    for k, q in enumerate(plan.slots):
-        ax.add_patch(
-            Circle(
-                tuple(q),
-                r,
-                facecolor="none",
-                edgecolor="black",
-                lw=1.0,
-                ls=":" if obstacle_slot[k] else "-",
-                zorder=2,
+    starts, goals, slots = plan.starts, plan.goals, plan.slots
+    n = len(starts)
+    large = n > DRAW_EVERY_ROBOT_MAX
+    handles: list[object] = []
+    caption = ""
+    on_obstacle = np.zeros(len(slots), dtype=bool)
+    on_obstacle[plan.obstacle_slots] = True
+
+    if large:
+        hb = ax.hexbin(
+            starts[:, 0],
+            starts[:, 1],
+            gridsize=25,
+            cmap="Purples",
+            mincnt=1,
+            linewidths=0,
+            zorder=0,
+        )
+        handles.append(Patch(color=hb.cmap(0.6), label="starts (density: robots per hexagon)"))
+        ax.figure.colorbar(hb, ax=ax, shrink=0.6, label="starts per hexagon")
+        rng = np.random.default_rng(0)
+        pick = np.sort(rng.choice(n, size=TRAJECTORY_SAMPLE, replace=False))
+        _segments(ax, starts[pick], goals[pick], colors=ROBOT, linewidths=0.6, alpha=0.8, zorder=1)
+        ax.scatter(starts[pick, 0], starts[pick, 1], s=4, color=ROBOT, zorder=3)
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=ROBOT,
+                lw=0.8,
+                marker="o",
+                ms=2,
+                label=f"trajectory ({TRAJECTORY_SAMPLE:,} of {n:,}, at random)",
             )
         )
-    ax.scatter(starts[:, 0], starts[:, 1], s=12, color="tab:red", zorder=3, label="initial")
+        ax.scatter(slots[~on_obstacle, 0], slots[~on_obstacle, 1], s=0.5, color="black", zorder=2)
+        handles.append(Line2D([], [], ls="none", marker=".", ms=3, color="black", label="slot"))
+        caption = (
+            f"{n:,} robots: starts drawn as a density, {TRAJECTORY_SAMPLE} trajectories at random, "
+            "parent links left out"
+        )
+    else:
+        _segments(ax, starts, goals, colors=ROBOT, linewidths=0.8, alpha=0.8)
+        ax.scatter(starts[:, 0], starts[:, 1], s=12, color=ROBOT, zorder=3)
+        handles.append(Line2D([], [], ls="none", marker="o", ms=4, color=ROBOT, label="start"))
+        handles.append(Line2D([], [], color=ROBOT, lw=0.8, label="straight trajectory"))
+        _discs(ax, slots[~on_obstacle], r, facecolors="none", edgecolors="black", lw=1, zorder=2)
+        handles.append(
+            Line2D([], [], ls="none", marker="o", ms=8, mfc="none", mec="black", label="slot")
+        )
+        if len(slots) > 1:
+            kids = np.arange(1, len(slots))
+            parents = np.asarray(plan.parent)[kids]
+            _segments(ax, slots[kids], slots[parents], colors=LINK, linewidths=0.5, zorder=0)
+            handles.append(Line2D([], [], color=LINK, lw=0.8, label="parent link (pattern)"))
+    if on_obstacle.any():
+        _discs(
+            ax,
+            slots[on_obstacle],
+            r,
+            facecolors="none",
+            edgecolors="black",
+            lw=1.0,
+            linestyles=":",
+            zorder=2,
+        )
+        handles.append(
+            Patch(facecolor="none", edgecolor="black", linestyle=":", label="obstacle's slot")
+        )
     if obstacles is not None and len(obstacles):
-        for o in np.asarray(obstacles):
-            ax.add_patch(Circle(tuple(o), r, color="tab:blue", zorder=3))
+        _discs(ax, np.asarray(obstacles, dtype=float), r, color=OBSTACLE, zorder=3)
+        handles.append(
+            Line2D([], [], ls="none", marker="o", ms=8, color=OBSTACLE, label="obstacle")
+        )
     if plan.leader >= 0:
-        q = plan.slots[0]
-        ax.add_patch(Circle(tuple(q), r, facecolor="tab:green", edgecolor="black", zorder=4))
-    for k in range(1, len(plan.slots)):  # the pattern's parent links, faint
-        a, b = plan.slots[k], plan.slots[plan.parent[k]]
-        ax.plot([a[0], b[0]], [a[1], b[1]], color="0.6", lw=0.5, zorder=0)
+        if large:  # a disc of the robot's size would be a speck: a marker of fixed size
+            ax.scatter(slots[:1, 0], slots[:1, 1], s=60, color=LEADER, ec="black", zorder=4)
+        else:
+            _discs(ax, slots[:1], r, facecolors=LEADER, edgecolors="black", zorder=4)
+        handles.append(
+            Line2D(
+                [], [], ls="none", marker="o", ms=8, mfc=LEADER, mec="black", label="leader's slot"
+            )
+        )
+    everything = [starts, slots]
+    if obstacles is not None and len(obstacles):
+        everything.append(np.asarray(obstacles, dtype=float))
+    pts = np.vstack(everything)
+    if len(pts):
+        lo, hi = pts.min(axis=0) - 2 * r, pts.max(axis=0) + 2 * r
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, common frame)")
     ax.set_ylabel("y (m, common frame)")
+    ax.legend(handles=handles, loc="best", fontsize=7, framealpha=0.85)
     if title:
         ax.set_title(title, fontsize=9)
+    return caption
 
 
 def plot_plan(
     plan: Plan, obstacles: np.ndarray | None = None, *, title: str | None = None
 ) -> Figure:
-    """A Fig. 16-style picture: red initial positions and trajectories, black-edged slots, the
-    leader's slot green, obstacles blue (their slots dotted)."""
+    """A Fig. 16-style picture of ``plan`` (see ``draw_plan``), with a legend; the title begins
+    with NOT SAFE when two robots come closer than twice the radius."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.5, 6.5), dpi=110)
+    fig = Figure(figsize=(6.5, 6.8), dpi=110, layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     s = plan.stats
     default = (
-        f"{len(plan.starts)} robots, strategy {plan.strategy}: total {s.total_distance:.1f} m, "
+        f"{len(plan.starts):,} robots, strategy {plan.strategy}: total {s.total_distance:,.1f} m, "
         f"{s.crossings} crossings, clearance {s.min_clearance:.2f} m"
     )
-    draw_plan(ax, plan, obstacles, title=default if title is None else title)
-    fig.tight_layout()
+    text = default if title is None else title
+    if not s.safe:
+        text = f"NOT SAFE (clearance {s.min_clearance:.2f} m < 2 x radius)\n" + text
+    caption = draw_plan(ax, plan, obstacles, title=text)
+    if caption:
+        fig.supxlabel(caption, fontsize=7, color="0.3")
     return fig

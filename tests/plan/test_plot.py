@@ -1,0 +1,77 @@
+"""plan.png: every mark named in the legend, large fleets still readable, NOT SAFE said."""
+
+import warnings
+
+import numpy as np
+from matplotlib.collections import LineCollection
+
+from fleetform.geometry import random_fleet
+from fleetform.plan import (
+    DRAW_EVERY_ROBOT_MAX,
+    TRAJECTORY_SAMPLE,
+    PlanGuaranteeWarning,
+    PlanSafetyWarning,
+    plan_formation,
+    plot_plan,
+)
+
+
+def _legend(fig):
+    (ax,) = [a for a in fig.axes if a.get_legend() is not None]
+    return ax, [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def _segments(ax):
+    return sum(len(c.get_segments()) for c in ax.collections if isinstance(c, LineCollection))
+
+
+def test_every_mark_of_a_plan_with_obstacles_is_in_the_legend():
+    p = random_fleet(8, rng=4)
+    obs = random_fleet(3, rng=5) + [30.0, 0.0]
+    plan = plan_formation(p, obstacles=obs)
+    assert plan.leader == -1  # an obstacle holds slot 0: no leader's slot to draw
+    ax, labels = _legend(plot_plan(plan, obs))
+    assert labels == [
+        "start",
+        "straight trajectory",
+        "slot",
+        "parent link (pattern)",
+        "obstacle's slot",
+        "obstacle",
+    ]
+    # one line per trajectory and one per parent link: every robot is drawn
+    assert _segments(ax) == 8 + 10
+    plan = plan_formation(p)
+    assert plan.leader >= 0
+    _, labels = _legend(plot_plan(plan))
+    assert labels == [
+        "start",
+        "straight trajectory",
+        "slot",
+        "parent link (pattern)",
+        "leader's slot",
+    ]
+
+
+def test_a_large_fleet_is_drawn_as_a_density_and_a_sample():
+    n = DRAW_EVERY_ROBOT_MAX + 500
+    plan = plan_formation(random_fleet(n, rng=1))
+    fig = plot_plan(plan)
+    ax, labels = _legend(fig)
+    assert labels[0].startswith("starts (density")
+    assert f"{TRAJECTORY_SAMPLE} of {n:,}" in labels[1]
+    assert _segments(ax) == TRAJECTORY_SAMPLE  # not 1,500 lines and 1,499 links
+    assert "parent links left out" in fig.get_supxlabel()
+
+
+def test_an_unsafe_plan_says_not_safe_in_its_title():
+    p = np.array([[0.0, 0.0], [0.5, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlanSafetyWarning)
+        warnings.simplefilter("ignore", PlanGuaranteeWarning)
+        plan = plan_formation(p, radius=0.24, spacing=0.5, angle_deg=80.0)
+    assert not plan.stats.safe  # the precondition, not a branch
+    ax, _ = _legend(plot_plan(plan))
+    assert ax.get_title().startswith("NOT SAFE")
+    safe = plan_formation(random_fleet(6, rng=2))
+    assert "NOT SAFE" not in _legend(plot_plan(safe))[0].get_title()
