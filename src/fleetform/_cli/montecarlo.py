@@ -67,7 +67,7 @@ def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: s
     from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
     from fleetform._cli import progress_bar
-    from fleetform.experiments._study import run_study
+    from fleetform.experiments import run_study
 
     with progress_bar(
         "[progress.description]{task.description}",
@@ -83,7 +83,7 @@ def _run_with_progress(config: Any, runs: int, seed: int, workers: int, label: s
 
 def _write_study(folder: Path, study: Any, envelope: dict[str, float] | None, title: str) -> None:
     from fleetform._io import write_bytes_atomic, write_json_atomic
-    from fleetform.experiments._figures import plot_errors
+    from fleetform.experiments import plot_errors
 
     folder.mkdir(parents=True, exist_ok=True)
     summary = study.summary()
@@ -99,8 +99,7 @@ def _write_examples(path: Path, config: Any, seed: int) -> None:
 
     import numpy as np
 
-    from fleetform.experiments import simulate_mission
-    from fleetform.experiments._figures import plot_examples
+    from fleetform.experiments import plot_examples, simulate_mission
 
     results = []
     for n, child in zip((6, 10, 15), np.random.SeedSequence([seed, 16]).spawn(3), strict=True):
@@ -225,7 +224,7 @@ def register(app: typer.Typer) -> None:
         import time
 
         from fleetform._io import atomic_dir, check_out_dir, write_bytes_atomic, write_json_atomic
-        from fleetform.experiments._study import PAPER_ENVELOPES
+        from fleetform.experiments import PAPER_ENVELOPES
 
         if runs < 1:
             raise InputError(f"--runs: must be at least 1, got {runs}")
@@ -329,8 +328,7 @@ def register(app: typer.Typer) -> None:
         import numpy as np
 
         from fleetform._io import atomic_dir, check_out_dir, write_json_atomic
-        from fleetform.experiments import simulate_mission
-        from fleetform.experiments._figures import plot_obstacle_run
+        from fleetform.experiments import plot_obstacle_run, simulate_mission
 
         if obstacles < 1:
             raise InputError(f"--obstacles: must be at least 1, got {obstacles}")

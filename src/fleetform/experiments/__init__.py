@@ -8,12 +8,15 @@ paper's formation errors r_d and r_phi.
 
 from fleetform.experiments._config import FleetSpec, MissionConfig, NoiseModel, ObstacleProcedure
 from fleetform.experiments._execute import WalkNoise, noisy_walk
+from fleetform.experiments._figures import plot_errors, plot_examples, plot_obstacle_run
 from fleetform.experiments._formation import FormationErrors, formation_errors
 from fleetform.experiments._mission import MissionResult, random_distribution, simulate_mission
 from fleetform.experiments._obstacles import ObstacleOutcome, classify_areas, shortest_path
+from fleetform.experiments._study import PAPER_ENVELOPES, RunRecord, StudyResult, run_study
 from fleetform.experiments._world import Contact, FleetPath, Move, closest_approach, contact_report
 
 __all__ = [
+    "PAPER_ENVELOPES",
     "Contact",
     "FleetPath",
     "FleetSpec",
@@ -24,13 +27,19 @@ __all__ = [
     "NoiseModel",
     "ObstacleOutcome",
     "ObstacleProcedure",
+    "RunRecord",
+    "StudyResult",
     "WalkNoise",
     "classify_areas",
     "closest_approach",
     "contact_report",
     "formation_errors",
     "noisy_walk",
+    "plot_errors",
+    "plot_examples",
+    "plot_obstacle_run",
     "random_distribution",
+    "run_study",
     "shortest_path",
     "simulate_mission",
 ]

@@ -5,7 +5,7 @@ Each function takes results and returns a matplotlib Figure; the caller saves it
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ __all__ = ["plot_errors", "plot_examples", "plot_obstacle_run"]
 ROBOT = "tab:red"
 OBSTACLE = "tab:blue"
 LEADER = "tab:green"
+LINK = "0.55"
+THRESHOLD = "tab:red"
+ENVELOPE = "tab:blue"
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np.ndarray]:
@@ -31,30 +34,92 @@ def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np
     return fig, axes
 
 
+def _marker(label: str, **kw: Any) -> Any:
+    """A legend entry for a disc-like mark."""
+    from matplotlib.lines import Line2D
+
+    style: dict[str, Any] = {"ls": "none", "marker": "o", "ms": 8}
+    style.update(kw)
+    return Line2D([], [], label=label, **style)
+
+
+def _line(label: str, **kw: Any) -> Any:
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], label=label, **kw)
+
+
+# the marks of the top views, one legend entry each (drawn below the panels)
+MARKS: dict[str, dict[str, Any]] = {
+    "robot": {"color": ROBOT},
+    "obstacle": {"color": OBSTACLE},
+    "start": {"mfc": "none", "mec": ROBOT, "ms": 6, "mew": 1.2},
+    "path walked": {"ls": "-", "marker": "", "color": ROBOT, "lw": 1},
+    "where a robot ended": {"mfc": ROBOT, "mec": "black"},
+    "leader (where it ended)": {"mfc": LEADER, "mec": "black"},
+    "goal: its slot in the pattern (dashed)": {"mfc": "none", "mec": "black", "ls": "none"},
+    "parent link (r_d, r_phi measured along it)": {
+        "ls": "-",
+        "marker": "",
+        "color": LINK,
+        "lw": 1,
+    },
+    "slot held by a robot": {"mfc": "none", "mec": "black", "mew": 1.2},
+    "slot counted for an obstacle (dotted)": {"mfc": "none", "mec": "0.4", "mew": 1.0},
+    "robot at the start of the step": {"mfc": "none", "mec": ROBOT, "mew": 1.2},
+}
+
+
+def _legend(fig: Figure, names: list[str]) -> None:
+    handles = [_marker(n, **MARKS[n]) for n in names]
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(4, len(names)), fontsize=8)
+
+
 def plot_errors(
     study: StudyResult, envelope: dict[str, float] | None = None, title: str = ""
 ) -> Figure:
-    """Fig. 15: histograms of r_d and r_phi (percent) over every follower of every run."""
-    fig, axes = _figure(1, 2, (10, 4))
+    """Fig. 15: histograms of r_d and r_phi (percent) over every follower of every run.
+
+    The success threshold is a red dashed line, the paper's envelope (when given) a blue band;
+    the titles say how many followers and runs were counted, and how many runs failed before
+    their errors could be measured (they have none, and are left out)."""
+    fig, axes = _figure(1, 2, (10, 4.4))
+    runs = len(study.records)
+    failed = sum(1 for r in study.records if r.failure)
+    counted = f"{runs - failed} of {runs} runs" if failed else f"{runs} runs"
+    lim = 100.0 * study.config.success_threshold
     for ax, values, name, label in (
         (axes[0, 0], study.r_d, "r_d", "relative distance error r_d (%)"),
         (axes[0, 1], study.r_phi, "r_phi", "relative angle error r_phi (%)"),
     ):
         v = 100.0 * np.asarray(values)
-        ax.hist(v, bins=40, color="tab:gray", edgecolor="black", linewidth=0.4)
+        handles = []
+        if envelope and name in envelope:
+            e = 100 * envelope[name]
+            band = ax.axvspan(-e, e, color=ENVELOPE, alpha=0.12, lw=0, zorder=0)
+            band.set_label(f"paper's envelope (+-{e:.0f} %)")
+            handles.append(band)
+        ax.hist(v, bins=40, color="tab:gray", edgecolor="black", linewidth=0.4, zorder=2)
+        handles.append(
+            _marker(f"followers per bin (n = {v.size:,})", marker="s", color="tab:gray", mec="k")
+        )
+        for x in (-lim, lim):
+            ax.axvline(x, color=THRESHOLD, linestyle="--", linewidth=1.2, zorder=3)
+        handles.append(
+            _line(f"success threshold (+-{lim:.0f} %)", color=THRESHOLD, ls="--", lw=1.2)
+        )
         ax.set_xlabel(label)
         ax.set_ylabel("followers")
-        lim = 100.0 * study.config.success_threshold
-        for x in (-lim, lim):
-            ax.axvline(x, color="tab:red", linestyle="--", linewidth=1)
-        if envelope and name in envelope:
-            for x in (-100 * envelope[name], 100 * envelope[name]):
-                ax.axvline(x, color="tab:blue", linestyle=":", linewidth=1.2)
+        ax.legend(handles=handles, loc="upper left", fontsize=7.5, framealpha=0.9)
+        head = f"{name}: n = {v.size:,} followers of {counted}"
         if v.size:
-            p95 = np.percentile(np.abs(v), 95)
-            ax.set_title(f"{name}: |.| p95 = {p95:.1f} %, n = {v.size}")
-    if title:
-        fig.suptitle(title)
+            head += f", |.| p95 = {np.percentile(np.abs(v), 95):.1f} %"
+        ax.set_title(head, fontsize=10)
+    note = (
+        f"{failed} run(s) failed before the formation was built and are left out" if failed else ""
+    )
+    if title or note:
+        fig.suptitle("\n".join(t for t in (title, note) if t))
     return fig
 
 
@@ -73,8 +138,8 @@ def _frame(ax: Axes, pts: np.ndarray) -> None:
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.grid(True, linewidth=0.3)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
 
 
 def _leader_robot(result: MissionResult) -> int:
@@ -82,11 +147,29 @@ def _leader_robot(result: MissionResult) -> int:
     return int(hits[0]) if hits.size else -1
 
 
+def _ending(ax: Axes, result: MissionResult, r: float) -> None:
+    """Where each robot ended (the leader green), its goal (dashed) and the parent links along
+    which the errors are measured."""
+    final = result.path.final
+    e = result.errors
+    for i, j in zip(e.follower, e.parent, strict=True):
+        a, b = final[int(i)], final[int(j)]
+        ax.plot([a[0], b[0]], [a[1], b[1]], color=LINK, lw=1, zorder=1)
+    for t in result.targets:
+        if np.isfinite(t).all():
+            _disc(ax, t, r, fill=False, edgecolor="black", linestyle="--", lw=0.8, zorder=4)
+    leader = _leader_robot(result)
+    for i, p in enumerate(final):
+        _disc(ax, p, r, facecolor=LEADER if i == leader else ROBOT, edgecolor="black", zorder=3)
+
+
 def plot_examples(results: list[MissionResult]) -> Figure:
-    """Fig. 16: for each mission, the initial distribution, then trajectories and the pyramid."""
-    cols = len(results)
-    fig, axes = _figure(2, cols, (4.2 * cols, 8))
+    """Fig. 16: for each mission, the initial distribution (top), then the paths walked from the
+    starts, where the robots ended, their goals and the parent links (bottom); a legend below."""
+    cols = max(1, len(results))
+    fig, axes = _figure(2, cols, (4.2 * cols, 8.8))
     r = results[0].config.radius if results else 0.2
+    obstacles = False
     for c, res in enumerate(results):
         ax0, ax1 = axes[0, c], axes[1, c]
         for p in res.initial:
@@ -94,16 +177,20 @@ def plot_examples(results: list[MissionResult]) -> Figure:
         for ax in (ax0, ax1):
             for p in res.obstacles:
                 _disc(ax, p, r, color=OBSTACLE)
+                obstacles = True
         ax0.set_title(f"({chr(97 + 2 * c)}) {res.config.robots} robots: initial distribution")
         pos = res.path.positions
         for i in range(pos.shape[1]):
-            ax1.plot(pos[:, i, 0], pos[:, i, 1], color=ROBOT, linewidth=1)
-        leader = _leader_robot(res)
-        for i, p in enumerate(res.path.final):
-            _disc(ax1, p, r, facecolor=LEADER if i == leader else ROBOT, edgecolor="black")
-        for t in res.targets:
-            if np.isfinite(t).all():
-                _disc(ax1, t, r, fill=False, edgecolor="black", linestyle=":")
+            ax1.plot(pos[:, i, 0], pos[:, i, 1], color=ROBOT, linewidth=1, zorder=2)
+        ax1.scatter(
+            res.initial[:, 0],
+            res.initial[:, 1],
+            s=22,
+            facecolors="none",
+            edgecolors=ROBOT,
+            zorder=2,
+        )
+        _ending(ax1, res, r)
         md, mp = res.errors.max_abs()
         ax1.set_title(
             f"({chr(98 + 2 * c)}) trajectories and pyramid\nmax |r_d| {100 * md:.0f} %, "
@@ -113,12 +200,52 @@ def plot_examples(results: list[MissionResult]) -> Figure:
         allpts = np.vstack([pos.reshape(-1, 2), res.targets])
         _frame(ax0, allpts)
         _frame(ax1, allpts)
+    names = ["robot", "start", "path walked", "where a robot ended", "leader (where it ended)"]
+    names += [
+        "goal: its slot in the pattern (dashed)",
+        "parent link (r_d, r_phi measured along it)",
+    ]
+    _legend(fig, names + (["obstacle"] if obstacles else []))
     return fig
 
 
+_COMPASS = (
+    "east",
+    "north-east",
+    "north",
+    "north-west",
+    "west",
+    "south-west",
+    "south",
+    "south-east",
+)
+
+
+def _heading_name(v: np.ndarray) -> str:
+    """The compass direction (world frame: x east, y north) nearest to the vector ``v``."""
+    if not np.isfinite(v).all() or np.hypot(*v) < 1e-9:
+        return "nowhere"
+    k = int(np.round(np.degrees(np.arctan2(v[1], v[0])) / 45.0)) % 8
+    return _COMPASS[k]
+
+
+def _span(path: Any, phase: str) -> tuple[float, float] | None:
+    """From the start of the first phase called ``phase`` to the end of the last one."""
+    spans = [(t0, t1) for name, t0, t1 in path.phases if name == phase]
+    return (spans[0][0], spans[-1][1]) if spans else None
+
+
 def plot_obstacle_run(result: MissionResult) -> Figure:
-    """Fig. 17's six panels for one mission with static obstacles."""
-    fig, axes = _figure(2, 3, (15, 9.5))
+    """Fig. 17's six panels for one mission with static obstacles, a legend below them.
+
+    (a) the start; (b) the basic pyramid with the obstacles counted as robots: slots held by a
+    robot solid, slots counted for an obstacle dotted; (c) the translation out of the obstacles'
+    area, from where the robots started it (hollow) to where they ended it (filled), its
+    direction named in the pyramid frame and in the figure's; (d) the basic pyramid in the free
+    area; (e) the refill, likewise from hollow to filled; (f) the final pyramid with the goals
+    and parent links.
+    """
+    fig, axes = _figure(2, 3, (15, 10.4))
     r = result.config.radius
     out = result.obstacle
     path = result.path
@@ -134,11 +261,15 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
 
     def robots(ax: Axes, pts: np.ndarray, edge: str | None = None) -> None:
         for p in pts:
-            _disc(ax, p, r, facecolor=ROBOT, edgecolor=edge or ROBOT)
+            _disc(ax, p, r, facecolor=ROBOT, edgecolor=edge or ROBOT, zorder=3)
+
+    def hollow(ax: Axes, pts: np.ndarray) -> None:
+        for p in pts:
+            _disc(ax, p, r, fill=False, edgecolor=ROBOT, lw=1.2, zorder=3)
 
     def obstacles(ax: Axes) -> None:
         for p in result.obstacles:
-            _disc(ax, p, r, color=OBSTACLE)
+            _disc(ax, p, r, color=OBSTACLE, zorder=3)
 
     def trace(ax: Axes, phase: str) -> None:
         for name, t0, t1 in path.phases:
@@ -147,12 +278,23 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
             keep = (path.times >= t0) & (path.times <= t1)
             seg = path.positions[keep]
             for i in range(seg.shape[1]):
-                ax.plot(seg[:, i, 0], seg[:, i, 1], color=ROBOT, linewidth=1)
+                ax.plot(seg[:, i, 0], seg[:, i, 1], color=ROBOT, linewidth=1, zorder=2)
+
+    def step(ax: Axes, phase: str) -> np.ndarray | None:
+        """Draw a step from hollow to filled; returns the mean displacement (or None)."""
+        span = _span(path, phase)
+        if span is None:
+            return None
+        trace(ax, phase)
+        a, b = path.at(span[0]), path.at(span[1])
+        hollow(ax, a)
+        robots(ax, b)
+        return np.asarray(np.mean(b - a, axis=0))
 
     ax = panels[0]
     robots(ax, result.initial)
     obstacles(ax)
-    ax.set_title("(a) initial distribution: robots (red), obstacles (blue)")
+    ax.set_title("(a) initial distribution")
     ax = panels[1]
     obstacles(ax)
     trace(ax, "formation")
@@ -160,39 +302,38 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
     if out is not None and basic is not None and result.plan is not None:
         held = set(int(s) for s in np.asarray(result.plan.assignment))
         for s, p in enumerate(basic):
-            _disc(ax, p, r, fill=False, edgecolor="black", linestyle="-" if s in held else ":")
+            if s in held:
+                _disc(ax, p, r, fill=False, edgecolor="black", lw=1.2, zorder=4)
+            else:
+                _disc(ax, p, r, fill=False, edgecolor="0.4", linestyle=":", lw=1.0, zorder=4)
     ax.set_title("(b) basic pyramid, obstacles counted as robots")
-    for idx, (phase, title) in enumerate(
-        (("translation", "(c) moving out of the obstacles' area"),)
-    ):
-        ax = panels[2 + idx]
-        obstacles(ax)
-        if any(p[0] == phase for p in path.phases):
-            trace(ax, phase)
-            robots(ax, path.phase_positions(phase, "start"))
-        direction = out.direction if out else "none"
-        ax.set_title(f"{title} (direction: {direction})")
+    ax = panels[2]
+    obstacles(ax)
+    moved = step(ax, "translation")
+    direction = out.direction if out else "none"
+    if moved is None:
+        ax.set_title(f"(c) no move out of the obstacles' area (direction: {direction})")
+    else:
+        ax.set_title(
+            f"(c) moving out of the obstacles' area:\n{direction} in the pyramid frame, "
+            f"{_heading_name(moved)} in this figure"
+        )
     ax = panels[3]
     obstacles(ax)
-    have_t = any(p[0] == "translation" for p in path.phases)
+    have_t = _span(path, "translation") is not None
     robots(ax, path.phase_positions("translation") if have_t else path.phase_positions("formation"))
     ax.set_title("(d) the basic pyramid in the obstacle-free area")
     ax = panels[4]
     obstacles(ax)
-    have_r = any(p[0] == "refill" for p in path.phases)
-    if have_r:
-        trace(ax, "refill")
-        _, t0, t1 = [p for p in path.phases if p[0] == "refill"][-1]
-        robots(ax, path.at(0.5 * (t0 + t1)))
-    ax.set_title("(e) followers refill the obstacles' slots, layer by layer")
+    refilled = step(ax, "refill")
+    ax.set_title(
+        "(e) followers refill the obstacles' slots, layer by layer"
+        if refilled is not None
+        else "(e) no slot to refill"
+    )
     ax = panels[5]
     obstacles(ax)
-    leader = _leader_robot(result)
-    for i, p in enumerate(path.final):
-        _disc(ax, p, r, facecolor=LEADER if i == leader else ROBOT, edgecolor="black")
-    for t in result.targets:
-        if np.isfinite(t).all():
-            _disc(ax, t, r, fill=False, edgecolor="black", linestyle=":")
+    _ending(ax, result, r)
     md, mp = result.errors.max_abs()
     ax.set_title(
         f"(f) final pyramid: max |r_d| {100 * md:.0f} %, max |r_phi| {100 * mp:.0f} %"
@@ -200,4 +341,18 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
     )
     for ax in panels:
         _frame(ax, allpts)
+    _legend(
+        fig,
+        [
+            "robot",
+            "obstacle",
+            "path walked",
+            "robot at the start of the step",
+            "slot held by a robot",
+            "slot counted for an obstacle (dotted)",
+            "leader (where it ended)",
+            "goal: its slot in the pattern (dashed)",
+            "parent link (r_d, r_phi measured along it)",
+        ],
+    )
     return fig

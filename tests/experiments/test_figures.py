@@ -1,0 +1,89 @@
+"""The study's figures (errors.png, examples.png, obstacles.png) name every mark they draw."""
+
+import dataclasses
+
+import numpy as np
+from matplotlib.patches import Circle
+
+from fleetform.experiments import (
+    MissionConfig,
+    plot_errors,
+    plot_examples,
+    plot_obstacle_run,
+    run_study,
+    simulate_mission,
+)
+from fleetform.experiments._figures import _heading_name
+
+
+def _labels(legend):
+    return [t.get_text() for t in legend.get_texts()]
+
+
+def test_errors_name_the_threshold_and_the_envelope_apart():
+    study = run_study(MissionConfig(robots=5), runs=4, seed=0)
+    fig = plot_errors(study, {"r_d": 0.3, "r_phi": 0.15}, "five robots")
+    for ax in fig.axes:
+        labels = _labels(ax.get_legend())
+        assert labels[0] == "paper's envelope (+-30 %)" or labels[0] == "paper's envelope (+-15 %)"
+        assert labels[-1] == "success threshold (+-30 %)"
+        assert "n = 16 followers of 4 runs" in ax.get_title()
+    # where the envelope and the threshold meet, a band and a dashed line: no mixed colour
+    assert fig._suptitle.get_text() == "five robots"
+
+
+def test_errors_say_when_failed_runs_are_left_out():
+    study = run_study(MissionConfig(robots=5), runs=4, seed=0)
+    first = study.records[0]
+    failed = dataclasses.replace(
+        first, failure="localize: no map", r_d=np.zeros(0), r_phi=np.zeros(0)
+    )
+    study.records[0] = failed
+    fig = plot_errors(study)
+    assert "n = 12 followers of 3 of 4 runs" in fig.axes[0].get_title()
+    assert "1 run(s) failed" in fig._suptitle.get_text()
+
+
+def test_examples_draw_starts_goals_and_parent_links_and_name_them():
+    results = [simulate_mission(MissionConfig(robots=n), n) for n in (4, 6)]
+    fig = plot_examples(results)
+    (legend,) = fig.legends
+    labels = _labels(legend)
+    for want in ("start", "path walked", "goal: its slot in the pattern (dashed)"):
+        assert want in labels
+    assert "parent link (r_d, r_phi measured along it)" in labels
+    # one grey line per follower in the bottom panels: the links the errors are measured along
+    axes = np.asarray(fig.axes).reshape(2, 2)
+    for c, res in enumerate(results):
+        grey = [ln for ln in axes[1, c].lines if ln.get_color() == "0.55"]
+        assert len(grey) == len(res.errors.follower) == res.config.robots - 1
+        dashed = [
+            p for p in axes[1, c].patches if isinstance(p, Circle) and p.get_linestyle() == "--"
+        ]
+        assert len(dashed) == res.config.robots  # every goal
+
+
+def test_obstacle_panels_name_the_direction_the_robots_really_moved():
+    result = simulate_mission(MissionConfig(robots=8, obstacles=7), 0)
+    assert result.obstacle is not None and result.obstacle.direction != "none"
+    fig = plot_obstacle_run(result)
+    (legend,) = fig.legends
+    assert "slot counted for an obstacle (dotted)" in _labels(legend)
+    path = result.path
+    spans = [(t0, t1) for name, t0, t1 in path.phases if name == "translation"]
+    moved = np.mean(path.at(spans[-1][1]) - path.at(spans[0][0]), axis=0)
+    title = fig.axes[2].get_title()
+    assert f"{result.obstacle.direction} in the pyramid frame" in title
+    assert f"{_heading_name(moved)} in this figure" in title
+    # (e): every robot drawn where the refill started (hollow) and where it ended (filled)
+    e = fig.axes[4]
+    discs = [p for p in e.patches if isinstance(p, Circle) and p.get_edgecolor()[0] > 0.8]
+    hollow = [p for p in discs if not p.get_fill()]
+    assert len(hollow) == 8 and len(discs) - len(hollow) == 8
+
+
+def test_compass_names_follow_the_world_frame():
+    assert _heading_name(np.array([1.0, 0.0])) == "east"
+    assert _heading_name(np.array([0.0, 1.0])) == "north"
+    assert _heading_name(np.array([1.0, -1.0])) == "south-east"
+    assert _heading_name(np.array([0.0, 0.0])) == "nowhere"
