@@ -111,3 +111,24 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     assert message in err
     assert len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_the_top_view_names_its_marks():
+    from fleetform.sim import plot_scene, random_scene
+
+    labels = [
+        t.get_text()
+        for t in plot_scene(random_scene(3, seed=1, n_distractors=1))
+        .axes[0]
+        .get_legend()
+        .get_texts()
+    ]
+    assert labels == [
+        "NAO from above (its index behind it)",
+        "footprint, r = 0.15 m (dashed)",
+        "forehead camera's view, to 1.45 m",
+        "orange distractor",
+        "room wall",
+    ]
+    legend = plot_scene(random_scene(3, seed=1)).axes[0].get_legend()
+    assert "orange distractor" not in [t.get_text() for t in legend.get_texts()]

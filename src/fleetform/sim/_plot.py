@@ -48,7 +48,8 @@ def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) 
     World frame: x east to the right, y north up, metres. Each robot is drawn from above (feet,
     arms stretched forward along its heading, orange shoulder caps and head band) in a dashed disc
     of radius ROBOT_RADIUS_M, its index behind it, and a wedge for its forehead camera's horizontal
-    field of view, turned by the head yaw, out to 1.45 m. Distractors are orange squares. Unless
+    field of view, turned by the head yaw, out to 1.45 m. Distractors are orange squares. A legend
+    names the marks. Unless
     ``full_room``, the view is cropped to the robots and distractors with a 1.5 m margin.
     """
     from matplotlib.figure import Figure
@@ -127,5 +128,49 @@ def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) 
     n = len(scene.robots)
     ax.set_title(f"{n} NAO{'s' if n != 1 else ''} in a {scene.room_size:g} m room (top view)")
     ax.grid(True, alpha=0.3, zorder=1)
+    ax.legend(
+        handles=_legend_handles(bool(scene.distractors)),
+        loc="upper left",
+        fontsize=7,
+        framealpha=0.9,
+    )
     fig.tight_layout()
     return fig
+
+
+def _legend_handles(distractors: bool) -> list[object]:
+    """What the marks are: a NAO and its footprint, its camera's view, distractors, the walls."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles: list[object] = [
+        Line2D(
+            [],
+            [],
+            ls="none",
+            marker="s",
+            ms=6,
+            mfc=tuple(c / 255 for c in PALETTE_RGB["orange"]),
+            mec="0.35",
+            label="NAO from above (its index behind it)",
+        ),
+        Line2D(
+            [],
+            [],
+            ls="none",
+            marker="o",
+            ms=9,
+            mfc="none",
+            mec="0.2",
+            label=f"footprint, r = {ROBOT_RADIUS_M:g} m (dashed)",
+        ),
+        Patch(
+            fc=(0.2, 0.5, 1.0, 0.18),
+            ec=(0.2, 0.4, 0.9, 0.6),
+            label=f"forehead camera's view, to {_VIEW_RANGE_M:g} m",
+        ),
+    ]
+    if distractors:
+        handles.append(Patch(fc=(1.0, 0.35, 0.0), ec="0.2", label="orange distractor"))
+    handles.append(Line2D([], [], color="0.25", lw=3, label="room wall"))
+    return handles
