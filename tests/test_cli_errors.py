@@ -203,3 +203,31 @@ def test_every_sim_command_refuses_the_same_scenes(robots, words, command, tmp_p
         args += ["-o", str(tmp_path / "out.png")]
     _one_line_exit_2(args, capsys, "scene.json", *words)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.json"]
+
+
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        (["localize", "--simulate", "4", "-o", "{tmp}/r.json", "--truth", "-"], "positions"),
+        (["sim", "view", "--robots", "2", "-o", "{tmp}/v.png", "--save-scene", "-"], "robots"),
+        (["sim", "scene", "--robots", "2", "-o", "{tmp}/s.png", "--save-scene", "-"], "robots"),
+    ],
+)
+def test_every_text_output_takes_a_dash_and_stdout_holds_it_alone(args, key, tmp_path, capsys):
+    code, out, err = _run([a.replace("{tmp}", str(tmp_path)) for a in args], capsys)
+    assert code in (0, None), err
+    assert key in json.loads(out)  # one JSON document, no "wrote" line mixed in
+    assert "wrote" in err and not (tmp_path / "-").exists()
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["localize", "--simulate", "4", "--truth", "-"], ["--truth -", "give -o FILE"]),
+        (["localize", "--simulate", "4", "-o", "-", "--truth", "-"], ["-o - and --truth -"]),
+        (["localize", "--simulate", "4", "-o", "-", "--json"], ["-o - and --json"]),
+        (["plan", "--random", "4", "-o", "-", "--json"], ["-o - and --json"]),
+    ],
+)
+def test_two_documents_for_standard_output_are_refused(args, words, capsys):
+    _one_line_exit_2(args, capsys, *words)

@@ -21,6 +21,7 @@ __all__ = [
     "check_outputs",
     "check_writable",
     "figure_format",
+    "check_one_on_stdout",
     "is_stdout",
     "picture_suffix",
     "read_json",
@@ -93,6 +94,19 @@ def _unmake(made: list[Path]) -> None:
 def is_stdout(path: Path | None) -> bool:
     """``-``: the output goes to standard output."""
     return path is not None and str(path) == "-"
+
+
+def check_one_on_stdout(**documents: bool) -> bool:
+    """InputError when more than one document would go to standard output; else whether one does.
+
+    Each keyword names an option (``o`` for ``-o``, ``json`` for ``--json``, ``save_scene`` for
+    ``--save-scene``) and says whether it writes to standard output.
+    """
+    on = [("-o" if k == "o" else "--" + k.replace("_", "-")) for k, v in documents.items() if v]
+    if len(on) > 1:
+        shown = " and ".join(n if n == "--json" else f"{n} -" for n in on)
+        raise InputError(f"{shown}: only one of them can go to standard output")
+    return bool(on)
 
 
 def check_writable(path: Path) -> None:

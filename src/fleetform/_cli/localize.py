@@ -137,6 +137,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
         from fleetform._io import (
+            check_one_on_stdout,
             check_outputs,
             is_stdout,
             read_json,
@@ -179,6 +180,12 @@ def register(app: typer.Typer) -> None:
                 )
             if not (math.isfinite(noise) and 0 <= noise):
                 raise InputError(f"--noise: must be >= 0, got {noise}")
+            # standard output holds one document: the reports (without -o), or the one '-' names
+            if is_stdout(truth) and output is None:
+                raise InputError(
+                    "--truth -: the reports go to standard output without -o; give -o FILE"
+                )
+            quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
             check_outputs(output, truth)
             p_world = random_fleet(
                 simulate,
@@ -203,17 +210,20 @@ def register(app: typer.Typer) -> None:
                 )
             if as_json or output is None:
                 typer.echo(json.dumps(doc))
-            elif not is_stdout(output):
+                return
+            if not is_stdout(output):
                 typer.echo(
                     f"wrote {output}: reports of {simulate} robots (seed {seed}, noise disc "
-                    f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)"
+                    f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)",
+                    err=quiet,
                 )
+            if truth is not None and not is_stdout(truth):
+                typer.echo(f"wrote {truth}: the true positions", err=quiet)
             return
 
         if reports_path is None:
             raise InputError("give REPORTS.json, or --simulate N")
-        if is_stdout(output) and is_stdout(plan_path):
-            raise InputError("-o - and --plan -: only one of them can go to standard output")
+        check_one_on_stdout(o=is_stdout(output), plan=is_stdout(plan_path), json=as_json)
         check_outputs(output, plan_path)
         reps = parse_reports(read_json(reports_path), sensing_range=rng_range)
         again: list[Any] = []

@@ -107,6 +107,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Plan a pyramid formation and straight, checked trajectories."""
         from fleetform._io import (
+            check_one_on_stdout,
             check_outputs,
             figure_format,
             is_stdout,
@@ -149,6 +150,7 @@ def register(app: typer.Typer) -> None:
                 opts[name] = value
         if plot is not None:
             figure_format(plot)
+        check_one_on_stdout(o=is_stdout(output), json=as_json)
         check_outputs(output, plot)
 
         shown = warnings.showwarning

@@ -100,6 +100,17 @@ def _save_scene(sc: Scene, path: Path | None) -> None:
         save_scene(sc, path)
 
 
+def _wrote(what: str, scene: Path | None) -> None:
+    """Say what was written; on stderr when the scene went to standard output (``-``), which
+    then holds the scene file alone."""
+    from fleetform._io import is_stdout
+
+    to_stderr = is_stdout(scene)
+    typer.echo(f"wrote {what}", err=to_stderr)
+    if scene is not None and not to_stderr:
+        typer.echo(f"wrote {scene}")
+
+
 @sim_app.command("view")
 def view_cmd(
     out: Annotated[Path, typer.Option("-o", "--output", help="Picture to write (.png or .jpg).")],
@@ -136,7 +147,7 @@ def view_cmd(
         raise InputError(f"{out}: cannot encode the image")
     write_bytes_atomic(out, png.tobytes())
     _save_scene(sc, save_scene)
-    typer.echo(f"wrote {out} ({img.shape[1]}x{img.shape[0]}, robot {robot})")
+    _wrote(f"{out} ({img.shape[1]}x{img.shape[0]}, robot {robot})", save_scene)
 
 
 @sim_app.command("scene")
@@ -165,7 +176,7 @@ def scene_cmd(
     fig.savefig(buf, format=fmt)
     write_bytes_atomic(out, buf.getvalue())
     _save_scene(sc, save_scene)
-    typer.echo(f"wrote {out} ({len(sc.robots)} robots)")
+    _wrote(f"{out} ({len(sc.robots)} robots)", save_scene)
 
 
 @sim_app.command("serve")
