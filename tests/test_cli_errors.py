@@ -231,3 +231,33 @@ def test_every_text_output_takes_a_dash_and_stdout_holds_it_alone(args, key, tmp
 )
 def test_two_documents_for_standard_output_are_refused(args, words, capsys):
     _one_line_exit_2(args, capsys, *words)
+
+
+def test_sigterm_leaves_no_temporary_folder(tmp_path):
+    """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fleetform.cli", "montecarlo", "--runs", "100000"]
+        + ["--out", str(tmp_path / "mc")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.iterdir()) and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            time.sleep(0.05)
+        assert [p.name.endswith(".tmp") for p in tmp_path.iterdir()] == [True]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 143
+        assert list(tmp_path.iterdir()) == []
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if proc.stderr:
+            proc.stderr.close()

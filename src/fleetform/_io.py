@@ -6,8 +6,10 @@ import contextlib
 import json
 import os
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -254,10 +256,32 @@ def read_json(path: Path) -> Any:
 
 
 @contextlib.contextmanager
+def _terminate_as_exit() -> Iterator[None]:
+    """While inside, SIGTERM raises SystemExit(143) in the main thread, so that clean-up runs
+    (the default action ends the process on the spot). A handler someone else set is kept."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def _exit(signum: int, _frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _exit)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+@contextlib.contextmanager
 def atomic_dir(out: Path) -> Iterator[Path]:
     """Yield a temporary folder beside ``out``; on success it replaces ``out``, on error it vanishes.
 
-    An existing ``out`` is replaced only once everything was written.
+    An existing ``out`` is replaced only once everything was written. SIGTERM meanwhile ends the
+    process with exit code 143 and no temporary folder left behind.
     """
     shown = Path(out)
     check_out_dir(shown)
@@ -270,7 +294,8 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         _unmake(made)
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
-        yield tmp
+        with _terminate_as_exit():
+            yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         _unmake(made)
