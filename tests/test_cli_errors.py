@@ -261,3 +261,23 @@ def test_sigterm_leaves_no_temporary_folder(tmp_path):
             proc.wait(timeout=10)
         if proc.stderr:
             proc.stderr.close()
+
+
+@pytest.mark.slow
+def test_vision_dbase_prints_no_blank_line_in_a_pipe(tmp_path):
+    """It printed a blank line (a progress display meant for a terminal, cleared in a pipe)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "d.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "fleetform.cli", "vision", "dbase", "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    lines = done.stdout.splitlines()
+    assert lines[0] == f"{out}: 74 coefficient pairs" and "" not in lines
+    assert "| theta |" in done.stdout and out.exists()
