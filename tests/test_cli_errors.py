@@ -281,3 +281,10 @@ def test_vision_dbase_prints_no_blank_line_in_a_pipe(tmp_path):
     lines = done.stdout.splitlines()
     assert lines[0] == f"{out}: 74 coefficient pairs" and "" not in lines
     assert "| theta |" in done.stdout and out.exists()
+
+
+def test_the_demos_error_names_the_users_folder_not_a_probe_file(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    line = _one_line_exit_2(["demo", "--out", str(afile / "d")], capsys, str(afile / "d"))
+    assert ".demo" not in line and ".check" not in line
