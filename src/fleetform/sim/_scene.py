@@ -24,13 +24,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from fleetform._io import read_json, write_json_atomic
 from fleetform.errors import InputError
 from fleetform.robot import HEAD_YAW_LIMIT_DEG, RESOLUTIONS
-from fleetform.sim._nao import ROBOT_RADIUS_M
+from fleetform.sim._nao import CONTACT_SLACK_M, ROBOT_RADIUS_M
+
+# A walk stops CONTACT_SLACK_M into a contact and saving rounds to a micrometre: a scene may
+# hold what a walk left, so it accepts twice the walk's slack.
+_PLACEMENT_SLACK_M = 2 * CONTACT_SLACK_M
 
 __all__ = ["DistractorSpec", "RobotSpec", "Scene", "load_scene", "random_scene", "save_scene"]
-
-# Scene files keep six decimals, so two NAOs a walk left in contact may come back a micrometre
-# closer than 2 ROBOT_RADIUS_M: that much overlap is still "touching", not "overlapping".
-CONTACT_SLACK_M = 1e-5
 
 
 def robot_placement_problem(
@@ -47,14 +47,14 @@ def robot_placement_problem(
     ``centres`` (n, 2) with ``radii`` (n,), named ``names`` in the message.
     """
     lim = room_size / 2.0 - ROBOT_RADIUS_M
-    if abs(x) > lim or abs(y) > lim:
+    if abs(x) > lim + _PLACEMENT_SLACK_M or abs(y) > lim + _PLACEMENT_SLACK_M:
         return (
             f"position ({x:g}, {y:g}) m is outside the room (a NAO's centre must stay within "
             f"+-{lim:g} m of the centre of a {room_size:g} m room)"
         )
     if len(centres):
         d = np.hypot(centres[:, 0] - x, centres[:, 1] - y)
-        bad = np.flatnonzero(d < radii + ROBOT_RADIUS_M - CONTACT_SLACK_M)
+        bad = np.flatnonzero(d < radii + ROBOT_RADIUS_M - _PLACEMENT_SLACK_M)
         if len(bad):
             k = int(bad[0])
             return (
@@ -71,11 +71,14 @@ def distractor_placement_problem(
     room, clear of every NAO at ``robots`` (n, 2)."""
     half = room_size / 2.0
     r = size / math.sqrt(2.0)
-    if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) > half - r:
+    if (
+        not (math.isfinite(x) and math.isfinite(y))
+        or max(abs(x), abs(y)) > half - r + CONTACT_SLACK_M
+    ):
         return f"distractor at ({x:g}, {y:g}) m is outside the room [-{half:g}, {half:g}]"
     if len(robots):
         d = np.hypot(robots[:, 0] - x, robots[:, 1] - y)
-        bad = np.flatnonzero(d < r + ROBOT_RADIUS_M - CONTACT_SLACK_M)
+        bad = np.flatnonzero(d < r + ROBOT_RADIUS_M - _PLACEMENT_SLACK_M)
         if len(bad):
             return f"distractor at ({x:g}, {y:g}) m overlaps robot {int(bad[0])}"
     return None
@@ -225,7 +228,11 @@ def random_scene(
                 p = (float(ax + r * math.cos(a)), float(ay + r * math.sin(a)))
             if abs(p[0]) > half or abs(p[1]) > half:
                 continue
-            if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= min_distance for q in pts):
+            if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= min_distance for q in pts) and all(
+                math.hypot(round(p[0], 4) - round(q[0], 4), round(p[1], 4) - round(q[1], 4))
+                >= 2 * ROBOT_RADIUS_M
+                for q in pts
+            ):  # the file keeps 4 decimals: still apart then (bites only near 2 r)
                 pts.append(p)
                 break
         else:

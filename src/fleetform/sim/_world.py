@@ -758,7 +758,7 @@ class World:
             for _ in range(20 if hit > 0 else 0):
                 mid = 0.5 * (lo + hi)
                 pm, _ = arc_path(x, y, theta, length, dtheta, np.array([mid]))
-                if first_contact(pm, _nao.ROBOT_RADIUS_M, half, others, radii) == 0:
+                if first_contact(pm, _nao.ROBOT_RADIUS_M, half, others, radii, xy[0]) == 0:
                     hi = mid
                 else:
                     lo = mid
