@@ -24,6 +24,7 @@ __all__ = [
     "check_writable",
     "figure_format",
     "check_one_on_stdout",
+    "exit_on_signals",
     "is_stdout",
     "picture_suffix",
     "read_json",
@@ -256,24 +257,29 @@ def read_json(path: Path) -> Any:
 
 
 @contextlib.contextmanager
-def _terminate_as_exit() -> Iterator[None]:
-    """While inside, SIGTERM raises SystemExit(143) in the main thread, so that clean-up runs
-    (the default action ends the process on the spot). A handler someone else set is kept."""
+def exit_on_signals(
+    signals: tuple[signal.Signals, ...] = (signal.SIGTERM,), *, replace: bool = False
+) -> Iterator[None]:
+    """While inside, each of ``signals`` raises SystemExit(128 + signum) in the main thread, as
+    Ctrl-C does, so that clean-up runs (SIGTERM's default action ends the process on the spot).
+    A handler set before is kept unless ``replace``, and put back after; outside the main thread
+    nothing changes."""
     if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
         yield
         return
 
     def _exit(signum: int, _frame: object) -> None:
         raise SystemExit(128 + signum)
 
-    signal.signal(signal.SIGTERM, _exit)
+    old = {}
+    for sig in signals:
+        if replace or signal.getsignal(sig) is signal.SIG_DFL:
+            old[sig] = signal.signal(sig, _exit)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 @contextlib.contextmanager
@@ -294,7 +300,7 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         _unmake(made)
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
-        with _terminate_as_exit():
+        with exit_on_signals():
             yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -236,26 +235,14 @@ def _run(robots: list[Any], prof: Any, params: Any, display: Any, virtual: bool)
     )
 
 
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[None]:
+def stop_on_signals() -> contextlib.AbstractContextManager[None]:
     """SIGTERM and SIGHUP end the process as Ctrl-C does (SystemExit), so that every robot is told
     to stop on the way out; the handlers before are put back after."""
     import signal
 
-    def leave(signum: int, _frame: object) -> None:
-        raise SystemExit(128 + signum)
+    from fleetform._io import exit_on_signals
 
-    old = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        try:
-            old[sig] = signal.signal(sig, leave)
-        except ValueError:  # not the main thread: leave the handlers alone
-            pass
-    try:
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
+    return exit_on_signals((signal.SIGTERM, signal.SIGHUP), replace=True)
 
 
 def _write_outputs(

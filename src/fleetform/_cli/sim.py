@@ -218,6 +218,7 @@ def serve_cmd(
     import signal
     import threading
 
+    from fleetform._io import is_stdout
     from fleetform.sim import World
     from fleetform.sim._serve import serve_world
 
@@ -236,8 +237,9 @@ def serve_cmd(
             ) as srv,
         ):
             _save_scene(sc, save_scene)
+            # with --save-scene -, standard output holds the scene alone
             for k, url in enumerate(srv.urls):
-                typer.echo(f"robot {k}: {url}")
+                typer.echo(f"robot {k}: {url}", err=is_stdout(save_scene))
             typer.echo(f"serving {len(srv.urls)} virtual NAOs; Ctrl-C to stop", err=True)
             sys.stdout.flush()
             done.wait(timeout=seconds)

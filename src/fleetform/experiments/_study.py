@@ -11,7 +11,6 @@ import csv
 import io
 import math
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -241,10 +240,17 @@ def run_study(
         method = "fork" if sys.platform == "linux" else "spawn"
         ctx = multiprocessing.get_context(method)
         chunk = max(1, min(25, runs // (workers * 4)))
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            for rec in pool.map(_one_run, tasks, chunksize=chunk):
+        pool = ctx.Pool(workers)
+        try:
+            for rec in pool.imap(_one_run, tasks, chunksize=chunk):
                 records.append(rec)
                 if progress:
                     progress(len(records))
+            pool.close()
+        except BaseException:
+            pool.terminate()  # Ctrl-C or SIGTERM: stop the workers now, not after their queue
+            raise
+        finally:
+            pool.join()
     records.sort(key=lambda r: r.run)
     return StudyResult(config=config, seed=seed, records=records)
