@@ -1,6 +1,7 @@
 """What a new user trips over (issue 16): every case gets one line on stderr and exit code 2, or
 does its job, and never a traceback."""
 
+import contextlib
 import json
 
 import pytest
@@ -172,7 +173,8 @@ def test_a_wrong_mbase_file_says_so_without_numpys_pickle_advice(tmp_path, capsy
     assert "not an M-base file" in line and "pickle" not in line
 
 
-def test_a_dash_writes_the_document_to_standard_output_alone(tmp_path, capsys):
+def test_a_dash_writes_the_document_to_standard_output_alone(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a file called '-' would land here
     code, out, err = _run(["plan", "--random", "4", "-o", "-"], capsys)
     assert code in (0, None), err
     assert len(json.loads(out)["assignment"]) == 4  # stdout is PLAN.json, nothing else
@@ -213,7 +215,10 @@ def test_every_sim_command_refuses_the_same_scenes(robots, words, command, tmp_p
         (["sim", "scene", "--robots", "2", "-o", "{tmp}/s.png", "--save-scene", "-"], "robots"),
     ],
 )
-def test_every_text_output_takes_a_dash_and_stdout_holds_it_alone(args, key, tmp_path, capsys):
+def test_every_text_output_takes_a_dash_and_stdout_holds_it_alone(
+    args, key, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # a file called '-' would land here
     code, out, err = _run([a.replace("{tmp}", str(tmp_path)) for a in args], capsys)
     assert code in (0, None), err
     assert key in json.loads(out)  # one JSON document, no "wrote" line mixed in
@@ -233,8 +238,10 @@ def test_two_documents_for_standard_output_are_refused(args, words, capsys):
     _one_line_exit_2(args, capsys, *words)
 
 
-def test_sigterm_leaves_no_temporary_folder(tmp_path):
-    """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143."""
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_sigterm_leaves_no_temporary_folder(workers, tmp_path):
+    """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143 at once,
+    its worker processes too (they used to finish their queue first: minutes)."""
     import signal
     import subprocess
     import sys
@@ -242,9 +249,10 @@ def test_sigterm_leaves_no_temporary_folder(tmp_path):
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "fleetform.cli", "montecarlo", "--runs", "100000"]
-        + ["--out", str(tmp_path / "mc")],
+        + ["--robots", "30", "--workers", workers, "--out", str(tmp_path / "mc")],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        start_new_session=True,  # its own process group: the workers go with it, whatever happens
     )
     try:
         deadline = time.monotonic() + 60
@@ -252,13 +260,16 @@ def test_sigterm_leaves_no_temporary_folder(tmp_path):
             assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
             time.sleep(0.05)
         assert [p.name.endswith(".tmp") for p in tmp_path.iterdir()] == [True]
+        time.sleep(1.0)  # the workers are busy
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=60) == 143
+        assert proc.wait(timeout=20) == 143
         assert list(tmp_path.iterdir()) == []
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+        import os
+
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
         if proc.stderr:
             proc.stderr.close()
 
@@ -288,3 +299,11 @@ def test_the_demos_error_names_the_users_folder_not_a_probe_file(tmp_path, capsy
     afile.write_text("")
     line = _one_line_exit_2(["demo", "--out", str(afile / "d")], capsys, str(afile / "d"))
     assert ".demo" not in line and ".check" not in line
+
+
+def test_sim_serve_with_the_scene_on_standard_output_says_its_addresses_on_stderr(capsys):
+    args = ["sim", "serve", "--robots", "2", "--base-port", "0", "--seconds", "0"]
+    code, out, err = _run([*args, "--save-scene", "-"], capsys)
+    assert code in (0, None), err
+    assert len(json.loads(out)["robots"]) == 2
+    assert "robot 0: tcp://127.0.0.1:" in err and "robot 1: tcp://" in err

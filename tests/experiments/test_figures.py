@@ -14,6 +14,7 @@ from fleetform.experiments import (
     simulate_mission,
 )
 from fleetform.experiments._figures import _heading_name
+from fleetform.plan._plot import LINK
 
 
 def _labels(legend):
@@ -29,6 +30,12 @@ def test_errors_name_the_threshold_and_the_envelope_apart():
         assert labels[-1] == "success threshold (+-30 %)"
         assert "n = 16 followers of 4 runs" in ax.get_title()
     # where the envelope and the threshold meet, a band and a dashed line: no mixed colour
+    from matplotlib.colors import to_rgba
+
+    ax = fig.axes[0]
+    assert [(ln.get_linestyle(), ln.get_color()) for ln in ax.lines] == [("--", "tab:red")] * 2
+    bands = [p for p in ax.patches if p.get_facecolor() == to_rgba("tab:blue", 0.12)]
+    assert len(bands) == 1 and bands[0].get_zorder() < min(ln.get_zorder() for ln in ax.lines)
     assert fig._suptitle.get_text() == "five robots"
 
 
@@ -55,7 +62,7 @@ def test_examples_draw_starts_goals_and_parent_links_and_name_them():
     # one grey line per follower in the bottom panels: the links the errors are measured along
     axes = np.asarray(fig.axes).reshape(2, 2)
     for c, res in enumerate(results):
-        grey = [ln for ln in axes[1, c].lines if ln.get_color() == "0.55"]
+        grey = [ln for ln in axes[1, c].lines if ln.get_color() == LINK]
         assert len(grey) == len(res.errors.follower) == res.config.robots - 1
         dashed = [
             p for p in axes[1, c].patches if isinstance(p, Circle) and p.get_linestyle() == "--"
@@ -69,12 +76,10 @@ def test_obstacle_panels_name_the_direction_the_robots_really_moved():
     fig = plot_obstacle_run(result)
     (legend,) = fig.legends
     assert "slot counted for an obstacle (dotted)" in _labels(legend)
-    path = result.path
-    spans = [(t0, t1) for name, t0, t1 in path.phases if name == "translation"]
-    moved = np.mean(path.at(spans[-1][1]) - path.at(spans[0][0]), axis=0)
     title = fig.axes[2].get_title()
     assert f"{result.obstacle.direction} in the pyramid frame" in title
-    assert f"{_heading_name(moved)} in this figure" in title
+    # the planned shift (common frame, parallel to the world) names the same compass direction
+    assert f"{_heading_name(result.obstacle.shift)} in this figure" in title
     # (e): every robot drawn where the refill started (hollow) and where it ended (filled)
     e = fig.axes[4]
     discs = [p for p in e.patches if isinstance(p, Circle) and p.get_edgecolor()[0] > 0.8]
@@ -87,3 +92,29 @@ def test_compass_names_follow_the_world_frame():
     assert _heading_name(np.array([0.0, 1.0])) == "north"
     assert _heading_name(np.array([1.0, -1.0])) == "south-east"
     assert _heading_name(np.array([0.0, 0.0])) == "nowhere"
+
+
+def test_every_run_failed_says_so_instead_of_an_empty_histogram():
+    study = run_study(MissionConfig(robots=5), runs=2, seed=0)
+    study.records[:] = [
+        dataclasses.replace(r, failure="localize: no map", r_d=np.zeros(0), r_phi=np.zeros(0))
+        for r in study.records
+    ]
+    fig = plot_errors(study)
+    assert "every run failed" in fig.axes[0].texts[0].get_text()
+    assert "followers per bin" not in _labels(fig.axes[0].get_legend())
+
+
+def test_a_failed_mission_names_only_what_it_drew():
+    from fleetform.experiments._mission import _failed
+
+    result = simulate_mission(MissionConfig(robots=4), 1)
+    failed = _failed(
+        result.config, result.initial, result.obstacles, result.path, "localize: no map"
+    )
+    (legend,) = plot_examples([failed]).legends
+    labels = _labels(legend)
+    assert "leader (where it ended)" not in labels  # no plan, no leader
+    assert "goal: its slot in the pattern (dashed)" not in labels
+    assert "parent link (r_d, r_phi measured along it)" not in labels
+    assert "where a robot ended" in labels

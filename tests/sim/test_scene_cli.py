@@ -11,7 +11,7 @@ from pydantic import ValidationError
 
 from fleetform.cli import main
 from fleetform.errors import InputError
-from fleetform.sim import Scene, World, load_scene, random_scene, save_scene
+from fleetform.sim import Scene, World, WorldConfig, load_scene, random_scene, save_scene
 
 pytestmark = pytest.mark.sim
 
@@ -71,10 +71,25 @@ def test_a_scene_and_the_world_refuse_the_same_placements(tmp_path):
         with World.from_scene(Scene()) as world, pytest.raises(InputError, match=why):
             for r in robots:
                 world.add_robot(r["x"], r["y"])
-    # two NAOs just touching (a walk ends so) stay a valid scene, and the world takes them back
-    sc = Scene.model_validate({"robots": [{"x": 0, "y": 0}, {"x": 0.2999995, "y": 0}]})
-    with World.from_scene(sc) as world:
-        assert len(world.robots) == 2
+
+
+@pytest.mark.parametrize("room", [2.3, 8.2, 10.1, 11.6])
+def test_what_a_walk_leaves_in_contact_saves_reloads_and_backs_away(room):
+    """A NAO walked into a wall or another NAO stops in contact; its scene (six decimals) loads
+    again, walking on stays blocked and backing away is free."""
+    with World(WorldConfig(walk_errors=False, room_size=room), rng=0) as world:
+        world.add_robot(0.0, 0.0, -90.0)  # facing east: into the wall
+        world.add_robot(-0.6, 0.0, -90.0)  # behind it: into its back
+        assert world.robots[0].walk(room).blocked
+        assert world.robots[1].walk(room).blocked
+        scene = Scene.model_validate(world.to_scene().to_json())
+    with World.from_scene(scene) as world:
+        for robot in world.robots:
+            assert robot.walk(0.3).walked_m == pytest.approx(0.0, abs=1e-4)
+        world.robots[1].rotate(180.0)
+        assert world.robots[1].walk(0.3).walked_m == pytest.approx(0.3)
+        world.robots[0].rotate(90.0)  # along the wall
+        assert world.robots[0].walk(0.3).walked_m == pytest.approx(0.3)
 
 
 def test_cli_view_and_scene_write_pictures(tmp_path):
@@ -128,7 +143,13 @@ def test_the_top_view_names_its_marks():
         "footprint, r = 0.15 m (dashed)",
         "forehead camera's view, to 1.45 m",
         "orange distractor",
-        "room wall",
+        "room wall",  # the distractor stands near a wall: the view reaches it
     ]
-    legend = plot_scene(random_scene(3, seed=1)).axes[0].get_legend()
-    assert "orange distractor" not in [t.get_text() for t in legend.get_texts()]
+
+    def labels(**kw):
+        legend = plot_scene(random_scene(3, seed=1), **kw).axes[0].get_legend()
+        return [t.get_text() for t in legend.get_texts()]
+
+    assert "orange distractor" not in labels()
+    assert "room wall" not in labels()  # cropped to the three robots: no wall in view
+    assert labels(full_room=True)[-1] == "room wall"

@@ -5,6 +5,7 @@ Each function takes results and returns a matplotlib Figure; the caller saves it
 
 from __future__ import annotations
 
+import textwrap
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,10 +19,8 @@ if TYPE_CHECKING:
 
 __all__ = ["plot_errors", "plot_examples", "plot_obstacle_run"]
 
-ROBOT = "tab:red"
-OBSTACLE = "tab:blue"
-LEADER = "tab:green"
-LINK = "0.55"
+from fleetform.plan._plot import LEADER, LINK, OBSTACLE, ROBOT
+
 THRESHOLD = "tab:red"
 ENVELOPE = "tab:blue"
 
@@ -57,7 +56,7 @@ MARKS: dict[str, dict[str, Any]] = {
     "path walked": {"ls": "-", "marker": "", "color": ROBOT, "lw": 1},
     "where a robot ended": {"mfc": ROBOT, "mec": "black"},
     "leader (where it ended)": {"mfc": LEADER, "mec": "black"},
-    "goal: its slot in the pattern (dashed)": {"mfc": "none", "mec": "black", "ls": "none"},
+    "goal: its slot in the pattern (dashed)": {"patch": "--", "ec": "black"},
     "parent link (r_d, r_phi measured along it)": {
         "ls": "-",
         "marker": "",
@@ -65,14 +64,31 @@ MARKS: dict[str, dict[str, Any]] = {
         "lw": 1,
     },
     "slot held by a robot": {"mfc": "none", "mec": "black", "mew": 1.2},
-    "slot counted for an obstacle (dotted)": {"mfc": "none", "mec": "0.4", "mew": 1.0},
+    "slot counted for an obstacle (dotted)": {"patch": ":", "ec": "0.4"},
     "robot at the start of the step": {"mfc": "none", "mec": ROBOT, "mew": 1.2},
 }
 
 
-def _legend(fig: Figure, names: list[str]) -> None:
-    handles = [_marker(n, **MARKS[n]) for n in names]
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(4, len(names)), fontsize=8)
+def _legend(fig: Figure, drawn: set[str]) -> None:
+    """One legend below the panels for the marks that were drawn (``drawn``), in MARKS' order."""
+    from matplotlib.patches import Patch
+
+    handles = []
+    for name, style in MARKS.items():
+        if name not in drawn:
+            continue
+        if "patch" in style:  # a dashed or dotted outline: a line sample would look solid
+            handles.append(Patch(fc="none", ec=style["ec"], ls=style["patch"], lw=1.2, label=name))
+        else:
+            handles.append(_marker(name, **style))
+    if handles:
+        fig.legend(
+            handles=handles, loc="outside lower center", ncol=min(4, len(handles)), fontsize=8
+        )
+
+
+def _failure(text: str) -> str:
+    return "\nfailed: " + "\n".join(textwrap.wrap(text, 60)) if text else ""
 
 
 def plot_errors(
@@ -81,8 +97,8 @@ def plot_errors(
     """Fig. 15: histograms of r_d and r_phi (percent) over every follower of every run.
 
     The success threshold is a red dashed line, the paper's envelope (when given) a blue band;
-    the titles say how many followers and runs were counted, and how many runs failed before
-    their errors could be measured (they have none, and are left out)."""
+    the titles say how many followers and runs were counted, and how many runs failed (a failed
+    run has no formation errors; it is left out)."""
     fig, axes = _figure(1, 2, (10, 4.4))
     runs = len(study.records)
     failed = sum(1 for r in study.records if r.failure)
@@ -99,10 +115,24 @@ def plot_errors(
             band = ax.axvspan(-e, e, color=ENVELOPE, alpha=0.12, lw=0, zorder=0)
             band.set_label(f"paper's envelope (+-{e:.0f} %)")
             handles.append(band)
-        ax.hist(v, bins=40, color="tab:gray", edgecolor="black", linewidth=0.4, zorder=2)
-        handles.append(
-            _marker(f"followers per bin (n = {v.size:,})", marker="s", color="tab:gray", mec="k")
-        )
+        if v.size:
+            ax.hist(v, bins=40, color="tab:gray", edgecolor="black", linewidth=0.4, zorder=2)
+            handles.append(
+                _marker(
+                    f"followers per bin (n = {v.size:,})", marker="s", color="tab:gray", mec="k"
+                )
+            )
+        else:
+            ax.set_ylim(0, 1)
+            ax.text(
+                0.5,
+                0.5,
+                "no follower to count: every run failed",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                color="0.3",
+            )
         for x in (-lim, lim):
             ax.axvline(x, color=THRESHOLD, linestyle="--", linewidth=1.2, zorder=3)
         handles.append(
@@ -116,7 +146,9 @@ def plot_errors(
             head += f", |.| p95 = {np.percentile(np.abs(v), 95):.1f} %"
         ax.set_title(head, fontsize=10)
     note = (
-        f"{failed} run(s) failed before the formation was built and are left out" if failed else ""
+        f"{failed} run(s) failed, with no formation errors to count, and are left out"
+        if failed
+        else ""
     )
     if title or note:
         fig.suptitle("\n".join(t for t in (title, note) if t))
@@ -143,24 +175,29 @@ def _frame(ax: Axes, pts: np.ndarray) -> None:
 
 
 def _leader_robot(result: MissionResult) -> int:
+    if result.plan is None:  # no plan, no leader (slot_of_robot is then the identity)
+        return -1
     hits = np.flatnonzero(np.asarray(result.slot_of_robot) == 0)
     return int(hits[0]) if hits.size else -1
 
 
-def _ending(ax: Axes, result: MissionResult, r: float) -> None:
+def _ending(ax: Axes, result: MissionResult, r: float, drawn: set[str]) -> None:
     """Where each robot ended (the leader green), its goal (dashed) and the parent links along
-    which the errors are measured."""
+    which the errors are measured; the marks drawn go into ``drawn``."""
     final = result.path.final
     e = result.errors
     for i, j in zip(e.follower, e.parent, strict=True):
         a, b = final[int(i)], final[int(j)]
         ax.plot([a[0], b[0]], [a[1], b[1]], color=LINK, lw=1, zorder=1)
+        drawn.add("parent link (r_d, r_phi measured along it)")
     for t in result.targets:
         if np.isfinite(t).all():
             _disc(ax, t, r, fill=False, edgecolor="black", linestyle="--", lw=0.8, zorder=4)
+            drawn.add("goal: its slot in the pattern (dashed)")
     leader = _leader_robot(result)
     for i, p in enumerate(final):
         _disc(ax, p, r, facecolor=LEADER if i == leader else ROBOT, edgecolor="black", zorder=3)
+        drawn.add("leader (where it ended)" if i == leader else "where a robot ended")
 
 
 def plot_examples(results: list[MissionResult]) -> Figure:
@@ -169,19 +206,22 @@ def plot_examples(results: list[MissionResult]) -> Figure:
     cols = max(1, len(results))
     fig, axes = _figure(2, cols, (4.2 * cols, 8.8))
     r = results[0].config.radius if results else 0.2
-    obstacles = False
+    drawn: set[str] = set()
     for c, res in enumerate(results):
         ax0, ax1 = axes[0, c], axes[1, c]
         for p in res.initial:
             _disc(ax0, p, r, color=ROBOT)
+            drawn.add("robot")
         for ax in (ax0, ax1):
             for p in res.obstacles:
                 _disc(ax, p, r, color=OBSTACLE)
-                obstacles = True
+                drawn.add("obstacle")
         ax0.set_title(f"({chr(97 + 2 * c)}) {res.config.robots} robots: initial distribution")
         pos = res.path.positions
         for i in range(pos.shape[1]):
             ax1.plot(pos[:, i, 0], pos[:, i, 1], color=ROBOT, linewidth=1, zorder=2)
+            drawn.add("path walked")
+        drawn.update(["start"] if len(res.initial) else [])
         ax1.scatter(
             res.initial[:, 0],
             res.initial[:, 1],
@@ -190,22 +230,16 @@ def plot_examples(results: list[MissionResult]) -> Figure:
             edgecolors=ROBOT,
             zorder=2,
         )
-        _ending(ax1, res, r)
+        _ending(ax1, res, r, drawn)
         md, mp = res.errors.max_abs()
         ax1.set_title(
             f"({chr(98 + 2 * c)}) trajectories and pyramid\nmax |r_d| {100 * md:.0f} %, "
-            f"max |r_phi| {100 * mp:.0f} %"
-            + (f"\nfailed: {res.failure[:60]}" if res.failure else "")
+            f"max |r_phi| {100 * mp:.0f} %" + _failure(res.failure)
         )
         allpts = np.vstack([pos.reshape(-1, 2), res.targets])
         _frame(ax0, allpts)
         _frame(ax1, allpts)
-    names = ["robot", "start", "path walked", "where a robot ended", "leader (where it ended)"]
-    names += [
-        "goal: its slot in the pattern (dashed)",
-        "parent link (r_d, r_phi measured along it)",
-    ]
-    _legend(fig, names + (["obstacle"] if obstacles else []))
+    _legend(fig, drawn)
     return fig
 
 
@@ -258,18 +292,22 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
         everything.append(basic)
         everything.append(out.slots_common + off)
     allpts = np.vstack(everything)
+    drawn: set[str] = set()
 
     def robots(ax: Axes, pts: np.ndarray, edge: str | None = None) -> None:
         for p in pts:
             _disc(ax, p, r, facecolor=ROBOT, edgecolor=edge or ROBOT, zorder=3)
+            drawn.add("robot")
 
     def hollow(ax: Axes, pts: np.ndarray) -> None:
         for p in pts:
             _disc(ax, p, r, fill=False, edgecolor=ROBOT, lw=1.2, zorder=3)
+            drawn.add("robot at the start of the step")
 
     def obstacles(ax: Axes) -> None:
         for p in result.obstacles:
             _disc(ax, p, r, color=OBSTACLE, zorder=3)
+            drawn.add("obstacle")
 
     def trace(ax: Axes, phase: str) -> None:
         for name, t0, t1 in path.phases:
@@ -279,6 +317,7 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
             seg = path.positions[keep]
             for i in range(seg.shape[1]):
                 ax.plot(seg[:, i, 0], seg[:, i, 1], color=ROBOT, linewidth=1, zorder=2)
+                drawn.add("path walked")
 
     def step(ax: Axes, phase: str) -> np.ndarray | None:
         """Draw a step from hollow to filled; returns the mean displacement (or None)."""
@@ -304,8 +343,10 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
         for s, p in enumerate(basic):
             if s in held:
                 _disc(ax, p, r, fill=False, edgecolor="black", lw=1.2, zorder=4)
+                drawn.add("slot held by a robot")
             else:
                 _disc(ax, p, r, fill=False, edgecolor="0.4", linestyle=":", lw=1.0, zorder=4)
+                drawn.add("slot counted for an obstacle (dotted)")
     ax.set_title("(b) basic pyramid, obstacles counted as robots")
     ax = panels[2]
     obstacles(ax)
@@ -333,26 +374,13 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
     )
     ax = panels[5]
     obstacles(ax)
-    _ending(ax, result, r)
+    _ending(ax, result, r, drawn)
     md, mp = result.errors.max_abs()
     ax.set_title(
         f"(f) final pyramid: max |r_d| {100 * md:.0f} %, max |r_phi| {100 * mp:.0f} %"
-        + ("" if not result.failure else f"\nfailed: {result.failure}")
+        + _failure(result.failure)
     )
     for ax in panels:
         _frame(ax, allpts)
-    _legend(
-        fig,
-        [
-            "robot",
-            "obstacle",
-            "path walked",
-            "robot at the start of the step",
-            "slot held by a robot",
-            "slot counted for an obstacle (dotted)",
-            "leader (where it ended)",
-            "goal: its slot in the pattern (dashed)",
-            "parent link (r_d, r_phi measured along it)",
-        ],
-    )
+    _legend(fig, drawn)
     return fig

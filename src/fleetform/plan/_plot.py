@@ -120,21 +120,36 @@ def draw_plan(ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, titl
             _segments(ax, slots[kids], slots[parents], colors=LINK, linewidths=0.5, zorder=0)
             handles.append(Line2D([], [], color=LINK, lw=0.8, label="parent link (pattern)"))
     if on_obstacle.any():
-        _discs(
-            ax,
-            slots[on_obstacle],
-            r,
-            facecolors="none",
-            edgecolors="black",
-            lw=1.0,
-            linestyles=":",
-            zorder=2,
-        )
+        if large:  # discs of the robot's size would be specks: markers of fixed size
+            ax.scatter(
+                slots[on_obstacle, 0],
+                slots[on_obstacle, 1],
+                s=14,
+                facecolors="none",
+                edgecolors="black",
+                linestyles=":",
+                zorder=2,
+            )
+        else:
+            _discs(
+                ax,
+                slots[on_obstacle],
+                r,
+                facecolors="none",
+                edgecolors="black",
+                lw=1.0,
+                linestyles=":",
+                zorder=2,
+            )
         handles.append(
             Patch(facecolor="none", edgecolor="black", linestyle=":", label="obstacle's slot")
         )
     if obstacles is not None and len(obstacles):
-        _discs(ax, np.asarray(obstacles, dtype=float), r, color=OBSTACLE, zorder=3)
+        obs = np.asarray(obstacles, dtype=float)
+        if large:
+            ax.scatter(obs[:, 0], obs[:, 1], s=14, color=OBSTACLE, zorder=3)
+        else:
+            _discs(ax, obs, r, color=OBSTACLE, zorder=3)
         handles.append(
             Line2D([], [], ls="none", marker="o", ms=8, color=OBSTACLE, label="obstacle")
         )

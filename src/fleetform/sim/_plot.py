@@ -128,8 +128,9 @@ def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) 
     n = len(scene.robots)
     ax.set_title(f"{n} NAO{'s' if n != 1 else ''} in a {scene.room_size:g} m room (top view)")
     ax.grid(True, alpha=0.3, zorder=1)
+    wall = min(lo_x, lo_y) <= -half or max(hi_x, hi_y) >= half  # is a wall in view?
     ax.legend(
-        handles=_legend_handles(bool(scene.distractors)),
+        handles=_legend_handles(bool(scene.distractors), wall),
         loc="upper left",
         fontsize=7,
         framealpha=0.9,
@@ -138,7 +139,7 @@ def plot_scene(scene: Scene, *, full_room: bool = False, texture_seed: int = 0) 
     return fig
 
 
-def _legend_handles(distractors: bool) -> list[object]:
+def _legend_handles(distractors: bool, wall: bool) -> list[object]:
     """What the marks are: a NAO and its footprint, its camera's view, distractors, the walls."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -150,8 +151,9 @@ def _legend_handles(distractors: bool) -> list[object]:
             ls="none",
             marker="s",
             ms=6,
-            mfc=tuple(c / 255 for c in PALETTE_RGB["orange"]),
-            mec="0.35",
+            mfc="0.85",
+            mec=tuple(c / 255 for c in PALETTE_RGB["orange"]),
+            mew=2,
             label="NAO from above (its index behind it)",
         ),
         Line2D(
@@ -172,5 +174,6 @@ def _legend_handles(distractors: bool) -> list[object]:
     ]
     if distractors:
         handles.append(Patch(fc=(1.0, 0.35, 0.0), ec="0.2", label="orange distractor"))
-    handles.append(Line2D([], [], color="0.25", lw=3, label="room wall"))
+    if wall:
+        handles.append(Line2D([], [], color="0.25", lw=3, label="room wall"))
     return handles
