@@ -12,8 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fleetform.sim._nao import CONTACT_SLACK_M
-
 __all__ = ["MotionErrorModel", "arc_path", "first_contact"]
 
 
@@ -109,19 +107,18 @@ def first_contact(
     """Index of the first position in ``xy`` (K, 2) where a disc of ``radius`` touches something.
 
     Something is a wall of the room [-half_room, half_room]^2 or another disc (``others`` (M, 2)
-    centres, ``other_radii`` (M,)), overlapped by more than CONTACT_SLACK_M, or more than at the start of
-    the path (``start``, default ``xy[0]``; so a robot a scene file puts in contact can always
+    centres, ``other_radii`` (M,)), overlapped at all, or more than at the start of the path (``start``, default ``xy[0]``; so a robot a scene file puts in contact can always
     back away). Returns K if the whole
     path is free.
     """
     # what the start already overlaps only stops a move deeper into it: backing away is free
     p0 = xy[0] if start is None else np.asarray(start, dtype=np.float64)
-    wall = np.maximum(half_room - radius + CONTACT_SLACK_M, np.abs(p0))
+    wall = np.maximum(half_room - radius, np.abs(p0))
     hit = np.any(np.abs(xy) > wall, axis=1)
     if len(others):
         d = np.linalg.norm(xy[:, None, :] - others[None, :, :], axis=2)
         d0 = np.linalg.norm(others - p0[None, :], axis=1)
-        touch = np.minimum(radius + other_radii - CONTACT_SLACK_M, d0)
+        touch = np.minimum(radius + other_radii - 1e-9, d0)
         hit |= np.any(d < touch[None, :], axis=1)
     idx = np.flatnonzero(hit)
     return int(idx[0]) if len(idx) else len(xy)

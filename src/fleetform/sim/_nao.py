@@ -42,8 +42,8 @@ SHOULDER_Y_M = 0.098
 #: Radius of the disc a standing NAO occupies on the floor (feet 0.16 x 0.19 m, arms held in).
 #: Two robots overlap when their centres are closer than twice this.
 ROBOT_RADIUS_M = 0.15
-# How far two discs (or a disc and a wall) may overlap and still only touch: scene files keep six
-# decimals, so two NAOs a walk left in contact may come back a micrometre closer.
+# How far two discs (or a disc and a wall) of a scene may overlap and still only touch: scene files
+# keep six decimals, so two NAOs a walk left in contact may come back a micrometre closer.
 CONTACT_SLACK_M = 1e-5
 
 #: Material colours, RGB 0-255. The orange (H 7 on OpenCV's 0-180 scale, S 255) stays inside

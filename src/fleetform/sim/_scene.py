@@ -26,10 +26,6 @@ from fleetform.errors import InputError
 from fleetform.robot import HEAD_YAW_LIMIT_DEG, RESOLUTIONS
 from fleetform.sim._nao import CONTACT_SLACK_M, ROBOT_RADIUS_M
 
-# A walk stops CONTACT_SLACK_M into a contact and saving rounds to a micrometre: a scene may
-# hold what a walk left, so it accepts twice the walk's slack.
-_PLACEMENT_SLACK_M = 2 * CONTACT_SLACK_M
-
 __all__ = ["DistractorSpec", "RobotSpec", "Scene", "load_scene", "random_scene", "save_scene"]
 
 
@@ -47,14 +43,14 @@ def robot_placement_problem(
     ``centres`` (n, 2) with ``radii`` (n,), named ``names`` in the message.
     """
     lim = room_size / 2.0 - ROBOT_RADIUS_M
-    if abs(x) > lim + _PLACEMENT_SLACK_M or abs(y) > lim + _PLACEMENT_SLACK_M:
+    if abs(x) > lim + CONTACT_SLACK_M or abs(y) > lim + CONTACT_SLACK_M:
         return (
             f"position ({x:g}, {y:g}) m is outside the room (a NAO's centre must stay within "
             f"+-{lim:g} m of the centre of a {room_size:g} m room)"
         )
     if len(centres):
         d = np.hypot(centres[:, 0] - x, centres[:, 1] - y)
-        bad = np.flatnonzero(d < radii + ROBOT_RADIUS_M - _PLACEMENT_SLACK_M)
+        bad = np.flatnonzero(d < radii + ROBOT_RADIUS_M - CONTACT_SLACK_M)
         if len(bad):
             k = int(bad[0])
             return (
@@ -78,7 +74,7 @@ def distractor_placement_problem(
         return f"distractor at ({x:g}, {y:g}) m is outside the room [-{half:g}, {half:g}]"
     if len(robots):
         d = np.hypot(robots[:, 0] - x, robots[:, 1] - y)
-        bad = np.flatnonzero(d < r + ROBOT_RADIUS_M - _PLACEMENT_SLACK_M)
+        bad = np.flatnonzero(d < r + ROBOT_RADIUS_M - CONTACT_SLACK_M)
         if len(bad):
             return f"distractor at ({x:g}, {y:g}) m overlaps robot {int(bad[0])}"
     return None
