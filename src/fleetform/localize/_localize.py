@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,6 +22,7 @@ from fleetform.localize._frame import chain_positions, lsq_positions_pieces
 from fleetform.localize._grow import grow_pairs
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
 from fleetform.localize._search import map_residual, search_maps
+from fleetform.localize._sound import sound_pairs
 
 __all__ = [
     "DEFAULT_EPSILON",
@@ -40,7 +42,7 @@ IntArray = NDArray[np.int64]
 #: every true pair.
 DEFAULT_EPSILON = 0.6
 METHODS = ("lsq", "chain")
-IDENTIFICATIONS = ("auto", "search", "grow", "consistent", "paper")
+IDENTIFICATIONS = ("auto", "search", "sound", "grow", "consistent", "paper")
 
 #: How a detection was identified (``Localization.identified_by``).
 BY_PAIR = "neighbor-check"
@@ -67,6 +69,8 @@ _SEARCH_MAX_SOLUTIONS = 64
 # Identifications found by the search that are checked against the noise model (linear programmes,
 # ~0.1-1 s each for 15 robots); beyond, the looser epsilon rule alone.
 _MAX_FEASIBILITY_CHECKS = 16
+# Processes the sound identification may use (fork, Linux; one inside a worker process).
+_SOUND_WORKERS = min(2, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -244,7 +248,13 @@ def localize(
     method : {"lsq", "chain"}
         ``"chain"``: the paper's breadth-first translation along neighbour pairs, Eq. (10).
         ``"lsq"``: linear least squares over every measurement of the pair graph.
-    identification : {"auto", "search", "consistent", "paper", "grow"}
+    identification : {"auto", "search", "sound", "consistent", "paper", "grow"}
+        ``"sound"`` (beyond the paper; large fleets): a detection is identified only when the
+        noise bounds (``noise``: both directions of every pair, one compass error per robot, the
+        sensing range, what was not seen) rule every other robot out (``_sound.sound_pairs``),
+        so under the bounds no identity is wrong; what the bounds leave open stays unidentified
+        and its robots are named in ``must_search``. Rescans are held to the bounds search by
+        search. Needs ``sensing_range`` and ``noise`` with a sharp range.
         ``"search"``: the map grown robot by robot with backtracking (``_search.search_maps``);
         every identification consistent with the reports is found, and what they disagree about is
         left unidentified (``Localization.ambiguous``). Falls back to ``"consistent"`` when it
@@ -259,7 +269,8 @@ def localize(
         ``"consistent"``: Eq. (9) candidates checked against the two robots' neighbourhoods,
         chosen by one-to-one matching, then checked against the least-squares map (beyond the
         paper; far fewer wrong identities, slower).
-        ``"auto"``: ``"search"`` for fleets of up to 40 robots; beyond (or when the search runs
+        ``"auto"``: ``"search"`` for fleets of up to 40 robots, ``"sound"`` beyond (given a
+        sensing range and noise bounds with a sharp range); otherwise (or when the search runs
         out of budget), the paper's result when it passes the map check (every detection paired, every
         pair fits the least-squares map within epsilon, and every two robots the map puts within
         ``sensing_range - epsilon`` of each other are a pair), else ``"consistent"``.
@@ -335,10 +346,28 @@ def localize(
     used = identification
     cache: _MapCache = {}
     memo: _CostMemo = {}
-    eq9 = eq9_candidates(X, owner, epsilon) if X.shape[0] >= 2 else None
     det_pairs = np.zeros((0, 2), dtype=np.int64)
     ambiguous_det = np.zeros(X.shape[0], dtype=bool)
-    searched = False
+    sound = identification == "sound" or (
+        identification == "auto"
+        and n > _SEARCH_MAX_ROBOTS
+        and sensing_range is not None
+        and noise is not None
+        and noise.sharp_range
+    )
+    if sound:
+        if sensing_range is None or noise is None or not noise.sharp_range:
+            raise InputError(
+                "identification 'sound' needs a sensing range and noise bounds with a sharp range"
+            )
+        found_sound = sound_pairs(
+            X_first, owner, n, noise, sensing_range, more, workers=_SOUND_WORKERS
+        )
+        det_pairs, ambiguous_det = found_sound.pairs, found_sound.ambiguous
+        used = "sound"
+    # (the sound identification needs no Eq. 9 candidates: at 10,000 robots they are 10^8)
+    eq9 = eq9_candidates(X, owner, epsilon) if X.shape[0] >= 2 and not sound else None
+    searched = sound  # proven pairs: neither the map's swaps nor a guess below
     if (
         eq9 is not None
         and identification in ("auto", "search")

@@ -1,0 +1,550 @@
+"""Sound identification of large noisy fleets: every candidate but the truth ruled out by the bounds.
+
+Beyond the paper. In a fleet of thousands, a detection has thousands of Eq. (9) candidates (2,200 at
+10,000 robots with the paper's noise), and no tolerance picks the true partner from a pairwise
+error. Here a detection is identified only when the noise bounds (``NoiseBounds``: every relative
+position within rho of the truth, one compass error per robot within gamma, a robot sees exactly
+the robots within the sensing range R) exclude every other robot. Every rule below is a necessary
+condition of the true pair, derived from the bounds alone, so the true pair always passes and a
+detection left with one candidate is identified rightly (whenever the reports obey the bounds).
+With ``X_a = Rot(c_i)(p_k - p_i + n_a)`` (Eq. 8), ``|n| <= rho``, ``|c| <= gamma``, ``s = sin gamma``:
+
+1. *Both directions.* k sees i as well (the range is the same for both), at ``X_b`` with
+   ``|X_a + X_b| <= 2 rho + 2 s min(R, |X_a| + rho)`` and ``| |X_a| - |X_b| | <= 2 rho``.
+2. *What i sees, k must see.* For another detection e of i, ``X_e - X_a`` is robot j as seen from
+   k, turned by i's compass only: ``|p_j - p_k| <= |X_e - X_a| + 2 rho``. When that is within R, k
+   sees j: some other detection f of k has ``|X_f - (X_e - X_a)| <= 3 rho + 2 s (|X_e - X_a| + 2
+   rho)``. The same from k's side (``X_f - X_b`` against i's detections).
+3. *Triangles.* The j of rule 2 is the same robot for both: some candidate of e and some candidate
+   of f belong to one robot. Pairs without such support are removed, round after round, until
+   every pair left is supported (arc consistency; the true pairs always are).
+4. *Each robot once.* A robot sees each other robot once: a detection whose candidates all belong
+   to robot k takes k away from the robot's other detections, and a detection with one partner
+   takes that partner away from everyone else.
+
+Searches made again from the same spot (``ExtraScans``) are further reports of the same geometry
+with fresh noise and one compass error per search: rules 1 and 2 must hold for every combination
+of the two robots' searches, so a wrong candidate that one search left standing falls to another.
+
+Cost: the candidates of rule 1 come from one k-d tree query per detection (all of them, in chunks,
+in C); a cheap cell test (rule 2 on a grid, a superset of it) and the exact rule 2 cut them to a
+few per detection before the triangles, which are local. Work per robot grows with the number of
+rule 1 candidates, about 0.2 N.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from fleetform.localize._feasible import ExtraScans, NoiseBounds
+
+__all__ = ["SoundResult", "sound_pairs"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_SLACK = 1e-9  # metres: floating point, never noise
+_CHUNK = 2_000  # detections queried at once (memory of the candidate lists)
+_CELL = 0.25  # metres: grid of the cell test
+_TEST_CHUNK = 100_000  # candidate pairs tested at once by the exact rule 2
+_MAX_ROUNDS = 30  # rounds of rules 3 and 4 (a fixpoint comes after 2-4)
+_MAX_ROBOTS = 24  # rule 3 looks up a detection's robots only when it may be at most this many
+_MAX_CHECKED = 96  # ... and checks a pair only when each side has at most this many candidates
+
+
+@dataclass(frozen=True, slots=True)
+class SoundResult:
+    """``pairs`` (P, 2): detection pairs ``a < b`` left alone with each other; ``ambiguous`` (D,)
+    bool: detections the bounds could not settle (several candidates); ``counts``: candidate
+    pairs left after each stage, ``seconds``: time in each stage (for the benchmark);
+    ``candidates``: the pairs rules 1 and 2 left (the true pairs are always among them)."""
+
+    pairs: IntArray
+    ambiguous: NDArray[np.bool_]
+    counts: dict[str, int]
+    seconds: dict[str, float]
+    candidates: IntArray  # (C, 2) the pairs rules 1 and 2 left, before rules 3 and 4
+
+
+class _Bounds:
+    def __init__(self, noise: NoiseBounds, sensing_range: float) -> None:
+        self.rho = float(noise.position_noise)
+        self.s = math.sin(math.radians(float(noise.orientation_noise_deg)))
+        self.R = float(sensing_range)
+
+    def pair_tol(self, na: FloatArray, nb: FloatArray) -> FloatArray:
+        """Rule 1's bound on |X_a + X_b|."""
+        d = np.minimum(self.R, np.minimum(na, nb) + self.rho)
+        out: FloatArray = 2 * self.rho + 2 * self.s * d + _SLACK
+        return out
+
+    def view_tol(self, du: FloatArray) -> FloatArray:
+        """Rule 2's bound for a point ``du`` metres from the seen robot."""
+        out: FloatArray = 3 * self.rho + 2 * self.s * (du + 2 * self.rho) + _SLACK
+        return out
+
+    def required(self, du: FloatArray) -> NDArray[np.bool_]:
+        """Rule 2: the robot at that point is surely within the seen robot's range."""
+        out: NDArray[np.bool_] = du + 2 * self.rho <= self.R + _SLACK
+        return out
+
+
+def _pad(X: FloatArray, owner: IntArray, n: int) -> tuple[FloatArray, IntArray, IntArray]:
+    """Detections per robot in an (n, K, 2) array (NaN padding), start offsets, slot of each."""
+    start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+    counts = np.diff(start)
+    k = max(1, int(counts.max()) if n else 1)
+    pad = np.full((n, k, 2), np.nan)
+    slot = np.arange(X.shape[0], dtype=np.int64) - start[owner]
+    pad[owner, slot] = X
+    return pad, start, slot
+
+
+# Work shared with forked worker processes (set before the fork, read by the chunk functions).
+_SHARED: dict[str, Any] = {}
+
+
+def _map_chunks(fn: Callable[[int], Any], chunks: list[int], workers: int) -> list[Any]:
+    """``fn`` over ``chunks``, in ``workers`` forked processes when that is safe and helps (Linux,
+    not inside a worker process already); results in chunk order either way."""
+    import multiprocessing
+
+    if (
+        workers > 1
+        and len(chunks) > 1
+        and sys.platform == "linux"
+        and not multiprocessing.current_process().daemon
+        and threading.active_count() == 1
+    ):
+        ctx = multiprocessing.get_context("fork")
+        with ctx.Pool(workers) as pool:
+            return pool.map(fn, chunks, chunksize=1)
+    return [fn(c) for c in chunks]
+
+
+def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
+    """Rule 1 and the cell tests for the detections c0 .. c0 + _CHUNK and every later one."""
+    X, owner, pad, slot = _SHARED["X"], _SHARED["owner"], _SHARED["pad"], _SHARED["slot"]
+    b, coarse, cells, norms = _SHARED["b"], _SHARED["coarse"], _SHARED["cells"], _SHARED["norms"]
+    reach = 2 * b.rho + 2 * b.s * b.R + _SLACK
+    counts = {"rule 1": 0, "coarse cells": 0, "fine cells": 0}
+    later = cKDTree(X[c0:])  # pairs a < b: only later detections can be b
+    res = cKDTree(-X[c0 : c0 + _CHUNK]).sparse_distance_matrix(later, reach, output_type="ndarray")
+    A = res["i"].astype(np.int64) + c0
+    B = res["j"].astype(np.int64) + c0
+    del res
+    keep = (A < B) & (owner[A] != owner[B])
+    A, B = A[keep], B[keep]
+    s = X[A] + X[B]
+    keep = (np.hypot(s[:, 0], s[:, 1]) <= b.pair_tol(norms[A], norms[B])) & (
+        np.abs(norms[A] - norms[B]) <= 2 * b.rho + _SLACK
+    )
+    A, B = A[keep], B[keep]
+    counts["rule 1"] += int(A.shape[0])
+    keep = coarse.passes(A, B, owner)
+    A, B = A[keep], B[keep]
+    counts["coarse cells"] += int(A.shape[0])
+    keep = cells.passes(A, B, X, pad, slot, owner, b)
+    A, B = A[keep], B[keep]
+    keep = cells.passes(B, A, X, pad, slot, owner, b)
+    counts["fine cells"] += int(keep.sum())
+    return A[keep], B[keep], counts
+
+
+def _candidates(
+    X: FloatArray,
+    owner: IntArray,
+    pad: FloatArray,
+    slot: IntArray,
+    b: _Bounds,
+    workers: int,
+) -> tuple[IntArray, IntArray, dict[str, int]]:
+    """Every pair a < b of two robots meeting rule 1 and the cell tests of rule 2 both ways, and
+    how many pairs each stage left."""
+    _SHARED.update(
+        X=X,
+        owner=owner,
+        pad=pad,
+        slot=slot,
+        b=b,
+        coarse=_CoarseTest(X, owner, pad, slot, b),
+        cells=_CellTest(pad, b),
+        norms=np.hypot(X[:, 0], X[:, 1]),
+    )
+    try:
+        parts = _map_chunks(_candidate_chunk, list(range(0, X.shape[0], _CHUNK)), workers)
+    finally:
+        _SHARED.clear()
+    counts = {"rule 1": 0, "coarse cells": 0, "fine cells": 0}
+    for _, _, c in parts:
+        for key, v in c.items():
+            counts[key] += v
+    if not parts:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), counts
+    return (
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        counts,
+    )
+
+
+class _CoarseTest:
+    """Rule 2 on a 16 x 16 grid as bit sets: one AND of four words per pair and direction.
+
+    A detection's *core* is the cells of the points rule 2 needs its robot to see; a robot's
+    *reach* is every cell within rule 2's largest tolerance of one of its detections. The true
+    pair always has core within reach (a superset of the exact test).
+    """
+
+    side = 16
+
+    def __init__(self, X: FloatArray, owner: IntArray, pad: FloatArray, slot: IntArray, b: _Bounds):
+        self.half = b.R - 2 * b.rho  # a needed point is at most this far from the seen robot
+        g = self.side
+        self.cell = 2 * self.half / g
+        edges = -self.half + self.cell * np.arange(g + 1)
+        lo, hi = edges[:-1], edges[1:]
+        # reach: distance from each detection to each cell rectangle
+        n = pad.shape[0]
+        dx = np.maximum(0.0, np.maximum(lo[None, :] - X[:, :1], X[:, :1] - hi[None, :]))
+        dy = np.maximum(0.0, np.maximum(lo[None, :] - X[:, 1:], X[:, 1:] - hi[None, :]))
+        tol = float(b.view_tol(np.array(self.half)))
+        near = (dx[:, :, None] ** 2 + dy[:, None, :] ** 2) <= tol * tol  # (D, g, g)
+        reach = np.zeros((n, g * g), dtype=bool)
+        np.logical_or.at(reach, owner, near.reshape(X.shape[0], g * g))
+        self.reach = self._pack(reach)
+        # core: the cells of each detection's needed points
+        K = pad.shape[1]
+        U = pad[owner] - X[:, None, :]
+        du = np.hypot(U[..., 0], U[..., 1])
+        need = np.isfinite(du) & b.required(np.nan_to_num(du, nan=np.inf))
+        need &= np.arange(K)[None, :] != slot[:, None]
+        c = np.clip(np.floor((np.nan_to_num(U) + self.half) / self.cell).astype(np.int64), 0, g - 1)
+        core = np.zeros((X.shape[0], g * g), dtype=bool)
+        rows, cols = np.nonzero(need)
+        core[rows, c[rows, cols, 0] * g + c[rows, cols, 1]] = True
+        self.core = self._pack(core)
+
+    @staticmethod
+    def _pack(bits: NDArray[np.bool_]) -> NDArray[np.uint64]:
+        packed = np.packbits(bits, axis=1, bitorder="little")
+        out: NDArray[np.uint64] = np.ascontiguousarray(packed).view(np.uint64)
+        return out
+
+    def passes(self, A: IntArray, B: IntArray, owner: IntArray) -> NDArray[np.bool_]:
+        ok = ((self.core[A] & ~self.reach[owner[B]]) == 0).all(axis=1)
+        idx = np.flatnonzero(ok)
+        ok[idx] = ((self.core[B[idx]] & ~self.reach[owner[A[idx]]]) == 0).all(axis=1)
+        return ok
+
+
+class _CellTest:
+    """Rule 2 on a grid: a superset of the exact test, one table look-up per point."""
+
+    def __init__(self, pad: FloatArray, b: _Bounds) -> None:
+        self.half = b.R + b.rho
+        self.g = int(math.ceil(2 * self.half / _CELL)) + 1
+        n = pad.shape[0]
+        # f anywhere in its cell, u anywhere in the cell tested: two half diagonals
+        reach = float(b.view_tol(np.array(b.R))) + _CELL * math.sqrt(2.0)
+        r = int(math.ceil(reach / _CELL))
+        oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
+        near = np.hypot(ox, oy) * _CELL <= reach
+        ox, oy = ox[near], oy[near]
+        self.mask = np.zeros((n, self.g, self.g), dtype=bool)
+        rob, k = np.nonzero(np.isfinite(pad[:, :, 0]))
+        cx, cy = self._cells(pad[rob, k])
+        for dx, dy in zip(ox.tolist(), oy.tolist(), strict=True):
+            x, y = cx + dx, cy + dy
+            ok = (x >= 0) & (x < self.g) & (y >= 0) & (y < self.g)
+            self.mask[rob[ok], x[ok], y[ok]] = True
+
+    def _cells(self, p: FloatArray) -> tuple[IntArray, IntArray]:
+        c = np.floor((p + self.half) / _CELL).astype(np.int64)
+        c = np.clip(c, 0, self.g - 1)
+        return c[..., 0], c[..., 1]
+
+    def passes(
+        self,
+        seen: IntArray,
+        seer: IntArray,
+        X: FloatArray,
+        pad: FloatArray,
+        slot: IntArray,
+        owner: IntArray,
+        b: _Bounds,
+    ) -> NDArray[np.bool_]:
+        """For each pair (detection ``seen`` of one robot, detection ``seer`` of the robot it may
+        be): every point rule 2 needs falls in a cell the seer's robot may see."""
+        ok = np.ones(seen.shape[0], dtype=bool)
+        obs, other = owner[seen], owner[seer]
+        for t in range(pad.shape[1]):
+            idx = np.flatnonzero(ok & (slot[seen] != t))
+            if not idx.shape[0]:
+                break
+            u = pad[obs[idx], t] - X[seen[idx]]
+            du = np.hypot(u[:, 0], u[:, 1])
+            need = np.isfinite(du) & b.required(np.nan_to_num(du, nan=np.inf))
+            idx, u = idx[need], u[need]
+            cx, cy = self._cells(u)
+            ok[idx] = self.mask[other[idx], cx, cy]
+        return ok
+
+
+def _ragged(counts: IntArray) -> tuple[IntArray, IntArray]:
+    """For rows with ``counts`` items each: the row of every item and its index in the row."""
+    rep = np.repeat(np.arange(counts.shape[0], dtype=np.int64), counts)
+    first = np.cumsum(counts) - counts
+    return rep, np.arange(rep.shape[0], dtype=np.int64) - first[rep]
+
+
+def _rule2(
+    P: IntArray,
+    Q: IntArray,
+    Yp: FloatArray,
+    Yq: FloatArray,
+    owner: IntArray,
+    start: IntArray,
+    b: _Bounds,
+) -> NDArray[np.bool_]:
+    """Exact rule 2 in one direction: what owner(P) sees, owner(Q) must see.
+
+    ``Yp`` and ``Yq`` hold the two robots' measurements (rows of X, one search each).
+    """
+    counts = np.diff(start)
+    i, k = owner[P], owner[Q]
+    row, off = _ragged(counts[i])  # every detection e of i, for every pair
+    e = start[i][row] + off
+    u = Yp[e] - Yp[P[row]]
+    du = np.hypot(u[:, 0], u[:, 1])
+    need = (e != P[row]) & b.required(du)
+    row, u, du = row[need], u[need], du[need]
+    tol = b.view_tol(du)
+    sub, off = _ragged(counts[k[row]])  # every detection f of k, for every needed e
+    f = start[k[row]][sub] + off
+    d = Yq[f] - u[sub]
+    hit = (np.hypot(d[:, 0], d[:, 1]) <= tol[sub]) & (f != Q[row[sub]])
+    seen = np.zeros(row.shape[0], dtype=bool)
+    seen[sub[hit]] = True
+    bad = np.zeros(P.shape[0], dtype=bool)
+    bad[row[~seen]] = True
+    out: NDArray[np.bool_] = ~bad
+    return out
+
+
+def _rule2_chunk(c0: int) -> NDArray[np.bool_]:
+    """Rule 2, exact, both ways and for every two searches, for candidate pairs c0 .. c0 + chunk."""
+    A, B, owner, start, b = (_SHARED[k] for k in ("A", "B", "owner", "start", "b"))
+    a, bb = A[c0 : c0 + _TEST_CHUNK], B[c0 : c0 + _TEST_CHUNK]
+    ok = np.ones(a.shape[0], dtype=bool)
+    for Yi, hi in zip(_SHARED["searches"], _SHARED["has"], strict=True):
+        for Yk, hk in zip(_SHARED["searches"], _SHARED["has"], strict=True):
+            idx = np.flatnonzero(ok & hi[owner[a]] & hk[owner[bb]])
+            if not idx.shape[0]:
+                continue
+            p, q = a[idx], bb[idx]
+            good = _rule2(p, q, Yi, Yk, owner, start, b)
+            good[good] = _rule2(q[good], p[good], Yk, Yi, owner, start, b)
+            ok[idx[~good]] = False
+    return ok
+
+
+def _views(X: FloatArray, owner: IntArray, n: int, extra: ExtraScans | None) -> list[FloatArray]:
+    """Every search of the fleet as a full set of rows: the first, then each further one (rows of
+    robots without that search keep NaN). A robot's rows of one search share one compass."""
+    out = [X]
+    if extra is None or extra.det.shape[0] == 0:
+        return out
+    for v in range(extra.n_views):
+        rows = extra.det[extra.view == v]
+        Y = np.full_like(X, np.nan)
+        Y[rows] = extra.Y[extra.view == v]
+        out.append(Y)
+    return out
+
+
+def sound_pairs(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    noise: NoiseBounds,
+    sensing_range: float,
+    extra: ExtraScans | None = None,
+    workers: int = 1,
+) -> SoundResult:
+    """The detection pairs the bounds leave no alternative to (see the module doc).
+
+    ``X`` (D, 2) first-search detections grouped by observer, ``owner`` (D,) sorted observer
+    indices, ``extra`` further searches of some robots (rows of X they measure again).
+    """
+    D = X.shape[0]
+    z = np.zeros((0, 2), dtype=np.int64)
+    none = SoundResult(z, np.zeros(D, dtype=bool), {}, {}, z)
+    if D < 2 or n < 2:
+        return none
+    b = _Bounds(noise, sensing_range)
+    pad, start, slot = _pad(X, owner, n)
+    t0 = time.perf_counter()
+    A, B, counts = _candidates(X, owner, pad, slot, b, workers)
+    seconds = {"rule 1 and cells": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+
+    # the exact rule 2, both directions, for every combination of the two robots' searches
+    searches = _views(X, owner, n, extra)
+    # a robot's further search takes part only where it measured everything again
+    has = [np.ones(n, dtype=bool)] + [
+        np.bincount(owner, weights=np.isfinite(Y[:, 0]), minlength=n) == np.diff(start)
+        for Y in searches[1:]
+    ]
+    _SHARED.update(A=A, B=B, searches=searches, has=has, owner=owner, start=start, b=b)
+    try:
+        oks = _map_chunks(_rule2_chunk, list(range(0, A.shape[0], _TEST_CHUNK)), workers)
+    finally:
+        _SHARED.clear()
+    keep = np.concatenate(oks) if oks else np.zeros(0, dtype=bool)
+    A, B = A[keep], B[keep]
+    counts["rule 2"] = int(A.shape[0])
+    seconds["rule 2"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pairs, ambiguous = _settle(X, owner, pad, slot, A, B, b)
+    seconds["triangles"] = time.perf_counter() - t0
+    counts["settled pairs"] = int(pairs.shape[0])
+    return SoundResult(pairs, ambiguous, counts, seconds, np.column_stack([A, B]))
+
+
+def _triples(
+    X: FloatArray, owner: IntArray, start: IntArray, A: IntArray, B: IntArray, b: _Bounds
+) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """Rule 2's matches of every candidate pair m, both ways: rows (m, group, e, f), one group per
+    (direction, required detection e); f runs over the detections that may stand for e."""
+    counts = np.diff(start)
+    ms, gs, es, fs = [], [], [], []
+    for way, (P, Q) in enumerate(((A, B), (B, A))):
+        i, k = owner[P], owner[Q]
+        row, off = _ragged(counts[i])
+        e = start[i][row] + off
+        u = X[e] - X[P[row]]
+        du = np.hypot(u[:, 0], u[:, 1])
+        need = (e != P[row]) & b.required(du)
+        row, e, u, du = row[need], e[need], u[need], du[need]
+        tol = b.view_tol(du)
+        sub, off = _ragged(counts[k[row]])
+        f = start[k[row]][sub] + off
+        d = X[f] - u[sub]
+        hit = (np.hypot(d[:, 0], d[:, 1]) <= tol[sub]) & (f != Q[row[sub]])
+        m = row[sub[hit]]
+        ms.append(m)
+        gs.append(2 * e[sub[hit]] + way)  # a group: (pair, direction, e); e names the pair's side
+        es.append(e[sub[hit]])
+        fs.append(f[hit])
+    m = np.concatenate(ms)
+    g = np.concatenate(gs)
+    # number the groups (pair m, direction and e) densely
+    key = m * (2 * X.shape[0]) + g
+    return m, key, np.concatenate(es), np.concatenate(fs)
+
+
+def _settle(
+    X: FloatArray,
+    owner: IntArray,
+    pad: FloatArray,
+    slot: IntArray,
+    A: IntArray,
+    B: IntArray,
+    b: _Bounds,
+) -> tuple[IntArray, NDArray[np.bool_]]:
+    """Rules 3 and 4 to a fixpoint; the pairs left alone, and the detections still unsettled."""
+    D = X.shape[0]
+    n = pad.shape[0]
+    M = A.shape[0]
+    start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+    # Rule 3 checks a pair only while both its detections may be few robots: in a lattice every
+    # detection may be hundreds (every translate), and its pairs are then kept (never removed
+    # by rule 3, so never a wrong removal) at no cost.
+    n_cand = np.bincount(np.concatenate([A, B]), minlength=D)
+    checked = np.flatnonzero((n_cand[A] <= _MAX_CHECKED) & (n_cand[B] <= _MAX_CHECKED))
+    tm, tg, te, tf = _triples(X, owner, start, A[checked], B[checked], b)
+    tm = checked[tm]
+    tg = tm * (2 * D) + tg % (2 * D)
+    # every group a pair needs (one per required detection and direction)
+    groups, g_index = np.unique(tg, return_inverse=True)
+    g_pair = groups // (2 * D)
+    alive = np.ones(M, dtype=bool)
+    for _ in range(_MAX_ROUNDS):
+        before = int(alive.sum())
+        # who each detection may be: (detection, robot) memberships of the alive pairs
+        a, c = A[alive], B[alive]
+        dets = np.concatenate([a, c])
+        robs = np.concatenate([owner[c], owner[a]])
+        keys = np.unique(dets * n + robs)
+        m_det, m_rob = keys // n, keys % n
+        ptr = np.searchsorted(m_det, np.arange(D + 1))
+        deg = np.diff(ptr)
+        # rule 3: some robot that e may be is one that f may be (the triples of dead pairs go).
+        # A detection that may still be more than _MAX_ROBOTS robots (a lattice: every
+        # neighbourhood alike) supports anything this round: fewer removals, never a wrong one.
+        live = alive[tm]
+        tm, te, tf, g_index = tm[live], te[live], tf[live], g_index[live]
+        # look the robots of the side with fewer up among the other side's
+        swap = deg[tf] < deg[te]
+        x = np.where(swap, tf, te)
+        y = np.where(swap, te, tf)
+        open_ = deg[x] > _MAX_ROBOTS
+        rep, offs = _ragged(np.where(open_, 0, deg[x]))
+        want = y[rep] * n + m_rob[ptr[x[rep]] + offs]
+        pos = np.minimum(np.searchsorted(keys, want), keys.shape[0] - 1)
+        found = keys[pos] == want
+        triple_ok = open_.copy()
+        triple_ok[rep[found]] = True
+        group_ok = np.zeros(groups.shape[0], dtype=bool)
+        group_ok[g_index[triple_ok]] = True
+        alive[g_pair[~group_ok & alive[g_pair]]] = False
+        # pairs with a required detection no f can stand for (none after rule 2, kept for safety)
+        # rule 4: a detection all of whose candidates are robot k keeps k to itself
+        a, c = A[alive], B[alive]
+        dets = np.concatenate([a, c])
+        robs = np.concatenate([owner[c], owner[a]])
+        keys = np.unique(dets * n + robs)
+        m_det, m_rob = keys // n, keys % n
+        one = np.bincount(m_det, minlength=D) == 1
+        fixed = np.flatnonzero(one)
+        f_rob = m_rob[np.searchsorted(m_det, fixed)]
+        claim = owner[fixed] * n + f_rob
+        order = np.argsort(claim, kind="stable")
+        claim, holder = claim[order], fixed[order]
+        for x, y in ((A, B), (B, A)):
+            want = owner[x] * n + owner[y]
+            pos = np.minimum(np.searchsorted(claim, want), max(claim.shape[0] - 1, 0))
+            if claim.shape[0]:
+                taken = (claim[pos] == want) & (holder[pos] != x)
+                alive &= ~taken
+        # ... and a detection with one partner keeps that partner to itself
+        a, c = A[alive], B[alive]
+        dets = np.concatenate([a, c])
+        part = np.concatenate([c, a])
+        n_part = np.bincount(dets, minlength=D)
+        uniq = n_part[dets] == 1
+        owner_of = np.full(D, -1, dtype=np.int64)
+        owner_of[part[uniq]] = dets[uniq]  # partner -> the detection it must pair with
+        for x, y in ((A, B), (B, A)):
+            alive &= ~((owner_of[x] >= 0) & (owner_of[x] != y))
+        if int(alive.sum()) == before:
+            break
+    a, c = A[alive], B[alive]
+    dets = np.concatenate([a, c])
+    n_part = np.bincount(dets, minlength=D)
+    alone = (n_part[a] == 1) & (n_part[c] == 1)
+    out = np.column_stack([a[alone], c[alone]]).astype(np.int64).reshape(-1, 2)
+    settled = np.zeros(D, dtype=bool)
+    settled[out.ravel()] = True
+    return out, ~settled

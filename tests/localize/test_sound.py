@@ -1,0 +1,176 @@
+"""The sound identification (issue 17): never a wrong identity while the reports obey the bounds.
+
+Every draw here is at the edge of the noise model on purpose: every relative position off by
+exactly rho (in a random direction, or straight along the line of sight: ranges all short or all
+long), every compass off by exactly gamma; fleets from random to lattices, where every
+neighbourhood looks like every other.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from fleetform.localize import (
+    DEFAULT_SENSING_RANGE,
+    localize,
+    neighbours_in_range,
+    random_fleet,
+    simulate_reports,
+)
+from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds
+from fleetform.localize._report import Report
+from fleetform.localize._sound import sound_pairs
+
+RHO = DEFAULT_NOISE.position_noise
+GAMMA = DEFAULT_NOISE.orientation_noise_deg
+
+
+def edge_reports(p, mode, rng, rho=RHO, gamma=GAMMA):
+    """Reports of fleet ``p`` with every error at its bound: ``mode`` "edge" (random direction),
+    "short" or "long" (along the line of sight)."""
+    gen = np.random.default_rng(rng)
+    seen = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+    out = []
+    for i, js in enumerate(seen):
+        d = p[js] - p[i]
+        if mode == "edge":
+            a = gen.uniform(0, 2 * math.pi, len(js))
+            err = rho * np.column_stack([np.cos(a), np.sin(a)])
+        else:
+            unit = d / np.hypot(d[:, 0], d[:, 1])[:, None]
+            err = (-rho if mode == "short" else rho) * unit
+        t = math.radians(gamma * gen.choice([-1.0, 1.0]))
+        c, s = math.cos(t), math.sin(t)
+        v = d + err
+        turned = np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]])
+        out.append(Report(id=i, neighbors=turned.reshape(-1, 2)))
+    return out, seen
+
+
+def square_lattice(side, spacing=2.0, jitter=0.0, rng=0):
+    g = np.arange(side, dtype=float) * spacing
+    p = np.array([(x, y) for x in g for y in g])
+    return p + np.random.default_rng(rng).uniform(-jitter, jitter, p.shape)
+
+
+def hex_lattice(side, spacing=2.0):
+    pts = [
+        (spacing * (x + 0.5 * (y % 2)), spacing * math.sqrt(3) / 2 * y)
+        for y in range(side)
+        for x in range(side)
+    ]
+    return np.array(pts)
+
+
+def _wrong_and_identified(loc, truth):
+    wrong = identified = 0
+    for i, ids in enumerate(loc.neighbor_ids):
+        for j, k in enumerate(ids):
+            if k >= 0:
+                identified += 1
+                wrong += k != truth[i][j]
+    return wrong, identified
+
+
+def _true_pairs_survive(reports, truth, noise):
+    """Rules 1 and 2 (and their cell tests) never drop the true pair of a detection."""
+    X = np.vstack([r.neighbors for r in reports])
+    counts = [r.count for r in reports]
+    owner = np.repeat(np.arange(len(reports)), counts)
+    start = np.concatenate([[0], np.cumsum(counts)])
+    res = sound_pairs(X, owner, len(reports), noise, DEFAULT_SENSING_RANGE)
+    kept = {tuple(sorted(map(int, ab))) for ab in res.candidates}
+    for i, js in enumerate(truth):
+        for slot, k in enumerate(js):
+            a, b = start[i] + slot, start[k] + list(truth[k]).index(i)
+            assert (min(a, b), max(a, b)) in kept, f"true pair of robots {i} and {k} dropped"
+
+
+def _check(p, reports, truth, **kw):
+    _true_pairs_survive(reports, truth, kw.get("noise", DEFAULT_NOISE))
+    loc = localize(reports, identification="sound", **kw)
+    wrong, identified = _wrong_and_identified(loc, truth)
+    assert wrong == 0
+    # what is left open is named: every robot with an unidentified detection must search
+    open_robots = {i for i, ids in enumerate(loc.neighbor_ids) if min(ids, default=0) < 0}
+    assert open_robots <= set(loc.must_search)
+    return loc, identified / max(1, sum(len(t) for t in truth))
+
+
+@pytest.mark.parametrize("mode", ["edge", "short", "long"])
+@pytest.mark.parametrize("seed", range(3))
+def test_random_fleets_with_every_error_at_its_bound(mode, seed):
+    p = random_fleet(300, rng=seed)
+    reports, truth = edge_reports(p, mode, seed + 10)
+    _, rate = _check(p, reports, truth)
+    assert rate > 0.9  # and most of them are still settled
+
+
+@pytest.mark.parametrize(
+    "mode",
+    [
+        "edge",
+        pytest.param("short", marks=pytest.mark.slow),
+        pytest.param("long", marks=pytest.mark.slow),
+    ],
+)
+def test_lattices_where_every_neighbourhood_looks_alike(mode):
+    for p in (square_lattice(15), hex_lattice(15), square_lattice(15, jitter=0.05, rng=3)):
+        reports, truth = edge_reports(p, mode, 7)
+        _check(p, reports, truth)
+
+
+def test_near_parallelograms_an_error_apart():
+    # pairs of robots shifted by less than the noise: two neighbourhoods that the bounds cannot
+    # tell apart (a parallelogram of four robots, twice over)
+    base = square_lattice(12, spacing=2.2)
+    twin = base[::7] + np.array([0.0, 1.55])
+    p = np.vstack([base, twin])
+    p = p[
+        np.min(np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1)) + np.eye(len(p)) * 9, 0) > 1.0
+    ]
+    reports, truth = edge_reports(p, "edge", 3)
+    _check(p, reports, truth)
+
+
+def test_the_papers_noise_identifies_nearly_everyone_and_nobody_wrongly():
+    p = random_fleet(1000, rng=4)
+    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=5)
+    loc, rate = _check(p, reports, neighbours_in_range(p, DEFAULT_SENSING_RANGE))
+    assert rate > 0.999 and loc.identification == "sound"
+
+
+def test_auto_is_sound_above_the_search_and_unchanged_below():
+    p = random_fleet(41, rng=2)
+    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=3)
+    assert localize(reports).identification == "sound"
+    p = random_fleet(12, rng=2)
+    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=3)
+    assert localize(reports).identification == "search"
+
+
+@pytest.mark.parametrize("rho, gamma", [(0.05, 0.2), (0.1, 0.5), (0.3, 1.5)])
+def test_other_bounds_are_used_as_given(rho, gamma):
+    # the cells of rule 2's grid are finer than a 0.05 m bound: a test of that size once dropped
+    # true pairs (their tolerance was counted from the cell of f, not from f)
+    p = random_fleet(200, rng=1)
+    reports, truth = edge_reports(p, "edge", 2, rho=rho, gamma=gamma)
+    bounds = NoiseBounds(position_noise=rho, orientation_noise_deg=gamma)
+    _, rate = _check(p, reports, truth, noise=bounds)
+    assert rate > (0.99 if rho < 0.2 else 0.5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["edge", "short", "long"])
+def test_two_thousand_robots_at_the_edge_of_the_bounds(mode):
+    p = random_fleet(2000, rng=11)
+    reports, truth = edge_reports(p, mode, 12)
+    _check(p, reports, truth)
+
+
+@pytest.mark.slow
+def test_a_large_lattice_at_the_edge_of_the_bounds():
+    p = square_lattice(40, jitter=0.02, rng=1)  # 1,600 robots
+    reports, truth = edge_reports(p, "edge", 4)
+    _check(p, reports, truth)
