@@ -19,7 +19,6 @@ from fleetform.localize import (
     simulate_reports,
 )
 from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds
-from fleetform.localize._report import Report
 from fleetform.localize._sound import sound_pairs
 
 RHO = DEFAULT_NOISE.position_noise
@@ -27,25 +26,31 @@ GAMMA = DEFAULT_NOISE.orientation_noise_deg
 
 
 def edge_reports(p, mode, rng, rho=RHO, gamma=GAMMA):
-    """Reports of fleet ``p`` with every error at its bound: ``mode`` "edge" (random direction),
-    "short" or "long" (along the line of sight)."""
-    gen = np.random.default_rng(rng)
-    seen = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
-    out = []
-    for i, js in enumerate(seen):
-        d = p[js] - p[i]
-        if mode == "edge":
-            a = gen.uniform(0, 2 * math.pi, len(js))
-            err = rho * np.column_stack([np.cos(a), np.sin(a)])
-        else:
-            unit = d / np.hypot(d[:, 0], d[:, 1])[:, None]
-            err = (-rho if mode == "short" else rho) * unit
-        t = math.radians(gamma * gen.choice([-1.0, 1.0]))
-        c, s = math.cos(t), math.sin(t)
-        v = d + err
-        turned = np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]])
-        out.append(Report(id=i, neighbors=turned.reshape(-1, 2)))
-    return out, seen
+    """Reports of fleet ``p`` with every error at its bound (``simulate_reports``' draws "edge":
+    random direction, "short" or "long": along the line of sight), and who sees whom."""
+    reports = simulate_reports(
+        p, position_noise=rho, orientation_noise_deg=gamma, rng=rng, draw=mode
+    )
+    return reports, neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+
+
+def test_the_edge_draws_are_at_the_bounds():
+    p = random_fleet(50, rng=0)
+    truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+    for mode in ("edge", "short", "long"):
+        reports, _ = edge_reports(p, mode, 1)
+        for i, r in enumerate(reports):
+            d = p[truth[i]] - p[i]
+            # undo the compass (one angle per robot, +-gamma exactly) and measure the error
+            ang = np.arctan2(r.neighbors[:, 1], r.neighbors[:, 0]) - np.arctan2(d[:, 1], d[:, 0])
+            rng_err = np.hypot(*r.neighbors.T) - np.hypot(*d.T)
+            if mode == "short":
+                assert np.allclose(rng_err, -RHO)
+            if mode == "long":
+                assert np.allclose(rng_err, RHO)
+            if mode != "edge":
+                turned = (np.degrees(ang) + 180) % 360 - 180
+                assert np.allclose(np.abs(turned), GAMMA)
 
 
 def square_lattice(side, spacing=2.0, jitter=0.0, rng=0):

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from fleetform.errors import InputError
 from fleetform.geometry import as_points
+from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds
 from fleetform.localize._localize import DEFAULT_EPSILON, Localization, localize
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
 from fleetform.localize._simulate import simulate_reports
@@ -120,6 +121,8 @@ def simulate_searches(
     step_rounds: int = 3,
     step: float = DEFAULT_STEP,
     rng: np.random.Generator | int | Sequence[int] | None = None,
+    draw: str = "uniform",
+    noise: NoiseBounds | None = DEFAULT_NOISE,
 ) -> SearchOutcome:
     """Localize a simulated fleet, searching again while identifications are ambiguous.
 
@@ -129,7 +132,9 @@ def simulate_searches(
     (``step_aside``, carried out exactly) and the whole fleet searches again. Every search draws
     fresh noise: with a seed S (an int or a sequence of ints), the first search is
     ``simulate_reports(..., rng=S)`` and the k-th (k >= 2) is seeded by [*S, k]; a Generator is
-    drawn from in turn; None draws fresh entropy. Robot ids are 0..N-1 in row order.
+    drawn from in turn; None draws fresh entropy. Robot ids are 0..N-1 in row order. ``draw``:
+    how every search's errors are drawn (``simulate_reports``); ``noise``: the bounds
+    ``localize`` holds the reports to.
     """
     for name, value in (("rescan_rounds", rescan_rounds), ("step_rounds", step_rounds)):
         if isinstance(value, bool) or not (isinstance(value, int) and value >= 0):
@@ -170,11 +175,17 @@ def simulate_searches(
             orientation_noise_deg=orientation_noise_deg,
             rng=seed,
             robots=robots,
+            draw=draw,
         )
 
     def run(reps: list[Report], again: list[Report]) -> Localization:
         return localize(
-            reps, epsilon=epsilon, method=method, sensing_range=sensing_range, rescans=again
+            reps,
+            epsilon=epsilon,
+            method=method,
+            sensing_range=sensing_range,
+            noise=noise,
+            rescans=again,
         )
 
     reports = search(None)

@@ -20,7 +20,13 @@ from fleetform.geometry import as_points
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
 from fleetform.types import Observation
 
-__all__ = ["neighbours_in_range", "random_fleet", "simulate_observations", "simulate_reports"]
+__all__ = [
+    "DRAWS",
+    "neighbours_in_range",
+    "random_fleet",
+    "simulate_observations",
+    "simulate_reports",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -36,29 +42,49 @@ def _check_params(
         raise InputError(f"orientation_noise_deg: must be >= 0, got {orientation_noise_deg}")
 
 
+#: How the errors are drawn: ``"uniform"`` (the paper's: uniform in the disc and the interval),
+#: or every error at its bound, to test what the bounds promise: ``"edge"`` (|error| = the
+#: radius, in a uniform direction), ``"short"`` / ``"long"`` (the radius straight towards or away
+#: from the observer: every range too short or too long); the compass then is off by exactly
+#: +- its bound.
+DRAWS = ("uniform", "edge", "short", "long")
+
+
 def _draw(
     positions: ArrayLike,
     sensing_range: float,
     position_noise: float,
     orientation_noise_deg: float,
     rng: np.random.Generator | int | None,
+    draw: str = "uniform",
 ) -> tuple[FloatArray, list[FloatArray], FloatArray]:
     """Truth (N, 2), each robot's noisy fixed-frame relative positions, compass errors (deg)."""
     _check_params(sensing_range, position_noise, orientation_noise_deg)
+    if draw not in DRAWS:
+        raise InputError(f"draw: must be one of {', '.join(DRAWS)}, got {draw!r}")
     p_world = as_points(positions, "positions")
     gen = np.random.default_rng(rng)
     n = p_world.shape[0]
-    compass_err_deg: FloatArray = np.asarray(
-        gen.uniform(-orientation_noise_deg, orientation_noise_deg, n), dtype=np.float64
-    )
+    if draw == "uniform":
+        compass = gen.uniform(-orientation_noise_deg, orientation_noise_deg, n)
+    else:
+        compass = orientation_noise_deg * gen.choice(np.array([-1.0, 1.0]), n)
+    compass_err_deg: FloatArray = np.asarray(compass, dtype=np.float64)
     rel: list[FloatArray] = []
     for i, seen in enumerate(neighbours_in_range(p_world, sensing_range)):
         js = np.array(seen, dtype=np.int64)
         true_rel = p_world[js] - p_world[i]
-        # Disc error: radius r * sqrt(u) makes the density uniform over the disc.
-        radius = position_noise * np.sqrt(gen.uniform(0.0, 1.0, js.shape[0]))
-        angle = gen.uniform(0.0, 2.0 * np.pi, js.shape[0])
-        noisy = true_rel + np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+        if draw in ("uniform", "edge"):
+            # Disc error: radius r * sqrt(u) makes the density uniform over the disc.
+            u = gen.uniform(0.0, 1.0, js.shape[0])
+            radius = position_noise * (np.sqrt(u) if draw == "uniform" else np.ones_like(u))
+            angle = gen.uniform(0.0, 2.0 * np.pi, js.shape[0])
+            err = np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+        else:
+            length = np.hypot(true_rel[:, 0], true_rel[:, 1])[:, None]
+            sign = -1.0 if draw == "short" else 1.0
+            err = sign * position_noise * true_rel / np.maximum(length, 1e-12)
+        noisy = true_rel + err.reshape(-1, 2)
         t = np.deg2rad(compass_err_deg[i])
         c, s = np.cos(t), np.sin(t)
         # Eq. (8) with a wrong orientation turns every observation of robot i by the error.
@@ -137,6 +163,7 @@ def simulate_reports(
     orientation_noise_deg: float = 0.0,
     rng: np.random.Generator | int | None = None,
     robots: Sequence[int] | None = None,
+    draw: str = "uniform",
 ) -> list[Report]:
     """The fleet's reports (one per robot, ids 0..N-1) from ground truth; see
     ``simulate_observations`` for the parameters and the noise model.
@@ -145,8 +172,9 @@ def simulate_reports(
     after Eqs. (3), (7), (8) (same rng, same numbers). ``robots``: only these robots' reports
     (a search made again by them, with its own noise draws: pass a fresh rng), in the order given;
     the draws are those of the whole fleet, so a subset's numbers are the whole fleet's.
+    ``draw``: how the errors are drawn (``DRAWS``; default the paper's uniform noise).
     """
-    _, rel, _ = _draw(positions, sensing_range, position_noise, orientation_noise_deg, rng)
+    _, rel, _ = _draw(positions, sensing_range, position_noise, orientation_noise_deg, rng, draw)
     if robots is None:
         return [Report(id=i, neighbors=r) for i, r in enumerate(rel)]
     out = []

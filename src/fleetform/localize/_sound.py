@@ -22,6 +22,11 @@ With ``X_a = Rot(c_i)(p_k - p_i + n_a)`` (Eq. 8), ``|n| <= rho``, ``|c| <= gamma
    to robot k takes k away from the robot's other detections, and a detection with one partner
    takes that partner away from everyone else.
 
+5. *The map.* Once rules 3 and 4 settle nothing more, the settled pairs make a map: along a path
+   of settled pairs from i to k their measurements add up to p_k - p_i within the sum of their
+   bounds (``rho + 2 sin(gamma / 2) (|X| + rho)`` each); a pair left open must agree with it. A
+   wrong candidate is usually a robot far away that merely looks alike, and the map rules it out.
+
 Searches made again from the same spot (``ExtraScans``) are further reports of the same geometry
 with fresh noise and one compass error per search: rules 1 and 2 must hold for every combination
 of the two robots' searches, so a wrong candidate that one search left standing falls to another.
@@ -79,7 +84,8 @@ class SoundResult:
 class _Bounds:
     def __init__(self, noise: NoiseBounds, sensing_range: float) -> None:
         self.rho = float(noise.position_noise)
-        self.s = math.sin(math.radians(float(noise.orientation_noise_deg)))
+        self.gamma = math.radians(float(noise.orientation_noise_deg))
+        self.s = math.sin(self.gamma)
         self.R = float(sensing_range)
 
     def pair_tol(self, na: FloatArray, nb: FloatArray) -> FloatArray:
@@ -454,6 +460,71 @@ def _triples(
     return m, key, np.concatenate(es), np.concatenate(fs)
 
 
+def _path_rule(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    A: IntArray,
+    B: IntArray,
+    alive: NDArray[np.bool_],
+    b: _Bounds,
+) -> NDArray[np.bool_]:
+    """Rule 5: pairs left open that the settled pairs' map rules out (the ones to remove).
+
+    A settled pair's detection ``X_h`` measures the vector between its robots ``t`` within
+    ``e_h = rho + 2 sin(gamma / 2) (|X_h| + rho)`` (the disc, and the compass turning ``t``). Along
+    any path of settled pairs from i to k the measured vectors add up to ``S``, within the sum ``E``
+    of their bounds, of ``p_k - p_i``; a candidate pair (a of i, c of k) needs ``|S - X_a| <= E +
+    e_a``. The path of least ``E`` (Dijkstra) is tried; no path, no conclusion.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    out = np.zeros(A.shape[0], dtype=bool)
+    a, c = A[alive], B[alive]
+    n_part = np.bincount(np.concatenate([a, c]), minlength=X.shape[0])
+    done = (n_part[a] == 1) & (n_part[c] == 1)
+    open_ = np.flatnonzero(alive & ((n_part[A] > 1) | (n_part[B] > 1)))
+    if not open_.shape[0] or not done.any():
+        return out
+    half = math.sin(b.gamma / 2.0)
+    sa, sc = a[done], c[done]
+
+    def err(v: FloatArray) -> FloatArray:
+        out_: FloatArray = b.rho + 2 * half * (np.hypot(v[..., 0], v[..., 1]) + b.rho) + _SLACK
+        return out_
+
+    u, v = owner[sa], owner[sc]
+    w = np.maximum(err(X[sa]), err(X[sc]))
+    graph = coo_matrix(
+        (np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))), shape=(n, n)
+    ).tocsr()
+    step: dict[tuple[int, int], FloatArray] = {}
+    for x, y, da, dc in zip(u.tolist(), v.tolist(), sa.tolist(), sc.tolist(), strict=True):
+        step[(x, y)] = X[da]
+        step[(y, x)] = X[dc]
+    sources = np.unique(owner[A[open_]])
+    dist, pred = dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
+    row = {int(s_): r for r, s_ in enumerate(sources.tolist())}
+    for m in open_.tolist():
+        i, k = int(owner[A[m]]), int(owner[B[m]])
+        r = row[i]
+        if not np.isfinite(dist[r, k]):
+            continue
+        total = np.zeros(2)
+        node = k
+        while node != i:
+            prev = int(pred[r, node])
+            total += step[(prev, node)]
+            node = prev
+        bound = dist[r, k] + err(X[A[m]])
+        if np.hypot(*(total - X[A[m]])) > bound or np.hypot(*(total + X[B[m]])) > (
+            dist[r, k] + err(X[B[m]])
+        ):
+            out[m] = True
+    return out
+
+
 def _settle(
     X: FloatArray,
     owner: IntArray,
@@ -539,7 +610,10 @@ def _settle(
         for x, y in ((A, B), (B, A)):
             alive &= ~((owner_of[x] >= 0) & (owner_of[x] != y))
         if int(alive.sum()) == before:
-            break
+            # rule 5, once rules 3 and 4 are done: the map of the settled pairs
+            alive &= ~_path_rule(X, owner, n, A, B, alive, b)
+            if int(alive.sum()) == before:
+                break
     a, c = A[alive], B[alive]
     dets = np.concatenate([a, c])
     n_part = np.bincount(dets, minlength=D)
