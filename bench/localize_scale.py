@@ -8,11 +8,13 @@ relative position off by up to 0.1 d_e = 0.2 m, each compass by up to 1 degree),
 or long) -- with the compass off by exactly +-1 degree.
 
 For every fleet: the first pass (``localize``, identification "auto", which is "sound" above 40
-robots), then up to two rounds of searching again: the robots in ``must_search`` search again
-from the same spot with fresh noise of the same draw, and ``localize`` runs on the reports and every
-rescan so far. Reported per size and draw: detections with a wrong id (the target is 0), robots
-identified (every detection of the robot identified) after the first pass and after the rescans,
-robots in the common frame, and the first pass's wall time, beside the noiseless fleet's.
+robots), then at most two rounds of searching again: (1) the robots in ``must_search`` search again
+from the same spot with fresh noise of the same draw (``localize(..., rescans=...)``); (2) those
+still in ``must_search`` step aside together (``steps_aside``: 1.3 m, clear of everyone) and the
+whole fleet searches again. Reported per size and draw: detections with a wrong id over every
+localization made (the target is 0), robots identified (in the common frame, every detection of
+the robot identified) after the first pass and at the end, robots in the common frame at the end, and the first pass's
+wall time, beside the noiseless fleet's.
 
 Usage: python bench/localize_scale.py [--sizes 100 1000 10000] [--fleets 20 20 3]
        [--draws uniform edge short long] [--first-seed 0]
@@ -33,6 +35,7 @@ from fleetform.localize import (
     neighbours_in_range,
     random_fleet,
     simulate_reports,
+    steps_aside,
 )
 
 NOISE = 0.2
@@ -53,10 +56,12 @@ def _reports(p: np.ndarray, draw: str, seed: int, robots: list[int] | None = Non
 
 
 def _score(loc, truth: list[list[int]]) -> tuple[int, int, int, int]:
-    """(wrong detections, identified detections, robots fully identified, robots in frame)."""
+    """(wrong detections, identified detections, robots identified: in the common frame with
+    every detection identified, robots in the common frame)."""
     wrong = ident = full = 0
+    placed = np.isfinite(loc.partial_positions()[:, 0])
     for i, ids in enumerate(loc.neighbor_ids):
-        ok = True
+        ok = bool(placed[i])
         for j, k in enumerate(ids):
             if k >= 0:
                 ident += 1
@@ -64,7 +69,7 @@ def _score(loc, truth: list[list[int]]) -> tuple[int, int, int, int]:
             else:
                 ok = False
         full += ok
-    in_frame = int(np.isfinite(loc.partial_positions()[:, 0]).sum())
+    in_frame = int(placed.sum())
     return wrong, ident, full, in_frame
 
 
@@ -79,7 +84,7 @@ def run_size(n: int, fleets: int, draws: list[str], first_seed: int) -> list[str
         if n >= 10_000:
             break  # once is enough for the noiseless time at this size
     for draw in draws:
-        wrong = dets = first_full = final_full = in_frame = rescans = 0
+        wrong = dets = first_full = final_full = in_frame = rescans = stepped = 0
         robots = 0
         seconds: list[float] = []
         for seed in range(first_seed, first_seed + fleets):
@@ -92,16 +97,24 @@ def run_size(n: int, fleets: int, draws: list[str], first_seed: int) -> list[str
             w, _, full, _ = _score(loc, truth)
             wrong += w
             first_full += full
-            again: list = []
-            for rnd in range(2):
-                if not loc.must_search:
-                    break
+            # round 1: the robots that must search again do so from the same spot
+            if loc.must_search:
                 who = list(loc.must_search)
                 rescans += len(who)
-                again += _reports(p, draw, 20_000 + 100 * seed + rnd, who)
+                again = _reports(p, draw, 20_000 + seed, who)
                 loc = localize(reports, rescans=again)
-                w, _, _, _ = _score(loc, truth)
-                wrong += w
+                wrong += _score(loc, truth)[0]
+            # round 2: those still unsettled step aside together and the fleet searches again
+            if loc.must_search:
+                moves = steps_aside(loc, reports)
+                stepped += len(moves)
+                p = p.copy()
+                for robot, vec in moves:
+                    p[robot] += vec
+                truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+                reports = _reports(p, draw, 30_000 + seed)
+                loc = localize(reports)
+                wrong += _score(loc, truth)[0]
             w, ident, full, frame = _score(loc, truth)
             final_full += full
             in_frame += frame
@@ -110,12 +123,13 @@ def run_size(n: int, fleets: int, draws: list[str], first_seed: int) -> list[str
             print(
                 f"  n={n} draw={draw} seed={seed}: {seconds[-1]:.2f} s, {loc.identification}, "
                 f"wrong {w}, robots identified {full}/{n}, in frame {frame}, "
-                f"rescans so far {rescans}",
+                f"rescans so far {rescans}, steps {stepped}",
                 flush=True,
             )
         rows.append(
             f"| {n:,} | {draw} | {fleets} | **{wrong}** | {100 * first_full / robots:.2f} % | "
             f"{100 * final_full / robots:.3f} % | {100 * in_frame / robots:.3f} % | {rescans:,} | "
+            f"{stepped:,} | "
             f"{np.median(seconds):.2f} / {max(seconds):.2f} | {np.median(noiseless_s):.2f} |"
         )
     return rows
@@ -135,9 +149,9 @@ def main() -> None:
     )
     header = (
         "| N | draw | fleets | wrong ids (detections) | robots identified, first pass | "
-        "after <= 2 rounds of rescans | robots in the common frame | rescans (robot searches) | "
-        "first pass s, median / max | noiseless s |\n"
-        "|---|---|---|---|---|---|---|---|---|---|"
+        "after a rescan and a step aside | robots in the common frame | rescans (robots) | "
+        "steps aside | first pass s, median / max | noiseless s |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
     )
     rows = []
     for n, k in zip(args.sizes, fleets, strict=True):

@@ -114,7 +114,7 @@ def register(app: typer.Typer) -> None:
         identification: str = typer.Option(
             "auto",
             "--identification",
-            help="Neighbour-check: auto, search, consistent, paper or grow (experimental).",
+            help="Neighbour-check: auto, search, sound, consistent, paper or grow (experimental).",
         ),
         sensing_range: float | None = typer.Option(
             None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."

@@ -35,7 +35,7 @@ from fleetform.localize._report import (
     report_from_observations,
     reports_to_json,
 )
-from fleetform.localize._resolve import SearchOutcome, simulate_searches, step_aside
+from fleetform.localize._resolve import SearchOutcome, simulate_searches, step_aside, steps_aside
 from fleetform.localize._simulate import (
     neighbours_in_range,
     random_fleet,
@@ -71,4 +71,5 @@ __all__ = [
     "simulate_reports",
     "simulate_searches",
     "step_aside",
+    "steps_aside",
 ]

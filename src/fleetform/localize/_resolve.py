@@ -41,6 +41,9 @@ FloatArray = NDArray[np.float64]
 DEFAULT_STEP = 1.3
 # Directions tried for a step aside.
 _N_STEP_DIRECTIONS = 24
+# Up to this many robots one robot steps aside per round (``step_aside``); above, every robot that
+# must search again steps aside at once (``steps_aside``).
+_ONE_STEP_MAX = 40
 
 
 def step_aside(
@@ -82,6 +85,49 @@ def step_aside(
         best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
         return robot, steps[best].copy()
     return None
+
+
+def steps_aside(
+    loc: Localization,
+    reports: Sequence[Report],
+    *,
+    step: float = DEFAULT_STEP,
+    clearance: float = 1.0,
+    sensing_range: float = DEFAULT_SENSING_RANGE,
+    margin: float = 0.5,
+) -> list[tuple[int, FloatArray]]:
+    """Steps aside for every robot in ``must_search`` at once (large fleets), as ``step_aside``
+    plans one: [(robot id, vector, metres, its fixed frame)], increasing ids.
+
+    All of them move together, so each keeps ``clearance + step`` from every robot it sees (which
+    may move ``step`` towards it) and robots it does not see are beyond the range: after the moves
+    every two robots are at least ``clearance`` apart as long as ``sensing_range - 2 step >=
+    clearance`` (3.625 - 2.6 >= 1.0 at the defaults). A robot with no such direction stays.
+    """
+    if not (math.isfinite(step) and step > 0):
+        raise InputError(f"step: must be a positive number of metres, got {step}")
+    if sensing_range - 2 * step < clearance:
+        raise InputError(
+            f"step: {step} m is too long to move many robots at once within a "
+            f"{sensing_range} m range (need sensing_range - 2 step >= clearance {clearance})"
+        )
+    by_id = {r.id: r for r in reports}
+    ang = 2.0 * np.pi * np.arange(_N_STEP_DIRECTIONS) / _N_STEP_DIRECTIONS
+    steps = step * np.column_stack([np.cos(ang), np.sin(ang)])
+    reach = sensing_range - margin
+    out: list[tuple[int, FloatArray]] = []
+    for robot in sorted(loc.must_search):
+        seen = by_id[robot].neighbors
+        if not seen.shape[0]:
+            continue
+        d = np.hypot(seen[None, :, 0] - steps[:, None, 0], seen[None, :, 1] - steps[:, None, 1])
+        ok = (d.min(axis=1) >= clearance + step) & ((d <= reach).sum(axis=1) >= 1)
+        if not ok.any():
+            continue
+        kept = (d <= reach).sum(axis=1)
+        best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
+        out.append((int(robot), steps[best].copy()))
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,7 +175,8 @@ def simulate_searches(
     First search: every robot reports (``simulate_reports``). While ``localize`` finds ambiguous
     detections: up to ``rescan_rounds`` rounds in which the robots in ``must_search`` search again
     from the same spot, then up to ``step_rounds`` rounds in which one robot steps aside
-    (``step_aside``, carried out exactly) and the whole fleet searches again. Every search draws
+    (``step_aside``, carried out exactly; above 40 robots every robot in ``must_search`` at once,
+    ``steps_aside``) and the whole fleet searches again. Every search draws
     fresh noise: with a seed S (an int or a sequence of ints), the first search is
     ``simulate_reports(..., rng=S)`` and the k-th (k >= 2) is seeded by [*S, k]; a Generator is
     drawn from in turn; None draws fresh entropy. Robot ids are 0..N-1 in row order. ``draw``:
@@ -200,13 +247,17 @@ def simulate_searches(
     for _ in range(step_rounds):
         if not loc.ambiguous:
             break
-        move = step_aside(loc, reports, step=step, sensing_range=sensing_range)
-        if move is None:
+        if p.shape[0] > _ONE_STEP_MAX:
+            moves = steps_aside(loc, reports, step=step, sensing_range=sensing_range)
+        else:
+            one = step_aside(loc, reports, step=step, sensing_range=sensing_range)
+            moves = [] if one is None else [one]
+        if not moves:
             break
-        robot, vec = move
-        # The fixed frames are parallel to the world frame (all robots faced north at the start).
-        p[robot] = p[robot] + vec
-        steps.append((robot, vec))
+        for robot, vec in moves:
+            # The fixed frames are parallel to the world frame (all robots faced north at the start).
+            p[robot] = p[robot] + vec
+            steps.append((robot, vec))
         reports = search(None)
         loc = run(reports, [])
     return SearchOutcome(
