@@ -179,3 +179,28 @@ def test_a_large_lattice_at_the_edge_of_the_bounds():
     p = square_lattice(40, jitter=0.02, rng=1)  # 1,600 robots
     reports, truth = edge_reports(p, "edge", 4)
     _check(p, reports, truth)
+
+
+@pytest.mark.parametrize("draw", ["short", "long"])
+def test_a_rescan_and_steps_aside_settle_what_the_bounds_left_open(draw):
+    """Two leaves an error apart stay open after a rescan (the same spot, the same geometry);
+    stepping aside settles them, and nobody comes closer than the clearance."""
+    from fleetform.localize import simulate_searches
+
+    p = random_fleet(100, rng=2)
+    out = simulate_searches(
+        p,
+        position_noise=RHO,
+        orientation_noise_deg=GAMMA,
+        rescan_rounds=1,
+        step_rounds=1,
+        rng=2,
+        draw=draw,
+    )
+    assert out.rescans > 0 and out.steps  # the precondition: there was something to settle
+    truth = neighbours_in_range(out.positions, DEFAULT_SENSING_RANGE)
+    wrong, identified = _wrong_and_identified(out.localization, truth)
+    assert wrong == 0 and out.localization.ready
+    q = out.positions
+    gaps = np.hypot(*(q[:, None] - q[None]).transpose(2, 0, 1)) + 9 * np.eye(len(q))
+    assert gaps.min() >= 1.0

@@ -96,37 +96,46 @@ def steps_aside(
     sensing_range: float = DEFAULT_SENSING_RANGE,
     margin: float = 0.5,
 ) -> list[tuple[int, FloatArray]]:
-    """Steps aside for every robot in ``must_search`` at once (large fleets), as ``step_aside``
-    plans one: [(robot id, vector, metres, its fixed frame)], increasing ids.
+    """Steps aside for many robots of ``must_search`` at once (large fleets), each planned from
+    its own detections as ``step_aside`` plans one: [(robot id, vector, metres, its fixed
+    frame)], increasing ids.
 
-    All of them move together, so each keeps ``clearance + step`` from every robot it sees (which
-    may move ``step`` towards it) and robots it does not see are beyond the range: after the moves
-    every two robots are at least ``clearance`` apart as long as ``sensing_range - 2 step >=
-    clearance`` (3.625 - 2.6 >= 1.0 at the defaults). A robot with no such direction stays.
+    The movers are robots of the common frame (their positions known), taken by increasing id,
+    each at least twice the sensing range from the movers before: no two of them see a common
+    robot, so each moves among robots that stay. Its step keeps ``clearance`` from everything it
+    sees, at least one identified neighbour and every detection still unidentified (a leaf it
+    alone sees) within ``sensing_range - margin``; robots it does not see are beyond the range.
     """
     if not (math.isfinite(step) and step > 0):
         raise InputError(f"step: must be a positive number of metres, got {step}")
-    if sensing_range - 2 * step < clearance:
-        raise InputError(
-            f"step: {step} m is too long to move many robots at once within a "
-            f"{sensing_range} m range (need sensing_range - 2 step >= clearance {clearance})"
-        )
     by_id = {r.id: r for r in reports}
+    row = {int(i): k for k, i in enumerate(loc.ids.tolist())}
+    where = loc.partial_positions()
     ang = 2.0 * np.pi * np.arange(_N_STEP_DIRECTIONS) / _N_STEP_DIRECTIONS
     steps = step * np.column_stack([np.cos(ang), np.sin(ang)])
     reach = sensing_range - margin
     out: list[tuple[int, FloatArray]] = []
+    chosen: list[FloatArray] = []
     for robot in sorted(loc.must_search):
+        here = where[row[robot]]
+        if not np.isfinite(here).all():
+            continue
+        if chosen and np.min(np.hypot(*(np.array(chosen) - here).T)) < 2 * sensing_range:
+            continue
         seen = by_id[robot].neighbors
-        if not seen.shape[0]:
+        ids = np.array(loc.neighbor_ids[row[robot]], dtype=np.int64)
+        if not (ids >= 0).any():
             continue
         d = np.hypot(seen[None, :, 0] - steps[:, None, 0], seen[None, :, 1] - steps[:, None, 1])
-        ok = (d.min(axis=1) >= clearance + step) & ((d <= reach).sum(axis=1) >= 1)
+        ok = (d.min(axis=1) >= clearance) & (d[:, ids >= 0] <= reach).any(axis=1)
+        if (ids < 0).any():
+            ok &= (d[:, ids < 0] <= reach).all(axis=1)
         if not ok.any():
             continue
         kept = (d <= reach).sum(axis=1)
         best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
         out.append((int(robot), steps[best].copy()))
+        chosen.append(here)
     return out
 
 
