@@ -204,3 +204,12 @@ def test_a_rescan_and_steps_aside_settle_what_the_bounds_left_open(draw):
     q = out.positions
     gaps = np.hypot(*(q[:, None] - q[None]).transpose(2, 0, 1)) + 9 * np.eye(len(q))
     assert gaps.min() >= 1.0
+
+
+def test_a_robot_exactly_at_the_range_need_not_be_seen():
+    """A convoy at half the range puts every second robot exactly at R, where rounding decides
+    whether it is seen: rule 2 must not require it (its slack sat on the wrong side)."""
+    d = np.array([math.cos(0.2), math.sin(0.2)])
+    p = np.arange(45)[:, None] * (DEFAULT_SENSING_RANGE / 2) * d
+    reports, truth = edge_reports(p, "short", 3)
+    _check(p, reports, truth)

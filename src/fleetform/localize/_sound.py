@@ -101,7 +101,8 @@ class _Bounds:
 
     def required(self, du: FloatArray) -> NDArray[np.bool_]:
         """Rule 2: the robot at that point is surely within the seen robot's range."""
-        out: NDArray[np.bool_] = du + 2 * self.rho <= self.R + _SLACK
+        # the slack on the safe side: a robot at R plus a rounding error need not be seen
+        out: NDArray[np.bool_] = du + 2 * self.rho <= self.R - _SLACK
         return out
 
 
