@@ -176,7 +176,8 @@ def test_two_thousand_robots_at_the_edge_of_the_bounds(mode):
 
 @pytest.mark.slow
 def test_a_large_lattice_at_the_edge_of_the_bounds():
-    p = square_lattice(40, jitter=0.02, rng=1)  # 1,600 robots
+    p = square_lattice(30, jitter=0.02, rng=1)  # 900 robots (1,600 took 5 minutes: every
+    # detection of a lattice has a candidate in every translate, N^2 pairs in all)
     reports, truth = edge_reports(p, "edge", 4)
     _check(p, reports, truth)
 
