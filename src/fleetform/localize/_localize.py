@@ -334,8 +334,22 @@ def localize(
         orig[pos_in : pos_in + r.count] = order
         pos_in += r.count
     X_first = X
+    sound = identification == "sound" or (
+        identification == "auto"
+        and n > _SEARCH_MAX_ROBOTS
+        and sensing_range is not None
+        and noise is not None
+        and noise.sharp_range
+    )
+    match_eps = epsilon
+    if sound and noise is not None and sensing_range is not None:
+        # two measurements of one neighbour differ by up to this under the bounds: matching
+        # within less could pair a rescan with the wrong detection
+        g = math.sin(min(math.radians(noise.orientation_noise_deg), math.pi / 2))
+        rho = noise.position_noise
+        match_eps = max(epsilon, 2 * rho + 2 * g * (sensing_range + rho) + 1e-9)
     more, rescans_used, rescans_unmatched = _match_rescans(
-        rescans, items, X, epsilon, sensing_range
+        rescans, items, X, match_eps, sensing_range
     )
     if more is not None:
         # The neighbour-check and the frame use each detection's mean over its searches.
@@ -348,13 +362,6 @@ def localize(
     memo: _CostMemo = {}
     det_pairs = np.zeros((0, 2), dtype=np.int64)
     ambiguous_det = np.zeros(X.shape[0], dtype=bool)
-    sound = identification == "sound" or (
-        identification == "auto"
-        and n > _SEARCH_MAX_ROBOTS
-        and sensing_range is not None
-        and noise is not None
-        and noise.sharp_range
-    )
     if sound:
         if sensing_range is None or noise is None or not noise.sharp_range:
             raise InputError(

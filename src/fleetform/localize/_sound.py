@@ -84,8 +84,9 @@ class SoundResult:
 class _Bounds:
     def __init__(self, noise: NoiseBounds, sensing_range: float) -> None:
         self.rho = float(noise.position_noise)
-        self.gamma = math.radians(float(noise.orientation_noise_deg))
-        self.s = math.sin(self.gamma)
+        # two compasses differ by at most 2 gamma, a turn of at most 180 degrees
+        self.gamma = min(math.radians(float(noise.orientation_noise_deg)), math.pi)
+        self.s = math.sin(min(self.gamma, math.pi / 2))
         self.R = float(sensing_range)
 
     def pair_tol(self, na: FloatArray, nb: FloatArray) -> FloatArray:
