@@ -46,6 +46,35 @@ _N_STEP_DIRECTIONS = 24
 _ONE_STEP_MAX = 40
 
 
+def _step_choices(step: float) -> FloatArray:
+    """The steps a robot may take: ``step`` metres in each of _N_STEP_DIRECTIONS directions."""
+    if not (math.isfinite(step) and step > 0):
+        raise InputError(f"step: must be a positive number of metres, got {step}")
+    ang = 2.0 * np.pi * np.arange(_N_STEP_DIRECTIONS) / _N_STEP_DIRECTIONS
+    out: FloatArray = step * np.column_stack([np.cos(ang), np.sin(ang)])
+    return out
+
+
+def _after(seen: FloatArray, steps: FloatArray) -> FloatArray:
+    """(directions, neighbours) distances from the robot's new spot to what it sees."""
+    out: FloatArray = np.hypot(
+        seen[None, :, 0] - steps[:, None, 0], seen[None, :, 1] - steps[:, None, 1]
+    )
+    return out
+
+
+def _best_step(
+    ok: NDArray[np.bool_], d: FloatArray, reach: float, steps: FloatArray
+) -> FloatArray | None:
+    """Of the allowed directions ``ok``, the one keeping the most neighbours within ``reach``,
+    then the farthest from them (ties to the first)."""
+    if not ok.any():
+        return None
+    kept = (d <= reach).sum(axis=1)
+    best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
+    return steps[best].copy()
+
+
 def step_aside(
     loc: Localization,
     reports: Sequence[Report],
@@ -64,26 +93,18 @@ def step_aside(
     does not see are beyond the range, so at least ``sensing_range - step`` away after the step.
     None when nothing is ambiguous or no direction keeps the robot in sight of a neighbour.
     """
-    if not (math.isfinite(step) and step > 0):
-        raise InputError(f"step: must be a positive number of metres, got {step}")
+    steps = _step_choices(step)
     if not loc.ambiguous:
         return None
     by_id = {r.id: r for r in reports}
     owners = sorted({i for i, _ in loc.ambiguous}, key=lambda i: (by_id[i].count, i))
-    ang = 2.0 * np.pi * np.arange(_N_STEP_DIRECTIONS) / _N_STEP_DIRECTIONS
-    steps = step * np.column_stack([np.cos(ang), np.sin(ang)])
     reach = sensing_range - margin
     for robot in owners:
-        seen = by_id[robot].neighbors
-        # (directions, neighbours) distances from the robot's new spot to what it sees.
-        d = np.hypot(seen[None, :, 0] - steps[:, None, 0], seen[None, :, 1] - steps[:, None, 1])
-        clear = d.min(axis=1) >= clearance
-        kept = (d <= reach).sum(axis=1)
-        ok = clear & (kept >= 1)
-        if not ok.any():
-            continue
-        best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
-        return robot, steps[best].copy()
+        d = _after(by_id[robot].neighbors, steps)
+        ok = (d.min(axis=1) >= clearance) & ((d <= reach).sum(axis=1) >= 1)
+        vec = _best_step(ok, d, reach, steps)
+        if vec is not None:
+            return robot, vec
     return None
 
 
@@ -106,13 +127,10 @@ def steps_aside(
     sees, at least one identified neighbour and every detection still unidentified (a leaf it
     alone sees) within ``sensing_range - margin``; robots it does not see are beyond the range.
     """
-    if not (math.isfinite(step) and step > 0):
-        raise InputError(f"step: must be a positive number of metres, got {step}")
+    steps = _step_choices(step)
     by_id = {r.id: r for r in reports}
     row = {int(i): k for k, i in enumerate(loc.ids.tolist())}
     where = loc.partial_positions()
-    ang = 2.0 * np.pi * np.arange(_N_STEP_DIRECTIONS) / _N_STEP_DIRECTIONS
-    steps = step * np.column_stack([np.cos(ang), np.sin(ang)])
     reach = sensing_range - margin
     out: list[tuple[int, FloatArray]] = []
     chosen: list[FloatArray] = []
@@ -122,20 +140,17 @@ def steps_aside(
             continue
         if chosen and np.min(np.hypot(*(np.array(chosen) - here).T)) < 2 * sensing_range:
             continue
-        seen = by_id[robot].neighbors
         ids = np.array(loc.neighbor_ids[row[robot]], dtype=np.int64)
         if not (ids >= 0).any():
             continue
-        d = np.hypot(seen[None, :, 0] - steps[:, None, 0], seen[None, :, 1] - steps[:, None, 1])
+        d = _after(by_id[robot].neighbors, steps)
         ok = (d.min(axis=1) >= clearance) & (d[:, ids >= 0] <= reach).any(axis=1)
         if (ids < 0).any():
             ok &= (d[:, ids < 0] <= reach).all(axis=1)
-        if not ok.any():
-            continue
-        kept = (d <= reach).sum(axis=1)
-        best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
-        out.append((int(robot), steps[best].copy()))
-        chosen.append(here)
+        vec = _best_step(ok, d, reach, steps)
+        if vec is not None:
+            out.append((int(robot), vec))
+            chosen.append(here)
     return out
 
 
