@@ -424,7 +424,7 @@ def sound_pairs(
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pairs, ambiguous = _settle(X, owner, pad, slot, A, B, b)
+    pairs, ambiguous = _settle(X, owner, n, A, B, b)
     seconds["triangles"] = time.perf_counter() - t0
     counts["settled pairs"] = int(pairs.shape[0])
     return SoundResult(pairs, ambiguous, counts, seconds, np.column_stack([A, B]))
@@ -528,17 +528,10 @@ def _path_rule(
 
 
 def _settle(
-    X: FloatArray,
-    owner: IntArray,
-    pad: FloatArray,
-    slot: IntArray,
-    A: IntArray,
-    B: IntArray,
-    b: _Bounds,
+    X: FloatArray, owner: IntArray, n: int, A: IntArray, B: IntArray, b: _Bounds
 ) -> tuple[IntArray, NDArray[np.bool_]]:
-    """Rules 3 and 4 to a fixpoint; the pairs left alone, and the detections still unsettled."""
+    """Rules 3-5 to a fixpoint; the pairs left alone, and the detections still unsettled."""
     D = X.shape[0]
-    n = pad.shape[0]
     M = A.shape[0]
     start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
     # Rule 3 checks a pair only while both its detections may be few robots: in a lattice every
@@ -582,7 +575,6 @@ def _settle(
         group_ok = np.zeros(groups.shape[0], dtype=bool)
         group_ok[g_index[triple_ok]] = True
         alive[g_pair[~group_ok & alive[g_pair]]] = False
-        # pairs with a required detection no f can stand for (none after rule 2, kept for safety)
         # rule 4: a detection all of whose candidates are robot k keeps k to itself
         a, c = A[alive], B[alive]
         dets = np.concatenate([a, c])
