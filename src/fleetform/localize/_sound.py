@@ -22,19 +22,22 @@ With ``X_a = Rot(c_i)(p_k - p_i + n_a)`` (Eq. 8), ``|n| <= rho``, ``|c| <= gamma
    to robot k takes k away from the robot's other detections, and a detection with one partner
    takes that partner away from everyone else.
 
-5. *The map.* Once rules 3 and 4 settle nothing more, the settled pairs make a map: along a path
-   of settled pairs from i to k their measurements add up to p_k - p_i within the sum of their
-   bounds (``rho + 2 sin(gamma / 2) (|X| + rho)`` each); a pair left open must agree with it. A
-   wrong candidate is usually a robot far away that merely looks alike, and the map rules it out.
+5. *The map.* The settled pairs make a map: along a path of settled pairs from i to k their
+   measurements add up to p_k - p_i within the sum of their bounds (``rho + 2 sin(gamma / 2)
+   (|X| + rho)`` each); a pair left open must agree with it. A wrong candidate is usually a robot
+   far away that merely looks alike, and the map rules it out. The paths are those of a few
+   shortest-path trees of the map (every open pair at once, by binary lifting).
 
 Searches made again from the same spot (``ExtraScans``) are further reports of the same geometry
 with fresh noise and one compass error per search: rules 1 and 2 must hold for every combination
 of the two robots' searches, so a wrong candidate that one search left standing falls to another.
 
 Cost: the candidates of rule 1 come from one k-d tree query per detection (all of them, in chunks,
-in C); a cheap cell test (rule 2 on a grid, a superset of it) and the exact rule 2 cut them to a
-few per detection before the triangles, which are local. Work per robot grows with the number of
-rule 1 candidates, about 0.2 N.
+in C, on both cores); two cell tests (rule 2 on a grid, a superset of it) and the exact rule 2
+cut them to a few per detection; rule 2 hands its matches to rule 3, whose rounds are local.
+Work per robot still grows with the number of rule 1 candidates, about 0.2 N (2,240 per
+detection at 10,000 robots): rule 1 compares relative vectors only, and any robot of the fleet
+may have seen one like it.
 """
 
 from __future__ import annotations
@@ -60,11 +63,13 @@ IntArray = NDArray[np.int64]
 
 _SLACK = 1e-9  # metres: floating point, never noise
 _CHUNK = 2_000  # detections queried at once (memory of the candidate lists)
-_CELL = 0.25  # metres: grid of the cell test
+_CELL = 0.1  # metres: grid of the cell test (finer leaves the exact rule 2 fewer pairs)
+_MASK_CELLS = 100_000_000  # ... coarser when its masks would take more cells (bytes) than this
 _TEST_CHUNK = 100_000  # candidate pairs tested at once by the exact rule 2
 _MAX_ROUNDS = 30  # rounds of rules 3 and 4 (a fixpoint comes after 2-4)
 _MAX_ROBOTS = 24  # rule 3 looks up a detection's robots only when it may be at most this many
 _MAX_CHECKED = 96  # ... and checks a pair only when each side has at most this many candidates
+_TREES = 8  # rule 5: shortest-path trees of the map tried, rooted far apart
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +145,23 @@ def _map_chunks(fn: Callable[[int], Any], chunks: list[int], workers: int) -> li
     return [fn(c) for c in chunks]
 
 
+def _rule1(
+    Xa: FloatArray,
+    Xb: FloatArray,
+    b: _Bounds,
+    na: FloatArray | None = None,
+    nb: FloatArray | None = None,
+) -> NDArray[np.bool_]:
+    """Rule 1 for pairs of measurements ``Xa``, ``Xb`` (norms ``na``, ``nb`` when known)."""
+    na = np.hypot(Xa[:, 0], Xa[:, 1]) if na is None else na
+    nb = np.hypot(Xb[:, 0], Xb[:, 1]) if nb is None else nb
+    s = Xa + Xb
+    out: NDArray[np.bool_] = (np.hypot(s[:, 0], s[:, 1]) <= b.pair_tol(na, nb)) & (
+        np.abs(na - nb) <= 2 * b.rho + _SLACK
+    )
+    return out
+
+
 def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
     """Rule 1 and the cell tests for the detections c0 .. c0 + _CHUNK and every later one."""
     X, owner, pad, slot = _SHARED["X"], _SHARED["owner"], _SHARED["pad"], _SHARED["slot"]
@@ -153,10 +175,7 @@ def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
     del res
     keep = (A < B) & (owner[A] != owner[B])
     A, B = A[keep], B[keep]
-    s = X[A] + X[B]
-    keep = (np.hypot(s[:, 0], s[:, 1]) <= b.pair_tol(norms[A], norms[B])) & (
-        np.abs(norms[A] - norms[B]) <= 2 * b.rho + _SLACK
-    )
+    keep = _rule1(X[A], X[B], b, norms[A], norms[B])
     A, B = A[keep], B[keep]
     counts["rule 1"] += int(A.shape[0])
     keep = coarse.passes(A, B, owner)
@@ -257,28 +276,39 @@ class _CoarseTest:
 
 
 class _CellTest:
-    """Rule 2 on a grid: a superset of the exact test, one table look-up per point."""
+    """Rule 2 on a grid: a superset of the exact test, one table look-up per point.
+
+    A robot's mask holds every cell with a point that one of its detections f may stand for:
+    for a point u within the tolerance of f, and c the centre of u's cell (``h`` half a
+    diagonal away at most), ``|f - c| <= view_tol(|c| + h) + h``.
+    """
 
     def __init__(self, pad: FloatArray, b: _Bounds) -> None:
         self.half = b.R + b.rho
-        self.g = int(math.ceil(2 * self.half / _CELL)) + 1
         n = pad.shape[0]
-        # f anywhere in its cell, u anywhere in the cell tested: two half diagonals
-        reach = float(b.view_tol(np.array(b.R))) + _CELL * math.sqrt(2.0)
-        r = int(math.ceil(reach / _CELL))
+        side = max(2.0, math.sqrt(_MASK_CELLS / max(n, 1)) - 1)  # cells along a side at most
+        self.cell = cell = max(_CELL, 2 * self.half / side)
+        self.g = int(math.ceil(2 * self.half / cell)) + 1
+        h = cell * math.sqrt(0.5)
+        reach = float(b.view_tol(np.array(b.R))) + h  # the largest, for the offsets tried
+        r = int(math.ceil(reach / cell)) + 1
         oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
-        near = np.hypot(ox, oy) * _CELL <= reach
+        near = np.hypot(ox, oy) * cell <= reach + 2 * h
         ox, oy = ox[near], oy[near]
         self.mask = np.zeros((n, self.g, self.g), dtype=bool)
         rob, k = np.nonzero(np.isfinite(pad[:, :, 0]))
-        cx, cy = self._cells(pad[rob, k])
+        f = pad[rob, k]
+        cx, cy = self._cells(f)
         for dx, dy in zip(ox.tolist(), oy.tolist(), strict=True):
             x, y = cx + dx, cy + dy
             ok = (x >= 0) & (x < self.g) & (y >= 0) & (y < self.g)
+            centre = np.column_stack([x, y]) * cell - self.half + cell / 2
+            dc = np.hypot(centre[:, 0], centre[:, 1])
+            ok &= np.hypot(*(f - centre).T) <= b.view_tol(dc + h) + h
             self.mask[rob[ok], x[ok], y[ok]] = True
 
     def _cells(self, p: FloatArray) -> tuple[IntArray, IntArray]:
-        c = np.floor((p + self.half) / _CELL).astype(np.int64)
+        c = np.floor((p + self.half) / self.cell).astype(np.int64)
         c = np.clip(c, 0, self.g - 1)
         return c[..., 0], c[..., 1]
 
@@ -299,7 +329,7 @@ class _CellTest:
         for t in range(pad.shape[1]):
             idx = np.flatnonzero(ok & (slot[seen] != t))
             if not idx.shape[0]:
-                break
+                continue
             u = pad[obs[idx], t] - X[seen[idx]]
             du = np.hypot(u[:, 0], u[:, 1])
             need = np.isfinite(du) & b.required(np.nan_to_num(du, nan=np.inf))
@@ -324,10 +354,12 @@ def _rule2(
     owner: IntArray,
     start: IntArray,
     b: _Bounds,
-) -> NDArray[np.bool_]:
+) -> tuple[NDArray[np.bool_], IntArray, IntArray, IntArray]:
     """Exact rule 2 in one direction: what owner(P) sees, owner(Q) must see.
 
-    ``Yp`` and ``Yq`` hold the two robots' measurements (rows of X, one search each).
+    ``Yp`` and ``Yq`` hold the two robots' measurements (rows of X, one search each). Returns
+    which pairs pass, and every match found: pair (index into P), required detection e of
+    owner(P), the detection f of owner(Q) that may stand for it (rule 3's triples).
     """
     counts = np.diff(start)
     i, k = owner[P], owner[Q]
@@ -336,7 +368,7 @@ def _rule2(
     u = Yp[e] - Yp[P[row]]
     du = np.hypot(u[:, 0], u[:, 1])
     need = (e != P[row]) & b.required(du)
-    row, u, du = row[need], u[need], du[need]
+    row, e, u, du = row[need], e[need], u[need], du[need]
     tol = b.view_tol(du)
     sub, off = _ragged(counts[k[row]])  # every detection f of k, for every needed e
     f = start[k[row]][sub] + off
@@ -346,38 +378,63 @@ def _rule2(
     seen[sub[hit]] = True
     bad = np.zeros(P.shape[0], dtype=bool)
     bad[row[~seen]] = True
-    out: NDArray[np.bool_] = ~bad
-    return out
+    return ~bad, row[sub[hit]], e[sub[hit]], f[hit]
 
 
-def _rule2_chunk(c0: int) -> NDArray[np.bool_]:
-    """Rule 2, exact, both ways and for every two searches, for candidate pairs c0 .. c0 + chunk."""
+_Triples = tuple[IntArray, IntArray, IntArray, IntArray]  # (pair, e, f, direction) rows
+
+
+def _rule2_chunk(c0: int) -> tuple[NDArray[np.bool_], _Triples]:
+    """Rule 2, exact, both ways and for every two searches, for candidate pairs c0 .. c0 + chunk;
+    and the first searches' matches of the pairs that pass (rule 3's triples, pair index local)."""
     A, B, owner, start, b = (_SHARED[k] for k in ("A", "B", "owner", "start", "b"))
     a, bb = A[c0 : c0 + _TEST_CHUNK], B[c0 : c0 + _TEST_CHUNK]
     ok = np.ones(a.shape[0], dtype=bool)
-    for Yi, hi in zip(_SHARED["searches"], _SHARED["has"], strict=True):
-        for Yk, hk in zip(_SHARED["searches"], _SHARED["has"], strict=True):
+    found: list[_Triples] = []
+    layers = list(zip(_SHARED["searches"], _SHARED["has"], strict=True))
+    for si, (Yi, hi) in enumerate(layers):
+        for sk, (Yk, hk) in enumerate(layers):
             idx = np.flatnonzero(ok & hi[owner[a]] & hk[owner[bb]])
             if not idx.shape[0]:
                 continue
             p, q = a[idx], bb[idx]
-            good = _rule2(p, q, Yi, Yk, owner, start, b)
-            good[good] = _rule2(q[good], p[good], Yk, Yi, owner, start, b)
+            if si or sk:  # rule 1 for these two searches (the first two: done already)
+                close = _rule1(Yi[p], Yk[q], b)
+                ok[idx[~close]] = False
+                idx, p, q = idx[close], p[close], q[close]
+            good, m1, e1, f1 = _rule2(p, q, Yi, Yk, owner, start, b)
+            back = np.flatnonzero(good)
+            good[back], m2, e2, f2 = _rule2(q[back], p[back], Yk, Yi, owner, start, b)
             ok[idx[~good]] = False
-    return ok
+            if si == sk == 0:
+                found = [
+                    (idx[m1], e1, f1, np.zeros(m1.shape[0], dtype=np.int64)),
+                    (idx[back[m2]], e2, f2, np.ones(m2.shape[0], dtype=np.int64)),
+                ]
+    if not found:  # (no pair had both robots' first searches: never, the first is everyone's)
+        z = np.zeros(0, dtype=np.int64)
+        return ok, (z, z, z, z)
+    cols = [np.concatenate([t[j] for t in found]) for j in range(4)]
+    passed = ok[cols[0]]
+    return ok, (cols[0][passed], cols[1][passed], cols[2][passed], cols[3][passed])
 
 
 def _views(X: FloatArray, owner: IntArray, n: int, extra: ExtraScans | None) -> list[FloatArray]:
-    """Every search of the fleet as a full set of rows: the first, then each further one (rows of
-    robots without that search keep NaN). A robot's rows of one search share one compass."""
+    """Every search of the fleet in layers of full sets of rows: the first searches, then every
+    robot's first further search, its second, ... (rows of robots without one keep NaN). A robot's
+    rows of one search share one compass."""
     out = [X]
     if extra is None or extra.det.shape[0] == 0:
         return out
+    done = np.zeros(n, dtype=np.int64)  # further searches of each robot placed so far
     for v in range(extra.n_views):
-        rows = extra.det[extra.view == v]
-        Y = np.full_like(X, np.nan)
-        Y[rows] = extra.Y[extra.view == v]
-        out.append(Y)
+        sel = extra.view == v
+        rows = extra.det[sel]
+        robot = int(owner[rows[0]])
+        done[robot] += 1
+        if done[robot] == len(out):
+            out.append(np.full_like(X, np.nan))
+        out[int(done[robot])][rows] = extra.Y[sel]
     return out
 
 
@@ -415,51 +472,31 @@ def sound_pairs(
         for Y in searches[1:]
     ]
     _SHARED.update(A=A, B=B, searches=searches, has=has, owner=owner, start=start, b=b)
+    chunks = list(range(0, A.shape[0], _TEST_CHUNK))
     try:
-        oks = _map_chunks(_rule2_chunk, list(range(0, A.shape[0], _TEST_CHUNK)), workers)
+        parts = _map_chunks(_rule2_chunk, chunks, workers)
     finally:
         _SHARED.clear()
-    keep = np.concatenate(oks) if oks else np.zeros(0, dtype=bool)
+    keep = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=bool)
+    # the triples' pairs, renumbered among the pairs kept
+    new = np.cumsum(keep) - 1
+    triples = tuple(
+        np.concatenate(
+            [p[1][j] + (c0 if j == 0 else 0) for c0, p in zip(chunks, parts, strict=True)]
+        )
+        if parts
+        else np.zeros(0, dtype=np.int64)
+        for j in range(4)
+    )
+    triples = (new[triples[0]], *triples[1:])
     A, B = A[keep], B[keep]
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pairs, ambiguous = _settle(X, owner, n, A, B, b)
+    pairs, ambiguous = _settle(X, owner, n, A, B, b, triples)  # type: ignore[arg-type]
     seconds["triangles"] = time.perf_counter() - t0
     counts["settled pairs"] = int(pairs.shape[0])
     return SoundResult(pairs, ambiguous, counts, seconds, np.column_stack([A, B]))
-
-
-def _triples(
-    X: FloatArray, owner: IntArray, start: IntArray, A: IntArray, B: IntArray, b: _Bounds
-) -> tuple[IntArray, IntArray, IntArray, IntArray]:
-    """Rule 2's matches of every candidate pair m, both ways: rows (m, group, e, f), one group per
-    (direction, required detection e); f runs over the detections that may stand for e."""
-    counts = np.diff(start)
-    ms, gs, es, fs = [], [], [], []
-    for way, (P, Q) in enumerate(((A, B), (B, A))):
-        i, k = owner[P], owner[Q]
-        row, off = _ragged(counts[i])
-        e = start[i][row] + off
-        u = X[e] - X[P[row]]
-        du = np.hypot(u[:, 0], u[:, 1])
-        need = (e != P[row]) & b.required(du)
-        row, e, u, du = row[need], e[need], u[need], du[need]
-        tol = b.view_tol(du)
-        sub, off = _ragged(counts[k[row]])
-        f = start[k[row]][sub] + off
-        d = X[f] - u[sub]
-        hit = (np.hypot(d[:, 0], d[:, 1]) <= tol[sub]) & (f != Q[row[sub]])
-        m = row[sub[hit]]
-        ms.append(m)
-        gs.append(2 * e[sub[hit]] + way)  # a group: (pair, direction, e); e names the pair's side
-        es.append(e[sub[hit]])
-        fs.append(f[hit])
-    m = np.concatenate(ms)
-    g = np.concatenate(gs)
-    # number the groups (pair m, direction and e) densely
-    key = m * (2 * X.shape[0]) + g
-    return m, key, np.concatenate(es), np.concatenate(fs)
 
 
 def _path_rule(
@@ -477,10 +514,12 @@ def _path_rule(
     ``e_h = rho + 2 sin(gamma / 2) (|X_h| + rho)`` (the disc, and the compass turning ``t``). Along
     any path of settled pairs from i to k the measured vectors add up to ``S``, within the sum ``E``
     of their bounds, of ``p_k - p_i``; a candidate pair (a of i, c of k) needs ``|S - X_a| <= E +
-    e_a``. The path of least ``E`` (Dijkstra) is tried; no path, no conclusion.
+    e_a``. The paths tried are those of ``_TREES`` shortest-path trees of the map, rooted far
+    apart (each root the robot farthest from the roots before it): i to k through the tree, for
+    every open pair at once. No path, no conclusion.
     """
     from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
+    from scipy.sparse.csgraph import connected_components, dijkstra
 
     out = np.zeros(A.shape[0], dtype=bool)
     a, c = A[alive], B[alive]
@@ -490,124 +529,211 @@ def _path_rule(
     if not open_.shape[0] or not done.any():
         return out
     half = math.sin(b.gamma / 2.0)
-    sa, sc = a[done], c[done]
 
     def err(v: FloatArray) -> FloatArray:
         out_: FloatArray = b.rho + 2 * half * (np.hypot(v[..., 0], v[..., 1]) + b.rho) + _SLACK
         return out_
 
+    sa, sc = a[done], c[done]
     u, v = owner[sa], owner[sc]
     w = np.maximum(err(X[sa]), err(X[sc]))
     graph = coo_matrix(
         (np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))), shape=(n, n)
-    ).tocsr()
-    step: dict[tuple[int, int], FloatArray] = {}
-    for x, y, da, dc in zip(u.tolist(), v.tolist(), sa.tolist(), sc.tolist(), strict=True):
-        step[(x, y)] = X[da]
-        step[(y, x)] = X[dc]
-    sources = np.unique(owner[A[open_]])
-    dist, pred = dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
-    row = {int(s_): r for r, s_ in enumerate(sources.tolist())}
-    for m in open_.tolist():
-        i, k = int(owner[A[m]]), int(owner[B[m]])
-        r = row[i]
-        if not np.isfinite(dist[r, k]):
-            continue
-        total = np.zeros(2)
-        node = k
-        while node != i:
-            prev = int(pred[r, node])
-            total += step[(prev, node)]
-            node = prev
-        bound = dist[r, k] + err(X[A[m]])
-        if np.hypot(*(total - X[A[m]])) > bound or np.hypot(*(total + X[B[m]])) > (
-            dist[r, k] + err(X[B[m]])
-        ):
-            out[m] = True
+    ).tocsr()  # (two settled pairs of the same robots add up: a larger bound, still a bound)
+    # the measured vector from robot x to robot y, for every settled (x, y): sorted keys x * n + y
+    keys = np.concatenate([u * n + v, v * n + u])
+    vecs = np.concatenate([X[sa], X[sc]])
+    order = np.argsort(keys, kind="stable")
+    keys, vecs = keys[order], vecs[order]
+    _, label = connected_components(graph, directed=False)
+    i, k = owner[A[open_]], owner[B[open_]]
+    same = label[i] == label[k]
+    m, i, k = open_[same], i[same], k[same]
+    if not m.shape[0]:
+        return out
+    ea, ec = err(X[A[m]]), err(X[B[m]])
+    far = np.full(n, np.inf)
+    roots = np.unique(label, return_index=True)[1]  # one root per piece of the map
+    for _ in range(_TREES):
+        dist, pred, _src = dijkstra(
+            graph, directed=True, indices=roots, return_predecessors=True, min_only=True
+        )
+        S, E = _tree_paths(dist, pred, keys, vecs, n, i, k)
+        gone = (np.hypot(*(S - X[A[m]]).T) > E + ea) | (np.hypot(*(S + X[B[m]]).T) > E + ec)
+        out[m[gone]] = True
+        # the next roots: in each piece, the robot farthest from every root so far
+        far = np.minimum(far, dist)
+        pick = np.lexsort((far, label))
+        last = np.r_[label[pick][1:] != label[pick][:-1], True]
+        roots = pick[last]
     return out
 
 
+def _tree_paths(
+    dist: FloatArray,
+    pred: IntArray,
+    keys: IntArray,
+    vecs: FloatArray,
+    n: int,
+    i: IntArray,
+    k: IntArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Along a shortest-path forest (``dist``, ``pred`` from Dijkstra): for each pair (i, k) of one
+    tree, the measured vectors summed from i to k through the tree, and the sum of their bounds.
+
+    ``S = pos_k - pos_i`` with ``pos`` the sum from the root (what i and k share cancels exactly),
+    ``E = dist_i + dist_k - 2 dist_lca``. Binary lifting: ``up[j]`` is the ancestor 2^j levels up.
+    """
+    node = np.arange(n, dtype=np.int64)
+    parent = np.where(pred >= 0, pred, node).astype(np.int64)
+    step = np.zeros((n, 2))
+    child = np.flatnonzero(pred >= 0)
+    step[child] = vecs[np.searchsorted(keys, parent[child] * n + child)]
+    depth = (pred >= 0).astype(np.int64)
+    pos = step.copy()
+    up = [parent]
+    anc = parent
+    while True:
+        nxt = anc[anc]
+        pos += (
+            pos[anc] * (anc != node)[:, None]
+        )  # (a root's own step is zero: adding it is a no-op)
+        depth = depth + depth[anc] * (anc != node)
+        if np.array_equal(nxt, anc):
+            break
+        up.append(nxt)
+        anc = nxt
+    x, y = np.where(depth[i] >= depth[k], i, k), np.where(depth[i] >= depth[k], k, i)
+    diff = depth[x] - depth[y]
+    for j, upj in enumerate(up):
+        sel = ((diff >> j) & 1).astype(bool)
+        x = np.where(sel, upj[x], x)
+    for upj in reversed(up):
+        ux, uy = upj[x], upj[y]
+        moved = ux != uy
+        x, y = np.where(moved, ux, x), np.where(moved, uy, y)
+    lca = np.where(x == y, x, parent[x])
+    S: FloatArray = pos[k] - pos[i]
+    E: FloatArray = dist[i] + dist[k] - 2 * dist[lca]
+    return S, E
+
+
+def _memberships(A: IntArray, B: IntArray, owner: IntArray, n: int) -> IntArray:
+    """Who each detection may be: the sorted keys ``detection * n + robot`` of the pairs."""
+    dets = np.concatenate([A, B])
+    robs = np.concatenate([owner[B], owner[A]])
+    keys: IntArray = np.unique(dets * n + robs)
+    return keys
+
+
+def _rule3(
+    keys: IntArray, n: int, D: int, te: IntArray, tf: IntArray, g_index: IntArray, n_groups: int
+) -> NDArray[np.bool_]:
+    """Rule 3: the groups with a triple whose e and f may be one robot (``keys`` the
+    memberships). A detection that may still be more than _MAX_ROBOTS robots (a lattice: every
+    neighbourhood alike) supports anything this round: fewer removals, never a wrong one."""
+    m_det, m_rob = keys // n, keys % n
+    ptr = np.searchsorted(m_det, np.arange(D + 1))
+    deg = np.diff(ptr)
+    # look the robots of the side with fewer up among the other side's
+    swap = deg[tf] < deg[te]
+    x = np.where(swap, tf, te)
+    y = np.where(swap, te, tf)
+    open_ = deg[x] > _MAX_ROBOTS
+    rep, offs = _ragged(np.where(open_, 0, deg[x]))
+    want = y[rep] * n + m_rob[ptr[x[rep]] + offs]
+    pos = np.minimum(np.searchsorted(keys, want), keys.shape[0] - 1)
+    triple_ok = open_
+    triple_ok[rep[keys[pos] == want]] = True
+    group_ok = np.zeros(n_groups, dtype=bool)
+    group_ok[g_index[triple_ok]] = True
+    return group_ok
+
+
+def _rule4(A: IntArray, B: IntArray, owner: IntArray, n: int, D: int) -> NDArray[np.bool_]:
+    """Rule 4: the pairs each robot being seen once rules out (the ones to remove)."""
+    gone = np.zeros(A.shape[0], dtype=bool)
+    # a detection all of whose candidates are robot k keeps k to itself
+    keys = _memberships(A, B, owner, n)
+    m_det, m_rob = keys // n, keys % n
+    fixed = np.flatnonzero(np.bincount(m_det, minlength=D) == 1)
+    claim = owner[fixed] * n + m_rob[np.searchsorted(m_det, fixed)]
+    order = np.argsort(claim, kind="stable")
+    claim, holder = claim[order], fixed[order]
+    if claim.shape[0]:
+        for x, y in ((A, B), (B, A)):
+            want = owner[x] * n + owner[y]
+            pos = np.minimum(np.searchsorted(claim, want), claim.shape[0] - 1)
+            gone |= (claim[pos] == want) & (holder[pos] != x)
+    # ... and a detection with one partner keeps that partner to itself
+    a, c = A[~gone], B[~gone]
+    dets = np.concatenate([a, c])
+    part = np.concatenate([c, a])
+    uniq = np.bincount(dets, minlength=D)[dets] == 1
+    partner_of = np.full(D, -1, dtype=np.int64)
+    partner_of[part[uniq]] = dets[uniq]  # partner -> the detection it must pair with
+    for x, y in ((A, B), (B, A)):
+        gone |= (partner_of[x] >= 0) & (partner_of[x] != y)
+    return gone
+
+
 def _settle(
-    X: FloatArray, owner: IntArray, n: int, A: IntArray, B: IntArray, b: _Bounds
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    A: IntArray,
+    B: IntArray,
+    b: _Bounds,
+    triples: _Triples,
 ) -> tuple[IntArray, NDArray[np.bool_]]:
-    """Rules 3-5 to a fixpoint; the pairs left alone, and the detections still unsettled."""
+    """Rules 3-5 to a fixpoint; the pairs left alone, and the detections still unsettled.
+
+    ``triples``: rule 2's matches of every pair, both ways (``_rule2_chunk``): one group of
+    triples per (pair, direction, required detection e); f runs over the detections of the
+    other robot that may stand for e.
+
+    Every rule only removes pairs, and removes more the fewer are left, so the order they run in
+    does not change the fixpoint; the dead pairs are dropped as they go, to keep rounds cheap.
+    """
     D = X.shape[0]
-    M = A.shape[0]
-    start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
     # Rule 3 checks a pair only while both its detections may be few robots: in a lattice every
     # detection may be hundreds (every translate), and its pairs are then kept (never removed
     # by rule 3, so never a wrong removal) at no cost.
     n_cand = np.bincount(np.concatenate([A, B]), minlength=D)
-    checked = np.flatnonzero((n_cand[A] <= _MAX_CHECKED) & (n_cand[B] <= _MAX_CHECKED))
-    tm, tg, te, tf = _triples(X, owner, start, A[checked], B[checked], b)
-    tm = checked[tm]
-    tg = tm * (2 * D) + tg % (2 * D)
+    checked = (n_cand[A] <= _MAX_CHECKED) & (n_cand[B] <= _MAX_CHECKED)
+    tm, te, tf, way = triples
+    sel = checked[tm]
+    tm, te, tf, way = tm[sel], te[sel], tf[sel], way[sel]
+    tg = tm * (2 * D) + 2 * te + way
     # every group a pair needs (one per required detection and direction)
     groups, g_index = np.unique(tg, return_inverse=True)
     g_pair = groups // (2 * D)
-    alive = np.ones(M, dtype=bool)
+    del tg, groups, way
+    alive = np.ones(A.shape[0], dtype=bool)
     for _ in range(_MAX_ROUNDS):
+        if alive.sum() < 0.75 * alive.shape[0]:
+            # drop the dead pairs, their groups and their triples
+            new = np.cumsum(alive) - 1
+            g_live = alive[g_pair]
+            g_new = np.cumsum(g_live) - 1
+            t_live = g_live[g_index]
+            te, tf, g_index = te[t_live], tf[t_live], g_new[g_index[t_live]]
+            g_pair = new[g_pair[g_live]]
+            A, B = A[alive], B[alive]
+            alive = np.ones(A.shape[0], dtype=bool)
         before = int(alive.sum())
-        # who each detection may be: (detection, robot) memberships of the alive pairs
-        a, c = A[alive], B[alive]
-        dets = np.concatenate([a, c])
-        robs = np.concatenate([owner[c], owner[a]])
-        keys = np.unique(dets * n + robs)
-        m_det, m_rob = keys // n, keys % n
-        ptr = np.searchsorted(m_det, np.arange(D + 1))
-        deg = np.diff(ptr)
-        # rule 3: some robot that e may be is one that f may be (the triples of dead pairs go).
-        # A detection that may still be more than _MAX_ROBOTS robots (a lattice: every
-        # neighbourhood alike) supports anything this round: fewer removals, never a wrong one.
-        live = alive[tm]
-        tm, te, tf, g_index = tm[live], te[live], tf[live], g_index[live]
-        # look the robots of the side with fewer up among the other side's
-        swap = deg[tf] < deg[te]
-        x = np.where(swap, tf, te)
-        y = np.where(swap, te, tf)
-        open_ = deg[x] > _MAX_ROBOTS
-        rep, offs = _ragged(np.where(open_, 0, deg[x]))
-        want = y[rep] * n + m_rob[ptr[x[rep]] + offs]
-        pos = np.minimum(np.searchsorted(keys, want), keys.shape[0] - 1)
-        found = keys[pos] == want
-        triple_ok = open_.copy()
-        triple_ok[rep[found]] = True
-        group_ok = np.zeros(groups.shape[0], dtype=bool)
-        group_ok[g_index[triple_ok]] = True
-        alive[g_pair[~group_ok & alive[g_pair]]] = False
-        # rule 4: a detection all of whose candidates are robot k keeps k to itself
-        a, c = A[alive], B[alive]
-        dets = np.concatenate([a, c])
-        robs = np.concatenate([owner[c], owner[a]])
-        keys = np.unique(dets * n + robs)
-        m_det, m_rob = keys // n, keys % n
-        one = np.bincount(m_det, minlength=D) == 1
-        fixed = np.flatnonzero(one)
-        f_rob = m_rob[np.searchsorted(m_det, fixed)]
-        claim = owner[fixed] * n + f_rob
-        order = np.argsort(claim, kind="stable")
-        claim, holder = claim[order], fixed[order]
-        for x, y in ((A, B), (B, A)):
-            want = owner[x] * n + owner[y]
-            pos = np.minimum(np.searchsorted(claim, want), max(claim.shape[0] - 1, 0))
-            if claim.shape[0]:
-                taken = (claim[pos] == want) & (holder[pos] != x)
-                alive &= ~taken
-        # ... and a detection with one partner keeps that partner to itself
-        a, c = A[alive], B[alive]
-        dets = np.concatenate([a, c])
-        part = np.concatenate([c, a])
-        n_part = np.bincount(dets, minlength=D)
-        uniq = n_part[dets] == 1
-        owner_of = np.full(D, -1, dtype=np.int64)
-        owner_of[part[uniq]] = dets[uniq]  # partner -> the detection it must pair with
-        for x, y in ((A, B), (B, A)):
-            alive &= ~((owner_of[x] >= 0) & (owner_of[x] != y))
+        # rule 3 (the triples of dead pairs are ignored)
+        keys = _memberships(A[alive], B[alive], owner, n)
+        t_live = alive[g_pair[g_index]]
+        group_ok = _rule3(keys, n, D, te[t_live], tf[t_live], g_index[t_live], g_pair.shape[0])
+        alive[g_pair[~group_ok]] = False
+        # rule 4
+        live = np.flatnonzero(alive)
+        alive[live[_rule4(A[live], B[live], owner, n, D)]] = False
+        # rule 5: the map of the settled pairs
+        alive &= ~_path_rule(X, owner, n, A, B, alive, b)
         if int(alive.sum()) == before:
-            # rule 5, once rules 3 and 4 are done: the map of the settled pairs
-            alive &= ~_path_rule(X, owner, n, A, B, alive, b)
-            if int(alive.sum()) == before:
-                break
+            break
     a, c = A[alive], B[alive]
     dets = np.concatenate([a, c])
     n_part = np.bincount(dets, minlength=D)
