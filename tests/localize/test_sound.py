@@ -184,8 +184,9 @@ def test_a_large_lattice_at_the_edge_of_the_bounds():
 
 @pytest.mark.parametrize("draw", ["short", "long"])
 def test_a_rescan_and_steps_aside_settle_what_the_bounds_left_open(draw):
-    """Two leaves an error apart stay open after a rescan (the same spot, the same geometry);
-    stepping aside settles them, and nobody comes closer than the clearance."""
+    """Two leaves an error apart stay open whatever a rescan measures (the same spot, the same
+    geometry), so a large fleet steps aside first; that settles them, and nobody comes closer
+    than the clearance."""
     from fleetform.localize import simulate_searches
 
     p = random_fleet(100, rng=2)
@@ -198,7 +199,7 @@ def test_a_rescan_and_steps_aside_settle_what_the_bounds_left_open(draw):
         rng=2,
         draw=draw,
     )
-    assert out.rescans > 0 and out.steps  # the precondition: there was something to settle
+    assert out.steps  # the precondition: there was something to settle
     truth = neighbours_in_range(out.positions, DEFAULT_SENSING_RANGE)
     wrong, identified = _wrong_and_identified(out.localization, truth)
     assert wrong == 0 and out.localization.ready
@@ -214,3 +215,77 @@ def test_a_robot_exactly_at_the_range_need_not_be_seen():
     p = np.arange(45)[:, None] * (DEFAULT_SENSING_RANGE / 2) * d
     reports, truth = edge_reports(p, "short", 3)
     _check(p, reports, truth)
+
+
+def test_a_rescan_is_never_matched_crosswise():
+    """Two neighbours 0.5 m apart, each measured off by 0.35 m towards the other in the first
+    search and away from it in the rescan: each rescan row lies within epsilon (0.6 m) of the
+    other neighbour's row only. Matched within epsilon the two rows swap, and the swapped
+    measurements are no longer within the bounds of the truth; the sound identification matches
+    within the bounds' spread (0.84 m here) instead, where both rows are near both: left out."""
+    p = random_fleet(50, rng=3)
+    far = int(np.argmax(np.hypot(*p.T)))  # a robot at the edge, with room around it
+    out = p[far] / np.hypot(*p[far])
+    side = np.array([-out[1], out[0]])
+    j = p[far] + 2.0 * out
+    p = np.vstack([p, j, j + 0.5 * side])
+    assert np.hypot(*(p[:-2] - p[-1]).T).min() > 1.0 and np.hypot(*(p[:-2] - j).T).min() > 1.0
+    rho = 0.35
+    noise = NoiseBounds(position_noise=rho, orientation_noise_deg=1.0)
+    reports = simulate_reports(p)  # exact, but for the two measurements below
+    row = {
+        k: int(np.argmin(np.hypot(*(reports[far].neighbors - (p[k] - p[far])).T))) for k in (50, 51)
+    }
+    first = reports[far].neighbors.copy()
+    again = first.copy()
+    for k, toward in ((50, side), (51, -side)):
+        first[row[k]] = p[k] - p[far] + rho * toward
+        again[row[k]] = p[k] - p[far] - rho * toward
+    reports[far] = type(reports[far])(id=far, neighbors=first)
+    rescan = type(reports[far])(id=far, neighbors=again)
+    truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+    loc = localize(reports, identification="sound", noise=noise, rescans=[rescan])
+    assert far in loc.rescans_unmatched
+    assert _wrong_and_identified(loc, truth)[0] == 0
+
+
+def test_compass_bounds_beyond_a_right_angle_keep_the_true_pairs():
+    """Two compasses 2 gamma apart turn by at most 180 degrees: past 90 degrees the tolerances
+    keep growing (sin(gamma) would shrink them again and drop true pairs). Compasses drawn
+    uniformly within 120 degrees: many pairs of them are 120-180 degrees apart."""
+    p = random_fleet(45, rng=5)
+    reports = simulate_reports(p, position_noise=0.1, orientation_noise_deg=120.0, rng=6)
+    truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+    _true_pairs_survive(
+        reports, truth, NoiseBounds(position_noise=0.1, orientation_noise_deg=120.0)
+    )
+
+
+def test_movers_never_step_into_twins():
+    """A step must break twin leaves (two robots seeing a leaf along nearly the same vector, or
+    opposite ones), never make them: after the steps, every mover's unidentified detections are
+    more than the bounds' spread from every other mover's and every leaf's, either way round."""
+    from fleetform.localize import steps_aside
+
+    p = random_fleet(1000, rng=13)
+    reports = simulate_reports(
+        p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=10_013, draw="short"
+    )
+    loc = localize(reports)
+    moves = steps_aside(loc, reports)
+    assert len(moves) >= 2  # the precondition: movers that could step alike
+    spread = DEFAULT_NOISE.spread(DEFAULT_SENSING_RANGE)
+    open_ = {(i, j) for i, j in loc.unidentified}
+    moved = {}
+    for robot, vec in moves:
+        ids = loc.neighbor_ids[robot]
+        moved[robot] = np.array(
+            [reports[robot].neighbors[j] - vec for j in range(len(ids)) if (robot, j) in open_]
+        ).reshape(-1, 2)
+    leaves = [r.neighbors[0] for r in reports if r.count == 1 and r.id not in moved]
+    for robot, vecs in moved.items():
+        others = [v for k, w in moved.items() if k != robot for v in w] + leaves
+        others = np.array(others).reshape(-1, 2)
+        for v in vecs:
+            for sign in (1, -1):
+                assert np.hypot(*(others - sign * v).T).min() > spread
