@@ -72,6 +72,14 @@ class NoiseBounds:
     orientation_noise_deg: float = 1.0
     sharp_range: bool = True
 
+    def spread(self, sensing_range: float) -> float:
+        """Metres two measurements of one vector within ``sensing_range`` may differ by: each is
+        off by ``rho`` and turned by its compass, two compasses at most 2 gamma apart (a turn of at
+        most 180 degrees): ``2 rho + 2 sin(min(gamma, 90 deg)) (R + rho)``."""
+        rho = float(self.position_noise)
+        s = math.sin(min(math.radians(float(self.orientation_noise_deg)), math.pi / 2))
+        return 2 * rho + 2 * s * (float(sensing_range) + rho)
+
 
 #: The paper's noise at the planner's scale (d_e = 2.0 m): 0.1 d_e and 1 degree.
 DEFAULT_NOISE = NoiseBounds()

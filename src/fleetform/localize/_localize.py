@@ -345,9 +345,7 @@ def localize(
     if sound and noise is not None and sensing_range is not None:
         # two measurements of one neighbour differ by up to this under the bounds: matching
         # within less could pair a rescan with the wrong detection
-        g = math.sin(min(math.radians(noise.orientation_noise_deg), math.pi / 2))
-        rho = noise.position_noise
-        match_eps = max(epsilon, 2 * rho + 2 * g * (sensing_range + rho) + 1e-9)
+        match_eps = max(epsilon, noise.spread(sensing_range) + 1e-9)
     more, rescans_used, rescans_unmatched = _match_rescans(
         rescans, items, X, match_eps, sensing_range
     )

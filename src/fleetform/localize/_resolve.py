@@ -116,6 +116,7 @@ def steps_aside(
     clearance: float = 1.0,
     sensing_range: float = DEFAULT_SENSING_RANGE,
     margin: float = 0.5,
+    noise: NoiseBounds = DEFAULT_NOISE,
 ) -> list[tuple[int, FloatArray]]:
     """Steps aside for many robots of ``must_search`` at once (large fleets), each planned from
     its own detections as ``step_aside`` plans one: [(robot id, vector, metres, its fixed
@@ -126,12 +127,24 @@ def steps_aside(
     robot, so each moves among robots that stay. Its step keeps ``clearance`` from everything it
     sees, at least one identified neighbour and every detection still unidentified (a leaf it
     alone sees) within ``sensing_range - margin``; robots it does not see are beyond the range.
+
+    What a step must break is a twin: another robot seeing a leaf along nearly the same vector,
+    or along the opposite one (the two robots could then be seeing each other). So every
+    unidentified detection's vector after the step stays more than ``noise.spread`` (two
+    measurements of one vector differ by at most that) from the vectors a twin could have, either
+    way round: every robot's unidentified detections, every leaf's (a robot that sees one robot)
+    detection of its parent, and the new vectors of the movers before. Two movers with twin
+    leaves then never step alike, and no step makes a new twin of that kind.
     """
     steps = _step_choices(step)
     by_id = {r.id: r for r in reports}
     row = {int(i): k for k, i in enumerate(loc.ids.tolist())}
     where = loc.partial_positions()
     reach = sensing_range - margin
+    apart = noise.spread(sensing_range)
+    twins = [r.neighbors[0] for r in reports if r.count == 1]
+    twins += [by_id[i].neighbors[j] for i, j in loc.unidentified]
+    twins += [-v for v in twins]
     out: list[tuple[int, FloatArray]] = []
     chosen: list[FloatArray] = []
     for robot in sorted(loc.must_search):
@@ -143,14 +156,25 @@ def steps_aside(
         ids = np.array(loc.neighbor_ids[row[robot]], dtype=np.int64)
         if not (ids >= 0).any():
             continue
-        d = _after(by_id[robot].neighbors, steps)
+        seen = by_id[robot].neighbors
+        d = _after(seen, steps)
         ok = (d.min(axis=1) >= clearance) & (d[:, ids >= 0] <= reach).any(axis=1)
-        if (ids < 0).any():
+        leaves = seen[ids < 0]
+        if leaves.shape[0]:
             ok &= (d[:, ids < 0] <= reach).all(axis=1)
+            moved = leaves[None, :, :] - steps[:, None, :]  # (directions, leaves, 2)
+            far = np.array(twins).reshape(-1, 2)
+            gap = np.hypot(
+                moved[:, :, None, 0] - far[None, None, :, 0],
+                moved[:, :, None, 1] - far[None, None, :, 1],
+            )
+            ok &= (gap > apart).all(axis=(1, 2))
         vec = _best_step(ok, d, reach, steps)
         if vec is not None:
             out.append((int(robot), vec))
             chosen.append(here)
+            twins.extend(leaves - vec)
+            twins.extend(vec - leaves)
     return out
 
 
@@ -203,7 +227,10 @@ def simulate_searches(
     ``steps_aside``) and the whole fleet searches again. Every search draws
     fresh noise: with a seed S (an int or a sequence of ints), the first search is
     ``simulate_reports(..., rng=S)`` and the k-th (k >= 2) is seeded by [*S, k]; a Generator is
-    drawn from in turn; None draws fresh entropy. Robot ids are 0..N-1 in row order. ``draw``:
+    drawn from in turn; None draws fresh entropy. After a step, the earlier searches of the
+    robots that did not move are passed as searches from the same spot (``rescans``): where a
+    robot's view changed they no longer match and are left out. Robot ids are 0..N-1 in row
+    order. ``draw``:
     how every search's errors are drawn (``simulate_reports``); ``noise``: the bounds
     ``localize`` holds the reports to.
     """
@@ -259,31 +286,62 @@ def simulate_searches(
             rescans=again,
         )
 
+    large = p.shape[0] > _ONE_STEP_MAX
+    # Large fleets: the searches so far of the robots that stayed are searches from the same
+    # spot, as a view that changed cannot match them: a step moves a vector by more than twice
+    # the matching tolerance (``localize`` matches within epsilon, or the bounds' spread).
+    match = max(epsilon, noise.spread(sensing_range) if noise is not None else 0.0)
+    keep = large and step > 2 * match
     reports = search(None)
     loc = run(reports, [])
-    rescans: list[Report] = []
-    for _ in range(rescan_rounds):
-        if not loc.ambiguous:
-            break
-        rescans += search(list(loc.must_search))
-        loc = run(reports, rescans)
+    same_spot: list[Report] = []  # searches from where the robots stand, besides ``reports``
+    rescans = 0
     steps: list[tuple[int, FloatArray]] = []
-    for _ in range(step_rounds):
-        if not loc.ambiguous:
-            break
-        if p.shape[0] > _ONE_STEP_MAX:
-            moves = steps_aside(loc, reports, step=step, sensing_range=sensing_range)
-        else:
-            one = step_aside(loc, reports, step=step, sensing_range=sensing_range)
-            moves = [] if one is None else [one]
-        if not moves:
-            break
-        for robot, vec in moves:
-            # The fixed frames are parallel to the world frame (all robots faced north at the start).
-            p[robot] = p[robot] + vec
-            steps.append((robot, vec))
-        reports = search(None)
-        loc = run(reports, [])
+
+    def search_again() -> None:
+        nonlocal loc, rescans
+        for _ in range(rescan_rounds):
+            if not loc.ambiguous:
+                return
+            again = search(list(loc.must_search))
+            rescans += len(again)
+            same_spot.extend(again)
+            loc = run(reports, same_spot)
+
+    def step_aside_and_search() -> None:
+        nonlocal loc, reports, same_spot
+        for _ in range(step_rounds):
+            if not loc.ambiguous:
+                return
+            if large:
+                moves = steps_aside(
+                    loc,
+                    reports,
+                    step=step,
+                    sensing_range=sensing_range,
+                    noise=noise or DEFAULT_NOISE,
+                )
+            else:
+                one = step_aside(loc, reports, step=step, sensing_range=sensing_range)
+                moves = [] if one is None else [one]
+            if not moves:
+                return
+            for robot, vec in moves:
+                # The fixed frames are parallel to the world frame (all faced north at the start).
+                p[robot] = p[robot] + vec
+                steps.append((robot, vec))
+            moved = {robot for robot, _ in moves}
+            same_spot = [r for r in [*reports, *same_spot] if r.id not in moved] if keep else []
+            reports = search(None)
+            loc = run(reports, same_spot)
+
+    # A large fleet steps aside first: a step breaks the twins a search from the same spot
+    # cannot (two leaves an error apart), and the searches after it settle what the new spots
+    # leave open. A small one searches again first, and steps only if that was not enough.
+    for part in (
+        (step_aside_and_search, search_again) if large else (search_again, step_aside_and_search)
+    ):
+        part()
     return SearchOutcome(
-        localization=loc, positions=p, reports=reports, rescans=len(rescans), steps=tuple(steps)
+        localization=loc, positions=p, reports=reports, rescans=rescans, steps=tuple(steps)
     )
