@@ -8,13 +8,15 @@ relative position off by up to 0.1 d_e = 0.2 m, each compass by up to 1 degree),
 or long) -- with the compass off by exactly +-1 degree.
 
 For every fleet: the first pass (``localize``, identification "auto", which is "sound" above 40
-robots), then at most two rounds of searching again: (1) the robots in ``must_search`` search again
-from the same spot with fresh noise of the same draw (``localize(..., rescans=...)``); (2) those
-still in ``must_search`` step aside together (``steps_aside``: 1.3 m, clear of everyone) and the
-whole fleet searches again. Reported per size and draw: detections with a wrong id over every
-localization made (the target is 0), robots identified (in the common frame, every detection of
-the robot identified) after the first pass and at the end, robots in the common frame at the end, and the first pass's
-wall time, beside the noiseless fleet's.
+robots), then at most two rounds of searching again, as ``simulate_searches`` runs them for a
+large fleet (``step_rounds=1, rescan_rounds=1``): (1) the robots in ``must_search`` that can step
+aside together (``steps_aside``: 1.3 m, clear of everyone) do so and the whole fleet searches
+again, the earlier searches of the robots that stayed kept; (2) the robots still in
+``must_search`` search again from the same spot. Every search draws fresh noise of the same draw.
+Reported per size and draw: detections with a wrong id in the first pass and in the last
+localization (the target is 0), robots identified (in the common frame, every detection of the
+robot identified) after the first pass and at the end, robots in the common frame at the end,
+and the first pass's wall time, beside the noiseless fleet's.
 
 Usage: python bench/localize_scale.py [--sizes 100 1000 10000] [--fleets 20 20 3]
        [--draws uniform edge short long] [--first-seed 0]
@@ -35,14 +37,14 @@ from fleetform.localize import (
     neighbours_in_range,
     random_fleet,
     simulate_reports,
-    steps_aside,
+    simulate_searches,
 )
 
 NOISE = 0.2
 COMPASS_DEG = 1.0
 
 
-def _reports(p: np.ndarray, draw: str, seed: int, robots: list[int] | None = None) -> list:
+def _reports(p: np.ndarray, draw: str, seed: int) -> list:
     noise = 0.0 if draw == "none" else NOISE
     compass = 0.0 if draw == "none" else COMPASS_DEG
     return simulate_reports(
@@ -50,7 +52,6 @@ def _reports(p: np.ndarray, draw: str, seed: int, robots: list[int] | None = Non
         position_noise=noise,
         orientation_noise_deg=compass,
         rng=seed,
-        robots=robots,
         draw="uniform" if draw == "none" else draw,
     )
 
@@ -90,32 +91,28 @@ def run_size(n: int, fleets: int, draws: list[str], first_seed: int) -> list[str
         for seed in range(first_seed, first_seed + fleets):
             p = random_fleet(n, rng=seed)
             truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
-            reports = _reports(p, draw, 10_000 + seed)
             t0 = time.perf_counter()
-            loc = localize(reports)
+            loc = localize(_reports(p, draw, 10_000 + seed))
             seconds.append(time.perf_counter() - t0)
             w, _, full, _ = _score(loc, truth)
             wrong += w
             first_full += full
-            # round 1: the robots that must search again do so from the same spot
-            if loc.must_search:
-                who = list(loc.must_search)
-                rescans += len(who)
-                again = _reports(p, draw, 20_000 + seed, who)
-                loc = localize(reports, rescans=again)
-                wrong += _score(loc, truth)[0]
-            # round 2: those still unsettled step aside together and the fleet searches again
-            if loc.must_search:
-                moves = steps_aside(loc, reports)
-                stepped += len(moves)
-                p = p.copy()
-                for robot, vec in moves:
-                    p[robot] += vec
-                truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
-                reports = _reports(p, draw, 30_000 + seed)
-                loc = localize(reports)
-                wrong += _score(loc, truth)[0]
+            # the same first search, then a step aside and a search again from the same spot
+            out = simulate_searches(
+                p,
+                position_noise=NOISE,
+                orientation_noise_deg=COMPASS_DEG,
+                rng=10_000 + seed,
+                draw=draw,
+                step_rounds=1,
+                rescan_rounds=1,
+            )
+            loc = out.localization
+            truth = neighbours_in_range(out.positions, DEFAULT_SENSING_RANGE)
             w, ident, full, frame = _score(loc, truth)
+            wrong += w
+            rescans += out.rescans
+            stepped += len(out.steps)
             final_full += full
             in_frame += frame
             dets += sum(len(t) for t in truth)
@@ -149,7 +146,7 @@ def main() -> None:
     )
     header = (
         "| N | draw | fleets | wrong ids (detections) | robots identified, first pass | "
-        "after a rescan and a step aside | robots in the common frame | rescans (robots) | "
+        "after a step aside and a rescan | robots in the common frame | rescans (robots) | "
         "steps aside | first pass s, median / max | noiseless s |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|"
     )
