@@ -289,3 +289,45 @@ def test_movers_never_step_into_twins():
         for v in vecs:
             for sign in (1, -1):
                 assert np.hypot(*(others - sign * v).T).min() > spread
+
+
+def test_searches_older_than_the_last_step_are_never_reused(monkeypatch):
+    """After a step, a large fleet keeps the searches of the robots that stayed, made since the
+    step before; older ones may no longer describe where anyone stands (two steps that nearly
+    cancel, a robot in another's old spot) and could match a changed view."""
+    import fleetform.localize._resolve as resolve
+
+    draws: list[set[int]] = []  # the reports of every search, in order (full and rescans)
+    full: list[int] = []  # which of them were searches of the whole fleet
+    calls: list[tuple[int, list[int]]] = []  # (full search used, draw of every rescan passed)
+    real_reports, real_localize = resolve.simulate_reports, resolve.localize
+
+    def reports(*args, **kw):
+        out = real_reports(*args, **kw)
+        if kw.get("robots") is None:
+            full.append(len(draws))
+        draws.append({id(r) for r in out})
+        return out
+
+    def draw_of(report):
+        return next(k for k, d in enumerate(draws) if id(report) in d)
+
+    def localize_(reps, **kw):
+        calls.append((draw_of(reps[0]), [draw_of(r) for r in kw.get("rescans") or []]))
+        return real_localize(reps, **kw)
+
+    monkeypatch.setattr(resolve, "simulate_reports", reports)
+    monkeypatch.setattr(resolve, "localize", localize_)
+    out = resolve.simulate_searches(
+        random_fleet(1000, rng=13),
+        position_noise=RHO,
+        orientation_noise_deg=GAMMA,
+        rng=10_013,
+        draw="short",
+        step_rounds=3,
+        rescan_rounds=1,
+    )
+    assert len(full) >= 3 and out.steps  # the precondition: two steps aside at least
+    for main, used in calls:
+        before = max((f for f in full if f < main), default=main)  # the search before the step
+        assert all(d >= before for d in used)

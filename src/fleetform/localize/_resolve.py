@@ -227,10 +227,11 @@ def simulate_searches(
     ``steps_aside``) and the whole fleet searches again. Every search draws
     fresh noise: with a seed S (an int or a sequence of ints), the first search is
     ``simulate_reports(..., rng=S)`` and the k-th (k >= 2) is seeded by [*S, k]; a Generator is
-    drawn from in turn; None draws fresh entropy. After a step, the earlier searches of the
-    robots that did not move are passed as searches from the same spot (``rescans``): where a
-    robot's view changed they no longer match and are left out. Robot ids are 0..N-1 in row
-    order. ``draw``:
+    drawn from in turn; None draws fresh entropy. Above 40 robots, after a step, the searches
+    the robots that did not move made since the step before are passed as searches from the
+    same spot (``rescans``): the movers are twice the range apart and step more than twice the
+    matching tolerance, so where a robot's view changed they cannot match and are left out.
+    Robot ids are 0..N-1 in row order. ``draw``:
     how every search's errors are drawn (``simulate_reports``); ``noise``: the bounds
     ``localize`` holds the reports to.
     """
@@ -287,14 +288,18 @@ def simulate_searches(
         )
 
     large = p.shape[0] > _ONE_STEP_MAX
-    # Large fleets: the searches so far of the robots that stayed are searches from the same
-    # spot, as a view that changed cannot match them: a step moves a vector by more than twice
-    # the matching tolerance (``localize`` matches within epsilon, or the bounds' spread).
+    # Large fleets: the searches made since the last step by the robots that stayed are
+    # searches from the same spot, as a view that changed cannot match them. The movers of one
+    # round are twice the range apart (``steps_aside``), so one mover at most changes a view,
+    # and its step moves that vector by more than twice the matching tolerance (``localize``
+    # matches within epsilon, or the bounds' spread). Searches older than the last step are
+    # dropped: two steps may nearly cancel, or one robot take another's old spot.
     match = max(epsilon, noise.spread(sensing_range) if noise is not None else 0.0)
     keep = large and step > 2 * match
     reports = search(None)
     loc = run(reports, [])
     same_spot: list[Report] = []  # searches from where the robots stand, besides ``reports``
+    since: list[Report] = []  # ... of those, the ones made since ``reports``
     rescans = 0
     steps: list[tuple[int, FloatArray]] = []
 
@@ -306,10 +311,11 @@ def simulate_searches(
             again = search(list(loc.must_search))
             rescans += len(again)
             same_spot.extend(again)
+            since.extend(again)
             loc = run(reports, same_spot)
 
     def step_aside_and_search() -> None:
-        nonlocal loc, reports, same_spot
+        nonlocal loc, reports, same_spot, since
         for _ in range(step_rounds):
             if not loc.ambiguous:
                 return
@@ -331,7 +337,8 @@ def simulate_searches(
                 p[robot] = p[robot] + vec
                 steps.append((robot, vec))
             moved = {robot for robot, _ in moves}
-            same_spot = [r for r in [*reports, *same_spot] if r.id not in moved] if keep else []
+            same_spot = [r for r in [*reports, *since] if r.id not in moved] if keep else []
+            since = []
             reports = search(None)
             loc = run(reports, same_spot)
 

@@ -419,6 +419,16 @@ def _rule2_chunk(c0: int) -> tuple[NDArray[np.bool_], _Triples]:
     return ok, (cols[0][passed], cols[1][passed], cols[2][passed], cols[3][passed])
 
 
+def _kept_triples(chunks: list[int], parts: list[_Triples], keep: NDArray[np.bool_]) -> _Triples:
+    """The chunks' triples in one set, their pairs renumbered among the pairs kept."""
+    if not parts:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, z, z
+    m, e, f, way = (np.concatenate([t[j] for t in parts]) for j in range(4))
+    m = m + np.repeat(np.array(chunks, dtype=np.int64), [t[0].shape[0] for t in parts])
+    return (np.cumsum(keep) - 1)[m], e, f, way
+
+
 def _views(X: FloatArray, owner: IntArray, n: int, extra: ExtraScans | None) -> list[FloatArray]:
     """Every search of the fleet in layers of full sets of rows: the first searches, then every
     robot's first further search, its second, ... (rows of robots without one keep NaN). A robot's
@@ -478,22 +488,12 @@ def sound_pairs(
     finally:
         _SHARED.clear()
     keep = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=bool)
-    # the triples' pairs, renumbered among the pairs kept
-    new = np.cumsum(keep) - 1
-    triples = tuple(
-        np.concatenate(
-            [p[1][j] + (c0 if j == 0 else 0) for c0, p in zip(chunks, parts, strict=True)]
-        )
-        if parts
-        else np.zeros(0, dtype=np.int64)
-        for j in range(4)
-    )
-    triples = (new[triples[0]], *triples[1:])
+    triples = _kept_triples(chunks, [p[1] for p in parts], keep)
     A, B = A[keep], B[keep]
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pairs, ambiguous = _settle(X, owner, n, A, B, b, triples)  # type: ignore[arg-type]
+    pairs, ambiguous = _settle(X, owner, n, A, B, b, triples)
     seconds["triangles"] = time.perf_counter() - t0
     counts["settled pairs"] = int(pairs.shape[0])
     return SoundResult(pairs, ambiguous, counts, seconds, np.column_stack([A, B]))
@@ -692,8 +692,11 @@ def _settle(
     triples per (pair, direction, required detection e); f runs over the detections of the
     other robot that may stand for e.
 
-    Every rule only removes pairs, and removes more the fewer are left, so the order they run in
-    does not change the fixpoint; the dead pairs are dropped as they go, to keep rounds cheap.
+    Every rule only removes pairs, each by a necessary condition of the true pair (rule 5's from
+    settled pairs, which are true by the same argument), so no order of the rules removes a true
+    one. Rules 3 and 4 remove more the fewer pairs are left; rule 5's trees change with the
+    settled pairs, so the order and the round limit may change what is left open, never what is
+    settled wrongly. The dead pairs are dropped as they go, to keep rounds cheap.
     """
     D = X.shape[0]
     # Rule 3 checks a pair only while both its detections may be few robots: in a lattice every
