@@ -28,7 +28,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from fleetform.geometry import random_fleet
+from fleetform.geometry import jittered_fleet
 from fleetform.plan import (
     AUTO_EXACT_MAX,
     PlanSafetyWarning,
@@ -208,7 +208,9 @@ def capt_section(sizes: list[int], seeds: list[int]) -> None:
     # auto up to AUTO_EXACT_MAX is the exact CAPT assignment, unchanged.
     same = 0
     for seed in range(20):
-        p = random_fleet(int(np.random.default_rng(seed).integers(2, AUTO_EXACT_MAX + 1)), rng=seed)
+        p = jittered_fleet(
+            int(np.random.default_rng(seed).integers(2, AUTO_EXACT_MAX + 1)), rng=seed
+        )
         plan = plan_formation(p, radius=r)
         same += plan.strategy == "min-squared" and np.array_equal(
             plan.assignment, assign_min_squared(p, plan.slots)
@@ -322,7 +324,7 @@ def main() -> None:
         r = 0.2
         worst, unsafe, times = math.inf, 0, []
         for seed in range(1000):
-            q = random_fleet(15, cell=1.2, min_separation=2 * math.sqrt(2) * r, rng=seed)
+            q = jittered_fleet(15, cell=1.2, min_separation=2 * math.sqrt(2) * r, rng=seed)
             t = time.perf_counter()
             plan = plan_formation(q, radius=r)
             times.append(time.perf_counter() - t)

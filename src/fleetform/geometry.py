@@ -15,10 +15,12 @@ __all__ = [
     "MAX_COORDINATE",
     "as_points",
     "check_separation",
+    "distances",
+    "jittered_fleet",
     "least_separation",
     "orientation_of",
-    "random_fleet",
     "rot2",
+    "segment_point_distance",
     "wrap_angle",
 ]
 
@@ -32,6 +34,29 @@ def rot2(angle: float) -> FloatArray:
     """The 2 x 2 counter-clockwise rotation matrix by ``angle`` radians."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
+
+
+def distances(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """(N, M) distances from every point of ``a`` (N, 2) to every point of ``b`` (M, 2)."""
+    a_, b_ = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    out: FloatArray = np.hypot(*(a_[:, None, :] - b_[None, :, :]).transpose(2, 0, 1))
+    return out
+
+
+def segment_point_distance(
+    a: ArrayLike, b: ArrayLike, c: ArrayLike = (0.0, 0.0)
+) -> tuple[FloatArray, FloatArray]:
+    """Distance from points ``c`` to segments ``a`` -> ``b``, and the parameter u in [0, 1] of the
+    closest point ``a + u (b - a)``: (..., 2) arrays broadcast together -> two (...) arrays. A
+    segment of zero length is its start (u = 0). The origin by default."""
+    a_, b_, c_ = (np.asarray(x, dtype=np.float64) for x in (a, b, c))
+    ab = b_ - a_
+    ll = (ab * ab).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(ll > 0, ((c_ - a_) * ab).sum(axis=-1) / np.where(ll > 0, ll, 1.0), 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    diff = a_ + u[..., None] * ab - c_
+    return np.hypot(diff[..., 0], diff[..., 1]), u
 
 
 def orientation_of(v: ArrayLike) -> FloatArray:
@@ -80,7 +105,7 @@ def as_points(values: ArrayLike, name: str, *, allow_empty: bool = False) -> Flo
     return arr
 
 
-def random_fleet(
+def jittered_fleet(
     n: int,
     *,
     cell: float = 1.5,
@@ -88,7 +113,8 @@ def random_fleet(
     fill: float = 1.3,
     rng: np.random.Generator | int | None = None,
 ) -> FloatArray:
-    """A random fleet of ``n`` robots, (n, 2) metres, pairwise at least ``min_separation`` apart.
+    """A random fleet of ``n`` robots on a jittered grid, (n, 2) metres, pairwise at least
+    ``min_separation`` apart (``fleetform.localize.random_fleet`` grows a connected one instead).
 
     Robots take ``n`` distinct random cells of a square grid of ``cell``-metre cells with about
     ``fill * n`` cells, each jittered inside its cell by up to ``(cell - min_separation) / 2``, so

@@ -53,16 +53,20 @@ def test_walking_noise_moves_robots_only_within_its_bounds():
     assert (miss <= bound).all()
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_obstacle_runs_never_let_a_robot_overlap_an_obstacle(seed):
+def test_obstacle_runs_never_let_a_robot_overlap_an_obstacle():
     cfg = MissionConfig(robots=8, obstacles=7)
-    r = simulate_mission(cfg, seed)
-    assert r.contact.obstacle_collisions == []
-    assert r.contact.min_robot_obstacle >= 2 * cfg.radius - 1e-9
-    assert r.obstacle is not None
-    if not r.failure:
+    built = 0
+    for seed in range(6):
+        r = simulate_mission(cfg, seed)
+        assert r.contact.obstacle_collisions == []
+        assert r.contact.min_robot_obstacle >= 2 * cfg.radius - 1e-9
+        assert r.obstacle is not None
+        if r.failure:
+            continue  # (a run may fail, and say so; it must still never touch an obstacle)
+        built += 1
         # The final pyramid holds N robots in the N-robot pattern, every slot once.
         assert sorted(r.slot_of_robot.tolist()) == list(range(8))
+    assert built >= 5  # all six built when this was written
 
 
 def test_noiseless_obstacle_run_builds_the_exact_pyramid_away_from_obstacles():

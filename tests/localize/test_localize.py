@@ -15,7 +15,6 @@ from fleetform.localize import (
     localize,
     neighbours_in_range,
     paper_check,
-    paper_check_loops,
     parse_reports,
     random_fleet,
     report_from_observations,
@@ -23,6 +22,7 @@ from fleetform.localize import (
     simulate_observations,
     simulate_reports,
 )
+from fleetform.localize._check import paper_check_loops  # an internal, checked here
 from fleetform.types import Observation
 
 PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 import fleetform.plan._assign as assign_module
-from fleetform.geometry import random_fleet
+from fleetform.geometry import jittered_fleet
 from fleetform.plan import (
     PlanSafetyWarning,
     assign_fast,
@@ -19,13 +19,16 @@ from fleetform.plan import (
     assign_swap_stable,
     capt_bound,
     crossing_pairs,
-    lemma1_pair,
     min_clearance,
     plan_formation,
     pyramid_frame,
     pyramid_pattern,
 )
-from fleetform.plan._assign import _left_right, _top_bottom_left_right
+from fleetform.plan._assign import (
+    _left_right,
+    _top_bottom_left_right,
+    lemma1_pair,  # an internal, checked here
+)
 
 STRATEGIES = ["paper", "min-length", "min-squared", "swap-stable", "fast"]
 
@@ -321,7 +324,7 @@ def test_swap_stable_is_near_the_squared_optimum_and_safe(n):
 
 
 def test_auto_above_the_exact_size_is_swap_stable_and_safe():
-    p = random_fleet(1600, rng=4)
+    p = jittered_fleet(1600, rng=4)
     plan = plan_formation(p)
     assert plan.strategy == "swap-stable"
     assert plan.stats.safe
@@ -331,7 +334,7 @@ def test_auto_above_the_exact_size_is_swap_stable_and_safe():
 
 @pytest.mark.parametrize("n", [2, 40, 300])
 def test_auto_up_to_the_exact_size_is_the_exact_capt_plan(n):
-    p = random_fleet(n, rng=n)
+    p = jittered_fleet(n, rng=n)
     auto = plan_formation(p)
     assert auto.strategy == "min-squared"
     assert auto.assignment.tolist() == assign_min_squared(p, auto.slots).tolist()
@@ -348,7 +351,7 @@ def test_auto_up_to_the_exact_size_is_the_exact_capt_plan(n):
     ],
 )
 def test_only_capt_plans_claim_a_guaranteed_clearance(kwargs):
-    p = random_fleet(12, rng=5)
+    p = jittered_fleet(12, rng=5)
     assert plan_formation(p, **kwargs).stats.guaranteed_clearance is None
     assert plan_formation(p).stats.guaranteed_clearance == pytest.approx(
         capt_bound(p, _slots(p)[1])

@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from fleetform.errors import InputError
-from fleetform.geometry import random_fleet
+from fleetform.geometry import jittered_fleet
 from fleetform.plan import (
     PlanGuaranteeWarning,
     PlanSafetyWarning,
@@ -25,7 +25,7 @@ def test_single_robot_is_its_own_pyramid():
 
 
 def test_trajectories_reach_the_slots_with_heading_and_distance():
-    p = random_fleet(15, rng=1)
+    p = jittered_fleet(15, rng=1)
     plan = plan_formation(p)
     for t in plan.trajectories:
         direction = np.array([-math.sin(t.heading), math.cos(t.heading)])  # orientation convention
@@ -40,7 +40,7 @@ def test_trajectories_reach_the_slots_with_heading_and_distance():
 
 
 def test_synchronized_and_leader_first_schedules():
-    p = random_fleet(10, rng=2)
+    p = jittered_fleet(10, rng=2)
     sync = plan_formation(p, max_speed=0.5)
     assert np.all(sync.start_times == 0)
     assert_allclose(sync.durations, sync.stats.max_distance / 0.5)
@@ -54,8 +54,8 @@ def test_synchronized_and_leader_first_schedules():
 
 
 def test_obstacles_take_slots_and_stay():
-    p = random_fleet(8, rng=4)
-    obs = random_fleet(3, rng=5) + [30.0, 0.0]
+    p = jittered_fleet(8, rng=4)
+    obs = jittered_fleet(3, rng=5) + [30.0, 0.0]
     plan = plan_formation(p, obstacles=obs)
     assert plan.slots.shape == (11, 2)
     assert plan.obstacle_slots.shape == (3,)
@@ -73,8 +73,8 @@ def test_unsafe_plan_says_so_loudly():
         pytest.warns(PlanGuaranteeWarning, match="robot 0 and robot 1 start 0.500 m apart"),
     ):
         plan = plan_formation(p, radius=0.24, spacing=0.5, angle_deg=80.0)
-    if plan.stats.min_clearance < 0.48:
-        assert not plan.stats.safe
+    assert plan.stats.min_clearance < 0.48  # head-on: the discs of radius 0.24 must meet
+    assert not plan.stats.safe
     assert plan.stats.guaranteed_clearance == pytest.approx(0.5 / math.sqrt(2))
 
 
@@ -83,7 +83,7 @@ def test_auto_is_safe_when_capt_condition_holds(strategy):
     # starts and slots at least 2 sqrt(2) r apart -> clearance >= 2 r
     r = 0.2
     for seed in range(30):
-        p = random_fleet(15, cell=1.2, min_separation=2 * math.sqrt(2) * r, rng=seed)
+        p = jittered_fleet(15, cell=1.2, min_separation=2 * math.sqrt(2) * r, rng=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("error", PlanSafetyWarning)
             plan = plan_formation(p, radius=r, strategy=strategy)
@@ -107,7 +107,7 @@ def test_bad_positions(positions, match):
 
 
 def test_bad_options():
-    p = random_fleet(5, rng=0)
+    p = jittered_fleet(5, rng=0)
     with pytest.raises(InputError, match="slots"):
         plan_formation(p, spacing=0.3)
     with pytest.raises(InputError, match="angle"):

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 from matplotlib.collections import LineCollection
 
-from fleetform.geometry import random_fleet
+from fleetform.geometry import jittered_fleet
 from fleetform.plan import (
     DRAW_EVERY_ROBOT_MAX,
     TRAJECTORY_SAMPLE,
@@ -26,8 +26,8 @@ def _segments(ax):
 
 
 def test_every_mark_of_a_plan_with_obstacles_is_in_the_legend():
-    p = random_fleet(8, rng=4)
-    obs = random_fleet(3, rng=5) + [30.0, 0.0]
+    p = jittered_fleet(8, rng=4)
+    obs = jittered_fleet(3, rng=5) + [30.0, 0.0]
     plan = plan_formation(p, obstacles=obs)
     assert plan.leader == -1  # an obstacle holds slot 0: no leader's slot to draw
     ax, labels = _legend(plot_plan(plan, obs))
@@ -55,7 +55,7 @@ def test_every_mark_of_a_plan_with_obstacles_is_in_the_legend():
 
 def test_a_large_fleet_is_drawn_as_a_density_and_a_sample():
     n = DRAW_EVERY_ROBOT_MAX + 500
-    plan = plan_formation(random_fleet(n, rng=1))
+    plan = plan_formation(jittered_fleet(n, rng=1))
     fig = plot_plan(plan)
     ax, labels = _legend(fig)
     assert labels[0].startswith("starts (density")
@@ -73,5 +73,5 @@ def test_an_unsafe_plan_says_not_safe_in_its_title():
     assert not plan.stats.safe  # the precondition, not a branch
     ax, _ = _legend(plot_plan(plan))
     assert ax.get_title().startswith("NOT SAFE")
-    safe = plan_formation(random_fleet(6, rng=2))
+    safe = plan_formation(jittered_fleet(6, rng=2))
     assert "NOT SAFE" not in _legend(plot_plan(safe))[0].get_title()

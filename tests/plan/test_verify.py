@@ -10,10 +10,13 @@ from fleetform.plan import (
     close_pairs,
     crossing_pairs,
     min_clearance,
-    pair_min_distance,
     verify_motion,
 )
-from fleetform.plan._verify import SegmentIndex, _properly_cross
+from fleetform.plan._verify import (
+    SegmentIndex,
+    _properly_cross,
+    pair_min_distance,  # an internal, checked here
+)
 
 
 def _brute_crossings(a, b):

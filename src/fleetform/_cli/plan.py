@@ -114,7 +114,7 @@ def register(app: typer.Typer) -> None:
             read_json,
             write_json_atomic,
         )
-        from fleetform.geometry import random_fleet
+        from fleetform.geometry import jittered_fleet
         from fleetform.plan import (
             PlanGuaranteeWarning,
             PlanSafetyWarning,
@@ -130,7 +130,7 @@ def register(app: typer.Typer) -> None:
 
         opts = load_profile(profile or "paper-sim").plan_kwargs()
         if random is not None:
-            positions = random_fleet(random, rng=seed)
+            positions = jittered_fleet(random, rng=seed)
             obstacles = None
         else:
             assert input_path is not None

@@ -61,7 +61,17 @@ def displacement(heading: float, distance: float) -> np.ndarray:
 
 
 def go_to(p_from: ArrayLike, p_to: ArrayLike, orientation: float = 0.0) -> MotionCommand:
-    """The command that takes a robot at ``p_from`` (2,) facing ``orientation`` to ``p_to`` (2,)."""
+    """The command that takes a robot at ``p_from`` (2,) facing ``orientation`` to ``p_to`` (2,).
+
+    Examples
+    --------
+    >>> import math
+    >>> import numpy as np
+    >>> from fleetform.control import go_to
+    >>> cmd = go_to(np.array([0.0, 0.0]), np.array([1.0, 1.0]))  # facing north
+    >>> round(math.degrees(cmd.rotate)), round(cmd.walk, 3)  # turn right 45 degrees, walk
+    (-45, 1.414)
+    """
     delta = np.asarray(p_to, dtype=np.float64) - np.asarray(p_from, dtype=np.float64)
     walk = float(np.hypot(delta[0], delta[1]))
     heading = heading_of(delta) if walk > 0.0 else float(orientation)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.experiments._config import MissionConfig
-from fleetform.experiments._execute import WalkNoise, noisy_walk
+from fleetform.experiments._execute import noisy_walk, walk_noise
 from fleetform.experiments._observe import disc_error, study_reports
 from fleetform.experiments._world import FleetPath, Move
 
@@ -94,7 +94,7 @@ class DiscFleet:
         from fleetform.mission import Moved
 
         cfg = self.config
-        noise = WalkNoise(cfg.noise.trajectory * cfg.spacing, cfg.noise.heading * cfg.theta_e)
+        noise = walk_noise(cfg)
         here = self.path.final
         moves = []
         for t in trajectories:
@@ -150,7 +150,7 @@ class DiscFleet:
         from fleetform.mission import Moved
 
         cfg = self.config
-        noise = WalkNoise(cfg.noise.trajectory, cfg.noise.heading * cfg.theta_e, relative=True)
+        noise = walk_noise(cfg, "correction")
         here = self.path.final
         moves = []
         for i in sorted(commands):

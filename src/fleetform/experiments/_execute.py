@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.control import displacement
 
-__all__ = ["WalkNoise", "guard_distance", "noisy_walk"]
+if TYPE_CHECKING:
+    from fleetform.experiments._config import MissionConfig
+
+__all__ = ["WalkNoise", "guard_distance", "noisy_walk", "walk_noise"]
 
 FloatArray = NDArray[np.float64]
 
@@ -31,6 +35,23 @@ class WalkNoise:
     distance: float
     heading: float
     relative: bool = False
+
+
+def walk_noise(
+    config: MissionConfig, kind: Literal["trajectory", "translation", "correction"] = "trajectory"
+) -> WalkNoise:
+    """The walking errors of one kind of walk of a study (Section 5.1): a trajectory's walk
+    (+-``noise.trajectory`` d_e, +-``noise.heading`` theta_e), the obstacle procedure's
+    translation (its own two bounds), or a correction walk (the trajectory's distance error as
+    a fraction of the walk's length)."""
+    n = config.noise
+    if kind == "translation":
+        return WalkNoise(
+            n.translation_distance * config.spacing, n.translation_heading * config.theta_e
+        )
+    if kind == "correction":
+        return WalkNoise(n.trajectory, n.heading * config.theta_e, relative=True)
+    return WalkNoise(n.trajectory * config.spacing, n.heading * config.theta_e)
 
 
 def guard_distance(

@@ -150,6 +150,13 @@ def simulate_mission(
     initial : (N, 2) array, metres, world frame, optional
         Start positions (all robots face north); drawn by ``config.fleet`` when None.
     obstacles : (K, 2) array, optional; drawn with the robots when None and ``config.obstacles``.
+
+    Examples
+    --------
+    >>> from fleetform.experiments import MissionConfig, simulate_mission
+    >>> run = simulate_mission(MissionConfig(robots=6), 0)
+    >>> run.failure, run.contact.collided, run.errors.r_d.size  # r_d of the 5 followers
+    ('', False, 5)
     """
     from fleetform.plan import plan_formation as _plan_formation
 

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.experiments._config import MissionConfig
+from fleetform.geometry import distances
 
 __all__ = [
     "disc_error",
@@ -28,10 +29,11 @@ FloatArray = NDArray[np.float64]
 
 
 def _epsilon(position_noise: float, orientation_deg: float, reach: float) -> float:
-    # Eq. (9): the two opposite measurements of a pair each err by at most position_noise, and
-    # a compass error of theta turns a vector of length reach by at most 2 reach sin(theta / 2).
-    rot = 2.0 * reach * math.sin(math.radians(orientation_deg) / 2.0)
-    return 2.0 * (position_noise + rot) * 1.05 + 1e-3
+    """Eq. (9)'s threshold for the study: the bound on a true pair's error, 5 % and 1 mm above
+    it, so that a pair whose errors are all at their bounds passes despite rounding."""
+    from fleetform.localize import eq9_bound
+
+    return eq9_bound(position_noise, orientation_deg, reach) * 1.05 + 1e-3
 
 
 def observe_and_localize(
@@ -145,7 +147,7 @@ def noisy_reports(
     p = np.asarray(everyone, dtype=np.float64)
     m = p.shape[0]
     compass = np.deg2rad(rng.uniform(-orientation_noise_deg, orientation_noise_deg, m))
-    d = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))
+    d = distances(p, p)
     reports = []
     for i in range(m):
         js = np.flatnonzero((d[i] <= sensing_range) & (np.arange(m) != i))

@@ -33,9 +33,10 @@ from numpy.typing import NDArray
 
 from fleetform.control import go_to
 from fleetform.experiments._config import MissionConfig, ObstacleProcedure
-from fleetform.experiments._execute import WalkNoise, noisy_polyline, noisy_walk
+from fleetform.experiments._execute import noisy_polyline, noisy_walk, walk_noise
 from fleetform.experiments._observe import observe_and_localize
 from fleetform.experiments._world import FleetPath, Move
+from fleetform.geometry import distances, segment_point_distance
 
 if TYPE_CHECKING:
     from fleetform.plan import Plan
@@ -118,19 +119,7 @@ def classify_areas(
 
 def _segment_point_distance(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
     """Distances (P, M) from segments a[p]-b[p] (P, 2) to points c (M, 2)."""
-    ab = b - a
-    ll = (ab * ab).sum(axis=1)
-    ac = c[None, :, :] - a[:, None, :]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.where(
-            ll[:, None] > 0,
-            (ac * ab[:, None, :]).sum(axis=2) / np.where(ll > 0, ll, 1)[:, None],
-            0.0,
-        )
-    t = np.clip(t, 0.0, 1.0)
-    closest = a[:, None, :] + t[..., None] * ab[:, None, :]
-    diff = closest - c[None, :, :]
-    return np.hypot(diff[..., 0], diff[..., 1])
+    return segment_point_distance(a[:, None, :], b[:, None, :], c[None, :, :])[0]
 
 
 def shortest_path(
@@ -164,9 +153,7 @@ def shortest_path(
     unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     rings = centres[:, None, :] + (eff / math.cos(math.pi / ring) * 1.03)[:, None, None] * unit
     pts = rings.reshape(-1, 2)
-    inside = (np.hypot(*(pts[:, None, :] - centres[None, :, :]).transpose(2, 0, 1)) < eff).any(
-        axis=1
-    )
+    inside = (distances(pts, centres) < eff).any(axis=1)
     nodes = np.vstack([start, goal, pts[~inside]])
     m = nodes.shape[0]
     ii, jj = np.triu_indices(m, k=1)
@@ -193,7 +180,7 @@ def _required_shift(
     s = 0.0
     while s <= limit:
         moved = slots + s * direction
-        d = np.hypot(*(moved[:, None, :] - obstacles[None, :, :]).transpose(2, 0, 1))
+        d = distances(moved, obstacles)
         if d.min() >= clearance:
             return s
         s += step
@@ -236,7 +223,7 @@ def obstacle_procedure(
     full_pat = pyramid_pattern(basic.shape[0], spec)
     offset = basic_pyr[0] - np.asarray(full_pat.slots, dtype=np.float64)[0]
     final_pyr = np.asarray(final_pat.slots, dtype=np.float64) + offset
-    gap = np.hypot(*(final_pyr[:, None, :] - basic_pyr[None, :, :]).transpose(2, 0, 1))
+    gap = distances(final_pyr, basic_pyr)
     final_to_basic = gap.argmin(axis=1)
     if gap[np.arange(n), final_to_basic].max() > 1e-6 * spec.spacing:
         raise RuntimeError("the N-robot pyramid is not a subset of the basic pattern's slots")
@@ -326,7 +313,7 @@ def obstacle_procedure(
     paths: list[FloatArray] = []
     # The slots robots will stand on in the new area: those they hold and the final pattern's.
     used = basic[np.union1d(assignment, final_to_basic)]
-    near = np.hypot(*(used[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1))
+    near = distances(used, obstacles_est)
     if near.min() < area_clear:
         believed = look(believed)
         found = None
@@ -368,10 +355,7 @@ def obstacle_procedure(
                 failure="no obstacle-free translation path to either side",
             )
         direction, shift, (order, waypoints) = found
-        tn = WalkNoise(
-            config.noise.translation_distance * config.spacing,
-            config.noise.translation_heading * config.theta_e,
-        )
+        tn = walk_noise(config, "translation")
         current = path.final
         moves: list[Move] = []
         t = 0.0
@@ -405,15 +389,7 @@ def obstacle_procedure(
     for robot, _from, to_slot in refill:
         holder[holder == robot] = -1
         holder[to_slot] = robot
-    if proc.refill_noise == "translation":
-        rn = WalkNoise(
-            config.noise.translation_distance * config.spacing,
-            config.noise.translation_heading * config.theta_e,
-        )
-    else:
-        rn = WalkNoise(
-            config.noise.trajectory * config.spacing, config.noise.heading * config.theta_e
-        )
+    rn = walk_noise(config, "translation" if proc.refill_noise == "translation" else "trajectory")
     # Consecutive legs of one robot become one straight walk when that keeps clear of the robots
     # standing (believed positions), fewer walks meaning fewer walking errors.
     slot_now = assignment.copy()
@@ -537,7 +513,7 @@ def _translation_paths(
 def _slot_neighbours(slots_pyramid: FloatArray, spacing: float) -> list[list[int]]:
     # Neighbouring slots of the lattice: one d_e apart (parent/child, and same-layer neighbours
     # when phi_e = 30 degrees), or the same-layer neighbours 2 d_e sin(phi_e) apart otherwise.
-    d = np.hypot(*(slots_pyramid[:, None, :] - slots_pyramid[None, :, :]).transpose(2, 0, 1))
+    d = distances(slots_pyramid, slots_pyramid)
     np.fill_diagonal(d, np.inf)
     same_layer = np.abs(slots_pyramid[:, None, 1] - slots_pyramid[None, :, 1]) < 1e-6 * spacing
     row_gap = np.where(same_layer, d, np.inf).min(initial=np.inf)
@@ -663,9 +639,7 @@ def walk_basic_pyramid(
             break
         moving[bad] = False
     guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
-    walk_noise = WalkNoise(
-        config.noise.trajectory * config.spacing, config.noise.heading * config.theta_e
-    )
+    noise = walk_noise(config)
     stops = 0
     moves: list[Move] = []
     current = initial.copy()
@@ -677,7 +651,7 @@ def walk_basic_pyramid(
             initial[i],
             cmd.heading,
             cmd.walk,
-            walk_noise,
+            noise,
             rng,
             obstacles=obstacles_true,
             guard_clearance=guard_clear,
@@ -709,7 +683,7 @@ def walk_basic_pyramid(
         if wp is None:
             wp = np.vstack([believed[k], target])
         legs, stopped = noisy_polyline(
-            current[i], wp, walk_noise, rng, obstacles=obstacles_true, guard_clearance=guard_clear
+            current[i], wp, noise, rng, obstacles=obstacles_true, guard_clearance=guard_clear
         )
         stops += stopped
         for a, b in legs:
@@ -762,11 +736,11 @@ def _parking_spot(
     for r in np.arange(0.25, 6.0, 0.25):
         cand = believed[k] + r * unit
         d_o = (
-            np.hypot(*(cand[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1)).min(1)
+            distances(cand, obstacles_est).min(1)
             if obstacles_est.size
             else np.full(cand.shape[0], np.inf)
         )
-        d_r = np.hypot(*(cand[:, None, :] - others[None, :, :]).transpose(2, 0, 1)).min(1)
+        d_r = distances(cand, others).min(1)
         ok = (d_o >= obstacle_clear) & (d_r >= robot_clear)
         if ok.any():
             return cand[int(np.flatnonzero(ok)[0])]
@@ -789,11 +763,9 @@ def _free_goals(
         others = np.delete(goals, i, axis=0)
         for r in np.arange(0.05, 4.0, 0.05):
             cand = goals[i] + r * unit
-            d_o = np.hypot(*(cand[:, None, :] - obstacles_est[None, :, :]).transpose(2, 0, 1)).min(
-                axis=1
-            )
+            d_o = distances(cand, obstacles_est).min(axis=1)
             d_r = (
-                np.hypot(*(cand[:, None, :] - others[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+                distances(cand, others).min(axis=1)
                 if others.size
                 else np.full(cand.shape[0], np.inf)
             )

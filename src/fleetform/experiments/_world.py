@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform.geometry import segment_point_distance
+
 __all__ = ["Contact", "FleetPath", "Move", "closest_approach", "contact_report"]
 
 FloatArray = NDArray[np.float64]
@@ -181,14 +183,7 @@ def closest_approach(times: FloatArray, a: FloatArray, b: FloatArray) -> FloatAr
     d_end = np.hypot(rel[..., 0], rel[..., 1]).min(axis=0)
     if rel.shape[0] < 2:
         return d_end
-    r0 = rel[:-1]
-    dr = rel[1:] - rel[:-1]
-    dd = (dr * dr).sum(axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(dd > 0.0, -(r0 * dr).sum(axis=-1) / np.where(dd > 0.0, dd, 1.0), 0.0)
-    s = np.clip(s, 0.0, 1.0)
-    closest = r0 + s[..., None] * dr
-    d_in = np.hypot(closest[..., 0], closest[..., 1]).min(axis=0)
+    d_in = segment_point_distance(rel[:-1], rel[1:])[0].min(axis=0)
     return np.minimum(d_end, d_in)
 
 

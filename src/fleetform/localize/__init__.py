@@ -11,13 +11,14 @@
   (from the same spot, then after one robot steps aside).
 """
 
-from fleetform.localize._check import paper_check, paper_check_loops
+from fleetform.localize._check import paper_check
 from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds
 from fleetform.localize._localize import (
     DEFAULT_EPSILON,
     IDENTIFICATIONS,
     METHODS,
     Localization,
+    eq9_bound,
     localize,
     positions_to_json,
 )
@@ -55,13 +56,13 @@ __all__ = [
     "Report",
     "ReportModel",
     "SearchOutcome",
+    "eq9_bound",
     "fixed_from_observation",
     "fixed_from_observations",
     "local_from_observations",
     "localize",
     "neighbours_in_range",
     "paper_check",
-    "paper_check_loops",
     "parse_reports",
     "positions_to_json",
     "random_fleet",

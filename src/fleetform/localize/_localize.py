@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,6 +29,7 @@ __all__ = [
     "IDENTIFICATIONS",
     "METHODS",
     "Localization",
+    "eq9_bound",
     "localize",
     "positions_to_json",
 ]
@@ -36,10 +37,18 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Eq. (9) threshold, metres, for the planner's scale (d_e = 2.0 m) and the paper's noise: a true
-#: pair's error is at most 2 * 0.1 d_e = 0.4 m from the position errors plus 2 * 3.625 m * 2 sin(0.5
-#: deg) = 0.13 m from +-1 degree compass errors at the full sensing range, so 0.53 m; 0.6 m keeps
-#: every true pair.
+
+def eq9_bound(position_noise: float, orientation_noise_deg: float, reach: float) -> float:
+    """Metres a true pair's Eq. (9) error ``|X_ik + X_ki|`` may reach: the two opposite
+    measurements each err by at most ``position_noise``, and a compass error of theta turns a
+    vector of length ``reach`` by at most ``2 reach sin(theta / 2)``."""
+    rot = 2.0 * reach * math.sin(math.radians(orientation_noise_deg) / 2.0)
+    return 2.0 * (position_noise + rot)
+
+
+#: Eq. (9) threshold, metres, for the planner's scale (d_e = 2.0 m) and the paper's noise:
+#: ``eq9_bound(0.2, 1.0, 3.625)`` = 0.4 m from the position errors (2 x 0.1 d_e) plus 0.13 m from
+#: +-1 degree compass errors at the full sensing range, 0.53 m; 0.6 m keeps every true pair.
 DEFAULT_EPSILON = 0.6
 METHODS = ("lsq", "chain")
 IDENTIFICATIONS = ("auto", "search", "sound", "grow", "consistent", "paper")
@@ -306,6 +315,15 @@ def localize(
     fleetform.errors.InputError
         No reports, a robot id twice, a malformed report or rescan, a rescan of a robot without a
         report, bad parameters, or a fleet of two or more robots where nobody saw anybody.
+
+    Examples
+    --------
+    >>> from fleetform.localize import localize, random_fleet, simulate_reports
+    >>> fleet = random_fleet(6, rng=0)  # (6, 2) metres, world frame
+    >>> reports = simulate_reports(fleet, position_noise=0.2, orientation_noise_deg=1.0, rng=1)
+    >>> loc = localize(reports)
+    >>> loc.ready, loc.identification, loc.positions.shape
+    (True, 'search', (6, 2))
     """
     if not (isinstance(epsilon, int | float) and math.isfinite(epsilon) and epsilon > 0):
         raise InputError(f"epsilon: must be a positive number of metres, got {epsilon}")
@@ -321,19 +339,7 @@ def localize(
     counts = np.array([r.count for r in items], dtype=np.int64)
     if n >= 2 and counts.sum() == 0:
         raise InputError(f"reports: nobody saw anybody ({n} robots, no neighbour in any report)")
-
-    # Canonical order: robots by id, each robot's neighbours by (x, y); `orig` maps back.
-    owner = np.repeat(np.arange(n, dtype=np.int64), counts)
-    orig = np.zeros(owner.shape[0], dtype=np.int64)
-    X = np.zeros((owner.shape[0], 2))
-    pos_in = 0
-    for r in items:
-        nb = r.neighbors
-        order = np.lexsort((nb[:, 1], nb[:, 0])) if r.count else np.zeros(0, dtype=np.int64)
-        X[pos_in : pos_in + r.count] = nb[order]
-        orig[pos_in : pos_in + r.count] = order
-        pos_in += r.count
-    X_first = X
+    owner, orig, X_first = _canonical(items, counts)
     sound = identification == "sound" or (
         identification == "auto"
         and n > _SEARCH_MAX_ROBOTS
@@ -347,84 +353,268 @@ def localize(
         # within less could pair a rescan with the wrong detection
         match_eps = max(epsilon, noise.spread(sensing_range) + 1e-9)
     more, rescans_used, rescans_unmatched = _match_rescans(
-        rescans, items, X, match_eps, sensing_range
+        rescans, items, X_first, match_eps, sensing_range
     )
+    X = X_first
     if more is not None:
         # The neighbour-check and the frame use each detection's mean over its searches.
         total = X.copy()
         np.add.at(total, more.det, more.Y)
         X = total / (1.0 + np.bincount(more.det, minlength=X.shape[0]))[:, None]
 
-    used = identification
-    cache: _MapCache = {}
-    memo: _CostMemo = {}
-    det_pairs = np.zeros((0, 2), dtype=np.int64)
-    ambiguous_det = np.zeros(X.shape[0], dtype=bool)
+    # Who is who (step 3): an identification strategy, then the map check, then never a guess.
+    ctx = _Context(X, X_first, owner, n, epsilon, sensing_range, noise, more)
     if sound:
-        if sensing_range is None or noise is None or not noise.sharp_range:
-            raise InputError(
-                "identification 'sound' needs a sensing range and noise bounds with a sharp range"
-            )
-        found_sound = sound_pairs(
-            X_first, owner, n, noise, sensing_range, more, workers=_SOUND_WORKERS
-        )
-        det_pairs, ambiguous_det = found_sound.pairs, found_sound.ambiguous
-        used = "sound"
-    # (the sound identification needs no Eq. 9 candidates: at 10,000 robots they are 10^8)
-    eq9 = eq9_candidates(X, owner, epsilon) if X.shape[0] >= 2 and not sound else None
-    searched = sound  # proven pairs: neither the map's swaps nor a guess below
-    if (
-        eq9 is not None
-        and identification in ("auto", "search")
-        and (identification == "search" or n <= _SEARCH_MAX_ROBOTS)
-    ):
-        found = _identify_by_search(
-            X, owner, n, edges_from(eq9[0]), epsilon, sensing_range, noise, X_first, more
-        )
-        if found is not None:
-            det_pairs, ambiguous_det = found
-            used = "search"
-            searched = True
-    if not searched and eq9 is not None and identification in ("paper", "auto"):
-        det_pairs = paper_pairs(eq9[0], owner)
-        if identification == "auto":
-            used = "paper"
-            if not _verified(X, owner, n, det_pairs, epsilon, sensing_range, cache, memo):
-                used = "consistent"
-    grown = False
-    if not searched and eq9 is not None and identification == "grow":
-        if sensing_range is None:
-            raise InputError("identification 'grow' needs a sensing range")
-        det_pairs, _ = grow_pairs(X, owner, n, epsilon, sensing_range)
-        used, grown = "grow", True
-    if not searched and not grown and eq9 is not None and used in ("consistent", "search"):
-        used = "consistent"
-        det_pairs = consistent_check(X, owner, epsilon, sensing_range=sensing_range, candidates=eq9)
-        det_pairs = _refine(X, owner, n, det_pairs, epsilon)
-        edges = edges_from(eq9[0])
-        det_pairs = _swap_search(X, owner, n, det_pairs, edges, epsilon, sensing_range)
+        found = _by_sound(ctx)
+    else:
+        found = _identify(ctx, identification)
+    det_pairs, ambiguous_det = found.pairs, found.ambiguous
     disagreements = 0
     doubtful = np.zeros(n, dtype=bool)  # robots of pairs that disagree with the map
     if det_pairs.shape[0]:
-        (bad, _), rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
+        (bad, _), rank = _map_cost(
+            n, X, owner, det_pairs, epsilon, sensing_range, ctx.cache, ctx.memo
+        )
         disagreements = int(bad)
         if bad:
             doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
-    # Never guess: pairs that could be swapped crosswise with an equally consistent map are left out
-    # (the search has already left out whatever differs between the identifications it found).
-    if not searched and (used != "paper" or identification == "auto"):
-        cand = eq9[0] if eq9 is not None else np.zeros((0, 1), dtype=np.int64)
-        amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, cache, memo)
+    if found.guard:
+        # Pairs that could be swapped crosswise with an equally consistent map are left out.
+        cand = ctx.eq9[0] if ctx.eq9 is not None else np.zeros((0, 1), dtype=np.int64)
+        amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, ctx.cache, ctx.memo)
         ambiguous_det[det_pairs[amb].ravel()] = True
         det_pairs = det_pairs[~amb]
 
-    n_det = X.shape[0]
-    ident = np.full(n_det, -1, dtype=np.int64)
-    how = np.zeros(n_det, dtype=np.int8)  # 0 none, 1 pair, 2 predicted
+    # The common frame (Eq. 10), then the detections seen from one side only.
+    ident = np.full(X.shape[0], -1, dtype=np.int64)
+    how = np.zeros(X.shape[0], dtype=np.int8)  # 0 none, 1 pair, 2 predicted
     a, b = det_pairs[:, 0], det_pairs[:, 1]
     ident[a], ident[b] = owner[b], owner[a]
     how[a] = how[b] = 1
+    frame = _common_frame(n, X, owner, det_pairs, method, ctx.cache)
+    pos = _one_sided(frame, X, owner, n, ident, how, ambiguous_det, epsilon, method)
+    root = frame.root
+    root_piece = frame.members[[root in set(m.tolist()) for m in frame.members].index(True)]
+    pos_common = np.full((n, 2), np.nan)
+    pos_common[root_piece] = pos[root_piece] - pos[root]
 
+    # Back to each report's own neighbour order.
+    neighbor_ids, identified_by, unidentified, ambiguous = _in_report_order(
+        items, ids, orig, ident, how, ambiguous_det
+    )
+    lo, hi = frame.pair_robots
+    pair_ids = np.column_stack([ids[lo], ids[hi]]).astype(np.int64).reshape(-1, 2)
+    if pair_ids.shape[0]:
+        pair_ids = pair_ids[np.lexsort((pair_ids[:, 1], pair_ids[:, 0]))]
+    components = tuple(tuple(int(ids[i]) for i in m) for m in frame.members)
+    in_root = np.zeros(n, dtype=bool)
+    in_root[root_piece] = True
+    unsure = np.zeros(n, dtype=bool)  # robots with a detection the reports could not settle
+    unsure[owner[ambiguous_det & (how == 0)]] = True
+    lonely = frame.n_neigh == 0
+    must = lonely | ~in_root | doubtful | unsure if n >= 2 else np.zeros(n, dtype=bool)
+    return Localization(
+        ids=ids,
+        common_frame_robot=int(ids[root]),
+        neighbor_ids=neighbor_ids,
+        identified_by=identified_by,
+        pairs=pair_ids,
+        unidentified=unidentified,
+        must_search=tuple(int(ids[i]) for i in np.flatnonzero(must)),
+        components=components,
+        method=method,
+        identification=found.used,
+        epsilon=float(epsilon),
+        disagreements=disagreements,
+        ambiguous=ambiguous,
+        _positions=pos_common,
+        rescans_used=rescans_used,
+        rescans_unmatched=rescans_unmatched,
+    )
+
+
+def _canonical(items: list[Report], counts: IntArray) -> tuple[IntArray, IntArray, FloatArray]:
+    """Canonical order: robots by id, each robot's neighbours by (x, y). The owner of every
+    detection, where it sat in its report (``orig``), and the detections (D, 2)."""
+    owner = np.repeat(np.arange(len(items), dtype=np.int64), counts)
+    orig = np.zeros(owner.shape[0], dtype=np.int64)
+    X = np.zeros((owner.shape[0], 2))
+    pos_in = 0
+    for r in items:
+        nb = r.neighbors
+        order = np.lexsort((nb[:, 1], nb[:, 0])) if r.count else np.zeros(0, dtype=np.int64)
+        X[pos_in : pos_in + r.count] = nb[order]
+        orig[pos_in : pos_in + r.count] = order
+        pos_in += r.count
+    return owner, orig, X
+
+
+@dataclass
+class _Context:
+    """What every identification strategy works from: the detections (each one's mean over its
+    searches, and the first search), who made them, the parameters, and the map caches."""
+
+    X: FloatArray
+    X_first: FloatArray
+    owner: IntArray
+    n: int
+    epsilon: float
+    sensing_range: float | None
+    noise: NoiseBounds | None
+    more: ExtraScans | None
+    cache: _MapCache = field(default_factory=dict)
+    memo: _CostMemo = field(default_factory=dict)
+    _eq9: tuple[IntArray, FloatArray] | None = None
+    _eq9_done: bool = False
+
+    @property
+    def eq9(self) -> tuple[IntArray, FloatArray] | None:
+        """Eq. (9)'s candidates of every detection (computed once; None below two detections)."""
+        if not self._eq9_done:
+            if self.X.shape[0] >= 2:
+                self._eq9 = eq9_candidates(self.X, self.owner, self.epsilon)
+            self._eq9_done = True
+        return self._eq9
+
+
+@dataclass(frozen=True)
+class _Identified:
+    """An identification's detection pairs and the detections it left open as ambiguous;
+    ``used``: its name (``Localization.identification``); ``guard``: whether the pairs still need
+    the never-guess pass (pairs swappable crosswise with an equally consistent map left out)."""
+
+    pairs: IntArray
+    ambiguous: NDArray[np.bool_]
+    used: str
+    guard: bool
+
+
+def _none_found(ctx: _Context, used: str, guard: bool) -> _Identified:
+    z = np.zeros((0, 2), dtype=np.int64)
+    return _Identified(z, np.zeros(ctx.X.shape[0], dtype=bool), used, guard)
+
+
+def _by_sound(ctx: _Context) -> _Identified:
+    """``"sound"``: only what the noise bounds leave no alternative to (``_sound``)."""
+    if ctx.sensing_range is None or ctx.noise is None or not ctx.noise.sharp_range:
+        raise InputError(
+            "identification 'sound' needs a sensing range and noise bounds with a sharp range"
+        )
+    # (it needs no Eq. 9 candidates: at 10,000 robots they are 10^8)
+    found = sound_pairs(
+        ctx.X_first, ctx.owner, ctx.n, ctx.noise, ctx.sensing_range, ctx.more, _SOUND_WORKERS
+    )
+    return _Identified(found.pairs, found.ambiguous, "sound", guard=False)
+
+
+def _by_search(ctx: _Context) -> _Identified | None:
+    """``"search"``: every identification the reports allow (None when out of budget)."""
+    eq9 = ctx.eq9
+    assert eq9 is not None
+    found = _identify_by_search(
+        ctx.X,
+        ctx.owner,
+        ctx.n,
+        edges_from(eq9[0]),
+        ctx.epsilon,
+        ctx.sensing_range,
+        ctx.noise,
+        ctx.X_first,
+        ctx.more,
+    )
+    if found is None:
+        return None
+    return _Identified(found[0], found[1], "search", guard=False)
+
+
+def _by_search_when_small(ctx: _Context) -> _Identified | None:
+    return _by_search(ctx) if ctx.n <= _SEARCH_MAX_ROBOTS else None
+
+
+def _by_paper(ctx: _Context) -> _Identified:
+    """``"paper"``: Algorithm 2 as the paper has it, nothing checked or left out."""
+    eq9 = ctx.eq9
+    assert eq9 is not None
+    return _Identified(
+        paper_pairs(eq9[0], ctx.owner), np.zeros(ctx.X.shape[0], dtype=bool), "paper", False
+    )
+
+
+def _by_paper_when_verified(ctx: _Context) -> _Identified | None:
+    """The paper's result when it passes the map check (then never a guess), else None."""
+    found = _by_paper(ctx)
+    c = ctx
+    if not _verified(c.X, c.owner, c.n, found.pairs, c.epsilon, c.sensing_range, c.cache, c.memo):
+        return None
+    return _Identified(found.pairs, found.ambiguous, "paper", guard=True)
+
+
+def _by_consistency(ctx: _Context) -> _Identified:
+    """``"consistent"``: mutual nearest candidates agreeing with each other, refined and swapped
+    until the map agrees."""
+    c, eq9 = ctx, ctx.eq9
+    assert eq9 is not None
+    pairs = consistent_check(c.X, c.owner, c.epsilon, sensing_range=c.sensing_range, candidates=eq9)
+    pairs = _refine(c.X, c.owner, c.n, pairs, c.epsilon)
+    pairs = _swap_search(c.X, c.owner, c.n, pairs, edges_from(eq9[0]), c.epsilon, c.sensing_range)
+    return _Identified(pairs, np.zeros(c.X.shape[0], dtype=bool), "consistent", guard=True)
+
+
+def _by_growth(ctx: _Context) -> _Identified:
+    """``"grow"`` (experimental): the map grown outward from the most certain pairs."""
+    if ctx.sensing_range is None:
+        raise InputError("identification 'grow' needs a sensing range")
+    pairs, _ = grow_pairs(ctx.X, ctx.owner, ctx.n, ctx.epsilon, ctx.sensing_range)
+    return _Identified(pairs, np.zeros(ctx.X.shape[0], dtype=bool), "grow", guard=True)
+
+
+#: Each identification tries these strategies in turn; the first that returns a result is used.
+_STRATEGIES: dict[str, tuple[Callable[[_Context], _Identified | None], ...]] = {
+    "auto": (_by_search_when_small, _by_paper_when_verified, _by_consistency),
+    "search": (_by_search, _by_consistency),
+    "paper": (_by_paper,),
+    "consistent": (_by_consistency,),
+    "grow": (_by_growth,),
+}
+
+
+def _identify(ctx: _Context, identification: str) -> _Identified:
+    """Who is who, by the strategies of ``identification`` (``_STRATEGIES``), first come first."""
+    if ctx.eq9 is None:  # fewer than two detections: no pair to find
+        return _none_found(ctx, identification, guard=identification != "paper")
+    for strategy in _STRATEGIES[identification]:
+        found = strategy(ctx)
+        if found is not None:
+            return found
+    raise AssertionError("the last strategy of every identification always returns")
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """The common frame's pieces: ``members`` of each piece of the pair graph (largest first),
+    ``roots`` (Eq. 10: in every piece the robot with the most identified neighbours, lowest id),
+    ``root`` the common frame robot, ``pos`` (n, 2) positions of each piece from its root,
+    ``label`` each robot's piece, the pairs as robot indices (``pair_robots``, lo < hi) and as
+    directed measurements (``src``, ``dst``, ``meas``), ``n_neigh`` identified neighbours."""
+
+    members: list[IntArray]
+    roots: list[int]
+    root: int
+    pos: FloatArray
+    label: IntArray
+    pair_robots: tuple[IntArray, IntArray]
+    src: IntArray
+    dst: IntArray
+    meas: FloatArray
+    n_neigh: IntArray
+
+
+def _common_frame(
+    n: int, X: FloatArray, owner: IntArray, det_pairs: IntArray, method: str, cache: _MapCache
+) -> _Frame:
+    """Eq. (10): every piece of the pair graph placed from its root, by least squares or by the
+    paper's breadth-first chain."""
+    a, b = det_pairs[:, 0], det_pairs[:, 1]
     ri, rk = owner[a], owner[b]
     lo, hi = np.minimum(ri, rk), np.maximum(ri, rk)
     n_neigh = np.bincount(np.concatenate([lo, hi]), minlength=n)
@@ -437,7 +627,6 @@ def localize(
     src = np.concatenate([ri, rk])
     dst = np.concatenate([rk, ri])
     meas = np.concatenate([X[a], X[b]]).reshape(-1, 2)
-    # Eq. (10) roots: in every piece the robot with the most identified neighbours, lowest id.
     roots = [int(m[np.argmax(n_neigh[m])]) for m in members]
     root = int(np.argmax(n_neigh))
     pos = np.full((n, 2), np.nan)
@@ -453,50 +642,80 @@ def localize(
                 continue
             p, _ = chain_positions(n, src, dst, meas, r0)
             pos[m] = p[m] - p[r0]
+    return _Frame(members, roots, root, pos, label, (lo, hi), src, dst, meas, n_neigh)
 
-    # One-sided detections: identified as the only robot near the predicted position.
+
+def _one_sided(
+    frame: _Frame,
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    ident: IntArray,
+    how: NDArray[np.int8],
+    ambiguous_det: NDArray[np.bool_],
+    epsilon: float,
+    method: str,
+) -> FloatArray:
+    """Detections seen from one side only, identified as the only robot of the piece within
+    epsilon of the predicted position (``ident``, ``how`` updated in place); the positions,
+    re-solved with them by least squares."""
+    pos = frame.pos
+    label = frame.label
     free = np.flatnonzero((how == 0) & ~ambiguous_det)
-    if free.shape[0] and n >= 2:
-        tree = cKDTree(pos)
-        q = pos[owner[free]] + X[free]
-        kq = min(3, n)
-        dist, idx = tree.query(q, k=kq)
-        dist = np.asarray(dist).reshape(free.shape[0], kq)
-        idx = np.asarray(idx).reshape(free.shape[0], kq)
-        taken = {(int(owner[x]), int(ident[x])) for x in np.flatnonzero(how == 1)}
-        proposals: dict[tuple[int, int], list[int]] = {}
-        for row, det in enumerate(free):
-            i = int(owner[det])
-            cands = [
-                (float(dd), int(k))
-                for dd, k in zip(dist[row], idx[row], strict=True)
-                if k != i and k < n and label[k] == label[i]
-            ]
-            if not cands or cands[0][0] >= epsilon:
-                continue
-            if len(cands) > 1 and cands[1][0] < epsilon:
-                continue  # two robots fit: ambiguous
-            k = cands[0][1]
-            if (i, k) in taken:
-                continue
-            proposals.setdefault((i, k), []).append(int(det))
-        for (_, k), dets in proposals.items():
-            if len(dets) == 1:
-                ident[dets[0]] = k
-                how[dets[0]] = 2
-        if method == "lsq" and (how == 2).any():
-            extra = np.flatnonzero(how == 2)
-            src2 = np.concatenate([src, owner[extra]])
-            dst2 = np.concatenate([dst, ident[extra]])
-            meas2 = np.concatenate([meas, X[extra]]).reshape(-1, 2)
-            # One-sided detections join robots of one piece only: the pieces stay the same.
-            pos = lsq_positions_pieces(n, src2, dst2, meas2, np.array(roots, dtype=np.int64))
+    if not (free.shape[0] and n >= 2):
+        return pos
+    tree = cKDTree(pos)
+    q = pos[owner[free]] + X[free]
+    kq = min(3, n)
+    dist, idx = tree.query(q, k=kq)
+    dist = np.asarray(dist).reshape(free.shape[0], kq)
+    idx = np.asarray(idx).reshape(free.shape[0], kq)
+    taken = {(int(owner[x]), int(ident[x])) for x in np.flatnonzero(how == 1)}
+    proposals: dict[tuple[int, int], list[int]] = {}
+    for row, det in enumerate(free):
+        i = int(owner[det])
+        cands = [
+            (float(dd), int(k))
+            for dd, k in zip(dist[row], idx[row], strict=True)
+            if k != i and k < n and label[k] == label[i]
+        ]
+        if not cands or cands[0][0] >= epsilon:
+            continue
+        if len(cands) > 1 and cands[1][0] < epsilon:
+            continue  # two robots fit: ambiguous
+        k = cands[0][1]
+        if (i, k) in taken:
+            continue
+        proposals.setdefault((i, k), []).append(int(det))
+    for (_, k), dets in proposals.items():
+        if len(dets) == 1:
+            ident[dets[0]] = k
+            how[dets[0]] = 2
+    if method == "lsq" and (how == 2).any():
+        extra = np.flatnonzero(how == 2)
+        src2 = np.concatenate([frame.src, owner[extra]])
+        dst2 = np.concatenate([frame.dst, ident[extra]])
+        meas2 = np.concatenate([frame.meas, X[extra]]).reshape(-1, 2)
+        # One-sided detections join robots of one piece only: the pieces stay the same.
+        pos = lsq_positions_pieces(n, src2, dst2, meas2, np.array(frame.roots, dtype=np.int64))
+    return pos
 
-    root_piece = members[[int(root) in set(m.tolist()) for m in members].index(True)]
-    pos_common = np.full((n, 2), np.nan)
-    pos_common[root_piece] = pos[root_piece] - pos[root]
 
-    # Back to each report's own neighbour order.
+def _in_report_order(
+    items: list[Report],
+    ids: IntArray,
+    orig: IntArray,
+    ident: IntArray,
+    how: NDArray[np.int8],
+    ambiguous_det: NDArray[np.bool_],
+) -> tuple[
+    tuple[tuple[int, ...], ...],
+    tuple[tuple[str, ...], ...],
+    tuple[tuple[int, int], ...],
+    tuple[tuple[int, int], ...],
+]:
+    """Each report's neighbours in its own order: ids seen, how identified, and the (robot id,
+    neighbour index) of the unidentified and of the ambiguous detections."""
     neighbor_ids: list[tuple[int, ...]] = []
     identified_by: list[tuple[str, ...]] = []
     unidentified: list[tuple[int, int]] = []
@@ -516,34 +735,7 @@ def localize(
         namb[orig[seg]] = ambiguous_det[seg]
         ambiguous.extend((int(ids[r_idx]), int(j)) for j in np.flatnonzero(namb & (nhow == 0)))
         start += r.count
-
-    pair_ids = np.column_stack([ids[lo], ids[hi]]).astype(np.int64).reshape(-1, 2)
-    if pair_ids.shape[0]:
-        pair_ids = pair_ids[np.lexsort((pair_ids[:, 1], pair_ids[:, 0]))]
-    components = tuple(tuple(int(ids[i]) for i in m) for m in members)
-    in_root = np.zeros(n, dtype=bool)
-    in_root[root_piece] = True
-    unsure = np.zeros(n, dtype=bool)  # robots with a detection the reports could not settle
-    unsure[owner[ambiguous_det & (how == 0)]] = True
-    must = (n_neigh == 0) | ~in_root | doubtful | unsure if n >= 2 else np.zeros(n, dtype=bool)
-    return Localization(
-        ids=ids,
-        common_frame_robot=int(ids[root]),
-        neighbor_ids=tuple(neighbor_ids),
-        identified_by=tuple(identified_by),
-        pairs=pair_ids,
-        unidentified=tuple(unidentified),
-        must_search=tuple(int(ids[i]) for i in np.flatnonzero(must)),
-        components=components,
-        method=method,
-        identification=used,
-        epsilon=float(epsilon),
-        disagreements=disagreements,
-        ambiguous=tuple(ambiguous),
-        _positions=pos_common,
-        rescans_used=rescans_used,
-        rescans_unmatched=rescans_unmatched,
-    )
+    return tuple(neighbor_ids), tuple(identified_by), tuple(unidentified), tuple(ambiguous)
 
 
 def _match_rescans(

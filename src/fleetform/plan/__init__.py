@@ -14,8 +14,6 @@ from fleetform.plan._assign import (
     assign_paper,
     assign_swap_stable,
     capt_bound,
-    lemma1_pair,
-    uncross,
 )
 from fleetform.plan._frame import PyramidFrame, pyramid_frame
 from fleetform.plan._input import PlanInput, parse_plan_input
@@ -38,7 +36,6 @@ from fleetform.plan._verify import (
     close_pairs,
     crossing_pairs,
     min_clearance,
-    pair_min_distance,
     verify_motion,
 )
 
@@ -66,9 +63,7 @@ __all__ = [
     "close_pairs",
     "crossing_pairs",
     "draw_plan",
-    "lemma1_pair",
     "min_clearance",
-    "pair_min_distance",
     "parse_plan_input",
     "plan_formation",
     "plan_to_json",
@@ -76,6 +71,5 @@ __all__ = [
     "positions_at",
     "pyramid_frame",
     "pyramid_pattern",
-    "uncross",
     "verify_motion",
 ]

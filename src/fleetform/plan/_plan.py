@@ -282,6 +282,15 @@ def plan_formation(
     fleetform.errors.InputError
         NaN/infinite coordinates, wrong shape, empty fleet, overlapping discs (naming the pair),
         spacing that makes slots overlap, an angle outside (0, 90) degrees, unknown options.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fleetform.plan import plan_formation
+    >>> starts = np.array([[0.0, 0.0], [3.0, 0.5], [-2.5, 1.0], [1.0, -3.0], [-1.0, 3.5]])
+    >>> plan = plan_formation(starts)  # metres, common frame
+    >>> plan.stats.safe, plan.goals.shape, len(plan.trajectories)
+    (True, (5, 2), 5)
     """
     t_start = time.perf_counter()
     p = as_points(positions, "positions")

@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from fleetform.geometry import segment_point_distance
+
 __all__ = [
     "SegmentIndex",
     "close_pairs",
@@ -442,17 +444,6 @@ def _positions(
     return starts + u[..., None] * (goals - starts)
 
 
-def _segment_origin_distance(ra: FloatArray, rb: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Distance from the origin to each segment ra[k]->rb[k], and the parameter u in [0, 1] there."""
-    dv = rb - ra
-    den = np.einsum("ij,ij->i", dv, dv)
-    num = -np.einsum("ij,ij->i", ra, dv)
-    safe = np.where(den > 0, den, 1.0)
-    u = np.clip(np.where(den > 0, num / safe, 0.0), 0.0, 1.0)
-    closest = ra + u[:, None] * dv
-    return np.hypot(closest[:, 0], closest[:, 1]), u
-
-
 def pair_min_distance(
     starts: FloatArray,
     goals: FloatArray,
@@ -479,7 +470,7 @@ def pair_min_distance(
     best = np.full(i.size, np.inf)
     best_t = np.zeros(i.size)
     for k in range(3):
-        d, u = _segment_origin_distance(rel[k], rel[k + 1])
+        d, u = segment_point_distance(rel[k], rel[k + 1])
         better = d < best
         best = np.where(better, d, best)
         best_t = np.where(better, bps[:, k] + u * (bps[:, k + 1] - bps[:, k]), best_t)

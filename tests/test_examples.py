@@ -1,0 +1,21 @@
+"""Every stage's front door carries an Examples section, and it runs (as scikit-image's do)."""
+
+import doctest
+
+import pytest
+
+from fleetform.control import go_to
+from fleetform.experiments import simulate_mission
+from fleetform.localize import localize
+from fleetform.plan import plan_formation
+
+
+@pytest.mark.parametrize("front_door", [plan_formation, localize, go_to, simulate_mission])
+def test_the_examples_run(front_door):
+    tests = doctest.DocTestFinder().find(front_door, front_door.__name__, globs={})
+    examples = [e for t in tests for e in t.examples]
+    assert examples, f"{front_door.__name__} has no Examples section"
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
+    for t in tests:
+        runner.run(t)
+    assert runner.failures == 0
