@@ -122,6 +122,24 @@ def _segment_point_distance(a: FloatArray, b: FloatArray, c: FloatArray) -> Floa
     return segment_point_distance(a[:, None, :], b[:, None, :], c[None, :, :])[0]
 
 
+def _timed_legs(
+    robot: int,
+    legs: list[tuple[FloatArray, FloatArray]],
+    t: float,
+    speed: float,
+    moves: list[Move],
+    current: FloatArray,
+) -> float:
+    """The robot's legs walked one after the other from time ``t`` at ``speed`` (m/s), appended
+    to ``moves``; ``current[robot]`` ends where the last leg does. The time at the end."""
+    for a, b in legs:
+        t1 = t + float(np.hypot(*(b - a))) / speed
+        moves.append(Move(robot, a, b, t, t1))
+        t = t1
+        current[robot] = b
+    return t
+
+
 def shortest_path(
     start: FloatArray,
     goal: FloatArray,
@@ -365,11 +383,7 @@ def obstacle_procedure(
                 current[i], wp, tn, rng, obstacles=obstacles_true, guard_clearance=guard_clear
             )
             stops += stopped
-            for a, b in legs:
-                t1 = t + float(np.hypot(*(b - a))) / config.max_speed
-                moves.append(Move(int(i), a, b, t, t1))
-                t = t1
-                current[i] = b
+            t = _timed_legs(int(i), legs, t, config.max_speed, moves, current)
             paths.append(wp)
         path.add_phase("translation", moves)
         believed = basic[assignment] + shift
@@ -430,11 +444,7 @@ def obstacle_procedure(
             guard_clearance=guard_clear,
         )
         stops += stopped
-        for a, b in walked_legs:
-            t1 = t + float(np.hypot(*(b - a))) / config.max_speed
-            moves.append(Move(robot, a, b, t, t1))
-            t = t1
-            current[robot] = b
+        t = _timed_legs(robot, walked_legs, t, config.max_speed, moves, current)
         slot_now[robot] = slots_walked[-1]
         start_at[robot] = basic[slots_walked[-1]] + shift
     path.add_phase("refill", moves)
@@ -686,11 +696,7 @@ def walk_basic_pyramid(
             current[i], wp, noise, rng, obstacles=obstacles_true, guard_clearance=guard_clear
         )
         stops += stopped
-        for a, b in legs:
-            t1 = t + float(np.hypot(*(b - a))) / config.max_speed
-            moves.append(Move(i, a, b, t, t1))
-            t = t1
-            current[i] = b
+        t = _timed_legs(i, legs, t, config.max_speed, moves, current)
         believed[k] = target
 
     budget = 3 * len(remaining) + 1

@@ -664,29 +664,14 @@ def _one_sided(
     free = np.flatnonzero((how == 0) & ~ambiguous_det)
     if not (free.shape[0] and n >= 2):
         return pos
-    tree = cKDTree(pos)
-    q = pos[owner[free]] + X[free]
-    kq = min(3, n)
-    dist, idx = tree.query(q, k=kq)
-    dist = np.asarray(dist).reshape(free.shape[0], kq)
-    idx = np.asarray(idx).reshape(free.shape[0], kq)
+    near = _only_robot_near(pos, label, owner[free], pos[owner[free]] + X[free], epsilon)
     taken = {(int(owner[x]), int(ident[x])) for x in np.flatnonzero(how == 1)}
     proposals: dict[tuple[int, int], list[int]] = {}
-    for row, det in enumerate(free):
+    for det, k in zip(free.tolist(), near.tolist(), strict=True):
         i = int(owner[det])
-        cands = [
-            (float(dd), int(k))
-            for dd, k in zip(dist[row], idx[row], strict=True)
-            if k != i and k < n and label[k] == label[i]
-        ]
-        if not cands or cands[0][0] >= epsilon:
-            continue
-        if len(cands) > 1 and cands[1][0] < epsilon:
-            continue  # two robots fit: ambiguous
-        k = cands[0][1]
-        if (i, k) in taken:
-            continue
-        proposals.setdefault((i, k), []).append(int(det))
+        if k < 0 or (i, k) in taken:
+            continue  # no robot there, or two (ambiguous), or already seen by a pair
+        proposals.setdefault((i, k), []).append(det)
     for (_, k), dets in proposals.items():
         if len(dets) == 1:
             ident[dets[0]] = k
@@ -915,6 +900,31 @@ def _solve_pairs(
     return pos, np.asarray(label, dtype=np.int64), np.maximum(r1, r2)
 
 
+def _only_robot_near(
+    pos: FloatArray, label: IntArray, observer: IntArray, predicted: FloatArray, epsilon: float
+) -> IntArray:
+    """For each position ``predicted`` for a detection by robot ``observer``: the only robot of the
+    observer's piece (``label``), other than the observer, within epsilon of it; -1 for none or
+    two. ``pos`` (n, 2), n >= 2."""
+    n, m = pos.shape[0], predicted.shape[0]
+    kq = min(3, n)
+    dist, idx = cKDTree(pos).query(predicted, k=kq)
+    dist = np.asarray(dist).reshape(m, kq)
+    idx = np.asarray(idx, dtype=np.int64).reshape(m, kq)
+    # (the tree names a missing neighbour n, at an infinite distance)
+    ok = (idx < n) & (idx != observer[:, None])
+    ok &= label[np.minimum(idx, n - 1)] == label[observer][:, None]
+    dist = np.where(ok, dist, np.inf)
+    order = np.argsort(dist, axis=1, kind="stable")
+    dist = np.take_along_axis(dist, order, axis=1)
+    idx = np.take_along_axis(idx, order, axis=1)
+    unique = dist[:, 0] < epsilon
+    if kq > 1:
+        unique &= dist[:, 1] >= epsilon
+    out: IntArray = np.where(unique, idx[:, 0], -1)
+    return out
+
+
 def _pairs_from_map(
     X: FloatArray, owner: IntArray, pos: FloatArray, label: IntArray, epsilon: float
 ) -> IntArray:
@@ -923,20 +933,7 @@ def _pairs_from_map(
     n_det = X.shape[0]
     if n < 2 or n_det == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    tree = cKDTree(pos)
-    kq = min(3, n)
-    dist, idx = tree.query(pos[owner] + X, k=kq)
-    dist = np.asarray(dist).reshape(n_det, kq)
-    idx = np.asarray(idx, dtype=np.int64).reshape(n_det, kq)
-    ok = (idx != owner[:, None]) & (label[idx] == label[owner][:, None])
-    dist = np.where(ok, dist, np.inf)
-    order = np.argsort(dist, axis=1, kind="stable")
-    dist = np.take_along_axis(dist, order, axis=1)
-    idx = np.take_along_axis(idx, order, axis=1)
-    unique = dist[:, 0] < epsilon
-    if kq > 1:
-        unique &= dist[:, 1] >= epsilon
-    ident = np.where(unique, idx[:, 0], -1)
+    ident = _only_robot_near(pos, label, owner, pos[owner] + X, epsilon)
     # One detection per (observer, observed); duplicates are ambiguous.
     key = owner * n + ident
     valid = ident >= 0
