@@ -116,3 +116,12 @@ def test_bad_options():
         plan_formation(p, strategy="greedy")
     with pytest.raises(InputError, match="obstacle 0"):
         plan_formation(p, obstacles=[p[0] + 0.1])
+
+
+def test_a_quiet_plan_says_it_in_its_stats_only():
+    # The head-on swap of test_unsafe_plan_says_so_loudly, asked not to warn (warnings are errors
+    # in this suite): the stats carry the same verdict.
+    p = np.array([[0.0, 0.0], [0.5, 0.0]])
+    plan = plan_formation(p, radius=0.24, spacing=0.5, angle_deg=80.0, warn=False)
+    assert not plan.stats.safe and plan.stats.min_clearance < 0.48
+    assert plan.stats.guaranteed_clearance == pytest.approx(0.5 / math.sqrt(2))

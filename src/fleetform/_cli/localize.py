@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -258,19 +257,12 @@ def register(app: typer.Typer) -> None:
                     loc.positions, 2 * radius, [f"robot {int(i)} (localized)" for i in loc.ids]
                 )
         if plan_path is not None:
-            from fleetform.plan import (
-                PlanGuaranteeWarning,
-                PlanSafetyWarning,
-                plan_formation,
-                plan_to_json,
-            )
+            from fleetform.plan import plan_formation, plan_to_json
 
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below
-                warnings.simplefilter("ignore", PlanGuaranteeWarning)  # the check decides
-                plan = plan_formation(
-                    loc.positions, spacing=spacing, angle_deg=angle, radius=radius
-                )
+            # unsafe: reported below; no guarantee: the plan's check decides
+            plan = plan_formation(
+                loc.positions, spacing=spacing, angle_deg=angle, radius=radius, warn=False
+            )
             plan_doc = plan_to_json(plan)
         if output is not None and positions_doc is not None:
             write_json_atomic(output, positions_doc)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import math
 import re
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -158,22 +157,7 @@ def simulate_mission(
     >>> run.failure, run.contact.collided, run.errors.r_d.size  # r_d of the 5 followers
     ('', False, 5)
     """
-    from fleetform.plan import plan_formation as _plan_formation
-
-    def plan_formation(*args: Any, **kwargs: Any) -> Plan:
-        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
-        from fleetform.plan import PlanGuaranteeWarning, PlanSafetyWarning
-
-        plan_logger = logging.getLogger("fleetform.plan")
-        level = plan_logger.level
-        plan_logger.setLevel(logging.ERROR)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", PlanSafetyWarning)
-                warnings.simplefilter("ignore", PlanGuaranteeWarning)
-                return _plan_formation(*args, **kwargs)
-        finally:
-            plan_logger.setLevel(level)
+    from fleetform.plan import plan_formation
 
     rng = np.random.default_rng(rng)
     n, k = config.robots, config.obstacles
@@ -206,6 +190,8 @@ def simulate_mission(
     loc_error = np.hypot(*(estimated - everyone).T)
 
     plan_kwargs = dict(
+        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
+        warn=False,
         spacing=spacing,
         angle_deg=config.angle_deg,
         radius=config.radius,
@@ -401,13 +387,8 @@ def _obstacle_free(
         start_min_m=config.fleet.min_separation,
         start_max_m=max(config.fleet.min_separation, sensing_range),
     )
-    with warnings.catch_warnings():
-        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
-        from fleetform.plan import PlanGuaranteeWarning, PlanSafetyWarning
-
-        warnings.simplefilter("ignore", PlanSafetyWarning)
-        warnings.simplefilter("ignore", PlanGuaranteeWarning)
-        run = run_mission(fleet, profile=profile, params=_study_params(config), localize=settings)
+    # (an unsafe plan is walked anyway: the contact check on the true paths is what counts)
+    run = run_mission(fleet, profile=profile, params=_study_params(config), localize=settings)
     obstacles = np.zeros((0, 2))
     if run.failure is not None or run.plan is None or run.localization is None:
         phase, _, why = (run.failure or "mission: failed").partition(": ")

@@ -38,7 +38,6 @@ import json
 import logging
 import math
 import time
-import warnings
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -611,32 +610,25 @@ class _Mission:
 
     def plan_all(self, loc: Localization) -> Plan:
         """Every robot plans from the common frame; the digests they publish must agree."""
-        from fleetform.plan import (
-            PlanGuaranteeWarning,
-            PlanSafetyWarning,
-            plan_formation,
-            plan_to_json,
-        )
+        from fleetform.plan import plan_formation, plan_to_json
 
         phase = self.begin("plan", "every robot plans the pyramid")
         positions = loc.positions
         prof = self.profile
 
         def plan_it() -> tuple[Plan, str, bool]:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", PlanSafetyWarning)
-                # The plan's own check decides (its record says safe or not): no note needed.
-                warnings.simplefilter("ignore", PlanGuaranteeWarning)
-                plan = plan_formation(
-                    positions,
-                    spacing=prof.spacing,
-                    angle_deg=prof.angle_deg,
-                    radius=prof.radius,
-                    strategy=self.params.strategy,
-                    max_speed=prof.max_speed,
-                    schedule=self.params.schedule,
-                )
-            unsafe = any(issubclass(w.category, PlanSafetyWarning) for w in caught)
+            # The plan's own check decides (its record says safe or not): no warning needed.
+            plan = plan_formation(
+                positions,
+                spacing=prof.spacing,
+                angle_deg=prof.angle_deg,
+                radius=prof.radius,
+                strategy=self.params.strategy,
+                max_speed=prof.max_speed,
+                schedule=self.params.schedule,
+                warn=False,
+            )
+            unsafe = not plan.stats.safe
             data = plan_to_json(plan)
             data.get("stats", {}).pop("plan_seconds", None)
             return plan, _digest(data), unsafe

@@ -246,6 +246,7 @@ def plan_formation(
     obstacles: ArrayLike | None = None,
     max_speed: float = 0.1,
     schedule: str = "synchronized",
+    warn: bool = True,
 ) -> Plan:
     """Plan a pyramid formation and straight trajectories for a fleet (Section 4.2).
 
@@ -268,6 +269,9 @@ def plan_formation(
         Metres per second; sets the schedule's times (NAOs walk at about 0.1 m/s).
     schedule : {"synchronized", "leader-first"}
         Everyone starts and arrives together, or the paper's leader first, then the followers.
+    warn : bool
+        False: no ``PlanSafetyWarning`` or ``PlanGuaranteeWarning``; ``stats.safe`` and
+        ``stats.guaranteed_clearance`` say the same (for callers that check them anyway).
 
     Returns
     -------
@@ -338,7 +342,7 @@ def plan_formation(
         reach = max(reach, bound)
         # A lone robot needs no bound; obstacles stand still, which CAPT's argument leaves out.
         guaranteed = bound if k == 0 and math.isfinite(bound) else None
-        if n + k >= 2 and bound < 2 * radius * (1 - 1e-12):
+        if warn and n + k >= 2 and bound < 2 * radius * (1 - 1e-12):
             where = (
                 f"{names[pair[0]]} and {names[pair[1]]} start {gap:.3f} m apart"
                 if gap <= slot_gap
@@ -404,7 +408,7 @@ def plan_formation(
         guaranteed_clearance=guaranteed,
         plan_seconds=time.perf_counter() - t_start,
     )
-    if not safe:
+    if warn and not safe:
         a, b = closest
         msg = (
             f"plan is NOT safe: {names[a]} and {names[b]} come within {clearance:.3f} m, "
