@@ -224,3 +224,13 @@ def test_basic_plan_choice_weighs_robot_and_obstacle_clearance_alike():
     unsafe = plan([((-1.0, 3.0), (1.0, 3.0))], 0.3, 5.0)
     assert choose_basic_plan([far_but_tight, wide, unsafe], obstacle) is wide
     assert choose_basic_plan([far_but_tight, wide, wide_short], obstacle) is wide_short
+
+
+def test_a_run_is_plain_json_with_null_where_nothing_was_approached():
+    import json
+
+    run = simulate_mission(MissionConfig(robots=1, obstacles=2), 3)
+    doc = run.to_json(seed=3)
+    assert json.loads(json.dumps(doc, allow_nan=False)) == doc  # plain values, no inf or NaN
+    assert doc["seed"] == 3 and doc["min_robot_robot"] is None  # one robot: nobody to approach
+    assert doc["parameters"]["robots"] == 1

@@ -205,9 +205,8 @@ def up_cmd(
     from fleetform._cli.plan import save_figure
     from fleetform._io import atomic_dir, check_out_dir, write_bytes_atomic, write_json_atomic
     from fleetform.agent import fleet_up
-    from fleetform.experiments._sim_mission import mission_scene
-    from fleetform.mission import MissionParams, check_death_policy
-    from fleetform.mission._figures import animate_mission, plot_mission
+    from fleetform.experiments import mission_scene
+    from fleetform.mission import MissionParams, animate_mission, check_death_policy, plot_mission
     from fleetform.profile import load_profile
     from fleetform.sim import load_scene
 

@@ -146,7 +146,7 @@ def run_and_write(
         finally:
             display.close()
     else:
-        from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
+        from fleetform.experiments import mission_scene, simulate_nao_mission
         from fleetform.sim import load_scene
 
         scene = (

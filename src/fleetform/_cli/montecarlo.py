@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Any
@@ -347,30 +346,10 @@ def register(app: typer.Typer) -> None:
         )
         check_out_dir(out)
         result = simulate_mission(config, np.random.default_rng(seed))
-        o = result.obstacle
-        md, mp = result.errors.max_abs()
-        record = {
-            "seed": seed,
-            "success": result.success,
-            "failure": result.failure,
-            "direction": o.direction if o else "none",
-            "shift": [float(v) for v in o.shift] if o else [0.0, 0.0],
-            "areas": o.areas if o else {},
-            "refill_moves": [list(m) for m in o.refill_moves] if o else [],
-            "relocalized": o.relocalized if o else 0,
-            "r_d": [float(v) for v in result.errors.r_d],
-            "r_phi": [float(v) for v in result.errors.r_phi],
-            "r_d_abs_max": md,
-            "r_phi_abs_max": mp,
-            # inf (no second robot, no obstacle) is not JSON: null, as summary.json says it.
-            "min_robot_robot": _finite_or_none(result.contact.min_robot_robot),
-            "min_robot_obstacle": _finite_or_none(result.contact.min_robot_obstacle),
-            "collided": result.contact.collided,
-            "guard_stops": result.guard_stops,
-            "parameters": config.to_dict(),
-        }
+        record = result.to_json(seed)
+        md, mp = record["r_d_abs_max"], record["r_phi_abs_max"]
         with atomic_dir(out) as tmp:
-            write_json_atomic(tmp / "run.json", json.loads(json.dumps(record, default=_plain)))
+            write_json_atomic(tmp / "run.json", record)
             plot_obstacle_run(result).savefig(tmp / "obstacles.png", dpi=110)
         typer.echo(
             f"{robots} robots, {obstacles} obstacles, seed {seed}: "
@@ -378,19 +357,3 @@ def register(app: typer.Typer) -> None:
             f"max |r_d| {100 * md:.1f} %, max |r_phi| {100 * mp:.1f} %, closest robot-obstacle "
             f"{result.contact.min_robot_obstacle:.2f} m -> {out}"
         )
-
-
-def _finite_or_none(x: float) -> float | None:
-    import math
-
-    return float(x) if math.isfinite(x) else None
-
-
-def _plain(x: Any) -> Any:
-    import numpy as np
-
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(type(x).__name__)

@@ -253,7 +253,7 @@ def mbase_cmd(
     """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks)."""
     from fleetform._cli import progress_bar
     from fleetform._io import check_writable
-    from fleetform.experiments._calibrate import build_mbase
+    from fleetform.experiments import build_mbase
     from fleetform.vision import save_mbase
 
     check_writable(output)
@@ -272,7 +272,7 @@ def dbase_cmd(
     """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
     from fleetform._cli import progress_bar
     from fleetform._io import check_writable
-    from fleetform.experiments._calibrate import build_dbase
+    from fleetform.experiments import build_dbase
     from fleetform.vision import default_mbase, load_mbase, save_dbase
 
     check_writable(output)

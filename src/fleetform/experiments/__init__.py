@@ -6,12 +6,15 @@ optionally a closed-loop correction), checks every contact during the motion and
 paper's formation errors r_d and r_phi.
 """
 
+from typing import Any
+
 from fleetform.experiments._config import FleetSpec, MissionConfig, NoiseModel, ObstacleProcedure
 from fleetform.experiments._execute import WalkNoise, noisy_walk
 from fleetform.experiments._figures import plot_errors, plot_examples, plot_obstacle_run
 from fleetform.experiments._formation import FormationErrors, formation_errors
 from fleetform.experiments._mission import MissionResult, random_distribution, simulate_mission
 from fleetform.experiments._obstacles import ObstacleOutcome, classify_areas, shortest_path
+from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
 from fleetform.experiments._study import PAPER_ENVELOPES, RunRecord, StudyResult, run_study
 from fleetform.experiments._world import Contact, FleetPath, Move, closest_approach, contact_report
 
@@ -30,10 +33,13 @@ __all__ = [
     "RunRecord",
     "StudyResult",
     "WalkNoise",
+    "build_dbase",
+    "build_mbase",
     "classify_areas",
     "closest_approach",
     "contact_report",
     "formation_errors",
+    "mission_scene",
     "noisy_walk",
     "plot_errors",
     "plot_examples",
@@ -42,4 +48,15 @@ __all__ = [
     "run_study",
     "shortest_path",
     "simulate_mission",
+    "simulate_nao_mission",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # The calibrations render the simulated world and recognise NAOs in it: imported (with
+    # OpenCV and PyBullet) only when asked for, so that importing the study stays light.
+    if name in ("build_mbase", "build_dbase"):
+        from fleetform.experiments import _calibrate
+
+        return getattr(_calibrate, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

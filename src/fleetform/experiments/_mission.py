@@ -132,6 +132,37 @@ class MissionResult:
     success: bool
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def to_json(self, seed: int | None = None) -> dict[str, Any]:
+        """The run as plain JSON values (``montecarlo obstacles``' run.json): the outcome, what
+        the obstacle procedure decided, the formation errors, the closest approaches (null where
+        there was nothing to approach) and the configuration; ``seed`` as given."""
+        o = self.obstacle
+        md, mp = self.errors.max_abs()
+
+        def finite(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        record = {
+            "seed": seed,
+            "success": bool(self.success),
+            "failure": self.failure,
+            "direction": o.direction if o else "none",
+            "shift": [float(v) for v in o.shift] if o else [0.0, 0.0],
+            "areas": {k: [int(i) for i in v] for k, v in o.areas.items()} if o else {},
+            "refill_moves": [[int(x) for x in m] for m in o.refill_moves] if o else [],
+            "relocalized": int(o.relocalized) if o else 0,
+            "r_d": [float(v) for v in self.errors.r_d],
+            "r_phi": [float(v) for v in self.errors.r_phi],
+            "r_d_abs_max": float(md),
+            "r_phi_abs_max": float(mp),
+            "min_robot_robot": finite(self.contact.min_robot_robot),
+            "min_robot_obstacle": finite(self.contact.min_robot_obstacle),
+            "collided": bool(self.contact.collided),
+            "guard_stops": int(self.guard_stops),
+            "parameters": self.config.to_dict(),
+        }
+        return record
+
 
 def simulate_mission(
     config: MissionConfig,
