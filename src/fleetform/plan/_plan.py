@@ -304,23 +304,7 @@ def plan_formation(
         else as_points(obstacles, "obstacles", allow_empty=True)
     )
     spec = PyramidSpec(spacing=float(spacing), angle_deg=float(angle_deg))
-    if not (math.isfinite(radius) and radius >= 0):
-        raise InputError(f"radius must be a non-negative number of metres, got {radius}")
-    if radius > MAX_COORDINATE:
-        raise InputError(
-            f"radius must be at most {MAX_COORDINATE:g} m (coordinates' bound), got {radius:g}"
-        )
-    if not (math.isfinite(max_speed) and max_speed > 0):
-        raise InputError(f"max_speed must be a positive number of m/s, got {max_speed}")
-    if strategy not in STRATEGIES:
-        raise InputError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
-    if schedule not in SCHEDULES:
-        raise InputError(f"unknown schedule {schedule!r}; choose one of {', '.join(SCHEDULES)}")
-    if spec.min_slot_distance < 2 * radius:
-        raise InputError(
-            f"spacing {spec.spacing} m at {spec.angle_deg} degrees puts slots "
-            f"{spec.min_slot_distance:.3f} m apart, closer than 2 x radius = {2 * radius:.3f} m"
-        )
+    _check_options(spec, radius, max_speed, strategy, schedule)
     n, k = len(p), len(obs)
     members = np.concatenate([p, obs]) if k else p
     names = [f"robot {i}" for i in range(n)] + [f"obstacle {i}" for i in range(k)]
@@ -355,18 +339,9 @@ def plan_formation(
                 PlanGuaranteeWarning,
                 stacklevel=2,
             )
-    if used == "paper":
-        assignment = assign_paper(frame.from_common(members), slots_pyramid)
-    elif used == "min-length":
-        assignment = assign_min_length(members, slots_common)
-    elif used == "min-squared":
-        assignment = assign_min_squared(members, slots_common)
-    elif used == "swap-stable":
-        assignment, proven = swap_stable(members, slots_common, reach=reach)
-        if not proven:
-            guaranteed = None
-    else:
-        assignment = assign_fast(members, slots_common)
+    assignment, proven = _assign(used, members, slots_common, frame, slots_pyramid, reach)
+    if not proven:
+        guaranteed = None
 
     robot_slots = assignment[:n]
     obstacle_slots = assignment[n:]
@@ -381,21 +356,7 @@ def plan_formation(
     heading_pyr = np.where(moving, orientation_of(delta @ frame.rotation), 0.0)
     t0, dur = _schedule(distances, leader, float(max_speed), schedule)
 
-    # Verification (Section 4.2's claim, checked): crossings among robots, clearance with obstacles.
-    all_s = np.concatenate([p, obs]) if k else p
-    all_g = np.concatenate([goals, obs]) if k else goals
-    all_t0 = np.concatenate([t0, np.zeros(k)]) if k else t0
-    all_t1 = np.concatenate([t0 + dur, np.zeros(k)]) if k else t0 + dur
-    if n + k >= THREADS_MIN:
-        # The two checks are independent and spend their time in numpy and k-d trees, which let
-        # go of the interpreter: on two cores they take about the time of the longer one.
-        with ThreadPoolExecutor(1) as pool:
-            counting = pool.submit(crossing_pairs, p, goals)
-            clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
-            crossings = int(len(counting.result()))
-    else:
-        crossings = int(len(crossing_pairs(p, goals)))
-        clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
+    crossings, clearance, closest = _verify(p, goals, obs, t0, dur)
     safe = bool(clearance >= 2 * radius * (1 - 1e-12))
 
     stats = PlanStats(
@@ -437,6 +398,73 @@ def plan_formation(
         durations=dur,
         stats=stats,
     )
+
+
+def _check_options(
+    spec: PyramidSpec, radius: float, max_speed: float, strategy: str, schedule: str
+) -> None:
+    """The options ``PyramidSpec`` does not check itself; InputError naming the first wrong one."""
+    if not (math.isfinite(radius) and radius >= 0):
+        raise InputError(f"radius must be a non-negative number of metres, got {radius}")
+    if radius > MAX_COORDINATE:
+        raise InputError(
+            f"radius must be at most {MAX_COORDINATE:g} m (coordinates' bound), got {radius:g}"
+        )
+    if not (math.isfinite(max_speed) and max_speed > 0):
+        raise InputError(f"max_speed must be a positive number of m/s, got {max_speed}")
+    if strategy not in STRATEGIES:
+        raise InputError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
+    if schedule not in SCHEDULES:
+        raise InputError(f"unknown schedule {schedule!r}; choose one of {', '.join(SCHEDULES)}")
+    if spec.min_slot_distance < 2 * radius:
+        raise InputError(
+            f"spacing {spec.spacing} m at {spec.angle_deg} degrees puts slots "
+            f"{spec.min_slot_distance:.3f} m apart, closer than 2 x radius = {2 * radius:.3f} m"
+        )
+
+
+def _assign(
+    used: str,
+    members: FloatArray,
+    slots_common: FloatArray,
+    frame: PyramidFrame,
+    slots_pyramid: FloatArray,
+    reach: float,
+) -> tuple[IntArray, bool]:
+    """The assignment of strategy ``used`` (``auto`` resolved), and whether its proof holds
+    (swap-stable may stop before it is proven; the others need none)."""
+    if used == "paper":  # Section 4.2's ordering, in the pyramid frame
+        return assign_paper(frame.from_common(members), slots_pyramid), True
+    if used == "min-length":
+        return assign_min_length(members, slots_common), True
+    if used == "min-squared":
+        return assign_min_squared(members, slots_common), True
+    if used == "swap-stable":
+        return swap_stable(members, slots_common, reach=reach)
+    return assign_fast(members, slots_common), True
+
+
+def _verify(
+    p: FloatArray, goals: FloatArray, obs: FloatArray, t0: FloatArray, dur: FloatArray
+) -> tuple[int, float, tuple[int, int]]:
+    """Section 4.2's claim, checked: crossings among the robots' trajectories, and the smallest
+    clearance over the motion of robots and (standing) obstacles, with the pair."""
+    k = len(obs)
+    all_s = np.concatenate([p, obs]) if k else p
+    all_g = np.concatenate([goals, obs]) if k else goals
+    all_t0 = np.concatenate([t0, np.zeros(k)]) if k else t0
+    all_t1 = np.concatenate([t0 + dur, np.zeros(k)]) if k else t0 + dur
+    if len(p) + k >= THREADS_MIN:
+        # The two checks are independent and spend their time in numpy and k-d trees, which let
+        # go of the interpreter: on two cores they take about the time of the longer one.
+        with ThreadPoolExecutor(1) as pool:
+            counting = pool.submit(crossing_pairs, p, goals)
+            clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
+            crossings = int(len(counting.result()))
+    else:
+        crossings = int(len(crossing_pairs(p, goals)))
+        clearance, closest, _ = min_clearance(all_s, all_g, all_t0, all_t1)
+    return crossings, float(clearance), closest
 
 
 def positions_at(plan: Plan, t: float) -> FloatArray:
