@@ -6,6 +6,7 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -464,17 +465,11 @@ class _Context:
     more: ExtraScans | None
     cache: _MapCache = field(default_factory=dict)
     memo: _CostMemo = field(default_factory=dict)
-    _eq9: tuple[IntArray, FloatArray] | None = None
-    _eq9_done: bool = False
 
-    @property
+    @cached_property
     def eq9(self) -> tuple[IntArray, FloatArray] | None:
         """Eq. (9)'s candidates of every detection (computed once; None below two detections)."""
-        if not self._eq9_done:
-            if self.X.shape[0] >= 2:
-                self._eq9 = eq9_candidates(self.X, self.owner, self.epsilon)
-            self._eq9_done = True
-        return self._eq9
+        return eq9_candidates(self.X, self.owner, self.epsilon) if self.X.shape[0] >= 2 else None
 
 
 @dataclass(frozen=True)

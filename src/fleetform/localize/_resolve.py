@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fleetform.errors import InputError
-from fleetform.geometry import as_points
+from fleetform.geometry import as_points, distances
 from fleetform.localize._feasible import DEFAULT_NOISE, NoiseBounds
 from fleetform.localize._localize import DEFAULT_EPSILON, Localization, localize
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
@@ -162,13 +162,9 @@ def steps_aside(
         leaves = seen[ids < 0]
         if leaves.shape[0]:
             ok &= (d[:, ids < 0] <= reach).all(axis=1)
-            moved = leaves[None, :, :] - steps[:, None, :]  # (directions, leaves, 2)
-            far = np.array(twins).reshape(-1, 2)
-            gap = np.hypot(
-                moved[:, :, None, 0] - far[None, None, :, 0],
-                moved[:, :, None, 1] - far[None, None, :, 1],
-            )
-            ok &= (gap > apart).all(axis=(1, 2))
+            moved = (leaves[None, :, :] - steps[:, None, :]).reshape(-1, 2)  # direction-major
+            gap = distances(moved, np.array(twins).reshape(-1, 2))
+            ok &= (gap.reshape(steps.shape[0], -1) > apart).all(axis=1)
         vec = _best_step(ok, d, reach, steps)
         if vec is not None:
             out.append((int(robot), vec))
@@ -298,8 +294,10 @@ def simulate_searches(
     keep = large and step > 2 * match
     reports = search(None)
     loc = run(reports, [])
-    same_spot: list[Report] = []  # searches from where the robots stand, besides ``reports``
-    since: list[Report] = []  # ... of those, the ones made since ``reports``
+    # The searches from where the robots stand, besides ``reports``: those from before it that
+    # still count, and the rescans made since it.
+    kept: list[Report] = []
+    since: list[Report] = []
     rescans = 0
     steps: list[tuple[int, FloatArray]] = []
 
@@ -310,12 +308,11 @@ def simulate_searches(
                 return
             again = search(list(loc.must_search))
             rescans += len(again)
-            same_spot.extend(again)
             since.extend(again)
-            loc = run(reports, same_spot)
+            loc = run(reports, [*kept, *since])
 
     def step_aside_and_search() -> None:
-        nonlocal loc, reports, same_spot, since
+        nonlocal loc, reports, kept, since
         for _ in range(step_rounds):
             if not loc.ambiguous:
                 return
@@ -337,10 +334,10 @@ def simulate_searches(
                 p[robot] = p[robot] + vec
                 steps.append((robot, vec))
             moved = {robot for robot, _ in moves}
-            same_spot = [r for r in [*reports, *since] if r.id not in moved] if keep else []
+            kept = [r for r in [*reports, *since] if r.id not in moved] if keep else []
             since = []
             reports = search(None)
-            loc = run(reports, same_spot)
+            loc = run(reports, kept)
 
     # A large fleet steps aside first: a step breaks the twins a search from the same spot
     # cannot (two leaves an error apart), and the searches after it settle what the new spots

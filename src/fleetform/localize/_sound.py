@@ -66,7 +66,7 @@ _CHUNK = 2_000  # detections queried at once (memory of the candidate lists)
 _CELL = 0.1  # metres: grid of the cell test (finer leaves the exact rule 2 fewer pairs)
 _MASK_CELLS = 100_000_000  # ... coarser when its masks would take more cells (bytes) than this
 _TEST_CHUNK = 100_000  # candidate pairs tested at once by the exact rule 2
-_MAX_ROUNDS = 30  # rounds of rules 3 and 4 (a fixpoint comes after 2-4)
+_MAX_ROUNDS = 30  # rounds of rules 3-5 (a fixpoint comes after a handful)
 _MAX_ROBOTS = 24  # rule 3 looks up a detection's robots only when it may be at most this many
 _MAX_CHECKED = 96  # ... and checks a pair only when each side has at most this many candidates
 _TREES = 8  # rule 5: shortest-path trees of the map tried, rooted far apart
@@ -594,11 +594,10 @@ def _tree_paths(
     up = [parent]
     anc = parent
     while True:
+        # pos and depth from anc(v) down to v -> from anc(anc(v)); a root's are zero throughout
         nxt = anc[anc]
-        pos += (
-            pos[anc] * (anc != node)[:, None]
-        )  # (a root's own step is zero: adding it is a no-op)
-        depth = depth + depth[anc] * (anc != node)
+        pos += pos[anc]
+        depth = depth + depth[anc]
         if np.array_equal(nxt, anc):
             break
         up.append(nxt)
