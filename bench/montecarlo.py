@@ -11,21 +11,19 @@ import dataclasses
 import platform
 import time
 
-from fleetform.experiments import MissionConfig, NoiseModel
+from fleetform.experiments import PAPER_METHODS, PAPER_SETTINGS, MissionConfig
 from fleetform.experiments._study import PAPER_ENVELOPES, run_study
 
-SETTINGS = {
-    "setting1": NoiseModel(distance=0.1, trajectory=0.0, heading=0.0),
-    "setting2": NoiseModel(distance=0.1, trajectory=0.1, heading=0.05),
+SETTINGS = PAPER_SETTINGS
+# The study's methods (``PAPER_METHODS``) under the labels of these tables; each table sets the loop.
+_LABELS = {
+    "paper": "paper: Alg. 2 + chain + Sec. 4.2 assignment",
+    "chain-auto": "chain + auto (CAPT) assignment",
+    "fleetform-open-loop": "fleetform: lsq + auto",
 }
 METHODS = {
-    "paper: Alg. 2 + chain + Sec. 4.2 assignment": {
-        "method": "chain",
-        "identification": "paper",
-        "strategy": "paper",
-    },
-    "chain + auto (CAPT) assignment": {"method": "chain", "strategy": "auto"},
-    "fleetform: lsq + auto": {"method": "lsq", "strategy": "auto"},
+    label: {k: v for k, v in PAPER_METHODS[key].items() if k != "closed_loop"}
+    for key, label in _LABELS.items()
 }
 
 

@@ -106,9 +106,10 @@ class FleetProfile:
         compass error of theta turns a vector of length r by at most 2 r sin(theta / 2), r up to
         the range plus its slack; 5 % over that keeps every true pair.
         """
+        from fleetform.localize import eq9_bound
+
         reach = self.sensing_range * 1.1
-        turn = 2.0 * reach * math.sin(math.radians(self.orientation_noise_deg) / 2.0)
-        return 2.0 * (self.position_noise + turn) * 1.05
+        return eq9_bound(self.position_noise, self.orientation_noise_deg, reach) * 1.05
 
     def noise_bounds(self) -> Any:
         """The bounds as ``fleetform.localize.NoiseBounds``."""

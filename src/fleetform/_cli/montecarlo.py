@@ -10,43 +10,6 @@ import typer
 
 from fleetform.errors import InputError
 
-#: The paper's two noise settings (Section 5.1.1) and its own method (chain localization,
-#: the Section 4.2 assignment, open loop).
-PAPER_SETTINGS = {
-    "setting1": {"distance": 0.1, "trajectory": 0.0, "heading": 0.0},
-    "setting2": {"distance": 0.1, "trajectory": 0.1, "heading": 0.05},
-}
-#: The methods --paper compares: the paper's chain localization with the Section 4.2 assignment,
-#: the chain with the planner's proven-safe default assignment (both open loop, as in the paper),
-#: fleetform's localization and planning open loop, and fleetform's defaults (closed loop).
-PAPER_METHODS: dict[str, dict[str, Any]] = {
-    "paper": {
-        "method": "chain",
-        "identification": "paper",
-        "strategy": "paper",
-        "schedule": "synchronized",
-        "closed_loop": False,
-    },
-    "chain-auto": {
-        "method": "chain",
-        "strategy": "auto",
-        "schedule": "synchronized",
-        "closed_loop": False,
-    },
-    "fleetform-open-loop": {
-        "method": "lsq",
-        "strategy": "auto",
-        "schedule": "synchronized",
-        "closed_loop": False,
-    },
-    "fleetform": {
-        "method": "lsq",
-        "strategy": "auto",
-        "schedule": "synchronized",
-        "closed_loop": True,
-    },
-}
-
 
 def _config(**kw: Any) -> Any:
     from fleetform.experiments import MissionConfig, NoiseModel, ObstacleProcedure
@@ -105,6 +68,50 @@ def _write_examples(path: Path, config: Any, seed: int) -> None:
         cfg = dataclasses.replace(config, robots=n)
         results.append(simulate_mission(cfg, np.random.default_rng(child)))
     plot_examples(results).savefig(path, dpi=110)
+
+
+def _one_study(out: Path, config: Any, runs: int, seed: int, workers: int) -> dict[str, Any]:
+    """One study into ``out``: summary.json, runs.csv, errors.png, examples.png."""
+    from fleetform._io import atomic_dir
+
+    with atomic_dir(out) as tmp:
+        study = _run_with_progress(config, runs, seed, workers, "montecarlo")
+        _write_study(tmp, study, None, f"{config.robots} robots, {runs} runs, seed {seed}")
+        _write_examples(tmp / "examples.png", config, seed)
+    summary: dict[str, Any] = study.summary()
+    return summary
+
+
+def _paper_studies(out: Path, base: Any, runs: int, seed: int, workers: int) -> str:
+    """Every paper setting with every method (``fleetform.experiments.paper_configs``), one
+    folder each, and the table beside the paper's envelopes; returns the table."""
+    import dataclasses
+
+    from fleetform._io import atomic_dir, write_bytes_atomic, write_json_atomic
+    from fleetform.experiments import PAPER_ENVELOPES, paper_configs, paper_noise
+
+    rows = []
+    with atomic_dir(out) as tmp:
+        for setting, label, cfg in paper_configs(base):
+            study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
+            env = PAPER_ENVELOPES[setting]
+            _write_study(tmp / f"{setting}-{label}", study, env, f"{setting}, {label}")
+            loop = "closed" if cfg.closed_loop else "open"
+            how = f"{cfg.identification} ids, {cfg.method}, {cfg.strategy}, {loop} loop"
+            rows.append(
+                {
+                    "setting": setting,
+                    "method": f"{label} ({how})",
+                    "envelope": env,
+                    "summary": study.summary(),
+                }
+            )
+        table = paper_table(rows)
+        write_bytes_atomic(tmp / "paper_table.md", table.encode())
+        write_json_atomic(tmp / "paper.json", rows)
+        setting2 = dataclasses.replace(base, noise=paper_noise(base.noise, "setting2"))
+        _write_examples(tmp / "examples.png", setting2, seed)
+    return table
 
 
 def _pct(x: float | None) -> str:
@@ -200,6 +207,14 @@ def register(app: typer.Typer) -> None:
         method: Annotated[
             str, typer.Option("--method", help="Localization: lsq or chain.")
         ] = "lsq",
+        identification: Annotated[
+            str,
+            typer.Option(
+                "--identification",
+                help="Neighbour-check (as `fleetform localize`): auto, search, sound, consistent, "
+                "paper or grow.",
+            ),
+        ] = "auto",
         relocalize: _Relocalize = True,
         strategy: Annotated[
             str, typer.Option("--strategy", help="Planner assignment strategy.")
@@ -219,11 +234,9 @@ def register(app: typer.Typer) -> None:
 
         Writes summary.json, runs.csv, errors.png and examples.png to OUT.
         """
-        import dataclasses
         import time
 
-        from fleetform._io import atomic_dir, check_out_dir, write_bytes_atomic, write_json_atomic
-        from fleetform.experiments import PAPER_ENVELOPES
+        from fleetform._io import check_out_dir
 
         if runs < 1:
             raise InputError(f"--runs: must be at least 1, got {runs}")
@@ -251,58 +264,25 @@ def register(app: typer.Typer) -> None:
             distance_draw=distance_draw,
             closed_loop=closed_loop,
             method=method,
+            identification=identification,
             relocalize=relocalize,
             strategy=strategy,
             schedule=schedule,
         )
         check_out_dir(out)
         started = time.perf_counter()
-        if not paper:
-            with atomic_dir(out) as tmp:
-                study = _run_with_progress(base, runs, seed, workers, "montecarlo")
-                _write_study(tmp, study, None, f"{robots} robots, {runs} runs, seed {seed}")
-                _write_examples(tmp / "examples.png", base, seed)
-            s = study.summary()
-            typer.echo(
-                f"{runs} runs of {robots} robots in {time.perf_counter() - started:.1f} s: "
-                f"success {100 * s['success_rate']:.1f} %, collision runs {s['collision_runs']}, "
-                f"|r_d| p50/p95 {_pct(s['r_d_abs_p50'])}/{_pct(s['r_d_abs_p95'])}, "
-                f"|r_phi| p50/p95 {_pct(s['r_phi_abs_p50'])}/{_pct(s['r_phi_abs_p95'])} -> {out}"
-            )
+        if paper:
+            table = _paper_studies(out, base, runs, seed, workers)
+            typer.echo(table, nl=False)
+            typer.echo(f"({time.perf_counter() - started:.1f} s) -> {out}")
             return
-        rows = []
-        with atomic_dir(out) as tmp:
-            for setting, levels in PAPER_SETTINGS.items():
-                noise = dataclasses.replace(base.noise, **levels)
-                for label, how in PAPER_METHODS.items():
-                    cfg = dataclasses.replace(base, noise=noise, **how)
-                    study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
-                    env = PAPER_ENVELOPES[setting]
-                    _write_study(tmp / f"{setting}-{label}", study, env, f"{setting}, {label}")
-                    rows.append(
-                        {
-                            "setting": setting,
-                            "method": (
-                                f"{label} ({how.get('identification', 'consistent')} ids, "
-                                f"{how['method']}, {how['strategy']}, "
-                                f"{'closed' if how['closed_loop'] else 'open'} loop)"
-                            ),
-                            "envelope": env,
-                            "summary": study.summary(),
-                        }
-                    )
-            table = paper_table(rows)
-            write_bytes_atomic(tmp / "paper_table.md", table.encode())
-            write_json_atomic(tmp / "paper.json", rows)
-            _write_examples(
-                tmp / "examples.png",
-                dataclasses.replace(
-                    base, noise=dataclasses.replace(base.noise, **PAPER_SETTINGS["setting2"])
-                ),
-                seed,
-            )
-        typer.echo(table, nl=False)
-        typer.echo(f"({time.perf_counter() - started:.1f} s) -> {out}")
+        s = _one_study(out, base, runs, seed, workers)
+        typer.echo(
+            f"{runs} runs of {robots} robots in {time.perf_counter() - started:.1f} s: "
+            f"success {100 * s['success_rate']:.1f} %, collision runs {s['collision_runs']}, "
+            f"|r_d| p50/p95 {_pct(s['r_d_abs_p50'])}/{_pct(s['r_d_abs_p95'])}, "
+            f"|r_phi| p50/p95 {_pct(s['r_phi_abs_p50'])}/{_pct(s['r_phi_abs_p95'])} -> {out}"
+        )
 
     @app.command("obstacles")
     def obstacles_cmd(

@@ -8,7 +8,16 @@ paper's formation errors r_d and r_phi.
 
 from typing import Any
 
-from fleetform.experiments._config import FleetSpec, MissionConfig, NoiseModel, ObstacleProcedure
+from fleetform.experiments._config import (
+    PAPER_METHODS,
+    PAPER_SETTINGS,
+    FleetSpec,
+    MissionConfig,
+    NoiseModel,
+    ObstacleProcedure,
+    paper_configs,
+    paper_noise,
+)
 from fleetform.experiments._execute import WalkNoise, noisy_walk
 from fleetform.experiments._figures import plot_errors, plot_examples, plot_obstacle_run
 from fleetform.experiments._formation import FormationErrors, formation_errors
@@ -20,6 +29,8 @@ from fleetform.experiments._world import Contact, FleetPath, Move, closest_appro
 
 __all__ = [
     "PAPER_ENVELOPES",
+    "PAPER_METHODS",
+    "PAPER_SETTINGS",
     "Contact",
     "FleetPath",
     "FleetSpec",
@@ -41,6 +52,8 @@ __all__ = [
     "formation_errors",
     "mission_scene",
     "noisy_walk",
+    "paper_configs",
+    "paper_noise",
     "plot_errors",
     "plot_examples",
     "plot_obstacle_run",

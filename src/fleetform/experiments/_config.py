@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from fleetform.errors import InputError
 
-__all__ = ["FleetSpec", "MissionConfig", "NoiseModel", "ObstacleProcedure"]
+__all__ = [
+    "PAPER_METHODS",
+    "PAPER_SETTINGS",
+    "paper_configs",
+    "paper_noise",
+    "FleetSpec",
+    "MissionConfig",
+    "NoiseModel",
+    "ObstacleProcedure",
+]
 
 #: How a relative position error is drawn in its disc (see ``NoiseModel.distance_draw``).
 DISTANCE_DRAWS = ("magnitude", "area")
@@ -91,6 +101,29 @@ class NoiseModel:
             )
 
 
+#: The paper's two noise settings (Section 5.1.1): observation noise only, and with walking noise.
+PAPER_SETTINGS = {
+    "setting1": NoiseModel(distance=0.1, trajectory=0.0, heading=0.0),
+    "setting2": NoiseModel(distance=0.1, trajectory=0.1, heading=0.05),
+}
+
+#: The methods the study compares (``MissionConfig`` fields): the paper's (Algorithm 2, chain
+#: localization, the Section 4.2 assignment, open loop), the chain with the planner's proven-safe
+#: default assignment (open loop, as in the paper), fleetform's localization and planning open
+#: loop, and fleetform's defaults (closed loop).
+PAPER_METHODS: dict[str, dict[str, Any]] = {
+    "paper": {
+        "method": "chain",
+        "identification": "paper",
+        "strategy": "paper",
+        "closed_loop": False,
+    },
+    "chain-auto": {"method": "chain", "strategy": "auto", "closed_loop": False},
+    "fleetform-open-loop": {"method": "lsq", "strategy": "auto", "closed_loop": False},
+    "fleetform": {"method": "lsq", "strategy": "auto", "closed_loop": True},
+}
+
+
 @dataclass(frozen=True, slots=True)
 class FleetSpec:
     """Random initial distributions "in a limited range" (Section 5.1).
@@ -167,12 +200,14 @@ class MissionConfig:
         d_e (m), phi_e (degrees), disc radius r (m). Paper: 2.0, 30, 0.2.
     noise : NoiseModel
     method : str
-        Localization method, ``"lsq"`` (fleetform's default) or ``"chain"`` (the paper's).
+        Localization method (``fleetform.localize.METHODS``): ``"lsq"`` (fleetform's default) or
+        ``"chain"`` (the paper's).
     identification : str
-        Neighbour identification, ``"consistent"`` (fleetform's default) or ``"paper"``
-        (Algorithm 2 and its re-check pass).
+        Neighbour identification (``fleetform.localize.IDENTIFICATIONS``), passed to
+        ``fleetform.localize.localize`` with noise bounds from ``noise``: ``"auto"`` (the
+        library's default) or ``"paper"`` (Algorithm 2 and its re-check pass), or any other.
     strategy, schedule : str
-        Passed to ``fleetform.plan.plan_formation``.
+        Passed to ``fleetform.plan.plan_formation`` (``STRATEGIES``, ``SCHEDULES``).
     max_speed : float
         Walking speed, m/s (only the order of events depends on it).
     closed_loop : bool
@@ -203,7 +238,7 @@ class MissionConfig:
     radius: float = 0.2
     noise: NoiseModel = field(default_factory=NoiseModel)
     method: str = "lsq"
-    identification: str = "consistent"
+    identification: str = "auto"
     strategy: str = "auto"
     schedule: str = "synchronized"
     max_speed: float = 0.1
@@ -224,28 +259,20 @@ class MissionConfig:
                 f"robots (the simulated area holds at most {MAX_MEMBERS} members), "
                 f"got {self.obstacles}"
             )
-        if not (math.isfinite(self.spacing) and self.spacing > 0):
-            raise InputError(f"spacing: must be positive, got {self.spacing}")
-        if not (math.isfinite(self.angle_deg) and 0.0 < self.angle_deg < 90.0):
-            raise InputError(f"angle: must be within (0, 90) degrees, got {self.angle_deg}")
+        _ = self.pattern  # d_e and phi_e, validated by the planner's PyramidSpec
         if not (math.isfinite(self.radius) and self.radius > 0):
             raise InputError(f"radius: must be positive, got {self.radius}")
-        if self.method not in ("lsq", "chain"):
-            raise InputError(f"method: must be 'lsq' or 'chain', got {self.method!r}")
+        from fleetform.localize import IDENTIFICATIONS, METHODS
         from fleetform.plan import SCHEDULES, STRATEGIES
 
-        if self.strategy not in STRATEGIES:
-            raise InputError(
-                f"strategy: must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
-            )
-        if self.schedule not in SCHEDULES:
-            raise InputError(
-                f"schedule: must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}"
-            )
-        if self.identification not in ("consistent", "paper"):
-            raise InputError(
-                f"identification: must be 'consistent' or 'paper', got {self.identification!r}"
-            )
+        for name, value, allowed in (
+            ("method", self.method, METHODS),
+            ("identification", self.identification, IDENTIFICATIONS),
+            ("strategy", self.strategy, STRATEGIES),
+            ("schedule", self.schedule, SCHEDULES),
+        ):
+            if value not in allowed:
+                raise InputError(f"{name}: must be one of {', '.join(allowed)}, got {value!r}")
         if self.correction_gain is not None and not (
             math.isfinite(self.correction_gain) and 0.0 <= self.correction_gain <= 1.0
         ):
@@ -267,6 +294,13 @@ class MissionConfig:
             )
         if self.fleet.min_separation < 2.0 * self.radius:
             raise InputError("min separation: must be at least 2 x radius")
+
+    @property
+    def pattern(self) -> Any:
+        """The pyramid's parameters as ``fleetform.plan.PyramidSpec`` (which validates them)."""
+        from fleetform.plan import PyramidSpec
+
+        return PyramidSpec(spacing=self.spacing, angle_deg=self.angle_deg)
 
     @property
     def theta_e(self) -> float:
@@ -329,3 +363,22 @@ class MissionConfig:
         out["theta_e_rad"] = self.theta_e
         out["correction_gain_resolved"] = self.resolved_correction_gain()
         return out
+
+
+def paper_noise(noise: NoiseModel, setting: str) -> NoiseModel:
+    """``noise`` with the levels of the paper's ``setting`` (``PAPER_SETTINGS``: delta_d_ij,
+    delta_d_i, delta_eta_i); its other fields (theta_e, the draw, ...) as they are."""
+    levels = PAPER_SETTINGS[setting]
+    return replace(
+        noise, distance=levels.distance, trajectory=levels.trajectory, heading=levels.heading
+    )
+
+
+def paper_configs(base: MissionConfig) -> Iterator[tuple[str, str, MissionConfig]]:
+    """The paper's comparison (``fleetform montecarlo --paper``): ``(setting, method, config)``
+    for every setting of ``PAPER_SETTINGS`` and method of ``PAPER_METHODS``, the rest of each
+    config from ``base``."""
+    for setting in PAPER_SETTINGS:
+        noise = paper_noise(base.noise, setting)
+        for label, how in PAPER_METHODS.items():
+            yield setting, label, replace(base, noise=noise, **how)

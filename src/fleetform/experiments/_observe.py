@@ -65,6 +65,7 @@ def observe_and_localize(
         method=settings.method,
         identification=settings.identification,
         sensing_range=settings.sensing_range,
+        noise=settings.noise,
     )
     p_common = np.zeros_like(everyone)
     p_common[np.asarray(loc.ids, dtype=np.int64)] = loc.positions
@@ -73,8 +74,9 @@ def observe_and_localize(
 
 def study_localize_settings(config: MissionConfig, everyone: FloatArray) -> Any:
     """How the 2D study localizes (``fleetform.mission.LocalizeSettings``): every member sees
-    every other one (the sensing range covers the whole distribution), epsilon from the noise."""
-    from fleetform.localize import DEFAULT_NOISE
+    every other one (the sensing range covers the whole distribution); epsilon and the noise
+    bounds from the observation noise (``config.noise``)."""
+    from fleetform.localize import NoiseBounds
     from fleetform.mission import LocalizeSettings
 
     noise = config.noise
@@ -83,7 +85,11 @@ def study_localize_settings(config: MissionConfig, everyone: FloatArray) -> Any:
     return LocalizeSettings(
         epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
         sensing_range=reach + 2.0 * position_noise,
-        noise=DEFAULT_NOISE,
+        noise=NoiseBounds(
+            position_noise=position_noise,
+            orientation_noise_deg=noise.orientation_deg,
+            sharp_range=True,
+        ),
         method=config.method,
         identification=config.identification,
     )
