@@ -205,6 +205,313 @@ def _required_shift(
     return math.inf
 
 
+@dataclass(frozen=True)
+class _FinalPattern:
+    """The N-robot pyramid inside the basic pattern of N + K slots, its leader where the basic
+    one has it: its slots (pyramid frame), their parents, and the two ways between the slot
+    numberings (-1: a basic slot outside the final pattern)."""
+
+    slots_pyramid: FloatArray
+    parent: IntArray
+    final_to_basic: IntArray
+    basic_to_final: IntArray
+
+
+def _final_pattern(plan: Plan, n: int) -> _FinalPattern:
+    from fleetform.plan import pyramid_pattern
+
+    spec = plan.spec
+    basic_pyr = np.asarray(plan.slots_pyramid, dtype=np.float64)
+    final_pat = pyramid_pattern(n, spec)
+    full_pat = pyramid_pattern(basic_pyr.shape[0], spec)
+    offset = basic_pyr[0] - np.asarray(full_pat.slots, dtype=np.float64)[0]
+    final_pyr = np.asarray(final_pat.slots, dtype=np.float64) + offset
+    gap = distances(final_pyr, basic_pyr)
+    final_to_basic = gap.argmin(axis=1)
+    if gap[np.arange(n), final_to_basic].max() > 1e-6 * spec.spacing:
+        raise RuntimeError("the N-robot pyramid is not a subset of the basic pattern's slots")
+    basic_to_final = np.full(basic_pyr.shape[0], -1, dtype=np.int64)
+    basic_to_final[final_to_basic] = np.arange(n)
+    return _FinalPattern(
+        final_pyr, np.asarray(final_pat.parent, dtype=np.int64), final_to_basic, basic_to_final
+    )
+
+
+#: Where the translation may go (step 3): scales of the margins (the full ones first), the
+#: tilts of the direction off the pyramid's x axis (degrees), and how much further out than the
+#: area needs (metres) the pattern may move so that the refill's walks are clear.
+_MARGIN_SCALES = (1.0, 0.6, 0.3)
+_TILTS_DEG = (0.0, -15.0, 15.0, -30.0, 30.0, -45.0, 45.0)
+_EXTRA_SHIFTS = np.arange(0.0, 6.01, 0.5)
+
+
+class _Procedure:
+    """Steps (3) and (4) of one mission: what the robots know (the basic plan, the estimated
+    obstacles), how they look again, and what the walks did (``stops``, ``seen``)."""
+
+    def __init__(
+        self,
+        config: MissionConfig,
+        plan: Plan,
+        path: FleetPath,
+        obstacles_est: FloatArray,
+        obstacles_true: FloatArray,
+        rng: np.random.Generator,
+    ) -> None:
+        self.config, self.path, self.rng = config, path, rng
+        self.obstacles_est, self.obstacles_true = obstacles_est, obstacles_true
+        self.proc = config.procedure
+        self.n = config.robots
+        self.basic = np.asarray(plan.slots, dtype=np.float64)
+        self.basic_pyr = np.asarray(plan.slots_pyramid, dtype=np.float64)
+        self.assignment = np.asarray(plan.assignment, dtype=np.int64)
+        self.layer = np.asarray(plan.layer, dtype=np.int64)
+        self.frame = plan.frame
+        self.final = _final_pattern(plan, self.n)
+        self.neighbours = _slot_neighbours(self.basic_pyr, plan.spec.spacing)
+        two_r = 2.0 * config.radius
+        self.areas = classify_areas(
+            plan.frame.from_common(obstacles_est),
+            self.basic_pyr,
+            math.radians(config.angle_deg),
+            two_r + self.proc.obstacle_margin,
+        )
+        self.area_clear = two_r + self.proc.area_margin
+        self.leg_clear = two_r + self.proc.obstacle_margin
+        self.robot_clear = two_r + self.proc.robot_margin
+        self.guard_clear = two_r + self.proc.guard_gap if self.proc.guard else None
+        self.stops = 0  # walks the guard cut short
+        self.seen = 0  # rounds of new observations planned from
+
+    # -- what the robots know -------------------------------------------------------------------
+
+    def look(self, believed: FloatArray) -> FloatArray:
+        """Where the robots stand, common frame: seen again when ``relocalize``, else believed."""
+        if not self.proc.relocalize:
+            return believed
+        fresh = relocalize(
+            self.config, self.path.final, self.obstacles_true, self.obstacles_est, self.rng
+        )
+        if fresh is None:
+            return believed
+        self.seen += 1
+        return fresh
+
+    def needs_translation(self) -> bool:
+        """Is an obstacle within ``2 r + area_margin`` of a slot the robots will stand on?"""
+        return bool(distances(self._used_slots(), self.obstacles_est).min() < self.area_clear)
+
+    def _used_slots(self) -> FloatArray:
+        # The slots robots stand on in the new area: those they hold and the final pattern's.
+        return self.basic[np.union1d(self.assignment, self.final.final_to_basic)]
+
+    # -- step (3): the translation --------------------------------------------------------------
+
+    def _directions(self) -> list[tuple[str, FloatArray, float]]:
+        """Every way out (side, unit vector, shortest shift that clears the area), best first:
+        the side whose area holds fewer obstacles, the shorter shift, the smaller tilt."""
+        x_axis = (
+            self.frame.to_common(np.array([[1.0, 0.0]]))[0]
+            - self.frame.to_common(np.zeros((1, 2)))[0]
+        )
+        used = self._used_slots()
+        options = []
+        for name, sign in (("left", -1.0), ("right", 1.0)):
+            for tilt_deg in _TILTS_DEG:
+                t = math.radians(tilt_deg)
+                c_, s_ = math.cos(t), math.sin(t)
+                u = sign * np.array(
+                    [c_ * x_axis[0] - s_ * x_axis[1], s_ * x_axis[0] + c_ * x_axis[1]]
+                )
+                dist = _required_shift(used, self.obstacles_est, u, self.area_clear, 0.1)
+                options.append((len(self.areas[name]), dist, abs(tilt_deg), name, u))
+        options.sort(key=lambda o: (o[0], o[1], o[2]))
+        return [(name, u, dist) for _, dist, _, name, u in options if math.isfinite(dist)]
+
+    def _refillable_shift(self, u: FloatArray, dist: float) -> FloatArray | None:
+        """The first shift along ``u``, ``dist`` or further out, after which the refill's walks
+        keep off the obstacles; None when there is none."""
+        for extra in _EXTRA_SHIFTS:
+            v = (dist + extra) * u
+            if self.refill_plan(v) is not None:
+                return v
+        return None
+
+    def choose_translation(
+        self, believed: FloatArray
+    ) -> tuple[str, FloatArray, tuple[list[int], dict[int, FloatArray]]] | None:
+        """The side, the shift and every robot's path (order, waypoints) of the translation: the
+        best direction whose robots all find obstacle-free paths from where they stand, with the
+        full margins if possible, else smaller ones. None when no direction has such paths."""
+        directions = self._directions()
+        shifts: dict[int, FloatArray | None] = {}
+        for scale in _MARGIN_SCALES:
+            for k, (name, u, dist) in enumerate(directions):
+                if k not in shifts:
+                    shifts[k] = self._refillable_shift(u, dist)
+                v = shifts[k]
+                if v is None:
+                    continue
+                targets = self.basic[self.assignment] + v
+                planned = _translation_paths(
+                    believed, targets, self.obstacles_est, self.config.radius, self.proc, scale
+                )
+                if planned is not None:
+                    return name, v, planned
+        return None
+
+    def walk_translation(
+        self, order: list[int], waypoints: dict[int, FloatArray]
+    ) -> list[FloatArray]:
+        """Each robot walks its path in turn, with the translation's noise; the paths walked."""
+        noise = walk_noise(self.config, "translation")
+        current = self.path.final
+        moves: list[Move] = []
+        paths: list[FloatArray] = []
+        t = 0.0
+        for i in order:
+            legs, stopped = noisy_polyline(
+                current[i],
+                waypoints[i],
+                noise,
+                self.rng,
+                obstacles=self.obstacles_true,
+                guard_clearance=self.guard_clear,
+            )
+            self.stops += stopped
+            t = _timed_legs(int(i), legs, t, self.config.max_speed, moves, current)
+            paths.append(waypoints[i])
+        self.path.add_phase("translation", moves)
+        return paths
+
+    # -- step (4): the refill -------------------------------------------------------------------
+
+    def refill_plan(self, v: FloatArray) -> list[tuple[int, int, int]] | None:
+        """The refill walks (robot, from slot, to slot) in order, for the pattern moved by ``v``:
+        every hole of the final pattern, from the back, is filled along a chain of neighbouring
+        slots to a spare robot, each walk clear of the obstacles. None when a hole has no chain."""
+        moved = self.basic + v
+
+        def leg_ok(a: int, b: int) -> bool:
+            d = _segment_point_distance(moved[a][None], moved[b][None], self.obstacles_est)
+            return bool((d >= self.leg_clear).all())
+
+        holder = self._holders()
+        walks: list[tuple[int, int, int]] = []
+        holes = sorted(
+            (int(s) for s in self.final.final_to_basic if holder[s] < 0),
+            key=lambda s: (self.layer[s], abs(self.basic_pyr[s, 0])),
+        )
+        for hole in holes:
+            chain = _chain_to_spare(
+                hole, holder, self.final.basic_to_final, self.neighbours, self.layer, leg_ok
+            )
+            if chain is None:
+                return None
+            # Every robot on the chain moves forward to the next vacancy, through empty slots.
+            vacancy = 0
+            for pos in range(1, len(chain)):
+                if holder[chain[pos]] < 0:
+                    continue
+                robot = int(holder[chain[pos]])
+                for q in range(pos, vacancy, -1):
+                    walks.append((robot, int(chain[q]), int(chain[q - 1])))
+                holder[chain[vacancy]], holder[chain[pos]] = robot, -1
+                vacancy = pos
+        return walks
+
+    def _holders(self) -> IntArray:
+        """The robot on every basic slot before the refill (-1: an obstacle's or nobody's)."""
+        holder = np.full(self.basic.shape[0], -1, dtype=np.int64)
+        holder[self.assignment] = np.arange(self.n)
+        return holder
+
+    def walk_refill(self, refill: list[tuple[int, int, int]], shift: FloatArray) -> IntArray:
+        """Each robot of the refill walks its slots in turn (consecutive legs as one straight walk
+        when that keeps clear of the robots standing and the obstacles: fewer walks, fewer
+        walking errors), from where it is seen to stand (or, open loop, its slot). Returns every
+        robot's final slot."""
+        proc, basic = self.proc, self.basic
+        noise = walk_noise(
+            self.config, "translation" if proc.refill_noise == "translation" else "trajectory"
+        )
+        slot_now = self.assignment.copy()
+        start_at = basic[slot_now] + shift
+        if refill:
+            start_at = self.look(start_at)
+        current = self.path.final
+        moves: list[Move] = []
+        t = 0.0
+        for robot, slots_walked in _walks_by_robot(refill):
+            others = np.delete(basic[slot_now] + shift, robot, axis=0)
+            seg_a = basic[slots_walked[0]] + shift
+            seg_b = basic[slots_walked[-1]] + shift
+            seg = _segment_point_distance(seg_a[None], seg_b[None], others)[0]
+            seg_o = _segment_point_distance(seg_a[None], seg_b[None], self.obstacles_est)[0]
+            if (seg >= self.robot_clear).all() and (seg_o >= self.leg_clear).all():
+                corners = [slots_walked[0], slots_walked[-1]]
+            else:
+                corners = list(slots_walked)
+            waypoints = basic[corners] + shift
+            waypoints[0] = start_at[robot]
+            walked_legs, stopped = noisy_polyline(
+                current[robot],
+                waypoints,
+                noise,
+                self.rng,
+                obstacles=self.obstacles_true,
+                guard_clearance=self.guard_clear,
+            )
+            self.stops += stopped
+            t = _timed_legs(robot, walked_legs, t, self.config.max_speed, moves, current)
+            slot_now[robot] = slots_walked[-1]
+            start_at[robot] = basic[slots_walked[-1]] + shift
+        self.path.add_phase("refill", moves)
+        holder = self._holders()
+        for robot, _from, to_slot in refill:
+            holder[holder == robot] = -1
+            holder[to_slot] = robot
+        slot_of_robot = np.full(self.n, -1, dtype=np.int64)
+        for s in range(basic.shape[0]):
+            if holder[s] >= 0:
+                slot_of_robot[holder[s]] = self.final.basic_to_final[s]
+        return slot_of_robot
+
+    def outcome(
+        self, direction: str, shift: FloatArray, slot_of_robot: IntArray | None = None, **kw: object
+    ) -> ObstacleOutcome:
+        """What was decided and done; ``slot_of_robot`` None: the robots where the basic plan
+        put them (the procedure stopped)."""
+        if slot_of_robot is None:
+            slot_of_robot = self.final.basic_to_final[self.assignment].clip(0)
+        return ObstacleOutcome(
+            areas=self.areas,
+            direction=direction,
+            shift=shift,
+            basic_slots_common=self.basic,
+            slots_common=self.basic[self.final.final_to_basic] + shift,
+            slots_pyramid=self.final.slots_pyramid,
+            parent_slot=self.final.parent,
+            slot_of_robot=slot_of_robot,
+            guard_stops=self.stops,
+            relocalized=self.seen,
+            **kw,  # type: ignore[arg-type]
+        )
+
+
+def _walks_by_robot(
+    refill: list[tuple[int, int, int]],
+) -> list[tuple[int, list[int]]]:
+    """The refill's consecutive legs of one robot joined: (robot, the slots it walks through)."""
+    out: list[tuple[int, list[int]]] = []
+    for robot, from_slot, to_slot in refill:
+        if out and out[-1][0] == robot:
+            out[-1][1].append(to_slot)
+        else:
+            out.append((robot, [from_slot, to_slot]))
+    return out
+
+
 def obstacle_procedure(
     config: MissionConfig,
     plan: Plan,
@@ -224,235 +531,36 @@ def obstacle_procedure(
     obstacles_est : (K, 2) estimated obstacle positions, common frame.
     obstacles_true : (K, 2) true obstacle positions, world frame (for the walks and the guard).
     common_to_world : (2,) translation from the common frame to the world.
+    believed_basic : (N, 2) where the robots believe they stand, common frame (default: their
+        slots of the basic plan).
     """
-    from fleetform.plan import pyramid_pattern
-
-    proc = config.procedure
-    radius = config.radius
-    n = config.robots
-    spec = plan.spec
-    angle = math.radians(config.angle_deg)
-    basic = np.asarray(plan.slots, dtype=np.float64)
-    basic_pyr = np.asarray(plan.slots_pyramid, dtype=np.float64)
-    assignment = np.asarray(plan.assignment, dtype=np.int64)
-
-    # The final pattern: the N-robot pyramid with the leader where the basic one has it.
-    final_pat = pyramid_pattern(n, spec)
-    full_pat = pyramid_pattern(basic.shape[0], spec)
-    offset = basic_pyr[0] - np.asarray(full_pat.slots, dtype=np.float64)[0]
-    final_pyr = np.asarray(final_pat.slots, dtype=np.float64) + offset
-    gap = distances(final_pyr, basic_pyr)
-    final_to_basic = gap.argmin(axis=1)
-    if gap[np.arange(n), final_to_basic].max() > 1e-6 * spec.spacing:
-        raise RuntimeError("the N-robot pyramid is not a subset of the basic pattern's slots")
-    final_parent = np.asarray(final_pat.parent, dtype=np.int64)
-    basic_to_final = np.full(basic.shape[0], -1, dtype=np.int64)
-    basic_to_final[final_to_basic] = np.arange(n)
-
-    obst_pyr = plan.frame.from_common(obstacles_est)
-    areas = classify_areas(obst_pyr, basic_pyr, angle, 2.0 * radius + proc.obstacle_margin)
-    x_axis = (
-        plan.frame.to_common(np.array([[1.0, 0.0]]))[0] - plan.frame.to_common(np.zeros((1, 2)))[0]
-    )
-    area_clear = 2.0 * radius + proc.area_margin
-    guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
-    stops = 0
-    seen = 0
-
-    def look(believed: FloatArray) -> FloatArray:
-        """Where the robots stand, common frame: seen again when ``relocalize``, else believed."""
-        nonlocal seen
-        if not proc.relocalize:
-            return believed
-        fresh = relocalize(config, path.final, obstacles_true, obstacles_est, rng)
-        if fresh is None:
-            return believed
-        seen += 1
-        return fresh
-
-    def outcome(
-        direction: str, shift: FloatArray, slot_of_robot: IntArray, **kw: object
-    ) -> ObstacleOutcome:
-        return ObstacleOutcome(
-            areas=areas,
-            direction=direction,
-            shift=shift,
-            basic_slots_common=basic,
-            slots_common=basic[final_to_basic] + shift,
-            slots_pyramid=final_pyr,
-            parent_slot=final_parent,
-            slot_of_robot=slot_of_robot,
-            guard_stops=stops,
-            relocalized=seen,
-            **kw,  # type: ignore[arg-type]
-        )
-
-    neighbours = _slot_neighbours(basic_pyr, spec.spacing)
-    layer = np.asarray(plan.layer, dtype=np.int64)
-    leg_clear = 2.0 * radius + proc.obstacle_margin
-
-    def refill_plan(v: FloatArray) -> list[tuple[int, int, int]] | None:
-        """The refill walks (robot, from slot, to slot) in order, for the pattern moved by v."""
-        moved = basic + v
-
-        def leg_ok(a: int, b: int) -> bool:
-            # A walk between neighbouring slots of the moved pattern that keeps off obstacles.
-            d = _segment_point_distance(moved[a][None], moved[b][None], obstacles_est)
-            return bool((d >= leg_clear).all())
-
-        holder = np.full(basic.shape[0], -1, dtype=np.int64)
-        holder[assignment] = np.arange(n)
-        walks: list[tuple[int, int, int]] = []
-        holes = sorted(
-            (int(s) for s in final_to_basic if holder[s] < 0),
-            key=lambda s: (layer[s], abs(basic_pyr[s, 0])),
-        )
-        for hole in holes:
-            chain = _chain_to_spare(hole, holder, basic_to_final, neighbours, layer, leg_ok)
-            if chain is None:
-                return None
-            # Every robot on the chain moves forward to the next vacancy, through empty slots.
-            vacancy = 0
-            for pos in range(1, len(chain)):
-                if holder[chain[pos]] < 0:
-                    continue
-                robot = int(holder[chain[pos]])
-                for q in range(pos, vacancy, -1):
-                    walks.append((robot, int(chain[q]), int(chain[q - 1])))
-                holder[chain[vacancy]], holder[chain[pos]] = robot, -1
-                vacancy = pos
-        return walks
-
-    # Step (3): translation out of the obstacles' area, if any obstacle is near the pattern.
-    # Where each robot thinks it stands, common frame.
-    believed = basic[assignment].copy() if believed_basic is None else believed_basic.copy()
+    proc = _Procedure(config, plan, path, obstacles_est, obstacles_true, rng)
     shift = np.zeros(2)
     direction = "none"
     paths: list[FloatArray] = []
-    # The slots robots will stand on in the new area: those they hold and the final pattern's.
-    used = basic[np.union1d(assignment, final_to_basic)]
-    near = distances(used, obstacles_est)
-    if near.min() < area_clear:
-        believed = look(believed)
-        found = None
-        for scale in (1.0, 0.6, 0.3):
-            options = []
-            for name, sign in (("left", -1.0), ("right", 1.0)):
-                for tilt_deg in (0.0, -15.0, 15.0, -30.0, 30.0, -45.0, 45.0):
-                    t = math.radians(tilt_deg)
-                    c_, s_ = math.cos(t), math.sin(t)
-                    u = sign * np.array(
-                        [c_ * x_axis[0] - s_ * x_axis[1], s_ * x_axis[0] + c_ * x_axis[1]]
-                    )
-                    dist = _required_shift(used, obstacles_est, u, area_clear, 0.1)
-                    options.append((len(areas[name]), dist, abs(tilt_deg), name, u))
-            options.sort(key=lambda o: (o[0], o[1], o[2]))
-            for _count, dist, _tilt, name, u in options:
-                if not math.isfinite(dist):
-                    continue
-                # Further out if the refill needs walks the obstacles still block there.
-                for extra in np.arange(0.0, 6.01, 0.5):
-                    v = (dist + extra) * u
-                    if refill_plan(v) is None:
-                        continue
-                    planned = _translation_paths(
-                        believed, basic[assignment] + v, obstacles_est, radius, proc, scale
-                    )
-                    if planned is not None:
-                        found = (name, v, planned)
-                    break
-                if found is not None:
-                    break
-            if found is not None:
-                break
+    # Step (3): translation out of the obstacles' area, if any obstacle is near the pattern.
+    if proc.needs_translation():
+        believed = proc.basic[proc.assignment] if believed_basic is None else believed_basic
+        found = proc.choose_translation(proc.look(believed.copy()))
         if found is None:
-            return outcome(
-                "none",
-                shift,
-                basic_to_final[assignment].clip(0),
-                failure="no obstacle-free translation path to either side",
+            return proc.outcome(
+                "none", shift, failure="no obstacle-free translation path to either side"
             )
         direction, shift, (order, waypoints) = found
-        tn = walk_noise(config, "translation")
-        current = path.final
-        moves: list[Move] = []
-        t = 0.0
-        for i in order:
-            wp = waypoints[i]
-            legs, stopped = noisy_polyline(
-                current[i], wp, tn, rng, obstacles=obstacles_true, guard_clearance=guard_clear
-            )
-            stops += stopped
-            t = _timed_legs(int(i), legs, t, config.max_speed, moves, current)
-            paths.append(wp)
-        path.add_phase("translation", moves)
-        believed = basic[assignment] + shift
-
+        paths = proc.walk_translation(order, waypoints)
     # Step (4): refill the slots obstacles held, from the back, layer by layer.
-    refill = refill_plan(shift)
+    refill = proc.refill_plan(shift)
     if refill is None:
-        return outcome(
+        return proc.outcome(
             direction,
             shift,
-            basic_to_final[assignment].clip(0),
             translation_paths=paths,
             failure="refill: no robot can reach a free slot",
         )
-    holder = np.full(basic.shape[0], -1, dtype=np.int64)
-    holder[assignment] = np.arange(n)
-    for robot, _from, to_slot in refill:
-        holder[holder == robot] = -1
-        holder[to_slot] = robot
-    rn = walk_noise(config, "translation" if proc.refill_noise == "translation" else "trajectory")
-    # Consecutive legs of one robot become one straight walk when that keeps clear of the robots
-    # standing (believed positions), fewer walks meaning fewer walking errors.
-    slot_now = assignment.copy()
-    # Where each robot starts its refill walk from: seen again, or (open loop) its slot.
-    start_at = basic[slot_now] + shift
-    if refill:
-        start_at = look(start_at)
-    current = path.final
-    moves = []
-    t = 0.0
-    k = 0
-    robot_clear = 2.0 * radius + proc.robot_margin
-    obstacle_clear = 2.0 * radius + proc.obstacle_margin
-    while k < len(refill):
-        robot = refill[k][0]
-        slots_walked = [refill[k][1], refill[k][2]]
-        k += 1
-        while k < len(refill) and refill[k][0] == robot:
-            slots_walked.append(refill[k][2])
-            k += 1
-        others = np.delete(basic[slot_now] + shift, robot, axis=0)
-        seg_a = basic[slots_walked[0]] + shift
-        seg_b = basic[slots_walked[-1]] + shift
-        seg = _segment_point_distance(seg_a[None], seg_b[None], others)[0]
-        seg_o = _segment_point_distance(seg_a[None], seg_b[None], obstacles_est)[0]
-        if (seg >= robot_clear).all() and (seg_o >= obstacle_clear).all():
-            corners = [slots_walked[0], slots_walked[-1]]
-        else:
-            corners = list(slots_walked)
-        waypoints = basic[corners] + shift
-        waypoints[0] = start_at[robot]
-        walked_legs, stopped = noisy_polyline(
-            current[robot],
-            waypoints,
-            rn,
-            rng,
-            obstacles=obstacles_true,
-            guard_clearance=guard_clear,
-        )
-        stops += stopped
-        t = _timed_legs(robot, walked_legs, t, config.max_speed, moves, current)
-        slot_now[robot] = slots_walked[-1]
-        start_at[robot] = basic[slots_walked[-1]] + shift
-    path.add_phase("refill", moves)
-    slot_of_robot = np.full(n, -1, dtype=np.int64)
-    for s in range(basic.shape[0]):
-        if holder[s] >= 0:
-            slot_of_robot[holder[s]] = basic_to_final[s]
-    return outcome(direction, shift, slot_of_robot, translation_paths=paths, refill_moves=refill)
+    slot_of_robot = proc.walk_refill(refill, shift)
+    return proc.outcome(
+        direction, shift, slot_of_robot, translation_paths=paths, refill_moves=refill
+    )
 
 
 def relocalize(
