@@ -188,13 +188,25 @@ def simulate_mission(
     >>> run.failure, run.contact.collided, run.errors.r_d.size  # r_d of the 5 followers
     ('', False, 5)
     """
-    from fleetform.plan import plan_formation
-
     rng = np.random.default_rng(rng)
+    initial, obstacles = _members(config, rng, initial, obstacles)
+    path = FleetPath(initial)
+    if not obstacles.shape[0]:
+        return _obstacle_free(config, initial, path, rng)
+    return _among_obstacles(config, initial, obstacles, path, rng)
+
+
+def _members(
+    config: MissionConfig,
+    rng: np.random.Generator,
+    initial: FloatArray | None,
+    obstacles: FloatArray | None,
+) -> tuple[FloatArray, FloatArray]:
+    """The robots' start positions (N, 2) and the obstacles (K, 2), world frame: as given, or
+    drawn together by ``config.fleet``."""
     n, k = config.robots, config.obstacles
-    spacing = config.spacing
-    side = config.fleet.side(n + k, spacing)
     if initial is None:
+        side = config.fleet.side(n + k, config.spacing)
         members = random_distribution(n + k, side, config.fleet.min_separation, rng)
         initial = members[:n]
         if obstacles is None:
@@ -205,136 +217,147 @@ def simulate_mission(
     )
     if initial.shape[0] != n or obstacles.shape[0] != (k if k else obstacles.shape[0]):
         raise InputError("initial/obstacles: do not match the configured robot/obstacle counts")
-    k = obstacles.shape[0]
-    everyone = np.vstack([initial, obstacles])
+    return initial, obstacles
 
-    path = FleetPath(initial)
-    if not k:
-        return _obstacle_free(config, initial, path, rng)
-    # Observations and reports: obstacles are regarded as robots (Section 5.1.2 step (1)).
+
+def _among_obstacles(
+    config: MissionConfig,
+    initial: FloatArray,
+    obstacles: FloatArray,
+    path: FleetPath,
+    rng: np.random.Generator,
+) -> MissionResult:
+    """Section 5.1.2: (1) everyone observed and localized, obstacles as robots; (2) the basic
+    pyramid of N + K slots walked; (3) the translation and (4) the refill (``obstacle_procedure``);
+    then, closed loop, the mission's correction step."""
+    n = config.robots
+    everyone = np.vstack([initial, obstacles])
     try:
         p_common, c = observe_and_localize(config, everyone, rng)
     except FleetformError as exc:
         return _failed(config, initial, obstacles, path, f"localization: {exc}")
     common_to_world = everyone[c] - p_common[c]
     estimated = p_common + common_to_world
-    loc_error = np.hypot(*(estimated - everyone).T)
-
-    plan_kwargs = dict(
-        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
-        warn=False,
-        spacing=spacing,
-        angle_deg=config.angle_deg,
-        radius=config.radius,
-        obstacles=p_common[n:] if k else None,
-        max_speed=config.max_speed,
-        schedule=config.schedule,
-    )
-    guard_stops = 0
-    waiting: list[int] = []
-    believed_basic = None
     try:
-        plan = plan_formation(p_common[:n], strategy=config.strategy, **plan_kwargs)
+        plan = _basic_plan(config, p_common[:n], p_common[n:])
     except FleetformError as exc:
         # E.g. a wrong identification put two robots on top of each other.
         return _failed(config, initial, obstacles, path, f"planning: {exc}")
-    strategies = dict.fromkeys(["min-squared", "min-length", "paper"])
-    strategies.pop(config.strategy, None)
-    plan = choose_basic_plan(
-        [plan] + [plan_formation(p_common[:n], strategy=s, **plan_kwargs) for s in strategies],
-        p_common[n:],
-    )
     guard_stops, waiting, believed_basic = walk_basic_pyramid(
         config, plan, path, initial, p_common[n:], obstacles, rng
     )
-
-    targets_common = np.asarray(plan.slots, dtype=np.float64)[np.asarray(plan.assignment)]
-    slot_of_robot = np.asarray(plan.assignment, dtype=np.int64)
-    parent_slot = np.asarray(plan.parent, dtype=np.int64)
-    slots_pyramid = np.asarray(plan.slots_pyramid, dtype=np.float64)
-    all_slots_common = np.asarray(plan.slots, dtype=np.float64)
     outcome = obstacle_procedure(
         config, plan, path, p_common[n:], obstacles, common_to_world, rng, believed_basic
     )
     guard_stops += outcome.guard_stops
-    failure = outcome.failure
-    slot_of_robot = outcome.slot_of_robot
-    parent_slot = outcome.parent_slot
-    slots_pyramid = outcome.slots_pyramid
-    all_slots_common = outcome.slots_common
-    targets_common = all_slots_common[slot_of_robot]
-
-    if config.closed_loop and not failure:
-        # The mission's correction step, in the disc world among the obstacles (guarded walks).
-        guard = config.procedure.guard_gap + 2.0 * config.radius
-        fleet = DiscFleet(
-            config,
-            path,
-            0.0,
-            rng,
-            obstacles=obstacles,
-            guard_clearance=guard if config.procedure.guard else None,
-        )
-        correct_followers(
-            fleet,
-            _Quiet(),
-            all_slots_common,
-            slot_of_robot,
-            parent_slot,
-            _study_params(config),
-            gate=math.inf,
-            face_deg=None,
-            on_moved=lambda _moved: None,
-        )
-        guard_stops += fleet.guard_stops
-
+    if config.closed_loop and not outcome.failure:
+        guard_stops += _correct_among_obstacles(config, path, obstacles, rng, outcome)
     beta = float(plan.frame.beta)
-    if failure:
-        ei = np.zeros(0, dtype=np.int64)
-        ef = np.zeros(0)
-        errors = FormationErrors(ei, ei.copy(), ef, ef.copy(), ef.copy(), ef.copy())
+    if outcome.failure:
+        errors = _no_errors()
     else:
         errors = formation_errors(
             path.final,
-            slot_of_robot,
-            parent_slot,
-            slots_pyramid,
+            outcome.slot_of_robot,
+            outcome.parent_slot,
+            outcome.slots_pyramid,
             beta,
-            spacing,
+            config.spacing,
             math.radians(config.angle_deg),
         )
     contact = contact_report(path, config.radius, obstacles)
-    success = (not failure) and (not contact.collided) and errors.within(config.success_threshold)
+    success = not outcome.failure and not contact.collided
     return MissionResult(
         config=config,
         initial=initial,
         obstacles=obstacles,
         estimated=estimated,
-        localization_error=loc_error,
+        localization_error=np.hypot(*(estimated - everyone).T),
         plan=plan,
         common_to_world=common_to_world,
         path=path,
-        targets=targets_common + common_to_world,
-        slot_of_robot=slot_of_robot,
-        parent_slot=parent_slot,
-        slots_pyramid=slots_pyramid,
+        targets=outcome.slots_common[outcome.slot_of_robot] + common_to_world,
+        slot_of_robot=outcome.slot_of_robot,
+        parent_slot=outcome.parent_slot,
+        slots_pyramid=outcome.slots_pyramid,
         beta=beta,
         errors=errors,
         contact=contact,
         guard_stops=guard_stops,
         obstacle=outcome,
-        failure=failure,
-        success=bool(success),
+        failure=outcome.failure,
+        success=bool(success and errors.within(config.success_threshold)),
         extra={"waiting": waiting},
     )
+
+
+def _basic_plan(config: MissionConfig, robots: FloatArray, obstacles: FloatArray) -> Plan:
+    """Step (2)'s plan, common frame: robots and obstacles matched to N + K slots, by the
+    configured strategy and every other, the one ``choose_basic_plan`` keeps off the obstacles
+    best. Raises FleetformError when the configured strategy cannot plan."""
+    from fleetform.plan import plan_formation
+
+    plan_kwargs = dict(
+        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
+        warn=False,
+        spacing=config.spacing,
+        angle_deg=config.angle_deg,
+        radius=config.radius,
+        obstacles=obstacles,
+        max_speed=config.max_speed,
+        schedule=config.schedule,
+    )
+    plan = plan_formation(robots, strategy=config.strategy, **plan_kwargs)
+    others = dict.fromkeys(["min-squared", "min-length", "paper"])
+    others.pop(config.strategy, None)
+    return choose_basic_plan(
+        [plan] + [plan_formation(robots, strategy=s, **plan_kwargs) for s in others], obstacles
+    )
+
+
+def _correct_among_obstacles(
+    config: MissionConfig,
+    path: FleetPath,
+    obstacles: FloatArray,
+    rng: np.random.Generator,
+    outcome: ObstacleOutcome,
+) -> int:
+    """The mission's correction step in the disc world among the obstacles (guarded walks),
+    on the final pattern of ``outcome``; the walks the guard cut short."""
+    guard = config.procedure.guard_gap + 2.0 * config.radius
+    fleet = DiscFleet(
+        config,
+        path,
+        0.0,
+        rng,
+        obstacles=obstacles,
+        guard_clearance=guard if config.procedure.guard else None,
+    )
+    correct_followers(
+        fleet,
+        _Quiet(),
+        outcome.slots_common,
+        outcome.slot_of_robot,
+        outcome.parent_slot,
+        _study_params(config),
+        gate=math.inf,
+        face_deg=None,
+        on_moved=lambda _moved: None,
+    )
+    return fleet.guard_stops
+
+
+def _no_errors() -> FormationErrors:
+    """The formation errors of a mission that did not get to the end: none."""
+    ei = np.zeros(0, dtype=np.int64)
+    ef = np.zeros(0)
+    return FormationErrors(ei, ei.copy(), ef, ef.copy(), ef.copy(), ef.copy())
 
 
 def _failed(
     config: MissionConfig, initial: FloatArray, obstacles: FloatArray, path: FleetPath, why: str
 ) -> MissionResult:
-    empty = np.zeros(0)
-    ei = np.zeros(0, dtype=np.int64)
-    errors = FormationErrors(ei, ei.copy(), empty, empty, empty.copy(), empty.copy())
+    errors = _no_errors()
     n = initial.shape[0]
     return MissionResult(
         config=config,
