@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import typer
 
@@ -135,155 +135,215 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
-        from fleetform._io import (
-            check_one_on_stdout,
-            check_outputs,
-            is_stdout,
-            read_json,
-            write_json_atomic,
-        )
-        from fleetform.localize import (
-            DEFAULT_EPSILON,
-            DEFAULT_NOISE,
-            DEFAULT_SENSING_RANGE,
-            localize,
-            parse_reports,
-            positions_to_json,
-            random_fleet,
-            reports_to_json,
-            simulate_reports,
-        )
-        from fleetform.profile import load_profile
-
-        prof = load_profile(profile) if profile is not None else None
-        base_range = DEFAULT_SENSING_RANGE if prof is None else prof.sensing_range
-        spacing = spacing if spacing is not None else (2.0 if prof is None else prof.spacing)
-        angle = angle if angle is not None else (30.0 if prof is None else prof.angle_deg)
-        radius = radius if radius is not None else (0.2 if prof is None else prof.radius)
-        if epsilon is None:
-            epsilon = DEFAULT_EPSILON if prof is None else prof.epsilon
-        rng_range = base_range if sensing_range is None else sensing_range
-        if not (math.isfinite(rng_range) and rng_range > 0):
-            raise InputError(f"--sensing-range: must be a positive number, got {rng_range}")
-        from fleetform.plan import PyramidSpec
-
-        PyramidSpec(spacing=spacing, angle_deg=angle)  # the same checks as `fleetform plan`
-        if not (math.isfinite(radius) and radius >= 0):
-            raise InputError(f"--radius: must be a non-negative number of metres, got {radius}")
-        if simulate is not None and simulate > 100_000:
-            raise InputError(f"--simulate {simulate}: at most 100,000 robots")
-        if simulate is not None:
-            if reports_path is not None or plan_path is not None or rescans_path is not None:
-                raise InputError(
-                    "--simulate writes reports: give no REPORTS.json, no --plan, no --rescans"
-                )
-            if not (math.isfinite(noise) and 0 <= noise):
-                raise InputError(f"--noise: must be >= 0, got {noise}")
-            # standard output holds one document: the reports (without -o), or the one '-' names
-            if is_stdout(truth) and output is None:
-                raise InputError(
-                    "--truth -: the reports go to standard output without -o; give -o FILE"
-                )
-            quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
-            check_outputs(output, truth)
-            p_world = random_fleet(
-                simulate,
-                min_separation=0.75 * spacing,
-                max_nearest=1.5 * spacing,
-                rng=seed,
+        settings = _settings(profile, spacing, angle, radius, epsilon, sensing_range)
+        if simulate is None:
+            if reports_path is None:
+                raise InputError("give REPORTS.json, or --simulate N")
+            _localize_reports(
+                settings,
+                reports_path,
+                rescans_path,
+                method=method,
+                identification=identification,
+                output=output,
+                plan_path=plan_path,
+                as_json=as_json,
             )
-            reps = simulate_reports(
-                p_world,
-                sensing_range=rng_range,
-                position_noise=noise * spacing,
-                orientation_noise_deg=orientation_noise,
-                rng=seed + 1,
-            )
-            doc = reports_to_json(reps)
-            if output is not None:
-                write_json_atomic(output, doc)
-            if truth is not None:
-                write_json_atomic(
-                    truth,
-                    {"positions": [[float(x), float(y)] for x, y in p_world], "seed": seed},
-                )
-            if as_json or output is None:
-                typer.echo(json.dumps(doc))
-                return
-            if not is_stdout(output):
-                typer.echo(
-                    f"wrote {output}: reports of {simulate} robots (seed {seed}, noise disc "
-                    f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)",
-                    err=quiet,
-                )
-            if truth is not None and not is_stdout(truth):
-                typer.echo(f"wrote {truth}: the true positions", err=quiet)
             return
+        if simulate > 100_000:
+            raise InputError(f"--simulate {simulate}: at most 100,000 robots")
+        if reports_path is not None or plan_path is not None or rescans_path is not None:
+            raise InputError(
+                "--simulate writes reports: give no REPORTS.json, no --plan, no --rescans"
+            )
+        if not (math.isfinite(noise) and 0 <= noise):
+            raise InputError(f"--noise: must be >= 0, got {noise}")
+        _simulate(settings, simulate, seed, noise, orientation_noise, output, truth, as_json)
 
-        if reports_path is None:
-            raise InputError("give REPORTS.json, or --simulate N")
-        check_one_on_stdout(o=is_stdout(output), plan=is_stdout(plan_path), json=as_json)
-        check_outputs(output, plan_path)
-        reps = parse_reports(read_json(reports_path), sensing_range=rng_range)
-        again: list[Any] = []
-        if rescans_path is not None:
-            raw = read_json(rescans_path)
-            if not isinstance(raw, list):
-                raise InputError(
-                    f"{rescans_path}: expected a JSON list of reports, got {type(raw).__name__}"
-                )
-            again = raw
-        loc = localize(
-            reps,
-            rescans=again,
-            epsilon=epsilon,
-            method=method,
-            identification=identification,
-            sensing_range=rng_range,
-            noise=DEFAULT_NOISE if prof is None else prof.noise_bounds(),
+
+class _Settings(NamedTuple):
+    """What ``localize`` and its outputs need, from the options and the profile."""
+
+    spacing: float
+    angle: float
+    radius: float
+    epsilon: float
+    sensing_range: float
+    noise: Any  # fleetform.localize.NoiseBounds
+
+
+def _settings(
+    profile: str | None,
+    spacing: float | None,
+    angle: float | None,
+    radius: float | None,
+    epsilon: float | None,
+    sensing_range: float | None,
+) -> _Settings:
+    """The options, else the profile's values, else the planner's defaults; checked."""
+    from fleetform.localize import DEFAULT_EPSILON, DEFAULT_NOISE, DEFAULT_SENSING_RANGE
+    from fleetform.plan import PyramidSpec
+    from fleetform.profile import load_profile
+
+    prof = load_profile(profile) if profile is not None else None
+    base_range = DEFAULT_SENSING_RANGE if prof is None else prof.sensing_range
+    spacing = spacing if spacing is not None else (2.0 if prof is None else prof.spacing)
+    angle = angle if angle is not None else (30.0 if prof is None else prof.angle_deg)
+    radius = radius if radius is not None else (0.2 if prof is None else prof.radius)
+    if epsilon is None:
+        epsilon = DEFAULT_EPSILON if prof is None else prof.epsilon
+    rng_range = base_range if sensing_range is None else sensing_range
+    if not (math.isfinite(rng_range) and rng_range > 0):
+        raise InputError(f"--sensing-range: must be a positive number, got {rng_range}")
+    PyramidSpec(spacing=spacing, angle_deg=angle)  # the same checks as `fleetform plan`
+    if not (math.isfinite(radius) and radius >= 0):
+        raise InputError(f"--radius: must be a non-negative number of metres, got {radius}")
+    noise = DEFAULT_NOISE if prof is None else prof.noise_bounds()
+    return _Settings(spacing, angle, radius, epsilon, rng_range, noise)
+
+
+def _simulate(
+    settings: _Settings,
+    robots: int,
+    seed: int,
+    noise: float,
+    orientation_noise: float,
+    output: Path | None,
+    truth: Path | None,
+    as_json: bool,
+) -> None:
+    """``--simulate``: reports of a random spaced fleet (``simulate_reports``), and the truth."""
+    from fleetform._io import check_one_on_stdout, check_outputs, is_stdout, write_json_atomic
+    from fleetform.localize import random_fleet, reports_to_json, simulate_reports
+
+    # standard output holds one document: the reports (without -o), or the one '-' names
+    if is_stdout(truth) and output is None:
+        raise InputError("--truth -: the reports go to standard output without -o; give -o FILE")
+    quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
+    check_outputs(output, truth)
+    spacing = settings.spacing
+    p_world = random_fleet(
+        robots, min_separation=0.75 * spacing, max_nearest=1.5 * spacing, rng=seed
+    )
+    reps = simulate_reports(
+        p_world,
+        sensing_range=settings.sensing_range,
+        position_noise=noise * spacing,
+        orientation_noise_deg=orientation_noise,
+        rng=seed + 1,
+    )
+    doc = reports_to_json(reps)
+    if output is not None:
+        write_json_atomic(output, doc)
+    if truth is not None:
+        write_json_atomic(
+            truth, {"positions": [[float(x), float(y)] for x, y in p_world], "seed": seed}
         )
-        positions_doc = None
-        plan_doc = None
-        plan = None
-        if output is not None or plan_path is not None or as_json:
-            if output is not None or plan_path is not None or loc.ready:
-                # Raises DisconnectedFleetError (exit 2, nothing written) when not ready.
-                positions_doc = positions_to_json(
-                    loc, spacing=spacing, angle_deg=angle, radius=radius
-                )
-                from fleetform.geometry import check_separation
+    if as_json or output is None:
+        typer.echo(json.dumps(doc))
+        return
+    if not is_stdout(output):
+        typer.echo(
+            f"wrote {output}: reports of {robots} robots (seed {seed}, noise disc "
+            f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)",
+            err=quiet,
+        )
+    if truth is not None and not is_stdout(truth):
+        typer.echo(f"wrote {truth}: the true positions", err=quiet)
 
-                check_separation(
-                    loc.positions, 2 * radius, [f"robot {int(i)} (localized)" for i in loc.ids]
-                )
-        if plan_path is not None:
-            from fleetform.plan import plan_formation, plan_to_json
 
-            # unsafe: reported below; no guarantee: the plan's check decides
-            plan = plan_formation(
-                loc.positions, spacing=spacing, angle_deg=angle, radius=radius, warn=False
+def _localize_reports(
+    settings: _Settings,
+    reports_path: Path,
+    rescans_path: Path | None,
+    *,
+    method: str,
+    identification: str,
+    output: Path | None,
+    plan_path: Path | None,
+    as_json: bool,
+) -> None:
+    """The reports (and rescans) to ``localize``; POSITIONS.json, PLAN.json, the summary."""
+    from fleetform._io import (
+        check_one_on_stdout,
+        check_outputs,
+        is_stdout,
+        read_json,
+        write_json_atomic,
+    )
+    from fleetform.localize import localize, parse_reports
+
+    check_one_on_stdout(o=is_stdout(output), plan=is_stdout(plan_path), json=as_json)
+    check_outputs(output, plan_path)
+    reps = parse_reports(read_json(reports_path), sensing_range=settings.sensing_range)
+    again: list[Any] = []
+    if rescans_path is not None:
+        raw = read_json(rescans_path)
+        if not isinstance(raw, list):
+            raise InputError(
+                f"{rescans_path}: expected a JSON list of reports, got {type(raw).__name__}"
             )
-            plan_doc = plan_to_json(plan)
-        if output is not None and positions_doc is not None:
-            write_json_atomic(output, positions_doc)
-        if plan_path is not None and plan_doc is not None:
-            write_json_atomic(plan_path, plan_doc)
-        if as_json:
-            out = _result_json(loc)
-            if positions_doc is not None:
-                out["positions"] = positions_doc["positions"]
-            typer.echo(json.dumps(out))
-        else:
-            # With -o -, standard output holds POSITIONS.json alone and the summary goes to stderr.
-            to_stderr = is_stdout(output) or is_stdout(plan_path)
-            for line in summary_lines(loc, len(reps)):
-                typer.echo(line, err=to_stderr)
-            for path in (output, plan_path):
-                if path is not None and not is_stdout(path):
-                    typer.echo(f"wrote {path}", err=to_stderr)
-        if plan is not None and not plan.stats.safe:
-            typer.echo(
-                f"fleetform: warning: plan is NOT safe: min clearance "
-                f"{plan.stats.min_clearance:.3f} m < 2 x radius",
-                err=True,
-            )
+        again = raw
+    loc = localize(
+        reps,
+        rescans=again,
+        epsilon=settings.epsilon,
+        method=method,
+        identification=identification,
+        sensing_range=settings.sensing_range,
+        noise=settings.noise,
+    )
+    positions_doc = None
+    if output is not None or plan_path is not None or (as_json and loc.ready):
+        positions_doc = _positions(loc, settings)
+    plan = None
+    if plan_path is not None:
+        from fleetform.plan import plan_formation, plan_to_json
+
+        # unsafe: reported below; no guarantee: the plan's check decides
+        plan = plan_formation(
+            loc.positions,
+            spacing=settings.spacing,
+            angle_deg=settings.angle,
+            radius=settings.radius,
+            warn=False,
+        )
+        plan_doc = plan_to_json(plan)
+    if output is not None and positions_doc is not None:
+        write_json_atomic(output, positions_doc)
+    if plan_path is not None:
+        write_json_atomic(plan_path, plan_doc)
+    if as_json:
+        out = _result_json(loc)
+        if positions_doc is not None:
+            out["positions"] = positions_doc["positions"]
+        typer.echo(json.dumps(out))
+    else:
+        # With -o -, standard output holds POSITIONS.json alone and the summary goes to stderr.
+        to_stderr = is_stdout(output) or is_stdout(plan_path)
+        for line in summary_lines(loc, len(reps)):
+            typer.echo(line, err=to_stderr)
+        for path in (output, plan_path):
+            if path is not None and not is_stdout(path):
+                typer.echo(f"wrote {path}", err=to_stderr)
+    if plan is not None and not plan.stats.safe:
+        typer.echo(
+            f"fleetform: warning: plan is NOT safe: min clearance "
+            f"{plan.stats.min_clearance:.3f} m < 2 x radius",
+            err=True,
+        )
+
+
+def _positions(loc: Any, settings: _Settings) -> dict[str, Any]:
+    """POSITIONS.json of a ready localization, its robots at least two radii apart. Raises
+    DisconnectedFleetError (not ready) or InputError (too close): exit 2, nothing written."""
+    from fleetform.geometry import check_separation
+    from fleetform.localize import positions_to_json
+
+    doc: dict[str, Any] = positions_to_json(
+        loc, spacing=settings.spacing, angle_deg=settings.angle, radius=settings.radius
+    )
+    check_separation(
+        loc.positions, 2 * settings.radius, [f"robot {int(i)} (localized)" for i in loc.ids]
+    )
+    return doc
