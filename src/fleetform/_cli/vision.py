@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -55,72 +55,80 @@ def search_cmd(
     The search scans the head over [-119.5, 119.5] degrees, turns 180 degrees with the visual
     compass and scans again (paper Section 5.2.2(iii)); each robot searches in a fresh world.
     """
-    import math
-
     from fleetform._cli.sim import _scene, check_robot
-    from fleetform.sim import World
-    from fleetform.vision import Recognizer, SearchParams, default_dbase, search_neighbors
+    from fleetform.vision import Recognizer, SearchParams, default_dbase
 
     if method not in ("fast", "paper"):
         raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
     sc = _scene(scene, robots, seed, 0, None, None, None)
     n = len(sc.robots)
     check_robot(robot, n)  # a scene without robots has nobody to search
-    who = [robot] if robot is not None else list(range(n))
     rec = Recognizer(dbase=default_dbase())
     params = SearchParams(method="paper" if method == "paper" else "fast")
-    results = []
-    for i in who:
-        with World.from_scene(sc) as world:
-            poses = world.true_poses()
-            x0, y0, t0 = poses[i]
-            res = search_neighbors(world.robots[i], recognizer=rec, params=params)
-            turned = world.true_pose(i)[2]
-        # Ground truth in robot i's fixed frame (its start orientation is its north).
-        c, s_ = math.cos(-t0), math.sin(-t0)
-        truth = []
-        for j in range(n):
-            if j == i:
-                continue
-            dx, dy = poses[j, 0] - x0, poses[j, 1] - y0
-            truth.append((j, c * dx - s_ * dy, s_ * dx + c * dy))
-        obs = []
-        for o in res.observations:
-            ang = math.radians(o.orientation_deg + o.head_yaw_deg)
-            px, py = -o.distance_m * math.sin(ang), o.distance_m * math.cos(ang)
-            near = min(truth, key=lambda t: math.hypot(t[1] - px, t[2] - py), default=None)
-            err = math.hypot(near[1] - px, near[2] - py) if near else math.inf
-            obs.append(
-                {
-                    "distance_m": round(o.distance_m, 4),
-                    "head_yaw_deg": round(o.head_yaw_deg, 2),
-                    "orientation_deg": round(o.orientation_deg, 2),
-                    "p_fixed": [round(px, 4), round(py, 4)],
-                    "nearest_robot": near[0] if near and err < 0.3 else None,
-                    "error_m": round(err, 4) if near else None,
-                }
-            )
-        turn_err = (turned - math.degrees(t0) - res.orientation_deg + 180) % 360 - 180
-        results.append(
-            {
-                "robot": i,
-                "observations": obs,
-                "truth": [
-                    {
-                        "robot": j,
-                        "p_fixed": [round(px, 4), round(py, 4)],
-                        "distance_m": round(math.hypot(px, py), 4),
-                    }
-                    for j, px, py in truth
-                ],
-                "compass_deg": round(res.orientation_deg, 2),
-                "compass_error_deg": round(turn_err, 2),
-                "frames": res.frames,
-            }
-        )
+    who = [robot] if robot is not None else list(range(n))
+    results = [_search_one(sc, i, rec, params) for i in who]
     if as_json:
         typer.echo(json.dumps({"seed": seed, "results": results}))
-        return
+    else:
+        _print_searches(results)
+
+
+def _search_one(sc: Any, i: int, rec: Any, params: Any) -> dict[str, Any]:
+    """Robot ``i`` searches in a fresh world of scene ``sc``: what it saw (each observation
+    beside the nearest true robot), the truth, both in its fixed frame, and its compass."""
+    import math
+
+    from fleetform.sim import World
+    from fleetform.vision import search_neighbors
+
+    with World.from_scene(sc) as world:
+        poses = world.true_poses()
+        x0, y0, t0 = poses[i]
+        res = search_neighbors(world.robots[i], recognizer=rec, params=params)
+        turned = world.true_pose(i)[2]
+    # Ground truth in robot i's fixed frame (its start orientation is its north).
+    c, s_ = math.cos(-t0), math.sin(-t0)
+    truth = []
+    for j in range(len(poses)):
+        if j == i:
+            continue
+        dx, dy = poses[j, 0] - x0, poses[j, 1] - y0
+        truth.append((j, c * dx - s_ * dy, s_ * dx + c * dy))
+    obs = []
+    for o in res.observations:
+        ang = math.radians(o.orientation_deg + o.head_yaw_deg)
+        px, py = -o.distance_m * math.sin(ang), o.distance_m * math.cos(ang)
+        near = min(truth, key=lambda t: math.hypot(t[1] - px, t[2] - py), default=None)
+        err = math.hypot(near[1] - px, near[2] - py) if near else math.inf
+        obs.append(
+            {
+                "distance_m": round(o.distance_m, 4),
+                "head_yaw_deg": round(o.head_yaw_deg, 2),
+                "orientation_deg": round(o.orientation_deg, 2),
+                "p_fixed": [round(px, 4), round(py, 4)],
+                "nearest_robot": near[0] if near and err < 0.3 else None,
+                "error_m": round(err, 4) if near else None,
+            }
+        )
+    turn_err = (turned - math.degrees(t0) - res.orientation_deg + 180) % 360 - 180
+    return {
+        "robot": i,
+        "observations": obs,
+        "truth": [
+            {
+                "robot": j,
+                "p_fixed": [round(px, 4), round(py, 4)],
+                "distance_m": round(math.hypot(px, py), 4),
+            }
+            for j, px, py in truth
+        ],
+        "compass_deg": round(res.orientation_deg, 2),
+        "compass_error_deg": round(turn_err, 2),
+        "frames": res.frames,
+    }
+
+
+def _print_searches(results: list[dict[str, Any]]) -> None:
     for r in results:
         typer.echo(
             f"robot {r['robot']}: {len(r['observations'])} neighbour(s) found in {r['frames']}"
