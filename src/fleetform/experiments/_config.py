@@ -5,9 +5,12 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fleetform.errors import InputError
+
+if TYPE_CHECKING:
+    from fleetform.plan import Schedule, Strategy
 
 __all__ = [
     "PAPER_METHODS",
@@ -239,8 +242,8 @@ class MissionConfig:
     noise: NoiseModel = field(default_factory=NoiseModel)
     method: str = "lsq"
     identification: str = "auto"
-    strategy: str = "auto"
-    schedule: str = "synchronized"
+    strategy: Strategy = "auto"
+    schedule: Schedule = "synchronized"
     max_speed: float = 0.1
     closed_loop: bool = True
     correction_rounds: int = 1

@@ -63,7 +63,7 @@ from fleetform.profile import FleetProfile, get_profile
 
 if TYPE_CHECKING:
     from fleetform.localize import Localization, NoiseBounds, Report
-    from fleetform.plan import Plan
+    from fleetform.plan import Plan, Schedule, Strategy
     from fleetform.robot import Robot
     from fleetform.vision import SearchParams
 
@@ -83,7 +83,6 @@ FloatArray = NDArray[np.float64]
 #: ("end", the phase as it happened) as it ends.
 Progress = Callable[[str, "Phase"], None]
 
-SCHEDULES = ("synchronized", "leader-first")
 _WHAT = {REPORTS: "report", RESCANS: "search made again", PLANS: "plan digest"}
 
 
@@ -127,9 +126,9 @@ class MissionParams:
     frames_per_robot : pictures of the first search kept for the output (those with detections).
     """
 
-    schedule: str = "synchronized"
+    schedule: Schedule = "synchronized"
     closed_loop: bool = True
-    strategy: str = "auto"
+    strategy: Strategy = "auto"
     rescan_rounds: int = 2
     steps_aside: int = 1
     step_aside_m: float | None = None
@@ -146,10 +145,14 @@ class MissionParams:
     frames_per_robot: int = 8
 
     def __post_init__(self) -> None:
-        if self.schedule not in SCHEDULES:
-            raise InputError(
-                f"schedule: must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}"
-            )
+        from fleetform.plan import SCHEDULES, STRATEGIES
+
+        for name, value, allowed in (
+            ("schedule", self.schedule, SCHEDULES),
+            ("strategy", self.strategy, STRATEGIES),
+        ):
+            if value not in allowed:
+                raise InputError(f"{name}: must be one of {', '.join(allowed)}, got {value!r}")
         for name in ("rescan_rounds", "steps_aside", "replans", "frames_per_robot"):
             if getattr(self, name) < 0:
                 raise InputError(f"mission: {name} must be >= 0")

@@ -8,7 +8,7 @@ import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -50,12 +50,14 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
+#: The assignment strategies of ``plan_formation`` (the type, and its values).
 Strategy = Literal["auto", "paper", "min-length", "min-squared", "swap-stable", "fast"]
+STRATEGIES: tuple[str, ...] = get_args(Strategy)
+#: The schedules of ``plan_formation`` (the type, and its values).
 Schedule = Literal["synchronized", "leader-first"]
-STRATEGIES: tuple[str, ...] = ("auto", "paper", "min-length", "min-squared", "swap-stable", "fast")
+SCHEDULES: tuple[str, ...] = get_args(Schedule)
 # Strategies that keep CAPT's clearance bound under the synchronized schedule.
 CAPT_STRATEGIES: tuple[str, ...] = ("min-squared", "swap-stable")
-SCHEDULES: tuple[str, ...] = ("synchronized", "leader-first")
 
 #: Largest fleet (robots plus obstacles) for which ``auto`` solves the exact min-squared (CAPT)
 #: assignment; above it ``auto`` uses ``swap-stable``, which keeps the same clearance bound. A
@@ -242,10 +244,10 @@ def plan_formation(
     spacing: float = 2.0,
     angle_deg: float = 30.0,
     radius: float = 0.2,
-    strategy: str = "auto",
+    strategy: Strategy = "auto",
     obstacles: ArrayLike | None = None,
     max_speed: float = 0.1,
-    schedule: str = "synchronized",
+    schedule: Schedule = "synchronized",
     warn: bool = True,
 ) -> Plan:
     """Plan a pyramid formation and straight trajectories for a fleet (Section 4.2).
