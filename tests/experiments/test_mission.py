@@ -37,9 +37,30 @@ def test_recorded_errors_equal_what_the_geometry_gives(method):
         assert abs(phi_e * (1 + r.errors.r_phi[k])) == pytest.approx(unsigned, abs=1e-9)
         # The parent is the robot in the parent slot of the follower's slot.
         assert r.parent_slot[r.slot_of_robot[i]] == r.slot_of_robot[j]
-    # With noise the robots do not end exactly on their targets, but near them.
-    miss = np.hypot(*(q - r.targets).T)
-    assert miss.max() > 1e-3 and miss.max() < 1.5
+    # With noise the robots do not end exactly on their targets (how near: the next test).
+    assert np.hypot(*(q - r.targets).T).min() > 0.0
+
+
+@pytest.mark.parametrize("method", ["lsq", "chain"])
+def test_open_loop_robots_miss_their_targets_by_their_own_errors_only(method):
+    # Open loop, robot i walks slot - estimate from where it truly stands, so it ends off its
+    # target (world frame, through the common-frame robot c) by its localization error relative
+    # to c's, which ``localization_error`` records, plus its one walk's error: at most
+    # trajectory x d_e along and 2 sin(heading x theta_e / 2) x the walk across.
+    cfg = MissionConfig(robots=10, method=method, closed_loop=False)
+    turn = cfg.noise.heading * cfg.theta_e
+    for seed in range(4):
+        r = simulate_mission(cfg, seed)
+        assert not r.failure
+        walk = np.array([t.distance for t in sorted(r.plan.trajectories, key=lambda t: t.robot)])
+        walk_bound = cfg.noise.trajectory * cfg.spacing + walk * 2.0 * math.sin(turn / 2.0)
+        miss = np.hypot(*(r.path.final - r.targets).T)
+        assert (miss <= r.localization_error + walk_bound + 1e-9).all()
+        # ... and the localization error itself at most N - 1 measurements' errors of rho each:
+        # the chain adds one per hop, least squares averages such path sums (robot by robot, the
+        # bound is checked in tests/localize/test_localize.py::test_round_trip).
+        rho = cfg.noise.distance * cfg.spacing
+        assert (r.localization_error <= (cfg.robots - 1) * rho + 1e-9).all()
 
 
 def test_walking_noise_moves_robots_only_within_its_bounds():

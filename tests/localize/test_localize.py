@@ -65,9 +65,56 @@ def test_round_trip(n, noisy, method):
         assert list(got) == truth_ids(p_world, i)
     ref = p_world - p_world[loc.common_frame_robot]
     err = np.hypot(*(loc.positions - ref).T)
-    assert err.max() < (1e-9 if not noisy else 1.0)
-    if noisy:
-        assert np.median(err) < 0.3
+    if not noisy:
+        assert err.max() < 1e-9
+        return
+    # Within what the noise model allows, robot by robot (``_error_bounds``; for 20 and 50
+    # robots the worst case passes 1 m, the bound this test had before).
+    bound = _error_bounds(p_world, loc, method, **PAPER_NOISE)
+    assert (err <= bound + 1e-9).all()
+    assert (err[bound > 0] > 0).all()  # the noise was applied
+
+
+def _error_bounds(
+    p_world: np.ndarray,
+    loc,
+    method: str,
+    position_noise: float,
+    orientation_noise_deg: float,
+) -> np.ndarray:
+    """The most each localized position can be off, from the noise model alone.
+
+    A measurement of v = p_k - p_i is off by at most b = rho + 2 |v| sin(gamma / 2) (its disc,
+    then its observer's compass turning it). The chain (Eq. 10) adds one measurement per step of
+    a breadth-first path, as many steps as the robot is hops away from the root: at most
+    hops x max b. Least squares is linear in the measurements: p = C meas with C the grounded
+    Laplacian's inverse times the incidence matrix's transpose, so robot i is off by at most
+    sum_e |C_ie| b_e.
+    """
+    from scipy.sparse.csgraph import shortest_path
+
+    ids = list(map(int, loc.ids))
+    row = {r: k for k, r in enumerate(ids)}
+    pairs = [(row[int(i)], row[int(k)]) for i, k in loc.pairs]
+    p = p_world[ids]
+    n = len(ids)
+    edges = pairs + [(k, i) for i, k in pairs]  # both directions were measured
+    length = np.array([np.hypot(*(p[k] - p[i])) for i, k in edges])
+    b = position_noise + 2.0 * length * np.sin(np.radians(orientation_noise_deg) / 2.0)
+    root = row[int(loc.common_frame_robot)]
+    if method == "chain":
+        adj = np.zeros((n, n))
+        for i, k in pairs:
+            adj[i, k] = adj[k, i] = 1.0
+        hops = shortest_path(adj, unweighted=True, indices=root)
+        return hops * b.max()
+    A = np.zeros((len(edges), n))
+    for e, (i, k) in enumerate(edges):
+        A[e, k], A[e, i] = 1.0, -1.0
+    keep = np.arange(n) != root
+    C = np.zeros((n, len(edges)))
+    C[keep] = np.linalg.solve((A.T @ A)[np.ix_(keep, keep)], A[:, keep].T)
+    return np.abs(C) @ b
 
 
 def test_identification_exact_at_paper_noise_over_seeds():
