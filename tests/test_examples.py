@@ -7,10 +7,16 @@ import pytest
 from fleetform.control import go_to
 from fleetform.experiments import simulate_mission
 from fleetform.localize import localize
+from fleetform.mission import run_mission
 from fleetform.plan import plan_formation
+from fleetform.sim import World
+from fleetform.vision import search_neighbors
 
 
-@pytest.mark.parametrize("front_door", [plan_formation, localize, go_to, simulate_mission])
+@pytest.mark.parametrize(
+    "front_door",
+    [World, search_neighbors, localize, plan_formation, go_to, run_mission, simulate_mission],
+)
 def test_the_examples_run(front_door):
     tests = doctest.DocTestFinder().find(front_door, front_door.__name__, globs={})
     examples = [e for t in tests for e in t.examples]

@@ -881,6 +881,19 @@ def run_mission(
     -------
     MissionResult; a failed mission returns one too, with ``failure`` set, after every robot was
     told to stop. Programming errors and Ctrl-C still propagate, after the stop.
+
+    Examples
+    --------
+    Three simulated NAOs (any ``fleetform.robot.Robot`` will do: real NAOs through
+    ``fleetform.naoqi``):
+
+    >>> from fleetform.mission import run_mission
+    >>> from fleetform.sim import World, random_scene
+    >>> with World.from_scene(random_scene(3, seed=1)) as world:
+    ...     bots = world.robots
+    ...     run = run_mission(bots, truth=world.true_poses, clock=lambda k: bots[k].clock_s)
+    >>> run.success, [phase.name for phase in run.phases]
+    (True, ['search', 'exchange', 'localize', 'plan', 'walk', 'turn', 'correct'])
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
     p = params or MissionParams()

@@ -377,6 +377,15 @@ class World:
         the same images and the same paths.
 
     Use as a context manager, or call :meth:`close`, to release the PyBullet client.
+
+    Examples
+    --------
+    >>> from fleetform.sim import World, random_scene
+    >>> with World.from_scene(random_scene(3, seed=1)) as world:
+    ...     picture = world.robots[0].capture()  # the forehead camera, RGB
+    ...     poses = world.true_poses()  # (N, 3): x, y metres, theta radians
+    >>> picture.shape, poses.shape
+    ((240, 320, 3), (3, 3))
     """
 
     def __init__(

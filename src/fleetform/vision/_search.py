@@ -233,6 +233,17 @@ def search_neighbors(
     -------
     SearchResult whose ``observations`` hold one ``Observation`` per neighbour (distance from the
     robot centre in metres, bearing in the robot frame as ``head_yaw_deg``, compass orientation).
+
+    Examples
+    --------
+    Any ``fleetform.robot.Robot`` searches; here the first NAO of a simulated room:
+
+    >>> from fleetform.sim import World, random_scene
+    >>> from fleetform.vision import search_neighbors
+    >>> with World.from_scene(random_scene(3, seed=1)) as world:
+    ...     found = search_neighbors(world.robots[0])
+    >>> len(found.observations), found.frames  # both neighbours, in 22 pictures
+    (2, 22)
     """
     p = params or SearchParams()
     rec = recognizer or Recognizer()
