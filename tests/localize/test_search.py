@@ -3,7 +3,13 @@
 import numpy as np
 
 from fleetform.localize import random_fleet, simulate_reports
-from fleetform.localize._check import edges_from, eq9_candidates, eq9_errors
+from fleetform.localize._check import (
+    consistent_check,
+    edges_from,
+    eq9_candidates,
+    eq9_errors,
+    paper_check,
+)
 from fleetform.localize._search import search_maps
 
 
@@ -69,3 +75,46 @@ def test_two_leaves_alike_give_two_maps():
     assert _true_pairs(p, reports, X, owner) in [
         {tuple(map(int, ab)) for ab in s} for s in res.solutions
     ]
+
+
+def _is_matching(pairs, X, owner, epsilon):
+    """Each detection in at most one pair, each robot pair at most once, the two detections of
+    two different robots and within Eq. (9)'s epsilon of opposite."""
+    flat = pairs.ravel().tolist()
+    robots = {tuple(sorted((int(owner[a]), int(owner[b])))) for a, b in pairs}
+    return (
+        len(flat) == len(set(flat))
+        and len(robots) == len(pairs)
+        and all(a < b and owner[a] != owner[b] for a, b in pairs)
+        and bool((eq9_errors(X[pairs[:, 0]], X[pairs[:, 1]]) <= epsilon).all())
+    )
+
+
+def test_the_consistent_check_finds_every_true_pair_at_the_papers_noise():
+    # 20 spread fleets of 5-24 robots, 0.2 m discs and 1 degree compasses (the planner's scale):
+    # one-to-one, within epsilon, and exactly the pairs of robots that saw each other.
+    for seed in range(20):
+        p = random_fleet(5 + seed, rng=seed)
+        reports = simulate_reports(p, position_noise=0.2, orientation_noise_deg=1.0, rng=seed + 50)
+        X, owner = _arrays(reports)
+        pairs = consistent_check(X, owner, 0.6, sensing_range=3.625)
+        assert _is_matching(pairs, X, owner, 0.6), seed
+        assert set(map(tuple, pairs.tolist())) == _true_pairs(p, reports, X, owner), seed
+
+
+def test_the_consistent_check_gets_right_what_eq9_alone_gets_wrong():
+    # 40 fleets of 12 at the paper's noise: Algorithm 2's mutual minimum misses or swaps a pair
+    # in nearly every one (a neighbour's detection nearer the opposite of another's than its own),
+    # the neighbourhood-consistent one-to-one matching in at most one (1 in 200 when written).
+    paper_wrong = consistent_wrong = 0
+    for seed in range(40):
+        p = random_fleet(12, rng=seed)
+        reports = simulate_reports(p, position_noise=0.2, orientation_noise_deg=1.0, rng=seed)
+        X, owner = _arrays(reports)
+        truth = _true_pairs(p, reports, X, owner)
+        paper_wrong += set(map(tuple, paper_check(X, owner, 0.6).tolist())) != truth
+        pairs = consistent_check(X, owner, 0.6, sensing_range=3.625)
+        assert _is_matching(pairs, X, owner, 0.6)
+        consistent_wrong += set(map(tuple, pairs.tolist())) != truth
+    assert paper_wrong >= 35
+    assert consistent_wrong <= 1
