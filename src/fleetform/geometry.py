@@ -31,8 +31,9 @@ MAX_COORDINATE = 1e6
 
 
 def rot2(angle: float) -> FloatArray:
-    """The 2 x 2 counter-clockwise rotation matrix by ``angle`` radians."""
-    c, s = np.cos(angle), np.sin(angle)
+    """The 2 x 2 counter-clockwise rotation matrix by ``angle`` radians: ``rot2(a) @ v`` turns a
+    column vector, ``rows @ rot2(a).T`` every row of an (N, 2) array."""
+    c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s], [s, c]])
 
 

@@ -20,6 +20,7 @@ from fleetform.experiments._config import MissionConfig
 from fleetform.experiments._execute import noisy_walk, walk_noise
 from fleetform.experiments._observe import disc_error, study_reports
 from fleetform.experiments._world import FleetPath, Move
+from fleetform.geometry import rot2
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
@@ -138,8 +139,7 @@ class DiscFleet:
         for _ in range(samples):
             err = disc_error(self.rng, radius, cfg.noise.distance_draw)
             theta = math.radians(self.rng.uniform(-1.0, 1.0) * cfg.noise.orientation_deg)
-            c, s = math.cos(theta), math.sin(theta)
-            out.append(np.array([[c, -s], [s, c]]) @ true_rel + err)
+            out.append(rot2(theta) @ true_rel + err)
         return np.mean(out, axis=0)
 
     def correct(

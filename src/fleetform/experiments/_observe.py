@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.experiments._config import MissionConfig
-from fleetform.geometry import distances
+from fleetform.geometry import distances, rot2
 
 __all__ = [
     "disc_error",
@@ -160,7 +160,6 @@ def noisy_reports(
         length = position_noise * rng.uniform(0.0, 1.0, js.size)  # |delta_d_ij| uniform
         angle = rng.uniform(0.0, 2.0 * np.pi, js.size)
         noisy = p[js] - p[i] + np.column_stack([length * np.cos(angle), length * np.sin(angle)])
-        c, s_ = math.cos(compass[i]), math.sin(compass[i])
-        turned = noisy @ np.array([[c, s_], [-s_, c]])  # rows rotated by +compass[i]
+        turned = noisy @ rot2(compass[i]).T  # rows turned by +compass[i] (Eq. 8)
         reports.append(Report(id=i, neighbors=turned.reshape(-1, 2)))
     return reports

@@ -36,7 +36,7 @@ from fleetform.experiments._config import MissionConfig, ObstacleProcedure
 from fleetform.experiments._execute import noisy_polyline, noisy_walk, walk_noise
 from fleetform.experiments._observe import observe_and_localize
 from fleetform.experiments._world import FleetPath, Move
-from fleetform.geometry import distances, segment_point_distance
+from fleetform.geometry import distances, rot2, segment_point_distance
 
 if TYPE_CHECKING:
     from fleetform.plan import Plan
@@ -318,11 +318,8 @@ class _Procedure:
         options = []
         for name, sign in (("left", -1.0), ("right", 1.0)):
             for tilt_deg in _TILTS_DEG:
-                t = math.radians(tilt_deg)
-                c_, s_ = math.cos(t), math.sin(t)
-                u = sign * np.array(
-                    [c_ * x_axis[0] - s_ * x_axis[1], s_ * x_axis[0] + c_ * x_axis[1]]
-                )
+                # rot2(t) @ x_axis, summed as written (a BLAS product may fuse and round apart)
+                u = sign * (rot2(math.radians(tilt_deg)) * x_axis).sum(axis=1)
                 dist = _required_shift(used, self.obstacles_est, u, self.area_clear, 0.1)
                 options.append((len(self.areas[name]), dist, abs(tilt_deg), name, u))
         options.sort(key=lambda o: (o[0], o[1], o[2]))
