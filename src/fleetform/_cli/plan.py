@@ -106,95 +106,111 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print PLAN.json to stdout."),
     ) -> None:
         """Plan a pyramid formation and straight, checked trajectories."""
-        from fleetform._io import (
-            check_one_on_stdout,
-            check_outputs,
-            figure_format,
-            is_stdout,
-            read_json,
-            write_json_atomic,
-        )
-        from fleetform.geometry import jittered_fleet
-        from fleetform.plan import (
-            PlanGuaranteeWarning,
-            PlanSafetyWarning,
-            parse_plan_input,
-            plan_formation,
-            plan_to_json,
-        )
+        from fleetform._io import check_one_on_stdout, check_outputs, figure_format, is_stdout
 
         if (input_path is None) == (random is None):
             raise InputError("give either INPUT.json or --random N")
-        # Precedence: an option given, then INPUT.json's field, then the profile (paper-sim).
-        from fleetform.profile import load_profile
-
-        opts = load_profile(profile or "paper-sim").plan_kwargs()
-        if random is not None:
-            positions = jittered_fleet(random, rng=seed)
-            obstacles = None
-        else:
-            assert input_path is not None
-            doc = parse_plan_input(read_json(input_path), str(input_path))
-            positions = doc.positions_array()
-            obstacles = doc.obstacles_array() if doc.obstacles else None
-            for name in ("spacing", "angle_deg", "radius"):
-                if name in doc.model_fields_set:
-                    opts[name] = getattr(doc, name)
-        for name, value in (
-            ("spacing", spacing),
-            ("angle_deg", angle),
-            ("radius", radius),
-            ("max_speed", max_speed),
-        ):
-            if value is not None:
-                opts[name] = value
+        overrides = {
+            "spacing": spacing,
+            "angle_deg": angle,
+            "radius": radius,
+            "max_speed": max_speed,
+        }
+        positions, obstacles, opts = _plan_inputs(input_path, random, seed, profile, overrides)
         if plot is not None:
             figure_format(plot)
         check_one_on_stdout(o=is_stdout(output), json=as_json)
         check_outputs(output, plot)
+        plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts)
+        _write_plan(plan, obstacles, output, plot, as_json)
 
-        shown = warnings.showwarning
 
-        def note(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
-            # Said as soon as it is known, before a large fleet's assignment runs.
-            if issubclass(category, PlanGuaranteeWarning):
-                typer.echo(f"fleetform: note: {message}", err=True)
-            else:
-                shown(message, category, *args, **kwargs)
+def _plan_inputs(
+    input_path: Path | None,
+    random: int | None,
+    seed: int,
+    profile: str | None,
+    overrides: dict[str, float | None],
+) -> tuple[Any, Any, dict[str, Any]]:
+    """Positions, obstacles (or None) and the planner's options. Precedence: an option given,
+    then INPUT.json's field, then the profile (paper-sim)."""
+    from fleetform._io import read_json
+    from fleetform.geometry import jittered_fleet
+    from fleetform.plan import parse_plan_input
+    from fleetform.profile import load_profile
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below, loudly
-            warnings.simplefilter("always", PlanGuaranteeWarning)
-            warnings.showwarning = note
-            plan = plan_formation(
-                positions,
-                obstacles=obstacles,
-                strategy=strategy,
-                schedule=schedule,
-                **opts,
-            )
-        doc_out = plan_to_json(plan)
-        if output is not None:
-            write_json_atomic(output, doc_out)
-        if plot is not None:
-            from fleetform.plan import plot_plan
+    opts: dict[str, Any] = load_profile(profile or "paper-sim").plan_kwargs()
+    if random is not None:
+        positions, obstacles = jittered_fleet(random, rng=seed), None
+    else:
+        assert input_path is not None
+        doc = parse_plan_input(read_json(input_path), str(input_path))
+        positions = doc.positions_array()
+        obstacles = doc.obstacles_array() if doc.obstacles else None
+        for name in ("spacing", "angle_deg", "radius"):
+            if name in doc.model_fields_set:
+                opts[name] = getattr(doc, name)
+    opts.update({name: value for name, value in overrides.items() if value is not None})
+    return positions, obstacles, opts
 
-            save_figure(plot_plan(plan, obstacles), plot)
-        if as_json:
-            typer.echo(json.dumps(doc_out))
+
+def _plan_with_notes(
+    positions: Any, obstacles: Any, strategy: str, schedule: str, opts: dict[str, Any]
+) -> Any:
+    """``plan_formation``, its ``PlanGuaranteeWarning`` said on stderr as soon as it is known
+    (before a large fleet's assignment runs); safety is reported after, from the plan's stats."""
+    from fleetform.plan import PlanGuaranteeWarning, PlanSafetyWarning, plan_formation
+
+    shown = warnings.showwarning
+
+    def note(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+        if issubclass(category, PlanGuaranteeWarning):
+            typer.echo(f"fleetform: note: {message}", err=True)
         else:
-            # With -o -, standard output holds PLAN.json alone and the summary goes to stderr.
-            to_stderr = is_stdout(output)
-            for line in summary_lines(plan):
-                typer.echo(line, err=to_stderr)
-            if output is not None and not to_stderr:
-                typer.echo(f"wrote {output}")
-            if plot is not None:
-                typer.echo(f"wrote {plot}", err=to_stderr)
-        if not plan.stats.safe:
-            a, b = plan.stats.closest_pair
-            typer.echo(
-                f"fleetform: warning: plan is NOT safe: members {a} and {b} come within "
-                f"{plan.stats.min_clearance:.3f} m < 2 x radius",
-                err=True,
-            )
+            shown(message, category, *args, **kwargs)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlanSafetyWarning)  # reported below, loudly
+        warnings.simplefilter("always", PlanGuaranteeWarning)
+        warnings.showwarning = note
+        return plan_formation(
+            positions,
+            obstacles=obstacles,
+            strategy=strategy,  # type: ignore[arg-type]  # checked by plan_formation
+            schedule=schedule,  # type: ignore[arg-type]
+            **opts,
+        )
+
+
+def _write_plan(
+    plan: Any, obstacles: Any, output: Path | None, plot: Path | None, as_json: bool
+) -> None:
+    """PLAN.json, the figure, the summary (on stderr when PLAN.json is on stdout), and a
+    warning when the plan is not safe."""
+    from fleetform._io import is_stdout, write_json_atomic
+    from fleetform.plan import plan_to_json
+
+    doc_out = plan_to_json(plan)
+    if output is not None:
+        write_json_atomic(output, doc_out)
+    if plot is not None:
+        from fleetform.plan import plot_plan
+
+        save_figure(plot_plan(plan, obstacles), plot)
+    if as_json:
+        typer.echo(json.dumps(doc_out))
+    else:
+        to_stderr = is_stdout(output)
+        for line in summary_lines(plan):
+            typer.echo(line, err=to_stderr)
+        if output is not None and not to_stderr:
+            typer.echo(f"wrote {output}")
+        if plot is not None:
+            typer.echo(f"wrote {plot}", err=to_stderr)
+    if not plan.stats.safe:
+        a, b = plan.stats.closest_pair
+        typer.echo(
+            f"fleetform: warning: plan is NOT safe: members {a} and {b} come within "
+            f"{plan.stats.min_clearance:.3f} m < 2 x radius",
+            err=True,
+        )
