@@ -201,14 +201,10 @@ def up_cmd(
     """
     from rich.console import Console
 
-    from fleetform._cli.mission import _summary, _summary_lines
-    from fleetform._cli.plan import save_figure
-    from fleetform._io import atomic_dir, check_out_dir, write_bytes_atomic, write_json_atomic
+    from fleetform._io import atomic_dir, check_out_dir
     from fleetform.agent import fleet_up
-    from fleetform.experiments import mission_scene
-    from fleetform.mission import MissionParams, animate_mission, check_death_policy, plot_mission
+    from fleetform.mission import MissionParams, check_death_policy
     from fleetform.profile import load_profile
-    from fleetform.sim import load_scene
 
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
@@ -216,20 +212,8 @@ def up_cmd(
     _require_extras()
     MissionParams(schedule=schedule)  # the agents' own check, before anything starts
     prof = load_profile(profile)
-    sc = (
-        load_scene(scene)
-        if scene is not None
-        else mission_scene(int(robots or 0), seed=seed, profile=prof)
-    )
-    if any(round(r.theta_deg, 6) % 360.0 != 0.0 for r in sc.robots):
-        raise InputError("a mission starts with every robot facing north (theta_deg 0)")
-    killing = None
-    if kill is not None:
-        who, _, when = kill.partition("@")
-        try:
-            killing = (int(who), when or "walk")
-        except ValueError:
-            raise InputError(f"--kill {kill!r}: ID@WHEN, e.g. 2@walk") from None
+    sc = _up_scene(robots, scene, seed, prof)
+    killing = _kill_spec(kill)
     check_out_dir(out)
     console = Console(stderr=True, highlight=False, soft_wrap=True)
     n = len(sc.robots)
@@ -267,11 +251,53 @@ def up_cmd(
             on_state=show,
         )
         record = run.record
-        (tmp / "agents" / "scene.json").replace(tmp / "scene.json")
-        write_json_atomic(tmp / "mission.json", record)
-        save_figure(plot_mission(record), tmp / "mission.png")
-        if gif and record.get("truth") is not None:
-            write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
+        _write_up(tmp, record, gif)
+    _report_up(record, out, console, as_json)
+
+
+def _up_scene(robots: int | None, scene: Path | None, seed: int, prof: Any) -> Any:
+    """The scene of ``--scene`` or a random one of ``--robots`` NAOs; every robot facing north."""
+    from fleetform.experiments import mission_scene
+    from fleetform.sim import load_scene
+
+    sc = (
+        load_scene(scene)
+        if scene is not None
+        else mission_scene(int(robots or 0), seed=seed, profile=prof)
+    )
+    if any(round(r.theta_deg, 6) % 360.0 != 0.0 for r in sc.robots):
+        raise InputError("a mission starts with every robot facing north (theta_deg 0)")
+    return sc
+
+
+def _kill_spec(kill: str | None) -> tuple[int, str] | None:
+    """``--kill ID@WHEN`` as (ID, WHEN), WHEN "walk" when left out."""
+    if kill is None:
+        return None
+    who, _, when = kill.partition("@")
+    try:
+        return int(who), when or "walk"
+    except ValueError:
+        raise InputError(f"--kill {kill!r}: ID@WHEN, e.g. 2@walk") from None
+
+
+def _write_up(tmp: Path, record: dict[str, Any], gif: bool) -> None:
+    """scene.json, mission.json, mission.png and (with the truth) mission.gif into ``tmp``."""
+    from fleetform._cli.plan import save_figure
+    from fleetform._io import write_bytes_atomic, write_json_atomic
+    from fleetform.mission import animate_mission, plot_mission
+
+    (tmp / "agents" / "scene.json").replace(tmp / "scene.json")
+    write_json_atomic(tmp / "mission.json", record)
+    save_figure(plot_mission(record), tmp / "mission.png")
+    if gif and record.get("truth") is not None:
+        write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
+
+
+def _report_up(record: dict[str, Any], out: Path, console: Any, as_json: bool) -> None:
+    """The summary (JSON on stdout, or lines with one per agent on stderr); exit 1 on failure."""
+    from fleetform._cli.mission import _summary, _summary_lines
+
     if as_json:
         summary = _summary(record, out)
         summary["agents"] = record["agents"]
