@@ -39,7 +39,7 @@ from fleetform.experiments._world import FleetPath, Move
 from fleetform.geometry import distances, rot2, segment_point_distance
 
 if TYPE_CHECKING:
-    from fleetform.plan import Plan
+    from fleetform.plan import Plan, Trajectory
 
 __all__ = [
     "ObstacleOutcome",
@@ -714,21 +714,48 @@ def walk_basic_pyramid(
     the others walk the plan's schedule. The waiting robots then walk one at a time on the
     shortest path around the obstacles and the robots standing.
 
-    Returns (guard stops, waiting robots, believed positions (N, 2) common frame, robot order).
+    Returns (guard stops, waiting robots, believed positions (N, 2) common frame).
     """
+    proc = config.procedure
+    obstacle_clear = 2.0 * config.radius + proc.obstacle_margin
+    robot_clear = 2.0 * config.radius + proc.robot_margin
+    trajectories = plan.trajectories
+    starts = np.array([t.start for t in trajectories], dtype=np.float64)
+    goals = np.array([t.goal for t in trajectories], dtype=np.float64)
+    robots = np.array([t.robot for t in trajectories], dtype=np.int64)
+    goals = _free_goals(goals, obstacles_est, obstacle_clear, robot_clear)
+    moving = _who_walks_the_schedule(
+        trajectories, starts, goals, obstacles_est, obstacle_clear, robot_clear
+    )
+    walker = _Walker(config, initial, obstacles_est, obstacles_true, rng)
+    for k in np.flatnonzero(moving):
+        walker.walk_trajectory(trajectories[k], starts[k], goals[k])
+    walker.t = float(max((m.t1 for m in walker.moves), default=0.0))
+    believed = np.where(moving[:, None], goals, starts)
+    waiting = [int(k) for k in np.flatnonzero(~moving)]
+    _walk_the_waiting(walker, waiting, robots, believed, goals, obstacle_clear, robot_clear)
+    path.add_phase("formation", walker.moves)
+    out = np.zeros((config.robots, 2))
+    out[robots] = believed
+    return walker.stops, [int(robots[k]) for k in waiting], out
+
+
+def _who_walks_the_schedule(
+    trajectories: list[Trajectory],
+    starts: FloatArray,
+    goals: FloatArray,
+    obstacles_est: FloatArray,
+    obstacle_clear: float,
+    robot_clear: float,
+) -> NDArray[np.bool_]:
+    """Which trajectories (by index) are walked under the plan's schedule: those whose straight
+    walk keeps ``obstacle_clear`` from every obstacle and ``robot_clear`` from every robot that
+    waits at its start (a robot passing a waiting one waits too, until none does)."""
     from fleetform.experiments._world import closest_approach
 
-    proc = config.procedure
-    radius = config.radius
-    n = config.robots
-    starts = np.array([t.start for t in plan.trajectories], dtype=np.float64)
-    goals = np.array([t.goal for t in plan.trajectories], dtype=np.float64)
-    t0 = np.array([t.start_time for t in plan.trajectories], dtype=np.float64)
-    dur = np.array([t.duration for t in plan.trajectories], dtype=np.float64)
-    robots = np.array([t.robot for t in plan.trajectories], dtype=np.int64)
-    obstacle_clear = 2.0 * radius + proc.obstacle_margin
-    robot_clear = 2.0 * radius + proc.robot_margin
-    goals = _free_goals(goals, obstacles_est, obstacle_clear, robot_clear)
+    n = len(trajectories)
+    t0 = np.array([t.start_time for t in trajectories], dtype=np.float64)
+    dur = np.array([t.duration for t in trajectories], dtype=np.float64)
     moving = np.ones(n, dtype=bool)
     if obstacles_est.size:
         moving &= (
@@ -753,57 +780,98 @@ def walk_basic_pyramid(
         if bad.size == 0:
             break
         moving[bad] = False
-    guard_clear = 2.0 * radius + proc.guard_gap if proc.guard else None
-    noise = walk_noise(config)
-    stops = 0
-    moves: list[Move] = []
-    current = initial.copy()
-    for k in np.flatnonzero(moving):
-        i = int(robots[k])
-        traj = plan.trajectories[k]
-        cmd = go_to(starts[k], goals[k])
+    return moving
+
+
+class _Walker:
+    """The basic pyramid's walks, with the trajectories' walking noise from the true positions
+    (``current``, by robot), the guard, and what they did: ``moves``, ``stops`` and the time
+    ``t`` the next walk one at a time starts at."""
+
+    def __init__(
+        self,
+        config: MissionConfig,
+        initial: FloatArray,
+        obstacles_est: FloatArray,
+        obstacles_true: FloatArray,
+        rng: np.random.Generator,
+    ) -> None:
+        proc = config.procedure
+        self.config, self.rng = config, rng
+        self.initial = initial
+        self.obstacles_est, self.obstacles_true = obstacles_est, obstacles_true
+        self.noise = walk_noise(config)
+        self.guard_clear = 2.0 * config.radius + proc.guard_gap if proc.guard else None
+        self.current = initial.copy()
+        self.moves: list[Move] = []
+        self.stops = 0
+        self.t = 0.0
+
+    def walk_trajectory(self, traj: Trajectory, start: FloatArray, goal: FloatArray) -> None:
+        """One straight walk of the schedule, at its planned time and speed."""
+        i = int(traj.robot)
+        cmd = go_to(start, goal)
         end, walked, stopped = noisy_walk(
-            initial[i],
+            self.initial[i],
             cmd.heading,
             cmd.walk,
-            noise,
-            rng,
-            obstacles=obstacles_true,
-            guard_clearance=guard_clear,
+            self.noise,
+            self.rng,
+            obstacles=self.obstacles_true,
+            guard_clearance=self.guard_clear,
         )
-        stops += int(stopped)
+        self.stops += int(stopped)
         if walked > 0.0:
             speed = (
                 float(traj.distance) / float(traj.duration)
                 if traj.duration > 0
-                else (config.max_speed)
+                else (self.config.max_speed)
             )
-            moves.append(Move(i, initial[i].copy(), end, t0[k], t0[k] + walked / speed))
-            current[i] = end
-    t = float(max((m.t1 for m in moves), default=0.0))
-    believed = np.where(moving[:, None], goals, starts)
-    waiting_robots = [int(robots[k]) for k in np.flatnonzero(~moving)]
-    remaining = [int(k) for k in np.flatnonzero(~moving)]
-    parked: set[int] = set()
+            t0 = np.float64(traj.start_time)
+            self.moves.append(Move(i, self.initial[i].copy(), end, t0, t0 + walked / speed))
+            self.current[i] = end
+
+    def walk_path(self, robot: int, waypoints: FloatArray) -> None:
+        """A walk along ``waypoints`` (believed, common frame) after the others."""
+        legs, stopped = noisy_polyline(
+            self.current[robot],
+            waypoints,
+            self.noise,
+            self.rng,
+            obstacles=self.obstacles_true,
+            guard_clearance=self.guard_clear,
+        )
+        self.stops += stopped
+        self.t = _timed_legs(robot, legs, self.t, self.config.max_speed, self.moves, self.current)
+
+
+def _walk_the_waiting(
+    walker: _Walker,
+    remaining: list[int],
+    robots: IntArray,
+    believed: FloatArray,
+    goals: FloatArray,
+    obstacle_clear: float,
+    robot_clear: float,
+) -> None:
+    """The waiting trajectories (``remaining``), one robot at a time, on the shortest paths
+    around the obstacles and the robots standing (``believed``, updated as they walk)."""
+    remaining = list(remaining)
+    n = believed.shape[0]
+    obstacles_est = walker.obstacles_est
+    clear = np.concatenate(
+        [np.full(obstacles_est.shape[0], obstacle_clear), np.full(n - 1, robot_clear)]
+    )
 
     def walk_to(k: int, target: FloatArray) -> None:
-        nonlocal t, stops
-        i = int(robots[k])
-        others = np.delete(believed, k, axis=0)
-        centres = np.vstack([obstacles_est, others])
-        clear = np.concatenate(
-            [np.full(obstacles_est.shape[0], obstacle_clear), np.full(n - 1, robot_clear)]
-        )
+        centres = np.vstack([obstacles_est, np.delete(believed, k, axis=0)])
         wp = shortest_path(believed[k], target, centres, clear)
         if wp is None:
             wp = np.vstack([believed[k], target])
-        legs, stopped = noisy_polyline(
-            current[i], wp, noise, rng, obstacles=obstacles_true, guard_clearance=guard_clear
-        )
-        stops += stopped
-        t = _timed_legs(i, legs, t, config.max_speed, moves, current)
+        walker.walk_path(int(robots[k]), wp)
         believed[k] = target
 
+    parked: set[int] = set()
     budget = 3 * len(remaining) + 1
     while remaining:
         budget -= 1
@@ -826,10 +894,6 @@ def walk_basic_pyramid(
                 walk_to(m, goals[m])
             break
         walk_to(aside, spot)
-    path.add_phase("formation", moves)
-    out = np.zeros((n, 2))
-    out[robots] = believed
-    return stops, waiting_robots, out
 
 
 def _parking_spot(
