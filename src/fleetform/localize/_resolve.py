@@ -234,118 +234,172 @@ def simulate_searches(
     for name, value in (("rescan_rounds", rescan_rounds), ("step_rounds", step_rounds)):
         if isinstance(value, bool) or not (isinstance(value, int) and value >= 0):
             raise InputError(f"{name}: must be a whole number >= 0, got {value!r}")
-    p = as_points(positions, "positions").copy()
-    gen = rng if isinstance(rng, np.random.Generator) else None
-    fresh = np.random.default_rng() if rng is None else None
-    base: list[int] = []
-    if isinstance(rng, bool):
-        raise InputError(f"rng: expected a Generator, an int or ints, got {rng!r}")
-    if isinstance(rng, int | np.integer):
-        base = [int(rng)]
-    elif rng is not None and not isinstance(rng, np.random.Generator):
-        try:
-            base = [int(v) for v in rng]
-        except (TypeError, ValueError):
-            raise InputError(f"rng: expected a Generator, an int or ints, got {rng!r}") from None
-        if not base:
-            raise InputError("rng: an empty sequence is not a seed")
-    draws = 0
+    fleet = _SearchingFleet(
+        as_points(positions, "positions").copy(),
+        _Draws(rng),
+        position_noise=position_noise,
+        orientation_noise_deg=orientation_noise_deg,
+        sensing_range=sensing_range,
+        epsilon=epsilon,
+        method=method,
+        step=step,
+        draw=draw,
+        noise=noise,
+    )
+    # A large fleet steps aside first: a step breaks the twins a search from the same spot
+    # cannot (two leaves an error apart), and the searches after it settle what the new spots
+    # leave open. A small one searches again first, and steps only if that was not enough.
+    if fleet.large:
+        fleet.step_aside_and_search(step_rounds)
+        fleet.search_again(rescan_rounds)
+    else:
+        fleet.search_again(rescan_rounds)
+        fleet.step_aside_and_search(step_rounds)
+    return SearchOutcome(
+        localization=fleet.loc,
+        positions=fleet.p,
+        reports=fleet.reports,
+        rescans=fleet.rescans,
+        steps=tuple(fleet.steps),
+    )
 
-    def search(robots: list[int] | None) -> list[Report]:
-        nonlocal draws
-        draws += 1
-        seed: np.random.Generator | int
-        if gen is not None:
-            seed = gen
-        elif fresh is not None:
-            seed = fresh
-        elif draws == 1:
-            seed = base[0] if len(base) == 1 else np.random.default_rng(base)
-        else:
-            seed = np.random.default_rng([*base, draws])
+
+class _Draws:
+    """The noise of the k-th search (k = 1, 2, ...): a seed S (an int or ints) gives
+    ``S`` for the first and ``[*S, k]`` after; a Generator is drawn from in turn; None draws
+    fresh entropy."""
+
+    def __init__(self, rng: np.random.Generator | int | Sequence[int] | None) -> None:
+        self.gen = rng if isinstance(rng, np.random.Generator) else None
+        self.fresh = np.random.default_rng() if rng is None else None
+        self.base: list[int] = []
+        self.count = 0
+        if isinstance(rng, bool):
+            raise InputError(f"rng: expected a Generator, an int or ints, got {rng!r}")
+        if isinstance(rng, int | np.integer):
+            self.base = [int(rng)]
+        elif rng is not None and not isinstance(rng, np.random.Generator):
+            try:
+                self.base = [int(v) for v in rng]
+            except (TypeError, ValueError):
+                raise InputError(
+                    f"rng: expected a Generator, an int or ints, got {rng!r}"
+                ) from None
+            if not self.base:
+                raise InputError("rng: an empty sequence is not a seed")
+
+    def next(self) -> np.random.Generator | int:
+        self.count += 1
+        if self.gen is not None:
+            return self.gen
+        if self.fresh is not None:
+            return self.fresh
+        if self.count == 1:
+            return self.base[0] if len(self.base) == 1 else np.random.default_rng(self.base)
+        return np.random.default_rng([*self.base, self.count])
+
+
+class _SearchingFleet:
+    """A simulated fleet that searches, localizes, searches again and steps aside
+    (``simulate_searches``): where the robots stand (``p``), the last full search
+    (``reports``), the searches from the same spots that still count (``kept``, from before it;
+    ``since``, made after it), and ``loc``, the localization of all of them."""
+
+    def __init__(
+        self,
+        p: FloatArray,
+        draws: _Draws,
+        *,
+        position_noise: float,
+        orientation_noise_deg: float,
+        sensing_range: float,
+        epsilon: float,
+        method: str,
+        step: float,
+        draw: str,
+        noise: NoiseBounds | None,
+    ) -> None:
+        self.p, self.draws = p, draws
+        self.position_noise, self.orientation_noise_deg = position_noise, orientation_noise_deg
+        self.sensing_range, self.epsilon, self.method = sensing_range, epsilon, method
+        self.step, self.draw, self.noise = step, draw, noise
+        self.large = p.shape[0] > _ONE_STEP_MAX
+        # Large fleets: the searches made since the last step by the robots that stayed are
+        # searches from the same spot, as a view that changed cannot match them. The movers of
+        # one round are twice the range apart (``steps_aside``), so one mover at most changes a
+        # view, and its step moves that vector by more than twice the matching tolerance
+        # (``localize`` matches within epsilon, or the bounds' spread). Searches older than the
+        # last step are dropped: two steps may nearly cancel, or one robot take another's old
+        # spot.
+        match = max(epsilon, noise.spread(sensing_range) if noise is not None else 0.0)
+        self.keep = self.large and step > 2 * match
+        self.reports = self.search(None)
+        self.loc = self.localize([])
+        self.kept: list[Report] = []
+        self.since: list[Report] = []
+        self.rescans = 0
+        self.steps: list[tuple[int, FloatArray]] = []
+
+    def search(self, robots: list[int] | None) -> list[Report]:
+        """The reports of ``robots`` (None: everyone) from where they stand, fresh noise."""
         return simulate_reports(
-            p,
-            sensing_range=sensing_range,
-            position_noise=position_noise,
-            orientation_noise_deg=orientation_noise_deg,
-            rng=seed,
+            self.p,
+            sensing_range=self.sensing_range,
+            position_noise=self.position_noise,
+            orientation_noise_deg=self.orientation_noise_deg,
+            rng=self.draws.next(),
             robots=robots,
-            draw=draw,
+            draw=self.draw,
         )
 
-    def run(reps: list[Report], again: list[Report]) -> Localization:
+    def localize(self, again: list[Report]) -> Localization:
         return localize(
-            reps,
-            epsilon=epsilon,
-            method=method,
-            sensing_range=sensing_range,
-            noise=noise,
+            self.reports,
+            epsilon=self.epsilon,
+            method=self.method,
+            sensing_range=self.sensing_range,
+            noise=self.noise,
             rescans=again,
         )
 
-    large = p.shape[0] > _ONE_STEP_MAX
-    # Large fleets: the searches made since the last step by the robots that stayed are
-    # searches from the same spot, as a view that changed cannot match them. The movers of one
-    # round are twice the range apart (``steps_aside``), so one mover at most changes a view,
-    # and its step moves that vector by more than twice the matching tolerance (``localize``
-    # matches within epsilon, or the bounds' spread). Searches older than the last step are
-    # dropped: two steps may nearly cancel, or one robot take another's old spot.
-    match = max(epsilon, noise.spread(sensing_range) if noise is not None else 0.0)
-    keep = large and step > 2 * match
-    reports = search(None)
-    loc = run(reports, [])
-    # The searches from where the robots stand, besides ``reports``: those from before it that
-    # still count, and the rescans made since it.
-    kept: list[Report] = []
-    since: list[Report] = []
-    rescans = 0
-    steps: list[tuple[int, FloatArray]] = []
-
-    def search_again() -> None:
-        nonlocal loc, rescans
-        for _ in range(rescan_rounds):
-            if not loc.ambiguous:
+    def search_again(self, rounds: int) -> None:
+        """Up to ``rounds`` rounds: the robots that must search again do, from the same spot."""
+        for _ in range(rounds):
+            if not self.loc.ambiguous:
                 return
-            again = search(list(loc.must_search))
-            rescans += len(again)
-            since.extend(again)
-            loc = run(reports, [*kept, *since])
+            again = self.search(list(self.loc.must_search))
+            self.rescans += len(again)
+            self.since.extend(again)
+            self.loc = self.localize([*self.kept, *self.since])
 
-    def step_aside_and_search() -> None:
-        nonlocal loc, reports, kept, since
-        for _ in range(step_rounds):
-            if not loc.ambiguous:
+    def step_aside_and_search(self, rounds: int) -> None:
+        """Up to ``rounds`` rounds: robots step aside (one robot; every one that must search
+        again in a large fleet), exactly, and everyone searches again."""
+        for _ in range(rounds):
+            if not self.loc.ambiguous:
                 return
-            if large:
+            if self.large:
                 moves = steps_aside(
-                    loc,
-                    reports,
-                    step=step,
-                    sensing_range=sensing_range,
-                    noise=noise or DEFAULT_NOISE,
+                    self.loc,
+                    self.reports,
+                    step=self.step,
+                    sensing_range=self.sensing_range,
+                    noise=self.noise or DEFAULT_NOISE,
                 )
             else:
-                one = step_aside(loc, reports, step=step, sensing_range=sensing_range)
+                one = step_aside(
+                    self.loc, self.reports, step=self.step, sensing_range=self.sensing_range
+                )
                 moves = [] if one is None else [one]
             if not moves:
                 return
             for robot, vec in moves:
                 # The fixed frames are parallel to the world frame (all faced north at the start).
-                p[robot] = p[robot] + vec
-                steps.append((robot, vec))
+                self.p[robot] = self.p[robot] + vec
+                self.steps.append((robot, vec))
             moved = {robot for robot, _ in moves}
-            kept = [r for r in [*reports, *since] if r.id not in moved] if keep else []
-            since = []
-            reports = search(None)
-            loc = run(reports, kept)
-
-    # A large fleet steps aside first: a step breaks the twins a search from the same spot
-    # cannot (two leaves an error apart), and the searches after it settle what the new spots
-    # leave open. A small one searches again first, and steps only if that was not enough.
-    for part in (
-        (step_aside_and_search, search_again) if large else (search_again, step_aside_and_search)
-    ):
-        part()
-    return SearchOutcome(
-        localization=loc, positions=p, reports=reports, rescans=rescans, steps=tuple(steps)
-    )
+            stayed = [r for r in [*self.reports, *self.since] if r.id not in moved]
+            self.kept = stayed if self.keep else []
+            self.since = []
+            self.reports = self.search(None)
+            self.loc = self.localize(self.kept)
