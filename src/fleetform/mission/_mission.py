@@ -920,6 +920,13 @@ def run_mission(
         localize or LocalizeSettings.from_profile(prof),
         progress,
     )
+    failure = _carry_out(m, fleet, p)
+    return _result(m, fleet, prof, p, failure)
+
+
+def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
+    """The mission's phases (Section 4): observe until ready, plan, walk (replanning after a
+    blocked walk), turn, correct. Returns None, or why it failed (the fleet told to stop)."""
     failure: str | None = None
     try:
         for attempt in range(p.replans + 1):
@@ -956,6 +963,14 @@ def run_mission(
     except BaseException:
         fleet.stop()
         raise
+    return failure
+
+
+def _result(
+    m: _Mission, fleet: Fleet, prof: FleetProfile, p: MissionParams, failure: str | None
+) -> MissionResult:
+    """What the mission did; a success when nothing failed or touched and (with the world's
+    truth) every robot ended within the profile's tolerance."""
     errors = m.errors(m.plan) if (m.plan is not None and failure is None) else []
     tol = p.tolerance(prof)
     has_truth = m.poses_at_fix is not None
