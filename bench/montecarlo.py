@@ -11,8 +11,13 @@ import dataclasses
 import platform
 import time
 
-from fleetform.experiments import PAPER_METHODS, PAPER_SETTINGS, MissionConfig
-from fleetform.experiments._study import PAPER_ENVELOPES, run_study
+from fleetform.experiments import (
+    PAPER_ENVELOPES,
+    PAPER_METHODS,
+    PAPER_SETTINGS,
+    MissionConfig,
+    run_study,
+)
 
 SETTINGS = PAPER_SETTINGS
 # The study's methods (``PAPER_METHODS``) under the labels of these tables; each table sets the loop.

@@ -15,7 +15,15 @@ from fleetform.vision import search_neighbors
 
 @pytest.mark.parametrize(
     "front_door",
-    [World, search_neighbors, localize, plan_formation, go_to, run_mission, simulate_mission],
+    [
+        pytest.param(World, marks=pytest.mark.sim),
+        pytest.param(search_neighbors, marks=pytest.mark.sim),
+        localize,
+        plan_formation,
+        go_to,
+        pytest.param(run_mission, marks=[pytest.mark.sim, pytest.mark.slow]),
+        simulate_mission,
+    ],
 )
 def test_the_examples_run(front_door):
     tests = doctest.DocTestFinder().find(front_door, front_door.__name__, globs={})

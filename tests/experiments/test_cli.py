@@ -42,19 +42,34 @@ def test_montecarlo_writes_every_file(tmp_path, capsys):
     # The readings of the paper's noise are recorded: theta_e = phi_e, delta_d_ij's draw.
     assert s["parameters"]["theta_e_rad"] == pytest.approx(0.5235987755982988)
     assert s["parameters"]["noise"]["distance_draw"] == "magnitude"
+    assert s["parameters"]["identification"] == "auto"  # the library's default
     rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
     assert [r["run"] for r in rows] == ["0", "1", "2"]
     assert "success" in stdout
 
 
+def test_montecarlo_identification_reaches_the_study(tmp_path, capsys):
+    out = tmp_path / "mc"
+    args = ["montecarlo", "--robots", "4", "--runs", "1", "--identification", "paper"]
+    code, _, _ = _run([*args, "--out", str(out)], capsys)
+    assert code in (0, None)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["parameters"]["identification"] == "paper"
+
+
 def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys):
     out = tmp_path / "paper"
-    code, stdout, _ = _run(["montecarlo", "--paper", "--runs", "2", "--out", str(out)], capsys)
+    # The comparison fixes the methods (schedule, identification, ...) whatever the options say.
+    args = ["montecarlo", "--paper", "--runs", "2", "--schedule", "leader-first"]
+    code, stdout, _ = _run([*args, "--identification", "consistent", "--out", str(out)], capsys)
     assert code in (0, None)
     for setting in ("setting1", "setting2"):
-        for method in ("paper", "fleetform"):
+        for method, identification in (("paper", "paper"), ("fleetform", "auto")):
             folder = out / f"{setting}-{method}"
             assert (folder / "summary.json").exists() and (folder / "errors.png").exists()
+            parameters = json.loads((folder / "summary.json").read_text())["parameters"]
+            assert parameters["schedule"] == "synchronized"
+            assert parameters["identification"] == identification
     table = (out / "paper_table.md").read_text()
     assert "+-13 %" in table and "+-30 %" in table
     assert (out / "examples.png").exists() and (out / "paper.json").exists()
@@ -100,6 +115,7 @@ def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):
         (["--method", "magic"], "method"),
         (["--strategy", "bogus"], "strategy"),
         (["--schedule", "whenever"], "schedule"),
+        (["--identification", "guess"], "identification"),
         (["--distance-draw", "gauss"], "distance draw"),
         (["--theta-e", "-1"], "theta_e"),
     ],

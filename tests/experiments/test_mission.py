@@ -37,7 +37,9 @@ def test_recorded_errors_equal_what_the_geometry_gives(method):
         assert abs(phi_e * (1 + r.errors.r_phi[k])) == pytest.approx(unsigned, abs=1e-9)
         # The parent is the robot in the parent slot of the follower's slot.
         assert r.parent_slot[r.slot_of_robot[i]] == r.slot_of_robot[j]
-    # With noise the robots do not end exactly on their targets (how near: the next test).
+    # With noise the robots do not end exactly on their targets. How far off they may be is
+    # bounded open loop (the next test); closed loop the correction's measurement noise adds
+    # its own share, which no test here bounds.
     assert np.hypot(*(q - r.targets).T).min() > 0.0
 
 
@@ -48,6 +50,7 @@ def test_open_loop_robots_miss_their_targets_by_their_own_errors_only(method):
     # to c's, which ``localization_error`` records, plus its one walk's error: at most
     # trajectory x d_e along and 2 sin(heading x theta_e / 2) x the walk across.
     cfg = MissionConfig(robots=10, method=method, closed_loop=False)
+    assert cfg.noise.orientation_deg == 0.0  # no compass term in either bound below
     turn = cfg.noise.heading * cfg.theta_e
     for seed in range(4):
         r = simulate_mission(cfg, seed)

@@ -69,10 +69,28 @@ def test_round_trip(n, noisy, method):
         assert err.max() < 1e-9
         return
     # Within what the noise model allows, robot by robot (``_error_bounds``; for 20 and 50
-    # robots the worst case passes 1 m, the bound this test had before).
+    # robots the worst case passes 1 m, the bound this test had before). The bound counts the
+    # pairs' measurements only: every detection was identified by the neighbour-check.
+    assert all(by == "neighbor-check" for row in loc.identified_by for by in row)
     bound = _error_bounds(p_world, loc, method, **PAPER_NOISE)
     assert (err <= bound + 1e-9).all()
     assert (err[bound > 0] > 0).all()  # the noise was applied
+
+
+@pytest.mark.parametrize("n", [10, 20, 50])
+def test_least_squares_is_nearer_the_truth_than_the_chain(n):
+    # The worst-case bounds above hold for both; what least squares buys is the typical error:
+    # each position averages many paths' errors where the chain adds one path's. Over 5 draws
+    # the least-squares median is below the chain's every time (0.24-0.51 of it when written).
+    p_world = random_fleet(n, rng=n)
+    for seed in range(5):
+        reps = simulate_reports(p_world, rng=[n, seed], **PAPER_NOISE)
+        median = {}
+        for method in ("lsq", "chain"):
+            loc = localize(reps, method=method)
+            ref = p_world - p_world[loc.common_frame_robot]
+            median[method] = np.median(np.hypot(*(loc.positions - ref).T))
+        assert median["lsq"] < median["chain"], (n, seed, median)
 
 
 def _error_bounds(

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from fleetform.localize import random_fleet, simulate_reports
+from fleetform.localize import DEFAULT_SENSING_RANGE, random_fleet, simulate_reports
 from fleetform.localize._check import (
     consistent_check,
     edges_from,
@@ -97,7 +97,7 @@ def test_the_consistent_check_finds_every_true_pair_at_the_papers_noise():
         p = random_fleet(5 + seed, rng=seed)
         reports = simulate_reports(p, position_noise=0.2, orientation_noise_deg=1.0, rng=seed + 50)
         X, owner = _arrays(reports)
-        pairs = consistent_check(X, owner, 0.6, sensing_range=3.625)
+        pairs = consistent_check(X, owner, 0.6, sensing_range=DEFAULT_SENSING_RANGE)
         assert _is_matching(pairs, X, owner, 0.6), seed
         assert set(map(tuple, pairs.tolist())) == _true_pairs(p, reports, X, owner), seed
 
@@ -113,7 +113,7 @@ def test_the_consistent_check_gets_right_what_eq9_alone_gets_wrong():
         X, owner = _arrays(reports)
         truth = _true_pairs(p, reports, X, owner)
         paper_wrong += set(map(tuple, paper_check(X, owner, 0.6).tolist())) != truth
-        pairs = consistent_check(X, owner, 0.6, sensing_range=3.625)
+        pairs = consistent_check(X, owner, 0.6, sensing_range=DEFAULT_SENSING_RANGE)
         assert _is_matching(pairs, X, owner, 0.6)
         consistent_wrong += set(map(tuple, pairs.tolist())) != truth
     assert paper_wrong >= 35

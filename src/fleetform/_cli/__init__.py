@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
+
+if TYPE_CHECKING:
+    from fleetform.plan import Schedule
 
 
 def progress_bar(*columns: Any) -> Any:
@@ -13,3 +16,13 @@ def progress_bar(*columns: Any) -> Any:
 
     console = Console(stderr=True)
     return Progress(*columns, transient=True, console=console, disable=not console.is_terminal)
+
+
+def schedule_option(text: str) -> Schedule:
+    """``--schedule`` as the planner's ``Schedule`` (InputError, one line, when it is not one)."""
+    from fleetform.errors import InputError
+    from fleetform.plan import SCHEDULES
+
+    if text not in SCHEDULES:
+        raise InputError(f"schedule: must be one of {', '.join(SCHEDULES)}, got {text!r}")
+    return cast("Schedule", text)

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
+from fleetform._cli import schedule_option
 from fleetform._cli.mission import OpenLoopOpt, ProfileOpt, ScheduleOpt, SeedOpt, stop_on_signals
 from fleetform.errors import InputError
 
@@ -118,7 +119,9 @@ def agent_cmd(
     check_death_policy(on_death)
     _require_extras()
     prof = load_profile(profile)
-    params = MissionParams(schedule=schedule, closed_loop=not open_loop, frames_per_robot=0)
+    params = MissionParams(
+        schedule=schedule_option(schedule), closed_loop=not open_loop, frames_per_robot=0
+    )
     config = zenoh_config(zenoh, listen=listen or (), connect=connect or ())
 
     def show(event: str, phase: Any) -> None:
@@ -203,14 +206,14 @@ def up_cmd(
 
     from fleetform._io import atomic_dir, check_out_dir
     from fleetform.agent import fleet_up
-    from fleetform.mission import MissionParams, check_death_policy
+    from fleetform.mission import check_death_policy
     from fleetform.profile import load_profile
 
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
     check_death_policy(on_death)
     _require_extras()
-    MissionParams(schedule=schedule)  # the agents' own check, before anything starts
+    schedule_option(schedule)  # the agents' own check, before anything starts
     prof = load_profile(profile)
     sc = _up_scene(robots, scene, seed, prof)
     killing = _kill_spec(kill)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from fleetform._cli import schedule_option
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -130,7 +131,9 @@ def run_and_write(
     check_out_dir(out)
     prof = load_profile(profile)
     params = MissionParams(
-        schedule=schedule, closed_loop=not open_loop, frames_per_robot=8 if frames else 0
+        schedule=schedule_option(schedule),
+        closed_loop=not open_loop,
+        frames_per_robot=8 if frames else 0,
     )
     loop = "closed" if params.closed_loop else "open"
     scene: Scene | None = None

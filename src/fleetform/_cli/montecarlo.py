@@ -148,6 +148,16 @@ _Relocalize = Annotated[
 ]
 
 
+_Identification = Annotated[
+    str,
+    typer.Option(
+        "--identification",
+        help="Neighbour-check (as `fleetform localize`): auto, search, sound, consistent, paper "
+        "or grow.",
+    ),
+]
+
+
 _ClosedLoop = Annotated[
     bool,
     typer.Option(
@@ -207,14 +217,7 @@ def register(app: typer.Typer) -> None:
         method: Annotated[
             str, typer.Option("--method", help="Localization: lsq or chain.")
         ] = "lsq",
-        identification: Annotated[
-            str,
-            typer.Option(
-                "--identification",
-                help="Neighbour-check (as `fleetform localize`): auto, search, sound, consistent, "
-                "paper or grow.",
-            ),
-        ] = "auto",
+        identification: _Identification = "auto",
         relocalize: _Relocalize = True,
         strategy: Annotated[
             str, typer.Option("--strategy", help="Planner assignment strategy.")
@@ -298,6 +301,7 @@ def register(app: typer.Typer) -> None:
         theta_e: Annotated[float | None, typer.Option("--theta-e")] = None,
         closed_loop: _ClosedLoop = True,
         method: Annotated[str, typer.Option("--method")] = "lsq",
+        identification: _Identification = "auto",
         relocalize: _Relocalize = True,
     ) -> None:
         """One mission among static obstacles, drawn as Fig. 17's six panels (Section 5.1.2).
@@ -322,6 +326,7 @@ def register(app: typer.Typer) -> None:
             theta_e=theta_e,
             closed_loop=closed_loop,
             method=method,
+            identification=identification,
             relocalize=relocalize,
         )
         check_out_dir(out)

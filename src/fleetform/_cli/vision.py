@@ -201,7 +201,7 @@ def recognize_cmd(
         )
 
 
-def _annotate(img: object, dets: list, out: Path, image: Path) -> None:  # type: ignore[type-arg]
+def _annotate(img: object, dets: list[Any], out: Path, image: Path) -> None:
     """The picture with each NAO's box, distance and orientation, and a key (as mission frames)."""
     import cv2
 

@@ -45,7 +45,7 @@ Progress = Callable[[int, int], None]
 
 def dbase_distances() -> NDArray[np.float64]:
     """The 20 calibration distances 0.5, 0.55, ..., 1.45 m."""
-    return np.round(0.5 + 0.05 * np.arange(20), 4)
+    return np.round(0.5 + 0.05 * np.arange(20, dtype=np.float64), 4)
 
 
 def _cut_row(height: int, focal_px: float, depth_m: float) -> float:

@@ -110,20 +110,40 @@ PAPER_SETTINGS = {
     "setting2": NoiseModel(distance=0.1, trajectory=0.1, heading=0.05),
 }
 
-#: The methods the study compares (``MissionConfig`` fields): the paper's (Algorithm 2, chain
-#: localization, the Section 4.2 assignment, open loop), the chain with the planner's proven-safe
-#: default assignment (open loop, as in the paper), fleetform's localization and planning open
-#: loop, and fleetform's defaults (closed loop).
+#: The methods the study compares (``MissionConfig`` fields, every one the comparison fixes):
+#: the paper's (Algorithm 2, chain localization, the Section 4.2 assignment, open loop), the
+#: chain with the planner's proven-safe default assignment (open loop, as in the paper),
+#: fleetform's localization and planning open loop, and fleetform's defaults (closed loop). All
+#: under the synchronized schedule, the one the paper's simulation times.
 PAPER_METHODS: dict[str, dict[str, Any]] = {
     "paper": {
         "method": "chain",
         "identification": "paper",
         "strategy": "paper",
+        "schedule": "synchronized",
         "closed_loop": False,
     },
-    "chain-auto": {"method": "chain", "strategy": "auto", "closed_loop": False},
-    "fleetform-open-loop": {"method": "lsq", "strategy": "auto", "closed_loop": False},
-    "fleetform": {"method": "lsq", "strategy": "auto", "closed_loop": True},
+    "chain-auto": {
+        "method": "chain",
+        "identification": "auto",
+        "strategy": "auto",
+        "schedule": "synchronized",
+        "closed_loop": False,
+    },
+    "fleetform-open-loop": {
+        "method": "lsq",
+        "identification": "auto",
+        "strategy": "auto",
+        "schedule": "synchronized",
+        "closed_loop": False,
+    },
+    "fleetform": {
+        "method": "lsq",
+        "identification": "auto",
+        "strategy": "auto",
+        "schedule": "synchronized",
+        "closed_loop": True,
+    },
 }
 
 
@@ -371,6 +391,10 @@ class MissionConfig:
 def paper_noise(noise: NoiseModel, setting: str) -> NoiseModel:
     """``noise`` with the levels of the paper's ``setting`` (``PAPER_SETTINGS``: delta_d_ij,
     delta_d_i, delta_eta_i); its other fields (theta_e, the draw, ...) as they are."""
+    if setting not in PAPER_SETTINGS:
+        raise InputError(
+            f"paper setting: must be one of {', '.join(PAPER_SETTINGS)}, got {setting!r}"
+        )
     levels = PAPER_SETTINGS[setting]
     return replace(
         noise, distance=levels.distance, trajectory=levels.trajectory, heading=levels.heading
@@ -379,8 +403,10 @@ def paper_noise(noise: NoiseModel, setting: str) -> NoiseModel:
 
 def paper_configs(base: MissionConfig) -> Iterator[tuple[str, str, MissionConfig]]:
     """The paper's comparison (``fleetform montecarlo --paper``): ``(setting, method, config)``
-    for every setting of ``PAPER_SETTINGS`` and method of ``PAPER_METHODS``, the rest of each
-    config from ``base``."""
+    for every setting of ``PAPER_SETTINGS`` and method of ``PAPER_METHODS``. The setting fixes
+    the three noise levels and the method its fields (localization, identification, strategy,
+    schedule, loop); the rest of each config (fleet size, obstacles, theta_e, the draw, the
+    correction, the obstacle procedure) comes from ``base``."""
     for setting in PAPER_SETTINGS:
         noise = paper_noise(base.noise, setting)
         for label, how in PAPER_METHODS.items():

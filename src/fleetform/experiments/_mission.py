@@ -37,7 +37,7 @@ from fleetform.mission import MissionParams, correct_followers, run_mission
 from fleetform.profile import FleetProfile
 
 if TYPE_CHECKING:
-    from fleetform.plan import Plan
+    from fleetform.plan import Plan, Strategy
 
 __all__ = [
     "MissionResult",
@@ -294,24 +294,28 @@ def _among_obstacles(
 def _basic_plan(config: MissionConfig, robots: FloatArray, obstacles: FloatArray) -> Plan:
     """Step (2)'s plan, common frame: robots and obstacles matched to N + K slots, by the
     configured strategy and every other, the one ``choose_basic_plan`` keeps off the obstacles
-    best. Raises FleetformError when the configured strategy cannot plan."""
+    best. Raises FleetformError when a strategy cannot plan (the fleet's or the options' fault,
+    so the configured one raises first)."""
     from fleetform.plan import plan_formation
 
-    plan_kwargs = dict(
-        # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
-        warn=False,
-        spacing=config.spacing,
-        angle_deg=config.angle_deg,
-        radius=config.radius,
-        obstacles=obstacles,
-        max_speed=config.max_speed,
-        schedule=config.schedule,
-    )
-    plan = plan_formation(robots, strategy=config.strategy, **plan_kwargs)
-    others = dict.fromkeys(["min-squared", "min-length", "paper"])
-    others.pop(config.strategy, None)
+    def plan_by(strategy: Strategy) -> Plan:
+        return plan_formation(
+            robots,
+            strategy=strategy,
+            # An unsafe plan is walked anyway: the contact check on the true paths is what counts.
+            warn=False,
+            spacing=config.spacing,
+            angle_deg=config.angle_deg,
+            radius=config.radius,
+            obstacles=obstacles,
+            max_speed=config.max_speed,
+            schedule=config.schedule,
+        )
+
+    plan = plan_by(config.strategy)
+    others: list[Strategy] = ["min-squared", "min-length", "paper"]
     return choose_basic_plan(
-        [plan] + [plan_formation(robots, strategy=s, **plan_kwargs) for s in others], obstacles
+        [plan] + [plan_by(s) for s in others if s != config.strategy], obstacles
     )
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -741,7 +741,7 @@ def walk_basic_pyramid(
 
 
 def _who_walks_the_schedule(
-    trajectories: list[Trajectory],
+    trajectories: Sequence[Trajectory],
     starts: FloatArray,
     goals: FloatArray,
     obstacles_est: FloatArray,

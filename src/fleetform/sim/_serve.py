@@ -46,7 +46,7 @@ VERSION = "2.8.6 (fleetform virtual NAO)"
 def _signature(text: str) -> Any:
     from qi._type import _Signature
 
-    class Sig(_Signature):  # type: ignore[misc]
+    class Sig(_Signature):
         def __init__(self) -> None:
             self.signature = text
 
@@ -69,7 +69,7 @@ def _services(
     import qi
 
     state: dict[str, Any] = {"odo": [0.0, 0.0, 0.0], "handles": set(), "counter": 0}
-    counts = counts if counts is not None else {"moveTo": 0, "stopMove": 0}
+    tally: dict[str, int] = counts if counts is not None else {"moveTo": 0, "stopMove": 0}
 
     def locked(fn: Any) -> Any:
         def call(*args: Any) -> Any:
@@ -93,7 +93,7 @@ def _services(
 
         def stopMove(self) -> None:  # noqa: N802
             with lock:
-                counts["stopMove"] += 1
+                tally["stopMove"] += 1
 
         @qi.bind(qi.Void, (qi.Dynamic, qi.Float))
         def setStiffnesses(self, names: Any, stiffness: float) -> None:  # noqa: N802
@@ -102,8 +102,8 @@ def _services(
         @qi.bind(qi.Bool, (qi.Float, qi.Float, qi.Float))
         def moveTo(self, x: float, y: float, theta: float) -> bool:  # noqa: N802
             with lock:
-                counts["moveTo"] += 1
-                if die_after_moves is not None and counts["moveTo"] >= die_after_moves:
+                tally["moveTo"] += 1
+                if die_after_moves is not None and tally["moveTo"] >= die_after_moves:
                     os._exit(3)  # as if killed: no goodbye to anyone
             return bool(locked(_move_to)(x, y, theta))
 
@@ -237,7 +237,7 @@ def _services(
         def stops(self) -> int:
             """How many stopMove calls the fleet's virtual NAOs received."""
             with lock:
-                return int(counts["stopMove"])
+                return int(tally["stopMove"])
 
         @qi.bind(qi.List(qi.Float))
         def truePose(self) -> list[float]:  # noqa: N802
