@@ -21,6 +21,7 @@ __all__ = [
     "orientation_of",
     "rot2",
     "segment_point_distance",
+    "turn",
     "wrap_angle",
 ]
 
@@ -35,6 +36,14 @@ def rot2(angle: float) -> FloatArray:
     column vector, ``rows @ rot2(a).T`` every row of an (N, 2) array."""
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s], [s, c]])
+
+
+def turn(points: ArrayLike, angle: ArrayLike) -> FloatArray:
+    """Every row of ``points`` (N, 2) turned counter-clockwise by ``angle`` radians (one angle,
+    or one per row): ``(c x - s y, s x + c y)``, as ``rot2`` turns one vector."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]])
 
 
 def distances(a: ArrayLike, b: ArrayLike) -> FloatArray:

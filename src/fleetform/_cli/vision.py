@@ -78,6 +78,7 @@ def _search_one(sc: Any, i: int, rec: Any, params: Any) -> dict[str, Any]:
     beside the nearest true robot), the truth, both in its fixed frame, and its compass."""
     import math
 
+    from fleetform.geometry import turn
     from fleetform.sim import World
     from fleetform.vision import search_neighbors
 
@@ -87,13 +88,9 @@ def _search_one(sc: Any, i: int, rec: Any, params: Any) -> dict[str, Any]:
         res = search_neighbors(world.robots[i], recognizer=rec, params=params)
         turned = world.true_pose(i)[2]
     # Ground truth in robot i's fixed frame (its start orientation is its north).
-    c, s_ = math.cos(-t0), math.sin(-t0)
-    truth = []
-    for j in range(len(poses)):
-        if j == i:
-            continue
-        dx, dy = poses[j, 0] - x0, poses[j, 1] - y0
-        truth.append((j, c * dx - s_ * dy, s_ * dx + c * dy))
+    others = [j for j in range(len(poses)) if j != i]
+    fixed = turn(poses[others, :2] - [x0, y0], -t0)
+    truth = [(j, float(x), float(y)) for j, (x, y) in zip(others, fixed, strict=True)]
     obs = []
     for o in res.observations:
         ang = math.radians(o.orientation_deg + o.head_yaw_deg)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fleetform.errors import InputError
+from fleetform.geometry import turn
 from fleetform.types import Observation
 
 __all__ = ["fixed_from_observation", "fixed_from_observations", "local_from_observations"]
@@ -109,11 +110,7 @@ def fixed_from_observations(
         raise InputError(
             f"orientation_deg: length {theta.shape[0]} differs from distance_m ({p_local.shape[0]})"
         )
-    c, s = np.cos(theta), np.sin(theta)
-    # Eq. (8): rotate local-i by theta into fixed-i
-    x = c * p_local[:, 0] - s * p_local[:, 1]
-    y = s * p_local[:, 0] + c * p_local[:, 1]
-    return np.column_stack([x, y])
+    return turn(p_local, theta)  # Eq. (8): rotate local-i by theta into fixed-i
 
 
 def fixed_from_observation(obs: Observation) -> FloatArray:

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from fleetform.errors import InputError
-from fleetform.geometry import as_points
+from fleetform.geometry import as_points, turn
 from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
 from fleetform.types import Observation
 
@@ -85,13 +85,8 @@ def _draw(
             sign = -1.0 if draw == "short" else 1.0
             err = sign * position_noise * true_rel / np.maximum(length, 1e-12)
         noisy = true_rel + err.reshape(-1, 2)
-        t = np.deg2rad(compass_err_deg[i])
-        c, s = np.cos(t), np.sin(t)
         # Eq. (8) with a wrong orientation turns every observation of robot i by the error.
-        turned = np.column_stack(
-            [c * noisy[:, 0] - s * noisy[:, 1], s * noisy[:, 0] + c * noisy[:, 1]]
-        )
-        rel.append(turned.reshape(-1, 2))
+        rel.append(turn(noisy, np.deg2rad(compass_err_deg[i])))
     return p_world, rel, compass_err_deg
 
 
