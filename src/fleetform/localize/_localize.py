@@ -326,14 +326,7 @@ def localize(
     >>> loc.ready, loc.identification, loc.positions.shape
     (True, 'search', (6, 2))
     """
-    if not (isinstance(epsilon, int | float) and math.isfinite(epsilon) and epsilon > 0):
-        raise InputError(f"epsilon: must be a positive number of metres, got {epsilon}")
-    if method not in METHODS:
-        raise InputError(f"method: must be one of {', '.join(METHODS)}, got {method!r}")
-    if identification not in IDENTIFICATIONS:
-        raise InputError(
-            f"identification: must be one of {', '.join(IDENTIFICATIONS)}, got {identification!r}"
-        )
+    _check_options(epsilon, method, identification)
     items = sorted(_as_reports(reports, sensing_range), key=lambda r: r.id)
     n = len(items)
     ids = np.array([r.id for r in items], dtype=np.int64)
@@ -356,35 +349,12 @@ def localize(
     more, rescans_used, rescans_unmatched = _match_rescans(
         rescans, items, X_first, match_eps, sensing_range
     )
-    X = X_first
-    if more is not None:
-        # The neighbour-check and the frame use each detection's mean over its searches.
-        total = X.copy()
-        np.add.at(total, more.det, more.Y)
-        X = total / (1.0 + np.bincount(more.det, minlength=X.shape[0]))[:, None]
+    X = _mean_measurements(X_first, more)
 
     # Who is who (step 3): an identification strategy, then the map check, then never a guess.
     ctx = _Context(X, X_first, owner, n, epsilon, sensing_range, noise, more)
-    if sound:
-        found = _by_sound(ctx)
-    else:
-        found = _identify(ctx, identification)
-    det_pairs, ambiguous_det = found.pairs, found.ambiguous
-    disagreements = 0
-    doubtful = np.zeros(n, dtype=bool)  # robots of pairs that disagree with the map
-    if det_pairs.shape[0]:
-        (bad, _), rank = _map_cost(
-            n, X, owner, det_pairs, epsilon, sensing_range, ctx.cache, ctx.memo
-        )
-        disagreements = int(bad)
-        if bad:
-            doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
-    if found.guard:
-        # Pairs that could be swapped crosswise with an equally consistent map are left out.
-        cand = ctx.eq9[0] if ctx.eq9 is not None else np.zeros((0, 1), dtype=np.int64)
-        amb = _ambiguous(X, owner, n, det_pairs, cand, epsilon, sensing_range, ctx.cache, ctx.memo)
-        ambiguous_det[det_pairs[amb].ravel()] = True
-        det_pairs = det_pairs[~amb]
+    found = _by_sound(ctx) if sound else _identify(ctx, identification)
+    det_pairs, disagreements, doubtful = _checked_by_the_map(ctx, found)
 
     # The common frame (Eq. 10), then the detections seen from one side only.
     ident = np.full(X.shape[0], -1, dtype=np.int64)
@@ -393,6 +363,7 @@ def localize(
     ident[a], ident[b] = owner[b], owner[a]
     how[a] = how[b] = 1
     frame = _common_frame(n, X, owner, det_pairs, method, ctx.cache)
+    ambiguous_det = found.ambiguous
     pos = _one_sided(frame, X, owner, n, ident, how, ambiguous_det, epsilon, method)
     root = frame.root
     root_piece = frame.members[[root in set(m.tolist()) for m in frame.members].index(True)]
@@ -403,11 +374,6 @@ def localize(
     neighbor_ids, identified_by, unidentified, ambiguous = _in_report_order(
         items, ids, orig, ident, how, ambiguous_det
     )
-    lo, hi = frame.pair_robots
-    pair_ids = np.column_stack([ids[lo], ids[hi]]).astype(np.int64).reshape(-1, 2)
-    if pair_ids.shape[0]:
-        pair_ids = pair_ids[np.lexsort((pair_ids[:, 1], pair_ids[:, 0]))]
-    components = tuple(tuple(int(ids[i]) for i in m) for m in frame.members)
     in_root = np.zeros(n, dtype=bool)
     in_root[root_piece] = True
     unsure = np.zeros(n, dtype=bool)  # robots with a detection the reports could not settle
@@ -419,10 +385,10 @@ def localize(
         common_frame_robot=int(ids[root]),
         neighbor_ids=neighbor_ids,
         identified_by=identified_by,
-        pairs=pair_ids,
+        pairs=_pair_ids(ids, frame),
         unidentified=unidentified,
         must_search=tuple(int(ids[i]) for i in np.flatnonzero(must)),
-        components=components,
+        components=tuple(tuple(int(ids[i]) for i in m) for m in frame.members),
         method=method,
         identification=found.used,
         epsilon=float(epsilon),
@@ -432,6 +398,64 @@ def localize(
         rescans_used=rescans_used,
         rescans_unmatched=rescans_unmatched,
     )
+
+
+def _check_options(epsilon: float, method: str, identification: str) -> None:
+    if not (isinstance(epsilon, int | float) and math.isfinite(epsilon) and epsilon > 0):
+        raise InputError(f"epsilon: must be a positive number of metres, got {epsilon}")
+    if method not in METHODS:
+        raise InputError(f"method: must be one of {', '.join(METHODS)}, got {method!r}")
+    if identification not in IDENTIFICATIONS:
+        raise InputError(
+            f"identification: must be one of {', '.join(IDENTIFICATIONS)}, got {identification!r}"
+        )
+
+
+def _mean_measurements(X_first: FloatArray, more: ExtraScans | None) -> FloatArray:
+    """Each detection's mean over its searches (the first, and its rescans in ``more``): what
+    the neighbour-check and the frame use."""
+    if more is None:
+        return X_first
+    total = X_first.copy()
+    np.add.at(total, more.det, more.Y)
+    out: FloatArray = total / (1.0 + np.bincount(more.det, minlength=X_first.shape[0]))[:, None]
+    return out
+
+
+def _checked_by_the_map(
+    ctx: _Context, found: _Identified
+) -> tuple[IntArray, int, NDArray[np.bool_]]:
+    """The pairs ``found`` against the least-squares map: how many disagree with it, and their
+    robots (``doubtful``); with ``found.guard``, pairs that could be swapped crosswise with an
+    equally consistent map are left out (their detections marked ambiguous in ``found``)."""
+    X, owner, n, epsilon = ctx.X, ctx.owner, ctx.n, ctx.epsilon
+    det_pairs = found.pairs
+    disagreements = 0
+    doubtful = np.zeros(n, dtype=bool)
+    if det_pairs.shape[0]:
+        (bad, _), rank = _map_cost(
+            n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, ctx.memo
+        )
+        disagreements = int(bad)
+        if bad:
+            doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
+    if found.guard:
+        cand = ctx.eq9[0] if ctx.eq9 is not None else np.zeros((0, 1), dtype=np.int64)
+        amb = _ambiguous(
+            X, owner, n, det_pairs, cand, epsilon, ctx.sensing_range, ctx.cache, ctx.memo
+        )
+        found.ambiguous[det_pairs[amb].ravel()] = True
+        det_pairs = det_pairs[~amb]
+    return det_pairs, disagreements, doubtful
+
+
+def _pair_ids(ids: IntArray, frame: _Frame) -> IntArray:
+    """The pairs of robot ids of the common frame, sorted."""
+    lo, hi = frame.pair_robots
+    pair_ids = np.column_stack([ids[lo], ids[hi]]).astype(np.int64).reshape(-1, 2)
+    if pair_ids.shape[0]:
+        pair_ids = pair_ids[np.lexsort((pair_ids[:, 1], pair_ids[:, 0]))]
+    return pair_ids
 
 
 def _canonical(items: list[Report], counts: IntArray) -> tuple[IntArray, IntArray, FloatArray]:
