@@ -320,27 +320,9 @@ def plan_formation(
     used = strategy
     if strategy == "auto":
         used = "min-squared" if n + k <= AUTO_EXACT_MAX else "swap-stable"
-    guaranteed: float | None = None
-    reach = 2 * float(radius)
-    if used in CAPT_STRATEGIES and schedule == "synchronized":
-        slot_gap = least_separation(slots_common)[0]
-        bound = min(gap, slot_gap) / math.sqrt(2.0)
-        reach = max(reach, bound)
-        # A lone robot needs no bound; obstacles stand still, which CAPT's argument leaves out.
-        guaranteed = bound if k == 0 and math.isfinite(bound) else None
-        if warn and n + k >= 2 and bound < 2 * radius * (1 - 1e-12):
-            where = (
-                f"{names[pair[0]]} and {names[pair[1]]} start {gap:.3f} m apart"
-                if gap <= slot_gap
-                else f"slots are {slot_gap:.3f} m apart"
-            )
-            warnings.warn(
-                f"no clearance guarantee: {where}, so CAPT's bound Delta / sqrt(2) = "
-                f"{bound:.3f} m is less than 2 x radius = {2 * radius:.3f} m (starts at least "
-                f"{2 * math.sqrt(2) * radius:.3f} m apart would do); the plan is verified exactly",
-                PlanGuaranteeWarning,
-                stacklevel=2,
-            )
+    guaranteed, reach = _capt_bound(
+        used, schedule, slots_common, gap, pair, names, float(radius), k, warn
+    )
     assignment, proven = _assign(used, members, slots_common, frame, slots_pyramid, reach)
     if not proven:
         guaranteed = None
@@ -400,6 +382,44 @@ def plan_formation(
         durations=dur,
         stats=stats,
     )
+
+
+def _capt_bound(
+    used: str,
+    schedule: str,
+    slots_common: FloatArray,
+    gap: float,
+    pair: tuple[int, int],
+    names: list[str],
+    radius: float,
+    k: int,
+    warn: bool,
+) -> tuple[float | None, float]:
+    """CAPT's clearance guarantee Delta / sqrt(2) (Delta: the least distance between two starts
+    or two slots) for a strategy that keeps it under the synchronized schedule, else None; and
+    the reach the assignment must keep pairs apart by (at least 2 r). A lone robot needs no
+    bound; obstacles stand still, which CAPT's argument leaves out. Warns
+    (``PlanGuaranteeWarning``) when the bound is below 2 r."""
+    reach = 2 * radius
+    if used not in CAPT_STRATEGIES or schedule != "synchronized":
+        return None, reach
+    slot_gap = least_separation(slots_common)[0]
+    bound = min(gap, slot_gap) / math.sqrt(2.0)
+    guaranteed = bound if k == 0 and math.isfinite(bound) else None
+    if warn and len(names) >= 2 and bound < 2 * radius * (1 - 1e-12):
+        where = (
+            f"{names[pair[0]]} and {names[pair[1]]} start {gap:.3f} m apart"
+            if gap <= slot_gap
+            else f"slots are {slot_gap:.3f} m apart"
+        )
+        warnings.warn(
+            f"no clearance guarantee: {where}, so CAPT's bound Delta / sqrt(2) = "
+            f"{bound:.3f} m is less than 2 x radius = {2 * radius:.3f} m (starts at least "
+            f"{2 * math.sqrt(2) * radius:.3f} m apart would do); the plan is verified exactly",
+            PlanGuaranteeWarning,
+            stacklevel=3,  # plan_formation's caller
+        )
+    return guaranteed, max(reach, bound)
 
 
 def _check_options(
