@@ -160,12 +160,12 @@ def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBa
         grp = TupleGroup(members=members, box=(x0, y0, x1 - x0, y1 - y0))
         g = _group_mask(seg, grp)
         gh, gw = g.shape
-        n_fit = rec._nfit(gh, gw)
+        n_fit = rec._table.scale_rule(np.array([gw]), np.array([gh]))[0]
         for k in range(rec.mbase.count):
             n = int(n_fit[k]) - 1
-            if n < 0 or rec._wtab[k, n] < 1 or rec._htab[k, n] < 1:
+            if n < 0 or rec._table.widths[k, n] < 1 or rec._table.heights[k, n] < 1:
                 continue
-            f = rec._resized(k, n)[0]
+            f = rec._resized.get(k, n).mask
             dh, dw = f.shape
             exact = max(
                 int(np.count_nonzero(f & g[y : y + dh, x : x + dw]))
@@ -320,9 +320,10 @@ def test_shared_bound_work_gives_each_pairs_own_bound(synth_mbase: MBase) -> Non
         ok, idx, _ = rec._pair_table(boxes, counts, 0.0)
         gi, ki = np.nonzero(ok | (idx >= 0))
         ni = idx[gi, ki]
-        fits = (rec._wtab[ki, ni] >= 1) & (rec._htab[ki, ni] >= 1)
-        gi, ki, ni = gi[fits], ki[fits], ni[fits]
-        spare = np.stack([boxes[gi, 2] - rec._wtab[ki, ni], boxes[gi, 3] - rec._htab[ki, ni]], 1)
+        w, h = rec._table.widths[ki, ni], rec._table.heights[ki, ni]
+        fits = (w >= 1) & (h >= 1)
+        gi, ki, ni, w, h = gi[fits], ki[fits], ni[fits], w[fits], h[fits]
+        spare = np.stack([boxes[gi, 2] - w, boxes[gi, 3] - h], 1)
         args = (seg, mem[gi], boxes[gi, :2], spare, ki, ni)
         shared = rec._cell_bound(*args, gi)
         assert np.array_equal(shared, rec._cell_bound(*args))
@@ -332,7 +333,7 @@ def test_shared_bound_work_gives_each_pairs_own_bound(synth_mbase: MBase) -> Non
             cache: dict[tuple[int, int], np.ndarray] = {}
             for k, n in zip(ki[gi == g].tolist(), ni[gi == g].tolist(), strict=True):
                 assert rec._tight_bound(g8, k, n, prof, 0.0, cache) == rec._tight_bound(g8, k, n)
-                f, _, fr, _ = rec._resized_full(k, n)
+                fr = rec._resized.get(k, n).row_counts
                 naive = max(
                     int(np.minimum(prof[0][y : y + fr.size], fr).sum())
                     for y in range(prof[0].size - fr.size + 1)

@@ -27,7 +27,7 @@ import functools
 import heapq
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -137,6 +137,142 @@ def _resize(mask: NDArray[np.uint8], w: int, h: int) -> NDArray[np.float32]:
     return (small >= 0.5).astype(np.float32)
 
 
+@dataclass(frozen=True, slots=True)
+class MaskTable:
+    """The M-base's masks at every scale of Algorithm 1's grid: read-only tables over (mask k,
+    scale index n), for K masks, S scales and boxes of up to W x H pixels (the image).
+
+    Attributes
+    ----------
+    scales : (S,) float
+        The grid of scales r_g (``VisionParams.scales``).
+    widths, heights : (K, S) int
+        Pixels of mask k resized to scale n, rounded as Algorithm 1's loop does (floor(x r + 0.5));
+        they grow with n.
+    fit_widths : (K, W + 1) int
+        How many grid scales give mask k a width of at most w pixels, for w = 0 .. W.
+    fit_heights : (K, H + 1) int
+        The same for heights. The scale rule's n_fit for a w x h box is the lesser of the two (as
+        widths and heights grow with the scale), its scale the n_fit-th (``scale_rule``).
+    cell_edges : (K, S, 2, 2 * CELL_GRID) int32
+        The ``CELL_GRID`` x ``CELL_GRID`` cells of each resized mask (rows i * h // CELL_GRID,
+        columns likewise): row edges, then column edges, each the cells' start edges, then their
+        end edges.
+    """
+
+    scales: NDArray[np.float64]
+    widths: NDArray[np.int64]
+    heights: NDArray[np.int64]
+    fit_widths: NDArray[np.int64]
+    fit_heights: NDArray[np.int64]
+    cell_edges: NDArray[np.int32]
+
+    @property
+    def count(self) -> int:
+        """K, the number of masks."""
+        return int(self.widths.shape[0])
+
+    def scale_rule(self, box_w: NDArray[np.int64], box_h: NDArray[np.int64]) -> NDArray[np.int64]:
+        """n_fit for boxes of these widths and heights (G,): how many grid scales of each mask
+        fit the box, (G, K); the scale rule takes the n_fit-th (none when 0)."""
+        # (np.minimum / np.maximum: np.clip costs more on these small arrays)
+        gw = np.minimum(np.maximum(box_w, 0), self.fit_widths.shape[1] - 1)
+        gh = np.minimum(np.maximum(box_h, 0), self.fit_heights.shape[1] - 1)
+        return np.asarray(np.minimum(self.fit_widths[:, gw], self.fit_heights[:, gh]).T)
+
+
+def mask_table(
+    masks: tuple[NDArray[np.uint8], ...], scales: list[float], image_size: tuple[int, int]
+) -> MaskTable:
+    """The ``MaskTable`` of ``masks`` at ``scales`` for images of ``image_size`` (W, H) pixels."""
+    grid = np.array(scales)
+    shapes = np.array([m.shape for m in masks], dtype=np.float64)
+    widths = np.floor(shapes[:, 1:2] * grid[None, :] + 0.5).astype(np.int64)
+    heights = np.floor(shapes[:, 0:1] * grid[None, :] + 0.5).astype(np.int64)
+    iw, ih = image_size
+    fit_widths = np.stack([np.searchsorted(r, np.arange(iw + 1), "right") for r in widths])
+    fit_heights = np.stack([np.searchsorted(r, np.arange(ih + 1), "right") for r in heights])
+    cells = np.arange(CELL_GRID + 1)
+    redge = cells[None, None, :] * heights[:, :, None] // CELL_GRID
+    cedge = cells[None, None, :] * widths[:, :, None] // CELL_GRID
+    cell_edges = np.stack(
+        [
+            np.concatenate([redge[..., :-1], redge[..., 1:]], axis=-1),
+            np.concatenate([cedge[..., :-1], cedge[..., 1:]], axis=-1),
+        ],
+        axis=2,
+    ).astype(np.int32)
+    for a in (grid, widths, heights, fit_widths, fit_heights, cell_edges):
+        a.flags.writeable = False
+    return MaskTable(grid, widths, heights, fit_widths, fit_heights, cell_edges)
+
+
+class Resized(NamedTuple):
+    """One mask resized to one grid scale, with what the bounds need of it."""
+
+    mask: NDArray[np.uint8]  # f, (h, w) 0/1
+    pixels: int  # b = (f * f), its pixel count
+    row_counts: NDArray[np.int64]  # (h,) pixels in each row
+    col_counts: NDArray[np.int64]  # (w,) pixels in each column
+
+
+class _ResizedMasks:
+    """The masks of a ``MaskTable`` resized to its scales, made on first use and kept (a cache of
+    at most ``max_size``), and two (K, S) tables filled in as each is first made: ``counts``, its
+    pixel count b (-1: not made yet), and ``cell_counts`` (K, S, CELL_GRID, CELL_GRID), its pixels
+    in each cell of ``MaskTable.cell_edges``."""
+
+    def __init__(
+        self, masks: tuple[NDArray[np.uint8], ...], table: MaskTable, max_size: int = 12000
+    ) -> None:
+        self._masks = masks
+        self._table = table
+        self._max_size = max_size
+        self._made: dict[tuple[int, int], Resized] = {}
+        self.counts = np.full(table.widths.shape, -1.0)
+        self.cell_counts = np.zeros((*table.widths.shape, CELL_GRID, CELL_GRID), dtype=np.int32)
+
+    def get(self, k: int, n: int) -> Resized:
+        """Mask ``k`` at the ``n``-th scale of the grid."""
+        import cv2
+
+        key = (k, n)
+        hit = self._made.get(key)
+        if hit is None:
+            w, h = int(self._table.widths[k, n]), int(self._table.heights[k, n])
+            f = (_resize(self._masks[k], w, h) > 0).astype(np.uint8)
+            hit = Resized(
+                f,
+                int(np.count_nonzero(f)),
+                f.sum(axis=1, dtype=np.int64),
+                f.sum(axis=0, dtype=np.int64),
+            )
+            if len(self._made) >= self._max_size:
+                self._made.clear()
+            self._made[key] = hit
+            if self.counts[k, n] < 0:
+                ii = cv2.integral(f)
+                r = np.arange(CELL_GRID + 1) * h // CELL_GRID
+                c = np.arange(CELL_GRID + 1) * w // CELL_GRID
+                cum = ii[r][:, c].astype(np.int64)
+                self.cell_counts[k, n] = cum[1:, 1:] - cum[:-1, 1:] - cum[1:, :-1] + cum[:-1, :-1]
+                self.counts[k, n] = float(hit.pixels)
+        return hit
+
+    def pixel_counts(
+        self, k: NDArray[np.int64], n: NDArray[np.int64], wanted: NDArray[np.bool_]
+    ) -> NDArray[np.float64]:
+        """b of mask ``k[i]`` at scale index ``n[i]`` (arrays of one shape), making the resized
+        masks the ``wanted`` entries need (the others may be -1)."""
+        b = self.counts[k, n]
+        missing = np.nonzero(wanted & (b < 0))
+        if missing[0].size:
+            for kk, nn in {(int(a), int(c)) for a, c in zip(k[missing], n[missing], strict=True)}:
+                self.get(kk, nn)
+            b = self.counts[k, n]
+        return b
+
+
 class Recognizer:
     """A recogniser bound to one M-base and one set of parameters (holds a resized-mask cache).
 
@@ -158,38 +294,8 @@ class Recognizer:
         self.mbase = mbase if mbase is not None else default_mbase()
         self.params = params or VisionParams()
         self.dbase = dbase
-        self._scales = np.array(self.params.scales())
-        shapes = np.array([m.shape for m in self.mbase.masks], dtype=np.float64)
-        # Resized widths/heights of every mask at every scale: (K, S), same rounding as the loop.
-        self._wtab = np.floor(shapes[:, 1:2] * self._scales[None, :] + 0.5).astype(np.int64)
-        self._htab = np.floor(shapes[:, 0:1] * self._scales[None, :] + 0.5).astype(np.int64)
-        self._cache: dict[
-            tuple[int, int],
-            tuple[NDArray[np.uint8], int, NDArray[np.int64], NDArray[np.int64]],
-        ] = {}
-        self._cache_size = 12000
-        # How many grid scales fit a box of each width / height, per mask (the scale rule's
-        # n_fit = min of the two, as the tables grow with the scale): (K, W + 1) and (K, H + 1).
-        iw, ih = self.mbase.image_size
-        self._nw = np.stack([np.searchsorted(r, np.arange(iw + 1), "right") for r in self._wtab])
-        self._nh = np.stack([np.searchsorted(r, np.arange(ih + 1), "right") for r in self._htab])
-        # Pixel counts of the resized masks, filled in as needed (-1: not yet known).
-        self._btab = np.full(self._wtab.shape, -1.0)
-        # Pixels of the resized masks in each cell of a CELL_GRID x CELL_GRID grid over their box
-        # (rows i * h // CELL_GRID, columns likewise), filled in with ``_btab``: (K, S, B, B).
-        self._ctab = np.zeros((*self._wtab.shape, CELL_GRID, CELL_GRID), dtype=np.int32)
-        # The cell edges: rows then columns, each start edges then end edges: (K, S, 2, 2B).
-        cells = np.arange(CELL_GRID + 1)
-        redge = cells[None, None, :] * self._htab[:, :, None] // CELL_GRID
-        cedge = cells[None, None, :] * self._wtab[:, :, None] // CELL_GRID
-        self._edges = np.stack(
-            [
-                np.concatenate([redge[..., :-1], redge[..., 1:]], axis=-1),
-                np.concatenate([cedge[..., :-1], cedge[..., 1:]], axis=-1),
-            ],
-            axis=2,
-        ).astype(np.int32)
-        self._kk = np.arange(self.mbase.count)
+        self._table = mask_table(self.mbase.masks, self.params.scales(), self.mbase.image_size)
+        self._resized = _ResizedMasks(self.mbase.masks, self._table)
         self._horizon = self.mbase.horizon_row if self.params.horizon_rule else None
 
     # -- shared steps ------------------------------------------------------------------------
@@ -247,19 +353,12 @@ class Recognizer:
         self, boxes: NDArray[np.int64], counts: NDArray[np.float64], min_score: float = 0.0
     ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.float64]]:
         """``pair_bound`` with, per (group, mask), the scale index of the scale rule and b."""
-        # (np.minimum / np.maximum: np.clip costs more on these small arrays)
-        gw = np.minimum(np.maximum(boxes[:, 2], 0), self._nw.shape[1] - 1)
-        gh = np.minimum(np.maximum(boxes[:, 3], 0), self._nh.shape[1] - 1)
-        n = np.minimum(self._nw[:, gw], self._nh[:, gh]).T  # (G, K)
+        t = self._table
+        n = t.scale_rule(boxes[:, 2], boxes[:, 3])  # (G, K)
         idx = np.maximum(n - 1, 0)
-        kk = self._kk[None, :]
-        ok = (n > 0) & (self._wtab[kk, idx] >= 1) & (self._htab[kk, idx] >= 1)
-        b = self._btab[kk, idx]
-        gi, ki = np.nonzero(ok & (b < 0))
-        if gi.size:
-            for k, i in {(int(k), int(i)) for k, i in zip(ki, idx[gi, ki], strict=True)}:
-                self._resized_full(k, i)
-            b = self._btab[kk, idx]
+        kk = np.arange(t.count)[None, :]
+        ok = (n > 0) & (t.widths[kk, idx] >= 1) & (t.heights[kk, idx] >= 1)
+        b = self._resized.pixel_counts(np.broadcast_to(kk, idx.shape), idx, ok)
         c = counts.astype(np.float64)[:, None]
         ok &= b > 0
         ok &= self._rank_bound(np.minimum(b, c), b, c, min_score)[0]
@@ -336,7 +435,7 @@ class Recognizer:
             mask = self.mbase.masks[k]
             mh, mw = mask.shape
             r = None
-            for s in self._scales.tolist():
+            for s in self._table.scales.tolist():
                 dw, dh = _dim(mw, s), _dim(mh, s)
                 if dw > gw or dh > gh:
                     break
@@ -360,47 +459,14 @@ class Recognizer:
         return best
 
     # -- the fast method ---------------------------------------------------------------------
-    def _resized(self, k: int, n: int) -> tuple[NDArray[np.uint8], int]:
-        """Mask ``k`` at the ``n``-th scale of the grid (0/1 uint8) and its pixel count, cached."""
-        hit = self._resized_full(k, n)
-        return hit[0], hit[1]
-
-    def _resized_full(
-        self, k: int, n: int
-    ) -> tuple[NDArray[np.uint8], int, NDArray[np.int64], NDArray[np.int64]]:
-        """``_resized`` with the mask's row and column pixel counts."""
-        import cv2
-
-        key = (k, n)
-        hit = self._cache.get(key)
-        if hit is None:
-            w, h = int(self._wtab[k, n]), int(self._htab[k, n])
-            f = (_resize(self.mbase.masks[k], w, h) > 0).astype(np.uint8)
-            hit = (
-                f,
-                int(np.count_nonzero(f)),
-                f.sum(axis=1, dtype=np.int64),
-                f.sum(axis=0, dtype=np.int64),
-            )
-            if len(self._cache) >= self._cache_size:
-                self._cache.clear()
-            self._cache[key] = hit
-            if self._btab[k, n] < 0:
-                ii = cv2.integral(f)
-                r = np.arange(CELL_GRID + 1) * h // CELL_GRID
-                c = np.arange(CELL_GRID + 1) * w // CELL_GRID
-                cum = ii[r][:, c].astype(np.int64)
-                self._ctab[k, n] = cum[1:, 1:] - cum[:-1, 1:] - cum[1:, :-1] + cum[:-1, :-1]
-                self._btab[k, n] = float(hit[1])
-        return hit
-
     def warm(self, scale_lo: float = 0.3, scale_hi: float = 1.5) -> None:
         """Resize every mask to every grid scale in [scale_lo, scale_hi] ahead of time."""
-        for n, s in enumerate(self._scales.tolist()):
+        t = self._table
+        for n, s in enumerate(t.scales.tolist()):
             if scale_lo <= s <= scale_hi:
-                for k in range(self.mbase.count):
-                    if self._wtab[k, n] >= 1 and self._htab[k, n] >= 1:
-                        self._resized(k, n)
+                for k in range(t.count):
+                    if t.widths[k, n] >= 1 and t.heights[k, n] >= 1:
+                        self._resized.get(k, n)
 
     def _cell_bound(
         self,
@@ -438,7 +504,7 @@ class Recognizer:
         inv: NDArray[np.int64] | None = None
         if group is not None and n_pairs > 1:
             iw, ih = self.mbase.image_size
-            dims = self._htab[ki, ni] * (iw + 2) + self._wtab[ki, ni]
+            dims = self._table.heights[ki, ni] * (iw + 2) + self._table.widths[ki, ni]
             _, first, inv = np.unique(
                 group * ((ih + 2) * (iw + 2)) + dims, return_index=True, return_inverse=True
             )
@@ -465,7 +531,7 @@ class Recognizer:
             flat[j * size : (j + 1) * size] = cv2.integral(one).ravel()
             slot[t] = j * size
         origin = origin - np.array([x0, y0], dtype=np.int64)
-        edges = self._edges[ki_u, ni_u]  # (P, 2, 2B)
+        edges = self._table.cell_edges[ki_u, ni_u]  # (P, 2, 2B)
         nb = CELL_GRID
         rows = edges[:, 0] + origin[:, 1:2].astype(np.int32)
         cols = edges[:, 1] + origin[:, 0:1].astype(np.int32)
@@ -486,7 +552,9 @@ class Recognizer:
         inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
         if inv is not None:
             inside = inside[inv.ravel()]
-        cover = np.minimum(self._ctab[ki, ni], inside).reshape(n_pairs, -1).sum(axis=1)
+        cover = (
+            np.minimum(self._resized.cell_counts[ki, ni], inside).reshape(n_pairs, -1).sum(axis=1)
+        )
         return np.asarray(cover, dtype=np.float64)
 
     def _tight_bound(
@@ -509,7 +577,7 @@ class Recognizer:
         """
         import cv2
 
-        f, b, fr, fc = self._resized_full(k, n)
+        f, b, fr, fc = self._resized.get(k, n)
         dh, dw = f.shape
         gh, gw = g8.shape
         ny, nx = gh - dh + 1, gw - dw + 1
@@ -557,10 +625,6 @@ class Recognizer:
         ys, xs = np.nonzero(np.rint(res) == a)  # the first maximum, as the loop finds it
         return a, (int(xs[0]), int(ys[0]))
 
-    def _nfit(self, gh: int, gw: int) -> NDArray[np.int64]:
-        fits = (self._wtab <= gw) & (self._htab <= gh)
-        return np.asarray(fits.sum(axis=1), dtype=np.int64)
-
     def _match_fast(
         self, g: NDArray[np.float32], masks: tuple[int, ...] | None = None
     ) -> _Match | None:
@@ -569,7 +633,8 @@ class Recognizer:
         g8 = g.astype(np.uint8)
         c = float(np.count_nonzero(g8))
         th2 = self.params.lambda_threshold**2
-        fits = (self._wtab <= gw) & (self._htab <= gh)
+        t = self._table
+        fits = (t.widths <= gw) & (t.heights <= gh)
         n_fit = fits.sum(axis=1)
         # The pixel counts bound the rank (a <= min(b, c)); masks are tried from the highest bound
         # down and the search stops once no bound can beat the best so far: exactly the decision of
@@ -577,9 +642,9 @@ class Recognizer:
         cands: list[tuple[float, int, int, int]] = []
         for k in masks if masks is not None else range(self.mbase.count):
             n = int(n_fit[k])
-            if n == 0 or self._wtab[k, n - 1] < 1 or self._htab[k, n - 1] < 1:
+            if n == 0 or t.widths[k, n - 1] < 1 or t.heights[k, n - 1] < 1:
                 continue
-            b = self._resized(k, n - 1)[1]
+            b = self._resized.get(k, n - 1).pixels
             lo = min(b, c)
             if self.params.two_sided:
                 bound = lo / math.sqrt(b * c)
@@ -598,14 +663,14 @@ class Recognizer:
                     break
                 if -neg_bound == best.score and k > best.mask:
                     continue
-            f, _ = self._resized(k, n - 1)
+            f = self._resized.get(k, n - 1).mask
             dh, dw = f.shape
             a, loc = self._correlate(g8, f)
             score, lam, ok = self._rank(a, b, c)
             if ok and (
                 best is None or score > best.score or (score == best.score and k < best.mask)
             ):
-                best = _Match(score, lam, k, float(self._scales[n - 1]), a, loc, (dw, dh), ok)
+                best = _Match(score, lam, k, float(t.scales[n - 1]), a, loc, (dw, dh), ok)
         return best
 
     # -- the whole image ---------------------------------------------------------------------
@@ -657,7 +722,7 @@ class Recognizer:
             residual = seg.binary.copy()
             for grp, m in found:
                 x, y = grp.box[0] + m.offset[0], grp.box[1] + m.offset[1]
-                f = self._resized(m.mask, self._scale_index(m.scale))[0]
+                f = self._resized.get(m.mask, self._scale_index(m.scale)).mask
                 h, w = f.shape
                 region = residual[y : y + h, x : x + w]
                 region[f > 0] = 0
@@ -673,7 +738,7 @@ class Recognizer:
         return [self._detection(grp, m, back) for grp, m in found]
 
     def _scale_index(self, scale: float) -> int:
-        return int(np.argmin(np.abs(self._scales - scale)))
+        return int(np.argmin(np.abs(self._table.scales - scale)))
 
     def _pass(
         self,
@@ -745,7 +810,7 @@ class Recognizer:
         if gi.size == 0:
             return []
         ni = idx[gi, ki]
-        dh, dw = self._htab[ki, ni], self._wtab[ki, ni]
+        dh, dw = self._table.heights[ki, ni], self._table.widths[ki, ni]
         spare = np.stack([boxes[gi, 2] - dw, boxes[gi, 3] - dh], axis=1)
         cell = self._cell_bound(seg, mem[gi], boxes[gi, :2], spare, ki, ni, gi)
         b = btab[gi, ki]
@@ -798,8 +863,8 @@ class Recognizer:
                     imgs[g] = _group_mask(seg, groups[g], lut)
                     prof = profiles[g] = _profiles(imgs[g])
                     dilated[g] = {}
-                spots = (len(prof[0]) - self._htab[k, n] + 1) * (
-                    len(prof[1]) - self._wtab[k, n] + 1
+                spots = (len(prof[0]) - self._table.heights[k, n] + 1) * (
+                    len(prof[1]) - self._table.widths[k, n] + 1
                 )
                 if spots > 2:  # else the exact correlation costs no more than the bound
                     a2 = self._tight_bound(
@@ -810,12 +875,12 @@ class Recognizer:
                         heapq.heappush(heap, (-key2, g, k, 2, n, None))
                     continue
             if level <= 2:
-                f = self._resized(k, n)[0]
+                f = self._resized.get(k, n).mask
                 a, loc = self._correlate(imgs[g], f)
                 score, lam, accept = self._rank(a, bb, cc)
                 if accept and score >= min_score:
                     dims = (int(f.shape[1]), int(f.shape[0]))
-                    m = _Match(score, lam, k, float(self._scales[n]), a, loc, dims, accept)
+                    m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, accept)
                     heapq.heappush(heap, (-score, g, k, 3, n, m))
             else:
                 assert m is not None
