@@ -140,7 +140,8 @@ def test_pruning_drops_only_groups_no_mask_can_accept(synth_mbase: MBase, nao_im
 
 def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBase) -> None:
     """Both upper bounds of the best-first search are admissible: never below the exact a."""
-    from fleetform.vision._recognize import _group_mask, _profiles
+    from fleetform.vision._bounds import cell_bounds, correlate, tight_bound
+    from fleetform.vision._recognize import _group_mask
     from fleetform.vision._segment import TupleGroup, tuples_of
 
     rec = Recognizer(synth_mbase)
@@ -172,21 +173,21 @@ def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBa
                 for y in range(gh - dh + 1)
                 for x in range(gw - dw + 1)
             )
-            a, (x, y) = rec._correlate(g, f)
+            a, (x, y) = correlate(g, f)
             assert a == exact
             assert np.count_nonzero(f & g[y : y + dh, x : x + dw]) == exact
             mem = np.full((1, 3), -1, dtype=np.int64)
             mem[0, : len(members)] = members
-            cell = rec._cell_bound(
+            cell = cell_bounds(
                 seg,
                 mem,
                 np.array([[x0, y0]]),
                 np.array([[gw - dw, gh - dh]]),
-                np.array([k]),
-                np.array([n]),
+                rec._table.cell_edges[[k], [n]],
+                rec._resized.cell_counts[[k], [n]],
             )[0]
             assert cell >= exact
-            assert rec._tight_bound(g, k, n, _profiles(g)) >= exact
+            assert tight_bound(g, rec._resized.get(k, n)) >= exact
             checked += 1
     assert checked > 100
 
@@ -298,7 +299,8 @@ def test_shared_bound_work_gives_each_pairs_own_bound(synth_mbase: MBase) -> Non
     """The fast method's shortcuts change no bound: the first bound gathered once per (group,
     mask dimensions), each group's dilations kept by free range, and the window indices of the
     profile bound give exactly the figures computed pair by pair."""
-    from fleetform.vision._recognize import _best_overlap, _group_mask, _profiles
+    from fleetform.vision._bounds import cell_bounds, profile_bound, profiles, tight_bound
+    from fleetform.vision._recognize import _group_mask
     from fleetform.vision._segment import tuple_groups, tuples_of
 
     rec = Recognizer(synth_mbase)
@@ -317,27 +319,29 @@ def test_shared_bound_work_gives_each_pairs_own_bound(synth_mbase: MBase) -> Non
         boxes = np.array([g.box for g in groups], dtype=np.int64)
         mem = np.array([g.members + (-1,) * (3 - len(g.members)) for g in groups], np.int64)
         counts = np.append(seg.stats[:, 4], 0)[mem].sum(axis=1).astype(np.float64)
-        ok, idx, _ = rec._pair_table(boxes, counts, 0.0)
+        ok, idx, _, _ = rec._pair_table(boxes, counts, 0.0)
         gi, ki = np.nonzero(ok | (idx >= 0))
         ni = idx[gi, ki]
         w, h = rec._table.widths[ki, ni], rec._table.heights[ki, ni]
         fits = (w >= 1) & (h >= 1)
         gi, ki, ni, w, h = gi[fits], ki[fits], ni[fits], w[fits], h[fits]
         spare = np.stack([boxes[gi, 2] - w, boxes[gi, 3] - h], 1)
-        args = (seg, mem[gi], boxes[gi, :2], spare, ki, ni)
-        shared = rec._cell_bound(*args, gi)
-        assert np.array_equal(shared, rec._cell_bound(*args))
+        edges, cells = rec._table.cell_edges[ki, ni], rec._resized.cell_counts[ki, ni]
+        args = (seg, mem[gi], boxes[gi, :2], spare, edges, cells)
+        shared = cell_bounds(*args, gi * 100_000 + h * 1000 + w)
+        assert np.array_equal(shared, cell_bounds(*args))
         for g in range(len(groups)):
             g8 = _group_mask(seg, groups[g])
-            prof = _profiles(g8)
+            prof = profiles(g8)
             cache: dict[tuple[int, int], np.ndarray] = {}
             for k, n in zip(ki[gi == g].tolist(), ni[gi == g].tolist(), strict=True):
-                assert rec._tight_bound(g8, k, n, prof, 0.0, cache) == rec._tight_bound(g8, k, n)
-                fr = rec._resized.get(k, n).row_counts
+                f = rec._resized.get(k, n)
+                assert tight_bound(g8, f, prof, 0.0, cache) == tight_bound(g8, f)
+                fr = f.row_counts
                 naive = max(
                     int(np.minimum(prof[0][y : y + fr.size], fr).sum())
                     for y in range(prof[0].size - fr.size + 1)
                 )
-                assert _best_overlap(prof[0], fr) == naive
+                assert profile_bound(prof[0], fr) == naive
                 compared += 1
     assert compared > 200

@@ -23,16 +23,29 @@ so a pair is skipped only when it provably cannot change a decision.
 
 from __future__ import annotations
 
-import functools
 import heapq
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Literal, NamedTuple
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.errors import InputError
+from fleetform.vision._bounds import (
+    CELL_GRID,
+    Resized,
+    accepts,
+    cell_bounds,
+    cell_counts,
+    correlate,
+    match_score,
+    needed_correlation,
+    pair_key,
+    pair_keys,
+    profiles,
+    tight_bound,
+)
 from fleetform.vision._image import check_image
 from fleetform.vision._mbase import MBase, default_mbase
 from fleetform.vision._params import VisionParams
@@ -49,11 +62,6 @@ if TYPE_CHECKING:
     from fleetform.vision._distance import DistanceModel
 
 __all__ = ["Detection", "Recognizer", "recognize"]
-
-#: Cells per side of the grid the fast method's first bound splits each resized mask into.
-CELL_GRID = 4
-#: Slack added to every upper bound (against rounding; a looser bound only costs time).
-BOUND_SLACK = 1e-9
 
 Method = Literal["fast", "paper"]
 
@@ -207,15 +215,6 @@ def mask_table(
     return MaskTable(grid, widths, heights, fit_widths, fit_heights, cell_edges)
 
 
-class Resized(NamedTuple):
-    """One mask resized to one grid scale, with what the bounds need of it."""
-
-    mask: NDArray[np.uint8]  # f, (h, w) 0/1
-    pixels: int  # b = (f * f), its pixel count
-    row_counts: NDArray[np.int64]  # (h,) pixels in each row
-    col_counts: NDArray[np.int64]  # (w,) pixels in each column
-
-
 class _ResizedMasks:
     """The masks of a ``MaskTable`` resized to its scales, made on first use and kept (a cache of
     at most ``max_size``), and two (K, S) tables filled in as each is first made: ``counts``, its
@@ -234,8 +233,6 @@ class _ResizedMasks:
 
     def get(self, k: int, n: int) -> Resized:
         """Mask ``k`` at the ``n``-th scale of the grid."""
-        import cv2
-
         key = (k, n)
         hit = self._made.get(key)
         if hit is None:
@@ -251,11 +248,7 @@ class _ResizedMasks:
                 self._made.clear()
             self._made[key] = hit
             if self.counts[k, n] < 0:
-                ii = cv2.integral(f)
-                r = np.arange(CELL_GRID + 1) * h // CELL_GRID
-                c = np.arange(CELL_GRID + 1) * w // CELL_GRID
-                cum = ii[r][:, c].astype(np.int64)
-                self.cell_counts[k, n] = cum[1:, 1:] - cum[:-1, 1:] - cum[1:, :-1] + cum[:-1, :-1]
+                self.cell_counts[k, n] = cell_counts(f)
                 self.counts[k, n] = float(hit.pixels)
         return hit
 
@@ -351,8 +344,9 @@ class Recognizer:
 
     def _pair_table(
         self, boxes: NDArray[np.int64], counts: NDArray[np.float64], min_score: float = 0.0
-    ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.float64]]:
-        """``pair_bound`` with, per (group, mask), the scale index of the scale rule and b."""
+    ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """``pair_bound`` with, per (group, mask), the scale index of the scale rule, b and the
+        pair's key from the pixel counts' bound (see ``pair_keys``)."""
         t = self._table
         n = t.scale_rule(boxes[:, 2], boxes[:, 3])  # (G, K)
         idx = np.maximum(n - 1, 0)
@@ -361,67 +355,9 @@ class Recognizer:
         b = self._resized.pixel_counts(np.broadcast_to(kk, idx.shape), idx, ok)
         c = counts.astype(np.float64)[:, None]
         ok &= b > 0
-        ok &= self._rank_bound(np.minimum(b, c), b, c, min_score)[0]
-        return np.asarray(ok), idx, b
-
-    def _rank_bound(
-        self,
-        a_ub: NDArray[np.float64],
-        b: NDArray[np.float64],
-        c: NDArray[np.float64],
-        min_score: float,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-        """From an upper bound on the correlation a: can lambda and the rank still reach their
-        thresholds (and ``min_score``), and an upper bound on the rank (both loosened by
-        ``BOUND_SLACK`` against rounding)."""
-        p = self.params
-        eps = BOUND_SLACK
-        bs = np.maximum(b, 1e-300)
-        lam = np.sqrt(a_ub / bs)
-        if p.two_sided:
-            rank = a_ub / np.sqrt(bs * np.maximum(c, 1e-300))
-            ok = (lam >= p.lambda_threshold - eps) & (
-                rank >= max(p.score_threshold, min_score) - eps
-            )
-        else:
-            rank = lam
-            ok = rank >= max(p.lambda_threshold, min_score) - eps
-        return np.asarray(ok), np.asarray(rank + eps, dtype=np.float64)
-
-    def _needed(self, b: float, c: float, min_score: float) -> float:
-        """A correlation below this cannot reach the thresholds (loosened against rounding)."""
-        p = self.params
-        if p.two_sided:
-            need = max(
-                p.lambda_threshold**2 * b, max(p.score_threshold, min_score) * math.sqrt(b * c)
-            )
-        else:
-            need = max(p.lambda_threshold, min_score) ** 2 * b
-        return need * (1.0 - 1e-6) - 1e-6
-
-    def _rank_bound_one(self, a_ub: float, b: float, c: float, min_score: float) -> float | None:
-        """``_rank_bound`` for one pair: the rank's upper bound, or None when it cannot reach."""
-        p = self.params
-        eps = BOUND_SLACK
-        lam = math.sqrt(a_ub / b) if b > 0 else 0.0
-        if p.two_sided:
-            rank = a_ub / math.sqrt(b * c) if b > 0 and c > 0 else 0.0
-            if lam < p.lambda_threshold - eps or rank < max(p.score_threshold, min_score) - eps:
-                return None
-        else:
-            rank = lam
-            if rank < max(p.lambda_threshold, min_score) - eps:
-                return None
-        return rank + eps
-
-    def _rank(self, a: float, b: float, c: float) -> tuple[float, float, bool]:
-        th = self.params.lambda_threshold
-        lam = math.sqrt(a / b) if b > 0 else 0.0
-        if not self.params.two_sided:
-            return lam, lam, lam >= th
-        kap = math.sqrt(a / c) if c > 0 else 0.0
-        score = lam * kap
-        return score, lam, lam >= th and score >= self.params.score_threshold
+        passed, key = pair_keys(np.minimum(b, c), b, c, self.params, min_score)  # a <= min(b, c)
+        ok &= passed
+        return np.asarray(ok), idx, b, key
 
     # -- Algorithm 1, literally --------------------------------------------------------------
     def _match_paper(
@@ -453,9 +389,9 @@ class Recognizer:
                     v = float((f * g[y : y + dh, x : x + dw]).sum())  # Eq. (1)
                     if v > a:
                         a, off = v, (x, y)
-            score, lam, ok = self._rank(a, b, c)
-            if ok and (best is None or score > best.score):
-                best = _Match(score, lam, k, r, a, off, (dw, dh), ok)
+            score, lam = match_score(a, b, c, self.params.two_sided)
+            if accepts(lam, score, self.params) and (best is None or score > best.score):
+                best = _Match(score, lam, k, r, a, off, (dw, dh), True)
         return best
 
     # -- the fast method ---------------------------------------------------------------------
@@ -468,163 +404,6 @@ class Recognizer:
                     if t.widths[k, n] >= 1 and t.heights[k, n] >= 1:
                         self._resized.get(k, n)
 
-    def _cell_bound(
-        self,
-        seg: Segmentation,
-        members: NDArray[np.int64],
-        origin: NDArray[np.int64],
-        free: NDArray[np.int64],
-        ki: NDArray[np.int64],
-        ni: NDArray[np.int64],
-        group: NDArray[np.int64] | None = None,
-    ) -> NDArray[np.float64]:
-        """First upper bound on the correlation a of each (group, mask) pair, all pairs at once.
-
-        The resized mask f (mask ``ki`` at scale index ``ni``) is split into a ``CELL_GRID`` x
-        ``CELL_GRID`` grid of cells. Over every placement of f in the group's box the pixels a cell
-        can cover lie in the cell's rectangle stretched by the free range (the box minus f, in each
-        direction), so a <= sum over cells of min(f's pixels in the cell, the group's pixels in the
-        stretched rectangle); the latter are read off the member tuples' integral images.
-
-        Parameters
-        ----------
-        members : (P, 3) tuple indices of each pair's group, padded with -1
-        origin : (P, 2) the group box's top-left corner (x, y), pixels
-        free : (P, 2) the free range (box width - f's width, box height - f's height)
-        group : (P,) optional, each pair's group (pairs with the same members, origin and free
-            range): the group's pixels in the stretched cells depend on the group and f's
-            dimensions alone, so they are gathered once per distinct (group, width, height)
-            (masks of several orientations often share their dimensions at a scale).
-
-        Returns (P,) floats.
-        """
-        import cv2
-
-        n_pairs = len(ki)
-        inv: NDArray[np.int64] | None = None
-        if group is not None and n_pairs > 1:
-            iw, ih = self.mbase.image_size
-            dims = self._table.heights[ki, ni] * (iw + 2) + self._table.widths[ki, ni]
-            _, first, inv = np.unique(
-                group * ((ih + 2) * (iw + 2)) + dims, return_index=True, return_inverse=True
-            )
-            members, origin, free = members[first], origin[first], free[first]
-            ki_u, ni_u = ki[first], ni[first]
-        else:
-            ki_u, ni_u = ki, ni
-
-        mark = np.zeros(seg.count + 1, dtype=bool)
-        mark[members.ravel()] = True  # (-1 marks the last entry, not a tuple)
-        used = np.flatnonzero(mark[:-1])
-        # The integral images cover the box around all tuples used (origins relative to it).
-        st = seg.stats[used]
-        x0, y0 = int(st[:, 0].min()), int(st[:, 1].min())
-        x1, y1 = int((st[:, 0] + st[:, 2]).max()), int((st[:, 1] + st[:, 3]).max())
-        h, w = y1 - y0, x1 - x0
-        lab = seg.labels[y0:y1, x0:x1]
-        size = (h + 1) * (w + 1)
-        flat = np.zeros((used.size + 1) * size, dtype=np.int32)  # the last one is empty
-        slot = np.full(seg.count + 1, used.size * size, dtype=np.int32)
-        for j, t in enumerate(used.tolist()):
-            own = seg.labels_of(t)
-            one = (lab == own[0] if len(own) == 1 else np.isin(lab, own)).view(np.uint8)
-            flat[j * size : (j + 1) * size] = cv2.integral(one).ravel()
-            slot[t] = j * size
-        origin = origin - np.array([x0, y0], dtype=np.int64)
-        edges = self._table.cell_edges[ki_u, ni_u]  # (P, 2, 2B)
-        nb = CELL_GRID
-        rows = edges[:, 0] + origin[:, 1:2].astype(np.int32)
-        cols = edges[:, 1] + origin[:, 0:1].astype(np.int32)
-        rows[:, nb:] += free[:, 1:2].astype(np.int32)
-        cols[:, nb:] += free[:, 0:1].astype(np.int32)
-        at = (rows * (w + 1))[:, :, None] + cols[:, None, :]  # (P, 2B, 2B)
-        start = slot[members]  # -1 -> the empty one
-        v = flat.take(at + start[:, 0, None, None])
-        v += flat.take(at + start[:, 1, None, None])
-        # Pairs of 3-tuple groups usually come first (``tuple_groups`` lists triples first), so
-        # the third member is gathered for that prefix only.
-        third = members[:, 2] >= 0
-        n3 = int(third.sum())
-        if third[:n3].all():
-            v[:n3] += flat.take(at[:n3] + start[:n3, 2, None, None])
-        else:
-            v += flat.take(at + start[:, 2, None, None])
-        inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
-        if inv is not None:
-            inside = inside[inv.ravel()]
-        cover = (
-            np.minimum(self._resized.cell_counts[ki, ni], inside).reshape(n_pairs, -1).sum(axis=1)
-        )
-        return np.asarray(cover, dtype=np.float64)
-
-    def _tight_bound(
-        self,
-        g8: NDArray[np.uint8],
-        k: int,
-        n: int,
-        profiles: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
-        needed: float = 0.0,
-        grown_cache: dict[tuple[int, int], NDArray[np.uint8]] | None = None,
-    ) -> float:
-        """Second, tighter upper bound on the correlation a of mask ``k`` at scale index ``n``
-        placed in the group image ``g8`` (one pair).
-
-        The least of: the best over vertical placements of the row pixel counts (each row of f
-        covers at most min(its count, the group row's count)), the same for columns, and the
-        pixels of f on the group dilated by the free range (a pixel of f can only ever cover
-        group pixels inside that range). ``grown_cache`` keeps the group's dilations by free
-        range (masks of several orientations often share their dimensions at a scale).
-        """
-        import cv2
-
-        f, b, fr, fc = self._resized.get(k, n)
-        dh, dw = f.shape
-        gh, gw = g8.shape
-        ny, nx = gh - dh + 1, gw - dw + 1
-        gr, gc = profiles if profiles is not None else _profiles(g8)
-        bound = min(_best_overlap(gr, fr), _best_overlap(gc, fc))
-        if ny * nx > 1 and bound >= needed:  # (below ``needed`` the pair is dropped anyway)
-            grown = None if grown_cache is None else grown_cache.get((ny, nx))
-            if grown is None:
-                grown = np.asarray(
-                    cv2.dilate(
-                        g8,
-                        np.ones((ny, nx), np.uint8),
-                        anchor=(0, 0),
-                        borderType=cv2.BORDER_CONSTANT,
-                        borderValue=0,
-                    ),
-                    dtype=np.uint8,
-                )[:dh, :dw]
-                if grown_cache is not None:
-                    grown_cache[(ny, nx)] = grown
-            bound = min(bound, int(np.count_nonzero(f & grown)))
-        return float(bound)
-
-    def _correlate(
-        self, g8: NDArray[np.uint8], f: NDArray[np.uint8]
-    ) -> tuple[float, tuple[int, int]]:
-        """a = the maximum of the cross-correlation of Eq. (1) over the placements of f in g, and
-        the first placement (x, y) reaching it in the loop's order (rows, then columns)."""
-        import cv2
-
-        dh, dw = f.shape
-        gh, gw = g8.shape
-        ny, nx = gh - dh + 1, gw - dw + 1
-        if ny * nx <= 6:
-            a_i, loc = -1, (0, 0)
-            for y in range(ny):
-                for x in range(nx):
-                    v = int(np.count_nonzero(f & g8[y : y + dh, x : x + dw]))
-                    if v > a_i:
-                        a_i, loc = v, (x, y)
-            return float(a_i), loc
-        res = cv2.matchTemplate(g8, f, cv2.TM_CCORR)
-        _, vmax, _, _ = cv2.minMaxLoc(res)
-        a = float(round(vmax))
-        ys, xs = np.nonzero(np.rint(res) == a)  # the first maximum, as the loop finds it
-        return a, (int(xs[0]), int(ys[0]))
-
     def _match_fast(
         self, g: NDArray[np.float32], masks: tuple[int, ...] | None = None
     ) -> _Match | None:
@@ -632,45 +411,29 @@ class Recognizer:
         gh, gw = g.shape
         g8 = g.astype(np.uint8)
         c = float(np.count_nonzero(g8))
-        th2 = self.params.lambda_threshold**2
-        t = self._table
-        fits = (t.widths <= gw) & (t.heights <= gh)
-        n_fit = fits.sum(axis=1)
-        # The pixel counts bound the rank (a <= min(b, c)); masks are tried from the highest bound
-        # down and the search stops once no bound can beat the best so far: exactly the decision of
-        # the exhaustive loop (ties go to the lowest mask index, as there).
-        cands: list[tuple[float, int, int, int]] = []
-        for k in masks if masks is not None else range(self.mbase.count):
-            n = int(n_fit[k])
-            if n == 0 or t.widths[k, n - 1] < 1 or t.heights[k, n - 1] < 1:
-                continue
-            b = self._resized.get(k, n - 1).pixels
-            lo = min(b, c)
-            if self.params.two_sided:
-                bound = lo / math.sqrt(b * c)
-                if lo < th2 * b or bound < self.params.score_threshold:
-                    continue  # lambda or the rank cannot reach its threshold
-            else:
-                bound = math.sqrt(lo / b)
-                if bound < self.params.lambda_threshold:
-                    continue
-            cands.append((-bound, k, n, b))
-        cands.sort()
+        ok, idx, b, key = (
+            v[0] for v in self._pair_table(np.array([[0, 0, gw, gh]]), np.array([c]))
+        )
+        # Masks are tried from the highest bound on their score (the pixel counts': a <= min(b, c))
+        # down, and the search stops once no bound can beat the best so far: exactly the decision
+        # of the exhaustive loop (ties go to the lowest mask index, as there).
+        allowed = ok if masks is None else ok & np.isin(np.arange(ok.size), masks)
         best: _Match | None = None
-        for neg_bound, k, n, b in cands:
+        for k in sorted(np.flatnonzero(allowed).tolist(), key=lambda k: (-key[k], k)):
             if best is not None:
-                if -neg_bound < best.score:
+                if key[k] < best.score:
                     break
-                if -neg_bound == best.score and k > best.mask:
+                if key[k] == best.score and k > best.mask:
                     continue
-            f = self._resized.get(k, n - 1).mask
-            dh, dw = f.shape
-            a, loc = self._correlate(g8, f)
-            score, lam, ok = self._rank(a, b, c)
-            if ok and (
+            n = int(idx[k])
+            f = self._resized.get(k, n).mask
+            a, loc = correlate(g8, f)
+            score, lam = match_score(a, float(b[k]), c, self.params.two_sided)
+            if accepts(lam, score, self.params) and (
                 best is None or score > best.score or (score == best.score and k < best.mask)
             ):
-                best = _Match(score, lam, k, float(t.scales[n - 1]), a, loc, (dw, dh), ok)
+                dims = (int(f.shape[1]), int(f.shape[0]))
+                best = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
         return best
 
     # -- the whole image ---------------------------------------------------------------------
@@ -805,21 +568,32 @@ class Recognizer:
         mem = np.array([g.members + (-1,) * (3 - len(g.members)) for g in groups], dtype=np.int64)
         area = np.append(seg.stats[:, 4].astype(np.float64), 0.0)  # -1 -> no tuple
         counts = area[mem].sum(axis=1)
-        ok, idx, btab = self._pair_table(boxes, counts, min_score)
+        ok, idx, btab, _ = self._pair_table(boxes, counts, min_score)
         gi, ki = np.nonzero(ok)
         if gi.size == 0:
             return []
         ni = idx[gi, ki]
         dh, dw = self._table.heights[ki, ni], self._table.widths[ki, ni]
         spare = np.stack([boxes[gi, 2] - dw, boxes[gi, 3] - dh], axis=1)
-        cell = self._cell_bound(seg, mem[gi], boxes[gi, :2], spare, ki, ni, gi)
+        # Pairs of one group whose masks have the same dimensions share their stretched cells.
+        iw, ih = self.mbase.image_size
+        shared = gi * ((ih + 2) * (iw + 2)) + dh * (iw + 2) + dw
+        cell = cell_bounds(
+            seg,
+            mem[gi],
+            boxes[gi, :2],
+            spare,
+            self._table.cell_edges[ki, ni],
+            self._resized.cell_counts[ki, ni],
+            shared,
+        )
         b = btab[gi, ki]
         c = counts[gi]
         a_ub = np.minimum(cell, np.minimum(b, c))
         # Group images are made when a group's pair first needs its tighter bound.
         lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
         imgs: dict[int, NDArray[np.uint8]] = {}
-        keep, key = self._rank_bound(a_ub, b, c, min_score)
+        keep, key = pair_keys(a_ub, b, c, self.params, min_score)
         # Each group's pairs by their first bound, best first (ties: lowest mask); only a group's
         # best pair still at that stage sits in the heap, so a conflicting group leaves at once.
         sel = np.nonzero(keep)[0]
@@ -841,7 +615,7 @@ class Recognizer:
         taken: list[TupleGroup] = []
         out: list[tuple[TupleGroup, _Match]] = []
         free: dict[int, int] = {}  # group -> len(taken) when last found free of conflicts
-        profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        group_profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
         dilated: dict[int, dict[tuple[int, int], NDArray[np.uint8]]] = {}
         off_centre: set[int] = set()
         while heap:
@@ -858,29 +632,28 @@ class Recognizer:
                 if j < end[g]:
                     nxt[g] = j + 1
                     heapq.heappush(heap, (-q_key[j], g, q_k[j], 1, q_n[j], None))
-                prof = profiles.get(g)
+                prof = group_profiles.get(g)
                 if prof is None:
                     imgs[g] = _group_mask(seg, groups[g], lut)
-                    prof = profiles[g] = _profiles(imgs[g])
+                    prof = group_profiles[g] = profiles(imgs[g])
                     dilated[g] = {}
                 spots = (len(prof[0]) - self._table.heights[k, n] + 1) * (
                     len(prof[1]) - self._table.widths[k, n] + 1
                 )
                 if spots > 2:  # else the exact correlation costs no more than the bound
-                    a2 = self._tight_bound(
-                        imgs[g], k, n, prof, self._needed(bb, cc, min_score), dilated[g]
-                    )
-                    key2 = self._rank_bound_one(a2, bb, cc, min_score)
+                    need = needed_correlation(bb, cc, self.params, min_score)
+                    a2 = tight_bound(imgs[g], self._resized.get(k, n), prof, need, dilated[g])
+                    key2 = pair_key(a2, bb, cc, self.params, min_score)
                     if key2 is not None:
                         heapq.heappush(heap, (-key2, g, k, 2, n, None))
                     continue
             if level <= 2:
                 f = self._resized.get(k, n).mask
-                a, loc = self._correlate(imgs[g], f)
-                score, lam, accept = self._rank(a, bb, cc)
-                if accept and score >= min_score:
+                a, loc = correlate(imgs[g], f)
+                score, lam = match_score(a, bb, cc, self.params.two_sided)
+                if accepts(lam, score, self.params, min_score):
                     dims = (int(f.shape[1]), int(f.shape[0]))
-                    m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, accept)
+                    m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
                     heapq.heappush(heap, (-score, g, k, 3, n, m))
             else:
                 assert m is not None
@@ -943,27 +716,6 @@ def _group_mask(
     out = lut[seg.labels[y : y + h, x : x + w]]
     lut[ids] = 0
     return out
-
-
-def _best_overlap(g: NDArray[np.int64], f: NDArray[np.int64]) -> int:
-    """max over shifts y of sum_r min(f[r], g[r + y]): the pixel counts' bound in one direction."""
-    n = g.size - f.size + 1
-    if n == 1:  # the usual case in the direction the scale rule fits tightly
-        return int(np.minimum(g, f).sum())
-    return int(np.minimum(g[_windows(n, f.size)], f).sum(axis=1).max())
-
-
-@functools.lru_cache(maxsize=4096)
-def _windows(n: int, m: int) -> NDArray[np.intp]:
-    """(n, m) indices of the n windows of length m of a vector (row y: y, y + 1, ..., y + m - 1)."""
-    out = np.arange(n, dtype=np.intp)[:, None] + np.arange(m, dtype=np.intp)[None, :]
-    out.flags.writeable = False
-    return out
-
-
-def _profiles(g8: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Row and column pixel counts of a group image."""
-    return g8.sum(axis=1, dtype=np.int64), g8.sum(axis=0, dtype=np.int64)
 
 
 #: A NAO's body below its head and shoulders reaches about this many mask heights further down.
