@@ -26,7 +26,8 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Literal
+from enum import IntEnum
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -122,6 +123,9 @@ class Detection:
 
 @dataclass(frozen=True, slots=True)
 class _Match:
+    """A group's best mask: its score and lambda, the mask, its scale r_g, the correlation a, the
+    placement (x, y) in the group's box, the resized mask's (w, h), and whether it is accepted."""
+
     score: float
     confidence: float
     mask: int
@@ -217,7 +221,7 @@ def mask_table(
 
 class _ResizedMasks:
     """The masks of a ``MaskTable`` resized to its scales, made on first use and kept (a cache of
-    at most ``max_size``), and two (K, S) tables filled in as each is first made: ``counts``, its
+    at most ``max_size``), and two (K, S) tables filled in as each is first made: ``pixels``, its
     pixel count b (-1: not made yet), and ``cell_counts`` (K, S, CELL_GRID, CELL_GRID), its pixels
     in each cell of ``MaskTable.cell_edges``."""
 
@@ -228,7 +232,7 @@ class _ResizedMasks:
         self._table = table
         self._max_size = max_size
         self._made: dict[tuple[int, int], Resized] = {}
-        self.counts = np.full(table.widths.shape, -1.0)
+        self.pixels = np.full(table.widths.shape, -1.0)
         self.cell_counts = np.zeros((*table.widths.shape, CELL_GRID, CELL_GRID), dtype=np.int32)
 
     def get(self, k: int, n: int) -> Resized:
@@ -247,23 +251,151 @@ class _ResizedMasks:
             if len(self._made) >= self._max_size:
                 self._made.clear()
             self._made[key] = hit
-            if self.counts[k, n] < 0:
+            if self.pixels[k, n] < 0:
                 self.cell_counts[k, n] = cell_counts(f)
-                self.counts[k, n] = float(hit.pixels)
+                self.pixels[k, n] = float(hit.pixels)
         return hit
 
-    def pixel_counts(
+    def pixels_at(
         self, k: NDArray[np.int64], n: NDArray[np.int64], wanted: NDArray[np.bool_]
     ) -> NDArray[np.float64]:
         """b of mask ``k[i]`` at scale index ``n[i]`` (arrays of one shape), making the resized
         masks the ``wanted`` entries need (the others may be -1)."""
-        b = self.counts[k, n]
+        b = self.pixels[k, n]
         missing = np.nonzero(wanted & (b < 0))
         if missing[0].size:
             for kk, nn in {(int(a), int(c)) for a, c in zip(k[missing], n[missing], strict=True)}:
                 self.get(kk, nn)
-            b = self.counts[k, n]
+            b = self.pixels[k, n]
         return b
+
+
+class _Stage(IntEnum):
+    """What the key of a best-first heap entry is: an upper bound on the pair's score, from
+    better bounds stage by stage, and at last the score itself."""
+
+    CELL_BOUND = 1  # the pixel counts' and the cell bound's (``pair_keys``)
+    TIGHT_BOUND = 2  # ``tight_bound``'s (``pair_key``)
+    EXACT = 3  # the exact score (``match_score``); the entry carries its match
+
+
+class _Entry(NamedTuple):
+    """A best-first heap entry. Entries compare as tuples, the least popping first: the highest
+    key, then the lowest group, mask and stage (one entry per pair and stage, so the scale index
+    and match are never compared)."""
+
+    neg_key: float  # minus the key, an upper bound on the pair's score (or the score)
+    group: int
+    mask: int
+    stage: _Stage
+    scale_index: int
+    match: _Match | None = None
+
+
+class _FirstStage:
+    """Each group's pairs at ``_Stage.CELL_BOUND``, best first (ties: lowest mask). Only a
+    group's best pair still at that stage sits in the heap (``heads``; popping it brings the
+    next, ``next_of``), so a conflicting group leaves at once.
+
+    Parameters: the pairs' groups, masks, scale indices and keys, (P,) arrays.
+    """
+
+    def __init__(
+        self,
+        group: NDArray[np.int64],
+        mask: NDArray[np.int64],
+        scale_index: NDArray[np.int64],
+        key: NDArray[np.float64],
+    ) -> None:
+        order = np.lexsort((mask, -key, group))
+        self._key = key[order].tolist()
+        self._mask = mask[order].tolist()
+        self._scale_index = scale_index[order].tolist()
+        self._group = group[order]
+        starts = np.flatnonzero(np.concatenate([[True], self._group[1:] != self._group[:-1]]))
+        self._starts = starts.tolist()
+        ends = [*self._starts[1:], int(self._group.size)]
+        # group -> its next pair in the lists above (after its best, which ``heads`` gives), and
+        # where its pairs end
+        self._next = {int(self._group[j]): j + 1 for j in self._starts}
+        self._end = {int(self._group[j]): e for j, e in zip(self._starts, ends, strict=True)}
+
+    def _entry(self, g: int, j: int) -> _Entry:
+        return _Entry(-self._key[j], g, self._mask[j], _Stage.CELL_BOUND, self._scale_index[j])
+
+    def heads(self) -> list[_Entry]:
+        """Every group's best pair."""
+        return [self._entry(int(self._group[j]), j) for j in self._starts]
+
+    def next_of(self, g: int) -> _Entry | None:
+        """Group ``g``'s next pair (call once its previous one is popped), None when it has no
+        more."""
+        j = self._next[g]
+        if j >= self._end[g]:
+            return None
+        self._next[g] = j + 1
+        return self._entry(g, j)
+
+
+class _LaterStages:
+    """The best-first search's later stages for one round: a popped pair's tighter bound, then
+    its exact correlation. A group's image, profiles and dilations are made when one of its pairs
+    first needs them."""
+
+    def __init__(
+        self,
+        params: VisionParams,
+        table: MaskTable,
+        resized: _ResizedMasks,
+        seg: Segmentation,
+        groups: list[TupleGroup],
+        pixels: NDArray[np.float64],
+        counts: NDArray[np.float64],
+        min_score: float,
+    ) -> None:
+        self._params = params
+        self._table = table
+        self._resized = resized
+        self._seg = seg
+        self._groups = groups
+        self._pixels = pixels  # b per (group, mask)
+        self._counts = counts  # c per group
+        self._min_score = min_score
+        self._lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
+        self._images: dict[int, NDArray[np.uint8]] = {}
+        self._profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        self._dilated: dict[int, dict[tuple[int, int], NDArray[np.uint8]]] = {}
+
+    def refine(self, entry: _Entry) -> _Entry | None:
+        """The pair's entry at its next stage (``TIGHT_BOUND`` only where placements are
+        many, else straight to ``EXACT``), or None when it cannot be accepted."""
+        g, k, n = entry.group, entry.mask, entry.scale_index
+        b, c = float(self._pixels[g, k]), float(self._counts[g])
+        if entry.stage is _Stage.CELL_BOUND:
+            prof = self._profiles.get(g)
+            if prof is None:
+                self._images[g] = _group_mask(self._seg, self._groups[g], self._lut)
+                prof = self._profiles[g] = profiles(self._images[g])
+                self._dilated[g] = {}
+            spots = (len(prof[0]) - self._table.heights[k, n] + 1) * (
+                len(prof[1]) - self._table.widths[k, n] + 1
+            )
+            if spots > 2:  # else the exact correlation costs no more than the bound
+                p, ms = self._params, self._min_score
+                need = needed_correlation(b, c, p, ms)
+                a_ub = tight_bound(
+                    self._images[g], self._resized.get(k, n), prof, need, self._dilated[g]
+                )
+                key = pair_key(a_ub, b, c, p, ms)
+                return None if key is None else _Entry(-key, g, k, _Stage.TIGHT_BOUND, n)
+        f = self._resized.get(k, n).mask
+        a, loc = correlate(self._images[g], f)
+        score, lam = match_score(a, b, c, self._params.two_sided)
+        if not accepts(lam, score, self._params, self._min_score):
+            return None
+        dims = (int(f.shape[1]), int(f.shape[0]))
+        m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
+        return _Entry(-score, g, k, _Stage.EXACT, n, m)
 
 
 class Recognizer:
@@ -335,10 +467,11 @@ class Recognizer:
 
         For every mask the scale rule fixes the resized mask f from the box alone, and the
         correlation a of two 0/1 images is at most min(b, c) (b = f's pixel count, c = the group's).
-        A group is kept when for some mask that bound lets lambda = sqrt(a / b) reach
-        ``lambda_threshold`` and (``two_sided``) the rank a / sqrt(b c) reach ``score_threshold``
-        and ``min_score``; a dropped group could never be a detection, so dropping it changes no
-        decision of either method. The comparisons are loosened by 1e-9 against rounding.
+        A group is kept when for some mask that bound passes the acceptance rule (``accepts``:
+        lambda = sqrt(a / b) reaches ``lambda_threshold`` and, ``two_sided``, the score
+        a / sqrt(b c) reaches ``score_threshold``, both reach ``min_score``, loosened by
+        ``BOUND_SLACK`` against rounding); a dropped group could never be a detection, so
+        dropping it changes no decision of either method.
         """
         return self._pair_table(boxes, counts, min_score)[0]
 
@@ -352,7 +485,7 @@ class Recognizer:
         idx = np.maximum(n - 1, 0)
         kk = np.arange(t.count)[None, :]
         ok = (n > 0) & (t.widths[kk, idx] >= 1) & (t.heights[kk, idx] >= 1)
-        b = self._resized.pixel_counts(np.broadcast_to(kk, idx.shape), idx, ok)
+        b = self._resized.pixels_at(np.broadcast_to(kk, idx.shape), idx, ok)
         c = counts.astype(np.float64)[:, None]
         ok &= b > 0
         passed, key = pair_keys(np.minimum(b, c), b, c, self.params, min_score)  # a <= min(b, c)
@@ -555,23 +688,68 @@ class Recognizer:
         found best-first (branch and bound) over the (group, mask) pairs.
 
         Every pair the pruning's bound allows enters a priority queue keyed by an upper bound on
-        its rank, first ``_cell_bound``'s; a popped pair gets the tighter ``_tight_bound``, then
-        its exact correlation, and goes back with the new key each time (a bound that cannot reach
-        the thresholds drops it). A popped exact pair is the best remaining pair of all: its group
-        is taken (its best mask, as the loop's) unless it conflicts with a NAO taken before, and
-        pairs of conflicting groups are dropped as they come up. Ties are broken as the loop does:
-        by group index, then mask index.
+        its score, first the cell bound's (``_Stage.CELL_BOUND``); a popped pair gets the
+        tighter bound (``TIGHT_BOUND``), then its exact correlation (``EXACT``), and goes back
+        with the new key each time (a bound that cannot pass ``accepts`` drops it). A popped exact
+        pair is the best remaining pair of all: its group is taken (its best mask, as the loop's)
+        unless it conflicts with a NAO taken before, and pairs of conflicting groups are dropped
+        as they come up. Ties are broken as the loop does: by group index, then mask index.
         """
         if not groups:
             return []
+        first = self._first_stage(seg, groups, min_score)
+        if first is None:
+            return []
+        queue, pixels, counts = first
+        later = _LaterStages(
+            self.params, self._table, self._resized, seg, groups, pixels, counts, min_score
+        )
+        heap = queue.heads()
+        heapq.heapify(heap)
+        taken: list[TupleGroup] = []
+        out: list[tuple[TupleGroup, _Match]] = []
+        free: dict[int, int] = {}  # group -> len(taken) when last found free of conflicts
+        off_centre: set[int] = set()
+        while heap:
+            entry = heapq.heappop(heap)
+            g = entry.group
+            if g in off_centre:
+                continue
+            if free.get(g) != len(taken):
+                if _conflicts(groups[g], taken):
+                    continue
+                free[g] = len(taken)
+            if entry.stage is _Stage.EXACT:
+                assert entry.match is not None
+                if not self._central(groups[g], entry.match):  # its best mask lies off-centre
+                    off_centre.add(g)
+                    continue
+                taken.append(groups[g])
+                out.append((groups[g], entry.match))
+                continue
+            if entry.stage is _Stage.CELL_BOUND:
+                after = queue.next_of(g)
+                if after is not None:
+                    heapq.heappush(heap, after)
+            refined = later.refine(entry)
+            if refined is not None:
+                heapq.heappush(heap, refined)
+        return out
+
+    def _first_stage(
+        self, seg: Segmentation, groups: list[TupleGroup], min_score: float
+    ) -> tuple[_FirstStage, NDArray[np.float64], NDArray[np.float64]] | None:
+        """The pairs the pruning's bound and the cell bound allow, keyed by the lesser of the two
+        (``pair_keys``), with b per (group, mask) (G, K) and each group's pixel count c (G,);
+        None when no pair is left."""
         boxes = np.array([g.box for g in groups], dtype=np.int64)
         mem = np.array([g.members + (-1,) * (3 - len(g.members)) for g in groups], dtype=np.int64)
         area = np.append(seg.stats[:, 4].astype(np.float64), 0.0)  # -1 -> no tuple
         counts = area[mem].sum(axis=1)
-        ok, idx, btab, _ = self._pair_table(boxes, counts, min_score)
+        ok, idx, pixels, _ = self._pair_table(boxes, counts, min_score)
         gi, ki = np.nonzero(ok)
         if gi.size == 0:
-            return []
+            return None
         ni = idx[gi, ki]
         dh, dw = self._table.heights[ki, ni], self._table.widths[ki, ni]
         spare = np.stack([boxes[gi, 2] - dw, boxes[gi, 3] - dh], axis=1)
@@ -587,82 +765,11 @@ class Recognizer:
             self._resized.cell_counts[ki, ni],
             shared,
         )
-        b = btab[gi, ki]
-        c = counts[gi]
-        a_ub = np.minimum(cell, np.minimum(b, c))
-        # Group images are made when a group's pair first needs its tighter bound.
-        lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
-        imgs: dict[int, NDArray[np.uint8]] = {}
-        keep, key = pair_keys(a_ub, b, c, self.params, min_score)
-        # Each group's pairs by their first bound, best first (ties: lowest mask); only a group's
-        # best pair still at that stage sits in the heap, so a conflicting group leaves at once.
-        sel = np.nonzero(keep)[0]
-        if sel.size == 0:
-            return []
-        sel = sel[np.lexsort((ki[sel], -key[sel], gi[sel]))]
-        q_key, q_k, q_n = key[sel].tolist(), ki[sel].tolist(), ni[sel].tolist()
-        q_g = gi[sel]
-        first = np.flatnonzero(np.concatenate([[True], q_g[1:] != q_g[:-1]]))
-        ends = [*first[1:].tolist(), int(q_g.size)]
-        nxt: dict[int, int] = {}  # group -> its next pair in the queue lists, and where it ends
-        end: dict[int, int] = {}
-        heap: list[tuple[float, int, int, int, int, _Match | None]] = []
-        for j, e in zip(first.tolist(), ends, strict=True):
-            g = int(q_g[j])
-            nxt[g], end[g] = j + 1, e
-            heap.append((-q_key[j], g, q_k[j], 1, q_n[j], None))
-        heapq.heapify(heap)
-        taken: list[TupleGroup] = []
-        out: list[tuple[TupleGroup, _Match]] = []
-        free: dict[int, int] = {}  # group -> len(taken) when last found free of conflicts
-        group_profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
-        dilated: dict[int, dict[tuple[int, int], NDArray[np.uint8]]] = {}
-        off_centre: set[int] = set()
-        while heap:
-            neg, g, k, level, n, m = heapq.heappop(heap)
-            if g in off_centre:
-                continue
-            if free.get(g) != len(taken):
-                if _conflicts(groups[g], taken):
-                    continue
-                free[g] = len(taken)
-            bb, cc = float(btab[g, k]), float(counts[g])
-            if level == 1:
-                j = nxt[g]
-                if j < end[g]:
-                    nxt[g] = j + 1
-                    heapq.heappush(heap, (-q_key[j], g, q_k[j], 1, q_n[j], None))
-                prof = group_profiles.get(g)
-                if prof is None:
-                    imgs[g] = _group_mask(seg, groups[g], lut)
-                    prof = group_profiles[g] = profiles(imgs[g])
-                    dilated[g] = {}
-                spots = (len(prof[0]) - self._table.heights[k, n] + 1) * (
-                    len(prof[1]) - self._table.widths[k, n] + 1
-                )
-                if spots > 2:  # else the exact correlation costs no more than the bound
-                    need = needed_correlation(bb, cc, self.params, min_score)
-                    a2 = tight_bound(imgs[g], self._resized.get(k, n), prof, need, dilated[g])
-                    key2 = pair_key(a2, bb, cc, self.params, min_score)
-                    if key2 is not None:
-                        heapq.heappush(heap, (-key2, g, k, 2, n, None))
-                    continue
-            if level <= 2:
-                f = self._resized.get(k, n).mask
-                a, loc = correlate(imgs[g], f)
-                score, lam = match_score(a, bb, cc, self.params.two_sided)
-                if accepts(lam, score, self.params, min_score):
-                    dims = (int(f.shape[1]), int(f.shape[0]))
-                    m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
-                    heapq.heappush(heap, (-score, g, k, 3, n, m))
-            else:
-                assert m is not None
-                if not self._central(groups[g], m):  # the group's best mask lies off-centre
-                    off_centre.add(g)
-                    continue
-                taken.append(groups[g])
-                out.append((groups[g], m))
-        return out
+        b, c = pixels[gi, ki], counts[gi]
+        keep, key = pair_keys(np.minimum(cell, np.minimum(b, c)), b, c, self.params, min_score)
+        if not keep.any():
+            return None
+        return _FirstStage(gi[keep], ki[keep], ni[keep], key[keep]), pixels, counts
 
     def _central(self, grp: TupleGroup, m: _Match) -> bool:
         """Is the NAO a group's best mask places there in the centre part (the column of its body
