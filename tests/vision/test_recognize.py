@@ -1,13 +1,33 @@
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from fleetform.errors import InputError
 from fleetform.vision import MBase, Recognizer, VisionParams, default_mbase, recognize
+from fleetform.vision._bounds import (
+    Resized,
+    accepts,
+    cell_bound,
+    cell_bounds,
+    cell_counts,
+    correlate,
+    match_score,
+    needed_correlation,
+    pair_key,
+    pair_keys,
+    profile_bound,
+    profiles,
+    score_bound,
+    score_bounds,
+    tight_bound,
+)
+from fleetform.vision._recognize import mask_table
 
 ORANGE = (0, 60, 230)
 
@@ -138,58 +158,191 @@ def test_pruning_drops_only_groups_no_mask_can_accept(synth_mbase: MBase, nao_im
     assert dropped > 0
 
 
-def test_the_fast_methods_bounds_never_undercut_the_correlation(synth_mbase: MBase) -> None:
-    """Both upper bounds of the best-first search are admissible: never below the exact a."""
-    from fleetform.vision._bounds import cell_bounds, correlate, tight_bound
-    from fleetform.vision._recognize import _group_mask
-    from fleetform.vision._segment import TupleGroup, tuples_of
+@st.composite
+def _pairs(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray]:
+    """A group image g and a mask f no larger than it (0/1 uint8): random pixels, or (half the
+    time) f cut from g with some pixels flipped, so that many pairs pass the thresholds."""
+    gh, gw = draw(st.integers(1, 40)), draw(st.integers(1, 40))
+    dh, dw = draw(st.integers(1, gh)), draw(st.integers(1, gw))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    g = (rng.random((gh, gw)) < draw(st.floats(0.05, 1.0))).astype(np.uint8)
+    if draw(st.booleans()):
+        y, x = int(rng.integers(0, gh - dh + 1)), int(rng.integers(0, gw - dw + 1))
+        flip = rng.random((dh, dw)) < draw(st.floats(0.0, 0.3))
+        f = g[y : y + dh, x : x + dw] ^ flip.astype(np.uint8)
+    else:
+        f = (rng.random((dh, dw)) < draw(st.floats(0.05, 1.0))).astype(np.uint8)
+    return g, np.ascontiguousarray(f)
 
-    rec = Recognizer(synth_mbase)
-    rng = np.random.default_rng(11)
-    checked = 0
-    for _ in range(60):
+
+def _exact(g: np.ndarray, f: np.ndarray) -> tuple[int, tuple[int, int]]:
+    """Eq. (1) placement by placement: a and its first placement (x, y), rows first."""
+    (dh, dw), (gh, gw) = f.shape, g.shape
+    a, first = -1, (0, 0)
+    for y in range(gh - dh + 1):
+        for x in range(gw - dw + 1):
+            v = int(np.count_nonzero(f & g[y : y + dh, x : x + dw]))
+            if v > a:
+                a, first = v, (x, y)
+    return a, first
+
+
+def _resized(f: np.ndarray) -> Resized:
+    return Resized(f, int(np.count_nonzero(f)), *profiles(f))
+
+
+@settings(max_examples=300, deadline=None)
+@given(pair=_pairs())
+def test_every_bound_on_the_correlation_is_never_below_it(pair) -> None:  # type: ignore[no-untyped-def]
+    """The fast method's bounds on a (pixel counts, cell grid, row and column counts, dilation)
+    are admissible on any pair of images, and its exact correlation is the loop's."""
+    g, f = pair
+    exact, first = _exact(g, f)
+    assert correlate(g, f) == (float(exact), first)
+    (gr, gc), (fr, fc) = profiles(g), profiles(f)
+    assert min(int(f.sum()), int(g.sum())) >= exact
+    assert profile_bound(gr, fr) >= exact
+    assert profile_bound(gc, fc) >= exact
+    assert cell_bound(g, f) >= exact
+    tight = tight_bound(g, _resized(f))
+    assert exact <= tight <= min(profile_bound(gr, fr), profile_bound(gc, fc))
+    # the search's shortcuts give the same figure: the group's profiles and dilations handed in
+    dilations: dict[tuple[int, int], np.ndarray] = {}
+    assert tight_bound(g, _resized(f), (gr, gc), 0.0, dilations) == tight
+    assert tight_bound(g, _resized(f), (gr, gc), 0.0, dilations) == tight
+
+
+@settings(max_examples=300, deadline=None)
+@given(pair=_pairs(), two_sided=st.booleans(), min_score=st.sampled_from([0.0, 0.7]))
+def test_a_bounds_key_is_never_below_the_score(pair, two_sided: bool, min_score: float) -> None:  # type: ignore[no-untyped-def]
+    """From any bound on a, the search key bounds the exact score, and a pair the key drops (or
+    whose a falls short of ``needed_correlation``) is one ``accepts`` rejects."""
+    g, f = pair
+    params = VisionParams(two_sided=two_sided)
+    a = float(_exact(g, f)[0])
+    b, c = float(np.count_nonzero(f)), float(np.count_nonzero(g))
+    assume(b > 0 and c > 0)  # the search keys only such pairs (b > 0, a group has pixels)
+    score, lam = match_score(a, b, c, two_sided)
+    accepted = accepts(lam, score, params, min_score)
+    assert accepted <= (a >= needed_correlation(b, c, params, min_score))
+    for a_ub in (a, min(b, c), cell_bound(g, f), tight_bound(g, _resized(f))):
+        key = pair_key(a_ub, b, c, params, min_score)
+        assert accepted <= (key is not None)
+        assert key is None or key >= score
+        keep, keys = pair_keys(np.array([a_ub]), np.array([b]), np.array([c]), params, min_score)
+        assert keep.tolist() == [key is not None]
+        assert key is None or keys.tolist() == [key]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    lam=st.floats(0.0, 1.0),
+    score=st.floats(0.0, 1.0),
+    two_sided=st.booleans(),
+    min_score=st.floats(0.0, 1.0),
+)
+def test_accepts_is_the_threshold_rule(
+    lam: float, score: float, two_sided: bool, min_score: float
+) -> None:
+    p = VisionParams(two_sided=two_sided)
+    floor = p.score_threshold if two_sided else p.lambda_threshold
+    want = lam >= p.lambda_threshold and score >= floor and score >= min_score
+    assert accepts(lam, score, p, min_score) == want
+    assert accepts(np.array([lam]), np.array([score]), p, min_score).tolist() == [want]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    a=st.integers(0, 5000), b=st.integers(0, 5000), c=st.integers(0, 5000), two_sided=st.booleans()
+)
+def test_score_bounds_on_arrays_are_score_bound(a: int, b: int, c: int, two_sided: bool) -> None:
+    """The vectorised bound is the scalar one, and at a_ub = a both are the exact figures."""
+    assume(a <= min(b, c) and b > 0 and c > 0)
+    one = score_bound(float(a), float(b), float(c), two_sided)
+    lam, score = score_bounds(
+        np.array([a], float), np.array([b], float), np.array([c], float), two_sided
+    )
+    assert (lam.tolist(), score.tolist()) == ([one[0]], [one[1]])
+    exact_score, exact_lam = match_score(float(a), float(b), float(c), two_sided)
+    assert one == pytest.approx((exact_lam, exact_score), rel=1e-12, abs=1e-15)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    g=st.lists(st.integers(0, 50), min_size=1, max_size=30),
+    f=st.lists(st.integers(0, 50), min_size=1, max_size=30),
+)
+def test_the_profile_bound_is_the_best_shift(g: list[int], f: list[int]) -> None:
+    assume(len(f) <= len(g))
+    naive = max(
+        sum(min(fr, gr) for fr, gr in zip(f, g[y:], strict=False))
+        for y in range(len(g) - len(f) + 1)
+    )
+    assert profile_bound(np.array(g, np.int64), np.array(f, np.int64)) == naive
+
+
+def test_cell_bounds_for_many_pairs_are_each_pairs_cell_bound() -> None:
+    """The cell bound read off the member tuples' integral images, for all pairs at once and with
+    the stretched cells gathered once per (group, mask size), is each pair's ``cell_bound``."""
+    from fleetform.vision._segment import group_image, tuple_groups, tuples_of
+
+    rng = np.random.default_rng(5)
+    compared = 0
+    for _ in range(8):
         binary = np.zeros((240, 320), np.uint8)
-        for _ in range(int(rng.integers(1, 4))):  # blobs, as tuples are
-            cx, cy = int(rng.integers(40, 280)), int(rng.integers(30, 210))
-            ax = (int(rng.integers(2, 50)), int(rng.integers(2, 40)))
+        for _ in range(int(rng.integers(3, 6))):
+            cx, cy = int(rng.integers(100, 220)), int(rng.integers(60, 180))
+            ax = (int(rng.integers(4, 30)), int(rng.integers(4, 25)))
             cv2.ellipse(binary, (cx, cy), ax, 0, 0, 360, 255, -1)
         seg = tuples_of(binary, VisionParams(min_tuple_fraction=0.0))
-        members = tuple(range(min(3, seg.count)))
-        st_ = seg.stats[list(members)]
-        x0, y0 = int(st_[:, 0].min()), int(st_[:, 1].min())
-        x1, y1 = int((st_[:, 0] + st_[:, 2]).max()), int((st_[:, 1] + st_[:, 3]).max())
-        grp = TupleGroup(members=members, box=(x0, y0, x1 - x0, y1 - y0))
-        g = _group_mask(seg, grp)
-        gh, gw = g.shape
-        n_fit = rec._table.scale_rule(np.array([gw]), np.array([gh]))[0]
-        for k in range(rec.mbase.count):
-            n = int(n_fit[k]) - 1
-            if n < 0 or rec._table.widths[k, n] < 1 or rec._table.heights[k, n] < 1:
-                continue
-            f = rec._resized.get(k, n).mask
-            dh, dw = f.shape
-            exact = max(
-                int(np.count_nonzero(f & g[y : y + dh, x : x + dw]))
-                for y in range(gh - dh + 1)
-                for x in range(gw - dw + 1)
-            )
-            a, (x, y) = correlate(g, f)
-            assert a == exact
-            assert np.count_nonzero(f & g[y : y + dh, x : x + dw]) == exact
-            mem = np.full((1, 3), -1, dtype=np.int64)
-            mem[0, : len(members)] = members
-            cell = cell_bounds(
-                seg,
-                mem,
-                np.array([[x0, y0]]),
-                np.array([[gw - dw, gh - dh]]),
-                rec._table.cell_edges[[k], [n]],
-                rec._resized.cell_counts[[k], [n]],
-            )[0]
-            assert cell >= exact
-            assert tight_bound(g, rec._resized.get(k, n)) >= exact
-            checked += 1
-    assert checked > 100
+        groups = tuple_groups(seg, 320, VisionParams(), prune=False)
+        assert groups
+        rows, refs = [], []
+        for gi, grp in enumerate(groups):
+            g8 = group_image(seg, grp).astype(np.uint8)
+            for _ in range(3):  # three masks per group, two of one size
+                gh, gw = g8.shape
+                h, w = int(rng.integers(1, gh + 1)), int(rng.integers(1, gw + 1))
+                for _ in range(2):
+                    f = (rng.random((h, w)) < 0.6).astype(np.uint8)
+                    table = mask_table((f,), [1.0], (320, 240))
+                    rows.append((gi, grp, f, table.cell_edges[0, 0], (gw - w, gh - h)))
+                    refs.append(cell_bound(g8, f))
+        mem = np.array([g.members + (-1,) * (3 - len(g.members)) for _, g, *_ in rows], np.int64)
+        origin = np.array([g.box[:2] for _, g, *_ in rows], np.int64)
+        free = np.array([r[4] for r in rows], np.int64)
+        edges = np.stack([r[3] for r in rows])
+        cells = np.stack([cell_counts(r[2]) for r in rows])
+        shared = np.array([gi * 10**6 + f.shape[0] * 1000 + f.shape[1] for gi, _, f, *_ in rows])
+        args = (seg, mem, origin, free, edges, cells)
+        assert cell_bounds(*args).tolist() == refs
+        assert cell_bounds(*args, shared).tolist() == refs
+        compared += len(refs)
+    assert compared > 200
+
+
+def test_the_mask_tables_scale_rule_is_algorithm_1s(synth_mbase: MBase) -> None:
+    """n_fit read off the table is the number of scales Algorithm 1's loop passes before its
+    break (the resized mask no longer fits the box), for every mask and box size."""
+    p = VisionParams()
+    scales = p.scales()
+    table = mask_table(synth_mbase.masks, scales, synth_mbase.image_size)
+    rng = np.random.default_rng(2)
+    box_w, box_h = rng.integers(0, 321, 300), rng.integers(0, 241, 300)
+    n_fit = table.scale_rule(box_w, box_h)
+    assert n_fit.shape == (300, synth_mbase.count)
+    for k, mask in enumerate(synth_mbase.masks):
+        mh, mw = mask.shape
+        dims = [(math.floor(mw * s + 0.5), math.floor(mh * s + 0.5)) for s in scales]
+        assert [d[0] for d in dims] == table.widths[k].tolist()
+        assert [d[1] for d in dims] == table.heights[k].tolist()
+        for i in range(300):
+            passed = 0
+            for dw, dh in dims:
+                if dw > box_w[i] or dh > box_h[i]:
+                    break
+                passed += 1
+            assert n_fit[i, k] == passed
 
 
 # ``draw`` holds no state, so sharing it between examples is safe.
@@ -227,8 +380,6 @@ def test_a_shoulder_merged_with_an_orange_object_is_found(
 ) -> None:  # type: ignore[no-untyped-def]
     """A shoulder cap joined in the image to an orange object beside it (one tuple for both): the
     split stage gives the cap back as a tuple, so the NAO is found, by both methods alike."""
-    import math
-
     img = np.full((240, 320, 3), 90, np.uint8)
     draw(img, 150, 60, scale, theta)
     cx = int(150 + 55 * scale * abs(math.cos(math.radians(theta))) + 8 * scale)
@@ -293,55 +444,3 @@ def test_detections_lie_in_the_centre_part_and_fast_still_decides_as_paper(
         assert dets == rec.recognize(img, "paper")
         off += sum(abs(d.centre[0] - 160) > 80 for d in loose.recognize(img))
     assert off > 0  # the frames do hold such groups
-
-
-def test_shared_bound_work_gives_each_pairs_own_bound(synth_mbase: MBase) -> None:
-    """The fast method's shortcuts change no bound: the first bound gathered once per (group,
-    mask dimensions), each group's dilations kept by free range, and the window indices of the
-    profile bound give exactly the figures computed pair by pair."""
-    from fleetform.vision._bounds import cell_bounds, profile_bound, profiles, tight_bound
-    from fleetform.vision._recognize import _group_mask
-    from fleetform.vision._segment import tuple_groups, tuples_of
-
-    rec = Recognizer(synth_mbase)
-    rng = np.random.default_rng(5)
-    compared = 0
-    for _ in range(6):
-        binary = np.zeros((240, 320), np.uint8)
-        for _ in range(int(rng.integers(3, 6))):
-            cx, cy = int(rng.integers(100, 220)), int(rng.integers(60, 180))
-            ax = (int(rng.integers(4, 30)), int(rng.integers(4, 25)))
-            cv2.ellipse(binary, (cx, cy), ax, 0, 0, 360, 255, -1)
-        seg = tuples_of(binary, VisionParams(min_tuple_fraction=0.0))
-        groups = tuple_groups(seg, 320, VisionParams(), prune=False)
-        if not groups:
-            continue
-        boxes = np.array([g.box for g in groups], dtype=np.int64)
-        mem = np.array([g.members + (-1,) * (3 - len(g.members)) for g in groups], np.int64)
-        counts = np.append(seg.stats[:, 4], 0)[mem].sum(axis=1).astype(np.float64)
-        ok, idx, _, _ = rec._pair_table(boxes, counts, 0.0)
-        gi, ki = np.nonzero(ok | (idx >= 0))
-        ni = idx[gi, ki]
-        w, h = rec._table.widths[ki, ni], rec._table.heights[ki, ni]
-        fits = (w >= 1) & (h >= 1)
-        gi, ki, ni, w, h = gi[fits], ki[fits], ni[fits], w[fits], h[fits]
-        spare = np.stack([boxes[gi, 2] - w, boxes[gi, 3] - h], 1)
-        edges, cells = rec._table.cell_edges[ki, ni], rec._resized.cell_counts[ki, ni]
-        args = (seg, mem[gi], boxes[gi, :2], spare, edges, cells)
-        shared = cell_bounds(*args, gi * 100_000 + h * 1000 + w)
-        assert np.array_equal(shared, cell_bounds(*args))
-        for g in range(len(groups)):
-            g8 = _group_mask(seg, groups[g])
-            prof = profiles(g8)
-            cache: dict[tuple[int, int], np.ndarray] = {}
-            for k, n in zip(ki[gi == g].tolist(), ni[gi == g].tolist(), strict=True):
-                f = rec._resized.get(k, n)
-                assert tight_bound(g8, f, prof, 0.0, cache) == tight_bound(g8, f)
-                fr = f.row_counts
-                naive = max(
-                    int(np.minimum(prof[0][y : y + fr.size], fr).sum())
-                    for y in range(prof[0].size - fr.size + 1)
-                )
-                assert profile_bound(prof[0], fr) == naive
-                compared += 1
-    assert compared > 200
