@@ -19,6 +19,11 @@ and bound) search over the (group, mask) pairs: upper bounds on each pair's rank
 below the exact one (a cell-grid bound for all pairs at once, then a tighter one for the pairs that
 come up) decide which pairs need their exact correlation (``cv2.matchTemplate`` or a direct count),
 so a pair is skipped only when it provably cannot change a decision.
+
+Where things live: ``MaskTable`` holds the M-base's tables per mask and scale (read-only, built by
+``mask_table``), ``_ResizedMasks`` the resized masks as they are first needed; the acceptance rule
+(``accepts``) and the bounds are pure functions in ``vision/_bounds.py``; the best-first search's
+heap holds ``_Entry`` values, whose ``_Stage`` says which bound keys them.
 """
 
 from __future__ import annotations
@@ -337,10 +342,17 @@ class _FirstStage:
         return self._entry(g, j)
 
 
+class _GroupImage(NamedTuple):
+    """A group's image g (0/1) as the later stages use it."""
+
+    image: NDArray[np.uint8]
+    profiles: tuple[NDArray[np.int64], NDArray[np.int64]]  # its row and column pixel counts
+    dilated: dict[tuple[int, int], NDArray[np.uint8]]  # its dilations by free range (ny, nx)
+
+
 class _LaterStages:
     """The best-first search's later stages for one round: a popped pair's tighter bound, then
-    its exact correlation. A group's image, profiles and dilations are made when one of its pairs
-    first needs them."""
+    its exact correlation."""
 
     def __init__(
         self,
@@ -362,36 +374,31 @@ class _LaterStages:
         self._counts = counts  # c per group
         self._min_score = min_score
         self._lut = np.zeros(int(seg.labels.max()) + 1, dtype=np.uint8)
-        self._images: dict[int, NDArray[np.uint8]] = {}
-        self._profiles: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
-        self._dilated: dict[int, dict[tuple[int, int], NDArray[np.uint8]]] = {}
+        self._images: dict[int, _GroupImage] = {}
 
     def refine(self, entry: _Entry) -> _Entry | None:
         """The pair's entry at its next stage (``TIGHT_BOUND`` only where placements are
         many, else straight to ``EXACT``), or None when it cannot be accepted."""
         g, k, n = entry.group, entry.mask, entry.scale_index
+        if g not in self._images:  # made when the group's first pair comes up
+            image = _group_mask(self._seg, self._groups[g], self._lut)
+            self._images[g] = _GroupImage(image, profiles(image), {})
+        image, prof, dilated = self._images[g]
         b, c = float(self._pixels[g, k]), float(self._counts[g])
+        p, ms = self._params, self._min_score
         if entry.stage is _Stage.CELL_BOUND:
-            prof = self._profiles.get(g)
-            if prof is None:
-                self._images[g] = _group_mask(self._seg, self._groups[g], self._lut)
-                prof = self._profiles[g] = profiles(self._images[g])
-                self._dilated[g] = {}
-            spots = (len(prof[0]) - self._table.heights[k, n] + 1) * (
+            placements = (len(prof[0]) - self._table.heights[k, n] + 1) * (
                 len(prof[1]) - self._table.widths[k, n] + 1
             )
-            if spots > 2:  # else the exact correlation costs no more than the bound
-                p, ms = self._params, self._min_score
+            if placements > 2:  # else the exact correlation costs no more than the bound
                 need = needed_correlation(b, c, p, ms)
-                a_ub = tight_bound(
-                    self._images[g], self._resized.get(k, n), prof, need, self._dilated[g]
-                )
+                a_ub = tight_bound(image, self._resized.get(k, n), prof, need, dilated)
                 key = pair_key(a_ub, b, c, p, ms)
                 return None if key is None else _Entry(-key, g, k, _Stage.TIGHT_BOUND, n)
         f = self._resized.get(k, n).mask
-        a, loc = correlate(self._images[g], f)
-        score, lam = match_score(a, b, c, self._params.two_sided)
-        if not accepts(lam, score, self._params, self._min_score):
+        a, loc = correlate(image, f)
+        score, lam = match_score(a, b, c, p.two_sided)
+        if not accepts(lam, score, p, ms):
             return None
         dims = (int(f.shape[1]), int(f.shape[0]))
         m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
