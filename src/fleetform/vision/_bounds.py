@@ -11,7 +11,7 @@ the scale rule f (0/1, h x w, no larger than the box) and
 ``accepts`` is the rule every method applies, to exact figures and (loosened by
 ``BOUND_SLACK``) to bounds: lambda reaches ``lambda_threshold`` and the score (lambda * kappa
 with ``two_sided``, else lambda) reaches ``score_threshold`` (``lambda_threshold``) and the
-round's ``min_score``.
+round's ``min_score`` (``explain_threshold`` in the round after explaining away).
 
 The fast method computes a only for the pairs that can still matter: lambda and the score grow
 with a, so an upper bound a_ub >= a gives upper bounds on both (``pair_key``, ``pair_keys``); a
@@ -45,6 +45,7 @@ __all__ = [
     "accepts",
     "cell_bound",
     "cell_bounds",
+    "cell_counts",
     "correlate",
     "match_score",
     "needed_correlation",

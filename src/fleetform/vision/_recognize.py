@@ -67,7 +67,7 @@ from fleetform.vision._segment import (
 if TYPE_CHECKING:
     from fleetform.vision._distance import DistanceModel
 
-__all__ = ["Detection", "Recognizer", "recognize"]
+__all__ = ["Detection", "MaskTable", "Recognizer", "mask_table", "recognize"]
 
 Method = Literal["fast", "paper"]
 
