@@ -118,7 +118,7 @@ def match_score(a: float, b: float, c: float, two_sided: bool) -> tuple[float, f
     """(score, lambda) of a pair with correlation a (Eq. 1), mask pixels b and group pixels c:
     lambda = sqrt(a / b) (Section 3.1.3) and score = lambda * kappa with kappa = sqrt(a / c), or
     lambda (one-sided). A count of 0 gives 0."""
-    lam = math.sqrt(a / b) if b > 0 else 0.0
+    lam = math.sqrt(a / b) if b > 0 else 0.0  # Section 3.1.3: lambda = sqrt(a / b)
     if not two_sided:
         return lam, lam
     kappa = math.sqrt(a / c) if c > 0 else 0.0
@@ -200,11 +200,11 @@ def correlate(g8: NDArray[np.uint8], f: NDArray[np.uint8]) -> tuple[float, tuple
         a_i, loc = -1, (0, 0)
         for y in range(ny):
             for x in range(nx):
-                v = int(np.count_nonzero(f & g8[y : y + dh, x : x + dw]))
+                v = int(np.count_nonzero(f & g8[y : y + dh, x : x + dw]))  # Eq. (1)
                 if v > a_i:
                     a_i, loc = v, (x, y)
         return float(a_i), loc
-    res = cv2.matchTemplate(g8, f, cv2.TM_CCORR)
+    res = cv2.matchTemplate(g8, f, cv2.TM_CCORR)  # Eq. (1) at every placement
     _, vmax, _, _ = cv2.minMaxLoc(res)
     a = float(round(vmax))
     ys, xs = np.nonzero(np.rint(res) == a)  # the first maximum, as the loop finds it
