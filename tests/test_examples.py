@@ -10,13 +10,14 @@ from fleetform.localize import localize
 from fleetform.mission import run_mission
 from fleetform.plan import plan_formation
 from fleetform.sim import World
-from fleetform.vision import search_neighbors
+from fleetform.vision import recognize, search_neighbors
 
 
 @pytest.mark.parametrize(
     "front_door",
     [
         pytest.param(World, marks=pytest.mark.sim),
+        pytest.param(recognize, marks=pytest.mark.sim),
         pytest.param(search_neighbors, marks=pytest.mark.sim),
         localize,
         plan_formation,

@@ -382,7 +382,7 @@ class World:
     --------
     >>> from fleetform.sim import World, random_scene
     >>> with World.from_scene(random_scene(3, seed=1)) as world:
-    ...     picture = world.robots[0].capture()  # the forehead camera, RGB
+    ...     picture = world.robots[0].capture()  # the forehead camera, BGR
     ...     poses = world.true_poses()  # (N, 3): x, y metres, theta radians
     >>> picture.shape, poses.shape
     ((240, 320, 3), (3, 3))

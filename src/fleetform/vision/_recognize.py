@@ -889,5 +889,19 @@ def recognize(
     method: Method = "fast",
     dbase: DistanceModel | None = None,
 ) -> list[Detection]:
-    """Find the NAOs in one BGR image (see ``Recognizer.recognize``)."""
+    """Find the NAOs in one BGR image (see ``Recognizer.recognize``).
+
+    Examples
+    --------
+    A simulated NAO looks over its left shoulder, where a neighbour stands:
+
+    >>> from fleetform.sim import World, random_scene
+    >>> from fleetform.vision import default_dbase, recognize
+    >>> with World.from_scene(random_scene(3, seed=1)) as world:
+    ...     world.robots[0].set_head_yaw(119.5)
+    ...     picture = world.robots[0].capture()
+    >>> found = recognize(picture, dbase=default_dbase())
+    >>> len(found), round(found[0].distance_m, 1)  # metres from the robot's centre
+    (1, 0.8)
+    """
     return Recognizer(mbase, params, dbase).recognize(image, method)
