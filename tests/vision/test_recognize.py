@@ -297,24 +297,26 @@ def test_cell_bounds_for_many_pairs_are_each_pairs_cell_bound() -> None:
         seg = tuples_of(binary, VisionParams(min_tuple_fraction=0.0))
         groups = tuple_groups(seg, 320, VisionParams(), prune=False)
         assert groups
-        rows, refs = [], []
+        pairs, masks, refs = [], [], []
         for gi, grp in enumerate(groups):
             g8 = group_image(seg, grp).astype(np.uint8)
-            for _ in range(3):  # three masks per group, two of one size
-                gh, gw = g8.shape
+            gh, gw = g8.shape
+            for _ in range(3):  # three mask sizes per group, two masks of each
                 h, w = int(rng.integers(1, gh + 1)), int(rng.integers(1, gw + 1))
                 for _ in range(2):
                     f = (rng.random((h, w)) < 0.6).astype(np.uint8)
-                    table = mask_table((f,), [1.0], (320, 240))
-                    rows.append((gi, grp, f, table.cell_edges[0, 0], (gw - w, gh - h)))
+                    pairs.append((gi, grp, (gw - w, gh - h), gi * 10**6 + h * 1000 + w))
+                    masks.append(f)
                     refs.append(cell_bound(g8, f))
-        mem = np.array([g.members + (-1,) * (3 - len(g.members)) for _, g, *_ in rows], np.int64)
-        origin = np.array([g.box[:2] for _, g, *_ in rows], np.int64)
-        free = np.array([r[4] for r in rows], np.int64)
-        edges = np.stack([r[3] for r in rows])
-        cells = np.stack([cell_counts(r[2]) for r in rows])
-        shared = np.array([gi * 10**6 + f.shape[0] * 1000 + f.shape[1] for gi, _, f, *_ in rows])
-        args = (seg, mem, origin, free, edges, cells)
+        # one table of all the pairs' masks at scale 1: pair i is mask i at scale index 0
+        edges = mask_table(tuple(masks), [1.0], (320, 240)).cell_edges
+        cells = np.stack([cell_counts(f) for f in masks])[:, None]
+        mem = np.array([g.members + (-1,) * (3 - len(g.members)) for _, g, *_ in pairs], np.int64)
+        origin = np.array([g.box[:2] for _, g, *_ in pairs], np.int64)
+        free = np.array([p[2] for p in pairs], np.int64)
+        shared = np.array([p[3] for p in pairs])
+        index = np.arange(len(pairs)), np.zeros(len(pairs), np.int64)
+        args = (seg, mem, origin, free, *index, edges, cells)
         assert cell_bounds(*args).tolist() == refs
         assert cell_bounds(*args, shared).tolist() == refs
         compared += len(refs)

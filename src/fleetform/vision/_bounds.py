@@ -317,7 +317,9 @@ def cell_bounds(
     members: NDArray[np.int64],
     origin: NDArray[np.int64],
     free: NDArray[np.int64],
-    edges: NDArray[np.int32],
+    mask: NDArray[np.int64],
+    scale_index: NDArray[np.int64],
+    cell_edges: NDArray[np.int32],
     cells: NDArray[np.int32],
     shared: NDArray[np.int64] | None = None,
 ) -> NDArray[np.float64]:
@@ -330,8 +332,9 @@ def cell_bounds(
     members : (P, 3) tuple indices of each pair's group, padded with -1
     origin : (P, 2) the group box's top-left corner (x, y), pixels
     free : (P, 2) the free range (box width - f's width, box height - f's height), pixels
-    edges : (P, 2, 2 * CELL_GRID) f's cell edges (``MaskTable.cell_edges``)
-    cells : (P, CELL_GRID, CELL_GRID) f's pixels in each cell (``cell_counts``)
+    mask, scale_index : (P,) f is mask ``mask`` at scale index ``scale_index`` of the tables:
+    cell_edges : (K, S, 2, 2 * CELL_GRID) the cells' edges (``MaskTable.cell_edges``)
+    cells : (K, S, CELL_GRID, CELL_GRID) the masks' pixels in each cell (``cell_counts``)
     shared : (P,) optional; pairs with the same value have the same members, origin, free range
         and f's dimensions (the caller's choice: one group, one mask size), so the group's pixels
         in their stretched cells are gathered once (masks of several orientations often share
@@ -339,11 +342,14 @@ def cell_bounds(
 
     Returns (P,) floats.
     """
-    n_pairs = len(cells)
+    n_pairs = len(mask)
     inv: NDArray[np.int64] | None = None
     if shared is not None and n_pairs > 1:
         _, first, inv = np.unique(shared, return_index=True, return_inverse=True)
-        members, origin, free, edges = members[first], origin[first], free[first], edges[first]
+        members, origin, free = members[first], origin[first], free[first]
+        edges = cell_edges[mask[first], scale_index[first]]  # (P, 2, 2B)
+    else:
+        edges = cell_edges[mask, scale_index]
     flat, slot, corner, width = _member_integrals(seg, members)
     origin = origin - corner
     nb = CELL_GRID
@@ -366,7 +372,7 @@ def cell_bounds(
     inside = v[:, nb:, nb:] - v[:, :nb, nb:] - v[:, nb:, :nb] + v[:, :nb, :nb]
     if inv is not None:
         inside = inside[inv.ravel()]
-    cover = np.minimum(cells, inside).reshape(n_pairs, -1).sum(axis=1)
+    cover = np.minimum(cells[mask, scale_index], inside).reshape(n_pairs, -1).sum(axis=1)
     return np.asarray(cover, dtype=np.float64)
 
 

@@ -261,15 +261,14 @@ class _ResizedMasks:
                 self.pixels[k, n] = float(hit.pixels)
         return hit
 
-    def pixels_at(
-        self, k: NDArray[np.int64], n: NDArray[np.int64], wanted: NDArray[np.bool_]
-    ) -> NDArray[np.float64]:
-        """b of mask ``k[i]`` at scale index ``n[i]`` (arrays of one shape), making the resized
-        masks the ``wanted`` entries need (the others may be -1)."""
+    def pixels_at(self, n: NDArray[np.int64], wanted: NDArray[np.bool_]) -> NDArray[np.float64]:
+        """b of every mask k at the scale index n[g, k] of a (G, K) table, making the resized masks
+        the ``wanted`` entries need (the others may be -1)."""
+        k = np.arange(n.shape[1])[None, :]
         b = self.pixels[k, n]
-        missing = np.nonzero(wanted & (b < 0))
-        if missing[0].size:
-            for kk, nn in {(int(a), int(c)) for a, c in zip(k[missing], n[missing], strict=True)}:
+        gi, ki = np.nonzero(wanted & (b < 0))
+        if gi.size:
+            for kk, nn in {(int(a), int(c)) for a, c in zip(ki, n[gi, ki], strict=True)}:
                 self.get(kk, nn)
             b = self.pixels[k, n]
         return b
@@ -316,21 +315,22 @@ class _FirstStage:
         self._key = key[order].tolist()
         self._mask = mask[order].tolist()
         self._scale_index = scale_index[order].tolist()
-        self._group = group[order]
-        starts = np.flatnonzero(np.concatenate([[True], self._group[1:] != self._group[:-1]]))
+        sorted_group = group[order]
+        starts = np.flatnonzero(np.concatenate([[True], sorted_group[1:] != sorted_group[:-1]]))
         self._starts = starts.tolist()
-        ends = [*self._starts[1:], int(self._group.size)]
+        self._groups = sorted_group[starts].tolist()
+        ends = [*self._starts[1:], int(sorted_group.size)]
         # group -> its next pair in the lists above (after its best, which ``heads`` gives), and
         # where its pairs end
-        self._next = {int(self._group[j]): j + 1 for j in self._starts}
-        self._end = {int(self._group[j]): e for j, e in zip(self._starts, ends, strict=True)}
+        self._next = {g: j + 1 for g, j in zip(self._groups, self._starts, strict=True)}
+        self._end = dict(zip(self._groups, ends, strict=True))
 
     def _entry(self, g: int, j: int) -> _Entry:
         return _Entry(-self._key[j], g, self._mask[j], _Stage.CELL_BOUND, self._scale_index[j])
 
     def heads(self) -> list[_Entry]:
         """Every group's best pair."""
-        return [self._entry(int(self._group[j]), j) for j in self._starts]
+        return [self._entry(g, j) for g, j in zip(self._groups, self._starts, strict=True)]
 
     def next_of(self, g: int) -> _Entry | None:
         """Group ``g``'s next pair (call once its previous one is popped), None when it has no
@@ -492,7 +492,7 @@ class Recognizer:
         idx = np.maximum(n - 1, 0)
         kk = np.arange(t.count)[None, :]
         ok = (n > 0) & (t.widths[kk, idx] >= 1) & (t.heights[kk, idx] >= 1)
-        b = self._resized.pixels_at(np.broadcast_to(kk, idx.shape), idx, ok)
+        b = self._resized.pixels_at(idx, ok)
         c = counts.astype(np.float64)[:, None]
         ok &= b > 0
         passed, key = pair_keys(np.minimum(b, c), b, c, self.params, min_score)  # a <= min(b, c)
@@ -768,8 +768,10 @@ class Recognizer:
             mem[gi],
             boxes[gi, :2],
             spare,
-            self._table.cell_edges[ki, ni],
-            self._resized.cell_counts[ki, ni],
+            ki,
+            ni,
+            self._table.cell_edges,
+            self._resized.cell_counts,
             shared,
         )
         b, c = pixels[gi, ki], counts[gi]
