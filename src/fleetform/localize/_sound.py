@@ -34,7 +34,8 @@ of the two robots' searches, so a wrong candidate that one search left standing 
 
 Cost: the candidates of rule 1 come from one k-d tree query per detection (all of them, in chunks,
 in C, on both cores); two cell tests (rule 2 on a grid, a superset of it) and the exact rule 2
-cut them to a few per detection; rule 2 hands its matches to rule 3, whose rounds are local.
+cut them to a few per detection; rule 2 hands its matches to rule 3, whose rounds are local (its look-ups in
+chunks on both cores: the first round of 10,000 robots has 5 million triples).
 Work per robot still grows with the number of rule 1 candidates, about 0.2 N (2,240 per
 detection at 10,000 robots): rule 1 compares relative vectors only, and any robot of the fleet
 may have seen one like it.
@@ -70,6 +71,7 @@ _MAX_ROUNDS = 30  # rounds of rules 3-5 (a fixpoint comes after a handful)
 _MAX_ROBOTS = 24  # rule 3 looks up a detection's robots only when it may be at most this many
 _MAX_CHECKED = 96  # ... and checks a pair only when each side has at most this many candidates
 _TREES = 8  # rule 5: shortest-path trees of the map tried, rooted far apart
+_TRIPLE_CHUNK = 500_000  # rule 3: triples looked up at once
 
 
 @dataclass(frozen=True, slots=True)
@@ -493,7 +495,7 @@ def sound_pairs(
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pairs, ambiguous = _settle(X, owner, n, A, B, b, triples)
+    pairs, ambiguous = _settle(X, owner, n, A, B, b, triples, workers)
     seconds["triangles"] = time.perf_counter() - t0
     counts["settled pairs"] = int(pairs.shape[0])
     return SoundResult(pairs, ambiguous, counts, seconds, np.column_stack([A, B]))
@@ -626,14 +628,38 @@ def _memberships(A: IntArray, B: IntArray, owner: IntArray, n: int) -> IntArray:
 
 
 def _rule3(
-    keys: IntArray, n: int, D: int, te: IntArray, tf: IntArray, g_index: IntArray, n_groups: int
+    keys: IntArray,
+    n: int,
+    D: int,
+    te: IntArray,
+    tf: IntArray,
+    g_index: IntArray,
+    n_groups: int,
+    workers: int = 1,
 ) -> NDArray[np.bool_]:
     """Rule 3: the groups with a triple whose e and f may be one robot (``keys`` the
     memberships). A detection that may still be more than _MAX_ROBOTS robots (a lattice: every
-    neighbourhood alike) supports anything this round: fewer removals, never a wrong one."""
-    m_det, m_rob = keys // n, keys % n
+    neighbourhood alike) supports anything this round: fewer removals, never a wrong one. Many
+    triples (the first round of a large fleet) are looked up in chunks, on ``workers`` cores."""
+    m_det = keys // n
     ptr = np.searchsorted(m_det, np.arange(D + 1))
-    deg = np.diff(ptr)
+    _SHARED.update(keys=keys, m_rob=keys % n, ptr=ptr, deg=np.diff(ptr), te=te, tf=tf, n=n)
+    chunks = list(range(0, te.shape[0], _TRIPLE_CHUNK))
+    try:
+        parts = _map_chunks(_rule3_chunk, chunks, workers)
+    finally:
+        _SHARED.clear()
+    group_ok = np.zeros(n_groups, dtype=bool)
+    for c0, ok in zip(chunks, parts, strict=True):
+        group_ok[g_index[c0 : c0 + _TRIPLE_CHUNK][ok]] = True
+    return group_ok
+
+
+def _rule3_chunk(c0: int) -> NDArray[np.bool_]:
+    """Rule 3's look-up for the triples c0 .. c0 + _TRIPLE_CHUNK: which may be one robot."""
+    keys, m_rob, ptr, deg, n = (_SHARED[k] for k in ("keys", "m_rob", "ptr", "deg", "n"))
+    te = _SHARED["te"][c0 : c0 + _TRIPLE_CHUNK]
+    tf = _SHARED["tf"][c0 : c0 + _TRIPLE_CHUNK]
     # look the robots of the side with fewer up among the other side's
     swap = deg[tf] < deg[te]
     x = np.where(swap, tf, te)
@@ -642,11 +668,9 @@ def _rule3(
     rep, offs = _ragged(np.where(open_, 0, deg[x]))
     want = y[rep] * n + m_rob[ptr[x[rep]] + offs]
     pos = np.minimum(np.searchsorted(keys, want), keys.shape[0] - 1)
-    triple_ok = open_
+    triple_ok: NDArray[np.bool_] = open_
     triple_ok[rep[keys[pos] == want]] = True
-    group_ok = np.zeros(n_groups, dtype=bool)
-    group_ok[g_index[triple_ok]] = True
-    return group_ok
+    return triple_ok
 
 
 def _rule4(A: IntArray, B: IntArray, owner: IntArray, n: int, D: int) -> NDArray[np.bool_]:
@@ -684,6 +708,7 @@ def _settle(
     B: IntArray,
     b: _Bounds,
     triples: _Triples,
+    workers: int = 1,
 ) -> tuple[IntArray, NDArray[np.bool_]]:
     """Rules 3-5 to a fixpoint; the pairs left alone, and the detections still unsettled.
 
@@ -727,7 +752,9 @@ def _settle(
         # rule 3 (the triples of dead pairs are ignored)
         keys = _memberships(A[alive], B[alive], owner, n)
         t_live = alive[g_pair[g_index]]
-        group_ok = _rule3(keys, n, D, te[t_live], tf[t_live], g_index[t_live], g_pair.shape[0])
+        group_ok = _rule3(
+            keys, n, D, te[t_live], tf[t_live], g_index[t_live], g_pair.shape[0], workers
+        )
         alive[g_pair[~group_ok]] = False
         # rule 4
         live = np.flatnonzero(alive)
