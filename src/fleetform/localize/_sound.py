@@ -34,11 +34,15 @@ of the two robots' searches, so a wrong candidate that one search left standing 
 
 Cost: the candidates of rule 1 come from one k-d tree query per detection (all of them, in chunks,
 in C, on both cores); two cell tests (rule 2 on a grid, a superset of it) and the exact rule 2
-cut them to a few per detection; rule 2 hands its matches to rule 3, whose rounds are local (its look-ups in
-chunks on both cores: the first round of 10,000 robots has 5 million triples).
-Work per robot still grows with the number of rule 1 candidates, about 0.2 N (2,240 per
-detection at 10,000 robots): rule 1 compares relative vectors only, and any robot of the fleet
-may have seen one like it.
+cut them to 3 per detection at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3,
+whose rounds are local (the look-ups in chunks on both cores: the first round at 10,000 robots
+has 5 million triples).
+Work per robot still grows with the fleet (0.56 ms at 1,000 robots, 3.8 ms at 10,000): rule 1
+compares relative vectors only, and about 0.18 N robots anywhere have seen one like it; even the
+exact rule 2, everything two reports say about each other, leaves 0.002-0.003 N per detection.
+A key of more vectors only halves the candidates per vector at the paper's noise
+(``bench/localize_growth.py``, docs/benchmarks.md): flat work needs information that is local by
+nature (radio range, visible identities, rough positions), which the paper's setting lacks.
 """
 
 from __future__ import annotations
