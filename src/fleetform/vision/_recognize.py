@@ -129,7 +129,8 @@ class Detection:
 @dataclass(frozen=True, slots=True)
 class _Match:
     """A group's best mask: its score and lambda, the mask, its scale r_g, the correlation a, the
-    placement (x, y) in the group's box, the resized mask's (w, h), and whether it is accepted."""
+    placement (x, y) in the group's box and the resized mask's (w, h). Only accepted matches are
+    made (``accepts``)."""
 
     score: float
     confidence: float
@@ -138,7 +139,6 @@ class _Match:
     a: float
     offset: tuple[int, int]
     dims: tuple[int, int]
-    ok: bool
 
 
 def _dim(length: int, s: float) -> int:
@@ -401,7 +401,7 @@ class _LaterStages:
         if not accepts(lam, score, p, ms):
             return None
         dims = (int(f.shape[1]), int(f.shape[0]))
-        m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
+        m = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims)
         return _Entry(-score, g, k, _Stage.EXACT, n, m)
 
 
@@ -531,7 +531,7 @@ class Recognizer:
                         a, off = v, (x, y)
             score, lam = match_score(a, b, c, self.params.two_sided)
             if accepts(lam, score, self.params) and (best is None or score > best.score):
-                best = _Match(score, lam, k, r, a, off, (dw, dh), True)
+                best = _Match(score, lam, k, r, a, off, (dw, dh))
         return best
 
     # -- the fast method ---------------------------------------------------------------------
@@ -573,7 +573,7 @@ class Recognizer:
                 best is None or score > best.score or (score == best.score and k < best.mask)
             ):
                 dims = (int(f.shape[1]), int(f.shape[0]))
-                best = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims, True)
+                best = _Match(score, lam, k, float(self._table.scales[n]), a, loc, dims)
         return best
 
     # -- the whole image ---------------------------------------------------------------------
@@ -615,8 +615,8 @@ class Recognizer:
     ) -> list[Detection]:
         """``recognize`` on an image already segmented at the M-base's resolution.
 
-        ``masks`` restricts the M-base to some of its masks (the D-base calibration uses this to
-        take the scale of the true orientation's mask).
+        ``masks`` restricts the M-base to some of its masks (to match chosen orientations only);
+        the explain-away round is then skipped.
         """
         found = self._pass(seg, method, prune, masks, [], 0.0)
         if found and masks is None and self.params.explain_away:
@@ -676,7 +676,7 @@ class Recognizer:
         cands: list[tuple[float, int, TupleGroup, _Match]] = []
         for gi, grp in enumerate(groups):
             m = match(group_image(seg, grp), masks)
-            if m is not None and m.ok and m.score >= min_score and self._central(grp, m):
+            if m is not None and m.score >= min_score and self._central(grp, m):
                 cands.append((m.score, gi, grp, m))
         cands.sort(key=lambda t: (-t[0], t[1]))
         taken: list[TupleGroup] = []
