@@ -246,9 +246,7 @@ def _among_obstacles(
     guard_stops, waiting, believed_basic = walk_basic_pyramid(
         config, plan, path, initial, p_common[n:], obstacles, rng
     )
-    outcome = obstacle_procedure(
-        config, plan, path, p_common[n:], obstacles, common_to_world, rng, believed_basic
-    )
+    outcome = obstacle_procedure(config, plan, path, p_common[n:], obstacles, rng, believed_basic)
     guard_stops += outcome.guard_stops
     if config.closed_loop and not outcome.failure:
         guard_stops += _correct_among_obstacles(config, path, obstacles, rng, outcome)

@@ -515,7 +515,6 @@ def obstacle_procedure(
     path: FleetPath,
     obstacles_est: FloatArray,
     obstacles_true: FloatArray,
-    common_to_world: FloatArray,
     rng: np.random.Generator,
     believed_basic: FloatArray | None = None,
 ) -> ObstacleOutcome:
@@ -527,7 +526,6 @@ def obstacle_procedure(
     path : the fleet's recorded paths, extended here with "translation" and "refill" phases.
     obstacles_est : (K, 2) estimated obstacle positions, common frame.
     obstacles_true : (K, 2) true obstacle positions, world frame (for the walks and the guard).
-    common_to_world : (2,) translation from the common frame to the world.
     believed_basic : (N, 2) where the robots believe they stand, common frame (default: their
         slots of the basic plan).
     """
