@@ -331,3 +331,32 @@ def test_searches_older_than_the_last_step_are_never_reused(monkeypatch):
     for main, used in calls:
         before = max((f for f in full if f < main), default=main)  # the search before the step
         assert all(d >= before for d in used)
+
+
+def test_rule_3_in_chunks_on_two_cores_settles_the_same_pairs(monkeypatch):
+    """Rule 3 looks its triples up in chunks, on two cores for a large fleet: the pairs settled,
+    the ambiguous detections and the candidates are those of one chunk on one core."""
+    import fleetform.localize._sound as sound
+
+    reports, _ = edge_reports(random_fleet(300, rng=3), "edge", 303)
+    X = np.vstack([r.neighbors for r in reports])
+    owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
+    args = (X, owner, len(reports), DEFAULT_NOISE, DEFAULT_SENSING_RANGE)
+    whole = sound_pairs(*args, workers=1)
+    chunks: list[int] = []
+    real = sound._rule3_chunk
+
+    def chunk(c0):
+        chunks.append(c0)
+        return real(c0)
+
+    monkeypatch.setattr(sound, "_TRIPLE_CHUNK", 997)
+    monkeypatch.setattr(sound, "_rule3_chunk", chunk)
+    split = sound_pairs(*args, workers=1)
+    assert len(chunks) > 10  # the precondition: the first round took many chunks
+    monkeypatch.setattr(sound, "_rule3_chunk", real)  # (a worker process needs it by name)
+    parallel = sound_pairs(*args, workers=2)
+    for other in (split, parallel):
+        assert np.array_equal(other.pairs, whole.pairs)
+        assert np.array_equal(other.ambiguous, whole.ambiguous)
+        assert np.array_equal(other.candidates, whole.candidates)
