@@ -38,8 +38,7 @@ def test_recorded_errors_equal_what_the_geometry_gives(method):
         # The parent is the robot in the parent slot of the follower's slot.
         assert r.parent_slot[r.slot_of_robot[i]] == r.slot_of_robot[j]
     # With noise the robots do not end exactly on their targets. How far off they may be is
-    # bounded open loop (the next test); closed loop the correction's measurement noise adds
-    # its own share, which no test here bounds.
+    # bounded open loop and, against the parent, closed loop (the next tests).
     assert np.hypot(*(q - r.targets).T).min() > 0.0
 
 
@@ -64,6 +63,43 @@ def test_open_loop_robots_miss_their_targets_by_their_own_errors_only(method):
         # bound is checked in tests/localize/test_localize.py::test_round_trip).
         rho = cfg.noise.distance * cfg.spacing
         assert (r.localization_error <= (cfg.robots - 1) * rho + 1e-9).all()
+
+
+@pytest.mark.parametrize("gain", [None, 1.0, 0.5])
+def test_closed_loop_followers_end_within_the_correction_bound_of_their_parents(gain):
+    # Closed loop, one round: follower i measures its parent j (which has corrected already:
+    # layers go from the front) as m = o + n, o = p_j - p_i, |n| <= rho (the mean of samples
+    # within rho), and walks k (m - desired) with that walk's errors w, |w| <= k |m - desired|
+    # (trajectory + 2 sin(heading x theta_e / 2)). Its offset error e0 = o - desired becomes
+    # (1 - k) e0 - k n - w: at most (1 - k)|e0| + k rho + |w|, plus the deadband (no walk).
+    cfg = MissionConfig(robots=12, correction_gain=gain)
+    assert cfg.closed_loop and cfg.correction_rounds == 1 and cfg.noise.orientation_deg == 0.0
+    k = cfg.resolved_correction_gain()
+    rho = cfg.noise.distance * cfg.spacing
+    walk = cfg.noise.trajectory + 2.0 * math.sin(cfg.noise.heading * cfg.theta_e / 2.0)
+    deadband = 1e-3  # the study's (experiments._mission._study_params)
+    worst = 0.0
+    for seed in range(5):
+        r = simulate_mission(cfg, seed)
+        assert not r.failure
+        path = r.path
+        first = next(t0 for name, t0, _ in path.phases if name == "correction")
+        before = path.positions[np.searchsorted(path.times, first, side="right") - 1]
+        after = path.final
+        slots = np.asarray(r.plan.slots, dtype=np.float64)
+        robot_in = {int(s): i for i, s in enumerate(r.slot_of_robot)}
+        for i, s in enumerate(r.slot_of_robot):
+            parent = int(r.parent_slot[s])
+            if parent < 0:
+                continue
+            j = robot_in[parent]
+            desired = slots[parent] - slots[s]
+            e0 = float(np.hypot(*(after[j] - before[i] - desired)))
+            e1 = float(np.hypot(*(after[j] - after[i] - desired)))
+            bound = (1 - k) * e0 + k * rho + k * (e0 + rho) * walk + deadband
+            assert e1 <= bound + 1e-9
+            worst = max(worst, e1 / bound)
+    assert worst > 0.2  # the bound is not vacuous: some follower comes near it
 
 
 def test_walking_noise_moves_robots_only_within_its_bounds():
