@@ -7,17 +7,19 @@ the candidate pairs each stage leaves per detection (each pair counted for both 
 rule 1, the coarse and the fine cell tests, the exact rule 2, and the pairs settled), and the
 milliseconds per robot each stage takes.
 
-Rule 2 is the strongest test two robots' reports allow about each other (each one's view, both
-ways, of every neighbour the other surely sees); what it leaves is what any identification
-built on a pair test first must carry to the rules that relate three or more reports.
+Rule 2 tests two robots' reports against each other: each one's view, both ways, of every
+neighbour the other surely sees (each neighbour alone, with the compasses' worst case; not one
+compass for all, nor each neighbour matched once, which a sharper pair test could add). The last
+column is the wrong candidates it leaves (all but the true partner) per detection, divided by N:
+a rate that stays put as N grows means their number grows in proportion to the fleet.
 
-``--pair-join`` also measures a join on two detections at once, the way out the issue suggests
-(cost per robot flat): every ordered pair (b, f) of one robot's detections as a 4D point (X_b,
-X_f), looked up for each detection a of robot i with one neighbour e of i that the seen robot
-surely sees, in the box of rule 1's tolerance around -X_a and of rule 2's around X_e - X_a
-(both bounds' largest values). It is a necessary condition of the true pair, like rule 1; the
-table shows how many pairs a < b of two robots it leaves per detection, before and after the
-exact rule 1, against rule 1 alone.
+``--pair-join`` also measures a join on two detections at once: every ordered pair (b, f) of one
+robot's detections as a 4D point (X_b, X_f), looked up for each detection a of robot i that has a
+neighbour e the seen robot surely sees (the farthest such e), in the box of rule 1's tolerance
+around -X_a and of rule 2's around X_e - X_a (both bounds' largest values). For a detection with
+such an e this is a necessary condition of its true pair, like rule 1. The table shows the pairs
+a < b of two robots per detection that rule 1 leaves, and those of them the join keeps from both
+sides (dropped only when a side with a query did not find the other) and from a's side only.
 
 Usage: python bench/localize_growth.py [--sizes 1000 3000 10000] [--seed 0] [--pair-join]
 """
@@ -32,13 +34,20 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fleetform.localize import DEFAULT_SENSING_RANGE, NoiseBounds, random_fleet, simulate_reports
+from fleetform.localize import (
+    DEFAULT_SENSING_RANGE,
+    NoiseBounds,
+    neighbours_in_range,
+    random_fleet,
+    simulate_reports,
+)
 from fleetform.localize._sound import _Bounds, _pad, _ragged, _rule1, sound_pairs
 
 NOISE = NoiseBounds(position_noise=0.2, orientation_noise_deg=1.0)
 
 
-def _detections(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _detections(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first search's detections by observer, their owners, and the true pairs a < b."""
     p = random_fleet(n, rng=seed)
     reports = sorted(
         simulate_reports(p, position_noise=0.2, orientation_noise_deg=1.0, rng=n + seed),
@@ -47,12 +56,24 @@ def _detections(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     counts = np.array([r.count for r in reports], dtype=np.int64)
     owner = np.repeat(np.arange(n, dtype=np.int64), counts)
     X = np.concatenate([r.neighbors for r in reports if r.count]).astype(np.float64)
-    return X, owner
+    truth = neighbours_in_range(p, DEFAULT_SENSING_RANGE)  # in the reports' order
+    start = np.concatenate([[0], np.cumsum(counts)])
+    true_pairs = [
+        (start[i] + slot, start[k] + list(truth[k]).index(i))
+        for i, seen in enumerate(truth)
+        for slot, k in enumerate(seen)
+        if i < k
+    ]
+    return X, owner, np.array(true_pairs, dtype=np.int64).reshape(-1, 2)
 
 
-def _pair_join(X: np.ndarray, owner: np.ndarray, n: int) -> tuple[float, float, float, float]:
-    """Pairs a < b of two robots per detection the 4D box join leaves (before, after the exact
-    rule 1), rule 1 alone's, and the join's seconds."""
+def _pair_join(
+    X: np.ndarray, owner: np.ndarray, n: int, true_pairs: np.ndarray
+) -> tuple[float, float, float, int, float]:
+    """Pairs a < b of two robots per detection: rule 1 alone; rule 1 and the 4D box join from
+    both sides (a pair is kept unless a side with a query did not find the other); the same
+    from a's side only; the true pairs the join drops (0: it is a necessary condition); and the
+    join's seconds."""
     R = DEFAULT_SENSING_RANGE
     b = _Bounds(NOISE, R)
     _, start, _ = _pad(X, owner, n)
@@ -79,25 +100,43 @@ def _pair_join(X: np.ndarray, owner: np.ndarray, n: int) -> tuple[float, float, 
     aa, u = aa[order], u[order]
     first = np.r_[True, aa[1:] != aa[:-1]]
     qa, qu = aa[first], u[first]
+    queried = np.zeros(D, dtype=bool)
+    queried[qa] = True
     found = cKDTree(np.column_stack([-X[qa], qu * scale])).sparse_distance_matrix(
         index, t1 + 1e-9, p=np.inf, output_type="ndarray"
     )
     A, B = qa[found["i"]], bb[found["j"]]
-    keep = (A < B) & (owner[A] != owner[B])
-    pairs = np.unique(A[keep] * D + B[keep])
+    keep = owner[A] != owner[B]
+    hits = np.unique(A[keep] * D + B[keep])  # (queried detection, detection it found)
+    del found, A, B, keep
     seconds = time.perf_counter() - t0
-    A, B = pairs // D, pairs % D
-    after = int(_rule1(X[A], X[B], b).sum())
-    # rule 1 alone, every pair a < b of two robots
+
+    def was_found(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        want = x * D + y
+        pos = np.minimum(np.searchsorted(hits, want), max(hits.shape[0] - 1, 0))
+        out: np.ndarray = hits[pos] == want if hits.shape[0] else np.zeros(x.shape, dtype=bool)
+        return out
+
+    # rule 1, every pair a < b of two robots, and which of them the join keeps
     reach = 2 * b.rho + 2 * b.s * b.R + 1e-9
-    alone = 0
+    alone = both = one_side = 0
     tree = cKDTree(X)
     for c0 in range(0, D, 4_000):
         r = cKDTree(-X[c0 : c0 + 4_000]).sparse_distance_matrix(tree, reach, output_type="ndarray")
         A, B = r["i"].astype(np.int64) + c0, r["j"].astype(np.int64)
         keep = (A < B) & (owner[A] != owner[B])
-        alone += int(_rule1(X[A[keep]], X[B[keep]], b).sum())
-    return 2 * pairs.shape[0] / D, 2 * after / D, 2 * alone / D, seconds
+        A, B = A[keep], B[keep]
+        keep = _rule1(X[A], X[B], b)
+        A, B = A[keep], B[keep]
+        alone += A.shape[0]
+        side_a = ~queried[A] | was_found(A, B)
+        one_side += int(side_a.sum())
+        both += int((side_a & (~queried[B] | was_found(B, A))).sum())
+    ta, tb = true_pairs[:, 0], true_pairs[:, 1]
+    lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+    kept = (~queried[lo] | was_found(lo, hi)) & (~queried[hi] | was_found(hi, lo))
+    dropped = int((~kept).sum())
+    return 2 * alone / D, 2 * both / D, 2 * one_side / D, dropped, seconds
 
 
 def main() -> None:
@@ -118,12 +157,12 @@ def main() -> None:
         + " | ".join(f"{s}, per detection" for s in stages)
         + " | "
         + " | ".join(f"{s}, ms per robot" for s in steps)
-        + " | all, ms per robot |"
+        + " | all, ms per robot | wrong after rule 2, per detection / N |"
     )
-    print("|---" * (3 + len(stages) + len(steps)) + "|")
+    print("|---" * (4 + len(stages) + len(steps)) + "|")
     joins = []
     for n in args.sizes:
-        X, owner = _detections(n, args.seed)
+        X, owner, true_pairs = _detections(n, args.seed)
         D = X.shape[0]
         t0 = time.perf_counter()
         found = sound_pairs(X, owner, n, NOISE, DEFAULT_SENSING_RANGE, workers=2)
@@ -135,20 +174,23 @@ def main() -> None:
             + " | ".join(f"{v:,.2f}" for v in per)
             + " | "
             + " | ".join(f"{v:.3f}" for v in ms)
-            + f" | {1000 * total / n:.3f} |",
+            + f" | {1000 * total / n:.3f} | {(per[3] - 1.0) / n:.5f} |",
             flush=True,
         )
         if args.pair_join:
-            joins.append((n, *_pair_join(X, owner, n)))
+            joins.append((n, *_pair_join(X, owner, n, true_pairs)))
     if joins:
         print()
         print(
-            "| N | two-detection join, per detection | ... after the exact rule 1 |"
-            " rule 1 alone, per detection | join s |"
+            "| N | rule 1 alone, per detection | rule 1 and the two-detection join, both sides |"
+            " kept | ... a's side only | true pairs dropped | join s |"
         )
-        print("|---|---|---|---|---|")
-        for n, box, after, alone, s in joins:
-            print(f"| {n:,} | {box:,.1f} | {after:,.1f} | {alone:,.1f} | {s:.1f} |")
+        print("|---|---|---|---|---|---|---|")
+        for n, alone, both, one, dropped, s in joins:
+            print(
+                f"| {n:,} | {alone:,.1f} | {both:,.1f} | {both / alone:.2f} | {one:,.1f} |"
+                f" {dropped} | {s:.1f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -336,25 +336,35 @@ def test_searches_older_than_the_last_step_are_never_reused(monkeypatch):
 def test_rule_3_in_chunks_on_two_cores_settles_the_same_pairs(monkeypatch):
     """Rule 3 looks its triples up in chunks, on two cores for a large fleet: the pairs settled,
     the ambiguous detections and the candidates are those of one chunk on one core."""
+    import sys
+    import threading
+
     import fleetform.localize._sound as sound
 
-    reports, _ = edge_reports(random_fleet(300, rng=3), "edge", 303)
+    # a jittered lattice, every error at its bound: here rule 3 decides most of what is settled
+    reports, _ = edge_reports(square_lattice(12, jitter=0.3), "edge", 303)
     X = np.vstack([r.neighbors for r in reports])
     owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
     args = (X, owner, len(reports), DEFAULT_NOISE, DEFAULT_SENSING_RANGE)
     whole = sound_pairs(*args, workers=1)
-    chunks: list[int] = []
+    starts: list[int] = []
     real = sound._rule3_chunk
 
     def chunk(c0):
-        chunks.append(c0)
+        starts.append(c0)
         return real(c0)
 
+    with monkeypatch.context() as m:
+        m.setattr(sound, "_rule3", lambda *a, **k: np.ones(a[6], dtype=bool))
+        without = sound_pairs(*args, workers=1)
+    assert whole.pairs.shape[0] > 5 * without.pairs.shape[0]  # the precondition: rule 3 matters
     monkeypatch.setattr(sound, "_TRIPLE_CHUNK", 997)
     monkeypatch.setattr(sound, "_rule3_chunk", chunk)
     split = sound_pairs(*args, workers=1)
-    assert len(chunks) > 10  # the precondition: the first round took many chunks
+    first_round = starts[1:].index(0) + 1 if 0 in starts[1:] else len(starts)
+    assert first_round > 10  # the precondition: the first round took many chunks
     monkeypatch.setattr(sound, "_rule3_chunk", real)  # (a worker process needs it by name)
+    assert sys.platform != "linux" or threading.active_count() == 1  # so the workers fork
     parallel = sound_pairs(*args, workers=2)
     for other in (split, parallel):
         assert np.array_equal(other.pairs, whole.pairs)

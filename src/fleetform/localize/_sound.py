@@ -37,12 +37,14 @@ in C, on both cores); two cell tests (rule 2 on a grid, a superset of it) and th
 cut them to 3 per detection at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3,
 whose rounds are local (the look-ups in chunks on both cores: the first round at 10,000 robots
 has 5 million triples).
-Work per robot still grows with the fleet (0.56 ms at 1,000 robots, 3.8 ms at 10,000): rule 1
-compares relative vectors only, and about 0.18 N robots anywhere have seen one like it; even the
-exact rule 2, everything two reports say about each other, leaves 0.002-0.003 N per detection.
-A key of more vectors only halves the candidates per vector at the paper's noise
-(``bench/localize_growth.py``, docs/benchmarks.md): flat work needs information that is local by
-nature (radio range, visible identities, rough positions), which the paper's setting lacks.
+Work per robot still grows with the fleet (0.56 ms at 1,000 robots, 3.7 ms at 10,000). Rule 1
+compares relative vectors only, and about 0.18 N robots anywhere have seen one like it. The exact
+rule 2, which tests two reports against each other, still leaves 0.002 N wrong candidates per
+detection at every size: a pair test's false-pass rate does not fall as the fleet grows, and
+rules 3-5 have to see those candidates to remove them. A key of more vectors cuts them by a
+constant factor (``bench/localize_growth.py``, docs/benchmarks.md). Work that stays flat needs
+information that is local by nature (radio range, visible identities, rough positions), which
+the paper's setting lacks.
 """
 
 from __future__ import annotations
