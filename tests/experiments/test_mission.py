@@ -6,6 +6,7 @@ import pytest
 
 from fleetform.errors import InputError
 from fleetform.experiments import MissionConfig, NoiseModel, simulate_mission
+from fleetform.experiments._mission import _study_params
 from fleetform.experiments._study import run_study
 
 NOISELESS = NoiseModel(distance=0.0, trajectory=0.0, heading=0.0)
@@ -77,7 +78,7 @@ def test_closed_loop_followers_end_within_the_correction_bound_of_their_parents(
     k = cfg.resolved_correction_gain()
     rho = cfg.noise.distance * cfg.spacing
     walk = cfg.noise.trajectory + 2.0 * math.sin(cfg.noise.heading * cfg.theta_e / 2.0)
-    deadband = 1e-3  # the study's (experiments._mission._study_params)
+    deadband = _study_params(cfg).correction_deadband_m  # the study's
     worst = 0.0
     for seed in range(5):
         r = simulate_mission(cfg, seed)
