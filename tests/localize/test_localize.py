@@ -248,6 +248,26 @@ def test_not_ready_lonely_robot_and_pieces():
     assert np.isnan(loc.partial_positions()[2]).all()
 
 
+def test_a_large_fleets_pieces_are_summed_up_in_the_message_and_listed_in_the_error():
+    # 120 robots in two groups far apart and 25 robots alone: the message names a piece's first
+    # robots and its size, not every id (a 10,000-robot fleet's message was 50,000 characters)
+    groups = [random_fleet(60, rng=0), random_fleet(60, rng=1) + [500.0, 0.0]]
+    alone = np.column_stack([np.arange(25) * 50.0, np.full(25, -300.0)])
+    loc = localize(simulate_reports(np.vstack([*groups, alone])))
+    assert len(loc.components) == 27 and not loc.ready
+    with pytest.raises(DisconnectedFleetError) as ei:
+        _ = loc.positions
+    message = str(ei.value)
+    assert "{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, ... (60 in all)}" in message
+    assert "... (7 more)" in message  # pieces beyond the first 20
+    lonely = ", ".join(map(str, range(120, 145)))
+    assert f"robot(s) {lonely} have no identified neighbour" in message  # 25 <= 40: all named
+    assert len(message) < 1_000
+    assert sorted(map(len, ei.value.components))[-2:] == [60, 60]
+    # the error itself lists everyone outside the common frame's piece
+    assert len(ei.value.must_search) == 85 and "... (85 in all) must search again" in message
+
+
 def test_single_robot_is_its_own_frame():
     loc = localize([Report(id=5, neighbors=np.zeros((0, 2)))])
     assert loc.ready and loc.common_frame_robot == 5

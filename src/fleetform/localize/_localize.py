@@ -81,6 +81,18 @@ _SEARCH_MAX_SOLUTIONS = 64
 _MAX_FEASIBILITY_CHECKS = 16
 # Processes the sound identification may use (fork, Linux; one inside a worker process).
 _SOUND_WORKERS = min(2, os.cpu_count() or 1)
+# Robot ids an error message lists (the exception carries them all): per list, per piece of the
+# pair graph, and pieces.
+_LISTED = 40
+_LISTED_IN_PIECE = 10
+_LISTED_PIECES = 20
+
+
+def _listed(ids: Sequence[int], limit: int = _LISTED) -> str:
+    """Ids for a message: all of them up to ``limit``, else the first ones and how many in all."""
+    if len(ids) <= limit:
+        return ", ".join(map(str, ids))
+    return ", ".join(map(str, ids[:limit])) + f", ... ({len(ids)} in all)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,28 +180,27 @@ class Localization:
             raise DisconnectedFleetError(
                 f"the identification disagrees with its map in {self.disagreements} place(s), "
                 "some identities are likely wrong: robots "
-                f"{', '.join(map(str, self.must_search))} must search again",
+                f"{_listed(self.must_search)} must search again",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
         if not self.ready and len(self.components) == 1 and self.ambiguous:
             raise DisconnectedFleetError(
                 f"{len(self.ambiguous)} detection(s) fit two identifications and are left "
-                f"unidentified: robots {', '.join(map(str, self.must_search))} must search again",
+                f"unidentified: robots {_listed(self.must_search)} must search again",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
         if not self.ready:
-            pieces = "; ".join("{" + ", ".join(str(i) for i in c) + "}" for c in self.components)
+            shown = self.components[:_LISTED_PIECES]
+            pieces = "; ".join("{" + _listed(c, _LISTED_IN_PIECE) + "}" for c in shown)
+            if len(self.components) > len(shown):
+                pieces += f"; ... ({len(self.components) - len(shown)} more)"
             lonely = [c[0] for c in self.components if len(c) == 1]
-            what = (
-                f"robot(s) {', '.join(map(str, lonely))} have no identified neighbour; "
-                if lonely
-                else ""
-            )
+            what = f"robot(s) {_listed(lonely)} have no identified neighbour; " if lonely else ""
             raise DisconnectedFleetError(
                 f"the fleet is not connected: {what}pair graph in {len(self.components)} pieces "
-                f"{pieces}; robots {', '.join(map(str, self.must_search))} must search again",
+                f"{pieces}; robots {_listed(self.must_search)} must search again",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
