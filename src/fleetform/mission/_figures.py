@@ -280,7 +280,6 @@ def plot_mission(record: Record) -> Figure:
     robots, the seed, success or the failure reason, and the max / median error.
     """
     from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
 
     n, truth, plan = _read(record)
     colours = _colours(n)
@@ -289,128 +288,155 @@ def plot_mission(record: Record) -> Figure:
     fig = Figure(figsize=(8.4, 6.4), dpi=110)
     ax = fig.add_axes((0.085, 0.08, 0.62, 0.8125))
     handles: list[Any] = []
-    pts: list[np.ndarray] = []
+    pts: list[np.ndarray] = []  # every point drawn, for the limits
     offset = truth.offset if truth is not None else np.zeros(2)
     note = ""
     if plan is not None and offset is None:
         note = "slots not drawn: the record has no common_to_world"
-
     if plan is not None and offset is not None:
         slots = _draw_slots(ax, plan, offset, n)
         pts.append(slots)
-        handles.append(
-            Line2D(
-                [],
-                [],
-                ls="none",
-                marker="o",
-                ms=11,
-                mfc="none",
-                mec="0.25",
-                mew=0.9,
-                label=f"planned slot (r = {SLOT_RADIUS_M:g} m)",
-            )
-        )
-        leader_label = "leader's slot" + (f" (robot {plan.leader})" if plan.leader >= 0 else "")
-        handles.append(
-            Line2D(
-                [],
-                [],
-                ls="none",
-                marker="o",
-                ms=11,
-                mfc=(0.17, 0.63, 0.17, 0.18),
-                mec=LEADER,
-                mew=1.3,
-                label=leader_label,
-            )
-        )
-        if len(slots) > 1:
-            handles.append(Line2D([], [], color=PATTERN, lw=0.7, label="pattern (slot to parent)"))
-
+        handles += _slot_handles(plan, len(slots))
     if truth is not None:
-        for i in range(n):
-            path = truth.paths[i]
-            ax.plot(path[:, 1], path[:, 2], color=colours[i], lw=1.3, zorder=3)
-            pts.append(path[:, 1:3])
-            s = truth.start[i]
-            ax.plot(
-                [s[0]],
-                [s[1]],
-                ls="none",
-                marker="o",
-                ms=8,
-                mfc="white",
-                mec=colours[i],
-                mew=1.6,
-                zorder=4,
-            )
-            ax.annotate(
-                str(i),
-                (s[0], s[1]),
-                xytext=(6, 5),
-                textcoords="offset points",
-                fontsize=8,
-                color=colours[i],
-                fontweight="bold",
-                zorder=9,
-            )
-            f = truth.final[i]
-            tip = f[:2] + TICK_M * _heading(f[2])
-            ax.plot([f[0], tip[0]], [f[1], tip[1]], color="black", lw=1.4, zorder=5)
-            ax.plot(
-                [f[0]],
-                [f[1]],
-                ls="none",
-                marker="o",
-                ms=8,
-                mfc=colours[i],
-                mec="black",
-                mew=0.8,
-                zorder=6,
-            )
-        pts += [truth.start[:, :2], truth.final[:, :2]]
-        if n <= 8:
-            for i in range(n):
-                handles.append(Line2D([], [], color=colours[i], lw=1.3, label=f"robot {i}: path"))
-        else:
-            handles.append(Line2D([], [], color="0.3", lw=1.3, label="paths (colour per robot)"))
-        handles.append(
-            Line2D(
-                [],
-                [],
-                ls="none",
-                marker="o",
-                ms=8,
-                mfc="white",
-                mec="0.3",
-                mew=1.6,
-                label="start (robot id)",
-            )
+        _draw_walks(ax, truth, colours, pts)
+        handles += _walk_handles(n, colours)
+    if plan is not None and _draw_errors(ax, record, plan, truth, n, pts):
+        handles.append(_line(color=ERROR, lw=1.8, label="error to the pattern (cm)"))
+    if plan is not None and truth is None:
+        _label_slots(ax, plan, n)
+    contacts = _contacts(record)
+    if truth is not None and len(contacts):
+        ax.plot(contacts[:, 1], contacts[:, 2], zorder=8, **_CROSS)
+        handles.append(_line(label=f"contact ({len(contacts)})", **_CROSS))
+        pts.append(contacts[:, 1:3])
+    if truth is None and plan is None:
+        ax.text(
+            0.5,
+            0.5,
+            "no ground truth and no plan: nothing to draw",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+            fontsize=9,
+            color="0.3",
         )
-        handles.append(
-            Line2D(
-                [0, 1],
-                [0, 0],
-                color="black",
-                lw=1.4,
-                marker="o",
-                ms=8,
-                mfc="0.5",
-                mec="black",
-                markevery=[0],
-                label="final pose, heading",
-            )
-        )
+    _limits(ax, pts)
+    ax.grid(True, linewidth=0.3, alpha=0.6, zorder=0)
+    ax.set_axisbelow(True)
+    frame = "" if truth is not None else ", common frame"
+    ax.set_xlabel(f"x (m, east{frame})")
+    ax.set_ylabel(f"y (m, north{frame})")
+    ax.set_title(_title(record, n, truth, note), fontsize=9)
+    if handles:
+        fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.725, 0.893), fontsize=8)
+    return fig
 
-    # the followers' errors
-    drew_error = False
+
+_CROSS: dict[str, Any] = {"ls": "none", "marker": "x", "ms": 8, "mew": 2.0, "color": ERROR}
+
+
+def _line(xs: Sequence[float] = (), ys: Sequence[float] = (), **style: Any) -> Any:
+    """A legend entry: a line (or marker) drawn nowhere."""
+    from matplotlib.lines import Line2D
+
+    return Line2D(list(xs), list(ys), **style)
+
+
+def _slot_handles(plan: _Plan, n_slots: int) -> list[Any]:
+    leader = "leader's slot" + (f" (robot {plan.leader})" if plan.leader >= 0 else "")
+    out = [
+        _line(
+            ls="none",
+            marker="o",
+            ms=11,
+            mfc="none",
+            mec="0.25",
+            mew=0.9,
+            label=f"planned slot (r = {SLOT_RADIUS_M:g} m)",
+        ),
+        _line(
+            ls="none",
+            marker="o",
+            ms=11,
+            mfc=(0.17, 0.63, 0.17, 0.18),
+            mec=LEADER,
+            mew=1.3,
+            label=leader,
+        ),
+    ]
+    if n_slots > 1:
+        out.append(_line(color=PATTERN, lw=0.7, label="pattern (slot to parent)"))
+    return out
+
+
+def _draw_walks(ax: Axes, truth: _Truth, colours: Sequence[Any], pts: list[np.ndarray]) -> None:
+    """Each robot's path, its start (hollow, with its id) and its final pose (heading tick)."""
+    for i, colour in enumerate(colours):
+        path = truth.paths[i]
+        ax.plot(path[:, 1], path[:, 2], color=colour, lw=1.3, zorder=3)
+        pts.append(path[:, 1:3])
+        s = truth.start[i]
+        ax.plot(
+            [s[0]], [s[1]], ls="none", marker="o", ms=8, mfc="white", mec=colour, mew=1.6, zorder=4
+        )
+        ax.annotate(
+            str(i),
+            (s[0], s[1]),
+            xytext=(6, 5),
+            textcoords="offset points",
+            fontsize=8,
+            color=colour,
+            fontweight="bold",
+            zorder=9,
+        )
+        f = truth.final[i]
+        tip = f[:2] + TICK_M * _heading(f[2])
+        ax.plot([f[0], tip[0]], [f[1], tip[1]], color="black", lw=1.4, zorder=5)
+        ax.plot(
+            [f[0]], [f[1]], ls="none", marker="o", ms=8, mfc=colour, mec="black", mew=0.8, zorder=6
+        )
+    pts += [truth.start[:, :2], truth.final[:, :2]]
+
+
+def _walk_handles(n: int, colours: Sequence[Any]) -> list[Any]:
+    if n <= 8:
+        out = [_line(color=colours[i], lw=1.3, label=f"robot {i}: path") for i in range(n)]
+    else:
+        out = [_line(color="0.3", lw=1.3, label="paths (colour per robot)")]
+    out.append(
+        _line(
+            ls="none", marker="o", ms=8, mfc="white", mec="0.3", mew=1.6, label="start (robot id)"
+        )
+    )
+    out.append(
+        _line(
+            [0, 1],
+            [0, 0],
+            color="black",
+            lw=1.4,
+            marker="o",
+            ms=8,
+            mfc="0.5",
+            mec="black",
+            markevery=[0],
+            label="final pose, heading",
+        )
+    )
+    return out
+
+
+def _draw_errors(
+    ax: Axes, record: Record, plan: _Plan, truth: _Truth | None, n: int, pts: list[np.ndarray]
+) -> bool:
+    """Each follower's error: with truth a red segment from where it stands to where its parent
+    wants it, labelled in cm; without, the label under its slot. Whether any was drawn."""
+    drew = False
     for e in record.get("errors") or []:
         try:
             i, j, err = int(e["robot"]), int(e["parent"]), e.get("error_m")
         except (KeyError, TypeError, ValueError, AttributeError):
             continue
-        if plan is None or not (0 <= i < n and 0 <= j < n):
+        if not (0 <= i < n and 0 <= j < n):
             continue
         si, sj = plan.slot_of(i), plan.slot_of(j)
         if si < 0 or sj < 0:
@@ -443,73 +469,27 @@ def plot_mission(record: Record) -> Figure:
                 ha="center",
                 zorder=9,
             )
-        drew_error = True
-    if drew_error:
-        handles.append(Line2D([], [], color=ERROR, lw=1.8, label="error to the pattern (cm)"))
-    if plan is not None and truth is None:
-        for i in range(n):
-            si = plan.slot_of(i)
-            if si >= 0:
-                q = plan.slots[si]
-                ax.annotate(
-                    str(i),
-                    (q[0], q[1]),
-                    ha="center",
-                    va="center",
-                    fontsize=8,
-                    fontweight="bold",
-                    color="0.15",
-                    zorder=9,
-                    bbox={"boxstyle": "circle,pad=0.2", "fc": "white", "ec": "0.4", "lw": 0.6},
-                )
+        drew = True
+    return drew
 
-    contacts = _contacts(record)
-    if truth is not None and len(contacts):
-        ax.plot(
-            contacts[:, 1],
-            contacts[:, 2],
-            ls="none",
-            marker="x",
-            ms=8,
-            mew=2.0,
-            color=ERROR,
-            zorder=8,
-        )
-        handles.append(
-            Line2D(
-                [],
-                [],
-                ls="none",
-                marker="x",
-                ms=8,
-                mew=2.0,
-                color=ERROR,
-                label=f"contact ({len(contacts)})",
+
+def _label_slots(ax: Axes, plan: _Plan, n: int) -> None:
+    """Without truth: each robot's id in a circle on its slot (common frame)."""
+    for i in range(n):
+        si = plan.slot_of(i)
+        if si >= 0:
+            q = plan.slots[si]
+            ax.annotate(
+                str(i),
+                (q[0], q[1]),
+                ha="center",
+                va="center",
+                fontsize=8,
+                fontweight="bold",
+                color="0.15",
+                zorder=9,
+                bbox={"boxstyle": "circle,pad=0.2", "fc": "white", "ec": "0.4", "lw": 0.6},
             )
-        )
-        pts.append(contacts[:, 1:3])
-
-    if truth is None and plan is None:
-        ax.text(
-            0.5,
-            0.5,
-            "no ground truth and no plan: nothing to draw",
-            ha="center",
-            va="center",
-            transform=ax.transAxes,
-            fontsize=9,
-            color="0.3",
-        )
-    _limits(ax, pts)
-    ax.grid(True, linewidth=0.3, alpha=0.6, zorder=0)
-    ax.set_axisbelow(True)
-    frame = "" if truth is not None else ", common frame"
-    ax.set_xlabel(f"x (m, east{frame})")
-    ax.set_ylabel(f"y (m, north{frame})")
-    ax.set_title(_title(record, n, truth, note), fontsize=9)
-    if handles:
-        fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.725, 0.893), fontsize=8)
-    return fig
 
 
 # --------------------------------------------------------------------------- the animation
