@@ -16,7 +16,7 @@ from __future__ import annotations
 import io
 import math
 import textwrap
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -536,12 +536,41 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Circle, Rectangle
-    from PIL import Image
 
     n, truth, plan = _read(record)
     if truth is None:
         raise InputError("the record has no ground truth to animate")
+    frames = _check_animation(frames, fps)
+    edges = _phase_edges(record)
+    t0 = min(0.0, min(float(p[0, 0]) for p in truth.paths) if n else 0.0)
+    t1 = max([edges[-1][2] if edges else 0.0] + [float(p[-1, 0]) for p in truth.paths])
+    t1 = max(t1, t0)
+    contacts = _contacts(record)
+    fig = Figure(figsize=(4.8, 4.8), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
+    slots = plan is not None and truth.offset is not None
+    pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
+    if plan is not None and truth.offset is not None:
+        pts.append(_draw_slots(ax, plan, truth.offset, n))
+    if len(contacts):
+        pts.append(contacts[:, 1:3])
+    _animation_axes(ax, record, n, pts)
+    marks = _Marks(ax, truth, _colours(n), contacts)
+    _animation_legend(ax, slots, len(contacts) > 0)
+    marks.add_clock(ax)
+    timeline = _Timeline(fig, edges, t0, t1)
+
+    def draw(t: float, k: int, every_contact: bool = False) -> np.ndarray:
+        marks.show(t, _phase_at(edges, t), every_contact)
+        timeline.show(t, k, frames)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    return _gif(draw, np.linspace(t0, t1, frames), t1, fps)
+
+
+def _check_animation(frames: Any, fps: Any) -> int:
     if isinstance(frames, bool) or not isinstance(frames, int | np.integer):
         raise InputError(f"frames must be an integer, got {frames!r}")
     frames = int(frames)
@@ -549,23 +578,11 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
         raise InputError(f"frames must be in 1..{_MAX_FRAMES}, got {frames}")
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
         raise InputError(f"fps must be a positive number, got {fps!r}")
+    return frames
 
-    edges = _phase_edges(record)
-    t0 = min(0.0, min(float(p[0, 0]) for p in truth.paths) if n else 0.0)
-    t1 = max([edges[-1][2] if edges else 0.0] + [float(p[-1, 0]) for p in truth.paths])
-    t1 = max(t1, t0)
-    times = np.linspace(t0, t1, frames)
-    colours = _colours(n)
-    contacts = _contacts(record)
 
-    fig = Figure(figsize=(4.8, 4.8), dpi=100)
-    canvas = FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
-    pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
-    if plan is not None and truth.offset is not None:
-        pts.append(_draw_slots(ax, plan, truth.offset, n))
-    if len(contacts):
-        pts.append(contacts[:, 1:3])
+def _animation_axes(ax: Axes, record: Record, n: int, pts: list[np.ndarray]) -> None:
+    """The animation's map: limits around everything drawn, grid, labels, title."""
     _limits(ax, pts, margin=0.35)
     ax.grid(True, linewidth=0.3, alpha=0.6)
     ax.set_axisbelow(True)
@@ -581,69 +598,97 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
         fontsize=9,
     )
 
-    trails, discs, ticks, ids = [], [], [], []
-    for i in range(n):
-        (line,) = ax.plot([], [], color=colours[i], lw=1.1, zorder=3)
-        trails.append(line)
-        disc = Circle((0.0, 0.0), SLOT_RADIUS_M, facecolor=colours[i], edgecolor="black", lw=0.6)
-        disc.set_zorder(5)
-        disc.set_alpha(0.85)
-        ax.add_patch(disc)
-        discs.append(disc)
-        (tick,) = ax.plot([], [], color="black", lw=1.4, zorder=6)
-        ticks.append(tick)
-        ids.append(
-            ax.text(0, 0, str(i), ha="center", va="center", fontsize=7, color="white", zorder=7)
+
+class _Marks:
+    """The animation's moving marks: each robot's trail, disc, heading tick and id, the
+    contacts so far, and the clock with the phase."""
+
+    def __init__(
+        self, ax: Axes, truth: _Truth, colours: Sequence[Any], contacts: np.ndarray
+    ) -> None:
+        from matplotlib.patches import Circle
+
+        self.truth, self.contacts = truth, contacts
+        self.trails, self.discs, self.ticks, self.ids = [], [], [], []
+        for i, colour in enumerate(colours):
+            (line,) = ax.plot([], [], color=colour, lw=1.1, zorder=3)
+            self.trails.append(line)
+            disc = Circle((0.0, 0.0), SLOT_RADIUS_M, facecolor=colour, edgecolor="black", lw=0.6)
+            disc.set_zorder(5)
+            disc.set_alpha(0.85)
+            ax.add_patch(disc)
+            self.discs.append(disc)
+            (tick,) = ax.plot([], [], color="black", lw=1.4, zorder=6)
+            self.ticks.append(tick)
+            self.ids.append(
+                ax.text(0, 0, str(i), ha="center", va="center", fontsize=7, color="white", zorder=7)
+            )
+        (self.crosses,) = ax.plot(
+            [], [], ls="none", marker="x", ms=7, mew=1.8, color=ERROR, zorder=8
         )
-    (crosses,) = ax.plot([], [], ls="none", marker="x", ms=7, mew=1.8, color=ERROR, zorder=8)
-    _animation_legend(ax, plan is not None and truth.offset is not None, len(contacts) > 0)
-    clock = ax.text(
-        0.02,
-        0.98,
-        "",
-        transform=ax.transAxes,
-        ha="left",
-        va="top",
-        fontsize=8,
-        zorder=10,
-        bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.85},
-    )
 
-    # the timeline: one band per phase, the elapsed part darkened
-    tl = fig.add_axes((0.12, 0.035, 0.84, 0.03))
-    tl.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
-    tl.set_ylim(0, 1)
-    tl.set_xticks([])
-    tl.set_yticks([])
-    for k, (_name, a, b) in enumerate(edges):
-        tl.add_patch(Rectangle((a, 0), b - a, 1, fc="0.88" if k % 2 else "0.78", ec="none"))
-    done = Rectangle((t0, 0.25), 0.0, 0.5, fc="tab:blue", ec="none", zorder=3)
-    tl.add_patch(done)
-    counter = fig.text(0.96, 0.075, "", ha="right", va="bottom", fontsize=6, color="0.45")
-    fig.text(
-        0.12, 0.075, "phases (grey bands), time elapsed (blue)", ha="left", va="bottom",
-        fontsize=6, color="0.45",
-    )  # fmt: skip
+    def add_clock(self, ax: Axes) -> None:
+        self.clock = ax.text(
+            0.02,
+            0.98,
+            "",
+            transform=ax.transAxes,
+            ha="left",
+            va="top",
+            fontsize=8,
+            zorder=10,
+            bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.85},
+        )
 
-    def draw(t: float, k: int, every_contact: bool = False) -> np.ndarray:
-        for i in range(n):
-            x, y, th = truth.pose_at(i, t)
-            trail = truth.trail_to(i, t)
-            trails[i].set_data(trail[:, 0], trail[:, 1])
-            discs[i].set_center((x, y))
+    def show(self, t: float, phase: str, every_contact: bool) -> None:
+        for i, (trail, disc, tick, label) in enumerate(
+            zip(self.trails, self.discs, self.ticks, self.ids, strict=True)
+        ):
+            x, y, th = self.truth.pose_at(i, t)
+            so_far = self.truth.trail_to(i, t)
+            trail.set_data(so_far[:, 0], so_far[:, 1])
+            disc.set_center((x, y))
             tip = np.array([x, y]) + TICK_M * _heading(th)
-            ticks[i].set_data([x, tip[0]], [y, tip[1]])
-            ids[i].set_position((x, y))
-        seen = contacts if every_contact else contacts[contacts[:, 0] <= t]
-        crosses.set_data(seen[:, 1], seen[:, 2])
-        phase = _phase_at(edges, t)
-        clock.set_text(f"t = {t:.1f} s (sim)" + (f"\nphase: {phase}" if phase else ""))
-        done.set_width(t - t0)
-        counter.set_text(f"frame {k + 1}/{frames}")  # also keeps every frame distinct
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+            tick.set_data([x, tip[0]], [y, tip[1]])
+            label.set_position((x, y))
+        seen = self.contacts if every_contact else self.contacts[self.contacts[:, 0] <= t]
+        self.crosses.set_data(seen[:, 1], seen[:, 2])
+        self.clock.set_text(f"t = {t:.1f} s (sim)" + (f"\nphase: {phase}" if phase else ""))
 
-    # one palette for every frame, from the last frame with every contact shown
+
+class _Timeline:
+    """Along the bottom: one band per phase, the elapsed part in blue, the frame counter."""
+
+    def __init__(self, fig: Figure, edges: list[tuple[str, float, float]], t0: float, t1: float):
+        from matplotlib.patches import Rectangle
+
+        tl = fig.add_axes((0.12, 0.035, 0.84, 0.03))
+        tl.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
+        tl.set_ylim(0, 1)
+        tl.set_xticks([])
+        tl.set_yticks([])
+        for k, (_name, a, b) in enumerate(edges):
+            tl.add_patch(Rectangle((a, 0), b - a, 1, fc="0.88" if k % 2 else "0.78", ec="none"))
+        self.t0 = t0
+        self.done = Rectangle((t0, 0.25), 0.0, 0.5, fc="tab:blue", ec="none", zorder=3)
+        tl.add_patch(self.done)
+        self.counter = fig.text(0.96, 0.075, "", ha="right", va="bottom", fontsize=6, color="0.45")
+        fig.text(
+            0.12, 0.075, "phases (grey bands), time elapsed (blue)", ha="left", va="bottom",
+            fontsize=6, color="0.45",
+        )  # fmt: skip
+
+    def show(self, t: float, k: int, frames: int) -> None:
+        self.done.set_width(t - self.t0)
+        self.counter.set_text(f"frame {k + 1}/{frames}")  # also keeps every frame distinct
+
+
+def _gif(draw: Callable[..., np.ndarray], times: np.ndarray, t1: float, fps: float) -> bytes:
+    """The frames drawn at ``times`` as a looping GIF, one palette for all of them (from the
+    last frame with every contact shown)."""
+    from PIL import Image
+
+    frames = times.shape[0]
     last = Image.fromarray(draw(t1, frames - 1, every_contact=True))
     palette = last.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
     images = [
