@@ -60,113 +60,17 @@ def draw_plan(ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, titl
     the starts as a density, the slots as dots, and TRAJECTORY_SAMPLE trajectories chosen at random
     (seed 0). Returns a caption for what is left out ("" when nothing is).
     """
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
     r = plan.radius if plan.radius > 0 else 0.1
-    starts, goals, slots = plan.starts, plan.goals, plan.slots
-    n = len(starts)
-    large = n > DRAW_EVERY_ROBOT_MAX
-    handles: list[object] = []
-    caption = ""
-    on_obstacle = np.zeros(len(slots), dtype=bool)
+    obs = None if obstacles is None or not len(obstacles) else np.asarray(obstacles, dtype=float)
+    on_obstacle = np.zeros(len(plan.slots), dtype=bool)
     on_obstacle[plan.obstacle_slots] = True
-
-    if large:
-        hb = ax.hexbin(
-            starts[:, 0],
-            starts[:, 1],
-            gridsize=25,
-            cmap="Purples",
-            mincnt=1,
-            linewidths=0,
-            zorder=0,
-        )
-        handles.append(Patch(color=hb.cmap(0.6), label="starts (density: robots per hexagon)"))
-        ax.figure.colorbar(hb, ax=ax, shrink=0.6, label="starts per hexagon")
-        rng = np.random.default_rng(0)
-        pick = np.sort(rng.choice(n, size=TRAJECTORY_SAMPLE, replace=False))
-        _segments(ax, starts[pick], goals[pick], colors=ROBOT, linewidths=0.6, alpha=0.8, zorder=1)
-        ax.scatter(starts[pick, 0], starts[pick, 1], s=4, color=ROBOT, zorder=3)
-        handles.append(
-            Line2D(
-                [],
-                [],
-                color=ROBOT,
-                lw=0.8,
-                marker="o",
-                ms=2,
-                label=f"trajectory ({TRAJECTORY_SAMPLE:,} of {n:,}, at random)",
-            )
-        )
-        ax.scatter(slots[~on_obstacle, 0], slots[~on_obstacle, 1], s=0.5, color="black", zorder=2)
-        handles.append(Line2D([], [], ls="none", marker=".", ms=3, color="black", label="slot"))
-        caption = (
-            f"{n:,} robots: starts drawn as a density, {TRAJECTORY_SAMPLE} trajectories at random, "
-            "parent links left out"
-        )
+    if len(plan.starts) > DRAW_EVERY_ROBOT_MAX:
+        handles, caption = _draw_sampled(ax, plan, on_obstacle)
+        handles += _draw_fixed_marks(ax, plan, obs, on_obstacle)
     else:
-        _segments(ax, starts, goals, colors=ROBOT, linewidths=0.8, alpha=0.8)
-        ax.scatter(starts[:, 0], starts[:, 1], s=12, color=ROBOT, zorder=3)
-        handles.append(Line2D([], [], ls="none", marker="o", ms=4, color=ROBOT, label="start"))
-        handles.append(Line2D([], [], color=ROBOT, lw=0.8, label="straight trajectory"))
-        _discs(ax, slots[~on_obstacle], r, facecolors="none", edgecolors="black", lw=1, zorder=2)
-        handles.append(
-            Line2D([], [], ls="none", marker="o", ms=8, mfc="none", mec="black", label="slot")
-        )
-        if len(slots) > 1:
-            kids = np.arange(1, len(slots))
-            parents = np.asarray(plan.parent)[kids]
-            _segments(ax, slots[kids], slots[parents], colors=LINK, linewidths=0.5, zorder=0)
-            handles.append(Line2D([], [], color=LINK, lw=0.8, label="parent link (pattern)"))
-    if on_obstacle.any():
-        if large:  # discs of the robot's size would be specks: markers of fixed size
-            ax.scatter(
-                slots[on_obstacle, 0],
-                slots[on_obstacle, 1],
-                s=14,
-                facecolors="none",
-                edgecolors="black",
-                linestyles=":",
-                zorder=2,
-            )
-        else:
-            _discs(
-                ax,
-                slots[on_obstacle],
-                r,
-                facecolors="none",
-                edgecolors="black",
-                lw=1.0,
-                linestyles=":",
-                zorder=2,
-            )
-        handles.append(
-            Patch(facecolor="none", edgecolor="black", linestyle=":", label="obstacle's slot")
-        )
-    if obstacles is not None and len(obstacles):
-        obs = np.asarray(obstacles, dtype=float)
-        if large:
-            ax.scatter(obs[:, 0], obs[:, 1], s=14, color=OBSTACLE, zorder=3)
-        else:
-            _discs(ax, obs, r, color=OBSTACLE, zorder=3)
-        handles.append(
-            Line2D([], [], ls="none", marker="o", ms=8, color=OBSTACLE, label="obstacle")
-        )
-    if plan.leader >= 0:
-        if large:  # a disc of the robot's size would be a speck: a marker of fixed size
-            ax.scatter(slots[:1, 0], slots[:1, 1], s=60, color=LEADER, ec="black", zorder=4)
-        else:
-            _discs(ax, slots[:1], r, facecolors=LEADER, edgecolors="black", zorder=4)
-        handles.append(
-            Line2D(
-                [], [], ls="none", marker="o", ms=8, mfc=LEADER, mec="black", label="leader's slot"
-            )
-        )
-    everything = [starts, slots]
-    if obstacles is not None and len(obstacles):
-        everything.append(np.asarray(obstacles, dtype=float))
-    pts = np.vstack(everything)
+        handles, caption = _draw_every_robot(ax, plan, r, on_obstacle), ""
+        handles += _draw_discs(ax, plan, r, obs, on_obstacle)
+    pts = np.vstack([plan.starts, plan.slots] + ([] if obs is None else [obs]))
     if len(pts):
         lo, hi = pts.min(axis=0) - 2 * r, pts.max(axis=0) + 2 * r
         ax.set_xlim(lo[0], hi[0])
@@ -178,6 +82,126 @@ def draw_plan(ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, titl
     if title:
         ax.set_title(title, fontsize=9)
     return caption
+
+
+def _draw_sampled(ax: Axes, plan: Plan, on_obstacle: np.ndarray) -> tuple[list[object], str]:
+    """A large fleet: the starts as a density, TRAJECTORY_SAMPLE trajectories, the slots as dots."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    starts, goals, slots = plan.starts, plan.goals, plan.slots
+    n = len(starts)
+    hb = ax.hexbin(
+        starts[:, 0], starts[:, 1], gridsize=25, cmap="Purples", mincnt=1, linewidths=0, zorder=0
+    )
+    handles: list[object] = [
+        Patch(color=hb.cmap(0.6), label="starts (density: robots per hexagon)")
+    ]
+    ax.figure.colorbar(hb, ax=ax, shrink=0.6, label="starts per hexagon")
+    rng = np.random.default_rng(0)
+    pick = np.sort(rng.choice(n, size=TRAJECTORY_SAMPLE, replace=False))
+    _segments(ax, starts[pick], goals[pick], colors=ROBOT, linewidths=0.6, alpha=0.8, zorder=1)
+    ax.scatter(starts[pick, 0], starts[pick, 1], s=4, color=ROBOT, zorder=3)
+    label = f"trajectory ({TRAJECTORY_SAMPLE:,} of {n:,}, at random)"
+    handles.append(Line2D([], [], color=ROBOT, lw=0.8, marker="o", ms=2, label=label))
+    ax.scatter(slots[~on_obstacle, 0], slots[~on_obstacle, 1], s=0.5, color="black", zorder=2)
+    handles.append(Line2D([], [], ls="none", marker=".", ms=3, color="black", label="slot"))
+    caption = (
+        f"{n:,} robots: starts drawn as a density, {TRAJECTORY_SAMPLE} trajectories at random, "
+        "parent links left out"
+    )
+    return handles, caption
+
+
+def _draw_every_robot(ax: Axes, plan: Plan, r: float, on_obstacle: np.ndarray) -> list[object]:
+    """Every start, trajectory and slot (circles of the robot's radius), the parent links."""
+    from matplotlib.lines import Line2D
+
+    starts, goals, slots = plan.starts, plan.goals, plan.slots
+    _segments(ax, starts, goals, colors=ROBOT, linewidths=0.8, alpha=0.8)
+    ax.scatter(starts[:, 0], starts[:, 1], s=12, color=ROBOT, zorder=3)
+    handles: list[object] = [
+        Line2D([], [], ls="none", marker="o", ms=4, color=ROBOT, label="start"),
+        Line2D([], [], color=ROBOT, lw=0.8, label="straight trajectory"),
+    ]
+    _discs(ax, slots[~on_obstacle], r, facecolors="none", edgecolors="black", lw=1, zorder=2)
+    handles.append(
+        Line2D([], [], ls="none", marker="o", ms=8, mfc="none", mec="black", label="slot")
+    )
+    if len(slots) > 1:
+        kids = np.arange(1, len(slots))
+        parents = np.asarray(plan.parent)[kids]
+        _segments(ax, slots[kids], slots[parents], colors=LINK, linewidths=0.5, zorder=0)
+        handles.append(Line2D([], [], color=LINK, lw=0.8, label="parent link (pattern)"))
+    return handles
+
+
+def _draw_fixed_marks(
+    ax: Axes, plan: Plan, obs: np.ndarray | None, on_obstacle: np.ndarray
+) -> list[object]:
+    """A large fleet's obstacles' slots, obstacles and leader's slot: markers of a fixed size
+    (discs of the robot's size would be specks)."""
+    slots = plan.slots
+    if on_obstacle.any():
+        ax.scatter(
+            slots[on_obstacle, 0],
+            slots[on_obstacle, 1],
+            s=14,
+            facecolors="none",
+            edgecolors="black",
+            linestyles=":",
+            zorder=2,
+        )
+    if obs is not None:
+        ax.scatter(obs[:, 0], obs[:, 1], s=14, color=OBSTACLE, zorder=3)
+    if plan.leader >= 0:
+        ax.scatter(slots[:1, 0], slots[:1, 1], s=60, color=LEADER, ec="black", zorder=4)
+    return _mark_handles(plan, obs, on_obstacle)
+
+
+def _draw_discs(
+    ax: Axes, plan: Plan, r: float, obs: np.ndarray | None, on_obstacle: np.ndarray
+) -> list[object]:
+    """The obstacles' slots (dotted), the obstacles and the leader's slot as discs of radius r."""
+    slots = plan.slots
+    if on_obstacle.any():
+        _discs(
+            ax,
+            slots[on_obstacle],
+            r,
+            facecolors="none",
+            edgecolors="black",
+            lw=1.0,
+            linestyles=":",
+            zorder=2,
+        )
+    if obs is not None:
+        _discs(ax, obs, r, color=OBSTACLE, zorder=3)
+    if plan.leader >= 0:
+        _discs(ax, slots[:1], r, facecolors=LEADER, edgecolors="black", zorder=4)
+    return _mark_handles(plan, obs, on_obstacle)
+
+
+def _mark_handles(plan: Plan, obs: np.ndarray | None, on_obstacle: np.ndarray) -> list[object]:
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles: list[object] = []
+    if on_obstacle.any():
+        handles.append(
+            Patch(facecolor="none", edgecolor="black", linestyle=":", label="obstacle's slot")
+        )
+    if obs is not None:
+        handles.append(
+            Line2D([], [], ls="none", marker="o", ms=8, color=OBSTACLE, label="obstacle")
+        )
+    if plan.leader >= 0:
+        handles.append(
+            Line2D(
+                [], [], ls="none", marker="o", ms=8, mfc=LEADER, mec="black", label="leader's slot"
+            )
+        )
+    return handles
 
 
 def plot_plan(
