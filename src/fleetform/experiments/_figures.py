@@ -280,11 +280,7 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
     and parent links.
     """
     fig, axes = _figure(2, 3, (15, 10.4))
-    r = result.config.radius
-    out = result.obstacle
-    path = result.path
-    off = result.common_to_world
-    panels = axes.ravel()
+    out, path, off = result.obstacle, result.path, result.common_to_world
     everything = [path.positions.reshape(-1, 2), result.obstacles]
     basic = None
     if out is not None:
@@ -292,24 +288,45 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
         everything.append(basic)
         everything.append(out.slots_common + off)
     allpts = np.vstack(everything)
-    drawn: set[str] = set()
+    panels = axes.ravel()
+    draw = _ObstaclePanels(result)
+    draw.initial(panels[0])
+    draw.basic(panels[1], basic)
+    draw.translation(panels[2])
+    draw.free_area(panels[3])
+    draw.refill(panels[4])
+    draw.final(panels[5])
+    for ax in panels:
+        _frame(ax, allpts)
+    _legend(fig, draw.drawn)
+    return fig
 
-    def robots(ax: Axes, pts: np.ndarray, edge: str | None = None) -> None:
+
+class _ObstaclePanels:
+    """The panels of ``plot_obstacle_run``, and the marks they drew (``drawn``, for the legend)."""
+
+    def __init__(self, result: MissionResult) -> None:
+        self.result, self.path, self.r = result, result.path, result.config.radius
+        self.drawn: set[str] = set()
+
+    # -- marks
+    def robots(self, ax: Axes, pts: np.ndarray, edge: str | None = None) -> None:
         for p in pts:
-            _disc(ax, p, r, facecolor=ROBOT, edgecolor=edge or ROBOT, zorder=3)
-            drawn.add("robot")
+            _disc(ax, p, self.r, facecolor=ROBOT, edgecolor=edge or ROBOT, zorder=3)
+            self.drawn.add("robot")
 
-    def hollow(ax: Axes, pts: np.ndarray) -> None:
+    def hollow(self, ax: Axes, pts: np.ndarray) -> None:
         for p in pts:
-            _disc(ax, p, r, fill=False, edgecolor=ROBOT, lw=1.2, zorder=3)
-            drawn.add("robot at the start of the step")
+            _disc(ax, p, self.r, fill=False, edgecolor=ROBOT, lw=1.2, zorder=3)
+            self.drawn.add("robot at the start of the step")
 
-    def obstacles(ax: Axes) -> None:
-        for p in result.obstacles:
-            _disc(ax, p, r, color=OBSTACLE, zorder=3)
-            drawn.add("obstacle")
+    def obstacles(self, ax: Axes) -> None:
+        for p in self.result.obstacles:
+            _disc(ax, p, self.r, color=OBSTACLE, zorder=3)
+            self.drawn.add("obstacle")
 
-    def trace(ax: Axes, phase: str) -> None:
+    def trace(self, ax: Axes, phase: str) -> None:
+        path = self.path
         for name, t0, t1 in path.phases:
             if name != phase:
                 continue
@@ -317,70 +334,77 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
             seg = path.positions[keep]
             for i in range(seg.shape[1]):
                 ax.plot(seg[:, i, 0], seg[:, i, 1], color=ROBOT, linewidth=1, zorder=2)
-                drawn.add("path walked")
+                self.drawn.add("path walked")
 
-    def step(ax: Axes, phase: str) -> np.ndarray | None:
+    def step(self, ax: Axes, phase: str) -> np.ndarray | None:
         """Draw a step from hollow to filled; returns the mean displacement (or None)."""
-        span = _span(path, phase)
+        span = _span(self.path, phase)
         if span is None:
             return None
-        trace(ax, phase)
-        a, b = path.at(span[0]), path.at(span[1])
-        hollow(ax, a)
-        robots(ax, b)
+        self.trace(ax, phase)
+        a, b = self.path.at(span[0]), self.path.at(span[1])
+        self.hollow(ax, a)
+        self.robots(ax, b)
         return np.asarray(np.mean(b - a, axis=0))
 
-    ax = panels[0]
-    robots(ax, result.initial)
-    obstacles(ax)
-    ax.set_title("(a) initial distribution")
-    ax = panels[1]
-    obstacles(ax)
-    trace(ax, "formation")
-    robots(ax, path.phase_positions("formation"), "black")
-    if out is not None and basic is not None and result.plan is not None:
-        held = set(int(s) for s in np.asarray(result.plan.assignment))
-        for s, p in enumerate(basic):
-            if s in held:
-                _disc(ax, p, r, fill=False, edgecolor="black", lw=1.2, zorder=4)
-                drawn.add("slot held by a robot")
-            else:
-                _disc(ax, p, r, fill=False, edgecolor="0.4", linestyle=":", lw=1.0, zorder=4)
-                drawn.add("slot counted for an obstacle (dotted)")
-    ax.set_title("(b) basic pyramid, obstacles counted as robots")
-    ax = panels[2]
-    obstacles(ax)
-    moved = step(ax, "translation")
-    direction = out.direction if out else "none"
-    if moved is None:
-        ax.set_title(f"(c) no move out of the obstacles' area (direction: {direction})")
-    else:
+    # -- panels
+    def initial(self, ax: Axes) -> None:
+        self.robots(ax, self.result.initial)
+        self.obstacles(ax)
+        ax.set_title("(a) initial distribution")
+
+    def basic(self, ax: Axes, basic: np.ndarray | None) -> None:
+        result = self.result
+        self.obstacles(ax)
+        self.trace(ax, "formation")
+        self.robots(ax, self.path.phase_positions("formation"), "black")
+        if result.obstacle is not None and basic is not None and result.plan is not None:
+            held = set(int(s) for s in np.asarray(result.plan.assignment))
+            for s, p in enumerate(basic):
+                if s in held:
+                    _disc(ax, p, self.r, fill=False, edgecolor="black", lw=1.2, zorder=4)
+                    self.drawn.add("slot held by a robot")
+                else:
+                    _disc(
+                        ax, p, self.r, fill=False, edgecolor="0.4", linestyle=":", lw=1.0, zorder=4
+                    )
+                    self.drawn.add("slot counted for an obstacle (dotted)")
+        ax.set_title("(b) basic pyramid, obstacles counted as robots")
+
+    def translation(self, ax: Axes) -> None:
+        self.obstacles(ax)
+        moved = self.step(ax, "translation")
+        out = self.result.obstacle
+        direction = out.direction if out else "none"
+        if moved is None:
+            ax.set_title(f"(c) no move out of the obstacles' area (direction: {direction})")
+        else:
+            ax.set_title(
+                f"(c) moving out of the obstacles' area:\n{direction} in the pyramid frame, "
+                f"{_heading_name(moved)} in this figure"
+            )
+
+    def free_area(self, ax: Axes) -> None:
+        self.obstacles(ax)
+        have_t = _span(self.path, "translation") is not None
+        self.robots(ax, self.path.phase_positions("translation" if have_t else "formation"))
+        ax.set_title("(d) the basic pyramid in the obstacle-free area")
+
+    def refill(self, ax: Axes) -> None:
+        self.obstacles(ax)
+        refilled = self.step(ax, "refill")
         ax.set_title(
-            f"(c) moving out of the obstacles' area:\n{direction} in the pyramid frame, "
-            f"{_heading_name(moved)} in this figure"
+            "(e) followers refill the obstacles' slots, layer by layer"
+            if refilled is not None
+            else "(e) no slot to refill"
         )
-    ax = panels[3]
-    obstacles(ax)
-    have_t = _span(path, "translation") is not None
-    robots(ax, path.phase_positions("translation") if have_t else path.phase_positions("formation"))
-    ax.set_title("(d) the basic pyramid in the obstacle-free area")
-    ax = panels[4]
-    obstacles(ax)
-    refilled = step(ax, "refill")
-    ax.set_title(
-        "(e) followers refill the obstacles' slots, layer by layer"
-        if refilled is not None
-        else "(e) no slot to refill"
-    )
-    ax = panels[5]
-    obstacles(ax)
-    _ending(ax, result, r, drawn)
-    md, mp = result.errors.max_abs()
-    ax.set_title(
-        f"(f) final pyramid: max |r_d| {100 * md:.0f} %, max |r_phi| {100 * mp:.0f} %"
-        + _failure(result.failure)
-    )
-    for ax in panels:
-        _frame(ax, allpts)
-    _legend(fig, drawn)
-    return fig
+
+    def final(self, ax: Axes) -> None:
+        result = self.result
+        self.obstacles(ax)
+        _ending(ax, result, self.r, self.drawn)
+        md, mp = result.errors.max_abs()
+        ax.set_title(
+            f"(f) final pyramid: max |r_d| {100 * md:.0f} %, max |r_phi| {100 * mp:.0f} %"
+            + _failure(result.failure)
+        )
