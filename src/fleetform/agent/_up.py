@@ -262,6 +262,44 @@ def merge_records(
         path = folder / f"agent-{i}.json"
         if path.exists():
             records[i] = json.loads(path.read_text())
+    agents = _agent_outcomes(records, n, exit_codes, killed)
+    # A survivor's failure says what happened (naming a robot that died); a missing record only
+    # that there is none.
+    failure = next(
+        (a["failure"] for a in agents if a["failure"] and a["id"] in records),
+        next((a["failure"] for a in agents if a["failure"]), None),
+    )
+    if not records:
+        raise FleetformError(f"no agent left a record (see {folder}/agent-*.log)")
+    base = dict(records[min(records)])
+    _merge_phases(base["phases"], records)
+    truth = base.get("truth")
+    if truth is not None:
+        _merge_truth(truth, records, n, start, final)
+    base["agents"] = agents
+    base["bus"] = {
+        "messages": sum(sum(a.get("messages", {}).values()) for a in agents),
+        "bytes": sum(sum(a.get("bytes", {}).values()) for a in agents),
+    }
+    base["success"] = (
+        len(records) == n
+        and all(r["success"] for r in records.values())
+        and all(c == 0 for c in exit_codes.values())
+    )
+    base["failure"] = None if base["success"] else (failure or base["failure"])
+    base["seed"] = seed
+    base["sim_seconds"] = max(r["sim_seconds"] for r in records.values())
+    return base
+
+
+def _agent_outcomes(
+    records: dict[int, dict[str, Any]],
+    n: int,
+    exit_codes: dict[int, int | None],
+    killed: int | None,
+) -> list[dict[str, Any]]:
+    """Every agent's entry: its own record's ``agent`` part, exit code, success and failure (or
+    why it left no record)."""
     agents: list[dict[str, Any]] = []
     for i in range(n):
         rec = records.get(i)
@@ -278,20 +316,17 @@ def merge_records(
                 "; the others finished without it" if finished else ""
             )
         agents.append(info)
-    # A survivor's failure says what happened (naming a robot that died); a missing record only
-    # that there is none.
-    failure = next(
-        (a["failure"] for a in agents if a["failure"] and a["id"] in records),
-        next((a["failure"] for a in agents if a["failure"]), None),
-    )
-    if not records:
-        raise FleetformError(f"no agent left a record (see {folder}/agent-*.log)")
-    base = dict(records[min(records)])
-    phases = base["phases"]
+    return agents
+
+
+def _merge_phases(phases: list[dict[str, Any]], records: dict[int, dict[str, Any]]) -> None:
+    """The lowest id's phases, each with the longest simulated time of any agent's same phase,
+    every robot's notes from its own agent, and the agents' summaries merged."""
+    first = min(records)
     for p_index, phase in enumerate(phases):
-        notes = [f for f in phase["failures"] if f["robot"] in (None, min(records))]
+        notes = [f for f in phase["failures"] if f["robot"] in (None, first)]
         for i, rec in sorted(records.items()):
-            if i == min(records) or p_index >= len(rec["phases"]):
+            if i == first or p_index >= len(rec["phases"]):
                 continue
             other = rec["phases"][p_index]
             if other["name"] != phase["name"]:
@@ -304,49 +339,38 @@ def merge_records(
             [
                 r["phases"][p_index]["summary"]
                 for i, r in sorted(records.items())
-                if i != min(records) and p_index < len(r["phases"])
+                if i != first and p_index < len(r["phases"])
             ],
         )
-    truth = base.get("truth")
-    if truth is not None:
-        paths = []
-        t_end = max(
-            (p[-1][0] for r in records.values() for p in r["truth"]["paths"] if p), default=0
-        )
-        for i in range(n):
-            own = records[i]["truth"]["paths"][i] if i in records else []
-            if not own:
-                s, f = start[i], final[i]
-                own = [
-                    [0.0, float(s[0]), float(s[1]), float(np.degrees(s[2]))],
-                    [t_end, float(f[0]), float(f[1]), float(np.degrees(f[2]))],
-                ]
-            paths.append(own)
-        truth["paths"] = paths
-        truth["start"] = [p[0][1:] for p in paths]
-        truth["final"] = [p[-1][1:] for p in paths]
-        truth["common_to_world"] = next(
-            (
-                r["truth"]["common_to_world"]
-                for r in records.values()
-                if r["truth"]["common_to_world"]
-            ),
-            truth.get("common_to_world"),
-        )
-    base["agents"] = agents
-    base["bus"] = {
-        "messages": sum(sum(a.get("messages", {}).values()) for a in agents),
-        "bytes": sum(sum(a.get("bytes", {}).values()) for a in agents),
-    }
-    base["success"] = (
-        len(records) == n
-        and all(r["success"] for r in records.values())
-        and all(c == 0 for c in exit_codes.values())
+
+
+def _merge_truth(
+    truth: dict[str, Any],
+    records: dict[int, dict[str, Any]],
+    n: int,
+    start: np.ndarray,
+    final: np.ndarray,
+) -> None:
+    """Each robot's path from its own agent (start to final pose when it left none), and the
+    common frame's offset from any agent that knew it."""
+    paths = []
+    t_end = max((p[-1][0] for r in records.values() for p in r["truth"]["paths"] if p), default=0)
+    for i in range(n):
+        own = records[i]["truth"]["paths"][i] if i in records else []
+        if not own:
+            s, f = start[i], final[i]
+            own = [
+                [0.0, float(s[0]), float(s[1]), float(np.degrees(s[2]))],
+                [t_end, float(f[0]), float(f[1]), float(np.degrees(f[2]))],
+            ]
+        paths.append(own)
+    truth["paths"] = paths
+    truth["start"] = [p[0][1:] for p in paths]
+    truth["final"] = [p[-1][1:] for p in paths]
+    truth["common_to_world"] = next(
+        (r["truth"]["common_to_world"] for r in records.values() if r["truth"]["common_to_world"]),
+        truth.get("common_to_world"),
     )
-    base["failure"] = None if base["success"] else (failure or base["failure"])
-    base["seed"] = seed
-    base["sim_seconds"] = max(r["sim_seconds"] for r in records.values())
-    return base
 
 
 _DETECTIONS = re.compile(r"^(\d+) detections \((.*)\)$")
