@@ -194,3 +194,41 @@ def test_nao_scale_reports_localize_with_the_nao_profile(tmp_path, capsys):
     assert code == 0
     out = json.loads(text)
     assert out["ready"] and len(out["ids"]) == 6
+
+
+def test_search_again_makes_a_simulated_fleet_ready_that_its_first_search_left_open(
+    tmp_path, capsys
+):
+    # 100 robots, seed 2: the first search (the reports --simulate writes) leaves 6 robots to
+    # search again; --search-again localizes the same fleet as it would localize itself
+    reports = tmp_path / "reports.json"
+    assert run(["localize", "--simulate", "100", "--seed", "2", "-o", str(reports)], capsys)[0] == 0
+    code, out, _ = run(["localize", str(reports), "--json"], capsys)
+    first = json.loads(out)
+    assert code == 0 and not first["ready"] and len(first["must_search"]) == 6
+    positions, truth = tmp_path / "positions.json", tmp_path / "truth.json"
+    argv = ["localize", "--simulate", "100", "--seed", "2", "--search-again"]
+    code, out, err = run([*argv, "-o", str(positions), "--truth", str(truth)], capsys)
+    assert code == 0, err
+    assert "robot(s) stepped aside" in out and "NOT READY" not in out
+    doc = json.loads(positions.read_text())
+    assert len(doc["positions"]) == 100 and doc["ids"] == list(range(100))
+    assert len(json.loads(truth.read_text())["positions"]) == 100  # where they stand at the end
+    code, out, _ = run([*argv, "--json"], capsys)
+    again = json.loads(out)
+    assert again["ready"] and again["steps_aside"] + again["rescans"] >= 1
+    assert len(again["positions"]) == 100
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--search-again"], "only with --simulate"),
+        (["--simulate", "50", "--search-again", "--identification", "paper"], "auto"),
+    ],
+)
+def test_search_again_needs_a_simulated_fleet(tmp_path, capsys, argv, match):
+    out = tmp_path / "positions.json"
+    code, _, err = run(["localize", *argv, "-o", str(out)], capsys)
+    assert code == 2 and match in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

@@ -35,7 +35,7 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             f"searches made again: {loc.rescans_used} used"
             + (
                 f", left out (could not be matched to the report): robots "
-                f"{', '.join(map(str, loc.rescans_unmatched))}"
+                f"{_ids(loc.rescans_unmatched)}"
                 if loc.rescans_unmatched
                 else ""
             )
@@ -46,8 +46,16 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             "some identities are likely wrong, search again"
         )
     if not loc.ready:
-        lines.append(f"NOT READY: robots {', '.join(map(str, loc.must_search))} must search again")
+        lines.append(f"NOT READY: robots {_ids(loc.must_search)} must search again")
     return lines
+
+
+def _ids(ids: Any, limit: int = 40) -> str:
+    """Robot ids for a summary line: all up to ``limit``, else the first and how many in all
+    (``--json`` lists them all)."""
+    ids = list(ids)
+    shown = ", ".join(map(str, ids[:limit]))
+    return shown if len(ids) <= limit else f"{shown}, ... ({len(ids)} in all)"
 
 
 def _result_json(loc: Any) -> dict[str, Any]:
@@ -106,6 +114,12 @@ def register(app: typer.Typer) -> None:
         truth: Path | None = typer.Option(
             None, "--truth", help="--simulate: also write the true positions here (JSON)."
         ),
+        search_again: bool = typer.Option(
+            False,
+            "--search-again",
+            help="--simulate: localize the fleet, searching again as a fleet does (from the same "
+            "spot, or stepping aside) while robots must; -o then writes POSITIONS.json.",
+        ),
         epsilon: float | None = typer.Option(
             None, "--epsilon", help="Eq. (9) threshold, metres (default 0.6 = 0.3 d_e)."
         ),
@@ -137,6 +151,8 @@ def register(app: typer.Typer) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
         settings = _settings(profile, spacing, angle, radius, epsilon, sensing_range)
         if simulate is None:
+            if search_again:
+                raise InputError("--search-again: only with --simulate N")
             if reports_path is None:
                 raise InputError("give REPORTS.json, or --simulate N")
             _localize_reports(
@@ -154,11 +170,17 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--simulate {simulate}: at most 100,000 robots")
         if reports_path is not None or plan_path is not None or rescans_path is not None:
             raise InputError(
-                "--simulate writes reports: give no REPORTS.json, no --plan, no --rescans"
+                "--simulate makes its own reports: give no REPORTS.json, no --plan, no --rescans"
             )
         if not (math.isfinite(noise) and 0 <= noise):
             raise InputError(f"--noise: must be >= 0, got {noise}")
-        _simulate(settings, simulate, seed, noise, orientation_noise, output, truth, as_json)
+        fleet = _SimulatedFleet(simulate, seed, noise, orientation_noise)
+        if not search_again:
+            _simulate(settings, fleet, output, truth, as_json)
+        elif identification != "auto":
+            raise InputError("--search-again: the identification is auto")
+        else:
+            _search_again(settings, fleet, method, output, truth, as_json)
 
 
 class _Settings(NamedTuple):
@@ -204,17 +226,14 @@ def _settings(
 
 def _simulate(
     settings: _Settings,
-    robots: int,
-    seed: int,
-    noise: float,
-    orientation_noise: float,
+    fleet: _SimulatedFleet,
     output: Path | None,
     truth: Path | None,
     as_json: bool,
 ) -> None:
     """``--simulate``: reports of a random spaced fleet (``simulate_reports``), and the truth."""
     from fleetform._io import check_one_on_stdout, check_outputs, is_stdout, write_json_atomic
-    from fleetform.localize import random_fleet, reports_to_json, simulate_reports
+    from fleetform.localize import reports_to_json, simulate_reports
 
     # standard output holds one document: the reports (without -o), or the one '-' names
     if is_stdout(truth) and output is None:
@@ -222,9 +241,8 @@ def _simulate(
     quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
     check_outputs(output, truth)
     spacing = settings.spacing
-    p_world = random_fleet(
-        robots, min_separation=0.75 * spacing, max_nearest=1.5 * spacing, rng=seed
-    )
+    robots, seed, noise, orientation_noise = fleet
+    p_world = fleet.positions(spacing)
     reps = simulate_reports(
         p_world,
         sensing_range=settings.sensing_range,
@@ -250,6 +268,72 @@ def _simulate(
         )
     if truth is not None and not is_stdout(truth):
         typer.echo(f"wrote {truth}: the true positions", err=quiet)
+
+
+class _SimulatedFleet(NamedTuple):
+    """``--simulate``'s fleet: its size, seed and noise (a fraction of d_e; degrees)."""
+
+    robots: int
+    seed: int
+    noise: float
+    orientation_noise: float
+
+    def positions(self, spacing: float) -> Any:
+        from fleetform.localize import random_fleet
+
+        return random_fleet(
+            self.robots, min_separation=0.75 * spacing, max_nearest=1.5 * spacing, rng=self.seed
+        )
+
+
+def _search_again(
+    settings: _Settings,
+    fleet: _SimulatedFleet,
+    method: str,
+    output: Path | None,
+    truth: Path | None,
+    as_json: bool,
+) -> None:
+    """``--simulate N --search-again``: the fleet localized as it would localize itself, searching
+    again while robots must (``simulate_searches``); POSITIONS.json, the truth, the summary."""
+    from fleetform._io import check_one_on_stdout, check_outputs, is_stdout, write_json_atomic
+    from fleetform.localize import simulate_searches
+
+    quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
+    check_outputs(output, truth)
+    spacing = settings.spacing
+    found = simulate_searches(
+        fleet.positions(spacing),
+        position_noise=fleet.noise * spacing,
+        orientation_noise_deg=fleet.orientation_noise,
+        sensing_range=settings.sensing_range,
+        epsilon=settings.epsilon,
+        method=method,
+        rng=fleet.seed + 1,  # the first search is --simulate's reports
+        noise=settings.noise,
+    )
+    loc = found.localization
+    positions_doc = _positions(loc, settings) if output is not None or loc.ready else None
+    if output is not None and positions_doc is not None:
+        write_json_atomic(output, positions_doc)
+    if truth is not None:
+        where = [[float(x), float(y)] for x, y in found.positions]
+        write_json_atomic(truth, {"positions": where, "seed": fleet.seed})
+    searched = {"rescans": found.rescans, "steps_aside": len(found.steps)}
+    if as_json:
+        out = _result_json(loc) | searched
+        if positions_doc is not None:
+            out["positions"] = positions_doc["positions"]
+        typer.echo(json.dumps(out))
+        return
+    lines = [
+        f"searched again: {found.rescans} search(es) from the same spot, "
+        f"{len(found.steps)} robot(s) stepped aside",
+        *summary_lines(loc, fleet.robots),
+    ]
+    lines += [f"wrote {p}" for p in (output, truth) if p is not None and not is_stdout(p)]
+    for line in lines:
+        typer.echo(line, err=quiet)
 
 
 def _localize_reports(
