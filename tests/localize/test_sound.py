@@ -370,3 +370,72 @@ def test_rule_3_in_chunks_on_two_cores_settles_the_same_pairs(monkeypatch):
         assert np.array_equal(other.pairs, whole.pairs)
         assert np.array_equal(other.ambiguous, whole.ambiguous)
         assert np.array_equal(other.candidates, whole.candidates)
+
+
+def _crowd(n, seed):
+    """Everyone sees everyone (the 2D study's setting): every robot far more than rule 2 tests
+    whole, and far more than it compares one by one."""
+    p = random_fleet(n, rng=seed)
+    reach = float(np.hypot(*np.ptp(p, axis=0))) + 1.0
+    reports = simulate_reports(
+        p,
+        sensing_range=reach,
+        position_noise=RHO,
+        orientation_noise_deg=GAMMA,
+        rng=seed,
+        draw="edge",
+    )
+    return p, reports, neighbours_in_range(p, reach), reach
+
+
+def test_a_crowd_where_everyone_sees_everyone_is_identified_rightly():
+    """150 robots seeing 149 each (it took 14 GB and 70 s when rule 2 tested every neighbour,
+    and 300 ran out of memory): nobody wrong, everyone identified."""
+    from fleetform.localize import _sound
+
+    p, reports, truth, reach = _crowd(150, 4)
+    assert min(r.count for r in reports) > max(_sound._NEAR + 1, _sound._DENSE)
+    from fleetform.localize import eq9_bound
+
+    eps = eq9_bound(RHO, GAMMA, reach) * 1.05  # Eq. (9)'s check over the whole crowd's reach
+    loc = localize(reports, identification="sound", sensing_range=reach, epsilon=eps)
+    wrong, identified = _wrong_and_identified(loc, truth)
+    assert wrong == 0 and identified == 150 * 149 and loc.ready
+
+
+def test_the_tree_finds_what_comparing_every_detection_finds(monkeypatch):
+    """Rule 2's look-up of a crowded robot's detections in a k-d tree keeps exactly the pairs
+    and triples the one-by-one comparison keeps (a dense fleet: 20-50 seen by each robot)."""
+    from fleetform.localize import _sound
+
+    p = random_fleet(120, min_separation=0.8, max_nearest=1.2, rng=5)
+    reports, _ = edge_reports(p, "edge", 6)
+    X = np.vstack([r.neighbors for r in reports])
+    owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
+    assert max(r.count for r in reports) > 20
+
+    def run(dense):
+        monkeypatch.setattr(_sound, "_DENSE", dense)
+        return sound_pairs(X, owner, len(reports), DEFAULT_NOISE, DEFAULT_SENSING_RANGE)
+
+    one_by_one, tree = run(10_000), run(0)
+    assert tree.counts == one_by_one.counts
+    for name in ("pairs", "ambiguous", "candidates"):
+        assert np.array_equal(getattr(tree, name), getattr(one_by_one, name))
+
+
+def _die(chunk):
+    import os
+
+    os._exit(1)  # a worker killed, e.g. for memory
+
+
+def test_a_worker_that_dies_raises_instead_of_hanging():
+    import threading
+
+    from fleetform.localize._sound import _map_chunks
+
+    if threading.active_count() > 1:
+        pytest.skip("chunks run in this process while other threads run")
+    with pytest.raises(MemoryError, match="worker process"):
+        _map_chunks(_die, [0, 1, 2], 2)

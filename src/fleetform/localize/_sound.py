@@ -37,6 +37,10 @@ in C, on both cores); two cell tests (rule 2 on a grid, a superset of it) and th
 cut them to 3 per detection at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3,
 whose rounds are local (the look-ups in chunks on both cores: the first round at 10,000 robots
 has 5 million triples).
+In a crowd (each robot seeing hundreds: everyone sees everyone in the 2D study) rule 2 tests the
+32 neighbours nearest the seen robot (a subset of necessary conditions is one) and looks the other
+robot's detections up in a k-d tree, in pieces of bounded work: 1,000 robots that all see each
+other (a million detections) take 86 s and 5 GB, where 300 ran out of memory before.
 Work per robot still grows with the fleet (0.56 ms at 1,000 robots, 3.7 ms at 10,000). Rule 1
 compares relative vectors only, and about 0.18 N robots anywhere have seen one like it. The exact
 rule 2, which tests two reports against each other, still leaves 0.002 N wrong candidates per
@@ -55,7 +59,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,6 +72,9 @@ __all__ = ["SoundResult", "sound_pairs"]
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+_C = TypeVar("_C")
+_R = TypeVar("_R")
+
 _SLACK = 1e-9  # metres: floating point, never noise
 _CHUNK = 2_000  # detections queried at once (memory of the candidate lists)
 _CELL = 0.1  # metres: grid of the cell test (finer leaves the exact rule 2 fewer pairs)
@@ -78,6 +85,13 @@ _MAX_ROBOTS = 24  # rule 3 looks up a detection's robots only when it may be at 
 _MAX_CHECKED = 96  # ... and checks a pair only when each side has at most this many candidates
 _TREES = 8  # rule 5: shortest-path trees of the map tried, rooted far apart
 _TRIPLE_CHUNK = 500_000  # rule 3: triples looked up at once
+# Rule 2 needs at most this many of a detection's neighbours e (the nearest to the seen robot,
+# whose tolerances are the smallest): a subset of necessary conditions is one, so a dense crowd
+# (hundreds seen by each robot) costs what a sparse fleet costs per detection, with fewer
+# removals and never a wrong one. Robots spaced as in the paper see fewer, and are tested whole.
+_NEAR = 32
+_WORK = 16_000_000  # rule 2: (e, f) tests at once, each way (memory of a chunk)
+_DENSE = 48  # rule 2 looks f up in a k-d tree when the other robot saw more than this many
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,14 +145,42 @@ def _pad(X: FloatArray, owner: IntArray, n: int) -> tuple[FloatArray, IntArray, 
     return pad, start, slot
 
 
+def _nearest(X: FloatArray, owner: IntArray) -> IntArray:
+    """(D, M) the other detections of each detection's robot, nearest first: all of them when
+    the robot saw at most ``_NEAR + 1``, else the ``_NEAR`` nearest; -1 pads a row."""
+    D = X.shape[0]
+    if D < 2:
+        return np.full((D, 0), -1, dtype=np.int64)
+    counts = np.bincount(owner)
+    m = min(_NEAR, int(counts.max()) - 1)
+    big = 4.0 * (float(np.abs(X).max()) + 1.0)  # robots this far apart in a third coordinate
+    pts = np.column_stack([X, owner * big])
+    tree = cKDTree(pts)
+    out = np.full((D, m), -1, dtype=np.int64)
+    k = min(m + 1, D)
+    for c0 in range(0, D, 100_000):
+        rows = np.arange(c0, min(D, c0 + 100_000))
+        _, j = tree.query(pts[rows], k=k)
+        j = j.reshape(rows.shape[0], k).astype(np.int64)
+        ok = (j < D) & (j != rows[:, None])
+        ok &= owner[np.minimum(j, D - 1)] == owner[rows][:, None]
+        order = np.argsort(~ok, axis=1, kind="stable")[:, :m]  # the valid ones first, in order
+        picked = np.take_along_axis(j, order, axis=1)
+        out[rows] = np.where(np.take_along_axis(ok, order, axis=1), picked, -1)
+    return out
+
+
 # Work shared with forked worker processes (set before the fork, read by the chunk functions).
 _SHARED: dict[str, Any] = {}
 
 
-def _map_chunks(fn: Callable[[int], Any], chunks: list[int], workers: int) -> list[Any]:
+def _map_chunks(fn: Callable[[_C], _R], chunks: list[_C], workers: int) -> list[_R]:
     """``fn`` over ``chunks``, in ``workers`` forked processes when that is safe and helps (Linux,
-    not inside a worker process already); results in chunk order either way."""
+    not inside a worker process already); results in chunk order either way. A worker that dies
+    (killed for memory) raises ``MemoryError`` here instead of leaving the others waiting."""
     import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     if (
         workers > 1
@@ -148,8 +190,13 @@ def _map_chunks(fn: Callable[[int], Any], chunks: list[int], workers: int) -> li
         and threading.active_count() == 1
     ):
         ctx = multiprocessing.get_context("fork")
-        with ctx.Pool(workers) as pool:
-            return pool.map(fn, chunks, chunksize=1)
+        try:
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                return list(pool.map(fn, chunks))
+        except BrokenProcessPool as exc:
+            raise MemoryError(
+                "a worker process of the sound identification died (out of memory?)"
+            ) from exc
     return [fn(c) for c in chunks]
 
 
@@ -172,7 +219,7 @@ def _rule1(
 
 def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
     """Rule 1 and the cell tests for the detections c0 .. c0 + _CHUNK and every later one."""
-    X, owner, pad, slot = _SHARED["X"], _SHARED["owner"], _SHARED["pad"], _SHARED["slot"]
+    X, owner, near = _SHARED["X"], _SHARED["owner"], _SHARED["near"]
     b, coarse, cells, norms = _SHARED["b"], _SHARED["coarse"], _SHARED["cells"], _SHARED["norms"]
     reach = 2 * b.rho + 2 * b.s * b.R + _SLACK
     counts = {"rule 1": 0, "coarse cells": 0, "fine cells": 0}
@@ -189,9 +236,9 @@ def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
     keep = coarse.passes(A, B, owner)
     A, B = A[keep], B[keep]
     counts["coarse cells"] += int(A.shape[0])
-    keep = cells.passes(A, B, X, pad, slot, owner, b)
+    keep = cells.passes(A, B, X, near, owner, b)
     A, B = A[keep], B[keep]
-    keep = cells.passes(B, A, X, pad, slot, owner, b)
+    keep = cells.passes(B, A, X, near, owner, b)
     counts["fine cells"] += int(keep.sum())
     return A[keep], B[keep], counts
 
@@ -199,8 +246,8 @@ def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
 def _candidates(
     X: FloatArray,
     owner: IntArray,
-    pad: FloatArray,
-    slot: IntArray,
+    n: int,
+    near: IntArray,
     b: _Bounds,
     workers: int,
 ) -> tuple[IntArray, IntArray, dict[str, int]]:
@@ -209,11 +256,10 @@ def _candidates(
     _SHARED.update(
         X=X,
         owner=owner,
-        pad=pad,
-        slot=slot,
+        near=near,
         b=b,
-        coarse=_CoarseTest(X, owner, pad, slot, b),
-        cells=_CellTest(pad, b),
+        coarse=_CoarseTest(X, owner, n, near, b),
+        cells=_CellTest(X, owner, n, b),
         norms=np.hypot(X[:, 0], X[:, 1]),
     )
     try:
@@ -243,31 +289,32 @@ class _CoarseTest:
 
     side = 16
 
-    def __init__(self, X: FloatArray, owner: IntArray, pad: FloatArray, slot: IntArray, b: _Bounds):
+    def __init__(self, X: FloatArray, owner: IntArray, n: int, near: IntArray, b: _Bounds):
         self.half = b.R - 2 * b.rho  # a needed point is at most this far from the seen robot
         g = self.side
         self.cell = 2 * self.half / g
         edges = -self.half + self.cell * np.arange(g + 1)
         lo, hi = edges[:-1], edges[1:]
-        # reach: distance from each detection to each cell rectangle
-        n = pad.shape[0]
-        dx = np.maximum(0.0, np.maximum(lo[None, :] - X[:, :1], X[:, :1] - hi[None, :]))
-        dy = np.maximum(0.0, np.maximum(lo[None, :] - X[:, 1:], X[:, 1:] - hi[None, :]))
         tol = float(b.view_tol(np.array(self.half)))
-        near = (dx[:, :, None] ** 2 + dy[:, None, :] ** 2) <= tol * tol  # (D, g, g)
+        D = X.shape[0]
         reach = np.zeros((n, g * g), dtype=bool)
-        np.logical_or.at(reach, owner, near.reshape(X.shape[0], g * g))
+        core = np.zeros((D, g * g), dtype=bool)
+        for c0 in range(0, D, 50_000):  # in pieces: (D, g, g) at once is a crowd's gigabytes
+            x = X[c0 : c0 + 50_000]
+            # reach: distance from each detection to each cell rectangle
+            dx = np.maximum(0.0, np.maximum(lo[None, :] - x[:, :1], x[:, :1] - hi[None, :]))
+            dy = np.maximum(0.0, np.maximum(lo[None, :] - x[:, 1:], x[:, 1:] - hi[None, :]))
+            close = (dx[:, :, None] ** 2 + dy[:, None, :] ** 2) <= tol * tol  # (d, g, g)
+            np.logical_or.at(reach, owner[c0 : c0 + 50_000], close.reshape(x.shape[0], g * g))
+            # core: the cells of each detection's needed points
+            e = near[c0 : c0 + 50_000]
+            U = X[e] - x[:, None, :]
+            du = np.hypot(U[..., 0], U[..., 1])
+            need = (e >= 0) & b.required(du)
+            c = np.clip(np.floor((U + self.half) / self.cell).astype(np.int64), 0, g - 1)
+            rows, cols = np.nonzero(need)
+            core[c0 + rows, c[rows, cols, 0] * g + c[rows, cols, 1]] = True
         self.reach = self._pack(reach)
-        # core: the cells of each detection's needed points
-        K = pad.shape[1]
-        U = pad[owner] - X[:, None, :]
-        du = np.hypot(U[..., 0], U[..., 1])
-        need = np.isfinite(du) & b.required(np.nan_to_num(du, nan=np.inf))
-        need &= np.arange(K)[None, :] != slot[:, None]
-        c = np.clip(np.floor((np.nan_to_num(U) + self.half) / self.cell).astype(np.int64), 0, g - 1)
-        core = np.zeros((X.shape[0], g * g), dtype=bool)
-        rows, cols = np.nonzero(need)
-        core[rows, c[rows, cols, 0] * g + c[rows, cols, 1]] = True
         self.core = self._pack(core)
 
     @staticmethod
@@ -291,9 +338,8 @@ class _CellTest:
     diagonal away at most), ``|f - c| <= view_tol(|c| + h) + h``.
     """
 
-    def __init__(self, pad: FloatArray, b: _Bounds) -> None:
+    def __init__(self, X: FloatArray, owner: IntArray, n: int, b: _Bounds) -> None:
         self.half = b.R + b.rho
-        n = pad.shape[0]
         side = max(2.0, math.sqrt(_MASK_CELLS / max(n, 1)) - 1)  # cells along a side at most
         self.cell = cell = max(_CELL, 2 * self.half / side)
         self.g = int(math.ceil(2 * self.half / cell)) + 1
@@ -304,8 +350,7 @@ class _CellTest:
         near = np.hypot(ox, oy) * cell <= reach + 2 * h
         ox, oy = ox[near], oy[near]
         self.mask = np.zeros((n, self.g, self.g), dtype=bool)
-        rob, k = np.nonzero(np.isfinite(pad[:, :, 0]))
-        f = pad[rob, k]
+        rob, f = owner, X
         cx, cy = self._cells(f)
         for dx, dy in zip(ox.tolist(), oy.tolist(), strict=True):
             x, y = cx + dx, cy + dy
@@ -325,22 +370,22 @@ class _CellTest:
         seen: IntArray,
         seer: IntArray,
         X: FloatArray,
-        pad: FloatArray,
-        slot: IntArray,
+        near: IntArray,
         owner: IntArray,
         b: _Bounds,
     ) -> NDArray[np.bool_]:
         """For each pair (detection ``seen`` of one robot, detection ``seer`` of the robot it may
-        be): every point rule 2 needs falls in a cell the seer's robot may see."""
+        be): every point rule 2 needs (of ``near``) falls in a cell the seer's robot may see."""
         ok = np.ones(seen.shape[0], dtype=bool)
-        obs, other = owner[seen], owner[seer]
-        for t in range(pad.shape[1]):
-            idx = np.flatnonzero(ok & (slot[seen] != t))
+        other = owner[seer]
+        for t in range(near.shape[1]):
+            e = near[seen, t]
+            idx = np.flatnonzero(ok & (e >= 0))
             if not idx.shape[0]:
                 continue
-            u = pad[obs[idx], t] - X[seen[idx]]
+            u = X[e[idx]] - X[seen[idx]]
             du = np.hypot(u[:, 0], u[:, 1])
-            need = np.isfinite(du) & b.required(np.nan_to_num(du, nan=np.inf))
+            need = b.required(du)
             idx, u = idx[need], u[need]
             cx, cy = self._cells(u)
             ok[idx] = self.mask[other[idx], cx, cy]
@@ -361,45 +406,93 @@ def _rule2(
     Yq: FloatArray,
     owner: IntArray,
     start: IntArray,
+    near: IntArray,
+    tree: _Tree,
     b: _Bounds,
 ) -> tuple[NDArray[np.bool_], IntArray, IntArray, IntArray]:
     """Exact rule 2 in one direction: what owner(P) sees, owner(Q) must see.
 
-    ``Yp`` and ``Yq`` hold the two robots' measurements (rows of X, one search each). Returns
+    ``Yp`` and ``Yq`` hold the two robots' measurements (rows of X, one search each); ``near``
+    the detections e of owner(P) tested (``_nearest``), ``tree`` Yq's crowded robots. Returns
     which pairs pass, and every match found: pair (index into P), required detection e of
     owner(P), the detection f of owner(Q) that may stand for it (rule 3's triples).
     """
-    counts = np.diff(start)
-    i, k = owner[P], owner[Q]
-    row, off = _ragged(counts[i])  # every detection e of i, for every pair
-    e = start[i][row] + off
+    E = near[P]
+    row, col = np.nonzero(E >= 0)  # every detection e of i tested, for every pair
+    e = E[row, col]
     u = Yp[e] - Yp[P[row]]
     du = np.hypot(u[:, 0], u[:, 1])
-    need = (e != P[row]) & b.required(du)
+    need = b.required(du)
     row, e, u, du = row[need], e[need], u[need], du[need]
-    tol = b.view_tol(du)
-    sub, off = _ragged(counts[k[row]])  # every detection f of k, for every needed e
-    f = start[k[row]][sub] + off
-    d = Yq[f] - u[sub]
-    hit = (np.hypot(d[:, 0], d[:, 1]) <= tol[sub]) & (f != Q[row[sub]])
+    m, f = _views_of(u, b.view_tol(du), owner[Q][row], Q[row], Yq, start, tree)
     seen = np.zeros(row.shape[0], dtype=bool)
-    seen[sub[hit]] = True
+    seen[m] = True
     bad = np.zeros(P.shape[0], dtype=bool)
     bad[row[~seen]] = True
-    return ~bad, row[sub[hit]], e[sub[hit]], f[hit]
+    return ~bad, row[m], e[m], f
+
+
+class _Tree:
+    """One search's detections of the robots that saw more than ``_DENSE``, in a k-d tree with
+    the robot as a third coordinate ``big`` metres apart (a look-up never reaches another)."""
+
+    def __init__(self, Y: FloatArray, owner: IntArray, counts: IntArray, big: float) -> None:
+        self.big = big
+        self.rows = np.flatnonzero((counts[owner] > _DENSE) & np.isfinite(Y[:, 0]))
+        pts = np.column_stack([Y[self.rows], owner[self.rows] * big])
+        self.tree = cKDTree(pts.reshape(-1, 3))
+
+
+def _views_of(
+    u: FloatArray,
+    tol: FloatArray,
+    k: IntArray,
+    not_f: IntArray,
+    Yq: FloatArray,
+    start: IntArray,
+    tree: _Tree,
+) -> tuple[IntArray, IntArray]:
+    """Every match (query, f): a detection f of robot ``k[query]`` within ``tol[query]`` of the
+    point ``u[query]``, other than ``not_f[query]``. Robots that saw few are compared with each
+    of their detections; crowded ones (more than ``_DENSE``) are looked up in ``tree``."""
+    counts = np.diff(start)
+    crowd = counts[k] > _DENSE
+    q = np.flatnonzero(~crowd)
+    sub, off = _ragged(counts[k[q]])  # every detection f of k, for every needed e
+    q = q[sub]
+    f = start[k[q]] + off
+    d = Yq[f] - u[q]
+    hit = (np.hypot(d[:, 0], d[:, 1]) <= tol[q]) & (f != not_f[q])
+    ms, fs = [q[hit]], [f[hit]]
+    qd = np.flatnonzero(crowd)
+    if qd.shape[0]:
+        r = float(tol[qd].max()) * (1 + 1e-9) + 1e-12  # a superset; the exact test below
+        pts = np.column_stack([u[qd], k[qd] * tree.big])
+        res = cKDTree(pts).sparse_distance_matrix(tree.tree, r, output_type="ndarray")
+        q = qd[res["i"].astype(np.int64)]
+        f = tree.rows[res["j"].astype(np.int64)]
+        d = Yq[f] - u[q]
+        hit = (np.hypot(d[:, 0], d[:, 1]) <= tol[q]) & (f != not_f[q])
+        hit &= (f >= start[k[q]]) & (f < start[k[q] + 1])
+        ms.append(q[hit])
+        fs.append(f[hit])
+    return np.concatenate(ms), np.concatenate(fs)
 
 
 _Triples = tuple[IntArray, IntArray, IntArray, IntArray]  # (pair, e, f, direction) rows
 
 
-def _rule2_chunk(c0: int) -> tuple[NDArray[np.bool_], _Triples]:
-    """Rule 2, exact, both ways and for every two searches, for candidate pairs c0 .. c0 + chunk;
+def _rule2_chunk(chunk: tuple[int, int]) -> tuple[NDArray[np.bool_], _Triples]:
+    """Rule 2, exact, both ways and for every two searches, for candidate pairs c0 .. c1;
     and the first searches' matches of the pairs that pass (rule 3's triples, pair index local)."""
     A, B, owner, start, b = (_SHARED[k] for k in ("A", "B", "owner", "start", "b"))
-    a, bb = A[c0 : c0 + _TEST_CHUNK], B[c0 : c0 + _TEST_CHUNK]
+    near = _SHARED["near"]
+    c0, c1 = chunk
+    a, bb = A[c0:c1], B[c0:c1]
     ok = np.ones(a.shape[0], dtype=bool)
     found: list[_Triples] = []
     layers = list(zip(_SHARED["searches"], _SHARED["has"], strict=True))
+    trees = _SHARED["trees"]
     for si, (Yi, hi) in enumerate(layers):
         for sk, (Yk, hk) in enumerate(layers):
             idx = np.flatnonzero(ok & hi[owner[a]] & hk[owner[bb]])
@@ -410,9 +503,11 @@ def _rule2_chunk(c0: int) -> tuple[NDArray[np.bool_], _Triples]:
                 close = _rule1(Yi[p], Yk[q], b)
                 ok[idx[~close]] = False
                 idx, p, q = idx[close], p[close], q[close]
-            good, m1, e1, f1 = _rule2(p, q, Yi, Yk, owner, start, b)
+            good, m1, e1, f1 = _rule2(p, q, Yi, Yk, owner, start, near, trees[sk], b)
             back = np.flatnonzero(good)
-            good[back], m2, e2, f2 = _rule2(q[back], p[back], Yk, Yi, owner, start, b)
+            good[back], m2, e2, f2 = _rule2(
+                q[back], p[back], Yk, Yi, owner, start, near, trees[si], b
+            )
             ok[idx[~good]] = False
             if si == sk == 0:
                 found = [
@@ -425,6 +520,21 @@ def _rule2_chunk(c0: int) -> tuple[NDArray[np.bool_], _Triples]:
     cols = [np.concatenate([t[j] for t in found]) for j in range(4)]
     passed = ok[cols[0]]
     return ok, (cols[0][passed], cols[1][passed], cols[2][passed], cols[3][passed])
+
+
+def _work_chunks(work: IntArray, budget: int, most: int) -> list[tuple[int, int]]:
+    """Consecutive (c0, c1) pieces of the items, each at most ``most`` items and, unless one
+    item alone is more, at most ``budget`` work."""
+    cum = np.cumsum(work)
+    out: list[tuple[int, int]] = []
+    c0 = 0
+    while c0 < work.shape[0]:
+        before = int(cum[c0 - 1]) if c0 else 0
+        c1 = int(np.searchsorted(cum, before + budget, side="right"))
+        c1 = min(max(c1, c0 + 1), c0 + most)
+        out.append((c0, c1))
+        c0 = c1
+    return out
 
 
 def _kept_triples(chunks: list[int], parts: list[_Triples], keep: NDArray[np.bool_]) -> _Triples:
@@ -476,9 +586,10 @@ def sound_pairs(
     if D < 2 or n < 2:
         return none
     b = _Bounds(noise, sensing_range)
-    pad, start, slot = _pad(X, owner, n)
+    start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+    near = _nearest(X, owner)
     t0 = time.perf_counter()
-    A, B, counts = _candidates(X, owner, pad, slot, b, workers)
+    A, B, counts = _candidates(X, owner, n, near, b, workers)
     seconds = {"rule 1 and cells": time.perf_counter() - t0}
     t0 = time.perf_counter()
 
@@ -489,14 +600,21 @@ def sound_pairs(
         np.bincount(owner, weights=np.isfinite(Y[:, 0]), minlength=n) == np.diff(start)
         for Y in searches[1:]
     ]
+    seen = np.diff(start)
+    big = 4.0 * (max(float(np.nanmax(np.abs(Y))) for Y in searches) + 1.0)
+    trees = [_Tree(Y, owner, seen, big) for Y in searches]
     _SHARED.update(A=A, B=B, searches=searches, has=has, owner=owner, start=start, b=b)
-    chunks = list(range(0, A.shape[0], _TEST_CHUNK))
+    _SHARED.update(near=near, trees=trees)
+    tested = np.count_nonzero(near >= 0, axis=1)
+    looked = np.minimum(seen, _DENSE)
+    work = tested[A] * looked[owner[B]] + tested[B] * looked[owner[A]] + 1
+    chunks = _work_chunks(work, _WORK, _TEST_CHUNK)
     try:
         parts = _map_chunks(_rule2_chunk, chunks, workers)
     finally:
         _SHARED.clear()
     keep = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=bool)
-    triples = _kept_triples(chunks, [p[1] for p in parts], keep)
+    triples = _kept_triples([c0 for c0, _ in chunks], [p[1] for p in parts], keep)
     A, B = A[keep], B[keep]
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
