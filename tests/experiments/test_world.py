@@ -82,3 +82,43 @@ def test_phases_are_recorded_in_order():
     assert closest_approach(path.times, path.positions[:, [0]], path.positions[:, [1]])[0] == (
         pytest.approx(4.0)
     )
+
+
+def _every_pair(path: FleetPath, radius: float) -> tuple[float, tuple[int, int], list]:
+    """The closest approach and the contacts over every pair (what contact_report's look-up of
+    nearby robots must find)."""
+    ii, jj = np.triu_indices(path.n, k=1)
+    d = closest_approach(path.times, path.positions[:, ii], path.positions[:, jj])
+    k = int(np.argmin(d))
+    hits = [(int(i), int(j)) for i, j, dk in zip(ii, jj, d, strict=True) if dk < 2 * radius - 1e-9]
+    return float(d[k]), (int(ii[k]), int(jj[k])), hits
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_look_up_of_nearby_robots_finds_what_every_pair_finds(seed):
+    """Random fleets where a half walk each phase (some far, some a step), two of them often
+    swapping places (they meet halfway, their segments' midpoints far apart), a few starting
+    in contact."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 40))
+    path = FleetPath(rng.uniform(0.0, rng.uniform(2.0, 12.0), (n, 2)))
+    for phase in range(int(rng.integers(1, 6))):
+        now = path.end_time
+        moves = []
+        walkers = rng.permutation(n)[: n // 2]
+        if walkers.shape[0] >= 2 and rng.random() < 0.5:  # two swap places: they meet halfway
+            a, b = (int(x) for x in walkers[:2])
+            t0, t1 = now + 1.0, now + rng.uniform(2.0, 10.0)
+            moves += [Move(a, path.final[a], path.final[b], t0, t1)]
+            moves += [Move(b, path.final[b], path.final[a], t0, t1)]
+            walkers = walkers[2:]
+        for i in walkers:
+            start = path.final[i]
+            goal = start + rng.normal(0.0, rng.choice([0.3, 3.0]), 2)
+            t0 = now + rng.uniform(0.0, 5.0)
+            moves.append(Move(int(i), start, goal, t0, t0 + rng.uniform(0.5, 10.0)))
+        path.add_phase(f"phase {phase}", moves)
+    c = contact_report(path, 0.3)
+    closest, pair, hits = _every_pair(path, 0.3)
+    assert c.min_robot_robot == closest and c.robot_pair == pair
+    assert c.robot_collisions == hits

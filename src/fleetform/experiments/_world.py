@@ -17,6 +17,7 @@ from fleetform.geometry import segment_point_distance
 __all__ = ["Contact", "FleetPath", "Move", "closest_approach", "contact_report"]
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 #: Numerical slack when deciding that two discs overlap (metres).
 CONTACT_TOLERANCE = 1e-9
@@ -187,6 +188,59 @@ def closest_approach(times: FloatArray, a: FloatArray, b: FloatArray) -> FloatAr
     return np.minimum(d_end, d_in)
 
 
+def _robot_pairs(
+    times: FloatArray, pos: FloatArray, limit: float
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """The pairs (i < j, in order) that may come within ``D = max(limit, closest start)`` of each
+    other, with their exact closest approach (``closest_approach``'s, over the intervals where
+    they may). Every pair closer than ``limit`` at some time, and the closest pair, are among them.
+
+    A pair comes within D on an interval only if the midpoints of its two segments are within
+    D plus half of each segment's length; the longer segment's robot finds the other in a k-d
+    tree of the midpoints. Two robots that both stand still keep the distance they had when one
+    of them last moved (or at the start), so only robots that move are looked up.
+    """
+    from scipy.spatial import cKDTree
+
+    T, n = pos.shape[0], pos.shape[1]
+    start = cKDTree(pos[0])
+    D = max(float(start.query(pos[0], k=2)[0][:, 1].min()), limit) * (1 + 1e-9) + 1e-12
+    found = [start.query_pairs(D, output_type="ndarray").astype(np.int64)]
+    knots = [np.zeros(found[0].shape[0], dtype=np.int64)]  # -1 - k: the knot k alone
+    knots[0] -= 1
+    for k in range(T - 1):
+        step = np.hypot(*(pos[k + 1] - pos[k]).T)
+        movers = np.flatnonzero(step > 0)
+        if not movers.shape[0]:
+            continue
+        mid = 0.5 * (pos[k] + pos[k + 1])
+        near = cKDTree(mid).query_ball_point(mid[movers], step[movers] + D)
+        lens = np.array([len(x) for x in near], dtype=np.int64)
+        if not lens.sum():
+            continue
+        i = np.repeat(movers, lens)
+        j = np.concatenate([np.asarray(x, dtype=np.int64) for x in near if len(x)])
+        ok = (j != i) & (step[j] <= step[i])
+        ok &= np.hypot(*(mid[i] - mid[j]).T) <= 0.5 * (step[i] + step[j]) + D
+        i, j = i[ok], j[ok]
+        found.append(np.column_stack([np.minimum(i, j), np.maximum(i, j)]))
+        knots.append(np.full(i.shape[0], k, dtype=np.int64))
+    pairs, kk = np.concatenate(found), np.concatenate(knots)
+    a, b = pairs[:, 0], pairs[:, 1]
+    at = np.maximum(kk, 0)
+    rel0 = pos[at, a] - pos[at, b]
+    d = np.hypot(rel0[:, 0], rel0[:, 1])
+    seg = kk >= 0
+    rel1 = pos[kk[seg] + 1, a[seg]] - pos[kk[seg] + 1, b[seg]]
+    d_in = segment_point_distance(rel0[seg][None], rel1[None])[0][0]
+    d[seg] = np.minimum(np.minimum(d[seg], np.hypot(rel1[:, 0], rel1[:, 1])), d_in)
+    key = a * n + b
+    uniq, inv = np.unique(key, return_inverse=True)
+    best = np.full(uniq.shape[0], np.inf)
+    np.minimum.at(best, inv, d)
+    return uniq // n, uniq % n, best
+
+
 def contact_report(path: FleetPath, radius: float, obstacles: FloatArray | None = None) -> Contact:
     """Check every robot pair and every robot-obstacle pair over the whole recorded motion.
 
@@ -200,13 +254,11 @@ def contact_report(path: FleetPath, radius: float, obstacles: FloatArray | None 
     obstacle_collisions: list[tuple[int, int]] = []
     min_rr, pair_rr = np.inf, (-1, -1)
     if n >= 2:
-        ii, jj = np.triu_indices(n, k=1)
-        d = closest_approach(path.times, path.positions[:, ii], path.positions[:, jj])
-        k = int(np.argmin(d))
+        ii, jj, d = _robot_pairs(path.times, path.positions, limit)
+        k = int(np.argmin(d))  # pairs in (i, j) order: the first of equals, as over every pair
         min_rr, pair_rr = float(d[k]), (int(ii[k]), int(jj[k]))
-        robot_collisions = [
-            (int(i), int(j)) for i, j, dk in zip(ii, jj, d, strict=True) if dk < limit
-        ]
+        hit = d < limit
+        robot_collisions = [(int(i), int(j)) for i, j in zip(ii[hit], jj[hit], strict=True)]
     min_ro, pair_ro = np.inf, (-1, -1)
     if obstacles is not None and len(obstacles) > 0:
         obst = np.asarray(obstacles, dtype=np.float64)
