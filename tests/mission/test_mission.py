@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from typing import Any
 
@@ -133,10 +134,14 @@ class _TamperingBus(InProcessBus):
         if topic != self.topic or receiver != self.victim:
             return msgs
         if topic == PLANS:
-            for m in msgs:
-                if m.sender == 1:
-                    m.payload["digest"] = "0" * 64
-            return msgs
+            # a new message (payloads are shared between receivers; its bytes are not the sent)
+            forged = {"digest": "0" * 64}
+            return [
+                dataclasses.replace(m, payload={**m.payload, **forged}, digest="")
+                if m.sender == 1
+                else m
+                for m in msgs
+            ]
         return [m for m in msgs if m.sender != 1]
 
 

@@ -175,3 +175,33 @@ def test_robots_that_wait_for_each_other_wait_on_the_clock():
     assert m.now(0) == pytest.approx(m.now(2)) == pytest.approx(m.now(1))
     m.end()
     assert m.phases[-1].sim_seconds == pytest.approx(5.0)
+
+
+def test_robots_that_received_the_same_bytes_share_one_parse(monkeypatch):
+    """In one process every robot receives every report: the in-process bus decodes each
+    message once and robots that got the very same bytes parse them once (the 2D study's 300
+    robots spent 100 of 116 s parsing the same reports 300 times)."""
+    import fleetform.localize as localize
+
+    calls = []
+    real = localize.parse_reports
+    monkeypatch.setattr(
+        localize, "parse_reports", lambda *a, **kw: calls.append(1) or real(*a, **kw)
+    )
+    fleet = ScriptedFleet(TRIANGLE)
+    m = mission_module._Mission(
+        fleet,
+        mission_module.get_profile("nao"),
+        MissionParams(),
+        InProcessBus(),
+        mission_module.LocalizeSettings.from_profile(mission_module.get_profile("nao")),
+        None,
+    )
+    m.exchange(mission_module.REPORTS, fleet.search([0, 1, 2], first=True, ctx=m), [0, 1, 2])
+    got = [m.received(mission_module.REPORTS, i) for i in range(3)]
+    assert len(calls) == 1 and got[0] is got[1] is got[2]
+    assert [r.id for r in got[0]] == [0, 1, 2]
+    # a robot that hears something else parses its own
+    m.exchange(mission_module.REPORTS, {1: Report(id=1, neighbors=np.zeros((0, 2)))}, [1])
+    assert [r.count for r in m.received(mission_module.REPORTS, 0)] == [2, 0, 2]
+    assert len(calls) == 2

@@ -7,6 +7,7 @@ elsewhere. A message is a topic, its sender's id and a JSON object; it crosses t
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,11 +25,15 @@ PLANS = "fleetform/plan-digest"
 
 @dataclass(frozen=True, slots=True)
 class Message:
-    """One message as received: its topic, its sender's robot id, its JSON payload."""
+    """One message as received: its topic, its sender's robot id, its JSON payload; ``digest``
+    the SHA-256 of the bytes it crossed the bus as, when the bus gives it ("" when not), so that
+    robots that received the very same bytes need not compare payloads. Payloads handed to
+    several receivers are shared: read them, never change them."""
 
     topic: str
     sender: int
     payload: dict[str, Any]
+    digest: str = ""
 
 
 class Bus(Protocol):
@@ -58,6 +63,8 @@ class InProcessBus:
 
     def __init__(self) -> None:
         self._topics: dict[str, list[tuple[int, bytes]]] = {}
+        # each topic's messages decoded once for every receiver (dropped when the topic changes)
+        self._decoded: dict[str, list[Message]] = {}
         self.sent_bytes = 0
         self.sent_messages = 0
 
@@ -69,15 +76,20 @@ class InProcessBus:
                 f"bus: robot {sender}'s message on {topic} is not JSON: {exc}"
             ) from None
         self._topics.setdefault(topic, []).append((int(sender), data))
+        self._decoded.pop(topic, None)
         self.sent_bytes += len(data)
         self.sent_messages += 1
 
     def receive(
         self, topic: str, receiver: int, *, expect: Mapping[int, int] | None = None
     ) -> list[Message]:
-        return [
-            Message(topic, sender, json.loads(data)) for sender, data in self._topics.get(topic, [])
-        ]
+        if topic not in self._decoded:
+            self._decoded[topic] = [
+                Message(topic, sender, json.loads(data), hashlib.sha256(data).hexdigest())
+                for sender, data in self._topics.get(topic, [])
+            ]
+        return list(self._decoded[topic])
 
     def clear(self, topic: str) -> None:
         self._topics.pop(topic, None)
+        self._decoded.pop(topic, None)

@@ -352,6 +352,7 @@ class _Mission:
         self._waited = [0.0] * self.n
         self._phase_wall0 = 0.0
         self._memo: dict[str, Any] = {}
+        self._parsed: dict[str, list[Report]] = {}  # ``_received``'s parses, by what was received
 
     # -- bookkeeping (the Context a fleet is lent) -----------------------------------------------
     def now(self, i: int) -> float:
@@ -438,6 +439,7 @@ class _Mission:
         for topic in topics:
             self.bus.clear(topic)
             self._expect[topic] = Counter()
+        self._parsed.clear()
 
     def messages(self, topic: str, receiver: int) -> list[Message]:
         """Everything robot ``receiver`` got on ``topic``; a bus between processes waits for the
@@ -457,11 +459,30 @@ class _Mission:
         """What robot ``receiver`` got on ``topic``, parsed: on the reports' topic the latest
         message of each sender (a robot that saw nobody sends a new first report), on the
         rescans' topic every message (each search made again measures once more)."""
+        return self._received(topic, receiver)[0]
+
+    def _received(self, topic: str, receiver: int) -> tuple[list[Report], str]:
+        """``received``, and a key of what was received: robots that received the very same
+        bytes (the bus's digests) share one parse; a bus without digests gets the reports'."""
+        msgs = self.messages(topic, receiver)
+        key = ""
+        if msgs and all(m.digest for m in msgs):
+            key = _digest(topic, [(m.sender, m.digest) for m in msgs])
+            if key in self._parsed:
+                return self._parsed[key], key
+        reports = self._parse(topic, msgs)
+        if key:
+            self._parsed[key] = reports
+        else:
+            key = _digest(topic, [r.to_json() for r in reports])
+        return reports, key
+
+    def _parse(self, topic: str, msgs: list[Message]) -> list[Report]:
         from fleetform.localize import parse_reports
 
         latest: dict[int, dict[str, Any]] = {}
         every: list[tuple[int, dict[str, Any]]] = []
-        for msg in self.messages(topic, receiver):
+        for msg in msgs:
             if msg.payload.get("id") != msg.sender:
                 raise MissionFailed(
                     "exchange",
@@ -495,13 +516,13 @@ class _Mission:
         st = self.settings
         results: list[Localization] = []
         for i in self.here:
-            reports = self.received(REPORTS, i)
+            reports, got_key = self._received(REPORTS, i)
             if len(reports) != self.n:
                 got = sorted(r.id for r in reports)
                 missing = sorted(set(range(self.n)) - set(got))
                 raise MissionFailed("exchange", f"no report from robot(s) {missing}", robot=i)
-            rescans = self.received(RESCANS, i) if self._expect[RESCANS] else []
-            key = "loc:" + _digest([r.to_json() for r in reports], [r.to_json() for r in rescans])
+            rescans, rescans_key = self._received(RESCANS, i) if self._expect[RESCANS] else ([], "")
+            key = "loc:" + _digest(got_key, rescans_key)
 
             def compute(reports: list[Report] = reports, rescans: list[Report] = rescans) -> Any:
                 return localize(
@@ -518,7 +539,7 @@ class _Mission:
         first = results[0]
         key0 = _localization_key(first)
         for i, other in zip(self.here[1:], results[1:], strict=True):
-            if _localization_key(other) != key0:
+            if other is not first and _localization_key(other) != key0:
                 raise MissionFailed(
                     "localize", f"its identification differs from robot {self.here[0]}'s", i
                 )
