@@ -434,7 +434,8 @@ def _rule2(
 
 class _Tree:
     """One search's detections of the robots that saw more than ``_DENSE``, in a k-d tree with
-    the robot as a third coordinate ``big`` metres apart (a look-up never reaches another)."""
+    the robot as a third coordinate ``big`` metres apart (a look-up seldom reaches another robot;
+    when a tolerance is that large, ``_views_of``'s ownership test drops what it reached)."""
 
     def __init__(self, Y: FloatArray, owner: IntArray, counts: IntArray, big: float) -> None:
         self.big = big
