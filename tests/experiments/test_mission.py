@@ -295,3 +295,13 @@ def test_a_run_is_plain_json_with_null_where_nothing_was_approached():
     assert json.loads(json.dumps(doc, allow_nan=False)) == doc  # plain values, no inf or NaN
     assert doc["seed"] == 3 and doc["min_robot_robot"] is None  # one robot: nobody to approach
     assert doc["parameters"]["robots"] == 1
+
+
+def test_a_study_run_of_150_robots_that_all_see_each_other_builds_the_pyramid():
+    """The paper's setting (everyone sees everyone) at 150 robots: 22,350 detections. It took 71 s
+    and 14 GB before the sound identification tested a bounded subset per pair, and 200 robots
+    were killed for memory; now a few seconds."""
+    run = simulate_mission(MissionConfig(robots=150), np.random.default_rng(3))
+    assert not run.failure
+    assert run.success and not run.contact.collided
+    assert run.errors.r_d.size == 149
