@@ -41,7 +41,7 @@ from fleetform.localize import (
     random_fleet,
     simulate_reports,
 )
-from fleetform.localize._sound import _Bounds, _pad, _ragged, _rule1, sound_pairs
+from fleetform.localize._sound import _Bounds, _ragged, _rule1, _starts, sound_pairs
 
 NOISE = NoiseBounds(position_noise=0.2, orientation_noise_deg=1.0)
 
@@ -76,7 +76,7 @@ def _pair_join(
     join's seconds."""
     R = DEFAULT_SENSING_RANGE
     b = _Bounds(NOISE, R)
-    _, start, _ = _pad(X, owner, n)
+    start = _starts(owner, n)
     D = X.shape[0]
     cnt = np.diff(start)
     t0 = time.perf_counter()

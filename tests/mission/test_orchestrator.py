@@ -139,17 +139,23 @@ def test_steps_aside_are_bounded_and_the_failure_says_why(monkeypatch):
     assert fleet.stops >= 1
 
 
+def _scripted_mission(fleet: ScriptedFleet, bus: InProcessBus | None = None) -> Any:
+    """A mission of the NAO profile over ``fleet``, its steps called one by one."""
+    profile = mission_module.get_profile("nao")
+    return mission_module._Mission(
+        fleet,
+        profile,
+        MissionParams(),
+        InProcessBus() if bus is None else bus,
+        mission_module.LocalizeSettings.from_profile(profile),
+        None,
+    )
+
+
 def test_every_search_made_again_reaches_the_others():
     fleet = ScriptedFleet(TRIANGLE)
     bus = InProcessBus()
-    m = mission_module._Mission(
-        fleet,
-        mission_module.get_profile("nao"),
-        MissionParams(),
-        bus,
-        mission_module.LocalizeSettings.from_profile(mission_module.get_profile("nao")),
-        None,
-    )
+    m = _scripted_mission(fleet, bus)
     again = fleet.search([1], first=False, ctx=m)[1]
     m.exchange(RESCANS, {1: again}, [1])
     m.exchange(RESCANS, {1: again}, [1])
@@ -159,14 +165,7 @@ def test_every_search_made_again_reaches_the_others():
 
 def test_robots_that_wait_for_each_other_wait_on_the_clock():
     fleet = ScriptedFleet(TRIANGLE)
-    m = mission_module._Mission(
-        fleet,
-        mission_module.get_profile("nao"),
-        MissionParams(),
-        InProcessBus(),
-        mission_module.LocalizeSettings.from_profile(mission_module.get_profile("nao")),
-        None,
-    )
+    m = _scripted_mission(fleet)
     m.begin("walk", "test")
     m._waited = [0.0, 2.0, 5.0]
     m.sync([0, 1])
@@ -189,14 +188,7 @@ def test_robots_that_received_the_same_bytes_share_one_parse(monkeypatch):
         localize, "parse_reports", lambda *a, **kw: calls.append(1) or real(*a, **kw)
     )
     fleet = ScriptedFleet(TRIANGLE)
-    m = mission_module._Mission(
-        fleet,
-        mission_module.get_profile("nao"),
-        MissionParams(),
-        InProcessBus(),
-        mission_module.LocalizeSettings.from_profile(mission_module.get_profile("nao")),
-        None,
-    )
+    m = _scripted_mission(fleet)
     m.exchange(mission_module.REPORTS, fleet.search([0, 1, 2], first=True, ctx=m), [0, 1, 2])
     got = [m.received(mission_module.REPORTS, i) for i in range(3)]
     assert len(calls) == 1 and got[0] is got[1] is got[2]

@@ -134,15 +134,16 @@ class _Bounds:
         return out
 
 
-def _pad(X: FloatArray, owner: IntArray, n: int) -> tuple[FloatArray, IntArray, IntArray]:
-    """Detections per robot in an (n, K, 2) array (NaN padding), start offsets, slot of each."""
-    start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
-    counts = np.diff(start)
-    k = max(1, int(counts.max()) if n else 1)
-    pad = np.full((n, k, 2), np.nan)
-    slot = np.arange(X.shape[0], dtype=np.int64) - start[owner]
-    pad[owner, slot] = X
-    return pad, start, slot
+def _starts(owner: IntArray, n: int) -> IntArray:
+    """(n + 1,) where each robot's detections start in rows grouped by observer."""
+    out: IntArray = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+    return out
+
+
+def _apart(*Ys: FloatArray) -> float:
+    """A separation, metres, larger than any two measurements of ``Ys`` differ by (robots this
+    far apart in a third coordinate of a k-d tree)."""
+    return 4.0 * (max(float(np.nanmax(np.abs(Y))) for Y in Ys) + 1.0)
 
 
 def _nearest(X: FloatArray, owner: IntArray) -> IntArray:
@@ -153,8 +154,7 @@ def _nearest(X: FloatArray, owner: IntArray) -> IntArray:
         return np.full((D, 0), -1, dtype=np.int64)
     counts = np.bincount(owner)
     m = min(_NEAR, int(counts.max()) - 1)
-    big = 4.0 * (float(np.abs(X).max()) + 1.0)  # robots this far apart in a third coordinate
-    pts = np.column_stack([X, owner * big])
+    pts = np.column_stack([X, owner * _apart(X)])
     tree = cKDTree(pts)
     out = np.full((D, m), -1, dtype=np.int64)
     k = min(m + 1, D)
@@ -587,7 +587,7 @@ def sound_pairs(
     if D < 2 or n < 2:
         return none
     b = _Bounds(noise, sensing_range)
-    start = np.searchsorted(owner, np.arange(n + 1)).astype(np.int64)
+    start = _starts(owner, n)
     near = _nearest(X, owner)
     t0 = time.perf_counter()
     A, B, counts = _candidates(X, owner, n, near, b, workers)
@@ -602,7 +602,7 @@ def sound_pairs(
         for Y in searches[1:]
     ]
     seen = np.diff(start)
-    big = 4.0 * (max(float(np.nanmax(np.abs(Y))) for Y in searches) + 1.0)
+    big = _apart(*searches)
     trees = [_Tree(Y, owner, seen, big) for Y in searches]
     _SHARED.update(A=A, B=B, searches=searches, has=has, owner=owner, start=start, b=b)
     _SHARED.update(near=near, trees=trees)
