@@ -274,6 +274,62 @@ def test_sigterm_leaves_no_temporary_folder(workers, tmp_path):
             proc.stderr.close()
 
 
+def _children(pid):
+    """The pids of a process's children (Linux /proc), [] when unknown."""
+    from pathlib import Path
+
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def test_a_study_worker_killed_for_memory_ends_the_study_with_one_line(tmp_path):
+    """The kernel's out-of-memory killer ends a worker: the study used to wait for it forever
+    (multiprocessing.Pool); it now stops with one line and exit 1, and cleans up."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    if not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists():
+        pytest.skip("needs Linux /proc children lists")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fleetform.cli", "montecarlo", "--runs", "100000"]
+        + ["--robots", "30", "--workers", "2", "--out", str(tmp_path / "mc")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while len(_children(proc.pid)) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            time.sleep(0.05)
+        workers = _children(proc.pid)
+        assert len(workers) == 2, workers
+        time.sleep(0.5)  # the workers are busy
+        os.kill(workers[0], signal.SIGKILL)
+        assert proc.wait(timeout=60) == 1
+        err = proc.stderr.read().decode() if proc.stderr else ""
+        assert err.strip().splitlines() == [
+            "fleetform: error: a worker process of the study died (killed for memory?)"
+        ], err
+        assert list(tmp_path.iterdir()) == []
+        deadline = time.monotonic() + 10  # the other worker was killed too (reaped at once)
+        while Path(f"/proc/{workers[1]}").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not Path(f"/proc/{workers[1]}").exists()
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        if proc.stderr:
+            proc.stderr.close()
+
+
 @pytest.mark.slow
 def test_vision_dbase_prints_no_blank_line_in_a_pipe(tmp_path):
     """It printed a blank line (a progress display meant for a terminal, cleared in a pipe)."""

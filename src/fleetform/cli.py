@@ -68,6 +68,8 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fleetform`` console script."""
     from pydantic import ValidationError
 
+    from fleetform._parallel import WorkerDied
+
     try:
         from typer._click import exceptions as click_exceptions
     except ImportError:  # typer before it carried its own click
@@ -99,6 +101,11 @@ def main(argv: list[str] | None = None) -> None:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"fleetform: error: {where}{exc.strerror or exc}", file=sys.stderr)
         sys.exit(2)
+    except MemoryError as exc:
+        # numpy's names the array it could not allocate; a worker killed by the kernel says so
+        what = "" if isinstance(exc, WorkerDied) else "out of memory: "
+        print(f"fleetform: error: {what}{_one_line(exc)}", file=sys.stderr)
+        sys.exit(1)
     except ValidationError as exc:
         errs = exc.errors()
         where = ".".join(str(p) for p in errs[0]["loc"]) if errs else ""

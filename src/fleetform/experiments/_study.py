@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._parallel import map_in_processes
 from fleetform.errors import InputError
 from fleetform.experiments._config import MissionConfig
 from fleetform.experiments._mission import simulate_mission
@@ -237,20 +238,16 @@ def run_study(
         import sys
 
         # fork where it is safe and cheap (Linux; scripts need no __main__ guard), else spawn.
-        method = "fork" if sys.platform == "linux" else "spawn"
-        ctx = multiprocessing.get_context(method)
+        ctx = multiprocessing.get_context("fork" if sys.platform == "linux" else "spawn")
         chunk = max(1, min(25, runs // (workers * 4)))
-        pool = ctx.Pool(workers)
-        try:
-            for rec in pool.imap(_one_run, tasks, chunksize=chunk):
-                records.append(rec)
-                if progress:
-                    progress(len(records))
-            pool.close()
-        except BaseException:
-            pool.terminate()  # Ctrl-C or SIGTERM: stop the workers now, not after their queue
-            raise
-        finally:
-            pool.join()
+        # a worker killed for memory raises instead of leaving the study waiting for it;
+        # Ctrl-C or SIGTERM stops the workers now, not after their queue
+        done = map_in_processes(
+            _one_run, tasks, workers, what="the study", chunksize=chunk, context=ctx
+        )
+        for rec in done:
+            records.append(rec)
+            if progress:
+                progress(len(records))
     records.sort(key=lambda r: r.run)
     return StudyResult(config=config, seed=seed, records=records)

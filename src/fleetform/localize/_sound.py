@@ -54,8 +54,6 @@ the paper's setting lacks.
 from __future__ import annotations
 
 import math
-import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -65,6 +63,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from fleetform._parallel import map_in_processes, may_fork
 from fleetform.localize._feasible import ExtraScans, NoiseBounds
 
 __all__ = ["SoundResult", "sound_pairs"]
@@ -175,28 +174,11 @@ _SHARED: dict[str, Any] = {}
 
 
 def _map_chunks(fn: Callable[[_C], _R], chunks: list[_C], workers: int) -> list[_R]:
-    """``fn`` over ``chunks``, in ``workers`` forked processes when that is safe and helps (Linux,
-    not inside a worker process already); results in chunk order either way. A worker that dies
-    (killed for memory) raises ``MemoryError`` here instead of leaving the others waiting."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
-    if (
-        workers > 1
-        and len(chunks) > 1
-        and sys.platform == "linux"
-        and not multiprocessing.current_process().daemon
-        and threading.active_count() == 1
-    ):
-        ctx = multiprocessing.get_context("fork")
-        try:
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                return list(pool.map(fn, chunks))
-        except BrokenProcessPool as exc:
-            raise MemoryError(
-                "a worker process of the sound identification died (out of memory?)"
-            ) from exc
+    """``fn`` over ``chunks``, in ``workers`` forked processes when that is safe and helps
+    (``may_fork``); results in chunk order either way. A worker that dies (killed for memory)
+    raises ``MemoryError`` here instead of leaving the others waiting."""
+    if may_fork(workers, len(chunks)):
+        return list(map_in_processes(fn, chunks, workers, what="the sound identification"))
     return [fn(c) for c in chunks]
 
 

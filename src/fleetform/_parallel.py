@@ -1,0 +1,122 @@
+"""Work over worker processes that cannot hang: a worker that dies raises, a stop stops them all.
+
+``multiprocessing.Pool`` replaces a worker killed by the kernel (out of memory) and waits forever
+for the task it held; ``concurrent.futures.ProcessPoolExecutor`` notices and breaks. What the
+executor lacks (before Python 3.14) is a way to stop its workers at once on Ctrl-C or SIGTERM: it
+lets them finish what they hold (one run of a study can take minutes). ``map_in_processes`` kills
+them, by their own handles, and its workers ignore Ctrl-C (the caller stops them) and take
+SIGTERM's default action (a handler inherited through fork would not end them).
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import signal
+import sys
+import threading
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.context import BaseContext
+from multiprocessing.process import BaseProcess
+from typing import TypeVar
+
+__all__ = ["WorkerDied", "in_worker", "map_in_processes", "may_fork"]
+
+_T = TypeVar("_T")
+_R = TypeVar("_R")
+
+_IN_WORKER = False  # set in each worker process by its initializer
+
+
+class WorkerDied(MemoryError):
+    """A worker process died before it answered: killed by the kernel, most often for memory."""
+
+
+def in_worker() -> bool:
+    """Whether this process is a worker of ``map_in_processes`` (which then does not nest)."""
+    return _IN_WORKER
+
+
+def may_fork(workers: int, tasks: int) -> bool:
+    """Forked workers help and are safe here: more than one of each, Linux, not a worker already,
+    and no other thread (a fork copies only the calling thread, and the locks the others hold)."""
+    return (
+        workers > 1
+        and tasks > 1
+        and sys.platform == "linux"
+        and not in_worker()
+        and threading.active_count() == 1
+    )
+
+
+def _start_worker() -> None:
+    global _IN_WORKER
+    _IN_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _workers(pool: ProcessPoolExecutor, before: set[int | None]) -> list[BaseProcess]:
+    """The pool's worker processes: its own handles (CPython has kept them in ``_processes``
+    since 3.2), else the children started since ``before`` was taken."""
+    own = getattr(pool, "_processes", None)
+    if isinstance(own, dict):
+        return list(own.values())
+    return [p for p in multiprocessing.active_children() if p.pid not in before]
+
+
+def _apply(fn: Callable[[_T], _R], chunk: list[_T]) -> list[_R]:
+    return [fn(x) for x in chunk]
+
+
+def map_in_processes(
+    fn: Callable[[_T], _R],
+    items: Iterable[_T],
+    workers: int,
+    *,
+    what: str,
+    chunksize: int = 1,
+    context: BaseContext | None = None,
+) -> Iterator[_R]:
+    """``fn`` over ``items`` in ``workers`` processes (forked unless ``context`` says), results
+    in the order of ``items``, each as soon as it and those before it are done; at most two
+    chunks of ``chunksize`` items per worker are handed out ahead (memory stays bounded).
+
+    A worker that dies raises ``WorkerDied`` (a ``MemoryError``) naming ``what``; any exception
+    here (Ctrl-C, SIGTERM turned into SystemExit, the caller leaving early) kills every worker
+    before it propagates.
+    """
+    ctx = context if context is not None else multiprocessing.get_context("fork")
+    before = {p.pid for p in multiprocessing.active_children()}
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_start_worker)
+    source = iter(items)
+    ahead: deque[Future[list[_R]]] = deque()
+
+    def hand_out() -> None:
+        while len(ahead) < 2 * workers:
+            chunk = list(itertools.islice(source, chunksize))
+            if not chunk:
+                return
+            ahead.append(pool.submit(_apply, fn, chunk))
+
+    # Nothing here cancels a future: CPython 3.11's executor, breaking when a worker dies, sets
+    # an error on every pending future, and one cancelled meanwhile (``map``'s clean-up,
+    # ``shutdown(cancel_futures=True)``) kills its manager thread before it stops the other
+    # workers, which then keep the interpreter from exiting.
+    try:
+        hand_out()
+        while ahead:
+            done = ahead.popleft().result()
+            hand_out()
+            yield from done
+    except BaseException as exc:
+        for p in _workers(pool, before):
+            p.kill()
+        if isinstance(exc, BrokenProcessPool):
+            raise WorkerDied(f"a worker process of {what} died (killed for memory?)") from exc
+        raise
+    finally:
+        pool.shutdown(wait=True)
