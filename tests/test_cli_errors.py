@@ -363,3 +363,44 @@ def test_sim_serve_with_the_scene_on_standard_output_says_its_addresses_on_stder
     assert code in (0, None), err
     assert len(json.loads(out)["robots"]) == 2
     assert "robot 0: tcp://127.0.0.1:" in err and "robot 1: tcp://" in err
+
+
+_OUT_COMMANDS = [
+    ["demo"],
+    ["mission", "--robots", "3"],
+    ["montecarlo", "--robots", "3", "--runs", "1"],
+    ["montecarlo", "--paper", "--runs", "1"],
+    ["obstacles", "--robots", "5", "--obstacles", "2"],
+    ["fleet", "up", "--robots", "3"],
+]
+
+
+@pytest.mark.parametrize("command", _OUT_COMMANDS, ids=" ".join)
+@pytest.mark.parametrize("where", ["a folder", "the current folder"])
+def test_a_folder_of_the_users_own_is_never_replaced(command, where, tmp_path, capsys, monkeypatch):
+    """`--out` on a folder fleetform did not write (a typo like `--out ~`, or `--out .`) used to
+    delete what it held; now one line, exit 2, and everything stays."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.txt").write_text("years of work")
+    out = str(mine)
+    if where == "the current folder":
+        monkeypatch.chdir(mine)
+        out = "."
+    line = _one_line_exit_2([*command, "--out", out], capsys, "thesis.txt", "fleetform did not")
+    assert line.startswith(f"fleetform: error: {out}: exists")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["mine", "thesis.txt"]
+    assert (mine / "thesis.txt").read_text() == "years of work"
+
+
+def test_an_empty_folder_or_fleetforms_own_is_replaced(tmp_path, capsys):
+    out = tmp_path / "mc"
+    out.mkdir()
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(out)]
+    code, _, err = _run(args, capsys)
+    assert code in (0, None), err
+    assert (out / ".fleetform-out").is_file() and (out / "runs.csv").is_file()
+    (out / "stale.png").write_text("from an older run")  # fleetform's folder, whole: replaced
+    code, _, err = _run(args, capsys)
+    assert code in (0, None), err
+    assert not (out / "stale.png").exists() and (out / "runs.csv").is_file()

@@ -17,6 +17,7 @@ from typing import Any
 from fleetform.errors import InputError
 
 __all__ = [
+    "OUT_MARK",
     "atomic_dir",
     "check_distinct",
     "check_out_dir",
@@ -138,14 +139,32 @@ def check_outputs(*paths: Path | None) -> None:
             check_writable(path)
 
 
+# Every output folder holds this file: fleetform wrote the folder, and a later --out may replace
+# it whole. A folder without it is someone's own (a typo like `--out ~`) and is never replaced.
+OUT_MARK = ".fleetform-out"
+_MARK_TEXT = "written by fleetform: a later run given this folder as --out replaces it whole\n"
+
+
 def check_out_dir(out: Path) -> None:
-    """Raise InputError unless the output folder ``out`` can be (re)made: it is a folder or does
-    not exist yet, and a folder can be created beside it (an existing one is replaced at the end,
-    by `atomic_dir`)."""
+    """Raise InputError unless the output folder ``out`` can be (re)made: it does not exist yet,
+    or it is empty, or fleetform wrote it (``OUT_MARK``), and a folder can be created beside it
+    (an existing one is replaced at the end, by `atomic_dir`)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
-    _probe(_target(out).parent, out)
+    target = _target(out)
+    if target.is_dir():
+        try:
+            names = sorted(p.name for p in target.iterdir())
+        except OSError as exc:
+            raise InputError(f"{out}: cannot read ({exc.strerror or exc})") from None
+        if names and OUT_MARK not in names:
+            shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+            raise InputError(
+                f"{out}: exists, holds what fleetform did not write ({shown}) and would be "
+                "replaced whole; give a new folder, or an empty one"
+            )
+    _probe(target.parent, out)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
@@ -286,7 +305,8 @@ def exit_on_signals(
 def atomic_dir(out: Path) -> Iterator[Path]:
     """Yield a temporary folder beside ``out``; on success it replaces ``out``, on error it vanishes.
 
-    An existing ``out`` is replaced only once everything was written. SIGTERM meanwhile ends the
+    The folder holds ``OUT_MARK``; an existing ``out`` must be empty or hold it too
+    (`check_out_dir`), and is replaced only once everything was written. SIGTERM meanwhile ends the
     process with exit code 143 and no temporary folder left behind.
     """
     shown = Path(out)
@@ -300,6 +320,7 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         _unmake(made)
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
+        (tmp / OUT_MARK).write_text(_MARK_TEXT)
         with exit_on_signals():
             yield tmp
     except BaseException:

@@ -20,6 +20,7 @@ def test_montecarlo_writes_every_file(tmp_path, capsys):
     )
     assert code in (0, None)
     assert sorted(p.name for p in out.iterdir()) == [
+        ".fleetform-out",
         "errors.png",
         "examples.png",
         "runs.csv",
@@ -83,7 +84,7 @@ def test_obstacles_draws_fig17(tmp_path, capsys):
         capsys,
     )
     assert code in (0, None)
-    assert sorted(p.name for p in out.iterdir()) == ["obstacles.png", "run.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".fleetform-out", "obstacles.png", "run.json"]
     run = json.loads((out / "run.json").read_text())
     assert run["collided"] is False or run["min_robot_obstacle"] >= 0.4
     assert run["parameters"]["procedure"]["relocalize"] is True

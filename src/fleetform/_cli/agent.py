@@ -160,7 +160,7 @@ def agent_cmd(
 
 @fleet_app.command("up")
 def up_cmd(
-    out: Annotated[Path, typer.Option("--out", help="Output folder (replaced at the end).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")],
     robots: Annotated[
         int | None, typer.Option("--robots", min=2, max=12, help="A random fleet of N NAOs.")
     ] = None,

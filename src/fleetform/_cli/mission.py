@@ -335,7 +335,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("mission")
     def mission_cmd(
-        out: Annotated[Path, typer.Option("--out", help="Output folder (replaced at the end).")],
+        out: Annotated[Path, typer.Option("--out", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")],
         robots: RobotsOpt = None,
         scene: SceneOpt = None,
         naoqi: NaoqiOpt = None,

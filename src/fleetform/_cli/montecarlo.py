@@ -174,7 +174,7 @@ def register(app: typer.Typer) -> None:
     @app.command("montecarlo")
     def montecarlo(
         out: Annotated[
-            Path, typer.Option("--out", "-o", help="Output folder (replaced at the end).")
+            Path, typer.Option("--out", "-o", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")
         ],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 10,
         runs: Annotated[
@@ -290,7 +290,7 @@ def register(app: typer.Typer) -> None:
     @app.command("obstacles")
     def obstacles_cmd(
         out: Annotated[
-            Path, typer.Option("--out", "-o", help="Output folder (replaced at the end).")
+            Path, typer.Option("--out", "-o", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")
         ],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 8,
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
