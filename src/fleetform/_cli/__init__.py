@@ -8,6 +8,10 @@ if TYPE_CHECKING:
     from fleetform.plan import Schedule
 
 
+#: ``--out``'s help, for every command writing a folder (``atomic_dir`` replaces it whole)
+OUT_HELP = "Output folder: new, empty, or one fleetform wrote (replaced whole at the end)."
+
+
 def progress_bar(*columns: Any) -> Any:
     """A transient rich progress bar on stderr, shown only when stderr is a terminal (piped or
     captured, a bar that clears itself leaves blank lines behind)."""

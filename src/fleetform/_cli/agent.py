@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from fleetform._cli import schedule_option
+from fleetform._cli import OUT_HELP, schedule_option
 from fleetform._cli.mission import OpenLoopOpt, ProfileOpt, ScheduleOpt, SeedOpt, stop_on_signals
 from fleetform.errors import InputError
 
@@ -160,7 +160,7 @@ def agent_cmd(
 
 @fleet_app.command("up")
 def up_cmd(
-    out: Annotated[Path, typer.Option("--out", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")],
+    out: Annotated[Path, typer.Option("--out", help=OUT_HELP)],
     robots: Annotated[
         int | None, typer.Option("--robots", min=2, max=12, help="A random fleet of N NAOs.")
     ] = None,

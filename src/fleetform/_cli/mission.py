@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from fleetform._cli import schedule_option
+from fleetform._cli import OUT_HELP, schedule_option
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -335,7 +335,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("mission")
     def mission_cmd(
-        out: Annotated[Path, typer.Option("--out", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")],
+        out: Annotated[Path, typer.Option("--out", help=OUT_HELP)],
         robots: RobotsOpt = None,
         scene: SceneOpt = None,
         naoqi: NaoqiOpt = None,

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
+from fleetform._cli import OUT_HELP
 from fleetform.errors import InputError
 
 
@@ -173,9 +174,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("montecarlo")
     def montecarlo(
-        out: Annotated[
-            Path, typer.Option("--out", "-o", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")
-        ],
+        out: Annotated[Path, typer.Option("--out", "-o", help=OUT_HELP)],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 10,
         runs: Annotated[
             int, typer.Option("--runs", help="Random initial distributions per study.")
@@ -289,9 +288,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("obstacles")
     def obstacles_cmd(
-        out: Annotated[
-            Path, typer.Option("--out", "-o", help="Output folder: new, empty, or one fleetform wrote (replaced whole at the end).")
-        ],
+        out: Annotated[Path, typer.Option("--out", "-o", help=OUT_HELP)],
         robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 8,
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the mission.")] = 0,
