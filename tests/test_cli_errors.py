@@ -238,10 +238,11 @@ def test_two_documents_for_standard_output_are_refused(args, words, capsys):
     _one_line_exit_2(args, capsys, *words)
 
 
-@pytest.mark.parametrize("workers", ["1", "2"])
-def test_sigterm_leaves_no_temporary_folder(workers, tmp_path):
+@pytest.mark.parametrize(("workers", "stop"), [("1", "SIGTERM"), ("2", "SIGTERM"), ("2", "SIGHUP")])
+def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path):
     """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143 at once,
-    its worker processes too (they used to finish their queue first: minutes)."""
+    its worker processes too (they used to finish their queue first: minutes); SIGHUP (the
+    terminal closed) likewise, with 129 (it left the temporary folder behind)."""
     import signal
     import subprocess
     import sys
@@ -261,8 +262,9 @@ def test_sigterm_leaves_no_temporary_folder(workers, tmp_path):
             time.sleep(0.05)
         assert [p.name.endswith(".tmp") for p in tmp_path.iterdir()] == [True]
         time.sleep(1.0)  # the workers are busy
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=20) == 143
+        sig = getattr(signal, stop)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=20) == 128 + sig
         assert list(tmp_path.iterdir()) == []
     finally:
         import os

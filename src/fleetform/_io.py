@@ -301,13 +301,16 @@ def exit_on_signals(
             signal.signal(sig, handler)
 
 
+_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
 @contextlib.contextmanager
 def atomic_dir(out: Path) -> Iterator[Path]:
     """Yield a temporary folder beside ``out``; on success it replaces ``out``, on error it vanishes.
 
     The folder holds ``OUT_MARK``; an existing ``out`` must be empty or hold it too
-    (`check_out_dir`), and is replaced only once everything was written. SIGTERM meanwhile ends the
-    process with exit code 143 and no temporary folder left behind.
+    (`check_out_dir`), and is replaced only once everything was written. SIGTERM or SIGHUP
+    meanwhile ends the process with exit code 143 or 129 and no temporary folder left behind.
     """
     shown = Path(out)
     check_out_dir(shown)
@@ -321,7 +324,8 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
         (tmp / OUT_MARK).write_text(_MARK_TEXT)
-        with exit_on_signals():
+        # SIGTERM (a job scheduler's stop) and SIGHUP (the terminal closed) clean up as Ctrl-C
+        with exit_on_signals(_STOP_SIGNALS):
             yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -5,7 +5,7 @@ for the task it held; ``concurrent.futures.ProcessPoolExecutor`` notices and bre
 executor lacks (before Python 3.14) is a way to stop its workers at once on Ctrl-C or SIGTERM: it
 lets them finish what they hold (one run of a study can take minutes). ``map_in_processes`` kills
 them, by their own handles, and its workers ignore Ctrl-C (the caller stops them) and take
-SIGTERM's default action (a handler inherited through fork would not end them).
+SIGTERM's and SIGHUP's default action (a handler inherited through fork would not end them).
 """
 
 from __future__ import annotations
@@ -56,7 +56,9 @@ def _start_worker() -> None:
     global _IN_WORKER
     _IN_WORKER = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_DFL)
 
 
 def _workers(pool: ProcessPoolExecutor, before: set[int | None]) -> list[BaseProcess]:
