@@ -232,6 +232,10 @@ def test_every_text_output_takes_a_dash_and_stdout_holds_it_alone(
         (["localize", "--simulate", "4", "-o", "-", "--truth", "-"], ["-o - and --truth -"]),
         (["localize", "--simulate", "4", "-o", "-", "--json"], ["-o - and --json"]),
         (["plan", "--random", "4", "-o", "-", "--json"], ["-o - and --json"]),
+        # a picture and a JSON document ran together on standard output
+        (["plan", "--random", "4", "-o", "-", "--plot", "-"], ["standard output"]),
+        (["sim", "view", "--robots", "2", "-o", "-", "--save-scene", "-"], ["standard output"]),
+        (["sim", "scene", "--robots", "2", "-o", "-", "--save-scene", "-"], ["standard output"]),
     ],
 )
 def test_two_documents_for_standard_output_are_refused(args, words, capsys):

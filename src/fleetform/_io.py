@@ -233,7 +233,10 @@ def figure_format(path: Path) -> str:
 
 def check_distinct(*paths: Path | None) -> None:
     """InputError when two of the outputs a command was given (None: not given) are one file:
-    the second would silently overwrite the first."""
+    the second would silently overwrite the first; or two are ``-``: standard output would hold
+    both, run together (a picture's bytes and a JSON document)."""
+    if sum(path is not None and is_stdout(path) for path in paths) > 1:
+        raise InputError("two outputs are '-': only one of them can go to standard output")
     seen: dict[Path, Path] = {}
     for path in paths:
         if path is None or str(path) == "-":
