@@ -71,6 +71,22 @@ def test_touching_is_not_overlapping_and_obstacles_count():
     assert hit.obstacle_collisions == [(0, 0)]
 
 
+@pytest.mark.parametrize("where", ["a robot", "an obstacle", "the radius"])
+def test_nan_is_refused_not_a_crash_or_a_silent_miss(where):
+    """NaN used to give scipy's ValueError (robots) or a NaN distance and no collision."""
+    from fleetform.errors import InputError
+
+    start = np.array([[0.0, 0.0], [1.0, 0.0]])
+    if where == "a robot":
+        start[1, 0] = np.nan
+    path = FleetPath(start)
+    path.add_phase("a", [Move(0, np.array([0.0, 0.0]), np.array([0.0, 2.0]), 0.0, 20.0)])
+    obstacles = np.array([[np.nan if where == "an obstacle" else 3.0, 1.0]])
+    radius = np.nan if where == "the radius" else 0.2
+    with pytest.raises(InputError, match="NaN|finite"):
+        contact_report(path, radius, obstacles)
+
+
 def test_phases_are_recorded_in_order():
     path = FleetPath(np.zeros((2, 2)) + [[0.0, 0.0], [5.0, 0.0]])
     path.add_phase("one", [Move(0, np.array([0.0, 0.0]), np.array([1.0, 0.0]), 2.0, 12.0)])

@@ -7,11 +7,13 @@ approach of two discs is found exactly on each interval, not only at the sampled
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform.errors import InputError
 from fleetform.geometry import segment_point_distance
 
 __all__ = ["Contact", "FleetPath", "Move", "closest_approach", "contact_report"]
@@ -246,8 +248,15 @@ def contact_report(path: FleetPath, radius: float, obstacles: FloatArray | None 
 
     Discs of radius ``radius`` overlap when their centres are closer than ``2 * radius``
     (touching, exactly ``2 * radius``, is not an overlap). Obstacles are static (K, 2) discs of
-    the same radius.
+    the same radius. NaN or infinite positions are refused (InputError): no distance to them
+    can be trusted.
     """
+    if not np.isfinite(path.positions).all():
+        raise InputError("contact_report: a robot's path has NaN or infinite positions")
+    if obstacles is not None and not np.isfinite(np.asarray(obstacles, dtype=np.float64)).all():
+        raise InputError("contact_report: an obstacle has a NaN or infinite position")
+    if not (math.isfinite(radius) and radius >= 0):
+        raise InputError(f"contact_report: radius must be finite and >= 0, got {radius}")
     n = path.n
     limit = 2.0 * radius - CONTACT_TOLERANCE
     robot_collisions: list[tuple[int, int]] = []
