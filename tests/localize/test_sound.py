@@ -439,3 +439,34 @@ def test_a_worker_that_dies_raises_instead_of_hanging():
         pytest.skip("chunks run in this process while other threads run")
     with pytest.raises(MemoryError, match="worker process"):
         _map_chunks(_die, [0, 1, 2], 2)
+
+
+@pytest.mark.slow
+def test_two_threads_identifying_at_once_get_what_each_gets_alone():
+    """The chunk functions read their work from a module dictionary: two threads at once used
+    to overwrite each other's (one lock now makes them take turns)."""
+    import threading
+
+    def inputs(seed):
+        p = random_fleet(200, min_separation=0.8, max_nearest=1.2, rng=seed)
+        reports, _ = edge_reports(p, "edge", seed + 1)
+        X = np.vstack([r.neighbors for r in reports])
+        owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
+        return X, owner, len(reports)
+
+    fleets = [inputs(s) for s in (11, 12, 13)]
+    alone = [sound_pairs(*f, DEFAULT_NOISE, DEFAULT_SENSING_RANGE) for f in fleets]
+    together: list = [None] * len(fleets)
+
+    def run(k):
+        together[k] = sound_pairs(*fleets[k], DEFAULT_NOISE, DEFAULT_SENSING_RANGE)
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(len(fleets))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    for a, t in zip(alone, together, strict=True):
+        assert t is not None
+        assert np.array_equal(a.pairs, t.pairs) and np.array_equal(a.candidates, t.candidates)
+        assert np.array_equal(a.ambiguous, t.ambiguous)

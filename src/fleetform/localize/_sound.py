@@ -54,6 +54,7 @@ the paper's setting lacks.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -171,6 +172,7 @@ def _nearest(X: FloatArray, owner: IntArray) -> IntArray:
 
 # Work shared with forked worker processes (set before the fork, read by the chunk functions).
 _SHARED: dict[str, Any] = {}
+_SHARED_LOCK = threading.Lock()
 
 
 def _map_chunks(fn: Callable[[_C], _R], chunks: list[_C], workers: int) -> list[_R]:
@@ -568,7 +570,18 @@ def sound_pairs(
     none = SoundResult(z, np.zeros(D, dtype=bool), {}, {}, z)
     if D < 2 or n < 2:
         return none
-    b = _Bounds(noise, sensing_range)
+    with _SHARED_LOCK:  # one identification at a time uses _SHARED (threads would mix theirs)
+        return _sound_pairs(X, owner, n, _Bounds(noise, sensing_range), extra, workers)
+
+
+def _sound_pairs(
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    b: _Bounds,
+    extra: ExtraScans | None,
+    workers: int,
+) -> SoundResult:
     start = _starts(owner, n)
     near = _nearest(X, owner)
     t0 = time.perf_counter()
