@@ -410,3 +410,43 @@ def test_an_empty_folder_or_fleetforms_own_is_replaced(tmp_path, capsys):
     code, _, err = _run(args, capsys)
     assert code in (0, None), err
     assert not (out / "stale.png").exists() and (out / "runs.csv").is_file()
+
+
+@pytest.mark.parametrize(
+    "rid", [2**63, 99999999999999999999, 10**300, -1], ids=["2**63", "20-digit", "301-digit", "-1"]
+)
+@pytest.mark.parametrize("where", ["reports", "rescans"])
+def test_a_robot_id_outside_0_to_2_63_is_one_line(rid, where, tmp_path, capsys):
+    """A 20-digit id was an OverflowError traceback (numpy's int64), exit 1."""
+    good = [
+        {"id": 0, "count": 1, "neighbors": [[-1, 0]]},
+        {"id": 1, "count": 1, "neighbors": [[1, 0]]},
+    ]
+    bad = {"id": rid, "count": 1, "neighbors": [[1, 0]]}
+    reports, rescans = tmp_path / "r.json", tmp_path / "s.json"
+    reports.write_text(json.dumps([bad, good[0]] if where == "reports" else good))
+    args = ["localize", str(reports), "-o", str(tmp_path / "x.json")]
+    if where == "rescans":
+        rescans.write_text(json.dumps([bad]))
+        args += ["--rescans", str(rescans)]
+    line = _one_line_exit_2(args, capsys, "field 'id'", "0..2**63-1")
+    assert len(line) < 200  # no 300-digit number
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_the_largest_robot_id_localizes_and_plans(tmp_path, capsys):
+    top = 2**63 - 1
+    reports, out = tmp_path / "r.json", tmp_path / "x.json"
+    reports.write_text(
+        json.dumps(
+            [
+                {"id": top, "count": 1, "neighbors": [[1, 0]]},
+                {"id": 0, "count": 1, "neighbors": [[-1, 0]]},
+            ]
+        )
+    )
+    code, _, err = _run(["localize", str(reports), "-o", str(out)], capsys)
+    assert code in (0, None), err
+    assert json.loads(out.read_text())["ids"] == [0, top]
+    code, _, err = _run(["plan", str(out)], capsys)
+    assert code in (0, None), err

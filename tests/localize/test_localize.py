@@ -469,3 +469,16 @@ def test_simulated_reports_always_parse(seed):
     p_world = random_fleet(30, min_separation=1.5, max_nearest=3.0, rng=seed)
     reports = simulate_reports(p_world, position_noise=0.2, rng=seed + 1)
     assert len(parse_reports(reports_to_json(reports))) == 30
+
+
+@pytest.mark.parametrize("rid", [-1, 2**63, 10**30])
+def test_a_report_id_outside_int64_is_an_input_error(rid):
+    from fleetform.localize import MAX_ROBOT_ID, Report
+
+    assert MAX_ROBOT_ID == 2**63 - 1
+    with pytest.raises(InputError, match="robot id must be in 0..2"):
+        Report(id=rid, neighbors=[[1.0, 0.0]])
+    with pytest.raises(InputError, match="field 'id'"):
+        localize(
+            [{"id": rid, "count": 1, "neighbors": [[1, 0]]}, {"id": 0, "count": 0, "neighbors": []}]
+        )

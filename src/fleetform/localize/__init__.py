@@ -29,6 +29,7 @@ from fleetform.localize._observe import (
 )
 from fleetform.localize._report import (
     DEFAULT_SENSING_RANGE,
+    MAX_ROBOT_ID,
     NAO_SENSING_RANGE,
     Report,
     ReportModel,
@@ -49,6 +50,7 @@ __all__ = [
     "DEFAULT_NOISE",
     "DEFAULT_SENSING_RANGE",
     "IDENTIFICATIONS",
+    "MAX_ROBOT_ID",
     "METHODS",
     "NAO_SENSING_RANGE",
     "Localization",

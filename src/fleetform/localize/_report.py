@@ -29,6 +29,7 @@ from fleetform.types import Observation
 
 __all__ = [
     "DEFAULT_SENSING_RANGE",
+    "MAX_ROBOT_ID",
     "NAO_SENSING_RANGE",
     "Report",
     "ReportModel",
@@ -48,6 +49,15 @@ DEFAULT_SENSING_RANGE = NAO_SENSING_RANGE * 2.0 / 0.8
 #: a robot just inside the range is seen with the distance error (the paper's +-0.1 d_e, +-0.1 m on
 #: real NAOs), so its measured distance can pass the range.
 RANGE_SLACK = 0.1
+#: The largest robot id: ids are held as 64-bit integers (numpy int64), so 0..2**63 - 1.
+MAX_ROBOT_ID = 2**63 - 1
+
+
+def _check_id(value: int, error: type[Exception] = InputError) -> None:
+    """Refuse an id outside 0..MAX_ROBOT_ID (a 20-digit id overflowed numpy's int64)."""
+    if not 0 <= value <= MAX_ROBOT_ID:
+        shown = str(value) if len(str(value)) <= 30 else f"a {len(str(value))}-digit number"
+        raise error(f"robot id must be in 0..2**63-1 ({MAX_ROBOT_ID}), got {shown}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +67,7 @@ class Report:
     Attributes
     ----------
     id : int
-        The robot's own id (ids are unique in a fleet, any non-negative integers).
+        The robot's own id (ids are unique in a fleet, integers 0..``MAX_ROBOT_ID``).
     neighbors : (N_i, 2) array, metres, fixed frame of this robot
         Relative position of every neighbour it detected, in detection order.
     """
@@ -66,6 +76,7 @@ class Report:
     neighbors: FloatArray = field(repr=False)
 
     def __post_init__(self) -> None:
+        _check_id(self.id)
         arr = np.asarray(self.neighbors, dtype=np.float64)
         if arr.size == 0:
             arr = np.zeros((0, 2))
@@ -104,9 +115,8 @@ class ReportModel(BaseModel):
 
     @field_validator("id")
     @classmethod
-    def _id_non_negative(cls, value: int) -> int:
-        if value < 0:
-            raise ValueError(f"robot id must be >= 0, got {value}")
+    def _id_in_range(cls, value: int) -> int:
+        _check_id(value, error=ValueError)
         return value
 
     @field_validator("count")
@@ -168,7 +178,11 @@ def parse_reports(
     seen: dict[int, int] = {}
     for index, item in enumerate(data):
         who = f"reports[{index}]"
-        if isinstance(item, dict) and type(item.get("id")) is int:
+        if (
+            isinstance(item, dict)
+            and type(item.get("id")) is int
+            and 0 <= item["id"] <= MAX_ROBOT_ID
+        ):
             who = f"reports[{index}] (robot {item['id']})"
         if not isinstance(item, dict):
             raise InputError(f"{who}: expected an object with id, count, neighbors")
