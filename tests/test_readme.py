@@ -1,0 +1,75 @@
+"""The README's command lines run as written: every option they show exists on that command, and
+the command table and the code blocks give every required option (`montecarlo --paper` lacked
+`--out`)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+import typer
+
+from fleetform.cli import app
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _commands() -> list[tuple[str, bool]]:
+    """(command line, complete?) for every `fleetform ...` of the README; complete for the command
+    table's and the code blocks' lines, not for a command named in passing in the prose."""
+    text = README.read_text()
+    found: list[tuple[str, bool]] = []
+    blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
+    for block in blocks:
+        for line in block.replace("\\\n", " ").splitlines():
+            for part in line.split("#", 1)[0].split("&&"):
+                if part.strip().startswith("fleetform "):
+                    found.append((part.strip(), True))
+    prose = re.sub(r"```.*?```", "", text, flags=re.S)
+    for line in prose.splitlines():
+        if line.startswith("| `fleetform "):
+            # The command cell: every command in it complete ("`vision compass A.png B.png`" too).
+            cell, line = re.split(r"(?<!\\)\|", line)[1:3]
+            for span in re.findall(r"`([^`]*)`", cell):
+                span = span.replace("\\|", "|")
+                found.append((span if span.startswith("fleetform ") else f"fleetform {span}", True))
+        for span in re.findall(r"`([^`]*)`", line):
+            for part in span.split("&&"):
+                if part.strip().startswith("fleetform "):
+                    found.append((part.strip(), False))
+    return found
+
+
+def _resolve(words: list[str]) -> tuple[Any, list[str]]:
+    cmd: Any = typer.main.get_command(app)
+    rest = words[1:]
+    while hasattr(cmd, "commands") and rest and rest[0] in cmd.commands:
+        cmd, rest = cmd.commands[rest[0]], rest[1:]
+    return cmd, rest
+
+
+def _flags(words: list[str]) -> set[str]:
+    # "[--kill ID@walk [--restart S]]", "(--robots N \\| --scene S)": the flags alone.
+    return {m for w in words for m in re.findall(r"(?<![\w-])(--?[a-z][\w-]*)", w)}
+
+
+COMMANDS = _commands()
+
+
+def test_the_readme_shows_commands():
+    assert len(COMMANDS) > 20 and any(complete for _, complete in COMMANDS)
+
+
+@pytest.mark.parametrize("line, complete", COMMANDS, ids=[c for c, _ in COMMANDS])
+def test_a_readme_command_runs_as_written(line, complete):
+    cmd, rest = _resolve(line.split())
+    assert not hasattr(cmd, "commands"), f"{line!r}: no such command"
+    options = [p for p in cmd.params if getattr(p, "param_type_name", "") == "option"]
+    known = {o for p in options for o in (*p.opts, *p.secondary_opts)}
+    shown = _flags(rest)
+    assert shown <= known, f"{line!r}: no option {sorted(shown - known)}"
+    if complete:
+        missing = [max(p.opts, key=len) for p in options if p.required and not set(p.opts) & shown]
+        assert not missing, f"{line!r}: leaves out the required {missing}"
