@@ -450,3 +450,50 @@ def test_the_largest_robot_id_localizes_and_plans(tmp_path, capsys):
     assert json.loads(out.read_text())["ids"] == [0, top]
     code, _, err = _run(["plan", str(out)], capsys)
     assert code in (0, None), err
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--restart", "2"], ["--restart", "give --kill"]),
+        (["--kill", "1@walk", "--restart", "2"], ["--restart goes with --on-death rejoin"]),
+        (["--kill", "1@walk", "--restart", "2", "--on-death", "continue"], ["'continue'"]),
+        (["--kill", "5@walk"], ["--kill 5@walk", "0..2"]),
+        (["--kill", "1@lunch"], ["--kill 1@lunch"]),
+    ],
+)
+def test_fleet_up_refuses_faults_it_would_not_run_before_printing_anything(
+    args, words, tmp_path, capsys, monkeypatch
+):
+    """--restart without --kill or --on-death rejoin was ignored (the mission ran as if it was
+    not given); a wrong --kill printed the start-up banner before its error."""
+    pytest.importorskip("zenoh")
+    import fleetform.agent
+
+    def started(*_a, **_k):
+        raise AssertionError("the fleet was started")
+
+    monkeypatch.setattr(fleetform.agent, "fleet_up", started)
+    out = tmp_path / "fx"
+    code, text, err = _run(["fleet", "up", "--robots", "3", "--out", str(out), *args], capsys)
+    assert code == 2 and text == "", err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fleetform: error: "), err
+    assert all(w in lines[0] for w in words), lines[0]
+    assert not out.exists()
+
+
+def test_an_agent_given_both_robots_and_discover_says_they_exclude_each_other(capsys):
+    line = _one_line_exit_2(
+        ["agent", "--id", "0", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"]
+        + ["--robots", "2", "--discover", "3"],
+        capsys,
+        "exclude each other",
+    )
+    assert "give the fleet's size (--robots N) or" not in line
+    _one_line_exit_2(
+        ["agent", "--id", "0", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"],
+        capsys,
+        "--robots N",
+        "--discover S",
+    )

@@ -179,7 +179,8 @@ def up_cmd(
         typer.Option(
             "--restart",
             min=0.0,
-            help="Fault: start the killed agent again after S seconds (with --on-death rejoin).",
+            help="Fault: start the killed agent again after S seconds (needs --kill and "
+            "--on-death rejoin).",
         ),
     ] = None,
     kill: Annotated[
@@ -205,7 +206,7 @@ def up_cmd(
     from rich.console import Console
 
     from fleetform._io import atomic_dir, check_out_dir
-    from fleetform.agent import fleet_up
+    from fleetform.agent import check_faults, fleet_up
     from fleetform.mission import check_death_policy
     from fleetform.profile import load_profile
 
@@ -217,6 +218,7 @@ def up_cmd(
     prof = load_profile(profile)
     sc = _up_scene(robots, scene, seed, prof)
     killing = _kill_spec(kill)
+    check_faults(len(sc.robots), killing, restart, on_death)  # before the banner
     check_out_dir(out)
     console = Console(stderr=True, highlight=False, soft_wrap=True)
     n = len(sc.robots)

@@ -8,7 +8,7 @@ collects their records into one ``mission.json``. Network code lives here, at th
 """
 
 from fleetform.agent._run import run_agent
-from fleetform.agent._up import fleet_up
+from fleetform.agent._up import check_faults, fleet_up
 from fleetform.agent._zenoh import ZenohLink, zenoh_config
 
-__all__ = ["ZenohLink", "fleet_up", "run_agent", "zenoh_config"]
+__all__ = ["ZenohLink", "check_faults", "fleet_up", "run_agent", "zenoh_config"]

@@ -57,7 +57,12 @@ def run_agent(
     from fleetform.mission import AgentFleet, run_mission
     from fleetform.naoqi import NaoqiRobot
 
-    if (size is None) == (discover_s is None):
+    if size is not None and discover_s is not None:
+        raise InputError(
+            "--robots N and --discover S exclude each other: the roster is ids 0..N-1, or the "
+            "agents seen within S seconds; give one"
+        )
+    if size is None and discover_s is None:
         raise InputError("give the fleet's size (--robots N) or a discovery window (--discover S)")
     check_member(fleet, me, size)  # before the robot is reached
     t0 = time.time()

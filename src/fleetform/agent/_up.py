@@ -27,7 +27,7 @@ from fleetform.errors import FleetformError, InputError
 if TYPE_CHECKING:
     from fleetform.sim import Scene
 
-__all__ = ["FleetRun", "fleet_up"]
+__all__ = ["FleetRun", "check_faults", "fleet_up"]
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +65,28 @@ def _truth_reader(url: str) -> Any:
     return poses
 
 
+def check_faults(
+    n: int, kill: tuple[int, str] | None, restart_after_s: float | None, on_death: str
+) -> None:
+    """Refuse a fleet of ``n`` agents and its faults that ``fleet_up`` cannot run as asked: fewer
+    than 2 robots, a ``kill`` (id, when) outside the fleet or its phases, or a restart without a
+    kill or without ``on_death="rejoin"`` (it was ignored: a restarted agent only rejoins a fleet
+    that waits for it)."""
+    if n < 2:
+        raise InputError(f"the scene has {n} robot(s); a mission needs 2 or more")
+    if kill is not None and (not 0 <= kill[0] < n or kill[1] not in KILL_WHEN):
+        raise InputError(
+            f"--kill {kill[0]}@{kill[1]}: an id within 0..{n - 1} and one of {', '.join(KILL_WHEN)}"
+        )
+    if restart_after_s is not None and kill is None:
+        raise InputError("--restart S starts again the agent --kill ID@WHEN killed: give --kill")
+    if restart_after_s is not None and on_death != "rejoin":
+        raise InputError(
+            f"--restart goes with --on-death rejoin (under {on_death!r} the fleet does not wait "
+            "for the restarted agent)"
+        )
+
+
 def fleet_up(
     scene: Scene,
     *,
@@ -95,10 +117,7 @@ def fleet_up(
     from fleetform.sim._serve import free_port_block, spawn_server
 
     n = len(scene.robots)
-    if n < 2:
-        raise InputError(f"the scene has {n} robot(s); a mission needs 2 or more")
-    if kill is not None and (not 0 <= kill[0] < n or kill[1] not in KILL_WHEN):
-        raise InputError(f"--kill: an id within 0..{n - 1} and one of {', '.join(KILL_WHEN)}")
+    check_faults(n, kill, restart_after_s, on_death)
     name = fleet or f"up{os.getpid()}x{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     scene_path = folder / "scene.json"
