@@ -497,3 +497,26 @@ def test_an_agent_given_both_robots_and_discover_says_they_exclude_each_other(ca
         "--robots N",
         "--discover S",
     )
+
+
+@pytest.mark.parametrize("name", ["nc.txt", "nc.gif", "nc.json"])
+def test_nao_check_refuses_a_picture_name_it_cannot_write_as_named(name, tmp_path, capsys):
+    """It wrote PNG bytes under any name (nc.txt); `sim view` and `plan --plot` refuse."""
+    out = tmp_path / name
+    # port 1: refused before any connection is tried (no robot needed)
+    _one_line_exit_2(["nao", "check", "tcp://127.0.0.1:1", "-o", str(out)], capsys, name, ".png")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.sim
+def test_nao_check_writes_the_picture_in_the_format_its_name_says(tmp_path, capsys):
+    pytest.importorskip("qi")
+    from fleetform.experiments import mission_scene
+    from fleetform.sim import World
+    from fleetform.sim._serve import serve_world
+
+    jpg = tmp_path / "c.jpg"
+    with World.from_scene(mission_scene(2, seed=3)) as world, serve_world(world, base_port=0) as s:
+        code, text, err = _run(["nao", "check", s.urls[0], "-o", str(jpg)], capsys)
+    assert code in (0, None), text + err
+    assert jpg.read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG, not PNG bytes under a .jpg name

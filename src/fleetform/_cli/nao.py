@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
 def check_cmd(
     url: Annotated[str, typer.Argument(help="tcp://HOST:PORT or a host name (port 9559).")],
     out: Annotated[
-        Path, typer.Option("-o", "--output", help="Where to save the picture (PNG).")
+        Path, typer.Option("-o", "--output", help="Where to save the picture (.png or .jpg).")
     ] = Path("nao-check.png"),
     timeout: Annotated[
         float, typer.Option("--timeout", min=0.1, help="Seconds every call may take.")
@@ -31,13 +31,14 @@ def check_cmd(
     """
     import cv2
 
-    from fleetform._io import check_writable, write_bytes_atomic
+    from fleetform._io import check_writable, picture_suffix, write_bytes_atomic
     from fleetform.errors import FleetformError
     from fleetform.naoqi import NaoqiRobot, normalize_url
     from fleetform.naoqi._robot import IMU_YAW_KEY
     from fleetform.robot import check_head_yaw
 
     target = normalize_url(url)
+    encoding = picture_suffix(out)  # as `sim view`: PNG or JPEG as the name says, else refused
     check_writable(out)
     failed: list[str] = []
 
@@ -76,10 +77,10 @@ def check_cmd(
             line("inertial", False, f"{exc} (the mission needs the inertial yaw)")
         try:
             img = robot.capture()
-            ok, png = cv2.imencode(".png", img)
+            ok, encoded = cv2.imencode(encoding, img)
             if not ok:  # pragma: no cover
                 raise FleetformError("cannot encode the picture")
-            write_bytes_atomic(out, png.tobytes())
+            write_bytes_atomic(out, encoded.tobytes())
             line("picture", True, f"{img.shape[1]}x{img.shape[0]}, saved to {out}")
         except FleetformError as exc:
             line("picture", False, str(exc))
