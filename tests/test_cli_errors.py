@@ -520,3 +520,18 @@ def test_nao_check_writes_the_picture_in_the_format_its_name_says(tmp_path, caps
         code, text, err = _run(["nao", "check", s.urls[0], "-o", str(jpg)], capsys)
     assert code in (0, None), text + err
     assert jpg.read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG, not PNG bytes under a .jpg name
+
+
+def test_a_temporary_folder_left_by_a_killed_run_goes_at_the_next_run(tmp_path, capsys):
+    """SIGKILL leaves no time to clean up: the next run into the same folder removes what a
+    writer no longer running left, and keeps a running one's."""
+    dead = tmp_path / ".mc.99999999-abcd.tmp"  # above any pid_max: no such process
+    alive = tmp_path / ".mc.1-abcd.tmp"  # init runs
+    for folder in (dead, alive):
+        folder.mkdir()
+        (folder / "runs.csv").write_text("half written")
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(tmp_path / "mc")]
+    code, _, err = _run(args, capsys)
+    assert code in (0, None), err
+    assert not dead.exists() and alive.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".mc.1-abcd.tmp", "mc"]

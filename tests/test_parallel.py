@@ -2,6 +2,7 @@
 
 import multiprocessing
 import os
+import sys
 import threading
 import time
 
@@ -52,3 +53,51 @@ def test_leaving_early_kills_the_workers_at_once():
     results.close()  # as Ctrl-C or SIGTERM would leave the loop: the others sleep 60 s
     assert time.monotonic() - t0 < 30  # not after their 60 s sleeps
     assert multiprocessing.active_children() == []
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's parent-death signal")
+def test_a_helper_process_ends_when_its_parent_is_killed():
+    """`fleet up` killed by SIGKILL left its virtual NAO server running for 12 minutes."""
+    import signal
+    import subprocess
+
+    child = (
+        "from fleetform._parallel import stop_with_parent; stop_with_parent(); "
+        "import time; time.sleep(120)"
+    )
+    parent = (
+        "import subprocess, sys, time; from fleetform._parallel import child_env; "
+        f"p = subprocess.Popen([sys.executable, '-c', {child!r}], env=child_env()); "
+        "print(p.pid, flush=True); time.sleep(120)"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        assert proc.stdout is not None
+        pid = int(proc.stdout.readline())
+        time.sleep(1.0)  # the child has asked for the signal
+        assert os.path.exists(f"/proc/{pid}")
+        proc.kill()
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while _alive(pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(pid)
+    finally:
+        import contextlib
+
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        if proc.stdout:
+            proc.stdout.close()
+
+
+def _alive(pid):
+    """Running (a zombie waiting for its new parent to reap it counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
 import shutil
@@ -304,6 +305,21 @@ def exit_on_signals(
             signal.signal(sig, handler)
 
 
+def _remove_abandoned(out: Path) -> None:
+    """Remove the temporary folders beside ``out`` that a writer killed by SIGKILL (no clean-up
+    possible) left behind: those whose writer's pid is no longer running."""
+    for tmp in out.parent.glob(f".{glob.escape(out.name)}.*-*.tmp"):
+        pid = tmp.name[len(out.name) + 2 :].split("-", 1)[0]
+        if not pid.isdigit() or not tmp.is_dir() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        except OSError:
+            pass  # running, as another user
+
+
 _STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
@@ -320,7 +336,10 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     out = _target(shown)  # a symbolic link to a folder: the folder is replaced, the link stays
     made = _make_folder(out.parent, shown)
     try:
-        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        _remove_abandoned(out)
+        # the writer's pid in the name: a later run removes the folder if its writer was killed
+        prefix = f".{out.name}.{os.getpid()}-"
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=prefix, suffix=".tmp"))
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give the usual folder mode
     except OSError as exc:
         _unmake(made)

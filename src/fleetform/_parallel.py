@@ -122,3 +122,36 @@ def map_in_processes(
         raise
     finally:
         pool.shutdown(wait=True)
+
+
+# A child started with ``child_env()`` ends when the process that started it dies, even by
+# SIGKILL (which leaves it no time to stop its children): Linux's parent-death signal.
+_PARENT_VAR = "FLEETFORM_PARENT_PID"
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    """The environment for a helper process (a virtual NAO server, an agent) that must not
+    outlive this one: ``stop_with_parent`` in the child reads it."""
+    import os
+
+    return {**os.environ, _PARENT_VAR: str(os.getpid()), **extra}
+
+
+def stop_with_parent() -> None:
+    """In a child started with ``child_env()``: ask the kernel for SIGTERM when the parent dies
+    (Linux's PR_SET_PDEATHSIG; elsewhere nothing), and end now if it is already gone."""
+    import os
+
+    parent = os.environ.pop(_PARENT_VAR, None)  # not passed on to this child's own children
+    if parent is None or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if str(os.getppid()) != parent:  # it died before the request: nobody will signal
+        os.kill(os.getpid(), signal.SIGTERM)

@@ -68,7 +68,9 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fleetform`` console script."""
     from pydantic import ValidationError
 
-    from fleetform._parallel import WorkerDied
+    from fleetform._parallel import WorkerDied, stop_with_parent
+
+    stop_with_parent()  # a virtual NAO server or agent that `fleet up` started ends with it
 
     try:
         from typer._click import exceptions as click_exceptions

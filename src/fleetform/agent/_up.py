@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fleetform._parallel import child_env
 from fleetform.errors import FleetformError, InputError
 
 if TYPE_CHECKING:
@@ -153,7 +154,7 @@ def fleet_up(
                 cmd,
                 stdout=log_file,
                 stderr=subprocess.STDOUT,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env=child_env(PYTHONUNBUFFERED="1"),
             )
         observer = ZenohLink(name, None, n, zenoh_config(connect=endpoints))
         truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
@@ -193,7 +194,7 @@ def fleet_up(
                     commands[run.killed],
                     stdout=log_file,
                     stderr=subprocess.STDOUT,
-                    env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                    env=child_env(PYTHONUNBUFFERED="1"),
                 )
                 run.restarted = True
             if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:

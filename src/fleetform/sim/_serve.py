@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from fleetform._parallel import child_env
 from fleetform.errors import FleetformError, InputError
 
 if TYPE_CHECKING:
@@ -393,7 +394,6 @@ def spawn_server(
     robots' URLs). ``scene`` serves that scene file (of ``robots`` robots) instead of a random
     fleet. The caller stops the process. A server that does not print its URLs within
     ``timeout_s`` is killed and FleetformError raised."""
-    import os
     import queue
     import re
     import subprocess
@@ -421,7 +421,7 @@ def spawn_server(
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        env=child_env(PYTHONUNBUFFERED="1"),
     )
     lines: queue.Queue[str] = queue.Queue()
 
