@@ -198,3 +198,22 @@ def test_a_study_leaves_stderr_empty_and_says_null_as_an_empty_cell(tmp_path, ca
     rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
     assert rows and all(r["min_robot_obstacle"] == "" for r in rows)
     assert "inf" not in (out / "runs.csv").read_text()
+
+
+def test_montecarlo_with_a_sensing_range_records_it(tmp_path, capsys):
+    out = tmp_path / "mc"
+    args = ["montecarlo", "--robots", "40", "--runs", "2", "--sensing-range", "6", "--out"]
+    code, stdout, _ = _run([*args, str(out)], capsys)
+    assert code in (0, None)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["parameters"]["sensing_range"] == 6.0 and s["runs"] == 2
+
+
+@pytest.mark.parametrize("bad", ["0", "-2", "nan"])
+def test_a_bad_sensing_range_is_one_line(bad, tmp_path, capsys):
+    args = ["montecarlo", "--sensing-range", bad, "--out", str(tmp_path / "mc")]
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.strip().startswith("fleetform: error: sensing range")
+    assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []

@@ -305,3 +305,35 @@ def test_a_study_run_of_150_robots_that_all_see_each_other_builds_the_pyramid():
     assert not run.failure
     assert run.success and not run.contact.collided
     assert run.errors.r_d.size == 149
+
+
+def test_a_sensing_range_limits_what_each_member_observes():
+    """Beyond the paper: with ``sensing_range`` each member reports only those within it, and
+    localization uses it as a sharp range; a dense enough fleet still builds the pyramid."""
+    from fleetform.experiments._observe import study_localize_settings, study_reports
+    from fleetform.geometry import distances
+
+    config = MissionConfig(robots=120, sensing_range=6.0)
+    rng = np.random.default_rng(3)
+    everyone = rng.uniform(-10, 10, (120, 2))
+    settings = study_localize_settings(config, everyone)
+    assert settings.sensing_range == 6.0 and settings.noise.sharp_range
+    reports = study_reports(config, everyone, settings.sensing_range, rng)
+    d = distances(everyone, everyone)
+    for r in reports:
+        assert r.count == int(np.count_nonzero(d[r.id] <= 6.0)) - 1
+    result = simulate_mission(config, np.random.default_rng(1))
+    assert result.success and result.failure in (None, "")
+    everyone_sees_all = simulate_mission(MissionConfig(robots=120), np.random.default_rng(1))
+    assert everyone_sees_all.success
+
+
+def test_a_range_too_short_to_see_anybody_fails_the_run_with_its_reason():
+    result = simulate_mission(MissionConfig(robots=30, sensing_range=0.5), np.random.default_rng(0))
+    assert not result.success and "nobody saw anybody" in result.failure
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, 1e7])
+def test_a_sensing_range_must_be_a_positive_length(bad):
+    with pytest.raises(InputError, match="sensing range"):
+        MissionConfig(sensing_range=bad)

@@ -159,6 +159,16 @@ _Identification = Annotated[
 ]
 
 
+_SensingRange = Annotated[
+    float | None,
+    typer.Option(
+        "--sensing-range",
+        help="Each robot observes only those within this many metres (beyond the paper; "
+        "default: every robot sees every other one, as in the paper).",
+    ),
+]
+
+
 _ClosedLoop = Annotated[
     bool,
     typer.Option(
@@ -217,6 +227,7 @@ def register(app: typer.Typer) -> None:
             str, typer.Option("--method", help="Localization: lsq or chain.")
         ] = "lsq",
         identification: _Identification = "auto",
+        sensing_range: _SensingRange = None,
         relocalize: _Relocalize = True,
         strategy: Annotated[
             str, typer.Option("--strategy", help="Planner assignment strategy.")
@@ -270,6 +281,7 @@ def register(app: typer.Typer) -> None:
             relocalize=relocalize,
             strategy=strategy,
             schedule=schedule,
+            sensing_range=sensing_range,
         )
         check_out_dir(out)
         started = time.perf_counter()
@@ -299,6 +311,7 @@ def register(app: typer.Typer) -> None:
         closed_loop: _ClosedLoop = True,
         method: Annotated[str, typer.Option("--method")] = "lsq",
         identification: _Identification = "auto",
+        sensing_range: _SensingRange = None,
         relocalize: _Relocalize = True,
     ) -> None:
         """One mission among static obstacles, drawn as Fig. 17's six panels (Section 5.1.2).
@@ -325,6 +338,7 @@ def register(app: typer.Typer) -> None:
             method=method,
             identification=identification,
             relocalize=relocalize,
+            sensing_range=sensing_range,
         )
         check_out_dir(out)
         result = simulate_mission(config, np.random.default_rng(seed))

@@ -252,6 +252,10 @@ class MissionConfig:
     success_threshold : float
         A run succeeds when every |r_d| and |r_phi| is at most this (paper: 30 %) and nothing
         collided.
+    sensing_range : float or None
+        Beyond the paper: each member observes only the members within this many metres (true
+        distance), and localization uses it as a sharp range. None (default, the paper's
+        setting): every member observes every other one.
     """
 
     robots: int = 10
@@ -272,8 +276,15 @@ class MissionConfig:
     fleet: FleetSpec = field(default_factory=FleetSpec)
     procedure: ObstacleProcedure = field(default_factory=ObstacleProcedure)
     success_threshold: float = 0.30
+    sensing_range: float | None = None
 
     def __post_init__(self) -> None:
+        if self.sensing_range is not None and not (
+            math.isfinite(self.sensing_range) and 0 < self.sensing_range <= 1e6
+        ):
+            raise InputError(
+                f"sensing range: must be within 0..1e6 metres (above 0), got {self.sensing_range}"
+            )
         if not 1 <= self.robots <= MAX_MEMBERS:
             raise InputError(f"robots: must be within 1..{MAX_MEMBERS}, got {self.robots}")
         if not 0 <= self.obstacles <= MAX_MEMBERS - self.robots:

@@ -134,6 +134,8 @@ class DiscFleet:
             if d[neighbour] > gate:
                 return None
         true_rel = here[neighbour] - here[robot]
+        if math.hypot(*true_rel) > self.sensing_range:
+            return None  # out of sight (a study with a sensing range)
         radius = cfg.noise.distance * cfg.spacing
         out = []
         for _ in range(samples):

@@ -74,17 +74,22 @@ def observe_and_localize(
 
 def study_localize_settings(config: MissionConfig, everyone: FloatArray) -> Any:
     """How the 2D study localizes (``fleetform.mission.LocalizeSettings``): every member sees
-    every other one (the sensing range covers the whole distribution); epsilon and the noise
-    bounds from the observation noise (``config.noise``)."""
+    every other one (the sensing range covers the whole distribution), or those within
+    ``config.sensing_range``; epsilon and the noise bounds from the observation noise
+    (``config.noise``)."""
     from fleetform.localize import NoiseBounds
     from fleetform.mission import LocalizeSettings
 
     noise = config.noise
-    reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
     position_noise = noise.distance * config.spacing
+    if config.sensing_range is not None:
+        reach = sensing_range = float(config.sensing_range)
+    else:
+        reach = float(np.ptp(everyone, axis=0).max()) * math.sqrt(2.0) + 1.0
+        sensing_range = reach + 2.0 * position_noise
     return LocalizeSettings(
         epsilon=_epsilon(position_noise, noise.orientation_deg, reach),
-        sensing_range=reach + 2.0 * position_noise,
+        sensing_range=sensing_range,
         noise=NoiseBounds(
             position_noise=position_noise,
             orientation_noise_deg=noise.orientation_deg,
