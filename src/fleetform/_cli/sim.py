@@ -211,7 +211,7 @@ def serve_cmd(
         ),
     ] = None,
 ) -> None:
-    """Serve every simulated NAO as its own NAOqi endpoint (virtual NAOs), until Ctrl-C.
+    """Serve every simulated NAO as its own NAOqi endpoint (virtual NAOs), until Ctrl-C or SIGTERM (exit code 0).
 
     Robot k answers on tcp://HOST:BASE_PORT+k with ALMotion, ALVideoDevice, ALMemory, ALRobotPosture, ALSystem and ALBattery, as a real NAO on port 9559 does; point `fleetform mission --naoqi` or `fleetform nao check` at them.
     """
@@ -247,3 +247,12 @@ def serve_cmd(
         for sig, handler in old.items():
             signal.signal(sig, handler)
     typer.echo("stopped", err=True)
+    if not srv.released:
+        # libqi still holds some of the services (a call that never returned): its threads
+        # would abort the process as Python finalizes (see VirtualNaos.close). Nothing is left
+        # to clean up: leave without finalizing.
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)

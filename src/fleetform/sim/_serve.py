@@ -23,6 +23,7 @@ import logging
 import math
 import threading
 import time
+import weakref
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -272,29 +273,59 @@ def _services(
 
 @dataclass
 class VirtualNaos:
-    """The running endpoints of a served world: ``urls[k]`` is robot k's. ``close()`` stops them."""
+    """The running endpoints of a served world: ``urls[k]`` is robot k's. ``close()`` stops them.
+
+    ``released`` says whether libqi let go of every service object when they were closed (see
+    ``close``)."""
 
     world: World
     urls: list[str]
     counts: dict[str, int] = field(default_factory=lambda: {"moveTo": 0, "stopMove": 0})
+    released: bool = True
     _sessions: list[Any] = field(default_factory=list, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _services: list[weakref.ref[Any]] = field(default_factory=list, repr=False)
 
-    def close(self) -> None:
-        for session in self._sessions:
-            try:
-                session.close()
-            except Exception:  # noqa: BLE001 - closing what may already be gone
-                pass
-        self._sessions = []
+    def close(self, release_timeout_s: float = 5.0) -> bool:
+        """Stop serving, and wait (up to ``release_timeout_s``) until libqi has dropped every
+        service object; whether it did (also in ``released``).
+
+        A session lets go of its services when it is destroyed, and libqi may do so on its own
+        threads, each drop taking the GIL. Should Python be finalizing by then, such a thread
+        is ended where it stands, inside a C++ destructor, and the whole process aborts
+        ("terminate called without an active exception", exit 134): ``fleetform sim serve``
+        did so on about one Ctrl-C in four after a mission (its last session was still named
+        here and destroyed on the way out). Waiting here leaves nothing for those threads.
+        """
+        sessions, self._sessions = self._sessions, []
+        while sessions:
+            # no name may keep a session: its destructor is what lets go of its services
+            _close_session(sessions.pop())
         with self._lock:  # a call still in flight finishes before the world may close
             pass
+        deadline = time.monotonic() + release_timeout_s
+        while any(ref() is not None for ref in self._services):
+            if time.monotonic() >= deadline:
+                left = sum(ref() is not None for ref in self._services)
+                log.warning("libqi still holds %d virtual-NAO service object(s)", left)
+                self.released = False
+                return False
+            time.sleep(0.005)  # libqi's threads take the GIL to drop them
+        self._services = []
+        return True
 
     def __enter__(self) -> VirtualNaos:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _close_session(session: Any) -> None:
+    try:
+        session.close()
+    except Exception:  # noqa: BLE001 - closing what may already be gone
+        pass
 
 
 def serve_world(
@@ -337,6 +368,8 @@ def serve_world(
                 services.pop("FleetformTruth")
             for service, obj in services.items():
                 session.registerService(service, obj)
+                served._services.append(weakref.ref(obj))
+            del services, obj  # libqi holds them now, and close() waits until it lets go
             url = next((u for u in session.endpoints() if u.startswith("tcp://")), None)
             if url is None:  # pragma: no cover - listenStandalone on tcp gives a tcp endpoint
                 raise InputError(f"robot {k}: no tcp endpoint")
