@@ -3,7 +3,8 @@
 Frames and units used everywhere (the paper's conventions, Section 3.2 and Fig. 9):
 
 * World / fixed / common frames: x east, y north, metres. All fixed frames are parallel (every
-  robot starts facing north, Section 4.1.1).
+  robot starts facing the same way, its fixed frame's north, Section 4.1.1); a simulated world's
+  north may differ from theirs (``MissionResult.common_to_world`` turns one into the other).
 * A robot's orientation ``theta`` is measured counter-clockwise from north: at theta = 0 it faces +y,
   its heading vector is (-sin theta, cos theta). The local frame of Fig. 9(b) has its y axis along the
   robot's forward axis and its x axis to the robot's right, so at theta = 0 it coincides with the

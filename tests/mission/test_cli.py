@@ -117,3 +117,30 @@ def test_demo_refuses_a_file_where_its_folder_goes(tmp_path, capsys):
     code, _, err = run(["demo", "--out", str(f)], capsys)
     assert code == 2 and "not a folder" in err
     assert f.read_text() == "{}"
+
+
+def test_mission_and_sim_serve_take_a_fleet_facing_any_one_way_and_refuse_one_facing_two(
+    tmp_path, capsys
+):
+    """Both build the same world from a scene: a fleet all facing 90 deg runs (`mission --scene`
+    refused it before, `sim serve --scene` did not); a fleet facing two ways is refused by both
+    with the same line, before anything is served or written."""
+    west = tmp_path / "west.json"
+    robots = [{"x": 0, "y": 0}, {"x": 0.9, "y": 0}, {"x": 0.4, "y": 0.8}]
+    west.write_text(json.dumps({"robots": [{**r, "theta_deg": 90} for r in robots]}))
+    out = tmp_path / "west"
+    code, _, err = run(["mission", "--scene", str(west), "--out", str(out), "--no-gif"], capsys)
+    assert code == 0, err
+    assert json.loads((out / "mission.json").read_text())["success"]
+    two = tmp_path / "two.json"
+    two.write_text(json.dumps({"robots": [robots[0], {**robots[1], "theta_deg": 90}]}))
+    lines = []
+    for argv in (
+        ["mission", "--scene", str(two), "--out", str(tmp_path / "no")],
+        ["sim", "serve", "--scene", str(two), "--base-port", "0", "--seconds", "0"],
+    ):
+        code, text, err = run(argv, capsys)
+        assert code == 2 and err.count("\n") == 1 and not text, err
+        lines.append(err)
+    assert lines[0] == lines[1] and "face different ways (theta_deg 0, 90)" in lines[0]
+    assert not (tmp_path / "no").exists()

@@ -240,3 +240,26 @@ def test_without_common_to_world() -> None:
     fig.savefig(io.BytesIO(), format="png")
     with Image.open(io.BytesIO(animate_mission(rec, frames=2))) as im:
         assert im.n_frames == 2
+
+
+def test_slots_and_errors_are_drawn_where_a_turned_common_frame_puts_them() -> None:
+    """A fleet that faced west at the start: its common frame is turned 90 deg in the world, and
+    the slots and each follower's place are drawn turned (they were drawn unturned)."""
+    rec = _record()
+    turned = np.array([[0.0, -1.0], [1.0, 0.0]])  # 90 deg counter-clockwise
+    rec["truth"]["common_to_world"] = [*OFFSET, 90.0]
+    slots_world = np.asarray(SLOTS) @ turned.T + OFFSET
+    finals = slots_world[ASSIGNMENT]
+    rec["truth"]["final"] = [[*f, 90.0] for f in finals]
+    starts = rec["truth"]["start"]
+    rec["truth"]["paths"] = [
+        [[0.0, *s], [20.0, *f]] for s, f in zip(starts, rec["truth"]["final"], strict=True)
+    ]
+    ax = plot_mission(rec).axes[0]
+    centres = np.array([c.center for c in ax.patches])
+    np.testing.assert_allclose(centres, slots_world, atol=1e-12)
+    # each follower's red segment ends at its place: where it stands (zero length)
+    red = [ln for ln in ax.lines if ln.get_color() == "tab:red" and len(ln.get_xdata()) == 2]
+    for ln in red:
+        np.testing.assert_allclose(ln.get_xydata()[0], ln.get_xydata()[1], atol=1e-12)
+    assert len(red) == 2

@@ -280,6 +280,13 @@ def _plan_for(world: World) -> Any:
     return plan_formation(p - p[0], **PROFILES["nao"].plan_kwargs())
 
 
-def test_robots_must_start_facing_north():
-    with pytest.raises(InputError, match="facing north"):
-        simulate_nao_mission(scene=_scene([(0, 0), (0.8, 0)], theta_deg=90.0))
+def test_naos_that_all_face_west_build_the_pyramid_and_it_is_judged_so():
+    """Every fixed frame's north is where its robot faced at the start, here the world's west:
+    the errors compare the pattern in that frame (this scene was refused, and over NAOqi the
+    pyramid it built was judged 1.1 m off)."""
+    result, _ = simulate_nao_mission(
+        scene=_scene([(0.0, 0.0), (0.9, 0.0), (0.4, 0.8)], theta_deg=90.0), seed=0
+    )
+    assert result.success and result.failure is None, result.failure
+    assert result.max_error_m <= 0.1
+    assert result.common_to_world[2] == pytest.approx(90.0)

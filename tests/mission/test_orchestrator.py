@@ -197,3 +197,66 @@ def test_robots_that_received_the_same_bytes_share_one_parse(monkeypatch):
     m.exchange(mission_module.REPORTS, {1: Report(id=1, neighbors=np.zeros((0, 2)))}, [1])
     assert [r.count for r in m.received(mission_module.REPORTS, 0)] == [2, 0, 2]
     assert len(calls) == 2
+
+
+def _turn(theta_deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(theta_deg)), np.sin(np.radians(theta_deg))
+    return np.array([[c, -s], [s, c]])
+
+
+class TurnedFleet(ScriptedFleet):
+    """The scripted robots, all facing ``heading_deg`` in the world when the mission begins: each
+    sees and walks in its own fixed frame, whose north is where it faces, and the world's truth
+    is that frame turned by ``heading_deg`` and placed at ``origin``. ``drift`` (robot, (dx, dy)
+    in its fixed frame) is added to that robot's walk: it ends where it was not sent."""
+
+    ORIGIN = np.array([1.5, -0.7])
+
+    def __init__(self, world_positions: Any, heading_deg: float, drift=None) -> None:
+        self.R = _turn(heading_deg)
+        self.theta = np.radians(heading_deg)
+        super().__init__((np.asarray(world_positions) - self.ORIGIN) @ self.R)  # R^T p
+        self.drift = drift
+
+    def walk(self, trajectories, ctx):
+        out = super().walk(trajectories, ctx)
+        if self.drift is not None:
+            self.p[self.drift[0]] += self.drift[1]
+        return out
+
+    def truth(self):
+        world = self.p @ self.R.T + self.ORIGIN
+        return np.column_stack([world, np.full(self.size, self.theta)])
+
+
+HEADINGS = [0.0, 90.0, -136.0, 180.0]
+
+
+@pytest.mark.parametrize("heading", HEADINGS)
+def test_a_right_pyramid_is_judged_right_whichever_way_the_fleet_faced(heading):
+    """The fleet's common frame is a robot's fixed frame, turned against the world as the robots
+    faced at the start: the errors compare the pattern with what was built in that frame (at
+    90 deg a correct pyramid was judged 1.1 m off before)."""
+    fleet = TurnedFleet(TRIANGLE, heading)
+    result = run_mission(fleet)
+    assert result.success and result.failure is None
+    assert result.max_error_m < 1e-6
+    # the record places the planned slots in the world where the robots stand
+    x, y, theta_deg = result.common_to_world
+    assert theta_deg == pytest.approx(heading)
+    slots = np.asarray(result.plan.slots) @ _turn(theta_deg).T + (x, y)
+    np.testing.assert_allclose(slots[result.plan.assignment], fleet.truth()[:, :2], atol=1e-9)
+
+
+@pytest.mark.parametrize("heading", HEADINGS)
+def test_a_follower_left_off_its_place_fails_the_mission_whichever_way_it_faced(heading):
+    """A follower that ends 30 cm from where the pattern puts it (open loop: nothing corrects
+    it) fails the mission at every heading, by those 30 cm."""
+    leader = run_mission(TurnedFleet(TRIANGLE, heading)).plan.leader
+    follower = (leader + 1) % 3
+    fleet = TurnedFleet(TRIANGLE, heading, drift=(follower, np.array([0.18, -0.24])))
+    result = run_mission(fleet, params=MissionParams(closed_loop=False))
+    assert not result.success and result.failure is None  # it ran to its end
+    by_robot = {e["robot"]: e["error_m"] for e in result.errors}
+    assert by_robot[follower] == pytest.approx(0.30, abs=1e-4)
+    assert max(v for k, v in by_robot.items() if k != follower) < 1e-6

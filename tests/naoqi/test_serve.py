@@ -1,10 +1,13 @@
-"""Virtual NAOs stop cleanly: ``fleetform sim serve`` exits 0 on Ctrl-C or SIGTERM after clients
-came and went, and closing them leaves nothing for libqi's threads to drop as Python exits."""
+"""Virtual NAOs stop cleanly: ``fleetform sim serve`` exits 0 on Ctrl-C or SIGTERM, after a
+mission too, and closing them leaves nothing for libqi's threads to drop as Python exits."""
 
 from __future__ import annotations
 
 import gc
+import json
 import signal
+import subprocess
+import sys
 import weakref
 
 import pytest
@@ -55,6 +58,57 @@ def test_sim_serve_stops_on_a_signal_with_exit_code_0_after_clients(sig):
                 robot.capture()
                 robot.rotate(10.0)
         proc.send_signal(sig)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        proc.stdout.close()
+
+
+def _mission(urls: list[str], out) -> tuple[int, dict]:
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleetform.cli",
+            "mission",
+            "--naoqi",
+            ",".join(urls),
+            "--settle",
+            "0",
+            "--out",
+            str(out),
+            "--no-gif",
+            "--no-frames",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return run.returncode, json.loads((out / "mission.json").read_text())
+
+
+def test_a_fleet_facing_west_builds_the_pyramid_twice_and_the_server_stops_cleanly(tmp_path):
+    """The review's case: virtual NAOs that all face 90 deg (west), then a second mission from
+    where the first left them (facing some other way). The common frame is turned against the
+    world; each pyramid stands and is judged so (exit 0, errors within d_e / 8; they were
+    judged 1.1 and 1.5 m off before), and Ctrl-C then stops the server with exit code 0 (it
+    aborted, 134, about one time in four before)."""
+    scene = tmp_path / "west.json"
+    robots = [{"x": 0, "y": 0}, {"x": 0.9, "y": 0}, {"x": 0.4, "y": 0.8}]
+    scene.write_text(json.dumps({"robots": [{**r, "theta_deg": 90} for r in robots]}))
+    proc, urls = spawn_server(3, 0, scene=scene, seconds=300)
+    try:
+        code, first = _mission(urls, tmp_path / "m1")
+        assert code == 0, (first["failure"], first["errors"])
+        assert first["max_error_m"] <= first["tolerance_m"]
+        assert first["truth"]["common_to_world"][2] == pytest.approx(90.0, abs=1e-6)
+        code, second = _mission(urls, tmp_path / "m2")
+        assert code == 0, (second["failure"], second["errors"])
+        assert second["truth"]["start"] == first["truth"]["final"]
+        proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
     finally:
         if proc.poll() is None:

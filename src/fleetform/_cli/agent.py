@@ -165,7 +165,8 @@ def up_cmd(
         int | None, typer.Option("--robots", min=2, max=12, help="A random fleet of N NAOs.")
     ] = None,
     scene: Annotated[
-        Path | None, typer.Option("--scene", help="Scene JSON file (robots facing north).")
+        Path | None,
+        typer.Option("--scene", help="Scene JSON file (robots all facing the same way)."),
     ] = None,
     seed: SeedOpt = 0,
     profile: ProfileOpt = "nao",
@@ -261,8 +262,9 @@ def up_cmd(
 
 
 def _up_scene(robots: int | None, scene: Path | None, seed: int, prof: Any) -> Any:
-    """The scene of ``--scene`` or a random one of ``--robots`` NAOs; every robot facing north."""
-    from fleetform.experiments import mission_scene
+    """The scene of ``--scene`` or a random one of ``--robots`` NAOs; every robot facing the
+    same way."""
+    from fleetform.experiments import check_one_heading, mission_scene
     from fleetform.sim import load_scene
 
     sc = (
@@ -270,8 +272,7 @@ def _up_scene(robots: int | None, scene: Path | None, seed: int, prof: Any) -> A
         if scene is not None
         else mission_scene(int(robots or 0), seed=seed, profile=prof)
     )
-    if any(round(r.theta_deg, 6) % 360.0 != 0.0 for r in sc.robots):
-        raise InputError("a mission starts with every robot facing north (theta_deg 0)")
+    check_one_heading(sc)
     return sc
 
 

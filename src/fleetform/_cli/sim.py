@@ -219,10 +219,12 @@ def serve_cmd(
     import threading
 
     from fleetform._io import is_stdout
+    from fleetform.experiments import check_one_heading
     from fleetform.sim import World
     from fleetform.sim._serve import serve_world
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
+    check_one_heading(sc)  # as `mission --scene`: the fleet's missions assume it
     done = threading.Event()
 
     def stop(_signum: int, _frame: object) -> None:

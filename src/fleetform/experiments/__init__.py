@@ -23,7 +23,11 @@ from fleetform.experiments._figures import plot_errors, plot_examples, plot_obst
 from fleetform.experiments._formation import FormationErrors, formation_errors
 from fleetform.experiments._mission import MissionResult, random_distribution, simulate_mission
 from fleetform.experiments._obstacles import ObstacleOutcome, classify_areas, shortest_path
-from fleetform.experiments._sim_mission import mission_scene, simulate_nao_mission
+from fleetform.experiments._sim_mission import (
+    check_one_heading,
+    mission_scene,
+    simulate_nao_mission,
+)
 from fleetform.experiments._study import PAPER_ENVELOPES, RunRecord, StudyResult, run_study
 from fleetform.experiments._world import Contact, FleetPath, Move, closest_approach, contact_report
 
@@ -46,6 +50,7 @@ __all__ = [
     "WalkNoise",
     "build_dbase",
     "build_mbase",
+    "check_one_heading",
     "classify_areas",
     "closest_approach",
     "contact_report",

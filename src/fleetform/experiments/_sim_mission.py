@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from fleetform.mission import MissionParams, MissionResult, Progress
     from fleetform.sim import Scene
 
-__all__ = ["mission_scene", "simulate_nao_mission"]
+__all__ = ["check_one_heading", "mission_scene", "simulate_nao_mission"]
 
 #: Largest simulated fleet (the world renders every robot for every picture).
 MAX_SIM_ROBOTS = 30
@@ -33,6 +33,23 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
     return random_scene(
         robots, seed=seed, min_distance=prof.start_min_m, max_distance=prof.start_max_m
     )
+
+
+def check_one_heading(scene: Scene) -> None:
+    """InputError unless every robot of ``scene`` faces the same way, whichever way that is.
+
+    The mission assumes one initial orientation for all (Section 5.2.2 (iii) step 1): each
+    robot's fixed frame has its north where the robot faces at the start, and the frames must be
+    parallel. They need not be the world's: the record turns the common frame into the world by
+    its true rotation (``MissionResult.common_to_world``)."""
+    theta0 = scene.robots[0].theta_deg if scene.robots else 0.0
+    off = [abs((r.theta_deg - theta0 + 180.0) % 360.0 - 180.0) for r in scene.robots]
+    if max(off, default=0.0) > 1e-6:
+        ways = ", ".join(f"{r.theta_deg:g}" for r in scene.robots)
+        raise InputError(
+            f"the scene's robots face different ways (theta_deg {ways}); the mission assumes one "
+            "initial orientation for all (Section 5.2.2 (iii) step 1)"
+        )
 
 
 def simulate_nao_mission(
@@ -59,19 +76,7 @@ def simulate_nao_mission(
         scene = mission_scene(robots, seed=seed, profile=prof)
     if len(scene.robots) < 2:
         raise InputError(f"the scene has {len(scene.robots)} robot(s); a mission needs 2 or more")
-    headings = sorted({round(r.theta_deg, 6) % 360.0 for r in scene.robots})
-    if len(headings) != 1:
-        raise InputError(
-            "the scene's robots face different ways; the mission assumes one initial orientation "
-            "for all (Section 5.2.2 (iii) step 1)"
-        )
-    if headings[0] != 0.0:
-        # The fixed frames' north is the robots' initial orientation; the world's figures and
-        # errors are drawn in the world frame, so the two must be the same.
-        raise InputError(
-            f"the scene's robots all face {headings[0]:g} deg; a mission starts with every robot "
-            "facing north (theta_deg 0), its fixed frames' north"
-        )
+    check_one_heading(scene)
     with World.from_scene(scene, rng=seed if scene.seed is None else scene.seed) as world:
         bots = world.robots
         result = run_mission(

@@ -142,7 +142,7 @@ class AgentFleet:
     Parameters
     ----------
     me, size : this robot's id; the fleet's size (ids 0 .. size - 1).
-    robot : this agent's robot (facing north, the fleet's common initial orientation).
+    robot : this agent's robot (facing the fleet's common initial orientation, its north).
     peers : the other agents' states and liveliness.
     on_death : "stop", "continue" or "rejoin" (module docstring).
     attempt : which time the fleet begins the mission (0 first; more after a rejoin).

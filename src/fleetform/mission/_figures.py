@@ -85,15 +85,23 @@ class _Truth:
             off = truth.get("common_to_world")
         except (KeyError, TypeError):
             raise InputError("mission record: truth needs start, final and paths") from None
-        # None when the mission failed before the common frame was fixed
+        # The common frame's pose in the world, [x, y] or [x, y, theta_deg] (records before
+        # the rotation was kept: theta 0); None when the mission failed before it was fixed.
         self.offset: np.ndarray | None = None
+        self.rotation = np.eye(2)
         if off is not None:
             try:
-                self.offset = np.asarray(off, dtype=float).reshape(-1)
+                pose = np.asarray(off, dtype=float).reshape(-1)
             except (TypeError, ValueError):
-                self.offset = None
-            if self.offset is None or self.offset.shape != (2,):
-                raise InputError("mission record: truth.common_to_world must be [dx, dy] or null")
+                pose = np.zeros(0)
+            if pose.shape not in ((2,), (3,)) or not np.isfinite(pose).all():
+                raise InputError(
+                    "mission record: truth.common_to_world must be [x, y, theta_deg] or null"
+                )
+            self.offset = pose[:2]
+            if pose.size == 3:
+                c, s = math.cos(math.radians(pose[2])), math.sin(math.radians(pose[2]))
+                self.rotation = np.array([[c, -s], [s, c]])
         if len(self.start) != n or len(self.final) != n or len(raw_paths) != n:
             raise InputError(
                 f"mission record: truth must have one start, final pose and path per robot ({n})"
@@ -106,6 +114,12 @@ class _Truth:
             if np.any(np.diff(arr[:, 0]) < 0):
                 raise InputError(f"mission record: truth.paths[{i}] is not in increasing t")
             self.paths.append(arr)
+
+    def to_world(self, p_common: np.ndarray) -> np.ndarray | None:
+        """(K, 2) common-frame points in the world frame, or None without the common frame."""
+        if self.offset is None:
+            return None
+        return np.asarray(p_common, dtype=float) @ self.rotation.T + self.offset
 
     def pose_at(self, i: int, t: float) -> tuple[float, float, float]:
         """Robot ``i``'s pose at time ``t``, linear in t, the angle the short way round (deg)."""
@@ -235,11 +249,11 @@ def _contacts(record: Record) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(-1, 3)
 
 
-def _draw_slots(ax: Axes, plan: _Plan, offset: np.ndarray, n: int) -> np.ndarray:
-    """Dashed slot circles, the leader's slot, the parent links; returns the slots drawn."""
+def _draw_slots(ax: Axes, plan: _Plan, slots: np.ndarray, n: int) -> np.ndarray:
+    """Dashed slot circles at ``slots`` (the plan's, in the frame drawn), the leader's slot, the
+    parent links; returns the slots drawn."""
     from matplotlib.patches import Circle
 
-    slots = plan.slots + offset
     for k in range(1, len(slots)):
         p = plan.parent[k]
         if 0 <= p < len(slots):
@@ -268,11 +282,12 @@ def plot_mission(record: Record) -> Figure:
     """A Fig. 24-style top view of one mission record; returns a matplotlib Figure.
 
     With ground truth (world frame): hollow start markers with the robot ids, the paths walked
-    (one colour per robot), the planned slots (plan slots + ``common_to_world``; dashed circles
-    of 0.15 m, the leader's slot green), thin grey lines from each slot to its parent slot, the
-    final poses (filled markers with a heading tick), each follower's error as a short red segment
-    from where it stands to where the pattern puts it relative to its parent (parent's final
-    position + slot_i - slot_parent) labelled in cm, and contact events as red crosses.
+    (one colour per robot), the planned slots (placed in the world by ``common_to_world``;
+    dashed circles of 0.15 m, the leader's slot green), thin grey lines from each slot to its
+    parent slot, the final poses (filled markers with a heading tick), each follower's error as a
+    short red segment from where it stands to where the pattern puts it relative to its parent
+    (parent's final position + slot_i - slot_parent, turned into the world) labelled in cm, and
+    contact events as red crosses.
 
     Without ground truth (``truth`` None, real robots) the slots and pattern are drawn in the
     common frame, each slot labelled with its robot and that robot's error. Without a plan
@@ -289,12 +304,14 @@ def plot_mission(record: Record) -> Figure:
     ax = fig.add_axes((0.085, 0.08, 0.62, 0.8125))
     handles: list[Any] = []
     pts: list[np.ndarray] = []  # every point drawn, for the limits
-    offset = truth.offset if truth is not None else np.zeros(2)
+    world_slots = (
+        None if plan is None else plan.slots if truth is None else truth.to_world(plan.slots)
+    )
     note = ""
-    if plan is not None and offset is None:
+    if plan is not None and world_slots is None:
         note = "slots not drawn: the record has no common_to_world"
-    if plan is not None and offset is not None:
-        slots = _draw_slots(ax, plan, offset, n)
+    if plan is not None and world_slots is not None:
+        slots = _draw_slots(ax, plan, world_slots, n)
         pts.append(slots)
         handles += _slot_handles(plan, len(slots))
     if truth is not None:
@@ -444,7 +461,7 @@ def _draw_errors(
         text = _cm(err)
         if truth is not None:
             here = truth.final[i, :2]
-            want = truth.final[j, :2] + (plan.slots[si] - plan.slots[sj])
+            want = truth.final[j, :2] + truth.rotation @ (plan.slots[si] - plan.slots[sj])
             ax.plot([here[0], want[0]], [here[1], want[1]], color=ERROR, lw=1.8, zorder=7)
             ax.plot([want[0]], [want[1]], ls="none", marker=".", ms=5, color=ERROR, zorder=7)
             ax.annotate(
@@ -549,10 +566,11 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     fig = Figure(figsize=(4.8, 4.8), dpi=100)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
-    slots = plan is not None and truth.offset is not None
+    world_slots = None if plan is None else truth.to_world(plan.slots)
+    slots = world_slots is not None
     pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
-    if plan is not None and truth.offset is not None:
-        pts.append(_draw_slots(ax, plan, truth.offset, n))
+    if plan is not None and world_slots is not None:
+        pts.append(_draw_slots(ax, plan, world_slots, n))
     if len(contacts):
         pts.append(contacts[:, 1:3])
     _animation_axes(ax, record, n, pts)

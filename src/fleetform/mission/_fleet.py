@@ -178,9 +178,9 @@ class RobotFleet:
 
     Parameters
     ----------
-    robots : the robots, all facing north (their common initial orientation, the fixed frames):
-        robot k is the k-th, or a mapping from ids to robots (the robots of a fleet driven here,
-        when others are driven elsewhere).
+    robots : the robots, all facing the same way (their common initial orientation, the fixed
+        frames' north): robot k is the k-th, or a mapping from ids to robots (the robots of a
+        fleet driven here, when others are driven elsewhere).
     search_params, control : the search's and the kinematic control's parameters.
     sensing_range : detections measured beyond 1.1 x this are dropped (the D-base's range ends
         there; beyond, the distance model extrapolates).

@@ -238,6 +238,8 @@ class MissionResult:
     errors : one per follower: robot, parent, error_m (metres; needs ground truth).
     contacts : walks stopped at contact: robot, other (or None), phase, t, x, y.
     paths : per robot, [t, x, y, theta_deg] samples of its true path (needs ground truth).
+    common_to_world : the common frame's pose in the world, [x, y (metres), theta_deg]:
+        ``p_world = R(theta) p_common + (x, y)`` (needs ground truth; None before localizing).
     frames : pictures of the first search with detections.
     """
 
@@ -346,6 +348,9 @@ class _Mission:
         self.plan: Plan | None = None
         self.t_wall0 = time.perf_counter()
         self.t_mission = 0.0
+        # Ground truth (a simulated world's; never used to decide): the poses when the mission
+        # began, which set every fixed frame's north, and when the fleet localized.
+        self.poses_at_start: FloatArray | None = fleet.truth()
         self.poses_at_fix: FloatArray | None = None
         self._phase: Phase | None = None
         self._phase_clock0 = [0.0] * self.n
@@ -724,12 +729,35 @@ class _Mission:
             f" ({rounds} rounds)" if rounds > 1 else ""
         )
 
+    def common_to_world(self) -> tuple[FloatArray, float] | None:
+        """The common frame in the world (ground truth): its origin, (2,) metres, and its
+        rotation, radians counter-clockwise, so that ``p_world = R(theta) p_common + origin``;
+        None without ground truth or before the fleet localized.
+
+        The common frame is the fixed frame of robot c (Section 4.1.3), and a fixed frame's
+        north is the way its robot faced when the mission began (Section 4.1.1), whichever way
+        that was in the world: the rotation is c's true heading then, the origin is where the
+        world had c when the fleet localized, less c's own common-frame position."""
+        loc = self.localization
+        if self.poses_at_start is None or self.poses_at_fix is None or loc is None:
+            return None
+        c = int(loc.common_frame_robot)
+        theta = float(self.poses_at_start[c, 2])
+        p_common_c = loc.partial_positions()[[int(v) for v in loc.ids].index(c)]
+        origin = self.poses_at_fix[c, :2] - _rotation(theta) @ p_common_c
+        return origin, theta
+
     def errors(self, plan: Plan) -> list[dict[str, Any]]:
+        """Each follower's error: how far it ended from where the pattern puts it relative to
+        its parent, both in the world (the plan's offsets turned by the common frame's true
+        rotation, ``common_to_world``), metres."""
         poses = self.fleet.truth()
-        if poses is None:
+        frame = self.common_to_world()
+        if poses is None or frame is None:
             return []
         final = poses[:, :2]
-        slots = np.asarray(plan.slots, dtype=np.float64)
+        # only offsets between slots are compared: the rotation alone takes them to the world
+        slots = np.asarray(plan.slots, dtype=np.float64) @ _rotation(frame[1]).T
         assignment = np.asarray(plan.assignment, dtype=np.int64)
         robot_in_slot = {int(s): i for i, s in enumerate(assignment)}
         out = []
@@ -742,6 +770,12 @@ class _Mission:
             offset = (final[i] - final[j]) - (slots[s] - slots[parent])
             out.append({"robot": i, "parent": j, "error_m": round(float(np.hypot(*offset)), 4)})
         return out
+
+
+def _rotation(theta: float) -> FloatArray:
+    """The 2 x 2 rotation by ``theta`` radians counter-clockwise."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s], [s, c]])
 
 
 def pyramid_orientation_deg(plan: Plan) -> float:
@@ -885,8 +919,9 @@ def run_mission(
 
     Parameters
     ----------
-    fleet : Fleet, or a sequence of Robot (at least two, standing where they start and facing
-        north, their common initial orientation, Section 5.2.2 (iii) step 1), which become a
+    fleet : Fleet, or a sequence of Robot (at least two, standing where they start and all
+        facing the same way, their common initial orientation and the fixed frames' north,
+        Section 5.2.2 (iii) step 1), which become a
         ``RobotFleet`` with ``truth``, ``clock`` and ``body_radius``.
     profile : FleetProfile or a built-in profile's name.
     params : MissionParams (defaults: synchronized schedule, closed loop).
@@ -1001,11 +1036,13 @@ def _result(
         and (not has_truth or (bool(errors) and all(e["error_m"] <= tol for e in errors)))
     )
     common_to_world = None
-    if m.poses_at_fix is not None and m.localization is not None:
-        c = int(m.localization.common_frame_robot)
-        rows = [int(v) for v in m.localization.ids]
-        at = m.poses_at_fix[c, :2] - m.localization.partial_positions()[rows.index(c)]
-        common_to_world = [round(float(v), 5) for v in at]
+    frame = m.common_to_world()
+    if frame is not None:
+        origin, theta = frame
+        common_to_world = [
+            *(round(float(v), 5) for v in origin),
+            round(math.degrees(math.atan2(math.sin(theta), math.cos(theta))), 4),
+        ]
     return MissionResult(
         success=success,
         failure=failure,
