@@ -287,6 +287,6 @@ def test_naos_that_all_face_west_build_the_pyramid_and_it_is_judged_so():
     result, _ = simulate_nao_mission(
         scene=_scene([(0.0, 0.0), (0.9, 0.0), (0.4, 0.8)], theta_deg=90.0), seed=0
     )
-    assert result.success and result.failure is None, result.failure
+    assert result.success and result.reason is None, result.reason
     assert result.max_error_m <= 0.1
     assert result.common_to_world[2] == pytest.approx(90.0)

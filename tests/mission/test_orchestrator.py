@@ -239,7 +239,7 @@ def test_a_right_pyramid_is_judged_right_whichever_way_the_fleet_faced(heading):
     90 deg a correct pyramid was judged 1.1 m off before)."""
     fleet = TurnedFleet(TRIANGLE, heading)
     result = run_mission(fleet)
-    assert result.success and result.failure is None
+    assert result.success and result.reason is None
     assert result.max_error_m < 1e-6
     # the record places the planned slots in the world where the robots stand
     x, y, theta_deg = result.common_to_world
@@ -249,9 +249,12 @@ def test_a_right_pyramid_is_judged_right_whichever_way_the_fleet_faced(heading):
 
 
 @pytest.mark.parametrize("heading", HEADINGS)
-def test_a_follower_left_off_its_place_fails_the_mission_whichever_way_it_faced(heading):
+def test_a_follower_left_off_its_place_fails_the_mission_naming_it(heading):
     """A follower that ends 30 cm from where the pattern puts it (open loop: nothing corrects
-    it) fails the mission at every heading, by those 30 cm."""
+    it) fails the mission at every heading, by those 30 cm; the record says which robot, by how
+    much, and in which phase, and so does the figure's title."""
+    from fleetform.mission import plot_mission
+
     leader = run_mission(TurnedFleet(TRIANGLE, heading)).plan.leader
     follower = (leader + 1) % 3
     fleet = TurnedFleet(TRIANGLE, heading, drift=(follower, np.array([0.18, -0.24])))
@@ -260,3 +263,37 @@ def test_a_follower_left_off_its_place_fails_the_mission_whichever_way_it_faced(
     by_robot = {e["robot"]: e["error_m"] for e in result.errors}
     assert by_robot[follower] == pytest.approx(0.30, abs=1e-4)
     assert max(v for k, v in by_robot.items() if k != follower) < 1e-6
+    record = result.to_json()
+    why = f"turn: robot {follower}: ended 30.0 cm from its place relative to its parent robot"
+    assert record["failure"].startswith(why) and "(tolerance 10 cm)" in record["failure"]
+    noted = record["phases"][-1]["failures"]
+    assert {"robot": follower, "what": record["failure"].split(": ", 2)[2]} in noted
+    title = plot_mission(record).axes[0].get_title().replace("\n", " ")
+    assert f"FAILED: turn: robot {follower}: ended 30.0 cm" in title
+
+
+class BlockedOnce(ScriptedFleet):
+    """Robot ``blocked``'s first walk is stopped at contact with robot ``other``; then it walks."""
+
+    def __init__(self, positions: Any, blocked: int, other: int) -> None:
+        super().__init__(positions)
+        self.victim, self.other = blocked, other
+
+    def walk(self, trajectories, ctx):
+        if self.victim is None:
+            return super().walk(trajectories, ctx)
+        out = super().walk([t for t in trajectories if int(t.robot) != self.victim], ctx)
+        out[self.victim] = Moved(blocked=True, other=self.other, where=(0.5, 0.5))
+        self.victim = None
+        return out
+
+
+def test_a_contact_fails_a_mission_that_went_on_and_the_record_names_it():
+    """The walk was blocked once, the fleet replanned and built the pyramid: still no success
+    (a contact), and the record says which robot touched which, when, and in which phase."""
+    result = run_mission(BlockedOnce(TRIANGLE, blocked=1, other=2))
+    assert result.max_error_m < 1e-6 and len(result.contacts) == 1
+    assert not result.success and result.failure is None
+    record = result.to_json()
+    assert record["failure"].startswith("walk: robot 1: walk blocked at contact with robot 2 at t")
+    assert record["failure"].endswith("(1 contact in all)")

@@ -307,13 +307,8 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
             f"(tolerance {record['tolerance_m'] * 100:.0f} cm), {record['contacts']} contacts"
         )
     else:
-        why = record["failure"] or (
-            f"{record['contacts']} contact(s)"
-            if record["contacts"]
-            else f"a follower ended {(record['max_error_m'] or 0) * 100:.1f} cm off "
-            f"(tolerance {record['tolerance_m'] * 100:.0f} cm)"
-        )
-        lines.append(f"[bold red]mission failed[/]: {why}")
+        # the record says why (phase, robot, numbers), a failure or a shortfall alike
+        lines.append(f"[bold red]mission failed[/]: {record['failure'] or 'no reason recorded'}")
     clock = "simulated" if record["truth"] is not None else "of the robots' time"
     lines.append(
         f"{record['sim_seconds']:.0f} s {clock} in {record['wall_seconds']:.1f} s; "

@@ -230,7 +230,10 @@ class MissionResult:
     Attributes
     ----------
     success : the mission ended with every follower within the tolerance, no contact, no failure.
-    failure : None, or why it ended ("phase: robot k: what").
+    failure : None, or why it ended early ("phase: robot k: what").
+    shortfall : None, or why a mission that ran to its end is no success ("phase: robot k:
+        what", with the numbers): a contact, or a follower beyond the tolerance. The record's
+        ``failure`` is ``failure`` or this (``reason``).
     phases : the phases in order.
     reports : the last observation's reports (``fleetform.localize.Report``); rescans : every
         search made again since (a robot may have several).
@@ -263,6 +266,12 @@ class MissionResult:
     bus_bytes: int = 0
     bus_messages: int = 0
     fleet: Any = None
+    shortfall: str | None = None
+
+    @property
+    def reason(self) -> str | None:
+        """Why the mission is no success: ``failure``, else ``shortfall``; None for a success."""
+        return self.failure or self.shortfall
 
     @property
     def max_error_m(self) -> float | None:
@@ -290,7 +299,7 @@ class MissionResult:
         loc = self.localization
         return {
             "success": self.success,
-            "failure": self.failure,
+            "failure": self.reason,
             "robots": self.robots,
             "seed": seed,
             "profile": self.profile.to_json(),
@@ -1035,6 +1044,7 @@ def _result(
         and not m.contacts
         and (not has_truth or (bool(errors) and all(e["error_m"] <= tol for e in errors)))
     )
+    shortfall = None if success or failure is not None else _shortfall(m, errors, tol)
     common_to_world = None
     frame = m.common_to_world()
     if frame is not None:
@@ -1064,4 +1074,35 @@ def _result(
         bus_bytes=int(getattr(m.bus, "sent_bytes", 0)),
         bus_messages=int(getattr(m.bus, "sent_messages", 0)),
         fleet=fleet,
+        shortfall=shortfall,
+    )
+
+
+def _shortfall(m: _Mission, errors: list[dict[str, Any]], tol: float) -> str:
+    """Why a mission that ran to its end is no success, as a failure reads ("phase: robot k:
+    what"): its first contact, else its worst follower beyond the tolerance (each such follower
+    is also noted in the last phase, naming it)."""
+    if m.contacts:
+        first = m.contacts[0]
+        other = f" with robot {first['other']}" if first.get("other") is not None else ""
+        n = len(m.contacts)
+        return (
+            f"{first['phase'] or 'mission'}: robot {first['robot']}: walk blocked at "
+            f"contact{other} at t = {first['t']:.1f} s ({n} contact{'s' if n != 1 else ''} in all)"
+        )
+    last = m.phases[-1] if m.phases else Phase("mission")
+    if not errors:
+        return f"{last.name}: no follower's place could be measured"
+    off = sorted((e for e in errors if e["error_m"] > tol), key=lambda e: -e["error_m"])
+    for e in off:
+        last.failures.append({"robot": e["robot"], "what": _off_by(e, tol)})
+    worst = off[0]
+    more = f"; {len(off) - 1} more follower(s) beyond it" if len(off) > 1 else ""
+    return f"{last.name}: robot {worst['robot']}: {_off_by(worst, tol)}{more}"
+
+
+def _off_by(error: dict[str, Any], tol: float) -> str:
+    return (
+        f"ended {error['error_m'] * 100:.1f} cm from its place relative to its parent robot "
+        f"{error['parent']} (tolerance {tol * 100:.0f} cm)"
     )
