@@ -535,3 +535,20 @@ def test_a_temporary_folder_left_by_a_killed_run_goes_at_the_next_run(tmp_path, 
     assert code in (0, None), err
     assert not dead.exists() and alive.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == [".mc.1-abcd.tmp", "mc"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["mission", "--robots", "3", "--settle", "1"], ["--settle goes with --naoqi"]),
+        (["mission", "--naoqi", "127.0.0.1:1,,127.0.0.1:2"], ["--naoqi: entry 1", "is empty"]),
+        (["mission", "--naoqi", "127.0.0.1:1,127.0.0.1:2,"], ["--naoqi: entry 2", "is empty"]),
+    ],
+)
+def test_mission_options_that_would_be_ignored_or_shift_ids_are_refused(
+    args, words, tmp_path, capsys
+):
+    """--settle without --naoqi was accepted and ignored; an empty --naoqi entry was skipped, so
+    every robot after it got the id of the one before."""
+    _one_line_exit_2([*args, "--out", str(tmp_path / "m")], capsys, *words)
+    assert list(tmp_path.iterdir()) == []

@@ -128,6 +128,8 @@ def run_and_write(
 
     if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
         raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
+    if settle is not None and naoqi is None:
+        raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
     check_out_dir(out)
     prof = load_profile(profile)
     params = MissionParams(
@@ -183,7 +185,10 @@ def run_and_write(
 def _urls(text: str) -> list[str]:
     from fleetform.naoqi import normalize_url
 
-    urls = [normalize_url(u) for u in text.split(",") if u.strip()]
+    parts = [u.strip() for u in text.split(",")]
+    if "" in parts:  # robot k is the k-th address: a gap would shift every id after it
+        raise InputError(f"--naoqi: entry {parts.index('')} of {text!r} is empty")
+    urls = [normalize_url(u) for u in parts]
     if len(urls) < 2:
         raise InputError(f"--naoqi: a mission needs 2 or more robots, got {len(urls)}")
     if len(set(urls)) != len(urls):
