@@ -144,3 +144,28 @@ def test_mission_and_sim_serve_take_a_fleet_facing_any_one_way_and_refuse_one_fa
         lines.append(err)
     assert lines[0] == lines[1] and "face different ways (theta_deg 0, 90)" in lines[0]
     assert not (tmp_path / "no").exists()
+
+
+def test_a_reason_with_brackets_is_printed_as_written_not_as_markup(tmp_path):
+    """Rich read "[...]" in a failure's text (or a folder's name) as markup and dropped it."""
+    from rich.console import Console
+
+    from fleetform._cli.mission import _summary_lines
+
+    why = "localize: robot(s) [1, 2] saw [red]nobody[/red]"
+    record = {
+        "success": False,
+        "max_error_m": None,
+        "failure": why,
+        "truth": None,
+        "sim_seconds": 1.0,
+        "wall_seconds": 1.0,
+        "bus": {"messages": 0, "bytes": 0},
+    }
+    out = tmp_path / "[run]"
+    out.mkdir()
+    console = Console(record=True, width=400)
+    for line in _summary_lines(record, out):
+        console.print(line)
+    text = console.export_text()
+    assert why in text and f"wrote {out}/" in text

@@ -76,13 +76,15 @@ class _Display:
         self.status: Any = None
 
     def __call__(self, event: str, phase: Phase) -> None:
+        from rich.markup import escape
+
         if self.quiet:
             return
         if self.title:  # once the world stands and the mission begins
             self.console.print(self.title)
             self.title = ""
         if event == "begin":
-            text = f"[bold cyan]{phase.name}[/]: {phase.summary}"
+            text = f"[bold cyan]{phase.name}[/]: {escape(phase.summary)}"
             if self.status is None:
                 self.status = self.console.status(text)
                 self.status.start()
@@ -94,8 +96,8 @@ class _Display:
             for f in phase.failures
         )
         self.console.print(
-            f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {phase.summary}"
-            + (f"  [yellow]({notes})[/]" if notes else "")
+            f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {escape(phase.summary)}"
+            + (f"  [yellow]({escape(notes)})[/]" if notes else "")
         )
 
     def close(self) -> None:
@@ -298,6 +300,8 @@ def _summary(record: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
+    from rich.markup import escape
+
     lines = []
     measured = record["max_error_m"] is not None
     if record["success"] and not measured:
@@ -313,7 +317,8 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
         )
     else:
         # the record says why (phase, robot, numbers), a failure or a shortfall alike
-        lines.append(f"[bold red]mission failed[/]: {record['failure'] or 'no reason recorded'}")
+        why = escape(record["failure"] or "no reason recorded")  # text, never markup
+        lines.append(f"[bold red]mission failed[/]: {why}")
     clock = "simulated" if record["truth"] is not None else "of the robots' time"
     lines.append(
         f"{record['sim_seconds']:.0f} s {clock} in {record['wall_seconds']:.1f} s; "
@@ -326,7 +331,7 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
         files.append("mission.gif")
     if (out / "frames").exists():
         files.append(f"frames/ ({len(list((out / 'frames').iterdir()))} pictures)")
-    lines.append(f"wrote {out}/: {', '.join(files)}")
+    lines.append(escape(f"wrote {out}/: {', '.join(files)}"))
     return lines
 
 
