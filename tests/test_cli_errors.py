@@ -393,10 +393,27 @@ def test_a_folder_of_the_users_own_is_never_replaced(command, where, tmp_path, c
     if where == "the current folder":
         monkeypatch.chdir(mine)
         out = "."
-    line = _one_line_exit_2([*command, "--out", out], capsys, "thesis.txt", "fleetform did not")
-    assert line.startswith(f"fleetform: error: {out}: exists")
+    if where == "a folder":
+        words = ["exists without .fleetform-out", "holds thesis.txt"]
+    else:
+        words = ["is the current folder"]
+    line = _one_line_exit_2([*command, "--out", out], capsys, *words)
+    assert line.startswith(f"fleetform: error: {out}: ")
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["mine", "thesis.txt"]
     assert (mine / "thesis.txt").read_text() == "years of work"
+
+
+@pytest.mark.parametrize("where", ["the current folder", "a folder holding it"])
+def test_the_current_folder_is_never_replaced_even_empty(where, tmp_path, capsys, monkeypatch):
+    """An empty current folder was replaced under the user (the shell left in a deleted
+    folder), as was one holding it."""
+    here = tmp_path / "a" / "b"
+    here.mkdir(parents=True)
+    monkeypatch.chdir(here)
+    out = "." if where == "the current folder" else ".."
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", out]
+    _one_line_exit_2(args, capsys, "is the current folder or holds it")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b"]
 
 
 def test_an_empty_folder_or_fleetforms_own_is_replaced(tmp_path, capsys):
@@ -552,3 +569,17 @@ def test_mission_options_that_would_be_ignored_or_shift_ids_are_refused(
     every robot after it got the id of the one before."""
     _one_line_exit_2([*args, "--out", str(tmp_path / "m")], capsys, *words)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_mount_point_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    """A mount point (a docker volume given as --out /out) cannot be renamed: the study ran to
+    its end, then failed and left its results in a hidden folder."""
+    import os.path
+
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    real = os.path.ismount
+    monkeypatch.setattr(os.path, "ismount", lambda p: str(p) == str(mnt) or real(p))
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(mnt)]
+    _one_line_exit_2(args, capsys, "is a mount point")
+    assert list(tmp_path.rglob("*")) == [mnt]

@@ -155,6 +155,16 @@ def check_out_dir(out: Path) -> None:
         raise InputError(f"{out}: exists and is not a folder")
     target = _target(out)
     if target.is_dir():
+        here = Path(os.path.realpath(os.getcwd()))
+        if target == here or target in here.parents:
+            raise InputError(
+                f"{out}: is the current folder or holds it, and would be replaced whole; "
+                "give a folder inside it"
+            )
+        if os.path.ismount(target):
+            raise InputError(
+                f"{out}: is a mount point, which cannot be replaced; give a folder inside it"
+            )
         try:
             names = sorted(p.name for p in target.iterdir())
         except OSError as exc:
@@ -162,8 +172,9 @@ def check_out_dir(out: Path) -> None:
         if names and OUT_MARK not in names:
             shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
             raise InputError(
-                f"{out}: exists, holds what fleetform did not write ({shown}) and would be "
-                "replaced whole; give a new folder, or an empty one"
+                f"{out}: exists without {OUT_MARK}, the mark of a folder fleetform wrote (older "
+                f"versions wrote none), holds {shown} and would be replaced whole; give a new "
+                "folder, or an empty one"
             )
     _probe(target.parent, out)
 
@@ -353,11 +364,16 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
         _unmake(made)
         raise
-    if out.exists():
-        old = out.with_name(f".{out.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+    try:
+        if out.exists():
+            # the old folder goes aside under a fresh name (never a folder of the user's own)
+            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=prefix, suffix=".old"))
+            os.replace(out, old)  # onto the empty folder just made
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        _unmake(made)
+        raise InputError(f"{shown}: cannot replace it ({exc.strerror or exc})") from None
