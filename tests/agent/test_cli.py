@@ -83,3 +83,25 @@ def test_an_agent_given_a_file_that_is_not_a_zenoh_configuration_says_so(tmp_pat
     assert code == 2
     assert "not a Zenoh configuration" in err and ".rs:" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("survivor", "finished"),
+    [
+        ({"failure": None}, True),  # a record from before ran_to_end
+        ({"failure": None, "ran_to_end": True}, True),
+        ({"failure": "turn: robot 2: ended 40.0 cm from ...", "ran_to_end": True}, True),
+        ({"failure": "localize: the fleet is not connected", "ran_to_end": False}, False),
+    ],
+)
+def test_a_killed_agent_is_said_to_be_finished_without_when_the_others_ran_to_the_end(
+    survivor, finished
+):
+    """A survivor whose mission ran to its end with a follower beyond the tolerance now has a
+    failure text: the note "the others finished without it" was lost with it."""
+    from fleetform.agent._up import _agent_outcomes
+
+    records = {0: {"agent": {"id": 0}, "success": False, **survivor}}
+    agents = _agent_outcomes(records, 2, {0: 0, 1: -9}, killed=1)
+    assert agents[1]["failure"].startswith("robot 1's agent ended without a record (killed)")
+    assert agents[1]["failure"].endswith("the others finished without it") == finished

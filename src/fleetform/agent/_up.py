@@ -312,6 +312,12 @@ def merge_records(
     return base
 
 
+def _ran_to_end(record: dict[str, Any]) -> bool:
+    """The agent's mission ran to its end (a success, or a follower beyond the tolerance or a
+    contact); records written before ``ran_to_end`` existed say so by a null failure."""
+    return bool(record.get("ran_to_end", record["failure"] is None))
+
+
 def _agent_outcomes(
     records: dict[int, dict[str, Any]],
     n: int,
@@ -331,7 +337,7 @@ def _agent_outcomes(
         )
         if rec is None:
             why = "killed" if i == killed else f"exit code {exit_codes.get(i)}"
-            finished = i == killed and any(r["failure"] is None for r in records.values())
+            finished = i == killed and any(_ran_to_end(r) for r in records.values())
             info["failure"] = f"robot {i}'s agent ended without a record ({why})" + (
                 "; the others finished without it" if finished else ""
             )

@@ -300,6 +300,7 @@ class MissionResult:
         return {
             "success": self.success,
             "failure": self.reason,
+            "ran_to_end": self.failure is None,  # a shortfall, not an early end, when failed
             "robots": self.robots,
             "seed": seed,
             "profile": self.profile.to_json(),
