@@ -124,141 +124,218 @@ def fleet_up(
     scene_path = folder / "scene.json"
     save_scene(scene, scene_path)
     t_wall0 = time.perf_counter()
-    server: Any = None
-    agents: dict[int, subprocess.Popen[bytes]] = {}
-    commands: dict[int, list[str]] = {}
-    logs: list[Any] = []
-    observer: ZenohLink | None = None
-    truth: Any = None
+    started = _Started()
     run = FleetRun(record={}, exit_codes={})
     try:
-        server, urls = spawn_server(n, seed, scene=scene_path, seconds=timeout_s + 120.0)
+        started.server, urls = spawn_server(n, seed, scene=scene_path, seconds=timeout_s + 120.0)
         base = free_port_block(n)
         endpoints = [f"tcp/127.0.0.1:{base + i}" for i in range(n)]
+        commands = _agent_commands(
+            name, urls, endpoints, folder,
+            seed=seed, drop=drop, delay_s=delay_s, profile=profile, schedule=schedule,
+            closed_loop=closed_loop, on_death=on_death,
+        )  # fmt: skip
         for i in range(n):
-            cmd = [
-                sys.executable, "-m", "fleetform.cli", "agent",
-                "--id", str(i), "--robots", str(n), "--fleet", name, "--robot", urls[i],
-                "--listen", endpoints[i],
-                *[a for j in range(n) if j != i for a in ("--connect", endpoints[j])],
-                "--seed", str(seed), "--drop", str(drop), "--delay", str(delay_s),
-                "--profile", profile, "--schedule", schedule,
-                "--closed-loop" if closed_loop else "--open-loop",
-                "--on-death", on_death, "--record", str(folder / f"agent-{i}.json"),
-                "--state", str(folder / f"agent-{i}.state.json"), "--quiet",
-            ]  # fmt: skip
-            commands[i] = cmd
-            log_file = open(folder / f"agent-{i}.log", "wb")  # noqa: SIM115 - closed below
-            logs.append(log_file)
-            agents[i] = subprocess.Popen(
-                cmd,
-                stdout=log_file,
-                stderr=subprocess.STDOUT,
-                env=child_env(PYTHONUNBUFFERED="1"),
-            )
-        observer = ZenohLink(name, None, n, zenoh_config(connect=endpoints))
-        truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
-        deadline = time.monotonic() + timeout_s
-        shown: dict[int, tuple[Any, ...]] = {}
-        check_at: float | None = None
-        restart_at: float | None = None
-        poses_at_2s: np.ndarray | None = None
-        while any(p.poll() is None for p in agents.values()) or restart_at is not None:
-            if time.monotonic() > deadline:
-                raise FleetformError(f"the fleet did not end within {timeout_s:g} s")
-            states = observer.states()
-            now_key = {i: (s.get("phase"), s.get("what")) for i, s in states.items()}
-            if on_state is not None and now_key != shown:
-                on_state(states)
-                shown = now_key
-            if kill is not None and run.killed is None:
-                victim, when = kill
-                st = states.get(victim, {})
-                hit = (
-                    str(st.get("what", "")).startswith("walk") and "step" in str(st["what"])
-                    if when == "walk"
-                    else st.get("phase") == when
-                )
-                if hit and agents[victim].poll() is None:
-                    run.killed, run.killed_at = victim, time.time()
-                    agents[victim].kill()
-                    agents[victim].wait(timeout=10)
-                    check_at = time.monotonic() + 2.0
-                    if restart_after_s is not None:
-                        restart_at = time.monotonic() + restart_after_s
-            if restart_at is not None and time.monotonic() >= restart_at and run.killed is not None:
-                restart_at = None
-                log_file = open(folder / f"agent-{run.killed}.restart.log", "wb")  # noqa: SIM115
-                logs.append(log_file)
-                agents[run.killed] = subprocess.Popen(
-                    commands[run.killed],
-                    stdout=log_file,
-                    stderr=subprocess.STDOUT,
-                    env=child_env(PYTHONUNBUFFERED="1"),
-                )
-                run.restarted = True
-            if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
-                poses_at_2s = truth()
-            observer.wait(0.05)
-        if check_at is not None and poses_at_2s is None:
-            # Everyone ended within 2 s of the death: look where they stand 2 s after it.
-            time.sleep(max(0.0, check_at - time.monotonic()))
-            poses_at_2s = truth()
-        if check_at is not None:
-            time.sleep(max(0.0, check_at + 1.0 - time.monotonic()))
-        final = truth()
+            started.spawn(i, commands[i], folder / f"agent-{i}.log")
+        started.observer = ZenohLink(name, None, n, zenoh_config(connect=endpoints))
+        started.truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
+        check_at, poses_at_2s = _watch(
+            started, commands, folder, run,
+            kill=kill, restart_after_s=restart_after_s, timeout_s=timeout_s, on_state=on_state,
+        )  # fmt: skip
+        final, poses_at_2s = _final_poses(started.truth, check_at, poses_at_2s)
         if poses_at_2s is not None:
             for i in range(n):
                 if i != run.killed:
                     run.moved_after_2s_m[i] = round(
                         float(np.hypot(*(final[i, :2] - poses_at_2s[i, :2]))), 5
                     )
-        run.exit_codes = {i: p.returncode for i, p in agents.items()}
+        run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         run.record = merge_records(
             folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed
         )
         run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
-        run.record["faults"] = {
-            "drop": drop,
-            "delay_s": delay_s,
-            "on_death": on_death,
-            "kill": None
-            if run.killed is None
-            else {
-                "robot": run.killed,
-                "restarted": run.restarted,
-                "when": kill[1] if kill else None,
-                "at": round(run.killed_at or 0.0, 3),
-                "others_moved_after_2s_m": {str(k): v for k, v in run.moved_after_2s_m.items()},
-            },
-        }
+        run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
         run.folder = folder
         return run
     finally:
-        for p in agents.values():
+        started.close()
+
+
+def _agent_commands(
+    name: str,
+    urls: list[str],
+    endpoints: list[str],
+    folder: Path,
+    *,
+    seed: int,
+    drop: float,
+    delay_s: float,
+    profile: str,
+    schedule: str,
+    closed_loop: bool,
+    on_death: str,
+) -> dict[int, list[str]]:
+    """Each agent's command line: robot ``urls[i]``, listening on ``endpoints[i]`` and
+    connecting to every other agent's, its record, state file and log in ``folder``."""
+    n = len(urls)
+    commands: dict[int, list[str]] = {}
+    for i in range(n):
+        commands[i] = [
+            sys.executable, "-m", "fleetform.cli", "agent",
+            "--id", str(i), "--robots", str(n), "--fleet", name, "--robot", urls[i],
+            "--listen", endpoints[i],
+            *[a for j in range(n) if j != i for a in ("--connect", endpoints[j])],
+            "--seed", str(seed), "--drop", str(drop), "--delay", str(delay_s),
+            "--profile", profile, "--schedule", schedule,
+            "--closed-loop" if closed_loop else "--open-loop",
+            "--on-death", on_death, "--record", str(folder / f"agent-{i}.json"),
+            "--state", str(folder / f"agent-{i}.state.json"), "--quiet",
+        ]  # fmt: skip
+    return commands
+
+
+@dataclass
+class _Started:
+    """What ``fleet_up`` started, named as soon as it exists, so that ``close()`` stops it on
+    every path (a failure half-way, Ctrl-C): the agents, their log files, the observer's Zenoh
+    session, the ground-truth session, the virtual-NAO server."""
+
+    server: Any = None
+    agents: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
+    logs: list[Any] = field(default_factory=list)
+    observer: Any = None
+    truth: Any = None
+
+    def spawn(self, i: int, cmd: list[str], log_path: Path) -> None:
+        """Start agent ``i`` (again, after a kill) with its output into ``log_path``."""
+        log_file = open(log_path, "wb")  # noqa: SIM115 - closed by close()
+        self.logs.append(log_file)
+        self.agents[i] = subprocess.Popen(
+            cmd,
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            env=child_env(PYTHONUNBUFFERED="1"),
+        )
+
+    def close(self) -> None:
+        for p in self.agents.values():
             if p.poll() is None:
                 p.terminate()
-        for p in agents.values():
+        for p in self.agents.values():
             try:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=10)
-        for f in logs:
+        for f in self.logs:
             f.close()
-        if observer is not None:
-            observer.close()
-        if truth is not None:
-            truth.session.close()
-        if server is not None:
-            server.terminate()
+        if self.observer is not None:
+            self.observer.close()
+        if self.truth is not None:
+            self.truth.session.close()
+        if self.server is not None:
+            self.server.terminate()
             try:
-                server.wait(timeout=10)
+                self.server.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                server.kill()
-                server.wait(timeout=10)
-            if server.stdout is not None:
-                server.stdout.close()
+                self.server.kill()
+                self.server.wait(timeout=10)
+            if self.server.stdout is not None:
+                self.server.stdout.close()
+
+
+def _watch(
+    started: _Started,
+    commands: dict[int, list[str]],
+    folder: Path,
+    run: FleetRun,
+    *,
+    kill: tuple[int, str] | None,
+    restart_after_s: float | None,
+    timeout_s: float,
+    on_state: Callable[[dict[int, dict[str, Any]]], None] | None,
+) -> tuple[float | None, np.ndarray | None]:
+    """Until every agent has ended (and a restart asked for has been made), or ``timeout_s``:
+    show the agents' states as they change, kill and restart as asked (noted in ``run``), and
+    take the true poses 2 s after the kill. Returns (when those poses are due, monotonic
+    clock; the poses if taken), both None without a kill."""
+    agents, observer = started.agents, started.observer
+    deadline = time.monotonic() + timeout_s
+    shown: dict[int, tuple[Any, ...]] = {}
+    check_at: float | None = None
+    restart_at: float | None = None
+    poses_at_2s: np.ndarray | None = None
+    while any(p.poll() is None for p in agents.values()) or restart_at is not None:
+        if time.monotonic() > deadline:
+            raise FleetformError(f"the fleet did not end within {timeout_s:g} s")
+        states = observer.states()
+        now_key = {i: (s.get("phase"), s.get("what")) for i, s in states.items()}
+        if on_state is not None and now_key != shown:
+            on_state(states)
+            shown = now_key
+        if kill is not None and run.killed is None:
+            victim, when = kill
+            if _kill_due(states.get(victim, {}), when) and agents[victim].poll() is None:
+                run.killed, run.killed_at = victim, time.time()
+                agents[victim].kill()
+                agents[victim].wait(timeout=10)
+                check_at = time.monotonic() + 2.0
+                if restart_after_s is not None:
+                    restart_at = time.monotonic() + restart_after_s
+        if restart_at is not None and time.monotonic() >= restart_at and run.killed is not None:
+            restart_at = None
+            started.spawn(
+                run.killed, commands[run.killed], folder / f"agent-{run.killed}.restart.log"
+            )
+            run.restarted = True
+        if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
+            poses_at_2s = started.truth()
+        observer.wait(0.05)
+    return check_at, poses_at_2s
+
+
+def _kill_due(st: dict[str, Any], when: str) -> bool:
+    """Whether the victim's latest state ``st`` has reached ``when`` (see ``KILL_WHEN``)."""
+    return (
+        str(st.get("what", "")).startswith("walk") and "step" in str(st["what"])
+        if when == "walk"
+        else st.get("phase") == when
+    )
+
+
+def _final_poses(
+    truth: Any, check_at: float | None, poses_at_2s: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Every robot's true pose at the end, and 2 s after a kill (``check_at``): waits for
+    either if it is not yet due. Returns (final, poses_at_2s)."""
+    if check_at is not None and poses_at_2s is None:
+        # Everyone ended within 2 s of the death: look where they stand 2 s after it.
+        time.sleep(max(0.0, check_at - time.monotonic()))
+        poses_at_2s = truth()
+    if check_at is not None:
+        time.sleep(max(0.0, check_at + 1.0 - time.monotonic()))
+    return truth(), poses_at_2s
+
+
+def _faults_record(
+    run: FleetRun, drop: float, delay_s: float, on_death: str, kill: tuple[int, str] | None
+) -> dict[str, Any]:
+    """``mission.json``'s ``faults``: what was injected, and the kill as it happened."""
+    return {
+        "drop": drop,
+        "delay_s": delay_s,
+        "on_death": on_death,
+        "kill": None
+        if run.killed is None
+        else {
+            "robot": run.killed,
+            "restarted": run.restarted,
+            "when": kill[1] if kill else None,
+            "at": round(run.killed_at or 0.0, 3),
+            "others_moved_after_2s_m": {str(k): v for k, v in run.moved_after_2s_m.items()},
+        },
+    }
 
 
 def scene_poses(scene: Scene) -> np.ndarray:
