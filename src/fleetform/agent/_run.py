@@ -5,12 +5,16 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import MissionParams, Phase
 from fleetform.profile import FleetProfile
+
+if TYPE_CHECKING:
+    from fleetform.mission import AgentFleet, MissionResult
 
 __all__ = ["run_agent"]
 
@@ -53,17 +57,9 @@ def run_agent(
     """
     from fleetform._io import write_json_atomic
     from fleetform.agent._zenoh import ZenohLink, check_member
-    from fleetform.control import Heading, rotate_to, run
-    from fleetform.mission import AgentFleet, run_mission
     from fleetform.naoqi import NaoqiRobot
 
-    if size is not None and discover_s is not None:
-        raise InputError(
-            "--robots N and --discover S exclude each other: the roster is ids 0..N-1, or the "
-            "agents seen within S seconds; give one"
-        )
-    if size is None and discover_s is None:
-        raise InputError("give the fleet's size (--robots N) or a discovery window (--discover S)")
+    _check_roster(size, discover_s)
     check_member(fleet, me, size)  # before the robot is reached
     t0 = time.time()
     robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})")
@@ -73,71 +69,18 @@ def run_agent(
             robot.settle_s = 0.0  # a virtual camera renders on demand: no stale frames
         roster = size if size is not None else 1000
         with ZenohLink(fleet, me, roster, config, drop=drop, delay_s=delay_s, seed=seed) as link:
-            if discover_s is not None:
-                time.sleep(discover_s)
-                seen = sorted(link.alive())
-                if seen != list(range(len(seen))):
-                    raise FleetformError(
-                        f"discovery: the agents seen are {seen}; ids must be 0..N-1"
-                    )
-                size = len(seen)
-                link.size = size
-            assert size is not None
-            missing = link.wait_for(range(size), join_timeout_s)
-            if missing:
-                raise FleetformError(
-                    f"robot(s) {sorted(missing)} did not join fleet {fleet!r} within "
-                    f"{join_timeout_s:g} s"
-                )
+            size = _gather(link, fleet, size, discover_s, join_timeout_s)
             others = [j for j in range(size) if j != me]
             attempt = 0
             restored = _read_state(state_file, fleet, me)
             if restored is not None:
                 attempt = _rejoin(link, others, robot, restored, params, join_timeout_s)
-            earlier: list[dict[str, Any]] = []
-            while True:
-                link.new_attempt(attempt)
-                agent = AgentFleet(
-                    me,
-                    size,
-                    robot,
-                    link,
-                    on_death=on_death,
-                    radius=profile.radius,
-                    attempt=attempt,
-                    on_barrier=None if state_file is None else _saver(state_file, fleet),
-                    search_params=params.search,
-                    control=params.control,
-                    sensing_range=profile.sensing_range,
-                    truth=robot.fleet_true_poses if virtual else None,
-                    clock=(lambda _k: robot.sim_clock()) if virtual else None,
-                    frames_per_robot=params.frames_per_robot,
-                )
-
-                def show(event: str, phase: Phase, agent: AgentFleet = agent) -> None:
-                    if event == "begin":
-                        agent.set_phase(phase.name)
-                    if progress is not None:
-                        progress(event, phase)
-
-                agent.barrier("start", needs_everyone=True)  # everyone stands still
-                result = run_mission(agent, profile=profile, params=params, bus=link, progress=show)
-                if result.success or on_death != "rejoin" or attempt >= max_attempts - 1:
-                    break
-                link.wait(0.5)  # a death is seen by everyone within milliseconds
-                if not link.ever_died:
-                    break  # not a death: nothing to wait for
-                # Wait for the dead agent(s) to come back, then begin again from here.
-                agent.waiting(result.failure)
-                missing = link.wait_for(range(size), rejoin_timeout_s)
-                if missing:
-                    break
-                earlier.append({"attempt": attempt, "failure": result.failure})
-                log.warning("robot(s) rejoined: the fleet begins again (attempt %d)", attempt + 1)
-                # The stopped attempt's robot refuses to move: turn with the robot itself.
-                run(rotate_to(Heading(robot, agent.orientation_deg(me)), 0.0, params.control))
-                link.ever_died.clear()
-                attempt += 1
+            attempts = _Attempts(
+                me, size, robot, link, fleet, profile, params,
+                virtual=virtual, on_death=on_death, state_file=state_file, progress=progress,
+                max_attempts=max_attempts, rejoin_timeout_s=rejoin_timeout_s,
+            )  # fmt: skip
+            agent, result, attempt = attempts.run_from(attempt)
             late = agent.finish(result.failure)
             data = result.to_json(seed=seed)
             data["agent"] = {
@@ -156,7 +99,7 @@ def run_agent(
                 "drop": drop,
                 "not_ended": sorted(late),
                 "attempt": attempt,
-                "earlier_attempts": earlier,
+                "earlier_attempts": attempts.earlier,
                 "restarted": restored is not None,
             }
     finally:
@@ -164,6 +107,127 @@ def run_agent(
     if record is not None:
         write_json_atomic(record, data)
     return data
+
+
+def _check_roster(size: int | None, discover_s: float | None) -> None:
+    """Refuse a roster given both ways, or neither."""
+    if size is not None and discover_s is not None:
+        raise InputError(
+            "--robots N and --discover S exclude each other: the roster is ids 0..N-1, or the "
+            "agents seen within S seconds; give one"
+        )
+    if size is None and discover_s is None:
+        raise InputError("give the fleet's size (--robots N) or a discovery window (--discover S)")
+
+
+def _gather(
+    link: Any, fleet: str, size: int | None, discover_s: float | None, join_timeout_s: float
+) -> int:
+    """The fleet's size, once all of it has joined: ``size``, or with ``discover_s`` the number
+    of agents seen within that window (then also ``link.size``). Raises FleetformError when the
+    ids seen are not 0..N-1 or some robot does not join within ``join_timeout_s``."""
+    if discover_s is not None:
+        time.sleep(discover_s)
+        seen = sorted(link.alive())
+        if seen != list(range(len(seen))):
+            raise FleetformError(f"discovery: the agents seen are {seen}; ids must be 0..N-1")
+        size = len(seen)
+        link.size = size
+    assert size is not None
+    missing = link.wait_for(range(size), join_timeout_s)
+    if missing:
+        raise FleetformError(
+            f"robot(s) {sorted(missing)} did not join fleet {fleet!r} within {join_timeout_s:g} s"
+        )
+    return size
+
+
+@dataclass
+class _Attempts:
+    """One agent's attempts at the mission: the first, and under ``on_death="rejoin"`` one more
+    after each death once the dead have rejoined (at most ``max_attempts`` in all).
+    ``earlier`` lists the attempts given up, with their failure."""
+
+    me: int
+    size: int
+    robot: Any
+    link: Any
+    fleet: str
+    profile: FleetProfile
+    params: MissionParams
+    virtual: bool
+    on_death: str
+    state_file: Path | None
+    progress: Callable[[str, Phase], None] | None
+    max_attempts: int
+    rejoin_timeout_s: float
+    earlier: list[dict[str, Any]] = field(default_factory=list)
+
+    def run_from(self, attempt: int) -> tuple[AgentFleet, MissionResult, int]:
+        """Run from ``attempt`` on; the last attempt's agent, its result and its number."""
+        from fleetform.control import Heading, rotate_to, run
+
+        link, robot = self.link, self.robot
+        while True:
+            link.new_attempt(attempt)
+            agent = self._agent(attempt)
+            agent.barrier("start", needs_everyone=True)  # everyone stands still
+            result = self._mission(agent)
+            if result.success or self.on_death != "rejoin" or attempt >= self.max_attempts - 1:
+                break
+            link.wait(0.5)  # a death is seen by everyone within milliseconds
+            if not link.ever_died:
+                break  # not a death: nothing to wait for
+            # Wait for the dead agent(s) to come back, then begin again from here.
+            agent.waiting(result.failure)
+            missing = link.wait_for(range(self.size), self.rejoin_timeout_s)
+            if missing:
+                break
+            self.earlier.append({"attempt": attempt, "failure": result.failure})
+            log.warning("robot(s) rejoined: the fleet begins again (attempt %d)", attempt + 1)
+            # The stopped attempt's robot refuses to move: turn with the robot itself.
+            run(rotate_to(Heading(robot, agent.orientation_deg(self.me)), 0.0, self.params.control))
+            link.ever_died.clear()
+            attempt += 1
+        return agent, result, attempt
+
+    def _agent(self, attempt: int) -> AgentFleet:
+        """This robot's agent for one attempt, its state saved at every barrier when asked."""
+        from fleetform.mission import AgentFleet
+
+        robot, virtual, params, profile = self.robot, self.virtual, self.params, self.profile
+        return AgentFleet(
+            self.me,
+            self.size,
+            robot,
+            self.link,
+            on_death=self.on_death,
+            radius=profile.radius,
+            attempt=attempt,
+            on_barrier=None if self.state_file is None else _saver(self.state_file, self.fleet),
+            search_params=params.search,
+            control=params.control,
+            sensing_range=profile.sensing_range,
+            truth=robot.fleet_true_poses if virtual else None,
+            clock=(lambda _k: robot.sim_clock()) if virtual else None,
+            frames_per_robot=params.frames_per_robot,
+        )
+
+    def _mission(self, agent: AgentFleet) -> MissionResult:
+        """Run the mission once with ``agent``; each phase begun is also its state's phase."""
+        from fleetform.mission import run_mission
+
+        progress = self.progress
+
+        def show(event: str, phase: Phase, agent: AgentFleet = agent) -> None:
+            if event == "begin":
+                agent.set_phase(phase.name)
+            if progress is not None:
+                progress(event, phase)
+
+        return run_mission(
+            agent, profile=self.profile, params=self.params, bus=self.link, progress=show
+        )
 
 
 def _read_state(path: Path | None, fleet: str, me: int) -> dict[str, Any] | None:
