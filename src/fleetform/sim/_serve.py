@@ -24,6 +24,7 @@ import math
 import threading
 import time
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -66,12 +67,22 @@ def _services(
     """The service objects of one virtual NAO. ``counts`` (shared by the fleet) counts the
     ``moveTo`` and ``stopMove`` calls; with ``die_after_moves`` the process exits abruptly on
     the fleet's that-many-th ``moveTo``, as a server killed in the middle of a walk (tests)."""
-    import os
-
-    import qi
-
     state: dict[str, Any] = {"odo": [0.0, 0.0, 0.0], "handles": set(), "counter": 0}
     tally: dict[str, int] = counts if counts is not None else {"moveTo": 0, "stopMove": 0}
+    locked = _locked(lock)
+    services = {
+        "ALMotion": _motion(robot, lock, locked, state, tally, die_after_moves),
+        "ALVideoDevice": _video_device(robot, locked, state),
+        "ALMemory": _memory(robot, locked),
+        **_fixed_answers(name),
+        "FleetformTruth": _truth(robot, world, lock, tally),
+    }
+    return services
+
+
+def _locked(lock: threading.Lock) -> Callable[[Any], Any]:
+    """A wrapper that runs a function under the world's ``lock``, a FleetformError turned into
+    the RuntimeError qi passes on to the caller."""
 
     def locked(fn: Any) -> Any:
         def call(*args: Any) -> Any:
@@ -82,6 +93,25 @@ def _services(
                     raise RuntimeError(str(exc)) from None
 
         return call
+
+    return locked
+
+
+def _motion(
+    robot: SimRobot,
+    lock: threading.Lock,
+    locked: Callable[[Any], Any],
+    state: dict[str, Any],
+    tally: dict[str, int],
+    die_after_moves: int | None,
+) -> Any:
+    """ALMotion: walks and turns the simulated robot, keeps its odometry in ``state["odo"]``,
+    counts ``moveTo`` and ``stopMove`` in ``tally`` (see ``_services`` for ``die_after_moves``)."""
+    import os
+
+    import qi
+
+    legs = _Legs(robot, state["odo"])
 
     class ALMotion:
         def wakeUp(self) -> None:  # noqa: N802 - NAOqi's names
@@ -107,11 +137,11 @@ def _services(
                 tally["moveTo"] += 1
                 if die_after_moves is not None and tally["moveTo"] >= die_after_moves:
                     os._exit(3)  # as if killed: no goodbye to anyone
-            return bool(locked(_move_to)(x, y, theta))
+            return bool(locked(legs.move_to)(x, y, theta))
 
         @qi.bind(qi.Void, (qi.Dynamic, qi.Dynamic, qi.Float))
         def setAngles(self, names: Any, angles: Any, speed: float) -> None:  # noqa: N802
-            locked(_set_angles)(names, angles)
+            locked(legs.set_angles)(names, angles)
 
         @qi.bind(qi.List(qi.Float), (qi.Dynamic, qi.Bool))
         def getAngles(self, names: Any, use_sensors: bool) -> list[float]:  # noqa: N802
@@ -121,39 +151,56 @@ def _services(
         def getRobotPosition(self, use_sensors: bool) -> list[float]:  # noqa: N802
             return [float(v) for v in state["odo"]]
 
-    def _move_to(x: float, y: float, theta: float) -> bool:
+    return ALMotion()
+
+
+@dataclass
+class _Legs:
+    """What ALMotion's calls do to the simulated ``robot``: walk, turn (``odo``, its odometry:
+    x, y metres and theta radians from where it started, updated in place) and move its head.
+    Called under the world's lock."""
+
+    robot: SimRobot
+    odo: list[float]
+
+    def move_to(self, x: float, y: float, theta: float) -> bool:
         done = True
         if abs(y) > 1e-9:  # face the target, walk, then turn the rest of theta
             heading = math.atan2(y, x)
-            _turn(heading)
-            done = _walk(math.hypot(x, y))
+            self.turn(heading)
+            done = self.walk(math.hypot(x, y))
             if done:
-                _turn(theta - heading)
+                self.turn(theta - heading)
         else:
             if abs(x) > 0.0:
-                done = _walk(x)
+                done = self.walk(x)
             if abs(theta) > 0.0 and done:
-                _turn(theta)
+                self.turn(theta)
         return done
 
-    def _turn(angle: float) -> None:
-        robot.rotate(math.degrees(angle))
-        state["odo"][2] += angle
+    def turn(self, angle: float) -> None:
+        self.robot.rotate(math.degrees(angle))
+        self.odo[2] += angle
 
-    def _walk(m: float) -> bool:
-        result = robot.walk(m)
-        th = state["odo"][2]
+    def walk(self, m: float) -> bool:
+        result = self.robot.walk(m)
+        th = self.odo[2]
         # NAO's odometry frame: x forward at start; ours is counted the same way.
-        state["odo"][0] += result.walked_m * math.cos(th)
-        state["odo"][1] += result.walked_m * math.sin(th)
+        self.odo[0] += result.walked_m * math.cos(th)
+        self.odo[1] += result.walked_m * math.sin(th)
         return not result.blocked
 
-    def _set_angles(names: Any, angles: Any) -> None:
+    def set_angles(self, names: Any, angles: Any) -> None:
         joint = names[0] if isinstance(names, list | tuple) else names
         value = angles[0] if isinstance(angles, list | tuple) else angles
         if joint != "HeadYaw":
             raise RuntimeError(f"virtual NAO: only HeadYaw moves, not {joint!r}")
-        robot.set_head_yaw(math.degrees(float(value)))
+        self.robot.set_head_yaw(math.degrees(float(value)))
+
+
+def _video_device(robot: SimRobot, locked: Callable[[Any], Any], state: dict[str, Any]) -> Any:
+    """ALVideoDevice: the top camera's images, its subscriptions in ``state["handles"]``."""
+    import qi
 
     class ALVideoDevice:
         @qi.bind(qi.String, (qi.String, qi.Int32, qi.Int32, qi.Int32, qi.Int32))
@@ -208,12 +255,27 @@ def _services(
             state["handles"].discard(handle)
             return had
 
+    return ALVideoDevice()
+
+
+def _memory(robot: SimRobot, locked: Callable[[Any], Any]) -> Any:
+    """ALMemory: the inertial yaw, radians."""
+    import qi
+
     class ALMemory:
         @qi.bind(qi.Float, (qi.String,))
         def getData(self, key: str) -> float:  # noqa: N802
             if key != IMU_YAW_KEY:
                 raise RuntimeError(f"virtual NAO: no memory key {key!r}")
             return math.radians(locked(robot.imu_yaw)())
+
+    return ALMemory()
+
+
+def _fixed_answers(name: str) -> dict[str, Any]:
+    """ALRobotPosture, ALSystem and ALBattery: what a standing, charged NAO called ``name``
+    answers."""
+    import qi
 
     class ALRobotPosture:
         @qi.bind(qi.Bool, (qi.String, qi.Float))
@@ -233,6 +295,18 @@ def _services(
         @qi.bind(qi.Int32)
         def getBatteryCharge(self) -> int:  # noqa: N802
             return 100
+
+    return {
+        "ALRobotPosture": ALRobotPosture(),
+        "ALSystem": ALSystem(),
+        "ALBattery": ALBattery(),
+    }
+
+
+def _truth(robot: SimRobot, world: World, lock: threading.Lock, tally: dict[str, int]) -> Any:
+    """FleetformTruth (not a NAO's): true poses, the simulated clock, the fleet's stopMove
+    count; for tests and figures only."""
+    import qi
 
     class FleetformTruth:
         @qi.bind(qi.Int32)
@@ -259,16 +333,7 @@ def _services(
             with lock:
                 return float(robot.clock_s)
 
-    services = {
-        "ALMotion": ALMotion(),
-        "ALVideoDevice": ALVideoDevice(),
-        "ALMemory": ALMemory(),
-        "ALRobotPosture": ALRobotPosture(),
-        "ALSystem": ALSystem(),
-        "ALBattery": ALBattery(),
-        "FleetformTruth": FleetformTruth(),
-    }
-    return services
+    return FleetformTruth()
 
 
 @dataclass
