@@ -105,3 +105,27 @@ def test_a_killed_agent_is_said_to_be_finished_without_when_the_others_ran_to_th
     agents = _agent_outcomes(records, 2, {0: 0, 1: -9}, killed=1)
     assert agents[1]["failure"].startswith("robot 1's agent ended without a record (killed)")
     assert agents[1]["failure"].endswith("the others finished without it") == finished
+
+
+def test_fleet_ups_clean_up_stops_the_server_even_when_a_session_will_not_close():
+    """Closing the observer's Zenoh session raised: the truth session and the virtual NAO
+    server were never closed (the server held its ports for minutes)."""
+    import subprocess
+    import sys
+
+    from fleetform.agent._up import _Started
+
+    class Broken:
+        def close(self):
+            raise RuntimeError("zenoh: session already closed")
+
+    server = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        started = _Started(server=server, observer=Broken())
+        with pytest.raises(RuntimeError, match="zenoh"):
+            started.close()
+        assert server.poll() is not None  # stopped, not left running
+    finally:
+        if server.poll() is None:
+            server.kill()
+        server.wait(timeout=10)

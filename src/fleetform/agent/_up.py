@@ -230,10 +230,18 @@ class _Started:
                 p.wait(timeout=10)
         for f in self.logs:
             f.close()
-        if self.observer is not None:
-            self.observer.close()
-        if self.truth is not None:
-            self.truth.session.close()
+        # the server stops even when closing a session raises (it held its ports for minutes)
+        try:
+            if self.observer is not None:
+                self.observer.close()
+        finally:
+            try:
+                if self.truth is not None:
+                    self.truth.session.close()
+            finally:
+                self._stop_server()
+
+    def _stop_server(self) -> None:
         if self.server is not None:
             self.server.terminate()
             try:
