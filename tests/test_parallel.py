@@ -101,3 +101,18 @@ def _alive(pid):
             return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_a_study_whose_progress_callback_raises_stops_its_workers_at_once():
+    """Ctrl-C landing in the progress callback (not in the wait) left the workers running until
+    the interpreter exited, while the traceback kept the generator alive."""
+    from fleetform.experiments import MissionConfig
+    from fleetform.experiments._study import run_study
+
+    def progress(k):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as exc:
+        run_study(MissionConfig(robots=10), 200, 0, workers=2, progress=progress)
+    assert exc.value is not None  # the traceback (and its frames) still alive here
+    assert multiprocessing.active_children() == []

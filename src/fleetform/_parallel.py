@@ -16,7 +16,7 @@ import signal
 import sys
 import threading
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.context import BaseContext
@@ -82,7 +82,7 @@ def map_in_processes(
     what: str,
     chunksize: int = 1,
     context: BaseContext | None = None,
-) -> Iterator[_R]:
+) -> Generator[_R, None, None]:
     """``fn`` over ``items`` in ``workers`` processes (forked unless ``context`` says), results
     in the order of ``items``, each as soon as it and those before it are done; at most two
     chunks of ``chunksize`` items per worker are handed out ahead (memory stays bounded).
@@ -131,7 +131,9 @@ _PARENT_VAR = "FLEETFORM_PARENT_PID"
 
 def child_env(**extra: str) -> dict[str, str]:
     """The environment for a helper process (a virtual NAO server, an agent) that must not
-    outlive this one: ``stop_with_parent`` in the child reads it."""
+    outlive this one: ``stop_with_parent`` in the child reads it. Linux ties the signal to the
+    *thread* that starts the child: start it from a thread that lives as long as the process
+    (the main thread), or it ends when that thread does."""
     import os
 
     return {**os.environ, _PARENT_VAR: str(os.getpid()), **extra}

@@ -7,6 +7,7 @@ so the results do not depend on how many worker processes share the runs.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -245,9 +246,11 @@ def run_study(
         done = map_in_processes(
             _one_run, tasks, workers, what="the study", chunksize=chunk, context=ctx
         )
-        for rec in done:
-            records.append(rec)
-            if progress:
-                progress(len(records))
+        # closed on any way out, progress() raising included: the workers are killed at once
+        with contextlib.closing(done):
+            for rec in done:
+                records.append(rec)
+                if progress:
+                    progress(len(records))
     records.sort(key=lambda r: r.run)
     return StudyResult(config=config, seed=seed, records=records)
