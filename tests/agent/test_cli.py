@@ -129,3 +129,20 @@ def test_fleet_ups_clean_up_stops_the_server_even_when_a_session_will_not_close(
         if server.poll() is None:
             server.kill()
         server.wait(timeout=10)
+
+
+def test_ctrl_c_while_the_virtual_nao_server_starts_stops_it(monkeypatch):
+    """The caller has no handle on the server until it has printed its addresses: Ctrl-C then
+    left it running for seconds after fleet up exited."""
+    from fleetform.sim import _serve
+
+    seen = []
+
+    def interrupted(proc, lines, robots, timeout_s):
+        seen.append(proc)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_serve, "_served_urls", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _serve.spawn_server(2, 0, timeout_s=60.0)
+    assert len(seen) == 1 and seen[0].poll() is not None

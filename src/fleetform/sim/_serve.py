@@ -493,7 +493,6 @@ def spawn_server(
     fleet. The caller stops the process. A server that does not print its URLs within
     ``timeout_s`` is killed and FleetformError raised."""
     import queue
-    import re
     import subprocess
     import sys
 
@@ -529,6 +528,23 @@ def spawn_server(
             lines.put(line)
 
     threading.Thread(target=read, daemon=True).start()
+    try:
+        return proc, _served_urls(proc, lines, robots, timeout_s)
+    except BaseException:  # Ctrl-C while it starts too: the caller has no handle to stop it yet
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if proc.stdout is not None:
+            proc.stdout.close()
+        raise
+
+
+def _served_urls(proc: Any, lines: Any, robots: int, timeout_s: float) -> list[str]:
+    """The robots' URLs as the starting server prints them (FleetformError when it ends first or
+    does not print them within ``timeout_s``)."""
+    import queue
+    import re
+
     urls: list[str] = []
     deadline = time.monotonic() + timeout_s
     while len(urls) < robots:
@@ -541,10 +557,6 @@ def spawn_server(
             line = None
         if line is None:
             ended = proc.poll()
-            proc.kill()
-            proc.wait(timeout=10)
-            if proc.stdout is not None:
-                proc.stdout.close()
             if ended is not None:
                 raise FleetformError(
                     f"the virtual-NAO server ended (exit code {ended}) before it served its robots"
@@ -553,4 +565,4 @@ def spawn_server(
         m = re.match(r"robot (\d+): (tcp://\S+)", line.strip())
         if m:
             urls.append(m.group(2))
-    return proc, urls
+    return urls
