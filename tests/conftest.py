@@ -1,6 +1,9 @@
+import contextlib
 import os
+import signal
 
 import matplotlib
+import pytest
 from hypothesis import settings
 
 matplotlib.use("Agg")
@@ -11,3 +14,18 @@ matplotlib.use("Agg")
 settings.register_profile("fleetform", derandomize=True)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fleetform"))
+
+
+@pytest.fixture
+def stopped_at_end():
+    """``stopped_at_end(proc)``: a process started with ``start_new_session=True`` is killed,
+    its whole group with it, and reaped when the test ends, even when it fails."""
+    procs = []
+    yield procs.append
+    for proc in procs:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        for stream in (proc.stdout, proc.stderr):
+            if stream:
+                stream.close()

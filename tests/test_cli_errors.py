@@ -1,7 +1,6 @@
 """What a new user trips over (issue 16): every case gets one line on stderr and exit code 2, or
 does its job, and never a traceback."""
 
-import contextlib
 import json
 
 import pytest
@@ -243,7 +242,7 @@ def test_two_documents_for_standard_output_are_refused(args, words, capsys):
 
 
 @pytest.mark.parametrize(("workers", "stop"), [("1", "SIGTERM"), ("2", "SIGTERM"), ("2", "SIGHUP")])
-def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path):
+def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_end):
     """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143 at once,
     its worker processes too (they used to finish their queue first: minutes); SIGHUP (the
     terminal closed) likewise, with 129 (it left the temporary folder behind)."""
@@ -259,25 +258,17 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path):
         stderr=subprocess.PIPE,
         start_new_session=True,  # its own process group: the workers go with it, whatever happens
     )
-    try:
-        deadline = time.monotonic() + 60
-        while not list(tmp_path.iterdir()) and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-            time.sleep(0.05)
-        assert [p.name.endswith(".tmp") for p in tmp_path.iterdir()] == [True]
-        time.sleep(1.0)  # the workers are busy
-        sig = getattr(signal, stop)
-        proc.send_signal(sig)
-        assert proc.wait(timeout=20) == 128 + sig
-        assert list(tmp_path.iterdir()) == []
-    finally:
-        import os
-
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-        if proc.stderr:
-            proc.stderr.close()
+    stopped_at_end(proc)
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.iterdir()) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        time.sleep(0.05)
+    assert [p.name.endswith(".tmp") for p in tmp_path.iterdir()] == [True]
+    time.sleep(1.0)  # the workers are busy
+    sig = getattr(signal, stop)
+    proc.send_signal(sig)
+    assert proc.wait(timeout=20) == 128 + sig
+    assert list(tmp_path.iterdir()) == []
 
 
 def _children(pid):
@@ -290,7 +281,7 @@ def _children(pid):
         return []
 
 
-def test_a_study_worker_killed_for_memory_ends_the_study_with_one_line(tmp_path):
+def test_a_study_worker_killed_for_memory_ends_the_study_with_one_line(tmp_path, stopped_at_end):
     """The kernel's out-of-memory killer ends a worker: the study used to wait for it forever
     (multiprocessing.Pool); it now stops with one line and exit 1, and cleans up."""
     import os
@@ -309,31 +300,25 @@ def test_a_study_worker_killed_for_memory_ends_the_study_with_one_line(tmp_path)
         stderr=subprocess.PIPE,
         start_new_session=True,
     )
-    try:
-        deadline = time.monotonic() + 60
-        while len(_children(proc.pid)) < 2 and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-            time.sleep(0.05)
-        workers = _children(proc.pid)
-        assert len(workers) == 2, workers
-        time.sleep(0.5)  # the workers are busy
-        os.kill(workers[0], signal.SIGKILL)
-        assert proc.wait(timeout=60) == 1
-        err = proc.stderr.read().decode() if proc.stderr else ""
-        assert err.strip().splitlines() == [
-            "fleetform: error: a worker process of the study died (killed for memory?)"
-        ], err
-        assert list(tmp_path.iterdir()) == []
-        deadline = time.monotonic() + 10  # the other worker was killed too (reaped at once)
-        while Path(f"/proc/{workers[1]}").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not Path(f"/proc/{workers[1]}").exists()
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-        if proc.stderr:
-            proc.stderr.close()
+    stopped_at_end(proc)
+    deadline = time.monotonic() + 60
+    while len(_children(proc.pid)) < 2 and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert len(workers) == 2, workers
+    time.sleep(0.5)  # the workers are busy
+    os.kill(workers[0], signal.SIGKILL)
+    assert proc.wait(timeout=60) == 1
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    assert err.strip().splitlines() == [
+        "fleetform: error: a worker process of the study died (killed for memory?)"
+    ], err
+    assert list(tmp_path.iterdir()) == []
+    deadline = time.monotonic() + 10  # the other worker was killed too (reaped at once)
+    while Path(f"/proc/{workers[1]}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not Path(f"/proc/{workers[1]}").exists()
 
 
 @pytest.mark.slow

@@ -56,9 +56,8 @@ def test_leaving_early_kills_the_workers_at_once():
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's parent-death signal")
-def test_a_helper_process_ends_when_its_parent_is_killed():
+def test_a_helper_process_ends_when_its_parent_is_killed(stopped_at_end):
     """`fleet up` killed by SIGKILL left its virtual NAO server running for 12 minutes."""
-    import signal
     import subprocess
 
     child = (
@@ -73,25 +72,17 @@ def test_a_helper_process_ends_when_its_parent_is_killed():
     proc = subprocess.Popen(
         [sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True, start_new_session=True
     )
-    try:
-        assert proc.stdout is not None
-        pid = int(proc.stdout.readline())
-        time.sleep(1.0)  # the child has asked for the signal
-        assert os.path.exists(f"/proc/{pid}")
-        proc.kill()
-        proc.wait(timeout=10)
-        deadline = time.monotonic() + 20
-        while _alive(pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not _alive(pid)
-    finally:
-        import contextlib
-
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-        if proc.stdout:
-            proc.stdout.close()
+    stopped_at_end(proc)
+    assert proc.stdout is not None
+    pid = int(proc.stdout.readline())
+    time.sleep(1.0)  # the child has asked for the signal
+    assert os.path.exists(f"/proc/{pid}")
+    proc.kill()
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 20
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(pid)
 
 
 def _alive(pid):
