@@ -272,6 +272,32 @@ def test_a_follower_left_off_its_place_fails_the_mission_naming_it(heading):
     assert f"FAILED: turn: robot {follower}: ended 30.0 cm" in title
 
 
+class OneTurnedAway(TurnedFleet):
+    """The world's truth has robot 1 facing ``off`` degrees away from the others at the start."""
+
+    def __init__(self, world_positions: Any, heading_deg: float, off: float) -> None:
+        super().__init__(world_positions, heading_deg)
+        self.off = off
+
+    def truth(self):
+        poses = super().truth()
+        poses[1, 2] += np.radians(self.off)
+        return poses
+
+
+@pytest.mark.parametrize(("off", "noted"), [(0.0, False), (4.0, False), (-20.0, True)])
+def test_robots_that_do_not_face_one_way_are_noted_in_the_first_search(off, noted):
+    """The method assumes one initial orientation; with a world's truth to show otherwise (a
+    NAO set down 20 degrees off), the record says so instead of only larger errors."""
+    result = run_mission(OneTurnedAway(TRIANGLE, 90.0, off))
+    search = result.phases[0]
+    assert search.name == "search"
+    notes = [f["what"] for f in search.failures if f["robot"] is None]
+    assert bool(notes) == noted
+    if noted:
+        assert notes[0].startswith("the robots do not face one way (robot 1 is 20.0 deg off")
+
+
 class BlockedOnce(ScriptedFleet):
     """Robot ``blocked``'s first walk is stopped at contact with robot ``other``; then it walks."""
 

@@ -379,6 +379,22 @@ class _Mission:
         assert self._phase is not None
         self._phase.failures.append({"robot": robot, "what": what})
 
+    def _note_headings(self) -> None:
+        """A note when the world's truth shows robots not facing one way: the method assumes a
+        common initial orientation (Section 5.2.2 (iii) step 1), and the fixed frames then do not
+        share a north (real NAOs placed by hand: the errors below carry the spread)."""
+        if self.poses_at_start is None or self.n < 2:
+            return
+        th = np.asarray(self.poses_at_start[:, 2], dtype=np.float64)
+        spread = np.degrees(np.abs(np.angle(np.exp(1j * (th - th[0])))))
+        if float(spread.max()) > _HEADING_SPREAD_DEG:
+            worst = int(np.argmax(spread))
+            self.note(
+                None,
+                f"the robots do not face one way (robot {worst} is {spread.max():.1f} deg off "
+                f"robot 0): the method assumes they do (Section 5.2.2 (iii) step 1)",
+            )
+
     def wait_for_everyone(self, who: Sequence[int]) -> None:
         """Robots ``who`` start what comes next when every robot has done what it was doing."""
         self._wait(who, max(self.now(k) for k in range(self.n)))
@@ -584,6 +600,8 @@ class _Mission:
 
         everyone = list(range(self.n))
         phase = self.begin("search", f"{self.n} robots observe their neighbours")
+        if first:
+            self._note_headings()
         mine = self.fleet.search(everyone, first=first, ctx=self)
         seen = [mine[i] for i in sorted(mine)]
         phase.summary = (
@@ -780,6 +798,11 @@ class _Mission:
             offset = (final[i] - final[j]) - (slots[s] - slots[parent])
             out.append({"robot": i, "parent": j, "error_m": round(float(np.hypot(*offset)), 4)})
         return out
+
+
+# A note when robots' true start headings differ by more than this (a compass's worst error is
+# a degree: a robot set down by hand a few degrees off is still "facing one way").
+_HEADING_SPREAD_DEG = 5.0
 
 
 def _rotation(theta: float) -> FloatArray:
