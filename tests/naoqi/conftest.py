@@ -23,3 +23,25 @@ def virtual():
     scene = mission_scene(3, seed=1)
     with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
         yield world, served
+
+
+@pytest.fixture
+def spawned():
+    """``spawned(robots, seed, **kw)``: ``spawn_server``'s (process, URLs); every server it
+    started is killed (if still running) and reaped when the test ends, even when it fails."""
+    from fleetform.sim._serve import spawn_server
+
+    procs = []
+
+    def start(robots, seed, **kw):
+        proc, urls = spawn_server(robots, seed, **kw)
+        procs.append(proc)
+        return proc, urls
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)
+        if proc.stdout:
+            proc.stdout.close()

@@ -16,7 +16,7 @@ from fleetform.experiments._sim_mission import mission_scene, simulate_nao_missi
 from fleetform.mission import run_mission
 from fleetform.naoqi import NaoqiRobot
 from fleetform.sim import World
-from fleetform.sim._serve import serve_world, spawn_server
+from fleetform.sim._serve import serve_world
 
 pytestmark = [pytest.mark.naoqi, pytest.mark.sim]
 
@@ -42,9 +42,9 @@ def test_three_naos_over_naoqi_build_the_pyramid_like_in_process():
     assert result.plan.leader == reference.plan.leader
 
 
-def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path):
+def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path, spawned):
     """The server exits abruptly (as if killed) on the fleet's 60th moveTo: a turn or a walk."""
-    proc, urls = spawn_server(3, 0, seconds=120, extra=("--die-after-moves", "60"))
+    proc, urls = spawned(3, 0, seconds=120, extra=("--die-after-moves", "60"))
     mission = None
     try:
         out = tmp_path / "m"
@@ -73,11 +73,9 @@ def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path):
         # the lost robot is named, with the call that failed
         assert re.search(r"robot \d+ \(tcp://127\.0\.0\.1:\d+\): AL\w+\.\w+", record["failure"])
     finally:
-        for p in (proc, mission):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
-        proc.stdout.close()
+        if mission is not None and mission.poll() is None:
+            mission.kill()
+            mission.wait(timeout=10)
 
 
 def test_sigterm_tells_every_robot_to_stop(tmp_path):

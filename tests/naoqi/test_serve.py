@@ -15,7 +15,7 @@ import pytest
 from fleetform.experiments._sim_mission import mission_scene
 from fleetform.naoqi import NaoqiRobot
 from fleetform.sim import World
-from fleetform.sim._serve import serve_world, spawn_server
+from fleetform.sim._serve import serve_world
 
 pytestmark = [pytest.mark.naoqi, pytest.mark.sim]
 
@@ -50,20 +50,14 @@ def test_closing_the_virtual_naos_waits_until_libqi_let_go_of_every_service():
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_sim_serve_stops_on_a_signal_with_exit_code_0_after_clients(sig):
-    proc, urls = spawn_server(2, 0, seconds=120)
-    try:
-        for url in urls:
-            with NaoqiRobot(url, settle_s=0.0) as robot:
-                robot.capture()
-                robot.rotate(10.0)
-        proc.send_signal(sig)
-        assert proc.wait(timeout=30) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        proc.stdout.close()
+def test_sim_serve_stops_on_a_signal_with_exit_code_0_after_clients(sig, spawned):
+    proc, urls = spawned(2, 0, seconds=120)
+    for url in urls:
+        with NaoqiRobot(url, settle_s=0.0) as robot:
+            robot.capture()
+            robot.rotate(10.0)
+    proc.send_signal(sig)
+    assert proc.wait(timeout=30) == 0
 
 
 def _mission(urls: list[str], out) -> tuple[int, dict]:
@@ -90,7 +84,9 @@ def _mission(urls: list[str], out) -> tuple[int, dict]:
     return run.returncode, json.loads((out / "mission.json").read_text())
 
 
-def test_a_fleet_facing_west_builds_the_pyramid_twice_and_the_server_stops_cleanly(tmp_path):
+def test_a_fleet_facing_west_builds_the_pyramid_twice_and_the_server_stops_cleanly(
+    tmp_path, spawned
+):
     """The review's case: virtual NAOs that all face 90 deg (west), then a second mission from
     where the first left them (facing some other way). The common frame is turned against the
     world; each pyramid stands and is judged so (exit 0, errors within d_e / 8; they were
@@ -99,19 +95,13 @@ def test_a_fleet_facing_west_builds_the_pyramid_twice_and_the_server_stops_clean
     scene = tmp_path / "west.json"
     robots = [{"x": 0, "y": 0}, {"x": 0.9, "y": 0}, {"x": 0.4, "y": 0.8}]
     scene.write_text(json.dumps({"robots": [{**r, "theta_deg": 90} for r in robots]}))
-    proc, urls = spawn_server(3, 0, scene=scene, seconds=300)
-    try:
-        code, first = _mission(urls, tmp_path / "m1")
-        assert code == 0, (first["failure"], first["errors"])
-        assert first["max_error_m"] <= first["tolerance_m"]
-        assert first["truth"]["common_to_world"][2] == pytest.approx(90.0, abs=1e-6)
-        code, second = _mission(urls, tmp_path / "m2")
-        assert code == 0, (second["failure"], second["errors"])
-        assert second["truth"]["start"] == first["truth"]["final"]
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        proc.stdout.close()
+    proc, urls = spawned(3, 0, scene=scene, seconds=300)
+    code, first = _mission(urls, tmp_path / "m1")
+    assert code == 0, (first["failure"], first["errors"])
+    assert first["max_error_m"] <= first["tolerance_m"]
+    assert first["truth"]["common_to_world"][2] == pytest.approx(90.0, abs=1e-6)
+    code, second = _mission(urls, tmp_path / "m2")
+    assert code == 0, (second["failure"], second["errors"])
+    assert second["truth"]["start"] == first["truth"]["final"]
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0
