@@ -568,3 +568,48 @@ def test_a_mount_point_is_refused_before_any_work(tmp_path, capsys, monkeypatch)
     args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(mnt)]
     _one_line_exit_2(args, capsys, "is a mount point")
     assert list(tmp_path.rglob("*")) == [mnt]
+
+
+def test_an_output_inside_a_folder_fleetform_wrote_is_refused(tmp_path, capsys):
+    """`--out mc1/inner` was accepted, then the next run into mc1 deleted it without a word."""
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out"]
+    code, _, err = _run([*args, str(tmp_path / "mc1")], capsys)
+    assert code in (0, None), err
+    _one_line_exit_2([*args, str(tmp_path / "mc1" / "inner")], capsys, "is inside", "mc1")
+    assert not (tmp_path / "mc1" / "inner").exists()
+
+
+def test_a_bind_mount_is_refused_as_a_mount_point(tmp_path, capsys, monkeypatch):
+    """os.path.ismount misses a bind mount on the same file system: the study ran to its end,
+    then could not rename the folder."""
+    from fleetform import _io
+
+    mnt = tmp_path / "bind"
+    mnt.mkdir()
+    monkeypatch.setattr(_io, "_mount_points", lambda: {mnt.resolve()})
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(mnt)]
+    _one_line_exit_2(args, capsys, "is a mount point")
+
+
+def test_a_final_rename_that_fails_puts_the_previous_output_back(tmp_path, capsys, monkeypatch):
+    import os
+    from pathlib import Path
+
+    out = tmp_path / "mc"
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(out)]
+    code, _, err = _run(args, capsys)
+    assert code in (0, None), err
+    before = (out / "runs.csv").read_text()
+    real = os.replace
+
+    def second_fails(src, dst):
+        if Path(src).parent == tmp_path and str(src).endswith(".tmp"):
+            # the new folder into place, once the old one is aside: as a busy mount refuses it
+            raise OSError(16, "Device or resource busy")
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", second_fails)
+    _one_line_exit_2([*args[:-1], str(out)], capsys, "cannot replace it", "busy")
+    monkeypatch.setattr(os, "replace", real)
+    assert (out / "runs.csv").read_text() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mc"]

@@ -148,35 +148,65 @@ _MARK_TEXT = "written by fleetform: a later run given this folder as --out repla
 
 def check_out_dir(out: Path) -> None:
     """Raise InputError unless the output folder ``out`` can be (re)made: it does not exist yet,
-    or it is empty, or fleetform wrote it (``OUT_MARK``), and a folder can be created beside it
-    (an existing one is replaced at the end, by `atomic_dir`)."""
+    or it is empty, or fleetform wrote it (``OUT_MARK``); it is not the current folder or one
+    holding it, not a mount point, not inside a folder fleetform wrote; and a folder can be
+    created beside it (an existing one is replaced at the end, by `atomic_dir`)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
     target = _target(out)
+    for parent in target.parents:
+        if (parent / OUT_MARK).is_file():
+            raise InputError(
+                f"{out}: is inside {parent}, a folder fleetform wrote, which a later run there "
+                "replaces whole, this one with it; give a folder elsewhere"
+            )
     if target.is_dir():
-        here = Path(os.path.realpath(os.getcwd()))
-        if target == here or target in here.parents:
-            raise InputError(
-                f"{out}: is the current folder or holds it, and would be replaced whole; "
-                "give a folder inside it"
-            )
-        if os.path.ismount(target):
-            raise InputError(
-                f"{out}: is a mount point, which cannot be replaced; give a folder inside it"
-            )
-        try:
-            names = sorted(p.name for p in target.iterdir())
-        except OSError as exc:
-            raise InputError(f"{out}: cannot read ({exc.strerror or exc})") from None
-        if names and OUT_MARK not in names:
-            shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
-            raise InputError(
-                f"{out}: exists without {OUT_MARK}, the mark of a folder fleetform wrote (older "
-                f"versions wrote none), holds {shown} and would be replaced whole; give a new "
-                "folder, or an empty one"
-            )
+        _check_replaceable(out, target)
     _probe(target.parent, out)
+
+
+def _check_replaceable(out: Path, target: Path) -> None:
+    """InputError unless the existing folder ``target`` (``out`` as given) may be replaced."""
+    here = Path(os.path.realpath(os.getcwd()))
+    if target == here or target in here.parents:
+        raise InputError(
+            f"{out}: is the current folder or holds it, and would be replaced whole; "
+            "give a folder inside it"
+        )
+    if os.path.ismount(target) or target in _mount_points():
+        raise InputError(
+            f"{out}: is a mount point, which cannot be replaced; give a folder inside it"
+        )
+    try:
+        names = sorted(p.name for p in target.iterdir())
+    except OSError as exc:
+        raise InputError(f"{out}: cannot read ({exc.strerror or exc})") from None
+    if names and OUT_MARK not in names:
+        shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+        raise InputError(
+            f"{out}: exists without {OUT_MARK}, the mark of a folder fleetform wrote (older "
+            f"versions wrote none), holds {shown} and would be replaced whole; give a new "
+            "folder, or an empty one"
+        )
+
+
+def _mount_points() -> set[Path]:
+    """Every mount point, bind mounts included, which ``os.path.ismount`` misses when they are
+    on the same file system (Linux's /proc/self/mountinfo; empty elsewhere)."""
+    import re
+
+    try:
+        text = Path("/proc/self/mountinfo").read_text(errors="surrogateescape")
+    except OSError:
+        return set()
+    octal = re.compile(r"\\([0-7]{3})")  # a space is \040, a backslash \134
+    points = set()
+    for line in text.splitlines():
+        fields = line.split(" ")
+        if len(fields) > 4:
+            points.add(Path(octal.sub(lambda m: chr(int(m.group(1), 8)), fields[4])))
+    return points
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
@@ -319,14 +349,20 @@ def exit_on_signals(
 def _remove_abandoned(out: Path) -> None:
     """Remove the temporary folders beside ``out`` that a writer killed by SIGKILL (no clean-up
     possible) left behind: those whose writer's pid is no longer running."""
-    for tmp in out.parent.glob(f".{glob.escape(out.name)}.*-*.tmp"):
+    aside = [*out.parent.glob(f".{glob.escape(out.name)}.*-*.tmp")]
+    aside += out.parent.glob(f".{glob.escape(out.name)}.*-*.old")  # emptied only: see below
+    for tmp in aside:
         pid = tmp.name[len(out.name) + 2 :].split("-", 1)[0]
         if not pid.isdigit() or not tmp.is_dir() or int(pid) == os.getpid():
             continue
         try:
             os.kill(int(pid), 0)
         except ProcessLookupError:
-            shutil.rmtree(tmp, ignore_errors=True)
+            if tmp.suffix == ".tmp":
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:  # a previous output set aside is never deleted, its empty folder is
+                with contextlib.suppress(OSError):
+                    tmp.rmdir()
         except OSError:
             pass  # running, as another user
 
@@ -364,6 +400,7 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
         _unmake(made)
         raise
+    old: Path | None = None
     try:
         if out.exists():
             # the old folder goes aside under a fresh name (never a folder of the user's own)
@@ -375,5 +412,11 @@ def atomic_dir(out: Path) -> Iterator[Path]:
             os.replace(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and old.exists():
+            with contextlib.suppress(OSError):
+                if out.exists():
+                    old.rmdir()  # still the empty folder made for the move
+                else:
+                    os.replace(old, out)  # the previous output back in its place
         _unmake(made)
         raise InputError(f"{shown}: cannot replace it ({exc.strerror or exc})") from None
