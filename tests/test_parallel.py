@@ -107,3 +107,36 @@ def test_a_study_whose_progress_callback_raises_stops_its_workers_at_once():
         run_study(MissionConfig(robots=10), 200, 0, workers=2, progress=progress)
     assert exc.value is not None  # the traceback (and its frames) still alive here
     assert multiprocessing.active_children() == []
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's parent-death signal")
+def test_workers_end_when_the_process_using_them_is_killed(stopped_at_end):
+    """A study killed by SIGKILL (the out-of-memory killer, `timeout -s KILL`) left its workers
+    running for ever, holding their memory."""
+    import subprocess
+
+    script = (
+        "import time\n"
+        "from fleetform._parallel import map_in_processes\n"
+        "for _ in map_in_processes(time.sleep, [60] * 4, 2, what='a test'):\n"
+        "    pass\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
+    stopped_at_end(proc)
+    deadline = time.monotonic() + 30
+    workers: list[int] = []
+    while len(workers) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+        try:
+            with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as fh:
+                workers = [int(c) for c in fh.read().split()]
+        except OSError:
+            pytest.skip("needs Linux /proc children lists")
+    assert len(workers) == 2
+    time.sleep(0.5)  # both asleep in their task
+    proc.kill()
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 20
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(w) for w in workers)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing
+import os
 import signal
 import sys
 import threading
@@ -52,13 +53,14 @@ def may_fork(workers: int, tasks: int) -> bool:
     )
 
 
-def _start_worker() -> None:
+def _start_worker(parent: int) -> None:
     global _IN_WORKER
     _IN_WORKER = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name in ("SIGTERM", "SIGHUP"):
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), signal.SIG_DFL)
+    _end_with(parent)  # a study killed by SIGKILL (the OOM killer) takes its workers with it
 
 
 def _workers(pool: ProcessPoolExecutor, before: set[int | None]) -> list[BaseProcess]:
@@ -93,7 +95,9 @@ def map_in_processes(
     """
     ctx = context if context is not None else multiprocessing.get_context("fork")
     before = {p.pid for p in multiprocessing.active_children()}
-    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_start_worker)
+    pool = ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_start_worker, initargs=(os.getpid(),)
+    )
     source = iter(items)
     ahead: deque[Future[list[_R]]] = deque()
 
@@ -134,18 +138,21 @@ def child_env(**extra: str) -> dict[str, str]:
     outlive this one: ``stop_with_parent`` in the child reads it. Linux ties the signal to the
     *thread* that starts the child: start it from a thread that lives as long as the process
     (the main thread), or it ends when that thread does."""
-    import os
-
     return {**os.environ, _PARENT_VAR: str(os.getpid()), **extra}
 
 
 def stop_with_parent() -> None:
     """In a child started with ``child_env()``: ask the kernel for SIGTERM when the parent dies
     (Linux's PR_SET_PDEATHSIG; elsewhere nothing), and end now if it is already gone."""
-    import os
-
     parent = os.environ.pop(_PARENT_VAR, None)  # not passed on to this child's own children
-    if parent is None or not sys.platform.startswith("linux"):
+    if parent is not None and parent.isdigit():
+        _end_with(int(parent))
+
+
+def _end_with(parent: int) -> None:
+    """Ask the kernel for SIGTERM when ``parent`` dies (Linux's PR_SET_PDEATHSIG; elsewhere
+    nothing), and end now if it is gone already."""
+    if not sys.platform.startswith("linux"):
         return
     import ctypes
 
@@ -155,5 +162,5 @@ def stop_with_parent() -> None:
         libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
     except (OSError, AttributeError):
         return
-    if str(os.getppid()) != parent:  # it died before the request: nobody will signal
+    if os.getppid() != parent:  # it died before the request: nobody will signal
         os.kill(os.getpid(), signal.SIGTERM)
