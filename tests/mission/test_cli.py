@@ -142,7 +142,7 @@ def test_mission_and_sim_serve_take_a_fleet_facing_any_one_way_and_refuse_one_fa
         code, text, err = run(argv, capsys)
         assert code == 2 and err.count("\n") == 1 and not text, err
         lines.append(err)
-    assert lines[0] == lines[1] and "face different ways (theta_deg 0, 90)" in lines[0]
+    assert lines[0] == lines[1] and "face different ways (theta_deg 0, 90;" in lines[0]
     assert not (tmp_path / "no").exists()
 
 
@@ -169,3 +169,39 @@ def test_a_reason_with_brackets_is_printed_as_written_not_as_markup(tmp_path):
         console.print(line)
     text = console.export_text()
     assert why in text and f"wrote {out}/" in text
+
+
+@pytest.mark.parametrize(
+    ("headings", "one_way"),
+    [
+        ([0.0, 359.5, 0.3], True),  # on the circle, within a degree
+        ([0.0, 359.0, 0.0], True),
+        ([720.0, 360.0, 0.0], True),
+        ([0.0, 1.5, 0.0], False),
+        ([90.0, 270.0, 90.0], False),
+    ],
+)
+def test_robots_within_a_degree_face_one_way(headings, one_way):
+    """A scene's headings were compared exactly: 0 and 359.9, or 0 and 0.5, were refused."""
+    from fleetform.errors import InputError
+    from fleetform.experiments._sim_mission import check_one_heading
+    from fleetform.sim import Scene
+
+    scene = Scene.model_validate(
+        {"robots": [{"x": 1.2 * k, "y": 0.0, "theta_deg": t} for k, t in enumerate(headings)]}
+    )
+    if one_way:
+        check_one_heading(scene)
+    else:
+        with pytest.raises(InputError, match="face different ways"):
+            check_one_heading(scene)
+
+
+def test_an_absurd_heading_is_bad_input_not_a_failed_mission(tmp_path, capsys):
+    """theta_deg 1e300 was accepted: every robot saw nobody and the mission failed (exit 1)."""
+    scene = tmp_path / "s.json"
+    robots = [{"x": 0, "y": 0}, {"x": 0.9, "y": 0}, {"x": 0.4, "y": 0.8}]
+    scene.write_text(json.dumps({"robots": [{**r, "theta_deg": 1e300} for r in robots]}))
+    code, _, err = run(["mission", "--scene", str(scene), "--out", str(tmp_path / "m")], capsys)
+    assert code == 2 and err.count("\n") == 1 and "theta_deg" in err, err
+    assert not (tmp_path / "m").exists()

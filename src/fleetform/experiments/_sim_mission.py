@@ -35,20 +35,26 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
     )
 
 
+#: Robots of a scene whose headings differ by at most this many degrees face one way.
+ONE_WAY_DEG = 1.0
+
+
 def check_one_heading(scene: Scene) -> None:
     """InputError unless every robot of ``scene`` faces the same way, whichever way that is.
 
     The mission assumes one initial orientation for all (Section 5.2.2 (iii) step 1): each
     robot's fixed frame has its north where the robot faces at the start, and the frames must be
     parallel. They need not be the world's: the record turns the common frame into the world by
-    its true rotation (``MissionResult.common_to_world``)."""
+    its true rotation (``MissionResult.common_to_world``). "The same" is within
+    ``ONE_WAY_DEG`` (a compass's own error), on the circle: 359.9 and 0 are one way."""
     theta0 = scene.robots[0].theta_deg if scene.robots else 0.0
     off = [abs((r.theta_deg - theta0 + 180.0) % 360.0 - 180.0) for r in scene.robots]
-    if max(off, default=0.0) > 1e-6:
+    if max(off, default=0.0) > ONE_WAY_DEG + 1e-9:
         ways = ", ".join(f"{r.theta_deg:g}" for r in scene.robots)
         raise InputError(
-            f"the scene's robots face different ways (theta_deg {ways}); the mission assumes one "
-            "initial orientation for all (Section 5.2.2 (iii) step 1)"
+            f"the scene's robots face different ways (theta_deg {ways}; one way is within "
+            f"{ONE_WAY_DEG:g} deg); the mission assumes one initial orientation for all (Section "
+            "5.2.2 (iii) step 1)"
         )
 
 

@@ -87,7 +87,9 @@ class RobotSpec(BaseModel):
 
     x: float = Field(allow_inf_nan=False)
     y: float = Field(allow_inf_nan=False)
-    theta_deg: float = Field(default=0.0, allow_inf_nan=False)
+    # any turn, written as it is convenient (-90, 270, 630), but not absurd: 1e300 degrees has
+    # no precision left to say which way it faces
+    theta_deg: float = Field(default=0.0, allow_inf_nan=False, ge=-3600.0, le=3600.0)
     head_yaw_deg: float = Field(default=0.0, allow_inf_nan=False)
 
     @field_validator("head_yaw_deg")
