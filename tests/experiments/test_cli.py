@@ -217,3 +217,16 @@ def test_a_bad_sensing_range_is_one_line(bad, tmp_path, capsys):
     err = capsys.readouterr().err
     assert exc.value.code == 2 and err.strip().startswith("fleetform: error: sensing range")
     assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
+
+
+def test_an_obstacle_run_that_fails_says_why_and_exits_1(tmp_path, capsys):
+    """It printed "failed; direction none, max |r_d| nan %" and exited 0; the record's reason
+    counted the obstacles as robots."""
+    out = tmp_path / "ob"
+    args = ["obstacles", "--robots", "8", "--obstacles", "7", "--seed", "1"]
+    code, stdout, _ = _run([*args, "--sensing-range", "0.3", "--out", str(out)], capsys)
+    assert code == 1
+    assert "failed: localization (members 0..7 robots, 8..14 obstacles): " in stdout
+    assert "nan" not in stdout
+    run = json.loads((out / "run.json").read_text())
+    assert run["failure"].startswith("localization (members 0..7 robots, 8..14 obstacles)")

@@ -347,9 +347,18 @@ def register(app: typer.Typer) -> None:
         with atomic_dir(out) as tmp:
             write_json_atomic(tmp / "run.json", record)
             plot_obstacle_run(result).savefig(tmp / "obstacles.png", dpi=110)
+        head = f"{robots} robots, {obstacles} obstacles, seed {seed}"
+        if result.failure:  # it ended early: no errors to show
+            typer.echo(f"{head}: failed: {result.failure} -> {out}")
+            raise typer.Exit(1)
+        outcome = "success" if result.success else "failed"
+        if not result.success:
+            beyond = f": an error beyond {100 * config.success_threshold:.0f} %"
+            outcome += ": a contact" if result.contact.collided else beyond
         typer.echo(
-            f"{robots} robots, {obstacles} obstacles, seed {seed}: "
-            f"{'success' if result.success else 'failed'}; direction {record['direction']}, "
+            f"{head}: {outcome}; direction {record['direction']}, "
             f"max |r_d| {100 * md:.1f} %, max |r_phi| {100 * mp:.1f} %, closest robot-obstacle "
             f"{result.contact.min_robot_obstacle:.2f} m -> {out}"
         )
+        if not result.success:
+            raise typer.Exit(1)

@@ -235,7 +235,9 @@ def _among_obstacles(
     try:
         p_common, c = observe_and_localize(config, everyone, rng)
     except FleetformError as exc:
-        return _failed(config, initial, obstacles, path, f"localization: {exc}")
+        # the localization's robots are the members: the robots, then the obstacles (ids n..)
+        members = f"members 0..{n - 1} robots, {n}..{everyone.shape[0] - 1} obstacles"
+        return _failed(config, initial, obstacles, path, f"localization ({members}): {exc}")
     common_to_world = everyone[c] - p_common[c]
     estimated = p_common + common_to_world
     try:
