@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fleetform.errors import InputError
+from fleetform.geometry import rot2
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -100,8 +101,7 @@ class _Truth:
                 )
             self.offset = pose[:2]
             if pose.size == 3:
-                c, s = math.cos(math.radians(pose[2])), math.sin(math.radians(pose[2]))
-                self.rotation = np.array([[c, -s], [s, c]])
+                self.rotation = rot2(math.radians(pose[2]))
         if len(self.start) != n or len(self.final) != n or len(raw_paths) != n:
             raise InputError(
                 f"mission record: truth must have one start, final pose and path per robot ({n})"

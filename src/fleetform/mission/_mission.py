@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from fleetform.control import ControlParams, correction_command, heading_of
 from fleetform.errors import FleetformError, InputError
+from fleetform.geometry import rot2, wrap_angle
 from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus, Message
 from fleetform.mission._fleet import (
     Clock,
@@ -386,7 +387,7 @@ class _Mission:
         if self.poses_at_start is None or self.n < 2:
             return
         th = np.asarray(self.poses_at_start[:, 2], dtype=np.float64)
-        spread = np.degrees(np.abs(np.angle(np.exp(1j * (th - th[0])))))
+        spread = np.degrees(np.abs(wrap_angle(th - th[0])))
         if float(spread.max()) > _HEADING_SPREAD_DEG:
             worst = int(np.argmax(spread))
             self.note(
@@ -772,7 +773,7 @@ class _Mission:
         c = int(loc.common_frame_robot)
         theta = float(self.poses_at_start[c, 2])
         p_common_c = loc.partial_positions()[[int(v) for v in loc.ids].index(c)]
-        origin = self.poses_at_fix[c, :2] - _rotation(theta) @ p_common_c
+        origin = self.poses_at_fix[c, :2] - rot2(theta) @ p_common_c
         return origin, theta
 
     def errors(self, plan: Plan) -> list[dict[str, Any]]:
@@ -785,7 +786,7 @@ class _Mission:
             return []
         final = poses[:, :2]
         # only offsets between slots are compared: the rotation alone takes them to the world
-        slots = np.asarray(plan.slots, dtype=np.float64) @ _rotation(frame[1]).T
+        slots = np.asarray(plan.slots, dtype=np.float64) @ rot2(frame[1]).T
         assignment = np.asarray(plan.assignment, dtype=np.int64)
         robot_in_slot = {int(s): i for i, s in enumerate(assignment)}
         out = []
@@ -803,12 +804,6 @@ class _Mission:
 # A note when robots' true start headings differ by more than this (a compass's worst error is
 # a degree: a robot set down by hand a few degrees off is still "facing one way").
 _HEADING_SPREAD_DEG = 5.0
-
-
-def _rotation(theta: float) -> FloatArray:
-    """The 2 x 2 rotation by ``theta`` radians counter-clockwise."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
 
 
 def pyramid_orientation_deg(plan: Plan) -> float:
