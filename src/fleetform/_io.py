@@ -19,6 +19,7 @@ from fleetform.errors import InputError
 
 __all__ = [
     "OUT_MARK",
+    "STOP_SIGNALS",
     "atomic_dir",
     "check_distinct",
     "check_out_dir",
@@ -367,7 +368,9 @@ def _remove_abandoned(out: Path) -> None:
             pass  # running, as another user
 
 
-_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+#: The signals that ask a process to stop (a job scheduler's SIGTERM, a closed terminal's SIGHUP)
+#: where the platform has them: each command cleans up on them as on Ctrl-C.
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 @contextlib.contextmanager
@@ -394,7 +397,7 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     try:
         (tmp / OUT_MARK).write_text(_MARK_TEXT)
         # SIGTERM (a job scheduler's stop) and SIGHUP (the terminal closed) clean up as Ctrl-C
-        with exit_on_signals(_STOP_SIGNALS):
+        with exit_on_signals(STOP_SIGNALS):
             yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

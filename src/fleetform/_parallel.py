@@ -24,6 +24,8 @@ from multiprocessing.context import BaseContext
 from multiprocessing.process import BaseProcess
 from typing import TypeVar
 
+from fleetform._io import STOP_SIGNALS
+
 __all__ = ["WorkerDied", "in_worker", "map_in_processes", "may_fork"]
 
 _T = TypeVar("_T")
@@ -57,9 +59,8 @@ def _start_worker(parent: int) -> None:
     global _IN_WORKER
     _IN_WORKER = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for name in ("SIGTERM", "SIGHUP"):
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_DFL)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_DFL)
     _end_with(parent)  # a study killed by SIGKILL (the OOM killer) takes its workers with it
 
 

@@ -248,11 +248,9 @@ def _run(robots: list[Any], prof: Any, params: Any, display: Any, virtual: bool)
 def stop_on_signals() -> contextlib.AbstractContextManager[None]:
     """SIGTERM and SIGHUP end the process as Ctrl-C does (SystemExit), so that every robot is told
     to stop on the way out; the handlers before are put back after."""
-    import signal
+    from fleetform._io import STOP_SIGNALS, exit_on_signals
 
-    from fleetform._io import exit_on_signals
-
-    return exit_on_signals((signal.SIGTERM, signal.SIGHUP), replace=True)
+    return exit_on_signals(STOP_SIGNALS, replace=True)
 
 
 def _write_outputs(
