@@ -223,11 +223,7 @@ class _Started:
             if p.poll() is None:
                 p.terminate()
         for p in self.agents.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
+            _reap(p)
         for f in self.logs:
             f.close()
         # the server stops even when closing a session raises (it held its ports for minutes)
@@ -244,13 +240,18 @@ class _Started:
     def _stop_server(self) -> None:
         if self.server is not None:
             self.server.terminate()
-            try:
-                self.server.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.server.kill()
-                self.server.wait(timeout=10)
+            _reap(self.server)
             if self.server.stdout is not None:
                 self.server.stdout.close()
+
+
+def _reap(p: subprocess.Popen[Any]) -> None:
+    """Wait for ``p``, asked to stop, for 10 s; then kill it and wait again."""
+    try:
+        p.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(timeout=10)
 
 
 def _watch(
