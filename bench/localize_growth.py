@@ -4,8 +4,9 @@ For each size: one fleet (``random_fleet(n, rng=seed)``, the paper-simulation pr
 paper's noise drawn uniformly (seed ``n + seed``), and ``sound_pairs`` (the first pass of
 identification "sound", two workers) run on it. Printed per size: detections per robot, then
 the candidate pairs each stage leaves per detection (each pair counted for both its detections:
-rule 1, the coarse and the fine cell tests, the exact rule 2, and the pairs settled), and the
-milliseconds per robot each stage takes.
+the first cut (rule 1's box and the fine cells one way, as bit sets), rule 1, the coarse and the
+fine cell tests, the exact rule 2, and the pairs settled), and the milliseconds per robot each
+stage takes. ``--pair-join`` also counts rule 1 alone (every pair it leaves, without the cut).
 
 Rule 2 tests two robots' reports against each other: each one's view, both ways, of every
 neighbour the other surely sees (each neighbour alone, with the compasses' worst case; not one
@@ -149,7 +150,7 @@ def main() -> None:
         f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()},"
         f" numpy {np.__version__}; seed {args.seed}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
     )
-    stages = ["rule 1", "coarse cells", "fine cells", "rule 2", "settled pairs"]
+    stages = ["first cut", "rule 1", "coarse cells", "fine cells", "rule 2", "settled pairs"]
     steps = ["rule 1 and cells", "rule 2", "triangles"]
     print()
     print(
@@ -174,7 +175,7 @@ def main() -> None:
             + " | ".join(f"{v:,.2f}" for v in per)
             + " | "
             + " | ".join(f"{v:.3f}" for v in ms)
-            + f" | {1000 * total / n:.3f} | {(per[3] - 1.0) / n:.5f} |",
+            + f" | {1000 * total / n:.3f} | {(per[stages.index('rule 2')] - 1.0) / n:.5f} |",
             flush=True,
         )
         if args.pair_join:

@@ -470,3 +470,42 @@ def test_two_threads_identifying_at_once_get_what_each_gets_alone():
         assert t is not None
         assert np.array_equal(a.pairs, t.pairs) and np.array_equal(a.candidates, t.candidates)
         assert np.array_equal(a.ambiguous, t.ambiguous)
+
+
+@pytest.mark.parametrize("blocks", [False, True])
+def test_the_first_cut_keeps_every_pair_the_tests_one_by_one_keep(monkeypatch, blocks):
+    """The bit sets' first cut (rule 1's box, the fine cells one way) and the tests after it
+    leave exactly the pairs that rule 1 and the cell tests, pair by pair over every pair of
+    detections of two robots, leave: a superset, never a pair less. ``blocks``: bit sets so
+    small that a cell of theirs is a block of the fine grid's cells."""
+    from fleetform.localize import _sound
+
+    if blocks:
+        monkeypatch.setattr(_sound, "_BITS_BYTES", 4_000)
+    p = random_fleet(150, min_separation=0.8, max_nearest=1.2, rng=9)  # 20-50 seen by each
+    reports, _ = edge_reports(p, "short", 10)
+    X = np.vstack([r.neighbors for r in reports])
+    owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
+    n, D = len(reports), X.shape[0]
+    b = _sound._Bounds(DEFAULT_NOISE, DEFAULT_SENSING_RANGE)
+    near = _sound._nearest(X, owner)
+    cells = _sound._CellTest(X, owner, n, b)
+    coarse = _sound._CoarseTest(X, owner, n, near, b)
+    first = _sound._FirstCut(X, owner, cells, b)
+    assert (first.k > 1) == blocks
+    A, B = np.triu_indices(D, 1)  # every pair of detections, one by one
+    keep = (owner[A] != owner[B]) & _sound._rule1(X[A], X[B], b)
+    A, B = A[keep], B[keep]
+    fine_one_way = cells.passes(A, B, X, near, owner, b)
+    assert fine_one_way.sum() < 0.5 * A.shape[0]  # the precondition: the cells cut
+    found = first.pairs(0, D, X, near, b)
+    got = set(zip(found[0].tolist(), found[1].tolist(), strict=True))
+    assert set(zip(A[fine_one_way].tolist(), B[fine_one_way].tolist(), strict=True)) <= got
+    keep = coarse.passes(A, B, owner)
+    A, B = A[keep], B[keep]
+    keep = cells.passes(A, B, X, near, owner, b)
+    A, B = A[keep], B[keep]
+    keep = cells.passes(B, A, X, near, owner, b)
+    cand_a, cand_b, counts = _sound._candidates(X, owner, n, near, b, workers=1)
+    assert np.array_equal(cand_a, A[keep]) and np.array_equal(cand_b, B[keep])
+    assert counts["fine cells"] == int(keep.sum()) > 0

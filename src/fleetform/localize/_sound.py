@@ -32,11 +32,13 @@ Searches made again from the same spot (``ExtraScans``) are further reports of t
 with fresh noise and one compass error per search: rules 1 and 2 must hold for every combination
 of the two robots' searches, so a wrong candidate that one search left standing falls to another.
 
-Cost: the candidates of rule 1 come from one k-d tree query per detection (all of them, in chunks,
-in C, on both cores); two cell tests (rule 2 on a grid, a superset of it) and the exact rule 2
-cut them to 3 per detection at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3,
-whose rounds are local (the look-ups in chunks on both cores: the first round at 10,000 robots
-has 5 million triples).
+Cost: rule 1 and rule 2 one way are cut first for a run of detections at once, as bit sets
+(``_FirstCut``: the detections sorted by their vector, one bit set per cell of rule 2's grid, a
+word for 64 detections), in chunks on both cores; at 10,000 robots this leaves 290 pairs per
+detection where rule 1 alone leaves 1,760 (tested one by one before, at 2.5 times the work). Two
+cell tests (rule 2 on a grid, a superset of it) and the exact rule 2 cut them to 3 per detection
+at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3, whose rounds are local (the
+look-ups in chunks on both cores: the first round at 10,000 robots has 5 million triples).
 In a crowd (each robot seeing hundreds: everyone sees everyone in the 2D study) rule 2 tests the
 32 neighbours nearest the seen robot (a subset of necessary conditions is one) and looks the other
 robot's detections up in a k-d tree, in pieces of bounded work: 1,000 robots that all see each
@@ -92,6 +94,13 @@ _TRIPLE_CHUNK = 500_000  # rule 3: triples looked up at once
 _NEAR = 32
 _WORK = 16_000_000  # rule 2: (e, f) tests at once, each way (memory of a chunk)
 _DENSE = 48  # rule 2 looks f up in a k-d tree when the other robot saw more than this many
+_BOX_CELL = 0.15  # metres: squares of the first cut's sort (smaller: a tighter box, more runs)
+_BOX_SLACK = 1e-6  # metres: the first cut's box is this much wider than rule 1 (rounding)
+_BITS_BYTES = 256_000_000  # the first cut's bit sets at most (coarser cells beyond)
+_BITS_PER_PLACE = 100  # ... and cells times places at most this many times the boxes' places
+_WORD = np.dtype("<u8")  # the first cut's words: place 64 w + i is bit i, byte i // 8 of word w
+_ALL = np.uint64(0xFFFF_FFFF_FFFF_FFFF)
+_CUT_STAGES = ("first cut", "rule 1", "coarse cells", "fine cells")
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,6 +141,11 @@ class _Bounds:
         # the slack on the safe side: a robot at R plus a rounding error need not be seen
         out: NDArray[np.bool_] = du + 2 * self.rho <= self.R - _SLACK
         return out
+
+
+def _pieces(Y: FloatArray, size: int) -> list[FloatArray]:
+    """Consecutive pieces of the rows of ``Y``, ``size`` rows each (the last fewer)."""
+    return [Y[c0 : c0 + size] for c0 in range(0, Y.shape[0], size)]
 
 
 def _starts(owner: IntArray, n: int) -> IntArray:
@@ -205,23 +219,21 @@ def _candidate_chunk(c0: int) -> tuple[IntArray, IntArray, dict[str, int]]:
     """Rule 1 and the cell tests for the detections c0 .. c0 + _CHUNK and every later one."""
     X, owner, near = _SHARED["X"], _SHARED["owner"], _SHARED["near"]
     b, coarse, cells, norms = _SHARED["b"], _SHARED["coarse"], _SHARED["cells"], _SHARED["norms"]
-    reach = 2 * b.rho + 2 * b.s * b.R + _SLACK
-    counts = {"rule 1": 0, "coarse cells": 0, "fine cells": 0}
-    later = cKDTree(X[c0:])  # pairs a < b: only later detections can be b
-    res = cKDTree(-X[c0 : c0 + _CHUNK]).sparse_distance_matrix(later, reach, output_type="ndarray")
-    A = res["i"].astype(np.int64) + c0
-    B = res["j"].astype(np.int64) + c0
-    del res
-    keep = (A < B) & (owner[A] != owner[B])
+    counts = dict.fromkeys(_CUT_STAGES, 0)
+    first = _SHARED["first"]
+    A, B = first.pairs(c0, min(X.shape[0], c0 + _CHUNK), X, near, b)
+    keep = (A < B) & (owner[A] != owner[B])  # pairs a < b of two robots
     A, B = A[keep], B[keep]
+    counts["first cut"] += int(A.shape[0])
     keep = _rule1(X[A], X[B], b, norms[A], norms[B])
     A, B = A[keep], B[keep]
     counts["rule 1"] += int(A.shape[0])
     keep = coarse.passes(A, B, owner)
     A, B = A[keep], B[keep]
     counts["coarse cells"] += int(A.shape[0])
-    keep = cells.passes(A, B, X, near, owner, b)
-    A, B = A[keep], B[keep]
+    if first.k > 1:  # (on the fine grid itself, the first cut did this way exactly)
+        keep = cells.passes(A, B, X, near, owner, b)
+        A, B = A[keep], B[keep]
     keep = cells.passes(B, A, X, near, owner, b)
     counts["fine cells"] += int(keep.sum())
     return A[keep], B[keep], counts
@@ -235,32 +247,133 @@ def _candidates(
     b: _Bounds,
     workers: int,
 ) -> tuple[IntArray, IntArray, dict[str, int]]:
-    """Every pair a < b of two robots meeting rule 1 and the cell tests of rule 2 both ways, and
-    how many pairs each stage left."""
+    """Every pair a < b of two robots meeting rule 1 and the cell tests of rule 2 both ways
+    (sorted by a, then b), and how many pairs each stage left."""
+    cells = _CellTest(X, owner, n, b)
     _SHARED.update(
         X=X,
         owner=owner,
         near=near,
         b=b,
         coarse=_CoarseTest(X, owner, n, near, b),
-        cells=_CellTest(X, owner, n, b),
+        cells=cells,
+        first=_FirstCut(X, owner, cells, b),
         norms=np.hypot(X[:, 0], X[:, 1]),
     )
     try:
         parts = _map_chunks(_candidate_chunk, list(range(0, X.shape[0], _CHUNK)), workers)
     finally:
         _SHARED.clear()
-    counts = {"rule 1": 0, "coarse cells": 0, "fine cells": 0}
+    counts = dict.fromkeys(_CUT_STAGES, 0)
     for _, _, c in parts:
         for key, v in c.items():
             counts[key] += v
     if not parts:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), counts
-    return (
-        np.concatenate([p[0] for p in parts]),
-        np.concatenate([p[1] for p in parts]),
-        counts,
-    )
+    A = np.concatenate([p[0] for p in parts])
+    B = np.concatenate([p[1] for p in parts])
+    order = np.lexsort((B, A))
+    return A[order], B[order], counts
+
+
+class _FirstCut:
+    """Rule 1's box and the fine cells of rule 2 one way (``_CellTest``), for a run of detections
+    at once, as bit sets: a superset of both tests, which the exact tests then cut.
+
+    The detections are sorted by the cell of their vector (rows of ``_BOX_CELL`` squares): the
+    detections b within rule 1's largest tolerance of ``-X_a`` lie in a few runs of consecutive
+    places, one per row of squares. The places of the detections whose robot may see one of a's
+    needed points (rule 2, ``near``) are a bit set, one per cell of the fine grid (a bit per place,
+    set where the robot's ``_CellTest`` mask holds that cell), and those that may see every one
+    are the AND of a's cells' bit sets. So a detection's work is a few words per needed point,
+    64 detections to a word, where testing rule 1's pairs one by one took 0.18 N pairs. When the
+    bit sets would take more than ``_BITS_BYTES``, a cell of theirs is a block of the fine grid's
+    cells (any of the block: still a superset).
+    """
+
+    def __init__(self, X: FloatArray, owner: IntArray, cells: _CellTest, b: _Bounds) -> None:
+        D = X.shape[0]
+        self.lo = X.min(axis=0) - _BOX_CELL
+        c = np.floor((X - self.lo) / _BOX_CELL).astype(np.int64)
+        self.nx, self.ny = int(c[:, 0].max()) + 2, int(c[:, 1].max()) + 2
+        key = c[:, 1] * self.nx + c[:, 0]
+        self.order: IntArray = np.argsort(key, kind="stable").astype(np.int64)  # place -> row
+        self.run: IntArray = np.searchsorted(key[self.order], np.arange(self.nx * self.ny + 1))
+        # rule 1's largest tolerance, and a margin for the rounding of the squares' edges
+        self.reach = 2 * b.rho + 2 * b.s * b.R + _SLACK + _BOX_SLACK
+        self.cells = cells
+        # Bit sets as fine as pays: building them costs a byte per cell and place, and each
+        # place a box holds saved from the tests one by one is worth about _BITS_PER_PLACE.
+        held = sum(int((p1 - p0).sum()) for _, p0, p1 in map(self._runs, _pieces(-X, 100_000)))
+        words = (D + 63) // 64
+        g = cells.g
+        k = 1  # the fine grid's cells to a side of a block
+        while k < g and (
+            math.ceil(g / k) ** 2 * words * 8 > _BITS_BYTES
+            or math.ceil(g / k) ** 2 * D > _BITS_PER_PLACE * held
+        ):
+            k += 1
+        self.k, self.side = k, math.ceil(g / k)
+        mask: NDArray[np.bool_] = cells.mask
+        if k > 1:
+            pad = self.side * k - g
+            blocks = np.pad(mask, ((0, 0), (0, pad), (0, pad)))
+            mask = np.asarray(blocks.reshape(-1, self.side, k, self.side, k).any(axis=(2, 4)))
+        by_cell = np.ascontiguousarray(mask.reshape(mask.shape[0], self.side**2).T)
+        seer = owner[self.order]
+        self.bits = np.zeros((self.side**2, words), dtype=_WORD)
+        as_bytes = self.bits.view(np.uint8)
+        for c0 in range(0, self.side**2, 512):
+            row = np.take(by_cell[c0 : c0 + 512], seer, axis=1)
+            packed = np.packbits(row, axis=1, bitorder="little")
+            as_bytes[c0 : c0 + 512, : packed.shape[1]] = packed
+
+    def _squares(self, v: FloatArray, axis: int, size: int) -> tuple[IntArray, IntArray]:
+        lo = np.floor((v - self.reach - self.lo[axis]) / _BOX_CELL).astype(np.int64)
+        hi = np.floor((v + self.reach - self.lo[axis]) / _BOX_CELL).astype(np.int64)
+        return np.clip(lo, 0, size - 1), np.clip(hi, 0, size - 1)
+
+    def _runs(self, q: FloatArray) -> tuple[IntArray, IntArray, IntArray]:
+        """The runs of places p0 .. p1 - 1 of the box around each point of ``q``, one per row of
+        squares, and the point of each (``rep``); empty runs left out."""
+        x0, x1 = self._squares(q[:, 0], 0, self.nx)
+        y0, y1 = self._squares(q[:, 1], 1, self.ny)
+        rep, off = _ragged(y1 - y0 + 1)
+        row = y0[rep] + off
+        p0 = self.run[row * self.nx + x0[rep]]
+        p1 = self.run[row * self.nx + x1[rep] + 1]
+        full = p1 > p0
+        return rep[full], p0[full], p1[full]
+
+    def pairs(
+        self, c0: int, c1: int, X: FloatArray, near: IntArray, b: _Bounds
+    ) -> tuple[IntArray, IntArray]:
+        """(a, b) for every detection a in c0 .. c1 - 1 and every detection b (of any robot, a's
+        own included) within the box around ``-X_a`` whose robot's mask holds a's needed points."""
+        a = np.arange(c0, c1, dtype=np.int64)
+        rep, p0, p1 = self._runs(-X[a])
+        w0, w1 = p0 // 64, (p1 - 1) // 64
+        item, off = _ragged(w1 - w0 + 1)  # every word of every run
+        w = w0[item] + off
+        ia = rep[item]
+        acc = np.full(w.shape[0], _ALL, dtype=_WORD)
+        first, last = off == 0, w == w1[item]
+        acc[first] &= _ALL << (p0[item[first]] % 64).astype(np.uint64)
+        acc[last] &= _ALL >> (63 - (p1[item[last]] - 1) % 64).astype(np.uint64)
+        # the fine cells of a's needed points, as _CellTest.passes finds them
+        E = near[a]
+        u = X[np.maximum(E, 0)] - X[a][:, None, :]
+        need = (E >= 0) & b.required(np.hypot(u[..., 0], u[..., 1]))
+        cx, cy = self.cells._cells(u)
+        cell = np.where(need, (cx // self.k) * self.side + cy // self.k, -1)
+        for t in range(E.shape[1] if self.side > 1 else 0):  # (one cell: the box alone)
+            c = cell[ia, t]
+            sel = np.flatnonzero(c >= 0)
+            acc[sel] &= self.bits[c[sel], w[sel]]
+        nz = np.flatnonzero(acc)
+        bits = np.unpackbits(acc[nz].view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
+        r, j = np.nonzero(bits)
+        return a[ia[nz[r]]], self.order[w[nz[r]] * 64 + j]
 
 
 class _CoarseTest:
