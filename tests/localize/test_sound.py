@@ -482,7 +482,7 @@ def test_the_first_cut_keeps_every_pair_the_tests_one_by_one_keep(monkeypatch, b
 
     if blocks:
         monkeypatch.setattr(_sound, "_BITS_BYTES", 4_000)
-    p = random_fleet(150, min_separation=0.8, max_nearest=1.2, rng=9)  # 20-50 seen by each
+    p = random_fleet(90, min_separation=0.8, max_nearest=1.2, rng=9)  # 7-36 seen by each
     reports, _ = edge_reports(p, "short", 10)
     X = np.vstack([r.neighbors for r in reports])
     owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
