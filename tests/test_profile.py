@@ -49,6 +49,11 @@ def test_a_profile_file_changes_only_what_it_names(tmp_path):
         ({"base": "nao", "colour": "red"}, "colour"),
         ({"base": "drone"}, "unknown profile"),
         ([1, 2], "JSON object"),
+        # what the planner would refuse only after the robots had searched
+        ({"base": "nao", "radius": 0.5}, "closer than 2 x radius"),
+        ({"base": "nao", "spacing": 1e9}, "spacing must be at most"),
+        ({"base": "nao", "position_noise": 5}, "position_noise must be at most 0.5 x spacing"),
+        ({"base": "nao", "orientation_noise_deg": 45}, "orientation_noise_deg"),
     ],
 )
 def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words):
@@ -61,3 +66,23 @@ def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words
 def test_unknown_names_are_refused():
     with pytest.raises(InputError, match="unknown profile"):
         load_profile("drone")
+
+
+def test_a_mission_refuses_a_bad_profile_before_any_robot_moves(tmp_path, capsys):
+    """A profile whose pattern the planner refuses, or whose starts simulated NAOs cannot take,
+    is refused in one line naming the field, exit 2, before the search (it used to search for
+    20 s and exit 1 at the plan)."""
+    from fleetform.cli import main
+
+    for content, words in (
+        ({"base": "nao", "radius": 0.5}, "closer than 2 x radius"),
+        ({"base": "nao", "start_min_m": 0.1}, "start_min_m 0.1"),
+    ):
+        path = tmp_path / "fleet.json"
+        path.write_text(json.dumps(content))
+        out = tmp_path / "out"
+        with pytest.raises(SystemExit) as exc:
+            main(["mission", "--robots", "3", "--profile", str(path), "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(err) == 1 and words in err[0], err
+        assert not out.exists()

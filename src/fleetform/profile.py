@@ -97,6 +97,17 @@ class FleetProfile:
                 f"profile {self.name}: start_min_m {self.start_min_m} > start_max_m "
                 f"{self.start_max_m}"
             )
+        # the bounds the 2D study holds its noise to (a fraction of d_e; degrees)
+        if self.position_noise > 0.5 * self.spacing:
+            raise InputError(
+                f"profile {self.name}: position_noise must be at most 0.5 x spacing "
+                f"({0.5 * self.spacing:g} m), got {self.position_noise:g}"
+            )
+        if self.orientation_noise_deg > 30.0:
+            raise InputError(
+                f"profile {self.name}: orientation_noise_deg must be within [0, 30], "
+                f"got {self.orientation_noise_deg:g}"
+            )
 
     @property
     def epsilon(self) -> float:
@@ -205,7 +216,8 @@ def load_profile(name_or_path: str | Path) -> FleetProfile:
     Raises
     ------
     fleetform.errors.InputError
-        Unknown name, unreadable or malformed file (naming the field), or values out of range.
+        Unknown name, unreadable or malformed file (naming the field), values out of range, or a
+        pattern the planner would refuse (slots closer than two discs, a spacing past its bound).
     """
     text = str(name_or_path)
     if text in PROFILES:
@@ -228,4 +240,11 @@ def load_profile(name_or_path: str | Path) -> FleetProfile:
     changes = {
         k: v for k, v in model.model_dump().items() if k not in ("base", "name") and v is not None
     }
-    return replace(base, name=model.name or f"{base.name} ({path.name})", **changes)
+    profile = replace(base, name=model.name or f"{base.name} ({path.name})", **changes)
+    from fleetform.plan._plan import check_pattern_options  # (the planner loads slowly)
+
+    try:  # what the planner would refuse after the search, refused before it
+        check_pattern_options(profile.spacing, profile.angle_deg, profile.radius, profile.max_speed)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    return profile

@@ -26,10 +26,16 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
     """A random start as the paper's (Section 5.3): all facing north, each robot within
     [start_min_m, start_max_m] of another and at least start_min_m from all."""
     from fleetform.sim import random_scene
+    from fleetform.sim._scene import MIN_START_DISTANCE
 
     prof = get_profile(profile) if isinstance(profile, str) else profile
     if not 2 <= robots <= MAX_SIM_ROBOTS:
         raise InputError(f"--robots {robots}: a simulated mission takes 2 to {MAX_SIM_ROBOTS}")
+    if prof.start_min_m < MIN_START_DISTANCE:
+        raise InputError(
+            f"profile {prof.name}: start_min_m {prof.start_min_m:g} is closer than simulated NAOs "
+            f"can start (at least {MIN_START_DISTANCE:g} m apart)"
+        )
     return random_scene(
         robots, seed=seed, min_distance=prof.start_min_m, max_distance=prof.start_max_m
     )

@@ -422,6 +422,15 @@ def _capt_bound(
     return guaranteed, max(reach, bound)
 
 
+def check_pattern_options(
+    spacing: float, angle_deg: float, radius: float, max_speed: float
+) -> None:
+    """InputError unless ``plan_formation`` takes these (the pattern, the disc, the speed): for
+    whoever holds them before a plan is made (a fleet profile, checked when it is loaded)."""
+    spec = PyramidSpec(spacing=float(spacing), angle_deg=float(angle_deg))
+    _check_options(spec, radius, max_speed, "auto", "synchronized")
+
+
 def _check_options(
     spec: PyramidSpec, radius: float, max_speed: float, strategy: str, schedule: str
 ) -> None:

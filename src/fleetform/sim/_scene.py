@@ -28,6 +28,9 @@ from fleetform.sim._nao import CONTACT_SLACK_M, ROBOT_RADIUS_M
 
 __all__ = ["DistractorSpec", "RobotSpec", "Scene", "load_scene", "random_scene", "save_scene"]
 
+#: ``random_scene``'s least ``min_distance``, metres: two NAOs' bodies and a margin.
+MIN_START_DISTANCE = 0.3
+
 
 def robot_placement_problem(
     x: float,
@@ -208,9 +211,10 @@ def random_scene(
     """
     if n_robots < 0 or n_robots > 60:
         raise InputError(f"number of robots {n_robots} is not in [0, 60]")
-    if not (0.3 <= min_distance <= max_distance):
+    if not (MIN_START_DISTANCE <= min_distance <= max_distance):
         raise InputError(
-            f"need 0.3 <= min_distance ({min_distance}) <= max_distance ({max_distance})"
+            f"need {MIN_START_DISTANCE:g} <= min_distance ({min_distance}) <= max_distance "
+            f"({max_distance})"
         )
     rng = np.random.default_rng(seed)
     half = room_size / 2.0 - 0.5
