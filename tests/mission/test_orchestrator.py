@@ -41,8 +41,8 @@ class ScriptedFleet:
         out = {}
         for t in trajectories:
             i = int(t.robot)
-            if i == self.blocked:
-                out[i] = Moved(blocked=True, other=None)
+            if i == self.blocked:  # by a wall, where the robot stands
+                out[i] = Moved(blocked=True, other=None, where=(self.p[i, 0], self.p[i, 1]))
                 continue
             self.p[i] += displacement(float(t.heading), float(t.distance))
             out[i] = Moved()
@@ -93,8 +93,11 @@ def test_a_walk_blocked_again_after_the_replan_ends_the_mission_naming_the_robot
     fleet = ScriptedFleet(TRIANGLE, blocked=1)
     result = run_mission(fleet)
     assert not result.success
-    assert result.failure.startswith("walk: robot 1: walk blocked at contact")
-    assert "no replan left" in result.failure
+    x, y = fleet.p[1]  # it says what it touched, where, and how often
+    assert result.failure.startswith(
+        f"walk: robot 1: walk blocked at contact with a wall or an obstacle at ({x:.2f}, {y:.2f}),"
+    )
+    assert result.failure.endswith("(2 contacts in all), and no replan left")
     names = [p.name for p in result.phases]
     assert names.count("walk") == 2 and names.count("search") == 2  # observed again, replanned
     assert len(result.contacts) == 2 and fleet.stops >= 2

@@ -1021,10 +1021,9 @@ def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
             fleet.stop()
             if attempt == p.replans:
                 last = m.contacts[-1]
-                other = f" with robot {last['other']}" if last["other"] is not None else ""
                 raise MissionFailed(
                     "walk",
-                    f"walk blocked at contact{other}, and no replan left",
+                    f"{_blocked_text(last, len(m.contacts))}, and no replan left",
                     robot=last["robot"],
                 )
         assert m.plan is not None
@@ -1097,17 +1096,30 @@ def _result(
     )
 
 
+def _blocked_text(event: dict[str, Any], n: int) -> str:
+    """A contact event as a failure says it: with whom (a robot; else, where the world's truth
+    puts the robot, a wall or an obstacle), when, and how many contacts there were."""
+    if event.get("other") is not None:
+        what = f" with robot {event['other']} at"
+    elif "x" in event:
+        what = f" with a wall or an obstacle at ({event['x']:.2f}, {event['y']:.2f}),"
+    else:
+        what = " at"
+    return (
+        f"walk blocked at contact{what} t = {event['t']:.1f} s "
+        f"({n} contact{'s' if n != 1 else ''} in all)"
+    )
+
+
 def _shortfall(m: _Mission, errors: list[dict[str, Any]], tol: float) -> str:
     """Why a mission that ran to its end is no success, as a failure reads ("phase: robot k:
     what"): its first contact, else its worst follower beyond the tolerance (each such follower
     is also noted in the last phase, naming it)."""
     if m.contacts:
         first = m.contacts[0]
-        other = f" with robot {first['other']}" if first.get("other") is not None else ""
-        n = len(m.contacts)
         return (
-            f"{first['phase'] or 'mission'}: robot {first['robot']}: walk blocked at "
-            f"contact{other} at t = {first['t']:.1f} s ({n} contact{'s' if n != 1 else ''} in all)"
+            f"{first['phase'] or 'mission'}: robot {first['robot']}: "
+            f"{_blocked_text(first, len(m.contacts))}"
         )
     last = m.phases[-1] if m.phases else Phase("mission")
     if not errors:
