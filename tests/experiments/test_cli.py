@@ -227,6 +227,7 @@ def test_an_obstacle_run_that_fails_says_why_and_exits_1(tmp_path, capsys):
     code, stdout, _ = _run([*args, "--sensing-range", "0.3", "--out", str(out)], capsys)
     assert code == 1
     assert "failed: localization (members 0..7 robots, 8..14 obstacles): " in stdout
+    assert "(15 members, " in stdout and "15 robots" not in stdout
     assert "nan" not in stdout
     run = json.loads((out / "run.json").read_text())
     assert run["failure"].startswith("localization (members 0..7 robots, 8..14 obstacles)")

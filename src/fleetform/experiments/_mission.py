@@ -237,7 +237,9 @@ def _among_obstacles(
     except FleetformError as exc:
         # the localization's robots are the members: the robots, then the obstacles (ids n..)
         members = f"members 0..{n - 1} robots, {n}..{everyone.shape[0] - 1} obstacles"
-        return _failed(config, initial, obstacles, path, f"localization ({members}): {exc}")
+        # localize counts its members as robots: "(15 robots, ...)" are the 15 members here
+        why = str(exc).replace(f"({everyone.shape[0]} robots", f"({everyone.shape[0]} members")
+        return _failed(config, initial, obstacles, path, f"localization ({members}): {why}")
     common_to_world = everyone[c] - p_common[c]
     estimated = p_common + common_to_world
     try:
