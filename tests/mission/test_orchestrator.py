@@ -326,3 +326,19 @@ def test_a_contact_fails_a_mission_that_went_on_and_the_record_names_it():
     record = result.to_json()
     assert record["failure"].startswith("walk: robot 1: walk blocked at contact with robot 2 at t")
     assert record["failure"].endswith("(1 contact in all)")
+
+
+def test_a_fleet_where_nobody_sees_anybody_searches_again_then_says_so():
+    """Every robot out of everyone's range: the mission ended at once on localize's
+    "nobody saw anybody"; like a robot that sees nobody, the fleet now searches again (2 rounds)
+    and then ends saying so."""
+    fleet = ScriptedFleet([(0.0, 0.0), (5.0, 0.0), (10.0, 0.0)])
+    result = run_mission(fleet)
+    assert not result.success and result.plan is None
+    assert result.failure == (
+        "localize: nobody sees anybody (3 robots, 3 searches): every robot has no neighbour "
+        "within its range"
+    )
+    names = [p.name for p in result.phases]
+    assert names.count("search") == 3 and names.count("exchange") == 3
+    assert all(p.summary for p in result.phases if p.name in ("search", "exchange"))

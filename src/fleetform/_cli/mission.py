@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from fleetform._cli import OUT_HELP, schedule_option
+from fleetform._text import counted
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -309,9 +310,10 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
         )
     elif record["success"]:
         lines.append(
-            f"[bold green]pyramid built[/]: {len(record['errors'])} followers, error max "
-            f"{record['max_error_m'] * 100:.1f} cm, median {record['median_error_m'] * 100:.1f} cm "
-            f"(tolerance {record['tolerance_m'] * 100:.0f} cm), {record['contacts']} contacts"
+            f"[bold green]pyramid built[/]: {counted(len(record['errors']), 'follower')}, error "
+            f"max {record['max_error_m'] * 100:.1f} cm, median "
+            f"{record['median_error_m'] * 100:.1f} cm (tolerance "
+            f"{record['tolerance_m'] * 100:.0f} cm), {counted(record['contacts'], 'contact')}"
         )
     else:
         # the record says why (phase, robot, numbers), a failure or a shortfall alike

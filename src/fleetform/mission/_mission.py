@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._text import counted
 from fleetform.control import ControlParams, correction_command, heading_of
 from fleetform.errors import FleetformError, InputError
 from fleetform.geometry import rot2, wrap_angle
@@ -592,6 +593,24 @@ class _Mission:
             if self._count_contacts(self.fleet.correct({robot: _go(vector)}, None, self)):
                 raise MissionFailed("step-aside", "walk blocked", robot)
 
+    def _search_again(self, who: list[int]) -> None:
+        """Robots ``who`` search again from the same spot, and the fleet hears what they saw."""
+        phase = self.begin("search", f"robots {who} search again from the same spot")
+        again = self.fleet.search(who, first=False, ctx=self)
+        mine = [again[i] for i in sorted(again)]
+        phase.summary = f"{sum(r.count for r in mine)} detections ({', '.join(f'{r.id}: {r.count}' for r in mine)})"
+        # Nothing to match a rescan with: a robot that saw nobody sends a new first report.
+        fresh = [i for i in who if self.reports[i].count == 0]
+        more = [i for i in who if self.reports[i].count != 0]
+        phase = self.begin("exchange", "reports of the searches made again")
+        self.exchange(REPORTS, {i: r for i, r in again.items() if i in fresh}, fresh)
+        self.exchange(RESCANS, {i: r for i, r in again.items() if i in more}, more)
+        self.reports = self.received(REPORTS, self.here[0])
+        self.rescans = self.received(RESCANS, self.here[0]) if self._expect[RESCANS] else []
+        parts = [f"{len(fresh)} new report(s)"] if fresh else []
+        parts += [f"{len(more)} rescan(s)"] if more else []
+        phase.summary = ", ".join(parts) + ", one message each"
+
     def _observe_once(
         self, *, first: bool, may_step: bool
     ) -> tuple[Localization, tuple[int, FloatArray] | None]:
@@ -617,11 +636,21 @@ class _Mission:
         phase.summary = f"{self.n} reports, one message each"
         for rounds in range(self.params.rescan_rounds + 1):
             phase = self.begin("localize", "neighbour-check and common frame on every robot")
+            if not any(r.count for r in self.reports):  # nothing to localize: search again
+                if rounds == self.params.rescan_rounds:
+                    raise MissionFailed(
+                        "localize",
+                        f"nobody sees anybody ({self.n} robots, {rounds + 1} searches): "
+                        "every robot has no neighbour within its range",
+                    )
+                phase.summary = "not ready (nobody sees anybody): everyone searches again"
+                self._search_again(everyone)
+                continue
             loc = self.localize_all()
             if loc.ready:
                 self.poses_at_fix = self.fleet.truth()
                 phase.summary = (
-                    f"ready: {len(loc.pairs)} neighbour pairs, common frame of robot "
+                    f"ready: {counted(len(loc.pairs), 'neighbour pair')}, common frame of robot "
                     f"{loc.common_frame_robot}"
                     + (f", {len(self.rescans)} rescans" if self.rescans else "")
                 )
@@ -633,16 +662,7 @@ class _Mission:
                 break
             who = [int(r) for r in loc.must_search]
             phase.summary = f"not ready ({why}): robots {who} search again"
-            self.begin("search", f"robots {who} search again from the same spot")
-            again = self.fleet.search(who, first=False, ctx=self)
-            # Nothing to match a rescan with: a robot that saw nobody sends a new first report.
-            fresh = [i for i in who if self.reports[i].count == 0]
-            more = [i for i in who if self.reports[i].count != 0]
-            self.begin("exchange", "reports of the searches made again")
-            self.exchange(REPORTS, {i: r for i, r in again.items() if i in fresh}, fresh)
-            self.exchange(RESCANS, {i: r for i, r in again.items() if i in more}, more)
-            self.reports = self.received(REPORTS, self.here[0])
-            self.rescans = self.received(RESCANS, self.here[0]) if self._expect[RESCANS] else []
+            self._search_again(who)
         if may_step:
             step = step_aside(
                 loc,
@@ -725,7 +745,7 @@ class _Mission:
         """Every robot walks its trajectory under the plan's schedule; False if one was blocked."""
         phase = self.begin("walk", f"trajectories, {plan.schedule}")
         blocked = self._count_contacts(self.fleet.walk(list(plan.trajectories), self))
-        phase.summary = f"{len(plan.trajectories)} robots walked" + (
+        phase.summary = counted(len(plan.trajectories), "robot walked", "robots walked") + (
             " (blocked)" if blocked else ""
         )
         return not blocked
@@ -754,9 +774,10 @@ class _Mission:
             on_moved=self._count_contacts,
         )
         rounds = self.params.correction_rounds
-        phase.summary = f"{found} parents found, {walked} corrections walked" + (
-            f" ({rounds} rounds)" if rounds > 1 else ""
-        )
+        phase.summary = (
+            f"{counted(found, 'parent found', 'parents found')}, "
+            f"{counted(walked, 'correction walked', 'corrections walked')}"
+        ) + (f" ({rounds} rounds)" if rounds > 1 else "")
 
     def common_to_world(self) -> tuple[FloatArray, float] | None:
         """The common frame in the world (ground truth): its origin, (2,) metres, and its
