@@ -509,3 +509,32 @@ def test_the_first_cut_keeps_every_pair_the_tests_one_by_one_keep(monkeypatch, b
     cand_a, cand_b, counts = _sound._candidates(X, owner, n, near, b, workers=1)
     assert np.array_equal(cand_a, A[keep]) and np.array_equal(cand_b, B[keep])
     assert counts["fine cells"] == int(keep.sum()) > 0
+
+
+@pytest.mark.parametrize("units", [1.0, 1000.0])
+def test_bounds_and_units_at_the_extremes_keep_the_true_pairs_cheaply(units):
+    """rho = R / 2 (no robot is surely seen: rule 2 needs nothing) divided by zero in the coarse
+    test; a fleet in millimetres asked the first cut for 17 GB (its squares were 0.15 of any
+    unit). Both keep every true pair, without a warning, in a few seconds."""
+    import warnings
+
+    p = random_fleet(60, rng=5) * units
+    reach = DEFAULT_SENSING_RANGE * units
+    rho = reach / 2 if units == 1.0 else RHO * units
+    reports = simulate_reports(
+        p, sensing_range=reach, position_noise=rho, orientation_noise_deg=GAMMA, rng=2, draw="edge"
+    )
+    X = np.vstack([r.neighbors for r in reports])
+    owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        found = sound_pairs(X, owner, len(reports), NoiseBounds(rho, GAMMA), reach, workers=1)
+    truth = neighbours_in_range(p, reach)
+    start = np.concatenate([[0], np.cumsum([r.count for r in reports])])
+    true_pairs = {
+        (start[i] + slot, start[k] + list(truth[k]).index(i))
+        for i, seen in enumerate(truth)
+        for slot, k in enumerate(seen)
+        if i < k
+    }
+    assert true_pairs <= set(map(tuple, found.candidates.tolist()))

@@ -94,8 +94,9 @@ _TRIPLE_CHUNK = 500_000  # rule 3: triples looked up at once
 _NEAR = 32
 _WORK = 16_000_000  # rule 2: (e, f) tests at once, each way (memory of a chunk)
 _DENSE = 48  # rule 2 looks f up in a k-d tree when the other robot saw more than this many
-_BOX_CELL = 0.15  # metres: squares of the first cut's sort (smaller: a tighter box, more runs)
-_BOX_SLACK = 1e-6  # metres: the first cut's box is this much wider than rule 1 (rounding)
+_BOX_SQUARE = 0.3  # the first cut's squares, in rule 1's largest tolerance (0.16 m in the paper's)
+_BOX_SQUARES = 1_000_000  # ... at most this many to a side of the measurements' extent
+_BOX_SLACK = 1e-9  # the first cut's box is wider than rule 1 by this, per metre of the extent
 _BITS_BYTES = 256_000_000  # the first cut's bit sets at most (coarser cells beyond)
 _BITS_PER_PLACE = 100  # ... and cells times places at most this many times the boxes' places
 _WORD = np.dtype("<u8")  # the first cut's words: place 64 w + i is bit i, byte i // 8 of word w
@@ -280,9 +281,9 @@ class _FirstCut:
     """Rule 1's box and the fine cells of rule 2 one way (``_CellTest``), for a run of detections
     at once, as bit sets: a superset of both tests, which the exact tests then cut.
 
-    The detections are sorted by the cell of their vector (rows of ``_BOX_CELL`` squares): the
-    detections b within rule 1's largest tolerance of ``-X_a`` lie in a few runs of consecutive
-    places, one per row of squares. The places of the detections whose robot may see one of a's
+    The detections are sorted by the square of their vector (rows of squares ``_BOX_SQUARE``
+    times rule 1's largest tolerance wide, whatever the units): the detections b within that
+    tolerance of ``-X_a`` lie in a few runs of consecutive places, one per row of squares. The places of the detections whose robot may see one of a's
     needed points (rule 2, ``near``) are a bit set, one per cell of the fine grid (a bit per place,
     set where the robot's ``_CellTest`` mask holds that cell), and those that may see every one
     are the AND of a's cells' bit sets. So a detection's work is a few words per needed point,
@@ -293,15 +294,19 @@ class _FirstCut:
 
     def __init__(self, X: FloatArray, owner: IntArray, cells: _CellTest, b: _Bounds) -> None:
         D = X.shape[0]
-        self.lo = X.min(axis=0) - _BOX_CELL
-        c = np.floor((X - self.lo) / _BOX_CELL).astype(np.int64)
+        extent = float(np.ptp(X, axis=0).max())
+        # rule 1's largest tolerance, and a margin for the rounding of the squares' edges
+        self.reach = 2 * b.rho + 2 * b.s * b.R + _SLACK + _BOX_SLACK * (1.0 + extent)
+        self.cells = cells
+        # squares in proportion to the box (a few rows to a box, whatever the units), never so
+        # small that the extent holds more than _BOX_SQUARES to a side
+        self.square = max(_BOX_SQUARE * self.reach, extent / _BOX_SQUARES)
+        self.lo = X.min(axis=0) - self.square
+        c = np.floor((X - self.lo) / self.square).astype(np.int64)
         self.nx, self.ny = int(c[:, 0].max()) + 2, int(c[:, 1].max()) + 2
         key = c[:, 1] * self.nx + c[:, 0]
         self.order: IntArray = np.argsort(key, kind="stable").astype(np.int64)  # place -> row
-        self.run: IntArray = np.searchsorted(key[self.order], np.arange(self.nx * self.ny + 1))
-        # rule 1's largest tolerance, and a margin for the rounding of the squares' edges
-        self.reach = 2 * b.rho + 2 * b.s * b.R + _SLACK + _BOX_SLACK
-        self.cells = cells
+        self.keys: IntArray = key[self.order]  # each place's square, ascending
         # Bit sets as fine as pays: building them costs a byte per cell and place, and each
         # place a box holds saved from the tests one by one is worth about _BITS_PER_PLACE.
         held = sum(int((p1 - p0).sum()) for _, p0, p1 in map(self._runs, _pieces(-X, 100_000)))
@@ -329,8 +334,8 @@ class _FirstCut:
             as_bytes[c0 : c0 + 512, : packed.shape[1]] = packed
 
     def _squares(self, v: FloatArray, axis: int, size: int) -> tuple[IntArray, IntArray]:
-        lo = np.floor((v - self.reach - self.lo[axis]) / _BOX_CELL).astype(np.int64)
-        hi = np.floor((v + self.reach - self.lo[axis]) / _BOX_CELL).astype(np.int64)
+        lo = np.floor((v - self.reach - self.lo[axis]) / self.square).astype(np.int64)
+        hi = np.floor((v + self.reach - self.lo[axis]) / self.square).astype(np.int64)
         return np.clip(lo, 0, size - 1), np.clip(hi, 0, size - 1)
 
     def _runs(self, q: FloatArray) -> tuple[IntArray, IntArray, IntArray]:
@@ -340,8 +345,8 @@ class _FirstCut:
         y0, y1 = self._squares(q[:, 1], 1, self.ny)
         rep, off = _ragged(y1 - y0 + 1)
         row = y0[rep] + off
-        p0 = self.run[row * self.nx + x0[rep]]
-        p1 = self.run[row * self.nx + x1[rep] + 1]
+        p0 = np.searchsorted(self.keys, row * self.nx + x0[rep], side="left")
+        p1 = np.searchsorted(self.keys, row * self.nx + x1[rep], side="right")
         full = p1 > p0
         return rep[full], p0[full], p1[full]
 
@@ -387,7 +392,9 @@ class _CoarseTest:
     side = 16
 
     def __init__(self, X: FloatArray, owner: IntArray, n: int, near: IntArray, b: _Bounds):
-        self.half = b.R - 2 * b.rho  # a needed point is at most this far from the seen robot
+        # a needed point is at most this far from the seen robot (none at all from rho = R / 2:
+        # any positive half then serves, with empty cores)
+        self.half = max(b.R - 2 * b.rho, _SLACK)
         g = self.side
         self.cell = 2 * self.half / g
         edges = -self.half + self.cell * np.arange(g + 1)
