@@ -9,6 +9,7 @@ from numpy.testing import assert_allclose
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize import (
     DEFAULT_SENSING_RANGE,
+    NoiseBounds,
     Report,
     fixed_from_observation,
     fixed_from_observations,
@@ -482,3 +483,20 @@ def test_a_report_id_outside_int64_is_an_input_error(rid):
         localize(
             [{"id": rid, "count": 1, "neighbors": [[1, 0]]}, {"id": 0, "count": 0, "neighbors": []}]
         )
+
+
+def test_a_neighbour_measured_past_the_range_by_the_bound_is_accepted_as_json():
+    """With rho > 0.1 R, a neighbour just inside the range is measured up to R + rho: such
+    reports were refused as JSON (beyond 1.1 R) and accepted as Report objects."""
+    R, rho = DEFAULT_SENSING_RANGE, 0.5
+    p = random_fleet(20, rng=3)
+    reports = simulate_reports(p, position_noise=rho, rng=4, draw="long")  # every range long
+    farthest = max(float(np.hypot(*r.neighbors.T).max()) for r in reports if r.count)
+    assert 1.1 * R < farthest <= R + rho  # the precondition: past the old slack, within the bound
+    noise = NoiseBounds(position_noise=rho, orientation_noise_deg=1.0)
+    as_objects = localize(reports, sensing_range=R, noise=noise)
+    as_json = localize(reports_to_json(reports), sensing_range=R, noise=noise)
+    assert np.array_equal(as_json.pairs, as_objects.pairs) and len(as_json.pairs) > 0
+    far = reports_to_json([Report(id=0, neighbors=np.array([[0.0, R + rho + 0.01]]))])
+    with pytest.raises(InputError, match="beyond the sensing range"):  # past R + rho: refused
+        localize(far, sensing_range=R, noise=noise)

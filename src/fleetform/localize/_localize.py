@@ -222,7 +222,9 @@ class Localization:
 
 
 def _as_reports(
-    reports: Sequence[Report] | Sequence[dict[str, Any]], sensing_range: float | None
+    reports: Sequence[Report] | Sequence[dict[str, Any]],
+    sensing_range: float | None,
+    position_noise: float,
 ) -> list[Report]:
     items = list(reports)
     if not items:
@@ -236,7 +238,7 @@ def _as_reports(
             seen.add(r.id)
             _check_finite(r, f"report of robot {r.id}")
         return out
-    return parse_reports(items, sensing_range=sensing_range)
+    return parse_reports(items, sensing_range=sensing_range, position_noise=position_noise)
 
 
 def _check_finite(report: Report, who: str) -> None:
@@ -338,7 +340,8 @@ def localize(
     (True, 'search', (6, 2))
     """
     _check_options(epsilon, method, identification)
-    items = sorted(_as_reports(reports, sensing_range), key=lambda r: r.id)
+    rho = noise.position_noise if noise is not None else 0.0
+    items = sorted(_as_reports(reports, sensing_range, rho), key=lambda r: r.id)
     n = len(items)
     ids = np.array([r.id for r in items], dtype=np.int64)
     counts = np.array([r.count for r in items], dtype=np.int64)
@@ -358,7 +361,7 @@ def localize(
         # within less could pair a rescan with the wrong detection
         match_eps = max(epsilon, noise.spread(sensing_range) + 1e-9)
     more, rescans_used, rescans_unmatched = _match_rescans(
-        rescans, items, X_first, match_eps, sensing_range
+        rescans, items, X_first, match_eps, sensing_range, rho
     )
     X = _mean_measurements(X_first, more)
 
@@ -759,6 +762,7 @@ def _match_rescans(
     X: FloatArray,
     epsilon: float,
     sensing_range: float | None,
+    position_noise: float,
 ) -> tuple[ExtraScans | None, int, tuple[int, ...]]:
     """Match every rescan's detections to its robot's canonical detections (rows of X).
 
@@ -781,7 +785,11 @@ def _match_rescans(
             parsed.append(item)
         else:
             try:
-                parsed.extend(parse_reports([item], sensing_range=sensing_range))
+                parsed.extend(
+                    parse_reports(
+                        [item], sensing_range=sensing_range, position_noise=position_noise
+                    )
+                )
             except InputError as err:
                 # parse_reports names the item "reports[0]": name it in the rescans list.
                 msg, head = str(err), "reports[0]"

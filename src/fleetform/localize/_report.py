@@ -143,7 +143,7 @@ def _pydantic_message(exc: ValidationError) -> tuple[str, str]:
 
 
 def parse_reports(
-    data: Any, *, sensing_range: float | None = DEFAULT_SENSING_RANGE
+    data: Any, *, sensing_range: float | None = DEFAULT_SENSING_RANGE, position_noise: float = 0.0
 ) -> list[Report]:
     """Parse and check a fleet's reports (a JSON list of the paper's messages).
 
@@ -156,6 +156,9 @@ def parse_reports(
         the slack lets a robot just inside the range be measured just beyond it); None turns the
         check off. Defaults to ``DEFAULT_SENSING_RANGE`` (the NAO's 1.45 m scaled to the planner's 2 m
         spacing); use ``NAO_SENSING_RANGE`` for reports from real NAOs.
+    position_noise : float, metres
+        The bound of a measurement's error: a neighbour within the range may be measured up to
+        this beyond it, so the check allows the larger of the two slacks.
 
     Returns
     -------
@@ -206,12 +209,13 @@ def parse_reports(
             )
         if sensing_range is not None and arr.shape[0]:
             dist = np.hypot(arr[:, 0], arr[:, 1])
-            far = dist > sensing_range * (1.0 + RANGE_SLACK)
+            slack = max(sensing_range * RANGE_SLACK, position_noise)
+            far = dist > sensing_range + slack
             if far.any():
                 j = int(np.flatnonzero(far)[0])
                 raise InputError(
                     f"{who}: field 'neighbors.{j}': neighbour at {dist[j]:.3g} m is beyond the "
-                    f"sensing range {sensing_range:g} m (+{RANGE_SLACK:.0%} for measurement error)"
+                    f"sensing range {sensing_range:g} m (+{slack:.3g} m for measurement error)"
                 )
         reports.append(Report(id=model.id, neighbors=arr))
     return reports
