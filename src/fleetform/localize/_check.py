@@ -33,6 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from fleetform._arrays import unique_ints
+
 __all__ = [
     "candidate_edges",
     "consistent_check",
@@ -263,7 +265,7 @@ def edges_from(cand: IntArray) -> IntArray:
     ea = rows.astype(np.int64)
     eb = cand[rows, cols]
     lo, hi = np.minimum(ea, eb), np.maximum(ea, eb)
-    key = np.unique(lo * n_det + hi)
+    key = unique_ints(lo * n_det + hi)
     return np.column_stack([key // n_det, key % n_det]).astype(np.int64).reshape(-1, 2)
 
 

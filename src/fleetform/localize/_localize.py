@@ -16,6 +16,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from fleetform._arrays import unique_ints
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._feasible import DEFAULT_NOISE, ExtraScans, NoiseBounds, possible
@@ -1037,7 +1038,7 @@ def _close_pairs(pos: FloatArray, reach: float, most: int) -> IntArray:
     ok = np.isfinite(dist) & (idx != i) & (dist <= reach)  # as query_pairs(reach)
     a, b = i[ok], idx[ok]
     lo, hi = np.minimum(a, b), np.maximum(a, b)
-    key = np.unique(lo * n + hi)
+    key = unique_ints(lo * n + hi)
     return np.column_stack([key // n, key % n]).astype(np.int64).reshape(-1, 2)
 
 

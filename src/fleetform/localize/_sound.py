@@ -66,6 +66,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from fleetform._arrays import unique_ints
 from fleetform._parallel import map_in_processes, may_fork
 from fleetform.localize._feasible import ExtraScans, NoiseBounds
 
@@ -863,7 +864,7 @@ def _memberships(A: IntArray, B: IntArray, owner: IntArray, n: int) -> IntArray:
     """Who each detection may be: the sorted keys ``detection * n + robot`` of the pairs."""
     dets = np.concatenate([A, B])
     robs = np.concatenate([owner[B], owner[A]])
-    keys: IntArray = np.unique(dets * n + robs)
+    keys: IntArray = unique_ints(dets * n + robs)
     return keys
 
 
