@@ -241,6 +241,78 @@ def test_two_documents_for_standard_output_are_refused(args, words, capsys):
     _one_line_exit_2(args, capsys, *words)
 
 
+PNG_START, PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
+
+
+def _blank_picture(tmp_path):
+    import cv2
+    import numpy as np
+
+    image = tmp_path / "blank.png"
+    cv2.imwrite(str(image), np.full((240, 320, 3), 90, np.uint8))
+    return image
+
+
+@pytest.mark.parametrize(
+    "args, said",
+    [
+        (["plan", "--random", "5", "-o", "{tmp}/p.json", "--plot", "-"], "wrote {tmp}/p.json"),
+        (["sim", "view", "--robots", "3", "-o", "-"], "(320x240, robot 0)"),
+        (["sim", "scene", "--robots", "3", "-o", "-"], "(3 robots)"),
+        (["vision", "recognize", "{tmp}/blank.png", "--annotate", "-"], "no NAO"),
+    ],
+)
+def test_a_picture_on_standard_output_is_alone_there(args, said, tmp_path, capsysbinary):
+    """`> out.png` got the picture, then the summary and `wrote -` as text, exit 0: an
+    unreadable picture. Standard output now holds the picture alone; the lines go to stderr."""
+    _blank_picture(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main([a.replace("{tmp}", str(tmp_path)) for a in args])
+    out, err = capsysbinary.readouterr()
+    assert exc.value.code in (0, None), err
+    assert out.startswith(PNG_START) and out.endswith(PNG_END)
+    assert out.count(PNG_END) == 1
+    assert said.replace("{tmp}", str(tmp_path)) in err.decode()
+
+
+def test_the_m_base_and_d_base_on_standard_output_are_alone_there(capsysbinary, monkeypatch):
+    import io
+
+    import numpy as np
+
+    import fleetform.experiments
+    from fleetform.vision import default_dbase, default_mbase
+
+    # the files as built, without building them (seconds and minutes in the simulated world)
+    monkeypatch.setattr(fleetform.experiments, "build_mbase", lambda **kw: default_mbase())
+    monkeypatch.setattr(fleetform.experiments, "build_dbase", lambda mb, **kw: default_dbase())
+    with pytest.raises(SystemExit) as exc:
+        main(["vision", "mbase", "-o", "-"])
+    out, err = capsysbinary.readouterr()
+    assert exc.value.code in (0, None), err
+    with np.load(io.BytesIO(out), allow_pickle=False) as z:  # the archive and nothing after it
+        assert z["format"]
+    assert b"74 masks" in err
+    with pytest.raises(SystemExit) as exc:
+        main(["vision", "dbase", "-o", "-"])
+    out, err = capsysbinary.readouterr()
+    assert exc.value.code in (0, None), err
+    assert json.loads(out)["format"]
+    assert b"coefficient pairs" in err and b"| theta |" in err
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["plan", "--random", "5", "--plot", "-", "--json"], ["--plot - and --json"]),
+        (["vision", "recognize", "{tmp}/blank.png", "--json", "--annotate", "-"], ["--json"]),
+    ],
+)
+def test_a_picture_and_a_document_for_standard_output_are_refused(args, words, tmp_path, capsys):
+    _blank_picture(tmp_path)
+    _one_line_exit_2([a.replace("{tmp}", str(tmp_path)) for a in args], capsys, *words)
+
+
 @pytest.mark.parametrize(("workers", "stop"), [("1", "SIGTERM"), ("2", "SIGTERM"), ("2", "SIGHUP")])
 def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_end):
     """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143 at once,
@@ -522,6 +594,22 @@ def test_nao_check_writes_the_picture_in_the_format_its_name_says(tmp_path, caps
         code, text, err = _run(["nao", "check", s.urls[0], "-o", str(jpg)], capsys)
     assert code in (0, None), text + err
     assert jpg.read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG, not PNG bytes under a .jpg name
+
+
+@pytest.mark.sim
+def test_nao_check_with_the_picture_on_standard_output_says_its_checks_on_stderr(capsysbinary):
+    pytest.importorskip("qi")
+    from fleetform.experiments import mission_scene
+    from fleetform.sim import World
+    from fleetform.sim._serve import serve_world
+
+    with World.from_scene(mission_scene(2, seed=3)) as world, serve_world(world, base_port=0) as s:
+        with pytest.raises(SystemExit) as exc:
+            main(["nao", "check", s.urls[0], "-o", "-"])
+    out, err = capsysbinary.readouterr()
+    assert exc.value.code in (0, None), err
+    assert out.startswith(PNG_START) and out.endswith(PNG_END)
+    assert b"picture: ok" in err and b"all checks passed" in err
 
 
 def test_a_temporary_folder_left_by_a_killed_run_goes_at_the_next_run(tmp_path, capsys):

@@ -102,13 +102,20 @@ def is_stdout(path: Path | None) -> bool:
     return path is not None and str(path) == "-"
 
 
-def check_one_on_stdout(**documents: bool) -> bool:
+def check_one_on_stdout(**outputs: Path | bool | None) -> bool:
     """InputError when more than one document would go to standard output; else whether one does.
 
     Each keyword names an option (``o`` for ``-o``, ``json`` for ``--json``, ``save_scene`` for
-    ``--save-scene``) and says whether it writes to standard output.
+    ``--save-scene``) and gives its path (``-``: standard output; None: not given) or, for a flag
+    that prints a document (``--json``), whether it was given. When one does, standard output
+    holds that document alone, a picture's bytes as a JSON text: the command writes every line
+    meant for a person to stderr (``typer.echo(line, err=True)``), whichever output it is about.
     """
-    on = [("-o" if k == "o" else "--" + k.replace("_", "-")) for k, v in documents.items() if v]
+    on = [
+        ("-o" if k == "o" else "--" + k.replace("_", "-"))
+        for k, v in outputs.items()
+        if (v if isinstance(v, bool) else is_stdout(v))
+    ]
     if len(on) > 1:
         shown = " and ".join(n if n == "--json" else f"{n} -" for n in on)
         raise InputError(f"{shown}: only one of them can go to standard output")

@@ -238,7 +238,7 @@ def _simulate(
     # standard output holds one document: the reports (without -o), or the one '-' names
     if is_stdout(truth) and output is None:
         raise InputError("--truth -: the reports go to standard output without -o; give -o FILE")
-    quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
+    quiet = check_one_on_stdout(o=output, truth=truth, json=as_json)
     check_outputs(output, truth)
     spacing = settings.spacing
     robots, seed, noise, orientation_noise = fleet
@@ -299,7 +299,7 @@ def _search_again(
     from fleetform._io import check_one_on_stdout, check_outputs, is_stdout, write_json_atomic
     from fleetform.localize import simulate_searches
 
-    quiet = check_one_on_stdout(o=is_stdout(output), truth=is_stdout(truth), json=as_json)
+    quiet = check_one_on_stdout(o=output, truth=truth, json=as_json)
     check_outputs(output, truth)
     spacing = settings.spacing
     found = simulate_searches(
@@ -357,7 +357,7 @@ def _localize_reports(
     )
     from fleetform.localize import localize, parse_reports
 
-    check_one_on_stdout(o=is_stdout(output), plan=is_stdout(plan_path), json=as_json)
+    quiet = check_one_on_stdout(o=output, plan=plan_path, json=as_json)
     check_outputs(output, plan_path)
     reps = parse_reports(read_json(reports_path), sensing_range=settings.sensing_range)
     again: list[Any] = []
@@ -404,12 +404,11 @@ def _localize_reports(
         typer.echo(json.dumps(out))
     else:
         # With -o -, standard output holds POSITIONS.json alone and the summary goes to stderr.
-        to_stderr = is_stdout(output) or is_stdout(plan_path)
         for line in summary_lines(loc, len(reps)):
-            typer.echo(line, err=to_stderr)
+            typer.echo(line, err=quiet)
         for path in (output, plan_path):
             if path is not None and not is_stdout(path):
-                typer.echo(f"wrote {path}", err=to_stderr)
+                typer.echo(f"wrote {path}", err=quiet)
     if plan is not None and not plan.stats.safe:
         typer.echo(
             f"fleetform: warning: plan is NOT safe: min clearance "

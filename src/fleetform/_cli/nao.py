@@ -31,7 +31,12 @@ def check_cmd(
     """
     import cv2
 
-    from fleetform._io import check_writable, picture_suffix, write_bytes_atomic
+    from fleetform._io import (
+        check_one_on_stdout,
+        check_writable,
+        picture_suffix,
+        write_bytes_atomic,
+    )
     from fleetform.errors import FleetformError
     from fleetform.naoqi import NaoqiRobot, normalize_url
     from fleetform.naoqi._robot import IMU_YAW_KEY
@@ -39,12 +44,13 @@ def check_cmd(
 
     target = normalize_url(url)
     encoding = picture_suffix(out)  # as `sim view`: PNG or JPEG as the name says, else refused
+    quiet = check_one_on_stdout(o=out)  # -o -: the picture alone on stdout, the lines on stderr
     check_writable(out)
     failed: list[str] = []
 
     def line(step: str, ok: bool, text: str) -> None:
         mark = "ok" if ok else "FAILED"
-        typer.echo(f"{step:>10}: {mark:6} {text}")
+        typer.echo(f"{step:>10}: {mark:6} {text}", err=quiet)
         if not ok:
             failed.append(step)
 
@@ -67,7 +73,7 @@ def check_cmd(
                 line(step, True, f"{value}{' %' if step == 'battery' else ''}")
             except FleetformError as exc:
                 if "Cannot find service" in str(exc):
-                    typer.echo(f"{step:>10}: -      this NAOqi offers no {service}")
+                    typer.echo(f"{step:>10}: -      this NAOqi offers no {service}", err=quiet)
                 else:
                     line(step, False, str(exc))
         try:
@@ -103,4 +109,4 @@ def check_cmd(
     if failed:
         typer.echo(f"failed: {', '.join(failed)}", err=True)
         raise typer.Exit(1)
-    typer.echo("all checks passed: ready for `fleetform mission --naoqi ...`")
+    typer.echo("all checks passed: ready for `fleetform mission --naoqi ...`", err=quiet)

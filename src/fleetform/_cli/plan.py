@@ -106,7 +106,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print PLAN.json to stdout."),
     ) -> None:
         """Plan a pyramid formation and straight, checked trajectories."""
-        from fleetform._io import check_one_on_stdout, check_outputs, figure_format, is_stdout
+        from fleetform._io import check_one_on_stdout, check_outputs, figure_format
 
         if (input_path is None) == (random is None):
             raise InputError("give either INPUT.json or --random N")
@@ -119,10 +119,10 @@ def register(app: typer.Typer) -> None:
         positions, obstacles, opts = _plan_inputs(input_path, random, seed, profile, overrides)
         if plot is not None:
             figure_format(plot)
-        check_one_on_stdout(o=is_stdout(output), json=as_json)
+        quiet = check_one_on_stdout(o=output, plot=plot, json=as_json)
         check_outputs(output, plot)
         plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts)
-        _write_plan(plan, obstacles, output, plot, as_json)
+        _write_plan(plan, obstacles, output, plot, as_json, quiet)
 
 
 def _plan_inputs(
@@ -183,10 +183,15 @@ def _plan_with_notes(
 
 
 def _write_plan(
-    plan: Any, obstacles: Any, output: Path | None, plot: Path | None, as_json: bool
+    plan: Any,
+    obstacles: Any,
+    output: Path | None,
+    plot: Path | None,
+    as_json: bool,
+    quiet: bool,
 ) -> None:
-    """PLAN.json, the figure, the summary (on stderr when PLAN.json is on stdout), and a
-    warning when the plan is not safe."""
+    """PLAN.json, the figure, the summary (on stderr when ``quiet``: PLAN.json or the figure is
+    on stdout), and a warning when the plan is not safe."""
     from fleetform._io import is_stdout, write_json_atomic
     from fleetform.plan import plan_to_json
 
@@ -200,13 +205,11 @@ def _write_plan(
     if as_json:
         typer.echo(json.dumps(doc_out))
     else:
-        to_stderr = is_stdout(output)
         for line in summary_lines(plan):
-            typer.echo(line, err=to_stderr)
-        if output is not None and not to_stderr:
-            typer.echo(f"wrote {output}")
-        if plot is not None:
-            typer.echo(f"wrote {plot}", err=to_stderr)
+            typer.echo(line, err=quiet)
+        for path in (output, plot):
+            if path is not None and not is_stdout(path):
+                typer.echo(f"wrote {path}", err=quiet)
     if not plan.stats.safe:
         a, b = plan.stats.closest_pair
         typer.echo(

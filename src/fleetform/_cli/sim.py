@@ -100,15 +100,14 @@ def _save_scene(sc: Scene, path: Path | None) -> None:
         save_scene(sc, path)
 
 
-def _wrote(what: str, scene: Path | None) -> None:
-    """Say what was written; on stderr when the scene went to standard output (``-``), which
-    then holds the scene file alone."""
+def _wrote(what: str, scene: Path | None, quiet: bool) -> None:
+    """Say what was written; on stderr when ``quiet``: the picture or the scene went to standard
+    output (``-``), which then holds it alone."""
     from fleetform._io import is_stdout
 
-    to_stderr = is_stdout(scene)
-    typer.echo(f"wrote {what}", err=to_stderr)
-    if scene is not None and not to_stderr:
-        typer.echo(f"wrote {scene}")
+    typer.echo(f"wrote {what}", err=quiet)
+    if scene is not None and not is_stdout(scene):
+        typer.echo(f"wrote {scene}", err=quiet)
 
 
 @sim_app.command("view")
@@ -130,12 +129,13 @@ def view_cmd(
     """Save what one robot's forehead camera sees."""
     import cv2
 
-    from fleetform._io import check_outputs, picture_suffix, write_bytes_atomic
+    from fleetform._io import check_one_on_stdout, check_outputs, picture_suffix, write_bytes_atomic
     from fleetform.sim import World
 
     sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
     check_robot(robot, len(sc.robots))
     encoding = picture_suffix(out)
+    quiet = check_one_on_stdout(o=out, save_scene=save_scene)
     check_outputs(out, save_scene)
     with World.from_scene(sc) as world:
         if yaw is not None:
@@ -147,7 +147,7 @@ def view_cmd(
         raise InputError(f"{out}: cannot encode the image")
     write_bytes_atomic(out, png.tobytes())
     _save_scene(sc, save_scene)
-    _wrote(f"{out} ({img.shape[1]}x{img.shape[0]}, robot {robot})", save_scene)
+    _wrote(f"{out} ({img.shape[1]}x{img.shape[0]}, robot {robot})", save_scene, quiet)
 
 
 @sim_app.command("scene")
@@ -165,18 +165,19 @@ def scene_cmd(
     """Draw the room and the robots from above."""
     import io
 
-    from fleetform._io import check_outputs, figure_format, write_bytes_atomic
+    from fleetform._io import check_one_on_stdout, check_outputs, figure_format, write_bytes_atomic
     from fleetform.sim import plot_scene
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     fmt = figure_format(out)
+    quiet = check_one_on_stdout(o=out, save_scene=save_scene)
     check_outputs(out, save_scene)
     fig = plot_scene(sc, full_room=full_room)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt)
     write_bytes_atomic(out, buf.getvalue())
     _save_scene(sc, save_scene)
-    _wrote(f"{out} ({len(sc.robots)} robots)", save_scene)
+    _wrote(f"{out} ({len(sc.robots)} robots)", save_scene, quiet)
 
 
 @sim_app.command("serve")
@@ -218,13 +219,14 @@ def serve_cmd(
     import signal
     import threading
 
-    from fleetform._io import is_stdout
+    from fleetform._io import check_one_on_stdout
     from fleetform.experiments import check_one_heading
     from fleetform.sim import World
     from fleetform.sim._serve import serve_world
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     check_one_heading(sc)  # as `mission --scene`: the fleet's missions assume it
+    quiet = check_one_on_stdout(save_scene=save_scene)
     done = threading.Event()
 
     def stop(_signum: int, _frame: object) -> None:
@@ -241,7 +243,7 @@ def serve_cmd(
             _save_scene(sc, save_scene)
             # with --save-scene -, standard output holds the scene alone
             for k, url in enumerate(srv.urls):
-                typer.echo(f"robot {k}: {url}", err=is_stdout(save_scene))
+                typer.echo(f"robot {k}: {url}", err=quiet)
             typer.echo(f"serving {len(srv.urls)} virtual NAOs; Ctrl-C to stop", err=True)
             sys.stdout.flush()
             done.wait(timeout=seconds)

@@ -159,6 +159,7 @@ def recognize_cmd(
     dbase: Annotated[Path | None, typer.Option(help="D-base file (default: shipped).")] = None,
 ) -> None:
     """Find the NAOs in one image: orientation, scale r_g, confidence, box and distance."""
+    from fleetform._io import check_one_on_stdout, check_writable, picture_suffix
     from fleetform.vision import (
         Recognizer,
         default_dbase,
@@ -170,9 +171,8 @@ def recognize_cmd(
 
     if method not in ("fast", "paper"):
         raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
+    quiet = check_one_on_stdout(annotate=annotate, json=as_json)
     if annotate is not None:
-        from fleetform._io import check_writable, picture_suffix
-
         picture_suffix(annotate)
         check_writable(annotate)
     mb = load_mbase(mbase) if mbase else default_mbase()
@@ -186,15 +186,16 @@ def recognize_cmd(
         typer.echo(json.dumps({"image": str(image), "detections": [d.to_json() for d in dets]}))
         return
     if not dets:
-        typer.echo(f"{image}: no NAO")
+        typer.echo(f"{image}: no NAO", err=quiet)
         return
-    typer.echo(f"{image}: {len(dets)} NAO(s)")
+    typer.echo(f"{image}: {len(dets)} NAO(s)", err=quiet)
     for i, d in enumerate(dets):
         dist = "?" if d.distance_m is None else f"{d.distance_m:.3f} m"
         typer.echo(
             f"  [{i}] orientation {d.orientation_deg:5.1f} deg{' (side)' if d.side else ''}, "
             f"distance {dist}, scale {d.scale:.2f}, confidence {d.confidence:.3f}, "
-            f"box {d.box}, centre ({d.centre[0]:.1f}, {d.centre[1]:.1f})"
+            f"box {d.box}, centre ({d.centre[0]:.1f}, {d.centre[1]:.1f})",
+            err=quiet,
         )
 
 
@@ -252,42 +253,50 @@ def compass_cmd(
 
 @vision_app.command("mbase")
 def mbase_cmd(
-    output: Annotated[Path, typer.Option("-o", "--output", help="M-base file to write (.npz).")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="M-base file to write (.npz; - for stdout).")
+    ],
     resolution: Annotated[str, typer.Option(help="Camera resolution of the masks.")] = "320x240",
 ) -> None:
     """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks)."""
     from fleetform._cli import progress_bar
-    from fleetform._io import check_writable
+    from fleetform._io import check_one_on_stdout, check_writable
     from fleetform.experiments import build_mbase
     from fleetform.vision import save_mbase
 
+    quiet = check_one_on_stdout(o=output)
     check_writable(output)
     with progress_bar() as bar:
         task = bar.add_task("M-base", total=74)
         mb = build_mbase(resolution=resolution, progress=lambda i, n: bar.update(task, completed=i))
     save_mbase(mb, output)
-    typer.echo(f"{output}: {mb.count} masks ({int(mb.side.sum())} side), {mb.image_size} px")
+    typer.echo(
+        f"{output}: {mb.count} masks ({int(mb.side.sum())} side), {mb.image_size} px", err=quiet
+    )
 
 
 @vision_app.command("dbase")
 def dbase_cmd(
-    output: Annotated[Path, typer.Option("-o", "--output", help="D-base file to write (.json).")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="D-base file to write (.json; - for stdout).")
+    ],
     mbase: Annotated[Path | None, typer.Option(help="M-base file (default: shipped).")] = None,
 ) -> None:
     """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
     from fleetform._cli import progress_bar
-    from fleetform._io import check_writable
+    from fleetform._io import check_one_on_stdout, check_writable
     from fleetform.experiments import build_dbase
     from fleetform.vision import default_mbase, load_mbase, save_dbase
 
+    quiet = check_one_on_stdout(o=output)
     check_writable(output)
     mb = load_mbase(mbase) if mbase else default_mbase()
     with progress_bar() as bar:
         task = bar.add_task("D-base", total=mb.count)
         db = build_dbase(mb, progress=lambda i, n: bar.update(task, completed=i))
     save_dbase(db, output)
-    typer.echo(f"{output}: {len(db.a)} coefficient pairs")
-    typer.echo(table1(db))
+    typer.echo(f"{output}: {len(db.a)} coefficient pairs", err=quiet)
+    typer.echo(table1(db), err=quiet)
 
 
 def table1(db: object) -> str:
