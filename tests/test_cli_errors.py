@@ -187,6 +187,24 @@ def test_a_dash_writes_the_document_to_standard_output_alone(tmp_path, capsys, m
     assert len(json.loads(out)["positions"]) == 4
 
 
+def test_a_json_input_given_as_a_dash_is_read_from_standard_input(tmp_path, capsys, monkeypatch):
+    """`localize --simulate 4 -o - | localize - -o - | plan - -o -` said `-: cannot read`."""
+    import io
+
+    code, out, err = _run(["localize", "--simulate", "4", "--seed", "1", "-o", "-"], capsys)
+    assert code in (0, None), err
+    monkeypatch.setattr("sys.stdin", io.StringIO(out))
+    code, out, err = _run(["localize", "-", "-o", "-"], capsys)
+    assert code in (0, None), err
+    monkeypatch.setattr("sys.stdin", io.StringIO(out))
+    code, out, err = _run(["plan", "-", "-o", "-"], capsys)
+    assert code in (0, None), err
+    assert len(json.loads(out)["assignment"]) == 4
+    monkeypatch.setattr("sys.stdin", io.StringIO('{"positions": [[0, 0]'))
+    _one_line_exit_2(["plan", "-"], capsys, "-: malformed JSON")
+    _one_line_exit_2(["localize", "-", "--rescans", "-"], capsys, "REPORTS.json - and --rescans -")
+
+
 @pytest.mark.parametrize(
     "robots, words",
     [

@@ -24,7 +24,7 @@ def _commands() -> list[tuple[str, bool]]:
     blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
     for block in blocks:
         for line in block.replace("\\\n", " ").splitlines():
-            for part in line.split("#", 1)[0].split("&&"):
+            for part in re.split(r"&&|\|", line.split("#", 1)[0]):
                 if part.strip().startswith("fleetform "):
                     found.append((part.strip(), True))
     prose = re.sub(r"```.*?```", "", text, flags=re.S)
@@ -73,3 +73,30 @@ def test_a_readme_command_runs_as_written(line, complete):
     if complete:
         missing = [max(p.opts, key=len) for p in options if p.required and not set(p.opts) & shown]
         assert not missing, f"{line!r}: leaves out the required {missing}"
+
+
+def test_the_readmes_pipe_runs_as_written(tmp_path):
+    """The README says the commands pipe into each other; no input took `-` (`-: cannot read`)."""
+    import json
+    import subprocess
+    import sys
+
+    blocks = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+    pipes = [line for b in blocks for line in b.splitlines() if "| fleetform " in line]
+    assert len(pipes) == 1, pipes
+    # each `fleetform` as this interpreter runs it
+    line = re.sub(r"(^|\| )fleetform ", rf"\1{sys.executable} -m fleetform.cli ", pipes[0])
+    done = subprocess.run(
+        ["bash", "-o", "pipefail", "-c", line],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    assert (
+        sorted(plan["assignment"]) == sorted(set(plan["assignment"]))
+        and len(plan["assignment"]) == 6
+    )
+    assert "robots: 6" in done.stderr and done.stdout == ""

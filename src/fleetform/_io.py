@@ -26,6 +26,7 @@ __all__ = [
     "check_outputs",
     "check_writable",
     "figure_format",
+    "check_one_from_stdin",
     "check_one_on_stdout",
     "exit_on_signals",
     "is_stdout",
@@ -313,11 +314,21 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     write_bytes_atomic(path, (text + "\n").encode())
 
 
+def check_one_from_stdin(*inputs: tuple[str, Path | None]) -> None:
+    """InputError when two of a command's inputs are ``-``: standard input holds one document,
+    and the second read would find it used up. Each input is its name as the user gave it
+    (``"REPORTS.json"``, ``"--rescans"``) and its path (None: not given)."""
+    on = [name for name, path in inputs if is_stdout(path)]
+    if len(on) > 1:
+        raise InputError(f"{' and '.join(f'{n} -' for n in on)}: only one input can be '-'")
+
+
 def read_json(path: Path) -> Any:
-    """Read a JSON file, turning a missing, unreadable or malformed file into an InputError."""
+    """Read a JSON file, ``-`` standard input, turning a missing, unreadable or malformed file
+    into an InputError."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = sys.stdin.read() if is_stdout(path) else path.read_text()
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:

@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
         reports_path: Path | None = typer.Argument(
             None,
             metavar="REPORTS.json",
-            help="The fleet's reports: a list of {id, count, neighbors}.",
+            help="The fleet's reports: a list of {id, count, neighbors} (- for standard input).",
         ),
         output: Path | None = typer.Option(
             None,
@@ -349,6 +349,7 @@ def _localize_reports(
 ) -> None:
     """The reports (and rescans) to ``localize``; POSITIONS.json, PLAN.json, the summary."""
     from fleetform._io import (
+        check_one_from_stdin,
         check_one_on_stdout,
         check_outputs,
         is_stdout,
@@ -357,6 +358,7 @@ def _localize_reports(
     )
     from fleetform.localize import localize, parse_reports
 
+    check_one_from_stdin(("REPORTS.json", reports_path), ("--rescans", rescans_path))
     quiet = check_one_on_stdout(o=output, plan=plan_path, json=as_json)
     check_outputs(output, plan_path)
     reps = parse_reports(read_json(reports_path), sensing_range=settings.sensing_range)

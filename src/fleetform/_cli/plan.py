@@ -68,7 +68,9 @@ def register(app: typer.Typer) -> None:
     @app.command("plan")
     def plan_cmd(
         input_path: Path | None = typer.Argument(
-            None, metavar="INPUT.json", help="Positions (and options) in the common frame."
+            None,
+            metavar="INPUT.json",
+            help="Positions (and options) in the common frame (- for standard input).",
         ),
         output: Path | None = typer.Option(
             None, "-o", "--output", help="Write PLAN.json here (- for standard output)."
