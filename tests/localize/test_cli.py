@@ -232,3 +232,35 @@ def test_search_again_needs_a_simulated_fleet(tmp_path, capsys, argv, match):
     code, _, err = run(["localize", *argv, "-o", str(out)], capsys)
     assert code == 2 and match in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "given",
+    [
+        ["--truth", "{tmp}/t.json"],
+        ["--seed", "0"],  # the default, given: refused too
+        ["--noise", "0.2"],
+        ["--orientation-noise", "2"],
+    ],
+)
+def test_options_of_a_simulated_fleet_are_refused_with_reports(tmp_path, capsys, given):
+    """They were silently ignored: `--truth T.json` wrote nothing, `--noise` changed nothing."""
+    reports = tmp_path / "r.json"
+    code, _, err = run(["localize", "--simulate", "4", "-o", str(reports)], capsys)
+    assert code == 0, err
+    given = [a.replace("{tmp}", str(tmp_path)) for a in given]
+    code, out, err = run(["localize", str(reports), *given], capsys)
+    assert code == 2 and out == ""
+    assert err.strip().splitlines() == [f"fleetform: error: {given[0]}: only with --simulate N"]
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_a_simulated_fleets_defaults_apply_when_not_given(capsys):
+    code, default, _ = run(["localize", "--simulate", "4"], capsys)
+    assert code == 0
+    code, given, _ = run(
+        ["localize", "--simulate", "4", "--seed", "0", "--noise", "0.1"]
+        + ["--orientation-noise", "1"],
+        capsys,
+    )
+    assert code == 0 and json.loads(given) == json.loads(default)

@@ -104,12 +104,21 @@ def register(app: typer.Typer) -> None:
         simulate: int | None = typer.Option(
             None, "--simulate", min=1, help="Write reports of a random spaced fleet of N robots."
         ),
-        seed: int = typer.Option(0, "--seed", min=0, help="Seed for --simulate."),
-        noise: float = typer.Option(
-            0.1, "--noise", help="--simulate: position error disc radius as a fraction of d_e."
+        # None: not given (refused without --simulate); the defaults apply below
+        seed: int | None = typer.Option(
+            None, "--seed", min=0, show_default=False, help="Seed for --simulate (default 0)."
         ),
-        orientation_noise: float = typer.Option(
-            1.0, "--orientation-noise", help="--simulate: compass error, +- degrees."
+        noise: float | None = typer.Option(
+            None,
+            "--noise",
+            show_default=False,
+            help="--simulate: position error disc radius as a fraction of d_e (default 0.1).",
+        ),
+        orientation_noise: float | None = typer.Option(
+            None,
+            "--orientation-noise",
+            show_default=False,
+            help="--simulate: compass error, +- degrees (default 1).",
         ),
         truth: Path | None = typer.Option(
             None, "--truth", help="--simulate: also write the true positions here (JSON)."
@@ -151,8 +160,19 @@ def register(app: typer.Typer) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
         settings = _settings(profile, spacing, angle, radius, epsilon, sensing_range)
         if simulate is None:
-            if search_again:
-                raise InputError("--search-again: only with --simulate N")
+            given = [
+                name
+                for name, value in (
+                    ("--seed", seed),
+                    ("--noise", noise),
+                    ("--orientation-noise", orientation_noise),
+                    ("--truth", truth),
+                    ("--search-again", search_again or None),
+                )
+                if value is not None
+            ]
+            if given:
+                raise InputError(f"{', '.join(given)}: only with --simulate N")
             if reports_path is None:
                 raise InputError("give REPORTS.json, or --simulate N")
             _localize_reports(
@@ -172,9 +192,14 @@ def register(app: typer.Typer) -> None:
             raise InputError(
                 "--simulate makes its own reports: give no REPORTS.json, no --plan, no --rescans"
             )
-        if not (math.isfinite(noise) and 0 <= noise):
-            raise InputError(f"--noise: must be >= 0, got {noise}")
-        fleet = _SimulatedFleet(simulate, seed, noise, orientation_noise)
+        fleet = _SimulatedFleet(
+            simulate,
+            0 if seed is None else seed,
+            0.1 if noise is None else noise,
+            1.0 if orientation_noise is None else orientation_noise,
+        )
+        if not (math.isfinite(fleet.noise) and 0 <= fleet.noise):
+            raise InputError(f"--noise: must be >= 0, got {fleet.noise}")
         if not search_again:
             _simulate(settings, fleet, output, truth, as_json)
         elif identification != "auto":
