@@ -107,8 +107,8 @@ def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):
     "args, words",
     [
         (["--runs", "0"], "--runs"),
-        (["--noise-distance", "-0.1"], "noise distance"),
-        (["--noise-heading", "5"], "noise heading"),
+        (["--noise-distance", "-0.1"], "--noise-distance: must be within [0, 0.5]"),
+        (["--noise-heading", "5"], "--noise-heading: must be within [0, 1]"),
         (["--noise-trajectory", "nan"], "--noise-trajectory"),
         (["--obstacles", "5000"], "obstacles"),
         (["--robots", "0"], "robots"),

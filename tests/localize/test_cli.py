@@ -264,3 +264,31 @@ def test_a_simulated_fleets_defaults_apply_when_not_given(capsys):
         capsys,
     )
     assert code == 0 and json.loads(given) == json.loads(default)
+
+
+@pytest.mark.parametrize(
+    "given, words",
+    [
+        (["--noise", "100"], "--noise: must be within [0, 0.5] (a fraction of d_e), got 100.0"),
+        (["--noise", "-1"], "--noise: must be within [0, 0.5]"),
+        (["--orientation-noise", "400"], "--orientation-noise: must be within [0, 30] (degrees)"),
+        (["--orientation-noise", "-1"], "--orientation-noise: must be within [0, 30]"),
+    ],
+)
+def test_a_simulated_fleets_noise_is_bounded_as_the_monte_carlo_studys(
+    tmp_path, capsys, given, words
+):
+    """`--noise 100` made reports with a 200 m error disc; `montecarlo` stops at 0.5 d_e."""
+    out = tmp_path / "r.json"
+    code, _, err = run(["localize", "--simulate", "5", *given, "-o", str(out)], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith(f"fleetform: error: {words}")
+    assert not out.exists()
+
+
+def test_localize_and_montecarlo_bound_the_observation_noise_in_the_same_words(tmp_path, capsys):
+    _, _, localize = run(["localize", "--simulate", "5", "--noise", "0.6"], capsys)
+    args = ["montecarlo", "--runs", "1", "--noise-distance", "0.6", "--out", str(tmp_path / "m")]
+    _, _, montecarlo = run(args, capsys)
+    assert localize.replace("--noise:", "--noise-distance:") == montecarlo
+    assert "must be within [0, 0.5] (a fraction of d_e), got 0.6" in localize

@@ -22,6 +22,26 @@ def progress_bar(*columns: Any) -> Any:
     return Progress(*columns, transient=True, console=console, disable=not console.is_terminal)
 
 
+#: The simulated noise levels' bounds, as ``fleetform.experiments.NoiseModel`` checks its fields:
+#: fractions of d_e (an observation's or a walk's distance error), of theta_e (a heading's error),
+#: and the compass's error in degrees. ``montecarlo``, ``obstacles`` and ``localize --simulate``
+#: check their options against them, with the same words.
+NOISE_OF_D_E = 0.5
+NOISE_OF_THETA_E = 1.0
+NOISE_COMPASS_DEG = 30.0
+
+
+def check_noise(option: str, value: float, limit: float, unit: str) -> None:
+    """InputError (one line, naming ``option``) unless ``value`` is within [0, ``limit``];
+    ``unit`` says of what: "a fraction of d_e", "degrees"."""
+    import math
+
+    from fleetform.errors import InputError
+
+    if not (math.isfinite(value) and 0.0 <= value <= limit):
+        raise InputError(f"{option}: must be within [0, {limit:g}] ({unit}), got {value}")
+
+
 def schedule_option(text: str) -> Schedule:
     """``--schedule`` as the planner's ``Schedule`` (InputError, one line, when it is not one)."""
     from fleetform.errors import InputError

@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 
 import typer
 
+from fleetform._cli import NOISE_COMPASS_DEG, NOISE_OF_D_E, check_noise
 from fleetform.errors import InputError
 
 
@@ -198,8 +199,8 @@ def register(app: typer.Typer) -> None:
             0.1 if noise is None else noise,
             1.0 if orientation_noise is None else orientation_noise,
         )
-        if not (math.isfinite(fleet.noise) and 0 <= fleet.noise):
-            raise InputError(f"--noise: must be >= 0, got {fleet.noise}")
+        check_noise("--noise", fleet.noise, NOISE_OF_D_E, "a fraction of d_e")
+        check_noise("--orientation-noise", fleet.orientation_noise, NOISE_COMPASS_DEG, "degrees")
         if not search_again:
             _simulate(settings, fleet, output, truth, as_json)
         elif identification != "auto":

@@ -8,8 +8,17 @@ from typing import Annotated, Any
 
 import typer
 
-from fleetform._cli import OUT_HELP
+from fleetform._cli import NOISE_OF_D_E, NOISE_OF_THETA_E, OUT_HELP, check_noise
 from fleetform.errors import InputError
+
+
+def _check_noise(distance: float, trajectory: float, heading: float, theta_e: float | None) -> None:
+    """The noise options, each named when out of its range (as `localize --simulate`'s)."""
+    check_noise("--noise-distance", distance, NOISE_OF_D_E, "a fraction of d_e")
+    check_noise("--noise-trajectory", trajectory, NOISE_OF_D_E, "a fraction of d_e")
+    check_noise("--noise-heading", heading, NOISE_OF_THETA_E, "a fraction of theta_e")
+    if theta_e is not None and not math.isfinite(theta_e):
+        raise InputError(f"--theta-e: must be a finite number, got {theta_e}")
 
 
 def _config(**kw: Any) -> Any:
@@ -259,14 +268,7 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--workers: must be within 1..256, got {workers}")
         if not 0 <= seed < 2**63:
             raise InputError(f"--seed: must be within 0..2**63-1, got {seed}")
-        for name, value in (
-            ("--noise-distance", noise_distance),
-            ("--noise-trajectory", noise_trajectory),
-            ("--noise-heading", noise_heading),
-            ("--theta-e", 1.0 if theta_e is None else theta_e),
-        ):
-            if not math.isfinite(value):
-                raise InputError(f"{name}: must be a finite number, got {value}")
+        _check_noise(noise_distance, noise_trajectory, noise_heading, theta_e)
         base = _config(
             robots=robots,
             obstacles=obstacles,
@@ -327,6 +329,7 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--obstacles: must be at least 1, got {obstacles}")
         if not 0 <= seed < 2**63:
             raise InputError(f"--seed: must be within 0..2**63-1, got {seed}")
+        _check_noise(noise_distance, noise_trajectory, noise_heading, theta_e)
         config = _config(
             robots=robots,
             obstacles=obstacles,
