@@ -85,6 +85,22 @@ def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert "--gyro" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("gyro", ["1e9", "-181", "360"])
+def test_compass_cli_refuses_a_gyro_reading_beyond_one_turn(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], gyro: str
+) -> None:
+    """`--gyro 1e9` printed `turn +1000000000.00 deg`: a reading between two pictures is one
+    turn at most, wrapped to [-180, 180] as the compass wraps the inertial unit's."""
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((240, 320, 3), 90, np.uint8))
+    assert run_cli(["vision", "compass", str(blank), str(blank), "--gyro", gyro]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip().splitlines() == [
+        f"fleetform: error: --gyro: must be within [-180, 180] degrees (one turn), got {float(gyro)}"
+    ]
+    assert run_cli(["vision", "compass", str(blank), str(blank), "--gyro", "-180"]) == 0
+
+
 @pytest.mark.sim
 def test_mbase_cli_writes_a_loadable_mbase(tmp_path: Path) -> None:
     from fleetform.vision import default_mbase, load_mbase

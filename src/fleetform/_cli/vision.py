@@ -221,7 +221,8 @@ def compass_cmd(
     image_b: Annotated[Path, typer.Argument(help="The later image (same head yaw).")],
     hfov: Annotated[float, typer.Option(help="Horizontal field of view, degrees.")] = 60.9,
     gyro: Annotated[
-        float | None, typer.Option(help="The gyro's reading of the same turn, degrees.")
+        float | None,
+        typer.Option(help="The gyro's reading of the same turn, degrees (-180 to 180)."),
     ] = None,
     method: Annotated[str, typer.Option(help="'bearing' (default) or 'affine'.")] = "bearing",
     as_json: Annotated[bool, typer.Option("--json", help="Print the reading as JSON.")] = False,
@@ -233,8 +234,9 @@ def compass_cmd(
 
     if not 1.0 < hfov < 179.0:
         raise InputError(f"--hfov: must be between 1 and 179 degrees, got {hfov}")
-    if gyro is not None and not math.isfinite(gyro):
-        raise InputError(f"--gyro: must be a finite number of degrees, got {gyro}")
+    # a turn between two pictures, wrapped as the compass wraps the inertial unit's readings
+    if gyro is not None and not (math.isfinite(gyro) and -180.0 <= gyro <= 180.0):
+        raise InputError(f"--gyro: must be within [-180, 180] degrees (one turn), got {gyro}")
     a = read_image(image_a)
     b = read_image(image_b)
     focal = (a.shape[1] / 2.0) / math.tan(math.radians(hfov) / 2.0)
