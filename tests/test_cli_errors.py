@@ -84,14 +84,15 @@ def test_positions_json_from_localize_still_plans(tmp_path, capsys):
     assert "robots: 4" in text
 
 
-def test_one_robot_and_one_obstacle_write_json_with_nulls(tmp_path, capsys):
-    out = tmp_path / "o"
-    code, _, err = _run(
-        ["obstacles", "--robots", "1", "--obstacles", "1", "--out", str(out)], capsys
-    )
-    assert code in (0, None), err
-    assert err == ""
-    run = json.loads((out / "run.json").read_text())
+def test_one_robot_and_one_obstacle_write_json_with_nulls():
+    """A run's record with no robot pair says null, never NaN (JSON has no NaN). The CLI refuses
+    one robot (`obstacles --robots 1`, as `montecarlo`); the library still runs it."""
+    import numpy as np
+
+    from fleetform.experiments import MissionConfig, simulate_mission
+
+    result = simulate_mission(MissionConfig(robots=1, obstacles=1), np.random.default_rng(0))
+    run = json.loads(json.dumps(result.to_json(0), allow_nan=False))
     assert run["min_robot_robot"] is None
 
 

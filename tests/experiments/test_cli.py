@@ -112,6 +112,9 @@ def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):
         (["--noise-trajectory", "nan"], "--noise-trajectory"),
         (["--obstacles", "5000"], "obstacles"),
         (["--robots", "0"], "robots"),
+        (["--robots", "1"], "'--robots'"),
+        # it did nothing, silently: without obstacles there is nothing to go around
+        (["--no-relocalize"], "--no-relocalize: only with --obstacles K"),
         (["--workers", "0"], "--workers"),
         (["--method", "magic"], "method"),
         (["--strategy", "bogus"], "strategy"),
@@ -127,6 +130,19 @@ def test_bad_input_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys,
     assert code == 2
     assert err.count("\n") == 1 and words in err
     assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("robots", ["1", "0"])
+def test_obstacles_refuses_the_fleets_montecarlo_refuses(robots, tmp_path, capsys):
+    """`obstacles --robots 1` reported a success, where `montecarlo --robots 1` is refused."""
+    out = tmp_path / "never"
+    lines = []
+    for command in (["obstacles", "--obstacles", "2"], ["montecarlo", "--runs", "1"]):
+        code, _, err = _run([*command, "--robots", robots, "--out", str(out)], capsys)
+        assert code == 2 and err.count("\n") == 1
+        lines.append(err.replace(command[0], "COMMAND"))
+    assert lines[0] == lines[1] and "'--robots'" in lines[0]
     assert list(tmp_path.iterdir()) == []
 
 

@@ -147,7 +147,13 @@ def paper_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# The same option on `montecarlo` and `obstacles`.
+# The same options on `montecarlo` and `obstacles`.
+_Robots = Annotated[
+    int,
+    # a mission needs a leader and a follower (one robot alone builds nothing to measure)
+    typer.Option("--robots", min=2, help="Fleet size N (at least 2)."),
+]
+
 _Relocalize = Annotated[
     bool,
     typer.Option(
@@ -194,7 +200,7 @@ def register(app: typer.Typer) -> None:
     @app.command("montecarlo")
     def montecarlo(
         out: Annotated[Path, typer.Option("--out", "-o", help=OUT_HELP)],
-        robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 10,
+        robots: _Robots = 10,
         runs: Annotated[
             int, typer.Option("--runs", help="Random initial distributions per study.")
         ] = 100,
@@ -269,6 +275,11 @@ def register(app: typer.Typer) -> None:
         if not 0 <= seed < 2**63:
             raise InputError(f"--seed: must be within 0..2**63-1, got {seed}")
         _check_noise(noise_distance, noise_trajectory, noise_heading, theta_e)
+        if not relocalize and obstacles == 0:
+            raise InputError(
+                "--no-relocalize: only with --obstacles K (it changes how the robots go around "
+                "obstacles)"
+            )
         base = _config(
             robots=robots,
             obstacles=obstacles,
@@ -303,7 +314,7 @@ def register(app: typer.Typer) -> None:
     @app.command("obstacles")
     def obstacles_cmd(
         out: Annotated[Path, typer.Option("--out", "-o", help=OUT_HELP)],
-        robots: Annotated[int, typer.Option("--robots", help="Fleet size N.")] = 8,
+        robots: _Robots = 8,
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the mission.")] = 0,
         noise_distance: Annotated[float, typer.Option("--noise-distance")] = 0.1,
