@@ -458,6 +458,15 @@ _OUT_COMMANDS = [
 
 
 @pytest.mark.parametrize("command", _OUT_COMMANDS, ids=" ".join)
+def test_an_output_folder_named_a_dash_is_refused(command, tmp_path, capsys, monkeypatch):
+    """`montecarlo --out -` made a folder named `-`, where every file output's `-` is standard
+    output: one line, exit 2, before any work, nothing made."""
+    monkeypatch.chdir(tmp_path)
+    _one_line_exit_2([*command, "--out", "-"], capsys, "-: a folder cannot go to standard output")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", _OUT_COMMANDS, ids=" ".join)
 @pytest.mark.parametrize("where", ["a folder", "the current folder"])
 def test_a_folder_of_the_users_own_is_never_replaced(command, where, tmp_path, capsys, monkeypatch):
     """`--out` on a folder fleetform did not write (a typo like `--out ~`, or `--out .`) used to

@@ -159,7 +159,10 @@ def check_out_dir(out: Path) -> None:
     """Raise InputError unless the output folder ``out`` can be (re)made: it does not exist yet,
     or it is empty, or fleetform wrote it (``OUT_MARK``); it is not the current folder or one
     holding it, not a mount point, not inside a folder fleetform wrote; and a folder can be
-    created beside it (an existing one is replaced at the end, by `atomic_dir`)."""
+    created beside it (an existing one is replaced at the end, by `atomic_dir`); and it is not
+    ``-``, which for a file means standard output and for a folder would make one named ``-``."""
+    if is_stdout(out):
+        raise InputError("-: a folder cannot go to standard output; give a folder name")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
