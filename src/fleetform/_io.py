@@ -24,6 +24,7 @@ __all__ = [
     "check_distinct",
     "check_out_dir",
     "check_outputs",
+    "check_suffix",
     "check_writable",
     "figure_format",
     "check_one_from_stdin",
@@ -283,6 +284,19 @@ def figure_format(path: Path) -> str:
     if suffix not in _FIGURES:
         raise InputError(f"{path}: a figure is written as .png, .jpg, .pdf or .svg, not {suffix}")
     return _FIGURES[suffix]
+
+
+def check_suffix(path: Path, suffix: str, what: str) -> None:
+    """InputError unless the file ``path`` ends ``suffix`` (``.npz``), the format written
+    (``what``: "an M-base"), or is ``-`` (standard output): another name would say another kind
+    of file than it holds, as `picture_suffix` refuses for pictures."""
+    if is_stdout(path):
+        return
+    given = Path(path).suffix.lower()
+    if given != suffix:
+        raise InputError(
+            f"{path}: {what} is written as {suffix}, not {given or 'a name without a suffix'}"
+        )
 
 
 def check_distinct(*paths: Path | None) -> None:

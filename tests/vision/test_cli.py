@@ -125,3 +125,27 @@ def test_sim_search_cli(capsys: pytest.CaptureFixture[str]) -> None:
     assert all(o["error_m"] < 0.1 for o in res["observations"])
     assert {o["nearest_robot"] for o in res["observations"]} == {1, 2}
     assert run_cli(["sim", "search", "--robots", "3", "--robot", "5"]) == 2
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["mbase", "-o", "mb.json"], "mb.json: an M-base is written as .npz, not .json"),
+        (["mbase", "-o", "mb"], "mb: an M-base is written as .npz, not a name without"),
+        (["dbase", "-o", "db.npz"], "db.npz: a D-base is written as .json, not .npz"),
+    ],
+)
+def test_the_m_base_and_d_base_are_written_under_their_formats_names(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    args: list[str],
+    words: str,
+) -> None:
+    """`vision mbase -o mb.json` wrote an .npz archive under a .json name; refused, as a picture
+    named .txt is, before the minutes of building."""
+    monkeypatch.chdir(tmp_path)
+    assert run_cli(["vision", *args]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"fleetform: error: {words}")
+    assert list(tmp_path.iterdir()) == []

@@ -262,12 +262,13 @@ def mbase_cmd(
 ) -> None:
     """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks)."""
     from fleetform._cli import progress_bar
-    from fleetform._io import check_one_on_stdout, check_writable
+    from fleetform._io import check_one_on_stdout, check_suffix, check_writable
     from fleetform.experiments import build_mbase
     from fleetform.vision import save_mbase
 
     quiet = check_one_on_stdout(o=output)
     check_writable(output)
+    check_suffix(output, ".npz", "an M-base")
     with progress_bar() as bar:
         task = bar.add_task("M-base", total=74)
         mb = build_mbase(resolution=resolution, progress=lambda i, n: bar.update(task, completed=i))
@@ -286,12 +287,13 @@ def dbase_cmd(
 ) -> None:
     """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
     from fleetform._cli import progress_bar
-    from fleetform._io import check_one_on_stdout, check_writable
+    from fleetform._io import check_one_on_stdout, check_suffix, check_writable
     from fleetform.experiments import build_dbase
     from fleetform.vision import default_mbase, load_mbase, save_dbase
 
     quiet = check_one_on_stdout(o=output)
     check_writable(output)
+    check_suffix(output, ".json", "a D-base")
     mb = load_mbase(mbase) if mbase else default_mbase()
     with progress_bar() as bar:
         task = bar.add_task("D-base", total=mb.count)
