@@ -292,3 +292,24 @@ def test_localize_and_montecarlo_bound_the_observation_noise_in_the_same_words(t
     _, _, montecarlo = run(args, capsys)
     assert localize.replace("--noise:", "--noise-distance:") == montecarlo
     assert "must be within [0, 0.5] (a fraction of d_e), got 0.6" in localize
+
+
+def test_search_again_holds_the_fleet_to_the_noise_it_is_simulated_with(tmp_path, capsys):
+    """--noise 0.2 draws errors up to 0.4 m; the fleet was held to the default 0.2 m bounds, and
+    the sound identification then named wrong robots (2 of 300 robots' detections)."""
+    import numpy as np
+
+    from fleetform.localize import neighbours_in_range
+
+    truth = tmp_path / "truth.json"
+    argv = ["localize", "--simulate", "300", "--search-again", "--noise", "0.2", "--json"]
+    code, out, err = run([*argv, "--truth", str(truth)], capsys)
+    assert code == 0, err
+    doc = json.loads(out)
+    seen = neighbours_in_range(np.array(json.loads(truth.read_text())["positions"]), 3.625)
+    wrong = sum(
+        int(k >= 0 and k != seen[i][j])
+        for i, row in enumerate(doc["neighbor_ids"])
+        for j, k in enumerate(row)
+    )
+    assert doc["identification"] == "sound" and wrong == 0

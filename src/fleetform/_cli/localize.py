@@ -113,7 +113,10 @@ def register(app: typer.Typer) -> None:
             None,
             "--noise",
             show_default=False,
-            help="--simulate: position error disc radius as a fraction of d_e (default 0.1).",
+            help=(
+                "--simulate: position error disc radius as a fraction of d_e (default 0.1); "
+                "--search-again holds the fleet to it, localize REPORTS.json to the profile's."
+            ),
         ),
         orientation_noise: float | None = typer.Option(
             None,
@@ -323,20 +326,32 @@ def _search_again(
     """``--simulate N --search-again``: the fleet localized as it would localize itself, searching
     again while robots must (``simulate_searches``); POSITIONS.json, the truth, the summary."""
     from fleetform._io import check_one_on_stdout, check_outputs, is_stdout, write_json_atomic
-    from fleetform.localize import simulate_searches
+    from fleetform.localize import NoiseBounds, eq9_bound, simulate_searches
 
     quiet = check_one_on_stdout(o=output, truth=truth, json=as_json)
     check_outputs(output, truth)
     spacing = settings.spacing
-    found = simulate_searches(
-        fleet.positions(spacing),
+    # The fleet is held to the bounds it is simulated with (the profile's bounds were narrower
+    # than --noise 0.2, and the sound identification then named wrong robots), and Eq. (9)'s
+    # threshold widened to keep its true pairs.
+    bounds = NoiseBounds(
         position_noise=fleet.noise * spacing,
         orientation_noise_deg=fleet.orientation_noise,
+        sharp_range=settings.noise.sharp_range,
+    )
+    reach = settings.sensing_range * 1.1
+    epsilon = max(
+        settings.epsilon, eq9_bound(bounds.position_noise, bounds.orientation_noise_deg, reach)
+    )
+    found = simulate_searches(
+        fleet.positions(spacing),
+        position_noise=bounds.position_noise,
+        orientation_noise_deg=bounds.orientation_noise_deg,
         sensing_range=settings.sensing_range,
-        epsilon=settings.epsilon,
+        epsilon=epsilon,
         method=method,
         rng=fleet.seed + 1,  # the first search is --simulate's reports
-        noise=settings.noise,
+        noise=bounds,
     )
     loc = found.localization
     positions_doc = _positions(loc, settings) if output is not None or loc.ready else None
