@@ -402,7 +402,11 @@ def _localize_reports(
     check_one_from_stdin(("REPORTS.json", reports_path), ("--rescans", rescans_path))
     quiet = check_one_on_stdout(o=output, plan=plan_path, json=as_json)
     check_outputs(output, plan_path)
-    reps = parse_reports(read_json(reports_path), sensing_range=settings.sensing_range)
+    reps = parse_reports(
+        read_json(reports_path),
+        sensing_range=settings.sensing_range,
+        position_noise=settings.noise.position_noise,
+    )
     again: list[Any] = []
     if rescans_path is not None:
         raw = read_json(rescans_path)
