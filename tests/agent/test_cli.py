@@ -25,6 +25,7 @@ def run(argv, capsys):
         (["--kill", "x@walk"], "--kill"),
         (["--kill", "7@walk"], "--kill"),
         (["--kill", "1@lunch"], "--kill"),
+        (["--delay", "1e9"], "--delay"),  # the agents never ended: fleet up hung to --timeout
     ],
 )
 def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, argv, words):
@@ -42,6 +43,7 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
         (["--id", "0", "--robots", "2", "--fleet", "a/b"], "--fleet"),
         (["--id", "0", "--robots", "2", "--on-death", "later"], "--on-death"),
         (["--id", "0"], "--robots N"),
+        (["--id", "0", "--robots", "2", "--delay", "6"], "--delay"),
     ],
 )
 def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):
@@ -146,3 +148,14 @@ def test_ctrl_c_while_the_virtual_nao_server_starts_stops_it(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         _serve.spawn_server(2, 0, timeout_s=60.0)
     assert len(seen) == 1 and seen[0].poll() is not None
+
+
+def test_a_delay_beyond_what_the_agents_wait_for_each_other_is_refused_by_the_library_too():
+    from fleetform.agent import MAX_DELAY_S, ZenohLink, check_faults
+    from fleetform.errors import InputError
+
+    check_faults(3, None, None, "stop", MAX_DELAY_S)
+    with pytest.raises(InputError, match="--delay"):
+        check_faults(3, None, None, "stop", MAX_DELAY_S + 1)
+    with pytest.raises(InputError, match="delay within"):
+        ZenohLink("lab", 0, 2, None, delay_s=1e9)

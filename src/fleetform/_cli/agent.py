@@ -25,7 +25,14 @@ DropOpt = Annotated[
 ]
 DelayOpt = Annotated[
     float,
-    typer.Option("--delay", min=0.0, help="Fault: delay each message by up to this many seconds."),
+    typer.Option(
+        "--delay",
+        min=0.0,
+        max=5.0,  # fleetform.agent.MAX_DELAY_S
+        help="Fault: delay each message by up to this many seconds (at most 5: the agents wait "
+        "only 10 s for each other at the end, and an agent sends its delayed messages before "
+        "it leaves).",
+    ),
 ]
 OnDeathOpt = Annotated[
     str,
@@ -219,7 +226,7 @@ def up_cmd(
     prof = load_profile(profile)
     sc = _up_scene(robots, scene, seed, prof)
     killing = _kill_spec(kill)
-    check_faults(len(sc.robots), killing, restart, on_death)  # before the banner
+    check_faults(len(sc.robots), killing, restart, on_death, delay)  # before the banner
     check_out_dir(out)
     console = Console(stderr=True, highlight=False, soft_wrap=True)
     n = len(sc.robots)

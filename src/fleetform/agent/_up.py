@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fleetform._parallel import child_env
+from fleetform.agent._zenoh import MAX_DELAY_S
 from fleetform.errors import FleetformError, InputError
 
 if TYPE_CHECKING:
@@ -67,14 +68,20 @@ def _truth_reader(url: str) -> Any:
 
 
 def check_faults(
-    n: int, kill: tuple[int, str] | None, restart_after_s: float | None, on_death: str
+    n: int,
+    kill: tuple[int, str] | None,
+    restart_after_s: float | None,
+    on_death: str,
+    delay_s: float = 0.0,
 ) -> None:
     """Refuse a fleet of ``n`` agents and its faults that ``fleet_up`` cannot run as asked: fewer
-    than 2 robots, a ``kill`` (id, when) outside the fleet or its phases, or a restart without a
+    than 2 robots, a ``kill`` (id, when) outside the fleet or its phases, a restart without a
     kill or without ``on_death="rejoin"`` (it was ignored: a restarted agent only rejoins a fleet
-    that waits for it)."""
+    that waits for it), or a delay beyond ``MAX_DELAY_S``."""
     if n < 2:
         raise InputError(f"the scene has {n} robot(s); a mission needs 2 or more")
+    if not 0.0 <= delay_s <= MAX_DELAY_S:
+        raise InputError(f"--delay {delay_s:g}: within 0..{MAX_DELAY_S:g} s")
     if kill is not None and (not 0 <= kill[0] < n or kill[1] not in KILL_WHEN):
         raise InputError(
             f"--kill {kill[0]}@{kill[1]}: an id within 0..{n - 1} and one of {', '.join(KILL_WHEN)}"
@@ -118,7 +125,7 @@ def fleet_up(
     from fleetform.sim._serve import free_port_block, spawn_server
 
     n = len(scene.robots)
-    check_faults(n, kill, restart_after_s, on_death)
+    check_faults(n, kill, restart_after_s, on_death, delay_s)
     name = fleet or f"up{os.getpid()}x{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     scene_path = folder / "scene.json"

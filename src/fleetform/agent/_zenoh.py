@@ -17,7 +17,10 @@ then every 0.5 s, then every 1 s.
 A message from an id outside the roster, or whose ``id`` is not its key's, is refused and logged.
 
 Faults for tests and demos: ``drop`` loses that fraction of outgoing messages (puts and query
-replies), ``delay_s`` delays each put by up to that long (so they also arrive out of order).
+replies), ``delay_s`` delays each put by up to that long (so they also arrive out of order), at
+most ``MAX_DELAY_S``. A delayed put is no lost message (an agent that waits asks for it again),
+but a closing agent sends its delayed puts first, and the agents wait only 10 s for each other at
+the mission's end.
 """
 
 from __future__ import annotations
@@ -36,9 +39,14 @@ import numpy as np
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import Message
 
-__all__ = ["ZenohLink", "check_member", "zenoh_config"]
+__all__ = ["MAX_DELAY_S", "ZenohLink", "check_member", "zenoh_config"]
 
 log = logging.getLogger(__name__)
+
+#: The longest ``delay_s`` (seconds, ``--delay``'s bound): well within the 10 s the agents wait
+#: for each other at the end (an ending agent sends its delayed puts first: it leaves up to this
+#: much later).
+MAX_DELAY_S = 5.0
 
 _ASK_EVERY_S = 0.25
 
@@ -110,7 +118,8 @@ class ZenohLink:
         publishes nothing.
     size : the roster: ids 0 .. size - 1.
     config : a Zenoh configuration (``zenoh_config``).
-    drop, delay_s, seed : faults (module docstring); the seed makes the drops repeatable.
+    drop, delay_s, seed : faults (module docstring); the seed makes the drops repeatable;
+        ``delay_s`` at most ``MAX_DELAY_S``.
     wait_s : how long ``receive`` waits for the messages it expects.
 
     Attributes
@@ -136,8 +145,8 @@ class ZenohLink:
         import zenoh
 
         check_member(fleet, me, size)
-        if not 0.0 <= drop < 1.0 or delay_s < 0.0:
-            raise InputError("drop must be within [0, 1) and delay >= 0")
+        if not 0.0 <= drop < 1.0 or not 0.0 <= delay_s <= MAX_DELAY_S:
+            raise InputError(f"drop must be within [0, 1) and delay within [0, {MAX_DELAY_S:g}] s")
         self.fleet = fleet
         self.me = -1 if me is None else int(me)
         self.size = int(size)
