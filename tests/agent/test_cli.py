@@ -159,3 +159,26 @@ def test_a_delay_beyond_what_the_agents_wait_for_each_other_is_refused_by_the_li
         check_faults(3, None, None, "stop", MAX_DELAY_S + 1)
     with pytest.raises(InputError, match="delay within"):
         ZenohLink("lab", 0, 2, None, delay_s=1e9)
+
+
+def test_a_fleet_that_left_no_record_still_gets_a_failed_mission_record_and_figure(tmp_path):
+    """A fleet stopped at its --timeout before any agent wrote its record: fleet up exited 2 and
+    wrote nothing, the agents' logs went with the temporary folder."""
+    import numpy as np
+
+    from fleetform.agent._up import merge_records
+    from fleetform.mission import plot_mission
+
+    start = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    final = start + [0.1, 0.0, 0.0]
+    record = merge_records(
+        tmp_path, 2, {0: -15, 1: -15}, final, start, None, 4,
+        failure="the fleet did not end within 5 s", stopped=True,
+    )  # fmt: skip
+    assert not record["success"] and record["failure"] == "the fleet did not end within 5 s"
+    assert record["seed"] == 4 and record["robots"] == 2
+    assert [a["failure"] for a in record["agents"]] == [
+        f"robot {i}'s agent ended without a record (stopped at the timeout)" for i in (0, 1)
+    ]
+    np.testing.assert_allclose(record["truth"]["final"], [[0.1, 0.0, 0.0], [1.1, 0.0, 0.0]])
+    plot_mission(record)  # mission.png can be drawn from it

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -80,3 +81,54 @@ def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_pat
     for i in (0, 2):
         assert by_id[i]["attempt"] == 1
         assert "robot 1" in by_id[i]["earlier_attempts"][0]["failure"]
+
+
+def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
+    tmp_path, stopped_at_end
+):
+    """At --timeout fleet up exited 2 (bad input) and wrote nothing: the agents' logs, the only
+    clue to why the fleet hung, went with the temporary folder."""
+    out = tmp_path / "up"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleetform.cli",
+            "fleet",
+            "up",
+            "--robots",
+            "3",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--no-gif",
+            "--timeout",
+            "6",
+        ],  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    stopped_at_end(proc)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err  # the mission failed
+    record = json.loads((out / "mission.json").read_text())
+    assert not record["success"]
+    assert record["failure"].startswith("the fleet did not end within 6 s (--timeout)")
+    assert "did not end within 6 s" in err
+    assert (out / "mission.png").exists()
+    for i in range(3):
+        assert (out / "agents" / f"agent-{i}.log").exists()
+        assert f"robot {i}" in record["failure"]  # where each agent was
+    # Everything fleet up started has stopped: no agent of its fleet is left running.
+    fleet = f"up{proc.pid}x0"
+    left = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if fleet.encode() in cmdline.read_bytes():
+                left.append(cmdline.parent.name)
+        except OSError:
+            continue
+    assert not left

@@ -123,3 +123,16 @@ def test_the_fleet_goes_on_without_a_dead_robot_only_when_its_trajectory_keeps_c
     assert not fleet._may_go_on(1)
     fleet.on_death_policy, fleet._plan_active = "continue", False  # a replan is under way
     assert not fleet._may_go_on(1)
+
+
+def test_a_link_left_on_a_stop_does_not_wait_for_its_delayed_messages(links):
+    """An agent told to stop (SIGTERM, at fleet up's --timeout) waited for every delayed message
+    first: with --delay 1e9 it never ended, and fleet up waited 10 s for each agent in turn."""
+    a, b = _pair(links, delay_s=5.0, seed=0)  # robot 0's first put waits 4.4 s (the seed's draw)
+    with pytest.raises(KeyboardInterrupt), a:
+        a.set_state({"attempt": 0, "seq": 1, "what": "start"})
+        raise KeyboardInterrupt
+    assert a._timers and all(t.is_alive() for t in a._timers)  # left, not waited for
+    b.ask([0])
+    b.wait(1.0)
+    assert 0 not in b.states()  # nor sent after the link closed

@@ -202,7 +202,13 @@ def up_cmd(
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Write mission.gif.")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     timeout: Annotated[
-        float, typer.Option("--timeout", min=1.0, help="Give up after this many seconds.")
+        float,
+        typer.Option(
+            "--timeout",
+            min=1.0,
+            help="Give up after this many seconds from the start: the agents are stopped (within "
+            "5 s) and OUT is written with their logs and the reason (exit code 1).",
+        ),
     ] = 600.0,
 ) -> None:
     """Start virtual NAOs and one agent process per robot on loopback, and run the mission.

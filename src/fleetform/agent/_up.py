@@ -24,7 +24,7 @@ import numpy as np
 
 from fleetform._parallel import child_env
 from fleetform.agent._zenoh import MAX_DELAY_S
-from fleetform.errors import FleetformError, InputError
+from fleetform.errors import InputError
 
 if TYPE_CHECKING:
     from fleetform.sim import Scene
@@ -36,6 +36,10 @@ log = logging.getLogger(__name__)
 #: What ``--kill ID@WHEN`` may name: mid-walk (the agent's first walking step), or a phase.
 KILL_WHEN = ("walk", "search", "localize", "plan", "turn", "correct")
 
+#: Seconds the agents (together) and then the server are given to stop when asked (SIGTERM)
+#: before they are killed: an agent stops its robot and closes its Zenoh session in well under 1 s.
+STOP_GRACE_S = 5.0
+
 
 @dataclass
 class FleetRun:
@@ -44,6 +48,7 @@ class FleetRun:
 
     record: dict[str, Any]
     exit_codes: dict[int, int | None]
+    timed_out: bool = False
     killed: int | None = None
     killed_at: float | None = None
     restarted: bool = False
@@ -115,6 +120,10 @@ def fleet_up(
     """Run the mission of ``scene`` as one agent process per robot (writing their records and
     logs into ``folder``); the merged record. Every process started is stopped before return.
 
+    ``timeout_s`` counts from the call: then the agents are stopped (``STOP_GRACE_S``, then
+    killed) and the record is what they left, failed with the agents' last states
+    (``FleetRun.timed_out``).
+
     ``kill`` (id, when) kills that agent (SIGKILL) as it reaches ``when``: "walk" (its first
     walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
     rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every agent's latest state as
@@ -126,11 +135,12 @@ def fleet_up(
 
     n = len(scene.robots)
     check_faults(n, kill, restart_after_s, on_death, delay_s)
+    t_wall0 = time.perf_counter()
+    deadline = time.monotonic() + timeout_s
     name = fleet or f"up{os.getpid()}x{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     scene_path = folder / "scene.json"
     save_scene(scene, scene_path)
-    t_wall0 = time.perf_counter()
     started = _Started()
     run = FleetRun(record={}, exit_codes={})
     try:
@@ -148,8 +158,13 @@ def fleet_up(
         started.truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
         check_at, poses_at_2s = _watch(
             started, commands, folder, run,
-            kill=kill, restart_after_s=restart_after_s, timeout_s=timeout_s, on_state=on_state,
+            kill=kill, restart_after_s=restart_after_s, deadline=deadline, on_state=on_state,
         )  # fmt: skip
+        failure = None
+        if run.timed_out:
+            failure = _timeout_failure(timeout_s, n, _last_states(started.observer, n))
+            started.stop_agents()
+            check_at = None  # no kill's aftermath to wait for
         final, poses_at_2s = _final_poses(started.truth, check_at, poses_at_2s)
         if poses_at_2s is not None:
             for i in range(n):
@@ -159,8 +174,9 @@ def fleet_up(
                     )
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         run.record = merge_records(
-            folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed
-        )
+            folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed,
+            failure=failure, stopped=run.timed_out, profile=profile,
+        )  # fmt: skip
         run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
         run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
         run.folder = folder
@@ -225,12 +241,13 @@ class _Started:
             env=child_env(PYTHONUNBUFFERED="1"),
         )
 
+    def stop_agents(self) -> None:
+        """Ask every agent still running to stop (SIGTERM: it stops its robot), and kill those
+        that have not within ``STOP_GRACE_S`` (all together, not one after the other)."""
+        _stop(list(self.agents.values()))
+
     def close(self) -> None:
-        for p in self.agents.values():
-            if p.poll() is None:
-                p.terminate()
-        for p in self.agents.values():
-            _reap(p)
+        self.stop_agents()
         for f in self.logs:
             f.close()
         # the server stops even when closing a session raises (it held its ports for minutes)
@@ -246,19 +263,28 @@ class _Started:
 
     def _stop_server(self) -> None:
         if self.server is not None:
-            self.server.terminate()
-            _reap(self.server)
+            _stop([self.server])
             if self.server.stdout is not None:
                 self.server.stdout.close()
 
 
-def _reap(p: subprocess.Popen[Any]) -> None:
-    """Wait for ``p``, asked to stop, for 10 s; then kill it and wait again."""
-    try:
-        p.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait(timeout=10)
+def _stop(procs: list[subprocess.Popen[Any]]) -> None:
+    """Ask ``procs`` to stop (SIGTERM), wait ``STOP_GRACE_S`` for all of them together, then
+    kill the ones left and reap them."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    for p in procs:
+        if p.poll() is None:
+            log.warning("process %d did not stop within %g s: killed", p.pid, STOP_GRACE_S)
+            p.kill()
+            p.wait(timeout=10)
 
 
 def _watch(
@@ -269,22 +295,22 @@ def _watch(
     *,
     kill: tuple[int, str] | None,
     restart_after_s: float | None,
-    timeout_s: float,
+    deadline: float,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None,
 ) -> tuple[float | None, np.ndarray | None]:
-    """Until every agent has ended (and a restart asked for has been made), or ``timeout_s``:
-    show the agents' states as they change, kill and restart as asked (noted in ``run``), and
-    take the true poses 2 s after the kill. Returns (when those poses are due, monotonic
-    clock; the poses if taken), both None without a kill."""
+    """Until every agent has ended (and a restart asked for has been made), or the ``deadline``
+    (monotonic clock; then ``run.timed_out``): show the agents' states as they change, kill and
+    restart as asked (noted in ``run``), and take the true poses 2 s after the kill. Returns
+    (when those poses are due, monotonic clock; the poses if taken), both None without a kill."""
     agents, observer = started.agents, started.observer
-    deadline = time.monotonic() + timeout_s
     shown: dict[int, tuple[Any, ...]] = {}
     check_at: float | None = None
     restart_at: float | None = None
     poses_at_2s: np.ndarray | None = None
     while any(p.poll() is None for p in agents.values()) or restart_at is not None:
         if time.monotonic() > deadline:
-            raise FleetformError(f"the fleet did not end within {timeout_s:g} s")
+            run.timed_out = True
+            break
         states = observer.states()
         now_key = {i: (s.get("phase"), s.get("what")) for i, s in states.items()}
         if on_state is not None and now_key != shown:
@@ -309,6 +335,32 @@ def _watch(
             poses_at_2s = started.truth()
         observer.wait(0.05)
     return check_at, poses_at_2s
+
+
+def _last_states(observer: Any, n: int, wait_s: float = 1.0) -> dict[int, dict[str, Any]]:
+    """Every agent's latest state, asked for again (the observer only hears the states put, and
+    a put may be lost or delayed), within ``wait_s``."""
+    observer.ask(range(n))
+    deadline = time.monotonic() + wait_s
+    while len(observer.states()) < n and time.monotonic() < deadline:
+        observer.wait(0.05)
+    return dict(observer.states())
+
+
+def _timeout_failure(timeout_s: float, n: int, states: dict[int, dict[str, Any]]) -> str:
+    """``mission.json``'s failure when the fleet did not end in time: where every agent was."""
+    where = []
+    for i in range(n):
+        st = states.get(i)
+        if st is None:
+            where.append(f"robot {i}: no state heard")
+        else:
+            where.append(f"robot {i} in {st.get('phase') or 'no phase yet'} at '{st.get('what')}'")
+    return (
+        f"the fleet did not end within {timeout_s:g} s (--timeout), its agents were stopped; "
+        + ", ".join(where)
+        + " (their logs: agents/agent-*.log)"
+    )
 
 
 def _kill_due(st: dict[str, Any], when: str) -> bool:
@@ -366,24 +418,36 @@ def merge_records(
     start: np.ndarray,
     killed: int | None,
     seed: int,
+    *,
+    failure: str | None = None,
+    stopped: bool = False,
+    profile: str = "nao",
 ) -> dict[str, Any]:
     """One mission record from the agents' own: the lowest id's view of what all agreed on
     (reports, plan, errors), each robot's notes and path from its own agent, every agent's
-    messages and outcome under ``agents``."""
+    messages and outcome under ``agents``. ``failure`` is the fleet's own (the timeout), before
+    any agent's; ``stopped``: the agents without a record were stopped by ``fleet_up``. With no
+    agent's record at all, a failed record of the start and final poses (``profile``'s
+    tolerance)."""
     records: dict[int, dict[str, Any]] = {}
     for i in range(n):
         path = folder / f"agent-{i}.json"
         if path.exists():
             records[i] = json.loads(path.read_text())
-    agents = _agent_outcomes(records, n, exit_codes, killed)
+    agents = _agent_outcomes(records, n, exit_codes, killed, stopped=stopped)
     # A survivor's failure says what happened (naming a robot that died); a missing record only
     # that there is none.
-    failure = next(
+    failure = failure or next(
         (a["failure"] for a in agents if a["failure"] and a["id"] in records),
         next((a["failure"] for a in agents if a["failure"]), None),
     )
     if not records:
-        raise FleetformError(f"no agent left a record (see {folder}/agent-*.log)")
+        base = _no_record(n, profile)
+        _merge_truth(base["truth"], {}, n, start, final)
+        base["agents"] = agents
+        base["failure"] = failure or "no agent left a record (their logs: agents/agent-*.log)"
+        base["seed"] = seed
+        return base
     base = dict(records[min(records)])
     _merge_phases(base["phases"], records)
     truth = base.get("truth")
@@ -405,6 +469,40 @@ def merge_records(
     return base
 
 
+def _no_record(n: int, profile: str) -> dict[str, Any]:
+    """A failed mission record with nothing in it (no phase, report or plan): the fields of
+    ``MissionResult.to_json`` that ``mission.json`` always has."""
+    from fleetform.mission import MissionParams
+    from fleetform.profile import load_profile
+
+    prof = load_profile(profile)
+    params = MissionParams()
+    return {
+        "success": False,
+        "failure": None,
+        "ran_to_end": False,
+        "robots": n,
+        "seed": None,
+        "profile": prof.to_json(),
+        "mission": None,
+        "phases": [],
+        "reports": [],
+        "rescans": [],
+        "common_frame_robot": None,
+        "plan": None,
+        "errors": [],
+        "max_error_m": None,
+        "median_error_m": None,
+        "tolerance_m": params.tolerance(prof),
+        "contacts": 0,
+        "contact_events": [],
+        "truth": {"start": [], "final": [], "paths": [], "common_to_world": None},
+        "bus": {"messages": 0, "bytes": 0},
+        "sim_seconds": 0.0,
+        "wall_seconds": 0.0,
+    }
+
+
 def _ran_to_end(record: dict[str, Any]) -> bool:
     """The agent's mission ran to its end (a success, or a follower beyond the tolerance or a
     contact); records written before ``ran_to_end`` existed say so by a null failure."""
@@ -416,9 +514,11 @@ def _agent_outcomes(
     n: int,
     exit_codes: dict[int, int | None],
     killed: int | None,
+    *,
+    stopped: bool = False,
 ) -> list[dict[str, Any]]:
     """Every agent's entry: its own record's ``agent`` part, exit code, success and failure (or
-    why it left no record)."""
+    why it left no record: killed by the fault, ``stopped`` by fleet up, or its exit code)."""
     agents: list[dict[str, Any]] = []
     for i in range(n):
         rec = records.get(i)
@@ -429,7 +529,13 @@ def _agent_outcomes(
             failure=rec["failure"] if rec else None,
         )
         if rec is None:
-            why = "killed" if i == killed else f"exit code {exit_codes.get(i)}"
+            why = (
+                "killed"
+                if i == killed
+                else "stopped at the timeout"
+                if stopped
+                else f"exit code {exit_codes.get(i)}"
+            )
             finished = i == killed and any(_ran_to_end(r) for r in records.values())
             info["failure"] = f"robot {i}'s agent ended without a record ({why})" + (
                 "; the others finished without it" if finished else ""

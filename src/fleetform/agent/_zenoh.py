@@ -475,12 +475,14 @@ class ZenohLink:
                 return missing
             self.wait(0.05)
 
-    def close(self) -> None:
-        """Undeclare the liveliness token (the others see this agent leave) and close."""
+    def close(self, *, flush: bool = True) -> None:
+        """Undeclare the liveliness token (the others see this agent leave) and close; with
+        ``flush``, after the delayed puts still due (within ``delay_s``)."""
         if self._closed:
             return
-        for timer in self._timers:
-            timer.join(timeout=self.delay_s + 0.5)
+        deadline = time.monotonic() + self.delay_s + 0.5
+        for timer in self._timers if flush else ():
+            timer.join(timeout=max(0.0, deadline - time.monotonic()))
         self._closed = True
         try:
             self.session.close()
@@ -490,8 +492,9 @@ class ZenohLink:
     def __enter__(self) -> ZenohLink:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        # Leaving on an error or a stop (SIGTERM, Ctrl-C): the delayed puts are not waited for.
+        self.close(flush=exc_type is None)
 
 
 def _order(state: dict[str, Any]) -> tuple[int, int]:
