@@ -161,6 +161,36 @@ def test_a_delay_beyond_what_the_agents_wait_for_each_other_is_refused_by_the_li
         ZenohLink("lab", 0, 2, None, delay_s=1e9)
 
 
+def test_a_starting_agent_says_what_it_waits_for_and_how_long(capsys):
+    """A lone agent printed nothing for 60 s, then "robot(s) [1] did not join"."""
+    pytest.importorskip("qi")
+    argv = ["agent", "--id", "0", "--robots", "3", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"]
+    code, out, _err = run([*argv, "--join-timeout", "7"], capsys)
+    assert code == 2  # nothing listens there: the robot cannot be reached
+    assert "waiting up to 7 s for robot(s) 1, 2 to join fleet 'lab'" in out.splitlines()[0]
+
+
+@pytest.mark.parametrize(
+    ("survivor", "killed_first"),
+    [
+        # --on-death continue: the others finished, a follower of the dead robot is off its place
+        ({"failure": "correct: robot 0: ended 48.7 cm from ... parent robot 2", "ran_to_end": True},
+         True),
+        # --on-death stop: the survivor's failure already names the death
+        ({"failure": "walk: robot 2's agent is gone", "ran_to_end": False}, False),
+    ],
+)  # fmt: skip
+def test_a_mission_failed_by_a_kill_names_the_killed_robot_first(survivor, killed_first):
+    """The failure named a follower's error; the cause was its parent, killed."""
+    from fleetform.agent._up import _agent_outcomes, _fleet_failure
+
+    records = {i: {"agent": {"id": i}, "success": False, **survivor} for i in (0, 1)}
+    agents = _agent_outcomes(records, 3, {0: 1, 1: 1, 2: -9}, killed=2)
+    failure = _fleet_failure(agents, records, killed=2)
+    assert failure is not None and survivor["failure"] in failure
+    assert failure.startswith("robot 2's agent ended without a record (killed)") == killed_first
+
+
 def test_a_fleet_that_left_no_record_still_gets_a_failed_mission_record_and_figure(tmp_path):
     """A fleet stopped at its --timeout before any agent wrote its record: fleet up exited 2 and
     wrote nothing, the agents' logs went with the temporary folder."""

@@ -105,6 +105,8 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
             "--no-gif",
             "--timeout",
             "6",
+            "--delay",
+            "0.5",
         ],  # fmt: skip
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -118,6 +120,7 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
     assert not record["success"]
     assert record["failure"].startswith("the fleet did not end within 6 s (--timeout)")
     assert "did not end within 6 s" in err
+    assert "messages delayed by up to 0.5 s" in err.splitlines()[0]  # the header names the fault
     assert (out / "mission.png").exists()
     for i in range(3):
         assert (out / "agents" / f"agent-{i}.log").exists()

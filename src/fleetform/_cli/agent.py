@@ -135,6 +135,8 @@ def agent_cmd(
         if not quiet and event == "end":
             typer.echo(f"robot {me}: {phase.name:>10} {phase.sim_seconds:6.1f} s  {phase.summary}")
 
+    if not quiet:
+        typer.echo(_joining_line(me, fleet, robot, robots, discover, join_timeout))
     with stop_on_signals():
         data = run_agent(
             me=me,
@@ -163,6 +165,22 @@ def agent_cmd(
     )
     if not data["success"]:
         raise typer.Exit(1)
+
+
+def _joining_line(
+    me: int, fleet: str, robot: str, robots: int | None, discover: float | None, timeout_s: float
+) -> str:
+    """What a starting agent waits for, and how long, before its mission begins."""
+    if robots is None:
+        return (
+            f"robot {me}: connecting to {robot}, then gathering the agents of fleet {fleet!r} "
+            f"seen within {discover or 0:g} s"
+        )
+    others = ", ".join(str(j) for j in range(robots) if j != me)
+    return (
+        f"robot {me}: connecting to {robot}, then waiting up to {timeout_s:g} s for robot(s) "
+        f"{others} to join fleet {fleet!r}"
+    )
 
 
 @fleet_app.command("up")
@@ -241,6 +259,7 @@ def up_cmd(
             f"[bold]fleetform fleet up[/]: {n} agents (one process each) and {n} virtual NAOs, "
             f"Zenoh on loopback, profile {prof.name}, {schedule}"
             + (f", {drop:.0%} of messages dropped" if drop else "")
+            + (f", messages delayed by up to {delay:g} s" if delay else "")
         )
     last: dict[int, Any] = {}
 

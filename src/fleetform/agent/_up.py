@@ -435,12 +435,7 @@ def merge_records(
         if path.exists():
             records[i] = json.loads(path.read_text())
     agents = _agent_outcomes(records, n, exit_codes, killed, stopped=stopped)
-    # A survivor's failure says what happened (naming a robot that died); a missing record only
-    # that there is none.
-    failure = failure or next(
-        (a["failure"] for a in agents if a["failure"] and a["id"] in records),
-        next((a["failure"] for a in agents if a["failure"]), None),
-    )
+    failure = failure or _fleet_failure(agents, records, killed)
     if not records:
         base = _no_record(n, profile)
         _merge_truth(base["truth"], {}, n, start, final)
@@ -467,6 +462,20 @@ def merge_records(
     base["seed"] = seed
     base["sim_seconds"] = max(r["sim_seconds"] for r in records.values())
     return base
+
+
+def _fleet_failure(
+    agents: list[dict[str, Any]], records: dict[int, dict[str, Any]], killed: int | None
+) -> str | None:
+    """Why the mission failed. A survivor's failure says what happened (naming a robot that
+    died), a missing record only that there is none; but when the survivors finished without
+    the robot killed, that robot, not in place, comes first (a follower's error after it is its
+    consequence: its parent, or a slot, was left empty)."""
+    survivor = next((a["failure"] for a in agents if a["failure"] and a["id"] in records), None)
+    if killed is not None and killed not in records and any(map(_ran_to_end, records.values())):
+        dead = agents[killed]["failure"]
+        return dead if survivor is None else f"{dead}; then {survivor}"
+    return survivor or next((a["failure"] for a in agents if a["failure"]), None)
 
 
 def _no_record(n: int, profile: str) -> dict[str, Any]:
