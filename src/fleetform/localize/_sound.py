@@ -35,22 +35,24 @@ of the two robots' searches, so a wrong candidate that one search left standing 
 Cost: rule 1 and rule 2 one way are cut first for a run of detections at once, as bit sets
 (``_FirstCut``: the detections sorted by their vector, one bit set per cell of rule 2's grid, a
 word for 64 detections), in chunks on both cores; at 10,000 robots this leaves 290 pairs per
-detection where rule 1 alone leaves 1,760 (tested one by one before, at 2.5 times the work). Two
-cell tests (rule 2 on a grid, a superset of it) and the exact rule 2 cut them to 3 per detection
-at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3, whose rounds are local (the
-look-ups in chunks on both cores: the first round at 10,000 robots has 5 million triples).
+detection where rule 1 alone leaves 1,760, which were tested one by one before (about 2.5 times
+the work). Two cell tests (rule 2 on a grid, a superset of it) and the exact rule 2 cut them to 3
+per detection at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3, whose rounds
+are local (the look-ups in chunks on both cores: the first round at 10,000 robots has 5 million
+triples).
 In a crowd (each robot seeing hundreds: everyone sees everyone in the 2D study) rule 2 tests the
 32 neighbours nearest the seen robot (a subset of necessary conditions is one) and looks the other
 robot's detections up in a k-d tree, in pieces of bounded work: 1,000 robots that all see each
 other (a million detections) take 86 s and 5 GB, where 300 ran out of memory before.
-Work per robot still grows with the fleet (0.56 ms at 1,000 robots, 3.7 ms at 10,000). Rule 1
-compares relative vectors only, and about 0.18 N robots anywhere have seen one like it. The exact
-rule 2, which tests two reports against each other, still leaves 0.002 N wrong candidates per
-detection at every size: a pair test's false-pass rate does not fall as the fleet grows, and
-rules 3-5 have to see those candidates to remove them. A key of more vectors cuts them by a
-constant factor (``bench/localize_growth.py``, docs/benchmarks.md). Work that stays flat needs
-information that is local by nature (radio range, visible identities, rough positions), which
-the paper's setting lacks.
+Work per robot still grows with the fleet (0.47 ms at 1,000 robots, 2.2 ms at 10,000; 0.57 and
+3.2 ms before the first cut). Rule 1 compares relative vectors only, and about 0.18 N robots
+anywhere have seen one like it. The exact rule 2, which tests two reports against each other,
+still leaves 0.002 N wrong candidates per detection at every size: a pair test's false-pass rate
+does not fall as the fleet grows, and rules 3-5 have to see those candidates to remove them. The
+first cut tests 64 of rule 1's candidates at once, and a key of more vectors cuts them by a
+constant factor (``bench/localize_growth.py``, docs/benchmarks.md): both lower the work's slope,
+neither makes it flat. Work that stays flat needs information that is local by nature (radio
+range, visible identities, rough positions), which the paper's setting lacks.
 """
 
 from __future__ import annotations
