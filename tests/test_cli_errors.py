@@ -729,3 +729,16 @@ def test_a_final_rename_that_fails_puts_the_previous_output_back(tmp_path, capsy
     monkeypatch.setattr(os, "replace", real)
     assert (out / "runs.csv").read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc"]
+
+
+def test_ctrl_c_says_interrupted_and_exits_130(monkeypatch, capsys):
+    """Typer turns Ctrl-C into exit code 130 and says nothing; fleetform says it was
+    interrupted (one line, no traceback)."""
+    import fleetform._cli.localize as cli_localize
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli_localize, "_simulate", interrupted)
+    code, _, err = _run(["localize", "--simulate", "5"], capsys)
+    assert code == 130 and err.strip().splitlines() == ["fleetform: interrupted"]

@@ -64,6 +64,9 @@ def _usage_line(exc: Any) -> str:
     return f"fleetform: error: {_one_line(exc.format_message())} (see '{where} --help')"
 
 
+_INTERRUPTED = 130  # 128 + SIGINT: the exit code of a command stopped by Ctrl-C
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fleetform`` console script."""
     from pydantic import ValidationError
@@ -81,6 +84,8 @@ def main(argv: list[str] | None = None) -> None:
         # Not standalone: usage errors come here as exceptions, and a command's exit code is
         # returned, not raised.
         code = app(args=argv, prog_name="fleetform", standalone_mode=False)
+        if code == _INTERRUPTED:  # typer's answer to Ctrl-C, which said nothing
+            print("fleetform: interrupted", file=sys.stderr)
         sys.exit(code if isinstance(code, int) else 0)
     except click_exceptions.NoArgsIsHelpError as exc:
         # `fleetform`, `fleetform sim`: the help, as before.
