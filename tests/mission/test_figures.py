@@ -263,3 +263,20 @@ def test_slots_and_errors_are_drawn_where_a_turned_common_frame_puts_them() -> N
     for ln in red:
         np.testing.assert_allclose(ln.get_xydata()[0], ln.get_xydata()[1], atol=1e-12)
     assert len(red) == 2
+
+
+def test_the_animations_legend_band_holds_no_robot_at_any_moment():
+    """The legend sits in the map's upper right: the limits leave its band empty, whatever the
+    robots' paths (it covered a robot that walked under it)."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from fleetform.mission._figures import _legend_room, _limits
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        paths = [rng.uniform(-3, 3, size=(30, 2)) * rng.uniform(0.2, 2.0, size=2)]
+        ax = Figure().add_subplot()
+        _limits(ax, [*paths, _legend_room(paths)], margin=0.35)
+        y0, y1 = ax.get_ylim()
+        assert np.vstack(paths)[:, 1].max() <= y1 - 0.28 * (y1 - y0)  # the top band is empty

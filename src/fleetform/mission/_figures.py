@@ -573,6 +573,7 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
         pts.append(_draw_slots(ax, plan, world_slots, n))
     if len(contacts):
         pts.append(contacts[:, 1:3])
+    pts.append(_legend_room(pts))
     _animation_axes(ax, record, n, pts)
     marks = _Marks(ax, truth, _colours(n), contacts)
     _animation_legend(ax, slots, len(contacts) > 0)
@@ -586,6 +587,19 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     return _gif(draw, np.linspace(t0, t1, frames), t1, fps)
+
+
+def _legend_room(pts: list[np.ndarray]) -> np.ndarray:
+    """A point above everything drawn, so that the map's top band, where the legend sits, holds
+    no robot at any moment (the legend covered robots that walked under it)."""
+    good = [p.reshape(-1, 2) for p in pts if p.size]
+    arr = np.vstack(good) if good else np.zeros((1, 2))
+    arr = arr[np.isfinite(arr).all(axis=1)]
+    if arr.size == 0:
+        return np.zeros((0, 2))
+    lo, hi = arr.min(axis=0), arr.max(axis=0)
+    span = float(max(hi - lo)) + 0.7  # the limits' margins (0.35 m each side)
+    return np.array([[hi[0], hi[1] + 0.45 * span]])
 
 
 def _check_animation(frames: Any, fps: Any) -> int:
