@@ -19,6 +19,7 @@ import threading
 from collections import deque
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.context import BaseContext
 from multiprocessing.process import BaseProcess
@@ -116,7 +117,7 @@ def map_in_processes(
     try:
         hand_out()
         while ahead:
-            done = ahead.popleft().result()
+            done = _result(ahead.popleft())
             hand_out()
             yield from done
     except BaseException as exc:
@@ -127,6 +128,21 @@ def map_in_processes(
         raise
     finally:
         pool.shutdown(wait=True)
+
+
+# How long the main thread waits for a result before it looks at its signals again.
+_SIGNAL_POLL_S = 0.1
+
+
+def _result(fut: Future[_R]) -> _R:
+    """``fut.result()``, in short waits: a signal (SIGTERM, SIGHUP, Ctrl-C) that the kernel hands
+    to one of the executor's threads only sets Python's flag, and a main thread blocked in one
+    long wait would never run the handler (a study stopped by SIGTERM hung in 1 stop of 15)."""
+    while True:
+        try:
+            return fut.result(timeout=_SIGNAL_POLL_S)
+        except FuturesTimeout:
+            continue
 
 
 # A child started with ``child_env()`` ends when the process that started it dies, even by

@@ -216,8 +216,10 @@ def serve_cmd(
 
     Robot k answers on tcp://HOST:BASE_PORT+k with ALMotion, ALVideoDevice, ALMemory, ALRobotPosture, ALSystem and ALBattery, as a real NAO on port 9559 does; point `fleetform mission --naoqi` or `fleetform nao check` at them.
     """
+    import math
     import signal
     import threading
+    import time
 
     from fleetform._io import check_one_on_stdout
     from fleetform.experiments import check_one_heading
@@ -228,8 +230,10 @@ def serve_cmd(
     check_one_heading(sc)  # as `mission --scene`: the fleet's missions assume it
     quiet = check_one_on_stdout(save_scene=save_scene)
     done = threading.Event()
+    signalled: list[int] = []
 
-    def stop(_signum: int, _frame: object) -> None:
+    def stop(signum: int, _frame: object) -> None:
+        signalled.append(signum)
         done.set()
 
     old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -246,15 +250,21 @@ def serve_cmd(
                 typer.echo(f"robot {k}: {url}", err=quiet)
             typer.echo(f"serving {len(srv.urls)} virtual NAOs; Ctrl-C to stop", err=True)
             sys.stdout.flush()
-            done.wait(timeout=seconds)
+            # in short waits: a signal handed to one of libqi's threads only sets Python's
+            # flag, which the main thread sees between waits, not inside a long one
+            until = math.inf if seconds is None else time.monotonic() + seconds
+            while not done.wait(timeout=min(0.1, max(0.0, until - time.monotonic()))):
+                if time.monotonic() >= until:
+                    break
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
     typer.echo("stopped", err=True)
-    if not srv.released:
-        # libqi still holds some of the services (a call that never returned): its threads
-        # would abort the process as Python finalizes (see VirtualNaos.close). Nothing is left
-        # to clean up: leave without finalizing.
+    if not srv.released or signalled:
+        # libqi still holds some of the services (a call that never returned), or, after a
+        # signal, may still run a thread of its own: such a thread aborts the process as Python
+        # finalizes (see VirtualNaos.close; seen once in CI, under load). Everything is
+        # closed and written: leave without finalizing.
         import os
 
         sys.stdout.flush()
