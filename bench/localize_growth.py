@@ -5,7 +5,8 @@ paper's noise drawn uniformly (seed ``n + seed``), and ``sound_pairs`` (the firs
 identification "sound", two workers) run on it. Printed per size: detections per robot, then
 the candidate pairs each stage leaves per detection (each pair counted for both its detections:
 the first cut (rule 1's box and the fine cells one way, as bit sets), rule 1, the coarse and the
-fine cell tests, the exact rule 2, and the pairs settled), and the milliseconds per robot each
+fine cell tests, the exact rule 2, and the pairs settled, each of what the stage before left:
+"rule 1" is what rule 1 leaves of the first cut's pairs), and the milliseconds per robot each
 stage takes. ``--pair-join`` also counts rule 1 alone (every pair it leaves, without the cut).
 
 Rule 2 tests two robots' reports against each other: each one's view, both ways, of every

@@ -110,8 +110,9 @@ def check_one_on_stdout(**outputs: Path | bool | None) -> bool:
     Each keyword names an option (``o`` for ``-o``, ``json`` for ``--json``, ``save_scene`` for
     ``--save-scene``) and gives its path (``-``: standard output; None: not given) or, for a flag
     that prints a document (``--json``), whether it was given. When one does, standard output
-    holds that document alone, a picture's bytes as a JSON text: the command writes every line
-    meant for a person to stderr (``typer.echo(line, err=True)``), whichever output it is about.
+    holds that document alone, a picture's bytes or a JSON text alike: the command writes every
+    line meant for a person to stderr (``typer.echo(line, err=True)``), whichever output it is
+    about.
     """
     on = [
         ("-o" if k == "o" else "--" + k.replace("_", "-"))

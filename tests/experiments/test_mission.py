@@ -330,7 +330,11 @@ def test_a_sensing_range_limits_what_each_member_observes():
 
 def test_a_range_too_short_to_see_anybody_fails_the_run_with_its_reason():
     result = simulate_mission(MissionConfig(robots=30, sensing_range=0.5), np.random.default_rng(0))
-    assert not result.success and "nobody saw anybody" in result.failure
+    assert not result.success
+    assert result.failure == (
+        "localization: nobody sees anybody (30 robots, 1 search): every robot has no neighbour "
+        "within its range"
+    )
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, 1e7])

@@ -538,3 +538,18 @@ def test_bounds_and_units_at_the_extremes_keep_the_true_pairs_cheaply(units):
         if i < k
     }
     assert true_pairs <= set(map(tuple, found.candidates.tolist()))
+
+
+def test_one_far_measurement_does_not_widen_every_box():
+    """A Report built in Python is not held to the range: one detection 1e8 m away made the first
+    cut's squares 100 m wide, and every box then held every detection (x 30 the pairs)."""
+    p = random_fleet(300, rng=6)
+    reports, _ = edge_reports(p, "edge", 7)
+    X = np.vstack([r.neighbors for r in reports])
+    owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
+    args = (len(reports), DEFAULT_NOISE, DEFAULT_SENSING_RANGE)
+    plain = sound_pairs(X, owner, *args, workers=1)
+    far = X.copy()
+    far[0] = [1e8, 0.0]
+    with_far = sound_pairs(far, owner, *args, workers=1)
+    assert with_far.counts["first cut"] <= plain.counts["first cut"] * 1.01

@@ -342,7 +342,8 @@ def _last_states(observer: Any, n: int, wait_s: float = 1.0) -> dict[int, dict[s
     a put may be lost or delayed), within ``wait_s``."""
     observer.ask(range(n))
     deadline = time.monotonic() + wait_s
-    while len(observer.states()) < n and time.monotonic() < deadline:
+    # the whole wait: states heard before the question may be old, and its answers come in it
+    while time.monotonic() < deadline:
         observer.wait(0.05)
     return dict(observer.states())
 

@@ -98,10 +98,11 @@ _NEAR = 32
 _WORK = 16_000_000  # rule 2: (e, f) tests at once, each way (memory of a chunk)
 _DENSE = 48  # rule 2 looks f up in a k-d tree when the other robot saw more than this many
 _BOX_SQUARE = 0.3  # the first cut's squares, in rule 1's largest tolerance (0.16 m in the paper's)
-_BOX_SQUARES = 1_000_000  # ... at most this many to a side of the measurements' extent
-_BOX_SLACK = 1e-9  # the first cut's box is wider than rule 1 by this, per metre of the extent
+_BOX_SQUARES = 1_000_000_000  # ... at most this many to a side of the extent (keys fit int64)
+_BOX_SLACK = 1e-12  # the first cut's box is wider than rule 1 by this, per metre of the extent
 _BITS_BYTES = 256_000_000  # the first cut's bit sets at most (coarser cells beyond)
 _BITS_PER_PLACE = 100  # ... and cells times places at most this many times the boxes' places
+_BUILD_BYTES = 64_000_000  # ... built this many bytes (cells x places) at a time
 _WORD = np.dtype("<u8")  # the first cut's words: place 64 w + i is bit i, byte i // 8 of word w
 _ALL = np.uint64(0xFFFF_FFFF_FFFF_FFFF)
 _CUT_STAGES = ("first cut", "rule 1", "coarse cells", "fine cells")
@@ -111,7 +112,9 @@ _CUT_STAGES = ("first cut", "rule 1", "coarse cells", "fine cells")
 class SoundResult:
     """``pairs`` (P, 2): detection pairs ``a < b`` left alone with each other; ``ambiguous`` (D,)
     bool: detections the bounds could not settle (several candidates); ``counts``: candidate
-    pairs left after each stage, ``seconds``: time in each stage (for the benchmark);
+    pairs left after each stage, in order (``"rule 1"`` counts what rule 1 leaves of the first
+    cut's pairs, not every pair rule 1 alone would leave), ``seconds``: time in each stage (for
+    the benchmark);
     ``candidates``: the pairs rules 1 and 2 left (the true pairs are always among them)."""
 
     pairs: IntArray
@@ -286,13 +289,14 @@ class _FirstCut:
 
     The detections are sorted by the square of their vector (rows of squares ``_BOX_SQUARE``
     times rule 1's largest tolerance wide, whatever the units): the detections b within that
-    tolerance of ``-X_a`` lie in a few runs of consecutive places, one per row of squares. The places of the detections whose robot may see one of a's
-    needed points (rule 2, ``near``) are a bit set, one per cell of the fine grid (a bit per place,
-    set where the robot's ``_CellTest`` mask holds that cell), and those that may see every one
-    are the AND of a's cells' bit sets. So a detection's work is a few words per needed point,
-    64 detections to a word, where testing rule 1's pairs one by one took 0.18 N pairs. When the
-    bit sets would take more than ``_BITS_BYTES``, a cell of theirs is a block of the fine grid's
-    cells (any of the block: still a superset).
+    tolerance of ``-X_a`` lie in a few runs of consecutive places, one per row of squares. The
+    places of the detections whose robot may see one of a's needed points (rule 2, ``near``) are
+    a bit set, one per cell of the fine grid (a bit per place, set where the robot's
+    ``_CellTest`` mask holds that cell), and those that may see every one are the AND of a's
+    cells' bit sets. So a detection's work is a few words per needed point, 64 detections to a
+    word, where testing rule 1's pairs one by one took 0.18 N pairs. When the bit sets would take
+    more than ``_BITS_BYTES``, or cost more to build than they save, a cell of theirs is a block
+    of the fine grid's cells (any of the block: still a superset).
     """
 
     def __init__(self, X: FloatArray, owner: IntArray, cells: _CellTest, b: _Bounds) -> None:
@@ -331,10 +335,11 @@ class _FirstCut:
         seer = owner[self.order]
         self.bits = np.zeros((self.side**2, words), dtype=_WORD)
         as_bytes = self.bits.view(np.uint8)
-        for c0 in range(0, self.side**2, 512):
-            row = np.take(by_cell[c0 : c0 + 512], seer, axis=1)
+        rows = max(1, _BUILD_BYTES // max(D, 1))  # cells at a time: rows x D bytes at most
+        for c0 in range(0, self.side**2, rows):
+            row = np.take(by_cell[c0 : c0 + rows], seer, axis=1)
             packed = np.packbits(row, axis=1, bitorder="little")
-            as_bytes[c0 : c0 + 512, : packed.shape[1]] = packed
+            as_bytes[c0 : c0 + rows, : packed.shape[1]] = packed
 
     def _squares(self, v: FloatArray, axis: int, size: int) -> tuple[IntArray, IntArray]:
         lo = np.floor((v - self.reach - self.lo[axis]) / self.square).astype(np.int64)

@@ -525,13 +525,17 @@ class _Mission:
             latest[msg.sender] = msg.payload
             every.append((msg.sender, msg.payload))
         reach = None if self.settings.sensing_range is None else self.settings.sensing_range * 1.2
+        noise = self.settings.noise
+        rho = 0.0 if noise is None else float(noise.position_noise)  # (past the range by rho)
         if topic == REPORTS:
             if not latest:
                 return []
-            return parse_reports([latest[k] for k in sorted(latest)], sensing_range=reach)
+            return parse_reports(
+                [latest[k] for k in sorted(latest)], sensing_range=reach, position_noise=rho
+            )
         # Rescans repeat their robots' ids: each is parsed on its own.
         every.sort(key=lambda kp: kp[0])
-        return [parse_reports([p], sensing_range=reach)[0] for _k, p in every]
+        return [parse_reports([p], sensing_range=reach, position_noise=rho)[0] for _k, p in every]
 
     def _once(self, key: str, compute: Callable[[], Any]) -> Any:
         """Robots that received the very same messages compute the same (localize and the planner
@@ -640,7 +644,8 @@ class _Mission:
                 if rounds == self.params.rescan_rounds:
                     raise MissionFailed(
                         "localize",
-                        f"nobody sees anybody ({self.n} robots, {rounds + 1} searches): "
+                        f"nobody sees anybody ({self.n} robots, "
+                        f"{counted(rounds + 1, 'search', 'searches')}): "
                         "every robot has no neighbour within its range",
                     )
                 phase.summary = "not ready (nobody sees anybody): everyone searches again"
