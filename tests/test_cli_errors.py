@@ -337,6 +337,7 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_
     """A study stopped by SIGTERM (a job scheduler's stop) cleans up and exits with 143 at once,
     its worker processes too (they used to finish their queue first: minutes); SIGHUP (the
     terminal closed) likewise, with 129 (it left the temporary folder behind)."""
+    import os
     import signal
     import subprocess
     import sys
@@ -348,6 +349,7 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,  # its own process group: the workers go with it, whatever happens
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # SIGABRT prints where every thread is
     )
     stopped_at_end(proc)
     deadline = time.monotonic() + 60
@@ -358,7 +360,13 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_
     time.sleep(1.0)  # the workers are busy
     sig = getattr(signal, stop)
     proc.send_signal(sig)
-    assert proc.wait(timeout=20) == 128 + sig
+    try:
+        code = proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:  # say where it hangs
+        proc.send_signal(signal.SIGABRT)
+        _, err = proc.communicate(timeout=10)
+        raise AssertionError(f"no exit 20 s after {stop}; its threads:\n{err.decode()}") from None
+    assert code == 128 + sig
     assert list(tmp_path.iterdir()) == []
 
 
