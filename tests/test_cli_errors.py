@@ -350,6 +350,9 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_
         stderr=subprocess.PIPE,
         start_new_session=True,  # its own process group: the workers go with it, whatever happens
         env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # SIGABRT prints where every thread is
+        # as from a terminal: under nohup (SIGHUP ignored, and kept so by fleetform, as nohup
+        # means) the study would rightly go on
+        preexec_fn=lambda: signal.signal(getattr(signal, stop), signal.SIG_DFL),
     )
     stopped_at_end(proc)
     deadline = time.monotonic() + 60
