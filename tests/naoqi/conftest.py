@@ -45,3 +45,21 @@ def spawned():
         proc.wait(timeout=10)
         if proc.stdout:
             proc.stdout.close()
+
+
+@pytest.fixture
+def mission_argv():
+    """``mission_argv(urls, out, *options)``: the command line of ``fleetform mission`` over
+    NAOqi on these robots, writing ``out``, as JSON, without the GIF."""
+    import sys
+
+    def argv(urls, out, *options):
+        return [sys.executable, "-m", "fleetform.cli", "mission", "--naoqi", ",".join(urls)] + [
+            "--out",
+            str(out),
+            "--no-gif",
+            "--json",
+            *options,
+        ]
+
+    return argv

@@ -42,25 +42,14 @@ def test_three_naos_over_naoqi_build_the_pyramid_like_in_process():
     assert result.plan.leader == reference.plan.leader
 
 
-def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path, spawned):
+def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path, spawned, mission_argv):
     """The server exits abruptly (as if killed) on the fleet's 60th moveTo: a turn or a walk."""
     proc, urls = spawned(3, 0, seconds=120, extra=("--die-after-moves", "60"))
     mission = None
     try:
         out = tmp_path / "m"
         mission = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "fleetform.cli",
-                "mission",
-                "--naoqi",
-                ",".join(urls),
-                "--out",
-                str(out),
-                "--no-gif",
-                "--json",
-            ],
+            mission_argv(urls, out),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

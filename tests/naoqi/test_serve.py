@@ -7,7 +7,6 @@ import gc
 import json
 import signal
 import subprocess
-import sys
 import weakref
 
 import pytest
@@ -60,32 +59,14 @@ def test_sim_serve_stops_on_a_signal_with_exit_code_0_after_clients(sig, spawned
     assert proc.wait(timeout=30) == 0
 
 
-def _mission(urls: list[str], out) -> tuple[int, dict]:
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "fleetform.cli",
-            "mission",
-            "--naoqi",
-            ",".join(urls),
-            "--settle",
-            "0",
-            "--out",
-            str(out),
-            "--no-gif",
-            "--no-frames",
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+def _mission(mission_argv, urls: list[str], out) -> tuple[int, dict]:
+    argv = mission_argv(urls, out, "--settle", "0", "--no-frames")
+    run = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     return run.returncode, json.loads((out / "mission.json").read_text())
 
 
 def test_a_fleet_facing_west_builds_the_pyramid_twice_and_the_server_stops_cleanly(
-    tmp_path, spawned
+    tmp_path, spawned, mission_argv
 ):
     """The review's case: virtual NAOs that all face 90 deg (west), then a second mission from
     where the first left them (facing some other way). The common frame is turned against the
@@ -96,11 +77,11 @@ def test_a_fleet_facing_west_builds_the_pyramid_twice_and_the_server_stops_clean
     robots = [{"x": 0, "y": 0}, {"x": 0.9, "y": 0}, {"x": 0.4, "y": 0.8}]
     scene.write_text(json.dumps({"robots": [{**r, "theta_deg": 90} for r in robots]}))
     proc, urls = spawned(3, 0, scene=scene, seconds=300)
-    code, first = _mission(urls, tmp_path / "m1")
+    code, first = _mission(mission_argv, urls, tmp_path / "m1")
     assert code == 0, (first["failure"], first["errors"])
     assert first["max_error_m"] <= first["tolerance_m"]
     assert first["truth"]["common_to_world"][2] == pytest.approx(90.0, abs=1e-6)
-    code, second = _mission(urls, tmp_path / "m2")
+    code, second = _mission(mission_argv, urls, tmp_path / "m2")
     assert code == 0, (second["failure"], second["errors"])
     assert second["truth"]["start"] == first["truth"]["final"]
     proc.send_signal(signal.SIGINT)
