@@ -221,11 +221,17 @@ def _heading(theta_deg: float) -> np.ndarray:
     return np.array([-math.sin(th), math.cos(th)])
 
 
+def _finite_points(pts: list[np.ndarray]) -> np.ndarray:
+    """(K, 2) the finite points of ``pts``, in one array."""
+    good = [p.reshape(-1, 2) for p in pts if p.size]
+    arr = np.vstack(good) if good else np.zeros((0, 2))
+    out: np.ndarray = arr[np.isfinite(arr).all(axis=1)]
+    return out
+
+
 def _limits(ax: Axes, pts: list[np.ndarray], margin: float = 0.45) -> None:
     """Square limits around ``pts`` with ``margin`` metres, equal aspect."""
-    good = [p.reshape(-1, 2) for p in pts if p.size]
-    arr = np.vstack(good) if good else np.zeros((1, 2))
-    arr = arr[np.isfinite(arr).all(axis=1)]
+    arr = _finite_points(pts)
     if arr.size == 0:
         arr = np.zeros((1, 2))
     lo, hi = arr.min(axis=0) - margin, arr.max(axis=0) + margin
@@ -592,9 +598,7 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
 def _legend_room(pts: list[np.ndarray]) -> np.ndarray:
     """A point above everything drawn, so that the map's top band, where the legend sits, holds
     no robot at any moment (the legend covered robots that walked under it)."""
-    good = [p.reshape(-1, 2) for p in pts if p.size]
-    arr = np.vstack(good) if good else np.zeros((1, 2))
-    arr = arr[np.isfinite(arr).all(axis=1)]
+    arr = _finite_points(pts)
     if arr.size == 0:
         return np.zeros((0, 2))
     lo, hi = arr.min(axis=0), arr.max(axis=0)
