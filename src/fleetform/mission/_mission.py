@@ -1131,10 +1131,7 @@ def _blocked_text(event: dict[str, Any], n: int) -> str:
         what = f" with a wall or an obstacle at ({event['x']:.2f}, {event['y']:.2f}),"
     else:
         what = " at"
-    return (
-        f"walk blocked at contact{what} t = {event['t']:.1f} s "
-        f"({n} contact{'s' if n != 1 else ''} in all)"
-    )
+    return f"walk blocked at contact{what} t = {event['t']:.1f} s ({counted(n, 'contact')} in all)"
 
 
 def _shortfall(m: _Mission, errors: list[dict[str, Any]], tol: float) -> str:
