@@ -355,7 +355,7 @@ def test_rule_3_in_chunks_on_two_cores_settles_the_same_pairs(monkeypatch):
         return real(c0)
 
     with monkeypatch.context() as m:
-        m.setattr(sound, "_rule3", lambda *a, **k: np.ones(a[6], dtype=bool))
+        m.setattr(sound, "_rule3", lambda *a, **k: np.ones(a[3].shape[0], dtype=bool))
         without = sound_pairs(*args, workers=1)
     assert whole.pairs.shape[0] > 5 * without.pairs.shape[0]  # the precondition: rule 3 matters
     monkeypatch.setattr(sound, "_TRIPLE_CHUNK", 997)

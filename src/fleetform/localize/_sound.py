@@ -521,13 +521,13 @@ def _rule2(
     near: IntArray,
     tree: _Tree,
     b: _Bounds,
-) -> tuple[NDArray[np.bool_], IntArray, IntArray, IntArray]:
+) -> tuple[NDArray[np.bool_], tuple[IntArray, IntArray, IntArray, IntArray]]:
     """Exact rule 2 in one direction: what owner(P) sees, owner(Q) must see.
 
     ``Yp`` and ``Yq`` hold the two robots' measurements (rows of X, one search each); ``near``
     the detections e of owner(P) tested (``_nearest``), ``tree`` Yq's crowded robots. Returns
-    which pairs pass, and every match found: pair (index into P), required detection e of
-    owner(P), the detection f of owner(Q) that may stand for it (rule 3's triples).
+    which pairs pass, and rule 3's triples as ``_Triples``: a group per (pair, required e) that
+    found a match, and every match (group, f), f a detection of owner(Q) that may stand for e.
     """
     E = near[P]
     row, col = np.nonzero(E >= 0)  # every detection e of i tested, for every pair
@@ -541,7 +541,8 @@ def _rule2(
     seen[m] = True
     bad = np.zeros(P.shape[0], dtype=bool)
     bad[row[~seen]] = True
-    return ~bad, row[m], e[m], f
+    group = np.cumsum(seen) - 1  # the (pair, e) asked for, among those that found a match
+    return ~bad, (row[seen], e[seen], group[m], f)
 
 
 class _Tree:
@@ -592,7 +593,25 @@ def _views_of(
     return np.concatenate(ms), np.concatenate(fs)
 
 
-_Triples = tuple[IntArray, IntArray, IntArray, IntArray]  # (pair, e, f, direction) rows
+# Rule 3's triples (pair, e, f), grouped: a group per (pair, direction, required detection e),
+# as (pair, e) rows, and a row (group, f) per detection f that may stand for e. Indices are the
+# narrowest integers that hold them (``_narrow``): a crowd has hundreds of millions of triples.
+_Triples = tuple[NDArray[np.integer], NDArray[np.integer], NDArray[np.integer], NDArray[np.integer]]
+
+
+def _index_type(most: int) -> type[np.integer]:
+    """int32 when it holds the values 0 .. most, else int64."""
+    return np.int32 if most < 2**31 else np.int64
+
+
+def _narrow(a: NDArray[np.integer], most: int) -> NDArray[np.integer]:
+    """``a`` (values in 0 .. most) in ``_index_type(most)``."""
+    return a.astype(_index_type(most), copy=False)
+
+
+def _no_triples() -> _Triples:
+    z = np.zeros(0, dtype=np.int32)
+    return z, z, z, z
 
 
 def _rule2_chunk(chunk: tuple[int, int]) -> tuple[NDArray[np.bool_], _Triples]:
@@ -603,7 +622,7 @@ def _rule2_chunk(chunk: tuple[int, int]) -> tuple[NDArray[np.bool_], _Triples]:
     c0, c1 = chunk
     a, bb = A[c0:c1], B[c0:c1]
     ok = np.ones(a.shape[0], dtype=bool)
-    found: list[_Triples] = []
+    found: list[tuple[IntArray, IntArray, IntArray, IntArray]] = []
     layers = list(zip(_SHARED["searches"], _SHARED["has"], strict=True))
     trees = _SHARED["trees"]
     for si, (Yi, hi) in enumerate(layers):
@@ -616,23 +635,28 @@ def _rule2_chunk(chunk: tuple[int, int]) -> tuple[NDArray[np.bool_], _Triples]:
                 close = _rule1(Yi[p], Yk[q], b)
                 ok[idx[~close]] = False
                 idx, p, q = idx[close], p[close], q[close]
-            good, m1, e1, f1 = _rule2(p, q, Yi, Yk, owner, start, near, trees[sk], b)
+            good, (m1, e1, g1, f1) = _rule2(p, q, Yi, Yk, owner, start, near, trees[sk], b)
             back = np.flatnonzero(good)
-            good[back], m2, e2, f2 = _rule2(
+            good[back], (m2, e2, g2, f2) = _rule2(
                 q[back], p[back], Yk, Yi, owner, start, near, trees[si], b
             )
             ok[idx[~good]] = False
             if si == sk == 0:
-                found = [
-                    (idx[m1], e1, f1, np.zeros(m1.shape[0], dtype=np.int64)),
-                    (idx[back[m2]], e2, f2, np.ones(m2.shape[0], dtype=np.int64)),
-                ]
+                found = [(idx[m1], e1, g1, f1), (idx[back[m2]], e2, g2 + m1.shape[0], f2)]
     if not found:  # (no pair had both robots' first searches: never, the first is everyone's)
-        z = np.zeros(0, dtype=np.int64)
-        return ok, (z, z, z, z)
-    cols = [np.concatenate([t[j] for t in found]) for j in range(4)]
-    passed = ok[cols[0]]
-    return ok, (cols[0][passed], cols[1][passed], cols[2][passed], cols[3][passed])
+        return ok, _no_triples()
+    g_pair, g_e, t_g, t_f = (np.concatenate([t[j] for t in found]) for j in range(4))
+    del found
+    # only the groups of the pairs that passed, renumbered
+    g_keep = ok[g_pair]
+    t_keep = g_keep[t_g]
+    D = int(owner.shape[0])
+    return ok, (
+        _narrow(g_pair[g_keep], c1 - c0),
+        _narrow(g_e[g_keep], D),
+        _narrow((np.cumsum(g_keep) - 1)[t_g[t_keep]], t_g.shape[0]),
+        _narrow(t_f[t_keep], D),
+    )
 
 
 def _work_chunks(work: IntArray, budget: int, most: int) -> list[tuple[int, int]]:
@@ -651,13 +675,27 @@ def _work_chunks(work: IntArray, budget: int, most: int) -> list[tuple[int, int]
 
 
 def _kept_triples(chunks: list[int], parts: list[_Triples], keep: NDArray[np.bool_]) -> _Triples:
-    """The chunks' triples in one set, their pairs renumbered among the pairs kept."""
+    """The chunks' triples in one set (emptying ``parts`` as it goes, to hold them once), their
+    pairs renumbered among the pairs kept and their groups numbered across the chunks."""
     if not parts:
-        z = np.zeros(0, dtype=np.int64)
-        return z, z, z, z
-    m, e, f, way = (np.concatenate([t[j] for t in parts]) for j in range(4))
-    m = m + np.repeat(np.array(chunks, dtype=np.int64), [t[0].shape[0] for t in parts])
-    return (np.cumsum(keep) - 1)[m], e, f, way
+        return _no_triples()
+    n_g = sum(t[0].shape[0] for t in parts)
+    n_t = sum(t[2].shape[0] for t in parts)
+    kept = np.cumsum(keep) - 1
+    g_pair = np.empty(n_g, dtype=_index_type(int(keep.shape[0])))
+    g_e = np.empty(n_g, dtype=parts[0][1].dtype)
+    t_g = np.empty(n_t, dtype=_index_type(n_g))
+    t_f = np.empty(n_t, dtype=parts[0][3].dtype)
+    g0 = t0 = 0
+    for c0 in chunks:
+        cp, ce, cg, cf = parts.pop(0)
+        g1, t1 = g0 + cp.shape[0], t0 + cg.shape[0]
+        g_pair[g0:g1] = kept[cp.astype(np.int64) + c0]
+        g_e[g0:g1] = ce
+        t_g[t0:t1] = cg.astype(np.int64) + g0
+        t_f[t0:t1] = cf
+        g0, t0 = g1, t1
+    return g_pair, g_e, t_g, t_f
 
 
 def _views(X: FloatArray, owner: IntArray, n: int, extra: ExtraScans | None) -> list[FloatArray]:
@@ -738,7 +776,9 @@ def _sound_pairs(
     finally:
         _SHARED.clear()
     keep = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=bool)
-    triples = _kept_triples([c0 for c0, _ in chunks], [p[1] for p in parts], keep)
+    found = [p[1] for p in parts]
+    del parts  # (the triples are held once, in ``found``, which _kept_triples empties)
+    triples = _kept_triples([c0 for c0, _ in chunks], found, keep)
     A, B = A[keep], B[keep]
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
@@ -879,35 +919,36 @@ def _rule3(
     keys: IntArray,
     n: int,
     D: int,
-    te: IntArray,
-    tf: IntArray,
-    g_index: IntArray,
-    n_groups: int,
+    g_e: NDArray[np.integer],
+    t_g: NDArray[np.integer],
+    t_f: NDArray[np.integer],
     workers: int = 1,
 ) -> NDArray[np.bool_]:
-    """Rule 3: the groups with a triple whose e and f may be one robot (``keys`` the
-    memberships). A detection that may still be more than _MAX_ROBOTS robots (a lattice: every
-    neighbourhood alike) supports anything this round: fewer removals, never a wrong one. Many
-    triples (the first round of a large fleet) are looked up in chunks, on ``workers`` cores."""
+    """Rule 3: the groups (required detections ``g_e``) with a triple (group ``t_g``, ``t_f``)
+    whose e and f may be one robot (``keys`` the memberships). A detection that may still be
+    more than _MAX_ROBOTS robots (a lattice: every neighbourhood alike) supports anything this
+    round: fewer removals, never a wrong one. Many triples (the first round of a large fleet)
+    are looked up in chunks, on ``workers`` cores."""
     m_det = keys // n
     ptr = np.searchsorted(m_det, np.arange(D + 1))
-    _SHARED.update(keys=keys, m_rob=keys % n, ptr=ptr, deg=np.diff(ptr), te=te, tf=tf, n=n)
-    chunks = list(range(0, te.shape[0], _TRIPLE_CHUNK))
+    _SHARED.update(keys=keys, m_rob=keys % n, ptr=ptr, deg=np.diff(ptr), n=n)
+    _SHARED.update(g_e=g_e, t_g=t_g, t_f=t_f)
+    chunks = list(range(0, t_g.shape[0], _TRIPLE_CHUNK))
     try:
         parts = _map_chunks(_rule3_chunk, chunks, workers)
     finally:
         _SHARED.clear()
-    group_ok = np.zeros(n_groups, dtype=bool)
+    group_ok = np.zeros(g_e.shape[0], dtype=bool)
     for c0, ok in zip(chunks, parts, strict=True):
-        group_ok[g_index[c0 : c0 + _TRIPLE_CHUNK][ok]] = True
+        group_ok[t_g[c0 : c0 + _TRIPLE_CHUNK][ok]] = True
     return group_ok
 
 
 def _rule3_chunk(c0: int) -> NDArray[np.bool_]:
     """Rule 3's look-up for the triples c0 .. c0 + _TRIPLE_CHUNK: which may be one robot."""
     keys, m_rob, ptr, deg, n = (_SHARED[k] for k in ("keys", "m_rob", "ptr", "deg", "n"))
-    te = _SHARED["te"][c0 : c0 + _TRIPLE_CHUNK]
-    tf = _SHARED["tf"][c0 : c0 + _TRIPLE_CHUNK]
+    te = _SHARED["g_e"][_SHARED["t_g"][c0 : c0 + _TRIPLE_CHUNK]].astype(np.int64)
+    tf = _SHARED["t_f"][c0 : c0 + _TRIPLE_CHUNK].astype(np.int64)
     # look the robots of the side with fewer up among the other side's
     swap = deg[tf] < deg[te]
     x = np.where(swap, tf, te)
@@ -948,6 +989,21 @@ def _rule4(A: IntArray, B: IntArray, owner: IntArray, n: int, D: int) -> NDArray
     return gone
 
 
+def _live_groups(
+    live: NDArray[np.bool_],
+    g_pair: NDArray[np.integer],
+    g_e: NDArray[np.integer],
+    t_g: NDArray[np.integer],
+    t_f: NDArray[np.integer],
+) -> _Triples:
+    """The groups of the ``live`` pairs and their triples, the groups renumbered (the pairs
+    keep their numbers)."""
+    g_live = live[g_pair]
+    t_live = g_live[t_g]
+    t_g = _narrow((np.cumsum(g_live) - 1)[t_g[t_live]], int(g_live.sum()))
+    return g_pair[g_live], g_e[g_live], t_g, t_f[t_live]
+
+
 def _settle(
     X: FloatArray,
     owner: IntArray,
@@ -960,9 +1016,9 @@ def _settle(
 ) -> tuple[IntArray, NDArray[np.bool_]]:
     """Rules 3-5 to a fixpoint; the pairs left alone, and the detections still unsettled.
 
-    ``triples``: rule 2's matches of every pair, both ways (``_rule2_chunk``): one group of
-    triples per (pair, direction, required detection e); f runs over the detections of the
-    other robot that may stand for e.
+    ``triples``: rule 2's matches of every pair, both ways (``_rule2_chunk``, ``_Triples``): one
+    group of triples per (pair, direction, required detection e); f runs over the detections of
+    the other robot that may stand for e.
 
     Every rule only removes pairs, each by a necessary condition of the true pair (rule 5's from
     settled pairs, which are true by the same argument), so no order of the rules removes a true
@@ -976,33 +1032,22 @@ def _settle(
     # by rule 3, so never a wrong removal) at no cost.
     n_cand = np.bincount(np.concatenate([A, B]), minlength=D)
     checked = (n_cand[A] <= _MAX_CHECKED) & (n_cand[B] <= _MAX_CHECKED)
-    tm, te, tf, way = triples
-    sel = checked[tm]
-    tm, te, tf, way = tm[sel], te[sel], tf[sel], way[sel]
-    tg = tm * (2 * D) + 2 * te + way
-    # every group a pair needs (one per required detection and direction)
-    groups, g_index = np.unique(tg, return_inverse=True)
-    g_pair = groups // (2 * D)
-    del tg, groups, way
+    g_pair, g_e, t_g, t_f = _live_groups(checked, *triples)
+    del triples
     alive = np.ones(A.shape[0], dtype=bool)
     for _ in range(_MAX_ROUNDS):
         if alive.sum() < 0.75 * alive.shape[0]:
             # drop the dead pairs, their groups and their triples
-            new = np.cumsum(alive) - 1
-            g_live = alive[g_pair]
-            g_new = np.cumsum(g_live) - 1
-            t_live = g_live[g_index]
-            te, tf, g_index = te[t_live], tf[t_live], g_new[g_index[t_live]]
-            g_pair = new[g_pair[g_live]]
+            g_pair, g_e, t_g, t_f = _live_groups(alive, g_pair, g_e, t_g, t_f)
+            g_pair = _narrow((np.cumsum(alive) - 1)[g_pair], int(alive.sum()))
             A, B = A[alive], B[alive]
             alive = np.ones(A.shape[0], dtype=bool)
         before = int(alive.sum())
         # rule 3 (the triples of dead pairs are ignored)
         keys = _memberships(A[alive], B[alive], owner, n)
-        t_live = alive[g_pair[g_index]]
-        group_ok = _rule3(
-            keys, n, D, te[t_live], tf[t_live], g_index[t_live], g_pair.shape[0], workers
-        )
+        t_live = alive[g_pair][t_g]
+        group_ok = _rule3(keys, n, D, g_e, t_g[t_live], t_f[t_live], workers)
+        del t_live
         alive[g_pair[~group_ok]] = False
         # rule 4
         live = np.flatnonzero(alive)
