@@ -86,3 +86,25 @@ def test_a_mission_refuses_a_bad_profile_before_any_robot_moves(tmp_path, capsys
         err = capsys.readouterr().err.strip().splitlines()
         assert exc.value.code == 2 and len(err) == 1 and words in err[0], err
         assert not out.exists()
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.1])
+def test_a_radius_below_the_bodies_is_refused_only_where_there_are_bodies(tmp_path, radius):
+    """The planner plans point robots (radius 0), so a profile file may ask for it; for robots
+    with a body of 0.15 m the same file is refused, naming the file, the field and the minimum."""
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({"base": "nao", "radius": radius}))
+    assert load_profile(path).radius == radius
+    with pytest.raises(InputError) as exc:
+        load_profile(path, body_radius=0.15)
+    text = str(exc.value)
+    assert str(path) in text and "field 'radius'" in text and "at least 0.15 m" in text
+    assert "\n" not in text
+
+
+def test_a_radius_equal_to_the_bodies_and_the_built_in_profiles_are_taken(tmp_path):
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({"base": "nao", "radius": 0.15}))
+    assert load_profile(path, body_radius=0.15).radius == 0.15
+    for name in PROFILES:
+        assert load_profile(name, body_radius=0.15) is PROFILES[name]

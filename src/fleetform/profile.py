@@ -210,21 +210,43 @@ def get_profile(name: str) -> FleetProfile:
     return PROFILES[name]
 
 
-def load_profile(name_or_path: str | Path) -> FleetProfile:
+def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) -> FleetProfile:
     """A built-in profile by name, or a profile file (JSON: a base and the fields it changes).
+
+    Parameters
+    ----------
+    name_or_path : a built-in profile's name or a profile file's path
+    body_radius : float, metres, optional
+        The radius of the robots' bodies, for a fleet whose robots have one (a NAO's,
+        ``fleetform.sim.ROBOT_RADIUS_M``): a ``radius`` below it is refused, since the planner
+        keeps discs of ``radius`` apart, not the bodies. Without it any ``radius`` >= 0 is taken
+        (the planner plans point robots too).
 
     Raises
     ------
     fleetform.errors.InputError
-        Unknown name, unreadable or malformed file (naming the field), values out of range, or a
-        pattern the planner would refuse (slots closer than two discs, a spacing past its bound).
+        Unknown name, unreadable or malformed file (naming the field), values out of range, a
+        pattern the planner would refuse (slots closer than two discs, a spacing past its bound),
+        or a radius below ``body_radius``.
     """
     text = str(name_or_path)
-    if text in PROFILES:
-        return PROFILES[text]
     path = Path(text)
-    if not path.suffix and not path.exists():
-        return get_profile(text)
+    if text in PROFILES or (not path.suffix and not path.exists()):
+        profile = get_profile(text)
+        where = f"profile {profile.name}"
+    else:
+        profile = _load_profile_file(path)
+        where = str(path)
+    if body_radius is not None and profile.radius < body_radius:
+        raise InputError(
+            f"{where}: field 'radius': must be at least {body_radius:g} m, the robots' body "
+            f"radius, got {profile.radius:g} (the plan would walk their bodies into each other)"
+        )
+    return profile
+
+
+def _load_profile_file(path: Path) -> FleetProfile:
+    """The profile of a profile file: its base with the fields it changes, checked."""
     from fleetform._io import read_json
 
     data = read_json(path)

@@ -3,6 +3,8 @@ any process starts or any robot is contacted."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from fleetform.cli import main
@@ -53,6 +55,31 @@ def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, word
     code, _text, err = run([*base, *argv], capsys)
     assert code == 2
     assert words in err and "Connection refused" not in err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fleet", "up", "--robots", "3"],
+        ["agent", "--id", "0", "--robots", "2", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"],
+    ],
+)
+def test_agents_refuse_a_profile_radius_below_a_naos_body(tmp_path, capsys, argv):
+    """The planner takes a radius of 0.1 m (point robots are fine for it); NAOs of 0.15 m would
+    be planned into each other: refused in one line naming the file, the field and the minimum,
+    before any process starts or the robot is contacted."""
+    from fleetform.sim import ROBOT_RADIUS_M
+
+    path = tmp_path / "points.json"
+    path.write_text(json.dumps({"base": "nao", "radius": 0.1}))
+    out = tmp_path / "up"
+    if argv[0] == "fleet":
+        argv = [*argv, "--out", str(out)]
+    code, _text, err = run([*argv, "--profile", str(path)], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert str(path) in err and "field 'radius'" in err
+    assert f"at least {ROBOT_RADIUS_M:g} m" in err
+    assert not out.exists()
 
 
 def test_a_virtual_nao_server_that_ends_at_once_is_reported_as_such():

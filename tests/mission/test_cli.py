@@ -111,6 +111,23 @@ def test_bad_options_exit_2(tmp_path, capsys, argv, words):
     assert not (tmp_path / "X").exists()
 
 
+@pytest.mark.parametrize("world", [["--robots", "3"], ["--naoqi", "tcp://127.0.0.1:1,127.0.0.1:2"]])
+def test_a_mission_of_naos_refuses_a_profile_radius_below_their_bodies(tmp_path, capsys, world):
+    """A radius the planner takes (it plans point robots) would plan NAOs into each other: one
+    line naming the file, the field and the minimum, exit 2, before a world is built or a robot
+    is contacted (nothing listens on those ports), nothing written."""
+    from fleetform.sim import ROBOT_RADIUS_M
+
+    path = tmp_path / "points.json"
+    path.write_text(json.dumps({"base": "nao", "radius": 0.1}))
+    out = tmp_path / "out"
+    code, _, err = run(["mission", *world, "--profile", str(path), "--out", str(out)], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert str(path) in err and "field 'radius'" in err
+    assert f"at least {ROBOT_RADIUS_M:g} m" in err
+    assert not out.exists()
+
+
 def test_demo_refuses_a_file_where_its_folder_goes(tmp_path, capsys):
     f = tmp_path / "keep.json"
     f.write_text("{}")

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 if TYPE_CHECKING:
     from fleetform.plan import Schedule
+    from fleetform.profile import FleetProfile
 
 
 #: ``--out``'s help, for every command writing a folder (``atomic_dir`` replaces it whole)
@@ -50,3 +51,14 @@ def schedule_option(text: str) -> Schedule:
     if text not in SCHEDULES:
         raise InputError(f"schedule: must be one of {', '.join(SCHEDULES)}, got {text!r}")
     return cast("Schedule", text)
+
+
+def load_nao_profile(text: str) -> FleetProfile:
+    """``--profile`` of a command that runs NAOs (``mission``, ``agent``, ``fleet up``): as
+    ``load_profile``, and a radius below a NAO's body (``fleetform.sim.ROBOT_RADIUS_M``) is refused
+    (one line naming the file, the field and the minimum), since the planner allows point robots
+    but would plan NAOs into each other."""
+    from fleetform.profile import load_profile
+    from fleetform.sim import ROBOT_RADIUS_M
+
+    return load_profile(text, body_radius=ROBOT_RADIUS_M)

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from fleetform._cli import OUT_HELP, schedule_option
+from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
 from fleetform._cli.mission import OpenLoopOpt, ProfileOpt, ScheduleOpt, SeedOpt, stop_on_signals
 from fleetform.errors import InputError
 
@@ -121,11 +121,10 @@ def agent_cmd(
     """
     from fleetform.agent import run_agent, zenoh_config
     from fleetform.mission import MissionParams, check_death_policy
-    from fleetform.profile import load_profile
 
     check_death_policy(on_death)
     _require_extras()
-    prof = load_profile(profile)
+    prof = load_nao_profile(profile)
     params = MissionParams(
         schedule=schedule_option(schedule), closed_loop=not open_loop, frames_per_robot=0
     )
@@ -240,14 +239,13 @@ def up_cmd(
     from fleetform._io import atomic_dir, check_out_dir
     from fleetform.agent import check_faults, fleet_up
     from fleetform.mission import check_death_policy
-    from fleetform.profile import load_profile
 
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
     check_death_policy(on_death)
     _require_extras()
     schedule_option(schedule)  # the agents' own check, before anything starts
-    prof = load_profile(profile)
+    prof = load_nao_profile(profile)
     sc = _up_scene(robots, scene, seed, prof)
     killing = _kill_spec(kill)
     check_faults(len(sc.robots), killing, restart, on_death, delay)  # before the banner

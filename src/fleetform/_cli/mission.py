@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from fleetform._cli import OUT_HELP, schedule_option
+from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
 from fleetform._text import counted
 from fleetform.errors import InputError
 
@@ -127,14 +127,13 @@ def run_and_write(
     exit 1 if it failed."""
     from fleetform._io import atomic_dir, check_out_dir
     from fleetform.mission import MissionParams
-    from fleetform.profile import load_profile
 
     if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
         raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
     if settle is not None and naoqi is None:
         raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
     check_out_dir(out)
-    prof = load_profile(profile)
+    prof = load_nao_profile(profile)
     params = MissionParams(
         schedule=schedule_option(schedule),
         closed_loop=not open_loop,
