@@ -125,6 +125,44 @@ def test_plot_mission_without_truth_or_plan() -> None:
     fig.savefig(io.BytesIO(), format="png")
 
 
+def _killed_record(robot: int, *, restarted: bool = False) -> dict:
+    """``_record`` as ``fleet up --kill ROBOT@walk --on-death continue`` merges it."""
+    rec = _record(success=False)
+    rec["faults"] = {
+        "drop": 0.0,
+        "delay_s": 0.0,
+        "on_death": "continue",
+        "kill": {"robot": robot, "restarted": restarted, "when": "walk", "at": 1.0e9},
+    }
+    return rec
+
+
+def test_a_killed_robot_is_marked_where_it_stopped_with_a_legend_entry_off_the_map() -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    rec = _killed_record(2)
+    fig = plot_mission(rec)
+    assert "killed (robot 2)" in _legend_texts(fig)
+    ax = fig.axes[0]
+    marks = [line for line in ax.lines if line.get_label() == "killed (robot 2)"]
+    assert len(marks) == 1
+    np.testing.assert_allclose(marks[0].get_xydata(), [rec["truth"]["final"][2][:2]])
+    FigureCanvasAgg(fig).draw()
+    legend = fig.legends[0].get_window_extent()
+    assert not legend.overlaps(ax.get_window_extent())  # the legend covers no robot
+
+
+@pytest.mark.parametrize(
+    "faults",
+    [None, {"on_death": "rejoin", "kill": {"robot": 2, "restarted": True}}, {"kill": None}],
+)
+def test_no_robot_is_marked_killed_without_a_kill_or_after_its_restart(faults) -> None:
+    rec = _record(success=False)
+    if faults is not None:
+        rec["faults"] = faults
+    assert not any("killed" in t for t in _legend_texts(plot_mission(rec)))
+
+
 def test_plot_mission_rejects_a_bad_record() -> None:
     rec = _record()
     rec["truth"]["final"] = rec["truth"]["final"][:2]

@@ -293,7 +293,9 @@ def plot_mission(record: Record) -> Figure:
     parent slot, the final poses (filled markers with a heading tick), each follower's error as a
     short red segment from where it stands to where the pattern puts it relative to its parent
     (parent's final position + slot_i - slot_parent, turned into the world) labelled in cm, and
-    contact events as red crosses.
+    contact events as red crosses. A robot ``fleet up --kill`` killed (``faults.kill``, unless it
+    was restarted) gets a black cross on its final pose, where it stopped, and "killed (robot N)"
+    in the legend.
 
     Without ground truth (``truth`` None, real robots) the slots and pattern are drawn in the
     common frame, each slot labelled with its robot and that robot's error. Without a plan
@@ -323,6 +325,12 @@ def plot_mission(record: Record) -> Figure:
     if truth is not None:
         _draw_walks(ax, truth, colours, pts)
         handles += _walk_handles(n, colours)
+    killed = _killed(record, n)
+    if truth is not None and killed is not None:
+        f = truth.final[killed]
+        label = f"killed (robot {killed})"
+        ax.plot([f[0]], [f[1]], zorder=8, label=label, **_KILLED)
+        handles.append(_line(label=label, **_KILLED))
     if plan is not None and _draw_errors(ax, record, plan, truth, n, pts):
         handles.append(_line(color=ERROR, lw=1.8, label="error to the pattern (cm)"))
     if plan is not None and truth is None:
@@ -356,6 +364,29 @@ def plot_mission(record: Record) -> Figure:
 
 
 _CROSS: dict[str, Any] = {"ls": "none", "marker": "x", "ms": 8, "mew": 2.0, "color": ERROR}
+# a killed robot: a black cross on its final pose (the contacts' crosses are thin and red)
+_KILLED: dict[str, Any] = {
+    "ls": "none",
+    "marker": "X",
+    "ms": 13,
+    "mfc": "black",
+    "mec": "white",
+    "mew": 1.0,
+}
+
+
+def _killed(record: Record, n: int) -> int | None:
+    """The robot ``fleet up --kill`` killed (``faults.kill.robot``) when it stayed dead, else None
+    (no kill, a restarted robot, or a kill that names no robot of the record)."""
+    faults = record.get("faults")
+    kill = faults.get("kill") if isinstance(faults, Mapping) else None
+    if not isinstance(kill, Mapping) or kill.get("restarted"):
+        return None
+    try:
+        k = int(kill["robot"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return k if 0 <= k < n else None
 
 
 def _line(xs: Sequence[float] = (), ys: Sequence[float] = (), **style: Any) -> Any:
