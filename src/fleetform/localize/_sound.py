@@ -674,26 +674,41 @@ def _work_chunks(work: IntArray, budget: int, most: int) -> list[tuple[int, int]
     return out
 
 
-def _kept_triples(chunks: list[int], parts: list[_Triples], keep: NDArray[np.bool_]) -> _Triples:
-    """The chunks' triples in one set (emptying ``parts`` as it goes, to hold them once), their
-    pairs renumbered among the pairs kept and their groups numbered across the chunks."""
+def _checked(A: IntArray, B: IntArray, D: int) -> NDArray[np.bool_]:
+    """The pairs rule 3 checks: those whose two detections may each be few robots. In a
+    lattice every detection may be hundreds (every translate), and its pairs are then kept
+    (never removed by rule 3, so never a wrong removal) at no cost."""
+    n_cand = np.bincount(np.concatenate([A, B]), minlength=D)
+    out: NDArray[np.bool_] = (n_cand[A] <= _MAX_CHECKED) & (n_cand[B] <= _MAX_CHECKED)
+    return out
+
+
+def _kept_triples(
+    chunks: list[int], parts: list[_Triples], keep: NDArray[np.bool_], checked: NDArray[np.bool_]
+) -> _Triples:
+    """The chunks' triples of the pairs ``keep`` keeps and rule 3 checks (``checked``, one per
+    pair kept), in one set (emptying ``parts`` as it goes, to hold them once): their pairs
+    renumbered among the pairs kept, their groups numbered across the chunks."""
     if not parts:
         return _no_triples()
-    n_g = sum(t[0].shape[0] for t in parts)
-    n_t = sum(t[2].shape[0] for t in parts)
     kept = np.cumsum(keep) - 1
+    sel_g = [checked[kept[t[0].astype(np.int64) + c0]] for c0, t in zip(chunks, parts, strict=True)]
+    n_g = sum(int(g.sum()) for g in sel_g)
+    n_t = sum(int(g[t[2]].sum()) for g, t in zip(sel_g, parts, strict=True))
     g_pair = np.empty(n_g, dtype=_index_type(int(keep.shape[0])))
     g_e = np.empty(n_g, dtype=parts[0][1].dtype)
     t_g = np.empty(n_t, dtype=_index_type(n_g))
     t_f = np.empty(n_t, dtype=parts[0][3].dtype)
     g0 = t0 = 0
-    for c0 in chunks:
+    for c0, g_sel in zip(chunks, sel_g, strict=True):
         cp, ce, cg, cf = parts.pop(0)
-        g1, t1 = g0 + cp.shape[0], t0 + cg.shape[0]
-        g_pair[g0:g1] = kept[cp.astype(np.int64) + c0]
-        g_e[g0:g1] = ce
-        t_g[t0:t1] = cg.astype(np.int64) + g0
-        t_f[t0:t1] = cf
+        t_sel = g_sel[cg]
+        g1 = g0 + int(g_sel.sum())
+        t1 = t0 + int(t_sel.sum())
+        g_pair[g0:g1] = kept[cp[g_sel].astype(np.int64) + c0]
+        g_e[g0:g1] = ce[g_sel]
+        t_g[t0:t1] = (np.cumsum(g_sel) - 1)[cg[t_sel]] + g0
+        t_f[t0:t1] = cf[t_sel]
         g0, t0 = g1, t1
     return g_pair, g_e, t_g, t_f
 
@@ -778,8 +793,8 @@ def _sound_pairs(
     keep = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=bool)
     found = [p[1] for p in parts]
     del parts  # (the triples are held once, in ``found``, which _kept_triples empties)
-    triples = _kept_triples([c0 for c0, _ in chunks], found, keep)
     A, B = A[keep], B[keep]
+    triples = _kept_triples([c0 for c0, _ in chunks], found, keep, _checked(A, B, X.shape[0]))
     counts["rule 2"] = int(A.shape[0])
     seconds["rule 2"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -1016,9 +1031,9 @@ def _settle(
 ) -> tuple[IntArray, NDArray[np.bool_]]:
     """Rules 3-5 to a fixpoint; the pairs left alone, and the detections still unsettled.
 
-    ``triples``: rule 2's matches of every pair, both ways (``_rule2_chunk``, ``_Triples``): one
-    group of triples per (pair, direction, required detection e); f runs over the detections of
-    the other robot that may stand for e.
+    ``triples``: rule 2's matches of the pairs rule 3 checks (``_checked``), both ways
+    (``_rule2_chunk``, ``_Triples``): one group of triples per (pair, direction, required
+    detection e); f runs over the detections of the other robot that may stand for e.
 
     Every rule only removes pairs, each by a necessary condition of the true pair (rule 5's from
     settled pairs, which are true by the same argument), so no order of the rules removes a true
@@ -1027,12 +1042,7 @@ def _settle(
     settled wrongly. The dead pairs are dropped as they go, to keep rounds cheap.
     """
     D = X.shape[0]
-    # Rule 3 checks a pair only while both its detections may be few robots: in a lattice every
-    # detection may be hundreds (every translate), and its pairs are then kept (never removed
-    # by rule 3, so never a wrong removal) at no cost.
-    n_cand = np.bincount(np.concatenate([A, B]), minlength=D)
-    checked = (n_cand[A] <= _MAX_CHECKED) & (n_cand[B] <= _MAX_CHECKED)
-    g_pair, g_e, t_g, t_f = _live_groups(checked, *triples)
+    g_pair, g_e, t_g, t_f = triples
     del triples
     alive = np.ones(A.shape[0], dtype=bool)
     for _ in range(_MAX_ROUNDS):
