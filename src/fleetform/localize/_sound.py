@@ -39,11 +39,11 @@ detection where rule 1 alone leaves 1,760, which were tested one by one before (
 the work). Two cell tests (rule 2 on a grid, a superset of it) and the exact rule 2 cut them to 3
 per detection at 1,000 robots, 22 at 10,000; rule 2 hands its matches to rule 3, whose rounds
 are local (the look-ups in chunks on both cores: the first round at 10,000 robots has 5 million
-triples).
+triples, held as a group per (pair, e) and a (group, f) per triple, in int32).
 In a crowd (each robot seeing hundreds: everyone sees everyone in the 2D study) rule 2 tests the
 32 neighbours nearest the seen robot (a subset of necessary conditions is one) and looks the other
 robot's detections up in a k-d tree, in pieces of bounded work: 1,000 robots that all see each
-other (a million detections) take 86 s and 5 GB, where 300 ran out of memory before.
+other (a million detections) take 60-80 s and 1.5 GB, where 300 ran out of memory before.
 Work per robot still grows with the fleet (0.47 ms at 1,000 robots, 2.2 ms at 10,000; 0.57 and
 3.2 ms before the first cut). Rule 1 compares relative vectors only, and about 0.18 N robots
 anywhere have seen one like it. The exact rule 2, which tests two reports against each other,
