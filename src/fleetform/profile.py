@@ -218,7 +218,7 @@ def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) 
     name_or_path : a built-in profile's name or a profile file's path
     body_radius : float, metres, optional
         The radius of the robots' bodies, for a fleet whose robots have one (a NAO's,
-        ``fleetform.sim.ROBOT_RADIUS_M``): a ``radius`` below it is refused, since the planner
+        ``fleetform.robot.BODY_RADIUS_M``): a ``radius`` below it is refused, since the planner
         keeps discs of ``radius`` apart, not the bodies. Without it any ``radius`` >= 0 is taken
         (the planner plans point robots too).
 

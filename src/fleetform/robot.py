@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from fleetform.errors import InputError
 
 __all__ = [
+    "BODY_RADIUS_M",
     "HEAD_YAW_LIMIT_DEG",
     "RESOLUTIONS",
     "CameraSpec",
@@ -30,6 +31,11 @@ __all__ = [
     "camera_spec",
     "check_head_yaw",
 ]
+
+#: Radius of the disc a standing NAO occupies on the floor, metres (feet 0.16 x 0.19 m, arms held
+#: in): two NAOs touch when their centres are closer than twice this. The simulated NAO's body
+#: (``fleetform.sim.ROBOT_RADIUS_M``) is this disc; the mission takes it as its robots' body.
+BODY_RADIUS_M = 0.15
 
 #: NAO's HeadYaw range is [-119.5, 119.5] degrees (Aldebaran documentation; Section 5.2.2).
 HEAD_YAW_LIMIT_DEG = 119.5

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
@@ -12,9 +15,9 @@ from pydantic import ValidationError
 
 from fleetform.errors import InputError
 from fleetform.experiments._sim_mission import simulate_nao_mission
-from fleetform.mission import InProcessBus, MissionParams, run_mission
+from fleetform.mission import AgentFleet, InProcessBus, MissionParams, RobotFleet, run_mission
 from fleetform.mission._bus import PLANS, REPORTS
-from fleetform.sim import RobotSpec, Scene, World
+from fleetform.sim import ROBOT_RADIUS_M, RobotSpec, Scene, World
 
 pytestmark = pytest.mark.sim
 
@@ -25,6 +28,24 @@ PHASES = ["search", "exchange", "localize", "plan", "walk", "turn", "correct"]
 def three() -> Any:
     result, scene = simulate_nao_mission(3, seed=0)
     return result, scene
+
+
+def test_the_mission_takes_the_simulated_naos_body_without_importing_the_simulator():
+    """A blocked walk names the robot within two bodies of it and mission.png draws the slots as
+    bodies: the mission's body radius is the simulated NAO's, one constant
+    (``fleetform.robot.BODY_RADIUS_M``), which the mission reads without loading the simulator
+    (an agent driving a real NAO needs no PyBullet)."""
+    from fleetform.mission._figures import SLOT_RADIUS_M
+    from fleetform.robot import BODY_RADIUS_M
+
+    assert ROBOT_RADIUS_M == BODY_RADIUS_M == SLOT_RADIUS_M == 0.15
+    for entry in (run_mission, RobotFleet, AgentFleet):
+        assert inspect.signature(entry).parameters["body_radius"].default == ROBOT_RADIUS_M
+    code = "import sys, fleetform.mission; print(sorted(m.split('.')[0] for m in sys.modules))"
+    code += "; print('fleetform.sim' in sys.modules)"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    loaded, sim = run.stdout.splitlines()
+    assert sim == "False" and "pybullet" not in loaded
 
 
 def test_three_naos_build_the_pyramid(three):

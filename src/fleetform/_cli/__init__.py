@@ -55,10 +55,10 @@ def schedule_option(text: str) -> Schedule:
 
 def load_nao_profile(text: str) -> FleetProfile:
     """``--profile`` of a command that runs NAOs (``mission``, ``agent``, ``fleet up``): as
-    ``load_profile``, and a radius below a NAO's body (``fleetform.sim.ROBOT_RADIUS_M``) is refused
+    ``load_profile``, and a radius below a NAO's body (``fleetform.robot.BODY_RADIUS_M``) is refused
     (one line naming the file, the field and the minimum), since the planner allows point robots
     but would plan NAOs into each other."""
     from fleetform.profile import load_profile
-    from fleetform.sim import ROBOT_RADIUS_M
+    from fleetform.robot import BODY_RADIUS_M
 
-    return load_profile(text, body_radius=ROBOT_RADIUS_M)
+    return load_profile(text, body_radius=BODY_RADIUS_M)

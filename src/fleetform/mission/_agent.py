@@ -45,6 +45,7 @@ from fleetform.mission._fleet import (
     Truth,
     schedule_groups,
 )
+from fleetform.robot import BODY_RADIUS_M
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
@@ -171,7 +172,7 @@ class AgentFleet:
         sensing_range: float = 1.45,
         truth: Truth | None = None,
         clock: Clock | None = None,
-        body_radius: float = 0.15,
+        body_radius: float = BODY_RADIUS_M,
         frames_per_robot: int = 8,
     ) -> None:
         if not 0 <= me < size:

@@ -23,6 +23,7 @@ import numpy as np
 
 from fleetform.errors import InputError
 from fleetform.geometry import rot2
+from fleetform.robot import BODY_RADIUS_M
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -30,7 +31,7 @@ if TYPE_CHECKING:
 
 __all__ = ["animate_mission", "draw_detections", "plot_mission"]
 
-SLOT_RADIUS_M = 0.15  # a NAO's footprint radius (fleetform.sim._nao.ROBOT_RADIUS_M)
+SLOT_RADIUS_M = BODY_RADIUS_M  # a slot is drawn as the disc of the NAO that stands in it
 TICK_M = 0.24  # length of a heading tick
 ERROR = "tab:red"
 LEADER = "tab:green"

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from fleetform.control import ControlParams, Heading, heading_of, rotate_to, walk_to
 from fleetform.errors import FleetformError
-from fleetform.robot import HEAD_YAW_LIMIT_DEG
+from fleetform.robot import BODY_RADIUS_M, HEAD_YAW_LIMIT_DEG
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
@@ -199,7 +199,7 @@ class RobotFleet:
         sensing_range: float = 1.45,
         truth: Truth | None = None,
         clock: Clock | None = None,
-        body_radius: float = 0.15,
+        body_radius: float = BODY_RADIUS_M,
         frames_per_robot: int = 8,
     ) -> None:
         from fleetform.vision import Recognizer, SearchParams

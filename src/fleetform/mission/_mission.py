@@ -62,6 +62,7 @@ from fleetform.mission._fleet import (
     Truth,
 )
 from fleetform.profile import FleetProfile, get_profile
+from fleetform.robot import BODY_RADIUS_M
 
 if TYPE_CHECKING:
     from fleetform.localize import Localization, NoiseBounds, Report
@@ -967,7 +968,7 @@ def run_mission(
     truth: Truth | None = None,
     clock: Clock | None = None,
     progress: Progress | None = None,
-    body_radius: float = 0.15,
+    body_radius: float = BODY_RADIUS_M,
 ) -> MissionResult:
     """Run the whole mission with a fleet (robot k has id k), all robots facing the same way.
 

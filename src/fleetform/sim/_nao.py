@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fleetform.robot import BODY_RADIUS_M
+
 __all__ = [
     "CAMERA_FORWARD_M",
     "CAMERA_TILT_RAD",
@@ -39,9 +41,9 @@ CAMERA_UP_M = 0.06364
 CAMERA_TILT_RAD = 0.0209
 SHOULDER_Z_M = 0.433
 SHOULDER_Y_M = 0.098
-#: Radius of the disc a standing NAO occupies on the floor (feet 0.16 x 0.19 m, arms held in).
-#: Two robots overlap when their centres are closer than twice this.
-ROBOT_RADIUS_M = 0.15
+#: Radius of the disc a standing NAO occupies on the floor (feet 0.16 x 0.19 m, arms held in):
+#: ``fleetform.robot.BODY_RADIUS_M``. Two robots overlap when their centres are closer than twice this.
+ROBOT_RADIUS_M = BODY_RADIUS_M
 # How far two discs (or a disc and a wall) of a scene may overlap and still only touch: scene files
 # keep six decimals, so two NAOs a walk left in contact may come back a micrometre closer.
 CONTACT_SLACK_M = 1e-5
