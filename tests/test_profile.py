@@ -37,6 +37,7 @@ def test_a_profile_file_changes_only_what_it_names(tmp_path):
     assert prof.spacing == 0.9 and prof.sensing_range == 1.4
     assert prof.angle_deg == PROFILES["nao"].angle_deg
     assert "fleet.json" in prof.name
+    assert prof.to_json().keys() == PROFILES["nao"].to_json().keys()  # mission.json's fields
     assert load_profile("paper-sim") is PROFILES["paper-sim"]
 
 
@@ -63,6 +64,30 @@ def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words
         load_profile(path)
 
 
+@pytest.mark.parametrize("name", [None, "lab"])
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        ({"position_noise": -1}, "position_noise must be >= 0, got -1"),
+        ({"position_noise": 5}, "position_noise must be at most 0.5 x spacing"),
+        ({"start_min_m": 2}, "> start_max_m 1.2"),
+        ({"angle_deg": 95}, "angle_deg must be within (0, 90)"),
+        ({"base": "drone"}, "field 'base': unknown profile 'drone'"),
+        ({"spacing": "far"}, "field 'spacing'"),
+        ({"radius": 0.5}, "closer than 2 x radius"),
+    ],
+)
+def test_every_error_about_a_profile_file_names_the_file(tmp_path, name, content, words):
+    """The file to edit is named whether or not it names its profile ("name": "lab" used to turn
+    the message into "profile lab: ..."), in one line, with what is wrong."""
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({**content, **({} if name is None else {"name": name})}))
+    with pytest.raises(InputError) as exc:
+        load_profile(path)
+    text = str(exc.value)
+    assert text.startswith(f"{path}: ") and words in text and "\n" not in text, text
+
+
 def test_unknown_names_are_refused():
     with pytest.raises(InputError, match="unknown profile"):
         load_profile("drone")
@@ -77,6 +102,7 @@ def test_a_mission_refuses_a_bad_profile_before_any_robot_moves(tmp_path, capsys
     for content, words in (
         ({"base": "nao", "radius": 0.5}, "closer than 2 x radius"),
         ({"base": "nao", "start_min_m": 0.1}, "start_min_m 0.1"),
+        ({"base": "nao", "name": "lab", "start_min_m": 0.1}, "start_min_m 0.1"),
     ):
         path = tmp_path / "fleet.json"
         path.write_text(json.dumps(content))
@@ -85,6 +111,7 @@ def test_a_mission_refuses_a_bad_profile_before_any_robot_moves(tmp_path, capsys
             main(["mission", "--robots", "3", "--profile", str(path), "--out", str(out)])
         err = capsys.readouterr().err.strip().splitlines()
         assert exc.value.code == 2 and len(err) == 1 and words in err[0], err
+        assert str(path) in err[0]  # the file to edit, named or not
         assert not out.exists()
 
 

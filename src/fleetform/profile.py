@@ -25,7 +25,7 @@ A profile file (JSON) names a base profile and overrides fields:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +64,10 @@ class FleetProfile:
     start_min_m, start_max_m : float, metres
         Random fleets: every robot within [start_min, start_max] of some robot and at least
         start_min from all (Section 5.3: NAOs start 0.6-1.2 m apart).
+    source : str or None
+        The profile file it was read from (``load_profile``), for the messages about it (they
+        name the file, whatever the profile's ``name``); None for a built-in profile or one made
+        in Python. Not one of the fleet's numbers: not compared, not in ``to_json``.
     """
 
     name: str
@@ -77,35 +81,40 @@ class FleetProfile:
     max_speed: float
     start_min_m: float
     start_max_m: float
+    source: str | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def label(self) -> str:
+        """How a message names this profile: its file's path, or "profile NAME"."""
+        return self.source if self.source is not None else f"profile {self.name}"
 
     def __post_init__(self) -> None:
         positive = ("spacing", "sensing_range", "max_speed", "start_min_m", "start_max_m")
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
-                raise InputError(f"profile {self.name}: {name} must be positive, got {value}")
+                raise InputError(f"{self.label}: {name} must be positive, got {value}")
         for name in ("radius", "position_noise", "orientation_noise_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
-                raise InputError(f"profile {self.name}: {name} must be >= 0, got {value}")
+                raise InputError(f"{self.label}: {name} must be >= 0, got {value}")
         if not 0.0 < self.angle_deg < 90.0:
             raise InputError(
-                f"profile {self.name}: angle_deg must be within (0, 90), got {self.angle_deg}"
+                f"{self.label}: angle_deg must be within (0, 90), got {self.angle_deg}"
             )
         if self.start_min_m > self.start_max_m:
             raise InputError(
-                f"profile {self.name}: start_min_m {self.start_min_m} > start_max_m "
-                f"{self.start_max_m}"
+                f"{self.label}: start_min_m {self.start_min_m} > start_max_m {self.start_max_m}"
             )
         # the bounds the 2D study holds its noise to (a fraction of d_e; degrees)
         if self.position_noise > 0.5 * self.spacing:
             raise InputError(
-                f"profile {self.name}: position_noise must be at most 0.5 x spacing "
+                f"{self.label}: position_noise must be at most 0.5 x spacing "
                 f"({0.5 * self.spacing:g} m), got {self.position_noise:g}"
             )
         if self.orientation_noise_deg > 30.0:
             raise InputError(
-                f"profile {self.name}: orientation_noise_deg must be within [0, 30], "
+                f"{self.label}: orientation_noise_deg must be within [0, 30], "
                 f"got {self.orientation_noise_deg:g}"
             )
 
@@ -151,6 +160,7 @@ class FleetProfile:
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
+        del out["source"]
         out["epsilon"] = round(self.epsilon, 6)
         return out
 
@@ -233,20 +243,19 @@ def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) 
     path = Path(text)
     if text in PROFILES or (not path.suffix and not path.exists()):
         profile = get_profile(text)
-        where = f"profile {profile.name}"
     else:
         profile = _load_profile_file(path)
-        where = str(path)
     if body_radius is not None and profile.radius < body_radius:
         raise InputError(
-            f"{where}: field 'radius': must be at least {body_radius:g} m, the robots' body "
+            f"{profile.label}: field 'radius': must be at least {body_radius:g} m, the robots' body "
             f"radius, got {profile.radius:g} (the plan would walk their bodies into each other)"
         )
     return profile
 
 
 def _load_profile_file(path: Path) -> FleetProfile:
-    """The profile of a profile file: its base with the fields it changes, checked."""
+    """The profile of a profile file: its base with the fields it changes, checked; every error
+    names the file."""
     from fleetform._io import read_json
 
     data = read_json(path)
@@ -258,11 +267,16 @@ def _load_profile_file(path: Path) -> FleetProfile:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
         raise InputError(f"{path}: field '{where}': {err['msg']}") from None
-    base = get_profile(model.base)
+    if model.base not in PROFILES:
+        raise InputError(
+            f"{path}: field 'base': unknown profile {model.base!r}; use one of {', '.join(PROFILES)}"
+        )
+    base = PROFILES[model.base]
     changes = {
         k: v for k, v in model.model_dump().items() if k not in ("base", "name") and v is not None
     }
-    profile = replace(base, name=model.name or f"{base.name} ({path.name})", **changes)
+    name = model.name or f"{base.name} ({path.name})"
+    profile = replace(base, name=name, source=str(path), **changes)
     from fleetform.plan._plan import check_pattern_options  # (the planner loads slowly)
 
     try:  # what the planner would refuse after the search, refused before it

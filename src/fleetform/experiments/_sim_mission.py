@@ -33,7 +33,7 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
         raise InputError(f"--robots {robots}: a simulated mission takes 2 to {MAX_SIM_ROBOTS}")
     if prof.start_min_m < MIN_START_DISTANCE:
         raise InputError(
-            f"profile {prof.name}: start_min_m {prof.start_min_m:g} is closer than simulated NAOs "
+            f"{prof.label}: start_min_m {prof.start_min_m:g} is closer than simulated NAOs "
             f"can start (at least {MIN_START_DISTANCE:g} m apart)"
         )
     return random_scene(
