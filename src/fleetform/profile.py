@@ -34,7 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from fleetform._fields import Number
 from fleetform.errors import InputError
 
-__all__ = ["PROFILES", "FleetProfile", "get_profile", "load_profile"]
+__all__ = ["PROFILES", "FleetProfile", "check_body_radius", "get_profile", "load_profile"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -245,12 +245,28 @@ def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) 
         profile = get_profile(text)
     else:
         profile = _load_profile_file(path)
-    if body_radius is not None and profile.radius < body_radius:
+    if body_radius is not None:
+        check_body_radius(profile, body_radius)
+    return profile
+
+
+def check_body_radius(profile: FleetProfile, body_radius: float) -> None:
+    """Refuse ``profile`` for robots with a body of radius ``body_radius`` (metres; a NAO's is
+    ``fleetform.robot.BODY_RADIUS_M``) when its ``radius`` is smaller: the planner keeps discs of
+    ``radius`` apart, and would plan the bodies into each other. The one check of the commands
+    and the mission entry points that run NAOs.
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        In one line naming the profile (its file's path when read from one), the field and the
+        minimum.
+    """
+    if profile.radius < body_radius:
         raise InputError(
             f"{profile.label}: field 'radius': must be at least {body_radius:g} m, the robots' body "
             f"radius, got {profile.radius:g} (the plan would walk their bodies into each other)"
         )
-    return profile
 
 
 def _load_profile_file(path: Path) -> FleetProfile:

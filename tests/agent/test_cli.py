@@ -8,6 +8,7 @@ import json
 import pytest
 
 from fleetform.cli import main
+from fleetform.errors import InputError
 
 pytestmark = pytest.mark.agent
 
@@ -79,6 +80,31 @@ def test_agents_refuse_a_profile_radius_below_a_naos_body(tmp_path, capsys, argv
     assert code == 2 and err.count("\n") == 1, err
     assert str(path) in err and "field 'radius'" in err
     assert f"at least {ROBOT_RADIUS_M:g} m" in err
+    assert not out.exists()
+
+
+def test_the_agents_api_refuses_a_profile_radius_below_a_naos_body(tmp_path):
+    """``run_agent`` and ``fleet_up`` refuse what their commands refuse, in the same words,
+    before the robot is contacted (nothing listens on its port) or any process starts."""
+    from fleetform.agent import fleet_up, run_agent
+    from fleetform.experiments import mission_scene
+    from fleetform.mission import MissionParams
+    from fleetform.profile import load_profile
+    from fleetform.robot import BODY_RADIUS_M
+
+    path = tmp_path / "points.json"
+    path.write_text(json.dumps({"base": "nao", "name": "points", "radius": 0.1}))
+    with pytest.raises(InputError) as exc:
+        run_agent(
+            me=0, size=2, robot_url="tcp://127.0.0.1:1", fleet="lab",
+            profile=load_profile(path), params=MissionParams(), config=None,
+        )  # fmt: skip
+    assert str(exc.value).startswith(f"{path}: field 'radius': must be at least ")
+    assert f"at least {BODY_RADIUS_M:g} m" in str(exc.value)
+    out = tmp_path / "up"
+    with pytest.raises(InputError) as exc:
+        fleet_up(mission_scene(3, seed=0), seed=0, folder=out, profile=str(path))
+    assert str(exc.value).startswith(f"{path}: field 'radius': must be at least ")
     assert not out.exists()
 
 

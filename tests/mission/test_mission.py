@@ -229,6 +229,24 @@ def test_scenes_the_mission_cannot_start_from_are_refused():
         simulate_nao_mission(scene=_scene([(0, 0)]))
 
 
+def test_a_simulated_mission_refuses_a_profile_radius_below_a_naos_body(monkeypatch):
+    """As ``fleetform mission`` does: the planner takes discs of 0.1 m (point robots too), the
+    simulated NAOs are 0.15 m and would be planned into each other; refused before the world is
+    built."""
+    from fleetform.profile import PROFILES
+
+    def no_world(*_args: Any, **_kw: Any) -> None:
+        raise AssertionError("a world was built")
+
+    monkeypatch.setattr(World, "from_scene", no_world)
+    points = dataclasses.replace(PROFILES["nao"], name="points", radius=0.1)
+    for where in ({"robots": 3}, {"scene": _scene([(0, 0), (1, 0)])}):
+        with pytest.raises(InputError) as exc:
+            simulate_nao_mission(**where, profile=points)
+        assert str(exc.value).startswith("profile points: field 'radius': must be at least ")
+        assert f"{ROBOT_RADIUS_M:g} m, the robots' body radius, got 0.1" in str(exc.value)
+
+
 class _Ctx:
     def __init__(self) -> None:
         self.notes: list[tuple[int | None, str]] = []

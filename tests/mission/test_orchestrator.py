@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 import pytest
 
 from fleetform.control import displacement
+from fleetform.errors import InputError
 from fleetform.localize import Report
 from fleetform.mission import InProcessBus, MissionParams, Moved, run_mission
 from fleetform.mission import _mission as mission_module
 from fleetform.mission._bus import RESCANS
+from fleetform.profile import PROFILES, load_profile
 
 
 class ScriptedFleet:
@@ -101,6 +104,56 @@ def test_a_walk_blocked_again_after_the_replan_ends_the_mission_naming_the_robot
     names = [p.name for p in result.phases]
     assert names.count("walk") == 2 and names.count("search") == 2  # observed again, replanned
     assert len(result.contacts) == 2 and fleet.stops >= 2
+
+
+class NaoFleet(ScriptedFleet):
+    """The scripted robots with a NAO's body, as ``RobotFleet`` and ``AgentFleet`` have."""
+
+    body_radius = 0.15
+
+
+class Untouchable:
+    """A robot nothing may be asked of."""
+
+    def __getattr__(self, name: str) -> Any:
+        raise AssertionError(f"the robot was asked for {name}")
+
+
+# a radius the planner takes (it plans point robots too), smaller than a NAO
+POINTS = dataclasses.replace(PROFILES["nao"], name="points", radius=0.1)
+TOO_SMALL = (
+    "field 'radius': must be at least 0.15 m, the robots' body radius, got 0.1 (the plan would "
+    "walk their bodies into each other)"
+)
+
+
+def test_a_profile_radius_below_the_robots_bodies_is_refused_before_anything_moves(tmp_path):
+    """The library refuses what ``fleetform mission --profile`` refuses, in the same words: a
+    plan for discs smaller than the bodies would walk the NAOs into each other."""
+    fleet = NaoFleet(TRIANGLE)
+    with pytest.raises(InputError) as exc:
+        run_mission(fleet, profile=POINTS)
+    assert str(exc.value) == f"profile points: {TOO_SMALL}"
+    assert fleet.t == 0.0 and fleet.stops == 0  # nobody searched
+    np.testing.assert_array_equal(fleet.p, TRIANGLE)
+    # read from a file, the profile is named by the file to edit
+    path = tmp_path / "points.json"
+    path.write_text('{"base": "nao", "name": "points", "radius": 0.1}')
+    with pytest.raises(InputError) as exc:
+        run_mission(NaoFleet(TRIANGLE), profile=load_profile(path))
+    assert str(exc.value) == f"{path}: {TOO_SMALL}"
+    # robots on the Robot protocol are NAOs unless ``body_radius`` says otherwise
+    with pytest.raises(InputError, match="at least 0.15 m"):
+        run_mission([Untouchable(), Untouchable(), Untouchable()], profile=POINTS)
+
+
+def test_a_fleet_without_bodies_or_with_smaller_ones_takes_a_smaller_radius():
+    """The 2D study's disc robots (a fleet with no ``body_radius``) plan with any radius the
+    planner takes; so do robots with bodies no larger than the discs."""
+    assert run_mission(ScriptedFleet(TRIANGLE), profile=POINTS).success
+    small = NaoFleet(TRIANGLE)
+    small.body_radius = 0.1
+    assert run_mission(small, profile=POINTS).success
 
 
 class _AmbiguousForever:

@@ -57,7 +57,8 @@ def load_nao_profile(text: str) -> FleetProfile:
     """``--profile`` of a command that runs NAOs (``mission``, ``agent``, ``fleet up``): as
     ``load_profile``, and a radius below a NAO's body (``fleetform.robot.BODY_RADIUS_M``) is refused
     (one line naming the file, the field and the minimum), since the planner allows point robots
-    but would plan NAOs into each other."""
+    but would plan NAOs into each other. The mission entry points' own check
+    (``fleetform.profile.check_body_radius``), made before a world is built or a robot contacted."""
     from fleetform.profile import load_profile
     from fleetform.robot import BODY_RADIUS_M
 

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import MissionParams, Phase
-from fleetform.profile import FleetProfile
+from fleetform.profile import FleetProfile, check_body_radius
+from fleetform.robot import BODY_RADIUS_M
 
 if TYPE_CHECKING:
     from fleetform.mission import AgentFleet, MissionResult
@@ -53,7 +54,10 @@ def run_agent(
     rejoins. Under ``on_death="rejoin"`` the others stop, wait ``rejoin_timeout_s`` for it, turn
     north and begin the mission again from where they stand (at most ``max_attempts`` in all).
 
-    Raises FleetformError when the robot cannot be reached or the fleet does not gather.
+    Raises InputError, before the robot is reached, for a bad roster or member, or a profile
+    whose radius is below a NAO's body (``fleetform.robot.BODY_RADIUS_M``: the plan would walk
+    the NAOs into each other); FleetformError when the robot cannot be reached or the fleet does
+    not gather.
     """
     from fleetform._io import write_json_atomic
     from fleetform.agent._zenoh import ZenohLink, check_member
@@ -61,6 +65,7 @@ def run_agent(
 
     _check_roster(size, discover_s)
     check_member(fleet, me, size)  # before the robot is reached
+    check_body_radius(profile, BODY_RADIUS_M)
     t0 = time.time()
     robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})")
     try:
@@ -210,6 +215,7 @@ class _Attempts:
             sensing_range=profile.sensing_range,
             truth=robot.fleet_true_poses if virtual else None,
             clock=(lambda _k: robot.sim_clock()) if virtual else None,
+            body_radius=BODY_RADIUS_M,
             frames_per_robot=params.frames_per_robot,
         )
 

@@ -128,13 +128,19 @@ def fleet_up(
     walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
     rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every agent's latest state as
     they change (the live display).
+
+    Raises InputError before anything starts for bad faults, or a ``profile`` (a built-in's name
+    or a profile file) the agents would refuse: unreadable, or with a radius below a NAO's body.
     """
     from fleetform.agent._zenoh import ZenohLink, zenoh_config
+    from fleetform.profile import load_profile
+    from fleetform.robot import BODY_RADIUS_M
     from fleetform.sim import save_scene
     from fleetform.sim._serve import free_port_block, spawn_server
 
     n = len(scene.robots)
     check_faults(n, kill, restart_after_s, on_death, delay_s)
+    load_profile(profile, body_radius=BODY_RADIUS_M)  # each agent's own check, before they start
     t_wall0 = time.perf_counter()
     deadline = time.monotonic() + timeout_s
     name = fleet or f"up{os.getpid()}x{seed}"

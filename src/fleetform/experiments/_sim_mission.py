@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from fleetform.errors import InputError
-from fleetform.profile import FleetProfile, get_profile
+from fleetform.profile import FleetProfile, check_body_radius, get_profile
 
 if TYPE_CHECKING:
     from fleetform.mission import MissionParams, MissionResult, Progress
@@ -76,12 +76,15 @@ def simulate_nao_mission(
     """Run one mission on simulated NAOs, from ``scene`` or a random one of ``robots``.
 
     Raises InputError for a scene that cannot be built (robots overlapping, outside the room,
-    facing different ways) before anything moves; a mission that fails returns its result.
+    facing different ways) or a profile radius below a NAO's body (``ROBOT_RADIUS_M``: the plan
+    would walk the NAOs into each other) before anything moves; a mission that fails returns
+    its result.
     """
     from fleetform.mission import run_mission
     from fleetform.sim import ROBOT_RADIUS_M, World
 
     prof = get_profile(profile) if isinstance(profile, str) else profile
+    check_body_radius(prof, ROBOT_RADIUS_M)  # before the world is built
     if scene is None:
         if robots is None:
             raise InputError("give a number of robots or a scene")

@@ -219,6 +219,11 @@ class AgentFleet:
         return self._size
 
     @property
+    def body_radius(self) -> float:
+        """A robot's body radius, metres (the mission refuses a profile radius below it)."""
+        return self.local.body_radius
+
+    @property
     def here(self) -> list[int]:
         return [self.me]
 

@@ -61,7 +61,7 @@ from fleetform.mission._fleet import (
     SavedFrame,
     Truth,
 )
-from fleetform.profile import FleetProfile, get_profile
+from fleetform.profile import FleetProfile, check_body_radius, get_profile
 from fleetform.robot import BODY_RADIUS_M
 
 if TYPE_CHECKING:
@@ -986,12 +986,21 @@ def run_mission(
         and radians, and robot k's simulated clock in seconds. Only recorded, never used to decide.
     progress : called with ("begin", phase) as each phase begins (its summary says what it is
         about to do) and ("end", phase) as it ends.
-    body_radius : a robot's body radius, metres (to name the robot a blocked walk touched).
+    body_radius : a robot's body radius, metres (to name the robot a blocked walk touched), for a
+        sequence of robots; a fleet's own is its ``body_radius`` when it has one (``RobotFleet``,
+        ``AgentFleet``; a fleet without, such as the 2D study's discs, has the profile's radius).
 
     Returns
     -------
     MissionResult; a failed mission returns one too, with ``failure`` set, after every robot was
     told to stop. Programming errors and Ctrl-C still propagate, after the stop.
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        Before any robot moves: fewer than two robots, or a profile whose ``radius`` is below the
+        robots' body radius (the planner would plan their bodies into each other; the message
+        names the profile, its file when read from one, the field and the minimum).
 
     Examples
     --------
@@ -1008,6 +1017,9 @@ def run_mission(
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
     p = params or MissionParams()
+    body = getattr(fleet, "body_radius", None) if hasattr(fleet, "search") else body_radius
+    if body is not None:
+        check_body_radius(prof, body)
     if not hasattr(fleet, "search"):
         robots = list(fleet)
         fleet = RobotFleet(
