@@ -183,6 +183,49 @@ def test_animate_mission_gif() -> None:
         assert im.info.get("duration") == 200
 
 
+def test_the_gif_marks_a_killed_robot_on_its_last_frame_where_it_stopped() -> None:
+    """As mission.png: a black cross on the robot ``fleet up --kill`` killed, "killed (robot 2)"
+    in the legend. The record times the kill by the wall clock only, so the cross comes on the
+    last frame, where the robot stands at the end; the legend covers no robot in any frame."""
+    from fleetform.mission._figures import _Animation
+
+    rec = _killed_record(2)
+    frames = 5
+    anim = _Animation(rec, frames)
+    assert "killed (robot 2)" in [t.get_text() for t in anim.ax.get_legend().get_texts()]
+    final = rec["truth"]["final"][2][:2]
+    for k, t in enumerate(anim.times):
+        anim.draw(float(t), k)
+        mark = anim.marks.killed_mark.get_xydata()
+        if k < frames - 1:
+            assert len(mark) == 0, k
+        else:
+            np.testing.assert_allclose(mark, [final])
+        legend = anim.ax.get_legend().get_window_extent()
+        for disc in anim.marks.discs:
+            assert not legend.overlaps(disc.get_window_extent()), k
+    # what the GIF shows: black at the robot's centre on the last frame only, its colour before
+    x, y = anim.ax.transData.transform(final)
+    row, col = round(anim.fig.bbox.height - y), round(x)
+    with Image.open(io.BytesIO(animate_mission(rec, frames=frames))) as im:
+        im.seek(frames - 2)
+        before = np.asarray(im.convert("RGB"))[row, col]
+        im.seek(frames - 1)
+        last = np.asarray(im.convert("RGB"))[row, col]
+    assert last.max() < 60 and before.max() > 100, (before, last)
+
+
+@pytest.mark.parametrize("restarted", [None, True])
+def test_the_gif_marks_no_robot_killed_without_a_kill_or_after_its_restart(restarted) -> None:
+    from fleetform.mission._figures import _Animation
+
+    rec = _record() if restarted is None else _killed_record(2, restarted=True)
+    anim = _Animation(rec, 2)
+    assert not any("killed" in t.get_text() for t in anim.ax.get_legend().get_texts())
+    anim.draw(anim.t1, 1, every_contact=True)
+    assert len(anim.marks.killed_mark.get_xydata()) == 0
+
+
 def test_animate_mission_keeps_still_frames() -> None:
     rec = _record()
     for p, s in zip(rec["truth"]["paths"], rec["truth"]["start"], strict=True):

@@ -584,47 +584,61 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     robots as discs of 0.15 m with a heading tick at their pose at t (paths interpolated linearly,
     angles the short way round), their trails so far, the planned slots as dashed circles, the
     contacts that happened so far, the clock ("t = 12.3 s (sim)") and the phase running at t.
-    A legend names the marks; a timeline along the bottom shows the phases and the progress,
-    with a caption. The GIF loops forever.
+    A robot ``fleet up --kill`` killed gets the black cross of ``plot_mission`` on the last
+    frame, where it stopped (the record times the kill by the wall clock, ``faults.kill.at``,
+    not by the simulated one; its path is only its start and final pose), and "killed (robot
+    N)" in the legend. A legend names the marks, above every robot; a timeline along the bottom
+    shows the phases and the progress, with a caption. The GIF loops forever.
 
     Raises InputError if the record has no ground truth, or for frames < 1 or fps <= 0.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    n, truth, plan = _read(record)
-    if truth is None:
-        raise InputError("the record has no ground truth to animate")
     frames = _check_animation(frames, fps)
-    edges = _phase_edges(record)
-    t0 = min(0.0, min(float(p[0, 0]) for p in truth.paths) if n else 0.0)
-    t1 = max([edges[-1][2] if edges else 0.0] + [float(p[-1, 0]) for p in truth.paths])
-    t1 = max(t1, t0)
-    contacts = _contacts(record)
-    fig = Figure(figsize=(4.8, 4.8), dpi=100)
-    canvas = FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
-    world_slots = None if plan is None else truth.to_world(plan.slots)
-    slots = world_slots is not None
-    pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
-    if plan is not None and world_slots is not None:
-        pts.append(_draw_slots(ax, plan, world_slots, n))
-    if len(contacts):
-        pts.append(contacts[:, 1:3])
-    pts.append(_legend_room(pts))
-    _animation_axes(ax, record, n, pts)
-    marks = _Marks(ax, truth, _colours(n), contacts)
-    _animation_legend(ax, slots, len(contacts) > 0)
-    marks.add_clock(ax)
-    timeline = _Timeline(fig, edges, t0, t1)
+    anim = _Animation(record, frames)
+    return _gif(anim.draw, anim.times, anim.t1, fps)
 
-    def draw(t: float, k: int, every_contact: bool = False) -> np.ndarray:
-        marks.show(t, _phase_at(edges, t), every_contact)
-        timeline.show(t, k, frames)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    return _gif(draw, np.linspace(t0, t1, frames), t1, fps)
+class _Animation:
+    """The animation's figure and how to draw its frame at simulated time t (``frames`` of them,
+    evenly spaced over ``times``, the last at ``t1``)."""
+
+    def __init__(self, record: Record, frames: int) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        n, truth, plan = _read(record)
+        if truth is None:
+            raise InputError("the record has no ground truth to animate")
+        self.edges = edges = _phase_edges(record)
+        t0 = min(0.0, min(float(p[0, 0]) for p in truth.paths) if n else 0.0)
+        t1 = max([edges[-1][2] if edges else 0.0] + [float(p[-1, 0]) for p in truth.paths])
+        self.t1 = t1 = max(t1, t0)
+        self.frames, self.times = frames, np.linspace(t0, t1, frames)
+        contacts = _contacts(record)
+        self.fig = fig = Figure(figsize=(4.8, 4.8), dpi=100)
+        self.canvas = FigureCanvasAgg(fig)
+        self.ax = ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
+        world_slots = None if plan is None else truth.to_world(plan.slots)
+        slots = world_slots is not None
+        pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
+        if plan is not None and world_slots is not None:
+            pts.append(_draw_slots(ax, plan, world_slots, n))
+        if len(contacts):
+            pts.append(contacts[:, 1:3])
+        pts.append(_legend_room(pts))
+        _animation_axes(ax, record, n, pts)
+        killed = _killed(record, n)
+        # no kill time on the simulated clock: the robot is known stopped at the end
+        self.marks = _Marks(ax, truth, _colours(n), contacts, killed=killed, killed_from=t1)
+        _animation_legend(ax, slots, len(contacts) > 0, killed)
+        self.marks.add_clock(ax)
+        self.timeline = _Timeline(fig, edges, t0, t1)
+
+    def draw(self, t: float, k: int, every_contact: bool = False) -> np.ndarray:
+        """Frame ``k`` at simulated time ``t``: (480, 480, 3) uint8 RGB."""
+        self.marks.show(t, _phase_at(self.edges, t), every_contact)
+        self.timeline.show(t, k, self.frames)
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
 
 def _legend_room(pts: list[np.ndarray]) -> np.ndarray:
@@ -672,11 +686,19 @@ class _Marks:
     contacts so far, and the clock with the phase."""
 
     def __init__(
-        self, ax: Axes, truth: _Truth, colours: Sequence[Any], contacts: np.ndarray
+        self,
+        ax: Axes,
+        truth: _Truth,
+        colours: Sequence[Any],
+        contacts: np.ndarray,
+        *,
+        killed: int | None = None,
+        killed_from: float = math.inf,
     ) -> None:
         from matplotlib.patches import Circle
 
         self.truth, self.contacts = truth, contacts
+        self.killed, self.killed_from = killed, killed_from
         self.trails, self.discs, self.ticks, self.ids = [], [], [], []
         for i, colour in enumerate(colours):
             (line,) = ax.plot([], [], color=colour, lw=1.1, zorder=3)
@@ -694,6 +716,7 @@ class _Marks:
         (self.crosses,) = ax.plot(
             [], [], ls="none", marker="x", ms=7, mew=1.8, color=ERROR, zorder=8
         )
+        (self.killed_mark,) = ax.plot([], [], zorder=9, **_KILLED)
 
     def add_clock(self, ax: Axes) -> None:
         self.clock = ax.text(
@@ -721,6 +744,11 @@ class _Marks:
             label.set_position((x, y))
         seen = self.contacts if every_contact else self.contacts[self.contacts[:, 0] <= t]
         self.crosses.set_data(seen[:, 1], seen[:, 2])
+        if self.killed is not None and t >= self.killed_from:
+            x, y, _th = self.truth.pose_at(self.killed, t)  # on its disc: where it stopped
+            self.killed_mark.set_data([x], [y])
+        else:
+            self.killed_mark.set_data([], [])
         self.clock.set_text(f"t = {t:.1f} s (sim)" + (f"\nphase: {phase}" if phase else ""))
 
 
@@ -776,9 +804,9 @@ def _gif(draw: Callable[..., np.ndarray], times: np.ndarray, t1: float, fps: flo
     return buf.getvalue()
 
 
-def _animation_legend(ax: Axes, slots: bool, contacts: bool) -> None:
+def _animation_legend(ax: Axes, slots: bool, contacts: bool, killed: int | None) -> None:
     """What the animation's marks are: robot (id, heading), trail, slots and parent links,
-    contacts."""
+    contacts, the robot killed."""
     from matplotlib.lines import Line2D
 
     handles = [
@@ -807,6 +835,8 @@ def _animation_legend(ax: Axes, slots: bool, contacts: bool) -> None:
         handles.append(
             Line2D([], [], ls="none", marker="x", ms=6, mew=1.8, color=ERROR, label="contact")
         )
+    if killed is not None:
+        handles.append(Line2D([], [], label=f"killed (robot {killed})", **{**_KILLED, "ms": 8}))
     ax.legend(handles=handles, loc="upper right", fontsize=5.5, framealpha=0.85, borderpad=0.4)
 
 
