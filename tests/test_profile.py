@@ -135,3 +135,23 @@ def test_a_radius_equal_to_the_bodies_and_the_built_in_profiles_are_taken(tmp_pa
     assert load_profile(path, body_radius=0.15).radius == 0.15
     for name in PROFILES:
         assert load_profile(name, body_radius=0.15) is PROFILES[name]
+
+
+def test_a_sensing_range_beyond_the_cameras_is_refused_only_where_robots_see_by_camera(tmp_path):
+    """paper-sim's 3.625 m is the paper's 2D simulation, where robots see without cameras; robots
+    that recognise each other by camera out to 1.45 m refuse it and any file asking for more,
+    naming the profile (its file), the field and the maximum; nao's 1.45 m is taken."""
+    from fleetform.robot import CAMERA_RANGE_M
+
+    assert load_profile("paper-sim").sensing_range == pytest.approx(3.625)
+    with pytest.raises(InputError) as exc:
+        load_profile("paper-sim", camera_range=CAMERA_RANGE_M)
+    text = str(exc.value)
+    assert text.startswith("profile paper-sim: field 'sensing_range': must be at most 1.45 m")
+    assert "got 3.625" in text and "2D simulation" in text
+    path = tmp_path / "far.json"
+    path.write_text(json.dumps({"base": "nao", "sensing_range": 1.5}))
+    with pytest.raises(InputError, match="at most 1.45 m") as exc:
+        load_profile(path, camera_range=CAMERA_RANGE_M)
+    assert str(exc.value).startswith(f"{path}: field 'sensing_range'")
+    assert load_profile("nao", camera_range=CAMERA_RANGE_M) is PROFILES["nao"]

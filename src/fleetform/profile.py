@@ -34,7 +34,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from fleetform._fields import Number
 from fleetform.errors import InputError
 
-__all__ = ["PROFILES", "FleetProfile", "check_body_radius", "get_profile", "load_profile"]
+__all__ = [
+    "PROFILES",
+    "FleetProfile",
+    "check_body_radius",
+    "check_camera_range",
+    "get_profile",
+    "load_profile",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -220,7 +227,12 @@ def get_profile(name: str) -> FleetProfile:
     return PROFILES[name]
 
 
-def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) -> FleetProfile:
+def load_profile(
+    name_or_path: str | Path,
+    *,
+    body_radius: float | None = None,
+    camera_range: float | None = None,
+) -> FleetProfile:
     """A built-in profile by name, or a profile file (JSON: a base and the fields it changes).
 
     Parameters
@@ -231,13 +243,16 @@ def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) 
         ``fleetform.robot.BODY_RADIUS_M``): a ``radius`` below it is refused, since the planner
         keeps discs of ``radius`` apart, not the bodies. Without it any ``radius`` >= 0 is taken
         (the planner plans point robots too).
+    camera_range : float, metres, optional
+        How far the robots' cameras recognise each other (a NAO's, ``fleetform.robot.CAMERA_RANGE_M``):
+        a ``sensing_range`` beyond it is refused (``check_camera_range``).
 
     Raises
     ------
     fleetform.errors.InputError
         Unknown name, unreadable or malformed file (naming the field), values out of range, a
         pattern the planner would refuse (slots closer than two discs, a spacing past its bound),
-        or a radius below ``body_radius``.
+        a radius below ``body_radius``, or a sensing range beyond ``camera_range``.
     """
     text = str(name_or_path)
     path = Path(text)
@@ -247,7 +262,35 @@ def load_profile(name_or_path: str | Path, *, body_radius: float | None = None) 
         profile = _load_profile_file(path)
     if body_radius is not None:
         check_body_radius(profile, body_radius)
+    if camera_range is not None:
+        check_camera_range(profile, camera_range)
     return profile
+
+
+def check_camera_range(profile: FleetProfile, camera_range: float) -> None:
+    """Refuse ``profile`` for robots that find each other by camera out to ``camera_range``
+    (metres; a NAO's is ``fleetform.robot.CAMERA_RANGE_M``, Section 3.1.2) when its
+    ``sensing_range`` is longer. Localization takes the sensing range as a bound: every robot
+    within it is seen, within ``position_noise``. A camera that recognises NAOs out to 1.45 m
+    breaks both beyond it (a NAO 2.37 m away was measured at 2.90 m), and the identification
+    fails or, worse, errs. The check of the commands and the mission entry points that run NAOs.
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        In one line naming the profile (its file's path when read from one), the field and the
+        maximum.
+    """
+    if profile.sensing_range > camera_range:
+        hint = (
+            " (paper-sim is the paper's 2D simulation: montecarlo, obstacles, localize, plan)"
+            if profile.name == "paper-sim"
+            else ""
+        )
+        raise InputError(
+            f"{profile.label}: field 'sensing_range': must be at most {camera_range:g} m, the "
+            f"range a NAO's camera recognises NAOs at, got {profile.sensing_range:g}{hint}"
+        )
 
 
 def check_body_radius(profile: FleetProfile, body_radius: float) -> None:

@@ -23,6 +23,7 @@ from fleetform.errors import InputError
 
 __all__ = [
     "BODY_RADIUS_M",
+    "CAMERA_RANGE_M",
     "HEAD_YAW_LIMIT_DEG",
     "RESOLUTIONS",
     "CameraSpec",
@@ -36,6 +37,12 @@ __all__ = [
 #: in): two NAOs touch when their centres are closer than twice this. The simulated NAO's body
 #: (``fleetform.sim.ROBOT_RADIUS_M``) is this disc; the mission takes it as its robots' body.
 BODY_RADIUS_M = 0.15
+
+#: How far a NAO's forehead camera recognises another NAO and measures its distance, metres: the
+#: paper's recognisable range is [0.5, 1.45] m (Section 3.1.2), the distances the D-base is
+#: calibrated at (``fleetform vision dbase``). A mission whose robots find each other by camera
+#: cannot keep a profile that claims a longer sensing range (its reports would break the bounds).
+CAMERA_RANGE_M = 1.45
 
 #: NAO's HeadYaw range is [-119.5, 119.5] degrees (Aldebaran documentation; Section 5.2.2).
 HEAD_YAW_LIMIT_DEG = 119.5

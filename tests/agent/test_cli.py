@@ -58,6 +58,14 @@ def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, word
     assert words in err and "Connection refused" not in err
 
 
+# Profiles NAOs cannot hold: discs smaller than their bodies, a range beyond their cameras.
+_NAO_BAD = [
+    ({"radius": 0.1}, "field 'radius'", "at least 0.15 m"),
+    ({"sensing_range": 2.0}, "field 'sensing_range'", "at most 1.45 m"),
+]
+
+
+@pytest.mark.parametrize(("bad", "field", "bound"), _NAO_BAD)
 @pytest.mark.parametrize(
     "argv",
     [
@@ -65,46 +73,44 @@ def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, word
         ["agent", "--id", "0", "--robots", "2", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"],
     ],
 )
-def test_agents_refuse_a_profile_radius_below_a_naos_body(tmp_path, capsys, argv):
-    """The planner takes a radius of 0.1 m (point robots are fine for it); NAOs of 0.15 m would
-    be planned into each other: refused in one line naming the file, the field and the minimum,
-    before any process starts or the robot is contacted."""
-    from fleetform.sim import ROBOT_RADIUS_M
-
-    path = tmp_path / "points.json"
-    path.write_text(json.dumps({"base": "nao", "radius": 0.1}))
+def test_agents_refuse_a_profile_naos_cannot_hold(tmp_path, capsys, argv, bad, field, bound):
+    """The planner takes a radius of 0.1 m (point robots are fine for it), but NAOs of 0.15 m
+    would be planned into each other; localization takes a 2 m range, but a NAO's camera
+    recognises NAOs out to 1.45 m: refused in one line naming the file, the field and the
+    bound, before any process starts or the robot is contacted."""
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"base": "nao", **bad}))
     out = tmp_path / "up"
     if argv[0] == "fleet":
         argv = [*argv, "--out", str(out)]
     code, _text, err = run([*argv, "--profile", str(path)], capsys)
     assert code == 2 and err.count("\n") == 1, err
-    assert str(path) in err and "field 'radius'" in err
-    assert f"at least {ROBOT_RADIUS_M:g} m" in err
+    assert str(path) in err and field in err and bound in err
     assert not out.exists()
 
 
-def test_the_agents_api_refuses_a_profile_radius_below_a_naos_body(tmp_path):
+@pytest.mark.parametrize(("bad", "field", "bound"), _NAO_BAD)
+def test_the_agents_api_refuses_a_profile_naos_cannot_hold(tmp_path, bad, field, bound):
     """``run_agent`` and ``fleet_up`` refuse what their commands refuse, in the same words,
     before the robot is contacted (nothing listens on its port) or any process starts."""
     from fleetform.agent import fleet_up, run_agent
     from fleetform.experiments import mission_scene
     from fleetform.mission import MissionParams
     from fleetform.profile import load_profile
-    from fleetform.robot import BODY_RADIUS_M
 
-    path = tmp_path / "points.json"
-    path.write_text(json.dumps({"base": "nao", "name": "points", "radius": 0.1}))
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"base": "nao", "name": "bad", **bad}))
     with pytest.raises(InputError) as exc:
         run_agent(
             me=0, size=2, robot_url="tcp://127.0.0.1:1", fleet="lab",
             profile=load_profile(path), params=MissionParams(), config=None,
         )  # fmt: skip
-    assert str(exc.value).startswith(f"{path}: field 'radius': must be at least ")
-    assert f"at least {BODY_RADIUS_M:g} m" in str(exc.value)
+    assert str(exc.value).startswith(f"{path}: {field}: must be ")
+    assert bound in str(exc.value)
     out = tmp_path / "up"
     with pytest.raises(InputError) as exc:
         fleet_up(mission_scene(3, seed=0), seed=0, folder=out, profile=str(path))
-    assert str(exc.value).startswith(f"{path}: field 'radius': must be at least ")
+    assert str(exc.value).startswith(f"{path}: {field}: must be ")
     assert not out.exists()
 
 

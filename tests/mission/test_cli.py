@@ -112,6 +112,20 @@ def test_bad_options_exit_2(tmp_path, capsys, argv, words):
 
 
 @pytest.mark.parametrize("world", [["--robots", "3"], ["--naoqi", "tcp://127.0.0.1:1,127.0.0.1:2"]])
+def test_a_mission_of_naos_refuses_the_paper_simulations_range(tmp_path, capsys, world):
+    """paper-sim's robots see each other out to 3.625 m; a NAO's camera recognises NAOs out to
+    1.45 m, and beyond it the reports break the bounds localization relies on: one line naming
+    the profile, the field and the maximum, exit 2, before a world is built or a robot is
+    contacted, nothing written."""
+    out = tmp_path / "out"
+    code, _, err = run(["mission", *world, "--profile", "paper-sim", "--out", str(out)], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "profile paper-sim: field 'sensing_range': must be at most 1.45 m" in err
+    assert "2D simulation" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("world", [["--robots", "3"], ["--naoqi", "tcp://127.0.0.1:1,127.0.0.1:2"]])
 def test_a_mission_of_naos_refuses_a_profile_radius_below_their_bodies(tmp_path, capsys, world):
     """A radius the planner takes (it plans point robots) would plan NAOs into each other: one
     line naming the file, the field and the minimum, exit 2, before a world is built or a robot

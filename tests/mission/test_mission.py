@@ -247,6 +247,25 @@ def test_a_simulated_mission_refuses_a_profile_radius_below_a_naos_body(monkeypa
         assert f"{ROBOT_RADIUS_M:g} m, the robots' body radius, got 0.1" in str(exc.value)
 
 
+def test_a_mission_of_robots_with_cameras_refuses_a_range_beyond_them(monkeypatch):
+    """A NAO's camera recognises NAOs out to 1.45 m (``CAMERA_RANGE_M``): paper-sim's 3.625 m
+    is refused by the simulated mission before the world is built, and by ``run_mission`` for
+    robots with cameras before any is asked anything; the 2D study's discs (a fleet without a
+    camera_range) keep taking it."""
+    from fleetform.robot import CAMERA_RANGE_M
+
+    def no_world(*_args: Any, **_kw: Any) -> None:
+        raise AssertionError("a world was built")
+
+    monkeypatch.setattr(World, "from_scene", no_world)
+    words = f"profile paper-sim: field 'sensing_range': must be at most {CAMERA_RANGE_M:g} m"
+    with pytest.raises(InputError, match=words):
+        simulate_nao_mission(robots=3, profile="paper-sim")
+    with pytest.raises(InputError, match=words):
+        run_mission([object(), object()], profile="paper-sim")  # never touched: refused first
+    assert RobotFleet.camera_range == CAMERA_RANGE_M
+
+
 class _Ctx:
     def __init__(self) -> None:
         self.notes: list[tuple[int | None, str]] = []

@@ -57,9 +57,11 @@ def load_nao_profile(text: str) -> FleetProfile:
     """``--profile`` of a command that runs NAOs (``mission``, ``agent``, ``fleet up``): as
     ``load_profile``, and a radius below a NAO's body (``fleetform.robot.BODY_RADIUS_M``) is refused
     (one line naming the file, the field and the minimum), since the planner allows point robots
-    but would plan NAOs into each other. The mission entry points' own check
-    (``fleetform.profile.check_body_radius``), made before a world is built or a robot contacted."""
+    but would plan NAOs into each other; so is a sensing range beyond what a NAO's camera
+    recognises (``fleetform.robot.CAMERA_RANGE_M``). The mission entry points' own checks
+    (``fleetform.profile.check_body_radius``, ``check_camera_range``), made before a world is
+    built or a robot contacted."""
     from fleetform.profile import load_profile
-    from fleetform.robot import BODY_RADIUS_M
+    from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
-    return load_profile(text, body_radius=BODY_RADIUS_M)
+    return load_profile(text, body_radius=BODY_RADIUS_M, camera_range=CAMERA_RANGE_M)

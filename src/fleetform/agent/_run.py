@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import MissionParams, Phase
-from fleetform.profile import FleetProfile, check_body_radius
-from fleetform.robot import BODY_RADIUS_M
+from fleetform.profile import FleetProfile, check_body_radius, check_camera_range
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from fleetform.mission import AgentFleet, MissionResult
@@ -66,6 +66,7 @@ def run_agent(
     _check_roster(size, discover_s)
     check_member(fleet, me, size)  # before the robot is reached
     check_body_radius(profile, BODY_RADIUS_M)
+    check_camera_range(profile, CAMERA_RANGE_M)
     t0 = time.time()
     robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})")
     try:

@@ -134,13 +134,14 @@ def fleet_up(
     """
     from fleetform.agent._zenoh import ZenohLink, zenoh_config
     from fleetform.profile import load_profile
-    from fleetform.robot import BODY_RADIUS_M
+    from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
     from fleetform.sim import save_scene
     from fleetform.sim._serve import free_port_block, spawn_server
 
     n = len(scene.robots)
     check_faults(n, kill, restart_after_s, on_death, delay_s)
-    load_profile(profile, body_radius=BODY_RADIUS_M)  # each agent's own check, before they start
+    # each agent's own checks, before they start
+    load_profile(profile, body_radius=BODY_RADIUS_M, camera_range=CAMERA_RANGE_M)
     t_wall0 = time.perf_counter()
     deadline = time.monotonic() + timeout_s
     name = fleet or f"up{os.getpid()}x{seed}"

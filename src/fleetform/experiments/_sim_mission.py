@@ -10,7 +10,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from fleetform.errors import InputError
-from fleetform.profile import FleetProfile, check_body_radius, get_profile
+from fleetform.profile import FleetProfile, check_body_radius, check_camera_range, get_profile
+from fleetform.robot import CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from fleetform.mission import MissionParams, MissionResult, Progress
@@ -85,6 +86,7 @@ def simulate_nao_mission(
 
     prof = get_profile(profile) if isinstance(profile, str) else profile
     check_body_radius(prof, ROBOT_RADIUS_M)  # before the world is built
+    check_camera_range(prof, CAMERA_RANGE_M)
     if scene is None:
         if robots is None:
             raise InputError("give a number of robots or a scene")

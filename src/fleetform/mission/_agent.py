@@ -45,7 +45,7 @@ from fleetform.mission._fleet import (
     Truth,
     schedule_groups,
 )
-from fleetform.robot import BODY_RADIUS_M
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
@@ -169,7 +169,7 @@ class AgentFleet:
         on_barrier: Callable[[AgentFleet], None] | None = None,
         search_params: SearchParams | None = None,
         control: ControlParams | None = None,
-        sensing_range: float = 1.45,
+        sensing_range: float = CAMERA_RANGE_M,
         truth: Truth | None = None,
         clock: Clock | None = None,
         body_radius: float = BODY_RADIUS_M,
@@ -222,6 +222,12 @@ class AgentFleet:
     def body_radius(self) -> float:
         """A robot's body radius, metres (the mission refuses a profile radius below it)."""
         return self.local.body_radius
+
+    @property
+    def camera_range(self) -> float:
+        """How far the robots' cameras recognise each other, metres (the mission refuses a
+        profile sensing range beyond it)."""
+        return self.local.camera_range
 
     @property
     def here(self) -> list[int]:

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from fleetform.control import ControlParams, Heading, heading_of, rotate_to, walk_to
 from fleetform.errors import FleetformError
-from fleetform.robot import BODY_RADIUS_M, HEAD_YAW_LIMIT_DEG
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M, HEAD_YAW_LIMIT_DEG
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
@@ -190,13 +190,17 @@ class RobotFleet:
     frames_per_robot : pictures of the first search kept (those with detections).
     """
 
+    #: How far the robots' cameras recognise each other, metres: ``run_mission`` refuses a
+    #: profile whose sensing range is longer.
+    camera_range: float = CAMERA_RANGE_M
+
     def __init__(
         self,
         robots: Sequence[Robot] | Mapping[int, Robot],
         *,
         search_params: SearchParams | None = None,
         control: ControlParams | None = None,
-        sensing_range: float = 1.45,
+        sensing_range: float = CAMERA_RANGE_M,
         truth: Truth | None = None,
         clock: Clock | None = None,
         body_radius: float = BODY_RADIUS_M,

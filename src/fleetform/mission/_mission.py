@@ -61,8 +61,8 @@ from fleetform.mission._fleet import (
     SavedFrame,
     Truth,
 )
-from fleetform.profile import FleetProfile, check_body_radius, get_profile
-from fleetform.robot import BODY_RADIUS_M
+from fleetform.profile import FleetProfile, check_body_radius, check_camera_range, get_profile
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from fleetform.localize import Localization, NoiseBounds, Report
@@ -998,9 +998,11 @@ def run_mission(
     Raises
     ------
     fleetform.errors.InputError
-        Before any robot moves: fewer than two robots, or a profile whose ``radius`` is below the
+        Before any robot moves: fewer than two robots, a profile whose ``radius`` is below the
         robots' body radius (the planner would plan their bodies into each other; the message
-        names the profile, its file when read from one, the field and the minimum).
+        names the profile, its file when read from one, the field and the minimum), or, for
+        robots with cameras (a sequence of robots, or a fleet with a ``camera_range``), a profile
+        whose ``sensing_range`` is beyond what the cameras recognise (``CAMERA_RANGE_M``).
 
     Examples
     --------
@@ -1020,6 +1022,10 @@ def run_mission(
     body = getattr(fleet, "body_radius", None) if hasattr(fleet, "search") else body_radius
     if body is not None:
         check_body_radius(prof, body)
+    # robots that find each other by camera (a fleet says so by its camera_range)
+    camera = getattr(fleet, "camera_range", None) if hasattr(fleet, "search") else CAMERA_RANGE_M
+    if camera is not None:
+        check_camera_range(prof, camera)
     if not hasattr(fleet, "search"):
         robots = list(fleet)
         fleet = RobotFleet(

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from fleetform.robot import camera_spec
+from fleetform.robot import CAMERA_RANGE_M, camera_spec
 from fleetform.sim._nao import NECK_Z_M, PALETTE_RGB, ROBOT_RADIUS_M, body_boxes, head_boxes
 from fleetform.sim._room import room_textures
 from fleetform.sim._scene import Scene
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 __all__ = ["plot_scene"]
 
-_VIEW_RANGE_M = 1.45  # the recognisable range of the paper (Section 3.1.2: [0.5, 1.45] m)
+_VIEW_RANGE_M = CAMERA_RANGE_M  # the recognisable range of the paper (Section 3.1.2: [0.5, 1.45] m)
 
 
 def _draw_nao(ax: Axes, x: float, y: float, theta: float, head_yaw: float) -> None:
