@@ -266,6 +266,18 @@ def test_a_simulated_fleets_defaults_apply_when_not_given(capsys):
     assert code == 0 and json.loads(given) == json.loads(default)
 
 
+def test_a_simulated_fleet_takes_the_profiles_noise_when_none_is_given(tmp_path, capsys):
+    """`--profile nao` simulated 0.1 x d_e = 0.08 m and 1 degree, not the profile's bounds, 0.1 m
+    and 2 degrees, as its summary said."""
+    default, given = tmp_path / "default.json", tmp_path / "given.json"
+    argv = ["localize", "--simulate", "4", "--profile", "nao"]
+    code, out, err = run([*argv, "-o", str(default)], capsys)
+    assert code == 0 and "noise disc 0.1 m, compass +-2 deg" in out + err
+    more = ["--noise", "0.125", "--orientation-noise", "2", "-o", str(given)]
+    code, _, _ = run([*argv, *more], capsys)
+    assert code == 0 and json.loads(given.read_text()) == json.loads(default.read_text())
+
+
 @pytest.mark.parametrize(
     "given, words",
     [

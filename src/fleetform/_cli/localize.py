@@ -114,15 +114,16 @@ def register(app: typer.Typer) -> None:
             "--noise",
             show_default=False,
             help=(
-                "--simulate: position error disc radius as a fraction of d_e (default 0.1); "
-                "--search-again holds the fleet to it, localize REPORTS.json to the profile's."
+                "--simulate: position error disc radius as a fraction of d_e (default the "
+                "profile's position_noise, 0.1 without one); --search-again holds the fleet to "
+                "it, localize REPORTS.json to the profile's."
             ),
         ),
         orientation_noise: float | None = typer.Option(
             None,
             "--orientation-noise",
             show_default=False,
-            help="--simulate: compass error, +- degrees (default 1).",
+            help="--simulate: compass error, +- degrees (default the profile's, 1 without one).",
         ),
         truth: Path | None = typer.Option(
             None, "--truth", help="--simulate: also write the true positions here (JSON)."
@@ -196,12 +197,11 @@ def register(app: typer.Typer) -> None:
             raise InputError(
                 "--simulate makes its own reports: give no REPORTS.json, no --plan, no --rescans"
             )
-        fleet = _SimulatedFleet(
-            simulate,
-            0 if seed is None else seed,
-            0.1 if noise is None else noise,
-            1.0 if orientation_noise is None else orientation_noise,
-        )
+        if noise is None:  # the profile's bound, as a fraction of its d_e
+            noise = 0.1 if profile is None else settings.noise.position_noise / settings.spacing
+        if orientation_noise is None:
+            orientation_noise = 1.0 if profile is None else settings.noise.orientation_noise_deg
+        fleet = _SimulatedFleet(simulate, 0 if seed is None else seed, noise, orientation_noise)
         check_noise("--noise", fleet.noise, NOISE_OF_D_E, "a fraction of d_e")
         check_noise("--orientation-noise", fleet.orientation_noise, NOISE_COMPASS_DEG, "degrees")
         if not search_again:
