@@ -325,3 +325,22 @@ def test_search_again_holds_the_fleet_to_the_noise_it_is_simulated_with(tmp_path
         for j, k in enumerate(row)
     )
     assert doc["identification"] == "sound" and wrong == 0
+
+
+def test_reports_of_a_shorter_range_are_named_as_such(tmp_path, capsys):
+    """Reports of NAOs (seen up to 1.45 m) localized without --profile (3.625 m, every robot
+    within it seen) disagree with their map. The message said only that identities were likely
+    wrong; it names two robots the map puts in sight of each other that did not see each other,
+    their distance, and the likely cause, and --json lists every such pair."""
+    reports = tmp_path / "r.json"
+    argv = ["localize", "--simulate", "6", "--seed", "1", "--profile", "nao", "-o", str(reports)]
+    assert run(argv, capsys)[0] == 0
+    code, _, err = run(["localize", str(reports), "-o", str(tmp_path / "p.json")], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "neither saw the other" in err and "shorter sensing range" in err
+    code, out, _ = run(["localize", str(reports), "--json"], capsys)
+    result = json.loads(out)
+    assert result["disagreements"] == len(result["unseen"]) > 0
+    a, b, d = result["unseen"][0]
+    assert f"robots {a} and {b} {d:.2f} m apart" in err
+    assert all(1.45 < d < 3.625 for _, _, d in result["unseen"])

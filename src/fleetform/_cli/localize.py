@@ -44,7 +44,7 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
     if loc.disagreements:
         lines.append(
             f"WARNING: the identification disagrees with its map in {loc.disagreements} place(s); "
-            "some identities are likely wrong, search again"
+            f"some identities are likely wrong, search again{loc.unseen_text()}"
         )
     if not loc.ready:
         lines.append(f"NOT READY: robots {_ids(loc.must_search)} must search again")
@@ -75,6 +75,7 @@ def _result_json(loc: Any) -> dict[str, Any]:
         "ambiguous": [list(v) for v in loc.ambiguous],
         "rescans_used": loc.rescans_used,
         "rescans_unmatched": list(loc.rescans_unmatched),
+        "unseen": [[a, b, round(d, 4)] for a, b, d in loc.unseen],
     }
 
 

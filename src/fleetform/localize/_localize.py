@@ -143,6 +143,11 @@ class Localization:
     rescans_unmatched : tuple of int
         Robot ids of rescans left out: their detections could not be matched one to one, each
         within epsilon, with the robot's report (a neighbour missed, or two too close to tell).
+    unseen : tuple of (robot id, robot id, metres)
+        Part of ``disagreements``: robot pairs the map puts within the sensing range of each
+        other (less epsilon) that did not see each other, with their distance in the map, the
+        nearest first. When they are all the disagreement, the reports were likely made with a
+        shorter sensing range than the one localization was given.
     """
 
     ids: IntArray
@@ -161,12 +166,28 @@ class Localization:
     _positions: FloatArray = field(repr=False)
     rescans_used: int = 0
     rescans_unmatched: tuple[int, ...] = ()
+    unseen: tuple[tuple[int, int, float], ...] = ()
 
     @property
     def ready(self) -> bool:
         """True when every robot has an identified neighbour, the pair graph is in one piece and
         the identification agrees with its map (``disagreements == 0``)."""
         return not self.must_search and len(self.components) == 1 and self.disagreements == 0
+
+    def unseen_text(self) -> str:
+        """``unseen`` for a message: "" when empty, else the nearest such pair, how many there
+        are, and, when they are all the disagreement, the likely cause."""
+        if not self.unseen:
+            return ""
+        a, b, d = self.unseen[0]
+        more = len(self.unseen) - 1
+        text = (
+            f"; the map puts robots {a} and {b} {d:.2f} m apart, within the sensing range, and "
+            "neither saw the other" + (f" (so do {more} more pair(s))" if more else "")
+        )
+        if len(self.unseen) == self.disagreements:
+            text += ": were the reports made with a shorter sensing range than this one?"
+        return text
 
     @property
     def positions(self) -> FloatArray:
@@ -181,7 +202,7 @@ class Localization:
             raise DisconnectedFleetError(
                 f"the identification disagrees with its map in {self.disagreements} place(s), "
                 "some identities are likely wrong: robots "
-                f"{_listed(self.must_search)} must search again",
+                f"{_listed(self.must_search)} must search again{self.unseen_text()}",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
@@ -369,7 +390,7 @@ def localize(
     # Who is who (step 3): an identification strategy, then the map check, then never a guess.
     ctx = _Context(X, X_first, owner, n, epsilon, sensing_range, noise, more)
     found = _by_sound(ctx) if sound else _identify(ctx, identification)
-    det_pairs, disagreements, doubtful = _checked_by_the_map(ctx, found)
+    det_pairs, disagreements, doubtful, unseen = _checked_by_the_map(ctx, found)
 
     # The common frame (Eq. 10), then the detections seen from one side only.
     ident = np.full(X.shape[0], -1, dtype=np.int64)
@@ -412,6 +433,7 @@ def localize(
         _positions=pos_common,
         rescans_used=rescans_used,
         rescans_unmatched=rescans_unmatched,
+        unseen=tuple((int(ids[i]), int(ids[k]), d) for i, k, d in unseen),
     )
 
 
@@ -439,14 +461,17 @@ def _mean_measurements(X_first: FloatArray, more: ExtraScans | None) -> FloatArr
 
 def _checked_by_the_map(
     ctx: _Context, found: _Identified
-) -> tuple[IntArray, int, NDArray[np.bool_]]:
-    """The pairs ``found`` against the least-squares map: how many disagree with it, and their
-    robots (``doubtful``); with ``found.guard``, pairs that could be swapped crosswise with an
-    equally consistent map are left out (their detections marked ambiguous in ``found``)."""
+) -> tuple[IntArray, int, NDArray[np.bool_], tuple[tuple[int, int, float], ...]]:
+    """The pairs ``found`` against the least-squares map: how many disagree with it, their
+    robots (``doubtful``), and the robots it puts in each other's sight that did not see each
+    other (robot indices and their distance in the map, the nearest first); with
+    ``found.guard``, pairs that could be swapped crosswise with an equally consistent map are
+    left out (their detections marked ambiguous in ``found``)."""
     X, owner, n, epsilon = ctx.X, ctx.owner, ctx.n, ctx.epsilon
     det_pairs = found.pairs
     disagreements = 0
     doubtful = np.zeros(n, dtype=bool)
+    unseen: tuple[tuple[int, int, float], ...] = ()
     if det_pairs.shape[0]:
         (bad, _), rank = _map_cost(
             n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, ctx.memo
@@ -454,6 +479,11 @@ def _checked_by_the_map(
         disagreements = int(bad)
         if bad:
             doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
+        if bad and ctx.sensing_range is not None:
+            pos, label, _res = _pair_positions(n, X, owner, det_pairs, ctx.cache)
+            links = _unseen_links(n, X, owner, det_pairs, epsilon, ctx.sensing_range, pos, label)
+            d = np.hypot(*(pos[links[:, 0]] - pos[links[:, 1]]).T)
+            unseen = tuple((int(links[j, 0]), int(links[j, 1]), float(d[j])) for j in np.argsort(d))
     if found.guard:
         cand = ctx.eq9[0] if ctx.eq9 is not None else np.zeros((0, 1), dtype=np.int64)
         amb = _ambiguous(
@@ -461,7 +491,7 @@ def _checked_by_the_map(
         )
         found.ambiguous[det_pairs[amb].ravel()] = True
         det_pairs = det_pairs[~amb]
-    return det_pairs, disagreements, doubtful
+    return det_pairs, disagreements, doubtful, unseen
 
 
 def _pair_ids(ids: IntArray, frame: _Frame) -> IntArray:
@@ -1132,25 +1162,43 @@ def _map_cost_of(
     bad = int((res > epsilon).sum())
     rank = res.copy()
     if sensing_range is not None:
-        close = _close_pairs(pos, max(sensing_range - epsilon, 0.0), _most_detections(owner))
-        if close.shape[0]:
-            close = close[label[close[:, 0]] == label[close[:, 1]]]
+        missing = _unseen_links(n, X, owner, pairs, epsilon, sensing_range, pos, label)
+        bad += int(missing.shape[0])
+        if missing.shape[0]:
             rp = np.sort(owner[pairs], axis=1)
-            # A link is explained by a pair, or by a one-sided detection pointing at the robot.
-            dist, near = cKDTree(pos).query(pos[owner] + X, k=1)
-            unpaired = np.ones(X.shape[0], dtype=bool)
-            unpaired[pairs.ravel()] = False
-            seen = (dist < epsilon) & (near != owner) & unpaired
-            one = np.sort(np.column_stack([owner[seen], near[seen]]), axis=1)
-            have = np.unique(np.concatenate([rp[:, 0] * n + rp[:, 1], one[:, 0] * n + one[:, 1]]))
-            want = np.sort(close, axis=1)
-            wk = want[:, 0] * n + want[:, 1]
-            missing = want[~np.isin(wk, have)]
-            bad += int(missing.shape[0])
-            if missing.shape[0]:
-                lonely = np.bincount(missing.ravel(), minlength=n)
-                rank = rank + sensing_range * (lonely[rp[:, 0]] + lonely[rp[:, 1]])
+            lonely = np.bincount(missing.ravel(), minlength=n)
+            rank = rank + sensing_range * (lonely[rp[:, 0]] + lonely[rp[:, 1]])
     return (bad, float(np.sum(res**2))), rank
+
+
+def _unseen_links(
+    n: int,
+    X: FloatArray,
+    owner: IntArray,
+    pairs: IntArray,
+    epsilon: float,
+    sensing_range: float,
+    pos: FloatArray,
+    label: IntArray,
+) -> IntArray:
+    """The robot pairs (i < k) that the map ``pos`` (pieces ``label``) puts within
+    ``sensing_range - epsilon`` of each other, but that are neither a pair nor seen by a
+    one-sided (unpaired) detection: robots that should have seen each other and did not."""
+    close = _close_pairs(pos, max(sensing_range - epsilon, 0.0), _most_detections(owner))
+    if not close.shape[0]:
+        return np.zeros((0, 2), dtype=np.int64)
+    close = close[label[close[:, 0]] == label[close[:, 1]]]
+    rp = np.sort(owner[pairs], axis=1)
+    # A link is explained by a pair, or by a one-sided detection pointing at the robot.
+    dist, near = cKDTree(pos).query(pos[owner] + X, k=1)
+    unpaired = np.ones(X.shape[0], dtype=bool)
+    unpaired[pairs.ravel()] = False
+    seen = (dist < epsilon) & (near != owner) & unpaired
+    one = np.sort(np.column_stack([owner[seen], near[seen]]), axis=1)
+    have = np.unique(np.concatenate([rp[:, 0] * n + rp[:, 1], one[:, 0] * n + one[:, 1]]))
+    want = np.sort(close, axis=1)
+    missing: IntArray = want[~np.isin(want[:, 0] * n + want[:, 1], have)]
+    return missing
 
 
 def _swap_search(

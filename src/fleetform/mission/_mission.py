@@ -946,7 +946,10 @@ def _localization_key(loc: Localization) -> tuple[Any, ...]:
 
 def _not_ready(loc: Localization) -> str:
     if loc.disagreements:
-        return f"the identification disagrees with its map in {loc.disagreements} place(s)"
+        return (
+            f"the identification disagrees with its map in {loc.disagreements} place(s)"
+            f"{loc.unseen_text()}"
+        )
     lonely = [c[0] for c in loc.components if len(c) == 1]
     if lonely:
         return f"robot(s) {lonely} have no identified neighbour"
