@@ -60,9 +60,10 @@ def test_montecarlo_identification_reaches_the_study(tmp_path, capsys):
 
 def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys):
     out = tmp_path / "paper"
-    # The comparison fixes the methods (schedule, identification, ...) whatever the options say.
-    args = ["montecarlo", "--paper", "--runs", "2", "--schedule", "leader-first"]
-    code, stdout, _ = _run([*args, "--identification", "consistent", "--out", str(out)], capsys)
+    # The comparison fixes the methods (schedule, identification, ...): see the test below for
+    # the options that would change them.
+    args = ["montecarlo", "--paper", "--runs", "2"]
+    code, stdout, _ = _run([*args, "--out", str(out)], capsys)
     assert code in (0, None)
     for setting in ("setting1", "setting2"):
         for method, identification in (("paper", "paper"), ("fleetform", "auto")):
@@ -247,3 +248,25 @@ def test_an_obstacle_run_that_fails_says_why_and_exits_1(tmp_path, capsys):
     assert "nan" not in stdout
     run = json.loads((out / "run.json").read_text())
     assert run["failure"].startswith("localization (members 0..7 robots, 8..14 obstacles)")
+
+
+@pytest.mark.parametrize(
+    ("given", "named"),
+    [
+        (["--open-loop"], "--closed-loop/--open-loop"),
+        (["--method", "chain", "--noise-distance", "0.1"], "--noise-distance, --method"),
+        (
+            ["--identification", "auto", "--schedule", "synchronized"],
+            "--identification, --schedule",
+        ),
+    ],
+)
+def test_paper_refuses_the_options_its_settings_and_methods_fix(tmp_path, capsys, given, named):
+    """`--paper --open-loop` ran the paper's four methods, two of them closed loop, without a
+    word: an option --paper fixes is refused even when it repeats a default, naming it, exit 2,
+    nothing written."""
+    out = tmp_path / "m"
+    code, _, err = _run(["montecarlo", "--paper", "--runs", "1", *given, "--out", str(out)], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"--paper fixes {named} " in err
+    assert not out.exists()

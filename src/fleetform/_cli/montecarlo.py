@@ -92,6 +92,35 @@ def _one_study(out: Path, config: Any, runs: int, seed: int, workers: int) -> di
     return summary
 
 
+#: What --paper's settings and methods fix (``PAPER_SETTINGS``, ``PAPER_METHODS``): parameter
+#: names and the options that give them.
+_PAPER_FIXES = {
+    "noise_distance": "--noise-distance",
+    "noise_trajectory": "--noise-trajectory",
+    "noise_heading": "--noise-heading",
+    "method": "--method",
+    "identification": "--identification",
+    "strategy": "--strategy",
+    "schedule": "--schedule",
+    "closed_loop": "--closed-loop/--open-loop",
+}
+
+
+def _check_paper_options(ctx: typer.Context) -> None:
+    """Refuse, with --paper, the options its settings and methods fix (they were ignored)."""
+
+    def given_(name: str) -> bool:
+        source = ctx.get_parameter_source(name)
+        return source is not None and source.name != "DEFAULT"
+
+    given = [opt for name, opt in _PAPER_FIXES.items() if given_(name)]
+    if given:
+        raise InputError(
+            f"--paper fixes {', '.join(given)} (its two settings and four methods; "
+            "docs/montecarlo.md): give them without --paper"
+        )
+
+
 def _paper_studies(out: Path, base: Any, runs: int, seed: int, workers: int) -> str:
     """Every paper setting with every method (``fleetform.experiments.paper_configs``), one
     folder each, and the table beside the paper's envelopes; returns the table."""
@@ -199,6 +228,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("montecarlo")
     def montecarlo(
+        ctx: typer.Context,
         out: Annotated[Path, typer.Option("--out", "-o", help=OUT_HELP)],
         robots: _Robots = 10,
         runs: Annotated[
@@ -275,6 +305,8 @@ def register(app: typer.Typer) -> None:
         if not 0 <= seed < 2**63:
             raise InputError(f"--seed: must be within 0..2**63-1, got {seed}")
         _check_noise(noise_distance, noise_trajectory, noise_heading, theta_e)
+        if paper:
+            _check_paper_options(ctx)
         if not relocalize and obstacles == 0:
             raise InputError(
                 "--no-relocalize: only with --obstacles K (it changes how the robots go around "
