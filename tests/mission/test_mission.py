@@ -144,11 +144,13 @@ def test_a_robot_that_sees_nobody_is_named_and_everyone_stops():
 
 
 class _TamperingBus(InProcessBus):
-    """Robot ``victim`` hears another plan digest (or no report) from robot 1."""
+    """Robot ``victim`` hears another plan digest (``forged``: its fields; or no report) from
+    robot 1."""
 
-    def __init__(self, victim: int, topic: str) -> None:
+    def __init__(self, victim: int, topic: str, forged: dict[str, str] | None = None) -> None:
         super().__init__()
         self.victim, self.topic = victim, topic
+        self.forged = forged or {"digest": "0" * 64}
 
     def receive(self, topic: str, receiver: int, **kw: Any) -> list[Any]:
         msgs = super().receive(topic, receiver, **kw)
@@ -156,9 +158,8 @@ class _TamperingBus(InProcessBus):
             return msgs
         if topic == PLANS:
             # a new message (payloads are shared between receivers; its bytes are not the sent)
-            forged = {"digest": "0" * 64}
             return [
-                dataclasses.replace(m, payload={**m.payload, **forged}, digest="")
+                dataclasses.replace(m, payload={**m.payload, **self.forged}, digest="")
                 if m.sender == 1
                 else m
                 for m in msgs
@@ -167,15 +168,21 @@ class _TamperingBus(InProcessBus):
 
 
 @pytest.mark.parametrize(
-    ("topic", "phase", "words"),
-    [(PLANS, "plan", "plans differ"), (REPORTS, "exchange", "no report from robot(s) [1]")],
+    ("topic", "forged", "phase", "words"),
+    [
+        (PLANS, None, "plan", "plans differ: robots [1] planned otherwise"),
+        # robot 1 given another --profile or --schedule (agents each take their own options)
+        (PLANS, {"settings": "1" * 64}, "plan", "robot(s) [1] planned with another profile"),
+        (REPORTS, None, "exchange", "no report from robot(s) [1]"),
+    ],
 )
-def test_disagreeing_robots_end_the_mission_before_anyone_walks(topic, phase, words):
+def test_disagreeing_robots_end_the_mission_before_anyone_walks(topic, forged, phase, words):
     scene = _scene([(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)])
     with World.from_scene(scene) as world:
         spies = [_Spy(r) for r in world.robots]
         start = world.true_poses()
-        result = run_mission(spies, bus=_TamperingBus(2, topic), truth=world.true_poses)
+        bus = _TamperingBus(2, topic, forged)
+        result = run_mission(spies, bus=bus, truth=world.true_poses)
         moved = np.hypot(*(world.true_poses()[:, :2] - start[:, :2]).T)
     assert not result.success
     assert result.failure.startswith(phase) and words in result.failure

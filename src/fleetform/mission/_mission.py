@@ -722,19 +722,31 @@ class _Mission:
         self.bus.clear(PLANS)
         self._expect[PLANS] = Counter(range(self.n))
         key = "plan:" + _digest(np.round(positions, 9).tolist())
+        # what a plan is made with besides the map: robots given other options plan otherwise
+        settings = _digest(prof.to_json(), self.params.strategy, self.params.schedule)
         for i in self.here:
             try:
                 plan, digest, bad = self._once(key, plan_it)
             except InputError as exc:
                 raise MissionFailed("plan", str(exc), robot=i) from None
             unsafe |= bad
-            self.bus.publish(PLANS, i, {"id": i, "digest": digest})
+            self.bus.publish(PLANS, i, {"id": i, "digest": digest, "settings": settings})
             plans.append(plan)
         for i in self.here:
-            digests = {m.sender: m.payload["digest"] for m in self.messages(PLANS, i)}
-            missing = sorted(set(range(self.n)) - set(digests))
+            got = {m.sender: m.payload for m in self.messages(PLANS, i)}
+            missing = sorted(set(range(self.n)) - set(got))
             if missing:
                 raise MissionFailed("plan", f"no plan digest from robot(s) {missing}", robot=i)
+            other = sorted(k for k, v in got.items() if v.get("settings") != settings)
+            if other:
+                raise MissionFailed(
+                    "plan",
+                    f"plans differ: robot(s) {other} planned with another profile, strategy or "
+                    "schedule than this robot's: give every robot the same --profile and "
+                    "--schedule",
+                    i,
+                )
+            digests = {k: v["digest"] for k, v in got.items()}
             if len(set(digests.values())) != 1:
                 odd = sorted(k for k, v in digests.items() if v != digests.get(i))
                 raise MissionFailed("plan", f"plans differ: robots {odd} planned otherwise", i)
