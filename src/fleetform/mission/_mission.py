@@ -722,8 +722,10 @@ class _Mission:
         self.bus.clear(PLANS)
         self._expect[PLANS] = Counter(range(self.n))
         key = "plan:" + _digest(np.round(positions, 9).tolist())
-        # what a plan is made with besides the map: robots given other options plan otherwise
-        settings = _digest(prof.to_json(), self.params.strategy, self.params.schedule)
+        # what a plan is made with besides the map (a profile's numbers, not its name): robots
+        # given other options plan otherwise
+        numbers = {k: v for k, v in prof.to_json().items() if k != "name"}
+        settings = _digest(numbers, self.params.strategy, self.params.schedule)
         for i in self.here:
             try:
                 plan, digest, bad = self._once(key, plan_it)
