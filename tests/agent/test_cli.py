@@ -47,15 +47,19 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
         (["--id", "0", "--robots", "2", "--on-death", "later"], "--on-death"),
         (["--id", "0"], "--robots N"),
         (["--id", "0", "--robots", "2", "--delay", "6"], "--delay"),
+        # Zenoh's own words, without its wrapping and the paths of its Rust sources
+        (["--id", "0", "--robots", "2", "--listen", "foo"], "--listen foo: Endpoints must be of"),
     ],
 )
 def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):
     base = ["agent", "--robot", "tcp://127.0.0.1:1"]
     if "--fleet" not in argv:
         base += ["--fleet", "lab"]
-    code, _text, err = run([*base, *argv], capsys)
+    code, text, err = run([*base, *argv], capsys)
     assert code == 2
     assert words in err and "Connection refused" not in err
+    assert ".cargo" not in err and "Json5Err" not in err
+    assert "connecting to" not in text + err  # refused before its banner names whom it waits for
 
 
 # Profiles NAOs cannot hold: discs smaller than their bodies, a range beyond their cameras.

@@ -60,11 +60,10 @@ def run_agent(
     not gather.
     """
     from fleetform._io import write_json_atomic
-    from fleetform.agent._zenoh import ZenohLink, check_member
+    from fleetform.agent._zenoh import ZenohLink
     from fleetform.naoqi import NaoqiRobot
 
-    _check_roster(size, discover_s)
-    check_member(fleet, me, size)  # before the robot is reached
+    check_roster(fleet, me, size, discover_s)  # before the robot is reached
     check_body_radius(profile, BODY_RADIUS_M)
     check_camera_range(profile, CAMERA_RANGE_M)
     t0 = time.time()
@@ -115,8 +114,12 @@ def run_agent(
     return data
 
 
-def _check_roster(size: int | None, discover_s: float | None) -> None:
-    """Refuse a roster given both ways, or neither."""
+def check_roster(fleet: str, me: int, size: int | None, discover_s: float | None) -> None:
+    """InputError for a roster given both ways (``size`` and ``discover_s``) or neither, a fleet
+    name that is not one key chunk, or an id outside the roster: ``run_agent``'s first check."""
+    from fleetform.agent._zenoh import check_member
+
+    check_member(fleet, me, size)
     if size is not None and discover_s is not None:
         raise InputError(
             "--robots N and --discover S exclude each other: the roster is ids 0..N-1, or the "

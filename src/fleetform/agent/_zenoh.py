@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 import time
 from collections import Counter
@@ -71,6 +72,15 @@ def check_member(fleet: str, me: int | None, size: int | None) -> None:
         raise InputError(f"--id {me}: the roster is 0..{size - 1}")
 
 
+def _zenoh_why(exc: Exception) -> str:
+    """Zenoh's error without its wrapping (``Json5Err(Message { msg: "..." ...})``) and without
+    where in its own sources it failed: what the user can act on."""
+    text = str(exc)
+    found = re.search(r'msg: "(.*?)"', text)
+    why = found.group(1) if found else text
+    return " ".join(why.split(" at /")[0].split())
+
+
 def zenoh_config(
     path: Path | None = None,
     *,
@@ -89,21 +99,23 @@ def zenoh_config(
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError
-            # Zenoh appends where in its own sources the parser failed: not the user's concern.
-            why = " ".join(str(exc).split(" at /")[0].split())
-            raise InputError(f"{path}: not a Zenoh configuration: {why}") from None
+            raise InputError(f"{path}: not a Zenoh configuration: {_zenoh_why(exc)}") from None
     else:
         config = zenoh.Config()
         config.insert_json5("mode", '"peer"')
         config.insert_json5("scouting/multicast/enabled", "false")
         config.insert_json5("listen/endpoints", "[]")
-    try:
-        if listen:
-            config.insert_json5("listen/endpoints", json.dumps(list(listen)))
-        if connect:
-            config.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(f"zenoh endpoints: {exc}") from None
+    for option, key, endpoints in (
+        ("--listen", "listen", listen),
+        ("--connect", "connect", connect),
+    ):
+        if not endpoints:
+            continue
+        try:
+            config.insert_json5(f"{key}/endpoints", json.dumps(list(endpoints)))
+        except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError
+            shown = ", ".join(endpoints)
+            raise InputError(f"{option} {shown}: {_zenoh_why(exc)}") from None
     return config
 
 
