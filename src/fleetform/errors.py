@@ -1,6 +1,8 @@
 """Exceptions a user can act on. The CLI turns every ``FleetformError`` into one line and exit 2."""
 
-__all__ = ["DisconnectedFleetError", "FleetformError", "InputError"]
+import signal
+
+__all__ = ["DisconnectedFleetError", "FleetformError", "InputError", "interrupting_signal"]
 
 
 class FleetformError(Exception):
@@ -28,3 +30,18 @@ class DisconnectedFleetError(FleetformError):
         super().__init__(message)
         self.components = components
         self.must_search = must_search or []
+
+
+def interrupting_signal(exc: BaseException) -> str | None:
+    """The name of the signal behind an interruption: "SIGINT" for Ctrl-C's KeyboardInterrupt, the
+    stop signal behind a ``SystemExit(128 + signum)`` (``fleetform._io.exit_on_signals``: SIGTERM,
+    SIGHUP); None for any other exception or exit."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "SIGINT"
+    code = exc.code if isinstance(exc, SystemExit) else None
+    if isinstance(code, int) and not isinstance(code, bool) and code > 128:
+        try:
+            return signal.Signals(code - 128).name
+        except ValueError:
+            return None
+    return None

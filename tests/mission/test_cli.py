@@ -236,3 +236,116 @@ def test_an_absurd_heading_is_bad_input_not_a_failed_mission(tmp_path, capsys):
     code, _, err = run(["mission", "--scene", str(scene), "--out", str(tmp_path / "m")], capsys)
     assert code == 2 and err.count("\n") == 1 and "theta_deg" in err, err
     assert not (tmp_path / "m").exists()
+
+
+def _interrupt(*_args, **_kwargs):
+    raise KeyboardInterrupt  # Ctrl-C, where the patched call was under way
+
+
+def test_ctrl_c_in_the_walk_stops_the_robots_and_still_writes_what_is_known(
+    tmp_path, capsys, monkeypatch
+):
+    from fleetform.mission import RobotFleet
+
+    stops = []
+    stop = RobotFleet.stop
+    monkeypatch.setattr(RobotFleet, "walk", _interrupt)
+    monkeypatch.setattr(RobotFleet, "stop", lambda self: stops.append(1) or stop(self))
+    out = tmp_path / "m"
+    code, _, err = run(["mission", "--robots", "3", "--seed", "0", "--out", str(out)], capsys)
+    assert code == 130 and "fleetform: interrupted" in err
+    assert stops  # every robot told to stop
+    record = json.loads((out / "mission.json").read_text())
+    assert record["interrupted"] == {
+        "signal": "SIGINT",
+        "phase": "walk",
+        "skipped": ["mission.gif", "frames/"],
+    }
+    assert not record["success"] and not record["ran_to_end"]
+    assert record["failure"] == "walk: interrupted by SIGINT"
+    assert [p["name"] for p in record["phases"]][-2:] == ["plan", "walk"]
+    assert record["plan"] is not None and len(record["reports"]) == 3  # what was known
+    with Image.open(out / "mission.png") as png:
+        assert png.size[0] > 400
+    assert (out / "scene.json").exists()
+    assert not (out / "mission.gif").exists() and not (out / "frames").exists()
+    assert "mission failed: walk: interrupted by SIGINT" in " ".join(err.split())
+
+
+def test_sigterm_while_the_gif_is_written_keeps_the_mission_and_skips_the_gif(
+    tmp_path, capsys, monkeypatch
+):
+    import fleetform.mission
+
+    def sigterm(_record):
+        raise SystemExit(143)  # what SIGTERM raises while the command runs
+
+    monkeypatch.setattr(fleetform.mission, "animate_mission", sigterm)
+    out = tmp_path / "m"
+    code, _, err = run(["mission", "--robots", "3", "--seed", "0", "--out", str(out)], capsys)
+    assert code == 143
+    record = json.loads((out / "mission.json").read_text())
+    assert record["success"] and record["failure"] is None  # the pyramid stands
+    assert record["interrupted"] == {
+        "signal": "SIGTERM",
+        "phase": None,
+        "while": "writing the outputs",
+        "skipped": ["mission.gif", "frames/"],
+    }
+    assert (out / "mission.png").exists() and not (out / "mission.gif").exists()
+    assert "interrupted by SIGTERM while writing the outputs" in err
+
+
+def test_a_second_ctrl_c_while_the_outputs_are_written_ends_at_once(tmp_path, capsys, monkeypatch):
+    import fleetform.mission
+    from fleetform.mission import RobotFleet
+
+    monkeypatch.setattr(RobotFleet, "walk", _interrupt)
+    monkeypatch.setattr(fleetform.mission, "plot_mission", _interrupt)  # the second one
+    out = tmp_path / "m"
+    code, _, _ = run(["mission", "--robots", "3", "--seed", "0", "--out", str(out)], capsys)
+    assert code == 130
+    assert not out.exists()  # nothing half-written
+
+
+def test_ctrl_c_from_outside_writes_the_record_of_the_phase_it_came_in(tmp_path):
+    import os
+    import selectors
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "m"
+    argv = [sys.executable, "-m", "fleetform.cli", "mission", "--robots", "3", "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, bufsize=0)
+    try:
+        seen = b""
+        with selectors.DefaultSelector() as sel:
+            sel.register(proc.stderr, selectors.EVENT_READ)
+            deadline = time.monotonic() + 120
+            while b" plan " not in seen and time.monotonic() < deadline:
+                if sel.select(timeout=1.0):
+                    chunk = os.read(proc.stderr.fileno(), 65536)
+                    if not chunk:
+                        break
+                    seen += chunk
+        assert b" plan " in seen, seen  # planned: it walks now
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        record = json.loads((out / "mission.json").read_text())
+        stopped = record["interrupted"]
+        assert stopped["signal"] == "SIGINT" and not record["success"]
+        if stopped["phase"] is None:  # it came as the plan's line was printed, before the walk
+            assert stopped["after"] == "plan"
+            assert record["failure"] == "mission: interrupted by SIGINT after plan"
+        else:
+            assert stopped["phase"] in ("walk", "turn", "correct")
+            assert record["failure"] == f"{stopped['phase']}: interrupted by SIGINT"
+        assert not (out / "mission.gif").exists()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)
+        proc.stderr.close()

@@ -67,7 +67,7 @@ def test_a_server_that_dies_in_the_middle_of_the_mission_is_named(tmp_path, spaw
             mission.wait(timeout=10)
 
 
-def test_sigterm_tells_every_robot_to_stop(tmp_path):
+def test_sigterm_tells_every_robot_to_stop_and_the_record_says_where_it_ended(tmp_path):
     scene = mission_scene(3, seed=2)
     with World.from_scene(scene) as world, serve_world(world, base_port=0) as served:
         mission = subprocess.Popen(
@@ -93,7 +93,17 @@ def test_sigterm_tells_every_robot_to_stop(tmp_path):
             mission.send_signal(signal.SIGTERM)
             assert mission.wait(timeout=30) == 128 + signal.SIGTERM
             assert served.counts["stopMove"] >= 3  # every robot, on the way out
-            assert not (tmp_path / "m").exists()  # nothing written half
+            record = json.loads((tmp_path / "m" / "mission.json").read_text())
+            stopped = record["interrupted"]
+            assert stopped["signal"] == "SIGTERM"
+            assert stopped["phase"] == record["phases"][-1]["name"]  # the one it was in
+            assert {"robot": None, "what": "interrupted by SIGTERM"} in record["phases"][-1][
+                "failures"
+            ]
+            assert not record["success"] and not record["ran_to_end"]
+            assert record["failure"] == f"{stopped['phase']}: interrupted by SIGTERM"
+            assert (tmp_path / "m" / "mission.png").exists()
+            assert not (tmp_path / "m" / "frames").exists()  # the slow extras are skipped
         finally:
             if mission.poll() is None:
                 mission.kill()

@@ -124,9 +124,41 @@ def run_and_write(
     settle: float | None = None,
 ) -> None:
     """Run one mission (simulated NAOs, or NAOs over NAOqi), write its outputs, print a summary;
-    exit 1 if it failed."""
-    from fleetform._io import atomic_dir, check_out_dir
-    from fleetform.mission import MissionParams
+    exit 1 if it failed.
+
+    SIGTERM and SIGHUP end it as Ctrl-C does, all the way: every robot is told to stop, and the
+    outputs are still written (without the slow extras, the GIF and the frames), ``mission.json``
+    saying by which signal, in which phase (or that it came while the outputs were written);
+    the interruption then goes on (exit code 130, 143, 129). Another signal meanwhile ends the
+    command at once."""
+    with stop_on_signals():
+        _run_and_write(
+            robots=robots, scene_path=scene_path, seed=seed, profile=profile, schedule=schedule,
+            open_loop=open_loop, out=out, as_json=as_json, gif=gif, frames=frames, title=title,
+            naoqi=naoqi, settle=settle,
+        )  # fmt: skip
+
+
+def _run_and_write(
+    *,
+    robots: int | None,
+    scene_path: Path | None,
+    seed: int,
+    profile: str,
+    schedule: str,
+    open_loop: bool,
+    out: Path,
+    as_json: bool,
+    gif: bool,
+    frames: bool,
+    title: str,
+    naoqi: str | None = None,
+    settle: float | None = None,
+) -> None:
+    """``run_and_write``, its signals turned into exceptions already."""
+    from fleetform._io import check_out_dir
+    from fleetform.errors import interrupting_signal
+    from fleetform.mission import MissionParams, interrupted_result
 
     if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
         raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
@@ -150,6 +182,10 @@ def run_and_write(
         )
         try:
             result = _naoqi_mission(urls, prof, params, display, settle)
+        except BaseException as exc:
+            display.close()
+            _write_interrupted(out, interrupted_result(exc), None, gif, as_json, display, seed=None)
+            raise
         finally:
             display.close()
     else:
@@ -170,18 +206,86 @@ def run_and_write(
             result, scene = simulate_nao_mission(
                 scene=scene, seed=seed, profile=prof, params=params, progress=display
             )
+        except BaseException as exc:
+            display.close()
+            _write_interrupted(
+                out, interrupted_result(exc), scene, gif, as_json, display, seed=seed
+            )
+            raise
         finally:
             display.close()
     record = result.to_json(seed=None if naoqi is not None else seed)
+    try:
+        _write(out, result, record, scene, gif=gif, frames=frames)
+    except BaseException as exc:
+        signal_name = interrupting_signal(exc)
+        if signal_name is None:
+            raise
+        # the mission had ended: it stays as it was, the record says what was not written
+        record["interrupted"] = {
+            "signal": signal_name,
+            "phase": None,
+            "while": "writing the outputs",
+        }
+        _write(out, result, record, scene, gif=False, frames=False, skipped=_extras(result, gif))
+        _report(record, out, as_json, display)
+        raise
+    _report(record, out, as_json, display)
+    if not result.success:
+        raise typer.Exit(1)
+
+
+def _extras(result: MissionResult, gif: bool) -> list[str]:
+    """The slow outputs an interrupted command does not write: those it would have."""
+    skipped = ["mission.gif"] if gif and result.paths is not None else []
+    return skipped + (["frames/"] if result.frames else [])
+
+
+def _write(
+    out: Path,
+    result: MissionResult,
+    record: dict[str, Any],
+    scene: Scene | None,
+    *,
+    gif: bool,
+    frames: bool,
+    skipped: list[str] | None = None,
+) -> None:
+    """``out`` written whole (``atomic_dir``); an interrupted command's record (``skipped``
+    given) names the outputs it left out."""
+    from fleetform._io import atomic_dir
+
+    if skipped is not None and record.get("interrupted") is not None:
+        record["interrupted"]["skipped"] = skipped
     with atomic_dir(out) as tmp:
-        _write_outputs(tmp, result, record, scene, gif=gif)
+        _write_outputs(tmp, result, record, scene, gif=gif, frames=frames)
+
+
+def _write_interrupted(
+    out: Path,
+    result: MissionResult | None,
+    scene: Scene | None,
+    gif: bool,
+    as_json: bool,
+    display: _Display,
+    *,
+    seed: int | None,
+) -> None:
+    """The outputs of a mission that Ctrl-C or a stop signal ended (``result``, from
+    ``interrupted_result``; nothing when None: it ended before the mission began)."""
+    if result is None:
+        return
+    record = result.to_json(seed=seed)
+    _write(out, result, record, scene, gif=False, frames=False, skipped=_extras(result, gif))
+    _report(record, out, as_json, display)
+
+
+def _report(record: dict[str, Any], out: Path, as_json: bool, display: _Display) -> None:
     if as_json:
         typer.echo(json.dumps(_summary(record, out), indent=2))
     else:
         for line in _summary_lines(record, out):
             display.console.print(line)
-    if not result.success:
-        raise typer.Exit(1)
 
 
 def _urls(text: str) -> list[str]:
@@ -254,7 +358,13 @@ def stop_on_signals() -> contextlib.AbstractContextManager[None]:
 
 
 def _write_outputs(
-    tmp: Path, result: MissionResult, record: dict[str, Any], scene: Scene | None, *, gif: bool
+    tmp: Path,
+    result: MissionResult,
+    record: dict[str, Any],
+    scene: Scene | None,
+    *,
+    gif: bool,
+    frames: bool = True,
 ) -> None:
     import cv2
 
@@ -269,7 +379,7 @@ def _write_outputs(
     save_figure(plot_mission(record), tmp / "mission.png")
     if gif and record.get("truth") is not None:
         write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
-    if result.frames:
+    if frames and result.frames:
         (tmp / "frames").mkdir()
         for frame in result.frames:
             label = (
@@ -283,7 +393,8 @@ def _write_outputs(
 
 
 def _summary(record: dict[str, Any], out: Path) -> dict[str, Any]:
-    keys = ("success", "failure", "robots", "max_error_m", "median_error_m", "contacts")
+    keys: tuple[str, ...] = ("success", "failure", "robots", "max_error_m", "median_error_m")
+    keys += ("contacts", "interrupted")
     summary = {k: record[k] for k in keys}
     summary.update(
         sim_seconds=record["sim_seconds"],
@@ -331,6 +442,16 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
     if (out / "frames").exists():
         files.append(f"frames/ ({len(list((out / 'frames').iterdir()))} pictures)")
     lines.append(escape(f"wrote {out}/: {', '.join(files)}"))
+    stopped = record.get("interrupted")
+    if stopped is not None:
+        left = stopped.get("skipped") or []
+        lines.append(
+            escape(
+                f"interrupted by {stopped['signal']}"
+                + (f" while {stopped['while']}" if stopped.get("while") else "")
+                + (f": {', '.join(left)} not written" if left else "")
+            )
+        )
     return lines
 
 

@@ -517,6 +517,7 @@ def _no_record(n: int, profile: str) -> dict[str, Any]:
         "bus": {"messages": 0, "bytes": 0},
         "sim_seconds": 0.0,
         "wall_seconds": 0.0,
+        "interrupted": None,
     }
 
 

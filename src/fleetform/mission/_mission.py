@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from fleetform._text import counted
 from fleetform.control import ControlParams, correction_command, heading_of
-from fleetform.errors import FleetformError, InputError
+from fleetform.errors import FleetformError, InputError, interrupting_signal
 from fleetform.geometry import rot2, wrap_angle
 from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus, Message
 from fleetform.mission._fleet import (
@@ -76,6 +76,7 @@ __all__ = [
     "MissionParams",
     "MissionResult",
     "Phase",
+    "interrupted_result",
     "run_mission",
 ]
 
@@ -247,6 +248,9 @@ class MissionResult:
     common_to_world : the common frame's pose in the world, [x, y (metres), theta_deg]:
         ``p_world = R(theta) p_common + (x, y)`` (needs ground truth; None before localizing).
     frames : pictures of the first search with detections.
+    interrupted : None, or how Ctrl-C or a stop signal ended the mission: ``signal`` ("SIGINT",
+        "SIGTERM", "SIGHUP") and ``phase`` (the phase under way; None between two phases, then
+        ``after`` names the one that had ended).
     """
 
     success: bool
@@ -270,6 +274,7 @@ class MissionResult:
     bus_messages: int = 0
     fleet: Any = None
     shortfall: str | None = None
+    interrupted: dict[str, Any] | None = None
 
     @property
     def reason(self) -> str | None:
@@ -323,6 +328,7 @@ class MissionResult:
             "bus": {"messages": self.bus_messages, "bytes": self.bus_bytes},
             "sim_seconds": round(self.sim_seconds, 3),
             "wall_seconds": round(self.wall_seconds, 3),
+            "interrupted": self.interrupted,
         }
 
 
@@ -370,6 +376,7 @@ class _Mission:
         self._waited = [0.0] * self.n
         self._phase_wall0 = 0.0
         self._memo: dict[str, Any] = {}
+        self.interrupted: dict[str, Any] | None = None
         self._parsed: dict[str, list[Report]] = {}  # ``_received``'s parses, by what was received
 
     # -- bookkeeping (the Context a fleet is lent) -----------------------------------------------
@@ -437,6 +444,20 @@ class _Mission:
         self._phase = None
         if self.progress is not None:
             self.progress("end", phase)
+
+    def interrupted_by(self, signal_name: str) -> str:
+        """Ctrl-C or a stop signal ended the mission (the fleet told to stop): noted in the phase
+        under way, which ends there; the failure, as the others read ("phase: what")."""
+        phase = self._phase
+        what = f"interrupted by {signal_name}"
+        self.interrupted = {"signal": signal_name, "phase": None if phase is None else phase.name}
+        if phase is None:  # one phase had ended, the next not begun
+            after = self.phases[-1].name if self.phases else None
+            self.interrupted["after"] = after
+            return f"mission: {what}" + (f" after {after}" if after else " before it began")
+        self.note(None, what)
+        self.end()
+        return f"{phase.name}: {what}"
 
     def _count_contacts(self, moved: dict[int, Moved]) -> bool:
         """Record every motion stopped at contact; True if there was one."""
@@ -1010,7 +1031,9 @@ def run_mission(
     Returns
     -------
     MissionResult; a failed mission returns one too, with ``failure`` set, after every robot was
-    told to stop. Programming errors and Ctrl-C still propagate, after the stop.
+    told to stop. Programming errors and Ctrl-C still propagate, after the stop; Ctrl-C's
+    KeyboardInterrupt, and a stop signal's SystemExit (``fleetform._io.exit_on_signals``), carry
+    the mission as far as it went: ``interrupted_result(exc)``.
 
     Raises
     ------
@@ -1066,8 +1089,26 @@ def run_mission(
         localize or LocalizeSettings.from_profile(prof),
         progress,
     )
-    failure = _carry_out(m, fleet, p)
+    try:
+        failure = _carry_out(m, fleet, p)
+    except BaseException as exc:
+        signal_name = interrupting_signal(exc)
+        if signal_name is not None:  # every robot was told to stop: record where it ended
+            failure = m.interrupted_by(signal_name)
+            setattr(exc, _RESULT, _result(m, fleet, prof, p, failure))  # noqa: B010
+        raise
     return _result(m, fleet, prof, p, failure)
+
+
+_RESULT = "fleetform_mission_result"
+
+
+def interrupted_result(exc: BaseException) -> MissionResult | None:
+    """The mission that Ctrl-C or a stop signal (``exc``, as ``run_mission`` raised it) ended,
+    as far as it went: failed, ``interrupted`` saying by which signal and in which phase; None
+    when ``exc`` carries no mission."""
+    result = getattr(exc, _RESULT, None)
+    return result if isinstance(result, MissionResult) else None
 
 
 def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
@@ -1155,6 +1196,7 @@ def _result(
         bus_messages=int(getattr(m.bus, "sent_messages", 0)),
         fleet=fleet,
         shortfall=shortfall,
+        interrupted=m.interrupted,
     )
 
 
