@@ -355,3 +355,21 @@ def test_naos_that_all_face_west_build_the_pyramid_and_it_is_judged_so():
     assert result.success and result.reason is None, result.reason
     assert result.max_error_m <= 0.1
     assert result.common_to_world[2] == pytest.approx(90.0)
+
+
+def test_the_fleet_tells_every_robot_to_stop_at_once_not_one_after_another():
+    """A robot slow to answer its stop (a NAO that does not answer: 5 s) holds up no other:
+    every stop has started before any has ended (called one after another, the first would wait
+    at the barrier for the others alone, and break it)."""
+    import threading
+
+    everyone = threading.Barrier(3, timeout=10.0)
+    passed = []
+
+    class SlowToStop:
+        def stop(self):
+            everyone.wait()  # until all three stops are under way
+            passed.append(1)
+
+    RobotFleet([SlowToStop(), SlowToStop(), SlowToStop()]).stop()
+    assert len(passed) == 3 and not everyone.broken

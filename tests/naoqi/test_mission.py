@@ -151,3 +151,46 @@ def test_nao_check_passes_on_a_virtual_nao_and_fails_on_a_dead_one(tmp_path, cap
     assert exc.value.code == 1
     assert "connect: FAILED" in capsys.readouterr().out
     assert not (tmp_path / "d.png").exists()
+
+
+def test_a_server_that_stops_answering_ends_the_mission_soon_and_names_the_robot(
+    tmp_path, spawned, mission_argv
+):
+    """The server is frozen (SIGSTOP) after the first search: the first call that gets no
+    answer (5 s) ends the mission; the others are told to stop all at once and then not waited
+    for again, one call after another (that took about 47 s)."""
+    import os
+    import selectors
+
+    proc, urls = spawned(3, 1, seconds=300)
+    out = tmp_path / "m"
+    argv = [a for a in mission_argv(urls, out) if a != "--json"]  # the phases shown on stderr
+    mission = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, bufsize=0)
+    try:
+        seen = b""
+        with selectors.DefaultSelector() as sel:
+            sel.register(mission.stderr, selectors.EVENT_READ)
+            deadline = time.monotonic() + 120
+            while b" search " not in seen and time.monotonic() < deadline:
+                if sel.select(timeout=1.0):
+                    chunk = os.read(mission.stderr.fileno(), 65536)
+                    if not chunk:
+                        break
+                    seen += chunk
+        assert b" search " in seen, seen  # the first search done, over NAOqi
+        proc.send_signal(signal.SIGSTOP)
+        frozen_at = time.monotonic()
+        mission.communicate(timeout=120)
+        took = time.monotonic() - frozen_at
+        assert mission.returncode == 1
+        record = json.loads((out / "mission.json").read_text())
+        assert re.search(r"robot \d \(tcp://127\.0\.0\.1:\d+\): \w+\.\w+: no answer within 5 s",
+                         record["failure"])  # fmt: skip
+        # one 5 s timeout, then the stops' together: well under the ~47 s of one after another
+        assert took < 30.0, took
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        if mission.poll() is None:
+            mission.kill()
+        mission.wait(timeout=10)
+        mission.stderr.close()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -43,6 +44,9 @@ Clock = Callable[[int], float]
 # Events one interleaved group of controls may take in all (a bound, never reached in practice:
 # a rotation takes at most ControlParams.max_turn_steps turns).
 _MAX_EVENTS = 200_000
+#: Seconds ``RobotFleet.stop`` waits for its robots to confirm the stop, all together (beyond a
+#: NAOqi call's own timeout, 5 s): a robot that does not answer holds up no other.
+STOP_WAIT_S = 10.0
 
 
 class RobotFailed(FleetformError):
@@ -225,6 +229,8 @@ class RobotFleet:
         self.frames: list[SavedFrame] = []
         self._t_wall0 = time.perf_counter()
         self._last_clock: dict[int, float] = {}
+        #: The first robot whose clock did not answer (its connection lost), or None
+        self.silent: RobotFailed | None = None
         self._paths: dict[int, list[list[float]]] | None = None
         self._world_size = max(self.robots, default=-1) + 1
         if truth is not None:
@@ -244,13 +250,17 @@ class RobotFleet:
     # -- hooks ------------------------------------------------------------------------------------
     def clock(self, robot: int) -> float:
         """The robot's clock; a clock that stops answering (a lost connection) keeps its last
-        reading, so that a failing mission can still be timed and reported."""
+        reading, so that a failing mission can still be timed and reported. From then on
+        (``silent``: the mission ends at its next phase) no robot's clock is asked again: the
+        others' keep their last readings too, rather than each waiting out its own timeout."""
         if self._clock is None:
             return time.perf_counter() - self._t_wall0
-        try:
-            self._last_clock[robot] = float(self._clock(robot))
-        except FleetformError as exc:
-            log.debug("clock of robot %d: %s", robot, exc)
+        if self.silent is None:
+            try:
+                self._last_clock[robot] = float(self._clock(robot))
+            except FleetformError as exc:
+                log.debug("clock of robot %d: %s", robot, exc)
+                self.silent = RobotFailed(robot, str(exc))
         return self._last_clock.get(robot, 0.0)
 
     def truth(self) -> FloatArray | None:
@@ -273,11 +283,24 @@ class RobotFleet:
         return self.headings[robot].orientation_deg
 
     def stop(self) -> None:
-        for robot in self.robots.values():
-            try:
-                robot.stop()
-            except Exception as exc:  # noqa: BLE001 - stopping must reach every robot
-                log.warning("could not stop a robot: %s", exc)
+        """Tell every robot to stop, all at once: each robot's ``stop`` in its own thread, so a
+        robot that does not answer delays no other's; waited for up to ``STOP_WAIT_S`` in all."""
+        robots = list(self.robots.values())
+        if len(robots) == 1:
+            _stop_robot(robots[0])
+            return
+        threads = [
+            threading.Thread(target=_stop_robot, args=(r,), name=f"stop robot {i}", daemon=True)
+            for i, r in self.robots.items()
+        ]
+        for t in threads:
+            t.start()
+        deadline = time.monotonic() + STOP_WAIT_S
+        for t in threads:
+            t.join(max(0.0, deadline - time.monotonic()))
+        late = [t.name for t in threads if t.is_alive()]
+        if late:
+            log.warning("no answer to the stop within %g s: %s", STOP_WAIT_S, ", ".join(late))
 
     def _sample(self, i: int, ctx: Context) -> None:
         if self._paths is None:
@@ -490,6 +513,13 @@ class RobotFleet:
             if j >= 0 and d[j] <= 2.0 * self.body_radius + 0.01:
                 other = j
         return Moved(blocked=True, converged=converged, other=other, where=where)
+
+
+def _stop_robot(robot: Robot) -> None:
+    try:
+        robot.stop()
+    except Exception as exc:  # noqa: BLE001 - stopping must reach every robot
+        log.warning("could not stop a robot: %s", exc)
 
 
 def schedule_groups(

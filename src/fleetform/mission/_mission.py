@@ -428,6 +428,9 @@ class _Mission:
         if self.progress is not None:
             self.progress("begin", Phase(name, summary=what))
         log.info("mission phase %s: %s", name, what)
+        silent = getattr(self.fleet, "silent", None)
+        if silent is not None:  # a robot's clock stopped answering: its connection is lost
+            raise silent
         return phase
 
     def end(self) -> None:

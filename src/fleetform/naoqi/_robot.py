@@ -13,7 +13,9 @@ The calls, as NAOqi 2.x documents them for NAO:
   yaw (radians).
 
 Every call has a timeout; a call that fails or does not return in time raises
-:class:`NaoqiError` naming the robot and the call. Every robot a process holds is told
+:class:`NaoqiError` naming the robot and the call. A robot that let a call go unanswered is taken
+as lost: every later call fails at once, naming that call (a mission then ends, and stops and
+closes the others, without waiting out one timeout after another). Every robot a process holds is told
 ``stopMove`` when the process exits (``atexit``) and when the robot is closed.
 """
 
@@ -154,6 +156,7 @@ class NaoqiRobot:
         self.settle_s = 1.0 / max(int(fps), 1) + 0.1 if settle_s is None else float(settle_s)
         self._moved_at = 0.0
         self._closed = False
+        self._silent: str | None = None  # the call it did not answer, once it did not
         self._handle: str | None = None
         self._services: dict[str, Any] = {}
         qi = _quiet_qi()
@@ -202,7 +205,9 @@ class NaoqiRobot:
                 left = deadline - time.monotonic()
                 if left <= 0.0:
                     _cancel(future)
-                    raise NaoqiError(self.name, call, f"no answer within {timeout:g} s")
+                    why = f"no answer within {timeout:g} s"
+                    self._silent = f"{call}: {why}"
+                    raise NaoqiError(self.name, call, why)
                 if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
                     break
             return future.value()
@@ -216,6 +221,8 @@ class NaoqiRobot:
         """``service.method(*args)`` with the timeout; NaoqiError on any failure."""
         if self._closed:
             raise NaoqiError(self.name, f"{service}.{method}", "the robot was closed")
+        if self._silent is not None:
+            raise NaoqiError(self.name, f"{service}.{method}", f"not answering ({self._silent})")
         svc = self._services.get(service)
         if svc is None:
             svc = self._wait(self._session.service(service, _async=True), f"service {service}")
