@@ -15,7 +15,8 @@ The calls, as NAOqi 2.x documents them for NAO:
 Every call has a timeout; a call that fails or does not return in time raises
 :class:`NaoqiError` naming the robot and the call. A robot that let a call go unanswered is taken
 as lost: every later call fails at once, naming that call (a mission then ends, and stops and
-closes the others, without waiting out one timeout after another). Every robot a process holds is told
+closes the others, without waiting out one timeout after another), but for one ``stopMove``,
+still sent, since a robot that stalled may be walking yet. Every robot a process holds is told
 ``stopMove`` when the process exits (``atexit``) and when the robot is closed.
 """
 
@@ -157,6 +158,7 @@ class NaoqiRobot:
         self._moved_at = 0.0
         self._closed = False
         self._silent: str | None = None  # the call it did not answer, once it did not
+        self._stop_sent = False  # ... and whether a stop was sent since
         self._handle: str | None = None
         self._services: dict[str, Any] = {}
         qi = _quiet_qi()
@@ -222,7 +224,12 @@ class NaoqiRobot:
         if self._closed:
             raise NaoqiError(self.name, f"{service}.{method}", "the robot was closed")
         if self._silent is not None:
-            raise NaoqiError(self.name, f"{service}.{method}", f"not answering ({self._silent})")
+            # one stop is still sent: a robot that stalled may be walking yet
+            if (service, method) != ("ALMotion", "stopMove") or self._stop_sent:
+                raise NaoqiError(
+                    self.name, f"{service}.{method}", f"not answering ({self._silent})"
+                )
+            self._stop_sent = True
         svc = self._services.get(service)
         if svc is None:
             svc = self._wait(self._session.service(service, _async=True), f"service {service}")
