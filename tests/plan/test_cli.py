@@ -136,10 +136,29 @@ def test_a_profile_sets_the_planners_numbers_and_options_still_win(tmp_path, cap
     assert code == 0 and json.loads(text)["spacing"] == 1.5
     inp = tmp_path / "in.json"
     inp.write_text(json.dumps({"positions": [[0, 0], [1, 0]], "spacing": 1.2}))
-    code, text, _ = run(["plan", str(inp), "--profile", "nao", "--json"], capsys)
-    assert code == 0 and json.loads(text)["spacing"] == 1.2  # the file's field over the profile
+    code, text, _ = run(["plan", str(inp), "--json"], capsys)
+    assert code == 0 and json.loads(text)["spacing"] == 1.2  # the file's field over the default
     code, _, err = run(["plan", "--random", "4", "--profile", "drone"], capsys)
     assert code == 2 and "unknown profile" in err
+
+
+def test_a_profile_given_wins_over_positions_json_and_says_so(tmp_path, capsys):
+    # POSITIONS.json always holds spacing, angle_deg and radius (localize's profile, paper-sim's
+    # 2.0 m by default): `plan POSITIONS.json --profile nao` must plan at the NAOs' 0.8 m.
+    reports = tmp_path / "reports.json"
+    positions = tmp_path / "positions.json"
+    assert run(["localize", "--simulate", "4", "--seed", "1", "-o", str(reports)], capsys)[0] == 0
+    assert run(["localize", str(reports), "-o", str(positions)], capsys)[0] == 0
+    assert json.loads(positions.read_text())["spacing"] == 2.0
+    code, text, err = run(["plan", str(positions), "--profile", "nao", "--json"], capsys)
+    assert code == 0 and json.loads(text)["spacing"] == 0.8
+    assert err.count("\n") == 1 and "spacing 0.8 from --profile nao" in err and "2" in err
+    code, text, err = run(
+        ["plan", str(positions), "--profile", "nao", "--spacing", "1.5", "--json"], capsys
+    )
+    assert code == 0 and json.loads(text)["spacing"] == 1.5 and err == ""  # the option wins
+    code, text, err = run(["plan", str(positions), "--profile", "paper-sim", "--json"], capsys)
+    assert code == 0 and json.loads(text)["spacing"] == 2.0 and err == ""  # nothing to say
 
 
 def test_starts_too_close_for_the_guarantee_are_said_before_the_plan(tmp_path, capsys):

@@ -134,14 +134,17 @@ def _plan_inputs(
     profile: str | None,
     overrides: dict[str, float | None],
 ) -> tuple[Any, Any, dict[str, Any]]:
-    """Positions, obstacles (or None) and the planner's options. Precedence: an option given,
-    then INPUT.json's field, then the profile (paper-sim)."""
+    """Positions, obstacles (or None) and the planner's options. What the user typed wins: an
+    option given, then ``--profile``, then INPUT.json's field, then paper-sim's value. A profile
+    given that changes a field INPUT.json holds (POSITIONS.json always holds ``spacing``,
+    ``angle_deg`` and ``radius``, from ``localize``'s profile) is said in one line on stderr."""
     from fleetform._io import read_json
     from fleetform.geometry import jittered_fleet
     from fleetform.plan import parse_plan_input
     from fleetform.profile import load_profile
 
-    opts: dict[str, Any] = load_profile(profile or "paper-sim").plan_kwargs()
+    opts: dict[str, Any] = load_profile("paper-sim").plan_kwargs()
+    in_file: dict[str, float] = {}
     if random is not None:
         positions, obstacles = jittered_fleet(random, rng=seed), None
     else:
@@ -149,11 +152,37 @@ def _plan_inputs(
         doc = parse_plan_input(read_json(input_path), str(input_path))
         positions = doc.positions_array()
         obstacles = doc.obstacles_array() if doc.obstacles else None
-        for name in ("spacing", "angle_deg", "radius"):
-            if name in doc.model_fields_set:
-                opts[name] = getattr(doc, name)
+        in_file = {
+            name: float(getattr(doc, name))
+            for name in ("spacing", "angle_deg", "radius")
+            if name in doc.model_fields_set
+        }
+        opts.update(in_file)
+    if profile is not None:
+        from_profile = load_profile(profile).plan_kwargs()
+        changed = [
+            name
+            for name, value in in_file.items()
+            if overrides.get(name) is None and not math.isclose(value, from_profile[name])
+        ]
+        if changed:
+            assert input_path is not None
+            typer.echo(
+                "fleetform: note: "
+                + ", ".join(f"{name} {from_profile[name]:g}" for name in changed)
+                + f" from --profile {profile}, not {_input_name(input_path)}'s "
+                + ", ".join(f"{name} {in_file[name]:g}" for name in changed)
+                + " (a profile given wins over the file's fields; --spacing, --angle, --radius"
+                " over both)",
+                err=True,
+            )
+        opts.update(from_profile)
     opts.update({name: value for name, value in overrides.items() if value is not None})
     return positions, obstacles, opts
+
+
+def _input_name(path: Path) -> str:
+    return "standard input" if str(path) == "-" else str(path)
 
 
 def _plan_with_notes(
