@@ -88,6 +88,39 @@ def test_every_error_about_a_profile_file_names_the_file(tmp_path, name, content
     assert text.startswith(f"{path}: ") and words in text and "\n" not in text, text
 
 
+@pytest.mark.parametrize("base", ["nao", "paper-sim", "file"])
+def test_the_profile_of_mission_json_reads_back_as_the_same_profile(tmp_path, base):
+    """mission.json's ``profile`` (to_json, the derived epsilon included) is a profile file."""
+    if base == "file":
+        (tmp_path / "lab.json").write_text(json.dumps({"position_noise": 0.05, "spacing": 0.9}))
+        prof = load_profile(tmp_path / "lab.json")
+    else:
+        prof = PROFILES[base]
+    path = tmp_path / "again.json"
+    path.write_text(json.dumps(prof.to_json()))
+    again = load_profile(path)
+    assert again == prof and again.to_json() == prof.to_json()
+
+
+def test_an_epsilon_other_than_the_derived_one_is_refused_with_both_values(tmp_path):
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({**PROFILES["nao"].to_json(), "epsilon": 0.5}))
+    with pytest.raises(InputError) as exc:
+        load_profile(path)
+    text = str(exc.value)
+    assert "field 'epsilon'" in text and "0.5" in text and "0.326914" in text, text
+
+
+def test_a_misspelt_field_is_refused_naming_the_closest_one(tmp_path):
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({"base": "nao", "spacng": 0.9}))
+    with pytest.raises(InputError) as exc:
+        load_profile(path)
+    assert str(exc.value).startswith(
+        f"{path}: unknown field 'spacng' (did you mean 'spacing'?); a profile file holds base, "
+    )
+
+
 def test_unknown_names_are_refused():
     with pytest.raises(InputError, match="unknown profile"):
         load_profile("drone")

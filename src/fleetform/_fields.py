@@ -1,18 +1,24 @@
-"""Pydantic field types shared by the JSON inputs: numbers that are numbers.
+"""Pydantic field types shared by the JSON inputs: numbers that are numbers; unknown keys.
 
 pydantic's lax mode turns JSON ``true`` into 1 and ``"1.5"`` into 1.5; strict mode also refuses
 numpy's integers. These types take any real number (Python's or numpy's) and refuse booleans and
-text, so a malformed file gets a message naming the field instead of a robot at x = 1.
+text, so a malformed file gets a message naming the field instead of a robot at x = 1. An unknown
+key is refused naming the closest known one (pydantic's "Extra inputs are not permitted" does not
+say what was meant).
 """
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable, Mapping
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BeforeValidator
 
-__all__ = ["Number", "WholeNumber"]
+from fleetform.errors import InputError
+
+__all__ = ["Number", "WholeNumber", "refuse_unknown_keys"]
 
 
 def _not_bool_or_text(value: Any) -> Any:
@@ -25,3 +31,25 @@ def _not_bool_or_text(value: Any) -> Any:
 Number = Annotated[float, BeforeValidator(_not_bool_or_text)]
 #: A whole number (an id, a count); not a boolean, not text.
 WholeNumber = Annotated[int, BeforeValidator(_not_bool_or_text)]
+
+
+def refuse_unknown_keys(
+    data: Mapping[Any, Any],
+    fields: Iterable[str],
+    source: str,
+    what: str,
+    *,
+    ignored: Iterable[str] = (),
+) -> None:
+    """Raise InputError for the first key of ``data`` that is neither one of ``fields`` nor
+    ``ignored``: ``"{source}: unknown field 'spacng' (did you mean 'spacing'?); {what} holds
+    positions, obstacles, ..."`` (the closest of ``fields``, when one is close)."""
+    fields = list(fields)
+    allowed = set(fields) | set(ignored)
+    for key in data:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), sorted(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise InputError(
+                f"{source}: unknown field '{key}'{hint}; {what} holds " + ", ".join(fields)
+            )

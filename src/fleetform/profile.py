@@ -31,7 +31,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from fleetform._fields import Number
+from fleetform._fields import Number, refuse_unknown_keys
 from fleetform.errors import InputError
 
 __all__ = [
@@ -218,6 +218,14 @@ class _ProfileFile(BaseModel):
     max_speed: Number | None = Field(default=None, allow_inf_nan=False)
     start_min_m: Number | None = Field(default=None, allow_inf_nan=False)
     start_max_m: Number | None = Field(default=None, allow_inf_nan=False)
+    # derived from the noise bounds and the range (FleetProfile.epsilon), written by to_json
+    # (mission.json's profile): taken when it is what the profile derives, so that such a
+    # profile can be read back, refused otherwise
+    epsilon: Number | None = Field(default=None, allow_inf_nan=False)
+
+
+# to_json rounds epsilon to 6 decimals
+_EPSILON_TOLERANCE = 1e-6
 
 
 def get_profile(name: str) -> FleetProfile:
@@ -320,6 +328,7 @@ def _load_profile_file(path: Path) -> FleetProfile:
     data = read_json(path)
     if not isinstance(data, dict):
         raise InputError(f"{path}: a profile file holds a JSON object")
+    refuse_unknown_keys(data, _ProfileFile.model_fields, str(path), "a profile file")
     try:
         model = _ProfileFile.model_validate(data)
     except ValidationError as exc:
@@ -332,7 +341,9 @@ def _load_profile_file(path: Path) -> FleetProfile:
         )
     base = PROFILES[model.base]
     changes = {
-        k: v for k, v in model.model_dump().items() if k not in ("base", "name") and v is not None
+        k: v
+        for k, v in model.model_dump().items()
+        if k not in ("base", "name", "epsilon") and v is not None
     }
     name = model.name or f"{base.name} ({path.name})"
     profile = replace(base, name=name, source=str(path), **changes)
@@ -342,4 +353,10 @@ def _load_profile_file(path: Path) -> FleetProfile:
         check_pattern_options(profile.spacing, profile.angle_deg, profile.radius, profile.max_speed)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
+    if model.epsilon is not None and abs(model.epsilon - profile.epsilon) > _EPSILON_TOLERANCE:
+        raise InputError(
+            f"{path}: field 'epsilon': {model.epsilon:g} m is not what the profile derives, "
+            f"{profile.epsilon:.6f} m (Eq. (9)'s threshold follows from position_noise, "
+            "orientation_noise_deg and sensing_range; change those, or leave epsilon out)"
+        )
     return profile

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import difflib
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from fleetform._fields import Number
+from fleetform._fields import Number, refuse_unknown_keys
 from fleetform.errors import InputError
 
 __all__ = ["PlanInput", "parse_plan_input"]
@@ -67,15 +66,7 @@ def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
     """Validate a decoded INPUT.json document; InputError naming the field on failure."""
     if not isinstance(data, dict):
         raise InputError(f"{source}: expected a JSON object with a 'positions' list")
-    known = set(PlanInput.model_fields)
-    for key in data:
-        if key not in known and key not in _LOCALIZE_KEYS:
-            close = difflib.get_close_matches(str(key), sorted(known), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise InputError(
-                f"{source}: unknown field '{key}'{hint}; INPUT.json holds "
-                + ", ".join(PlanInput.model_fields)
-            )
+    refuse_unknown_keys(data, PlanInput.model_fields, source, "INPUT.json", ignored=_LOCALIZE_KEYS)
     data = {k: v for k, v in data.items() if k not in _LOCALIZE_KEYS}
     try:
         return PlanInput.model_validate(data)
