@@ -91,6 +91,10 @@ OUTPUT_COMMANDS = [
     ["sim", "view", "--robots", "2", "-o", "{bad}"],
     ["sim", "scene", "--robots", "2", "-o", "{bad}"],
     ["vision", "mbase", "-o", "{bad}"],
+    ["vision", "dbase", "-o", "{bad}"],
+    ["localize", "--simulate", "3", "--truth", "{bad}", "-o", "-"],
+    ["sim", "view", "--robots", "2", "--save-scene", "{bad}", "-o", "-"],
+    ["mission", "--robots", "3", "--out", "{bad}"],
     ["montecarlo", "--runs", "1", "--out", "{bad}"],
     ["demo", "--out", "{bad}"],
 ]
@@ -150,6 +154,7 @@ def _make_inputs(tmp: Path) -> None:
 def test_every_command_refuses_every_bad_file_in_one_line(command, tmp_path, capsys, deadline):
     _make_inputs(tmp_path)
     out = tmp_path / "out"
+    out.mkdir()  # the outputs' folder exists: the bad file is what is refused
     for bad in _inputs():
         before = set(tmp_path.rglob("*"))
         args = [a.replace("{f}", str(tmp_path / bad)).replace("{o}", str(out)) for a in command]
@@ -158,19 +163,27 @@ def test_every_command_refuses_every_bad_file_in_one_line(command, tmp_path, cap
 
 @pytest.mark.parametrize("command", VALUE_COMMANDS, ids=lambda c: " ".join(c))
 def test_every_bad_value_is_one_line(command, tmp_path, capsys, deadline):
-    args = [a.replace("{o}", str(tmp_path / "out")) for a in command]
+    out = tmp_path / "out"
+    out.mkdir()  # the outputs' folder exists: the bad value is what is refused
+    args = [a.replace("{o}", str(out)) for a in command]
     _refused(args, capsys)
-    assert list(tmp_path.iterdir()) == []
+    assert list(tmp_path.rglob("*")) == [out]
 
 
 @pytest.mark.parametrize("command", OUTPUT_COMMANDS, ids=lambda c: " ".join(c[:3]))
-@pytest.mark.parametrize("kind", ["under a file", "a folder"])
+@pytest.mark.parametrize("kind", ["under a file", "a folder", "in a missing folder"])
 def test_an_output_that_cannot_be_written_is_one_line(command, kind, tmp_path, capsys, deadline):
+    """... and an output's missing folders are not made (`-o nonexist/dir/p.json` made them and
+    wrote there): --out DIR makes DIR, not the folders above it."""
     blocker = tmp_path / "file"
     blocker.write_text("x")
     folder = tmp_path / "folder"
     folder.mkdir()
-    bad = blocker / "sub" / "x.png" if kind == "under a file" else folder
+    bad = {
+        "under a file": blocker / "sub" / "x.png",
+        "a folder": folder,
+        "in a missing folder": tmp_path / "nonexist" / "dir" / "x.png",
+    }[kind]
     if "--out" in command and kind == "a folder":
         bad = blocker  # a folder output given an existing file
     args = [a.replace("{bad}", str(bad)) for a in command]

@@ -55,48 +55,22 @@ def _special(path: Path) -> bool:
     return path.exists() and not path.is_file() and not path.is_dir()
 
 
-def _missing(folder: Path) -> list[Path]:
-    """``folder`` and the folders above it that do not exist yet, deepest first."""
-    missing = []
-    while not folder.exists() and folder != folder.parent:
-        missing.append(folder)
-        folder = folder.parent
-    return missing
-
-
 def _probe(folder: Path, shown: Path) -> None:
-    """Raise InputError unless a file can really be created in ``folder``, or, while it does not
-    exist yet, in the nearest folder above it that does (the folders are made when the output is
-    written, not by a check that may be followed by an error). A test file is created and removed:
-    permission bits alone mislead (root, /proc)."""
-    missing = _missing(folder)
-    existing = missing[-1].parent if missing else folder
+    """Raise InputError unless a file can really be created in ``folder``, which must exist: an
+    output's missing folders are not made (a typo in a folder's name would otherwise make a new
+    tree and write there, and say nothing). A test file is created and removed: permission bits
+    alone mislead (root, /proc)."""
+    if not folder.exists():
+        missing = Path(shown).parent if not Path(shown).parent.exists() else folder
+        raise InputError(f"{shown}: cannot write there (folder {missing} does not exist)")
     try:
-        if not existing.is_dir():
+        if not folder.is_dir():
             raise NotADirectoryError(20, "Not a directory")
-        fd, probe = tempfile.mkstemp(dir=existing, prefix=".fleetform-", suffix=".probe")
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".fleetform-", suffix=".probe")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
-
-
-def _make_folder(folder: Path, shown: Path) -> list[Path]:
-    """Make ``folder`` and the folders above it that are missing; return those made, deepest
-    first (for `_unmake`)."""
-    made = _missing(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
-    return made
-
-
-def _unmake(made: list[Path]) -> None:
-    # Folders made for an output that was never written go again (if still empty).
-    for folder in made:
-        with contextlib.suppress(OSError):
-            folder.rmdir()
 
 
 def is_stdout(path: Path | None) -> bool:
@@ -127,8 +101,8 @@ def check_one_on_stdout(**outputs: Path | bool | None) -> bool:
 
 def check_writable(path: Path) -> None:
     """Raise InputError unless the file ``path`` can be written: a file can be created where it
-    lands (through symbolic links; in the nearest existing folder when its own is still to be
-    made), or it is a device or FIFO that opens for writing, or it is ``-`` (standard output)."""
+    lands (through symbolic links; its folder must exist), or it is a device or FIFO that opens
+    for writing, or it is ``-`` (standard output)."""
     if is_stdout(path):
         return
     path = Path(path)
@@ -161,7 +135,8 @@ def check_out_dir(out: Path) -> None:
     """Raise InputError unless the output folder ``out`` can be (re)made: it does not exist yet,
     or it is empty, or fleetform wrote it (``OUT_MARK``); it is not the current folder or one
     holding it, not a mount point, not inside a folder fleetform wrote; and a folder can be
-    created beside it (an existing one is replaced at the end, by `atomic_dir`); and it is not
+    created beside it, in a folder that exists (``out`` itself is made, or an existing one
+    replaced at the end, by `atomic_dir`; the folders above it are not made); and it is not
     ``-``, which for a file means standard output and for a folder would make one named ``-``."""
     if is_stdout(out):
         raise InputError("-: a folder cannot go to standard output; give a folder name")
@@ -224,7 +199,8 @@ def _mount_points() -> set[Path]:
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename; the
+    folder must exist (InputError otherwise, as for a folder that cannot be written).
 
     A symbolic link is followed: its target is replaced (atomically), the link stays. A device or
     FIFO (/dev/stdout) is written into directly, never replaced; ``-`` is standard output."""
@@ -243,7 +219,6 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         except OSError as exc:
             raise InputError(f"{path}: cannot write there ({exc.strerror or exc})") from None
         return
-    _make_folder(target.parent, path)
     try:
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     except OSError as exc:
@@ -420,7 +395,6 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     shown = Path(out)
     check_out_dir(shown)
     out = _target(shown)  # a symbolic link to a folder: the folder is replaced, the link stays
-    made = _make_folder(out.parent, shown)
     try:
         _remove_abandoned(out)
         # the writer's pid in the name: a later run removes the folder if its writer was killed
@@ -428,7 +402,6 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=prefix, suffix=".tmp"))
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give the usual folder mode
     except OSError as exc:
-        _unmake(made)
         raise InputError(f"{shown}: cannot write there ({exc.strerror or exc})") from None
     try:
         (tmp / OUT_MARK).write_text(_MARK_TEXT)
@@ -437,7 +410,6 @@ def atomic_dir(out: Path) -> Iterator[Path]:
             yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        _unmake(made)
         raise
     old: Path | None = None
     try:
@@ -457,5 +429,4 @@ def atomic_dir(out: Path) -> Iterator[Path]:
                     old.rmdir()  # still the empty folder made for the move
                 else:
                     os.replace(old, out)  # the previous output back in its place
-        _unmake(made)
         raise InputError(f"{shown}: cannot replace it ({exc.strerror or exc})") from None

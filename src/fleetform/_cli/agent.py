@@ -119,11 +119,13 @@ def agent_cmd(
 
     Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached.
     """
+    from fleetform._io import check_outputs
     from fleetform.agent import run_agent, zenoh_config
     from fleetform.agent._run import check_roster
     from fleetform.mission import MissionParams, check_death_policy
 
     check_death_policy(on_death)
+    check_outputs(record, state)  # written at the end and at every barrier: refused before
     _require_extras()
     check_roster(fleet, me, robots, discover)  # (run_agent's, before the banner names others)
     prof = load_nao_profile(profile)

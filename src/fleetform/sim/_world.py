@@ -170,6 +170,7 @@ def _assets() -> _Assets:
     files["cube.obj"] = _nao.boxes_to_obj(cube).encode()
     digest = hashlib.sha1(b"".join(k.encode() + files[k] for k in sorted(files))).hexdigest()
     folder = Path(tempfile.gettempdir()) / f"fleetform-sim-{digest[:12]}"
+    folder.mkdir(exist_ok=True)
     for name, data in files.items():
         path = folder / name
         if not path.exists() or path.stat().st_size != len(data):
