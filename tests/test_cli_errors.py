@@ -2,6 +2,7 @@
 does its job, and never a traceback."""
 
 import json
+import sys
 
 import pytest
 
@@ -753,3 +754,25 @@ def test_ctrl_c_says_interrupted_and_exits_130(monkeypatch, capsys):
     monkeypatch.setattr(cli_localize, "_simulate", interrupted)
     code, _, err = _run(["localize", "--simulate", "5"], capsys)
     assert code == 130 and err.strip().splitlines() == ["fleetform: interrupted"]
+
+
+@pytest.mark.parametrize(
+    ("missing", "extra", "args"),
+    [
+        ("qi", "naoqi", ["nao", "check", "tcp://127.0.0.1:1", "-o", "{o}/check.png"]),
+        ("qi", "naoqi", ["mission", "--naoqi", "127.0.0.1,127.0.0.2", "--out", "{o}/m"]),
+        ("zenoh", "agent", ["fleet", "up", "--robots", "3", "--out", "{o}/fu"]),
+        ("zenoh", "agent", ["agent", "--id", "0", "--fleet", "f", "--robot", "x", "--robots", "2"]),
+    ],
+    ids=lambda v: " ".join(v[:2]) if isinstance(v, list) else v,
+)
+def test_a_missing_extra_says_how_to_install_it_as_the_readme_does(
+    missing, extra, args, tmp_path, capsys, monkeypatch
+):
+    """fleetform is not on PyPI: `pip install 'fleetform[agent]'` could not be followed; and
+    `nao check` without qi said 'connect FAILED', exit 1, where the others exit 2."""
+    monkeypatch.setitem(sys.modules, missing, None)  # `import qi` raises ImportError
+    args = [a.replace("{o}", str(tmp_path)) for a in args]
+    line = _one_line_exit_2(args, capsys, f"pip install -e '.[{extra}]' in fleetform's source")
+    assert "fleetform[" not in line
+    assert list(tmp_path.iterdir()) == []

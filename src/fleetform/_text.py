@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
-__all__ = ["counted"]
+__all__ = ["counted", "install_hint"]
 
 
 def counted(n: int, noun: str, plural: str | None = None) -> str:
     """``n`` and the noun, singular for one: "1 follower", "3 followers", "1 parent found"
     (``counted(1, "parent found", "parents found")``)."""
     return f"{n} {noun if n == 1 else (plural or noun + 's')}"
+
+
+def install_hint(extra: str) -> str:
+    """How to install one of fleetform's extras, as the README does: fleetform is installed from
+    its source folder, not from PyPI (``pip install 'fleetform[naoqi]'`` would fetch nothing or
+    someone else's)."""
+    return f"pip install -e '.[{extra}]' in fleetform's source folder"

@@ -27,7 +27,7 @@ def check_cmd(
 ) -> None:
     """Connect, print the robot's name, NAOqi version and battery, read its inertial yaw, take a picture and save it, turn the head by +-10 degrees and back; say what failed.
 
-    Exit 0 when all worked (name, version and battery count only where the robot offers them), 1 otherwise.
+    Exit 0 when all worked (name, version and battery count only where the robot offers them), 1 otherwise, 2 for bad input or without the naoqi extra.
     """
     import cv2
 
@@ -39,10 +39,11 @@ def check_cmd(
     )
     from fleetform.errors import FleetformError
     from fleetform.naoqi import NaoqiRobot, normalize_url
-    from fleetform.naoqi._robot import IMU_YAW_KEY
+    from fleetform.naoqi._robot import IMU_YAW_KEY, _quiet_qi
     from fleetform.robot import check_head_yaw
 
     target = normalize_url(url)
+    _quiet_qi()  # a missing extra is a setup error (exit 2), as for `mission --naoqi`, not a robot's
     encoding = picture_suffix(out)  # as `sim view`: PNG or JPEG as the name says, else refused
     quiet = check_one_on_stdout(o=out)  # -o -: the picture alone on stdout, the lines on stderr
     check_writable(out)

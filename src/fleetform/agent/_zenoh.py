@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from fleetform._text import install_hint
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import Message
 
@@ -58,7 +59,7 @@ def require_zenoh() -> Any:
         import zenoh
     except ImportError:
         raise InputError(
-            "the agents need eclipse-zenoh (and qi for their robots): pip install 'fleetform[agent]'"
+            "the agents need eclipse-zenoh (and qi for their robots): " + install_hint("agent")
         ) from None
     return zenoh
 

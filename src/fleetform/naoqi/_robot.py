@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._text import install_hint
 from fleetform.errors import FleetformError, InputError
 from fleetform.robot import CameraSpec, WalkResult, camera_spec, check_head_yaw
 
@@ -100,7 +101,7 @@ def _quiet_qi() -> Any:
         import qi
     except ImportError:
         raise InputError(
-            "the NAOqi backend needs qi, libqi's Python bindings: pip install 'fleetform[naoqi]' "
+            f"the NAOqi backend needs qi, libqi's Python bindings: {install_hint('naoqi')} "
             "(PyPI has qi wheels for Linux x86_64 only)"
         ) from None
 
