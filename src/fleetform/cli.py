@@ -46,6 +46,27 @@ def _register() -> None:
 
     for module in (mission, plan, vision, sim, montecarlo, localize, nao, agent):
         module.register(app)
+    _plain_help(app)
+
+
+class _PlainHelpCommand(typer.core.TyperCommand):
+    """A command whose ``--help`` is click's plain layout: rich's table of options cuts long
+    option names to fit 80 columns (``--noise-distan…``), click's puts a long one on a line of
+    its own. The groups keep rich's panels: click's list of commands cuts their summaries."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.rich_markup_mode = None
+
+
+def _plain_help(group: typer.Typer) -> None:
+    """Every command of ``group`` and of its subgroups a `_PlainHelpCommand`."""
+    for command in group.registered_commands:
+        if command.cls in (None, typer.core.TyperCommand):
+            command.cls = _PlainHelpCommand
+    for sub in group.registered_groups:
+        if sub.typer_instance is not None:
+            _plain_help(sub.typer_instance)
 
 
 _register()

@@ -183,6 +183,50 @@ _Robots = Annotated[
     typer.Option("--robots", min=2, help="Fleet size N (at least 2)."),
 ]
 
+_NoiseDistance = Annotated[
+    float,
+    typer.Option(
+        "--noise-distance",
+        help="delta_d_ij: each observed relative position errs by up to this fraction of d_e, "
+        "in any direction (a disc, Section 5.1, footnote 2).",
+    ),
+]
+
+_NoiseTrajectory = Annotated[
+    float,
+    typer.Option(
+        "--noise-trajectory",
+        help="delta_d_i: each walk's distance errs uniformly in +- this fraction of d_e.",
+    ),
+]
+
+_NoiseHeading = Annotated[
+    float,
+    typer.Option(
+        "--noise-heading",
+        help="delta_eta_i: each walk's heading errs uniformly in +- this fraction of theta_e "
+        "(the paper: half of --noise-trajectory).",
+    ),
+]
+
+_ThetaE = Annotated[
+    float | None,
+    typer.Option(
+        "--theta-e",
+        help="theta_e, radians, which --noise-heading is a fraction of (the paper does not "
+        "define it; default: read as phi_e, 30 degrees).",
+    ),
+]
+
+_Method = Annotated[
+    str,
+    typer.Option(
+        "--method",
+        help="Localization: lsq (least squares over every identified pair) or chain (the "
+        "paper's Eq. (10): breadth-first from the common frame robot).",
+    ),
+]
+
 _Relocalize = Annotated[
     bool,
     typer.Option(
@@ -235,30 +279,10 @@ def register(app: typer.Typer) -> None:
             int, typer.Option("--runs", help="Random initial distributions per study.")
         ] = 100,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the whole study.")] = 0,
-        noise_distance: Annotated[
-            float,
-            typer.Option(
-                "--noise-distance", help="delta_d_ij: relative position error, disc radius / d_e."
-            ),
-        ] = 0.1,
-        noise_trajectory: Annotated[
-            float,
-            typer.Option(
-                "--noise-trajectory", help="delta_d_i: walked distance error, +- fraction of d_e."
-            ),
-        ] = 0.1,
-        noise_heading: Annotated[
-            float,
-            typer.Option(
-                "--noise-heading", help="delta_eta_i: heading error, +- fraction of theta_e."
-            ),
-        ] = 0.05,
-        theta_e: Annotated[
-            float | None,
-            typer.Option(
-                "--theta-e", help="theta_e, radians (default: read as phi_e = 30 degrees)."
-            ),
-        ] = None,
+        noise_distance: _NoiseDistance = 0.1,
+        noise_trajectory: _NoiseTrajectory = 0.1,
+        noise_heading: _NoiseHeading = 0.05,
+        theta_e: _ThetaE = None,
         distance_draw: Annotated[
             str,
             typer.Option(
@@ -268,9 +292,7 @@ def register(app: typer.Typer) -> None:
         ] = "magnitude",
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 0,
         closed_loop: _ClosedLoop = True,
-        method: Annotated[
-            str, typer.Option("--method", help="Localization: lsq or chain.")
-        ] = "lsq",
+        method: _Method = "lsq",
         identification: _Identification = "auto",
         sensing_range: _SensingRange = None,
         relocalize: _Relocalize = True,
@@ -349,12 +371,12 @@ def register(app: typer.Typer) -> None:
         robots: _Robots = 8,
         obstacles: Annotated[int, typer.Option("--obstacles", help="Static obstacles K.")] = 7,
         seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the mission.")] = 0,
-        noise_distance: Annotated[float, typer.Option("--noise-distance")] = 0.1,
-        noise_trajectory: Annotated[float, typer.Option("--noise-trajectory")] = 0.1,
-        noise_heading: Annotated[float, typer.Option("--noise-heading")] = 0.05,
-        theta_e: Annotated[float | None, typer.Option("--theta-e")] = None,
+        noise_distance: _NoiseDistance = 0.1,
+        noise_trajectory: _NoiseTrajectory = 0.1,
+        noise_heading: _NoiseHeading = 0.05,
+        theta_e: _ThetaE = None,
         closed_loop: _ClosedLoop = True,
-        method: Annotated[str, typer.Option("--method")] = "lsq",
+        method: _Method = "lsq",
         identification: _Identification = "auto",
         sensing_range: _SensingRange = None,
         relocalize: _Relocalize = True,
