@@ -135,3 +135,47 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
         except OSError:
             continue
     assert not left
+
+
+def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at_end):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it: fleet up, its agents
+    and the virtual NAOs) wrote nothing: the agents' records and logs went with the temporary
+    folder. Now OUT holds mission.json, failed, saying which signal ended it and where each
+    agent was, the agents' own records of how far they went, their logs and mission.png; the
+    exit code is still Ctrl-C's."""
+    import os
+    import selectors
+    import signal
+    import time
+
+    out = tmp_path / "up"
+    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3"]
+    proc = subprocess.Popen(
+        [*argv, "--seed", "1", "--out", str(out), "--no-gif"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    stopped_at_end(proc)
+    seen = b""
+    with selectors.DefaultSelector() as sel:
+        sel.register(proc.stderr, selectors.EVENT_READ)
+        deadline = time.monotonic() + 120
+        while b": exchange" not in seen and time.monotonic() < deadline:
+            if sel.select(timeout=1.0):
+                chunk = os.read(proc.stderr.fileno(), 65536)
+                if not chunk:
+                    break
+                seen += chunk
+    assert b": exchange" in seen, seen  # the agents are at work
+    os.killpg(proc.pid, signal.SIGINT)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    record = json.loads((out / "mission.json").read_text())
+    assert not record["success"] and record["interrupted"]["signal"] == "SIGINT"
+    assert record["failure"].startswith("interrupted by SIGINT, its agents were stopped; robot 0")
+    assert (out / "mission.png").exists() and (out / "scene.json").exists()
+    for i in range(3):
+        assert (out / "agents" / f"agent-{i}.log").exists()
+        own = json.loads((out / "agents" / f"agent-{i}.json").read_text())
+        assert own["interrupted"]["signal"] == "SIGINT" and not own["success"]

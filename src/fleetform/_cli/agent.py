@@ -241,7 +241,8 @@ def up_cmd(
     from rich.console import Console
 
     from fleetform._io import atomic_dir, check_out_dir
-    from fleetform.agent import check_faults, fleet_up
+    from fleetform.agent import check_faults, fleet_up, interrupted_run
+    from fleetform.errors import interrupting_signal
     from fleetform.mission import check_death_policy
 
     if (robots is None) == (scene is None):
@@ -274,25 +275,44 @@ def up_cmd(
                 last[i] = phase
                 console.print(f"  robot {i}: [cyan]{phase}[/]")
 
+    stopped: BaseException | None = None
     with atomic_dir(out) as tmp, stop_on_signals():
-        run = fleet_up(
-            sc,
-            seed=seed,
-            folder=tmp / "agents",
-            profile=profile,
-            schedule=schedule,
-            closed_loop=not open_loop,
-            drop=drop,
-            delay_s=delay,
-            on_death=on_death,
-            kill=killing,
-            restart_after_s=restart,
-            timeout_s=timeout,
-            on_state=show,
-        )
+        try:
+            run = fleet_up(
+                sc,
+                seed=seed,
+                folder=tmp / "agents",
+                profile=profile,
+                schedule=schedule,
+                closed_loop=not open_loop,
+                drop=drop,
+                delay_s=delay,
+                on_death=on_death,
+                kill=killing,
+                restart_after_s=restart,
+                timeout_s=timeout,
+                on_state=show,
+            )
+        except BaseException as exc:
+            # Ctrl-C or a stop signal, the agents stopped: OUT is written without the GIF, as
+            # `mission` writes an interrupted mission's; another signal meanwhile ends at once
+            interrupted = interrupted_run(exc)
+            if interrupted is None:
+                raise
+            run, stopped = interrupted, exc
+            _note_interrupted(run.record, exc, "stopping the agents", gif)
         record = run.record
-        _write_up(tmp, record, gif)
-    _report_up(record, out, console, as_json)
+        try:
+            _write_up(tmp, record, gif and stopped is None)
+        except BaseException as exc:
+            if stopped is not None or interrupting_signal(exc) is None:
+                raise
+            stopped = exc
+            _note_interrupted(record, exc, "writing the outputs", gif)
+            _write_up(tmp, record, False)
+    _report_up(record, out, console, as_json, exit_on_failure=stopped is None)
+    if stopped is not None:
+        raise stopped
 
 
 def _up_scene(robots: int | None, scene: Path | None, seed: int, prof: Any) -> Any:
@@ -327,15 +347,30 @@ def _write_up(tmp: Path, record: dict[str, Any], gif: bool) -> None:
     from fleetform._io import write_bytes_atomic, write_json_atomic
     from fleetform.mission import animate_mission, plot_mission
 
-    (tmp / "agents" / "scene.json").replace(tmp / "scene.json")
+    if (tmp / "agents" / "scene.json").exists():  # (moved already by an interrupted first call)
+        (tmp / "agents" / "scene.json").replace(tmp / "scene.json")
     write_json_atomic(tmp / "mission.json", record)
     save_figure(plot_mission(record), tmp / "mission.png")
     if gif and record.get("truth") is not None:
         write_bytes_atomic(tmp / "mission.gif", animate_mission(record))
 
 
-def _report_up(record: dict[str, Any], out: Path, console: Any, as_json: bool) -> None:
-    """The summary (JSON on stdout, or lines with one per agent on stderr); exit 1 on failure."""
+def _note_interrupted(record: dict[str, Any], exc: BaseException, during: str, gif: bool) -> None:
+    """``record["interrupted"]``: the signal behind ``exc``, and, when the mission had ended
+    (the fleet's record says nothing of it), ``during`` what; the GIF not written."""
+    from fleetform.errors import interrupting_signal
+
+    if record.get("interrupted") is None:
+        record["interrupted"] = {"signal": interrupting_signal(exc), "phase": None, "while": during}
+    if gif:
+        record["interrupted"]["skipped"] = ["mission.gif"]
+
+
+def _report_up(
+    record: dict[str, Any], out: Path, console: Any, as_json: bool, *, exit_on_failure: bool = True
+) -> None:
+    """The summary (JSON on stdout, or lines with one per agent on stderr); exit 1 on failure
+    (unless ``exit_on_failure`` is False: an interruption goes on with its own code)."""
     from fleetform._cli.mission import _summary, _summary_lines
 
     if as_json:
@@ -353,5 +388,5 @@ def _report_up(record: dict[str, Any], out: Path, console: Any, as_json: bool) -
                 f"{a.get('dropped', 0)} dropped" + (f"; {a['failure']}" if a["failure"] else "")
             )
     sys.stderr.flush()
-    if not record["success"]:
+    if exit_on_failure and not record["success"]:
         raise typer.Exit(1)

@@ -8,7 +8,15 @@ collects their records into one ``mission.json``. Network code lives here, at th
 """
 
 from fleetform.agent._run import run_agent
-from fleetform.agent._up import check_faults, fleet_up
+from fleetform.agent._up import check_faults, fleet_up, interrupted_run
 from fleetform.agent._zenoh import MAX_DELAY_S, ZenohLink, zenoh_config
 
-__all__ = ["MAX_DELAY_S", "ZenohLink", "check_faults", "fleet_up", "run_agent", "zenoh_config"]
+__all__ = [
+    "MAX_DELAY_S",
+    "ZenohLink",
+    "check_faults",
+    "fleet_up",
+    "interrupted_run",
+    "run_agent",
+    "zenoh_config",
+]

@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from fleetform.errors import FleetformError, InputError
-from fleetform.mission import MissionParams, Phase
+from fleetform.errors import FleetformError, InputError, interrupting_signal
+from fleetform.mission import MissionParams, Phase, interrupted_result
 from fleetform.profile import FleetProfile, check_body_radius, check_camera_range
 from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
@@ -85,8 +85,25 @@ def run_agent(
                 virtual=virtual, on_death=on_death, state_file=state_file, progress=progress,
                 max_attempts=max_attempts, rejoin_timeout_s=rejoin_timeout_s,
             )  # fmt: skip
-            agent, result, attempt = attempts.run_from(attempt)
-            late = agent.finish(result.failure)
+            try:
+                agent, result, attempt = attempts.run_from(attempt)
+            except BaseException as exc:
+                # Ctrl-C or a stop signal: the robot was stopped; the record says how far it went
+                stopped = interrupted_result(exc)
+                if stopped is not None and record is not None:
+                    data = stopped.to_json(seed=seed)
+                    data["agent"] = _interrupted_agent(me, robot_url, fleet, t0, link, restored)
+                    write_json_atomic(record, data)
+                raise
+            try:
+                late = agent.finish(result.failure)
+            except BaseException as exc:
+                # interrupted while waiting for the others' end: its own mission had ended
+                if record is not None and interrupting_signal(exc) is not None:
+                    data = result.to_json(seed=seed)
+                    data["agent"] = _interrupted_agent(me, robot_url, fleet, t0, link, restored)
+                    write_json_atomic(record, data)
+                raise
             data = result.to_json(seed=seed)
             data["agent"] = {
                 "id": me,
@@ -112,6 +129,26 @@ def run_agent(
     if record is not None:
         write_json_atomic(record, data)
     return data
+
+
+def _interrupted_agent(
+    me: int, url: str, fleet: str, t0: float, link: Any, restored: Any
+) -> dict[str, Any]:
+    """An interrupted agent's ``agent`` part of its record: what ``run_agent`` writes, as far as
+    it is known without the fleet's end (no deaths, no late agents)."""
+    return {
+        "id": me,
+        "url": url,
+        "fleet": fleet,
+        "started": round(t0, 3),
+        "ended": round(time.time(), 3),
+        "messages": dict(link.sent_by_kind),
+        "bytes": dict(link.bytes_by_kind),
+        "dropped": link.dropped,
+        "refused": link.refused,
+        "restarted": restored is not None,
+        "interrupted": True,
+    }
 
 
 def check_roster(fleet: str, me: int, size: int | None, discover_s: float | None) -> None:

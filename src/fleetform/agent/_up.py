@@ -24,7 +24,7 @@ import numpy as np
 
 from fleetform._parallel import child_env
 from fleetform.agent._zenoh import MAX_DELAY_S
-from fleetform.errors import InputError
+from fleetform.errors import InputError, interrupting_signal
 
 if TYPE_CHECKING:
     from fleetform.sim import Scene
@@ -188,8 +188,64 @@ def fleet_up(
         run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
         run.folder = folder
         return run
+    except BaseException as exc:
+        signal_name = interrupting_signal(exc)
+        if signal_name is None or started.observer is None or started.truth is None:
+            raise  # (before the agents could be watched: nothing to record)
+        # Ctrl-C or a stop signal: the agents stopped, the record is what they left
+        states = _last_states(started.observer, n, wait_s=0.5)
+        started.stop_agents()
+        run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
+        # the fleet's own failure, unless every agent had ended its mission (then theirs stand)
+        ended = [_ended_record(folder / f"agent-{i}.json") for i in range(n)]
+        failure = None if all(ended) else _interrupted_failure(signal_name, n, states)
+        try:
+            final = started.truth()
+        except Exception:  # noqa: BLE001 - the server had the signal too (a terminal's Ctrl-C)
+            final = scene_poses(scene)
+            if failure is not None:
+                failure += (
+                    "; the virtual NAOs had stopped too: a robot without a path is drawn at its "
+                    "start"
+                )
+        run.record = merge_records(
+            folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed,
+            failure=failure, stopped=f"stopped after {signal_name}", profile=profile,
+            signalled=True,
+        )  # fmt: skip
+        run.record["interrupted"] = {"signal": signal_name, "phase": None}
+        run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
+        run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
+        run.folder = folder
+        setattr(exc, _RUN, run)  # noqa: B010
+        raise
     finally:
-        started.close()
+        try:
+            started.close()
+        except BaseException as exc:
+            # Ctrl-C or a stop signal while its processes were stopped: the run is recorded
+            if run.record and interrupting_signal(exc) and not hasattr(exc, _RUN):
+                setattr(exc, _RUN, run)  # noqa: B010
+            raise
+
+
+_RUN = "fleetform_fleet_run"
+
+
+def _ended_record(path: Path) -> bool:
+    """Whether an agent's record exists and its mission was not interrupted (it had ended)."""
+    try:
+        return json.loads(path.read_text()).get("interrupted") is None
+    except (OSError, ValueError):
+        return False
+
+
+def interrupted_run(exc: BaseException) -> FleetRun | None:
+    """The run that Ctrl-C or a stop signal (``exc``, as ``fleet_up`` raised it) ended, its
+    agents stopped: the record they left, failed, ``interrupted`` naming the signal; None when
+    ``exc`` carries no run (it came before the agents could be watched)."""
+    run = getattr(exc, _RUN, None)
+    return run if isinstance(run, FleetRun) else None
 
 
 def _agent_commands(
@@ -357,6 +413,20 @@ def _last_states(observer: Any, n: int, wait_s: float = 1.0) -> dict[int, dict[s
 
 def _timeout_failure(timeout_s: float, n: int, states: dict[int, dict[str, Any]]) -> str:
     """``mission.json``'s failure when the fleet did not end in time: where every agent was."""
+    return (
+        f"the fleet did not end within {timeout_s:g} s (--timeout), its agents were stopped; "
+        + _where(n, states)
+    )
+
+
+def _interrupted_failure(signal_name: str, n: int, states: dict[int, dict[str, Any]]) -> str:
+    """``mission.json``'s failure when Ctrl-C or a stop signal ended the fleet: where every
+    agent was."""
+    return f"interrupted by {signal_name}, its agents were stopped; " + _where(n, states)
+
+
+def _where(n: int, states: dict[int, dict[str, Any]]) -> str:
+    """Where every agent was, by its last state, and where their logs are."""
     where = []
     for i in range(n):
         st = states.get(i)
@@ -364,11 +434,7 @@ def _timeout_failure(timeout_s: float, n: int, states: dict[int, dict[str, Any]]
             where.append(f"robot {i}: no state heard")
         else:
             where.append(f"robot {i} in {st.get('phase') or 'no phase yet'} at '{st.get('what')}'")
-    return (
-        f"the fleet did not end within {timeout_s:g} s (--timeout), its agents were stopped; "
-        + ", ".join(where)
-        + " (their logs: agents/agent-*.log)"
-    )
+    return ", ".join(where) + " (their logs: agents/agent-*.log)"
 
 
 def _kill_due(st: dict[str, Any], when: str) -> bool:
@@ -428,13 +494,16 @@ def merge_records(
     seed: int,
     *,
     failure: str | None = None,
-    stopped: bool = False,
+    stopped: bool | str = False,
     profile: str = "nao",
+    signalled: bool = False,
 ) -> dict[str, Any]:
     """One mission record from the agents' own: the lowest id's view of what all agreed on
     (reports, plan, errors), each robot's notes and path from its own agent, every agent's
     messages and outcome under ``agents``. ``failure`` is the fleet's own (the timeout), before
-    any agent's; ``stopped``: the agents without a record were stopped by ``fleet_up``. With no
+    any agent's; ``stopped``: the agents without a record were stopped by ``fleet_up`` (at the
+    timeout when True, else why); ``signalled``: a signal ended the agents' processes, so an exit
+    code is no failure (their records say how their missions ended). With no
     agent's record at all, a failed record of the start and final poses (``profile``'s
     tolerance)."""
     records: dict[int, dict[str, Any]] = {}
@@ -464,7 +533,7 @@ def merge_records(
     base["success"] = (
         len(records) == n
         and all(r["success"] for r in records.values())
-        and all(c == 0 for c in exit_codes.values())
+        and (signalled or all(c == 0 for c in exit_codes.values()))
     )
     base["failure"] = None if base["success"] else (failure or base["failure"])
     base["seed"] = seed
@@ -533,7 +602,7 @@ def _agent_outcomes(
     exit_codes: dict[int, int | None],
     killed: int | None,
     *,
-    stopped: bool = False,
+    stopped: bool | str = False,
 ) -> list[dict[str, Any]]:
     """Every agent's entry: its own record's ``agent`` part, exit code, success and failure (or
     why it left no record: killed by the fault, ``stopped`` by fleet up, or its exit code)."""
@@ -550,7 +619,7 @@ def _agent_outcomes(
             why = (
                 "killed"
                 if i == killed
-                else "stopped at the timeout"
+                else (stopped if isinstance(stopped, str) else "stopped at the timeout")
                 if stopped
                 else f"exit code {exit_codes.get(i)}"
             )
