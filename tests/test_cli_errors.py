@@ -520,28 +520,7 @@ def test_an_empty_folder_or_fleetforms_own_is_replaced(tmp_path, capsys):
     code, _, err = _run(args, capsys)
     assert code in (0, None), err
     assert (out / ".fleetform-out").is_file() and (out / "runs.csv").is_file()
-    code, _, err = _run(args, capsys)  # fleetform's folder, whole: replaced
-    assert code in (0, None), err
-    assert (out / "runs.csv").is_file()
-
-
-def test_a_file_added_to_fleetforms_folder_is_not_deleted_with_it(tmp_path, capsys):
-    """A run replaces its folder whole: notes.md and a plots/ folder the user had put in a
-    folder fleetform wrote went with it. The mark lists what fleetform wrote; anything else is
-    refused in one line, exit 2, and stays. A folder with an older mark (listing nothing) is
-    replaced whole, as before."""
-    out = tmp_path / "mc"
-    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(out)]
-    code, _, err = _run(args, capsys)
-    assert code in (0, None), err
-    (out / "notes.md").write_text("what I saw")
-    (out / "plots").mkdir()
-    _one_line_exit_2(args, capsys, "fleetform wrote it, but not notes.md, plots", "move them")
-    assert (out / "notes.md").read_text() == "what I saw" and (out / "plots").is_dir()
-    (out / "notes.md").unlink()
-    (out / "plots").rmdir()
-    (out / "stale.png").write_text("from an older version")
-    (out / ".fleetform-out").write_text("written by fleetform\n")  # an older mark
+    (out / "stale.png").write_text("from an older run")  # fleetform's folder, whole: replaced
     code, _, err = _run(args, capsys)
     assert code in (0, None), err
     assert not (out / "stale.png").exists() and (out / "runs.csv").is_file()

@@ -129,19 +129,6 @@ def check_outputs(*paths: Path | None) -> None:
 # it whole. A folder without it is someone's own (a typo like `--out ~`) and is never replaced.
 OUT_MARK = ".fleetform-out"
 _MARK_TEXT = "written by fleetform: a later run given this folder as --out replaces it whole\n"
-_MARK_LIST = "what it wrote here:"  # ... then one name a line (older marks list nothing)
-
-
-def _written(mark: Path) -> set[str] | None:
-    """The names a fleetform folder's mark says it wrote; None for an older mark, which
-    lists none (or one that cannot be read)."""
-    try:
-        lines = mark.read_text().splitlines()
-    except (OSError, UnicodeDecodeError):
-        return None
-    if _MARK_LIST not in lines:
-        return None
-    return set(lines[lines.index(_MARK_LIST) + 1 :])
 
 
 def check_out_dir(out: Path) -> None:
@@ -190,18 +177,6 @@ def _check_replaceable(out: Path, target: Path) -> None:
             f"{out}: exists without {OUT_MARK}, the mark of a folder fleetform wrote (older "
             f"versions wrote none), holds {shown} and would be replaced whole; give a new "
             "folder, or an empty one"
-        )
-    written = _written(target / OUT_MARK) if names else None
-    foreign = (
-        [n for n in names if n != OUT_MARK and n not in written] if written is not None else []
-    )
-    if foreign:
-        shown = ", ".join(foreign[:3]) + (
-            f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
-        )
-        raise InputError(
-            f"{out}: fleetform wrote it, but not {shown}, which a run there would delete with "
-            "the rest (it replaces the folder whole); move them out, or give another folder"
         )
 
 
@@ -433,11 +408,6 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         # SIGTERM (a job scheduler's stop) and SIGHUP (the terminal closed) clean up as Ctrl-C
         with exit_on_signals(STOP_SIGNALS):
             yield tmp
-            # the mark lists what was written, so that a later run knows what is not its own
-            names = sorted(p.name for p in tmp.iterdir() if p.name != OUT_MARK)
-            (tmp / OUT_MARK).write_text(
-                _MARK_TEXT + _MARK_LIST + "\n" + "".join(f"{n}\n" for n in names)
-            )
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
