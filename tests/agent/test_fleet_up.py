@@ -119,6 +119,9 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
     record = json.loads((out / "mission.json").read_text())
     assert not record["success"]
     assert record["failure"].startswith("the fleet did not end within 6 s (--timeout)")
+    # the agents had fleet up's SIGTERM: the fleet itself was not interrupted
+    assert record["interrupted"] is None
+    assert not [line for line in err.splitlines() if line.startswith("interrupted by")]
     assert "did not end within 6 s" in err
     assert "messages delayed by up to 0.5 s" in err.splitlines()[0]  # the header names the fault
     assert (out / "mission.png").exists()

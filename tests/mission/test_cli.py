@@ -308,6 +308,30 @@ def test_a_second_ctrl_c_while_the_outputs_are_written_ends_at_once(tmp_path, ca
     assert not out.exists()  # nothing half-written
 
 
+def test_a_second_ctrl_c_while_the_robots_are_told_to_stop_ends_at_once(
+    tmp_path, capsys, monkeypatch
+):
+    """The second Ctrl-C came out of the robots' stop (up to 10 s, when a user presses it
+    again) and was taken for the first: the record was written all the same."""
+    from fleetform.mission import RobotFleet
+
+    stop = RobotFleet.stop
+    calls = []
+
+    def stop_pressed_again(self):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt  # pressed again while the first stop waits
+        stop(self)
+
+    monkeypatch.setattr(RobotFleet, "walk", _interrupt)
+    monkeypatch.setattr(RobotFleet, "stop", stop_pressed_again)
+    out = tmp_path / "m"
+    code, _, _ = run(["mission", "--robots", "3", "--seed", "0", "--out", str(out)], capsys)
+    assert code == 130
+    assert not out.exists()
+
+
 def test_ctrl_c_from_outside_writes_the_record_of_the_phase_it_came_in(tmp_path):
     import os
     import selectors

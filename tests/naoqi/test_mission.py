@@ -157,8 +157,8 @@ def test_a_server_that_stops_answering_ends_the_mission_soon_and_names_the_robot
     tmp_path, spawned, mission_argv
 ):
     """The server is frozen (SIGSTOP) after the first search: the first call that gets no
-    answer (5 s) ends the mission; the others are told to stop all at once and then not waited
-    for again, one call after another (that took about 47 s)."""
+    answer (5 s) ends the mission, naming the robot and the call; every robot is told to stop
+    once, and not waited for again, one call after another (that took about 47 s)."""
     import os
     import selectors
 
@@ -179,15 +179,16 @@ def test_a_server_that_stops_answering_ends_the_mission_soon_and_names_the_robot
                     seen += chunk
         assert b" search " in seen, seen  # the first search done, over NAOqi
         proc.send_signal(signal.SIGSTOP)
-        frozen_at = time.monotonic()
-        mission.communicate(timeout=120)
-        took = time.monotonic() - frozen_at
+        _o, rest = mission.communicate(timeout=120)
+        err = (seen + rest).decode(errors="replace")
         assert mission.returncode == 1
         record = json.loads((out / "mission.json").read_text())
         assert re.search(r"robot \d \(tcp://127\.0\.0\.1:\d+\): \w+\.\w+: no answer within 5 s",
                          record["failure"])  # fmt: skip
-        # one 5 s timeout, then the stops' together: well under the ~47 s of one after another
-        assert took < 30.0, took
+        # each robot told to stop once, all at once (RobotFleet.stop's own test shows them
+        # concurrent), and not asked again after: no timeout waited out one after another
+        for url in urls:
+            assert err.count(f"could not stop a robot: robot {urls.index(url)} ({url})") == 1, err
     finally:
         proc.send_signal(signal.SIGCONT)
         if mission.poll() is None:

@@ -310,11 +310,12 @@ class _Started:
         _stop(list(self.agents.values()))
 
     def close(self) -> None:
-        self.stop_agents()
-        for f in self.logs:
-            f.close()
-        # the server stops even when closing a session raises (it held its ports for minutes)
+        # the server stops even when stopping the agents or closing a session raises (a third
+        # Ctrl-C, say; it held its ports for minutes)
         try:
+            self.stop_agents()
+            for f in self.logs:
+                f.close()
             if self.observer is not None:
                 self.observer.close()
         finally:
@@ -521,6 +522,9 @@ def merge_records(
         base["seed"] = seed
         return base
     base = dict(records[min(records)])
+    # an agent's own interruption is fleet up's stop (the timeout's SIGTERM, or the signal
+    # fleet up had): the fleet's record says so only when fleet up itself was interrupted
+    base["interrupted"] = None
     _merge_phases(base["phases"], records)
     truth = base.get("truth")
     if truth is not None:

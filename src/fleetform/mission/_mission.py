@@ -1096,7 +1096,8 @@ def run_mission(
         failure = _carry_out(m, fleet, p)
     except BaseException as exc:
         signal_name = interrupting_signal(exc)
-        if signal_name is not None:  # every robot was told to stop: record where it ended
+        if signal_name is not None and not getattr(exc, _AGAIN, False):
+            # every robot was told to stop: record where it ended
             failure = m.interrupted_by(signal_name)
             setattr(exc, _RESULT, _result(m, fleet, prof, p, failure))  # noqa: B010
         raise
@@ -1150,9 +1151,19 @@ def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
             m.note(robot, what)
         m.end()
     except BaseException:
-        fleet.stop()
+        try:
+            fleet.stop()
+        except BaseException as again:
+            # a second Ctrl-C (or stop signal) while the robots are told to stop: it ends the
+            # command at once, with no record (``run_mission`` attaches none)
+            if interrupting_signal(again) is not None:
+                setattr(again, _AGAIN, True)  # noqa: B010
+            raise
         raise
     return failure
+
+
+_AGAIN = "fleetform_interrupted_again"
 
 
 def _result(

@@ -209,7 +209,10 @@ class NaoqiRobot:
                 if left <= 0.0:
                     _cancel(future)
                     why = f"no answer within {timeout:g} s"
-                    self._silent = f"{call}: {why}"
+                    if self._silent is None:  # (the first call left unanswered is named)
+                        self._silent = f"{call}: {why}"
+                    if call == "ALMotion.stopMove":
+                        self._stop_sent = True  # a stop it did not answer is the one stop
                     raise NaoqiError(self.name, call, why)
                 if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
                     break
