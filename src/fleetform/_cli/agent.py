@@ -10,7 +10,14 @@ from typing import Annotated, Any
 import typer
 
 from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
-from fleetform._cli.mission import OpenLoopOpt, ProfileOpt, ScheduleOpt, SeedOpt, stop_on_signals
+from fleetform._cli.mission import (
+    OpenLoopOpt,
+    ProfileOpt,
+    ScheduleOpt,
+    SeedOpt,
+    preload_figures,
+    stop_on_signals,
+)
 from fleetform.errors import InputError
 
 fleet_app = typer.Typer(
@@ -255,6 +262,7 @@ def up_cmd(
     killing = _kill_spec(kill)
     check_faults(len(sc.robots), killing, restart, on_death, delay)  # before the banner
     check_out_dir(out)
+    preload_figures()  # (as `mission` does: an interruption must not leave matplotlib half-imported)
     console = Console(stderr=True, highlight=False, soft_wrap=True)
     n = len(sc.robots)
     if not as_json:

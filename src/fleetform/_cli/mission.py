@@ -165,6 +165,7 @@ def _run_and_write(
     if settle is not None and naoqi is None:
         raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
     check_out_dir(out)
+    preload_figures()
     prof = load_nao_profile(profile)
     params = MissionParams(
         schedule=schedule_option(schedule),
@@ -227,12 +228,42 @@ def _run_and_write(
             "phase": None,
             "while": "writing the outputs",
         }
-        _write(out, result, record, scene, gif=False, frames=False, skipped=_extras(result, gif))
-        _report(record, out, as_json, display)
+        if _write_after(out, result, record, scene, _extras(result, gif), display):
+            _report(record, out, as_json, display)
         raise
     _report(record, out, as_json, display)
     if not result.success:
         raise typer.Exit(1)
+
+
+def preload_figures() -> None:
+    """Import what the figures need before the mission: a Ctrl-C that came while matplotlib was
+    first imported left it half-imported, and the outputs written after the interruption then
+    failed with a traceback (``module 'matplotlib' has no attribute 'get_data_path'``)."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import matplotlib.lines  # noqa: F401
+    import matplotlib.patches  # noqa: F401
+
+
+def _write_after(
+    out: Path,
+    result: MissionResult,
+    record: dict[str, Any],
+    scene: Scene | None,
+    skipped: list[str],
+    display: _Display,
+) -> bool:
+    """An interrupted command's outputs, without the slow extras; whether they were written.
+    A failure here is one line: the interruption, which goes on after it, is the news."""
+    from rich.markup import escape
+
+    try:
+        _write(out, result, record, scene, gif=False, frames=False, skipped=skipped)
+    except Exception as exc:  # noqa: BLE001 - never a traceback over the interruption
+        display.console.print(escape(f"fleetform: {out} not written after the interruption: {exc}"))
+        return False
+    return True
 
 
 def _extras(result: MissionResult, gif: bool) -> list[str]:
@@ -276,8 +307,8 @@ def _write_interrupted(
     if result is None:
         return
     record = result.to_json(seed=seed)
-    _write(out, result, record, scene, gif=False, frames=False, skipped=_extras(result, gif))
-    _report(record, out, as_json, display)
+    if _write_after(out, result, record, scene, _extras(result, gif), display):
+        _report(record, out, as_json, display)
 
 
 def _report(record: dict[str, Any], out: Path, as_json: bool, display: _Display) -> None:
