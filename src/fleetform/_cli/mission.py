@@ -131,109 +131,87 @@ def run_and_write(
     saying by which signal, in which phase (or that it came while the outputs were written);
     the interruption then goes on (exit code 130, 143, 129). Another signal meanwhile ends the
     command at once."""
-    with stop_on_signals():
-        _run_and_write(
-            robots=robots, scene_path=scene_path, seed=seed, profile=profile, schedule=schedule,
-            open_loop=open_loop, out=out, as_json=as_json, gif=gif, frames=frames, title=title,
-            naoqi=naoqi, settle=settle,
-        )  # fmt: skip
-
-
-def _run_and_write(
-    *,
-    robots: int | None,
-    scene_path: Path | None,
-    seed: int,
-    profile: str,
-    schedule: str,
-    open_loop: bool,
-    out: Path,
-    as_json: bool,
-    gif: bool,
-    frames: bool,
-    title: str,
-    naoqi: str | None = None,
-    settle: float | None = None,
-) -> None:
-    """``run_and_write``, its signals turned into exceptions already."""
     from fleetform._io import check_out_dir
     from fleetform.errors import interrupting_signal
     from fleetform.mission import MissionParams, interrupted_result
 
-    if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
-        raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
-    if settle is not None and naoqi is None:
-        raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
-    check_out_dir(out)
-    preload_figures()
-    prof = load_nao_profile(profile)
-    params = MissionParams(
-        schedule=schedule_option(schedule),
-        closed_loop=not open_loop,
-        frames_per_robot=8 if frames else 0,
-    )
-    loop = "closed" if params.closed_loop else "open"
-    scene: Scene | None = None
-    if naoqi is not None:
-        urls = _urls(naoqi)
-        display = _Display(
-            as_json,
-            f"[bold]{title}[/]: {len(urls)} NAOs over NAOqi, profile {prof.name}, "
-            f"{params.schedule}, {loop} loop",
+    with stop_on_signals():
+        if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
+            raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
+        if settle is not None and naoqi is None:
+            raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
+        check_out_dir(out)
+        preload_figures()
+        prof = load_nao_profile(profile)
+        params = MissionParams(
+            schedule=schedule_option(schedule),
+            closed_loop=not open_loop,
+            frames_per_robot=8 if frames else 0,
         )
-        try:
-            result = _naoqi_mission(urls, prof, params, display, settle)
-        except BaseException as exc:
-            display.close()
-            _write_interrupted(out, interrupted_result(exc), None, gif, as_json, display, seed=None)
-            raise
-        finally:
-            display.close()
-    else:
-        from fleetform.experiments import mission_scene, simulate_nao_mission
-        from fleetform.sim import load_scene
+        loop = "closed" if params.closed_loop else "open"
+        scene: Scene | None = None
+        if naoqi is not None:
+            urls = _urls(naoqi)
+            display = _Display(
+                as_json,
+                f"[bold]{title}[/]: {len(urls)} NAOs over NAOqi, profile {prof.name}, "
+                f"{params.schedule}, {loop} loop",
+            )
+            try:
+                result = _naoqi_mission(urls, prof, params, display, settle)
+            except BaseException as exc:
+                display.close()
+                _write_interrupted(
+                    out, interrupted_result(exc), None, gif, as_json, display, seed=None
+                )
+                raise
+            finally:
+                display.close()
+        else:
+            from fleetform.experiments import mission_scene, simulate_nao_mission
+            from fleetform.sim import load_scene
 
-        scene = (
-            load_scene(scene_path)
-            if scene_path is not None
-            else mission_scene(int(robots or 0), seed=seed, profile=prof)
-        )
-        display = _Display(
-            as_json,
-            f"[bold]{title}[/]: {len(scene.robots)} simulated NAOs, profile {prof.name}, "
-            f"{params.schedule}, {loop} loop",
-        )
+            scene = (
+                load_scene(scene_path)
+                if scene_path is not None
+                else mission_scene(int(robots or 0), seed=seed, profile=prof)
+            )
+            display = _Display(
+                as_json,
+                f"[bold]{title}[/]: {len(scene.robots)} simulated NAOs, profile {prof.name}, "
+                f"{params.schedule}, {loop} loop",
+            )
+            try:
+                result, scene = simulate_nao_mission(
+                    scene=scene, seed=seed, profile=prof, params=params, progress=display
+                )
+            except BaseException as exc:
+                display.close()
+                _write_interrupted(
+                    out, interrupted_result(exc), scene, gif, as_json, display, seed=seed
+                )
+                raise
+            finally:
+                display.close()
+        record = result.to_json(seed=None if naoqi is not None else seed)
         try:
-            result, scene = simulate_nao_mission(
-                scene=scene, seed=seed, profile=prof, params=params, progress=display
-            )
+            _write(out, result, record, scene, gif=gif, frames=frames)
         except BaseException as exc:
-            display.close()
-            _write_interrupted(
-                out, interrupted_result(exc), scene, gif, as_json, display, seed=seed
-            )
+            signal_name = interrupting_signal(exc)
+            if signal_name is None:
+                raise
+            # the mission had ended: it stays as it was, the record says what was not written
+            record["interrupted"] = {
+                "signal": signal_name,
+                "phase": None,
+                "while": "writing the outputs",
+            }
+            if _write_after(out, result, record, scene, _extras(result, gif), display):
+                _report(record, out, as_json, display)
             raise
-        finally:
-            display.close()
-    record = result.to_json(seed=None if naoqi is not None else seed)
-    try:
-        _write(out, result, record, scene, gif=gif, frames=frames)
-    except BaseException as exc:
-        signal_name = interrupting_signal(exc)
-        if signal_name is None:
-            raise
-        # the mission had ended: it stays as it was, the record says what was not written
-        record["interrupted"] = {
-            "signal": signal_name,
-            "phase": None,
-            "while": "writing the outputs",
-        }
-        if _write_after(out, result, record, scene, _extras(result, gif), display):
-            _report(record, out, as_json, display)
-        raise
-    _report(record, out, as_json, display)
-    if not result.success:
-        raise typer.Exit(1)
+        _report(record, out, as_json, display)
+        if not result.success:
+            raise typer.Exit(1)
 
 
 def preload_figures() -> None:

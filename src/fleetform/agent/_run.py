@@ -85,36 +85,30 @@ def run_agent(
                 virtual=virtual, on_death=on_death, state_file=state_file, progress=progress,
                 max_attempts=max_attempts, rejoin_timeout_s=rejoin_timeout_s,
             )  # fmt: skip
+
+            def interrupted(mission: MissionResult | None) -> None:
+                """Ctrl-C or a stop signal (the robot was stopped): ``mission`` as far as it
+                went, this agent's record when it keeps one."""
+                if mission is not None and record is not None:
+                    data = mission.to_json(seed=seed)
+                    own = _agent_record(me, robot_url, fleet, t0, link, restored)
+                    data["agent"] = {**own, "interrupted": True}
+                    write_json_atomic(record, data)
+
             try:
                 agent, result, attempt = attempts.run_from(attempt)
             except BaseException as exc:
-                # Ctrl-C or a stop signal: the robot was stopped; the record says how far it went
-                stopped = interrupted_result(exc)
-                if stopped is not None and record is not None:
-                    data = stopped.to_json(seed=seed)
-                    data["agent"] = _interrupted_agent(me, robot_url, fleet, t0, link, restored)
-                    write_json_atomic(record, data)
+                interrupted(interrupted_result(exc))
                 raise
             try:
                 late = agent.finish(result.failure)
             except BaseException as exc:
-                # interrupted while waiting for the others' end: its own mission had ended
-                if record is not None and interrupting_signal(exc) is not None:
-                    data = result.to_json(seed=seed)
-                    data["agent"] = _interrupted_agent(me, robot_url, fleet, t0, link, restored)
-                    write_json_atomic(record, data)
+                # while waiting for the others' end: its own mission had ended
+                interrupted(result if interrupting_signal(exc) is not None else None)
                 raise
             data = result.to_json(seed=seed)
             data["agent"] = {
-                "id": me,
-                "url": robot_url,
-                "fleet": fleet,
-                "started": round(t0, 3),
-                "ended": round(time.time(), 3),
-                "messages": dict(link.sent_by_kind),
-                "bytes": dict(link.bytes_by_kind),
-                "dropped": link.dropped,
-                "refused": link.refused,
+                **_agent_record(me, robot_url, fleet, t0, link, restored),
                 "deaths": {str(k): round(v, 3) for k, v in agent.deaths.items()},
                 "stopped_at": None if agent.stopped_at is None else round(agent.stopped_at, 3),
                 "gone": sorted(agent.gone),
@@ -122,7 +116,6 @@ def run_agent(
                 "not_ended": sorted(late),
                 "attempt": attempt,
                 "earlier_attempts": attempts.earlier,
-                "restarted": restored is not None,
             }
     finally:
         robot.close()
@@ -131,11 +124,11 @@ def run_agent(
     return data
 
 
-def _interrupted_agent(
+def _agent_record(
     me: int, url: str, fleet: str, t0: float, link: Any, restored: Any
 ) -> dict[str, Any]:
-    """An interrupted agent's ``agent`` part of its record: what ``run_agent`` writes, as far as
-    it is known without the fleet's end (no deaths, no late agents)."""
+    """The ``agent`` part of an agent's record known without the fleet's end (an interrupted
+    agent's whole part; ``run_agent`` adds the deaths, the late agents and the attempts)."""
     return {
         "id": me,
         "url": url,
@@ -147,7 +140,6 @@ def _interrupted_agent(
         "dropped": link.dropped,
         "refused": link.refused,
         "restarted": restored is not None,
-        "interrupted": True,
     }
 
 
