@@ -29,3 +29,29 @@ def stopped_at_end():
         for stream in (proc.stdout, proc.stderr):
             if stream:
                 stream.close()
+
+
+def _stderr_until(proc, marker: bytes, timeout_s: float = 120.0) -> bytes:
+    """What ``proc`` (started with ``stderr=PIPE``) wrote on stderr until ``marker`` appeared,
+    it closed stderr, or ``timeout_s`` passed (reads never block longer than a second)."""
+    import selectors
+    import time
+
+    seen = b""
+    with selectors.DefaultSelector() as sel:
+        sel.register(proc.stderr, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout_s
+        while marker not in seen and time.monotonic() < deadline:
+            if sel.select(timeout=1.0):
+                chunk = os.read(proc.stderr.fileno(), 65536)
+                if not chunk:
+                    break
+                seen += chunk
+    return seen
+
+
+@pytest.fixture
+def stderr_until():
+    """``stderr_until(proc, marker)``: a running command's stderr up to a line it prints (the
+    phase a test interrupts it in), read without blocking past a bounded wait."""
+    return _stderr_until

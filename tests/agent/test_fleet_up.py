@@ -140,16 +140,14 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
     assert not left
 
 
-def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at_end):
+def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at_end, stderr_until):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it: fleet up, its agents
     and the virtual NAOs) wrote nothing: the agents' records and logs went with the temporary
     folder. Now OUT holds mission.json, failed, saying which signal ended it and where each
     agent was, the agents' own records of how far they went, their logs and mission.png; the
     exit code is still Ctrl-C's."""
     import os
-    import selectors
     import signal
-    import time
 
     out = tmp_path / "up"
     argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3"]
@@ -160,16 +158,7 @@ def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at
         start_new_session=True,
     )
     stopped_at_end(proc)
-    seen = b""
-    with selectors.DefaultSelector() as sel:
-        sel.register(proc.stderr, selectors.EVENT_READ)
-        deadline = time.monotonic() + 120
-        while b": exchange" not in seen and time.monotonic() < deadline:
-            if sel.select(timeout=1.0):
-                chunk = os.read(proc.stderr.fileno(), 65536)
-                if not chunk:
-                    break
-                seen += chunk
+    seen = stderr_until(proc, b": exchange")
     assert b": exchange" in seen, seen  # the agents are at work
     os.killpg(proc.pid, signal.SIGINT)
     _out, err = proc.communicate(timeout=120)

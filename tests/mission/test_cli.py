@@ -332,28 +332,16 @@ def test_a_second_ctrl_c_while_the_robots_are_told_to_stop_ends_at_once(
     assert not out.exists()
 
 
-def test_ctrl_c_from_outside_writes_the_record_of_the_phase_it_came_in(tmp_path):
-    import os
-    import selectors
+def test_ctrl_c_from_outside_writes_the_record_of_the_phase_it_came_in(tmp_path, stderr_until):
     import signal
     import subprocess
     import sys
-    import time
 
     out = tmp_path / "m"
     argv = [sys.executable, "-m", "fleetform.cli", "mission", "--robots", "3", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, bufsize=0)
     try:
-        seen = b""
-        with selectors.DefaultSelector() as sel:
-            sel.register(proc.stderr, selectors.EVENT_READ)
-            deadline = time.monotonic() + 120
-            while b" plan " not in seen and time.monotonic() < deadline:
-                if sel.select(timeout=1.0):
-                    chunk = os.read(proc.stderr.fileno(), 65536)
-                    if not chunk:
-                        break
-                    seen += chunk
+        seen = stderr_until(proc, b" plan ")
         assert b" plan " in seen, seen  # planned: it walks now
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)

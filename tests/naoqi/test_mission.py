@@ -154,29 +154,17 @@ def test_nao_check_passes_on_a_virtual_nao_and_fails_on_a_dead_one(tmp_path, cap
 
 
 def test_a_server_that_stops_answering_ends_the_mission_soon_and_names_the_robot(
-    tmp_path, spawned, mission_argv
+    tmp_path, spawned, mission_argv, stderr_until
 ):
     """The server is frozen (SIGSTOP) after the first search: the first call that gets no
     answer (5 s) ends the mission, naming the robot and the call; every robot is told to stop
     once, and not waited for again, one call after another (that took about 47 s)."""
-    import os
-    import selectors
-
     proc, urls = spawned(3, 1, seconds=300)
     out = tmp_path / "m"
     argv = [a for a in mission_argv(urls, out) if a != "--json"]  # the phases shown on stderr
     mission = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, bufsize=0)
     try:
-        seen = b""
-        with selectors.DefaultSelector() as sel:
-            sel.register(mission.stderr, selectors.EVENT_READ)
-            deadline = time.monotonic() + 120
-            while b" search " not in seen and time.monotonic() < deadline:
-                if sel.select(timeout=1.0):
-                    chunk = os.read(mission.stderr.fileno(), 65536)
-                    if not chunk:
-                        break
-                    seen += chunk
+        seen = stderr_until(mission, b" search ")
         assert b" search " in seen, seen  # the first search done, over NAOqi
         proc.send_signal(signal.SIGSTOP)
         _o, rest = mission.communicate(timeout=120)
