@@ -150,6 +150,8 @@ def test_a_killed_robot_is_marked_where_it_stopped_with_a_legend_entry_off_the_m
     FigureCanvasAgg(fig).draw()
     legend = fig.legends[0].get_window_extent()
     assert not legend.overlaps(ax.get_window_extent())  # the legend covers no robot
+    # ... and is not cut at the picture's edge (a longer slot label was)
+    assert fig.bbox.x0 <= legend.x0 and legend.x1 <= fig.bbox.x1, (legend, fig.bbox)
 
 
 @pytest.mark.parametrize(

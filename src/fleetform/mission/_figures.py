@@ -407,7 +407,7 @@ def _slot_handles(plan: _Plan, n_slots: int) -> list[Any]:
             mfc="none",
             mec="0.25",
             mew=0.9,
-            label=f"planned slot (a NAO's body, r = {SLOT_RADIUS_M:g} m)",
+            label=f"planned slot (NAO, r = {SLOT_RADIUS_M:g} m)",
         ),
         _line(
             ls="none",
