@@ -48,6 +48,7 @@ def test_a_late_agent_fetches_what_was_published_before_it_came(links):
     time.sleep(0.2)
     b = ZenohLink("late", 1, 2, zenoh_config(connect=[ep]), wait_s=10.0)
     links.append(b)
+    assert not b.wait_for([0, 1], 10.0)  # a receiver expects only senders it has seen alive
     b.clear(RESCANS)
     got = b.receive(RESCANS, 1, expect={0: 3})
     assert [(m.sender, m.payload["k"]) for m in got] == [(0, 0), (0, 1), (0, 2)]
@@ -136,3 +137,75 @@ def test_a_link_left_on_a_stop_does_not_wait_for_its_delayed_messages(links):
     b.ask([0])
     b.wait(1.0)
     assert 0 not in b.states()  # nor sent after the link closed
+
+
+def _mesh(links: list[ZenohLink], fleet: str, ids: list[int], size: int) -> list[ZenohLink]:
+    """One link per id, each listening on its own endpoint and connecting to the earlier ones
+    (as ``fleet up``'s agents do)."""
+    eps: list[str] = []
+    out = []
+    for me in ids:
+        eps.append(endpoint())
+        config = zenoh_config(listen=[eps[-1]], connect=eps[:-1])
+        out.append(ZenohLink(fleet, me, size, config, wait_s=10.0))
+        links.append(out[-1])
+    return out
+
+
+def test_two_agents_with_one_id_both_leave_naming_it_and_the_others_are_told(links):
+    """Two agents started as robot 0 (robot 2's given --id 0 by mistake): Zenoh merges their
+    liveliness tokens, so the fleet saw one robot 0 and waited its whole --join-timeout for
+    robot 2, saying only "robot(s) [2] did not join"."""
+    import threading
+
+    from fleetform.agent._run import _gather
+    from fleetform.errors import FleetformError, InputError
+
+    first, other, twin = _mesh(links, "dup", [0, 1, 0], 3)
+    outcomes: dict[str, BaseException | int] = {}
+
+    def gather(name: str, link: ZenohLink, timeout_s: float) -> None:
+        try:
+            outcomes[name] = _gather(link, "dup", 3, None, timeout_s)
+        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
+            outcomes[name] = exc
+
+    threads = [
+        threading.Thread(target=gather, args=(name, link, timeout), daemon=True)
+        for name, link, timeout in (
+            ("first", first, 20.0),
+            ("twin", twin, 20.0),
+            ("other", other, 3.0),
+        )
+    ]
+    t0 = time.monotonic()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30.0)
+    for name in ("first", "twin"):
+        exc = outcomes[name]
+        assert isinstance(exc, InputError), exc
+        assert "another agent runs as robot 0 in fleet 'dup' too" in str(exc)
+    assert time.monotonic() - t0 < 15.0  # the twins did not wait for robot 2's 20 s
+    exc = outcomes["other"]
+    assert isinstance(exc, FleetformError) and not isinstance(exc, InputError), exc
+    assert "robot(s) [2] did not join" in str(exc)
+    assert "robot(s) [0] were started in more than one agent" in str(exc)
+
+
+def test_an_agent_given_a_running_robots_id_leaves_and_the_fleet_goes_on(links):
+    """The late twin leaves naming the id; the fleet it found still sees its robot 1 alive (the
+    twin's token going did not look like robot 1's death)."""
+    from fleetform.agent._run import _gather
+    from fleetform.errors import InputError
+
+    a, b, late = _mesh(links, "t", [0, 1, 1], 2)
+    assert not a.wait_for([0, 1], 10.0) and not b.wait_for([0, 1], 10.0)
+    deaths: list[int] = []
+    a.on_death(deaths.append)
+    with pytest.raises(InputError, match="another agent runs as robot 1"):
+        _gather(late, "t", 2, None, 10.0)
+    late.close()
+    a.wait(0.5)
+    assert deaths == [] and a.alive() == {0, 1}

@@ -162,22 +162,45 @@ def _gather(
     link: Any, fleet: str, size: int | None, discover_s: float | None, join_timeout_s: float
 ) -> int:
     """The fleet's size, once all of it has joined: ``size``, or with ``discover_s`` the number
-    of agents seen within that window (then also ``link.size``). Raises FleetformError when the
-    ids seen are not 0..N-1 or some robot does not join within ``join_timeout_s``."""
+    of agents seen within that window (then also ``link.size``). Raises InputError when another
+    agent runs with this one's id, FleetformError when the ids seen are not 0..N-1 or some robot
+    does not join within ``join_timeout_s``."""
     if discover_s is not None:
         time.sleep(discover_s)
         seen = sorted(link.alive())
+        _check_unique(link, fleet)
         if seen != list(range(len(seen))):
             raise FleetformError(f"discovery: the agents seen are {seen}; ids must be 0..N-1")
         size = len(seen)
         link.size = size
     assert size is not None
     missing = link.wait_for(range(size), join_timeout_s)
+    _check_unique(link, fleet)
     if missing:
+        twice = sorted(link.ever_duplicated)
+        hint = (
+            f"; robot(s) {twice} were started in more than one agent: was a missing robot's "
+            "agent given another's --id?"
+            if twice
+            else ""
+        )
         raise FleetformError(
-            f"robot(s) {sorted(missing)} did not join fleet {fleet!r} within {join_timeout_s:g} s"
+            f"robot(s) {sorted(missing)} did not join fleet {fleet!r} within "
+            f"{join_timeout_s:g} s{hint}"
         )
     return size
+
+
+def _check_unique(link: Any, fleet: str) -> None:
+    """InputError when another agent holds this agent's id: both leave (neither is the robot's
+    one agent), and a twin that finds a fleet already running leaves it unharmed (Zenoh merges
+    their ``alive`` tokens: the twin's going is no death)."""
+    if link.me in link.duplicates() or link.held_twice():
+        raise InputError(
+            f"another agent runs as robot {link.me} in fleet {fleet!r} too: give every agent "
+            "its own --id (an agent killed a moment ago is seen leaving within Zenoh's lease, "
+            "10 s by default)"
+        )
 
 
 @dataclass

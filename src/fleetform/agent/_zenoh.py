@@ -2,10 +2,13 @@
 
 Key expressions, under ``fleetform/<fleet>/``:
 
-    report/<id>, rescan/<id>, plan-digest/<id>   the mission's bus topics (``fleetform.mission``):
+    reports/<id>, rescans/<id>, plan-digest/<id>   the mission's bus topics (``fleetform.mission``):
                                     a robot's report, its searches made again, its plan's digest
     state/<id>                      how far the agent has come (``fleetform.mission.AgentFleet``)
     alive/<id>                      its liveliness token: present while the agent lives
+    member/<id>/<zid>               a second token, naming the agent's Zenoh session: two agents
+                                    started with the same id see each other (Zenoh merges
+                                    their ``alive/<id>``) and leave, naming the id
 
 Every message is UTF-8 JSON: ``{"id", "kind", "epoch", "index", "payload"}`` for the bus (the
 ``epoch`` counts the topic's clears, from ``attempt`` x 10,000 when the fleet begins its mission
@@ -182,6 +185,8 @@ class ZenohLink:
         self._state: bytes | None = None
         self._states: dict[int, dict[str, Any]] = {}
         self._alive: set[int] = set()
+        self._members: dict[int, set[str]] = {}  # id -> the Zenoh sessions with its token
+        self.ever_duplicated: set[int] = set()
         self._death_callbacks: list[Callable[[int], None]] = []
         self.sent_by_kind: Counter[str] = Counter()
         self.bytes_by_kind: Counter[str] = Counter()
@@ -198,17 +203,25 @@ class ZenohLink:
             self._live_sub = self.session.liveliness().declare_subscriber(
                 f"{self.prefix}/alive/*", self._on_liveliness, history=True
             )
+            self._member_sub = self.session.liveliness().declare_subscriber(
+                f"{self.prefix}/member/*/*", self._on_member, history=True
+            )
             self._token = None
             self._queryable = None
             if me is not None:
                 self._queryable = self.session.declare_queryable(
                     f"{self.prefix}/*/{self.me}", self._on_query
                 )
+                zid = str(self.session.info.zid())
+                self._member_token = self.session.liveliness().declare_token(
+                    f"{self.prefix}/member/{self.me}/{zid}"
+                )
                 self._token = self.session.liveliness().declare_token(
                     f"{self.prefix}/alive/{self.me}"
                 )
                 with self._cond:
                     self._alive.add(self.me)
+                    self._members.setdefault(self.me, set()).add(zid)
         except BaseException:
             self.session.close()
             raise
@@ -478,13 +491,60 @@ class ZenohLink:
                 except Exception:  # noqa: BLE001 - a callback's fault is not the network's
                     log.exception("death callback")
 
+    def _on_member(self, sample: Any) -> None:
+        import zenoh
+
+        parts = str(sample.key_expr).rsplit("/", 2)
+        try:
+            who, zid = int(parts[-2]), parts[-1]
+        except (ValueError, IndexError):
+            return
+        with self._cond:
+            sessions = self._members.setdefault(who, set())
+            if sample.kind == zenoh.SampleKind.PUT:
+                sessions.add(zid)
+                if len(sessions) > 1:
+                    self.ever_duplicated.add(who)
+            else:
+                sessions.discard(zid)
+            self._cond.notify_all()
+
     # -- membership -----------------------------------------------------------------------------
+    def duplicates(self) -> set[int]:
+        """The ids that more than one agent holds now (each agent's ``member`` token names its
+        Zenoh session)."""
+        with self._cond:
+            return {who for who, sessions in self._members.items() if len(sessions) > 1}
+
+    def held_twice(self) -> bool:
+        """True when another agent holds this one's id: asked of every session reachable now
+        (Zenoh's liveliness query, 2 s at most), not only the tokens seen so far."""
+        if self.me < 0:
+            return False
+        zids: set[str] = set()
+        try:
+            replies = self.session.liveliness().get(
+                f"{self.prefix}/member/{self.me}/*", timeout=2.0
+            )
+            for reply in replies:
+                ok = getattr(reply, "ok", None)
+                if ok is not None:
+                    zids.add(str(ok.key_expr).rsplit("/", 1)[-1])
+        except Exception as exc:  # noqa: BLE001 - a session closing
+            log.debug("liveliness get: %s", exc)
+        with self._cond:
+            zids |= self._members.get(self.me, set())
+            if len(zids) > 1:
+                self.ever_duplicated.add(self.me)
+        return len(zids) > 1
+
     def wait_for(self, ids: Collection[int], timeout_s: float) -> set[int]:
-        """Wait until these agents are alive; the ones still missing after ``timeout_s``."""
+        """Wait until these agents are alive; the ones still missing after ``timeout_s``, or
+        at once when another agent holds this one's id too (``duplicates``)."""
         deadline = time.monotonic() + timeout_s
         while True:
             missing = set(ids) - self.alive()
-            if not missing or time.monotonic() > deadline:
+            if not missing or time.monotonic() > deadline or self.me in self.duplicates():
                 return missing
             self.wait(0.05)
 
