@@ -34,3 +34,24 @@ def test_the_examples_run(front_door):
     for t in tests:
         runner.run(t)
     assert runner.failures == 0
+
+
+def _python_blocks(page: str) -> list[str]:
+    """The ```python blocks of a page of the documentation."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / page).read_text()
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+@pytest.mark.parametrize(
+    "page",
+    ["docs/localize.md", pytest.param("docs/sim.md", marks=pytest.mark.sim)],
+)
+def test_the_python_blocks_of_the_documentation_run_as_shown(page):
+    """docs/localize.md's block, copied, failed: simulate_searches was not imported."""
+    blocks = _python_blocks(page)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, page, "exec"), {})

@@ -93,7 +93,16 @@ def as_points(values: ArrayLike, name: str, *, allow_empty: bool = False) -> Flo
     from fleetform.errors import InputError
 
     try:
-        arr = np.asarray(values, dtype=np.float64)
+        raw = np.asarray(values)
+        # Booleans and complex numbers are no coordinates (numpy would take True as 1.0 and drop
+        # an imaginary part with a warning); strings are (a CSV's "1.5"), as float() reads them.
+        if raw.dtype.kind in "bc":
+            raise TypeError(f"{raw.dtype} values")
+        if raw.dtype.kind == "O" and any(
+            isinstance(v, bool | complex | np.bool_ | np.complexfloating) for v in raw.flat
+        ):
+            raise TypeError("booleans or complex numbers")
+        arr = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name}: not an array of numbers ({exc})") from None
     if arr.size == 0 and allow_empty:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from fleetform.errors import InputError
 from fleetform.profile import FleetProfile, check_body_radius, check_camera_range, get_profile
 from fleetform.robot import CAMERA_RANGE_M
@@ -30,8 +32,12 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
     from fleetform.sim._scene import MIN_START_DISTANCE
 
     prof = get_profile(profile) if isinstance(profile, str) else profile
+    if isinstance(robots, bool) or not isinstance(robots, int | np.integer):
+        raise InputError(f"robots: a whole number of robots, got {robots!r}")
     if not 2 <= robots <= MAX_SIM_ROBOTS:
-        raise InputError(f"--robots {robots}: a simulated mission takes 2 to {MAX_SIM_ROBOTS}")
+        raise InputError(
+            f"robots: a simulated mission takes 2 to {MAX_SIM_ROBOTS} robots, got {robots}"
+        )
     if prof.start_min_m < MIN_START_DISTANCE:
         raise InputError(
             f"{prof.label}: start_min_m {prof.start_min_m:g} is closer than simulated NAOs "

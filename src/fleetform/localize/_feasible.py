@@ -38,6 +38,8 @@ from numpy.typing import NDArray
 from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 
+from fleetform.errors import InputError
+
 __all__ = ["DEFAULT_NOISE", "ExtraScans", "NoiseBounds", "possible", "required_noise"]
 
 FloatArray = NDArray[np.float64]
@@ -71,6 +73,18 @@ class NoiseBounds:
     position_noise: float = 0.2
     orientation_noise_deg: float = 1.0
     sharp_range: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("position_noise", "orientation_noise_deg"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise InputError(f"noise bounds: {name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise InputError(f"noise bounds: {name} must be finite and >= 0, got {value!r}")
+        if not isinstance(self.sharp_range, bool | np.bool_):
+            raise InputError(
+                f"noise bounds: sharp_range must be True or False, got {self.sharp_range!r}"
+            )
 
     def spread(self, sensing_range: float) -> float:
         """Metres two measurements of one vector within ``sensing_range`` may differ by: each is

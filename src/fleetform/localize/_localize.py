@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -248,6 +248,10 @@ def _as_reports(
     sensing_range: float | None,
     position_noise: float,
 ) -> list[Report]:
+    if isinstance(reports, str | bytes | dict) or not isinstance(reports, Iterable):
+        raise InputError(
+            f"reports: a list of Report (or of the paper's JSON dicts), got {type(reports).__name__}"
+        )
     items = list(reports)
     if not items:
         raise InputError("reports: the list is empty, at least one report is needed")
@@ -362,6 +366,8 @@ def localize(
     (True, 'search', (6, 2))
     """
     _check_options(epsilon, method, identification)
+    if noise is not None and not isinstance(noise, NoiseBounds):
+        raise InputError(f"noise: a NoiseBounds or None, got {noise!r}")
     rho = noise.position_noise if noise is not None else 0.0
     items = sorted(_as_reports(reports, sensing_range, rho), key=lambda r: r.id)
     n = len(items)

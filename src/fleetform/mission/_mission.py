@@ -162,8 +162,24 @@ class MissionParams:
                 raise InputError(f"mission: {name} must be >= 0")
         if self.correction_samples < 1 or self.correction_rounds < 1:
             raise InputError("mission: correction_samples and correction_rounds must be >= 1")
-        if not 0.0 <= self.correction_gain <= 1.0:
+        if not 0.0 <= self.correction_gain <= 1.0:  # (NaN fails both)
             raise InputError("mission: correction_gain must be within [0, 1]")
+        # Lengths: a NaN tolerance was taken, then the mission's end found no follower beyond it
+        # and none within it (IndexError).
+        for name, low, positive in (
+            ("step_aside_m", 0.0, True),
+            ("parent_gate_m", 0.0, True),
+            ("tolerance_m", 0.0, True),
+            ("correction_deadband_m", 0.0, False),
+        ):
+            value = getattr(self, name)
+            if value is None and name != "correction_deadband_m":
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InputError(f"mission: {name} must be a number of metres, got {value!r}")
+            if not math.isfinite(value) or value < low or (positive and value == low):
+                bound = "> 0" if positive else ">= 0"
+                raise InputError(f"mission: {name} must be finite and {bound} m, got {value!r}")
 
     def tolerance(self, profile: FleetProfile) -> float:
         return profile.spacing / 8.0 if self.tolerance_m is None else self.tolerance_m

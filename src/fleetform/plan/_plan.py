@@ -305,7 +305,7 @@ def plan_formation(
         if obstacles is None
         else as_points(obstacles, "obstacles", allow_empty=True)
     )
-    spec = PyramidSpec(spacing=float(spacing), angle_deg=float(angle_deg))
+    spec = PyramidSpec(spacing=spacing, angle_deg=angle_deg)
     _check_options(spec, radius, max_speed, strategy, schedule)
     n, k = len(p), len(obs)
     members = np.concatenate([p, obs]) if k else p
@@ -427,7 +427,7 @@ def check_pattern_options(
 ) -> None:
     """InputError unless ``plan_formation`` takes these (the pattern, the disc, the speed): for
     whoever holds them before a plan is made (a fleet profile, checked when it is loaded)."""
-    spec = PyramidSpec(spacing=float(spacing), angle_deg=float(angle_deg))
+    spec = PyramidSpec(spacing=spacing, angle_deg=angle_deg)
     _check_options(spec, radius, max_speed, "auto", "synchronized")
 
 
@@ -435,6 +435,9 @@ def _check_options(
     spec: PyramidSpec, radius: float, max_speed: float, strategy: str, schedule: str
 ) -> None:
     """The options ``PyramidSpec`` does not check itself; InputError naming the first wrong one."""
+    for name, value in (("radius", radius), ("max_speed", max_speed)):
+        if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+            raise InputError(f"{name} must be a number, got {value!r}")
     if not (math.isfinite(radius) and radius >= 0):
         raise InputError(f"radius must be a non-negative number of metres, got {radius}")
     if radius > MAX_COORDINATE:

@@ -53,6 +53,11 @@ class PyramidSpec:
     angle_deg: float = 30.0
 
     def __post_init__(self) -> None:
+        for name in ("spacing", "angle_deg"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise InputError(f"{name} must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))  # (frozen) a float in every output
         if not (math.isfinite(self.spacing) and self.spacing > 0):
             raise InputError(f"spacing must be a positive number of metres, got {self.spacing}")
         if self.spacing > MAX_COORDINATE:
