@@ -500,3 +500,19 @@ def test_a_neighbour_measured_past_the_range_by_the_bound_is_accepted_as_json():
     far = reports_to_json([Report(id=0, neighbors=np.array([[0.0, R + rho + 0.01]]))])
     with pytest.raises(InputError, match="beyond the sensing range"):  # past R + rho: refused
         localize(far, sensing_range=R, noise=noise)
+
+
+def test_a_fallback_the_noise_bounds_cannot_explain_is_not_ready():
+    """Robot 3 is seen by robots 0, 2 and 5 and sends no report: the search finds no
+    identification (three one-sided detections), and "consistent" matched robot 3's detections
+    to robot 5, put robot 5 2 m from where it stands and called the fleet ready."""
+    p = random_fleet(8, rng=14)
+    reports = simulate_reports(p, position_noise=0.2, orientation_noise_deg=1.0, rng=15)
+    assert localize(reports).ready  # with every report: right, as always
+    loc = localize([r for r in reports if r.id != 3])
+    assert loc.identification == "consistent" and loc.unexplained and not loc.ready
+    assert loc.must_search == (0, 1, 2, 4, 5, 6, 7)
+    with pytest.raises(DisconnectedFleetError, match="sent no report"):
+        loc.positions  # noqa: B018
+    # Asked for by name, "consistent" is what it was: the paper's kind of neighbour-check.
+    assert not localize([r for r in reports if r.id != 3], identification="consistent").unexplained

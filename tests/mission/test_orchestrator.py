@@ -161,6 +161,7 @@ class _AmbiguousForever:
     must_search = (0,)
     ambiguous = ((0, 0),)
     disagreements = 0
+    unexplained = False
     components = ((0, 1, 2),)
     ids = np.arange(3)
     neighbor_ids = ((1,), (0,), (0,))

@@ -41,6 +41,12 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
                 else ""
             )
         )
+    if loc.unexplained:
+        lines.append(
+            f"WARNING: the identification ({loc.identification}, the map search found none) is "
+            "one the noise bounds cannot explain, some identities are wrong: was a robot seen "
+            "that sent no report, or something taken for a robot by two or more?"
+        )
     if loc.disagreements:
         lines.append(
             f"WARNING: the identification disagrees with its map in {loc.disagreements} place(s); "
@@ -76,6 +82,7 @@ def _result_json(loc: Any) -> dict[str, Any]:
         "rescans_used": loc.rescans_used,
         "rescans_unmatched": list(loc.rescans_unmatched),
         "unseen": [[a, b, round(d, 4)] for a, b, d in loc.unseen],
+        "unexplained": loc.unexplained,
     }
 
 

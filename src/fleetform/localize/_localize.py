@@ -76,6 +76,9 @@ _BRIDGE_WORK = 500_000
 # Map search (``_search.search_maps``): placements tried, and the largest fleet "auto" searches.
 _SEARCH_BUDGET = 3_000
 _SEARCH_MAX_ROBOTS = 40
+# ``auto``'s fallbacks (the paper's result, "consistent") are held to the noise model up to this
+# fleet size (one linear programme: ~0.1 s at 40 robots); beyond, by the map check alone.
+_FALLBACK_CHECK_MAX_ROBOTS = 200
 _SEARCH_MAX_SOLUTIONS = 64
 # Identifications found by the search that are checked against the noise model (linear programmes,
 # ~0.1-1 s each for 15 robots); beyond, the looser epsilon rule alone.
@@ -148,6 +151,13 @@ class Localization:
         other (less epsilon) that did not see each other, with their distance in the map, the
         nearest first. When they are all the disagreement, the reports were likely made with a
         shorter sensing range than the one localization was given.
+    unexplained : bool
+        True when ``auto`` (or ``search``) had to fall back to the paper's or the
+        ``"consistent"`` identification (the map search found none) and the noise bounds cannot
+        explain that one at all (``_feasible.possible``: a proof): some identities are wrong.
+        The usual cause is a robot that was seen but sent no report, or something two or more
+        robots took for a robot; noise beyond the bounds is another. The fleet is not ``ready``
+        and every robot must search again. Checked up to 200 robots.
     """
 
     ids: IntArray
@@ -167,12 +177,19 @@ class Localization:
     rescans_used: int = 0
     rescans_unmatched: tuple[int, ...] = ()
     unseen: tuple[tuple[int, int, float], ...] = ()
+    unexplained: bool = False
 
     @property
     def ready(self) -> bool:
-        """True when every robot has an identified neighbour, the pair graph is in one piece and
-        the identification agrees with its map (``disagreements == 0``)."""
-        return not self.must_search and len(self.components) == 1 and self.disagreements == 0
+        """True when every robot has an identified neighbour, the pair graph is in one piece,
+        the identification agrees with its map (``disagreements == 0``) and the noise bounds
+        can explain it (not ``unexplained``)."""
+        return (
+            not self.must_search
+            and len(self.components) == 1
+            and self.disagreements == 0
+            and not self.unexplained
+        )
 
     def unseen_text(self) -> str:
         """``unseen`` for a message: "" when empty, else the nearest such pair, how many there
@@ -203,6 +220,15 @@ class Localization:
                 f"the identification disagrees with its map in {self.disagreements} place(s), "
                 "some identities are likely wrong: robots "
                 f"{_listed(self.must_search)} must search again{self.unseen_text()}",
+                components=[list(c) for c in self.components],
+                must_search=list(self.must_search),
+            )
+        if self.unexplained:
+            raise DisconnectedFleetError(
+                f"the identification ({self.identification}, the map search found none) is one "
+                "the noise bounds cannot explain, some identities are wrong: was a robot seen "
+                "that sent no report, or something taken for a robot by two or more? robots "
+                f"{_listed(self.must_search)} must search again",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
@@ -397,6 +423,7 @@ def localize(
     ctx = _Context(X, X_first, owner, n, epsilon, sensing_range, noise, more)
     found = _by_sound(ctx) if sound else _identify(ctx, identification)
     det_pairs, disagreements, doubtful, unseen = _checked_by_the_map(ctx, found)
+    unexplained = _unexplained(ctx, found, det_pairs, identification)
 
     # The common frame (Eq. 10), then the detections seen from one side only.
     ident = np.full(X.shape[0], -1, dtype=np.int64)
@@ -422,6 +449,8 @@ def localize(
     unsure[owner[ambiguous_det & (how == 0)]] = True
     lonely = frame.n_neigh == 0
     must = lonely | ~in_root | doubtful | unsure if n >= 2 else np.zeros(n, dtype=bool)
+    if unexplained:
+        must[:] = True  # which identities are wrong is not known
     return Localization(
         ids=ids,
         common_frame_robot=int(ids[root]),
@@ -440,6 +469,23 @@ def localize(
         rescans_used=rescans_used,
         rescans_unmatched=rescans_unmatched,
         unseen=tuple((int(ids[i]), int(ids[k]), d) for i, k, d in unseen),
+        unexplained=unexplained,
+    )
+
+
+def _unexplained(ctx: _Context, found: _Identified, det_pairs: IntArray, asked: str) -> bool:
+    """Whether ``auto``'s (or ``search``'s) fallback identification is one the noise bounds
+    cannot explain (``possible``'s proof). A robot seen by two or more that sent no report makes
+    the search find nothing (two one-sided detections: more faults than it allows); "consistent"
+    then matched its detections to other robots in 6 of 262 such fleets of 5-11 robots and its
+    map agreed, while none of the 203 right ones, nor any fallback of the simulated missions, was
+    ruled out."""
+    if asked not in ("auto", "search") or found.used not in ("consistent", "paper"):
+        return False
+    if ctx.noise is None or ctx.n > _FALLBACK_CHECK_MAX_ROBOTS or not det_pairs.shape[0]:
+        return False
+    return not possible(
+        ctx.X_first, ctx.owner, ctx.n, det_pairs, ctx.noise, ctx.sensing_range, ctx.more
     )
 
 

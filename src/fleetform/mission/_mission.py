@@ -1004,6 +1004,11 @@ def _not_ready(loc: Localization) -> str:
             f"the identification disagrees with its map in {loc.disagreements} place(s)"
             f"{loc.unseen_text()}"
         )
+    if loc.unexplained:
+        return (
+            f"the identification ({loc.identification}) is one the noise bounds cannot explain: "
+            "was a robot seen that sent no report, or something taken for a NAO by two or more?"
+        )
     lonely = [c[0] for c in loc.components if len(c) == 1]
     if lonely:
         return f"robot(s) {lonely} have no identified neighbour"
