@@ -157,7 +157,10 @@ class Localization:
         explain that one at all (``_feasible.possible``: a proof): some identities are wrong.
         The usual cause is a robot that was seen but sent no report, or something two or more
         robots took for a robot; noise beyond the bounds is another. The fleet is not ``ready``
-        and every robot must search again. Checked up to 200 robots.
+        and every robot must search again. Checked up to 200 robots, and only with bounds of a
+        sharp range (``noise.sharp_range``: simulated noise, every error within its bound): a
+        camera's errors pass the ``nao`` profile's bounds at times, and the fallback is there
+        for those.
     """
 
     ids: IntArray
@@ -478,11 +481,16 @@ def _unexplained(ctx: _Context, found: _Identified, det_pairs: IntArray, asked: 
     cannot explain (``possible``'s proof). A robot seen by two or more that sent no report makes
     the search find nothing (two one-sided detections: more faults than it allows); "consistent"
     then matched its detections to other robots in 6 of 262 such fleets of 5-11 robots and its
-    map agreed, while none of the 203 right ones, nor any fallback of the simulated missions, was
-    ruled out."""
+    map agreed, while none of the 203 right ones was ruled out. Only under sharp bounds: on
+    NAOs the camera passes them at times, and a mission of 6 NAOs (leader-first, seed 168)
+    whose "consistent" was right failed when it was ruled out."""
     if asked not in ("auto", "search") or found.used not in ("consistent", "paper"):
         return False
-    if ctx.noise is None or ctx.n > _FALLBACK_CHECK_MAX_ROBOTS or not det_pairs.shape[0]:
+    if ctx.noise is None or not ctx.noise.sharp_range:
+        # Bounds of a camera (the nao profile: a soft range) are passed at times: the fallback
+        # is there for those, and a mission of 6 NAOs whose "consistent" was right failed.
+        return False
+    if ctx.n > _FALLBACK_CHECK_MAX_ROBOTS or not det_pairs.shape[0]:
         return False
     return not possible(
         ctx.X_first, ctx.owner, ctx.n, det_pairs, ctx.noise, ctx.sensing_range, ctx.more
