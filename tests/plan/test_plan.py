@@ -53,6 +53,24 @@ def test_synchronized_and_leader_first_schedules():
     assert_allclose(lf.start_times[others], t_lead)
 
 
+def test_leader_first_takes_another_leader_when_the_least_squares_one_walks_into_a_robot():
+    """Six NAOs (a mission's map): min-squared made robot 5 the leader, and under leader-first
+    its walk to slot 0 came 0.22 m from a standing robot (two bodies are 0.30 m); another
+    leader, the followers matched as before, keeps 2 radii."""
+    starts = [[0.0, 0.0], [-0.213, -0.845], [-0.68, 0.205], [0.985, 0.689], [0.118, -1.542],
+              [1.029, -1.992]]  # fmt: skip
+    kw = {"spacing": 0.8, "radius": 0.2, "max_speed": 0.1, "warn": False}
+    together = plan_formation(starts, **kw)
+    assert together.leader == 5 and together.stats.safe
+    lf = plan_formation(starts, schedule="leader-first", **kw)
+    assert lf.leader == 4 and lf.stats.safe and lf.stats.min_clearance >= 0.4
+    assert sorted(lf.assignment.tolist()) == list(range(6)) and lf.assignment[4] == 0
+    # a safe leader-first plan is left as the least squares give it
+    safe = plan_formation(jittered_fleet(10, rng=2), schedule="leader-first", warn=False)
+    assert safe.stats.safe
+    assert_allclose(safe.assignment, plan_formation(jittered_fleet(10, rng=2)).assignment)
+
+
 def test_obstacles_take_slots_and_stay():
     p = jittered_fleet(8, rng=4)
     obs = jittered_fleet(3, rng=5) + [30.0, 0.0]

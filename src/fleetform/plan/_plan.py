@@ -327,21 +327,40 @@ def plan_formation(
     if not proven:
         guaranteed = None
 
+    def executed(slots: IntArray) -> tuple[int, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The leader, goals, distances and schedule of an assignment (robots' slots)."""
+        holders = np.flatnonzero(slots == 0)
+        leader = int(holders[0]) if holders.size else -1
+        goals = slots_common[slots]
+        distances = np.hypot(*(goals - p).T)
+        t0, dur = _schedule(distances, leader, float(max_speed), schedule)
+        return leader, goals, distances, t0, dur
+
     robot_slots = assignment[:n]
     obstacle_slots = assignment[n:]
-    holders = np.flatnonzero(robot_slots == 0)
-    leader = int(holders[0]) if holders.size else -1
+    leader, goals, distances, t0, dur = executed(robot_slots)
+    crossings, clearance, closest = _verify(p, goals, obs, t0, dur)
+    safe = bool(clearance >= 2 * radius * (1 - 1e-12))
+    if not safe and schedule == "leader-first" and k == 0 and used in _LEADER_SEARCH:
+        # The paper's schedule walks the leader while the followers stand, then the followers
+        # while it stands in slot 0: CAPT's argument covers neither, and the least squares put a
+        # leader into robots standing near slot 0 (5 of 11 missions of 6 NAOs touched). Another
+        # leader, the followers matched as before to the other slots, may keep clear.
+        for other in _other_leaders(p, slots_common[0], leader):
+            slots = _with_leader(used, members, slots_common, int(other))
+            trial = executed(slots)
+            c, cl, cp = _verify(p, trial[1], obs, trial[3], trial[4])
+            if cl > clearance:
+                robot_slots, crossings, clearance, closest = slots, c, cl, cp
+                leader, goals, distances, t0, dur = trial
+            if clearance >= 2 * radius * (1 - 1e-12):
+                break
+        safe = bool(clearance >= 2 * radius * (1 - 1e-12))
 
-    goals = slots_common[robot_slots]
     delta = goals - p
-    distances = np.hypot(delta[:, 0], delta[:, 1])
     moving = distances > 0
     heading = np.where(moving, orientation_of(delta), 0.0)
     heading_pyr = np.where(moving, orientation_of(delta @ frame.rotation), 0.0)
-    t0, dur = _schedule(distances, leader, float(max_speed), schedule)
-
-    crossings, clearance, closest = _verify(p, goals, obs, t0, dur)
-    safe = bool(clearance >= 2 * radius * (1 - 1e-12))
 
     stats = PlanStats(
         total_distance=float(distances.sum()),
@@ -382,6 +401,28 @@ def plan_formation(
         durations=dur,
         stats=stats,
     )
+
+
+#: Strategies whose leader-first plans, when they come too close, are tried with other leaders
+#: (the followers matched by the same rule), and how many leaders (the robots nearest slot 0).
+_LEADER_SEARCH = ("min-squared", "min-length")
+_LEADER_TRIES = 8
+
+
+def _other_leaders(p: FloatArray, apex: FloatArray, leader: int) -> IntArray:
+    """The robots nearest slot 0 (``_LEADER_TRIES`` of them), nearest first, but ``leader``."""
+    order = np.argsort(np.hypot(*(p - apex).T), kind="stable")
+    return order[order != leader][:_LEADER_TRIES]
+
+
+def _with_leader(used: str, members: FloatArray, slots: FloatArray, leader: int) -> IntArray:
+    """Every robot's slot with ``leader`` in slot 0 and the others matched to the other slots
+    by ``used`` (min-squared or min-length)."""
+    rest = np.flatnonzero(np.arange(len(members)) != leader)
+    assign = assign_min_squared if used == "min-squared" else assign_min_length
+    out = np.zeros(len(members), dtype=np.int64)
+    out[rest] = assign(members[rest], slots[1:]) + 1
+    return out
 
 
 def _capt_bound(
