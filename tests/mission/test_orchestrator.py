@@ -382,6 +382,36 @@ def test_a_contact_fails_a_mission_that_went_on_and_the_record_names_it():
     assert record["failure"].endswith("(1 contact in all)")
 
 
+def test_a_robot_blocked_at_contact_steps_back_before_the_fleet_searches_again():
+    """Two NAOs that touched stand 0.30 m apart, closer than a camera recognises a NAO: the
+    search again never saw the pair, the fleet was never ready and the replan never came."""
+    moves: list[tuple[int, np.ndarray]] = []
+
+    class Recorded(BlockedOnce):
+        def correct(self, commands, face_deg, ctx):
+            moves.extend((i, displacement(c.heading, c.walk)) for i, c in commands.items())
+            return super().correct(commands, face_deg, ctx)
+
+    fleet = Recorded(TRIANGLE, blocked=1, other=2)
+    heading = {}
+    original_walk = fleet.walk
+
+    def walk(trajectories, ctx):
+        heading.setdefault(1, [t for t in trajectories if int(t.robot) == 1][0].heading)
+        return original_walk(trajectories, ctx)
+
+    fleet.walk = walk  # type: ignore[method-assign]
+    result = run_mission(fleet)
+    names = [p.name for p in result.phases]
+    back = names.index("back-off")
+    assert names[back - 1] == "walk" and names[back + 1] == "search"
+    assert result.phases[back].summary == "robot(s) 1 step back 0.2 m"
+    robot, step = moves[0]  # robot 1 alone, 0.2 m back along the trajectory it was given
+    assert robot == 1 and len([m for m in moves if m[0] == 1]) >= 1
+    np.testing.assert_allclose(step, -displacement(heading[1], 0.2), atol=1e-9)
+    assert result.max_error_m < 1e-6 and names.count("walk") == 2
+
+
 def test_a_fleet_where_nobody_sees_anybody_searches_again_then_says_so():
     """Every robot out of everyone's range: the mission ended at once on localize's
     "nobody saw anybody"; like a robot that sees nobody, the fleet now searches again (2 rounds)

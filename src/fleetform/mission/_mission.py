@@ -740,18 +740,28 @@ class _Mission:
         positions = loc.positions
         prof = self.profile
 
-        def plan_it() -> tuple[Plan, str, bool]:
+        def plan_with(schedule: Schedule) -> Plan:
             # The plan's own check decides (its record says safe or not): no warning needed.
-            plan = plan_formation(
+            return plan_formation(
                 positions,
                 spacing=prof.spacing,
                 angle_deg=prof.angle_deg,
                 radius=prof.radius,
                 strategy=self.params.strategy,
                 max_speed=prof.max_speed,
-                schedule=self.params.schedule,
+                schedule=schedule,
                 warn=False,
             )
+
+        def plan_it() -> tuple[Plan, str, bool]:
+            plan = plan_with(self.params.schedule)
+            if not plan.stats.safe and plan.schedule == "leader-first":
+                # The leader walks among standing followers, then they walk past it standing in
+                # slot 0: 5 of 11 missions of 6 NAOs walked into each other. Everyone together,
+                # when that keeps clear, instead (every copy of the mission decides the same).
+                together = plan_with("synchronized")
+                if together.stats.safe:
+                    plan = together
             unsafe = not plan.stats.safe
             data = plan_to_json(plan)
             data.get("stats", {}).pop("plan_seconds", None)
@@ -797,6 +807,12 @@ class _Mission:
             f"{plan.strategy}, {plan.schedule}, leader robot {plan.leader}, "
             f"total {plan.stats.total_distance:.2f} m, clearance {plan.stats.min_clearance:.2f} m"
         )
+        if plan.schedule != self.params.schedule:
+            self.note(
+                None,
+                f"leader-first comes closer than 2 x radius ({prof.radius:g} m): the robots walk "
+                "synchronized instead, which keeps clear",
+            )
         if unsafe:
             self.note(None, "the plan comes closer than 2 x radius (walked anyway, watched)")
         return plan
@@ -809,6 +825,24 @@ class _Mission:
             " (blocked)" if blocked else ""
         )
         return not blocked
+
+    def back_off(self, plan: Plan, since: int) -> None:
+        """Every robot whose walk stopped at contact (``contacts[since:]``) walks one step back
+        along its trajectory: two NAOs that touched stand 0.30 m apart, closer than a camera
+        recognises a NAO (about 0.4 m), and searching again from there the pair could never see
+        each other, so the fleet was never ready and the replan never came."""
+        blocked = sorted({int(e["robot"]) for e in self.contacts[since:]})
+        if not blocked:
+            return
+        step = self.params.control.walk_step_m
+        phase = self.begin("back-off", "the robots stopped at contact step back")
+        phase.summary = f"robot(s) {', '.join(map(str, blocked))} step back {step:g} m"
+        by_robot = {t.robot: t for t in plan.trajectories}
+        commands = {}
+        for i in blocked:
+            h = by_robot[i].heading
+            commands[i] = _go(-step * np.array([-math.sin(h), math.cos(h)]))
+        self._count_contacts(self.fleet.correct(commands, None, self))
 
     def turn(self, plan: Plan) -> None:
         phase = self.begin("turn", "every robot turns to the pyramid's orientation")
@@ -1144,6 +1178,7 @@ def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
         for attempt in range(p.replans + 1):
             m.localization = m.observe_until_ready(first=attempt == 0)
             m.plan = m.plan_all(m.localization)
+            since = len(m.contacts)
             if m.walk(m.plan):
                 break
             fleet.stop()
@@ -1154,6 +1189,7 @@ def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
                     f"{_blocked_text(last, len(m.contacts))}, and no replan left",
                     robot=last["robot"],
                 )
+            m.back_off(m.plan, since)
         assert m.plan is not None
         m.turn(m.plan)
         if p.closed_loop:
