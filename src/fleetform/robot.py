@@ -23,6 +23,7 @@ from fleetform.errors import InputError
 
 __all__ = [
     "BODY_RADIUS_M",
+    "CAMERA_NEAR_M",
     "CAMERA_RANGE_M",
     "HEAD_YAW_LIMIT_DEG",
     "RESOLUTIONS",
@@ -43,6 +44,11 @@ BODY_RADIUS_M = 0.15
 #: calibrated at (``fleetform vision dbase``). A mission whose robots find each other by camera
 #: cannot keep a profile that claims a longer sensing range (its reports would break the bounds).
 CAMERA_RANGE_M = 1.45
+
+#: How near a NAO's forehead camera still recognises another NAO, metres: closer, its head and
+#: shoulders leave the picture (the simulated camera misses one at 0.36 m and sees it at 0.40 m,
+#: facing either way). Two NAOs that touch stand 0.30 m apart, out of each other's sight.
+CAMERA_NEAR_M = 0.4
 
 #: NAO's HeadYaw range is [-119.5, 119.5] degrees (Aldebaran documentation; Section 5.2.2).
 HEAD_YAW_LIMIT_DEG = 119.5

@@ -228,6 +228,54 @@ def test_robots_within_a_degree_face_one_way(headings, one_way):
             check_one_heading(scene)
 
 
+@pytest.mark.parametrize(
+    ("argv", "scene", "words"),
+    [
+        # two robots 0.31 m apart: the map put them in each other's range, neither saw the
+        # other, and the mission failed asking whether the range was shorter
+        ([], [(0.0, 0.0), (0.31, 0.0), (0.2, 0.8)], "robots 0 and 1 start 0.31 m apart"),
+        (["--robots", "3"], None, "start_min_m 0.35 is closer than a NAO's camera"),
+    ],
+)
+def test_robots_starting_closer_than_a_camera_sees_are_refused(
+    tmp_path, capsys, argv, scene, words
+):
+    args = ["mission", *argv, "--out", str(tmp_path / "out")]
+    if scene is not None:
+        path = tmp_path / "s.json"
+        path.write_text(json.dumps({"robots": [{"x": x, "y": y} for x, y in scene]}))
+        args += ["--scene", str(path)]
+    else:
+        path = tmp_path / "tight.json"
+        path.write_text(json.dumps({"base": "nao", "start_min_m": 0.35, "start_max_m": 0.5}))
+        args += ["--profile", str(path)]
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and words in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_pair_mapped_closer_than_the_camera_sees_is_named_as_such():
+    """A fleet not ready because two robots the map puts 0.36 m apart did not see each other
+    asked "were the reports made with a shorter sensing range?"; the cause is that they stand
+    closer than a camera recognises a NAO."""
+    import numpy as np
+
+    from fleetform.localize import Report, localize
+
+    # robots 0 and 1 0.36 m apart, unseen by each other; robot 2 sees both
+    reports = [
+        Report(id=0, neighbors=np.array([[0.0, 0.8]])),
+        Report(id=1, neighbors=np.array([[-0.36, 0.8]])),
+        Report(id=2, neighbors=np.array([[0.0, -0.8], [0.36, -0.8]])),
+    ]
+    loc = localize(reports, epsilon=0.327, sensing_range=1.45)
+    assert loc.unseen and not loc.ready
+    assert "closer than a camera recognises a robot (0.4 m)" in loc.unseen_text(near_m=0.4)
+    assert "shorter sensing range" in loc.unseen_text()
+
+
 def test_an_absurd_heading_is_bad_input_not_a_failed_mission(tmp_path, capsys):
     """theta_deg 1e300 was accepted: every robot saw nobody and the mission failed (exit 1)."""
     scene = tmp_path / "s.json"

@@ -13,7 +13,7 @@ import numpy as np
 
 from fleetform.errors import InputError
 from fleetform.profile import FleetProfile, check_body_radius, check_camera_range, get_profile
-from fleetform.robot import CAMERA_RANGE_M
+from fleetform.robot import BODY_RADIUS_M, CAMERA_NEAR_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from fleetform.mission import MissionParams, MissionResult, Progress
@@ -29,7 +29,6 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
     """A random start as the paper's (Section 5.3): all facing north, each robot within
     [start_min_m, start_max_m] of another and at least start_min_m from all."""
     from fleetform.sim import random_scene
-    from fleetform.sim._scene import MIN_START_DISTANCE
 
     prof = get_profile(profile) if isinstance(profile, str) else profile
     if isinstance(robots, bool) or not isinstance(robots, int | np.integer):
@@ -38,10 +37,10 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
         raise InputError(
             f"robots: a simulated mission takes 2 to {MAX_SIM_ROBOTS} robots, got {robots}"
         )
-    if prof.start_min_m < MIN_START_DISTANCE:
+    if prof.start_min_m < CAMERA_NEAR_M:
         raise InputError(
-            f"{prof.label}: start_min_m {prof.start_min_m:g} is closer than simulated NAOs "
-            f"can start (at least {MIN_START_DISTANCE:g} m apart)"
+            f"{prof.label}: start_min_m {prof.start_min_m:g} is closer than a NAO's camera "
+            f"recognises a NAO ({CAMERA_NEAR_M:g} m): robots that near could not see each other"
         )
     return random_scene(
         robots, seed=seed, min_distance=prof.start_min_m, max_distance=prof.start_max_m
@@ -59,7 +58,8 @@ def check_one_heading(scene: Scene) -> None:
     robot's fixed frame has its north where the robot faces at the start, and the frames must be
     parallel. They need not be the world's: the record turns the common frame into the world by
     its true rotation (``MissionResult.common_to_world``). "The same" is within
-    ``ONE_WAY_DEG`` (a compass's own error), on the circle: 359.9 and 0 are one way."""
+    ``ONE_WAY_DEG`` (a compass's own error), on the circle: 359.9 and 0 are one way. Also an
+    InputError when two robots start closer than a camera recognises a NAO (``CAMERA_NEAR_M``)."""
     theta0 = scene.robots[0].theta_deg if scene.robots else 0.0
     off = [abs((r.theta_deg - theta0 + 180.0) % 360.0 - 180.0) for r in scene.robots]
     if max(off, default=0.0) > ONE_WAY_DEG + 1e-9:
@@ -68,6 +68,26 @@ def check_one_heading(scene: Scene) -> None:
             f"the scene's robots face different ways (theta_deg {ways}; one way is within "
             f"{ONE_WAY_DEG:g} deg); the mission assumes one initial orientation for all (Section "
             "5.2.2 (iii) step 1)"
+        )
+    _check_in_sight(scene)
+
+
+def _check_in_sight(scene: Scene) -> None:
+    """InputError when two robots of ``scene`` start closer than a NAO's camera recognises a
+    NAO (``CAMERA_NEAR_M``): they could not see each other, and the fleet would never be ready
+    (the map puts them in each other's range), which the mission said as "were the reports made
+    with a shorter sensing range?"."""
+    xy = np.array([[r.x, r.y] for r in scene.robots], dtype=np.float64).reshape(-1, 2)
+    if len(xy) < 2:
+        return
+    gaps = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    gaps[np.diag_indices(len(xy))] = np.inf
+    i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    if 2 * BODY_RADIUS_M <= gaps[i, j] < CAMERA_NEAR_M - 1e-9:  # (overlaps: the world says)
+        raise InputError(
+            f"robots {min(i, j)} and {max(i, j)} start {gaps[i, j]:.2f} m apart, closer than a "
+            f"NAO's camera recognises a NAO ({CAMERA_NEAR_M:g} m): they could not see each "
+            "other; start them farther apart"
         )
 
 

@@ -194,9 +194,11 @@ class Localization:
             and not self.unexplained
         )
 
-    def unseen_text(self) -> str:
+    def unseen_text(self, near_m: float | None = None) -> str:
         """``unseen`` for a message: "" when empty, else the nearest such pair, how many there
-        are, and, when they are all the disagreement, the likely cause."""
+        are, and, when they are all the disagreement, the likely cause: robots closer than
+        ``near_m`` (metres: where the cameras stop recognising a robot, when known), or a
+        shorter sensing range."""
         if not self.unseen:
             return ""
         a, b, d = self.unseen[0]
@@ -205,7 +207,12 @@ class Localization:
             f"; the map puts robots {a} and {b} {d:.2f} m apart, within the sensing range, and "
             "neither saw the other" + (f" (so do {more} more pair(s))" if more else "")
         )
-        if len(self.unseen) == self.disagreements:
+        if near_m is not None and d < near_m:
+            text += (
+                f": closer than a camera recognises a robot ({near_m:g} m), they cannot see "
+                "each other"
+            )
+        elif len(self.unseen) == self.disagreements:
             text += ": were the reports made with a shorter sensing range than this one?"
         return text
 

@@ -62,7 +62,7 @@ from fleetform.mission._fleet import (
     Truth,
 )
 from fleetform.profile import FleetProfile, check_body_radius, check_camera_range, get_profile
-from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
+from fleetform.robot import BODY_RADIUS_M, CAMERA_NEAR_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from fleetform.localize import Localization, NoiseBounds, Report
@@ -1036,7 +1036,7 @@ def _not_ready(loc: Localization) -> str:
     if loc.disagreements:
         return (
             f"the identification disagrees with its map in {loc.disagreements} place(s)"
-            f"{loc.unseen_text()}"
+            f"{loc.unseen_text(near_m=CAMERA_NEAR_M)}"
         )
     if loc.unexplained:
         return (
