@@ -72,6 +72,9 @@ BAD = [
     ('{"positions": [[0, 0], [3, 0]', "malformed JSON"),
     ("[1, 2, 3]", "JSON object"),
     ('{"robots": []}', "positions"),
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4]}', "ids: 1 ids for 2 positions"),
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4, 4]}', "ids: robot id(s) [4] appear twice"),
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4, true]}', "ids.1"),
 ]
 
 
@@ -159,6 +162,30 @@ def test_a_profile_given_wins_over_positions_json_and_says_so(tmp_path, capsys):
     assert code == 0 and json.loads(text)["spacing"] == 1.5 and err == ""  # the option wins
     code, text, err = run(["plan", str(positions), "--profile", "paper-sim", "--json"], capsys)
     assert code == 0 and json.loads(text)["spacing"] == 2.0 and err == ""  # nothing to say
+
+
+def test_plan_json_names_the_robots_of_positions_json_by_their_ids(tmp_path, capsys):
+    """Reports of robots 10, 20, ...: POSITIONS.json lists its rows' ids, and PLAN.json said
+    "leader 2" and "robot 0..4" (the rows), so a robot holding PLAN.json could not find its own
+    trajectory."""
+    reports = tmp_path / "reports.json"
+    positions = tmp_path / "positions.json"
+    assert run(["localize", "--simulate", "5", "--seed", "1", "-o", str(reports)], capsys)[0] == 0
+    docs = json.loads(reports.read_text())
+    for doc in docs:
+        doc["id"] = 10 * (doc["id"] + 1)
+    reports.write_text(json.dumps(docs))
+    assert run(["localize", str(reports), "-o", str(positions)], capsys)[0] == 0
+    ids = json.loads(positions.read_text())["ids"]
+    assert ids == [10, 20, 30, 40, 50]
+    code, text, _ = run(["plan", str(positions), "--json"], capsys)
+    plan = json.loads(text)
+    assert code == 0 and plan["ids"] == ids and plan["leader_id"] == ids[plan["leader"]]
+    assert [t["id"] for t in plan["trajectories"]] == [
+        ids[t["robot"]] for t in plan["trajectories"]
+    ]
+    code, text, _ = run(["plan", "--random", "3", "--json"], capsys)
+    assert code == 0 and "ids" not in json.loads(text)  # rows are robots 0..N-1
 
 
 def test_starts_too_close_for_the_guarantee_are_said_before_the_plan(tmp_path, capsys):

@@ -118,13 +118,13 @@ def register(app: typer.Typer) -> None:
             "radius": radius,
             "max_speed": max_speed,
         }
-        positions, obstacles, opts = _plan_inputs(input_path, random, seed, profile, overrides)
+        positions, obstacles, opts, ids = _plan_inputs(input_path, random, seed, profile, overrides)
         if plot is not None:
             figure_format(plot)
         quiet = check_one_on_stdout(o=output, plot=plot, json=as_json)
         check_outputs(output, plot)
         plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts)
-        _write_plan(plan, obstacles, output, plot, as_json, quiet)
+        _write_plan(plan, obstacles, output, plot, as_json, quiet, ids)
 
 
 def _plan_inputs(
@@ -133,8 +133,9 @@ def _plan_inputs(
     seed: int,
     profile: str | None,
     overrides: dict[str, float | None],
-) -> tuple[Any, Any, dict[str, Any]]:
-    """Positions, obstacles (or None) and the planner's options. What the user typed wins: an
+) -> tuple[Any, Any, dict[str, Any], list[int] | None]:
+    """Positions, obstacles (or None), the planner's options and the rows' robot ids (None:
+    the rows are robots 0..N-1; POSITIONS.json names them). What the user typed wins: an
     option given, then ``--profile``, then INPUT.json's field, then paper-sim's value. A profile
     given that changes a field INPUT.json holds (POSITIONS.json always holds ``spacing``,
     ``angle_deg`` and ``radius``, from ``localize``'s profile) is said in one line on stderr."""
@@ -145,6 +146,7 @@ def _plan_inputs(
 
     opts: dict[str, Any] = load_profile("paper-sim").plan_kwargs()
     in_file: dict[str, float] = {}
+    ids: list[int] | None = None
     if random is not None:
         positions, obstacles = jittered_fleet(random, rng=seed), None
     else:
@@ -152,6 +154,7 @@ def _plan_inputs(
         doc = parse_plan_input(read_json(input_path), str(input_path))
         positions = doc.positions_array()
         obstacles = doc.obstacles_array() if doc.obstacles else None
+        ids = doc.ids
         in_file = {
             name: float(getattr(doc, name))
             for name in ("spacing", "angle_deg", "radius")
@@ -178,7 +181,7 @@ def _plan_inputs(
             )
         opts.update(from_profile)
     opts.update({name: value for name, value in overrides.items() if value is not None})
-    return positions, obstacles, opts
+    return positions, obstacles, opts, ids
 
 
 def _input_name(path: Path) -> str:
@@ -220,13 +223,20 @@ def _write_plan(
     plot: Path | None,
     as_json: bool,
     quiet: bool,
+    ids: list[int] | None = None,
 ) -> None:
     """PLAN.json, the figure, the summary (on stderr when ``quiet``: PLAN.json or the figure is
-    on stdout), and a warning when the plan is not safe."""
+    on stdout), and a warning when the plan is not safe. With ``ids`` (POSITIONS.json's),
+    PLAN.json also names each row's robot: ``ids``, ``leader_id`` and each trajectory's ``id``."""
     from fleetform._io import is_stdout, write_json_atomic
     from fleetform.plan import plan_to_json
 
     doc_out = plan_to_json(plan)
+    if ids is not None:
+        doc_out["ids"] = list(ids)
+        doc_out["leader_id"] = ids[plan.leader] if plan.leader >= 0 else None
+        for t in doc_out["trajectories"]:
+            t["id"] = ids[t["robot"]]
     if output is not None:
         write_json_atomic(output, doc_out)
     if plot is not None:

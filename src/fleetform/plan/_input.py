@@ -5,7 +5,14 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from fleetform._fields import Number, refuse_unknown_keys
 from fleetform.errors import InputError
@@ -17,18 +24,21 @@ Finite = Annotated[Number, Field(allow_inf_nan=False)]
 
 
 # What POSITIONS.json (`fleetform localize -o`) carries besides the planner's fields: read, not used.
-_LOCALIZE_KEYS = ("common_frame_robot", "ids", "pairs", "method", "epsilon")
+_LOCALIZE_KEYS = ("common_frame_robot", "pairs", "method", "epsilon")
 
 
 class PlanInput(BaseModel):
     """``{"positions": [[x, y], ...], "obstacles": [[x, y], ...], "spacing": 2.0, "angle_deg": 30.0,
-    "radius": 0.2}``: metres and degrees, common frame; all but ``positions`` optional. The keys
+    "radius": 0.2, "ids": [...]}``: metres and degrees, common frame; all but ``positions``
+    optional; ``ids`` (POSITIONS.json's) names the robot of each row, once each. The other keys
     POSITIONS.json adds (``_LOCALIZE_KEYS``) are accepted and ignored; any other key is refused (a
     misspelt ``"spacng"`` would otherwise plan silently with the default)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     positions: list[tuple[Finite, Finite]] = Field(min_length=1)
+    # POSITIONS.json's robot id of each row: PLAN.json then names each trajectory's robot by it
+    ids: list[Annotated[int, Field(strict=True, ge=0)]] | None = None
     obstacles: list[tuple[Finite, Finite]] = Field(default_factory=list)
     spacing: Finite = 2.0
     angle_deg: Finite = 30.0
@@ -55,6 +65,18 @@ class PlanInput(BaseModel):
             raise ValueError("must not be negative")
         return v
 
+    @model_validator(mode="after")
+    def _one_id_per_position(self) -> PlanInput:
+        if self.ids is not None:
+            if len(self.ids) != len(self.positions):
+                raise ValueError(
+                    f"ids: {len(self.ids)} ids for {len(self.positions)} positions (one per row)"
+                )
+            if len(set(self.ids)) != len(self.ids):
+                twice = sorted({i for i in self.ids if self.ids.count(i) > 1})
+                raise ValueError(f"ids: robot id(s) {twice} appear twice")
+        return self
+
     def positions_array(self) -> np.ndarray:
         return np.array(self.positions, dtype=np.float64).reshape(-1, 2)
 
@@ -72,6 +94,8 @@ def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
         return PlanInput.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"]) or "document"
+        where = ".".join(str(p) for p in err["loc"])
         msg = str(err["msg"]).removeprefix("Value error, ")
+        if not where:  # a check of the whole document, which names its field
+            raise InputError(f"{source}: {msg}") from None
         raise InputError(f"{source}: field '{where}': {msg}") from None
