@@ -34,7 +34,7 @@ def one(args: tuple[int, int, str, bool, int]) -> dict[str, object]:
     if result.failure:
         failed_phase = result.failure.split(":", 1)[0]
     notes = Counter(
-        f"{ph['name']}: {f['what'].split(' (')[0]}" for ph in rec["phases"] for f in ph["failures"]
+        f"{ph['name']}: {f['what'].split(' (')[0]}" for ph in rec["phases"] for f in ph["notes"]
     )
     return {
         "n": n,

@@ -57,8 +57,8 @@ def _record(*, success: bool = True, truth: bool = True, plan: bool = True) -> d
             {"robot": 0, "other": 1, "phase": "walk", "t": 12.0, "x": 0.7, "y": 1.2}
         ],
         "phases": [
-            {"name": "search", "sim_seconds": 5.0, "wall_seconds": 0.1, "summary": "", "failures": []},
-            {"name": "walk", "sim_seconds": 15.0, "wall_seconds": 0.1, "summary": "", "failures": []},
+            {"name": "search", "sim_seconds": 5.0, "wall_seconds": 0.1, "summary": "", "notes": []},
+            {"name": "walk", "sim_seconds": 15.0, "wall_seconds": 0.1, "summary": "", "notes": []},
         ],
     }  # fmt: skip
 

@@ -136,7 +136,7 @@ def test_a_robot_that_sees_nobody_is_named_and_everyone_stops():
     assert result.failure.startswith("localize")
     assert "robot(s) 2 have no identified neighbour" in result.failure
     assert all(s.stops >= 1 for s in spies)
-    notes = [f for p in result.phases for f in p.failures]
+    notes = [f for p in result.phases for f in p.notes]
     assert {"robot": 2, "what": "sees nobody"} in notes
     # it searched again (the paper's step (2)) before giving up
     assert [p.name for p in result.phases].count("search") == 3

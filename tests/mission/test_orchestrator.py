@@ -323,7 +323,7 @@ def test_a_follower_left_off_its_place_fails_the_mission_naming_it(heading):
     record = result.to_json()
     why = f"turn: robot {follower}: ended 30.0 cm from its place relative to its parent robot"
     assert record["failure"].startswith(why) and "(tolerance 10 cm)" in record["failure"]
-    noted = record["phases"][-1]["failures"]
+    noted = record["phases"][-1]["notes"]
     assert {"robot": follower, "what": record["failure"].split(": ", 2)[2]} in noted
     title = plot_mission(record).axes[0].get_title().replace("\n", " ")
     assert f"FAILED: turn: robot {follower}: ended 30.0 cm" in title
@@ -349,7 +349,7 @@ def test_robots_that_do_not_face_one_way_are_noted_in_the_first_search(off, note
     result = run_mission(OneTurnedAway(TRIANGLE, 90.0, off))
     search = result.phases[0]
     assert search.name == "search"
-    notes = [f["what"] for f in search.failures if f["robot"] is None]
+    notes = [f["what"] for f in search.notes if f["robot"] is None]
     assert bool(notes) == noted
     if noted:
         assert notes[0].startswith("the robots do not face one way (robot 1 is 20.0 deg off")

@@ -98,7 +98,7 @@ def test_sigterm_tells_every_robot_to_stop_and_the_record_says_where_it_ended(tm
             assert stopped["signal"] == "SIGTERM"
             assert stopped["phase"] == record["phases"][-1]["name"]  # the one it was in
             assert {"robot": None, "what": "interrupted by SIGTERM"} in record["phases"][-1][
-                "failures"
+                "notes"
             ]
             assert not record["success"] and not record["ran_to_end"]
             assert record["failure"] == f"{stopped['phase']}: interrupted by SIGTERM"

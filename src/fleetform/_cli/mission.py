@@ -94,7 +94,7 @@ class _Display:
             return
         notes = "; ".join(
             (f"robot {f['robot']}: " if f["robot"] is not None else "") + str(f["what"])
-            for f in phase.failures
+            for f in phase.notes
         )
         self.console.print(
             f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {escape(phase.summary)}"
@@ -409,8 +409,7 @@ def _summary(record: dict[str, Any], out: Path) -> dict[str, Any]:
         sim_seconds=record["sim_seconds"],
         wall_seconds=record["wall_seconds"],
         phases=[
-            {k: p[k] for k in ("name", "sim_seconds", "summary", "failures")}
-            for p in record["phases"]
+            {k: p[k] for k in ("name", "sim_seconds", "summary", "notes")} for p in record["phases"]
         ],
         out=str(out),
     )

@@ -640,7 +640,7 @@ def _merge_phases(phases: list[dict[str, Any]], records: dict[int, dict[str, Any
     every robot's notes from its own agent, and the agents' summaries merged."""
     first = min(records)
     for p_index, phase in enumerate(phases):
-        notes = [f for f in phase["failures"] if f["robot"] in (None, first)]
+        notes = [f for f in phase["notes"] if f["robot"] in (None, first)]
         for i, rec in sorted(records.items()):
             if i == first or p_index >= len(rec["phases"]):
                 continue
@@ -648,8 +648,8 @@ def _merge_phases(phases: list[dict[str, Any]], records: dict[int, dict[str, Any
             if other["name"] != phase["name"]:
                 continue
             phase["sim_seconds"] = max(phase["sim_seconds"], other["sim_seconds"])
-            notes += [f for f in other["failures"] if f["robot"] == i]
-        phase["failures"] = notes
+            notes += [f for f in other["notes"] if f["robot"] == i]
+        phase["notes"] = notes
         phase["summary"] = _merged_summary(
             phase["summary"],
             [

@@ -206,13 +206,16 @@ class MissionParams:
 
 @dataclass
 class Phase:
-    """One phase as it happened: simulated (or wall) seconds, what happened, what failed."""
+    """One phase as it happened: simulated (or wall) seconds, what happened, and its notes: per
+    robot (or None, the fleet) what did not go as planned, a failure or not (a compass refusal the
+    inertial unit stood in for, a robot that must search again, a blocked walk, a follower off its
+    place); the mission's ``failure`` says what ended it."""
 
     name: str
     sim_seconds: float = 0.0
     wall_seconds: float = 0.0
     summary: str = ""
-    failures: list[dict[str, Any]] = field(default_factory=list)
+    notes: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -220,7 +223,7 @@ class Phase:
             "sim_seconds": round(self.sim_seconds, 3),
             "wall_seconds": round(self.wall_seconds, 3),
             "summary": self.summary,
-            "failures": self.failures,
+            "notes": self.notes,
         }
 
 
@@ -403,7 +406,7 @@ class _Mission:
 
     def note(self, robot: int | None, what: str) -> None:
         assert self._phase is not None
-        self._phase.failures.append({"robot": robot, "what": what})
+        self._phase.notes.append({"robot": robot, "what": what})
 
     def _note_headings(self) -> None:
         """A note when the world's truth shows robots not facing one way: the method assumes a
@@ -1298,7 +1301,7 @@ def _shortfall(m: _Mission, errors: list[dict[str, Any]], tol: float) -> str:
         return f"{last.name}: no follower's place could be measured"
     off = sorted((e for e in errors if e["error_m"] > tol), key=lambda e: -e["error_m"])
     for e in off:
-        last.failures.append({"robot": e["robot"], "what": _off_by(e, tol)})
+        last.notes.append({"robot": e["robot"], "what": _off_by(e, tol)})
     worst = off[0]
     more = f"; {len(off) - 1} more follower(s) beyond it" if len(off) > 1 else ""
     return f"{last.name}: robot {worst['robot']}: {_off_by(worst, tol)}{more}"
