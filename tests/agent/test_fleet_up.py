@@ -171,3 +171,7 @@ def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at
         assert (out / "agents" / f"agent-{i}.log").exists()
         own = json.loads((out / "agents" / f"agent-{i}.json").read_text())
         assert own["interrupted"]["signal"] == "SIGINT" and not own["success"]
+    # The agents had the signal too and ended by themselves: their exit codes said -15 (fleet
+    # up's SIGTERM 0.5 s later), and the fleet's interruption named no phase.
+    assert [a["exit_code"] for a in record["agents"]] == [130, 130, 130]
+    assert record["interrupted"]["phase"] in {"exchange", "localize", "plan", "walk", "search"}

@@ -24,7 +24,7 @@ import numpy as np
 
 from fleetform._parallel import child_env
 from fleetform.agent._zenoh import MAX_DELAY_S
-from fleetform.errors import InputError, interrupting_signal
+from fleetform.errors import FleetformError, InputError, interrupting_signal
 
 if TYPE_CHECKING:
     from fleetform.sim import Scene
@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 
 #: What ``--kill ID@WHEN`` may name: mid-walk (the agent's first walking step), or a phase.
 KILL_WHEN = ("walk", "search", "localize", "plan", "turn", "correct")
+
+#: Seconds the agents are given to end by themselves when fleet up was interrupted (a terminal's
+#: Ctrl-C reaches them too: they stop their robots and write their records) before SIGTERM.
+AGENTS_OWN_STOP_S = 3.0
 
 #: Seconds the agents (together) and then the server are given to stop when asked (SIGTERM)
 #: before they are killed: an agent stops its robot and closes its Zenoh session in well under 1 s.
@@ -172,7 +176,15 @@ def fleet_up(
             failure = _timeout_failure(timeout_s, n, _last_states(started.observer, n))
             started.stop_agents()
             check_at = None  # no kill's aftermath to wait for
-        final, poses_at_2s = _final_poses(started.truth, check_at, poses_at_2s)
+        try:
+            final, poses_at_2s = _final_poses(started.truth, check_at, poses_at_2s)
+        except RuntimeError as exc:  # qi's: the server is gone
+            # A terminal's Ctrl-C as the fleet ended reached the server first (it printed a
+            # traceback): the signal, due any moment, ends fleet up as an interruption.
+            time.sleep(0.5)
+            raise FleetformError(
+                f"the virtual NAOs' server stopped answering as the fleet ended ({exc})"
+            ) from None
         if poses_at_2s is not None:
             for i in range(n):
                 if i != run.killed:
@@ -194,11 +206,16 @@ def fleet_up(
             raise  # (before the agents could be watched: nothing to record)
         # Ctrl-C or a stop signal: the agents stopped, the record is what they left
         states = _last_states(started.observer, n, wait_s=0.5)
-        started.stop_agents()
+        # a terminal's Ctrl-C reached the agents too: they stop their robots and write their
+        # records, and were sent SIGTERM meanwhile (their exit codes said -15, not 130)
+        started.stop_agents(own_time_s=AGENTS_OWN_STOP_S)
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
+        # where each agent was: its last state heard, else its record (the observer may not
+        # have heard any state yet: for the first seconds it is still connecting)
+        recorded = _recorded_phases(folder, n)
         # the fleet's own failure, unless every agent had ended its mission (then theirs stand)
         ended = [_ended_record(folder / f"agent-{i}.json") for i in range(n)]
-        failure = None if all(ended) else _interrupted_failure(signal_name, n, states)
+        failure = None if all(ended) else _interrupted_failure(signal_name, n, states, recorded)
         try:
             final = started.truth()
         except Exception:  # noqa: BLE001 - the server had the signal too (a terminal's Ctrl-C)
@@ -213,7 +230,13 @@ def fleet_up(
             failure=failure, stopped=f"stopped after {signal_name}", profile=profile,
             signalled=True,
         )  # fmt: skip
-        run.record["interrupted"] = {"signal": signal_name, "phase": None}
+        phases = [
+            states.get(i, {}).get("phase") or recorded.get(i) for i in range(n)
+        ]  # the phase of the first agent whose phase is known
+        run.record["interrupted"] = {
+            "signal": signal_name,
+            "phase": next((ph for ph in phases if ph), None),
+        }
         run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
         run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
         run.folder = folder
@@ -304,10 +327,15 @@ class _Started:
             env=child_env(PYTHONUNBUFFERED="1"),
         )
 
-    def stop_agents(self) -> None:
+    def stop_agents(self, own_time_s: float = 0.0) -> None:
         """Ask every agent still running to stop (SIGTERM: it stops its robot), and kill those
-        that have not within ``STOP_GRACE_S`` (all together, not one after the other)."""
-        _stop(list(self.agents.values()))
+        that have not within ``STOP_GRACE_S`` (all together, not one after the other); first,
+        give them ``own_time_s`` to end by themselves (a signal that reached them too)."""
+        procs = list(self.agents.values())
+        deadline = time.monotonic() + own_time_s
+        while time.monotonic() < deadline and any(p.poll() is None for p in procs):
+            time.sleep(0.05)
+        _stop(procs)
 
     def close(self) -> None:
         # the server stops even when stopping the agents or closing a session raises (a third
@@ -420,18 +448,42 @@ def _timeout_failure(timeout_s: float, n: int, states: dict[int, dict[str, Any]]
     )
 
 
-def _interrupted_failure(signal_name: str, n: int, states: dict[int, dict[str, Any]]) -> str:
+def _interrupted_failure(
+    signal_name: str, n: int, states: dict[int, dict[str, Any]], recorded: dict[int, str]
+) -> str:
     """``mission.json``'s failure when Ctrl-C or a stop signal ended the fleet: where every
     agent was."""
-    return f"interrupted by {signal_name}, its agents were stopped; " + _where(n, states)
+    return f"interrupted by {signal_name}, its agents were stopped; " + _where(n, states, recorded)
 
 
-def _where(n: int, states: dict[int, dict[str, Any]]) -> str:
-    """Where every agent was, by its last state, and where their logs are."""
+def _recorded_phases(folder: Path, n: int) -> dict[int, str]:
+    """The phase each agent's record says its interruption came in (its ``interrupted``), for
+    the agents that wrote one."""
+    out: dict[int, str] = {}
+    for i in range(n):
+        try:
+            record = json.loads((folder / f"agent-{i}.json").read_text())
+        except (OSError, ValueError):
+            continue
+        stopped = record.get("interrupted") if isinstance(record, dict) else None
+        if isinstance(stopped, dict):
+            phase = stopped.get("phase") or stopped.get("after")
+            if isinstance(phase, str) and phase:
+                out[i] = phase
+    return out
+
+
+def _where(
+    n: int, states: dict[int, dict[str, Any]], recorded: dict[int, str] | None = None
+) -> str:
+    """Where every agent was, by its last state (else its record's interruption), and where
+    their logs are."""
     where = []
     for i in range(n):
         st = states.get(i)
-        if st is None:
+        if st is None and recorded and i in recorded:
+            where.append(f"robot {i} in {recorded[i]} (its record; no state heard)")
+        elif st is None:
             where.append(f"robot {i}: no state heard")
         else:
             where.append(f"robot {i} in {st.get('phase') or 'no phase yet'} at '{st.get('what')}'")
