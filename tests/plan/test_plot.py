@@ -64,6 +64,19 @@ def test_a_large_fleet_is_drawn_as_a_density_and_a_sample():
     assert "parent links left out" in fig.get_supxlabel()
 
 
+def test_a_large_fleets_leader_mark_is_drawn_whole():
+    """The leader's slot, a mark of fixed size at the pattern's edge, sat on the axes' edge of a
+    large fleet's picture and was cut in half."""
+    plan = plan_formation(jittered_fleet(DRAW_EVERY_ROBOT_MAX + 500, rng=1))
+    ax, _ = _legend(plot_plan(plan))
+    fig = ax.figure
+    fig.canvas.draw()
+    x, y = ax.transData.transform(plan.slots[0])  # pixels
+    box = ax.get_window_extent()
+    r = np.sqrt(60) / 2 * fig.dpi / 72  # the mark's radius (s=60 points squared), pixels
+    assert box.x0 + r <= x <= box.x1 - r and box.y0 + r <= y <= box.y1 - r
+
+
 def test_an_unsafe_plan_says_not_safe_in_its_title():
     p = np.array([[0.0, 0.0], [0.5, 0.0]])
     with warnings.catch_warnings():

@@ -72,7 +72,11 @@ def draw_plan(ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, titl
         handles += _draw_discs(ax, plan, r, obs, on_obstacle)
     pts = np.vstack([plan.starts, plan.slots] + ([] if obs is None else [obs]))
     if len(pts):
-        lo, hi = pts.min(axis=0) - 2 * r, pts.max(axis=0) + 2 * r
+        # 2 r around the discs; and room for the fixed-size marks of a large fleet (the leader's
+        # slot sits at the pattern's edge and was cut in half)
+        span = float(np.ptp(pts, axis=0).max())
+        pad = max(2 * r, 0.03 * span)
+        lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
