@@ -426,3 +426,16 @@ def test_a_fleet_where_nobody_sees_anybody_searches_again_then_says_so():
     names = [p.name for p in result.phases]
     assert names.count("search") == 3 and names.count("exchange") == 3
     assert all(p.summary for p in result.phases if p.name in ("search", "exchange"))
+
+
+def test_a_fleet_whose_every_detection_is_ambiguous_is_said_to_be_ambiguous():
+    """Four NAOs in a row: every detection fit two identifications, so no robot had an
+    identified neighbour, and the mission said only "robot(s) [0, 1, 2, 3] have no identified
+    neighbour"."""
+
+    class EveryDetectionAmbiguous(_AmbiguousForever):
+        components = ((0,), (1,), (2,))
+        ambiguous = ((0, 0), (1, 0), (2, 0))
+
+    why = mission_module._not_ready(EveryDetectionAmbiguous())  # type: ignore[arg-type]
+    assert why == "3 detection(s) fit two identifications"

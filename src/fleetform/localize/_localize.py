@@ -242,10 +242,15 @@ class Localization:
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
-        if not self.ready and len(self.components) == 1 and self.ambiguous:
+        if not self.ready and self.ambiguous:
+            # (a symmetric layout: every detection ambiguous leaves every robot without an
+            # identified neighbour, which said "not connected" rather than why)
+            pieces = (
+                f", the fleet in {len(self.components)} pieces" if len(self.components) > 1 else ""
+            )
             raise DisconnectedFleetError(
                 f"{len(self.ambiguous)} detection(s) fit two identifications and are left "
-                f"unidentified: robots {_listed(self.must_search)} must search again",
+                f"unidentified{pieces}: robots {_listed(self.must_search)} must search again",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )

@@ -1046,14 +1046,14 @@ def _not_ready(loc: Localization) -> str:
             f"the identification ({loc.identification}) is one the noise bounds cannot explain: "
             "was a robot seen that sent no report, or something taken for a NAO by two or more?"
         )
+    if loc.ambiguous:  # first: a symmetric layout leaves every robot without a neighbour
+        return f"{len(loc.ambiguous)} detection(s) fit two identifications"
     lonely = [c[0] for c in loc.components if len(c) == 1]
     if lonely:
         return f"robot(s) {lonely} have no identified neighbour"
     if len(loc.components) > 1:
         pieces = " ".join("{" + ",".join(map(str, c)) + "}" for c in loc.components)
         return f"the fleet is in {len(loc.components)} pieces {pieces}"
-    if loc.ambiguous:
-        return f"{len(loc.ambiguous)} detection(s) fit two identifications"
     return "robots must search again"
 
 
