@@ -80,3 +80,13 @@ def test_plan_refuses_options_and_coordinates_of_the_wrong_type(positions, kwarg
 def test_plan_takes_numpy_and_integer_numbers_and_writes_floats():
     plan = plan_formation(P.astype(np.int64), spacing=np.float32(2.0), radius=np.float64(0.2))
     assert type(plan.spec.spacing) is float and plan.stats.safe
+
+
+def test_numpy_numbers_are_numbers_and_come_out_as_floats():
+    """MissionParams refused np.float32 (plan_formation took it), PyramidSpec a 0-d array."""
+    import json
+
+    params = MissionParams(tolerance_m=np.float32(0.1), correction_deadband_m=np.int64(0))
+    assert json.dumps(params.to_json())  # floats, not numpy's
+    assert type(NoiseBounds(position_noise=np.float32(0.2)).position_noise) is float
+    assert plan_formation(P, spacing=np.array(2.0)).spec.spacing == 2.0

@@ -18,7 +18,17 @@ from pydantic import BeforeValidator
 
 from fleetform.errors import InputError
 
-__all__ = ["Number", "WholeNumber", "refuse_unknown_keys"]
+__all__ = ["Number", "WholeNumber", "is_real", "refuse_unknown_keys"]
+
+
+def is_real(value: Any) -> bool:
+    """Whether a parameter given in Python is a real number: Python's or numpy's, a 0-d numeric
+    array among them; not a boolean, a complex number or text."""
+    if isinstance(value, bool | np.bool_):
+        return False
+    if isinstance(value, int | float | np.integer | np.floating):
+        return True
+    return isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"
 
 
 def _not_bool_or_text(value: Any) -> Any:

@@ -209,3 +209,33 @@ def test_an_agent_given_a_running_robots_id_leaves_and_the_fleet_goes_on(links):
     late.close()
     a.wait(0.5)
     assert deaths == [] and a.alive() == {0, 1}
+
+
+def test_with_discovery_the_others_fail_naming_an_id_started_twice(links):
+    """--discover S counted the twins' merged alive token as one robot: the others took a
+    fleet of 2 and failed at their first barrier with "robot 0's agent is gone"."""
+    import threading
+
+    from fleetform.agent._run import _gather
+    from fleetform.errors import FleetformError, InputError
+
+    first, other, twin = _mesh(links, "disc", [0, 1, 0], 1000)
+    outcomes: dict[str, BaseException | int] = {}
+
+    def gather(name: str, link: ZenohLink) -> None:
+        try:
+            outcomes[name] = _gather(link, "disc", None, 1.0, 10.0)
+        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
+            outcomes[name] = exc
+
+    threads = [
+        threading.Thread(target=gather, args=(name, link), daemon=True)
+        for name, link in (("first", first), ("other", other), ("twin", twin))
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30.0)
+    assert isinstance(outcomes["first"], InputError) and isinstance(outcomes["twin"], InputError)
+    exc = outcomes["other"]
+    assert isinstance(exc, FleetformError) and "robot(s) [0] were started in more than" in str(exc)

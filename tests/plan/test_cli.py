@@ -186,6 +186,9 @@ def test_plan_json_names_the_robots_of_positions_json_by_their_ids(tmp_path, cap
     ]
     code, text, _ = run(["plan", "--random", "3", "--json"], capsys)
     assert code == 0 and "ids" not in json.loads(text)  # rows are robots 0..N-1
+    plan_path = tmp_path / "plan.json"  # straight from the reports, the same
+    assert run(["localize", str(reports), "--plan", str(plan_path)], capsys)[0] == 0
+    assert json.loads(plan_path.read_text())["ids"] == ids
 
 
 def test_starts_too_close_for_the_guarantee_are_said_before_the_plan(tmp_path, capsys):

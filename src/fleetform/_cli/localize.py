@@ -437,6 +437,7 @@ def _localize_reports(
         positions_doc = _positions(loc, settings)
     plan = None
     if plan_path is not None:
+        from fleetform._cli.plan import with_ids
         from fleetform.plan import plan_formation, plan_to_json
 
         # unsafe: reported below; no guarantee: the plan's check decides
@@ -447,7 +448,7 @@ def _localize_reports(
             radius=settings.radius,
             warn=False,
         )
-        plan_doc = plan_to_json(plan)
+        plan_doc = with_ids(plan_to_json(plan), plan, loc.ids)
     if output is not None and positions_doc is not None:
         write_json_atomic(output, positions_doc)
     if plan_path is not None:

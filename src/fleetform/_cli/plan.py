@@ -216,6 +216,19 @@ def _plan_with_notes(
         )
 
 
+def with_ids(doc: dict[str, Any], plan: Any, ids: Any) -> dict[str, Any]:
+    """PLAN.json ``doc`` naming the robot of each row by ``ids`` (POSITIONS.json's, or a
+    localization's): ``ids``, ``leader_id`` and each trajectory's ``id``; as it is for None."""
+    if ids is None:
+        return doc
+    ids = [int(i) for i in ids]
+    doc["ids"] = ids
+    doc["leader_id"] = ids[plan.leader] if plan.leader >= 0 else None
+    for t in doc["trajectories"]:
+        t["id"] = ids[t["robot"]]
+    return doc
+
+
 def _write_plan(
     plan: Any,
     obstacles: Any,
@@ -231,12 +244,7 @@ def _write_plan(
     from fleetform._io import is_stdout, write_json_atomic
     from fleetform.plan import plan_to_json
 
-    doc_out = plan_to_json(plan)
-    if ids is not None:
-        doc_out["ids"] = list(ids)
-        doc_out["leader_id"] = ids[plan.leader] if plan.leader >= 0 else None
-        for t in doc_out["trajectories"]:
-            t["id"] = ids[t["robot"]]
+    doc_out = with_ids(plan_to_json(plan), plan, ids)
     if output is not None:
         write_json_atomic(output, doc_out)
     if plot is not None:

@@ -169,6 +169,13 @@ def _gather(
         time.sleep(discover_s)
         seen = sorted(link.alive())
         _check_unique(link, fleet)
+        twice = sorted(link.duplicates() | link.ever_duplicated)
+        if twice:
+            # (Zenoh merges the twins' alive tokens: the roster would count them as one)
+            raise FleetformError(
+                f"discovery: robot(s) {twice} were started in more than one agent; every agent "
+                "needs its own --id"
+            )
         if seen != list(range(len(seen))):
             raise FleetformError(f"discovery: the agents seen are {seen}; ids must be 0..N-1")
         size = len(seen)

@@ -36,8 +36,8 @@ log = logging.getLogger(__name__)
 #: What ``--kill ID@WHEN`` may name: mid-walk (the agent's first walking step), or a phase.
 KILL_WHEN = ("walk", "search", "localize", "plan", "turn", "correct")
 
-#: Seconds the agents are given to end by themselves when fleet up was interrupted (a terminal's
-#: Ctrl-C reaches them too: they stop their robots and write their records) before SIGTERM.
+#: Seconds the agents are given to end by themselves when Ctrl-C (SIGINT) interrupted fleet up (a
+#: terminal's reaches them too: they stop their robots and write their records) before SIGTERM.
 AGENTS_OWN_STOP_S = 3.0
 
 #: Seconds the agents (together) and then the server are given to stop when asked (SIGTERM)
@@ -206,9 +206,11 @@ def fleet_up(
             raise  # (before the agents could be watched: nothing to record)
         # Ctrl-C or a stop signal: the agents stopped, the record is what they left
         states = _last_states(started.observer, n, wait_s=0.5)
-        # a terminal's Ctrl-C reached the agents too: they stop their robots and write their
-        # records, and were sent SIGTERM meanwhile (their exit codes said -15, not 130)
-        started.stop_agents(own_time_s=AGENTS_OWN_STOP_S)
+        # A terminal's Ctrl-C reaches the agents too: they stop their robots and write their
+        # records, and were sent SIGTERM meanwhile (their exit codes said -15, not 130). A
+        # SIGTERM or SIGHUP is a supervisor's, to fleet up alone: the agents are stopped at once
+        # (given 3 s, virtual NAOs finish a mission).
+        started.stop_agents(own_time_s=AGENTS_OWN_STOP_S if signal_name == "SIGINT" else 0.0)
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         # where each agent was: its last state heard, else its record (the observer may not
         # have heard any state yet: for the first seconds it is still connecting)

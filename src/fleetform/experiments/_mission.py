@@ -410,6 +410,7 @@ def _study_params(config: MissionConfig) -> MissionParams:
     ``MissionConfig`` (its rounds, samples and Kalman gain)."""
     return MissionParams(
         schedule=config.schedule,
+        leader_first_fallback=False,  # the study compares the schedules as they are
         closed_loop=config.closed_loop,
         strategy=config.strategy,
         rescan_rounds=0,

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 
 __all__ = ["DEFAULT_NOISE", "ExtraScans", "NoiseBounds", "possible", "required_noise"]
@@ -77,10 +78,11 @@ class NoiseBounds:
     def __post_init__(self) -> None:
         for name in ("position_noise", "orientation_noise_deg"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+            if not is_real(value):
                 raise InputError(f"noise bounds: {name} must be a number, got {value!r}")
             if not math.isfinite(value) or value < 0:
                 raise InputError(f"noise bounds: {name} must be finite and >= 0, got {value!r}")
+            object.__setattr__(self, name, float(value))  # (frozen) a float in every output
         if not isinstance(self.sharp_range, bool | np.bool_):
             raise InputError(
                 f"noise bounds: sharp_range must be True or False, got {self.sharp_range!r}"

@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._fields import is_real
 from fleetform._text import counted
 from fleetform.control import ControlParams, correction_command, heading_of
 from fleetform.errors import FleetformError, InputError, interrupting_signal
@@ -108,6 +109,9 @@ class MissionParams:
     Attributes
     ----------
     schedule : "synchronized" (fleetform's default) or "leader-first" (the paper's).
+    leader_first_fallback : a leader-first plan that comes closer than 2 x radius is walked
+        synchronized when that keeps clear (a note says so); False walks it as planned (the 2D
+        study, which compares the schedules).
     closed_loop : each follower finds its parent with the camera and corrects once (default).
     strategy : the planner's assignment strategy.
     rescan_rounds : rounds of searching again from the same spot while the fleet is not ready.
@@ -131,6 +135,7 @@ class MissionParams:
     """
 
     schedule: Schedule = "synchronized"
+    leader_first_fallback: bool = True
     closed_loop: bool = True
     strategy: Strategy = "auto"
     rescan_rounds: int = 2
@@ -175,11 +180,12 @@ class MissionParams:
             value = getattr(self, name)
             if value is None and name != "correction_deadband_m":
                 continue
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            if not is_real(value):
                 raise InputError(f"mission: {name} must be a number of metres, got {value!r}")
             if not math.isfinite(value) or value < low or (positive and value == low):
                 bound = "> 0" if positive else ">= 0"
                 raise InputError(f"mission: {name} must be finite and {bound} m, got {value!r}")
+            object.__setattr__(self, name, float(value))  # (frozen) a float in mission.json
 
     def tolerance(self, profile: FleetProfile) -> float:
         return profile.spacing / 8.0 if self.tolerance_m is None else self.tolerance_m
@@ -187,6 +193,7 @@ class MissionParams:
     def to_json(self) -> dict[str, Any]:
         return {
             "schedule": self.schedule,
+            "leader_first_fallback": self.leader_first_fallback,
             "closed_loop": self.closed_loop,
             "strategy": self.strategy,
             "rescan_rounds": self.rescan_rounds,
@@ -704,7 +711,10 @@ class _Mission:
                     + (f", {len(self.rescans)} rescans" if self.rescans else "")
                 )
                 return loc, None
-            why = _not_ready(loc)
+            # robots that see by camera (a fleet with a camera_range) cannot see each other up
+            # close; the 2D study's discs can
+            cameras = getattr(self.fleet, "camera_range", None) is not None
+            why = _not_ready(loc, CAMERA_NEAR_M if cameras else None)
             for r in loc.must_search:
                 self.note(int(r), f"must search again ({why})")
             if rounds == self.params.rescan_rounds:
@@ -758,7 +768,8 @@ class _Mission:
 
         def plan_it() -> tuple[Plan, str, bool]:
             plan = plan_with(self.params.schedule)
-            if not plan.stats.safe and plan.schedule == "leader-first":
+            fallback = self.params.leader_first_fallback
+            if fallback and not plan.stats.safe and plan.schedule == "leader-first":
                 # The leader walks among standing followers, then they walk past it standing in
                 # slot 0: 5 of 11 missions of 6 NAOs walked into each other. Everyone together,
                 # when that keeps clear, instead (every copy of the mission decides the same).
@@ -1035,16 +1046,16 @@ def _localization_key(loc: Localization) -> tuple[Any, ...]:
     )
 
 
-def _not_ready(loc: Localization) -> str:
+def _not_ready(loc: Localization, near_m: float | None = None) -> str:
     if loc.disagreements:
         return (
             f"the identification disagrees with its map in {loc.disagreements} place(s)"
-            f"{loc.unseen_text(near_m=CAMERA_NEAR_M)}"
+            f"{loc.unseen_text(near_m=near_m)}"
         )
     if loc.unexplained:
         return (
             f"the identification ({loc.identification}) is one the noise bounds cannot explain: "
-            "was a robot seen that sent no report, or something taken for a NAO by two or more?"
+            "was something not of the fleet seen by two or more robots?"
         )
     if loc.ambiguous:  # first: a symmetric layout leaves every robot without a neighbour
         return f"{len(loc.ambiguous)} detection(s) fit two identifications"

@@ -13,6 +13,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 from fleetform.geometry import (
     MAX_COORDINATE,
@@ -271,6 +272,10 @@ def plan_formation(
         Metres per second; sets the schedule's times (NAOs walk at about 0.1 m/s).
     schedule : {"synchronized", "leader-first"}
         Everyone starts and arrives together, or the paper's leader first, then the followers.
+        A ``min-squared`` or ``min-length`` leader-first plan (``auto`` resolved) that comes
+        closer than ``2 * radius`` is planned again with each of the 8 robots nearest slot 0 as
+        the leader, the followers matched by the same rule to the other slots, and the clearest
+        is kept (its assignment may then not be the minimum; no obstacles).
     warn : bool
         False: no ``PlanSafetyWarning`` or ``PlanGuaranteeWarning``; ``stats.safe`` and
         ``stats.guaranteed_clearance`` say the same (for callers that check them anyway).
@@ -477,7 +482,7 @@ def _check_options(
 ) -> None:
     """The options ``PyramidSpec`` does not check itself; InputError naming the first wrong one."""
     for name, value in (("radius", radius), ("max_speed", max_speed)):
-        if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+        if not is_real(value):
             raise InputError(f"{name} must be a number, got {value!r}")
     if not (math.isfinite(radius) and radius >= 0):
         raise InputError(f"radius must be a non-negative number of metres, got {radius}")

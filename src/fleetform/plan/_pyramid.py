@@ -30,6 +30,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 from fleetform.geometry import MAX_COORDINATE
 
@@ -55,7 +56,7 @@ class PyramidSpec:
     def __post_init__(self) -> None:
         for name in ("spacing", "angle_deg"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+            if not is_real(value):
                 raise InputError(f"{name} must be a number, got {value!r}")
             object.__setattr__(self, name, float(value))  # (frozen) a float in every output
         if not (math.isfinite(self.spacing) and self.spacing > 0):
