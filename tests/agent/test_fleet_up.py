@@ -140,6 +140,35 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
     assert not left
 
 
+def test_a_sigterm_to_fleet_up_alone_stops_its_agents_at_once(
+    tmp_path, stopped_at_end, stderr_until
+):
+    """A supervisor's SIGTERM reaches fleet up only. Waiting for the agents to end by
+    themselves (as after a terminal's Ctrl-C) let them finish the mission, and the record said
+    success."""
+    import os
+    import signal
+
+    out = tmp_path / "up"
+    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3"]
+    proc = subprocess.Popen(
+        [*argv, "--seed", "1", "--out", str(out), "--no-gif"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    stopped_at_end(proc)
+    seen = stderr_until(proc, b": exchange")
+    assert b": exchange" in seen, seen
+    os.kill(proc.pid, signal.SIGTERM)  # fleet up alone, not its process group
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    record = json.loads((out / "mission.json").read_text())
+    assert not record["success"] and record["interrupted"]["signal"] == "SIGTERM"
+    assert record["failure"].startswith("interrupted by SIGTERM, its agents were stopped")
+    assert "correct" not in [p["name"] for p in record["phases"]]  # stopped, not finished
+
+
 def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at_end, stderr_until):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it: fleet up, its agents
     and the virtual NAOs) wrote nothing: the agents' records and logs went with the temporary
