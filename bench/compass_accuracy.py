@@ -6,7 +6,7 @@ error). Each step's turn is measured by the visual compass (fused with the gyro)
 and by the gyro alone, against the true turn from the world. Prints the error per 15 degree step and
 after the whole 180 degree turn.
 
-    python bench/compass_accuracy.py [--turns 20] [--seed 11]
+    python bench/compass_accuracy.py [--turns 20] [--seed 11] [--room 10]
 """
 
 from __future__ import annotations
@@ -26,15 +26,24 @@ def _wrap(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def run(turns: int, seed: int, params: CompassParams) -> dict[str, np.ndarray]:
+def run(
+    turns: int, seed: int, params: CompassParams, room_size: float = 10.0
+) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     step_fused, step_vis, step_gyro, tot_fused, tot_vis, tot_gyro = [], [], [], [], [], []
     refused = 0
     ms = []
     for t in range(turns):
-        cfg = WorldConfig(walk_errors=True, light=float(rng.uniform(0.7, 1.2)), texture_seed=t)
+        cfg = WorldConfig(
+            walk_errors=True,
+            light=float(rng.uniform(0.7, 1.2)),
+            texture_seed=t,
+            room_size=room_size,
+        )
         with World(cfg, rng=seed * 1000 + t) as world:
-            x, y = rng.uniform(-3.0, 3.0, 2)
+            # anywhere at least 0.75 m from the walls (3 m in from them at most: the 10 m room's)
+            reach = min(3.0, room_size / 2 - 0.75)
+            x, y = rng.uniform(-reach, reach, 2)
             robot = world.add_robot(float(x), float(y), float(rng.uniform(0, 360)))
             compass = VisualCompass(focal_px=robot.camera.focal_px, params=params)
             compass.reset(robot.capture(), robot.imu_yaw())
@@ -82,12 +91,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--turns", type=int, default=20)
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--room", type=float, default=10.0, help="room size, metres (default 10)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
-    res = run(args.turns, args.seed, CompassParams())
+    res = run(args.turns, args.seed, CompassParams(), room_size=args.room)
     n = len(res["step_fused"])
     print(
-        f"{args.turns} half turns of 12 x 15 deg ({n} steps), walking errors on, seed {args.seed}"
+        f"{args.turns} half turns of 12 x 15 deg ({n} steps), walking errors on, seed {args.seed}, "
+        f"room {args.room:g} m"
     )
     print()
     print("| error (abs, deg) | compass (fused) | vision alone | gyro alone | target |")
