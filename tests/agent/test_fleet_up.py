@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -140,16 +142,9 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
     assert not left
 
 
-def test_a_sigterm_to_fleet_up_alone_stops_its_agents_at_once(
-    tmp_path, stopped_at_end, stderr_until
-):
-    """A supervisor's SIGTERM reaches fleet up only. Waiting for the agents to end by
-    themselves (as after a terminal's Ctrl-C) let them finish the mission, and the record said
-    success."""
-    import os
-    import signal
-
-    out = tmp_path / "up"
+def _fleet_at_work(out, stopped_at_end, stderr_until) -> subprocess.Popen[bytes]:
+    """``fleet up`` of 3 robots into ``out``, in its own process group (as a terminal runs it),
+    once its agents are at work (an agent at the exchange)."""
     argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3"]
     proc = subprocess.Popen(
         [*argv, "--seed", "1", "--out", str(out), "--no-gif"],
@@ -160,6 +155,17 @@ def test_a_sigterm_to_fleet_up_alone_stops_its_agents_at_once(
     stopped_at_end(proc)
     seen = stderr_until(proc, b": exchange")
     assert b": exchange" in seen, seen
+    return proc
+
+
+def test_a_sigterm_to_fleet_up_alone_stops_its_agents_at_once(
+    tmp_path, stopped_at_end, stderr_until
+):
+    """A supervisor's SIGTERM reaches fleet up only. Waiting for the agents to end by
+    themselves (as after a terminal's Ctrl-C) let them finish the mission, and the record said
+    success."""
+    out = tmp_path / "up"
+    proc = _fleet_at_work(out, stopped_at_end, stderr_until)
     os.kill(proc.pid, signal.SIGTERM)  # fleet up alone, not its process group
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
@@ -175,20 +181,8 @@ def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at
     folder. Now OUT holds mission.json, failed, saying which signal ended it and where each
     agent was, the agents' own records of how far they went, their logs and mission.png; the
     exit code is still Ctrl-C's."""
-    import os
-    import signal
-
     out = tmp_path / "up"
-    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3"]
-    proc = subprocess.Popen(
-        [*argv, "--seed", "1", "--out", str(out), "--no-gif"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    stopped_at_end(proc)
-    seen = stderr_until(proc, b": exchange")
-    assert b": exchange" in seen, seen  # the agents are at work
+    proc = _fleet_at_work(out, stopped_at_end, stderr_until)
     os.killpg(proc.pid, signal.SIGINT)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
