@@ -67,6 +67,22 @@ def test_recognize_cli_rejects_bad_files(
     assert run_cli(["vision", "recognize", str(grey), "--method", "slow"]) == 2
 
 
+def test_recognize_says_what_to_do_with_a_missions_annotated_frame(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The demo's frames/ are the pictures a user has at hand; recognize refused them saying
+    only that 640 x 527 has not the M-base's aspect ratio."""
+    from fleetform.mission import draw_detections
+
+    frame = draw_detections(np.full((240, 320, 3), 128, np.uint8), [], label="robot 0")
+    png = tmp_path / "robot0_theta000_yaw+000.png"
+    cv2.imwrite(str(png), frame)
+    assert run_cli(["vision", "recognize", str(png)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "aspect ratio" in err
+    assert "annotated pictures" in err and "fleetform sim view" in err
+
+
 def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rng = np.random.default_rng(0)
     wide = cv2.GaussianBlur(rng.integers(0, 255, (240, 480, 3), dtype=np.uint8), (0, 0), 2)

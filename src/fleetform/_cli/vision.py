@@ -179,7 +179,17 @@ def recognize_cmd(
     db = load_dbase(dbase) if dbase else default_dbase()
     img = read_image(image)
     rec = Recognizer(mb, dbase=db)
-    dets = rec.recognize(img, "paper" if method == "paper" else "fast")
+    try:
+        dets = rec.recognize(img, "paper" if method == "paper" else "fast")
+    except InputError as exc:
+        if "aspect ratio" not in str(exc):
+            raise
+        # the demo's frames/ are the likeliest pictures at hand, and they are annotated
+        raise InputError(
+            f"{image}: {exc}; a camera picture is needed (a mission's frames/ are annotated "
+            "pictures, enlarged and captioned): `fleetform sim view --robots 3 --yaw -72 -o frame.png` "
+            "saves one"
+        ) from None
     if annotate is not None:
         _annotate(img, dets, annotate, image)
     if as_json:
