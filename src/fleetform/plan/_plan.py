@@ -275,7 +275,8 @@ def plan_formation(
         A ``min-squared`` or ``min-length`` leader-first plan (``auto`` resolved) that comes
         closer than ``2 * radius`` is planned again with each of the 8 robots nearest slot 0 as
         the leader, the followers matched by the same rule to the other slots, and the clearest
-        is kept (its assignment may then not be the minimum; no obstacles).
+        is kept (its assignment may then not be the minimum; no obstacles; up to
+        ``AUTO_EXACT_MAX`` robots).
     warn : bool
         False: no ``PlanSafetyWarning`` or ``PlanGuaranteeWarning``; ``stats.safe`` and
         ``stats.guaranteed_clearance`` say the same (for callers that check them anyway).
@@ -346,7 +347,13 @@ def plan_formation(
     leader, goals, distances, t0, dur = executed(robot_slots)
     crossings, clearance, closest = _verify(p, goals, obs, t0, dur)
     safe = bool(clearance >= 2 * radius * (1 - 1e-12))
-    if not safe and schedule == "leader-first" and k == 0 and used in _LEADER_SEARCH:
+    if (
+        not safe
+        and schedule == "leader-first"
+        and k == 0
+        and used in _LEADER_SEARCH
+        and n <= AUTO_EXACT_MAX  # (each try is an exact solve)
+    ):
         # The paper's schedule walks the leader while the followers stand, then the followers
         # while it stands in slot 0: CAPT's argument covers neither, and the least squares put a
         # leader into robots standing near slot 0 (5 of 11 missions of 6 NAOs touched). Another
@@ -409,7 +416,8 @@ def plan_formation(
 
 
 #: Strategies whose leader-first plans, when they come too close, are tried with other leaders
-#: (the followers matched by the same rule), and how many leaders (the robots nearest slot 0).
+#: (the followers matched by the same rule), and how many leaders (the robots nearest slot 0);
+#: up to ``AUTO_EXACT_MAX`` robots.
 _LEADER_SEARCH = ("min-squared", "min-length")
 _LEADER_TRIES = 8
 
