@@ -21,6 +21,8 @@ from fleetform._text import counted
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from fleetform.mission import MissionResult, Phase
     from fleetform.sim import Scene
 
@@ -150,23 +152,13 @@ def run_and_write(
         )
         loop = "closed" if params.closed_loop else "open"
         scene: Scene | None = None
+        run: Callable[[Any], tuple[MissionResult, Scene | None]]
         if naoqi is not None:
             urls = _urls(naoqi)
-            display = _Display(
-                as_json,
-                f"[bold]{title}[/]: {len(urls)} NAOs over NAOqi, profile {prof.name}, "
-                f"{params.schedule}, {loop} loop",
-            )
-            try:
-                result = _naoqi_mission(urls, prof, params, display, settle)
-            except BaseException as exc:
-                display.close()
-                _write_interrupted(
-                    out, interrupted_result(exc), None, gif, as_json, display, seed=None
-                )
-                raise
-            finally:
-                display.close()
+            what, run_seed = f"{len(urls)} NAOs over NAOqi", None
+
+            def run(display: Any) -> tuple[MissionResult, Scene | None]:
+                return _naoqi_mission(urls, prof, params, display, settle), None
         else:
             from fleetform.experiments import mission_scene, simulate_nao_mission
             from fleetform.sim import load_scene
@@ -176,23 +168,28 @@ def run_and_write(
                 if scene_path is not None
                 else mission_scene(int(robots or 0), seed=seed, profile=prof)
             )
-            display = _Display(
-                as_json,
-                f"[bold]{title}[/]: {len(scene.robots)} simulated NAOs, profile {prof.name}, "
-                f"{params.schedule}, {loop} loop",
+            what, run_seed = f"{len(scene.robots)} simulated NAOs", seed
+            start_scene = scene
+
+            def run(display: Any) -> tuple[MissionResult, Scene | None]:
+                return simulate_nao_mission(
+                    scene=start_scene, seed=seed, profile=prof, params=params, progress=display
+                )
+
+        display = _Display(
+            as_json,
+            f"[bold]{title}[/]: {what}, profile {prof.name}, {params.schedule}, {loop} loop",
+        )
+        try:
+            result, scene = run(display)
+        except BaseException as exc:
+            display.close()
+            _write_interrupted(
+                out, interrupted_result(exc), scene, gif, as_json, display, seed=run_seed
             )
-            try:
-                result, scene = simulate_nao_mission(
-                    scene=scene, seed=seed, profile=prof, params=params, progress=display
-                )
-            except BaseException as exc:
-                display.close()
-                _write_interrupted(
-                    out, interrupted_result(exc), scene, gif, as_json, display, seed=seed
-                )
-                raise
-            finally:
-                display.close()
+            raise
+        finally:
+            display.close()
         record = result.to_json(seed=None if naoqi is not None else seed)
         try:
             _write(out, result, record, scene, gif=gif, frames=frames)
