@@ -344,11 +344,11 @@ def plan_formation(
 
     robot_slots = assignment[:n]
     obstacle_slots = assignment[n:]
+    touching = 2 * radius * (1 - 1e-12)  # two discs touch (rounding aside)
     leader, goals, distances, t0, dur = executed(robot_slots)
     crossings, clearance, closest = _verify(p, goals, obs, t0, dur)
-    safe = bool(clearance >= 2 * radius * (1 - 1e-12))
     if (
-        not safe
+        clearance < touching
         and schedule == "leader-first"
         and k == 0
         and used in _LEADER_SEARCH
@@ -360,14 +360,14 @@ def plan_formation(
         # leader, the followers matched as before to the other slots, may keep clear.
         for other in _other_leaders(p, slots_common[0], leader):
             slots = _with_leader(used, members, slots_common, int(other))
-            trial = executed(slots)
-            c, cl, cp = _verify(p, trial[1], obs, trial[3], trial[4])
+            lead_t, goals_t, dist_t, t0_t, dur_t = executed(slots)
+            c, cl, cp = _verify(p, goals_t, obs, t0_t, dur_t)
             if cl > clearance:
                 robot_slots, crossings, clearance, closest = slots, c, cl, cp
-                leader, goals, distances, t0, dur = trial
-            if clearance >= 2 * radius * (1 - 1e-12):
+                leader, goals, distances, t0, dur = lead_t, goals_t, dist_t, t0_t, dur_t
+            if clearance >= touching:
                 break
-        safe = bool(clearance >= 2 * radius * (1 - 1e-12))
+    safe = bool(clearance >= touching)
 
     delta = goals - p
     moving = distances > 0
