@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from fleetform._fields import is_real
 from fleetform._text import counted
-from fleetform.control import ControlParams, correction_command, heading_of
+from fleetform.control import ControlParams, correction_command, displacement, heading_of
 from fleetform.errors import FleetformError, InputError, interrupting_signal
 from fleetform.geometry import rot2, wrap_angle
 from fleetform.mission._bus import PLANS, REPORTS, RESCANS, Bus, InProcessBus, Message
@@ -851,11 +851,8 @@ class _Mission:
         step = self.params.control.walk_step_m
         phase = self.begin("back-off", "the robots stopped at contact step back")
         phase.summary = f"robot(s) {', '.join(map(str, blocked))} step back {step:g} m"
-        by_robot = {t.robot: t for t in plan.trajectories}
-        commands = {}
-        for i in blocked:
-            h = by_robot[i].heading
-            commands[i] = _go(-step * np.array([-math.sin(h), math.cos(h)]))
+        heading = {t.robot: t.heading for t in plan.trajectories}
+        commands = {i: _go(displacement(heading[i], -step)) for i in blocked}
         self._count_contacts(self.fleet.correct(commands, None, self))
 
     def turn(self, plan: Plan) -> None:
