@@ -42,11 +42,7 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             )
         )
     if loc.unexplained:
-        lines.append(
-            f"WARNING: the identification ({loc.identification}, the map search found none) is "
-            "one the noise bounds cannot explain, some identities are wrong: was a robot seen "
-            "that sent no report, or something taken for a robot by two or more?"
-        )
+        lines.append(f"WARNING: {loc.unexplained_text()}")
     if loc.disagreements:
         lines.append(
             f"WARNING: the identification disagrees with its map in {loc.disagreements} place(s); "

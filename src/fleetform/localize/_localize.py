@@ -216,6 +216,17 @@ class Localization:
             text += ": were the reports made with a shorter sensing range than this one?"
         return text
 
+    def unexplained_text(self) -> str:
+        """``unexplained`` for a message: "" when False, else what it means and its likely
+        cause."""
+        if not self.unexplained:
+            return ""
+        return (
+            f"the identification ({self.identification}, the map search found none) is one the "
+            "noise bounds cannot explain, some identities are wrong: was a robot seen that sent "
+            "no report, or something taken for a robot by two or more?"
+        )
+
     @property
     def positions(self) -> FloatArray:
         """(N, 2) array, metres, common frame; rows in ``ids`` order.
@@ -235,10 +246,7 @@ class Localization:
             )
         if self.unexplained:
             raise DisconnectedFleetError(
-                f"the identification ({self.identification}, the map search found none) is one "
-                "the noise bounds cannot explain, some identities are wrong: was a robot seen "
-                "that sent no report, or something taken for a robot by two or more? robots "
-                f"{_listed(self.must_search)} must search again",
+                f"{self.unexplained_text()} robots {_listed(self.must_search)} must search again",
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
             )
