@@ -214,10 +214,16 @@ def fleet_up(
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         # where each agent was: its last state heard, else its record (the observer may not
         # have heard any state yet: for the first seconds it is still connecting)
-        recorded = _recorded_phases(folder, n)
+        interruptions = _record_interruptions(folder, n)
+        recorded = {
+            i: phase
+            for i, stopped in interruptions.items()
+            if stopped is not None
+            if isinstance(phase := stopped.get("phase") or stopped.get("after"), str) and phase
+        }
         # the fleet's own failure, unless every agent had ended its mission (then theirs stand)
-        ended = [_ended_record(folder / f"agent-{i}.json") for i in range(n)]
-        failure = None if all(ended) else _interrupted_failure(signal_name, n, states, recorded)
+        ended = all(i in interruptions and interruptions[i] is None for i in range(n))
+        failure = None if ended else _interrupted_failure(signal_name, n, states, recorded)
         try:
             final = started.truth()
         except Exception:  # noqa: BLE001 - the server had the signal too (a terminal's Ctrl-C)
@@ -255,14 +261,6 @@ def fleet_up(
 
 
 _RUN = "fleetform_fleet_run"
-
-
-def _ended_record(path: Path) -> bool:
-    """Whether an agent's record exists and its mission was not interrupted (it had ended)."""
-    try:
-        return json.loads(path.read_text()).get("interrupted") is None
-    except (OSError, ValueError):
-        return False
 
 
 def interrupted_run(exc: BaseException) -> FleetRun | None:
@@ -458,20 +456,18 @@ def _interrupted_failure(
     return f"interrupted by {signal_name}, its agents were stopped; " + _where(n, states, recorded)
 
 
-def _recorded_phases(folder: Path, n: int) -> dict[int, str]:
-    """The phase each agent's record says its interruption came in (its ``interrupted``), for
-    the agents that wrote one."""
-    out: dict[int, str] = {}
+def _record_interruptions(folder: Path, n: int) -> dict[int, dict[str, Any] | None]:
+    """For each agent that wrote its record, the record's ``interrupted`` (how a signal ended
+    its mission: its ``phase`` or ``after``), or None when its mission had ended."""
+    out: dict[int, dict[str, Any] | None] = {}
     for i in range(n):
         try:
             record = json.loads((folder / f"agent-{i}.json").read_text())
         except (OSError, ValueError):
             continue
-        stopped = record.get("interrupted") if isinstance(record, dict) else None
-        if isinstance(stopped, dict):
-            phase = stopped.get("phase") or stopped.get("after")
-            if isinstance(phase, str) and phase:
-                out[i] = phase
+        if isinstance(record, dict):
+            stopped = record.get("interrupted")
+            out[i] = stopped if isinstance(stopped, dict) else None
     return out
 
 
