@@ -520,10 +520,34 @@ def test_an_empty_folder_or_fleetforms_own_is_replaced(tmp_path, capsys):
     code, _, err = _run(args, capsys)
     assert code in (0, None), err
     assert (out / ".fleetform-out").is_file() and (out / "runs.csv").is_file()
-    (out / "stale.png").write_text("from an older run")  # fleetform's folder, whole: replaced
+    code, _, err = _run(args, capsys)  # fleetform's folder: replaced
+    assert code in (0, None), err
+    assert (out / "runs.csv").is_file()
+
+
+def test_a_file_of_the_users_in_fleetforms_folder_is_never_deleted(tmp_path, capsys):
+    """A later --out replaced the folder whole, and with it notes a user had added beside the
+    results. Files an earlier run wrote and this one does not still go (they are listed)."""
+    out = tmp_path / "mc"
+    args = ["montecarlo", "--robots", "3", "--runs", "1", "--out", str(out)]
     code, _, err = _run(args, capsys)
     assert code in (0, None), err
-    assert not (out / "stale.png").exists() and (out / "runs.csv").is_file()
+    written = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    mark = (out / ".fleetform-out").read_text().splitlines()
+    assert sorted(set(written) - {".fleetform-out"}) == [w for w in mark if w in written]
+    (out / "sub").mkdir()
+    (out / "sub" / "notes.txt").write_text("what I saw")
+    line = _one_line_exit_2(args, capsys, "sub/notes.txt", "did not write")
+    assert line.startswith(f"fleetform: error: {out}: ")
+    assert (out / "sub" / "notes.txt").read_text() == "what I saw"
+    (out / "sub" / "notes.txt").unlink()
+    (out / "sub").rmdir()
+    mark_lines = (out / ".fleetform-out").read_text() + "old.png\n"  # as an older run wrote it
+    (out / ".fleetform-out").write_text(mark_lines)
+    (out / "old.png").write_text("an older run's picture")
+    code, _, err = _run(args, capsys)
+    assert code in (0, None), err
+    assert not (out / "old.png").exists() and (out / "runs.csv").is_file()
 
 
 @pytest.mark.parametrize(

@@ -129,11 +129,45 @@ def check_outputs(*paths: Path | None) -> None:
 # it whole. A folder without it is someone's own (a typo like `--out ~`) and is never replaced.
 OUT_MARK = ".fleetform-out"
 _MARK_TEXT = "written by fleetform: a later run given this folder as --out replaces it whole\n"
+# ... followed by the files the run wrote, one per line: a later run replaces the folder only
+# while it holds no other file (a file of the user's own is never deleted with it)
+_MARK_FILES = "unless it holds a file not listed below (the files fleetform wrote):\n"
+
+
+def _files_in(folder: Path) -> list[str]:
+    """The files under ``folder`` (symbolic links included, not followed), as relative POSIX
+    paths, sorted; the mark itself left out."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        here = Path(root).relative_to(folder)
+        links = [d for d in dirs if os.path.islink(os.path.join(root, d))]
+        for name in [*files, *links]:
+            found.append((here / name).as_posix())
+    return sorted(f for f in found if f != OUT_MARK)
+
+
+def _mark_text(folder: Path) -> str:
+    return _MARK_TEXT + _MARK_FILES + "".join(f"{f}\n" for f in _files_in(folder))
+
+
+def _not_written(target: Path) -> list[str]:
+    """The files in the fleetform folder ``target`` that its mark does not list (none for a
+    mark of a version that listed no files: such a folder is replaced whole, as it then was)."""
+    try:
+        text = (target / OUT_MARK).read_text(errors="surrogateescape")
+    except OSError:
+        return []
+    head, sep, listed = text.partition(_MARK_FILES)
+    if not sep:
+        return []
+    written = set(listed.splitlines())
+    return [f for f in _files_in(target) if f not in written]
 
 
 def check_out_dir(out: Path) -> None:
     """Raise InputError unless the output folder ``out`` can be (re)made: it does not exist yet,
-    or it is empty, or fleetform wrote it (``OUT_MARK``); it is not the current folder or one
+    or it is empty, or fleetform wrote it (``OUT_MARK``) and it holds no file the mark does not
+    list; it is not the current folder or one
     holding it, not a mount point, not inside a folder fleetform wrote; and a folder can be
     created beside it, in a folder that exists (``out`` itself is made, or an existing one
     replaced at the end, by `atomic_dir`; the folders above it are not made); and it is not
@@ -178,6 +212,14 @@ def _check_replaceable(out: Path, target: Path) -> None:
             f"versions wrote none), holds {shown} and would be replaced whole; give a new "
             "folder, or an empty one"
         )
+    if names:
+        extra = _not_written(target)
+        if extra:
+            shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
+            raise InputError(
+                f"{out}: holds {shown}, which fleetform did not write and replacing the folder "
+                "would delete; move them out, or give another folder"
+            )
 
 
 def _mount_points() -> set[Path]:
@@ -388,8 +430,9 @@ STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasatt
 def atomic_dir(out: Path) -> Iterator[Path]:
     """Yield a temporary folder beside ``out``; on success it replaces ``out``, on error it vanishes.
 
-    The folder holds ``OUT_MARK``; an existing ``out`` must be empty or hold it too
-    (`check_out_dir`), and is replaced only once everything was written. SIGTERM or SIGHUP
+    The folder holds ``OUT_MARK``, which lists the files written; an existing ``out`` must be
+    empty or hold it too, and no file it does not list (`check_out_dir`, when the command
+    starts), and is replaced only once everything was written. SIGTERM or SIGHUP
     meanwhile ends the process with exit code 143 or 129 and no temporary folder left behind.
     """
     shown = Path(out)
@@ -413,6 +456,7 @@ def atomic_dir(out: Path) -> Iterator[Path]:
         raise
     old: Path | None = None
     try:
+        (tmp / OUT_MARK).write_text(_mark_text(tmp))  # the files written, for the next run
         if out.exists():
             # the old folder goes aside under a fresh name (never a folder of the user's own)
             old = Path(tempfile.mkdtemp(dir=out.parent, prefix=prefix, suffix=".old"))

@@ -198,7 +198,9 @@ def test_running_again_into_the_same_folder_replaces_it(tmp_path, capsys, args):
     for _ in range(2):
         code, _, err = _run([*args, "--out", str(out)], capsys)
         assert code in (0, None), err
-        (out / "stale.txt").write_text("from before")
+        (out / "stale.txt").write_text("from before")  # a file an older run wrote, listed:
+        with (out / ".fleetform-out").open("a") as mark:
+            mark.write("stale.txt\n")
     code, _, err = _run([*args, "--out", str(out)], capsys)
     assert code in (0, None), err
     assert not (out / "stale.txt").exists()

@@ -10,7 +10,10 @@ if TYPE_CHECKING:
 
 
 #: ``--out``'s help, for every command writing a folder (``atomic_dir`` replaces it whole)
-OUT_HELP = "Output folder: new, empty, or one fleetform wrote (replaced whole at the end)."
+OUT_HELP = (
+    "Output folder: new, empty, or one fleetform wrote and you added nothing to (replaced whole at "
+    "the end)."
+)
 
 
 def progress_bar(*columns: Any) -> Any:
