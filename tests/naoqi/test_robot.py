@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import socket
 import threading
 import time
@@ -124,6 +125,56 @@ def test_a_call_that_does_not_return_in_time_is_named(virtual):
         with pytest.raises(NaoqiError, match=r"robot slow: ALMotion.getAngles: no answer within"):
             _ = nao.head_yaw
         assert time.monotonic() - t0 < 4.0
+        release.set()
+        nao.close()
+    finally:
+        release.set()
+        session.close()
+
+
+def test_a_read_left_unanswered_once_is_asked_again_and_a_walk_is_not(virtual, caplog):
+    """One getAngles lost to a Wi-Fi hiccup took the robot as lost and ended the mission. A read
+    is asked once more (with a warning); a walk is never sent twice (it would walk twice)."""
+    world, _served = virtual
+    from fleetform.sim._serve import _services
+
+    lock = threading.Lock()
+    services = _services(world.robots[0], world, lock, "flaky")
+    motion = services["ALMotion"]
+    release = threading.Event()
+    asked = {"getAngles": 0, "moveTo": 0}
+
+    class Flaky:
+        def stopMove(self):
+            return None
+
+        def getAngles(self, names, use_sensors):
+            asked["getAngles"] += 1
+            if asked["getAngles"] == 1:
+                release.wait(0.8)  # the first answer comes too late (0.5 s)
+            return motion.getAngles(names, use_sensors)
+
+        def moveTo(self, x, y, theta):
+            asked["moveTo"] += 1
+            release.wait(5.0)
+            return True
+
+    services["ALMotion"] = Flaky()
+    session = _bare_session(**services)
+    try:
+        nao = NaoqiRobot(session.endpoints()[0], name="flaky", timeout_s=0.5, stand=False)
+        with caplog.at_level("WARNING", logger="fleetform.naoqi._robot"):
+            yaw = nao.head_yaw
+        assert math.isfinite(yaw) and asked["getAngles"] == 2
+        assert "robot flaky: ALMotion.getAngles: no answer within 0.5 s; asking once more" in (
+            caplog.text
+        )
+        nao.walk_timeout_s = 0.1
+        with pytest.raises(NaoqiError, match=r"ALMotion.moveTo: no answer within"):
+            nao.rotate(10.0)
+        assert asked["moveTo"] == 1
+        with pytest.raises(NaoqiError, match=r"not answering \(ALMotion.moveTo"):
+            _ = nao.head_yaw  # lost after a walk left unanswered: reads are refused at once
         release.set()
         nao.close()
     finally:

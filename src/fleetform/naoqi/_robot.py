@@ -13,8 +13,10 @@ The calls, as NAOqi 2.x documents them for NAO:
   yaw (radians).
 
 Every call has a timeout; a call that fails or does not return in time raises
-:class:`NaoqiError` naming the robot and the call. A robot that let a call go unanswered is taken
-as lost: every later call fails at once, naming that call (a mission then ends, and stops and
+:class:`NaoqiError` naming the robot and the call. A call that only reads, or sets the head to an
+angle (``_ASKED_AGAIN``: asking twice does what asking once does), is asked once more when its
+first answer does not come in time, with a warning: a Wi-Fi hiccup does not end a mission. A robot
+that let a call go unanswered (a read asked twice, a walk or turn once) is taken as lost: every later call fails at once, naming that call (a mission then ends, and stops and
 closes the others, without waiting out one timeout after another), but for one ``stopMove``,
 still sent, since a robot that stalled may be walking yet. Every robot a process holds is told
 ``stopMove`` when the process exits (``atexit``) and when the robot is closed.
@@ -51,6 +53,18 @@ K_VGA = 2
 K_BGR = 13
 _RESOLUTION_ID = {"320x240": K_QVGA, "640x480": K_VGA}
 IMU_YAW_KEY = "Device/SubDeviceList/InertialSensor/AngleZ/Sensor/Value"
+
+#: Calls asked once more when they time out: a read, or the head set to an angle (never a walk,
+#: a turn, or anything else that would be done twice).
+_ASKED_AGAIN = frozenset(
+    {
+        ("ALMotion", "getAngles"),
+        ("ALMotion", "setAngles"),
+        ("ALMotion", "getRobotPosition"),
+        ("ALVideoDevice", "getImageRemote"),
+        ("ALMemory", "getData"),
+    }
+)
 
 _OPEN: weakref.WeakSet[NaoqiRobot] = weakref.WeakSet()
 _OPEN_LOCK = threading.Lock()
@@ -238,11 +252,20 @@ class NaoqiRobot:
         if svc is None:
             svc = self._wait(self._session.service(service, _async=True), f"service {service}")
             self._services[service] = svc
-        try:
-            future = getattr(svc, method)(*args, _async=True)
-        except (AttributeError, RuntimeError) as exc:
-            raise NaoqiError(self.name, f"{service}.{method}", str(exc) or "failed") from None
-        return self._wait(future, f"{service}.{method}", timeout_s)
+        call = f"{service}.{method}"
+        for last in ((service, method) not in _ASKED_AGAIN, True):
+            try:
+                future = getattr(svc, method)(*args, _async=True)
+            except (AttributeError, RuntimeError) as exc:
+                raise NaoqiError(self.name, call, str(exc) or "failed") from None
+            try:
+                return self._wait(future, call, timeout_s)
+            except NaoqiError as exc:
+                if last or self._silent != f"{call}: {exc.why}":
+                    raise  # an answer that was an error, or the second time without one
+                log.warning("%s; asking once more", exc)
+                self._silent = None
+        raise AssertionError("unreachable")  # the second time returns or raises
 
     # -- Robot protocol -------------------------------------------------------------------------
     @property
