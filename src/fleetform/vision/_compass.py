@@ -53,6 +53,11 @@ class CompassParams:
     camera_height_m : optical centre above the floor (for the floor-plane depth of features).
     camera_forward_m : optical centre in front of the turning axis.
     floor_max_m : features whose floor-plane depth is below this are corrected for parallax.
+    parallax_sigma : the visual estimate's standard deviation grows by this many degrees per
+        degree of floor correction (how far the correction moved the consensus): the nearer the
+        scene, the larger the walls' parallax, which cannot be corrected (their depth is not
+        known), and the more the fusion trusts the gyro. With too few floor features the
+        correction is taken to be ``no_floor_shift_deg``.
     """
 
     n_features: int = 1000
@@ -71,12 +76,18 @@ class CompassParams:
     camera_height_m: float = 0.523
     camera_forward_m: float = CAMERA_FORWARD_M
     floor_max_m: float = 25.0
+    parallax_sigma: float = 5.0
+    no_floor_shift_deg: float = 0.5
 
     def __post_init__(self) -> None:
         if self.method not in ("bearing", "affine"):
             raise InputError(f"compass method: expected 'bearing' or 'affine', got {self.method!r}")
         if not 0.0 < self.ratio < 1.0:
             raise InputError(f"compass ratio: must be in (0, 1), got {self.ratio}")
+        for name in ("parallax_sigma", "no_floor_shift_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise InputError(f"compass {name}: must be a finite number >= 0, got {value}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -308,7 +319,8 @@ def _parallax_corrected(
     floor = rays[:, 1] > p.camera_height_m / p.floor_max_m * rays[:, 2]
     if int(floor.sum()) < p.min_inliers:
         est = float(np.median(raw))
-        return est, float(1.4826 * np.median(np.abs(raw - est)) / math.sqrt(raw.size)) + 0.02
+        spread = 1.4826 * float(np.median(np.abs(raw - est))) / math.sqrt(raw.size) + 0.02
+        return est, spread + p.parallax_sigma * p.no_floor_shift_deg
     r = rays[floor]
     s = p.camera_height_m / r[:, 1]
     xa, za = r[:, 0] * s, r[:, 2] * s  # floor points in camera A's level frame (x right, z ahead)
@@ -325,7 +337,11 @@ def _parallax_corrected(
         corrected = obs - (pred - est)
         est = float(np.median(corrected))
     mad = float(np.median(np.abs(corrected - est)))
-    return est, 1.4826 * mad / math.sqrt(corrected.size) + 0.02
+    # The walls' parallax adds to the turn's size as the floor's does: a large floor correction
+    # says the scene is near, and the walls' part of it is left in (bench/compass_accuracy.py
+    # --room 3: a half turn off by 3.7 degrees, 1.2 with this; 0.68 and 0.55 in 10 m)
+    near = p.parallax_sigma * abs(float(np.median(raw)) - est)
+    return est, 1.4826 * mad / math.sqrt(corrected.size) + 0.02 + near
 
 
 @dataclass
