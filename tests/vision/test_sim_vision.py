@@ -109,3 +109,26 @@ def test_search_returns_every_visible_neighbour_once(rec: Recognizer) -> None:
     for fx, fy in found:  # nothing seen where there is no robot
         assert min(math.hypot(fx - tx, fy - ty) for tx, ty in truth) < 0.15
     assert abs(res.orientation_deg - 180.0) < 1.0
+
+
+@pytest.mark.parametrize("start", [(0.5, -0.4, 30.0), (-0.6, 0.3, 200.0)])
+def test_a_half_turn_in_a_3_m_room_keeps_within_2_degrees(start) -> None:  # type: ignore[no-untyped-def]
+    """Near walls vision alone over-read a half turn by 3.7 degrees (median; their parallax is
+    not corrected), and 3-NAO missions in a 3 m room failed: the fused compass leans on the gyro
+    when the floor correction says the scene is near."""
+    from fleetform.vision import VisualCompass
+
+    cfg = sim.WorldConfig(walk_errors=True, room_size=3.0, texture_seed=3)
+    with sim.World(cfg, rng=5) as world:
+        robot = world.add_robot(*start)
+        compass = VisualCompass(focal_px=robot.camera.focal_px)
+        compass.reset(robot.capture(), robot.imu_yaw())
+        first = world.true_pose(0)[2]
+        visual = 0.0
+        for _ in range(12):
+            robot.rotate(15.0)
+            reading = compass.update(robot.capture(), robot.imu_yaw())
+            visual += reading.visual_deg if reading.visual_deg is not None else reading.delta_deg
+        true = (world.true_pose(0)[2] - first) % 360.0
+        assert abs(_wrap(compass.orientation_deg - true)) < 2.0
+        assert _wrap(visual - true) > 2.0  # vision alone is off here: the test is not idle
