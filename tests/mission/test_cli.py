@@ -75,6 +75,12 @@ def test_a_failed_mission_exits_1_and_says_why(tmp_path, capsys):
     record = json.loads((out / "mission.json").read_text())
     assert not record["success"] and record["failure"].startswith("localize")
     assert "mission failed" in err and "robot" in err
+    # the scene's seed ran, and is the one recorded (0, --seed's old default, was)
+    assert record["seed"] == 1 == json.loads((out / "scene.json").read_text())["seed"]
+    code, _, err = run(["mission", "--scene", str(scene), "--seed", "5", "--out", str(out)], capsys)
+    assert code == 1, err
+    record = json.loads((out / "mission.json").read_text())
+    assert record["seed"] == 5 == json.loads((out / "scene.json").read_text())["seed"]
 
 
 BAD_SCENES = [
@@ -102,6 +108,7 @@ def test_bad_scenes_get_one_line_and_exit_2_and_nothing_written(tmp_path, capsys
         (["mission", "--out", "X"], "exactly one of"),
         (["mission", "--robots", "3", "--profile", "nope", "--out", "X"], "unknown profile"),
         (["mission", "--robots", "3", "--schedule", "never", "--out", "X"], "schedule"),
+        (["mission", "--naoqi", "127.0.0.1:1", "--seed", "3", "--out", "X"], "--seed goes with"),
     ],
 )
 def test_bad_options_exit_2(tmp_path, capsys, argv, words):

@@ -14,7 +14,7 @@ import pytest
 from pydantic import ValidationError
 
 from fleetform.errors import InputError
-from fleetform.experiments._sim_mission import simulate_nao_mission
+from fleetform.experiments._sim_mission import seeded_scene, simulate_nao_mission
 from fleetform.mission import AgentFleet, InProcessBus, MissionParams, RobotFleet, run_mission
 from fleetform.mission._bus import PLANS, REPORTS
 from fleetform.sim import ROBOT_RADIUS_M, RobotSpec, Scene, World
@@ -373,3 +373,28 @@ def test_the_fleet_tells_every_robot_to_stop_at_once_not_one_after_another():
 
     RobotFleet([SlowToStop(), SlowToStop(), SlowToStop()]).stop()
     assert len(passed) == 3 and not everyone.broken
+
+
+def test_the_seed_a_mission_runs_is_the_one_given_and_the_one_its_scene_carries(monkeypatch):
+    """With a scene, the seed given was ignored (the scene's own ran) yet recorded; a scene
+    with a null seed ran seed 0 while its saved copy kept null, and did not run the same again."""
+    seen = []
+
+    def world_seed(scene: Any, rng: Any = None) -> None:
+        seen.append(rng)
+        raise InputError("stop here")  # the world is all this test needs to see
+
+    monkeypatch.setattr(World, "from_scene", world_seed)
+    own = _scene([(0, 0), (1, 0)]).model_copy(update={"seed": 4})
+    for given, used in ((7, 7), (None, 4)):
+        with pytest.raises(InputError, match="stop here"):
+            simulate_nao_mission(scene=own, seed=given)
+        assert seen.pop() == used
+    assert seeded_scene(own, 7).seed == 7 and seeded_scene(own, None) is own
+    assert seeded_scene(own.model_copy(update={"seed": None}), None).seed == 0
+    for bad in (-5, 2.5, True, "3"):
+        with pytest.raises(InputError, match="seed: a whole number >= 0"):
+            simulate_nao_mission(3, seed=bad)
+    with pytest.raises(InputError, match="not both"):
+        simulate_nao_mission(3, scene=own)
+    assert not seen  # refused before any world was built

@@ -92,7 +92,7 @@ def agent_cmd(
         list[str] | None,
         typer.Option("--connect", help="Zenoh endpoint of a peer or router (repeat)."),
     ] = None,
-    seed: SeedOpt = 0,
+    seed: SeedOpt = None,
     profile: ProfileOpt = "nao",
     schedule: ScheduleOpt = "synchronized",
     open_loop: OpenLoopOpt = False,
@@ -159,7 +159,7 @@ def agent_cmd(
             config=config,
             drop=drop,
             delay_s=delay,
-            seed=seed,
+            seed=0 if seed is None else seed,
             on_death=on_death,
             join_timeout_s=join_timeout,
             record=record,
@@ -203,7 +203,7 @@ def up_cmd(
         Path | None,
         typer.Option("--scene", help="Scene JSON file (robots all facing the same way)."),
     ] = None,
-    seed: SeedOpt = 0,
+    seed: SeedOpt = None,
     profile: ProfileOpt = "nao",
     schedule: ScheduleOpt = "synchronized",
     open_loop: OpenLoopOpt = False,
@@ -288,7 +288,7 @@ def up_cmd(
         try:
             run = fleet_up(
                 sc,
-                seed=seed,
+                seed=sc.seed,
                 folder=tmp / "agents",
                 profile=profile,
                 schedule=schedule,
@@ -323,16 +323,16 @@ def up_cmd(
         raise stopped
 
 
-def _up_scene(robots: int | None, scene: Path | None, seed: int, prof: Any) -> Any:
-    """The scene of ``--scene`` or a random one of ``--robots`` NAOs; every robot facing the
-    same way."""
-    from fleetform.experiments import check_one_heading, mission_scene
+def _up_scene(robots: int | None, scene: Path | None, seed: int | None, prof: Any) -> Any:
+    """The scene of ``--scene`` (its seed replaced by ``--seed`` when given) or a random one of
+    ``--robots`` NAOs; every robot facing the same way."""
+    from fleetform.experiments import check_one_heading, mission_scene, seeded_scene
     from fleetform.sim import load_scene
 
     sc = (
-        load_scene(scene)
+        seeded_scene(load_scene(scene), seed)
         if scene is not None
-        else mission_scene(int(robots or 0), seed=seed, profile=prof)
+        else mission_scene(int(robots or 0), seed=seed or 0, profile=prof)
     )
     check_one_heading(sc)
     return sc

@@ -42,7 +42,13 @@ SceneOpt = Annotated[
     typer.Option("--scene", help="Scene JSON file (robots all facing the same way)."),
 ]
 SeedOpt = Annotated[
-    int, typer.Option("--seed", min=0, help="Seed of the random fleet and every noise.")
+    int | None,
+    typer.Option(
+        "--seed",
+        min=0,
+        help="Seed of the random fleet and every noise (default 0; with --scene it replaces the "
+        "scene's seed, by default the scene's).",
+    ),
 ]
 ProfileOpt = Annotated[
     str,
@@ -113,7 +119,7 @@ def run_and_write(
     *,
     robots: int | None,
     scene_path: Path | None,
-    seed: int,
+    seed: int | None,
     profile: str,
     schedule: str,
     open_loop: bool,
@@ -142,6 +148,11 @@ def run_and_write(
             raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
         if settle is not None and naoqi is None:
             raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
+        if seed is not None and naoqi is not None:
+            raise InputError(
+                "--seed goes with --robots or --scene (NAOs over NAOqi have no seed: virtual "
+                "ones take theirs from `fleetform sim serve --seed`)"
+            )
         check_out_dir(out)
         preload_figures()
         prof = load_nao_profile(profile)
@@ -160,20 +171,20 @@ def run_and_write(
             def run(display: Any) -> tuple[MissionResult, Scene | None]:
                 return _naoqi_mission(urls, prof, params, display, settle), None
         else:
-            from fleetform.experiments import mission_scene, simulate_nao_mission
+            from fleetform.experiments import mission_scene, seeded_scene, simulate_nao_mission
             from fleetform.sim import load_scene
 
             scene = (
-                load_scene(scene_path)
+                seeded_scene(load_scene(scene_path), seed)
                 if scene_path is not None
-                else mission_scene(int(robots or 0), seed=seed, profile=prof)
+                else mission_scene(int(robots or 0), seed=seed or 0, profile=prof)
             )
-            what, run_seed = f"{len(scene.robots)} simulated NAOs", seed
+            what, run_seed = f"{len(scene.robots)} simulated NAOs", scene.seed
             start_scene = scene
 
             def run(display: Any) -> tuple[MissionResult, Scene | None]:
                 return simulate_nao_mission(
-                    scene=start_scene, seed=seed, profile=prof, params=params, progress=display
+                    scene=start_scene, profile=prof, params=params, progress=display
                 )
 
         display = _Display(
@@ -190,7 +201,7 @@ def run_and_write(
             raise
         finally:
             display.close()
-        record = result.to_json(seed=None if naoqi is not None else seed)
+        record = result.to_json(seed=run_seed)
         try:
             _write(out, result, record, scene, gif=gif, frames=frames)
         except BaseException as exc:
@@ -469,7 +480,7 @@ def register(app: typer.Typer) -> None:
         robots: RobotsOpt = None,
         scene: SceneOpt = None,
         naoqi: NaoqiOpt = None,
-        seed: SeedOpt = 0,
+        seed: SeedOpt = None,
         profile: ProfileOpt = "nao",
         schedule: ScheduleOpt = "synchronized",
         open_loop: OpenLoopOpt = False,
@@ -514,7 +525,7 @@ def register(app: typer.Typer) -> None:
         robots: Annotated[
             int, typer.Option("--robots", min=2, max=30, help="Fleet size (2-30).")
         ] = 3,
-        seed: SeedOpt = 0,
+        seed: SeedOpt = None,
     ) -> None:
         """The main job: 3 simulated NAOs find each other with their cameras and build a pyramid."""
         run_and_write(

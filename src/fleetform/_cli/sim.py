@@ -38,7 +38,13 @@ RobotsOpt = Annotated[
     ),
 ]
 SeedOpt = Annotated[
-    int, typer.Option("--seed", min=0, help="Seed of the random fleet and the noise.")
+    int | None,
+    typer.Option(
+        "--seed",
+        min=0,
+        help="Seed of the random fleet and the noise (default 0; with --scene it replaces the "
+        "scene's seed, by default the scene's).",
+    ),
 ]
 DistractorsOpt = Annotated[
     int, typer.Option("--distractors", min=0, help="Orange distractors in a random fleet's room.")
@@ -60,7 +66,7 @@ SaveSceneOpt = Annotated[
 def _scene(
     scene: Path | None,
     robots: int | None,
-    seed: int,
+    seed: int | None,
     distractors: int,
     light: float | None,
     noise: float | None,
@@ -72,9 +78,11 @@ def _scene(
         raise InputError("give exactly one of --scene FILE or --robots N")
     if scene is not None:
         sc = load_scene(scene)
+        if seed is not None:
+            sc = sc.model_copy(update={"seed": seed})
     else:
         assert robots is not None
-        sc = random_scene(robots, seed=seed, n_distractors=distractors)
+        sc = random_scene(robots, seed=seed or 0, n_distractors=distractors)
     changes = {
         k: v
         for k, v in (("light", light), ("noise", noise), ("resolution", resolution))
@@ -115,7 +123,7 @@ def view_cmd(
     out: Annotated[Path, typer.Option("-o", "--output", help="Picture to write (.png or .jpg).")],
     scene: SceneOpt = None,
     robots: RobotsOpt = None,
-    seed: SeedOpt = 0,
+    seed: SeedOpt = None,
     robot: Annotated[int, typer.Option("--robot", help="Whose camera to look through.")] = 0,
     yaw: Annotated[
         float | None, typer.Option("--yaw", help="Head yaw, degrees, left positive.")
@@ -157,7 +165,7 @@ def scene_cmd(
     ],
     scene: SceneOpt = None,
     robots: RobotsOpt = None,
-    seed: SeedOpt = 0,
+    seed: SeedOpt = None,
     distractors: DistractorsOpt = 0,
     full_room: Annotated[bool, typer.Option("--full-room", help="Show the whole room.")] = False,
     save_scene: SaveSceneOpt = None,
@@ -184,7 +192,7 @@ def scene_cmd(
 def serve_cmd(
     scene: SceneOpt = None,
     robots: RobotsOpt = None,
-    seed: SeedOpt = 0,
+    seed: SeedOpt = None,
     distractors: DistractorsOpt = 0,
     host: Annotated[
         str, typer.Option("--host", help="Address to listen on (loopback by default).")

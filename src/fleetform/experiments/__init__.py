@@ -26,6 +26,7 @@ from fleetform.experiments._obstacles import ObstacleOutcome, classify_areas, sh
 from fleetform.experiments._sim_mission import (
     check_one_heading,
     mission_scene,
+    seeded_scene,
     simulate_nao_mission,
 )
 from fleetform.experiments._study import PAPER_ENVELOPES, RunRecord, StudyResult, run_study
@@ -64,6 +65,7 @@ __all__ = [
     "plot_obstacle_run",
     "random_distribution",
     "run_study",
+    "seeded_scene",
     "shortest_path",
     "simulate_mission",
     "simulate_nao_mission",

@@ -19,10 +19,31 @@ if TYPE_CHECKING:
     from fleetform.mission import MissionParams, MissionResult, Progress
     from fleetform.sim import Scene
 
-__all__ = ["check_one_heading", "mission_scene", "simulate_nao_mission"]
+__all__ = [
+    "check_one_heading",
+    "check_seed",
+    "mission_scene",
+    "seeded_scene",
+    "simulate_nao_mission",
+]
 
 #: Largest simulated fleet (the world renders every robot for every picture).
 MAX_SIM_ROBOTS = 30
+
+
+def check_seed(seed: object) -> int:
+    """``seed`` as an int; InputError unless it is a whole number >= 0 (numpy's generators take
+    no negative seed)."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"seed: a whole number >= 0, got {seed!r}")
+    return int(seed)
+
+
+def seeded_scene(scene: Scene, seed: int | None) -> Scene:
+    """``scene`` with the seed a mission on it uses: ``seed`` when given, else the scene's own,
+    else 0 (a scene whose seed is null runs the same noise each time, seed 0's)."""
+    used = check_seed(seed) if seed is not None else (0 if scene.seed is None else scene.seed)
+    return scene if scene.seed == used else scene.model_copy(update={"seed": used})
 
 
 def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao") -> Scene:
@@ -43,7 +64,7 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
             f"recognises a NAO ({CAMERA_NEAR_M:g} m): robots that near could not see each other"
         )
     return random_scene(
-        robots, seed=seed, min_distance=prof.start_min_m, max_distance=prof.start_max_m
+        robots, seed=check_seed(seed), min_distance=prof.start_min_m, max_distance=prof.start_max_m
     )
 
 
@@ -94,13 +115,17 @@ def _check_in_sight(scene: Scene) -> None:
 def simulate_nao_mission(
     robots: int | None = None,
     *,
-    seed: int = 0,
+    seed: int | None = None,
     scene: Scene | None = None,
     profile: FleetProfile | str = "nao",
     params: MissionParams | None = None,
     progress: Progress | None = None,
 ) -> tuple[MissionResult, Scene]:
     """Run one mission on simulated NAOs, from ``scene`` or a random one of ``robots``.
+
+    ``seed`` seeds the random fleet and every noise; with a ``scene`` it replaces the scene's
+    own seed (default: the scene's, else 0). The scene returned carries the seed used, so that
+    it runs the same mission again.
 
     Raises InputError for a scene that cannot be built (robots overlapping, outside the room,
     facing different ways) or a profile radius below a NAO's body (``ROBOT_RADIUS_M``: the plan
@@ -113,14 +138,18 @@ def simulate_nao_mission(
     prof = get_profile(profile) if isinstance(profile, str) else profile
     check_body_radius(prof, ROBOT_RADIUS_M)  # before the world is built
     check_camera_range(prof, CAMERA_RANGE_M)
-    if scene is None:
-        if robots is None:
-            raise InputError("give a number of robots or a scene")
-        scene = mission_scene(robots, seed=seed, profile=prof)
+    if scene is not None and robots is not None:
+        raise InputError("give a number of robots or a scene, not both")
+    if scene is not None:
+        scene = seeded_scene(scene, seed)
+    elif robots is not None:
+        scene = mission_scene(robots, seed=0 if seed is None else check_seed(seed), profile=prof)
+    else:
+        raise InputError("give a number of robots or a scene")
     if len(scene.robots) < 2:
         raise InputError(f"the scene has {len(scene.robots)} robot(s); a mission needs 2 or more")
     check_one_heading(scene)
-    with World.from_scene(scene, rng=seed if scene.seed is None else scene.seed) as world:
+    with World.from_scene(scene, rng=scene.seed) as world:
         bots = world.robots
         result = run_mission(
             bots,
