@@ -146,6 +146,8 @@ class FleetProfile:
             position_noise=self.position_noise,
             orientation_noise_deg=self.orientation_noise_deg,
             sharp_range=self.sharp_range,
+            # a camera does not see through a robot: the body (the plan's radius) hides it
+            occluder_radius=0.0 if self.sharp_range else self.radius,
         )
 
     def plan_kwargs(self) -> dict[str, float]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -516,3 +518,45 @@ def test_a_fallback_the_noise_bounds_cannot_explain_is_not_ready():
         loc.positions  # noqa: B018
     # Asked for by name, "consistent" is what it was: the paper's kind of neighbour-check.
     assert not localize([r for r in reports if r.id != 3], identification="consistent").unexplained
+
+
+def _reports_without(points, hidden_pairs, sensing_range=1.45):
+    """Noiseless reports of ``points`` (all facing north): every robot within range seen,
+    but for ``hidden_pairs``."""
+    pts = np.asarray(points, dtype=float)
+    out = []
+    for i, p in enumerate(pts):
+        seen = [
+            (q - p).tolist()
+            for k, q in enumerate(pts)
+            if k != i
+            and np.hypot(*(q - p)) <= sensing_range
+            and tuple(sorted((i, k))) not in hidden_pairs
+        ]
+        out.append({"id": i, "count": len(seen), "neighbors": seen})
+    return out
+
+
+@pytest.mark.parametrize("between", [0.05, 0.5])
+def test_two_robots_hidden_from_each_other_by_a_third_are_not_a_disagreement(between):
+    """A dense fleet of NAOs failed in localize with every detection identified rightly: robot 1
+    stood 4.6 cm from the line between robots 0 and 6, which did not see each other, and the
+    map check took that for a wrong identity ("were the reports made with a shorter sensing
+    range?"). A camera does not see through a robot: the pair is explained when a third robot
+    stands within the body's radius (the nao profile's 0.2 m) of the line between them; not when
+    it stands 0.5 m off it, and never under a sharp range (the 2D simulation: no occlusion)."""
+    from fleetform.profile import PROFILES
+
+    points = [(0, 0), (0.45, between), (0.9, 0), (0.45, 0.8), (-0.3, 0.7)]
+    reports = _reports_without(points, {(0, 2)})
+    nao = PROFILES["nao"]
+    loc = localize(reports, **nao.localize_kwargs())
+    hidden = between < nao.radius
+    assert loc.ready == hidden, (loc.disagreements, loc.unseen)
+    if hidden:
+        assert_allclose(loc.positions - loc.positions[0], np.asarray(points, float), atol=1e-6)
+    else:
+        assert loc.unseen and loc.unseen[0][:2] == (0, 2)
+    sharp = dataclasses.replace(nao.noise_bounds(), sharp_range=True)
+    kwargs = {**nao.localize_kwargs(), "noise": sharp}
+    assert not localize(reports, **kwargs).ready  # no occlusion in a sharp range

@@ -69,14 +69,20 @@ class NoiseBounds:
     sharp_range : bool
         True: a robot sees every robot within the sensing range and none beyond (the simulation;
         no occlusion), so a pair of robots nobody identified is farther apart than the range.
+    occluder_radius : float, metres
+        With ``sharp_range`` False (cameras): two robots that the map puts within the sensing
+        range of each other and that did not see each other are explained, not a disagreement,
+        when a third robot stands within this distance of the line between them in the map (a
+        body hides what is behind it). 0: never; ignored with a sharp range.
     """
 
     position_noise: float = 0.2
     orientation_noise_deg: float = 1.0
     sharp_range: bool = True
+    occluder_radius: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("position_noise", "orientation_noise_deg"):
+        for name in ("position_noise", "orientation_noise_deg", "occluder_radius"):
             value = getattr(self, name)
             if not is_real(value):
                 raise InputError(f"noise bounds: {name} must be a number, got {value!r}")

@@ -554,20 +554,31 @@ def _checked_by_the_map(
     unseen: tuple[tuple[int, int, float], ...] = ()
     if det_pairs.shape[0]:
         (bad, _), rank = _map_cost(
-            n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, ctx.memo
+            n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, ctx.memo, ctx.occluder
         )
         disagreements = int(bad)
         if bad:
             doubtful[owner[det_pairs[rank > epsilon].ravel()]] = True
         if bad and ctx.sensing_range is not None:
             pos, label, _res = _pair_positions(n, X, owner, det_pairs, ctx.cache)
-            links = _unseen_links(n, X, owner, det_pairs, epsilon, ctx.sensing_range, pos, label)
+            links = _unseen_links(
+                n, X, owner, det_pairs, epsilon, ctx.sensing_range, pos, label, ctx.occluder
+            )
             d = np.hypot(*(pos[links[:, 0]] - pos[links[:, 1]]).T)
             unseen = tuple((int(links[j, 0]), int(links[j, 1]), float(d[j])) for j in np.argsort(d))
     if found.guard:
         cand = ctx.eq9[0] if ctx.eq9 is not None else np.zeros((0, 1), dtype=np.int64)
         amb = _ambiguous(
-            X, owner, n, det_pairs, cand, epsilon, ctx.sensing_range, ctx.cache, ctx.memo
+            X,
+            owner,
+            n,
+            det_pairs,
+            cand,
+            epsilon,
+            ctx.sensing_range,
+            ctx.cache,
+            ctx.memo,
+            ctx.occluder,
         )
         found.ambiguous[det_pairs[amb].ravel()] = True
         det_pairs = det_pairs[~amb]
@@ -614,6 +625,13 @@ class _Context:
     more: ExtraScans | None
     cache: _MapCache = field(default_factory=dict)
     memo: _CostMemo = field(default_factory=dict)
+
+    @property
+    def occluder(self) -> float:
+        """``NoiseBounds.occluder_radius`` where it applies (a soft range), else 0."""
+        if self.noise is None or self.noise.sharp_range:
+            return 0.0
+        return float(self.noise.occluder_radius)
 
     @cached_property
     def eq9(self) -> tuple[IntArray, FloatArray] | None:
@@ -688,7 +706,9 @@ def _by_paper_when_verified(ctx: _Context) -> _Identified | None:
     """The paper's result when it passes the map check (then never a guess), else None."""
     found = _by_paper(ctx)
     c = ctx
-    if not _verified(c.X, c.owner, c.n, found.pairs, c.epsilon, c.sensing_range, c.cache, c.memo):
+    if not _verified(
+        c.X, c.owner, c.n, found.pairs, c.epsilon, c.sensing_range, c.cache, c.memo, c.occluder
+    ):
         return None
     return _Identified(found.pairs, found.ambiguous, "paper", guard=True)
 
@@ -700,7 +720,9 @@ def _by_consistency(ctx: _Context) -> _Identified:
     assert eq9 is not None
     pairs = consistent_check(c.X, c.owner, c.epsilon, sensing_range=c.sensing_range, candidates=eq9)
     pairs = _refine(c.X, c.owner, c.n, pairs, c.epsilon)
-    pairs = _swap_search(c.X, c.owner, c.n, pairs, edges_from(eq9[0]), c.epsilon, c.sensing_range)
+    pairs = _swap_search(
+        c.X, c.owner, c.n, pairs, edges_from(eq9[0]), c.epsilon, c.sensing_range, c.occluder
+    )
     return _Identified(pairs, np.zeros(c.X.shape[0], dtype=bool), "consistent", guard=True)
 
 
@@ -1112,6 +1134,7 @@ def _verified(
     sensing_range: float | None,
     cache: _MapCache | None = None,
     memo: _CostMemo | None = None,
+    occluder: float = 0.0,
 ) -> bool:
     """Whether an identification is fully consistent with its own least-squares map."""
     if n < 2:
@@ -1122,7 +1145,7 @@ def _verified(
     if res.max() > epsilon or int(label.max()) != 0:
         return False
     # Every detection is paired: no misfit and no missing link is exactly ``_map_cost``'s bad == 0.
-    (bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
+    (bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo, occluder)
     return bad == 0
 
 
@@ -1209,6 +1232,7 @@ def _map_cost(
     sensing_range: float | None,
     cache: _MapCache | None = None,
     memo: _CostMemo | None = None,
+    occluder: float = 0.0,
 ) -> tuple[tuple[int, float], FloatArray]:
     """How badly an identification disagrees with its own least-squares map.
 
@@ -1223,7 +1247,7 @@ def _map_cost(
     key = np.ascontiguousarray(pairs, dtype=np.int64).tobytes()
     if memo is not None and key in memo:
         return memo[key]
-    out = _map_cost_of(n, X, owner, pairs, epsilon, sensing_range, cache)
+    out = _map_cost_of(n, X, owner, pairs, epsilon, sensing_range, cache, occluder)
     if memo is not None:
         memo[key] = out
     return out
@@ -1237,12 +1261,13 @@ def _map_cost_of(
     epsilon: float,
     sensing_range: float | None,
     cache: _MapCache | None,
+    occluder: float = 0.0,
 ) -> tuple[tuple[int, float], FloatArray]:
     pos, label, res = _pair_positions(n, X, owner, pairs, cache)
     bad = int((res > epsilon).sum())
     rank = res.copy()
     if sensing_range is not None:
-        missing = _unseen_links(n, X, owner, pairs, epsilon, sensing_range, pos, label)
+        missing = _unseen_links(n, X, owner, pairs, epsilon, sensing_range, pos, label, occluder)
         bad += int(missing.shape[0])
         if missing.shape[0]:
             rp = np.sort(owner[pairs], axis=1)
@@ -1260,10 +1285,13 @@ def _unseen_links(
     sensing_range: float,
     pos: FloatArray,
     label: IntArray,
+    occluder: float = 0.0,
 ) -> IntArray:
     """The robot pairs (i < k) that the map ``pos`` (pieces ``label``) puts within
     ``sensing_range - epsilon`` of each other, but that are neither a pair nor seen by a
-    one-sided (unpaired) detection: robots that should have seen each other and did not."""
+    one-sided (unpaired) detection: robots that should have seen each other and did not. With
+    ``occluder`` > 0 (cameras), a pair with a third robot within ``occluder`` metres of the line
+    between them in the map is left out: that robot hid one from the other."""
     close = _close_pairs(pos, max(sensing_range - epsilon, 0.0), _most_detections(owner))
     if not close.shape[0]:
         return np.zeros((0, 2), dtype=np.int64)
@@ -1278,7 +1306,34 @@ def _unseen_links(
     have = np.unique(np.concatenate([rp[:, 0] * n + rp[:, 1], one[:, 0] * n + one[:, 1]]))
     want = np.sort(close, axis=1)
     missing: IntArray = want[~np.isin(want[:, 0] * n + want[:, 1], have)]
+    if occluder > 0.0 and missing.shape[0]:
+        missing = missing[~_hidden(pos, missing, occluder)]
     return missing
+
+
+_HIDDEN_CHUNK = 4_000_000  # (link, robot) distances computed at once
+
+
+def _hidden(pos: FloatArray, links: IntArray, occluder: float) -> NDArray[np.bool_]:
+    """For each robot pair (i, k) of ``links``: whether a third robot of the map ``pos`` stands
+    within ``occluder`` metres of the segment between them, strictly between their ends."""
+    out = np.zeros(links.shape[0], dtype=bool)
+    n = pos.shape[0]
+    step = max(1, _HIDDEN_CHUNK // max(n, 1))
+    for s0 in range(0, links.shape[0], step):
+        li = links[s0 : s0 + step]
+        a, b = pos[li[:, 0]], pos[li[:, 1]]
+        ab = b - a
+        length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+        ap = pos[None, :, :] - a[:, None, :]  # (L, n, 2)
+        t = np.einsum("lnj,lj->ln", ap, ab) / length2[:, None]
+        foot = a[:, None, :] + np.clip(t, 0.0, 1.0)[:, :, None] * ab[:, None, :]
+        near = np.hypot(*(pos[None, :, :] - foot).transpose(2, 0, 1)) < occluder
+        between = (t > 0.0) & (t < 1.0)
+        between[np.arange(li.shape[0]), li[:, 0]] = False
+        between[np.arange(li.shape[0]), li[:, 1]] = False
+        out[s0 : s0 + step] = (near & between).any(axis=1)
+    return out
 
 
 def _swap_search(
@@ -1289,6 +1344,7 @@ def _swap_search(
     edges: IntArray,
     epsilon: float,
     sensing_range: float | None,
+    occluder: float = 0.0,
 ) -> IntArray:
     """Swap two pairs for the other two Eq. (9) candidates among their four detections.
 
@@ -1299,7 +1355,7 @@ def _swap_search(
     """
     if det_pairs.shape[0] < 2 or edges.shape[0] == 0:
         return det_pairs
-    cost, rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range)
+    cost, rank = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, occluder=occluder)
     if cost[0] == 0:
         return det_pairs
     by_det: dict[int, list[int]] = {}
@@ -1337,7 +1393,9 @@ def _swap_search(
                     if np.unique(rp, axis=0).shape[0] != rp.shape[0]:
                         continue
                     tried += 1
-                    t_cost, t_rank = _map_cost(n, X, owner, trial, epsilon, sensing_range)
+                    t_cost, t_rank = _map_cost(
+                        n, X, owner, trial, epsilon, sensing_range, occluder=occluder
+                    )
                     if t_cost < cost and (best is None or t_cost < best[0]):
                         best = (t_cost, trial, t_rank)
         if best is None:
@@ -1396,6 +1454,7 @@ def _ambiguous(
     sensing_range: float | None,
     cache: _MapCache | None = None,
     memo: _CostMemo | None = None,
+    occluder: float = 0.0,
 ) -> NDArray[np.bool_]:
     """Pairs (mask) that a crosswise swap turns into another identification just as consistent.
 
@@ -1413,7 +1472,7 @@ def _ambiguous(
     n_det = X.shape[0]
     if n_pairs < 2 or cand.shape[0] == 0:
         return amb
-    cost, _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo)
+    cost, _ = _map_cost(n, X, owner, det_pairs, epsilon, sensing_range, cache, memo, occluder)
     if cost[0] != 0:
         return amb
     rp = np.sort(owner[det_pairs], axis=1)
@@ -1466,7 +1525,7 @@ def _ambiguous(
         trial = det_pairs.copy()
         trial[p[s_idx]] = sorted((int(x[s_idx]), int(c[s_idx])))
         trial[q[s_idx]] = sorted((int(y[s_idx]), int(d[s_idx])))
-        t_cost, _ = _map_cost(n, X, owner, trial, epsilon, sensing_range)
+        t_cost, _ = _map_cost(n, X, owner, trial, epsilon, sensing_range, occluder=occluder)
         if t_cost[0] == 0 and t_cost[1] < cost[1] + (epsilon / 4.0) ** 2:
             amb[p[s_idx]] = amb[q[s_idx]] = True
     return amb
