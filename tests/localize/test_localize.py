@@ -560,3 +560,41 @@ def test_two_robots_hidden_from_each_other_by_a_third_are_not_a_disagreement(bet
     sharp = dataclasses.replace(nao.noise_bounds(), sharp_range=True)
     kwargs = {**nao.localize_kwargs(), "noise": sharp}
     assert not localize(reports, **kwargs).ready  # no occlusion in a sharp range
+
+
+@pytest.mark.parametrize(("seed", "n"), [(252, 4), (424, 5)])
+def test_a_chain_whose_views_along_it_are_hidden_is_never_identified_wrongly(seed, n):
+    """Letting a body hide a robot lets other maps pass too: chains of NAOs about 0.5 m apart
+    with the views along them hidden fit several orders, and these two fleets were ready with
+    wrong identities (2 of 984 ready dense fleets). The exemption now stands only when the map
+    search shows that no other identification passes."""
+    from fleetform.localize import neighbours_in_range, random_fleet, simulate_reports
+    from fleetform.localize._localize import _hidden
+    from fleetform.profile import PROFILES
+
+    nao = PROFILES["nao"]
+    pos = random_fleet(n, min_separation=0.4, max_nearest=0.6, rng=seed)
+    full = simulate_reports(
+        pos,
+        sensing_range=nao.sensing_range,
+        position_noise=nao.position_noise,
+        orientation_noise_deg=nao.orientation_noise_deg,
+        rng=10_000 + seed,
+    )
+    seen = neighbours_in_range(pos, nao.sensing_range)
+    links = np.array([(i, k) for i in range(n) for k in seen[i] if i < k]).reshape(-1, 2)
+    hidden = {tuple(p) for p in links[_hidden(pos, links, 0.1)].tolist()}
+    assert hidden  # the camera's view along the chain is blocked
+    reports, truth = [], []
+    for i, report in enumerate(full):
+        keep = [j for j, k in enumerate(seen[i]) if tuple(sorted((i, k))) not in hidden]
+        reports.append({"id": i, "count": len(keep), "neighbors": report.neighbors[keep].tolist()})
+        truth.append([seen[i][j] for j in keep])
+    loc = localize(reports, **nao.localize_kwargs())
+    wrong = [
+        (i, k, truth[i][j])
+        for i, row in enumerate(loc.neighbor_ids)
+        for j, k in enumerate(row)
+        if k >= 0 and k != truth[i][j]
+    ]
+    assert not (loc.ready and wrong), wrong

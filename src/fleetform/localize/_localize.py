@@ -552,9 +552,12 @@ def _checked_by_the_map(
     disagreements = 0
     doubtful = np.zeros(n, dtype=bool)
     unseen: tuple[tuple[int, int, float], ...] = ()
+    occluder = ctx.occluder
+    if occluder > 0.0 and det_pairs.shape[0] and ctx.sensing_range is not None:
+        det_pairs, occluder = _unique_when_hidden(ctx, found, det_pairs)
     if det_pairs.shape[0]:
         (bad, _), rank = _map_cost(
-            n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, ctx.memo, ctx.occluder
+            n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, None, occluder
         )
         disagreements = int(bad)
         if bad:
@@ -562,7 +565,7 @@ def _checked_by_the_map(
         if bad and ctx.sensing_range is not None:
             pos, label, _res = _pair_positions(n, X, owner, det_pairs, ctx.cache)
             links = _unseen_links(
-                n, X, owner, det_pairs, epsilon, ctx.sensing_range, pos, label, ctx.occluder
+                n, X, owner, det_pairs, epsilon, ctx.sensing_range, pos, label, occluder
             )
             d = np.hypot(*(pos[links[:, 0]] - pos[links[:, 1]]).T)
             unseen = tuple((int(links[j, 0]), int(links[j, 1]), float(d[j])) for j in np.argsort(d))
@@ -583,6 +586,59 @@ def _checked_by_the_map(
         found.ambiguous[det_pairs[amb].ravel()] = True
         det_pairs = det_pairs[~amb]
     return det_pairs, disagreements, doubtful, unseen
+
+
+def _mates(pairs: IntArray, n_det: int) -> IntArray:
+    """Each detection's partner in ``pairs`` (-1: none)."""
+    mate = np.full(n_det, -1, dtype=np.int64)
+    mate[pairs[:, 0]], mate[pairs[:, 1]] = pairs[:, 1], pairs[:, 0]
+    return mate
+
+
+def _unique_when_hidden(
+    ctx: _Context, found: _Identified, det_pairs: IntArray
+) -> tuple[IntArray, float]:
+    """The pairs, and the occluder radius the map check then uses, when robots hidden from each
+    other explain what the map check would otherwise call a disagreement.
+
+    Letting a body hide a robot also lets other maps pass: a chain of robots about as far apart
+    as one another, the views along it hidden, fits several orders. So the exemption stands only
+    when the map search, without the sensing range, finds every identification of the reports
+    (within its budget, up to ``_SEARCH_MAX_SOLUTIONS``) and no other passes the occlusion-aware
+    map check; the detections another passing one pairs otherwise are marked ambiguous in
+    ``found`` and their pairs left out. When that cannot be shown (too many robots or
+    identifications, the budget spent), the check runs as without the exemption (0)."""
+    X, owner, n, epsilon, R = ctx.X, ctx.owner, ctx.n, ctx.epsilon, ctx.sensing_range
+    (bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, R, ctx.cache, None, ctx.occluder)
+    if bad:
+        return det_pairs, ctx.occluder  # a disagreement either way
+    (plain, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, R, ctx.cache)  # (memo: occluder's)
+    if not plain:
+        return det_pairs, ctx.occluder  # nothing hidden was needed
+    if n > _SEARCH_MAX_ROBOTS or ctx.eq9 is None:
+        return det_pairs, 0.0
+    every = search_maps(
+        X,
+        owner,
+        n,
+        edges_from(ctx.eq9[0]),
+        epsilon,
+        None,
+        max_solutions=_SEARCH_MAX_SOLUTIONS,
+        budget=_SEARCH_BUDGET,
+    )
+    if not every.complete or len(every.solutions) >= _SEARCH_MAX_SOLUTIONS:
+        return det_pairs, 0.0
+    mine = _mates(det_pairs, X.shape[0])
+    amb = np.zeros(X.shape[0], dtype=bool)
+    for other in every.solutions:
+        (other_bad, _), _ = _map_cost(n, X, owner, other, epsilon, R, ctx.cache, None, ctx.occluder)
+        if not other_bad:
+            amb |= _mates(other, X.shape[0]) != mine
+    if not amb.any():
+        return det_pairs, ctx.occluder
+    found.ambiguous[amb] = True
+    return det_pairs[~(amb[det_pairs[:, 0]] | amb[det_pairs[:, 1]])], ctx.occluder
 
 
 def _pair_ids(ids: IntArray, frame: _Frame) -> IntArray:
