@@ -140,6 +140,9 @@ def _timed_legs(
     return t
 
 
+_PATH_WORK = 2_000_000  # (edge, disc) distances at once in ``shortest_path``
+
+
 def shortest_path(
     start: FloatArray,
     goal: FloatArray,
@@ -175,8 +178,15 @@ def shortest_path(
     nodes = np.vstack([start, goal, pts[~inside]])
     m = nodes.shape[0]
     ii, jj = np.triu_indices(m, k=1)
-    dist = _segment_point_distance(nodes[ii], nodes[jj], centres)
-    ok = (dist >= eff[None, :]).all(axis=1)
+    # every edge against every disc, in pieces of bounded memory (500 obstacles: 5 million edges
+    # x 505 discs were 37 GiB at once)
+    ok = np.empty(ii.shape[0], dtype=bool)
+    step = max(1, _PATH_WORK // centres.shape[0])
+    for s0 in range(0, ii.shape[0], step):
+        dist = _segment_point_distance(
+            nodes[ii[s0 : s0 + step]], nodes[jj[s0 : s0 + step]], centres
+        )
+        ok[s0 : s0 + step] = (dist >= eff[None, :]).all(axis=1)
     lengths = np.hypot(*(nodes[ii] - nodes[jj]).T)
     ii, jj, w = ii[ok], jj[ok], lengths[ok]
     graph = csr_matrix(

@@ -824,11 +824,15 @@ class _Mission:
         if plan.schedule != self.params.schedule:
             self.note(
                 None,
-                f"leader-first comes closer than 2 x radius ({prof.radius:g} m): the robots walk "
-                "synchronized instead, which keeps clear",
+                f"leader-first comes closer than 2 x radius = {2 * prof.radius:.3f} m: the robots "
+                "walk synchronized instead, which keeps clear",
             )
         if unsafe:
-            self.note(None, "the plan comes closer than 2 x radius (walked anyway, watched)")
+            self.note(
+                None,
+                f"the plan comes closer than 2 x radius = {2 * prof.radius:.3f} m (walked anyway, "
+                "watched)",
+            )
         return plan
 
     def walk(self, plan: Plan) -> bool:
