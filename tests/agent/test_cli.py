@@ -275,3 +275,32 @@ def test_a_fleet_that_left_no_record_still_gets_a_failed_mission_record_and_figu
     ]
     np.testing.assert_allclose(record["truth"]["final"], [[0.1, 0.0, 0.0], [1.1, 0.0, 0.0]])
     plot_mission(record)  # mission.png can be drawn from it
+
+
+@pytest.mark.parametrize(
+    ("summaries", "merged"),
+    [
+        # fleet up --robots 6 --seed 3: robot 0's own "1 parent found" was taken for the fleet's
+        (
+            ["1 parent found, 0 corrections walked", "1 parent found, 1 correction walked",
+             "1 parent found, 1 correction walked", "0 parents found, 0 corrections walked",
+             "1 parent found, 1 correction walked", "1 parent found, 1 correction walked"],
+            "5 parents found, 4 corrections walked",
+        ),
+        (["0 parents found, 0 corrections walked (2 rounds)",
+          "1 parent found, 1 correction walked (2 rounds)"],
+         "1 parent found, 1 correction walked (2 rounds)"),
+    ],
+)  # fmt: skip
+def test_the_merged_correction_summary_counts_every_agents_robot(summaries, merged):
+    from fleetform.agent._up import _merge_phases
+
+    def record(summary: str) -> dict:
+        return {
+            "phases": [{"name": "correct", "sim_seconds": 1.0, "notes": [], "summary": summary}]
+        }
+
+    records = {i: record(s) for i, s in enumerate(summaries)}
+    phases = [dict(records[0]["phases"][0])]
+    _merge_phases(phases, records)
+    assert phases[0]["summary"] == merged

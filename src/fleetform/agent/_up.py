@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fleetform._parallel import child_env
+from fleetform._text import counted
 from fleetform.agent._zenoh import MAX_DELAY_S
 from fleetform.errors import FleetformError, InputError, interrupting_signal
 
@@ -740,7 +741,8 @@ def _merge_truth(
 
 
 _DETECTIONS = re.compile(r"^(\d+) detections \((.*)\)$")
-_CORRECTIONS = re.compile(r"^(\d+) parents found, (\d+) corrections walked(.*)$")
+# (``fleetform._text.counted``: "1 parent found, 1 correction walked" for one)
+_CORRECTIONS = re.compile(r"^(\d+) parents? found, (\d+) corrections? walked(.*)$")
 
 
 def _merged_summary(mine: str, others: list[str]) -> str:
@@ -756,5 +758,8 @@ def _merged_summary(mine: str, others: list[str]) -> str:
         a = sum(int(m.group(1)) for m in walked if m)
         b = sum(int(m.group(2)) for m in walked if m)
         rest = walked[0].group(3) if walked[0] else ""
-        return f"{a} parents found, {b} corrections walked{rest}"
+        return (
+            f"{counted(a, 'parent found', 'parents found')}, "
+            f"{counted(b, 'correction walked', 'corrections walked')}{rest}"
+        )
     return mine
