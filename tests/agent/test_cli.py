@@ -304,3 +304,76 @@ def test_the_merged_correction_summary_counts_every_agents_robot(summaries, merg
     phases = [dict(records[0]["phases"][0])]
     _merge_phases(phases, records)
     assert phases[0]["summary"] == merged
+
+
+def _ended_record(i: int, success: bool = True) -> dict:
+    """An agent's record written at fleet up's SIGTERM while it waited for the others' end: its
+    mission had ended (no ``interrupted``), its ``agent`` part only what a signal leaves."""
+    return {
+        "success": success,
+        "failure": None if success else "correct: robot 1: ended 12.0 cm from its place",
+        "ran_to_end": True,
+        "interrupted": None,
+        "phases": [],
+        "truth": {"start": [], "final": [], "paths": [[], []], "common_to_world": None},
+        "sim_seconds": 30.0,
+        "agent": {"id": i, "messages": {"state": 3}, "bytes": {"state": 300}, "interrupted": True},
+    }
+
+
+def test_a_fleet_that_had_ended_its_mission_at_the_timeout_keeps_its_outcome(tmp_path):
+    """``--timeout 12`` came while every agent lingered at the end barrier: their records said
+    success, the mission said "did not end within 12 s; robot 0 in ended at 'end', ..."."""
+    import numpy as np
+
+    from fleetform.agent._up import _record_interruptions, _timeout_failure, merge_records
+
+    for i in range(2):
+        (tmp_path / f"agent-{i}.json").write_text(json.dumps(_ended_record(i)))
+    states = {i: {"phase": "ended", "what": "end", "seq": 20} for i in range(2)}
+    failure = _timeout_failure(12.0, 2, states, _record_interruptions(tmp_path, 2))
+    assert failure is None
+    poses = np.zeros((2, 3))
+    record = merge_records(
+        tmp_path, 2, {0: 143, 1: 143}, poses, poses, None, 0, failure=failure, stopped=True,
+        signalled=True,
+    )  # fmt: skip
+    assert record["success"] and record["failure"] is None
+    # one that had not ended: the mission failed, saying where each agent was, in plain words
+    (tmp_path / "agent-1.json").unlink()
+    states[1] = {"phase": "correct", "what": "correct 1", "seq": 18}
+    failure = _timeout_failure(12.0, 2, states, _record_interruptions(tmp_path, 2))
+    assert failure is not None and "robot 0 had ended its mission, waiting for the" in failure
+    assert "robot 1 in correct at 'correct 1'" in failure and " in ended" not in failure
+
+
+def test_every_agent_entry_has_the_fields_the_readme_lists(tmp_path):
+    """A killed agent's entry had only id, exit_code, success and failure; one whose record was
+    written at a signal lacked deaths, stopped_at, attempt, ...: KeyErrors for scripts."""
+    import numpy as np
+
+    from fleetform.agent._up import merge_records
+
+    readme = (
+        "id exit_code success failure messages bytes dropped refused deaths stopped_at attempt "
+        "earlier_attempts restarted"
+    ).split()
+    (tmp_path / "agent-0.json").write_text(json.dumps(_ended_record(0, success=False)))
+    heard = {1: ({"reports": 1, "plan-digest": 1, "state": 4}, {"reports": 130, "state": 500})}
+    start = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    final = np.array([[0.0, 0.0, 0.0], [-0.793, 0.25, 0.5]], dtype=np.float32)
+    record = merge_records(
+        tmp_path, 2, {0: 1, 1: -9}, final, start, 1, 0, heard=heard
+    )  # fmt: skip
+    for a in record["agents"]:
+        assert set(readme) <= set(a), a
+    assert record["agents"][0]["record"] and record["agents"][0]["deaths"] is None
+    dead = record["agents"][1]
+    assert not dead["record"] and dead["messages"] == {"reports": 1, "plan-digest": 1, "state": 4}
+    assert record["bus"] == {"messages": 3 + 6, "bytes": 300 + 630}
+    # the killed robot's final pose as every other's: rounded (not -0.7929999828338623)
+    assert record["truth"]["final"][1] == [
+        -0.793,
+        0.25,
+        round(float(np.degrees(np.float32(0.5))), 3),
+    ]

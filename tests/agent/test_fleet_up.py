@@ -16,6 +16,13 @@ pytest.importorskip("qi")
 pytestmark = [pytest.mark.agent, pytest.mark.slow, pytest.mark.naoqi, pytest.mark.sim]
 
 
+#: What README.md says every entry of a merged mission.json's ``agents`` has.
+README_AGENT_FIELDS = (
+    "id", "exit_code", "success", "failure", "messages", "bytes", "dropped", "refused", "deaths",
+    "stopped_at", "attempt", "earlier_attempts", "restarted",
+)  # fmt: skip
+
+
 def _up(tmp_path, *args: str) -> tuple[int, dict]:
     out = tmp_path / "up"
     proc = subprocess.run(
@@ -69,6 +76,18 @@ def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
         assert a["stopped_at"] is not None and a["stopped_at"] - kill["at"] < 2.0
         # Nobody walked on: where each stood 2 s after the death is where it stands at the end.
         assert kill["others_moved_after_2s_m"][str(a["id"])] < 1e-3
+    # The killed agent's entry had only id, exit code, success and failure (a KeyError for
+    # scripts), and "0 messages" although it had sent its report and plan digest.
+    dead = record["agents"][1]
+    assert not dead["record"] and set(README_AGENT_FIELDS) <= set(dead)
+    assert dead["messages"]["reports"] == 1 and dead["messages"]["plan-digest"] == 1
+    assert dead["bytes"]["reports"] > 0
+    # The bus is what every agent sent, as the per-agent lines add up to.
+    assert record["bus"]["messages"] == sum(sum(a["messages"].values()) for a in record["agents"])
+    assert record["bus"]["bytes"] == sum(sum(a["bytes"].values()) for a in record["agents"])
+    # Its final pose was drawn from the float32s NAOqi carries: -0.7929999828338623
+    x, y, theta = record["truth"]["final"][1]
+    assert (x, y, theta) == (round(x, 5), round(y, 5), round(theta, 3))
 
 
 def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_path):
@@ -198,3 +217,79 @@ def test_ctrl_c_stops_the_fleet_and_still_writes_its_folder(tmp_path, stopped_at
     # up's SIGTERM 0.5 s later), and the fleet's interruption named no phase.
     assert [a["exit_code"] for a in record["agents"]] == [130, 130, 130]
     assert record["interrupted"]["phase"] in {"exchange", "localize", "plan", "walk", "search"}
+
+
+def _children(pid: int) -> dict[int, bytes]:
+    """The processes whose parent is ``pid``: their command lines, by pid."""
+    found = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                found[int(stat.parent.name)] = (stat.parent / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+    return found
+
+
+def _fleet_walking(out, stopped_at_end, stderr_until) -> subprocess.Popen[bytes]:
+    """``fleet up`` of 3 robots into ``out`` (its own process group), once an agent walks."""
+    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3", "--seed", "1"]
+    proc = subprocess.Popen(
+        [*argv, "--out", str(out), "--no-gif", "--timeout", "180"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    stopped_at_end(proc)
+    seen = stderr_until(proc, b": walk")
+    assert b": walk" in seen, seen
+    return proc
+
+
+def test_a_sigint_to_fleet_up_alone_is_passed_on_to_its_agents_at_once(
+    tmp_path, stopped_at_end, stderr_until
+):
+    """``kill -INT`` to fleet up alone (a supervisor's, subprocess's send_signal) let the agents
+    walk on for the 3 s they are given and finish: "pyramid built", success, and
+    ``interrupted.phase`` "correct" for a signal that came during the walk."""
+    out = tmp_path / "up"
+    proc = _fleet_walking(out, stopped_at_end, stderr_until)
+    os.kill(proc.pid, signal.SIGINT)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    record = json.loads((out / "mission.json").read_text())
+    assert not record["success"] and b"pyramid built" not in err
+    assert record["interrupted"] == {"signal": "SIGINT", "phase": "walk"}
+    assert "correct" not in [p["name"] for p in record["phases"]]
+    # each agent had the signal and stopped itself (one may still have been at the plan's end)
+    assert [a["exit_code"] for a in record["agents"]] == [130, 130, 130]
+    for i in range(3):
+        own = json.loads((out / "agents" / f"agent-{i}.json").read_text())
+        assert own["interrupted"]["signal"] == "SIGINT"
+        assert own["interrupted"]["phase"] in {"plan", "walk"}
+
+
+def test_a_virtual_nao_server_killed_mid_walk_fails_the_mission_and_keeps_the_folder(
+    tmp_path, stopped_at_end, stderr_until
+):
+    """The server's death (SIGKILL during the walk) ended fleet up with exit code 2, "stopped
+    answering as the fleet ended", and no OUT: the agents' records and logs were deleted."""
+    out = tmp_path / "up"
+    proc = _fleet_walking(out, stopped_at_end, stderr_until)
+    servers = [pid for pid, cmd in _children(proc.pid).items() if b"\0serve\0" in cmd]
+    assert len(servers) == 1
+    os.kill(servers[0], signal.SIGKILL)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err  # a failed mission, as for a lost NAO
+    assert b"as the fleet ended" not in err
+    record = json.loads((out / "mission.json").read_text())
+    assert not record["success"]
+    assert record["server_died"] == {"phase": "walk", "exit_code": -signal.SIGKILL}
+    assert record["failure"].startswith(
+        "the virtual NAOs' server died during walk (killed by SIGKILL); walk: robot"
+    )
+    assert (out / "mission.png").exists()
+    for i in range(3):
+        assert (out / "agents" / f"agent-{i}.log").exists()
+        assert not json.loads((out / "agents" / f"agent-{i}.json").read_text())["success"]

@@ -235,7 +235,8 @@ def up_cmd(
             "--timeout",
             min=1.0,
             help="Give up after this many seconds from the start: the agents are stopped (within "
-            "5 s) and OUT is written with their logs and the reason (exit code 1).",
+            "5 s) and OUT is written with their logs and the reason (exit code 1; unless every "
+            "agent had ended its mission: then its outcome).",
         ),
     ] = 600.0,
 ) -> None:
@@ -389,11 +390,15 @@ def _report_up(
         for line in _summary_lines(record, out):
             console.print(line)
         for a in record["agents"]:
-            sent = a.get("messages", {})
+            sent = a.get("messages") or {}
+            # (an agent without a record: what fleet up heard it publish, drops unknown)
+            heard = "" if a.get("record", True) else " heard"
+            dropped = a.get("dropped")
             console.print(
-                f"  robot {a['id']}: exit {a['exit_code']}, {sum(sent.values())} messages "
-                f"({', '.join(f'{k} {v}' for k, v in sorted(sent.items()))}), "
-                f"{a.get('dropped', 0)} dropped" + (f"; {a['failure']}" if a["failure"] else "")
+                f"  robot {a['id']}: exit {a['exit_code']}, {sum(sent.values())} messages{heard} "
+                f"({', '.join(f'{k} {v}' for k, v in sorted(sent.items()))})"
+                + ("" if dropped is None else f", {dropped} dropped")
+                + (f"; {a['failure']}" if a["failure"] else "")
             )
     sys.stderr.flush()
     if exit_on_failure and not record["success"]:

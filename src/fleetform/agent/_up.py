@@ -8,12 +8,16 @@ on the way out, also on Ctrl-C or a failure.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import math
 import os
 import re
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,7 +29,7 @@ import numpy as np
 from fleetform._parallel import child_env
 from fleetform._text import counted
 from fleetform.agent._zenoh import MAX_DELAY_S
-from fleetform.errors import FleetformError, InputError, interrupting_signal
+from fleetform.errors import InputError, interrupting_signal
 
 if TYPE_CHECKING:
     from fleetform.sim import Scene
@@ -37,13 +41,17 @@ log = logging.getLogger(__name__)
 #: What ``--kill ID@WHEN`` may name: mid-walk (the agent's first walking step), or a phase.
 KILL_WHEN = ("walk", "search", "localize", "plan", "turn", "correct")
 
-#: Seconds the agents are given to end by themselves when Ctrl-C (SIGINT) interrupted fleet up (a
-#: terminal's reaches them too: they stop their robots and write their records) before SIGTERM.
+#: Seconds the agents are given to end by themselves when Ctrl-C (SIGINT) interrupted fleet up (it
+#: passes the signal on: they stop their robots and write their records) before SIGTERM.
 AGENTS_OWN_STOP_S = 3.0
 
 #: Seconds the agents (together) and then the server are given to stop when asked (SIGTERM)
 #: before they are killed: an agent stops its robot and closes its Zenoh session in well under 1 s.
 STOP_GRACE_S = 5.0
+
+#: Seconds the agents are given to end by themselves once the virtual-NAO server has died (their
+#: robots' next call fails at once; a failed agent waits up to 10 s for the others' end).
+SERVER_GONE_S = 15.0
 
 
 @dataclass
@@ -59,6 +67,10 @@ class FleetRun:
     restarted: bool = False
     moved_after_2s_m: dict[int, float] = field(default_factory=dict)
     folder: Path | None = None
+    #: the virtual-NAO server ended before fleet up stopped it: ``phase`` (the first agent's
+    #: when it died; None when every agent had ended its mission, or none had begun one) and
+    #: ``exit_code``
+    server_died: dict[str, Any] | None = None
 
 
 def _truth_reader(url: str) -> Any:
@@ -127,7 +139,10 @@ def fleet_up(
 
     ``timeout_s`` counts from the call: then the agents are stopped (``STOP_GRACE_S``, then
     killed) and the record is what they left, failed with the agents' last states
-    (``FleetRun.timed_out``).
+    (``FleetRun.timed_out``), unless every agent had ended its mission (their outcome stands).
+    A virtual-NAO server that dies meanwhile fails the mission naming it and the phase
+    (``FleetRun.server_died``, the record's ``server_died``); the agents, their robots lost,
+    are given ``SERVER_GONE_S`` to end.
 
     ``kill`` (id, when) kills that agent (SIGKILL) as it reaches ``when``: "walk" (its first
     walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
@@ -167,6 +182,7 @@ def fleet_up(
         for i in range(n):
             started.spawn(i, commands[i], folder / f"agent-{i}.log")
         started.observer = ZenohLink(name, None, n, zenoh_config(connect=endpoints))
+        started.hear(name)
         started.truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
         check_at, poses_at_2s = _watch(
             started, commands, folder, run,
@@ -174,18 +190,23 @@ def fleet_up(
         )  # fmt: skip
         failure = None
         if run.timed_out:
-            failure = _timeout_failure(timeout_s, n, _last_states(started.observer, n))
+            states = _last_states(started.observer, n)
             started.stop_agents()
             check_at = None  # no kill's aftermath to wait for
+            # (None when every agent had ended its mission: waiting for the others' end)
+            failure = _timeout_failure(timeout_s, n, states, _record_interruptions(folder, n))
+        elif run.server_died is not None:
+            started.stop_agents()  # (those that did not end within SERVER_GONE_S)
         try:
-            final, poses_at_2s = _final_poses(started.truth, check_at, poses_at_2s)
+            final, poses_at_2s = _final_poses(started.poses, check_at, poses_at_2s)
         except RuntimeError as exc:  # qi's: the server is gone
-            # A terminal's Ctrl-C as the fleet ended reached the server first (it printed a
-            # traceback): the signal, due any moment, ends fleet up as an interruption.
+            # A terminal's Ctrl-C as the fleet ended may have reached the server first (it
+            # printed a traceback): the signal, due any moment, ends fleet up as an interruption.
             time.sleep(0.5)
-            raise FleetformError(
-                f"the virtual NAOs' server stopped answering as the fleet ended ({exc})"
-            ) from None
+            if run.server_died is None:
+                log.warning("the virtual NAOs' server stopped answering: %s", exc)
+                run.server_died = {"phase": None, "exit_code": started.server.poll()}
+            final = started.last_poses if started.last_poses is not None else scene_poses(scene)
         if poses_at_2s is not None:
             for i in range(n):
                 if i != run.killed:
@@ -195,8 +216,10 @@ def fleet_up(
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         run.record = merge_records(
             folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed,
-            failure=failure, stopped=run.timed_out, profile=profile,
+            failure=failure, stopped=run.timed_out, profile=profile, heard=started.heard,
+            signalled=run.timed_out,
         )  # fmt: skip
+        _note_server_death(run.record, run.server_died)
         run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
         run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
         run.folder = folder
@@ -206,11 +229,15 @@ def fleet_up(
         if signal_name is None or started.observer is None or started.truth is None:
             raise  # (before the agents could be watched: nothing to record)
         # Ctrl-C or a stop signal: the agents stopped, the record is what they left
+        at_signal = started.observer.states()  # where they were when it came
+        # The agents run in process groups of their own, so a terminal's Ctrl-C reaches fleet
+        # up alone, as a supervisor's SIGINT does: passed on at once, it has each agent stop its
+        # robot and write its record (exit code 130); they were sent SIGTERM meanwhile, their
+        # exit codes said -15. A SIGTERM or SIGHUP stops them at once (given 3 s, virtual NAOs
+        # finish a mission).
+        if signal_name == "SIGINT":
+            started.signal_agents(signal.SIGINT)
         states = _last_states(started.observer, n, wait_s=0.5)
-        # A terminal's Ctrl-C reaches the agents too: they stop their robots and write their
-        # records, and were sent SIGTERM meanwhile (their exit codes said -15, not 130). A
-        # SIGTERM or SIGHUP is a supervisor's, to fleet up alone: the agents are stopped at once
-        # (given 3 s, virtual NAOs finish a mission).
         started.stop_agents(own_time_s=AGENTS_OWN_STOP_S if signal_name == "SIGINT" else 0.0)
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         # where each agent was: its last state heard, else its record (the observer may not
@@ -226,25 +253,29 @@ def fleet_up(
         ended = all(i in interruptions and interruptions[i] is None for i in range(n))
         failure = None if ended else _interrupted_failure(signal_name, n, states, recorded)
         try:
-            final = started.truth()
+            final = started.poses()
         except Exception:  # noqa: BLE001 - the server had the signal too (a terminal's Ctrl-C)
-            final = scene_poses(scene)
+            final = started.last_poses if started.last_poses is not None else scene_poses(scene)
             if failure is not None:
                 failure += (
-                    "; the virtual NAOs had stopped too: a robot without a path is drawn at its "
-                    "start"
+                    "; the virtual NAOs had stopped too: a robot without a path is drawn where "
+                    "it was last seen"
                 )
         run.record = merge_records(
             folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed,
             failure=failure, stopped=f"stopped after {signal_name}", profile=profile,
-            signalled=True,
+            signalled=True, heard=started.heard,
         )  # fmt: skip
-        phases = [
-            states.get(i, {}).get("phase") or recorded.get(i) for i in range(n)
-        ]  # the phase of the first agent whose phase is known
+        _note_server_death(run.record, run.server_died)
+        # The phase the signal came in: the record's of the interrupted agent furthest on (each
+        # had the signal at once; one may still be finishing a phase the others have left), else
+        # the furthest state heard then (a state is put at a barrier: it lags behind its
+        # agent's phase), else the first state's.
+        firsts = [_furthest_recorded(folder, n), _working_phase(at_signal, n)]
+        firsts += [_working_phase(states, n)] + [states.get(i, {}).get("phase") for i in range(n)]
         run.record["interrupted"] = {
             "signal": signal_name,
-            "phase": next((ph for ph in phases if ph), None),
+            "phase": next((ph for ph in firsts if ph), None),
         }
         run.record["wall_seconds"] = round(time.perf_counter() - t_wall0, 3)
         run.record["faults"] = _faults_record(run, drop, delay_s, on_death, kill)
@@ -316,17 +347,59 @@ class _Started:
     logs: list[Any] = field(default_factory=list)
     observer: Any = None
     truth: Any = None
+    #: every robot's true pose when last asked, (N, 3) (where it was, once the server is gone)
+    last_poses: np.ndarray | None = None
+    #: what the observer heard each agent publish: id -> (messages by kind, bytes by kind)
+    heard: dict[int, tuple[dict[str, int], dict[str, int]]] = field(default_factory=dict)
+    _hearing: Any = None
+    _heard_lock: Any = field(default_factory=threading.Lock)
 
     def spawn(self, i: int, cmd: list[str], log_path: Path) -> None:
-        """Start agent ``i`` (again, after a kill) with its output into ``log_path``."""
+        """Start agent ``i`` (again, after a kill) with its output into ``log_path``, in a
+        process group of its own: a terminal's Ctrl-C reaches fleet up alone, which passes it
+        on (``signal_agents``), so that each agent has it once whoever sent it."""
         log_file = open(log_path, "wb")  # noqa: SIM115 - closed by close()
         self.logs.append(log_file)
         self.agents[i] = subprocess.Popen(
             cmd,
+            stdin=subprocess.DEVNULL,
             stdout=log_file,
             stderr=subprocess.STDOUT,
             env=child_env(PYTHONUNBUFFERED="1"),
+            process_group=0,
         )
+
+    def signal_agents(self, sig: int) -> None:
+        """Send ``sig`` to every agent still running."""
+        for p in self.agents.values():
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(sig)
+
+    def hear(self, fleet: str) -> None:
+        """Count every message the agents of ``fleet`` publish (puts; their queries and the
+        replies go to the askers only), as the observer hears them: what is known of an agent
+        that left no record (killed)."""
+
+        def count(sample: Any) -> None:
+            parts = str(sample.key_expr).split("/")
+            if len(parts) != 4 or not parts[3].isdigit() or parts[2] == "alive":
+                return
+            kind, who = parts[2], int(parts[3])
+            with self._heard_lock:
+                messages, sizes = self.heard.setdefault(who, ({}, {}))
+                messages[kind] = messages.get(kind, 0) + 1
+                sizes[kind] = sizes.get(kind, 0) + len(sample.payload.to_bytes())
+
+        self._hearing = self.observer.session.declare_subscriber(
+            f"{self.observer.prefix}/**", count
+        )
+
+    def poses(self) -> np.ndarray:
+        """Every robot's true pose now, (N, 3), kept in ``last_poses``; RuntimeError (qi's)
+        when the server is gone."""
+        self.last_poses = self.truth()
+        return self.last_poses
 
     def stop_agents(self, own_time_s: float = 0.0) -> None:
         """Ask every agent still running to stop (SIGTERM: it stops its robot), and kill those
@@ -391,19 +464,39 @@ def _watch(
     deadline: float,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None,
 ) -> tuple[float | None, np.ndarray | None]:
-    """Until every agent has ended (and a restart asked for has been made), or the ``deadline``
-    (monotonic clock; then ``run.timed_out``): show the agents' states as they change, kill and
-    restart as asked (noted in ``run``), and take the true poses 2 s after the kill. Returns
-    (when those poses are due, monotonic clock; the poses if taken), both None without a kill."""
+    """Until every agent has ended (and a restart asked for has been made), the ``deadline``
+    (monotonic clock; then ``run.timed_out``) or ``SERVER_GONE_S`` after the virtual-NAO server
+    died (noted in ``run.server_died``, with the phase the agents were in): show the agents'
+    states as they change, kill and restart as asked (noted in ``run``), and take the true poses
+    2 s after the kill (and every second, for ``started.last_poses``). Returns (when the poses
+    after the kill are due, monotonic clock; those poses if taken), both None without a kill."""
     agents, observer = started.agents, started.observer
     shown: dict[int, tuple[Any, ...]] = {}
     check_at: float | None = None
     restart_at: float | None = None
     poses_at_2s: np.ndarray | None = None
+    states: dict[int, dict[str, Any]] = {}
+    server_gone_at: float | None = None
+    seen_at = 0.0
     while any(p.poll() is None for p in agents.values()) or restart_at is not None:
         if time.monotonic() > deadline:
             run.timed_out = True
             break
+        if server_gone_at is None and started.server.poll() is not None:
+            # the states heard before this look (an agent may already say it ended: its robot's
+            # call failed)
+            run.server_died = {
+                "phase": _working_phase(states, len(commands)),
+                "exit_code": started.server.returncode,
+            }
+            server_gone_at = time.monotonic()
+            restart_at = None  # (nothing to rejoin)
+        if server_gone_at is not None and time.monotonic() > server_gone_at + SERVER_GONE_S:
+            break
+        if server_gone_at is None and time.monotonic() - seen_at > 1.0:
+            seen_at = time.monotonic()
+            with contextlib.suppress(RuntimeError):  # (qi's: the server went meanwhile)
+                started.poses()
         states = observer.states()
         now_key = {i: (s.get("phase"), s.get("what")) for i, s in states.items()}
         if on_state is not None and now_key != shown:
@@ -425,7 +518,10 @@ def _watch(
             )
             run.restarted = True
         if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
-            poses_at_2s = started.truth()
+            if server_gone_at is None:
+                with contextlib.suppress(RuntimeError):
+                    poses_at_2s = started.poses()
+            check_at = None if poses_at_2s is None else check_at
         observer.wait(0.05)
     return check_at, poses_at_2s
 
@@ -441,12 +537,57 @@ def _last_states(observer: Any, n: int, wait_s: float = 1.0) -> dict[int, dict[s
     return dict(observer.states())
 
 
-def _timeout_failure(timeout_s: float, n: int, states: dict[int, dict[str, Any]]) -> str:
-    """``mission.json``'s failure when the fleet did not end in time: where every agent was."""
+def _timeout_failure(
+    timeout_s: float,
+    n: int,
+    states: dict[int, dict[str, Any]],
+    interruptions: dict[int, dict[str, Any] | None],
+) -> str | None:
+    """``mission.json``'s failure when the fleet did not end in time: where every agent was;
+    None when every agent's record (``_record_interruptions``) says its mission had ended (they
+    were waiting for each other's end: their outcome stands)."""
+    if all(i in interruptions and interruptions[i] is None for i in range(n)):
+        return None
     return (
         f"the fleet did not end within {timeout_s:g} s (--timeout), its agents were stopped; "
         + _where(n, states)
     )
+
+
+def _working_phase(states: dict[int, dict[str, Any]], n: int) -> str | None:
+    """The phase of the agent furthest on in its mission (by the last states ``states``: the
+    most barriers passed; a state heard may lag behind its agent's); None when every agent heard
+    of had ended its mission, or none had said where it was."""
+    working = [
+        (int(st.get("attempt", 0)), int(st.get("seq", 0)), -i, phase)
+        for i in range(n)
+        if isinstance(phase := (st := states.get(i, {})).get("phase"), str) and phase
+        if phase != "ended"
+    ]
+    return max(working)[3] if working else None
+
+
+def _exit_text(code: int | None) -> str:
+    """How a process ended, by its exit code (negative: the signal that killed it)."""
+    if code is None:
+        return "it stopped answering"
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
+
+
+def _note_server_death(record: dict[str, Any], died: dict[str, Any] | None) -> None:
+    """``record["server_died"]`` (None, or ``FleetRun.server_died``), and, when the server died
+    while the fleet was in a phase, the failure saying so first (the agents' own failures then
+    say how their robots were lost)."""
+    record["server_died"] = died
+    if died is None or record["success"] or not died["phase"]:
+        return
+    cause = (
+        f"the virtual NAOs' server died during {died['phase']} ({_exit_text(died['exit_code'])})"
+    )
+    record["failure"] = f"{cause}; {record['failure']}" if record["failure"] else cause
 
 
 def _interrupted_failure(
@@ -472,18 +613,42 @@ def _record_interruptions(folder: Path, n: int) -> dict[int, dict[str, Any] | No
     return out
 
 
+def _furthest_recorded(folder: Path, n: int) -> str | None:
+    """The phase a signal interrupted, by the records of the agents it interrupted: that of the
+    one furthest on (the most phases begun; the lowest id of those); None without any."""
+    found = []
+    for i in range(n):
+        try:
+            record = json.loads((folder / f"agent-{i}.json").read_text())
+            stopped = record["interrupted"]
+            phase = stopped.get("phase") or stopped.get("after")
+            begun = len(record["phases"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue
+        if isinstance(phase, str) and phase:
+            found.append((begun, -i, phase))
+    return max(found)[2] if found else None
+
+
 def _where(
     n: int, states: dict[int, dict[str, Any]], recorded: dict[int, str] | None = None
 ) -> str:
-    """Where every agent was, by its last state (else its record's interruption), and where
-    their logs are."""
+    """Where every agent was, by its last state (its phase from its record's interruption when
+    there is one: a state is put at a barrier, it lags behind), and where their logs are."""
     where = []
     for i in range(n):
         st = states.get(i)
+        if st is not None and recorded and i in recorded and st.get("phase") != "ended":
+            st = {**st, "phase": recorded[i]}
         if st is None and recorded and i in recorded:
             where.append(f"robot {i} in {recorded[i]} (its record; no state heard)")
         elif st is None:
             where.append(f"robot {i}: no state heard")
+        elif st.get("phase") == "ended":
+            how = " (failed)" if st.get("failed") else ""
+            where.append(f"robot {i} had ended its mission{how}, waiting for the others' end")
+        elif st.get("phase") == "waiting":
+            where.append(f"robot {i} waiting for a dead robot to rejoin (after '{st.get('what')}')")
         else:
             where.append(f"robot {i} in {st.get('phase') or 'no phase yet'} at '{st.get('what')}'")
     return ", ".join(where) + " (their logs: agents/agent-*.log)"
@@ -549,26 +714,29 @@ def merge_records(
     stopped: bool | str = False,
     profile: str = "nao",
     signalled: bool = False,
+    heard: dict[int, tuple[dict[str, int], dict[str, int]]] | None = None,
 ) -> dict[str, Any]:
     """One mission record from the agents' own: the lowest id's view of what all agreed on
     (reports, plan, errors), each robot's notes and path from its own agent, every agent's
     messages and outcome under ``agents``. ``failure`` is the fleet's own (the timeout), before
     any agent's; ``stopped``: the agents without a record were stopped by ``fleet_up`` (at the
     timeout when True, else why); ``signalled``: a signal ended the agents' processes, so an exit
-    code is no failure (their records say how their missions ended). With no
-    agent's record at all, a failed record of the start and final poses (``profile``'s
-    tolerance)."""
+    code is no failure (their records say how their missions ended); ``heard``: what fleet up
+    heard each agent publish (``_Started.heard``), the messages of an agent without a record.
+    ``bus`` is the sum of ``agents``' messages and bytes. With no agent's record at all, a
+    failed record of the start and final poses (``profile``'s tolerance)."""
     records: dict[int, dict[str, Any]] = {}
     for i in range(n):
         path = folder / f"agent-{i}.json"
         if path.exists():
             records[i] = json.loads(path.read_text())
-    agents = _agent_outcomes(records, n, exit_codes, killed, stopped=stopped)
+    agents = _agent_outcomes(records, n, exit_codes, killed, stopped=stopped, heard=heard)
     failure = failure or _fleet_failure(agents, records, killed)
     if not records:
         base = _no_record(n, profile)
         _merge_truth(base["truth"], {}, n, start, final)
         base["agents"] = agents
+        base["bus"] = _bus(agents)
         base["failure"] = failure or "no agent left a record (their logs: agents/agent-*.log)"
         base["seed"] = seed
         return base
@@ -581,10 +749,7 @@ def merge_records(
     if truth is not None:
         _merge_truth(truth, records, n, start, final)
     base["agents"] = agents
-    base["bus"] = {
-        "messages": sum(sum(a.get("messages", {}).values()) for a in agents),
-        "bytes": sum(sum(a.get("bytes", {}).values()) for a in agents),
-    }
+    base["bus"] = _bus(agents)
     base["success"] = (
         len(records) == n
         and all(r["success"] for r in records.values())
@@ -594,6 +759,16 @@ def merge_records(
     base["seed"] = seed
     base["sim_seconds"] = max(r["sim_seconds"] for r in records.values())
     return base
+
+
+def _bus(agents: list[dict[str, Any]]) -> dict[str, int]:
+    """The fleet's ``bus``: every message (and byte) its agents sent, their end included (an
+    agent's own record's ``bus`` stops at its mission's end, before the agents wait for each
+    other), and those heard of an agent that left no record."""
+    return {
+        "messages": sum(sum(a["messages"].values()) for a in agents),
+        "bytes": sum(sum(a["bytes"].values()) for a in agents),
+    }
 
 
 def _fleet_failure(
@@ -658,14 +833,24 @@ def _agent_outcomes(
     killed: int | None,
     *,
     stopped: bool | str = False,
+    heard: dict[int, tuple[dict[str, int], dict[str, int]]] | None = None,
 ) -> list[dict[str, Any]]:
     """Every agent's entry: its own record's ``agent`` part, exit code, success and failure (or
-    why it left no record: killed by the fault, ``stopped`` by fleet up, or its exit code)."""
+    why it left no record: killed by the fault, ``stopped`` by fleet up, or its exit code).
+    Every field of ``_AGENT_FIELDS`` is there: null where unknown (a record written at a signal
+    lacks what the fleet's end gives), and for an agent without a record (``record`` false) the
+    messages ``heard`` from it."""
     agents: list[dict[str, Any]] = []
     for i in range(n):
         rec = records.get(i)
-        info: dict[str, Any] = dict(rec["agent"]) if rec else {"id": i}
+        messages, sizes = (heard or {}).get(i, ({}, {}))
+        info: dict[str, Any] = {"id": i, **dict.fromkeys(_AGENT_FIELDS)}
+        if rec:
+            info.update(rec["agent"])
+        else:
+            info.update(messages=dict(messages), bytes=dict(sizes))
         info.update(
+            record=rec is not None,
             exit_code=exit_codes.get(i),
             success=bool(rec and rec["success"]),
             failure=rec["failure"] if rec else None,
@@ -684,6 +869,14 @@ def _agent_outcomes(
             )
         agents.append(info)
     return agents
+
+
+#: What every entry of ``mission.json``'s ``agents`` has (README: "mission.json"), besides
+#: ``id``, ``record``, ``exit_code``, ``success`` and ``failure``.
+_AGENT_FIELDS = (
+    "url", "fleet", "started", "ended", "messages", "bytes", "dropped", "refused", "deaths",
+    "stopped_at", "gone", "not_ended", "attempt", "earlier_attempts", "restarted", "drop",
+)  # fmt: skip
 
 
 def _merge_phases(phases: list[dict[str, Any]], records: dict[int, dict[str, Any]]) -> None:
@@ -725,11 +918,7 @@ def _merge_truth(
     for i in range(n):
         own = records[i]["truth"]["paths"][i] if i in records else []
         if not own:
-            s, f = start[i], final[i]
-            own = [
-                [0.0, float(s[0]), float(s[1]), float(np.degrees(s[2]))],
-                [t_end, float(f[0]), float(f[1]), float(np.degrees(f[2]))],
-            ]
+            own = [[0.0, *_pose_row(start[i])], [t_end, *_pose_row(final[i])]]
         paths.append(own)
     truth["paths"] = paths
     truth["start"] = [p[0][1:] for p in paths]
@@ -738,6 +927,13 @@ def _merge_truth(
         (r["truth"]["common_to_world"] for r in records.values() if r["truth"]["common_to_world"]),
         truth.get("common_to_world"),
     )
+
+
+def _pose_row(pose: np.ndarray) -> list[float]:
+    """A pose (x, y metres, theta radians) as a path's sample has it (``fleetform.mission``'s
+    paths): metres to 5 decimals, degrees within (-180, 180] to 3."""
+    theta = math.degrees(math.atan2(math.sin(float(pose[2])), math.cos(float(pose[2]))))
+    return [round(float(pose[0]), 5), round(float(pose[1]), 5), round(theta, 3)]
 
 
 _DETECTIONS = re.compile(r"^(\d+) detections \((.*)\)$")
