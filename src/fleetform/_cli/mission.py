@@ -310,13 +310,36 @@ def _urls(text: str) -> list[str]:
 
     parts = [u.strip() for u in text.split(",")]
     if "" in parts:  # robot k is the k-th address: a gap would shift every id after it
-        raise InputError(f"--naoqi: entry {parts.index('')} of {text!r} is empty")
+        raise InputError(f"--naoqi: entry {parts.index('') + 1} of {text!r} is empty")
     urls = [normalize_url(u) for u in parts]
     if len(urls) < 2:
         raise InputError(f"--naoqi: a mission needs 2 or more robots, got {len(urls)}")
     if len(set(urls)) != len(urls):
         raise InputError("--naoqi: a robot is listed twice")
+    where = [_resolved(u) for u in urls]
+    for k, place in enumerate(where):
+        if place in where[:k]:
+            j = where.index(place)
+            raise InputError(
+                f"--naoqi: entries {j + 1} ({urls[j]}) and {k + 1} ({urls[k]}) are one robot "
+                f"(both {place[0]} port {place[1]}): a robot is listed twice"
+            )
     return urls
+
+
+def _resolved(url: str) -> tuple[str, int]:
+    """``tcp://HOST:PORT``'s address as the network reaches it (``localhost`` and
+    ``127.0.0.1`` are one robot), or the host as written when it does not resolve."""
+    import socket
+
+    rest = url.split("://", 1)[1]
+    host, _, port = rest.rpartition(":")
+    host = host.strip("[]")
+    try:
+        infos = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError):
+        return host, int(port)
+    return sorted(str(info[4][0]) for info in infos)[0], int(port)
 
 
 def _naoqi_mission(
