@@ -90,3 +90,23 @@ def test_numpy_numbers_are_numbers_and_come_out_as_floats():
     assert json.dumps(params.to_json())  # floats, not numpy's
     assert type(NoiseBounds(position_noise=np.float32(0.2)).position_noise) is float
     assert plan_formation(P, spacing=np.array(2.0)).spec.spacing == 2.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"robots": 2.5}, "robots: a whole number, got 2.5"),
+        ({"robots": "5"}, "robots: a whole number, got '5'"),
+        ({"obstacles": True}, "obstacles: a whole number"),
+        ({"correction_samples": 1.5}, "correction_samples: a whole number"),
+        ({"robots": 6, "obstacles": 101}, "obstacles: at most 100"),
+    ],
+)
+def test_a_study_config_refuses_counts_that_are_not_counts(kwargs, words):
+    """MissionConfig(robots=2.5) was a TypeError; 500 obstacles ran out of memory (37 GiB in
+    one array) and, bounded, would have taken hours."""
+    from fleetform.experiments import MissionConfig
+
+    with pytest.raises(InputError, match=words):
+        MissionConfig(**kwargs)
+    assert MissionConfig(robots=np.int64(6), obstacles=100).robots == 6

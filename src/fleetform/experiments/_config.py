@@ -7,6 +7,8 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -28,6 +30,10 @@ DISTANCE_DRAWS = ("magnitude", "area")
 
 #: Robots plus obstacles one simulated mission may hold.
 MAX_MEMBERS = 1000
+#: Obstacles one simulated mission may hold: the procedure's shortest paths search a visibility
+#: graph of 10 points around every obstacle, whose work grows as K^2.3 (one run of 6 robots:
+#: 20 s with 50 obstacles, 100 s with 100; 500 would take hours). The paper's runs have up to 7.
+MAX_OBSTACLES = 100
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,8 +291,17 @@ class MissionConfig:
             raise InputError(
                 f"sensing range: must be within 0..1e6 metres (above 0), got {self.sensing_range}"
             )
+        for name in ("robots", "obstacles", "correction_rounds", "correction_samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise InputError(f"{name}: a whole number, got {value!r}")
         if not 1 <= self.robots <= MAX_MEMBERS:
             raise InputError(f"robots: must be within 1..{MAX_MEMBERS}, got {self.robots}")
+        if self.obstacles > MAX_OBSTACLES:
+            raise InputError(
+                f"obstacles: at most {MAX_OBSTACLES} (the obstacle procedure's path search grows "
+                f"as K^2.3: 100 obstacles take about 100 s a run), got {self.obstacles}"
+            )
         if not 0 <= self.obstacles <= MAX_MEMBERS - self.robots:
             raise InputError(
                 f"obstacles: must be within 0..{MAX_MEMBERS - self.robots} with {self.robots} "
