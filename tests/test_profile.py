@@ -71,6 +71,10 @@ def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words
         ({"position_noise": -1}, "position_noise must be >= 0, got -1"),
         ({"position_noise": 5}, "position_noise must be at most 0.5 x spacing"),
         ({"start_min_m": 2}, "> start_max_m 1.2"),
+        (  # paper-sim with a NAO's range kept its 2.5 m starts, out of each other's sight
+            {"base": "paper-sim", "sensing_range": 1.4},
+            "start_max_m 2.5 m is beyond sensing_range 1.4 m",
+        ),
         ({"angle_deg": 95}, "angle_deg must be within (0, 90)"),
         ({"base": "drone"}, "field 'base': unknown profile 'drone'"),
         ({"spacing": "far"}, "field 'spacing'"),

@@ -234,6 +234,18 @@ def test_blocked_walk_stops_at_contact():
         assert w.true_pose(0)[0] == pytest.approx(-5.0 + ROBOT_RADIUS_M, abs=1e-3)
 
 
+@pytest.mark.parametrize("m", [1e9, -1e4, 14.2])
+def test_a_walk_longer_than_the_room_is_refused(m):
+    """walk(1e9) was a MemoryError (1.5 TiB of steps); walk(1e4) with walking errors came back
+    unblocked after circling 2 cm from its start (the errors' model is fitted to 0.2-1 m)."""
+    with World(rng=4) as w:
+        a = w.add_robot(0.0, 0.0)
+        with pytest.raises(InputError, match="longer than the room's diagonal"):
+            a.walk(m)
+        assert w.true_pose(0)[:2] == pytest.approx([0.0, 0.0])
+        assert not a.walk(-0.1).blocked  # the robot is still there to walk
+
+
 def test_walk_errors_look_like_table_2():
     """Orientation errors grow with the distance walked: ~0 at 0.2 m, 0.1-0.6 rad at 1 m."""
     with World(rng=3) as w:

@@ -279,6 +279,14 @@ class SimRobot:
         if m == 0.0:
             return WalkResult(commanded_m=0.0, walked_m=0.0, blocked=False)
         cfg = self._world.config
+        longest = math.sqrt(2.0) * cfg.room_size
+        if abs(m) > longest:
+            # (a walk of 1e9 m tried to allocate 1.5 TiB of steps; the walking errors' model,
+            # fitted to walks of 0.2-1 m, turned a 10 km walk into circles)
+            raise InputError(
+                f"walk: {m:g} m is longer than the room's diagonal ({longest:.2f} m); a NAO "
+                "walks a plan's legs, a few metres at most"
+            )
         if cfg.walk_errors:
             dtheta = cfg.motion.walk_heading_error(m, self._curve, self._rng)
             length = m * max(0.0, 1.0 + self._rng.normal(0.0, cfg.motion.distance_sd))
