@@ -786,17 +786,17 @@ class _Mission:
         self.bus.clear(PLANS)
         self._expect[PLANS] = Counter(range(self.n))
         key = "plan:" + _digest(np.round(positions, 9).tolist())
-        # what a plan is made with besides the map (a profile's numbers, not its name): robots
-        # given other options plan otherwise
-        numbers = {k: v for k, v in prof.to_json().items() if k != "name"}
-        settings = _digest(numbers, self.params.strategy, self.params.schedule)
+        parts = self.setting_parts()
+        settings = _digest(parts)
         for i in self.here:
             try:
                 plan, digest, bad = self._once(key, plan_it)
             except InputError as exc:
                 raise MissionFailed("plan", str(exc), robot=i) from None
             unsafe |= bad
-            self.bus.publish(PLANS, i, {"id": i, "digest": digest, "settings": settings})
+            self.bus.publish(
+                PLANS, i, {"id": i, "digest": digest, "settings": settings, "parts": parts}
+            )
             plans.append(plan)
         for i in self.here:
             got = {m.sender: m.payload for m in self.messages(PLANS, i)}
@@ -805,13 +805,7 @@ class _Mission:
                 raise MissionFailed("plan", f"no plan digest from robot(s) {missing}", robot=i)
             other = sorted(k for k, v in got.items() if v.get("settings") != settings)
             if other:
-                raise MissionFailed(
-                    "plan",
-                    f"plans differ: robot(s) {other} planned with another profile, strategy or "
-                    "schedule than this robot's: give every robot the same --profile and "
-                    "--schedule",
-                    i,
-                )
+                raise MissionFailed("plan", _other_settings(other, got, parts), i)
             digests = {k: v["digest"] for k, v in got.items()}
             if len(set(digests.values())) != 1:
                 odd = sorted(k for k, v in digests.items() if v != digests.get(i))
@@ -834,6 +828,21 @@ class _Mission:
                 "watched)",
             )
         return plan
+
+    def setting_parts(self) -> dict[str, Any]:
+        """What the mission is carried out with besides the map, by part (a digest, or the
+        value itself where it is short): robots given other options (a profile's numbers, not
+        its name; the schedule; closed or open loop; every other mission parameter; how they
+        localize) would plan, walk or correct otherwise, so the plan phase compares them."""
+        mission = self.params.to_json()
+        short = {k: mission.pop(k) for k in ("strategy", "schedule", "closed_loop")}
+        search = self.params.search
+        return {
+            "profile": _digest({k: v for k, v in self.profile.to_json().items() if k != "name"}),
+            **short,
+            "mission": _digest(mission, None if search is None else asdict(search)),
+            "localize": _digest(asdict(self.settings)),
+        }
 
     def walk(self, plan: Plan) -> bool:
         """Every robot walks its trajectory under the plan's schedule; False if one was blocked."""
@@ -1031,6 +1040,36 @@ def _here(fleet: Fleet) -> list[int]:
     """The robots a fleet drives in this process (its optional ``here``; all by default)."""
     here = getattr(fleet, "here", None)
     return list(range(fleet.size)) if here is None else sorted(int(i) for i in here)
+
+
+# The mission's settings by part (``_Mission.setting_parts``) as a failure names them, and how a
+# user makes them the same where an option sets them.
+_SETTING_NAMES = {
+    "profile": ("profile", "give every robot the same --profile"),
+    "strategy": ("assignment strategy", None),
+    "schedule": ("schedule", "give every robot the same --schedule"),
+    "closed_loop": ("closed/open loop", "give --open-loop to every robot or to none"),
+    "mission": ("mission parameters", None),
+    "localize": ("localization settings", None),
+}
+
+
+def _other_settings(other: list[int], got: dict[int, dict[str, Any]], parts: dict[str, Any]) -> str:
+    """The plan phase's failure when robots ``other`` carry out the mission with other settings
+    than ``parts`` (this robot's): which settings differ, and how to make them the same."""
+    theirs = [got[k].get("parts") for k in other]
+    differ = [
+        name
+        for name in _SETTING_NAMES
+        if any(isinstance(t, dict) and t.get(name) != parts[name] for t in theirs)
+    ]
+    if not differ:  # (a sender that did not say which)
+        differ = list(_SETTING_NAMES)
+    names = [_SETTING_NAMES[d][0] for d in differ]
+    fixes = [f for d in differ if (f := _SETTING_NAMES[d][1]) is not None]
+    what = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+    fix = "; ".join(fixes) if fixes else "give every robot the same mission settings"
+    return f"plans differ: robot(s) {other} planned with another {what} than this robot's: {fix}"
 
 
 def _digest(*parts: Any) -> str:

@@ -1,0 +1,105 @@
+"""``fleetform agent`` end to end: virtual NAOs and one agent process per robot, each started
+and stopped here by its handle (loopback, ports chosen free at run time)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from .conftest import endpoint
+
+pytest.importorskip("qi")
+
+pytestmark = [pytest.mark.agent, pytest.mark.slow, pytest.mark.naoqi, pytest.mark.sim]
+
+
+@dataclass
+class Ended:
+    """One agent's end: its exit code, what it printed, its record (None without)."""
+
+    code: int
+    out: str
+    record: dict | None
+
+
+@contextlib.contextmanager
+def _fleet(
+    tmp_path: Path, args: list[list[str]], *, scene: Path | None = None
+) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """A virtual-NAO server and one agent per entry of ``args`` (its own options), each
+    listening on a free loopback port and connecting to the earlier ones; every process is
+    stopped on the way out, even on a failure."""
+    from fleetform._parallel import child_env
+    from fleetform.sim._serve import spawn_server
+
+    n = len(args)
+    server, urls = spawn_server(n, 0, scene=scene, seconds=240.0)
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        eps: list[str] = []
+        env = child_env(PYTHONPATH=os.pathsep.join(sys.path))  # (this checkout's fleetform)
+        for i, own in enumerate(args):
+            eps.append(endpoint())
+            argv = [
+                sys.executable, "-m", "fleetform.cli", "agent", "--id", str(i), "--fleet", "t",
+                "--robot", urls[i], "--listen", eps[-1],
+                *(a for ep in eps[:-1] for a in ("--connect", ep)),
+                "--record", str(tmp_path / f"agent-{i}.json"), "--join-timeout", "60", *own,
+            ]  # fmt: skip
+            if "--robots" not in own:
+                argv += ["--robots", str(n)]
+            with (tmp_path / f"agent-{i}.out").open("wb") as out:
+                procs.append(subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env))
+        yield procs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=30)
+        server.terminate()
+        try:
+            server.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait(timeout=15)
+        if server.stdout is not None:
+            server.stdout.close()
+
+
+def _run(tmp_path: Path, args: list[list[str]], **kw: object) -> list[Ended]:
+    """Run the fleet to its end (at most 200 s); each agent's end."""
+    with _fleet(tmp_path, args, **kw) as procs:  # type: ignore[arg-type]
+        for p in procs:
+            p.wait(timeout=200)
+    ended = []
+    for i, p in enumerate(procs):
+        rec = tmp_path / f"agent-{i}.json"
+        ended.append(
+            Ended(
+                code=int(p.returncode),
+                out=(tmp_path / f"agent-{i}.out").read_text(),
+                record=json.loads(rec.read_text()) if rec.exists() else None,
+            )
+        )
+    return ended
+
+
+def test_agents_started_closed_and_open_loop_refuse_to_walk_naming_the_loop(tmp_path):
+    """Both walked; then robot 0 waited at 'correct' for a robot 1 that had ended (open loop),
+    and robot 1 reported the pyramid built."""
+    ended = _run(tmp_path, [[], ["--open-loop"]])
+    for me, other, e in ((0, 1, ended[0]), (1, 0, ended[1])):
+        assert e.code == 1, e.out
+        assert e.record is not None
+        assert e.record["failure"].startswith(f"plan: robot {me}: plans differ: robot(s) [{other}]")
+        assert "another closed/open loop" in e.record["failure"]
+        assert "give --open-loop to every robot or to none" in e.record["failure"]
+        assert "walk" not in [p["name"] for p in e.record["phases"]]
