@@ -239,3 +239,64 @@ def test_with_discovery_the_others_fail_naming_an_id_started_twice(links):
     assert isinstance(outcomes["first"], InputError) and isinstance(outcomes["twin"], InputError)
     exc = outcomes["other"]
     assert isinstance(exc, FleetformError) and "robot(s) [0] were started in more than" in str(exc)
+
+
+def test_agents_started_with_different_fleet_sizes_name_each_other_and_leave(links):
+    """Robots 0 and 1 given --robots 3, robot 2 --robots 4: robot 2 waited for a robot 3, and
+    after its join timeout robot 0 said "robot 1: its agent is gone", robot 1 "robot 2: its agent
+    is gone"; only robot 2's log said why."""
+    import threading
+
+    from fleetform.agent._run import _gather
+    from fleetform.errors import InputError
+
+    eps: list[str] = []
+    mesh = []
+    for me, size in ((0, 3), (1, 3), (2, 4)):
+        eps.append(endpoint())
+        config = zenoh_config(listen=[eps[-1]], connect=eps[:-1])
+        mesh.append(ZenohLink("sizes", me, size, config, wait_s=10.0))
+        links.append(mesh[-1])
+    outcomes: dict[int, BaseException | int] = {}
+
+    def gather(link: ZenohLink) -> None:
+        try:
+            outcomes[link.me] = _gather(link, "sizes", link.size, None, 20.0)
+        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
+            outcomes[link.me] = exc
+
+    threads = [threading.Thread(target=gather, args=(link,), daemon=True) for link in mesh]
+    t0 = time.monotonic()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30.0)
+    assert time.monotonic() - t0 < 15.0  # at once, not after the 20 s join timeout
+    for me in (0, 1, 2):
+        exc = outcomes[me]
+        assert isinstance(exc, InputError), exc  # exit code 2
+        assert "the agents were started with different fleet sizes" in str(exc)
+        assert "give every agent the same --robots" in str(exc)
+    assert (
+        "this agent (robot 0) and robot(s) [1] with --robots 3, robot(s) [2] with --robots 4"
+        in (str(outcomes[0]))
+    )
+    assert "this agent (robot 2) with --robots 4, robot(s) [0, 1] with --robots 3" in str(
+        outcomes[2]
+    )
+
+
+def test_agents_of_one_fleet_size_gather(links):
+    import threading
+
+    from fleetform.agent._run import _gather
+
+    a, b = _pair(links)
+    sizes: list[int] = []
+    other = threading.Thread(target=lambda: sizes.append(_gather(b, "t", 2, None, 10.0)))
+    other.start()
+    try:
+        assert _gather(a, "t", 2, None, 10.0) == 2
+    finally:
+        other.join(timeout=15.0)
+    assert sizes == [2]

@@ -181,8 +181,10 @@ def _gather(
         size = len(seen)
         link.size = size
     assert size is not None
-    missing = link.wait_for(range(size), join_timeout_s)
+    link.announce_size(size)
+    missing = link.wait_for(range(size), join_timeout_s, sizes=True)
     _check_unique(link, fleet)
+    _check_sizes(link, size, discover_s is not None)
     if missing:
         twice = sorted(link.ever_duplicated)
         hint = (
@@ -196,6 +198,29 @@ def _gather(
             f"{join_timeout_s:g} s{hint}"
         )
     return size
+
+
+def _check_sizes(link: Any, size: int, discovered: bool) -> None:
+    """InputError when agents announced another fleet size than this one's: each names the
+    others (an agent started with another ``--robots`` waits for robots that never come, or is
+    never waited for, and the others blamed robots that were only waiting)."""
+    other = link.other_sizes()
+    if not other:
+        return
+    by_size: dict[int, list[int]] = {}
+    for who, sizes in other.items():
+        for n in sizes:
+            by_size.setdefault(n, []).append(who)
+    same = sorted(j for j, v in link.sizes().items() if v == {size} and j != link.me)
+    here = f"this agent (robot {link.me})" + (f" and robot(s) {same}" if same else "")
+    mine = f"a fleet of {size} found by --discover" if discovered else f"--robots {size}"
+    theirs = "; ".join(
+        f"robot(s) {sorted(ids)} with --robots {n}" for n, ids in sorted(by_size.items())
+    )
+    raise InputError(
+        f"the agents were started with different fleet sizes: {here} with {mine}, {theirs}: "
+        "give every agent the same --robots"
+    )
 
 
 def _check_unique(link: Any, fleet: str) -> None:

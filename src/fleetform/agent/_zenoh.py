@@ -9,6 +9,9 @@ Key expressions, under ``fleetform/<fleet>/``:
     member/<id>/<zid>               a second token, naming the agent's Zenoh session: two agents
                                     started with the same id see each other (Zenoh merges
                                     their ``alive/<id>``) and leave, naming the id
+    roster/<id>/<size>              a third, once the agent knows the fleet's size (its
+                                    ``--robots``, or what its ``--discover`` found): agents
+                                    started with different sizes name each other and leave
 
 Every message is UTF-8 JSON: ``{"id", "kind", "epoch", "index", "payload"}`` for the bus (the
 ``epoch`` counts the topic's clears, from ``attempt`` x 10,000 when the fleet begins its mission
@@ -186,6 +189,8 @@ class ZenohLink:
         self._states: dict[int, dict[str, Any]] = {}
         self._alive: set[int] = set()
         self._members: dict[int, set[str]] = {}  # id -> the Zenoh sessions with its token
+        self._sizes: dict[int, set[int]] = {}  # id -> the fleet sizes its agent(s) announced
+        self._size_token: Any = None
         self.ever_duplicated: set[int] = set()
         self._death_callbacks: list[Callable[[int], None]] = []
         self.sent_by_kind: Counter[str] = Counter()
@@ -205,6 +210,9 @@ class ZenohLink:
             )
             self._member_sub = self.session.liveliness().declare_subscriber(
                 f"{self.prefix}/member/*/*", self._on_member, history=True
+            )
+            self._roster_sub = self.session.liveliness().declare_subscriber(
+                f"{self.prefix}/roster/*/*", self._on_roster, history=True
             )
             self._token = None
             self._queryable = None
@@ -509,7 +517,39 @@ class ZenohLink:
                 sessions.discard(zid)
             self._cond.notify_all()
 
+    def _on_roster(self, sample: Any) -> None:
+        import zenoh
+
+        parts = str(sample.key_expr).rsplit("/", 2)
+        try:
+            who, size = int(parts[-2]), int(parts[-1])
+        except (ValueError, IndexError):
+            return
+        with self._cond:
+            sizes = self._sizes.setdefault(who, set())
+            if sample.kind == zenoh.SampleKind.PUT:
+                sizes.add(size)
+            else:
+                sizes.discard(size)
+            self._cond.notify_all()
+
     # -- membership -----------------------------------------------------------------------------
+    def announce_size(self, size: int) -> None:
+        """Tell the others the fleet's size this agent runs with (a liveliness token, gone with
+        the agent), so that agents started with different sizes find each other out."""
+        if self.me < 0 or self._size_token is not None:
+            return
+        with self._cond:
+            self._sizes.setdefault(self.me, set()).add(int(size))
+        self._size_token = self.session.liveliness().declare_token(
+            f"{self.prefix}/roster/{self.me}/{int(size)}"
+        )
+
+    def sizes(self) -> dict[int, set[int]]:
+        """The fleet sizes announced so far, by agent id (every id seen, in the roster or not)."""
+        with self._cond:
+            return {who: set(v) for who, v in self._sizes.items() if v}
+
     def duplicates(self) -> set[int]:
         """The ids that more than one agent holds now (each agent's ``member`` token names its
         Zenoh session)."""
@@ -538,15 +578,28 @@ class ZenohLink:
                 self.ever_duplicated.add(self.me)
         return len(zids) > 1
 
-    def wait_for(self, ids: Collection[int], timeout_s: float) -> set[int]:
-        """Wait until these agents are alive; the ones still missing after ``timeout_s``, or
-        at once when another agent holds this one's id too (``duplicates``)."""
+    def wait_for(self, ids: Collection[int], timeout_s: float, *, sizes: bool = False) -> set[int]:
+        """Wait until these agents are alive (with ``sizes``, and have announced the fleet's
+        size: ``announce_size``); the ones still missing after ``timeout_s``, or at once when
+        another agent holds this one's id too (``duplicates``) or, with ``sizes``, when an agent
+        announced another size than this one's (``other_sizes``)."""
         deadline = time.monotonic() + timeout_s
         while True:
             missing = set(ids) - self.alive()
+            if sizes:
+                known = self.sizes()
+                missing |= {j for j in ids if j not in known}
+                if self.other_sizes():
+                    return missing
             if not missing or time.monotonic() > deadline or self.me in self.duplicates():
                 return missing
             self.wait(0.05)
+
+    def other_sizes(self) -> dict[int, set[int]]:
+        """The agents that announced another fleet size than this one's, and those sizes."""
+        known = self.sizes()
+        mine = known.get(self.me, set())
+        return {who: v for who, v in known.items() if who != self.me and mine and v != mine}
 
     def close(self, *, flush: bool = True) -> None:
         """Undeclare the liveliness token (the others see this agent leave) and close; with
