@@ -49,6 +49,14 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
         (["--id", "0", "--robots", "2", "--delay", "6"], "--delay"),
         # Zenoh's own words, without its wrapping and the paths of its Rust sources
         (["--id", "0", "--robots", "2", "--listen", "foo"], "--listen foo: Endpoints must be of"),
+        # Zenoh took these and the agent waited its whole --join-timeout for nobody
+        (
+            ["--id", "0", "--robots", "2", "--connect", "tcp/127.0.0.1:99999"],
+            "--connect tcp/127.0.0.1:99999: port '99999' is not within 1..65535",
+        ),
+        (["--id", "0", "--robots", "2", "--connect", "tcp/127.0.0.1"], "tcp/127.0.0.1: no port"),
+        (["--id", "0", "--robots", "2", "--connect", "tcp/:7447"], "tcp/:7447: no host"),
+        (["--id", "0", "--robots", "2", "--listen", "tcp/0.0.0.0:x"], "port 'x' is not within"),
     ],
 )
 def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):

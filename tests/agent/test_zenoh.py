@@ -300,3 +300,18 @@ def test_agents_of_one_fleet_size_gather(links):
     finally:
         other.join(timeout=15.0)
     assert sizes == [2]
+
+
+def test_a_join_that_fails_names_the_connect_endpoints_and_the_peers_reached(links):
+    """A typo in --connect (a wrong port, udp for tcp) only ended in "robot(s) [1] did not
+    join": nothing said that this agent had reached nobody, nor where it had looked."""
+    from fleetform.agent._run import _gather
+    from fleetform.errors import FleetformError
+
+    nobody = endpoint()  # free: nothing listens there
+    lone = ZenohLink("t", 0, 2, zenoh_config(connect=[nobody]), wait_s=10.0)
+    links.append(lone)
+    with pytest.raises(FleetformError) as exc:
+        _gather(lone, "t", 2, None, 0.5)
+    assert "robot(s) [1] did not join fleet 't' within 0.5 s" in str(exc.value)
+    assert f"this agent reached no other agent (--connect {nobody}: is each right" in str(exc.value)

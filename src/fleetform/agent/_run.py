@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fleetform._text import counted
 from fleetform.errors import FleetformError, InputError, interrupting_signal
 from fleetform.mission import MissionParams, Phase, interrupted_result
 from fleetform.profile import FleetProfile, check_body_radius, check_camera_range
@@ -195,9 +196,27 @@ def _gather(
         )
         raise FleetformError(
             f"robot(s) {sorted(missing)} did not join fleet {fleet!r} within "
-            f"{join_timeout_s:g} s{hint}"
+            f"{join_timeout_s:g} s{hint}{_reach_hint(link)}"
         )
     return size
+
+
+def _reach_hint(link: Any) -> str:
+    """What a failed join says of this agent's links: the peers it reached, and the endpoints it
+    was to connect to (a typo in one is visible there)."""
+    peers = link.peers()
+    reached = (
+        "this agent reached no other agent"
+        if peers == 0
+        else f"this agent reached {counted(peers, 'Zenoh peer')}"
+    )
+    endpoints = list(getattr(link, "connect", []))
+    tried = (
+        f" (--connect {', '.join(endpoints)}: is each right, and does an agent listen there?)"
+        if endpoints
+        else " (no --connect endpoint: the others must connect to this one's --listen)"
+    )
+    return f"; {reached}{tried}"
 
 
 def _check_sizes(link: Any, size: int, discovered: bool) -> None:

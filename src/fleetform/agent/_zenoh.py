@@ -47,7 +47,7 @@ from fleetform._text import install_hint
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import Message
 
-__all__ = ["MAX_DELAY_S", "ZenohLink", "check_member", "zenoh_config"]
+__all__ = ["MAX_DELAY_S", "ZenohLink", "check_endpoint", "check_member", "zenoh_config"]
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +88,38 @@ def _zenoh_why(exc: Exception) -> str:
     return " ".join(why.split(" at /")[0].split())
 
 
+# Zenoh's link protocols whose address is HOST:PORT (the others, a Unix socket or a serial
+# line, are left to Zenoh).
+_HOST_PORT = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def check_endpoint(option: str, endpoint: str) -> None:
+    """InputError for a ``--listen`` or ``--connect`` endpoint Zenoh would take and never reach:
+    a tcp, udp, tls, quic or ws endpoint without a host, without a port, or with a port outside
+    1..65535 (0, any free port, only to listen on). Zenoh itself refuses what is not
+    PROTOCOL/ADDRESS at all."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto not in _HOST_PORT:
+        return
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    form = f"an endpoint is {proto}/HOST:PORT, e.g. {proto}/192.168.1.21:7447"
+    if address.startswith("["):  # [IPv6]:PORT
+        host, _, tail = address[1:].partition("]")
+        port = tail[1:] if tail.startswith(":") else None
+    else:
+        host, colon, port_text = address.rpartition(":")
+        port = port_text if colon else None
+        if not colon:
+            host = address
+    if not host:
+        raise InputError(f"{option} {endpoint}: no host ({form})")
+    if port is None or port == "":
+        raise InputError(f"{option} {endpoint}: no port ({form})")
+    low = 0 if option == "--listen" else 1
+    if not port.isdigit() or not low <= int(port) <= 65535:
+        raise InputError(f"{option} {endpoint}: port {port!r} is not within {low}..65535 ({form})")
+
+
 def zenoh_config(
     path: Path | None = None,
     *,
@@ -118,6 +150,8 @@ def zenoh_config(
     ):
         if not endpoints:
             continue
+        for ep in endpoints:
+            check_endpoint(option, ep)
         try:
             config.insert_json5(f"{key}/endpoints", json.dumps(list(endpoints)))
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError
@@ -199,6 +233,7 @@ class ZenohLink:
         self.refused = 0
         self._timers: list[threading.Timer] = []
         self._closed = False
+        self.connect = _endpoints(config, "connect")
         try:
             self.session = zenoh.open(config)
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError
@@ -233,6 +268,15 @@ class ZenohLink:
         except BaseException:
             self.session.close()
             raise
+
+    def peers(self) -> int:
+        """How many Zenoh peers (and routers) this session is connected to now."""
+        try:
+            info = self.session.info
+            return len(list(info.peers_zid())) + len(list(info.routers_zid()))
+        except Exception as exc:  # noqa: BLE001 - a session closing
+            log.debug("zenoh info: %s", exc)
+            return 0
 
     @property
     def sent_messages(self) -> int:
@@ -584,13 +628,21 @@ class ZenohLink:
         another agent holds this one's id too (``duplicates``) or, with ``sizes``, when an agent
         announced another size than this one's (``other_sizes``)."""
         deadline = time.monotonic() + timeout_s
+        mismatch_seen: float | None = None
         while True:
-            missing = set(ids) - self.alive()
+            alive = self.alive()
+            missing = set(ids) - alive
             if sizes:
                 known = self.sizes()
                 missing |= {j for j in ids if j not in known}
                 if self.other_sizes():
-                    return missing
+                    # every live agent's size in (1 s at most), so that all of them are named
+                    now = time.monotonic()
+                    mismatch_seen = now if mismatch_seen is None else mismatch_seen
+                    if alive <= set(known) or now > min(deadline, mismatch_seen + 1.0):
+                        return missing
+                    self.wait(0.05)
+                    continue
             if not missing or time.monotonic() > deadline or self.me in self.duplicates():
                 return missing
             self.wait(0.05)
@@ -621,6 +673,17 @@ class ZenohLink:
     def __exit__(self, exc_type: object, *exc: object) -> None:
         # Leaving on an error or a stop (SIGTERM, Ctrl-C): the delayed puts are not waited for.
         self.close(flush=exc_type is None)
+
+
+def _endpoints(config: Any, key: str) -> list[str]:
+    """A Zenoh configuration's ``listen`` or ``connect`` endpoints (none when it cannot say)."""
+    try:
+        found = json.loads(config.get_json(f"{key}/endpoints"))
+    except Exception:  # noqa: BLE001 - no such key, or not a Zenoh configuration (tests' None)
+        return []
+    if isinstance(found, dict):  # per mode: {"peer": [...], "router": [...]}
+        found = [e for v in found.values() if isinstance(v, list) for e in v]
+    return [str(e) for e in found] if isinstance(found, list) else []
 
 
 def _order(state: dict[str, Any]) -> tuple[int, int]:
