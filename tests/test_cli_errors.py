@@ -695,8 +695,15 @@ def test_a_temporary_folder_left_by_a_killed_run_goes_at_the_next_run(tmp_path, 
     "args, words",
     [
         (["mission", "--robots", "3", "--settle", "1"], ["--settle goes with --naoqi"]),
-        (["mission", "--naoqi", "127.0.0.1:1,,127.0.0.1:2"], ["--naoqi: entry 2", "is empty"]),
-        (["mission", "--naoqi", "127.0.0.1:1,127.0.0.1:2,"], ["--naoqi: entry 3", "is empty"]),
+        # entries count from 1, robot ids from 0: both are said
+        (
+            ["mission", "--naoqi", "127.0.0.1:1,,127.0.0.1:2"],
+            ["--naoqi: entry 2 of", "is empty (robot 1's address"],
+        ),
+        (
+            ["mission", "--naoqi", "127.0.0.1:1,127.0.0.1:2,"],
+            ["--naoqi: entry 3 of", "is empty (robot 2's address"],
+        ),
         (  # one robot under two names was driven as two robots, both at one pose
             ["mission", "--naoqi", "127.0.0.1:19559,localhost:19559,127.0.0.1:19561"],
             ["entries 1 (tcp://127.0.0.1:19559) and 2 (tcp://localhost:19559) are one robot"],

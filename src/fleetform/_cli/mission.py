@@ -310,7 +310,11 @@ def _urls(text: str) -> list[str]:
 
     parts = [u.strip() for u in text.split(",")]
     if "" in parts:  # robot k is the k-th address: a gap would shift every id after it
-        raise InputError(f"--naoqi: entry {parts.index('') + 1} of {text!r} is empty")
+        k = parts.index("")
+        raise InputError(
+            f"--naoqi: entry {k + 1} of {text!r} is empty (robot {k}'s address; entries "
+            "count from 1, robot ids from 0)"
+        )
     urls = [normalize_url(u) for u in parts]
     if len(urls) < 2:
         raise InputError(f"--naoqi: a mission needs 2 or more robots, got {len(urls)}")
