@@ -385,3 +385,10 @@ def test_every_agent_entry_has_the_fields_the_readme_lists(tmp_path):
         0.25,
         round(float(np.degrees(np.float32(0.5))), 3),
     ]
+
+
+def test_an_agent_checks_its_robots_url_before_saying_whom_it_connects_to(capsys):
+    argv = ["agent", "--id", "0", "--robots", "2", "--fleet", "lab"]
+    code, out, err = run([*argv, "--robot", "127.0.0.1:197510"], capsys)
+    assert code == 2 and "connecting to" not in out + err
+    assert "robot URL '127.0.0.1:197510'" in err and "port in 1-65535" in err

@@ -130,11 +130,13 @@ def agent_cmd(
     from fleetform.agent import run_agent, zenoh_config
     from fleetform.agent._run import check_roster
     from fleetform.mission import MissionParams, check_death_policy
+    from fleetform.naoqi import normalize_url
 
     check_death_policy(on_death)
     check_outputs(record, state)  # written at the end and at every barrier: refused before
     _require_extras()
     check_roster(fleet, me, robots, discover)  # (run_agent's, before the banner names others)
+    robot = normalize_url(robot)  # (run_agent's too: before the banner names it)
     prof = load_nao_profile(profile)
     params = MissionParams(
         schedule=schedule_option(schedule), closed_loop=not open_loop, frames_per_robot=0

@@ -62,9 +62,10 @@ def run_agent(
     """
     from fleetform._io import write_json_atomic
     from fleetform.agent._zenoh import ZenohLink
-    from fleetform.naoqi import NaoqiRobot
+    from fleetform.naoqi import NaoqiRobot, normalize_url
 
     check_roster(fleet, me, size, discover_s)  # before the robot is reached
+    robot_url = normalize_url(robot_url)
     check_body_radius(profile, BODY_RADIUS_M)
     check_camera_range(profile, CAMERA_RANGE_M)
     t0 = time.time()
