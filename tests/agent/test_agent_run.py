@@ -103,3 +103,27 @@ def test_agents_started_closed_and_open_loop_refuse_to_walk_naming_the_loop(tmp_
         assert "another closed/open loop" in e.record["failure"]
         assert "give --open-loop to every robot or to none" in e.record["failure"]
         assert "walk" not in [p["name"] for p in e.record["phases"]]
+
+
+def test_an_agent_gone_mid_mission_is_said_on_the_phase_line_with_its_notes(tmp_path):
+    """The walk phase a lost agent ended had an empty summary, and the agent's console dropped
+    the phase's notes (``fleetform mission`` prints them on the phase line)."""
+    import time
+
+    with _fleet(tmp_path, [[], []]) as procs:
+        out1 = tmp_path / "agent-1.out"
+        deadline = time.monotonic() + 120.0
+        while "      plan " not in out1.read_text() and time.monotonic() < deadline:
+            assert procs[1].poll() is None, out1.read_text()
+            time.sleep(0.05)
+        procs[1].kill()
+        procs[0].wait(timeout=120)
+    out = (tmp_path / "agent-0.out").read_text()
+    record = json.loads((tmp_path / "agent-0.json").read_text())
+    assert procs[0].returncode == 1, out
+    assert record["failure"].startswith("walk: robot 1: its agent is gone"), record["failure"]
+    walk = [p for p in record["phases"] if p["name"] == "walk"][-1]
+    assert walk["summary"] == "failed: every robot told to stop"
+    line = next(x for x in out.splitlines() if x.startswith("robot 0:       walk"))
+    assert line.endswith("failed: every robot told to stop  (robot 1: its agent is gone (its "
+                         "liveliness ended))"), line  # fmt: skip

@@ -392,3 +392,16 @@ def test_an_agent_checks_its_robots_url_before_saying_whom_it_connects_to(capsys
     code, out, err = run([*argv, "--robot", "127.0.0.1:197510"], capsys)
     assert code == 2 and "connecting to" not in out + err
     assert "robot URL '127.0.0.1:197510'" in err and "port in 1-65535" in err
+
+
+def test_an_agents_phase_line_carries_the_phases_notes():
+    from fleetform._cli.agent import _phase_line
+    from fleetform.mission import Phase
+
+    phase = Phase("search", 19.0, summary="2 detections (0: 1, 1: 1)")
+    phase.notes.append({"robot": None, "what": "the robots do not face one way"})
+    phase.notes.append({"robot": 1, "what": "must search again"})
+    assert _phase_line(0, phase) == (
+        "robot 0:     search   19.0 s  2 detections (0: 1, 1: 1)  (the robots do not face one "
+        "way; robot 1: must search again)"
+    )

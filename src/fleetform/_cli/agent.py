@@ -145,7 +145,7 @@ def agent_cmd(
 
     def show(event: str, phase: Any) -> None:
         if not quiet and event == "end":
-            typer.echo(f"robot {me}: {phase.name:>10} {phase.sim_seconds:6.1f} s  {phase.summary}")
+            typer.echo(_phase_line(me, phase))
 
     if not quiet:
         typer.echo(_joining_line(me, fleet, robot, robots, discover, join_timeout))
@@ -177,6 +177,16 @@ def agent_cmd(
     )
     if not data["success"]:
         raise typer.Exit(1)
+
+
+def _phase_line(me: int, phase: Any) -> str:
+    """An ended phase as the agent prints it: as ``fleetform mission`` does, its notes after it."""
+    from fleetform._cli.mission import phase_notes
+
+    notes = phase_notes(phase)
+    return f"robot {me}: {phase.name:>10} {phase.sim_seconds:6.1f} s  {phase.summary}" + (
+        f"  ({notes})" if notes else ""
+    )
 
 
 def _joining_line(

@@ -100,10 +100,7 @@ class _Display:
             else:
                 self.status.update(text)
             return
-        notes = "; ".join(
-            (f"robot {f['robot']}: " if f["robot"] is not None else "") + str(f["what"])
-            for f in phase.notes
-        )
+        notes = phase_notes(phase)
         self.console.print(
             f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {escape(phase.summary)}"
             + (f"  [yellow]({escape(notes)})[/]" if notes else "")
@@ -113,6 +110,14 @@ class _Display:
         if self.status is not None:
             self.status.stop()
             self.status = None
+
+
+def phase_notes(phase: Phase) -> str:
+    """A phase's notes as its console line shows them: "robot 1: ...; ..." ("" without)."""
+    return "; ".join(
+        (f"robot {f['robot']}: " if f["robot"] is not None else "") + str(f["what"])
+        for f in phase.notes
+    )
 
 
 def run_and_write(

@@ -485,6 +485,8 @@ class _Mission:
             self.interrupted["after"] = after
             return f"mission: {what}" + (f" after {after}" if after else " before it began")
         self.note(None, what)
+        if not phase.summary:
+            phase.summary = f"{what}: every robot told to stop"
         self.end()
         return f"{phase.name}: {what}"
 
@@ -1256,10 +1258,14 @@ def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
         else:
             robot = exc.robot if isinstance(exc, RobotFailed) else None
             what = str(exc)
+            if robot is not None:  # (the note names the robot: not twice)
+                what = what.removeprefix(f"robot {robot}: ")
             phase = m._phase.name if m._phase else "mission"
             failure = f"{phase}: {exc}"
         if m._phase is not None:
             m.note(robot, what)
+            if not m._phase.summary:  # (its notes say why)
+                m._phase.summary = "failed: every robot told to stop"
         m.end()
     except BaseException:
         try:
