@@ -405,3 +405,20 @@ def test_an_agents_phase_line_carries_the_phases_notes():
         "robot 0:     search   19.0 s  2 detections (0: 1, 1: 1)  (the robots do not face one "
         "way; robot 1: must search again)"
     )
+
+
+def test_a_restarts_saved_orientation_is_within_a_half_turn(tmp_path):
+    """The state file said orientation_deg 451.8."""
+    from types import SimpleNamespace
+
+    from fleetform.agent._run import _saver
+
+    path = tmp_path / "state.json"
+    for raw, wrapped in ((451.8, 91.8), (-190.0, 170.0), (180.0, 180.0), (-45.0, -45.0)):
+        heading = SimpleNamespace(orientation_deg=raw)
+        agent = SimpleNamespace(
+            me=0, attempt=0, seq=3, local=SimpleNamespace(headings={0: heading}),
+            guarded=SimpleNamespace(last_imu_deg=12.0),
+        )  # fmt: skip
+        _saver(path, "lab")(agent)
+        assert json.loads(path.read_text())["orientation_deg"] == pytest.approx(wrapped)

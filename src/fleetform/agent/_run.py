@@ -374,12 +374,20 @@ def _saver(path: Path, fleet: str) -> Callable[[Any], None]:
                 "id": agent.me,
                 "attempt": agent.attempt,
                 "seq": agent.seq,
-                "orientation_deg": agent.local.headings[agent.me].orientation_deg,
+                "orientation_deg": _wrap_deg(agent.local.headings[agent.me].orientation_deg),
                 "imu_deg": agent.guarded.last_imu_deg,
             },
         )
 
     return save
+
+
+def _wrap_deg(deg: float) -> float:
+    """Degrees within (-180, 180], as the records give angles (``common_to_world``)."""
+    import math
+
+    rad = math.radians(deg)
+    return math.degrees(math.atan2(math.sin(rad), math.cos(rad)))
 
 
 def _rejoin(
@@ -410,7 +418,7 @@ def _rejoin(
     saved_imu = restored.get("imu_deg")
     # No inertial reading before its death: the robot had not moved since it was placed.
     turned = 0.0 if saved_imu is None else robot.imu_yaw() - float(saved_imu)
-    orientation = float(restored.get("orientation_deg", 0.0)) + turned
+    orientation = _wrap_deg(float(restored.get("orientation_deg", 0.0)) + turned)
     log.warning(
         "restarted: rejoining at attempt %d, orientation %.1f deg by the saved estimate",
         attempt,
