@@ -105,6 +105,32 @@ def test_agents_started_closed_and_open_loop_refuse_to_walk_naming_the_loop(tmp_
         assert "walk" not in [p["name"] for p in e.record["phases"]]
 
 
+def _sent(out: str) -> tuple[int, int]:
+    """The messages and bytes an agent's last line says it sent."""
+    import re
+
+    found = re.search(r"sent (\d+) messages, (\d+) bytes", out.strip().splitlines()[-1])
+    assert found, out
+    return int(found.group(1)), int(found.group(2))
+
+
+def test_an_agents_record_counts_what_it_printed_and_names_its_seed_for_what_it_is(tmp_path):
+    """Each agent printed "sent 37 messages, 4992 bytes" while its record's bus said 34 and 4679
+    (taken before the end's barrier), and its record said seed 0 whatever world it drove."""
+    args = [["--seed", "5", "--state", str(tmp_path / f"state-{i}.json")] for i in range(2)]
+    ended = _run(tmp_path, args)
+    for i, e in enumerate(ended):
+        assert e.code == 0, e.out
+        assert e.record is not None
+        messages, size = _sent(e.out)
+        assert e.record["bus"] == {"messages": messages, "bytes": size}
+        assert sum(e.record["agent"]["messages"].values()) == messages
+        assert sum(e.record["agent"]["bytes"].values()) == size
+        assert e.record["seed"] is None and e.record["agent"]["fault_seed"] == 5
+        state = json.loads((tmp_path / f"state-{i}.json").read_text())
+        assert -180.0 < state["orientation_deg"] <= 180.0
+
+
 def test_an_agent_gone_mid_mission_is_said_on_the_phase_line_with_its_notes(tmp_path):
     """The walk phase a lost agent ended had an empty summary, and the agent's console dropped
     the phase's notes (``fleetform mission`` prints them on the phase line)."""

@@ -394,6 +394,15 @@ def test_an_agent_checks_its_robots_url_before_saying_whom_it_connects_to(capsys
     assert "robot URL '127.0.0.1:197510'" in err and "port in 1-65535" in err
 
 
+def test_an_agents_seed_says_what_it_seeds(capsys):
+    """--seed said "Seed of the random fleet and every noise": an agent has no fleet."""
+    code, out, _err = run(["agent", "--help"], capsys)
+    assert code == 0
+    text = " ".join(out.split())
+    assert "random fleet" not in text
+    assert "which messages --drop loses and how long --delay holds each" in text
+
+
 def test_an_agents_phase_line_carries_the_phases_notes():
     from fleetform._cli.agent import _phase_line
     from fleetform.mission import Phase

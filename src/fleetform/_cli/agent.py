@@ -92,7 +92,16 @@ def agent_cmd(
         list[str] | None,
         typer.Option("--connect", help="Zenoh endpoint of a peer or router (repeat)."),
     ] = None,
-    seed: SeedOpt = None,
+    seed: Annotated[
+        int,
+        typer.Option(
+            "--seed",
+            min=0,
+            help="Seed of the faults' draws: which messages --drop loses and how long --delay "
+            "holds each (recorded as agent.fault_seed; an agent drives a robot, it seeds no "
+            "world).",
+        ),
+    ] = 0,
     profile: ProfileOpt = "nao",
     schedule: ScheduleOpt = "synchronized",
     open_loop: OpenLoopOpt = False,
@@ -161,7 +170,7 @@ def agent_cmd(
             config=config,
             drop=drop,
             delay_s=delay,
-            seed=0 if seed is None else seed,
+            seed=seed,
             on_death=on_death,
             join_timeout_s=join_timeout,
             record=record,

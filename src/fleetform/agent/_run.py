@@ -48,7 +48,10 @@ def run_agent(
     over Zenoh, wait for the roster (ids 0 .. size - 1; or, with ``discover_s``, the agents seen
     within that window), run the mission, and return its record (``mission.json``'s fields,
     this agent's view, plus ``agent``: id, messages and bytes sent by kind, drops, refusals,
-    deaths seen). The record is also written to ``record`` when given.
+    deaths seen). The record is also written to ``record`` when given; its ``bus`` and its
+    ``agent`` counts are what this agent sent until its link closed (the end's barrier too).
+    ``seed`` seeds the faults' draws (which messages ``drop`` loses, how long ``delay_s``
+    holds each), recorded as ``agent.fault_seed``: an agent seeds no world, its ``seed`` is null.
 
     ``state_file`` keeps what a restarted agent needs (its robot's orientation estimate and the
     inertial yaw then, the attempt): written at every barrier; an agent started again with it
@@ -92,9 +95,10 @@ def run_agent(
                 """Ctrl-C or a stop signal (the robot was stopped): ``mission`` as far as it
                 went, this agent's record when it keeps one."""
                 if mission is not None and record is not None:
-                    data = mission.to_json(seed=seed)
-                    own = _agent_record(me, robot_url, fleet, t0, link, restored)
+                    data = mission.to_json(seed=None)
+                    own = _agent_record(me, robot_url, fleet, t0, link, restored, seed)
                     data["agent"] = {**own, "interrupted": True}
+                    _final_counts(data, link)
                     write_json_atomic(record, data)
 
             try:
@@ -108,9 +112,10 @@ def run_agent(
                 # while waiting for the others' end: its own mission had ended
                 interrupted(result if interrupting_signal(exc) is not None else None)
                 raise
-            data = result.to_json(seed=seed)
+            # (an agent seeds no world: ``seed`` stays null, its own seed is ``fault_seed``)
+            data = result.to_json(seed=None)
             data["agent"] = {
-                **_agent_record(me, robot_url, fleet, t0, link, restored),
+                **_agent_record(me, robot_url, fleet, t0, link, restored, seed),
                 "deaths": {str(k): round(v, 3) for k, v in agent.deaths.items()},
                 "stopped_at": None if agent.stopped_at is None else round(agent.stopped_at, 3),
                 "gone": sorted(agent.gone),
@@ -119,6 +124,8 @@ def run_agent(
                 "attempt": attempt,
                 "earlier_attempts": attempts.earlier,
             }
+        # the link closed: every message counted, the end's barrier and its answers too
+        _final_counts(data, link)
     finally:
         robot.close()
     if record is not None:
@@ -126,8 +133,19 @@ def run_agent(
     return data
 
 
+def _final_counts(data: dict[str, Any], link: Any) -> None:
+    """The record's ``bus`` and ``agent`` counts as they stand now (the mission's result took
+    them before the end's barrier): what this agent sent, by kind and in all."""
+    data["bus"] = {"messages": link.sent_messages, "bytes": link.sent_bytes}
+    data["agent"]["messages"] = dict(link.sent_by_kind)
+    data["agent"]["bytes"] = dict(link.bytes_by_kind)
+    data["agent"]["dropped"] = link.dropped
+    data["agent"]["refused"] = link.refused
+    data["agent"]["ended"] = round(time.time(), 3)
+
+
 def _agent_record(
-    me: int, url: str, fleet: str, t0: float, link: Any, restored: Any
+    me: int, url: str, fleet: str, t0: float, link: Any, restored: Any, seed: int
 ) -> dict[str, Any]:
     """The ``agent`` part of an agent's record known without the fleet's end (an interrupted
     agent's whole part; ``run_agent`` adds the deaths, the late agents and the attempts)."""
@@ -135,6 +153,7 @@ def _agent_record(
         "id": me,
         "url": url,
         "fleet": fleet,
+        "fault_seed": seed,
         "started": round(t0, 3),
         "ended": round(time.time(), 3),
         "messages": dict(link.sent_by_kind),
