@@ -92,16 +92,25 @@ def _run(tmp_path: Path, args: list[list[str]], **kw: object) -> list[Ended]:
     return ended
 
 
-def test_agents_started_closed_and_open_loop_refuse_to_walk_naming_the_loop(tmp_path):
-    """Both walked; then robot 0 waited at 'correct' for a robot 1 that had ended (open loop),
-    and robot 1 reported the pyramid built."""
-    ended = _run(tmp_path, [[], ["--open-loop"]])
+@pytest.mark.parametrize(
+    ("option", "what", "fix"),
+    [
+        # both walked; then robot 0 waited at 'correct' for a robot 1 that had ended (open
+        # loop), and robot 1 reported the pyramid built
+        (["--open-loop"], "closed/open loop", "give --open-loop to every robot or to none"),
+        # at a death one would have stopped every robot, the other gone on
+        (["--on-death", "continue"], "--on-death policy", "give every robot the same --on-death"),
+    ],
+)
+def test_agents_started_with_other_mission_settings_refuse_to_walk_naming_them(
+    tmp_path, option, what, fix
+):
+    ended = _run(tmp_path, [[], option])
     for me, other, e in ((0, 1, ended[0]), (1, 0, ended[1])):
         assert e.code == 1, e.out
         assert e.record is not None
         assert e.record["failure"].startswith(f"plan: robot {me}: plans differ: robot(s) [{other}]")
-        assert "another closed/open loop" in e.record["failure"]
-        assert "give --open-loop to every robot or to none" in e.record["failure"]
+        assert f"planned with another {what} than this robot's: {fix}" in e.record["failure"]
         assert "walk" not in [p["name"] for p in e.record["phases"]]
 
 

@@ -835,7 +835,8 @@ class _Mission:
         """What the mission is carried out with besides the map, by part (a digest, or the
         value itself where it is short): robots given other options (a profile's numbers, not
         its name; the schedule; closed or open loop; every other mission parameter; how they
-        localize) would plan, walk or correct otherwise, so the plan phase compares them."""
+        localize; an agent fleet's policy on a death) would plan, walk, correct or go on after a
+        death otherwise, so the plan phase compares them."""
         mission = self.params.to_json()
         short = {k: mission.pop(k) for k in ("strategy", "schedule", "closed_loop")}
         search = self.params.search
@@ -844,6 +845,7 @@ class _Mission:
             **short,
             "mission": _digest(mission, None if search is None else asdict(search)),
             "localize": _digest(asdict(self.settings)),
+            "on_death": getattr(self.fleet, "on_death_policy", None),
         }
 
     def walk(self, plan: Plan) -> bool:
@@ -1053,6 +1055,7 @@ _SETTING_NAMES = {
     "closed_loop": ("closed/open loop", "give --open-loop to every robot or to none"),
     "mission": ("mission parameters", None),
     "localize": ("localization settings", None),
+    "on_death": ("--on-death policy", "give every robot the same --on-death"),
 }
 
 
