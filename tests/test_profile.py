@@ -71,10 +71,6 @@ def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words
         ({"position_noise": -1}, "position_noise must be >= 0, got -1"),
         ({"position_noise": 5}, "position_noise must be at most 0.5 x spacing"),
         ({"start_min_m": 2}, "> start_max_m 1.2"),
-        (  # paper-sim with a NAO's range kept its 2.5 m starts, out of each other's sight
-            {"base": "paper-sim", "sensing_range": 1.4},
-            "start_max_m 2.5 m is beyond sensing_range 1.4 m",
-        ),
         ({"angle_deg": 95}, "angle_deg must be within (0, 90)"),
         ({"base": "drone"}, "field 'base': unknown profile 'drone'"),
         ({"spacing": "far"}, "field 'spacing'"),
@@ -192,3 +188,15 @@ def test_a_sensing_range_beyond_the_cameras_is_refused_only_where_robots_see_by_
         load_profile(path, camera_range=CAMERA_RANGE_M)
     assert str(exc.value).startswith(f"{path}: field 'sensing_range'")
     assert load_profile("nao", camera_range=CAMERA_RANGE_M) is PROFILES["nao"]
+
+
+def test_random_naos_are_not_started_beyond_the_profiles_sensing_range(tmp_path):
+    """A profile based on paper-sim with a NAO's range kept its 2.5 m starts: a robot started
+    2.4 m from the nearest other and the fleet failed in localize ("not connected")."""
+    from fleetform.experiments import mission_scene
+
+    path = tmp_path / "p6.json"
+    path.write_text(json.dumps({"base": "paper-sim", "sensing_range": 1.4}))
+    profile = load_profile(path)  # a profile for the 2D study may start robots out of sight
+    with pytest.raises(InputError, match="start_max_m 2.5 m is beyond sensing_range 1.4 m"):
+        mission_scene(3, seed=0, profile=profile)

@@ -113,14 +113,6 @@ class FleetProfile:
             raise InputError(
                 f"{self.label}: start_min_m {self.start_min_m} > start_max_m {self.start_max_m}"
             )
-        if self.start_max_m > self.sensing_range:
-            # (a profile based on paper-sim with a NAO's range kept its 2.5 m starts: robots
-            # started out of each other's sight, and the fleet failed as "not connected")
-            raise InputError(
-                f"{self.label}: start_max_m {self.start_max_m:g} m is beyond sensing_range "
-                f"{self.sensing_range:g} m: a random fleet's robots would start out of each "
-                "other's sight; lower start_max_m"
-            )
         # the bounds the 2D study holds its noise to (a fraction of d_e; degrees)
         if self.position_noise > 0.5 * self.spacing:
             raise InputError(

@@ -58,6 +58,14 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
         raise InputError(
             f"robots: a simulated mission takes 2 to {MAX_SIM_ROBOTS} robots, got {robots}"
         )
+    if prof.start_max_m > prof.sensing_range:
+        # (a profile based on paper-sim with a NAO's range kept its 2.5 m starts: robots started
+        # out of each other's sight, and the fleet failed as "not connected")
+        raise InputError(
+            f"{prof.label}: start_max_m {prof.start_max_m:g} m is beyond sensing_range "
+            f"{prof.sensing_range:g} m: the random fleet's robots would start out of each "
+            "other's sight; lower start_max_m"
+        )
     if prof.start_min_m < CAMERA_NEAR_M:
         raise InputError(
             f"{prof.label}: start_min_m {prof.start_min_m:g} is closer than a NAO's camera "
