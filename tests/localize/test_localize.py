@@ -598,3 +598,14 @@ def test_a_chain_whose_views_along_it_are_hidden_is_never_identified_wrongly(see
         if k >= 0 and k != truth[i][j]
     ]
     assert not (loc.ready and wrong), wrong
+
+
+def test_a_robot_of_another_piece_of_the_map_hides_nobody():
+    """Each piece of a map has a frame of its own, its lowest robot at the origin: robot 5 of a
+    far pair landed between robots 2 and 3 of the other piece and "hid" them from each other."""
+    from fleetform.profile import PROFILES
+
+    points = [(0, 0), (1, 0), (0.5, 0.4), (0.5, -0.4), (10, 10), (10.5, 10)]
+    loc = localize(_reports_without(points, {(2, 3)}), **PROFILES["nao"].localize_kwargs())
+    assert len(loc.components) == 2 and not loc.ready
+    assert [u[:2] for u in loc.unseen] == [(2, 3)]

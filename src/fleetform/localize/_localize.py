@@ -80,6 +80,9 @@ _SEARCH_MAX_ROBOTS = 40
 # fleet size (one linear programme: ~0.1 s at 40 robots); beyond, by the map check alone.
 _FALLBACK_CHECK_MAX_ROBOTS = 200
 _SEARCH_MAX_SOLUTIONS = 64
+# Robots hidden from each other are let explain an unseen pair only when the map search shows the
+# identification unique; it lists those with up to this many one-sided detections.
+_HIDDEN_MAX_FAULTS = 3
 # Identifications found by the search that are checked against the noise model (linear programmes,
 # ~0.1-1 s each for 15 robots); beyond, the looser epsilon rule alone.
 _MAX_FEASIBILITY_CHECKS = 16
@@ -604,8 +607,8 @@ def _unique_when_hidden(
     Letting a body hide a robot also lets other maps pass: a chain of robots about as far apart
     as one another, the views along it hidden, fits several orders. So the exemption stands only
     when the map search, without the sensing range, finds every identification of the reports
-    (within its budget, up to ``_SEARCH_MAX_SOLUTIONS``) and no other passes the occlusion-aware
-    map check; the detections another passing one pairs otherwise are marked ambiguous in
+    (within its budget, up to ``_SEARCH_MAX_SOLUTIONS``), this one among them, and no other
+    passes the occlusion-aware map check; the detections another passing one pairs otherwise are marked ambiguous in
     ``found`` and their pairs left out. When that cannot be shown (too many robots or
     identifications, the budget spent), the check runs as without the exemption (0)."""
     X, owner, n, epsilon, R = ctx.X, ctx.owner, ctx.n, ctx.epsilon, ctx.sensing_range
@@ -615,7 +618,10 @@ def _unique_when_hidden(
     (plain, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, R, ctx.cache)  # (memo: occluder's)
     if not plain:
         return det_pairs, ctx.occluder  # nothing hidden was needed
-    if n > _SEARCH_MAX_ROBOTS or ctx.eq9 is None:
+    # this identification's one-sided detections are the search's faults: every one with up to
+    # as many is listed
+    faults = X.shape[0] - 2 * det_pairs.shape[0]
+    if n > _SEARCH_MAX_ROBOTS or ctx.eq9 is None or faults > _HIDDEN_MAX_FAULTS:
         return det_pairs, 0.0
     every = search_maps(
         X,
@@ -626,10 +632,16 @@ def _unique_when_hidden(
         None,
         max_solutions=_SEARCH_MAX_SOLUTIONS,
         budget=_SEARCH_BUDGET,
+        max_faults=faults,
+        faults_from=faults,
     )
     if not every.complete or len(every.solutions) >= _SEARCH_MAX_SOLUTIONS:
         return det_pairs, 0.0
     mine = _mates(det_pairs, X.shape[0])
+    if not any((_mates(other, X.shape[0]) == mine).all() for other in every.solutions):
+        # the search did not find this identification (it lists those with the fewest faults,
+        # or none): nothing shows that no other one passes
+        return det_pairs, 0.0
     amb = np.zeros(X.shape[0], dtype=bool)
     for other in every.solutions:
         (other_bad, _), _ = _map_cost(n, X, owner, other, epsilon, R, ctx.cache, None, ctx.occluder)
@@ -1363,16 +1375,19 @@ def _unseen_links(
     want = np.sort(close, axis=1)
     missing: IntArray = want[~np.isin(want[:, 0] * n + want[:, 1], have)]
     if occluder > 0.0 and missing.shape[0]:
-        missing = missing[~_hidden(pos, missing, occluder)]
+        missing = missing[~_hidden(pos, missing, occluder, label)]
     return missing
 
 
 _HIDDEN_CHUNK = 4_000_000  # (link, robot) distances computed at once
 
 
-def _hidden(pos: FloatArray, links: IntArray, occluder: float) -> NDArray[np.bool_]:
+def _hidden(
+    pos: FloatArray, links: IntArray, occluder: float, label: IntArray | None = None
+) -> NDArray[np.bool_]:
     """For each robot pair (i, k) of ``links``: whether a third robot of the map ``pos`` stands
-    within ``occluder`` metres of the segment between them, strictly between their ends."""
+    within ``occluder`` metres of the segment between them, strictly between their ends; with
+    ``label`` (the map's pieces, each in a frame of its own), a robot of the pair's piece."""
     out = np.zeros(links.shape[0], dtype=bool)
     n = pos.shape[0]
     step = max(1, _HIDDEN_CHUNK // max(n, 1))
@@ -1388,6 +1403,8 @@ def _hidden(pos: FloatArray, links: IntArray, occluder: float) -> NDArray[np.boo
         between = (t > 0.0) & (t < 1.0)
         between[np.arange(li.shape[0]), li[:, 0]] = False
         between[np.arange(li.shape[0]), li[:, 1]] = False
+        if label is not None:
+            between &= label[None, :] == label[li[:, 0]][:, None]
         out[s0 : s0 + step] = (near & between).any(axis=1)
     return out
 

@@ -89,6 +89,7 @@ def search_maps(
     max_solutions: int = 64,
     budget: int = 20_000,
     max_faults: int = 1,
+    faults_from: int = 0,
 ) -> SearchResult:
     """Every identification consistent with the reports, by growing the map (see module doc).
 
@@ -112,6 +113,9 @@ def search_maps(
         Placements tried, in all.
     max_faults : int
         Faults allowed if no identification without any exists.
+    faults_from : int
+        Faults allowed in the first search (each identification found has at most that many);
+        ``faults_from = max_faults`` lists every identification with up to that many.
 
     Returns
     -------
@@ -121,7 +125,7 @@ def search_maps(
     if n_det == 0 or n < 2:
         return SearchResult([np.zeros((0, 2), dtype=np.int64)], True, 0)
     best: SearchResult | None = None
-    for faults in range(max_faults + 1):
+    for faults in range(faults_from, max_faults + 1):
         grower = _Grower(X, owner, n, edges, epsilon, sensing_range, max_solutions, budget, faults)
         complete = grower.run()
         result = SearchResult(grower.solutions, complete, faults)
