@@ -173,6 +173,10 @@ def test_a_server_that_stops_answering_ends_the_mission_soon_and_names_the_robot
         record = json.loads((out / "mission.json").read_text())
         assert re.search(r"robot \d \(tcp://127\.0\.0\.1:\d+\): \w+\.\w+: no answer within 5 s",
                          record["failure"])  # fmt: skip
+        # the failing robot's note names it once (it read "robot 0 (tcp://...): ..." beside
+        # the note's own robot 0)
+        notes = [n for phase in record["phases"] for n in phase["notes"]]
+        assert notes and not any(n["what"].startswith("robot ") for n in notes), notes
         # each robot told to stop once, all at once (RobotFleet.stop's own test shows them
         # concurrent), and not asked again after: no timeout waited out one after another
         for url in urls:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import socket
 import threading
@@ -142,7 +143,13 @@ def test_a_read_left_unanswered_once_is_asked_again_and_a_walk_is_not(virtual, c
     services = _services(world.robots[0], world, lock, "flaky")
     motion = services["ALMotion"]
     release = threading.Event()
+    answered_late = threading.Event()
     asked = {"getAngles": 0, "moveTo": 0}
+
+    class LateAnswer(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if "asking once more" in record.getMessage():
+                answered_late.set()  # (qi answers one call at a time: the retry waits on it)
 
     class Flaky:
         def stopMove(self):
@@ -151,7 +158,7 @@ def test_a_read_left_unanswered_once_is_asked_again_and_a_walk_is_not(virtual, c
         def getAngles(self, names, use_sensors):
             asked["getAngles"] += 1
             if asked["getAngles"] == 1:
-                release.wait(0.8)  # the first answer comes too late (0.5 s)
+                answered_late.wait(5.0)  # the first answer comes once the robot gave up on it
             return motion.getAngles(names, use_sensors)
 
         def moveTo(self, x, y, theta):
@@ -162,11 +169,16 @@ def test_a_read_left_unanswered_once_is_asked_again_and_a_walk_is_not(virtual, c
     services["ALMotion"] = Flaky()
     session = _bare_session(**services)
     try:
-        nao = NaoqiRobot(session.endpoints()[0], name="flaky", timeout_s=0.5, stand=False)
-        with caplog.at_level("WARNING", logger="fleetform.naoqi._robot"):
-            yaw = nao.head_yaw
+        nao = NaoqiRobot(session.endpoints()[0], name="flaky", timeout_s=1.0, stand=False)
+        late = LateAnswer()
+        logging.getLogger("fleetform.naoqi._robot").addHandler(late)
+        try:
+            with caplog.at_level("WARNING", logger="fleetform.naoqi._robot"):
+                yaw = nao.head_yaw
+        finally:
+            logging.getLogger("fleetform.naoqi._robot").removeHandler(late)
         assert math.isfinite(yaw) and asked["getAngles"] == 2
-        assert "robot flaky: ALMotion.getAngles: no answer within 0.5 s; asking once more" in (
+        assert "robot flaky: ALMotion.getAngles: no answer within 1 s; asking once more" in (
             caplog.text
         )
         nao.walk_timeout_s = 0.1
@@ -179,6 +191,7 @@ def test_a_read_left_unanswered_once_is_asked_again_and_a_walk_is_not(virtual, c
         nao.close()
     finally:
         release.set()
+        answered_late.set()
         session.close()
 
 

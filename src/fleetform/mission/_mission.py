@@ -37,6 +37,7 @@ import hashlib
 import json
 import logging
 import math
+import re
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -1261,8 +1262,8 @@ def _carry_out(m: _Mission, fleet: Fleet, p: MissionParams) -> str | None:
         else:
             robot = exc.robot if isinstance(exc, RobotFailed) else None
             what = str(exc)
-            if robot is not None:  # (the note names the robot: not twice)
-                what = what.removeprefix(f"robot {robot}: ")
+            if robot is not None:  # (the note names the robot: not twice, nor its address)
+                what = re.sub(rf"^robot {robot}( \([^)]*\))?: ", "", what)
             phase = m._phase.name if m._phase else "mission"
             failure = f"{phase}: {exc}"
         if m._phase is not None:
