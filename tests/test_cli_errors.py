@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from fleetform.cli import main
+from fleetform.errors import InputError
 
 
 def _run(args, capsys):
@@ -811,3 +812,26 @@ def test_a_missing_extra_says_how_to_install_it_as_the_readme_does(
     line = _one_line_exit_2(args, capsys, f"pip install -e '.[{extra}]' in fleetform's source")
     assert "fleetform[" not in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_added_while_the_command_runs_and_an_empty_folder_are_kept(tmp_path, capsys):
+    """Output folders were checked only when the command started: a file the user put in OUT
+    while a mission ran (minutes) was deleted with the old folder, and an empty folder of the
+    user's was never listed and went too."""
+    from fleetform._io import atomic_dir
+
+    out = tmp_path / "out"
+    with atomic_dir(out) as tmp:
+        (tmp / "a.json").write_text("{}")
+    (out / "empty").mkdir()
+    with pytest.raises(InputError, match="holds empty/, which fleetform did not write"):
+        with atomic_dir(out):
+            pass
+    (out / "empty").rmdir()
+    with atomic_dir(out) as tmp:
+        (tmp / "b.json").write_text("{}")
+        (out / "notes.txt").write_text("written during the run")
+    assert sorted(p.name for p in out.iterdir()) == [".fleetform-out", "b.json"]
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("out.kept-")]
+    assert len(kept) == 1 and (kept[0] / "notes.txt").read_text() == "written during the run"
+    assert f"kept as {kept[0]}" in capsys.readouterr().err

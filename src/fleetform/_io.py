@@ -135,14 +135,16 @@ _MARK_FILES = "unless it holds a file not listed below (the files fleetform wrot
 
 
 def _files_in(folder: Path) -> list[str]:
-    """The files under ``folder`` (symbolic links included, not followed), as relative POSIX
-    paths, sorted; the mark itself left out."""
+    """The files under ``folder`` (symbolic links included, not followed) and its folders (a
+    trailing ``/``: an empty one of the user's is theirs too), as relative POSIX paths, sorted;
+    the mark itself left out."""
     found = []
     for root, dirs, files in os.walk(folder):
         here = Path(root).relative_to(folder)
         links = [d for d in dirs if os.path.islink(os.path.join(root, d))]
         for name in [*files, *links]:
             found.append((here / name).as_posix())
+        found += [f"{(here / d).as_posix()}/" for d in dirs if d not in links]
     return sorted(f for f in found if f != OUT_MARK)
 
 
@@ -457,6 +459,20 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     old: Path | None = None
     try:
         (tmp / OUT_MARK).write_text(_mark_text(tmp))  # the files written, for the next run
+        added = _not_written(out) if out.is_dir() else []
+        if added:
+            # a file the user put in the folder while the command ran: the previous folder is
+            # kept whole beside the new one, under a name of its own, rather than deleted
+            kept = Path(tempfile.mkdtemp(dir=out.parent, prefix=f"{out.name}.kept-"))
+            os.replace(out, kept)  # onto the empty folder just made
+            shown_added = ", ".join(added[:3]) + (
+                f" and {len(added) - 3} more" if len(added) > 3 else ""
+            )
+            print(
+                f"fleetform: warning: {shown}: {shown_added} appeared in it while the command ran; "
+                f"the previous folder, with them, is kept as {kept}",
+                file=sys.stderr,
+            )
         if out.exists():
             # the old folder goes aside under a fresh name (never a folder of the user's own)
             old = Path(tempfile.mkdtemp(dir=out.parent, prefix=prefix, suffix=".old"))
