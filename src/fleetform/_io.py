@@ -163,6 +163,8 @@ def _not_written(target: Path) -> list[str]:
     if not sep:
         return []
     written = set(listed.splitlines())
+    # a folder holding a file written is written too (marks of the first version listed files)
+    written |= {f"{parent.as_posix()}/" for f in written for parent in Path(f).parents[:-1]}
     return [f for f in _files_in(target) if f not in written]
 
 
