@@ -293,3 +293,45 @@ def test_a_virtual_nao_server_killed_mid_walk_fails_the_mission_and_keeps_the_fo
     for i in range(3):
         assert (out / "agents" / f"agent-{i}.log").exists()
         assert not json.loads((out / "agents" / f"agent-{i}.json").read_text())["success"]
+
+
+def test_the_true_poses_are_given_up_on_when_the_server_hangs_without_dying():
+    """fleet up read the true poses every second with a qi call without a timeout: a server
+    stopped (SIGSTOP), not dead, held its loop there (no deadline, no display, no Ctrl-C)."""
+    import threading
+
+    from fleetform.agent._up import _stop, _truth_reader
+    from fleetform.sim._serve import spawn_server
+
+    server, urls = spawn_server(2, 0, seconds=120.0)
+    poses = None
+    asking = None
+    outcome: list[object] = []
+
+    def ask() -> None:
+        assert poses is not None
+        try:
+            outcome.append(poses())
+        except RuntimeError as exc:
+            outcome.append(exc)
+
+    try:
+        poses = _truth_reader(urls[0], timeout_s=0.5)
+        assert poses().shape == (2, 3)
+        os.kill(server.pid, signal.SIGSTOP)
+        asking = threading.Thread(target=ask, daemon=True)
+        asking.start()
+        asking.join(timeout=20.0)
+        assert outcome, "still waiting for the stopped server"
+        assert isinstance(outcome[0], RuntimeError)
+        assert "no answer within 0.5 s" in str(outcome[0])
+    finally:
+        if server.poll() is None:
+            os.kill(server.pid, signal.SIGCONT)
+        if asking is not None:
+            asking.join(timeout=10.0)
+        if poses is not None:
+            poses.session.close()
+        _stop([server])
+        if server.stdout is not None:
+            server.stdout.close()

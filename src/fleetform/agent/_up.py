@@ -73,8 +73,14 @@ class FleetRun:
     server_died: dict[str, Any] | None = None
 
 
-def _truth_reader(url: str) -> Any:
-    """A session to one virtual NAO's ground truth: every robot's true pose, (N, 3)."""
+#: Seconds fleet up waits for the virtual NAOs' true poses: a server that hangs without dying
+#: (SIGSTOP) must not hold up its loop (its deadline, the server's death, the display, Ctrl-C).
+TRUTH_TIMEOUT_S = 1.0
+
+
+def _truth_reader(url: str, timeout_s: float = TRUTH_TIMEOUT_S) -> Any:
+    """A session to one virtual NAO's ground truth: every robot's true pose, (N, 3), asked for
+    within ``timeout_s``; RuntimeError (as qi's for a server gone) when it does not answer."""
     from fleetform.naoqi._robot import _quiet_qi
 
     qi = _quiet_qi()
@@ -83,10 +89,31 @@ def _truth_reader(url: str) -> Any:
     service = session.service("FleetformTruth")
 
     def poses() -> np.ndarray:
-        return np.asarray(service.fleetPoses(), dtype=np.float64).reshape(-1, 3)
+        answer = _answer(qi, service.fleetPoses(_async=True), timeout_s, "fleetPoses")
+        return np.asarray(answer, dtype=np.float64).reshape(-1, 3)
 
     poses.session = session  # type: ignore[attr-defined]
     return poses
+
+
+def _answer(qi: Any, future: Any, timeout_s: float, call: str) -> Any:
+    """A qi future's value within ``timeout_s``, waited for in 0.1 s slices (as
+    ``NaoqiRobot._wait``: Ctrl-C interrupts it); RuntimeError when it is not answered in time
+    (the call is cancelled) or failed."""
+    from fleetform.naoqi._robot import _cancel
+
+    deadline = time.monotonic() + timeout_s
+    running = qi.FutureState.Running
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                raise RuntimeError(f"{call}: no answer within {timeout_s:g} s")
+            if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
+                return future.value()
+    except BaseException:
+        _cancel(future)
+        raise
 
 
 def check_faults(
