@@ -431,3 +431,43 @@ def test_a_restarts_saved_orientation_is_within_a_half_turn(tmp_path):
         )  # fmt: skip
         _saver(path, "lab")(agent)
         assert json.loads(path.read_text())["orientation_deg"] == pytest.approx(wrapped)
+
+
+def test_agents_are_killed_even_when_the_wait_for_their_stop_is_interrupted():
+    """A third Ctrl-C during fleet up's close() came while it waited for the SIGTERM'd agents:
+    it left them running (the kill that follows the wait was never reached)."""
+    import subprocess
+    import sys
+
+    from fleetform.agent._up import _stop
+
+    class Interrupted(subprocess.Popen):
+        """A process whose first wait for its stop is interrupted by Ctrl-C."""
+
+        interrupt = True
+
+        def wait(self, timeout=None):
+            if Interrupted.interrupt and timeout is not None:
+                Interrupted.interrupt = False
+                raise KeyboardInterrupt
+            return super().wait(timeout)
+
+    deaf = (
+        "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+        "print('ready', flush=True); time.sleep(60)"
+    )
+    procs = [Interrupted([sys.executable, "-c", deaf], stdout=subprocess.PIPE) for _ in range(2)]
+    try:
+        for p in procs:
+            assert p.stdout is not None and p.stdout.readline() == b"ready\n"
+        with pytest.raises(KeyboardInterrupt):
+            _stop(procs)
+        for p in procs:
+            assert p.wait(timeout=10) == -9  # killed, not left running
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+            if p.stdout is not None:
+                p.stdout.close()

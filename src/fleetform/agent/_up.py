@@ -463,21 +463,32 @@ class _Started:
 
 def _stop(procs: list[subprocess.Popen[Any]]) -> None:
     """Ask ``procs`` to stop (SIGTERM), wait ``STOP_GRACE_S`` for all of them together, then
-    kill the ones left and reap them."""
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    deadline = time.monotonic() + STOP_GRACE_S
-    for p in procs:
-        try:
-            p.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pass
-    for p in procs:
-        if p.poll() is None:
-            log.warning("process %d did not stop within %g s: killed", p.pid, STOP_GRACE_S)
+    kill the ones left and reap them. They are killed on every path: also when the wait is
+    interrupted (a third Ctrl-C during ``close()``), which then goes on."""
+    try:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        deadline = time.monotonic() + STOP_GRACE_S
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        _kill(procs)
+
+
+def _kill(procs: list[subprocess.Popen[Any]]) -> None:
+    """Kill those of ``procs`` still running, all of them before reaping any (an interruption
+    while one is reaped leaves none running)."""
+    left = [p for p in procs if p.poll() is None]
+    for p in left:
+        log.warning("process %d did not stop within %g s: killed", p.pid, STOP_GRACE_S)
+        with contextlib.suppress(ProcessLookupError):
             p.kill()
-            p.wait(timeout=10)
+    for p in left:
+        p.wait(timeout=10)
 
 
 def _watch(
