@@ -67,9 +67,9 @@ class FleetRun:
     restarted: bool = False
     moved_after_2s_m: dict[int, float] = field(default_factory=dict)
     folder: Path | None = None
-    #: the virtual-NAO server ended before fleet up stopped it: ``phase`` (the first agent's
-    #: when it died; None when every agent had ended its mission, or none had begun one) and
-    #: ``exit_code``
+    #: the virtual-NAO server ended before fleet up stopped it: ``phase`` (that of the agent
+    #: furthest on when it died, by the states heard, ``_working_phase``; None when every agent
+    #: heard of had ended its mission, or no state had been heard yet) and ``exit_code``
     server_died: dict[str, Any] | None = None
 
 
