@@ -471,3 +471,22 @@ def test_agents_are_killed_even_when_the_wait_for_their_stop_is_interrupted():
                 p.wait(timeout=10)
             if p.stdout is not None:
                 p.stdout.close()
+
+
+def test_where_an_agent_was_names_no_barrier_of_another_phase():
+    """An agent whose record put it in walk, its last state heard at the plan's barrier, was
+    said to be "in walk at 'plan 3'": a barrier walk does not have."""
+    from fleetform.agent._up import _where
+
+    states = {
+        0: {"phase": "plan", "what": "plan 3"},
+        1: {"phase": "walk", "what": "walk 2 step 1"},
+        2: {"phase": "ended", "what": "end"},
+    }
+    where = _where(4, states, {0: "walk", 1: "walk", 2: "correct", 3: "plan"})
+    assert where.startswith(
+        "robot 0 in walk (its record), robot 1 in walk at 'walk 2 step 1', "
+        "robot 2 had ended its mission, waiting for the others' end, "
+        "robot 3 in plan (its record; no state heard)"
+    )
+    assert "plan 3" not in where

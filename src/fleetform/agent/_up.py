@@ -672,13 +672,15 @@ def _where(
     n: int, states: dict[int, dict[str, Any]], recorded: dict[int, str] | None = None
 ) -> str:
     """Where every agent was, by its last state (its phase from its record's interruption when
-    there is one: a state is put at a barrier, it lags behind), and where their logs are."""
+    there is one: a state is put at a barrier, it lags behind; then without the state's barrier,
+    which belongs to the phase the state was put in), and where their logs are."""
     where = []
     for i in range(n):
         st = states.get(i)
-        if st is not None and recorded and i in recorded and st.get("phase") != "ended":
-            st = {**st, "phase": recorded[i]}
-        if st is None and recorded and i in recorded:
+        phase = None if st is None else st.get("phase")
+        if st is not None and recorded and i in recorded and phase not in ("ended", recorded[i]):
+            where.append(f"robot {i} in {recorded[i]} (its record)")
+        elif st is None and recorded and i in recorded:
             where.append(f"robot {i} in {recorded[i]} (its record; no state heard)")
         elif st is None:
             where.append(f"robot {i}: no state heard")
