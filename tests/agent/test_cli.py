@@ -490,3 +490,20 @@ def test_where_an_agent_was_names_no_barrier_of_another_phase():
         "robot 3 in plan (its record; no state heard)"
     )
     assert "plan 3" not in where
+
+
+def test_every_agent_entry_has_the_same_fields_null_where_unknown():
+    """``fault_seed`` was missing from the entries of agents without a record, and
+    ``interrupted`` was only in those of agents a signal had interrupted."""
+    from fleetform.agent._up import _agent_outcomes
+
+    interrupted = {"id": 0, "fault_seed": 7, "interrupted": True, "messages": {}, "bytes": {}}
+    ended = {"id": 1, "fault_seed": 7, "interrupted": False, "messages": {}, "bytes": {}}
+    records = {
+        0: {"agent": interrupted, "success": False, "failure": "walk: interrupted"},
+        1: {"agent": ended, "success": True, "failure": None},
+    }
+    agents = _agent_outcomes(records, 3, {0: 130, 1: 0, 2: -9}, killed=2)
+    assert len({frozenset(a) for a in agents}) == 1
+    assert [a["interrupted"] for a in agents] == [True, False, None]
+    assert [a["fault_seed"] for a in agents] == [7, 7, None]

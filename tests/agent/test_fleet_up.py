@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.agent, pytest.mark.slow, pytest.mark.naoqi, pytest.mar
 #: What README.md says every entry of a merged mission.json's ``agents`` has.
 README_AGENT_FIELDS = (
     "id", "exit_code", "success", "failure", "messages", "bytes", "dropped", "refused", "deaths",
-    "stopped_at", "attempt", "earlier_attempts", "restarted",
+    "stopped_at", "attempt", "earlier_attempts", "restarted", "fault_seed", "interrupted",
 )  # fmt: skip
 
 
@@ -80,6 +80,9 @@ def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
     # scripts), and "0 messages" although it had sent its report and plan digest.
     dead = record["agents"][1]
     assert not dead["record"] and set(README_AGENT_FIELDS) <= set(dead)
+    assert len({frozenset(a) for a in record["agents"]}) == 1  # the same fields in every entry
+    assert dead["fault_seed"] is None and dead["interrupted"] is None
+    assert not record["agents"][0]["interrupted"] and record["agents"][0]["fault_seed"] == 0
     assert dead["messages"]["reports"] == 1 and dead["messages"]["plan-digest"] == 1
     assert dead["bytes"]["reports"] > 0
     # The bus is what every agent sent, as the per-agent lines add up to.

@@ -123,6 +123,7 @@ def run_agent(
                 "not_ended": sorted(late),
                 "attempt": attempt,
                 "earlier_attempts": attempts.earlier,
+                "interrupted": False,
             }
         # the link closed: every message counted, the end's barrier and its answers too
         _final_counts(data, link)

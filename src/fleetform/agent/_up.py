@@ -914,8 +914,9 @@ def _agent_outcomes(
 #: What every entry of ``mission.json``'s ``agents`` has (README: "mission.json"), besides
 #: ``id``, ``record``, ``exit_code``, ``success`` and ``failure``.
 _AGENT_FIELDS = (
-    "url", "fleet", "started", "ended", "messages", "bytes", "dropped", "refused", "deaths",
-    "stopped_at", "gone", "not_ended", "attempt", "earlier_attempts", "restarted", "drop",
+    "url", "fleet", "fault_seed", "started", "ended", "messages", "bytes", "dropped", "refused",
+    "deaths", "stopped_at", "gone", "not_ended", "attempt", "earlier_attempts", "restarted",
+    "drop", "interrupted",
 )  # fmt: skip
 
 
