@@ -278,10 +278,10 @@ def test_agents_started_with_different_fleet_sizes_name_each_other_and_leave(lin
         assert "the agents were started with different fleet sizes" in str(exc)
         assert "give every agent the same --robots" in str(exc)
     assert (
-        "this agent (robot 0) and robot(s) [1] with --robots 3, robot(s) [2] with --robots 4"
+        "this agent (robot 0) and robot(s) [1] with --robots 3, robot(s) [2] running a fleet of 4"
         in (str(outcomes[0]))
     )
-    assert "this agent (robot 2) with --robots 4, robot(s) [0, 1] with --robots 3" in str(
+    assert "this agent (robot 2) with --robots 4, robot(s) [0, 1] running a fleet of 3" in str(
         outcomes[2]
     )
 
@@ -315,3 +315,24 @@ def test_a_join_that_fails_names_the_connect_endpoints_and_the_peers_reached(lin
         _gather(lone, "t", 2, None, 0.5)
     assert "robot(s) [1] did not join fleet 't' within 0.5 s" in str(exc.value)
     assert f"this agent reached no other agent (--connect {nobody}: is each right" in str(exc.value)
+
+
+def test_a_size_mismatch_does_not_say_how_the_others_got_their_size():
+    """An agent whose fleet size came from --discover was said to run "with --robots 4": the
+    others know only the size it announced."""
+    from fleetform.agent._run import _check_sizes
+    from fleetform.errors import InputError
+
+    class Link:
+        me = 0
+
+        def other_sizes(self) -> dict[int, set[int]]:
+            return {2: {4}}
+
+        def sizes(self) -> dict[int, set[int]]:
+            return {0: {3}, 1: {3}, 2: {4}}
+
+    with pytest.raises(InputError) as caught:
+        _check_sizes(Link(), 3, discovered=False)
+    assert "robot(s) [2] running a fleet of 4" in str(caught.value)
+    assert "--robots 4" not in str(caught.value)

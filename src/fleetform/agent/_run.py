@@ -255,7 +255,9 @@ def _check_sizes(link: Any, size: int, discovered: bool) -> None:
     here = f"this agent (robot {link.me})" + (f" and robot(s) {same}" if same else "")
     mine = f"a fleet of {size} found by --discover" if discovered else f"--robots {size}"
     theirs = "; ".join(
-        f"robot(s) {sorted(ids)} with --robots {n}" for n, ids in sorted(by_size.items())
+        # (their announced size only: given by --robots or found by --discover)
+        f"robot(s) {sorted(ids)} running a fleet of {n}"
+        for n, ids in sorted(by_size.items())
     )
     raise InputError(
         f"the agents were started with different fleet sizes: {here} with {mine}, {theirs}: "
