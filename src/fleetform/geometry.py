@@ -1,6 +1,7 @@
 """Small planar geometry shared by every stage: rotations, angle wrapping, segment distances.
 
-All angles are radians; all arrays are float64.
+All angles are radians, but ``wrap_deg``'s (degrees, as the records and state files give them);
+all arrays are float64.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ __all__ = [
     "segment_point_distance",
     "turn",
     "wrap_angle",
+    "wrap_deg",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -80,6 +82,16 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
     """Wrap angles (radians) into [-pi, pi)."""
     a = np.asarray(angle, dtype=np.float64)
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap_deg(deg: float) -> float:
+    """Wrap an angle in degrees into (-180, 180], as records and state files give angles: -180
+    is 180. An angle already within is returned as it is (not shifted and back: 12.345 stays)."""
+    deg = float(deg)
+    if -180.0 < deg <= 180.0:
+        return deg
+    wrapped = (deg + 180.0) % 360.0 - 180.0
+    return 180.0 if wrapped == -180.0 else wrapped
 
 
 def as_points(values: ArrayLike, name: str, *, allow_empty: bool = False) -> FloatArray:

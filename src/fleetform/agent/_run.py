@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from fleetform._text import counted
 from fleetform.errors import FleetformError, InputError, interrupting_signal
+from fleetform.geometry import wrap_deg
 from fleetform.mission import MissionParams, Phase, interrupted_result
 from fleetform.profile import FleetProfile, check_body_radius, check_camera_range
 from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
@@ -96,7 +97,7 @@ def run_agent(
                 went, this agent's record when it keeps one."""
                 if mission is not None and record is not None:
                     data = mission.to_json(seed=None)
-                    own = _agent_record(me, robot_url, fleet, t0, link, restored, seed)
+                    own = _agent_record(me, robot_url, fleet, t0, restored, seed)
                     data["agent"] = {**own, "interrupted": True}
                     _final_counts(data, link)
                     write_json_atomic(record, data)
@@ -115,7 +116,7 @@ def run_agent(
             # (an agent seeds no world: ``seed`` stays null, its own seed is ``fault_seed``)
             data = result.to_json(seed=None)
             data["agent"] = {
-                **_agent_record(me, robot_url, fleet, t0, link, restored, seed),
+                **_agent_record(me, robot_url, fleet, t0, restored, seed),
                 "deaths": {str(k): round(v, 3) for k, v in agent.deaths.items()},
                 "stopped_at": None if agent.stopped_at is None else round(agent.stopped_at, 3),
                 "gone": sorted(agent.gone),
@@ -136,7 +137,8 @@ def run_agent(
 
 def _final_counts(data: dict[str, Any], link: Any) -> None:
     """The record's ``bus`` and ``agent`` counts as they stand now (the mission's result took
-    them before the end's barrier): what this agent sent, by kind and in all."""
+    them before the end's barrier): what this agent sent, by kind and in all, and when it
+    ended; the counts ``_agent_record`` leaves out."""
     data["bus"] = {"messages": link.sent_messages, "bytes": link.sent_bytes}
     data["agent"]["messages"] = dict(link.sent_by_kind)
     data["agent"]["bytes"] = dict(link.bytes_by_kind)
@@ -146,21 +148,17 @@ def _final_counts(data: dict[str, Any], link: Any) -> None:
 
 
 def _agent_record(
-    me: int, url: str, fleet: str, t0: float, link: Any, restored: Any, seed: int
+    me: int, url: str, fleet: str, t0: float, restored: Any, seed: int
 ) -> dict[str, Any]:
     """The ``agent`` part of an agent's record known without the fleet's end (an interrupted
-    agent's whole part; ``run_agent`` adds the deaths, the late agents and the attempts)."""
+    agent's whole part; ``run_agent`` adds the deaths, the late agents and the attempts), but
+    the counts and the end, which ``_final_counts`` adds once they stand."""
     return {
         "id": me,
         "url": url,
         "fleet": fleet,
         "fault_seed": seed,
         "started": round(t0, 3),
-        "ended": round(time.time(), 3),
-        "messages": dict(link.sent_by_kind),
-        "bytes": dict(link.bytes_by_kind),
-        "dropped": link.dropped,
-        "refused": link.refused,
         "restarted": restored is not None,
     }
 
@@ -396,20 +394,12 @@ def _saver(path: Path, fleet: str) -> Callable[[Any], None]:
                 "id": agent.me,
                 "attempt": agent.attempt,
                 "seq": agent.seq,
-                "orientation_deg": _wrap_deg(agent.local.headings[agent.me].orientation_deg),
+                "orientation_deg": wrap_deg(agent.local.headings[agent.me].orientation_deg),
                 "imu_deg": agent.guarded.last_imu_deg,
             },
         )
 
     return save
-
-
-def _wrap_deg(deg: float) -> float:
-    """Degrees within (-180, 180], as the records give angles (``common_to_world``)."""
-    import math
-
-    rad = math.radians(deg)
-    return math.degrees(math.atan2(math.sin(rad), math.cos(rad)))
 
 
 def _rejoin(
@@ -440,7 +430,7 @@ def _rejoin(
     saved_imu = restored.get("imu_deg")
     # No inertial reading before its death: the robot had not moved since it was placed.
     turned = 0.0 if saved_imu is None else robot.imu_yaw() - float(saved_imu)
-    orientation = _wrap_deg(float(restored.get("orientation_deg", 0.0)) + turned)
+    orientation = wrap_deg(float(restored.get("orientation_deg", 0.0)) + turned)
     log.warning(
         "restarted: rejoining at attempt %d, orientation %.1f deg by the saved estimate",
         attempt,

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
 import os
 import re
 import signal
@@ -954,6 +953,8 @@ def _merge_truth(
 ) -> None:
     """Each robot's path from its own agent (start to final pose when it left none), and the
     common frame's offset from any agent that knew it."""
+    from fleetform.mission._fleet import _pose_row
+
     paths = []
     t_end = max((p[-1][0] for r in records.values() for p in r["truth"]["paths"] if p), default=0)
     for i in range(n):
@@ -968,13 +969,6 @@ def _merge_truth(
         (r["truth"]["common_to_world"] for r in records.values() if r["truth"]["common_to_world"]),
         truth.get("common_to_world"),
     )
-
-
-def _pose_row(pose: np.ndarray) -> list[float]:
-    """A pose (x, y metres, theta radians) as a path's sample has it (``fleetform.mission``'s
-    paths): metres to 5 decimals, degrees within (-180, 180] to 3."""
-    theta = math.degrees(math.atan2(math.sin(float(pose[2])), math.cos(float(pose[2]))))
-    return [round(float(pose[0]), 5), round(float(pose[1]), 5), round(theta, 3)]
 
 
 _DETECTIONS = re.compile(r"^(\d+) detections \((.*)\)$")

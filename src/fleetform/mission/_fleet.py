@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from fleetform.control import ControlParams, Heading, heading_of, rotate_to, walk_to
 from fleetform.errors import FleetformError
+from fleetform.geometry import wrap_deg
 from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M, HEAD_YAW_LIMIT_DEG
 
 if TYPE_CHECKING:
@@ -380,7 +381,7 @@ class RobotFleet:
         from fleetform.vision import look
 
         orientation = self.headings[robot].orientation_deg
-        yaw = _wrap_deg(math.degrees(heading_of(expected)) - orientation)
+        yaw = wrap_deg(math.degrees(heading_of(expected)) - orientation)
         if abs(yaw) > HEAD_YAW_LIMIT_DEG - 10.0:
             ctx.note(robot, f"the neighbour it measures is behind it ({yaw:+.0f} deg)")
             return None
@@ -565,12 +566,8 @@ def _nearest(sightings: list[Sighting], expected: FloatArray, gate: float) -> Fl
 
 
 def _pose_row(pose: FloatArray) -> list[float]:
-    return [
-        round(float(pose[0]), 5),
-        round(float(pose[1]), 5),
-        round(math.degrees(math.atan2(math.sin(pose[2]), math.cos(pose[2]))), 3),
-    ]
-
-
-def _wrap_deg(deg: float) -> float:
-    return (deg + 180.0) % 360.0 - 180.0
+    """A pose (x, y metres, theta radians) as a path's sample has it: metres to 5 decimals,
+    degrees within (-180, 180] to 3 (``fleet up`` draws a robot without a path with it too)."""
+    # (rounded, then wrapped again: -179.9996 rounds to -180.0)
+    theta = wrap_deg(round(wrap_deg(math.degrees(float(pose[2]))), 3))
+    return [round(float(pose[0]), 5), round(float(pose[1]), 5), theta]
