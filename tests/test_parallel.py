@@ -55,6 +55,28 @@ def test_leaving_early_kills_the_workers_at_once():
     assert multiprocessing.active_children() == []
 
 
+def test_a_stop_whose_exit_was_swallowed_still_stops_the_wait():
+    """A SIGTERM that came as a worker was forked raised its SystemExit inside logging's at-fork
+    hook, where Python ignores it: the study waited on its workers for ever (1 CI run)."""
+    import signal
+
+    from fleetform._io import exit_on_signals
+
+    with exit_on_signals((signal.SIGTERM,)):
+        results = map_in_processes(_slow_after_first, range(4), 2, what="a test")
+        assert next(results) == 0
+        try:  # the handler runs here and its SystemExit is lost, as in an at-fork hook
+            signal.raise_signal(signal.SIGTERM)
+        except SystemExit:
+            pass
+        t0 = time.monotonic()
+        with pytest.raises(SystemExit) as exc:
+            next(results)
+        assert exc.value.code == 128 + signal.SIGTERM
+        assert time.monotonic() - t0 < 30  # not after the workers' 60 s sleeps
+    assert multiprocessing.active_children() == []
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's parent-death signal")
 def test_a_helper_process_ends_when_its_parent_is_killed(stopped_at_end):
     """`fleet up` killed by SIGKILL left its virtual NAO server running for 12 minutes."""

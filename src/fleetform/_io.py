@@ -391,6 +391,7 @@ def exit_on_signals(
         return
 
     def _exit(signum: int, _frame: object) -> None:
+        _STOPS.append(signum)  # (for ``stop_pending``: the raise below can be swallowed)
         raise SystemExit(128 + signum)
 
     old = {}
@@ -402,6 +403,22 @@ def exit_on_signals(
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+        if old:
+            _STOPS.clear()
+
+
+# The stop signals ``exit_on_signals`` turned into SystemExit, while inside it.
+_STOPS: list[int] = []
+
+
+def stops_seen() -> tuple[int, int | None]:
+    """How many stop signals ``exit_on_signals`` turned into SystemExit, and the last one.
+
+    Such a SystemExit can be lost: Python ignores an exception raised where it cannot propagate
+    (an at-fork hook, such as logging's, when the signal comes as a worker process is forked),
+    and a study then waited on its workers for ever. A long wait in the main thread compares
+    the count with the one when it began."""
+    return len(_STOPS), (_STOPS[-1] if _STOPS else None)
 
 
 def _remove_abandoned(out: Path) -> None:

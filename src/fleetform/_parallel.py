@@ -25,7 +25,7 @@ from multiprocessing.context import BaseContext
 from multiprocessing.process import BaseProcess
 from typing import TypeVar
 
-from fleetform._io import STOP_SIGNALS
+from fleetform._io import STOP_SIGNALS, stops_seen
 
 __all__ = ["WorkerDied", "in_worker", "map_in_processes", "may_fork"]
 
@@ -114,10 +114,11 @@ def map_in_processes(
     # an error on every pending future, and one cancelled meanwhile (``map``'s clean-up,
     # ``shutdown(cancel_futures=True)``) kills its manager thread before it stops the other
     # workers, which then keep the interpreter from exiting.
+    seen = stops_seen()[0]
     try:
         hand_out()
         while ahead:
-            done = _result(ahead.popleft())
+            done = _result(ahead.popleft(), seen)
             hand_out()
             yield from done
     except BaseException as exc:
@@ -134,15 +135,20 @@ def map_in_processes(
 _SIGNAL_POLL_S = 0.1
 
 
-def _result(fut: Future[_R]) -> _R:
+def _result(fut: Future[_R], seen: int = 0) -> _R:
     """``fut.result()``, in short waits: a signal (SIGTERM, SIGHUP, Ctrl-C) that the kernel hands
     to one of the executor's threads only sets Python's flag, and a main thread blocked in one
-    long wait would never run the handler (a study stopped by SIGTERM hung in 1 stop of 15)."""
+    long wait would never run the handler (a study stopped by SIGTERM hung in 1 stop of 15).
+    A stop signal turned into SystemExit since ``seen`` (``stops_seen``) whose SystemExit was
+    lost (raised in an at-fork hook as a worker was forked: a study hung in 1 CI run) is raised
+    again here."""
     while True:
         try:
             return fut.result(timeout=_SIGNAL_POLL_S)
         except FuturesTimeout:
-            continue
+            count, last = stops_seen()
+            if count > seen and last is not None:
+                raise SystemExit(128 + last) from None
 
 
 # A child started with ``child_env()`` ends when the process that started it dies, even by

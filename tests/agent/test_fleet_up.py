@@ -164,19 +164,21 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
     assert not left
 
 
-def _fleet_at_work(out, stopped_at_end, stderr_until) -> subprocess.Popen[bytes]:
+def _fleet_at_work(
+    out, stopped_at_end, stderr_until, phase: bytes = b": exchange"
+) -> subprocess.Popen[bytes]:
     """``fleet up`` of 3 robots into ``out``, in its own process group (as a terminal runs it),
-    once its agents are at work (an agent at the exchange)."""
-    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3"]
+    once its agents are at work (an agent at ``phase``, the exchange by default)."""
+    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3", "--seed", "1"]
     proc = subprocess.Popen(
-        [*argv, "--seed", "1", "--out", str(out), "--no-gif"],
+        [*argv, "--out", str(out), "--no-gif", "--timeout", "180"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         start_new_session=True,
     )
     stopped_at_end(proc)
-    seen = stderr_until(proc, b": exchange")
-    assert b": exchange" in seen, seen
+    seen = stderr_until(proc, phase)
+    assert phase in seen, seen
     return proc
 
 
@@ -235,21 +237,6 @@ def _children(pid: int) -> dict[int, bytes]:
     return found
 
 
-def _fleet_walking(out, stopped_at_end, stderr_until) -> subprocess.Popen[bytes]:
-    """``fleet up`` of 3 robots into ``out`` (its own process group), once an agent walks."""
-    argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3", "--seed", "1"]
-    proc = subprocess.Popen(
-        [*argv, "--out", str(out), "--no-gif", "--timeout", "180"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    stopped_at_end(proc)
-    seen = stderr_until(proc, b": walk")
-    assert b": walk" in seen, seen
-    return proc
-
-
 def test_a_sigint_to_fleet_up_alone_is_passed_on_to_its_agents_at_once(
     tmp_path, stopped_at_end, stderr_until
 ):
@@ -257,7 +244,7 @@ def test_a_sigint_to_fleet_up_alone_is_passed_on_to_its_agents_at_once(
     walk on for the 3 s they are given and finish: "pyramid built", success, and
     ``interrupted.phase`` "correct" for a signal that came during the walk."""
     out = tmp_path / "up"
-    proc = _fleet_walking(out, stopped_at_end, stderr_until)
+    proc = _fleet_at_work(out, stopped_at_end, stderr_until, b": walk")
     os.kill(proc.pid, signal.SIGINT)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -279,7 +266,7 @@ def test_a_virtual_nao_server_killed_mid_walk_fails_the_mission_and_keeps_the_fo
     """The server's death (SIGKILL during the walk) ended fleet up with exit code 2, "stopped
     answering as the fleet ended", and no OUT: the agents' records and logs were deleted."""
     out = tmp_path / "up"
-    proc = _fleet_walking(out, stopped_at_end, stderr_until)
+    proc = _fleet_at_work(out, stopped_at_end, stderr_until, b": walk")
     servers = [pid for pid, cmd in _children(proc.pid).items() if b"\0serve\0" in cmd]
     assert len(servers) == 1
     os.kill(servers[0], signal.SIGKILL)
