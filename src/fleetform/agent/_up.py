@@ -96,23 +96,14 @@ def _truth_reader(url: str, timeout_s: float = TRUTH_TIMEOUT_S) -> Any:
 
 
 def _answer(qi: Any, future: Any, timeout_s: float, call: str) -> Any:
-    """A qi future's value within ``timeout_s``, waited for in 0.1 s slices (as
-    ``NaoqiRobot._wait``: Ctrl-C interrupts it); RuntimeError when it is not answered in time
-    (the call is cancelled) or failed."""
-    from fleetform.naoqi._robot import _cancel
+    """A qi future's value within ``timeout_s`` (``wait_future``: Ctrl-C interrupts the wait);
+    RuntimeError, as qi's for a server gone, when it is not answered in time or failed."""
+    from fleetform.naoqi._robot import wait_future
 
-    deadline = time.monotonic() + timeout_s
-    running = qi.FutureState.Running
     try:
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0.0:
-                raise RuntimeError(f"{call}: no answer within {timeout_s:g} s")
-            if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
-                return future.value()
-    except BaseException:
-        _cancel(future)
-        raise
+        return wait_future(qi, future, timeout_s)
+    except TimeoutError:
+        raise RuntimeError(f"{call}: no answer within {timeout_s:g} s") from None
 
 
 def check_faults(

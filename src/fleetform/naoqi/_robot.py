@@ -215,27 +215,17 @@ class NaoqiRobot:
         """The future's value within the timeout, waited for in 0.1 s slices so that Ctrl-C
         (and a signal turned into SystemExit) interrupts it; a call given up is cancelled."""
         timeout = self.timeout_s if timeout_s is None else timeout_s
-        deadline = time.monotonic() + timeout
-        running = self._qi.FutureState.Running
         try:
-            while True:
-                left = deadline - time.monotonic()
-                if left <= 0.0:
-                    _cancel(future)
-                    why = f"no answer within {timeout:g} s"
-                    if self._silent is None:  # (the first call left unanswered is named)
-                        self._silent = f"{call}: {why}"
-                    if call == "ALMotion.stopMove":
-                        self._stop_sent = True  # a stop it did not answer is the one stop
-                    raise NaoqiError(self.name, call, why)
-                if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
-                    break
-            return future.value()
+            return wait_future(self._qi, future, timeout)
+        except TimeoutError:
+            why = f"no answer within {timeout:g} s"
+            if self._silent is None:  # (the first call left unanswered is named)
+                self._silent = f"{call}: {why}"
+            if call == "ALMotion.stopMove":
+                self._stop_sent = True  # a stop it did not answer is the one stop
+            raise NaoqiError(self.name, call, why) from None
         except RuntimeError as exc:
             raise NaoqiError(self.name, call, str(exc).strip() or "failed") from None
-        except BaseException:
-            _cancel(future)
-            raise
 
     def _call(self, service: str, method: str, *args: Any, timeout_s: float | None = None) -> Any:
         """``service.method(*args)`` with the timeout; NaoqiError on any failure."""
@@ -423,6 +413,24 @@ class NaoqiRobot:
 
     def __repr__(self) -> str:
         return f"NaoqiRobot({self.url!r}, closed={self._closed})"
+
+
+def wait_future(qi: Any, future: Any, timeout_s: float) -> Any:
+    """A qi future's value within ``timeout_s``, waited for in 0.1 s slices so that Ctrl-C (and
+    a signal turned into SystemExit) interrupts it. TimeoutError when it does not come in time,
+    qi's RuntimeError when the call failed; a call given up on is cancelled."""
+    deadline = time.monotonic() + timeout_s
+    running = qi.FutureState.Running
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                raise TimeoutError(f"no answer within {timeout_s:g} s")
+            if future.wait(max(1, int(min(left, 0.1) * 1000))) != running:
+                return future.value()
+    except BaseException:
+        _cancel(future)
+        raise
 
 
 def _cancel(future: Any) -> None:
