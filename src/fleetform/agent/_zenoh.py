@@ -39,7 +39,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -544,38 +544,20 @@ class ZenohLink:
                     log.exception("death callback")
 
     def _on_member(self, sample: Any) -> None:
-        import zenoh
-
-        parts = str(sample.key_expr).rsplit("/", 2)
-        try:
-            who, zid = int(parts[-2]), parts[-1]
-        except (ValueError, IndexError):
-            return
-        with self._cond:
-            sessions = self._members.setdefault(who, set())
-            if sample.kind == zenoh.SampleKind.PUT:
-                sessions.add(zid)
+        token = _token(sample, str)
+        if token is not None:
+            with self._cond:
+                sessions = _tally(self._members, *token)
                 if len(sessions) > 1:
-                    self.ever_duplicated.add(who)
-            else:
-                sessions.discard(zid)
-            self._cond.notify_all()
+                    self.ever_duplicated.add(token[0])
+                self._cond.notify_all()
 
     def _on_roster(self, sample: Any) -> None:
-        import zenoh
-
-        parts = str(sample.key_expr).rsplit("/", 2)
-        try:
-            who, size = int(parts[-2]), int(parts[-1])
-        except (ValueError, IndexError):
-            return
-        with self._cond:
-            sizes = self._sizes.setdefault(who, set())
-            if sample.kind == zenoh.SampleKind.PUT:
-                sizes.add(size)
-            else:
-                sizes.discard(size)
-            self._cond.notify_all()
+        token = _token(sample, int)
+        if token is not None:
+            with self._cond:
+                _tally(self._sizes, *token)
+                self._cond.notify_all()
 
     # -- membership -----------------------------------------------------------------------------
     def announce_size(self, size: int) -> None:
@@ -689,3 +671,28 @@ def _endpoints(config: Any, key: str) -> list[str]:
 def _order(state: dict[str, Any]) -> tuple[int, int]:
     """States compare by attempt, then by barriers passed."""
     return int(state.get("attempt", 0)), int(state.get("seq", 0))
+
+
+_V = TypeVar("_V")
+
+
+def _token(sample: Any, parse: Callable[[str], _V]) -> tuple[int, _V, bool] | None:
+    """A liveliness token ``.../<id>/<value>``: the robot id, its value, and whether it came
+    (a put) or went; None when the key is not one."""
+    import zenoh
+
+    parts = str(sample.key_expr).rsplit("/", 2)
+    try:
+        return int(parts[-2]), parse(parts[-1]), sample.kind == zenoh.SampleKind.PUT
+    except (ValueError, IndexError):
+        return None
+
+
+def _tally(table: dict[int, set[_V]], who: int, value: _V, came: bool) -> set[_V]:
+    """Robot ``who``'s values in ``table``, ``value`` added (came) or taken away (went)."""
+    values = table.setdefault(who, set())
+    if came:
+        values.add(value)
+    else:
+        values.discard(value)
+    return values
