@@ -674,13 +674,13 @@ def _where(
             where.append(f"robot {i} in {recorded[i]} (its record; no state heard)")
         elif st is None:
             where.append(f"robot {i}: no state heard")
-        elif st.get("phase") == "ended":
+        elif phase == "ended":
             how = " (failed)" if st.get("failed") else ""
             where.append(f"robot {i} had ended its mission{how}, waiting for the others' end")
-        elif st.get("phase") == "waiting":
+        elif phase == "waiting":
             where.append(f"robot {i} waiting for a dead robot to rejoin (after '{st.get('what')}')")
         else:
-            where.append(f"robot {i} in {st.get('phase') or 'no phase yet'} at '{st.get('what')}'")
+            where.append(f"robot {i} in {phase or 'no phase yet'} at '{st.get('what')}'")
     return ", ".join(where) + " (their logs: agents/agent-*.log)"
 
 
@@ -792,9 +792,8 @@ def merge_records(
 
 
 def _bus(agents: list[dict[str, Any]]) -> dict[str, int]:
-    """The fleet's ``bus``: every message (and byte) its agents sent, their end included (an
-    agent's own record's ``bus`` stops at its mission's end, before the agents wait for each
-    other), and those heard of an agent that left no record."""
+    """The fleet's ``bus``: every message (and byte) its agents sent, their wait for each
+    other's end included, and those heard of an agent that left no record."""
     return {
         "messages": sum(sum(a["messages"].values()) for a in agents),
         "bytes": sum(sum(a["bytes"].values()) for a in agents),

@@ -560,7 +560,15 @@ def _checked_by_the_map(
         det_pairs, occluder = _unique_when_hidden(ctx, found, det_pairs)
     if det_pairs.shape[0]:
         (bad, _), rank = _map_cost(
-            n, X, owner, det_pairs, epsilon, ctx.sensing_range, ctx.cache, None, occluder
+            n,
+            X,
+            owner,
+            det_pairs,
+            epsilon,
+            ctx.sensing_range,
+            ctx.cache,
+            _memo(ctx, occluder),
+            occluder,
         )
         disagreements = int(bad)
         if bad:
@@ -591,6 +599,12 @@ def _checked_by_the_map(
     return det_pairs, disagreements, doubtful, unseen
 
 
+def _memo(ctx: _Context, occluder: float) -> _CostMemo | None:
+    """``ctx.memo`` for map costs with ``ctx.occluder`` (every cost it holds is one), else
+    None (the check without the exemption, ``_unique_when_hidden`` having withdrawn it)."""
+    return ctx.memo if occluder == ctx.occluder else None
+
+
 def _mates(pairs: IntArray, n_det: int) -> IntArray:
     """Each detection's partner in ``pairs`` (-1: none)."""
     mate = np.full(n_det, -1, dtype=np.int64)
@@ -612,7 +626,7 @@ def _unique_when_hidden(
     ``found`` and their pairs left out. When that cannot be shown (too many robots or
     identifications, the budget spent), the check runs as without the exemption (0)."""
     X, owner, n, epsilon, R = ctx.X, ctx.owner, ctx.n, ctx.epsilon, ctx.sensing_range
-    (bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, R, ctx.cache, None, ctx.occluder)
+    (bad, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, R, ctx.cache, ctx.memo, ctx.occluder)
     if bad:
         return det_pairs, ctx.occluder  # a disagreement either way
     (plain, _), _ = _map_cost(n, X, owner, det_pairs, epsilon, R, ctx.cache)  # (memo: occluder's)
@@ -644,7 +658,9 @@ def _unique_when_hidden(
         return det_pairs, 0.0
     amb = np.zeros(X.shape[0], dtype=bool)
     for other in every.solutions:
-        (other_bad, _), _ = _map_cost(n, X, owner, other, epsilon, R, ctx.cache, None, ctx.occluder)
+        (other_bad, _), _ = _map_cost(
+            n, X, owner, other, epsilon, R, ctx.cache, ctx.memo, ctx.occluder
+        )
         if not other_bad:
             amb |= _mates(other, X.shape[0]) != mine
     if not amb.any():
