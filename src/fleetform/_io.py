@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from fleetform._text import first_few
 from fleetform.errors import InputError
 
 __all__ = [
@@ -210,7 +211,7 @@ def _check_replaceable(out: Path, target: Path) -> None:
     except OSError as exc:
         raise InputError(f"{out}: cannot read ({exc.strerror or exc})") from None
     if names and OUT_MARK not in names:
-        shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+        shown = first_few(names)
         raise InputError(
             f"{out}: exists without {OUT_MARK}, the mark of a folder fleetform wrote (older "
             f"versions wrote none), holds {shown} and would be replaced whole; give a new "
@@ -219,10 +220,9 @@ def _check_replaceable(out: Path, target: Path) -> None:
     if names:
         extra = _not_written(target)
         if extra:
-            shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
             raise InputError(
-                f"{out}: holds {shown}, which fleetform did not write and replacing the folder "
-                "would delete; move them out, or give another folder"
+                f"{out}: holds {first_few(extra)}, which fleetform did not write and replacing "
+                "the folder would delete; move them out, or give another folder"
             )
 
 
@@ -391,7 +391,7 @@ def exit_on_signals(
         return
 
     def _exit(signum: int, _frame: object) -> None:
-        _STOPS.append(signum)  # (for ``stop_pending``: the raise below can be swallowed)
+        _STOPS.append(signum)  # (for ``stops_seen``: the raise below can be swallowed)
         raise SystemExit(128 + signum)
 
     old = {}
@@ -484,11 +484,8 @@ def atomic_dir(out: Path) -> Iterator[Path]:
             # kept whole beside the new one, under a name of its own, rather than deleted
             kept = Path(tempfile.mkdtemp(dir=out.parent, prefix=f"{out.name}.kept-"))
             os.replace(out, kept)  # onto the empty folder just made
-            shown_added = ", ".join(added[:3]) + (
-                f" and {len(added) - 3} more" if len(added) > 3 else ""
-            )
             print(
-                f"fleetform: warning: {shown}: {shown_added} appeared in it while the command ran; "
+                f"fleetform: warning: {shown}: {first_few(added)} appeared in it while the command ran; "
                 f"the previous folder, with them, is kept as {kept}",
                 file=sys.stderr,
             )
