@@ -1099,10 +1099,7 @@ def _not_ready(loc: Localization, near_m: float | None = None) -> str:
             f"{loc.unseen_text(near_m=near_m)}"
         )
     if loc.unexplained:
-        return (
-            f"the identification ({loc.identification}) is one the noise bounds cannot explain: "
-            "was something not of the fleet seen by two or more robots?"
-        )
+        return loc.unexplained_text()
     if loc.ambiguous:  # first: a symmetric layout leaves every robot without a neighbour
         return f"{len(loc.ambiguous)} detection(s) fit two identifications"
     lonely = [c[0] for c in loc.components if len(c) == 1]
