@@ -32,8 +32,8 @@ def test_a_wrapped_angle_is_within_and_points_the_same_way(deg):
 def test_a_path_sample_and_fleet_ups_drawn_pose_give_theta_within_the_range():
     """fleet up's copy of the paths' pose row wrapped by atan2 (-180 for -pi), the mission's
     own by the other convention."""
-    from fleetform.mission._fleet import _pose_row
+    from fleetform.mission._fleet import pose_row
 
-    assert _pose_row(np.array([1.0, 2.0, -math.pi])) == [1.0, 2.0, 180.0]
-    assert _pose_row(np.array([0.0, 0.0, math.radians(-179.9999)])) == [0.0, 0.0, 180.0]
-    assert _pose_row(np.array([0.0, 0.0, math.radians(12.345)])) == [0.0, 0.0, 12.345]
+    assert pose_row(np.array([1.0, 2.0, -math.pi])) == [1.0, 2.0, 180.0]
+    assert pose_row(np.array([0.0, 0.0, math.radians(-179.9999)])) == [0.0, 0.0, 180.0]
+    assert pose_row(np.array([0.0, 0.0, math.radians(12.345)])) == [0.0, 0.0, 12.345]

@@ -943,14 +943,14 @@ def _merge_truth(
 ) -> None:
     """Each robot's path from its own agent (start to final pose when it left none), and the
     common frame's offset from any agent that knew it."""
-    from fleetform.mission._fleet import _pose_row
+    from fleetform.mission._fleet import pose_row
 
     paths = []
     t_end = max((p[-1][0] for r in records.values() for p in r["truth"]["paths"] if p), default=0)
     for i in range(n):
         own = records[i]["truth"]["paths"][i] if i in records else []
         if not own:
-            own = [[0.0, *_pose_row(start[i])], [t_end, *_pose_row(final[i])]]
+            own = [[0.0, *pose_row(start[i])], [t_end, *pose_row(final[i])]]
         paths.append(own)
     truth["paths"] = paths
     truth["start"] = [p[0][1:] for p in paths]

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from fleetform.robot import Robot
     from fleetform.vision import Detection, SearchParams, Sighting
 
-__all__ = ["Context", "Fleet", "Moved", "RobotFailed", "RobotFleet", "SavedFrame"]
+__all__ = ["Context", "Fleet", "Moved", "RobotFailed", "RobotFleet", "SavedFrame", "pose_row"]
 
 log = logging.getLogger(__name__)
 
@@ -237,7 +237,7 @@ class RobotFleet:
         if truth is not None:
             poses = truth()
             self._world_size = max(self._world_size, len(poses))
-            self._paths = {i: [[0.0, *_pose_row(poses[i])]] for i in self.robots}
+            self._paths = {i: [[0.0, *pose_row(poses[i])]] for i in self.robots}
 
     @property
     def size(self) -> int:
@@ -308,7 +308,7 @@ class RobotFleet:
             return
         poses = self.truth()
         if poses is not None:
-            self._paths[i].append([round(ctx.now(i), 3), *_pose_row(poses[i])])
+            self._paths[i].append([round(ctx.now(i), 3), *pose_row(poses[i])])
 
     # -- observing --------------------------------------------------------------------------------
     def search(self, who: Sequence[int], *, first: bool, ctx: Context) -> dict[int, Report]:
@@ -565,7 +565,7 @@ def _nearest(sightings: list[Sighting], expected: FloatArray, gate: float) -> Fl
     return np.mean([p for _d, p in by_frame.values()], axis=0)
 
 
-def _pose_row(pose: FloatArray) -> list[float]:
+def pose_row(pose: FloatArray) -> list[float]:
     """A pose (x, y metres, theta radians) as a path's sample has it: metres to 5 decimals,
     degrees within (-180, 180] to 3 (``fleet up`` draws a robot without a path with it too)."""
     # (rounded, then wrapped again: -179.9996 rounds to -180.0)
