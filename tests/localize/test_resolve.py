@@ -19,6 +19,7 @@ from fleetform.localize import (
     step_aside,
 )
 from fleetform.localize._feasible import ExtraScans, NoiseBounds, possible
+from fleetform.profile import PROFILES
 
 PAPER_NOISE = {"position_noise": 0.2, "orientation_noise_deg": 1.0}
 
@@ -85,17 +86,64 @@ def test_searching_again_settles_a_benchmark_ambiguity():
 
 def test_a_step_aside_settles_what_searches_from_the_same_spot_cannot():
     # 15-robot benchmark fleet 29: leaves 9 (seen by 8) and 13 (seen by 10) sit at offsets only
-    # 0.09 m apart; searches from the same spot leave it ambiguous, so robot 9 steps aside.
+    # 0.09 m apart; searches from the same spot leave it ambiguous, so a robot with an
+    # ambiguous detection steps aside: 8, the one that sees the most.
     p_world = random_fleet(15, rng=29)
     out = simulate_searches(p_world, rng=10_029, **PAPER_NOISE)
-    assert [r for r, _ in out.steps] == [9]
+    assert [r for r, _ in out.steps] == [8]
     assert np.isclose(np.hypot(*out.steps[0][1]), 1.3)
-    assert np.allclose(np.delete(out.positions, 9, axis=0), np.delete(p_world, 9, axis=0))
+    assert np.allclose(np.delete(out.positions, 8, axis=0), np.delete(p_world, 8, axis=0))
     assert _all_right(out.localization, out.positions)
-    # The step keeps robot 9 clear of everyone and in sight of its neighbour.
-    d = np.hypot(*(out.positions - out.positions[9]).T)
-    assert np.delete(d, 9).min() >= 1.0 - 0.2
-    assert d[8] <= DEFAULT_SENSING_RANGE
+    # The step keeps robot 8 clear of everyone and in sight of a neighbour.
+    d = np.delete(np.hypot(*(out.positions - out.positions[8]).T), 8)
+    assert d.min() >= 1.0 - 0.2
+    assert d.min() <= DEFAULT_SENSING_RANGE - 0.5
+
+
+def _row(n: int, spacing: float, rng: int) -> np.ndarray:
+    g = np.random.default_rng(rng)
+    return np.c_[np.arange(n) * spacing, np.zeros(n)] + g.uniform(-0.02, 0.02, (n, 2))
+
+
+@pytest.mark.parametrize("n", [5, 6, 7])
+def test_a_row_of_evenly_spaced_robots_is_settled_by_steps_across_it(n):
+    # Every inner robot of an evenly spaced row has a twin (its neighbours seen along the same
+    # two vectors), which no search from the same spot can break. An end robot stepping out
+    # along the row (the one that sees the fewest) settled only itself: rows of 5 or more stayed
+    # ambiguous. Inner robots step across the row, each unlike the steps before. The loop is the
+    # mission's (NAO profile: steps of half d_e, 0.5 m clear, 0.2 m inside the range).
+    nao = PROFILES["nao"]
+    p_world = _row(n, 0.8, rng=n)  # each robot sees its two neighbours only
+    kw = {"sensing_range": nao.sensing_range, "position_noise": nao.position_noise}
+    taken: list[np.ndarray] = []
+    movers = []
+    for k in range(4):
+        reps = simulate_reports(
+            p_world, orientation_noise_deg=nao.orientation_noise_deg, rng=[n, k], **kw
+        )
+        loc = localize(reps, **nao.localize_kwargs())
+        if loc.ready or len(taken) == 3:
+            break
+        robot, vec = step_aside(
+            loc,
+            reps,
+            step=0.4,
+            clearance=0.5,
+            sensing_range=nao.sensing_range,
+            margin=0.2,
+            taken=taken,
+        )
+        p_world[robot] += vec
+        taken.append(vec)
+        movers.append(robot)
+    assert loc.ready
+    assert [list(g) for g in loc.neighbor_ids] == neighbours_in_range(p_world, nao.sensing_range)
+    assert 1 <= len(taken) <= 3
+    assert all(0 < r < n - 1 for r in movers)  # inner robots
+    assert all(abs(v[1]) > abs(v[0]) for v in taken)  # across the row
+    for a in range(len(taken)):
+        for b in range(a):
+            assert np.hypot(*(taken[a] - taken[b])) > 0.2  # each unlike the steps before
 
 
 def test_step_aside_is_none_without_ambiguity():

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
-from fleetform._text import counted
+from fleetform._text import counted, first_few
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -113,10 +113,27 @@ class _Display:
 
 
 def phase_notes(phase: Phase) -> str:
-    """A phase's notes as its console line shows them: "robot 1: ...; ..." ("" without)."""
+    """A phase's notes as its console line shows them: "robot 1: ...; robots 0, 2: ...; ..."
+    ("" without). One text noted for several robots is said once, with their ids, where it
+    first came (mission.json keeps a note per robot)."""
+    robots: dict[str, list[int]] = {}
+    parts: list[tuple[str, list[int] | None]] = []
+    for f in phase.notes:
+        what = str(f["what"])
+        if f["robot"] is None:
+            parts.append((what, None))
+        elif what in robots:
+            robots[what].append(int(f["robot"]))
+        else:
+            robots[what] = [int(f["robot"])]
+            parts.append((what, robots[what]))
     return "; ".join(
-        (f"robot {f['robot']}: " if f["robot"] is not None else "") + str(f["what"])
-        for f in phase.notes
+        what
+        if ids is None
+        else f"robot {ids[0]}: {what}"
+        if len(ids) == 1
+        else f"robots {first_few([str(i) for i in ids], 6)}: {what}"
+        for what, ids in parts
     )
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -64,14 +65,23 @@ def _after(seen: FloatArray, steps: FloatArray) -> FloatArray:
 
 
 def _best_step(
-    ok: NDArray[np.bool_], d: FloatArray, reach: float, steps: FloatArray
+    ok: NDArray[np.bool_],
+    d: FloatArray,
+    reach: float,
+    steps: FloatArray,
+    taken: Sequence[FloatArray] = (),
 ) -> FloatArray | None:
-    """Of the allowed directions ``ok``, the one keeping the most neighbours within ``reach``,
-    then the farthest from them (ties to the first)."""
+    """Of the allowed directions ``ok``, one unlike every step ``taken`` before (more than half
+    a step from each), then the one keeping the most neighbours within ``reach``, then the
+    farthest from them (ties to the first)."""
     if not ok.any():
         return None
     kept = (d <= reach).sum(axis=1)
-    best = max(np.flatnonzero(ok).tolist(), key=lambda t: (kept[t], d[t].min(), -t))
+    new = np.ones(steps.shape[0], dtype=bool)
+    if len(taken):
+        gap = distances(steps, np.array(taken, dtype=np.float64).reshape(-1, 2))
+        new = gap.min(axis=1) > 0.5 * np.hypot(*steps[0])
+    best = max(np.flatnonzero(ok).tolist(), key=lambda t: (new[t], kept[t], d[t].min(), -t))
     return steps[best].copy()
 
 
@@ -83,26 +93,38 @@ def step_aside(
     clearance: float = 1.0,
     sensing_range: float = DEFAULT_SENSING_RANGE,
     margin: float = 0.5,
+    taken: Sequence[ArrayLike] = (),
 ) -> tuple[int, FloatArray] | None:
     """Which robot steps aside, and by what vector (metres, its fixed frame), or None.
 
-    The robot is the one with an ambiguous detection that sees the fewest neighbours (ties to the
-    lowest id). It plans from its own detections only: the step keeps it ``clearance`` metres from
-    every robot it sees and within ``sensing_range - margin`` of as many of them as it can (at
-    least one), and of the directions that do so it takes the one farthest from them. Robots it
-    does not see are beyond the range, so at least ``sensing_range - step`` away after the step.
+    The robot is one with an ambiguous detection that sees the most neighbours, then has the
+    most ambiguous detections (ties to the lowest id). In a row of evenly spaced robots, where
+    every inner robot has a twin, that is an inner one: its step (away from its neighbours, so
+    across the row) changes the views of three robots, where an end robot's changed two. It
+    plans from its own detections only: the step keeps it ``clearance`` metres from every robot
+    it sees and within ``sensing_range - margin`` of as many of them as it can (at least one),
+    and of the directions that do so it takes the one farthest from them, preferring one unlike
+    every step ``taken`` before (vectors in the same frames: a fleet's fixed frames are parallel
+    when its robots start facing one way). Two robots moved by one vector look alike to each
+    other's neighbours again: a row whose inner robots stepped the same way across it keeps its
+    twins. Robots it does not see are beyond the range, so at least ``sensing_range - step``
+    away after the step.
     None when nothing is ambiguous or no direction keeps the robot in sight of a neighbour.
     """
     steps = _step_choices(step)
+    before = list(as_points(cast("ArrayLike", list(taken)), "taken")) if len(taken) else []
     if not loc.ambiguous:
         return None
     by_id = {r.id: r for r in reports}
-    owners = sorted({i for i, _ in loc.ambiguous}, key=lambda i: (by_id[i].count, i))
+    ambiguous: dict[int, int] = {}
+    for i, _ in loc.ambiguous:
+        ambiguous[i] = ambiguous.get(i, 0) + 1
+    owners = sorted(ambiguous, key=lambda i: (-by_id[i].count, -ambiguous[i], i))
     reach = sensing_range - margin
     for robot in owners:
         d = _after(by_id[robot].neighbors, steps)
         ok = (d.min(axis=1) >= clearance) & ((d <= reach).sum(axis=1) >= 1)
-        vec = _best_step(ok, d, reach, steps)
+        vec = _best_step(ok, d, reach, steps, before)
         if vec is not None:
             return robot, vec
     return None
@@ -388,7 +410,11 @@ class _SearchingFleet:
                 )
             else:
                 one = step_aside(
-                    self.loc, self.reports, step=self.step, sensing_range=self.sensing_range
+                    self.loc,
+                    self.reports,
+                    step=self.step,
+                    sensing_range=self.sensing_range,
+                    taken=[v for _, v in self.steps],
                 )
                 moves = [] if one is None else [one]
             if not moves:

@@ -116,7 +116,9 @@ class MissionParams:
     closed_loop : each follower finds its parent with the camera and corrects once (default).
     strategy : the planner's assignment strategy.
     rescan_rounds : rounds of searching again from the same spot while the fleet is not ready.
-    steps_aside : times one robot steps aside and the whole fleet searches again, after those.
+    steps_aside : times one robot steps aside and the whole fleet searches again, after those
+        (a row of n evenly spaced robots needs about n / 3: each step settles the twins of three
+        inner robots).
     step_aside_m : length of a step aside, metres (None: half of d_e).
     replans : times the fleet observes again and replans after a walk blocked at contact.
     correction_samples : measurements a follower averages of its parent (with a camera: pictures
@@ -140,7 +142,7 @@ class MissionParams:
     closed_loop: bool = True
     strategy: Strategy = "auto"
     rescan_rounds: int = 2
-    steps_aside: int = 1
+    steps_aside: int = 3
     step_aside_m: float | None = None
     replans: int = 1
     correction_samples: int = 3
@@ -639,17 +641,23 @@ class _Mission:
     def observe_until_ready(self, *, first: bool) -> Localization:
         """Search, exchange, localize; search again and step aside while the fleet is not ready
         (``rescan_rounds`` rounds per observation, ``steps_aside`` steps aside in all)."""
-        steps = 0
+        taken: list[FloatArray] = []  # this observation's steps aside, fixed frames
         while True:
-            loc, step = self._observe_once(first=first, may_step=steps < self.params.steps_aside)
+            loc, step = self._observe_once(
+                first=first, may_step=len(taken) < self.params.steps_aside, taken=taken
+            )
             if step is None:
                 return loc
-            steps += 1
+            taken.append(step[1])
             first = False
             robot, vector = step
-            self.begin("step-aside", f"robot {robot} steps aside, everyone searches again")
+            phase = self.begin("step-aside", f"robot {robot} steps aside, everyone searches again")
             if self._count_contacts(self.fleet.correct({robot: _go(vector)}, None, self)):
                 raise MissionFailed("step-aside", "walk blocked", robot)
+            phase.summary = (
+                f"robot {robot} stepped {np.hypot(*vector):.2f} m "
+                f"(step {len(taken)} of at most {self.params.steps_aside})"
+            )
 
     def _search_again(self, who: list[int]) -> None:
         """Robots ``who`` search again from the same spot, and the fleet hears what they saw."""
@@ -670,7 +678,7 @@ class _Mission:
         phase.summary = ", ".join(parts) + ", one message each"
 
     def _observe_once(
-        self, *, first: bool, may_step: bool
+        self, *, first: bool, may_step: bool, taken: Sequence[FloatArray] = ()
     ) -> tuple[Localization, tuple[int, FloatArray] | None]:
         """One observation of the fleet with its searches made again; the localization when
         ready, else the step aside to take (when ``may_step``), else MissionFailed."""
@@ -737,6 +745,7 @@ class _Mission:
                 clearance=2.0 * self.profile.radius + 0.1,
                 sensing_range=self.profile.sensing_range,
                 margin=0.2,
+                taken=taken,
             )
             if step is not None:
                 phase.summary = f"not ready ({why}): robot {step[0]} steps aside"
