@@ -60,6 +60,8 @@ def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(
     assert record["plan"]["assignment"] == [int(v) for v in alone.plan.assignment]
     assert record["common_frame_robot"] == int(alone.localization.common_frame_robot)
     assert max(e["error_m"] for e in record["errors"]) <= record["tolerance_m"]
+    # the room the virtual NAOs stood in, for the pictures' walls and distractors
+    assert record["truth"]["room"] == {"size": 10.0, "distractors": []}
 
 
 def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):

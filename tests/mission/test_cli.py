@@ -83,6 +83,23 @@ def test_a_failed_mission_exits_1_and_says_why(tmp_path, capsys):
     assert record["seed"] == 5 == json.loads((out / "scene.json").read_text())["seed"]
 
 
+def test_the_record_holds_the_scenes_room_for_the_pictures(tmp_path, capsys):
+    """mission.json's truth carries the room's size and its distractor cubes, as the scene gives
+    them, so that mission.png and mission.gif draw its walls and cubes (a mission that fails
+    early writes them too)."""
+    scene = tmp_path / "scene.json"
+    robots = [{"x": 0.0, "y": 0.0}, {"x": 0.8, "y": 0.1}, {"x": -3.5, "y": 0.0}]
+    cubes = [{"x": 1.2, "y": 1.1, "size": 0.25}, {"x": -0.8, "y": 0.9, "size": 0.2}]
+    scene.write_text(json.dumps({"robots": robots, "distractors": cubes, "room_size": 9.0}))
+    out = tmp_path / "out"
+    code, _, err = run(
+        ["mission", "--scene", str(scene), "--out", str(out), "--no-gif", "--no-frames"], capsys
+    )
+    assert code == 1, err
+    record = json.loads((out / "mission.json").read_text())
+    assert record["truth"]["room"] == {"size": 9.0, "distractors": cubes}
+
+
 BAD_SCENES = [
     ({"robots": [{"x": 0, "y": 0}, {"x": 0.1, "y": 0}]}, "overlaps"),
     ({"robots": [{"x": 0, "y": 0}, {"x": 9, "y": 0}]}, "outside the room"),

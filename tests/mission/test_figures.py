@@ -363,3 +363,131 @@ def test_the_animations_legend_band_holds_no_robot_at_any_moment():
         _limits(ax, [*paths, _legend_room(paths)], margin=0.35)
         y0, y1 = ax.get_ylim()
         assert np.vstack(paths)[:, 1].max() <= y1 - 0.28 * (y1 - y0)  # the top band is empty
+
+
+def _room_record(size: float, distractors=(), contact=None) -> dict:
+    """``_record``'s fleet (x 0.2-1.6, y 0.1-2.0) in a room of ``size`` metres centred on the
+    origin, with ``distractors`` [(x, y, edge)] and optionally one contact at ``contact``."""
+    rec = _record()
+    rec["truth"]["room"] = {
+        "size": size,
+        "distractors": [{"x": x, "y": y, "size": e} for x, y, e in distractors],
+    }
+    if contact is not None:
+        rec["contact_events"] = [
+            {
+                "robot": 1,
+                "other": None,
+                "phase": "walk",
+                "t": 12.0,
+                "x": contact[0],
+                "y": contact[1],
+            }
+        ]
+    return rec
+
+
+def _cubes(ax) -> list:
+    from fleetform.mission._figures import CUBE
+
+    return [p for p in ax.patches if p.get_facecolor()[:3] == pytest.approx(CUBE)]
+
+
+def _wall_in_view(ax, x: float) -> bool:
+    x0, x1 = ax.get_xlim()
+    return x0 < x < x1
+
+
+def test_the_top_view_draws_the_wall_a_robot_touched_and_says_what_it_is() -> None:
+    """A 4.6 m room (walls at +-2.3 m): the contact at x = 2.15, a robot's body against the east
+    wall, is drawn with the wall in view and a legend entry naming the room."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plot_mission(_room_record(4.6, contact=(2.15, 0.6)))
+    ax = fig.axes[0]
+    assert _wall_in_view(ax, 2.3)
+    assert "wall of the 4.6 m room\n(grey: outside it)" in _legend_texts(fig)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    legend = fig.legends[0].get_window_extent()
+    assert fig.bbox.x0 <= legend.x0 and legend.x1 <= fig.bbox.x1  # not cut at the edge
+    # what a user sees: beyond the wall the floor is grey, inside it white
+    rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+    h = fig.bbox.height
+
+    def pixel(x, y):
+        px, py = ax.transData.transform((x, y))
+        return rgb[round(h - py), round(px)]
+
+    assert pixel(2.45, 0.3).max() < 235 and pixel(2.45, 0.3).min() > 200
+    assert pixel(2.22, -0.2).min() > 245
+
+
+def test_a_small_fleet_in_a_big_room_is_not_zoomed_out_to_the_room() -> None:
+    """A 10 m room: its walls, 3 m and more from the fleet, are neither in view nor in the
+    legend; the view keeps to the fleet."""
+    fig = plot_mission(_room_record(10.0))
+    ax = fig.axes[0]
+    x0, x1 = ax.get_xlim()
+    assert x1 - x0 < 3.0
+    assert not _wall_in_view(ax, 5.0) and not _wall_in_view(ax, -5.0)
+    assert not any(t.startswith("wall") for t in _legend_texts(fig))
+
+
+def test_distractors_near_the_fleet_are_drawn_at_their_size_and_a_far_one_is_counted() -> None:
+    """Cubes a camera could see (within 1.45 m of where a robot stood) are in view, drawn as
+    orange squares of their edge; one 4 m away does not zoom the view out but is said."""
+    near = [(-0.6, 1.0, 0.2), (2.3, 2.3, 0.3)]
+    fig = plot_mission(_room_record(10.0, [*near, (-4.0, -4.0, 0.2)]))
+    ax = fig.axes[0]
+    cubes = {
+        (
+            round(c.get_x() + c.get_width() / 2, 6),
+            round(c.get_y() + c.get_height() / 2, 6),
+        ): c.get_width()
+        for c in _cubes(ax)
+    }
+    for x, y, e in near:
+        assert cubes[(x, y)] == pytest.approx(e)
+        x0, x1 = ax.get_xlim()
+        y0, y1 = ax.get_ylim()
+        assert x0 < x - e / 2 and x + e / 2 < x1 and y0 < y - e / 2 and y + e / 2 < y1
+    assert not _wall_in_view(ax, -5.0)
+    assert "orange distractor cube (1 more off the map)" in _legend_texts(fig)
+
+
+def test_without_a_room_nothing_of_one_is_drawn() -> None:
+    """A record without truth.room (NAOs over NAOqi, records before it): no wall, no cube."""
+    for rec in (_record(), _record(truth=False)):
+        fig = plot_mission(rec)
+        assert not _cubes(fig.axes[0])
+        assert not any("wall" in t or "distractor" in t for t in _legend_texts(fig))
+
+
+def test_plot_mission_rejects_a_bad_room() -> None:
+    rec = _room_record(2.0)
+    rec["truth"]["room"]["size"] = "big"
+    with pytest.raises(InputError, match="truth.room"):
+        plot_mission(rec)
+    rec["truth"]["room"] = {"size": 2.0, "distractors": [{"x": 0.0}]}
+    with pytest.raises(InputError, match="truth.room"):
+        plot_mission(rec)
+
+
+def test_the_gif_draws_the_room_and_its_distractors_in_every_frame() -> None:
+    from fleetform.mission._figures import CUBE, _Animation
+
+    rec = _room_record(4.6, [(-0.6, 1.0, 0.25)], contact=(2.15, 0.6))
+    anim = _Animation(rec, 3)
+    texts = [t.get_text() for t in anim.ax.get_legend().get_texts()]
+    assert "wall of the 4.6 m room\n(grey: outside it)" in texts
+    assert "orange distractor cube" in texts
+    assert _wall_in_view(anim.ax, 2.3)
+    anim.draw(anim.t1, 2)  # (the equal aspect places the axes when drawn)
+    x, y = anim.ax.transData.transform((-0.6, 1.0))
+    row, col = round(anim.fig.bbox.height - y), round(x)
+    with Image.open(io.BytesIO(animate_mission(rec, frames=3))) as im:
+        for k in range(3):
+            im.seek(k)
+            got = np.asarray(im.convert("RGB"))[row, col] / 255
+            np.testing.assert_allclose(got, CUBE, atol=0.08)

@@ -15,6 +15,7 @@ from fleetform._cli.mission import (
     ProfileOpt,
     ScheduleOpt,
     SeedOpt,
+    add_room,
     preload_figures,
     stop_on_signals,
 )
@@ -333,13 +334,13 @@ def up_cmd(
             _note_interrupted(run.record, exc, "stopping the agents", gif)
         record = run.record
         try:
-            _write_up(tmp, record, gif and stopped is None)
+            _write_up(tmp, record, gif and stopped is None, sc)
         except BaseException as exc:
             if stopped is not None or interrupting_signal(exc) is None:
                 raise
             stopped = exc
             _note_interrupted(record, exc, "writing the outputs", gif)
-            _write_up(tmp, record, False)
+            _write_up(tmp, record, False, sc)
     _report_up(record, out, console, as_json, exit_on_failure=stopped is None)
     if stopped is not None:
         raise stopped
@@ -371,14 +372,16 @@ def _kill_spec(kill: str | None) -> tuple[int, str] | None:
         raise InputError(f"--kill {kill!r}: ID@WHEN, e.g. 2@walk") from None
 
 
-def _write_up(tmp: Path, record: dict[str, Any], gif: bool) -> None:
-    """scene.json, mission.json, mission.png and (with the truth) mission.gif into ``tmp``."""
+def _write_up(tmp: Path, record: dict[str, Any], gif: bool, scene: Any) -> None:
+    """scene.json, mission.json, mission.png and (with the truth) mission.gif into ``tmp``;
+    the record's truth gets the room of ``scene`` (``add_room``)."""
     from fleetform._cli.plan import save_figure
     from fleetform._io import write_bytes_atomic, write_json_atomic
     from fleetform.mission import animate_mission, plot_mission
 
     if (tmp / "agents" / "scene.json").exists():  # (moved already by an interrupted first call)
         (tmp / "agents" / "scene.json").replace(tmp / "scene.json")
+    add_room(record, scene)
     write_json_atomic(tmp / "mission.json", record)
     save_figure(plot_mission(record), tmp / "mission.png")
     if gif and record.get("truth") is not None:

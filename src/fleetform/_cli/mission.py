@@ -296,8 +296,25 @@ def _write(
 
     if skipped is not None and record.get("interrupted") is not None:
         record["interrupted"]["skipped"] = skipped
+    add_room(record, scene)
     with atomic_dir(out) as tmp:
         _write_outputs(tmp, result, record, scene, gif=gif, frames=frames)
+
+
+def add_room(record: dict[str, Any], scene: Scene | None) -> None:
+    """``record["truth"]["room"]``: the simulated room, so that the pictures draw its walls and
+    distractor cubes: ``{"size": metres, "distractors": [{"x", "y", "size"}]}`` as ``scene``
+    gives them (world frame, metres). Nothing without a scene or a truth (NAOs over NAOqi: no
+    room is known)."""
+    truth = record.get("truth")
+    if scene is None or truth is None:
+        return
+    truth["room"] = {
+        "size": float(scene.room_size),
+        "distractors": [
+            {"x": float(d.x), "y": float(d.y), "size": float(d.size)} for d in scene.distractors
+        ],
+    }
 
 
 def _write_interrupted(

@@ -23,7 +23,7 @@ import numpy as np
 
 from fleetform.errors import InputError
 from fleetform.geometry import rot2
-from fleetform.robot import BODY_RADIUS_M
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -36,6 +36,9 @@ TICK_M = 0.24  # length of a heading tick
 ERROR = "tab:red"
 LEADER = "tab:green"
 PATTERN = "0.6"
+WALL = "0.25"
+OUTSIDE = "0.86"  # the floor beyond a wall
+CUBE = (1.0, 0.35, 0.0)  # the orange of fleetform.sim's distractors, as `sim scene` draws them
 _MAX_FRAMES = 1000
 
 Record = Mapping[str, Any]
@@ -103,6 +106,7 @@ class _Truth:
             self.offset = pose[:2]
             if pose.size == 3:
                 self.rotation = rot2(math.radians(pose[2]))
+        self.room = _Room.read(truth.get("room"))
         if len(self.start) != n or len(self.final) != n or len(raw_paths) != n:
             raise InputError(
                 f"mission record: truth must have one start, final pose and path per robot ({n})"
@@ -137,6 +141,46 @@ class _Truth:
         keep = p[p[:, 0] <= t, 1:3]
         x, y, _ = self.pose_at(i, t)
         return np.vstack([keep, [[x, y]]])
+
+
+class _Room:
+    """The simulated room of a record (``truth.room``, world frame): walls at +-``half`` metres
+    in x and y, and the orange distractor cubes, (K, 3) rows of [x, y, edge] metres."""
+
+    def __init__(self, half: float, distractors: np.ndarray) -> None:
+        self.half, self.distractors = half, distractors
+
+    @classmethod
+    def read(cls, room: Any) -> _Room | None:
+        """``{"size": 2.0, "distractors": [{"x": .., "y": .., "size": ..}]}``, as a scene file
+        gives the room (``room_size``, ``distractors``); None (real robots: no room known)."""
+        if room is None:
+            return None
+        bad = InputError(
+            "mission record: truth.room must be {size, distractors: [{x, y, size}]} or null"
+        )
+        try:
+            size = float(room["size"])
+            rows = [[float(d["x"]), float(d["y"]), float(d["size"])] for d in room["distractors"]]
+        except (KeyError, TypeError, ValueError):
+            raise bad from None
+        cubes = np.array(rows, dtype=float).reshape(-1, 3)
+        if not (math.isfinite(size) and size > 0) or not np.isfinite(cubes).all():
+            raise bad
+        if (cubes[:, 2] <= 0).any():
+            raise bad
+        return cls(size / 2.0, cubes)
+
+    def wall_beside(self, xy: np.ndarray) -> np.ndarray | None:
+        """(2,) a point just beyond the wall a robot centred at ``xy`` touches, or None: the
+        robot's body reaches that wall (within 5 cm)."""
+        gap = self.half - np.abs(xy)
+        k = int(np.argmin(gap))
+        if gap[k] > BODY_RADIUS_M + 0.05:
+            return None
+        out = np.array(xy, dtype=float)
+        out[k] = math.copysign(self.half + 0.1, xy[k])
+        return out
 
 
 class _Plan:
@@ -282,6 +326,67 @@ def _draw_slots(ax: Axes, plan: _Plan, slots: np.ndarray, n: int) -> np.ndarray:
     return slots
 
 
+def _room_points(room: _Room, truth: _Truth, contacts: np.ndarray) -> list[np.ndarray]:
+    """What of the room the view must hold: the distractors within a camera's range of where a
+    robot stood (a camera may have taken one for a NAO, a walk may have met one), and beyond
+    each contact the wall the robot touched, when it touched one."""
+    out = []
+    stood = _finite_points([p[:, 1:3] for p in truth.paths])
+    for x, y, edge in room.distractors:
+        if stood.size and float(np.hypot(*(stood - (x, y)).T).min()) <= CAMERA_RANGE_M:
+            out.append(np.array([[x - edge / 2, y - edge / 2], [x + edge / 2, y + edge / 2]]))
+    for _t, x, y in contacts:
+        beyond = room.wall_beside(np.array([x, y]))
+        if beyond is not None:
+            out.append(beyond[None, :])
+    return out
+
+
+def _draw_room(ax: Axes, room: _Room) -> list[Any]:
+    """The walls that fall in the view, grey beyond them (outside the room), and the distractor
+    cubes; drawn once the limits are set (patches are clipped to them, so only the wall
+    segments in view show). Returns their legend entries."""
+    from matplotlib.patches import Patch, Rectangle
+
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    h = room.half
+    handles: list[Any] = []
+    if x0 < -h or x1 > h or y0 < -h or y1 > h:
+        far = 2 * h + 100.0
+        for corner, w, ht in (
+            ((h, -far), far, 2 * far),  # east
+            ((-h - far, -far), far, 2 * far),  # west
+            ((-h, h), 2 * h, far),  # north
+            ((-h, -h - far), 2 * h, far),  # south
+        ):
+            ax.add_patch(Rectangle(corner, w, ht, fc=OUTSIDE, ec="none", lw=0, zorder=0.6))
+        ax.add_patch(
+            Rectangle(
+                (-h, -h), 2 * h, 2 * h, fill=False, ec=WALL, lw=3, joinstyle="miter", zorder=1.5
+            )
+        )
+        handles.append(
+            _line(color=WALL, lw=3, label=f"wall of the {2 * h:g} m room\n(grey: outside it)")
+        )
+    shown = 0
+    for x, y, edge in room.distractors:
+        ax.add_patch(
+            Rectangle(
+                (x - edge / 2, y - edge / 2), edge, edge, fc=CUBE, ec="0.15", lw=0.8, zorder=2.5
+            )
+        )
+        shown += bool(
+            x0 < x + edge / 2 and x - edge / 2 < x1 and y0 < y + edge / 2 and y - edge / 2 < y1
+        )
+    off = len(room.distractors) - shown
+    if len(room.distractors):
+        label = "orange distractor cube" + (f" ({off} more off the map)" if off and shown else "")
+        if not shown:
+            label = f"orange distractor cube{'s' if off > 1 else ''}: {off}, off the map"
+        handles.append(Patch(fc=CUBE, ec="0.15", lw=0.8, label=label))
+    return handles
+
+
 # --------------------------------------------------------------------------- the top view
 
 
@@ -296,7 +401,11 @@ def plot_mission(record: Record) -> Figure:
     (parent's final position + slot_i - slot_parent, turned into the world) labelled in cm, and
     contact events as red crosses. A robot ``fleet up --kill`` killed (``faults.kill``, unless it
     was restarted) gets a black cross on its final pose, where it stopped, and "killed (robot N)"
-    in the legend.
+    in the legend. With the room (``truth.room``: a simulated world's size and distractor
+    cubes) the walls that fall in the view are drawn, grey beyond them, and the cubes as orange
+    squares of their edge; the view keeps to the fleet (a 10 m room's walls are not drawn for a
+    fleet in its middle) but holds the wall a contact touched and the cubes within a camera's
+    range (1.45 m) of where a robot stood; each gets a legend entry.
 
     Without ground truth (``truth`` None, real robots) the slots and pattern are drawn in the
     common frame, each slot labelled with its robot and that robot's error. Without a plan
@@ -352,7 +461,12 @@ def plot_mission(record: Record) -> Figure:
             fontsize=9,
             color="0.3",
         )
+    room = truth.room if truth is not None else None
+    if truth is not None and room is not None:
+        pts += _room_points(room, truth, contacts)
     _limits(ax, pts)
+    if room is not None:
+        handles += _draw_room(ax, room)
     ax.grid(True, linewidth=0.3, alpha=0.6, zorder=0)
     ax.set_axisbelow(True)
     frame = "" if truth is not None else ", common frame"
@@ -587,7 +701,8 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     A robot ``fleet up --kill`` killed gets the black cross of ``plot_mission`` on the last
     frame, where it stopped (the record times the kill by the wall clock, ``faults.kill.at``,
     not by the simulated one; its path is only its start and final pose), and "killed (robot
-    N)" in the legend. A legend names the marks, above every robot; a timeline along the bottom
+    N)" in the legend. The room's walls and distractors are drawn as in ``plot_mission``. A
+    legend names the marks, above every robot; a timeline along the bottom
     shows the phases and the progress, with a caption. The GIF loops forever.
 
     Raises InputError if the record has no ground truth, or for frames < 1 or fps <= 0.
@@ -624,12 +739,15 @@ class _Animation:
             pts.append(_draw_slots(ax, plan, world_slots, n))
         if len(contacts):
             pts.append(contacts[:, 1:3])
+        if truth.room is not None:
+            pts += _room_points(truth.room, truth, contacts)
         pts.append(_legend_room(pts))
         _animation_axes(ax, record, n, pts)
+        room = [] if truth.room is None else _draw_room(ax, truth.room)
         killed = _killed(record, n)
         # no kill time on the simulated clock: the robot is known stopped at the end
         self.marks = _Marks(ax, truth, _colours(n), contacts, killed=killed, killed_from=t1)
-        _animation_legend(ax, slots, len(contacts) > 0, killed)
+        _animation_legend(ax, slots, len(contacts) > 0, killed, room)
         self.marks.add_clock(ax)
         self.timeline = _Timeline(fig, edges, t0, t1)
 
@@ -804,9 +922,11 @@ def _gif(draw: Callable[..., np.ndarray], times: np.ndarray, t1: float, fps: flo
     return buf.getvalue()
 
 
-def _animation_legend(ax: Axes, slots: bool, contacts: bool, killed: int | None) -> None:
+def _animation_legend(
+    ax: Axes, slots: bool, contacts: bool, killed: int | None, room: Sequence[Any] = ()
+) -> None:
     """What the animation's marks are: robot (id, heading), trail, slots and parent links,
-    contacts, the robot killed."""
+    contacts, the robot killed, the room's walls and distractors (``room``: their entries)."""
     from matplotlib.lines import Line2D
 
     handles = [
@@ -837,6 +957,7 @@ def _animation_legend(ax: Axes, slots: bool, contacts: bool, killed: int | None)
         )
     if killed is not None:
         handles.append(Line2D([], [], label=f"killed (robot {killed})", **{**_KILLED, "ms": 8}))
+    handles += room
     ax.legend(handles=handles, loc="upper right", fontsize=5.5, framealpha=0.85, borderpad=0.4)
 
 
