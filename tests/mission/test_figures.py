@@ -491,3 +491,42 @@ def test_the_gif_draws_the_room_and_its_distractors_in_every_frame() -> None:
             im.seek(k)
             got = np.asarray(im.convert("RGB"))[row, col] / 255
             np.testing.assert_allclose(got, CUBE, atol=0.08)
+
+
+@pytest.mark.parametrize("radius", [0.2, 0.3])
+def test_slots_are_drawn_at_the_planning_radius_the_legend_names(radius) -> None:
+    """The planner keeps discs of the profile's radius apart (they touch at 2 x radius): the
+    slot circles are drawn at that radius, and the legend says so (it said "NAO, r = 0.15 m"
+    beside circles the planner keeps 0.4 m apart)."""
+    from matplotlib.patches import Circle
+
+    rec = _record()
+    rec["profile"] = {"name": "nao", "radius": radius}
+    fig = plot_mission(rec)
+    circles = [p for p in fig.axes[0].patches if isinstance(p, Circle)]
+    assert len(circles) == len(SLOTS)
+    assert all(c.get_radius() == pytest.approx(radius) for c in circles)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    legend = fig.legends[0].get_window_extent()
+    assert fig.bbox.x0 <= legend.x0 and legend.x1 <= fig.bbox.x1  # not cut at the edge
+    assert f"planned slot (the planner's disc,\nr = {radius:g} m)" in _legend_texts(fig)
+    from fleetform.mission._figures import _Animation
+
+    anim = _Animation(rec, 2)
+    texts = [t.get_text() for t in anim.ax.get_legend().get_texts()]
+    assert f"planned slot (planner's r = {radius:g} m)" in texts
+    assert "robot (id), body r = 0.15 m" in texts
+    assert all(d.get_radius() == pytest.approx(0.15) for d in anim.marks.discs)
+
+
+def test_a_record_without_a_planning_radius_draws_slots_as_a_naos_body() -> None:
+    from matplotlib.patches import Circle
+
+    rec = _record()
+    rec["profile"] = {"name": "old"}
+    fig = plot_mission(rec)
+    circles = [p for p in fig.axes[0].patches if isinstance(p, Circle)]
+    assert all(c.get_radius() == pytest.approx(0.15) for c in circles)
+    assert "planned slot (a NAO's body,\nr = 0.15 m)" in _legend_texts(fig)

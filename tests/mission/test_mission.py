@@ -31,14 +31,14 @@ def three() -> Any:
 
 
 def test_the_mission_takes_the_simulated_naos_body_without_importing_the_simulator():
-    """A blocked walk names the robot within two bodies of it and mission.png draws the slots as
+    """A blocked walk names the robot within two bodies of it and mission.gif draws the robots as
     bodies: the mission's body radius is the simulated NAO's, one constant
     (``fleetform.robot.BODY_RADIUS_M``), which the mission reads without loading the simulator
     (an agent driving a real NAO needs no PyBullet)."""
-    from fleetform.mission._figures import SLOT_RADIUS_M
+    from fleetform.mission import _figures
     from fleetform.robot import BODY_RADIUS_M
 
-    assert ROBOT_RADIUS_M == BODY_RADIUS_M == SLOT_RADIUS_M == 0.15
+    assert ROBOT_RADIUS_M == BODY_RADIUS_M == _figures.BODY_RADIUS_M == 0.15
     for entry in (run_mission, RobotFleet, AgentFleet):
         assert inspect.signature(entry).parameters["body_radius"].default == ROBOT_RADIUS_M
     code = "import sys, fleetform.mission; print(sorted(m.split('.')[0] for m in sys.modules))"

@@ -31,7 +31,6 @@ if TYPE_CHECKING:
 
 __all__ = ["animate_mission", "draw_detections", "plot_mission"]
 
-SLOT_RADIUS_M = BODY_RADIUS_M  # a slot is drawn as the disc of the NAO that stands in it
 TICK_M = 0.24  # length of a heading tick
 ERROR = "tab:red"
 LEADER = "tab:green"
@@ -300,22 +299,43 @@ def _contacts(record: Record) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(-1, 3)
 
 
-def _draw_slots(ax: Axes, plan: _Plan, slots: np.ndarray, n: int) -> np.ndarray:
-    """Dashed slot circles at ``slots`` (the plan's, in the frame drawn), the leader's slot, the
-    parent links; returns the slots drawn."""
+def _slot_radius(record: Record) -> tuple[float, str]:
+    """The radius a slot is drawn with (metres) and what that disc is, "planner's" or "body":
+    the profile's planning radius (the discs the planner keeps apart: they touch at 2 x
+    radius), else, for a record without one, a NAO's body."""
+    profile = record.get("profile")
+    try:
+        r = float(profile["radius"])  # type: ignore[index]
+    except (KeyError, TypeError, ValueError):
+        r = math.nan
+    if math.isfinite(r) and r > 0:
+        return r, "planner's"
+    return BODY_RADIUS_M, "body"
+
+
+def _slot_label(radius: float, what: str) -> str:
+    """The top view's legend entry of a slot circle."""
+    disc = "the planner's disc" if what == "planner's" else "a NAO's body"
+    return f"planned slot ({disc},\nr = {radius:g} m)"
+
+
+def _draw_slots(ax: Axes, plan: _Plan, slots: np.ndarray, radius: float) -> list[Any]:
+    """Dashed slot circles of ``radius`` metres at ``slots`` (the plan's, in the frame drawn),
+    the leader's slot, the parent links; returns what was drawn."""
     from matplotlib.patches import Circle
 
+    drawn: list[Any] = []
     for k in range(1, len(slots)):
         p = plan.parent[k]
         if 0 <= p < len(slots):
             a, b = slots[k], slots[p]
-            ax.plot([a[0], b[0]], [a[1], b[1]], color=PATTERN, lw=0.7, zorder=1)
+            drawn += ax.plot([a[0], b[0]], [a[1], b[1]], color=PATTERN, lw=0.7, zorder=1)
     for k, q in enumerate(slots):
         lead = k == 0
-        ax.add_patch(
+        drawn.append(
             Circle(
                 (float(q[0]), float(q[1])),
-                SLOT_RADIUS_M,
+                radius,
                 facecolor=(0.17, 0.63, 0.17, 0.18) if lead else "none",
                 edgecolor=LEADER if lead else "0.25",
                 lw=1.3 if lead else 0.9,
@@ -323,7 +343,8 @@ def _draw_slots(ax: Axes, plan: _Plan, slots: np.ndarray, n: int) -> np.ndarray:
                 zorder=2,
             )
         )
-    return slots
+        ax.add_patch(drawn[-1])
+    return drawn
 
 
 def _room_points(room: _Room, truth: _Truth, contacts: np.ndarray) -> list[np.ndarray]:
@@ -395,7 +416,8 @@ def plot_mission(record: Record) -> Figure:
 
     With ground truth (world frame): hollow start markers with the robot ids, the paths walked
     (one colour per robot), the planned slots (placed in the world by ``common_to_world``;
-    dashed circles of 0.15 m, the leader's slot green), thin grey lines from each slot to its
+    dashed circles of the profile's planning radius, the discs the planner keeps apart, or of
+    a NAO's body, 0.15 m, in a record without one; the leader's slot green), thin grey lines from each slot to its
     parent slot, the final poses (filled markers with a heading tick), each follower's error as a
     short red segment from where it stands to where the pattern puts it relative to its parent
     (parent's final position + slot_i - slot_parent, turned into the world) labelled in cm, and
@@ -429,9 +451,10 @@ def plot_mission(record: Record) -> Figure:
     if plan is not None and world_slots is None:
         note = "slots not drawn: the record has no common_to_world"
     if plan is not None and world_slots is not None:
-        slots = _draw_slots(ax, plan, world_slots, n)
-        pts.append(slots)
-        handles += _slot_handles(plan, len(slots))
+        radius, what = _slot_radius(record)
+        _draw_slots(ax, plan, world_slots, radius)
+        pts.append(world_slots)
+        handles += _slot_handles(plan, len(world_slots), _slot_label(radius, what))
     if truth is not None:
         _draw_walks(ax, truth, colours, pts)
         handles += _walk_handles(n, colours)
@@ -511,7 +534,7 @@ def _line(xs: Sequence[float] = (), ys: Sequence[float] = (), **style: Any) -> A
     return Line2D(list(xs), list(ys), **style)
 
 
-def _slot_handles(plan: _Plan, n_slots: int) -> list[Any]:
+def _slot_handles(plan: _Plan, n_slots: int, what: str) -> list[Any]:
     leader = "leader's slot" + (f" (robot {plan.leader})" if plan.leader >= 0 else "")
     out = [
         _line(
@@ -521,7 +544,7 @@ def _slot_handles(plan: _Plan, n_slots: int) -> list[Any]:
             mfc="none",
             mec="0.25",
             mew=0.9,
-            label=f"planned slot (NAO, r = {SLOT_RADIUS_M:g} m)",
+            label=what,
         ),
         _line(
             ls="none",
@@ -695,8 +718,8 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
 
     Each of ``frames`` frames (480 x 480 px, evenly spaced from t = 0 to the end of the clock,
     which is the larger of the phases' summed ``sim_seconds`` and the last path sample) shows the
-    robots as discs of 0.15 m with a heading tick at their pose at t (paths interpolated linearly,
-    angles the short way round), their trails so far, the planned slots as dashed circles, the
+    robots as discs of a NAO's body (0.15 m) with a heading tick at their pose at t (paths interpolated linearly,
+    angles the short way round), their trails so far, the planned slots as in ``plot_mission``, the
     contacts that happened so far, the clock ("t = 12.3 s (sim)") and the phase running at t.
     A robot ``fleet up --kill`` killed gets the black cross of ``plot_mission`` on the last
     frame, where it stopped (the record times the kill by the wall clock, ``faults.kill.at``,
@@ -733,10 +756,12 @@ class _Animation:
         self.canvas = FigureCanvasAgg(fig)
         self.ax = ax = fig.add_axes((0.12, 0.16, 0.84, 0.74))
         world_slots = None if plan is None else truth.to_world(plan.slots)
-        slots = world_slots is not None
+        radius, what = _slot_radius(record)
+        slot_label = None if world_slots is None else f"planned slot ({what} r = {radius:g} m)"
         pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
         if plan is not None and world_slots is not None:
-            pts.append(_draw_slots(ax, plan, world_slots, n))
+            _draw_slots(ax, plan, world_slots, radius)
+            pts.append(world_slots)
         if len(contacts):
             pts.append(contacts[:, 1:3])
         if truth.room is not None:
@@ -747,7 +772,7 @@ class _Animation:
         killed = _killed(record, n)
         # no kill time on the simulated clock: the robot is known stopped at the end
         self.marks = _Marks(ax, truth, _colours(n), contacts, killed=killed, killed_from=t1)
-        _animation_legend(ax, slots, len(contacts) > 0, killed, room)
+        _animation_legend(ax, slot_label, len(contacts) > 0, killed, room)
         self.marks.add_clock(ax)
         self.timeline = _Timeline(fig, edges, t0, t1)
 
@@ -821,7 +846,7 @@ class _Marks:
         for i, colour in enumerate(colours):
             (line,) = ax.plot([], [], color=colour, lw=1.1, zorder=3)
             self.trails.append(line)
-            disc = Circle((0.0, 0.0), SLOT_RADIUS_M, facecolor=colour, edgecolor="black", lw=0.6)
+            disc = Circle((0.0, 0.0), BODY_RADIUS_M, facecolor=colour, edgecolor="black", lw=0.6)
             disc.set_zorder(5)
             disc.set_alpha(0.85)
             ax.add_patch(disc)
@@ -923,21 +948,23 @@ def _gif(draw: Callable[..., np.ndarray], times: np.ndarray, t1: float, fps: flo
 
 
 def _animation_legend(
-    ax: Axes, slots: bool, contacts: bool, killed: int | None, room: Sequence[Any] = ()
+    ax: Axes, slots: str | None, contacts: bool, killed: int | None, room: Sequence[Any] = ()
 ) -> None:
-    """What the animation's marks are: robot (id, heading), trail, slots and parent links,
-    contacts, the robot killed, the room's walls and distractors (``room``: their entries)."""
+    """What the animation's marks are: robot (id, heading), trail, slots (``slots``: their
+    entry, None without) and parent links, contacts, the robot killed, the room's walls and
+    distractors (``room``: their entries)."""
     from matplotlib.lines import Line2D
 
+    body = f"robot (id), body r = {BODY_RADIUS_M:g} m"
     handles = [
-        Line2D([], [], ls="none", marker="o", ms=7, mfc="0.55", mec="black", label="robot (id)"),
+        Line2D([], [], ls="none", marker="o", ms=7, mfc="0.55", mec="black", label=body),
         Line2D([], [], color="black", lw=1.4, label="heading"),
         Line2D([], [], color="0.4", lw=1.1, label="path so far"),
     ]
     if slots:
         handles += [
             Line2D(
-                [], [], ls="none", marker="o", ms=7, mfc="none", mec="0.25", label="planned slot"
+                [], [], ls="none", marker="o", ms=7, mfc="none", mec="0.25", label=slots
             ),  # fmt: skip
             Line2D(
                 [],
