@@ -530,3 +530,84 @@ def test_a_record_without_a_planning_radius_draws_slots_as_a_naos_body() -> None
     circles = [p for p in fig.axes[0].patches if isinstance(p, Circle)]
     assert all(c.get_radius() == pytest.approx(0.15) for c in circles)
     assert "planned slot (a NAO's body,\nr = 0.15 m)" in _legend_texts(fig)
+
+
+def _phases(*named: tuple[str, float]) -> list[dict]:
+    """Phase records; a plan phase that made a plan has a summary naming it."""
+    return [
+        {"name": name, "sim_seconds": dt, "wall_seconds": 0.0, "notes": [],
+         "summary": "min-squared, synchronized, leader robot 1" if name == "plan" else ""}
+        for name, dt in named
+    ]  # fmt: skip
+
+
+def _slots_shown(anim) -> list[bool]:
+    return sorted({a.get_visible() for a in anim.plan_artists})
+
+
+def test_the_gif_draws_the_plan_only_from_when_it_was_made() -> None:
+    """Searching from 0 to 5 s, the plan made at 5 s: no slot or pattern line before it (they
+    were drawn from the first frame, during the search), all of them after it."""
+    from fleetform.mission._figures import _Animation
+
+    rec = _record()
+    rec["phases"] = _phases(("search", 5.0), ("exchange", 0.0), ("localize", 0.0), ("plan", 0.0), ("walk", 15.0))  # fmt: skip
+    anim = _Animation(rec, 5)
+    assert len(anim.plan_artists) == len(SLOTS) + len(SLOTS) - 1  # circles and parent links
+    anim.draw(4.9, 0)
+    assert _slots_shown(anim) == [False]
+    assert "phase: search" in anim.marks.clock.get_text()
+    anim.draw(5.0, 1)
+    assert _slots_shown(anim) == [True]
+    anim.draw(anim.t1, 4, every_contact=True)
+    assert _slots_shown(anim) == [True]
+
+
+def test_a_replanned_mission_draws_the_replan_from_its_own_time_and_says_so() -> None:
+    """The record keeps the last plan only: the first walk's plan is not drawn, the replan's
+    slots come at its time, and the clock says why none are drawn in between; mission.png's
+    legend says its slots are the last of 2 plans."""
+    from fleetform.mission._figures import _Animation
+
+    rec = _record()
+    rec["phases"] = _phases(
+        ("search", 2.0), ("plan", 0.0), ("walk", 4.0), ("back-off", 2.0),
+        ("search", 2.0), ("plan", 0.0), ("walk", 10.0),
+    )  # fmt: skip
+    anim = _Animation(rec, 4)
+    anim.draw(1.0, 0)
+    assert _slots_shown(anim) == [False] and "not recorded" not in anim.marks.clock.get_text()
+    anim.draw(7.0, 1)  # the first walk is over, the replan not made
+    assert _slots_shown(anim) == [False]
+    assert "1st plan not recorded,\nreplan's slots at 10.0 s" in anim.marks.clock.get_text()
+    anim.draw(10.0, 2)
+    assert _slots_shown(anim) == [True] and "not recorded" not in anim.marks.clock.get_text()
+    assert any("(the last of 2 plans)" in t for t in _legend_texts(plot_mission(rec)))
+
+
+def test_a_failed_replan_leaves_the_first_plan_drawn_from_its_time() -> None:
+    """A plan phase that failed (no summary) made no plan: the record's plan is the first one,
+    drawn from the first plan phase."""
+    from fleetform.mission._figures import _Animation
+
+    rec = _record()
+    rec["phases"] = _phases(("search", 2.0), ("plan", 0.0), ("walk", 4.0), ("search", 2.0), ("plan", 0.0))  # fmt: skip
+    rec["phases"][-1]["summary"] = ""
+    anim = _Animation(rec, 3)
+    anim.draw(3.0, 1)
+    assert _slots_shown(anim) == [True]
+    assert not any("plans)" in t for t in _legend_texts(plot_mission(rec)))
+
+
+def test_the_gifs_robot_ids_are_bold_white_on_a_dark_outline_clear_of_the_heading_tick() -> None:
+    """The ids were small white digits, crossed by the heading tick, unreadable on light discs."""
+    from fleetform.mission._figures import _Animation
+
+    rec = _record()
+    anim = _Animation(rec, 2)
+    anim.draw(0.0, 0)
+    for i, (label, tick) in enumerate(zip(anim.marks.ids, anim.marks.ticks, strict=True)):
+        assert label.get_fontsize() >= 9 and label.get_fontweight() == "bold"
+        assert label.get_path_effects(), "no outline"
+        root = tick.get_xydata()[0]
+        assert np.hypot(*(root - rec["truth"]["start"][i][:2])) >= 0.08  # off the digit

@@ -454,7 +454,11 @@ def plot_mission(record: Record) -> Figure:
         radius, what = _slot_radius(record)
         _draw_slots(ax, plan, world_slots, radius)
         pts.append(world_slots)
-        handles += _slot_handles(plan, len(world_slots), _slot_label(radius, what))
+        label = _slot_label(radius, what)
+        plans = len(_plan_ends(record))
+        if plans > 1:  # the first walk went for a plan the record does not hold
+            label += f"\n(the last of {plans} plans)"
+        handles += _slot_handles(plan, len(world_slots), label)
     if truth is not None:
         _draw_walks(ax, truth, colours, pts)
         handles += _walk_handles(n, colours)
@@ -703,6 +707,25 @@ def _phase_edges(record: Record) -> list[tuple[str, float, float]]:
     return out
 
 
+def _plan_ends(record: Record) -> list[float]:
+    """When each plan was made, on the simulated clock: the end of every plan phase that made
+    one (its summary names the plan; a plan phase that failed has none). A mission plans again
+    after a blocked walk; the record's ``plan`` is the last one made."""
+    ends = []
+    t = 0.0
+    for ph in record.get("phases") or []:
+        try:
+            dt = float(ph.get("sim_seconds") or 0.0)
+        except (TypeError, ValueError, AttributeError):
+            continue
+        if not math.isfinite(dt) or dt < 0:
+            continue
+        t += dt
+        if ph.get("name") == "plan" and ph.get("summary"):
+            ends.append(t)
+    return ends
+
+
 def _phase_at(edges: list[tuple[str, float, float]], t: float) -> str:
     for name, a, b in edges:
         if a <= t < b:
@@ -719,8 +742,11 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     Each of ``frames`` frames (480 x 480 px, evenly spaced from t = 0 to the end of the clock,
     which is the larger of the phases' summed ``sim_seconds`` and the last path sample) shows the
     robots as discs of a NAO's body (0.15 m) with a heading tick at their pose at t (paths interpolated linearly,
-    angles the short way round), their trails so far, the planned slots as in ``plot_mission``, the
-    contacts that happened so far, the clock ("t = 12.3 s (sim)") and the phase running at t.
+    angles the short way round) and their ids in bold white on a dark outline, their trails so
+    far, the planned slots and pattern lines as in ``plot_mission`` from the time the plan was
+    made (the end of the last plan phase that made one: the record keeps the last plan only, so
+    a replanned mission's first plan is not drawn, and the clock says so between the two),
+    the contacts that happened so far, the clock ("t = 12.3 s (sim)") and the phase running at t.
     A robot ``fleet up --kill`` killed gets the black cross of ``plot_mission`` on the last
     frame, where it stopped (the record times the kill by the wall clock, ``faults.kill.at``,
     not by the simulated one; its path is only its start and final pose), and "killed (robot
@@ -759,9 +785,13 @@ class _Animation:
         radius, what = _slot_radius(record)
         slot_label = None if world_slots is None else f"planned slot ({what} r = {radius:g} m)"
         pts = [p[:, 1:3] for p in truth.paths] + [truth.start[:, :2], truth.final[:, :2]]
+        self.plan_artists: list[Any] = []
         if plan is not None and world_slots is not None:
-            _draw_slots(ax, plan, world_slots, radius)
+            self.plan_artists = _draw_slots(ax, plan, world_slots, radius)
             pts.append(world_slots)
+        # the plan is drawn from when it was made (a record without a plan phase: throughout)
+        self.plan_ends = _plan_ends(record)
+        self.plan_from = self.plan_ends[-1] if self.plan_ends else -math.inf
         if len(contacts):
             pts.append(contacts[:, 1:3])
         if truth.room is not None:
@@ -776,9 +806,23 @@ class _Animation:
         self.marks.add_clock(ax)
         self.timeline = _Timeline(fig, edges, t0, t1)
 
+    def _slots_note(self, t: float) -> str:
+        """What the clock adds while a replanned mission walks a plan the record does not hold
+        (it keeps the last plan only, drawn from when it was made)."""
+        if (
+            not self.plan_artists
+            or len(self.plan_ends) < 2
+            or not (self.plan_ends[0] <= t < self.plan_from)
+        ):
+            return ""
+        return f"1st plan not recorded,\nreplan's slots at {self.plan_from:.1f} s"
+
     def draw(self, t: float, k: int, every_contact: bool = False) -> np.ndarray:
         """Frame ``k`` at simulated time ``t``: (480, 480, 3) uint8 RGB."""
-        self.marks.show(t, _phase_at(self.edges, t), every_contact)
+        planned = t >= self.plan_from
+        for artist in self.plan_artists:
+            artist.set_visible(planned)
+        self.marks.show(t, _phase_at(self.edges, t), every_contact, self._slots_note(t))
         self.timeline.show(t, k, self.frames)
         self.canvas.draw()
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
@@ -838,6 +882,7 @@ class _Marks:
         killed: int | None = None,
         killed_from: float = math.inf,
     ) -> None:
+        from matplotlib import patheffects
         from matplotlib.patches import Circle
 
         self.truth, self.contacts = truth, contacts
@@ -853,11 +898,15 @@ class _Marks:
             self.discs.append(disc)
             (tick,) = ax.plot([], [], color="black", lw=1.4, zorder=6)
             self.ticks.append(tick)
-            self.ids.append(
-                ax.text(0, 0, str(i), ha="center", va="center", fontsize=7, color="white", zorder=7)
-            )
+            label = ax.text(
+                0, 0, str(i), ha="center", va="center", fontsize=9, fontweight="bold",
+                color="white", zorder=7,
+            )  # fmt: skip
+            # white on a black outline reads on every robot colour, the light ones too
+            label.set_path_effects([patheffects.withStroke(linewidth=2.2, foreground="black")])
+            self.ids.append(label)
         (self.crosses,) = ax.plot(
-            [], [], ls="none", marker="x", ms=7, mew=1.8, color=ERROR, zorder=8
+            [], [], ls="none", marker="x", ms=10, mew=2.0, color=ERROR, zorder=8
         )
         (self.killed_mark,) = ax.plot([], [], zorder=9, **_KILLED)
 
@@ -874,7 +923,7 @@ class _Marks:
             bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.85},
         )
 
-    def show(self, t: float, phase: str, every_contact: bool) -> None:
+    def show(self, t: float, phase: str, every_contact: bool, note: str = "") -> None:
         for i, (trail, disc, tick, label) in enumerate(
             zip(self.trails, self.discs, self.ticks, self.ids, strict=True)
         ):
@@ -882,8 +931,10 @@ class _Marks:
             so_far = self.truth.trail_to(i, t)
             trail.set_data(so_far[:, 0], so_far[:, 1])
             disc.set_center((x, y))
-            tip = np.array([x, y]) + TICK_M * _heading(th)
-            tick.set_data([x, tip[0]], [y, tip[1]])
+            heading = _heading(th)
+            root = np.array([x, y]) + 0.6 * BODY_RADIUS_M * heading  # off the id
+            tip = np.array([x, y]) + TICK_M * heading
+            tick.set_data([root[0], tip[0]], [root[1], tip[1]])
             label.set_position((x, y))
         seen = self.contacts if every_contact else self.contacts[self.contacts[:, 0] <= t]
         self.crosses.set_data(seen[:, 1], seen[:, 2])
@@ -892,7 +943,11 @@ class _Marks:
             self.killed_mark.set_data([x], [y])
         else:
             self.killed_mark.set_data([], [])
-        self.clock.set_text(f"t = {t:.1f} s (sim)" + (f"\nphase: {phase}" if phase else ""))
+        self.clock.set_text(
+            f"t = {t:.1f} s (sim)"
+            + (f"\nphase: {phase}" if phase else "")
+            + (f"\n{note}" if note else "")
+        )
 
 
 class _Timeline:
