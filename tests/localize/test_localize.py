@@ -307,6 +307,11 @@ def test_json_round_trip():
         ([{"id": 0, "count": 1, "neighbors": [[1.0]]}], "robot 0.*neighbors"),
         ([{"id": 0, "count": 0}], "field 'neighbors'"),
         ([{"id": 0, "count": 0, "neighbors": [], "extra": 1}], "extra"),
+        # the docs' British spelling: the typo is named, not a missing 'neighbors'
+        (
+            [{"id": 0, "count": 1, "neighbours": [[1.0, 0.0]]}],
+            r"robot 0\): unknown field 'neighbours' \(did you mean 'neighbors'\?\)",
+        ),
         (["nope"], r"reports\[0\]"),
         ([{"id": True, "count": 0, "neighbors": []}], "field 'id': must be a number, not bool"),
         ([{"id": 0, "count": 1, "neighbors": [["1.5", 0.0]]}], "neighbors.0.0': must be a number"),

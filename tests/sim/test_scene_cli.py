@@ -60,6 +60,30 @@ def test_bad_scene_files_name_the_field(tmp_path):
         load_scene(path)
 
 
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        (
+            {"robots": [{"x": 0, "y": 0}], "roomsize": 8},
+            r"'roomsize' \(did you mean 'room_size'\?\)",
+        ),
+        (
+            {"robots": [{"x": 0, "y": 0}, {"x": 1, "y": 0, "theta": 90}]},
+            r"robots\.1: unknown field 'theta' \(did you mean 'theta_deg'\?\)",
+        ),
+        (
+            {"robots": [{"x": 0, "y": 0}], "distractors": [{"x": 2, "y": 2, "sise": 0.2}]},
+            r"distractors\.0: unknown field 'sise' \(did you mean 'size'\?\)",
+        ),
+    ],
+)
+def test_a_misspelt_scene_key_is_refused_naming_the_right_one(tmp_path, doc, match):
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=match):
+        load_scene(path)
+
+
 def test_a_scene_and_the_world_refuse_the_same_placements(tmp_path):
     """One rule: what the world refuses, a scene refuses too (and names the robot)."""
     for robots, why in (

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from fleetform._fields import Number, WholeNumber
+from fleetform._fields import Number, WholeNumber, refuse_unknown_keys
 from fleetform.errors import InputError
 from fleetform.localize._observe import fixed_from_observations
 from fleetform.types import Observation
@@ -189,6 +189,8 @@ def parse_reports(
             who = f"reports[{index}] (robot {item['id']})"
         if not isinstance(item, dict):
             raise InputError(f"{who}: expected an object with id, count, neighbors")
+        # before pydantic, which would report a missing 'neighbors' for a 'neighbours' typo
+        refuse_unknown_keys(item, ReportModel.model_fields, who, "a report")
         try:
             model = ReportModel.model_validate(item)
         except ValidationError as exc:

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from fleetform._fields import refuse_unknown_keys
 from fleetform._io import read_json, write_json_atomic
 from fleetform.errors import InputError
 from fleetform.robot import HEAD_YAW_LIMIT_DEG, RESOLUTIONS
@@ -178,6 +179,7 @@ def load_scene(path: str | Path) -> Scene:
     data = read_json(Path(path))
     if not isinstance(data, dict):
         raise InputError(f"{path}: a scene file holds a JSON object, not {type(data).__name__}")
+    _refuse_unknown_scene_keys(data, str(path))
     try:
         return Scene.model_validate(data)
     except ValidationError as exc:
@@ -185,6 +187,21 @@ def load_scene(path: str | Path) -> Scene:
         where = ".".join(str(p) for p in err["loc"])
         msg = str(err["msg"]).removeprefix("Value error, ")
         raise InputError(f"{path}: " + (f"field '{where}': " if where else "") + msg) from None
+
+
+def _refuse_unknown_scene_keys(data: dict[str, Any], source: str) -> None:
+    """An unknown key of the scene, a robot or a distractor is refused naming the closest known
+    one (pydantic's "Extra inputs are not permitted" does not say what was meant)."""
+    refuse_unknown_keys(data, Scene.model_fields, source, "a scene file")
+    for name, model, what in (
+        ("robots", RobotSpec, "a robot"),
+        ("distractors", DistractorSpec, "a distractor"),
+    ):
+        items = data.get(name)
+        if isinstance(items, list):
+            for k, item in enumerate(items):
+                if isinstance(item, dict):  # anything else pydantic refuses, naming it
+                    refuse_unknown_keys(item, model.model_fields, f"{source}: {name}.{k}", what)
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:
