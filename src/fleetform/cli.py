@@ -59,8 +59,27 @@ class _PlainHelpCommand(typer.core.TyperCommand):
         self.rich_markup_mode = None
 
 
+class _PlainFlagsGroup(typer.core.TyperGroup):
+    """A group whose rich help shows a flag (``--help``, ``--version``) as a flag, as the
+    commands' plain help does: rich's panel gave it the metavar ``<bool>``, which reads as if it
+    took a value."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            if getattr(param, "is_flag", False) and param.metavar is None:
+                param.metavar = ""
+        return params
+
+
 def _plain_help(group: typer.Typer) -> None:
-    """Every command of ``group`` and of its subgroups a `_PlainHelpCommand`."""
+    """Every command of ``group`` and of its subgroups a `_PlainHelpCommand`, every group a
+    `_PlainFlagsGroup`."""
+    cls = group.info.cls
+    if isinstance(cls, typer.models.DefaultPlaceholder):  # typer.Typer() without cls=
+        cls = cls.value
+    if cls in (None, typer.core.TyperGroup):
+        group.info.cls = _PlainFlagsGroup
     for command in group.registered_commands:
         if command.cls in (None, typer.core.TyperCommand):
             command.cls = _PlainHelpCommand
