@@ -59,3 +59,36 @@ def test_every_option_of_the_studies_says_what_it_does(name):
     for param in command.params:  # type: ignore[attr-defined]
         if param.param_type_name == "option":
             assert param.help, f"{name} {param.opts[0]} has no help"
+
+
+@pytest.mark.parametrize(
+    ("path", "command"), COMMANDS, ids=[" ".join(p) or "fleetform" for p, _ in COMMANDS]
+)
+def test_flags_are_shown_as_flags(path, command, capsys, monkeypatch):
+    # rich's panel of a group showed `--help <bool>`, as if the flag took a value
+    monkeypatch.setenv("COLUMNS", "80")
+    assert "<bool>" not in _help(path, capsys)
+
+
+def _one_paragraph(text: str) -> str:
+    return " ".join(text.replace("│", " ").split())
+
+
+def test_demo_help_speaks_only_of_its_own_options(capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")
+    text = _help(["demo"], capsys)
+    assert "--scene" not in text  # demo has no --scene for --seed to replace the seed of
+
+
+@pytest.mark.parametrize("path", [["mission"], ["fleet", "up"], ["agent"]])
+def test_the_profiles_the_nao_commands_offer_are_the_ones_they_take(path, capsys, monkeypatch):
+    from fleetform._cli import load_nao_profile
+    from fleetform.errors import InputError
+
+    monkeypatch.setenv("COLUMNS", "80")
+    text = _one_paragraph(_help(path, capsys))
+    assert "Fleet profile: nao, or a profile JSON file" in text
+    assert "paper-sim, the paper's 2D simulation, is refused" in text
+    load_nao_profile("nao")
+    with pytest.raises(InputError, match="sensing_range"):
+        load_nao_profile("paper-sim")

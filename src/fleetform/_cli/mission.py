@@ -19,6 +19,7 @@ import typer
 from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
 from fleetform._text import counted, first_few
 from fleetform.errors import InputError
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -50,10 +51,17 @@ SeedOpt = Annotated[
         "scene's seed, by default the scene's).",
     ),
 ]
+DemoSeedOpt = Annotated[
+    int | None,
+    typer.Option("--seed", min=0, help="Seed of the random fleet and every noise (default 0)."),
+]
 ProfileOpt = Annotated[
     str,
     typer.Option(
-        "--profile", help="Fleet profile: nao, paper-sim, or a profile JSON file (README)."
+        "--profile",
+        help=f"Fleet profile: nao, or a profile JSON file (README) with a sensing range of at "
+        f"most {CAMERA_RANGE_M:g} m and a radius of at least {BODY_RADIUS_M:g} m (a NAO's camera "
+        f"and body); paper-sim, the paper's 2D simulation, is refused.",
     ),
 ]
 ScheduleOpt = Annotated[
@@ -591,7 +599,7 @@ def register(app: typer.Typer) -> None:
         robots: Annotated[
             int, typer.Option("--robots", min=2, max=30, help="Fleet size (2-30).")
         ] = 3,
-        seed: SeedOpt = None,
+        seed: DemoSeedOpt = None,
     ) -> None:
         """The main job: 3 simulated NAOs find each other with their cameras and build a pyramid."""
         run_and_write(
