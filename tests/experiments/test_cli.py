@@ -1,5 +1,6 @@
 import csv
 import json
+import re
 
 import pytest
 
@@ -272,3 +273,34 @@ def test_paper_refuses_the_options_its_settings_and_methods_fix(tmp_path, capsys
     assert code == 2 and err.count("\n") == 1, err
     assert f"--paper fixes {named} " in err
     assert not out.exists()
+
+
+def test_a_study_whose_runs_fail_says_why_and_leaves_their_errors_empty(tmp_path, capsys):
+    # Seeing 1 m, nobody sees anybody: the console said "success 0.0 %" alone, and runs.csv
+    # gave the failed runs r_d_abs_max 0, which reads as a perfect pyramid.
+    out = tmp_path / "mc"
+    args = ["montecarlo", "--sensing-range", "1", "--runs", "2", "--out", str(out)]
+    code, stdout, _ = _run(args, capsys)
+    assert code in (0, None)
+    assert "success 0.0 %" in stdout
+    assert re.search(r"why runs failed.*\n +2  localization: nobody sees anybody\n", stdout)
+    rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
+    assert len(rows) == 2
+    for r in rows:
+        assert r["success"] == "0" and "nobody sees anybody" in r["failure"]
+        for col in ("r_d_abs_max", "r_phi_abs_max", "r_d_abs_mean", "r_phi_abs_mean"):
+            assert r[col] == ""
+    s = json.loads((out / "summary.json").read_text())
+    assert s["failure_kinds"] == {"localization: nobody sees anybody": 2}
+
+
+def test_a_study_whose_runs_all_succeed_names_no_failure(tmp_path, capsys):
+    out = tmp_path / "mc"
+    code, stdout, _ = _run(
+        ["montecarlo", "--robots", "4", "--runs", "2", "--out", str(out)], capsys
+    )
+    assert code in (0, None)
+    assert "success 100.0 %" in stdout and "why runs failed" not in stdout
+    rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
+    assert all(float(r["r_d_abs_max"]) > 0 for r in rows)
+    assert json.loads((out / "summary.json").read_text())["failure_kinds"] == {}

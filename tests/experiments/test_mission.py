@@ -1,3 +1,4 @@
+import csv
 import dataclasses
 import math
 
@@ -341,3 +342,72 @@ def test_a_range_too_short_to_see_anybody_fails_the_run_with_its_reason():
 def test_a_sensing_range_must_be_a_positive_length(bad):
     with pytest.raises(InputError, match="sensing range"):
         MissionConfig(sensing_range=bad)
+
+
+@pytest.mark.parametrize(
+    ("failure", "kind"),
+    [
+        (
+            "localization: nobody sees anybody (10 robots, 1 search): every robot has no "
+            "neighbour within its range",
+            "localization: nobody sees anybody",
+        ),
+        (
+            "localization (members 0..7 robots, 8..14 obstacles): the fleet is not connected: "
+            "robot(s) 4 have no identified neighbour; pair graph in 2 pieces",
+            "localization: the fleet is not connected",
+        ),
+        ("refill: no robot can reach a free slot", "refill: no robot can reach a free slot"),
+        (
+            "no obstacle-free translation path to either side",
+            "no obstacle-free translation path to either side",
+        ),
+    ],
+)
+def test_a_failure_is_counted_by_its_phase_and_cause_without_its_numbers(failure, kind):
+    from fleetform.experiments._study import failure_kind
+
+    assert failure_kind(failure) == kind
+
+
+def test_a_study_counts_why_its_runs_failed_most_common_first():
+    from fleetform.experiments._study import RunRecord, StudyResult
+
+    def record(run, *, success=False, collided=False, failure=""):
+        return RunRecord(
+            run=run,
+            success=success,
+            collided=collided,
+            robot_collisions=int(collided),
+            obstacle_collisions=0,
+            min_robot_robot=1.0,
+            min_robot_obstacle=math.inf,
+            r_d=np.zeros(0) if failure else np.array([0.5]),
+            r_phi=np.zeros(0) if failure else np.array([0.1]),
+            localization_error_max=math.nan,
+            guard_stops=0,
+            direction="",
+            strategy="",
+            total_distance=math.nan,
+            failure=failure,
+        )
+
+    cut = "localization: the fleet is not connected: robot(s) {} have no identified neighbour"
+    records = [
+        record(0, success=True),
+        record(1),  # ran to its end, an error beyond the threshold
+        record(2, failure=cut.format(4)),
+        record(3, collided=True),
+        record(4, failure=cut.format(7)),
+    ]
+    study = StudyResult(config=MissionConfig(robots=2), seed=0, records=records)
+    assert study.failure_counts() == [
+        ("localization: the fleet is not connected", 2),
+        ("an error beyond 30 %", 1),
+        ("a contact", 1),
+    ]
+    assert study.summary()["failure_kinds"] == dict(study.failure_counts())
+    rows = list(csv.DictReader(study.csv_text().splitlines()))
+    columns = ("r_d_abs_max", "r_phi_abs_max", "r_d_abs_mean", "r_phi_abs_mean")
+    assert [rows[1][c] for c in columns] == ["0.5", "0.1", "0.5", "0.1"]  # measured
+    assert [rows[2][c] for c in columns] == ["", "", "", ""]  # not measured: empty, never 0

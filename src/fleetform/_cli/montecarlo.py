@@ -121,15 +121,19 @@ def _check_paper_options(ctx: typer.Context) -> None:
         )
 
 
-def _paper_studies(out: Path, base: Any, runs: int, seed: int, workers: int) -> str:
+def _paper_studies(
+    out: Path, base: Any, runs: int, seed: int, workers: int
+) -> tuple[str, list[str]]:
     """Every paper setting with every method (``fleetform.experiments.paper_configs``), one
-    folder each, and the table beside the paper's envelopes; returns the table."""
+    folder each, and the table beside the paper's envelopes; returns the table and the lines
+    saying why runs failed (``failure_lines``)."""
     import dataclasses
 
     from fleetform._io import atomic_dir, write_bytes_atomic, write_json_atomic
     from fleetform.experiments import PAPER_ENVELOPES, paper_configs, paper_noise
 
     rows = []
+    failures: list[str] = []
     with atomic_dir(out) as tmp:
         for setting, label, cfg in paper_configs(base):
             study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
@@ -145,12 +149,33 @@ def _paper_studies(out: Path, base: Any, runs: int, seed: int, workers: int) -> 
                     "summary": study.summary(),
                 }
             )
+            failures += failure_lines(study.failure_counts(), f"{setting} {label}: why runs failed")
         table = paper_table(rows)
         write_bytes_atomic(tmp / "paper_table.md", table.encode())
         write_json_atomic(tmp / "paper.json", rows)
         setting2 = dataclasses.replace(base, noise=paper_noise(base.noise, "setting2"))
         _write_examples(tmp / "examples.png", setting2, seed)
-    return table
+    return table, failures
+
+
+#: How many kinds of failure the console names; the rest are counted in one line.
+_FAILURE_KINDS_SHOWN = 5
+
+
+def failure_lines(
+    counts: list[tuple[str, int]],
+    title: str = "why runs failed (runs.csv's failure column has each run's)",
+) -> list[str]:
+    """The console's lines saying why runs failed, most common first: ``"  2  localization:
+    nobody sees anybody"`` (``StudyResult.failure_counts``); none when every run succeeded."""
+    if not counts:
+        return []
+    lines = [f"{title}:"]
+    lines += [f"  {n:>4}  {kind}" for kind, n in counts[:_FAILURE_KINDS_SHOWN]]
+    rest = counts[_FAILURE_KINDS_SHOWN:]
+    if rest:
+        lines.append(f"  {sum(n for _, n in rest):>4}  {len(rest)} other kinds")
+    return lines
 
 
 def _pct(x: float | None) -> str:
@@ -353,8 +378,10 @@ def register(app: typer.Typer) -> None:
         check_out_dir(out)
         started = time.perf_counter()
         if paper:
-            table = _paper_studies(out, base, runs, seed, workers)
+            table, failures = _paper_studies(out, base, runs, seed, workers)
             typer.echo(table, nl=False)
+            for line in failures:
+                typer.echo(line)
             typer.echo(f"({time.perf_counter() - started:.1f} s) -> {out}")
             return
         s = _one_study(out, base, runs, seed, workers)
@@ -364,6 +391,8 @@ def register(app: typer.Typer) -> None:
             f"|r_d| p50/p95 {_pct(s['r_d_abs_p50'])}/{_pct(s['r_d_abs_p95'])}, "
             f"|r_phi| p50/p95 {_pct(s['r_phi_abs_p50'])}/{_pct(s['r_phi_abs_p95'])} -> {out}"
         )
+        for line in failure_lines(list(s["failure_kinds"].items())):
+            typer.echo(line)
 
     @app.command("obstacles")
     def obstacles_cmd(

@@ -11,6 +11,8 @@ import contextlib
 import csv
 import io
 import math
+import re
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -85,10 +87,12 @@ class RunRecord:
             "obstacle_collisions": self.obstacle_collisions,
             "min_robot_robot": _fmt(self.min_robot_robot),
             "min_robot_obstacle": _fmt(self.min_robot_obstacle),
-            "r_d_abs_max": _fmt(rd.max() if rd.size else 0.0),
-            "r_phi_abs_max": _fmt(rp.max() if rp.size else 0.0),
-            "r_d_abs_mean": _fmt(rd.mean() if rd.size else 0.0),
-            "r_phi_abs_mean": _fmt(rp.mean() if rp.size else 0.0),
+            # a run that ended before its followers stood measured no error: an empty cell,
+            # not a 0 that reads as a perfect pyramid
+            "r_d_abs_max": _fmt(rd.max() if rd.size else math.nan),
+            "r_phi_abs_max": _fmt(rp.max() if rp.size else math.nan),
+            "r_d_abs_mean": _fmt(rd.mean() if rd.size else math.nan),
+            "r_phi_abs_mean": _fmt(rp.mean() if rp.size else math.nan),
             "localization_error_max": _fmt(self.localization_error_max),
             "guard_stops": self.guard_stops,
             "direction": self.direction,
@@ -96,6 +100,18 @@ class RunRecord:
             "total_distance": _fmt(self.total_distance),
             "failure": self.failure,
         }
+
+
+def failure_kind(failure: str) -> str:
+    """A failure's phase and cause without the numbers that differ from run to run:
+    ``"localization: nobody sees anybody (10 robots, 1 search): every robot ..."`` is
+    ``"localization: nobody sees anybody"``, so that a study's failures can be counted by kind."""
+    phase, sep, why = failure.partition(": ")
+    if not sep:
+        phase, why = "", phase
+    phase = phase.split(" (")[0]  # "localization (members 0..7 robots, ...)"
+    cause = re.split(r" \(|: |; ", why, maxsplit=1)[0].strip()
+    return f"{phase}: {cause}" if phase else cause
 
 
 def _fmt(x: float) -> str:
@@ -165,6 +181,7 @@ class StudyResult:
             "obstacle_collision_runs": sum(r.obstacle_collisions > 0 for r in self.records),
             "failed_runs": sum(bool(r.failure) for r in self.records),
             "guard_stop_runs": sum(r.guard_stops > 0 for r in self.records),
+            "failure_kinds": dict(self.failure_counts()),
             "followers": int(rd.size),
             # The paper judges the pooled errors ("mainly within"); a run succeeds only when
             # every one of its followers is within the threshold. Both, to compare.
@@ -191,6 +208,22 @@ class StudyResult:
             "parameters": self.config.to_dict(),
         }
         return out
+
+    def failure_counts(self) -> list[tuple[str, int]]:
+        """Why the runs that did not succeed failed, by kind (``failure_kind``; a run that ran to
+        its end failed by a contact or by an error beyond the threshold), with the number of runs
+        of each, most common first (ties in the order first met)."""
+        kinds: Counter[str] = Counter()
+        for r in self.records:
+            if r.success:
+                continue
+            if r.failure:
+                kinds[failure_kind(r.failure)] += 1
+            elif r.collided:
+                kinds["a contact"] += 1
+            else:
+                kinds[f"an error beyond {100 * self.config.success_threshold:g} %"] += 1
+        return kinds.most_common()
 
     def csv_text(self) -> str:
         buf = io.StringIO()
