@@ -52,6 +52,24 @@ def test_plan_from_file_writes_plan_json_and_plot(tmp_path, capsys):
     assert "SAFE" in text
 
 
+def test_an_unsafe_plan_exits_1_and_is_still_written(tmp_path, capsys):
+    # Two robots swapping places head-on (test_unsafe_plan_says_so_loudly): a script that checks
+    # the exit code must not walk it; PLAN.json and the figure are there to look at.
+    inp = tmp_path / "in.json"
+    inp.write_text(
+        json.dumps(
+            {"positions": [[0, 0], [0.5, 0]], "radius": 0.24, "spacing": 0.5, "angle_deg": 80}
+        )
+    )
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    code, text, err = run(["plan", str(inp), "-o", str(out), "--plot", str(png)], capsys)
+    assert code == 1
+    assert json.loads(out.read_text())["stats"]["safe"] is False and png.is_file()
+    assert "NOT SAFE" in text and "fleetform: warning: plan is NOT safe" in err
+    code, text, _ = run(["plan", str(inp), "--json"], capsys)
+    assert code == 1 and json.loads(text)["stats"]["safe"] is False
+
+
 def test_plan_random_json(capsys):
     code, text, _ = run(["plan", "--random", "12", "--seed", "3", "--json"], capsys)
     assert code == 0

@@ -107,7 +107,10 @@ def register(app: typer.Typer) -> None:
         ),
         as_json: bool = typer.Option(False, "--json", help="Print PLAN.json to stdout."),
     ) -> None:
-        """Plan a pyramid formation and straight, checked trajectories."""
+        """Plan a pyramid formation and straight, checked trajectories.
+
+        Exit code 0 when the plan is safe, 1 when it is not (two robots, or a robot and an obstacle, come within 2 x radius: PLAN.json is written all the same, "safe": false, and a warning line says which), 2 for bad input.
+        """
         from fleetform._io import check_one_on_stdout, check_outputs, figure_format
 
         if (input_path is None) == (random is None):
@@ -125,6 +128,8 @@ def register(app: typer.Typer) -> None:
         check_outputs(output, plot)
         plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts)
         _write_plan(plan, obstacles, output, plot, as_json, quiet, ids)
+        if not plan.stats.safe:  # written all the same, and said: a script must not walk it
+            raise typer.Exit(1)
 
 
 def _plan_inputs(
