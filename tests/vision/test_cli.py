@@ -80,7 +80,18 @@ def test_recognize_says_what_to_do_with_a_missions_annotated_frame(
     assert run_cli(["vision", "recognize", str(png)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "aspect ratio" in err
-    assert "annotated pictures" in err and "fleetform sim view" in err
+    assert "annotated pictures" in err
+    # `sim view --robots 3` reproduced a frame of seed 0's fleet only: the scene the mission
+    # wrote beside its frames reproduces any of them taken at the start (theta000)
+    assert "fleetform sim view --scene DIR/scene.json --robot K --yaw Y" in err
+    frames = tmp_path / "run" / "frames"
+    frames.mkdir(parents=True)
+    png = frames / "robot1_theta000_yaw-072.png"
+    cv2.imwrite(str(png), frame)
+    assert run_cli(["vision", "recognize", str(png)]) == 2
+    err = capsys.readouterr().err
+    scene = tmp_path / "run" / "scene.json"
+    assert f"`fleetform sim view --scene {scene} --robot 1 --yaw -72 -o frame.png`" in err
 
 
 def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -146,6 +146,23 @@ def _print_searches(results: list[dict[str, Any]]) -> None:
             )
 
 
+def _camera_picture_hint(image: Path) -> str:
+    """The ``sim view`` that saves the camera picture of a mission's frame: ``DIR/frames/
+    robotK_theta000_yawY.png`` is robot K's camera at head yaw Y in DIR/scene.json, the start
+    (a frame taken after a turn, theta not 000, is not the scene's pose)."""
+    import re
+
+    named = re.fullmatch(r"robot(\d+)_theta000_yaw([+-]\d+)\.png", image.name)
+    if named is not None and image.parent.name == "frames":
+        scene = image.parent.parent / "scene.json"
+        robot, yaw = int(named[1]), int(named[2])
+        return f"`fleetform sim view --scene {scene} --robot {robot} --yaw {yaw} -o frame.png` saves it"
+    return (
+        "`fleetform sim view --scene DIR/scene.json --robot K --yaw Y -o frame.png` saves the one "
+        "of DIR/frames/robotK_theta000_yawY.png (DIR the mission's --out)"
+    )
+
+
 @vision_app.command("recognize")
 def recognize_cmd(
     image: Annotated[Path, typer.Argument(help="Image file (PNG, JPEG, ...).")],
@@ -187,8 +204,7 @@ def recognize_cmd(
         # the demo's frames/ are the likeliest pictures at hand, and they are annotated
         raise InputError(
             f"{image}: {exc}; a camera picture is needed (a mission's frames/ are annotated "
-            "pictures, enlarged and captioned): `fleetform sim view --robots 3 --yaw -72 -o frame.png` "
-            "saves one"
+            f"pictures, enlarged and captioned): {_camera_picture_hint(image)}"
         ) from None
     if annotate is not None:
         _annotate(img, dets, annotate, image)
