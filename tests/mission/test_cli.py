@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 from PIL import Image
@@ -34,6 +36,11 @@ def test_demo_runs_the_three_nao_mission_and_writes_every_output(tmp_path, capsy
     assert frames and all(f.suffix == ".png" for f in frames)
     assert json.loads((out / "scene.json").read_text())["robots"]
     assert "pyramid built" in err and "where to go next" in text
+    # README's mission.json `truth` names its keys as they are (it said "starts, final poses")
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    truth = re.search(r"`truth`\s*\(simulated worlds: (.*?)\), `bus`", readme, flags=re.S)
+    assert truth is not None
+    assert set(re.findall(r"`(\w+)`", truth[1])) == set(record["truth"])
 
 
 def test_mission_json_summary_and_a_scene_run_again(tmp_path, capsys):
