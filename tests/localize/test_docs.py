@@ -68,3 +68,21 @@ def test_auto_above_40_robots_is_sound_by_default():
 )
 def test_auto_above_40_robots_without_what_sound_needs_is_the_paper_or_consistent(kw):
     assert localize(_fleet(), **kw).identification in ("paper", "consistent")
+
+
+def test_the_documented_reports_localize_ready(tmp_path, capsys):
+    # The example was a 2-robot fleet whose robot 0 listed 2 neighbours: one stayed unidentified.
+    import json
+
+    from fleetform.cli import main
+
+    block = re.search(r"REPORTS\.json: .*?```json\n(.*?)```", DOC.read_text(), flags=re.S)
+    assert block is not None
+    reports = tmp_path / "reports.json"
+    reports.write_text(block[1])
+    with pytest.raises(SystemExit) as exc:
+        main(["localize", str(reports), "--json"])
+    assert exc.value.code in (0, None)
+    result = json.loads(capsys.readouterr().out)
+    assert result["ready"] and result["unidentified"] == [] and result["must_search"] == []
+    assert len(result["positions"]) == len(json.loads(block[1]))
