@@ -274,3 +274,22 @@ def test_output_into_a_fifo_is_written_into_not_replaced(tmp_path, capsys):
     assert code == 0, err
     assert stat.S_ISFIFO(fifo.stat().st_mode)
     assert json.loads(got[0])["assignment"]
+
+
+def test_the_readmes_input_with_an_obstacle_leaves_its_slot_empty(tmp_path, capsys):
+    # README: plan with obstacles is the paper's matching step alone, a slot an obstacle holds
+    # (here the leader's) stays empty; `fleetform obstacles` is the whole method.
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
+    block = re.search(r"\*\*INPUT\.json\*\*.*?```json\n(.*?)```", readme, flags=re.S)
+    assert block is not None and "obstacles" in json.loads(block[1])
+    inp = tmp_path / "in.json"
+    inp.write_text(block[1])
+    code, text, _ = run(["plan", str(inp)], capsys)
+    assert code == 0 and "leader: slot held by an obstacle" in text
+    code, text, _ = run(["plan", str(inp), "--json"], capsys)
+    plan = json.loads(text)
+    assert code == 0 and plan["leader"] == -1 and plan["obstacle_slots"] == [0]
+    assert 0 not in plan["assignment"] and len(plan["slots"]) == len(plan["assignment"]) + 1

@@ -109,6 +109,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Plan a pyramid formation and straight, checked trajectories.
 
+        INPUT.json's obstacles take part in the matching (the paper's Section 5.1.2 step 1): the slots they hold stay empty, and the trajectories are checked against them, not steered around; `fleetform obstacles` runs the whole method among obstacles (translation, refill).
+
         Exit code 0 when the plan is safe, 1 when it is not (two robots, or a robot and an obstacle, come within 2 x radius: PLAN.json is written all the same, "safe": false, and a warning line says which), 2 for bad input.
         """
         from fleetform._io import check_one_on_stdout, check_outputs, figure_format

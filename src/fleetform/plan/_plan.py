@@ -267,7 +267,10 @@ def plan_formation(
         distance) above. ``fast`` (near-minimum total distance) proves no clearance.
     obstacles : (K, 2) array, metres, common frame, optional
         Static obstacles, which take part in the matching as robots do (Section 5.1.2 step (1)): the
-        pattern gets N + K slots, the obstacles hold K of them and do not move.
+        pattern gets N + K slots, the obstacles hold K of them and do not move. That step alone:
+        the slots they hold stay empty (slot 0 too, ``leader`` -1) and the straight trajectories
+        are checked against them, not steered around; the whole procedure (translation to a free
+        area, refill) is ``fleetform.experiments.simulate_mission`` with obstacles.
     max_speed : float
         Metres per second; sets the schedule's times (NAOs walk at about 0.1 m/s).
     schedule : {"synchronized", "leader-first"}
