@@ -9,6 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from fleetform.errors import DisconnectedFleetError, InputError
+from fleetform.geometry import jittered_fleet
 from fleetform.localize import (
     DEFAULT_SENSING_RANGE,
     NoiseBounds,
@@ -417,6 +418,18 @@ def test_auto_falls_back_to_consistent_when_the_paper_check_fails():
             assert auto.identification != "paper"
             fell_back += 1
     assert fell_back > 0
+
+
+def test_auto_uses_the_sound_identification_when_the_search_runs_out_on_a_lattice():
+    # A jittered lattice of 39 robots (what plan --random draws): the map search runs out of
+    # budget, and "consistent", auto's fallback, left it not ready with 125 disagreements and
+    # wrong identities. The sound identification pairs every detection, rightly.
+    p_world = jittered_fleet(39, rng=19)
+    reps = simulate_reports(p_world, rng=19, **PAPER_NOISE)
+    loc = localize(reps)
+    assert loc.identification == "sound"
+    assert loc.ready and _wrong_ids(loc, p_world) == 0
+    assert not localize(reps, identification="consistent").ready
 
 
 def _wrong_ids(loc, p_world):

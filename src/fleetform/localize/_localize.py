@@ -371,8 +371,9 @@ def localize(
         chosen by one-to-one matching, then checked against the least-squares map (beyond the
         paper; far fewer wrong identities, slower).
         ``"auto"``: ``"search"`` for fleets of up to 40 robots, ``"sound"`` beyond (given a
-        sensing range and noise bounds with a sharp range); otherwise (or when the search runs
-        out of budget), the paper's result when it passes the map check (every detection paired, every
+        sensing range and noise bounds with a sharp range); when the search runs out of budget
+        or finds nothing, ``"sound"`` if it pairs every detection (given those); otherwise, the
+        paper's result when it passes the map check (every detection paired, every
         pair fits the least-squares map within epsilon, and every two robots the map puts within
         ``sensing_range - epsilon`` of each other are a pair), else ``"consistent"``.
         ``Localization.identification`` says which one gave the result.
@@ -428,26 +429,47 @@ def localize(
     if n >= 2 and counts.sum() == 0:
         raise InputError(f"reports: nobody saw anybody ({n} robots, no neighbour in any report)")
     owner, orig, X_first = _canonical(items, counts)
+    sound_possible = sensing_range is not None and noise is not None and noise.sharp_range
     sound = identification == "sound" or (
-        identification == "auto"
-        and n > _SEARCH_MAX_ROBOTS
-        and sensing_range is not None
-        and noise is not None
-        and noise.sharp_range
+        identification == "auto" and n > _SEARCH_MAX_ROBOTS and sound_possible
     )
-    match_eps = epsilon
-    if sound and noise is not None and sensing_range is not None:
-        # two measurements of one neighbour differ by up to this under the bounds: matching
-        # within less could pair a rescan with the wrong detection
-        match_eps = max(epsilon, noise.spread(sensing_range) + 1e-9)
-    more, rescans_used, rescans_unmatched = _match_rescans(
-        rescans, items, X_first, match_eps, sensing_range, rho
-    )
-    X = _mean_measurements(X_first, more)
+
+    def context(sound: bool) -> tuple[_Context, int, tuple[int, ...]]:
+        match_eps = epsilon
+        if sound and noise is not None and sensing_range is not None:
+            # two measurements of one neighbour differ by up to this under the bounds: matching
+            # within less could pair a rescan with the wrong detection
+            match_eps = max(epsilon, noise.spread(sensing_range) + 1e-9)
+        more, used, unmatched = _match_rescans(
+            rescans, items, X_first, match_eps, sensing_range, rho
+        )
+        X = _mean_measurements(X_first, more)
+        return _Context(X, X_first, owner, n, epsilon, sensing_range, noise, more), used, unmatched
 
     # Who is who (step 3): an identification strategy, then the map check, then never a guess.
-    ctx = _Context(X, X_first, owner, n, epsilon, sensing_range, noise, more)
-    found = _by_sound(ctx) if sound else _identify(ctx, identification)
+    ctx, rescans_used, rescans_unmatched = context(sound)
+    if sound:
+        found = _by_sound(ctx)
+    elif identification == "auto" and sound_possible:
+        # up to 40 robots: the search, else the sound identification when it pairs every
+        # detection (the fallbacks below guarantee nothing: "consistent" left 20-40 robot
+        # lattices not ready with wrong identities), else those fallbacks (a robot seen that
+        # sent no report leaves its detections to them: the sound one pairs none of them)
+        found_or_none = _identify(ctx, "auto", slice(0, 1))
+        if found_or_none is None:
+            sound_ctx, s_used, s_unmatched = context(True)
+            found_or_none = _by_sound(sound_ctx)
+            if _pairs_every_detection(found_or_none, sound_ctx):
+                ctx, rescans_used, rescans_unmatched = sound_ctx, s_used, s_unmatched
+            else:
+                found_or_none = _identify(ctx, "auto", slice(1, None))
+        assert found_or_none is not None  # "consistent", the last strategy, always returns
+        found = found_or_none
+    else:
+        found_or_none = _identify(ctx, identification)
+        assert found_or_none is not None
+        found = found_or_none
+    X = ctx.X
     det_pairs, disagreements, doubtful, unseen = _checked_by_the_map(ctx, found)
     unexplained = _unexplained(ctx, found, det_pairs, identification)
 
@@ -828,15 +850,23 @@ _STRATEGIES: dict[str, tuple[Callable[[_Context], _Identified | None], ...]] = {
 }
 
 
-def _identify(ctx: _Context, identification: str) -> _Identified:
-    """Who is who, by the strategies of ``identification`` (``_STRATEGIES``), first come first."""
+def _identify(ctx: _Context, identification: str, part: slice = slice(None)) -> _Identified | None:
+    """Who is who, by the strategies of ``identification`` (``_STRATEGIES``, the ``part`` of
+    them), first come first; None when none of that part returned one."""
     if ctx.eq9 is None:  # fewer than two detections: no pair to find
         return _none_found(ctx, identification, guard=identification != "paper")
-    for strategy in _STRATEGIES[identification]:
+    for strategy in _STRATEGIES[identification][part]:
         found = strategy(ctx)
         if found is not None:
             return found
-    raise AssertionError("the last strategy of every identification always returns")
+    return None
+
+
+def _pairs_every_detection(found: _Identified, ctx: _Context) -> bool:
+    """Whether an identification pairs each detection with one of the other robot's."""
+    paired = np.zeros(ctx.X.shape[0], dtype=bool)
+    paired[found.pairs.reshape(-1)] = True
+    return bool(paired.all())
 
 
 @dataclass(frozen=True)
