@@ -337,6 +337,39 @@ def test_robots_walking_together_take_every_step_together():
     assert len(ctx.syncs) == steps and all(s == walkers for s in ctx.syncs)
 
 
+def test_each_search_turns_the_other_way_round_so_that_compass_errors_do_not_add_up():
+    """The compass's error on a half turn has a sign: five NAOs in a row that searched four times
+    (a search, two searches made again, one after a step aside), always turning left, had their
+    headings off by up to 7.7 degrees, and the follower 8 degrees off ended 11.5 cm from its
+    place. Each search now turns the other way round from the one before."""
+    from fleetform.mission import RobotFleet
+
+    class Turns:
+        def __init__(self, robot: Any) -> None:
+            self._robot, self.turned = robot, 0.0
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self._robot, name)
+
+        def rotate(self, deg: float) -> None:
+            self.turned += deg
+            self._robot.rotate(deg)
+
+    with World.from_scene(_scene([(0.0, 0.0), (0.8, 0.1)])) as world:
+        bots = [Turns(r) for r in world.robots]
+        fleet = RobotFleet(bots, truth=world.true_poses)
+        seen = []
+        for _ in range(3):
+            fleet.search([0, 1], first=False, ctx=_Ctx())
+            seen.append([b.turned for b in bots])
+            for b in bots:
+                b.turned = 0.0
+    for turned in seen:  # (commanded turns: the compass makes up for the turning errors)
+        assert all(150.0 < abs(t) < 210.0 for t in turned)
+    assert [np.sign(t[0]) for t in seen] == [1.0, -1.0, 1.0]
+    assert [np.sign(t[1]) for t in seen] == [1.0, -1.0, 1.0]
+
+
 def _plan_for(world: World) -> Any:
     from fleetform.plan import plan_formation
     from fleetform.profile import PROFILES
