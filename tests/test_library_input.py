@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from fleetform.errors import InputError
-from fleetform.localize import NoiseBounds, localize, random_fleet, simulate_reports
+from fleetform.localize import (
+    NoiseBounds,
+    Report,
+    eq9_bound,
+    localize,
+    neighbours_in_range,
+    random_fleet,
+    simulate_reports,
+)
 from fleetform.mission import MissionParams
 from fleetform.plan import plan_formation
 
@@ -110,3 +118,100 @@ def test_a_study_config_refuses_counts_that_are_not_counts(kwargs, words):
     with pytest.raises(InputError, match=words):
         MissionConfig(**kwargs)
     assert MissionConfig(robots=np.int64(6), obstacles=100).robots == 6
+
+
+@pytest.mark.parametrize("bad", [0.2, 2.5, True, np.bool_(False), "1", None, float("nan"), -1])
+def test_a_report_id_is_a_whole_number(bad):
+    """Report(0.2) and Report(0.7) were both robot 0 (int() truncated them): two robots merged,
+    ready, one paired with itself; Report(True) was robot 1, Report("a") a TypeError."""
+    with pytest.raises(InputError, match="robot id must be"):
+        Report(bad, [[0.0, 1.0]])
+
+
+def test_a_report_id_is_taken_as_the_json_reports_take_it():
+    from fleetform.localize import parse_reports
+
+    assert type(Report(2.0, []).id) is int and Report(np.int64(3), []).id == 3
+    assert parse_reports([{"id": 2.0, "count": 0, "neighbors": []}])[0].id == Report(2.0, []).id
+
+
+def test_two_fractional_ids_no_longer_merge_two_robots():
+    with pytest.raises(InputError, match="robot id must be a whole number, got 0.2"):
+        localize([Report(0.2, [[0, 1.0]]), Report(0.7, [[0, -1.0]])])
+
+
+@pytest.mark.parametrize(
+    ("neighbors", "words"),
+    [
+        ([[10.0, 0.0]], r"neighbors.0': neighbour at 10 m is beyond the sensing range 3.625 m"),
+        ([[0.0, 0.0]], r"neighbors.0': neighbour at \(0, 0\)"),
+        ([[2.0, 0.0], [np.inf, 0.0]], r"neighbors.1': coordinates must be finite"),
+    ],
+)
+def test_report_objects_get_the_checks_json_reports_get(neighbors, words):
+    """A Report built in Python skipped parse_reports: a neighbour 10 m away (range 3.625 m) or at
+    (0, 0) was accepted and the fleet ready, two robots on one spot."""
+    objects = [Report(0, [[-2.0, 0.0]]), Report(1, neighbors)]
+    with pytest.raises(InputError, match=r"robot 1: field '" + words):
+        localize(objects)
+    dicts = [r.to_json() for r in objects]
+    with pytest.raises(InputError, match=r"robot 1\): field '" + words):
+        localize(dicts)
+    with pytest.raises(InputError, match=r"rescans\[0\] \(robot 1\): field '" + words):
+        localize([Report(0, [[-2.0, 0.0]]), Report(1, [[2.0, 0.0]])], rescans=[objects[1]])
+
+
+def test_report_neighbours_are_numbers_not_text():
+    with pytest.raises(InputError, match="neighbors must be numbers"):
+        Report(0, [["1", "0"]])
+    with pytest.raises(InputError, match="neighbors must be numbers"):
+        Report(0, [[True, False]])
+    assert Report(0, np.array([[1, 0]], dtype=np.int32)).neighbors.dtype == np.float64
+
+
+def test_the_range_check_can_still_be_turned_off():
+    far = [Report(0, [[10.0, 0.0]]), Report(1, [[-10.0, 0.0]])]
+    assert localize(far, sensing_range=None, noise=None).ready
+
+
+@pytest.mark.parametrize("bad", [-1.0, 0.0, float("nan"), float("inf"), "3"])
+@pytest.mark.parametrize("robots", [6, 45])
+def test_localize_checks_the_sensing_range(bad, robots):
+    """-1 was numpy's "negative dimensions" above 40 robots and nan "cannot convert float NaN";
+    up to 40 robots -1, nan and 0 were taken silently."""
+    reports = simulate_reports(random_fleet(robots, rng=0), rng=1)
+    with pytest.raises(InputError, match="sensing_range: must be a positive number"):
+        localize(reports, sensing_range=bad)
+
+
+def test_simulated_reports_refuse_robots_on_one_spot():
+    with pytest.raises(InputError, match=r"positions\[0\] and positions\[1\] are both at"):
+        simulate_reports([[0, 0], [0, 0], [0, 2]])
+
+
+@pytest.mark.parametrize(
+    ("call", "words"),
+    [
+        (lambda: neighbours_in_range(P, -1), "sensing_range: must be a positive number"),
+        (lambda: eq9_bound(-1, 1, 3), "eq9_bound: position_noise must be"),
+        (lambda: eq9_bound(0.2, 200, 3), "eq9_bound: orientation_noise_deg must be in"),
+        (lambda: eq9_bound(0.2, 1, float("nan")), "eq9_bound: reach must be"),
+        (lambda: NoiseBounds(orientation_noise_deg=200), "at most 180 degrees"),
+        (lambda: simulate_reports(P, orientation_noise_deg=181), r"must be in \[0, 180\]"),
+        (lambda: simulate_reports(P, rng=1.5), "rng: a numpy Generator, a whole-number seed"),
+        (lambda: simulate_reports(P, rng=True), "rng: a numpy Generator"),
+        (lambda: random_fleet(2.5), "n: a whole number, got 2.5"),
+        (lambda: random_fleet(0), "n: must be >= 1"),
+    ],
+)
+def test_localize_helpers_refuse_what_bounds_nothing(call, words):
+    """neighbours_in_range(p, -1) returned everybody; eq9_bound(-1, 1, 3) -1.9; a compass bound
+    of 200 degrees was taken; a seed of 1.5 and a fleet of 2.5 robots were numpy TypeErrors."""
+    with pytest.raises(InputError, match=words):
+        call()
+
+
+def test_localize_helpers_keep_their_answers():
+    assert eq9_bound(0.2, 1.0, 3.625) == pytest.approx(0.5265, abs=1e-4)
+    assert neighbours_in_range(P, 3.0) == [[1, 2], [0, 2], [0, 1]]
+    assert random_fleet(np.int64(3), rng=np.int64(0)).shape == (3, 2)

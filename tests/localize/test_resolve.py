@@ -187,7 +187,7 @@ def test_bad_rescans():
     reps = [Report(id=0, neighbors=[[2.0, 0.0]]), Report(id=1, neighbors=[[-2.0, 0.0]])]
     with pytest.raises(InputError, match="robot 5 has no report"):
         localize(reps, rescans=[Report(id=5, neighbors=[[1.0, 0.0]])])
-    with pytest.raises(InputError, match="rescans\\[0\\].*not finite"):
+    with pytest.raises(InputError, match="rescans\\[0\\].*must be finite"):
         localize(reps, rescans=[Report(id=0, neighbors=[[np.nan, 0.0]])])
     with pytest.raises(InputError, match="rescans\\[1\\]"):
         localize(reps, rescans=[{"id": 0, "count": 1, "neighbors": [[2, 0]]}, {"id": 1}])

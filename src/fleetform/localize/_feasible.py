@@ -65,7 +65,7 @@ class NoiseBounds:
         Radius of the disc every relative position's error lies in (the paper's 0.1 d_e; 0.2 m at
         the planner's d_e = 2.0 m).
     orientation_noise_deg : float, degrees
-        Largest compass error of a robot (the same for all its detections).
+        Largest compass error of a robot (the same for all its detections), 0..180.
     sharp_range : bool
         True: a robot sees every robot within the sensing range and none beyond (the simulation;
         no occlusion), so a pair of robots nobody identified is farther apart than the range.
@@ -89,6 +89,12 @@ class NoiseBounds:
             if not math.isfinite(value) or value < 0:
                 raise InputError(f"noise bounds: {name} must be finite and >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))  # (frozen) a float in every output
+        if self.orientation_noise_deg > 180.0:
+            # a compass off by more than half a turn is off by less the other way round
+            raise InputError(
+                "noise bounds: orientation_noise_deg must be at most 180 degrees, got "
+                f"{self.orientation_noise_deg!r}"
+            )
         if not isinstance(self.sharp_range, bool | np.bool_):
             raise InputError(
                 f"noise bounds: sharp_range must be True or False, got {self.sharp_range!r}"

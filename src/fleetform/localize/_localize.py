@@ -17,12 +17,19 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from fleetform._arrays import unique_ints
+from fleetform._fields import is_real
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._feasible import DEFAULT_NOISE, ExtraScans, NoiseBounds, possible
 from fleetform.localize._frame import chain_positions, lsq_positions_pieces
 from fleetform.localize._grow import grow_pairs
-from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, parse_reports
+from fleetform.localize._report import (
+    DEFAULT_SENSING_RANGE,
+    Report,
+    check_sensing_range,
+    neighbour_fault,
+    parse_reports,
+)
 from fleetform.localize._search import map_residual, search_maps
 from fleetform.localize._sound import sound_pairs
 
@@ -43,7 +50,16 @@ IntArray = NDArray[np.int64]
 def eq9_bound(position_noise: float, orientation_noise_deg: float, reach: float) -> float:
     """Metres a true pair's Eq. (9) error ``|X_ik + X_ki|`` may reach: the two opposite
     measurements each err by at most ``position_noise``, and a compass error of theta turns a
-    vector of length ``reach`` by at most ``2 reach sin(theta / 2)``."""
+    vector of length ``reach`` by at most ``2 reach sin(theta / 2)``. Metres >= 0, degrees in
+    [0, 180] (a bound beyond half a turn is one within it the other way round)."""
+    for name, value, top in (
+        ("position_noise", position_noise, math.inf),
+        ("orientation_noise_deg", orientation_noise_deg, 180.0),
+        ("reach", reach, math.inf),
+    ):
+        if not (is_real(value) and math.isfinite(value) and 0 <= value <= top):
+            span = "in [0, 180] degrees" if top == 180.0 else "a finite number >= 0"
+            raise InputError(f"eq9_bound: {name} must be {span}, got {value!r}")
     rot = 2.0 * reach * math.sin(math.radians(orientation_noise_deg) / 2.0)
     return 2.0 * (position_noise + rot)
 
@@ -314,15 +330,28 @@ def _as_reports(
             if r.id in seen:
                 raise InputError(f"reports: robot id {r.id} appears twice")
             seen.add(r.id)
-            _check_finite(r, f"report of robot {r.id}")
+        _check_neighbours(
+            out, [f"report of robot {r.id}" for r in out], sensing_range, position_noise
+        )
         return out
     return parse_reports(items, sensing_range=sensing_range, position_noise=position_noise)
 
 
-def _check_finite(report: Report, who: str) -> None:
-    """A Report built in Python skips parse_reports' checks; its coordinates must be finite."""
-    if not np.isfinite(report.neighbors).all():
-        raise InputError(f"{who}: field 'neighbors': not finite")
+def _check_neighbours(
+    reports: Sequence[Report], whos: Sequence[str], sensing_range: float | None, rho: float
+) -> None:
+    """Reports built in Python skip parse_reports; hold their neighbours to its checks (finite,
+    not at (0, 0), within the range), all reports' in one pass."""
+    if not reports:
+        return
+    stacked = np.concatenate([r.neighbors for r in reports])
+    fault = neighbour_fault(stacked, sensing_range, rho)
+    if fault is not None:
+        row, why = fault
+        ends = np.cumsum([r.count for r in reports])
+        k = int(np.searchsorted(ends, row, side="right"))
+        j = row - (int(ends[k - 1]) if k else 0)
+        raise InputError(f"{whos[k]}: field 'neighbors.{j}': {why}")
 
 
 def localize(
@@ -418,7 +447,7 @@ def localize(
     >>> loc.ready, loc.identification, loc.positions.shape
     (True, 'search', (6, 2))
     """
-    _check_options(epsilon, method, identification)
+    _check_options(epsilon, method, identification, sensing_range)
     if noise is not None and not isinstance(noise, NoiseBounds):
         raise InputError(f"noise: a NoiseBounds or None, got {noise!r}")
     rho = noise.position_noise if noise is not None else 0.0
@@ -542,9 +571,12 @@ def _unexplained(ctx: _Context, found: _Identified, det_pairs: IntArray, asked: 
     )
 
 
-def _check_options(epsilon: float, method: str, identification: str) -> None:
-    if not (isinstance(epsilon, int | float) and math.isfinite(epsilon) and epsilon > 0):
-        raise InputError(f"epsilon: must be a positive number of metres, got {epsilon}")
+def _check_options(
+    epsilon: float, method: str, identification: str, sensing_range: float | None
+) -> None:
+    if not (is_real(epsilon) and math.isfinite(epsilon) and epsilon > 0):
+        raise InputError(f"epsilon: must be a positive number of metres, got {epsilon!r}")
+    check_sensing_range(sensing_range)
     if method not in METHODS:
         raise InputError(f"method: must be one of {', '.join(METHODS)}, got {method!r}")
     if identification not in IDENTIFICATIONS:
@@ -1028,7 +1060,9 @@ def _match_rescans(
     parsed: list[Report] = []
     for index, item in enumerate(items_r):
         if isinstance(item, Report):
-            _check_finite(item, f"rescans[{index}] (robot {item.id})")
+            _check_neighbours(
+                [item], [f"rescans[{index}] (robot {item.id})"], sensing_range, position_noise
+            )
             parsed.append(item)
         else:
             try:

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from fleetform._fields import Number, WholeNumber, refuse_unknown_keys
+from fleetform._fields import Number, WholeNumber, is_real, refuse_unknown_keys
 from fleetform.errors import InputError
 from fleetform.localize._observe import fixed_from_observations
 from fleetform.types import Observation
@@ -53,11 +53,80 @@ RANGE_SLACK = 0.1
 MAX_ROBOT_ID = 2**63 - 1
 
 
-def _check_id(value: int, error: type[Exception] = InputError) -> None:
-    """Refuse an id outside 0..MAX_ROBOT_ID (a 20-digit id overflowed numpy's int64)."""
-    if not 0 <= value <= MAX_ROBOT_ID:
-        shown = str(value) if len(str(value)) <= 30 else f"a {len(str(value))}-digit number"
+def _check_id(value: Any, error: type[Exception] = InputError) -> int:
+    """The robot id ``value`` as an int: a whole number (Python's or numpy's integers, or a float
+    without a fractional part, 2.0, as the JSON reports take it) in 0..MAX_ROBOT_ID. A boolean,
+    text, 0.2 (which int() would truncate, merging two robots) or a 20-digit id (which overflowed
+    numpy's int64) is refused."""
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        raise error(f"robot id must be a whole number, got {value!r}")
+    if isinstance(value, float | np.floating):
+        if not (math.isfinite(value) and float(value).is_integer()):
+            raise error(f"robot id must be a whole number, got {value!r}")
+    whole = int(value)
+    if not 0 <= whole <= MAX_ROBOT_ID:
+        shown = str(whole) if len(str(whole)) <= 30 else f"a {len(str(whole))}-digit number"
         raise error(f"robot id must be in 0..2**63-1 ({MAX_ROBOT_ID}), got {shown}")
+    return whole
+
+
+def check_sensing_range(sensing_range: Any) -> None:
+    """Refuse a sensing range (metres) that is neither None nor a positive finite number."""
+    if sensing_range is not None and not (
+        is_real(sensing_range) and math.isfinite(sensing_range) and sensing_range > 0
+    ):
+        raise InputError(f"sensing_range: must be a positive number, got {sensing_range!r}")
+
+
+def neighbour_fault(
+    neighbors: FloatArray, sensing_range: float | None, position_noise: float = 0.0
+) -> tuple[int, str] | None:
+    """The first neighbour (row of ``neighbors``, (N, 2) metres, fixed frame) no camera could
+    have reported, and why; None when every one could. Refused: NaN or infinite coordinates, a
+    neighbour at (0, 0) (where the observer itself stands), and, with a ``sensing_range``, one
+    farther than the range plus its slack (``parse_reports``). One pass over the array, so a
+    whole fleet's neighbours can be checked at once."""
+    finite = np.isfinite(neighbors).all(axis=1)
+    if not finite.all():
+        j = int(np.flatnonzero(~finite)[0])
+        return j, f"coordinates must be finite, got {neighbors[j].tolist()}"
+    dist = np.hypot(neighbors[:, 0], neighbors[:, 1])
+    here = dist == 0.0
+    if here.any():
+        j = int(np.flatnonzero(here)[0])
+        return j, "neighbour at (0, 0), where the observer itself stands"
+    if sensing_range is not None:
+        slack = max(sensing_range * RANGE_SLACK, position_noise)
+        far = dist > sensing_range + slack
+        if far.any():
+            j = int(np.flatnonzero(far)[0])
+            return j, (
+                f"neighbour at {dist[j]:.3g} m is beyond the sensing range {sensing_range:g} m "
+                f"(+{slack:.3g} m for measurement error)"
+            )
+    return None
+
+
+def _neighbour_array(value: Any, who: str) -> FloatArray:
+    """``value`` as an (N, 2) float64 array of numbers: text, booleans and complex numbers are
+    refused (numpy would read "1.5" as 1.5 and True as 1.0), as the JSON reports refuse them."""
+    try:
+        raw = np.asarray(value)
+        kind = raw.dtype.kind
+        if kind not in "iuf" and raw.size:
+            if kind != "O" or not all(is_real(v) for v in raw.flat):
+                what = {"U": "text", "S": "text", "b": "booleans", "c": "complex numbers"}
+                raise TypeError(f"got {what.get(kind, 'values that are not numbers')}")
+        arr = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{who}: neighbors must be numbers ({exc})") from None
+    if arr.size == 0:
+        return np.zeros((0, 2))
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise InputError(f"{who}: neighbors must have shape (N, 2), got {arr.shape}")
+    return arr
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,21 +136,20 @@ class Report:
     Attributes
     ----------
     id : int
-        The robot's own id (ids are unique in a fleet, integers 0..``MAX_ROBOT_ID``).
+        The robot's own id (ids are unique in a fleet, whole numbers 0..``MAX_ROBOT_ID``; 2.0 is
+        taken as 2, as in the JSON reports; 0.2, True or "1" are refused with InputError).
     neighbors : (N_i, 2) array, metres, fixed frame of this robot
-        Relative position of every neighbour it detected, in detection order.
+        Relative position of every neighbour it detected, in detection order (numbers; text is
+        refused). ``localize`` holds them to ``parse_reports``' checks (finite, not at (0, 0),
+        within the sensing range) as it does the JSON reports.
     """
 
     id: int
     neighbors: FloatArray = field(repr=False)
 
     def __post_init__(self) -> None:
-        _check_id(self.id)
-        arr = np.asarray(self.neighbors, dtype=np.float64)
-        if arr.size == 0:
-            arr = np.zeros((0, 2))
-        if arr.ndim != 2 or arr.shape[1] != 2:
-            raise InputError(f"report of robot {self.id}: neighbors must have shape (N, 2)")
+        object.__setattr__(self, "id", _check_id(self.id))
+        arr = _neighbour_array(self.neighbors, f"report of robot {self.id}")
         arr = arr.copy()
         arr.setflags(write=False)
         object.__setattr__(self, "neighbors", arr)
@@ -116,8 +184,7 @@ class ReportModel(BaseModel):
     @field_validator("id")
     @classmethod
     def _id_in_range(cls, value: int) -> int:
-        _check_id(value, error=ValueError)
-        return value
+        return _check_id(value, error=ValueError)
 
     @field_validator("count")
     @classmethod
@@ -168,15 +235,15 @@ def parse_reports(
     ------
     fleetform.errors.InputError
         Not a list, an empty list, a malformed report (count disagreeing with the list, NaN,
-        infinities, a neighbour beyond ``sensing_range``), or a robot id that appears twice. The
+        infinities, a neighbour at (0, 0) or beyond ``sensing_range``), a ``sensing_range`` that
+        is not a positive number, or a robot id that appears twice. The
         message names the robot (or its index in the list) and the field.
     """
     if not isinstance(data, list):
         raise InputError(f"reports: expected a JSON list of reports, got {type(data).__name__}")
     if not data:
         raise InputError("reports: the list is empty, at least one report is needed")
-    if sensing_range is not None and not (math.isfinite(sensing_range) and sensing_range > 0):
-        raise InputError(f"sensing_range: must be a positive number, got {sensing_range}")
+    check_sensing_range(sensing_range)
     reports: list[Report] = []
     seen: dict[int, int] = {}
     for index, item in enumerate(data):
@@ -203,22 +270,9 @@ def parse_reports(
             )
         seen[model.id] = index
         arr = np.asarray(model.neighbors, dtype=np.float64).reshape(-1, 2)
-        finite = np.isfinite(arr).all(axis=1)
-        if not finite.all():
-            j = int(np.flatnonzero(~finite)[0])
-            raise InputError(
-                f"{who}: field 'neighbors.{j}': coordinates must be finite, got {arr[j].tolist()}"
-            )
-        if sensing_range is not None and arr.shape[0]:
-            dist = np.hypot(arr[:, 0], arr[:, 1])
-            slack = max(sensing_range * RANGE_SLACK, position_noise)
-            far = dist > sensing_range + slack
-            if far.any():
-                j = int(np.flatnonzero(far)[0])
-                raise InputError(
-                    f"{who}: field 'neighbors.{j}': neighbour at {dist[j]:.3g} m is beyond the "
-                    f"sensing range {sensing_range:g} m (+{slack:.3g} m for measurement error)"
-                )
+        fault = neighbour_fault(arr, sensing_range, position_noise)
+        if fault is not None:
+            raise InputError(f"{who}: field 'neighbors.{fault[0]}': {fault[1]}")
         reports.append(Report(id=model.id, neighbors=arr))
     return reports
 

@@ -15,9 +15,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from fleetform._fields import is_real
+from fleetform._rng import generator, whole_number
 from fleetform.errors import InputError
-from fleetform.geometry import as_points, turn
-from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report
+from fleetform.geometry import as_points, least_separation, turn
+from fleetform.localize._report import DEFAULT_SENSING_RANGE, Report, check_sensing_range
 from fleetform.types import Observation
 
 __all__ = [
@@ -34,12 +36,15 @@ FloatArray = NDArray[np.float64]
 def _check_params(
     sensing_range: float, position_noise: float, orientation_noise_deg: float
 ) -> None:
-    if not (np.isfinite(sensing_range) and sensing_range > 0):
-        raise InputError(f"sensing_range: must be a positive number, got {sensing_range}")
-    if not (np.isfinite(position_noise) and position_noise >= 0):
-        raise InputError(f"position_noise: must be >= 0, got {position_noise}")
-    if not (np.isfinite(orientation_noise_deg) and orientation_noise_deg >= 0):
-        raise InputError(f"orientation_noise_deg: must be >= 0, got {orientation_noise_deg}")
+    if sensing_range is None:
+        raise InputError("sensing_range: must be a positive number, got None")
+    check_sensing_range(sensing_range)
+    if not (is_real(position_noise) and np.isfinite(position_noise) and position_noise >= 0):
+        raise InputError(f"position_noise: must be >= 0, got {position_noise!r}")
+    if not (is_real(orientation_noise_deg) and 0 <= orientation_noise_deg <= 180):
+        raise InputError(
+            f"orientation_noise_deg: must be in [0, 180] degrees, got {orientation_noise_deg!r}"
+        )
 
 
 #: How the errors are drawn: ``"uniform"`` (the paper's: uniform in the disc and the interval),
@@ -63,7 +68,8 @@ def _draw(
     if draw not in DRAWS:
         raise InputError(f"draw: must be one of {', '.join(DRAWS)}, got {draw!r}")
     p_world = as_points(positions, "positions")
-    gen = np.random.default_rng(rng)
+    _refuse_co_located(p_world)
+    gen = generator(rng)
     n = p_world.shape[0]
     if draw == "uniform":
         compass = gen.uniform(-orientation_noise_deg, orientation_noise_deg, n)
@@ -90,12 +96,26 @@ def _draw(
     return p_world, rel, compass_err_deg
 
 
+def _refuse_co_located(p_world: FloatArray) -> None:
+    """Two robots at one spot would see each other at (0, 0), which no camera reports (and
+    ``localize`` refuses): refuse the fleet, naming the pair."""
+    dist, (a, b) = least_separation(p_world)
+    if dist == 0.0:
+        raise InputError(
+            f"positions[{a}] and positions[{b}] are both at {p_world[a].tolist()}: two robots "
+            "cannot stand on one spot"
+        )
+
+
 def neighbours_in_range(
     positions: ArrayLike, sensing_range: float = DEFAULT_SENSING_RANGE
 ) -> list[list[int]]:
     """Who sees whom in the simulation: for each robot (row order), the ids of every other robot
     within ``sensing_range`` (true distance), increasing -- the order the simulated observations
     and reports list their neighbours in, so also the true identity of each of them."""
+    check_sensing_range(sensing_range)
+    if sensing_range is None:
+        raise InputError("sensing_range: must be a positive number, got None")
     p_world = as_points(positions, "positions")
     seen = cKDTree(p_world).query_ball_point(p_world, sensing_range)
     return [sorted(j for j in seen[i] if j != i) for i in range(p_world.shape[0])]
@@ -115,7 +135,7 @@ def simulate_observations(
     ----------
     positions : (N, 2) array-like, metres, world frame
         Ground truth; all robots face north so their fixed frames are parallel to the world frame.
-        Robot ids are 0..N-1 in row order.
+        Robot ids are 0..N-1 in row order. Two robots on one spot are refused (InputError).
     sensing_range : float, metres
         Every robot sees every other robot within this distance (true distance).
     position_noise : float, metres
@@ -195,14 +215,18 @@ def random_fleet(
     ``max_nearest``. The defaults are the paper's NAO experiments (initial distances 0.6-1.2 m for
     d_e = 0.8 m, Section 5.3) scaled to the planner's d_e = 2.0 m.
     """
-    if n < 1:
-        raise InputError(f"n: a fleet needs at least one robot, got {n}")
-    if not (0 < min_separation <= max_nearest):
+    n = whole_number(n, "n", minimum=1)
+    if not (
+        is_real(min_separation)
+        and is_real(max_nearest)
+        and np.isfinite(max_nearest)
+        and 0 < min_separation <= max_nearest
+    ):
         raise InputError(
             f"min_separation, max_nearest: need 0 < min_separation <= max_nearest, got "
             f"{min_separation}, {max_nearest}"
         )
-    gen = np.random.default_rng(rng)
+    gen = generator(rng)
     pts = np.zeros((n, 2))
     count = 1
     cell = min_separation
