@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fleetform.errors import InputError
+from fleetform.experiments import random_distribution
 from fleetform.localize import (
     NoiseBounds,
     Report,
@@ -20,6 +21,7 @@ from fleetform.localize import (
 )
 from fleetform.mission import MissionParams
 from fleetform.plan import plan_formation
+from fleetform.sim import random_scene
 
 P = np.array([[0.0, 0.0], [2.0, 1.0], [0.0, 3.0]])
 
@@ -215,3 +217,65 @@ def test_localize_helpers_keep_their_answers():
     assert eq9_bound(0.2, 1.0, 3.625) == pytest.approx(0.5265, abs=1e-4)
     assert neighbours_in_range(P, 3.0) == [[1, 2], [0, 2], [0, 1]]
     assert random_fleet(np.int64(3), rng=np.int64(0)).shape == (3, 2)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"seed": None}, "seed: a whole number, got None"),
+        ({"seed": "1"}, "seed: a whole number, got '1'"),
+        ({"seed": 1.5}, "seed: a whole number, got 1.5"),
+        ({"seed": True}, "seed: a whole number"),
+        ({"seed": -1}, "seed: must be >= 0"),
+        ({"runs": 1.5}, "runs: a whole number, got 1.5"),
+    ],
+)
+def test_a_study_refuses_seeds_and_counts_that_are_none(kwargs, words):
+    """seed=None or "1" were TypeErrors in the range check, 1.5 one from SeedSequence."""
+    from fleetform.experiments import MissionConfig, run_study
+
+    with pytest.raises(InputError, match=words):
+        run_study(MissionConfig(robots=3), **{"runs": 1, "seed": 1, **kwargs})
+
+
+@pytest.mark.parametrize(
+    ("call", "words"),
+    [
+        (lambda: random_scene(3, seed=-1), "seed: must be >= 0"),
+        (lambda: random_scene(2.5), "n_robots: a whole number"),
+        (lambda: random_distribution(-1, 10, 1), "members: must be >= 0"),
+        (lambda: random_distribution(3, float("nan"), 1), "side: must be"),
+        (lambda: random_distribution(3, 10, 1, rng=1.5), "rng: a numpy Generator"),
+    ],
+)
+def test_random_starts_refuse_bad_counts_and_seeds(call, words):
+    """random_distribution(-1, ...) was numpy's "negative dimensions", random_scene(seed=-1)
+    SeedSequence's ValueError."""
+    with pytest.raises(InputError, match=words):
+        call()
+
+
+def test_a_mission_refuses_a_start_that_is_no_fleet():
+    """NaN in `initial` said "profile 2d-study: sensing_range must be positive, got nan"; two
+    overlapping robots gave a failure naming their noisy estimates, not an error."""
+    from fleetform.experiments import MissionConfig, simulate_mission
+
+    config = MissionConfig(robots=3)
+    with pytest.raises(InputError, match=r"initial\[1\]: coordinates must be finite"):
+        simulate_mission(config, 0, initial=[[0, 0], [np.nan, 0], [0, 2]])
+    with pytest.raises(InputError, match=r"initial\[0\] and initial\[1\] are 0.100 m apart"):
+        simulate_mission(config, 0, initial=[[0, 0], [0.1, 0], [0, 2]])
+    with pytest.raises(InputError, match=r"initial/obstacles: 2 robots and 0 obstacles"):
+        simulate_mission(config, 0, initial=[[0, 0], [0, 2]])
+    assert simulate_mission(config, 0, initial=[[0, 0], [2, 0], [0, 2]]).failure == ""
+
+
+def test_a_mission_config_says_what_a_mission_runs():
+    """MissionConfig(robots=1) passed ("1..1000") and simulate_mission then refused it."""
+    from fleetform.experiments import MissionConfig
+
+    with pytest.raises(InputError, match=r"robots: must be within 2..1000"):
+        MissionConfig(robots=1)
+    assert MissionConfig(robots=1, obstacles=1).robots == 1  # one robot among obstacles runs
+    with pytest.raises(InputError, match="success_threshold: must be a finite fraction >= 0"):
+        MissionConfig(success_threshold=-1)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -222,7 +223,7 @@ class MissionConfig:
     Attributes
     ----------
     robots : int
-        Fleet size N.
+        Fleet size N, 2..1000 (1 only with obstacles: the obstacle-free mission needs a pair).
     obstacles : int
         Number K of static obstacles (discs of the robots' radius).
     spacing, angle_deg, radius : float
@@ -295,8 +296,13 @@ class MissionConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise InputError(f"{name}: a whole number, got {value!r}")
-        if not 1 <= self.robots <= MAX_MEMBERS:
-            raise InputError(f"robots: must be within 1..{MAX_MEMBERS}, got {self.robots}")
+        # the obstacle-free mission needs a pair (simulate_mission refused 1 only once it ran);
+        # one robot among obstacles still runs
+        if not (1 if self.obstacles > 0 else 2) <= self.robots <= MAX_MEMBERS:
+            raise InputError(
+                f"robots: must be within 2..{MAX_MEMBERS} (1 only among obstacles), "
+                f"got {self.robots}"
+            )
         if self.obstacles > MAX_OBSTACLES:
             raise InputError(
                 f"obstacles: at most {MAX_OBSTACLES} (the obstacle procedure's path search grows "
@@ -326,6 +332,14 @@ class MissionConfig:
             math.isfinite(self.correction_gain) and 0.0 <= self.correction_gain <= 1.0
         ):
             raise InputError(f"correction gain: must be within [0, 1], got {self.correction_gain}")
+        if not (
+            is_real(self.success_threshold)
+            and math.isfinite(self.success_threshold)
+            and self.success_threshold >= 0
+        ):
+            raise InputError(
+                f"success_threshold: must be a finite fraction >= 0, got {self.success_threshold!r}"
+            )
         if self.correction_rounds < 1 or self.correction_samples < 1:
             raise InputError("correction rounds and samples: must be >= 1")
         if not (math.isfinite(self.max_speed) and self.max_speed > 0):

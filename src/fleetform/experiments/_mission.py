@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._fields import is_real
+from fleetform._rng import generator, whole_number
 from fleetform.errors import FleetformError, InputError
 from fleetform.experiments._config import MissionConfig
 from fleetform.experiments._disc import DiscFleet
@@ -33,6 +35,7 @@ from fleetform.experiments._obstacles import (
     walk_basic_pyramid,
 )
 from fleetform.experiments._world import Contact, FleetPath, contact_report
+from fleetform.geometry import as_points, check_separation
 from fleetform.mission import MissionParams, correct_followers, run_mission
 from fleetform.profile import FleetProfile
 
@@ -65,9 +68,16 @@ def random_distribution(
     Raises
     ------
     InputError
-        When no such distribution was found within ``max_throws`` throws.
+        A count that is not a whole number >= 0, a ``side`` or ``min_separation`` that is not a
+        finite number >= 0, a bad ``rng``, or no such distribution found within ``max_throws``
+        throws.
     """
-    rng = np.random.default_rng(rng)
+    members = whole_number(members, "members")
+    max_throws = whole_number(max_throws, "max_throws")
+    for name, value in (("side", side), ("min_separation", min_separation)):
+        if not (is_real(value) and math.isfinite(value) and value >= 0):
+            raise InputError(f"{name}: must be a finite number of metres >= 0, got {value!r}")
+    rng = generator(rng)
     points = np.zeros((members, 2))
     count = 0
     throws = 0
@@ -181,6 +191,15 @@ def simulate_mission(
         Start positions (all robots face north); drawn by ``config.fleet`` when None.
     obstacles : (K, 2) array, optional; drawn with the robots when None and ``config.obstacles``.
 
+    Raises
+    ------
+    fleetform.errors.InputError
+        A bad ``rng``; ``initial`` or ``obstacles`` not finite (N, 2) / (K, 2) metres, not
+        ``config.robots`` / ``config.obstacles`` rows, or two of their discs (radius
+        ``config.radius``) overlapping. What goes wrong in the mission itself (a localization
+        or plan that fails on the noisy measurements) is no error: ``MissionResult.failure``
+        says it.
+
     Examples
     --------
     >>> from fleetform.experiments import MissionConfig, simulate_mission
@@ -188,7 +207,7 @@ def simulate_mission(
     >>> run.failure, run.contact.collided, run.errors.r_d.size  # r_d of the 5 followers
     ('', False, 5)
     """
-    rng = np.random.default_rng(rng)
+    rng = generator(rng)
     initial, obstacles = _members(config, rng, initial, obstacles)
     path = FleetPath(initial)
     if not obstacles.shape[0]:
@@ -205,18 +224,30 @@ def _members(
     """The robots' start positions (N, 2) and the obstacles (K, 2), world frame: as given, or
     drawn together by ``config.fleet``."""
     n, k = config.robots, config.obstacles
+    given = initial is not None or obstacles is not None
     if initial is None:
         side = config.fleet.side(n + k, config.spacing)
         members = random_distribution(n + k, side, config.fleet.min_separation, rng)
         initial = members[:n]
         if obstacles is None:
             obstacles = members[n:]
-    initial = np.asarray(initial, dtype=np.float64).reshape(-1, 2)
+    initial = as_points(initial, "initial")
     obstacles = (
-        np.zeros((0, 2)) if obstacles is None else np.asarray(obstacles, float).reshape(-1, 2)
+        np.zeros((0, 2))
+        if obstacles is None
+        else as_points(obstacles, "obstacles", allow_empty=True)
     )
     if initial.shape[0] != n or obstacles.shape[0] != (k if k else obstacles.shape[0]):
-        raise InputError("initial/obstacles: do not match the configured robot/obstacle counts")
+        raise InputError(
+            f"initial/obstacles: {initial.shape[0]} robots and {obstacles.shape[0]} obstacles do "
+            f"not match the configured {n} robots and {k} obstacles"
+        )
+    if given:
+        # a start no disc world can hold is bad input, not a mission that failed (and the
+        # planner would have named the pair by their noisy estimates, not where they stand)
+        names = [f"initial[{i}]" for i in range(n)]
+        names += [f"obstacles[{j}]" for j in range(obstacles.shape[0])]
+        check_separation(np.vstack([initial, obstacles]), 2.0 * config.radius, names)
     return initial, obstacles
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform._parallel import map_in_processes
+from fleetform._rng import whole_number
 from fleetform.errors import InputError
 from fleetform.experiments._config import MissionConfig
 from fleetform.experiments._mission import simulate_mission
@@ -236,7 +237,7 @@ class StudyResult:
 
 def run_seeds(seed: int, runs: int) -> list[np.random.SeedSequence]:
     """The per-run seed sequences of a study (independent of the number of workers)."""
-    return np.random.SeedSequence(seed).spawn(runs)
+    return np.random.SeedSequence(whole_number(seed, "seed")).spawn(whole_number(runs, "runs"))
 
 
 def run_study(
@@ -252,6 +253,11 @@ def run_study(
     ``progress(k)`` is called after each finished run with the number finished so far.
     Results are identical for any ``workers``.
     """
+    # Whole numbers, checked before SeedSequence or the pool meets them (seed=None or "1" was a
+    # TypeError, 1.5 one from SeedSequence). A study records its seed, so None is no seed.
+    runs = whole_number(runs, "runs")
+    workers = whole_number(workers, "workers")
+    seed = whole_number(seed, "seed")
     if runs < 1:
         raise InputError(f"runs: must be at least 1, got {runs}")
     if runs > 1_000_000:

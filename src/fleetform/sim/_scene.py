@@ -23,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from fleetform._fields import refuse_unknown_keys
 from fleetform._io import read_json, write_json_atomic
+from fleetform._rng import generator, whole_number
 from fleetform.errors import InputError
 from fleetform.robot import HEAD_YAW_LIMIT_DEG, RESOLUTIONS
 from fleetform.sim._nao import CONTACT_SLACK_M, ROBOT_RADIUS_M
@@ -226,14 +227,18 @@ def random_scene(
     within [0.6, 1.2] m). Distractors (orange cubes 0.1-0.3 m) go anywhere at least 0.5 m from every
     robot. ``world`` passes light, noise, blur, resolution, walk_errors to the scene.
     """
-    if n_robots < 0 or n_robots > 60:
+    n_robots = whole_number(n_robots, "n_robots")
+    n_distractors = whole_number(n_distractors, "n_distractors")
+    if n_robots > 60:
         raise InputError(f"number of robots {n_robots} is not in [0, 60]")
     if not (MIN_START_DISTANCE <= min_distance <= max_distance):
         raise InputError(
             f"need {MIN_START_DISTANCE:g} <= min_distance ({min_distance}) <= max_distance "
             f"({max_distance})"
         )
-    rng = np.random.default_rng(seed)
+    if seed is not None:
+        seed = whole_number(seed, "seed")  # the scene file records it: a whole number
+    rng = generator(seed, "seed")
     half = room_size / 2.0 - 0.5
     pts: list[tuple[float, float]] = []
     for _ in range(n_robots):
