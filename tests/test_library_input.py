@@ -20,7 +20,19 @@ from fleetform.localize import (
     simulate_reports,
 )
 from fleetform.mission import MissionParams
-from fleetform.plan import plan_formation
+from fleetform.plan import (
+    assign_fast,
+    assign_min_length,
+    assign_min_squared,
+    assign_paper,
+    assign_swap_stable,
+    capt_bound,
+    min_clearance,
+    plan_formation,
+    pyramid_frame,
+    pyramid_pattern,
+    verify_motion,
+)
 from fleetform.sim import random_scene
 
 P = np.array([[0.0, 0.0], [2.0, 1.0], [0.0, 3.0]])
@@ -279,3 +291,42 @@ def test_a_mission_config_says_what_a_mission_runs():
     assert MissionConfig(robots=1, obstacles=1).robots == 1  # one robot among obstacles runs
     with pytest.raises(InputError, match="success_threshold: must be a finite fraction >= 0"):
         MissionConfig(success_threshold=-1)
+
+
+Z3 = np.zeros((3, 2))
+
+
+@pytest.mark.parametrize(
+    ("call", "words"),
+    [
+        (lambda: verify_motion(Z3, np.zeros((2, 2)), np.zeros(3), np.zeros(3)), "goals: one per"),
+        (lambda: verify_motion(P, P + [[0, 1], [np.nan, 1], [0, 1]], [0] * 3, [1] * 3), "goals"),
+        (lambda: verify_motion(P, P + 1, [0] * 3, [1, -1, 1]), r"durations\[1\]: must be >= 0"),
+        (lambda: verify_motion(P, P + 1, [0] * 3, [1] * 2), r"durations: expected shape \(3,\)"),
+        (lambda: verify_motion(P, P, [0] * 3, [1] * 3, obstacles=[[np.inf, 0]]), "obstacles"),
+        (lambda: min_clearance(P, P + 1, [0] * 3, [1, 1, -1]), "cannot end before it starts"),
+        (lambda: assign_fast(Z3, np.zeros((2, 2))), "slots: one per member, got 3 starts and 2"),
+        (lambda: assign_min_squared([[0, 0], [np.nan, 1]], P[:2]), r"starts\[1\]: coordinates"),
+        (lambda: assign_min_length(P, P[:2]), "slots: one per member"),
+        (lambda: assign_paper(P, P[:2]), "slots_pyramid: one per member"),
+        (lambda: assign_swap_stable(P, P, reach=-1), "reach: must be"),
+        (lambda: capt_bound(P, P[:2]), "slots: one per member"),
+        (lambda: pyramid_frame(np.zeros((0, 2))), "p_common: empty"),
+        (lambda: pyramid_pattern(2.5), "n: the number of slots must be a whole number, got 2.5"),
+    ],
+)
+def test_plan_helpers_refuse_what_is_no_motion_or_assignment(call, words):
+    """An IndexError (mismatched sizes), (nan, 0) for NaN goals, negative durations taken, plain
+    lists a TypeError, 0.0 from capt_bound for mismatched sizes, a NaN pyramid origin, and
+    pyramid_pattern(2.5) "needs at least one slot"."""
+    with pytest.raises(InputError, match=words):
+        call()
+
+
+def test_plan_helpers_take_plain_lists_and_keep_their_answers():
+    starts, goals = [[0.0, 0.0], [2.0, 0.0]], [[0.0, 1.0], [2.0, 1.0]]
+    assert min_clearance(starts, goals, [0, 0], [1, 1]) == (2.0, (0, 1), 0.0)
+    assert verify_motion(starts, goals, [0, 0], [1, 1]) == (2.0, 0)
+    assert capt_bound(starts, goals) == pytest.approx(2.0 / np.sqrt(2.0))
+    assert assign_fast(starts, goals).tolist() == [0, 1]
+    assert pyramid_pattern(3.0).slots.shape == (3, 2)

@@ -23,14 +23,16 @@ import logging
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from fleetform.geometry import least_separation
+from fleetform._fields import is_real
+from fleetform.errors import InputError
+from fleetform.geometry import as_points, least_separation
 from fleetform.plan._verify import (
     _SMALL,
     SegmentIndex,
@@ -106,8 +108,24 @@ def _solve(cost: FloatArray) -> IntArray:
     return out
 
 
+def members_and_slots(
+    starts: ArrayLike, slots: ArrayLike, *, names: tuple[str, str] = ("starts", "slots")
+) -> tuple[FloatArray, FloatArray]:
+    """The public assignments' input checked once: two (N, 2) arrays of finite metres, one slot
+    per member (a mismatch was an IndexError deep in the fast scheme, NaN a bare ValueError from
+    scipy)."""
+    s = as_points(starts, names[0])
+    q = as_points(slots, names[1])
+    if len(q) != len(s):
+        raise InputError(
+            f"{names[1]}: one per member, got {len(s)} {names[0]} and {len(q)} {names[1]}"
+        )
+    return s, q
+
+
 def assign_min_length(starts: FloatArray, slots: FloatArray) -> IntArray:
     """Exact minimum total distance, Eq. (11) (scipy's linear_sum_assignment)."""
+    starts, slots = members_and_slots(starts, slots)
     return _solve(cdist(starts, slots))
 
 
@@ -139,6 +157,7 @@ def _assign_local(starts: FloatArray, slots: FloatArray, squared: bool = False) 
 
 def assign_min_squared(starts: FloatArray, slots: FloatArray) -> IntArray:
     """Exact minimum of the sum of squared distances (the CAPT assignment)."""
+    starts, slots = members_and_slots(starts, slots)
     return _solve(cdist(starts, slots, "sqeuclidean"))
 
 
@@ -178,6 +197,9 @@ def assign_paper(starts_pyramid: FloatArray, slots_pyramid: FloatArray) -> IntAr
     4. Consecutive sub-groups of one or two; sub-groups of the same rank form a combined sub-group,
        matched inside by Lemma 1.
     """
+    starts_pyramid, slots_pyramid = members_and_slots(
+        starts_pyramid, slots_pyramid, names=("starts_pyramid", "slots_pyramid")
+    )
     m = len(starts_pyramid)
     out = np.empty(m, dtype=np.intp)
     leader = int(np.argmin(np.hypot(*(starts_pyramid - slots_pyramid[0]).T)))
@@ -316,13 +338,13 @@ def _coarsest(starts: FloatArray, slots: FloatArray, squared: bool = False) -> I
     if squared:
         # Squared distances solve several times faster (a 700-member solve takes tens of
         # milliseconds), and a cut would send pairs across it the wrong way: +2 % on a 5,000 grid.
-        return assign_min_squared(starts, slots)
+        return _solve(cdist(starts, slots, "sqeuclidean"))
     if m <= _EXACT_SPLIT:
-        return assign_min_length(starts, slots)
+        return _solve(cdist(starts, slots))
     guide = slots[_multilevel(starts, slots, _EXACT_SPLIT // 4)]
     line = _cut(starts, slots, guide)
     if line is None:
-        return assign_min_length(starts, slots)
+        return _solve(cdist(starts, slots))
     out = np.empty(m, dtype=np.intp)
     for members, held in _sides(starts, slots, line):
         out[members] = held[_coarsest(starts[members], slots[held])]
@@ -546,6 +568,7 @@ def assign_fast(starts: FloatArray, slots: FloatArray) -> IntArray:
     half-plane of each cut above it, so paths of different parts never meet; inside a part the
     multilevel scheme and `uncross` leave no crossing either.
     """
+    starts, slots = members_and_slots(starts, slots)
     m = len(starts)
     parts: list[tuple[IntArray, IntArray]] = []
     if m > _FAST_PART:
@@ -646,6 +669,9 @@ def assign_swap_stable(
        bound on the rounds (never reached in the benchmarks) stops it regardless, and then the
        plan claims no guarantee (`swap_stable`).
     """
+    starts, slots = members_and_slots(starts, slots)
+    if reach is not None and not (is_real(reach) and math.isfinite(reach) and reach >= 0):
+        raise InputError(f"reach: must be a finite number of metres >= 0 or None, got {reach!r}")
     return swap_stable(starts, slots, reach=reach)[0]
 
 
@@ -657,7 +683,7 @@ def swap_stable(
     m = len(starts)
     if m <= _FAST_EXACT_MAX:
         # The exact optimum: no pair at all can gain by a swap.
-        return assign_min_squared(starts, slots), True
+        return _solve(cdist(starts, slots, "sqeuclidean")), True
     assignment = _multilevel(starts, slots, _FAST_EXACT_MAX, squared=True)
     # Exact re-solves on windows of members near each other at a quarter and three quarters of
     # the motion: what the multilevel scheme's clusters got wrong between them (uniform random
@@ -667,7 +693,7 @@ def swap_stable(
         _resolve_windows(starts, slots, assignment, key, squared=True, size=_SQUARED_WINDOW)
     _neighbour_swaps(starts, slots, assignment)
     if reach is None:
-        reach = capt_bound(starts, slots)
+        reach = _capt(starts, slots)
     if not reach > 0.0:
         return assignment, True  # a bound of 0 holds for any plan
     pairs = close_pairs(starts, slots[assignment], reach)
@@ -697,4 +723,8 @@ def capt_bound(starts: FloatArray, slots: FloatArray) -> float:
     """CAPT's clearance bound Delta / sqrt(2) (Delta: the smaller of the least start separation and
     the least slot separation): what a swap-stable assignment keeps between any two members under
     synchronized straight-line motion."""
+    return _capt(*members_and_slots(starts, slots))
+
+
+def _capt(starts: FloatArray, slots: FloatArray) -> float:
     return min(least_separation(starts)[0], least_separation(slots)[0]) / math.sqrt(2.0)

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform.geometry import as_points
+
 __all__ = ["PyramidFrame", "pyramid_frame"]
 
 FloatArray = NDArray[np.float64]
@@ -71,8 +73,9 @@ class PyramidFrame:
 
 
 def pyramid_frame(p_common: FloatArray) -> PyramidFrame:
-    """The pyramid frame of a fleet at ``p_common`` ((N, 2), metres, common frame); see module doc."""
-    p = np.asarray(p_common, dtype=np.float64)
+    """The pyramid frame of a fleet at ``p_common`` ((N, 2), metres, common frame, at least one
+    robot, finite); see module doc."""
+    p = as_points(p_common, "p_common")
     origin = p.mean(axis=0)
     q = p - origin
     cov = q.T @ q / len(p)  # Eq. (12)

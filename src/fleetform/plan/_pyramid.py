@@ -145,6 +145,8 @@ def pyramid_pattern(n: int, spec: PyramidSpec | None = None) -> Pattern:
         Read-only arrays (the result is cached): ``slots`` (n, 2) in the pyramid frame, metres.
     """
     spec = spec or PyramidSpec()
-    if int(n) != n or n < 1:
+    if not (is_real(n) and math.isfinite(n) and float(n).is_integer()):
+        raise InputError(f"n: the number of slots must be a whole number, got {n!r}")
+    if n < 1:
         raise InputError(f"a pyramid needs at least one slot, got n={n}")
     return _pattern_cached(int(n), float(spec.spacing), float(spec.angle_deg))

@@ -22,10 +22,11 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from fleetform.geometry import segment_point_distance
+from fleetform.errors import InputError
+from fleetform.geometry import as_points, segment_point_distance
 
 __all__ = [
     "SegmentIndex",
@@ -636,13 +637,59 @@ def _synchronised_distance(
     return distance
 
 
+def schedule(
+    starts: ArrayLike, goals: ArrayLike, t0: ArrayLike, t1: ArrayLike, names: tuple[str, str]
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """A motion schedule checked once: ``starts`` and ``goals`` (N, 2) finite metres, row for
+    row, and (N,) finite times with every end ``t1`` at or after its start ``t0`` (``names``:
+    the two time arguments as the caller calls them). Plain lists are taken."""
+    s = as_points(starts, "starts", allow_empty=True)
+    g = as_points(goals, "goals", allow_empty=True)
+    if g.shape != s.shape:
+        raise InputError(f"goals: one per start, got {len(s)} starts and {len(g)} goals")
+    times = []
+    for name, value in zip(names, (t0, t1), strict=True):
+        try:
+            t = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{name}: not an array of numbers ({exc})") from None
+        if t.shape != (len(s),):
+            raise InputError(f"{name}: expected shape ({len(s)},), one per start, got {t.shape}")
+        if not np.isfinite(t).all():
+            i = int(np.flatnonzero(~np.isfinite(t))[0])
+            raise InputError(f"{name}[{i}]: must be finite, got {t[i]}")
+        times.append(t)
+    late = times[1] < times[0]
+    if late.any():
+        i = int(np.flatnonzero(late)[0])
+        raise InputError(
+            f"{names[1]}[{i}]: a motion cannot end before it starts "
+            f"({names[0]}[{i}] = {times[0][i]:g}, {names[1]}[{i}] = {times[1][i]:g} s)"
+        )
+    return s, g, times[0], times[1]
+
+
 def min_clearance(
     starts: FloatArray, goals: FloatArray, t0: FloatArray, t1: FloatArray
 ) -> tuple[float, tuple[int, int], float]:
     """Exact minimum centre-to-centre distance between any two members over the whole schedule.
 
-    Returns (distance, (i, j), time). With fewer than two members, (inf, (-1, -1), 0.0).
+    ``starts``, ``goals``: (N, 2) metres; member i moves straight between them from time
+    ``t0[i]`` to ``t1[i]`` (seconds, (N,), ``t1 >= t0``). Returns (distance, (i, j), time). With
+    fewer than two members, (inf, (-1, -1), 0.0).
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        Shapes that do not match, NaN or infinite values, or a motion that ends before it starts.
     """
+    starts, goals, t0, t1 = schedule(starts, goals, t0, t1, ("t0", "t1"))
+    return _min_clearance(starts, goals, t0, t1)
+
+
+def _min_clearance(
+    starts: FloatArray, goals: FloatArray, t0: FloatArray, t1: FloatArray
+) -> tuple[float, tuple[int, int], float]:
     n = len(starts)
     if n < 2:
         return math.inf, (-1, -1), 0.0
@@ -738,17 +785,29 @@ def verify_motion(
     Robots move straight from ``starts`` to ``goals`` ((N, 2), metres) between ``start_times`` and
     ``start_times + durations`` (seconds); obstacles ((K, 2), metres) stand still. Crossings count
     robot trajectories only.
+
+    Raises
+    ------
+    fleetform.errors.InputError
+        Shapes that do not match (one goal, start time and duration per robot), NaN or infinite
+        values, or a negative duration.
     """
-    s = np.asarray(starts, dtype=np.float64)
-    g = np.asarray(goals, dtype=np.float64)
-    t0 = np.asarray(start_times, dtype=np.float64)
-    t1 = t0 + np.asarray(durations, dtype=np.float64)
+    try:
+        t0_in = np.asarray(start_times, dtype=np.float64)
+        dur = np.asarray(durations, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"start_times, durations: not arrays of numbers ({exc})") from None
+    if dur.shape == t0_in.shape and (dur < 0).any():
+        i = int(np.flatnonzero(dur < 0)[0])
+        raise InputError(f"durations[{i}]: must be >= 0 seconds, got {dur[i]:g}")
+    end = t0_in + dur if dur.shape == t0_in.shape else dur
+    s, g, t0, t1 = schedule(starts, goals, t0_in, end, ("start_times", "durations"))
+    o = as_points(obstacles if obstacles is not None else [], "obstacles", allow_empty=True)
     crossings = int(len(crossing_pairs(s, g)))
-    if obstacles is not None and len(obstacles):
-        o = np.asarray(obstacles, dtype=np.float64)
+    if len(o):
         s = np.concatenate([s, o])
         g = np.concatenate([g, o])
         t0 = np.concatenate([t0, np.zeros(len(o))])
         t1 = np.concatenate([t1, np.zeros(len(o))])
-    clearance, _, _ = min_clearance(s, g, t0, t1)
+    clearance, _, _ = _min_clearance(s, g, t0, t1)
     return clearance, crossings
