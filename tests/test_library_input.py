@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fleetform.control import ControlParams, correction_command, go_to, heading_of
 from fleetform.errors import InputError
 from fleetform.experiments import random_distribution
 from fleetform.localize import (
@@ -330,3 +331,32 @@ def test_plan_helpers_take_plain_lists_and_keep_their_answers():
     assert capt_bound(starts, goals) == pytest.approx(2.0 / np.sqrt(2.0))
     assert assign_fast(starts, goals).tolist() == [0, 1]
     assert pyramid_pattern(3.0).slots.shape == (3, 2)
+
+
+@pytest.mark.parametrize(
+    ("call", "words"),
+    [
+        (lambda: go_to([0, 0], [np.nan, 1]), r"p_to: coordinates must be finite"),
+        (lambda: go_to([0, 0], [1, 1, 1]), r"p_to: expected a \(2,\) vector.*shape \(3,\)"),
+        (lambda: go_to([0, 0], [1, 1], orientation=np.inf), "orientation: must be a finite"),
+        (lambda: correction_command([np.nan, 1], [0, 2]), "measured_parent: coordinates must"),
+        (lambda: correction_command([0, 1], [0, 2], deadband=-1), "deadband: must be"),
+        (lambda: heading_of([1, 2, 3]), r"vector: expected a \(2,\) vector"),
+        (lambda: heading_of(["1", "2"]), r"vector: expected a \(2,\) vector of numbers"),
+        (lambda: ControlParams(kp=float("nan")), "control: kp must be a finite number"),
+        (lambda: ControlParams(kd="0.2"), "control: kd must be a finite number"),
+        (lambda: ControlParams(max_turn_steps=2.5), "max_turn_steps must be a whole number"),
+    ],
+)
+def test_motion_commands_refuse_what_is_no_position_or_gain(call, words):
+    """go_to([0, 0], [nan, 1]) walked nan metres, heading_of([1, 2, 3]) used the first two
+    numbers, go_to with a 3-vector was a numpy broadcast error, ControlParams(kp=nan) taken."""
+    with pytest.raises(InputError, match=words):
+        call()
+
+
+def test_motion_commands_keep_their_answers():
+    cmd = go_to([0, 0], [1, 1])
+    assert round(np.degrees(cmd.rotate)) == -45 and cmd.walk == pytest.approx(np.sqrt(2))
+    assert heading_of(np.array([0, 1])) == 0.0
+    assert correction_command([0.0, 2.0], [0.0, 2.0]) is None

@@ -13,9 +13,12 @@ yield after every motion, so that a mission can interleave the robots that move 
 Beyond the paper: :func:`correction_command`, the closed-loop correction a follower makes after it
 arrived, from a fresh measurement of its parent.
 
-Frames and units: headings and orientations are radians measured counter-clockwise from +y (north),
-so a robot at orientation theta faces (-sin theta, cos theta); positions are metres in the common
-frame, which is parallel to every fixed frame.
+Frames and units: headings and orientations are measured counter-clockwise from +y (north), so a
+robot at orientation theta faces (-sin theta, cos theta): radians in the motion commands
+(:class:`MotionCommand`, :func:`go_to`, :func:`heading_of`, :func:`correction_command`), degrees in
+the kinematic control on a robot (:func:`rotate_to`'s ``target_deg``, :func:`walk_to`'s
+``heading_deg``, :class:`ControlParams`' ``*_deg``), as the robot's compass and head yaw read;
+positions are metres in the common frame, which is parallel to every fixed frame.
 """
 
 from fleetform.control._commands import (

@@ -9,6 +9,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 from fleetform.geometry import orientation_of, wrap_angle
 
@@ -50,9 +51,29 @@ class MotionCommand:
     walk: float
 
 
+def _vector(value: ArrayLike, name: str) -> np.ndarray:
+    """``value`` as a (2,) float64 vector of finite metres; an InputError naming ``name`` for
+    another shape (a 3-vector's third number was dropped or a broadcast error), NaN, infinities,
+    text or booleans."""
+    raw = np.asarray(value)
+    if raw.shape != (2,) or raw.dtype.kind not in "iuf":
+        what = f"shape {raw.shape}" if raw.shape != (2,) else f"{raw.dtype} values"
+        raise InputError(f"{name}: expected a (2,) vector of numbers, metres, got {what}")
+    arr = raw.astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise InputError(f"{name}: coordinates must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _angle(value: float, name: str) -> float:
+    if not (is_real(value) and math.isfinite(value)):
+        raise InputError(f"{name}: must be a finite number of radians, got {value!r}")
+    return float(value)
+
+
 def heading_of(vector: ArrayLike) -> float:
     """The orientation (radians, counter-clockwise from +y) that faces along ``vector`` (2,)."""
-    return float(orientation_of(vector))
+    return float(orientation_of(_vector(vector, "vector")))
 
 
 def displacement(heading: float, distance: float) -> np.ndarray:
@@ -72,9 +93,10 @@ def go_to(p_from: ArrayLike, p_to: ArrayLike, orientation: float = 0.0) -> Motio
     >>> round(math.degrees(cmd.rotate)), round(cmd.walk, 3)  # turn right 45 degrees, walk
     (-45, 1.414)
     """
-    delta = np.asarray(p_to, dtype=np.float64) - np.asarray(p_from, dtype=np.float64)
+    delta = _vector(p_to, "p_to") - _vector(p_from, "p_from")
+    orientation = _angle(orientation, "orientation")
     walk = float(np.hypot(delta[0], delta[1]))
-    heading = heading_of(delta) if walk > 0.0 else float(orientation)
+    heading = float(orientation_of(delta)) if walk > 0.0 else orientation
     return MotionCommand(
         heading=heading, rotate=float(wrap_angle(heading - orientation)), walk=walk
     )
@@ -127,10 +149,12 @@ def correction_command(
         Walking by ``gain * (measured_parent - desired_parent)``; with gain 1 that puts the parent
         where the pattern wants it.
     """
-    if not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
-        raise InputError(f"gain: must be within [0, 1], got {gain}")
+    if not (is_real(gain) and math.isfinite(gain) and 0.0 <= gain <= 1.0):
+        raise InputError(f"gain: must be within [0, 1], got {gain!r}")
+    if not (is_real(deadband) and math.isfinite(deadband) and deadband >= 0.0):
+        raise InputError(f"deadband: must be a finite number of metres >= 0, got {deadband!r}")
     delta = gain * (
-        np.asarray(measured_parent, dtype=np.float64) - np.asarray(desired_parent, dtype=np.float64)
+        _vector(measured_parent, "measured_parent") - _vector(desired_parent, "desired_parent")
     )
     if float(np.hypot(delta[0], delta[1])) <= deadband:
         return None

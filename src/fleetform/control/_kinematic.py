@@ -29,6 +29,9 @@ from collections.abc import Generator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
+import numpy as np
+
+from fleetform._fields import is_real
 from fleetform.errors import FleetformError, InputError
 
 if TYPE_CHECKING:
@@ -80,10 +83,20 @@ class ControlParams:
     walk_step_m: float = 0.2
 
     def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd", "kd_walking"):
+            value = getattr(self, name)
+            if not (is_real(value) and math.isfinite(value)):
+                raise InputError(f"control: {name} must be a finite number, got {value!r}")
         for name in ("turn_step_deg", "turn_tol_deg", "walk_step_m"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise InputError(f"control: {name} must be positive, got {value}")
+            if not (is_real(value) and math.isfinite(value) and value > 0.0):
+                raise InputError(f"control: {name} must be positive, got {value!r}")
+        if isinstance(self.max_turn_steps, bool) or not isinstance(
+            self.max_turn_steps, int | np.integer
+        ):
+            raise InputError(
+                f"control: max_turn_steps must be a whole number, got {self.max_turn_steps!r}"
+            )
         if self.turn_step_deg > 40.0:
             raise InputError("control: turn_step_deg above 40 defeats the visual compass (Fig. 22)")
         if self.max_turn_steps < 1:
