@@ -360,3 +360,26 @@ def test_motion_commands_keep_their_answers():
     assert round(np.degrees(cmd.rotate)) == -45 and cmd.walk == pytest.approx(np.sqrt(2))
     assert heading_of(np.array([0, 1])) == 0.0
     assert correction_command([0.0, 2.0], [0.0, 2.0]) is None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"spacing": -1}, "spacing: must be positive, got -1"),
+        ({"angle_deg": 200}, "angle_deg: must lie strictly between 0 and 90 degrees"),
+        ({"radius": float("nan")}, "radius: must be a finite number, got nan"),
+        ({"radius": "0.2"}, "radius: must be a number"),
+        ({"obstacles": [[np.nan, 0.0]]}, r"obstacles\[0\]: coordinates must be finite"),
+    ],
+)
+def test_positions_json_refuses_what_the_planner_would(kwargs, words):
+    """spacing=-1, angle_deg=200, radius=nan and NaN obstacles went into POSITIONS.json (and
+    json.dumps wrote NaN, which is no JSON)."""
+    from fleetform.localize import positions_to_json
+    from fleetform.plan import parse_plan_input
+
+    loc = localize(simulate_reports(random_fleet(4, rng=0), rng=1))
+    with pytest.raises(InputError, match=words):
+        positions_to_json(loc, **kwargs)
+    good = positions_to_json(loc, obstacles=[[9.0, 9.0]])
+    assert parse_plan_input(good).obstacles == [(9.0, 9.0)]

@@ -10,6 +10,7 @@ say what was meant).
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Iterable, Mapping
 from typing import Annotated, Any
 
@@ -18,7 +19,7 @@ from pydantic import BeforeValidator
 
 from fleetform.errors import InputError
 
-__all__ = ["Number", "WholeNumber", "is_real", "refuse_unknown_keys"]
+__all__ = ["Number", "WholeNumber", "is_real", "plan_option_fault", "refuse_unknown_keys"]
 
 
 def is_real(value: Any) -> bool:
@@ -29,6 +30,24 @@ def is_real(value: Any) -> bool:
     if isinstance(value, int | float | np.integer | np.floating):
         return True
     return isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"
+
+
+def plan_option_fault(name: str, value: Any) -> str | None:
+    """What is wrong with the planner's option ``name`` (``spacing`` metres, ``angle_deg``
+    degrees, ``radius`` metres) set to ``value``, or None: the one rule INPUT.json's parser
+    (``fleetform.plan.parse_plan_input``) and the POSITIONS.json that ``localize`` writes for it
+    (``fleetform.localize.positions_to_json``) both apply."""
+    if not is_real(value):
+        return "must be a number"
+    if not math.isfinite(value):
+        return "must be a finite number"
+    if name == "spacing" and value <= 0:
+        return "must be positive"
+    if name == "angle_deg" and not 0 < value < 90:
+        return "must lie strictly between 0 and 90 degrees"
+    if name == "radius" and value < 0:
+        return "must not be negative"
+    return None
 
 
 def _not_bool_or_text(value: Any) -> Any:

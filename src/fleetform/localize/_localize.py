@@ -17,8 +17,9 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from fleetform._arrays import unique_ints
-from fleetform._fields import is_real
+from fleetform._fields import is_real, plan_option_fault
 from fleetform.errors import DisconnectedFleetError, InputError
+from fleetform.geometry import as_points
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._feasible import DEFAULT_NOISE, ExtraScans, NoiseBounds, possible
 from fleetform.localize._frame import chain_positions, lsq_positions_pieces
@@ -1697,8 +1698,14 @@ def positions_to_json(
     ``{"positions": [[x, y], ...], "spacing": ..., "angle_deg": ..., "radius": ...,
     "obstacles": [...] (if any), "common_frame_robot": id, "ids": [...], "pairs": [[i, k], ...]}``,
     positions in metres in the common frame, rows in ``ids`` order. Raises DisconnectedFleetError
-    if the fleet is not ready.
+    if the fleet is not ready, InputError for options or obstacles ``fleetform.plan``'s
+    ``parse_plan_input`` would refuse (the file is its input; NaN would make it invalid JSON).
     """
+    for name, value in (("spacing", spacing), ("angle_deg", angle_deg), ("radius", radius)):
+        fault = plan_option_fault(name, value)
+        if fault is not None:
+            raise InputError(f"{name}: {fault}, got {value!r}")
+    obs = None if obstacles is None else as_points(obstacles, "obstacles", allow_empty=True)
     p_common = loc.positions
     out: dict[str, Any] = {
         "positions": [[float(x), float(y)] for x, y in p_common],
@@ -1706,8 +1713,7 @@ def positions_to_json(
         "angle_deg": float(angle_deg),
         "radius": float(radius),
     }
-    if obstacles is not None:
-        obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 2)
+    if obs is not None:
         out["obstacles"] = [[float(x), float(y)] for x, y in obs]
     out["common_frame_robot"] = int(loc.common_frame_robot)
     out["ids"] = [int(i) for i in loc.ids]

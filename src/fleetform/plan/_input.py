@@ -10,11 +10,12 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 
-from fleetform._fields import Number, refuse_unknown_keys
+from fleetform._fields import Number, plan_option_fault, refuse_unknown_keys
 from fleetform.errors import InputError
 
 __all__ = ["PlanInput", "parse_plan_input"]
@@ -44,25 +45,12 @@ class PlanInput(BaseModel):
     angle_deg: Finite = 30.0
     radius: Finite = 0.2
 
-    @field_validator("spacing")
+    @field_validator("spacing", "angle_deg", "radius")
     @classmethod
-    def _positive(cls, v: float) -> float:
-        if v <= 0:
-            raise ValueError("must be positive")
-        return v
-
-    @field_validator("angle_deg")
-    @classmethod
-    def _angle(cls, v: float) -> float:
-        if not 0 < v < 90:
-            raise ValueError("must lie strictly between 0 and 90 degrees")
-        return v
-
-    @field_validator("radius")
-    @classmethod
-    def _radius(cls, v: float) -> float:
-        if v < 0:
-            raise ValueError("must not be negative")
+    def _option(cls, v: float, info: ValidationInfo) -> float:
+        fault = plan_option_fault(str(info.field_name), v)
+        if fault is not None:
+            raise ValueError(fault)
         return v
 
     @model_validator(mode="after")
