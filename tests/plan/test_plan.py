@@ -143,3 +143,14 @@ def test_a_quiet_plan_says_it_in_its_stats_only():
     plan = plan_formation(p, radius=0.24, spacing=0.5, angle_deg=80.0, warn=False)
     assert not plan.stats.safe and plan.stats.min_clearance < 0.48
     assert plan.stats.guaranteed_clearance == pytest.approx(0.5 / math.sqrt(2))
+
+
+@pytest.mark.parametrize("n", [5, 300])
+def test_two_plans_of_one_input_differ_only_in_their_planning_time(n):
+    """What the README promises a user who diffs two PLAN.json files."""
+    import json
+
+    p = jittered_fleet(n, rng=n)
+    one, two = (plan_to_json(plan_formation(p, obstacles=[[40.0, 40.0]])) for _ in range(2))
+    assert one["stats"].pop("plan_seconds") >= 0 and two["stats"].pop("plan_seconds") >= 0
+    assert json.dumps(one) == json.dumps(two)

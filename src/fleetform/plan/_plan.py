@@ -570,7 +570,10 @@ def _r(x: float, nd: int = 6) -> float:
 
 
 def plan_to_json(plan: Plan) -> dict[str, Any]:
-    """The PLAN.json document of a plan (the README's format); angles in degrees."""
+    """The PLAN.json document of a plan (the README's format); angles in degrees.
+
+    Planning is deterministic: two plans of the same input give the same document but for
+    ``stats.plan_seconds``, the wall-clock planning time (drop it to diff or hash plans)."""
     clearance = plan.stats.min_clearance
     return {
         "leader": plan.leader,
