@@ -19,6 +19,27 @@ def run(argv, capsys):
     return code, out.out, out.err
 
 
+def test_an_unsafe_plan_from_localize_exits_1_and_is_still_written(tmp_path, capsys):
+    # Two robots 0.5 m apart swapping places head-on with 0.24 m discs, as `fleetform plan`'s
+    # test has them: localize --plan said NOT safe and exited 0, so a script walked it.
+    reports = tmp_path / "reports.json"
+    reports.write_text(
+        json.dumps(
+            [
+                {"id": 0, "count": 1, "neighbors": [[0.5, 0]]},
+                {"id": 1, "count": 1, "neighbors": [[-0.5, 0]]},
+            ]
+        )
+    )
+    plan = tmp_path / "plan.json"
+    argv = ["localize", str(reports), "--plan", str(plan), "--radius", "0.24"]
+    code, _out, err = run([*argv, "--spacing", "0.5", "--angle", "80"], capsys)
+    assert code == 1 and "plan is NOT safe" in err
+    assert json.loads(plan.read_text())["stats"]["safe"] is False
+    code, _out, _err = run([*argv, "--spacing", "2.0"], capsys)
+    assert code == 0
+
+
 def test_simulate_localize_plan(tmp_path, capsys):
     reports = tmp_path / "reports.json"
     truth = tmp_path / "truth.json"

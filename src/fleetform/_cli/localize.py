@@ -467,6 +467,7 @@ def _localize_reports(
             f"{plan.stats.min_clearance:.3f} m < 2 x radius",
             err=True,
         )
+        raise typer.Exit(1)  # written all the same, as `fleetform plan` does: not to be walked
 
 
 def _positions(loc: Any, settings: _Settings) -> dict[str, Any]:
