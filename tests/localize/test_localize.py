@@ -432,6 +432,44 @@ def test_auto_uses_the_sound_identification_when_the_search_runs_out_on_a_lattic
     assert not localize(reps, identification="consistent").ready
 
 
+def _hexagon_hidden_across() -> list:
+    """Seven NAOs, one at the centre of a hexagon 0.45 m across, without noise: each outer one
+    sees every other but the one opposite (0.9 m away, behind the centre)."""
+    import math
+
+    from fleetform.localize import Report
+
+    p = np.array(
+        [[0.0, 0.0]]
+        + [[0.45 * math.cos(k * math.pi / 3), 0.45 * math.sin(k * math.pi / 3)] for k in range(6)]
+    )
+    reps = simulate_reports(p, sensing_range=1.45, position_noise=0.0, orientation_noise_deg=0.0)
+    return [Report(r.id, [v for v in r.neighbors if np.hypot(*v) < 0.8]) for r in reps]
+
+
+def test_an_unseen_pair_with_a_robot_between_them_is_said_so():
+    # A mission's hint for this fleet asked whether the reports were made with a shorter sensing
+    # range: robots with cameras made them, with the range they have; the centre hides them.
+    from fleetform.profile import PROFILES
+
+    loc = localize(_hexagon_hidden_across(), **PROFILES["nao"].localize_kwargs())
+    assert not loc.ready and loc.unseen
+    text = loc.unseen_text(near_m=0.4)
+    assert "robot 0 stands between them" in text and "shorter sensing range" not in text
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the map search's pointing rules (within epsilon, 0.33 m "
+    "for nao) rule out the true map when robots stand 0.45 m apart",
+)
+def test_a_dense_hexagon_whose_opposite_robots_are_hidden_is_ready():
+    from fleetform.profile import PROFILES
+
+    loc = localize(_hexagon_hidden_across(), **PROFILES["nao"].localize_kwargs())
+    assert loc.ready
+
+
 def _wrong_ids(loc, p_world):
     return sum(
         k not in (-1, t)

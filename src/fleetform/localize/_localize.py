@@ -227,14 +227,40 @@ class Localization:
             f"; the map puts robots {a} and {b} {d:.2f} m apart, within the sensing range, and "
             "neither saw the other" + (f" (so do {more} more pair(s))" if more else "")
         )
+        between = self._between(a, b)
         if near_m is not None and d < near_m:
             text += (
                 f": closer than a camera recognises a robot ({near_m:g} m), they cannot see "
                 "each other"
             )
-        elif len(self.unseen) == self.disagreements:
+        elif between is not None:
+            text += (
+                f": robot {between} stands between them and may hide one from the other, and "
+                "the map search could not show that no other identification explains it"
+            )
+        elif near_m is None and len(self.unseen) == self.disagreements:
             text += ": were the reports made with a shorter sensing range than this one?"
         return text
+
+    def _between(self, a: int, b: int, reach: float = 0.3) -> int | None:
+        """A robot of the map within ``reach`` metres of the segment from robot a to robot b
+        (strictly between them), or None."""
+        row = {int(r): k for k, r in enumerate(self.ids.tolist())}
+        pos = self._positions
+        if a not in row or b not in row:
+            return None
+        pa, pb = pos[row[a]], pos[row[b]]
+        ab = pb - pa
+        length2 = float(ab @ ab)
+        if not (np.isfinite(length2) and length2 > 0.0):
+            return None
+        for k, r in enumerate(self.ids.tolist()):
+            if r in (a, b) or not np.isfinite(pos[k]).all():
+                continue
+            t = float((pos[k] - pa) @ ab) / length2
+            if 0.0 < t < 1.0 and float(np.hypot(*(pa + t * ab - pos[k]))) <= reach:
+                return int(r)
+        return None
 
     def unexplained_text(self) -> str:
         """``unexplained`` for a message: "" when False, else what it means and its likely
