@@ -432,42 +432,62 @@ def test_auto_uses_the_sound_identification_when_the_search_runs_out_on_a_lattic
     assert not localize(reps, identification="consistent").ready
 
 
-def _hexagon_hidden_across() -> list:
-    """Seven NAOs, one at the centre of a hexagon 0.45 m across, without noise: each outer one
-    sees every other but the one opposite (0.9 m away, behind the centre)."""
+def _hexagon_hidden_across(seed: int | None = None) -> tuple[np.ndarray, list]:
+    """Seven NAOs, one at the centre of a hexagon 0.45 m across (noise-free, or the NAO
+    profile's noise drawn with ``seed``): each outer one sees every other but the one opposite
+    (0.9 m away, behind the centre)."""
     import math
 
     from fleetform.localize import Report
+    from fleetform.profile import PROFILES
 
+    nao = PROFILES["nao"]
     p = np.array(
         [[0.0, 0.0]]
         + [[0.45 * math.cos(k * math.pi / 3), 0.45 * math.sin(k * math.pi / 3)] for k in range(6)]
     )
-    reps = simulate_reports(p, sensing_range=1.45, position_noise=0.0, orientation_noise_deg=0.0)
-    return [Report(r.id, [v for v in r.neighbors if np.hypot(*v) < 0.8]) for r in reps]
+    noise = (
+        {}
+        if seed is None
+        else {
+            "position_noise": nao.position_noise,
+            "orientation_noise_deg": nao.orientation_noise_deg,
+            "rng": seed,
+        }
+    )
+    reps = simulate_reports(p, sensing_range=1.45, **noise)
+    near = neighbours_in_range(p, 0.8)
+    seen = neighbours_in_range(p, 1.45)
+    return p, [
+        Report(r.id, [v for v, k in zip(r.neighbors, seen[r.id], strict=True) if k in near[r.id]])
+        for r in reps
+    ]
+
+
+def test_a_dense_hexagon_whose_opposite_robots_are_hidden_is_identified():
+    # The map search ruled out the true map, noise-free: a detection of the lattice (robot 1's
+    # of 5) met Eq. 9 with robot 4's of 2 (the same vector), pointing within 1.5 epsilon of 4,
+    # and was taken for their pair. A detection that points at another placed robot, nearer
+    # and well within epsilon, is now that robot's.
+    from fleetform.profile import PROFILES
+
+    p, reps = _hexagon_hidden_across()
+    loc = localize(reps, **PROFILES["nao"].localize_kwargs())
+    assert loc.ready  # (the paper's pairs, which the occlusion-aware map check lets stand)
+    assert [list(g) for g in loc.neighbor_ids] == neighbours_in_range(p, 0.8)
 
 
 def test_an_unseen_pair_with_a_robot_between_them_is_said_so():
-    # A mission's hint for this fleet asked whether the reports were made with a shorter sensing
-    # range: robots with cameras made them, with the range they have; the centre hides them.
+    # A mission's hint for such a fleet asked whether the reports were made with a shorter
+    # sensing range: robots with cameras made them, with the range they have; the centre hides
+    # them. (With the NAO's noise, 24 of 40 draws stay not ready, none wrong; draw 1 is one.)
     from fleetform.profile import PROFILES
 
-    loc = localize(_hexagon_hidden_across(), **PROFILES["nao"].localize_kwargs())
+    _p, reps = _hexagon_hidden_across(seed=1)
+    loc = localize(reps, **PROFILES["nao"].localize_kwargs())
     assert not loc.ready and loc.unseen
     text = loc.unseen_text(near_m=0.4)
     assert "robot 0 stands between them" in text and "shorter sensing range" not in text
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="the map search's pointing rules (within epsilon, 0.33 m "
-    "for nao) rule out the true map when robots stand 0.45 m apart",
-)
-def test_a_dense_hexagon_whose_opposite_robots_are_hidden_is_ready():
-    from fleetform.profile import PROFILES
-
-    loc = localize(_hexagon_hidden_across(), **PROFILES["nao"].localize_kwargs())
-    assert loc.ready
 
 
 def _wrong_ids(loc, p_world):

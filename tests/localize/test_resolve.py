@@ -146,6 +146,24 @@ def test_a_row_of_evenly_spaced_robots_is_settled_by_steps_across_it(n):
             assert np.hypot(*(taken[a] - taken[b])) > 0.2  # each unlike the steps before
 
 
+def test_a_step_aside_keeps_clear_of_a_robot_the_map_places_and_the_mover_does_not_see():
+    # A camera misses robots in range (one behind another, one nearer than 0.4 m): the step,
+    # planned from the mover's own detections, could head at one. Given the map's positions,
+    # it keeps clear of every robot placed there.
+    p_world = np.array([[0.0, 0.0], [6.0, 0.0], [0.0, 3.0], [6.0, 3.0], [3.0, 0.0]])
+    reps = simulate_reports(p_world)
+    loc = localize(reps)
+    robot, vec = step_aside(loc, reps)
+    where = p_world - p_world[0]
+    other = next(k for k in range(5) if k != robot)
+    where[other] = where[robot] + vec  # someone unseen stands where it would have stepped
+    robot2, vec2 = step_aside(loc, reps, where=where)
+    assert robot2 == robot and not np.allclose(vec2, vec)
+    assert np.hypot(*(where[robot] + vec2 - where[other])) >= 1.0
+    # unknown positions (NaN: another piece of the map) constrain nothing
+    assert np.allclose(step_aside(loc, reps, where=np.full((5, 2), np.nan))[1], vec)
+
+
 def test_step_aside_is_none_without_ambiguity():
     p_world = random_fleet(10, rng=3)
     reps = simulate_reports(p_world, rng=4, **PAPER_NOISE)

@@ -586,13 +586,13 @@ def test_a_replanned_mission_draws_the_replan_from_its_own_time_and_says_so() ->
 
 
 def test_a_failed_replan_leaves_the_first_plan_drawn_from_its_time() -> None:
-    """A plan phase that failed (no summary) made no plan: the record's plan is the first one,
-    drawn from the first plan phase."""
+    """A plan phase that failed ("failed: every robot told to stop") made no plan: the record's
+    plan is the first one, drawn from the first plan phase."""
     from fleetform.mission._figures import _Animation
 
     rec = _record()
     rec["phases"] = _phases(("search", 2.0), ("plan", 0.0), ("walk", 4.0), ("search", 2.0), ("plan", 0.0))  # fmt: skip
-    rec["phases"][-1]["summary"] = ""
+    rec["phases"][-1]["summary"] = "failed: every robot told to stop"  # as the mission says
     anim = _Animation(rec, 3)
     anim.draw(3.0, 1)
     assert _slots_shown(anim) == [True]

@@ -440,7 +440,7 @@ def register(app: typer.Typer) -> None:
         check_out_dir(out)
         result = simulate_mission(config, np.random.default_rng(seed))
         record = result.to_json(seed)
-        md, mp = record["r_d_abs_max"], record["r_phi_abs_max"]
+        md, mp = record["r_d_abs_max"] or 0.0, record["r_phi_abs_max"] or 0.0  # null: no follower
         with atomic_dir(out) as tmp:
             write_json_atomic(tmp / "run.json", record)
             plot_obstacle_run(result).savefig(tmp / "obstacles.png", dpi=110)

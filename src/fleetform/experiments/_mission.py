@@ -163,8 +163,9 @@ class MissionResult:
             "relocalized": int(o.relocalized) if o else 0,
             "r_d": [float(v) for v in self.errors.r_d],
             "r_phi": [float(v) for v in self.errors.r_phi],
-            "r_d_abs_max": float(md),
-            "r_phi_abs_max": float(mp),
+            # null with no follower measured (a run that ended early): 0 reads as perfect
+            "r_d_abs_max": float(md) if self.errors.r_d.size else None,
+            "r_phi_abs_max": float(mp) if self.errors.r_d.size else None,
             "min_robot_robot": finite(self.contact.min_robot_robot),
             "min_robot_obstacle": finite(self.contact.min_robot_obstacle),
             "collided": bool(self.contact.collided),

@@ -217,8 +217,8 @@ class Localization:
     def unseen_text(self, near_m: float | None = None) -> str:
         """``unseen`` for a message: "" when empty, else the nearest such pair, how many there
         are, and, when they are all the disagreement, the likely cause: robots closer than
-        ``near_m`` (metres: where the cameras stop recognising a robot, when known), or a
-        shorter sensing range."""
+        ``near_m`` (metres: where the cameras stop recognising a robot, when known; then a robot
+        standing between them is named too), or a shorter sensing range."""
         if not self.unseen:
             return ""
         a, b, d = self.unseen[0]
@@ -227,7 +227,7 @@ class Localization:
             f"; the map puts robots {a} and {b} {d:.2f} m apart, within the sensing range, and "
             "neither saw the other" + (f" (so do {more} more pair(s))" if more else "")
         )
-        between = self._between(a, b)
+        between = self._between(a, b) if near_m is not None else None  # cameras: bodies hide
         if near_m is not None and d < near_m:
             text += (
                 f": closer than a camera recognises a robot ({near_m:g} m), they cannot see "

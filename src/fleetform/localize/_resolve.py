@@ -94,6 +94,7 @@ def step_aside(
     sensing_range: float = DEFAULT_SENSING_RANGE,
     margin: float = 0.5,
     taken: Sequence[ArrayLike] = (),
+    where: ArrayLike | None = None,
 ) -> tuple[int, FloatArray] | None:
     """Which robot steps aside, and by what vector (metres, its fixed frame), or None.
 
@@ -107,8 +108,11 @@ def step_aside(
     every step ``taken`` before (vectors in the same frames: a fleet's fixed frames are parallel
     when its robots start facing one way). Two robots moved by one vector look alike to each
     other's neighbours again: a row whose inner robots stepped the same way across it keeps its
-    twins. Robots it does not see are beyond the range, so at least ``sensing_range - step``
-    away after the step.
+    twins. With a sharp range, robots it does not see are beyond it, so at least
+    ``sensing_range - step`` away after the step. Cameras miss robots in range (one hidden behind
+    another, one too near to recognise): ``where``, (N, 2) positions in the common frame (rows
+    in ``loc.ids`` order, NaN where unknown: ``loc.partial_positions()``), also keeps the step
+    ``clearance`` from every robot the map places, seen or not, when the mover is placed.
     None when nothing is ambiguous or no direction keeps the robot in sight of a neighbour.
     """
     steps = _step_choices(step)
@@ -121,9 +125,16 @@ def step_aside(
         ambiguous[i] = ambiguous.get(i, 0) + 1
     owners = sorted(ambiguous, key=lambda i: (-by_id[i].count, -ambiguous[i], i))
     reach = sensing_range - margin
+    pos = None if where is None else np.asarray(where, dtype=np.float64).reshape(-1, 2)
+    row = {int(i): k for k, i in enumerate(loc.ids.tolist())}
     for robot in owners:
         d = _after(by_id[robot].neighbors, steps)
         ok = (d.min(axis=1) >= clearance) & ((d <= reach).sum(axis=1) >= 1)
+        if pos is not None and pos.shape[0] == len(row) and np.isfinite(pos[row[robot]]).all():
+            others = np.delete(pos, row[robot], axis=0) - pos[row[robot]]
+            others = others[np.isfinite(others).all(axis=1)]
+            if others.shape[0]:
+                ok &= _after(others, steps).min(axis=1) >= clearance
         vec = _best_step(ok, d, reach, steps, before)
         if vec is not None:
             return robot, vec

@@ -294,6 +294,9 @@ class _Grower:
         one_sided: list[int] = []
         faults = 0
         kdets = [d for d in self.dets[k] if d != b]
+        # where k's detections point from q: one that points at another placed robot, nearer
+        # than at j and well within epsilon, is that robot's detection, not j's
+        q_tips = {e: (qx + xs[e][0], qy + xs[e][1]) for e in kdets}
         for j in self.in_piece[-1]:
             pj = self.pos[j]
             dx, dy = qx - pj[0], qy - pj[1]
@@ -322,9 +325,15 @@ class _Grower:
                 for e in kdets:
                     if e in used_k or not _near(xs[e], -dx, -dy, loose):
                         continue
+                    if self._points_at_another(q_tips[e], j, _miss(xs[e], -dx, -dy)):
+                        continue  # (in a lattice it can meet Eq. 9 with j's view of a third)
                     err = _eq9(xs[d], xs[e])
-                    if err < eps and (best is None or (err, d, e) < best):
-                        best = (err, d, e)
+                    if err < eps:
+                        # the pair pointing nearest to where the two robots are, then Eq. 9:
+                        # in a lattice, a detection of another robot can meet Eq. 9 as well
+                        miss = _miss(xs[d], dx, dy) + _miss(xs[e], -dx, -dy)
+                        if best is None or (miss + err, d, e) < best:
+                            best = (miss + err, d, e)
             if taken:
                 return None  # j already said who is there
             jd = [d for d in self.dets[j] if _near(xs[d], dx, dy, eps) and self.mate[d] < 0]
@@ -359,6 +368,19 @@ class _Grower:
                 if not _near(xs[e], pj[0] - qx, pj[1] - qy, loose):
                     return None
         return (qx, qy), matches, one_sided, faults
+
+    def _points_at_another(self, tip: tuple[float, float], j: int, miss_j: float) -> bool:
+        """Whether a detection whose tip is ``tip`` (map frame) points within epsilon / 2 of a
+        placed robot of the piece other than j, and nearer to it than to j (``miss_j``)."""
+        reach = min(0.5 * self.eps, miss_j)
+        for m in self.in_piece[-1]:
+            if m == j:
+                continue
+            pm = self.pos[m]
+            ex, ey = tip[0] - pm[0], tip[1] - pm[1]
+            if ex * ex + ey * ey < reach * reach:
+                return True
+        return False
 
     def _place(
         self, k: int, q: tuple[float, float], matches: list[tuple[int, int]], one_sided: list[int]
@@ -416,6 +438,12 @@ class _Grower:
 def _eq9(xa: list[float], xb: list[float]) -> float:
     """Eq. (9) distance error of two detections, metres."""
     ex, ey = xa[0] + xb[0], xa[1] + xb[1]
+    return float((ex * ex + ey * ey) ** 0.5)
+
+
+def _miss(x: list[float], dx: float, dy: float) -> float:
+    """How far the detection x points from the offset (dx, dy), metres."""
+    ex, ey = x[0] - dx, x[1] - dy
     return float((ex * ex + ey * ey) ** 0.5)
 
 

@@ -707,10 +707,15 @@ def _phase_edges(record: Record) -> list[tuple[str, float, float]]:
     return out
 
 
+#: How a phase that failed or was interrupted ends its summary (``fleetform.mission``).
+_STOPPED = "every robot told to stop"
+
+
 def _plan_ends(record: Record) -> list[float]:
     """When each plan was made, on the simulated clock: the end of every plan phase that made
-    one (its summary names the plan; a plan phase that failed has none). A mission plans again
-    after a blocked walk; the record's ``plan`` is the last one made."""
+    one (its summary names the plan; a plan phase that failed or was interrupted says "...
+    every robot told to stop", or nothing). A mission plans again after a blocked walk; the
+    record's ``plan`` is the last one made."""
     ends = []
     t = 0.0
     for ph in record.get("phases") or []:
@@ -721,7 +726,8 @@ def _plan_ends(record: Record) -> list[float]:
         if not math.isfinite(dt) or dt < 0:
             continue
         t += dt
-        if ph.get("name") == "plan" and ph.get("summary"):
+        summary = str(ph.get("summary") or "")
+        if ph.get("name") == "plan" and summary and not summary.endswith(_STOPPED):
             ends.append(t)
     return ends
 

@@ -116,8 +116,8 @@ class MissionParams:
     closed_loop : each follower finds its parent with the camera and corrects once (default).
     strategy : the planner's assignment strategy.
     rescan_rounds : rounds of searching again from the same spot while the fleet is not ready.
-    steps_aside : times one robot steps aside and the whole fleet searches again, after those
-        (a row of n evenly spaced robots needs about n / 3: each step settles the twins of three
+    steps_aside : times one robot steps aside and the whole fleet searches again, after those,
+        per observation (a row of n evenly spaced robots needs about n / 3: each step settles the twins of three
         inner robots).
     step_aside_m : length of a step aside, metres (None: half of d_e).
     replans : times the fleet observes again and replans after a walk blocked at contact.
@@ -640,7 +640,8 @@ class _Mission:
 
     def observe_until_ready(self, *, first: bool) -> Localization:
         """Search, exchange, localize; search again and step aside while the fleet is not ready
-        (``rescan_rounds`` rounds per observation, ``steps_aside`` steps aside in all)."""
+        (``rescan_rounds`` rounds per observation, ``steps_aside`` steps aside per
+        observation: a replan after a blocked walk observes again)."""
         taken: list[FloatArray] = []  # this observation's steps aside, fixed frames
         while True:
             loc, step = self._observe_once(
@@ -746,6 +747,7 @@ class _Mission:
                 sensing_range=self.profile.sensing_range,
                 margin=0.2,
                 taken=taken,
+                where=loc.partial_positions(),  # a camera misses robots in range
             )
             if step is not None:
                 phase.summary = f"not ready ({why}): robot {step[0]} steps aside"
