@@ -327,3 +327,20 @@ def test_the_true_poses_are_given_up_on_when_the_server_hangs_without_dying():
         _stop([server])
         if server.stdout is not None:
             server.stdout.close()
+
+
+def test_the_phase_a_fleet_is_in_is_its_furthest_agents():
+    """An agent starts a phase before its next barrier: robot 2 at the walk and robot 0 still at
+    the plan had passed as many barriers, and the lower id's plan was taken for the fleet's (a
+    server killed during the walk was said to have died during the plan)."""
+    from fleetform.agent._up import _working_phase
+
+    states = {
+        0: {"attempt": 0, "seq": 5, "phase": "plan"},
+        2: {"attempt": 0, "seq": 5, "phase": "walk"},
+    }
+    assert _working_phase(states, 3) == "walk"
+    states[0] = {"attempt": 0, "seq": 6, "phase": "walk"}
+    states[2] = {"attempt": 0, "seq": 6, "phase": "turn"}
+    assert _working_phase(states, 3) == "turn"
+    assert _working_phase({0: {"phase": "ended"}}, 1) is None

@@ -582,17 +582,30 @@ def _timeout_failure(
     )
 
 
+#: A mission's phases in the order they come between two barriers' counts (``_working_phase``).
+_PHASE_ORDER = ("search", "exchange", "localize", "step-aside", "plan", "walk", "back-off", "turn",
+                "correct")  # fmt: skip
+
+
 def _working_phase(states: dict[int, dict[str, Any]], n: int) -> str | None:
     """The phase of the agent furthest on in its mission (by the last states ``states``: the
-    most barriers passed; a state heard may lag behind its agent's); None when every agent heard
-    of had ended its mission, or none had said where it was."""
+    most barriers passed, then the phase it has come to since; a state heard may lag behind its
+    agent's); None when every agent heard of had ended its mission, or none had said where it
+    was. (An agent starts a phase before its next barrier: one at the walk and one still at the
+    plan had the same count, and the lower id, at the plan, was taken.)"""
     working = [
-        (int(st.get("attempt", 0)), int(st.get("seq", 0)), -i, phase)
+        (
+            int(st.get("attempt", 0)),
+            int(st.get("seq", 0)),
+            _PHASE_ORDER.index(phase) if phase in _PHASE_ORDER else -1,
+            -i,
+            phase,
+        )
         for i in range(n)
         if isinstance(phase := (st := states.get(i, {})).get("phase"), str) and phase
         if phase != "ended"
     ]
-    return max(working)[3] if working else None
+    return max(working)[4] if working else None
 
 
 def _exit_text(code: int | None) -> str:
