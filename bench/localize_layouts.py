@@ -3,6 +3,7 @@
     python bench/localize_layouts.py rows  --fleets 20     # the mission's search loop, NAO profile
     python bench/localize_layouts.py auto  --fleets 60     # identification="auto" on lattices
     python bench/localize_layouts.py silent --fleets 300   # auto with one robot's report lost
+    python bench/localize_layouts.py hexagon --fleets 40   # 7 NAOs, the opposite ones hidden
 
 ``rows``: the loop a mission runs (NAO profile): a search, up to two searches made again by the
 robots that must, then one robot steps aside (``step_aside``, half of d_e, 0.5 m clear, 0.2 m inside
@@ -11,6 +12,9 @@ kind, fleets ready, with a wrong identity, and steps used. ``auto``: jittered la
 robots (``jittered_fleet``, the paper's noise): which identification settled them, ready, wrong.
 ``silent``: random fleets of 5-11, the paper's noise, one random robot's report left out: ready, and
 ready with a wrong identity (the search's assumption that every robot seen reports breaks).
+``hexagon``: seven NAOs, one at the centre of a hexagon 0.45 m across, each outer one seeing all
+but the one opposite (hidden by the centre), the NAO profile's noise: ready, and with a wrong
+identity.
 """
 
 from __future__ import annotations
@@ -153,9 +157,37 @@ def silent(fleets: int) -> None:
     print(f"one report lost: ready {ready}/{fleets}, ready with a wrong identity {wrong}")
 
 
+def hexagon(fleets: int) -> None:
+    from fleetform.localize import Report
+
+    nao = PROFILES["nao"]
+    ang = np.arange(6) * np.pi / 3
+    p = np.r_[[[0.0, 0.0]], np.c_[0.45 * np.cos(ang), 0.45 * np.sin(ang)]]
+    near, seen = neighbours_in_range(p, 0.8), neighbours_in_range(p, nao.sensing_range)
+    ready = wrong = 0
+    for s in range(fleets):
+        reps = simulate_reports(
+            p,
+            sensing_range=nao.sensing_range,
+            position_noise=nao.position_noise,
+            orientation_noise_deg=nao.orientation_noise_deg,
+            rng=s,
+        )
+        reps = [
+            Report(
+                r.id, [v for v, k in zip(r.neighbors, seen[r.id], strict=True) if k in near[r.id]]
+            )
+            for r in reps
+        ]
+        loc = localize(reps, **nao.localize_kwargs())
+        ready += loc.ready
+        wrong += _wrong(loc, near)
+    print(f"hexagon: ready {ready}/{fleets}, with a wrong identity {wrong}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("part", choices=["rows", "auto", "silent"])
+    ap.add_argument("part", choices=["rows", "auto", "silent", "hexagon"])
     ap.add_argument("--fleets", type=int, default=20)
     ap.add_argument("--steps", type=int, default=3, help="rows: steps aside at most")
     a = ap.parse_args()
@@ -166,6 +198,7 @@ def main() -> None:
         "rows": lambda: rows(a.fleets, a.steps),
         "auto": lambda: auto(a.fleets),
         "silent": lambda: silent(a.fleets),
+        "hexagon": lambda: hexagon(a.fleets),
     }[a.part]()
     print(f"{time.perf_counter() - t0:.1f} s")
 
