@@ -580,7 +580,9 @@ class _Mission:
                 )
             latest[msg.sender] = msg.payload
             every.append((msg.sender, msg.payload))
-        reach = None if self.settings.sensing_range is None else self.settings.sensing_range * 1.2
+        # held to the range as localize holds them (its slack included): a report the bus took
+        # and localize refused ended the mission with an input error in the localize phase
+        reach = self.settings.sensing_range
         noise = self.settings.noise
         rho = 0.0 if noise is None else float(noise.position_noise)  # (past the range by rho)
         if topic == REPORTS:
