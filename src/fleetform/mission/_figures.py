@@ -691,8 +691,9 @@ def _label_slots(ax: Axes, plan: _Plan, n: int) -> None:
 # --------------------------------------------------------------------------- the animation
 
 
-def _phase_edges(record: Record) -> list[tuple[str, float, float]]:
-    """(name, start, end) of each phase on the simulated clock (phases are consecutive)."""
+def _timed_phases(record: Record) -> list[tuple[Any, float, float]]:
+    """Each phase with its start and end on the simulated clock (phases are consecutive; one
+    without a finite, non-negative duration is left out)."""
     out = []
     t = 0.0
     for ph in record.get("phases") or []:
@@ -702,9 +703,14 @@ def _phase_edges(record: Record) -> list[tuple[str, float, float]]:
             continue
         if not math.isfinite(dt) or dt < 0:
             continue
-        out.append((str(ph.get("name", "?")), t, t + dt))
+        out.append((ph, t, t + dt))
         t += dt
     return out
+
+
+def _phase_edges(record: Record) -> list[tuple[str, float, float]]:
+    """(name, start, end) of each phase on the simulated clock (phases are consecutive)."""
+    return [(str(ph.get("name", "?")), a, b) for ph, a, b in _timed_phases(record)]
 
 
 #: How a phase that failed or was interrupted ends its summary (``fleetform.mission``).
@@ -716,20 +722,13 @@ def _plan_ends(record: Record) -> list[float]:
     one (its summary names the plan; a plan phase that failed or was interrupted says "...
     every robot told to stop", or nothing). A mission plans again after a blocked walk; the
     record's ``plan`` is the last one made."""
-    ends = []
-    t = 0.0
-    for ph in record.get("phases") or []:
-        try:
-            dt = float(ph.get("sim_seconds") or 0.0)
-        except (TypeError, ValueError, AttributeError):
-            continue
-        if not math.isfinite(dt) or dt < 0:
-            continue
-        t += dt
-        summary = str(ph.get("summary") or "")
-        if ph.get("name") == "plan" and summary and not summary.endswith(_STOPPED):
-            ends.append(t)
-    return ends
+    return [
+        b
+        for ph, _a, b in _timed_phases(record)
+        if ph.get("name") == "plan"
+        and (summary := str(ph.get("summary") or ""))
+        and not summary.endswith(_STOPPED)
+    ]
 
 
 def _phase_at(edges: list[tuple[str, float, float]], t: float) -> str:
