@@ -188,6 +188,24 @@ def scene_cmd(
     _wrote(f"{out} ({len(sc.robots)} robots)", save_scene, quiet)
 
 
+#: Seconds ``sim serve`` waits for libqi to close before it leaves without it.
+_CLOSE_WAIT_S = 10.0
+
+
+def _leave_unclosed() -> None:
+    """``sim serve``'s way out when libqi does not close in time: say so, exit code 0 (the
+    server was asked to stop, and it has)."""
+    import os
+
+    sys.stderr.write(
+        f"fleetform: warning: the virtual NAOs did not close within {_CLOSE_WAIT_S:g} s "
+        "(a call still in flight?); stopped without waiting\n"
+    )
+    sys.stderr.flush()
+    sys.stdout.flush()
+    os._exit(0)
+
+
 @sim_app.command("serve")
 def serve_cmd(
     scene: SceneOpt = None,
@@ -245,6 +263,7 @@ def serve_cmd(
         done.set()
 
     old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    watchdog: threading.Timer | None = None
     try:
         with (
             World.from_scene(sc) as world,
@@ -264,7 +283,15 @@ def serve_cmd(
             while not done.wait(timeout=min(0.1, max(0.0, until - time.monotonic()))):
                 if time.monotonic() >= until:
                     break
+            # closing waits for libqi (its sessions, the calls in flight): once in CI it did
+            # not return within 30 s of a Ctrl-C; the world's state is all in memory, so after
+            # a bounded wait the process leaves without it
+            watchdog = threading.Timer(_CLOSE_WAIT_S, _leave_unclosed)
+            watchdog.daemon = True
+            watchdog.start()
     finally:
+        if watchdog is not None:  # closed in time (or an error on the way: it is raised)
+            watchdog.cancel()
         for sig, handler in old.items():
             signal.signal(sig, handler)
     typer.echo("stopped", err=True)
