@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from fleetform._arrays import unique_ints
 from fleetform._fields import is_real, plan_option_fault
 from fleetform.errors import DisconnectedFleetError, InputError
-from fleetform.geometry import as_points
+from fleetform.geometry import as_points, segment_point_distance
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._feasible import DEFAULT_NOISE, ExtraScans, NoiseBounds, possible
 from fleetform.localize._frame import chain_positions, lsq_positions_pieces
@@ -245,22 +245,16 @@ class Localization:
     def _between(self, a: int, b: int, reach: float = 0.3) -> int | None:
         """A robot of the map within ``reach`` metres of the segment from robot a to robot b
         (strictly between them), or None."""
-        row = {int(r): k for k, r in enumerate(self.ids.tolist())}
+        ids = self.ids.tolist()
+        if a not in ids or b not in ids:
+            return None
         pos = self._positions
-        if a not in row or b not in row:
-            return None
-        pa, pb = pos[row[a]], pos[row[b]]
-        ab = pb - pa
-        length2 = float(ab @ ab)
-        if not (np.isfinite(length2) and length2 > 0.0):
-            return None
-        for k, r in enumerate(self.ids.tolist()):
-            if r in (a, b) or not np.isfinite(pos[k]).all():
-                continue
-            t = float((pos[k] - pa) @ ab) / length2
-            if 0.0 < t < 1.0 and float(np.hypot(*(pa + t * ab - pos[k]))) <= reach:
-                return int(r)
-        return None
+        pa, pb = pos[ids.index(a)], pos[ids.index(b)]
+        d, u = segment_point_distance(pa, pb, pos)  # (NaN for robots off the map: never near)
+        near = (u > 0.0) & (u < 1.0) & (d <= reach)
+        return next(
+            (int(r) for r, hit in zip(ids, near, strict=True) if hit and r not in (a, b)), None
+        )
 
     def unexplained_text(self) -> str:
         """``unexplained`` for a message: "" when False, else what it means and its likely
@@ -504,27 +498,25 @@ def localize(
 
     # Who is who (step 3): an identification strategy, then the map check, then never a guess.
     ctx, rescans_used, rescans_unmatched = context(sound)
-    if sound:
-        found = _by_sound(ctx)
-    elif identification == "auto" and sound_possible:
-        # up to 40 robots: the search, else the sound identification when it pairs every
-        # detection (the fallbacks below guarantee nothing: "consistent" left 20-40 robot
-        # lattices not ready with wrong identities), else those fallbacks (a robot seen that
-        # sent no report leaves its detections to them: the sound one pairs none of them)
-        found_or_none = _identify(ctx, "auto", slice(0, 1))
-        if found_or_none is None:
-            sound_ctx, s_used, s_unmatched = context(True)
-            found_or_none = _by_sound(sound_ctx)
-            if _pairs_every_detection(found_or_none, sound_ctx):
-                ctx, rescans_used, rescans_unmatched = sound_ctx, s_used, s_unmatched
-            else:
-                found_or_none = _identify(ctx, "auto", slice(1, None))
-        assert found_or_none is not None  # "consistent", the last strategy, always returns
-        found = found_or_none
-    else:
-        found_or_none = _identify(ctx, identification)
-        assert found_or_none is not None
-        found = found_or_none
+    # "auto" up to 40 robots, given the bounds: the search, else the sound identification when it
+    # pairs every detection (the fallbacks after guarantee nothing: "consistent" left 20-40 robot
+    # lattices not ready with wrong identities), else those fallbacks (a robot seen that sent no
+    # report leaves its detections to them: the sound one pairs none of them)
+    search_first = identification == "auto" and sound_possible
+    found = (
+        _by_sound(ctx)
+        if sound
+        else _identify(ctx, identification, slice(0, 1) if search_first else slice(None))
+    )
+    if found is None:  # "auto": the search ran out of budget or found nothing
+        sound_ctx, s_used, s_unmatched = context(True)
+        sound_found = _by_sound(sound_ctx)
+        if _pairs_every_detection(sound_found, sound_ctx):
+            ctx, rescans_used, rescans_unmatched = sound_ctx, s_used, s_unmatched
+            found = sound_found
+        else:
+            found = _identify(ctx, "auto", slice(1, None))
+    assert found is not None  # "consistent", the last strategy, always returns
     X = ctx.X
     det_pairs, disagreements, doubtful, unseen = _checked_by_the_map(ctx, found)
     unexplained = _unexplained(ctx, found, det_pairs, identification)

@@ -69,7 +69,7 @@ def _best_step(
     d: FloatArray,
     reach: float,
     steps: FloatArray,
-    taken: Sequence[FloatArray] = (),
+    taken: FloatArray | None = None,
 ) -> FloatArray | None:
     """Of the allowed directions ``ok``, one unlike every step ``taken`` before (more than half
     a step from each), then the one keeping the most neighbours within ``reach``, then the
@@ -78,9 +78,8 @@ def _best_step(
         return None
     kept = (d <= reach).sum(axis=1)
     new = np.ones(steps.shape[0], dtype=bool)
-    if len(taken):
-        gap = distances(steps, np.array(taken, dtype=np.float64).reshape(-1, 2))
-        new = gap.min(axis=1) > 0.5 * np.hypot(*steps[0])
+    if taken is not None and taken.shape[0]:  # (M, 2)
+        new = distances(steps, taken).min(axis=1) > 0.5 * np.hypot(*steps[0])
     best = max(np.flatnonzero(ok).tolist(), key=lambda t: (new[t], kept[t], d[t].min(), -t))
     return steps[best].copy()
 
@@ -116,7 +115,7 @@ def step_aside(
     None when nothing is ambiguous or no direction keeps the robot in sight of a neighbour.
     """
     steps = _step_choices(step)
-    before = list(as_points(cast("ArrayLike", list(taken)), "taken")) if len(taken) else []
+    before = as_points(cast("ArrayLike", list(taken)), "taken") if len(taken) else None
     if not loc.ambiguous:
         return None
     by_id = {r.id: r for r in reports}

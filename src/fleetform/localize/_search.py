@@ -325,13 +325,14 @@ class _Grower:
                 for e in kdets:
                     if e in used_k or not _near(xs[e], -dx, -dy, loose):
                         continue
-                    if self._points_at_another(q_tips[e], j, _miss(xs[e], -dx, -dy)):
+                    miss_e = _miss(xs[e], -dx, -dy)
+                    if self._points_at_another(q_tips[e], j, miss_e):
                         continue  # (in a lattice it can meet Eq. 9 with j's view of a third)
                     err = _eq9(xs[d], xs[e])
                     if err < eps:
                         # the pair pointing nearest to where the two robots are, then Eq. 9:
                         # in a lattice, a detection of another robot can meet Eq. 9 as well
-                        miss = _miss(xs[d], dx, dy) + _miss(xs[e], -dx, -dy)
+                        miss = _miss(xs[d], dx, dy) + miss_e
                         if best is None or (miss + err, d, e) < best:
                             best = (miss + err, d, e)
             if taken:
