@@ -160,6 +160,18 @@ def test_closed_loop_correction_shrinks_the_errors():
     assert closed["collision_runs"] == 0
 
 
+@pytest.mark.parametrize("sensing_range", [None, 6.0])
+def test_closed_loop_correction_shrinks_the_errors_among_obstacles(sensing_range):
+    # the correction's parents are observed within the study's range (everyone without one):
+    # a range of 0 m once left every parent out of sight, and closed loop did nothing
+    cfg = MissionConfig(robots=8, obstacles=7, sensing_range=sensing_range)
+    open_ = run_study(dataclasses.replace(cfg, closed_loop=False), 20, 3).summary()
+    closed = run_study(cfg, 20, 3).summary()
+    assert closed["r_d_abs_p95"] < 0.5 * open_["r_d_abs_p95"]
+    assert closed["r_phi_abs_p95"] < 0.5 * open_["r_phi_abs_p95"]
+    assert closed["collision_runs"] == 0
+
+
 def test_default_correction_gain_weighs_the_measurement_against_the_walks():
     # Kalman gain P / (P + R): near 0.9 with the paper's walking noise, a third without it (least
     # squares, 10 robots), so the correction does not add the measurement's noise to a precise

@@ -363,10 +363,12 @@ def _correct_among_obstacles(
     """The mission's correction step in the disc world among the obstacles (guarded walks),
     on the final pattern of ``outcome``; the walks the guard cut short."""
     guard = config.procedure.guard_gap + 2.0 * config.radius
+    # a parent is observed within the study's sensing range (everyone, without one)
+    reach = math.inf if config.sensing_range is None else float(config.sensing_range)
     fleet = DiscFleet(
         config,
         path,
-        0.0,
+        reach,
         rng,
         obstacles=obstacles,
         guard_clearance=guard if config.procedure.guard else None,
