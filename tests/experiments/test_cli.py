@@ -304,3 +304,14 @@ def test_a_study_whose_runs_all_succeed_names_no_failure(tmp_path, capsys):
     rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
     assert all(float(r["r_d_abs_max"]) > 0 for r in rows)
     assert json.loads((out / "summary.json").read_text())["failure_kinds"] == {}
+
+
+def test_the_console_names_every_failure_kind_it_can_and_counts_the_rest():
+    from fleetform._cli.montecarlo import _FAILURE_KINDS_SHOWN, failure_lines
+
+    kinds = [(f"kind {chr(97 + i)}", 10 - i) for i in range(_FAILURE_KINDS_SHOWN + 2)]
+    one_more = failure_lines(kinds[: _FAILURE_KINDS_SHOWN + 1])
+    assert len(one_more) == _FAILURE_KINDS_SHOWN + 2  # the title and every kind, none hidden
+    assert not any("other kinds" in line for line in one_more)
+    two_more = failure_lines(kinds)
+    assert two_more[-1].split() == [str(kinds[-2][1] + kinds[-1][1]), "2", "other", "kinds"]

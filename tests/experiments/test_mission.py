@@ -371,6 +371,19 @@ def test_a_sensing_range_must_be_a_positive_length(bad):
         ),
         ("refill: no robot can reach a free slot", "refill: no robot can reach a free slot"),
         (
+            "localization: the identification disagrees with its map in 15 place(s), some "
+            "identities are likely wrong",
+            "localization: the identification disagrees with its map in N place(s), some "
+            "identities are likely wrong",
+        ),
+        (
+            "localization: 10 detection(s) fit two identifications and are left unidentified, "
+            "the fleet in 6 pieces",
+            "localization: N detection(s) fit two identifications and are left unidentified, "
+            "the fleet in N pieces",
+        ),
+        ("an error beyond 30 %", "an error beyond 30 %"),
+        (
             "no obstacle-free translation path to either side",
             "no obstacle-free translation path to either side",
         ),

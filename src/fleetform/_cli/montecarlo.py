@@ -171,8 +171,10 @@ def failure_lines(
     if not counts:
         return []
     lines = [f"{title}:"]
-    lines += [f"  {n:>4}  {kind}" for kind, n in counts[:_FAILURE_KINDS_SHOWN]]
-    rest = counts[_FAILURE_KINDS_SHOWN:]
+    # a single kind past the limit is shown, not counted as "1 other kinds"
+    shown = counts if len(counts) <= _FAILURE_KINDS_SHOWN + 1 else counts[:_FAILURE_KINDS_SHOWN]
+    lines += [f"  {n:>4}  {kind}" for kind, n in shown]
+    rest = counts[len(shown) :]
     if rest:
         lines.append(f"  {sum(n for _, n in rest):>4}  {len(rest)} other kinds")
     return lines

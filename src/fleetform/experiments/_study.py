@@ -112,7 +112,13 @@ def failure_kind(failure: str) -> str:
         phase, why = "", phase
     phase = phase.split(" (")[0]  # "localization (members 0..7 robots, ...)"
     cause = re.split(r" \(|: |; ", why, maxsplit=1)[0].strip()
+    # counts inside the cause ("in 3 place(s)", "4 detection(s) ... in 4 pieces") are N;
+    # thresholds ("an error beyond 30 %") stay
+    cause = _COUNT.sub("N", cause)
     return f"{phase}: {cause}" if phase else cause
+
+
+_COUNT = re.compile(r"(?<![\w.])\d+(?:,\d{3})*(?![\w.,]|\s*%)")
 
 
 def _fmt(x: float) -> str:
