@@ -232,6 +232,8 @@ def test_search_again_makes_a_simulated_fleet_ready_that_its_first_search_left_o
     code, out, err = run([*argv, "-o", str(positions), "--truth", str(truth)], capsys)
     assert code == 0, err
     assert "robot(s) stepped aside" in out and "NOT READY" not in out
+    # the robots that stayed kept their searches, counted as made again: the summary says so
+    assert "searches made again:" in out and "count as searches from the same spot" in out
     doc = json.loads(positions.read_text())
     assert len(doc["positions"]) == 100 and doc["ids"] == list(range(100))
     assert len(json.loads(truth.read_text())["positions"]) == 100  # where they stand at the end

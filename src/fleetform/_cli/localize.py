@@ -372,10 +372,18 @@ def _search_again(
         typer.echo(json.dumps(out))
         return
     lines = [
-        f"searched again: {found.rescans} search(es) from the same spot, "
-        f"{len(found.steps)} robot(s) stepped aside",
-        *summary_lines(loc, fleet.robots),
+        f"searched again: {found.rescans} search(es) from the same spot by robots that had to, "
+        f"{len(found.steps)} robot(s) stepped aside"
+        + (", then the whole fleet searched again" if found.steps else "")
     ]
+    if loc.rescans_used + len(loc.rescans_unmatched) > found.rescans:
+        # a large fleet keeps the searches of the robots that stayed as searches from the same
+        # spot; a robot that saw one step cannot match its own earlier search
+        lines.append(
+            "  the searches made before a step by robots that stayed count as searches from the "
+            "same spot; those of robots that saw a robot step no longer match and are left out"
+        )
+    lines += summary_lines(loc, fleet.robots)
     lines += [f"wrote {p}" for p in (output, truth) if p is not None and not is_stdout(p)]
     for line in lines:
         typer.echo(line, err=quiet)
