@@ -1,5 +1,6 @@
 """plan.png: every mark named in the legend, large fleets still readable, NOT SAFE said."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -13,6 +14,7 @@ from fleetform.plan import (
     PlanSafetyWarning,
     plan_formation,
     plot_plan,
+    pyramid_pattern,
 )
 
 
@@ -88,3 +90,21 @@ def test_an_unsafe_plan_says_not_safe_in_its_title():
     assert ax.get_title().startswith("NOT SAFE")
     safe = plan_formation(jittered_fleet(6, rng=2))
     assert "NOT SAFE" not in _legend(plot_plan(safe))[0].get_title()
+
+
+def test_a_pattern_too_dense_for_dots_is_drawn_as_its_outline():
+    """100,000 slots as dots were one black mass that hid the starts and trajectories."""
+    from fleetform.plan._plot import _dots_merge
+
+    def alone(n):
+        slots = pyramid_pattern(n).slots
+        return _dots_merge(slots, float(np.ptp(slots, axis=0).max()))
+
+    assert not alone(5_000)  # 5,000 dots stay apart
+    assert alone(20_000)
+    plan = plan_formation(jittered_fleet(DRAW_EVERY_ROBOT_MAX + 500, rng=1))
+    assert "slot" in _legend(plot_plan(plan))[1]
+    dense = dataclasses.replace(plan, slots=plan.slots * 0.02)  # the same count, packed tight
+    labels = _legend(plot_plan(dense))[1]
+    assert "slot" not in labels
+    assert any(t.startswith(f"pattern: {len(plan.slots):,} slots, outline") for t in labels)

@@ -57,7 +57,8 @@ def draw_plan(ax: Axes, plan: Plan, obstacles: np.ndarray | None = None, *, titl
     Up to DRAW_EVERY_ROBOT_MAX robots: the starts (red dots), the straight trajectories (red
     lines), the slots (black circles of the robot's radius; an obstacle's slot dotted), the
     leader's slot (green), the obstacles (blue) and the pattern's parent links (grey). Above that:
-    the starts as a density, the slots as dots, and TRAJECTORY_SAMPLE trajectories chosen at random
+    the starts as a density, the slots as dots (the pattern's outline when dots would merge), and
+    TRAJECTORY_SAMPLE trajectories chosen at random
     (seed 0). Returns a caption for what is left out ("" when nothing is).
     """
     r = plan.radius if plan.radius > 0 else 0.1
@@ -108,13 +109,38 @@ def _draw_sampled(ax: Axes, plan: Plan, on_obstacle: np.ndarray) -> tuple[list[o
     ax.scatter(starts[pick, 0], starts[pick, 1], s=4, color=ROBOT, zorder=3)
     label = f"trajectory ({TRAJECTORY_SAMPLE:,} of {n:,}, at random)"
     handles.append(Line2D([], [], color=ROBOT, lw=0.8, marker="o", ms=2, label=label))
-    ax.scatter(slots[~on_obstacle, 0], slots[~on_obstacle, 1], s=0.5, color="black", zorder=2)
-    handles.append(Line2D([], [], ls="none", marker=".", ms=3, color="black", label="slot"))
+    free = slots[~on_obstacle]
+    if _dots_merge(free, float(np.ptp(np.vstack([starts, slots]), axis=0).max())):
+        # 100,000 slots as dots are one black mass that hides the starts: the pattern's outline
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            hull = free[ConvexHull(free).vertices]
+        except QhullError:  # a pattern in a line: its dots, then
+            hull = None
+        if hull is not None:
+            face = (0.5, 0.5, 0.5, 0.15)  # the starts show through; the edge stays solid
+            ax.fill(*hull.T, facecolor=face, edgecolor="black", lw=1.0, zorder=2)
+            label = f"pattern: {len(free):,} slots, outline (too dense to draw one by one)"
+            handles.append(Patch(facecolor="0.85", edgecolor="black", label=label))
+            free = free[:0]
+    if len(free):
+        ax.scatter(free[:, 0], free[:, 1], s=0.5, color="black", zorder=2)
+        handles.append(Line2D([], [], ls="none", marker=".", ms=3, color="black", label="slot"))
     caption = (
         f"{n:,} robots: starts drawn as a density, {TRAJECTORY_SAMPLE} trajectories at random, "
         "parent links left out"
     )
     return handles, caption
+
+
+def _dots_merge(slots: np.ndarray, span: float) -> bool:
+    """Whether the slots, drawn as dots on a figure about 600 pixels across ``span`` metres,
+    would stand less than 3 pixels apart (the pattern's area shared out among them)."""
+    if len(slots) < 3 or span <= 0:
+        return False
+    spacing = float(np.sqrt(np.ptp(slots[:, 0]) * np.ptp(slots[:, 1]) / 2.0 / len(slots)))
+    return spacing / span * 600.0 < 3.0
 
 
 def _draw_every_robot(ax: Axes, plan: Plan, r: float, on_obstacle: np.ndarray) -> list[object]:
