@@ -84,6 +84,25 @@ def test_a_misspelt_scene_key_is_refused_naming_the_right_one(tmp_path, doc, mat
         load_scene(path)
 
 
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        ({"robots": [{"x": True, "y": 0}]}, r"'robots\.0\.x': must be a number, not bool"),
+        ({"robots": [{"x": "0.66", "y": 0}]}, r"'robots\.0\.x': must be a number, not str"),
+        ({"robots": [], "room_size": "5"}, r"'room_size': must be a number, not str"),
+        ({"robots": [], "light_tint": [1, "1", 1]}, r"'light_tint\.1': must be a number"),
+        ({"robots": [], "seed": True}, r"'seed': must be a number, not bool"),
+        ({"robots": [], "walk_errors": "yes"}, r"'walk_errors'"),
+    ],
+)
+def test_a_scene_value_of_the_wrong_type_is_refused_not_converted(tmp_path, doc, match):
+    # "x": true ran as x = 1 m and "x": "0.66" as 0.66 m: a typing slip moved a robot
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=match):
+        load_scene(path)
+
+
 def test_a_scene_and_the_world_refuse_the_same_placements(tmp_path):
     """One rule: what the world refuses, a scene refuses too (and names the robot)."""
     for robots, why in (

@@ -19,9 +19,17 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
-from fleetform._fields import refuse_unknown_keys
+from fleetform._fields import Number, WholeNumber, refuse_unknown_keys
 from fleetform._io import read_json, write_json_atomic
 from fleetform._rng import generator, whole_number
 from fleetform.errors import InputError
@@ -90,12 +98,12 @@ class RobotSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    x: float = Field(allow_inf_nan=False)
-    y: float = Field(allow_inf_nan=False)
+    x: Number = Field(allow_inf_nan=False)
+    y: Number = Field(allow_inf_nan=False)
     # any turn, written as it is convenient (-90, 270, 630), but not absurd: 1e300 degrees has
     # no precision left to say which way it faces
-    theta_deg: float = Field(default=0.0, allow_inf_nan=False, ge=-3600.0, le=3600.0)
-    head_yaw_deg: float = Field(default=0.0, allow_inf_nan=False)
+    theta_deg: Number = Field(default=0.0, allow_inf_nan=False, ge=-3600.0, le=3600.0)
+    head_yaw_deg: Number = Field(default=0.0, allow_inf_nan=False)
 
     @field_validator("head_yaw_deg")
     @classmethod
@@ -112,9 +120,9 @@ class DistractorSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    x: float = Field(allow_inf_nan=False)
-    y: float = Field(allow_inf_nan=False)
-    size: float = Field(default=0.2, ge=0.01, le=1.0)
+    x: Number = Field(allow_inf_nan=False)
+    y: Number = Field(allow_inf_nan=False)
+    size: Number = Field(default=0.2, ge=0.01, le=1.0)
 
 
 class Scene(BaseModel):
@@ -124,16 +132,16 @@ class Scene(BaseModel):
 
     robots: list[RobotSpec] = Field(default_factory=list)
     distractors: list[DistractorSpec] = Field(default_factory=list)
-    light: float = Field(default=1.0, ge=0.05, le=3.0, allow_inf_nan=False)
-    light_azimuth_deg: float = Field(default=30.0, allow_inf_nan=False)
-    light_elevation_deg: float = Field(default=55.0, ge=-90.0, le=90.0, allow_inf_nan=False)
-    light_tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    noise: float = Field(default=0.0, ge=0.0, le=100.0, allow_inf_nan=False)
-    blur: float = Field(default=0.0, ge=0.0, le=20.0, allow_inf_nan=False)
+    light: Number = Field(default=1.0, ge=0.05, le=3.0, allow_inf_nan=False)
+    light_azimuth_deg: Number = Field(default=30.0, allow_inf_nan=False)
+    light_elevation_deg: Number = Field(default=55.0, ge=-90.0, le=90.0, allow_inf_nan=False)
+    light_tint: tuple[Number, Number, Number] = (1.0, 1.0, 1.0)
+    noise: Number = Field(default=0.0, ge=0.0, le=100.0, allow_inf_nan=False)
+    blur: Number = Field(default=0.0, ge=0.0, le=20.0, allow_inf_nan=False)
     resolution: str = "320x240"
-    room_size: float = Field(default=10.0, ge=2.0, le=50.0, allow_inf_nan=False)
-    walk_errors: bool = True
-    seed: int | None = Field(default=None, ge=0)
+    room_size: Number = Field(default=10.0, ge=2.0, le=50.0, allow_inf_nan=False)
+    walk_errors: StrictBool = True
+    seed: WholeNumber | None = Field(default=None, ge=0)
 
     @field_validator("resolution")
     @classmethod
