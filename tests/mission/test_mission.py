@@ -322,6 +322,27 @@ def test_a_compass_that_refuses_while_turning_is_noted_and_a_dead_one_named():
         assert caught.value.robot == 1 and "compass refused" in str(caught.value)
 
 
+def test_a_nao_left_out_of_the_fleet_is_noted_by_the_robots_that_see_it():
+    """``mission --naoqi`` given two of three standing NAOs built the pyramid without a word
+    about the third, which its plan does not avoid."""
+    scene = _scene([(0.0, 0.0), (0.8, 0.1), (-0.6, 0.7)])
+    with World.from_scene(scene, rng=1) as world:
+        bots = world.robots[:2]  # the third stands among them, not in the fleet
+        result = run_mission(
+            bots,
+            truth=lambda: world.true_poses()[:2],
+            clock=lambda k: bots[k].clock_s,
+            body_radius=ROBOT_RADIUS_M,
+        )
+    notes = [n for p in result.phases if p.name == "localize" for n in p.notes]
+    assert sorted(n["robot"] for n in notes) == [0, 1]
+    assert all(
+        "1 detection matched no robot of the fleet" in n["what"]
+        and "(it saw 2, the fleet has 1 other robot)" in n["what"]
+        for n in notes
+    )
+
+
 def test_robots_walking_together_take_every_step_together():
     from fleetform.mission import RobotFleet
 

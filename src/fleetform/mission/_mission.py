@@ -719,6 +719,7 @@ class _Mission:
             loc = self.localize_all()
             if loc.ready:
                 self.poses_at_fix = self.fleet.truth()
+                self._note_strangers(loc)
                 phase.summary = (
                     f"ready: {counted(len(loc.pairs), 'neighbour pair')}, common frame of robot "
                     f"{loc.common_frame_robot}"
@@ -760,6 +761,21 @@ class _Mission:
         except FleetformError as exc:
             raise MissionFailed("localize", str(exc)) from None
         raise MissionFailed("localize", why)
+
+    def _note_strangers(self, loc: Localization) -> None:
+        """A ready fleet whose robots saw what matched none of them: a NAO left out of the fleet
+        (a forgotten address), or something taken for a NAO. Not a failure, but the plan does
+        not know it is there."""
+        strangers = Counter(int(r) for r, _ in loc.unidentified)
+        for r in sorted(strangers):
+            count = next(rep.count for rep in self.reports if rep.id == r)
+            others = counted(self.n - 1, "other robot")
+            beyond = f" (it saw {count}, the fleet has {others})" if count >= self.n else ""
+            self.note(
+                r,
+                f"{counted(strangers[r], 'detection')} matched no robot of the fleet: a NAO not "
+                f"in the fleet, or not a NAO{beyond}; the plan does not avoid it",
+            )
 
     def plan_all(self, loc: Localization) -> Plan:
         """Every robot plans from the common frame; the digests they publish must agree."""
