@@ -248,3 +248,32 @@ def test_a_walk_that_falls_short_without_saying_so_is_caught_by_the_odometry(vir
         if nao is not None:
             nao.close()
         session.close()
+
+
+def test_a_robot_only_connected_to_is_left_as_it_was_and_one_commanded_is_stopped(virtual):
+    """Every close sent stopMove: an agent that left before its fleet gathered (a twin, a wrong
+    fleet name) interrupted a walk another agent ran on that NAO."""
+    _world, served = virtual
+    before = served.counts["stopMove"]
+    looked = NaoqiRobot(served.urls[0], stand=False)
+    assert looked.head_yaw == pytest.approx(looked.head_yaw)  # reads do not command it
+    looked.close()
+    assert not looked.commanded and served.counts["stopMove"] == before
+    stood = NaoqiRobot(served.urls[0])
+    stood.close()
+    assert stood.commanded and served.counts["stopMove"] == before + 1
+
+
+def test_one_nao_reached_by_two_addresses_is_one_identity(virtual):
+    _world, served = virtual
+    port = served.urls[0].rsplit(":", 1)[1]
+    robots = [
+        NaoqiRobot(url, stand=False)
+        for url in (served.urls[0], f"tcp://localhost:{port}", served.urls[1])
+    ]
+    try:
+        ids = [r.identity() for r in robots]
+    finally:
+        for r in robots:
+            r.close()
+    assert ids[0] == ids[1] != ids[2]

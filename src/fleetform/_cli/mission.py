@@ -353,7 +353,7 @@ def _report(record: dict[str, Any], out: Path, as_json: bool, display: _Display)
 
 
 def _urls(text: str) -> list[str]:
-    from fleetform.naoqi import normalize_url
+    from fleetform.naoqi._robot import normalize_url, resolve_url
 
     parts = [u.strip() for u in text.split(",")]
     if "" in parts:  # robot k is the k-th address: a gap would shift every id after it
@@ -367,7 +367,7 @@ def _urls(text: str) -> list[str]:
         raise InputError(f"--naoqi: a mission needs 2 or more robots, got {len(urls)}")
     if len(set(urls)) != len(urls):
         raise InputError("--naoqi: a robot is listed twice")
-    where = [_resolved(u) for u in urls]
+    where = [resolve_url(u) for u in urls]
     for k, place in enumerate(where):
         if place in where[:k]:
             j = where.index(place)
@@ -376,21 +376,6 @@ def _urls(text: str) -> list[str]:
                 f"(both {place[0]} port {place[1]}): a robot is listed twice"
             )
     return urls
-
-
-def _resolved(url: str) -> tuple[str, int]:
-    """``tcp://HOST:PORT``'s address as the network reaches it (``localhost`` and
-    ``127.0.0.1`` are one robot), or the host as written when it does not resolve."""
-    import socket
-
-    rest = url.split("://", 1)[1]
-    host, _, port = rest.rpartition(":")
-    host = host.strip("[]")
-    try:
-        infos = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM)
-    except (OSError, UnicodeError):
-        return host, int(port)
-    return sorted(str(info[4][0]) for info in infos)[0], int(port)
 
 
 def _naoqi_mission(

@@ -18,8 +18,11 @@ angle (``_ASKED_AGAIN``: asking twice does what asking once does), is asked once
 first answer does not come in time, with a warning: a Wi-Fi hiccup does not end a mission. A robot
 that let a call go unanswered (a read asked twice, a walk or turn once) is taken as lost: every later call fails at once, naming that call (a mission then ends, and stops and
 closes the others, without waiting out one timeout after another), but for one ``stopMove``,
-still sent, since a robot that stalled may be walking yet. Every robot a process holds is told
-``stopMove`` when the process exits (``atexit``) and when the robot is closed.
+still sent, since a robot that stalled may be walking yet. Every robot a process has commanded
+(woken, stood, walked, turned, its head or stiffness set: ``_COMMANDS``) is told ``stopMove``
+when the process exits (``atexit``) and when the robot is closed; a robot only connected to and
+read from is left as it was (an agent that leaves before it joined its fleet does not stop a
+walk another process runs on that NAO).
 """
 
 from __future__ import annotations
@@ -63,6 +66,19 @@ _ASKED_AGAIN = frozenset(
         ("ALMotion", "getRobotPosition"),
         ("ALVideoDevice", "getImageRemote"),
         ("ALMemory", "getData"),
+    }
+)
+
+#: Calls that change what the robot does: once one was sent, closing the robot stops it.
+_COMMANDS = frozenset(
+    {
+        ("ALMotion", "wakeUp"),
+        ("ALMotion", "moveInit"),
+        ("ALMotion", "moveTo"),
+        ("ALMotion", "setAngles"),
+        ("ALMotion", "setStiffnesses"),
+        ("ALMotion", "rest"),
+        ("ALRobotPosture", "goToPosture"),
     }
 )
 
@@ -136,7 +152,8 @@ class NaoqiRobot:
     timeout_s : every call's timeout, seconds (walks get ``walk_timeout_s`` per metre more).
     resolution : "320x240" (kQVGA, the default) or "640x480" (kVGA).
     head_speed : fraction of the head's maximum speed for ``setAngles``.
-    stand : wake the robot and stand it in StandInit, ready to walk (``moveInit``).
+    stand : wake the robot and stand it in StandInit, ready to walk (``moveInit``); without,
+        the robot is only connected to (``stand()`` does it later).
 
     Raises
     ------
@@ -174,6 +191,7 @@ class NaoqiRobot:
         self._closed = False
         self._silent: str | None = None  # the call it did not answer, once it did not
         self._stop_sent = False  # ... and whether a stop was sent since
+        self._commanded = False  # whether a call of ``_COMMANDS`` was sent
         self._handle: str | None = None
         self._services: dict[str, Any] = {}
         qi = _quiet_qi()
@@ -186,15 +204,7 @@ class NaoqiRobot:
                     self._session.service(service, _async=True), f"service {service}"
                 )
             if stand:
-                self._call("ALMotion", "wakeUp", timeout_s=30.0)
-                stood = self._call(
-                    "ALRobotPosture", "goToPosture", "StandInit", 0.5, timeout_s=30.0
-                )
-                if stood is False:
-                    raise NaoqiError(
-                        self.name, "ALRobotPosture.goToPosture", "StandInit not reached"
-                    )
-                self._call("ALMotion", "moveInit", timeout_s=30.0)
+                self.stand()
             self._handle = self._call(
                 "ALVideoDevice",
                 "subscribeCamera",
@@ -205,10 +215,40 @@ class NaoqiRobot:
                 int(fps),
             )
         except BaseException:
+            if self._commanded:
+                self._stop_on_the_way_out()
             self._disconnect()
             raise
         with _OPEN_LOCK:
             _OPEN.add(self)
+
+    def stand(self) -> None:
+        """Wake the robot and stand it in StandInit, ready to walk (``moveInit``)."""
+        self._call("ALMotion", "wakeUp", timeout_s=30.0)
+        stood = self._call("ALRobotPosture", "goToPosture", "StandInit", 0.5, timeout_s=30.0)
+        if stood is False:
+            raise NaoqiError(self.name, "ALRobotPosture.goToPosture", "StandInit not reached")
+        self._call("ALMotion", "moveInit", timeout_s=30.0)
+
+    def identity(self) -> str:
+        """What names this NAO whatever address reached it: its ALMotion service's machine,
+        process and session as NAOqi's service directory lists them (an IP address and a host
+        name of one NAO give the same; two virtual NAOs of one server differ by their session),
+        else, when the directory does not say, the address as the network resolves it. A read:
+        the robot is not commanded."""
+        try:
+            infos = self._wait(self._session.services(_async=True), "services")
+        except NaoqiError as exc:
+            log.debug("%s", exc)
+            infos = []
+        for info in infos or []:
+            try:
+                if info["name"] == "ALMotion" and info["machineId"]:
+                    return f"naoqi {info['machineId']} {info['processId']} {info['sessionId']}"
+            except (KeyError, TypeError):
+                continue
+        host, port = resolve_url(self.url)
+        return f"address {host} {port}"
 
     # -- calls ----------------------------------------------------------------------------------
     def _wait(self, future: Any, call: str, timeout_s: float | None = None) -> Any:
@@ -242,6 +282,8 @@ class NaoqiRobot:
         if svc is None:
             svc = self._wait(self._session.service(service, _async=True), f"service {service}")
             self._services[service] = svc
+        if (service, method) in _COMMANDS:
+            self._commanded = True  # (before the call: one that times out may still be done)
         call = f"{service}.{method}"
         for last in ((service, method) not in _ASKED_AGAIN, True):
             try:
@@ -375,21 +417,33 @@ class NaoqiRobot:
         """Sit down and relax the motors (``rest``)."""
         self._call("ALMotion", "rest", timeout_s=30.0)
 
+    @property
+    def commanded(self) -> bool:
+        """True once this connection sent the robot a command (``_COMMANDS``): closing it stops
+        the robot then, and only then."""
+        return self._commanded
+
     def close(self) -> None:
-        """Stop walking, release the camera and the connection (idempotent; never raises)."""
+        """Stop walking (when this connection commanded the robot), release the camera and the
+        connection (idempotent; never raises)."""
         if self._closed:
             return
-        for service, method, args in (
-            ("ALMotion", "stopMove", ()),
-            ("ALVideoDevice", "unsubscribe", (self._handle,)),
-        ):
-            if method == "unsubscribe" and self._handle is None:
-                continue
+        if self._commanded:
+            self._stop_on_the_way_out()
+        if self._handle is not None:
             try:
-                self._call(service, method, *args, timeout_s=min(self.timeout_s, 2.0))
+                self._call(
+                    "ALVideoDevice", "unsubscribe", self._handle, timeout_s=min(self.timeout_s, 2.0)
+                )
             except FleetformError as exc:
-                log.debug("%s", exc)  # a lost robot: the mission has said so already
+                log.debug("%s", exc)
         self._disconnect()
+
+    def _stop_on_the_way_out(self) -> None:
+        try:
+            self._call("ALMotion", "stopMove", timeout_s=min(self.timeout_s, 2.0))
+        except FleetformError as exc:
+            log.debug("%s", exc)  # a lost robot: the mission has said so already
 
     def _disconnect(self) -> None:
         self._closed = True
@@ -460,10 +514,26 @@ def _image_from_naoqi(image: Any, robot: str, spec: CameraSpec) -> NDArray[np.ui
     return np.frombuffer(buf, dtype=np.uint8).reshape(spec.height, spec.width, 3).copy()
 
 
+def resolve_url(url: str) -> tuple[str, int]:
+    """``tcp://HOST:PORT``'s address as the network reaches it (``localhost`` and
+    ``127.0.0.1`` are one robot), or the host as written when it does not resolve."""
+    import socket
+
+    rest = normalize_url(url).split("://", 1)[1]
+    host, _, port = rest.rpartition(":")
+    host = host.strip("[]")
+    try:
+        infos = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError):
+        return host, int(port)
+    return sorted(str(info[4][0]) for info in infos)[0], int(port)
+
+
 def stop_all() -> int:
-    """Tell every NAO this process holds to stop walking; returns how many were reached."""
+    """Tell every NAO this process commanded (and holds still) to stop walking; returns how
+    many were reached."""
     with _OPEN_LOCK:
-        robots = list(_OPEN)
+        robots = [r for r in _OPEN if r.commanded]
     reached = 0
     for robot in robots:
         try:
