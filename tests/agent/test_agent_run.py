@@ -162,3 +162,51 @@ def test_an_agent_gone_mid_mission_is_said_on_the_phase_line_with_its_notes(tmp_
     line = next(x for x in out.splitlines() if x.startswith("robot 0:       walk"))
     assert line.endswith("failed: every robot told to stop  (robot 1: its agent is gone (its "
                          "liveliness ended))"), line  # fmt: skip
+
+
+@pytest.mark.parametrize("fleet_seen", ["nobody there", "a twin"])
+def test_an_agent_that_leaves_before_its_fleet_gathers_sends_its_robot_nothing(fleet_seen):
+    """An agent with a wrong fleet name (or a twin of a running one) woke and stood its NAO and
+    sent it stopMove on the way out: a walk another agent ran on that NAO was interrupted
+    (the virtual NAOs' stop count went 18 -> 19)."""
+    from fleetform.agent import ZenohLink, run_agent, zenoh_config
+    from fleetform.errors import FleetformError
+    from fleetform.experiments._sim_mission import mission_scene
+    from fleetform.mission import MissionParams
+    from fleetform.naoqi import NaoqiRobot
+    from fleetform.profile import load_profile
+    from fleetform.sim import World
+    from fleetform.sim._serve import serve_world
+
+    stood: list[str] = []
+    real_stand = NaoqiRobot.stand
+
+    def stand(self: NaoqiRobot) -> None:
+        stood.append(self.url)
+        real_stand(self)
+
+    ep = endpoint()
+    with (
+        World.from_scene(mission_scene(2, seed=1)) as world,
+        serve_world(world, base_port=0) as served,
+        pytest.MonkeyPatch.context() as mp,
+        contextlib.ExitStack() as stack,
+    ):
+        mp.setattr(NaoqiRobot, "stand", stand)
+        if fleet_seen == "a twin":  # robot 1's agent, running: this one is given its id too
+            running = ZenohLink("t", 1, 2, zenoh_config(listen=[ep]), wait_s=10.0)
+            stack.callback(running.close)
+            running.announce_robot("another NAO", "tcp://elsewhere:9559")
+            running.announce_size(2)
+        with pytest.raises(FleetformError, match="another agent runs as robot 1|did not join"):
+            run_agent(
+                me=1,
+                size=2,
+                robot_url=served.urls[1],
+                fleet="t",
+                profile=load_profile("nao"),
+                params=MissionParams(frames_per_robot=0),
+                config=zenoh_config(connect=[ep]),
+                join_timeout_s=0.5,
+            )
+        assert stood == [] and served.counts["stopMove"] == 0

@@ -57,6 +57,14 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
         (["--id", "0", "--robots", "2", "--connect", "tcp/127.0.0.1"], "tcp/127.0.0.1: no port"),
         (["--id", "0", "--robots", "2", "--connect", "tcp/:7447"], "tcp/:7447: no host"),
         (["--id", "0", "--robots", "2", "--listen", "tcp/0.0.0.0:x"], "port 'x' is not within"),
+        # NAOqi's form: Zenoh failed only after the robot was reached, naming its cargo paths
+        (
+            ["--id", "0", "--robots", "2", "--connect", "tcp://127.0.0.1:7447"],
+            "--connect tcp://127.0.0.1:7447: Zenoh's form is PROTOCOL/HOST:PORT, without '//' "
+            "(tcp/127.0.0.1:7447;",
+        ),
+        # listening nowhere, connecting nowhere: it waited its whole --join-timeout
+        (["--id", "0", "--robots", "2"], "give --listen ENDPOINT or --connect ENDPOINT"),
     ],
 )
 def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):
@@ -235,8 +243,10 @@ def test_a_delay_beyond_what_the_agents_wait_for_each_other_is_refused_by_the_li
 def test_a_starting_agent_says_what_it_waits_for_and_how_long(capsys):
     """A lone agent printed nothing for 60 s, then "robot(s) [1] did not join"."""
     pytest.importorskip("qi")
+    from .conftest import endpoint
+
     argv = ["agent", "--id", "0", "--robots", "3", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"]
-    code, out, _err = run([*argv, "--join-timeout", "7"], capsys)
+    code, out, _err = run([*argv, "--join-timeout", "7", "--listen", endpoint()], capsys)
     assert code == 2  # nothing listens there: the robot cannot be reached
     assert "waiting up to 7 s for robot(s) 1, 2 to join fleet 'lab'" in out.splitlines()[0]
 

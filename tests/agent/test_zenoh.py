@@ -336,3 +336,90 @@ def test_a_size_mismatch_does_not_say_how_the_others_got_their_size():
         _check_sizes(Link(), 3, discovered=False)
     assert "robot(s) [2] running a fleet of 4" in str(caught.value)
     assert "--robots 4" not in str(caught.value)
+
+
+def test_agents_given_one_robot_both_leave_naming_each_other(links):
+    """Two agents given one --robot (or one NAO by two addresses) both drove it, and the
+    mission ended with nonsense."""
+    import threading
+
+    from fleetform.agent._run import _gather
+    from fleetform.errors import FleetformError, InputError
+
+    mesh = _mesh(links, "one", [0, 1, 2], 3)
+    for link, identity in zip(mesh, ["nao A", "nao A", "nao B"], strict=True):
+        link.announce_robot(identity, f"tcp://{identity[-1]}:9559")
+    outcomes: dict[int, BaseException | int] = {}
+
+    def gather(link: ZenohLink, timeout_s: float) -> None:
+        try:
+            outcomes[link.me] = _gather(link, "one", 3, None, timeout_s)
+        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
+            outcomes[link.me] = exc
+        if link.me != 2:
+            link.close()  # (as its agent would on leaving)
+
+    threads = [
+        threading.Thread(target=gather, args=(link, 20.0 if link.me != 2 else 4.0), daemon=True)
+        for link in mesh
+    ]
+    t0 = time.monotonic()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30.0)
+    for me in (0, 1):
+        exc = outcomes[me]
+        assert isinstance(exc, InputError), exc  # exit code 2
+        assert str(exc).startswith("robots 0 and 1 were given one NAO"), exc
+        assert f"(this agent, robot {me}, reaches it at tcp://A:9559)" in str(exc)
+    assert time.monotonic() - t0 < 15.0  # at once, not after the 20 s join timeout
+    exc = outcomes[2]
+    assert isinstance(exc, FleetformError) and not isinstance(exc, InputError), exc
+    assert str(exc).startswith("robot(s) [0, 1] were given one NAO: their agents leave"), exc
+
+
+def test_a_join_that_failed_after_twins_left_says_they_were_reached(links):
+    """Agents 0, 0 and 1: the survivor said robot 0 "was started in more than one agent" and
+    "this agent reached no other agent" in one line (it counted its peers after they left)."""
+    import threading
+
+    from fleetform.agent._run import _gather
+    from fleetform.errors import InputError
+
+    first, twin, other = _mesh(links, "gone", [0, 0, 1], 3)
+    outcomes: dict[str, BaseException | int] = {}
+
+    def gather(name: str, link: ZenohLink, timeout_s: float) -> None:
+        try:
+            outcomes[name] = _gather(link, "gone", 3, None, timeout_s)
+        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
+            outcomes[name] = exc
+        if name != "other":
+            link.close()
+
+    threads = [
+        threading.Thread(target=gather, args=args, daemon=True)
+        for args in (("first", first, 20.0), ("twin", twin, 20.0), ("other", other, 6.0))
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30.0)
+    assert isinstance(outcomes["first"], InputError) and isinstance(outcomes["twin"], InputError)
+    text = str(outcomes["other"])
+    assert "robot(s) [0] were started in more than one agent" in text, text
+    assert "reached no other agent" not in text
+    assert "this agent had reached 2 other agents, none still connected" in text
+
+
+def test_a_listen_port_in_use_is_one_clean_line(links):
+    from fleetform.errors import FleetformError
+
+    ep = endpoint()
+    links.append(ZenohLink("t", 0, 2, zenoh_config(listen=[ep]), wait_s=10.0))
+    with pytest.raises(FleetformError) as caught:
+        links.append(ZenohLink("t", 1, 2, zenoh_config(listen=[ep]), wait_s=10.0))
+    text = str(caught.value)
+    assert text.startswith(f"zenoh: cannot open a session (--listen {ep}): ")
+    assert "Address already in use" in text and " at /" not in text and "\n" not in text

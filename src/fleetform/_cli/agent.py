@@ -139,6 +139,7 @@ def agent_cmd(
     from fleetform._io import check_outputs
     from fleetform.agent import run_agent, zenoh_config
     from fleetform.agent._run import check_roster
+    from fleetform.agent._zenoh import check_reachable
     from fleetform.mission import MissionParams, check_death_policy
     from fleetform.naoqi import normalize_url
 
@@ -152,6 +153,7 @@ def agent_cmd(
         schedule=schedule_option(schedule), closed_loop=not open_loop, frames_per_robot=0
     )
     config = zenoh_config(zenoh, listen=listen or (), connect=connect or ())
+    check_reachable(config)  # (run_agent's too: before the banner)
 
     def show(event: str, phase: Any) -> None:
         if not quiet and event == "end":

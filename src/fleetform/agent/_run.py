@@ -59,28 +59,41 @@ def run_agent(
     rejoins. Under ``on_death="rejoin"`` the others stop, wait ``rejoin_timeout_s`` for it, turn
     north and begin the mission again from where they stand (at most ``max_attempts`` in all).
 
-    Raises InputError, before the robot is reached, for a bad roster or member, or a profile
-    whose radius is below a NAO's body (``fleetform.robot.BODY_RADIUS_M``: the plan would walk
-    the NAOs into each other); FleetformError when the robot cannot be reached or the fleet does
-    not gather.
+    The order keeps a robot that another process drives unharmed by an agent that leaves
+    early: the Zenoh session opens first (a --listen port in use is said before the robot is
+    reached), the robot is then only connected to (read from: whether it is virtual, which NAO
+    it is), the fleet gathers (an agent twice under one id, agents given one robot, other fleet
+    sizes: each leaves), and only then is the robot woken and stood. An agent that leaves
+    before that sends its robot nothing, not even ``stopMove``.
+
+    Raises InputError, before the robot is reached, for a bad roster or member, a configuration
+    that listens nowhere and connects nowhere, or a profile whose radius is below a NAO's body
+    (``fleetform.robot.BODY_RADIUS_M``: the plan would walk the NAOs into each other);
+    FleetformError when the Zenoh session cannot open, the robot cannot be reached or the fleet
+    does not gather.
     """
     from fleetform._io import write_json_atomic
-    from fleetform.agent._zenoh import ZenohLink
+    from fleetform.agent._zenoh import ZenohLink, check_reachable
     from fleetform.naoqi import NaoqiRobot, normalize_url
 
     check_roster(fleet, me, size, discover_s)  # before the robot is reached
     robot_url = normalize_url(robot_url)
     check_body_radius(profile, BODY_RADIUS_M)
     check_camera_range(profile, CAMERA_RANGE_M)
+    check_reachable(config)
     t0 = time.time()
-    robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})")
+    roster = size if size is not None else 1000
+    link = ZenohLink(fleet, me, roster, config, drop=drop, delay_s=delay_s, seed=seed)
+    robot: Any = None
     try:
+        robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})", stand=False)
         virtual = robot.is_virtual()
         if virtual:
             robot.settle_s = 0.0  # a virtual camera renders on demand: no stale frames
-        roster = size if size is not None else 1000
-        with ZenohLink(fleet, me, roster, config, drop=drop, delay_s=delay_s, seed=seed) as link:
+        with link:
+            link.announce_robot(robot.identity(), robot_url)
             size = _gather(link, fleet, size, discover_s, join_timeout_s)
+            robot.stand()  # the fleet is whole: the robot is this agent's
             others = [j for j in range(size) if j != me]
             attempt = 0
             restored = _read_state(state_file, fleet, me)
@@ -129,7 +142,9 @@ def run_agent(
         # the link closed: every message counted, the end's barrier and its answers too
         _final_counts(data, link)
     finally:
-        robot.close()
+        link.close(flush=False)  # (closed already, but when the robot could not be reached)
+        if robot is not None:
+            robot.close()  # (stops it only if this agent commanded it)
     if record is not None:
         write_json_atomic(record, data)
     return data
@@ -204,7 +219,14 @@ def _gather(
     link.announce_size(size)
     missing = link.wait_for(range(size), join_timeout_s, sizes=True)
     _check_unique(link, fleet)
+    _check_robots(link)
     _check_sizes(link, size, discover_s is not None)
+    shared = sorted(link.ever_shared)
+    if shared:
+        raise FleetformError(
+            f"robot(s) {shared} were given one NAO: their agents leave, and fleet {fleet!r} "
+            "cannot gather; give every agent its own --robot"
+        )
     if missing:
         twice = sorted(link.ever_duplicated)
         hint = (
@@ -224,11 +246,14 @@ def _reach_hint(link: Any) -> str:
     """What a failed join says of this agent's links: the peers it reached, and the endpoints it
     was to connect to (a typo in one is visible there)."""
     peers = link.peers()
-    reached = (
-        "this agent reached no other agent"
-        if peers == 0
-        else f"this agent reached {counted(peers, 'Zenoh peer')}"
-    )
+    seen = link.agents_seen()
+    if peers:
+        reached = f"this agent reached {counted(peers, 'Zenoh peer')}"
+    elif seen:
+        # (twins, or agents that left for another reason: reached, but gone by now)
+        reached = f"this agent had reached {counted(seen, 'other agent')}, none still connected"
+    else:
+        reached = "this agent reached no other agent"
     endpoints = list(getattr(link, "connect", []))
     tried = (
         f" (--connect {', '.join(endpoints)}: is each right, and does an agent listen there?)"
@@ -261,6 +286,19 @@ def _check_sizes(link: Any, size: int, discovered: bool) -> None:
         f"the agents were started with different fleet sizes: {here} with {mine}, {theirs}: "
         "give every agent the same --robots"
     )
+
+
+def _check_robots(link: Any) -> None:
+    """InputError when another agent announced the NAO this one drives (``--robot`` given
+    twice, or one NAO by two addresses): both leave, neither having woken it."""
+    others = link.sharing_my_robot()
+    if others:
+        ids = [str(j) for j in sorted([link.me, *others])]
+        both = ", ".join(ids[:-1]) + f" and {ids[-1]}"
+        raise InputError(
+            f"robots {both} were given one NAO (this agent, robot {link.me}, reaches it at "
+            f"{link.robot_url}): give every agent its own --robot"
+        )
 
 
 def _check_unique(link: Any, fleet: str) -> None:

@@ -12,6 +12,9 @@ Key expressions, under ``fleetform/<fleet>/``:
     roster/<id>/<size>              a third, once the agent knows the fleet's size (its
                                     ``--robots``, or what its ``--discover`` found): agents
                                     started with different sizes name each other and leave
+    robot/<id>/<digest>             a fourth, before it: a digest of the identity of the NAO
+                                    the agent drives (``NaoqiRobot.identity``): agents given
+                                    one NAO name each other and leave
 
 Every message is UTF-8 JSON: ``{"id", "kind", "epoch", "index", "payload"}`` for the bus (the
 ``epoch`` counts the topic's clears, from ``attempt`` x 10,000 when the fleet begins its mission
@@ -47,7 +50,14 @@ from fleetform._text import install_hint
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import Message
 
-__all__ = ["MAX_DELAY_S", "ZenohLink", "check_endpoint", "check_member", "zenoh_config"]
+__all__ = [
+    "MAX_DELAY_S",
+    "ZenohLink",
+    "check_endpoint",
+    "check_member",
+    "check_reachable",
+    "zenoh_config",
+]
 
 log = logging.getLogger(__name__)
 
@@ -81,11 +91,13 @@ def check_member(fleet: str, me: int | None, size: int | None) -> None:
 
 def _zenoh_why(exc: Exception) -> str:
     """Zenoh's error without its wrapping (``Json5Err(Message { msg: "..." ...})``) and without
-    where in its own sources it failed: what the user can act on."""
+    where in its own sources it failed (`` at /root/.cargo/....rs:61.``, nested too): what the
+    user can act on."""
     text = str(exc)
     found = re.search(r'msg: "(.*?)"', text)
     why = found.group(1) if found else text
-    return " ".join(why.split(" at /")[0].split())
+    why = re.sub(r"\s+at /\S+?\.rs:\d+(:\d+)?\.?", "", why)
+    return " ".join(why.split())
 
 
 # Zenoh's link protocols whose address is HOST:PORT (the others, a Unix socket or a serial
@@ -97,7 +109,14 @@ def check_endpoint(option: str, endpoint: str) -> None:
     """InputError for a ``--listen`` or ``--connect`` endpoint Zenoh would take and never reach:
     a tcp, udp, tls, quic or ws endpoint without a host, without a port, or with a port outside
     1..65535 (0, any free port, only to listen on). Zenoh itself refuses what is not
-    PROTOCOL/ADDRESS at all."""
+    PROTOCOL/ADDRESS at all. A URL (``tcp://HOST:PORT``, NAOqi's form) is refused too: Zenoh
+    would fail on it only once the session opens."""
+    scheme, url, after = endpoint.partition("://")
+    if url:
+        raise InputError(
+            f"{option} {endpoint}: Zenoh's form is PROTOCOL/HOST:PORT, without '//' "
+            f"({scheme}/{after}; tcp://HOST:PORT is a NAOqi --robot's form)"
+        )
     proto, sep, rest = endpoint.partition("/")
     if not sep or proto not in _HOST_PORT:
         return
@@ -118,6 +137,23 @@ def check_endpoint(option: str, endpoint: str) -> None:
     low = 0 if option == "--listen" else 1
     if not port.isdigit() or not low <= int(port) <= 65535:
         raise InputError(f"{option} {endpoint}: port {port!r} is not within {low}..65535 ({form})")
+
+
+def check_reachable(config: Any) -> None:
+    """InputError for a configuration that listens nowhere, connects nowhere and does not
+    scout (multicast scouting is off unless a ``--zenoh`` file turns it on): such an agent
+    would wait its whole join timeout for agents it cannot meet."""
+    if _endpoints(config, "listen") or _endpoints(config, "connect"):
+        return
+    try:
+        scouting = json.loads(config.get_json("scouting/multicast/enabled"))
+    except Exception:  # noqa: BLE001 - not a Zenoh configuration: nothing to say
+        return
+    if scouting is False:
+        raise InputError(
+            "give --listen ENDPOINT or --connect ENDPOINT (or a --zenoh file with endpoints or "
+            "scouting): this agent would listen nowhere and connect nowhere, and meet no other"
+        )
 
 
 def zenoh_config(
@@ -225,6 +261,11 @@ class ZenohLink:
         self._members: dict[int, set[str]] = {}  # id -> the Zenoh sessions with its token
         self._sizes: dict[int, set[int]] = {}  # id -> the fleet sizes its agent(s) announced
         self._size_token: Any = None
+        self._robots: dict[int, set[str]] = {}  # id -> the robot digests its agent(s) announced
+        self._robot_token: Any = None
+        self.robot_url: str | None = None
+        self.ever_shared: set[int] = set()  # ids seen driving a robot another id drives
+        self._sessions_seen: set[str] = set()  # the other agents' Zenoh sessions ever seen
         self.ever_duplicated: set[int] = set()
         self._death_callbacks: list[Callable[[int], None]] = []
         self.sent_by_kind: Counter[str] = Counter()
@@ -237,8 +278,13 @@ class ZenohLink:
         try:
             self.session = zenoh.open(config)
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError
-            raise FleetformError(f"zenoh: cannot open a session: {exc}") from None
+            listen = _endpoints(config, "listen")
+            where = f" (--listen {', '.join(listen)})" if listen else ""
+            raise FleetformError(
+                f"zenoh: cannot open a session{where}: {_zenoh_why(exc)}"
+            ) from None
         try:
+            self._zid = str(self.session.info.zid())
             self._sub = self.session.declare_subscriber(f"{self.prefix}/**", self._on_sample)
             self._live_sub = self.session.liveliness().declare_subscriber(
                 f"{self.prefix}/alive/*", self._on_liveliness, history=True
@@ -249,13 +295,16 @@ class ZenohLink:
             self._roster_sub = self.session.liveliness().declare_subscriber(
                 f"{self.prefix}/roster/*/*", self._on_roster, history=True
             )
+            self._robot_sub = self.session.liveliness().declare_subscriber(
+                f"{self.prefix}/robot/*/*", self._on_robot, history=True
+            )
             self._token = None
             self._queryable = None
             if me is not None:
                 self._queryable = self.session.declare_queryable(
                     f"{self.prefix}/*/{self.me}", self._on_query
                 )
-                zid = str(self.session.info.zid())
+                zid = self._zid
                 self._member_token = self.session.liveliness().declare_token(
                     f"{self.prefix}/member/{self.me}/{zid}"
                 )
@@ -268,6 +317,12 @@ class ZenohLink:
         except BaseException:
             self.session.close()
             raise
+
+    def agents_seen(self) -> int:
+        """How many other agents' Zenoh sessions this one has seen (their ``member`` tokens), now
+        or earlier: a twin that left was reached all the same."""
+        with self._cond:
+            return len(self._sessions_seen)
 
     def peers(self) -> int:
         """How many Zenoh peers (and routers) this session is connected to now."""
@@ -547,10 +602,29 @@ class ZenohLink:
         token = _token(sample, str)
         if token is not None:
             with self._cond:
+                if token[2] and token[1] != self._zid:
+                    self._sessions_seen.add(token[1])
                 sessions = _tally(self._members, *token)
                 if len(sessions) > 1:
                     self.ever_duplicated.add(token[0])
                 self._cond.notify_all()
+
+    def _on_robot(self, sample: Any) -> None:
+        token = _token(sample, str)
+        if token is not None:
+            with self._cond:
+                _tally(self._robots, *token)
+                for ids in self._sharing().values():
+                    self.ever_shared |= ids
+                self._cond.notify_all()
+
+    def _sharing(self) -> dict[str, set[int]]:
+        """The robot digests more than one id announced now, and those ids (under the lock)."""
+        by_robot: dict[str, set[int]] = {}
+        for who, digests in self._robots.items():
+            for digest in digests:
+                by_robot.setdefault(digest, set()).add(who)
+        return {d: ids for d, ids in by_robot.items() if len(ids) > 1}
 
     def _on_roster(self, sample: Any) -> None:
         token = _token(sample, int)
@@ -570,6 +644,30 @@ class ZenohLink:
         self._size_token = self.session.liveliness().declare_token(
             f"{self.prefix}/roster/{self.me}/{int(size)}"
         )
+
+    def announce_robot(self, identity: str, url: str) -> None:
+        """Tell the others which NAO this agent drives (a liveliness token naming a digest of
+        ``identity``, ``NaoqiRobot.identity``), so that agents given one robot find each other
+        out; ``url`` is how this agent reached it (``robot_url``, for the message)."""
+        import hashlib
+
+        if self.me < 0 or self._robot_token is not None:
+            return
+        digest = hashlib.sha256(identity.encode()).hexdigest()[:32]
+        self.robot_url = url
+        with self._cond:
+            self._robots.setdefault(self.me, set()).add(digest)
+        self._robot_token = self.session.liveliness().declare_token(
+            f"{self.prefix}/robot/{self.me}/{digest}"
+        )
+
+    def sharing_my_robot(self) -> list[int]:
+        """The other ids whose agents announced the robot this agent drives, sorted."""
+        with self._cond:
+            for ids in self._sharing().values():
+                if self.me in ids:
+                    return sorted(ids - {self.me})
+        return []
 
     def sizes(self) -> dict[int, set[int]]:
         """The fleet sizes announced so far, by agent id (every id seen, in the roster or not)."""
@@ -608,7 +706,9 @@ class ZenohLink:
         """Wait until these agents are alive (with ``sizes``, and have announced the fleet's
         size: ``announce_size``); the ones still missing after ``timeout_s``, or at once when
         another agent holds this one's id too (``duplicates``) or, with ``sizes``, when an agent
-        announced another size than this one's (``other_sizes``)."""
+        announced another size than this one's (``other_sizes``) or when agents announced one
+        robot (``sharing_my_robot``, or among the others; once this agent announced its robot,
+        every agent's robot is waited for too)."""
         deadline = time.monotonic() + timeout_s
         mismatch_seen: float | None = None
         while True:
@@ -617,6 +717,13 @@ class ZenohLink:
             if sizes:
                 known = self.sizes()
                 missing |= {j for j in ids if j not in known}
+                if self._robot_token is not None:
+                    # (an agent announces its robot before its size: both are in)
+                    with self._cond:
+                        missing |= {j for j in ids if not self._robots.get(j)}
+                    with self._cond:
+                        if self._sharing():
+                            return missing  # (those agents leave: the fleet cannot gather)
                 if self.other_sizes():
                     # every live agent's size in (1 s at most), so that all of them are named
                     now = time.monotonic()
