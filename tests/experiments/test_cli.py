@@ -79,6 +79,17 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys):
     assert "setting2" in stdout
 
 
+def test_the_console_counts_one_run_and_one_obstacle_in_the_singular(tmp_path, capsys):
+    """It read "1 runs of 2 robots" and "1 obstacles"."""
+    _, stdout, _ = _run(
+        ["montecarlo", "--robots", "2", "--runs", "1", "--out", str(tmp_path / "m")], capsys
+    )
+    assert stdout.startswith("1 run of 2 robots in ")
+    args = ["obstacles", "--robots", "2", "--obstacles", "1", "--out", str(tmp_path / "o")]
+    _, stdout, _ = _run(args, capsys)
+    assert stdout.startswith("2 robots, 1 obstacle, seed 0: ")
+
+
 def test_obstacles_draws_fig17(tmp_path, capsys):
     out = tmp_path / "obst"
     code, _, _ = _run(

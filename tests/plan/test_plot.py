@@ -108,3 +108,11 @@ def test_a_pattern_too_dense_for_dots_is_drawn_as_its_outline():
     labels = _legend(plot_plan(dense))[1]
     assert "slot" not in labels
     assert any(t.startswith(f"pattern: {len(plan.slots):,} slots, outline") for t in labels)
+
+
+def test_the_title_counts_one_crossing_in_the_singular():
+    """It read "1 crossings"."""
+    plan = plan_formation(jittered_fleet(6, rng=2))
+    one = dataclasses.replace(plan, stats=dataclasses.replace(plan.stats, crossings=1))
+    assert ", 1 crossing, " in _legend(plot_plan(one))[0].get_title()
+    assert ", 0 crossings, " in _legend(plot_plan(plan))[0].get_title()

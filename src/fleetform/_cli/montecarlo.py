@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from fleetform._cli import NOISE_OF_D_E, NOISE_OF_THETA_E, OUT_HELP, check_noise
+from fleetform._text import counted
 from fleetform.errors import InputError
 
 
@@ -86,7 +87,12 @@ def _one_study(out: Path, config: Any, runs: int, seed: int, workers: int) -> di
 
     with atomic_dir(out) as tmp:
         study = _run_with_progress(config, runs, seed, workers, "montecarlo")
-        _write_study(tmp, study, None, f"{config.robots} robots, {runs} runs, seed {seed}")
+        _write_study(
+            tmp,
+            study,
+            None,
+            f"{counted(config.robots, 'robot')}, {counted(runs, 'run')}, seed {seed}",
+        )
         _write_examples(tmp / "examples.png", config, seed)
     summary: dict[str, Any] = study.summary()
     return summary
@@ -388,7 +394,8 @@ def register(app: typer.Typer) -> None:
             return
         s = _one_study(out, base, runs, seed, workers)
         typer.echo(
-            f"{runs} runs of {robots} robots in {time.perf_counter() - started:.1f} s: "
+            f"{counted(runs, 'run')} of {counted(robots, 'robot')} in "
+            f"{time.perf_counter() - started:.1f} s: "
             f"success {100 * s['success_rate']:.1f} %, collision runs {s['collision_runs']}, "
             f"|r_d| p50/p95 {_pct(s['r_d_abs_p50'])}/{_pct(s['r_d_abs_p95'])}, "
             f"|r_phi| p50/p95 {_pct(s['r_phi_abs_p50'])}/{_pct(s['r_phi_abs_p95'])} -> {out}"
@@ -446,7 +453,7 @@ def register(app: typer.Typer) -> None:
         with atomic_dir(out) as tmp:
             write_json_atomic(tmp / "run.json", record)
             plot_obstacle_run(result).savefig(tmp / "obstacles.png", dpi=110)
-        head = f"{robots} robots, {obstacles} obstacles, seed {seed}"
+        head = f"{counted(robots, 'robot')}, {counted(obstacles, 'obstacle')}, seed {seed}"
         if result.failure:  # it ended early: no errors to show
             typer.echo(f"{head}: failed: {result.failure} -> {out}")
             raise typer.Exit(1)

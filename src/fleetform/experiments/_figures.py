@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 
 __all__ = ["plot_errors", "plot_examples", "plot_obstacle_run"]
 
+from fleetform._text import counted
 from fleetform.plan._plot import LEADER, LINK, OBSTACLE, ROBOT
 
 THRESHOLD = "tab:red"
@@ -102,7 +103,7 @@ def plot_errors(
     fig, axes = _figure(1, 2, (10, 4.4))
     runs = len(study.records)
     failed = sum(1 for r in study.records if r.failure)
-    counted = f"{runs - failed} of {runs} runs" if failed else f"{runs} runs"
+    of_runs = f"{runs - failed} of {counted(runs, 'run')}" if failed else counted(runs, "run")
     lim = 100.0 * study.config.success_threshold
     for ax, values, name, label in (
         (axes[0, 0], study.r_d, "r_d", "relative distance error r_d (%)"),
@@ -141,7 +142,7 @@ def plot_errors(
         ax.set_xlabel(label)
         ax.set_ylabel("followers")
         ax.legend(handles=handles, loc="upper left", fontsize=7.5, framealpha=0.9)
-        head = f"{name}: n = {v.size:,} followers of {counted}"
+        head = f"{name}: n = {v.size:,} followers of {of_runs}"
         if v.size:
             head += f", |.| p95 = {np.percentile(np.abs(v), 95):.1f} %"
         ax.set_title(head, fontsize=10)

@@ -667,7 +667,10 @@ class _Mission:
         phase = self.begin("search", f"robots {who} search again from the same spot")
         again = self.fleet.search(who, first=False, ctx=self)
         mine = [again[i] for i in sorted(again)]
-        phase.summary = f"{sum(r.count for r in mine)} detections ({', '.join(f'{r.id}: {r.count}' for r in mine)})"
+        phase.summary = (
+            f"{counted(sum(r.count for r in mine), 'detection')} "
+            f"({', '.join(f'{r.id}: {r.count}' for r in mine)})"
+        )
         # Nothing to match a rescan with: a robot that saw nobody sends a new first report.
         fresh = [i for i in who if self.reports[i].count == 0]
         more = [i for i in who if self.reports[i].count != 0]
@@ -694,7 +697,7 @@ class _Mission:
         mine = self.fleet.search(everyone, first=first, ctx=self)
         seen = [mine[i] for i in sorted(mine)]
         phase.summary = (
-            f"{sum(r.count for r in seen)} detections "
+            f"{counted(sum(r.count for r in seen), 'detection')} "
             f"({', '.join(f'{r.id}: {r.count}' for r in seen)})"
         )
         phase = self.begin("exchange", "reports over the bus")
@@ -723,7 +726,7 @@ class _Mission:
                 phase.summary = (
                     f"ready: {counted(len(loc.pairs), 'neighbour pair')}, common frame of robot "
                     f"{loc.common_frame_robot}"
-                    + (f", {len(self.rescans)} rescans" if self.rescans else "")
+                    + (f", {counted(len(self.rescans), 'rescan')}" if self.rescans else "")
                 )
                 return loc, None
             # robots that see by camera (a fleet with a camera_range) cannot see each other up

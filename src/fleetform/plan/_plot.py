@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fleetform._text import counted
 from fleetform.plan._plan import Plan
 
 if TYPE_CHECKING:
@@ -246,7 +247,7 @@ def plot_plan(
     s = plan.stats
     default = (
         f"{len(plan.starts):,} robots, strategy {plan.strategy}: total {s.total_distance:,.1f} m, "
-        f"{s.crossings} crossings, clearance {s.min_clearance:.2f} m"
+        f"{counted(s.crossings, 'crossing')}, clearance {s.min_clearance:.2f} m"
     )
     text = default if title is None else title
     if not s.safe:
