@@ -122,7 +122,10 @@ def test_numpy_numbers_are_numbers_and_come_out_as_floats():
         ({"robots": "5"}, "robots: a whole number, got '5'"),
         ({"obstacles": True}, "obstacles: a whole number"),
         ({"correction_samples": 1.5}, "correction_samples: a whole number"),
-        ({"robots": 6, "obstacles": 101}, "obstacles: at most 100"),
+        ({"robots": 6, "obstacles": 101}, r"obstacles: must be within 0\.\.100 "),
+        # the range named is the real one (it said 0..990 with 10 robots)
+        ({"robots": 10, "obstacles": -1}, r"obstacles: must be within 0\.\.100 "),
+        ({"robots": 995, "obstacles": 10}, r"obstacles: must be within 0\.\.5 \(with 995 robots"),
     ],
 )
 def test_a_study_config_refuses_counts_that_are_not_counts(kwargs, words):

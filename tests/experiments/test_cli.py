@@ -124,6 +124,7 @@ def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):
         (["--noise-heading", "5"], "--noise-heading: must be within [0, 1]"),
         (["--noise-trajectory", "nan"], "--noise-trajectory"),
         (["--obstacles", "5000"], "obstacles"),
+        (["--obstacles", "-1"], "obstacles: must be within 0..100 "),
         (["--robots", "0"], "robots"),
         (["--robots", "1"], "'--robots'"),
         # it did nothing, silently: without obstacles there is nothing to go around

@@ -225,7 +225,7 @@ class MissionConfig:
     robots : int
         Fleet size N, 2..1000 (1 only with obstacles: the obstacle-free mission needs a pair).
     obstacles : int
-        Number K of static obstacles (discs of the robots' radius).
+        Number K of static obstacles (discs of the robots' radius), 0..100 and at most 1000 - N.
     spacing, angle_deg, radius : float
         d_e (m), phi_e (degrees), disc radius r (m). Paper: 2.0, 30, 0.2.
     noise : NoiseModel
@@ -303,17 +303,17 @@ class MissionConfig:
                 f"robots: must be within 2..{MAX_MEMBERS} (1 only among obstacles), "
                 f"got {self.robots}"
             )
-        if self.obstacles > MAX_OBSTACLES:
-            raise InputError(
-                f"obstacles: at most {MAX_OBSTACLES} (the obstacle procedure's path search grows "
-                f"as K^2.3: 100 obstacles take about 100 s a run), got {self.obstacles}"
+        # the range named is the real one: -1 was told "within 0..990" with 10 robots
+        most = min(MAX_OBSTACLES, MAX_MEMBERS - self.robots)
+        if not 0 <= self.obstacles <= most:
+            why = (
+                f"the obstacle procedure's path search grows as K^2.3: {MAX_OBSTACLES} obstacles "
+                "take about 100 s a run"
+                if most == MAX_OBSTACLES
+                else f"with {self.robots} robots: the simulated area holds at most "
+                f"{MAX_MEMBERS} members"
             )
-        if not 0 <= self.obstacles <= MAX_MEMBERS - self.robots:
-            raise InputError(
-                f"obstacles: must be within 0..{MAX_MEMBERS - self.robots} with {self.robots} "
-                f"robots (the simulated area holds at most {MAX_MEMBERS} members), "
-                f"got {self.obstacles}"
-            )
+            raise InputError(f"obstacles: must be within 0..{most} ({why}), got {self.obstacles}")
         _ = self.pattern  # d_e and phi_e, validated by the planner's PyramidSpec
         if not (math.isfinite(self.radius) and self.radius > 0):
             raise InputError(f"radius: must be positive, got {self.radius}")
