@@ -147,9 +147,10 @@ def test_bad_input_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys,
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("robots", ["1", "0"])
+@pytest.mark.parametrize("robots", ["1", "0", "1001"])
 def test_obstacles_refuses_the_fleets_montecarlo_refuses(robots, tmp_path, capsys):
-    """`obstacles --robots 1` reported a success, where `montecarlo --robots 1` is refused."""
+    """`obstacles --robots 1` reported a success, where `montecarlo --robots 1` is refused;
+    `--robots 1001` was told "(1 only among obstacles)", which the CLI refuses too."""
     out = tmp_path / "never"
     lines = []
     for command in (["obstacles", "--obstacles", "2"], ["montecarlo", "--runs", "1"]):
@@ -157,7 +158,17 @@ def test_obstacles_refuses_the_fleets_montecarlo_refuses(robots, tmp_path, capsy
         assert code == 2 and err.count("\n") == 1
         lines.append(err.replace(command[0], "COMMAND"))
     assert lines[0] == lines[1] and "'--robots'" in lines[0]
+    assert "among obstacles" not in lines[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_clis_largest_fleet_is_the_librarys(tmp_path, capsys):
+    from fleetform.experiments._config import MAX_MEMBERS
+
+    code, _, err = _run(
+        ["montecarlo", "--robots", str(MAX_MEMBERS + 1), "--out", str(tmp_path / "m")], capsys
+    )
+    assert code == 2 and f"less than or equal to {MAX_MEMBERS}" in err
 
 
 def test_unwritable_output_folder(tmp_path, capsys):

@@ -212,8 +212,11 @@ def paper_table(rows: list[dict[str, Any]]) -> str:
 # The same options on `montecarlo` and `obstacles`.
 _Robots = Annotated[
     int,
-    # a mission needs a leader and a follower (one robot alone builds nothing to measure)
-    typer.Option("--robots", min=2, help="Fleet size N (at least 2)."),
+    # a mission needs a leader and a follower (one robot alone builds nothing to measure), so
+    # the CLI refuses one robot even among obstacles, which MissionConfig allows; the upper
+    # bound is MissionConfig's (experiments.MAX_MEMBERS), named here so that --robots 1001 is
+    # not told "1 only among obstacles"
+    typer.Option("--robots", min=2, max=1000, help="Fleet size N (2-1000)."),
 ]
 
 _NoiseDistance = Annotated[
