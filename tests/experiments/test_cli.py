@@ -90,6 +90,13 @@ def test_the_console_counts_one_run_and_one_obstacle_in_the_singular(tmp_path, c
     assert stdout.startswith("2 robots, 1 obstacle, seed 0: ")
 
 
+def test_the_console_line_of_an_obstacle_study_names_the_obstacles(tmp_path, capsys):
+    """It read "5 runs of 8 robots" for a study among 7 obstacles."""
+    args = ["montecarlo", "--robots", "3", "--obstacles", "2", "--runs", "2"]
+    _, stdout, _ = _run([*args, "--out", str(tmp_path / "m")], capsys)
+    assert stdout.startswith("2 runs of 3 robots among 2 obstacles in ")
+
+
 def test_obstacles_draws_fig17(tmp_path, capsys):
     out = tmp_path / "obst"
     code, _, _ = _run(

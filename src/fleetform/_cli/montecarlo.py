@@ -81,18 +81,20 @@ def _write_examples(path: Path, config: Any, seed: int) -> None:
     plot_examples(results).savefig(path, dpi=110)
 
 
+def _fleet(config: Any) -> str:
+    """ "8 robots", "8 robots among 7 obstacles": the fleet of a study, for its console line and
+    its figure."""
+    among = f" among {counted(config.obstacles, 'obstacle')}" if config.obstacles else ""
+    return counted(config.robots, "robot") + among
+
+
 def _one_study(out: Path, config: Any, runs: int, seed: int, workers: int) -> dict[str, Any]:
     """One study into ``out``: summary.json, runs.csv, errors.png, examples.png."""
     from fleetform._io import atomic_dir
 
     with atomic_dir(out) as tmp:
         study = _run_with_progress(config, runs, seed, workers, "montecarlo")
-        _write_study(
-            tmp,
-            study,
-            None,
-            f"{counted(config.robots, 'robot')}, {counted(runs, 'run')}, seed {seed}",
-        )
+        _write_study(tmp, study, None, f"{_fleet(config)}, {counted(runs, 'run')}, seed {seed}")
         _write_examples(tmp / "examples.png", config, seed)
     summary: dict[str, Any] = study.summary()
     return summary
@@ -397,8 +399,7 @@ def register(app: typer.Typer) -> None:
             return
         s = _one_study(out, base, runs, seed, workers)
         typer.echo(
-            f"{counted(runs, 'run')} of {counted(robots, 'robot')} in "
-            f"{time.perf_counter() - started:.1f} s: "
+            f"{counted(runs, 'run')} of {_fleet(base)} in {time.perf_counter() - started:.1f} s: "
             f"success {100 * s['success_rate']:.1f} %, collision runs {s['collision_runs']}, "
             f"|r_d| p50/p95 {_pct(s['r_d_abs_p50'])}/{_pct(s['r_d_abs_p95'])}, "
             f"|r_phi| p50/p95 {_pct(s['r_phi_abs_p50'])}/{_pct(s['r_phi_abs_p95'])} -> {out}"
