@@ -86,3 +86,17 @@ def test_the_documented_reports_localize_ready(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["ready"] and result["unidentified"] == [] and result["must_search"] == []
     assert len(result["positions"]) == len(json.loads(block[1]))
+
+
+def test_the_default_sensing_range_is_the_3_625_m_the_page_names():
+    """It was 1.45 * 2.0 / 0.8 = 3.6249999999999996, shown so in help(localize)."""
+    import pydoc
+
+    from fleetform.localize import DEFAULT_SENSING_RANGE, NAO_SENSING_RANGE
+    from fleetform.profile import PROFILES
+
+    assert DEFAULT_SENSING_RANGE == 3.625 == PROFILES["paper-sim"].sensing_range
+    assert DEFAULT_SENSING_RANGE == pytest.approx(NAO_SENSING_RANGE * 2.0 / 0.8)
+    assert "`DEFAULT_SENSING_RANGE = 3.625` m" in DOC.read_text()
+    shown = pydoc.render_doc(localize, renderer=pydoc.plaintext)
+    assert "sensing_range: 'float | None' = 3.625," in shown

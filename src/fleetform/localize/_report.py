@@ -43,8 +43,9 @@ FloatArray = NDArray[np.float64]
 #: Recognition range of a real NAO's forehead camera, metres (Section 5.3: [0.5 m, 1.45 m]).
 NAO_SENSING_RANGE = 1.45
 #: Default sensing range at the planner's scale, metres: the NAO range scaled from the NAO
-#: experiments' expected distance d_e = 0.8 m to the planner's d_e = 2.0 m (1.45 * 2.0 / 0.8).
-DEFAULT_SENSING_RANGE = NAO_SENSING_RANGE * 2.0 / 0.8
+#: experiments' expected distance d_e = 0.8 m to the planner's d_e = 2.0 m (1.45 * 2.0 / 0.8),
+#: written out: the product in floats is 3.6249999999999996, which help() and every file showed.
+DEFAULT_SENSING_RANGE = 3.625
 #: A neighbour is measured up to this fraction beyond the sensing range before it counts as absurd:
 #: a robot just inside the range is seen with the distance error (the paper's +-0.1 d_e, +-0.1 m on
 #: real NAOs), so its measured distance can pass the range.
