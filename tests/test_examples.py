@@ -47,11 +47,15 @@ def _python_blocks(page: str) -> list[str]:
 
 @pytest.mark.parametrize(
     "page",
-    ["docs/localize.md", pytest.param("docs/sim.md", marks=pytest.mark.sim)],
+    ["docs/localize.md", "docs/montecarlo.md", pytest.param("docs/sim.md", marks=pytest.mark.sim)],
 )
 def test_the_python_blocks_of_the_documentation_run_as_shown(page):
-    """docs/localize.md's block, copied, failed: simulate_searches was not imported."""
+    """docs/localize.md's block, copied, failed: simulate_searches was not imported;
+    docs/montecarlo.md's imported run_study from a private module."""
+    import re
+
     blocks = _python_blocks(page)
     assert blocks
     for block in blocks:
+        assert not re.search(r"^from \S*\._|^import \S*\._", block, flags=re.M), "a private path"
         exec(compile(block, page, "exec"), {})
