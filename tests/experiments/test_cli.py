@@ -59,7 +59,17 @@ def test_montecarlo_identification_reaches_the_study(tmp_path, capsys):
     assert s["parameters"]["identification"] == "paper"
 
 
-def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys):
+def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, monkeypatch):
+    import fleetform.experiments
+
+    drawn = fleetform.experiments.plot_examples
+    titles = []
+
+    def plot_examples(results, title=""):
+        titles.append(title)
+        return drawn(results, title)
+
+    monkeypatch.setattr(fleetform.experiments, "plot_examples", plot_examples)
     out = tmp_path / "paper"
     # The comparison fixes the methods (schedule, identification, ...): see the test below for
     # the options that would change them.
@@ -77,6 +87,11 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys):
     assert "+-13 %" in table and "+-30 %" in table
     assert (out / "examples.png").exists() and (out / "paper.json").exists()
     assert "setting2" in stdout
+    # Fig. 16 is drawn with fleetform's method, not the paper's Fig. 16's: its title says so
+    assert titles == [
+        "setting2 noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
+        "method fleetform (auto ids, lsq, auto, closed loop)"
+    ]
 
 
 def test_the_console_counts_one_run_and_one_obstacle_in_the_singular(tmp_path, capsys):

@@ -53,7 +53,8 @@ def test_errors_say_when_failed_runs_are_left_out():
 
 def test_examples_draw_starts_goals_and_parent_links_and_name_them():
     results = [simulate_mission(MissionConfig(robots=n), n) for n in (4, 6)]
-    fig = plot_examples(results)
+    fig = plot_examples(results, "method fleetform")
+    assert fig._suptitle.get_text() == "method fleetform"
     (legend,) = fig.legends
     labels = _labels(legend)
     for want in ("start", "path walked", "goal: its slot in the pattern (dashed)"):

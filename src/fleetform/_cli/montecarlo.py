@@ -67,7 +67,30 @@ def _write_study(folder: Path, study: Any, envelope: dict[str, float] | None, ti
     plot_errors(study, envelope, title).savefig(folder / "errors.png", dpi=110)
 
 
-def _write_examples(path: Path, config: Any, seed: int) -> None:
+def _how(config: Any) -> str:
+    """The method of ``config``, as --paper's table names it: "auto ids, lsq, auto, closed
+    loop"."""
+    loop = "closed" if config.closed_loop else "open"
+    return f"{config.identification} ids, {config.method}, {config.strategy}, {loop} loop"
+
+
+def _examples_title(config: Any, setting: str | None = None) -> str:
+    """What examples.png shows: the method (--paper's name for it when it is one of
+    ``PAPER_METHODS``) and the noise (the paper's setting when ``setting``)."""
+    from fleetform.experiments import PAPER_METHODS
+
+    named = [
+        label
+        for label, fields in PAPER_METHODS.items()
+        if all(getattr(config, k) == v for k, v in fields.items())
+    ]
+    method = f"method {named[0]} ({_how(config)})" if named else f"method: {_how(config)}"
+    n = config.noise
+    noise = f"delta_d_ij {n.distance:g}, delta_d_i {n.trajectory:g}, delta_eta_i {n.heading:g}"
+    return f"{setting + ' ' if setting else ''}noise ({noise}), {method}"
+
+
+def _write_examples(path: Path, config: Any, seed: int, title: str) -> None:
     import dataclasses
 
     import numpy as np
@@ -78,7 +101,7 @@ def _write_examples(path: Path, config: Any, seed: int) -> None:
     for n, child in zip((6, 10, 15), np.random.SeedSequence([seed, 16]).spawn(3), strict=True):
         cfg = dataclasses.replace(config, robots=n)
         results.append(simulate_mission(cfg, np.random.default_rng(child)))
-    plot_examples(results).savefig(path, dpi=110)
+    plot_examples(results, title).savefig(path, dpi=110)
 
 
 def _fleet(config: Any) -> str:
@@ -95,7 +118,7 @@ def _one_study(out: Path, config: Any, runs: int, seed: int, workers: int) -> di
     with atomic_dir(out) as tmp:
         study = _run_with_progress(config, runs, seed, workers, "montecarlo")
         _write_study(tmp, study, None, f"{_fleet(config)}, {counted(runs, 'run')}, seed {seed}")
-        _write_examples(tmp / "examples.png", config, seed)
+        _write_examples(tmp / "examples.png", config, seed, _examples_title(config))
     summary: dict[str, Any] = study.summary()
     return summary
 
@@ -147,12 +170,10 @@ def _paper_studies(
             study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
             env = PAPER_ENVELOPES[setting]
             _write_study(tmp / f"{setting}-{label}", study, env, f"{setting}, {label}")
-            loop = "closed" if cfg.closed_loop else "open"
-            how = f"{cfg.identification} ids, {cfg.method}, {cfg.strategy}, {loop} loop"
             rows.append(
                 {
                     "setting": setting,
-                    "method": f"{label} ({how})",
+                    "method": f"{label} ({_how(cfg)})",
                     "envelope": env,
                     "summary": study.summary(),
                 }
@@ -161,8 +182,10 @@ def _paper_studies(
         table = paper_table(rows)
         write_bytes_atomic(tmp / "paper_table.md", table.encode())
         write_json_atomic(tmp / "paper.json", rows)
+        # Fig. 16 drawn with fleetform's method (the paper's figure shows the paper's), so the
+        # title says which
         setting2 = dataclasses.replace(base, noise=paper_noise(base.noise, "setting2"))
-        _write_examples(tmp / "examples.png", setting2, seed)
+        _write_examples(tmp / "examples.png", setting2, seed, _examples_title(setting2, "setting2"))
     return table, failures
 
 

@@ -201,11 +201,14 @@ def _ending(ax: Axes, result: MissionResult, r: float, drawn: set[str]) -> None:
         drawn.add("leader (where it ended)" if i == leader else "where a robot ended")
 
 
-def plot_examples(results: list[MissionResult]) -> Figure:
+def plot_examples(results: list[MissionResult], title: str = "") -> Figure:
     """Fig. 16: for each mission, the initial distribution (top), then the paths walked from the
-    starts, where the robots ended, their goals and the parent links (bottom); a legend below."""
+    starts, where the robots ended, their goals and the parent links (bottom); a legend below,
+    ``title`` (what drew them: the method, the noise) above."""
     cols = max(1, len(results))
     fig, axes = _figure(2, cols, (4.2 * cols, 8.8))
+    if title:
+        fig.suptitle(title, fontsize=11)
     r = results[0].config.radius if results else 0.2
     drawn: set[str] = set()
     for c, res in enumerate(results):
