@@ -123,6 +123,8 @@ def test_obstacles_draws_fig17(tmp_path, capsys):
     run = json.loads((out / "run.json").read_text())
     assert run["collided"] is False or run["min_robot_obstacle"] >= 0.4
     assert run["parameters"]["procedure"]["relocalize"] is True
+    # a run that ran to its end has no failure: null, as in mission.json (it was "")
+    assert run["success"] is True and run["failure"] is None
 
 
 def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):

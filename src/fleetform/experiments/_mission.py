@@ -143,9 +143,10 @@ class MissionResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self, seed: int | None = None) -> dict[str, Any]:
-        """The run as plain JSON values (``montecarlo obstacles``' run.json): the outcome, what
-        the obstacle procedure decided, the formation errors, the closest approaches (null where
-        there was nothing to approach) and the configuration; ``seed`` as given."""
+        """The run as plain JSON values (``fleetform obstacles``' run.json): the outcome
+        (``failure`` null for a run that ran to its end), what the obstacle procedure decided,
+        the formation errors, the closest approaches (null where there was nothing to approach)
+        and the configuration; ``seed`` as given."""
         o = self.obstacle
         md, mp = self.errors.max_abs()
 
@@ -155,7 +156,8 @@ class MissionResult:
         record = {
             "seed": seed,
             "success": bool(self.success),
-            "failure": self.failure,
+            # null when the run ran to its end (as mission.json's), not the dataclass's ""
+            "failure": self.failure or None,
             "direction": o.direction if o else "none",
             "shift": [float(v) for v in o.shift] if o else [0.0, 0.0],
             "areas": {k: [int(i) for i in v] for k, v in o.areas.items()} if o else {},
