@@ -191,6 +191,53 @@ def test_disagreeing_robots_end_the_mission_before_anyone_walks(topic, forged, p
     assert moved.max() < 1e-9  # a turn in place during the search, no step
 
 
+class _OtherSettingsBus(InProcessBus):
+    """Robot 0 hears robots 1 and 2 say they plan with the settings' parts ``theirs`` (an agent
+    started with another --open-loop or --profile)."""
+
+    def __init__(self, theirs: dict[int, dict[str, Any]]) -> None:
+        super().__init__()
+        self.theirs = theirs
+
+    def receive(self, topic: str, receiver: int, **kw: Any) -> list[Any]:
+        msgs = super().receive(topic, receiver, **kw)
+        if topic != PLANS or receiver != 0:
+            return msgs
+        out = []
+        for m in msgs:
+            if m.sender in self.theirs:
+                parts = {**m.payload["parts"], **self.theirs[m.sender]}
+                forged = {**m.payload, "parts": parts, "settings": str(m.sender) * 64}
+                m = dataclasses.replace(m, payload=forged, digest="")
+            out.append(m)
+        return out
+
+
+@pytest.mark.parametrize(
+    ("theirs", "words"),
+    [
+        # every robot said "robot(s) [1, 2] planned with another profile or closed/open loop"
+        (
+            {1: {"closed_loop": False}, 2: {"profile": "0" * 64}},
+            "robot(s) [1] planned with another closed/open loop and robot(s) [2] with another "
+            "profile than this robot's: give every robot the same --profile; give --open-loop "
+            "to every robot or to none",
+        ),
+        (
+            {1: {"closed_loop": False}, 2: {"closed_loop": False}},
+            "robot(s) [1, 2] planned with another closed/open loop than this robot's: give "
+            "--open-loop to every robot or to none",
+        ),
+    ],
+)
+def test_robots_planning_with_other_settings_are_each_named_with_what_differs(theirs, words):
+    scene = _scene([(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)])
+    with World.from_scene(scene) as world:
+        result = run_mission(world.robots, bus=_OtherSettingsBus(theirs), truth=world.true_poses)
+    assert not result.success
+    assert result.failure == f"plan: robot 0: plans differ: {words}"
+
+
 def test_leader_first_walks_the_leader_alone_first():
     scene = _scene([(0.0, 0.0), (0.8, 0.1), (0.2, 0.9)])
     result, _ = simulate_nao_mission(

@@ -1094,20 +1094,29 @@ _SETTING_NAMES = {
 
 def _other_settings(other: list[int], got: dict[int, dict[str, Any]], parts: dict[str, Any]) -> str:
     """The plan phase's failure when robots ``other`` carry out the mission with other settings
-    than ``parts`` (this robot's): which settings differ, and how to make them the same."""
-    theirs = [got[k].get("parts") for k in other]
-    differ = [
-        name
-        for name in _SETTING_NAMES
-        if any(isinstance(t, dict) and t.get(name) != parts[name] for t in theirs)
-    ]
-    if not differ:  # (a sender that did not say which)
-        differ = list(_SETTING_NAMES)
-    names = [_SETTING_NAMES[d][0] for d in differ]
-    fixes = [f for d in differ if (f := _SETTING_NAMES[d][1]) is not None]
-    what = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+    than ``parts`` (this robot's): each robot named with the settings it differs in (robots that
+    differ the same way together), and how to make them the same."""
+    groups: dict[tuple[str, ...], list[int]] = {}
+    for k in other:
+        theirs = got[k].get("parts")
+        differ = tuple(
+            name
+            for name in _SETTING_NAMES
+            if isinstance(theirs, dict) and theirs.get(name) != parts[name]
+        )
+        groups.setdefault(differ, []).append(k)
+    said: list[str] = []
+    for differ, robots in groups.items():
+        # (a sender that did not say which: any of them)
+        names = [_SETTING_NAMES[d][0] for d in differ or _SETTING_NAMES]
+        word = " and " if differ else " or "
+        what = names[0] if len(names) == 1 else ", ".join(names[:-1]) + word + names[-1]
+        said.append(f"robot(s) {robots} {'planned ' if not said else ''}with another {what}")
+    every = [d for differ in groups for d in differ or _SETTING_NAMES]
+    fixes = [f for d in _SETTING_NAMES if d in every if (f := _SETTING_NAMES[d][1]) is not None]
     fix = "; ".join(fixes) if fixes else "give every robot the same mission settings"
-    return f"plans differ: robot(s) {other} planned with another {what} than this robot's: {fix}"
+    who = said[0] if len(said) == 1 else ", ".join(said[:-1]) + " and " + said[-1]
+    return f"plans differ: {who} than this robot's: {fix}"
 
 
 def _digest(*parts: Any) -> str:
