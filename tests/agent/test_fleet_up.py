@@ -23,7 +23,8 @@ README_AGENT_FIELDS = (
 )  # fmt: skip
 
 
-def _up(tmp_path, *args: str) -> tuple[int, dict]:
+def _up(tmp_path, *args: str) -> tuple[int, dict, str]:
+    """``fleet up`` into ``tmp_path / "up"``: its exit code, mission.json and console (stderr)."""
     out = tmp_path / "up"
     proc = subprocess.run(
         [
@@ -43,13 +44,13 @@ def _up(tmp_path, *args: str) -> tuple[int, dict]:
         text=True,
         timeout=300,
     )
-    return proc.returncode, json.loads((out / "mission.json").read_text())
+    return proc.returncode, json.loads((out / "mission.json").read_text()), proc.stderr
 
 
 def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(tmp_path):
     from fleetform.experiments._sim_mission import simulate_nao_mission
 
-    code, record = _up(tmp_path, "--robots", "3", "--seed", "0", "--drop", "0.2")
+    code, record, _err = _up(tmp_path, "--robots", "3", "--seed", "0", "--drop", "0.2")
     assert code == 0, record["failure"]
     assert record["success"] and record["contacts"] == 0
     assert all(a["exit_code"] == 0 for a in record["agents"])
@@ -65,8 +66,13 @@ def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(
 
 
 def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
-    code, record = _up(tmp_path, "--robots", "3", "--seed", "0", "--kill", "1@walk")
+    code, record, err = _up(tmp_path, "--robots", "3", "--seed", "0", "--kill", "1@walk")
     assert code == 1
+    # The console said nothing of the kill: only mission.json did.
+    said = [line.strip() for line in err.splitlines() if "killed (--kill" in line]
+    assert len(said) == 1 and said[0].startswith("robot 1: killed (--kill 1@walk) "), err
+    assert " s after the start, in walk at 'walk" in said[0]
+    assert said[0].endswith("attempt 0; the others stop (--on-death stop)")
     assert "robot 1" in record["failure"] and "gone" in record["failure"]
     kill = record["faults"]["kill"]
     assert kill["robot"] == 1
@@ -96,8 +102,8 @@ def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
 
 
 def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_path):
-    code, record = _up(
-        tmp_path, "--robots", "3", "--seed", "0", "--kill", "1@walk", "--restart", "1",
+    code, record, err = _up(
+        tmp_path, "--robots", "3", "--seed", "0", "--kill", "1@walk", "--restart", "3",
         "--on-death", "rejoin",
     )  # fmt: skip
     assert code == 0, record["failure"]
@@ -107,6 +113,28 @@ def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_pat
     for i in (0, 2):
         assert by_id[i]["attempt"] == 1
         assert "robot 1" in by_id[i]["earlier_attempts"][0]["failure"]
+    # The console said "pyramid built" and "robot 0: waiting", nothing of the kill, the
+    # restart or the attempt: one line each, in that order.
+    lines = [line.strip() for line in err.splitlines()]
+    said = [
+        next(k for k, line in enumerate(lines) if line.startswith(start))
+        for start in (
+            "robot 1: killed (--kill 1@walk) ",
+            "robot 1: started again (--restart 3), ",
+            "robot 1: rejoined ",
+        )
+    ]
+    assert said == sorted(said), err
+    killed, _, rejoined = (lines[k] for k in said)
+    assert killed.endswith(
+        "attempt 0; the others stop and wait for it (--on-death rejoin); started again in 3 s "
+        "(--restart)"
+    )
+    assert rejoined.endswith("s after its death; the fleet begins again at attempt 1")
+    # The others stood still from 2 s after the death until robot 1 was back: it read 0.29 m,
+    # measured to the end of the run, after the fleet had walked again.
+    moved = record["faults"]["kill"]["others_moved_after_2s_m"]
+    assert set(moved) == {"0", "2"} and max(moved.values()) < 1e-3, moved
 
 
 def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(

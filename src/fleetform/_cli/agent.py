@@ -271,6 +271,7 @@ def up_cmd(
     Exit code 0 when the pyramid stands, 1 when the mission failed, 2 for bad input.
     """
     from rich.console import Console
+    from rich.markup import escape
 
     from fleetform._io import atomic_dir, check_out_dir
     from fleetform.agent import check_faults, fleet_up, interrupted_run
@@ -308,6 +309,10 @@ def up_cmd(
                 last[i] = phase
                 console.print(f"  robot {i}: [cyan]{phase}[/]")
 
+    def event(line: str) -> None:
+        if not as_json:
+            console.print(f"  [yellow]{escape(line)}[/]")
+
     stopped: BaseException | None = None
     with atomic_dir(out) as tmp, stop_on_signals():
         try:
@@ -325,6 +330,7 @@ def up_cmd(
                 restart_after_s=restart,
                 timeout_s=timeout,
                 on_state=show,
+                on_event=event,
             )
         except BaseException as exc:
             # Ctrl-C or a stop signal, the agents stopped: OUT is written without the GIF, as

@@ -64,7 +64,10 @@ class FleetRun:
     killed: int | None = None
     killed_at: float | None = None
     restarted: bool = False
-    moved_after_2s_m: dict[int, float] = field(default_factory=dict)
+    #: how far each other robot moved from 2 s after the kill to the end, or, when the killed
+    #: agent was started again, to its rejoin (the others wait for it until then, and walk
+    #: again after); None for every robot when it rejoined within 2 s of its death
+    moved_after_2s_m: dict[int, float | None] = field(default_factory=dict)
     folder: Path | None = None
     #: the virtual-NAO server ended before fleet up stopped it: ``phase`` (that of the agent
     #: furthest on when it died, by the states heard, ``_working_phase``; None when every agent
@@ -150,6 +153,7 @@ def fleet_up(
     fleet: str | None = None,
     timeout_s: float = 600.0,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None = None,
+    on_event: Callable[[str], None] | None = None,
 ) -> FleetRun:
     """Run the mission of ``scene`` as one agent process per robot (writing their records and
     logs into ``folder``); the merged record. Every process started is stopped before return.
@@ -163,8 +167,10 @@ def fleet_up(
 
     ``kill`` (id, when) kills that agent (SIGKILL) as it reaches ``when``: "walk" (its first
     walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
-    rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every agent's latest state as
-    they change (the live display).
+    rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every
+    agent's latest state as they change (the live display), ``on_event`` with a line for each
+    fault as it happens: the kill (the robot, when, its phase and attempt, what the others do),
+    the restart, and the fleet beginning again once the killed agent rejoined.
 
     Raises InputError before anything starts for bad faults, or a ``profile`` (a built-in's name
     or a profile file) the agents would refuse: unreadable, or with a radius below a NAO's body.
@@ -201,9 +207,10 @@ def fleet_up(
         started.observer = ZenohLink(name, None, n, zenoh_config(connect=endpoints))
         started.hear(name)
         started.truth = _truth_reader(urls[0] if kill is None or kill[0] != 0 else urls[1])
-        check_at, poses_at_2s = _watch(
+        check_at, poses_at_2s, poses_at_rejoin = _watch(
             started, commands, folder, run,
             kill=kill, restart_after_s=restart_after_s, deadline=deadline, on_state=on_state,
+            on_death=on_death, on_event=on_event,
         )  # fmt: skip
         failure = None
         if run.timed_out:
@@ -225,11 +232,14 @@ def fleet_up(
                 run.server_died = {"phase": None, "exit_code": started.server.poll()}
             final = started.last_poses if started.last_poses is not None else scene_poses(scene)
         if poses_at_2s is not None:
+            until = final if poses_at_rejoin is None else poses_at_rejoin
             for i in range(n):
                 if i != run.killed:
                     run.moved_after_2s_m[i] = round(
-                        float(np.hypot(*(final[i, :2] - poses_at_2s[i, :2]))), 5
+                        float(np.hypot(*(until[i, :2] - poses_at_2s[i, :2]))), 5
                     )
+        elif run.killed is not None and poses_at_rejoin is not None:  # (rejoined within 2 s)
+            run.moved_after_2s_m = {i: None for i in range(n) if i != run.killed}
         run.exit_codes = {i: p.returncode for i, p in started.agents.items()}
         run.record = merge_records(
             folder, n, run.exit_codes, final, scene_poses(scene), run.killed, seed,
@@ -491,14 +501,22 @@ def _watch(
     restart_after_s: float | None,
     deadline: float,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None,
-) -> tuple[float | None, np.ndarray | None]:
+    on_death: str = "stop",
+    on_event: Callable[[str], None] | None = None,
+) -> tuple[float | None, np.ndarray | None, np.ndarray | None]:
     """Until every agent has ended (and a restart asked for has been made), the ``deadline``
     (monotonic clock; then ``run.timed_out``) or ``SERVER_GONE_S`` after the virtual-NAO server
     died (noted in ``run.server_died``, with the phase the agents were in): show the agents'
-    states as they change, kill and restart as asked (noted in ``run``), and take the true poses
-    2 s after the kill (and every second, for ``started.last_poses``). Returns (when the poses
-    after the kill are due, monotonic clock; those poses if taken), both None without a kill."""
+    states as they change, kill and restart as asked (noted in ``run``, each said to
+    ``on_event``, as the restarted agent's rejoin is), and take the true poses 2 s after the kill
+    and when the restarted agent rejoins (and every second, for ``started.last_poses``). Returns
+    (when the poses after the kill are due, monotonic clock; those poses if taken; those at the
+    rejoin), None where there was none; the first two None too when it rejoined within 2 s."""
     agents, observer = started.agents, started.observer
+    say = on_event or (lambda _line: None)
+    t0 = time.monotonic()
+    killed_mono, killed_in_attempt = 0.0, 0
+    poses_at_rejoin: np.ndarray | None = None
     shown: dict[int, tuple[Any, ...]] = {}
     check_at: float | None = None
     restart_at: float | None = None
@@ -536,22 +554,99 @@ def _watch(
                 run.killed, run.killed_at = victim, time.time()
                 agents[victim].kill()
                 agents[victim].wait(timeout=10)
-                check_at = time.monotonic() + 2.0
+                killed_mono = time.monotonic()
+                killed_in_attempt = int(states.get(victim, {}).get("attempt", 0))
+                check_at = killed_mono + 2.0
                 if restart_after_s is not None:
-                    restart_at = time.monotonic() + restart_after_s
+                    restart_at = killed_mono + restart_after_s
+                say(_kill_line(victim, when, states.get(victim, {}), killed_mono - t0,
+                               on_death, restart_after_s))  # fmt: skip
         if restart_at is not None and time.monotonic() >= restart_at and run.killed is not None:
             restart_at = None
             started.spawn(
                 run.killed, commands[run.killed], folder / f"agent-{run.killed}.restart.log"
             )
             run.restarted = True
+            say(
+                f"robot {run.killed}: started again (--restart {restart_after_s:g}), "
+                f"{time.monotonic() - t0:.1f} s after the start (its log: "
+                f"agents/agent-{run.killed}.restart.log)"
+            )
+        if (
+            run.restarted
+            and poses_at_rejoin is None
+            and _rejoined(observer, states, run.killed, killed_in_attempt)
+        ):
+            # back: the others stop waiting, turn north and walk again (not the death's doing)
+            with contextlib.suppress(RuntimeError):
+                poses_at_rejoin = started.poses()
+            if poses_at_2s is None:
+                check_at = None  # (rejoined within 2 s: no poses after 2 s to compare)
+            say(
+                f"robot {run.killed}: rejoined {time.monotonic() - killed_mono:.1f} s after its "
+                f"death; the fleet begins again at attempt {_next_attempt(states)}"
+            )
         if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
             if server_gone_at is None:
                 with contextlib.suppress(RuntimeError):
                     poses_at_2s = started.poses()
             check_at = None if poses_at_2s is None else check_at
         observer.wait(0.05)
-    return check_at, poses_at_2s
+    return check_at, poses_at_2s, poses_at_rejoin
+
+
+def _rejoined(
+    observer: Any, states: dict[int, dict[str, Any]], killed: int | None, attempt: int
+) -> bool:
+    """Whether the agent ``killed`` in ``attempt``, started again, is back: the observer heard
+    its liveliness token go and come again, or an agent's latest state (``states``) is of a
+    later attempt (the observer's own connection to the restarted agent may come seconds after
+    the others': they were seen at the next attempt's search first)."""
+    if killed is None:
+        return False
+    if killed in observer.ever_died and killed in observer.alive():
+        return True
+    return any(int(st.get("attempt", 0)) > attempt for st in states.values())
+
+
+def _kill_line(
+    victim: int,
+    when: str,
+    st: dict[str, Any],
+    after_s: float,
+    on_death: str,
+    restart_after_s: float | None,
+) -> str:
+    """What fleet up says as it kills ``victim`` (its last state ``st``), ``after_s`` seconds
+    after the start: when, where, which attempt, and what the others do under ``on_death``."""
+    where = f"in {st.get('phase') or 'no phase yet'} at '{st.get('what')}'"
+    then = {
+        "stop": "the others stop (--on-death stop)",
+        "continue": "the others go on without it where its path keeps clear of theirs, else stop "
+        "(--on-death continue)",
+        "rejoin": "the others stop and wait for it (--on-death rejoin); "
+        + (
+            "nothing starts it again (no --restart)"
+            if restart_after_s is None
+            else f"started again in {restart_after_s:g} s (--restart)"
+        ),
+    }.get(on_death, f"--on-death {on_death}")
+    return (
+        f"robot {victim}: killed (--kill {victim}@{when}) {after_s:.1f} s after the start, "
+        f"{where}, attempt {int(st.get('attempt', 0))}; {then}"
+    )
+
+
+def _next_attempt(states: dict[int, dict[str, Any]]) -> int:
+    """The attempt a fleet whose agents' latest states are ``states`` begins when its dead
+    rejoin (as a restarted agent works it out): the next after a failed or waiting one."""
+    return max(
+        (
+            int(st.get("attempt", 0)) + (1 if st.get("failed") or st.get("waiting") else 0)
+            for st in states.values()
+        ),
+        default=0,
+    )
 
 
 def _last_states(observer: Any, n: int, wait_s: float = 1.0) -> dict[int, dict[str, Any]]:
