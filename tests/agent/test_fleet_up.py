@@ -63,6 +63,14 @@ def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(
     assert max(e["error_m"] for e in record["errors"]) <= record["tolerance_m"]
     # the room the virtual NAOs stood in, for the pictures' walls and distractors
     assert record["truth"]["room"] == {"size": 10.0, "distractors": []}
+    # Each agent's log held its outcome line alone (fleet up started them --quiet): now what its
+    # console shows, the roster it waited for and each phase's line too.
+    for i in range(3):
+        log = (tmp_path / "up" / "agents" / f"agent-{i}.log").read_text().splitlines()
+        assert log[0].startswith(f"robot {i}: connecting to tcp://127.0.0.1:"), log
+        phases = [line.split()[2] for line in log[1:-1] if line.startswith(f"robot {i}: ")]
+        assert {"search", "exchange", "localize", "plan", "walk"} <= set(phases), log
+        assert log[-1].startswith(f"robot {i}: pyramid built; sent "), log
 
 
 def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):

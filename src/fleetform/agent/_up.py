@@ -345,7 +345,9 @@ def _agent_commands(
     on_death: str,
 ) -> dict[int, list[str]]:
     """Each agent's command line: robot ``urls[i]``, listening on ``endpoints[i]`` and
-    connecting to every other agent's, its record, state file and log in ``folder``."""
+    connecting to every other agent's, its record, state file and log in ``folder`` (its log
+    holds what its console would show: the roster it waits for, each phase's line, warnings,
+    the outcome)."""
     n = len(urls)
     commands: dict[int, list[str]] = {}
     for i in range(n):
@@ -358,7 +360,8 @@ def _agent_commands(
             "--profile", profile, "--schedule", schedule,
             "--closed-loop" if closed_loop else "--open-loop",
             "--on-death", on_death, "--record", str(folder / f"agent-{i}.json"),
-            "--state", str(folder / f"agent-{i}.state.json"), "--quiet",
+            # (not --quiet: its log then held its outcome alone; fleet up's console is its own)
+            "--state", str(folder / f"agent-{i}.state.json"),
         ]  # fmt: skip
     return commands
 
