@@ -380,3 +380,42 @@ def test_the_phase_a_fleet_is_in_is_its_furthest_agents():
     states[2] = {"attempt": 0, "seq": 6, "phase": "turn"}
     assert _working_phase(states, 3) == "turn"
     assert _working_phase({0: {"phase": "ended"}}, 1) is None
+
+
+@pytest.mark.parametrize(
+    ("on_death", "restart", "then"),
+    [
+        ("continue", None, "the others go on without it where its path keeps clear of theirs, "
+         "else stop (--on-death continue)"),
+        ("rejoin", None, "the others stop and wait for it (--on-death rejoin); nothing starts it "
+         "again (no --restart)"),
+    ],
+)  # fmt: skip
+def test_a_kill_is_said_with_what_the_others_do(on_death, restart, then):
+    """Under --on-death continue (and rejoin) the console said only the phases: nothing that a
+    robot had been killed, when, or what the others would do."""
+    from fleetform.agent._up import _kill_line
+
+    st = {"attempt": 1, "phase": "walk", "what": "walk 0 step 2"}
+    assert _kill_line(2, "walk", st, 12.34, on_death, restart) == (
+        f"robot 2: killed (--kill 2@walk) 12.3 s after the start, in walk at 'walk 0 step 2', "
+        f"attempt 1; {then}"
+    )
+
+
+def test_a_restarted_agent_is_back_when_the_fleet_is_at_its_next_attempt():
+    """The others' movement after a kill was measured to the end of the run, after the fleet
+    had walked again. It ends at the rejoin: the killed agent's token seen again, or, as the
+    observer's own connection to it may come seconds after the others', any agent's state at a
+    later attempt than the one it was killed in."""
+    from types import SimpleNamespace
+
+    from fleetform.agent._up import _next_attempt, _rejoined
+
+    gone = SimpleNamespace(ever_died={1}, alive=lambda: {0, 2})
+    waiting = {0: {"attempt": 0, "waiting": True}, 1: {"attempt": 0}, 2: {"attempt": 0}}
+    assert not _rejoined(gone, waiting, 1, 0)
+    assert _next_attempt(waiting) == 1
+    assert _rejoined(SimpleNamespace(ever_died={1}, alive=lambda: {0, 1, 2}), waiting, 1, 0)
+    begun = {**waiting, 2: {"attempt": 1, "phase": "search"}}
+    assert _rejoined(gone, begun, 1, 0) and _next_attempt(begun) == 1
