@@ -293,3 +293,12 @@ def test_the_readmes_input_with_an_obstacle_leaves_its_slot_empty(tmp_path, caps
     plan = json.loads(text)
     assert code == 0 and plan["leader"] == -1 and plan["obstacle_slots"] == [0]
     assert 0 not in plan["assignment"] and len(plan["slots"]) == len(plan["assignment"]) + 1
+
+
+def test_the_summary_says_crossings_are_paths_not_collisions(capsys):
+    """'crossings: 590' beside SAFE read as a contradiction: paths cross, robots pass apart."""
+    code, _, err = run(["plan", "--random", "1000", "--seed", "2", "-o", "-"], capsys)
+    (line,) = [x for x in err.splitlines() if x.startswith("crossings: ")]
+    assert code == 0 and "cross in the plane" in line and "clearance below" in line
+    code, _, err = run(["plan", "--random", "3", "--seed", "2", "-o", "-"], capsys)
+    assert code == 0 and "crossings: 0\n" in err

@@ -37,7 +37,13 @@ def summary_lines(plan: object) -> list[str]:
         f"pyramid frame: origin ({_f(plan.frame.origin[0], 3)}, {_f(plan.frame.origin[1], 3)}) m, "
         f"beta {_f(math.degrees(plan.frame.beta), 2)} deg",
         f"total distance: {s.total_distance:.3f} m, longest: {s.max_distance:.3f} m",
-        f"crossings: {s.crossings}",
+        f"crossings: {s.crossings:,}"
+        + (
+            " (straight paths that cross in the plane; synchronized robots pass a crossing at "
+            "different times, and the clearance below is what keeps them apart)"
+            if s.crossings
+            else ""
+        ),
         f"min clearance: {s.min_clearance:.3f} m (centre to centre; discs touch at "
         f"{2 * plan.radius:.3f} m) -> {'SAFE' if s.safe else 'NOT SAFE'}",
         "guaranteed clearance: "

@@ -6,7 +6,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fleetform._text import counted
 from fleetform.plan._plan import Plan
 
 if TYPE_CHECKING:
@@ -246,8 +245,9 @@ def plot_plan(
     ax = fig.add_subplot(1, 1, 1)
     s = plan.stats
     default = (
-        f"{len(plan.starts):,} robots, strategy {plan.strategy}: total {s.total_distance:,.1f} m, "
-        f"{counted(s.crossings, 'crossing')}, clearance {s.min_clearance:.2f} m"
+        f"{len(plan.starts):,} robots, strategy {plan.strategy}: total {s.total_distance:,.1f} m\n"
+        f"{s.crossings:,} {'crossing' if s.crossings == 1 else 'crossings'} (paths cross, not "
+        f"robots), clearance {s.min_clearance:.2f} m"
     )
     text = default if title is None else title
     if not s.safe:
