@@ -265,6 +265,7 @@ class ZenohLink:
         self._robot_token: Any = None
         self.robot_url: str | None = None
         self.ever_shared: set[int] = set()  # ids seen driving a robot another id drives
+        self._robots_ever: dict[int, set[str]] = {}  # the robot digests each id ever announced
         self._sessions_seen: set[str] = set()  # the other agents' Zenoh sessions ever seen
         self.ever_duplicated: set[int] = set()
         self._death_callbacks: list[Callable[[int], None]] = []
@@ -614,6 +615,8 @@ class ZenohLink:
         if token is not None:
             with self._cond:
                 _tally(self._robots, *token)
+                if token[2]:
+                    self._robots_ever.setdefault(token[0], set()).add(token[1])
                 for ids in self._sharing().values():
                     self.ever_shared |= ids
                 self._cond.notify_all()
@@ -662,12 +665,15 @@ class ZenohLink:
         )
 
     def sharing_my_robot(self) -> list[int]:
-        """The other ids whose agents announced the robot this agent drives, sorted."""
+        """The other ids whose agents announced the robot this agent drives, sorted: now or
+        before (the first of two twins to find it out leaves, and its token with it)."""
         with self._cond:
-            for ids in self._sharing().values():
-                if self.me in ids:
-                    return sorted(ids - {self.me})
-        return []
+            mine = set(self._robots.get(self.me, set()))
+            return sorted(
+                who
+                for who, digests in self._robots_ever.items()
+                if who != self.me and digests & mine
+            )
 
     def sizes(self) -> dict[int, set[int]]:
         """The fleet sizes announced so far, by agent id (every id seen, in the roster or not)."""
@@ -707,8 +713,8 @@ class ZenohLink:
         size: ``announce_size``); the ones still missing after ``timeout_s``, or at once when
         another agent holds this one's id too (``duplicates``) or, with ``sizes``, when an agent
         announced another size than this one's (``other_sizes``) or when agents announced one
-        robot (``sharing_my_robot``, or among the others; once this agent announced its robot,
-        every agent's robot is waited for too)."""
+        robot, now or before (``ever_shared``; once this agent announced its robot, every agent's
+        robot is waited for too)."""
         deadline = time.monotonic() + timeout_s
         mismatch_seen: float | None = None
         while True:
@@ -722,8 +728,10 @@ class ZenohLink:
                     with self._cond:
                         missing |= {j for j in ids if not self._robots.get(j)}
                     with self._cond:
-                        if self._sharing():
-                            return missing  # (those agents leave: the fleet cannot gather)
+                        if self.ever_shared:
+                            # (those agents leave, the first to find out at once: the fleet
+                            # cannot gather, and one that left is not waited for)
+                            return missing
                 if self.other_sizes():
                     # every live agent's size in (1 s at most), so that all of them are named
                     now = time.monotonic()
