@@ -373,6 +373,9 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_
         raise AssertionError(f"no exit 20 s after {stop}; its threads:\n{err.decode()}") from None
     assert code == 128 + sig
     assert list(tmp_path.iterdir()) == []
+    # said, as Ctrl-C's "fleetform: interrupted" is (it ended without a word)
+    assert proc.stderr is not None
+    assert proc.stderr.read().decode().splitlines()[-1] == f"fleetform: stopped by {stop}"
 
 
 def _children(pid):

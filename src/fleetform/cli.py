@@ -105,6 +105,7 @@ def _usage_line(exc: Any) -> str:
 
 
 _INTERRUPTED = 130  # 128 + SIGINT: the exit code of a command stopped by Ctrl-C
+_STOPPED = {143: "SIGTERM", 129: "SIGHUP"}  # 128 + the signal's number
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -137,6 +138,11 @@ def main(argv: list[str] | None = None) -> None:
     except click_exceptions.ClickException as exc:
         print(f"fleetform: error: {_one_line(exc.format_message())}", file=sys.stderr)
         sys.exit(exc.exit_code)
+    except SystemExit as exc:
+        # SIGTERM or SIGHUP (``stop_on_signals``) ended the command: said, as Ctrl-C is
+        if exc.code in _STOPPED:
+            print(f"fleetform: stopped by {_STOPPED[exc.code]}", file=sys.stderr)
+        raise
     except typer.Abort:
         print("fleetform: aborted", file=sys.stderr)
         sys.exit(1)

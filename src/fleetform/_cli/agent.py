@@ -134,7 +134,7 @@ def agent_cmd(
 
     Every robot (or a computer beside it) runs one agent. The agents find each other through the listen and connect endpoints (or a Zenoh router), wait for the roster, and run the same mission: each searches with its own camera, publishes its report, localizes and plans from everyone's, walks when every live agent's plan digest agrees, and keeps in step with the others.
 
-    Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached.
+    Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached, 130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (the robot is stopped; once the mission began, --record holds it as far as it went).
     """
     from fleetform._io import check_outputs
     from fleetform.agent import run_agent, zenoh_config
@@ -268,7 +268,7 @@ def up_cmd(
 
     Shows the fleet's progress live, collects every agent's record into one mission.json and figure (as `fleetform mission` does, plus each agent's messages under "agents"), and stops everything it started on exit or Ctrl-C. The agents' own records and logs are kept in OUT/agents/.
 
-    Exit code 0 when the pyramid stands, 1 when the mission failed, 2 for bad input.
+    Exit code 0 when the pyramid stands, 1 when the mission failed, 2 for bad input, 130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (every process it started is stopped, OUT still written).
     """
     from rich.console import Console
     from rich.markup import escape

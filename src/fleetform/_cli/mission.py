@@ -560,7 +560,7 @@ def register(app: typer.Typer) -> None:
 
         On simulated NAOs (--robots N or --scene FILE), or on NAOs over NAOqi (--naoqi URLS: real NAOs on port 9559, or virtual ones from `fleetform sim serve`).
 
-        Exit code 0 when the pyramid stands (every follower within d_e / 8 of its place, no contact), 1 when the mission failed (mission.json says why), 2 for bad input or a robot that cannot be reached.
+        Exit code 0 when the pyramid stands (every follower within d_e / 8 of its place, no contact), 1 when the mission failed (mission.json says why), 2 for bad input or a robot that cannot be reached, 130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (the robots are stopped, OUT still written).
         """
         run_and_write(
             naoqi=naoqi,
