@@ -248,7 +248,7 @@ def up_cmd(
         typer.Option(
             "--kill",
             help="Fault: kill agent ID when it reaches WHEN (walk: its first step; or a phase), "
-            "as ID@WHEN, e.g. 2@walk.",
+            "as ID@WHEN, e.g. 2@walk (ID alone: @walk).",
         ),
     ] = None,
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Write mission.gif.")] = True,
