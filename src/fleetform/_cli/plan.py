@@ -39,8 +39,8 @@ def summary_lines(plan: object) -> list[str]:
         f"total distance: {s.total_distance:.3f} m, longest: {s.max_distance:.3f} m",
         f"crossings: {s.crossings:,}"
         + (
-            " (straight paths that cross in the plane; synchronized robots pass a crossing at "
-            "different times, and the clearance below is what keeps them apart)"
+            " (straight paths that cross in the plane; robots pass a crossing at different "
+            + ("times, and the clearance below is what keeps them apart)" if s.safe else "times)")
             if s.crossings
             else ""
         ),
