@@ -99,4 +99,4 @@ def test_the_default_sensing_range_is_the_3_625_m_the_page_names():
     assert DEFAULT_SENSING_RANGE == pytest.approx(NAO_SENSING_RANGE * 2.0 / 0.8)
     assert "`DEFAULT_SENSING_RANGE = 3.625` m" in DOC.read_text()
     shown = pydoc.render_doc(localize, renderer=pydoc.plaintext)
-    assert "sensing_range: 'float | None' = 3.625," in shown
+    assert re.search(r"sensing_range\b[^,]*= 3\.625,", shown)  # (pydoc's annotation text varies)

@@ -277,3 +277,6 @@ def test_one_nao_reached_by_two_addresses_is_one_identity(virtual):
         for r in robots:
             r.close()
     assert ids[0] == ids[1] != ids[2]
+    # from libqi's service directory, not the fallback of resolved addresses (127.0.0.1 and
+    # localhost resolve alike, so that fallback would pass the line above too)
+    assert all(i.startswith("naoqi ") for i in ids), ids
