@@ -133,6 +133,7 @@ def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_pat
         )
     ]
     assert said == sorted(said), err
+    assert sum(line.startswith("robot 1: rejoined ") for line in lines) == 1, err
     killed, _, rejoined = (lines[k] for k in said)
     assert killed.endswith(
         "attempt 0; the others stop and wait for it (--on-death rejoin); started again in 3 s "
@@ -410,7 +411,7 @@ def test_a_restarted_agent_is_back_when_the_fleet_is_at_its_next_attempt():
     later attempt than the one it was killed in."""
     from types import SimpleNamespace
 
-    from fleetform.agent._up import _next_attempt, _rejoined
+    from fleetform.agent._up import _begun_again, _next_attempt, _rejoined
 
     gone = SimpleNamespace(ever_died={1}, alive=lambda: {0, 2})
     waiting = {0: {"attempt": 0, "waiting": True}, 1: {"attempt": 0}, 2: {"attempt": 0}}
@@ -419,3 +420,6 @@ def test_a_restarted_agent_is_back_when_the_fleet_is_at_its_next_attempt():
     assert _rejoined(SimpleNamespace(ever_died={1}, alive=lambda: {0, 1, 2}), waiting, 1, 0)
     begun = {**waiting, 2: {"attempt": 1, "phase": "search"}}
     assert _rejoined(gone, begun, 1, 0) and _next_attempt(begun) == 1
+    # the console says "rejoined" only once the fleet is at its next attempt: a token back on
+    # the bus may belong to an agent that then fails (its robot out of reach)
+    assert not _begun_again(waiting, 0) and _begun_again(begun, 0)

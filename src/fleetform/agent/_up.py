@@ -520,6 +520,7 @@ def _watch(
     t0 = time.monotonic()
     killed_mono, killed_in_attempt = 0.0, 0
     poses_at_rejoin: np.ndarray | None = None
+    rejoin_measured = rejoin_said = False  # (each once: poses() may fail, the line is one)
     shown: dict[int, tuple[Any, ...]] = {}
     check_at: float | None = None
     restart_at: float | None = None
@@ -577,14 +578,21 @@ def _watch(
             )
         if (
             run.restarted
-            and poses_at_rejoin is None
+            and not rejoin_measured
             and _rejoined(observer, states, run.killed, killed_in_attempt)
         ):
-            # back: the others stop waiting, turn north and walk again (not the death's doing)
-            with contextlib.suppress(RuntimeError):
-                poses_at_rejoin = started.poses()
+            # back on the bus: from here the others stop waiting, turn north and walk again
+            # (not the death's doing), so the death's effect is measured up to now
+            rejoin_measured = True
+            if server_gone_at is None:
+                with contextlib.suppress(RuntimeError):  # (qi's: the server went meanwhile)
+                    poses_at_rejoin = started.poses()
             if poses_at_2s is None:
                 check_at = None  # (rejoined within 2 s: no poses after 2 s to compare)
+        if rejoin_measured and not rejoin_said and _begun_again(states, killed_in_attempt):
+            # said once the fleet is at its next attempt: an agent whose token is back may
+            # still fail (its robot out of reach, a stale twin's token)
+            rejoin_said = True
             say(
                 f"robot {run.killed}: rejoined {time.monotonic() - killed_mono:.1f} s after its "
                 f"death; the fleet begins again at attempt {_next_attempt(states)}"
@@ -609,6 +617,12 @@ def _rejoined(
         return False
     if killed in observer.ever_died and killed in observer.alive():
         return True
+    return _begun_again(states, attempt)
+
+
+def _begun_again(states: dict[int, dict[str, Any]], attempt: int) -> bool:
+    """Whether an agent's latest state (``states``) is of an attempt after ``attempt``: the
+    fleet began again, its dead rejoined."""
     return any(int(st.get("attempt", 0)) > attempt for st in states.values())
 
 
