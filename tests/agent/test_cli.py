@@ -517,3 +517,22 @@ def test_every_agent_entry_has_the_same_fields_null_where_unknown():
     assert len({frozenset(a) for a in agents}) == 1
     assert [a["interrupted"] for a in agents] == [True, False, None]
     assert [a["fault_seed"] for a in agents] == [7, 7, None]
+
+
+@pytest.mark.parametrize(("argv", "settle"), [([], None), (["--settle", "0.4"], 0.4)])
+def test_agent_passes_settle_to_its_naoqi_robot(monkeypatch, capsys, argv, settle):
+    """A real NAO's streaming camera needs its pictures to wait after a motion: `mission --naoqi`
+    took --settle, an agent (one per real NAO) had no way to say it."""
+    import fleetform.agent
+
+    seen = {}
+
+    def fake_run_agent(**kwargs):
+        seen.update(kwargs)
+        return {"success": True, "failure": None, "agent": {"messages": {}, "bytes": {}}}
+
+    monkeypatch.setattr(fleetform.agent, "run_agent", fake_run_agent)
+    base = ["agent", "--id", "0", "--fleet", "f", "--robot", "tcp://127.0.0.1:9559"]
+    code, text, _ = run([*base, "--robots", "2", "--connect", "tcp/127.0.0.1:7447", *argv], capsys)
+    assert code == 0 and "pyramid built" in text
+    assert seen["settle_s"] == settle

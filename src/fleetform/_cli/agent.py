@@ -128,6 +128,15 @@ def agent_cmd(
             "--rejoin-timeout", min=0.0, help="--on-death rejoin: seconds to wait for the dead."
         ),
     ] = 60.0,
+    settle: Annotated[
+        float | None,
+        typer.Option(
+            "--settle",
+            min=0.0,
+            help="Seconds a picture waits after a motion (a real camera streams; default "
+            "1 / fps + 0.1 s, 0 for a virtual NAO), as mission --naoqi --settle.",
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="Print only the outcome.")] = False,
 ) -> None:
     """One robot's agent: drive the robot, run the mission with the others over Zenoh.
@@ -180,6 +189,7 @@ def agent_cmd(
             state_file=state,
             rejoin_timeout_s=rejoin_timeout,
             progress=show,
+            settle_s=settle,
         )
     outcome = "pyramid built" if data["success"] else f"mission failed: {data['failure']}"
     sent = data["agent"]["messages"]

@@ -44,6 +44,7 @@ def run_agent(
     rejoin_timeout_s: float = 60.0,
     max_attempts: int = 3,
     progress: Callable[[str, Phase], None] | None = None,
+    settle_s: float | None = None,
 ) -> dict[str, Any]:
     """Connect robot ``robot_url`` (NAOqi: a real NAO or a virtual one), join fleet ``fleet``
     over Zenoh, wait for the roster (ids 0 .. size - 1; or, with ``discover_s``, the agents seen
@@ -58,6 +59,8 @@ def run_agent(
     inertial yaw then, the attempt): written at every barrier; an agent started again with it
     rejoins. Under ``on_death="rejoin"`` the others stop, wait ``rejoin_timeout_s`` for it, turn
     north and begin the mission again from where they stand (at most ``max_attempts`` in all).
+    ``settle_s`` is how long a picture waits after a motion (``NaoqiRobot.settle_s``: by default
+    1 / fps + 0.1 s for a real NAO's streaming camera, 0 for a virtual one).
 
     The order keeps a robot that another process drives unharmed by an agent that leaves
     early: the Zenoh session opens first (a --listen port in use is said before the robot is
@@ -88,7 +91,9 @@ def run_agent(
     try:
         robot = NaoqiRobot(robot_url, name=f"{me} ({robot_url})", stand=False)
         virtual = robot.is_virtual()
-        if virtual:
+        if settle_s is not None:
+            robot.settle_s = float(settle_s)  # (as `mission --naoqi --settle`)
+        elif virtual:
             robot.settle_s = 0.0  # a virtual camera renders on demand: no stale frames
         with link:
             link.announce_robot(robot.identity(), robot_url)
