@@ -468,6 +468,9 @@ def test_the_fleet_tells_every_robot_to_stop_at_once_not_one_after_another():
     passed = []
 
     class SlowToStop:
+        # (what else a fleet's robot has: never asked, these robots are only stopped)
+        camera = head_yaw = capture = set_head_yaw = rotate = walk = imu_yaw = None
+
         def stop(self):
             everyone.wait()  # until all three stops are under way
             passed.append(1)

@@ -9,31 +9,42 @@ the paper's noise instead of cameras.
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
+import reprlib
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fleetform.control import ControlParams, Heading, heading_of, rotate_to, walk_to
-from fleetform.errors import FleetformError
+from fleetform.errors import FleetformError, InputError
 from fleetform.geometry import wrap_deg
-from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M, HEAD_YAW_LIMIT_DEG
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M, HEAD_YAW_LIMIT_DEG, WalkResult
 
 if TYPE_CHECKING:
     from fleetform.control import MotionCommand
     from fleetform.control._kinematic import Motion
     from fleetform.localize import Report
     from fleetform.plan import Trajectory
-    from fleetform.robot import Robot
-    from fleetform.vision import Detection, SearchParams, Sighting
+    from fleetform.robot import CameraSpec, Robot
+    from fleetform.vision import Detection, Recognizer, SearchParams, Sighting
 
-__all__ = ["Context", "Fleet", "Moved", "RobotFailed", "RobotFleet", "SavedFrame", "pose_row"]
+__all__ = [
+    "Context",
+    "Fleet",
+    "Moved",
+    "RobotFailed",
+    "RobotFleet",
+    "SavedFrame",
+    "check_robots",
+    "pose_row",
+]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +59,21 @@ _MAX_EVENTS = 200_000
 #: Seconds ``RobotFleet.stop`` waits for its robots to confirm the stop, all together (beyond a
 #: NAOqi call's own timeout, 5 s): a robot that does not answer holds up no other.
 STOP_WAIT_S = 10.0
+# A true heading beyond this, radians, is taken for degrees (two turns: a world may not wrap).
+_TRUTH_THETA_MAX = 4.0 * math.pi
+#: What a RobotFleet asks of its robots: the Robot protocol's members but ``close`` and the
+#: context manager, which are for whoever opened the robot.
+ROBOT_MEMBERS = (
+    "camera",
+    "head_yaw",
+    "capture",
+    "set_head_yaw",
+    "rotate",
+    "walk",
+    "imu_yaw",
+    "stop",
+)
+_T = TypeVar("_T")
 
 
 class RobotFailed(FleetformError):
@@ -60,6 +86,93 @@ class RobotFailed(FleetformError):
         super().__init__(what if named else f"robot {robot}: {what}")
         self.robot = robot
         self.what = what
+
+
+def check_robots(robots: Mapping[int, object]) -> None:
+    """InputError, before any robot is asked anything, unless every robot has what a
+    RobotFleet calls of the Robot protocol (``ROBOT_MEMBERS``); the message lists, per robot id,
+    what it lacks. A robot whose members come from its ``__getattr__`` (a wrapper) is asked
+    for its methods, and taken at its word for its properties (reading one may ask the robot).
+    """
+    missing = {i: [m for m in ROBOT_MEMBERS if not _has(r, m)] for i, r in robots.items()}
+    lacking = "; ".join(f"robot {i}: {', '.join(ms)}" for i, ms in sorted(missing.items()) if ms)
+    if lacking:
+        raise InputError(
+            f"robots lack what the mission calls of the Robot protocol (fleetform.robot.Robot): "
+            f"{lacking}"
+        )
+
+
+def _has(robot: object, member: str) -> bool:
+    try:
+        inspect.getattr_static(robot, member)
+        return True
+    except AttributeError:
+        pass
+    if inspect.getattr_static(type(robot), "__getattr__", None) is None:
+        return False
+    return member in ("camera", "head_yaw") or hasattr(robot, member)
+
+
+class _Answerable:
+    """Robot ``index`` as a RobotFleet calls it: an ordinary exception its own call raises (a
+    RuntimeError, a lost connection's OSError) becomes a :class:`RobotFailed` naming the robot and
+    the call, so that the mission ends as a failure with every robot told to stop, its phases
+    kept; fleetform's errors pass as they are, and a ``walk`` must return a WalkResult."""
+
+    def __init__(self, index: int, robot: Robot) -> None:
+        self.index = index
+        self.robot = robot
+
+    def _ask(self, call: str, answer: Callable[[], _T]) -> _T:
+        try:
+            return answer()
+        except FleetformError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the robot's own failure ends the mission
+            raise RobotFailed(self.index, f"{call} raised {type(exc).__name__}: {exc}") from exc
+
+    @property
+    def camera(self) -> CameraSpec:
+        return self._ask("camera", lambda: self.robot.camera)
+
+    @property
+    def head_yaw(self) -> float:
+        return self._ask("head_yaw", lambda: self.robot.head_yaw)
+
+    def capture(self) -> NDArray[np.uint8]:
+        return self._ask("capture()", self.robot.capture)
+
+    def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
+        self._ask(f"set_head_yaw({deg:.1f})", lambda: self.robot.set_head_yaw(deg, strict=strict))
+
+    def rotate(self, deg: float) -> None:
+        self._ask(f"rotate({deg:.1f})", lambda: self.robot.rotate(deg))
+
+    def walk(self, m: float) -> WalkResult:
+        result = self._ask(f"walk({m:.3f})", lambda: self.robot.walk(m))
+        if not isinstance(result, WalkResult):
+            raise InputError(
+                f"robot {self.index}: walk({m:.3f}) returned {reprlib.repr(result)}, "
+                "not a fleetform.robot.WalkResult"
+            )
+        return result
+
+    def imu_yaw(self) -> float:
+        return self._ask("imu_yaw()", self.robot.imu_yaw)
+
+    def stop(self) -> None:
+        self._ask("stop()", self.robot.stop)
+
+    # (the rest of the protocol, for whoever opened the robot: a fleet never closes one)
+    def close(self) -> None:
+        self.robot.close()
+
+    def __enter__(self) -> _Answerable:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
 
 
 class Context(Protocol):
@@ -185,14 +298,24 @@ class RobotFleet:
     ----------
     robots : the robots, all facing the same way (their common initial orientation, the fixed
         frames' north): robot k is the k-th, or a mapping from ids to robots (the robots of a
-        fleet driven here, when others are driven elsewhere).
+        fleet driven here, when others are driven elsewhere: ``AgentFleet``'s one robot; a
+        mission run on a RobotFleet itself needs ids 0..N-1). Each must have what the fleet
+        calls of the :class:`fleetform.robot.Robot` protocol (``ROBOT_MEMBERS``), or the fleet
+        refuses them at once (``InputError`` naming, per robot, what it lacks). An ordinary
+        exception a robot's call raises ends the mission as a failure naming the robot and the
+        call (:class:`RobotFailed`), every robot told to stop.
     search_params, control : the search's and the kinematic control's parameters.
     sensing_range : detections measured beyond 1.1 x this are dropped (the D-base's range ends
         there; beyond, the distance model extrapolates).
-    truth, clock : hooks of a simulated world (true poses; robot k's simulated clock). Only
-        recorded, never used to decide. Without a clock, time is wall time.
+    truth, clock : hooks of a simulated world (true poses, (N, 3) x, y metres and theta radians,
+        one row per robot of the world: anything else is an InputError; robot k's simulated
+        clock). Only recorded, never used to decide. Without a clock, time is wall time.
     body_radius : a robot's body radius, metres (to name the robot a blocked walk touched).
     frames_per_robot : pictures of the first search kept (those with detections).
+    recognizer : how the robots recognise each other in their pictures (default
+        ``fleetform.vision.Recognizer()``: NAO's orange head and shoulders, the shipped M-base
+        and D-base, for NAO's 60.9 deg camera); one built from other bases (``fleetform vision
+        mbase`` and ``dbase``) for robots that look otherwise.
     """
 
     #: How far the robots' cameras recognise each other, metres: ``run_mission`` refuses a
@@ -210,6 +333,7 @@ class RobotFleet:
         clock: Clock | None = None,
         body_radius: float = BODY_RADIUS_M,
         frames_per_robot: int = 8,
+        recognizer: Recognizer | None = None,
     ) -> None:
         from fleetform.vision import Recognizer, SearchParams
 
@@ -218,6 +342,9 @@ class RobotFleet:
             if isinstance(robots, Mapping)
             else dict(enumerate(robots))
         )
+        check_robots(self.robots)
+        # what vision and control call: each robot's own failure named (``_Answerable``)
+        self._answerable: dict[int, Robot] = {i: _Answerable(i, r) for i, r in self.robots.items()}
         self.search_params = search_params or SearchParams()
         self.control = control or ControlParams()
         self.sensing_range = sensing_range
@@ -225,8 +352,8 @@ class RobotFleet:
         self._clock = clock
         self.body_radius = body_radius
         self.frames_per_robot = frames_per_robot
-        self.recognizer = Recognizer()
-        self.headings = {i: Heading(r, 0.0) for i, r in self.robots.items()}
+        self.recognizer = Recognizer() if recognizer is None else recognizer
+        self.headings = {i: Heading(r, 0.0) for i, r in self._answerable.items()}
         self._searches = dict.fromkeys(self.robots, 0)  # searches each robot has made
         self.frames: list[SavedFrame] = []
         self._t_wall0 = time.perf_counter()
@@ -236,7 +363,7 @@ class RobotFleet:
         self._paths: dict[int, list[list[float]]] | None = None
         self._world_size = max(self.robots, default=-1) + 1
         if truth is not None:
-            poses = truth()
+            poses = self._checked_truth(truth())
             self._world_size = max(self._world_size, len(poses))
             self._paths = {i: [[0.0, *pose_row(poses[i])]] for i in self.robots}
 
@@ -270,10 +397,39 @@ class RobotFleet:
         if self._truth is None:
             return None
         try:
-            return self._truth()
+            poses = self._truth()
         except FleetformError as exc:
             log.debug("ground truth: %s", exc)
             return None
+        return self._checked_truth(poses)
+
+    def _checked_truth(self, poses: Any) -> FloatArray:
+        """The truth hook's answer as (N, 3) float64 (x, y metres, theta radians), one row per
+        robot of the world; InputError for another shape, a value not finite, or a heading
+        beyond +-4 pi (degrees, most likely: a world's headings may be unwrapped, not by turns)."""
+        try:
+            out = np.asarray(poses, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"truth: returned {reprlib.repr(poses)}, not (N, 3) poses "
+                "(x, y metres, theta radians)"
+            ) from None
+        need = max(self.robots, default=-1) + 1
+        if out.ndim != 2 or out.shape[1] != 3 or out.shape[0] < need:
+            raise InputError(
+                f"truth: returned an array of shape {out.shape}, not (N, 3) with N >= {need} "
+                "(one row per robot: x, y metres, theta radians)"
+            )
+        if not np.isfinite(out).all():
+            raise InputError("truth: returned poses that are not all finite numbers")
+        theta = np.abs(out[:, 2])
+        if float(theta.max(initial=0.0)) > _TRUTH_THETA_MAX:
+            k = int(np.argmax(theta))
+            raise InputError(
+                f"truth: robot {k}'s heading is {out[k, 2]:g}: truth's headings are radians "
+                "(x, y metres, theta radians counter-clockwise from north)"
+            )
+        return out
 
     def paths(self) -> list[list[list[float]]] | None:
         """Per robot id, its path samples (empty for a robot driven elsewhere)."""
@@ -287,12 +443,11 @@ class RobotFleet:
     def stop(self) -> None:
         """Tell every robot to stop, all at once: each robot's ``stop`` in its own thread, so a
         robot that does not answer delays no other's; waited for up to ``STOP_WAIT_S`` in all."""
-        robots = list(self.robots.values())
-        if len(robots) == 1:
-            _stop_robot(robots[0])
+        if len(self.robots) == 1:
+            _stop_robot(*next(iter(self.robots.items())))
             return
         threads = [
-            threading.Thread(target=_stop_robot, args=(r,), name=f"stop robot {i}", daemon=True)
+            threading.Thread(target=_stop_robot, args=(i, r), name=f"stop robot {i}", daemon=True)
             for i, r in self.robots.items()
         ]
         for t in threads:
@@ -331,7 +486,7 @@ class RobotFleet:
                 params = replace(params, turn_deg=-params.turn_deg)
             self._searches[i] += 1
             result = search_neighbors(
-                self.robots[i],
+                self._answerable[i],
                 recognizer=self.recognizer,
                 params=params,
                 orientation_deg=self.headings[i].orientation_deg,
@@ -398,13 +553,13 @@ class RobotFleet:
             return None
         yaws = [yaw + 6.0 * (k - samples // 2) for k in range(samples)]
         sightings = look(
-            self.robots[robot],
+            self._answerable[robot],
             yaws,
             orientation,
             recognizer=self.recognizer,
             params=self.search_params,
         )
-        self.robots[robot].set_head_yaw(0.0)
+        self._answerable[robot].set_head_yaw(0.0)
         self.headings[robot].forget_picture()
         return _nearest(sightings, np.asarray(expected, dtype=np.float64), gate)
 
@@ -527,11 +682,13 @@ class RobotFleet:
         return Moved(blocked=True, converged=converged, other=other, where=where)
 
 
-def _stop_robot(robot: Robot) -> None:
+def _stop_robot(i: int, robot: Robot) -> None:
     try:
         robot.stop()
     except Exception as exc:  # noqa: BLE001 - stopping must reach every robot
-        log.warning("could not stop a robot: %s", exc)
+        # (named once: a backend's own error may name the robot already)
+        what = str(exc) if isinstance(exc, FleetformError) else f"{type(exc).__name__}: {exc}"
+        log.warning("could not stop a robot: %s", RobotFailed(i, what))
 
 
 def schedule_groups(

@@ -40,7 +40,7 @@ import math
 import re
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -1152,8 +1152,26 @@ def _not_ready(loc: Localization, near_m: float | None = None) -> str:
     return "robots must search again"
 
 
+def _robots_by_id(robots: Sequence[Robot] | Mapping[int, Robot]) -> list[Robot]:
+    """Robot k first, the k-th: a sequence as it is, a mapping by its ids, which must be 0..N-1
+    (the mission names robots by their index; InputError otherwise)."""
+    if isinstance(robots, Mapping):
+        ids = list(robots)
+        if set(ids) != set(range(len(ids))):
+            raise InputError(
+                f"robots given as a mapping with ids {ids}: a mission's robots have ids "
+                f"0..N-1 (robot k is the k-th); give a list, or ids 0..{len(ids) - 1}"
+            )
+        return [robots[k] for k in range(len(ids))]
+    if isinstance(robots, str | bytes) or not isinstance(robots, Iterable):
+        raise InputError(
+            f"run_mission: a Fleet or a sequence of robots, got {type(robots).__name__}"
+        )
+    return list(robots)
+
+
 def run_mission(
-    fleet: Fleet | Sequence[Robot],
+    fleet: Fleet | Sequence[Robot] | Mapping[int, Robot],
     *,
     profile: FleetProfile | str = "nao",
     params: MissionParams | None = None,
@@ -1170,8 +1188,10 @@ def run_mission(
     ----------
     fleet : Fleet, or a sequence of Robot (at least two, standing where they start and all
         facing the same way, their common initial orientation and the fixed frames' north,
-        Section 5.2.2 (iii) step 1), which become a
-        ``RobotFleet`` with ``truth``, ``clock`` and ``body_radius``.
+        Section 5.2.2 (iii) step 1), or a mapping from ids 0..N-1 to them, which become a
+        ``RobotFleet`` with ``truth``, ``clock`` and ``body_radius``. They find each other
+        with the NAO recognizer (``docs/mission.md``); an ordinary exception one of them
+        raises ends the mission as a failure naming it and the call, every robot told to stop.
     profile : FleetProfile or a built-in profile's name.
     params : MissionParams (defaults: synchronized schedule, closed loop).
     bus : the message bus (default: a new in-process bus).
@@ -1198,7 +1218,10 @@ def run_mission(
         robots' body radius (the planner would plan their bodies into each other; the message
         names the profile, its file when read from one, the field and the minimum), or, for
         robots with cameras (a sequence of robots, or a fleet with a ``camera_range``), a profile
-        whose ``sensing_range`` is beyond what the cameras recognise (``CAMERA_RANGE_M``).
+        whose ``sensing_range`` is beyond what the cameras recognise (``CAMERA_RANGE_M``),
+        robots lacking members of the Robot protocol (named per robot), robots given by a
+        mapping or a RobotFleet whose ids are not 0..N-1, or a ``truth`` whose poses are not
+        (N, 3) finite numbers with headings in radians.
 
     Examples
     --------
@@ -1223,7 +1246,7 @@ def run_mission(
     if camera is not None:
         check_camera_range(prof, camera)
     if not hasattr(fleet, "search"):
-        robots = list(fleet)
+        robots = _robots_by_id(fleet)
         fleet = RobotFleet(
             robots,
             search_params=p.search,
@@ -1234,7 +1257,13 @@ def run_mission(
             body_radius=body_radius,
             frames_per_robot=p.frames_per_robot,
         )
-    assert not isinstance(fleet, Sequence)
+    assert not isinstance(fleet, Sequence | Mapping)
+    if isinstance(fleet, RobotFleet) and fleet.here != list(range(fleet.size)):
+        # (a RobotFleet of some robots of a fleet is an AgentFleet's part, not a fleet)
+        raise InputError(
+            f"a RobotFleet of robots {fleet.here}: a mission's robots have ids 0..N-1 "
+            "(robot k is the k-th); give RobotFleet a list"
+        )
     if fleet.size < 2:
         raise InputError(f"a mission needs at least 2 robots, got {fleet.size}")
     m = _Mission(

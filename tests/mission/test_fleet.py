@@ -1,0 +1,264 @@
+"""The mission's boundary with robots of someone else's making: what a Robot must be, what it may
+answer, and how its failures end a mission."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fleetform.control import MotionCommand
+from fleetform.errors import InputError
+from fleetform.mission import RobotFailed, RobotFleet, run_mission
+from fleetform.robot import CameraSpec, WalkResult
+from fleetform.sim import World, random_scene
+
+pytestmark = pytest.mark.sim
+
+
+class _Still:
+    """A robot with every member a mission calls, that sees a grey wall and never moves; it
+    counts what it is asked."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+        self._yaw = 0.0
+
+    @property
+    def camera(self) -> CameraSpec:
+        return CameraSpec()
+
+    @property
+    def head_yaw(self) -> float:
+        return self._yaw
+
+    def capture(self) -> Any:
+        self.calls.append("capture")
+        return np.full((240, 320, 3), 128, np.uint8)
+
+    def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
+        self.calls.append("set_head_yaw")
+        self._yaw = deg
+
+    def rotate(self, deg: float) -> None:
+        self.calls.append("rotate")
+
+    def walk(self, m: float) -> Any:
+        self.calls.append("walk")
+        return WalkResult(commanded_m=m, walked_m=m, blocked=False)
+
+    def imu_yaw(self) -> float:
+        return 0.0
+
+    def stop(self) -> None:
+        self.calls.append("stop")
+
+    def close(self) -> None:
+        pass
+
+
+class _Ctx:
+    def __init__(self) -> None:
+        self.notes: list[tuple[int | None, str]] = []
+
+    def note(self, robot: int | None, what: str) -> None:
+        self.notes.append((robot, what))
+
+    def now(self, robot: int) -> float:
+        return 0.0
+
+    def sync(self, robots: Any) -> None:
+        return None
+
+    def wait_for_everyone(self, robots: Any) -> None:
+        return None
+
+
+class _Failing:
+    """A simulated NAO whose ``walk`` raises ``error`` from its ``after``-th walk on, and that
+    remembers being told to stop."""
+
+    def __init__(self, robot: Any, error: BaseException | None = None, after: int = 2) -> None:
+        self._robot, self._error, self._after = robot, error, after
+        self.walks = self.stops = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def walk(self, m: float) -> Any:
+        self.walks += 1
+        if self._error is not None and self.walks >= self._after:
+            raise self._error
+        return self._robot.walk(m)
+
+    def stop(self) -> None:
+        self.stops += 1
+        self._robot.stop()
+
+
+@pytest.mark.parametrize(
+    ("error", "words"),
+    [
+        (RuntimeError("motor driver overheated"), "RuntimeError: motor driver overheated"),
+        (
+            ConnectionResetError(104, "Connection reset by peer"),
+            "ConnectionResetError: [Errno 104]",
+        ),
+    ],
+)
+def test_a_robot_whose_walk_raises_ends_the_mission_named_with_its_phases_kept(error, words):
+    """An ordinary exception from a robot's own call is a failed mission naming the robot and
+    the call, every robot told to stop, the phases so far in the record (it was a traceback,
+    and the record lost)."""
+    with World.from_scene(random_scene(3, seed=1)) as world:
+        bots = [_Failing(r, error if k == 1 else None) for k, r in enumerate(world.robots)]
+        result = run_mission(bots, truth=world.true_poses)
+    assert not result.success
+    assert result.failure.startswith("walk: robot 1: walk(")
+    assert f") raised {words}" in result.failure
+    assert [p.name for p in result.phases][:5] == ["search", "exchange", "localize", "plan", "walk"]
+    assert all(b.stops >= 1 for b in bots)
+    notes = [n for p in result.phases for n in p.notes]
+    assert any(n["robot"] == 1 and n["what"].startswith("walk(") for n in notes)
+
+
+def test_only_a_robots_ordinary_exceptions_become_failures_not_fleetforms_nor_ctrl_c(monkeypatch):
+    """Ctrl-C (a BaseException) from a robot's call goes on as it was; a bug in fleetform's own
+    code still raises, it is no robot's failure."""
+
+    class Interrupting(_Still):
+        def rotate(self, deg: float) -> None:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        RobotFleet([Interrupting(), _Still()]).face([0, 1], 90.0, _Ctx())
+
+    class Raising(_Still):
+        def rotate(self, deg: float) -> None:
+            raise OSError("bus error")
+
+    with pytest.raises(RobotFailed, match=r"^robot 1: rotate\(15.0\) raised OSError: bus error$"):
+        RobotFleet([_Still(), Raising()]).face([0, 1], 90.0, _Ctx())
+
+    import fleetform.vision
+
+    def buggy(*_args: Any, **_kw: Any) -> Any:
+        raise ZeroDivisionError("fleetform's own bug")
+
+    monkeypatch.setattr(fleetform.vision, "search_neighbors", buggy)
+    robots = [_Still(), _Still()]
+    with pytest.raises(ZeroDivisionError):
+        run_mission(robots)
+    assert all("stop" in r.calls for r in robots)
+
+
+@pytest.mark.parametrize("lacks", [("imu_yaw",), ("stop",), ("camera", "head_yaw", "capture")])
+def test_robots_lacking_protocol_members_are_refused_at_once_each_named(lacks):
+    """A robot lacking a member the mission calls was a bare AttributeError deep in vision (or
+    'could not stop a robot' naming none): refused before any robot is asked anything, with what
+    each robot lacks."""
+    Lacking = type("Lacking", (), {k: v for k, v in vars(_Still).items() if k not in lacks})
+    whole, lacking = _Still(), Lacking()
+    lacking.calls, lacking._yaw = [], 0.0
+    with pytest.raises(InputError) as caught:
+        run_mission([whole, lacking, Lacking()])
+    message = str(caught.value)
+    assert "Robot protocol" in message and "robot 0" not in message
+    assert f"robot 1: {', '.join(lacks)}; robot 2: {', '.join(lacks)}" in message
+    assert "\n" not in message and whole.calls == [] and lacking.calls == []
+
+
+def test_a_wrapper_robot_delegating_by_getattr_is_taken_and_one_missing_a_method_refused():
+    class Wrapper:
+        def __init__(self, robot: Any) -> None:
+            self._robot = robot
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self._robot, name)
+
+    NoWalk = type("NoWalk", (), {k: v for k, v in vars(_Still).items() if k != "walk"})
+    RobotFleet([Wrapper(_Still()), Wrapper(_Still())])
+    with pytest.raises(InputError, match=r"\): robot 1: walk$"):
+        RobotFleet([Wrapper(_Still()), Wrapper(NoWalk())])
+
+
+@pytest.mark.parametrize("answer", [None, 0.2])
+def test_a_walk_that_answers_no_walk_result_is_named_with_what_it_returned(answer):
+    class Answering(_Still):
+        def walk(self, m: float) -> Any:
+            return answer
+
+    ctx = _Ctx()
+    with pytest.raises(RobotFailed) as caught:
+        RobotFleet([_Still(), Answering()]).correct({1: MotionCommand(0.0, 0.0, 0.2)}, None, ctx)
+    assert str(caught.value) == (
+        f"robot 1: walk(0.200) returned {answer!r}, not a fleetform.robot.WalkResult"
+    )
+
+
+def test_robots_given_by_ids_must_be_0_to_n_minus_1_and_then_are_taken_by_id():
+    """A mapping's keys were iterated as robots ('int' object has no attribute 'camera'); a
+    RobotFleet of ids 5, 7, 9 (an agent's part of a fleet) failed with KeyError: 0."""
+    robots = {5: _Still(), 7: _Still(), 9: _Still()}
+    with pytest.raises(InputError, match=r"ids \[5, 7, 9\].*0\.\.N-1"):
+        run_mission(robots)
+    with pytest.raises(InputError, match=r"RobotFleet of robots \[5, 7, 9\].*0\.\.N-1"):
+        run_mission(RobotFleet(robots))
+    assert all(r.calls == [] for r in robots.values())
+    with World.from_scene(random_scene(3, seed=1)) as world:
+        bots = world.robots
+        by_id = {2: bots[2], 0: bots[0], 1: bots[1]}
+        result = run_mission(by_id, truth=world.true_poses, clock=lambda k: bots[k].clock_s)
+    assert result.success, result.reason
+
+
+def test_truth_must_be_poses_in_radians_and_may_be_a_list():
+    """Headings in degrees were taken silently (and the verdict wrong); a list of rows crashed
+    the mission ('list indices must be integers or slices, not tuple')."""
+    poses = [[0.0, 0.0, math.radians(30.0)], [0.8, 0.0, math.radians(30.0)]]
+    fleet = RobotFleet([_Still(), _Still()], truth=lambda: poses)
+    got = fleet.truth()
+    assert isinstance(got, np.ndarray) and got.dtype == np.float64 and got.shape == (2, 3)
+    degrees = [[x, y, 30.0] for x, y, _ in poses]
+    with pytest.raises(InputError, match="robot 0's heading is 30: truth's headings are radians"):
+        run_mission([_Still(), _Still()], truth=lambda: degrees)
+    for bad, words in [
+        ([[0.0, 0.0], [1.0, 0.0]], r"shape \(2, 2\)"),
+        ([[0.0, 0.0, 0.0]], r"shape \(1, 3\), not \(N, 3\) with N >= 2"),
+        ([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]], "not all finite"),
+        ("poses", "not \\(N, 3\\) poses"),
+    ]:
+        with pytest.raises(InputError, match=words):
+            RobotFleet([_Still(), _Still()], truth=lambda bad=bad: bad)
+    # a world that does not wrap its headings: a turn and more is still radians
+    RobotFleet([_Still(), _Still()], truth=lambda: [[0.0, 0.0, 7.0], [0.8, 0.0, -7.0]])
+
+
+def test_the_fleet_recognizes_robots_with_the_recognizer_it_is_given():
+    from fleetform.vision import Recognizer
+
+    class Counting(Recognizer):
+        pictures = 0
+
+        def recognize(self, image: Any, method: Any = None) -> Any:
+            self.pictures += 1
+            return []  # it knows no robot
+
+    recognizer = Counting()
+    with World.from_scene(random_scene(2, seed=1)) as world:
+        fleet = RobotFleet(world.robots, recognizer=recognizer)
+        ctx = _Ctx()
+        reports = fleet.search([0], first=False, ctx=ctx)
+    assert recognizer.pictures > 0 and reports[0].count == 0
+    assert (0, "sees nobody") in ctx.notes
+
+
+def test_a_robot_that_cannot_stop_is_named(caplog):
+    class Stuck(_Still):
+        def stop(self) -> None:
+            raise RuntimeError("brake jammed")
+
+    RobotFleet([_Still(), Stuck()]).stop()
+    assert "could not stop a robot: robot 1: RuntimeError: brake jammed" in caplog.text
