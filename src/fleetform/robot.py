@@ -160,6 +160,19 @@ class Robot(Protocol):
     Images are ``(H, W, 3)`` uint8 BGR; angles in degrees, counter-clockwise (to the left) positive;
     distances in metres. A robot does not know its true pose; it knows its head yaw, its inertial
     yaw reading and what it sees.
+
+    The robots of a mission find each other with the NAO recognizer (``fleetform.vision``): NAO's
+    orange head and shoulders, the shipped M-base and D-base, NAO's 60.9 deg forehead camera. A
+    robot of another kind takes part only if it looks like a NAO to that camera (or is recognised
+    by bases of its own, ``RobotFleet(..., recognizer=...)``), or through a ``Fleet`` of its own
+    (``fleetform.mission``); NAO's limits hold: recognised from ``CAMERA_NEAR_M`` (0.4 m) to
+    ``CAMERA_RANGE_M`` (1.45 m).
+
+    A call that fails raises ``fleetform.mission.RobotFailed(k, "...")``, or any exception: an
+    ordinary one (an ``Exception``) ends the mission as a failure naming the robot and the call,
+    every robot told to stop. Each call must return within a bounded time: implementations time
+    out their own calls, fleetform does not (``NaoqiRobot`` does). A robot lacking a member the
+    mission calls (all but ``close`` and the context manager) is refused before any robot moves.
     """
 
     @property
@@ -188,7 +201,8 @@ class Robot(Protocol):
         ...
 
     def walk(self, m: float) -> WalkResult:
-        """Walk straight ahead ``m`` metres (negative backwards); stops early at contact."""
+        """Walk straight ahead ``m`` metres (negative backwards); stops early at contact. Returns
+        a :class:`WalkResult` (anything else ends the mission, naming the robot)."""
         ...
 
     def imu_yaw(self) -> float:
