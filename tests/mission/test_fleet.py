@@ -222,7 +222,9 @@ def test_truth_must_be_poses_in_radians_and_may_be_a_list():
     got = fleet.truth()
     assert isinstance(got, np.ndarray) and got.dtype == np.float64 and got.shape == (2, 3)
     degrees = [[x, y, 30.0] for x, y, _ in poses]
-    with pytest.raises(InputError, match="robot 0's heading is 30: truth's headings are radians"):
+    with pytest.raises(
+        InputError, match="robot 0's heading at the start is 30: truth's headings are radians"
+    ):
         run_mission([_Still(), _Still()], truth=lambda: degrees)
     for bad, words in [
         ([[0.0, 0.0], [1.0, 0.0]], r"shape \(2, 2\)"),
@@ -232,8 +234,13 @@ def test_truth_must_be_poses_in_radians_and_may_be_a_list():
     ]:
         with pytest.raises(InputError, match=words):
             RobotFleet([_Still(), _Still()], truth=lambda bad=bad: bad)
-    # a world that does not wrap its headings: a turn and more is still radians
-    RobotFleet([_Still(), _Still()], truth=lambda: [[0.0, 0.0, 7.0], [0.8, 0.0, -7.0]])
+    # a world that does not wrap its headings: after the start, turns and more are radians,
+    # wrapped (a robot told rotate(15) in radians ran up 30 rad, and was told it was degrees)
+    answers = iter([poses, [[0.0, 0.0, 7.0], [0.8, 0.0, -30.0]]])
+    fleet = RobotFleet([_Still(), _Still()], truth=lambda: next(answers))
+    got = fleet.truth()
+    assert got is not None
+    assert got[:, 2] == pytest.approx([7.0 - 2 * math.pi, -30.0 + 10 * math.pi])
 
 
 def test_the_fleet_recognizes_robots_with_the_recognizer_it_is_given():
@@ -262,3 +269,31 @@ def test_a_robot_that_cannot_stop_is_named(caplog):
 
     RobotFleet([_Still(), Stuck()]).stop()
     assert "could not stop a robot: robot 1: RuntimeError: brake jammed" in caplog.text
+
+
+@pytest.mark.parametrize(
+    ("gyro", "bad"),
+    [
+        (15.0, False),  # as told
+        (15.0 * 0.9, False),  # a NAO's gyro slips by a few percent (10 % here)
+        (math.radians(15.0), True),  # imu_yaw in radians: the search turned 30 steps on
+        (-15.0, True),  # imu_yaw clockwise positive
+        (139.4, True),  # rotate(deg) taking radians: 15 rad is 859 deg, read as +139
+    ],
+)
+def test_an_inertial_unit_in_other_units_ends_the_search_at_once(gyro, bad):
+    """An imu_yaw in radians or clockwise, or a rotate taking radians, walked the robot off and
+    failed only at the end ('correct: robot 2: ended 112.8 cm from its place')."""
+    from types import SimpleNamespace
+
+    from fleetform.mission._fleet import _inertial_unit_disagrees
+
+    turn = [SimpleNamespace(gyro_deg=gyro)] * 12
+    why = _inertial_unit_disagrees([15.0] * 12, turn)
+    assert (why is not None) == bad, why
+    if bad:
+        assert why is not None and "while it was told to turn +180 deg (rotate, 12 steps)" in why
+        assert "imu_yaw() and rotate(deg) are degrees, counter-clockwise positive" in why
+    # too short a turn to judge, or no inertial unit: nothing said
+    assert _inertial_unit_disagrees([15.0] * 4, turn[:4]) is None
+    assert _inertial_unit_disagrees([15.0] * 12, [SimpleNamespace(gyro_deg=None)] * 12) is None

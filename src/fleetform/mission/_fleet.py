@@ -59,8 +59,8 @@ _MAX_EVENTS = 200_000
 #: Seconds ``RobotFleet.stop`` waits for its robots to confirm the stop, all together (beyond a
 #: NAOqi call's own timeout, 5 s): a robot that does not answer holds up no other.
 STOP_WAIT_S = 10.0
-# A true heading beyond this, radians, is taken for degrees (two turns: a world may not wrap).
-_TRUTH_THETA_MAX = 4.0 * math.pi
+# A true heading at the start beyond this, radians, is taken for degrees (later ones are wrapped).
+_TRUTH_THETA_MAX = 2.0 * math.pi
 #: What a RobotFleet asks of its robots: the Robot protocol's members but ``close`` and the
 #: context manager, which are for whoever opened the robot.
 ROBOT_MEMBERS = (
@@ -74,6 +74,8 @@ ROBOT_MEMBERS = (
     "stop",
 )
 _T = TypeVar("_T")
+# The search turn over which a robot's inertial unit is checked against the turn it was told
+_UNIT_CHECK_DEG = 90.0
 
 
 class RobotFailed(FleetformError):
@@ -130,6 +132,8 @@ class _Answerable:
         except FleetformError:
             raise
         except Exception as exc:  # noqa: BLE001 - the robot's own failure ends the mission
+            # (its traceback logged: the mission's record keeps only the line)
+            log.warning("robot %d: %s raised", self.index, call, exc_info=True)
             raise RobotFailed(self.index, f"{call} raised {type(exc).__name__}: {exc}") from exc
 
     @property
@@ -363,7 +367,7 @@ class RobotFleet:
         self._paths: dict[int, list[list[float]]] | None = None
         self._world_size = max(self.robots, default=-1) + 1
         if truth is not None:
-            poses = self._checked_truth(truth())
+            poses = self._checked_truth(truth(), first=True)
             self._world_size = max(self._world_size, len(poses))
             self._paths = {i: [[0.0, *pose_row(poses[i])]] for i in self.robots}
 
@@ -403,10 +407,11 @@ class RobotFleet:
             return None
         return self._checked_truth(poses)
 
-    def _checked_truth(self, poses: Any) -> FloatArray:
+    def _checked_truth(self, poses: Any, *, first: bool = False) -> FloatArray:
         """The truth hook's answer as (N, 3) float64 (x, y metres, theta radians), one row per
-        robot of the world; InputError for another shape, a value not finite, or a heading
-        beyond +-4 pi (degrees, most likely: a world's headings may be unwrapped, not by turns)."""
+        robot of the world; InputError for another shape, a value not finite, or, ``first`` (the
+        start), a heading beyond +-2 pi (degrees, most likely); later headings are wrapped (a
+        world's may add up its turns)."""
         try:
             out = np.asarray(poses, dtype=np.float64)
         except (TypeError, ValueError):
@@ -424,11 +429,16 @@ class RobotFleet:
             raise InputError("truth: returned poses that are not all finite numbers")
         theta = np.abs(out[:, 2])
         if float(theta.max(initial=0.0)) > _TRUTH_THETA_MAX:
-            k = int(np.argmax(theta))
-            raise InputError(
-                f"truth: robot {k}'s heading is {out[k, 2]:g}: truth's headings are radians "
-                "(x, y metres, theta radians counter-clockwise from north)"
-            )
+            if first:
+                # the start, before anything moved: a heading beyond a turn is degrees
+                k = int(np.argmax(theta))
+                raise InputError(
+                    f"truth: robot {k}'s heading at the start is {out[k, 2]:g}: truth's "
+                    "headings are radians (x, y metres, theta radians counter-clockwise)"
+                )
+            # later, a world's headings may add up turns unwrapped: wrapped, never refused
+            out = out.copy()
+            out[:, 2] = np.angle(np.exp(1j * out[:, 2]))
         return out
 
     def paths(self) -> list[list[list[float]]] | None:
@@ -492,6 +502,9 @@ class RobotFleet:
                 orientation_deg=self.headings[i].orientation_deg,
                 frame_sink=self._frame_sink(i) if first else None,
             )
+            unit = _inertial_unit_disagrees(result.commanded_deg, result.turn)
+            if unit is not None:
+                raise RobotFailed(i, unit)  # (its compass, and every turn after, would be off)
             self.headings[i].orientation_deg = result.orientation_deg
             self.headings[i].forget_picture()
             refused = sum(1 for r in result.turn if not r.accepted)
@@ -680,6 +693,27 @@ class RobotFleet:
             if j >= 0 and d[j] <= 2.0 * self.body_radius + 0.01:
                 other = j
         return Moved(blocked=True, converged=converged, other=other, where=where)
+
+
+def _inertial_unit_disagrees(commanded: Sequence[float], turn: Sequence[Any]) -> str | None:
+    """Why a robot's inertial unit cannot be right, or None: over a search turn of at least 90
+    degrees (three steps or more), the turn its ``imu_yaw`` read is of the other sign than the
+    ``rotate`` steps it was told, or off by more than a factor of 2 (an inertial unit in radians
+    or clockwise, a ``rotate`` taking radians). A NAO's gyro slips by a few percent."""
+    pairs = [
+        (c, r.gyro_deg) for c, r in zip(commanded, turn, strict=False) if r.gyro_deg is not None
+    ]
+    told = sum(c for c, _ in pairs)
+    read = sum(g for _, g in pairs)
+    if len(pairs) < 3 or abs(told) < _UNIT_CHECK_DEG:
+        return None
+    if read * told > 0 and 0.5 <= read / told <= 2.0:
+        return None
+    return (
+        f"its inertial unit read a turn of {read:+.0f} deg while it was told to turn "
+        f"{told:+.0f} deg (rotate, {len(pairs)} steps): imu_yaw() and rotate(deg) are degrees, "
+        "counter-clockwise positive"
+    )
 
 
 def _stop_robot(i: int, robot: Robot) -> None:

@@ -121,6 +121,7 @@ class SearchResult:
     orientation_deg : the compass orientation after the turn (about 180)
     turn : the compass readings of the turn
     frames : number of images recognised
+    commanded_deg : the turn steps the robot was told (``rotate``), one per reading of ``turn``
     """
 
     observations: tuple[Observation, ...]
@@ -129,6 +130,7 @@ class SearchResult:
     orientation_deg: float
     turn: tuple[CompassReading, ...] = field(default_factory=tuple)
     frames: int = 0
+    commanded_deg: tuple[float, ...] = field(default_factory=tuple)
 
 
 def merge_sightings(
@@ -255,12 +257,14 @@ def search_neighbors(
         focal_px=robot.camera.focal_px, params=compass_params or CompassParams()
     )
     compass.reset(robot.capture(), robot.imu_yaw(), orientation_deg)
+    commanded: list[float] = []
     for _ in range(p.max_turn_steps):
         remaining = orientation_deg + p.turn_deg - compass.orientation_deg
         if abs(remaining) <= p.turn_tol_deg:
             break
         step = max(-p.turn_step_deg, min(p.turn_step_deg, remaining))
         robot.rotate(step)
+        commanded.append(float(step))
         compass.update(robot.capture(), robot.imu_yaw())
     frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings, frame_sink)
     robot.set_head_yaw(0.0)
@@ -272,4 +276,5 @@ def search_neighbors(
         orientation_deg=compass.orientation_deg,
         turn=tuple(compass.history),
         frames=frames,
+        commanded_deg=tuple(commanded),
     )
