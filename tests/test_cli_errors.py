@@ -183,6 +183,8 @@ def test_a_dash_writes_the_document_to_standard_output_alone(tmp_path, capsys, m
     assert "strategy:" in err and not (tmp_path / "-").exists()
     code, out, err = _run(["localize", "--simulate", "4", "--seed", "1", "-o", "-"], capsys)
     assert code in (0, None), err
+    # its summary on stderr, as the stages after it in a pipe print theirs (it said nothing)
+    assert err.startswith("wrote reports of 4 robots (seed 1, ") and "standard output" in err
     reports = tmp_path / "reports.json"
     reports.write_text(out)
     code, out, err = _run(["localize", str(reports), "-o", "-"], capsys)

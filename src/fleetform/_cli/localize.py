@@ -293,12 +293,14 @@ def _simulate(
     if as_json or output is None:
         typer.echo(json.dumps(doc))
         return
+    what = (
+        f"reports of {robots} robots (seed {seed}, noise disc {noise * spacing:g} m, compass "
+        f"+-{orientation_noise:g} deg)"
+    )
     if not is_stdout(output):
-        typer.echo(
-            f"wrote {output}: reports of {robots} robots (seed {seed}, noise disc "
-            f"{noise * spacing:g} m, compass +-{orientation_noise:g} deg)",
-            err=quiet,
-        )
+        typer.echo(f"wrote {output}: {what}", err=quiet)
+    else:  # the summary a person reads, as the stages after it print theirs, on stderr
+        typer.echo(f"wrote {what} to standard output", err=True)
     if truth is not None and not is_stdout(truth):
         typer.echo(f"wrote {truth}: the true positions", err=quiet)
 
