@@ -101,6 +101,8 @@ def test_an_agent_killed_mid_walk_stops_the_others_and_is_named(tmp_path):
     assert not record["agents"][0]["interrupted"] and record["agents"][0]["fault_seed"] == 0
     assert dead["messages"]["reports"] == 1 and dead["messages"]["plan-digest"] == 1
     assert dead["bytes"]["reports"] > 0
+    # The lowest id's own "agent" view is not copied as if it were the fleet's.
+    assert "agent" not in record
     # The bus is what every agent sent, as the per-agent lines add up to.
     assert record["bus"]["messages"] == sum(sum(a["messages"].values()) for a in record["agents"])
     assert record["bus"]["bytes"] == sum(sum(a["bytes"].values()) for a in record["agents"])

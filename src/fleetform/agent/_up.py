@@ -896,6 +896,8 @@ def merge_records(
         base["seed"] = seed
         return base
     base = dict(records[min(records)])
+    # one agent's own view is not the fleet's: each agent's is under "agents"
+    base.pop("agent", None)
     # an agent's own interruption is fleet up's stop (the timeout's SIGTERM, or the signal
     # fleet up had): the fleet's record says so only when fleet up itself was interrupted
     base["interrupted"] = None
