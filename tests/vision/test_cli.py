@@ -107,6 +107,21 @@ def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     cv2.imwrite(str(blank), np.full((240, 320, 3), 90, np.uint8))
     assert run_cli(["vision", "compass", str(blank), str(blank), "--gyro", "3"]) == 0
     assert "REFUSED (few_features)" in capsys.readouterr().out
+    # refused with a visual estimate and no gyro: no turn ('turn +5.24 deg (visual +5.24 deg,
+    # REFUSED (repeated_pattern))' was printed for two unrelated views)
+    stripes = np.zeros((240, 480, 3), np.uint8)
+    for x in range(0, 480, 32):  # the same corner every 32 columns
+        cv2.rectangle(stripes, (x, 60), (x + 12, 180), (255, 255, 255), -1)
+        cv2.circle(stripes, (x + 20, 100), 4, (200, 200, 200), -1)
+    sa, sb = tmp_path / "sa.png", tmp_path / "sb.png"
+    cv2.imwrite(str(sa), stripes[:, 100:420])
+    cv2.imwrite(str(sb), stripes[:, 90:410])
+    assert run_cli(["vision", "compass", str(sa), str(sb)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("turn n/a (visual ") and "REFUSED (repeated_pattern" in out
+    assert run_cli(["vision", "compass", str(sa), str(sb), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["delta_deg"] is None and r["visual_deg"] is not None and not r["accepted"]
     assert run_cli(["vision", "compass", str(a), str(tmp_path / "missing.png")]) == 2
     assert run_cli(["vision", "compass", str(a), str(b), "--gyro", "nan"]) == 2
     assert "--gyro" in capsys.readouterr().err

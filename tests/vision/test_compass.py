@@ -90,6 +90,22 @@ def test_compass_refuses_steps_over_40_degrees(pano: np.ndarray) -> None:
     assert r.delta_deg == 45.0
 
 
+def test_a_refused_reading_without_a_gyro_has_no_turn(pano: np.ndarray) -> None:
+    """A refused step without a gyro carried its refused visual estimate as the turn
+    (delta_deg 44.2, accepted False), and a compass updated without an IMU added it."""
+    r = estimate_rotation(_view(pano, 0.0), _view(pano, 44.0), FOCAL, params=PURE)
+    assert not r.accepted and "large_step" in r.flags
+    assert r.visual_deg == pytest.approx(44.0, abs=0.5)  # still reported, as the visual estimate
+    assert math.isnan(r.delta_deg) and r.to_json()["delta_deg"] is None
+    compass = VisualCompass(focal_px=FOCAL, params=PURE)
+    compass.reset(_view(pano, 0.0), orientation_deg=10.0)
+    compass.update(_view(pano, 10.0))  # accepted: added
+    assert compass.orientation_deg == pytest.approx(20.0, abs=0.3)
+    reading = compass.update(_view(pano, 54.0))  # refused, no IMU: the orientation stays
+    assert not reading.accepted and math.isnan(reading.delta_deg)
+    assert compass.orientation_deg == pytest.approx(20.0, abs=0.3)
+
+
 def test_compass_rejects_mismatched_images(pano: np.ndarray) -> None:
     with pytest.raises(InputError):
         estimate_rotation(_view(pano, 0.0), np.zeros((120, 160, 3), np.uint8), FOCAL)

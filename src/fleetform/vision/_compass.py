@@ -244,7 +244,8 @@ def _estimate(
     def refuse(
         visual: float | None, kp: int, nm: int, ni: int, reason: list[str]
     ) -> CompassReading:
-        delta = gyro_deg if gyro_deg is not None else (visual if visual is not None else math.nan)
+        # A refused visual estimate is never used: without a gyro there is no turn to give.
+        delta = gyro_deg if gyro_deg is not None else math.nan
         frac = nm / kp if kp else 0.0
         return CompassReading(
             float(delta), visual, gyro_deg, False, tuple(reason), kp, nm, ni, frac
