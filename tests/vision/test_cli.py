@@ -169,6 +169,29 @@ def test_sim_search_cli(capsys: pytest.CaptureFixture[str]) -> None:
     assert run_cli(["sim", "search", "--robots", "3", "--robot", "5"]) == 2
 
 
+@pytest.mark.sim
+def test_sim_search_runs_a_scene_under_its_own_seed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`sim search --scene S.json` ran seed 0 (--seed defaulted to 0 and replaced the scene's),
+    where `sim view`, `sim scene` and `sim serve` use the scene's seed unless --seed is given."""
+    from fleetform.sim import random_scene, save_scene
+
+    scene = tmp_path / "s.json"
+    save_scene(random_scene(3, seed=1), scene)  # walks and turns with errors, drawn from seed 1
+
+    def search(*extra: str) -> dict[str, object]:
+        args = ["sim", "search", "--scene", str(scene), "--robot", "0", "--json", *extra]
+        assert run_cli(args) == 0
+        return dict(json.loads(capsys.readouterr().out))
+
+    own = search()
+    assert own["seed"] == 1
+    assert own == search("--seed", "1")
+    zero = search("--seed", "0")
+    assert zero["seed"] == 0 and zero["results"] != own["results"]
+
+
 @pytest.mark.parametrize(
     "args, words",
     [

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
+from fleetform._cli.sim import SeedOpt
 from fleetform.errors import InputError
 
 vision_app = typer.Typer(
@@ -43,7 +44,7 @@ def search_cmd(
         int | None,
         typer.Option("--robots", min=1, max=60, help="Make a random fleet of this many NAOs."),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the random fleet.")] = 0,
+    seed: SeedOpt = None,
     robot: Annotated[
         int | None, typer.Option("--robot", help="Only this robot searches (default: each).")
     ] = None,
@@ -68,7 +69,7 @@ def search_cmd(
     who = [robot] if robot is not None else list(range(n))
     results = [_search_one(sc, i, rec, params) for i in who]
     if as_json:
-        typer.echo(json.dumps({"seed": seed, "results": results}))
+        typer.echo(json.dumps({"seed": sc.seed, "results": results}))
     else:
         _print_searches(results)
 
