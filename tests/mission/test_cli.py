@@ -205,7 +205,23 @@ def test_mission_and_sim_serve_take_a_fleet_facing_any_one_way_and_refuse_one_fa
         assert code == 2 and err.count("\n") == 1 and not text, err
         lines.append(err)
     assert lines[0] == lines[1] and "face different ways (theta_deg 0, 90;" in lines[0]
+    assert lines[0].startswith(f"fleetform: error: {two}: the scene's robots")  # the file named
     assert not (tmp_path / "no").exists()
+
+
+def test_sim_serve_says_which_scenes_it_refuses_and_names_the_file(tmp_path, capsys):
+    """`sim serve` refused robots closer than 0.4 m and robots facing two ways without naming
+    the scene file, and neither its --help nor docs/sim.md said it would."""
+    close = tmp_path / "close.json"
+    close.write_text(json.dumps({"robots": [{"x": 0, "y": 0}, {"x": 0.35, "y": 0}]}))
+    argv = ["sim", "serve", "--scene", str(close), "--base-port", "0", "--seconds", "0"]
+    code, text, err = run(argv, capsys)
+    assert code == 2 and not text and err.count("\n") == 1, err
+    assert err.startswith(f"fleetform: error: {close}: robots 0 and 1 start 0.35 m apart")
+    code, text, _ = run(["sim", "serve", "--help"], capsys)
+    assert code == 0
+    said = " ".join(text.replace("│", " ").split())
+    assert "must all face one way (within 1 degree) and start at least 0.4 m apart" in said
 
 
 def test_a_reason_with_brackets_is_printed_as_written_not_as_markup(tmp_path):

@@ -375,7 +375,7 @@ def _up_scene(robots: int | None, scene: Path | None, seed: int | None, prof: An
         if scene is not None
         else mission_scene(int(robots or 0), seed=seed or 0, profile=prof)
     )
-    check_one_heading(sc)
+    check_one_heading(sc, scene)
     return sc
 
 

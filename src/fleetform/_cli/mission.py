@@ -201,7 +201,12 @@ def run_and_write(
             def run(display: Any) -> tuple[MissionResult, Scene | None]:
                 return _naoqi_mission(urls, prof, params, display, settle), None
         else:
-            from fleetform.experiments import mission_scene, seeded_scene, simulate_nao_mission
+            from fleetform.experiments import (
+                check_one_heading,
+                mission_scene,
+                seeded_scene,
+                simulate_nao_mission,
+            )
             from fleetform.sim import load_scene
 
             scene = (
@@ -209,6 +214,7 @@ def run_and_write(
                 if scene_path is not None
                 else mission_scene(int(robots or 0), seed=seed or 0, profile=prof)
             )
+            check_one_heading(scene, scene_path)  # simulate_nao_mission's, naming the file
             what, run_seed = f"{len(scene.robots)} simulated NAOs", scene.seed
             start_scene = scene
 

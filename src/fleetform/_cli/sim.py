@@ -241,6 +241,8 @@ def serve_cmd(
     """Serve every simulated NAO as its own NAOqi endpoint (virtual NAOs), until Ctrl-C or SIGTERM (exit code 0).
 
     Robot k answers on tcp://HOST:BASE_PORT+k with ALMotion, ALVideoDevice, ALMemory, ALRobotPosture, ALSystem and ALBattery, as a real NAO on port 9559 does; point `fleetform mission --naoqi` or `fleetform nao check` at them.
+
+    As for `mission --scene`, a scene's robots must all face one way (within 1 degree) and start at least 0.4 m apart (closer, a NAO's camera does not recognise a NAO); another scene is refused.
     """
     import math
     import signal
@@ -253,7 +255,7 @@ def serve_cmd(
     from fleetform.sim._serve import serve_world
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
-    check_one_heading(sc)  # as `mission --scene`: the fleet's missions assume it
+    check_one_heading(sc, scene)  # as `mission --scene`: the fleet's missions assume it
     quiet = check_one_on_stdout(save_scene=save_scene)
     done = threading.Event()
     signalled: list[int] = []

@@ -80,8 +80,10 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
 ONE_WAY_DEG = 1.0
 
 
-def check_one_heading(scene: Scene) -> None:
+def check_one_heading(scene: Scene, source: object = None) -> None:
     """InputError unless every robot of ``scene`` faces the same way, whichever way that is.
+
+    ``source``, when given (the scene's file), begins the message.
 
     The mission assumes one initial orientation for all (Section 5.2.2 (iii) step 1): each
     robot's fixed frame has its north where the robot faces at the start, and the frames must be
@@ -89,6 +91,15 @@ def check_one_heading(scene: Scene) -> None:
     its true rotation (``MissionResult.common_to_world``). "The same" is within
     ``ONE_WAY_DEG`` (a compass's own error), on the circle: 359.9 and 0 are one way. Also an
     InputError when two robots start closer than a camera recognises a NAO (``CAMERA_NEAR_M``)."""
+    try:
+        _check_one_heading(scene)
+    except InputError as exc:
+        if source is None:
+            raise
+        raise InputError(f"{source}: {exc}") from None
+
+
+def _check_one_heading(scene: Scene) -> None:
     theta0 = scene.robots[0].theta_deg if scene.robots else 0.0
     off = [abs((r.theta_deg - theta0 + 180.0) % 360.0 - 180.0) for r in scene.robots]
     if max(off, default=0.0) > ONE_WAY_DEG + 1e-9:
