@@ -120,6 +120,65 @@ def test_dbase_round_trip_and_corrupt_files(tmp_path: Path) -> None:
         load_dbase(tmp_path / "fmt.json")
 
 
+def _dbase_file(tmp_path: Path, name: str, entries: list[dict[str, object]]) -> Path:
+    path = tmp_path / name
+    path.write_text(json.dumps({"format": "fleetform-dbase-1", "entries": entries}))
+    return path
+
+
+def test_a_dbase_that_does_not_cover_the_circle_is_refused_naming_what_is_missing(
+    tmp_path: Path,
+) -> None:
+    """A D-base cut to 10 of its 74 entries, or with an entry moved to theta_deg 7, loaded
+    silently, and the nearest entry served the orientations it lacked (0.872 m for 0.847)."""
+    entries = default_dbase().table()
+    cut = _dbase_file(tmp_path, "cut.json", entries[:10])
+    with pytest.raises(InputError) as exc:
+        load_dbase(cut)
+    assert str(exc.value) == (
+        f"{cut}: inconsistent D-base (side masks aside): 10 orientations, where a grid of every "
+        "5 deg from 0 has 72: 62 missing (50, 55, 60, ..., 355 deg)"
+    )
+    moved = [dict(e) for e in entries]
+    moved[3]["theta_deg"] = 7.0
+    with pytest.raises(
+        InputError, match=r"moved\.json: .*1 missing \(15 deg\); 1 off the grid \(7 deg\)"
+    ):
+        load_dbase(_dbase_file(tmp_path, "moved.json", moved))
+    twice = [dict(e) for e in entries]
+    twice[3]["theta_deg"] = 10.0
+    with pytest.raises(InputError, match=r"1 missing \(15 deg\); 1 given twice \(10 deg\)"):
+        load_dbase(_dbase_file(tmp_path, "twice.json", twice))
+    uneven = [dict(entries[0], theta_deg=t) for t in (0.0, 50.0, 100.0)]  # 50 is no grid's step
+    with pytest.raises(InputError, match=r"not evenly spaced round the circle \(0, 50, 100 deg\)"):
+        load_dbase(_dbase_file(tmp_path, "uneven.json", uneven))
+    sides = [e for e in entries if e["side"]]
+    with pytest.raises(InputError, match="no entries but side ones"):
+        load_dbase(_dbase_file(tmp_path, "sides.json", sides))
+    with pytest.raises(InputError, match=r"only one orientation \(0 deg\)"):
+        load_dbase(_dbase_file(tmp_path, "one.json", entries[:1]))
+
+
+@pytest.mark.parametrize("step", [5.0, 10.0, 7.2, 120.0])
+def test_a_dbase_of_any_even_grid_loads(tmp_path: Path, step: float) -> None:
+    """What `vision dbase` writes for an M-base of any step_deg loads (side masks or none)."""
+    d = np.linspace(0.5, 1.45, 20)
+    thetas = [k * step for k in range(int(round(360 / step)))]
+    samples = [(d, 0.6 / (d - 0.1)) for _ in thetas]
+    side = [False] * len(thetas)
+    if step == 5.0:
+        thetas, samples, side = (
+            [*thetas, 270.0, 270.0],
+            [*samples, *samples[:2]],
+            [*side, True, True],
+        )
+    db = fit_distance(thetas, samples, side=side)
+    save_dbase(db, tmp_path / "d.json")
+    back = load_dbase(tmp_path / "d.json")
+    np.testing.assert_allclose(back.theta_deg, db.theta_deg)
+    assert len(back.a) == len(thetas)
+
+
 def test_fit_distance_recovers_eq6_coefficients() -> None:
     rng = np.random.default_rng(0)
     d = np.round(0.5 + 0.05 * np.arange(20), 2)

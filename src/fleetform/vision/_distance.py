@@ -2,7 +2,9 @@
 
 File format (JSON): ``{"format": "fleetform-dbase-1", "model": "d = a / r_g + b",
 "entries": [{"theta_deg": 0.0, "side": false, "a": 0.5, "b": 0.1, "rmse_m": 0.004, "n": 20}, ...]}``
-with one entry per mask of the M-base (``side`` marks the supplementary side masks).
+with one entry per mask of the M-base (``side`` marks the supplementary side masks): the front
+masks' orientations lie evenly round the circle (72, every 5 degrees, in the shipped one), and a
+file whose entries do not is refused.
 """
 
 from __future__ import annotations
@@ -165,13 +167,70 @@ def _from_file(f: _File) -> DistanceModel:
     )
 
 
+def _degrees(values: Sequence[float]) -> str:
+    """'50, 55, 60, ..., 355 deg': a few of ``values`` (sorted), for a message."""
+    shown = [f"{v:g}" for v in values]
+    if len(shown) > 5:
+        shown = [*shown[:3], "...", shown[-1]]
+    return ", ".join(shown) + " deg"
+
+
+#: Orientations closer than this (degrees) are one orientation of the grid.
+_GRID_TOL_DEG = 1e-3
+
+
+def _grid_problem(theta_deg: NDArray[np.float64]) -> str | None:
+    """What keeps the front masks' orientations (side masks aside) from lying evenly round the
+    circle, as one entry per mask of an M-base does (``build_mbase``: every ``step_deg`` from 0,
+    72 at the paper's 5 degrees), or None. A D-base cut short, or an entry moved, would leave
+    ``entry`` to pick the nearest one for every orientation it lacks."""
+    t = np.sort(np.asarray(theta_deg, dtype=np.float64))
+    n = t.size
+    if n == 0:
+        return "no entries but side ones (one entry per mask of the M-base, all round the circle)"
+    if n == 1:
+        return (
+            f"only one orientation ({t[0]:g} deg), where an M-base's masks go all round the circle"
+        )
+    gaps = np.diff(np.append(t, t[0] + 360.0))
+    if np.all(np.abs(gaps - 360.0 / n) <= _GRID_TOL_DEG):
+        return None
+    # the spacing most entries keep says which grid the file was cut from
+    values, counts = np.unique(np.round(gaps, 3), return_counts=True)
+    ok = values > _GRID_TOL_DEG
+    step = float(values[ok][np.argmax(counts[ok])]) if ok.any() else 0.0
+    k = 360.0 / step if step > 0 else 0.0
+    if step <= 0 or abs(k - round(k)) > 1e-6 * k:
+        listed = _degrees(t.tolist())
+        return f"its {n} orientations are not evenly spaced round the circle ({listed})"
+    grid = (t[0] + step * np.arange(int(round(k)))) % 360.0
+    off = (t[:, None] - grid[None, :] + 180.0) % 360.0 - 180.0
+    on = np.abs(off) <= _GRID_TOL_DEG
+    missing = sorted(float(g) for g in grid[~on.any(axis=0)])
+    odd = sorted(float(x) for x in t[~on.any(axis=1)])
+    twice = sorted({float(g) for g, c in zip(grid, on.sum(axis=0), strict=True) if c > 1})
+    said = [
+        f"{len(missing)} missing ({_degrees(missing)})" if missing else "",
+        f"{len(odd)} off the grid ({_degrees(odd)})" if odd else "",
+        f"{len(twice)} given twice ({_degrees(twice)})" if twice else "",
+    ]
+    return (
+        f"{n} orientations, where a grid of every {step:g} deg from {t[0]:g} has {len(grid)}: "
+        + "; ".join(x for x in said if x)
+    )
+
+
 def _parse(obj: object, where: str) -> DistanceModel:
     try:
-        return _from_file(_File.model_validate(obj))
+        model = _from_file(_File.model_validate(obj))
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
         raise InputError(f"{where}: corrupt D-base at '{loc}': {err['msg']}") from None
+    problem = _grid_problem(model.theta_deg[~model.side])
+    if problem is not None:
+        raise InputError(f"{where}: inconsistent D-base (side masks aside): {problem}")
+    return model
 
 
 def load_dbase(path: str | Path) -> DistanceModel:
