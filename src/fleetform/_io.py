@@ -23,6 +23,7 @@ __all__ = [
     "STOP_SIGNALS",
     "atomic_dir",
     "check_distinct",
+    "check_not_an_input",
     "check_out_dir",
     "check_outputs",
     "check_suffix",
@@ -335,6 +336,30 @@ def check_distinct(*paths: Path | None) -> None:
         if target in seen:
             raise InputError(f"{seen[target]} and {path} are the same file: give two names")
         seen[target] = Path(path)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """``a`` and ``b`` are one file: the same path through links, or one inode (a hard link)."""
+    if _target(a) == _target(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet): they are not one file
+        return False
+
+
+def check_not_an_input(option: str, output: Path | None, *inputs: Path | None) -> None:
+    """InputError when the output file ``option`` was given is one of the command's input files
+    (None: not given): writing it would replace the input before anyone saw it
+    (``vision recognize IMG.png --annotate IMG.png`` overwrote the picture)."""
+    if output is None or is_stdout(output):
+        return
+    for source in inputs:
+        if source is not None and not is_stdout(source) and _same_file(Path(output), Path(source)):
+            raise InputError(
+                f"{option} {output}: is the input file {source}; give another name (it would be "
+                "overwritten)"
+            )
 
 
 def _no_negative_zero(obj: Any) -> Any:

@@ -67,6 +67,33 @@ def test_recognize_cli_rejects_bad_files(
     assert run_cli(["vision", "recognize", str(grey), "--method", "slow"]) == 2
 
 
+def test_recognize_refuses_to_annotate_over_its_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`vision recognize IMG.png --annotate IMG.png` replaced the picture with the annotated one."""
+    import os
+
+    png = tmp_path / "view.png"
+    cv2.imwrite(str(png), np.full((240, 320, 3), 128, np.uint8))
+    before = png.read_bytes()
+    (tmp_path / "link.png").symlink_to(png)
+    os.link(png, tmp_path / "hard.png")
+    for same in (png, tmp_path / "." / "view.png", tmp_path / "link.png", tmp_path / "hard.png"):
+        assert run_cli(["vision", "recognize", str(png), "--annotate", str(same)]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and err.strip().splitlines() == [
+            f"fleetform: error: --annotate {same}: is the input file {png}; give another name "
+            "(it would be overwritten)"
+        ]
+    assert png.read_bytes() == before
+    assert run_cli(["vision", "recognize", str(png), "--annotate", str(tmp_path / "a.png")]) == 0
+    # vision dbase -o: over its --mbase, refused before the minutes of calibration
+    mb = tmp_path / "m.json"
+    mb.write_text("{}")
+    assert run_cli(["vision", "dbase", "-o", str(mb), "--mbase", str(mb)]) == 2
+    assert "--output" in capsys.readouterr().err and mb.read_text() == "{}"
+
+
 def test_recognize_says_what_to_do_with_a_missions_annotated_frame(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -177,7 +177,12 @@ def recognize_cmd(
     dbase: Annotated[Path | None, typer.Option(help="D-base file (default: shipped).")] = None,
 ) -> None:
     """Find the NAOs in one image: orientation, scale r_g, confidence, box and distance."""
-    from fleetform._io import check_one_on_stdout, check_writable, picture_suffix
+    from fleetform._io import (
+        check_not_an_input,
+        check_one_on_stdout,
+        check_writable,
+        picture_suffix,
+    )
     from fleetform.vision import (
         Recognizer,
         default_dbase,
@@ -192,6 +197,7 @@ def recognize_cmd(
     quiet = check_one_on_stdout(annotate=annotate, json=as_json)
     if annotate is not None:
         picture_suffix(annotate)
+        check_not_an_input("--annotate", annotate, image, mbase, dbase)
         check_writable(annotate)
     mb = load_mbase(mbase) if mbase else default_mbase()
     db = load_dbase(dbase) if dbase else default_dbase()
@@ -314,13 +320,19 @@ def dbase_cmd(
 ) -> None:
     """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
     from fleetform._cli import progress_bar
-    from fleetform._io import check_one_on_stdout, check_suffix, check_writable
+    from fleetform._io import (
+        check_not_an_input,
+        check_one_on_stdout,
+        check_suffix,
+        check_writable,
+    )
     from fleetform.experiments import build_dbase
     from fleetform.vision import default_mbase, load_mbase, save_dbase
 
     quiet = check_one_on_stdout(o=output)
     check_writable(output)
     check_suffix(output, ".json", "a D-base")
+    check_not_an_input("--output", output, mbase)
     mb = load_mbase(mbase) if mbase else default_mbase()
     with progress_bar() as bar:
         task = bar.add_task("D-base", total=mb.count)
