@@ -152,6 +152,25 @@ def test_cli_view_and_scene_write_pictures(tmp_path):
     assert cv2.imread(str(top)).shape[2] == 3
 
 
+def test_a_scene_without_a_seed_saves_the_seed_its_noise_ran_with(tmp_path):
+    """`--save-scene` wrote `seed: null` back for a scene without one, and `sim view --scene` of
+    the saved scene drew other noise (up to 34 grey levels off): it saves the seed that ran."""
+    unseeded = tmp_path / "u.json"
+    unseeded.write_text(
+        json.dumps({"robots": [{"x": 0, "y": 0}, {"x": 0, "y": 0.8, "theta_deg": 180}], "noise": 5})
+    )
+    first, saved = tmp_path / "a.png", tmp_path / "saved.json"
+    args = ["sim", "view", "--scene", str(unseeded), "-o", str(first), "--save-scene", str(saved)]
+    assert run_cli(args) == 0
+    assert isinstance(json.loads(saved.read_text())["seed"], int)
+    again, other = tmp_path / "b.png", tmp_path / "c.png"
+    assert run_cli(["sim", "view", "--scene", str(saved), "-o", str(again)]) == 0
+    assert (cv2.imread(str(again)) == cv2.imread(str(first))).all()
+    # the scene itself still gets fresh noise on each run
+    assert run_cli(["sim", "view", "--scene", str(unseeded), "-o", str(other)]) == 0
+    assert (cv2.imread(str(other)) != cv2.imread(str(first))).any()
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

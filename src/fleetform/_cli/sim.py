@@ -80,6 +80,12 @@ def _scene(
         sc = load_scene(scene)
         if seed is not None:
             sc = sc.model_copy(update={"seed": seed})
+        elif sc.seed is None:
+            # fresh noise, from a seed of its own that the run records: the scene --save-scene
+            # writes (and search's --json) then gives the same pictures again (it wrote null)
+            import numpy as np
+
+            sc = sc.model_copy(update={"seed": int(np.random.SeedSequence().generate_state(1)[0])})
     else:
         assert robots is not None
         sc = random_scene(robots, seed=seed or 0, n_distractors=distractors)
