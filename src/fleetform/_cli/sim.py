@@ -99,10 +99,13 @@ def _scene(
     return sc
 
 
-def check_robot(robot: int | None, n: int) -> None:
-    """InputError unless the scene has robots and ``robot`` (when given) is one of them."""
+def check_robot(robot: int | None, n: int, scene: Path | None = None) -> None:
+    """InputError unless the scene (from the file ``scene``, when given) has robots and
+    ``robot`` (when given) is one of them."""
     if n == 0:
-        raise InputError("the scene has no robots")
+        raise InputError(
+            f"{scene}: the scene has no robots" if scene else "the scene has no robots"
+        )
     if robot is not None and not 0 <= robot < n:
         raise InputError(f"--robot {robot}: the scene has robots 0..{n - 1}")
 
@@ -147,7 +150,7 @@ def view_cmd(
     from fleetform.sim import World
 
     sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
-    check_robot(robot, len(sc.robots))
+    check_robot(robot, len(sc.robots), scene)
     encoding = picture_suffix(out)
     quiet = check_one_on_stdout(o=out, save_scene=save_scene)
     check_outputs(out, save_scene)

@@ -63,7 +63,7 @@ def search_cmd(
         raise InputError(f"--method: expected 'fast' or 'paper', got {method!r}")
     sc = _scene(scene, robots, seed, 0, None, None, None)
     n = len(sc.robots)
-    check_robot(robot, n)  # a scene without robots has nobody to search
+    check_robot(robot, n, scene)  # a scene without robots has nobody to search
     rec = Recognizer(dbase=default_dbase())
     params = SearchParams(method="paper" if method == "paper" else "fast")
     who = [robot] if robot is not None else list(range(n))
