@@ -179,6 +179,8 @@ def test_a_scene_without_a_seed_saves_the_seed_its_noise_ran_with(tmp_path):
         (["--robots", "3", "--resolution", "100x100"], "100x100"),
         ([], "exactly one of"),
         (["--robots", "3", "--light", "nan"], "finite number"),
+        # 100000 ran for over a minute
+        (["--robots", "3", "--distractors", "101"], "less than or equal to 100"),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):

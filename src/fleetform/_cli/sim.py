@@ -46,8 +46,16 @@ SeedOpt = Annotated[
         "scene's seed, by default the scene's).",
     ),
 ]
+#: Most orange cubes ``--distractors`` places (100000 ran over a minute; 100 take a second).
+MAX_DISTRACTORS = 100
 DistractorsOpt = Annotated[
-    int, typer.Option("--distractors", min=0, help="Orange distractors in a random fleet's room.")
+    int,
+    typer.Option(
+        "--distractors",
+        min=0,
+        max=MAX_DISTRACTORS,
+        help=f"Orange distractors in a random fleet's room (0-{MAX_DISTRACTORS}).",
+    ),
 ]
 LightOpt = Annotated[
     float | None, typer.Option("--light", help="Light intensity (1.0 default lab light).")
