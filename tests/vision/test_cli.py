@@ -59,7 +59,17 @@ def test_recognize_cli_rejects_bad_files(
     grey = tmp_path / "grey.png"
     cv2.imwrite(str(grey), np.full((240, 320, 3), 128, np.uint8))
     assert run_cli(["vision", "recognize", str(grey), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["detections"] == []
+    out, err = capsys.readouterr()
+    assert json.loads(out)["detections"] == []
+    # a picture without colour: 'no NAO' and nothing more, where the recognizer needs orange
+    why = "the picture has no colour: the recognizer finds NAOs by their orange"
+    assert err == f"fleetform: warning: {grey}: {why}\n"
+    assert run_cli(["vision", "recognize", str(grey)]) == 0
+    assert capsys.readouterr().out == f"{grey}: no NAO ({why})\n"
+    colour = tmp_path / "colour.png"
+    cv2.imwrite(str(colour), np.full((240, 320, 3), (90, 128, 128), np.uint8))
+    assert run_cli(["vision", "recognize", str(colour)]) == 0
+    assert capsys.readouterr().out == f"{colour}: no NAO\n"
     corrupt = tmp_path / "m.npz"
     corrupt.write_bytes(b"PK garbage")
     assert run_cli(["vision", "recognize", str(grey), "--mbase", str(corrupt)]) == 2

@@ -215,11 +215,18 @@ def recognize_cmd(
         ) from None
     if annotate is not None:
         _annotate(img, dets, annotate, image)
+    # a grey picture (all three channels alike) has no orange to find: 'no NAO' said only that
+    colourless = not dets and bool(
+        (img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all()
+    )
+    why = "the picture has no colour: the recognizer finds NAOs by their orange"
     if as_json:
+        if colourless:
+            typer.echo(f"fleetform: warning: {image}: {why}", err=True)
         typer.echo(json.dumps({"image": str(image), "detections": [d.to_json() for d in dets]}))
         return
     if not dets:
-        typer.echo(f"{image}: no NAO", err=quiet)
+        typer.echo(f"{image}: no NAO" + (f" ({why})" if colourless else ""), err=quiet)
         return
     typer.echo(f"{image}: {len(dets)} NAO(s)", err=quiet)
     for i, d in enumerate(dets):
