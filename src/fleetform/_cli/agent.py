@@ -203,12 +203,9 @@ def agent_cmd(
 
 def _phase_line(me: int, phase: Any) -> str:
     """An ended phase as the agent prints it: as ``fleetform mission`` does, its notes after it."""
-    from fleetform._cli.mission import phase_notes
+    from fleetform._cli.mission import phase_line
 
-    notes = phase_notes(phase)
-    return f"robot {me}: {phase.name:>10} {phase.sim_seconds:6.1f} s  {phase.summary}" + (
-        f"  ({notes})" if notes else ""
-    )
+    return f"robot {me}: " + phase_line(phase, markup=False)
 
 
 def _joining_line(

@@ -108,16 +108,28 @@ class _Display:
             else:
                 self.status.update(text)
             return
-        notes = phase_notes(phase)
-        self.console.print(
-            f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {escape(phase.summary)}"
-            + (f"  [yellow]({escape(notes)})[/]" if notes else "")
-        )
+        self.console.print(phase_line(phase))
 
     def close(self) -> None:
         if self.status is not None:
             self.status.stop()
             self.status = None
+
+
+def phase_line(phase: Phase, *, markup: bool = True) -> str:
+    """An ended phase's console line: its name, simulated seconds, summary and notes
+    (``phase_notes``), as ``mission``, ``fleet up`` (from the merged record) and each agent print
+    it; Rich markup unless ``markup`` is False (plain text)."""
+    from rich.markup import escape
+
+    notes = phase_notes(phase)
+    if not markup:
+        return f"{phase.name:>10} {phase.sim_seconds:6.1f} s  {phase.summary}" + (
+            f"  ({notes})" if notes else ""
+        )
+    return f"[bold cyan]{phase.name:>10}[/] {phase.sim_seconds:6.1f} s  {escape(phase.summary)}" + (
+        f"  [yellow]({escape(notes)})[/]" if notes else ""
+    )
 
 
 def phase_notes(phase: Phase) -> str:
