@@ -50,8 +50,15 @@ def _up(tmp_path, *args: str) -> tuple[int, dict, str]:
 def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(tmp_path):
     from fleetform.experiments._sim_mission import simulate_nao_mission
 
-    code, record, _err = _up(tmp_path, "--robots", "3", "--seed", "0", "--drop", "0.2")
+    code, record, err = _up(tmp_path, "--robots", "3", "--seed", "0", "--drop", "0.2")
     assert code == 0, record["failure"]
+    lines = err.splitlines()
+    # the header says the loop as `mission`'s does, the files OUT holds agents/
+    assert lines[0].endswith("profile nao, synchronized, closed loop, 20% of messages dropped"), (
+        lines[0]
+    )
+    wrote = next(line for line in lines if line.startswith("wrote "))
+    assert wrote.endswith(", agents/ (each agent's record, state and log)"), wrote
     assert record["success"] and record["contacts"] == 0
     assert all(a["exit_code"] == 0 for a in record["agents"])
     assert sum(a["dropped"] for a in record["agents"]) > 0

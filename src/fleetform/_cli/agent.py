@@ -301,7 +301,8 @@ def up_cmd(
     if not as_json:
         console.print(
             f"[bold]fleetform fleet up[/]: {n} agents (one process each) and {n} virtual NAOs, "
-            f"Zenoh on loopback, profile {prof.name}, {schedule}"
+            f"Zenoh on loopback, profile {prof.name}, {schedule}, "
+            f"{'open' if open_loop else 'closed'} loop"
             + (f", {drop:.0%} of messages dropped" if drop else "")
             + (f", messages delayed by up to {delay:g} s" if delay else "")
         )

@@ -534,6 +534,8 @@ def _summary_lines(record: dict[str, Any], out: Path) -> list[str]:
         files.append("mission.gif")
     if (out / "frames").exists():
         files.append(f"frames/ ({len(list((out / 'frames').iterdir()))} pictures)")
+    if (out / "agents").is_dir():  # (fleet up's)
+        files.append("agents/ (each agent's record, state and log)")
     lines.append(escape(f"wrote {out}/: {', '.join(files)}"))
     stopped = record.get("interrupted")
     if stopped is not None:
