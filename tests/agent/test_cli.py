@@ -536,3 +536,81 @@ def test_agent_passes_settle_to_its_naoqi_robot(monkeypatch, capsys, argv, settl
     code, text, _ = run([*base, "--robots", "2", "--connect", "tcp/127.0.0.1:7447", *argv], capsys)
     assert code == 0 and "pyramid built" in text
     assert seen["settle_s"] == settle
+
+
+def _console():
+    import io
+
+    from rich.console import Console
+
+    return Console(file=io.StringIO(), highlight=False, soft_wrap=True, width=100)
+
+
+def test_fleet_ups_console_shows_the_merged_phases_as_mission_prints_them(tmp_path):
+    """fleet up's console said only "robot 3: search", "robot 0: search", ... (32 lines for 4
+    robots) and never a phase's summary or notes, which were only in mission.json and the
+    agents' logs. After the fleet's end it prints the merged record's phases with mission's own
+    line (``phase_line``: its notes after it), and says that OUT holds agents/."""
+    from fleetform._cli.agent import _report_up
+    from fleetform._cli.mission import _Display
+    from fleetform.mission import Phase
+
+    phases = [
+        Phase("search", 18.8, summary="10 detections (0: 3, 1: 2, 2: 3, 3: 2)"),
+        Phase("plan", 0.0, summary="min-squared, synchronized, leader robot 3, total 1.39 m"),
+        Phase("correct", 9.5, summary="3 parents found, 3 corrections walked"),
+    ]
+    phases[2].notes += [
+        {"robot": 2, "what": "compass refused 1 step(s); the inertial unit stood in"},
+        {"robot": 1, "what": "compass refused 1 step(s); the inertial unit stood in"},
+    ]
+    entry = {"id": 0, "exit_code": 0, "messages": {"state": 3}, "dropped": 0, "failure": None}
+    record = {
+        "success": True, "failure": None, "max_error_m": None, "errors": [], "contacts": 0,
+        "truth": None, "sim_seconds": 28.3, "wall_seconds": 17.2, "interrupted": None,
+        "bus": {"messages": 3, "bytes": 300}, "phases": [p.to_json() for p in phases],
+        "agents": [entry],
+    }  # fmt: skip
+    out = tmp_path / "up"
+    (out / "agents").mkdir(parents=True)
+    console = _console()
+    _report_up(record, out, console, as_json=False)
+    lines = console.file.getvalue().splitlines()
+    # mission's display, for the same phases
+    display = _Display(False, "")
+    display.console = _console()
+    for p in phases:
+        display("end", p)
+    assert lines[:3] == display.console.file.getvalue().splitlines()
+    assert lines[0] == "    search   18.8 s  10 detections (0: 3, 1: 2, 2: 3, 3: 2)"
+    assert lines[2] == (
+        "   correct    9.5 s  3 parents found, 3 corrections walked  (robots 2, 1: compass "
+        "refused 1 step(s); the inertial unit stood in)"
+    )
+    assert lines[3].startswith("pyramid built: every phase done")
+    assert lines[5].endswith("agents/ (each agent's record, state and log)"), lines
+    assert lines[6] == "  robot 0: exit 0, 3 messages (state 3), 0 dropped"
+
+
+def test_fleet_ups_live_lines_say_each_phase_of_the_fleet_once():
+    """A line per robot and phase: "robot 3: search", "robot 0: search", ... Now one as the
+    first agent comes to a phase, again for a later attempt, and one once every agent ended."""
+    from fleetform._cli.agent import _fleet_lines
+
+    said: set[tuple[int, str]] = set()
+
+    def at(*phases: str, attempt: int = 0) -> list[str]:
+        states = {i: {"phase": ph, "attempt": attempt, "seq": 1} for i, ph in enumerate(phases)}
+        return _fleet_lines({i: s for i, s in states.items() if s["phase"]}, 3, said)
+
+    assert at("", "search", "") == ["fleet: search"]
+    assert at("search", "search", "search") == []
+    assert at("exchange", "search", "search") == ["fleet: exchange"]
+    assert at("exchange", "exchange", "exchange") == []
+    # a first state heard with agents a phase apart: both, in the order they came
+    assert at("plan", "localize", "plan") == ["fleet: localize", "fleet: plan"]
+    assert at("waiting", "plan", "waiting") == ["fleet: waiting for a dead robot to rejoin"]
+    assert at("search", "search", "search", attempt=1) == ["fleet: search (attempt 1)"]
+    assert at("ended", "ended", "correct", attempt=1) == ["fleet: correct (attempt 1)"]
+    assert at("ended", "ended", "ended", attempt=1) == ["fleet: every agent ended"]
+    assert at("ended", "ended", "ended", attempt=1) == []

@@ -59,6 +59,21 @@ def test_agents_that_lose_a_fifth_of_their_messages_agree_and_build_the_pyramid(
     )
     wrote = next(line for line in lines if line.startswith("wrote "))
     assert wrote.endswith(", agents/ (each agent's record, state and log)"), wrote
+    # One live line per phase of the fleet, not one per robot and phase; then the merged
+    # record's phases as `mission` prints them, summaries and notes (they were only in
+    # mission.json and the agents' logs).
+    live = [line.strip() for line in lines if line.startswith("  fleet: ")]
+    assert live[0] == "fleet: search" and live[-1] == "fleet: every agent ended", err
+    assert len(live) == len(set(live)) and "fleet: walk" in live, err
+    assert not [line for line in lines if line.strip().startswith("robot 0: search")], err
+    from fleetform._cli.agent import _phase_of
+    from fleetform._cli.mission import phase_line
+
+    shown = [phase_line(_phase_of(p), markup=False) for p in record["phases"]]
+    at = lines.index(shown[0])
+    assert lines[at : at + len(shown)] == shown, err
+    assert lines[at + len(shown)].startswith("pyramid built: 2 followers"), err
+    assert shown[0].startswith("    search ") and " detections (" in shown[0], shown
     assert record["success"] and record["contacts"] == 0
     assert all(a["exit_code"] == 0 for a in record["agents"])
     assert sum(a["dropped"] for a in record["agents"]) > 0
@@ -143,6 +158,7 @@ def test_a_killed_agent_started_again_rejoins_and_the_fleet_begins_again(tmp_pat
     ]
     assert said == sorted(said), err
     assert sum(line.startswith("robot 1: rejoined ") for line in lines) == 1, err
+    assert any(line.startswith("fleet: ") and line.endswith(" (attempt 1)") for line in lines)
     killed, _, rejoined = (lines[k] for k in said)
     assert killed.endswith(
         "attempt 0; the others stop and wait for it (--on-death rejoin); started again in 3 s "

@@ -273,7 +273,7 @@ def up_cmd(
 ) -> None:
     """Start virtual NAOs and one agent process per robot on loopback, and run the mission.
 
-    Shows the fleet's progress live, collects every agent's record into one mission.json and figure (as `fleetform mission` does, plus each agent's messages under "agents"), and stops everything it started on exit or Ctrl-C. The agents' own records and logs are kept in OUT/agents/.
+    Shows the fleet's phases live (and each kill, restart and rejoin), collects every agent's record into one mission.json and figure (as `fleetform mission` does, plus each agent's messages under "agents"), prints its phases as `fleetform mission` does, and stops everything it started on exit or Ctrl-C. The agents' own records and logs are kept in OUT/agents/.
 
     Exit code 0 when the pyramid stands, 1 when the mission failed, 2 for bad input, 130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (every process it started is stopped, OUT still written).
     """
@@ -306,16 +306,12 @@ def up_cmd(
             + (f", {drop:.0%} of messages dropped" if drop else "")
             + (f", messages delayed by up to {delay:g} s" if delay else "")
         )
-    last: dict[int, Any] = {}
+    said: set[tuple[int, str]] = set()
 
     def show(states: dict[int, dict[str, Any]]) -> None:
-        if as_json:
-            return
-        for i in sorted(states):
-            phase = states[i].get("phase")
-            if phase and last.get(i) != phase:
-                last[i] = phase
-                console.print(f"  robot {i}: [cyan]{phase}[/]")
+        if not as_json:
+            for line in _fleet_lines(states, n, said):
+                console.print(f"  [cyan]{escape(line)}[/]")
 
     def event(line: str) -> None:
         if not as_json:
@@ -360,6 +356,44 @@ def up_cmd(
     _report_up(record, out, console, as_json, exit_on_failure=stopped is None)
     if stopped is not None:
         raise stopped
+
+
+def _fleet_lines(
+    states: dict[int, dict[str, Any]], n: int, said: set[tuple[int, str]]
+) -> list[str]:
+    """fleet up's live lines for its ``n`` agents' latest ``states``: one as the first agent comes
+    to a phase ("fleet: walk"; of a later attempt, after a rejoin, "fleet: search (attempt 1)";
+    under --on-death rejoin, "fleet: waiting for a dead robot to rejoin"), and "fleet: every agent
+    ended" once all have; ``said`` holds the (attempt, phase) already said. (A line per robot
+    said each phase four times over for four robots; the phases' summaries come once the records
+    are merged, ``_report_up``.)"""
+    from fleetform.agent._up import _PHASE_ORDER
+
+    new: list[tuple[int, int, int, str]] = []
+    for st in states.values():
+        phase = st.get("phase")
+        if not isinstance(phase, str) or not phase:
+            continue
+        attempt = int(st.get("attempt", 0))
+        if phase == "ended":
+            ended = len(states) == n and all(s.get("phase") == "ended" for s in states.values())
+            if not ended:
+                continue
+            attempt = -1  # (once, whatever the attempt)
+        if (attempt, phase) not in said:
+            said.add((attempt, phase))
+            # (in the order they came: by attempt, barriers passed, then the mission's order)
+            order = _PHASE_ORDER.index(phase) if phase in _PHASE_ORDER else -1
+            new.append((attempt if attempt >= 0 else 1 << 30, int(st.get("seq", 0)), order, phase))
+    lines = []
+    for attempt, _seq, _order, phase in sorted(new):
+        if phase == "ended":
+            lines.append("fleet: every agent ended")
+        elif phase == "waiting":
+            lines.append("fleet: waiting for a dead robot to rejoin")
+        else:
+            lines.append(f"fleet: {phase}" + (f" (attempt {attempt})" if attempt else ""))
+    return lines
 
 
 def _up_scene(robots: int | None, scene: Path | None, seed: int | None, prof: Any) -> Any:
@@ -420,13 +454,17 @@ def _report_up(
 ) -> None:
     """The summary (JSON on stdout, or lines with one per agent on stderr); exit 1 on failure
     (unless ``exit_on_failure`` is False: an interruption goes on with its own code)."""
-    from fleetform._cli.mission import _summary, _summary_lines
+    from fleetform._cli.mission import _summary, _summary_lines, phase_line
 
     if as_json:
         summary = _summary(record, out)
         summary["agents"] = record["agents"]
         typer.echo(json.dumps(summary, indent=2))
     else:
+        # the phases as `mission` prints them, from the merged record (each agent's own are
+        # in its log)
+        for p in record["phases"]:
+            console.print(phase_line(_phase_of(p)))
         for line in _summary_lines(record, out):
             console.print(line)
         for a in record["agents"]:
@@ -443,3 +481,16 @@ def _report_up(
     sys.stderr.flush()
     if exit_on_failure and not record["success"]:
         raise typer.Exit(1)
+
+
+def _phase_of(entry: dict[str, Any]) -> Any:
+    """A ``Phase`` from its entry in ``mission.json``'s ``phases``."""
+    from fleetform.mission import Phase
+
+    return Phase(
+        name=str(entry["name"]),
+        sim_seconds=float(entry["sim_seconds"]),
+        wall_seconds=float(entry.get("wall_seconds") or 0.0),
+        summary=str(entry["summary"]),
+        notes=list(entry.get("notes") or []),
+    )
