@@ -611,3 +611,43 @@ def test_the_gifs_robot_ids_are_bold_white_on_a_dark_outline_clear_of_the_headin
         assert label.get_path_effects(), "no outline"
         root = tick.get_xydata()[0]
         assert np.hypot(*(root - rec["truth"]["start"][i][:2])) >= 0.08  # off the digit
+
+
+def test_a_detection_the_search_did_not_use_is_a_grey_dashed_box_saying_why() -> None:
+    """A NAO measured beyond the range the mission keeps (``used`` False) is not drawn as a green
+    "NAO found": a dashed grey box edged in black, its caption and a second key line say so."""
+    from fleetform.mission._figures import _caption, _key
+
+    img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    dropped = {
+        "box": [200, 100, 40, 60], "distance_m": 1.77, "bearing_deg": -63.1, "used": False,
+        "range_m": 1.595, "neighbour_m": 1.77,
+    }  # fmt: skip
+    used = {**DETECTIONS[0], "used": True}
+    out = draw_detections(img, [used, dropped])
+    x, y, w, h = (2 * v for v in dropped["box"])
+    top = out[y, x : x + w]
+    assert not (top == (0, 255, 0)).all(axis=1).any()  # no green on its outline
+    grey = (top == (185, 185, 185)).all(axis=1)
+    assert grey.any() and not grey.all()  # dashed
+    x, y, w, h = (2 * v for v in used["box"])
+    assert (out[y, x : x + w] == (0, 255, 0)).all()  # the used one stays green
+    assert _caption(dropped) == "1.77 m, -63.1 deg: beyond 1.595 m, not used"
+    # seen within the range in this frame, dropped by the NAO's more central view
+    assert _caption({**dropped, "distance_m": 1.5}).endswith("not used (1.77 m centred)")
+    assert _caption(used) == "1.02 m, +12.5 deg"
+    key = _key([used, dropped])
+    assert key[1] == "grey dashed box: a NAO measured beyond 1.595 m, not used by the mission"
+    assert len(_key([used])) == 1
+    one_line = draw_detections(img, [used])
+    assert out.shape[0] > one_line.shape[0] + 10  # the second key strip
+
+
+def test_captions_of_boxes_side_by_side_do_not_cover_each_other() -> None:
+    img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    a = {"box": [100, 80, 40, 60], "distance_m": 1.02, "bearing_deg": 12.5}
+    b = {"box": [150, 80, 40, 60], "distance_m": 1.31, "bearing_deg": 2.5}
+    alone = draw_detections(img, [a])[: 2 * 80]  # the frame above the boxes: a's caption
+    both = draw_detections(img, [a, b])[: 2 * 80]
+    x = 2 * 100
+    assert np.array_equal(both[:, x : x + 2 * 50], alone[:, x : x + 2 * 50])

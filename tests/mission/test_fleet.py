@@ -297,3 +297,25 @@ def test_an_inertial_unit_in_other_units_ends_the_search_at_once(gyro, bad):
     # too short a turn to judge, or no inertial unit: nothing said
     assert _inertial_unit_disagrees([15.0] * 4, turn[:4]) is None
     assert _inertial_unit_disagrees([15.0] * 12, [SimpleNamespace(gyro_deg=None)] * 12) is None
+
+
+def test_the_first_searchs_frames_say_which_detections_the_search_dropped_as_out_of_range():
+    """A NAO measured beyond 1.1 x the sensing range is dropped from the report; its boxes in the
+    kept frames say so (``used`` False, the range and the distance dropped), the near one's not."""
+    from fleetform.sim import RobotSpec, Scene
+
+    scene = Scene(
+        robots=[RobotSpec(x=0.0, y=0.0), RobotSpec(x=-0.3, y=0.7), RobotSpec(x=0.4, y=1.25)]
+    )
+    with World.from_scene(scene, rng=0) as world:
+        fleet = RobotFleet(world.robots, sensing_range=1.0)  # far: 1.1 m
+        reports = fleet.search([0], first=True, ctx=_Ctx())
+    assert reports[0].count == 1
+    dets = [d for f in fleet.frames for d in f.detections]
+    near = [d for d in dets if d["used"]]
+    far = [d for d in dets if not d["used"]]
+    assert near and far
+    assert all(d["distance_m"] < 1.0 for d in near)
+    for d in far:
+        assert d["range_m"] == pytest.approx(1.1) and d["neighbour_m"] > 1.1, d
+        assert d["distance_m"] > 1.0, d  # this robot's own views: each measured it far

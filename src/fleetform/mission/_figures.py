@@ -1052,6 +1052,8 @@ def _animation_legend(
 
 
 _GREEN = (0, 255, 0)  # BGR
+_UNUSED = (185, 185, 185)  # BGR: a detection the search did not use (measured out of range)
+_DASH_PX = 8  # dashes (and gaps) of an unused detection's box
 _FONT_SCALE = 0.5  # on the enlarged frame: readable on the textured room
 _READABLE_HEIGHT_PX = 480  # smaller frames are enlarged to at least this, pixel for pixel
 
@@ -1101,6 +1103,11 @@ def _finite(det: Mapping[str, Any], key: str) -> float | None:
     return f if math.isfinite(f) else None
 
 
+def _used(det: Mapping[str, Any]) -> bool:
+    """Whether the search used the detection (``used`` False: measured beyond its range)."""
+    return det.get("used") is not False
+
+
 def _caption(det: Mapping[str, Any]) -> str:
     d = _finite(det, "distance_m")
     parts = [f"{d:.2f} m" if d is not None else "? m"]
@@ -1110,17 +1117,59 @@ def _caption(det: Mapping[str, Any]) -> str:
     o = _finite(det, "orientation_deg")
     if o is not None:
         parts.append(f"facing {o:.0f}")
-    return ", ".join(parts)
+    text = ", ".join(parts)
+    if _used(det):
+        return text
+    far, merged = _finite(det, "range_m"), _finite(det, "neighbour_m")
+    if far is None:
+        return text + ": not used"
+    if d is not None and d > far:
+        return text + f": beyond {far:g} m, not used"
+    # within range itself, but a more central view of the same NAO measured it beyond
+    return text + (f": not used ({merged:.2f} m centred)" if merged is not None else ": not used")
 
 
-def _key(detections: Sequence[Mapping[str, Any]]) -> str:
-    """The frame's caption: what the green marks say."""
+def _key(detections: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The frame's caption, a line or two: what the green (and grey) marks say."""
     parts = ["green box: a NAO found", "distance (m)"]
     if any(_finite(d, "bearing_deg") is not None for d in detections):
         parts.append("bearing (deg, left +)")
     if any(_finite(d, "orientation_deg") is not None for d in detections):
         parts.append("its orientation (deg)")
-    return parts[0] + "; text: " + ", ".join(parts[1:])
+    lines = [parts[0] + "; text: " + ", ".join(parts[1:])]
+    unused = [d for d in detections if not _used(d)]
+    if unused:
+        far = next((f for d in unused if (f := _finite(d, "range_m")) is not None), None)
+        beyond = f"beyond {far:g} m" if far is not None else "out of range"
+        lines.append(f"grey dashed box: a NAO measured {beyond}, not used by the mission")
+    return lines
+
+
+def _overlap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    """Whether the rectangles ``a`` and ``b`` (x0, y0, x1, y1 pixels) overlap."""
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def _patch(tx: int, ty: int, tw: int, th: int, base: int) -> tuple[int, int, int, int]:
+    """The darkened patch (x0, y0, x1, y1) under a caption written at (tx, ty), cv2's text
+    origin, ``tw`` by ``th`` pixels above the baseline and ``base`` below."""
+    return tx - 2, ty - th - 2, tx + tw + 2, ty + base
+
+
+def _dashed_box(img: np.ndarray, x: int, y: int, w: int, h: int, thick: int) -> None:
+    """A dashed rectangle in ``_UNUSED`` edged in black on ``img`` (in place)."""
+    import cv2
+
+    x1, y1 = x + w - 1, y + h - 1
+    for a, b in (((x, y), (x1, y)), ((x, y1), (x1, y1)), ((x, y), (x, y1)), ((x1, y), (x1, y1))):
+        length = max(abs(b[0] - a[0]), abs(b[1] - a[1]))
+        for s0 in range(0, length + 1, 2 * _DASH_PX):
+            s1 = min(length, s0 + _DASH_PX)
+            f0, f1 = s0 / max(length, 1), s1 / max(length, 1)
+            p0 = (round(a[0] + f0 * (b[0] - a[0])), round(a[1] + f0 * (b[1] - a[1])))
+            p1 = (round(a[0] + f1 * (b[0] - a[0])), round(a[1] + f1 * (b[1] - a[1])))
+            cv2.line(img, p0, p1, (0, 0, 0), thick + 2)  # a dark edge: it reads on white
+            cv2.line(img, p0, p1, _UNUSED, thick)
 
 
 def _strip(width: int, text: str, scale: float) -> np.ndarray:
@@ -1144,11 +1193,14 @@ def draw_detections(
 
     A frame under 480 px tall is first enlarged by a whole factor, pixel for pixel (nearest
     neighbour), so that the text is readable. Each detection's box ([x, y, w, h] pixels of the
-    original frame) is a bright green rectangle; its distance, bearing and orientation, as far as
-    the detection has them ("1.23 m, +12.5 deg"; "? m" without a distance), are written above
-    the box (below it, or inside, when there is no room) on a darkened patch. ``label`` (e.g.
+    original frame) is a bright green rectangle, or a grey dashed one for a detection the search
+    did not use (``used`` False: its NAO measured beyond ``range_m``, its own distance or, at
+    ``neighbour_m``, that of the NAO's more central view); its distance, bearing and orientation,
+    as far as the detection has them ("1.23 m, +12.5 deg"; "? m" without a distance; "1.77 m,
+    -63.1 deg: beyond 1.60 m, not used"), are written above the box (below it, or inside, when
+    there is no room) on a darkened patch. ``label`` (e.g.
     "robot 0, yaw +48, theta 0") goes on a black strip above the frame and, when there are
-    detections, a key saying what the marks are on a strip below it. Raises InputError for
+    detections, a key saying what the marks are on a strip below it (two with one not used). Raises InputError for
     anything but an (H, W, 3) uint8 image or a detection without a usable box.
     """
     import cv2
@@ -1162,24 +1214,31 @@ def draw_detections(
     font = cv2.FONT_HERSHEY_SIMPLEX
     thick = 2 if k > 1 else 1
     scaled = [(x * k, y * k, w * k, h * k) for x, y, w, h in boxes]
-    for x, y, w, h in scaled:
-        cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), _GREEN, thick)
+    for det, (x, y, w, h) in zip(detections, scaled, strict=True):
+        if _used(det):
+            cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), _GREEN, thick)
+        else:
+            _dashed_box(out, x, y, w, h, thick)
+    taken: list[tuple[int, int, int, int]] = []  # the captions placed, x0, y0, x1, y1
     for det, (x, y, _w, h) in zip(detections, scaled, strict=True):
         text = _caption(det)
+        colour = _GREEN if _used(det) else _UNUSED
         (tw, th), base = cv2.getTextSize(text, font, _FONT_SCALE, 1)
-        if y - 4 - th >= 0:  # above the box
-            ty = y - 4
-        elif y + h + 3 + th + base <= h_img:  # below the box
-            ty = y + h + 3 + th
-        else:  # inside, under its top edge
-            ty = max(y, 0) + th + 4
         tx = min(max(x, 0), max(0, w_img - tw))
-        _darken(out, tx - 2, ty - th - 2, tx + tw + 2, ty + base)
-        cv2.putText(out, text, (tx, ty), font, _FONT_SCALE, _GREEN, 1, cv2.LINE_AA)
+        # above the box, below it, inside under its top edge; then higher above it, clear of
+        # the captions already placed (two NAOs side by side had theirs on top of each other)
+        step = th + base + 5
+        tries = [y - 4, y + h + 3 + th, max(y, 0) + th + 4] + [y - 4 - k * step for k in (1, 2, 3)]
+        fits = [b for b in tries if b - th - 2 >= 0 and b + base <= h_img] or [max(y, 0) + th + 4]
+        free = [b for b in fits if not any(_overlap(_patch(tx, b, tw, th, base), r) for r in taken)]
+        ty = (free or fits)[0]
+        taken.append(_patch(tx, ty, tw, th, base))
+        _darken(out, *taken[-1])
+        cv2.putText(out, text, (tx, ty), font, _FONT_SCALE, colour, 1, cv2.LINE_AA)
     rows = []
     if label:
         rows.append(_strip(w_img, str(label), _FONT_SCALE))
     rows.append(out)
     if detections:
-        rows.append(_strip(w_img, _key(detections), 0.42))
+        rows += [_strip(w_img, line, 0.42) for line in _key(detections)]
     return np.vstack(rows) if len(rows) > 1 else out

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from fleetform.localize import Report
     from fleetform.plan import Trajectory
     from fleetform.robot import CameraSpec, Robot
-    from fleetform.vision import Detection, Recognizer, SearchParams, Sighting
+    from fleetform.vision import Detection, Recognizer, SearchParams, SearchResult, Sighting
 
 __all__ = [
     "Context",
@@ -207,7 +207,10 @@ class Moved:
 
 @dataclass(frozen=True)
 class SavedFrame:
-    """One picture of the first search: whose, at which head yaw and orientation, what was seen."""
+    """One picture of the first search: whose, at which head yaw and orientation, what was seen
+    (``detections``: box, distance, bearing, confidence and, once the search has merged its
+    sightings, ``used``: False, with ``range_m`` and ``neighbour_m``, for a NAO it dropped as
+    measured beyond 1.1 x the sensing range)."""
 
     robot: int
     head_yaw_deg: float
@@ -495,13 +498,15 @@ class RobotFleet:
             if self._searches[i] % 2:
                 params = replace(params, turn_deg=-params.turn_deg)
             self._searches[i] += 1
+            placed: list[tuple[dict[str, Any], int]] = []  # a kept frame's detection, sighting
             result = search_neighbors(
                 self._answerable[i],
                 recognizer=self.recognizer,
                 params=params,
                 orientation_deg=self.headings[i].orientation_deg,
-                frame_sink=self._frame_sink(i) if first else None,
+                frame_sink=self._frame_sink(i, placed) if first else None,
             )
+            _mark_used(placed, result, far)
             unit = _inertial_unit_disagrees(result.commanded_deg, result.turn)
             if unit is not None:
                 raise RobotFailed(i, unit)  # (its compass, and every turn after, would be off)
@@ -523,7 +528,11 @@ class RobotFleet:
                 ctx.note(i, "sees nobody")
         return out
 
-    def _frame_sink(self, i: int) -> Any:
+    def _frame_sink(self, i: int, placed: list[tuple[dict[str, Any], int]]) -> Any:
+        """What keeps robot ``i``'s pictures with detections (up to ``frames_per_robot``),
+        each detection's dict in ``placed`` with the index of its sighting in the search."""
+        seen = [0]  # the search's sightings so far: the frame's are the next ones
+
         def sink(
             image: NDArray[np.uint8],
             detections: list[Detection],
@@ -531,6 +540,8 @@ class RobotFleet:
             yaw: float,
             orientation: float,
         ) -> None:
+            first = seen[0]
+            seen[0] += len(sightings)
             if not detections or sum(f.robot == i for f in self.frames) >= self.frames_per_robot:
                 return
             dets = [
@@ -542,6 +553,7 @@ class RobotFleet:
                 }
                 for d, s in zip(detections, sightings, strict=True)
             ]
+            placed.extend((d, first + k) for k, d in enumerate(dets))
             self.frames.append(SavedFrame(i, yaw, orientation, image.copy(), dets))
 
         return sink
@@ -693,6 +705,25 @@ class RobotFleet:
             if j >= 0 and d[j] <= 2.0 * self.body_radius + 0.01:
                 other = j
         return Moved(blocked=True, converged=converged, other=other, where=where)
+
+
+def _mark_used(
+    placed: Sequence[tuple[dict[str, Any], int]], result: SearchResult, far: float
+) -> None:
+    """Say of each kept frame's detection (its dict, and its sighting's index in ``result``, a
+    ``SearchResult``) whether the search used it: its sighting merged into a neighbour whose
+    distance (its most central sighting's) is within ``far`` metres. One not used gets
+    ``used`` False, ``range_m`` (``far``) and ``neighbour_m``, the distance that was dropped."""
+    group_of = {s: g for g, members in enumerate(result.groups) for s in members}
+    for det, s in placed:
+        g = group_of.get(s)
+        if g is None:
+            continue
+        d = float(result.observations[g].distance_m)
+        det["used"] = d <= far
+        if d > far:
+            det["range_m"] = round(far, 3)
+            det["neighbour_m"] = round(d, 3)
 
 
 def _inertial_unit_disagrees(commanded: Sequence[float], turn: Sequence[Any]) -> str | None:
