@@ -319,3 +319,18 @@ def test_the_first_searchs_frames_say_which_detections_the_search_dropped_as_out
     for d in far:
         assert d["range_m"] == pytest.approx(1.1) and d["neighbour_m"] > 1.1, d
         assert d["distance_m"] > 1.0, d  # this robot's own views: each measured it far
+
+
+def test_a_search_samples_the_path_before_and_after_its_turn():
+    """The path has the turn where it was made: with only the search's two ends a drawing turned
+    the robot slowly over the whole search."""
+    with World.from_scene(random_scene(2, seed=1), rng=0) as world:
+        fleet = RobotFleet(world.robots, truth=world.true_poses)
+        fleet.search([0], first=False, ctx=_Ctx())
+        paths = fleet.paths()
+    assert paths is not None
+    theta = [row[3] for row in paths[0]]
+    assert len(theta) == 4  # the start, before the turn, after it, the end of the search
+    turned = (theta[2] - theta[0]) % 360.0
+    assert abs(theta[1] - theta[0]) < 2.0 and abs(turned - 180.0) < 5.0, theta
+    assert abs(theta[3] - theta[2]) < 2.0 and paths[1] == paths[1][:1], paths

@@ -504,7 +504,7 @@ class RobotFleet:
                 recognizer=self.recognizer,
                 params=params,
                 orientation_deg=self.headings[i].orientation_deg,
-                frame_sink=self._frame_sink(i, placed) if first else None,
+                frame_sink=self._search_sink(i, placed, len(params.yaws()), first, ctx),
             )
             _mark_used(placed, result, far)
             unit = _inertial_unit_disagrees(result.commanded_deg, result.turn)
@@ -528,10 +528,21 @@ class RobotFleet:
                 ctx.note(i, "sees nobody")
         return out
 
-    def _frame_sink(self, i: int, placed: list[tuple[dict[str, Any], int]]) -> Any:
-        """What keeps robot ``i``'s pictures with detections (up to ``frames_per_robot``),
-        each detection's dict in ``placed`` with the index of its sighting in the search."""
-        seen = [0]  # the search's sightings so far: the frame's are the next ones
+    def _search_sink(
+        self,
+        i: int,
+        placed: list[tuple[dict[str, Any], int]],
+        scan_frames: int,
+        keep: bool,
+        ctx: Context,
+    ) -> Any:
+        """What robot ``i``'s search calls with each picture: it samples the path on the last
+        picture of the first scan (``scan_frames`` pictures) and on the first after the turn,
+        so that the path has the turn where it was made (with its two ends only, a drawing
+        turned the robot over the whole search); ``keep`` (the first search), it keeps the
+        pictures with detections (up to ``frames_per_robot``), each detection's dict in
+        ``placed`` with the index of its sighting in the search."""
+        seen = [0, 0]  # the search's pictures and sightings so far: the frame's are the next
 
         def sink(
             image: NDArray[np.uint8],
@@ -540,8 +551,13 @@ class RobotFleet:
             yaw: float,
             orientation: float,
         ) -> None:
-            first = seen[0]
-            seen[0] += len(sightings)
+            first = seen[1]
+            seen[0] += 1
+            seen[1] += len(sightings)
+            if seen[0] in (scan_frames, scan_frames + 1):  # before the turn, after it
+                self._sample(i, ctx)
+            if not keep:
+                return
             if not detections or sum(f.robot == i for f in self.frames) >= self.frames_per_robot:
                 return
             dets = [
