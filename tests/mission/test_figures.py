@@ -182,7 +182,12 @@ def test_animate_mission_gif() -> None:
     with Image.open(io.BytesIO(data)) as im:
         assert im.n_frames == 6
         assert im.size == (480, 480)
-        assert im.info.get("duration") == 200
+        durations = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            durations.append(im.info.get("duration"))
+    # the start held 1 s, the pyramid built 2.5 s (it showed for 1 / fps before the loop)
+    assert durations == [1000, 200, 200, 200, 200, 2500]
 
 
 def test_the_gif_marks_a_killed_robot_on_its_last_frame_where_it_stopped() -> None:

@@ -757,7 +757,8 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     not by the simulated one; its path is only its start and final pose), and "killed (robot
     N)" in the legend. The room's walls and distractors are drawn as in ``plot_mission``. A
     legend names the marks, above every robot; a timeline along the bottom
-    shows the phases and the progress, with a caption. The GIF loops forever.
+    shows the phases and the progress, with a caption. Each frame lasts 1 / ``fps`` s but the
+    first, held 1 s, and the last, held 2.5 s, before the GIF loops (forever).
 
     Raises InputError if the record has no ground truth, or for frames < 1 or fps <= 0.
     """
@@ -982,9 +983,23 @@ class _Timeline:
         self.counter.set_text(f"frame {k + 1}/{frames}")  # also keeps every frame distinct
 
 
+#: How long the GIF shows its first frame (the start) and its last (the formation built), ms.
+HOLD_FIRST_MS, HOLD_LAST_MS = 1000, 2500
+
+
+def _durations(frames: int, fps: float) -> list[int]:
+    """Each frame's duration, ms: 1 / ``fps``, the first held ``HOLD_FIRST_MS`` and the last
+    ``HOLD_LAST_MS`` (at 100 ms a frame, the pyramid built showed for 0.1 s before the loop)."""
+    out = [max(10, round(1000 / fps))] * frames
+    if frames > 1:
+        out[0] = max(out[0], HOLD_FIRST_MS)
+    out[-1] = max(out[-1], HOLD_LAST_MS)
+    return out
+
+
 def _gif(draw: Callable[..., np.ndarray], times: np.ndarray, t1: float, fps: float) -> bytes:
     """The frames drawn at ``times`` as a looping GIF, one palette for all of them (from the
-    last frame with every contact shown)."""
+    last frame with every contact shown), the first and last frames held (``_durations``)."""
     from PIL import Image
 
     frames = times.shape[0]
@@ -1000,7 +1015,7 @@ def _gif(draw: Callable[..., np.ndarray], times: np.ndarray, t1: float, fps: flo
         format="GIF",
         save_all=True,
         append_images=images[1:],
-        duration=max(10, round(1000 / fps)),
+        duration=_durations(frames, fps),
         loop=0,
         optimize=False,
     )
