@@ -656,3 +656,26 @@ def test_captions_of_boxes_side_by_side_do_not_cover_each_other() -> None:
     both = draw_detections(img, [a, b])[: 2 * 80]
     x = 2 * 100
     assert np.array_equal(both[:, x : x + 2 * 50], alone[:, x : x + 2 * 50])
+
+
+def test_the_gifs_timeline_names_its_phases_and_skips_those_that_took_no_time() -> None:
+    """Exchange, localize and plan take no simulated time: they get no band (the two greys
+    alternated through them, and search and walk came out the same shade) and the caption
+    names them; each band that took time has its phase's colour, and its name where it fits."""
+    from matplotlib.colors import to_hex
+
+    from fleetform.mission._figures import _Animation
+
+    rec = _record()
+    zero = {"sim_seconds": 0.0, "wall_seconds": 0.0, "summary": "", "notes": []}
+    rec["phases"][1:1] = [{**zero, "name": n} for n in ("exchange", "localize", "plan")]
+    rec["phases"].append({**zero, "name": "correct", "sim_seconds": 0.1})
+    anim = _Animation(rec, 2)
+    bands = anim.timeline.bands
+    assert [name for name, _band in bands] == ["search", "walk", "correct"]
+    colours = [to_hex(band.get_facecolor()) for _name, band in bands]
+    assert len(set(colours)) == 3, colours
+    shown = [t.get_text() for t in anim.timeline.names if t.get_visible()]
+    assert shown == ["search", "walk"]  # 'correct' has 0.1 s of 20: no room for its name
+    captions = [t.get_text() for t in anim.fig.texts]
+    assert any("exchange, localize, plan: no simulated time" in c for c in captions), captions

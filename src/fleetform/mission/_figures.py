@@ -756,8 +756,9 @@ def animate_mission(record: Record, *, frames: int = 60, fps: float = 10) -> byt
     frame, where it stopped (the record times the kill by the wall clock, ``faults.kill.at``,
     not by the simulated one; its path is only its start and final pose), and "killed (robot
     N)" in the legend. The room's walls and distractors are drawn as in ``plot_mission``. A
-    legend names the marks, above every robot; a timeline along the bottom
-    shows the phases and the progress, with a caption. Each frame lasts 1 / ``fps`` s but the
+    legend names the marks, above every robot; a timeline along the bottom shows the phases
+    (a band of its colour for each that took simulated time, its name on it where it fits; the
+    caption names those that took none) and the progress. Each frame lasts 1 / ``fps`` s but the
     first, held 1 s, and the last, held 2.5 s, before the GIF loops (forever).
 
     Raises InputError if the record has no ground truth, or for frames < 1 or fps <= 0.
@@ -810,7 +811,7 @@ class _Animation:
         self.marks = _Marks(ax, truth, _colours(n), contacts, killed=killed, killed_from=t1)
         _animation_legend(ax, slot_label, len(contacts) > 0, killed, room)
         self.marks.add_clock(ax)
-        self.timeline = _Timeline(fig, edges, t0, t1)
+        self.timeline = _Timeline(fig, edges, t0, t1, self.canvas.get_renderer())
 
     def _slots_note(self, t: float) -> str:
         """What the clock adds while a replanned mission walks a plan the record does not hold
@@ -956,27 +957,74 @@ class _Marks:
         )
 
 
-class _Timeline:
-    """Along the bottom: one band per phase, the elapsed part in blue, the frame counter."""
+#: Each phase's band on the GIF's timeline (light, so that the blue progress and the names read
+#: on them); a phase of another name takes the next of ``_PHASE_OTHER``.
+_PHASE_COLOURS = {
+    "search": "#fdd49e",
+    "exchange": "#e0e0e0",
+    "localize": "#e0e0e0",
+    "plan": "#e0e0e0",
+    "walk": "#c7e9c0",
+    "turn": "#dadaeb",
+    "correct": "#fcbba1",
+}
+_PHASE_OTHER = ("0.86", "0.76")
 
-    def __init__(self, fig: Figure, edges: list[tuple[str, float, float]], t0: float, t1: float):
+
+class _Timeline:
+    """Along the bottom: one band per phase that took simulated time, each phase its colour and
+    its name on it where the name fits, the elapsed part in blue, the frame counter; the phases
+    that took none (exchange, localize, plan: instant on the simulated clock) named in the
+    caption."""
+
+    def __init__(
+        self,
+        fig: Figure,
+        edges: list[tuple[str, float, float]],
+        t0: float,
+        t1: float,
+        renderer: Any = None,
+    ):
         from matplotlib.patches import Rectangle
 
-        tl = fig.add_axes((0.12, 0.035, 0.84, 0.03))
+        tl = fig.add_axes((0.12, 0.025, 0.84, 0.04))
         tl.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
         tl.set_ylim(0, 1)
         tl.set_xticks([])
         tl.set_yticks([])
-        for k, (_name, a, b) in enumerate(edges):
-            tl.add_patch(Rectangle((a, 0), b - a, 1, fc="0.88" if k % 2 else "0.78", ec="none"))
+        self.bands: list[tuple[str, Any]] = []
+        self.names: list[Any] = []
+        others: dict[str, str] = {}
+        instant: list[str] = []
+        for name, a, b in edges:
+            if b <= a:
+                if name not in instant:
+                    instant.append(name)
+                continue
+            fc = _PHASE_COLOURS.get(name) or others.setdefault(
+                name, _PHASE_OTHER[len(others) % len(_PHASE_OTHER)]
+            )
+            band = Rectangle((a, 0), b - a, 1, fc=fc, ec="white", lw=0.8)
+            tl.add_patch(band)
+            self.bands.append((name, band))
+            label = tl.text(
+                (a + b) / 2, 0.64, name, ha="center", va="center", fontsize=5.5, color="0.2",
+                zorder=4, clip_on=True,
+            )  # fmt: skip
+            self.names.append(label)
+        if renderer is not None:  # a name wider than its band is left out (the clock says it)
+            for label, (_name, band) in zip(self.names, self.bands, strict=True):
+                wide = label.get_window_extent(renderer).width
+                label.set_visible(wide + 2 <= band.get_window_extent(renderer).width)
         self.t0 = t0
-        self.done = Rectangle((t0, 0.25), 0.0, 0.5, fc="tab:blue", ec="none", zorder=3)
+        # the progress along the band's foot, under the names
+        self.done = Rectangle((t0, 0.0), 0.0, 0.3, fc="tab:blue", ec="none", zorder=3)
         tl.add_patch(self.done)
-        self.counter = fig.text(0.96, 0.075, "", ha="right", va="bottom", fontsize=6, color="0.45")
-        fig.text(
-            0.12, 0.075, "phases (grey bands), time elapsed (blue)", ha="left", va="bottom",
-            fontsize=6, color="0.45",
-        )  # fmt: skip
+        self.counter = fig.text(0.96, 0.072, "", ha="right", va="bottom", fontsize=6, color="0.45")
+        caption = "phases, time elapsed (blue)"
+        if instant:
+            caption = f"phases ({', '.join(instant)}: no simulated time), time elapsed (blue)"
+        fig.text(0.12, 0.072, caption, ha="left", va="bottom", fontsize=6, color="0.45")
 
     def show(self, t: float, k: int, frames: int) -> None:
         self.done.set_width(t - self.t0)
