@@ -679,3 +679,20 @@ def test_the_gifs_timeline_names_its_phases_and_skips_those_that_took_no_time() 
     assert shown == ["search", "walk"]  # 'correct' has 0.1 s of 20: no room for its name
     captions = [t.get_text() for t in anim.fig.texts]
     assert any("exchange, localize, plan: no simulated time" in c for c in captions), captions
+
+
+@pytest.mark.parametrize(
+    ("mission", "how"),
+    [
+        ({"schedule": "synchronized", "closed_loop": True}, "(nao, synchronized, closed loop)"),
+        ({"schedule": "leader-first", "closed_loop": False}, "(nao, leader-first, open loop)"),
+        (None, "(nao)"),
+    ],
+)
+def test_the_titles_name_the_schedule_and_the_loop(mission, how) -> None:
+    """A synchronized closed-loop run and a leader-first open-loop one had the same titles."""
+    from fleetform.mission._figures import _Animation
+
+    rec = {**_record(), "mission": mission}
+    assert _title(plot_mission(rec)).startswith(f"3 robots {how}, seed 11: success")
+    assert _Animation(rec, 2).ax.get_title() == f"3 robots {how}, seed 11: success"

@@ -233,10 +233,24 @@ def _cm(value: Any) -> str:
     return f"{100 * v:.1f} cm" if math.isfinite(v) else "n/a"
 
 
-def _title(record: Record, n: int, truth: _Truth | None, note: str = "", width: int = 80) -> str:
+def _how(record: Record, n: int) -> str:
+    """The fleet and how it ran, "8 robots (nao, synchronized, closed loop)": the ``n`` robots,
+    the profile's name, the mission's schedule and loop, as far as the record has them."""
     profile = record.get("profile") or {}
     name = profile.get("name") if isinstance(profile, Mapping) else None
-    who = f"{n} robot{'s' if n != 1 else ''}" + (f" ({name})" if name else "")
+    mission = record.get("mission")
+    mission = mission if isinstance(mission, Mapping) else {}
+    schedule = mission.get("schedule")
+    closed = mission.get("closed_loop")
+    parts = [str(v) for v in (name, schedule) if v]
+    if isinstance(closed, bool):
+        parts.append("closed loop" if closed else "open loop")
+    who = f"{n} robot{'s' if n != 1 else ''}"
+    return who + (f" ({', '.join(parts)})" if parts else "")
+
+
+def _title(record: Record, n: int, truth: _Truth | None, note: str = "", width: int = 80) -> str:
+    who = _how(record, n)
     seed = record.get("seed")
     who += f", seed {seed}" if seed is not None else ", no seed"
     if record.get("success"):
@@ -432,7 +446,8 @@ def plot_mission(record: Record) -> Figure:
     Without ground truth (``truth`` None, real robots) the slots and pattern are drawn in the
     common frame, each slot labelled with its robot and that robot's error. Without a plan
     (``plan`` None) only the starts, paths and contacts are drawn. The title gives the number of
-    robots, the seed, success or the failure reason, and the max / median error.
+    robots, the profile, the schedule and the loop ("8 robots (nao, synchronized, closed
+    loop)"), the seed, success or the failure reason, and the max / median error.
     """
     from matplotlib.figure import Figure
 
@@ -868,10 +883,8 @@ def _animation_axes(ax: Axes, record: Record, n: int, pts: list[np.ndarray]) -> 
     seed = record.get("seed")
     outcome = "success" if record.get("success") else "failed"
     ax.set_title(
-        f"{n} robot{'s' if n != 1 else ''}"
-        + (f", seed {seed}" if seed is not None else "")
-        + f" ({outcome})",
-        fontsize=9,
+        _how(record, n) + (f", seed {seed}" if seed is not None else "") + f": {outcome}",
+        fontsize=8,
     )
 
 
