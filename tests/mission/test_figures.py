@@ -696,3 +696,33 @@ def test_the_titles_name_the_schedule_and_the_loop(mission, how) -> None:
     rec = {**_record(), "mission": mission}
     assert _title(plot_mission(rec)).startswith(f"3 robots {how}, seed 11: success")
     assert _Animation(rec, 2).ax.get_title() == f"3 robots {how}, seed 11: success"
+
+
+@pytest.mark.parametrize("below", [0.06, 0.08, 0.16])
+def test_an_error_label_keeps_off_start_ids_and_heading_lines(below) -> None:
+    """A follower's "1.5 cm" sat on a start's id ("7") and heading lines crossed error labels:
+    each goes round its point where it meets neither."""
+    rec = _record()
+    finals = rec["truth"]["final"]
+    for f in finals:
+        f[2] = -60.0  # heading ticks up-right, through where a label may go
+    start = [finals[0][0] + 0.02, finals[0][1] - below, 0.0]
+    rec["truth"]["start"][0] = start
+    rec["truth"]["paths"][0][0][1:] = start
+    rec["truth"]["paths"][0][1][1:] = start
+    fig = plot_mission(rec)
+    ax = fig.axes[0]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    r = FigureCanvasAgg(fig).get_renderer()
+    errors = [t.get_window_extent(r) for t in ax.texts if t.get_text().endswith(" cm")]
+    ids = [t.get_window_extent(r) for t in ax.texts if t.get_text().isdigit()]
+    assert len(errors) == 2 and len(ids) == 3
+    ticks = [ln for ln in ax.lines if ln.get_color() == "black" and len(ln.get_xydata()) == 2]
+    assert len(ticks) == 3
+    for box in errors:
+        assert not any(box.overlaps(i) for i in ids), (box, ids)
+        for tick in ticks:
+            a, b = ax.transData.transform(tick.get_xydata())
+            pts = a + np.linspace(0, 1, 20)[:, None] * (b - a)
+            assert not any(box.contains(*p) for p in pts), box

@@ -434,7 +434,8 @@ def plot_mission(record: Record) -> Figure:
     a NAO's body, 0.15 m, in a record without one; the leader's slot green), thin grey lines from each slot to its
     parent slot, the final poses (filled markers with a heading tick), each follower's error as a
     short red segment from where it stands to where the pattern puts it relative to its parent
-    (parent's final position + slot_i - slot_parent, turned into the world) labelled in cm, and
+    (parent's final position + slot_i - slot_parent, turned into the world) labelled in cm (the
+    label round its point where it meets the fewest marks: heading lines, paths, start ids), and
     contact events as red crosses. A robot ``fleet up --kill`` killed (``faults.kill``, unless it
     was restarted) gets a black cross on its final pose, where it stopped, and "killed (robot N)"
     in the legend. With the room (``truth.room``: a simulated world's size and distractor
@@ -483,7 +484,8 @@ def plot_mission(record: Record) -> Figure:
         label = f"killed (robot {killed})"
         ax.plot([f[0]], [f[1]], zorder=8, label=label, **_KILLED)
         handles.append(_line(label=label, **_KILLED))
-    if plan is not None and _draw_errors(ax, record, plan, truth, n, pts):
+    labels: list[tuple[str, np.ndarray]] = []  # error labels, placed once the limits are set
+    if plan is not None and _draw_errors(ax, record, plan, truth, n, pts, labels):
         handles.append(_line(color=ERROR, lw=1.8, label="error to the pattern (cm)"))
     if plan is not None and truth is None:
         _label_slots(ax, plan, n)
@@ -507,6 +509,15 @@ def plot_mission(record: Record) -> Figure:
     if truth is not None and room is not None:
         pts += _room_points(room, truth, contacts)
     _limits(ax, pts)
+    if truth is not None:
+        links = []  # the pattern's lines, slot to parent slot
+        if plan is not None and world_slots is not None:
+            links = [
+                world_slots[[k, plan.parent[k]]]
+                for k in range(1, len(world_slots))
+                if 0 <= plan.parent[k] < len(world_slots)
+            ]
+        _place_error_labels(ax, truth, labels, links)
     if room is not None:
         handles += _draw_room(ax, room)
     ax.grid(True, linewidth=0.3, alpha=0.6, zorder=0)
@@ -637,10 +648,17 @@ def _walk_handles(n: int, colours: Sequence[Any]) -> list[Any]:
 
 
 def _draw_errors(
-    ax: Axes, record: Record, plan: _Plan, truth: _Truth | None, n: int, pts: list[np.ndarray]
+    ax: Axes,
+    record: Record,
+    plan: _Plan,
+    truth: _Truth | None,
+    n: int,
+    pts: list[np.ndarray],
+    labels: list[tuple[str, np.ndarray]],
 ) -> bool:
     """Each follower's error: with truth a red segment from where it stands to where its parent
-    wants it, labelled in cm; without, the label under its slot. Whether any was drawn."""
+    wants it, its label in cm added to ``labels`` with the segment ((2, 2): here, wanted) for
+    ``_place_error_labels``; without, the label under its slot. Whether any was drawn."""
     drew = False
     for e in record.get("errors") or []:
         try:
@@ -658,15 +676,7 @@ def _draw_errors(
             want = truth.final[j, :2] + truth.rotation @ (plan.slots[si] - plan.slots[sj])
             ax.plot([here[0], want[0]], [here[1], want[1]], color=ERROR, lw=1.8, zorder=7)
             ax.plot([want[0]], [want[1]], ls="none", marker=".", ms=5, color=ERROR, zorder=7)
-            ax.annotate(
-                text,
-                (want[0], want[1]),
-                xytext=(7, -11),
-                textcoords="offset points",
-                fontsize=7,
-                color=ERROR,
-                zorder=9,
-            )
+            labels.append((text, np.array([here, want])))
             pts.append(want[None, :])
         else:
             q = plan.slots[si]
@@ -682,6 +692,73 @@ def _draw_errors(
             )
         drew = True
     return drew
+
+
+_ERROR_FONT = 7  # points
+# where an error label may go from the point its parent wants the follower at, offset points
+# (ha, va of its text): below right first, as it always went, then round the point
+_LABEL_SPOTS = [
+    ((7, -11), "left", "baseline"), ((7, 5), "left", "baseline"), ((-7, -11), "right", "baseline"),
+    ((-7, 5), "right", "baseline"), ((0, -17), "center", "baseline"), ((0, 9), "center", "baseline"),
+    ((10, -3), "left", "center"), ((-10, -3), "right", "center"),
+]  # fmt: skip
+
+
+def _place_error_labels(
+    ax: Axes, truth: _Truth, labels: list[tuple[str, np.ndarray]], links: Sequence[np.ndarray]
+) -> None:
+    """Write each error label (text, (2, 2) its segment: here, wanted; world frame) at the spot
+    round the wanted point that meets the fewest marks: heading ticks, error segments, paths,
+    the pattern's ``links`` ((2, 2) each), start and final markers, the start ids and the
+    labels already placed (one below right of
+    each point crossed the robot's heading line or sat on a start id). In display pixels, with
+    the limits set; text sizes estimated from the font size."""
+    ax.apply_aspect()  # the axes box as drawn, for transData
+    px = ax.figure.dpi / 72.0  # pixels per point
+    to_px = ax.transData.transform
+    segments = [to_px(seg) for _t, seg in labels] + [to_px(link) for link in links]
+    for i in range(len(truth.final)):
+        f = truth.final[i]
+        segments.append(to_px(np.array([f[:2], f[:2] + TICK_M * _heading(f[2])])))
+        path = to_px(truth.paths[i][:, 1:3])
+        segments += [path[k : k + 2] for k in range(len(path) - 1)]
+    boxes = []  # x0, y0, x1, y1 pixels (y up)
+    for i in range(len(truth.start)):
+        s, f = to_px(truth.start[i, :2]), to_px(truth.final[i, :2])
+        boxes += [(*(s - 5 * px), *(s + 5 * px)), (*(f - 5 * px), *(f + 5 * px))]
+        w = 0.62 * 8 * len(str(i)) * px
+        boxes.append((s[0] + 6 * px, s[1] + 5 * px, s[0] + 6 * px + w, s[1] + 13 * px))
+    for text, seg in labels:
+        anchor = to_px(seg[1])
+        w, h = 0.62 * _ERROR_FONT * len(text) * px, 0.75 * _ERROR_FONT * px
+        best: tuple[int, int, Any] | None = None
+        for rank, ((dx, dy), ha, va) in enumerate(_LABEL_SPOTS):
+            x = anchor[0] + dx * px - {"left": 0.0, "center": w / 2, "right": w}[ha]
+            y = anchor[1] + dy * px - (h / 2 if va == "center" else 0.0)
+            box = (x - 3, y - 3, x + w + 3, y + h + 3)
+            hits = sum(_overlap_f(box, b) for b in boxes)
+            hits += sum(_crosses(box, seg_px) for seg_px in segments)
+            if best is None or (hits, rank) < best[:2]:
+                best = (hits, rank, (dx, dy, ha, va, box))
+        assert best is not None
+        dx, dy, ha, va, box = best[2]
+        boxes.append(box)
+        ax.annotate(
+            text, tuple(seg[1]), xytext=(dx, dy), textcoords="offset points", ha=ha, va=va,
+            fontsize=_ERROR_FONT, color=ERROR, zorder=9,
+        )  # fmt: skip
+
+
+def _overlap_f(a: Sequence[float], b: Sequence[float]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def _crosses(box: Sequence[float], seg: np.ndarray) -> bool:
+    """Whether the segment ``seg`` ((2, 2) pixels) passes through ``box`` (x0, y0, x1, y1)."""
+    ts = np.linspace(0.0, 1.0, 12)[:, None]
+    p = seg[0] + ts * (seg[1] - seg[0])
+    inside = (p[:, 0] > box[0]) & (p[:, 0] < box[2]) & (p[:, 1] > box[1]) & (p[:, 1] < box[3])
+    return bool(inside.any())
 
 
 def _label_slots(ax: Axes, plan: _Plan, n: int) -> None:
