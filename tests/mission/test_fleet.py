@@ -334,3 +334,14 @@ def test_a_search_samples_the_path_before_and_after_its_turn():
     turned = (theta[2] - theta[0]) % 360.0
     assert abs(theta[1] - theta[0]) < 2.0 and abs(turned - 180.0) < 5.0, theta
     assert abs(theta[3] - theta[2]) < 2.0 and paths[1] == paths[1][:1], paths
+
+
+def test_a_saved_frames_label_gives_the_head_yaw_it_had_and_its_name_the_rounded_one():
+    """The scan's yaws are -119.5, -95.6, ...: the label said 'yaw +120', past the head's limit."""
+    from fleetform.mission import SavedFrame
+
+    image = np.zeros((2, 2, 3), np.uint8)
+    assert SavedFrame(2, 119.5, 0.0, image, []).caption == "robot 2, theta 0, yaw +119.5"
+    frame = SavedFrame(2, -47.8, 179.6, image, [])
+    assert frame.caption == "robot 2, theta 180, yaw -47.8"
+    assert frame.name == "robot2_theta180_yaw-048"

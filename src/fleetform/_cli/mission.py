@@ -476,11 +476,7 @@ def _write_outputs(
     if frames and result.frames:
         (tmp / "frames").mkdir()
         for frame in result.frames:
-            label = (
-                f"robot {frame.robot}, theta {frame.orientation_deg:.0f}, "
-                f"yaw {frame.head_yaw_deg:+.0f}"
-            )
-            img = draw_detections(frame.image, frame.detections, label=label)
+            img = draw_detections(frame.image, frame.detections, label=frame.caption)
             ok, png = cv2.imencode(".png", img)
             if ok:
                 write_bytes_atomic(tmp / "frames" / f"{frame.name}.png", png.tobytes())

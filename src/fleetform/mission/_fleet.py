@@ -220,10 +220,17 @@ class SavedFrame:
 
     @property
     def name(self) -> str:
+        """``robot2_theta000_yaw-048``: the file name's yaw is rounded to the degree (+120 for
+        the head's limit, 119.5)."""
         return (
             f"robot{self.robot}_theta{round(self.orientation_deg) % 360:03d}"
             f"_yaw{self.head_yaw_deg:+04.0f}"
         )
+
+    @property
+    def caption(self) -> str:
+        """``robot 2, theta 0, yaw -47.8``: the picture's label, the yaw as the head had it."""
+        return f"robot {self.robot}, theta {self.orientation_deg:.0f}, yaw {self.head_yaw_deg:+.1f}"
 
 
 class Fleet(Protocol):
