@@ -129,6 +129,11 @@ def test_recognize_says_what_to_do_with_a_missions_annotated_frame(
     err = capsys.readouterr().err
     scene = tmp_path / "run" / "scene.json"
     assert f"`fleetform sim view --scene {scene} --robot 1 --yaw -72 -o frame.png`" in err
+    # the head's limit, 119.5, is +120 in the name; sim view refuses 120
+    png = frames / "robot1_theta000_yaw+120.png"
+    cv2.imwrite(str(png), frame)
+    assert run_cli(["vision", "recognize", str(png)]) == 2
+    assert "--robot 1 --yaw 119.5 -o frame.png`" in capsys.readouterr().err
 
 
 def test_compass_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

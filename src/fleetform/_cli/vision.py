@@ -150,14 +150,20 @@ def _print_searches(results: list[dict[str, Any]]) -> None:
 def _camera_picture_hint(image: Path) -> str:
     """The ``sim view`` that saves the camera picture of a mission's frame: ``DIR/frames/
     robotK_theta000_yawY.png`` is robot K's camera at head yaw Y in DIR/scene.json, the start
-    (a frame taken after a turn, theta not 000, is not the scene's pose)."""
+    (a frame taken after a turn, theta not 000, is not the scene's pose; Y +-120 is the head's
+    limit, 119.5, rounded, which ``sim view --yaw`` takes and not 120)."""
+    import math
     import re
+
+    from fleetform.robot import HEAD_YAW_LIMIT_DEG
 
     named = re.fullmatch(r"robot(\d+)_theta000_yaw([+-]\d+)\.png", image.name)
     if named is not None and image.parent.name == "frames":
         scene = image.parent.parent / "scene.json"
-        robot, yaw = int(named[1]), int(named[2])
-        return f"`fleetform sim view --scene {scene} --robot {robot} --yaw {yaw} -o frame.png` saves it"
+        robot, yaw = int(named[1]), float(named[2])
+        if abs(yaw) > HEAD_YAW_LIMIT_DEG:  # the name's +-120 is the limit, rounded
+            yaw = math.copysign(HEAD_YAW_LIMIT_DEG, yaw)
+        return f"`fleetform sim view --scene {scene} --robot {robot} --yaw {yaw:g} -o frame.png` saves it"
     return (
         "`fleetform sim view --scene DIR/scene.json --robot K --yaw Y -o frame.png` saves the one "
         "of DIR/frames/robotK_theta000_yawY.png (DIR the mission's --out)"
