@@ -553,3 +553,36 @@ def test_one_far_measurement_does_not_widen_every_box():
     far[0] = [1e8, 0.0]
     with_far = sound_pairs(far, owner, *args, workers=1)
     assert with_far.counts["first cut"] <= plain.counts["first cut"] * 1.01
+
+
+@pytest.mark.parametrize("fault", ["stranger", "compass off", "missed sighting"])
+def test_one_report_beyond_the_model_stays_where_it_is(fault):
+    """One robot's fault (a detection of a NAO not in the fleet, its compass 10 degrees off, a
+    robot in range its camera missed) left 1-5 % of a 300-robot fleet identified: its detections
+    had no candidate left, rule 3 removed the true pairs of every robot that saw it, and theirs
+    had none in turn, round after round. A detection with no candidate is of no fleet robot
+    under the bounds, and rule 3's test of it is no condition; the rest of the fleet is
+    identified, the faulty robot among those that must search again. (Beyond the bounds
+    nothing is vouched for: this only asks that the damage stays near the fault.)"""
+    from fleetform.geometry import turn
+    from fleetform.localize import Report
+
+    p = random_fleet(300, rng=7)
+    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=7)
+    seen = neighbours_in_range(p, DEFAULT_SENSING_RANGE)
+    bad = 123
+    mine = np.asarray(reports[bad].neighbors, dtype=float)
+    if fault == "stranger":
+        mine = np.vstack([mine, [[0.3, 2.9]]])  # (nobody of the fleet stands there)
+    elif fault == "compass off":
+        mine = turn(mine, math.radians(10.0))
+    else:
+        mine = mine[1:]
+        seen[bad] = seen[bad][1:]
+    reports[bad] = Report(id=bad, neighbors=mine)
+    loc = localize(reports)
+    got = [x for ids in loc.neighbor_ids for x in ids]
+    assert sum(x >= 0 for x in got) / len(got) > 0.95  # it was 0.01-0.05
+    # (a missed robot leaves the detections of it unsettled: their robots search again)
+    assert not loc.ready and 0 < len(loc.must_search) < 60  # it was 287-298 of 300
+    assert fault == "missed sighting" or bad in set(map(int, loc.must_search))

@@ -17,7 +17,10 @@ With ``X_a = Rot(c_i)(p_k - p_i + n_a)`` (Eq. 8), ``|n| <= rho``, ``|c| <= gamma
    rho)``. The same from k's side (``X_f - X_b`` against i's detections).
 3. *Triangles.* The j of rule 2 is the same robot for both: some candidate of e and some candidate
    of f belong to one robot. Pairs without such support are removed, round after round, until
-   every pair left is supported (arc consistency; the true pairs always are).
+   every pair left is supported (arc consistency; the true pairs always are). A detection left
+   with no candidate is of no robot of the fleet (a NAO not in it; or a report beyond the
+   bounds), and its j asks nothing: a fault stays near its robot, where it removed the true
+   pairs of everyone who saw that robot, and theirs in turn, through the whole fleet.
 4. *Each robot once.* A robot sees each other robot once: a detection whose candidates all belong
    to robot k takes k away from the robot's other detections, and a detection with one partner
    takes that partner away from everyone else.
@@ -968,7 +971,11 @@ def _rule3_chunk(c0: int) -> NDArray[np.bool_]:
     swap = deg[tf] < deg[te]
     x = np.where(swap, tf, te)
     y = np.where(swap, te, tf)
-    open_ = deg[x] > _MAX_ROBOTS
+    # e or f may be no robot of the fleet (no candidate left: a NAO not in the fleet, or a
+    # report beyond the bounds): the j they see is none of the fleet's robots, and rule 3's
+    # test of j is no condition on the pair (without this, one such robot removed the true
+    # pairs around it, whose detections then had none, round after round through the fleet)
+    open_ = (deg[x] > _MAX_ROBOTS) | (deg[x] == 0)
     rep, offs = _ragged(np.where(open_, 0, deg[x]))
     want = y[rep] * n + m_rob[ptr[x[rep]] + offs]
     pos = np.minimum(np.searchsorted(keys, want), keys.shape[0] - 1)
