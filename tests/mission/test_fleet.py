@@ -272,31 +272,36 @@ def test_a_robot_that_cannot_stop_is_named(caplog):
 
 
 @pytest.mark.parametrize(
-    ("gyro", "bad"),
+    ("gyro", "visual", "bad"),
     [
-        (15.0, False),  # as told
-        (15.0 * 0.9, False),  # a NAO's gyro slips by a few percent (10 % here)
-        (math.radians(15.0), True),  # imu_yaw in radians: the search turned 30 steps on
-        (-15.0, True),  # imu_yaw clockwise positive
-        (139.4, True),  # rotate(deg) taking radians: 15 rad is 859 deg, read as +139
+        (15.0, 15.0, False),  # as told
+        (15.0 * 0.9, 15.0 * 0.9, False),  # a NAO's gyro slips by a few percent (10 % here)
+        (0.0, 0.0, False),  # a blocked turn (an arm against a wall): the pictures agree
+        (5.0, 5.0, False),  # a slipping turn, a third of what it was told: the compass follows
+        (math.radians(15.0), 15.0, True),  # imu_yaw in radians: the search turned 30 steps on
+        (-15.0, 15.0, True),  # imu_yaw clockwise positive
+        (139.4, None, True),  # rotate(deg) taking radians: 15 rad is 859 deg, read as +139
     ],
 )
-def test_an_inertial_unit_in_other_units_ends_the_search_at_once(gyro, bad):
+def test_an_inertial_unit_in_other_units_ends_the_search_at_once(gyro, visual, bad):
     """An imu_yaw in radians or clockwise, or a rotate taking radians, walked the robot off and
-    failed only at the end ('correct: robot 2: ended 112.8 cm from its place')."""
+    failed only at the end ('correct: robot 2: ended 112.8 cm from its place'); a robot that
+    turned less than told, its pictures agreeing with its inertial unit, is not blamed."""
     from types import SimpleNamespace
 
     from fleetform.mission._fleet import _inertial_unit_disagrees
 
-    turn = [SimpleNamespace(gyro_deg=gyro)] * 12
+    flags = ("gyro_disagrees",) if visual is not None and abs(visual - gyro) > 2.0 else ()
+    turn = [SimpleNamespace(gyro_deg=gyro, visual_deg=visual, flags=flags)] * 12
     why = _inertial_unit_disagrees([15.0] * 12, turn)
     assert (why is not None) == bad, why
     if bad:
-        assert why is not None and "while it was told to turn +180 deg (rotate, 12 steps)" in why
+        assert why is not None and "rotate, 12 steps; " in why
         assert "imu_yaw() and rotate(deg) are degrees, counter-clockwise positive" in why
     # too short a turn to judge, or no inertial unit: nothing said
     assert _inertial_unit_disagrees([15.0] * 4, turn[:4]) is None
-    assert _inertial_unit_disagrees([15.0] * 12, [SimpleNamespace(gyro_deg=None)] * 12) is None
+    none = SimpleNamespace(gyro_deg=None, visual_deg=15.0, flags=())
+    assert _inertial_unit_disagrees([15.0] * 12, [none] * 12) is None
 
 
 def test_the_first_searchs_frames_say_which_detections_the_search_dropped_as_out_of_range():
@@ -345,3 +350,27 @@ def test_a_saved_frames_label_gives_the_head_yaw_it_had_and_its_name_the_rounded
     frame = SavedFrame(2, -47.8, 179.6, image, [])
     assert frame.caption == "robot 2, theta 180, yaw -47.8"
     assert frame.name == "robot2_theta180_yaw-048"
+
+
+def test_a_robot_whose_set_head_yaw_takes_no_strict_serves_the_mission():
+    """The fleet passed strict=False to every set_head_yaw, and a robot written as
+    set_head_yaw(self, deg) failed its first search; strict is passed only when asked for."""
+    from fleetform.mission._fleet import _Answerable
+
+    class Plain:
+        def __init__(self) -> None:
+            self.yaws: list[float] = []
+
+        def set_head_yaw(self, deg):
+            self.yaws.append(deg)
+
+    plain = Plain()
+    _Answerable(0, plain).set_head_yaw(10.0)  # type: ignore[arg-type]
+    assert plain.yaws == [10.0]
+
+
+def test_a_bad_truth_after_the_start_is_no_truth_not_a_failure():
+    """Truth is only recorded: one bad answer mid-mission ended it ('walk: truth: ...')."""
+    answers = iter([[[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]], [[0.0, 0.0, np.nan], [0.8, 0.0, 0.0]]])
+    fleet = RobotFleet([_Still(), _Still()], truth=lambda: next(answers))
+    assert fleet.truth() is None

@@ -148,7 +148,9 @@ class _Answerable:
         return self._ask("capture()", self.robot.capture)
 
     def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
-        self._ask(f"set_head_yaw({deg:.1f})", lambda: self.robot.set_head_yaw(deg, strict=strict))
+        # (strict only when asked for: a robot's set_head_yaw(deg) without it serves the mission)
+        call = (lambda: self.robot.set_head_yaw(deg, strict=True)) if strict else None
+        self._ask(f"set_head_yaw({deg:.1f})", call or (lambda: self.robot.set_head_yaw(deg)))
 
     def rotate(self, deg: float) -> None:
         self._ask(f"rotate({deg:.1f})", lambda: self.robot.rotate(deg))
@@ -322,7 +324,8 @@ class RobotFleet:
     sensing_range : detections measured beyond 1.1 x this are dropped (the D-base's range ends
         there; beyond, the distance model extrapolates).
     truth, clock : hooks of a simulated world (true poses, (N, 3) x, y metres and theta radians,
-        one row per robot of the world: anything else is an InputError; robot k's simulated
+        one row per robot of the world: anything else at the start is an InputError, later it is
+        logged and taken as none; robot k's simulated
         clock). Only recorded, never used to decide. Without a clock, time is wall time.
     body_radius : a robot's body radius, metres (to name the robot a blocked walk touched).
     frames_per_robot : pictures of the first search kept (those with detections).
@@ -415,7 +418,13 @@ class RobotFleet:
         except FleetformError as exc:
             log.debug("ground truth: %s", exc)
             return None
-        return self._checked_truth(poses)
+        try:
+            return self._checked_truth(poses)
+        except InputError as exc:
+            # only recorded, never used to decide: a bad answer after the start (the first is
+            # checked before anything moves) is none, not the mission's end
+            log.warning("ground truth: %s", exc)
+            return None
 
     def _checked_truth(self, poses: Any, *, first: bool = False) -> FloatArray:
         """The truth hook's answer as (N, 3) float64 (x, y metres, theta radians), one row per
@@ -750,23 +759,38 @@ def _mark_used(
 
 
 def _inertial_unit_disagrees(commanded: Sequence[float], turn: Sequence[Any]) -> str | None:
-    """Why a robot's inertial unit cannot be right, or None: over a search turn of at least 90
-    degrees (three steps or more), the turn its ``imu_yaw`` read is of the other sign than the
-    ``rotate`` steps it was told, or off by more than a factor of 2 (an inertial unit in radians
-    or clockwise, a ``rotate`` taking radians). A NAO's gyro slips by a few percent."""
+    """Why a robot's inertial unit cannot be right, or None. Over a search turn of at least 90
+    degrees (three steps or more): the turn its ``imu_yaw`` read is more than twice the
+    ``rotate`` steps it was told (a ``rotate`` taking radians; a robot turns less than told, if
+    anything, never more), or of the other sign or under half of it while the pictures disagree
+    with the inertial unit on most steps (``gyro_disagrees``: an inertial unit in radians or
+    clockwise; when the pictures agree, the robot itself turned less: a blocked or slipping
+    turn, which the compass follows). A NAO's gyro slips by a few percent."""
     pairs = [
         (c, r.gyro_deg) for c, r in zip(commanded, turn, strict=False) if r.gyro_deg is not None
     ]
     told = sum(c for c, _ in pairs)
     read = sum(g for _, g in pairs)
-    if len(pairs) < 3 or abs(told) < _UNIT_CHECK_DEG:
+    # (turned both ways: a robot that overshoots each step is sent back and forth)
+    told_abs = sum(abs(c) for c, _ in pairs)
+    read_abs = sum(abs(g) for _, g in pairs)
+    if len(pairs) < 3 or told_abs < _UNIT_CHECK_DEG:
         return None
-    if read * told > 0 and 0.5 <= read / told <= 2.0:
+    if read_abs > 2.0 * told_abs:
+        told, read = told_abs, read_abs
+        why = "more than twice, in steps either way"
+    elif abs(told) >= _UNIT_CHECK_DEG and read / told < 0.5:
+        seen = [r for r in turn if r.gyro_deg is not None and r.visual_deg is not None]
+        against = sum("gyro_disagrees" in r.flags for r in seen)
+        if len(seen) < 3 or 2 * against <= len(seen):
+            return None
+        why = f"the pictures saw otherwise in {against} of {len(seen)} steps"
+    else:
         return None
     return (
         f"its inertial unit read a turn of {read:+.0f} deg while it was told to turn "
-        f"{told:+.0f} deg (rotate, {len(pairs)} steps): imu_yaw() and rotate(deg) are degrees, "
-        "counter-clockwise positive"
+        f"{told:+.0f} deg (rotate, {len(pairs)} steps; {why}): imu_yaw() and rotate(deg) are "
+        "degrees, counter-clockwise positive"
     )
 
 
