@@ -584,5 +584,15 @@ def test_one_report_beyond_the_model_stays_where_it_is(fault):
     got = [x for ids in loc.neighbor_ids for x in ids]
     assert sum(x >= 0 for x in got) / len(got) > 0.95  # it was 0.01-0.05
     # (a missed robot leaves the detections of it unsettled: their robots search again)
-    assert not loc.ready and 0 < len(loc.must_search) < 60  # it was 287-298 of 300
-    assert fault == "missed sighting" or bad in set(map(int, loc.must_search))
+    must = set(map(int, loc.must_search))
+    assert not loc.ready and 0 < len(must) < 60  # it was 287-298 of 300
+    assert fault == "missed sighting" or bad in must
+    # beyond the bounds nothing is vouched for, but a wrong identity (the compass case holds 2)
+    # is only ever on a robot that must search again, in a fleet that is not ready
+    wrong = {
+        int(r)
+        for r, ids in zip(loc.ids, loc.neighbor_ids, strict=True)
+        for got, true in zip(ids, seen[int(r)], strict=False)
+        if got >= 0 and got != true
+    }
+    assert wrong <= must, wrong - must
