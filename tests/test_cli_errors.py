@@ -363,7 +363,11 @@ def test_sigterm_leaves_no_temporary_folder(workers, stop, tmp_path, stopped_at_
     while not list(tmp_path.iterdir()) and time.monotonic() < deadline:
         assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
         time.sleep(0.05)
-    assert [p.name.endswith(".tmp") for p in tmp_path.iterdir()] == [True]
+    if [p.name.endswith(".tmp") for p in tmp_path.iterdir()] != [True]:
+        # (once in a whole run the folder had come and gone: say what the study said)
+        code = proc.poll()
+        said = proc.stderr.read().decode() if proc.stderr is not None and code is not None else ""
+        raise AssertionError(f"no temporary folder; exit code {code}, stderr: {said!r}")
     time.sleep(1.0)  # the workers are busy
     sig = getattr(signal, stop)
     proc.send_signal(sig)
