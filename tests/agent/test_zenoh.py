@@ -26,6 +26,40 @@ def _pair(
     return a, b
 
 
+def _gather_at_once(
+    fleet: str,
+    size: int,
+    joins: dict[str, tuple[ZenohLink, float]],
+    leaving: frozenset[str] = frozenset(),
+) -> dict[str, BaseException | int]:
+    """Each agent's ``_gather`` (``joins``: name -> its link and join timeout), all at once in
+    threads: what each returned or raised; the ``leaving`` close their link after (as their
+    agents would on leaving)."""
+    import threading
+
+    from fleetform.agent._run import _gather
+
+    outcomes: dict[str, BaseException | int] = {}
+
+    def gather(name: str, link: ZenohLink, timeout_s: float) -> None:
+        try:
+            outcomes[name] = _gather(link, fleet, size, None, timeout_s)
+        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
+            outcomes[name] = exc
+        if name in leaving:
+            link.close()
+
+    threads = [
+        threading.Thread(target=gather, args=(name, *job), daemon=True)
+        for name, job in joins.items()
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30.0)
+    return outcomes
+
+
 def test_a_message_lost_or_sent_before_the_other_listened_is_fetched_again(links):
     a, b = _pair(links, drop=0.5, seed=3)
     for link in (a, b):
@@ -156,33 +190,13 @@ def test_two_agents_with_one_id_both_leave_naming_it_and_the_others_are_told(lin
     """Two agents started as robot 0 (robot 2's given --id 0 by mistake): Zenoh merges their
     liveliness tokens, so the fleet saw one robot 0 and waited its whole --join-timeout for
     robot 2, saying only "robot(s) [2] did not join"."""
-    import threading
-
-    from fleetform.agent._run import _gather
     from fleetform.errors import FleetformError, InputError
 
     first, other, twin = _mesh(links, "dup", [0, 1, 0], 3)
-    outcomes: dict[str, BaseException | int] = {}
-
-    def gather(name: str, link: ZenohLink, timeout_s: float) -> None:
-        try:
-            outcomes[name] = _gather(link, "dup", 3, None, timeout_s)
-        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
-            outcomes[name] = exc
-
-    threads = [
-        threading.Thread(target=gather, args=(name, link, timeout), daemon=True)
-        for name, link, timeout in (
-            ("first", first, 20.0),
-            ("twin", twin, 20.0),
-            ("other", other, 3.0),
-        )
-    ]
     t0 = time.monotonic()
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=30.0)
+    outcomes = _gather_at_once(
+        "dup", 3, {"first": (first, 20.0), "twin": (twin, 20.0), "other": (other, 3.0)}
+    )
     for name in ("first", "twin"):
         exc = outcomes[name]
         assert isinstance(exc, InputError), exc
@@ -341,40 +355,21 @@ def test_a_size_mismatch_does_not_say_how_the_others_got_their_size():
 def test_agents_given_one_robot_both_leave_naming_each_other(links):
     """Two agents given one --robot (or one NAO by two addresses) both drove it, and the
     mission ended with nonsense."""
-    import threading
-
-    from fleetform.agent._run import _gather
     from fleetform.errors import FleetformError, InputError
 
     mesh = _mesh(links, "one", [0, 1, 2], 3)
     for link, identity in zip(mesh, ["nao A", "nao A", "nao B"], strict=True):
         link.announce_robot(identity, f"tcp://{identity[-1]}:9559")
-    outcomes: dict[int, BaseException | int] = {}
-
-    def gather(link: ZenohLink, timeout_s: float) -> None:
-        try:
-            outcomes[link.me] = _gather(link, "one", 3, None, timeout_s)
-        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
-            outcomes[link.me] = exc
-        if link.me != 2:
-            link.close()  # (as its agent would on leaving)
-
-    threads = [
-        threading.Thread(target=gather, args=(link, 20.0 if link.me != 2 else 4.0), daemon=True)
-        for link in mesh
-    ]
     t0 = time.monotonic()
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=30.0)
+    joins = {str(link.me): (link, 20.0 if link.me != 2 else 4.0) for link in mesh}
+    outcomes = _gather_at_once("one", 3, joins, leaving=frozenset({"0", "1"}))
     for me in (0, 1):
-        exc = outcomes[me]
+        exc = outcomes[str(me)]
         assert isinstance(exc, InputError), exc  # exit code 2
         assert str(exc).startswith("robots 0 and 1 were given one NAO"), exc
         assert f"(this agent, robot {me}, reaches it at tcp://A:9559)" in str(exc)
     assert time.monotonic() - t0 < 15.0  # at once, not after the 20 s join timeout
-    exc = outcomes[2]
+    exc = outcomes["2"]
     assert isinstance(exc, FleetformError) and not isinstance(exc, InputError), exc
     assert str(exc).startswith("robot(s) [0, 1] were given one NAO: their agents leave"), exc
 
@@ -382,30 +377,15 @@ def test_agents_given_one_robot_both_leave_naming_each_other(links):
 def test_a_join_that_failed_after_twins_left_says_they_were_reached(links):
     """Agents 0, 0 and 1: the survivor said robot 0 "was started in more than one agent" and
     "this agent reached no other agent" in one line (it counted its peers after they left)."""
-    import threading
-
-    from fleetform.agent._run import _gather
     from fleetform.errors import InputError
 
     first, twin, other = _mesh(links, "gone", [0, 0, 1], 3)
-    outcomes: dict[str, BaseException | int] = {}
-
-    def gather(name: str, link: ZenohLink, timeout_s: float) -> None:
-        try:
-            outcomes[name] = _gather(link, "gone", 3, None, timeout_s)
-        except BaseException as exc:  # noqa: BLE001 - the outcome is what the test reads
-            outcomes[name] = exc
-        if name != "other":
-            link.close()
-
-    threads = [
-        threading.Thread(target=gather, args=args, daemon=True)
-        for args in (("first", first, 20.0), ("twin", twin, 20.0), ("other", other, 6.0))
-    ]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=30.0)
+    outcomes = _gather_at_once(
+        "gone",
+        3,
+        {"first": (first, 20.0), "twin": (twin, 20.0), "other": (other, 6.0)},
+        leaving=frozenset({"first", "twin"}),
+    )
     assert isinstance(outcomes["first"], InputError) and isinstance(outcomes["twin"], InputError)
     text = str(outcomes["other"])
     assert "robot(s) [0] were started in more than one agent" in text, text
