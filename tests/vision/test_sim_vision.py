@@ -130,6 +130,29 @@ def test_a_camera_of_another_field_of_view_still_measures_its_neighbours(rec: Re
     assert abs(res.orientation_deg - 180.0) < 1.0  # (the compass with its own focal length)
 
 
+def test_the_scale_is_taken_to_the_m_bases_own_camera(rec: Recognizer) -> None:
+    """The search took every camera's scale to 60.9 degrees, whatever camera the M-base said it
+    was made with: bases made with a 50-degree camera read a NAO at 0.8 m as 0.975 m. An M-base
+    that says it was made with the robot's own camera (56.3 here) has its scale used as it is:
+    these masks, made at 60.9, then put the NAOs about 8 % too near, as before the correction."""
+    import dataclasses
+
+    scene = sim.random_scene(3, seed=4)
+    said_563 = Recognizer(dataclasses.replace(rec.mbase, hfov_deg=56.3), rec.params, rec.dbase)
+    errors = {}
+    for name, r in (("60.9", rec), ("56.3", said_563)):
+        with sim.World.from_scene(scene) as world:
+            world.camera = dataclasses.replace(world.camera, hfov_deg=56.3, vfov_deg=43.7)
+            poses = world.true_poses()
+            res = search_neighbors(world.robots[0], recognizer=r, params=SearchParams())
+        true = sorted(math.dist(p[:2], poses[0, :2]) for p in poses[1:])
+        got = sorted(o.distance_m for o in res.observations)
+        assert len(got) == 2
+        errors[name] = [g - t for g, t in zip(got, true, strict=True)]
+    assert max(abs(e) for e in errors["60.9"]) < 0.04, errors
+    assert all(-0.14 < e < -0.04 for e in errors["56.3"]), errors
+
+
 @pytest.mark.parametrize("start", [(0.5, -0.4, 30.0), (-0.6, 0.3, 200.0)])
 def test_a_half_turn_in_a_3_m_room_keeps_within_2_degrees(start) -> None:  # type: ignore[no-untyped-def]
     """Near walls vision alone over-read a half turn by 3.7 degrees (median; their parallax is

@@ -367,10 +367,10 @@ class NaoqiRobot:
         spec = camera_from_image(image, self.camera_spec)
         if spec != self.camera_spec:
             log.warning(
-                "robot %s: its camera sees %.1f x %.1f degrees (the shipped bases were made "
-                "with %.1f x %.1f): bearings and the compass use its own; distances are taken to "
-                "the bases' camera by the ratio of the focal lengths (its own D-base, --dbase, "
-                "is better)",
+                "robot %s: its camera sees %.1f x %.1f degrees, not the %.1f x %.1f assumed "
+                "(those of the shipped bases): bearings and the compass use its own; distances "
+                "are taken to the M-base's camera by the ratio of the focal lengths (bases made "
+                "with its own camera, --mbase and --dbase, are better)",
                 self.name,
                 spec.hfov_deg,
                 spec.vfov_deg,

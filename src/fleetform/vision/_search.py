@@ -15,7 +15,6 @@ from numpy.typing import NDArray
 
 from fleetform._fields import is_real
 from fleetform.errors import InputError
-from fleetform.robot import CameraSpec
 from fleetform.types import Observation
 from fleetform.vision._angle import BearingMode, neighbour_polar, pixel_bearing_deg
 from fleetform.vision._compass import CompassParams, CompassReading, VisualCompass
@@ -200,11 +199,16 @@ def _scan(
     yaws: list[float] | None = None,
 ) -> int:
     cam = robot.camera
-    # The bases were made with NAO V4's camera (``CameraSpec()``'s field of view): a camera of
-    # another field of view (a real NAO's own, say) sees a NAO larger or smaller by the ratio of
-    # the focal lengths, and its scale is taken back to the bases' camera for the D-base (1 for
-    # the bases' own camera, exactly)
-    to_bases = CameraSpec(width=cam.width, height=cam.height).focal_px / cam.focal_px
+    # The bases were made with the M-base's camera (``MBase.hfov_deg``; the shipped ones with NAO
+    # V4's, ``CameraSpec()``'s): a camera of another field of view (a real NAO's own, say) sees a
+    # NAO larger or smaller by the ratio of the focal lengths, and its scale is taken back to the
+    # bases' camera for the D-base (1 for the bases' own camera, exactly). Pictures are brought
+    # to the M-base's resolution first, so the ratio is that of the tangents of half the fields.
+    to_bases = math.tan(math.radians(cam.hfov_deg) / 2.0) / math.tan(
+        math.radians(recognizer.mbase.hfov_deg) / 2.0
+    )
+    if cam.hfov_deg == recognizer.mbase.hfov_deg:
+        to_bases = 1.0  # (exactly: the simulated world's figures stay as they were)
     frames = 0
     for yaw in p.yaws() if yaws is None else yaws:
         robot.set_head_yaw(yaw)
