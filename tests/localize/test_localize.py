@@ -703,6 +703,30 @@ def test_a_report_from_observations_checks_the_id_and_the_observations_as_report
         report_from_observations(1, [(1.0, 10.0, 0.0)])
 
 
+def test_a_report_from_observations_within_a_range_leaves_out_what_localize_would_refuse():
+    """The recognizer finds NAOs out to 2.3 m, and a search's report went to ``localize
+    --profile nao`` refused whole ("neighbour at 1.64 m is beyond the sensing range 1.45 m");
+    only the mission left such observations out. With ``sensing_range`` the report leaves out
+    what lies beyond the range and its slack, and the fleet localizes."""
+    from fleetform.errors import InputError
+    from fleetform.localize import parse_reports, report_from_observations
+    from fleetform.types import Observation
+
+    near = Observation(distance_m=1.2, head_yaw_deg=10.0, orientation_deg=0.0)
+    edge = Observation(distance_m=1.45 * 1.1, head_yaw_deg=-40.0, orientation_deg=0.0)
+    beyond = Observation(distance_m=1.64, head_yaw_deg=100.0, orientation_deg=0.0)
+    whole = report_from_observations(0, [near, edge, beyond])
+    kept = report_from_observations(0, [near, edge, beyond], sensing_range=1.45)
+    assert len(whole.neighbors) == 3
+    assert_allclose(kept.neighbors, whole.neighbors[:2])
+    with pytest.raises(InputError, match="beyond the sensing range"):
+        parse_reports([whole.to_json()], sensing_range=1.45)
+    assert len(parse_reports([kept.to_json()], sensing_range=1.45)[0].neighbors) == 2
+    assert len(report_from_observations(3, [beyond], sensing_range=1.45).neighbors) == 0
+    with pytest.raises(InputError, match="sensing_range"):
+        report_from_observations(0, [near], sensing_range=-1.0)
+
+
 def test_a_list_of_reports_and_json_dicts_localizes_as_either_alone():
     """A Report among the paper's dicts was refused: "reports[1]: expected an object with id,
     count, neighbors"."""

@@ -279,7 +279,9 @@ def parse_reports(
     return reports
 
 
-def report_from_observations(robot_id: int, observations: Iterable[Observation]) -> Report:
+def report_from_observations(
+    robot_id: int, observations: Iterable[Observation], *, sensing_range: float | None = None
+) -> Report:
     """The report of robot ``robot_id`` from its observations, Eqs. (3), (7), (8).
 
     Parameters
@@ -288,11 +290,19 @@ def report_from_observations(robot_id: int, observations: Iterable[Observation])
         The observer's id.
     observations : iterable of Observation
         Distance (m), head yaw (deg) and the observer's orientation (deg) of every neighbour seen.
+    sensing_range : float, optional
+        Metres. Observations farther than the range plus its slack (``RANGE_SLACK`` of it, what
+        ``localize`` and ``parse_reports`` allow for measurement error) are left out, as the
+        mission leaves them out: the recognizer finds NAOs beyond the D-base's range, where the
+        distance model extrapolates (a NAO 2.3 m away read as 1.65 m), and ``localize`` given
+        the fleet's range refuses such a report. None keeps every observation.
 
     Returns
     -------
     Report with the neighbours' relative positions in the observer's fixed frame, metres.
     """
+    if sensing_range is not None:
+        check_sensing_range(sensing_range)
     obs = list(observations)
     # (the id as given: Report refuses 1.5 or "a", where int() made 1.5 robot 1)
     if not obs:
@@ -303,6 +313,11 @@ def report_from_observations(robot_id: int, observations: Iterable[Observation])
                 f"report of robot {robot_id!r}: observation {k} is {reprlib.repr(o)}, not a "
                 "fleetform.types.Observation (distance_m, head_yaw_deg, orientation_deg)"
             )
+    if sensing_range is not None:
+        far = sensing_range * (1.0 + RANGE_SLACK)
+        obs = [o for o in obs if not o.distance_m > far]  # (NaN kept: refused below)
+        if not obs:
+            return Report(id=robot_id, neighbors=np.zeros((0, 2)))
     p_fixed = fixed_from_observations(
         [o.distance_m for o in obs], [o.head_yaw_deg for o in obs], [o.orientation_deg for o in obs]
     )

@@ -558,10 +558,11 @@ class RobotFleet:
         to 7.7 degrees turning one way, by 1.1 at most turning both ways.
         """
         from fleetform.localize import report_from_observations
+        from fleetform.localize._report import RANGE_SLACK
         from fleetform.vision import search_neighbors
 
         out: dict[int, Report] = {}
-        far = self.sensing_range * 1.1
+        far = self.sensing_range * (1.0 + RANGE_SLACK)  # (report_from_observations' too)
         for i in who:
             params = self.search_params
             if self._searches[i] % 2:
@@ -590,10 +591,11 @@ class RobotFleet:
                     f"({', '.join(flags)}); the inertial unit stood in",
                 )
             # Beyond the D-base's range the distance model extrapolates: not a measurement.
-            kept = [o for o in result.observations if o.distance_m <= far]
-            out[i] = report_from_observations(i, kept)
+            out[i] = report_from_observations(
+                i, result.observations, sensing_range=self.sensing_range
+            )
             self._sample(i, ctx)
-            if not kept:
+            if not len(out[i].neighbors):
                 ctx.note(i, "sees nobody")
         return out
 
