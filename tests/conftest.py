@@ -31,17 +31,19 @@ def stopped_at_end():
                 stream.close()
 
 
-def _stderr_until(proc, marker: bytes, timeout_s: float = 120.0) -> bytes:
-    """What ``proc`` (started with ``stderr=PIPE``) wrote on stderr until ``marker`` appeared,
-    it closed stderr, or ``timeout_s`` passed (reads never block longer than a second)."""
+def _stderr_until(proc, marker: bytes | tuple[bytes, ...], timeout_s: float = 120.0) -> bytes:
+    """What ``proc`` (started with ``stderr=PIPE``) wrote on stderr until ``marker`` (or any of
+    a tuple of markers) appeared, it closed stderr, or ``timeout_s`` passed (reads never block
+    longer than a second)."""
     import selectors
     import time
 
+    markers = marker if isinstance(marker, tuple) else (marker,)
     seen = b""
     with selectors.DefaultSelector() as sel:
         sel.register(proc.stderr, selectors.EVENT_READ)
         deadline = time.monotonic() + timeout_s
-        while marker not in seen and time.monotonic() < deadline:
+        while not any(m in seen for m in markers) and time.monotonic() < deadline:
             if sel.select(timeout=1.0):
                 chunk = os.read(proc.stderr.fileno(), 65536)
                 if not chunk:

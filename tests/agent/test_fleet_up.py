@@ -235,10 +235,15 @@ def test_a_fleet_that_does_not_end_in_time_is_stopped_and_its_folder_written(
 
 
 def _fleet_at_work(
-    out, stopped_at_end, stderr_until, phase: bytes = b": exchange"
+    out,
+    stopped_at_end,
+    stderr_until,
+    phase: bytes | tuple[bytes, ...] = (b": exchange", b": localize", b": plan"),
 ) -> subprocess.Popen[bytes]:
     """``fleet up`` of 3 robots into ``out``, in its own process group (as a terminal runs it),
-    once its agents are at work (an agent at ``phase``, the exchange by default)."""
+    once its agents are at work (an agent at ``phase``, or any of a tuple of phases: by default
+    the exchange, the localization or the plan; fleet up's display polls the agents' latest
+    states, and on a loaded machine it may not hear a short phase, such as the exchange)."""
     argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3", "--seed", "1"]
     proc = subprocess.Popen(
         [*argv, "--out", str(out), "--no-gif", "--timeout", "180"],
@@ -248,7 +253,7 @@ def _fleet_at_work(
     )
     stopped_at_end(proc)
     seen = stderr_until(proc, phase)
-    assert phase in seen, seen
+    assert any(m in seen for m in (phase if isinstance(phase, tuple) else (phase,))), seen
     return proc
 
 
