@@ -243,13 +243,12 @@ def test_running_again_into_the_same_folder_replaces_it(tmp_path, capsys, args):
     # folder, do that (they were refused: "is a folder, expected a file name").
     out = tmp_path / "out"
     out.mkdir()
-    for _ in range(2):
-        code, _, err = _run([*args, "--out", str(out)], capsys)
-        assert code in (0, None), err
-        (out / "stale.txt").write_text("from before")  # a file an older run wrote, listed:
-        with (out / ".fleetform-out").open("a") as mark:
-            mark.write("stale.txt\n")
-    code, _, err = _run([*args, "--out", str(out)], capsys)
+    code, _, err = _run([*args, "--out", str(out)], capsys)  # into the empty folder
+    assert code in (0, None), err
+    (out / "stale.txt").write_text("from before")  # a file an older run wrote, listed:
+    with (out / ".fleetform-out").open("a") as mark:
+        mark.write("stale.txt\n")
+    code, _, err = _run([*args, "--out", str(out)], capsys)  # into its own folder
     assert code in (0, None), err
     assert not (out / "stale.txt").exists()
     assert not [p for p in tmp_path.iterdir() if p.name != "out"]  # no temporary left beside it

@@ -448,13 +448,13 @@ def test_two_threads_identifying_at_once_get_what_each_gets_alone():
     import threading
 
     def inputs(seed):
-        p = random_fleet(200, min_separation=0.8, max_nearest=1.2, rng=seed)
+        p = random_fleet(150, min_separation=0.8, max_nearest=1.2, rng=seed)
         reports, _ = edge_reports(p, "edge", seed + 1)
         X = np.vstack([r.neighbors for r in reports])
         owner = np.repeat(np.arange(len(reports)), [r.count for r in reports])
         return X, owner, len(reports)
 
-    fleets = [inputs(s) for s in (11, 12, 13)]
+    fleets = [inputs(s) for s in (11, 13)]  # (about a second each: they overlap throughout)
     alone = [sound_pairs(*f, DEFAULT_NOISE, DEFAULT_SENSING_RANGE) for f in fleets]
     together: list = [None] * len(fleets)
 

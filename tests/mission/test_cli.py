@@ -93,7 +93,8 @@ def test_a_failed_mission_exits_1_and_says_why(tmp_path, capsys):
     assert "mission failed" in err and "robot" in err
     # the scene's seed ran, and is the one recorded (0, --seed's old default, was)
     assert record["seed"] == 1 == json.loads((out / "scene.json").read_text())["seed"]
-    code, _, err = run(["mission", "--scene", str(scene), "--seed", "5", "--out", str(out)], capsys)
+    argv = ["mission", "--scene", str(scene), "--seed", "5", "--out", str(out), "--no-gif"]
+    code, _, err = run(argv, capsys)
     assert code == 1, err
     record = json.loads((out / "mission.json").read_text())
     assert record["seed"] == 5 == json.loads((out / "scene.json").read_text())["seed"]
