@@ -459,3 +459,37 @@ def test_a_restarted_agent_is_back_when_the_fleet_is_at_its_next_attempt():
     # the console says "rejoined" only once the fleet is at its next attempt: a token back on
     # the bus may belong to an agent that then fails (its robot out of reach)
     assert not _begun_again(waiting, 0) and _begun_again(begun, 0)
+
+
+def test_the_python_block_of_the_agents_page_runs_as_shown(capsys):
+    """docs/agents.md's fleet_up example, copied: three agents build the pyramid and print what
+    its comments say (the API had no example; the CLI's tests run it through the command)."""
+    import re
+
+    text = (Path(__file__).parents[2] / "docs" / "agents.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 1
+    exec(compile(blocks[0], "docs/agents.md", "exec"), {})
+    printed = capsys.readouterr().out.splitlines()
+    said = [
+        line.split("# ")[1].split(" (")[0] for line in blocks[0].splitlines() if "print(" in line
+    ]
+    assert printed == said
+
+
+def test_the_run_agent_sketch_of_the_agents_page_fits_run_agents_signature(monkeypatch):
+    """The page's run_agent sketch (real NAOs: not run) calls run_agent with arguments it takes
+    and builds its Zenoh configuration and parameters as they are built."""
+    import inspect
+    import re
+
+    import fleetform.agent
+
+    text = (Path(__file__).parents[2] / "docs" / "agents.md").read_text()
+    sketch = re.search(r"A sketch for robot 0.*?\n```\n(.*?)```", text, flags=re.S)
+    assert sketch is not None
+    real = inspect.signature(fleetform.agent.run_agent)
+    calls = []
+    monkeypatch.setattr(fleetform.agent, "run_agent", lambda **kw: calls.append(real.bind(**kw)))
+    exec(compile(sketch.group(1), "docs/agents.md", "exec"), {})
+    assert len(calls) == 1
