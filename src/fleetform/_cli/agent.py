@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -23,6 +23,9 @@ from fleetform._cli.mission import (
     stop_on_signals,
 )
 from fleetform.errors import InputError
+
+if TYPE_CHECKING:
+    from fleetform.agent._up import FleetEvent
 
 fleet_app = typer.Typer(
     help="A fleet of agents, one process per robot, on this machine.", no_args_is_help=True
@@ -321,12 +324,11 @@ def up_cmd(
             for line in _fleet_lines(states, n, said, killed):
                 console.print(f"  [cyan]{escape(line)}[/]")
 
-    def event(line: str) -> None:
-        if killing is not None:
-            if line.startswith(f"robot {killing[0]}: killed"):
-                killed.add(killing[0])
-            elif line.startswith(f"robot {killing[0]}: started again"):
-                killed.discard(killing[0])
+    def event(line: FleetEvent) -> None:
+        if line.kind == "killed":
+            killed.add(line.robot)
+        elif line.kind == "restarted":
+            killed.discard(line.robot)
         if not as_json:
             console.print(f"  [yellow]{escape(line)}[/]")
 

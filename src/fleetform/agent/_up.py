@@ -75,6 +75,20 @@ class FleetRun:
     server_died: dict[str, Any] | None = None
 
 
+class FleetEvent(str):
+    """A line ``fleet_up`` gives ``on_event``: the text to show, and what it says as data,
+    ``kind`` ("killed", "restarted" or "rejoined") and ``robot`` (a display that keeps count of
+    the dead need not read the text)."""
+
+    kind: str
+    robot: int
+
+    def __new__(cls, text: str, kind: str, robot: int) -> FleetEvent:
+        event = super().__new__(cls, text)
+        event.kind, event.robot = kind, robot
+        return event
+
+
 #: Seconds fleet up waits for the virtual NAOs' true poses: a server that hangs without dying
 #: (SIGSTOP) must not hold up its loop (its deadline, the server's death, the display, Ctrl-C).
 TRUTH_TIMEOUT_S = 1.0
@@ -153,7 +167,7 @@ def fleet_up(
     fleet: str | None = None,
     timeout_s: float = 600.0,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None = None,
-    on_event: Callable[[str], None] | None = None,
+    on_event: Callable[[FleetEvent], None] | None = None,
 ) -> FleetRun:
     """Run the mission of ``scene`` as one agent process per robot (writing their records and
     logs into ``folder``); the merged record. Every process started is stopped before return.
@@ -169,8 +183,9 @@ def fleet_up(
     walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
     rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every
     agent's latest state as they change (the live display), ``on_event`` with a line for each
-    fault as it happens: the kill (the robot, when, its phase and attempt, what the others do),
-    the restart, and the fleet beginning again once the killed agent rejoined.
+    fault as it happens (a ``FleetEvent``: a str, with ``kind`` and ``robot``): the kill (the
+    robot, when, its phase and attempt, what the others do), the restart, and the fleet
+    beginning again once the killed agent rejoined.
 
     Raises InputError before anything starts for bad faults, or a ``profile`` (a built-in's name
     or a profile file) the agents would refuse: unreadable, or with a radius below a NAO's body.
@@ -505,7 +520,7 @@ def _watch(
     deadline: float,
     on_state: Callable[[dict[int, dict[str, Any]]], None] | None,
     on_death: str = "stop",
-    on_event: Callable[[str], None] | None = None,
+    on_event: Callable[[FleetEvent], None] | None = None,
 ) -> tuple[float | None, np.ndarray | None, np.ndarray | None]:
     """Until every agent has ended (and a restart asked for has been made), the ``deadline``
     (monotonic clock; then ``run.timed_out``) or ``SERVER_GONE_S`` after the virtual-NAO server
@@ -563,19 +578,21 @@ def _watch(
                 check_at = killed_mono + 2.0
                 if restart_after_s is not None:
                     restart_at = killed_mono + restart_after_s
-                say(_kill_line(victim, when, states.get(victim, {}), killed_mono - t0,
-                               on_death, restart_after_s))  # fmt: skip
+                line = _kill_line(victim, when, states.get(victim, {}), killed_mono - t0,
+                                  on_death, restart_after_s)  # fmt: skip
+                say(FleetEvent(line, "killed", victim))
         if restart_at is not None and time.monotonic() >= restart_at and run.killed is not None:
             restart_at = None
             started.spawn(
                 run.killed, commands[run.killed], folder / f"agent-{run.killed}.restart.log"
             )
             run.restarted = True
-            say(
+            line = (
                 f"robot {run.killed}: started again (--restart {restart_after_s:g}), "
                 f"{time.monotonic() - t0:.1f} s after the start (its log: "
                 f"agents/agent-{run.killed}.restart.log)"
             )
+            say(FleetEvent(line, "restarted", run.killed))
         if (
             run.restarted
             and not rejoin_measured
@@ -589,14 +606,20 @@ def _watch(
                     poses_at_rejoin = started.poses()
             if poses_at_2s is None:
                 check_at = None  # (rejoined within 2 s: no poses after 2 s to compare)
-        if rejoin_measured and not rejoin_said and _begun_again(states, killed_in_attempt):
+        if (
+            rejoin_measured
+            and not rejoin_said
+            and run.killed is not None
+            and _begun_again(states, killed_in_attempt)
+        ):
             # said once the fleet is at its next attempt: an agent whose token is back may
             # still fail (its robot out of reach, a stale twin's token)
             rejoin_said = True
-            say(
+            line = (
                 f"robot {run.killed}: rejoined {time.monotonic() - killed_mono:.1f} s after its "
                 f"death; the fleet begins again at attempt {_next_attempt(states)}"
             )
+            say(FleetEvent(line, "rejoined", run.killed))
         if check_at is not None and poses_at_2s is None and time.monotonic() >= check_at:
             if server_gone_at is None:
                 with contextlib.suppress(RuntimeError):
