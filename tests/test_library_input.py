@@ -55,6 +55,40 @@ def test_mission_params_refuse_lengths_that_are_not_lengths(kwargs, words):
         MissionParams(**kwargs)
 
 
+@pytest.mark.parametrize(
+    ("make", "kwargs", "words"),
+    [
+        # a truthy text ran closed loop, 1.5 rounds ran as 2, a dict failed deep inside
+        ("params", {"closed_loop": "no"}, "mission: closed_loop must be True or False, got 'no'"),
+        ("params", {"leader_first_fallback": 1}, "leader_first_fallback must be True or False"),
+        ("params", {"rescan_rounds": 1.5}, "rescan_rounds must be a whole number, got 1.5"),
+        ("params", {"correction_samples": 2.0}, "correction_samples must be a whole number"),
+        ("params", {"control": {"kp": 1.0}}, "control must be a ControlParams, got dict"),
+        ("params", {"search": "fast"}, "search must be a SearchParams, got str"),
+        ("params", {"correction_gain": "1"}, "correction_gain must be a number"),
+        ("config", {"closed_loop": "no"}, "mission config: closed_loop must be True or False"),
+        ("config", {"noise": {"distance": 0.1}}, "noise must be a NoiseModel, got dict"),
+        ("config", {"procedure": None}, "procedure must be an ObstacleProcedure, got NoneType"),
+        ("procedure", {"relocalize": "false"}, "relocalize must be True or False, got 'false'"),
+    ],
+)
+def test_mission_settings_refuse_flags_counts_and_parts_of_the_wrong_kind(make, kwargs, words):
+    from fleetform.experiments import MissionConfig
+    from fleetform.experiments._config import ObstacleProcedure
+
+    cls = {"params": MissionParams, "config": MissionConfig, "procedure": ObstacleProcedure}[make]
+    with pytest.raises(InputError, match=words):
+        cls(**kwargs)
+
+
+def test_mission_settings_take_numpys_flags_and_counts_as_pythons():
+    import json
+
+    p = MissionParams(closed_loop=np.bool_(False), rescan_rounds=np.int64(1))
+    assert p.closed_loop is False and type(p.rescan_rounds) is int
+    assert json.loads(json.dumps(p.to_json()))["closed_loop"] is False
+
+
 def test_mission_params_keep_their_defaults_and_zero_deadband():
     assert MissionParams(correction_deadband_m=0.0).tolerance_m is None
 

@@ -19,7 +19,14 @@ from pydantic import BeforeValidator
 
 from fleetform.errors import InputError
 
-__all__ = ["Number", "WholeNumber", "is_real", "plan_option_fault", "refuse_unknown_keys"]
+__all__ = [
+    "Number",
+    "WholeNumber",
+    "check_fields",
+    "is_real",
+    "plan_option_fault",
+    "refuse_unknown_keys",
+]
 
 
 def is_real(value: Any) -> bool:
@@ -30,6 +37,42 @@ def is_real(value: Any) -> bool:
     if isinstance(value, int | float | np.integer | np.floating):
         return True
     return isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"
+
+
+def check_fields(
+    where: str,
+    obj: Any,
+    *,
+    flags: Iterable[str] = (),
+    counts: Iterable[str] = (),
+    kinds: Mapping[str, type | tuple[type, ...]] | None = None,
+) -> None:
+    """Refuse, naming ``where`` and the field, what a parameters object of the library was given
+    of the wrong kind: ``flags`` must be True or False (``closed_loop="no"`` is truthy, and ran
+    closed loop), ``counts`` whole numbers (1.5 rescan rounds ran as 2), ``kinds`` instances of
+    their type (a dict given for a dataclass failed later, deep inside, as an AttributeError).
+    numpy's booleans and integers are taken, as Python's (``object.__setattr__``: the frozen
+    dataclasses too), so that the records they go into write as JSON."""
+    for name in flags:
+        value = getattr(obj, name)
+        if not isinstance(value, bool | np.bool_):
+            raise InputError(f"{where}: {name} must be True or False, got {value!r}")
+        object.__setattr__(obj, name, bool(value))
+    for name in counts:
+        value = getattr(obj, name)
+        if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+            raise InputError(f"{where}: {name} must be a whole number, got {value!r}")
+        object.__setattr__(obj, name, int(value))
+    for name, kind in (kinds or {}).items():
+        value = getattr(obj, name)
+        if not isinstance(value, kind):
+            names = " or ".join(
+                ("an " if k.__name__[0] in "AEIOU" else "a ") + k.__name__
+                for k in (kind if isinstance(kind, tuple) else (kind,))
+            )
+            raise InputError(
+                f"{where}: {name} must be {names}, got {type(value).__name__} {value!r:.80}"
+            )
 
 
 def plan_option_fault(name: str, value: Any) -> str | None:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fleetform._fields import is_real
+from fleetform._fields import check_fields, is_real
 from fleetform.errors import InputError
 
 if TYPE_CHECKING:
@@ -210,6 +210,7 @@ class ObstacleProcedure:
     relocalize: bool = True
 
     def __post_init__(self) -> None:
+        check_fields("obstacle procedure", self, flags=("guard", "relocalize"))
         if self.refill_noise not in ("trajectory", "translation"):
             raise InputError(
                 f"refill noise: must be 'trajectory' or 'translation', got {self.refill_noise!r}"
@@ -296,6 +297,12 @@ class MissionConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise InputError(f"{name}: a whole number, got {value!r}")
+        check_fields(
+            "mission config",
+            self,
+            flags=("closed_loop",),
+            kinds={"noise": NoiseModel, "fleet": FleetSpec, "procedure": ObstacleProcedure},
+        )
         # the obstacle-free mission needs a pair (simulate_mission refused 1 only once it ran);
         # one robot among obstacles still runs
         if not (1 if self.obstacles > 0 else 2) <= self.robots <= MAX_MEMBERS:

@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fleetform._fields import is_real
+from fleetform._fields import check_fields, is_real
 from fleetform._text import counted
 from fleetform.control import ControlParams, correction_command, displacement, heading_of
 from fleetform.errors import FleetformError, InputError, interrupting_signal
@@ -166,6 +166,28 @@ class MissionParams:
         ):
             if value not in allowed:
                 raise InputError(f"{name}: must be one of {', '.join(allowed)}, got {value!r}")
+        check_fields(
+            "mission",
+            self,
+            flags=("leader_first_fallback", "closed_loop", "correction_gain_decay"),
+            counts=(
+                "rescan_rounds",
+                "steps_aside",
+                "replans",
+                "correction_samples",
+                "correction_rounds",
+                "frames_per_robot",
+            ),  # fmt: skip
+            kinds={"control": ControlParams},
+        )
+        if self.search is not None:
+            from fleetform.vision import SearchParams
+
+            check_fields("mission", self, kinds={"search": SearchParams})
+        if not is_real(self.correction_gain):
+            raise InputError(
+                f"mission: correction_gain must be a number, got {self.correction_gain!r}"
+            )
         for name in ("rescan_rounds", "steps_aside", "replans", "frames_per_robot"):
             if getattr(self, name) < 0:
                 raise InputError(f"mission: {name} must be >= 0")
