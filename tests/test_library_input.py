@@ -288,6 +288,37 @@ def test_a_study_refuses_seeds_and_counts_that_are_none(kwargs, words):
         run_study(MissionConfig(robots=3), **{"runs": 1, "seed": 1, **kwargs})
 
 
+def test_a_study_refuses_a_config_that_is_none():
+    """run_study("x", 1, 0) was an AttributeError: 'str' object has no attribute 'robots'."""
+    from fleetform.experiments import run_study
+
+    with pytest.raises(InputError, match="config: must be a MissionConfig, got dict"):
+        run_study({"robots": 3}, 1, 0)  # type: ignore[arg-type]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda sim: sim.World("x"), "world: config must be a WorldConfig or None, got str"),
+        (lambda sim: sim.World(rng="a"), "world: rng: a numpy Generator"),
+        (lambda sim: sim.WorldConfig(walk_errors="no"), "walk_errors must be True or False"),
+        (lambda sim: sim.WorldConfig(room_size="5"), "room_size must be a number, got '5'"),
+        (lambda sim: sim.WorldConfig(texture_seed=1.5), "texture_seed must be a whole number"),
+        (lambda sim: sim.WorldConfig(motion={}), "motion must be a MotionErrorModel, got dict"),
+    ],
+)
+def test_a_world_refuses_settings_of_the_wrong_kind_before_it_starts(make, words):
+    """World("x") was an AttributeError ('str' object has no attribute 'check'), a text seed a
+    TypeError from SeedSequence, and walk_errors="no" walked with errors."""
+    from fleetform import sim
+
+    with pytest.raises(InputError, match=words):
+        made = make(sim)
+        if isinstance(made, sim.WorldConfig):
+            sim.World(made)
+
+
 @pytest.mark.parametrize(
     ("call", "words"),
     [

@@ -261,6 +261,10 @@ def run_study(
     """
     # Whole numbers, checked before SeedSequence or the pool meets them (seed=None or "1" was a
     # TypeError, 1.5 one from SeedSequence). A study records its seed, so None is no seed.
+    if not isinstance(config, MissionConfig):
+        raise InputError(
+            f"config: must be a MissionConfig, got {type(config).__name__} {config!r:.80}"
+        )
     runs = whole_number(runs, "runs")
     workers = whole_number(workers, "workers")
     seed = whole_number(seed, "seed")

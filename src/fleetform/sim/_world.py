@@ -23,7 +23,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._fields import check_fields, is_real
 from fleetform._io import write_bytes_atomic
+from fleetform._rng import generator
 from fleetform.errors import FleetformError, InputError
 from fleetform.robot import CameraSpec, WalkResult, camera_spec, check_head_yaw
 from fleetform.sim import _nao
@@ -96,6 +98,21 @@ class WorldConfig:
     def check(self) -> None:
         """Raise InputError naming the first unusable value."""
         camera_spec(self.resolution)
+        check_fields(
+            "world config",
+            self,
+            flags=("walk_errors",),
+            counts=("texture_seed",),
+            kinds={"motion": MotionErrorModel},
+        )
+        for name in (
+            "room_size", "light", "noise", "blur", "light_azimuth_deg", "light_elevation_deg",
+            "imu_drift_deg_per_s", "imu_scale_sd",
+        ):  # fmt: skip
+            if not is_real(getattr(self, name)):
+                raise InputError(
+                    f"world config: {name} must be a number, got {getattr(self, name)!r}"
+                )
         checks = [
             ("room_size", self.room_size, 2.0 <= self.room_size <= 50.0, "in [2, 50] metres"),
             ("light", self.light, 0.05 <= self.light <= 3.0, "in [0.05, 3]"),
@@ -400,10 +417,15 @@ class World:
     def __init__(
         self, config: WorldConfig | None = None, *, rng: np.random.Generator | int | None = None
     ) -> None:
+        if config is not None and not isinstance(config, WorldConfig):
+            raise InputError(
+                f"world: config must be a WorldConfig or None, got {type(config).__name__} "
+                f"{config!r:.80}"
+            )
         pb = _import_pybullet()
         self.config = config if config is not None else WorldConfig()
         self.config.check()
-        self._rng = np.random.default_rng(rng)
+        self._rng = generator(rng, "world: rng")
         self.camera = camera_spec(self.config.resolution)
         self._pb: Any = pb
         self._client: int | None = pb.connect(pb.DIRECT)
