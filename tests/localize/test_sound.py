@@ -596,3 +596,21 @@ def test_one_report_beyond_the_model_stays_where_it_is(fault):
         if got >= 0 and got != true
     }
     assert wrong <= must, wrong - must
+
+
+def test_a_lattice_nobody_can_tell_apart_is_said_to_be_one():
+    """A 10 x 10 lattice with the paper's noise: every detection ambiguous, nobody identified,
+    and the summary only said to search again (which measures the same geometry)."""
+    from fleetform._cli.localize import summary_lines
+
+    p = square_lattice(10, jitter=0.02, rng=1)
+    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=2)
+    loc = localize(reports)
+    assert not loc.ready and not len(loc.pairs)
+    lines = summary_lines(loc, len(reports))
+    assert any(line.strip().startswith("nobody was identified: within the noise bounds every")
+               for line in lines), lines  # fmt: skip
+    # a fleet that is merely not ready is not told so
+    p = random_fleet(60, rng=3)
+    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=4)
+    assert not any("nobody was identified" in s for s in summary_lines(localize(reports), 60))

@@ -31,6 +31,14 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             f"ambiguous: {len(loc.ambiguous)} detection(s) fit two identifications and are left "
             "unidentified (not guessed)"
         )
+        if not len(loc.pairs) and len(loc.ambiguous) >= 0.9 * len(loc.unidentified):
+            # (a lattice of 400 robots: 2,964 of 2,964 ambiguous, and the same after 800
+            # searches made again; the user was told only to search again)
+            lines.append(
+                "  nobody was identified: within the noise bounds every neighbourhood looks like "
+                "others, as in a lattice or a crowd, and searching again from the same spot "
+                'measures the same geometry (docs/localize.md, "Regular layouts and crowds")'
+            )
     if loc.rescans_used or loc.rescans_unmatched:
         lines.append(
             f"searches made again: {loc.rescans_used} used"
