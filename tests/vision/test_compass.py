@@ -111,3 +111,21 @@ def test_compass_rejects_mismatched_images(pano: np.ndarray) -> None:
         estimate_rotation(_view(pano, 0.0), np.zeros((120, 160, 3), np.uint8), FOCAL)
     with pytest.raises(InputError):
         VisualCompass(focal_px=FOCAL).update(_view(pano, 0.0))
+
+
+@pytest.mark.parametrize("gyro", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_gyro_reading_is_refused_by_name(pano: np.ndarray, gyro: float) -> None:
+    """A NaN gyro reading gave a NaN turn, accepted and unflagged (an infinite one, the turn),
+    and a compass given one NaN inertial yaw dropped that turn and the next."""
+    a, b = _view(pano, 0.0), _view(pano, 15.0)
+    with pytest.raises(InputError, match="gyro_deg"):
+        estimate_rotation(a, b, FOCAL, gyro_deg=gyro, params=PURE)
+    compass = VisualCompass(focal_px=FOCAL, params=PURE)
+    with pytest.raises(InputError, match="imu_yaw_deg"):
+        compass.reset(a, gyro)
+    compass.reset(a, 0.0)
+    with pytest.raises(InputError, match="imu_yaw_deg"):
+        compass.update(b, gyro)
+    assert compass.orientation_deg == 0.0 and compass.history == []
+    # None is no reading: the visual estimate alone
+    assert compass.update(b, None).delta_deg == pytest.approx(15.0, abs=0.3)

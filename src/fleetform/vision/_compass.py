@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 from fleetform.vision._angle import CAMERA_FORWARD_M
 from fleetform.vision._image import check_image
@@ -216,7 +217,8 @@ def estimate_rotation(
     ----------
     image_a, image_b : (H, W, 3) uint8 BGR, same size, taken with the same head yaw
     focal_px : camera focal length in pixels
-    gyro_deg : the gyro's reading of the same turn, if any
+    gyro_deg : the gyro's reading of the same turn, degrees, or None for none (a NaN or an
+        infinite reading is refused, InputError)
     """
     p = params or CompassParams()
     a = check_image(image_a, "image A")
@@ -225,7 +227,18 @@ def estimate_rotation(
         raise InputError(f"compass: images differ in size ({a.shape} and {b.shape})")
     if not focal_px > 0:
         raise InputError(f"compass: focal_px must be positive, got {focal_px}")
+    _check_reading(gyro_deg, "gyro_deg")
     return _estimate(_features(a, p), _features(b, p), focal_px, gyro_deg, p)
+
+
+def _check_reading(value: float | None, name: str) -> None:
+    """A gyro or inertial reading is a finite number of degrees, or None for none: a NaN one
+    made every estimate fused with it NaN (accepted, unflagged) and an infinite one the turn."""
+    if value is not None and not (is_real(value) and math.isfinite(value)):
+        raise InputError(
+            f"compass: {name} must be a finite number of degrees (None for no reading), "
+            f"got {value!r}"
+        )
 
 
 def _estimate(
@@ -350,7 +363,9 @@ class VisualCompass:
     """The compass of one robot: integrates the turns between consecutive images, Eq. (2).
 
     ``reset(image, imu_yaw_deg)`` fixes the initial orientation; each ``update`` with the next image
-    (same head yaw) adds the turn: theta_c = theta_l + delta_theta.
+    (same head yaw) adds the turn: theta_c = theta_l + delta_theta. ``imu_yaw_deg`` is the
+    inertial unit's yaw in degrees, or None when it gives none (a non-finite one is refused,
+    InputError: a robot whose unit answers NaN has its caller pass None).
 
     Attributes
     ----------
@@ -374,6 +389,7 @@ class VisualCompass:
         imu_yaw_deg: float | None = None,
         orientation_deg: float = 0.0,
     ) -> None:
+        _check_reading(imu_yaw_deg, "imu_yaw_deg")
         self._last = check_image(image)
         self._last_imu = imu_yaw_deg
         self._last_features = None
@@ -383,6 +399,7 @@ class VisualCompass:
     def update(self, image: NDArray[np.uint8], imu_yaw_deg: float | None = None) -> CompassReading:
         if self._last is None:
             raise InputError("VisualCompass.update: call reset with a first image")
+        _check_reading(imu_yaw_deg, "imu_yaw_deg")
         gyro = None
         if imu_yaw_deg is not None and self._last_imu is not None:
             gyro = (imu_yaw_deg - self._last_imu + 180.0) % 360.0 - 180.0

@@ -258,6 +258,13 @@ def look(
     return out
 
 
+def _imu_yaw(robot: Robot) -> float | None:
+    """The robot's inertial yaw for the compass, degrees; None when the unit gives nothing (a
+    mission's robot answers NaN then, and the compass goes on without it)."""
+    yaw = robot.imu_yaw()
+    return None if math.isnan(yaw) else yaw
+
+
 def search_neighbors(
     robot: Robot,
     *,
@@ -300,7 +307,7 @@ def search_neighbors(
     compass = VisualCompass(
         focal_px=robot.camera.focal_px, params=compass_params or CompassParams()
     )
-    compass.reset(robot.capture(), robot.imu_yaw(), orientation_deg)
+    compass.reset(robot.capture(), _imu_yaw(robot), orientation_deg)
     commanded: list[float] = []
     for _ in range(p.max_turn_steps):
         remaining = orientation_deg + p.turn_deg - compass.orientation_deg
@@ -309,7 +316,7 @@ def search_neighbors(
         step = max(-p.turn_step_deg, min(p.turn_step_deg, remaining))
         robot.rotate(step)
         commanded.append(float(step))
-        compass.update(robot.capture(), robot.imu_yaw())
+        compass.update(robot.capture(), _imu_yaw(robot))
     frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings, frame_sink)
     robot.set_head_yaw(0.0)
     obs, groups = merge_sightings(sightings, p.merge_radius_m)
