@@ -59,3 +59,22 @@ def test_search_settings_out_of_range_are_refused_by_name(bad) -> None:
     (name,) = bad
     with pytest.raises(InputError, match=f"SearchParams: {name}"):
         SearchParams(**bad)
+
+
+class _Untouchable:
+    """A robot that must not be moved (nor asked anything)."""
+
+    def __getattr__(self, name: str) -> object:
+        raise AssertionError(f"the robot was used ({name})")
+
+
+@pytest.mark.parametrize("orientation", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_orientation_is_refused_before_the_robot_moves(orientation: float) -> None:
+    """search_neighbors(robot, orientation_deg=nan) turned the robot 450 degrees and gave NaN
+    orientations; inf raised a bare ValueError."""
+    from fleetform.vision import look, search_neighbors
+
+    with pytest.raises(InputError, match="search_neighbors: orientation_deg"):
+        search_neighbors(_Untouchable(), orientation_deg=orientation)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="look: orientation_deg"):
+        look(_Untouchable(), [0.0], orientation)  # type: ignore[arg-type]

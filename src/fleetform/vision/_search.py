@@ -250,12 +250,22 @@ def look(
 ) -> list[Sighting]:
     """Every NAO the robot recognises with its head at each of ``yaws`` (degrees, left positive),
     the robot facing ``orientation_deg`` (its compass estimate); the head stays at the last yaw."""
+    _check_orientation(orientation_deg, "look")
     p = params or SearchParams()
     rec = recognizer or Recognizer()
     db = dbase or rec.dbase or default_dbase()
     out: list[Sighting] = []
     _scan(robot, rec, db, orientation_deg, p, out, frame_sink, yaws=list(yaws))
     return out
+
+
+def _check_orientation(orientation_deg: float, who: str) -> None:
+    """Before the robot moves: a NaN orientation never reached the turn's goal (the robot spun
+    its 30 steps, 450 degrees, and every observation's orientation was NaN)."""
+    if not (is_real(orientation_deg) and math.isfinite(orientation_deg)):
+        raise InputError(
+            f"{who}: orientation_deg must be a finite number of degrees, got {orientation_deg!r}"
+        )
 
 
 def _imu_yaw(robot: Robot) -> float | None:
@@ -298,6 +308,7 @@ def search_neighbors(
     >>> len(found.observations), found.frames  # both neighbours, in 22 pictures
     (2, 22)
     """
+    _check_orientation(orientation_deg, "search_neighbors")
     p = params or SearchParams()
     rec = recognizer or Recognizer()
     db = dbase or rec.dbase or default_dbase()
