@@ -50,6 +50,52 @@ def test_bad_images_raise_input_error(bad: object) -> None:
         check_image(bad)
 
 
+@pytest.mark.parametrize(
+    ("bad", "name"),
+    [
+        ({"hsv_low": (10, 170, 50), "hsv_high": (2, 255, 255)}, "hsv_low"),
+        ({"hsv_low": (2, 170, 50), "hsv_high": (10, 160, 255)}, "hsv_low"),
+        ({"hsv_high": (181, 255, 255)}, "hsv_high"),  # OpenCV's H is 0-180
+        ({"hsv_low": (-1, 170, 50)}, "hsv_low"),
+        ({"hsv_high": (10, 256, 255)}, "hsv_high"),
+        ({"score_threshold": float("nan")}, "score_threshold"),
+        ({"score_threshold": 5.0}, "score_threshold"),
+        ({"score_threshold": -1.0}, "score_threshold"),
+        ({"explain_threshold": float("nan")}, "explain_threshold"),
+        ({"min_tuple_fraction": -1.0}, "min_tuple_fraction"),
+        ({"min_tuple_fraction": 1.5}, "min_tuple_fraction"),
+        ({"min_tuple_fraction": float("nan")}, "min_tuple_fraction"),
+        ({"aspect_limits": (3.0, 1.0)}, "aspect_limits"),
+        ({"aspect_limits": (0.0, 0.0)}, "aspect_limits"),
+        ({"link_gap": -1.0}, "link_gap"),
+        ({"link_gap": float("nan")}, "link_gap"),
+        ({"max_tuples": 2.5}, "max_tuples"),
+        ({"max_tuples": True}, "max_tuples"),
+    ],
+)
+def test_settings_that_can_never_find_a_nao_are_refused_by_name(bad: dict, name: str) -> None:
+    """Each was accepted and found nothing (max_tuples 2.5: a TypeError on the first image)."""
+    with pytest.raises(InputError, match=f"VisionParams.*{name}"):
+        VisionParams(**bad)
+
+
+@pytest.mark.parametrize(
+    "good",
+    [
+        {},
+        {"link_gap": 1.5, "aspect_limits": (0.42, 2.58), "max_tuples": 10},  # the lossy pruning
+        {"link_gap": 0.0, "aspect_limits": (0.0, float("inf"))},
+        {"min_tuple_fraction": 0.0},  # no tiny-blob rule
+        {"min_tuple_fraction": 0.9},  # strict, but a NAO filling the view passes
+        {"hsv_low": (0, 0, 0), "hsv_high": (180, 255, 255)},
+        {"score_threshold": 0.0, "explain_threshold": 1.0},
+        {"max_tuples": np.int64(6)},
+    ],
+)
+def test_settings_that_are_merely_strict_are_kept(good: dict) -> None:
+    VisionParams(**good)
+
+
 def test_grey_and_all_orange_images_have_no_groups() -> None:
     assert segment(np.full((240, 320, 3), 128, np.uint8)).count == 0
     orange = np.zeros((240, 320, 3), np.uint8)

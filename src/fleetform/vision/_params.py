@@ -4,9 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from fleetform._fields import is_real
 from fleetform.errors import InputError
 
 __all__ = ["VisionParams"]
+
+#: The largest H, S and V of OpenCV's 8-bit HSV (H is degrees halved).
+_HSV_TOP = (180, 255, 255)
 
 
 @dataclass(frozen=True, slots=True)
@@ -16,7 +22,8 @@ class VisionParams:
     Attributes
     ----------
     hsv_low, hsv_high : (3,) int
-        Orange range in OpenCV's HSV scale (H 0-180, S and V 0-255), Section 3.1.1.
+        Orange range in OpenCV's HSV scale (H 0-180, S and V 0-255), Section 3.1.1; one range
+        (H does not wrap), so hsv_low <= hsv_high in each channel.
     blur_ksize : int
         Side of the Gaussian filter applied to the binary segmentation (odd, pixels at 320 x 240,
         scaled with the image width).
@@ -26,7 +33,7 @@ class VisionParams:
     min_tuple_fraction : float
         Tiny-blob rule: a tuple (connected component) covering less than this fraction of the image
         is dropped (0.0003 is 23 px at 320 x 240, while the smallest NAO part at 1.45 m, a shoulder
-        cap, covers about 150 px).
+        cap, covers about 150 px). In [0, 1]; 0 keeps every tuple.
     max_tuples : int
         Safety cap of the pruning rule: only the ``max_tuples`` largest tuples of an image form
         tuple groups (the work grows with the cube of the count). 40 never binds on the vision
@@ -34,9 +41,10 @@ class VisionParams:
     link_gap : float or None
         Optional lossy pruning (off by default): the tuples of a group must be linked, two
         tuples being linked when the gap between their boxes is at most this many times the
-        taller one's height. Faster on cluttered frames, but it loses partly hidden NAOs.
+        taller one's height (>= 0). Faster on cluttered frames, but it loses partly hidden NAOs.
     aspect_limits : (float, float) or None
-        Optional lossy pruning (off by default): a group's box width / height must lie within.
+        Optional lossy pruning (off by default): a group's box width / height must lie within
+        (low, high), 0 <= low <= high.
     lambda_threshold : float
         Confidence threshold lambda_th (0.6 in the paper).
     two_sided : bool
@@ -46,7 +54,7 @@ class VisionParams:
     score_threshold : float
         Threshold of the two-sided rank (0.62: chosen on a tuning run of the vision benchmark with
         a seed other than the one reported; false groups of distractors and lower bodies stayed
-        below 0.61, NAOs mostly above 0.75).
+        below 0.61, NAOs mostly above 0.75). In [0, 1], the rank's range.
     explain_away : bool
         Beyond the paper: after the NAOs of an image are found, the pixels their placed masks
         explain are taken away and the rest is segmented and searched once more, so that a NAO
@@ -111,24 +119,66 @@ class VisionParams:
     scale_step: float = 0.01
 
     def __post_init__(self) -> None:
+        # OpenCV's 8-bit HSV: H 0-180 (degrees halved), S and V 0-255; one range, no wrap of H
         for name in ("hsv_low", "hsv_high"):
             v = getattr(self, name)
-            if len(v) != 3 or not all(0 <= int(c) <= 255 for c in v):
-                raise InputError(f"VisionParams.{name}: expected 3 values in 0..255, got {v}")
+            if len(v) != 3 or not all(
+                0 <= int(c) <= top for c, top in zip(v, _HSV_TOP, strict=False)
+            ):
+                raise InputError(
+                    f"VisionParams.{name}: expected (H, S, V) with H in 0..180 and S, V in "
+                    f"0..255 (OpenCV's scale), got {v}"
+                )
+        if any(int(lo) > int(hi) for lo, hi in zip(self.hsv_low, self.hsv_high, strict=True)):
+            raise InputError(
+                f"VisionParams: hsv_low {self.hsv_low} must not exceed hsv_high {self.hsv_high} "
+                "in any channel (no pixel could be orange)"
+            )
         if self.blur_ksize < 1 or self.morph_ksize < 1:
             raise InputError("VisionParams: blur_ksize and morph_ksize must be at least 1")
+        # a tuple covers at most the whole image; 0 keeps every tuple (no tiny-blob rule)
+        if not (is_real(self.min_tuple_fraction) and 0.0 <= self.min_tuple_fraction <= 1.0):
+            raise InputError(
+                "VisionParams.min_tuple_fraction: must be in [0, 1] (a fraction of the image), "
+                f"got {self.min_tuple_fraction!r}"
+            )
+        if isinstance(self.max_tuples, bool) or not isinstance(self.max_tuples, int | np.integer):
+            raise InputError(
+                f"VisionParams.max_tuples: must be a whole number, got {self.max_tuples!r}"
+            )
+        if self.max_tuples < 2:
+            raise InputError(f"VisionParams.max_tuples: must be at least 2, got {self.max_tuples}")
+        if self.link_gap is not None and not (is_real(self.link_gap) and self.link_gap >= 0.0):
+            raise InputError(
+                f"VisionParams.link_gap: must be a number >= 0 or None, got {self.link_gap!r}"
+            )
+        if self.aspect_limits is not None:
+            lims = tuple(self.aspect_limits)
+            if not (
+                len(lims) == 2
+                and all(is_real(x) for x in lims)
+                and 0.0 <= lims[0] <= lims[1]
+                and lims[1] > 0.0
+            ):
+                raise InputError(
+                    "VisionParams.aspect_limits: expected (low, high) with 0 <= low <= high and "
+                    f"high > 0 (box width / height), or None, got {self.aspect_limits!r}"
+                )
         if not 0.0 < self.lambda_threshold <= 1.0:
             raise InputError(
                 f"VisionParams.lambda_threshold: must be in (0, 1], got {self.lambda_threshold}"
             )
+        # the two-sided rank lambda * kappa lies in [0, 1], as lambda does
+        for name in ("score_threshold", "explain_threshold"):
+            value = getattr(self, name)
+            if not (is_real(value) and 0.0 <= value <= 1.0):
+                raise InputError(f"VisionParams.{name}: must be in [0, 1], got {value!r}")
         if not 0.0 < self.centre_fraction <= 1.0:
             raise InputError(
                 f"VisionParams.centre_fraction: must be in (0, 1], got {self.centre_fraction}"
             )
         if not 0.0 < self.scale_min < self.scale_max or self.scale_step <= 0.0:
             raise InputError("VisionParams: need 0 < scale_min < scale_max and scale_step > 0")
-        if self.max_tuples < 2:
-            raise InputError(f"VisionParams.max_tuples: must be at least 2, got {self.max_tuples}")
 
     def scales(self) -> list[float]:
         """The scale grid of Algorithm 1, [scale_min, scale_max] by scale_step."""
