@@ -256,3 +256,26 @@ def test_the_m_base_and_d_base_are_written_under_their_formats_names(
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"fleetform: error: {words}")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_table1_of_a_coarser_d_base_shows_only_the_rows_it_has() -> None:
+    """A D-base of ``build_mbase(step_deg=10)`` had its rows for theta 5, 15 and 25 repeat those
+    of 0, 10 and 20, and its summary said "all 72" for 36 front entries."""
+    from fleetform._cli.vision import table1
+    from fleetform.vision import DistanceModel
+
+    theta = np.append(np.arange(0.0, 360.0, 10.0), [270.0, 270.0])
+    db = DistanceModel(
+        theta_deg=theta,
+        side=np.arange(theta.size) >= 36,
+        a=0.4 + theta / 1000.0,
+        b=np.full(theta.size, 0.1),
+        rmse_m=np.full(theta.size, 0.01),
+        n=np.full(theta.size, 20, dtype=np.int64),
+    )
+    rows = {line.split(" | ")[0].strip("| "): line for line in table1(db).splitlines()}
+    assert "0.4100" in rows["10"] and "0.4200" in rows["20"]
+    assert all(
+        "no entry" in rows[t] and "0.4" not in rows[t].split(" | ", 3)[3] for t in "5 15 25".split()
+    )
+    assert "all 36 front" in rows and "all 72" not in table1(db)

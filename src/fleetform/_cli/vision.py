@@ -356,7 +356,11 @@ def dbase_cmd(
 
 
 def table1(db: object) -> str:
-    """Our D-base's first rows beside the paper's Table 1 (a, b, theta)."""
+    """Our D-base's first rows beside the paper's Table 1 (a, b, theta): a row the D-base has no
+    entry for (one of a coarser M-base, ``build_mbase(step_deg=10)``) says so, where the nearest
+    entry's figures stood for it."""
+    import numpy as np
+
     from fleetform.vision import DistanceModel
 
     assert isinstance(db, DistanceModel)
@@ -364,15 +368,20 @@ def table1(db: object) -> str:
         "| theta | paper a | paper b | ours a | ours b | ours rmse (m) | n |",
         "|---:|---:|---:|---:|---:|---:|---:|",
     ]
+    main = ~db.side
     for a, b, t in PAPER_TABLE1:
-        k = db.entry(float(t))
+        off = np.abs((db.theta_deg - t + 180.0) % 360.0 - 180.0)
+        at = np.flatnonzero(main & (off <= 1e-3))
+        if at.size == 0:
+            lines.append(f"| {t} | {a:.4f} | {b:.4g} | no entry | | | |")
+            continue
+        k = int(at[0])
         lines.append(
             f"| {t} | {a:.4f} | {b:.4g} | {db.a[k]:.4f} | {db.b[k]:.4f} | {db.rmse_m[k]:.4f} |"
             f" {db.n[k]} |"
         )
-    main = ~db.side
     lines.append(
-        f"| all 72 | | | {db.a[main].mean():.4f} +- {db.a[main].std():.4f} |"
+        f"| all {int(main.sum())} front | | | {db.a[main].mean():.4f} +- {db.a[main].std():.4f} |"
         f" {db.b[main].mean():.4f} +- {db.b[main].std():.4f} | {db.rmse_m[main].max():.4f} (max)"
         f" | {int(db.n[main].min())} (min) |"
     )
