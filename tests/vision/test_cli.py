@@ -279,3 +279,33 @@ def test_table1_of_a_coarser_d_base_shows_only_the_rows_it_has() -> None:
         "no entry" in rows[t] and "0.4" not in rows[t].split(" | ", 3)[3] for t in "5 15 25".split()
     )
     assert "all 36 front" in rows and "all 72" not in table1(db)
+
+
+def test_a_d_base_made_for_another_m_base_is_refused_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`vision recognize --dbase` of a 4-entry D-base with the shipped M-base recognized with its
+    nearest entries; the mission's --mbase/--dbase took it too."""
+    from fleetform._cli.mission import bases_recognizer
+    from fleetform.errors import InputError
+    from fleetform.vision import DistanceModel, default_dbase, save_dbase
+
+    db = default_dbase()
+    keep = np.isin(db.theta_deg, [0.0, 90.0, 180.0, 270.0]) & ~db.side
+    four = tmp_path / "db4.json"
+    save_dbase(
+        DistanceModel(
+            *(getattr(db, f)[keep] for f in ("theta_deg", "side", "a", "b", "rmse_m", "n"))
+        ),
+        four,
+    )
+    png = tmp_path / "view.png"
+    cv2.imwrite(str(png), np.full((240, 320, 3), 128, np.uint8))
+    assert run_cli(["vision", "recognize", str(png), "--dbase", str(four)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert err.startswith(f"fleetform: error: --dbase {four} with the shipped M-base: ")
+    assert "lacks 68 of the M-base's 72 front orientations (5, 10, 15, ..., 355 deg)" in err
+    with pytest.raises(InputError, match=f"--dbase {four} with the shipped M-base"):
+        bases_recognizer(None, four)
+    assert run_cli(["vision", "recognize", str(png)]) == 0  # the shipped pair

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -9,7 +10,15 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from fleetform.errors import InputError
-from fleetform.vision import MBase, Recognizer, VisionParams, default_mbase, recognize
+from fleetform.vision import (
+    DistanceModel,
+    MBase,
+    Recognizer,
+    VisionParams,
+    default_dbase,
+    default_mbase,
+    recognize,
+)
 from fleetform.vision._bounds import (
     Resized,
     accepts,
@@ -129,6 +138,36 @@ def test_shipped_mbase_loads_into_a_recogniser() -> None:
     assert rec.mbase.count == 74
     with pytest.raises(InputError):
         rec.recognize(np.zeros((240, 320, 3), np.uint8), "other")  # type: ignore[arg-type]
+
+
+def _cut(db: DistanceModel, keep: np.ndarray) -> DistanceModel:
+    return DistanceModel(
+        db.theta_deg[keep], db.side[keep], db.a[keep], db.b[keep], db.rmse_m[keep], db.n[keep]
+    )
+
+
+def test_a_d_base_without_an_orientation_of_the_m_base_is_refused_naming_it() -> None:
+    """A D-base of 0/90/180/270 degrees worked with the shipped 72-orientation M-base, its nearest
+    entry serving the 68 orientations it lacks (what a D-base with gaps is refused for)."""
+    mb, db = default_mbase(), default_dbase()
+    Recognizer(mb, dbase=db)  # the shipped pair
+    four = _cut(db, np.isin(db.theta_deg, [0.0, 90.0, 180.0, 270.0]))
+    with pytest.raises(InputError, match=r"lacks 68 of the M-base's 72 front orientations \(5, "):
+        Recognizer(mb, dbase=four)
+    with pytest.raises(InputError, match="lacks"):
+        recognize(np.zeros((240, 320, 3), np.uint8), mb, dbase=four)
+    # a finer D-base than the M-base serves it, and one without side entries too (the front
+    # entries serve the side masks, as DistanceModel.entry does)
+    coarse = dataclasses.replace(
+        mb,
+        masks=tuple(m for m, t in zip(mb.masks, mb.orientations_deg, strict=True) if t % 10 == 0),
+        **{
+            name: getattr(mb, name)[mb.orientations_deg % 10 == 0]
+            for name in ("orientations_deg", "head_yaw_deg", "side", "axis_frac")
+        },
+    )
+    Recognizer(coarse, dbase=db)
+    Recognizer(mb, dbase=_cut(db, ~db.side))
 
 
 def test_pruning_drops_only_groups_no_mask_can_accept(synth_mbase: MBase, nao_image) -> None:  # type: ignore[no-untyped-def]

@@ -62,11 +62,15 @@ def bases_recognizer(mbase: Path | None, dbase: Path | None) -> Any:
     before any robot is reached."""
     if mbase is None and dbase is None:
         return None
-    from fleetform.vision import Recognizer, default_mbase, load_dbase, load_mbase
+    from fleetform._cli.vision import recognizer_of
+    from fleetform.vision import default_dbase, default_mbase, load_dbase, load_mbase
 
-    return Recognizer(
+    # (the shipped D-base too, which the search would take: an M-base it does not fit is refused)
+    return recognizer_of(
         load_mbase(mbase) if mbase is not None else default_mbase(),
-        dbase=load_dbase(dbase) if dbase is not None else None,
+        load_dbase(dbase) if dbase is not None else default_dbase(),
+        mbase,
+        dbase,
     )
 
 

@@ -147,6 +147,19 @@ def _print_searches(results: list[dict[str, Any]]) -> None:
             )
 
 
+def recognizer_of(mb: Any, db: Any, mbase: Path | None, dbase: Path | None) -> Any:
+    """``Recognizer(mb, dbase=db)``; its refusal of a D-base that does not fit the M-base names
+    the files (``mbase``, ``dbase``: the options' files, None for the shipped ones)."""
+    from fleetform.vision import Recognizer
+
+    try:
+        return Recognizer(mb, dbase=db)
+    except InputError as exc:
+        given = f"--dbase {dbase}" if dbase is not None else "the shipped D-base"
+        base = f"--mbase {mbase}" if mbase is not None else "the shipped M-base"
+        raise InputError(f"{given} with {base}: {exc}") from None
+
+
 def _camera_picture_hint(image: Path) -> str:
     """The ``sim view`` that saves the camera picture of a mission's frame: ``DIR/frames/
     robotK_theta000_yawY.png`` is robot K's camera at head yaw Y in DIR/scene.json, the start
@@ -190,7 +203,6 @@ def recognize_cmd(
         picture_suffix,
     )
     from fleetform.vision import (
-        Recognizer,
         default_dbase,
         default_mbase,
         load_dbase,
@@ -207,8 +219,8 @@ def recognize_cmd(
         check_writable(annotate)
     mb = load_mbase(mbase) if mbase else default_mbase()
     db = load_dbase(dbase) if dbase else default_dbase()
+    rec = recognizer_of(mb, db, mbase, dbase)
     img = read_image(image)
-    rec = Recognizer(mb, dbase=db)
     try:
         dets = rec.recognize(img, "paper" if method == "paper" else "fast")
     except InputError as exc:

@@ -414,7 +414,9 @@ class Recognizer:
         Defaults to the shipped M-base.
     params : VisionParams, optional
     dbase : DistanceModel, optional
-        When given, detections carry ``distance_m`` from Eq. (6).
+        When given, detections carry ``distance_m`` from Eq. (6). It must hold an entry for
+        each orientation of the M-base's masks (front and side ones apart), as the D-base made
+        for it does; one that lacks any is refused (InputError naming them).
     """
 
     def __init__(
@@ -425,6 +427,8 @@ class Recognizer:
     ) -> None:
         self.mbase = mbase if mbase is not None else default_mbase()
         self.params = params or VisionParams()
+        if dbase is not None:
+            _check_bases(self.mbase, dbase)
         self.dbase = dbase
         self._table = mask_table(self.mbase.masks, self.params.scales(), self.mbase.image_size)
         self._resized = _ResizedMasks(self.mbase.masks, self._table)
@@ -818,6 +822,33 @@ class Recognizer:
                 det, distance_m=self.dbase.distance(det.orientation_deg, det.scale, det.side)
             )
         return det
+
+
+def _check_bases(mbase: MBase, dbase: DistanceModel) -> None:
+    """Refuse a D-base without an entry for some orientation of the M-base's masks: a D-base of
+    another M-base (0, 90, 180, 270 degrees with the shipped 72 masks) would have its nearest
+    entry serve the orientations it lacks, what a D-base with gaps is refused for when loaded.
+    Side masks take the D-base's side entries, or its front ones when it has none (as
+    ``DistanceModel.entry`` does)."""
+    from fleetform.vision._distance import _degrees
+
+    lacking: list[str] = []
+    for side, kind in ((False, "front"), (True, "side")):
+        theta = np.unique(mbase.orientations_deg[mbase.side == side])
+        same = dbase.side == side
+        have = dbase.theta_deg[same if same.any() or not side else slice(None)]
+        off = np.abs((theta[:, None] - have[None, :] + 180.0) % 360.0 - 180.0)
+        missing = theta[~(off <= 1e-3).any(axis=1)]
+        if missing.size:
+            lacking.append(
+                f"{missing.size} of the M-base's {theta.size} {kind} orientations "
+                f"({_degrees(missing.tolist())})"
+            )
+    if lacking:
+        raise InputError(
+            f"Recognizer: the D-base lacks {' and '.join(lacking)}: it was made for another "
+            "M-base (`fleetform vision dbase --mbase` makes the one of an M-base)"
+        )
 
 
 def _group_mask(
