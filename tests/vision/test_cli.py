@@ -309,3 +309,34 @@ def test_a_d_base_made_for_another_m_base_is_refused_in_one_line(
     with pytest.raises(InputError, match=f"--dbase {four} with the shipped M-base"):
         bases_recognizer(None, four)
     assert run_cli(["vision", "recognize", str(png)]) == 0  # the shipped pair
+
+
+@pytest.mark.sim
+def test_recognize_cli_gives_the_bearing_and_the_distance_off_the_axis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A NAO 1.40 m away, 15 degrees off the axis, was printed 'distance 1.308 m' (the D-base's
+    on-axis distance) and its pixel centre only, where the search reads 1.355 m at 15.07 deg."""
+    import math
+
+    from fleetform.sim import World, WorldConfig
+
+    d, bearing = 1.40, 15.0
+    with World(WorldConfig(walk_errors=False), rng=0) as world:
+        world.add_robot(0.0, 0.0, 0.0)
+        b = math.radians(bearing)
+        world.add_robot(-d * math.sin(b), d * math.cos(b), 200.0)
+        img = world.robots[0].capture()
+    png = tmp_path / "off.png"
+    cv2.imwrite(str(png), img)
+    assert run_cli(["vision", "recognize", str(png), "--json"]) == 0
+    (det,) = json.loads(capsys.readouterr().out)["detections"]
+    assert det["bearing_deg"] == pytest.approx(bearing, abs=0.5)
+    assert det["polar_distance_m"] == pytest.approx(d, abs=0.06)
+    assert det["distance_m"] < det["polar_distance_m"] - 0.03  # the D-base's, on the axis
+    assert run_cli(["vision", "recognize", str(png)]) == 0
+    line = capsys.readouterr().out.splitlines()[1]
+    assert (
+        f"distance {det['polar_distance_m']:.3f} m at bearing {det['bearing_deg']:+.2f} deg" in line
+    )
+    assert f"(on-axis, D-base: {det['distance_m']:.3f} m)" in line

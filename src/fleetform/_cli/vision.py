@@ -195,7 +195,8 @@ def recognize_cmd(
     mbase: Annotated[Path | None, typer.Option(help="M-base file (default: shipped).")] = None,
     dbase: Annotated[Path | None, typer.Option(help="D-base file (default: shipped).")] = None,
 ) -> None:
-    """Find the NAOs in one image: orientation, scale r_g, confidence, box and distance."""
+    """Find the NAOs in one image: orientation, distance and bearing from the robot's centre
+    (head at yaw 0; the D-base's on-axis distance beside), scale r_g, confidence and box."""
     from fleetform._io import (
         check_not_an_input,
         check_one_on_stdout,
@@ -238,23 +239,42 @@ def recognize_cmd(
         (img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all()
     )
     why = "the picture has no colour: the recognizer finds NAOs by their orange"
+    polar = _polar(dets, img.shape[1], mb.hfov_deg)
     if as_json:
         if colourless:
             typer.echo(f"fleetform: warning: {image}: {why}", err=True)
-        typer.echo(json.dumps({"image": str(image), "detections": [d.to_json() for d in dets]}))
+        found = [
+            {**d.to_json(), "polar_distance_m": round(r, 4), "bearing_deg": round(b, 2)}
+            for d, (r, b) in zip(dets, polar, strict=True)
+        ]
+        typer.echo(json.dumps({"image": str(image), "detections": found}))
         return
     if not dets:
         typer.echo(f"{image}: no NAO" + (f" ({why})" if colourless else ""), err=quiet)
         return
     typer.echo(f"{image}: {len(dets)} NAO(s)", err=quiet)
-    for i, d in enumerate(dets):
-        dist = "?" if d.distance_m is None else f"{d.distance_m:.3f} m"
+    for i, (d, (r, b)) in enumerate(zip(dets, polar, strict=True)):
         typer.echo(
             f"  [{i}] orientation {d.orientation_deg:5.1f} deg{' (side)' if d.side else ''}, "
-            f"distance {dist}, scale {d.scale:.2f}, confidence {d.confidence:.3f}, "
+            f"distance {r:.3f} m at bearing {b:+.2f} deg (on-axis, D-base: {d.distance_m:.3f} m), "
+            f"scale {d.scale:.2f}, confidence {d.confidence:.3f}, "
             f"box {d.box}, centre ({d.centre[0]:.1f}, {d.centre[1]:.1f})",
             err=quiet,
         )
+
+
+def _polar(dets: list[Any], width: int, hfov_deg: float) -> list[tuple[float, float]]:
+    """Each detection's distance from the robot's centre and bearing, metres and degrees (left
+    positive), as the search takes them with the head at yaw 0: the D-base's distance is that of
+    a NAO on the optical axis, and one off it is further (a NAO 1.40 m away 15 degrees off the
+    axis read 1.308 m). The camera is the M-base's (the D-base's distances assume it), its focal
+    length at the picture's width."""
+    import math
+
+    from fleetform.vision import neighbour_polar
+
+    focal = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return [neighbour_polar(d.distance_m, d.centre[0], 0.0, width, focal) for d in dets]
 
 
 def _annotate(img: object, dets: list[Any], out: Path, image: Path) -> None:
