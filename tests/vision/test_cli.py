@@ -340,3 +340,37 @@ def test_recognize_cli_gives_the_bearing_and_the_distance_off_the_axis(
         f"distance {det['polar_distance_m']:.3f} m at bearing {det['bearing_deg']:+.2f} deg" in line
     )
     assert f"(on-axis, D-base: {det['distance_m']:.3f} m)" in line
+
+
+def _stdin(monkeypatch: pytest.MonkeyPatch, data: bytes) -> None:
+    import io
+    import sys
+
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(data)))
+
+
+def test_recognize_and_compass_read_a_picture_from_standard_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`sim view -o - | vision recognize -` said "-: cannot read (No such file or directory)"."""
+    rng = np.random.default_rng(0)
+    wide = cv2.GaussianBlur(rng.integers(0, 255, (240, 480, 3), dtype=np.uint8), (0, 0), 2)
+    ok, a = cv2.imencode(".png", wide[:, 100:420])
+    b = tmp_path / "b.png"
+    cv2.imwrite(str(b), wide[:, 90:410])
+    _stdin(monkeypatch, a.tobytes())
+    assert run_cli(["vision", "compass", "-", str(b), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["visual_deg"] == pytest.approx(2.1, abs=0.3)
+    _stdin(monkeypatch, a.tobytes())
+    assert run_cli(["vision", "recognize", "-"]) == 0
+    assert capsys.readouterr().out.startswith("-: no NAO")
+    _stdin(monkeypatch, b"not a picture")
+    assert run_cli(["vision", "recognize", "-"]) == 2
+    assert "- (standard input): not an image file" in capsys.readouterr().err
+    # standard input holds one picture
+    _stdin(monkeypatch, a.tobytes())
+    assert run_cli(["vision", "compass", "-", "-"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip().splitlines() == [
+        "fleetform: error: IMAGE_A - and IMAGE_B -: only one input can be '-'"
+    ]

@@ -185,7 +185,7 @@ def _camera_picture_hint(image: Path) -> str:
 
 @vision_app.command("recognize")
 def recognize_cmd(
-    image: Annotated[Path, typer.Argument(help="Image file (PNG, JPEG, ...).")],
+    image: Annotated[Path, typer.Argument(help="Image file (PNG, JPEG, ...; - for stdin).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the detections as JSON.")] = False,
     annotate: Annotated[
         Path | None,
@@ -295,8 +295,8 @@ def _annotate(img: object, dets: list[Any], out: Path, image: Path) -> None:
 
 @vision_app.command("compass")
 def compass_cmd(
-    image_a: Annotated[Path, typer.Argument(help="The earlier image.")],
-    image_b: Annotated[Path, typer.Argument(help="The later image (same head yaw).")],
+    image_a: Annotated[Path, typer.Argument(help="The earlier image (- for stdin).")],
+    image_b: Annotated[Path, typer.Argument(help="The later image, same head yaw (- for stdin).")],
     hfov: Annotated[float, typer.Option(help="Horizontal field of view, degrees.")] = 60.9,
     gyro: Annotated[
         float | None,
@@ -308,8 +308,10 @@ def compass_cmd(
     """The robot's turn between two images (positive = to the left), with its quality."""
     import math
 
+    from fleetform._io import check_one_from_stdin
     from fleetform.vision import CompassParams, estimate_rotation, read_image
 
+    check_one_from_stdin(("IMAGE_A", image_a), ("IMAGE_B", image_b))
     if not 1.0 < hfov < 179.0:
         raise InputError(f"--hfov: must be between 1 and 179 degrees, got {hfov}")
     # a turn between two pictures, wrapped as the compass wraps the inertial unit's readings

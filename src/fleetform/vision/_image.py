@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,18 +41,21 @@ def check_image(image: object, name: str = "image") -> NDArray[np.uint8]:
 
 
 def read_image(path: str | Path) -> NDArray[np.uint8]:
-    """Read an image file into an (H, W, 3) uint8 BGR array; InputError if it is not one."""
+    """Read an image file, ``-`` standard input (``sim view -o -`` writes a PNG there), into an
+    (H, W, 3) uint8 BGR array; InputError if it is not one."""
     import cv2
 
     path = Path(path)
+    stdin = str(path) == "-"
+    shown = "- (standard input)" if stdin else str(path)
     try:
-        data = path.read_bytes()
+        data = sys.stdin.buffer.read() if stdin else path.read_bytes()
     except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+        raise InputError(f"{shown}: cannot read ({exc.strerror})") from None
     if not data:
-        raise InputError(f"{path}: empty file")
+        raise InputError(f"{shown}: empty file")
     buf = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     if img is None:
-        raise InputError(f"{path}: not an image file OpenCV can decode")
-    return check_image(img, str(path))
+        raise InputError(f"{shown}: not an image file OpenCV can decode")
+    return check_image(img, shown)
