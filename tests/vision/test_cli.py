@@ -374,3 +374,18 @@ def test_recognize_and_compass_read_a_picture_from_standard_input(
     assert out == "" and err.strip().splitlines() == [
         "fleetform: error: IMAGE_A - and IMAGE_B -: only one input can be '-'"
     ]
+
+
+@pytest.mark.parametrize(("w", "h"), [(640, 640), (640, 240), (300, 200)])
+def test_a_picture_of_another_shape_is_not_taken_for_a_missions_frame(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], w: int, h: int
+) -> None:
+    """A 640 x 640 picture was refused talking of a mission's frames/ and `sim view`."""
+    png = tmp_path / "photo.png"
+    cv2.imwrite(str(png), np.full((h, w, 3), 100, np.uint8))
+    assert run_cli(["vision", "recognize", str(png)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip().splitlines() == [
+        f"fleetform: error: {png}: {w} x {h} pixels does not have the M-base's aspect ratio "
+        "(320 x 240, 1.333 to 1): give a camera picture of that shape"
+    ]

@@ -160,6 +160,23 @@ def recognizer_of(mb: Any, db: Any, mbase: Path | None, dbase: Path | None) -> A
         raise InputError(f"{given} with {base}: {exc}") from None
 
 
+#: A mission's frames/ picture is a camera picture with a caption strip above it and a key's
+#: strips below (about 23 px each, three at most: ``draw_detections``); 100 px is well
+#: over them, and well under the extra height of a square or a portrait picture.
+_CAPTION_STRIPS_PX = 100
+
+
+def _looks_like_a_frame(image: Path, w: int, h: int, aspect: float) -> bool:
+    """Is a picture of ``w`` x ``h`` pixels that the recognizer refused likely a mission's frames/
+    picture: named as those are, or a picture of the M-base's ``aspect`` ratio (width / height)
+    with caption strips added to its height?"""
+    import re
+
+    if re.fullmatch(r"robot\d+_theta\d+_yaw[+-]\d+\.png", image.name):
+        return True
+    return 0 < h - w / aspect <= _CAPTION_STRIPS_PX
+
+
 def _camera_picture_hint(image: Path) -> str:
     """The ``sim view`` that saves the camera picture of a mission's frame: ``DIR/frames/
     robotK_theta000_yawY.png`` is robot K's camera at head yaw Y in DIR/scene.json, the start
@@ -227,6 +244,13 @@ def recognize_cmd(
     except InputError as exc:
         if "aspect ratio" not in str(exc):
             raise
+        h, w = img.shape[:2]
+        mw, mh = mb.image_size
+        if not _looks_like_a_frame(image, w, h, mw / mh):
+            raise InputError(
+                f"{image}: {w} x {h} pixels does not have the M-base's aspect ratio "
+                f"({mw} x {mh}, {mw / mh:.4g} to 1): give a camera picture of that shape"
+            ) from None
         # the demo's frames/ are the likeliest pictures at hand, and they are annotated
         raise InputError(
             f"{image}: {exc}; a camera picture is needed (a mission's frames/ are annotated "
