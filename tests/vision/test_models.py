@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -222,3 +223,39 @@ def test_angle_model() -> None:
     assert 15.0 < b < 20.2 and d > 1.0
     with pytest.raises(InputError):
         neighbour_polar(1.0, 60.0, 0.0, 320, 272.0, mode="other")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        ((-1.0, 160.0, 0.0), "distance_m"),  # gave 0.0597 m
+        ((0.0, 160.0, 0.0), "distance_m"),
+        ((math.nan, 160.0, 0.0), "distance_m"),
+        ((math.inf, 160.0, 0.0), "distance_m"),
+        ((1.0, 5000.0, 0.0), "column u"),  # gave 16.8 m at -86.6 deg
+        ((1.0, -321.0, 0.0), "column u"),
+        ((1.0, math.nan, 0.0), "column u"),
+        ((1.0, 160.0, math.nan), "head_yaw_deg"),
+    ],
+)
+def test_neighbour_polar_refuses_what_no_detection_gives(args: tuple, words: str) -> None:
+    for mode in ("pixel", "paper"):
+        with pytest.raises(InputError, match=f"neighbour_polar: {words}"):
+            neighbour_polar(*args, 320, 272.0, mode=mode)  # type: ignore[arg-type]
+    # the columns of a NAO cut by the border, and beyond, up to a picture's width either side
+    for u in (-320.0, 0.0, 320.0, 640.0):
+        neighbour_polar(1.0, u, 0.0, 320, 272.0)
+
+
+def test_a_distance_model_refuses_a_nan_orientation() -> None:
+    """DistanceModel.distance(nan, 0.5) gave 1.083 m (the first entry's)."""
+    with pytest.raises(InputError, match="theta_deg"):
+        default_dbase().distance(math.nan, 0.5)
+
+
+def test_a_recognizer_given_a_path_for_its_mbase_says_load_mbase() -> None:
+    """Recognizer("mb.npz") raised AttributeError: 'str' object has no attribute 'masks'."""
+    from fleetform.vision import Recognizer
+
+    with pytest.raises(InputError, match=r"mbase must be an MBase \(load_mbase"):
+        Recognizer("mb.npz")  # type: ignore[arg-type]

@@ -58,7 +58,23 @@ def neighbour_polar(
     Returns
     -------
     (distance_m, bearing_deg) : metres, degrees in the robot frame, positive to the left.
+
+    Raises InputError for a distance that is not a positive number, a non-finite head yaw, or a
+    column that is not finite or lies outside [-width, 2 width].
     """
+    # (per detection: plain float comparisons, no arrays)
+    if not (distance_m > 0.0 and math.isfinite(distance_m)):
+        raise InputError(f"neighbour_polar: distance_m must be a positive number, got {distance_m}")
+    # A detection's column is its NAO's body axis inside the placed mask, which lies inside the
+    # picture: [0, width]. One a whole picture width beyond either side is no detection of this
+    # picture (another picture's column or width), not a NAO far off to the side.
+    if not (-width <= u <= 2 * width):
+        raise InputError(
+            f"neighbour_polar: column u must lie within [{-width}, {2 * width}] (a detection's "
+            f"lies in [0, {width}], the picture's width), got {u}"
+        )
+    if not math.isfinite(head_yaw_deg):
+        raise InputError(f"neighbour_polar: head_yaw_deg must be finite, got {head_yaw_deg}")
     if mode == "paper":
         return distance_m, head_yaw_deg
     if mode != "pixel":

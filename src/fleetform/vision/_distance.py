@@ -89,6 +89,8 @@ class DistanceModel:
         """Distance in metres of a NAO recognised with orientation ``theta_deg`` at scale r_g."""
         if not (math.isfinite(scale) and scale > 0.0):
             raise InputError(f"scale: must be a positive number, got {scale}")
+        if not math.isfinite(theta_deg):  # (NaN matched the first entry)
+            raise InputError(f"theta_deg: must be a finite number of degrees, got {theta_deg}")
         k = self.entry(theta_deg, side)
         return float(self.a[k] / scale + self.b[k])  # Eq. (6)
 

@@ -425,6 +425,11 @@ class Recognizer:
         params: VisionParams | None = None,
         dbase: DistanceModel | None = None,
     ) -> None:
+        if mbase is not None and not isinstance(mbase, MBase):
+            raise InputError(
+                f"Recognizer: mbase must be an MBase (load_mbase(path) reads a file), got "
+                f"{type(mbase).__name__} {mbase!r:.60}"
+            )
         self.mbase = mbase if mbase is not None else default_mbase()
         self.params = params or VisionParams()
         if dbase is not None:
