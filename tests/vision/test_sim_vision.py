@@ -130,6 +130,26 @@ def test_a_camera_of_another_field_of_view_still_measures_its_neighbours(rec: Re
     assert abs(res.orientation_deg - 180.0) < 1.0  # (the compass with its own focal length)
 
 
+def test_a_d_base_that_reads_no_distance_drops_the_detection_not_the_search(
+    rec: Recognizer,
+) -> None:
+    """A D-base of one's own with b < 0 reads a distance of 0 or less at scales beyond its
+    calibration: no measurement. neighbour_polar refuses such a distance; the search leaves the
+    detection out (it must not end a mission), and keeps those the D-base can read."""
+    import dataclasses
+
+    db = default_dbase()
+    scene = sim.random_scene(3, seed=4)
+    for b, seen in ((db.b - 10.0, 0), (db.b, 2)):
+        broken = dataclasses.replace(db, b=b)
+        with sim.World.from_scene(scene) as world:
+            res = search_neighbors(
+                world.robots[0], recognizer=Recognizer(rec.mbase, rec.params, broken),
+                params=SearchParams(), dbase=broken,
+            )  # fmt: skip
+        assert len(res.observations) == seen
+
+
 def test_the_scale_is_taken_to_the_m_bases_own_camera(rec: Recognizer) -> None:
     """The search took every camera's scale to 60.9 degrees, whatever camera the M-base said it
     was made with: bases made with a 50-degree camera read a NAO at 0.8 m as 0.975 m. An M-base

@@ -216,8 +216,15 @@ def _scan(
         frames += 1
         first = len(out)
         detections = recognizer.recognize(img, p.method)
+        measured = []
         for det in detections:
             d_model = dbase.distance(det.orientation_deg, det.scale * to_bases, det.side)
+            if not d_model > 0.0:
+                # a D-base of one's own (b < 0) read at a scale beyond its calibration: no
+                # distance, so no measurement (neighbour_polar refuses it; the shipped D-base's
+                # b > 0 never gets here)
+                continue
+            measured.append(det)
             u = det.centre[0]
             dist, bearing = neighbour_polar(
                 d_model, u, robot.head_yaw, img.shape[1], cam.focal_px, mode=p.bearing_mode
@@ -234,7 +241,7 @@ def _scan(
                 )
             )
         if sink is not None:
-            sink(img, list(detections), out[first:], robot.head_yaw, orientation_deg)
+            sink(img, measured, out[first:], robot.head_yaw, orientation_deg)
     return frames
 
 
