@@ -91,6 +91,27 @@ def test_a_blind_compass_falls_back_on_the_inertial_unit():
         assert abs(_true_deg(world) - 45.0) < 4.0
 
 
+def test_an_inertial_unit_without_readings_leaves_the_heading_as_it_was_on_a_walk():
+    """A robot whose inertial unit answers NaN (the mission allows one: no reading) walked its
+    heading into NaN, and every search after it refused the orientation."""
+
+    class NoUnit:
+        def __init__(self, robot):
+            self._robot = robot
+
+        def __getattr__(self, name):
+            return getattr(self._robot, name)
+
+        def imu_yaw(self):
+            return float("nan")
+
+    with World(rng=9) as world:
+        heading = Heading(NoUnit(world.add_robot(0.0, 0.0)), orientation_deg=12.0)
+        outcome = run(walk_to(heading, 0.0, 0.6))
+        # it turned to face the goal (the compass), then walked: the heading is that turn's
+        assert outcome.walked_m > 0.3 and abs(heading.orientation_deg) < 2.0
+
+
 @pytest.mark.parametrize(
     "kwargs", [{"turn_step_deg": 45.0}, {"walk_step_m": 0.0}, {"max_turn_steps": 0}]
 )

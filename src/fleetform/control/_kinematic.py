@@ -161,7 +161,10 @@ class Heading:
         result = robot.walk(m)
         yield "walk"
         after = robot.imu_yaw()
-        self.orientation_deg += (after - before + 180.0) % 360.0 - 180.0
+        if math.isfinite(after - before):
+            self.orientation_deg += (after - before + 180.0) % 360.0 - 180.0
+        # else an inertial unit that answers NaN (the mission allows one: it has no reading)
+        # says nothing of the walk, and the heading is kept: NaN made every search after refused
         return result
 
     def forget_picture(self) -> None:
