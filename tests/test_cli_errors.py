@@ -436,13 +436,19 @@ def test_a_study_worker_killed_for_memory_ends_the_study_with_one_line(tmp_path,
 
 @pytest.mark.slow
 def test_vision_dbase_prints_no_blank_line_in_a_pipe(tmp_path):
-    """It printed a blank line (a progress display meant for a terminal, cleared in a pipe)."""
+    """It printed a blank line (a progress display meant for a terminal, cleared in a pipe).
+    (For an M-base of 8 orientations and 2 side masks: the shipped one's 74 take 15 s more.)"""
     import subprocess
     import sys
 
+    from fleetform.experiments._calibrate import build_mbase
+    from fleetform.vision import save_mbase
+
+    save_mbase(build_mbase(step_deg=45), tmp_path / "mb.npz")
     out = tmp_path / "d.json"
     done = subprocess.run(
-        [sys.executable, "-m", "fleetform.cli", "vision", "dbase", "-o", str(out)],
+        [sys.executable, "-m", "fleetform.cli", "vision", "dbase", "-o", str(out)]
+        + ["--mbase", str(tmp_path / "mb.npz")],
         capture_output=True,
         text=True,
         timeout=600,
@@ -450,7 +456,7 @@ def test_vision_dbase_prints_no_blank_line_in_a_pipe(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""
     lines = done.stdout.splitlines()
-    assert lines[0] == f"{out}: 74 coefficient pairs" and "" not in lines
+    assert lines[0] == f"{out}: 10 coefficient pairs" and "" not in lines
     assert "| theta |" in done.stdout and out.exists()
 
 
