@@ -21,21 +21,23 @@ def run(argv, capsys):
 
 def test_an_unsafe_plan_from_localize_exits_1_and_is_still_written(tmp_path, capsys):
     # Two robots 0.5 m apart swapping places head-on with 0.24 m discs, as `fleetform plan`'s
-    # test has them: localize --plan said NOT safe and exited 0, so a script walked it.
+    # test has them: localize --plan said NOT safe and exited 0, so a script walked it. The
+    # warning names the two robots by their ids (it named neither).
     reports = tmp_path / "reports.json"
     reports.write_text(
         json.dumps(
             [
-                {"id": 0, "count": 1, "neighbors": [[0.5, 0]]},
-                {"id": 1, "count": 1, "neighbors": [[-0.5, 0]]},
+                {"id": 70, "count": 1, "neighbors": [[0.5, 0]]},
+                {"id": 90, "count": 1, "neighbors": [[-0.5, 0]]},
             ]
         )
     )
     plan = tmp_path / "plan.json"
     argv = ["localize", str(reports), "--plan", str(plan), "--radius", "0.24"]
     code, _out, err = run([*argv, "--spacing", "0.5", "--angle", "80"], capsys)
-    assert code == 1 and "plan is NOT safe" in err
-    assert json.loads(plan.read_text())["stats"]["safe"] is False
+    assert code == 1 and "plan is NOT safe: robot 70 and robot 90 come within" in err
+    stats = json.loads(plan.read_text())["stats"]
+    assert stats["safe"] is False and stats["closest_pair_names"] == ["robot 70", "robot 90"]
     code, _out, _err = run([*argv, "--spacing", "2.0"], capsys)
     assert code == 0
 

@@ -209,6 +209,33 @@ def test_plan_json_names_the_robots_of_positions_json_by_their_ids(tmp_path, cap
     assert json.loads(plan_path.read_text())["ids"] == ids
 
 
+def test_plan_messages_name_robots_by_their_ids_and_obstacles_as_obstacles(tmp_path, capsys):
+    """With ids, the summary said "leader: robot 4" (a row), an overlap "robot 0 and robot 1",
+    and an unsafe plan "members 0 and 3" where 3 was obstacle 0."""
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [0.1, 0], [3, 3]], "ids": [100, 200, 300]}))
+    code, _, err = run(["plan", str(inp)], capsys)
+    assert code == 2 and "robot 100 and robot 200 are 0.100 m apart" in err
+    # robot 11 walks from (0, 0) to the slot at (0, 3) past the obstacle at (0, 0.4)
+    inp.write_text(
+        json.dumps(
+            {"positions": [[0, 0], [3, 0], [0, 3]], "obstacles": [[0.0, 0.4]], "ids": [11, 22, 33]}
+        )
+    )
+    code, text, err = run(["plan", str(inp), "--strategy", "paper", "--json"], capsys)
+    stats = json.loads(text)["stats"]
+    assert code == 1 and "NOT safe: robot 11 and obstacle 0 come within" in err
+    assert stats["closest_pair"] == [0, 3]  # rows, then obstacles: as before
+    assert stats["closest_pair_names"] == ["robot 11", "obstacle 0"]
+    inp.write_text(json.dumps({"positions": [[0, 0], [3, 0.5], [-2.5, 1]], "ids": [7, 8, 9]}))
+    code, text, err = run(["plan", str(inp)], capsys)
+    leader = json.loads(run(["plan", str(inp), "--json"], capsys)[1])["leader_id"]
+    assert code == 0 and f"leader: robot {leader}\n" in text
+    inp.write_text(json.dumps({"positions": [[0, 0], [3, 0.5]]}))  # no ids: the rows
+    code, text, _ = run(["plan", str(inp), "--json"], capsys)
+    assert json.loads(text)["stats"]["closest_pair_names"] == ["robot 0", "robot 1"]
+
+
 def test_starts_too_close_for_the_guarantee_are_said_before_the_plan(tmp_path, capsys):
     # 0.45 m apart: CAPT's bound 0.318 m is less than 2 x 0.2 m. One note line, then the plan,
     # verified exactly (safe here) and exit code 0.

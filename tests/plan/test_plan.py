@@ -10,6 +10,7 @@ from fleetform.geometry import jittered_fleet
 from fleetform.plan import (
     PlanGuaranteeWarning,
     PlanSafetyWarning,
+    closest_pair_names,
     plan_formation,
     plan_to_json,
     positions_at,
@@ -94,6 +95,24 @@ def test_unsafe_plan_says_so_loudly():
     assert plan.stats.min_clearance < 0.48  # head-on: the discs of radius 0.24 must meet
     assert not plan.stats.safe
     assert plan.stats.guaranteed_clearance == pytest.approx(0.5 / math.sqrt(2))
+
+
+def test_ids_name_the_robots_of_the_messages():
+    # The rows are robots 70 and 90 (POSITIONS.json's ids): "robot 0 and robot 1" named nobody.
+    p = np.array([[0.0, 0.0], [0.5, 0.0]])
+    opts = {"radius": 0.24, "spacing": 0.5, "angle_deg": 80.0, "ids": [70, 90]}
+    with (
+        pytest.warns(PlanSafetyWarning, match="robot 70 and robot 90 come within"),
+        pytest.warns(PlanGuaranteeWarning, match="robot 70 and robot 90 start"),
+    ):
+        plan = plan_formation(p, **opts)
+    assert plan.stats.closest_pair == (0, 1) and plan.trajectories[1].robot == 1  # still rows
+    assert closest_pair_names(plan, [70, 90]) == ["robot 70", "robot 90"]
+    assert closest_pair_names(plan) == ["robot 0", "robot 1"]
+    with pytest.raises(InputError, match="robot 70 and robot 90 are 0.100 m apart"):
+        plan_formation([[0.0, 0.0], [0.1, 0.0]], ids=[70, 90])
+    with pytest.raises(InputError, match="ids: 1 ids for 2 robots"):
+        plan_formation(p, ids=[70])
 
 
 @pytest.mark.parametrize("strategy", ["auto", "min-squared"])

@@ -451,7 +451,7 @@ def _localize_reports(
         positions_doc = _positions(loc, settings)
     plan = None
     if plan_path is not None:
-        from fleetform._cli.plan import with_ids
+        from fleetform._cli.plan import unsafe_warning, with_ids
         from fleetform.plan import plan_formation, plan_to_json
 
         # unsafe: reported below; no guarantee: the plan's check decides
@@ -461,6 +461,7 @@ def _localize_reports(
             angle_deg=settings.angle,
             radius=settings.radius,
             warn=False,
+            ids=loc.ids,
         )
         plan_doc = with_ids(plan_to_json(plan), plan, loc.ids)
     if output is not None and positions_doc is not None:
@@ -480,11 +481,7 @@ def _localize_reports(
             if path is not None and not is_stdout(path):
                 typer.echo(f"wrote {path}", err=quiet)
     if plan is not None and not plan.stats.safe:
-        typer.echo(
-            f"fleetform: warning: plan is NOT safe: min clearance "
-            f"{plan.stats.min_clearance:.3f} m < 2 x radius",
-            err=True,
-        )
+        typer.echo(unsafe_warning(plan, loc.ids), err=True)
         raise typer.Exit(1)  # written all the same, as `fleetform plan` does: not to be walked
 
 

@@ -22,8 +22,9 @@ def _f(x: float, nd: int) -> str:
     return f"{round(float(x), nd) + 0.0:.{nd}f}"
 
 
-def summary_lines(plan: object) -> list[str]:
-    """Human summary of a plan (one line per fact)."""
+def summary_lines(plan: object, ids: Any = None) -> list[str]:
+    """Human summary of a plan (one line per fact), naming its robots by ``ids`` (the id of each
+    row, POSITIONS.json's) when given."""
     from fleetform.plan import Plan
 
     assert isinstance(plan, Plan)
@@ -33,7 +34,9 @@ def summary_lines(plan: object) -> list[str]:
     lines = [
         f"robots: {n}" + (f", obstacles: {k}" if k else ""),
         f"strategy: {plan.strategy}, schedule: {plan.schedule}",
-        f"leader: robot {plan.leader}" if plan.leader >= 0 else "leader: slot held by an obstacle",
+        f"leader: robot {plan.leader if ids is None else int(ids[plan.leader])}"
+        if plan.leader >= 0
+        else "leader: slot held by an obstacle",
         f"pyramid frame: origin ({_f(plan.frame.origin[0], 3)}, {_f(plan.frame.origin[1], 3)}) m, "
         f"beta {_f(math.degrees(plan.frame.beta), 2)} deg",
         f"total distance: {s.total_distance:.3f} m, longest: {s.max_distance:.3f} m",
@@ -134,7 +137,7 @@ def register(app: typer.Typer) -> None:
             figure_format(plot)
         quiet = check_one_on_stdout(o=output, plot=plot, json=as_json)
         check_outputs(output, plot)
-        plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts)
+        plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts, ids)
         _write_plan(plan, obstacles, output, plot, as_json, quiet, ids)
         if not plan.stats.safe:  # written all the same, and said: a script must not walk it
             raise typer.Exit(1)
@@ -202,10 +205,16 @@ def _input_name(path: Path) -> str:
 
 
 def _plan_with_notes(
-    positions: Any, obstacles: Any, strategy: str, schedule: str, opts: dict[str, Any]
+    positions: Any,
+    obstacles: Any,
+    strategy: str,
+    schedule: str,
+    opts: dict[str, Any],
+    ids: list[int] | None = None,
 ) -> Any:
     """``plan_formation``, its ``PlanGuaranteeWarning`` said on stderr as soon as it is known
-    (before a large fleet's assignment runs); safety is reported after, from the plan's stats."""
+    (before a large fleet's assignment runs); safety is reported after, from the plan's stats.
+    Its messages name the robots by ``ids`` when given."""
     from fleetform.plan import PlanGuaranteeWarning, PlanSafetyWarning, plan_formation
 
     shown = warnings.showwarning
@@ -225,13 +234,17 @@ def _plan_with_notes(
             obstacles=obstacles,
             strategy=strategy,  # type: ignore[arg-type]  # checked by plan_formation
             schedule=schedule,  # type: ignore[arg-type]
+            ids=ids,
             **opts,
         )
 
 
 def with_ids(doc: dict[str, Any], plan: Any, ids: Any) -> dict[str, Any]:
     """PLAN.json ``doc`` naming the robot of each row by ``ids`` (POSITIONS.json's, or a
-    localization's): ``ids``, ``leader_id`` and each trajectory's ``id``; as it is for None."""
+    localization's): ``ids``, ``leader_id``, each trajectory's ``id`` and the robots of
+    ``stats.closest_pair_names``; as it is for None."""
+    from fleetform.plan import closest_pair_names
+
     if ids is None:
         return doc
     ids = [int(i) for i in ids]
@@ -239,7 +252,21 @@ def with_ids(doc: dict[str, Any], plan: Any, ids: Any) -> dict[str, Any]:
     doc["leader_id"] = ids[plan.leader] if plan.leader >= 0 else None
     for t in doc["trajectories"]:
         t["id"] = ids[t["robot"]]
+    doc["stats"]["closest_pair_names"] = closest_pair_names(plan, ids)
     return doc
+
+
+def unsafe_warning(plan: Any, ids: Any = None) -> str:
+    """The warning line of a plan that is not safe, naming the closest pair (robots by ``ids``
+    when given, obstacles as "obstacle k")."""
+    from fleetform.plan import closest_pair_names
+
+    names = closest_pair_names(plan, ids)
+    pair = f"{names[0]} and {names[1]}" if names else "two members"
+    return (
+        f"fleetform: warning: plan is NOT safe: {pair} come within "
+        f"{plan.stats.min_clearance:.3f} m < 2 x radius"
+    )
 
 
 def _write_plan(
@@ -267,15 +294,10 @@ def _write_plan(
     if as_json:
         typer.echo(json.dumps(doc_out))
     else:
-        for line in summary_lines(plan):
+        for line in summary_lines(plan, ids):
             typer.echo(line, err=quiet)
         for path in (output, plot):
             if path is not None and not is_stdout(path):
                 typer.echo(f"wrote {path}", err=quiet)
     if not plan.stats.safe:
-        a, b = plan.stats.closest_pair
-        typer.echo(
-            f"fleetform: warning: plan is NOT safe: members {a} and {b} come within "
-            f"{plan.stats.min_clearance:.3f} m < 2 x radius",
-            err=True,
-        )
+        typer.echo(unsafe_warning(plan, ids), err=True)

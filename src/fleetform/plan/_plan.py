@@ -41,6 +41,7 @@ __all__ = [
     "PlanGuaranteeWarning",
     "PlanSafetyWarning",
     "Trajectory",
+    "closest_pair_names",
     "plan_formation",
     "plan_to_json",
     "positions_at",
@@ -121,7 +122,8 @@ class PlanStats:
         whole schedule, metres (exact for the piecewise-linear motion); discs touch at 2 * radius.
         ``inf`` for a single robot without obstacles.
     closest_pair : tuple of int
-        The two members at ``min_clearance`` (indices >= N are obstacles N, N+1, ...).
+        The two members at ``min_clearance`` (indices >= N are obstacles N, N+1, ...); (-1, -1)
+        without a pair. ``closest_pair_names`` names them as messages do.
     safe : bool
         ``min_clearance >= 2 * radius``.
     guaranteed_clearance : float or None
@@ -215,6 +217,24 @@ class Plan:
         )
 
 
+def _member_names(n: int, k: int, ids: ArrayLike | None) -> list[str]:
+    """How messages name the N robots (by ``ids``, else by row) and the K obstacles."""
+    rows = range(n) if ids is None else [int(i) for i in np.asarray(ids).reshape(-1)]
+    if len(rows) != n:
+        raise InputError(f"ids: {len(rows)} ids for {n} robots (one per row)")
+    return [f"robot {i}" for i in rows] + [f"obstacle {i}" for i in range(k)]
+
+
+def closest_pair_names(plan: Plan, ids: ArrayLike | None = None) -> list[str] | None:
+    """The two members at ``plan.stats.min_clearance`` as messages name them ("robot 155401",
+    "obstacle 0"; robots by ``ids``, the id of each row, else by row), or None without a pair."""
+    a, b = plan.stats.closest_pair
+    if a < 0:
+        return None
+    names = _member_names(len(plan.starts), len(plan.obstacle_slots), ids)
+    return [names[a], names[b]]
+
+
 def _schedule(
     distances: FloatArray, leader: int, max_speed: float, schedule: str
 ) -> tuple[FloatArray, FloatArray]:
@@ -250,6 +270,7 @@ def plan_formation(
     max_speed: float = 0.1,
     schedule: Schedule = "synchronized",
     warn: bool = True,
+    ids: ArrayLike | None = None,
 ) -> Plan:
     """Plan a pyramid formation and straight trajectories for a fleet (Section 4.2).
 
@@ -283,6 +304,9 @@ def plan_formation(
     warn : bool
         False: no ``PlanSafetyWarning`` or ``PlanGuaranteeWarning``; ``stats.safe`` and
         ``stats.guaranteed_clearance`` say the same (for callers that check them anyway).
+    ids : (N,) ints, optional
+        The robot id of each row (POSITIONS.json's), for the messages alone: an overlap and the
+        warnings then name "robot 155401", not its row; the plan still counts rows.
 
     Returns
     -------
@@ -318,7 +342,7 @@ def plan_formation(
     _check_options(spec, radius, max_speed, strategy, schedule)
     n, k = len(p), len(obs)
     members = np.concatenate([p, obs]) if k else p
-    names = [f"robot {i}" for i in range(n)] + [f"obstacle {i}" for i in range(k)]
+    names = _member_names(n, k, ids)
     gap, pair = check_separation(members, 2 * radius, names)
 
     frame = pyramid_frame(members)
@@ -610,6 +634,7 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
             "crossings": plan.stats.crossings,
             "min_clearance": _r(clearance) if math.isfinite(clearance) else None,
             "closest_pair": list(plan.stats.closest_pair),
+            "closest_pair_names": closest_pair_names(plan),
             "safe": plan.stats.safe,
             "guaranteed_clearance": (
                 None
