@@ -108,6 +108,19 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, text, match
     assert not out.exists()
 
 
+def test_a_repeated_id_in_a_large_input_is_refused_with_the_same_message():
+    """100,000 robots, two ids twice: each id was counted over the whole list (79 s to refuse)."""
+    from fleetform.errors import InputError
+    from fleetform.plan import parse_plan_input
+
+    n = 100_000
+    ids = list(range(n))
+    ids[-1], ids[-2] = 5, 17
+    doc = {"positions": [[3.0 * i, 0.0] for i in range(n)], "ids": ids}
+    with pytest.raises(InputError, match=r"^big.json: ids: robot id\(s\) \[5, 17\] appear twice$"):
+        parse_plan_input(doc, "big.json")
+
+
 def test_missing_and_binary_input_files(tmp_path, capsys):
     code, _, err = run(["plan", str(tmp_path / "nope.json")], capsys)
     assert code == 2 and "cannot read" in err

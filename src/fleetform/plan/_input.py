@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Annotated, Any
 
 import numpy as np
@@ -61,7 +62,8 @@ class PlanInput(BaseModel):
                     f"ids: {len(self.ids)} ids for {len(self.positions)} positions (one per row)"
                 )
             if len(set(self.ids)) != len(self.ids):
-                twice = sorted({i for i in self.ids if self.ids.count(i) > 1})
+                # counted once: ids.count per id took 79 s to refuse 100,000 robots
+                twice = sorted(i for i, times in Counter(self.ids).items() if times > 1)
                 raise ValueError(f"ids: robot id(s) {twice} appear twice")
         return self
 
