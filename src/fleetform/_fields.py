@@ -20,9 +20,11 @@ from pydantic import BeforeValidator
 from fleetform.errors import InputError
 
 __all__ = [
+    "MAX_ROBOT_ID",
     "Number",
     "WholeNumber",
     "check_fields",
+    "check_robot_id",
     "is_real",
     "plan_option_fault",
     "refuse_unknown_keys",
@@ -73,6 +75,27 @@ def check_fields(
             raise InputError(
                 f"{where}: {name} must be {names}, got {type(value).__name__} {value!r:.80}"
             )
+#: The largest robot id: ids are held as 64-bit integers (numpy int64), so 0..2**63 - 1.
+MAX_ROBOT_ID = 2**63 - 1
+
+
+def check_robot_id(value: Any, error: type[Exception] = InputError) -> int:
+    """The robot id ``value`` as an int: a whole number (Python's or numpy's integers, or a float
+    without a fractional part, 2.0, as the JSON reports take it) in 0..MAX_ROBOT_ID. A boolean,
+    text, 0.2 (which int() would truncate, merging two robots) or a 20-digit id (which overflowed
+    numpy's int64) is refused: the one rule of REPORTS.json's ids and INPUT.json's."""
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        raise error(f"robot id must be a whole number, got {value!r}")
+    if isinstance(value, float | np.floating):
+        if not (math.isfinite(value) and float(value).is_integer()):
+            raise error(f"robot id must be a whole number, got {value!r}")
+    whole = int(value)
+    if not 0 <= whole <= MAX_ROBOT_ID:
+        shown = str(whole) if len(str(whole)) <= 30 else f"a {len(str(whole))}-digit number"
+        raise error(f"robot id must be in 0..2**63-1 ({MAX_ROBOT_ID}), got {shown}")
+    return whole
 
 
 def plan_option_fault(name: str, value: Any) -> str | None:

@@ -93,7 +93,21 @@ BAD = [
     ('{"positions": [[0, 0], [3, 0]], "ids": [4]}', "ids: 1 ids for 2 positions"),
     ('{"positions": [[0, 0], [3, 0]], "ids": [4, 4]}', "ids: robot id(s) [4] appear twice"),
     ('{"positions": [[0, 0], [3, 0]], "ids": [4, true]}', "ids.1"),
+    # REPORTS.json's rule: 2**63 went into PLAN.json although localize refuses it
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4, 9223372036854775808]}', "'ids.1': robot id must"),
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4, "5"]}', "'ids.1': robot id must be a whole"),
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4, 4.5]}', "'ids.1': robot id must be a whole"),
+    ('{"positions": [[0, 0], [3, 0]], "ids": [4, 4.0]}', "ids: robot id(s) [4] appear twice"),
 ]
+
+
+def test_ids_written_as_whole_floats_are_read_as_reports_read_them(tmp_path, capsys):
+    """ "ids": [1.0, 2.0, 3.0] was refused ("Input should be a valid integer"), where REPORTS.json
+    takes 2.0 as robot 2."""
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [3, 0], [0, 3]], "ids": [1.0, 2.0, 3.0]}))
+    code, text, _ = run(["plan", str(inp), "--json"], capsys)
+    assert code == 0 and json.loads(text)["ids"] == [1, 2, 3]
 
 
 @pytest.mark.parametrize("text,match", BAD)

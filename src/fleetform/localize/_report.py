@@ -23,7 +23,14 @@ from pydantic import (
     model_validator,
 )
 
-from fleetform._fields import Number, WholeNumber, is_real, refuse_unknown_keys
+from fleetform._fields import (
+    MAX_ROBOT_ID,
+    Number,
+    WholeNumber,
+    check_robot_id,
+    is_real,
+    refuse_unknown_keys,
+)
 from fleetform.errors import InputError
 from fleetform.localize._observe import fixed_from_observations
 from fleetform.types import Observation
@@ -51,27 +58,6 @@ DEFAULT_SENSING_RANGE = 3.625
 #: a robot just inside the range is seen with the distance error (the paper's +-0.1 d_e, +-0.1 m on
 #: real NAOs), so its measured distance can pass the range.
 RANGE_SLACK = 0.1
-#: The largest robot id: ids are held as 64-bit integers (numpy int64), so 0..2**63 - 1.
-MAX_ROBOT_ID = 2**63 - 1
-
-
-def _check_id(value: Any, error: type[Exception] = InputError) -> int:
-    """The robot id ``value`` as an int: a whole number (Python's or numpy's integers, or a float
-    without a fractional part, 2.0, as the JSON reports take it) in 0..MAX_ROBOT_ID. A boolean,
-    text, 0.2 (which int() would truncate, merging two robots) or a 20-digit id (which overflowed
-    numpy's int64) is refused."""
-    if isinstance(value, bool | np.bool_) or not isinstance(
-        value, int | float | np.integer | np.floating
-    ):
-        raise error(f"robot id must be a whole number, got {value!r}")
-    if isinstance(value, float | np.floating):
-        if not (math.isfinite(value) and float(value).is_integer()):
-            raise error(f"robot id must be a whole number, got {value!r}")
-    whole = int(value)
-    if not 0 <= whole <= MAX_ROBOT_ID:
-        shown = str(whole) if len(str(whole)) <= 30 else f"a {len(str(whole))}-digit number"
-        raise error(f"robot id must be in 0..2**63-1 ({MAX_ROBOT_ID}), got {shown}")
-    return whole
 
 
 def check_sensing_range(sensing_range: Any) -> None:
@@ -150,7 +136,7 @@ class Report:
     neighbors: FloatArray = field(repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "id", _check_id(self.id))
+        object.__setattr__(self, "id", check_robot_id(self.id))
         arr = _neighbour_array(self.neighbors, f"report of robot {self.id}")
         arr = arr.copy()
         arr.setflags(write=False)
@@ -186,7 +172,7 @@ class ReportModel(BaseModel):
     @field_validator("id")
     @classmethod
     def _id_in_range(cls, value: int) -> int:
-        return _check_id(value, error=ValueError)
+        return check_robot_id(value, error=ValueError)
 
     @field_validator("count")
     @classmethod

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     ValidationError,
@@ -16,13 +17,16 @@ from pydantic import (
     model_validator,
 )
 
-from fleetform._fields import Number, plan_option_fault, refuse_unknown_keys
+from fleetform._fields import Number, check_robot_id, plan_option_fault, refuse_unknown_keys
 from fleetform.errors import InputError
 
 __all__ = ["PlanInput", "parse_plan_input"]
 
 # A JSON true/false or "1.5" is not a coordinate (``_fields.Number``).
 Finite = Annotated[Number, Field(allow_inf_nan=False)]
+# REPORTS.json's rule: a whole number 0..2**63-1, 2.0 read as 2; not true, "3" or 2**63 (which
+# PLAN.json carried on although localize refuses it).
+RobotId = Annotated[int, BeforeValidator(lambda v: check_robot_id(v, error=ValueError))]
 
 
 # What POSITIONS.json (`fleetform localize -o`) carries besides the planner's fields: read, not used.
@@ -40,7 +44,7 @@ class PlanInput(BaseModel):
 
     positions: list[tuple[Finite, Finite]] = Field(min_length=1)
     # POSITIONS.json's robot id of each row: PLAN.json then names each trajectory's robot by it
-    ids: list[Annotated[int, Field(strict=True, ge=0)]] | None = None
+    ids: list[RobotId] | None = None
     obstacles: list[tuple[Finite, Finite]] = Field(default_factory=list)
     spacing: Finite = 2.0
     angle_deg: Finite = 30.0
