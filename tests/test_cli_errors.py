@@ -1,6 +1,7 @@
 """What a new user trips over (issue 16): every case gets one line on stderr and exit code 2, or
 does its job, and never a traceback."""
 
+import io
 import json
 import sys
 
@@ -153,6 +154,48 @@ def test_the_same_file_for_two_outputs_is_refused(tmp_path, capsys):
         "same file",
     )
     assert not same.exists()
+
+
+def test_an_output_that_is_an_input_is_refused_before_anything_is_computed(
+    tmp_path, capsys, monkeypatch
+):
+    """`localize R.json -o R.json` exited 0 and replaced the hand-written reports with
+    POSITIONS.json; `plan P.json -o P.json` too."""
+    reports, positions = tmp_path / "r.json", tmp_path / "p.json"
+    argv = ["localize", "--simulate", "4", "--seed", "1", "-o", str(reports)]
+    assert _run(argv, capsys)[0] in (0, None)
+    assert _run(["localize", str(reports), "-o", str(positions)], capsys)[0] in (0, None)
+    kept = {path: path.read_bytes() for path in (reports, positions)}
+    (tmp_path / "link.json").symlink_to(reports)
+    profile = tmp_path / "prof.json"
+    profile.write_text('{"base": "paper-sim"}')
+    kept[profile] = profile.read_bytes()
+    scene = tmp_path / "s.json"
+    argv = ["sim", "scene", "--robots", "2", "-o", str(tmp_path / "a.png"), "--save-scene"]
+    assert _run([*argv, str(scene)], capsys)[0] in (0, None)
+    kept[scene] = scene.read_bytes()
+    line = _one_line_exit_2(["localize", str(reports), "-o", str(reports)], capsys)
+    assert line == (
+        f"fleetform: error: -o {reports}: is the input file {reports}; give another name (it "
+        "would be overwritten)"
+    )
+    for args in (
+        ["localize", str(tmp_path / "link.json"), "--plan", str(reports)],
+        ["localize", str(positions), "--rescans", str(reports), "-o", str(reports)],
+        ["localize", "--simulate", "3", "--profile", str(profile), "--truth", str(profile)],
+        ["plan", str(positions), "-o", str(positions)],
+        ["plan", str(positions), "--plot", str(positions)],
+        ["plan", "--random", "3", "--profile", str(profile), "-o", str(profile)],
+        ["sim", "scene", "--scene", str(scene), "-o", "b.png", "--save-scene", str(scene)],
+        ["agent", "--id", "0", "--robots", "2", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"]
+        + ["--profile", str(profile), "--record", str(profile)],
+    ):
+        _one_line_exit_2(args, capsys, "is the input file")
+    assert {path: path.read_bytes() for path in kept} == kept
+    # standard input and output are never "the same file", nor is a device written into
+    assert _run(["plan", str(positions), "-o", "/dev/null"], capsys)[0] in (0, None)
+    monkeypatch.setattr("sys.stdin", io.StringIO(positions.read_text()))
+    assert _run(["plan", "-", "-o", "-"], capsys)[0] in (0, None)
 
 
 def test_no_negative_zero_in_a_plan(tmp_path, capsys):

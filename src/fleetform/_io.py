@@ -353,8 +353,10 @@ def _same_file(a: Path, b: Path) -> bool:
 def check_not_an_input(option: str, output: Path | None, *inputs: Path | None) -> None:
     """InputError when the output file ``option`` was given is one of the command's input files
     (None: not given): writing it would replace the input before anyone saw it
-    (``vision recognize IMG.png --annotate IMG.png`` overwrote the picture)."""
-    if output is None or is_stdout(output):
+    (``vision recognize IMG.png --annotate IMG.png`` overwrote the picture, ``localize R.json -o
+    R.json`` the reports). ``-`` and devices (/dev/stdout, a FIFO) are written into, never
+    replaced: never the same file as an input."""
+    if output is None or is_stdout(output) or _special(_target(Path(output))):
         return
     for source in inputs:
         if source is not None and not is_stdout(source) and _same_file(Path(output), Path(source)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 if TYPE_CHECKING:
@@ -44,6 +45,14 @@ def check_noise(option: str, value: float, limit: float, unit: str) -> None:
 
     if not (math.isfinite(value) and 0.0 <= value <= limit):
         raise InputError(f"{option}: must be within [0, {limit:g}] ({unit}), got {value}")
+
+
+def profile_file(profile: str | None) -> Path | None:
+    """The file a ``--profile`` names, an input like the others (None: not given, or a built-in
+    profile's name)."""
+    from fleetform.profile import PROFILES
+
+    return None if profile is None or profile in PROFILES else Path(profile)
 
 
 def schedule_option(text: str) -> Schedule:

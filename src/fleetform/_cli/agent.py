@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
+from fleetform._cli import OUT_HELP, load_nao_profile, profile_file, schedule_option
 from fleetform._cli.mission import (
     DbaseOpt,
     MbaseOpt,
@@ -153,7 +153,7 @@ def agent_cmd(
 
     Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached, 130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (the robot is stopped; once the mission began, --record holds it as far as it went).
     """
-    from fleetform._io import check_outputs
+    from fleetform._io import check_not_an_input, check_outputs
     from fleetform.agent import run_agent, zenoh_config
     from fleetform.agent._run import check_roster
     from fleetform.agent._zenoh import check_reachable
@@ -162,6 +162,8 @@ def agent_cmd(
 
     check_death_policy(on_death)
     check_outputs(record, state)  # written at the end and at every barrier: refused before
+    for option, path in (("--record", record), ("--state", state)):  # (--state is read too)
+        check_not_an_input(option, path, zenoh, profile_file(profile))
     _require_extras()
     check_roster(fleet, me, robots, discover)  # (run_agent's, before the banner names others)
     robot = normalize_url(robot)  # (run_agent's too: before the banner names it)

@@ -9,7 +9,7 @@ from typing import Any, NamedTuple
 
 import typer
 
-from fleetform._cli import NOISE_COMPASS_DEG, NOISE_OF_D_E, check_noise
+from fleetform._cli import NOISE_COMPASS_DEG, NOISE_OF_D_E, check_noise, profile_file
 from fleetform.errors import InputError
 
 
@@ -175,6 +175,11 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
+        from fleetform._io import check_not_an_input
+
+        inputs = (reports_path, rescans_path, profile_file(profile))
+        for option, path in (("-o", output), ("--plan", plan_path), ("--truth", truth)):
+            check_not_an_input(option, path, *inputs)
         settings = _settings(profile, spacing, angle, radius, epsilon, sensing_range)
         if simulate is None:
             given = [

@@ -122,10 +122,18 @@ def register(app: typer.Typer) -> None:
 
         Exit code 0 when the plan is safe, 1 when it is not (two robots, or a robot and an obstacle, come within 2 x radius: PLAN.json is written all the same, "safe": false, and a warning line says which), 2 for bad input.
         """
-        from fleetform._io import check_one_on_stdout, check_outputs, figure_format
+        from fleetform._cli import profile_file
+        from fleetform._io import (
+            check_not_an_input,
+            check_one_on_stdout,
+            check_outputs,
+            figure_format,
+        )
 
         if (input_path is None) == (random is None):
             raise InputError("give either INPUT.json or --random N")
+        for option, path in (("-o", output), ("--plot", plot)):
+            check_not_an_input(option, path, input_path, profile_file(profile))
         overrides = {
             "spacing": spacing,
             "angle_deg": angle,

@@ -160,7 +160,13 @@ def view_cmd(
     """Save what one robot's forehead camera sees."""
     import cv2
 
-    from fleetform._io import check_one_on_stdout, check_outputs, picture_suffix, write_bytes_atomic
+    from fleetform._io import (
+        check_not_an_input,
+        check_one_on_stdout,
+        check_outputs,
+        picture_suffix,
+        write_bytes_atomic,
+    )
     from fleetform.sim import World
 
     sc = _scene(scene, robots, seed, distractors, light, noise, resolution)
@@ -168,6 +174,8 @@ def view_cmd(
     encoding = picture_suffix(out)
     quiet = check_one_on_stdout(o=out, save_scene=save_scene)
     check_outputs(out, save_scene)
+    for option, path in (("-o", out), ("--save-scene", save_scene)):
+        check_not_an_input(option, path, scene)
     with World.from_scene(sc) as world:
         if yaw is not None:
             world.robots[robot].set_head_yaw(yaw, strict=True)
@@ -196,13 +204,21 @@ def scene_cmd(
     """Draw the room and the robots from above."""
     import io
 
-    from fleetform._io import check_one_on_stdout, check_outputs, figure_format, write_bytes_atomic
+    from fleetform._io import (
+        check_not_an_input,
+        check_one_on_stdout,
+        check_outputs,
+        figure_format,
+        write_bytes_atomic,
+    )
     from fleetform.sim import plot_scene
 
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     fmt = figure_format(out)
     quiet = check_one_on_stdout(o=out, save_scene=save_scene)
     check_outputs(out, save_scene)
+    for option, path in (("-o", out), ("--save-scene", save_scene)):
+        check_not_an_input(option, path, scene)
     fig = plot_scene(sc, full_room=full_room)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt)
