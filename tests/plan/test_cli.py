@@ -135,6 +135,32 @@ def test_a_repeated_id_in_a_large_input_is_refused_with_the_same_message():
         parse_plan_input(doc, "big.json")
 
 
+def test_localizes_other_outputs_given_to_plan_are_named_with_what_to_give(tmp_path, capsys):
+    """`localize --json | plan -` said "unknown field 'ready'" and a --truth file "unknown field
+    'seed'": neither said what the file was or what plan takes."""
+    reports, truth = tmp_path / "r.json", tmp_path / "t.json"
+    argv = ["localize", "--simulate", "4", "--seed", "1", "-o", str(reports), "--truth", str(truth)]
+    assert run(argv, capsys)[0] == 0
+    result = tmp_path / "result.json"
+    code, text, _ = run(["localize", str(reports), "--json"], capsys)
+    result.write_text(text)
+    plan = tmp_path / "plan.json"
+    assert run(["plan", "--random", "3", "-o", str(plan)], capsys)[0] == 0
+    for path, what in (
+        (result, "this is `fleetform localize --json`'s output, not POSITIONS.json"),
+        (truth, "this is `fleetform localize --simulate --truth`'s file of true positions"),
+        (plan, "this is PLAN.json"),
+    ):
+        code, _, err = run(["plan", str(path)], capsys)
+        assert code == 2 and err.startswith(f"fleetform: error: {path}: {what}"), err
+        assert err.count("\n") == 1 and "unknown field" not in err
+    assert "written by `localize -o FILE`" in run(["plan", str(result)], capsys)[2]
+    doc = json.loads(truth.read_text())
+    del doc["seed"]  # as the message says: the true positions, planned
+    truth.write_text(json.dumps(doc))
+    assert run(["plan", str(truth)], capsys)[0] == 0
+
+
 def test_missing_and_binary_input_files(tmp_path, capsys):
     code, _, err = run(["plan", str(tmp_path / "nope.json")], capsys)
     assert code == 2 and "cannot read" in err

@@ -78,10 +78,36 @@ class PlanInput(BaseModel):
         return np.array(self.obstacles, dtype=np.float64).reshape(-1, 2)
 
 
+def _other_document(data: dict[str, Any]) -> str | None:
+    """What ``data`` is when it is another of fleetform's documents, and what to give instead;
+    None for any other. "unknown field 'ready'" did not say that ``localize --json``'s output
+    is not POSITIONS.json: it lacks the spacing, angle and radius localize planned with, which
+    ``plan`` would take from its defaults without a word, so it is refused, by its name."""
+    if "ready" in data and "must_search" in data:
+        return (
+            "this is `fleetform localize --json`'s output, not POSITIONS.json (it has no spacing, "
+            "angle_deg or radius): plan takes POSITIONS.json, written by `localize -o FILE`"
+        )
+    if "seed" in data and "positions" in data:
+        return (
+            "this is `fleetform localize --simulate --truth`'s file of true positions, not "
+            "POSITIONS.json: plan takes what localize finds (`localize REPORTS.json -o FILE`); "
+            "to plan the true positions, remove its 'seed'"
+        )
+    if "trajectories" in data and "assignment" in data:
+        return "this is PLAN.json, a plan's output: plan takes POSITIONS.json or INPUT.json"
+    return None
+
+
 def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
-    """Validate a decoded INPUT.json document; InputError naming the field on failure."""
+    """Validate a decoded INPUT.json document; InputError naming the field on failure, or
+    naming the document when it is another of fleetform's (localize --json's output, a --truth
+    file, PLAN.json)."""
     if not isinstance(data, dict):
         raise InputError(f"{source}: expected a JSON object with a 'positions' list")
+    other = _other_document(data)
+    if other is not None and not set(data) <= set(PlanInput.model_fields) | set(_LOCALIZE_KEYS):
+        raise InputError(f"{source}: {other}")
     refuse_unknown_keys(data, PlanInput.model_fields, source, "INPUT.json", ignored=_LOCALIZE_KEYS)
     data = {k: v for k, v in data.items() if k not in _LOCALIZE_KEYS}
     try:
