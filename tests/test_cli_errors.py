@@ -253,6 +253,24 @@ def test_a_json_input_given_as_a_dash_is_read_from_standard_input(tmp_path, caps
     _one_line_exit_2(["localize", "-", "--rescans", "-"], capsys, "REPORTS.json - and --rescans -")
 
 
+def test_json_written_with_a_byte_order_mark_is_read(tmp_path, capsys, monkeypatch):
+    """Windows PowerShell writes UTF-8 with a byte-order mark: "malformed JSON ... Unexpected
+    UTF-8 BOM" refused the file, and standard input too."""
+    import io
+
+    reports = tmp_path / "r.json"
+    code, out, err = _run(["localize", "--simulate", "4", "--seed", "1", "-o", "-"], capsys)
+    assert code in (0, None), err
+    reports.write_bytes(b"\xef\xbb\xbf" + out.encode())
+    positions = tmp_path / "p.json"
+    code, _, err = _run(["localize", str(reports), "-o", str(positions)], capsys)
+    assert code in (0, None), err
+    monkeypatch.setattr("sys.stdin", io.StringIO("\ufeff" + positions.read_text()))
+    code, out, err = _run(["plan", "-", "--json"], capsys)
+    assert code in (0, None), err
+    assert len(json.loads(out)["assignment"]) == 4
+
+
 @pytest.mark.parametrize(
     "robots, words",
     [

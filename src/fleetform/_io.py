@@ -393,10 +393,14 @@ def check_one_from_stdin(*inputs: tuple[str, Path | None]) -> None:
 
 def read_json(path: Path) -> Any:
     """Read a JSON file, ``-`` standard input, turning a missing, unreadable or malformed file
-    into an InputError."""
+    into an InputError. UTF-8, with or without a byte-order mark (Windows PowerShell writes one:
+    "Unexpected UTF-8 BOM" refused its files)."""
     path = Path(path)
     try:
-        text = sys.stdin.read() if is_stdout(path) else path.read_text()
+        if is_stdout(path):
+            text = sys.stdin.read().removeprefix("\ufeff")
+        else:
+            text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
