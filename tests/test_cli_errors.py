@@ -250,6 +250,13 @@ def test_a_json_input_given_as_a_dash_is_read_from_standard_input(tmp_path, caps
     assert len(json.loads(out)["assignment"]) == 4
     monkeypatch.setattr("sys.stdin", io.StringIO('{"positions": [[0, 0]'))
     _one_line_exit_2(["plan", "-"], capsys, "-: malformed JSON")
+    # the stage before failed and wrote nothing: "-: malformed JSON ... Expecting value"
+    for empty in ("", "\n"):
+        monkeypatch.setattr("sys.stdin", io.StringIO(empty))
+        line = _one_line_exit_2(["plan", "-"], capsys)
+        assert line == "fleetform: error: standard input is empty (did the command before it fail?)"
+        monkeypatch.setattr("sys.stdin", io.StringIO(empty))
+        _one_line_exit_2(["localize", "-"], capsys, "standard input is empty")
     _one_line_exit_2(["localize", "-", "--rescans", "-"], capsys, "REPORTS.json - and --rescans -")
 
 

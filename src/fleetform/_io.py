@@ -393,8 +393,8 @@ def check_one_from_stdin(*inputs: tuple[str, Path | None]) -> None:
 
 def read_json(path: Path) -> Any:
     """Read a JSON file, ``-`` standard input, turning a missing, unreadable or malformed file
-    into an InputError. UTF-8, with or without a byte-order mark (Windows PowerShell writes one:
-    "Unexpected UTF-8 BOM" refused its files)."""
+    into an InputError (empty standard input too). UTF-8, with or without a byte-order mark
+    (Windows PowerShell writes one: "Unexpected UTF-8 BOM" refused its files)."""
     path = Path(path)
     try:
         if is_stdout(path):
@@ -405,6 +405,9 @@ def read_json(path: Path) -> Any:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file") from None
+    if is_stdout(path) and not text.strip():
+        # a pipe's stage that failed wrote nothing: "Expecting value" did not say so
+        raise InputError("standard input is empty (did the command before it fail?)")
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
