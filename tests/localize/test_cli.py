@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from fleetform.cli import main
 
@@ -40,6 +42,32 @@ def test_an_unsafe_plan_from_localize_exits_1_and_is_still_written(tmp_path, cap
     assert stats["safe"] is False and stats["closest_pair_names"] == ["robot 70", "robot 90"]
     code, _out, _err = run([*argv, "--spacing", "2.0"], capsys)
     assert code == 0
+
+
+def test_simulate_at_another_spacing_scales_the_sensing_range_too(tmp_path, capsys):
+    """--simulate --spacing 5 scaled the fleet and the noise but kept the range at 3.625 m:
+    nobody saw anybody (every count 0, exit 0). Now the reports are those at 2.0 m scaled, and
+    they localize with the profile of that scale."""
+    reports = {}
+    for spacing in ("2.0", "5"):
+        path = tmp_path / f"r{spacing}.json"
+        argv = ["localize", "--simulate", "15", "--seed", "3", "--spacing", spacing]
+        assert run([*argv, "-o", str(path)], capsys)[0] == 0
+        reports[spacing] = json.loads(path.read_text())
+    assert [r["count"] for r in reports["5"]] == [r["count"] for r in reports["2.0"]]
+    assert sum(r["count"] for r in reports["5"]) > 0
+    for small, large in zip(reports["2.0"], reports["5"], strict=True):
+        assert_allclose(
+            np.reshape(large["neighbors"], (-1, 2)), 2.5 * np.reshape(small["neighbors"], (-1, 2))
+        )
+    profile = tmp_path / "prof.json"
+    profile.write_text(
+        json.dumps(
+            {"base": "paper-sim", "spacing": 5, "sensing_range": 9.0625, "position_noise": 0.5}
+        )
+    )
+    code, out, err = run(["localize", str(tmp_path / "r5.json"), "--profile", str(profile)], capsys)
+    assert code == 0 and "NOT READY" not in out and "unidentified: 0" in out, err
 
 
 def test_simulate_localize_plan(tmp_path, capsys):

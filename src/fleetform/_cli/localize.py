@@ -156,7 +156,10 @@ def register(app: typer.Typer) -> None:
             help="Neighbour-check: auto, search, sound, consistent, paper or grow (experimental).",
         ),
         sensing_range: float | None = typer.Option(
-            None, "--sensing-range", help="Metres; neighbours beyond it are rejected (3.625)."
+            None,
+            "--sensing-range",
+            help="Metres; neighbours beyond it are rejected (default the profile's, 3.625 "
+            "without one; --simulate scales it with --spacing: 3.625 x spacing / 2.0).",
         ),
         spacing: float | None = typer.Option(
             None, "--spacing", help="d_e in metres (POSITIONS.json; default 2.0)."
@@ -180,7 +183,9 @@ def register(app: typer.Typer) -> None:
         inputs = (reports_path, rescans_path, profile_file(profile))
         for option, path in (("-o", output), ("--plan", plan_path), ("--truth", truth)):
             check_not_an_input(option, path, *inputs)
-        settings = _settings(profile, spacing, angle, radius, epsilon, sensing_range)
+        settings = _settings(
+            profile, spacing, angle, radius, epsilon, sensing_range, simulate is not None
+        )
         if simulate is None:
             given = [
                 name
@@ -247,8 +252,10 @@ def _settings(
     radius: float | None,
     epsilon: float | None,
     sensing_range: float | None,
+    simulate: bool = False,
 ) -> _Settings:
-    """The options, else the profile's values, else the planner's defaults; checked."""
+    """The options, else the profile's values, else the planner's defaults; checked. With
+    ``simulate`` (the fleet made at ``spacing``), the range not given is scaled with it."""
     from fleetform.localize import DEFAULT_EPSILON, DEFAULT_NOISE, DEFAULT_SENSING_RANGE
     from fleetform.plan import PyramidSpec
     from fleetform.profile import load_profile
@@ -261,6 +268,12 @@ def _settings(
     if epsilon is None:
         epsilon = DEFAULT_EPSILON if prof is None else prof.epsilon
     rng_range = base_range if sensing_range is None else sensing_range
+    base_spacing = 2.0 if prof is None else prof.spacing
+    if sensing_range is None and simulate and spacing != base_spacing:
+        # --simulate spaces its fleet and its noise with --spacing: the range goes with them, as
+        # the profile's goes with its d_e (paper-sim: 3.625 m at 2.0 m). Unscaled, nobody saw
+        # anybody at --spacing 5, and every report was empty.
+        rng_range = base_range * spacing / base_spacing
     if not (math.isfinite(rng_range) and rng_range > 0):
         raise InputError(f"--sensing-range: must be a positive number, got {rng_range}")
     PyramidSpec(spacing=spacing, angle_deg=angle)  # the same checks as `fleetform plan`
