@@ -2,7 +2,13 @@
 
 import signal
 
-__all__ = ["DisconnectedFleetError", "FleetformError", "InputError", "interrupting_signal"]
+__all__ = [
+    "DisconnectedFleetError",
+    "FleetformError",
+    "InputError",
+    "SensingRangeError",
+    "interrupting_signal",
+]
 
 
 class FleetformError(Exception):
@@ -11,6 +17,11 @@ class FleetformError(Exception):
 
 class InputError(FleetformError, ValueError):
     """Input that cannot be used: wrong shape, NaN, overlapping robots, a malformed file."""
+
+
+class SensingRangeError(InputError):
+    """A report puts a neighbour beyond the sensing range (and its slack for measurement error):
+    a wrong detection, or robots at another scale than the range (a profile's) is for."""
 
 
 class DisconnectedFleetError(FleetformError):

@@ -70,6 +70,34 @@ def test_simulate_at_another_spacing_scales_the_sensing_range_too(tmp_path, caps
     assert code == 0 and "NOT READY" not in out and "unidentified: 0" in out, err
 
 
+def test_reports_at_another_scale_are_told_what_sets_the_range_and_the_bounds(tmp_path, capsys):
+    """Robots spaced 5 m apart: "beyond the sensing range 3.625 m" and, with --sensing-range,
+    "the noise bounds cannot explain" did not say that both are the profile's, nor that
+    --profile FILE sets them."""
+    from fleetform.errors import SensingRangeError
+    from fleetform.localize import parse_reports
+
+    reports = tmp_path / "r.json"
+    argv = ["localize", "--simulate", "15", "--seed", "3", "--spacing", "5", "-o", str(reports)]
+    assert run(argv, capsys)[0] == 0
+    out = tmp_path / "p.json"
+    code, _, err = run(["localize", str(reports), "-o", str(out)], capsys)
+    assert code == 2 and err.count("\n") == 1 and not out.exists()
+    assert "is beyond the sensing range 3.625 m" in err
+    assert "the sensing range 3.625 m and the noise bounds (0.2 m, +-1 deg) are paper-sim's" in err
+    assert "set by --profile FILE, e.g. {" in err
+    argv = ["localize", str(reports), "--sensing-range", "9.0625"]
+    code, _, err = run([*argv, "-o", str(out)], capsys)
+    assert code == 2 and err.count("\n") == 1 and not out.exists()
+    assert "9.0625 m is --sensing-range's, the noise bounds (0.2 m, +-1 deg) are paper-sim's" in err
+    code, text, _ = run(argv, capsys)  # the summary says it too, after its warnings
+    assert code == 0 and "NOT READY" in text and "note: the sensing range 9.0625 m is" in text
+    # the library's message knows no CLI: no option in it
+    with pytest.raises(SensingRangeError) as exc:
+        parse_reports(json.loads(reports.read_text()))
+    assert "--profile" not in str(exc.value)
+
+
 def test_simulate_localize_plan(tmp_path, capsys):
     reports = tmp_path / "reports.json"
     truth = tmp_path / "truth.json"

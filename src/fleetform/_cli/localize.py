@@ -10,7 +10,7 @@ from typing import Any, NamedTuple
 import typer
 
 from fleetform._cli import NOISE_COMPASS_DEG, NOISE_OF_D_E, check_noise, profile_file
-from fleetform.errors import InputError
+from fleetform.errors import DisconnectedFleetError, InputError, SensingRangeError
 
 
 def summary_lines(loc: Any, n_reports: int) -> list[str]:
@@ -243,6 +243,28 @@ class _Settings(NamedTuple):
     epsilon: float
     sensing_range: float
     noise: Any  # fleetform.localize.NoiseBounds
+    # whose the range and the noise bounds are: "--profile nao's", "paper-sim's (no --profile)"
+    source: str = "paper-sim's (no --profile given)"
+    range_given: bool = False
+
+    def scale_hint(self) -> str:
+        """Whose the range and the noise bounds are and how to give others, for a message about
+        either: robots at another scale than the profile's hit both, and the library's message,
+        which knows no profile, did not say what sets them."""
+        bounds = (
+            f"the noise bounds ({self.noise.position_noise:g} m, "
+            f"+-{self.noise.orientation_noise_deg:g} deg)"
+        )
+        whose = (
+            f"the sensing range {self.sensing_range:g} m is --sensing-range's, {bounds} are "
+            f"{self.source}"
+            if self.range_given
+            else f"the sensing range {self.sensing_range:g} m and {bounds} are {self.source}"
+        )
+        return (
+            f"{whose}: robots at another scale need their own, set by --profile FILE, e.g. "
+            '{"base": "paper-sim", "spacing": 5, "sensing_range": 9.0625, "position_noise": 0.5}'
+        )
 
 
 def _settings(
@@ -280,7 +302,10 @@ def _settings(
     if not (math.isfinite(radius) and radius >= 0):
         raise InputError(f"--radius: must be a non-negative number of metres, got {radius}")
     noise = DEFAULT_NOISE if prof is None else prof.noise_bounds()
-    return _Settings(spacing, angle, radius, epsilon, rng_range, noise)
+    source = "paper-sim's (no --profile given)" if profile is None else f"--profile {profile}'s"
+    return _Settings(
+        spacing, angle, radius, epsilon, rng_range, noise, source, sensing_range is not None
+    )
 
 
 def _simulate(
@@ -442,11 +467,7 @@ def _localize_reports(
     check_one_from_stdin(("REPORTS.json", reports_path), ("--rescans", rescans_path))
     quiet = check_one_on_stdout(o=output, plan=plan_path, json=as_json)
     check_outputs(output, plan_path)
-    reps = parse_reports(
-        read_json(reports_path),
-        sensing_range=settings.sensing_range,
-        position_noise=settings.noise.position_noise,
-    )
+    docs = read_json(reports_path)
     again: list[Any] = []
     if rescans_path is not None:
         raw = read_json(rescans_path)
@@ -455,18 +476,33 @@ def _localize_reports(
                 f"{rescans_path}: expected a JSON list of reports, got {type(raw).__name__}"
             )
         again = raw
-    loc = localize(
-        reps,
-        rescans=again,
-        epsilon=settings.epsilon,
-        method=method,
-        identification=identification,
-        sensing_range=settings.sensing_range,
-        noise=settings.noise,
-    )
+    try:
+        reps = parse_reports(
+            docs, sensing_range=settings.sensing_range, position_noise=settings.noise.position_noise
+        )
+        loc = localize(
+            reps,
+            rescans=again,
+            epsilon=settings.epsilon,
+            method=method,
+            identification=identification,
+            sensing_range=settings.sensing_range,
+            noise=settings.noise,
+        )
+    except SensingRangeError as exc:
+        raise SensingRangeError(f"{exc}; {settings.scale_hint()}") from None
+    # wrong bounds for the fleet's scale leave identifications unexplained or in disagreement
+    out_of_bounds = bool(loc.unexplained or loc.disagreements)
     positions_doc = None
     if output is not None or plan_path is not None or (as_json and loc.ready):
-        positions_doc = _positions(loc, settings)
+        try:
+            positions_doc = _positions(loc, settings)
+        except DisconnectedFleetError as exc:
+            if not out_of_bounds:
+                raise
+            raise DisconnectedFleetError(
+                f"{exc}; {settings.scale_hint()}", exc.components, exc.must_search
+            ) from None
     plan = None
     if plan_path is not None:
         from fleetform._cli.plan import unsafe_warning, with_ids
@@ -493,7 +529,10 @@ def _localize_reports(
         typer.echo(json.dumps(out))
     else:
         # With -o -, standard output holds POSITIONS.json alone and the summary goes to stderr.
-        for line in summary_lines(loc, len(reps)):
+        lines = summary_lines(loc, len(reps))
+        if out_of_bounds:
+            lines.append(f"note: {settings.scale_hint()}")
+        for line in lines:
             typer.echo(line, err=quiet)
         for path in (output, plan_path):
             if path is not None and not is_stdout(path):

@@ -371,11 +371,11 @@ def _check_neighbours(
     stacked = np.concatenate([r.neighbors for r in reports])
     fault = neighbour_fault(stacked, sensing_range, rho)
     if fault is not None:
-        row, why = fault
+        row, why, error = fault
         ends = np.cumsum([r.count for r in reports])
         k = int(np.searchsorted(ends, row, side="right"))
         j = row - (int(ends[k - 1]) if k else 0)
-        raise InputError(f"{whos[k]}: field 'neighbors.{j}': {why}")
+        raise error(f"{whos[k]}: field 'neighbors.{j}': {why}")
 
 
 def localize(

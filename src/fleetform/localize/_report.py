@@ -31,7 +31,7 @@ from fleetform._fields import (
     is_real,
     refuse_unknown_keys,
 )
-from fleetform.errors import InputError
+from fleetform.errors import InputError, SensingRangeError
 from fleetform.localize._observe import fixed_from_observations
 from fleetform.types import Observation
 
@@ -70,30 +70,32 @@ def check_sensing_range(sensing_range: Any) -> None:
 
 def neighbour_fault(
     neighbors: FloatArray, sensing_range: float | None, position_noise: float = 0.0
-) -> tuple[int, str] | None:
+) -> tuple[int, str, type[InputError]] | None:
     """The first neighbour (row of ``neighbors``, (N, 2) metres, fixed frame) no camera could
-    have reported, and why; None when every one could. Refused: NaN or infinite coordinates, a
-    neighbour at (0, 0) (where the observer itself stands), and, with a ``sensing_range``, one
-    farther than the range plus its slack (``parse_reports``). One pass over the array, so a
-    whole fleet's neighbours can be checked at once."""
+    have reported, why, and the error to raise; None when every one could. Refused: NaN or
+    infinite coordinates, a neighbour at (0, 0) (where the observer itself stands), and, with a
+    ``sensing_range``, one farther than the range plus its slack (``parse_reports``;
+    SensingRangeError, which the CLI tells how to give another range). One pass over the array,
+    so a whole fleet's neighbours can be checked at once."""
     finite = np.isfinite(neighbors).all(axis=1)
     if not finite.all():
         j = int(np.flatnonzero(~finite)[0])
-        return j, f"coordinates must be finite, got {neighbors[j].tolist()}"
+        return j, f"coordinates must be finite, got {neighbors[j].tolist()}", InputError
     dist = np.hypot(neighbors[:, 0], neighbors[:, 1])
     here = dist == 0.0
     if here.any():
         j = int(np.flatnonzero(here)[0])
-        return j, "neighbour at (0, 0), where the observer itself stands"
+        return j, "neighbour at (0, 0), where the observer itself stands", InputError
     if sensing_range is not None:
         slack = max(sensing_range * RANGE_SLACK, position_noise)
         far = dist > sensing_range + slack
         if far.any():
             j = int(np.flatnonzero(far)[0])
-            return j, (
+            why = (
                 f"neighbour at {dist[j]:.3g} m is beyond the sensing range {sensing_range:g} m "
                 f"(+{slack:.3g} m for measurement error)"
             )
+            return j, why, SensingRangeError
     return None
 
 
@@ -260,7 +262,8 @@ def parse_reports(
         arr = np.asarray(model.neighbors, dtype=np.float64).reshape(-1, 2)
         fault = neighbour_fault(arr, sensing_range, position_noise)
         if fault is not None:
-            raise InputError(f"{who}: field 'neighbors.{fault[0]}': {fault[1]}")
+            row, why, error = fault
+            raise error(f"{who}: field 'neighbors.{row}': {why}")
         reports.append(Report(id=model.id, neighbors=arr))
     return reports
 
