@@ -75,6 +75,8 @@ def check_fields(
             raise InputError(
                 f"{where}: {name} must be {names}, got {type(value).__name__} {value!r:.80}"
             )
+
+
 #: The largest robot id: ids are held as 64-bit integers (numpy int64), so 0..2**63 - 1.
 MAX_ROBOT_ID = 2**63 - 1
 
