@@ -187,6 +187,7 @@ def test_an_output_that_is_an_input_is_refused_before_anything_is_computed(
         ["plan", str(positions), "--plot", str(positions)],
         ["plan", "--random", "3", "--profile", str(profile), "-o", str(profile)],
         ["sim", "scene", "--scene", str(scene), "-o", "b.png", "--save-scene", str(scene)],
+        ["sim", "serve", "--scene", str(scene), "--seed", "5", "--save-scene", str(scene)],
         ["agent", "--id", "0", "--robots", "2", "--fleet", "lab", "--robot", "tcp://127.0.0.1:1"]
         + ["--profile", str(profile), "--record", str(profile)],
     ):
@@ -194,6 +195,15 @@ def test_an_output_that_is_an_input_is_refused_before_anything_is_computed(
     assert {path: path.read_bytes() for path in kept} == kept
     # standard input and output are never "the same file", nor is a device written into
     assert _run(["plan", str(positions), "-o", "/dev/null"], capsys)[0] in (0, None)
+    argv = [
+        "localize",
+        str(reports),
+        "-o",
+        "/dev/null",
+        "--plan",
+        "/dev/null",
+    ]  # (both thrown away)
+    assert _run(argv, capsys)[0] in (0, None)
     monkeypatch.setattr("sys.stdin", io.StringIO(positions.read_text()))
     assert _run(["plan", "-", "-o", "-"], capsys)[0] in (0, None)
 

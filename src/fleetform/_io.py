@@ -335,6 +335,8 @@ def check_distinct(*paths: Path | None) -> None:
         if path is None or str(path) == "-":
             continue
         target = _target(Path(path))
+        if target == Path(os.devnull):
+            continue  # (what goes there is thrown away: twice is as well as once)
         if target in seen:
             raise InputError(f"{seen[target]} and {path} are the same file: give two names")
         seen[target] = Path(path)

@@ -367,6 +367,9 @@ def test_recognize_and_compass_read_a_picture_from_standard_input(
     _stdin(monkeypatch, b"not a picture")
     assert run_cli(["vision", "recognize", "-"]) == 2
     assert "- (standard input): not an image file" in capsys.readouterr().err
+    _stdin(monkeypatch, b"")  # (the stage before failed: as a JSON stage says it)
+    assert run_cli(["vision", "recognize", "-"]) == 2
+    assert "standard input is empty (did the command before it fail?)" in capsys.readouterr().err
     # standard input holds one picture
     _stdin(monkeypatch, a.tobytes())
     assert run_cli(["vision", "compass", "-", "-"]) == 2

@@ -288,11 +288,12 @@ def serve_cmd(
     import threading
     import time
 
-    from fleetform._io import check_one_on_stdout
+    from fleetform._io import check_not_an_input, check_one_on_stdout
     from fleetform.experiments import check_one_heading
     from fleetform.sim import World
     from fleetform.sim._serve import serve_world
 
+    check_not_an_input("--save-scene", save_scene, scene)  # (it rewrote its own --scene)
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     check_one_heading(sc, scene)  # as `mission --scene`: the fleet's missions assume it
     quiet = check_one_on_stdout(save_scene=save_scene)

@@ -53,6 +53,8 @@ def read_image(path: str | Path) -> NDArray[np.uint8]:
     except OSError as exc:
         raise InputError(f"{shown}: cannot read ({exc.strerror})") from None
     if not data:
+        if stdin:  # (as a JSON stage's: a pipe whose stage before failed)
+            raise InputError("standard input is empty (did the command before it fail?)")
         raise InputError(f"{shown}: empty file")
     buf = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
