@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -340,6 +341,37 @@ def test_recognize_cli_gives_the_bearing_and_the_distance_off_the_axis(
         f"distance {det['polar_distance_m']:.3f} m at bearing {det['bearing_deg']:+.2f} deg" in line
     )
     assert f"(on-axis, D-base: {det['distance_m']:.3f} m)" in line
+    # the annotated picture is labelled as the line is (it drew the on-axis distance)
+    import fleetform.mission
+
+    drawn: list = []
+    original = fleetform.mission.draw_detections
+
+    def spy(image, detections, **kw):  # type: ignore[no-untyped-def]
+        drawn.extend(detections)
+        return original(image, detections, **kw)
+
+    fleetform.mission.draw_detections = spy  # (the CLI imports it when it draws)
+    try:
+        assert (
+            run_cli(["vision", "recognize", str(png), "--annotate", str(tmp_path / "a.png")]) == 0
+        )
+    finally:
+        fleetform.mission.draw_detections = original
+    capsys.readouterr()
+    assert drawn[0]["distance_m"] == pytest.approx(det["polar_distance_m"], abs=1e-4)
+    assert drawn[0]["bearing_deg"] == pytest.approx(det["bearing_deg"], abs=0.01)
+    # a D-base of one's own that reads no distance at this scale: the NAO is still listed
+    from fleetform.vision import default_dbase, save_dbase
+
+    db = default_dbase()
+    save_dbase(dataclasses.replace(db, b=db.b - 3.0), tmp_path / "neg.json")
+    argv = ["vision", "recognize", str(png), "--dbase", str(tmp_path / "neg.json")]
+    assert run_cli([*argv, "--json"]) == 0
+    (det,) = json.loads(capsys.readouterr().out)["detections"]
+    assert det["polar_distance_m"] is None and det["bearing_deg"] is None
+    assert run_cli(argv) == 0
+    assert "distance n/a (the D-base reads -" in capsys.readouterr().out
 
 
 def _stdin(monkeypatch: pytest.MonkeyPatch, data: bytes) -> None:

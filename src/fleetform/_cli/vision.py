@@ -256,20 +256,25 @@ def recognize_cmd(
             f"{image}: {exc}; a camera picture is needed (a mission's frames/ are annotated "
             f"pictures, enlarged and captioned): {_camera_picture_hint(image)}"
         ) from None
+    polar = _polar(dets, img.shape[1], mb.hfov_deg)
     if annotate is not None:
-        _annotate(img, dets, annotate, image)
+        _annotate(img, dets, polar, annotate, image)
     # a grey picture (all three channels alike) has no orange to find: 'no NAO' said only that
     colourless = not dets and bool(
         (img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all()
     )
     why = "the picture has no colour: the recognizer finds NAOs by their orange"
-    polar = _polar(dets, img.shape[1], mb.hfov_deg)
     if as_json:
         if colourless:
             typer.echo(f"fleetform: warning: {image}: {why}", err=True)
         found = [
-            {**d.to_json(), "polar_distance_m": round(r, 4), "bearing_deg": round(b, 2)}
-            for d, (r, b) in zip(dets, polar, strict=True)
+            d.to_json()
+            | (
+                {"polar_distance_m": None, "bearing_deg": None}
+                if rb is None
+                else {"polar_distance_m": round(rb[0], 4), "bearing_deg": round(rb[1], 2)}
+            )
+            for d, rb in zip(dets, polar, strict=True)
         ]
         typer.echo(json.dumps({"image": str(image), "detections": found}))
         return
@@ -277,32 +282,46 @@ def recognize_cmd(
         typer.echo(f"{image}: no NAO" + (f" ({why})" if colourless else ""), err=quiet)
         return
     typer.echo(f"{image}: {len(dets)} NAO(s)", err=quiet)
-    for i, (d, (r, b)) in enumerate(zip(dets, polar, strict=True)):
+    for i, (d, rb) in enumerate(zip(dets, polar, strict=True)):
+        where = (
+            f"distance n/a (the D-base reads {d.distance_m:.3f} m at this scale: none)"
+            if rb is None
+            else f"distance {rb[0]:.3f} m at bearing {rb[1]:+.2f} deg (on-axis, D-base: "
+            f"{d.distance_m:.3f} m)"
+        )
         typer.echo(
             f"  [{i}] orientation {d.orientation_deg:5.1f} deg{' (side)' if d.side else ''}, "
-            f"distance {r:.3f} m at bearing {b:+.2f} deg (on-axis, D-base: {d.distance_m:.3f} m), "
-            f"scale {d.scale:.2f}, confidence {d.confidence:.3f}, "
+            f"{where}, scale {d.scale:.2f}, confidence {d.confidence:.3f}, "
             f"box {d.box}, centre ({d.centre[0]:.1f}, {d.centre[1]:.1f})",
             err=quiet,
         )
 
 
-def _polar(dets: list[Any], width: int, hfov_deg: float) -> list[tuple[float, float]]:
+def _polar(dets: list[Any], width: int, hfov_deg: float) -> list[tuple[float, float] | None]:
     """Each detection's distance from the robot's centre and bearing, metres and degrees (left
     positive), as the search takes them with the head at yaw 0: the D-base's distance is that of
     a NAO on the optical axis, and one off it is further (a NAO 1.40 m away 15 degrees off the
     axis read 1.308 m). The camera is the M-base's (the D-base's distances assume it), its focal
-    length at the picture's width."""
+    length at the picture's width. None where the D-base reads no distance (0 or less: one's own
+    D-base beyond its calibration), as the search leaves such a detection out."""
     import math
 
     from fleetform.vision import neighbour_polar
 
     focal = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-    return [neighbour_polar(d.distance_m, d.centre[0], 0.0, width, focal) for d in dets]
+    return [
+        neighbour_polar(d.distance_m, d.centre[0], 0.0, width, focal)
+        if d.distance_m is not None and d.distance_m > 0.0
+        else None
+        for d in dets
+    ]
 
 
-def _annotate(img: object, dets: list[Any], out: Path, image: Path) -> None:
-    """The picture with each NAO's box, distance and orientation, and a key (as mission frames)."""
+def _annotate(
+    img: object, dets: list[Any], polar: list[tuple[float, float] | None], out: Path, image: Path
+) -> None:
+    """The picture with each NAO's box, distance (from the robot's centre, as printed), bearing
+    and orientation, and a key (as mission frames)."""
     import cv2
 
     from fleetform._io import picture_suffix, write_bytes_atomic
@@ -310,7 +329,12 @@ def _annotate(img: object, dets: list[Any], out: Path, image: Path) -> None:
 
     n = len(dets)
     label = f"{image.name}: {n} NAO{'' if n == 1 else 's'} found"
-    canvas = draw_detections(img, [d.to_json() for d in dets], label=label)  # type: ignore[arg-type]
+    drawn = [
+        d.to_json()
+        | ({"distance_m": None} if rb is None else {"distance_m": rb[0], "bearing_deg": rb[1]})
+        for d, rb in zip(dets, polar, strict=True)
+    ]
+    canvas = draw_detections(img, drawn, label=label)  # type: ignore[arg-type]
     ok, buf = cv2.imencode(picture_suffix(out), canvas)
     if not ok:
         raise InputError(f"{out}: could not encode the annotated image")
