@@ -68,6 +68,18 @@ def test_simulate_at_another_spacing_scales_the_sensing_range_too(tmp_path, caps
     )
     code, out, err = run(["localize", str(tmp_path / "r5.json"), "--profile", str(profile)], capsys)
     assert code == 0 and "NOT READY" not in out and "unidentified: 0" in out, err
+    # a profile's fleet scales as a whole too: its noise was kept in metres (0.1 m for the nao
+    # profile at any --spacing), a fraction of d_e without a profile
+    nao = {}
+    for spacing in ("0.8", "1.6"):
+        path = tmp_path / f"n{spacing}.json"
+        argv = ["localize", "--simulate", "8", "--seed", "2", "--profile", "nao"]
+        assert run([*argv, "--spacing", spacing, "-o", str(path)], capsys)[0] == 0
+        nao[spacing] = json.loads(path.read_text())
+    for small, large in zip(nao["0.8"], nao["1.6"], strict=True):
+        assert_allclose(
+            np.reshape(large["neighbors"], (-1, 2)), 2.0 * np.reshape(small["neighbors"], (-1, 2))
+        )
 
 
 def test_reports_at_another_scale_are_told_what_sets_the_range_and_the_bounds(tmp_path, capsys):
@@ -96,6 +108,17 @@ def test_reports_at_another_scale_are_told_what_sets_the_range_and_the_bounds(tm
     with pytest.raises(SensingRangeError) as exc:
         parse_reports(json.loads(reports.read_text()))
     assert "--profile" not in str(exc.value)
+
+
+def test_reports_at_the_profiles_scale_are_not_sent_to_another_profile(tmp_path, capsys):
+    """Two robots' reports left out of a fleet at the right scale: the warnings said so, and a
+    note then sent the user to a profile of another scale, which was not the fault."""
+    reports = tmp_path / "r.json"
+    assert run(["localize", "--simulate", "40", "--seed", "1", "-o", str(reports)], capsys)[0] == 0
+    kept = [r for r in json.loads(reports.read_text()) if r["id"] not in (5, 17)]
+    (tmp_path / "some.json").write_text(json.dumps(kept))
+    code, text, _ = run(["localize", str(tmp_path / "some.json"), "--profile", "paper-sim"], capsys)
+    assert code == 0 and "WARNING" in text and "note:" not in text, text
 
 
 def test_simulate_localize_plan(tmp_path, capsys):

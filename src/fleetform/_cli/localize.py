@@ -159,10 +159,14 @@ def register(app: typer.Typer) -> None:
             None,
             "--sensing-range",
             help="Metres; neighbours beyond it are rejected (default the profile's, 3.625 "
-            "without one; --simulate scales it with --spacing: 3.625 x spacing / 2.0).",
+            "without one; --simulate scales it with --spacing: the profile's range x spacing / "
+            "its spacing, 3.625 x spacing / 2.0 without one).",
         ),
         spacing: float | None = typer.Option(
-            None, "--spacing", help="d_e in metres (POSITIONS.json; default 2.0)."
+            None,
+            "--spacing",
+            help="d_e in metres (POSITIONS.json; --simulate spaces its fleet, noise and range "
+            "with it; default the profile's, 2.0 without one).",
         ),
         angle: float | None = typer.Option(
             None, "--angle", help="phi_e in degrees (POSITIONS.json; default 30)."
@@ -219,8 +223,8 @@ def register(app: typer.Typer) -> None:
             raise InputError(
                 "--simulate makes its own reports: give no REPORTS.json, no --plan, no --rescans"
             )
-        if noise is None:  # the profile's bound, as a fraction of its d_e
-            noise = 0.1 if profile is None else settings.noise.position_noise / settings.spacing
+        if noise is None:  # the profile's bound, as a fraction of its own d_e (--spacing scales it)
+            noise = settings.noise.position_noise / settings.base_spacing
         if orientation_noise is None:
             orientation_noise = 1.0 if profile is None else settings.noise.orientation_noise_deg
         fleet = _SimulatedFleet(simulate, 0 if seed is None else seed, noise, orientation_noise)
@@ -246,6 +250,7 @@ class _Settings(NamedTuple):
     # whose the range and the noise bounds are: "--profile nao's", "paper-sim's (no --profile)"
     source: str = "paper-sim's (no --profile given)"
     range_given: bool = False
+    base_spacing: float = 2.0  # the profile's own d_e (paper-sim's without one)
 
     def scale_hint(self) -> str:
         """Whose the range and the noise bounds are and how to give others, for a message about
@@ -304,7 +309,15 @@ def _settings(
     noise = DEFAULT_NOISE if prof is None else prof.noise_bounds()
     source = "paper-sim's (no --profile given)" if profile is None else f"--profile {profile}'s"
     return _Settings(
-        spacing, angle, radius, epsilon, rng_range, noise, source, sensing_range is not None
+        spacing,
+        angle,
+        radius,
+        epsilon,
+        rng_range,
+        noise,
+        source,
+        sensing_range is not None,
+        base_spacing,
     )
 
 
@@ -491,8 +504,17 @@ def _localize_reports(
         )
     except SensingRangeError as exc:
         raise SensingRangeError(f"{exc}; {settings.scale_hint()}") from None
-    # wrong bounds for the fleet's scale leave identifications unexplained or in disagreement
-    out_of_bounds = bool(loc.unexplained or loc.disagreements)
+    # Wrong bounds for the fleet's scale leave identifications unexplained or in disagreement;
+    # so do robots that sent no report (the warnings say so). The hint is for the first only:
+    # neighbours a median 0.5-2 d_e away are at the profile's scale (about 1.25 d_e in either
+    # built-in profile's fleets), and sending those users to another profile misled them.
+    import numpy as np
+
+    seen = [r.neighbors for r in reps if len(r.neighbors)]
+    median_m = float(np.median(np.hypot(*np.vstack(seen).T))) if seen else settings.spacing
+    out_of_bounds = bool(loc.unexplained or loc.disagreements) and not (
+        0.5 <= median_m / settings.spacing <= 2.0
+    )
     positions_doc = None
     if output is not None or plan_path is not None or (as_json and loc.ready):
         try:
