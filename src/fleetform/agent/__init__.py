@@ -8,11 +8,13 @@ collects their records into one ``mission.json``. Network code lives here, at th
 """
 
 from fleetform.agent._run import run_agent
-from fleetform.agent._up import check_faults, fleet_up, interrupted_run
+from fleetform.agent._up import FleetEvent, FleetRun, check_faults, fleet_up, interrupted_run
 from fleetform.agent._zenoh import MAX_DELAY_S, ZenohLink, zenoh_config
 
 __all__ = [
     "MAX_DELAY_S",
+    "FleetEvent",
+    "FleetRun",
     "ZenohLink",
     "check_faults",
     "fleet_up",

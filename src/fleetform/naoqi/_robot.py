@@ -368,9 +368,9 @@ class NaoqiRobot:
         if spec != self.camera_spec:
             log.warning(
                 "robot %s: its camera sees %.1f x %.1f degrees, not the %.1f x %.1f assumed "
-                "(those of the shipped bases): bearings and the compass use its own; distances "
-                "are taken to the M-base's camera by the ratio of the focal lengths (bases made "
-                "with its own camera, --mbase and --dbase, are better)",
+                "before its first picture: bearings and the compass use its own; distances are "
+                "taken to the camera the M-base was made with by the ratio of the focal lengths "
+                "(bases made with this camera, --mbase and --dbase, are better)",
                 self.name,
                 spec.hfov_deg,
                 spec.vfov_deg,
