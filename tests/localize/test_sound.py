@@ -610,7 +610,9 @@ def test_a_lattice_nobody_can_tell_apart_is_said_to_be_one():
     lines = summary_lines(loc, len(reports))
     assert any(line.strip().startswith("nobody was identified: within the noise bounds every")
                for line in lines), lines  # fmt: skip
-    # a fleet that is merely not ready is not told so
-    p = random_fleet(60, rng=3)
-    reports = simulate_reports(p, position_noise=RHO, orientation_noise_deg=GAMMA, rng=4)
-    assert not any("nobody was identified" in s for s in summary_lines(localize(reports), 60))
+    # a fleet with a few ambiguous detections, not ready, is not told so
+    p = random_fleet(100, rng=2)
+    reports, _ = edge_reports(p, "long", 12)
+    loc = localize(reports)
+    assert loc.ambiguous and len(loc.pairs) and not loc.ready  # (what the case is)
+    assert not any("nobody was identified" in s for s in summary_lines(loc, 100))
