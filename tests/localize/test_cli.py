@@ -448,3 +448,18 @@ def test_reports_of_a_shorter_range_are_named_as_such(tmp_path, capsys):
     a, b, d = result["unseen"][0]
     assert f"robots {a} and {b} {d:.2f} m apart" in err
     assert all(1.45 < d < 3.625 for _, _, d in result["unseen"])
+
+
+def test_nao_reports_given_no_profile_are_told_to_give_the_nao_profile(tmp_path, capsys):
+    """A mission's own reports (a NAO fleet, 0.8 m apart) given to localize without a profile
+    were told only of "robots at another scale" and a 5 m profile file as the example."""
+    reports = tmp_path / "r.json"
+    argv = ["localize", "--simulate", "8", "--seed", "1", "--profile", "nao", "-o", str(reports)]
+    assert run(argv, capsys)[0] == 0
+    code, _, err = run(["localize", str(reports), "-o", str(tmp_path / "p.json")], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "a NAO fleet's scale (d_e 0.8 m)" in err and "give --profile nao" in err
+    code, _, err = run(
+        ["localize", str(reports), "--profile", "nao", "-o", str(tmp_path / "p.json")], capsys
+    )
+    assert code == 0, err

@@ -238,6 +238,11 @@ def register(app: typer.Typer) -> None:
             _search_again(settings, fleet, method, output, truth, as_json)
 
 
+#: Reports whose neighbours are a median this many d_e away (low, high) are at the profile's
+#: scale: the built-in profiles' random fleets give 1.25-1.3 d_e.
+_AT_SCALE = (0.7, 1.8)
+
+
 class _Settings(NamedTuple):
     """What ``localize`` and its outputs need, from the options and the profile."""
 
@@ -252,10 +257,27 @@ class _Settings(NamedTuple):
     range_given: bool = False
     base_spacing: float = 2.0  # the profile's own d_e (paper-sim's without one)
 
-    def scale_hint(self) -> str:
+    def scale_hint(self, median_m: float | None = None) -> str:
         """Whose the range and the noise bounds are and how to give others, for a message about
         either: robots at another scale than the profile's hit both, and the library's message,
-        which knows no profile, did not say what sets them."""
+        which knows no profile, did not say what sets them. ``median_m``, the reports' median
+        neighbour distance, when known: reports at a NAO fleet's scale given no profile (a
+        mission's own) are told to give ``--profile nao``."""
+        from fleetform.profile import get_profile
+
+        nao = get_profile("nao").spacing
+        if (
+            median_m is not None
+            and not self.range_given
+            and self.source.startswith("paper-sim's (no")
+            and _AT_SCALE[0] <= median_m / nao <= _AT_SCALE[1]
+        ):
+            return (
+                f"the reports' neighbours are a median {median_m:.2f} m away, a NAO fleet's "
+                f"scale (d_e {nao:g} m), and the sensing range {self.sensing_range:g} m and "
+                "the noise bounds are paper-sim's (no --profile given, d_e 2 m): give "
+                "--profile nao (a mission's reports), or a --profile FILE of the robots' own"
+            )
         bounds = (
             f"the noise bounds ({self.noise.position_noise:g} m, "
             f"+-{self.noise.orientation_noise_deg:g} deg)"
@@ -506,14 +528,14 @@ def _localize_reports(
         raise SensingRangeError(f"{exc}; {settings.scale_hint()}") from None
     # Wrong bounds for the fleet's scale leave identifications unexplained or in disagreement;
     # so do robots that sent no report (the warnings say so). The hint is for the first only:
-    # neighbours a median 0.5-2 d_e away are at the profile's scale (about 1.25 d_e in either
-    # built-in profile's fleets), and sending those users to another profile misled them.
+    # neighbours a median 0.7-1.8 d_e away are at the profile's scale (about 1.25-1.3 d_e in
+    # either built-in profile's fleets), and sending those users to another profile misled them.
     import numpy as np
 
     seen = [r.neighbors for r in reps if len(r.neighbors)]
     median_m = float(np.median(np.hypot(*np.vstack(seen).T))) if seen else settings.spacing
     out_of_bounds = bool(loc.unexplained or loc.disagreements) and not (
-        0.5 <= median_m / settings.spacing <= 2.0
+        _AT_SCALE[0] <= median_m / settings.spacing <= _AT_SCALE[1]
     )
     positions_doc = None
     if output is not None or plan_path is not None or (as_json and loc.ready):
@@ -523,7 +545,7 @@ def _localize_reports(
             if not out_of_bounds:
                 raise
             raise DisconnectedFleetError(
-                f"{exc}; {settings.scale_hint()}", exc.components, exc.must_search
+                f"{exc}; {settings.scale_hint(median_m)}", exc.components, exc.must_search
             ) from None
     plan = None
     if plan_path is not None:
@@ -553,7 +575,7 @@ def _localize_reports(
         # With -o -, standard output holds POSITIONS.json alone and the summary goes to stderr.
         lines = summary_lines(loc, len(reps))
         if out_of_bounds:
-            lines.append(f"note: {settings.scale_hint()}")
+            lines.append(f"note: {settings.scale_hint(median_m)}")
         for line in lines:
             typer.echo(line, err=quiet)
         for path in (output, plan_path):
