@@ -930,7 +930,9 @@ class _Mission:
     def turn(self, plan: Plan) -> None:
         phase = self.begin("turn", "every robot turns to the pyramid's orientation")
         target = pyramid_orientation_deg(plan)
-        phase.summary = f"to {target:.1f} deg (the pyramid's orientation)"
+        # (the common frame's degrees: from the way the fleet faced at the start, counter-
+        # clockwise; a fleet that started facing west was told 29.3 where it ended at 119)
+        phase.summary = f"to {target:.1f} deg from the start's heading (the pyramid's orientation)"
         self._count_contacts(self.fleet.face(range(self.n), target, self))
 
     def correct(self, plan: Plan) -> None:
