@@ -210,6 +210,18 @@ def test_sim_search_cli(capsys: pytest.CaptureFixture[str]) -> None:
     assert all(o["error_m"] < 0.1 for o in res["observations"])
     assert {o["nearest_robot"] for o in res["observations"]} == {1, 2}
     assert run_cli(["sim", "search", "--robots", "3", "--robot", "5"]) == 2
+    capsys.readouterr()
+    # a NAO seen beyond a NAO's range (and its slack) is marked as the mission leaves it out:
+    # robot 1 of seed 0 sees robot 2 at 1.705 m
+    assert run_cli(["sim", "search", "--robots", "3", "--seed", "0", "--robot", "1", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)["results"][0]
+    assert res["range_m"] == pytest.approx(1.595)
+    assert [o["used"] for o in res["observations"]] == [
+        o["distance_m"] <= 1.595 for o in res["observations"]
+    ]
+    assert not all(o["used"] for o in res["observations"])
+    assert run_cli(["sim", "search", "--robots", "3", "--seed", "0", "--robot", "1"]) == 0
+    assert "; beyond 1.59 m: a mission leaves it out" in capsys.readouterr().out
 
 
 @pytest.mark.sim

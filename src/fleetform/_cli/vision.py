@@ -80,8 +80,14 @@ def _search_one(sc: Any, i: int, rec: Any, params: Any) -> dict[str, Any]:
     import math
 
     from fleetform.geometry import turn
+    from fleetform.localize._report import RANGE_SLACK
+    from fleetform.robot import CAMERA_RANGE_M
     from fleetform.sim import World
     from fleetform.vision import search_neighbors
+
+    # what a mission keeps (report_from_observations with a NAO's range): beyond, the D-base
+    # extrapolates (a NAO at 1.705 m was printed as seen, and the demo's report left it out)
+    far = CAMERA_RANGE_M * (1.0 + RANGE_SLACK)
 
     with World.from_scene(sc) as world:
         poses = world.true_poses()
@@ -106,6 +112,7 @@ def _search_one(sc: Any, i: int, rec: Any, params: Any) -> dict[str, Any]:
                 "p_fixed": [round(px, 4), round(py, 4)],
                 "nearest_robot": near[0] if near and err < 0.3 else None,
                 "error_m": round(err, 4) if near else None,
+                "used": bool(o.distance_m <= far),
             }
         )
     turn_err = (turned - math.degrees(t0) - res.orientation_deg + 180) % 360 - 180
@@ -123,6 +130,7 @@ def _search_one(sc: Any, i: int, rec: Any, params: Any) -> dict[str, Any]:
         "compass_deg": round(res.orientation_deg, 2),
         "compass_error_deg": round(turn_err, 2),
         "frames": res.frames,
+        "range_m": round(far, 3),
     }
 
 
@@ -139,6 +147,7 @@ def _print_searches(results: list[dict[str, Any]]) -> None:
                 f"  seen: d {o['distance_m']:.3f} m, bearing {o['head_yaw_deg']:+7.2f} deg,"
                 f" orientation {o['orientation_deg']:6.1f} deg -> ({o['p_fixed'][0]:+.3f},"
                 f" {o['p_fixed'][1]:+.3f}) m = {who_} (error {o['error_m']:.3f} m)"
+                + ("" if o["used"] else f"; beyond {r['range_m']:.2f} m: a mission leaves it out")
             )
         for t in r["truth"]:
             typer.echo(
