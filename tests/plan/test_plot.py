@@ -114,7 +114,7 @@ def test_the_title_counts_one_crossing_in_the_singular():
     """It read "1 crossings"."""
     plan = plan_formation(jittered_fleet(6, rng=2))
     one = dataclasses.replace(plan, stats=dataclasses.replace(plan.stats, crossings=1))
-    assert "\n1 crossing (" in _legend(plot_plan(one))[0].get_title()
-    assert "\n0 crossings (" in _legend(plot_plan(plan))[0].get_title()
+    assert "\n1 crossing trajectory pair (" in _legend(plot_plan(one))[0].get_title()
+    assert "\n0 crossing trajectory pairs (" in _legend(plot_plan(plan))[0].get_title()
     many = dataclasses.replace(plan, stats=dataclasses.replace(plan.stats, crossings=5056772))
-    assert "\n5,056,772 crossings (" in _legend(plot_plan(many))[0].get_title()
+    assert "\n5,056,772 crossing trajectory pairs (" in _legend(plot_plan(many))[0].get_title()

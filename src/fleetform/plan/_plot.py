@@ -246,8 +246,8 @@ def plot_plan(
     s = plan.stats
     default = (
         f"{len(plan.starts):,} robots, strategy {plan.strategy}: total {s.total_distance:,.1f} m\n"
-        f"{s.crossings:,} {'crossing' if s.crossings == 1 else 'crossings'} (paths cross, not "
-        f"robots), clearance {s.min_clearance:.2f} m"
+        f"{s.crossings:,} crossing trajectory {'pair' if s.crossings == 1 else 'pairs'} (paths "
+        f"cross, not robots), clearance {s.min_clearance:.2f} m"
     )
     text = default if title is None else title
     if not s.safe:
