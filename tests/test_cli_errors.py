@@ -928,3 +928,14 @@ def test_a_file_added_while_the_command_runs_and_an_empty_folder_are_kept(tmp_pa
     kept = [p for p in tmp_path.iterdir() if p.name.startswith("out.kept-")]
     assert len(kept) == 1 and (kept[0] / "notes.txt").read_text() == "written during the run"
     assert f"kept as {kept[0]}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("opening", ["[", '{"a": '])
+def test_json_nested_too_deeply_is_one_line(tmp_path, capsys, opening):
+    """A file of 100,000 nested lists or objects ended in a RecursionError's traceback."""
+    deep = tmp_path / "deep.json"
+    closing = "]" if opening == "[" else "}"
+    deep.write_text(opening * 100_000 + ("" if opening == "[" else "1") + closing * 100_000)
+    for args in (["plan", str(deep)], ["localize", str(deep)], ["plan", "--random", "3"]
+                 + ["--profile", str(deep)]):  # fmt: skip
+        _one_line_exit_2(args, capsys, "JSON nested too deeply")

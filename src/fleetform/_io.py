@@ -414,6 +414,10 @@ def read_json(path: Path) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+    except RecursionError:  # (a traceback, "maximum recursion depth exceeded while decoding")
+        raise InputError(
+            f"{path}: JSON nested too deeply (no fleetform file nests more than a few levels)"
+        ) from None
 
 
 # A signal that comes again within this long is the same one sent twice: coreutils' `timeout`
