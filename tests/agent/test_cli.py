@@ -65,6 +65,8 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
         ),
         # listening nowhere, connecting nowhere: it waited its whole --join-timeout
         (["--id", "0", "--robots", "2"], "give --listen ENDPOINT or --connect ENDPOINT"),
+        # taken, and waited for (a fuzzing review)
+        (["--id", "0", "--robots", str(10**20)], "at most 10,000 agents"),
     ],
 )
 def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):
@@ -76,6 +78,21 @@ def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, word
     assert words in err and "Connection refused" not in err
     assert ".cargo" not in err and "Json5Err" not in err
     assert "connecting to" not in text + err  # refused before its banner names whom it waits for
+
+
+def test_an_agent_refuses_a_zenoh_configuration_nested_too_deeply(tmp_path, capsys):
+    """Zenoh's JSON5 parser recursed without a limit: 100,000 nested lists crashed the agent
+    with SIGSEGV. Brackets inside strings and comments do not count."""
+    deep = tmp_path / "deep.json5"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    argv = ["agent", "--robot", "tcp://127.0.0.1:1", "--fleet", "lab", "--id", "0"]
+    code, _, err = run([*argv, "--robots", "2", "--zenoh", str(deep)], capsys)
+    assert code == 2 and "nested 100000 levels deep, more than 64" in err
+    from fleetform.agent import zenoh_config
+
+    fine = tmp_path / "z.json5"
+    fine.write_text('{mode: "peer", /* [[[[ */ listen: {endpoints: ["tcp/127.0.0.1:0"]}} // ]]')
+    zenoh_config(fine)  # (taken)
 
 
 # Profiles NAOs cannot hold: discs smaller than their bodies, a range beyond their cameras.

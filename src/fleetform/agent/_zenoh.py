@@ -80,11 +80,21 @@ def require_zenoh() -> Any:
     return zenoh
 
 
+#: The largest fleet of agents: the localization is measured up to 10,000 robots (issue 17).
+MAX_ROSTER = 10_000
+
+
 def check_member(fleet: str, me: int | None, size: int | None) -> None:
     """InputError for a fleet name that is not one key chunk (letters, digits, '-', '_') or an
     id outside the roster 0 .. size - 1 (``size`` None: not known yet)."""
     if not fleet or not all(c.isalnum() or c in "-_" for c in fleet):
         raise InputError(f"--fleet {fleet!r}: letters, digits, '-' and '_' only")
+    if size is not None and size > MAX_ROSTER:
+        # (10**20 was taken, and the agent waited its whole --join-timeout for them)
+        raise InputError(
+            f"--robots {size}: at most {MAX_ROSTER:,} agents (the sound identification's "
+            "measured reach)"
+        )
     if size is not None and (size < 1 or (me is not None and not 0 <= me < size)):
         raise InputError(f"--id {me}: the roster is 0..{size - 1}")
 
@@ -171,6 +181,7 @@ def zenoh_config(
     zenoh = require_zenoh()
 
     if path is not None:
+        _check_nesting(Path(path))
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError
@@ -194,6 +205,37 @@ def zenoh_config(
             shown = ", ".join(endpoints)
             raise InputError(f"{option} {shown}: {_zenoh_why(exc)}") from None
     return config
+
+
+#: A Zenoh configuration nested deeper than this is refused before Zenoh reads it: its JSON5
+#: parser recurses without a limit, and 100,000 nested lists crashed the agent (SIGSEGV, a Rust
+#: stack overflow) where every other fleetform file is refused in one line. Zenoh's own
+#: configurations nest 5-6 levels.
+MAX_CONFIG_DEPTH = 64
+
+
+def _check_nesting(path: Path) -> None:
+    """InputError when the JSON5 text of ``path`` nests brackets deeper than MAX_CONFIG_DEPTH
+    (strings and comments skipped); a file that cannot be read is left to Zenoh's message."""
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return
+    # strings and comments out, then the running count of the brackets left
+    bare = _JSON5_NOISE.sub("", text)
+    steps = np.frombuffer(bare.encode("ascii", "replace"), dtype=np.uint8)
+    opens = np.isin(steps, np.frombuffer(b"[{", dtype=np.uint8)).astype(np.int64)
+    closes = np.isin(steps, np.frombuffer(b"]}", dtype=np.uint8)).astype(np.int64)
+    deepest = int(np.cumsum(opens - closes).max(initial=0))
+    if deepest > MAX_CONFIG_DEPTH:
+        raise InputError(
+            f"{path}: not a Zenoh configuration: nested {deepest} levels deep, more than "
+            f"{MAX_CONFIG_DEPTH} (Zenoh's own nest 5-6)"
+        )
+
+
+#: JSON5's strings (either quote, escapes inside) and comments, which may hold brackets.
+_JSON5_NOISE = re.compile(r'"(?:\\.|[^"\\])*"|\'(?:\\.|[^\'\\])*\'|//[^\n]*|/\*.*?\*/', re.S)
 
 
 class ZenohLink:
