@@ -57,6 +57,12 @@ HEAD_YAW_LIMIT_DEG = 119.5
 RESOLUTIONS: dict[str, tuple[int, int]] = {"320x240": (320, 240), "640x480": (640, 480)}
 
 
+#: The longest a NAO's picture may wait after a motion, seconds (``--settle``): its camera
+#: streams at 5-30 fps, so 0.3 s is plenty; more is a typo (inf ended the first picture in
+#: time.sleep's OverflowError).
+MAX_SETTLE_S = 10.0
+
+
 @dataclass(frozen=True, slots=True)
 class CameraSpec:
     """A pinhole camera: NAO V4's forehead (top) camera by default.

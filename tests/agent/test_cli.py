@@ -67,6 +67,9 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
         (["--id", "0", "--robots", "2"], "give --listen ENDPOINT or --connect ENDPOINT"),
         # taken, and waited for (a fuzzing review)
         (["--id", "0", "--robots", str(10**20)], "at most 10,000 agents"),
+        # time.sleep's OverflowError, a traceback
+        (["--id", "0", "--robots", "2", "--settle", "inf"], "--settle"),
+        (["--id", "0", "--discover", "inf"], "--discover"),
     ],
 )
 def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, words):
@@ -656,3 +659,17 @@ def test_the_merged_search_counts_every_agents_detections_one_or_more():
     assert _merged_summary("1 detection (0: 1)", ["0 detections (1: 0)"]) == (
         "1 detection (0: 1, 1: 0)"
     )
+
+
+@pytest.mark.parametrize("bad", [float("inf"), float("nan"), -1.0])
+def test_the_library_refuses_waits_that_never_end(bad):
+    """--settle inf and --discover inf ended in time.sleep's OverflowError (a traceback); the
+    library's own entry points refuse them too, before any robot is reached."""
+    from fleetform.agent._run import check_roster
+    from fleetform.errors import InputError
+    from fleetform.naoqi import NaoqiRobot
+
+    with pytest.raises(InputError, match="--discover"):
+        check_roster("lab", 0, None, bad)
+    with pytest.raises(InputError, match="settle: must be 0 to 10 seconds"):
+        NaoqiRobot("tcp://127.0.0.1:1", settle_s=bad)

@@ -23,6 +23,7 @@ from fleetform._cli.mission import (
     stop_on_signals,
 )
 from fleetform.errors import InputError
+from fleetform.robot import MAX_SETTLE_S
 
 if TYPE_CHECKING:
     from fleetform.agent._up import FleetEvent
@@ -85,7 +86,12 @@ def agent_cmd(
     ] = None,
     discover: Annotated[
         float | None,
-        typer.Option("--discover", min=0.0, help="Instead: the agents seen in S seconds."),
+        typer.Option(
+            "--discover",
+            min=0.0,
+            max=3600.0,
+            help="Instead: the agents seen in S seconds.",
+        ),
     ] = None,
     zenoh: Annotated[
         Path | None,
@@ -139,6 +145,7 @@ def agent_cmd(
         typer.Option(
             "--settle",
             min=0.0,
+            max=MAX_SETTLE_S,
             help="Seconds a picture waits after a motion (a real camera streams; default "
             "1 / fps + 0.1 s, 0 for a virtual NAO), as mission --naoqi --settle.",
         ),

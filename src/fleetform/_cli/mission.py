@@ -19,7 +19,7 @@ import typer
 from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
 from fleetform._text import counted, first_few
 from fleetform.errors import InputError
-from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M
+from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M, MAX_SETTLE_S
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -657,6 +657,7 @@ def register(app: typer.Typer) -> None:
             typer.Option(
                 "--settle",
                 min=0.0,
+                max=MAX_SETTLE_S,
                 help="--naoqi: seconds a picture waits after a motion (a real camera streams; "
                 "default 1 / fps + 0.1 s, 0 for virtual NAOs).",
             ),

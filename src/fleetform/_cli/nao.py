@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -22,7 +23,7 @@ def check_cmd(
         Path, typer.Option("-o", "--output", help="Where to save the picture (.png or .jpg).")
     ] = Path("nao-check.png"),
     timeout: Annotated[
-        float, typer.Option("--timeout", min=0.1, help="Seconds every call may take.")
+        float, typer.Option("--timeout", min=0.1, max=3600.0, help="Seconds every call may take.")
     ] = 5.0,
 ) -> None:
     """Connect, print the robot's name, NAOqi version and battery, read its inertial yaw, take a picture and save it, turn the head by +-10 degrees and back; say what failed.
@@ -37,7 +38,7 @@ def check_cmd(
         picture_suffix,
         write_bytes_atomic,
     )
-    from fleetform.errors import FleetformError
+    from fleetform.errors import FleetformError, InputError
     from fleetform.naoqi import NaoqiRobot, normalize_url
     from fleetform.naoqi._robot import IMU_YAW_KEY, _quiet_qi
     from fleetform.robot import check_head_yaw
@@ -55,10 +56,14 @@ def check_cmd(
         if not ok:
             failed.append(step)
 
+    if not math.isfinite(timeout):  # (typer's range lets NaN through; it read as a failed connect)
+        raise InputError(f"--timeout {timeout}: must be a finite number of seconds")
     try:
         robot = NaoqiRobot(
             target, timeout_s=timeout, stand=False, services=("ALMotion", "ALVideoDevice")
         )
+    except InputError:
+        raise  # bad input (exit 2), not a robot that failed
     except FleetformError as exc:
         line("connect", False, str(exc))
         raise typer.Exit(1) from None

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fleetform._fields import is_real
 from fleetform._text import counted
 from fleetform.errors import FleetformError, InputError, interrupting_signal
 from fleetform.geometry import wrap_deg
@@ -202,6 +204,9 @@ def check_roster(fleet: str, me: int, size: int | None, discover_s: float | None
     from fleetform.agent._zenoh import check_member
 
     check_member(fleet, me, size)
+    if discover_s is not None and not (is_real(discover_s) and 0.0 <= discover_s < math.inf):
+        # (inf ended the gathering in time.sleep's OverflowError)
+        raise InputError(f"--discover {discover_s}: must be a finite number of seconds >= 0")
     if size is not None and discover_s is not None:
         raise InputError(
             "--robots N and --discover S exclude each other: the roster is ids 0..N-1, or the "
@@ -492,7 +497,7 @@ def _read_state(
         return None
     try:
         state = json.loads(path.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         log.warning("%s: unreadable; starting afresh", path)
         return None
     if not isinstance(state, dict) or state.get("fleet") != fleet or state.get("id") != me:
@@ -519,7 +524,7 @@ def _end_state(path: Path) -> None:
 
     try:
         state = json.loads(path.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return
     if isinstance(state, dict):
         write_json_atomic(path, {**state, "ended": True})

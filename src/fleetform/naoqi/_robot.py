@@ -40,9 +40,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fleetform._fields import is_real
 from fleetform._text import install_hint
 from fleetform.errors import FleetformError, InputError
-from fleetform.robot import CameraSpec, WalkResult, camera_spec, check_head_yaw
+from fleetform.robot import MAX_SETTLE_S, CameraSpec, WalkResult, camera_spec, check_head_yaw
 
 __all__ = ["DEFAULT_PORT", "NaoqiError", "NaoqiRobot", "normalize_url", "stop_all"]
 
@@ -189,6 +190,13 @@ class NaoqiRobot:
         # A real camera streams at ``fps``: the frame served just after a motion may be older than
         # the motion's end. Pictures wait this long after a motion (0 for a virtual NAO, whose
         # camera renders on demand).
+        if settle_s is not None and not (
+            is_real(settle_s) and 0.0 <= settle_s <= MAX_SETTLE_S  # (NaN fails)
+        ):
+            # inf ended the first picture in an OverflowError's traceback (time.sleep)
+            raise InputError(
+                f"settle: must be 0 to {MAX_SETTLE_S:g} seconds after a motion, got {settle_s!r}"
+            )
         self.settle_s = 1.0 / max(int(fps), 1) + 0.1 if settle_s is None else float(settle_s)
         self._moved_at = 0.0
         self._closed = False
