@@ -32,6 +32,7 @@ __all__ = [
     "WalkResult",
     "camera_spec",
     "check_head_yaw",
+    "compass_yaw",
 ]
 
 #: Radius of the disc a standing NAO occupies on the floor, metres (feet 0.16 x 0.19 m, arms held
@@ -231,3 +232,10 @@ class Robot(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+def compass_yaw(robot: Robot) -> float | None:
+    """The robot's inertial yaw for the visual compass, degrees; None when the unit gives nothing
+    (a mission's robot answers NaN then, and the compass goes on without it)."""
+    yaw = robot.imu_yaw()
+    return None if math.isnan(yaw) else yaw

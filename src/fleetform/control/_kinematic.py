@@ -33,6 +33,7 @@ import numpy as np
 
 from fleetform._fields import is_real
 from fleetform.errors import FleetformError, InputError
+from fleetform.robot import compass_yaw
 
 if TYPE_CHECKING:
     from fleetform.robot import Robot, WalkResult
@@ -138,10 +139,10 @@ class Heading:
             self._compass = None
         if self._compass is None:
             self._compass = VisualCompass(focal_px=robot.camera.focal_px, params=self._params())
-            self._compass.reset(robot.capture(), _imu_yaw(robot), 0.0)
+            self._compass.reset(robot.capture(), compass_yaw(robot), 0.0)
         robot.rotate(turn_deg)
         yield "turn"
-        reading = self._compass.update(robot.capture(), _imu_yaw(robot))
+        reading = self._compass.update(robot.capture(), compass_yaw(robot))
         self.readings.append(reading)
         if not reading.accepted:
             self.refusals += 1
@@ -206,13 +207,6 @@ class WalkOutcome:
     @property
     def converged(self) -> bool:
         return all(r.converged for r in self.rotations)
-
-
-def _imu_yaw(robot: Robot) -> float | None:
-    """The robot's inertial yaw for the compass, degrees; None when the unit gives nothing (a
-    mission's robot answers NaN then, and the compass goes on without it)."""
-    yaw = robot.imu_yaw()
-    return None if math.isnan(yaw) else yaw
 
 
 def _wrap(deg: float) -> float:

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from fleetform._fields import is_real
 from fleetform.errors import InputError
+from fleetform.robot import compass_yaw
 from fleetform.types import Observation
 from fleetform.vision._angle import BearingMode, neighbour_polar, pixel_bearing_deg
 from fleetform.vision._compass import CompassParams, CompassReading, VisualCompass
@@ -275,13 +276,6 @@ def _check_orientation(orientation_deg: float, who: str) -> None:
         )
 
 
-def _imu_yaw(robot: Robot) -> float | None:
-    """The robot's inertial yaw for the compass, degrees; None when the unit gives nothing (a
-    mission's robot answers NaN then, and the compass goes on without it)."""
-    yaw = robot.imu_yaw()
-    return None if math.isnan(yaw) else yaw
-
-
 def search_neighbors(
     robot: Robot,
     *,
@@ -325,7 +319,7 @@ def search_neighbors(
     compass = VisualCompass(
         focal_px=robot.camera.focal_px, params=compass_params or CompassParams()
     )
-    compass.reset(robot.capture(), _imu_yaw(robot), orientation_deg)
+    compass.reset(robot.capture(), compass_yaw(robot), orientation_deg)
     commanded: list[float] = []
     for _ in range(p.max_turn_steps):
         remaining = orientation_deg + p.turn_deg - compass.orientation_deg
@@ -334,7 +328,7 @@ def search_neighbors(
         step = max(-p.turn_step_deg, min(p.turn_step_deg, remaining))
         robot.rotate(step)
         commanded.append(float(step))
-        compass.update(robot.capture(), _imu_yaw(robot))
+        compass.update(robot.capture(), compass_yaw(robot))
     frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings, frame_sink)
     robot.set_head_yaw(0.0)
     obs, groups = merge_sightings(sightings, p.merge_radius_m)
