@@ -450,8 +450,7 @@ def table1(db: object) -> str:
     """Our D-base's first rows beside the paper's Table 1 (a, b, theta): a row the D-base has no
     entry for (one of a coarser M-base, ``build_mbase(step_deg=10)``) says so, where the nearest
     entry's figures stood for it."""
-    import numpy as np
-
+    from fleetform.geometry import wrap_deg
     from fleetform.vision import DistanceModel
 
     assert isinstance(db, DistanceModel)
@@ -461,12 +460,10 @@ def table1(db: object) -> str:
     ]
     main = ~db.side
     for a, b, t in PAPER_TABLE1:
-        off = np.abs((db.theta_deg - t + 180.0) % 360.0 - 180.0)
-        at = np.flatnonzero(main & (off <= 1e-3))
-        if at.size == 0:
+        k = db.entry(float(t))  # (the nearest front entry)
+        if not (main[k] and abs(wrap_deg(float(db.theta_deg[k]) - t)) <= 1e-3):
             lines.append(f"| {t} | {a:.4f} | {b:.4g} | no entry | | | |")
             continue
-        k = int(at[0])
         lines.append(
             f"| {t} | {a:.4f} | {b:.4g} | {db.a[k]:.4f} | {db.b[k]:.4f} | {db.rmse_m[k]:.4f} |"
             f" {db.n[k]} |"

@@ -293,9 +293,6 @@ def report_from_observations(
     if sensing_range is not None:
         check_sensing_range(sensing_range)
     obs = list(observations)
-    # (the id as given: Report refuses 1.5 or "a", where int() made 1.5 robot 1)
-    if not obs:
-        return Report(id=robot_id, neighbors=np.zeros((0, 2)))
     for k, o in enumerate(obs):
         if not all(hasattr(o, f) for f in ("distance_m", "head_yaw_deg", "orientation_deg")):
             raise InputError(
@@ -305,8 +302,9 @@ def report_from_observations(
     if sensing_range is not None:
         far = sensing_range * (1.0 + RANGE_SLACK)
         obs = [o for o in obs if not o.distance_m > far]  # (NaN kept: refused below)
-        if not obs:
-            return Report(id=robot_id, neighbors=np.zeros((0, 2)))
+    # (the id as given: Report refuses 1.5 or "a", where int() made 1.5 robot 1)
+    if not obs:
+        return Report(id=robot_id, neighbors=np.zeros((0, 2)))
     p_fixed = fixed_from_observations(
         [o.distance_m for o in obs], [o.head_yaw_deg for o in obs], [o.orientation_deg for o in obs]
     )

@@ -205,11 +205,12 @@ def _scan(
     # NAO larger or smaller by the ratio of the focal lengths, and its scale is taken back to the
     # bases' camera for the D-base (1 for the bases' own camera, exactly). Pictures are brought
     # to the M-base's resolution first, so the ratio is that of the tangents of half the fields.
-    to_bases = math.tan(math.radians(cam.hfov_deg) / 2.0) / math.tan(
-        math.radians(recognizer.mbase.hfov_deg) / 2.0
+    bases_hfov = recognizer.mbase.hfov_deg
+    to_bases = (
+        1.0  # (exactly: the simulated world's figures stay as they were)
+        if cam.hfov_deg == bases_hfov
+        else math.tan(math.radians(cam.hfov_deg) / 2.0) / math.tan(math.radians(bases_hfov) / 2.0)
     )
-    if cam.hfov_deg == recognizer.mbase.hfov_deg:
-        to_bases = 1.0  # (exactly: the simulated world's figures stay as they were)
     frames = 0
     for yaw in p.yaws() if yaws is None else yaws:
         robot.set_head_yaw(yaw)
