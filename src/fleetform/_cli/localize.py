@@ -252,10 +252,18 @@ class _Settings(NamedTuple):
     epsilon: float
     sensing_range: float
     noise: Any  # fleetform.localize.NoiseBounds
-    # whose the range and the noise bounds are: "--profile nao's", "paper-sim's (no --profile)"
-    source: str = "paper-sim's (no --profile given)"
+    profile: str | None = None  # --profile as given (None: paper-sim's numbers)
     range_given: bool = False
     base_spacing: float = 2.0  # the profile's own d_e (paper-sim's without one)
+
+    @property
+    def source(self) -> str:
+        """Whose the range and the noise bounds are, for messages."""
+        return (
+            "paper-sim's (no --profile given)"
+            if self.profile is None
+            else f"--profile {self.profile}'s"
+        )
 
     def scale_hint(self, median_m: float | None = None) -> str:
         """Whose the range and the noise bounds are and how to give others, for a message about
@@ -269,7 +277,7 @@ class _Settings(NamedTuple):
         if (
             median_m is not None
             and not self.range_given
-            and self.source.startswith("paper-sim's (no")
+            and self.profile is None
             and _AT_SCALE[0] <= median_m / nao <= _AT_SCALE[1]
         ):
             return (
@@ -329,7 +337,6 @@ def _settings(
     if not (math.isfinite(radius) and radius >= 0):
         raise InputError(f"--radius: must be a non-negative number of metres, got {radius}")
     noise = DEFAULT_NOISE if prof is None else prof.noise_bounds()
-    source = "paper-sim's (no --profile given)" if profile is None else f"--profile {profile}'s"
     return _Settings(
         spacing,
         angle,
@@ -337,7 +344,7 @@ def _settings(
         epsilon,
         rng_range,
         noise,
-        source,
+        profile,
         sensing_range is not None,
         base_spacing,
     )
