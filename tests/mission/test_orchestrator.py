@@ -306,6 +306,41 @@ def test_a_right_pyramid_is_judged_right_whichever_way_the_fleet_faced(heading):
 
 
 @pytest.mark.parametrize("heading", HEADINGS)
+def test_the_record_gives_the_papers_relative_errors_of_each_follower(heading):
+    """Section 5.1.1's e_d = d_ij - d_e and e_phi = phi_ij - phi_e, as the paper's real
+    experiment reports them: a follower left 5 cm further from its parent along their line has
+    e_d = +5 cm and e_phi = 0; one left 5 cm across it has e_d of a fraction of a millimetre and
+    e_phi = atan(5 / 80), positive when it is to the outside, at every heading of the fleet."""
+    exact = run_mission(TurnedFleet(TRIANGLE, heading))
+    plan = exact.plan
+    assert all(e["distance_error_m"] == 0 and e["angle_error_deg"] == 0 for e in exact.errors)
+    follower = next(i for i in range(3) if plan.parent[plan.assignment[i]] >= 0)
+    parent = [
+        k for k, s in enumerate(plan.assignment) if s == plan.parent[plan.assignment[follower]]
+    ]
+    slots = np.asarray(plan.slots)  # the common frame: the fleet's fixed frames, where it drifts
+    along = slots[plan.assignment[follower]] - slots[plan.assignment[parent[0]]]
+    along /= np.hypot(*along)
+    across = np.array([-along[1], along[0]])
+    for drift, e_d, e_phi in ((0.05 * along, 0.05, 0.0), (0.05 * across, None, 3.58)):
+        fleet = TurnedFleet(TRIANGLE, heading, drift=(follower, drift))
+        got = run_mission(fleet, params=MissionParams(closed_loop=False)).to_json()["errors"]
+        error = next(e for e in got if e["robot"] == follower)
+        assert error["parent"] == parent[0]
+        if e_d is not None:
+            assert error["distance_error_m"] == pytest.approx(e_d, abs=1e-4)
+        else:
+            assert 0 < error["distance_error_m"] < 0.002
+        # wider (positive) when the drift takes it away from the pyramid's axis, to its side
+        planned = np.subtract(
+            *plan.slots_pyramid[[plan.assignment[follower], plan.assignment[parent[0]]]]
+        )
+        outward = np.sign(planned[0]) * (plan.frame.rotation.T @ drift)[0]
+        assert error["angle_error_deg"] == pytest.approx(np.sign(outward) * e_phi, abs=0.01)
+        assert error["error_m"] == pytest.approx(0.05, abs=1e-4)
+
+
+@pytest.mark.parametrize("heading", HEADINGS)
 def test_a_follower_left_off_its_place_fails_the_mission_naming_it(heading):
     """A follower that ends 30 cm from where the pattern puts it (open loop: nothing corrects
     it) fails the mission at every heading, by those 30 cm; the record says which robot, by how

@@ -979,7 +979,9 @@ class _Mission:
     def errors(self, plan: Plan) -> list[dict[str, Any]]:
         """Each follower's error: how far it ended from where the pattern puts it relative to
         its parent, both in the world (the plan's offsets turned by the common frame's true
-        rotation, ``common_to_world``), metres."""
+        rotation, ``common_to_world``), metres (``error_m``); and the paper's relative errors
+        (Section 5.1.1), ``distance_error_m`` e_d = d_ij - d_e and ``angle_error_deg`` e_phi =
+        phi_ij - phi_e, with d_e and phi_e those of the follower's planned offset."""
         poses = self.fleet.truth()
         frame = self.common_to_world()
         if poses is None or frame is None:
@@ -987,6 +989,9 @@ class _Mission:
         final = poses[:, :2]
         # only offsets between slots are compared: the rotation alone takes them to the world
         slots = np.asarray(plan.slots, dtype=np.float64) @ rot2(frame[1]).T
+        # world offsets to the pyramid frame: the common frame's rotation, then Eq. (13)'s
+        to_pyramid = plan.frame.rotation.T @ rot2(frame[1]).T
+        pattern = np.asarray(plan.slots_pyramid, dtype=np.float64)
         assignment = np.asarray(plan.assignment, dtype=np.int64)
         robot_in_slot = {int(s): i for i, s in enumerate(assignment)}
         out = []
@@ -997,8 +1002,34 @@ class _Mission:
             if j is None:
                 continue
             offset = (final[i] - final[j]) - (slots[s] - slots[parent])
-            out.append({"robot": i, "parent": j, "error_m": round(float(np.hypot(*offset)), 4)})
+            e_d, e_phi = _relative_errors(to_pyramid @ (final[i] - final[j]), pattern, s, parent)
+            out.append(
+                {
+                    "robot": i,
+                    "parent": j,
+                    "error_m": round(float(np.hypot(*offset)), 4),
+                    "distance_error_m": round(e_d, 4),
+                    "angle_error_deg": round(math.degrees(e_phi), 2),
+                }
+            )
         return out
+
+
+def _relative_errors(
+    actual: FloatArray, pattern: FloatArray, slot: int, parent: int
+) -> tuple[float, float]:
+    """The paper's e_d and e_phi (radians) of a follower in ``slot`` whose offset from its
+    parent is ``actual`` (pyramid frame, metres): its distance and its angle from the pyramid's
+    backward axis, opening to the follower's side of the pattern, less the planned offset's
+    (d_e and phi_e; Section 5.1.1, as the 2D study measures them)."""
+    planned = pattern[slot] - pattern[parent]
+    side = 1.0 if planned[0] >= 0.0 else -1.0
+
+    def angle(v: FloatArray) -> float:
+        return math.atan2(side * float(v[0]), -float(v[1]))
+
+    e_d = float(np.hypot(*actual)) - float(np.hypot(*planned))
+    return e_d, angle(actual) - angle(planned)
 
 
 # A note when robots' true start headings differ by more than this (a compass's worst error is
