@@ -47,11 +47,17 @@ def _python_blocks(page: str) -> list[str]:
 
 @pytest.mark.parametrize(
     "page",
-    ["docs/localize.md", "docs/montecarlo.md", pytest.param("docs/sim.md", marks=pytest.mark.sim)],
+    [
+        "docs/localize.md",
+        "docs/montecarlo.md",
+        "docs/plan.md",
+        pytest.param("docs/sim.md", marks=pytest.mark.sim),
+    ],
 )
 def test_the_python_blocks_of_the_documentation_run_as_shown(page):
     """docs/localize.md's block, copied, failed: simulate_searches was not imported;
-    docs/montecarlo.md's imported run_study from a private module."""
+    docs/montecarlo.md's imported run_study from a private module. docs/plan.md's was the
+    README's, which nothing ran."""
     import re
 
     blocks = _python_blocks(page)

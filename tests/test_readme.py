@@ -1,6 +1,7 @@
 """The README's command lines run as written: every option they show exists on that command, and
 the command table and the code blocks give every required option (`montecarlo --paper` lacked
-`--out`)."""
+`--out`). docs/cli.md, the command reference, is held to the same: its synopses are complete, and
+every `fleetform ...` it names has the options it shows."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import typer
 from fleetform.cli import app
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+CLI_MD = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
 
 
 def _commands() -> list[tuple[str, bool]]:
@@ -42,6 +44,23 @@ def _commands() -> list[tuple[str, bool]]:
     return found
 
 
+def _reference_commands() -> list[tuple[str, bool]]:
+    """(command line, complete?) for docs/cli.md: each code block's `fleetform ...` lines (a
+    synopsis, its indented continuation lines joined; `|` there separates alternatives) complete,
+    those named in the prose not."""
+    text = CLI_MD.read_text()
+    found: list[tuple[str, bool]] = []
+    for block in re.findall(r"```\n(.*?)```", text, flags=re.S):
+        for line in re.sub(r"\n[ \t]+", " ", block).splitlines():
+            if line.startswith("fleetform ") and "| fleetform " not in line:
+                found.append((line.strip(), True))
+    prose = re.sub(r"```.*?```", "", text, flags=re.S)
+    for span in re.findall(r"`([^`]*)`", prose.replace("\n", " ")):
+        if span.startswith("fleetform "):
+            found.append((span, False))
+    return found
+
+
 def _resolve(words: list[str]) -> tuple[Any, list[str]]:
     cmd: Any = typer.main.get_command(app)
     rest = words[1:]
@@ -56,13 +75,33 @@ def _flags(words: list[str]) -> set[str]:
 
 
 COMMANDS = _commands()
+REFERENCE = _reference_commands()
 
 
 def test_the_readme_shows_commands():
     assert len(COMMANDS) > 20 and any(complete for _, complete in COMMANDS)
 
 
-@pytest.mark.parametrize("line, complete", COMMANDS, ids=[c for c, _ in COMMANDS])
+def test_the_command_reference_shows_every_command():
+    """docs/cli.md has a synopsis of every command but the `sim` ones (docs/sim.md's)."""
+    shown = set()
+    for line, complete in REFERENCE:
+        words = line.split()
+        rest = _resolve(words)[1]
+        if complete:
+            shown.add(" ".join(words[1 : len(words) - len(rest)]))
+    group: Any = typer.main.get_command(app)
+    every = {
+        f"{name} {sub}" if hasattr(cmd, "commands") else name
+        for name, cmd in group.commands.items()
+        for sub in getattr(cmd, "commands", {None: None})
+    }
+    assert {c for c in every if not c.startswith("sim ") or c == "sim serve"} <= shown
+
+
+@pytest.mark.parametrize(
+    "line, complete", COMMANDS + REFERENCE, ids=[c for c, _ in COMMANDS + REFERENCE]
+)
 def test_a_readme_command_runs_as_written(line, complete):
     cmd, rest = _resolve(line.split())
     assert not hasattr(cmd, "commands"), f"{line!r}: no such command"
