@@ -17,8 +17,8 @@ from fleetform.geometry import wrap_deg
     [(-180.0, 180.0), (180.0, 180.0), (540.0, 180.0), (-540.0, 180.0), (451.8, 91.8),
      (-190.0, 170.0), (0.0, 0.0), (12.345, 12.345), (-179.5, -179.5)],
 )  # fmt: skip
-def test_degrees_are_wrapped_into_the_half_open_range_the_readme_states(deg, wrapped):
-    """The agent's wrap gave -180 for -180, out of the README's (-180, 180]."""
+def test_degrees_are_wrapped_into_the_half_open_range_the_docs_state(deg, wrapped):
+    """The agent's wrap gave -180 for -180, out of docs/cli.md's (-180, 180] (`agent --state`)."""
     assert wrap_deg(deg) == pytest.approx(wrapped, abs=1e-9)
 
 

@@ -16,7 +16,7 @@ pytest.importorskip("qi")
 pytestmark = [pytest.mark.agent, pytest.mark.slow, pytest.mark.naoqi, pytest.mark.sim]
 
 
-#: What README.md says every entry of a merged mission.json's ``agents`` has.
+#: What docs/formats.md says every entry of a merged mission.json's ``agents`` has.
 README_AGENT_FIELDS = (
     "id", "exit_code", "success", "failure", "messages", "bytes", "dropped", "refused", "deaths",
     "stopped_at", "attempt", "earlier_attempts", "restarted", "fault_seed", "interrupted",

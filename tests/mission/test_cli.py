@@ -36,14 +36,18 @@ def test_demo_runs_the_three_nao_mission_and_writes_every_output(tmp_path, capsy
     assert frames and all(f.suffix == ".png" for f in frames)
     assert json.loads((out / "scene.json").read_text())["robots"]
     assert "pyramid built" in err and "where to go next" in text
-    # README's mission.json `truth` names its keys as they are (it said "starts, final poses")
-    readme = (Path(__file__).parents[2] / "README.md").read_text()
-    truth = re.search(r"`truth`\s*\(simulated worlds: (.*?)\), `bus`", readme, flags=re.S)
-    assert truth is not None
-    assert set(re.findall(r"`(\w+)`", truth[1])) == set(record["truth"])
-    # ... and every field of mission.json is named in its paragraph
-    para = readme[readme.index("**mission.json** (written") : readme.index("plus `agents` (per")]
-    assert set(record) <= set(re.findall(r"`(\w+)`", para))
+    # docs/formats.md's mission.json `truth` names its keys as they are (the README said "starts,
+    # final poses"), and every field of mission.json has its row there
+    root = Path(__file__).parents[2]
+    formats = (root / "docs" / "formats.md").read_text()
+    table = formats[formats.index("## mission.json") : formats.index("### fleet up's additions")]
+    rows = dict(re.findall(r"^\| (.*?) \| (.*) \|$", table, flags=re.M))
+    assert set(re.findall(r"`(\w+)`", rows["`truth`"])) == set(record["truth"])
+    assert set(record) <= {f for cell in rows for f in re.findall(r"`(\w+)`", cell)}
+    # ... and the README's table of formats names every field of mission.json too
+    readme = (root / "README.md").read_text()
+    row = next(line for line in readme.splitlines() if line.startswith("| mission.json |"))
+    assert set(record) <= set(re.findall(r"`(\w+)`", row))
     # the leader and every robot's heading are measured too, and said
     assert record["leader_error_m"] <= 0.1
     headings = record["heading_errors_deg"]
