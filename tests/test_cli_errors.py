@@ -939,3 +939,50 @@ def test_json_nested_too_deeply_is_one_line(tmp_path, capsys, opening):
     for args in (["plan", str(deep)], ["localize", str(deep)], ["plan", "--random", "3"]
                  + ["--profile", str(deep)]):  # fmt: skip
         _one_line_exit_2(args, capsys, "JSON nested too deeply")
+
+
+_TWICE = {
+    "in.json": '{"positions": [[0, 0], [3, 0], [0, 3]], "spacing": 2.0, "spacing": 0.5}',
+    "reports.json": '[{"id": 0, "count": 0, "neighbors": [], "id": 1}]',
+    "profile.json": '{"base": "paper-sim", "sharp_range": true, "sharp_range": false}',
+    "scene.json": '{"robots": [{"x": 0, "y": 0, "x": 1}, {"x": 1, "y": 1}]}',
+    "once.json": '[{"id": 0, "count": 0, "neighbors": []}]',
+}
+
+
+@pytest.mark.parametrize(
+    "args, name, key",
+    [
+        (["plan", "{tmp}/in.json"], "in.json", "spacing"),
+        (["localize", "{tmp}/reports.json"], "reports.json", "id"),
+        (["localize", "{tmp}/once.json", "--rescans", "{tmp}/reports.json"], "reports.json", "id"),
+        (
+            ["plan", "--random", "3", "--profile", "{tmp}/profile.json"],
+            "profile.json",
+            "sharp_range",
+        ),
+        (["sim", "scene", "--scene", "{tmp}/scene.json", "-o", "{tmp}/s.png"], "scene.json", "x"),
+    ],
+)
+def test_a_key_given_twice_in_a_json_input_is_one_line_naming_it(args, name, key, tmp_path, capsys):
+    """JSON keeps the last of a key given twice without a word: INPUT.json's second "spacing"
+    planned at 0.5 m, a report's second "id" was robot 1's, a scene's robot stood at x = 1."""
+    for file, text in _TWICE.items():
+        (tmp_path / file).write_text(text)
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    line = _one_line_exit_2(args, capsys, f"{tmp_path / name}: key '{key}' appears twice")
+    assert "give it once" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(_TWICE)
+
+
+def test_a_key_given_twice_on_standard_input_and_in_a_dbase_is_refused(
+    tmp_path, capsys, monkeypatch
+):
+    from fleetform.vision import load_dbase
+
+    monkeypatch.setattr("sys.stdin", io.StringIO(_TWICE["in.json"]))
+    _one_line_exit_2(["plan", "-"], capsys, "-: key 'spacing' appears twice")
+    dbase = tmp_path / "d.json"
+    dbase.write_text('{"format": "fleetform-dbase-1", "format": "x", "entries": []}')
+    with pytest.raises(InputError, match="d.json: key 'format' appears twice"):
+        load_dbase(dbase)

@@ -22,6 +22,7 @@ from fleetform.errors import InputError
 
 __all__ = [
     "OUT_MARK",
+    "DuplicateKeyError",
     "STOP_SIGNALS",
     "atomic_dir",
     "check_distinct",
@@ -37,6 +38,7 @@ __all__ = [
     "is_stdout",
     "picture_suffix",
     "read_json",
+    "unique_keys",
     "write_bytes_atomic",
     "write_json_atomic",
 ]
@@ -393,10 +395,33 @@ def check_one_from_stdin(*inputs: tuple[str, Path | None]) -> None:
         raise InputError(f"{' and '.join(f'{n} -' for n in on)}: only one input can be '-'")
 
 
+class DuplicateKeyError(ValueError):
+    """A JSON object that gives one key twice (``key``: that key)."""
+
+    def __init__(self, key: str) -> None:
+        super().__init__(f"key {key!r:.80} appears twice in one object")
+        self.key = key
+
+
+def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.loads``'s ``object_pairs_hook`` that refuses a key given twice in one object
+    (DuplicateKeyError): JSON itself keeps the last one without a word, so that a file with
+    ``"spacing"`` twice planned with whichever came last."""
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        seen: set[str] = set()
+        for key, _value in pairs:
+            if key in seen:
+                raise DuplicateKeyError(key)
+            seen.add(key)
+    return obj
+
+
 def read_json(path: Path) -> Any:
     """Read a JSON file, ``-`` standard input, turning a missing, unreadable or malformed file
-    into an InputError (empty standard input too). UTF-8, with or without a byte-order mark
-    (Windows PowerShell writes one: "Unexpected UTF-8 BOM" refused its files)."""
+    into an InputError (empty standard input too, and an object that gives a key twice). UTF-8,
+    with or without a byte-order mark (Windows PowerShell writes one: "Unexpected UTF-8 BOM"
+    refused its files)."""
     path = Path(path)
     try:
         if is_stdout(path):
@@ -411,9 +436,11 @@ def read_json(path: Path) -> Any:
         # a pipe's stage that failed wrote nothing: "Expecting value" did not say so
         raise InputError("standard input is empty (did the command before it fail?)")
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=unique_keys)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+    except DuplicateKeyError as exc:
+        raise InputError(f"{path}: {exc} (JSON would keep only the last; give it once)") from None
     except RecursionError:  # (a traceback, "maximum recursion depth exceeded while decoding")
         raise InputError(
             f"{path}: JSON nested too deeply (no fleetform file nests more than a few levels)"
