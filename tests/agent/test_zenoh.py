@@ -494,3 +494,36 @@ def test_a_listen_port_in_use_is_one_clean_line(links):
     text = str(caught.value)
     assert text.startswith(f"zenoh: cannot open a session (--listen {ep}): ")
     assert "Address already in use" in text and " at /" not in text and "\n" not in text
+
+
+def test_a_malformed_message_is_refused_and_counted_not_a_traceback(links, caplog):
+    """A message without a payload, with an epoch of Infinity, nested 100,000 deep or with a
+    state whose order is text ended in a traceback in Zenoh's callback, uncounted; one giving a
+    key twice was taken with its last value (which one did its sender mean?)."""
+    ep = endpoint()
+    a, b = _pair(links, ep=ep)
+    a.clear(REPORTS)
+    b.clear(REPORTS)
+    head = '{"id": 1, "kind": "reports", "index": 0'
+    bad = {
+        "reports": [
+            head + ', "epoch": 1}',
+            head + ', "epoch": Infinity, "payload": {}}',
+            "[" * 100_000 + "]" * 100_000,
+            head + ', "epoch": 1, "payload": {"id": 1}, "payload": {"id": 2}}',
+        ],
+        "state": ['{"id": 1, "kind": "state", "state": {"attempt": "x"}}'],
+    }
+    with raw_session(zenoh_config(connect=[ep])) as s:
+        time.sleep(0.3)
+        for kind, texts in bad.items():
+            for text in texts:
+                s.put(f"fleetform/t/{kind}/1", text.encode())  # type: ignore[attr-defined]
+        deadline = time.monotonic() + 5.0
+        while a.refused < 5 and time.monotonic() < deadline:
+            a.wait(0.05)
+    assert a.refused == 5
+    assert "Traceback" not in caplog.text and "callback error" not in caplog.text
+    assert "key 'payload' appears twice" in caplog.text
+    b.publish(REPORTS, 1, {"id": 1, "k": 5})  # the link still takes what is well formed
+    assert [m.payload for m in a.receive(REPORTS, 0, expect={1: 1})] == [{"id": 1, "k": 5}]

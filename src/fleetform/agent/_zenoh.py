@@ -46,6 +46,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from fleetform._io import DuplicateKeyError, unique_keys
 from fleetform._text import install_hint
 from fleetform.errors import FleetformError, InputError
 from fleetform.mission import Message
@@ -570,8 +571,11 @@ class ZenohLink:
         kind, who = parts[2], parts[3]
         try:
             sender = int(who)
-            msg = json.loads(data)
-        except ValueError:
+            msg = json.loads(data, object_pairs_hook=unique_keys)
+        except DuplicateKeyError as exc:  # (JSON would keep the last: which one was meant?)
+            self._refuse(key, str(exc))
+            return
+        except (ValueError, RecursionError):  # (a message nested 100,000 deep: RecursionError)
             self._refuse(key, "not a robot id or not JSON")
             return
         if not 0 <= sender < self.size:
@@ -587,16 +591,25 @@ class ZenohLink:
                 self.left[sender] = str(msg.get("why", ""))[:500]
             elif kind == "state":
                 state = msg.get("state")
-                old = self._states.get(sender)
-                if isinstance(state, dict) and (old is None or _order(state) >= _order(old)):
-                    self._states[sender] = state
+                if isinstance(state, dict):
+                    try:  # (every state kept has an order: the one kept compares below)
+                        order = _order(state)
+                    except (TypeError, ValueError, OverflowError):
+                        self._refuse(key, "its state's attempt or seq is not a whole number")
+                        return
+                    old = self._states.get(sender)
+                    if old is None or order >= _order(old):
+                        self._states[sender] = state
             else:
+                # (a KeyError or an OverflowError here ended in a traceback in Zenoh's callback,
+                # and the message was not counted as refused)
                 try:
                     at = (int(msg["epoch"]), int(msg["index"]))
-                except (KeyError, TypeError, ValueError):
-                    self._refuse(key, "no epoch or index")
+                    payload = msg["payload"]
+                except (KeyError, TypeError, ValueError, OverflowError):
+                    self._refuse(key, "no epoch, index or payload")
                     return
-                self._inbox.setdefault((kind, sender), {})[at] = msg["payload"]
+                self._inbox.setdefault((kind, sender), {})[at] = payload
             self._cond.notify_all()
 
     def _refuse(self, key: str, why: str) -> None:
@@ -948,8 +961,10 @@ def _decode(code: str) -> dict[str, Any] | None:
     import base64
 
     try:
-        out = json.loads(base64.urlsafe_b64decode(code + "=" * (-len(code) % 4)))
-    except (ValueError, TypeError):
+        out = json.loads(
+            base64.urlsafe_b64decode(code + "=" * (-len(code) % 4)), object_pairs_hook=unique_keys
+        )
+    except (ValueError, TypeError, RecursionError):  # (a key given twice: a ValueError)
         return None
     return out if isinstance(out, dict) else None
 
