@@ -64,6 +64,24 @@ def test_bad_profile_files_are_refused_naming_the_field(tmp_path, content, words
         load_profile(path)
 
 
+@pytest.mark.parametrize("flag", ["yes", "false", 1, 0, 1.0])
+def test_a_flag_of_a_profile_file_is_json_true_or_false_only(tmp_path, flag):
+    """ "sharp_range": "yes" was taken as true, and "false" too: a camera fleet localized as if
+    it saw every robot in range."""
+    path = tmp_path / "fleet.json"
+    path.write_text(json.dumps({"base": "nao", "sharp_range": flag}))
+    with pytest.raises(InputError) as exc:
+        load_profile(path)
+    assert str(exc.value) == (
+        f"{path}: field 'sharp_range': must be true or false, not {type(flag).__name__} {flag!r}"
+    )
+    path.write_text(json.dumps({"base": "nao", "sharp_range": True, "spacing": "0.9"}))
+    with pytest.raises(InputError, match="field 'spacing': must be a number, not str$"):
+        load_profile(path)
+    path.write_text(json.dumps({"base": "nao", "sharp_range": True}))
+    assert load_profile(path).sharp_range is True
+
+
 @pytest.mark.parametrize("name", [None, "lab"])
 @pytest.mark.parametrize(
     ("content", "words"),

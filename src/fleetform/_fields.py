@@ -2,7 +2,8 @@
 
 pydantic's lax mode turns JSON ``true`` into 1 and ``"1.5"`` into 1.5; strict mode also refuses
 numpy's integers. These types take any real number (Python's or numpy's) and refuse booleans and
-text, so a malformed file gets a message naming the field instead of a robot at x = 1. An unknown
+text, so a malformed file gets a message naming the field instead of a robot at x = 1. Lax mode
+also turns ``"yes"``, ``"off"`` and 1 into booleans: a flag takes JSON true and false only. An unknown
 key is refused naming the closest known one (pydantic's "Extra inputs are not permitted" does not
 say what was meant).
 """
@@ -21,6 +22,7 @@ from fleetform.errors import InputError
 
 __all__ = [
     "MAX_ROBOT_ID",
+    "Flag",
     "Number",
     "WholeNumber",
     "check_fields",
@@ -124,10 +126,18 @@ def _not_bool_or_text(value: Any) -> Any:
     return value
 
 
+def _true_or_false(value: Any) -> Any:
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"must be true or false, not {type(value).__name__} {value!r:.40}")
+    return value
+
+
 #: A real number, metres or degrees; not a boolean, not text.
 Number = Annotated[float, BeforeValidator(_not_bool_or_text)]
 #: A whole number (an id, a count); not a boolean, not text.
 WholeNumber = Annotated[int, BeforeValidator(_not_bool_or_text)]
+#: JSON true or false; not "yes", not 1.
+Flag = Annotated[bool, BeforeValidator(_true_or_false)]
 
 
 def refuse_unknown_keys(

@@ -31,7 +31,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from fleetform._fields import Number, refuse_unknown_keys
+from fleetform._fields import Flag, Number, refuse_unknown_keys
 from fleetform.errors import InputError
 
 __all__ = [
@@ -216,7 +216,7 @@ class _ProfileFile(BaseModel):
     sensing_range: Number | None = Field(default=None, allow_inf_nan=False)
     position_noise: Number | None = Field(default=None, allow_inf_nan=False)
     orientation_noise_deg: Number | None = Field(default=None, allow_inf_nan=False)
-    sharp_range: bool | None = None
+    sharp_range: Flag | None = None
     max_speed: Number | None = Field(default=None, allow_inf_nan=False)
     start_min_m: Number | None = Field(default=None, allow_inf_nan=False)
     start_max_m: Number | None = Field(default=None, allow_inf_nan=False)
@@ -336,7 +336,8 @@ def _load_profile_file(path: Path) -> FleetProfile:
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
-        raise InputError(f"{path}: field '{where}': {err['msg']}") from None
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        raise InputError(f"{path}: field '{where}': {msg}") from None
     if model.base not in PROFILES:
         raise InputError(
             f"{path}: field 'base': unknown profile {model.base!r}; use one of {', '.join(PROFILES)}"

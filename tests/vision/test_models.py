@@ -121,6 +121,28 @@ def test_dbase_round_trip_and_corrupt_files(tmp_path: Path) -> None:
         load_dbase(tmp_path / "fmt.json")
 
 
+@pytest.mark.parametrize(
+    ("field", "value", "words"),
+    [
+        ("side", "yes", "must be true or false, not str 'yes'"),
+        ("side", 1, "must be true or false, not int 1"),
+        ("a", "0.5", "must be a number, not str"),
+        ("a", True, "must be a number, not bool"),
+        ("n", "20", "must be a number, not str"),
+        ("n", 20.5, "fractional part"),
+    ],
+)
+def test_a_dbase_entry_takes_json_numbers_and_booleans_only(
+    tmp_path: Path, field: str, value: object, words: str
+) -> None:
+    """pydantic's lax types took "yes" and 1 for a side mask, "0.5" and true for a coefficient
+    (true: a = 1.0), "20" for a sample count."""
+    entries = default_dbase().table()
+    entries[4][field] = value
+    with pytest.raises(InputError, match=rf"corrupt D-base at 'entries\.4\.{field}': .*{words}"):
+        load_dbase(_dbase_file(tmp_path, "d.json", entries))
+
+
 def _dbase_file(tmp_path: Path, name: str, entries: list[dict[str, object]]) -> Path:
     path = tmp_path / name
     path.write_text(json.dumps({"format": "fleetform-dbase-1", "entries": entries}))

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from fleetform._fields import Flag, Number, WholeNumber
 from fleetform.errors import InputError
 
 __all__ = ["DistanceModel", "default_dbase", "fit_distance", "load_dbase", "save_dbase"]
@@ -27,13 +28,14 @@ FORMAT = "fleetform-dbase-1"
 
 
 class _Entry(BaseModel):
+    # (pydantic's lax types took "yes" for side, "0.5" and true for a, "20" for n)
     model_config = ConfigDict(extra="forbid")
-    theta_deg: float = Field(ge=0.0, lt=360.0)
-    side: bool = False
-    a: float = Field(gt=0.0, lt=10.0)
-    b: float = Field(gt=-10.0, lt=10.0)
-    rmse_m: float = Field(ge=0.0)
-    n: int = Field(ge=2)
+    theta_deg: Number = Field(ge=0.0, lt=360.0)
+    side: Flag = False
+    a: Number = Field(gt=0.0, lt=10.0)
+    b: Number = Field(gt=-10.0, lt=10.0)
+    rmse_m: Number = Field(ge=0.0)
+    n: WholeNumber = Field(ge=2)
 
     @field_validator("theta_deg", "a", "b", "rmse_m")
     @classmethod
@@ -228,7 +230,8 @@ def _parse(obj: object, where: str) -> DistanceModel:
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
-        raise InputError(f"{where}: corrupt D-base at '{loc}': {err['msg']}") from None
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        raise InputError(f"{where}: corrupt D-base at '{loc}': {msg}") from None
     problem = _grid_problem(model.theta_deg[~model.side])
     if problem is not None:
         raise InputError(f"{where}: inconsistent D-base (side masks aside): {problem}")
