@@ -192,13 +192,17 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("command", ["view", "search"])
+@pytest.mark.parametrize("command", ["view", "search", "serve"])
 def test_a_scene_without_robots_is_named(tmp_path, capsys, command):
-    """'the scene has no robots' did not say which scene."""
+    """'the scene has no robots' did not say which scene; `sim serve` served 0 virtual NAOs."""
     empty = tmp_path / "empty.json"
     empty.write_text(json.dumps({"robots": []}))
     args = ["sim", command, "--scene", str(empty)]
-    assert run_cli([*args, "-o", str(tmp_path / "x.png")] if command == "view" else args) == 2
+    more = {
+        "view": ["-o", str(tmp_path / "x.png")],
+        "serve": ["--base-port", "0", "--seconds", "0"],
+    }
+    assert run_cli([*args, *more.get(command, [])]) == 2
     err = capsys.readouterr().err
     assert err.strip().splitlines() == [f"fleetform: error: {empty}: the scene has no robots"]
 

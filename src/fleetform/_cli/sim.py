@@ -295,6 +295,7 @@ def serve_cmd(
 
     check_not_an_input("--save-scene", save_scene, scene)  # (it rewrote its own --scene)
     sc = _scene(scene, robots, seed, distractors, None, None, None)
+    check_robot(None, len(sc.robots), scene)  # (it served 0 virtual NAOs until stopped)
     check_one_heading(sc, scene)  # as `mission --scene`: the fleet's missions assume it
     quiet = check_one_on_stdout(save_scene=save_scene)
     done = threading.Event()
