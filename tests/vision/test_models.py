@@ -143,6 +143,26 @@ def test_a_dbase_entry_takes_json_numbers_and_booleans_only(
         load_dbase(_dbase_file(tmp_path, "d.json", entries))
 
 
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        ([1, 2], 'a D-base file holds a JSON object {"format": "fleetform-dbase-1", "entries": '),
+        ("dbase", "holds a JSON object"),
+        ({"format": "fleetform-dbase-1", "entries": [1]}, "at 'entries.0': must be a JSON object"),
+    ],
+)
+def test_a_dbase_that_is_not_an_object_says_what_it_must_be(
+    tmp_path: Path, content: object, words: str
+) -> None:
+    """A list gave "Input should be a valid dictionary or instance of _File", a class of ours."""
+    path = tmp_path / "d.json"
+    path.write_text(json.dumps(content))
+    with pytest.raises(InputError) as exc:
+        load_dbase(path)
+    assert str(exc.value).startswith(f"{path}: ") and words in str(exc.value)
+    assert "_File" not in str(exc.value) and "_Entry" not in str(exc.value)
+
+
 def _dbase_file(tmp_path: Path, name: str, entries: list[dict[str, object]]) -> Path:
     path = tmp_path / name
     path.write_text(json.dumps({"format": "fleetform-dbase-1", "entries": entries}))

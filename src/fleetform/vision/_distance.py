@@ -225,12 +225,20 @@ def _grid_problem(theta_deg: NDArray[np.float64]) -> str | None:
 
 
 def _parse(obj: object, where: str) -> DistanceModel:
+    # (pydantic's message for what is not an object names the model: "instance of _File")
+    if not isinstance(obj, dict):
+        raise InputError(
+            f'{where}: a D-base file holds a JSON object {{"format": "{FORMAT}", "entries": '
+            f"[...]}}, not {type(obj).__name__}"
+        )
     try:
         model = _from_file(_File.model_validate(obj))
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
         msg = str(err["msg"]).removeprefix("Value error, ")
+        if err["type"] == "model_type":  # an entry
+            msg = f"must be a JSON object with {', '.join(_Entry.model_fields)}"
         raise InputError(f"{where}: corrupt D-base at '{loc}': {msg}") from None
     problem = _grid_problem(model.theta_deg[~model.side])
     if problem is not None:
