@@ -71,10 +71,26 @@ def test_bad_images_raise_input_error(bad: object) -> None:
         ({"link_gap": float("nan")}, "link_gap"),
         ({"max_tuples": 2.5}, "max_tuples"),
         ({"max_tuples": True}, "max_tuples"),
+        ({"blur_ksize": 4}, "blur_ksize"),
+        ({"morph_ksize": 2}, "morph_ksize"),
+        ({"morph_ksize": 2.5}, "morph_ksize"),
+        ({"blur_ksize": 3.0}, "blur_ksize"),
+        ({"hsv_low": (2.5, 170, 50)}, "hsv_low"),
+        ({"hsv_high": (10, 255.0, 255)}, "hsv_high"),
+        ({"hsv_high": ("10", 255, 255)}, "hsv_high"),
+        ({"split_solidity": float("nan")}, "split_solidity"),
+        ({"split_solidity": -0.5}, "split_solidity"),
+        ({"split_persistence": float("nan")}, "split_persistence"),
+        ({"side_width_ratio": -0.2}, "side_width_ratio"),
+        ({"side_width_ratio": float("nan")}, "side_width_ratio"),
+        ({"scale_step": float("nan")}, "scale_step"),
     ],
 )
 def test_settings_that_can_never_find_a_nao_are_refused_by_name(bad: dict, name: str) -> None:
-    """Each was accepted and found nothing (max_tuples 2.5: a TypeError on the first image)."""
+    """Each was accepted and found nothing (max_tuples 2.5: a TypeError on the first image), or
+    something else than asked: an even kernel was made odd by the segmentation, not by the
+    explain-away round (morph_ksize 2.5: a TypeError there), an HSV value of 2.5 was cut to 2, a
+    NaN split_solidity split every tuple, a negative side_width_ratio kept no side candidate."""
     with pytest.raises(InputError, match=f"VisionParams.*{name}"):
         VisionParams(**bad)
 
@@ -90,6 +106,10 @@ def test_settings_that_can_never_find_a_nao_are_refused_by_name(bad: dict, name:
         {"hsv_low": (0, 0, 0), "hsv_high": (180, 255, 255)},
         {"score_threshold": 0.0, "explain_threshold": 1.0},
         {"max_tuples": np.int64(6)},
+        {"blur_ksize": 1, "morph_ksize": np.int64(5)},  # 1: no filter
+        {"hsv_low": (np.uint8(2), 170, 50)},
+        {"split_solidity": 0.0, "split_persistence": 0.0, "side_width_ratio": 0.225},
+        {"split_solidity": 1.5},  # a small convex tuple's solidity passes 1 (pixels over hull)
     ],
 )
 def test_settings_that_are_merely_strict_are_kept(good: dict) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -13,6 +15,12 @@ __all__ = ["VisionParams"]
 
 #: The largest H, S and V of OpenCV's 8-bit HSV (H is degrees halved).
 _HSV_TOP = (180, 255, 255)
+
+
+def _whole(value: Any) -> bool:
+    """Whether ``value`` is a whole number, Python's or numpy's; not a boolean, not 2.5 (which
+    OpenCV's uint8 arrays and kernels cut to 2)."""
+    return not isinstance(value, bool | np.bool_) and isinstance(value, int | np.integer)
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,10 +34,10 @@ class VisionParams:
         (H does not wrap), so hsv_low <= hsv_high in each channel.
     blur_ksize : int
         Side of the Gaussian filter applied to the binary segmentation (odd, pixels at 320 x 240,
-        scaled with the image width).
+        scaled with the image width; 1: no filter).
     morph_ksize : int
-        Side of the elliptic structuring element of the closing and the opening (pixels at 320 x
-        240).
+        Side of the elliptic structuring element of the closing and the opening (odd, pixels at
+        320 x 240; 1: neither).
     min_tuple_fraction : float
         Tiny-blob rule: a tuple (connected component) covering less than this fraction of the image
         is dropped (0.0003 is 23 px at 320 x 240, while the smallest NAO part at 1.45 m, a shoulder
@@ -78,9 +86,12 @@ class VisionParams:
         ``fleetform.vision._segment``) adds the pieces of tuples that are two blobs merged (a
         shoulder cap touching an orange object) as tuples of their own, keeping the merged tuple.
     split_solidity : float
-        Only tuples less convex than this (area over the area of their convex hull) are split.
+        Only tuples less convex than this (area over the area of their convex hull) are split
+        (>= 0; the pixel count over the hull through the pixels' centres, so a small convex tuple
+        has more than 1).
     split_persistence : float
-        Pixels a core of the distance transform must rise above the level where it stands apart.
+        Pixels a core of the distance transform must rise above the level where it stands apart
+        (>= 0).
     side_width_ratio : float or None
         Side rule r_w = w_f / w_i of Section 5.2.2(i): with a value (the paper's is 0.225) a 2-tuple
         group is a "side" candidate only when narrower than this fraction of the image width. Off
@@ -123,19 +134,31 @@ class VisionParams:
         for name in ("hsv_low", "hsv_high"):
             v = getattr(self, name)
             if len(v) != 3 or not all(
-                0 <= int(c) <= top for c, top in zip(v, _HSV_TOP, strict=False)
+                _whole(c) and 0 <= int(c) <= top for c, top in zip(v, _HSV_TOP, strict=False)
             ):
                 raise InputError(
-                    f"VisionParams.{name}: expected (H, S, V) with H in 0..180 and S, V in "
-                    f"0..255 (OpenCV's scale), got {v}"
+                    f"VisionParams.{name}: expected (H, S, V), whole numbers with H in 0..180 and "
+                    f"S, V in 0..255 (OpenCV's scale), got {v}"
                 )
         if any(int(lo) > int(hi) for lo, hi in zip(self.hsv_low, self.hsv_high, strict=True)):
             raise InputError(
                 f"VisionParams: hsv_low {self.hsv_low} must not exceed hsv_high {self.hsv_high} "
                 "in any channel (no pixel could be orange)"
             )
+        for name in ("blur_ksize", "morph_ksize"):
+            if not _whole(getattr(self, name)):
+                raise InputError(
+                    f"VisionParams.{name}: must be a whole number, got {getattr(self, name)!r}"
+                )
         if self.blur_ksize < 1 or self.morph_ksize < 1:
             raise InputError("VisionParams: blur_ksize and morph_ksize must be at least 1")
+        # a kernel is centred on its pixel: the segmentation made an even side odd, and the
+        # explain-away round's opening took it as it was
+        for name in ("blur_ksize", "morph_ksize"):
+            if getattr(self, name) % 2 == 0:
+                raise InputError(
+                    f"VisionParams.{name}: must be odd (1: none), got {getattr(self, name)}"
+                )
         # a tuple covers at most the whole image; 0 keeps every tuple (no tiny-blob rule)
         if not (is_real(self.min_tuple_fraction) and 0.0 <= self.min_tuple_fraction <= 1.0):
             raise InputError(
@@ -173,11 +196,22 @@ class VisionParams:
             value = getattr(self, name)
             if not (is_real(value) and 0.0 <= value <= 1.0):
                 raise InputError(f"VisionParams.{name}: must be in [0, 1], got {value!r}")
+        # NaN split every tuple (no solidity is >= NaN) or none (no core rises NaN pixels)
+        for name in ("split_solidity", "split_persistence"):
+            value = getattr(self, name)
+            if not (is_real(value) and math.isfinite(value) and value >= 0.0):
+                raise InputError(f"VisionParams.{name}: must be a number >= 0, got {value!r}")
+        ratio = self.side_width_ratio
+        if ratio is not None and not (is_real(ratio) and 0.0 < ratio <= 1.0):
+            raise InputError(
+                "VisionParams.side_width_ratio: must be in (0, 1] (a fraction of the image "
+                f"width), or None, got {ratio!r}"
+            )
         if not 0.0 < self.centre_fraction <= 1.0:
             raise InputError(
                 f"VisionParams.centre_fraction: must be in (0, 1], got {self.centre_fraction}"
             )
-        if not 0.0 < self.scale_min < self.scale_max or self.scale_step <= 0.0:
+        if not (0.0 < self.scale_min < self.scale_max and self.scale_step > 0.0):  # (NaN too)
             raise InputError("VisionParams: need 0 < scale_min < scale_max and scale_step > 0")
 
     def scales(self) -> list[float]:
