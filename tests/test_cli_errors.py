@@ -553,6 +553,17 @@ def test_sim_serve_with_the_scene_on_standard_output_says_its_addresses_on_stder
     assert "robot 0: tcp://127.0.0.1:" in err and "robot 1: tcp://" in err
 
 
+@pytest.mark.parametrize("host", ["", " "])
+def test_sim_serve_refuses_an_empty_host(host, tmp_path, capsys):
+    """libqi listened on loopback for an empty --host but said tcp://:PORT, an address that
+    `mission --naoqi` and `nao check` refuse: one line, before any world is built."""
+    scene = tmp_path / "s.json"
+    args = ["sim", "serve", "--robots", "1", "--base-port", "0", "--seconds", "0"]
+    line = _one_line_exit_2([*args, "--host", host, "--save-scene", str(scene)], capsys)
+    assert line.startswith(f"fleetform: error: --host {host!r}: give an address to listen on")
+    assert not scene.exists()
+
+
 _OUT_COMMANDS = [
     ["demo"],
     ["mission", "--robots", "3"],

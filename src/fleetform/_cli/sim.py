@@ -291,8 +291,9 @@ def serve_cmd(
     from fleetform._io import check_not_an_input, check_one_on_stdout
     from fleetform.experiments import check_one_heading
     from fleetform.sim import World
-    from fleetform.sim._serve import serve_world
+    from fleetform.sim._serve import check_host, serve_world
 
+    check_host(host)  # (before the world is built)
     check_not_an_input("--save-scene", save_scene, scene)  # (it rewrote its own --scene)
     sc = _scene(scene, robots, seed, distractors, None, None, None)
     check_robot(None, len(sc.robots), scene)  # (it served 0 virtual NAOs until stopped)

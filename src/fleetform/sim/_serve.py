@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 
     from fleetform.sim._world import SimRobot, World
 
-__all__ = ["VirtualNaos", "free_port_block", "serve_world", "spawn_server"]
+__all__ = ["VirtualNaos", "check_host", "free_port_block", "serve_world", "spawn_server"]
 
 log = logging.getLogger(__name__)
 
@@ -411,6 +411,17 @@ def _close_session(session: Any) -> None:
         pass
 
 
+def check_host(host: str) -> None:
+    """InputError for a ``host`` that names no address: libqi listened on loopback for an empty
+    one but gave the endpoint ``tcp://:PORT``, which no client (``mission --naoqi``, ``nao
+    check``) takes."""
+    if not str(host).strip():
+        raise InputError(
+            f"--host {host!r}: give an address to listen on (127.0.0.1, the default: this "
+            "machine only; 0.0.0.0: every interface)"
+        )
+
+
 def serve_world(
     world: World,
     *,
@@ -425,10 +436,12 @@ def serve_world(
     ``truth=False`` leaves the ground-truth service out (the NAOs then look like real ones);
     ``die_after_moves`` ends the process abruptly on the fleet's that-many-th ``moveTo`` (tests).
 
-    Raises InputError for a port already in use or a host that cannot be listened on.
+    Raises InputError for a port already in use or a host that cannot be listened on (an empty
+    one among them).
     """
     from fleetform.naoqi._robot import _quiet_qi
 
+    check_host(host)
     qi = _quiet_qi()
     if not 0 <= base_port <= 65536 - len(world.robots):
         raise InputError(f"--base-port {base_port}: the ports must fit in 1-65535")
