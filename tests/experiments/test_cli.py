@@ -50,6 +50,37 @@ def test_montecarlo_writes_every_file(tmp_path, capsys):
     assert "success" in stdout
 
 
+def _capture_errors_titles(monkeypatch):
+    """The titles errors.png is drawn with, the three example missions not run."""
+    import fleetform._cli.montecarlo
+    import fleetform.experiments
+
+    drawn = fleetform.experiments.plot_errors
+    titles = []
+
+    def plot_errors(study, envelope=None, title=""):
+        titles.append(title)
+        return drawn(study, envelope, title)
+
+    monkeypatch.setattr(fleetform.experiments, "plot_errors", plot_errors)
+    monkeypatch.setattr(fleetform._cli.montecarlo, "_write_examples", lambda *a: None)
+    return titles
+
+
+def test_errors_png_names_the_method_and_the_noise(tmp_path, capsys, monkeypatch):
+    """Its title read "10 robots, 100 runs, seed 2019" alone: fleetform's closed-loop histograms
+    passed for the paper's Fig. 15."""
+    titles = _capture_errors_titles(monkeypatch)
+    args = ["montecarlo", "--robots", "3", "--obstacles", "1", "--runs", "1", "--seed", "4"]
+    code, _, _ = _run([*args, "--open-loop", "--out", str(tmp_path / "mc")], capsys)
+    assert code in (0, None)
+    assert titles == [
+        "3 robots among 1 obstacle, 1 run, seed 4\n"
+        "noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
+        "method fleetform-open-loop (auto ids, lsq, auto, open loop)"
+    ]
+
+
 def test_montecarlo_identification_reaches_the_study(tmp_path, capsys):
     out = tmp_path / "mc"
     args = ["montecarlo", "--robots", "4", "--runs", "1", "--identification", "paper"]
@@ -70,6 +101,14 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, m
         return drawn(results, title)
 
     monkeypatch.setattr(fleetform.experiments, "plot_examples", plot_examples)
+    errors_drawn = fleetform.experiments.plot_errors
+    errors_titles = []
+
+    def plot_errors(study, envelope=None, title=""):
+        errors_titles.append(title)
+        return errors_drawn(study, envelope, title)
+
+    monkeypatch.setattr(fleetform.experiments, "plot_errors", plot_errors)
     out = tmp_path / "paper"
     # The comparison fixes the methods (schedule, identification, ...): see the test below for
     # the options that would change them.
@@ -92,6 +131,17 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, m
         "setting2 noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
         "method fleetform (auto ids, lsq, auto, closed loop)"
     ]
+    # each errors.png names its setting's noise and its method (it read "setting2, fleetform")
+    assert len(errors_titles) == 8
+    assert errors_titles[0] == (
+        "10 robots, 2 runs, seed 0\n"
+        "setting1 noise (delta_d_ij 0.1, delta_d_i 0, delta_eta_i 0), "
+        "method paper (paper ids, chain, paper, open loop)"
+    )
+    assert errors_titles[-1].endswith(
+        "setting2 noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
+        "method fleetform (auto ids, lsq, auto, closed loop)"
+    )
 
 
 def test_the_console_counts_one_run_and_one_obstacle_in_the_singular(tmp_path, capsys):

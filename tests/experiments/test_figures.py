@@ -37,6 +37,11 @@ def test_errors_name_the_threshold_and_the_envelope_apart():
     bands = [p for p in ax.patches if p.get_facecolor() == to_rgba("tab:blue", 0.12)]
     assert len(bands) == 1 and bands[0].get_zorder() < min(ln.get_zorder() for ln in ax.lines)
     assert fig._suptitle.get_text() == "five robots"
+    # a title naming the noise and the method is wrapped, not run past the figure's edges
+    long = "5 robots, 4 runs, seed 0\n" + "noise (delta_d_ij 0.1), method ... " * 5
+    lines = plot_errors(study, None, long)._suptitle.get_text().splitlines()
+    assert lines[0] == "5 robots, 4 runs, seed 0" and len(lines) > 2
+    assert max(len(line) for line in lines) <= 110
 
 
 def test_errors_say_when_failed_runs_are_left_out():

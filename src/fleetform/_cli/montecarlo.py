@@ -74,9 +74,10 @@ def _how(config: Any) -> str:
     return f"{config.identification} ids, {config.method}, {config.strategy}, {loop} loop"
 
 
-def _examples_title(config: Any, setting: str | None = None) -> str:
-    """What examples.png shows: the method (--paper's name for it when it is one of
-    ``PAPER_METHODS``) and the noise (the paper's setting when ``setting``)."""
+def _examples_title(config: Any, setting: str | None = None, *, obstacles: bool = True) -> str:
+    """What examples.png shows (and errors.png, under its fleet): the method (--paper's name for
+    it when it is one of ``PAPER_METHODS``) and the noise (the paper's setting when
+    ``setting``); the obstacles too unless ``obstacles`` is False (a line above names them)."""
     from fleetform.experiments import PAPER_METHODS
 
     named = [
@@ -95,12 +96,20 @@ def _examples_title(config: Any, setting: str | None = None) -> str:
     if n.distance_draw != "magnitude":
         noise += f", drawn {n.distance_draw}"
     more = []
-    if config.obstacles:
+    if config.obstacles and obstacles:
         more.append(counted(config.obstacles, "obstacle"))
     if config.sensing_range is not None:
         more.append(f"sensing range {config.sensing_range:g} m")
     tail = "".join(f", {m}" for m in more)
     return f"{setting + ' ' if setting else ''}noise ({noise}), {method}{tail}"
+
+
+def _errors_title(config: Any, runs: int, seed: int, setting: str | None = None) -> str:
+    """What errors.png shows: the fleet, the runs and the seed, then the noise and the method as
+    examples.png names them (``_examples_title``); without them fleetform's closed-loop
+    histograms read as the paper's Fig. 15."""
+    head = f"{_fleet(config)}, {counted(runs, 'run')}, seed {seed}"
+    return f"{head}\n{_examples_title(config, setting, obstacles=False)}"
 
 
 def _write_examples(path: Path, config: Any, seed: int, title: str) -> None:
@@ -137,7 +146,7 @@ def _one_study(
         t0 = time.perf_counter()
         study = _run_with_progress(config, runs, seed, workers, "montecarlo")
         seconds = time.perf_counter() - t0
-        _write_study(tmp, study, None, f"{_fleet(config)}, {counted(runs, 'run')}, seed {seed}")
+        _write_study(tmp, study, None, _errors_title(config, runs, seed))
         _write_examples(tmp / "examples.png", config, seed, _examples_title(config))
     summary: dict[str, Any] = study.summary()
     return summary, seconds
@@ -189,7 +198,9 @@ def _paper_studies(
         for setting, label, cfg in paper_configs(base):
             study = _run_with_progress(cfg, runs, seed, workers, f"{setting} {label}")
             env = PAPER_ENVELOPES[setting]
-            _write_study(tmp / f"{setting}-{label}", study, env, f"{setting}, {label}")
+            _write_study(
+                tmp / f"{setting}-{label}", study, env, _errors_title(cfg, runs, seed, setting)
+            )
             rows.append(
                 {
                     "setting": setting,

@@ -166,7 +166,9 @@ def plot_errors(
         else ""
     )
     if title or note:
-        fig.suptitle("\n".join(t for t in (title, note) if t))
+        # a title that names the noise and the method runs past the figure on one line
+        lines = [textwrap.fill(t, 110) for t in (*title.splitlines(), note) if t]
+        fig.suptitle("\n".join(lines), fontsize=11)
     return fig
 
 
