@@ -177,6 +177,31 @@ def test_obstacles_draws_fig17(tmp_path, capsys):
     assert run["success"] is True and run["failure"] is None
 
 
+def test_obstacles_png_names_the_fleet_the_seed_the_method_and_the_noise(
+    tmp_path, capsys, monkeypatch
+):
+    """Fig. 17's six panels had no overall title: nothing said what drew them."""
+    import fleetform.experiments
+
+    drawn = fleetform.experiments.plot_obstacle_run
+    titles = []
+
+    def plot_obstacle_run(result, title=""):
+        fig = drawn(result, title)
+        titles.append(fig._suptitle.get_text())
+        return fig
+
+    monkeypatch.setattr(fleetform.experiments, "plot_obstacle_run", plot_obstacle_run)
+    args = ["obstacles", "--robots", "3", "--obstacles", "2", "--seed", "5", "--open-loop"]
+    code, _, _ = _run([*args, "--method", "chain", "--out", str(tmp_path / "o")], capsys)
+    assert code in (0, 1)
+    assert titles == [
+        "3 robots among 2 obstacles, seed 5\n"
+        "noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
+        "method chain-auto (auto ids, chain, auto, open loop)"
+    ]
+
+
 def test_obstacles_no_relocalize_plans_from_dead_reckoning(tmp_path, capsys):
     out = tmp_path / "blind"
     args = ["obstacles", "--robots", "8", "--obstacles", "7", "--seed", "1", "--out", str(out)]

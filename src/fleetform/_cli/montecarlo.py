@@ -518,7 +518,8 @@ def register(app: typer.Typer) -> None:
         md, mp = record["r_d_abs_max"] or 0.0, record["r_phi_abs_max"] or 0.0  # null: no follower
         with atomic_dir(out) as tmp:
             write_json_atomic(tmp / "run.json", record)
-            plot_obstacle_run(result).savefig(tmp / "obstacles.png", dpi=110)
+            title = f"{_fleet(config)}, seed {seed}\n{_examples_title(config, obstacles=False)}"
+            plot_obstacle_run(result, title).savefig(tmp / "obstacles.png", dpi=110)
         head = f"{counted(robots, 'robot')}, {counted(obstacles, 'obstacle')}, seed {seed}"
         if result.failure:  # it ended early: no errors to show
             typer.echo(f"{head}: failed: {result.failure} -> {out}")

@@ -288,8 +288,9 @@ def _span(path: Any, phase: str) -> tuple[float, float] | None:
     return (spans[0][0], spans[-1][1]) if spans else None
 
 
-def plot_obstacle_run(result: MissionResult) -> Figure:
-    """Fig. 17's six panels for one mission with static obstacles, a legend below them.
+def plot_obstacle_run(result: MissionResult, title: str = "") -> Figure:
+    """Fig. 17's six panels for one mission with static obstacles, a legend below them, ``title``
+    (what drew them: the fleet, the seed, the method, the noise) above.
 
     (a) the start; (b) the basic pyramid with the obstacles counted as robots: slots held by a
     robot solid, slots counted for an obstacle dotted; (c) the translation out of the obstacles'
@@ -299,6 +300,8 @@ def plot_obstacle_run(result: MissionResult) -> Figure:
     and parent links.
     """
     fig, axes = _figure(2, 3, (15, 10.4))
+    if title:
+        fig.suptitle("\n".join(textwrap.fill(t, 150) for t in title.splitlines()), fontsize=11)
     out, path, off = result.obstacle, result.path, result.common_to_world
     everything = [path.positions.reshape(-1, 2), result.obstacles]
     basic = None
