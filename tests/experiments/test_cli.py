@@ -436,3 +436,27 @@ def test_the_console_names_every_failure_kind_it_can_and_counts_the_rest():
     assert not any("other kinds" in line for line in one_more)
     two_more = failure_lines(kinds)
     assert two_more[-1].split() == [str(kinds[-2][1] + kinds[-1][1]), "2", "other", "kinds"]
+
+
+def test_the_paper_table_says_how_many_runs_its_percentiles_pool():
+    """It said "runs 1000" where the percentiles pooled the 926 runs that reached a formation
+    (the others' Algorithm 2 result refused by the map check); errors.png said so, not it."""
+    from fleetform._cli.montecarlo import paper_table
+
+    summary = {
+        "runs": 1000,
+        "failed_runs": 74,
+        "r_d_abs_p90": 0.129,
+        "r_d_abs_p95": 0.152,
+        "r_phi_abs_p90": 0.259,
+        "r_phi_abs_p95": 0.311,
+        "success_rate": 0.474,
+        "collision_runs": 136,
+    }
+    row = {"setting": "setting2", "method": "paper", "envelope": {"r_d": 0.2, "r_phi": 0.3}}
+    head, rule, line = paper_table([{**row, "summary": summary}]).splitlines()
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    columns = [c.strip() for c in head.strip("|").split("|")]
+    assert len(columns) == len(cells) == rule.count("|") - 1
+    assert dict(zip(columns, cells, strict=True))["runs"] == "1000"
+    assert dict(zip(columns, cells, strict=True))["runs measured"] == "926"

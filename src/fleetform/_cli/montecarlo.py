@@ -247,17 +247,22 @@ def _pct(x: float | None) -> str:
 
 
 def paper_table(rows: list[dict[str, Any]]) -> str:
-    """Markdown table of the --paper studies beside the paper's envelopes."""
+    """Markdown table of the --paper studies beside the paper's envelopes. The percentiles pool
+    the followers of the runs that reached a formation ("runs measured": a run that failed
+    before, e.g. its Algorithm 2 result refused by the map check, has no errors), so the table
+    says how many those were beside the runs made."""
     lines = [
-        "| setting | method | runs | p90 abs r_d | p95 abs r_d | paper r_d | p90 abs r_phi "
-        "| p95 abs r_phi | paper r_phi | success | collision runs |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| setting | method | runs | runs measured | p90 abs r_d | p95 abs r_d | paper r_d "
+        "| p90 abs r_phi | p95 abs r_phi | paper r_phi | success | collision runs |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         s = r["summary"]
         env = r["envelope"]
+        measured = s["runs"] - s["failed_runs"]
         lines.append(
-            f"| {r['setting']} | {r['method']} | {s['runs']} | {_pct(s['r_d_abs_p90'])} | "
+            f"| {r['setting']} | {r['method']} | {s['runs']} | {measured} | "
+            f"{_pct(s['r_d_abs_p90'])} | "
             f"{_pct(s['r_d_abs_p95'])} | +-{100 * env['r_d']:.0f} % | {_pct(s['r_phi_abs_p90'])} | "
             f"{_pct(s['r_phi_abs_p95'])} | +-{100 * env['r_phi']:.0f} % | "
             f"{100 * s['success_rate']:.1f} % | {s['collision_runs']} |"
