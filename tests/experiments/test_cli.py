@@ -125,11 +125,15 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, m
     table = (out / "paper_table.md").read_text()
     assert "+-13 %" in table and "+-30 %" in table
     assert (out / "examples.png").exists() and (out / "paper.json").exists()
+    assert (out / "examples-paper.png").exists()
     assert "setting2" in stdout
-    # Fig. 16 is drawn with fleetform's method, not the paper's Fig. 16's: its title says so
+    # Fig. 16 is drawn with fleetform's method (examples.png) and with the paper's Fig. 16's
+    # (examples-paper.png): each title says which
     assert titles == [
         "setting2 noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
-        "method fleetform (auto ids, lsq, auto, closed loop)"
+        "method fleetform (auto ids, lsq, auto, closed loop)",
+        "setting2 noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), "
+        "method paper (paper ids, chain, paper, open loop)",
     ]
     # each errors.png names its setting's noise and its method (it read "setting2, fleetform")
     assert len(errors_titles) == 8

@@ -190,7 +190,7 @@ def _paper_studies(
     import dataclasses
 
     from fleetform._io import atomic_dir, write_bytes_atomic, write_json_atomic
-    from fleetform.experiments import PAPER_ENVELOPES, paper_configs, paper_noise
+    from fleetform.experiments import PAPER_ENVELOPES, PAPER_METHODS, paper_configs, paper_noise
 
     rows = []
     failures: list[str] = []
@@ -213,10 +213,13 @@ def _paper_studies(
         table = paper_table(rows)
         write_bytes_atomic(tmp / "paper_table.md", table.encode())
         write_json_atomic(tmp / "paper.json", rows)
-        # Fig. 16 drawn with fleetform's method (the paper's figure shows the paper's), so the
-        # title says which
+        # Fig. 16 drawn with fleetform's method, and again with the paper's (the paper's figure
+        # shows the paper's): each title says which
         setting2 = dataclasses.replace(base, noise=paper_noise(base.noise, "setting2"))
         _write_examples(tmp / "examples.png", setting2, seed, _examples_title(setting2, "setting2"))
+        theirs = dataclasses.replace(setting2, **PAPER_METHODS["paper"])
+        title = _examples_title(theirs, "setting2")
+        _write_examples(tmp / "examples-paper.png", theirs, seed, title)
     return table, failures
 
 
@@ -417,7 +420,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Monte-Carlo study of the whole method on random fleets (paper Section 5.1, Figs. 15-16).
 
-        Writes summary.json, runs.csv, errors.png and examples.png to OUT.
+        Writes summary.json, runs.csv, errors.png and examples.png to OUT. With --paper: a
+        folder of summary.json, runs.csv and errors.png per study, paper_table.md, paper.json,
+        examples.png (fleetform's method) and examples-paper.png (the paper's).
         """
         import time
 
