@@ -121,7 +121,10 @@ PAPER_SETTINGS = {
 #: the paper's (Algorithm 2, chain localization, the Section 4.2 assignment, open loop), the
 #: chain with the planner's proven-safe default assignment (open loop, as in the paper),
 #: fleetform's localization and planning open loop, and fleetform's defaults (closed loop). All
-#: under the synchronized schedule, the one the paper's simulation times.
+#: under the synchronized schedule (everyone starts together and arrives together: CAPT's
+#: execution, under which the default assignment's clearance is proven). The paper does not say
+#: how its simulation times the walks; its real experiment sends the leader first (Section 5.2.2,
+#: step (7)), fleetform's "leader-first".
 PAPER_METHODS: dict[str, dict[str, Any]] = {
     "paper": {
         "method": "chain",
