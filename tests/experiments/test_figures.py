@@ -60,6 +60,10 @@ def test_examples_draw_starts_goals_and_parent_links_and_name_them():
     results = [simulate_mission(MissionConfig(robots=n), n) for n in (4, 6)]
     fig = plot_examples(results, "method fleetform")
     assert fig._suptitle.get_text() == "method fleetform"
+    # a long title (the noise, the method, a sensing range) is wrapped to the figure's width
+    long = "noise (delta_d_ij 0.1, delta_d_i 0.1, delta_eta_i 0.05), " * 4
+    wrapped = plot_examples(results, long.strip())._suptitle.get_text().splitlines()
+    assert len(wrapped) > 1 and max(map(len, wrapped)) <= 100
     (legend,) = fig.legends
     labels = _labels(legend)
     for want in ("start", "path walked", "goal: its slot in the pattern (dashed)"):

@@ -223,8 +223,9 @@ def plot_examples(results: list[MissionResult], title: str = "") -> Figure:
     ``title`` (what drew them: the method, the noise) above."""
     cols = max(1, len(results))
     fig, axes = _figure(2, cols, (4.2 * cols, 8.8))
-    if title:
-        fig.suptitle(title, fontsize=11)
+    if title:  # wrapped to the figure's width (a sensing range's title ran off it)
+        width = int(150 * cols / 3)
+        fig.suptitle("\n".join(textwrap.fill(t, width) for t in title.splitlines()), fontsize=11)
     r = results[0].config.radius if results else 0.2
     drawn: set[str] = set()
     for c, res in enumerate(results):
