@@ -218,3 +218,29 @@ def test_random_naos_are_not_started_beyond_the_profiles_sensing_range(tmp_path)
     profile = load_profile(path)  # a profile for the 2D study may start robots out of sight
     with pytest.raises(InputError, match="start_max_m 2.5 m is beyond sensing_range 1.4 m"):
         mission_scene(3, seed=0, profile=profile)
+
+
+def test_a_profile_may_come_from_standard_input_as_every_json_input_may(
+    tmp_path, capsys, monkeypatch
+):
+    """`--profile -` read standard input (it was looked up as a built-in profile named '-'),
+    and standard input is refused for a second input of the same command."""
+    import io
+
+    from fleetform.cli import main
+
+    out = tmp_path / "plan.json"
+    monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps({"base": "nao"})))
+    with pytest.raises(SystemExit) as exc:
+        main(["plan", "--random", "3", "--seed", "0", "--profile", "-", "-o", str(out)])
+    assert exc.value.code == 0, capsys.readouterr().err
+    assert json.loads(out.read_text())["spacing"] == 0.8  # the nao profile's d_e
+    for argv in (
+        ["plan", "-", "--profile", "-", "-o", str(tmp_path / "p2.json")],
+        ["localize", "-", "--profile", "-", "-o", str(tmp_path / "r2.json")],
+    ):
+        monkeypatch.setattr("sys.stdin", io.StringIO("{}"))
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(err) == 1 and "only one input can be '-'" in err[0]

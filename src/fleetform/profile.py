@@ -266,7 +266,8 @@ def load_profile(
     """
     text = str(name_or_path)
     path = Path(text)
-    if text in PROFILES or (not path.suffix and not path.exists()):
+    # ("-" is standard input, a file like the others, not a profile's name)
+    if text != "-" and (text in PROFILES or (not path.suffix and not path.exists())):
         profile = get_profile(text)
     else:
         profile = _load_profile_file(path)

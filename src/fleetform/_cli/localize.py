@@ -182,9 +182,14 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
         """Identify who is who from the reports and put every robot in the common frame."""
-        from fleetform._io import check_not_an_input
+        from fleetform._io import check_not_an_input, check_one_from_stdin
 
         inputs = (reports_path, rescans_path, profile_file(profile))
+        check_one_from_stdin(
+            ("REPORTS.json", reports_path),
+            ("--rescans", rescans_path),
+            ("--profile", profile_file(profile)),
+        )
         for option, path in (("-o", output), ("--plan", plan_path), ("--truth", truth)):
             check_not_an_input(option, path, *inputs)
         settings = _settings(

@@ -125,6 +125,7 @@ def register(app: typer.Typer) -> None:
         from fleetform._cli import profile_file
         from fleetform._io import (
             check_not_an_input,
+            check_one_from_stdin,
             check_one_on_stdout,
             check_outputs,
             figure_format,
@@ -132,6 +133,7 @@ def register(app: typer.Typer) -> None:
 
         if (input_path is None) == (random is None):
             raise InputError("give either INPUT.json or --random N")
+        check_one_from_stdin(("INPUT.json", input_path), ("--profile", profile_file(profile)))
         for option, path in (("-o", output), ("--plot", plot)):
             check_not_an_input(option, path, input_path, profile_file(profile))
         overrides = {
