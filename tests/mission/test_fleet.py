@@ -171,6 +171,17 @@ def test_robots_lacking_protocol_members_are_refused_at_once_each_named(lacks):
     assert "\n" not in message and whole.calls == [] and lacking.calls == []
 
 
+def test_one_robot_object_given_twice_is_refused_naming_both_ids():
+    """``[bot, bot, other]`` (or ``[LabBot(r)] * 3``) ran a whole mission, the one robot
+    searching as two: refused before any robot is asked anything."""
+    bot, other = _Still(), _Still()
+    with pytest.raises(InputError, match=r"^robots 0 and 1 are the same robot object \(_Still\)"):
+        run_mission([bot, bot, other])
+    with pytest.raises(InputError, match=r"^robots 1 and 2 are the same robot object"):
+        RobotFleet({0: other, 2: bot, 1: bot})
+    assert bot.calls == [] and other.calls == []
+
+
 def test_a_wrapper_robot_delegating_by_getattr_is_taken_and_one_missing_a_method_refused():
     class Wrapper:
         def __init__(self, robot: Any) -> None:

@@ -102,7 +102,17 @@ def check_robots(robots: Mapping[int, object]) -> None:
     RobotFleet calls of the Robot protocol (``ROBOT_MEMBERS``); the message lists, per robot id,
     what it lacks. A robot whose members come from its ``__getattr__`` (a wrapper) is asked
     for its methods, and taken at its word for its properties (reading one may ask the robot).
+    One robot object under two ids (``[bot, bot, other]``, ``[LabBot(r)] * 3``) is refused
+    naming both: it would search as both, and the map would hold one NAO twice.
     """
+    first_id: dict[int, int] = {}
+    for i, r in sorted(robots.items()):
+        j = first_id.setdefault(id(r), i)
+        if j != i:
+            raise InputError(
+                f"robots {j} and {i} are the same robot object ({type(r).__name__}): "
+                "give each robot of the fleet its own"
+            )
     missing = {i: [m for m in ROBOT_MEMBERS if not _has(r, m)] for i, r in robots.items()}
     lacking = "; ".join(f"robot {i}: {', '.join(ms)}" for i, ms in sorted(missing.items()) if ms)
     if lacking:
