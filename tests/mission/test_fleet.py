@@ -495,11 +495,17 @@ def test_a_missions_result_pickles_copies_and_prints_short():
         ("camera", (320, 240), "camera returned (320, 240), not a fleetform.robot.CameraSpec"),
         ("imu_yaw", None, "imu_yaw() returned None, not a finite number of degrees"),
         ("head_yaw", float("nan"), "head_yaw returned nan, not a finite number of degrees"),
+        (
+            "camera",
+            CameraSpec(width=640, height=480),
+            "capture() returned a 320 x 240 picture, not the 640 x 480 its camera (CameraSpec) says",
+        ),
     ],
 )
 def test_a_robots_answer_of_the_wrong_kind_is_named(member, answer, words):
     """A float picture ended the search with "image: expected dtype uint8" and no robot named;
-    a tuple for a camera, and None for the inertial yaw, were raw tracebacks from deep inside."""
+    a tuple for a camera, and None for the inertial yaw, were raw tracebacks from deep inside; a
+    picture of another size than the camera says was taken, every bearing off by the ratio."""
     from fleetform.mission import run_mission
 
     class Odd(_Still):

@@ -193,6 +193,16 @@ class _Answerable:
             raise InputError(
                 f"robot {self.index}: capture() returned {got}, not a uint8 (H, W, 3) BGR picture"
             )
+        # The bearings take the picture's width with the camera's focal length, and the compass
+        # the focal length alone: a picture of another size than the camera says (a 320 x 240
+        # one from a camera said to be 640 x 480) put every bearing off by the ratio.
+        spec = self.camera
+        height, width = image.shape[:2]
+        if (width, height) != (spec.width, spec.height):
+            raise InputError(
+                f"robot {self.index}: capture() returned a {width} x {height} picture, not the "
+                f"{spec.width} x {spec.height} its camera (CameraSpec) says"
+            )
         return image
 
     def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
