@@ -155,6 +155,32 @@ def test_only_a_robots_ordinary_exceptions_become_failures_not_fleetforms_nor_ct
     assert all("stop" in r.calls for r in robots)
 
 
+def test_a_fleetform_error_a_robots_own_code_raises_names_the_robot_and_the_call():
+    """An InputError raised in a robot's own method (through ``check_head_yaw``, or its own)
+    ended the mission as 'search: exposure out of range', no robot named; one that names the
+    robot already (a NaoqiRobot's) is left as it was."""
+    from fleetform.errors import FleetformError
+    from fleetform.robot import check_head_yaw
+
+    class Checking(_Still):
+        def rotate(self, deg: float) -> None:
+            check_head_yaw(deg * 10.0, strict=True)
+
+    with pytest.raises(
+        RobotFailed,
+        match=r"^robot 1: rotate\(15.0\) raised InputError: head yaw 150 deg is outside NAO's",
+    ) as caught:
+        RobotFleet([_Still(), Checking()]).face([0, 1], 90.0, _Ctx())
+    assert caught.value.robot == 1
+
+    class Named(_Still):
+        def rotate(self, deg: float) -> None:
+            raise FleetformError("robot 1 (tcp://nao:9559): ALMotion.moveTo: lost")
+
+    with pytest.raises(FleetformError, match=r"^robot 1 \(tcp://nao:9559\): ALMotion.moveTo"):
+        RobotFleet([_Still(), Named()]).face([0, 1], 90.0, _Ctx())
+
+
 @pytest.mark.parametrize("lacks", [("imu_yaw",), ("stop",), ("camera", "head_yaw", "capture")])
 def test_robots_lacking_protocol_members_are_refused_at_once_each_named(lacks):
     """A robot lacking a member the mission calls was a bare AttributeError deep in vision (or

@@ -137,7 +137,10 @@ class _Answerable:
     """Robot ``index`` as a RobotFleet calls it: an ordinary exception its own call raises (a
     RuntimeError, a lost connection's OSError) becomes a :class:`RobotFailed` naming the robot and
     the call, so that the mission ends as a failure with every robot told to stop, its phases
-    kept; fleetform's errors pass as they are, and a ``walk`` must return a WalkResult."""
+    kept. So does a fleetform error the robot's code raised (an InputError from
+    ``check_head_yaw``, one of its own): it was the phase's failure with no robot named. One that
+    names the robot already (a ``RobotFailed``, a ``NaoqiError``) passes as it is; and a
+    ``walk`` must return a WalkResult."""
 
     def __init__(self, index: int, robot: Robot) -> None:
         self.index = index
@@ -146,8 +149,14 @@ class _Answerable:
     def _ask(self, call: str, answer: Callable[[], _T]) -> _T:
         try:
             return answer()
-        except FleetformError:
-            raise
+        except FleetformError as exc:
+            what = str(exc)
+            if isinstance(exc, RobotFailed) or what.startswith(
+                (f"robot {self.index} ", f"robot {self.index}:")
+            ):
+                raise
+            log.warning("robot %d: %s raised", self.index, call, exc_info=True)
+            raise RobotFailed(self.index, f"{call} raised {type(exc).__name__}: {what}") from exc
         except Exception as exc:  # noqa: BLE001 - the robot's own failure ends the mission
             # (its traceback logged: the mission's record keeps only the line)
             log.warning("robot %d: %s raised", self.index, call, exc_info=True)
