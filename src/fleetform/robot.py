@@ -179,7 +179,8 @@ class Robot(Protocol):
     ordinary one (an ``Exception``) ends the mission as a failure naming the robot and the call,
     every robot told to stop. Each call must return within a bounded time: implementations time
     out their own calls, fleetform does not (``NaoqiRobot`` does). A robot lacking a member the
-    mission calls (all but ``close`` and the context manager) is refused before any robot moves.
+    mission calls (all but ``close`` and the context manager), or whose method cannot take the
+    arguments written here (``walk(self)``), is refused before any robot moves.
     """
 
     @property

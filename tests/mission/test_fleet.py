@@ -208,6 +208,42 @@ def test_one_robot_object_given_twice_is_refused_naming_both_ids():
     assert bot.calls == [] and other.calls == []
 
 
+def test_robot_methods_that_cannot_take_the_protocols_arguments_are_refused_before_any_moves():
+    """``walk(self)`` without the distance failed only at the first walk, after every robot had
+    searched (turning 360 degrees); methods whose signature cannot be read (builtins) are taken."""
+
+    class NoDistance(_Still):
+        def walk(self) -> Any:  # type: ignore[override]
+            return WalkResult(0.0, 0.0, False)
+
+        def stop(self, now: bool) -> None:  # type: ignore[override]
+            pass
+
+    class Unreadable:
+        """A method whose signature inspect cannot read, as a C extension's may be."""
+
+        @property
+        def __signature__(self) -> Any:
+            raise ValueError("no signature found")
+
+        def __call__(self) -> None:
+            pass
+
+    class Builtins(_Still):
+        stop = Unreadable()  # type: ignore[assignment]
+
+    good, bad = _Still(), NoDistance()
+    with pytest.raises(InputError) as caught:
+        run_mission([good, bad, Builtins()])
+    assert str(caught.value) == (
+        "robots' methods do not take what the mission passes (fleetform.robot.Robot): "
+        "robot 1: walk() cannot be called as walk(m): too many positional arguments; "
+        "robot 1: stop(now) cannot be called as stop(): missing a required argument: 'now'"
+    )
+    assert good.calls == [] and bad.calls == []
+    RobotFleet([_Still(), Builtins()])  # (a set_head_yaw(deg) without strict is taken: above)
+
+
 def test_a_wrapper_robot_delegating_by_getattr_is_taken_and_one_missing_a_method_refused():
     class Wrapper:
         def __init__(self, robot: Any) -> None:

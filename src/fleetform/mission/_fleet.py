@@ -80,6 +80,17 @@ ROBOT_MEMBERS = (
     "imu_yaw",
     "stop",
 )
+#: The arguments a RobotFleet passes to each of its robots' methods, as they are written in the
+#: Robot protocol (``set_head_yaw``'s ``strict`` only when asked for, which the mission never
+#: does) and as they are passed: a robot whose method cannot take them is refused at the start.
+ROBOT_CALLS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "capture": ("capture()", ()),
+    "set_head_yaw": ("set_head_yaw(deg)", (0.0,)),
+    "rotate": ("rotate(deg)", (15.0,)),
+    "walk": ("walk(m)", (0.2,)),
+    "imu_yaw": ("imu_yaw()", ()),
+    "stop": ("stop()", ()),
+}
 _T = TypeVar("_T")
 # The search turn over which a robot's inertial unit is checked against the turn it was told
 _UNIT_CHECK_DEG = 90.0
@@ -120,6 +131,44 @@ def check_robots(robots: Mapping[int, object]) -> None:
             f"robots lack what the mission calls of the Robot protocol (fleetform.robot.Robot): "
             f"{lacking}"
         )
+    # A method that cannot take the protocol's arguments (``walk(self)``) failed only when first
+    # called: after every robot had searched, turning 360 degrees.
+    wrong = [
+        f"robot {i}: {why}"
+        for i, r in sorted(robots.items())
+        for m in ROBOT_CALLS
+        if (why := _cannot_call(r, m)) is not None
+    ]
+    if wrong:
+        raise InputError(
+            "robots' methods do not take what the mission passes (fleetform.robot.Robot): "
+            + "; ".join(wrong)
+        )
+
+
+def _cannot_call(robot: object, member: str) -> str | None:
+    """Why the mission cannot call ``robot``'s ``member`` with the protocol's arguments, or None
+    (also when its signature cannot be read: a builtin's, a C extension's, which are taken at
+    their word, or it is no function at all: a placeholder of a robot that is only stopped)."""
+    call, args = ROBOT_CALLS[member]
+    try:
+        method = getattr(robot, member)
+    except Exception:  # noqa: BLE001 - a wrapper's own lookup: left for the call to say
+        return None
+    try:
+        signature = inspect.signature(method)
+    except (TypeError, ValueError):
+        return None
+    try:
+        signature.bind(*args)
+    except TypeError as exc:
+        empty = inspect.Parameter.empty
+        bare = signature.replace(
+            parameters=[p.replace(annotation=empty) for p in signature.parameters.values()],
+            return_annotation=empty,
+        )
+        return f"{member}{bare} cannot be called as {call}: {exc}"
+    return None
 
 
 def _has(robot: object, member: str) -> bool:
