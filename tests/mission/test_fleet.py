@@ -345,37 +345,48 @@ def test_a_robot_that_cannot_stop_is_named(caplog):
     assert "could not stop a robot: robot 1: RuntimeError: brake jammed" in caplog.text
 
 
+_UNIT = "imu_yaw() and rotate(deg) are degrees, counter-clockwise positive"
+_OTHER_WAY = "rotate(deg) turned it the other way: told to turn +180 deg (12 steps)"
+
+
 @pytest.mark.parametrize(
-    ("gyro", "visual", "bad"),
+    ("gyro", "visual", "words"),
     [
-        (15.0, 15.0, False),  # as told
-        (15.0 * 0.9, 15.0 * 0.9, False),  # a NAO's gyro slips by a few percent (10 % here)
-        (0.0, 0.0, False),  # a blocked turn (an arm against a wall): the pictures agree
-        (5.0, 5.0, False),  # a slipping turn, a third of what it was told: the compass follows
-        (math.radians(15.0), 15.0, True),  # imu_yaw in radians: the search turned 30 steps on
-        (-15.0, 15.0, True),  # imu_yaw clockwise positive
-        (139.4, None, True),  # rotate(deg) taking radians: 15 rad is 859 deg, read as +139
+        (15.0, 15.0, None),  # as told
+        (15.0 * 0.9, 15.0 * 0.9, None),  # a NAO's gyro slips by a few percent (10 % here)
+        (0.0, 0.0, None),  # a blocked turn (an arm against a wall): the pictures agree
+        (5.0, 5.0, None),  # a slipping turn, a third of what it was told: the compass follows
+        (None, 15.0, None),  # no inertial unit, the pictures as told
+        (math.radians(15.0), 15.0, _UNIT),  # imu_yaw in radians: the search turned 30 steps on
+        (-15.0, 15.0, _UNIT),  # imu_yaw clockwise positive
+        (139.4, None, _UNIT),  # rotate(deg) taking radians: 15 rad is 859 deg, read as +139
+        (-15.0, None, "(rotate, 12 steps; no pictures to tell which is wrong): " + _UNIT),
+        # rotate(deg) clockwise positive, taken for a slipping turn: the robot spun 450 deg
+        (-15.0, -15.0, _OTHER_WAY + ", its inertial unit read -180 deg and its pictures -180"),
+        (None, -15.0, _OTHER_WAY + ", its pictures saw -180 deg (no inertial unit reading)"),
+        # rotate(deg) and imu_yaw() both clockwise positive: the half turn ends where it would
+        (15.0, -15.0, "rotate(deg) and imu_yaw() seem to take clockwise as positive"),
     ],
 )
-def test_an_inertial_unit_in_other_units_ends_the_search_at_once(gyro, visual, bad):
+def test_a_turn_in_other_units_or_the_other_way_ends_the_search_at_once(gyro, visual, words):
     """An imu_yaw in radians or clockwise, or a rotate taking radians, walked the robot off and
-    failed only at the end ('correct: robot 2: ended 112.8 cm from its place'); a robot that
-    turned less than told, its pictures agreeing with its inertial unit, is not blamed."""
+    failed only at the end ('correct: robot 2: ended 112.8 cm from its place'); a rotate turning
+    clockwise was taken for a slipping turn (1.7 m off, with notes of headings that did not
+    converge); a robot that turned less than told, its pictures agreeing with its inertial unit,
+    is not blamed."""
     from types import SimpleNamespace
 
-    from fleetform.mission._fleet import _inertial_unit_disagrees
+    from fleetform.mission._fleet import _turn_disagrees
 
-    flags = ("gyro_disagrees",) if visual is not None and abs(visual - gyro) > 2.0 else ()
+    off = gyro is not None and visual is not None and abs(visual - gyro) > 2.0
+    flags = ("gyro_disagrees",) if off else ()
     turn = [SimpleNamespace(gyro_deg=gyro, visual_deg=visual, flags=flags)] * 12
-    why = _inertial_unit_disagrees([15.0] * 12, turn)
-    assert (why is not None) == bad, why
-    if bad:
-        assert why is not None and "rotate, 12 steps; " in why
-        assert "imu_yaw() and rotate(deg) are degrees, counter-clockwise positive" in why
-    # too short a turn to judge, or no inertial unit: nothing said
-    assert _inertial_unit_disagrees([15.0] * 4, turn[:4]) is None
-    none = SimpleNamespace(gyro_deg=None, visual_deg=15.0, flags=())
-    assert _inertial_unit_disagrees([15.0] * 12, [none] * 12) is None
+    why = _turn_disagrees([15.0] * 12, turn)
+    assert (why is None) == (words is None), why
+    if words is not None:
+        assert why is not None and words in why, why
+    # too short a turn to judge: nothing said
+    assert _turn_disagrees([15.0] * 4, turn[:4]) is None
 
 
 def test_the_first_searchs_frames_say_which_detections_the_search_dropped_as_out_of_range():

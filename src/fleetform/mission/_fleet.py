@@ -92,7 +92,8 @@ ROBOT_CALLS: dict[str, tuple[str, tuple[float, ...]]] = {
     "stop": ("stop()", ()),
 }
 _T = TypeVar("_T")
-# The search turn over which a robot's inertial unit is checked against the turn it was told
+# The search turn over which a robot's inertial unit and pictures are checked against the turn
+# it was told
 _UNIT_CHECK_DEG = 90.0
 
 
@@ -655,7 +656,7 @@ class RobotFleet:
                 frame_sink=self._search_sink(i, placed, len(params.yaws()), first, ctx),
             )
             _mark_used(placed, result, far)
-            unit = _inertial_unit_disagrees(result.commanded_deg, result.turn)
+            unit = _turn_disagrees(result.commanded_deg, result.turn)
             if unit is not None:
                 raise RobotFailed(i, unit)  # (its compass, and every turn after, would be off)
             self.headings[i].orientation_deg = result.orientation_deg
@@ -891,38 +892,79 @@ def _mark_used(
             det["neighbour_m"] = round(d, 3)
 
 
-def _inertial_unit_disagrees(commanded: Sequence[float], turn: Sequence[Any]) -> str | None:
-    """Why a robot's inertial unit cannot be right, or None. Over a search turn of at least 90
-    degrees (three steps or more): the turn its ``imu_yaw`` read is more than twice the
-    ``rotate`` steps it was told (a ``rotate`` taking radians; a robot turns less than told, if
-    anything, never more), or of the other sign or under half of it while the pictures disagree
-    with the inertial unit on most steps (``gyro_disagrees``: an inertial unit in radians or
-    clockwise; when the pictures agree, the robot itself turned less: a blocked or slipping
-    turn, which the compass follows). A NAO's gyro slips by a few percent."""
-    pairs = [
-        (c, r.gyro_deg) for c, r in zip(commanded, turn, strict=False) if r.gyro_deg is not None
-    ]
+def _turn_disagrees(commanded: Sequence[float], turn: Sequence[Any]) -> str | None:
+    """Why a robot's ``rotate`` or inertial unit cannot be right, or None. Over a search turn of
+    at least 90 degrees (three steps or more):
+
+    - the turn its ``imu_yaw`` read is more than twice the ``rotate`` steps it was told (a
+      ``rotate`` taking radians; a robot turns less than told, if anything, never more), or of
+      the other sign or under half of it while the pictures disagree with the inertial unit on
+      most steps (``gyro_disagrees``: an inertial unit in radians or clockwise);
+    - the inertial unit, or without one the pictures, read a turn of the other sign, under
+      minus half of it, and the two agree: ``rotate`` turned the robot the other way (clockwise
+      for positive). A blocked or slipping turn turns less than told, never back;
+    - the inertial unit read the turn as told, but the pictures saw one of the other sign,
+      disagreeing on most steps: ``rotate`` and ``imu_yaw`` both clockwise positive (or pictures
+      mirrored). The half turn of a search ends where it would have, and every later turn the
+      other way.
+
+    Otherwise (the pictures agreeing with an inertial unit that read less than told) the robot
+    itself turned less, which the compass follows. A NAO's gyro slips by a few percent."""
+    steps = list(zip(commanded, turn, strict=False))
+    pairs = [(c, r.gyro_deg) for c, r in steps if r.gyro_deg is not None]
     told = sum(c for c, _ in pairs)
     read = sum(g for _, g in pairs)
     # (turned both ways: a robot that overshoots each step is sent back and forth)
     told_abs = sum(abs(c) for c, _ in pairs)
     read_abs = sum(abs(g) for _, g in pairs)
-    if len(pairs) < 3 or told_abs < _UNIT_CHECK_DEG:
-        return None
-    if read_abs > 2.0 * told_abs:
-        told, read = told_abs, read_abs
-        why = "more than twice, in steps either way"
-    elif abs(told) >= _UNIT_CHECK_DEG and read / told < 0.5:
-        seen = [r for r in turn if r.gyro_deg is not None and r.visual_deg is not None]
-        against = sum("gyro_disagrees" in r.flags for r in seen)
-        if len(seen) < 3 or 2 * against <= len(seen):
+    # the steps the pictures measured, and of those with a gyro reading the ones they disagreed on
+    pictured = [(c, r.visual_deg) for c, r in steps if r.visual_deg is not None]
+    both = [r for _, r in steps if r.gyro_deg is not None and r.visual_deg is not None]
+    against = sum("gyro_disagrees" in r.flags for r in both)
+    pictures_against = len(both) >= 3 and 2 * against > len(both)
+    seen_told = sum(c for c, _ in pictured)
+    seen = sum(v for _, v in pictured)
+    seen_back = len(pictured) >= 3 and abs(seen_told) >= _UNIT_CHECK_DEG and seen / seen_told < -0.5
+    if len(pairs) >= 3 and told_abs >= _UNIT_CHECK_DEG:
+        if read_abs > 2.0 * told_abs:
+            why = "more than twice, in steps either way"
+            return _unit_message(read_abs, told_abs, len(pairs), why)
+        if abs(told) >= _UNIT_CHECK_DEG and read / told < 0.5:
+            if pictures_against:
+                why = f"the pictures saw otherwise in {against} of {len(both)} steps"
+                return _unit_message(read, told, len(pairs), why)
+            if read / told < -0.5 and len(both) >= 3:  # (the pictures agreeing, above)
+                return (
+                    f"rotate(deg) turned it the other way: told to turn {told:+.0f} deg "
+                    f"({len(pairs)} steps), its inertial unit read {read:+.0f} deg and its "
+                    f"pictures {seen:+.0f} deg; rotate(deg) is degrees, counter-clockwise positive"
+                )
+            if read / told < -0.5:  # (no pictures to tell which of the two is wrong)
+                why = "no pictures to tell which is wrong"
+                return _unit_message(read, told, len(pairs), why)
             return None
-        why = f"the pictures saw otherwise in {against} of {len(seen)} steps"
-    else:
+        if abs(told) >= _UNIT_CHECK_DEG and read / told > 0.5 and pictures_against and seen_back:
+            return (
+                f"its pictures saw a turn of {seen:+.0f} deg while it was told to turn "
+                f"{told:+.0f} deg and its inertial unit read {read:+.0f} deg (rotate, "
+                f"{len(pairs)} steps; they disagreed in {against} of {len(both)}): rotate(deg) "
+                "and imu_yaw() seem to take clockwise as positive, where the Robot protocol's "
+                "are counter-clockwise positive (or capture() mirrors its pictures)"
+            )
         return None
+    if not pairs and seen_back:  # (no inertial unit: the pictures alone)
+        return (
+            f"rotate(deg) turned it the other way: told to turn {seen_told:+.0f} deg "
+            f"({len(pictured)} steps), its pictures saw {seen:+.0f} deg (no inertial unit "
+            "reading); rotate(deg) is degrees, counter-clockwise positive"
+        )
+    return None
+
+
+def _unit_message(read: float, told: float, steps: int, why: str) -> str:
     return (
         f"its inertial unit read a turn of {read:+.0f} deg while it was told to turn "
-        f"{told:+.0f} deg (rotate, {len(pairs)} steps; {why}): imu_yaw() and rotate(deg) are "
+        f"{told:+.0f} deg (rotate, {steps} steps; {why}): imu_yaw() and rotate(deg) are "
         "degrees, counter-clockwise positive"
     )
 
