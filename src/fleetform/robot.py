@@ -198,7 +198,8 @@ class Robot(Protocol):
         ...
 
     def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
-        """Turn the head to ``deg`` (degrees, left positive), clamped to +-119.5.
+        """Turn the head to ``deg`` (degrees, left positive), clamped to +-119.5, and return
+        once it is there (the mission reads ``head_yaw`` back: 5 degrees off ends it).
 
         With ``strict=True`` a value outside the range raises ``InputError`` instead of clamping.
         """

@@ -449,9 +449,44 @@ def test_a_robot_whose_set_head_yaw_takes_no_strict_serves_the_mission():
         def set_head_yaw(self, deg):
             self.yaws.append(deg)
 
+        @property
+        def head_yaw(self) -> float:
+            return self.yaws[-1]
+
     plain = Plain()
     _Answerable(0, plain).set_head_yaw(10.0)  # type: ignore[arg-type]
     assert plain.yaws == [10.0]
+
+
+@pytest.mark.parametrize(
+    ("head", "told", "words"),
+    [
+        (lambda deg: deg, 130.0, None),  # a head that turns beyond the limit, as told
+        (lambda deg: max(-119.5, min(119.5, deg)), 130.0, None),  # clamped, as the protocol says
+        (lambda deg: deg - 3.0, 60.0, None),  # a real NAO's settles within 3 degrees
+        (lambda deg: 0.0, 119.5, "set_head_yaw(119.5) left head_yaw at 0.0, more than 5 deg"),
+        (
+            math.radians,
+            130.0,
+            "set_head_yaw(130.0) left head_yaw at 2.3, more than 5 deg from 119.5",
+        ),
+    ],
+)
+def test_a_head_that_does_not_go_where_it_is_told_is_named(head, told, words):
+    """A head that ignored set_head_yaw, or took radians, gave 'nobody sees anybody' or a map
+    that disagreed with itself: the head's yaw is read back after each set_head_yaw."""
+    from fleetform.mission._fleet import _Answerable
+
+    class Head(_Still):
+        def set_head_yaw(self, deg: float, *, strict: bool = False) -> None:
+            self._yaw = head(deg)
+
+    robot = _Answerable(1, Head())  # type: ignore[arg-type]
+    if words is None:
+        robot.set_head_yaw(told)
+    else:
+        with pytest.raises(InputError, match="^robot 1: " + re.escape(words)):
+            robot.set_head_yaw(told)
 
 
 def test_a_bad_truth_after_the_start_is_no_truth_not_a_failure():

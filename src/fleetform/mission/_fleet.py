@@ -32,6 +32,7 @@ from fleetform.robot import (
     HEAD_YAW_LIMIT_DEG,
     CameraSpec,
     WalkResult,
+    check_head_yaw,
 )
 
 if TYPE_CHECKING:
@@ -91,6 +92,9 @@ ROBOT_CALLS: dict[str, tuple[str, tuple[float, ...]]] = {
     "imu_yaw": ("imu_yaw()", ()),
     "stop": ("stop()", ()),
 }
+#: How far a robot's ``head_yaw`` may read from the yaw its ``set_head_yaw`` was just told,
+#: degrees (``NaoqiRobot`` returns once its head has stopped within 3 of it).
+HEAD_YAW_TOL_DEG = 5.0
 _T = TypeVar("_T")
 # The search turn over which a robot's inertial unit and pictures are checked against the turn
 # it was told
@@ -268,6 +272,18 @@ class _Answerable:
         # (strict only when asked for: a robot's set_head_yaw(deg) without it serves the mission)
         call = (lambda: self.robot.set_head_yaw(deg, strict=True)) if strict else None
         self._ask(f"set_head_yaw({deg:.1f})", call or (lambda: self.robot.set_head_yaw(deg)))
+        # A head that did not go where it was told (set_head_yaw ignored, or taking radians)
+        # made every bearing wrong: "nobody sees anybody", or a map that disagreed with itself.
+        # NaoqiRobot returns once its head is within 3 degrees, SimRobot at the yaw exactly.
+        # (clamped to +-119.5 as the protocol says, or not: a head that turns further is taken)
+        told = check_head_yaw(deg, strict=strict)
+        yaw = self.head_yaw
+        if min(abs(yaw - told), abs(yaw - deg)) > HEAD_YAW_TOL_DEG:
+            raise InputError(
+                f"robot {self.index}: set_head_yaw({deg:.1f}) left head_yaw at {yaw:.1f}, more "
+                f"than {HEAD_YAW_TOL_DEG:g} deg from {told:.1f}: it turns the head there "
+                "(degrees, left positive) before it returns"
+            )
 
     def rotate(self, deg: float) -> None:
         self._ask(f"rotate({deg:.1f})", lambda: self.robot.rotate(deg))
