@@ -12,7 +12,7 @@ import pytest
 
 from fleetform.control import MotionCommand
 from fleetform.errors import InputError
-from fleetform.mission import RobotFailed, RobotFleet, run_mission
+from fleetform.mission import MissionParams, RobotFailed, RobotFleet, run_mission
 from fleetform.robot import CameraSpec, WalkResult
 from fleetform.sim import World, random_scene
 
@@ -552,6 +552,22 @@ def test_a_mission_of_robots_recognizes_with_the_recognizer_it_is_given():
         result = run_mission(world.robots, recognizer=recognizer)
     assert recognizer.pictures > 0 and not result.success
     assert "nobody sees anybody" in (result.failure or "")
+    # nothing recognised in any picture: what to check (RGB pictures found nobody, no hint)
+    assert (result.failure or "").endswith(
+        "; no robot recognised a NAO in any picture: check that capture() gives BGR uint8 "
+        "pictures (OpenCV's order, not RGB) and that the head turns with set_head_yaw"
+    )
+
+
+def test_robots_that_saw_each_other_only_beyond_the_range_get_no_hint_about_pictures():
+    from fleetform.sim import RobotSpec, Scene
+
+    scene = Scene(robots=[RobotSpec(x=0.0, y=0.0), RobotSpec(x=0.0, y=1.3)])
+    with World.from_scene(scene, rng=0) as world:
+        fleet = RobotFleet(world.robots, sensing_range=1.0)  # dropped beyond 1.1 m
+        result = run_mission(fleet, params=MissionParams(rescan_rounds=0))
+    assert "nobody sees anybody" in (result.failure or ""), result.failure
+    assert "capture()" not in (result.failure or "") and all(fleet.sightings.values())
 
 
 def test_mission_bases_are_for_naoqi_and_bad_files_are_refused_before_anything(tmp_path, capsys):

@@ -505,6 +505,10 @@ class RobotFleet:
         self.recognizer = Recognizer() if recognizer is None else recognizer
         self.headings = {i: Heading(r, 0.0) for i, r in self._answerable.items()}
         self._searches = dict.fromkeys(self.robots, 0)  # searches each robot has made
+        #: Per robot, the NAOs its searches recognised in their pictures (beyond the sensing
+        #: range too): none at all, for every robot, is pictures or a head the recognizer cannot
+        #: use, not robots standing apart.
+        self.sightings = dict.fromkeys(self.robots, 0)
         self.frames: list[SavedFrame] = []
         self._t_wall0 = time.perf_counter()
         self._last_clock: dict[int, float] = {}
@@ -672,6 +676,7 @@ class RobotFleet:
                 frame_sink=self._search_sink(i, placed, len(params.yaws()), first, ctx),
             )
             _mark_used(placed, result, far)
+            self.sightings[i] += len(result.sightings)
             unit = _turn_disagrees(result.commanded_deg, result.turn)
             if unit is not None:
                 raise RobotFailed(i, unit)  # (its compass, and every turn after, would be off)

@@ -746,7 +746,7 @@ class _Mission:
                         "localize",
                         f"nobody sees anybody ({self.n} robots, "
                         f"{counted(rounds + 1, 'search', 'searches')}): "
-                        "every robot has no neighbour within its range",
+                        f"every robot has no neighbour within its range{self._blind_hint()}",
                     )
                 phase.summary = "not ready (nobody sees anybody): everyone searches again"
                 self._search_again(everyone)
@@ -796,6 +796,18 @@ class _Mission:
         except FleetformError as exc:
             raise MissionFailed("localize", str(exc)) from None
         raise MissionFailed("localize", why)
+
+    def _blind_hint(self) -> str:
+        """What to check when robots with cameras, all driven here, recognised no NAO in any
+        picture of any search: a robot of one's own whose pictures are RGB (the recognizer
+        looks for NAO's orange in BGR), or whose head does not turn, sees nothing anywhere."""
+        sightings = getattr(self.fleet, "sightings", None)
+        if not isinstance(sightings, dict) or len(sightings) != self.n or any(sightings.values()):
+            return ""
+        return (
+            "; no robot recognised a NAO in any picture: check that capture() gives BGR uint8 "
+            "pictures (OpenCV's order, not RGB) and that the head turns with set_head_yaw"
+        )
 
     def _note_strangers(self, loc: Localization) -> None:
         """A ready fleet whose robots saw what matched none of them: a NAO left out of the fleet
