@@ -92,3 +92,14 @@ def test_the_profiles_the_nao_commands_offer_are_the_ones_they_take(path, capsys
     load_nao_profile("nao")
     with pytest.raises(InputError, match="sensing_range"):
         load_nao_profile("paper-sim")
+
+
+def test_no_help_sends_the_reader_to_the_readme_for_what_moved_to_docs():
+    """The README was split into docs/cli.md and docs/formats.md: `mission --profile` still said
+    'a profile JSON file (README)', where the profile file is described in docs/formats.md."""
+    for path, command in COMMANDS:
+        for param in command.params:  # type: ignore[attr-defined]
+            assert "(README)" not in (getattr(param, "help", None) or ""), (path, param.name)
+    profile = dict((" ".join(p), c) for p, c in COMMANDS)["mission"]
+    (option,) = [p for p in profile.params if p.name == "profile"]  # type: ignore[attr-defined]
+    assert "(docs/formats.md)" in option.help

@@ -95,8 +95,8 @@ ProfileOpt = Annotated[
     str,
     typer.Option(
         "--profile",
-        help=f"Fleet profile: nao, or a profile JSON file (README) with a sensing range of at "
-        f"most {CAMERA_RANGE_M:g} m and a radius of at least {BODY_RADIUS_M:g} m (a NAO's camera "
+        help=f"Fleet profile: nao, or a profile JSON file (docs/formats.md) with a sensing range "
+        f"of at most {CAMERA_RANGE_M:g} m and a radius of at least {BODY_RADIUS_M:g} m (a NAO's camera "
         f"and body); paper-sim, the paper's 2D simulation, is refused.",
     ),
 ]

@@ -1059,8 +1059,8 @@ def _agent_outcomes(
     return agents
 
 
-#: What every entry of ``mission.json``'s ``agents`` has (README: "mission.json"), besides
-#: ``id``, ``record``, ``exit_code``, ``success`` and ``failure``.
+#: What every entry of ``mission.json``'s ``agents`` has (docs/formats.md: "fleet up's
+#: additions"), besides ``id``, ``record``, ``exit_code``, ``success`` and ``failure``.
 _AGENT_FIELDS = (
     "url", "fleet", "fault_seed", "started", "ended", "messages", "bytes", "dropped", "refused",
     "deaths", "stopped_at", "gone", "not_ended", "attempt", "earlier_attempts", "restarted",
