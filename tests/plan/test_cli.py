@@ -382,3 +382,20 @@ def test_the_summary_says_crossings_are_paths_not_collisions(capsys):
     assert code == 0 and "cross in the plane" in line and "clearance below" in line
     code, _, err = run(["plan", "--random", "3", "--seed", "2", "-o", "-"], capsys)
     assert code == 0 and "crossings: 0\n" in err
+
+
+def test_the_summary_says_the_patterns_numbers_and_when_they_are_the_default(tmp_path, capsys):
+    """NAO positions planned without --profile got paper-sim's 2 m pyramid and nothing said so:
+    the summary names d_e, phi_e and the radius, and says when they are the default."""
+    inp = tmp_path / "in.json"
+    inp.write_text(json.dumps({"positions": [[0, 0], [0.7, 0.1], [0.2, 0.8]]}))
+    out = tmp_path / "plan.json"
+    for extra, want in (
+        ([], "pattern: d_e 2 m, phi_e 30 deg, discs of radius 0.2 m (paper-sim's, the default"),
+        (["--profile", "nao"], "pattern: d_e 0.8 m, phi_e 30 deg, discs of radius 0.2 m"),
+        (["--spacing", "1.2"], "pattern: d_e 1.2 m, phi_e 30 deg, discs of radius 0.2 m"),
+    ):
+        code, text, _ = run(["plan", str(inp), "-o", str(out), *extra], capsys)
+        (line,) = [x for x in text.splitlines() if x.startswith("pattern:")]
+        assert code == 0 and line.startswith(want)
+        assert ("default" in line) == (not extra)

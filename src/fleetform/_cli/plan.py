@@ -22,9 +22,10 @@ def _f(x: float, nd: int) -> str:
     return f"{round(float(x), nd) + 0.0:.{nd}f}"
 
 
-def summary_lines(plan: object, ids: Any = None) -> list[str]:
+def summary_lines(plan: object, ids: Any = None, pattern_from: str = "") -> list[str]:
     """Human summary of a plan (one line per fact), naming its robots by ``ids`` (the id of each
-    row, POSITIONS.json's) when given."""
+    row, POSITIONS.json's) when given; ``pattern_from`` says where the pattern's numbers came
+    from, after them."""
     from fleetform.plan import Plan
 
     assert isinstance(plan, Plan)
@@ -34,6 +35,8 @@ def summary_lines(plan: object, ids: Any = None) -> list[str]:
     lines = [
         f"robots: {n}" + (f", obstacles: {k}" if k else ""),
         f"strategy: {plan.strategy}, schedule: {plan.schedule}",
+        f"pattern: d_e {plan.spec.spacing:g} m, phi_e {plan.spec.angle_deg:g} deg, discs of "
+        f"radius {plan.radius:g} m" + (f" ({pattern_from})" if pattern_from else ""),
         f"leader: robot {plan.leader if ids is None else int(ids[plan.leader])}"
         if plan.leader >= 0
         else "leader: slot held by an obstacle",
@@ -142,13 +145,15 @@ def register(app: typer.Typer) -> None:
             "radius": radius,
             "max_speed": max_speed,
         }
-        positions, obstacles, opts, ids = _plan_inputs(input_path, random, seed, profile, overrides)
+        positions, obstacles, opts, ids, pattern_from = _plan_inputs(
+            input_path, random, seed, profile, overrides
+        )
         if plot is not None:
             figure_format(plot)
         quiet = check_one_on_stdout(o=output, plot=plot, json=as_json)
         check_outputs(output, plot)
         plan = _plan_with_notes(positions, obstacles, strategy, schedule, opts, ids)
-        _write_plan(plan, obstacles, output, plot, as_json, quiet, ids)
+        _write_plan(plan, obstacles, output, plot, as_json, quiet, ids, pattern_from)
         if not plan.stats.safe:  # written all the same, and said: a script must not walk it
             raise typer.Exit(1)
 
@@ -159,12 +164,13 @@ def _plan_inputs(
     seed: int,
     profile: str | None,
     overrides: dict[str, float | None],
-) -> tuple[Any, Any, dict[str, Any], list[int] | None]:
+) -> tuple[Any, Any, dict[str, Any], list[int] | None, str]:
     """Positions, obstacles (or None), the planner's options and the rows' robot ids (None:
     the rows are robots 0..N-1; POSITIONS.json names them). What the user typed wins: an
     option given, then ``--profile``, then INPUT.json's field, then paper-sim's value. A profile
     given that changes a field INPUT.json holds (POSITIONS.json always holds ``spacing``,
-    ``angle_deg`` and ``radius``, from ``localize``'s profile) is said in one line on stderr."""
+    ``angle_deg`` and ``radius``, from ``localize``'s profile) is said in one line on stderr.
+    Last, where the pattern came from when it is paper-sim's default ("" otherwise)."""
     from fleetform._io import read_json
     from fleetform.geometry import jittered_fleet
     from fleetform.plan import parse_plan_input
@@ -207,7 +213,11 @@ def _plan_inputs(
             )
         opts.update(from_profile)
     opts.update({name: value for name, value in overrides.items() if value is not None})
-    return positions, obstacles, opts, ids
+    pattern = ("spacing", "angle_deg", "radius")
+    if profile is None and not in_file and all(overrides.get(k) is None for k in pattern):
+        # NAO positions planned without --profile got a 2 m pyramid, and nothing said so
+        return positions, obstacles, opts, ids, "paper-sim's, the default: --profile nao for NAOs"
+    return positions, obstacles, opts, ids, ""
 
 
 def _input_name(path: Path) -> str:
@@ -287,6 +297,7 @@ def _write_plan(
     as_json: bool,
     quiet: bool,
     ids: list[int] | None = None,
+    pattern_from: str = "",
 ) -> None:
     """PLAN.json, the figure, the summary (on stderr when ``quiet``: PLAN.json or the figure is
     on stdout), and a warning when the plan is not safe. With ``ids`` (POSITIONS.json's),
@@ -304,7 +315,7 @@ def _write_plan(
     if as_json:
         typer.echo(json.dumps(doc_out))
     else:
-        for line in summary_lines(plan, ids):
+        for line in summary_lines(plan, ids, pattern_from):
             typer.echo(line, err=quiet)
         for path in (output, plot):
             if path is not None and not is_stdout(path):
