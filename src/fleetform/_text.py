@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["counted", "first_few", "install_hint"]
+__all__ = ["counted", "first_few", "id_runs", "install_hint"]
 
 
 def counted(n: int, noun: str, plural: str | None = None) -> str:
@@ -16,6 +16,23 @@ def first_few(names: list[str], most: int = 3) -> str:
     more"."""
     more = len(names) - most
     return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
+
+
+def id_runs(ids: list[int]) -> str:
+    """Sorted whole numbers, comma-separated, each run of three or more as its ends: "0, 2-9999"
+    (an agent of 10,000 robots printed every other id, a line of 59 KB), "1, 2"."""
+    parts: list[str] = []
+    i = 0
+    while i < len(ids):
+        j = i
+        while j + 1 < len(ids) and ids[j + 1] == ids[j] + 1:
+            j += 1
+        if j - i >= 2:
+            parts.append(f"{ids[i]}-{ids[j]}")
+        else:
+            parts.extend(str(v) for v in ids[i : j + 1])
+        i = j + 1
+    return ", ".join(parts)
 
 
 def install_hint(extra: str) -> str:

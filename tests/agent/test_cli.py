@@ -271,6 +271,15 @@ def test_a_starting_agent_says_what_it_waits_for_and_how_long(capsys):
     assert "waiting up to 7 s for robot(s) 1, 2 to join fleet 'lab'" in out.splitlines()[0]
 
 
+def test_the_robots_an_agent_waits_for_are_said_in_runs():
+    """An agent of a fleet of 10,000 printed each of the 9,999 others' ids: a line of 59 KB."""
+    from fleetform._cli.agent import _joining_line
+
+    line = _joining_line(1, "lab", "tcp://127.0.0.1:9559", 10_000, None, 60.0)
+    assert "robot(s) 0, 2-9999 to join fleet 'lab'" in line and len(line) < 200
+    assert "robot(s) 0, 1, 3-7 to join" in _joining_line(2, "lab", "r", 8, None, 60.0)
+
+
 @pytest.mark.parametrize(
     ("survivor", "killed_first"),
     [

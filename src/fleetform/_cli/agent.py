@@ -236,7 +236,9 @@ def _joining_line(
             f"robot {me}: connecting to {robot}, then gathering the agents of fleet {fleet!r} "
             f"seen within {discover or 0:g} s"
         )
-    others = ", ".join(str(j) for j in range(robots) if j != me)
+    from fleetform._text import id_runs
+
+    others = id_runs([j for j in range(robots) if j != me])
     return (
         f"robot {me}: connecting to {robot}, then waiting up to {timeout_s:g} s for robot(s) "
         f"{others} to join fleet {fleet!r}"
