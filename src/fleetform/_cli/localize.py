@@ -153,7 +153,8 @@ def register(app: typer.Typer) -> None:
         identification: str = typer.Option(
             "auto",
             "--identification",
-            help="Neighbour-check: auto, search, sound, consistent, paper or grow (experimental).",
+            help="Neighbour-check: auto, search, sound, consistent, paper, grow (experimental) "
+            "or given (the reports' neighbor_ids: robots that tell each other apart).",
         ),
         sensing_range: float | None = typer.Option(
             None,

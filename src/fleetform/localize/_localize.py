@@ -70,7 +70,7 @@ def eq9_bound(position_noise: float, orientation_noise_deg: float, reach: float)
 #: +-1 degree compass errors at the full sensing range, 0.53 m; 0.6 m keeps every true pair.
 DEFAULT_EPSILON = 0.6
 METHODS = ("lsq", "chain")
-IDENTIFICATIONS = ("auto", "search", "sound", "grow", "consistent", "paper")
+IDENTIFICATIONS = ("auto", "search", "sound", "grow", "consistent", "paper", "given")
 
 #: How a detection was identified (``Localization.identified_by``).
 BY_PAIR = "neighbor-check"
@@ -402,7 +402,13 @@ def localize(
     method : {"lsq", "chain"}
         ``"chain"``: the paper's breadth-first translation along neighbour pairs, Eq. (10).
         ``"lsq"``: linear least squares over every measurement of the pair graph.
-    identification : {"auto", "search", "sound", "consistent", "paper", "grow"}
+    identification : {"auto", "search", "sound", "consistent", "paper", "grow", "given"}
+        ``"given"`` (beyond the paper): robots that tell each other apart send
+        ``Report.neighbor_ids``; the detections are paired by them, both ways (a detection of a
+        robot that does not list the observer, or that sent no report, stays unpaired), and no
+        neighbour check is made. Every report must carry them. The work per robot does not grow
+        with the fleet. The 2D study's ``paper-frame`` method uses it: the paper's simulation
+        assumes the common frame given (Section 5.1).
         ``"sound"`` (beyond the paper; large fleets): a detection is identified only when the
         noise bounds (``noise``: both directions of every pair, one compass error per robot, the
         sensing range, what was not seen) rule every other robot out (``_sound.sound_pairs``),
@@ -482,6 +488,8 @@ def localize(
     if n >= 2 and counts.sum() == 0:
         raise InputError(f"reports: nobody saw anybody ({n} robots, no neighbour in any report)")
     owner, orig, X_first = _canonical(items, counts)
+    if identification == "given":
+        seen = _seen_robots(items, ids, owner, orig)
     sound_possible = sensing_range is not None and noise is not None and noise.sharp_range
     sound = identification == "sound" or (
         identification == "auto" and n > _SEARCH_MAX_ROBOTS and sound_possible
@@ -506,11 +514,14 @@ def localize(
     # lattices not ready with wrong identities), else those fallbacks (a robot seen that sent no
     # report leaves its detections to them: the sound one pairs none of them)
     search_first = identification == "auto" and sound_possible
-    found = (
-        _by_sound(ctx)
-        if sound
-        else _identify(ctx, identification, slice(0, 1) if search_first else slice(None))
-    )
+    if identification == "given":
+        found: _Identified | None = _by_given(seen, owner)
+    else:
+        found = (
+            _by_sound(ctx)
+            if sound
+            else _identify(ctx, identification, slice(0, 1) if search_first else slice(None))
+        )
     if found is None:  # "auto": the search ran out of budget or found nothing
         sound_ctx, s_used, s_unmatched = context(True)
         sound_found = _by_sound(sound_ctx)
@@ -809,6 +820,43 @@ class _Identified:
     ambiguous: NDArray[np.bool_]
     used: str
     guard: bool
+
+
+def _seen_robots(items: list[Report], ids: IntArray, owner: IntArray, orig: IntArray) -> IntArray:
+    """The robot (its index among ``items``) each detection, in canonical order, is of, by the
+    reports' ``neighbor_ids``; -1 for an id that sent no report. InputError when a report
+    carries none."""
+    missing = [r.id for r in items if r.neighbor_ids is None and r.count]
+    if missing:
+        raise InputError(
+            f"identification 'given': the reports of robot(s) {_listed(missing)} carry no "
+            "neighbor_ids (the ids of the robots they saw)"
+        )
+    given = np.array([v for r in items for v in (r.neighbor_ids or ())], dtype=np.int64).reshape(-1)
+    start = np.concatenate([[0], np.cumsum([r.count for r in items])])[:-1]
+    named = given[start[owner] + orig]  # (each report's ids, in canonical order)
+    where = np.searchsorted(ids, named)
+    where[where >= ids.size] = 0
+    return np.where(ids[where] == named, where, -1).astype(np.int64)
+
+
+def _by_given(seen: IntArray, owner: IntArray) -> _Identified:
+    """``"given"``: detection a of robot i of robot k pairs with k's detection of i (both ways;
+    a one-sided detection stays unpaired and is placed from its one side, as any other)."""
+    d = np.arange(seen.size, dtype=np.int64)
+    ok = seen >= 0
+    n = int(max(owner.max(initial=-1), seen.max(initial=-1))) + 1
+    key = owner[ok] * n + seen[ok]  # (observer, seen)
+    back = seen[ok] * n + owner[ok]  # (seen, observer): the other side's key
+    order = np.argsort(key)
+    sorted_keys = key[order]
+    at = np.searchsorted(sorted_keys, back)
+    at[at >= sorted_keys.size] = 0
+    hit = sorted_keys[at] == back if sorted_keys.size else np.zeros(0, dtype=bool)
+    a = d[ok][hit]
+    b = d[ok][order[at[hit]]]
+    pairs = np.column_stack([a, b])[a < b].astype(np.int64).reshape(-1, 2)
+    return _Identified(pairs, np.zeros(seen.size, dtype=bool), "given", guard=False)
 
 
 def _none_found(ctx: _Context, used: str, guard: bool) -> _Identified:

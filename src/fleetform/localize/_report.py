@@ -132,10 +132,18 @@ class Report:
         Relative position of every neighbour it detected, in detection order (numbers; text is
         refused). ``localize`` holds them to ``parse_reports``' checks (finite, not at (0, 0),
         within the sensing range) as it does the JSON reports.
+    neighbor_ids : tuple of int, or None
+        Beyond the paper, for robots that can tell each other apart (a tag each; or a
+        simulation's ground truth, as the paper's own simulation assumes: "a common frame has
+        been constructed", Section 5.1): the id of each neighbour, in the order of ``neighbors``
+        (none twice, never the robot's own). ``localize(identification="given")`` pairs the
+        detections by them and skips the neighbour check. None (the paper's setting, and NAOs,
+        which look alike): not known.
     """
 
     id: int
     neighbors: FloatArray = field(repr=False)
+    neighbor_ids: Sequence[int] | None = field(default=None, repr=False)  # (kept as a tuple)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "id", check_robot_id(self.id))
@@ -143,6 +151,8 @@ class Report:
         arr = arr.copy()
         arr.setflags(write=False)
         object.__setattr__(self, "neighbors", arr)
+        if self.neighbor_ids is not None:
+            object.__setattr__(self, "neighbor_ids", _neighbour_ids(self, self.neighbor_ids))
 
     @property
     def count(self) -> int:
@@ -150,15 +160,41 @@ class Report:
         return int(self.neighbors.shape[0])
 
     def to_json(self) -> dict[str, Any]:
-        """The paper's message: ``{"id": i, "count": N_i, "neighbors": [[x, y], ...]}``."""
-        return {
+        """The paper's message: ``{"id": i, "count": N_i, "neighbors": [[x, y], ...]}``, and
+        ``"neighbor_ids"`` when they are known."""
+        doc: dict[str, Any] = {
             "id": int(self.id),
             "count": self.count,
             "neighbors": [[float(x), float(y)] for x, y in self.neighbors],
         }
+        if self.neighbor_ids is not None:
+            doc["neighbor_ids"] = list(self.neighbor_ids)
+        return doc
 
     def __repr__(self) -> str:
         return f"Report(id={self.id}, count={self.count})"
+
+
+def _neighbour_ids(report: Report, value: Any) -> tuple[int, ...]:
+    """``value`` as the ids of ``report``'s neighbours: one whole id each, none twice, never the
+    robot's own (InputError naming the robot otherwise)."""
+    who = f"report of robot {report.id}"
+    if isinstance(value, str | bytes | dict) or not isinstance(value, Iterable):
+        raise InputError(f"{who}: neighbor_ids must be a list of robot ids, got {value!r}")
+    try:
+        ids = tuple(check_robot_id(v) for v in value)
+    except InputError as exc:
+        raise InputError(f"{who}: neighbor_ids: {exc}") from None
+    if len(ids) != report.count:
+        raise InputError(
+            f"{who}: {len(ids)} neighbor_ids for {report.count} neighbors (one id each)"
+        )
+    if report.id in ids:
+        raise InputError(f"{who}: neighbor_ids names the robot itself ({report.id})")
+    if len(set(ids)) != len(ids):
+        twice = next(v for v in ids if ids.count(v) > 1)
+        raise InputError(f"{who}: neighbor_ids names robot {twice} twice")
+    return ids
 
 
 class ReportModel(BaseModel):
@@ -170,6 +206,7 @@ class ReportModel(BaseModel):
     id: WholeNumber
     count: WholeNumber
     neighbors: list[tuple[Number, Number]]
+    neighbor_ids: list[WholeNumber] | None = None
 
     @field_validator("id")
     @classmethod
@@ -264,7 +301,10 @@ def parse_reports(
         if fault is not None:
             row, why, error = fault
             raise error(f"{who}: field 'neighbors.{row}': {why}")
-        reports.append(Report(id=model.id, neighbors=arr))
+        try:
+            reports.append(Report(id=model.id, neighbors=arr, neighbor_ids=model.neighbor_ids))
+        except InputError as exc:  # (neighbor_ids: said of the report's place in the list)
+            raise InputError(f"{who}: field 'neighbor_ids': {str(exc).split(': ', 1)[1]}") from None
     return reports
 
 

@@ -179,6 +179,7 @@ def simulate_reports(
     rng: np.random.Generator | int | None = None,
     robots: Sequence[int] | None = None,
     draw: str = "uniform",
+    with_ids: bool = False,
 ) -> list[Report]:
     """The fleet's reports (one per robot, ids 0..N-1) from ground truth; see
     ``simulate_observations`` for the parameters and the noise model.
@@ -188,15 +189,24 @@ def simulate_reports(
     (a search made again by them, with its own noise draws: pass a fresh rng), in the order given;
     the draws are those of the whole fleet, so a subset's numbers are the whole fleet's.
     ``draw``: how the errors are drawn (``DRAWS``; default the paper's uniform noise).
+    ``with_ids``: each report also names the robots it saw (``Report.neighbor_ids``, for
+    ``localize(identification="given")``: robots that tell each other apart).
     """
-    _, rel, _ = _draw(positions, sensing_range, position_noise, orientation_noise_deg, rng, draw)
+    if not isinstance(with_ids, bool | np.bool_):
+        raise InputError(f"with_ids: True or False, got {with_ids!r}")
+    p, rel, _ = _draw(positions, sensing_range, position_noise, orientation_noise_deg, rng, draw)
+    seen = neighbours_in_range(p, sensing_range) if with_ids else None
+
+    def report(i: int) -> Report:
+        return Report(id=i, neighbors=rel[i], neighbor_ids=None if seen is None else seen[i])
+
     if robots is None:
-        return [Report(id=i, neighbors=r) for i, r in enumerate(rel)]
+        return [report(i) for i in range(len(rel))]
     out = []
     for i in robots:
         if isinstance(i, bool) or not (isinstance(i, int | np.integer) and 0 <= int(i) < len(rel)):
             raise InputError(f"robots: {i!r} is not a robot of this fleet (0..{len(rel) - 1})")
-        out.append(Report(id=int(i), neighbors=rel[int(i)]))
+        out.append(report(int(i)))
     return out
 
 
