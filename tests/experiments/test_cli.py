@@ -116,7 +116,11 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, m
     code, stdout, _ = _run([*args, "--out", str(out)], capsys)
     assert code in (0, None)
     for setting in ("setting1", "setting2"):
-        for method, identification in (("paper", "paper"), ("fleetform", "auto")):
+        for method, identification in (
+            ("paper", "paper"),
+            ("paper-frame", "given"),
+            ("fleetform", "auto"),
+        ):
             folder = out / f"{setting}-{method}"
             assert (folder / "summary.json").exists() and (folder / "errors.png").exists()
             parameters = json.loads((folder / "summary.json").read_text())["parameters"]
@@ -136,7 +140,7 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, m
         "method paper (paper ids, chain, paper, open loop)",
     ]
     # each errors.png names its setting's noise and its method (it read "setting2, fleetform")
-    assert len(errors_titles) == 8
+    assert len(errors_titles) == 10
     assert errors_titles[0] == (
         "10 robots, 2 runs, seed 0\n"
         "setting1 noise (delta_d_ij 0.1, delta_d_i 0, delta_eta_i 0), "

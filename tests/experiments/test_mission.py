@@ -436,3 +436,20 @@ def test_a_study_counts_why_its_runs_failed_most_common_first():
     columns = ("r_d_abs_max", "r_phi_abs_max", "r_d_abs_mean", "r_phi_abs_mean")
     assert [rows[1][c] for c in columns] == ["0.5", "0.1", "0.5", "0.1"]  # measured
     assert [rows[2][c] for c in columns] == ["", "", "", ""]  # not measured: empty, never 0
+
+
+def test_the_paper_frame_method_has_nothing_to_identify_as_the_papers_simulation():
+    """The paper's simulation assumes the common frame given (Section 5.1): `paper-frame` (the
+    paper's method with the members' ids known) never fails at localization, where the `paper`
+    method's Algorithm 2 is refused by the map check in some runs; the same noise draws, run for
+    run (the ids are given with the numbers, not drawn)."""
+    from fleetform.experiments import PAPER_METHODS, PAPER_SETTINGS, run_study
+
+    noise = PAPER_SETTINGS["setting1"]
+    framed = run_study(MissionConfig(noise=noise, **PAPER_METHODS["paper-frame"]), runs=40, seed=3)
+    paper = run_study(MissionConfig(noise=noise, **PAPER_METHODS["paper"]), runs=40, seed=3)
+    assert not any(r.failure.startswith("localization") for r in framed.records)
+    assert any(r.failure.startswith("localization") for r in paper.records)
+    # everyone sees everyone: the chain places each member in one hop from the root, within
+    # the observation's disc of 0.1 d_e = 0.2 m
+    assert max(r.localization_error_max for r in framed.records) <= 0.2 + 1e-9

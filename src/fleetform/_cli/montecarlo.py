@@ -176,7 +176,7 @@ def _check_paper_options(ctx: typer.Context) -> None:
     given = [opt for name, opt in _PAPER_FIXES.items() if given_(name)]
     if given:
         raise InputError(
-            f"--paper fixes {', '.join(given)} (its two settings and four methods; "
+            f"--paper fixes {', '.join(given)} (its two settings and five methods; "
             "docs/montecarlo.md): give them without --paper"
         )
 
@@ -342,7 +342,7 @@ _Identification = Annotated[
     typer.Option(
         "--identification",
         help="Neighbour-check (as `fleetform localize`): auto, search, sound, consistent, paper "
-        "or grow.",
+        "or grow; given: the members' ids known (the paper's simulation: the common frame given).",
     ),
 ]
 

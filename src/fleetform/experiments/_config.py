@@ -119,7 +119,9 @@ PAPER_SETTINGS = {
 
 #: The methods the study compares (``MissionConfig`` fields, every one the comparison fixes):
 #: the paper's (Algorithm 2, chain localization, the Section 4.2 assignment, open loop), the
-#: chain with the planner's proven-safe default assignment (open loop, as in the paper),
+#: paper's as its simulation states it (the same with the common frame given: "we assume that a
+#: common frame has been constructed", Section 5.1; the members' ids known, identification
+#: "given"), the chain with the planner's proven-safe default assignment (open loop, as in the paper),
 #: fleetform's localization and planning open loop, and fleetform's defaults (closed loop). All
 #: under the synchronized schedule (everyone starts together and arrives together: CAPT's
 #: execution, under which the default assignment's clearance is proven). The paper does not say
@@ -129,6 +131,13 @@ PAPER_METHODS: dict[str, dict[str, Any]] = {
     "paper": {
         "method": "chain",
         "identification": "paper",
+        "strategy": "paper",
+        "schedule": "synchronized",
+        "closed_loop": False,
+    },
+    "paper-frame": {
+        "method": "chain",
+        "identification": "given",
         "strategy": "paper",
         "schedule": "synchronized",
         "closed_loop": False,

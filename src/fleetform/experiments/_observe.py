@@ -103,7 +103,9 @@ def study_localize_settings(config: MissionConfig, everyone: FloatArray) -> Any:
 def study_reports(
     config: MissionConfig, everyone: FloatArray, sensing_range: float, rng: np.random.Generator
 ) -> list[Any]:
-    """Every member's report, with the configured observation noise (``noisy_reports``)."""
+    """Every member's report, with the configured observation noise (``noisy_reports``); with
+    identification ``"given"`` (the paper's simulation: the common frame given, Section 5.1)
+    each names the members it saw."""
     noise = config.noise
     return noisy_reports(
         everyone,
@@ -112,6 +114,7 @@ def study_reports(
         orientation_noise_deg=noise.orientation_deg,
         draw=noise.distance_draw,
         rng=rng,
+        with_ids=config.identification == "given",
     )
 
 
@@ -136,8 +139,10 @@ def noisy_reports(
     orientation_noise_deg: float,
     draw: str,
     rng: np.random.Generator,
+    with_ids: bool = False,
 ) -> list[Any]:
-    """Every member's report (``fleetform.localize.Report``, ids 0..M-1) from ground truth.
+    """Every member's report (``fleetform.localize.Report``, ids 0..M-1) from ground truth
+    (``with_ids``: naming the members each saw, ``Report.neighbor_ids``).
 
     everyone : (M, 2) array, metres, world frame; every member sees every other one within
     ``sensing_range`` (true distance). Each relative position gets an error within a disc of
@@ -154,6 +159,7 @@ def noisy_reports(
             position_noise=position_noise,
             orientation_noise_deg=orientation_noise_deg,
             rng=rng,
+            with_ids=with_ids,
         )
     p = np.asarray(everyone, dtype=np.float64)
     m = p.shape[0]
@@ -166,5 +172,11 @@ def noisy_reports(
         angle = rng.uniform(0.0, 2.0 * np.pi, js.size)
         noisy = p[js] - p[i] + np.column_stack([length * np.cos(angle), length * np.sin(angle)])
         turned = noisy @ rot2(compass[i]).T  # rows turned by +compass[i] (Eq. 8)
-        reports.append(Report(id=i, neighbors=turned.reshape(-1, 2)))
+        reports.append(
+            Report(
+                id=i,
+                neighbors=turned.reshape(-1, 2),
+                neighbor_ids=[int(j) for j in js] if with_ids else None,
+            )
+        )
     return reports
