@@ -85,3 +85,48 @@ def test_neighbor_ids_go_through_json_and_bad_ones_are_refused_naming_the_robot(
     for ids, words in (([1], "1 neighbor_ids for 2 neighbors"), ([1, 1], "names robot 1 twice")):
         with pytest.raises(InputError, match=words):
             Report(0, [[1.0, 0.0], [0.0, 1.0]], neighbor_ids=ids)
+
+
+def test_a_one_sided_detection_is_the_robot_its_report_names_not_the_nearest():
+    """A detection of a robot that sent no report stays unidentified even with another robot
+    standing near where it points (the prediction took that one, and moved the map), and the
+    map check does not call the given ids wrong (a robot hidden behind another, unseen)."""
+    reports = [
+        Report(0, [[0.0, 1.0], [1.0, 0.0]], neighbor_ids=[1, 3]),  # 3 stands 0.4 m from 2
+        Report(1, [[0.0, -1.0], [1.4, -1.0]], neighbor_ids=[0, 2]),
+        Report(2, [[-1.4, 1.0]], neighbor_ids=[1]),
+    ]
+    loc = localize(reports, identification="given")
+    assert loc.ready and loc.disagreements == 0 and not loc.unexplained
+    assert loc.neighbor_ids[0] == (1, -1)
+    truth = {0: (0.0, -1.0), 1: (0.0, 0.0), 2: (1.4, -1.0)}  # robot 1's frame, no noise
+    np.testing.assert_allclose(loc.positions, [truth[i] for i in loc.ids], atol=1e-9)
+    # a row whose middle robot hides the ends from each other: no "identities likely wrong"
+    row = [
+        Report(0, [[0.5, 0.0]], neighbor_ids=[1]),
+        Report(1, [[-0.5, 0.0], [0.5, 0.0]], neighbor_ids=[0, 2]),
+        Report(2, [[-0.5, 0.0], [0.5, 0.0]], neighbor_ids=[1, 3]),
+        Report(3, [[-0.5, 0.0]], neighbor_ids=[2]),
+    ]
+    loc = localize(row, identification="given")
+    assert loc.ready and loc.disagreements == 0 and loc.must_search == ()
+
+
+def test_given_takes_no_rescans_and_no_set_of_ids():
+    _, reports = _given(5, 0)
+    with pytest.raises(InputError, match="takes no rescans"):
+        localize(reports, identification="given", rescans=reports[:1])
+    with pytest.raises(InputError, match="list of robot ids"):
+        Report(0, [[1.0, 0.0], [0.0, 1.0]], neighbor_ids={1, 2})
+
+
+def test_robots_that_find_each_other_by_camera_cannot_be_given_ids():
+    """NAOs look alike: a mission of robots with cameras is refused "given" before any robot
+    moves (it failed at the localize phase, after every robot had searched)."""
+    from fleetform.mission import LocalizeSettings, run_mission
+
+    with pytest.raises(InputError, match="identification must be one of"):
+        LocalizeSettings(0.3, 1.45, None, identification="tags")
+    settings = LocalizeSettings(0.3, 1.45, None, identification="given")
+    with pytest.raises(InputError, match="robots that find each other by camera send none"):
+        run_mission([object(), object()], localize=settings)

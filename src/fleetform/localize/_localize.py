@@ -490,6 +490,11 @@ def localize(
     owner, orig, X_first = _canonical(items, counts)
     if identification == "given":
         seen = _seen_robots(items, ids, owner, orig)
+        if rescans:
+            raise InputError(
+                "identification 'given' takes no rescans: the ids settle every detection, "
+                "nothing is searched again"
+            )
     sound_possible = sensing_range is not None and noise is not None and noise.sharp_range
     sound = identification == "sound" or (
         identification == "auto" and n > _SEARCH_MAX_ROBOTS and sound_possible
@@ -532,8 +537,14 @@ def localize(
             found = _identify(ctx, "auto", slice(1, None))
     assert found is not None  # "consistent", the last strategy, always returns
     X = ctx.X
-    det_pairs, disagreements, doubtful, unseen = _checked_by_the_map(ctx, found)
-    unexplained = _unexplained(ctx, found, det_pairs, identification)
+    if identification == "given":  # the ids say who is who: nothing for the map to rule out
+        unseen: tuple[tuple[int, int, float], ...] = ()
+        det_pairs, disagreements = found.pairs, 0
+        doubtful = np.zeros(n, dtype=bool)
+        unexplained = False
+    else:
+        det_pairs, disagreements, doubtful, unseen = _checked_by_the_map(ctx, found)
+        unexplained = _unexplained(ctx, found, det_pairs, identification)
 
     # The common frame (Eq. 10), then the detections seen from one side only.
     ident = np.full(X.shape[0], -1, dtype=np.int64)
@@ -543,7 +554,18 @@ def localize(
     how[a] = how[b] = 1
     frame = _common_frame(n, X, owner, det_pairs, method, ctx.cache)
     ambiguous_det = found.ambiguous
-    pos = _one_sided(frame, X, owner, n, ident, how, ambiguous_det, epsilon, method)
+    pos = _one_sided(
+        frame,
+        X,
+        owner,
+        n,
+        ident,
+        how,
+        ambiguous_det,
+        epsilon,
+        method,
+        seen if identification == "given" else None,
+    )
     root = frame.root
     root_piece = frame.members[[root in set(m.tolist()) for m in frame.members].index(True)]
     pos_common = np.full((n, 2), np.nan)
@@ -1037,14 +1059,28 @@ def _one_sided(
     ambiguous_det: NDArray[np.bool_],
     epsilon: float,
     method: str,
+    given: IntArray | None = None,
 ) -> FloatArray:
     """Detections seen from one side only, identified as the only robot of the piece within
     epsilon of the predicted position (``ident``, ``how`` updated in place); the positions,
-    re-solved with them by least squares."""
+    re-solved with them by least squares. With ``given`` (identification "given": the robot
+    each detection is of, -1 for none of the fleet's) a one-sided detection is the robot its
+    report names, nothing predicted; it places that robot only within its own piece."""
     pos = frame.pos
     label = frame.label
     free = np.flatnonzero((how == 0) & ~ambiguous_det)
     if not (free.shape[0] and n >= 2):
+        return pos
+    if given is not None:
+        named = free[given[free] >= 0]
+        ident[named] = given[named]
+        how[named] = 2
+        inside = named[label[owner[named]] == label[given[named]]]
+        if method == "lsq" and inside.size:
+            src2 = np.concatenate([frame.src, owner[inside]])
+            dst2 = np.concatenate([frame.dst, ident[inside]])
+            meas2 = np.concatenate([frame.meas, X[inside]]).reshape(-1, 2)
+            pos = lsq_positions_pieces(n, src2, dst2, meas2, np.array(frame.roots, dtype=np.int64))
         return pos
     near = _only_robot_near(pos, label, owner[free], pos[owner[free]] + X[free], epsilon)
     taken = {(int(owner[x]), int(ident[x])) for x in np.flatnonzero(how == 1)}

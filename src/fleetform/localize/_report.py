@@ -179,7 +179,8 @@ def _neighbour_ids(report: Report, value: Any) -> tuple[int, ...]:
     """``value`` as the ids of ``report``'s neighbours: one whole id each, none twice, never the
     robot's own (InputError naming the robot otherwise)."""
     who = f"report of robot {report.id}"
-    if isinstance(value, str | bytes | dict) or not isinstance(value, Iterable):
+    # (a set has no order: its ids would go to the wrong neighbours)
+    if isinstance(value, str | bytes | dict | set | frozenset) or not isinstance(value, Iterable):
         raise InputError(f"{who}: neighbor_ids must be a list of robot ids, got {value!r}")
     try:
         ids = tuple(check_robot_id(v) for v in value)
@@ -304,7 +305,8 @@ def parse_reports(
         try:
             reports.append(Report(id=model.id, neighbors=arr, neighbor_ids=model.neighbor_ids))
         except InputError as exc:  # (neighbor_ids: said of the report's place in the list)
-            raise InputError(f"{who}: field 'neighbor_ids': {str(exc).split(': ', 1)[1]}") from None
+            why = str(exc).split(": ", 1)[1].removeprefix("neighbor_ids: ")
+            raise InputError(f"{who}: field 'neighbor_ids': {why}") from None
     return reports
 
 
