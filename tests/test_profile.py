@@ -244,3 +244,25 @@ def test_a_profile_may_come_from_standard_input_as_every_json_input_may(
             main(argv)
         err = capsys.readouterr().err.strip().splitlines()
         assert exc.value.code == 2 and len(err) == 1 and "only one input can be '-'" in err[0]
+
+
+def test_a_profile_on_standard_input_is_refused_where_it_cannot_be_read_once(
+    tmp_path, capsys, monkeypatch
+):
+    """`fleet up --profile -` read standard input, then its agents read it again (closed):
+    "standard input is empty"; `mission --scene - --profile -` the same. Both refused first."""
+    import io
+
+    from fleetform.cli import main
+
+    for argv, words in (
+        (["fleet", "up", "--robots", "2", "--profile", "-"], "give the profile as a file"),
+        (["mission", "--scene", "-", "--profile", "-"], "only one input can be '-'"),
+    ):
+        monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps({"base": "nao"})))
+        out = tmp_path / "out"
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(err) == 1 and words in err[0], err
+        assert not out.exists()

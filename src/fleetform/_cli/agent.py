@@ -308,6 +308,8 @@ def up_cmd(
 
     if (robots is None) == (scene is None):
         raise InputError("give exactly one of --robots N or --scene FILE")
+    if profile == "-":  # (its agents read the profile too, and their standard input is closed)
+        raise InputError("fleet up: --profile - is not taken: give the profile as a file")
     check_death_policy(on_death)
     _require_extras()
     schedule_option(schedule)  # the agents' own check, before anything starts

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from fleetform._cli import OUT_HELP, load_nao_profile, schedule_option
+from fleetform._cli import OUT_HELP, load_nao_profile, profile_file, schedule_option
 from fleetform._text import counted, first_few
 from fleetform.errors import InputError
 from fleetform.robot import BODY_RADIUS_M, CAMERA_RANGE_M, MAX_SETTLE_S
@@ -226,6 +226,9 @@ def run_and_write(
     with stop_on_signals():
         if sum(v is not None for v in (robots, scene_path, naoqi)) != 1:
             raise InputError("give exactly one of --robots N, --scene FILE or --naoqi URLS")
+        from fleetform._io import check_one_from_stdin
+
+        check_one_from_stdin(("--scene", scene_path), ("--profile", profile_file(profile)))
         if settle is not None and naoqi is None:
             raise InputError("--settle goes with --naoqi (a simulated camera renders on demand)")
         if (mbase is not None or dbase is not None) and naoqi is None:

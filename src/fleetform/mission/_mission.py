@@ -274,6 +274,18 @@ class LocalizeSettings:
     method: str = "lsq"
     identification: str = "auto"
 
+    def __post_init__(self) -> None:
+        from fleetform.localize import IDENTIFICATIONS, METHODS
+
+        for name, value, known in (
+            ("method", self.method, METHODS),
+            ("identification", self.identification, IDENTIFICATIONS),
+        ):
+            if value not in known:
+                raise InputError(
+                    f"LocalizeSettings: {name} must be one of {', '.join(known)}, got {value!r}"
+                )
+
     @classmethod
     def from_profile(cls, profile: FleetProfile) -> LocalizeSettings:
         return cls(profile.epsilon, profile.sensing_range, profile.noise_bounds())
@@ -1419,6 +1431,12 @@ def run_mission(
     camera = getattr(fleet, "camera_range", None) if hasattr(fleet, "search") else CAMERA_RANGE_M
     if camera is not None:
         check_camera_range(prof, camera)
+        if localize is not None and localize.identification == "given":
+            raise InputError(
+                "run_mission: identification 'given' needs reports that name the robots seen "
+                "(Report.neighbor_ids), and robots that find each other by camera send none "
+                "(NAOs look alike)"
+            )
     if not hasattr(fleet, "search"):
         robots = _robots_by_id(fleet)
         fleet = RobotFleet(
