@@ -298,6 +298,7 @@ def test_searches_older_than_the_last_step_are_never_reused(monkeypatch):
     import fleetform.localize._resolve as resolve
 
     draws: list[set[int]] = []  # the reports of every search, in order (full and rescans)
+    alive: list[object] = []  # every search's reports, held so that no id() is reused
     full: list[int] = []  # which of them were searches of the whole fleet
     calls: list[tuple[int, list[int]]] = []  # (full search used, draw of every rescan passed)
     real_reports, real_localize = resolve.simulate_reports, resolve.localize
@@ -306,6 +307,7 @@ def test_searches_older_than_the_last_step_are_never_reused(monkeypatch):
         out = real_reports(*args, **kw)
         if kw.get("robots") is None:
             full.append(len(draws))
+        alive.append(out)
         draws.append({id(r) for r in out})
         return out
 
