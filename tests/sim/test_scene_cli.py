@@ -103,6 +103,33 @@ def test_a_scene_value_of_the_wrong_type_is_refused_not_converted(tmp_path, doc,
         load_scene(path)
 
 
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        (
+            {"robots": [3, {"x": 0, "y": 0}]},
+            r"field 'robots\.0': a robot is a JSON object such as \{\"x\": 0\.0, \"y\": 0\.0\}, "
+            r"got 3$",
+        ),
+        (
+            {"robots": [{"x": 0, "y": 0}, [1, 2]]},
+            r"field 'robots\.1': a robot is .*, got \[1, 2\]$",
+        ),
+        (
+            {"robots": [], "distractors": ["cube"]},
+            r"'distractors\.0': a distractor is .*got \"cube\"$",
+        ),
+    ],
+)
+def test_a_scene_item_that_is_not_an_object_is_refused_without_a_class_name(tmp_path, doc, match):
+    """ "Input should be a valid dictionary or instance of RobotSpec" named a class of ours."""
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=match) as exc:
+        load_scene(path)
+    assert "Spec" not in str(exc.value) and str(exc.value).startswith(f"{path}: ")
+
+
 def test_a_scene_and_the_world_refuse_the_same_placements(tmp_path):
     """One rule: what the world refuses, a scene refuses too (and names the robot)."""
     for robots, why in (

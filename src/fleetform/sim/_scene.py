@@ -13,6 +13,7 @@ positive to the robot's left)::
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -200,7 +201,23 @@ def load_scene(path: str | Path) -> Scene:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
         msg = str(err["msg"]).removeprefix("Value error, ")
+        if err["type"] == "model_type" and err["loc"][0] in _ITEM_EXAMPLES:
+            # (pydantic's message names the model: "instance of RobotSpec", a class of ours)
+            msg = f"{_ITEM_EXAMPLES[err['loc'][0]]}, got {_json_text(err['input'])}"
         raise InputError(f"{path}: " + (f"field '{where}': " if where else "") + msg) from None
+
+
+# What an item of a scene's lists is, for a message about one that is not a JSON object.
+_ITEM_EXAMPLES = {
+    "robots": 'a robot is a JSON object such as {"x": 0.0, "y": 0.0}',
+    "distractors": 'a distractor is a JSON object such as {"x": 1.0, "y": 2.0, "size": 0.2}',
+}
+
+
+def _json_text(value: Any) -> str:
+    """``value`` as the JSON the file holds (3, "a", null, [1, 2]), cut to 40 characters."""
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _refuse_unknown_scene_keys(data: dict[str, Any], source: str) -> None:
