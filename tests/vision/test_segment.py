@@ -1,11 +1,15 @@
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
 
 from fleetform.errors import InputError
 from fleetform.vision import VisionParams, check_image, segment, tuple_groups
+
+FLAGS = ("two_sided", "explain_away", "central_detections", "horizon_rule", "split_merged")
 
 ORANGE = (0, 60, 230)  # BGR: H 7.8 on OpenCV's 0-180 scale
 
@@ -93,6 +97,24 @@ def test_settings_that_can_never_find_a_nao_are_refused_by_name(bad: dict, name:
     NaN split_solidity split every tuple, a negative side_width_ratio kept no side candidate."""
     with pytest.raises(InputError, match=f"VisionParams.*{name}"):
         VisionParams(**bad)
+
+
+@pytest.mark.parametrize("name", FLAGS)
+@pytest.mark.parametrize("bad", ["no", "false", 0, 1, None, np.array([True])])
+def test_a_flag_that_is_not_true_or_false_is_refused_by_name(name: str, bad: object) -> None:
+    """two_sided="no" was accepted, and ran two-sided ("no" is truthy)."""
+    with pytest.raises(InputError, match=rf"^VisionParams\.{name}: must be True or False, got "):
+        VisionParams(**{name: bad})
+
+
+def test_every_flag_of_vision_params_is_checked() -> None:
+    flags = [f.name for f in dataclasses.fields(VisionParams) if f.type in ("bool", bool)]
+    assert flags == list(FLAGS)  # (a new flag: add it to VisionParams' check and to FLAGS)
+
+
+def test_numpy_booleans_are_taken_as_flags() -> None:
+    p = VisionParams(two_sided=np.bool_(False), split_merged=np.True_)
+    assert p.two_sided is False and p.split_merged is True
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,10 @@ __all__ = ["VisionParams"]
 _HSV_TOP = (180, 255, 255)
 
 
+#: The fields that switch a rule on or off.
+_FLAGS = ("two_sided", "explain_away", "central_detections", "horizon_rule", "split_merged")
+
+
 def _whole(value: Any) -> bool:
     """Whether ``value`` is a whole number, Python's or numpy's; not a boolean, not 2.5 (which
     OpenCV's uint8 arrays and kernels cut to 2)."""
@@ -130,6 +134,12 @@ class VisionParams:
     scale_step: float = 0.01
 
     def __post_init__(self) -> None:
+        # two_sided="no" is truthy, and ran two-sided; numpy's booleans are taken, as bool
+        for name in _FLAGS:
+            value = getattr(self, name)
+            if not isinstance(value, bool | np.bool_):
+                raise InputError(f"VisionParams.{name}: must be True or False, got {value!r:.40}")
+            object.__setattr__(self, name, bool(value))
         # OpenCV's 8-bit HSV: H 0-180 (degrees halved), S and V 0-255; one range, no wrap of H
         for name in ("hsv_low", "hsv_high"):
             v = getattr(self, name)
