@@ -39,6 +39,19 @@ def test_fleet_up_refuses_bad_input_before_starting_anything(tmp_path, capsys, a
     assert not out.exists()
 
 
+@pytest.mark.parametrize("robots", [[], [{"x": 0, "y": 0}]])
+def test_fleet_up_names_a_scene_with_too_few_robots(tmp_path, capsys, robots):
+    """ "the scene has 0 robot(s); a mission needs 2 or more" did not say which scene."""
+    path = tmp_path / "few.json"
+    path.write_text(json.dumps({"robots": robots}))
+    out = tmp_path / "up"
+    code, _text, err = run(["fleet", "up", "--scene", str(path), "--out", str(out)], capsys)
+    assert code == 2 and not out.exists()
+    assert err.splitlines() == [
+        f"fleetform: error: {path}: the scene has {len(robots)} robot(s); a mission needs 2 or more"
+    ]
+
+
 @pytest.mark.parametrize(
     ("argv", "words"),
     [

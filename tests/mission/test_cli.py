@@ -140,6 +140,19 @@ def test_bad_scenes_get_one_line_and_exit_2_and_nothing_written(tmp_path, capsys
     assert not out.exists()
 
 
+@pytest.mark.parametrize("robots", [[], [{"x": 0, "y": 0}]])
+def test_a_scene_with_too_few_robots_is_named(tmp_path, capsys, robots):
+    """ "the scene has 0 robot(s); a mission needs 2 or more" did not say which scene."""
+    path = tmp_path / "few.json"
+    path.write_text(json.dumps({"robots": robots}))
+    out = tmp_path / "out"
+    code, _, err = run(["mission", "--scene", str(path), "--out", str(out)], capsys)
+    assert code == 2 and not out.exists()
+    assert err.splitlines() == [
+        f"fleetform: error: {path}: the scene has {len(robots)} robot(s); a mission needs 2 or more"
+    ]
+
+
 @pytest.mark.parametrize(
     ("argv", "words"),
     [

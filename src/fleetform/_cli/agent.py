@@ -435,7 +435,12 @@ def _fleet_lines(
 def _up_scene(robots: int | None, scene: Path | None, seed: int | None, prof: Any) -> Any:
     """The scene of ``--scene`` (its seed replaced by ``--seed`` when given) or a random one of
     ``--robots`` NAOs; every robot facing the same way."""
-    from fleetform.experiments import check_one_heading, mission_scene, seeded_scene
+    from fleetform.experiments import (
+        check_fleet_size,
+        check_one_heading,
+        mission_scene,
+        seeded_scene,
+    )
     from fleetform.sim import load_scene
 
     sc = (
@@ -443,6 +448,7 @@ def _up_scene(robots: int | None, scene: Path | None, seed: int | None, prof: An
         if scene is not None
         else mission_scene(int(robots or 0), seed=seed or 0, profile=prof)
     )
+    check_fleet_size(sc, scene)  # (check_faults said "the scene has 0 robot(s)": which?)
     check_one_heading(sc, scene)
     return sc
 

@@ -262,6 +262,7 @@ def run_and_write(
                 return _naoqi_mission(urls, prof, params, display, settle, recognizer), None
         else:
             from fleetform.experiments import (
+                check_fleet_size,
                 check_one_heading,
                 mission_scene,
                 seeded_scene,
@@ -274,7 +275,8 @@ def run_and_write(
                 if scene_path is not None
                 else mission_scene(int(robots or 0), seed=seed or 0, profile=prof)
             )
-            check_one_heading(scene, scene_path)  # simulate_nao_mission's, naming the file
+            check_fleet_size(scene, scene_path)  # simulate_nao_mission's, naming the file
+            check_one_heading(scene, scene_path)
             what, run_seed = f"{len(scene.robots)} simulated NAOs", scene.seed
             start_scene = scene
 

@@ -24,6 +24,7 @@ from fleetform.experiments._formation import FormationErrors, formation_errors
 from fleetform.experiments._mission import MissionResult, random_distribution, simulate_mission
 from fleetform.experiments._obstacles import ObstacleOutcome, classify_areas, shortest_path
 from fleetform.experiments._sim_mission import (
+    check_fleet_size,
     check_one_heading,
     mission_scene,
     seeded_scene,
@@ -51,6 +52,7 @@ __all__ = [
     "WalkNoise",
     "build_dbase",
     "build_mbase",
+    "check_fleet_size",
     "check_one_heading",
     "classify_areas",
     "closest_approach",

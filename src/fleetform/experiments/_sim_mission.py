@@ -80,6 +80,17 @@ def mission_scene(robots: int, *, seed: int, profile: FleetProfile | str = "nao"
 ONE_WAY_DEG = 1.0
 
 
+def check_fleet_size(scene: Scene, source: object = None) -> None:
+    """InputError unless ``scene`` has 2 robots or more, as a mission needs; ``source``, when
+    given (the scene's file), begins the message (it said "the scene has 0 robot(s)", not which
+    scene)."""
+    if len(scene.robots) < 2:
+        where = f"{source}: " if source is not None else ""
+        raise InputError(
+            f"{where}the scene has {len(scene.robots)} robot(s); a mission needs 2 or more"
+        )
+
+
 def check_one_heading(scene: Scene, source: object = None) -> None:
     """InputError unless every robot of ``scene`` faces the same way, whichever way that is.
 
@@ -165,8 +176,7 @@ def simulate_nao_mission(
         scene = mission_scene(robots, seed=0 if seed is None else check_seed(seed), profile=prof)
     else:
         raise InputError("give a number of robots or a scene")
-    if len(scene.robots) < 2:
-        raise InputError(f"the scene has {len(scene.robots)} robot(s); a mission needs 2 or more")
+    check_fleet_size(scene)
     check_one_heading(scene)
     with World.from_scene(scene, rng=scene.seed) as world:
         bots = world.robots
