@@ -150,6 +150,37 @@ def test_simulate_localize_plan(tmp_path, capsys):
     assert code == 0, err
 
 
+def test_simulated_reports_with_ids_localize_by_their_ids(tmp_path, capsys):
+    """--simulate had no way to write neighbor_ids, so --identification given had no reports to
+    read but hand-made ones."""
+    reports, truth = tmp_path / "reports.json", tmp_path / "truth.json"
+    code, out, err = run(
+        ["localize", "--simulate", "12", "--seed", "2", "--with-ids", "--noise", "0"]
+        + ["--orientation-noise", "0", "-o", str(reports), "--truth", str(truth)],
+        capsys,
+    )
+    assert code == 0 and "each naming the robots it saw" in out, err
+    doc = json.loads(reports.read_text())
+    p_world = np.array(json.loads(truth.read_text())["positions"])
+    for r in doc:  # each neighbour named by the robot it is: its true relative position
+        assert len(r["neighbor_ids"]) == r["count"] > 0
+        assert_allclose(r["neighbors"], p_world[r["neighbor_ids"]] - p_world[r["id"]], atol=1e-9)
+    positions = tmp_path / "positions.json"
+    code, out, err = run(
+        ["localize", str(reports), "--identification", "given", "-o", str(positions), "--json"],
+        capsys,
+    )
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["ready"] and result["identification"] == "given" and not result["unidentified"]
+    pos = json.loads(positions.read_text())
+    where = np.array(pos["positions"])[np.argsort(pos["ids"])]
+    k = pos["common_frame_robot"]  # (fixed frames parallel to the world's: a translation)
+    assert_allclose(where, p_world - p_world[k], atol=1e-6)
+    code, _, err = run(["localize", str(reports), "--with-ids"], capsys)
+    assert code == 2 and "--with-ids: only with --simulate N" in err
+
+
 def test_json_output(tmp_path, capsys):
     reports = tmp_path / "r.json"
     run(["localize", "--simulate", "5", "--seed", "1", "-o", str(reports)], capsys)
@@ -329,6 +360,7 @@ def test_search_again_makes_a_simulated_fleet_ready_that_its_first_search_left_o
     [
         (["--search-again"], "only with --simulate"),
         (["--simulate", "50", "--search-again", "--identification", "paper"], "auto"),
+        (["--simulate", "5", "--search-again", "--with-ids"], "--with-ids: not with --search"),
     ],
 )
 def test_search_again_needs_a_simulated_fleet(tmp_path, capsys, argv, match):
@@ -345,6 +377,7 @@ def test_search_again_needs_a_simulated_fleet(tmp_path, capsys, argv, match):
         ["--seed", "0"],  # the default, given: refused too
         ["--noise", "0.2"],
         ["--orientation-noise", "2"],
+        ["--with-ids"],
     ],
 )
 def test_options_of_a_simulated_fleet_are_refused_with_reports(tmp_path, capsys, given):

@@ -140,6 +140,12 @@ def register(app: typer.Typer) -> None:
         truth: Path | None = typer.Option(
             None, "--truth", help="--simulate: also write the true positions here (JSON)."
         ),
+        with_ids: bool = typer.Option(
+            False,
+            "--with-ids",
+            help="--simulate: each report also names the robots it saw (neighbor_ids, for "
+            "--identification given: robots that tell each other apart).",
+        ),
         search_again: bool = typer.Option(
             False,
             "--search-again",
@@ -204,6 +210,7 @@ def register(app: typer.Typer) -> None:
                     ("--noise", noise),
                     ("--orientation-noise", orientation_noise),
                     ("--truth", truth),
+                    ("--with-ids", with_ids or None),
                     ("--search-again", search_again or None),
                 )
                 if value is not None
@@ -237,7 +244,13 @@ def register(app: typer.Typer) -> None:
         check_noise("--noise", fleet.noise, NOISE_OF_D_E, "a fraction of d_e")
         check_noise("--orientation-noise", fleet.orientation_noise, NOISE_COMPASS_DEG, "degrees")
         if not search_again:
-            _simulate(settings, fleet, output, truth, as_json)
+            _simulate(settings, fleet, output, truth, as_json, with_ids=with_ids)
+        elif with_ids:
+            raise InputError(
+                "--with-ids: not with --search-again, whose identification is auto (it reads no "
+                "ids); write the reports with --simulate N --with-ids -o REPORTS.json and localize "
+                "them with --identification given"
+            )
         elif identification != "auto":
             raise InputError("--search-again: the identification is auto")
         else:
@@ -362,8 +375,11 @@ def _simulate(
     output: Path | None,
     truth: Path | None,
     as_json: bool,
+    *,
+    with_ids: bool = False,
 ) -> None:
-    """``--simulate``: reports of a random spaced fleet (``simulate_reports``), and the truth."""
+    """``--simulate``: reports of a random spaced fleet (``simulate_reports``), and the truth;
+    ``with_ids``: each report names the robots it saw (``--with-ids``)."""
     from fleetform._io import check_one_on_stdout, check_outputs, is_stdout, write_json_atomic
     from fleetform.localize import reports_to_json, simulate_reports
 
@@ -381,6 +397,7 @@ def _simulate(
         position_noise=noise * spacing,
         orientation_noise_deg=orientation_noise,
         rng=seed + 1,
+        with_ids=with_ids,
     )
     doc = reports_to_json(reps)
     if output is not None:
@@ -394,7 +411,7 @@ def _simulate(
         return
     what = (
         f"reports of {robots} robots (seed {seed}, noise disc {noise * spacing:g} m, compass "
-        f"+-{orientation_noise:g} deg)"
+        f"+-{orientation_noise:g} deg)" + (", each naming the robots it saw" if with_ids else "")
     )
     if not is_stdout(output):
         typer.echo(f"wrote {output}: {what}", err=quiet)
