@@ -336,6 +336,30 @@ def test_the_fleet_recognizes_robots_with_the_recognizer_it_is_given():
     assert (0, "sees nobody") in ctx.notes
 
 
+def test_detections_the_d_base_gives_no_distance_are_noted_not_dropped_silently():
+    """A D-base of one's own (b < 0) read beyond its calibration gives 0 m or less: the search
+    leaves such a detection out, and the mission said only "sees nobody" (and, had every robot
+    been so, that no robot recognised a NAO in any picture)."""
+    import dataclasses
+
+    from fleetform.vision import Recognizer, default_dbase
+
+    shipped, db = Recognizer(), default_dbase()
+    broken = Recognizer(shipped.mbase, shipped.params, dataclasses.replace(db, b=db.b - 10.0))
+    with World.from_scene(random_scene(3, seed=4)) as world:
+        fleet = RobotFleet(world.robots, recognizer=broken)
+        ctx = _Ctx()
+        reports = fleet.search([0], first=False, ctx=ctx)
+    assert reports[0].count == 0 and (0, "sees nobody") in ctx.notes
+    said = [what for robot, what in ctx.notes if robot == 0 and "left out" in what]
+    assert len(said) == 1 and re.fullmatch(
+        r"\d+ detection\(s\) left out: the D-base gives them no distance \(0 m or less at their "
+        r"scale, beyond its calibration\)",
+        said[0],
+    ), ctx.notes
+    assert fleet.sightings[0] == int(said[0].split()[0])  # recognised: not a blind robot
+
+
 def test_a_robot_that_cannot_stop_is_named(caplog):
     class Stuck(_Still):
         def stop(self) -> None:

@@ -148,6 +148,7 @@ def test_a_d_base_that_reads_no_distance_drops_the_detection_not_the_search(
                 params=SearchParams(), dbase=broken,
             )  # fmt: skip
         assert len(res.observations) == seen
+        assert (res.unmeasured > 0) == (seen == 0), res.unmeasured  # counted, not silent
 
 
 def test_the_scale_is_taken_to_the_m_bases_own_camera(rec: Recognizer) -> None:

@@ -676,7 +676,8 @@ class RobotFleet:
                 frame_sink=self._search_sink(i, placed, len(params.yaws()), first, ctx),
             )
             _mark_used(placed, result, far)
-            self.sightings[i] += len(result.sightings)
+            # (detections without a distance were recognised too: not a robot that sees nothing)
+            self.sightings[i] += len(result.sightings) + result.unmeasured
             unit = _turn_disagrees(result.commanded_deg, result.turn)
             if unit is not None:
                 raise RobotFailed(i, unit)  # (its compass, and every turn after, would be off)
@@ -689,6 +690,12 @@ class RobotFleet:
                     i,
                     f"compass refused {refused} of {len(result.turn)} turn steps "
                     f"({', '.join(flags)}); the inertial unit stood in",
+                )
+            if result.unmeasured:
+                ctx.note(
+                    i,
+                    f"{result.unmeasured} detection(s) left out: the D-base gives them no "
+                    "distance (0 m or less at their scale, beyond its calibration)",
                 )
             # Beyond the D-base's range the distance model extrapolates: not a measurement.
             out[i] = report_from_observations(

@@ -157,6 +157,8 @@ class SearchResult:
     turn : the compass readings of the turn
     frames : number of images recognised
     commanded_deg : the turn steps the robot was told (``rotate``), one per reading of ``turn``
+    unmeasured : detections left out because the D-base gave them no distance (0 m or less at
+        their scale: a D-base of one's own, b < 0, read beyond its calibration)
     """
 
     observations: tuple[Observation, ...]
@@ -166,6 +168,7 @@ class SearchResult:
     turn: tuple[CompassReading, ...] = field(default_factory=tuple)
     frames: int = 0
     commanded_deg: tuple[float, ...] = field(default_factory=tuple)
+    unmeasured: int = 0
 
 
 def merge_sightings(
@@ -198,7 +201,9 @@ def _scan(
     out: list[Sighting],
     sink: FrameSink | None = None,
     yaws: list[float] | None = None,
-) -> int:
+) -> tuple[int, int]:
+    """Recognise NAOs at each head yaw, appending a sighting of each to ``out``: the pictures
+    taken, and the detections left out for want of a distance."""
     cam = robot.camera
     # The bases were made with the M-base's camera (``MBase.hfov_deg``; the shipped ones with NAO
     # V4's, ``CameraSpec()``'s): a camera of another field of view (a real NAO's own, say) sees a
@@ -211,7 +216,7 @@ def _scan(
         if cam.hfov_deg == bases_hfov
         else math.tan(math.radians(cam.hfov_deg) / 2.0) / math.tan(math.radians(bases_hfov) / 2.0)
     )
-    frames = 0
+    frames = unmeasured = 0
     for yaw in p.yaws() if yaws is None else yaws:
         robot.set_head_yaw(yaw)
         img = robot.capture()
@@ -224,7 +229,8 @@ def _scan(
             if not d_model > 0.0:
                 # a D-base of one's own (b < 0) read at a scale beyond its calibration: no
                 # distance, so no measurement (neighbour_polar refuses it; the shipped D-base's
-                # b > 0 never gets here)
+                # b > 0 never gets here); counted, for the mission's notes
+                unmeasured += 1
                 continue
             measured.append(det)
             u = det.centre[0]
@@ -244,7 +250,7 @@ def _scan(
             )
         if sink is not None:
             sink(img, measured, out[first:], robot.head_yaw, orientation_deg)
-    return frames
+    return frames, unmeasured
 
 
 def look(
@@ -315,7 +321,7 @@ def search_neighbors(
     rec = recognizer or Recognizer()
     db = dbase or rec.dbase or default_dbase()
     sightings: list[Sighting] = []
-    frames = _scan(robot, rec, db, orientation_deg, p, sightings, frame_sink)
+    frames, unmeasured = _scan(robot, rec, db, orientation_deg, p, sightings, frame_sink)
     robot.set_head_yaw(0.0)
     compass = VisualCompass(
         focal_px=robot.camera.focal_px, params=compass_params or CompassParams()
@@ -330,7 +336,9 @@ def search_neighbors(
         robot.rotate(step)
         commanded.append(float(step))
         compass.update(robot.capture(), compass_yaw(robot))
-    frames += _scan(robot, rec, db, compass.orientation_deg, p, sightings, frame_sink)
+    more_frames, more_unmeasured = _scan(
+        robot, rec, db, compass.orientation_deg, p, sightings, frame_sink
+    )
     robot.set_head_yaw(0.0)
     obs, groups = merge_sightings(sightings, p.merge_radius_m)
     return SearchResult(
@@ -339,6 +347,7 @@ def search_neighbors(
         groups=tuple(groups),
         orientation_deg=compass.orientation_deg,
         turn=tuple(compass.history),
-        frames=frames,
+        frames=frames + more_frames,
         commanded_deg=tuple(commanded),
+        unmeasured=unmeasured + more_unmeasured,
     )
