@@ -238,12 +238,13 @@ def _fleet_at_work(
     out,
     stopped_at_end,
     stderr_until,
-    phase: bytes | tuple[bytes, ...] = (b": exchange", b": localize", b": plan"),
+    phase: bytes | tuple[bytes, ...] = (b": exchange", b": localize", b": plan", b": walk"),
 ) -> subprocess.Popen[bytes]:
     """``fleet up`` of 3 robots into ``out``, in its own process group (as a terminal runs it),
     once its agents are at work (an agent at ``phase``, or any of a tuple of phases: by default
-    the exchange, the localization or the plan; fleet up's display polls the agents' latest
-    states, and on a loaded machine it may not hear a short phase, such as the exchange)."""
+    the exchange, the localization, the plan or the walk; fleet up's display polls the agents'
+    latest states, and on a loaded machine it may hear none of the short phases between the
+    search and the walk, which last a fraction of a second together)."""
     argv = [sys.executable, "-m", "fleetform.cli", "fleet", "up", "--robots", "3", "--seed", "1"]
     proc = subprocess.Popen(
         [*argv, "--out", str(out), "--no-gif", "--timeout", "180"],
