@@ -256,6 +256,29 @@ def test_agents_with_other_settings_leave_even_when_the_other_left_first(links):
         _check_settings(b, 2, theirs)
 
 
+def test_an_agent_that_had_not_gathered_when_the_other_left_over_settings_names_them(links):
+    """Agents started with other --on-death policies: the one that found out first left before
+    the other had heard its size, and the other waited out its whole --join-timeout, then said
+    "robot(s) [0] did not join ... (a missing robot's agent was not started ...)". Now the first
+    says why it leaves, and the other names the settings at once."""
+    from fleetform.agent._run import _check_settings, _gather
+    from fleetform.errors import InputError
+
+    a, b = _mesh(links, "late", [0, 1], 2)
+    mine = {"profile": "p", "strategy": "auto", "schedule": "synchronized", "closed_loop": True}
+    mine |= {"mission": "m", "localize": "l", "on_death": "stop"}
+    theirs = {**mine, "on_death": "continue"}
+    a.announce_settings(mine)
+    b.announce_settings(theirs)
+    with pytest.raises(InputError, match=r"settings differ: robot\(s\) \[1\] started with anoth"):
+        _check_settings(a, 2, mine)
+    a.close()  # it left before announcing its size: b cannot gather
+    t0 = time.monotonic()
+    with pytest.raises(InputError, match=r"robot\(s\) \[0\] started with another --on-death"):
+        _gather(b, "late", 2, None, 20.0, theirs)
+    assert time.monotonic() - t0 < 10.0  # at once, not after the 20 s join timeout
+
+
 def test_an_agent_given_a_running_robots_id_leaves_and_the_fleet_goes_on(links):
     """The late twin leaves naming the id; the fleet it found still sees its robot 1 alive (the
     twin's token going did not look like robot 1's death)."""

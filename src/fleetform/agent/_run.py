@@ -257,6 +257,10 @@ def _gather(
             f"robot(s) {shared} were given one NAO: their agents leave, and fleet {fleet!r} "
             "cannot gather; give every agent its own --robot"
         )
+    if missing and parts is not None:
+        # an agent that found the settings differ first left at once: its settings, heard as
+        # it gathered, say why better than its leaving does (or than a join that timed out)
+        _check_settings(link, size, parts, wait_s=0.0)
     left = {j: why for j, why in sorted(link.left.items()) if j in missing}
     if left:
         said = "; ".join(why or f"robot {j}: no reason given" for j, why in left.items())
@@ -286,17 +290,22 @@ def _gather(
 SETTINGS_WAIT_S = 3.0
 
 
-def _check_settings(link: Any, size: int, parts: dict[str, Any]) -> None:
+def _check_settings(
+    link: Any, size: int, parts: dict[str, Any], wait_s: float = SETTINGS_WAIT_S
+) -> None:
     """InputError when agents announced other settings than ``parts`` (this agent's, which it
     announced before it gathered): every agent leaves before its robot is woken, each naming the
-    others and what differs."""
+    others and what differs. The others are told (``leave``): one that had not yet seen this
+    agent's settings, or not yet gathered, waited out its whole --join-timeout for an agent gone,
+    then blamed the network."""
     from fleetform.mission._mission import settings_differ
 
-    heard = link.settings([j for j in range(size) if j != link.me], SETTINGS_WAIT_S)
+    heard = link.settings([j for j in range(size) if j != link.me], wait_s)
     # an agent's other settings, if it ever announced any (a twin may announce the same)
     known = {j: next((v for v in got if v != parts), parts) for j, got in heard.items() if got}
     text = settings_differ(known, parts)
     if text:
+        link.leave(text)
         raise InputError(text)
 
 
