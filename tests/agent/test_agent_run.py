@@ -32,11 +32,12 @@ class Ended:
 
 @contextlib.contextmanager
 def _fleet(
-    tmp_path: Path, args: list[list[str]], *, scene: Path | None = None
+    tmp_path: Path, args: list[list[str]], *, scene: Path | None = None, split: bool = False
 ) -> Iterator[list[subprocess.Popen[bytes]]]:
     """A virtual-NAO server and one agent per entry of ``args`` (its own options), each
     listening on a free loopback port and connecting to the earlier ones; every process is
-    stopped on the way out, even on a failure."""
+    stopped on the way out, even on a failure. Agent i prints to agent-i.out (with ``split``,
+    its stderr to agent-i.err) and records to agent-i.json unless its options give --record."""
     from fleetform._parallel import child_env
     from fleetform.sim._serve import spawn_server
 
@@ -52,12 +53,20 @@ def _fleet(
                 sys.executable, "-m", "fleetform.cli", "agent", "--id", str(i), "--fleet", "t",
                 "--robot", urls[i], "--listen", eps[-1],
                 *(a for ep in eps[:-1] for a in ("--connect", ep)),
-                "--record", str(tmp_path / f"agent-{i}.json"), "--join-timeout", "60", *own,
+                "--join-timeout", "60", *own,
             ]  # fmt: skip
+            if "--record" not in own:
+                argv += ["--record", str(tmp_path / f"agent-{i}.json")]
             if "--robots" not in own:
                 argv += ["--robots", str(n)]
-            with (tmp_path / f"agent-{i}.out").open("wb") as out:
-                procs.append(subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env))
+            with contextlib.ExitStack() as files:
+                out = files.enter_context((tmp_path / f"agent-{i}.out").open("wb"))
+                err = (
+                    files.enter_context((tmp_path / f"agent-{i}.err").open("wb"))
+                    if split
+                    else subprocess.STDOUT
+                )
+                procs.append(subprocess.Popen(argv, stdout=out, stderr=err, env=env))
         yield procs
     finally:
         for p in procs:
@@ -141,6 +150,24 @@ def test_an_agents_record_counts_what_it_printed_and_names_its_seed_for_what_it_
         state = json.loads((tmp_path / f"state-{i}.json").read_text())
         assert -180.0 < state["orientation_deg"] <= 180.0
         assert state["ended"] is True  # its mission ended: a later run with it starts afresh
+
+
+def test_an_agent_given_record_dash_writes_its_record_alone_on_standard_output(tmp_path):
+    """``--record -`` put the agent's lines, then the record, then "robot 0: pyramid built;
+    sent 28 messages, ..." all on stdout: no JSON a program could read."""
+    with _fleet(tmp_path, [["--record", "-"], []], split=True) as procs:
+        for p in procs:
+            p.wait(timeout=200)
+    out = (tmp_path / "agent-0.out").read_text()
+    err = (tmp_path / "agent-0.err").read_text()
+    assert procs[0].returncode == 0, err
+    record = json.loads(out)  # the record alone
+    assert record["success"] is True and record["agent"]["id"] == 0
+    assert not (tmp_path / "agent-0.json").exists()
+    lines = err.splitlines()
+    assert "waiting up to 60 s for robot(s) 1 to join fleet 't'" in lines[0], err
+    assert any(x.startswith("robot 0:       walk") for x in lines), err
+    assert lines[-1].startswith("robot 0: pyramid built; sent "), err
 
 
 def test_a_state_file_is_read_only_to_rejoin_a_mission_that_did_not_end(tmp_path, caplog):

@@ -4,6 +4,7 @@ any process starts or any robot is contacted."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -94,6 +95,28 @@ def test_an_agent_refuses_bad_input_before_reaching_its_robot(capsys, argv, word
     assert words in err and "Connection refused" not in err
     assert ".cargo" not in err and "Json5Err" not in err
     assert "connecting to" not in text + err  # refused before its banner names whom it waits for
+
+
+def test_an_agent_refuses_a_state_file_on_standard_output(capsys):
+    """``--state -`` wrote the state to stdout at every barrier, amid the agent's lines, and a
+    restart looked for a file named ``-``: one line, exit code 2, before the robot is reached;
+    the library refuses it too."""
+    from fleetform.agent import run_agent
+    from fleetform.mission import MissionParams
+    from fleetform.profile import load_profile
+
+    argv = ["agent", "--robot", "tcp://127.0.0.1:1", "--fleet", "lab", "--id", "0"]
+    code, text, err = run([*argv, "--robots", "2", "--state", "-"], capsys)
+    assert code == 2 and text == ""
+    assert err.splitlines() == [
+        "fleetform: error: --state -: the state is written at every barrier and read back on a "
+        "restart; give a file"
+    ]
+    with pytest.raises(InputError, match="--state -"):
+        run_agent(
+            me=0, size=2, robot_url="tcp://127.0.0.1:1", fleet="lab",
+            profile=load_profile("nao"), params=MissionParams(), config=None, state_file=Path("-"),
+        )  # fmt: skip
 
 
 def test_an_agent_refuses_a_zenoh_configuration_nested_too_deeply(tmp_path, capsys):

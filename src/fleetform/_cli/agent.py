@@ -125,13 +125,18 @@ def agent_cmd(
         float, typer.Option("--join-timeout", min=0.0, help="Seconds to wait for the roster.")
     ] = 60.0,
     record: Annotated[
-        Path | None, typer.Option("--record", help="Write this agent's record (JSON) here.")
+        Path | None,
+        typer.Option(
+            "--record",
+            help="Write this agent's record (JSON) here (-: standard output, the lines on stderr).",
+        ),
     ] = None,
     state: Annotated[
         Path | None,
         typer.Option(
             "--state",
-            help="Keep what a restart needs here (started again with it, the agent rejoins).",
+            help="Keep what a restart needs here (started again with it, the agent rejoins; "
+            "a file: not -).",
         ),
     ] = None,
     rejoin_timeout: Annotated[
@@ -160,14 +165,17 @@ def agent_cmd(
 
     Exit code 0 when the pyramid stands, 1 when the mission failed (the record says why), 2 for bad input or a robot or fleet that cannot be reached, 130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (the robot is stopped; once the mission began, --record holds it as far as it went).
     """
-    from fleetform._io import check_not_an_input, check_outputs
+    from fleetform._io import check_not_an_input, check_one_on_stdout, check_outputs
     from fleetform.agent import run_agent, zenoh_config
-    from fleetform.agent._run import check_roster
+    from fleetform.agent._run import check_roster, check_state_file
     from fleetform.agent._zenoh import check_reachable
     from fleetform.mission import MissionParams, check_death_policy
     from fleetform.naoqi import normalize_url
 
     check_death_policy(on_death)
+    check_state_file(state)
+    # --record -: the record alone on stdout, every line for a person on stderr
+    to_stderr = check_one_on_stdout(record=record)
     check_outputs(record, state)  # written at the end and at every barrier: refused before
     for option, path in (("--record", record), ("--state", state)):  # (--state is read too)
         check_not_an_input(option, path, zenoh, profile_file(profile))
@@ -184,10 +192,10 @@ def agent_cmd(
 
     def show(event: str, phase: Any) -> None:
         if not quiet and event == "end":
-            typer.echo(_phase_line(me, phase))
+            typer.echo(_phase_line(me, phase), err=to_stderr)
 
     if not quiet:
-        typer.echo(_joining_line(me, fleet, robot, robots, discover, join_timeout))
+        typer.echo(_joining_line(me, fleet, robot, robots, discover, join_timeout), err=to_stderr)
     with stop_on_signals():
         data = run_agent(
             me=me,
@@ -214,7 +222,8 @@ def agent_cmd(
     sent = data["agent"]["messages"]
     typer.echo(
         f"robot {me}: {outcome}; sent {sum(sent.values())} messages, "
-        f"{sum(data['agent']['bytes'].values())} bytes"
+        f"{sum(data['agent']['bytes'].values())} bytes",
+        err=to_stderr,
     )
     if not data["success"]:
         raise typer.Exit(1)

@@ -74,8 +74,9 @@ def run_agent(
     sizes: each leaves), and only then is the robot woken and stood. An agent that leaves
     before that sends its robot nothing, not even ``stopMove``.
 
-    Raises InputError, before the robot is reached, for a bad roster or member, a configuration
-    that listens nowhere and connects nowhere, or a profile whose radius is below a NAO's body
+    Raises InputError, before the robot is reached, for a bad roster or member, a
+    ``state_file`` of ``-`` (it is read back: a file), a configuration that listens nowhere and
+    connects nowhere, or a profile whose radius is below a NAO's body
     (``fleetform.robot.BODY_RADIUS_M``: the plan would walk the NAOs into each other);
     FleetformError when the Zenoh session cannot open, the robot cannot be reached or the fleet
     does not gather.
@@ -85,6 +86,7 @@ def run_agent(
     from fleetform.naoqi import NaoqiRobot, normalize_url
 
     check_roster(fleet, me, size, discover_s)  # before the robot is reached
+    check_state_file(state_file)
     robot_url = normalize_url(robot_url)
     check_body_radius(profile, BODY_RADIUS_M)
     check_camera_range(profile, CAMERA_RANGE_M)
@@ -196,6 +198,18 @@ def _agent_record(
         "started": round(t0, 3),
         "restarted": restored is not None,
     }
+
+
+def check_state_file(state_file: Path | None) -> None:
+    """InputError for a state file of ``-``: the state is written at every barrier and read back
+    by a restarted agent, which standard output and standard input cannot do."""
+    from fleetform._io import is_stdout
+
+    if is_stdout(state_file):
+        raise InputError(
+            "--state -: the state is written at every barrier and read back on a restart; "
+            "give a file"
+        )
 
 
 def check_roster(fleet: str, me: int, size: int | None, discover_s: float | None) -> None:
