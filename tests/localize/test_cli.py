@@ -44,6 +44,31 @@ def test_an_unsafe_plan_from_localize_exits_1_and_is_still_written(tmp_path, cap
     assert code == 0
 
 
+def test_localize_plan_walks_at_the_profiles_speed_as_plan_does(tmp_path, capsys):
+    """``localize REPORTS --profile P --plan OUT`` planned at 0.1 m/s whatever P's max_speed,
+    while ``plan POSITIONS --profile P`` walked at it: the two plans' durations differed."""
+    profile = tmp_path / "slow.json"
+    profile.write_text(json.dumps({"base": "paper-sim", "name": "slow", "max_speed": 0.05}))
+    reports, positions = tmp_path / "reports.json", tmp_path / "positions.json"
+    argv = ["localize", "--simulate", "6", "--seed", "1", "-o", str(reports)]
+    assert run(argv, capsys)[0] == 0
+    from_localize, from_plan = tmp_path / "a.json", tmp_path / "b.json"
+    argv = ["localize", str(reports), "--profile", str(profile), "-o", str(positions)]
+    code, _out, err = run([*argv, "--plan", str(from_localize)], capsys)
+    assert code == 0, err
+    code, _out, err = run(
+        ["plan", str(positions), "--profile", str(profile), "-o", str(from_plan)], capsys
+    )
+    assert code == 0, err
+    a, b = (json.loads(p.read_text()) for p in (from_localize, from_plan))
+    assert a["max_speed"] == b["max_speed"] == 0.05
+    for key in ("spacing", "angle_deg", "radius"):
+        assert a[key] == b[key]
+    assert_allclose(
+        [t["duration"] for t in a["trajectories"]], [t["duration"] for t in b["trajectories"]]
+    )
+
+
 def test_simulate_at_another_spacing_scales_the_sensing_range_too(tmp_path, capsys):
     """--simulate --spacing 5 scaled the fleet and the noise but kept the range at 3.625 m:
     nobody saw anybody (every count 0, exit 0). Now the reports are those at 2.0 m scaled, and

@@ -274,6 +274,7 @@ class _Settings(NamedTuple):
     profile: str | None = None  # --profile as given (None: paper-sim's numbers)
     range_given: bool = False
     base_spacing: float = 2.0  # the profile's own d_e (paper-sim's without one)
+    max_speed: float = 0.1  # --plan's, m/s: the profile's (paper-sim's without one)
 
     @property
     def source(self) -> str:
@@ -366,6 +367,7 @@ def _settings(
         profile,
         sensing_range is not None,
         base_spacing,
+        load_profile("paper-sim").max_speed if prof is None else prof.max_speed,
     )
 
 
@@ -588,6 +590,7 @@ def _localize_reports(
             spacing=settings.spacing,
             angle_deg=settings.angle,
             radius=settings.radius,
+            max_speed=settings.max_speed,  # (as `fleetform plan --profile` plans)
             warn=False,
             ids=loc.ids,
         )
