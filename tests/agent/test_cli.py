@@ -706,6 +706,59 @@ def test_the_merged_search_counts_every_agents_detections_one_or_more():
     )
 
 
+def _searched_record(i: int, count: int, *, again: bool = False) -> dict:
+    """Agent i's record of a mission whose robot i saw ``count`` NAOs in the first search (and,
+    ``again``, searched again with robot 2, which had seen nobody)."""
+    phases = [
+        {"name": "search", "summary": f"{count} detections ({i}: {count})"},
+        {"name": "exchange", "summary": "3 reports, one message each"},
+        {"name": "localize", "summary": "ready: 3 neighbour pairs, common frame of robot 0"},
+    ]
+    if again:
+        phases[2:2] = [
+            {"name": "localize", "summary": "not ready (...): robots [1, 2] search again"},
+            {"name": "search", "summary": f"1 detection ({i}: 1)"},
+            {"name": "exchange", "summary": "1 new report(s), 1 rescan(s), one message each"},
+        ]
+    for p in phases:
+        p.update(sim_seconds=1.0, notes=[])
+    return {
+        **_ended_record(i, success=False),
+        "ran_to_end": False,
+        "phases": phases,
+        "reports": [
+            {"id": 0, "count": 2, "neighbors": [[1.0, 0.5], [0.2, -0.7]]},
+            {"id": 1, "count": 2, "neighbors": [[-1.0, -0.5], [-0.7, -1.3]]},
+            {"id": 2, "count": 0 if again else 2, "neighbors": [] if again else [[0.1, 0.7]] * 2},
+        ],
+    }
+
+
+@pytest.mark.parametrize(
+    ("again", "merged"),
+    [
+        (False, "6 detections (0: 2, 1: 2, 2: 2)"),
+        # robot 2 saw nobody in every search: none in the first either
+        (True, "4 detections (0: 2, 1: 2, 2: 0)"),
+    ],
+)
+def test_the_merged_search_counts_a_killed_robot_from_its_report(tmp_path, again, merged):
+    """fleet up --robots 3 --seed 4 --kill 2@walk --on-death continue: the search said
+    "4 detections (0: 2, 1: 2)", robot 2 (killed, no record) left out, though the mission's
+    reports had its 2 detections."""
+    import numpy as np
+
+    from fleetform.agent._up import merge_records
+
+    for i in (0, 1):
+        (tmp_path / f"agent-{i}.json").write_text(json.dumps(_searched_record(i, 2, again=again)))
+    poses = np.zeros((3, 3))
+    record = merge_records(tmp_path, 3, {0: 1, 1: 1, 2: -9}, poses, poses, 2, 4)
+    assert record["phases"][0]["summary"] == merged
+    if again:  # the searches again: robot 2's own is not known, nothing made up
+        assert record["phases"][3]["summary"] == "2 detections (0: 1, 1: 1)"
+
+
 @pytest.mark.parametrize("bad", [float("inf"), float("nan"), -1.0])
 def test_the_library_refuses_waits_that_never_end(bad):
     """--settle inf and --discover inf ended in time.sleep's OverflowError (a traceback); the

@@ -925,7 +925,7 @@ def merge_records(
     # an agent's own interruption is fleet up's stop (the timeout's SIGTERM, or the signal
     # fleet up had): the fleet's record says so only when fleet up itself was interrupted
     base["interrupted"] = None
-    _merge_phases(base["phases"], records)
+    _merge_phases(base["phases"], records, n=n, reports=base.get("reports") or [])
     truth = base.get("truth")
     if truth is not None:
         from fleetform.mission._mission import final_errors
@@ -1068,10 +1068,21 @@ _AGENT_FIELDS = (
 )  # fmt: skip
 
 
-def _merge_phases(phases: list[dict[str, Any]], records: dict[int, dict[str, Any]]) -> None:
+def _merge_phases(
+    phases: list[dict[str, Any]],
+    records: dict[int, dict[str, Any]],
+    *,
+    n: int = 0,
+    reports: list[dict[str, Any]] | None = None,
+) -> None:
     """The lowest id's phases, each with the longest simulated time of any agent's same phase,
-    every robot's notes from its own agent, and the agents' summaries merged."""
+    every robot's notes from its own agent, and the agents' summaries merged: a robot of the
+    ``n`` whose agent left no record (killed) counted in a search from its one of ``reports``
+    (the mission's, ``_unrecorded_searches``)."""
     first = min(records)
+    unrecorded = _unrecorded_searches(
+        phases, [j for j in range(n) if j not in records], reports or []
+    )
     for p_index, phase in enumerate(phases):
         notes = [f for f in phase["notes"] if f["robot"] in (None, first)]
         for i, rec in sorted(records.items()):
@@ -1090,7 +1101,37 @@ def _merge_phases(phases: list[dict[str, Any]], records: dict[int, dict[str, Any
                 for i, r in sorted(records.items())
                 if i != first and p_index < len(r["phases"])
             ],
+            unrecorded.get(p_index, {}),
         )
+
+
+# (``fleetform.mission``'s exchange of a whole observation's reports, not of searches again)
+_ALL_REPORTS = re.compile(r"^\d+ reports?, one message each$")
+
+
+def _unrecorded_searches(
+    phases: list[dict[str, Any]], missing: list[int], reports: list[dict[str, Any]]
+) -> dict[int, dict[int, int]]:
+    """Phase index -> {robot: detections} for the ``missing`` robots (no record of their own),
+    where their search is known from the mission's ``reports``: those the last observation
+    exchanged came from its first search (the search phase just before that exchange), unless
+    the robot searched again since (it saw nobody, and a new first report replaced its own).
+    A report that saw nobody saw nobody in every search it replaced; one that saw someone is
+    left out when searches again followed (whose it is is not known)."""
+    if not missing or not reports:
+        return {}
+    ends = [
+        k
+        for k, p in enumerate(phases)
+        if p["name"] == "exchange" and _ALL_REPORTS.match(str(p.get("summary") or ""))
+    ]
+    if not ends or ends[-1] == 0 or phases[ends[-1] - 1]["name"] != "search":
+        return {}
+    search = ends[-1] - 1
+    again = any(p["name"] == "search" for p in phases[search + 1 :])
+    count = {int(r["id"]): int(r["count"]) for r in reports}
+    known = {j: count[j] for j in missing if j in count and (count[j] == 0 or not again)}
+    return {search: known} if known else {}
 
 
 def _merge_truth(
@@ -1126,13 +1167,18 @@ _DETECTIONS = re.compile(r"^(\d+) detections? \((.*)\)$")
 _CORRECTIONS = re.compile(r"^(\d+) parents? found, (\d+) corrections? walked(.*)$")
 
 
-def _merged_summary(mine: str, others: list[str]) -> str:
-    """A search's and a correction's summary counts what every agent did with its own robot."""
+def _merged_summary(mine: str, others: list[str], unrecorded: dict[int, int] | None = None) -> str:
+    """A search's and a correction's summary counts what every agent did with its own robot;
+    a search's, also the ``unrecorded`` robots' detections (robot -> count: agents that left no
+    record), in robot order."""
     every = [mine, *others]
     found = [_DETECTIONS.match(s) for s in every]
     if all(found):
-        parts = [m.group(2) for m in found if m and m.group(2)]
-        total = sum(int(m.group(1)) for m in found if m)
+        extra = unrecorded or {}
+        parts = [part for m in found if m and m.group(2) for part in m.group(2).split(", ")]
+        parts += [f"{j}: {c}" for j, c in extra.items()]
+        parts.sort(key=lambda part: int(part.split(":")[0]))
+        total = sum(int(m.group(1)) for m in found if m) + sum(extra.values())
         return f"{counted(total, 'detection')} ({', '.join(parts)})"
     walked = [_CORRECTIONS.match(s) for s in every]
     if all(walked):
