@@ -759,6 +759,24 @@ def test_the_merged_search_counts_a_killed_robot_from_its_report(tmp_path, again
         assert record["phases"][3]["summary"] == "2 detections (0: 1, 1: 1)"
 
 
+def test_the_merged_walk_says_the_robot_fleet_up_killed_was_killed(tmp_path):
+    """The agents saw robot 2's agent gone; fleet up, which killed it, says so."""
+    import numpy as np
+
+    from fleetform.agent._up import merge_records
+
+    for i in (0, 1):
+        rec = _searched_record(i, 2)
+        rec["phases"].append(
+            {"name": "walk", "sim_seconds": 7.0, "notes": [],
+             "summary": "2 robots walked; robot 2 stopped (its agent is gone)"}
+        )  # fmt: skip
+        (tmp_path / f"agent-{i}.json").write_text(json.dumps(rec))
+    poses = np.zeros((3, 3))
+    record = merge_records(tmp_path, 3, {0: 1, 1: 1, 2: -9}, poses, poses, 2, 4)
+    assert record["phases"][-1]["summary"] == "2 robots walked; robot 2 stopped (killed)"
+
+
 @pytest.mark.parametrize("bad", [float("inf"), float("nan"), -1.0])
 def test_the_library_refuses_waits_that_never_end(bad):
     """--settle inf and --discover inf ended in time.sleep's OverflowError (a traceback); the

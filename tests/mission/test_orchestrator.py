@@ -474,3 +474,46 @@ def test_a_fleet_whose_every_detection_is_ambiguous_is_said_to_be_ambiguous():
 
     why = mission_module._not_ready(EveryDetectionAmbiguous())  # type: ignore[arg-type]
     assert why == "3 detection(s) fit two identifications"
+
+
+class DiesInWalk(ScriptedFleet):
+    """An agent's view: robot ``dead``'s agent dies as the walk begins (``AgentFleet.gone``),
+    the others walk on without it; nobody measures or moves it after."""
+
+    def __init__(self, positions: Any, dead: int) -> None:
+        super().__init__(positions)
+        self.dead = dead
+        self.gone: set[int] = set()
+
+    def walk(self, trajectories, ctx):
+        self.gone.add(self.dead)
+        return super().walk([t for t in trajectories if int(t.robot) != self.dead], ctx)
+
+    def measure(self, robot, expected, gate, samples, ctx, neighbour=None):
+        if robot in self.gone or neighbour in self.gone:
+            return None
+        return super().measure(robot, expected, gate, samples, ctx, neighbour)
+
+    def correct(self, commands, face_deg, ctx):
+        return super().correct(
+            {i: c for i, c in commands.items() if i not in self.gone}, face_deg, ctx
+        )
+
+
+def test_a_robot_whose_agent_died_in_the_walk_is_not_said_to_have_walked_nor_corrected():
+    """fleet up --robots 3 --seed 4 --kill 2@walk --on-death continue: the walk said "3 robots
+    walked" though robot 2 never left its start, and the failure "correct: robot 2: ended 47.6 cm
+    from its place", a phase robot 2 never reached."""
+    plan = run_mission(ScriptedFleet(TRIANGLE)).plan
+    followers = [t for t in plan.trajectories if t.robot != plan.leader]
+    dead = int(max(followers, key=lambda t: t.distance).robot)  # (18 cm from its place)
+    result = run_mission(DiesInWalk(TRIANGLE, dead))
+    assert not result.success
+    walk = next(p for p in result.phases if p.name == "walk")
+    assert walk.summary == f"2 robots walked; robot {dead} stopped (its agent is gone)"
+    failure = result.to_json()["failure"]
+    assert failure.startswith(f"walk: robot {dead}: its agent gone, it stopped "), failure
+    assert " cm from its place relative to its parent robot " in failure
+    # noted in the walk, where it stopped, not in the correction it had no part in
+    assert walk.notes == [{"robot": dead, "what": failure.split(": ", 2)[2]}]
+    assert not [n for n in result.phases[-1].notes if "from its place" in n["what"]]

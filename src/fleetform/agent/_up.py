@@ -926,6 +926,11 @@ def merge_records(
     # fleet up had): the fleet's record says so only when fleet up itself was interrupted
     base["interrupted"] = None
     _merge_phases(base["phases"], records, n=n, reports=base.get("reports") or [])
+    if killed is not None and killed not in records:  # (what the agents saw is what fleet up did)
+        for phase in base["phases"]:
+            phase["summary"] = str(phase.get("summary") or "").replace(
+                f"robot {killed} stopped (its agent is gone)", f"robot {killed} stopped (killed)"
+            )
     truth = base.get("truth")
     if truth is not None:
         from fleetform.mission._mission import final_errors

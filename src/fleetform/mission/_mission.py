@@ -448,6 +448,9 @@ class _Mission:
         self._phase_clock0 = [0.0] * self.n
         self._waited = [0.0] * self.n
         self._phase_wall0 = 0.0
+        # Robots the fleet goes on without (an agent's peer that died, ``AgentFleet.gone``): the
+        # index in ``phases`` of the phase each stopped in, which its error is said in.
+        self.stopped_in: dict[int, int] = {}
         self._memo: dict[str, Any] = {}
         self.interrupted: dict[str, Any] | None = None
         self._parsed: dict[str, list[Report]] = {}  # ``_received``'s parses, by what was received
@@ -516,10 +519,16 @@ class _Mission:
         phase.sim_seconds = max(deltas, default=0.0)
         phase.wall_seconds = time.perf_counter() - self._phase_wall0
         self.t_mission += phase.sim_seconds
+        for j in sorted(self.gone() - set(self.stopped_in)):
+            self.stopped_in[j] = len(self.phases)
         self.phases.append(phase)
         self._phase = None
         if self.progress is not None:
             self.progress("end", phase)
+
+    def gone(self) -> set[int]:
+        """The robots the fleet goes on without (their agents died): none in one process."""
+        return {int(j) for j in getattr(self.fleet, "gone", ())}
 
     def interrupted_by(self, signal_name: str) -> str:
         """Ctrl-C or a stop signal ended the mission (the fleet told to stop): noted in the phase
@@ -930,10 +939,21 @@ class _Mission:
     def walk(self, plan: Plan) -> bool:
         """Every robot walks its trajectory under the plan's schedule; False if one was blocked."""
         phase = self.begin("walk", f"trajectories, {plan.schedule}")
+        gone = self.gone()
         blocked = self._count_contacts(self.fleet.walk(list(plan.trajectories), self))
-        phase.summary = counted(len(plan.trajectories), "robot walked", "robots walked") + (
+        # (a robot whose agent died on the way stopped where it was: it did not walk its own)
+        stopped = sorted((self.gone() - gone) & {int(t.robot) for t in plan.trajectories})
+        walked = len(plan.trajectories) - len(stopped)
+        phase.summary = counted(walked, "robot walked", "robots walked") + (
             " (blocked)" if blocked else ""
         )
+        if stopped:
+            who = ", ".join(map(str, stopped))
+            phase.summary += (
+                f"; robot {who} stopped (its agent is gone)"
+                if len(stopped) == 1
+                else f"; robots {who} stopped (their agents are gone)"
+            )
         return not blocked
 
     def back_off(self, plan: Plan, since: int) -> None:
@@ -1621,15 +1641,23 @@ def _shortfall(m: _Mission, errors: list[dict[str, Any]], tol: float) -> str:
     if not errors:
         return f"{last.name}: no follower's place could be measured"
     off = sorted((e for e in errors if e["error_m"] > tol), key=lambda e: -e["error_m"])
+
+    def where(e: dict[str, Any]) -> Phase:
+        # a robot whose agent died stopped in that phase: the later ones were not its own
+        k = m.stopped_in.get(int(e["robot"]))
+        return last if k is None else m.phases[k]
+
     for e in off:
-        last.notes.append({"robot": e["robot"], "what": _off_by(e, tol)})
+        where(e).notes.append({"robot": e["robot"], "what": _off_by(e, tol, m.stopped_in)})
     worst = off[0]
     more = f"; {len(off) - 1} more follower(s) beyond it" if len(off) > 1 else ""
-    return f"{last.name}: robot {worst['robot']}: {_off_by(worst, tol)}{more}"
+    return f"{where(worst).name}: robot {worst['robot']}: {_off_by(worst, tol, m.stopped_in)}{more}"
 
 
-def _off_by(error: dict[str, Any], tol: float) -> str:
+def _off_by(error: dict[str, Any], tol: float, stopped_in: Mapping[int, int]) -> str:
+    """How far a follower ended from its place; one whose agent died, where it stopped."""
+    ended = "its agent gone, it stopped" if int(error["robot"]) in stopped_in else "ended"
     return (
-        f"ended {error['error_m'] * 100:.1f} cm from its place relative to its parent robot "
+        f"{ended} {error['error_m'] * 100:.1f} cm from its place relative to its parent robot "
         f"{error['parent']} (tolerance {tol * 100:.0f} cm)"
     )
