@@ -689,3 +689,130 @@ def test_run_missions_arguments_of_the_wrong_kind_are_refused_before_anything(kw
     with pytest.raises(InputError, match=re.escape(words)):
         run_mission(robots, **kw)
     assert all(r.calls == [] for r in robots)
+
+
+class _Clocked(_Still):
+    """A still robot on a clock of its own: 0.1 s per picture, a turn at 30 deg/s; its inertial
+    unit follows its turns. Its pictures take a little wall time too (a search is not instant)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.t = 0.0
+        self._body = 0.0
+
+    def capture(self) -> Any:
+        import time
+
+        time.sleep(0.002)
+        self.t += 0.1
+        return super().capture()
+
+    def rotate(self, deg: float) -> None:
+        self.t += abs(deg) / 30.0
+        self._body += deg
+        super().rotate(deg)
+
+    def imu_yaw(self) -> float:
+        return self._body
+
+
+def _mission_of(fleet: Any) -> Any:
+    from fleetform.mission import InProcessBus
+    from fleetform.mission import _mission as mission_module
+
+    profile = mission_module.get_profile("nao")
+    return mission_module._Mission(
+        fleet,
+        profile,
+        MissionParams(),
+        InProcessBus(),
+        mission_module.LocalizeSettings.from_profile(profile),
+        None,
+    )
+
+
+def _one_search_s() -> float:
+    bot = _Clocked()
+    RobotFleet([bot], clock=lambda _k: bot.t).search([0], first=False, ctx=_Ctx())
+    return bot.t
+
+
+def test_robots_that_search_in_turns_search_in_turns_on_the_clock():
+    """The robots search one after the other (none turns in another's pictures), but the clock
+    had them search together: a 5-robot scene's search said 19.4 s, one robot's search."""
+    bots = [_Clocked() for _ in range(3)]
+    fleet = RobotFleet(bots, clock=lambda k: bots[k].t)
+    m = _mission_of(fleet)
+    m.begin("search", "in turns")
+    fleet.search([0, 1, 2], first=False, ctx=m)
+    ends = [m.now(i) for i in range(3)]
+    m.end()
+    one = _one_search_s()
+    assert m.phases[-1].sim_seconds == pytest.approx(3 * one)
+    assert ends == pytest.approx([one, 2 * one, 3 * one])  # each after the one before
+
+
+def test_agents_that_search_in_turns_count_the_turns_on_every_agents_clock():
+    """fleet up: every agent's search phase lasted one search, as in one process."""
+    import threading
+
+    from fleetform.mission import AgentFleet
+
+    class Hub:
+        """Three agents' states, in memory: every agent always alive."""
+
+        def __init__(self) -> None:
+            self.states: dict[int, dict[str, Any]] = {}
+            self.cond = threading.Condition()
+
+    class Peers:
+        def __init__(self, hub: Hub, me: int) -> None:
+            self.hub, self.me = hub, me
+
+        def set_state(self, state: dict[str, Any]) -> None:
+            with self.hub.cond:
+                self.hub.states[self.me] = dict(state)
+                self.hub.cond.notify_all()
+
+        def states(self) -> dict[int, dict[str, Any]]:
+            with self.hub.cond:
+                return {j: dict(s) for j, s in self.hub.states.items() if j != self.me}
+
+        def alive(self) -> set[int]:
+            return {0, 1, 2}
+
+        def ask(self, ids: Any) -> None:
+            pass
+
+        def wait(self, timeout_s: float) -> None:
+            with self.hub.cond:
+                self.hub.cond.wait(timeout_s)
+
+        def on_death(self, callback: Any) -> None:
+            pass
+
+    hub = Hub()
+    bots = [_Clocked() for _ in range(3)]
+    took: dict[int, Any] = {}
+
+    def agent(i: int) -> None:
+        fleet = AgentFleet(
+            i, 3, bots[i], Peers(hub, i), clock=lambda _k: bots[i].t, barrier_timeout_s=20.0
+        )
+        m = _mission_of(fleet)
+        try:
+            fleet.barrier("start")
+            m.begin("search", "in turns")
+            fleet.search([0, 1, 2], first=False, ctx=m)
+            m.end()
+            took[i] = m.phases[-1].sim_seconds
+        except Exception as exc:  # noqa: BLE001 - the test reads it
+            took[i] = exc
+
+    threads = [threading.Thread(target=agent, args=(i,), daemon=True) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60.0)
+    assert not any(t.is_alive() for t in threads)
+    assert took == {i: pytest.approx(3 * _one_search_s()) for i in range(3)}

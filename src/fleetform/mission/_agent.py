@@ -254,11 +254,17 @@ class AgentFleet:
         self.local.stop()
 
     def search(self, who: Sequence[int], *, first: bool, ctx: Context) -> dict[int, Report]:
-        """The robots in ``who`` search one at a time, in that order; this robot's report."""
+        """The robots in ``who`` search one at a time, in that order; this robot's report.
+
+        On the clock too, as in one process: robot j's turn begins when the searches before it
+        have ended, by the clocks their states gave at the barrier before j's turn (j's own
+        still from before its search, which comes after that barrier)."""
         out: dict[int, Report] = {}
         for j in who:
             if j == self.me:
-                out.update(self.local.search([j], first=first, ctx=ctx))
+                out.update(self.local.search([j], first=first, ctx=ctx))  # (waits its turn)
+            else:
+                ctx.wait_for_everyone([j])
             self.barrier(f"search {j}", needs_everyone=True)
         return out
 

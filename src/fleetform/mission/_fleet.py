@@ -655,6 +655,10 @@ class RobotFleet:
         error on a half turn has a sign (the world's parallax, a gyro's scale), so that turns
         one way add up. Five NAOs in a row that searched four times had their headings off by 1.4
         to 7.7 degrees turning one way, by 1.1 at most turning both ways.
+
+        The robots search one at a time, in the order of ``who`` (a robot turning in another's
+        picture would change what that one sees), and so on the clock: each one waits for the
+        searches before it (``ctx.wait_for_everyone``), and the phase lasts their sum.
         """
         from fleetform.localize import report_from_observations
         from fleetform.localize._report import RANGE_SLACK
@@ -663,6 +667,7 @@ class RobotFleet:
         out: dict[int, Report] = {}
         far = self.sensing_range * (1.0 + RANGE_SLACK)  # (report_from_observations' too)
         for i in who:
+            ctx.wait_for_everyone([i])  # (its turn: every search before it has ended)
             params = self.search_params
             if self._searches[i] % 2:
                 params = replace(params, turn_deg=-params.turn_deg)
