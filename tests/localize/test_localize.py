@@ -272,6 +272,19 @@ def test_a_large_fleets_pieces_are_summed_up_in_the_message_and_listed_in_the_er
     assert len(ei.value.must_search) == 85 and "... (85 in all) must search again" in message
 
 
+def test_the_not_ready_text_is_the_errors_and_may_end_otherwise():
+    """A mission with no search left ends the explanation with what became of the robots, not
+    with a search that will not come."""
+    loc = localize(simulate_reports(np.array([[0.0, 0.0], [1.0, 0.0], [50.0, 0.0]])))
+    with pytest.raises(DisconnectedFleetError) as ei:
+        _ = loc.positions
+    assert loc.not_ready_text() == str(ei.value)
+    assert str(ei.value).endswith("; robots 2 must search again")
+    then = loc.not_ready_text(then="robot 2 was not localized")
+    assert then == str(ei.value).replace("robots 2 must search again", "robot 2 was not localized")
+    assert localize(simulate_reports(np.array([[0.0, 0.0], [1.0, 0.0]]))).not_ready_text() == ""
+
+
 def test_single_robot_is_its_own_frame():
     loc = localize([Report(id=5, neighbors=np.zeros((0, 2)))])
     assert loc.ready and loc.common_frame_robot == 5

@@ -171,6 +171,9 @@ class _AmbiguousForever:
     def partial_positions(self):
         return np.zeros((3, 2))
 
+    def not_ready_text(self, then=None):
+        return f"1 detection(s) fit two identifications: {then or 'robots 0 must search again'}"
+
     @property
     def positions(self):
         from fleetform.errors import DisconnectedFleetError
@@ -461,6 +464,23 @@ def test_a_fleet_where_nobody_sees_anybody_searches_again_then_says_so():
     names = [p.name for p in result.phases]
     assert names.count("search") == 3 and names.count("exchange") == 3
     assert all(p.summary for p in result.phases if p.name in ("search", "exchange"))
+
+
+def test_a_robot_that_still_sees_nobody_is_said_not_localized_not_sent_to_search_again():
+    """A robot far from the others searched twice more, then the mission ended with "...; robots
+    3 must search again", a search that never came."""
+    fleet = ScriptedFleet([*TRIANGLE, (5.0, 5.0)])
+    result = run_mission(fleet)
+    assert not result.success and result.plan is None
+    assert result.failure.startswith("localize: the fleet is not connected: robot(s) 3 have no ")
+    assert result.failure.endswith("; robot 3 was not localized (it sees nobody)")
+    assert "must search again" not in result.failure
+    names = [p.name for p in result.phases]
+    assert names.count("search") == 3  # the first, and 2 rounds again
+    last = result.phases[-1]
+    noted = {"robot": 3, "what": "not localized (robot(s) [3] have no identified neighbour)"}
+    assert last.name == "localize" and noted in last.notes
+    assert not [n for n in last.notes if "must search again" in n["what"]]
 
 
 def test_a_fleet_whose_every_detection_is_ambiguous_is_said_to_be_ambiguous():

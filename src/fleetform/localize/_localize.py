@@ -276,31 +276,36 @@ class Localization:
         fleetform.errors.DisconnectedFleetError
             If the fleet is not ready; it names the pieces and who must search again.
         """
-        if self.disagreements and len(self.components) == 1:
+        text = self.not_ready_text()
+        if text:
             raise DisconnectedFleetError(
-                f"the identification disagrees with its map in {self.disagreements} place(s), "
-                "some identities are likely wrong: robots "
-                f"{_listed(self.must_search)} must search again{self.unseen_text()}",
+                text,
                 components=[list(c) for c in self.components],
                 must_search=list(self.must_search),
+            )
+        return self._positions.copy()
+
+    def not_ready_text(self, then: str | None = None) -> str:
+        """Why ``positions`` is refused, as its DisconnectedFleetError says it, ending with who
+        must search again, or with ``then`` instead (a mission with no search left says what
+        became of them); "" when the positions are there to take."""
+        then = then or f"robots {_listed(self.must_search)} must search again"
+        if self.disagreements and len(self.components) == 1:
+            return (
+                f"the identification disagrees with its map in {self.disagreements} place(s), "
+                f"some identities are likely wrong: {then}{self.unseen_text()}"
             )
         if self.unexplained:
-            raise DisconnectedFleetError(
-                f"{self.unexplained_text()} robots {_listed(self.must_search)} must search again",
-                components=[list(c) for c in self.components],
-                must_search=list(self.must_search),
-            )
+            return f"{self.unexplained_text()} {then}"
         if not self.ready and self.ambiguous:
             # (a symmetric layout: every detection ambiguous leaves every robot without an
             # identified neighbour, which said "not connected" rather than why)
             pieces = (
                 f", the fleet in {len(self.components)} pieces" if len(self.components) > 1 else ""
             )
-            raise DisconnectedFleetError(
+            return (
                 f"{len(self.ambiguous)} detection(s) fit two identifications and are left "
-                f"unidentified{pieces}: robots {_listed(self.must_search)} must search again",
-                components=[list(c) for c in self.components],
-                must_search=list(self.must_search),
+                f"unidentified{pieces}: {then}"
             )
         if not self.ready:
             shown = self.components[:_LISTED_PIECES]
@@ -309,13 +314,11 @@ class Localization:
                 pieces += f"; ... ({len(self.components) - len(shown)} more)"
             lonely = [c[0] for c in self.components if len(c) == 1]
             what = f"robot(s) {_listed(lonely)} have no identified neighbour; " if lonely else ""
-            raise DisconnectedFleetError(
+            return (
                 f"the fleet is not connected: {what}pair graph in {len(self.components)} pieces "
-                f"{pieces}; robots {_listed(self.must_search)} must search again",
-                components=[list(c) for c in self.components],
-                must_search=list(self.must_search),
+                f"{pieces}; {then}"
             )
-        return self._positions.copy()
+        return ""
 
     def partial_positions(self) -> FloatArray:
         """(N, 2) positions of the common frame robot's piece, NaN for everyone else, metres."""

@@ -786,10 +786,10 @@ class _Mission:
             # close; the 2D study's discs can
             cameras = getattr(self.fleet, "camera_range", None) is not None
             why = _not_ready(loc, CAMERA_NEAR_M if cameras else None)
-            for r in loc.must_search:
-                self.note(int(r), f"must search again ({why})")
             if rounds == self.params.rescan_rounds:
                 break
+            for r in loc.must_search:
+                self.note(int(r), f"must search again ({why})")
             who = [int(r) for r in loc.must_search]
             phase.summary = f"not ready ({why}): robots {who} search again"
             self._search_again(who)
@@ -809,14 +809,33 @@ class _Mission:
                 where=loc.partial_positions(),  # a camera misses robots in range
             )
             if step is not None:
+                for r in loc.must_search:
+                    self.note(int(r), f"must search again ({why})")
                 phase.summary = f"not ready ({why}): robot {step[0]} steps aside"
                 return loc, step
+        # No search comes any more: what became of the robots, not that they must search again.
+        for r in loc.must_search:
+            self.note(int(r), f"not localized ({why})")
         phase.summary = f"not ready: {why}"
-        try:
-            loc.positions  # noqa: B018 - raises the localization's own explanation
-        except FleetformError as exc:
-            raise MissionFailed("localize", str(exc)) from None
-        raise MissionFailed("localize", why)
+        text = loc.not_ready_text(then=self._not_localized(loc))
+        raise MissionFailed("localize", text or why)
+
+    def _not_localized(self, loc: Localization) -> str:
+        """ "robot 3 was not localized (it sees nobody)": the end of a failure that leaves the
+        robots that must search again without a search."""
+        who = [int(r) for r in loc.must_search]
+        blind = [r for r in who if any(rep.id == r and rep.count == 0 for rep in self.reports)]
+        if len(who) == 1:
+            return f"robot {who[0]} was not localized" + (" (it sees nobody)" if blind else "")
+
+        def listed(ids: list[int], limit: int = 10) -> str:
+            more = f", ... ({len(ids)} in all)" if len(ids) > limit else ""
+            return ", ".join(map(str, ids[:limit])) + more
+
+        if not blind:
+            return f"robots {listed(who)} were not localized"
+        sees = "sees" if len(blind) == 1 else "see"
+        return f"robots {listed(who)} were not localized ({listed(blind)} {sees} nobody)"
 
     def _blind_hint(self) -> str:
         """What to check when robots with cameras, all driven here, recognised no NAO in any
