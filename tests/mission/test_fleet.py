@@ -461,6 +461,31 @@ def test_a_saved_frames_label_gives_the_head_yaw_it_had_and_its_name_the_rounded
     assert frame.name == "robot2_theta180_yaw-048"
 
 
+def test_a_frames_theta_is_the_robots_own_and_the_docs_say_so():
+    """frames/robotN_thetaTTT_...: TTT is the robot's compass estimate in its own fixed frame
+    (000 before the half turn, 180 after it, whichever way it faced in the world), and
+    docs/mission.md never said what TTT was."""
+    from pathlib import Path
+
+    from fleetform.mission import SavedFrame
+    from fleetform.sim import RobotSpec, Scene
+
+    # facing west in the world: its own north is the way it faced at the start
+    scene = Scene(
+        robots=[RobotSpec(x=0.0, y=0.0, theta_deg=90.0), RobotSpec(x=0.6, y=0.3, theta_deg=90.0)]
+    )
+    with World.from_scene(scene, rng=0) as world:
+        fleet = RobotFleet(world.robots, frames_per_robot=30)
+        fleet.search([0], first=True, ctx=_Ctx())
+    assert fleet.frames
+    assert {f.name.split("_")[1] for f in fleet.frames} <= {"theta000", "theta359", "theta180"}
+    frame = SavedFrame(2, -47.8, -179.8, np.zeros((2, 2, 3), np.uint8), [])
+    assert frame.name.startswith("robot2_theta180_") and "theta -180" in frame.caption
+    docs = (Path(__file__).parents[2] / "docs" / "mission.md").read_text()
+    row = next(line for line in docs.splitlines() if line.startswith("| `frames/robotK_theta"))
+    assert "`TTT` its orientation" in row and "in its own fixed frame, not the world's" in row
+
+
 def test_a_robot_whose_set_head_yaw_takes_no_strict_serves_the_mission():
     """The fleet passed strict=False to every set_head_yaw, and a robot written as
     set_head_yaw(self, deg) failed its first search; strict is passed only when asked for."""
