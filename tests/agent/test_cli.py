@@ -777,6 +777,26 @@ def test_the_merged_walk_says_the_robot_fleet_up_killed_was_killed(tmp_path):
     assert record["phases"][-1]["summary"] == "2 robots walked; robot 2 stopped (killed)"
 
 
+def test_an_agents_record_gives_its_own_robots_heading_error_and_the_docs_say_so():
+    """An agent's record held max_heading_error_deg, named as the fleet's largest, for its own
+    robot only (the others have no final pose in it); docs/formats.md did not say so."""
+    from pathlib import Path
+
+    from fleetform.mission._mission import final_errors
+
+    plan = {"leader": 0, "pyramid_frame": {"beta_deg": 0.0}, "trajectories": []}
+    truth = {"final": [None, [1.0, 0.5, 3.0], None], "common_to_world": [0.0, 0.0, 0.0]}
+    got = final_errors(truth, plan, measured=True)
+    assert got["heading_errors_deg"][0] is None and got["heading_errors_deg"][2] is None
+    assert got["max_heading_error_deg"] == abs(got["heading_errors_deg"][1])
+    assert got["leader_error_m"] is None  # (robot 0 leads: not this agent's)
+    formats = (Path(__file__).parents[2] / "docs" / "formats.md").read_text()
+    section = formats[formats.index("### fleetform agent --record") :]
+    section = " ".join(section[: section.index("\n## ")].split())
+    assert "`max_heading_error_deg` is its own robot's, not the fleet's largest" in section
+    assert "`leader_error_m` is null unless it drives the leader" in section
+
+
 @pytest.mark.parametrize("bad", [float("inf"), float("nan"), -1.0])
 def test_the_library_refuses_waits_that_never_end(bad):
     """--settle inf and --discover inf ended in time.sleep's OverflowError (a traceback); the
