@@ -389,6 +389,30 @@ def test_the_merged_correction_summary_counts_every_agents_robot(summaries, merg
     assert phases[0]["summary"] == merged
 
 
+@pytest.mark.parametrize("first_noted", [True, False])
+def test_the_merged_notes_keep_those_about_a_robot_whose_agent_left_no_record(first_noted):
+    """fleet up --robots 3 --seed 4 --kill 2@walk --on-death continue: agents 0 and 1 both noted
+    robot 2's distance from its place in the walk, but the merged walk had no notes (only the
+    lowest id's notes about itself and each agent's about its own robot were kept)."""
+    from fleetform.agent._up import _merge_phases
+
+    dead = {"robot": 2, "what": "its agent gone, it stopped 47.6 cm from its place"}
+    fleet = {"robot": None, "what": "the fleet's own"}
+
+    def record(i: int, notes: list[dict]) -> dict:
+        own = {"robot": i, "what": f"robot {i}'s own"}
+        phase = {"name": "walk", "sim_seconds": 7.0, "notes": [fleet, own, *notes], "summary": ""}
+        return {"phases": [phase]}
+
+    records = {0: record(0, [dead] if first_noted else []), 1: record(1, [dead])}
+    phases = [dict(records[0]["phases"][0])]
+    _merge_phases(phases, records, n=3)
+    assert phases[0]["notes"] == [
+        fleet, {"robot": 0, "what": "robot 0's own"}, *([dead] if first_noted else []),
+        {"robot": 1, "what": "robot 1's own"}, *([] if first_noted else [dead]),
+    ]  # fmt: skip
+
+
 def _ended_record(i: int, success: bool = True) -> dict:
     """An agent's record written at fleet up's SIGTERM while it waited for the others' end: its
     mission had ended (no ``interrupted``), its ``agent`` part only what a signal leaves."""

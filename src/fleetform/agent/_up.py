@@ -1081,15 +1081,20 @@ def _merge_phases(
     reports: list[dict[str, Any]] | None = None,
 ) -> None:
     """The lowest id's phases, each with the longest simulated time of any agent's same phase,
-    every robot's notes from its own agent, and the agents' summaries merged: a robot of the
-    ``n`` whose agent left no record (killed) counted in a search from its one of ``reports``
-    (the mission's, ``_unrecorded_searches``)."""
+    every robot's notes from its own agent (those about a robot whose agent left no record, from
+    the lowest id that has any: every agent notes a dead robot, each the same), and the agents'
+    summaries merged: a robot of the ``n`` whose agent left no record (killed) counted in a
+    search from its one of ``reports`` (the mission's, ``_unrecorded_searches``)."""
     first = min(records)
     unrecorded = _unrecorded_searches(
         phases, [j for j in range(n) if j not in records], reports or []
     )
+    recorded = set(records)
+    others = recorded - {first}
     for p_index, phase in enumerate(phases):
-        notes = [f for f in phase["notes"] if f["robot"] in (None, first)]
+        # the fleet's notes (robot None), the lowest id's robot's, and those about the dead
+        notes = [f for f in phase["notes"] if f["robot"] not in others]
+        dead_noted = {f["robot"] for f in notes} - recorded - {None}
         for i, rec in sorted(records.items()):
             if i == first or p_index >= len(rec["phases"]):
                 continue
@@ -1098,6 +1103,10 @@ def _merge_phases(
                 continue
             phase["sim_seconds"] = max(phase["sim_seconds"], other["sim_seconds"])
             notes += [f for f in other["notes"] if f["robot"] == i]
+            # a dead robot no lower id noted (once: every agent notes it)
+            new = {f["robot"] for f in other["notes"]} - recorded - dead_noted - {None}
+            notes += [f for f in other["notes"] if f["robot"] in new]
+            dead_noted |= new
         phase["notes"] = notes
         phase["summary"] = _merged_summary(
             phase["summary"],
