@@ -833,3 +833,102 @@ def test_the_library_refuses_waits_that_never_end(bad):
         check_roster("lab", 0, None, bad)
     with pytest.raises(InputError, match="settle: must be 0 to 10 seconds"):
         NaoqiRobot("tcp://127.0.0.1:1", settle_s=bad)
+
+
+@pytest.mark.parametrize(
+    ("phase", "what", "when", "due"),
+    [
+        ("search", "search 1", "search", True),
+        # fleet up --kill 1@search: the observer had not heard robot 1 in its search; its next
+        # states were past it, and the kill never came (exit 0, faults.kill null, nothing said)
+        ("exchange", "reports", "search", True),
+        ("plan", "plan", "search", True),
+        ("correct", "correct 1", "search", True),
+        ("search", "search 0", "localize", False),
+        ("localize", "localize", "plan", False),
+        ("walk", "walk 0 start", "walk", False),
+        ("walk", "walk 0 step 1", "walk", True),
+        ("back-off", "back-off", "walk", True),
+        ("turn", "turn", "walk", True),
+        ("turn", "turn", "correct", False),
+        ("ended", "end", "search", False),  # its mission is over: nothing left to kill it in
+        (None, None, "search", False),
+    ],
+)  # fmt: skip
+def test_a_kill_is_due_at_its_phase_or_the_first_state_heard_past_it(phase, what, when, due):
+    from fleetform.agent._up import _kill_due
+
+    st = {} if phase is None else {"attempt": 0, "phase": phase, "what": what}
+    assert _kill_due(st, when) is due
+
+
+class _FakeAgent:
+    """An agent process that runs for ``polls`` polls (a Popen's poll, kill and wait)."""
+
+    def __init__(self, polls: int) -> None:
+        self.left, self.returncode = polls, None
+
+    def poll(self):
+        if self.returncode is None:
+            self.left -= 1
+            if self.left <= 0:
+                self.returncode = 0
+        return self.returncode
+
+    def kill(self):
+        self.returncode = -9
+
+    def wait(self, timeout=None):
+        return self.returncode
+
+
+def _watched(states_seen: list[dict], kill: tuple[int, str]):
+    """``_watch`` over two fake agents whose states the observer hears one poll at a time."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from fleetform.agent._up import FleetRun, _faults_record, _watch
+
+    heard = iter(states_seen)
+    last: list[dict] = [{}]
+
+    def states():
+        last[0] = next(heard, last[0])
+        return last[0]
+
+    started = SimpleNamespace(
+        agents={0: _FakeAgent(len(states_seen)), 1: _FakeAgent(len(states_seen))},
+        observer=SimpleNamespace(states=states, wait=lambda _s: None),
+        server=SimpleNamespace(poll=lambda: None),
+        poses=lambda: np.zeros((2, 3)),
+    )
+    run, events = FleetRun(record={}, exit_codes={}), []
+    _watch(
+        started, {0: [], 1: []}, Path("."), run, kill=kill, restart_after_s=None,
+        deadline=float("inf"), on_state=None, on_event=events.append,
+    )  # fmt: skip
+    return run, events, _faults_record(run, 0.0, 0.0, "continue", kill)
+
+
+def test_a_kill_whose_phase_was_not_heard_comes_at_the_next_state():
+    run, events, faults = _watched(
+        [{1: {"phase": "exchange", "what": "reports"}}] * 3, kill=(1, "search")
+    )
+    assert run.killed == 1 and [e.kind for e in events] == ["killed"]
+    assert events[0].startswith("robot 1: killed (--kill 1@search) ") and "in exchange" in events[0]
+    assert faults["kill"]["robot"] == 1 and faults["kill_not_done"] is None
+
+
+def test_a_kill_the_fleet_ended_before_is_said_and_recorded():
+    ended = {0: {"phase": "ended", "what": "end"}, 1: {"phase": "ended", "what": "end"}}
+    run, events, faults = _watched([ended] * 3, kill=(1, "search"))
+    assert run.killed is None and faults["kill"] is None
+    assert [(e.kind, e.robot) for e in events] == [("not killed", 1)]
+    assert events[0] == (
+        "robot 1: not killed (--kill 1@search): its agent ended its mission before fleet up "
+        "heard it at search or later; its agent exited with code 0"
+    )
+    assert faults["kill_not_done"] == {
+        "robot": 1, "when": "search", "why": events[0].split(": ", 2)[2],
+    }  # fmt: skip

@@ -73,11 +73,15 @@ class FleetRun:
     #: furthest on when it died, by the states heard, ``_working_phase``; None when every agent
     #: heard of had ended its mission, or no state had been heard yet) and ``exit_code``
     server_died: dict[str, Any] | None = None
+    #: why the ``--kill`` asked for was not done (the fleet ended first, ``_kill_missed``), the
+    #: record's ``faults.kill_not_done``; None when it was, or none was asked for
+    kill_missed: str | None = None
 
 
 class FleetEvent(str):
     """A line ``fleet_up`` gives ``on_event``: the text to show, and what it says as data,
-    ``kind`` ("killed", "restarted" or "rejoined") and ``robot`` (a display that keeps count of
+    ``kind`` ("killed", "restarted", "rejoined" or "not killed": the fleet ended before the kill
+    was due) and ``robot`` (a display that keeps count of
     the dead need not read the text)."""
 
     kind: str
@@ -180,12 +184,13 @@ def fleet_up(
     are given ``SERVER_GONE_S`` to end.
 
     ``kill`` (id, when) kills that agent (SIGKILL) as it reaches ``when``: "walk" (its first
-    walking step) or a phase's name; ``restart_after_s`` starts it again that long after (it
+    walking step) or a phase's name (or, not heard there, at the first state heard past it; one
+    the fleet ended before is said, "not killed", and is ``faults.kill_not_done``); ``restart_after_s`` starts it again that long after (it
     rejoins with its state file; give ``on_death="rejoin"``). ``on_state`` is called with every
     agent's latest state as they change (the live display), ``on_event`` with a line for each
     fault as it happens (a ``FleetEvent``: a str, with ``kind`` and ``robot``): the kill (the
-    robot, when, its phase and attempt, what the others do), the restart, and the fleet
-    beginning again once the killed agent rejoined.
+    robot, when, its phase and attempt, what the others do), the restart, the fleet
+    beginning again once the killed agent rejoined, and a kill not done.
 
     Raises InputError before anything starts for bad faults, or a ``profile`` (a built-in's name
     or a profile file) the agents would refuse: unreadable, or with a radius below a NAO's body.
@@ -626,6 +631,17 @@ def _watch(
                     poses_at_2s = started.poses()
             check_at = None if poses_at_2s is None else check_at
         observer.wait(0.05)
+    if kill is not None and run.killed is None:
+        victim, when = kill
+        code = agents[victim].poll()
+        run.kill_missed = _kill_missed(states.get(victim, {}), when, code)
+        say(
+            FleetEvent(
+                f"robot {victim}: not killed (--kill {victim}@{when}): {run.kill_missed}",
+                "not killed",
+                victim,
+            )
+        )
     return check_at, poses_at_2s, poses_at_rejoin
 
 
@@ -833,12 +849,35 @@ def _where(
 
 
 def _kill_due(st: dict[str, Any], when: str) -> bool:
-    """Whether the victim's latest state ``st`` has reached ``when`` (see ``KILL_WHEN``)."""
-    return (
-        str(st.get("what", "")).startswith("walk") and "step" in str(st["what"])
-        if when == "walk"
-        else st.get("phase") == when
-    )
+    """Whether the victim's latest state ``st`` has reached ``when`` (see ``KILL_WHEN``: "walk"
+    is its first walking step, a state at "walk 0 start" is not yet) or a later phase of its
+    mission (``_PHASE_ORDER``). fleet up polls the states and may never hear the victim in
+    ``when`` (a search over before the observer is connected, a phase between two polls): the
+    kill then comes at the first state heard past it. Not once its mission has ended."""
+    phase = st.get("phase")
+    if phase not in _PHASE_ORDER:  # ("ended", "waiting", or no state yet)
+        return False
+    if phase == when == "walk":
+        what = str(st.get("what", ""))
+        return what.startswith("walk") and "step" in what
+    return _PHASE_ORDER.index(phase) >= _PHASE_ORDER.index(when)
+
+
+def _kill_missed(st: dict[str, Any], when: str, exit_code: int | None) -> str:
+    """Why a ``--kill`` at ``when`` was not done, by the victim's last state heard ``st`` and its
+    agent's ``exit_code`` (None if still running)."""
+    at = "its first walking step" if when == "walk" else when
+    phase = st.get("phase")
+    if not st:
+        seen = "no state of its agent was heard"
+    elif phase == "ended":
+        seen = f"its agent ended its mission before fleet up heard it at {at} or later"
+    else:
+        seen = (
+            f"fleet up never heard it at {at} or later (its last state: "
+            f"{phase or 'no phase yet'} at '{st.get('what')}')"
+        )
+    return seen + ("" if exit_code is None else f"; its agent exited with code {exit_code}")
 
 
 def _final_poses(
@@ -871,6 +910,13 @@ def _faults_record(
             "when": kill[1] if kill else None,
             "at": round(run.killed_at or 0.0, 3),
             "others_moved_after_2s_m": {str(k): v for k, v in run.moved_after_2s_m.items()},
+        },
+        "kill_not_done": None
+        if kill is None or run.killed is not None
+        else {
+            "robot": kill[0],
+            "when": kill[1],
+            "why": run.kill_missed or "the fleet was stopped before it was due",
         },
     }
 
