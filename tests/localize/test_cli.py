@@ -417,6 +417,39 @@ def test_options_of_a_simulated_fleet_are_refused_with_reports(tmp_path, capsys,
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
 
+@pytest.mark.parametrize(
+    ("given", "named"),
+    [
+        # localize --simulate 4 --with-ids --identification given --method chain --epsilon 0.3
+        # exited 0 and wrote the reports: the three did nothing
+        (["--with-ids", "--identification", "given", "--method", "chain", "--epsilon", "0.3"],
+         "--identification, --method, --epsilon"),
+        (["--identification", "auto"], "--identification"),  # the default, given: refused too
+        (["--method", "lsq"], "--method"),
+        (["--angle", "40"], "--angle"),
+        (["--radius", "0.3"], "--radius"),
+    ],
+)  # fmt: skip
+def test_options_that_only_localize_are_refused_with_simulate_alone(tmp_path, capsys, given, named):
+    reports = tmp_path / "r.json"
+    code, out, err = run(["localize", "--simulate", "4", *given, "-o", str(reports)], capsys)
+    assert code == 2 and out == ""
+    assert err.strip().splitlines() == [
+        f"fleetform: error: {named}: --simulate N alone only writes reports; localize them "
+        "(localize REPORTS.json ...), or add --search-again"
+    ]
+    assert not reports.exists()
+
+
+def test_options_that_localize_are_taken_with_search_again(tmp_path, capsys):
+    positions = tmp_path / "p.json"
+    argv = ["localize", "--simulate", "6", "--search-again", "--method", "chain"]
+    code, _, err = run([*argv, "--epsilon", "0.7", "--angle", "40", "-o", str(positions)], capsys)
+    assert code == 0, err
+    doc = json.loads(positions.read_text())
+    assert doc["method"] == "chain" and doc["angle_deg"] == 40
+
+
 def test_a_simulated_fleets_defaults_apply_when_not_given(capsys):
     code, default, _ = run(["localize", "--simulate", "4"], capsys)
     assert code == 0

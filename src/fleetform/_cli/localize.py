@@ -152,15 +152,20 @@ def register(app: typer.Typer) -> None:
             help="--simulate: localize the fleet, searching again as a fleet does (from the same "
             "spot, or stepping aside) while robots must; -o then writes POSITIONS.json.",
         ),
+        # None: not given (refused with --simulate N alone, which localizes nothing)
         epsilon: float | None = typer.Option(
             None, "--epsilon", help="Eq. (9) threshold, metres (default 0.6 = 0.3 d_e)."
         ),
-        method: str = typer.Option("lsq", "--method", help="Common frame: lsq or chain."),
-        identification: str = typer.Option(
-            "auto",
+        method: str | None = typer.Option(
+            None, "--method", show_default=False, help="Common frame: lsq (default) or chain."
+        ),
+        identification: str | None = typer.Option(
+            None,
             "--identification",
-            help="Neighbour-check: auto, search, sound, consistent, paper, grow (experimental) "
-            "or given (the reports' neighbor_ids: robots that tell each other apart).",
+            show_default=False,
+            help="Neighbour-check: auto (default), search, sound, consistent, paper, grow "
+            "(experimental) or given (the reports' neighbor_ids: robots that tell each other "
+            "apart).",
         ),
         sensing_range: float | None = typer.Option(
             None,
@@ -223,8 +228,8 @@ def register(app: typer.Typer) -> None:
                 settings,
                 reports_path,
                 rescans_path,
-                method=method,
-                identification=identification,
+                method=method or "lsq",
+                identification=identification or "auto",
                 output=output,
                 plan_path=plan_path,
                 as_json=as_json,
@@ -244,6 +249,23 @@ def register(app: typer.Typer) -> None:
         check_noise("--noise", fleet.noise, NOISE_OF_D_E, "a fraction of d_e")
         check_noise("--orientation-noise", fleet.orientation_noise, NOISE_COMPASS_DEG, "degrees")
         if not search_again:
+            localizing = [
+                name
+                for name, value in (
+                    ("--identification", identification),
+                    ("--method", method),
+                    ("--epsilon", epsilon),
+                    ("--angle", angle),
+                    ("--radius", radius),
+                )
+                if value is not None
+            ]
+            if localizing:
+                # (they were ignored: --simulate N alone writes reports and localizes nothing)
+                raise InputError(
+                    f"{', '.join(localizing)}: --simulate N alone only writes reports; localize "
+                    "them (localize REPORTS.json ...), or add --search-again"
+                )
             _simulate(settings, fleet, output, truth, as_json, with_ids=with_ids)
         elif with_ids:
             raise InputError(
@@ -251,10 +273,10 @@ def register(app: typer.Typer) -> None:
                 "ids); write the reports with --simulate N --with-ids -o REPORTS.json and localize "
                 "them with --identification given"
             )
-        elif identification != "auto":
+        elif identification not in (None, "auto"):
             raise InputError("--search-again: the identification is auto")
         else:
-            _search_again(settings, fleet, method, output, truth, as_json)
+            _search_again(settings, fleet, method or "lsq", output, truth, as_json)
 
 
 #: Reports whose neighbours are a median this many d_e away (low, high) are at the profile's
