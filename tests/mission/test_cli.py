@@ -483,3 +483,30 @@ def test_ctrl_c_from_outside_writes_the_record_of_the_phase_it_came_in(tmp_path,
             proc.kill()
         proc.wait(timeout=10)
         proc.stderr.close()
+
+
+@pytest.mark.parametrize(
+    ("robots", "room"),
+    [
+        ([(-0.3, 0.85), (0.4, 0.85)], 2.2),  # blocked twice: the mission ends at the second walk
+        ([(0.0, 1.1), (0.7, 1.1)], 2.6),  # blocked once, replanned, ran to its end
+    ],
+)
+def test_the_contact_lines_of_the_mission_page_are_what_a_mission_by_a_wall_says(
+    tmp_path, capsys, robots, room
+):
+    """docs/mission.md's contact lines said 't = 51.6 s' and 't = 31.0 s', times a fleet cannot
+    reach since each robot's search is counted in its turn (about 19 s a NAO): a contact comes
+    after the whole fleet's search."""
+    scene = tmp_path / "scene.json"
+    scene.write_text(
+        json.dumps({"robots": [{"x": x, "y": y} for x, y in robots], "room_size": room})
+    )
+    out = tmp_path / "out"
+    argv = ["mission", "--scene", str(scene), "--no-gif", "--no-frames", "--out", str(out)]
+    code, _, err = run(argv, capsys)
+    assert code == 1, err
+    failure = json.loads((out / "mission.json").read_text())["failure"]
+    assert "walk blocked at contact" in failure
+    docs = (Path(__file__).parents[2] / "docs" / "mission.md").read_text()
+    assert f"`{failure}` (two NAOs at ({robots[0][0]:g}, {robots[0][1]:g})" in docs
