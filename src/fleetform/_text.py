@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-__all__ = ["counted", "first_few", "id_runs", "install_hint"]
+from collections.abc import Sequence
+
+__all__ = ["counted", "first_few", "id_runs", "install_hint", "listed"]
 
 
 def counted(n: int, noun: str, plural: str | None = None) -> str:
@@ -16,6 +18,14 @@ def first_few(names: list[str], most: int = 3) -> str:
     more"."""
     more = len(names) - most
     return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
+
+
+def listed(ids: Sequence[int], limit: int = 40) -> str:
+    """Ids for a message: all of them up to ``limit``, else the first ones and how many in all
+    ("0, 1, 2, ... (60 in all)")."""
+    ids = list(ids)
+    shown = ", ".join(map(str, ids[:limit]))
+    return shown if len(ids) <= limit else f"{shown}, ... ({len(ids)} in all)"
 
 
 def id_runs(ids: list[int]) -> str:

@@ -50,9 +50,8 @@ def test_montecarlo_writes_every_file(tmp_path, capsys):
     assert "success" in stdout
 
 
-def _capture_errors_titles(monkeypatch):
-    """The titles errors.png is drawn with, the three example missions not run."""
-    import fleetform._cli.montecarlo
+def _record_errors_titles(monkeypatch):
+    """The titles errors.png is drawn with, as the study draws them."""
     import fleetform.experiments
 
     drawn = fleetform.experiments.plot_errors
@@ -63,8 +62,15 @@ def _capture_errors_titles(monkeypatch):
         return drawn(study, envelope, title)
 
     monkeypatch.setattr(fleetform.experiments, "plot_errors", plot_errors)
-    monkeypatch.setattr(fleetform._cli.montecarlo, "_write_examples", lambda *a: None)
     return titles
+
+
+def _capture_errors_titles(monkeypatch):
+    """The titles errors.png is drawn with, the three example missions not run."""
+    import fleetform._cli.montecarlo
+
+    monkeypatch.setattr(fleetform._cli.montecarlo, "_write_examples", lambda *a: None)
+    return _record_errors_titles(monkeypatch)
 
 
 def test_errors_png_names_the_method_and_the_noise(tmp_path, capsys, monkeypatch):
@@ -101,14 +107,7 @@ def test_montecarlo_paper_writes_both_settings_and_the_table(tmp_path, capsys, m
         return drawn(results, title)
 
     monkeypatch.setattr(fleetform.experiments, "plot_examples", plot_examples)
-    errors_drawn = fleetform.experiments.plot_errors
-    errors_titles = []
-
-    def plot_errors(study, envelope=None, title=""):
-        errors_titles.append(title)
-        return errors_drawn(study, envelope, title)
-
-    monkeypatch.setattr(fleetform.experiments, "plot_errors", plot_errors)
+    errors_titles = _record_errors_titles(monkeypatch)
     out = tmp_path / "paper"
     # The comparison fixes the methods (schedule, identification, ...): see the test below for
     # the options that would change them.

@@ -10,7 +10,13 @@ from typing import Any, NamedTuple
 import typer
 
 from fleetform._cli import NOISE_COMPASS_DEG, NOISE_OF_D_E, check_noise, profile_file
+from fleetform._text import listed
 from fleetform.errors import DisconnectedFleetError, InputError, SensingRangeError
+
+
+def _given(*options: tuple[str, object]) -> list[str]:
+    """The names of the options given on the command line (their value not None)."""
+    return [name for name, value in options if value is not None]
 
 
 def summary_lines(loc: Any, n_reports: int) -> list[str]:
@@ -44,7 +50,7 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             f"searches made again: {loc.rescans_used} used"
             + (
                 f", left out (could not be matched to the report): robots "
-                f"{_ids(loc.rescans_unmatched)}"
+                f"{listed(loc.rescans_unmatched)}"
                 if loc.rescans_unmatched
                 else ""
             )
@@ -57,16 +63,8 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             f"some identities are likely wrong, search again{loc.unseen_text()}"
         )
     if not loc.ready:
-        lines.append(f"NOT READY: robots {_ids(loc.must_search)} must search again")
+        lines.append(f"NOT READY: robots {listed(loc.must_search)} must search again")
     return lines
-
-
-def _ids(ids: Any, limit: int = 40) -> str:
-    """Robot ids for a summary line: all up to ``limit``, else the first and how many in all
-    (``--json`` lists them all)."""
-    ids = list(ids)
-    shown = ", ".join(map(str, ids[:limit]))
-    return shown if len(ids) <= limit else f"{shown}, ... ({len(ids)} in all)"
 
 
 def _result_json(loc: Any) -> dict[str, Any]:
@@ -208,18 +206,14 @@ def register(app: typer.Typer) -> None:
             profile, spacing, angle, radius, epsilon, sensing_range, simulate is not None
         )
         if simulate is None:
-            given = [
-                name
-                for name, value in (
-                    ("--seed", seed),
-                    ("--noise", noise),
-                    ("--orientation-noise", orientation_noise),
-                    ("--truth", truth),
-                    ("--with-ids", with_ids or None),
-                    ("--search-again", search_again or None),
-                )
-                if value is not None
-            ]
+            given = _given(
+                ("--seed", seed),
+                ("--noise", noise),
+                ("--orientation-noise", orientation_noise),
+                ("--truth", truth),
+                ("--with-ids", with_ids or None),
+                ("--search-again", search_again or None),
+            )
             if given:
                 raise InputError(f"{', '.join(given)}: only with --simulate N")
             if reports_path is None:
@@ -249,17 +243,13 @@ def register(app: typer.Typer) -> None:
         check_noise("--noise", fleet.noise, NOISE_OF_D_E, "a fraction of d_e")
         check_noise("--orientation-noise", fleet.orientation_noise, NOISE_COMPASS_DEG, "degrees")
         if not search_again:
-            localizing = [
-                name
-                for name, value in (
-                    ("--identification", identification),
-                    ("--method", method),
-                    ("--epsilon", epsilon),
-                    ("--angle", angle),
-                    ("--radius", radius),
-                )
-                if value is not None
-            ]
+            localizing = _given(
+                ("--identification", identification),
+                ("--method", method),
+                ("--epsilon", epsilon),
+                ("--angle", angle),
+                ("--radius", radius),
+            )
             if localizing:
                 # (they were ignored: --simulate N alone writes reports and localizes nothing)
                 raise InputError(

@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 
 from fleetform._arrays import unique_ints
 from fleetform._fields import is_real, plan_option_fault
+from fleetform._text import listed
 from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.geometry import as_points, segment_point_distance
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
@@ -105,18 +106,10 @@ _HIDDEN_MAX_FAULTS = 3
 _MAX_FEASIBILITY_CHECKS = 16
 # Processes the sound identification may use (fork, Linux; one inside a worker process).
 _SOUND_WORKERS = min(2, os.cpu_count() or 1)
-# Robot ids an error message lists (the exception carries them all): per list, per piece of the
-# pair graph, and pieces.
-_LISTED = 40
+# Robot ids an error message lists (the exception carries them all): per list (``listed``'s 40),
+# per piece of the pair graph, and pieces.
 _LISTED_IN_PIECE = 10
 _LISTED_PIECES = 20
-
-
-def _listed(ids: Sequence[int], limit: int = _LISTED) -> str:
-    """Ids for a message: all of them up to ``limit``, else the first ones and how many in all."""
-    if len(ids) <= limit:
-        return ", ".join(map(str, ids))
-    return ", ".join(map(str, ids[:limit])) + f", ... ({len(ids)} in all)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -289,7 +282,7 @@ class Localization:
         """Why ``positions`` is refused, as its DisconnectedFleetError says it, ending with who
         must search again, or with ``then`` instead (a mission with no search left says what
         became of them); "" when the positions are there to take."""
-        then = then or f"robots {_listed(self.must_search)} must search again"
+        then = then or f"robots {listed(self.must_search)} must search again"
         if self.disagreements and len(self.components) == 1:
             return (
                 f"the identification disagrees with its map in {self.disagreements} place(s), "
@@ -309,11 +302,11 @@ class Localization:
             )
         if not self.ready:
             shown = self.components[:_LISTED_PIECES]
-            pieces = "; ".join("{" + _listed(c, _LISTED_IN_PIECE) + "}" for c in shown)
+            pieces = "; ".join("{" + listed(c, _LISTED_IN_PIECE) + "}" for c in shown)
             if len(self.components) > len(shown):
                 pieces += f"; ... ({len(self.components) - len(shown)} more)"
             lonely = [c[0] for c in self.components if len(c) == 1]
-            what = f"robot(s) {_listed(lonely)} have no identified neighbour; " if lonely else ""
+            what = f"robot(s) {listed(lonely)} have no identified neighbour; " if lonely else ""
             return (
                 f"the fleet is not connected: {what}pair graph in {len(self.components)} pieces "
                 f"{pieces}; {then}"
@@ -854,7 +847,7 @@ def _seen_robots(items: list[Report], ids: IntArray, owner: IntArray, orig: IntA
     missing = [r.id for r in items if r.neighbor_ids is None and r.count]
     if missing:
         raise InputError(
-            f"identification 'given': the reports of robot(s) {_listed(missing)} carry no "
+            f"identification 'given': the reports of robot(s) {listed(missing)} carry no "
             "neighbor_ids (the ids of the robots they saw)"
         )
     given = np.array([v for r in items for v in (r.neighbor_ids or ())], dtype=np.int64).reshape(-1)

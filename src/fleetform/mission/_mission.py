@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleetform._fields import check_fields, is_real
-from fleetform._text import counted
+from fleetform._text import counted, listed
 from fleetform.control import ControlParams, correction_command, displacement, heading_of
 from fleetform.errors import FleetformError, InputError, interrupting_signal
 from fleetform.geometry import rot2, wrap_angle
@@ -828,14 +828,10 @@ class _Mission:
         if len(who) == 1:
             return f"robot {who[0]} was not localized" + (" (it sees nobody)" if blind else "")
 
-        def listed(ids: list[int], limit: int = 10) -> str:
-            more = f", ... ({len(ids)} in all)" if len(ids) > limit else ""
-            return ", ".join(map(str, ids[:limit])) + more
-
         if not blind:
-            return f"robots {listed(who)} were not localized"
+            return f"robots {listed(who, 10)} were not localized"
         sees = "sees" if len(blind) == 1 else "see"
-        return f"robots {listed(who)} were not localized ({listed(blind)} {sees} nobody)"
+        return f"robots {listed(who, 10)} were not localized ({listed(blind, 10)} {sees} nobody)"
 
     def _blind_hint(self) -> str:
         """What to check when robots with cameras, all driven here, recognised no NAO in any
