@@ -253,6 +253,17 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, data, match
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
 
+@pytest.mark.parametrize(
+    "data", [d for d, m in BAD if m not in ("nobody saw anybody", "must search again")]
+)
+def test_a_malformed_report_names_its_file(tmp_path, capsys, data):
+    # (as plan's messages do: "fleetform: error: r.json: reports[0] (robot 0): field ...")
+    src = tmp_path / "r.json"
+    src.write_text(json.dumps(data))
+    code, _, err = run(["localize", str(src)], capsys)
+    assert code == 2 and err.startswith(f"fleetform: error: {src}: reports")
+
+
 def test_bad_files_and_options(tmp_path, capsys):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")

@@ -555,10 +555,18 @@ def _localize_reports(
                 f"{rescans_path}: expected a JSON list of reports, got {type(raw).__name__}"
             )
         again = raw
+    # (the reports' messages name the report and field, "reports[1] (robot 0): ...": and
+    # first the file, as plan's do)
+    source = "standard input" if str(reports_path) == "-" else str(reports_path)
     try:
         reps = parse_reports(
             docs, sensing_range=settings.sensing_range, position_noise=settings.noise.position_noise
         )
+    except SensingRangeError as exc:
+        raise SensingRangeError(f"{source}: {exc}; {settings.scale_hint()}") from None
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    try:
         loc = localize(
             reps,
             rescans=again,
