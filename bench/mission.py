@@ -5,7 +5,9 @@
 Each mission is the one ``fleetform mission --robots N --seed S`` runs (simulated NAOs, NAO
 profile, starts 0.6-1.2 m apart, synchronized schedule, closed loop unless --open-loop). Prints one
 table per size and a summary against issue 12's targets. Wall times are per mission, with
-``--workers`` missions side by side (2 on a 2-core machine: each gets one core).
+``--workers`` missions side by side (2 on a 2-core machine: each gets one core). ``--method``
+sets the common frame's method (default: the mission's, the profile's ``robust``; ``lsq`` is
+the least squares it used before 2026-12-25).
 """
 
 from __future__ import annotations
@@ -21,14 +23,20 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 
-def one(args: tuple[int, int, str, bool, int]) -> dict[str, object]:
-    n, seed, schedule, closed_loop, first_seed = args
+def one(args: tuple[int, int, str, bool, int, str | None]) -> dict[str, object]:
+    n, seed, schedule, closed_loop, first_seed, method = args
+    from dataclasses import replace
+
     from fleetform.experiments._sim_mission import simulate_nao_mission
-    from fleetform.mission import MissionParams
+    from fleetform.mission import LocalizeSettings, MissionParams
+    from fleetform.profile import get_profile
 
     t0 = time.perf_counter()
     params = MissionParams(schedule=schedule, closed_loop=closed_loop, frames_per_robot=0)
-    result, _scene = simulate_nao_mission(n, seed=seed, params=params)
+    settings = LocalizeSettings.from_profile(get_profile("nao"))
+    if method is not None:
+        settings = replace(settings, method=method)
+    result, _scene = simulate_nao_mission(n, seed=seed, params=params, localize=settings)
     rec = result.to_json(seed=seed)
     failed_phase = None
     if result.failure:
@@ -58,10 +66,11 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--schedule", default="synchronized")
     ap.add_argument("--open-loop", action="store_true")
+    ap.add_argument("--method", choices=["lsq", "robust", "chain"], default=None)
     ns = ap.parse_args()
     seeds = ns.seeds if len(ns.seeds) == len(ns.sizes) else [ns.seeds[0]] * len(ns.sizes)
     jobs = [
-        (n, ns.first_seed + s, ns.schedule, not ns.open_loop, ns.first_seed)
+        (n, ns.first_seed + s, ns.schedule, not ns.open_loop, ns.first_seed, ns.method)
         for n, k in zip(ns.sizes, seeds, strict=True)
         for s in range(k)
     ]
@@ -69,7 +78,8 @@ def main() -> None:
     print(
         f"# mission  {now}  {platform.machine()}, {platform.python_version()}, "
         f"{os.cpu_count()} cores, {ns.workers} workers, schedule {ns.schedule}, "
-        f"{'open' if ns.open_loop else 'closed'} loop"
+        f"{'open' if ns.open_loop else 'closed'} loop, common frame "
+        f"{ns.method or 'robust (the profile default)'}"
     )
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=ns.workers) as pool:

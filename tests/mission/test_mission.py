@@ -390,6 +390,18 @@ def test_a_nao_left_out_of_the_fleet_is_noted_by_the_robots_that_see_it():
     )
 
 
+@pytest.mark.slow
+def test_a_pair_measured_short_both_ways_is_noted_and_the_pyramid_still_stands():
+    """Seed 103's 6 NAOs: robot 3 (the leader) and robot 1 measured each other 0.6 m short (a
+    box that took in robot 2's orange); least squares put the leader 0.35 m off and three
+    followers could not find their parents. The robust common frame leaves that pair off."""
+    result, _ = simulate_nao_mission(6, seed=103)
+    assert result.success, result.failure
+    notes = {n["robot"]: n["what"] for p in result.phases if p.name == "localize" for n in p.notes}
+    assert "its measurement of robot 1 is " in notes[3] and "beyond twice its bound" in notes[3]
+    assert "its measurement of robot 3 is " in notes[1]
+
+
 def test_robots_walking_together_take_every_step_together():
     from fleetform.mission import RobotFleet
 

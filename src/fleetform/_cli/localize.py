@@ -10,7 +10,7 @@ from typing import Any, NamedTuple
 import typer
 
 from fleetform._cli import NOISE_COMPASS_DEG, NOISE_OF_D_E, check_noise, profile_file
-from fleetform._text import listed
+from fleetform._text import counted, listed
 from fleetform.errors import DisconnectedFleetError, InputError, SensingRangeError
 
 
@@ -55,6 +55,15 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
                 else ""
             )
         )
+    if loc.far_off:
+        shown = ", ".join(
+            f"robot {r} neighbour {j}, {m:.2f} m off (bound {b:.2f} m)"
+            for r, j, m, b in loc.far_off[:5]
+        )
+        more = " ..." if len(loc.far_off) > 5 else ""
+        lines.append(
+            f"far off the map, beyond twice their noise bound: {counted(len(loc.far_off), 'measurement')}: {shown}{more}"
+        )
     if loc.unexplained:
         lines.append(f"WARNING: {loc.unexplained_text()}")
     if loc.disagreements:
@@ -85,6 +94,7 @@ def _result_json(loc: Any) -> dict[str, Any]:
         "rescans_unmatched": list(loc.rescans_unmatched),
         "unseen": [[a, b, round(d, 4)] for a, b, d in loc.unseen],
         "unexplained": loc.unexplained,
+        "far_off": [[r, j, round(m, 4), round(b, 4)] for r, j, m, b in loc.far_off],
     }
 
 
@@ -155,7 +165,10 @@ def register(app: typer.Typer) -> None:
             None, "--epsilon", help="Eq. (9) threshold, metres (default 0.6 = 0.3 d_e)."
         ),
         method: str | None = typer.Option(
-            None, "--method", show_default=False, help="Common frame: lsq (default) or chain."
+            None,
+            "--method",
+            show_default=False,
+            help="Common frame: lsq (default), robust (a measurement far off the rest moves the map little; the NAO mission's) or chain (the paper's).",
         ),
         identification: str | None = typer.Option(
             None,

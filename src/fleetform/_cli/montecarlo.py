@@ -322,8 +322,9 @@ _Method = Annotated[
     str,
     typer.Option(
         "--method",
-        help="Localization: lsq (least squares over every identified pair) or chain (the "
-        "paper's Eq. (10): breadth-first from the common frame robot).",
+        help="Localization: lsq (least squares over every identified pair), robust (the same, "
+        "a measurement far off the rest moving the map little) or chain (the paper's Eq. (10): "
+        "breadth-first from the common frame robot).",
     ),
 ]
 

@@ -243,8 +243,9 @@ class MissionConfig:
         d_e (m), phi_e (degrees), disc radius r (m). Paper: 2.0, 30, 0.2.
     noise : NoiseModel
     method : str
-        Localization method (``fleetform.localize.METHODS``): ``"lsq"`` (fleetform's default) or
-        ``"chain"`` (the paper's).
+        Localization method (``fleetform.localize.METHODS``): ``"lsq"`` (fleetform's default),
+        ``"robust"`` (least squares that give way to a gross error; the study's noise has none,
+        and it costs a little accuracy there) or ``"chain"`` (the paper's).
     identification : str
         Neighbour identification (``fleetform.localize.IDENTIFICATIONS``), passed to
         ``fleetform.localize.localize`` with noise bounds from ``noise``: ``"auto"`` (the
@@ -434,7 +435,8 @@ class MissionConfig:
             # Among obstacles a robot's last walk may be its translation walk.
             walk = max(walk, walk_var(noise.translation_distance, noise.translation_heading))
         members = self.robots + self.obstacles
-        loc = per_axis / members if self.method == "lsq" else 2.0 * per_axis
+        # (the robust map: nearly least squares' under the study's noise)
+        loc = per_axis / members if self.method in ("lsq", "robust") else 2.0 * per_axis
         P = 2.0 * walk + loc
         return P / (P + R) if P + R > 0.0 else 0.0
 

@@ -16,7 +16,7 @@ from fleetform.profile import FleetProfile, check_body_radius, check_camera_rang
 from fleetform.robot import BODY_RADIUS_M, CAMERA_NEAR_M, CAMERA_RANGE_M
 
 if TYPE_CHECKING:
-    from fleetform.mission import MissionParams, MissionResult, Progress
+    from fleetform.mission import LocalizeSettings, MissionParams, MissionResult, Progress
     from fleetform.sim import Scene
 
 __all__ = [
@@ -150,6 +150,7 @@ def simulate_nao_mission(
     profile: FleetProfile | str = "nao",
     params: MissionParams | None = None,
     progress: Progress | None = None,
+    localize: LocalizeSettings | None = None,
 ) -> tuple[MissionResult, Scene]:
     """Run one mission on simulated NAOs, from ``scene`` or a random one of ``robots``.
 
@@ -160,7 +161,8 @@ def simulate_nao_mission(
     Raises InputError for a scene that cannot be built (robots overlapping, outside the room,
     facing different ways) or a profile radius below a NAO's body (``ROBOT_RADIUS_M``: the plan
     would walk the NAOs into each other) before anything moves; a mission that fails returns
-    its result.
+    its result. ``localize``: how the robots localize (default: the profile's,
+    ``LocalizeSettings.from_profile``; ``bench/mission.py --method`` compares common frames).
     """
     from fleetform.mission import run_mission
     from fleetform.sim import ROBOT_RADIUS_M, World
@@ -188,5 +190,6 @@ def simulate_nao_mission(
             clock=lambda k: bots[k].clock_s,
             progress=progress,
             body_radius=ROBOT_RADIUS_M,
+            localize=localize,
         )
     return result, scene

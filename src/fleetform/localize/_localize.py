@@ -23,7 +23,11 @@ from fleetform.errors import DisconnectedFleetError, InputError
 from fleetform.geometry import as_points, segment_point_distance
 from fleetform.localize._check import consistent_check, edges_from, eq9_candidates, paper_pairs
 from fleetform.localize._feasible import DEFAULT_NOISE, ExtraScans, NoiseBounds, possible
-from fleetform.localize._frame import chain_positions, lsq_positions_pieces
+from fleetform.localize._frame import (
+    chain_positions,
+    lsq_positions_pieces,
+    robust_positions_pieces,
+)
 from fleetform.localize._grow import grow_pairs
 from fleetform.localize._report import (
     DEFAULT_SENSING_RANGE,
@@ -70,7 +74,7 @@ def eq9_bound(position_noise: float, orientation_noise_deg: float, reach: float)
 #: ``eq9_bound(0.2, 1.0, 3.625)`` = 0.4 m from the position errors (2 x 0.1 d_e) plus 0.13 m from
 #: +-1 degree compass errors at the full sensing range, 0.53 m; 0.6 m keeps every true pair.
 DEFAULT_EPSILON = 0.6
-METHODS = ("lsq", "chain")
+METHODS = ("lsq", "chain", "robust")
 IDENTIFICATIONS = ("auto", "search", "sound", "grow", "consistent", "paper", "given")
 
 #: How a detection was identified (``Localization.identified_by``).
@@ -83,6 +87,10 @@ _MAX_SINGLE_DROPS = 50
 # so that the map check stays linear in N: all 4 x 50 up to 1,000 robots, 20 for 10,000.
 _REFINE_WORK = 200_000
 _MAX_SINGLE_MISFITS = 10
+# Method "robust": the smallest bound a misfit is counted in, metres (bounds of 0 would divide).
+_ROBUST_MIN_BOUND_M = 1e-3
+# ``Localization.far_off``: misfits beyond this many bounds (clean fleets' maps reach about 1.4).
+_FAR_OFF_BOUNDS = 2.0
 # Swap search: rounds, and worst-fitting pairs looked at per round.
 _MAX_SWAP_ROUNDS = 40
 _MAX_SWAP_PAIRS = 30
@@ -143,7 +151,8 @@ class Localization:
     components : tuple of tuples of int
         Robot ids of each connected piece of the pair graph, largest first.
     method, identification : str
-        The common-frame method (``"lsq"`` or ``"chain"``) and neighbour-check used.
+        The common-frame method (``"lsq"``, ``"chain"`` or ``"robust"``) and neighbour-check
+        used.
     epsilon : float
         Eq. (9) threshold used, metres.
     disagreements : int
@@ -174,6 +183,16 @@ class Localization:
         sharp range (``noise.sharp_range``: simulated noise, every error within its bound): a
         camera's errors pass the ``nao`` profile's bounds at times, and the fallback is there
         for those.
+    far_off : tuple of (robot id, neighbour index, metres, metres)
+        Identified detections (neighbour index: in the robot's own report) whose measurement the
+        map (the method's) leaves more than twice its bound off: the misfit and the bound, the
+        worst (misfit over bound) first; empty without ``noise``. The bound is one
+        measurement's (position_noise plus the compass's turn of the measured vector). A map
+        leaves measurements within the noise model up to about 1.4 bounds off (the largest of 40
+        clean fleets of 6-50 robots, ``lsq`` and ``robust`` alike): beyond twice, the
+        measurement is not what the noise model says; with a camera, most often a box that took
+        in a second robot's orange. The robust method leaves such a measurement off, where least
+        squares spreads its error over its neighbours (and may then list none).
     """
 
     ids: IntArray
@@ -194,6 +213,7 @@ class Localization:
     rescans_unmatched: tuple[int, ...] = ()
     unseen: tuple[tuple[int, int, float], ...] = ()
     unexplained: bool = False
+    far_off: tuple[tuple[int, int, float, float], ...] = ()
 
     @property
     def ready(self) -> bool:
@@ -395,9 +415,19 @@ def localize(
         One per robot; neighbours in metres, each in its robot's fixed frame.
     epsilon : float, metres
         Eq. (9) threshold (default for the planner's scale and the paper's noise).
-    method : {"lsq", "chain"}
+    method : {"lsq", "chain", "robust"}
         ``"chain"``: the paper's breadth-first translation along neighbour pairs, Eq. (10).
         ``"lsq"``: linear least squares over every measurement of the pair graph.
+        ``"robust"`` (beyond the paper; the NAO mission's): the same measurements, each misfit
+        counted in units of its noise bound (``noise``: position_noise plus the compass's turn
+        of the measured vector; without ``noise``, epsilon / 2) by Huber's loss, its threshold
+        from the measurements' own misfits (``_frame.robust_positions_pieces``), so that one
+        measurement far off the rest moves the map little: a camera whose box took in another
+        NAO's orange measured a robot 0.6 m short, both ways, and least squares put the robot
+        0.35 m off. Noise within its bounds costs a little accuracy (the worst error of fleets
+        of 6-50 robots under the paper's noise 2-4 % larger than ``"lsq"``'s) and time (a few
+        to 30 solves). The identification is the same as with ``"lsq"``; only the positions
+        differ.
     identification : {"auto", "search", "sound", "consistent", "paper", "grow", "given"}
         ``"given"`` (beyond the paper): robots that tell each other apart send
         ``Report.neighbor_ids``; the detections are paired by them, both ways (a detection of a
@@ -548,7 +578,8 @@ def localize(
     a, b = det_pairs[:, 0], det_pairs[:, 1]
     ident[a], ident[b] = owner[b], owner[a]
     how[a] = how[b] = 1
-    frame = _common_frame(n, X, owner, det_pairs, method, ctx.cache)
+    inner = "lsq" if method == "robust" else method  # (the identification's own map)
+    frame = _common_frame(n, X, owner, det_pairs, inner, ctx.cache)
     ambiguous_det = found.ambiguous
     pos = _one_sided(
         frame,
@@ -559,9 +590,12 @@ def localize(
         how,
         ambiguous_det,
         epsilon,
-        method,
+        inner,
         seen if identification == "given" else None,
     )
+    if method == "robust":
+        pos = _robust_positions(frame, X, owner, n, ident, how, epsilon, noise)
+    far_off = _far_off(X, owner, ident, pos, frame.label, noise, ids, orig)
     root = frame.root
     root_piece = frame.members[[root in set(m.tolist()) for m in frame.members].index(True)]
     pos_common = np.full((n, 2), np.nan)
@@ -598,6 +632,7 @@ def localize(
         rescans_unmatched=rescans_unmatched,
         unseen=tuple((int(ids[i]), int(ids[k]), d) for i, k, d in unseen),
         unexplained=unexplained,
+        far_off=far_off,
     )
 
 
@@ -1043,6 +1078,69 @@ def _common_frame(
             p, _ = chain_positions(n, src, dst, meas, r0)
             pos[m] = p[m] - p[r0]
     return _Frame(members, roots, root, pos, label, (lo, hi), src, dst, meas, n_neigh)
+
+
+def _measurement_bounds(meas: FloatArray, noise: NoiseBounds) -> FloatArray:
+    """The most one measurement (E, 2) may be off under ``noise``: position_noise, plus a compass
+    error of theta turning the measured vector by 2 |X| sin(theta / 2) (half Eq. (9)'s bound)."""
+    turn = 2.0 * math.sin(math.radians(noise.orientation_noise_deg) / 2.0)
+    return np.asarray(noise.position_noise + turn * np.hypot(*meas.T), dtype=np.float64)
+
+
+def _far_off(
+    X: FloatArray,
+    owner: IntArray,
+    ident: IntArray,
+    pos: FloatArray,
+    label: IntArray,
+    noise: NoiseBounds | None,
+    ids: IntArray,
+    orig: IntArray,
+) -> tuple[tuple[int, int, float, float], ...]:
+    """``Localization.far_off``: identified detections the map leaves beyond twice their
+    bound."""
+    if noise is None:
+        return ()
+    det = np.flatnonzero(ident >= 0)
+    det = det[label[owner[det]] == label[ident[det]]]
+    if det.shape[0] == 0:
+        return ()
+    misfit = np.hypot(*(pos[ident[det]] - pos[owner[det]] - X[det]).T)
+    bound = _measurement_bounds(X[det], noise)
+    beyond = np.flatnonzero(misfit > _FAR_OFF_BOUNDS * bound + 1e-9)
+    order = beyond[np.argsort(-(misfit[beyond] / bound[beyond]), kind="stable")]
+    return tuple(
+        (int(ids[owner[det[j]]]), int(orig[det[j]]), float(misfit[j]), float(bound[j]))
+        for j in order
+    )
+
+
+def _robust_positions(
+    frame: _Frame,
+    X: FloatArray,
+    owner: IntArray,
+    n: int,
+    ident: IntArray,
+    how: NDArray[np.int8],
+    epsilon: float,
+    noise: NoiseBounds | None,
+) -> FloatArray:
+    """Method "robust": the positions from every measurement the least squares used (both
+    detections of each pair, and those seen from one side only that join a robot of the same
+    piece), each misfit in units of its bound: ``position_noise + 2 |X| sin(theta / 2)`` for a
+    compass bound theta (Eq. (9)'s bound is twice that), or epsilon / 2 without ``noise``."""
+    extra = np.flatnonzero(how == 2)
+    extra = extra[frame.label[owner[extra]] == frame.label[ident[extra]]]
+    src = np.concatenate([frame.src, owner[extra]])
+    dst = np.concatenate([frame.dst, ident[extra]])
+    meas = np.concatenate([frame.meas, X[extra]]).reshape(-1, 2)
+    if noise is None:
+        bounds = np.full(src.shape[0], 0.5 * epsilon)
+    else:
+        bounds = _measurement_bounds(meas, noise)
+    bounds = np.maximum(bounds, _ROBUST_MIN_BOUND_M)  # (noiseless bounds: least squares)
+    roots = np.array(frame.roots, dtype=np.int64)
+    return robust_positions_pieces(n, src, dst, meas, roots, bounds)
 
 
 def _one_sided(

@@ -288,7 +288,11 @@ class LocalizeSettings:
 
     @classmethod
     def from_profile(cls, profile: FleetProfile) -> LocalizeSettings:
-        return cls(profile.epsilon, profile.sensing_range, profile.noise_bounds())
+        """The profile's epsilon, range and noise bounds, and the common frame by the robust
+        method (``localize(method="robust")``): a camera's gross error (a box that took in
+        another NAO's orange) moves the map little, where least squares put the leader 0.35 m
+        off its place and the followers could not find it."""
+        return cls(profile.epsilon, profile.sensing_range, profile.noise_bounds(), method="robust")
 
 
 @dataclass
@@ -776,6 +780,7 @@ class _Mission:
             if loc.ready:
                 self.poses_at_fix = self.fleet.truth()
                 self._note_strangers(loc)
+                self._note_far_off(loc)
                 phase.summary = (
                     f"ready: {counted(len(loc.pairs), 'neighbour pair')}, common frame of robot "
                     f"{loc.common_frame_robot}"
@@ -859,6 +864,21 @@ class _Mission:
                 f"{counted(strangers[r], 'detection')} matched no robot of the fleet: a NAO not "
                 f"in the fleet, or not a NAO{beyond}; the plan does not avoid it",
             )
+
+    def _note_far_off(self, loc: Localization) -> None:
+        """A ready fleet's measurements the map leaves beyond twice their noise bound
+        (``Localization.far_off``): what the camera measured there is not what the profile's
+        bounds say it measures (most often a box that took in a second NAO's orange)."""
+        by_robot: dict[int, list[str]] = {}
+        row = {int(r): k for k, r in enumerate(loc.ids)}
+        for r, j, misfit, bound in loc.far_off:
+            seen = loc.neighbor_ids[row[r]][j]
+            by_robot.setdefault(r, []).append(
+                f"its measurement of robot {seen} is {misfit:.2f} m off the map, beyond twice "
+                f"its bound {bound:.2f} m"
+            )
+        for r in sorted(by_robot):
+            self.note(r, "; ".join(by_robot[r]))
 
     def plan_all(self, loc: Localization) -> Plan:
         """Every robot plans from the common frame; the digests they publish must agree."""
