@@ -264,6 +264,15 @@ def test_a_malformed_report_names_its_file(tmp_path, capsys, data):
     assert code == 2 and err.startswith(f"fleetform: error: {src}: reports")
 
 
+def test_a_malformed_rescan_names_its_file(tmp_path, capsys):
+    reports = tmp_path / "r.json"
+    run(["localize", "--simulate", "4", "--seed", "1", "-o", str(reports)], capsys)
+    rescans = tmp_path / "again.json"
+    rescans.write_text(json.dumps([{"id": 0, "count": 1, "neighbors": [[1.0, "a"]]}]))
+    code, _, err = run(["localize", str(reports), "--rescans", str(rescans)], capsys)
+    assert code == 2 and err.startswith(f"fleetform: error: {rescans}: rescans[0]"), err
+
+
 def test_bad_files_and_options(tmp_path, capsys):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")

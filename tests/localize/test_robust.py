@@ -69,7 +69,7 @@ def test_a_box_that_took_in_another_nao_moves_the_robust_map_little():
     assert robust.neighbor_ids == lsq.neighbor_ids and robust.pairs.tolist() == lsq.pairs.tolist()
     assert robust.method == "robust"
     # least squares spread the 0.57 m the loop 1-2-3 stays open over robot 3's two pairs and put
-    # it (the mission's leader) 0.35 m off; the robust map trusts the shorter pair, 3-2 (0.084
+    # it (the mission's leader) 0.35 m off; the robust map trusts the shorter pair, 3-2 (0.086
     # m off: within the followers' 0.32 m gate, and the mission succeeds)
     assert _worst_error(lsq, SEED_103_TRUTH) > 0.3
     assert _worst_error(robust, SEED_103_TRUTH) < 0.1
@@ -253,3 +253,20 @@ def test_the_command_line_lists_the_far_off_measurements(tmp_path, capsys):
     worst = {(r, j) for r, j, _, _ in doc["far_off"][:2]}
     assert worst == {(3, 1), (1, 4)}
     assert all(m > b for _, _, m, b in doc["far_off"])
+
+
+def test_far_off_is_empty_with_the_chain_and_without_division_by_zero_bounds():
+    # the chain piles errors up along itself (clean fleets of 40 robots listed 19): nothing said
+    p = random_fleet(40, rng=3)
+    reports = simulate_reports(p, position_noise=0.2, orientation_noise_deg=1.0, rng=3)
+    assert localize(reports, method="chain").far_off == ()
+    # noise bounds of 0 m and 0 degrees: the misfits are compared without dividing by zero
+    # (pytest turns the warning into an error)
+    two = [
+        {"id": 0, "count": 1, "neighbors": [[1.0, 0.0]]},
+        {"id": 1, "count": 1, "neighbors": [[-1.01, 0.0]]},
+        {"id": 2, "count": 0, "neighbors": []},
+    ]
+    for method in ("lsq", "robust"):
+        loc = localize(two, method=method, noise=NoiseBounds(0.0, 0.0), sensing_range=None)
+        assert len(loc.far_off) <= 2

@@ -19,6 +19,14 @@ def _given(*options: tuple[str, object]) -> list[str]:
     return [name for name, value in options if value is not None]
 
 
+def _rescans_named(exc: Exception, rescans_path: Path | None) -> str:
+    """A rescan's message ("rescans[0] (robot 0): field ...") with its file first, as a report's."""
+    text = str(exc)
+    if rescans_path is None or not text.startswith("rescans"):
+        return text
+    return f"{'standard input' if str(rescans_path) == '-' else rescans_path}: {text}"
+
+
 def summary_lines(loc: Any, n_reports: int) -> list[str]:
     """Human summary of a Localization (one line per fact)."""
     n_pred = len(loc.one_sided)
@@ -56,7 +64,7 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
             )
         )
     if loc.far_off:
-        shown = ", ".join(
+        shown = "; ".join(
             f"robot {r} neighbour {j}, {m:.2f} m off (bound {b:.2f} m)"
             for r, j, m, b in loc.far_off[:5]
         )
@@ -590,7 +598,11 @@ def _localize_reports(
             noise=settings.noise,
         )
     except SensingRangeError as exc:
-        raise SensingRangeError(f"{exc}; {settings.scale_hint()}") from None
+        raise SensingRangeError(
+            f"{_rescans_named(exc, rescans_path)}; {settings.scale_hint()}"
+        ) from None
+    except InputError as exc:
+        raise InputError(_rescans_named(exc, rescans_path)) from None
     # Wrong bounds for the fleet's scale leave identifications unexplained or in disagreement;
     # so do robots that sent no report (the warnings say so). The hint is for the first only:
     # neighbours a median 0.7-1.8 d_e away are at the profile's scale (about 1.25-1.3 d_e in

@@ -192,7 +192,9 @@ class Localization:
         clean fleets of 6-50 robots, ``lsq`` and ``robust`` alike): beyond twice, the
         measurement is not what the noise model says; with a camera, most often a box that took
         in a second robot's orange. The robust method leaves such a measurement off, where least
-        squares spreads its error over its neighbours (and may then list none).
+        squares spreads its error over its neighbours (and may then list none). Empty with
+        method ``"chain"``: a chain places each robot by one measurement and piles the errors
+        up along it, so its misfits say nothing about a measurement.
     """
 
     ids: IntArray
@@ -425,7 +427,7 @@ def localize(
         measurement far off the rest moves the map little: a camera whose box took in another
         NAO's orange measured a robot 0.6 m short, both ways, and least squares put the robot
         0.35 m off. Noise within its bounds costs a little accuracy (the worst error of fleets
-        of 6-50 robots under the paper's noise 2-4 % larger than ``"lsq"``'s) and time (a few
+        of 6-50 robots under the paper's noise 2-3 % larger than ``"lsq"``'s) and time (a few
         to 30 solves). The identification is the same as with ``"lsq"``; only the positions
         differ.
     identification : {"auto", "search", "sound", "consistent", "paper", "grow", "given"}
@@ -595,7 +597,9 @@ def localize(
     )
     if method == "robust":
         pos = _robust_positions(frame, X, owner, n, ident, how, epsilon, noise)
-    far_off = _far_off(X, owner, ident, pos, frame.label, noise, ids, orig)
+    far_off = (
+        _far_off(X, owner, ident, pos, frame.label, noise, ids, orig) if method != "chain" else ()
+    )
     root = frame.root
     root_piece = frame.members[[root in set(m.tolist()) for m in frame.members].index(True)]
     pos_common = np.full((n, 2), np.nan)
@@ -1106,7 +1110,7 @@ def _far_off(
     if det.shape[0] == 0:
         return ()
     misfit = np.hypot(*(pos[ident[det]] - pos[owner[det]] - X[det]).T)
-    bound = _measurement_bounds(X[det], noise)
+    bound = np.maximum(_measurement_bounds(X[det], noise), _ROBUST_MIN_BOUND_M)
     beyond = np.flatnonzero(misfit > _FAR_OFF_BOUNDS * bound + 1e-9)
     order = beyond[np.argsort(-(misfit[beyond] / bound[beyond]), kind="stable")]
     return tuple(
@@ -1138,7 +1142,7 @@ def _robust_positions(
         bounds = np.full(src.shape[0], 0.5 * epsilon)
     else:
         bounds = _measurement_bounds(meas, noise)
-    bounds = np.maximum(bounds, _ROBUST_MIN_BOUND_M)  # (noiseless bounds: least squares)
+    bounds = np.maximum(bounds, _ROBUST_MIN_BOUND_M)  # (bounds of 0: no division by 0)
     roots = np.array(frame.roots, dtype=np.int64)
     return robust_positions_pieces(n, src, dst, meas, roots, bounds)
 
