@@ -395,20 +395,42 @@ def mbase_cmd(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="M-base file to write (.npz; - for stdout).")
     ],
-    resolution: Annotated[str, typer.Option(help="Camera resolution of the masks.")] = "320x240",
+    resolution: Annotated[
+        str | None,
+        typer.Option(help="Camera resolution of the masks (simulated; default 320x240)."),
+    ] = None,
+    pictures: Annotated[
+        Path | None,
+        typer.Option(
+            "--pictures",
+            metavar="PICTURES.json",
+            help="Make it from a NAO's own pictures at 0.6 m, listed in this manifest "
+            "(docs/vision.md), not in the simulated world.",
+        ),
+    ] = None,
 ) -> None:
-    """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks)."""
+    """Generate the M-base in the simulated world (72 masks at 0.6 m plus 2 side masks), or from
+    a NAO's own pictures (--pictures)."""
     from fleetform._cli import progress_bar
-    from fleetform._io import check_one_on_stdout, check_suffix, check_writable
-    from fleetform.experiments import build_mbase
+    from fleetform._io import check_not_an_input, check_one_on_stdout, check_suffix, check_writable
+    from fleetform.experiments import build_mbase, load_pictures, mbase_from_pictures
     from fleetform.vision import save_mbase
 
     quiet = check_one_on_stdout(o=output)
     check_writable(output)
     check_suffix(output, ".npz", "an M-base")
-    with progress_bar() as bar:
-        task = bar.add_task("M-base", total=74)
-        mb = build_mbase(resolution=resolution, progress=lambda i, n: bar.update(task, completed=i))
+    if pictures is not None:
+        if resolution is not None:
+            raise InputError("--resolution: the pictures' own size makes the M-base's")
+        check_not_an_input("--output", output, pictures)
+        mb = mbase_from_pictures(load_pictures(pictures))
+    else:
+        with progress_bar() as bar:
+            task = bar.add_task("M-base", total=74)
+            mb = build_mbase(
+                resolution=resolution or "320x240",
+                progress=lambda i, n: bar.update(task, completed=i),
+            )
     save_mbase(mb, output)
     typer.echo(
         f"{output}: {mb.count} masks ({int(mb.side.sum())} side), {mb.image_size} px", err=quiet
@@ -421,8 +443,18 @@ def dbase_cmd(
         Path, typer.Option("-o", "--output", help="D-base file to write (.json; - for stdout).")
     ],
     mbase: Annotated[Path | None, typer.Option(help="M-base file (default: shipped).")] = None,
+    pictures: Annotated[
+        Path | None,
+        typer.Option(
+            "--pictures",
+            metavar="PICTURES.json",
+            help="Calibrate from a NAO's own pictures at known distances, listed in this "
+            "manifest (docs/vision.md), not in the simulated world.",
+        ),
+    ] = None,
 ) -> None:
-    """Calibrate the D-base in the simulated world and print Table 1 beside the paper's."""
+    """Calibrate the D-base in the simulated world (or from a NAO's own pictures, --pictures) and
+    print Table 1 beside the paper's."""
     from fleetform._cli import progress_bar
     from fleetform._io import (
         check_not_an_input,
@@ -430,17 +462,20 @@ def dbase_cmd(
         check_suffix,
         check_writable,
     )
-    from fleetform.experiments import build_dbase
+    from fleetform.experiments import build_dbase, dbase_from_pictures, load_pictures
     from fleetform.vision import default_mbase, load_mbase, save_dbase
 
     quiet = check_one_on_stdout(o=output)
     check_writable(output)
     check_suffix(output, ".json", "a D-base")
-    check_not_an_input("--output", output, mbase)
+    check_not_an_input("--output", output, mbase, pictures)
     mb = load_mbase(mbase) if mbase else default_mbase()
-    with progress_bar() as bar:
-        task = bar.add_task("D-base", total=mb.count)
-        db = build_dbase(mb, progress=lambda i, n: bar.update(task, completed=i))
+    if pictures is not None:
+        db = dbase_from_pictures(load_pictures(pictures), mb)
+    else:
+        with progress_bar() as bar:
+            task = bar.add_task("D-base", total=mb.count)
+            db = build_dbase(mb, progress=lambda i, n: bar.update(task, completed=i))
     save_dbase(db, output)
     typer.echo(f"{output}: {len(db.a)} coefficient pairs", err=quiet)
     typer.echo(table1(db), err=quiet)

@@ -52,12 +52,15 @@ __all__ = [
     "WalkNoise",
     "build_dbase",
     "build_mbase",
+    "dbase_from_pictures",
     "check_fleet_size",
     "check_one_heading",
     "classify_areas",
     "closest_approach",
     "contact_report",
     "formation_errors",
+    "load_pictures",
+    "mbase_from_pictures",
     "mission_scene",
     "noisy_walk",
     "paper_configs",
@@ -75,10 +78,15 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    # The calibrations render the simulated world and recognise NAOs in it: imported (with
-    # OpenCV and PyBullet) only when asked for, so that importing the study stays light.
+    # The calibrations render the simulated world (or read a NAO's pictures) and recognise NAOs
+    # in it: imported (with OpenCV and PyBullet) only when asked for, so that importing the study
+    # stays light.
     if name in ("build_mbase", "build_dbase"):
         from fleetform.experiments import _calibrate
 
         return getattr(_calibrate, name)
+    if name in ("load_pictures", "mbase_from_pictures", "dbase_from_pictures"):
+        from fleetform.experiments import _pictures
+
+        return getattr(_pictures, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,237 @@
+"""The M-base and D-base from a NAO's own pictures (Sections 3.1.2 and 5.2.1, beyond the simulator).
+
+``build_mbase`` and ``build_dbase`` take their pictures in the simulated world; a real NAO looks
+different (its plastic, the room's light), so it needs bases made from its own camera's pictures,
+as the paper made its side masks from real images. A manifest, PICTURES.json, lists them:
+
+    {"hfov_deg": 60.9,
+     "pictures": [{"file": "m000.png", "theta_deg": 0},
+                  {"file": "m005.png", "theta_deg": 5}, ...,
+                  {"file": "side.png", "theta_deg": 270, "head_yaw_deg": 90, "side": true},
+                  {"file": "d000_050.png", "theta_deg": 0, "distance_m": 0.5}, ...]}
+
+Each picture is NAO-i's forehead camera (head at yaw 0 and pitch 0, standing) looking at NAO-j
+on its optical axis, NAO-j standing at orientation ``theta_deg`` (0 when it faces away from
+NAO-i, counter-clockwise) with its head at ``head_yaw_deg``. The M-base's pictures have no
+``distance_m``: NAO-j stands at the M-base's 0.6 m, centre to centre. The D-base's give it (in
+metres, centre to centre, as many as there are: the simulated calibration takes 20, 0.5-1.45 m).
+``side`` marks a supplementary side mask (Section 5.2.2(i)). File names are relative to the
+manifest's folder; every picture has the same size.
+
+``mbase_from_pictures`` cuts one mask from each picture at 0.6 m exactly as ``build_mbase``
+does in the simulated world (``cut_mask``): the same pictures give the same M-base.
+``dbase_from_pictures`` recognises NAO-j in each picture with a distance, as
+``collect_dbase_samples`` does, and fits d = a / r_g + b (Eq. 6) per mask of the M-base.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from fleetform._fields import Flag, Number, refuse_unknown_keys
+from fleetform.errors import InputError
+from fleetform.experiments._calibrate import CAMERA_TILT_RAD, M_BASE_DISTANCE_M, cut_mask
+from fleetform.vision._distance import DistanceModel, fit_distance
+from fleetform.vision._mbase import MBase
+from fleetform.vision._params import VisionParams
+
+__all__ = ["Pictures", "dbase_from_pictures", "load_pictures", "mbase_from_pictures"]
+
+#: NAO V4-V6's forehead camera, degrees (``fleetform.robot.CameraSpec``'s).
+NAO_HFOV_DEG = 60.9
+
+
+class _Picture(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    file: str = Field(min_length=1)
+    theta_deg: Number = Field(allow_inf_nan=False, ge=0.0, lt=360.0)
+    head_yaw_deg: Number = Field(default=0.0, allow_inf_nan=False, ge=-119.5, le=119.5)
+    side: Flag = False
+    distance_m: Number | None = Field(default=None, allow_inf_nan=False, gt=0.0, le=10.0)
+
+
+class _Manifest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    hfov_deg: Number = Field(default=NAO_HFOV_DEG, allow_inf_nan=False, gt=1.0, lt=179.0)
+    pictures: list[_Picture] = Field(min_length=1)
+
+
+@dataclass(frozen=True)
+class Pictures:
+    """A manifest's pictures, read and checked (``load_pictures``)."""
+
+    source: str
+    hfov_deg: float
+    entries: tuple[_Picture, ...]
+    images: tuple[NDArray[np.uint8], ...]
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of every picture, pixels."""
+        h, w = self.images[0].shape[:2]
+        return w, h
+
+    @property
+    def focal_px(self) -> float:
+        return (self.size[0] / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+    def named(self, i: int) -> str:
+        """How a message names picture i: ``PICTURES.json: pictures[3] (m015.png)``."""
+        return f"{self.source}: pictures[{i}] ({self.entries[i].file})"
+
+
+def load_pictures(path: str | Path) -> Pictures:
+    """Read PICTURES.json and its pictures; InputError naming the file, the entry and the field
+    for a bad manifest, a picture that cannot be read, or pictures of different sizes."""
+    from fleetform._io import read_json
+    from fleetform.vision import read_image
+
+    path = Path(path)
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise InputError(
+            f"{path}: a pictures manifest holds a JSON object "
+            '({"hfov_deg": ..., "pictures": [...]}), not ' + type(data).__name__
+        )
+    refuse_unknown_keys(data, _Manifest.model_fields, str(path), "a pictures manifest")
+    for i, item in enumerate(data.get("pictures") or []):
+        if isinstance(item, dict):
+            refuse_unknown_keys(item, _Picture.model_fields, f"{path}: pictures[{i}]", "a picture")
+    try:
+        manifest = _Manifest.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        raise InputError(f"{path}: field '{where}': {msg}") from None
+    folder = path.parent
+    images = []
+    for i, entry in enumerate(manifest.pictures):
+        file = Path(entry.file)
+        try:
+            images.append(read_image(file if file.is_absolute() else folder / file))
+        except InputError as exc:
+            raise InputError(f"{path}: pictures[{i}]: {exc}") from None
+    out = Pictures(str(path), float(manifest.hfov_deg), tuple(manifest.pictures), tuple(images))
+    for i, img in enumerate(images):
+        if img.shape != images[0].shape:
+            raise InputError(
+                f"{out.named(i)}: {img.shape[1]} x {img.shape[0]} pixels, where pictures[0] has "
+                f"{images[0].shape[1]} x {images[0].shape[0]}: every picture has one size"
+            )
+    return out
+
+
+def _key(entry: _Picture) -> tuple[bool, float]:
+    return bool(entry.side), round(float(entry.theta_deg), 6)
+
+
+def mbase_from_pictures(pictures: Pictures, params: VisionParams | None = None) -> MBase:
+    """The M-base of the pictures without a ``distance_m`` (NAO-j at 0.6 m): one mask per
+    picture, front masks by orientation, then the side masks, as ``build_mbase`` orders them.
+    InputError when there is none, two show the same orientation (and side), or a picture shows
+    no NAO in the centre part above the cut (naming it)."""
+    chosen = [i for i, e in enumerate(pictures.entries) if e.distance_m is None]
+    if not chosen:
+        raise InputError(
+            f"{pictures.source}: no picture for the M-base (an entry without distance_m: NAO-j "
+            f"at {M_BASE_DISTANCE_M:g} m)"
+        )
+    seen: dict[tuple[bool, float], int] = {}
+    for i in chosen:
+        k = _key(pictures.entries[i])
+        if k in seen:
+            raise InputError(
+                f"{pictures.named(i)}: the same orientation ({k[1]:g} deg"
+                f"{', side' if k[0] else ''}) as pictures[{seen[k]}], both for the M-base"
+            )
+        seen[k] = i
+    chosen.sort(key=lambda i: _key(pictures.entries[i]))
+    masks, axes = [], []
+    for i in chosen:
+        try:
+            m, a = cut_mask(pictures.images[i], pictures.focal_px, params)
+        except InputError as exc:
+            raise InputError(f"{pictures.named(i)}: {exc}") from None
+        masks.append(m)
+        axes.append(a)
+    entries = [pictures.entries[i] for i in chosen]
+    w, h = pictures.size
+    return MBase(
+        masks=tuple(masks),
+        orientations_deg=np.array([float(e.theta_deg) for e in entries]),
+        head_yaw_deg=np.array([float(e.head_yaw_deg) for e in entries]),
+        side=np.array([bool(e.side) for e in entries], dtype=bool),
+        axis_frac=np.array(axes),
+        image_size=(w, h),
+        hfov_deg=pictures.hfov_deg,
+        distance_m=M_BASE_DISTANCE_M,
+        horizon_row=h / 2.0 + pictures.focal_px * math.tan(CAMERA_TILT_RAD),
+    )
+
+
+def dbase_from_pictures(
+    pictures: Pictures, mbase: MBase, params: VisionParams | None = None
+) -> DistanceModel:
+    """The D-base of ``mbase`` from the pictures with a ``distance_m``: for each mask, the
+    pictures of its orientation (and side) at each distance, NAO-j recognised with the whole
+    M-base and r_g the scale of the first detection (a picture where no NAO is found is left
+    out, as ``collect_dbase_samples`` leaves out such a distance); then one fit per mask.
+
+    InputError when the pictures' camera is not the M-base's (field of view, aspect ratio), a
+    picture's orientation is none of the M-base's masks', or a mask has fewer than two distances
+    at which NAO-j was recognised (naming it)."""
+    from fleetform.vision._recognize import Recognizer
+
+    if abs(pictures.hfov_deg - mbase.hfov_deg) > 1e-6:
+        raise InputError(
+            f"{pictures.source}: hfov_deg {pictures.hfov_deg:g} is not the M-base's "
+            f"{mbase.hfov_deg:g}: calibrate the D-base with the camera that made the M-base"
+        )
+    at = [i for i, e in enumerate(pictures.entries) if e.distance_m is not None]
+    if not at:
+        raise InputError(f"{pictures.source}: no picture with a distance_m for the D-base")
+    masks = {
+        (bool(mbase.side[k]), round(float(mbase.orientations_deg[k]), 6)): k
+        for k in range(mbase.count)
+    }
+    by_mask: dict[int, list[int]] = {k: [] for k in range(mbase.count)}
+    for i in at:
+        k = masks.get(_key(pictures.entries[i]))
+        if k is None:
+            e = pictures.entries[i]
+            raise InputError(
+                f"{pictures.named(i)}: orientation {float(e.theta_deg):g} deg"
+                f"{' (side)' if e.side else ''} is none of the M-base's masks'"
+            )
+        by_mask[k].append(i)
+    rec = Recognizer(mbase, params)
+    try:
+        rec.prepare(pictures.images[0])
+    except InputError as exc:
+        raise InputError(f"{pictures.named(0)}: {exc}") from None
+    samples = []
+    for k in range(mbase.count):
+        d_ok, r_ok = [], []
+        for i in sorted(by_mask[k], key=lambda i: float(pictures.entries[i].distance_m or 0.0)):
+            found = rec.recognize(pictures.images[i])
+            if found:
+                d_ok.append(float(pictures.entries[i].distance_m or 0.0))
+                r_ok.append(found[0].scale)
+        if len(set(r_ok)) < 2:
+            kind = " (side)" if mbase.side[k] else ""
+            raise InputError(
+                f"{pictures.source}: the M-base's mask at {float(mbase.orientations_deg[k]):g} "
+                f"deg{kind} has {len(by_mask[k])} picture(s) with a distance, NAO-j recognised "
+                f"at {len(r_ok)} scale(s): the fit needs two or more"
+            )
+        samples.append((np.array(d_ok), np.array(r_ok)))
+    return fit_distance(list(mbase.orientations_deg), samples, side=list(mbase.side))
