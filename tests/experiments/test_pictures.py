@@ -46,10 +46,12 @@ def _shoot(folder):
         for t in thetas:
             world.set_pose(1, 0.0, M_BASE_DISTANCE_M, t)
             save(f"m{int(t):03d}.png", obs.capture(), theta_deg=t)
-    with World(cfg, rng=0) as world:
-        obs = world.add_robot(0.0, 0.0, 0.0, 0.0)
-        world.add_robot(0.0, M_BASE_DISTANCE_M, 270.0, 90.0)
-        save("side.png", obs.capture(), theta_deg=270, head_yaw_deg=90, side=True)
+    for k, light in enumerate((1.0, 0.6)):  # the side masks, under two lights as shipped
+        dim = WorldConfig(light=light, noise=0.0, blur=0.0, resolution="320x240", walk_errors=False)
+        with World(dim, rng=0) as world:
+            obs = world.add_robot(0.0, 0.0, 0.0, 0.0)
+            world.add_robot(0.0, M_BASE_DISTANCE_M, 270.0, 90.0)
+            save(f"side{k}.png", obs.capture(), theta_deg=270, head_yaw_deg=90, side=True)
     with World(cfg, rng=0) as world:
         world.add_robot(0.0, 1.0 - DISTANCES[0], 0.0, 0.0)
         world.add_robot(0.0, 1.0, 0.0, 0.0)
@@ -73,12 +75,12 @@ def shot(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def simulated():
-    return build_mbase(step_deg=STEP_DEG, side_lights=(1.0,))
+    return build_mbase(step_deg=STEP_DEG, side_lights=(1.0, 0.6))
 
 
 def test_the_same_pictures_give_the_same_m_base(shot, simulated):
     got = mbase_from_pictures(load_pictures(shot))
-    assert got.count == simulated.count == 13
+    assert got.count == simulated.count == 14
     for a, b in zip(got.masks, simulated.masks, strict=True):
         assert np.array_equal(a, b)
     for name in ("orientations_deg", "head_yaw_deg", "side", "axis_frac"):
@@ -106,9 +108,13 @@ def test_the_command_line_writes_both_bases(shot, tmp_path, capsys):
             main(argv)
         except SystemExit as exc:
             assert exc.code in (0, None)
-    assert load_mbase(mb).count == 13
-    assert len(load_dbase(db).a) == 13
-    assert "13 masks (1 side)" in capsys.readouterr().out
+    assert load_mbase(mb).count == 14
+    assert len(load_dbase(db).a) == 14
+    assert "14 masks (2 side)" in capsys.readouterr().out
+    # the D-base of a NAO's pictures goes with the M-base of its pictures, not the shipped one
+    with pytest.raises(SystemExit):
+        main(["vision", "dbase", "--pictures", str(shot), "-o", str(tmp_path / "e.json")])
+    assert "--pictures: give --mbase" in capsys.readouterr().err
 
 
 def _manifest(tmp_path, doc):
@@ -128,20 +134,34 @@ def test_bad_manifests_are_refused_naming_the_entry_and_field(shot, tmp_path):
         ({"pictures": [{**first, "theta_deg": 360}]}, "field 'pictures.0.theta_deg'"),
         ({"pictures": [{**first, "side": "yes"}]}, "must be true or false"),
         ({"pictures": [{**first, "distance_m": 0}]}, "field 'pictures.0.distance_m'"),
-        ({"pictures": [{**first, "file": "missing.png"}]}, "missing.png: cannot read"),
     ]
     for doc, words in cases:
         with pytest.raises(InputError, match=None) as err:
             load_pictures(_manifest(tmp_path, doc))
         assert words in str(err.value), (doc, str(err.value))
     # two pictures of one orientation at 0.6 m; a D-base orientation the M-base has not
+    cases = [
+        ({"pictures": ["m000.png"]}, "pictures[0]: a picture is a JSON object such as"),
+    ]
+    for doc, words in cases:
+        with pytest.raises(InputError) as err:
+            load_pictures(_manifest(tmp_path, doc))
+        assert words in str(err.value), (doc, str(err.value))
+    # the pictures are read when used
+    gone = [{**first, "file": "missing.png"}, {**first, "theta_deg": 180, "file": "missing.png"}]
+    with pytest.raises(InputError, match=r"pictures\[0\]: .*missing\.png: cannot read"):
+        mbase_from_pictures(load_pictures(_manifest(tmp_path, {"pictures": gone})))
     twice = load_pictures(_manifest(tmp_path, {"pictures": [first, first]}))
     with pytest.raises(
         InputError, match=r"pictures\[1\] .* the same orientation \(0 deg\) as pictures\[0\], both"
     ):
         mbase_from_pictures(twice)
+    # front pictures not evenly round the circle: no D-base file could hold their orientations
+    uneven = [{**first, "theta_deg": t} for t in (0, 90, 180)]
+    with pytest.raises(InputError, match=r"front pictures: 3 orientations, .* 1 missing \(270"):
+        mbase_from_pictures(load_pictures(_manifest(tmp_path, {"pictures": uneven})))
     odd = {**first, "theta_deg": 10, "distance_m": 0.9}
-    with pytest.raises(InputError, match="orientation 10 deg is none of the M-base's masks'"):
+    with pytest.raises(InputError, match="orientation 10 deg, head yaw 0 is none of the M-base"):
         dbase_from_pictures(
             load_pictures(_manifest(tmp_path, {"pictures": [odd]})),
             build_mbase(step_deg=90, side_lights=()),
@@ -151,8 +171,25 @@ def test_bad_manifests_are_refused_naming_the_entry_and_field(shot, tmp_path):
 def test_a_picture_without_a_nao_is_named(tmp_path):
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((240, 320, 3), 128, dtype=np.uint8))
-    path = _manifest(tmp_path, {"pictures": [{"file": "blank.png", "theta_deg": 0}]})
+    two = [{"file": "blank.png", "theta_deg": 0}, {"file": "blank.png", "theta_deg": 180}]
+    path = _manifest(tmp_path, {"pictures": two})
     with pytest.raises(
         InputError, match=r"p\.json: pictures\[0\] \(blank\.png\): M-base: no orange"
     ):
         mbase_from_pictures(load_pictures(path))
+
+
+def test_a_manifest_on_standard_input_names_pictures_from_the_current_folder(
+    shot, tmp_path, monkeypatch, capsys
+):
+    import io
+    import sys
+
+    monkeypatch.chdir(shot.parent)
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(shot.read_bytes())))
+    out = tmp_path / "m.npz"
+    try:
+        main(["vision", "mbase", "--pictures", "-", "-o", str(out)])
+    except SystemExit as exc:
+        assert exc.code in (0, None)
+    assert load_mbase(out).count == 14

@@ -449,7 +449,7 @@ def dbase_cmd(
             "--pictures",
             metavar="PICTURES.json",
             help="Calibrate from a NAO's own pictures at known distances, listed in this "
-            "manifest (docs/vision.md), not in the simulated world.",
+            "manifest (docs/vision.md), not in the simulated world; with --mbase.",
         ),
     ] = None,
 ) -> None:
@@ -469,6 +469,12 @@ def dbase_cmd(
     check_writable(output)
     check_suffix(output, ".json", "a D-base")
     check_not_an_input("--output", output, mbase, pictures)
+    if pictures is not None and mbase is None:
+        # (the shipped M-base is the simulated NAO's: a real NAO's D-base goes with its own)
+        raise InputError(
+            "--pictures: give --mbase, the M-base made from the same NAO's pictures "
+            "(`fleetform vision mbase --pictures`)"
+        )
     mb = load_mbase(mbase) if mbase else default_mbase()
     if pictures is not None:
         db = dbase_from_pictures(load_pictures(pictures), mb)

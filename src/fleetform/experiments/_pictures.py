@@ -15,8 +15,12 @@ on its optical axis, NAO-j standing at orientation ``theta_deg`` (0 when it face
 NAO-i, counter-clockwise) with its head at ``head_yaw_deg``. The M-base's pictures have no
 ``distance_m``: NAO-j stands at the M-base's 0.6 m, centre to centre. The D-base's give it (in
 metres, centre to centre, as many as there are: the simulated calibration takes 20, 0.5-1.45 m).
-``side`` marks a supplementary side mask (Section 5.2.2(i)). File names are relative to the
-manifest's folder; every picture has the same size.
+``side`` marks a supplementary side mask (Section 5.2.2(i)); there may be several (one per light,
+as the shipped M-base's two), and each side mask is calibrated with every D-base picture of its
+posture. File names are relative to the manifest's folder (to the current folder for a manifest
+read from standard input); the pictures a command uses have one size. The front masks'
+orientations lie evenly round the circle (every 5 degrees from 0, or any step dividing 360), as
+a D-base file must (``load_dbase``).
 
 ``mbase_from_pictures`` cuts one mask from each picture at 0.6 m exactly as ``build_mbase``
 does in the simulated world (``cut_mask``): the same pictures give the same M-base.
@@ -37,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from fleetform._fields import Flag, Number, refuse_unknown_keys
 from fleetform.errors import InputError
 from fleetform.experiments._calibrate import CAMERA_TILT_RAD, M_BASE_DISTANCE_M, cut_mask
-from fleetform.vision._distance import DistanceModel, fit_distance
+from fleetform.vision._distance import DistanceModel, _grid_problem, fit_distance
 from fleetform.vision._mbase import MBase
 from fleetform.vision._params import VisionParams
 
@@ -66,35 +70,52 @@ class _Manifest(BaseModel):
 
 @dataclass(frozen=True)
 class Pictures:
-    """A manifest's pictures, read and checked (``load_pictures``)."""
+    """A manifest, checked (``load_pictures``); each command reads the pictures it uses
+    (``images``)."""
 
     source: str
     hfov_deg: float
     entries: tuple[_Picture, ...]
-    images: tuple[NDArray[np.uint8], ...]
+    folder: Path
 
-    @property
-    def size(self) -> tuple[int, int]:
-        """(width, height) of every picture, pixels."""
-        h, w = self.images[0].shape[:2]
-        return w, h
+    def images(self, which: list[int]) -> list[NDArray[np.uint8]]:
+        """Pictures ``which``, read (BGR); InputError naming the entry for one that cannot be
+        read, or one of another size than the first."""
+        from fleetform.vision import read_image
 
-    @property
-    def focal_px(self) -> float:
-        return (self.size[0] / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+        out: list[NDArray[np.uint8]] = []
+        for i in which:
+            file = Path(self.entries[i].file)
+            try:
+                img = read_image(file if file.is_absolute() else self.folder / file)
+            except InputError as exc:
+                raise InputError(f"{self.source}: pictures[{i}]: {exc}") from None
+            if out and img.shape != out[0].shape:
+                raise InputError(
+                    f"{self.named(i)}: {img.shape[1]} x {img.shape[0]} pixels, where "
+                    f"pictures[{which[0]}] has {out[0].shape[1]} x {out[0].shape[0]}: the "
+                    "pictures have one size"
+                )
+            out.append(img)
+        return out
 
     def named(self, i: int) -> str:
         """How a message names picture i: ``PICTURES.json: pictures[3] (m015.png)``."""
         return f"{self.source}: pictures[{i}] ({self.entries[i].file})"
 
 
+def _focal_px(width: int, hfov_deg: float) -> float:
+    return (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+
+
 def load_pictures(path: str | Path) -> Pictures:
-    """Read PICTURES.json and its pictures; InputError naming the file, the entry and the field
-    for a bad manifest, a picture that cannot be read, or pictures of different sizes."""
+    """Read and check PICTURES.json (``-``: standard input, its file names relative to the
+    current folder); InputError naming the file, the entry and the field for a bad one. The
+    pictures are read by the commands that use them."""
     from fleetform._io import read_json
-    from fleetform.vision import read_image
 
     path = Path(path)
+    stdin = str(path) == "-"
     data = read_json(path)
     if not isinstance(data, dict):
         raise InputError(
@@ -102,36 +123,34 @@ def load_pictures(path: str | Path) -> Pictures:
             '({"hfov_deg": ..., "pictures": [...]}), not ' + type(data).__name__
         )
     refuse_unknown_keys(data, _Manifest.model_fields, str(path), "a pictures manifest")
-    for i, item in enumerate(data.get("pictures") or []):
-        if isinstance(item, dict):
-            refuse_unknown_keys(item, _Picture.model_fields, f"{path}: pictures[{i}]", "a picture")
+    shown = "standard input" if stdin else str(path)
+    items = data.get("pictures")
+    for i, item in enumerate(items if isinstance(items, list) else []):
+        if not isinstance(item, dict):
+            raise InputError(
+                f"{shown}: pictures[{i}]: a picture is a JSON object such as "
+                '{"file": "m000.png", "theta_deg": 0}, got ' + type(item).__name__
+            )
+        refuse_unknown_keys(item, _Picture.model_fields, f"{shown}: pictures[{i}]", "a picture")
     try:
         manifest = _Manifest.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
         msg = str(err["msg"]).removeprefix("Value error, ")
-        raise InputError(f"{path}: field '{where}': {msg}") from None
-    folder = path.parent
-    images = []
-    for i, entry in enumerate(manifest.pictures):
-        file = Path(entry.file)
-        try:
-            images.append(read_image(file if file.is_absolute() else folder / file))
-        except InputError as exc:
-            raise InputError(f"{path}: pictures[{i}]: {exc}") from None
-    out = Pictures(str(path), float(manifest.hfov_deg), tuple(manifest.pictures), tuple(images))
-    for i, img in enumerate(images):
-        if img.shape != images[0].shape:
-            raise InputError(
-                f"{out.named(i)}: {img.shape[1]} x {img.shape[0]} pixels, where pictures[0] has "
-                f"{images[0].shape[1]} x {images[0].shape[0]}: every picture has one size"
-            )
-    return out
+        raise InputError(f"{shown}: field '{where}': {msg}") from None
+    folder = Path.cwd() if stdin else path.parent
+    return Pictures(shown, float(manifest.hfov_deg), tuple(manifest.pictures), folder)
 
 
-def _key(entry: _Picture) -> tuple[bool, float]:
-    return bool(entry.side), round(float(entry.theta_deg), 6)
+def _posture(side: bool, theta_deg: float, head_yaw_deg: float) -> tuple[bool, float, float]:
+    """A mask's posture: side or front, NAO-j's orientation and head yaw (to the M-base's
+    grid tolerance, a thousandth of a degree)."""
+    return bool(side), round(float(theta_deg) % 360.0, 3) % 360.0, round(float(head_yaw_deg), 3)
+
+
+def _key(entry: _Picture) -> tuple[bool, float, float]:
+    return _posture(entry.side, entry.theta_deg, entry.head_yaw_deg)
 
 
 def mbase_from_pictures(pictures: Pictures, params: VisionParams | None = None) -> MBase:
@@ -145,26 +164,35 @@ def mbase_from_pictures(pictures: Pictures, params: VisionParams | None = None) 
             f"{pictures.source}: no picture for the M-base (an entry without distance_m: NAO-j "
             f"at {M_BASE_DISTANCE_M:g} m)"
         )
-    seen: dict[tuple[bool, float], int] = {}
+    seen: dict[tuple[bool, float, float], int] = {}
     for i in chosen:
         k = _key(pictures.entries[i])
-        if k in seen:
+        if k in seen and not k[0]:  # (side masks may repeat: one per light)
             raise InputError(
-                f"{pictures.named(i)}: the same orientation ({k[1]:g} deg"
-                f"{', side' if k[0] else ''}) as pictures[{seen[k]}], both for the M-base"
+                f"{pictures.named(i)}: the same orientation ({k[1]:g} deg) as "
+                f"pictures[{seen[k]}], both for the M-base"
             )
         seen[k] = i
     chosen.sort(key=lambda i: _key(pictures.entries[i]))
+    front = [float(pictures.entries[i].theta_deg) for i in chosen if not pictures.entries[i].side]
+    problem = _grid_problem(np.array(front))
+    if problem is not None:
+        raise InputError(
+            f"{pictures.source}: the M-base's front pictures: {problem} (a D-base file needs "
+            "them evenly round the circle: every 5 degrees from 0, or any step dividing 360)"
+        )
+    images = pictures.images(chosen)
+    h, w = images[0].shape[:2]
+    focal = _focal_px(w, pictures.hfov_deg)
     masks, axes = [], []
-    for i in chosen:
+    for i, image in zip(chosen, images, strict=True):
         try:
-            m, a = cut_mask(pictures.images[i], pictures.focal_px, params)
+            m, a = cut_mask(image, focal, params)
         except InputError as exc:
             raise InputError(f"{pictures.named(i)}: {exc}") from None
         masks.append(m)
         axes.append(a)
     entries = [pictures.entries[i] for i in chosen]
-    w, h = pictures.size
     return MBase(
         masks=tuple(masks),
         orientations_deg=np.array([float(e.theta_deg) for e in entries]),
@@ -174,7 +202,7 @@ def mbase_from_pictures(pictures: Pictures, params: VisionParams | None = None) 
         image_size=(w, h),
         hfov_deg=pictures.hfov_deg,
         distance_m=M_BASE_DISTANCE_M,
-        horizon_row=h / 2.0 + pictures.focal_px * math.tan(CAMERA_TILT_RAD),
+        horizon_row=h / 2.0 + focal * math.tan(CAMERA_TILT_RAD),
     )
 
 
@@ -182,13 +210,15 @@ def dbase_from_pictures(
     pictures: Pictures, mbase: MBase, params: VisionParams | None = None
 ) -> DistanceModel:
     """The D-base of ``mbase`` from the pictures with a ``distance_m``: for each mask, the
-    pictures of its orientation (and side) at each distance, NAO-j recognised with the whole
-    M-base and r_g the scale of the first detection (a picture where no NAO is found is left
-    out, as ``collect_dbase_samples`` leaves out such a distance); then one fit per mask.
+    pictures of its posture (side or front, orientation, head yaw) at each distance, NAO-j
+    recognised with the whole M-base and r_g the scale of the first detection (a picture where no
+    NAO is found is left out, as ``collect_dbase_samples`` leaves out such a distance); then one
+    fit per mask. Several side masks of one posture share its pictures, as in the simulated
+    calibration.
 
     InputError when the pictures' camera is not the M-base's (field of view, aspect ratio), a
-    picture's orientation is none of the M-base's masks', or a mask has fewer than two distances
-    at which NAO-j was recognised (naming it)."""
+    picture's posture is none of the M-base's masks', or a mask has fewer than two distances at
+    which NAO-j was recognised at different scales (naming it)."""
     from fleetform.vision._recognize import Recognizer
 
     if abs(pictures.hfov_deg - mbase.hfov_deg) > 1e-6:
@@ -199,39 +229,48 @@ def dbase_from_pictures(
     at = [i for i, e in enumerate(pictures.entries) if e.distance_m is not None]
     if not at:
         raise InputError(f"{pictures.source}: no picture with a distance_m for the D-base")
-    masks = {
-        (bool(mbase.side[k]), round(float(mbase.orientations_deg[k]), 6)): k
-        for k in range(mbase.count)
-    }
-    by_mask: dict[int, list[int]] = {k: [] for k in range(mbase.count)}
+    postures: dict[tuple[bool, float, float], list[int]] = {}
+    for k in range(mbase.count):
+        key = _posture(mbase.side[k], mbase.orientations_deg[k], mbase.head_yaw_deg[k])
+        postures.setdefault(key, []).append(k)
+    by_posture: dict[tuple[bool, float, float], list[int]] = {key: [] for key in postures}
     for i in at:
-        k = masks.get(_key(pictures.entries[i]))
-        if k is None:
+        key = _key(pictures.entries[i])
+        if key not in postures:
             e = pictures.entries[i]
             raise InputError(
-                f"{pictures.named(i)}: orientation {float(e.theta_deg):g} deg"
-                f"{' (side)' if e.side else ''} is none of the M-base's masks'"
+                f"{pictures.named(i)}: orientation {float(e.theta_deg):g} deg, head yaw "
+                f"{float(e.head_yaw_deg):g}{' (side)' if e.side else ''} is none of the M-base's "
+                "masks' postures"
             )
-        by_mask[k].append(i)
+        by_posture[key].append(i)
     rec = Recognizer(mbase, params)
-    try:
-        rec.prepare(pictures.images[0])
-    except InputError as exc:
-        raise InputError(f"{pictures.named(0)}: {exc}") from None
-    samples = []
-    for k in range(mbase.count):
+    found_at: dict[tuple[bool, float, float], tuple[list[float], list[float]]] = {}
+    for key, which in by_posture.items():
+        which = sorted(which, key=lambda i: float(pictures.entries[i].distance_m or 0.0))
         d_ok, r_ok = [], []
-        for i in sorted(by_mask[k], key=lambda i: float(pictures.entries[i].distance_m or 0.0)):
-            found = rec.recognize(pictures.images[i])
+        for i, image in zip(which, pictures.images(which), strict=True):
+            try:
+                found = rec.recognize(image)
+            except InputError as exc:
+                raise InputError(f"{pictures.named(i)}: {exc}") from None
             if found:
                 d_ok.append(float(pictures.entries[i].distance_m or 0.0))
                 r_ok.append(found[0].scale)
-        if len(set(r_ok)) < 2:
-            kind = " (side)" if mbase.side[k] else ""
+        scales = len(set(r_ok))
+        if scales < 2:
+            side, theta, yaw = key
             raise InputError(
-                f"{pictures.source}: the M-base's mask at {float(mbase.orientations_deg[k]):g} "
-                f"deg{kind} has {len(by_mask[k])} picture(s) with a distance, NAO-j recognised "
-                f"at {len(r_ok)} scale(s): the fit needs two or more"
+                f"{pictures.source}: the M-base's {'side ' if side else ''}mask at {theta:g} deg "
+                f"(head yaw {yaw:g}) has {len(which)} picture(s) with a distance, NAO-j "
+                f"recognised in {len(r_ok)} at {scales} scale(s): the fit needs two distances "
+                "or more at different scales"
             )
+        found_at[key] = (d_ok, r_ok)
+    samples = []
+    for k in range(mbase.count):
+        d_ok, r_ok = found_at[
+            _posture(mbase.side[k], mbase.orientations_deg[k], mbase.head_yaw_deg[k])
+        ]
         samples.append((np.array(d_ok), np.array(r_ok)))
     return fit_distance(list(mbase.orientations_deg), samples, side=list(mbase.side))
