@@ -8,8 +8,10 @@ reports, with the same identification:
    position error of each fleet against the truth (the common frame robot at its true place),
    its mean and maximum over the seeds, and the fleets with a measurement in ``far_off``.
 2. ``gross``: the same fleets, and the longest pair of two robots that each see 4 or more
-   measured 20 % short both ways (as a camera whose box took in a nearer robot's orange); how
-   far each map moves from its own uncorrupted map (the maximum over the robots).
+   measured 20 % short both ways (as a camera whose box took in a nearer robot's orange); the
+   fleets still ready after it (a pair off by 0.6-0.7 m on top of the paper's noise often fails
+   the map check, and the fleet must search again), and how far each map moves from its own
+   uncorrupted map (the maximum over the robots).
 3. ``--missions``: simulated NAO missions (``simulate_nao_mission``, least squares), and each
    method on the reports of the mission's last observation (its first search when nobody had to
    search again), with the nao profile's bounds: the worst position error per mission against
@@ -138,10 +140,10 @@ def main() -> None:
     print()
     print(
         "| robots | fleets | worst error lsq, mean / max (m) | robust (m) | robust / lsq "
-        "| fleets with far_off, lsq / robust | 20 % short pair: map moved, lsq mean / max (m) "
-        "| robust (m) | s per localize, lsq / robust |"
+        "| fleets with far_off, lsq / robust | 20 % short pair: fleets still ready, lsq / robust "
+        "| map moved, lsq mean / max (m) | robust (m) | s per localize, lsq / robust |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for n in ns.sizes:
         o = clean_and_gross(n, ns.seeds)
         el, er = np.array(o["lsq err"]), np.array(o["robust err"])
@@ -149,7 +151,7 @@ def main() -> None:
         print(
             f"| {n} | {ns.seeds} | {el.mean():.3f} / {el.max():.3f} | {er.mean():.3f} / "
             f"{er.max():.3f} | {er.mean() / el.mean():.3f} | {int(sum(o['lsq far']))} / "
-            f"{int(sum(o['robust far']))} | {ml.mean():.3f} / {ml.max():.3f} "
+            f"{int(sum(o['robust far']))} | {ml.size} / {mr.size} | {ml.mean():.3f} / {ml.max():.3f} "
             f"| {mr.mean():.3f} / {mr.max():.3f} | {np.median(o['lsq s']):.3f} / "
             f"{np.median(o['robust s']):.3f} |"
         )
