@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BeforeValidator
+from pydantic import BeforeValidator, ValidationError
 
 from fleetform.errors import InputError
 
@@ -27,6 +27,7 @@ __all__ = [
     "WholeNumber",
     "check_fields",
     "check_robot_id",
+    "first_error",
     "is_real",
     "plan_option_fault",
     "refuse_unknown_keys",
@@ -138,6 +139,16 @@ Number = Annotated[float, BeforeValidator(_not_bool_or_text)]
 WholeNumber = Annotated[int, BeforeValidator(_not_bool_or_text)]
 #: JSON true or false; not "yes", not 1.
 Flag = Annotated[bool, BeforeValidator(_true_or_false)]
+
+
+def first_error(exc: ValidationError) -> tuple[str, str, Any]:
+    """The first error of a pydantic ``ValidationError`` as a file's one-line message takes it:
+    the dotted path of the field (``"robots.0.x"``; "" for a check of the whole document), the
+    message without pydantic's ``"Value error, "``, and the error itself (its ``type``,
+    ``input``)."""
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err["loc"])
+    return where, str(err["msg"]).removeprefix("Value error, "), err
 
 
 def refuse_unknown_keys(

@@ -31,7 +31,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from fleetform._fields import Flag, Number, refuse_unknown_keys
+from fleetform._fields import Flag, Number, first_error, refuse_unknown_keys
 from fleetform.errors import InputError
 
 __all__ = [
@@ -335,9 +335,7 @@ def _load_profile_file(path: Path) -> FleetProfile:
     try:
         model = _ProfileFile.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        where, msg, _ = first_error(exc)
         raise InputError(f"{path}: field '{where}': {msg}") from None
     if model.base not in PROFILES:
         raise InputError(

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from fleetform._fields import Flag, Number, refuse_unknown_keys
+from fleetform._fields import Flag, Number, first_error, refuse_unknown_keys
 from fleetform.errors import InputError
 from fleetform.experiments._calibrate import CAMERA_TILT_RAD, M_BASE_DISTANCE_M, cut_mask
 from fleetform.vision._distance import DistanceModel, _grid_problem, fit_distance
@@ -135,9 +135,7 @@ def load_pictures(path: str | Path) -> Pictures:
     try:
         manifest = _Manifest.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        where, msg, _ = first_error(exc)
         raise InputError(f"{shown}: field '{where}': {msg}") from None
     folder = Path.cwd() if stdin else path.parent
     return Pictures(shown, float(manifest.hfov_deg), tuple(manifest.pictures), folder)

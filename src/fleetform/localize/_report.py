@@ -28,6 +28,7 @@ from fleetform._fields import (
     Number,
     WholeNumber,
     check_robot_id,
+    first_error,
     is_real,
     refuse_unknown_keys,
 )
@@ -230,13 +231,6 @@ class ReportModel(BaseModel):
         return self
 
 
-def _pydantic_message(exc: ValidationError) -> tuple[str, str]:
-    err = exc.errors()[0]
-    where = ".".join(str(p) for p in err["loc"])
-    msg = str(err["msg"]).removeprefix("Value error, ")
-    return where, msg
-
-
 def parse_reports(
     data: Any, *, sensing_range: float | None = DEFAULT_SENSING_RANGE, position_noise: float = 0.0
 ) -> list[Report]:
@@ -289,7 +283,7 @@ def parse_reports(
         try:
             model = ReportModel.model_validate(item)
         except ValidationError as exc:
-            where, msg = _pydantic_message(exc)
+            where, msg, _ = first_error(exc)
             raise InputError(f"{who}: field '{where or 'count'}': {msg}") from None
         if model.id in seen:
             raise InputError(

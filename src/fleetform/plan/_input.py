@@ -17,7 +17,13 @@ from pydantic import (
     model_validator,
 )
 
-from fleetform._fields import Number, check_robot_id, plan_option_fault, refuse_unknown_keys
+from fleetform._fields import (
+    Number,
+    check_robot_id,
+    first_error,
+    plan_option_fault,
+    refuse_unknown_keys,
+)
 from fleetform.errors import InputError
 
 __all__ = ["PlanInput", "parse_plan_input"]
@@ -113,9 +119,7 @@ def parse_plan_input(data: Any, source: str = "input") -> PlanInput:
     try:
         return PlanInput.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        where, msg, _ = first_error(exc)
         if not where:  # a check of the whole document, which names its field
             raise InputError(f"{source}: {msg}") from None
         raise InputError(f"{source}: field '{where}': {msg}") from None

@@ -30,7 +30,7 @@ from pydantic import (
     model_validator,
 )
 
-from fleetform._fields import Number, WholeNumber, refuse_unknown_keys
+from fleetform._fields import Number, WholeNumber, first_error, refuse_unknown_keys
 from fleetform._io import read_json, write_json_atomic
 from fleetform._rng import generator, whole_number
 from fleetform.errors import InputError
@@ -198,9 +198,7 @@ def load_scene(path: str | Path) -> Scene:
     try:
         return Scene.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        where, msg, err = first_error(exc)
         if err["type"] == "model_type" and err["loc"][0] in _ITEM_EXAMPLES:
             # (pydantic's message names the model: "instance of RobotSpec", a class of ours)
             msg = f"{_ITEM_EXAMPLES[err['loc'][0]]}, got {_json_text(err['input'])}"

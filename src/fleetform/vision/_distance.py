@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from fleetform._fields import Flag, Number, WholeNumber
+from fleetform._fields import Flag, Number, WholeNumber, first_error
 from fleetform.errors import InputError
 
 __all__ = ["DistanceModel", "default_dbase", "fit_distance", "load_dbase", "save_dbase"]
@@ -234,9 +234,7 @@ def _parse(obj: object, where: str) -> DistanceModel:
     try:
         model = _from_file(_File.model_validate(obj))
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"])
-        msg = str(err["msg"]).removeprefix("Value error, ")
+        loc, msg, err = first_error(exc)
         if err["type"] == "model_type":  # an entry
             msg = f"must be a JSON object with {', '.join(_Entry.model_fields)}"
         raise InputError(f"{where}: corrupt D-base at '{loc}': {msg}") from None
