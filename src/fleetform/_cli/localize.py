@@ -176,7 +176,8 @@ def register(app: typer.Typer) -> None:
             None,
             "--method",
             show_default=False,
-            help="Common frame: lsq (default), robust (a measurement far off the rest moves the map little; the NAO mission's) or chain (the paper's).",
+            help="Common frame: lsq (default), robust (a measurement far off the rest moves "
+            "the map little; the NAO mission's) or chain (the paper's).",
         ),
         identification: str | None = typer.Option(
             None,

@@ -225,11 +225,11 @@ def robust_positions_pieces(
     u = np.hypot(*(pos[dst] - pos[src] - meas).T) / scale
     k = float(np.clip(HUBER_MEDIANS * np.median(u), _HUBER_MIN, _HUBER_MAX))
     for _ in range(_ROBUST_ITERATIONS):
-        u = np.hypot(*(pos[dst] - pos[src] - meas).T) / scale
         w = base * np.minimum(1.0, k / np.maximum(u, 1e-12))
         new = lsq_positions_pieces(n, src, dst, meas, roots, w)
         moved = float(np.abs(new - pos).max())
         pos = new
         if moved < _ROBUST_TOL_M:
             break
+        u = np.hypot(*(pos[dst] - pos[src] - meas).T) / scale
     return pos

@@ -592,7 +592,7 @@ def localize(
         how,
         ambiguous_det,
         epsilon,
-        inner,
+        method,
         seen if identification == "given" else None,
     )
     if method == "robust":
@@ -1119,6 +1119,17 @@ def _far_off(
     )
 
 
+def _with_one_sided(
+    frame: _Frame, X: FloatArray, owner: IntArray, ident: IntArray, extra: IntArray
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """The pairs' measurements (both detections of each) and the one-sided detections
+    ``extra``, as (src, dst, meas) for the common frame's solvers."""
+    src = np.concatenate([frame.src, owner[extra]])
+    dst = np.concatenate([frame.dst, ident[extra]])
+    meas = np.concatenate([frame.meas, X[extra]]).reshape(-1, 2)
+    return src, dst, meas
+
+
 def _robust_positions(
     frame: _Frame,
     X: FloatArray,
@@ -1135,9 +1146,7 @@ def _robust_positions(
     compass bound theta (Eq. (9)'s bound is twice that), or epsilon / 2 without ``noise``."""
     extra = np.flatnonzero(how == 2)
     extra = extra[frame.label[owner[extra]] == frame.label[ident[extra]]]
-    src = np.concatenate([frame.src, owner[extra]])
-    dst = np.concatenate([frame.dst, ident[extra]])
-    meas = np.concatenate([frame.meas, X[extra]]).reshape(-1, 2)
+    src, dst, meas = _with_one_sided(frame, X, owner, ident, extra)
     if noise is None:
         bounds = np.full(src.shape[0], 0.5 * epsilon)
     else:
@@ -1161,7 +1170,8 @@ def _one_sided(
 ) -> FloatArray:
     """Detections seen from one side only, identified as the only robot of the piece within
     epsilon of the predicted position (``ident``, ``how`` updated in place); the positions,
-    re-solved with them by least squares. With ``given`` (identification "given": the robot
+    re-solved with them by least squares (method "lsq"; the robust method solves its own map
+    from the same measurements, ``_robust_positions``). With ``given`` (identification "given": the robot
     each detection is of, -1 for none of the fleet's) a one-sided detection is the robot its
     report names, nothing predicted; it places that robot only within its own piece."""
     pos = frame.pos
@@ -1175,9 +1185,7 @@ def _one_sided(
         how[named] = 2
         inside = named[label[owner[named]] == label[given[named]]]
         if method == "lsq" and inside.size:
-            src2 = np.concatenate([frame.src, owner[inside]])
-            dst2 = np.concatenate([frame.dst, ident[inside]])
-            meas2 = np.concatenate([frame.meas, X[inside]]).reshape(-1, 2)
+            src2, dst2, meas2 = _with_one_sided(frame, X, owner, ident, inside)
             pos = lsq_positions_pieces(n, src2, dst2, meas2, np.array(frame.roots, dtype=np.int64))
         return pos
     near = _only_robot_near(pos, label, owner[free], pos[owner[free]] + X[free], epsilon)
@@ -1194,9 +1202,7 @@ def _one_sided(
             how[dets[0]] = 2
     if method == "lsq" and (how == 2).any():
         extra = np.flatnonzero(how == 2)
-        src2 = np.concatenate([frame.src, owner[extra]])
-        dst2 = np.concatenate([frame.dst, ident[extra]])
-        meas2 = np.concatenate([frame.meas, X[extra]]).reshape(-1, 2)
+        src2, dst2, meas2 = _with_one_sided(frame, X, owner, ident, extra)
         # One-sided detections join robots of one piece only: the pieces stay the same.
         pos = lsq_positions_pieces(n, src2, dst2, meas2, np.array(frame.roots, dtype=np.int64))
     return pos
