@@ -417,6 +417,11 @@ def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return obj
 
 
+def input_name(path: Path | str) -> str:
+    """How a message names an input file: its path, or "standard input" for ``-``."""
+    return "standard input" if str(path) == "-" else str(path)
+
+
 def read_json(path: Path) -> Any:
     """Read a JSON file, ``-`` standard input, turning a missing, unreadable or malformed file
     into an InputError (empty standard input too, and an object that gives a key twice). UTF-8,

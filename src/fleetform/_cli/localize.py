@@ -24,7 +24,9 @@ def _rescans_named(exc: Exception, rescans_path: Path | None) -> str:
     text = str(exc)
     if rescans_path is None or not text.startswith("rescans"):
         return text
-    return f"{'standard input' if str(rescans_path) == '-' else rescans_path}: {text}"
+    from fleetform._io import input_name
+
+    return f"{input_name(rescans_path)}: {text}"
 
 
 def summary_lines(loc: Any, n_reports: int) -> list[str]:
@@ -70,7 +72,8 @@ def summary_lines(loc: Any, n_reports: int) -> list[str]:
         )
         more = " ..." if len(loc.far_off) > 5 else ""
         lines.append(
-            f"far off the map, beyond twice their noise bound: {counted(len(loc.far_off), 'measurement')}: {shown}{more}"
+            "far off the map, beyond twice their noise bound: "
+            f"{counted(len(loc.far_off), 'measurement')}: {shown}{more}"
         )
     if loc.unexplained:
         lines.append(f"WARNING: {loc.unexplained_text()}")
@@ -559,6 +562,7 @@ def _localize_reports(
         check_one_from_stdin,
         check_one_on_stdout,
         check_outputs,
+        input_name,
         is_stdout,
         read_json,
         write_json_atomic,
@@ -579,7 +583,7 @@ def _localize_reports(
         again = raw
     # (the reports' messages name the report and field, "reports[1] (robot 0): ...": and
     # first the file, as plan's do)
-    source = "standard input" if str(reports_path) == "-" else str(reports_path)
+    source = input_name(reports_path)
     try:
         reps = parse_reports(
             docs, sensing_range=settings.sensing_range, position_noise=settings.noise.position_noise

@@ -171,7 +171,7 @@ def _plan_inputs(
     given that changes a field INPUT.json holds (POSITIONS.json always holds ``spacing``,
     ``angle_deg`` and ``radius``, from ``localize``'s profile) is said in one line on stderr.
     Last, where the pattern came from when it is paper-sim's default ("" otherwise)."""
-    from fleetform._io import read_json
+    from fleetform._io import input_name, read_json
     from fleetform.geometry import jittered_fleet
     from fleetform.plan import parse_plan_input
     from fleetform.profile import load_profile
@@ -205,7 +205,7 @@ def _plan_inputs(
             typer.echo(
                 "fleetform: note: "
                 + ", ".join(f"{name} {from_profile[name]:g}" for name in changed)
-                + f" from --profile {profile}, not {_input_name(input_path)}'s "
+                + f" from --profile {profile}, not {input_name(input_path)}'s "
                 + ", ".join(f"{name} {in_file[name]:g}" for name in changed)
                 + " (a profile given wins over the file's fields; --spacing, --angle, --radius"
                 " over both)",
@@ -218,10 +218,6 @@ def _plan_inputs(
         # NAO positions planned without --profile got a 2 m pyramid, and nothing said so
         return positions, obstacles, opts, ids, "paper-sim's, the default: --profile nao for NAOs"
     return positions, obstacles, opts, ids, ""
-
-
-def _input_name(path: Path) -> str:
-    return "standard input" if str(path) == "-" else str(path)
 
 
 def _plan_with_notes(

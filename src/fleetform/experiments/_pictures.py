@@ -112,7 +112,7 @@ def load_pictures(path: str | Path) -> Pictures:
     """Read and check PICTURES.json (``-``: standard input, its file names relative to the
     current folder); InputError naming the file, the entry and the field for a bad one. The
     pictures are read by the commands that use them."""
-    from fleetform._io import read_json
+    from fleetform._io import input_name, read_json
 
     path = Path(path)
     stdin = str(path) == "-"
@@ -123,7 +123,7 @@ def load_pictures(path: str | Path) -> Pictures:
             '({"hfov_deg": ..., "pictures": [...]}), not ' + type(data).__name__
         )
     refuse_unknown_keys(data, _Manifest.model_fields, str(path), "a pictures manifest")
-    shown = "standard input" if stdin else str(path)
+    shown = input_name(path)
     items = data.get("pictures")
     for i, item in enumerate(items if isinstance(items, list) else []):
         if not isinstance(item, dict):
